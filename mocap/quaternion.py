@@ -1,0 +1,142 @@
+"""Vectorised unit-quaternion algebra, the project's only such module.
+
+Convention (stated once for all of strokelab): quaternions are ``[w, x, y, z]`` arrays of unit
+norm that rotate body-frame vectors into the world frame, ``v_world = q ⊗ v_body ⊗ q*``.
+Every function broadcasts over leading axes: a ``(..., 4)`` array is a stack of quaternions and
+a ``(..., 3)`` array a stack of vectors. Conversions to and from other representations go
+through :mod:`scipy.spatial.transform` where speed does not matter (:func:`to_scipy`,
+:func:`from_scipy`).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def normalize(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions with ``w >= 0`` (the canonical hemisphere). Shape ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product ``p ⊗ q`` (apply ``q`` first, then ``p``). Shapes ``(..., 4)``."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack([
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    ], axis=-1)
+
+
+def conjugate(q: np.ndarray) -> np.ndarray:
+    """Conjugate (the inverse of a unit quaternion). Shape ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` (body frame, ``(..., 3)``) by ``q`` into the world frame."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate world-frame vectors ``v`` into the body frame of ``q`` (``q* ⊗ v ⊗ q``)."""
+    return rotate(conjugate(q), v)
+
+
+def exp(rotvec: np.ndarray) -> np.ndarray:
+    """Quaternion of a rotation vector (axis × angle, rad). ``(..., 3)`` → ``(..., 4)``.
+
+    Uses the Taylor series below 1e-4 rad so that tiny increments stay exact to float precision.
+    """
+    rotvec = np.asarray(rotvec, dtype=float)
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    small = angle < 1e-4
+    safe = np.where(small, 1.0, angle)
+    sinc = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / safe)
+    return np.concatenate([np.cos(half), rotvec * sinc], axis=-1)
+
+
+def log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of unit quaternions, angle in ``[0, π]``. ``(..., 4)`` → ``(..., 3)``."""
+    q = normalize(q)
+    w = np.clip(q[..., :1], -1.0, 1.0)
+    u = q[..., 1:]
+    s = np.linalg.norm(u, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, w)
+    small = s < 1e-8
+    scale = np.where(small, 2.0 / np.where(w == 0, 1.0, w), angle / np.where(small, 1.0, s))
+    return u * scale
+
+
+def angle_between(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad, in ``[0, π]``) of ``p* ⊗ q``. Shapes ``(..., 4)`` → ``(...)``."""
+    d = np.abs(np.sum(normalize(p) * normalize(q), axis=-1))
+    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` (body → world) of quaternions ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+
+
+def from_matrix(m: np.ndarray) -> np.ndarray:
+    """Quaternions ``(..., 4)`` of rotation matrices ``(..., 3, 3)`` (via scipy)."""
+    m = np.asarray(m, dtype=float)
+    flat = m.reshape(-1, 3, 3)
+    q = from_scipy(Rotation.from_matrix(flat))
+    return q.reshape(m.shape[:-2] + (4,))
+
+
+def to_scipy(q: np.ndarray) -> Rotation:
+    """A scipy ``Rotation`` from ``[w, x, y, z]`` quaternions."""
+    q = np.asarray(q, dtype=float)
+    return Rotation.from_quat(q[..., [1, 2, 3, 0]])
+
+
+def from_scipy(rotation: Rotation) -> np.ndarray:
+    """``[w, x, y, z]`` quaternions (``w >= 0``) from a scipy ``Rotation``."""
+    xyzw = rotation.as_quat()
+    return normalize(xyzw[..., [3, 0, 1, 2]])
+
+
+def make_continuous(q: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 so consecutive quaternions lie in the same hemisphere. ``(N, 4)``."""
+    q = np.array(q, dtype=float)
+    if len(q) < 2:
+        return q
+    flips = np.sum(q[1:] * q[:-1], axis=-1) < 0
+    sign = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)])
+    return q * sign[:, None]
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Skew-symmetric cross-product matrices ``[v×]`` ``(..., 3, 3)`` of vectors ``(..., 3)``."""
+    v = np.asarray(v, dtype=float)
+    x, y, z = np.moveaxis(v, -1, 0)
+    o = np.zeros_like(x)
+    return np.stack([
+        np.stack([o, -z, y], axis=-1),
+        np.stack([z, o, -x], axis=-1),
+        np.stack([-y, x, o], axis=-1),
+    ], axis=-2)

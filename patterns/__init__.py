@@ -1,0 +1,1 @@
+"""patterns: curvature compaction, PCA, knots, stroke patterns, retargeting, export (imports mocap, segment)."""

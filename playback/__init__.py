@@ -1,0 +1,1 @@
+"""playback: humanoid arm, Lagrangian-network IK, pybullet replay, ball and rally (imports all stages before it)."""

@@ -1,0 +1,1 @@
+"""segment: stopping detector and stroke segmentation (imports mocap only)."""
