@@ -1,0 +1,28 @@
+"""The atomic writers leave nothing half-written."""
+import pytest
+
+from mocap.atomic import atomic_dir, write_text
+
+
+def test_failed_folder_write_leaves_nothing(tmp_path):
+    target = tmp_path / "out"
+    with pytest.raises(RuntimeError):
+        with atomic_dir(target) as tmp:
+            (tmp / "a.csv").write_text("x")
+            raise RuntimeError("boom")
+    assert not target.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_existing_folder_is_refused(tmp_path):
+    (tmp_path / "out").mkdir()
+    with pytest.raises(FileExistsError):
+        with atomic_dir(tmp_path / "out"):
+            pass
+
+
+def test_write_text_replaces(tmp_path):
+    p = write_text(tmp_path / "f.txt", "one")
+    write_text(p, "two")
+    assert p.read_text() == "two"
+    assert [x.name for x in tmp_path.iterdir()] == ["f.txt"]

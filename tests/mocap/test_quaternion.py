@@ -1,0 +1,56 @@
+"""Closed-form and property checks of the vectorised quaternion module."""
+import numpy as np
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation
+
+from mocap import quaternion as quat
+
+finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
+rotvecs = arrays(float, (3,), elements=st.floats(-3.0, 3.0, allow_nan=False))
+
+
+def test_rotate_matches_scipy():
+    r = Rotation.random(50, random_state=0)
+    q = quat.from_scipy(r)
+    v = np.random.default_rng(1).normal(size=(50, 3))
+    np.testing.assert_allclose(quat.rotate(q, v), r.apply(v), atol=1e-14)
+    np.testing.assert_allclose(quat.to_matrix(q), r.as_matrix(), atol=1e-14)
+    np.testing.assert_allclose(quat.rotate_inverse(q, quat.rotate(q, v)), v, atol=1e-13)
+
+
+def test_multiply_composes_like_scipy():
+    a, b = Rotation.random(20, random_state=2), Rotation.random(20, random_state=3)
+    got = quat.multiply(quat.from_scipy(a), quat.from_scipy(b))
+    assert np.all(quat.angle_between(got, quat.from_scipy(a * b)) < 1e-7)
+
+
+def test_quarter_turn_about_z():
+    q = quat.exp(np.array([0, 0, np.pi / 2]))
+    np.testing.assert_allclose(quat.rotate(q, [1.0, 0, 0]), [0, 1, 0], atol=1e-15)
+
+
+@given(rotvecs)
+@settings(max_examples=100, deadline=None)
+def test_exp_log_round_trip(rv):
+    angle = np.linalg.norm(rv)
+    if angle > np.pi - 1e-6:
+        return
+    np.testing.assert_allclose(quat.log(quat.exp(rv)), rv, atol=1e-10)
+
+
+def test_small_angle_exp_is_exact():
+    rv = np.array([1e-9, -2e-9, 3e-9])
+    np.testing.assert_allclose(quat.exp(rv), Rotation.from_rotvec(rv).as_quat()[[3, 0, 1, 2]], atol=1e-18)
+
+
+def test_make_continuous_removes_sign_flips():
+    q = quat.from_scipy(Rotation.from_rotvec(np.linspace(0, 1, 10)[:, None] * [0, 0, 1.0]))
+    flipped = q * np.where(np.arange(10) % 2, -1, 1)[:, None]
+    fixed = quat.make_continuous(flipped)
+    assert np.all(np.sum(fixed[1:] * fixed[:-1], axis=1) > 0)
+
+
+def test_skew_is_cross_product():
+    a, b = np.array([1.0, 2, 3]), np.array([-4.0, 0.5, 2])
+    np.testing.assert_allclose(quat.skew(a) @ b, np.cross(a, b))
