@@ -1,0 +1,104 @@
+"""Many recordings in parallel: a local process pool, or a Dask distributed cluster.
+
+A recording that fails is reported in the summary and does not stop the others.
+"""
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import pandas as pd
+
+from mocap.atomic import write_csv
+from mocap.errors import InputError
+
+SUMMARY_COLUMNS = ["recording", "status", "strokes", "patterns", "seconds", "output", "message"]
+
+
+def _one(recording: str, out: str) -> dict:
+    """Process one recording (runs in a worker); never raises."""
+    from .pipeline import process
+
+    start = time.perf_counter()
+    row = {"recording": recording, "output": out, "strokes": None, "patterns": None}
+    try:
+        outcomes = process(recording, out)
+        row["status"] = "ok"
+        row["message"] = "; ".join(f"{o.stage} {o.status}" for o in outcomes)
+        seg, pat = Path(out) / "segments.csv", Path(out) / "patterns.json"
+        if seg.is_file():
+            row["strokes"] = len(pd.read_csv(seg))
+        if pat.is_file():
+            row["patterns"] = len(json.loads(pat.read_text()).get("patterns", []))
+    except (InputError, FileExistsError) as exc:
+        row["status"], row["message"] = "bad input", str(exc)
+    except Exception as exc:  # noqa: BLE001 - one failed recording must not stop the batch
+        row["status"], row["message"] = "internal error", f"{type(exc).__name__}: {exc}"
+    row["seconds"] = round(time.perf_counter() - start, 2)
+    return row
+
+
+def output_names(recordings: list) -> list:
+    """Output sub-folder names, unique even when two recordings share a folder name."""
+    names, seen = [], {}
+    for rec in recordings:
+        base = Path(rec).resolve().name or "recording"
+        seen[base] = seen.get(base, 0) + 1
+        names.append(base if seen[base] == 1 else f"{base}-{seen[base]}")
+    return names
+
+
+def run_batch(recordings: list, out: str | Path, workers: int | None = None,
+              scheduler: str | None = None, progress=None) -> pd.DataFrame:
+    """Process ``recordings`` into ``out/<name>/`` and write ``out/summary.csv``.
+
+    Parameters
+    ----------
+    recordings : list of path
+        v1 recording folders.
+    out : path
+        Folder for the per-recording outputs and the summary (created if missing; a
+        recording whose output folder already exists is reported as bad input).
+    workers : int, optional
+        Local worker processes (default: CPU count).
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:8786``); needs the
+        ``distributed`` extra.
+    progress : callable, optional
+        ``progress(done, total)``.
+
+    Returns
+    -------
+    DataFrame
+        One row per recording, columns :data:`SUMMARY_COLUMNS`.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(str(r), str(out / name)) for r, name in zip(recordings, output_names(recordings))]
+    rows = []
+    if scheduler:
+        try:
+            from distributed import Client, as_completed as dask_completed
+        except ImportError:
+            raise InputError("a Dask scheduler needs the 'distributed' extra: pip install 'strokelab[distributed]'",
+                             field="--scheduler") from None
+        with Client(scheduler) as client:
+            futures = [client.submit(_one, r, o, pure=False) for r, o in jobs]
+            for fut in dask_completed(futures):
+                rows.append(fut.result())
+                if progress:
+                    progress(len(rows), len(jobs))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_one, r, o) for r, o in jobs]
+            for fut in as_completed(futures):
+                rows.append(fut.result())
+                if progress:
+                    progress(len(rows), len(jobs))
+    order = {r: i for i, (r, _) in enumerate(jobs)}
+    rows.sort(key=lambda row: order[row["recording"]])
+    summary = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+    write_csv(out / "summary.csv", summary)
+    return summary

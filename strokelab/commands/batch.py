@@ -1,0 +1,23 @@
+"""strokelab batch REC... --out DIR: many recordings in parallel."""
+from pathlib import Path
+
+NAME = "batch"
+HELP = "process many recordings in parallel (local processes or a Dask cluster)"
+ORDER = 70
+
+
+def add_arguments(p):
+    p.add_argument("recordings", type=Path, nargs="+", help="v1 recording folders")
+    p.add_argument("--out", type=Path, required=True, help="folder for OUT/<recording>/ and OUT/summary.csv")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: CPU count)")
+    p.add_argument("--scheduler", default=None, help="Dask distributed scheduler address, e.g. tcp://host:8786")
+
+
+def run(args) -> int:
+    from ..batch import run_batch
+
+    summary = run_batch(args.recordings, args.out, workers=args.workers, scheduler=args.scheduler)
+    if not args.quiet:
+        print(summary[["recording", "status", "strokes", "patterns", "seconds", "message"]].to_string(index=False))
+        print(f"summary: {args.out / 'summary.csv'}")
+    return 0 if (summary["status"] == "ok").all() else 2

@@ -1,0 +1,28 @@
+"""strokelab process REC --out OUT: fuse → segment → learn → replay → report."""
+from pathlib import Path
+
+NAME = "process"
+HELP = "process a recording end to end (fuse, segment, learn, replay, report)"
+ORDER = 10
+
+
+def add_arguments(p):
+    p.add_argument("recording", type=Path, help="v1 recording folder (read only)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (must not exist unless --force)")
+    p.add_argument("--stages", default=None,
+                   help="comma-separated subset of fuse,segment,learn,replay,report (default: all)")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+
+
+def run(args) -> int:
+    from ..pipeline import parse_stages, process
+    from ..progress import tqdm_factory
+
+    outcomes = process(args.recording, args.out, stages=parse_stages(args.stages), force=args.force,
+                       progress_factory=tqdm_factory(not args.quiet))
+    if not args.quiet:
+        for o in outcomes:
+            print(f"{o.stage:8s} {o.status:8s} {o.message} ({o.seconds:.1f} s)")
+        if (args.out / "report.html").is_file():
+            print(f"report: {args.out / 'report.html'}")
+    return 0

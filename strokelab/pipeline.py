@@ -1,0 +1,200 @@
+"""The end-to-end pipeline: recording → fuse → segment → learn → replay → report.
+
+Each stage calls one stage API and writes the outputs its issue defines into the output folder.
+The whole output folder is built under a temporary name and renamed at the end, so a failed run
+(bad input, an internal error) leaves no half-written OUT behind.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from mocap.atomic import atomic_dir
+from mocap.errors import InputError
+from mocap.recording import Recording
+
+log = logging.getLogger("strokelab")
+
+STAGES = ("fuse", "segment", "learn", "replay", "report")
+"""Stage names, in the order they run."""
+
+
+class Skip(Exception):
+    """A stage has no input to work on; the message says why."""
+
+
+@dataclass
+class StageOutcome:
+    """What one stage did: ``status`` is ``done``, ``skipped`` or ``failed``."""
+
+    stage: str
+    status: str
+    message: str = ""
+    seconds: float = 0.0
+
+
+@dataclass
+class Context:
+    """What the stages share while a pipeline runs (all in memory, written to ``work``)."""
+
+    recording_path: Path
+    work: Path
+    recording: Recording | None = None
+    trajectory: object = None
+    fusion_info: dict | None = None
+    segments: object = None
+    detector: object = None
+    strokes: object = None
+    patterns: object = None
+    replay: object = None
+    metrics: dict = field(default_factory=dict)
+    progress: Callable | None = None
+
+
+def _stage_fuse(ctx: Context) -> str:
+    from mocap.fusion import fuse
+
+    rec = ctx.recording
+    has_imu, optical = rec.imu is not None, rec.optical_kind
+    if optical is None:
+        raise Skip("no optical stream: an inertial-only position drifts, so strokes are cut from "
+                   "IMU features and no paddle trajectory is written")
+    mode = "fused" if has_imu else "optical"
+    result = fuse(rec, mode=mode, progress=ctx.progress)
+    result.save(ctx.work)
+    ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
+    return f"mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json"
+
+
+def _stage_segment(ctx: Context) -> str:
+    from segment.resample import resample_strokes
+    from segment.segmentation import segment_imu, segment_trajectory
+    from mocap.atomic import write_csv
+
+    if ctx.trajectory is None and (ctx.work / "trajectory.csv").is_file():
+        from mocap.trajectory import Trajectory
+        ctx.trajectory = Trajectory.read_csv(ctx.work / "trajectory.csv")
+    if ctx.trajectory is not None:
+        ctx.segments, ctx.detector = segment_trajectory(ctx.trajectory)
+        write_csv(ctx.work / "segments.csv", ctx.segments)
+        if len(ctx.segments) == 0:
+            return "no strokes found"
+        ctx.strokes = resample_strokes(ctx.trajectory, ctx.segments)
+        ctx.strokes.save(ctx.work / "strokes.npz")
+        return f"{len(ctx.segments)} strokes → segments.csv, strokes.npz"
+    rec = ctx.recording
+    if rec.imu is None:
+        raise Skip("no trajectory and no IMU stream")
+    ctx.segments, ctx.detector = segment_imu(rec.imu, rec.rig.gravity)
+    write_csv(ctx.work / "segments.csv", ctx.segments)
+    return f"{len(ctx.segments)} strokes from IMU features → segments.csv (no strokes.npz: no paddle poses)"
+
+
+def _stage_learn(ctx: Context) -> str:
+    from patterns.patternset import learn
+    from segment.strokes import StrokeSet
+
+    if ctx.strokes is None and (ctx.work / "strokes.npz").is_file():
+        ctx.strokes = StrokeSet.load(ctx.work / "strokes.npz")
+    if ctx.strokes is None:
+        raise Skip("no strokes.npz (no paddle trajectory to learn from)")
+    if len(ctx.strokes) < 3:
+        raise Skip(f"only {len(ctx.strokes)} strokes: at least 3 are needed to learn patterns")
+    ctx.patterns = learn(ctx.strokes)
+    ctx.patterns.save(ctx.work / "patterns.json")
+    return f"{len(ctx.patterns.patterns)} patterns → patterns.json"
+
+
+def _stage_replay(ctx: Context) -> str:
+    from patterns.patternset import PatternSet
+    from playback.replay import replay
+
+    if ctx.patterns is None and (ctx.work / "patterns.json").is_file():
+        ctx.patterns = PatternSet.load(ctx.work / "patterns.json")
+    if ctx.patterns is None:
+        raise Skip("no patterns.json")
+    desired = ctx.patterns.representative().sample(200.0)
+    ctx.replay = replay(desired, progress=ctx.progress)
+    ctx.replay.save(ctx.work)
+    return f"representative pattern replayed at 200 Hz → replay.csv, replay.json"
+
+
+def _stage_report(ctx: Context) -> str:
+    from .report import build_report
+
+    path = build_report(ctx.work, recording=ctx.recording)
+    return f"→ {path.name}"
+
+
+_RUNNERS = {"fuse": _stage_fuse, "segment": _stage_segment, "learn": _stage_learn,
+            "replay": _stage_replay, "report": _stage_report}
+
+
+def parse_stages(text: str | None) -> tuple:
+    """``"fuse,segment"`` → ``("fuse", "segment")`` in pipeline order; raises InputError."""
+    if not text:
+        return STAGES
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    unknown = [s for s in names if s not in STAGES]
+    if unknown:
+        raise InputError(f"unknown stage '{unknown[0]}' (stages: {', '.join(STAGES)})", field="--stages")
+    return tuple(s for s in STAGES if s in names)
+
+
+def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool = False,
+            progress_factory: Callable | None = None) -> list:
+    """Run the pipeline on one recording.
+
+    Parameters
+    ----------
+    recording : str or Path
+        A v1 recording folder (read, validated, never modified).
+    out : str or Path
+        Output folder. An existing one is refused unless ``force``; with ``force`` its
+        earlier outputs are kept as inputs for the stages that are not re-run.
+    stages : sequence of str
+        Subset of :data:`STAGES` to run.
+    progress_factory : callable, optional
+        ``progress_factory(stage_name)`` returns a progress callback for that stage.
+
+    Returns
+    -------
+    list of StageOutcome
+    """
+    recording, out = Path(recording), Path(out)
+    if out.exists() and not force:
+        raise FileExistsError(f"{out}: already exists (use --force to overwrite)")
+    if out.resolve() == recording.resolve() or recording.resolve() in out.resolve().parents:
+        raise InputError("the output folder must not be inside the recording", file=out)
+    rec = Recording.load(recording)
+    outcomes = []
+    with atomic_dir(out, overwrite=force) as work:
+        if out.exists():
+            shutil.copytree(out, work, dirs_exist_ok=True)
+        ctx = Context(recording.resolve(), work, recording=rec)
+        for name in stages:
+            ctx.progress = progress_factory(name) if progress_factory else None
+            start = time.perf_counter()
+            try:
+                message = _RUNNERS[name](ctx)
+                outcome = StageOutcome(name, "done", message)
+            except Skip as why:
+                outcome = StageOutcome(name, "skipped", str(why))
+            outcome.seconds = round(time.perf_counter() - start, 3)
+            log.info("%s: %s %s (%.1f s)", name, outcome.status, outcome.message, outcome.seconds)
+            outcomes.append(outcome)
+            _write_manifest(ctx, outcomes)
+    return outcomes
+
+
+def _write_manifest(ctx: Context, outcomes: list) -> None:
+    relative = os.path.relpath(ctx.recording_path, ctx.work)
+    manifest = {"recording": str(ctx.recording_path), "recording_relative": relative,
+                "stages": [asdict(o) for o in outcomes]}
+    (ctx.work / "process.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")

@@ -1,0 +1,282 @@
+"""The HTML report of an output folder: one self-contained page (figures embedded) plus the PNGs.
+
+The report only arranges figures that the stages draw (``<stage>/plots.py``) and tabulates the
+metrics; it computes nothing a stage does not already offer.
+"""
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from mocap.atomic import write_bytes, write_text
+from mocap.recording import Recording
+
+log = logging.getLogger("strokelab")
+
+SECTIONS = ("Recording", "Fusion", "Stopping detector", "Segments", "Patterns", "Replay", "Metrics")
+"""Section titles, in page order (tests look for them)."""
+
+
+def _png(fig: Figure) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()
+
+
+class _Page:
+    def __init__(self, out: Path):
+        self.out = out
+        self.parts: list[str] = []
+        self.figures: list[str] = []
+
+    def section(self, title: str, note: str = "") -> None:
+        anchor = title.lower().replace(" ", "-")
+        self.parts.append(f'<section id="{anchor}"><h2>{html.escape(title)}</h2>')
+        if note:
+            self.parts.append(f"<p>{html.escape(note)}</p>")
+
+    def end(self) -> None:
+        self.parts.append("</section>")
+
+    def figure(self, name: str, fig: Figure, caption: str) -> None:
+        data = _png(fig)
+        write_bytes(self.out / "figures" / f"{name}.png", data)
+        self.figures.append(name)
+        b64 = base64.b64encode(data).decode("ascii")
+        self.parts.append(f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{b64}">'
+                          f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+
+    def table(self, rows: list) -> None:
+        body = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>" for k, v in rows)
+        self.parts.append(f"<table>{body}</table>")
+
+    def missing(self, why: str) -> None:
+        self.parts.append(f'<p class="missing">{html.escape(why)}</p>')
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
+padding:0 1em;color:#1d1d1f;line-height:1.45}
+h1{font-size:1.7em;margin-bottom:.2em} h2{border-bottom:1px solid #ddd;padding-bottom:.2em;margin-top:1.8em}
+nav a{margin-right:1em} figure{margin:1em 0} img{max-width:100%;height:auto;border:1px solid #eee}
+figcaption{color:#555;font-size:.9em} table{border-collapse:collapse;margin:.5em 0}
+th,td{border:1px solid #ddd;padding:.3em .7em;text-align:left;font-variant-numeric:tabular-nums}
+th{background:#f6f6f6;font-weight:600} .missing{color:#8a6d3b;background:#fcf8e3;padding:.4em .7em}
+"""
+
+
+def _fmt(x, digits=3):
+    if isinstance(x, (float, np.floating)):
+        return f"{x:.{digits}g}" if abs(x) < 1e4 else f"{x:.0f}"
+    return x
+
+
+def build_report(out: str | Path, recording: Recording | None = None) -> Path:
+    """Write ``out/report.html`` and ``out/figures/*.png`` from the outputs in ``out``.
+
+    Parameters
+    ----------
+    out : str or Path
+        An output folder of ``strokelab process`` (any subset of its files).
+    recording : Recording, optional
+        The recording it came from; read from ``out/process.json`` when not given.
+
+    Returns
+    -------
+    Path
+        The report file.
+    """
+    out = Path(out)
+    if recording is None:
+        manifest = out / "process.json"
+        if manifest.is_file():
+            info = json.loads(manifest.read_text())
+            for path in (out / info.get("recording_relative", ""), Path(info.get("recording", ""))):
+                if info.get("recording") and (path / "session.json").is_file():
+                    recording = Recording.load(path)
+                    break
+    page = _Page(out)
+    metrics: list = []
+    _recording_section(page, recording)
+    trajectory = _fusion_section(page, out, recording, metrics)
+    segments = _segment_sections(page, out, recording, trajectory, metrics)
+    _patterns_section(page, out, metrics)
+    _replay_section(page, out, metrics)
+    page.section("Metrics")
+    page.table(metrics) if metrics else page.missing("no metrics: nothing was processed")
+    page.end()
+    title = f"strokelab report — {recording.path.name if recording is not None and recording.path else out.name}"
+    nav = "".join(f'<a href="#{s.lower().replace(" ", "-")}">{s}</a>' for s in SECTIONS)
+    doc = (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
+           f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{html.escape(title)}</title>"
+           f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1><nav>{nav}</nav>"
+           + "".join(page.parts) + "</body></html>\n")
+    return write_text(out / "report.html", doc)
+
+
+def _recording_section(page: _Page, rec: Recording | None) -> None:
+    from mocap.plots import plot_recording_overview
+
+    page.section("Recording")
+    if rec is None:
+        page.missing("recording not available")
+        page.end()
+        return
+    rows = [("folder", rec.path)]
+    for role, frame in rec.streams.items():
+        t = frame["t"] if "t" in frame else None
+        span = f", {t.iloc[0]:.2f}–{t.iloc[-1]:.2f} s" if t is not None and len(t) else ""
+        rows.append((role, f"{len(frame)} rows{span}"))
+    rows.append(("cameras", ", ".join(rec.rig.camera_names) or "none"))
+    page.table(rows)
+    page.figure("recording", plot_recording_overview(rec), "IMU magnitudes and optical observations over time.")
+    page.end()
+
+
+def _fusion_section(page: _Page, out: Path, rec, metrics: list):
+    from mocap.trajectory import Trajectory
+
+    page.section("Fusion", "Kalman fusion of the IMU with the optical stream (paper Fig. 5).")
+    path = out / "trajectory.csv"
+    if not path.is_file():
+        page.missing("no trajectory.csv (fusion skipped: see process.json)")
+        page.end()
+        return None
+    fused = Trajectory.read_csv(path)
+    curves = {"fused": fused}
+    truth = None
+    if rec is not None:
+        from mocap.plots import plot_fusion
+        try:
+            from mocap.fusion import fuse
+            if rec.optical_kind is not None:
+                curves["optical"] = fuse(rec, mode="optical").trajectory
+            if rec.imu is not None:
+                curves["inertial"] = _inertial_window(rec, fused)
+        except Exception as exc:  # noqa: BLE001 - a comparison curve is optional
+            log.warning("report: comparison curves unavailable (%s)", exc)
+        if rec.truth is not None:
+            truth = Trajectory.from_frame(rec.truth)
+            curves["truth"] = truth
+        page.figure("fusion", plot_fusion(curves), "Position per axis: optical-only, inertial-only (integrated "
+                    "from the fused state at the window start), fused, and truth where present.")
+    info_path = out / "fusion.json"
+    if info_path.is_file():
+        info = json.loads(info_path.read_text())
+        for key, value in _flatten(info):
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                metrics.append((f"fusion: {key}", _fmt(value)))
+    if truth is not None:
+        from mocap.evaluation import trajectory_errors
+        for name, tr in curves.items():
+            if name in ("truth", "inertial"):
+                continue
+            for k, v in trajectory_errors(tr, truth).items():
+                metrics.append((f"{name} RMSE {k}", _fmt(v)))
+    page.end()
+    return fused
+
+
+def _inertial_window(rec, fused):
+    """Inertial-only integration over the plot window, started from the fused state."""
+    from mocap.strapdown import integrate
+
+    moving = np.flatnonzero(fused.speed > 0.5)
+    t0 = fused.t[moving[0]] - 0.5 if len(moving) else fused.t[0]
+    imu = rec.imu
+    sel = (imu["t"] >= t0) & (imu["t"] <= t0 + 4.0)
+    part = imu[sel]
+    start = fused.interpolate(np.array([part["t"].iloc[0]]))
+    mount = rec.rig.paddle
+    return integrate(part["t"].to_numpy(), part[["gx", "gy", "gz"]].to_numpy(), part[["ax", "ay", "az"]].to_numpy(),
+                     start.p[0], start.v[0], start.q[0], rec.rig.gravity, mount.imu_position, mount.imu_quaternion)
+
+
+def _flatten(d, prefix=""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list):
+    page.section("Stopping detector", "Univariate marginals of the two Gaussian classes (paper Fig. 7).")
+    seg_path = out / "segments.csv"
+    segments = pd.read_csv(seg_path) if seg_path.is_file() else None
+    if trajectory is not None:
+        from segment.features import speed_features
+        from segment.plots import plot_class_marginals
+        from segment.segmentation import segment_trajectory
+        _, detector = segment_trajectory(trajectory)
+        page.figure("marginals", plot_class_marginals(detector, speed_features(trajectory)),
+                    "Static and dynamic class marginals of the 3-D feature [|v_t|, |v_t-1|, |v_t|-|v_t-1|].")
+    else:
+        page.missing("no trajectory: the detector ran on IMU features" if segments is not None else "not run")
+    page.end()
+    page.section("Segments", "Paddle speed with the detected strokes shaded (paper Fig. 8).")
+    if segments is None:
+        page.missing("no segments.csv")
+        page.end()
+        return None
+    metrics.append(("strokes detected", len(segments)))
+    if len(segments):
+        metrics.append(("stroke duration mean (s)", _fmt(float(segments["duration"].mean()))))
+    truth_strokes = rec.strokes if rec is not None else None
+    if trajectory is not None:
+        from segment.plots import plot_speed_segments
+        page.figure("segments", plot_speed_segments(trajectory, segments, truth_strokes),
+                    "Speed of the paddle centre; shaded: detected strokes; ticks: truth where present.")
+    if truth_strokes is not None and len(segments):
+        from segment.evaluation import score_segments
+        for k, v in score_segments(segments, truth_strokes).items():
+            metrics.append((f"segmentation {k}", _fmt(v)))
+    page.end()
+    return segments
+
+
+def _patterns_section(page: _Page, out: Path, metrics: list) -> None:
+    page.section("Patterns", "Raw strokes beside the learned patterns with their knots (paper Fig. 9).")
+    pj, sn = out / "patterns.json", out / "strokes.npz"
+    if not (pj.is_file() and sn.is_file()):
+        page.missing("no patterns.json")
+        page.end()
+        return
+    from patterns.patternset import PatternSet
+    from patterns.plots import plot_explained_variance, plot_strokes_vs_patterns
+    from segment.strokes import StrokeSet
+    ps, strokes = PatternSet.load(pj), StrokeSet.load(sn)
+    page.figure("patterns", plot_strokes_vs_patterns(strokes, ps), "Left: raw strokes; right: patterns, knots marked.")
+    page.figure("explained_variance", plot_explained_variance(ps), "PCA explained variance of the stroke set.")
+    metrics.append(("patterns", len(ps.patterns)))
+    page.end()
+
+
+def _replay_section(page: _Page, out: Path, metrics: list) -> None:
+    page.section("Replay", "The representative pattern replayed on the simulated humanoid arm (paper Fig. 10).")
+    rp = out / "replay.csv"
+    if not rp.is_file():
+        page.missing("no replay.csv")
+        page.end()
+        return
+    from playback.plots import plot_tracking, plot_stills
+    from playback.replay import Replay
+    rep = Replay.load(out)
+    try:
+        page.figure("replay_stills", plot_stills(rep), "Stills of the replay (pybullet TinyRenderer).")
+    except Exception as exc:  # noqa: BLE001 - stills need the renderer; the numbers do not
+        page.missing(f"stills unavailable: {exc}")
+    page.figure("replay_tracking", plot_tracking(rep), "Paddle tracking error and arm–body distance over time.")
+    frame = rep.to_frame()
+    metrics.append(("replay position RMSE (mm)", _fmt(float(np.sqrt(np.mean(frame["pos_err"] ** 2)) * 1e3))))
+    metrics.append(("replay orientation RMSE (deg)", _fmt(float(np.rad2deg(np.sqrt(np.mean(frame["rot_err"] ** 2)))))))
+    metrics.append(("replay min arm–body distance (m)", _fmt(float(frame["body_dist"].min()))))
+    page.end()
