@@ -22,10 +22,17 @@ DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 DEFAULT_RIG = DATA_DIR / "rigs" / "default.json"
 
 
+def _is_number(value) -> bool:
+    """A JSON number (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _array(value, shape, source, field_name) -> np.ndarray:
+    if isinstance(value, (str, bytes, dict, bool)) or value is None:
+        raise InputError(f"must be a numeric array of shape {shape}", file=source, field=field_name)
     try:
         a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"must be a numeric array of shape {shape}", file=source, field=field_name) from None
     if a.shape != shape:
         raise InputError(f"must have shape {shape}, got {a.shape}", file=source, field=field_name)
@@ -119,25 +126,31 @@ class Camera:
         name = d["name"]
         if not isinstance(name, str) or not name:
             raise InputError("must be a non-empty string", file=source, field=f"{key}.name")
+        if "/" in name or "\\" in name or name in (".", "..") or name.startswith("."):
+            raise InputError(f"{name!r} is not a plain name (it names the frames/<camera>/ folder)",
+                             file=source, field=f"{key}.name")
         K = _array(d["K"], (3, 3), source, f"{key}.K")
         if K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1) > 1e-9 or np.any(K[2, :2] != 0):
             raise InputError("is not a camera matrix (fx, fy > 0, last row [0, 0, 1])", file=source, field=f"{key}.K")
-        dist = np.asarray(d["dist"], dtype=float) if isinstance(d["dist"], list) else None
+        try:
+            dist = np.asarray(d["dist"], dtype=float) if isinstance(d["dist"], list) else None
+        except (TypeError, ValueError, OverflowError):
+            dist = None
         if dist is None or dist.ndim != 1 or len(dist) not in (4, 5, 8) or not np.isfinite(dist).all():
             raise InputError("must be [k1, k2, p1, p2, k3]", file=source, field=f"{key}.dist")
         dist = np.concatenate([dist, np.zeros(5)])[:5] if len(dist) < 5 else dist[:5]
         R = _array(d["R"], (3, 3), source, f"{key}.R")
-        if np.abs(R @ R.T - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        if np.abs(R @ R.T - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:
             raise InputError("is not a rotation matrix", file=source, field=f"{key}.R")
         t = _array(d["t"], (3,), source, f"{key}.t")
         size = {}
         for k, default in (("width", 640), ("height", 480)):
             v = d.get(k, default)
-            if not isinstance(v, (int, float)) or v <= 0 or int(v) != v:
+            if not _is_number(v) or not np.isfinite(v) or v <= 0 or int(v) != v:
                 raise InputError("must be a positive integer", file=source, field=f"{key}.{k}")
             size[k] = int(v)
         rate = d.get("rate_hz", 60.0)
-        if not isinstance(rate, (int, float)) or not rate > 0:
+        if not _is_number(rate) or not np.isfinite(rate) or not rate > 0:
             raise InputError("must be a positive number", file=source, field=f"{key}.rate_hz")
         return cls(name, K, dist, R, t, size["width"], size["height"], float(rate))
 
@@ -301,33 +314,41 @@ class Rig:
         if not isinstance(pd_, dict):
             raise InputError("must be an object", file=source, field="paddle")
         markers = pd_.get("markers", [])
-        markers = np.zeros((0, 3)) if markers in ([], None) else _array(markers, (len(markers), 3), source, "paddle.markers")
+        if markers is None or (isinstance(markers, list) and not markers):
+            markers = np.zeros((0, 3))
+        elif not isinstance(markers, list):
+            raise InputError("must be a list of [x, y, z] positions (m)", file=source, field="paddle.markers")
+        else:
+            markers = _array(markers, (len(markers), 3), source, "paddle.markers")
         imu_mount = pd_.get("imu", {}) or {}
         if not isinstance(imu_mount, dict):
             raise InputError("must be an object", file=source, field="paddle.imu")
         imu_pos = _array(imu_mount.get("position", [0, 0, 0]), (3,), source, "paddle.imu.position")
         imu_q = _array(imu_mount.get("quaternion", [1, 0, 0, 0]), (4,), source, "paddle.imu.quaternion")
-        if abs(np.linalg.norm(imu_q) - 1) > 1e-6:
+        if abs(np.linalg.norm(imu_q) - 1) > 1e-3:
             raise InputError("is not a unit quaternion", file=source, field="paddle.imu.quaternion")
+        imu_q = imu_q / np.linalg.norm(imu_q)
         led_axis = pd_.get("led_axis")
         if led_axis is not None:
             led_axis = _array(led_axis, (len(markers), 3), source, "paddle.led_axis")
         half = pd_.get("led_half_angle_deg", 80.0)
+        if not _is_number(half) or not 0 < half <= 180:
+            raise InputError("must be a number in (0, 180] (degrees)", file=source, field="paddle.led_half_angle_deg")
         paddle = Paddle(markers, imu_pos, imu_q, led_axis, float(np.deg2rad(half)))
 
         imu_d = d.get("imu", {}) or {}
         if not isinstance(imu_d, dict):
             raise InputError("must be an object", file=source, field="imu")
         spec = ImuSpec()
-        num = lambda k: imu_d[k] if isinstance(imu_d.get(k), (int, float)) and not isinstance(imu_d.get(k), bool) else None
         for key in imu_d:
-            if key in ("rate_hz", "gyro_range_dps", "accel_range_g", "gyro_noise_density", "accel_noise_density",
-                       "gyro_bias_sigma", "accel_bias_sigma", "gyro_bias_walk", "accel_bias_walk",
-                       "timestamp_jitter") and (num(key) is None or not num(key) >= 0):
+            if key in ("gyro_noise_density", "accel_noise_density", "gyro_bias_sigma", "accel_bias_sigma",
+                       "gyro_bias_walk", "accel_bias_walk", "timestamp_jitter") and not (
+                    _is_number(imu_d[key]) and 0 <= imu_d[key] < np.inf):
                 raise InputError("must be a non-negative number", file=source, field=f"imu.{key}")
+            if key in ("rate_hz", "gyro_range_dps", "accel_range_g") and not (
+                    _is_number(imu_d[key]) and 0 < imu_d[key] < np.inf):
+                raise InputError("must be a positive number", file=source, field=f"imu.{key}")
         if "rate_hz" in imu_d:
-            if not imu_d["rate_hz"] > 0:
-                raise InputError("must be a positive number", file=source, field="imu.rate_hz")
             spec.rate_hz = float(imu_d["rate_hz"])
         if "gyro_range_dps" in imu_d:
             spec.gyro_range = float(np.deg2rad(imu_d["gyro_range_dps"]))
@@ -347,7 +368,7 @@ class Rig:
             raise InputError("camera names must be unique", file=source, field="cameras")
         optical = d.get("optical", {}) or {}
         rate = optical.get("rate_hz", cameras[0].rate_hz if cameras else 60.0) if isinstance(optical, dict) else None
-        if not isinstance(rate, (int, float)) or not rate > 0:
+        if not _is_number(rate) or not 0 < rate < np.inf:
             raise InputError("must be a positive number", file=source, field="optical.rate_hz")
         return cls(paddle, spec, cameras, float(rate), g)
 

@@ -1,0 +1,25 @@
+"""``strokelab validate REC``: check a recording folder and print its summary."""
+from __future__ import annotations
+
+import json
+
+NAME = "validate"
+HELP = "check a recording folder (format v1) and print a summary: duration, rates, gaps, blobs per frame"
+DESCRIPTION = (HELP + ". A valid recording exits 0; the first problem found is printed as one line "
+               "naming file, row and field, with exit code 2. Nothing is written.")
+ORDER = 20
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("rec", metavar="REC", help="recording folder (with session.json)")
+    parser.add_argument("--gap-periods", type=float, default=3.0, metavar="N",
+                        help="count intervals longer than N nominal sample periods as gaps (default 3)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def run(args) -> int:
+    from mocap.recording import Recording, format_summary
+
+    summary = Recording.load(args.rec).summary(gap_periods=args.gap_periods)
+    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    return 0
