@@ -1,0 +1,154 @@
+"""Camera / IR blob model of the simulator (private to :mod:`mocap.simulate`).
+
+Blobs: each LED marker is projected with the camera's distortion model (:meth:`Camera.project`);
+it is seen only when it is in front of the camera, inside the image, and the camera lies inside
+the LED's emission cone (a marker seen edge-on or from behind vanishes). Two markers closer than
+:data:`MERGE_PX` merge into one blob at their mean. Visible blobs then get Gaussian pixel noise and
+random dropouts; spurious reflections are added (mostly at a few fixed bright spots of the scene
+per camera, sometimes anywhere); blackout intervals remove everything. Blob order within a frame
+is random (blobs are unlabelled).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from . import quaternion as quat
+from .rig import Camera, Paddle
+
+MERGE_PX = 2.5
+"""Two markers projecting closer than this (px) are seen as one blob."""
+
+N_REFLECTION_SPOTS = 2
+"""Fixed spurious-reflection spots per camera."""
+
+
+def frame_times(camera: Camera, duration: float, offset: float = 0.0) -> np.ndarray:
+    """Capture times ``k / rate + offset`` (s) of a camera over ``[0, duration]``, shape (F,)."""
+    n = int(np.floor((duration - offset) * camera.rate_hz + 1e-9)) + 1
+    return offset + np.arange(n) / camera.rate_hz
+
+
+def marker_world(state: dict, paddle: Paddle) -> tuple:
+    """Marker positions and LED axes in the world frame, each shape (F, M, 3)."""
+    q = state["q"][:, None, :]
+    pos = state["p"][:, None, :] + quat.rotate(q, paddle.markers[None])
+    axis = quat.rotate(q, paddle.led_axis[None])
+    return pos, axis
+
+
+def project_markers(state: dict, paddle: Paddle, camera: Camera) -> tuple:
+    """Ideal marker pixels and visibility for one camera.
+
+    Returns
+    -------
+    uv : ndarray, shape (F, M, 2)
+        Distorted pixels (NaN behind the camera).
+    visible : ndarray of bool, shape (F, M)
+        In front, inside the image and inside the LED emission cone.
+    """
+    pos, axis = marker_world(state, paddle)
+    uv = camera.project(pos)
+    to_cam = camera.center - pos
+    cos = np.sum(axis * to_cam, axis=-1) / np.linalg.norm(to_cam, axis=-1)
+    visible = np.isfinite(uv[..., 0]) & camera.in_image(np.nan_to_num(uv, nan=-1e6)) & \
+        (cos > np.cos(paddle.led_half_angle))
+    return uv, visible
+
+
+def _merge(uv: np.ndarray, visible: np.ndarray) -> tuple:
+    """Merge markers closer than MERGE_PX (mean position); returns copies."""
+    uv, visible = uv.copy(), visible.copy()
+    m = uv.shape[1]
+    for i in range(m):
+        for j in range(i + 1, m):
+            close = visible[:, i] & visible[:, j] & \
+                (np.linalg.norm(uv[:, i] - uv[:, j], axis=-1) < MERGE_PX)
+            uv[close, i] = 0.5 * (uv[close, i] + uv[close, j])
+            visible[close, j] = False
+    return uv, visible
+
+
+def in_intervals(t: np.ndarray, intervals) -> np.ndarray:
+    """Boolean mask of times inside any ``[t0, t1)`` interval, shape like ``t``."""
+    mask = np.zeros(np.shape(t), dtype=bool)
+    for t0, t1 in intervals:
+        mask |= (t >= t0) & (t < t1)
+    return mask
+
+
+def camera_blobs(rng: np.random.Generator, camera: Camera, times: np.ndarray, uv: np.ndarray,
+                 visible: np.ndarray, pixel_noise: float, dropout_rate: float, spurious_rate: float,
+                 blackouts=()) -> tuple:
+    """Blob rows of one camera.
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,)
+    uv, visible : ndarray, shapes (F, M, 2) and (F, M)
+        From :func:`project_markers`.
+    pixel_noise : float
+        Standard deviation (px) per coordinate.
+    dropout_rate : float
+        Probability that a visible marker is missed in a frame.
+    spurious_rate : float
+        Mean number of spurious reflections per frame.
+    blackouts : sequence of (t0, t1)
+        Total optical blackouts (s).
+
+    Returns
+    -------
+    frame : ndarray of int, shape (B,)
+        Frame index of each blob.
+    uv : ndarray, shape (B, 2)
+        Blob pixels.
+    """
+    F, M = visible.shape
+    uv, vis = _merge(uv, visible)
+    if dropout_rate > 0:
+        vis &= rng.random((F, M)) >= dropout_rate
+    uv = uv + rng.normal(0, pixel_noise, uv.shape) if pixel_noise > 0 else uv
+    vis &= camera.in_image(np.nan_to_num(uv, nan=-1e6))
+    f_idx, m_idx = np.nonzero(vis)
+    frames, pix = [f_idx], [uv[f_idx, m_idx]]
+    if spurious_rate > 0:
+        spots = rng.uniform([0, 0], [camera.width - 1, camera.height - 1], (N_REFLECTION_SPOTS, 2))
+        count = rng.poisson(spurious_rate, F)
+        sf = np.repeat(np.arange(F), count)
+        at_spot = rng.random(len(sf)) < 0.7
+        spot = spots[rng.integers(0, N_REFLECTION_SPOTS, len(sf))] + rng.normal(0, 0.3, (len(sf), 2))
+        anywhere = rng.uniform([0, 0], [camera.width - 1, camera.height - 1], (len(sf), 2))
+        frames.append(sf)
+        pix.append(np.where(at_spot[:, None], spot, anywhere))
+    frame = np.concatenate(frames)
+    pix = np.concatenate(pix)
+    keep = ~in_intervals(times[frame], blackouts)
+    return frame[keep], pix[keep]
+
+
+def markers_frame(rng: np.random.Generator, cameras: list, times: list, blobs: list) -> pd.DataFrame:
+    """Assemble markers.csv rows (``t, camera, u, v``) for all cameras.
+
+    Rows are ordered by time, then camera (rig order), then a random order within the frame; a
+    frame without blobs gets one row with empty ``u, v``.
+
+    Parameters
+    ----------
+    cameras : list of Camera
+    times : list of ndarray (F_c,)
+        Frame times per camera.
+    blobs : list of (frame (B_c,), uv (B_c, 2))
+        :func:`camera_blobs` output per camera.
+    """
+    t_all, cam_all, uv_all = [], [], []
+    for c, (tc, (frame, uv)) in enumerate(zip(times, blobs)):
+        empty = np.setdiff1d(np.arange(len(tc)), frame)
+        t_all += [tc[frame], tc[empty]]
+        cam_all += [np.full(len(frame) + len(empty), c)]
+        uv_all += [uv, np.full((len(empty), 2), np.nan)]
+    t = np.concatenate(t_all)
+    cam = np.concatenate(cam_all)
+    uv = np.concatenate(uv_all)
+    order = np.lexsort((rng.random(len(t)), cam, t))
+    names = np.array([c.name for c in cameras], dtype=object)
+    return pd.DataFrame({"t": t[order], "camera": names[cam[order]], "u": uv[order, 0], "v": uv[order, 1]})

@@ -1,0 +1,240 @@
+"""Simulated paddle rig: strokes against a pitching machine, with exact ground truth.
+
+:func:`simulate_session` builds an in-memory v1 :class:`~mocap.recording.Recording` with the
+streams ``imu`` (imu.csv), ``markers`` (markers.csv, unlabelled 2-D blobs), ``truth``
+(truth.csv) and ``strokes`` (truth_strokes.csv); :func:`simulate` writes one atomically (with
+``frames=True`` also 8-bit IR frames, :func:`render_frames`).
+
+Motion
+------
+A player (right-handed by default) plays a series of strokes, each
+``ready (rest) → backswing → forward swing → hit → follow-through → return to rest``, 1–2 s long,
+separated by rests of 0.5–3 s in which the hand sways by a few mm and a few tenths of a degree.
+Position and orientation are piecewise quintic Hermite splines through via poses (C2); the
+orientation is ``q_ref ⊗ exp(r(t))`` with a quintic spline ``r(t)``. Velocities, accelerations,
+angular velocities and angular accelerations are the analytic derivatives of the splines.
+Level ``normal``: peak paddle speed 3–7.5 m/s; ``vigorous``: 7–15 m/s and up to ~2700 °/s, so
+the accelerometer (±16 g) and the gyro (±2000 °/s) saturate on some strokes.
+
+Stroke labels (truth_strokes.csv, scored by segmentation)
+---------------------------------------------------------
+``t_start`` is the time the stroke's motion leaves the rest pose: the last knot of the rest
+sway, where velocity and acceleration of the stroke spline are exactly zero; ``t_end`` is the
+time the return motion arrives at the next rest pose (velocity and acceleration exactly zero
+again); in between there is no rest. Speed rises from 0 like a min-jerk start (∝ τ³), so a
+0.1 m/s speed threshold crosses about 20–40 ms after ``t_start`` (and before ``t_end``).
+During rests the paddle-origin speed stays below ~0.05 m/s. Strokes are numbered from 0.
+
+Sensors
+-------
+IMU (see :mod:`mocap._sim_imu`): specific force at the IMU point
+``a + α × r + ω × (ω × r) − g`` and body angular velocity, rotated into the sensor frame
+(``paddle.imu.quaternion`` sensor → paddle), plus turn-on bias, bias random walk, white noise
+``density · √rate``, clipping at the ranges and timestamp jitter. The sensor samples on its
+regular clock ``k / rate``; truth.csv is sampled at these instants, imu.csv carries the
+jittered stamps.
+
+Cameras (see :mod:`mocap._sim_optics`): all cameras are synchronous, frames at ``k / rate_hz``
+(s) on the common clock (the recording format would also allow per-camera offsets).
+Projection with distortion, pixel noise, the LED emission cone, random dropouts, spurious
+reflections; ``occlusion`` > 0 adds one total optical blackout of that length inside every
+stroke (no blobs at all, listed in ``session["simulation"]["blackouts"]``).
+
+Frames (see :func:`render_frames`): blurred bright blobs on a dark noisy background, motion blur
+over the exposure, occasional large bright distractors that are not markers.
+
+Everything is drawn from ``numpy.random.default_rng`` streams spawned from ``seed``: the same
+arguments give byte-identical files. ``session["simulation"]`` records the arguments, the
+blackout intervals and the IMU turn-on biases (sensor frame).
+
+Note: the default rig's cameras stand behind the player, so they see the LEDs (on the forehand
+face) during backhand strokes; in ``forehand`` style the markers face away from them most of
+the time and the optical stream is sparse — use a rig with cameras in front for forehands.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import _sim_imu, _sim_motion, _sim_optics
+from .recording import DEFAULT_FILES, STREAM_COLUMNS, Recording
+from .rig import Rig, load_rig
+from .trajectory import COLUMNS as TRUTH_COLUMNS
+
+__all__ = ["simulate_session", "simulate", "STYLES", "LEVELS"]
+
+STYLES = tuple(_sim_motion.STYLES)
+LEVELS = tuple(_sim_motion.LEVELS)
+
+DEFAULT_PIXEL_NOISE = 0.25
+"""Blob position noise (px, standard deviation per coordinate)."""
+DEFAULT_DROPOUT_RATE = 0.01
+"""Probability that a visible marker is missed in one camera frame."""
+DEFAULT_SPURIOUS_RATE = 0.02
+"""Mean number of spurious reflections per camera frame."""
+
+
+def _blackouts(rng, strokes: np.ndarray, occlusion: float) -> list:
+    """One ``[t0, t0 + occlusion)`` blackout inside each stroke (the whole stroke if shorter)."""
+    if occlusion <= 0:
+        return []
+    out = []
+    for t0, t1 in strokes:
+        span = t1 - t0
+        if occlusion >= span:
+            out.append((float(t0), float(t1)))
+        else:
+            start = t0 + rng.uniform(0.0, span - occlusion)
+            out.append((float(start), float(start + occlusion)))
+    return out
+
+
+def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0, style: str = "backhand",
+                     level: str = "normal", occlusion: float = 0.0,
+                     spurious_rate: float = DEFAULT_SPURIOUS_RATE, dropout_rate: float = DEFAULT_DROPOUT_RATE,
+                     pixel_noise: float = DEFAULT_PIXEL_NOISE, noise: bool = True, imu_bias: bool = True,
+                     hit_center=None, progress=None) -> Recording:
+    """Simulate a session of strokes in memory.
+
+    Parameters
+    ----------
+    rig : Rig, optional
+        Capture rig; default ``load_rig(DEFAULT_RIG)``. Needs markers and cameras for the
+        markers stream (without cameras no markers stream is produced).
+    n_strokes : int
+        Number of strokes (≥ 1).
+    seed : int
+        Seed of all random draws.
+    style : {"backhand", "forehand"}
+        Right-handed stroke type.
+    level : {"normal", "vigorous"}
+        Peak paddle speed 3–7.5 m/s, or 7–15 m/s with IMU saturation on some strokes.
+    occlusion : float
+        Length (s) of one total optical blackout inside every stroke; 0 = none.
+    spurious_rate : float
+        Mean number of spurious reflections per camera frame.
+    dropout_rate : float
+        Probability that a visible marker is missed in a camera frame.
+    pixel_noise : float
+        Blob noise (px, standard deviation per coordinate).
+    noise : bool
+        False switches off all random sensor errors (IMU white noise, bias walk, timestamp jitter,
+        pixel noise, dropouts, spurious blobs) for exact consistency checks. The motion itself is
+        still random (drawn from ``seed``).
+    imu_bias : bool
+        Draw IMU turn-on biases (False: zero bias).
+    hit_center : array-like (3,), optional
+        Centre of the hitting area (m, table frame); default per style
+        (backhand: (-0.30, 0.15, 0.25)).
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each of the simulation steps.
+
+    Returns
+    -------
+    Recording
+        Streams ``imu``, ``markers`` (if the rig has cameras and markers), ``truth``, ``strokes``;
+        ``session`` = ``rig.to_session()`` + ``files`` + ``simulation`` metadata.
+    """
+    if rig is None:
+        rig = load_rig()
+    if occlusion < 0 or not np.isfinite(occlusion):
+        raise ValueError("occlusion must be a non-negative number of seconds")
+    for name, value in (("spurious_rate", spurious_rate), ("dropout_rate", dropout_rate),
+                        ("pixel_noise", pixel_noise)):
+        if not (value >= 0 and np.isfinite(value)):
+            raise ValueError(f"{name} must be non-negative")
+    if dropout_rate > 1:
+        raise ValueError("dropout_rate must be at most 1")
+    report = progress or (lambda done, total: None)
+    seeds = np.random.SeedSequence(int(seed)).spawn(4)
+    rng_motion, rng_imu, rng_optics, rng_order = (np.random.default_rng(s) for s in seeds)
+
+    motion = _sim_motion.generate_motion(rng_motion, int(n_strokes), style, level, hit_center)
+    report(1, 4)
+
+    # IMU + truth at the regular sensor instants.
+    spec = rig.imu
+    n_imu = int(np.floor(motion.duration * spec.rate_hz + 1e-9)) + 1
+    t_imu = np.arange(n_imu) / spec.rate_hz
+    state = motion.state(t_imu)
+    gyro, accel = _sim_imu.ideal_imu(state, rig.paddle, rig.gravity)
+    t_stamp, gyro, accel, errors = _sim_imu.add_errors(rng_imu, t_imu, gyro, accel, spec,
+                                                       noise=noise, bias=imu_bias)
+    imu = pd.DataFrame(np.column_stack([t_stamp, gyro, accel]), columns=STREAM_COLUMNS["imu"])
+    truth = pd.DataFrame(np.column_stack([t_imu, state["p"], state["q"], state["v"], state["w"]]),
+                         columns=TRUTH_COLUMNS)
+    strokes = pd.DataFrame({"stroke": np.arange(len(motion.strokes)),
+                            "t_start": motion.strokes[:, 0], "t_end": motion.strokes[:, 1]})
+    streams = {"imu": imu}
+    report(2, 4)
+
+    blackouts = _blackouts(rng_optics, motion.strokes, float(occlusion))
+    if rig.cameras and len(rig.paddle.markers):
+        times, blobs = [], []
+        for cam in rig.cameras:
+            tc = _sim_optics.frame_times(cam, motion.duration)
+            uv, visible = _sim_optics.project_markers(motion.state(tc), rig.paddle, cam)
+            blobs.append(_sim_optics.camera_blobs(
+                rng_optics, cam, tc, uv, visible, pixel_noise if noise else 0.0,
+                dropout_rate if noise else 0.0, spurious_rate if noise else 0.0, blackouts))
+            times.append(tc)
+        streams["markers"] = _sim_optics.markers_frame(rng_order, rig.cameras, times, blobs)
+    streams["truth"] = truth
+    streams["strokes"] = strokes
+    report(3, 4)
+
+    session = rig.to_session()
+    session["description"] = f"strokelab simulated session: {n_strokes} {level} {style} strokes, seed {seed}"
+    session["files"] = {role: DEFAULT_FILES[role] for role in STREAM_COLUMNS if role in streams}
+    session["simulation"] = {
+        "generator": "mocap.simulate",
+        "seed": int(seed), "n_strokes": int(n_strokes), "style": style, "level": level,
+        "occlusion": float(occlusion), "spurious_rate": float(spurious_rate),
+        "dropout_rate": float(dropout_rate), "pixel_noise": float(pixel_noise), "noise": bool(noise),
+        "camera_sync": "all cameras synchronous, frame k at k / rate_hz",
+        "blackouts": [list(b) for b in blackouts],
+        "imu_turn_on_bias": {"gyro": errors.gyro_bias0.tolist(), "accel": errors.accel_bias0.tolist(),
+                             "frame": "sensor"},
+        "hit_times": motion.hit_times.tolist(),
+    }
+    report(4, 4)
+    return Recording(session=session, rig=rig, streams=streams)
+
+
+def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: int = 50, seed: int = 0,
+             frames: bool = False, progress=None, **kwargs) -> Recording:
+    """Simulate a session and write it to the new folder ``out`` atomically.
+
+    Parameters
+    ----------
+    out : str or Path
+        Recording folder to create; FileExistsError if it exists (nothing is written).
+    rig : Rig, str or Path, optional
+        Rig or rig-file path; default rig if None.
+    n_strokes, seed
+        See :func:`simulate_session`.
+    frames : bool
+        Also render IR frames into ``out/frames/`` (:func:`render_frames`).
+    progress : callable, optional
+        ``progress(done, total)``.
+    **kwargs
+        Further :func:`simulate_session` parameters (style, level, occlusion, ...).
+
+    Returns
+    -------
+    Recording
+        The simulated recording (``path`` set to ``out``).
+    """
+    out = Path(out)
+    if out.exists():
+        raise FileExistsError(f"{out}: already exists (will not overwrite)")
+    if rig is not None and not isinstance(rig, Rig):
+        rig = load_rig(rig)
+    rec = simulate_session(rig, n_strokes=n_strokes, seed=seed, progress=progress, **kwargs)
+    if frames:
+        raise NotImplementedError("frame rendering is not in this version yet")
+    rec.save(out)
+    rec.path = out
+    return rec

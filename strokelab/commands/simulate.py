@@ -1,0 +1,39 @@
+"""strokelab simulate: write a simulated recording (strokes against a pitching machine)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+NAME = "simulate"
+HELP = "simulate a session of strokes and write it as a v1 recording"
+DESCRIPTION = ("Simulate a right-handed player's strokes against a pitching machine with the paddle rig "
+               "(IMU + IR markers seen by the rig's cameras) and write a v1 recording folder with exact "
+               "ground truth (truth.csv, truth_strokes.csv). The same seed gives byte-identical files.")
+ORDER = 20
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("out", type=Path, help="recording folder to create (must not exist)")
+    parser.add_argument("--strokes", type=int, default=50, help="number of strokes (default 50)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--rig", type=Path, default=None, help="rig JSON file (default data/rigs/default.json)")
+    parser.add_argument("--style", choices=["backhand", "forehand"], default="backhand", help="stroke type")
+    parser.add_argument("--level", choices=["normal", "vigorous"], default="normal",
+                        help="normal: 3-7.5 m/s; vigorous: up to ~15 m/s, IMU saturates now and then")
+    parser.add_argument("--occlusion", type=float, default=0.0, metavar="SECONDS",
+                        help="one total optical blackout of this length inside every stroke")
+
+
+def run(args) -> int:
+    from mocap.errors import InputError
+    from mocap.simulate import simulate
+
+    if args.strokes < 1:
+        raise InputError("must be at least 1", field="--strokes")
+    if not args.occlusion >= 0:
+        raise InputError("must be a non-negative number of seconds", field="--occlusion")
+    rec = simulate(args.out, rig=args.rig, n_strokes=args.strokes, seed=args.seed, style=args.style,
+                   level=args.level, occlusion=args.occlusion)
+    duration = float(rec.truth["t"].iloc[-1])
+    print(f"simulated {args.strokes} {args.level} {args.style} strokes ({duration:.1f} s, seed {args.seed}) "
+          f"→ {args.out}")
+    return 0
