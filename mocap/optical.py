@@ -1,0 +1,430 @@
+"""Optical tracking: from a recording's optical stream to paddle poses and observations for fusion.
+
+Three inputs (recording v1): ``markers.csv`` (unlabelled 2-D blobs per camera: correspondence →
+triangulation → labelling → pose), ``markers3d.csv`` (labelled 3-D markers → Kabsch pose) or
+``poses.csv`` (poses as they are). The result, :class:`OpticalObservations`, carries per-frame
+poses, labelled 3-D markers and, for the fusion filter, labelled raw pixel observations — also in
+frames where only one or two markers, or only one camera, saw the paddle.
+
+Frames of different cameras are grouped by time: rows within a quarter of the nominal frame period
+(``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times
+(cameras are assumed synchronised, as in the paper's software-triggered rig).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import quaternion as quat
+from .errors import InputError
+from .labelling import MarkerLabeller, label_by_prediction
+from .pose import kabsch, pose_from_markers, refine_pose_reprojection
+from .trajectory import Trajectory
+from .triangulation import correspond, undistort
+
+
+@dataclass
+class OpticalObservations:
+    """Per-frame optical measurements of the paddle (world = table frame, SI units).
+
+    Attributes
+    ----------
+    t : ndarray, shape (F,)
+        Frame times (s).
+    p : ndarray, shape (F, 3)
+        Paddle origin, world frame (m); NaN where no pose.
+    q : ndarray, shape (F, 4)
+        Orientation ``[w, x, y, z]`` paddle → world; NaN where no pose.
+    pose_ok : ndarray of bool, shape (F,)
+    markers3d : ndarray, shape (F, M, 3)
+        Labelled triangulated markers, world frame (m); NaN where missing.
+    pix_frame, pix_camera, pix_marker : ndarray of int, shape (K,)
+        Frame index, camera index (into ``rig.cameras``) and marker index of each labelled pixel
+        observation.
+    pix_uv : ndarray, shape (K, 2)
+        Raw (distorted) pixel coordinates.
+    pose_cov : ndarray, shape (F, 6, 6) or None
+        Covariance of ``[position (m), rotation vector (rad, world frame: R = exp(δθ) R̂)]``;
+        NaN where no pose. None for poses.csv input.
+    source : str
+        ``markers``, ``markers3d`` or ``poses``.
+    info : dict
+        Counts and quality figures.
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+    pose_ok: np.ndarray
+    markers3d: np.ndarray
+    pix_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    pix_camera: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    pix_marker: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    pix_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    pose_cov: np.ndarray | None = None
+    source: str = "markers"
+    info: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def group_times(t: np.ndarray, rate_hz: float):
+    """Group sample times into frames (times within a quarter period are one frame).
+
+    Returns ``(frame_index (N,), frame_times (F,))``.
+    """
+    t = np.asarray(t, dtype=float)
+    if len(t) == 0:
+        return np.zeros(0, int), np.zeros(0)
+    u, inv = np.unique(t, return_inverse=True)
+    new = np.concatenate([[True], np.diff(u) > 0.25 / rate_hz])
+    gid = np.cumsum(new) - 1
+    frame_t = np.bincount(gid, weights=u) / np.bincount(gid)
+    return gid[inv], frame_t
+
+
+def blob_table(rec):
+    """markers.csv → padded blob arrays.
+
+    Returns
+    -------
+    t : ndarray, shape (F,)
+        Frame times (s).
+    uv : ndarray, shape (F, C, B, 2)
+        Raw pixels per frame, camera (index into ``rec.rig.cameras``) and blob slot; NaN = none.
+    seen : ndarray of bool, shape (F, C)
+        Whether the camera delivered that frame (possibly with no blob).
+    """
+    rig = rec.rig
+    df = rec.markers
+    source = (rec.path / rec.session.get("files", {}).get("markers", "markers.csv")) if rec.path else "markers.csv"
+    names = rig.camera_names
+    cam_names = df["camera"].astype(str).to_numpy()
+    lookup = {n: i for i, n in enumerate(names)}
+    cam = np.array([lookup.get(n, -1) for n in np.unique(cam_names)])
+    uniq, inv = np.unique(cam_names, return_inverse=True)
+    cam = cam[inv] if len(cam_names) else np.zeros(0, int)
+    if (cam < 0).any():
+        i = int(np.argmax(cam < 0))
+        raise InputError(f"unknown camera {cam_names[i]!r} (session.json cameras: {', '.join(names)})",
+                         file=source, row=i + 1, field="camera")
+    t = df["t"].to_numpy(dtype=float)
+    u = df["u"].to_numpy(dtype=float)
+    v = df["v"].to_numpy(dtype=float)
+    frame, frame_t = group_times(t, rig.optical_rate_hz)
+    F, C = len(frame_t), len(names)
+    seen = np.zeros((F, C), dtype=bool)
+    seen[frame, cam] = True
+    has = np.isfinite(u) & np.isfinite(v)
+    f, c, uu, vv = frame[has], cam[has], u[has], v[has]
+    key = f * C + c
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    counts = np.bincount(key, minlength=F * C)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(key)) - start[key]
+    B = max(int(counts.max(initial=0)), 1)
+    uv = np.full((F, C, B, 2), np.nan)
+    uv[f[order], c[order], rank] = np.stack([uu[order], vv[order]], 1)
+    return frame_t, uv, seen
+
+
+def _interpolate_poses(t, p, q, ok, max_gap):
+    """Predict poses at frames without one from the nearest posed frames on both sides.
+
+    Linear in position, slerp in orientation; only across gaps of at most ``max_gap`` frames.
+    Returns ``(p (F,3), q (F,4), ok (F,))`` for the gap frames (posed frames unchanged).
+    """
+    F = len(t)
+    idx = np.arange(F)
+    good = np.flatnonzero(ok)
+    pi, qi, oi = p.copy(), q.copy(), ok.copy()
+    if len(good) < 2:
+        return pi, qi, oi
+    nxt = np.searchsorted(good, idx)                       # first good >= idx
+    prv = nxt - 1
+    inside = (~ok) & (prv >= 0) & (nxt < len(good))
+    a = good[np.clip(prv, 0, len(good) - 1)]
+    b = good[np.clip(nxt, 0, len(good) - 1)]
+    inside &= (b - a - 1) <= max_gap
+    if not inside.any():
+        return pi, qi, oi
+    s = ((t - t[a]) / np.where(t[b] > t[a], t[b] - t[a], 1.0))[inside]
+    A, Bi = a[inside], b[inside]
+    pi[inside] = p[A] + s[:, None] * (p[Bi] - p[A])
+    qa = q[A]
+    qb = q[Bi] * np.sign(np.sum(q[A] * q[Bi], 1, keepdims=True) + 1e-300)
+    dq = quat.log(quat.multiply(qb, quat.conjugate(qa)))
+    qi[inside] = quat.multiply(quat.exp(s[:, None] * dq), qa)
+    oi[inside] = True
+    return pi, qi, oi
+
+
+class OpticalTracker:
+    """markers.csv blobs → labelled markers, poses and pixel observations.
+
+    Parameters
+    ----------
+    epipolar_gate : float
+        Epipolar distance accepted for a cross-camera match (px).
+    reprojection_gate : float
+        Distance accepted when a candidate collects a third camera's blob (px).
+    max_rms : float
+        Largest RMS reprojection error of a triangulated candidate (px).
+    sigma_distance : float
+        Standard deviation of a triangulated inter-marker distance (m), for labelling.
+    distance_gate : float
+        Largest accepted inter-marker distance error (m).
+    refine : bool
+        Refine each Kabsch pose by Gauss–Newton on the reprojection error over all views.
+    pixel_gate : float
+        Largest distance (px) between a blob and a marker projected from the frame's pose for the
+        blob to be kept as that marker's pixel observation (frames where the marker was not
+        triangulated).
+    max_gap : int
+        Partial frames up to this many frames from posed frames on both sides are labelled from the
+        interpolated pose.
+    prediction_gate : float
+        Largest distance (m) of a triangulated point from an interpolated marker to take its label.
+    pixel_sigma : float, optional
+        Pixel noise (px) for ``pose_cov``; default: estimated from the residuals.
+    """
+
+    def __init__(self, epipolar_gate=2.0, reprojection_gate=2.5, max_rms=2.0, sigma_distance=0.0015,
+                 distance_gate=0.012, refine=True, pixel_gate=6.0, max_gap=5, prediction_gate=0.03,
+                 pixel_sigma=None):
+        self.epipolar_gate = epipolar_gate
+        self.reprojection_gate = reprojection_gate
+        self.max_rms = max_rms
+        self.sigma_distance = sigma_distance
+        self.distance_gate = distance_gate
+        self.refine = refine
+        self.pixel_gate = pixel_gate
+        self.max_gap = max_gap
+        self.prediction_gate = prediction_gate
+        self.pixel_sigma = pixel_sigma
+
+    def track(self, rig, t: np.ndarray, uv: np.ndarray) -> OpticalObservations:
+        """Track the paddle through blob frames.
+
+        Parameters
+        ----------
+        rig : Rig
+        t : ndarray, shape (F,)
+            Frame times (s).
+        uv : ndarray, shape (F, C, B, 2)
+            Raw blob pixels (NaN = no blob), cameras in ``rig.cameras`` order.
+
+        Returns
+        -------
+        OpticalObservations
+        """
+        cams = rig.cameras
+        paddle = rig.paddle
+        paddle.check_geometry()
+        model = paddle.markers
+        F, C, B, _ = uv.shape
+        M = len(model)
+        xy = np.stack([undistort(cams[c], uv[:, c]) for c in range(C)], axis=1)     # (F,C,B,2)
+        cand = correspond(cams, xy, self.epipolar_gate, self.reprojection_gate, self.max_rms)
+        labeller = MarkerLabeller(model, sigma=self.sigma_distance, gate=self.distance_gate, cameras=cams,
+                                  led_axis=paddle.led_axis, led_half_angle=paddle.led_half_angle)
+        lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms)
+        markers = lab.markers
+        full = (lab.candidate >= 0).all(1)
+        # pixel observations of the triangulated, labelled markers
+        obs_blob = np.full((F, C, M), -1, dtype=int)
+        ci = np.where(lab.candidate >= 0, lab.candidate, 0)
+        vb = cand.views[ci] if len(cand.frame) else np.full((F, M, C), -1)
+        obs_blob[:] = np.where((lab.candidate >= 0)[..., None], vb, -1).transpose(0, 2, 1)
+        # poses of fully labelled frames
+        R, tt = kabsch(model, np.where(full[:, None, None], markers, np.nan))
+        H = np.zeros((F, 6, 6))
+        rms_px = np.full(F, np.nan)
+        if self.refine:
+            R, tt, H, rms_px = self._refine(R, tt, model, cams, xy, obs_blob, full)
+        p = np.where(full[:, None], tt, np.nan)
+        q = np.full((F, 4), np.nan)
+        if full.any():
+            q[full] = quat.from_matrix(R[full])
+        # partial frames: label 3-D candidates from interpolated poses
+        pi, qi, oi = _interpolate_poses(t, p, q, full, self.max_gap)
+        pred = np.where(oi[:, None, None], quat.rotate(np.where(oi[:, None], qi, quat.IDENTITY)[:, None], model)
+                        + np.where(oi[:, None], pi, 0)[:, None], np.nan)
+        used = np.zeros(len(cand.frame), dtype=bool)
+        used[lab.candidate[lab.candidate >= 0]] = True
+        partial = oi & ~full
+        sel = np.flatnonzero(~used & partial[cand.frame]) if len(cand.frame) else np.zeros(0, int)
+        lab3 = label_by_prediction(cand.frame[sel], cand.X[sel], pred, self.prediction_gate,
+                                   taken=np.isfinite(markers).all(-1))
+        k = sel[lab3 >= 0]
+        markers[cand.frame[k], lab3[lab3 >= 0]] = cand.X[k]
+        obs_blob[cand.frame[k], :, lab3[lab3 >= 0]] = cand.views[k]
+        # remaining pixel observations: blobs near projected markers (posed or interpolated frames)
+        pix = self._pixel_observations(cams, uv, obs_blob, pi, qi, oi, model)
+        sigma = self.pixel_sigma
+        if sigma is None:
+            sigma = float(np.nanmedian(rms_px[full])) if np.isfinite(rms_px[full]).any() else 0.25
+            sigma = max(sigma, 0.05)
+        cov = np.full((F, 6, 6), np.nan)
+        if self.refine and full.any():
+            Hf = H[full] + 1e-12 * np.eye(6)
+            cov[full] = sigma ** 2 * np.linalg.inv(Hf)
+        n_vis = np.isfinite(markers).all(-1).sum(1)
+        info = {"frames": int(F), "frames_with_pose": int(full.sum()), "candidates": int(len(cand.frame)),
+                "partial_frames": int(((n_vis > 0) & ~full).sum()), "pixel_observations": int(len(pix[0])),
+                "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
+                "pixel_sigma_px": sigma}
+        return OpticalObservations(t, p, q, full.copy(), markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    def _refine(self, R, tt, model, cams, xy, obs_blob, full):
+        F, C, M = obs_blob.shape
+        b = np.where(obs_blob >= 0, obs_blob, 0)
+        pts = xy[np.arange(F)[:, None, None], np.arange(C)[None, :, None], b]       # (F,C,M,2)
+        mask = (obs_blob >= 0) & full[:, None, None]
+        return refine_pose_reprojection(R, tt, model, cams, pts, mask)
+
+    def _pixel_observations(self, cams, uv, obs_blob, p, q, ok, model):
+        F, C, B, _ = uv.shape
+        M = len(model)
+        obs = obs_blob.copy()
+        if ok.any():
+            X = quat.rotate(np.where(ok[:, None], q, quat.IDENTITY)[:, None], model) + np.where(ok[:, None], p, 0)[:, None]
+            for c, cam in enumerate(cams):
+                proj = cam.project(X)                                                     # (F,M,2)
+                d = np.linalg.norm(uv[:, c, None, :, :] - proj[:, :, None], axis=-1)      # (F,M,B)
+                d = np.where(np.isfinite(d) & ok[:, None, None], d, np.inf)
+                used = np.zeros((F, B), dtype=bool)
+                fi, mi = np.nonzero(obs[:, c] >= 0)
+                used[fi, obs[fi, c, mi]] = True
+                d = np.where(used[:, None], np.inf, d)
+                order = np.argsort(d, axis=2)
+                d1 = np.take_along_axis(d, order[..., :1], 2)[..., 0]
+                d2 = np.take_along_axis(d, order[..., 1:2], 2)[..., 0] if B > 1 else np.full(d1.shape, np.inf)
+                take = (obs[:, c] < 0) & (d1 < self.pixel_gate) & (d2 > 2 * d1)
+                # one blob per marker, one marker per blob
+                best = order[..., 0]
+                blob_claims = np.zeros((F, B), dtype=int)
+                np.add.at(blob_claims, (np.nonzero(take)[0], best[take]), 1)
+                take &= blob_claims[np.arange(F)[:, None], best] == 1
+                obs[:, c] = np.where(take, best, obs[:, c])
+        f, c, m = np.nonzero(obs >= 0)
+        uvk = uv[f, c, obs[f, c, m]]
+        return f, c, m, uvk
+
+
+def _markers3d_arrays(rec):
+    df = rec.markers3d
+    t_all = df["t"].to_numpy(dtype=float)
+    frame, t = group_times(t_all, rec.rig.optical_rate_hz)
+    M = len(rec.rig.paddle.markers)
+    marker = df["marker"].to_numpy()
+    source = (rec.path / rec.session.get("files", {}).get("markers3d", "markers3d.csv")) if rec.path else "markers3d.csv"
+    bad = (marker < 0) | (marker >= M) | (marker != np.round(marker))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"marker index {marker[i]!r} is not one of the {M} paddle markers", file=source, row=i + 1,
+                         field="marker")
+    X = np.full((len(t), M, 3), np.nan)
+    X[frame, marker.astype(int)] = df[["x", "y", "z"]].to_numpy(dtype=float)
+    return t, X
+
+
+def optical_observations(rec, tracker: OpticalTracker | None = None, progress=None) -> OpticalObservations:
+    """Optical observations of a recording, from whichever optical stream it has.
+
+    Parameters
+    ----------
+    rec : Recording
+    tracker : OpticalTracker, optional
+        Settings for markers.csv input.
+    progress : callable, optional
+        Called with a fraction in [0, 1].
+
+    Returns
+    -------
+    OpticalObservations
+
+    Raises
+    ------
+    InputError
+        No optical stream, bad camera parameters, unknown cameras, degenerate marker geometry.
+    """
+    kind = rec.optical_kind
+    rig = rec.rig
+    src = rec.path / "session.json" if rec.path else None
+    if kind is None:
+        raise InputError("recording has no optical stream (markers.csv, markers3d.csv or poses.csv)", file=rec.path)
+    if kind == "poses":
+        df = rec.poses
+        t = df["t"].to_numpy(dtype=float)
+        p = df[["px", "py", "pz"]].to_numpy(dtype=float)
+        q = quat.normalize(df[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float))
+        ok = np.isfinite(p).all(1) & np.isfinite(q).all(1)
+        M = len(rig.paddle.markers)
+        m3 = quat.rotate(q[:, None], rig.paddle.markers) + p[:, None] if M else np.zeros((len(t), 0, 3))
+        obs = OpticalObservations(t, p, q, ok, m3, source="poses", info={"frames": len(t), "frames_with_pose": int(ok.sum())})
+    elif kind == "markers3d":
+        rig.paddle.check_geometry(src)
+        t, X = _markers3d_arrays(rec)
+        p, q, ok, rms = pose_from_markers(rig.paddle.markers, X)
+        obs = OpticalObservations(t, p, q, ok, X, source="markers3d",
+                                  info={"frames": len(t), "frames_with_pose": int(ok.sum()),
+                                        "marker_fit_rms_m": float(np.nanmedian(rms)) if ok.any() else None})
+    else:
+        if len(rig.cameras) < 2:
+            raise InputError(f"markers.csv needs at least two cameras, session.json defines {len(rig.cameras)}",
+                             file=src, field="cameras")
+        rig.paddle.check_geometry(src)
+        t, uv, _ = blob_table(rec)
+        obs = (tracker or OpticalTracker()).track(rig, t, uv)
+    if progress is not None:
+        progress(1.0)
+    return obs
+
+
+def _segments(t: np.ndarray, gap_factor: float = 2.5):
+    """Boolean array (N,): True where a new continuous segment starts (gap > factor × median step)."""
+    start = np.ones(len(t), dtype=bool)
+    if len(t) > 1:
+        dt = np.diff(t)
+        start[1:] = dt > gap_factor * np.median(dt)
+    return start
+
+
+def optical_trajectory(source, tracker: OpticalTracker | None = None) -> Trajectory:
+    """Optical-only paddle trajectory at the optical frame times that have a pose.
+
+    Velocities by central differences (one-sided at the ends of continuous segments; a segment is
+    broken where a gap exceeds 2.5 × the median frame step); angular velocity (world frame) from
+    quaternion differences ``log(q_{k+1} ⊗ q_{k-1}*) / Δt``. Isolated samples get zero velocity.
+
+    Parameters
+    ----------
+    source : Recording or OpticalObservations
+    tracker : OpticalTracker, optional
+
+    Returns
+    -------
+    Trajectory
+    """
+    obs = source if isinstance(source, OpticalObservations) else optical_observations(source, tracker)
+    ok = obs.pose_ok & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1)
+    t, p = obs.t[ok], obs.p[ok]
+    q = quat.make_continuous(quat.normalize(obs.q[ok])) if ok.any() else np.zeros((0, 4))
+    if len(t) == 0:
+        raise InputError("no optical frame gave a paddle pose")
+    start = _segments(t)
+    end = np.concatenate([start[1:], [True]])
+    N = len(t)
+    i = np.arange(N)
+    lo = np.where(start, i, i - 1)
+    hi = np.where(end, i, i + 1)
+    dt = t[hi] - t[lo]
+    safe = np.where(dt > 0, dt, 1.0)
+    v = np.where((dt > 0)[:, None], (p[hi] - p[lo]) / safe[:, None], 0.0)
+    dq = quat.multiply(q[hi], quat.conjugate(q[lo]))
+    w = np.where((dt > 0)[:, None], quat.log(dq) / safe[:, None], 0.0)
+    return Trajectory(t, p, quat.normalize(q), v, w)

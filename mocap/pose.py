@@ -1,0 +1,253 @@
+"""Rigid-body pose from point correspondences: Kabsch / Umeyama and reprojection refinement.
+
+Everything is vectorised over leading (frame) axes. Conventions: a pose ``(R, t)`` maps body
+(paddle) points ``m`` to world points ``x = R m + t``; ``R`` is a proper rotation matrix, so the
+paddle orientation quaternion is ``quaternion.from_matrix(R)`` (paddle → world) and ``t`` is the
+paddle origin in the world frame (m).
+
+:func:`umeyama` with ``scale=False`` also serves the capture → robot frame alignment from matched
+points (:func:`align_frames`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import quaternion as quat
+from .errors import InputError
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray, scale: bool = False, weights: np.ndarray | None = None):
+    """Least-squares similarity (or rigid) transform ``dst ≈ s R src + t`` (Umeyama 1991).
+
+    Parameters
+    ----------
+    src : ndarray, shape (..., M, 3)
+        Points in the source frame (m). May be ``(M, 3)`` and broadcast against ``dst``.
+    dst : ndarray, shape (..., M, 3)
+        Matching points in the destination frame (m). NaN rows count as missing.
+    scale : bool
+        Also estimate a scale ``s``; otherwise ``s = 1`` (Kabsch).
+    weights : ndarray, shape (..., M), optional
+        Non-negative weights (0 = missing). Defaults to 1 where both points are finite.
+
+    Returns
+    -------
+    R : ndarray, shape (..., 3, 3)
+        Proper rotation (det = +1), source → destination. NaN where fewer than 3 points.
+    t : ndarray, shape (..., 3)
+        Translation (m), destination frame.
+    s : ndarray, shape (...)
+        Scale (1 when ``scale`` is False).
+    """
+    src = np.asarray(src, dtype=float)
+    dst = np.asarray(dst, dtype=float)
+    src, dst = np.broadcast_arrays(src, dst)
+    finite = np.isfinite(src).all(-1) & np.isfinite(dst).all(-1)
+    w = finite.astype(float) if weights is None else np.where(finite, np.asarray(weights, dtype=float), 0.0)
+    a = np.where(finite[..., None], src, 0.0)
+    b = np.where(finite[..., None], dst, 0.0)
+    wsum = w.sum(-1)
+    safe = np.where(wsum > 0, wsum, 1.0)
+    ca = np.einsum("...m,...mk->...k", w, a) / safe[..., None]
+    cb = np.einsum("...m,...mk->...k", w, b) / safe[..., None]
+    a0 = a - ca[..., None, :]
+    b0 = b - cb[..., None, :]
+    # Cross-covariance H = Σ w b0 a0ᵀ ; R = U diag(1, 1, d) Vᵀ
+    H = np.einsum("...m,...mi,...mj->...ij", w, b0, a0)
+    U, S, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
+    d = np.where(d == 0, 1.0, d)
+    D = np.ones(S.shape)
+    D[..., 2] = d
+    R = np.einsum("...ij,...j,...jk->...ik", U, D, Vt)
+    if scale:
+        var_a = np.einsum("...m,...mk,...mk->...", w, a0, a0) / safe
+        s = np.einsum("...i,...i->...", S, D) / safe / np.where(var_a > 0, var_a, np.nan)
+    else:
+        s = np.ones(wsum.shape)
+    t = cb - s[..., None] * np.einsum("...ij,...j->...i", R, ca)
+    bad = (finite.sum(-1) < 3) | (wsum <= 0)
+    R = np.where(bad[..., None, None], np.nan, R)
+    t = np.where(bad[..., None], np.nan, t)
+    s = np.where(bad, np.nan, s)
+    return R, t, s
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None):
+    """Rigid transform ``dst ≈ R src + t`` (see :func:`umeyama`). Returns ``(R, t)``."""
+    R, t, _ = umeyama(src, dst, scale=False, weights=weights)
+    return R, t
+
+
+def align_frames(points_capture: np.ndarray, points_robot: np.ndarray, scale: bool = False):
+    """Capture → robot frame alignment from matched points (e.g. a calibration pattern).
+
+    Parameters
+    ----------
+    points_capture : ndarray, shape (N, 3)
+        Points measured by the capture system, capture (table) frame (m).
+    points_robot : ndarray, shape (N, 3)
+        The same points in the robot base frame (m).
+    scale : bool
+        Also fit a scale (normally False: both systems measure metres).
+
+    Returns
+    -------
+    R : ndarray, shape (3, 3)
+        Rotation capture → robot.
+    t : ndarray, shape (3,)
+        Translation (m), robot frame: ``x_robot = s R x_capture + t``.
+    s : float
+    rms : float
+        RMS residual of the fit (m).
+    """
+    a = np.asarray(points_capture, dtype=float)
+    b = np.asarray(points_robot, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape != b.shape:
+        raise InputError(f"matched points must be two (N, 3) arrays of equal shape, got {a.shape} and {b.shape}")
+    if len(a) < 3 or np.linalg.svd(a - a.mean(0), compute_uv=False)[1] < 1e-6:
+        raise InputError("need at least 3 non-collinear matched points for a frame alignment")
+    R, t, s = umeyama(a, b, scale=scale)
+    rms = float(np.sqrt(np.mean(np.sum((s * a @ R.T + t - b) ** 2, axis=1))))
+    return R, t, float(s), rms
+
+
+def pose_from_markers(model: np.ndarray, markers: np.ndarray, min_markers: int = 3):
+    """Paddle pose per frame from labelled 3-D markers (Kabsch).
+
+    Parameters
+    ----------
+    model : ndarray, shape (M, 3)
+        Marker positions in the paddle frame (m).
+    markers : ndarray, shape (F, M, 3)
+        Labelled marker positions, world frame (m); NaN where missing.
+    min_markers : int
+        Frames with fewer finite markers get no pose.
+
+    Returns
+    -------
+    p : ndarray, shape (F, 3)
+        Paddle origin, world frame (m); NaN where no pose.
+    q : ndarray, shape (F, 4)
+        Orientation ``[w, x, y, z]`` paddle → world; NaN where no pose.
+    ok : ndarray of bool, shape (F,)
+    rms : ndarray, shape (F,)
+        RMS marker residual of the fit (m); NaN where no pose.
+    """
+    markers = np.asarray(markers, dtype=float)
+    F = markers.shape[0]
+    R, t, _ = umeyama(model, markers)
+    n = np.isfinite(markers).all(-1).sum(-1)
+    ok = (n >= max(3, min_markers)) & np.isfinite(R).all((-1, -2))
+    fitted = np.einsum("fij,mj->fmi", np.where(ok[:, None, None], R, 0.0), model) + np.where(ok[:, None], t, 0.0)[:, None]
+    res = np.linalg.norm(fitted - markers, axis=-1)
+    rms = np.sqrt(np.nanmean(np.where(np.isfinite(res), res ** 2, np.nan), axis=-1)) if F else np.zeros(0)
+    q = np.full((F, 4), np.nan)
+    if ok.any():
+        q[ok] = quat.from_matrix(R[ok])
+    p = np.where(ok[:, None], t, np.nan)
+    return p, q, ok, np.where(ok, rms, np.nan)
+
+
+def project_normalized(cameras, X: np.ndarray) -> np.ndarray:
+    """Pinhole projection (no distortion) of world points into normalized coordinates.
+
+    Parameters
+    ----------
+    cameras : list of Camera, length C
+    X : ndarray, shape (..., 3)
+        World points (m).
+
+    Returns
+    -------
+    ndarray, shape (..., C, 2)
+        Normalized image coordinates ``(x/z, y/z)`` in each camera.
+    """
+    Rc = np.stack([c.R for c in cameras])
+    tc = np.stack([c.t for c in cameras])
+    Xc = np.einsum("cij,...j->...ci", Rc, X) + tc
+    return Xc[..., :2] / Xc[..., 2:3]
+
+
+def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, cameras, xy: np.ndarray,
+                             mask: np.ndarray, iterations: int = 3, damping: float = 1e-9):
+    """Refine poses by Gauss–Newton on the reprojection error over all views (vectorised over frames).
+
+    Minimises ``Σ_c Σ_m f_c² |π(R_c (R m + t) + t_c) − xy[c, m]|²`` in undistorted pixel units.
+
+    Parameters
+    ----------
+    R : ndarray, shape (F, 3, 3)
+        Initial rotations paddle → world (e.g. from :func:`kabsch`); NaN frames are left alone.
+    t : ndarray, shape (F, 3)
+        Initial paddle origins, world frame (m).
+    model : ndarray, shape (M, 3)
+        Markers, paddle frame (m).
+    cameras : list of Camera, length C
+    xy : ndarray, shape (F, C, M, 2)
+        Observed normalized (undistorted) image coordinates of each marker in each camera.
+    mask : ndarray of bool, shape (F, C, M)
+        Which observations exist.
+    iterations : int
+    damping : float
+        Levenberg–Marquardt damping added to the normal equations' diagonal.
+
+    Returns
+    -------
+    R : ndarray, shape (F, 3, 3)
+    t : ndarray, shape (F, 3)
+    H : ndarray, shape (F, 6, 6)
+        Gauss–Newton information matrix ``JᵀJ`` (pixel⁻² units) for ``[δp, δθ]``, where ``δθ`` is a
+        world-frame rotation vector (``R ← exp(δθ) R``); ``σ² H⁻¹`` is the pose covariance for a
+        pixel noise ``σ``.
+    rms : ndarray, shape (F,)
+        RMS reprojection residual (px) after refinement.
+    """
+    R = np.array(R, dtype=float)
+    t = np.array(t, dtype=float)
+    F = len(t)
+    good = np.isfinite(R).all((-1, -2)) & np.isfinite(t).all(-1)
+    Rc = np.stack([c.R for c in cameras])             # (C,3,3)
+    tc = np.stack([c.t for c in cameras])             # (C,3)
+    fc = np.array([0.5 * (c.K[0, 0] + c.K[1, 1]) for c in cameras])   # (C,)
+    w = (mask & good[:, None, None] & np.isfinite(xy).all(-1)).astype(float)
+    obs = np.where(w[..., None] > 0, xy, 0.0)
+    Rs = np.where(good[:, None, None], R, np.eye(3))
+    ts = np.where(good[:, None], t, 0.0)
+    H = np.zeros((F, 6, 6))
+    for it in range(iterations + 1):
+        rm = np.einsum("fij,mj->fmi", Rs, model)                  # (F,M,3) rotated model
+        X = rm + ts[:, None]                                       # (F,M,3) world
+        Xc = np.einsum("cij,fmj->fcmi", Rc, X) + tc[None, :, None]  # (F,C,M,3)
+        z = Xc[..., 2]
+        z = np.where(np.abs(z) > 1e-9, z, 1e-9)
+        proj = Xc[..., :2] / z[..., None]
+        r = (proj - obs) * fc[None, :, None, None] * w[..., None]   # (F,C,M,2) px
+        if it == iterations:
+            break
+        # d proj / d Xc  (F,C,M,2,3)
+        inv = 1.0 / z
+        dP = np.zeros(Xc.shape[:-1] + (2, 3))
+        dP[..., 0, 0] = inv
+        dP[..., 1, 1] = inv
+        dP[..., 0, 2] = -proj[..., 0] * inv
+        dP[..., 1, 2] = -proj[..., 1] * inv
+        A = np.einsum("fcmij,cjk->fcmik", dP, Rc) * (fc[None, :, None, None, None] * w[..., None, None])
+        # d X / d[δp, δθ] = [I, -[rm]×]
+        J = np.concatenate([A, -np.einsum("fcmij,fmjk->fcmik", A, quat.skew(rm))], axis=-1)
+        J = J.reshape(F, -1, 6)
+        rr = r.reshape(F, -1)
+        H = np.einsum("fki,fkj->fij", J, J)
+        g = np.einsum("fki,fk->fi", J, rr)
+        nobs = w.sum((1, 2))
+        solvable = good & (nobs >= 3)
+        Hd = H + damping * np.eye(6) * (1.0 + np.trace(H, axis1=1, axis2=2))[:, None, None] / 6.0
+        Hd = np.where(solvable[:, None, None], Hd, np.eye(6))
+        delta = -np.linalg.solve(Hd, np.where(solvable[:, None], g, 0.0)[..., None])[..., 0]
+        ts = ts + delta[:, :3]
+        Rs = np.einsum("fij,fjk->fik", quat.to_matrix(quat.exp(delta[:, 3:])), Rs)
+    n = np.maximum(w.sum((1, 2)), 1.0)
+    rms = np.sqrt(np.sum(r ** 2, axis=(1, 2, 3)) / n)
+    R = np.where(good[:, None, None], Rs, np.nan)
+    t = np.where(good[:, None], ts, np.nan)
+    return R, t, H, np.where(good, rms, np.nan)

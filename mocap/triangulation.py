@@ -1,0 +1,333 @@
+"""Multi-camera correspondence and triangulation of IR blobs.
+
+Pixels are undistorted with ``cv2.undistortPoints`` into normalized image coordinates
+(``x = X_cam / Z_cam``, ``y = Y_cam / Z_cam``, camera frame, OpenCV axes); all geometry below works
+on those. Points are triangulated with ``cv2.triangulatePoints`` when seen by two views, by a linear
+N-view DLT otherwise, then refined by Gauss–Newton on the reprojection error (px). Everything is
+vectorised over points / frames.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import cv2
+import numpy as np
+
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-13)
+
+
+def undistort(camera, uv: np.ndarray) -> np.ndarray:
+    """Raw (distorted) pixels → normalized undistorted image coordinates.
+
+    Parameters
+    ----------
+    camera : Camera
+    uv : ndarray, shape (..., 2)
+        Raw pixels (OpenCV convention); NaN passes through.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        Normalized coordinates ``(X/Z, Y/Z)`` in the camera frame.
+    """
+    uv = np.asarray(uv, dtype=float)
+    flat = uv.reshape(-1, 2)
+    out = np.full(flat.shape, np.nan)
+    ok = np.isfinite(flat).all(1)
+    if ok.any():
+        src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
+        out[ok] = cv2.undistortPoints(src, camera.K, camera.dist, None, None, criteria=_CRITERIA).reshape(-1, 2)
+        out[ok] = _polish(camera, out[ok], flat[ok])
+    return out.reshape(uv.shape)
+
+
+def _distort(camera, xy):
+    x, y = xy[:, 0], xy[:, 1]
+    k1, k2, p1, p2, k3 = camera.dist
+    r2 = x * x + y * y
+    rad = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.stack([xd, yd], 1)
+
+
+def _polish(camera, xy, uv, iterations=2):
+    """Newton steps (numeric 2×2 Jacobian) so that distort(xy) reproduces uv to float precision."""
+    K = camera.K
+    target = np.stack([(uv[:, 0] - K[0, 2] - K[0, 1] * (uv[:, 1] - K[1, 2]) / K[1, 1]) / K[0, 0],
+                       (uv[:, 1] - K[1, 2]) / K[1, 1]], 1)
+    h = 1e-7
+    for _ in range(iterations):
+        r = _distort(camera, xy) - target
+        jx = (_distort(camera, xy + [h, 0]) - _distort(camera, xy - [h, 0])) / (2 * h)
+        jy = (_distort(camera, xy + [0, h]) - _distort(camera, xy - [0, h])) / (2 * h)
+        J = np.stack([jx, jy], -1)                   # (N, 2, 2)
+        xy = xy - np.linalg.solve(J, r[..., None])[..., 0]
+    return xy
+
+
+def _extrinsics(cameras):
+    Rc = np.stack([c.R for c in cameras])
+    tc = np.stack([c.t for c in cameras])
+    fc = np.array([0.5 * (c.K[0, 0] + c.K[1, 1]) for c in cameras])
+    return Rc, tc, fc
+
+
+def reprojection_error(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Per-view reprojection error (px, undistorted image) of points ``X``.
+
+    Parameters
+    ----------
+    cameras : list of Camera, length C
+    X : ndarray, shape (N, 3)
+        World points (m).
+    xy : ndarray, shape (N, C, 2)
+        Observed normalized coordinates.
+    mask : ndarray of bool, shape (N, C)
+
+    Returns
+    -------
+    ndarray, shape (N, C)
+        Error (px); NaN where not observed.
+    """
+    Rc, tc, fc = _extrinsics(cameras)
+    Xc = np.einsum("cij,nj->nci", Rc, X) + tc
+    proj = Xc[..., :2] / Xc[..., 2:3]
+    e = np.linalg.norm(proj - xy, axis=-1) * fc
+    return np.where(mask, e, np.nan)
+
+
+def triangulate_dlt(cameras, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Linear N-view triangulation (homogeneous DLT), vectorised over points.
+
+    Parameters
+    ----------
+    cameras : list of Camera, length C
+    xy : ndarray, shape (N, C, 2)
+        Normalized image coordinates.
+    mask : ndarray of bool, shape (N, C)
+        Views to use (at least 2 per point, else NaN).
+
+    Returns
+    -------
+    ndarray, shape (N, 3)
+        World points (m).
+    """
+    Rc, tc, _ = _extrinsics(cameras)
+    P = np.concatenate([Rc, tc[..., None]], axis=-1)          # (C,3,4)
+    x = np.where(mask[..., None], xy, 0.0)
+    rows1 = x[..., 0:1] * P[None, :, 2] - P[None, :, 0]      # (N,C,4)
+    rows2 = x[..., 1:2] * P[None, :, 2] - P[None, :, 1]
+    A = np.concatenate([rows1, rows2], axis=1) * np.concatenate([mask, mask], axis=1)[..., None]
+    _, _, Vt = np.linalg.svd(A)
+    Xh = Vt[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = Xh[:, :3] / Xh[:, 3:4]
+    return np.where((mask.sum(1) >= 2)[:, None], X, np.nan)
+
+
+def _triangulate_two(cameras, xy, mask, a, b):
+    """cv2.triangulatePoints for points observed exactly by cameras a and b."""
+    Pa = np.column_stack([cameras[a].R, cameras[a].t])
+    Pb = np.column_stack([cameras[b].R, cameras[b].t])
+    Xh = cv2.triangulatePoints(Pa, Pb, np.ascontiguousarray(xy[:, a].T), np.ascontiguousarray(xy[:, b].T))
+    return (Xh[:3] / Xh[3]).T
+
+
+def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iterations: int = 3) -> np.ndarray:
+    """Gauss–Newton refinement of world points on the reprojection error (vectorised).
+
+    Shapes as in :func:`reprojection_error`; returns refined ``X`` ``(N, 3)``.
+    """
+    Rc, tc, fc = _extrinsics(cameras)
+    X = np.array(X, dtype=float)
+    w = mask.astype(float) * fc[None]                        # (N,C)
+    obs = np.where(mask[..., None], xy, 0.0)
+    ok = np.isfinite(X).all(1) & (mask.sum(1) >= 2)
+    X = np.where(ok[:, None], X, 0.0)
+    for _ in range(iterations):
+        Xc = np.einsum("cij,nj->nci", Rc, X) + tc             # (N,C,3)
+        z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
+        proj = Xc[..., :2] / z[..., None]
+        r = (proj - obs) * w[..., None]                       # (N,C,2)
+        inv = 1.0 / z
+        dP = np.zeros(Xc.shape[:-1] + (2, 3))
+        dP[..., 0, 0] = inv
+        dP[..., 1, 1] = inv
+        dP[..., 0, 2] = -proj[..., 0] * inv
+        dP[..., 1, 2] = -proj[..., 1] * inv
+        J = np.einsum("ncij,cjk->ncik", dP, Rc) * w[..., None, None]   # (N,C,2,3)
+        J = J.reshape(len(X), -1, 3)
+        H = np.einsum("nki,nkj->nij", J, J) + 1e-12 * np.eye(3)
+        g = np.einsum("nki,nk->ni", J, r.reshape(len(X), -1))
+        H = np.where(ok[:, None, None], H, np.eye(3))
+        X = X - np.linalg.solve(H, np.where(ok[:, None], g, 0.0)[..., None])[..., 0]
+    return np.where(ok[:, None], X, np.nan)
+
+
+def triangulate(cameras, xy: np.ndarray, mask: np.ndarray, refine: bool = True):
+    """Triangulate points seen in two or more views.
+
+    Two-view points use ``cv2.triangulatePoints``, points with more views the N-view DLT; then
+    Gauss–Newton on the reprojection error.
+
+    Parameters
+    ----------
+    cameras : list of Camera, length C
+    xy : ndarray, shape (N, C, 2)
+        Normalized undistorted image coordinates (see :func:`undistort`).
+    mask : ndarray of bool, shape (N, C)
+        Which views observe each point.
+    refine : bool
+
+    Returns
+    -------
+    X : ndarray, shape (N, 3)
+        World points (m); NaN with fewer than two views.
+    rms : ndarray, shape (N,)
+        RMS reprojection error over the views used (px).
+    """
+    xy = np.asarray(xy, dtype=float)
+    mask = np.asarray(mask, dtype=bool) & np.isfinite(xy).all(-1)
+    N, C = mask.shape
+    X = np.full((N, 3), np.nan)
+    nview = mask.sum(1)
+    for a, b in combinations(range(C), 2):
+        sel = (nview == 2) & mask[:, a] & mask[:, b]
+        if sel.any():
+            X[sel] = _triangulate_two(cameras, xy[sel], mask[sel], a, b)
+    many = nview > 2
+    if many.any():
+        X[many] = triangulate_dlt(cameras, xy[many], mask[many])
+    if refine:
+        X = refine_points(cameras, X, xy, mask)
+    e = reprojection_error(cameras, X, xy, mask)
+    with np.errstate(invalid="ignore"):
+        rms = np.sqrt(np.nanmean(np.where(mask, e ** 2, np.nan), axis=1)) if C else np.zeros(N)
+    return X, np.where(nview >= 2, rms, np.nan)
+
+
+def epipolar_distance(cam_a, cam_b, xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
+    """Symmetric epipolar distance (px) between normalized points of two calibrated cameras.
+
+    Parameters
+    ----------
+    cam_a, cam_b : Camera
+    xa : ndarray, shape (..., 2)
+        Normalized coordinates in camera a.
+    xb : ndarray, shape (..., 2)
+        Normalized coordinates in camera b (broadcast against ``xa``).
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Mean of the point-to-epipolar-line distances in both images (px).
+    """
+    R = cam_b.R @ cam_a.R.T                  # a → b
+    t = cam_b.t - R @ cam_a.t
+    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
+    ha = np.concatenate([xa, np.ones(xa.shape[:-1] + (1,))], -1)
+    hb = np.concatenate([xb, np.ones(xb.shape[:-1] + (1,))], -1)
+    la = ha @ E.T                           # line in b:  hbᵀ (E ha) = 0
+    lb = hb @ E                             # line in a
+    num = np.abs(np.sum(hb * la, -1))
+    fa = 0.5 * (cam_a.K[0, 0] + cam_a.K[1, 1])
+    fb = 0.5 * (cam_b.K[0, 0] + cam_b.K[1, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        da = num / np.hypot(lb[..., 0], lb[..., 1]) * fa
+        db = num / np.hypot(la[..., 0], la[..., 1]) * fb
+    return 0.5 * (da + db)
+
+
+@dataclass
+class Candidates:
+    """Candidate 3-D points of a sequence of multi-camera frames.
+
+    Attributes
+    ----------
+    frame : ndarray of int, shape (K,)
+        Frame index of each candidate.
+    X : ndarray, shape (K, 3)
+        Triangulated position, world frame (m).
+    views : ndarray of int, shape (K, C)
+        Blob index used in each camera (-1 = not seen in that camera).
+    rms : ndarray, shape (K,)
+        RMS reprojection error (px).
+    """
+
+    frame: np.ndarray
+    X: np.ndarray
+    views: np.ndarray
+    rms: np.ndarray
+
+
+def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection_gate: float = 2.5,
+               max_rms: float = 2.0) -> Candidates:
+    """Match blobs across cameras and triangulate every consistent match.
+
+    Every pair of blobs from two cameras within ``epipolar_gate`` of each other's epipolar line is a
+    candidate; with more cameras each candidate collects the nearest blob of every other camera
+    whose reprojection is within ``reprojection_gate`` and is re-triangulated from all its views.
+    Candidates seen through the same blobs are merged; those with RMS reprojection error above
+    ``max_rms`` are dropped. Ambiguous matches (ghost points) are kept: the labelling step, which
+    knows the marker geometry, chooses among them.
+
+    Parameters
+    ----------
+    cameras : list of Camera, length C (≥ 2)
+    xy : ndarray, shape (F, C, B, 2)
+        Normalized undistorted blob coordinates per frame, camera and blob slot; NaN = no blob.
+    epipolar_gate, reprojection_gate, max_rms : float
+        Thresholds (px).
+
+    Returns
+    -------
+    Candidates
+    """
+    F, C, B, _ = xy.shape
+    present = np.isfinite(xy).all(-1)                         # (F,C,B)
+    frames, views = [], []
+    for a, b in combinations(range(C), 2):
+        d = epipolar_distance(cameras[a], cameras[b], xy[:, a, :, None], xy[:, b, None, :])  # (F,B,B)
+        ok = present[:, a, :, None] & present[:, b, None, :] & (d < epipolar_gate)
+        f, ia, ib = np.nonzero(ok)
+        v = np.full((len(f), C), -1, dtype=int)
+        v[:, a] = ia
+        v[:, b] = ib
+        frames.append(f)
+        views.append(v)
+    frame = np.concatenate(frames) if frames else np.zeros(0, int)
+    views = np.concatenate(views) if views else np.zeros((0, C), int)
+    cam_idx = np.arange(C)
+
+    def gather(frame, views):
+        idx = np.where(views >= 0, views, 0)
+        pts = xy[frame[:, None], cam_idx[None], idx]           # (K,C,2)
+        return pts, views >= 0
+
+    pts, m = gather(frame, views)
+    X, rms = triangulate(cameras, pts, m, refine=C > 2)
+    if C > 2 and len(frame):
+        # Extend each candidate with the nearest consistent blob in the other cameras.
+        Rc, tc, fc = _extrinsics(cameras)
+        Xc = np.einsum("cij,kj->kci", Rc, X) + tc
+        proj = Xc[..., :2] / Xc[..., 2:3]                     # (K,C,2)
+        d = np.linalg.norm(xy[frame] - proj[:, :, None], axis=-1) * fc[None, :, None]   # (K,C,B)
+        d = np.where(present[frame], d, np.inf)
+        best = np.argmin(d, -1)
+        close = np.take_along_axis(d, best[..., None], -1)[..., 0] < reprojection_gate
+        views = np.where((views < 0) & close, best, views)
+        # merge duplicates (same blob set)
+        key = np.concatenate([frame[:, None], views], 1)
+        _, first = np.unique(key, axis=0, return_index=True)
+        first = np.sort(first)
+        frame, views = frame[first], views[first]
+        pts, m = gather(frame, views)
+        X, rms = triangulate(cameras, pts, m)
+    keep = np.isfinite(X).all(1) & (rms <= max_rms)
+    # in front of every camera that saw it
+    Rc, tc, _ = _extrinsics(cameras)
+    depth = (np.einsum("cij,kj->kci", Rc, np.nan_to_num(X)) + tc)[..., 2]
+    keep &= np.all((depth > 0) | (views < 0), axis=1)
+    return Candidates(frame[keep], X[keep], views[keep], rms[keep])
