@@ -152,3 +152,95 @@ def markers_frame(rng: np.random.Generator, cameras: list, times: list, blobs: l
     order = np.lexsort((rng.random(len(t)), cam, t))
     names = np.array([c.name for c in cameras], dtype=object)
     return pd.DataFrame({"t": t[order], "camera": names[cam[order]], "u": uv[order, 0], "v": uv[order, 1]})
+
+
+# ---------------------------------------------------------------------------------------------
+# 8-bit IR frame rendering
+
+_PATCH = 5
+"""Half-size (px) of the patch rendered around each blob sample."""
+
+
+def blob_streaks(camera: Camera, paddle: Paddle, frame_t: np.ndarray, frame_uv: list, trajectory,
+                 exposure: float, n_sub: int) -> list:
+    """Sub-exposure pixel paths of the blobs of each frame.
+
+    A blob within 3 px of a projected truth marker moves with that marker over the exposure
+    (centred on the frame time, offset so its mid-exposure position is the blob position);
+    other blobs (spurious reflections) stay still.
+
+    Parameters
+    ----------
+    frame_t : ndarray, shape (F,)
+    frame_uv : list of ndarray (B_f, 2)
+        Blobs of each frame (px).
+    trajectory : Trajectory or None
+        Truth (None: all blobs static).
+    exposure : float
+        Exposure time (s).
+    n_sub : int
+        Samples over the exposure.
+
+    Returns
+    -------
+    list of ndarray (B_f, n_sub, 2)
+    """
+    static = [np.repeat(uv[:, None, :], n_sub, axis=1) for uv in frame_uv]
+    if trajectory is None or len(paddle.markers) == 0 or len(frame_t) == 0:
+        return static
+    offsets = (np.arange(n_sub) - (n_sub - 1) / 2) * (exposure / max(n_sub - 1, 1))
+    ts = (frame_t[:, None] + offsets[None]).ravel()
+    traj = trajectory.interpolate(ts)
+    pos, _ = marker_world({"p": traj.p, "q": traj.q}, paddle)
+    uv_sub = camera.project(pos).reshape(len(frame_t), n_sub, -1, 2)      # (F, S, M, 2)
+    mid = uv_sub[:, (n_sub - 1) // 2]                                      # (F, M, 2)
+    out = []
+    for f, uv in enumerate(frame_uv):
+        if len(uv) == 0:
+            out.append(static[f])
+            continue
+        d = np.linalg.norm(uv[:, None, :] - mid[f][None], axis=-1)         # (B, M)
+        d = np.where(np.isfinite(d), d, np.inf)
+        m = np.argmin(d, axis=1)
+        moving = d[np.arange(len(uv)), m] < 3.0
+        path = uv_sub[f][:, m].transpose(1, 0, 2) - mid[f][m][:, None] + uv[:, None]
+        out.append(np.where(moving[:, None, None], path, static[f]))
+    return out
+
+
+def render_chunk(rng: np.random.Generator, camera: Camera, streaks: list, peak: float = 235.0,
+                 sigma: float = 1.3, background: float = 8.0, read_noise: float = 1.5,
+                 distractor_rate: float = 0.01) -> np.ndarray:
+    """Render frames (uint8, shape (F, H, W)) from blob sub-exposure paths.
+
+    Each blob is a Gaussian spot (``sigma`` px, peak ``peak`` grey levels when static) smeared
+    along its path; the background is ``background`` plus Gaussian read noise; with probability
+    ``distractor_rate`` per frame a large bright disc (a lamp or a shiny object, radius 6–14 px,
+    not a marker) is added. Values saturate at 255.
+    """
+    import cv2
+
+    F, H, W = len(streaks), camera.height, camera.width
+    img = background + rng.normal(0, read_noise, (F, H, W)).astype(np.float32)
+    counts = np.array([len(s) for s in streaks])
+    if counts.sum():
+        pts = np.concatenate([s for s in streaks if len(s)])                 # (B, S, 2)
+        n_sub = pts.shape[1]
+        fidx = np.repeat(np.arange(F), counts)[:, None].repeat(n_sub, 1).ravel()
+        pts = pts.reshape(-1, 2)
+        ok = np.isfinite(pts).all(axis=1)
+        fidx, pts = fidx[ok], pts[ok]
+        off = np.arange(-_PATCH, _PATCH + 1)
+        base = np.round(pts).astype(int)
+        du, dv = np.meshgrid(off, off)
+        pu = base[:, 0, None] + du.ravel()[None]                              # (P, (2R+1)²)
+        pv = base[:, 1, None] + dv.ravel()[None]
+        w = np.exp(-((pu - pts[:, :1]) ** 2 + (pv - pts[:, 1:]) ** 2) / (2 * sigma ** 2)) * (peak / n_sub)
+        inside = (pu >= 0) & (pu < W) & (pv >= 0) & (pv < H)
+        flat = (fidx[:, None] * (H * W) + pv * W + pu)[inside]
+        img += np.bincount(flat, weights=w[inside], minlength=F * H * W).reshape(F, H, W).astype(np.float32)
+    frames = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    for f in np.nonzero(rng.random(F) < distractor_rate)[0]:
+        centre = (int(rng.integers(0, W)), int(rng.integers(0, H)))
+        cv2.circle(frames[f], centre, int(rng.integers(6, 15)), int(rng.integers(170, 256)), -1, cv2.LINE_AA)
+    return frames

@@ -63,7 +63,7 @@ from .recording import DEFAULT_FILES, STREAM_COLUMNS, Recording
 from .rig import Rig, load_rig
 from .trajectory import COLUMNS as TRUTH_COLUMNS
 
-__all__ = ["simulate_session", "simulate", "STYLES", "LEVELS"]
+__all__ = ["simulate_session", "simulate", "render_frames", "STYLES", "LEVELS"]
 
 STYLES = tuple(_sim_motion.STYLES)
 LEVELS = tuple(_sim_motion.LEVELS)
@@ -233,8 +233,104 @@ def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: in
     if rig is not None and not isinstance(rig, Rig):
         rig = load_rig(rig)
     rec = simulate_session(rig, n_strokes=n_strokes, seed=seed, progress=progress, **kwargs)
+    extra = None
     if frames:
-        raise NotImplementedError("frame rendering is not in this version yet")
-    rec.save(out)
+        extra = lambda tmp: render_frames(rec, tmp, seed=seed, progress=progress)
+    rec.save(out, extra=extra)
     rec.path = out
     return rec
+
+
+def render_frames(rec: Recording, folder: str | Path, exposure: float = 0.004, seed: int = 0,
+                  cameras=None, t_range=None, distractor_rate: float = 0.01, chunk: int = 16,
+                  progress=None) -> dict:
+    """Render 8-bit IR frames of a recording's blobs into ``folder/frames/<camera>/``.
+
+    Each camera frame of markers.csv becomes ``<index:06d>.png`` (grayscale, camera size, index =
+    the frame's position in that camera's sequence) listed in ``times.csv`` (``index, t``). Every
+    blob of markers.csv is drawn as a blurred bright spot whose intensity centroid is the blob
+    position; marker blobs are smeared along their truth motion over ``exposure`` (motion blur),
+    spurious ones stay still; the background is dark with read noise; occasional large bright
+    distractors (not markers, not in markers.csv) are added. Files are written into ``folder``
+    directly: pass the temporary folder of :meth:`Recording.save` (``extra=``) or another new
+    folder — never an existing recording.
+
+    Parameters
+    ----------
+    rec : Recording
+        Needs a markers stream; truth (if present) gives the motion blur.
+    folder : str or Path
+        Where ``frames/`` is created.
+    exposure : float
+        Exposure time (s), centred on the frame time.
+    seed : int
+        Seed of the background noise and distractors.
+    cameras : list of str, optional
+        Cameras to render (default all with blobs).
+    t_range : (float, float), optional
+        Only frames with ``t0 <= t <= t1``.
+    distractor_rate : float
+        Probability of a large bright distractor per frame.
+    chunk : int
+        Frames rendered per vectorised batch (memory ≈ chunk × 1.2 MB × 3).
+    progress : callable, optional
+        ``progress(done, total)`` in frames.
+
+    Returns
+    -------
+    dict of str → DataFrame
+        ``index, t`` per camera rendered (also set as ``rec.frames``).
+    """
+    import cv2
+
+    from .atomic import write_csv
+    from .trajectory import Trajectory
+
+    markers = rec.markers
+    if markers is None:
+        raise ValueError("render_frames needs a recording with a markers stream")
+    folder = Path(folder)
+    truth = Trajectory.from_frame(rec.truth) if rec.truth is not None else None
+    names = list(cameras) if cameras is not None else [c for c in rec.rig.camera_names
+                                                         if (markers["camera"] == c).any()]
+    groups = {}
+    total = 0
+    for name in names:
+        rows = markers[markers["camera"] == name]
+        t_all = rows["t"].to_numpy()
+        t_frames, start = np.unique(t_all, return_index=True)
+        index = np.arange(len(t_frames))
+        if t_range is not None:
+            keep = (t_frames >= t_range[0]) & (t_frames <= t_range[1])
+        else:
+            keep = np.ones(len(t_frames), bool)
+        uv = rows[["u", "v"]].to_numpy()
+        bounds = np.append(start, len(t_all))
+        groups[name] = (t_frames, index, keep, uv, bounds)
+        total += int(keep.sum())
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(5)[4])
+    done = 0
+    out = {}
+    for name in names:
+        cam = rec.rig.camera(name)
+        t_frames, index, keep, uv, bounds = groups[name]
+        target = folder / "frames" / name
+        target.mkdir(parents=True, exist_ok=True)
+        sel = np.nonzero(keep)[0]
+        for c0 in range(0, len(sel), chunk):
+            ids = sel[c0:c0 + chunk]
+            blobs = [uv[bounds[i]:bounds[i + 1]] for i in ids]
+            blobs = [b[np.isfinite(b).all(axis=1)] for b in blobs]
+            streaks = _sim_optics.blob_streaks(cam, rec.rig.paddle, t_frames[ids], blobs, truth, exposure, 7)
+            images = _sim_optics.render_chunk(rng, cam, streaks, distractor_rate=distractor_rate)
+            for i, image in zip(ids, images):
+                if not cv2.imwrite(str(target / f"{int(index[i]):06d}.png"), image):
+                    raise OSError(f"could not write frame {index[i]} of {name} into {target}")
+            done += len(ids)
+            if progress is not None:
+                progress(done, total)
+        times = pd.DataFrame({"index": index[sel], "t": t_frames[sel]})
+        write_csv(target / "times.csv", times)
+        out[name] = times
+    rec.frames = out
+    return out

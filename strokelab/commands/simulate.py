@@ -19,6 +19,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--style", choices=["backhand", "forehand"], default="backhand", help="stroke type")
     parser.add_argument("--level", choices=["normal", "vigorous"], default="normal",
                         help="normal: 3-7.5 m/s; vigorous: up to ~15 m/s, IMU saturates now and then")
+    parser.add_argument("--frames", action="store_true",
+                        help="also render 8-bit IR frames into OUT/frames/ (about 0.1 MB per frame and camera)")
     parser.add_argument("--occlusion", type=float, default=0.0, metavar="SECONDS",
                         help="one total optical blackout of this length inside every stroke")
 
@@ -32,7 +34,8 @@ def run(args) -> int:
     if not args.occlusion >= 0:
         raise InputError("must be a non-negative number of seconds", field="--occlusion")
     rec = simulate(args.out, rig=args.rig, n_strokes=args.strokes, seed=args.seed, style=args.style,
-                   level=args.level, occlusion=args.occlusion)
+                   level=args.level, occlusion=args.occlusion,
+                   frames=args.frames)
     duration = float(rec.truth["t"].iloc[-1])
     print(f"simulated {args.strokes} {args.level} {args.style} strokes ({duration:.1f} s, seed {args.seed}) "
           f"→ {args.out}")
