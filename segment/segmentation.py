@@ -1,0 +1,371 @@
+"""Segmentation: class sequence → breaking points → piece records (segments.csv).
+
+The stopping detector labels every sample static (0) or dynamic (1). Two duration rules
+(hysteresis in time) turn that label sequence into strokes:
+
+1. a static run *inside* motion shorter than ``min_rest`` (s) is bridged — a slow turnaround
+   (backswing → forward swing) never splits a stroke;
+2. a dynamic run shorter than ``min_stroke`` (s) is dropped — sway never makes a stroke.
+
+Each remaining dynamic run is one stroke; its first and last samples are the breaking points.
+Durations are measured between sample-cell edges (midpoints between samples), so a run of one
+sample at rate f lasts 1/f.
+
+Strokes that touch the first or last sample are incomplete (they began before or ended after the
+recording); they are dropped unless ``keep_partial`` (the number dropped is in
+``segments.attrs["dropped_partial"]`` and logged).
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pandas as pd
+
+from mocap.errors import InputError
+from mocap.trajectory import Trajectory
+
+from .detector import StoppingDetector
+from .features import imu_features, speed_features, trajectory_from_poses
+from .strokes import SEGMENT_COLUMNS
+
+log = logging.getLogger(__name__)
+
+MIN_REST = 0.25
+"""Default minimum rest (s): shorter static runs inside motion are bridged."""
+MIN_STROKE = 0.3
+"""Default minimum stroke (s): shorter dynamic runs are dropped."""
+
+
+def runs(mask: np.ndarray):
+    """Runs of True in a boolean sequence.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (N,)
+
+    Returns
+    -------
+    starts, stops : ndarray of int, shape (k,)
+        Run ``j`` covers samples ``starts[j]:stops[j]`` (stop exclusive).
+    """
+    m = np.asarray(mask, dtype=np.int8)
+    d = np.diff(np.concatenate([[0], m, [0]]))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def _edges(t: np.ndarray) -> np.ndarray:
+    """Cell edges (N + 1,) of sample times t (N,): midpoints, ends extended by half a step."""
+    if len(t) == 1:
+        return np.array([t[0] - 0.5, t[0] + 0.5])
+    mid = 0.5 * (t[1:] + t[:-1])
+    return np.concatenate([[2 * t[0] - mid[0]], mid, [2 * t[-1] - mid[-1]]])
+
+
+def _fill(n: int, starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
+    """Boolean (n,) that is True on the union of ``starts[j]:stops[j]``."""
+    delta = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(delta, starts, 1)
+    np.add.at(delta, stops, -1)
+    return np.cumsum(delta[:-1]) > 0
+
+
+def apply_hysteresis(labels: np.ndarray, t: np.ndarray, min_rest: float = MIN_REST,
+                     min_stroke: float = MIN_STROKE) -> np.ndarray:
+    """Apply the minimum-rest and minimum-stroke rules to a label sequence.
+
+    Parameters
+    ----------
+    labels : ndarray of int or bool, shape (N,)
+        Per-sample class (1 dynamic).
+    t : ndarray, shape (N,)
+        Sample times (s), increasing.
+    min_rest, min_stroke : float
+        Durations (s), see the module docstring.
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+        True where the sample belongs to a stroke.
+    """
+    dyn = np.asarray(labels).astype(bool)
+    edges = _edges(np.asarray(t, dtype=float))
+    n = len(dyn)
+    a, b = runs(~dyn)
+    interior = (a > 0) & (b < n)
+    short = interior & ((edges[b] - edges[a]) < min_rest)
+    dyn = dyn | _fill(n, a[short], b[short])
+    a, b = runs(dyn)
+    keep = (edges[b] - edges[a]) >= min_stroke
+    return _fill(n, a[keep], b[keep])
+
+
+def segments_from_mask(t: np.ndarray, mask: np.ndarray, signal: np.ndarray,
+                       keep_partial: bool = False) -> pd.DataFrame:
+    """The segments table of a stroke mask.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample times (s).
+    mask : ndarray of bool, shape (N,)
+        True inside strokes (:func:`apply_hysteresis`).
+    signal : ndarray, shape (N,)
+        Activity signal whose per-stroke maximum is ``peak_speed`` and whose time of maximum is
+        ``hit_time`` (speed in m/s; for IMU-only segmentation the gyro norm, rad/s).
+    keep_partial : bool
+        Keep strokes touching the first or last sample.
+
+    Returns
+    -------
+    DataFrame
+        Columns :data:`segment.strokes.SEGMENT_COLUMNS`; ``stroke`` numbered from 0.
+    """
+    t = np.asarray(t, dtype=float)
+    signal = np.asarray(signal, dtype=float)
+    a, b = runs(mask)
+    partial = (a == 0) | (b == len(t))
+    dropped = int(partial.sum()) if not keep_partial else 0
+    if not keep_partial:
+        a, b = a[~partial], b[~partial]
+    if dropped:
+        log.info("dropped %d incomplete stroke(s) touching the ends of the recording", dropped)
+    if len(a):
+        bounds = np.column_stack([a, b]).reshape(-1)
+        peak = np.maximum.reduceat(np.append(signal, 0.0), bounds)[::2]   # max over [a_j, b_j)
+        # time of each run's (first) maximum
+        seg = np.repeat(np.arange(len(a)), b - a)
+        idx = _ranges(a, b)
+        at_peak = np.flatnonzero(signal[idx] == peak[seg])
+        _, first = np.unique(seg[at_peak], return_index=True)
+        hit = t[idx[at_peak[first]]]
+    else:
+        peak = hit = np.zeros(0)
+    frame = pd.DataFrame({
+        "stroke": np.arange(len(a), dtype=int),
+        "t_start": t[a],
+        "t_end": t[b - 1],
+        "duration": t[b - 1] - t[a],
+        "peak_speed": peak,
+        "hit_time": hit,
+    }, columns=SEGMENT_COLUMNS)
+    frame.attrs["dropped_partial"] = dropped
+    return frame
+
+
+def _ranges(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Concatenation of ``arange(a[j], b[j])`` for all j, vectorised."""
+    lengths = b - a
+    offsets = np.repeat(a - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
+    return np.arange(lengths.sum()) + offsets
+
+
+def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = None,
+                     detector: StoppingDetector | None = None, min_rest: float = MIN_REST,
+                     min_stroke: float = MIN_STROKE, keep_partial: bool = False):
+    """Classify feature vectors and cut the sequence into strokes.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample times (s), strictly increasing.
+    X : ndarray, shape (N, d)
+        Features (:mod:`segment.features`); column 0 is the activity signal.
+    signal : ndarray, shape (N,), optional
+        Signal for ``peak_speed`` / ``hit_time``; default ``X[:, 0]``.
+    detector : StoppingDetector, optional
+        A fitted detector to use as is; by default a new one is fitted (unsupervised) to ``X``.
+    min_rest, min_stroke : float
+        Hysteresis durations (s).
+    keep_partial : bool
+        Keep strokes touching the ends.
+
+    Returns
+    -------
+    segments : DataFrame
+        :data:`SEGMENT_COLUMNS`.
+    detector : StoppingDetector
+        The fitted detector.
+    mask : ndarray of bool, shape (N,)
+        Stroke membership per sample.
+    """
+    t = np.asarray(t, dtype=float).reshape(-1)
+    X = np.asarray(X, dtype=float)
+    if len(t) != len(X):
+        raise InputError(f"{len(t)} times for {len(X)} feature rows")
+    if len(t) > 1 and (np.diff(t) <= 0).any():
+        raise InputError("times must strictly increase", row=int(np.argmax(np.diff(t) <= 0)) + 2, field="t")
+    if detector is None:
+        detector = StoppingDetector().fit(X)
+    labels = detector.predict(X)
+    mask = apply_hysteresis(labels, t, min_rest, min_stroke)
+    signal = X[:, 0] if signal is None else np.asarray(signal, dtype=float)
+    segments = segments_from_mask(t, mask, signal, keep_partial=keep_partial)
+    if len(segments) == 0:
+        log.warning("no stroke found (%d samples, %.1f %% classified dynamic before hysteresis)",
+                    len(t), 100.0 * labels.mean())
+    return segments, detector, mask
+
+
+def segment_trajectory(traj: Trajectory, detector: StoppingDetector | None = None, angular: bool = True,
+                       min_rest: float = MIN_REST, min_stroke: float = MIN_STROKE,
+                       keep_partial: bool = False):
+    """Segment a paddle trajectory into strokes.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Paddle trajectory (world frame).
+    detector : StoppingDetector, optional
+        Fitted detector; default: fit one to this trajectory (unsupervised, adaptive).
+    angular : bool
+        Use the angular speed as a fourth feature.
+    min_rest, min_stroke : float
+        Hysteresis durations (s).
+
+    Returns
+    -------
+    segments : DataFrame
+        :data:`SEGMENT_COLUMNS` (``peak_speed`` m/s, ``hit_time`` s at the peak speed).
+    detector : StoppingDetector
+    """
+    X = speed_features(traj, angular=angular)
+    segments, detector, _ = segment_features(traj.t, X, None, detector, min_rest, min_stroke, keep_partial)
+    return segments, detector
+
+
+def segment(traj: Trajectory, detector: StoppingDetector | None = None, min_rest: float = MIN_REST,
+            min_stroke: float = MIN_STROKE, angular: bool = True) -> pd.DataFrame:
+    """Segments of a trajectory (see :func:`segment_trajectory`, which also returns the detector)."""
+    return segment_trajectory(traj, detector, angular=angular, min_rest=min_rest, min_stroke=min_stroke)[0]
+
+
+SOURCES = ("truth", "poses", "imu")
+"""Streams of a recording :func:`segment_recording` can segment."""
+
+
+def extract_strokes(traj: Trajectory, n: int = 100, min_rest: float = MIN_REST, min_stroke: float = MIN_STROKE):
+    """Segment a trajectory and resample every stroke to ``n`` points.
+
+    Returns
+    -------
+    segments : DataFrame
+        :data:`SEGMENT_COLUMNS`.
+    strokes : StrokeSet
+        :func:`segment.resample.resample_strokes` of the segments (k × n × 6 records).
+    detector : StoppingDetector
+    """
+    from .resample import resample_strokes
+
+    segments, detector = segment_trajectory(traj, min_rest=min_rest, min_stroke=min_stroke)
+    return segments, resample_strokes(traj, segments, n=n), detector
+
+
+def segment_recording(rec, source: str = "truth", n: int = 100, min_rest: float = MIN_REST,
+                      min_stroke: float = MIN_STROKE):
+    """Segment a recording using one of its own streams.
+
+    Parameters
+    ----------
+    rec : mocap.recording.Recording
+    source : {"truth", "poses", "imu"}
+        ``truth``: truth.csv as is; ``poses``: poses.csv with velocities by smoothed
+        differentiation (:func:`segment.features.trajectory_from_poses`); ``imu``: the IMU-only
+        feature set (:func:`segment.features.imu_features`; ``peak_speed`` is then the peak gyro
+        norm in rad/s).
+    n : int
+        Points per resampled stroke.
+
+    Returns
+    -------
+    segments : DataFrame
+    strokes : StrokeSet or None
+        The resampled strokes (None for ``imu``: there is no pose to resample).
+    detector : StoppingDetector
+    """
+    if source not in SOURCES:
+        raise InputError(f"unknown source '{source}' (choose from {', '.join(SOURCES)})")
+    frame = getattr(rec, source)
+    path = getattr(rec, "path", None)
+    if frame is None:
+        raise InputError(f"the recording has no {source} stream", file=path)
+    if source == "imu":
+        segments, detector = segment_imu(frame, rec.rig.gravity, min_rest, min_stroke)
+        return segments, None, detector
+    traj = Trajectory.from_frame(frame, source=path) if source == "truth" else trajectory_from_poses(frame)
+    return extract_strokes(traj, n=n, min_rest=min_rest, min_stroke=min_stroke)
+
+
+def segment_imu(imu_frame: pd.DataFrame, gravity, min_rest: float = MIN_REST, min_stroke: float = MIN_STROKE):
+    """Segment an IMU stream alone (:func:`segment.features.imu_features`).
+
+    Parameters
+    ----------
+    imu_frame : DataFrame
+        The v1 ``imu`` stream (``t`` s, gyro rad/s, specific force m/s², sensor frame).
+    gravity : array_like, shape (3,) or float
+        Gravity (m/s², world frame) or its magnitude.
+
+    Returns
+    -------
+    segments : DataFrame
+        :data:`SEGMENT_COLUMNS`; ``peak_speed`` is the peak gyro norm (rad/s) and ``hit_time`` its time.
+    detector : StoppingDetector
+    """
+    if "t" not in imu_frame.columns:
+        raise InputError("missing column", field="t")
+    X = imu_features(imu_frame, gravity)
+    segments, detector, _ = segment_features(imu_frame["t"].to_numpy(dtype=float), X, None, None,
+                                             min_rest, min_stroke)
+    return segments, detector
+
+
+def score_segments(segments: pd.DataFrame, truth: pd.DataFrame, tolerance: float = 0.06) -> dict:
+    """Score detected segments against true strokes (one-to-one matching by overlap).
+
+    Parameters
+    ----------
+    segments, truth : DataFrame
+        Columns ``t_start, t_end`` (s).
+    tolerance : float
+        Boundary tolerance (s) for ``boundaries_within_tol``.
+
+    Returns
+    -------
+    dict
+        ``n_true``, ``n_detected``, ``matched`` (a true stroke overlapped by exactly one segment
+        that overlaps no other true stroke), ``missed``, ``split`` (true strokes overlapped by ≥ 2
+        segments), ``merged`` (segments overlapping ≥ 2 true strokes), ``invented`` (segments
+        overlapping none), ``precision``, ``recall``, ``f1``, ``start_error_mean_ms`` /
+        ``end_error_mean_ms`` (signed mean, detected − true), ``boundary_error_mean_ms`` and
+        ``boundary_error_max_ms`` (absolute, over both boundaries of matched strokes),
+        ``boundaries_within_tol`` (fraction of matched boundaries within ``tolerance``).
+    """
+    s0 = segments["t_start"].to_numpy(dtype=float)
+    s1 = segments["t_end"].to_numpy(dtype=float)
+    g0 = truth["t_start"].to_numpy(dtype=float)
+    g1 = truth["t_end"].to_numpy(dtype=float)
+    overlap = (s0[:, None] < g1[None, :]) & (s1[:, None] > g0[None, :])   # (k_det, k_true)
+    per_true = overlap.sum(axis=0)
+    per_det = overlap.sum(axis=1)
+    one_one = overlap & (per_det[:, None] == 1) & (per_true[None, :] == 1)
+    di, gi = np.nonzero(one_one)
+    n_det, n_true, matched = len(s0), len(g0), len(di)
+    precision = matched / n_det if n_det else 0.0
+    recall = matched / n_true if n_true else 0.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    e0 = s0[di] - g0[gi]
+    e1 = s1[di] - g1[gi]
+    both = np.abs(np.concatenate([e0, e1]))
+    nan = float("nan")
+    return {
+        "n_true": n_true, "n_detected": n_det, "matched": matched,
+        "missed": int((per_true == 0).sum()), "split": int((per_true >= 2).sum()),
+        "merged": int((per_det >= 2).sum()), "invented": int((per_det == 0).sum()),
+        "precision": precision, "recall": recall, "f1": f1,
+        "start_error_mean_ms": 1e3 * float(e0.mean()) if matched else nan,
+        "end_error_mean_ms": 1e3 * float(e1.mean()) if matched else nan,
+        "boundary_error_mean_ms": 1e3 * float(both.mean()) if matched else nan,
+        "boundary_error_max_ms": 1e3 * float(both.max()) if matched else nan,
+        "boundaries_within_tol": float((both <= tolerance).mean()) if matched else nan,
+    }
