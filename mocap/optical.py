@@ -263,28 +263,47 @@ class OpticalTracker:
         markers[cand.frame[k], lab3[lab3 >= 0]] = cand.X[k]
         obs_blob[cand.frame[k], :, lab3[lab3 >= 0]] = cand.views[k]
         # remaining pixel observations: blobs near projected markers (posed or interpolated frames)
-        pix = self._pixel_observations(cams, uv, obs_blob, pi, qi, oi, model)
+        obs_blob = self._pixel_observations(cams, uv, obs_blob, pi, qi, oi, model)
+        # partial frames with enough labelled pixels: pose by reprojection error from the interpolation
+        n_cam = (obs_blob >= 0).sum(1)                                            # (F,M) views per marker
+        partial_pose = oi & ~full & ((n_cam > 0).sum(1) >= M) & ((n_cam >= 2).sum(1) >= 2) & self.refine
+        if partial_pose.any():
+            Ri = quat.to_matrix(np.where(partial_pose[:, None], qi, quat.IDENTITY))
+            Rp, tp, Hp, rp = self._refine(np.where(partial_pose[:, None, None], Ri, np.nan),
+                                          np.where(partial_pose[:, None], pi, np.nan), model, cams, xy,
+                                          obs_blob, partial_pose, iterations=5)
+            good = partial_pose & (rp < self.max_rms) & (np.linalg.norm(tp - pi, axis=1) < self.prediction_gate)
+            p[good] = tp[good]
+            q[good] = quat.from_matrix(Rp[good])
+            H[good] = Hp[good]
+            rms_px[good] = rp[good]
+            full_pose = full | good
+        else:
+            full_pose = full
+        f_, c_, m_ = np.nonzero(obs_blob >= 0)
+        pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
         sigma = self.pixel_sigma
         if sigma is None:
             sigma = float(np.nanmedian(rms_px[full])) if np.isfinite(rms_px[full]).any() else 0.25
             sigma = max(sigma, 0.05)
         cov = np.full((F, 6, 6), np.nan)
-        if self.refine and full.any():
-            Hf = H[full] + 1e-12 * np.eye(6)
-            cov[full] = sigma ** 2 * np.linalg.inv(Hf)
+        if self.refine and full_pose.any():
+            Hf = H[full_pose] + 1e-12 * np.eye(6)
+            cov[full_pose] = sigma ** 2 * np.linalg.inv(Hf)
         n_vis = np.isfinite(markers).all(-1).sum(1)
-        info = {"frames": int(F), "frames_with_pose": int(full.sum()), "candidates": int(len(cand.frame)),
-                "partial_frames": int(((n_vis > 0) & ~full).sum()), "pixel_observations": int(len(pix[0])),
+        info = {"frames": int(F), "frames_with_pose": int(full_pose.sum()),
+                "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
+                "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
-        return OpticalObservations(t, p, q, full.copy(), markers, *pix, pose_cov=cov, source="markers", info=info)
+        return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
 
-    def _refine(self, R, tt, model, cams, xy, obs_blob, full):
+    def _refine(self, R, tt, model, cams, xy, obs_blob, full, iterations=3):
         F, C, M = obs_blob.shape
         b = np.where(obs_blob >= 0, obs_blob, 0)
         pts = xy[np.arange(F)[:, None, None], np.arange(C)[None, :, None], b]       # (F,C,M,2)
         mask = (obs_blob >= 0) & full[:, None, None]
-        return refine_pose_reprojection(R, tt, model, cams, pts, mask)
+        return refine_pose_reprojection(R, tt, model, cams, pts, mask, iterations=iterations)
 
     def _pixel_observations(self, cams, uv, obs_blob, p, q, ok, model):
         F, C, B, _ = uv.shape
@@ -310,9 +329,7 @@ class OpticalTracker:
                 np.add.at(blob_claims, (np.nonzero(take)[0], best[take]), 1)
                 take &= blob_claims[np.arange(F)[:, None], best] == 1
                 obs[:, c] = np.where(take, best, obs[:, c])
-        f, c, m = np.nonzero(obs >= 0)
-        uvk = uv[f, c, obs[f, c, m]]
-        return f, c, m, uvk
+        return obs
 
 
 def _markers3d_arrays(rec):
@@ -394,28 +411,49 @@ def _segments(t: np.ndarray, gap_factor: float = 2.5):
     return start
 
 
-def optical_trajectory(source, tracker: OpticalTracker | None = None) -> Trajectory:
+def _savgol(x, window, polyorder, h):
+    from scipy.signal import savgol_filter
+    return (savgol_filter(x, window, polyorder, axis=0),
+            savgol_filter(x, window, polyorder, deriv=1, delta=h, axis=0))
+
+
+def optical_trajectory(source, tracker: OpticalTracker | None = None, position_window: int = 1,
+                       orientation_window: int = 7, polyorder: int = 3) -> Trajectory:
     """Optical-only paddle trajectory at the optical frame times that have a pose.
 
-    Velocities by central differences (one-sided at the ends of continuous segments; a segment is
-    broken where a gap exceeds 2.5 × the median frame step); angular velocity (world frame) from
-    quaternion differences ``log(q_{k+1} ⊗ q_{k-1}*) / Δt``. Isolated samples get zero velocity.
+    The per-frame poses are split into continuous segments (a gap above 2.5 × the median frame
+    step breaks a segment). By default positions are the per-frame poses and velocities central
+    differences (one-sided at segment ends; a single sample gets zero velocity). Within segments of
+    at least the window length, a Savitzky–Golay filter of ``polyorder`` smooths the positions
+    (``position_window``) and the sign-continuous quaternion components (``orientation_window``),
+    the velocities being the filter's analytic derivative; angular velocity (world frame) is
+    ``2 q̇ ⊗ q*``. Window 1 = no smoothing. The defaults come from benchmarks/optical.py: on the
+    default simulated rig the per-frame position is already at its ~1 mm noise floor and smoothing
+    it at 60 Hz biases fast strokes by millimetres, while a 7-frame cubic on the orientation cuts
+    its error by ~40 %.
 
     Parameters
     ----------
     source : Recording or OpticalObservations
     tracker : OpticalTracker, optional
+    position_window, orientation_window : int
+        Odd Savitzky–Golay windows (frames); 1 = no smoothing.
+    polyorder : int
 
     Returns
     -------
     Trajectory
+        World frame, paddle origin; times are the optical frame times with a pose.
     """
     obs = source if isinstance(source, OpticalObservations) else optical_observations(source, tracker)
     ok = obs.pose_ok & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1)
-    t, p = obs.t[ok], obs.p[ok]
-    q = quat.make_continuous(quat.normalize(obs.q[ok])) if ok.any() else np.zeros((0, 4))
+    t, p = obs.t[ok], obs.p[ok].copy()
     if len(t) == 0:
         raise InputError("no optical frame gave a paddle pose")
+    for wdw in (position_window, orientation_window):
+        if wdw < 1 or (wdw > 1 and (wdw % 2 == 0 or polyorder >= wdw)):
+            raise ValueError("windows must be 1 or odd and larger than polyorder")
+    q = quat.make_continuous(quat.normalize(obs.q[ok]))
     start = _segments(t)
     end = np.concatenate([start[1:], [True]])
     N = len(t)
@@ -425,6 +463,17 @@ def optical_trajectory(source, tracker: OpticalTracker | None = None) -> Traject
     dt = t[hi] - t[lo]
     safe = np.where(dt > 0, dt, 1.0)
     v = np.where((dt > 0)[:, None], (p[hi] - p[lo]) / safe[:, None], 0.0)
-    dq = quat.multiply(q[hi], quat.conjugate(q[lo]))
-    w = np.where((dt > 0)[:, None], quat.log(dq) / safe[:, None], 0.0)
+    w = np.where((dt > 0)[:, None], quat.log(quat.multiply(q[hi], quat.conjugate(q[lo]))) / safe[:, None], 0.0)
+    bounds = np.flatnonzero(np.concatenate([start, [True]]))
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        h = float(np.median(np.diff(t[a:b]))) if b - a > 1 else 1.0
+        if position_window > 1 and b - a >= position_window:
+            p[a:b], v[a:b] = _savgol(p[a:b], position_window, polyorder, h)
+        if orientation_window > 1 and b - a >= orientation_window:
+            qs, dqs = _savgol(q[a:b], orientation_window, polyorder, h)
+            norm = np.linalg.norm(qs, axis=1, keepdims=True)
+            qs = qs / norm
+            dqs = dqs / norm - qs * np.sum(qs * dqs / norm, axis=1, keepdims=True)
+            q[a:b] = qs
+            w[a:b] = 2.0 * quat.multiply(dqs, quat.conjugate(qs))[:, 1:]
     return Trajectory(t, p, quat.normalize(q), v, w)
