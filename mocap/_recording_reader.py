@@ -27,6 +27,8 @@ from .recording import STREAM_COLUMNS, Recording
 from .rig import Rig
 
 SESSION_FILE = "session.json"
+SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json"
+"""JSON Schema (draft 2020-12) of session.json, shipped as package data."""
 FORMAT_NAME = "strokelab-recording"
 FORMAT_VERSION = 1
 OPTICAL_ROLES = ("markers", "markers3d", "poses")
@@ -125,6 +127,11 @@ def read_session(path: Path) -> dict:
     if not isinstance(session, dict):
         raise InputError("must be a JSON object", file=path)
     return session
+
+
+def session_schema() -> dict:
+    """The JSON Schema of ``session.json`` (draft 2020-12) as a dict."""
+    return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
 
 
 def read_frame(rec: Recording, camera: str, index: int) -> np.ndarray:
@@ -355,7 +362,7 @@ def _require_increasing(t: np.ndarray, path: Path, strict: bool = True, rows: np
         return
     row = int(rows[i + 1] if rows is not None else i + 1) + 1
     kind = "duplicate timestamp" if d[i] == 0 else "time goes backwards"
-    raise InputError(f"{kind}: {t[i + 1]!r} after {t[i]!r}{what}", file=path, row=row, field="t")
+    raise InputError(f"{kind}: {float(t[i + 1])!r} after {float(t[i])!r}{what}", file=path, row=row, field="t")
 
 
 def _require_integers(frame: pd.DataFrame, path: Path, col: str, low: int | None = None,
@@ -363,7 +370,7 @@ def _require_integers(frame: pd.DataFrame, path: Path, col: str, low: int | None
     a = frame[col].to_numpy()
     i = _first(a != np.round(a))
     if i is not None:
-        raise InputError(f"must be an integer, got {a[i]!r}", file=path, row=i + 1, field=col)
+        raise InputError(f"must be an integer, got {float(a[i])!r}", file=path, row=i + 1, field=col)
     if low is not None and (i := _first(a < low)) is not None:
         raise InputError(f"must be >= {low}, got {int(a[i])}", file=path, row=i + 1, field=col)
     if high is not None and (i := _first(a >= high)) is not None:
@@ -500,7 +507,7 @@ def _check_markers(frame, path, rig, session):
     for k, name in enumerate(categories):
         rows = np.flatnonzero(codes == k)
         tk = t[rows]
-        _require_increasing(tk, path, strict=False, rows=rows, what=f" for camera {name!r}")
+        _require_increasing(tk, path, strict=False, rows=rows, what=f" for camera {str(name)!r}")
         camera = rig.camera(str(name))
         uk, vk = u[rows], v[rows]
         outside = ~empty[rows] & ~((uk >= -1.5) & (uk <= camera.width + 0.5) &
@@ -508,7 +515,7 @@ def _check_markers(frame, path, rig, session):
         if (i := _first(outside)) is not None:
             field = "u" if not (-1.5 <= uk[i] <= camera.width + 0.5) else "v"
             raise InputError(f"blob ({uk[i]:.6g}, {vk[i]:.6g}) px lies outside the {camera.width}x{camera.height} "
-                             f"image of camera {name!r}", file=path, row=int(rows[i]) + 1, field=field)
+                             f"image of camera {str(name)!r}", file=path, row=int(rows[i]) + 1, field=field)
         if len(rows) < 2:
             continue
         new_frame = np.concatenate([[True], np.diff(tk) > 0])
@@ -523,7 +530,7 @@ def _check_markers(frame, path, rig, session):
             & ~empty[rows][order][1:]
         if (i := _first(same)) is not None:
             row = int(rows[max(order[i], order[i + 1])]) + 1
-            raise InputError(f"duplicate blob: camera {name!r} at t = {tk[order[i]]!r} already has a blob "
+            raise InputError(f"duplicate blob: camera {name!r} at t = {float(tk[order[i]])!r} already has a blob "
                              "at this pixel", file=path, row=row, field="u")
 
 
@@ -538,7 +545,7 @@ def _check_markers3d(frame, path, rig, session):
         dup = (np.diff(t[order]) == 0) & (np.diff(marker[order]) == 0)
         if (i := _first(dup)) is not None:
             row = int(max(order[i], order[i + 1])) + 1
-            raise InputError(f"duplicate row for marker {int(marker[order[i]])} at t = {t[order[i]]!r}",
+            raise InputError(f"duplicate row for marker {int(marker[order[i]])} at t = {float(t[order[i]])!r}",
                              file=path, row=row, field="marker")
 
 
@@ -556,9 +563,9 @@ def _check_strokes(frame, path, rig, session):
     t0 = frame["t_start"].to_numpy()
     t1 = frame["t_end"].to_numpy()
     if (i := _first(t1 <= t0)) is not None:
-        raise InputError(f"t_end {t1[i]!r} is not after t_start {t0[i]!r}", file=path, row=i + 1, field="t_end")
+        raise InputError(f"t_end {float(t1[i])!r} is not after t_start {float(t0[i])!r}", file=path, row=i + 1, field="t_end")
     if len(t0) > 1 and (i := _first(np.diff(t0) <= 0)) is not None:
-        raise InputError(f"strokes must be listed in time order: t_start {t0[i + 1]!r} after {t0[i]!r}",
+        raise InputError(f"strokes must be listed in time order: t_start {float(t0[i + 1])!r} after {float(t0[i])!r}",
                          file=path, row=i + 2, field="t_start")
     ids = frame["stroke"].to_numpy()
     order = np.argsort(ids, kind="stable")
