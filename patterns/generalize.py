@@ -1,0 +1,244 @@
+"""Generalisation to unseen hitting points: PCA scores predicted from the hitting position.
+
+Three predictors of the scores ``s`` (m,) and of the timing ``[pre, post]`` durations (s) from the
+input ``x`` (hitting position, m, world frame; optionally followed by the incoming ball velocity,
+m/s, world frame):
+
+* ``"lwr"`` — locally weighted regression (seed 003): a local linear model fitted at each query
+  by weighted least squares with Gaussian weights ``exp(-|x - x_i|² / 2h²)`` on standardised
+  inputs; the bandwidth ``h`` is chosen by leave-one-out cross-validation.
+* ``"condition"`` — Gaussian conditioning (as ProMPs condition on a via-point): the scores'
+  distribution ``N(0, diag(explained variance))`` conditioned on the hitting position, which is
+  linear in the scores, ``p_hit = μ_h + C_h s``.
+* ``"lwr+condition"`` (default) — the LWR prediction as the prior mean with the LWR's
+  leave-one-out residual covariance, conditioned on the hitting position.
+* ``"ridge"`` — a global linear ridge baseline (scikit-learn ``RidgeCV``).
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.linear_model import RidgeCV
+
+from mocap.errors import InputError
+
+METHODS = ("lwr+condition", "lwr", "condition", "ridge")
+
+
+class ExtrapolationWarning(UserWarning):
+    """A hitting point lies outside the demonstrated range (the prediction extrapolates)."""
+
+
+class LWRMap(BaseEstimator, RegressorMixin):
+    """Locally weighted (linear) regression, vectorised over queries.
+
+    Parameters
+    ----------
+    bandwidth : float or None
+        Kernel width in standardised input units; None = choose from ``bandwidths`` by
+        leave-one-out error.
+    ridge : float
+        Tikhonov term on the local slopes (standardised units), keeps sparse neighbourhoods stable.
+    bandwidths : tuple of float
+        Grid searched when ``bandwidth`` is None.
+
+    Attributes
+    ----------
+    bandwidth_ : float
+    loo_residuals_ : ndarray, shape (k, p)
+        Leave-one-out residuals at the chosen bandwidth.
+    """
+
+    def __init__(self, bandwidth=None, ridge=1e-3, bandwidths=(0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)):
+        self.bandwidth = bandwidth
+        self.ridge = ridge
+        self.bandwidths = bandwidths
+
+    def fit(self, X, Y) -> "LWRMap":
+        X = np.asarray(X, dtype=float)
+        Y = np.asarray(Y, dtype=float)
+        self._y1 = Y.ndim == 1
+        Y = Y.reshape(len(Y), -1)
+        self.x_mean_ = X.mean(axis=0)
+        self.x_std_ = np.where(X.std(axis=0) > 0, X.std(axis=0), 1.0)
+        self.X_ = (X - self.x_mean_) / self.x_std_
+        self.Y_ = Y
+        grid = [self.bandwidth] if self.bandwidth is not None else list(self.bandwidths)
+        best = None
+        for h in grid:
+            res = Y - self._predict_std(self.X_, h, loo=True)
+            err = float(np.sum(res**2))
+            if best is None or err < best[0]:
+                best = (err, h, res)
+        _, self.bandwidth_, self.loo_residuals_ = best
+        return self
+
+    def _predict_std(self, Z: np.ndarray, h: float, loo: bool = False) -> np.ndarray:
+        d = Z[:, None, :] - self.X_[None, :, :]                     # (q, k, d)
+        w = np.exp(-0.5 * np.sum(d**2, axis=2) / h**2)              # (q, k)
+        if loo:
+            np.fill_diagonal(w, 0.0)
+        a = np.concatenate([np.ones(d.shape[:2] + (1,)), -d], axis=2)  # local design [1, x_i - x_q]
+        g = np.einsum("qk,qki,qkj->qij", w, a, a)
+        reg = np.full(a.shape[2], self.ridge)
+        reg[0] = 1e-12
+        g += np.eye(a.shape[2]) * reg * np.maximum(w.sum(axis=1), 1e-12)[:, None, None]
+        rhs = np.einsum("qk,qki,kp->qip", w, a, self.Y_)
+        beta = np.linalg.solve(g, rhs)
+        return beta[:, 0, :]
+
+    def predict(self, X) -> np.ndarray:
+        Z = (np.atleast_2d(np.asarray(X, dtype=float)) - self.x_mean_) / self.x_std_
+        out = self._predict_std(Z, self.bandwidth_)
+        return out[:, 0] if self._y1 else out
+
+
+def condition_on_hit(prior_mean: np.ndarray, prior_cov: np.ndarray, hit_mean: np.ndarray,
+                     hit_modes: np.ndarray, target: np.ndarray, noise: float = 1e-4):
+    """Gaussian conditioning of scores on a linear observation of the hitting pose.
+
+    Parameters
+    ----------
+    prior_mean : ndarray, shape (m,)
+    prior_cov : ndarray, shape (m, m)
+        Score distribution (m², PCA metric).
+    hit_mean : ndarray, shape (c,)
+        Mean-stroke value of the observed hit features (e.g. position, m).
+    hit_modes : ndarray, shape (c, m)
+        How each mode moves the observed features.
+    target : ndarray, shape (c,)
+        Requested hit features.
+    noise : float
+        Observation standard deviation (same units as ``target``).
+
+    Returns
+    -------
+    (ndarray (m,), ndarray (m, m))
+        Posterior mean and covariance.
+    """
+    h = np.asarray(hit_modes, dtype=float)
+    s = h @ prior_cov @ h.T + noise**2 * np.eye(h.shape[0])
+    gain = np.linalg.solve(s, h @ prior_cov).T                  # (m, c)
+    innovation = np.asarray(target, dtype=float) - (hit_mean + h @ prior_mean)
+    return prior_mean + gain @ innovation, prior_cov - gain @ h @ prior_cov
+
+
+class ScorePredictor:
+    """Predict PCA scores and timing from the hitting point.
+
+    Parameters
+    ----------
+    method : str
+        One of :data:`METHODS`.
+    noise : float
+        Hit-position observation std for the conditioning (m).
+
+    Attributes
+    ----------
+    X_ : ndarray, shape (k, d)
+        Training inputs (hit position (m) [+ ball velocity (m/s)]).
+    """
+
+    def __init__(self, method: str = "lwr+condition", noise: float = 1e-4):
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        self.method = method
+        self.noise = noise
+
+    def fit(self, X, scores, durations, explained_variance, hit_mean, hit_modes) -> "ScorePredictor":
+        """Fit on k demonstrations.
+
+        Parameters
+        ----------
+        X : ndarray, shape (k, d)
+            Hit position (m, world frame), optionally followed by extra inputs.
+        scores : ndarray, shape (k, m)
+        durations : ndarray, shape (k, 2)
+            ``[pre-hit, post-hit]`` durations (s).
+        explained_variance : ndarray, shape (m,)
+        hit_mean : ndarray, shape (3,)
+            Mean stroke's hitting position (m).
+        hit_modes : ndarray, shape (3, m)
+            Modes' effect on the hitting position (m per unit score).
+        """
+        self.X_ = np.asarray(X, dtype=float)
+        self.scores_ = np.asarray(scores, dtype=float)
+        self.durations_ = np.asarray(durations, dtype=float)
+        self.prior_cov_ = np.diag(np.asarray(explained_variance, dtype=float))
+        self.hit_mean_ = np.asarray(hit_mean, dtype=float)
+        self.hit_modes_ = np.asarray(hit_modes, dtype=float)
+        if self.method in ("lwr", "lwr+condition"):
+            self.score_map_ = LWRMap().fit(self.X_, self.scores_)
+            self.duration_map_ = LWRMap().fit(self.X_, self.durations_)
+            res = self.score_map_.loo_residuals_
+            self.residual_cov_ = res.T @ res / max(len(res) - 1, 1)
+        elif self.method == "ridge":
+            alphas = np.logspace(-6, 2, 17)
+            self._sx = (self.X_.mean(axis=0), np.where(self.X_.std(axis=0) > 0, self.X_.std(axis=0), 1.0))
+            z = (self.X_ - self._sx[0]) / self._sx[1]
+            self.score_map_ = RidgeCV(alphas=alphas).fit(z, self.scores_)
+            self.duration_map_ = RidgeCV(alphas=alphas).fit(z, self.durations_)
+        return self
+
+    def predict(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """Scores (m,) and ``[pre, post]`` durations (s) for one input x (d,)."""
+        x = np.asarray(x, dtype=float).reshape(1, -1)
+        if x.shape[1] != self.X_.shape[1]:
+            raise ValueError(f"input must have {self.X_.shape[1]} values, got {x.shape[1]}")
+        target = x[0, :3]
+        if self.method == "condition":
+            s, _ = condition_on_hit(np.zeros(self.scores_.shape[1]), self.prior_cov_, self.hit_mean_,
+                                    self.hit_modes_, target, self.noise)
+            return s, self.durations_.mean(axis=0)
+        if self.method == "ridge":
+            z = (x - self._sx[0]) / self._sx[1]
+            return self.score_map_.predict(z)[0], self.duration_map_.predict(z)[0]
+        s = self.score_map_.predict(x)[0]
+        d = self.duration_map_.predict(x)[0]
+        if self.method == "lwr+condition":
+            s, _ = condition_on_hit(s, self.residual_cov_, self.hit_mean_, self.hit_modes_, target, self.noise)
+        return s, d
+
+
+def extrapolation(X_train: np.ndarray, x: np.ndarray, margin: float = 0.1) -> dict:
+    """How far a hitting point lies from the demonstrated ones.
+
+    Parameters
+    ----------
+    X_train : ndarray, shape (k, 3)
+        Demonstrated hitting positions (m).
+    x : ndarray, shape (3,)
+        Requested hitting position (m).
+    margin : float
+        The demonstrated box is widened by this fraction of its extent on each axis.
+
+    Returns
+    -------
+    dict
+        ``outside`` (m): distance from the widened box (0 inside); ``nearest`` (m): distance to the
+        nearest demonstrated hit; ``low``, ``high`` (3,): the demonstrated box.
+    """
+    X_train = np.asarray(X_train, dtype=float)
+    x = np.asarray(x, dtype=float).reshape(3)
+    lo, hi = X_train.min(axis=0), X_train.max(axis=0)
+    pad = margin * (hi - lo)
+    gap = np.maximum(0.0, np.maximum(lo - pad - x, x - hi - pad))
+    return {"outside": float(np.linalg.norm(gap)),
+            "nearest": float(np.min(np.linalg.norm(X_train - x, axis=1))), "low": lo, "high": hi}
+
+
+def check_hit(X_train: np.ndarray, x: np.ndarray, margin: float = 0.1) -> dict:
+    """Validate a requested hitting position; warn (ExtrapolationWarning) when it is out of range."""
+    x = np.asarray(x, dtype=float).reshape(-1)
+    if x.shape != (3,) or not np.isfinite(x).all():
+        raise InputError(f"hitting position must be 3 finite numbers (m), got {x.tolist()}", field="hit")
+    info = extrapolation(X_train, x, margin)
+    if info["outside"] > 0:
+        box = ", ".join(f"{a} ∈ [{l:.3f}, {h:.3f}]" for a, l, h in zip("xyz", info["low"], info["high"]))
+        warnings.warn(f"hitting point ({x[0]:.3f}, {x[1]:.3f}, {x[2]:.3f}) m is {info['outside']:.3f} m "
+                      f"outside the demonstrated range ({box} m, widened by {margin:.0%}); nearest "
+                      f"demonstrated hit {info['nearest']:.3f} m away: the stroke is extrapolated",
+                      ExtrapolationWarning, stacklevel=3)
+    return info
