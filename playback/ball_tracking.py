@@ -1,0 +1,318 @@
+"""Ball perception: stereo observations with noise, dropouts and latency; state filters.
+
+Table frame as in :mod:`playback.ball`. Two ball cameras (pinhole, no distortion: the ball
+detector is assumed to return undistorted centroids) behind the player look at the player's half
+of the table. A ball centre is projected into both images, Gaussian pixel noise is added to the
+detected centroids, a detection may drop out, and the two rays are triangulated (linear DLT), so
+the 3-D noise is anisotropic (larger along the viewing direction) as on a real stereo rig. Each
+frame's result becomes available to the controller ``latency`` (+ jitter) seconds after exposure.
+
+Filters: :class:`EMAFilter` (seed 002: ballistic prediction mixed with each observation by per-axis
+constants) and :class:`KalmanFilter` (extended Kalman filter with gravity and quadratic drag,
+white-acceleration process noise for the unmodelled spin). Both restart their velocity estimate at
+a detected table bounce (:func:`detect_bounce`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mocap.rig import Camera, look_at
+
+from .ball import DEFAULT_BALL, BallParams, Flight
+
+
+def ball_camera(name: str, eye, target=(0.6, 0.0, 0.2), focal_px: float = 900.0,
+                width: int = 640, height: int = 480, rate_hz: float = 150.0) -> Camera:
+    """A ball camera at ``eye`` (m, table frame) looking at ``target``; no lens distortion."""
+    R, t = look_at(np.asarray(eye, float), np.asarray(target, float))
+    K = np.array([[focal_px, 0, width / 2 - 0.5], [0, focal_px, height / 2 - 0.5], [0, 0, 1.0]])
+    return Camera(name, K, np.zeros(5), R, t, width, height, rate_hz)
+
+
+def default_stereo(rate_hz: float = 150.0) -> tuple:
+    """The default stereo pair: two cameras 2.6 m apart, 1.8 m high, 1.2 m behind the end line."""
+    return (ball_camera("ball_left", (-1.2, 1.3, 1.8), rate_hz=rate_hz),
+            ball_camera("ball_right", (-1.2, -1.3, 1.8), rate_hz=rate_hz))
+
+
+def triangulate(cameras, uv: np.ndarray) -> np.ndarray:
+    """Linear (DLT) triangulation of undistorted pixels seen by several cameras.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera, length C
+    uv : ndarray, shape (C, ..., 2)
+        Pixels (px) in each camera; NaN rows give NaN points.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Points, table frame (m).
+    """
+    rows = []
+    for cam, pix in zip(cameras, uv):
+        P = cam.projection_matrix
+        rows.append(pix[..., 0:1] * P[2] - P[0])
+        rows.append(pix[..., 1:2] * P[2] - P[1])
+    A = np.stack(rows, axis=-2)                                  # (..., 2C, 4)
+    bad = ~np.isfinite(A).all(axis=(-1, -2))
+    A = np.where(bad[..., None, None], 0.0, A)
+    A = A / np.maximum(np.linalg.norm(A, axis=-1, keepdims=True), 1e-12)
+    _, _, vh = np.linalg.svd(A)
+    X = vh[..., -1, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = X[..., :3] / X[..., 3:4]
+    p[bad] = np.nan
+    return p
+
+
+@dataclass
+class Observations:
+    """Stereo ball observations of N balls on a common frame clock.
+
+    Attributes
+    ----------
+    t : ndarray, shape (F,)
+        Exposure times (s).
+    p : ndarray, shape (N, F, 3)
+        Triangulated ball centres, table frame (m); NaN where the ball was not detected in both
+        cameras or not visible.
+    available : ndarray, shape (N, F)
+        Time (s) each result reaches the controller (exposure + latency + jitter).
+    truth : ndarray, shape (N, F, 3)
+        True ball centre at the exposure times (m), for evaluation only.
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    available: np.ndarray
+    truth: np.ndarray
+
+    def valid(self) -> np.ndarray:
+        """Mask (N, F) of detected frames."""
+        return np.isfinite(self.p).all(axis=-1)
+
+    def for_ball(self, ball: int, t_now: float = np.inf):
+        """Detected frames of one ball available by ``t_now``: ``(t (K,), p (K, 3))``."""
+        m = self.valid()[ball] & (self.available[ball] <= t_now)
+        return self.t[m], self.p[ball, m]
+
+
+@dataclass
+class StereoTracker:
+    """Simulated stereo ball tracker.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Frame rate (60-150 Hz).
+    pixel_noise : float
+        Standard deviation of each detected centroid coordinate (px).
+    latency, latency_jitter : float
+        Mean latency from exposure to availability (s) and the standard deviation of its jitter.
+    dropout : float
+        Probability a camera misses the ball in a frame.
+    cameras : tuple of Camera, optional
+        Defaults to :func:`default_stereo` at ``rate_hz``.
+    """
+
+    rate_hz: float = 150.0
+    pixel_noise: float = 0.5
+    latency: float = 0.010
+    latency_jitter: float = 0.002
+    dropout: float = 0.02
+    cameras: tuple = field(default=None)
+
+    def __post_init__(self):
+        if self.cameras is None:
+            self.cameras = default_stereo(self.rate_hz)
+
+    def observe(self, flight: Flight, t_end: np.ndarray | float | None = None, seed=None) -> Observations:
+        """Observe the balls of ``flight`` (e.g. up to their hit times ``t_end``, shape (N,)).
+
+        The frame clock starts at a random phase within the first frame period.
+        """
+        rng = np.random.default_rng(seed)
+        period = 1.0 / self.rate_hz
+        t = flight.t[0] + rng.uniform(0, period) + period * np.arange(int((flight.t[-1] - flight.t[0]) / period))
+        truth, _ = flight.state_at(t)                                       # (N, F, 3)
+        uv = np.stack([cam.project(truth) for cam in self.cameras])        # (C, N, F, 2)
+        for c, cam in enumerate(self.cameras):
+            uv[c][~cam.in_image(uv[c])] = np.nan
+        uv = uv + rng.normal(scale=self.pixel_noise, size=uv.shape)
+        uv[rng.random(uv.shape[:-1]) < self.dropout] = np.nan
+        p = triangulate(self.cameras, uv)
+        if t_end is not None:
+            p[t[None, :] > np.asarray(t_end, dtype=float).reshape(-1, 1)] = np.nan
+        avail = t[None, :] + self.latency + np.abs(rng.normal(0, self.latency_jitter, p.shape[:2]))
+        return Observations(t, p, avail, truth)
+
+
+def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = 0.08) -> int | None:
+    """Index of the first observation after the first table bounce, or None.
+
+    A bounce is declared at a low observation (centre height < ``z_max``) that is followed by two
+    rising observations.
+
+    Parameters
+    ----------
+    t : ndarray, shape (K,)
+    p : ndarray, shape (K, 3)
+        Observed ball centres, table frame (m).
+    """
+    z = p[:, 2]
+    if len(z) < 3:
+        return None
+    low = (z[:-2] < z_max) & (z[1:-1] > z[:-2]) & (z[2:] > z[1:-1])
+    k = np.flatnonzero(low)
+    return int(k[0] + 1) if len(k) else None
+
+
+class EMAFilter:
+    """Seed 002's exponential-moving-average state filter.
+
+    ``x_t = (1 - alpha) f(x_{t-1}) + alpha z_t`` for the position (``z_t`` the observation) and the
+    velocity (``z_t`` the finite difference of the last two observations), ``f`` the ballistic step
+    with gravity only; per-axis mixing constants ``alpha = (0.15, 0.15, 0.25)``. The filter is
+    initialised from the first 3 observations (a 3-frame history), restarts after a gap longer than
+    ``reset_gap`` and, as the "special handling" of the paper, when a bounce is detected.
+
+    Parameters
+    ----------
+    alpha : (float, float, float)
+    reset_gap : float
+        Gap (s) after which the history is discarded.
+    gravity : ndarray, shape (3,)
+    """
+
+    def __init__(self, alpha=(0.15, 0.15, 0.25), reset_gap: float = 1.0, gravity=DEFAULT_BALL.gravity):
+        self.alpha = alpha
+        self.reset_gap = reset_gap
+        self.gravity = gravity
+        self.reset()
+
+    def reset(self):
+        self.history_ = []
+        self.p_ = None
+        self.v_ = None
+        self.t_ = None
+
+    def update(self, t: float, z: np.ndarray):
+        """Fold in observation ``z`` (3,) taken at ``t``; returns the state ``(p (3,), v (3,))`` or None."""
+        a = np.asarray(self.alpha, dtype=float)
+        g = np.asarray(self.gravity, dtype=float)
+        if self.t_ is not None and t - self.t_ > self.reset_gap:
+            self.reset()
+        hist = self.history_
+        if len(hist) >= 2 and hist[-1][1][2] < 0.08 and hist[-2][1][2] > hist[-1][1][2] < z[2]:
+            hist.clear()                                    # bounce: restart from post-bounce frames
+            self.p_ = None
+        hist.append((t, np.asarray(z, dtype=float)))
+        del hist[:-3]
+        if self.p_ is None:
+            if len(hist) < 3:
+                return None
+            ts = np.array([h[0] for h in hist])
+            ps = np.array([h[1] for h in hist])
+            coef = np.polyfit(ts - t, ps - 0.5 * g * (ts - t)[:, None] ** 2, 1)   # ballistic fit
+            self.p_, self.v_, self.t_ = coef[1], coef[0], t
+            return self.p_.copy(), self.v_.copy()
+        dt = t - self.t_
+        p_pred = self.p_ + self.v_ * dt + 0.5 * g * dt * dt
+        v_pred = self.v_ + g * dt
+        (t0, z0) = hist[-2]
+        v_obs = (z - z0) / (t - t0) + 0.5 * g * (t - t0)     # finite difference, gravity-corrected
+        self.p_ = (1 - a) * p_pred + a * z
+        self.v_ = (1 - a) * v_pred + a * v_obs
+        self.t_ = t
+        return self.p_.copy(), self.v_.copy()
+
+    def run(self, t: np.ndarray, p: np.ndarray):
+        """Filter a whole sequence: ``(t (K,), p (K, 3))`` → ``(p_hat (K, 3), v_hat (K, 3))`` (NaN until initialised)."""
+        self.reset()
+        ph = np.full((len(t), 3), np.nan)
+        vh = np.full((len(t), 3), np.nan)
+        for i in range(len(t)):
+            s = self.update(t[i], p[i])
+            if s is not None:
+                ph[i], vh[i] = s
+        return ph, vh
+
+
+class KalmanFilter:
+    """Extended Kalman filter of the ball state ``[p, v]`` with gravity and quadratic drag.
+
+    Spin (Magnus force) is not in the model; white process acceleration of spectral density
+    ``accel_noise^2`` absorbs it. The velocity is re-initialised at a detected bounce.
+
+    Parameters
+    ----------
+    position_noise : float
+        Measurement standard deviation (m) per axis.
+    accel_noise : float
+        Process acceleration standard deviation (m/s^2 per sqrt(s)).
+    params : BallParams
+    """
+
+    def __init__(self, position_noise: float = 0.003, accel_noise: float = 3.0, params: BallParams = DEFAULT_BALL):
+        self.position_noise = position_noise
+        self.accel_noise = accel_noise
+        self.params = params
+        self.reset()
+
+    def reset(self):
+        self.x_ = None
+        self.P_ = None
+        self.t_ = None
+        self._last = []
+
+    def _init(self, t, z):
+        self.x_ = np.concatenate([z, np.zeros(3)])
+        self.P_ = np.diag([self.position_noise ** 2] * 3 + [25.0] * 3)
+        self.t_ = t
+
+    def update(self, t: float, z: np.ndarray):
+        """Fold in observation ``z`` (3,) at ``t``; returns ``(p (3,), v (3,))``."""
+        z = np.asarray(z, dtype=float)
+        last = self._last
+        if len(last) >= 2 and last[-1][2] < 0.08 and last[-2][2] > last[-1][2] < z[2]:
+            self.x_[5] = -self.params.table_restitution * self.x_[5]     # bounce: flip vz, widen P
+            self.P_[3:, :] = 0.0
+            self.P_[:, 3:] = 0.0
+            self.P_[:3, :3] += np.diag([1e-4, 1e-4, 1e-4])
+            self.P_[3:, 3:] = np.diag([0.5, 0.5, 1.0]) ** 2
+        last.append(z)
+        del last[:-2]
+        if self.x_ is None:
+            self._init(t, z)
+            return self.x_[:3].copy(), self.x_[3:].copy()
+        dt = t - self.t_
+        prm = self.params
+        p, v = self.x_[:3], self.x_[3:]
+        speed = np.linalg.norm(v)
+        a = prm.gravity - prm.k_drag * speed * v
+        vm = v + 0.5 * dt * a
+        am = prm.gravity - prm.k_drag * np.linalg.norm(vm) * vm
+        x_pred = np.concatenate([p + dt * vm, v + dt * am])
+        dadv = -prm.k_drag * (speed * np.eye(3) + (np.outer(v, v) / speed if speed > 0 else 0.0))
+        F = np.eye(6)
+        F[:3, 3:] = dt * np.eye(3)
+        F[3:, 3:] += dt * dadv
+        q = self.accel_noise ** 2
+        Q = np.block([[dt ** 3 / 3 * np.eye(3), dt ** 2 / 2 * np.eye(3)],
+                      [dt ** 2 / 2 * np.eye(3), dt * np.eye(3)]]) * q
+        P = F @ self.P_ @ F.T + Q
+        S = P[:3, :3] + self.position_noise ** 2 * np.eye(3)
+        K = np.linalg.solve(S, P[:3, :]).T
+        self.x_ = x_pred + K @ (z - x_pred[:3])
+        self.P_ = P - K @ P[:3, :]
+        self.t_ = t
+        return self.x_[:3].copy(), self.x_[3:].copy()
+
+    def run(self, t: np.ndarray, p: np.ndarray):
+        """Filter a whole sequence: ``(t (K,), p (K, 3))`` → ``(p_hat (K, 3), v_hat (K, 3))``."""
+        self.reset()
+        out = [self.update(t[i], p[i]) for i in range(len(t))]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])

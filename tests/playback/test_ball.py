@@ -1,0 +1,117 @@
+"""Ball flight: closed forms (parabola, restitution, energy), symmetry, net, pitcher aim."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from playback import ball as B
+from playback.pitcher import Pitcher
+
+VAC = B.DEFAULT_BALL.without_air()
+
+
+def test_drag_free_flight_is_the_parabola():
+    p0, v0 = np.array([[2.0, 0.3, 0.5]]), np.array([[-4.0, 0.5, 1.5]])
+    fl = B.fly(p0, v0, [[10.0, 20.0, 30.0]], 0.3, dt=0.01, params=VAC, table=False, net=False)
+    t = fl.t - fl.t[0]
+    expect = p0[0] + v0[0] * t[:, None] + 0.5 * VAC.gravity * t[:, None] ** 2
+    np.testing.assert_allclose(fl.p[0], expect, atol=1e-12)
+    pq, vq = fl.state_at(np.array([0.123, 0.2555]))
+    tq = np.array([0.123, 0.2555])[:, None]
+    np.testing.assert_allclose(pq[0], p0[0] + v0[0] * tq + 0.5 * VAC.gravity * tq ** 2, atol=1e-12)
+    np.testing.assert_allclose(vq[0], v0[0] + VAC.gravity * tq, atol=1e-12)
+
+
+def test_drop_bounce_time_and_apex_follow_restitution():
+    h = 0.5
+    fl = B.fly([0.5, 0.0, h], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.8, dt=2e-3, params=VAC, net=False)
+    r, g, e = VAC.radius, 9.81, VAC.table_restitution
+    assert abs(fl.bounce_times(0)[0] - np.sqrt(2 * (h - r) / g)) < 1e-9
+    tb = fl.bounce_times(0)[0]
+    t_apex = tb + e * np.sqrt(2 * g * (h - r)) / g
+    p, v = fl.state_at(np.array([t_apex]))
+    assert abs(p[0, 0, 2] - (r + e ** 2 * (h - r))) < 1e-9
+    assert abs(v[0, 0, 2]) < 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-6, 6), st.floats(-6, 6), st.floats(-8, -0.1),
+       st.floats(-300, 300), st.floats(-300, 300), st.floats(-300, 300), st.floats(0, 0.6), st.floats(0.3, 1.0))
+def test_bounce_energy_and_normal_restitution(vx, vy, vz, wx, wy, wz, mu, e):
+    prm = replace(B.DEFAULT_BALL, table_friction=mu, table_restitution=e)
+    v, w = np.array([[vx, vy, vz]]), np.array([[wx, wy, wz]])
+    vo, wo = B.table_bounce(v, w, prm)
+    assert abs(vo[0, 2] + e * vz) < 1e-12                       # normal: -e times
+    inertia = prm.inertia_factor * prm.mass * prm.radius ** 2
+    ke = lambda vv, ww: 0.5 * prm.mass * np.sum(vv ** 2) + 0.5 * inertia * np.sum(ww ** 2)
+    ke_t = lambda vv, ww: ke(vv * [1, 1, 0], ww)
+    assert ke_t(vo, wo) <= ke_t(v, w) + 1e-12                   # friction never adds energy
+    assert ke(vo, wo) <= ke(v, w) + 1e-12
+    # angular momentum about the contact point is conserved (friction acts at it)
+    rc = np.array([0.0, 0.0, prm.radius])
+    L = lambda vv, ww: prm.mass * np.cross(rc, vv[0] * [1, 1, 0]) + inertia * ww[0]
+    np.testing.assert_allclose(L(vo, wo), L(v, w), atol=1e-12)
+
+
+def test_frictionless_bounce_scales_normal_energy_by_e_squared():
+    prm = replace(B.DEFAULT_BALL, table_friction=0.0)
+    v = np.array([[-3.0, 0.4, -2.5]])
+    vo, wo = B.table_bounce(v, np.array([[0.0, -50.0, 0.0]]), prm)
+    np.testing.assert_allclose(vo[0, :2], v[0, :2])
+    np.testing.assert_allclose(wo[0], [0.0, -50.0, 0.0])
+    assert abs(vo[0, 2] ** 2 / v[0, 2] ** 2 - prm.table_restitution ** 2) < 1e-12
+
+
+def test_rolling_ball_keeps_tangential_state():
+    v = np.array([[-3.0, 0.0, -2.0]])
+    w = np.array([[0.0, v[0, 0] / B.DEFAULT_BALL.radius, 0.0]])   # contact point at rest: rolling
+    vo, wo = B.table_bounce(v, w)
+    np.testing.assert_allclose(vo[0, :2], v[0, :2], atol=1e-12)
+    np.testing.assert_allclose(wo, w, atol=1e-9)
+
+
+def test_magnus_without_drag_conserves_energy_and_topspin_dives():
+    prm = replace(B.DEFAULT_BALL, drag_coefficient=0.0)
+    p0, v0 = np.array([[2.5, 0.0, 0.4]]), np.array([[-4.0, 0.3, 1.0]])
+    w = B.topspin_vector(v0, [80.0])
+    fl = B.fly(p0, v0, w, 0.3, dt=2e-3, params=prm, table=False, net=False)
+    energy = 0.5 * np.sum(fl.v[0] ** 2, axis=1) + 9.81 * fl.p[0, :, 2]
+    assert np.ptp(energy) < 1e-9
+    vac = B.fly(p0, v0, w, 0.3, dt=2e-3, params=VAC, table=False, net=False)
+    assert fl.p[0, -1, 2] < vac.p[0, -1, 2] - 0.01               # topspin pushes the ball down
+
+
+def test_drag_slows_the_ball():
+    fl = B.fly([2.5, 0.0, 0.4], [-5.0, 0.0, 1.0], [0.0, 0.0, 0.0], 0.3, table=False, net=False)
+    energy = 0.5 * np.sum(fl.v[0] ** 2, axis=1) + 9.81 * fl.p[0, :, 2]
+    assert (np.diff(energy) < 0).all()
+
+
+def test_mirror_symmetry_in_y():
+    p0, v0, w0 = np.array([2.2, 0.1, 0.35]), np.array([-4.0, 0.6, 1.6]), np.array([5.0, -30.0, 12.0])
+    m = np.array([1.0, -1.0, 1.0])
+    fl = B.fly(np.stack([p0, p0 * m]), np.stack([v0, v0 * m]), np.stack([w0, -w0 * m]), 1.0, dt=2e-3)
+    np.testing.assert_allclose(fl.p[1], fl.p[0] * m, atol=1e-12)
+    np.testing.assert_allclose(fl.bounces["t"][0], fl.bounces["t"][1], atol=1e-12)
+
+
+def test_net_stops_a_low_ball_and_lets_a_high_one_pass():
+    fl = B.fly([[2.2, 0.0, 0.10], [2.2, 0.0, 0.40]], [[-5.0, 0, 0.0], [-5.0, 0, 0.5]], np.zeros((2, 3)), 0.6)
+    assert fl.status[0] == B.NET and abs(fl.stops["p"][0][0] - B.NET_X) < 1e-6
+    assert fl.status[1] == B.FLYING
+
+
+def test_pitcher_hits_its_bounce_targets():
+    pitcher = Pitcher()
+    serves = pitcher.serve(8, seed=3)
+    assert len(serves) == 8
+    assert ((serves.speed >= 4.0) & (serves.speed <= 5.0)).all()
+    np.testing.assert_allclose(np.linalg.norm(serves.v0, axis=1), serves.speed)
+    fl = serves.fly(1.0, dt=2e-3)
+    tb, pb = fl.first_bounce()
+    np.testing.assert_allclose(pb[:, :2], serves.bounce_target, atol=2e-3)
+    assert (fl.status == B.FLYING).all()
+    assert "U(4, 5) m/s" in pitcher.describe()

@@ -1,0 +1,97 @@
+"""Hitting-point prediction: closed-form exactness in vacuum, accuracy on simulated serves."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from playback import ball as B
+from playback import ball_tracking as T
+from playback import hit_prediction as H
+from playback.pitcher import Pitcher
+
+VAC = replace(B.DEFAULT_BALL.without_air(), table_friction=0.0)
+
+
+def _vacuum_flight():
+    p0, v0 = np.array([[2.2, 0.0, 0.35]]), np.array([[-3.8, 0.3, 1.4]])
+    fl = B.fly(p0, v0, np.zeros((1, 3)), 1.2, dt=2e-3, params=VAC)
+    tb, _ = fl.first_bounce()
+    th, ph, vh = fl.crossing(H.HIT_X, after=tb)
+    t = np.arange(0.0, tb[0] - 0.02, 1 / 150)
+    p, _ = fl.state_at(t)
+    return fl, t, p[0], th[0], ph[0], vh[0]
+
+
+def test_two_phase_is_exact_in_vacuum_without_friction():
+    fl, t, p, th, ph, vh = _vacuum_flight()
+    pred = H.TwoPhasePredictor(params=VAC).fit(fl.bounces["v_in"], fl.bounces["v_out"])
+    np.testing.assert_allclose(pred.k_, [1.0, 1.0, -VAC.table_restitution], atol=1e-9)
+    hp = pred.predict(t, p, t[-1])
+    assert hp.phase == 1
+    assert abs(hp.t_hit - th) < 1e-7
+    np.testing.assert_allclose(hp.p_hit, ph, atol=1e-6)
+    np.testing.assert_allclose(hp.v_hit, vh, atol=1e-5)
+
+
+def test_algorithm_1_is_exact_in_vacuum_without_friction():
+    fl, t, p, th, ph, vh = _vacuum_flight()
+    hp = H.PlanePredictor(params=VAC, restitution=VAC.table_restitution).predict(t, p, t[-1])
+    assert hp.phase == 1
+    assert abs(hp.t_hit - th) < 1e-6
+    np.testing.assert_allclose(hp.p_hit, ph, atol=1e-5)
+    # a ball moving away from the plane is not hittable
+    assert H.PlanePredictor().hittable(np.array([0.5, 0, 0.3]), np.array([3.0, 0, 0]), 0.0) is None
+
+
+@pytest.fixture(scope="module")
+def noisy_serves():
+    serves = Pitcher().serve(4, seed=11)
+    fl = serves.fly(1.1, dt=2e-3)
+    tb, _ = fl.first_bounce()
+    th, ph, _ = fl.crossing(H.HIT_X, after=tb)
+    ob = T.StereoTracker().observe(fl, th, seed=5)
+    return fl, ob, tb, th, ph
+
+
+def test_drag_aware_meets_10mm_10ms_after_the_bounce(noisy_serves):
+    fl, ob, tb, th, ph = noisy_serves
+    pred = H.DragAwarePredictor()
+    for i in range(len(th)):
+        m = ob.valid()[i]
+        hp = H.prediction_history(pred, ob.t[m], ob.p[i, m], ob.available[i, m], [th[i] - 0.06])[0]
+        assert hp.phase == 2
+        assert np.linalg.norm(hp.p_hit - ph[i]) < 0.010
+        assert abs(hp.t_hit - th[i]) < 0.010
+
+
+def test_predictions_improve_after_the_bounce(noisy_serves):
+    fl, ob, tb, th, ph = noisy_serves
+    for pred in (H.TwoPhasePredictor().fit(fl.bounces["v_in"], fl.bounces["v_out"]), H.DragAwarePredictor()):
+        e1, e2 = [], []
+        for i in range(len(th)):
+            m = ob.valid()[i]
+            h1, h2 = H.prediction_history(pred, ob.t[m], ob.p[i, m], ob.available[i, m],
+                                          [tb[i] - 0.03, th[i] - 0.04])
+            assert h1.phase == 1 and h2.phase == 2
+            e1.append(np.linalg.norm(h1.p_hit - ph[i]))
+            e2.append(np.linalg.norm(h2.p_hit - ph[i]))
+        assert np.mean(e2) < np.mean(e1)
+
+
+def test_drag_free_model_misses_by_centimetres():
+    """The issue's premise: ignoring drag and spin costs several cm at the hit (noise-free data)."""
+    serves = Pitcher().serve(3, seed=12)
+    fl = serves.fly(1.1, dt=2e-3)
+    tb, _ = fl.first_bounce()
+    th, ph, _ = fl.crossing(H.HIT_X, after=tb)
+    miss = []
+    for i in range(3):
+        t = np.arange(0.0, tb[i] - 0.03, 1 / 150)
+        p, _ = fl.state_at(t)
+        hp = H.PlanePredictor().predict(t, p[i], t[-1])
+        good = H.DragAwarePredictor().predict(t, p[i], t[-1])
+        miss.append(np.linalg.norm(hp.p_hit - ph[i]))
+        assert np.linalg.norm(good.p_hit - ph[i]) < 0.01
+    assert np.mean(miss) > 0.03
