@@ -1,0 +1,50 @@
+"""``strokelab detect REC --out OUT``: IR blob detection on a recording's raw frames → OUT/markers.csv."""
+from __future__ import annotations
+
+from pathlib import Path
+
+NAME = "detect"
+HELP = "detect IR marker blobs in a recording's frames/ and write OUT/markers.csv (v1 columns t,camera,u,v)"
+DESCRIPTION = (HELP + ". Threshold (fixed or adaptive), connected components, area/radius/roundness "
+               "filters, intensity-weighted sub-pixel centroids and a dynamic search window around the "
+               "predicted markers (full frame when a marker is lost). The recording is never written to.")
+ORDER = 30
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("rec", metavar="REC", help="recording folder with frames/<camera>/times.csv + PNGs")
+    parser.add_argument("--out", required=True, metavar="OUT", help="output folder (created; must not be inside REC)")
+    parser.add_argument("--threshold", default="adaptive", metavar="T",
+                        help="grey-level threshold 0-254 or 'adaptive' (default)")
+    parser.add_argument("--window", type=int, default=24, metavar="PX",
+                        help="half-size of the dynamic search window (px, default 24)")
+    parser.add_argument("--full-frame", action="store_true", help="no dynamic window: always search the full frame")
+
+
+def run(args) -> int:
+    from mocap.atomic import write_csv
+    from mocap.blobs import BlobDetector, BlobTracker, detect_recording
+    from mocap.errors import InputError
+    from mocap.recording import Recording
+
+    rec_path = Path(args.rec).resolve()
+    out = Path(args.out).resolve()
+    if out == rec_path or rec_path in out.parents:
+        raise InputError("the output folder must not be the recording or inside it", file=args.out)
+    thr = args.threshold
+    if thr != "adaptive":
+        try:
+            thr = int(thr)
+        except ValueError:
+            raise InputError("must be an integer 0-254 or 'adaptive'", field="--threshold") from None
+        if not 0 <= thr <= 254:
+            raise InputError("must be an integer 0-254 or 'adaptive'", field="--threshold")
+    if args.window < 2:
+        raise InputError("must be at least 2 px", field="--window")
+    rec = Recording.load(rec_path)
+    n_markers = max(1, len(rec.rig.paddle.markers))
+    frame = detect_recording(rec, lambda cam: BlobTracker(BlobDetector(threshold=thr), window=args.window,
+                                                          expected=n_markers, dynamic=not args.full_frame))
+    write_csv(out / "markers.csv", frame)
+    print(f"{out / 'markers.csv'}: {len(frame)} rows")
+    return 0
