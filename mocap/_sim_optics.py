@@ -221,7 +221,9 @@ def render_chunk(rng: np.random.Generator, camera: Camera, streaks: list, peak: 
     import cv2
 
     F, H, W = len(streaks), camera.height, camera.width
-    img = background + rng.normal(0, read_noise, (F, H, W)).astype(np.float32)
+    img = rng.standard_normal((F, H, W), dtype=np.float32)
+    img *= read_noise
+    img += background
     counts = np.array([len(s) for s in streaks])
     if counts.sum():
         pts = np.concatenate([s for s in streaks if len(s)])                 # (B, S, 2)
@@ -238,8 +240,9 @@ def render_chunk(rng: np.random.Generator, camera: Camera, streaks: list, peak: 
         w = np.exp(-((pu - pts[:, :1]) ** 2 + (pv - pts[:, 1:]) ** 2) / (2 * sigma ** 2)) * (peak / n_sub)
         inside = (pu >= 0) & (pu < W) & (pv >= 0) & (pv < H)
         flat = (fidx[:, None] * (H * W) + pv * W + pu)[inside]
-        img += np.bincount(flat, weights=w[inside], minlength=F * H * W).reshape(F, H, W).astype(np.float32)
-    frames = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        np.add.at(img.reshape(-1), flat, w[inside].astype(np.float32))
+    np.rint(img, out=img)
+    frames = np.clip(img, 0, 255, out=img).astype(np.uint8)
     for f in np.nonzero(rng.random(F) < distractor_rate)[0]:
         centre = (int(rng.integers(0, W)), int(rng.integers(0, H)))
         cv2.circle(frames[f], centre, int(rng.integers(6, 15)), int(rng.integers(170, 256)), -1, cv2.LINE_AA)

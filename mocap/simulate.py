@@ -21,8 +21,9 @@ Stroke labels (truth_strokes.csv, scored by segmentation)
 ``t_start`` is the time the stroke's motion leaves the rest pose: the last knot of the rest
 sway, where velocity and acceleration of the stroke spline are exactly zero; ``t_end`` is the
 time the return motion arrives at the next rest pose (velocity and acceleration exactly zero
-again); in between there is no rest. Speed rises from 0 like a min-jerk start (∝ τ³), so a
-0.1 m/s speed threshold crosses about 20–40 ms after ``t_start`` (and before ``t_end``).
+again); in between there is no rest. Speed rises from 0 like a min-jerk start (∝ τ², with
+the acceleration growing linearly), so a 0.1 m/s speed threshold crosses about 25–40 ms after
+``t_start`` (and before ``t_end``).
 During rests the paddle-origin speed stays below ~0.05 m/s. Strokes are numbered from 0.
 
 Sensors
