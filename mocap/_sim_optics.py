@@ -190,7 +190,8 @@ def blob_streaks(camera: Camera, paddle: Paddle, frame_t: np.ndarray, frame_uv: 
         return static
     offsets = (np.arange(n_sub) - (n_sub - 1) / 2) * (exposure / max(n_sub - 1, 1))
     ts = (frame_t[:, None] + offsets[None]).ravel()
-    traj = trajectory.interpolate(ts)
+    i0, i1 = np.searchsorted(trajectory.t, [ts.min(), ts.max()])
+    traj = trajectory.slice(max(int(i0) - 1, 0), int(i1) + 1).interpolate(ts)
     pos, _ = marker_world({"p": traj.p, "q": traj.q}, paddle)
     uv_sub = camera.project(pos).reshape(len(frame_t), n_sub, -1, 2)      # (F, S, M, 2)
     mid = uv_sub[:, (n_sub - 1) // 2]                                      # (F, M, 2)
