@@ -1,0 +1,454 @@
+"""The humanoid robot arm: URDF model in a headless pybullet client, kinematics in float64.
+
+Frames
+------
+* **world** = the table frame of recording v1 (origin at the centre of the player's end line on the
+  table surface, x towards the opponent, y to the player's left, z up).  The pybullet world *is*
+  the table frame.
+* **base** = the URDF root link ``base`` (pedestal; origin on the floor under the chest, x forward,
+  y left, z up).  It is placed in the world by ``base_position`` / ``base_orientation`` — the calibration
+  that relates the robot to the capture frame, as in the paper.  The base link's inertial frame is
+  its link frame, so pybullet's base pose and the URDF base pose coincide.
+* **paddle** = the URDF link ``paddle`` whose link frame is the mocap paddle frame (origin at the
+  blade centre, z = forehand-face normal, y = handle → tip).
+
+Kinematics are computed here in float64 from the parsed URDF (pybullet's ``getLinkState`` returns
+float32-rounded values, and ``calculateJacobian`` takes its point in the link's centre-of-mass
+frame); :meth:`Arm.fk_pybullet` and :meth:`Arm.jacobian_pybullet` give pybullet's own answers for
+cross-checks.  Joint vectors ``q`` are the 7 arm joints in :attr:`Arm.joint_names` order (rad).
+"""
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mocap import quaternion as quat
+from mocap.errors import InputError
+from mocap.rig import DATA_DIR
+
+DEFAULT_URDF = DATA_DIR / "robots" / "humanoid_right_arm.urdf"
+"""The strokelab humanoid (torso, head, 7-DOF right arm, paddle)."""
+
+DEFAULT_BASE_POSITION = np.array([-0.68, 0.02, -0.76])
+"""Robot base (floor under the chest) in the table frame (m): behind the end line where the
+right-handed backhand player stood; the floor is 0.76 m below the table surface, so the right
+shoulder (1.39 m above the floor, chest leaning 10°) is at z = 0.63 m in the table frame."""
+
+DEFAULT_BASE_ORIENTATION = np.array([1.0, 0.0, 0.0, 0.0])
+"""Base orientation ``[w, x, y, z]`` (base → table): the robot faces +x, towards the net."""
+
+PADDLE_LINK = "paddle"
+BODY_LINKS = ("base", "torso", "head")
+"""Links of the robot's own body the arm must keep away from."""
+ARM_COLLISION_LINKS = ("r_upper_arm", "r_forearm", "r_hand", "paddle")
+"""Arm links checked against :data:`BODY_LINKS` (the shoulder links touch the torso by design)."""
+
+
+def _rpy_matrix(rpy) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw → rotation matrix ``Rz(y) Ry(p) Rx(r)``, shape (3, 3)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of ``(n, 3)`` arrays (``np.cross`` is ~10× slower on small arrays)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out
+
+
+def rotation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) in the table frame taking ``R`` to ``R_des``: ``exp(e) R = R_des``.
+
+    Both are (3, 3) body → table matrices; the angle |e| is in [0, π].
+    """
+    E = R_des @ R.T
+    v = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+    cos = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+    s = 0.5 * math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    angle = math.atan2(s, cos)
+    if angle > 3.0:  # near π the antisymmetric part loses the axis: use the quaternion log
+        return quat.log(quat.from_matrix(E))
+    return v * (0.5 if s < 1e-12 else angle / (2.0 * s))
+
+
+def _floats(text: str | None, default, source, field) -> np.ndarray:
+    if text is None:
+        return np.array(default, dtype=float)
+    try:
+        return np.array([float(x) for x in text.split()], dtype=float)
+    except ValueError:
+        raise InputError("not a list of numbers", file=source, field=field) from None
+
+
+@dataclass
+class _Joint:
+    name: str
+    kind: str
+    parent: str
+    child: str
+    xyz: np.ndarray
+    R: np.ndarray
+    axis: np.ndarray
+    lower: float
+    upper: float
+    velocity: float
+
+
+def _parse_urdf(path: Path) -> tuple[str, dict[str, _Joint]]:
+    """Root link name and joints by child link name."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise InputError(f"not a readable URDF ({exc})", file=path) from None
+    joints = {}
+    for j in root.findall("joint"):
+        origin = j.find("origin")
+        xyz = _floats(origin.get("xyz") if origin is not None else None, [0, 0, 0], path, "origin")
+        rpy = _floats(origin.get("rpy") if origin is not None else None, [0, 0, 0], path, "origin")
+        axis_el = j.find("axis")
+        axis = _floats(axis_el.get("xyz") if axis_el is not None else None, [1, 0, 0], path, "axis")
+        limit = j.find("limit")
+        lim = lambda k, d: float(limit.get(k, d)) if limit is not None else d  # noqa: E731
+        child = j.find("child").get("link")
+        joints[child] = _Joint(j.get("name"), j.get("type"), j.find("parent").get("link"), child,
+                               xyz, _rpy_matrix(rpy), axis / np.linalg.norm(axis),
+                               lim("lower", -np.inf), lim("upper", np.inf), lim("velocity", np.inf))
+    links = {l.get("name") for l in root.findall("link")}
+    roots = links - set(joints)
+    if len(roots) != 1:
+        raise InputError("URDF must have exactly one root link", file=path)
+    return roots.pop(), joints
+
+
+class Arm:
+    """The humanoid's 7-DOF right arm in its own pybullet DIRECT client.
+
+    Parameters
+    ----------
+    urdf : str or Path
+        Robot model; the chain root → ``paddle_link`` must hold exactly 7 revolute joints.
+    base_position : array_like, shape (3,)
+        URDF root in the table frame (m).
+    base_orientation : array_like, shape (4,)
+        ``[w, x, y, z]`` base → table.
+    paddle_link : str
+        The link whose frame is the paddle frame.
+
+    Attributes
+    ----------
+    client, body : int
+        pybullet client and body ids.
+    joint_names : list of str
+        The 7 arm joints, root to tip (q order).
+    lower, upper, velocity_limits : ndarray, shape (7,)
+        Joint position limits (rad) and velocity limits (rad/s) from the URDF.
+    """
+
+    n_joints = 7
+
+    def __init__(self, urdf=DEFAULT_URDF, base_position=DEFAULT_BASE_POSITION,
+                 base_orientation=DEFAULT_BASE_ORIENTATION, paddle_link: str = PADDLE_LINK):
+        import pybullet as pb
+
+        self._pb = pb
+        self.urdf = Path(urdf).resolve()
+        if not self.urdf.is_file():
+            raise InputError("URDF not found", file=self.urdf)
+        self.base_position = np.asarray(base_position, dtype=float).reshape(3)
+        self.base_orientation = quat.normalize(np.asarray(base_orientation, dtype=float).reshape(4))
+        self.paddle_link = paddle_link
+        root, joints = _parse_urdf(self.urdf)
+        chain, link = [], paddle_link
+        while link != root:
+            if link not in joints:
+                raise InputError(f"link '{link}' is not connected to the root", file=self.urdf, field=paddle_link)
+            chain.append(joints[link])
+            link = joints[link].parent
+        chain.reverse()
+        revolute = [j for j in chain if j.kind in ("revolute", "continuous")]
+        if len(revolute) != self.n_joints or any(j.kind not in ("revolute", "continuous", "fixed") for j in chain):
+            raise InputError(f"chain to '{paddle_link}' must have {self.n_joints} revolute joints",
+                             file=self.urdf)
+        self.joint_names = [j.name for j in revolute]
+        self.lower = np.array([j.lower for j in revolute])
+        self.upper = np.array([j.upper for j in revolute])
+        self.velocity_limits = np.array([j.velocity for j in revolute])
+        self._build_chain(chain)
+
+        self.client = pb.connect(pb.DIRECT)
+        xyzw = self.base_orientation[[1, 2, 3, 0]]
+        self.body = pb.loadURDF(str(self.urdf), self.base_position.tolist(), xyzw.tolist(),
+                                useFixedBase=True, physicsClientId=self.client)
+        self._link_index = {pb.getBodyInfo(self.body, physicsClientId=self.client)[0].decode(): -1}
+        name_to_joint = {}
+        for i in range(pb.getNumJoints(self.body, physicsClientId=self.client)):
+            info = pb.getJointInfo(self.body, i, physicsClientId=self.client)
+            name_to_joint[info[1].decode()] = i
+            self._link_index[info[12].decode()] = i
+        self.joint_indices = [name_to_joint[n] for n in self.joint_names]
+        self.paddle_index = self._link_index[paddle_link]
+        # arm joints that move each link: link index -> number of leading arm joints
+        self._moved_by = {}
+        for name in self._link_index:
+            k, link = 0, name
+            while link in joints:
+                if joints[link].kind in ("revolute", "continuous"):
+                    k = max(k, self.joint_names.index(joints[link].name) + 1) if joints[link].name in self.joint_names else k
+                link = joints[link].parent
+            self._moved_by[self._link_index[name]] = k
+        self.body_link_indices = [self._link_index[n] for n in BODY_LINKS if n in self._link_index]
+        self.arm_link_indices = [self._link_index[n] for n in ARM_COLLISION_LINKS if n in self._link_index]
+        self._pb_q = None
+
+    # ------------------------------------------------------------------ model
+    def _build_chain(self, chain):
+        """Pre-multiply the fixed transforms so FK is 7 joint rotations plus constants."""
+        Rb = quat.to_matrix(self.base_orientation)
+        R, p = Rb, self.base_position.copy()
+        pre = []  # (R_before, p_before) constants between revolute joints, in the previous joint frame
+        acc_R, acc_p = R, p
+        for j in chain:
+            acc_p = acc_p + acc_R @ j.xyz
+            acc_R = acc_R @ j.R
+            if j.kind != "fixed":
+                pre.append((acc_R, acc_p, j.axis))
+                acc_R, acc_p = np.eye(3), np.zeros(3)
+        self._pre = [(r.copy(), t.copy()) for r, t, _ in pre]
+        self._axes = np.array([a for _, _, a in pre])
+        self._tip = (acc_R.copy(), acc_p.copy())
+        K = np.array([quat.skew(a) for a in self._axes])
+        K2 = np.einsum("nij,njk->nik", K, K)
+        # frame of joint i (before its rotation) = frame after joint i-1 · (Rc_i, pc_i); the first
+        # constant (base pose + origin of joint 1) starts the product.
+        Rc = np.array([r for r, _ in self._pre])
+        pc = np.array([t for _, t in self._pre])
+        self._R0, self._p0 = np.eye(3), np.zeros(3)
+        self._preR = Rc.copy()
+        self._preRK = np.einsum("nij,njk->nik", Rc, K)
+        self._preRK2 = np.einsum("nij,njk->nik", Rc, K2)
+        self._pa = np.stack([pc, np.einsum("nij,nj->ni", Rc, self._axes)], axis=2)
+
+    def frames(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Joint origins, joint axes and the paddle pose (world frame).
+
+        Parameters
+        ----------
+        q : array_like, shape (7,)
+            Joint angles (rad).
+
+        Returns
+        -------
+        origins : ndarray, shape (7, 3)
+            Joint origins (m).
+        axes : ndarray, shape (7, 3)
+            Unit joint axes (positive rotation direction).
+        p : ndarray, shape (3,)
+            Paddle-frame origin (m).
+        R : ndarray, shape (3, 3)
+            Paddle → world rotation.
+        """
+        q = np.asarray(q, dtype=float)
+        s, c = np.sin(q), 1.0 - np.cos(q)
+        # M_i = C_i · Rot(axis_i, q_i): constant pre-rotation times the joint rotation (batched)
+        M = self._preR + s[:, None, None] * self._preRK + c[:, None, None] * self._preRK2
+        origins = np.empty((7, 3))
+        axes = np.empty((7, 3))
+        R = self._R0
+        p = self._p0
+        for i in range(7):
+            pa = R @ self._pa[i]            # (3, 2): [pre-translation, axis in the joint frame]
+            p = p + pa[:, 0]
+            origins[i] = p
+            axes[i] = pa[:, 1]
+            R = R @ M[i]
+        Rt, pt = self._tip
+        return origins, axes, p + R @ pt, R @ Rt
+
+    def fk(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Paddle pose: position (3,) in m and quaternion (4,) ``[w,x,y,z]`` paddle → table."""
+        _, _, p, R = self.frames(q)
+        return p, quat.from_matrix(R)
+
+    def fk_matrix(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Paddle pose: position (3,) and rotation matrix (3, 3), paddle → table."""
+        _, _, p, R = self.frames(q)
+        return p, R
+
+    @staticmethod
+    def _geometric_jacobian(origins, axes, point) -> np.ndarray:
+        J = np.empty((6, origins.shape[0]))
+        J[:3] = cross(axes, point - origins).T
+        J[3:] = axes.T
+        return J
+
+    def jacobian(self, q) -> np.ndarray:
+        """Geometric Jacobian of the paddle frame, shape (6, 7): rows ``[v; ω]`` in the table frame.
+
+        ``[v; ω] = J q̇`` with v the velocity of the paddle origin (m/s) and ω the angular velocity
+        (rad/s), both in the table frame.
+        """
+        origins, axes, p, _ = self.frames(q)
+        return self._geometric_jacobian(origins, axes, p)
+
+    def kinematics(self, q):
+        """Everything one control step needs: ``(p (3,), R (3,3), J (6,7), origins (7,3), axes (7,3))``."""
+        origins, axes, p, R = self.frames(q)
+        return p, R, self._geometric_jacobian(origins, axes, p), origins, axes
+
+    def point_jacobian(self, origins, axes, link_index: int, point) -> np.ndarray:
+        """Positional Jacobian (3, 7) of a world point fixed to a link (columns of later joints zero)."""
+        J = np.zeros((3, 7))
+        k = self._moved_by[link_index]
+        if k:
+            J[:, :k] = cross(axes[:k], np.asarray(point) - origins[:k]).T
+        return J
+
+    # --------------------------------------------------------------- pybullet
+    def set_joints(self, q) -> None:
+        """Place the pybullet model at joint angles ``q`` (7,) (kinematic reset, zero velocity)."""
+        pb = self._pb
+        for i, a in zip(self.joint_indices, np.asarray(q, dtype=float)):
+            pb.resetJointState(self.body, i, float(a), 0.0, physicsClientId=self.client)
+        self._pb_q = np.array(q, dtype=float)
+
+    def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
+        """pybullet joint positions (7,) rad and velocities (7,) rad/s."""
+        states = self._pb.getJointStates(self.body, self.joint_indices, physicsClientId=self.client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def paddle_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """pybullet's paddle link frame (URDF frame, not the COM frame): position (3,), ``[w,x,y,z]``.
+
+        Values come back float32-rounded (~1e-7 relative).
+        """
+        s = self._pb.getLinkState(self.body, self.paddle_index, computeForwardKinematics=True,
+                                  physicsClientId=self.client)
+        pos, xyzw = np.array(s[4]), np.array(s[5])
+        return pos, quat.normalize(xyzw[[3, 0, 1, 2]])
+
+    def fk_pybullet(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Paddle pose from pybullet (sets the joints first): position (3,), quaternion (4,)."""
+        self.set_joints(q)
+        return self.paddle_state()
+
+    def jacobian_pybullet(self, q) -> np.ndarray:
+        """pybullet ``calculateJacobian`` of the paddle-frame origin, shape (6, 7), table frame.
+
+        pybullet wants the point in the link's centre-of-mass frame (position of the point relative
+        to the COM, axes of the inertial frame); the paddle link's inertial frame is its link frame,
+        but the offset is computed anyway so the method is right for any link.
+        """
+        pb = self._pb
+        self.set_joints(q)
+        s = pb.getLinkState(self.body, self.paddle_index, computeForwardKinematics=True,
+                            physicsClientId=self.client)
+        com_p, com_xyzw = np.array(s[0]), np.array(s[1])
+        frame_p = np.array(s[4])
+        Rcom = quat.to_matrix(com_xyzw[[3, 0, 1, 2]])
+        local = Rcom.T @ (frame_p - com_p)
+        n = pb.getNumJoints(self.body, physicsClientId=self.client)
+        movable = [i for i in range(n) if pb.getJointInfo(self.body, i, physicsClientId=self.client)[2] != pb.JOINT_FIXED]
+        full = {i: 0.0 for i in movable}
+        for i, a in zip(self.joint_indices, q):
+            full[i] = float(a)
+        qs = [full[i] for i in movable]
+        Jt, Jr = pb.calculateJacobian(self.body, self.paddle_index, local.tolist(), qs, [0.0] * len(qs),
+                                      [0.0] * len(qs), physicsClientId=self.client)
+        cols = [movable.index(i) for i in self.joint_indices]
+        return np.vstack([np.array(Jt)[:, cols], np.array(Jr)[:, cols]])
+
+    def body_contacts(self, q=None, max_distance: float = 0.3):
+        """Closest points between arm links and the robot's body (pybullet ``getClosestPoints``).
+
+        Parameters
+        ----------
+        q : array_like, shape (7,), optional
+            Set the joints first (kinematic reset); None uses the current pybullet state.
+        max_distance : float
+            Pairs farther apart than this (m) are not reported.
+
+        Returns
+        -------
+        list of (distance, arm_link_index, point_on_arm (3,), normal (3,))
+            ``normal`` is the unit vector from the body towards the arm (table frame), so
+            ``∂distance/∂q = normalᵀ J_p(point_on_arm)``. Negative distance = penetration.
+        """
+        if q is not None:
+            self.set_joints(q)
+        pb = self._pb
+        out = []
+        for a in self.arm_link_indices:
+            best = None
+            for b in self.body_link_indices:
+                for c in pb.getClosestPoints(self.body, self.body, max_distance, linkIndexA=a, linkIndexB=b,
+                                             physicsClientId=self.client):
+                    if best is None or c[8] < best[0]:
+                        best = (c[8], a, np.array(c[5]), np.array(c[7]))
+            if best is not None:
+                out.append(best)
+        return out
+
+    def body_distance(self, q=None, max_distance: float = 1.0) -> float:
+        """Minimum arm–body distance (m); ``max_distance`` when nothing is nearer."""
+        contacts = self.body_contacts(q, max_distance)
+        return min((c[0] for c in contacts), default=float(max_distance))
+
+    # --------------------------------------------------------------- helpers
+    def limit_margin(self, q) -> np.ndarray:
+        """Distance to the nearer joint limit (rad), shape like ``q`` (negative = violation)."""
+        q = np.asarray(q, dtype=float)
+        return np.minimum(q - self.lower, self.upper - q)
+
+    @property
+    def shoulder(self) -> np.ndarray:
+        """Shoulder centre (first joint origin) in the table frame (m), shape (3,)."""
+        return self.frames(np.zeros(7))[0][0]
+
+    @property
+    def wrist_offset(self) -> np.ndarray:
+        """Wrist centre relative to the paddle origin, in the paddle frame (m), shape (3,)."""
+        origins, _, p, R = self.frames(np.zeros(7))
+        return R.T @ (origins[-1] - p)
+
+    @property
+    def reach(self) -> tuple[float, float]:
+        """Shoulder → wrist distance range (m): (elbow at its upper limit, arm straight)."""
+        origins, _, _, _ = self.frames(np.zeros(7))
+        l1 = np.linalg.norm(origins[3] - origins[0])
+        l2 = np.linalg.norm(origins[6] - origins[3])
+        e = max(abs(self.lower[3]), abs(self.upper[3]))
+        return float(math.sqrt(l1 * l1 + l2 * l2 + 2 * l1 * l2 * math.cos(e))), float(l1 + l2)
+
+    def clone(self) -> "Arm":
+        """A new Arm (own pybullet client) with the same model and calibration."""
+        return Arm(self.urdf, self.base_position, self.base_orientation, self.paddle_link)
+
+    def info(self) -> dict:
+        """The model and calibration as plain JSON-ready values."""
+        return {"urdf": str(self.urdf), "base_position": self.base_position.tolist(),
+                "base_orientation": self.base_orientation.tolist(), "paddle_link": self.paddle_link,
+                "joints": list(self.joint_names)}
+
+    def close(self) -> None:
+        """Disconnect the pybullet client."""
+        if getattr(self, "client", None) is not None:
+            try:
+                self._pb.disconnect(physicsClientId=self.client)
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+            self.client = None
+
+    def __del__(self):
+        self.close()

@@ -1,0 +1,205 @@
+"""The Lagrangian network of Wang, Hu & Jiang (1999) for redundant-arm inverse kinematics.
+
+Problem (one control step): minimise ½ q̇ᵀ W q̇ subject to J q̇ = ẋ, with ẋ = ẋ_d + K (x_d − x)
+(the task-space command, 6-vector ``[v; ω]`` in the table frame) and W symmetric positive definite
+(here diagonal, from :mod:`playback.weighting`).  The Lagrangian is L = ½ uᵀWu + vᵀ(Ju − ẋ);
+the network has joint-velocity neurons ``u`` (n) and Lagrange-multiplier neurons ``v`` (m):
+
+    ε u̇ = −∂L/∂u = −W u − Jᵀ v
+    ε v̇ = +∂L/∂v =  J u − ẋ
+
+(gradient descent in u, ascent in v — the signs of the paper's saddle-point form).  At
+equilibrium W u = −Jᵀ v and J u = ẋ, hence v* = −(J W⁻¹ Jᵀ)⁻¹ ẋ and
+u* = W⁻¹ Jᵀ (J W⁻¹ Jᵀ)⁻¹ ẋ, the weighted least-norm solution.  With z = [u; v] the network is the
+linear system ε ż = A z + b, A = [[−W, −Jᵀ], [J, 0]], b = [0; −ẋ]; for W ≻ 0 and J of full row
+rank every eigenvalue of A has a negative real part, so z → z*.
+
+Integration
+-----------
+ε is the network's time constant (s); the network is run for up to ``max_iter`` steps of length
+``h`` (network time, s) per control step.  The default integrator is **implicit (backward) Euler**,
+(I − (h/ε) A) z⁺ = z + (h/ε) b, which is A-stable: any h/ε is stable and large h/ε converges in a
+few steps (explicit Euler needs h/ε below ~2/|λ_max(A)| and many thousand steps when J is poorly
+conditioned).  The step is solved by block elimination: with r = h/ε,
+(I + rW + r² JᵀJ) u⁺ = u − r Jᵀ (v − r ẋ), v⁺ = v − r ẋ + r J u⁺ — one n × n SPD factorisation per
+control step (J and W are constant during it, inverted once), then two matrix–vector products
+per network step.
+**Warm start**: the state (u, v) of the previous control step is the initial state.
+**Stopping rule**: stop when a network step changes u by at most ``atol`` + ``rtol`` ‖u‖∞ and the
+constraint residual ‖J u − ẋ‖∞ (= ‖v⁺ − v‖∞ / r, free in the implicit step) is at most
+``atol`` + ``rtol`` ‖ẋ‖∞, or after ``max_iter`` network steps.  (The multipliers v converge too but
+are not needed to this precision.)  ``residual_`` reports ‖W u + Jᵀ v‖∞ / max(w) + ‖J u − ẋ‖∞.
+Defaults: ε = 1 µs (an analog network's time constant), h = 0.1 s of network time, so r = 10⁵;
+the implicit step is then close to the exact KKT solve and 2–4 steps reach 1e-10.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def weighted_least_norm(J: np.ndarray, xdot: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Closed form u = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ẋ for diagonal W.
+
+    Parameters
+    ----------
+    J : ndarray, shape (m, n)
+        Jacobian (m ≤ n, full row rank).
+    xdot : ndarray, shape (m,)
+        Task-space velocity command.
+    w : ndarray, shape (n,) or (n, n)
+        Diagonal of W (positive), or the full SPD matrix.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Joint velocities.
+    """
+    w = np.asarray(w, dtype=float)
+    if w.ndim == 2:
+        WiJt = np.linalg.solve(w, J.T)
+    else:
+        WiJt = J.T / w[:, None]
+    return WiJt @ np.linalg.solve(J @ WiJt, xdot)
+
+
+class LagrangianNetwork:
+    """Recurrent Lagrangian network solving min ½uᵀWu s.t. Ju = ẋ (Wang, Hu & Jiang 1999).
+
+    Parameters
+    ----------
+    epsilon : float
+        Network time constant ε (s).
+    step : float
+        Network integration step h (s, network time); ``step / epsilon`` is the dimensionless step.
+    method : {"implicit", "euler"}
+        Backward Euler (default, A-stable) or explicit (forward) Euler, kept for comparison.
+    atol, rtol : float
+        Stopping rule on the KKT residual (see module docstring).
+    max_iter : int
+        Maximum network steps per :meth:`solve`.
+    warm_start : bool
+        Start each solve from the previous state (u, v).
+
+    Attributes
+    ----------
+    u_ : ndarray, shape (n,)
+        Joint-velocity neurons after the last solve (rad/s).
+    v_ : ndarray, shape (m,)
+        Lagrange-multiplier neurons after the last solve.
+    n_iter_ : int
+        Network steps taken by the last solve.
+    residual_ : float
+        KKT residual after the last solve.
+    """
+
+    def __init__(self, epsilon: float = 1e-6, step: float = 0.1, method: str = "implicit",
+                 atol: float = 1e-12, rtol: float = 1e-10, max_iter: int = 50, warm_start: bool = True):
+        self.epsilon = epsilon
+        self.step = step
+        self.method = method
+        self.atol = atol
+        self.rtol = rtol
+        self.max_iter = max_iter
+        self.warm_start = warm_start
+
+    def reset(self) -> "LagrangianNetwork":
+        """Forget the warm-start state."""
+        for name in ("u_", "v_"):
+            if hasattr(self, name):
+                delattr(self, name)
+        return self
+
+    def derivative(self, J, xdot, w, u, v) -> tuple[np.ndarray, np.ndarray]:
+        """Right-hand side (u̇, v̇) of the network ODE for diagonal weights ``w`` (n,)."""
+        return (-w * u - J.T @ v) / self.epsilon, (J @ u - xdot) / self.epsilon
+
+    def _residual(self, J, xdot, w, u, v) -> float:
+        """KKT residual ‖W u + Jᵀ v‖∞ / max(w) + ‖J u − ẋ‖∞ (scale-free in W)."""
+        return float(np.abs(w * u + J.T @ v).max() / np.max(w) + np.abs(J @ u - xdot).max())
+
+    def solve(self, J: np.ndarray, xdot: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Run the network to equilibrium for one control step.
+
+        Parameters
+        ----------
+        J : ndarray, shape (m, n)
+            Jacobian (table frame rows ``[v; ω]``).
+        xdot : ndarray, shape (m,)
+            Task-space command ``[v; ω]`` (m/s, rad/s).
+        w : ndarray, shape (n,)
+            Diagonal of the weighting matrix W (positive).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Joint velocities u (rad/s), also stored as ``u_``.
+        """
+        J = np.asarray(J, dtype=float)
+        xdot = np.asarray(xdot, dtype=float)
+        w = np.asarray(w, dtype=float)
+        m, n = J.shape
+        if self.warm_start and getattr(self, "u_", None) is not None and self.u_.shape == (n,) \
+                and self.v_.shape == (m,):
+            u, v = self.u_.copy(), self.v_.copy()
+        else:
+            u, v = np.zeros(n), np.zeros(m)
+        tol = self.atol + self.rtol * float(np.abs(xdot).max())
+        r = self.step / self.epsilon
+        res = self._residual(J, xdot, w, u, v)
+        k = 0
+        if res > tol:
+            if self.method == "implicit":
+                S = r * r * (J.T @ J)
+                S[np.diag_indices(n)] += 1.0 + r * w
+                Sinv = np.linalg.inv(S)      # SPD n × n, once per control step
+                rJt = r * J.T
+                rJ = r * J
+                rxd = r * xdot
+                while k < self.max_iter:
+                    u_new = Sinv @ (u - rJt @ (v - rxd))
+                    v_new = v - rxd + rJ @ u_new
+                    k += 1
+                    # exact identities of the implicit step: J u⁺ − ẋ = (v⁺ − v)/r and
+                    # W u⁺ + Jᵀ v⁺ = (u − u⁺)/r, so the stopping test costs two max-abs
+                    du = np.abs(u_new - u).max()
+                    dv = np.abs(v_new - v).max()
+                    u, v = u_new, v_new
+                    if du <= self.atol + self.rtol * np.abs(u).max() and dv <= r * tol:
+                        break
+                res = self._residual(J, xdot, w, u, v)
+            elif self.method == "euler":
+                while k < self.max_iter:
+                    du, dv = self.derivative(J, xdot, w, u, v)
+                    u = u + self.step * du
+                    v = v + self.step * dv
+                    k += 1
+                    res = self._residual(J, xdot, w, u, v)
+                    if not np.isfinite(res) or res <= tol:
+                        break
+            else:
+                raise ValueError(f"unknown method {self.method!r}")
+        self.u_, self.v_, self.n_iter_, self.residual_ = u, v, k, res
+        return u
+
+    def simulate(self, J, xdot, w, duration: float, u0=None, v0=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Integrate the network for ``duration`` (s, network time) without a stopping rule.
+
+        Returns times (K,), u (K, n) and v (K, m) — for plots and tests of the dynamics.
+        """
+        J = np.asarray(J, dtype=float)
+        m, n = J.shape
+        u = np.zeros(n) if u0 is None else np.array(u0, dtype=float)
+        v = np.zeros(m) if v0 is None else np.array(v0, dtype=float)
+        steps = int(np.ceil(duration / self.step))
+        us, vs = [u], [v]
+        saved = (self.max_iter, self.atol, self.rtol, self.warm_start)
+        self.max_iter, self.atol, self.rtol, self.warm_start = 1, -1.0, 0.0, True
+        try:
+            self.u_, self.v_ = u, v
+            for _ in range(steps):
+                self.solve(J, xdot, w)
+                us.append(self.u_)
+                vs.append(self.v_)
+        finally:
+            self.max_iter, self.atol, self.rtol, self.warm_start = saved
+        return np.arange(steps + 1) * self.step, np.array(us), np.array(vs)

@@ -1,0 +1,512 @@
+"""Replay a desired paddle trajectory on the simulated humanoid arm (pybullet, headless).
+
+Pipeline of :func:`replay`:
+
+1. resample the desired paddle pose (table frame) at the control rate (200 Hz = the paper's 5 ms
+   servo);
+2. clip targets the arm cannot reach (wrist centre outside the shoulder's reach shell) to the
+   workspace, with a warning listing the times;
+3. closed-loop inverse kinematics at each control step: ẋ = ẋ_d + K (x_d − x) with
+   x the paddle pose of the commanded joints, W from :mod:`playback.weighting`, joint velocities from
+   the :class:`~playback.lagrangian.LagrangianNetwork` (warm-started), scaled down if any exceeds its
+   limit, joints kept inside their limits;
+4. time scaling: if the joint velocities of step 3 exceed ``velocity_margin`` × the limits, the
+   desired trajectory is slowed down uniformly (t → t0 + s (t − t0)) and step 3 is repeated;
+5. dynamics: a second pybullet client steps the arm under gravity with position control of the
+   7 joints (target position and velocity of the next control tick, motor torques bounded by the
+   URDF efforts); the paddle pose is read from pybullet's link state of the paddle link and the
+   arm–body distance from ``getClosestPoints``.
+"""
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mocap import quaternion as quat
+from mocap.atomic import write_csv, write_text
+from mocap.errors import InputError
+from mocap.trajectory import Trajectory
+
+from .arm import Arm, rotation_error
+from .lagrangian import LagrangianNetwork, weighted_least_norm
+from .weighting import Weighting
+
+REPLAY_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 8)]
+                  + ["px_des", "py_des", "pz_des", "qw_des", "qx_des", "qy_des", "qz_des",
+                     "px", "py", "pz", "qw", "qx", "qy", "qz", "pos_err", "rot_err", "body_dist"])
+"""Columns of replay.csv, in order."""
+
+READY_POSE = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
+"""Seed configuration (rad) for the first IK solve: upper arm forward, elbow bent, hand in front."""
+
+
+# ----------------------------------------------------------------------------- helpers
+def resample(desired: Trajectory, rate_hz: float) -> Trajectory:
+    """The desired trajectory at ``rate_hz`` from its first to its last time, continuous quaternions."""
+    if len(desired) < 2:
+        raise InputError("desired trajectory needs at least 2 samples")
+    dt = 1.0 / rate_hz
+    n = int(np.floor(desired.duration / dt + 1e-9)) + 1
+    t = desired.t[0] + dt * np.arange(n)
+    out = desired.interpolate(t)
+    out.q = quat.make_continuous(out.q)
+    return out
+
+
+def time_scaled(traj: Trajectory, scale: float) -> Trajectory:
+    """Slow ``traj`` down by ``scale`` ≥ 1 about its start: t → t0 + s (t − t0), v, ω → v/s, ω/s."""
+    t0 = traj.t[0]
+    return Trajectory(t0 + scale * (traj.t - t0), traj.p.copy(), traj.q.copy(), traj.v / scale, traj.w / scale)
+
+
+def clip_to_workspace(traj: Trajectory, arm: Arm, margin: float = 0.03) -> tuple[Trajectory, np.ndarray]:
+    """Move unreachable paddle positions into the arm's workspace.
+
+    The wrist centre implied by each paddle pose (paddle origin + R · wrist offset) must lie in the
+    shell ``r_min + margin ≤ |wrist − shoulder| ≤ r_max − margin`` around the shoulder (r_max = arm
+    straight, r_min = elbow at its limit); outside it, the paddle is translated (orientation kept) so
+    the wrist lands on the shell.
+
+    Returns
+    -------
+    clipped : Trajectory
+        Same times and orientations, positions moved where needed (table frame, m).
+    mask : ndarray of bool, shape (N,)
+        Samples that were moved.
+    """
+    R = quat.to_matrix(traj.q)
+    wrist = traj.p + R @ arm.wrist_offset
+    rel = wrist - arm.shoulder
+    dist = np.linalg.norm(rel, axis=1)
+    r_min, r_max = arm.reach
+    lo, hi = r_min + margin, r_max - margin
+    target = np.clip(dist, lo, hi)
+    mask = np.abs(target - dist) > 1e-12
+    p = traj.p + rel * (target / np.maximum(dist, 1e-9) - 1.0)[:, None]
+    return Trajectory(traj.t, p, traj.q, traj.v, traj.w), mask
+
+
+def _ranges(times: np.ndarray, dt: float) -> str:
+    """'0.100–0.250 s, 0.800 s' style summary of sample times."""
+    if len(times) == 0:
+        return ""
+    parts, start, prev = [], times[0], times[0]
+    for t in times[1:]:
+        if t - prev > 1.5 * dt:
+            parts.append((start, prev))
+            start = t
+        prev = t
+    parts.append((start, prev))
+    return ", ".join(f"{a:.3f} s" if b - a < 0.5 * dt else f"{a:.3f}–{b:.3f} s" for a, b in parts)
+
+
+# ----------------------------------------------------------------------------- IK loop
+@dataclass
+class IKResult:
+    """Commanded joint trajectory of the kinematic loop.
+
+    Attributes
+    ----------
+    q : ndarray, shape (N, 7)
+        Joint angles (rad) at the desired sample times.
+    qdot : ndarray, shape (N, 7)
+        Joint velocities (rad/s) used from sample k to k+1 (last row repeats the previous).
+    p : ndarray, shape (N, 3)
+        Paddle position of ``q`` (table frame, m).
+    R : ndarray, shape (N, 3, 3)
+        Paddle → table rotations of ``q``.
+    body_distance : ndarray, shape (N,)
+        Arm–body distance seen by the weighting (m; the influence distance when none nearer,
+        NaN when the weighting does not look).
+    step_us : float
+        Mean wall time of one IK step (µs): kinematics + weighting + solver.
+    velocity_limited : int
+        Steps whose joint velocities had to be scaled down to the limits.
+    """
+
+    q: np.ndarray
+    qdot: np.ndarray
+    p: np.ndarray
+    R: np.ndarray
+    body_distance: np.ndarray
+    step_us: float
+    velocity_limited: int
+
+
+class IKController:
+    """Closed-loop weighted least-norm IK, one control step at a time.
+
+    Parameters
+    ----------
+    arm : Arm
+    weighting : {"full", "limits", "identity"}
+    solver : {"network", "closed"}
+        The Lagrangian network or the closed-form weighted least-norm step (benchmark baseline).
+    gain : float
+        Task-space feedback K (1/s) as a fraction of the control rate: K = gain / dt.
+    limit_margin : float
+        Joints are kept this far (rad) inside their limits.
+    network : LagrangianNetwork, optional
+    """
+
+    def __init__(self, arm: Arm, weighting: str = "full", solver: str = "network", gain: float = 0.8,
+                 limit_margin: float = 1e-3, network: LagrangianNetwork | None = None):
+        self.arm = arm
+        self.weighting = Weighting(arm, mode=weighting)
+        self.solver = solver
+        self.gain = gain
+        self.limit_margin = limit_margin
+        self.network = network if network is not None else LagrangianNetwork()
+
+    def reset(self):
+        self.weighting.reset()
+        self.network.reset()
+
+    def step(self, q, p_des, R_des, xdot_ff, dt):
+        """One control step: returns (q_next (7,), u (7,), p (3,), R (3,3), limited: bool)."""
+        arm = self.arm
+        p, R, J, origins, axes = arm.kinematics(q)
+        w = self.weighting(q, origins, axes)
+        k = self.gain / dt
+        xdot = xdot_ff.copy()
+        xdot[:3] += k * (p_des - p)
+        xdot[3:] += k * rotation_error(R_des, R)
+        if self.solver == "network":
+            u = self.network.solve(J, xdot, w)
+        else:
+            u = weighted_least_norm(J, xdot, w)
+        if not np.all(np.isfinite(u)):
+            u = np.zeros(7)
+            self.network.reset()
+        ratio = float(np.max(np.abs(u) / arm.velocity_limits))
+        limited = ratio > 1.0
+        if limited:
+            u = u / ratio
+        lo = arm.lower + self.limit_margin
+        hi = arm.upper - self.limit_margin
+        q_next = np.clip(q + u * dt, lo, hi)
+        return q_next, (q_next - q) / dt, p, R, limited
+
+    def solve_pose(self, p_des, R_des, q0=None, iterations: int = 400, tol: float = 1e-9):
+        """Static IK for one pose from ``q0`` (default :data:`READY_POSE`): joint angles (7,)."""
+        q = np.array(READY_POSE if q0 is None else q0, dtype=float)
+        self.reset()
+        for _ in range(iterations):
+            q_next, _, p, R, _ = self.step(q, p_des, R_des, np.zeros(6), 0.01)
+            err = np.linalg.norm(p_des - p) + np.linalg.norm(rotation_error(R_des, R))
+            q = q_next
+            if err < tol:
+                break
+        self.reset()
+        return q
+
+    def track(self, desired: Trajectory, q0=None) -> IKResult:
+        """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose."""
+        n = len(desired)
+        dt = float(desired.t[1] - desired.t[0])
+        R_des = quat.to_matrix(desired.q)
+        # feed-forward task velocity from the samples themselves (consistent with any time scaling)
+        v_ff = np.zeros((n, 3))
+        w_ff = np.zeros((n, 3))
+        v_ff[:-1] = np.diff(desired.p, axis=0) / dt
+        w_ff[:-1] = quat.log(quat.multiply(desired.q[1:], quat.conjugate(desired.q[:-1]))) / dt
+        q = self.solve_pose(desired.p[0], R_des[0], q0)
+        Q = np.empty((n, 7))
+        Qd = np.zeros((n, 7))
+        P = np.empty((n, 3))
+        RR = np.empty((n, 3, 3))
+        dist = np.full(n, np.nan)
+        limited = 0
+        self.reset()
+        t_start = time.perf_counter()
+        for i in range(n):
+            # CLIK: q̇ = W-weighted least norm of ẋ_d + K (x_d(t_k) − x(q_k)), ẋ_d the forward
+            # difference to the next sample, so K = 1/dt would close the error in one tick
+            ff = np.concatenate([v_ff[i], w_ff[i]])
+            q_next, u, P[i], RR[i], lim = self.step(q, desired.p[i], R_des[i], ff, dt)
+            if self.weighting.mode == "full":
+                dist[i] = self.weighting.body.distance_
+            Q[i] = q
+            Qd[i] = u
+            limited += lim
+            q = q_next
+        step_us = (time.perf_counter() - t_start) / n * 1e6
+        Qd[-1] = Qd[-2] if n > 1 else 0.0
+        return IKResult(Q, Qd, P, RR, dist, step_us, limited)
+
+
+# ----------------------------------------------------------------------------- dynamics
+def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, substeps: int = 5,
+                      position_gain: float = 0.6, velocity_gain: float = 1.0):
+    """Step the arm under gravity with position control; returns actual states per control tick.
+
+    Parameters
+    ----------
+    arm : Arm
+        Its pybullet client is used for the simulation (reset to ``q_cmd[0]`` first).
+    q_cmd, qd_cmd : ndarray, shape (N, 7)
+        Commanded joint angles (rad) and velocities (rad/s) at the control ticks.
+    dt : float
+        Control period (s); the physics runs ``substeps`` steps per period.
+
+    Returns
+    -------
+    q : ndarray, shape (N, 7)
+        Actual joint angles (rad).
+    qd : ndarray, shape (N, 7)
+        Actual joint velocities (rad/s).
+    p : ndarray, shape (N, 3)
+        Paddle link frame origin from pybullet (table frame, m).
+    quats : ndarray, shape (N, 4)
+        Paddle link frame orientation ``[w,x,y,z]``.
+    body_dist : ndarray, shape (N,)
+        Minimum arm–body distance (m).
+    """
+    pb = arm._pb
+    c = arm.client
+    pb.resetSimulation(physicsClientId=c)
+    arm.body = pb.loadURDF(str(arm.urdf), arm.base_position.tolist(),
+                           arm.base_orientation[[1, 2, 3, 0]].tolist(), useFixedBase=True, physicsClientId=c)
+    pb.setGravity(0, 0, -9.81, physicsClientId=c)
+    pb.setTimeStep(dt / substeps, physicsClientId=c)
+    efforts = [pb.getJointInfo(arm.body, j, physicsClientId=c)[10] for j in arm.joint_indices]
+    n = len(q_cmd)
+    arm.set_joints(q_cmd[0])
+    for j, v in zip(arm.joint_indices, qd_cmd[0]):
+        pb.resetJointState(arm.body, j, float(pb.getJointState(arm.body, j, physicsClientId=c)[0]), float(v),
+                           physicsClientId=c)
+    Q = np.empty((n, 7))
+    QD = np.empty((n, 7))
+    P = np.empty((n, 3))
+    QQ = np.empty((n, 4))
+    D = np.empty(n)
+    for i in range(n):
+        if i > 0:
+            for k, j in enumerate(arm.joint_indices):
+                pb.setJointMotorControl2(arm.body, j, pb.POSITION_CONTROL, targetPosition=float(q_cmd[i, k]),
+                                         targetVelocity=float(qd_cmd[i - 1, k]), force=efforts[k],
+                                         positionGain=position_gain, velocityGain=velocity_gain,
+                                         maxVelocity=float(arm.velocity_limits[k]), physicsClientId=c)
+            for _ in range(substeps):
+                pb.stepSimulation(physicsClientId=c)
+        Q[i], QD[i] = arm.joint_states()
+        P[i], QQ[i] = arm.paddle_state()
+        D[i] = arm.body_distance(None, max_distance=1.0)
+    return Q, QD, P, QQ, D
+
+
+# ----------------------------------------------------------------------------- result
+@dataclass
+class Replay:
+    """A replayed stroke.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Control-tick times (s) of the time-scaled desired trajectory.
+    q : ndarray, shape (N, 7)
+        Actual joint angles from the dynamics (rad), in ``info["joints"]`` order.
+    q_cmd : ndarray, shape (N, 7)
+        Commanded joint angles (rad).
+    desired : Trajectory
+        Time-scaled desired paddle pose at ``t`` (table frame), before workspace clipping.
+    p : ndarray, shape (N, 3)
+        Actual paddle position (table frame, m), pybullet link state.
+    quat : ndarray, shape (N, 4)
+        Actual paddle orientation ``[w,x,y,z]`` paddle → table.
+    pos_err, rot_err : ndarray, shape (N,)
+        |p − p_des| (m) and rotation angle between actual and desired (rad).
+    body_dist : ndarray, shape (N,)
+        Minimum arm–body distance (m).
+    time_scale : float
+        s ≥ 1 applied to the input trajectory's time axis.
+    weighting : str
+    clipped_times : ndarray
+        Times (s, scaled) whose targets were moved into the workspace.
+    info : dict
+        Arm model and calibration (:meth:`Arm.info`).
+    metrics : dict
+        Summary figures (see :func:`replay_metrics`).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    q_cmd: np.ndarray
+    desired: Trajectory
+    p: np.ndarray
+    quat: np.ndarray
+    pos_err: np.ndarray
+    rot_err: np.ndarray
+    body_dist: np.ndarray
+    time_scale: float
+    weighting: str
+    clipped_times: np.ndarray
+    info: dict
+    metrics: dict = field(default_factory=dict)
+    qd: np.ndarray | None = None
+
+    def to_frame(self) -> pd.DataFrame:
+        """replay.csv as a DataFrame (:data:`REPLAY_COLUMNS`)."""
+        data = np.column_stack([self.t, self.q, self.desired.p, self.desired.q, self.p, self.quat,
+                                self.pos_err, self.rot_err, self.body_dist])
+        return pd.DataFrame(data, columns=REPLAY_COLUMNS)
+
+    def to_json(self) -> dict:
+        """replay.json content."""
+        return {**self.info, "weighting": self.weighting, "time_scale": self.time_scale,
+                "rate_hz": float(round(1.0 / (self.t[1] - self.t[0]), 6)) if len(self.t) > 1 else None,
+                "clipped_times": [round(float(t), 6) for t in self.clipped_times],
+                "metrics": self.metrics}
+
+    def save(self, out_dir) -> tuple[Path, Path]:
+        """Write ``replay.csv`` and ``replay.json`` into ``out_dir`` (atomically)."""
+        out_dir = Path(out_dir)
+        csv = write_csv(out_dir / "replay.csv", self.to_frame(), float_format="%.9g")
+        js = write_text(out_dir / "replay.json", json.dumps(self.to_json(), indent=2) + "\n")
+        return csv, js
+
+    @classmethod
+    def load(cls, out_dir) -> "Replay":
+        """Read a saved replay (replay.csv + replay.json) back."""
+        out_dir = Path(out_dir)
+        csv, js = out_dir / "replay.csv", out_dir / "replay.json"
+        for f in (csv, js):
+            if not f.is_file():
+                raise InputError("file not found", file=f)
+        frame = pd.read_csv(csv)
+        missing = [c for c in REPLAY_COLUMNS if c not in frame.columns]
+        if missing:
+            raise InputError("missing column", file=csv, field=missing[0])
+        try:
+            info = json.loads(js.read_text())
+        except json.JSONDecodeError as exc:
+            raise InputError(f"not valid JSON ({exc.msg})", file=js) from None
+        a = frame[REPLAY_COLUMNS].to_numpy(float)
+        t = a[:, 0]
+        des = Trajectory(t, a[:, 8:11], a[:, 11:15], np.zeros((len(t), 3)), np.zeros((len(t), 3)))
+        keys = ("urdf", "base_position", "base_orientation", "paddle_link", "joints")
+        return cls(t, a[:, 1:8], a[:, 1:8].copy(), des, a[:, 15:18], a[:, 18:22], a[:, 22], a[:, 23], a[:, 24],
+                   float(info.get("time_scale", 1.0)), str(info.get("weighting", "")),
+                   np.array(info.get("clipped_times", [])), {k: info[k] for k in keys if k in info},
+                   info.get("metrics", {}))
+
+
+def replay_metrics(arm: Arm, q: np.ndarray, qd: np.ndarray, pos_err, rot_err, body_dist) -> dict:
+    """Summary of a replay: tracking RMSE, joint-limit and body-distance figures."""
+    margin = arm.limit_margin(q)
+    span = arm.upper - arm.lower
+    return {
+        "pos_rmse_m": float(np.sqrt(np.mean(pos_err**2))),
+        "pos_max_m": float(np.max(pos_err)),
+        "rot_rmse_deg": float(np.degrees(np.sqrt(np.mean(rot_err**2)))),
+        "rot_max_deg": float(np.degrees(np.max(rot_err))),
+        "joint_limit_violations": int(np.sum(margin < -1e-6)),
+        "min_limit_margin_rad": float(np.min(margin)),
+        "mean_min_normalised_margin": float(np.mean(np.min(margin / span, axis=1))),
+        "min_body_distance_m": float(np.min(body_dist)),
+        "mean_body_distance_m": float(np.mean(body_dist)),
+        "body_contacts": int(np.sum(body_dist <= 0.0)),
+        "max_velocity_ratio": float(np.max(np.abs(qd) / arm.velocity_limits)),
+    }
+
+
+# ----------------------------------------------------------------------------- API
+def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full", rate_hz: float = 200.0,
+           progress=None, velocity_margin: float = 0.9, max_time_scale: float = 20.0,
+           controller: IKController | None = None) -> Replay:
+    """Replay a desired paddle trajectory on the humanoid arm.
+
+    Parameters
+    ----------
+    desired : Trajectory
+        Paddle pose in the table frame (any sampling; resampled at ``rate_hz``).
+    arm : Arm, optional
+        Model and calibration (default :class:`Arm` ()); its pybullet client serves the IK queries,
+        a clone runs the dynamics.
+    weighting : {"full", "limits", "identity"}
+        IK weighting (see :mod:`playback.weighting`).
+    rate_hz : float
+        Control rate (Hz).
+    progress : callable, optional
+        ``progress(fraction: float, message: str)``.
+    velocity_margin : float
+        Joint velocities of the kinematic plan must stay below this fraction of the limits; the
+        trajectory is slowed down until they do.
+    max_time_scale : float
+        Refuse to slow down more than this (then the velocity-limited plan is used as it is).
+
+    Returns
+    -------
+    Replay
+    """
+    report = progress or (lambda f, m: None)
+    arm = arm if arm is not None else Arm()
+    controller = controller or IKController(arm, weighting=weighting)
+    dt = 1.0 / rate_hz
+    base = resample(desired, rate_hz)
+    scale = 1.0
+    for attempt in range(6):
+        target = resample(time_scaled(base, scale), rate_hz) if scale != 1.0 else base
+        clipped, mask = clip_to_workspace(target, arm)
+        report(0.1 + 0.1 * attempt, f"inverse kinematics (time scale {scale:.2f})")
+        ik = controller.track(clipped)
+        peak = float(np.max(np.abs(ik.qdot) / arm.velocity_limits))
+        if peak <= velocity_margin or scale >= max_time_scale:
+            break
+        scale = min(max_time_scale, scale * peak / (0.95 * velocity_margin))
+    if mask.any():
+        warnings.warn(f"{int(mask.sum())} unreachable targets clipped to the workspace at "
+                      f"{_ranges(target.t[mask], dt)}", stacklevel=2)
+    report(0.7, "dynamics")
+    sim = arm.clone()
+    try:
+        Q, QD, P, QQ, D = simulate_dynamics(sim, ik.q, ik.qdot, dt)
+    finally:
+        sim.close()
+    QQ = quat.make_continuous(QQ)
+    pos_err = np.linalg.norm(P - target.p, axis=1)
+    rot_err = quat.angle_between(QQ, target.q)
+    metrics = replay_metrics(arm, Q, QD, pos_err, rot_err, D)
+    metrics.update({"time_scale": scale, "ik_us_per_step": ik.step_us,
+                    "ik_velocity_limited_steps": ik.velocity_limited,
+                    "clipped_samples": int(mask.sum()),
+                    "cmd_min_limit_margin_rad": float(np.min(arm.limit_margin(ik.q))),
+                    "cmd_min_body_distance_m": float(np.nanmin(ik.body_distance))
+                    if np.isfinite(ik.body_distance).any() else None})
+    report(1.0, "done")
+    return Replay(target.t, Q, ik.q, target, P, QQ, pos_err, rot_err, D, scale, weighting,
+                  target.t[mask], {**arm.info(), "weighting": weighting}, metrics, QD)
+
+
+def synthetic_stroke(arm: Arm | None = None, duration: float = 1.0, rate_hz: float = 200.0,
+                     amplitude: float = 0.25, seed: int = 0) -> Trajectory:
+    """A smooth backhand-like paddle path near the hitting area, reachable by construction.
+
+    The forward kinematics of a minimum-jerk joint-space swing from a back-swing to a follow-through
+    configuration (perturbed by ``seed``); used by tests and benchmarks before human strokes exist.
+    ``amplitude`` (rad) scales the swing. Table frame, times from 0.
+    """
+    arm = arm if arm is not None else Arm()
+    rng = np.random.default_rng(seed)
+    hit = np.array([0.7, -0.1, 0.9, 1.4, -0.3, 0.2, 0.0]) + rng.normal(0, 0.05, 7)
+    swing = np.array([-0.6, 1.0, -0.8, 0.6, -0.9, 0.6, 0.3]) * amplitude
+    t = np.arange(int(round(duration * rate_hz)) + 1) / rate_hz
+    s = t / duration
+    blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+    Q = np.clip(hit - swing / 2 + blend[:, None] * swing[None, :], arm.lower + 0.05, arm.upper - 0.05)
+    P = np.empty((len(t), 3))
+    R = np.empty((len(t), 3, 3))
+    for i, q in enumerate(Q):
+        P[i], R[i] = arm.fk_matrix(q)
+    qq = quat.make_continuous(quat.from_matrix(R))
+    v = np.gradient(P, t, axis=0)
+    w = np.zeros_like(v)
+    w[:-1] = quat.log(quat.multiply(qq[1:], quat.conjugate(qq[:-1]))) * rate_hz
+    w[-1] = w[-2]
+    return Trajectory(t, P, qq, v, w)

@@ -1,0 +1,160 @@
+"""Weighting matrices for the weighted least-norm IK: joint limits (Chan & Dubey 1995) and body collision.
+
+W = diag(w) with w_i = 1 + a_i + b_i, where
+
+* **joint limits** (Chan & Dubey 1995): H(q) = Σ (q_max − q_min)² / (4 (q_max − q)(q − q_min)),
+  ∂H/∂q_i = (q_max − q_min)² (2q_i − q_max − q_min) / (4 (q_max − q_i)² (q_i − q_min)²);
+  a_i = |∂H/∂q_i| while |∂H/∂q_i| is growing (the joint moves towards a limit), else 0 — so a joint
+  moving away from its limit is not slowed down.  ∂H/∂q → ∞ at a limit, so a joint that reaches
+  one stops moving.
+* **body collision**: for each arm link and the robot's own body (torso, head), pybullet
+  ``getClosestPoints`` gives the distance d, the point on the arm and the unit normal n̂ (body →
+  arm).  P(q) = Σ_links max(0, 1/d − 1/d₀)² (d₀ = influence distance), with
+  ∂d/∂q = n̂ᵀ J_p (J_p the positional Jacobian of the arm point), so
+  ∂P/∂q = Σ −2 (1/d − 1/d₀) / d² · n̂ᵀ J_p; b_i = gain · |∂P/∂q_i| while |∂P/∂q_i| is growing (the
+  arm approaches the body), else 0.
+
+All weights are dimensionless (joint angles in rad, distances in m).  Each term is capped at
+``max_term`` (1e4): the joint is then effectively frozen, and the weights' spread stays within what
+the network integrates well in float64.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class JointLimitWeighting:
+    """Chan & Dubey (1995) joint-limit weights.
+
+    Parameters
+    ----------
+    lower, upper : array_like, shape (n,)
+        Joint limits (rad).
+
+    Attributes
+    ----------
+    previous_ : ndarray, shape (n,) or None
+        |∂H/∂q| at the previous call (the "moving towards the limit" test).
+    """
+
+    def __init__(self, lower, upper, max_term: float = 1e4):
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.max_term = max_term
+        self.previous_ = None
+
+    def reset(self) -> "JointLimitWeighting":
+        self.previous_ = None
+        return self
+
+    def criterion(self, q) -> float:
+        """H(q) (dimensionless, ≥ n/…; +∞ at or beyond a limit)."""
+        q = np.asarray(q, dtype=float)
+        span = self.upper - self.lower
+        den = 4.0 * (self.upper - q) * (q - self.lower)
+        return float(np.sum(np.where(den > 0, span**2 / np.where(den > 0, den, 1.0), np.inf)))
+
+    def gradient(self, q) -> np.ndarray:
+        """∂H/∂q, shape (n,) (rad⁻¹); ±1e12 at or beyond a limit."""
+        q = np.asarray(q, dtype=float)
+        span = self.upper - self.lower
+        a = np.maximum(self.upper - q, 1e-6)
+        b = np.maximum(q - self.lower, 1e-6)
+        return np.clip(span**2 * (2.0 * q - self.upper - self.lower) / (4.0 * a * a * b * b), -1e12, 1e12)
+
+    def terms(self, q) -> np.ndarray:
+        """a_i of the module docstring, shape (n,): |∂H/∂q_i| if growing, else 0."""
+        g = np.abs(self.gradient(q))
+        growing = np.ones_like(g, dtype=bool) if self.previous_ is None else g >= self.previous_
+        self.previous_ = g
+        return np.minimum(np.where(growing, g, 0.0), self.max_term)
+
+
+class BodyCollisionWeighting:
+    """Body-collision weights from arm–torso/head distances (pybullet ``getClosestPoints``).
+
+    Parameters
+    ----------
+    arm : playback.arm.Arm
+        Supplies :meth:`~playback.arm.Arm.body_contacts` and point Jacobians.
+    influence : float
+        d₀ (m): pairs farther apart do not contribute.
+    gain : float
+        Scale of the collision term.
+
+    Attributes
+    ----------
+    previous_ : ndarray or None
+        |∂P/∂q| at the previous call.
+    distance_ : float
+        Minimum arm–body distance at the last call (m; ``influence`` if none nearer).
+    """
+
+    def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4):
+        self.arm = arm
+        self.influence = influence
+        self.gain = gain
+        self.max_term = max_term
+        self.previous_ = None
+        self.distance_ = influence
+
+    def reset(self) -> "BodyCollisionWeighting":
+        self.previous_ = None
+        self.distance_ = self.influence
+        return self
+
+    def gradient(self, q, origins, axes) -> np.ndarray:
+        """∂P/∂q, shape (7,), from the arm state ``q`` with joint frames ``origins``/``axes`` (7, 3)."""
+        g = np.zeros(len(q))
+        contacts = self.arm.body_contacts(q, self.influence)
+        self.distance_ = min((c[0] for c in contacts), default=self.influence)
+        for d, link, point, normal in contacts:
+            d = max(d, 1e-4)
+            dd_dq = normal @ self.arm.point_jacobian(origins, axes, link, point)
+            g += -2.0 * (1.0 / d - 1.0 / self.influence) / (d * d) * dd_dq
+        return g
+
+    def terms(self, q, origins, axes) -> np.ndarray:
+        """b_i of the module docstring, shape (7,)."""
+        g = np.abs(self.gradient(q, origins, axes))
+        growing = np.ones_like(g, dtype=bool) if self.previous_ is None else g >= self.previous_
+        self.previous_ = g
+        return np.minimum(self.gain * np.where(growing, g, 0.0), self.max_term)
+
+
+class Weighting:
+    """The IK weighting matrix W = diag(1 + joint-limit term + body-collision term).
+
+    Parameters
+    ----------
+    arm : playback.arm.Arm
+    mode : {"full", "limits", "identity"}
+        Both terms, the joint-limit term only, or W = I.
+    influence, gain : float
+        Passed to :class:`BodyCollisionWeighting`.
+    """
+
+    MODES = ("full", "limits", "identity")
+
+    def __init__(self, arm, mode: str = "full", influence: float = 0.15, gain: float = 0.05):
+        if mode not in self.MODES:
+            raise ValueError(f"weighting must be one of {self.MODES}, got {mode!r}")
+        self.arm = arm
+        self.mode = mode
+        self.limits = JointLimitWeighting(arm.lower, arm.upper)
+        self.body = BodyCollisionWeighting(arm, influence=influence, gain=gain)
+
+    def reset(self) -> "Weighting":
+        self.limits.reset()
+        self.body.reset()
+        return self
+
+    def __call__(self, q, origins, axes) -> np.ndarray:
+        """Diagonal of W, shape (7,), at joint angles ``q`` with joint frames ``origins``/``axes``."""
+        w = np.ones(len(q))
+        if self.mode == "identity":
+            return w
+        w += self.limits.terms(q)
+        if self.mode == "full":
+            w += self.body.terms(q, origins, axes)
+        return w
