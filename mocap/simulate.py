@@ -35,8 +35,9 @@ IMU (see :mod:`mocap._sim_imu`): specific force at the IMU point
 regular clock ``k / rate``; truth.csv is sampled at these instants, imu.csv carries the
 jittered stamps.
 
-Cameras (see :mod:`mocap._sim_optics`): all cameras are synchronous, frames at ``k / rate_hz``
-(s) on the common clock (the recording format would also allow per-camera offsets).
+Cameras (see :mod:`mocap._sim_optics`): by default all cameras are synchronous, frame ``k`` at
+``k / rate_hz`` (s) on the common clock, so rows of different cameras share frame times;
+``camera_offset`` staggers the cameras' triggers (camera ``i`` at ``+ i · camera_offset``).
 Projection with distortion, pixel noise, the LED emission cone, random dropouts, spurious
 reflections; ``occlusion`` > 0 adds one total optical blackout of that length inside every
 stroke (no blobs at all, listed in ``session["simulation"]["blackouts"]``).
@@ -96,7 +97,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
                      level: str = "normal", occlusion: float = 0.0,
                      spurious_rate: float = DEFAULT_SPURIOUS_RATE, dropout_rate: float = DEFAULT_DROPOUT_RATE,
                      pixel_noise: float = DEFAULT_PIXEL_NOISE, noise: bool = True, imu_bias: bool = True,
-                     hit_center=None, progress=None) -> Recording:
+                     hit_center=None, camera_offset: float = 0.0, progress=None) -> Recording:
     """Simulate a session of strokes in memory.
 
     Parameters
@@ -129,6 +130,9 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     hit_center : array-like (3,), optional
         Centre of the hitting area (m, table frame); default per style
         (backhand: (-0.30, 0.15, 0.25)).
+    camera_offset : float
+        Trigger offset (s) between consecutive cameras: camera ``i`` captures at
+        ``k / rate_hz + i · camera_offset``. Default 0: all cameras synchronous.
     progress : callable, optional
         Called as ``progress(done, total)`` after each of the simulation steps.
 
@@ -146,6 +150,9 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
                         ("pixel_noise", pixel_noise)):
         if not (value >= 0 and np.isfinite(value)):
             raise ValueError(f"{name} must be non-negative")
+    period = min((1.0 / c.rate_hz for c in rig.cameras), default=np.inf)
+    if not (camera_offset >= 0 and (len(rig.cameras) - 1) * camera_offset < period):
+        raise ValueError("camera_offset must be >= 0 and every camera's offset below one frame period")
     if dropout_rate > 1:
         raise ValueError("dropout_rate must be at most 1")
     report = progress or (lambda done, total: None)
@@ -175,7 +182,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     if rig.cameras and len(rig.paddle.markers):
         times, blobs = [], []
         for cam in rig.cameras:
-            tc = _sim_optics.frame_times(cam, motion.duration)
+            tc = _sim_optics.frame_times(cam, motion.duration, len(times) * float(camera_offset))
             uv, visible = _sim_optics.project_markers(motion.state(tc), rig.paddle, cam)
             blobs.append(_sim_optics.camera_blobs(
                 rng_optics, cam, tc, uv, visible, pixel_noise if noise else 0.0,
@@ -194,7 +201,8 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
         "seed": int(seed), "n_strokes": int(n_strokes), "style": style, "level": level,
         "occlusion": float(occlusion), "spurious_rate": float(spurious_rate),
         "dropout_rate": float(dropout_rate), "pixel_noise": float(pixel_noise), "noise": bool(noise),
-        "camera_sync": "all cameras synchronous, frame k at k / rate_hz",
+        "camera_offset": float(camera_offset),
+        "camera_sync": "camera i captures frame k at k / rate_hz + i * camera_offset (s)",
         "blackouts": [list(b) for b in blackouts],
         "imu_turn_on_bias": {"gyro": errors.gyro_bias0.tolist(), "accel": errors.accel_bias0.tolist(),
                              "frame": "sensor"},
@@ -219,7 +227,8 @@ def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: in
     frames : bool
         Also render IR frames into ``out/frames/`` (:func:`render_frames`).
     progress : callable, optional
-        ``progress(done, total)``.
+        ``progress(done, total)`` over the frames rendered (only with ``frames=True``; the
+        simulation itself takes about a second per 10 minutes of session).
     **kwargs
         Further :func:`simulate_session` parameters (style, level, occlusion, ...).
 
@@ -233,7 +242,7 @@ def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: in
         raise FileExistsError(f"{out}: already exists (will not overwrite)")
     if rig is not None and not isinstance(rig, Rig):
         rig = load_rig(rig)
-    rec = simulate_session(rig, n_strokes=n_strokes, seed=seed, progress=progress, **kwargs)
+    rec = simulate_session(rig, n_strokes=n_strokes, seed=seed, **kwargs)
     extra = None
     if frames:
         extra = lambda tmp: render_frames(rec, tmp, seed=seed, progress=progress)

@@ -33,9 +33,22 @@ def run(args) -> int:
         raise InputError("must be at least 1", field="--strokes")
     if not args.occlusion >= 0:
         raise InputError("must be a non-negative number of seconds", field="--occlusion")
-    rec = simulate(args.out, rig=args.rig, n_strokes=args.strokes, seed=args.seed, style=args.style,
-                   level=args.level, occlusion=args.occlusion,
-                   frames=args.frames)
+    bar = None
+    if args.frames and not getattr(args, "quiet", False):
+        from tqdm import tqdm
+        bar = tqdm(unit="frame", desc="rendering IR frames")
+
+    def progress(done, total):
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        rec = simulate(args.out, rig=args.rig, n_strokes=args.strokes, seed=args.seed, style=args.style,
+                       level=args.level, occlusion=args.occlusion, frames=args.frames,
+                       progress=progress if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
     duration = float(rec.truth["t"].iloc[-1])
     print(f"simulated {args.strokes} {args.level} {args.style} strokes ({duration:.1f} s, seed {args.seed}) "
           f"→ {args.out}")

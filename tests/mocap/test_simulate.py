@@ -294,3 +294,33 @@ def test_cli_simulate_refuses_to_overwrite(tmp_path, capsys):
     assert Recording.load(out).session["simulation"]["level"] == "vigorous"
     assert main(["simulate", str(out), "--strokes", "1"]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_frames_are_deterministic(tmp_path):
+    rec = simulate_session(n_strokes=1, seed=6)
+    t0 = float(rec.strokes["t_start"].iloc[0]) + 0.3
+    a = render_frames(rec, tmp_path / "a", seed=6, t_range=(t0, t0 + 0.05), cameras=["ir1"])
+    render_frames(rec, tmp_path / "b", seed=6, t_range=(t0, t0 + 0.05), cameras=["ir1"])
+    files = sorted(p.name for p in (tmp_path / "a" / "frames" / "ir1").iterdir())
+    assert len(files) == len(a["ir1"]) + 1 >= 3
+    for name in files:
+        assert (tmp_path / "a" / "frames" / "ir1" / name).read_bytes() == \
+            (tmp_path / "b" / "frames" / "ir1" / name).read_bytes()
+
+
+def test_camera_offset_staggers_triggers():
+    rec = simulate_session(n_strokes=1, seed=0, camera_offset=0.004)
+    m = rec.markers
+    t0 = m[m["camera"] == "ir0"]["t"].unique()
+    t1 = m[m["camera"] == "ir1"]["t"].unique()
+    assert np.allclose(t1[:len(t0) - 1] - t0[:len(t1)][:len(t0) - 1], 0.004)
+    assert np.all(np.diff(m["t"].to_numpy()) >= 0)
+    with pytest.raises(ValueError):
+        simulate_session(n_strokes=1, camera_offset=0.02)     # more than a frame period
+
+
+def test_committed_sample_is_what_its_readme_command_makes(tmp_path, sample_path):
+    """data/sample must be regenerated when the simulator or the default rig changes."""
+    simulate(tmp_path / "s", n_strokes=8, seed=0)
+    for name in ("session.json", "imu.csv", "markers.csv", "truth.csv", "truth_strokes.csv"):
+        assert (tmp_path / "s" / name).read_bytes() == (sample_path / name).read_bytes(), name
