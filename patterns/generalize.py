@@ -9,9 +9,10 @@ m/s, world frame):
   inputs; the bandwidth ``h`` is chosen by leave-one-out cross-validation.
 * ``"condition"`` — Gaussian conditioning (as ProMPs condition on a via-point): the scores'
   distribution ``N(0, diag(explained variance))`` conditioned on the hitting position, which is
-  linear in the scores, ``p_hit = μ_h + C_h s``.
+  linear in the scores, ``p_hit = μ_h + C_h s``, and on any other known pose (the initial and
+  final paddle poses, as the paper fits its splines "according to the initial and final poses").
 * ``"lwr+condition"`` (default) — the LWR prediction as the prior mean with the LWR's
-  leave-one-out residual covariance, conditioned on the hitting position.
+  leave-one-out residual covariance, conditioned the same way.
 * ``"ridge"`` — a global linear ridge baseline (scikit-learn ``RidgeCV``).
 """
 from __future__ import annotations
@@ -126,14 +127,12 @@ def condition_on_hit(prior_mean: np.ndarray, prior_cov: np.ndarray, hit_mean: np
 
 
 class ScorePredictor:
-    """Predict PCA scores and timing from the hitting point.
+    """Predict PCA scores and timing from the hitting point (+ conditioning on known poses).
 
     Parameters
     ----------
     method : str
         One of :data:`METHODS`.
-    noise : float
-        Hit-position observation std for the conditioning (m).
 
     Attributes
     ----------
@@ -141,13 +140,12 @@ class ScorePredictor:
         Training inputs (hit position (m) [+ ball velocity (m/s)]).
     """
 
-    def __init__(self, method: str = "lwr+condition", noise: float = 1e-4):
+    def __init__(self, method: str = "lwr+condition"):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         self.method = method
-        self.noise = noise
 
-    def fit(self, X, scores, durations, explained_variance, hit_mean, hit_modes) -> "ScorePredictor":
+    def fit(self, X, scores, durations, explained_variance) -> "ScorePredictor":
         """Fit on k demonstrations.
 
         Parameters
@@ -158,17 +156,12 @@ class ScorePredictor:
         durations : ndarray, shape (k, 2)
             ``[pre-hit, post-hit]`` durations (s).
         explained_variance : ndarray, shape (m,)
-        hit_mean : ndarray, shape (3,)
-            Mean stroke's hitting position (m).
-        hit_modes : ndarray, shape (3, m)
-            Modes' effect on the hitting position (m per unit score).
+            Prior variance of the scores.
         """
         self.X_ = np.asarray(X, dtype=float)
         self.scores_ = np.asarray(scores, dtype=float)
         self.durations_ = np.asarray(durations, dtype=float)
         self.prior_cov_ = np.diag(np.asarray(explained_variance, dtype=float))
-        self.hit_mean_ = np.asarray(hit_mean, dtype=float)
-        self.hit_modes_ = np.asarray(hit_modes, dtype=float)
         if self.method in ("lwr", "lwr+condition"):
             self.score_map_ = LWRMap().fit(self.X_, self.scores_)
             self.duration_map_ = LWRMap().fit(self.X_, self.durations_)
@@ -182,23 +175,32 @@ class ScorePredictor:
             self.duration_map_ = RidgeCV(alphas=alphas).fit(z, self.durations_)
         return self
 
-    def predict(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """Scores (m,) and ``[pre, post]`` durations (s) for one input x (d,)."""
+    def predict(self, x, constraint=None, noise: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+        """Scores (m,) and ``[pre, post]`` durations (s) for one input x (d,).
+
+        Parameters
+        ----------
+        x : array (d,)
+            Input (hit position first).
+        constraint : (ndarray (c, m), ndarray (c,), ndarray (c,)), optional
+            Linear observation ``(H, offset, target)`` of the stroke, ``offset + H s = target``
+            (e.g. hit, start and end poses); used by the conditioning methods.
+        noise : float
+            Observation standard deviation (m, rad).
+        """
         x = np.asarray(x, dtype=float).reshape(1, -1)
         if x.shape[1] != self.X_.shape[1]:
             raise ValueError(f"input must have {self.X_.shape[1]} values, got {x.shape[1]}")
-        target = x[0, :3]
-        if self.method == "condition":
-            s, _ = condition_on_hit(np.zeros(self.scores_.shape[1]), self.prior_cov_, self.hit_mean_,
-                                    self.hit_modes_, target, self.noise)
-            return s, self.durations_.mean(axis=0)
         if self.method == "ridge":
             z = (x - self._sx[0]) / self._sx[1]
             return self.score_map_.predict(z)[0], self.duration_map_.predict(z)[0]
-        s = self.score_map_.predict(x)[0]
-        d = self.duration_map_.predict(x)[0]
-        if self.method == "lwr+condition":
-            s, _ = condition_on_hit(s, self.residual_cov_, self.hit_mean_, self.hit_modes_, target, self.noise)
+        if self.method == "condition":
+            s, cov, d = np.zeros(self.scores_.shape[1]), self.prior_cov_, self.durations_.mean(axis=0)
+        else:
+            s, cov, d = self.score_map_.predict(x)[0], self.residual_cov_, self.duration_map_.predict(x)[0]
+        if self.method != "lwr" and constraint is not None:
+            h, offset, target = constraint
+            s, _ = condition_on_hit(s, cov, offset, h, target, noise)
         return s, d
 
 

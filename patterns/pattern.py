@@ -119,12 +119,14 @@ def hermite5(tk: np.ndarray, y: np.ndarray, dy: np.ndarray, ddy: np.ndarray, t: 
             + (-4 * u3 + 7 * u4 - 3 * u5) * h * dy[j + 1] + 0.5 * (u3 - 2 * u4 + u5) * h**2 * ddy[j + 1])
 
 
-def _blend(t: np.ndarray, t_hit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Quintic smoothstep blend b(t) on [0, t_hit] (1 after) and its first two time derivatives."""
-    u = np.clip(np.asarray(t, dtype=float) / t_hit, 0.0, 1.0)
+def _blend(t: np.ndarray, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic smoothstep b(t) rising from 0 at ``ta`` to 1 at ``tb`` (zero slope and curvature at
+    both ends), and its first two time derivatives; all shape (N,)."""
+    d = tb - ta
+    u = np.clip((np.asarray(t, dtype=float) - ta) / d, 0.0, 1.0)
     b = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
-    db = 30.0 * u**2 * (1.0 - u) ** 2 / t_hit
-    ddb = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / t_hit**2
+    db = 30.0 * u**2 * (1.0 - u) ** 2 / d
+    ddb = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / d**2
     return b, db, ddb
 
 
@@ -322,22 +324,23 @@ class StrokePattern:
 
     # ------------------------------------------------------------------ retargeting
     def retarget(self, start_pose=None, hit_pose=None, hit_time: float | None = None,
-                 duration: float | None = None) -> "StrokePattern":
+                 duration: float | None = None, end_pose=None) -> "StrokePattern":
         """A new pattern with the requested start pose, hitting pose, hitting time and duration.
 
         The shape is kept: knot times are scaled separately before and after the hit (velocities
         divided by the scale, accelerations by its square); the whole stroke is moved rigidly so its
         hit lands on ``hit_pose`` (translation, and rotation of the orientations about the hit);
         knots before the hit additionally get the start correction weighted by ``1 − b(t)``, a quintic
-        smoothstep ``b`` from 0 at the start to 1 at the hit (with zero slope and curvature there), its
-        derivatives entering the knot velocities and accelerations. The hit is a knot, so the new
-        pattern passes exactly through ``hit_pose`` at ``hit_time``; it stays C2.
+        smoothstep ``b`` from 0 at the start to 1 at the hit (zero slope and curvature at both ends),
+        and knots after the hit the end correction weighted by a smoothstep from the hit to the end;
+        the blends' derivatives enter the knot velocities and accelerations. The hit is a knot, so
+        the new pattern passes exactly through ``hit_pose`` at ``hit_time``; it stays C2.
 
         Parameters
         ----------
-        start_pose, hit_pose : (position (3,), quaternion (4,) or None) or None
+        start_pose, hit_pose, end_pose : (position (3,), quaternion (4,) or None) or None
             World frame (m, ``[w, x, y, z]``). A quaternion of None keeps the pattern's orientation
-            there; a pose of None keeps the pattern's pose.
+            there; a pose of None keeps the pattern's pose (after the rigid move to the hit).
         hit_time : float, optional
             Stroke-relative hitting time (s), ``0 < hit_time < duration``.
         duration : float, optional
@@ -352,7 +355,7 @@ class StrokePattern:
         scale = np.where(pre, hit_time / self.hit_time,
                          (duration - hit_time) / (self.duration - self.hit_time))
         times = np.where(pre, self.knot_times * scale, hit_time + (self.knot_times - self.hit_time) * scale)
-        times[h] = hit_time
+        times[h], times[-1] = hit_time, duration
 
         y, dy, ddy = self.knot_features()
         p, v, a = y[:, :3], dy[:, :3] / scale[:, None], ddy[:, :3] / scale[:, None] ** 2
@@ -362,40 +365,43 @@ class StrokePattern:
             if pose is None:
                 return None, None
             pos, q = pose
-            pos = np.asarray(pos, dtype=float).reshape(3)
+            pos = None if pos is None else np.asarray(pos, dtype=float).reshape(3)
             q = None if q is None else quat.normalize(np.asarray(q, dtype=float).reshape(4))
-            if not np.isfinite(pos).all() or (q is not None and not np.isfinite(q).all()):
+            if (pos is not None and not np.isfinite(pos).all()) or (q is not None and not np.isfinite(q).all()):
                 raise ValueError(f"{name} contains NaN or inf")
             return pos, q
 
         p_s, q_s = parse(start_pose, "start_pose")
         p_h, q_h = parse(hit_pose, "hit_pose")
+        p_e, q_e = parse(end_pose, "end_pose")
         # rigid move of the whole stroke onto the hit pose
         q_ref = self.reference_quaternion if q_h is None else q_h
         rot = quat.multiply(q_ref, quat.conjugate(self.reference_quaternion))
         r, rd, rdd = quat.rotate(rot, r), quat.rotate(rot, rd), quat.rotate(rot, rdd)
-        p = p + (np.zeros(3) if p_h is None else p_h - p[h])
-        # start correction, blended out before the hit
-        b, db, ddb = _blend(times, hit_time)
-        wgt = np.where(pre, 1.0 - b, 0.0)[:, None]
-        dw = np.where(pre, -db, 0.0)[:, None]
-        ddw = np.where(pre, -ddb, 0.0)[:, None]
-        if p_s is not None:
-            dp = p_s - p[0]
-            p, v, a = p + wgt * dp, v + dw * dp, a + ddw * dp
-        if q_s is not None:
-            dr = to_rotvec(q_s, q_ref) - r[0]
-            r, rd, rdd = r + wgt * dr, rd + dw * dr, rdd + ddw * dr
-        if p_s is not None:
-            p[0] = p_s
         if p_h is not None:
-            p[h] = p_h
+            p = p + (p_h - p[h])
+        # start / end corrections, blended out towards the hit
+        b0, db0, ddb0 = _blend(times, 0.0, hit_time)
+        b1, db1, ddb1 = _blend(times, hit_time, duration)
+        for target_p, target_q, i, mask, w0, w1, w2 in (
+                (p_s, q_s, 0, pre, 1.0 - b0, -db0, -ddb0),
+                (p_e, q_e, k - 1, ~pre, b1, db1, ddb1)):
+            wgt, dw, ddw = (np.where(mask, c, 0.0)[:, None] for c in (w0, w1, w2))
+            if target_p is not None:
+                d = target_p - p[i]
+                p, v, a = p + wgt * d, v + dw * d, a + ddw * d
+            if target_q is not None:
+                d = to_rotvec(target_q, q_ref) - r[i]
+                r, rd, rdd = r + wgt * d, rd + dw * d, rdd + ddw * d
         r[h] = 0.0
         w, alpha = angular_from_rotvec(r, rd, rdd)
         q = from_rotvec(r, q_ref)
         q[h] = q_ref
-        if q_s is not None:
-            q[0] = q_s
+        for target_p, target_q, i in ((p_s, q_s, 0), (p_h, None, h), (p_e, q_e, k - 1)):
+            if target_p is not None:
+                p[i] = target_p
+            if target_q is not None:
+                q[i] = target_q
         return StrokePattern(times, p, q, v, a, w, alpha, h, t0=self.t0,
                              source=(self.source + " retargeted").strip())
 

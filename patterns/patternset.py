@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from mocap.atomic import write_text
 from mocap.errors import InputError
@@ -20,7 +21,7 @@ from segment.strokes import StrokeSet
 from .compaction import compact_strokes
 from .generalize import METHODS, ScorePredictor, check_hit
 from .knots import curve_derivatives, pca_knots
-from .pattern import SPLINE_TYPE, StrokePattern
+from .pattern import SPLINE_TYPE, StrokePattern, to_rotvec
 from .pca import ANGLE_SCALE, StrokePCA, align_strokes, check_strokes
 
 FORMAT = "strokelab-patterns"
@@ -57,6 +58,8 @@ class PatternSet:
         Demonstrated hitting positions (m, world frame).
     durations : ndarray, shape (k, 2)
         ``[start → hit, hit → end]`` durations (s).
+    hit_velocities : ndarray, shape (k, 3)
+        Demonstrated paddle velocities at the hit (m/s, world frame).
     info : dict
         Learning parameters and figures (compaction ratio, knot rule, ...).
     """
@@ -69,6 +72,7 @@ class PatternSet:
     segment_ids: np.ndarray
     hit_positions: np.ndarray
     durations: np.ndarray
+    hit_velocities: np.ndarray
     info: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -110,6 +114,10 @@ class PatternSet:
         pat.t0 = float(a.times[0, 0])
         return pat
 
+    def representative(self) -> StrokePattern:
+        """The demonstrated pattern nearest the mean stroke (smallest PCA score norm)."""
+        return self.patterns[int(np.argmin(np.linalg.norm(self.pca.scores_, axis=1)))]
+
     def mean_pattern(self, shift_to=None) -> StrokePattern:
         """The mean stroke as a pattern; ``shift_to`` (3,) translates it so the hit is there (m)."""
         f = self.pca.mean_.copy()
@@ -118,18 +126,49 @@ class PatternSet:
         return self.pattern_from_features(f, self.mean_times, "mean stroke")
 
     # ------------------------------------------------------------------ synthesis
-    def predictor(self, method: str = "lwr+condition") -> ScorePredictor:
-        """The fitted score predictor for ``method`` (cached)."""
-        if method not in self._predictors:
-            h = self.hit_index
-            self._predictors[method] = ScorePredictor(method).fit(
-                self.hit_positions, self.pca.scores_, self.durations, self.pca.explained_variance_,
-                self.pca.mean_[h, :3], self.pca.components_[:, h, :3].T)
-        return self._predictors[method]
+    def predictor(self, method: str = "lwr+condition", use_velocity: bool = False) -> ScorePredictor:
+        """The fitted score predictor for ``method`` (cached); inputs hit position [+ hit velocity]."""
+        key = (method, bool(use_velocity))
+        if key not in self._predictors:
+            x = np.hstack([self.hit_positions, self.hit_velocities]) if use_velocity else self.hit_positions
+            self._predictors[key] = ScorePredictor(method).fit(x, self.pca.scores_, self.durations,
+                                                               self.pca.explained_variance_)
+        return self._predictors[key]
 
-    def synthesize(self, hit_position, hit_quaternion=None, method: str = "lwr+condition",
+    def constraint(self, observations, times: np.ndarray | None = None):
+        """Linear observation ``(H (c, m), offset (c,), target (c,))`` of the scores.
+
+        Parameters
+        ----------
+        observations : list of (grid index, position (3,) | None, quaternion (4,) | None[, velocity (3,) | None])
+            Known poses (m, world frame; ``[w, x, y, z]``) and paddle velocities (m/s) on the grid.
+        times : ndarray, shape (n,), optional
+            Grid times (s), needed for velocity observations (a velocity is the cubic-spline
+            derivative of the grid positions, linear in the scores).
+        """
+        comps, mean = self.pca.components_, self.pca.mean_
+        rows, offs, targets = [], [], []
+        for ob in observations:
+            idx, pos, q = ob[:3]
+            vel = ob[3] if len(ob) > 3 else None
+            if pos is not None:
+                rows.append(comps[:, idx, :3].T)
+                offs.append(mean[idx, :3])
+                targets.append(np.asarray(pos, dtype=float).reshape(3))
+            if q is not None:
+                rows.append(comps[:, idx, 3:].T)
+                offs.append(mean[idx, 3:])
+                targets.append(to_rotvec(np.asarray(q, dtype=float).reshape(4), self.q_ref))
+            if vel is not None:
+                d = CubicSpline(times, np.eye(len(times)))(times[idx], 1)          # (n,)
+                rows.append(np.einsum("j,mjc->cm", d, comps[:, :, :3]))
+                offs.append(d @ mean[:, :3])
+                targets.append(np.asarray(vel, dtype=float).reshape(3))
+        return np.concatenate(rows), np.concatenate(offs), np.concatenate(targets)
+
+    def synthesize(self, hit_position, hit_quaternion=None, hit_velocity=None, start_pose=None, end_pose=None,
                    hit_time: float | None = None, duration: float | None = None,
-                   exact_hit: bool = True) -> StrokePattern:
+                   method: str = "lwr+condition", exact: bool = True) -> StrokePattern:
         """A stroke for a new hitting point.
 
         Parameters
@@ -139,26 +178,44 @@ class PatternSet:
             :class:`patterns.generalize.ExtrapolationWarning` saying how far.
         hit_quaternion : array (4,), optional
             Requested hitting orientation; default the predicted one.
+        hit_velocity : array (3,), optional
+            Requested paddle velocity at the hit (m/s, world frame; seed 003's impact velocity);
+            used as a regression input and, by the conditioning methods, as an observation.
+        start_pose, end_pose : (position (3,), quaternion (4,) or None), optional
+            Initial and final paddle poses (the paper fits the spline "according to the initial and
+            final poses"); the conditioning methods condition the scores on them.
+        hit_time, duration : float, optional
+            The motion interval: stroke-relative hitting time and duration (s); default predicted.
         method : str
             One of :data:`patterns.generalize.METHODS`.
-        hit_time, duration : float, optional
-            Stroke-relative hitting time and duration (s); default the predicted timing.
-        exact_hit : bool
-            Retarget so the pattern passes exactly through the hitting pose.
+        exact : bool
+            Retarget so the pattern passes exactly through the given poses at the given times.
         """
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         x = np.asarray(hit_position, dtype=float).reshape(-1)
         check_hit(self.hit_positions, x)
-        scores, (pre, post) = self.predictor(method).predict(x)
-        pre, post = max(pre, 0.2 * self.durations[:, 0].min()), max(post, 0.2 * self.durations[:, 1].min())
-        f = self.pca.reconstruct(scores)
-        pat = self.pattern_from_features(f, grid_times(self.hit_index, self.n_points, pre, post),
-                                         f"synthesised ({method})")
-        if exact_hit or hit_time is not None or duration is not None or hit_quaternion is not None:
-            pat = pat.retarget(hit_pose=(x, hit_quaternion) if exact_hit or hit_quaternion is not None else None,
-                               hit_time=hit_time, duration=duration)
-            pat.source = f"synthesised ({method})"
+        n, h = self.n_points, self.hit_index
+        use_vel = hit_velocity is not None
+        inp = np.concatenate([x, np.asarray(hit_velocity, dtype=float).reshape(3)]) if use_vel else x
+        if use_vel and not np.isfinite(inp).all():
+            raise InputError("hit velocity must be 3 finite numbers (m/s)", field="hit_velocity")
+        pred = self.predictor(method, use_vel)
+        _, (pre, post) = pred.predict(inp)
+        pre = pre if hit_time is None else float(hit_time)
+        post = post if duration is None else float(duration) - pre
+        pre = max(pre, 0.2 * self.durations[:, 0].min())
+        post = max(post, 0.2 * self.durations[:, 1].min())
+        times = grid_times(h, n, pre, post)
+        obs = [(h, x, hit_quaternion, hit_velocity)]
+        for idx, pose in ((0, start_pose), (n - 1, end_pose)):
+            if pose is not None:
+                obs.append((idx, pose[0], pose[1]))
+        scores, _ = pred.predict(inp, self.constraint(obs, times))
+        pat = self.pattern_from_features(self.pca.reconstruct(scores), times)
+        if exact:
+            pat = pat.retarget(start_pose=start_pose, hit_pose=(x, hit_quaternion), end_pose=end_pose)
+        pat.source = f"synthesised ({method})"
         return pat
 
     # ------------------------------------------------------------------ persistence
@@ -181,7 +238,7 @@ class PatternSet:
             "learning": {k: v for k, v in self.info.items() if k != "knot_rule"},
             "pca": self.pca.to_dict(),
             "demonstrations": {"segment_ids": self.segment_ids.tolist(), "hit_positions": self.hit_positions.tolist(),
-                               "durations": self.durations.tolist()},
+                               "hit_velocities": self.hit_velocities.tolist(), "durations": self.durations.tolist()},
             "patterns": [dict(p.to_dict(), segment_id=int(s)) for p, s in zip(self.patterns, self.segment_ids)],
         }
 
@@ -210,15 +267,16 @@ class PatternSet:
             ids = np.asarray(dem["segment_ids"], dtype=int)
             hits = np.asarray(dem["hit_positions"], dtype=float).reshape(-1, 3)
             dur = np.asarray(dem["durations"], dtype=float).reshape(-1, 2)
+            vel = np.asarray(dem["hit_velocities"], dtype=float).reshape(-1, 3)
             key = "patterns"
             pats = [StrokePattern.from_dict(p) for p in d["patterns"]]
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             raise InputError(f"malformed content ({type(exc).__name__}: {exc})", file=source, field=key) from None
         if pca.mean_.shape != (int(g["n_points"]), 6) or not (0 < hit < pca.mean_.shape[0] - 1):
             raise InputError("grid does not match the PCA model", file=source, field="grid")
-        if not (len(ids) == len(hits) == len(dur) == len(pats) == pca.scores_.shape[0]):
+        if not (len(ids) == len(hits) == len(dur) == len(vel) == len(pats) == pca.scores_.shape[0]):
             raise InputError("demonstration arrays differ in length", file=source, field="demonstrations")
-        return cls(pca, hit, q_ref, knots, pats, ids, hits, dur, dict(d.get("learning", {}),
+        return cls(pca, hit, q_ref, knots, pats, ids, hits, dur, vel, dict(d.get("learning", {}),
                                                                      knot_rule=d["knots"].get("rule", "")))
 
     @classmethod
@@ -278,7 +336,7 @@ def learn(strokes: StrokeSet, n_knots: int = 10, n_components: int | float = 0.9
     knots = pca_knots(pca, times, h, n_knots, candidates=cand)
     say(f"knots at grid points {knots.tolist()}")
     ps = PatternSet(pca, h, aligned.q_ref, knots, [], strokes.segment_ids.copy(),
-                    aligned.hit_positions.copy(), durations,
+                    aligned.hit_positions.copy(), durations, aligned.rates[:, h, :3].copy(),
                     {"knot_rule": "greedy forward selection + exchange, minimising the training strokes' "
                                   "spline error in the PCA subspace",
                      "knot_candidates": "compacted" if cand is not None else "all",
