@@ -36,6 +36,8 @@ IMU_FEATURES = ["gyro", "gyro_prev", "gyro_diff", "specific_force_excess"]
 
 def _check_finite(values: np.ndarray, field: str, source=None) -> None:
     """Raise InputError naming the first non-finite row (1-based) of ``values`` (N, ...)."""
+    if np.isfinite(np.sum(values)):            # fast path: a sum is finite only if all terms are
+        return
     bad = ~np.isfinite(values)
     if bad.ndim > 1:
         bad = bad.reshape(len(bad), -1).any(axis=1)
@@ -61,10 +63,15 @@ def lagged_features(signal: np.ndarray) -> np.ndarray:
     s = np.asarray(signal, dtype=float).reshape(-1)
     out = np.empty((len(s), 3))
     out[:, 0] = s
-    if len(s):
-        out[0, 1] = s[0]
-        out[1:, 1] = s[:-1]
-    out[:, 2] = s - out[:, 1]
+    return _lag_into(out)
+
+
+def _lag_into(out: np.ndarray) -> np.ndarray:
+    """Fill columns 1, 2 of ``out`` (N, ≥3) with ``s_{t-1}`` and ``s_t - s_{t-1}`` of column 0."""
+    if len(out):
+        out[0, 1] = out[0, 0]
+        out[1:, 1] = out[:-1, 0]
+    np.subtract(out[:, 0], out[:, 1], out=out[:, 2])
     return out
 
 
@@ -90,10 +97,12 @@ def speed_features(traj: Trajectory, angular: bool = False) -> np.ndarray:
         If a velocity (or, with ``angular``, an angular velocity) is NaN or infinite.
     """
     _check_finite(traj.v, "v")
-    X = lagged_features(np.sqrt(np.einsum("ij,ij->i", traj.v, traj.v)))
+    X = np.empty((len(traj.v), 4 if angular else 3))
+    np.sqrt(np.einsum("ij,ij->i", traj.v, traj.v), out=X[:, 0])
+    _lag_into(X)
     if angular:
         _check_finite(traj.w, "w")
-        X = np.column_stack([X, np.sqrt(np.einsum("ij,ij->i", traj.w, traj.w))])
+        np.sqrt(np.einsum("ij,ij->i", traj.w, traj.w), out=X[:, 3])
     return X
 
 

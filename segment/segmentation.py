@@ -1,8 +1,10 @@
 """Segmentation: class sequence → breaking points → piece records (segments.csv).
 
-The stopping detector labels every sample static (0) or dynamic (1). Two duration rules
+The stopping detector labels every sample static (0) or dynamic (1). Duration rules
 (hysteresis in time) turn that label sequence into strokes:
 
+0. a dynamic run shorter than :data:`MIN_BLIP` (single-sample noise flicker) is dropped first,
+   so that flicker in a rest next to a stroke is not bridged into it;
 1. a static run *inside* motion shorter than ``min_rest`` (s) is bridged — a slow turnaround
    (backswing → forward swing) never splits a stroke;
 2. a dynamic run shorter than ``min_stroke`` (s) is dropped — sway never makes a stroke.
@@ -33,45 +35,92 @@ log = logging.getLogger(__name__)
 
 MIN_REST = 0.25
 """Default minimum rest (s): shorter static runs inside motion are bridged."""
-MIN_STROKE = 0.3
+MIN_STROKE = 0.2
 """Default minimum stroke (s): shorter dynamic runs are dropped."""
+MIN_BLIP = 0.03
+"""Dynamic runs shorter than this (s) — single-sample noise flicker — are dropped before bridging."""
+MAX_GAP = 1.0
+"""Default longest time gap (s) between samples that runs may cross."""
 
 
-def runs(mask: np.ndarray):
+def runs(mask: np.ndarray, breaks: np.ndarray | None = None):
     """Runs of True in a boolean sequence.
 
     Parameters
     ----------
     mask : ndarray of bool, shape (N,)
+    breaks : ndarray of bool, shape (N - 1,), optional
+        True where a run must end between samples ``i`` and ``i + 1`` (a gap in time).
 
     Returns
     -------
     starts, stops : ndarray of int, shape (k,)
         Run ``j`` covers samples ``starts[j]:stops[j]`` (stop exclusive).
     """
-    m = np.asarray(mask, dtype=np.int8)
-    d = np.diff(np.concatenate([[0], m, [0]]))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    m = np.asarray(mask, dtype=bool)
+    n = len(m)
+    if n == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    cut = np.ones(n + 1, dtype=bool)             # cut[i]: a run may not continue from i-1 to i
+    if n > 1:
+        cut[1:-1] = ~(m[1:] & m[:-1])
+        if breaks is not None:
+            cut[1:-1] |= np.asarray(breaks, dtype=bool)
+    starts = np.flatnonzero(m & cut[:-1])
+    stops = np.flatnonzero(m & cut[1:]) + 1
+    return starts, stops
 
 
-def _edges(t: np.ndarray) -> np.ndarray:
-    """Cell edges (N + 1,) of sample times t (N,): midpoints, ends extended by half a step."""
-    if len(t) == 1:
-        return np.array([t[0] - 0.5, t[0] + 0.5])
-    mid = 0.5 * (t[1:] + t[:-1])
-    return np.concatenate([[2 * t[0] - mid[0]], mid, [2 * t[-1] - mid[-1]]])
+def _median_step(t: np.ndarray) -> float:
+    """Median sampling step (s) of t (N,), from at most ~20 000 evenly spread steps."""
+    stride = max(1, (len(t) - 1) // 20000)
+    return float(np.median(np.diff(t[::stride]) / stride)) if stride > 1 else float(np.median(np.diff(t)))
+
+
+def time_gaps(t: np.ndarray, max_gap: float | None = None) -> np.ndarray:
+    """Where consecutive samples are further apart than ``max_gap`` (s), shape (N - 1,).
+
+    Default ``max_gap``: :data:`MAX_GAP` (or 5 median steps if that is longer) — e.g. a long
+    optical blackout with no samples. Runs never continue across such a gap (the state there is
+    unknown) and strokes touching one are incomplete. Shorter gaps (a marker hidden for a few
+    frames in mid-stroke) are crossed: samples on both sides decide.
+    """
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return np.zeros(0, dtype=bool)
+    if max_gap is None:
+        max_gap = max(5.0 * _median_step(t), MAX_GAP)
+    return np.diff(t) > max_gap
+
+
+def _run_durations(t: np.ndarray, a: np.ndarray, b: np.ndarray, gaps: np.ndarray) -> np.ndarray:
+    """Durations (s) of runs ``a[j]:b[j]`` between their cells' outer edges.
+
+    A cell reaches half-way to the neighbouring sample, or half a median step at the ends of the
+    record and at gaps.
+    """
+    n = len(t)
+    if n < 2:
+        return np.ones(len(a))
+    half = 0.5 * _median_step(t)
+    open_left = (a == 0) | gaps[np.maximum(a - 1, 0)]
+    open_right = (b == n) | gaps[np.minimum(b - 1, n - 2)]
+    left = np.where(open_left, t[a] - half, 0.5 * (t[np.maximum(a - 1, 0)] + t[a]))
+    right = np.where(open_right, t[b - 1] + half, 0.5 * (t[b - 1] + t[np.minimum(b, n - 1)]))
+    return right - left
 
 
 def _fill(n: int, starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
     """Boolean (n,) that is True on the union of ``starts[j]:stops[j]``."""
-    delta = np.zeros(n + 1, dtype=np.int64)
+    delta = np.zeros(n + 1, dtype=np.int32)
     np.add.at(delta, starts, 1)
     np.add.at(delta, stops, -1)
-    return np.cumsum(delta[:-1]) > 0
+    return np.cumsum(delta[:-1], dtype=np.int32) > 0
 
 
 def apply_hysteresis(labels: np.ndarray, t: np.ndarray, min_rest: float = MIN_REST,
-                     min_stroke: float = MIN_STROKE) -> np.ndarray:
+                     min_stroke: float = MIN_STROKE, max_gap: float | None = None,
+                     gaps: np.ndarray | None = None) -> np.ndarray:
     """Apply the minimum-rest and minimum-stroke rules to a label sequence.
 
     Parameters
@@ -82,6 +131,10 @@ def apply_hysteresis(labels: np.ndarray, t: np.ndarray, min_rest: float = MIN_RE
         Sample times (s), increasing.
     min_rest, min_stroke : float
         Durations (s), see the module docstring.
+    max_gap : float, optional
+        Time gaps (:func:`time_gaps`) that no run crosses.
+    gaps : ndarray of bool, shape (N - 1,), optional
+        Precomputed :func:`time_gaps` (overrides ``max_gap``).
 
     Returns
     -------
@@ -89,19 +142,31 @@ def apply_hysteresis(labels: np.ndarray, t: np.ndarray, min_rest: float = MIN_RE
         True where the sample belongs to a stroke.
     """
     dyn = np.asarray(labels).astype(bool)
-    edges = _edges(np.asarray(t, dtype=float))
+    t = np.asarray(t, dtype=float)
     n = len(dyn)
-    a, b = runs(~dyn)
-    interior = (a > 0) & (b < n)
-    short = interior & ((edges[b] - edges[a]) < min_rest)
-    dyn = dyn | _fill(n, a[short], b[short])
-    a, b = runs(dyn)
-    keep = (edges[b] - edges[a]) >= min_stroke
+    if n == 0:
+        return dyn
+    if gaps is None:
+        gaps = time_gaps(t, max_gap)
+    a, b = runs(dyn, gaps)
+    blip = _run_durations(t, a, b, gaps) < MIN_BLIP
+    if blip.any():
+        dyn = dyn & ~_fill(n, a[blip], b[blip])
+    a, b = runs(~dyn, gaps)
+    # a rest is interior when dynamic samples of the same block bound it on both sides
+    lo, hi = np.maximum(a - 1, 0), np.minimum(b, n - 1)
+    interior = (a > 0) & (b < n) & dyn[lo] & dyn[hi] & ~gaps[np.minimum(lo, n - 2)] & ~gaps[np.minimum(b - 1, n - 2)]
+    short = interior & (_run_durations(t, a, b, gaps) < min_rest)
+    if short.any():
+        dyn = dyn | _fill(n, a[short], b[short])
+    a, b = runs(dyn, gaps)
+    keep = _run_durations(t, a, b, gaps) >= min_stroke
     return _fill(n, a[keep], b[keep])
 
 
 def segments_from_mask(t: np.ndarray, mask: np.ndarray, signal: np.ndarray,
-                       keep_partial: bool = False) -> pd.DataFrame:
+                       keep_partial: bool = False, max_gap: float | None = None,
+                       gaps: np.ndarray | None = None) -> pd.DataFrame:
     """The segments table of a stroke mask.
 
     Parameters
@@ -114,7 +179,11 @@ def segments_from_mask(t: np.ndarray, mask: np.ndarray, signal: np.ndarray,
         Activity signal whose per-stroke maximum is ``peak_speed`` and whose time of maximum is
         ``hit_time`` (speed in m/s; for IMU-only segmentation the gyro norm, rad/s).
     keep_partial : bool
-        Keep strokes touching the first or last sample.
+        Keep strokes touching the first or last sample or a time gap.
+    max_gap : float, optional
+        See :func:`time_gaps`.
+    gaps : ndarray of bool, shape (N - 1,), optional
+        Precomputed :func:`time_gaps` (overrides ``max_gap``).
 
     Returns
     -------
@@ -123,13 +192,16 @@ def segments_from_mask(t: np.ndarray, mask: np.ndarray, signal: np.ndarray,
     """
     t = np.asarray(t, dtype=float)
     signal = np.asarray(signal, dtype=float)
-    a, b = runs(mask)
-    partial = (a == 0) | (b == len(t))
+    if gaps is None:
+        gaps = time_gaps(t, max_gap)
+    a, b = runs(mask, gaps)
+    at_gap = np.concatenate([[True], gaps, [True]])            # a gap (or an end) before sample i
+    partial = at_gap[a] | at_gap[b]
     dropped = int(partial.sum()) if not keep_partial else 0
     if not keep_partial:
         a, b = a[~partial], b[~partial]
     if dropped:
-        log.info("dropped %d incomplete stroke(s) touching the ends of the recording", dropped)
+        log.info("dropped %d incomplete stroke(s) touching the ends of the recording or a time gap", dropped)
     if len(a):
         bounds = np.column_stack([a, b]).reshape(-1)
         peak = np.maximum.reduceat(np.append(signal, 0.0), bounds)[::2]   # max over [a_j, b_j)
@@ -162,7 +234,7 @@ def _ranges(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = None,
                      detector: StoppingDetector | None = None, min_rest: float = MIN_REST,
-                     min_stroke: float = MIN_STROKE, keep_partial: bool = False):
+                     min_stroke: float = MIN_STROKE, keep_partial: bool = False, max_gap: float | None = None):
     """Classify feature vectors and cut the sequence into strokes.
 
     Parameters
@@ -178,7 +250,9 @@ def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = N
     min_rest, min_stroke : float
         Hysteresis durations (s).
     keep_partial : bool
-        Keep strokes touching the ends.
+        Keep strokes touching the ends or a time gap.
+    max_gap : float, optional
+        Time gaps no stroke crosses (:func:`time_gaps`).
 
     Returns
     -------
@@ -198,9 +272,10 @@ def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = N
     if detector is None:
         detector = StoppingDetector().fit(X)
     labels = detector.predict(X)
-    mask = apply_hysteresis(labels, t, min_rest, min_stroke)
+    gaps = time_gaps(t, max_gap)
+    mask = apply_hysteresis(labels, t, min_rest, min_stroke, gaps=gaps)
     signal = X[:, 0] if signal is None else np.asarray(signal, dtype=float)
-    segments = segments_from_mask(t, mask, signal, keep_partial=keep_partial)
+    segments = segments_from_mask(t, mask, signal, keep_partial=keep_partial, gaps=gaps)
     if len(segments) == 0:
         log.warning("no stroke found (%d samples, %.1f %% classified dynamic before hysteresis)",
                     len(t), 100.0 * labels.mean())

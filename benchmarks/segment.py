@@ -1,0 +1,229 @@
+"""Benchmark: stopping detector and stroke segmentation (issue 5).
+
+Printed:
+
+1. Simulated 50-stroke sessions (default backhand, forehand, vigorous, with blackouts), on the
+   fused trajectory (``mocap.fusion.fuse``; if fusion is not available the truth trajectory with
+   added noise stands in, and the output says so): strokes found / split / merged / invented /
+   missed, F1, boundary error (mean, max, share within ±60 ms of truth_strokes.csv), for the
+   stopping detector and, side by side, a fixed speed threshold with hysteresis and the SHOE
+   zero-velocity GLRT on the raw IMU (same hysteresis for all three).
+2. Real data (``../shared/data``): BROAD per-sample static/dynamic agreement with the dataset's
+   movement phases (sources poses, imu, and fused when available); Apple Watch IMU-only: stroke
+   count and median interval between strokes against the ball robot's period.
+3. Speed: features + predict + segmentation samples/s on one core (≥ 2 M/s asked), fit time;
+   the machine is shared, so absolute times are rough.
+
+One configuration for every file (the module defaults); nothing is tuned per file.
+
+Usage: ``python benchmarks/segment.py [--strokes 50] [--quick]``
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")                       # one core, before numpy is imported
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+from mocap.recording import Recording  # noqa: E402
+from mocap.simulate import simulate_session  # noqa: E402
+from mocap.trajectory import Trajectory  # noqa: E402
+from segment.baselines import ShoeDetector, ThresholdDetector  # noqa: E402
+from segment.detector import StoppingDetector  # noqa: E402
+from segment.features import speed_features  # noqa: E402
+from segment.segmentation import (apply_hysteresis, score_segments, segment_features,  # noqa: E402
+                                  segment_recording, segments_from_mask, MIN_REST, MIN_STROKE)
+
+DATA = REPO.parent / "shared" / "data"
+CONDITIONS = {
+    "default": dict(),
+    "forehand": dict(style="forehand"),
+    "vigorous": dict(level="vigorous"),
+    "blackouts": dict(occlusion=0.3),
+}
+NOISE = dict(v=0.02, w=0.02, w_bias=0.02, blackout_factor=3.0)
+"""Stand-in for fusion errors (m/s, rad/s per axis) when mocap.fusion is unavailable."""
+
+
+def noisy_truth(rec, seed: int = 0) -> Trajectory:
+    """Truth trajectory with white velocity / angular-velocity noise and a gyro-like bias.
+
+    Inside the recording's optical blackouts the noise is ``blackout_factor`` times larger.
+    """
+    truth = Trajectory.from_frame(rec.truth)
+    rng = np.random.default_rng(seed)
+    n = len(truth)
+    scale = np.ones(n)
+    for a, b in rec.session.get("simulation", {}).get("blackouts", []) or []:
+        scale[(truth.t >= a) & (truth.t <= b)] = NOISE["blackout_factor"]
+    v = truth.v + NOISE["v"] * scale[:, None] * rng.standard_normal((n, 3))
+    w = truth.w + NOISE["w"] * scale[:, None] * rng.standard_normal((n, 3)) + NOISE["w_bias"] * rng.standard_normal(3)
+    return Trajectory(truth.t, truth.p, truth.q, v, w)
+
+
+def estimated_trajectory(rec):
+    """(trajectory, label): the fused trajectory, or truth + noise if fusion is unavailable."""
+    try:
+        from mocap.fusion import fuse
+    except ImportError:
+        return noisy_truth(rec), "truth+noise (mocap.fusion not available)"
+    try:
+        return fuse(rec).trajectory, "fused"
+    except Exception as exc:  # noqa: BLE001 - report and fall back, do not hide
+        return noisy_truth(rec), f"truth+noise (fuse failed: {type(exc).__name__}: {exc})"
+
+
+def baseline_segments(t, labels, signal):
+    mask = apply_hysteresis(labels, t, MIN_REST, MIN_STROKE)
+    return segments_from_mask(t, mask, signal)
+
+
+def fmt_row(name, s):
+    return (f"  {name:<18} found {s['matched']:>3}/{s['n_true']:<3} split {s['split']:>2} merged {s['merged']:>2} "
+            f"invented {s['invented']:>2} missed {s['missed']:>2}  F1 {s['f1']:.3f}  boundary err mean "
+            f"{s['boundary_error_mean_ms']:6.1f} ms  max {s['boundary_error_max_ms']:6.1f} ms  "
+            f"within ±60 ms {100 * s['boundaries_within_tol']:5.1f} %")
+
+
+def simulated(n_strokes: int, seeds) -> list:
+    rows = []
+    print(f"== simulated {n_strokes}-stroke sessions (min_rest {MIN_REST} s, min_stroke {MIN_STROKE} s)")
+    for name, kwargs in CONDITIONS.items():
+        for seed in seeds:
+            rec = simulate_session(n_strokes=n_strokes, seed=seed, **kwargs)
+            traj, label = estimated_trajectory(rec)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                X = speed_features(traj, angular=True)
+                seg, det, _ = segment_features(traj.t, X)
+            ours = score_segments(seg, rec.strokes)
+            thr = score_segments(baseline_segments(traj.t, ThresholdDetector().predict(X), X[:, 0]), rec.strokes)
+            imu_t = rec.imu["t"].to_numpy(dtype=float)
+            shoe_lab = ShoeDetector().predict(rec.imu, rec.rig.gravity)
+            gyro = np.linalg.norm(rec.imu[["gx", "gy", "gz"]].to_numpy(dtype=float), axis=1)
+            shoe = score_segments(baseline_segments(imu_t, shoe_lab, gyro), rec.strokes)
+            print(f"-- {name}, seed {seed}, trajectory: {label}"
+                  + (f"; warnings: {'; '.join(str(w.message) for w in caught)}" if caught else ""))
+            print(fmt_row("stopping detector", ours))
+            print(fmt_row("speed threshold", thr))
+            print(fmt_row("SHOE (IMU)", shoe))
+            rows.append((name, seed, ours, thr, shoe))
+    ok = all(r[2]["matched"] == r[2]["n_true"] == r[2]["n_detected"] and r[2]["boundaries_within_tol"] == 1.0
+             for r in rows)
+    print(f"target (every stroke, none split/merged/invented, all boundaries within ±60 ms): "
+          f"{'MET' if ok else 'NOT MET'} for the stopping detector")
+    return rows
+
+
+def _inside(t, table):
+    a = table["t_start"].to_numpy(dtype=float)
+    b = table["t_end"].to_numpy(dtype=float)
+    idx = np.searchsorted(a, t, side="right") - 1
+    ok = idx >= 0
+    out = np.zeros(len(t), dtype=bool)
+    out[ok] = t[ok] <= b[idx[ok]]
+    return out
+
+
+def real_data() -> None:
+    print("== real data (one configuration for all files)")
+    if not DATA.is_dir():
+        print("  ../shared/data not present: skipped")
+        return
+    for folder in sorted(DATA.glob("broad-*")):
+        rec = Recording.load(folder)
+        t = rec.imu["t"].to_numpy(dtype=float)
+        truth = _inside(t, rec.strokes)
+        for source in ("poses", "imu"):
+            seg, _, _ = segment_recording(rec, source)
+            agree = float((_inside(t, seg) == truth).mean())
+            print(f"  {folder.name:<28} source {source:<6} {len(seg):>3} segments for {len(rec.strokes)} phases; "
+                  f"per-sample agreement {100 * agree:6.2f} % (target ≥ 97 %) {'ok' if agree >= 0.97 else 'BELOW'}")
+        try:
+            from mocap.fusion import fuse
+            traj = fuse(rec).trajectory
+            X = speed_features(traj, angular=True)
+            seg, _, _ = segment_features(traj.t, X)
+            agree = float((_inside(t, seg) == truth).mean())
+            print(f"  {folder.name:<28} source fused  {len(seg):>3} segments; agreement {100 * agree:6.2f} %")
+        except ImportError:
+            print(f"  {folder.name:<28} source fused: mocap.fusion not available")
+        except Exception as exc:  # noqa: BLE001
+            print(f"  {folder.name:<28} source fused: fuse failed ({type(exc).__name__}: {exc})")
+    for folder in sorted(DATA.glob("applewatch-*")):
+        rec = Recording.load(folder)
+        seg, _, _ = segment_recording(rec, "imu")
+        period = float(rec.session["play"]["ball_robot_period_s"])
+        hits = seg["hit_time"].to_numpy(dtype=float)
+        iv = np.diff(hits)
+        med = float(np.median(iv)) if len(iv) else float("nan")
+        span = float(hits[-1] - hits[0]) if len(hits) > 1 else 0.0
+        err = med / period - 1.0
+        print(f"  {folder.name:<34} {len(seg):>3} strokes in {rec.imu['t'].iloc[-1]:.1f} s "
+              f"(active span {span:.1f} s → {span / period + 1:.0f} balls at the robot's period); median interval "
+              f"{med:.3f} s vs period {period:.3f} s ({100 * err:+.1f} %, target ±5 %) "
+              f"{'ok' if abs(err) <= 0.05 else 'OUTSIDE'}; interval IQR "
+              f"{np.percentile(iv, 25):.3f}–{np.percentile(iv, 75):.3f} s")
+
+
+def speed(n_target: int = 2_000_000) -> None:
+    print("== speed (one core, shared machine: rough)")
+    rec = simulate_session(n_strokes=20, seed=1)
+    base = Trajectory.from_frame(rec.truth)
+    reps = int(np.ceil(n_target / len(base)))
+    span = base.t[-1] - base.t[0] + (base.t[1] - base.t[0])
+    t = np.concatenate([base.t + k * span for k in range(reps)])
+    tile = lambda a: np.tile(a, (reps, 1))
+    traj = Trajectory(t, tile(base.p), tile(base.q), tile(base.v), tile(base.w))
+    n = len(traj)
+    c0 = time.process_time()
+    det = StoppingDetector().fit(speed_features(base, angular=True))
+    t_fit = time.process_time() - c0
+    best_cpu = best_wall = np.inf
+    for _ in range(5):
+        c0, w0 = time.process_time(), time.perf_counter()
+        X = speed_features(traj, angular=True)
+        seg, _, _ = segment_features(traj.t, X, detector=det)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+        best_wall = min(best_wall, time.perf_counter() - w0)
+    c0 = time.process_time()
+    StoppingDetector().fit(X)
+    t_fit_all = time.process_time() - c0
+    c0 = time.process_time()
+    ThresholdDetector().predict(X)
+    t_thr = time.process_time() - c0
+    rate = n / best_cpu
+    print(f"  features + predict + segmentation: {n} samples, best of 5: CPU {best_cpu:.3f} s = {rate / 1e6:.2f} M "
+          f"samples/s (target ≥ 2 M/s) {'ok' if rate >= 2e6 else 'BELOW'}; wall {best_wall:.3f} s = "
+          f"{n / best_wall / 1e6:.2f} M samples/s; {len(seg)} strokes")
+    print(f"  unsupervised fit (EM), CPU: {len(base)} samples {t_fit:.3f} s; {n} samples {t_fit_all:.2f} s; "
+          f"threshold-baseline predict {n / max(t_thr, 1e-9) / 1e6:.1f} M samples/s")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--strokes", type=int, default=50)
+    parser.add_argument("--seeds", type=int, default=1, help="sessions per condition")
+    parser.add_argument("--quick", action="store_true", help="10 strokes, no speed run")
+    args = parser.parse_args(argv)
+    simulated(10 if args.quick else args.strokes, range(args.seeds))
+    real_data()
+    if not args.quick:
+        speed()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
