@@ -33,13 +33,14 @@ from mocap.rig import DATA_DIR
 DEFAULT_URDF = DATA_DIR / "robots" / "humanoid_right_arm.urdf"
 """The strokelab humanoid (torso, head, 7-DOF right arm, paddle)."""
 
-DEFAULT_BASE_POSITION = np.array([-0.68, 0.02, -0.76])
+DEFAULT_BASE_POSITION = np.array([-0.60, 0.0, -0.76])
 """Robot base (floor under the chest) in the table frame (m): behind the end line where the
 right-handed backhand player stood; the floor is 0.76 m below the table surface, so the right
 shoulder (1.39 m above the floor, chest leaning 10°) is at z = 0.63 m in the table frame."""
 
-DEFAULT_BASE_ORIENTATION = np.array([1.0, 0.0, 0.0, 0.0])
-"""Base orientation ``[w, x, y, z]`` (base → table): the robot faces +x, towards the net."""
+DEFAULT_BASE_ORIENTATION = np.array([np.cos(0.25), 0.0, 0.0, np.sin(0.25)])
+"""Base orientation ``[w, x, y, z]`` (base → table): a backhand stance, turned 0.5 rad (29°) to
+the robot's left from facing the net (+x), right shoulder forward."""
 
 PADDLE_LINK = "paddle"
 BODY_LINKS = ("base", "torso", "head")
