@@ -159,15 +159,21 @@ def markers_frame(rng: np.random.Generator, cameras: list, times: list, blobs: l
 
 _PATCH = 5
 """Half-size (px) of the patch rendered around each blob sample."""
+EDGE_GAIN = 0.35
+"""Relative LED brightness seen at the edge of its emission cone (1 on its axis)."""
+SPURIOUS_GAIN = 0.7
+"""Relative brightness of a spurious reflection."""
 
 
 def blob_streaks(camera: Camera, paddle: Paddle, frame_t: np.ndarray, frame_uv: list, trajectory,
-                 exposure: float, n_sub: int) -> list:
-    """Sub-exposure pixel paths of the blobs of each frame.
+                 exposure: float, n_sub: int) -> tuple:
+    """Sub-exposure pixel paths and brightness of the blobs of each frame.
 
     A blob within 3 px of a projected truth marker moves with that marker over the exposure
-    (centred on the frame time, offset so its mid-exposure position is the blob position);
-    other blobs (spurious reflections) stay still.
+    (centred on the frame time, offset so its mid-exposure position is the blob position) and
+    its brightness follows the LED's emission profile (full on the LED axis, falling to
+    :data:`EDGE_GAIN` at the edge of the cone); other blobs (spurious reflections) stay still
+    at gain :data:`SPURIOUS_GAIN`.
 
     Parameters
     ----------
@@ -175,7 +181,7 @@ def blob_streaks(camera: Camera, paddle: Paddle, frame_t: np.ndarray, frame_uv: 
     frame_uv : list of ndarray (B_f, 2)
         Blobs of each frame (px).
     trajectory : Trajectory or None
-        Truth (None: all blobs static).
+        Truth (None: all blobs static, full brightness).
     exposure : float
         Exposure time (s).
     n_sub : int
@@ -183,39 +189,66 @@ def blob_streaks(camera: Camera, paddle: Paddle, frame_t: np.ndarray, frame_uv: 
 
     Returns
     -------
-    list of ndarray (B_f, n_sub, 2)
+    paths : list of ndarray (B_f, n_sub, 2)
+    gains : list of ndarray (B_f,)
+        Relative brightness in (0, 1].
     """
     static = [np.repeat(uv[:, None, :], n_sub, axis=1) for uv in frame_uv]
     if trajectory is None or len(paddle.markers) == 0 or len(frame_t) == 0:
-        return static
+        return static, [np.ones(len(uv)) for uv in frame_uv]
     offsets = (np.arange(n_sub) - (n_sub - 1) / 2) * (exposure / max(n_sub - 1, 1))
     ts = (frame_t[:, None] + offsets[None]).ravel()
     i0, i1 = np.searchsorted(trajectory.t, [ts.min(), ts.max()])
     traj = trajectory.slice(max(int(i0) - 1, 0), int(i1) + 1).interpolate(ts)
-    pos, _ = marker_world({"p": traj.p, "q": traj.q}, paddle)
+    pos, axis = marker_world({"p": traj.p, "q": traj.q}, paddle)
     uv_sub = camera.project(pos).reshape(len(frame_t), n_sub, -1, 2)      # (F, S, M, 2)
-    mid = uv_sub[:, (n_sub - 1) // 2]                                      # (F, M, 2)
-    out = []
+    mid_i = (n_sub - 1) // 2
+    mid = uv_sub[:, mid_i]                                                 # (F, M, 2)
+    pos_mid = pos.reshape(len(frame_t), n_sub, -1, 3)[:, mid_i]
+    axis_mid = axis.reshape(len(frame_t), n_sub, -1, 3)[:, mid_i]
+    to_cam = camera.center - pos_mid
+    cos = np.sum(axis_mid * to_cam, -1) / np.linalg.norm(to_cam, axis=-1)   # (F, M)
+    edge = np.cos(paddle.led_half_angle)
+    led_gain = EDGE_GAIN + (1 - EDGE_GAIN) * np.sqrt(np.clip((cos - edge) / (1 - edge), 0, 1))
+    paths, gains = [], []
     for f, uv in enumerate(frame_uv):
         if len(uv) == 0:
-            out.append(static[f])
+            paths.append(static[f])
+            gains.append(np.ones(0))
             continue
         d = np.linalg.norm(uv[:, None, :] - mid[f][None], axis=-1)         # (B, M)
         d = np.where(np.isfinite(d), d, np.inf)
         m = np.argmin(d, axis=1)
         moving = d[np.arange(len(uv)), m] < 3.0
         path = uv_sub[f][:, m].transpose(1, 0, 2) - mid[f][m][:, None] + uv[:, None]
-        out.append(np.where(moving[:, None, None], path, static[f]))
-    return out
+        paths.append(np.where(moving[:, None, None], path, static[f]))
+        gains.append(np.where(moving, led_gain[f][m], SPURIOUS_GAIN))
+    return paths, gains
 
 
-def render_chunk(rng: np.random.Generator, camera: Camera, streaks: list, peak: float = 235.0,
-                 sigma: float = 1.3, background: float = 8.0, read_noise: float = 1.5,
-                 distractor_rate: float = 0.01) -> np.ndarray:
+def ambient_image(rng: np.random.Generator, camera: Camera, level: float = 8.0, glow: float = 10.0) -> np.ndarray:
+    """Static dark background of one camera (grey levels, float32, shape (H, W)).
+
+    ``level`` plus a broad glow (stray IR from a window or a lamp, up to ``glow`` levels, a
+    Gaussian of 80–200 px at a random place) and a slight vignetting (−20 % in the corners).
+    """
+    H, W = camera.height, camera.width
+    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+    cu, cv = rng.uniform(0, W), rng.uniform(0, H)
+    width = rng.uniform(80, 200)
+    img = level + glow * np.exp(-((u - cu) ** 2 + (v - cv) ** 2) / (2 * width ** 2))
+    r2 = ((u - W / 2) ** 2 + (v - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
+    return (img * (1 - 0.2 * r2)).astype(np.float32)
+
+
+def render_chunk(rng: np.random.Generator, camera: Camera, streaks: list, gains: list,
+                 ambient: np.ndarray | float = 8.0, peak: float = 235.0, sigma: float = 1.3,
+                 read_noise: float = 1.5, distractor_rate: float = 0.01) -> np.ndarray:
     """Render frames (uint8, shape (F, H, W)) from blob sub-exposure paths.
 
-    Each blob is a Gaussian spot (``sigma`` px, peak ``peak`` grey levels when static) smeared
-    along its path; the background is ``background`` plus Gaussian read noise; with probability
+    Each blob is a Gaussian spot (``sigma`` px, peak ``peak · gain`` grey levels when static)
+    smeared along its path (``streaks``, ``gains`` from :func:`blob_streaks`); the background is
+    ``ambient`` (:func:`ambient_image`) plus Gaussian read noise; with probability
     ``distractor_rate`` per frame a large bright disc (a lamp or a shiny object, radius 6–14 px,
     not a marker) is added. Values saturate at 255.
     """
@@ -224,21 +257,22 @@ def render_chunk(rng: np.random.Generator, camera: Camera, streaks: list, peak: 
     F, H, W = len(streaks), camera.height, camera.width
     img = rng.standard_normal((F, H, W), dtype=np.float32)
     img *= read_noise
-    img += background
+    img += ambient
     counts = np.array([len(s) for s in streaks])
     if counts.sum():
         pts = np.concatenate([s for s in streaks if len(s)])                 # (B, S, 2)
         n_sub = pts.shape[1]
+        gain = np.repeat(np.concatenate([g for g in gains if len(g)]), n_sub)
         fidx = np.repeat(np.arange(F), counts)[:, None].repeat(n_sub, 1).ravel()
         pts = pts.reshape(-1, 2)
         ok = np.isfinite(pts).all(axis=1)
-        fidx, pts = fidx[ok], pts[ok]
+        fidx, pts, gain = fidx[ok], pts[ok], gain[ok]
         off = np.arange(-_PATCH, _PATCH + 1)
         base = np.round(pts).astype(int)
         du, dv = np.meshgrid(off, off)
         pu = base[:, 0, None] + du.ravel()[None]                              # (P, (2R+1)²)
         pv = base[:, 1, None] + dv.ravel()[None]
-        w = np.exp(-((pu - pts[:, :1]) ** 2 + (pv - pts[:, 1:]) ** 2) / (2 * sigma ** 2)) * (peak / n_sub)
+        w = np.exp(-((pu - pts[:, :1]) ** 2 + (pv - pts[:, 1:]) ** 2) / (2 * sigma ** 2)) * (peak / n_sub * gain[:, None])
         inside = (pu >= 0) & (pu < W) & (pv >= 0) & (pv < H)
         flat = (fidx[:, None] * (H * W) + pv * W + pu)[inside]
         np.add.at(img.reshape(-1), flat, w[inside].astype(np.float32))

@@ -251,7 +251,7 @@ def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: in
     return rec
 
 
-def render_frames(rec: Recording, folder: str | Path, exposure: float = 0.004, seed: int = 0,
+def render_frames(rec: Recording, folder: str | Path, exposure: float = 0.002, seed: int = 0,
                   cameras=None, t_range=None, distractor_rate: float = 0.01, chunk: int = 16,
                   progress=None) -> dict:
     """Render 8-bit IR frames of a recording's blobs into ``folder/frames/<camera>/``.
@@ -259,8 +259,8 @@ def render_frames(rec: Recording, folder: str | Path, exposure: float = 0.004, s
     Each camera frame of markers.csv becomes ``<index:06d>.png`` (grayscale, camera size, index =
     the frame's position in that camera's sequence) listed in ``times.csv`` (``index, t``). Every
     blob of markers.csv is drawn as a blurred bright spot whose intensity centroid is the blob
-    position; marker blobs are smeared along their truth motion over ``exposure`` (motion blur),
-    spurious ones stay still; the background is dark with read noise; occasional large bright
+    position; marker blobs are smeared along their truth motion over ``exposure`` (motion blur)
+    and are dimmer towards the edge of the LED's emission cone, spurious ones stay still; the background is dark with read noise; occasional large bright
     distractors (not markers, not in markers.csv) are added. Files are written into ``folder``
     directly: pass the temporary folder of :meth:`Recording.save` (``extra=``) or another new
     folder — never an existing recording.
@@ -327,12 +327,15 @@ def render_frames(rec: Recording, folder: str | Path, exposure: float = 0.004, s
         target = folder / "frames" / name
         target.mkdir(parents=True, exist_ok=True)
         sel = np.nonzero(keep)[0]
+        ambient = _sim_optics.ambient_image(rng, cam)
         for c0 in range(0, len(sel), chunk):
             ids = sel[c0:c0 + chunk]
             blobs = [uv[bounds[i]:bounds[i + 1]] for i in ids]
             blobs = [b[np.isfinite(b).all(axis=1)] for b in blobs]
-            streaks = _sim_optics.blob_streaks(cam, rec.rig.paddle, t_frames[ids], blobs, truth, exposure, 7)
-            images = _sim_optics.render_chunk(rng, cam, streaks, distractor_rate=distractor_rate)
+            streaks, gains = _sim_optics.blob_streaks(cam, rec.rig.paddle, t_frames[ids], blobs, truth,
+                                                      exposure, 7)
+            images = _sim_optics.render_chunk(rng, cam, streaks, gains, ambient,
+                                              distractor_rate=distractor_rate)
             for i, image in zip(ids, images):
                 if not cv2.imwrite(str(target / f"{int(index[i]):06d}.png"), image):
                     raise OSError(f"could not write frame {index[i]} of {name} into {target}")
