@@ -124,6 +124,8 @@ class ForwardPass:
         Per-kind innovation records for statistics / noise calibration.
     recoveries : int
         Times the filter reopened its covariance after consecutive fully rejected frames.
+    associated : int
+        Pixel observations the filter labelled itself from raw blobs.
     """
 
     grid: Grid
@@ -143,6 +145,7 @@ class ForwardPass:
     n_gated: np.ndarray
     innov: dict = field(default_factory=dict)
     recoveries: int = 0
+    associated: int = 0
 
 
 class ErrorStateKF:
@@ -216,8 +219,31 @@ class ErrorStateKF:
         return qg, qa
 
     # ------------------------------------------------------------------ run
+    @staticmethod
+    def _associate(p, R, P, s_mT, s_skew, cams, uv_blobs, sigma2, gate):
+        """Label a frame's raw blobs with the filter's prediction (mutually unique gated matches).
+
+        Parameters: uv_blobs (C, B, 2) raw pixels of each camera (NaN = none). Returns the stacked
+        pixel-update Jacobian (2K, 6) and innovation (2K,), or (None, None).
+        """
+        xw = p + (R @ s_mT).T
+        uv, J, z = cams.project(xw)                                   # (M, C, 2), (M, C, 2, 3)
+        H = np.concatenate([J, -(J @ (R @ s_skew)[:, None])], axis=3)  # (M, C, 2, 6)
+        S = H @ P[0:6, 0:6] @ np.swapaxes(H, -1, -2) + sigma2 * np.eye(2)
+        r = uv_blobs[None] - uv[:, :, None]                           # (M, C, B, 2)
+        a_, b_, c_ = S[..., 0, 0, None], S[..., 0, 1, None], S[..., 1, 1, None]
+        x_, y_ = r[..., 0], r[..., 1]
+        d2 = (c_ * x_ * x_ - 2 * b_ * x_ * y_ + a_ * y_ * y_) / (a_ * c_ - b_ * b_)
+        inside = np.isfinite(d2) & (d2 <= gate) & (z[..., None] > 1e-3)
+        # unique both ways: one blob per (marker, camera) and one marker per blob
+        unique = inside & (inside.sum(axis=2, keepdims=True) == 1) & (inside.sum(axis=0, keepdims=True) == 1)
+        m, c, bl = np.nonzero(unique)
+        if len(m) == 0:
+            return None, None
+        return H[m, c].reshape(-1, 6), r[m, c, bl].reshape(-1)
+
     def run(self, t_imu, gyro, accel, obs, kind, paddle, cameras, gravity, init: InitialState,
-            progress=None) -> ForwardPass:
+            progress=None, blobs=None) -> ForwardPass:
         """Run the forward filter.
 
         Parameters
@@ -236,6 +262,10 @@ class ErrorStateKF:
         init : InitialState
         progress : callable(float), optional
             Called with the fraction done.
+        blobs : ndarray (F, C, B, 2), optional
+            Raw blobs of every optical frame (``mocap.optical.blob_table``); frames without any
+            labelled observation are then labelled here by the prediction, so the filter keeps
+            correcting where the optical tracker could not label (e.g. one camera, two markers).
         """
         t_imu = np.asarray(t_imu, float)
         gyro = np.asarray(gyro, float)
@@ -308,6 +338,11 @@ class ErrorStateKF:
             rec_nu = np.full((len(pf), 2), np.nan)
             rec_hph = np.full((len(pf), 2), np.nan)
             rec_ok = np.zeros(len(pf), bool)
+            if blobs is not None:
+                blobs = np.asarray(blobs, float)
+                if blobs.shape[0] != F:
+                    raise ValueError("blobs must have one entry per optical frame")
+                blob_any = np.isfinite(blobs).all(-1).any(axis=(1, 2))
         elif kind == "markers3d":
             m3 = np.asarray(obs.markers3d, float)
             ms = np.broadcast_to(np.asarray(self.marker_sigma, float), (3,))
@@ -348,6 +383,7 @@ class ErrorStateKF:
         n_gated = np.zeros(E, np.int64)
         recoveries = 0
         rejected_run = 0
+        n_assoc = 0
 
         p, v, R = init.p.astype(float).copy(), init.v.astype(float).copy(), init.R.astype(float).copy()
         bg, ba = init.bg.astype(float).copy(), init.ba.astype(float).copy()
@@ -445,24 +481,32 @@ class ErrorStateKF:
                     if kind == "pixels":
                         a, b = starts[f], starts[f + 1]
                         if b <= a:
-                            break
-                        sel = pflat[a:b]
-                        xw = p + (R @ s_mT).T                            # (M, 3)
-                        npred, Jn, z = cams.project_normalized(xw)       # (M, C, ...)
-                        JRS = Jn @ (R @ s_skew)[:, None]                 # (M, C, 2, 3)
-                        nb = b - a
-                        Dk = pD[a:b]
-                        H6 = Dk @ np.concatenate([Jn.reshape(-1, 2, 3)[sel], -JRS.reshape(-1, 2, 3)[sel]], axis=2)
-                        nu = (Dk @ (pn[a:b] - npred.reshape(-1, 2)[sel])[:, :, None])[:, :, 0]
-                        good = (z.reshape(-1)[sel] > 1e-3) & pgood[a:b]
-                        if not good.all():
-                            nu = np.where(good[:, None], nu, 0.0)
-                            H6 = np.where(good[:, None, None], H6, 0.0)
-                        res = gated_update(H6.reshape(2 * nb, 6), nu.reshape(-1), np.full(2 * nb, sigma2),
-                                           2, gate)
-                        rec_nu[a:b] = nu
-                        rec_hph[a:b] = res[4].reshape(nb, 2)
-                        rec_ok[a:b] = res[3] & good
+                            if blobs is None or not blob_any[f]:
+                                break
+                            # no labelled observation: label the raw blobs by the prediction
+                            H6, nu = self._associate(p, R, P, s_mT, s_skew, cams, blobs[f], sigma2, gate)
+                            if H6 is None:
+                                break
+                            res = gated_update(H6, nu, np.full(len(nu), sigma2), 2, gate)
+                            n_assoc += len(nu) // 2
+                        else:
+                            sel = pflat[a:b]
+                            xw = p + (R @ s_mT).T                            # (M, 3)
+                            npred, Jn, z = cams.project_normalized(xw)       # (M, C, ...)
+                            JRS = Jn @ (R @ s_skew)[:, None]                 # (M, C, 2, 3)
+                            nb = b - a
+                            Dk = pD[a:b]
+                            H6 = Dk @ np.concatenate([Jn.reshape(-1, 2, 3)[sel], -JRS.reshape(-1, 2, 3)[sel]], axis=2)
+                            nu = (Dk @ (pn[a:b] - npred.reshape(-1, 2)[sel])[:, :, None])[:, :, 0]
+                            good = (z.reshape(-1)[sel] > 1e-3) & pgood[a:b]
+                            if not good.all():
+                                nu = np.where(good[:, None], nu, 0.0)
+                                H6 = np.where(good[:, None, None], H6, 0.0)
+                            res = gated_update(H6.reshape(2 * nb, 6), nu.reshape(-1), np.full(2 * nb, sigma2),
+                                               2, gate)
+                            rec_nu[a:b] = nu
+                            rec_hph[a:b] = res[4].reshape(nb, 2)
+                            rec_ok[a:b] = res[3] & good
                     elif kind == "markers3d":
                         x = m3[f]
                         okm = np.isfinite(x).all(1)
@@ -526,4 +570,4 @@ class ErrorStateKF:
         if kind is not None and obs is not None:
             innov = {"kind": kind, "nu": rec_nu, "hph": rec_hph, "ok": rec_ok}
         return ForwardPass(grid, grid.t[grid.epochs], out_p, out_v, out_R, out_bg, out_ba, out_dx, gains,
-                           P_diag, P_pose, nis, dof, n_obs, n_gated, innov, recoveries)
+                           P_diag, P_pose, nis, dof, n_obs, n_gated, innov, recoveries, n_assoc)

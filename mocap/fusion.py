@@ -1,0 +1,432 @@
+"""The paddle trajectory from a recording: IMU + optical fusion, optical only, or inertial only.
+
+:func:`fuse` is the stage's entry point (``strokelab fuse`` calls it):
+
+- ``mode="fused"`` (default): the error-state Kalman filter of :mod:`mocap.eskf` (tightly coupled
+  pixel updates for markers.csv, 3-D marker updates for markers3d.csv, pose updates for poses.csv)
+  followed by the RTS smoother of :mod:`mocap.smoother` (``causal=True``: the forward filter alone,
+  what a real-time controller would see). Without an optical stream it is IMU-only (strapdown);
+  without imu.csv it is optical only.
+- ``mode="optical"``: ``mocap.optical.optical_trajectory`` at the optical frame times.
+- ``mode="inertial"``: strapdown integration (:mod:`mocap.strapdown`) from the initial state
+  (first optical pose, resting accelerometer and gyro).
+
+Measurement noise that the recording does not state is estimated from the data: the IMU white
+noise from the initial rest, the optical noise by covariance matching on the innovations of a
+calibration pass over the first ``calibration_window`` seconds (robust: median absolute
+deviation of the innovations minus the filter's predicted part ``H P⁻ Hᵀ``).
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import quaternion as quat
+from ._fusion_init import initial_state, rest_mask
+from ._fusion_output import imu_rate_states, paddle_trajectory
+from .atomic import write_text
+from .errors import InputError
+from .eskf import IBA, IBG, ErrorStateKF
+from .smoother import smooth
+from .strapdown import integrate, integrate_backward
+from .trajectory import Trajectory
+
+MODES = ("fused", "optical", "inertial")
+_MAD = 1.4826
+
+
+@dataclass
+class FusionResult:
+    """A fused paddle trajectory and what the fusion learnt on the way.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        Paddle origin, world frame, at the IMU sample times (optical frame times for mode optical).
+    info : dict
+        The fusion.json content: mode, estimated biases, noise, innovation / NIS statistics, gated
+        outliers, optical gaps, clipped samples, timing.
+    """
+
+    trajectory: Trajectory
+    info: dict
+
+    def save(self, out_dir, overwrite: bool = False) -> Path:
+        """Write ``out_dir/trajectory.csv`` and ``out_dir/fusion.json`` atomically.
+
+        ``out_dir`` is created if missing; an existing trajectory.csv raises FileExistsError
+        unless ``overwrite``.
+        """
+        out = Path(out_dir)
+        if (out / "trajectory.csv").exists() and not overwrite:
+            raise FileExistsError(f"{out / 'trajectory.csv'}: already exists (use --force to overwrite)")
+        out.mkdir(parents=True, exist_ok=True)
+        self.trajectory.to_csv(out / "trajectory.csv")
+        write_text(out / "fusion.json", json.dumps(_jsonable(self.info), indent=2) + "\n")
+        return out
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _imu_arrays(rec):
+    df = rec.imu
+    t = df["t"].to_numpy(float)
+    gyro = df[["gx", "gy", "gz"]].to_numpy(float)
+    accel = df[["ax", "ay", "az"]].to_numpy(float)
+    if len(t) < 4:
+        raise InputError("imu.csv needs at least 4 samples", file=rec.path / "imu.csv" if rec.path else None)
+    return t, gyro, accel
+
+
+def _imu_noise(rec, t, gyro, accel) -> dict:
+    """IMU noise parameters: session.json values, else estimated from the first rest, else defaults."""
+    spec = rec.rig.imu
+    given = rec.session.get("imu", {}) or {}
+    out = {"gyro_noise": spec.gyro_noise_density, "accel_noise": spec.accel_noise_density,
+           "gyro_walk": spec.gyro_bias_walk, "accel_walk": spec.accel_bias_walk,
+           "gyro_bias_sigma": spec.gyro_bias_sigma, "accel_bias_sigma": spec.accel_bias_sigma,
+           "source": {}}
+    g_norm = float(np.linalg.norm(rec.rig.gravity))
+    rest = rest_mask(t, gyro, accel, g_norm)
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    for key, data, name in (("gyro_noise", gyro, "gyro_noise_density"), ("accel_noise", accel, "accel_noise_density")):
+        if name in given:
+            out["source"][key] = "session"
+        elif rest.sum() >= max(50, int(0.3 * rate)):
+            x = data[rest]
+            # first differences remove the slowly varying part (bias, tilt sway): var(Δx) = 2 σ²
+            sd = float(np.median(np.std(np.diff(x, axis=0), axis=0))) / np.sqrt(2.0)
+            out[key] = max(sd / np.sqrt(rate), 1e-6)
+            out["source"][key] = "rest"
+        else:
+            out["source"][key] = "default"
+    return out
+
+
+def _robust_var(x):
+    x = x[np.isfinite(x)]
+    if len(x) < 10:
+        return None
+    return float((_MAD * np.median(np.abs(x - np.median(x)))) ** 2)
+
+
+def _matched_noise(fwd, floor) -> np.ndarray | None:
+    """Covariance matching: robust innovation variance minus the predicted part, per component."""
+    nu, hph = fwd.innov.get("nu"), fwd.innov.get("hph")
+    if nu is None:
+        return None
+    nu = nu.reshape(-1, nu.shape[-1])
+    hph = hph.reshape(-1, hph.shape[-1])
+    out = []
+    for k in range(nu.shape[1]):
+        var = _robust_var(nu[:, k])
+        if var is None:
+            return None
+        h = hph[:, k][np.isfinite(hph[:, k])]
+        out.append(max(var - float(np.median(h)), floor[k] ** 2))
+    return np.sqrt(np.array(out))
+
+
+def _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, window, iterations=2) -> dict:
+    """Estimate the optical measurement noise on the first ``window`` s (covariance matching)."""
+    sel = t <= init.t + window
+    if sel.sum() < 10:
+        return {"estimated": False}
+    gate = ekf.gate_prob
+    ekf.gate_prob = 1.0 - 1e-9          # keep (nearly) everything: the estimate is robust itself
+    est = None
+    try:
+        for _ in range(iterations):
+            fwd = ekf.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
+            if kind == "pixels":
+                est = _matched_noise(fwd, [0.02, 0.02])
+                if est is None:
+                    break
+                ekf.pixel_sigma = float(np.sqrt(np.mean(est**2)))
+            elif kind == "markers3d":
+                est = _matched_noise(fwd, [2e-5] * 3)
+                if est is None:
+                    break
+                ekf.marker_sigma = est
+            else:
+                est = _matched_noise(fwd, [2e-5] * 3 + [1e-5] * 3)
+                if est is None:
+                    break
+                ekf.pose_sigma = est
+    finally:
+        ekf.gate_prob = gate
+    return {"estimated": est is not None, "window_s": float(window)}
+
+
+def _measurement_kind(obs, coupling, rig) -> str:
+    src = getattr(obs, "source", "markers")
+    if coupling not in ("auto", "tight", "loose"):
+        raise ValueError("coupling must be auto, tight or loose")
+    if coupling == "loose" or src == "poses":
+        return "pose"
+    if src == "markers" and len(getattr(obs, "pix_frame", [])) and len(rig.cameras):
+        return "pixels"
+    if len(rig.paddle.markers) and np.isfinite(obs.markers3d).any():
+        return "markers3d"
+    return "pose"
+
+
+def _optical_gaps(t_updates, nominal_period, t_first, t_last) -> list:
+    """Intervals without an accepted optical update longer than 2.5 frame periods."""
+    tu = np.concatenate([[t_first], np.asarray(t_updates, float), [t_last]])
+    d = np.diff(tu)
+    big = np.flatnonzero(d > 2.5 * nominal_period)
+    return [{"t_start": float(tu[i]), "t_end": float(tu[i + 1]), "duration_s": float(d[i])} for i in big]
+
+
+def _chi2_fraction(nis, dof, prob=0.95) -> float | None:
+    from scipy.special import chdtri
+    m = dof > 0
+    if not m.any():
+        return None
+    lo = chdtri(dof[m], 1 - (1 - prob) / 2)
+    hi = chdtri(dof[m], (1 - prob) / 2)
+    return float(np.mean((nis[m] >= lo) & (nis[m] <= hi)))
+
+
+def _paddle_state(init, paddle, gyro0):
+    R_ps = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
+    R_wp = init.R @ R_ps.T
+    lever = R_wp @ np.asarray(paddle.imu_position, float)
+    w = init.R @ (gyro0 - init.bg)
+    return init.p - lever, init.v - np.cross(w, lever), quat.from_matrix(R_wp)
+
+
+def _prefix(t, gyro, accel, t0, state, bg, ba, rig) -> Trajectory | None:
+    """Backward strapdown over the IMU samples before the filter start ``t0``."""
+    pre = t < t0 - 1e-9
+    if not pre.any():
+        return None
+    g0 = np.array([np.interp(t0, t, gyro[:, k]) for k in range(3)])
+    a0 = np.array([np.interp(t0, t, accel[:, k]) for k in range(3)])
+    tt = np.append(t[pre], t0)
+    gg = np.vstack([gyro[pre], g0]) - bg
+    aa = np.vstack([accel[pre], a0]) - ba
+    p, v, q = state
+    tr = integrate_backward(tt, gg, aa, p, v, q, gravity=rig.gravity, imu_position=rig.paddle.imu_position,
+                            imu_quaternion=rig.paddle.imu_quaternion)
+    return tr.slice(0, len(tt) - 1)
+
+
+def _concat(a: Trajectory | None, b: Trajectory) -> Trajectory:
+    if a is None or len(a) == 0:
+        return b
+    q = quat.make_continuous(np.vstack([a.q, b.q]))
+    return Trajectory(np.concatenate([a.t, b.t]), np.vstack([a.p, b.p]), q, np.vstack([a.v, b.v]),
+                      np.vstack([a.w, b.w]))
+
+
+def _inertial(rec, t, gyro, accel, obs, noise, info) -> Trajectory:
+    rig = rec.rig
+    init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
+                                    noise["accel_bias_sigma"])
+    info["initialisation"] = init_info
+    sel = t >= init.t - 1e-12
+    ts = t[sel]
+    if ts[0] > init.t + 1e-9:  # start exactly at the initial time
+        g0 = np.array([np.interp(init.t, t, gyro[:, k]) for k in range(3)])
+        a0 = np.array([np.interp(init.t, t, accel[:, k]) for k in range(3)])
+        ts = np.append(init.t, ts)
+        gs, as_ = np.vstack([g0, gyro[sel]]), np.vstack([a0, accel[sel]])
+        drop = 1
+    else:
+        gs, as_, drop = gyro[sel], accel[sel], 0
+    state = _paddle_state(init, rig.paddle, gs[0])
+    tr = integrate(ts, gs - init.bg, as_ - init.ba, *state, gravity=rig.gravity,
+                   imu_position=rig.paddle.imu_position, imu_quaternion=rig.paddle.imu_quaternion)
+    tr = tr.slice(drop, len(tr))
+    info["biases"] = {"gyro_rad_s": init.bg, "accel_m_s2": init.ba, "source": "initial rest" if
+                      init_info.get("rest_s", 0) > 0 else "none (zero)"}
+    return _concat(_prefix(t, gyro, accel, init.t, state, init.bg, init.ba, rig), tr)
+
+
+def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
+         coupling: str = "auto", calibration_window: float = 30.0, **filter_params) -> FusionResult:
+    """Estimate the paddle trajectory of a recording.
+
+    Parameters
+    ----------
+    rec : Recording
+    mode : {"fused", "optical", "inertial"}
+    causal : bool
+        Fused mode: the forward filter only (no RTS smoothing).
+    progress : callable(float), optional
+        Called with the fraction done, in [0, 1].
+    observations : OpticalObservations, optional
+        Precomputed ``mocap.optical.optical_observations(rec)``.
+    coupling : {"auto", "tight", "loose"}
+        ``auto``/``tight``: pixel updates for markers.csv, marker updates for markers3d.csv;
+        ``loose``: always the optical pose.
+    calibration_window : float
+        Length (s) of the measurement-noise calibration pass; 0 = use the filter's defaults.
+    **filter_params
+        Passed to :class:`mocap.eskf.ErrorStateKF` (override noise, gate, ...).
+
+    Returns
+    -------
+    FusionResult
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}")
+    clock = time.process_time()
+    wall = time.perf_counter()
+    rig = rec.rig
+    info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal)}
+    has_imu = rec.imu is not None and len(rec.imu) > 0
+    has_optical = rec.optical_kind is not None or observations is not None
+    say = progress or (lambda f: None)
+    obs = observations
+    if has_optical and obs is None:
+        from .optical import optical_observations
+        obs = optical_observations(rec)
+    say(0.1)
+    if mode == "fused" and not has_imu:
+        mode = "optical"
+        info["note"] = "no imu.csv: optical only"
+    if mode == "fused" and not has_optical:
+        mode = "inertial"
+        info["note"] = "no optical stream: inertial only"
+    if mode == "optical":
+        if obs is None:
+            raise InputError("mode optical needs an optical stream", file=rec.path)
+        from .optical import optical_trajectory
+        traj = optical_trajectory(obs)
+        info["used_mode"] = "optical"
+        info["optical"] = {"frames": len(obs.t), "frames_with_pose": int(np.sum(obs.pose_ok))}
+        return _finish(traj, info, clock, wall, say)
+    if not has_imu:
+        raise InputError("mode inertial needs imu.csv", file=rec.path)
+    t, gyro, accel = _imu_arrays(rec)
+    noise = _imu_noise(rec, t, gyro, accel)
+    info["imu"] = {"samples": len(t), "rate_hz": float((len(t) - 1) / (t[-1] - t[0]))}
+    if mode == "inertial":
+        info["used_mode"] = "inertial"
+        traj = _inertial(rec, t, gyro, accel, obs, noise, info)
+        info["noise"] = {k: noise[k] for k in ("gyro_noise", "accel_noise")}
+        return _finish(traj, info, clock, wall, say)
+
+    # ---- fused
+    kind = _measurement_kind(obs, coupling, rig)
+    params = dict(gyro_noise=noise["gyro_noise"], accel_noise=noise["accel_noise"],
+                  gyro_walk=noise["gyro_walk"], accel_walk=noise["accel_walk"],
+                  gyro_range=rig.imu.gyro_range, accel_range=rig.imu.accel_range)
+    period = float(np.median(np.diff(obs.t))) if len(obs.t) > 1 else 1.0 / rig.optical_rate_hz
+    rate_imu = info["imu"]["rate_hz"]
+    params["max_steps"] = int(max(8, np.ceil(rate_imu * period) + 2))
+    params.update(filter_params)
+    ekf = ErrorStateKF(**params)
+    init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
+                                    noise["accel_bias_sigma"])
+    if not np.any(np.asarray(obs.pose_ok, bool)):
+        raise InputError("no optical frame gave a paddle pose to start the filter from", file=rec.path)
+    info["used_mode"] = "fused"
+    info["measurement"] = kind
+    info["initialisation"] = init_info
+    user_noise = {"pixel_sigma", "marker_sigma", "pose_sigma"} & set(filter_params)
+    if calibration_window > 0 and not user_noise:
+        info["noise_calibration"] = _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, calibration_window)
+    say(0.2)
+    blobs = None
+    if kind == "pixels" and rec.markers is not None:
+        from .optical import blob_table
+        t_blobs, blobs, _ = blob_table(rec)
+        if len(t_blobs) != len(obs.t) or not np.allclose(t_blobs, obs.t, atol=1e-6):
+            blobs = None
+    fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
+                  progress=lambda f: say(0.2 + 0.6 * f), blobs=blobs)
+    if causal:
+        st = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
+    else:
+        st = smooth(fwd)
+    say(0.85)
+    states = imu_rate_states(fwd.grid, st["p"], st["v"], st["R"], st["bg"], st["ba"], rig.gravity, blend=not causal)
+    grid = fwd.grid
+    keep = grid.original & (grid.t >= init.t - 1e-12)
+    traj = paddle_trajectory(grid.t, states, rig.paddle, keep)
+    e0 = grid.epochs[0]
+    first = {k: x[e0:e0 + 1] for k, x in states.items()}
+    p0, v0, q0 = (x[0] for x in _sensor_state_to_paddle(first, rig.paddle))
+    traj = _concat(_prefix(t, gyro, accel, init.t, (p0, v0, q0), st["bg"][0], st["ba"][0], rig), traj)
+    info.update(_filter_info(ekf, fwd, st, noise, period, causal))
+    return _finish(traj, info, clock, wall, say)
+
+
+def _sensor_state_to_paddle(s, paddle):
+    from .strapdown import sensor_to_paddle
+    return sensor_to_paddle(s["p"], s["v"], s["q"], s["w"], paddle.imu_position, paddle.imu_quaternion)
+
+
+def _filter_info(ekf, fwd, st, noise, period, causal) -> dict:
+    has = fwd.dof > 0
+    sd = np.sqrt(fwd.P_diag[-1].astype(float))
+    nu = fwd.innov.get("nu")
+    rms = None
+    if nu is not None:
+        ok = fwd.innov["ok"]
+        good = nu[ok] if ok.shape == nu.shape[:ok.ndim] else nu
+        good = good.reshape(-1, nu.shape[-1])
+        rms = np.sqrt(np.nanmean(good**2, axis=0)) if len(good) else None
+    kind = fwd.innov.get("kind")
+    unit = {"pixels": "px (u, v)", "markers3d": "m (x, y, z world)", "pose": "m (position), rad (rotation, world)"}
+    n_obs, n_gated = int(fwd.n_obs.sum()), int(fwd.n_gated.sum())
+    meas_noise = {"pixels": {"pixel_sigma_px": ekf.pixel_sigma},
+                  "markers3d": {"marker_sigma_m": ekf.marker_sigma},
+                  "pose": {"pose_sigma": ekf.pose_sigma}}.get(kind, {})
+    return {
+        "biases": {
+            "gyro_rad_s": st["bg"][-1], "accel_m_s2": st["ba"][-1],
+            "gyro_initial_rad_s": fwd.bg[0], "accel_initial_m_s2": fwd.ba[0],
+            "gyro_sigma_rad_s": sd[IBG], "accel_sigma_m_s2": sd[IBA],
+            "estimate": "forward filter (final)" if causal else "smoothed (final)",
+        },
+        "noise": {"gyro_noise_density": ekf.gyro_noise, "accel_noise_density": ekf.accel_noise,
+                  "gyro_bias_walk": ekf.gyro_walk, "accel_bias_walk": ekf.accel_walk,
+                  "imu_noise_source": noise["source"], **meas_noise},
+        "innovations": {
+            "kind": kind, "unit": unit.get(kind), "updates": int(has.sum()),
+            "rms_accepted": rms,
+            "nis_per_dof": float(fwd.nis[has].sum() / fwd.dof[has].sum()) if has.any() else None,
+            "nis_mean": float(fwd.nis[has].mean()) if has.any() else None,
+            "dof_mean": float(fwd.dof[has].mean()) if has.any() else None,
+            "nis_within_95": _chi2_fraction(fwd.nis, fwd.dof),
+        },
+        "gating": {"observations": n_obs, "rejected": n_gated, "labelled_by_filter": fwd.associated,
+                   "rejected_fraction": n_gated / n_obs if n_obs else 0.0,
+                   "gate_probability": ekf.gate_prob, "covariance_reopened": fwd.recoveries},
+        "optical_gaps": _optical_gaps(fwd.t[has], period, fwd.t[0], fwd.t[-1])[:1000],
+        "clipped": {"samples": int(np.sum(fwd.grid.clipped & fwd.grid.original))},
+        "epochs": len(fwd.t),
+    }
+
+
+def _finish(traj, info, clock, wall, say) -> FusionResult:
+    cpu = time.process_time() - clock
+    elapsed = time.perf_counter() - wall
+    info["duration_s"] = traj.duration
+    info["timing"] = {"cpu_s": cpu, "wall_s": elapsed,
+                      "realtime_factor_cpu": traj.duration / cpu if cpu > 0 else None}
+    say(1.0)
+    return FusionResult(traj, info)
