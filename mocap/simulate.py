@@ -61,6 +61,7 @@ import numpy as np
 import pandas as pd
 
 from . import _sim_imu, _sim_motion, _sim_optics
+from .errors import InputError
 from .recording import DEFAULT_FILES, STREAM_COLUMNS, Recording
 from .rig import Rig, load_rig
 from .trajectory import COLUMNS as TRUTH_COLUMNS
@@ -207,6 +208,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
         "imu_turn_on_bias": {"gyro": errors.gyro_bias0.tolist(), "accel": errors.accel_bias0.tolist(),
                              "frame": "sensor"},
         "hit_times": motion.hit_times.tolist(),
+        "hit_points": motion.hit_points.tolist(),
     }
     report(4, 4)
     return Recording(session=session, rig=rig, streams=streams)
@@ -242,6 +244,8 @@ def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: in
         raise FileExistsError(f"{out}: already exists (will not overwrite)")
     if rig is not None and not isinstance(rig, Rig):
         rig = load_rig(rig)
+    if frames and rig is not None and not (rig.cameras and len(rig.paddle.markers)):
+        raise InputError("the rig needs cameras and paddle markers to render frames", field="cameras")
     rec = simulate_session(rig, n_strokes=n_strokes, seed=seed, **kwargs)
     extra = None
     if frames:
