@@ -1,0 +1,45 @@
+"""``strokelab fuse REC --out OUT``: the paddle trajectory from IMU + optical data."""
+from __future__ import annotations
+
+from pathlib import Path
+
+NAME = "fuse"
+HELP = "fuse IMU and optical data (Kalman filter + RTS smoother): OUT/trajectory.csv + OUT/fusion.json"
+DESCRIPTION = (
+    "strokelab fuse REC --out OUT estimates the paddle trajectory of recording REC and writes "
+    "OUT/trajectory.csv (t,px,py,pz,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz; paddle origin, world frame, at the "
+    "IMU sample times) and OUT/fusion.json (estimated biases, noise, innovation and NIS statistics, "
+    "gated outliers, optical gaps). --mode fused (default) runs the error-state Kalman filter and the "
+    "RTS smoother (--causal: the forward filter only, as a real-time controller would see it); "
+    "--mode optical gives the optical-only trajectory at the optical frame times, --mode inertial the "
+    "strapdown (IMU-only) trajectory. OUT is created if missing; an existing OUT/trajectory.csv is "
+    "kept unless --force.")
+ORDER = 25
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("recording", type=Path, metavar="REC", help="v1 recording folder")
+    parser.add_argument("--out", type=Path, required=True, metavar="OUT", help="output folder")
+    parser.add_argument("--mode", choices=("fused", "optical", "inertial"), default="fused",
+                        help="fused (default), optical only, or inertial only")
+    parser.add_argument("--causal", action="store_true", help="forward filter only (no smoothing)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing OUT/trajectory.csv")
+
+
+def run(args) -> int:
+    from mocap.fusion import fuse
+    from mocap.recording import Recording
+
+    out = Path(args.out)
+    if (out / "trajectory.csv").exists() and not args.force:
+        raise FileExistsError(f"{out / 'trajectory.csv'}: already exists (use --force to overwrite)")
+    rec = Recording.load(args.recording)
+    result = fuse(rec, mode=args.mode, causal=args.causal)
+    result.save(out, overwrite=args.force)
+    if not getattr(args, "quiet", False):
+        info = result.info
+        rt = info.get("timing", {}).get("realtime_factor_cpu")
+        print(f"{info.get('used_mode', args.mode)}: {len(result.trajectory)} samples, "
+              f"{result.trajectory.duration:.1f} s" + (f", {rt:.0f}x real time" if rt else "")
+              + f" -> {out / 'trajectory.csv'}")
+    return 0
