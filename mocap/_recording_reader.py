@@ -287,12 +287,30 @@ def _short(exc: Exception) -> str:
     return " ".join(str(exc).split())[:160]
 
 
-def read_csv(path: Path, columns: list, categorical: tuple = ()) -> pd.DataFrame:
+CHUNK_ROWS = 1 << 18
+"""Rows parsed per chunk: the parser's working memory is bounded by one chunk."""
+
+
+def _count_lines(path: Path) -> int:
+    """Number of lines of a text file (a last line without a newline counts)."""
+    n, last = 0, b"\n"
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 24):
+            n += block.count(b"\n")
+            last = block[-1:]
+    return n + (last != b"\n")
+
+
+def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple = ()) -> pd.DataFrame:
     """Parse the named ``columns`` of a CSV file once, as float64 (``categorical`` as category).
 
-    Extra columns are ignored. Empty cells, ``NaN`` and ``NA`` become NaN (the stream checks
-    decide where that is allowed). InputError names the row and field of the first value that
-    is not a number, a missing column, or a row with too few fields.
+    The file is parsed in chunks straight into one preallocated ``(n_columns, n_rows)`` float64
+    array that becomes the DataFrame's block without a copy, so the peak memory is the data plus
+    one chunk. Columns in ``separate`` (float64) and ``categorical`` get their own arrays (so
+    they can be replaced without copying the block). Extra columns are ignored. Empty cells,
+    ``NaN`` and ``NA`` become NaN (the stream checks decide where that is allowed). InputError
+    names the row and field of the first value that is not a number, a missing column, or a
+    malformed row.
     """
     header = _read_header(path)
     for col in columns:
@@ -300,9 +318,29 @@ def read_csv(path: Path, columns: list, categorical: tuple = ()) -> pd.DataFrame
             found = ", ".join(header[:12]) + (", ..." if len(header) > 12 else "")
             raise InputError(f"missing column (found: {found})", file=path, field=col)
     dtypes = {c: ("category" if c in categorical else "float64") for c in columns}
+    block_cols = [c for c in columns if c not in categorical and c not in separate]
+    own_cols = [c for c in columns if c in separate]
+    capacity = max(_count_lines(path) - 1, 0)
+    block = np.empty((len(block_cols), capacity))
+    own = {c: np.empty(capacity) for c in own_cols}
+    pieces = {c: [] for c in categorical}
+    n = 0
     try:
-        frame = pd.read_csv(path, usecols=columns, dtype=dtypes, skip_blank_lines=False,
-                            engine="c", on_bad_lines="error")
+        reader = pd.read_csv(path, usecols=columns, dtype=dtypes, skip_blank_lines=False, engine="c",
+                             chunksize=CHUNK_ROWS)
+        for chunk in reader:
+            k = len(chunk)
+            if n + k > capacity:  # more rows than lines counted (e.g. '\r' line ends): grow
+                capacity = 2 * (n + k)
+                block = np.concatenate([block[:, :n], np.empty((len(block_cols), capacity - n))], axis=1)
+                own = {c: np.concatenate([a[:n], np.empty(capacity - n)]) for c, a in own.items()}
+            for j, c in enumerate(block_cols):
+                block[j, n:n + k] = chunk[c].to_numpy()
+            for c in own_cols:
+                own[c][n:n + k] = chunk[c].to_numpy()
+            for c in categorical:
+                pieces[c].append(chunk[c].array)
+            n += k
     except pd.errors.ParserError as exc:
         match = re.search(r"line (\d+)", str(exc))
         row = int(match.group(1)) - 1 if match else None
@@ -310,9 +348,18 @@ def read_csv(path: Path, columns: list, categorical: tuple = ()) -> pd.DataFrame
     except UnicodeDecodeError:
         raise InputError("not a UTF-8 text CSV file", file=path) from None
     except (ValueError, TypeError, OverflowError) as exc:
+        del block, own, pieces
         _locate_non_numeric(path, [c for c in columns if c not in categorical])
         raise InputError(f"cannot be parsed ({_short(exc)})", file=path) from None
-    return frame if list(frame.columns) == columns else frame[columns]
+    frame = pd.DataFrame(block[:, :n].T, columns=block_cols, copy=False)
+    for c in columns:
+        if c in own:
+            frame.insert(columns.index(c), c, own[c][:n])
+        elif c in pieces:
+            values = (pd.api.types.union_categoricals(pieces[c]) if pieces[c]
+                      else pd.Categorical([], categories=pd.Index([], dtype=object)))
+            frame.insert(columns.index(c), c, values)
+    return frame
 
 
 def _locate_non_numeric(path: Path, columns: list) -> None:
@@ -401,23 +448,14 @@ def _all_or_none_empty(frame: pd.DataFrame, path: Path, columns) -> np.ndarray:
     return empty
 
 
-def _moving_std(x: np.ndarray, w: int) -> np.ndarray:
-    """Standard deviation over windows of ``w`` samples, shape ``(len(x) - w + 1,)``."""
-    x = x - x.mean()
-    c1 = np.concatenate([[0.0], np.cumsum(x)])
-    c2 = np.concatenate([[0.0], np.cumsum(x * x)])
-    s1 = c1[w:] - c1[:-w]
-    s2 = c2[w:] - c2[:-w]
-    return np.sqrt(np.maximum(s2 / w - (s1 / w) ** 2, 0.0))
-
-
 # --------------------------------------------------------------------------------------------
 # streams
 
 def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
     """Read and validate one stream file of the given role (``imu``, ``markers``, ...)."""
     columns = STREAM_COLUMNS[role]
-    frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else ())
+    frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else (),
+                     separate=_INTEGER_COLUMNS.get(role, ()))
     nan_ok = _NAN_OK.get(role, ())
     _require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"])
     for col in _INTEGER_COLUMNS.get(role, ()):
@@ -454,38 +492,43 @@ def _check_imu(frame, path, rig, session):
 
 
 def _check_imu_at_rest(frame, path, rig):
-    """Unit plausibility from a resting sensor: |a| ≈ |gravity| (m/s², not g), small gyro (rad/s)."""
+    """Unit plausibility from a resting sensor: |a| ≈ |gravity| (m/s², not g), small gyro (rad/s).
+
+    Rest = non-overlapping windows of ``REST_WINDOW_S`` in which every accelerometer axis varies by
+    less than ``REST_ACCEL_STD``. Works on window statistics, so temporaries stay a column or two.
+    """
     g = float(np.linalg.norm(rig.gravity))
     ax, ay, az = (frame[c].to_numpy() for c in ("ax", "ay", "az"))
     a_norm = np.sqrt(ax * ax + ay * ay + az * az)
     median = float(np.median(a_norm))
-    hint = " (looks like g: it must be m/s²)" if 0.5 < median < 2.5 else ""
     if median < ACCEL_MEDIAN_MIN * g:
+        hint = " (looks like g: it must be m/s²)" if 0.5 < median < 2.5 else ""
         raise InputError(f"median accelerometer magnitude {median:.3g} m/s² is far below |gravity| = "
                          f"{g:.3g} m/s²{hint}", file=path, field="ax,ay,az")
     t = frame["t"].to_numpy()
-    dt = float(np.median(np.diff(t)))
+    dt = float((t[-1] - t[0]) / (len(t) - 1))
     w = max(5, int(round(REST_WINDOW_S / dt))) if dt > 0 else 5
-    if len(t) < 2 * w:
+    m = len(t) // w
+    if m == 0:
         return
-    steady = np.ones(len(t) - w + 1, dtype=bool)
+    windows = lambda a: a[:m * w].reshape(m, w)
+    steady = np.ones(m, dtype=bool)
     for a in (ax, ay, az):
-        steady &= _moving_std(a, w) < REST_ACCEL_STD
-    starts = np.flatnonzero(steady)
-    if len(starts) * dt < REST_MIN_S:
+        steady &= windows(a).std(axis=1) < REST_ACCEL_STD
+    if steady.sum() * w * dt < REST_MIN_S:
         return
-    centre = starts + w // 2
-    rest_a = float(np.median(a_norm[centre]))
+    first = int(np.flatnonzero(steady)[0]) * w + 1
+    rest_a = float(np.median(windows(a_norm)[steady].mean(axis=1)))
+    del a_norm
     if abs(rest_a - g) > REST_ACCEL_TOLERANCE * g:
         hint = " (looks like g: it must be m/s²)" if 0.5 < rest_a < 2.0 else ""
         raise InputError(f"resting accelerometer magnitude {rest_a:.3g} m/s² differs from |gravity| = "
-                         f"{g:.3g} m/s²{hint}", file=path, row=int(centre[0]) + 1, field="ax,ay,az")
-    gx, gy, gz = (frame[c].to_numpy()[centre] for c in ("gx", "gy", "gz"))
-    rest_w = float(np.median(np.sqrt(gx * gx + gy * gy + gz * gz)))
+                         f"{g:.3g} m/s²{hint}", file=path, row=first, field="ax,ay,az")
+    gyro = [windows(frame[c].to_numpy())[steady] for c in ("gx", "gy", "gz")]
+    rest_w = float(np.median(np.sqrt(gyro[0] ** 2 + gyro[1] ** 2 + gyro[2] ** 2)))
     if rest_w > REST_GYRO_MAX:
         raise InputError(f"resting gyro magnitude {rest_w:.3g} rad/s is implausible for a sensor at rest "
-                         "(is the gyro in deg/s? It must be rad/s)", file=path, row=int(centre[0]) + 1,
-                         field="gx,gy,gz")
+                         "(is the gyro in deg/s? It must be rad/s)", file=path, row=first, field="gx,gy,gz")
 
 
 def _check_markers(frame, path, rig, session):
@@ -505,33 +548,68 @@ def _check_markers(frame, path, rig, session):
     u = frame["u"].to_numpy()
     v = frame["v"].to_numpy()
     for k, name in enumerate(categories):
-        rows = np.flatnonzero(codes == k)
-        tk = t[rows]
-        _require_increasing(tk, path, strict=False, rows=rows, what=f" for camera {str(name)!r}")
+        # one camera at a time; temporaries are freed as soon as a check is done (memory: a
+        # 1-hour session must not be held twice), file rows are looked up only on error
+        sel = codes == k
+        row_of = lambda i: int(np.flatnonzero(sel)[i]) + 1  # noqa: E731
+        tk = t[sel]
+        d = np.diff(tk)
+        if (i := _first(d < 0)) is not None:
+            raise InputError(f"time goes backwards for camera {str(name)!r}: {float(tk[i + 1])!r} after "
+                             f"{float(tk[i])!r}", file=path, row=row_of(i + 1), field="t")
+        frame_id = np.empty(len(tk), dtype=np.int32 if len(tk) < 2 ** 31 else np.int64)
+        if len(tk):
+            frame_id[0] = 0
+            np.cumsum(d > 0, out=frame_id[1:])
+        del d
         camera = rig.camera(str(name))
-        uk, vk = u[rows], v[rows]
-        outside = ~empty[rows] & ~((uk >= -1.5) & (uk <= camera.width + 0.5) &
-                                   (vk >= -1.5) & (vk <= camera.height + 0.5))
-        if (i := _first(outside)) is not None:
-            field = "u" if not (-1.5 <= uk[i] <= camera.width + 0.5) else "v"
-            raise InputError(f"blob ({uk[i]:.6g}, {vk[i]:.6g}) px lies outside the {camera.width}x{camera.height} "
-                             f"image of camera {str(name)!r}", file=path, row=int(rows[i]) + 1, field=field)
-        if len(rows) < 2:
+        uk, vk, ek = u[sel], v[sel], empty[sel]
+        for a, size, field in ((uk, camera.width, "u"), (vk, camera.height, "v")):
+            outside = ~ek & ~((a >= -1.5) & (a <= size + 0.5))
+            if (i := _first(outside)) is not None:
+                raise InputError(f"blob ({uk[i]:.6g}, {vk[i]:.6g}) px lies outside the {camera.width}x"
+                                 f"{camera.height} image of camera {str(name)!r}", file=path, row=row_of(i),
+                                 field=field)
+        del outside
+        if len(tk) < 2:
             continue
-        new_frame = np.concatenate([[True], np.diff(tk) > 0])
-        frame_id = np.cumsum(new_frame) - 1
-        blobs = np.bincount(frame_id)
-        lonely = empty[rows] & (blobs[frame_id] > 1)
+        sizes = np.bincount(frame_id)
+        lonely = ek & (sizes[frame_id] > 1)
         if (i := _first(lonely)) is not None:
             raise InputError("an empty 'camera saw nothing' row shares its frame with detected blobs",
-                             file=path, row=int(rows[i]) + 1, field="u")
-        order = np.lexsort((vk, uk, tk))
-        same = (np.diff(tk[order]) == 0) & (np.diff(uk[order]) == 0) & (np.diff(vk[order]) == 0) \
-            & ~empty[rows][order][1:]
+                             file=path, row=row_of(i), field="u")
+        del lonely
+        dup = _first_duplicate_blob(frame_id, uk, vk, ek, sizes)
+        if dup is not None:
+            raise InputError(f"duplicate blob: camera {str(name)!r} at t = {float(tk[dup])!r} already has "
+                             "a blob at this pixel", file=path, row=row_of(dup), field="u")
+
+
+_SMALL_FRAME = 8
+"""Frames with up to this many blobs are checked for duplicates by shifted comparison."""
+
+
+def _first_duplicate_blob(frame_id, u, v, empty, sizes):
+    """Index of the first row repeating an earlier (frame, u, v) of the same camera, or None.
+
+    Rows of a frame are contiguous; blobs within ``_SMALL_FRAME`` rows of each other are compared
+    by shifted arrays (a few vectorised passes), larger frames by sorting just their rows.
+    """
+    hits = []
+    for r in range(1, min(int(sizes.max()), _SMALL_FRAME + 1)):
+        same = frame_id[r:] == frame_id[:-r]
+        same &= u[r:] == u[:-r]
+        same &= v[r:] == v[:-r]
+        same &= ~empty[r:]
         if (i := _first(same)) is not None:
-            row = int(rows[max(order[i], order[i + 1])]) + 1
-            raise InputError(f"duplicate blob: camera {name!r} at t = {float(tk[order[i]])!r} already has a blob "
-                             "at this pixel", file=path, row=row, field="u")
+            hits.append(i + r)
+    if sizes.max() > _SMALL_FRAME + 1:
+        big = np.flatnonzero(sizes[frame_id] > _SMALL_FRAME + 1)
+        order = np.lexsort((big, v[big], u[big], frame_id[big]))
+        fb, ub, vb = frame_id[big][order], u[big][order], v[big][order]
+        same = (np.diff(fb) == 0) & (np.diff(ub) == 0) & (np.diff(vb) == 0) & ~empty[big][order][1:]
+        hits.extend(int(big[order[i + 1]]) for i in np.flatnonzero(same)[:1])
+    return min(hits) if hits else None
 
 
 def _check_markers3d(frame, path, rig, session):
@@ -607,7 +685,7 @@ def read_frame_index(folder: Path, rig: Rig) -> dict:
         times_path = path / _FRAME_TIMES
         if not times_path.is_file():
             raise InputError("missing file", file=times_path)
-        times = read_csv(times_path, _FRAME_COLUMNS)
+        times = read_csv(times_path, _FRAME_COLUMNS, separate=("index",))
         _require_finite(times, times_path, _FRAME_COLUMNS)
         _require_integers(times, times_path, "index", low=0)
         index = times["index"].to_numpy()
