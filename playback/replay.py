@@ -128,6 +128,10 @@ class IKResult:
         Mean wall time of one IK step (µs): kinematics + weighting + solver.
     velocity_limited : int
         Steps whose joint velocities had to be scaled down to the limits.
+    peak_velocity_ratio : float
+        Largest max_i |q̇_i| / q̇_max,i the solver asked for, before limiting.
+    network_iterations : float
+        Mean network steps per control step (NaN for the closed-form solver).
     """
 
     q: np.ndarray
@@ -137,6 +141,8 @@ class IKResult:
     body_distance: np.ndarray
     step_us: float
     velocity_limited: int
+    peak_velocity_ratio: float = 0.0
+    network_iterations: float = float("nan")
 
 
 class IKController:
@@ -185,6 +191,7 @@ class IKController:
             u = np.zeros(7)
             self.network.reset()
         ratio = float(np.max(np.abs(u) / arm.velocity_limits))
+        self.last_ratio_ = ratio
         limited = ratio > 1.0
         if limited:
             u = u / ratio
@@ -223,6 +230,8 @@ class IKController:
         RR = np.empty((n, 3, 3))
         dist = np.full(n, np.nan)
         limited = 0
+        peak = 0.0
+        iters = 0
         self.reset()
         t_start = time.perf_counter()
         for i in range(n):
@@ -235,10 +244,13 @@ class IKController:
             Q[i] = q
             Qd[i] = u
             limited += lim
+            peak = max(peak, self.last_ratio_)
+            iters += getattr(self.network, "n_iter_", 0)
             q = q_next
         step_us = (time.perf_counter() - t_start) / n * 1e6
         Qd[-1] = Qd[-2] if n > 1 else 0.0
-        return IKResult(Q, Qd, P, RR, dist, step_us, limited)
+        return IKResult(Q, Qd, P, RR, dist, step_us, limited, peak,
+                        iters / n if self.solver == "network" else float("nan"))
 
 
 # ----------------------------------------------------------------------------- dynamics
@@ -456,7 +468,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         clipped, mask = clip_to_workspace(target, arm)
         report(0.1 + 0.1 * attempt, f"inverse kinematics (time scale {scale:.2f})")
         ik = controller.track(clipped)
-        peak = float(np.max(np.abs(ik.qdot) / arm.velocity_limits))
+        peak = ik.peak_velocity_ratio
         if peak <= velocity_margin or scale >= max_time_scale:
             break
         scale = min(max_time_scale, scale * peak / (0.95 * velocity_margin))
@@ -474,6 +486,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     rot_err = quat.angle_between(QQ, target.q)
     metrics = replay_metrics(arm, Q, QD, pos_err, rot_err, D)
     metrics.update({"time_scale": scale, "ik_us_per_step": ik.step_us,
+                    "network_iterations_per_step": ik.network_iterations,
                     "ik_velocity_limited_steps": ik.velocity_limited,
                     "clipped_samples": int(mask.sum()),
                     "cmd_min_limit_margin_rad": float(np.min(arm.limit_margin(ik.q))),
@@ -485,7 +498,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
 
 
 def synthetic_stroke(arm: Arm | None = None, duration: float = 1.0, rate_hz: float = 200.0,
-                     amplitude: float = 0.25, seed: int = 0) -> Trajectory:
+                     amplitude: float = 0.5, seed: int = 0) -> Trajectory:
     """A smooth backhand-like paddle path near the hitting area, reachable by construction.
 
     The forward kinematics of a minimum-jerk joint-space swing from a back-swing to a follow-through
@@ -494,8 +507,8 @@ def synthetic_stroke(arm: Arm | None = None, duration: float = 1.0, rate_hz: flo
     """
     arm = arm if arm is not None else Arm()
     rng = np.random.default_rng(seed)
-    hit = np.array([0.7, -0.1, 0.9, 1.4, -0.3, 0.2, 0.0]) + rng.normal(0, 0.05, 7)
-    swing = np.array([-0.6, 1.0, -0.8, 0.6, -0.9, 0.6, 0.3]) * amplitude
+    hit = np.array([0.3, 0.5, 0.8, 1.7, -0.6, 0.3, 0.0]) + rng.normal(0, 0.05, 7)
+    swing = np.array([-0.6, 0.4, -0.8, 0.6, -0.9, 0.6, 0.3]) * amplitude
     t = np.arange(int(round(duration * rate_hz)) + 1) / rate_hz
     s = t / duration
     blend = 10 * s**3 - 15 * s**4 + 6 * s**5
@@ -510,3 +523,27 @@ def synthetic_stroke(arm: Arm | None = None, duration: float = 1.0, rate_hz: flo
     w[:-1] = quat.log(quat.multiply(qq[1:], quat.conjugate(qq[:-1]))) * rate_hz
     w[-1] = w[-2]
     return Trajectory(t, P, qq, v, w)
+
+
+def desired_from_patterns(patternset, pattern: int | None = None, hit=None, at: float | None = None,
+                          rate_hz: float = 200.0) -> Trajectory:
+    """The desired paddle trajectory for a replay from a :class:`patterns.patternset.PatternSet`.
+
+    ``pattern`` picks ``patternset.patterns[pattern]``; ``hit`` (3,) m synthesises a stroke for that
+    hitting point (``at`` = stroke-relative hitting time, s); neither = the representative pattern.
+    With both, the chosen pattern is retargeted to hit ``hit`` (at ``at``).
+    """
+    n = len(patternset.patterns)
+    if pattern is not None and not 0 <= pattern < n:
+        raise InputError(f"pattern index {pattern} out of range (0..{n - 1})", field="pattern")
+    if hit is not None:
+        hit = np.asarray(hit, dtype=float).reshape(3)
+        if pattern is None:
+            pat = patternset.synthesize(hit, hit_time=at)
+        else:
+            pat = patternset.patterns[pattern].retarget(hit_pose=(hit, None), hit_time=at)
+    elif pattern is not None:
+        pat = patternset.patterns[pattern]
+    else:
+        pat = patternset.representative()
+    return pat.sample(rate_hz)

@@ -1,0 +1,82 @@
+"""Figures of a replay: tracking errors (with limit margin and body distance) and stills (Fig. 10)."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def plot_tracking(replay, other=None, labels=("weighted", "W = I"), arm=None):
+    """Paddle tracking error, joint-limit margin and arm–body distance over time.
+
+    Parameters
+    ----------
+    replay : playback.replay.Replay
+    other : Replay, optional
+        A second replay of the same desired trajectory (e.g. W = I) drawn dashed.
+    arm : playback.arm.Arm, optional
+        For the joint limits; default limits from the URDF in ``replay.info``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from .arm import Arm
+
+    arm = arm if arm is not None else Arm(replay.info["urdf"], replay.info["base_position"],
+                                          replay.info["base_orientation"])
+    fig, ax = plt.subplots(4, 1, figsize=(7, 8), sharex=True)
+    for rep, style, label in ((replay, "-", labels[0]), (other, "--", labels[1])):
+        if rep is None:
+            continue
+        ax[0].plot(rep.t, rep.pos_err * 1000, style, label=label)
+        ax[1].plot(rep.t, np.degrees(rep.rot_err), style, label=label)
+        ax[2].plot(rep.t, np.min(arm.limit_margin(rep.q), axis=1), style, label=label)
+        ax[3].plot(rep.t, rep.body_dist * 100, style, label=label)
+    ax[0].axhline(2.0, color="grey", lw=0.8, ls=":")
+    ax[1].axhline(1.0, color="grey", lw=0.8, ls=":")
+    ax[3].axhline(0.0, color="red", lw=0.8, ls=":")
+    ax[0].set_ylabel("position error (mm)")
+    ax[1].set_ylabel("rotation error (°)")
+    ax[2].set_ylabel("min joint-limit\nmargin (rad)")
+    ax[3].set_ylabel("arm–body\ndistance (cm)")
+    ax[3].set_xlabel(f"time (s), time scale {replay.time_scale:.2f}")
+    ax[0].legend(loc="upper right", fontsize=8)
+    m = replay.metrics
+    if m:
+        ax[0].set_title(f"RMSE {m['pos_rmse_m'] * 1000:.2f} mm, {m['rot_rmse_deg']:.2f}°; "
+                        f"limit violations {m['joint_limit_violations']}, body contacts {m['body_contacts']}",
+                        fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_stills(images, times=None, title="Stills from the replayed stroke", n: int = 4):
+    """A row of rendered stills (paper Fig. 10).
+
+    Parameters
+    ----------
+    images : list of ndarray (H, W, 3) uint8, or a Replay
+        Stills, or a replay to render ``n`` stills of (pybullet TinyRenderer).
+    times : array_like, optional
+        Time (s) of each still, shown above it (taken from the replay when one is given).
+    """
+    if hasattr(images, "q") and hasattr(images, "t"):
+        from .render import render_stills, still_indices
+
+        rep = images
+        times = rep.t[still_indices(rep, n)]
+        images = render_stills(rep, n)
+    n = len(images)
+    fig, ax = plt.subplots(1, n, figsize=(3.2 * n, 2.8))
+    ax = np.atleast_1d(ax)
+    for i, (a, img) in enumerate(zip(ax, images)):
+        a.imshow(img)
+        a.set_axis_off()
+        if times is not None:
+            a.set_title(f"t = {times[i]:.2f} s", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

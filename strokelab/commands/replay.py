@@ -1,0 +1,66 @@
+"""strokelab replay OUT [--pattern K] [--hit X,Y,Z --at T] [--video]."""
+from pathlib import Path
+
+from mocap.errors import InputError
+
+NAME = "replay"
+HELP = "replay a learned pattern on the simulated humanoid arm (pybullet): replay.csv/json, joints, stills"
+ORDER = 55
+
+
+def _xyz(text: str):
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise InputError(f"--hit must be X,Y,Z in metres, got {text!r}", field="hit")
+    return values
+
+
+def add_arguments(p):
+    p.add_argument("folder", type=Path, metavar="OUT", help="output folder holding patterns.json")
+    p.add_argument("--pattern", type=int, default=None, help="pattern index (0-based; default the representative)")
+    p.add_argument("--hit", type=str, default=None, help="hitting point X,Y,Z (m, table frame)")
+    p.add_argument("--at", type=float, default=None, help="hitting time after the stroke start (s)")
+    p.add_argument("--weighting", choices=["full", "limits", "identity"], default="full",
+                   help="IK weighting matrix (default full: joint limits + body collision)")
+    p.add_argument("--rate", type=float, default=200.0, help="control rate, Hz (default 200)")
+    p.add_argument("--video", action="store_true", help="also write replay.mp4 (TinyRenderer, slow)")
+
+
+def run(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from mocap.atomic import atomic_path
+    from patterns.patternset import PatternSet
+    from playback.joint_export import write_joint_csv, write_joint_yaml
+    from playback.plots import plot_stills, plot_tracking
+    from playback.render import write_video
+    from playback.replay import desired_from_patterns, replay
+
+    if args.at is not None and args.hit is None:
+        raise InputError("--at needs --hit", field="at")
+    path = args.folder / "patterns.json"
+    if not path.is_file():
+        raise InputError("file not found (run strokelab learn first)", file=path)
+    ps = PatternSet.load(path)
+    hit = None if args.hit is None else _xyz(args.hit)
+    desired = desired_from_patterns(ps, args.pattern, hit, args.at, args.rate)
+    rep = replay(desired, weighting=args.weighting, rate_hz=args.rate)
+    rep.save(args.folder)
+    write_joint_csv(rep, args.folder / "joints.csv", commanded=True)
+    write_joint_yaml(rep, args.folder / "joint_trajectory.yaml")
+    for name, fig in (("replay_tracking.png", plot_tracking(rep)), ("replay_stills.png", plot_stills(rep))):
+        with atomic_path(args.folder / name) as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
+    if args.video:
+        write_video(rep, args.folder / "replay.mp4")
+    if not args.quiet:
+        m = rep.metrics
+        print(f"replayed {rep.t[-1] - rep.t[0]:.2f} s (time scale {rep.time_scale:.2f}): "
+              f"RMSE {m['pos_rmse_m'] * 1000:.2f} mm / {m['rot_rmse_deg']:.2f}°, "
+              f"{m['joint_limit_violations']} limit violations, {m['body_contacts']} body contacts "
+              f"→ {args.folder}/replay.csv")
+    return 0
