@@ -7,8 +7,9 @@ The ideal signals are derived exactly from the analytic paddle state:
 * gyro = body angular velocity rotated into the sensor frame.
 
 Errors added on top (all per axis, sensor frame): turn-on bias, bias random walk, white noise of
-standard deviation ``density · √rate``, clipping at the full-scale range, and Gaussian jitter of
-the reported timestamps (the sensor samples on its regular clock; only the stamps jitter).
+standard deviation ``density · √rate``, clipping at the full-scale range, 16-bit quantisation
+(LSB = range / 32768, as the BMI160 / ICM-42688 class outputs), and Gaussian jitter of the
+reported timestamps (the sensor samples on its regular clock; only the stamps jitter).
 """
 from __future__ import annotations
 
@@ -18,6 +19,9 @@ import numpy as np
 
 from . import quaternion as quat
 from .rig import ImuSpec, Paddle
+
+ADC_BITS = 16
+"""Output resolution: full scale ± range is ± 2**(ADC_BITS - 1) counts."""
 
 
 def ideal_imu(state: dict, paddle: Paddle, gravity: np.ndarray) -> tuple:
@@ -79,7 +83,7 @@ def add_errors(rng: np.random.Generator, t: np.ndarray, gyro: np.ndarray, accel:
         Ideal signals, sensor frame (rad/s, m/s²).
     spec : ImuSpec
     noise : bool
-        White noise, bias random walk and timestamp jitter (False: none of them).
+        White noise, bias random walk, quantisation and timestamp jitter (False: none of them).
     bias : bool
         Turn-on bias (drawn from ``spec`` sigmas; False: zero).
 
@@ -107,5 +111,9 @@ def add_errors(rng: np.random.Generator, t: np.ndarray, gyro: np.ndarray, accel:
         jitter = 0.0
     g = np.clip(gyro + gb + gn, -spec.gyro_range, spec.gyro_range)
     a = np.clip(accel + ab + an, -spec.accel_range, spec.accel_range)
+    if noise:
+        full = 2.0 ** (ADC_BITS - 1)
+        g = np.round(g / spec.gyro_range * full) * (spec.gyro_range / full)
+        a = np.round(a / spec.accel_range * full) * (spec.accel_range / full)
     stamps = np.maximum(t + jitter, 0.0)          # the clock starts at 0
     return stamps, g, a, ImuErrors(gb, ab, g0, a0)

@@ -4,7 +4,7 @@ Blobs: each LED marker is projected with the camera's distortion model (:meth:`C
 it is seen only when it is in front of the camera, inside the image, and the camera lies inside
 the LED's emission cone (a marker seen edge-on or from behind vanishes). Two markers closer than
 :data:`MERGE_PX` merge into one blob at their mean. Visible blobs then get Gaussian pixel noise and
-random dropouts; spurious reflections are added (mostly at a few fixed bright spots of the scene
+random dropouts (runs of a few frames); spurious reflections are added (mostly at a few fixed bright spots of the scene
 per camera, sometimes anywhere); blackout intervals remove everything. Blob order within a frame
 is random (blobs are unlabelled).
 """
@@ -21,6 +21,28 @@ MERGE_PX = 2.5
 
 N_REFLECTION_SPOTS = 2
 """Fixed spurious-reflection spots per camera."""
+
+DROPOUT_RUN = 3.0
+"""Mean length (frames) of a dropout: a marker is lost for a few consecutive frames at a time."""
+
+
+def burst_mask(rng: np.random.Generator, n: int, rate: float, mean_run: float = DROPOUT_RUN) -> np.ndarray:
+    """Boolean mask (n,) of an on/off renewal process: True ("lost") a fraction ``rate`` of the
+    time, in runs of geometric length with mean ``mean_run`` (≥ 1) samples."""
+    if rate <= 0 or n == 0:
+        return np.zeros(n, dtype=bool)
+    if rate >= 1:
+        return np.ones(n, dtype=bool)
+    mean_off = mean_run * (1 - rate) / rate          # mean length of the runs in between
+    n_runs = int(2 * n / (mean_run + mean_off)) + 16
+    lost = rng.geometric(1.0 / mean_run, n_runs)
+    kept = rng.geometric(min(1.0, 1.0 / mean_off), n_runs)
+    first_kept = rng.random() >= rate
+    lengths = np.column_stack([kept, lost]).ravel() if first_kept else np.column_stack([lost, kept]).ravel()
+    while lengths.sum() < n:                          # rare: extend the run list
+        lengths = np.concatenate([lengths, lengths])
+    state = np.arange(len(lengths)) % 2 == (1 if first_kept else 0)
+    return np.repeat(state, lengths)[:n]
 
 
 def frame_times(camera: Camera, duration: float, offset: float = 0.0) -> np.ndarray:
@@ -90,7 +112,8 @@ def camera_blobs(rng: np.random.Generator, camera: Camera, times: np.ndarray, uv
     pixel_noise : float
         Standard deviation (px) per coordinate.
     dropout_rate : float
-        Probability that a visible marker is missed in a frame.
+        Fraction of the frames in which a visible marker is missed; dropouts come in runs of
+        :data:`DROPOUT_RUN` frames on average, independently per marker.
     spurious_rate : float
         Mean number of spurious reflections per frame.
     blackouts : sequence of (t0, t1)
@@ -106,7 +129,7 @@ def camera_blobs(rng: np.random.Generator, camera: Camera, times: np.ndarray, uv
     F, M = visible.shape
     uv, vis = _merge(uv, visible)
     if dropout_rate > 0:
-        vis &= rng.random((F, M)) >= dropout_rate
+        vis &= ~np.column_stack([burst_mask(rng, F, dropout_rate) for _ in range(M)]).reshape(F, M)
     uv = uv + rng.normal(0, pixel_noise, uv.shape) if pixel_noise > 0 else uv
     vis &= camera.in_image(np.nan_to_num(uv, nan=-1e6))
     f_idx, m_idx = np.nonzero(vis)

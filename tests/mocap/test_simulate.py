@@ -324,3 +324,13 @@ def test_committed_sample_is_what_its_readme_command_makes(tmp_path, sample_path
     simulate(tmp_path / "s", n_strokes=8, seed=0)
     for name in ("session.json", "imu.csv", "markers.csv", "truth.csv", "truth_strokes.csv"):
         assert (tmp_path / "s" / name).read_bytes() == (sample_path / name).read_bytes(), name
+
+
+@pytest.mark.parametrize("rate", [0.01, 0.2])
+def test_dropouts_come_in_short_runs_at_the_given_rate(rate):
+    from mocap._sim_optics import DROPOUT_RUN, burst_mask
+    lost = burst_mask(np.random.default_rng(1), 200_000, rate)
+    edges = np.diff(np.concatenate([[0], lost.astype(int), [0]]))
+    runs = np.nonzero(edges == -1)[0] - np.nonzero(edges == 1)[0]
+    assert lost.mean() == pytest.approx(rate, rel=0.1)
+    assert runs.mean() == pytest.approx(DROPOUT_RUN, rel=0.1)
