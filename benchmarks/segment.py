@@ -179,7 +179,14 @@ def real_data() -> None:
 
 
 def speed(n_target: int = 2_000_000) -> None:
-    print("== speed (one core, shared machine: rough)")
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        _speed(n_target)
+
+
+def _speed(n_target: int) -> None:
+    print("== speed (one thread / one core; the machine is shared, so times are rough)")
     rec = simulate_session(n_strokes=20, seed=1)
     base = Trajectory.from_frame(rec.truth)
     reps = int(np.ceil(n_target / len(base)))

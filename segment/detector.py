@@ -99,6 +99,9 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         An unsupervised fit warns when ``(μ_1 - μ_0) / σ_0`` of column 0 is below this.
     min_prior : float
         An unsupervised fit warns when a class prior is below this.
+    max_em_samples : int or None
+        EM iterates on an evenly strided subset of at most this many samples; a final E- and
+        M-step then uses every sample (None: iterate on all).
 
     Attributes
     ----------
@@ -125,7 +128,7 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
 
     def __init__(self, reg_covar: float = 1e-9, max_iter: int = 300, tol: float = 1e-7,
                  init_quantiles=(0.25, 0.75), memory: float | None = None,
-                 min_separation: float = 5.0, min_prior: float = 0.005):
+                 min_separation: float = 5.0, min_prior: float = 0.005, max_em_samples: int | None = 200_000):
         self.reg_covar = reg_covar
         self.max_iter = max_iter
         self.tol = tol
@@ -133,6 +136,7 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         self.memory = memory
         self.min_separation = min_separation
         self.min_prior = min_prior
+        self.max_em_samples = max_em_samples
 
     # ------------------------------------------------------------------ validation
     def _validate(self, X, reset: bool) -> np.ndarray:
@@ -243,7 +247,11 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
             return self
         return self._fit_em(X)
 
-    def _fit_em(self, X: np.ndarray):
+    def _fit_em(self, X_all: np.ndarray):
+        stride = 1
+        if self.max_em_samples and len(X_all) > self.max_em_samples:
+            stride = int(np.ceil(len(X_all) / self.max_em_samples))
+        X = X_all[::stride]
         s = X[:, 0]
         lo, hi = np.quantile(s, self.init_quantiles)
         R = np.column_stack([s <= lo, s >= hi]).astype(float)
@@ -265,6 +273,10 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
                 self.converged_ = True
                 break
             ll_old = ll
+        if stride > 1:                                   # final E- and M-step on all samples
+            D = self._joint_log(X_all)
+            R = np.exp(D - logsumexp(D, axis=1)[:, None])
+            self._set_stats(_weighted_stats(X_all, R), warn=False)
         if self.means_[0, 0] > self.means_[1, 0]:
             W, m, C = self._stats
             self._set_stats((W[::-1].copy(), m[::-1].copy(), C[::-1].copy()), warn=False)

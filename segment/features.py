@@ -161,14 +161,14 @@ def trajectory_from_poses(poses: pd.DataFrame, smooth_s: float = 0.05) -> Trajec
         The v1 ``poses`` stream ``t, px, py, pz, qw, qx, qy, qz`` (s, m, world frame, paddle →
         world). Gaps (absent rows) are allowed: differences use the real time steps.
     smooth_s : float
-        Width (s) of the moving average applied to positions and orientations' derivatives
-        (positions are smoothed before differentiation; the angular velocity after).
+        Width (s) of the moving average applied to both derivatives (after differentiating
+        with the real time steps, so gaps do not bias them).
 
     Returns
     -------
     Trajectory
-        At the pose times; ``v`` (m/s, world frame) the central-difference derivative of the
-        smoothed positions; ``w`` (rad/s, world frame) from central quaternion increments
+        At the pose times; ``v`` (m/s, world frame) the smoothed central-difference
+        derivative of the positions; ``w`` (rad/s, world frame) from central quaternion increments
         ``q_{k+1} ⊗ q_{k-1}*`` (world-frame rotation vectors), smoothed.
     """
     cols = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"]
@@ -185,7 +185,7 @@ def trajectory_from_poses(poses: pd.DataFrame, smooth_s: float = 0.05) -> Trajec
         raise InputError("times must strictly increase", row=int(np.argmax(np.diff(t) <= 0)) + 2, field="t")
     p = values[:, 1:4]
     q = quat.make_continuous(values[:, 4:8] / np.linalg.norm(values[:, 4:8], axis=1, keepdims=True))
-    v = np.gradient(_smooth(p, t, smooth_s), t, axis=0)
+    v = _smooth(np.gradient(p, t, axis=0), t, smooth_s)
     w = np.empty((len(t), 3))
     inc = quat.log(quat.multiply(q[2:], quat.conjugate(q[:-2])))
     w[1:-1] = inc / (t[2:] - t[:-2])[:, None]
