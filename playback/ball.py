@@ -325,8 +325,8 @@ class Flight:
                 p[ball, idx], v[ball, idx] = hermite(pa, va, pb, vb, hh, ss)
         return p, v
 
-    def crossing(self, x_plane: float, direction: int = -1, after: np.ndarray | None = None):
-        """First time each ball's centre crosses the plane ``x = x_plane``.
+    def crossing(self, x_plane: float, direction: int = -1, after: np.ndarray | None = None, axis: int = 0):
+        """First time each ball's centre crosses the plane ``x = x_plane`` (or ``y``, ``z`` = value).
 
         Parameters
         ----------
@@ -334,6 +334,8 @@ class Flight:
             Plane position (m), table frame.
         direction : int
             -1: crossing while moving towards -x (towards the player); +1 towards +x.
+        axis : int
+            0, 1, 2: the plane is normal to x, y or z.
         after : ndarray, shape (N,), optional
             Only crossings later than these times (s) count (e.g. after the first bounce).
 
@@ -344,7 +346,7 @@ class Flight:
         p, v : ndarray, shape (N, 3)
             Position and velocity at the crossing (NaN where none).
         """
-        f = direction * (self.p[..., 0] - x_plane)          # (N, T): crosses from < 0 to >= 0
+        f = direction * (self.p[..., axis] - x_plane)       # (N, T): crosses from < 0 to >= 0
         cross = (f[:, :-1] < 0) & (f[:, 1:] >= 0)
         if after is not None:
             cross &= self.t[None, 1:] > np.asarray(after, dtype=float)[:, None]
@@ -359,8 +361,8 @@ class Flight:
             return t_out, p_out, v_out
         kk = k[rows]
         h = self.t[kk + 1] - self.t[kk]
-        s = _crossing_fraction(f[rows, kk], direction * self.v[rows, kk, 0],
-                               f[rows, kk + 1], direction * self.v[rows, kk + 1, 0], h)
+        s = _crossing_fraction(f[rows, kk], direction * self.v[rows, kk, axis],
+                               f[rows, kk + 1], direction * self.v[rows, kk + 1, axis], h)
         tq = self.t[kk] + s * h
         t_out[rows] = tq
         for j, row in enumerate(rows):      # few balls; state_at handles a bounce inside the step

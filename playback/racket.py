@@ -1,0 +1,282 @@
+"""Racket parameters: paddle orientation and velocity at impact that return the ball to a target.
+
+Table frame as in :mod:`playback.ball`; the opponent's court is ``x > 1.37`` m. Two steps:
+
+1. **Seed 001's racket parameter equations** (:func:`ballistic_return`, :func:`seed001_racket`):
+   with gravity only, the outgoing velocity that crosses the net plane at a chosen height and lands
+   on the target has a closed form; for a frictionless impact the paddle normal is along the
+   velocity change ``v_out - v_in`` and the paddle's normal speed is
+   ``(v_out·n + e v_in·n) / (1 + e)``.
+2. **Inverse of the full ball model** (:func:`solve_racket`): Newton's method on the paddle normal
+   (two angles) and, optionally, the paddle speed, through the impact model of
+   :class:`PaddleModel` (restitution and Coulomb friction with spin, :func:`playback.ball.impact`)
+   and the return flight with drag and Magnus force, starting from step 1's answer.
+
+:class:`PaddleModel` can be fitted to observed impacts (e.g. pybullet's) — seed 003's map of the
+ball velocity change at the paddle.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .ball import DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, fly, impact
+
+
+@dataclass
+class PaddleModel:
+    """Ball-paddle impact: normal restitution and Coulomb friction (thin-shell ball).
+
+    Parameters
+    ----------
+    restitution : float
+        Normal coefficient of restitution of the relative velocity.
+    friction : float
+        Coulomb friction coefficient ball-rubber.
+    params : BallParams
+        The ball.
+    """
+
+    restitution: float = 0.84
+    friction: float = 0.30
+    params: BallParams = field(default_factory=lambda: DEFAULT_BALL)
+
+    def outgoing(self, v_in, w_in, normal, v_paddle):
+        """Ball velocity and spin after the impact.
+
+        Parameters
+        ----------
+        v_in, w_in : ndarray, shape (N, 3)
+            Ball velocity (m/s) and spin (rad/s) before, table frame.
+        normal : ndarray, shape (N, 3)
+            Unit normal of the hitting face, pointing towards the incoming ball.
+        v_paddle : ndarray, shape (N, 3)
+            Paddle velocity at the contact point (m/s).
+
+        Returns
+        -------
+        v_out, w_out : ndarray, shape (N, 3)
+        """
+        return impact(v_in, w_in, normal, self.restitution, self.friction, surface_velocity=v_paddle,
+                      params=self.params)
+
+    def fit(self, v_in, w_in, normal, v_paddle, v_out) -> "PaddleModel":
+        """Fit ``restitution`` and ``friction`` to observed impacts (all arrays shape (N, 3)).
+
+        The restitution is the least-squares ratio of the relative normal velocities; the friction
+        minimises the tangential velocity residual over a grid of values. Sets ``restitution_`` and
+        ``friction_`` and adopts them.
+        """
+        v_in, w_in, normal, v_paddle, v_out = (np.atleast_2d(np.asarray(a, float))
+                                               for a in (v_in, w_in, normal, v_paddle, v_out))
+        vn_in = np.sum((v_in - v_paddle) * normal, axis=1)
+        vn_out = np.sum((v_out - v_paddle) * normal, axis=1)
+        self.restitution = self.restitution_ = float(-np.sum(vn_in * vn_out) / np.sum(vn_in * vn_in))
+        grid = np.linspace(0.0, 1.5, 151)
+        cost = []
+        for mu in grid:
+            vo, _ = impact(v_in, w_in, normal, self.restitution, mu, surface_velocity=v_paddle, params=self.params)
+            cost.append(np.sum((vo - v_out) ** 2))
+        self.friction = self.friction_ = float(grid[int(np.argmin(cost))])
+        return self
+
+
+def ballistic_return(p_hit, target, net_height: float = 0.30, params: BallParams = DEFAULT_BALL):
+    """Seed 001's outgoing velocity: gravity-only flight over the net at ``net_height`` to ``target``.
+
+    Parameters
+    ----------
+    p_hit : ndarray, shape (3,)
+        Ball centre at the hit (m), table frame (``x < NET_X``).
+    target : (float, float)
+        Landing point (x, y) on the opponent's court (m).
+    net_height : float
+        Ball-centre height (m) when crossing the net plane ``x = 1.37``.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Outgoing velocity (m/s), table frame.
+    """
+    g = -params.gravity[2]
+    x0, y0, z0 = p_hit
+    D = target[0] - x0
+    alpha = (NET_X - x0) / D
+    tl2 = 2 * (net_height - z0 - alpha * (params.radius - z0)) / (g * alpha * (1 - alpha))
+    if tl2 <= 0:
+        raise ValueError("net height below the straight line from the hit to the target")
+    tl = np.sqrt(tl2)
+    return np.array([D / tl, (target[1] - y0) / tl, (params.radius - z0 + 0.5 * g * tl2) / tl])
+
+
+def seed001_racket(v_in, v_out, restitution: float):
+    """Frictionless racket parameters: unit normal (3,) along ``v_out - v_in`` and normal paddle speed."""
+    d = np.asarray(v_out, float) - np.asarray(v_in, float)
+    n = d / np.linalg.norm(d)
+    speed = (np.dot(v_out, n) + restitution * np.dot(v_in, n)) / (1 + restitution)
+    return n, float(speed)
+
+
+def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
+    """Where returned balls come down to the table plane, ignoring the net and the table's edges.
+
+    A continuous function of the outgoing state (for Newton's method), unlike the real landing.
+
+    Returns
+    -------
+    land : ndarray, shape (N, 2)
+        (x, y) of the first descent of the ball centre to height r (m); NaN if not within 1.5 s.
+    z_net : ndarray, shape (N,)
+        Ball-centre height at the net plane (m).
+    """
+    v_out = np.atleast_2d(v_out)
+    p = np.broadcast_to(np.asarray(p_hit, float), v_out.shape)
+    fl = fly(p, v_out, w_out, 1.5, dt=dt, params=params, table=False, net=False)
+    _, pl, _ = fl.crossing(params.radius, direction=-1, axis=2)
+    _, pn, _ = fl.crossing(NET_X, direction=+1)
+    return pl[:, :2], pn[:, 2]
+
+
+def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
+    """Landing of returned balls on the opponent's side.
+
+    Parameters
+    ----------
+    p_hit : ndarray, shape (N, 3) or (3,)
+    v_out, w_out : ndarray, shape (N, 3)
+        Ball state just after the hit, table frame.
+
+    Returns
+    -------
+    land : ndarray, shape (N, 2)
+        First bounce (x, y) on the table at ``x > NET_X`` (NaN if none: net, out, short).
+    z_net : ndarray, shape (N,)
+        Ball-centre height when crossing the net plane (NaN if it does not reach it).
+    t_land : ndarray, shape (N,)
+        Flight time to the landing (s).
+    """
+    v_out = np.atleast_2d(v_out)
+    p = np.broadcast_to(np.asarray(p_hit, float), v_out.shape)
+    fl = fly(p, v_out, w_out, 2.0, dt=dt, params=params, until_bounce=True)
+    tb, pb = fl.first_bounce()
+    land = pb[:, :2].copy()
+    bad = ~(pb[:, 0] > NET_X) | (fl.status != FLYING)
+    land[bad] = np.nan
+    tn, pn, _ = fl.crossing(NET_X, direction=+1)
+    return land, pn[:, 2], np.where(bad, np.nan, tb)
+
+
+def _normal_from_angles(a):
+    """Unit normals (N, 3) from (azimuth, elevation) angles (N, 2)."""
+    az, el = a[:, 0], a[:, 1]
+    return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+
+
+@dataclass
+class RacketSolution:
+    """Racket parameters at impact.
+
+    Attributes
+    ----------
+    normal : ndarray, shape (3,)
+        Unit normal of the hitting face (table frame), pointing towards the opponent.
+    v_paddle : ndarray, shape (3,)
+        Paddle velocity at impact (m/s).
+    v_out, w_out : ndarray, shape (3,)
+        Predicted ball velocity and spin after the impact.
+    landing : ndarray, shape (2,)
+        Predicted landing point (m); NaN if the ball would not land on the opponent's court.
+    error : float
+        Distance (m) from the predicted landing to the target.
+    """
+
+    normal: np.ndarray
+    v_paddle: np.ndarray
+    v_out: np.ndarray
+    w_out: np.ndarray
+    landing: np.ndarray
+    error: float
+
+
+def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, paddle_velocity=None,
+                 paddle_direction=None, net_height: float = 0.30, iterations: int = 8,
+                 params: BallParams = DEFAULT_BALL) -> RacketSolution:
+    """Paddle normal (and speed) that send the ball from ``p_hit`` to ``target``.
+
+    Parameters
+    ----------
+    p_hit, v_in, w_in : ndarray, shape (3,)
+        Predicted ball position (m), velocity (m/s) and spin (rad/s) at the hit, table frame
+        (NaN spin is taken as zero).
+    target : (float, float)
+        Landing point on the opponent's court (m).
+    model : PaddleModel
+    paddle_velocity : ndarray, shape (3,), optional
+        If given, the paddle velocity is fixed and only the normal is solved (2 equations: landing
+        x, y).
+    paddle_direction : ndarray, shape (3,), or callable, optional
+        Otherwise the paddle moves along this direction (a callable: a function of the candidate
+        unit normal (3,) returning the direction; default: along the normal) with a speed
+        solved together with the normal so that the ball also crosses the net at ``net_height``
+        (3 equations).
+    net_height : float
+        Ball-centre height at the net plane (m) for the speed solve.
+
+    Returns
+    -------
+    RacketSolution
+    """
+    model = model or PaddleModel(params=params)
+    p_hit, v_in = np.asarray(p_hit, float), np.asarray(v_in, float)
+    w_in = np.nan_to_num(np.asarray(w_in, float))
+    target = np.asarray(target, float)
+    v_ball = ballistic_return(p_hit, target, net_height, params)
+    n0, s0 = seed001_racket(v_in, v_ball, model.restitution)
+    fixed = paddle_velocity is not None
+    if paddle_direction is None:
+        direction = lambda n: n
+    elif callable(paddle_direction):
+        direction = paddle_direction
+    else:
+        u = np.asarray(paddle_direction, float) / np.linalg.norm(paddle_direction)
+        direction = lambda n: u
+    s0 = s0 / max(np.dot(direction(n0), n0), 0.2)
+    x = np.array([np.arctan2(n0[1], n0[0]), np.arcsin(np.clip(n0[2], -1, 1))] + ([] if fixed else [s0]))
+    m = len(x)
+
+    def evaluate(xs):
+        n = _normal_from_angles(xs[:, :2])
+        if fixed:
+            vp = np.broadcast_to(np.asarray(paddle_velocity, float), n.shape)
+        else:
+            vp = xs[:, 2:3] * np.array([direction(ni) for ni in n])
+        k = len(xs)
+        vo, wo = model.outgoing(np.broadcast_to(v_in, (k, 3)), np.broadcast_to(w_in, (k, 3)), n, vp)
+        land, z_net = virtual_landing(p_hit, vo, wo, params)
+        f = land - target
+        if not fixed:
+            f = np.column_stack([f, z_net - net_height])
+        return f, n, vp, vo, wo
+
+    eps = np.array([1e-4, 1e-4, 1e-3])[:m]
+    for _ in range(iterations):
+        xs = np.vstack([x, x + np.diag(eps)])
+        f, *_ = evaluate(xs)
+        if not np.isfinite(f).all():
+            break
+        J = ((f[1:] - f[0]) / eps[:, None]).T                       # (eq, m)
+        step, *_ = np.linalg.lstsq(J, f[0], rcond=None)
+        x = x - np.clip(step, -0.3, 0.3)
+        if np.abs(f[0]).max() < 1e-4:
+            break
+    f, n, vp, vo, wo = evaluate(x[None])
+    land, _, _ = return_flight(p_hit, vo, wo, params)
+    err = float(np.linalg.norm(land[0] - target)) if np.isfinite(land[0]).all() else float("nan")
+    return RacketSolution(n[0], vp[0], vo[0], wo[0], land[0], err)
+
+
+def on_court(land) -> np.ndarray:
+    """Mask (N,) of landing points (N, 2) on the opponent's court."""
+    land = np.atleast_2d(land)
+    return (land[:, 0] > NET_X) & (land[:, 0] <= TABLE_LENGTH) & (np.abs(land[:, 1]) <= TABLE_WIDTH / 2)
