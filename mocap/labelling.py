@@ -157,6 +157,21 @@ class MarkerLabeller:
         conflict = np.any((Vp[:, :, None] == Vp[:, None]) & (Vp[:, :, None] >= 0), axis=-1)
         Dm = np.linalg.norm(model[:, None] - model[None], axis=-1)
         iu, ju = np.triu_indices(M, 1)
+        # Prune: a marker candidate needs M-1 partners at some inter-marker distance (no shared blob).
+        compat = (np.abs(D[..., None] - Dm[iu, ju]) <= self.gate).any(-1) & ~conflict
+        keep = valid & (compat.sum(-1) >= M - 1)
+        if not keep.all():
+            order = np.argsort(~keep, axis=1, kind="stable")
+            P = max(int(keep.sum(1).max(initial=0)), 1)
+            order = order[:, :P]
+            sel = np.take_along_axis(keep, order, 1)
+            table = np.where(sel, np.take_along_axis(table, order, 1), -1)
+            valid = table >= 0
+            Xp = np.where(valid[..., None], np.take_along_axis(Xp, order[..., None], 1), np.nan)
+            Vp = np.where(valid[..., None], np.take_along_axis(Vp, order[..., None], 1), -1)
+            D = np.take_along_axis(np.take_along_axis(D, order[:, :, None], 1), order[:, None, :], 2)
+            D = np.where(valid[:, :, None] & valid[:, None], D, np.nan)
+            conflict = np.take_along_axis(np.take_along_axis(conflict, order[:, :, None], 1), order[:, None, :], 2)
         out = Labels(np.full((F, M, 3), np.nan), np.full((F, M), -1, int), np.full(F, np.nan), np.full(F, -1, int))
         if P < M or F == 0:
             return out
@@ -214,7 +229,7 @@ class MarkerLabeller:
 
     def _cone_cost(self, Xs: np.ndarray, Vs: np.ndarray) -> np.ndarray:
         """χ² penalty of sightings outside the LED cones. Xs (F,Q,M,3), Vs (F,Q,M,C) → (F,Q)."""
-        R, _ = kabsch(self.model, Xs)                                    # (F,Q,3,3)
+        R = triad_rotation(self.model, Xs) if len(self.model) == 3 else kabsch(self.model, Xs)[0]   # (F,Q,3,3)
         axis = np.einsum("fqij,mj->fqmi", R, self.led_axis)
         centers = np.stack([c.center for c in self.cameras])             # (C,3)
         to_cam = centers[None, None, None] - Xs[..., None, :]            # (F,Q,M,C,3)
@@ -223,6 +238,23 @@ class MarkerLabeller:
         limit = np.cos(min(np.pi, self.led_half_angle + self.cone_margin))
         violate = (cosang < limit) & (Vs >= 0)
         return self.cone_penalty * np.nan_to_num(violate.sum((-1, -2)).astype(float))
+
+
+def _triad(P):
+    e1 = P[..., 1, :] - P[..., 0, :]
+    e1 = e1 / np.linalg.norm(e1, axis=-1, keepdims=True)
+    e3 = np.cross(e1, P[..., 2, :] - P[..., 0, :])
+    e3 = e3 / np.linalg.norm(e3, axis=-1, keepdims=True)
+    return np.stack([e1, np.cross(e3, e1), e3], axis=-1)
+
+
+def triad_rotation(model: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Rotation (body → world) from three points by the TRIAD construction (no SVD, fast).
+
+    Exact for noise-free points; with noise a close approximation of Kabsch, enough for
+    plausibility tests. ``model`` (3, 3) body frame, ``points`` (..., 3, 3) world → (..., 3, 3).
+    """
+    return _triad(points) @ _triad(np.asarray(model, dtype=float)).T
 
 
 def label_by_prediction(frame: np.ndarray, X: np.ndarray, predicted: np.ndarray, gate: float,

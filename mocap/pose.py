@@ -48,24 +48,24 @@ def umeyama(src: np.ndarray, dst: np.ndarray, scale: bool = False, weights: np.n
     b = np.where(finite[..., None], dst, 0.0)
     wsum = w.sum(-1)
     safe = np.where(wsum > 0, wsum, 1.0)
-    ca = np.einsum("...m,...mk->...k", w, a) / safe[..., None]
-    cb = np.einsum("...m,...mk->...k", w, b) / safe[..., None]
+    ca = (w[..., None, :] @ a)[..., 0, :] / safe[..., None]
+    cb = (w[..., None, :] @ b)[..., 0, :] / safe[..., None]
     a0 = a - ca[..., None, :]
     b0 = b - cb[..., None, :]
     # Cross-covariance H = Σ w b0 a0ᵀ ; R = U diag(1, 1, d) Vᵀ
-    H = np.einsum("...m,...mi,...mj->...ij", w, b0, a0)
+    H = np.swapaxes(w[..., None] * b0, -1, -2) @ a0
     U, S, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
     d = np.where(d == 0, 1.0, d)
     D = np.ones(S.shape)
     D[..., 2] = d
-    R = np.einsum("...ij,...j,...jk->...ik", U, D, Vt)
+    R = (U * D[..., None, :]) @ Vt
     if scale:
-        var_a = np.einsum("...m,...mk,...mk->...", w, a0, a0) / safe
-        s = np.einsum("...i,...i->...", S, D) / safe / np.where(var_a > 0, var_a, np.nan)
+        var_a = np.sum(w[..., None] * a0 * a0, axis=(-1, -2)) / safe
+        s = np.sum(S * D, -1) / safe / np.where(var_a > 0, var_a, np.nan)
     else:
         s = np.ones(wsum.shape)
-    t = cb - s[..., None] * np.einsum("...ij,...j->...i", R, ca)
+    t = cb - s[..., None] * (R @ ca[..., None])[..., 0]
     bad = (finite.sum(-1) < 3) | (wsum <= 0)
     R = np.where(bad[..., None, None], np.nan, R)
     t = np.where(bad[..., None], np.nan, t)
@@ -207,47 +207,55 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     t = np.array(t, dtype=float)
     F = len(t)
     good = np.isfinite(R).all((-1, -2)) & np.isfinite(t).all(-1)
+    H_out = np.zeros((F, 6, 6))
+    rms_out = np.full(F, np.nan)
+    R_out = np.full((F, 3, 3), np.nan)
+    t_out = np.full((F, 3), np.nan)
+    sel = np.flatnonzero(good)
+    if len(sel) == 0:
+        return R_out, t_out, H_out, rms_out
     Rc = np.stack([c.R for c in cameras])             # (C,3,3)
     tc = np.stack([c.t for c in cameras])             # (C,3)
     fc = np.array([0.5 * (c.K[0, 0] + c.K[1, 1]) for c in cameras])   # (C,)
-    w = (mask & good[:, None, None] & np.isfinite(xy).all(-1)).astype(float)
+    xy = np.asarray(xy, dtype=float)[sel]
+    w = (np.asarray(mask, dtype=bool)[sel] & np.isfinite(xy).all(-1)).astype(float)   # (n,C,M)
     obs = np.where(w[..., None] > 0, xy, 0.0)
-    Rs = np.where(good[:, None, None], R, np.eye(3))
-    ts = np.where(good[:, None], t, 0.0)
-    H = np.zeros((F, 6, 6))
+    Rs, ts = R[sel], t[sel]
+    n = len(sel)
+    wf = w[..., None] * fc[None, :, None, None]                        # (n,C,M,1)
+    RcT = np.swapaxes(Rc, 1, 2)[None, :, None]                         # (1,C,1,3,3)
+    H = np.zeros((n, 6, 6))
+    nobs = w.sum((1, 2))
+    solvable = nobs >= 3
     for it in range(iterations + 1):
-        rm = np.einsum("fij,mj->fmi", Rs, model)                  # (F,M,3) rotated model
-        X = rm + ts[:, None]                                       # (F,M,3) world
-        Xc = np.einsum("cij,fmj->fcmi", Rc, X) + tc[None, :, None]  # (F,C,M,3)
+        rm = model @ np.swapaxes(Rs, 1, 2)                             # (n,M,3) rotated model
+        X = rm + ts[:, None]                                           # (n,M,3) world
+        Xc = X[:, None] @ RcT[:, :, 0] + tc[None, :, None]             # (n,C,M,3)
         z = Xc[..., 2]
         z = np.where(np.abs(z) > 1e-9, z, 1e-9)
-        proj = Xc[..., :2] / z[..., None]
-        r = (proj - obs) * fc[None, :, None, None] * w[..., None]   # (F,C,M,2) px
+        inv = 1.0 / z
+        proj = Xc[..., :2] * inv[..., None]
+        r = (proj - obs) * wf                                          # (n,C,M,2) px
         if it == iterations:
             break
-        # d proj / d Xc  (F,C,M,2,3)
-        inv = 1.0 / z
         dP = np.zeros(Xc.shape[:-1] + (2, 3))
         dP[..., 0, 0] = inv
         dP[..., 1, 1] = inv
         dP[..., 0, 2] = -proj[..., 0] * inv
         dP[..., 1, 2] = -proj[..., 1] * inv
-        A = np.einsum("fcmij,cjk->fcmik", dP, Rc) * (fc[None, :, None, None, None] * w[..., None, None])
+        A = (dP @ Rc[None, :, None]) * wf[..., None]                   # (n,C,M,2,3)
         # d X / d[δp, δθ] = [I, -[rm]×]
-        J = np.concatenate([A, -np.einsum("fcmij,fmjk->fcmik", A, quat.skew(rm))], axis=-1)
-        J = J.reshape(F, -1, 6)
-        rr = r.reshape(F, -1)
-        H = np.einsum("fki,fkj->fij", J, J)
-        g = np.einsum("fki,fk->fi", J, rr)
-        nobs = w.sum((1, 2))
-        solvable = good & (nobs >= 3)
+        J = np.concatenate([A, -(A @ quat.skew(rm)[:, None])], axis=-1).reshape(n, -1, 6)
+        rr = r.reshape(n, -1, 1)
+        JT = np.swapaxes(J, 1, 2)
+        H = JT @ J
+        g = (JT @ rr)[..., 0]
         Hd = H + damping * np.eye(6) * (1.0 + np.trace(H, axis1=1, axis2=2))[:, None, None] / 6.0
         Hd = np.where(solvable[:, None, None], Hd, np.eye(6))
         delta = -np.linalg.solve(Hd, np.where(solvable[:, None], g, 0.0)[..., None])[..., 0]
+        delta = np.where(np.abs(delta) < 1e-14, 0.0, delta)        # no denormals (slow) once converged
         ts = ts + delta[:, :3]
-        Rs = np.einsum("fij,fjk->fik", quat.to_matrix(quat.exp(delta[:, 3:])), Rs)
-    n = np.maximum(w.sum((1, 2)), 1.0)
-    rms = np.sqrt(np.sum(r ** 2, axis=(1, 2, 3)) / n)
-    R = np.where(good[:, None, None], Rs, np.nan)
-    t = np.where(good[:, None], ts, np.nan)
-    return R, t, H, np.where(good, rms, np.nan)
+        Rs = quat.to_matrix(quat.exp(delta[:, 3:])) @ Rs
+    rms = np.sqrt(np.sum(r ** 2, axis=(1, 2, 3)) / np.maximum(nobs, 1.0))
+    R_out[sel], t_out[sel], H_out[sel], rms_out[sel] = Rs, ts, H, rms
+    return R_out, t_out, H_out, rms_out

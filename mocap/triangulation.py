@@ -162,7 +162,8 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
         H = np.einsum("nki,nkj->nij", J, J) + 1e-12 * np.eye(3)
         g = np.einsum("nki,nk->ni", J, r.reshape(len(X), -1))
         H = np.where(ok[:, None, None], H, np.eye(3))
-        X = X - np.linalg.solve(H, np.where(ok[:, None], g, 0.0)[..., None])[..., 0]
+        step = np.linalg.solve(H, np.where(ok[:, None], g, 0.0)[..., None])[..., 0]
+        X = X - np.where(np.abs(step) < 1e-15, 0.0, step)        # no denormals (slow) once converged
     return np.where(ok[:, None], X, np.nan)
 
 
