@@ -1,0 +1,116 @@
+"""StrokePattern: C2 quintic spline through knot poses, orientation without flips, retargeting."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from mocap import quaternion as quat
+from patterns.pattern import StrokePattern
+sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
+from test_patterns_family import make_strokes  # noqa: E402
+
+
+def _pattern(seed=0, n_knots=9):
+    s = make_strokes(1, seed=seed, n=200)
+    t, p, q = s.times[0], s.records[0, :, :3], s.quaternions[0]
+    h = int(np.argmin(np.abs(t - s.hit_times[0])))
+    knots = np.unique(np.r_[np.round(np.linspace(0, 199, n_knots)).astype(int), h])
+    return StrokePattern.from_samples(t, p, q, knots, h), (t, p, q, knots, h)
+
+
+def _jumps(pat, order):
+    """Largest jump of the order-th derivative across interior knots, relative to its range."""
+    tk = pat.knot_times[1:-1]
+    eps = 1e-9
+    left, right = pat.derivative(tk - eps, order), pat.derivative(tk + eps, order)
+    scale = np.abs(pat.derivative(np.linspace(0, pat.duration, 500), order)).max()
+    return np.abs(right - left).max() / scale
+
+
+def test_pattern_passes_through_its_knots():
+    pat, (t, p, q, knots, h) = _pattern()
+    tr = pat.evaluate(t[knots] - t[0])
+    np.testing.assert_allclose(tr.p, p[knots], atol=1e-12)
+    assert np.rad2deg(quat.angle_between(tr.q, q[knots])).max() < 1e-5  # arccos resolution
+    assert pat.hit_time == pytest.approx(t[h] - t[0])
+
+
+def test_pattern_is_c2_and_velocities_are_derivatives():
+    pat, _ = _pattern()
+    assert _jumps(pat, 1) < 1e-6 and _jumps(pat, 2) < 1e-6
+    # the measure sees a real kink: a quadratic spline through the same knots is only C1
+    from types import SimpleNamespace
+    from scipy.interpolate import make_interp_spline
+    quad = make_interp_spline(pat.knot_times, pat.knot_positions, k=2)
+    c1 = SimpleNamespace(knot_times=np.unique(quad.t), duration=pat.duration, derivative=lambda t, o: quad(t, o))
+    assert _jumps(c1, 2) > 1e-2 and _jumps(c1, 1) < 1e-6
+    tr = pat.sample(1000.0)
+    v_num = np.gradient(tr.p, tr.t, axis=0)
+    assert np.abs(v_num[1:-1] - tr.v[1:-1]).max() < 1e-3 * np.abs(tr.v).max()
+    dq = quat.multiply(tr.q[1:], quat.conjugate(tr.q[:-1]))
+    w_num = quat.log(dq) / np.diff(tr.t)[:, None]
+    w_mid = 0.5 * (tr.w[1:] + tr.w[:-1])
+    assert np.abs(w_num - w_mid).max() < 1e-3 * np.abs(tr.w).max()
+
+
+def test_orientation_has_no_flips_for_a_large_turn():
+    # a 160° turn about one axis: quaternions must stay sign-continuous and the angle monotone
+    t = np.linspace(0, 1, 101)
+    ang = np.deg2rad(160) * (3 * t**2 - 2 * t**3) - np.deg2rad(80)
+    q = quat.exp(np.outer(ang, [0.0, 0.6, 0.8]))
+    p = np.outer(t, [0.1, 0.2, 0.3])
+    pat = StrokePattern.from_samples(t, p, q, [0, 20, 50, 80, 100], 50)
+    tr = pat.sample(500.0)
+    assert np.all(np.sum(tr.q[1:] * tr.q[:-1], axis=1) > 0.999)
+    rel = quat.angle_between(tr.q, tr.q[0])
+    assert np.all(np.diff(rel) >= -1e-9)
+    assert np.rad2deg(rel[-1]) == pytest.approx(160.0, abs=0.1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(dx=st.floats(-0.3, 0.3), dy=st.floats(-0.3, 0.3), dz=st.floats(-0.3, 0.3),
+       rot=st.floats(-40, 40), hit_scale=st.floats(0.6, 1.6), post_scale=st.floats(0.6, 1.6))
+def test_retarget_hits_the_requested_pose_and_time_and_stays_c2(dx, dy, dz, rot, hit_scale, post_scale):
+    pat, _ = _pattern(seed=3)
+    p_hit, q_hit = pat.pose("hit")
+    target_p = p_hit + [dx, dy, dz]
+    target_q = quat.multiply(quat.exp(np.deg2rad(rot) * np.array([0.0, 0.0, 1.0])), q_hit)
+    hit_time = pat.hit_time * hit_scale
+    duration = hit_time + (pat.duration - pat.hit_time) * post_scale
+    start = (pat.pose("start")[0] + [0.02, -0.01, 0.03], quat.multiply(quat.exp([0.05, 0, 0]), pat.pose("start")[1]))
+    new = pat.retarget(start_pose=start, hit_pose=(target_p, target_q), hit_time=hit_time, duration=duration)
+    at = new.evaluate([hit_time])
+    assert np.linalg.norm(at.p[0] - target_p) < 1e-4                      # 0.1 mm
+    assert np.rad2deg(quat.angle_between(at.q[0], target_q)) < 0.1        # 0.1°
+    assert new.duration == pytest.approx(duration)
+    s0 = new.evaluate([0.0])
+    assert np.linalg.norm(s0.p[0] - start[0]) < 1e-9
+    assert np.rad2deg(quat.angle_between(s0.q[0], start[1])) < 1e-5
+    assert _jumps(new, 1) < 1e-6 and _jumps(new, 2) < 1e-6
+
+
+def test_retarget_without_changes_is_the_identity_and_keeps_shape_after_the_hit():
+    pat, _ = _pattern(seed=4)
+    same = pat.retarget()
+    t = np.linspace(0, pat.duration, 300)
+    np.testing.assert_allclose(same.evaluate(t).p, pat.evaluate(t).p, atol=1e-12)
+    moved = pat.retarget(hit_pose=(pat.pose("hit")[0] + [0.1, 0, 0], None))
+    post = np.linspace(pat.hit_time, pat.duration, 50)
+    np.testing.assert_allclose(moved.evaluate(post).p - pat.evaluate(post).p, np.tile([0.1, 0, 0], (50, 1)), atol=1e-9)
+
+
+def test_bad_retarget_arguments_raise():
+    pat, _ = _pattern()
+    with pytest.raises(ValueError):
+        pat.retarget(hit_time=pat.duration + 0.1)
+    with pytest.raises(ValueError):
+        pat.retarget(hit_pose=([np.nan, 0, 0], None))
+
+
+def test_sample_spacing_is_exact():
+    pat, _ = _pattern()
+    tr = pat.sample(200.0)
+    np.testing.assert_array_equal(tr.t, np.arange(len(tr)) / 200.0)
+    assert tr.t[-1] <= pat.duration < tr.t[-1] + 0.005
