@@ -77,6 +77,8 @@ DEFAULT_DROPOUT_RATE = 0.01
 """Probability that a visible marker is missed in one camera frame."""
 DEFAULT_SPURIOUS_RATE = 0.02
 """Mean number of spurious reflections per camera frame."""
+_CHUNK = 65536
+"""IMU samples evaluated at a time."""
 
 
 def _blackouts(rng, strokes: np.ndarray, occlusion: float) -> list:
@@ -167,8 +169,13 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     spec = rig.imu
     n_imu = int(np.floor(motion.duration * spec.rate_hz + 1e-9)) + 1
     t_imu = np.arange(n_imu) / spec.rate_hz
-    state = motion.state(t_imu)
-    gyro, accel = _sim_imu.ideal_imu(state, rig.paddle, rig.gravity)
+    block = np.empty((n_imu, 19))
+    for i in range(0, n_imu, _CHUNK):                # bounded memory for hour-long sessions
+        st = motion.state(t_imu[i:i + _CHUNK])
+        block[i:i + _CHUNK] = np.column_stack([st["p"], st["q"], st["v"], st["w"],
+                                               *_sim_imu.ideal_imu(st, rig.paddle, rig.gravity)])
+    state = {"p": block[:, 0:3], "q": block[:, 3:7], "v": block[:, 7:10], "w": block[:, 10:13]}
+    gyro, accel = block[:, 13:16], block[:, 16:19]
     t_stamp, gyro, accel, errors = _sim_imu.add_errors(rng_imu, t_imu, gyro, accel, spec,
                                                        noise=noise, bias=imu_bias)
     imu = pd.DataFrame(np.column_stack([t_stamp, gyro, accel]), columns=STREAM_COLUMNS["imu"])

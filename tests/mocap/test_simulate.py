@@ -334,3 +334,14 @@ def test_dropouts_come_in_short_runs_at_the_given_rate(rate):
     runs = np.nonzero(edges == -1)[0] - np.nonzero(edges == 1)[0]
     assert lost.mean() == pytest.approx(rate, rel=0.1)
     assert runs.mean() == pytest.approx(DROPOUT_RUN, rel=0.1)
+
+
+def test_generated_session_is_c2_at_every_knot():
+    motion = generate_motion(np.random.default_rng(9), 4, "backhand", "vigorous")
+    knots = motion.position.t[1:-1]
+    eps = 1e-7
+    before, after = motion.state(knots - eps), motion.state(knots + eps)
+    # across a knot the values change only by (rate of change) × 2 eps: no jump in p, v, a, q, ω, α
+    for key, scale in (("p", 20.0), ("v", 1e3), ("a", 1e5), ("w", 1e3), ("alpha", 1e5)):
+        assert np.abs(after[key] - before[key]).max() < scale * 2 * eps, key
+    assert np.abs(quat.angle_between(after["q"], before["q"])).max() < 100 * 2 * eps
