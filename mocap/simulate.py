@@ -31,23 +31,24 @@ Sensors
 IMU (see :mod:`mocap._sim_imu`): specific force at the IMU point
 ``a + α × r + ω × (ω × r) − g`` and body angular velocity, rotated into the sensor frame
 (``paddle.imu.quaternion`` sensor → paddle), plus turn-on bias, bias random walk, white noise
-``density · √rate``, clipping at the ranges and timestamp jitter. The sensor samples on its
-regular clock ``k / rate``; truth.csv is sampled at these instants, imu.csv carries the
-jittered stamps.
+``density · √rate``, clipping at the ranges, 16-bit quantisation and timestamp jitter. The
+sensor samples on its regular clock ``k / rate``; truth.csv is sampled at these instants,
+imu.csv carries the jittered stamps.
 
 Cameras (see :mod:`mocap._sim_optics`): by default all cameras are synchronous, frame ``k`` at
 ``k / rate_hz`` (s) on the common clock, so rows of different cameras share frame times;
 ``camera_offset`` staggers the cameras' triggers (camera ``i`` at ``+ i · camera_offset``).
-Projection with distortion, pixel noise, the LED emission cone, random dropouts, spurious
-reflections; ``occlusion`` > 0 adds one total optical blackout of that length inside every
-stroke (no blobs at all, listed in ``session["simulation"]["blackouts"]``).
+Projection with distortion, pixel noise, the LED emission cone, random dropouts (runs of ~3
+frames per marker), markers closer than 2.5 px merged into one blob, spurious reflections;
+``occlusion`` > 0 adds one total optical blackout of that length inside every stroke (no blobs
+at all, listed in ``session["simulation"]["blackouts"]``).
 
 Frames (see :func:`render_frames`): blurred bright blobs on a dark noisy background, motion blur
 over the exposure, occasional large bright distractors that are not markers.
 
 Everything is drawn from ``numpy.random.default_rng`` streams spawned from ``seed``: the same
 arguments give byte-identical files. ``session["simulation"]`` records the arguments, the
-blackout intervals and the IMU turn-on biases (sensor frame).
+blackout intervals, the IMU turn-on biases (sensor frame) and the hit times and points.
 
 Note: the default rig's cameras stand behind the player, so they see the LEDs (on the forehand
 face) during backhand strokes; in ``forehand`` style the markers face away from them most of
