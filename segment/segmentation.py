@@ -144,8 +144,8 @@ def apply_hysteresis(labels: np.ndarray, t: np.ndarray, min_rest: float = MIN_RE
     dyn = np.asarray(labels).astype(bool)
     t = np.asarray(t, dtype=float)
     n = len(dyn)
-    if n == 0:
-        return dyn
+    if n < 2:                     # a single sample has no duration: it cannot be a stroke
+        return np.zeros(n, dtype=bool)
     if gaps is None:
         gaps = time_gaps(t, max_gap)
     a, b = runs(dyn, gaps)

@@ -1,0 +1,199 @@
+"""Segmentation: hysteresis rules, segments table, simulated and real sessions, CLI."""
+from __future__ import annotations
+
+import logging
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mocap.errors import InputError
+from mocap.recording import Recording
+from mocap.simulate import simulate_session
+from mocap.trajectory import Trajectory
+from segment.detector import DegenerateFitWarning
+from segment.features import speed_features
+from segment.segmentation import (MIN_BLIP, apply_hysteresis, runs, score_segments, segment, segment_features,
+                                  segment_imu, segment_recording, segment_trajectory, segments_from_mask)
+from segment.strokes import SEGMENT_COLUMNS, StrokeSet
+from strokelab.cli import main
+
+DT = 0.01
+
+
+def _labels(*pieces):
+    """Label sequence from (value, seconds) pieces at 100 Hz."""
+    return np.concatenate([np.full(int(round(d / DT)), v) for v, d in pieces])
+
+
+@pytest.fixture(scope="module")
+def session():
+    return simulate_session(n_strokes=6, seed=3)
+
+
+def test_runs_and_breaks():
+    a, b = runs(np.array([0, 1, 1, 0, 1, 1, 1, 0], bool))
+    assert a.tolist() == [1, 4] and b.tolist() == [3, 7]
+    a, b = runs(np.array([1, 1, 1, 1], bool), breaks=np.array([False, True, False]))
+    assert a.tolist() == [0, 2] and b.tolist() == [2, 4]
+
+
+def test_turnaround_is_bridged_and_sway_is_dropped():
+    lab = _labels((0, 1.0), (1, 0.4), (0, 0.1), (1, 0.6), (0, 1.0), (1, 0.1), (0, 1.0))
+    t = np.arange(len(lab)) * DT
+    mask = apply_hysteresis(lab, t, min_rest=0.25, min_stroke=0.2)
+    a, b = runs(mask)
+    assert len(a) == 1                                    # one stroke: the 0.1 s turnaround bridged
+    np.testing.assert_allclose([t[a[0]], t[b[0] - 1]], [1.0, 2.09])
+    assert not mask[int(2.6 / DT):].any()                 # the 0.1 s sway blip is no stroke
+
+
+def test_rest_longer_than_min_rest_splits():
+    lab = _labels((0, 1.0), (1, 0.5), (0, 0.3), (1, 0.5), (0, 1.0))
+    t = np.arange(len(lab)) * DT
+    assert len(runs(apply_hysteresis(lab, t, min_rest=0.25, min_stroke=0.2))[0]) == 2
+
+
+def test_flicker_next_to_a_stroke_is_not_bridged_into_it():
+    lab = _labels((0, 1.0), (1, MIN_BLIP / 3), (0, 0.15), (1, 0.8), (0, 1.0))
+    t = np.arange(len(lab)) * DT
+    a, _ = runs(apply_hysteresis(lab, t, min_rest=0.25, min_stroke=0.2))
+    assert len(a) == 1 and t[a[0]] == pytest.approx(1.16)
+
+
+def test_a_long_time_gap_ends_a_stroke():
+    lab = _labels((0, 1.0), (1, 1.0), (0, 1.0))
+    t = np.arange(len(lab)) * DT
+    t[150:] += 3.0                                        # 3 s without samples in mid-stroke
+    mask = apply_hysteresis(lab, t)
+    a, b = runs(mask, np.diff(t) > 1.0)
+    assert len(a) == 2
+    seg = segments_from_mask(t, mask, mask.astype(float))
+    assert len(seg) == 0 and seg.attrs["dropped_partial"] == 2     # both halves incomplete
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.integers(1, 80)), min_size=1, max_size=30))
+def test_hysteresis_invariants(pieces):
+    """No stroke shorter than min_stroke; no interior rest shorter than min_rest."""
+    lab = np.concatenate([np.full(n, v) for v, n in pieces]).astype(int)
+    t = np.arange(len(lab)) * DT
+    mask = apply_hysteresis(lab, t, min_rest=0.25, min_stroke=0.2)
+    a, b = runs(mask)
+    assert ((b - a) * DT >= 0.2 - 1e-9).all()
+    ra, rb = runs(~mask)
+    interior = (ra > 0) & (rb < len(mask))
+    assert ((rb - ra)[interior] * DT >= 0.25 - 1e-9).all()
+    assert not (mask & ~lab.astype(bool) & ~_fill_rests(lab, t)).any()
+
+
+def _fill_rests(lab, t):
+    """Samples a bridged rest may cover: static runs bounded by motion on both sides."""
+    ra, rb = runs(~lab.astype(bool))
+    out = np.zeros(len(lab), bool)
+    for x, y in zip(ra, rb):
+        if x > 0 and y < len(lab):
+            out[x:y] = True
+    return out
+
+
+def test_segments_table_hit_time_is_peak_speed():
+    t = np.arange(0, 4, DT)
+    speed = np.where((t > 1) & (t < 2), np.sin(np.pi * (t - 1)) * 3.0, 0.0)
+    mask = speed > 0.05
+    seg = segments_from_mask(t, mask, speed)
+    assert list(seg.columns) == SEGMENT_COLUMNS and len(seg) == 1
+    assert seg.hit_time[0] == pytest.approx(1.5, abs=DT) and seg.peak_speed[0] == pytest.approx(3.0, abs=1e-3)
+    assert seg.duration[0] == pytest.approx(seg.t_end[0] - seg.t_start[0])
+
+
+def test_simulated_session_every_stroke_within_60_ms(session):
+    traj = Trajectory.from_frame(session.truth)
+    seg, det = segment_trajectory(traj)
+    score = score_segments(seg, session.strokes)
+    assert score["matched"] == score["n_true"] == score["n_detected"] == 6
+    assert score["boundary_error_max_ms"] < 60
+    assert (seg.hit_time > seg.t_start).all() and (seg.hit_time < seg.t_end).all()
+    assert det.means_[0, 0] < 0.05 < det.means_[1, 0]     # static below sway level, dynamic above
+    pd.testing.assert_frame_equal(segment(traj), seg)
+
+
+def test_imu_only_segmentation_finds_the_strokes(session):
+    seg, _ = segment_imu(session.imu, session.rig.gravity)
+    score = score_segments(seg, session.strokes)
+    assert score["matched"] == 6 and score["boundary_error_max_ms"] < 60
+
+
+def test_score_segments_counts_errors():
+    truth = pd.DataFrame({"t_start": [0.0, 2.0, 4.0, 8.0], "t_end": [1.0, 3.0, 5.0, 9.0]})
+    det = pd.DataFrame({"t_start": [0.02, 1.9, 2.6, 3.9, 6.0], "t_end": [0.95, 2.4, 3.1, 9.1, 6.5]})
+    s = score_segments(det, truth)
+    assert (s["matched"], s["split"], s["merged"], s["invented"], s["missed"]) == (1, 1, 1, 1, 0)
+    assert s["boundary_error_max_ms"] == pytest.approx(50.0)
+
+
+def test_bad_input_is_loud(session):
+    traj = Trajectory.from_frame(session.truth)
+    with pytest.raises(InputError, match="too short"):
+        segment_trajectory(traj.slice(0, 5))
+    v = traj.v.copy()
+    v[100, 0] = np.nan
+    with pytest.raises(InputError, match="row 101"):
+        segment_trajectory(Trajectory(traj.t, traj.p, traj.q, v, traj.w))
+    with pytest.raises(InputError, match="strictly increase"):
+        segment_features(traj.t[::-1], speed_features(traj))
+    with pytest.raises(InputError, match="no poses stream"):
+        segment_recording(session, "poses")
+
+
+def test_no_motion_warns_and_says_so(session, caplog):
+    rest = Trajectory.from_frame(session.truth).between(0.0, session.strokes.t_start[0] - 0.05)
+    with pytest.warns(DegenerateFitWarning), caplog.at_level(logging.WARNING):
+        seg, _ = segment_trajectory(rest)
+    assert len(seg) == 0 and "no stroke found" in caplog.text
+
+
+def _inside(t, table):
+    return np.any((t[:, None] >= table.t_start.values) & (t[:, None] <= table.t_end.values), axis=1)
+
+
+@pytest.mark.parametrize("name", ["broad-14-slow-translation", "broad-09-fast-rotation"])
+def test_broad_movement_phases_agree(shared_data, name):
+    rec = Recording.load(shared_data / name)
+    t = rec.imu["t"].to_numpy()[::10]
+    for source in ("imu", "poses"):
+        seg, _, _ = segment_recording(rec, source)
+        assert (_inside(t, seg) == _inside(t, rec.strokes)).mean() >= 0.97, source
+
+
+def test_applewatch_block_rhythm(shared_data):
+    rec = Recording.load(shared_data / "applewatch-slow-block")
+    seg, _, _ = segment_recording(rec, "imu")
+    period = rec.session["play"]["ball_robot_period_s"]
+    assert abs(np.median(np.diff(seg.hit_time)) / period - 1) < 0.05
+    assert abs(len(seg) - rec.imu.t.iloc[-1] / period) < 5
+
+
+def test_cli_segment_out_and_rec(tmp_path, session, capsys):
+    out = tmp_path / "out"
+    Trajectory.from_frame(session.truth).to_csv(out / "trajectory.csv")
+    assert main(["segment", str(out)]) == 0
+    seg = pd.read_csv(out / "segments.csv")
+    assert list(seg.columns) == SEGMENT_COLUMNS and len(seg) == 6
+    strokes = StrokeSet.load(out / "strokes.npz")
+    assert strokes.records.shape == (6, 100, 6)
+    np.testing.assert_array_equal(strokes.segment_ids, seg.stroke)
+
+    rec = tmp_path / "rec"
+    session.save(rec)
+    before = {p.name: p.stat().st_mtime_ns for p in rec.iterdir()}
+    assert main(["segment", str(rec), "--source", "imu", "--out", str(tmp_path / "o2")]) == 0
+    assert (tmp_path / "o2" / "segments.csv").is_file() and not (tmp_path / "o2" / "strokes.npz").exists()
+    assert main(["segment", str(rec), "--source", "truth", "--out", str(rec)]) == 2
+    assert main(["segment", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err
+    assert "trajectory.csv" in err and "recording" in err
+    assert {p.name: p.stat().st_mtime_ns for p in rec.iterdir()} == before      # the recording is untouched
