@@ -4,9 +4,9 @@ Blobs: each LED marker is projected with the camera's distortion model (:meth:`C
 it is seen only when it is in front of the camera, inside the image, and the camera lies inside
 the LED's emission cone (a marker seen edge-on or from behind vanishes). Two markers closer than
 :data:`MERGE_PX` merge into one blob at their mean. Visible blobs then get Gaussian pixel noise and
-random dropouts (runs of a few frames); spurious reflections are added (mostly at a few fixed bright spots of the scene
-per camera, sometimes anywhere); blackout intervals remove everything. Blob order within a frame
-is random (blobs are unlabelled).
+random dropouts (runs of a few frames); spurious reflections are added (mostly at a few fixed
+bright spots of the scene per camera, sometimes anywhere); blackout intervals remove everything.
+Blob order within a frame is random (blobs are unlabelled).
 """
 from __future__ import annotations
 
@@ -249,7 +249,8 @@ def blob_streaks(camera: Camera, paddle: Paddle, frame_t: np.ndarray, frame_uv: 
     return paths, gains
 
 
-def ambient_image(rng: np.random.Generator, camera: Camera, level: float = 8.0, glow: float = 10.0) -> np.ndarray:
+def ambient_image(rng: np.random.Generator, camera: Camera, level: float = 8.0,
+                  glow: float = 10.0) -> np.ndarray:
     """Static dark background of one camera (grey levels, float32, shape (H, W)).
 
     ``level`` plus a broad glow (stray IR from a window or a lamp, up to ``glow`` levels, a
@@ -295,7 +296,8 @@ def render_chunk(rng: np.random.Generator, camera: Camera, streaks: list, gains:
         du, dv = np.meshgrid(off, off)
         pu = base[:, 0, None] + du.ravel()[None]                              # (P, (2R+1)²)
         pv = base[:, 1, None] + dv.ravel()[None]
-        w = np.exp(-((pu - pts[:, :1]) ** 2 + (pv - pts[:, 1:]) ** 2) / (2 * sigma ** 2)) * (peak / n_sub * gain[:, None])
+        w = np.exp(-((pu - pts[:, :1]) ** 2 + (pv - pts[:, 1:]) ** 2) / (2 * sigma ** 2))
+        w *= peak / n_sub * gain[:, None]
         inside = (pu >= 0) & (pu < W) & (pv >= 0) & (pv < H)
         flat = (fidx[:, None] * (H * W) + pv * W + pu)[inside]
         np.add.at(img.reshape(-1), flat, w[inside].astype(np.float32))

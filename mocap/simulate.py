@@ -272,7 +272,8 @@ def render_frames(rec: Recording, folder: str | Path, exposure: float = 0.002, s
     the frame's position in that camera's sequence) listed in ``times.csv`` (``index, t``). Every
     blob of markers.csv is drawn as a blurred bright spot whose intensity centroid is the blob
     position; marker blobs are smeared along their truth motion over ``exposure`` (motion blur)
-    and are dimmer towards the edge of the LED's emission cone, spurious ones stay still; the background is dark with read noise; occasional large bright
+    and are dimmer towards the edge of the LED's emission cone; spurious ones stay still. The
+    background is dark (a faint glow, vignetting) with read noise; occasional large bright
     distractors (not markers, not in markers.csv) are added. Files are written into ``folder``
     directly: pass the temporary folder of :meth:`Recording.save` (``extra=``) or another new
     folder — never an existing recording.
