@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quaternion as quat
-from .strapdown import rotation_increments
+from .strapdown import interpolate_cubic, rotation_increments
 
 
 @dataclass
@@ -30,7 +30,7 @@ class Grid:
     t : ndarray (N,)
         Sample times (s): the IMU times plus inserted epoch times.
     gyro, accel : ndarray (N, 3)
-        Sensor-frame readings (rad/s, m/s²); linearly interpolated at inserted times.
+        Sensor-frame readings (rad/s, m/s²); cubic-interpolated at inserted times.
     clipped : ndarray (N,) bool
         Reading at or beyond the sensor range (either sensor).
     original : ndarray (N,) bool
@@ -82,8 +82,14 @@ def build_grid(t_imu, gyro, accel, clipped, t_frames, t_start, max_steps) -> Gri
     uniq = np.concatenate([[True], np.diff(t_all) > tol])
     t_all, order = t_all[uniq], order[uniq]
     original = order < len(t_imu)
-    g = np.column_stack([np.interp(t_all, t_imu, gyro[:, k]) for k in range(3)])
-    a = np.column_stack([np.interp(t_all, t_imu, accel[:, k]) for k in range(3)])
+    # inserted samples: cubic interpolation (4th-order, like the integrator)
+    g = np.empty((len(t_all), 3))
+    a = np.empty((len(t_all), 3))
+    g[original] = gyro[order[original]]
+    a[original] = accel[order[original]]
+    if (~original).any():
+        g[~original] = interpolate_cubic(t_imu, gyro, t_all[~original])
+        a[~original] = interpolate_cubic(t_imu, accel, t_all[~original])
     cl = np.zeros(len(t_all), bool)
     cl[original] = clipped[order[original]]
     if (~original).any():  # inserted sample inherits clipping of its neighbours
@@ -211,10 +217,8 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
         a0 = np.einsum("aij,aj->ai", Rk, f0)
         Rk1 = Rk @ dRs
         a1 = np.einsum("aij,aj->ai", Rk1, f1)
-        if jacobians or want_cov:
-            Rfx = Rk @ quat.skew(fm)                               # ΔR [f]×
         if want_cov:
-            X = -Rfx * dt[:, :, None]
+            X = -(Rk @ quat.skew(fm)) * dt[:, :, None]            # -ΔR [f]× dt
             Y = 0.5 * X * dt[:, :, None]
             S = cov[active]
             # ordering inside cov: [p, v, θ]
@@ -236,17 +240,20 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
             S[:, 0:3, 0:3] += 0.25 * qa * d3 * I3
             cov[active] = S
         if jacobians:
+            # derivatives of the trapezoid step above (a0 = ΔR_k f0, a1 = ΔR_k dR f1)
             Jr = _right_jacobian(theta[k])
             jrg = J_Rg[active]
             jvg = J_vg[active]
             jva = J_va[active]
             d1 = dt[:, :, None]
-            Rfx_jrg = Rfx @ jrg
-            J_pa[active] += jva * d1 - 0.5 * Rk * d1 * d1
-            J_pg[active] += jvg * d1 - 0.5 * Rfx_jrg * d1 * d1
-            J_va[active] = jva - Rk * d1
-            J_vg[active] = jvg - Rfx_jrg * d1
-            J_Rg[active] = np.transpose(dRs, (0, 2, 1)) @ jrg - Jr * d1
+            jrg1 = np.transpose(dRs, (0, 2, 1)) @ jrg - Jr * d1
+            A0 = -(Rk @ quat.skew(f0)) @ jrg                      # ∂a0/∂b_g
+            A1 = -(Rk1 @ quat.skew(f1)) @ jrg1                    # ∂a1/∂b_g
+            J_pa[active] += jva * d1 - d1 * d1 * (Rk / 3.0 + Rk1 / 6.0)
+            J_pg[active] += jvg * d1 + d1 * d1 * (A0 / 3.0 + A1 / 6.0)
+            J_va[active] = jva - 0.5 * d1 * (Rk + Rk1)
+            J_vg[active] = jvg + 0.5 * d1 * (A0 + A1)
+            J_Rg[active] = jrg1
         dp[active] += dv[active] * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
         dv[active] += 0.5 * dt * (a0 + a1)
         dR[active] = Rk1

@@ -79,6 +79,78 @@ def _orthonormalize(R):
     return R @ (1.5 * np.eye(3) - 0.5 * (R.T @ R))
 
 
+def _solve_spd(A, B):
+    """``A⁻¹ B`` for symmetric positive-definite ``A`` (LAPACK posv; least squares if not PD)."""
+    c, x, info = _dposv(A, B)
+    return x if info == 0 else np.linalg.lstsq(A, B, rcond=None)[0]
+
+
+def kalman_update(P, H6, nu, rdiag, block, gate, rfull=None) -> tuple:
+    """Kalman measurement update of the error state with a per-block Mahalanobis gate.
+
+    The measurement touches only ``[δp, δθ]`` (the first 6 error-state columns).
+
+    Parameters
+    ----------
+    P : ndarray (15, 15)
+        Prior covariance.
+    H6 : ndarray (m, 6)
+        Measurement Jacobian w.r.t. ``[δp, δθ]``.
+    nu : ndarray (m,)
+        Innovation ``z - h(x)``.
+    rdiag : ndarray (m,)
+        Measurement noise variances (used unless ``rfull``).
+    block : int
+        Size of an independently gated observation (2 pixel, 3 marker, 6 pose); ``m % block == 0``.
+    gate : float
+        Chi-square threshold on each block's ``νᵀ S⁻¹ ν``.
+    rfull : ndarray (m, m), optional
+        Full measurement covariance.
+
+    Returns
+    -------
+    dx : ndarray (15,) or None
+        Correction (None if every block was gated).
+    nis : float
+        ``νᵀ S⁻¹ ν`` of the accepted blocks. dof : int, their dimension.
+    ok : ndarray (m // block,) bool
+        Accepted blocks.
+    hph : ndarray (m,)
+        Diagonal of ``H P Hᵀ`` (predicted part of the innovation variance).
+    P_post : ndarray (15, 15) or None
+        Posterior covariance.
+    """
+    PHt = P[:, 0:6] @ H6.T                      # (15, m)
+    HPHt = H6 @ PHt[0:6]
+    S = HPHt + (np.diag(rdiag) if rfull is None else rfull)
+    nb = len(nu) // block
+    if nb > 1:
+        ar = np.arange(nb)
+        Sb = S.reshape(nb, block, nb, block)[ar, :, ar, :]
+        nub = nu.reshape(nb, block)
+        if block == 2:
+            a_, b_, c_ = Sb[:, 0, 0], Sb[:, 0, 1], Sb[:, 1, 1]
+            x_, y_ = nub[:, 0], nub[:, 1]
+            d2 = (c_ * x_ * x_ - 2 * b_ * x_ * y_ + a_ * y_ * y_) / (a_ * c_ - b_ * b_)
+        else:
+            d2 = np.einsum("ki,ki->k", nub, np.linalg.solve(Sb, nub[:, :, None])[:, :, 0])
+    else:
+        d2 = np.array([nu @ _solve_spd(S, nu)])
+    ok = d2 <= gate
+    hph = HPHt.diagonal()
+    if not ok.any():
+        return None, 0.0, 0, ok, hph, None
+    if not ok.all():
+        rows = np.repeat(ok, block)
+        S = S[rows][:, rows]
+        PHt = PHt[:, rows]
+        nu = nu[rows]
+    X = _solve_spd(S, np.column_stack([nu, PHt.T]))
+    dx = PHt @ X[:, 0]
+    P = P - PHt @ X[:, 1:]
+    return dx, float(nu @ X[:, 0]), len(nu), ok, hph, 0.5 * (P + P.T)
+
+
 @dataclass
 class InitialState:
     """Nominal state and covariance at the first epoch (IMU point, world frame)."""
@@ -404,43 +476,12 @@ class ErrorStateKF:
             P_diag[j] = P.diagonal()
             P_pose[j] = P[0:6, 0:6]
 
-        def solve_spd(A, B):
-            c, x, info = _dposv(A, B)
-            return x if info == 0 else np.linalg.lstsq(A, B, rcond=None)[0]
-
         def gated_update(H6, nu, rdiag, block, gate_val, rfull=None):
-            """Joint update with a per-block gate. Returns (dx, nis, dof, ok_blocks, hph_diag)."""
             nonlocal P
-            PHt = P[:, 0:6] @ H6.T                      # (15, m)
-            HPHt = H6 @ PHt[0:6]
-            S = HPHt + (np.diag(rdiag) if rfull is None else rfull)
-            nb = len(nu) // block
-            if nb > 1:
-                ar = np.arange(nb)
-                Sb = S.reshape(nb, block, nb, block)[ar, :, ar, :]
-                nub = nu.reshape(nb, block)
-                if block == 2:
-                    a_, b_, c_ = Sb[:, 0, 0], Sb[:, 0, 1], Sb[:, 1, 1]
-                    x_, y_ = nub[:, 0], nub[:, 1]
-                    d2 = (c_ * x_ * x_ - 2 * b_ * x_ * y_ + a_ * y_ * y_) / (a_ * c_ - b_ * b_)
-                else:
-                    d2 = np.einsum("ki,ki->k", nub, np.linalg.solve(Sb, nub[:, :, None])[:, :, 0])
-            else:
-                d2 = np.array([nu @ solve_spd(S, nu)])
-            ok = d2 <= gate_val
-            hph = HPHt.diagonal()
-            if not ok.any():
-                return None, 0.0, 0, ok, hph
-            if not ok.all():
-                rows = np.repeat(ok, block)
-                S = S[rows][:, rows]
-                PHt = PHt[:, rows]
-                nu = nu[rows]
-            X = solve_spd(S, np.column_stack([nu, PHt.T]))
-            dx = PHt @ X[:, 0]
-            P = P - PHt @ X[:, 1:]
-            P = 0.5 * (P + P.T)
-            return dx, float(nu @ X[:, 0]), len(nu), ok, hph
+            out = kalman_update(P, H6, nu, rdiag, block, gate_val, rfull)
+            if out[0] is not None:
+                P = out[5]
+            return out
 
         store(0)
         report = max(C // 50, 1)
@@ -560,7 +601,7 @@ class ErrorStateKF:
                     bg = bg + dx[IBG]
                     ba = ba + dx[IBA]
             # RTS gain for this interval (P⁺_j Φᵀ (P⁻_{j+1})⁻¹); Pminus is the prior at j+1
-            gains[j] = solve_spd(Pminus, FP).T
+            gains[j] = _solve_spd(Pminus, FP).T
             store(k)
             if progress is not None and j % report == 0:
                 progress(j / max(C, 1))

@@ -39,6 +39,21 @@ def _lagrange4(t: np.ndarray, y: np.ndarray, tq: np.ndarray, first: np.ndarray) 
     return np.einsum("mj,mjd->md", w, y[idx])
 
 
+def interpolate_cubic(t: np.ndarray, y: np.ndarray, tq: np.ndarray) -> np.ndarray:
+    """Cubic Lagrange interpolation of samples ``y (N, D)`` at ``t (N,)`` to times ``tq (M,)``.
+
+    Uses the four samples around each query (linear with fewer than four samples); queries
+    outside the span are extrapolated from the end stencils.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    tq = np.asarray(tq, dtype=float)
+    if len(t) < 4:
+        return np.column_stack([np.interp(tq, t, y[:, k]) for k in range(y.shape[1])])
+    first = np.clip(np.searchsorted(t, tq) - 2, 0, len(t) - 4)
+    return _lagrange4(t, y, tq, first)
+
+
 def _interval_gauss_values(t: np.ndarray, y: np.ndarray) -> tuple:
     """Values of ``y`` (N, D) at the two Gauss points of each interval, each (N-1, D).
 
