@@ -1,0 +1,81 @@
+"""Generalisation to unseen hitting points: LWR, Gaussian conditioning, ridge; far-out warnings."""
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from patterns.generalize import ExtrapolationWarning, LWRMap, condition_on_hit, extrapolation
+from patterns.patternset import learn
+from patterns.pca import align_strokes
+sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
+from test_patterns_family import make_strokes, subset  # noqa: E402
+
+
+def test_lwr_is_exact_on_linear_maps_and_beats_a_global_line_on_curved_ones():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, (60, 3))
+    Y = X @ [[1.0, -2.0], [0.5, 0.0], [0.0, 3.0]] + [0.1, -0.2]
+    m = LWRMap(ridge=0.0).fit(X, Y)
+    q = rng.uniform(-0.8, 0.8, (10, 3))
+    np.testing.assert_allclose(m.predict(q), q @ [[1.0, -2.0], [0.5, 0.0], [0.0, 3.0]] + [0.1, -0.2], atol=1e-8)
+    f = lambda x: np.sin(3 * x[:, 0]) + x[:, 1] ** 2
+    X = rng.uniform(-1, 1, (300, 3))
+    lwr = LWRMap().fit(X, f(X))
+    A = np.column_stack([np.ones(300), X])
+    beta = np.linalg.lstsq(A, f(X), rcond=None)[0]
+    err_lwr = np.sqrt(np.mean((lwr.predict(q) - f(q)) ** 2))
+    err_lin = np.sqrt(np.mean((np.column_stack([np.ones(10), q]) @ beta - f(q)) ** 2))
+    assert err_lwr < 0.5 * err_lin
+    assert lwr.bandwidth_ in lwr.bandwidths
+
+
+def test_gaussian_conditioning_meets_the_observation_and_shrinks_the_covariance():
+    rng = np.random.default_rng(1)
+    cov = np.diag([4.0, 1.0, 0.25, 0.1])
+    H = rng.normal(size=(2, 4))
+    target = np.array([0.3, -0.7])
+    mean, post = condition_on_hit(np.zeros(4), cov, np.array([0.1, 0.1]), H, target, noise=1e-6)
+    np.testing.assert_allclose(0.1 + H @ mean, target, atol=1e-6)
+    assert np.all(np.linalg.eigvalsh(cov - post) > -1e-12)
+    np.testing.assert_allclose(H @ post @ H.T, 0.0, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def family():
+    return make_strokes(31, seed=7, n=70)
+
+
+def test_synthesised_strokes_beat_the_shifted_mean_stroke(family):
+    held = [3, 11, 19, 27]
+    ps = learn(subset(family, [i for i in range(len(family)) if i not in held]), n_knots=10)
+    errs = {m: [] for m in ("lwr+condition", "lwr", "ridge", "mean")}
+    for j in held:
+        a = align_strokes(subset(family, [j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
+        truth = a.features[0, :, :3]
+        hit = truth[ps.hit_index]
+        for m in errs:
+            pat = ps.mean_pattern(shift_to=hit) if m == "mean" else ps.synthesize(hit, method=m)
+            h = ps.hit_index
+            t = np.r_[np.linspace(0, pat.hit_time, h + 1), np.linspace(pat.hit_time, pat.duration, ps.n_points - h)[1:]]
+            e = pat.evaluate(t).p - truth
+            assert np.linalg.norm(e[h]) < 1e-4        # exactly through the requested hit
+            errs[m].append(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+    rmse = {m: float(np.mean(v)) for m, v in errs.items()}
+    assert rmse["lwr+condition"] < 0.5 * rmse["mean"]
+    assert rmse["lwr"] < 0.5 * rmse["mean"]
+    assert rmse["lwr"] < rmse["ridge"]
+
+
+def test_far_out_hitting_point_warns_and_says_how_far(family):
+    ps = learn(subset(family, range(12)), n_knots=8)
+    centre = ps.hit_positions.mean(axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ps.synthesize(centre)                  # inside: no warning
+    far = centre + [0.0, 0.0, 0.5]
+    info = extrapolation(ps.hit_positions, far)
+    with pytest.warns(ExtrapolationWarning, match=f"{info['outside']:.3f} m outside"):
+        ps.synthesize(far)
+    assert info["outside"] > 0.3 and info["nearest"] > info["outside"]
