@@ -113,6 +113,8 @@ def read_session(path: Path) -> dict:
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError:
         raise InputError("not valid JSON (not UTF-8 text)", file=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
 
     def no_constants(name):
         raise ValueError(f"{name} is not allowed in JSON")
@@ -123,7 +125,9 @@ def read_session(path: Path) -> dict:
         raise InputError(f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})",
                          file=path) from None
     except ValueError as exc:
-        raise InputError(f"not valid JSON ({exc})", file=path) from None
+        raise InputError(f"not valid JSON ({_short(exc)})", file=path) from None
+    except RecursionError:
+        raise InputError("not valid JSON (nested too deeply)", file=path) from None
     if not isinstance(session, dict):
         raise InputError("must be a JSON object", file=path)
     return session
@@ -276,6 +280,8 @@ def _read_header(path: Path) -> list:
         header = pd.read_csv(path, nrows=0)
     except pd.errors.EmptyDataError:
         raise InputError("empty file (no header row)", file=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
     except UnicodeDecodeError:
         raise InputError("not a UTF-8 text CSV file", file=path) from None
     except (pd.errors.ParserError, ValueError) as exc:
@@ -320,7 +326,10 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
     dtypes = {c: ("category" if c in categorical else "float64") for c in columns}
     block_cols = [c for c in columns if c not in categorical and c not in separate]
     own_cols = [c for c in columns if c in separate]
-    capacity = max(_count_lines(path) - 1, 0)
+    try:
+        capacity = max(_count_lines(path) - 1, 0)
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
     block = np.empty((len(block_cols), capacity))
     own = {c: np.empty(capacity) for c in own_cols}
     pieces = {c: [] for c in categorical}
@@ -347,6 +356,8 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
         raise InputError(f"malformed CSV row ({_short(exc)})", file=path, row=row) from None
     except UnicodeDecodeError:
         raise InputError("not a UTF-8 text CSV file", file=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
     except (ValueError, TypeError, OverflowError) as exc:
         del block, own, pieces
         _locate_non_numeric(path, [c for c in columns if c not in categorical])

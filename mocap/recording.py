@@ -143,11 +143,14 @@ def _rate_stats(t: np.ndarray, nominal_hz: float | None, gap_periods: float) -> 
 def _blob_stats(rec: Recording, gap_periods: float) -> dict:
     """Per camera of markers.csv: frame rate and gaps, blobs per frame."""
     markers = rec.streams["markers"]
-    codes = markers["camera"].cat.codes.to_numpy()
-    t = markers["t"].to_numpy()
-    seen = ~np.isnan(markers["u"].to_numpy())
+    camera = markers["camera"]
+    if not isinstance(camera.dtype, pd.CategoricalDtype):  # an in-memory recording
+        camera = camera.astype("category")
+    codes = camera.cat.codes.to_numpy()
+    t = markers["t"].to_numpy(dtype=float)
+    seen = ~np.isnan(markers["u"].to_numpy(dtype=float))
     out = {}
-    for k, name in enumerate(markers["camera"].cat.categories):
+    for k, name in enumerate(camera.cat.categories):
         rows = codes == k
         tk = t[rows]
         new = np.concatenate([[True], np.diff(tk) > 0])
@@ -232,7 +235,8 @@ def format_summary(summary: dict) -> str:
             return "no gaps"
         return f"{s['gaps']} gap{'s' if s['gaps'] > 1 else ''} (longest {s['longest_gap_s']:.3g} s)"
 
-    lines = [f"recording {summary['path']}: valid (format v1)"]
+    lines = [f"recording {summary['path']}: valid (format v1)" if summary["path"] is not None
+             else "recording (in memory, not validated)"]
     if summary["t_start"] is not None:
         lines.append(f"duration {summary['duration_s']:.3f} s (t = {summary['t_start']:.3f} … {summary['t_end']:.3f} s)")
     lines.append("streams:")

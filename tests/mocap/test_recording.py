@@ -197,6 +197,21 @@ def test_summary_measures_rates_gaps_and_blobs(rec_dir):
     assert s["duration_s"] == pytest.approx(t_all.max() - t_all.min())
 
 
+def test_summary_of_an_in_memory_recording_matches_the_loaded_one(tmp_path):
+    from mocap.recording import format_summary
+    from mocap.simulate import simulate_session
+
+    rec = simulate_session(n_strokes=1, seed=2)
+    mem = rec.summary()
+    rec.save(tmp_path / "rec")
+    disk = Recording.load(tmp_path / "rec").summary()
+    assert "not validated" in format_summary(mem) and "valid (format v1)" in format_summary(disk)
+    for name, cam in mem["cameras"].items():
+        assert cam["frames"] == disk["cameras"][name]["frames"]
+        assert cam["blob_histogram"] == disk["cameras"][name]["blob_histogram"]
+    assert mem["duration_s"] == pytest.approx(disk["duration_s"], abs=1e-6)
+
+
 def test_unknown_roles_are_ignored_but_must_be_plain_names(rec_dir):
     edit_session(rec_dir, lambda s: s["files"].update(video="not-there.mp4"))
     rec = read_recording(rec_dir)
