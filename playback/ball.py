@@ -123,14 +123,29 @@ def acceleration(v: np.ndarray, w: np.ndarray, params: BallParams = DEFAULT_BALL
     ndarray, shape (..., 3)
         ``g - k_d |v| v + k_m (w x v)`` (m/s^2), table frame.
     """
-    vx, vy, vz = v[..., 0:1], v[..., 1:2], v[..., 2:3]
-    speed = np.sqrt(vx * vx + vy * vy + vz * vz)
-    a = params.gravity - params.k_drag * speed * v
-    km = params.k_magnus
+    speed = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
+    kd, km = _coefficients(params)
+    a = params.gravity - kd * speed * v
     if km:
-        wx, wy, wz = w[..., 0:1], w[..., 1:2], w[..., 2:3]
-        a = a + km * np.concatenate([wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx], axis=-1)
+        c = np.empty_like(a)
+        c[..., 0] = w[..., 1] * v[..., 2] - w[..., 2] * v[..., 1]
+        c[..., 1] = w[..., 2] * v[..., 0] - w[..., 0] * v[..., 2]
+        c[..., 2] = w[..., 0] * v[..., 1] - w[..., 1] * v[..., 0]
+        a += km * c
     return a
+
+
+_COEF_CACHE: dict = {}
+
+
+def _coefficients(params: BallParams):
+    """``(k_d, k_m)`` of ``params`` (cached: the properties are recomputed otherwise)."""
+    key = id(params)
+    hit = _COEF_CACHE.get(key)
+    if hit is None or hit[0] is not params:
+        hit = (params, params.k_drag, params.k_magnus)
+        _COEF_CACHE[key] = hit
+    return hit[1], hit[2]
 
 
 def impact(v: np.ndarray, w: np.ndarray, normal: np.ndarray, restitution, friction,
@@ -520,7 +535,7 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
     return Flight(t, P, V, W, status, bounces, stops_out)
 
 
-def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_BALL):
+def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_BALL, stop_z: float | None = None):
     """Free flight (no table, no net) of N balls on a grid of ``steps`` RK4 steps of ``dt`` (may be < 0).
 
     The lean inner loop used by the trajectory fits.
@@ -529,6 +544,11 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
     ----------
     p, v, w : ndarray, shape (N, 3)
         Start state, table frame (m, m/s, rad/s).
+
+    Returns
+    -------
+    stop_z : float, optional
+        Stop early once every ball is below this height and descending (the grid is truncated).
 
     Returns
     -------
@@ -544,6 +564,8 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
     for k in range(steps):
         p, v = _rk4(p, v, w, dt, params)
         P[:, k + 1], V[:, k + 1] = p, v
+        if stop_z is not None and ((p[:, 2] < stop_z) & (v[:, 2] < 0)).all():
+            return P[:, :k + 2], V[:, :k + 2]
     return P, V
 
 

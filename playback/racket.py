@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ball import DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, fly, impact
+from .ball import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, Flight, fly, impact,
+                   integrate_free)
 
 
 @dataclass
@@ -118,7 +119,7 @@ def seed001_racket(v_in, v_out, restitution: float):
     return n, float(speed)
 
 
-def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
+def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.02):
     """Where returned balls come down to the table plane, ignoring the net and the table's edges.
 
     A continuous function of the outgoing state (for Newton's method), unlike the real landing.
@@ -132,10 +133,18 @@ def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
     """
     v_out = np.atleast_2d(v_out)
     p = np.broadcast_to(np.asarray(p_hit, float), v_out.shape)
-    fl = fly(p, v_out, w_out, 1.5, dt=dt, params=params, table=False, net=False)
+    P, V = integrate_free(p, v_out, np.broadcast_to(w_out, v_out.shape), dt, int(1.5 / dt), params,
+                          stop_z=params.radius)
+    t = dt * np.arange(P.shape[1])
+    fl = Flight(t, P, V, np.zeros_like(P), np.zeros(len(P), dtype=int), _NO_BOUNCES, {})
     _, pl, _ = fl.crossing(params.radius, direction=-1, axis=2)
     _, pn, _ = fl.crossing(NET_X, direction=+1)
     return pl[:, :2], pn[:, 2]
+
+
+_NO_BOUNCES = {"ball": np.zeros(0, dtype=int), "step": np.zeros(0, dtype=int), "t": np.zeros(0),
+               "p": np.zeros((0, 3)), "v_in": np.zeros((0, 3)), "v_out": np.zeros((0, 3)),
+               "w_in": np.zeros((0, 3)), "w_out": np.zeros((0, 3))}
 
 
 def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
@@ -201,7 +210,8 @@ class RacketSolution:
 
 def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, paddle_velocity=None,
                  paddle_direction=None, net_height: float = 0.30, iterations: int = 8,
-                 params: BallParams = DEFAULT_BALL) -> RacketSolution:
+                 params: BallParams = DEFAULT_BALL, initial: "RacketSolution | None" = None,
+                 tolerance: float = 5e-4) -> RacketSolution:
     """Paddle normal (and speed) that send the ball from ``p_hit`` to ``target``.
 
     Parameters
@@ -222,6 +232,10 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         (3 equations).
     net_height : float
         Ball-centre height at the net plane (m) for the speed solve.
+    initial : RacketSolution, optional
+        Start Newton's method from this solution (e.g. the previous re-plan's) instead of seed 001's.
+    tolerance : float
+        Stop when every residual is below this (m).
 
     Returns
     -------
@@ -242,6 +256,9 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         u = np.asarray(paddle_direction, float) / np.linalg.norm(paddle_direction)
         direction = lambda n: u
     s0 = s0 / max(np.dot(direction(n0), n0), 0.2)
+    if initial is not None:
+        n0, s0 = initial.normal, float(np.linalg.norm(initial.v_paddle)) / max(np.dot(direction(initial.normal),
+                                                                                   initial.normal), 0.2)
     x = np.array([np.arctan2(n0[1], n0[0]), np.arcsin(np.clip(n0[2], -1, 1))] + ([] if fixed else [s0]))
     m = len(x)
 
@@ -260,16 +277,26 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         return f, n, vp, vo, wo
 
     eps = np.array([1e-4, 1e-4, 1e-3])[:m]
+    f0 = evaluate(x[None])[0][0]
     for _ in range(iterations):
-        xs = np.vstack([x, x + np.diag(eps)])
-        f, *_ = evaluate(xs)
-        if not np.isfinite(f).all():
+        if not np.isfinite(f0).all() or np.abs(f0).max() < tolerance:
             break
-        J = ((f[1:] - f[0]) / eps[:, None]).T                       # (eq, m)
-        step, *_ = np.linalg.lstsq(J, f[0], rcond=None)
-        x = x - np.clip(step, -0.3, 0.3)
-        if np.abs(f[0]).max() < 1e-4:
+        xs = x + np.diag(eps)
+        fj = evaluate(xs)[0]
+        if not np.isfinite(fj).all():
             break
+        J = ((fj - f0) / eps[:, None]).T                            # (eq, m)
+        step, *_ = np.linalg.lstsq(J, f0, rcond=None)
+        step = np.clip(step, -0.3, 0.3)
+        for _ in range(6):                                          # backtracking line search
+            x_new = x - step
+            f_new = evaluate(x_new[None])[0][0]
+            if np.isfinite(f_new).all() and np.linalg.norm(f_new) < np.linalg.norm(f0):
+                break
+            step = step / 2
+        else:
+            break
+        x, f0 = x_new, f_new
     f, n, vp, vo, wo = evaluate(x[None])
     land, _, _ = return_flight(p_hit, vo, wo, params)
     err = float(np.linalg.norm(land[0] - target)) if np.isfinite(land[0]).all() else float("nan")

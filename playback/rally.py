@@ -292,8 +292,9 @@ class RallyConfig:
         Time between re-plans (s).
     last_replan_lead : float
         No re-plan later than this before the predicted hit (s): the last re-plan.
-    post_hit : float
-        Stroke duration after the hit (s).
+    post_hit : float or None
+        Longest stroke duration after the hit (s); the follow-through is otherwise the pattern's,
+        time-scaled like the stroke before the hit.
     rate_hz : float
         Arm control rate (Hz).
     physics_hz : float
@@ -309,7 +310,7 @@ class RallyConfig:
     net_height: float = 0.40
     replan_period: float = 0.05
     last_replan_lead: float = 0.06
-    post_hit: float = 0.30
+    post_hit: float | None = None
     rate_hz: float = 200.0
     physics_hz: float = 2000.0
     contact_window: float = 0.04
@@ -365,14 +366,14 @@ class Rally:
         self.contact.close()
 
     # -- planning -----------------------------------------------------------------------------
-    def _plan(self, k: int, pred, t0: float, start_pose):
+    def _plan(self, k: int, pred, t0: float, start_pose, initial=None):
         """Retargeted pattern for prediction ``pred`` with the stroke starting at ``t0``."""
         cfg = self.config
         pattern, face = self.patterns[k], self._faces[k]
         hv = pattern.evaluate(np.array([pattern.hit_time])).v[0]
         speed0 = np.linalg.norm(hv)
         sol = solve_racket(pred.p_hit, pred.v_hit, pred.w_hit, cfg.target, model=self.paddle_model,
-                           net_height=cfg.net_height, params=self.params)
+                           net_height=cfg.net_height, params=self.params, initial=initial)
         # the stroke's path is turned about the hit so the paddle moves along the required normal,
         # then the blade is turned (about the hit) so its hitting face has that normal
         path_rot = _rotation_between(hv, sol.normal)
@@ -383,7 +384,11 @@ class Rally:
         face_rot = _rotation_between(quat.rotate(path_rot, face), sol.normal)
         q_hit = quat.multiply(face_rot, moved.knot_quaternions[moved.hit_knot])
         p_pad = pred.p_hit - (self.params.radius + PADDLE_THICKNESS / 2) * sol.normal
-        post = max(cfg.post_hit, 0.05)
+        # the follow-through keeps the pattern's timing scale (a different scale after the hit
+        # would change the speed right after the hit)
+        post = (pattern.duration - pattern.hit_time) * hit_rel / pattern.hit_time
+        if cfg.post_hit is not None:
+            post = min(post, cfg.post_hit)
         new = moved.retarget(start_pose=start_pose, hit_pose=(p_pad, q_hit), hit_time=hit_rel,
                              duration=hit_rel + post)
         return new, sol
@@ -409,7 +414,7 @@ class Rally:
         t_now = avail[0] if len(avail) else np.inf
         t0 = start_pose = grid = P = Q = None
         k = None
-        last_pred = None
+        last_pred = last_sol = None
         while t_now < t_hit_true:
             sel = avail <= t_now
             pred = self.predictor.predict(t_obs[sel], p_obs[sel], float(t_now)) if sel.sum() >= 6 else None
@@ -420,7 +425,7 @@ class Rally:
                     k = int(np.argmin(np.linalg.norm(self._hits - pred.p_hit, axis=1)))
                     t0 = float(t_now)
                 try:
-                    new, sol = self._plan(k, pred, t0, start_pose)
+                    new, sol = self._plan(k, pred, t0, start_pose, initial=last_sol)
                 except (ValueError, np.linalg.LinAlgError):
                     new = None
                 if new is not None and np.isfinite(sol.error):
@@ -439,7 +444,7 @@ class Rally:
                     plans.append({"t": float(t_now), "t_hit": pred.t_hit, "p_hit": pred.p_hit.copy(),
                                   "normal": sol.normal, "speed": float(np.linalg.norm(sol.v_paddle)),
                                   "predicted_landing": sol.landing})
-                    last_pred = pred
+                    last_pred, last_sol = pred, sol
                 if t_now + cfg.replan_period > pred.t_hit - cfg.last_replan_lead:
                     break
                 t_now += cfg.replan_period
@@ -462,13 +467,17 @@ class Rally:
         w0 = fl.w[0, np.searchsorted(fl.t, ta)]
         res = self.contact.run(rep.t, rep.p, rep.quat, twist[:, :3], twist[:, 3:], p0[0, 0], v0[0, 0], w0, ta, tb_)
         row["hit"] = int(res["contact"])
+        t_end = tb_
         if res["contact"]:
             after = fly(res["p"], res["v"], res["w"], 2.0, dt=2e-3, params=prm, t0=res["t"], until_bounce=True)
             tl, pl = after.first_bounce()
+            t_end = after.t[-1]
             if np.isfinite(tl[0]):
+                t_end = float(tl[0])
                 row["land_x"], row["land_y"] = float(pl[0, 0]), float(pl[0, 1])
                 row["returned"] = int(on_court(pl[:, :2])[0] and after.status[0] == 0)
-        detail = {"t_hit_true": t_hit_true, "p_hit_true": p_hit_true, "contact": res,
+        detail = {"t_hit_true": t_hit_true, "p_hit_true": p_hit_true, "contact": res, "t_end": t_end,
+                  "racket": last_sol, "prediction": last_pred,
                   "pattern": k, "replay_pos_rmse": rep.metrics.get("pos_rmse_m"),
                   "paddle_at_hit_err": float(np.linalg.norm(
                       np.array([np.interp(last_pred.t_hit, rep.t, rep.p[:, i]) for i in range(3)])
@@ -515,8 +524,9 @@ class RallyResult:
 
     @property
     def simulated_time(self) -> float:
-        """Ball time simulated (s): serve to the end of the contact window, per ball, summed."""
-        return float(sum(b.detail.get("t_hit_true", 0.0) + self.config.contact_window + 0.6 for b in self.balls))
+        """Ball time simulated (s), summed over the balls: from the serve to the return's landing (or
+        to the end of the contact window when there is no return)."""
+        return float(sum(b.detail.get("t_end", b.detail.get("t_hit_true", 0.0)) for b in self.balls))
 
     def summary(self) -> dict:
         """Rates and errors against the issue's targets."""
