@@ -162,6 +162,58 @@ def _interpolate_poses(t, p, q, ok, max_gap):
     return pi, qi, oi
 
 
+def _predict_from_neighbours(t, p, q, posed, frames):
+    """Pose predictions (F,3), (F,4) for ``frames`` from posed neighbours: interpolation between the
+    two adjacent frames when both are posed, else constant-velocity extrapolation from the two posed
+    frames on one side, else the one adjacent pose."""
+    F = len(t)
+    pp = np.full((F, 3), np.nan)
+    qp = np.full((F, 4), np.nan)
+    idx = np.flatnonzero(frames)
+    if len(idx) == 0:
+        return pp, qp
+
+    def ok(j):
+        return (j >= 0) & (j < F) & posed[np.clip(j, 0, F - 1)]
+
+    def extrapolate(a, b, i):
+        """From posed frames a (nearer) and b (further) to frame i (constant velocity in time)."""
+        a, b = np.clip(a, 0, F - 1), np.clip(b, 0, F - 1)
+        s = (t[i] - t[a]) / np.where(t[a] != t[b], t[a] - t[b], 1.0)
+        qa = q[a]
+        qb = q[b] * np.sign(np.sum(qa * q[b], 1, keepdims=True) + 1e-300)
+        rot = quat.log(quat.multiply(qa, quat.conjugate(qb)))
+        return p[a] + s[:, None] * (p[a] - p[b]), quat.multiply(quat.exp(s[:, None] * rot), qa)
+
+    prev1, prev2, next1, next2 = ok(idx - 1), ok(idx - 2), ok(idx + 1), ok(idx + 2)
+    both = prev1 & next1
+    # interpolation between idx-1 and idx+1 == extrapolation from idx-1 "backwards" from idx+1
+    cases = [(both, idx - 1, idx + 1, True), (~both & prev1 & prev2, idx - 1, idx - 2, False),
+             (~both & ~(prev1 & prev2) & next1 & next2, idx + 1, idx + 2, False)]
+    done = np.zeros(len(idx), dtype=bool)
+    for m, a, b, interp in cases:
+        if not m.any():
+            continue
+        i = idx[m]
+        if interp:
+            a_, b_ = a[m], b[m]
+            s = (t[i] - t[a_]) / (t[b_] - t[a_])
+            qa = q[a_]
+            qb = q[b_] * np.sign(np.sum(qa * q[b_], 1, keepdims=True) + 1e-300)
+            rot = quat.log(quat.multiply(qb, quat.conjugate(qa)))
+            pp[i] = p[a_] + s[:, None] * (p[b_] - p[a_])
+            qp[i] = quat.multiply(quat.exp(s[:, None] * rot), qa)
+        else:
+            pp[i], qp[i] = extrapolate(a[m], b[m], i)
+        done |= m
+    single = ~done & (prev1 | next1)
+    if single.any():
+        j = np.where(prev1[single], idx[single] - 1, idx[single] + 1)
+        pp[idx[single]] = p[j]
+        qp[idx[single]] = q[j]
+    return pp, qp
+
+
 class OpticalTracker:
     """markers.csv blobs → labelled markers, poses and pixel observations.
 
@@ -183,18 +235,22 @@ class OpticalTracker:
         Largest distance (px) between a blob and a marker projected from the frame's pose for the
         blob to be kept as that marker's pixel observation (frames where the marker was not
         triangulated).
+    predicted_pixel_gate : float
+        The same for frames whose pose is predicted from neighbouring frames (px); the nearest blob
+        must also be at most half as far as the next one.
     max_gap : int
-        Partial frames up to this many frames from posed frames on both sides are labelled from the
-        interpolated pose.
+        Partial frames are posed by growing the posed set from its edges for up to this many frames;
+        remaining gap frames of at most this length are labelled from interpolated poses.
     prediction_gate : float
-        Largest distance (m) of a triangulated point from an interpolated marker to take its label.
+        Largest distance (m) of a triangulated point from a predicted marker to take its label; a
+        pose from a prediction must land within twice this distance of it.
     pixel_sigma : float, optional
         Pixel noise (px) for ``pose_cov``; default: estimated from the residuals.
     """
 
     def __init__(self, epipolar_gate=2.0, reprojection_gate=2.5, max_rms=2.0, sigma_distance=0.0015,
-                 distance_gate=0.012, refine=True, pixel_gate=6.0, max_gap=5, prediction_gate=0.03,
-                 pixel_sigma=None):
+                 distance_gate=0.012, refine=True, pixel_gate=6.0, predicted_pixel_gate=15.0, max_gap=10,
+                 prediction_gate=0.03, pixel_sigma=None):
         self.epipolar_gate = epipolar_gate
         self.reprojection_gate = reprojection_gate
         self.max_rms = max_rms
@@ -202,6 +258,7 @@ class OpticalTracker:
         self.distance_gate = distance_gate
         self.refine = refine
         self.pixel_gate = pixel_gate
+        self.predicted_pixel_gate = predicted_pixel_gate
         self.max_gap = max_gap
         self.prediction_gate = prediction_gate
         self.pixel_sigma = pixel_sigma
@@ -249,37 +306,32 @@ class OpticalTracker:
         q = np.full((F, 4), np.nan)
         if full.any():
             q[full] = quat.from_matrix(R[full])
-        # partial frames: label 3-D candidates from interpolated poses
-        pi, qi, oi = _interpolate_poses(t, p, q, full, self.max_gap)
-        pred = np.where(oi[:, None, None], quat.rotate(np.where(oi[:, None], qi, quat.IDENTITY)[:, None], model)
-                        + np.where(oi[:, None], pi, 0)[:, None], np.nan)
+        # Partial frames (a marker missing in a camera, merged blobs, ...): grow the posed set frame by
+        # frame from its edges — predict from the posed neighbours, label by prediction, pose by
+        # reprojection error — then label the remaining gap frames from interpolated poses.
         used = np.zeros(len(cand.frame), dtype=bool)
         used[lab.candidate[lab.candidate >= 0]] = True
-        partial = oi & ~full
-        sel = np.flatnonzero(~used & partial[cand.frame]) if len(cand.frame) else np.zeros(0, int)
-        lab3 = label_by_prediction(cand.frame[sel], cand.X[sel], pred, self.prediction_gate,
-                                   taken=np.isfinite(markers).all(-1))
-        k = sel[lab3 >= 0]
-        markers[cand.frame[k], lab3[lab3 >= 0]] = cand.X[k]
-        obs_blob[cand.frame[k], :, lab3[lab3 >= 0]] = cand.views[k]
-        # remaining pixel observations: blobs near projected markers (posed or interpolated frames)
-        obs_blob = self._pixel_observations(cams, uv, obs_blob, pi, qi, oi, model)
-        # partial frames with enough labelled pixels: pose by reprojection error from the interpolation
-        n_cam = (obs_blob >= 0).sum(1)                                            # (F,M) views per marker
-        partial_pose = oi & ~full & ((n_cam > 0).sum(1) >= M) & ((n_cam >= 2).sum(1) >= 2) & self.refine
-        if partial_pose.any():
-            Ri = quat.to_matrix(np.where(partial_pose[:, None], qi, quat.IDENTITY))
-            Rp, tp, Hp, rp = self._refine(np.where(partial_pose[:, None, None], Ri, np.nan),
-                                          np.where(partial_pose[:, None], pi, np.nan), model, cams, xy,
-                                          obs_blob, partial_pose, iterations=5)
-            good = partial_pose & (rp < self.max_rms) & (np.linalg.norm(tp - pi, axis=1) < self.prediction_gate)
-            p[good] = tp[good]
-            q[good] = quat.from_matrix(Rp[good])
-            H[good] = Hp[good]
-            rms_px[good] = rp[good]
-            full_pose = full | good
-        else:
-            full_pose = full
+        state = dict(p=p, q=q, H=H, rms=rms_px, markers=markers, obs=obs_blob, used=used)
+        posed = full.copy()
+        tried = full.copy()
+        for _ in range(self.max_gap):
+            nb = np.zeros(F, dtype=bool)
+            nb[1:] |= posed[:-1]
+            nb[:-1] |= posed[1:]
+            frontier = nb & ~tried
+            if not frontier.any():
+                break
+            pp, qp = _predict_from_neighbours(t, p, q, posed, frontier)
+            good = self._partial_step(frontier, pp, qp, cams, model, uv, xy, cand, state)
+            tried |= frontier
+            posed |= good
+        pi, qi, oi = _interpolate_poses(t, p, q, posed, self.max_gap)
+        rest = oi & ~tried
+        if rest.any():
+            posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
+        # pixel observations in posed frames for markers not triangulated there
+        self._pixel_observations(cams, uv, obs_blob, p, q, np.flatnonzero(posed), model)
+        full_pose = posed
         f_, c_, m_ = np.nonzero(obs_blob >= 0)
         pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
         sigma = self.pixel_sigma
@@ -298,6 +350,57 @@ class OpticalTracker:
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
 
+    def _partial_step(self, frames, pp, qp, cams, model, uv, xy, cand, st):
+        """Label and (if possible) pose the ``frames`` (F,) from predicted poses ``pp, qp``; updates ``st``.
+
+        Returns the mask of frames that got a pose.
+        """
+        M = len(model)
+        F = len(frames)
+        idx = np.flatnonzero(frames)
+        good = np.zeros(F, dtype=bool)
+        if len(idx) == 0:
+            return good
+        pred = np.full((F, M, 3), np.nan)
+        pred[idx] = quat.rotate(qp[idx][:, None], model) + pp[idx][:, None]
+        markers, obs_blob, used = st["markers"], st["obs"], st["used"]
+        sel = np.flatnonzero(~used & frames[cand.frame]) if len(cand.frame) else np.zeros(0, int)
+        lab3 = label_by_prediction(cand.frame[sel], cand.X[sel], pred, self.prediction_gate,
+                                   taken=np.isfinite(markers).all(-1))
+        k = sel[lab3 >= 0]
+        markers[cand.frame[k], lab3[lab3 >= 0]] = cand.X[k]
+        obs_blob[cand.frame[k], :, lab3[lab3 >= 0]] = cand.views[k]
+        used[k] = True
+        self._pixel_observations(cams, uv, obs_blob, pp, qp, idx, model, self.predicted_pixel_gate)
+        ob = obs_blob[idx]                                                        # (n,C,M)
+        n_cam = (ob >= 0).sum(1)                                                  # (n,M) views per marker
+        can = ((n_cam > 0).sum(1) >= M) & ((n_cam >= 2).sum(1) >= 2) & self.refine
+        if can.any():
+            ii = idx[can]
+            Ri = quat.to_matrix(qp[ii])
+            Rp, tp, Hp, rp = self._refine(Ri, pp[ii], model, cams, xy[ii], obs_blob[ii], np.ones(len(ii), bool),
+                                          iterations=5)
+            # every observation must agree with the pose (a wrongly gated blob must not slip in)
+            b = np.where(obs_blob[ii] >= 0, obs_blob[ii], 0)
+            C = obs_blob.shape[1]
+            pts = uv[ii[:, None, None], np.arange(C)[None, :, None], b]          # (n,C,M,2)
+            X = np.einsum("nij,mj->nmi", Rp, model) + tp[:, None]
+            proj = np.stack([cam.project(X) for cam in cams], 1)
+            res = np.where(obs_blob[ii] >= 0, np.linalg.norm(pts - proj, axis=-1), 0.0)
+            ok = (rp < self.max_rms) & (res.max((1, 2)) < self.pixel_gate / 2) & \
+                (np.linalg.norm(tp - pp[ii], axis=1) < 2 * self.prediction_gate)
+            g = ii[ok]
+            st["p"][g] = tp[ok]
+            st["q"][g] = quat.from_matrix(Rp[ok])
+            st["H"][g] = Hp[ok]
+            st["rms"][g] = rp[ok]
+            good[g] = True
+        # frames left without a pose keep only pixel observations close to the prediction
+        bad = idx[~good[idx]]
+        if len(bad):
+            self._prune_pixels(cams, uv, obs_blob, pp, qp, bad, model, self.pixel_gate)
+        return good
+
     def _refine(self, R, tt, model, cams, xy, obs_blob, full, iterations=3):
         F, C, M = obs_blob.shape
         b = np.where(obs_blob >= 0, obs_blob, 0)
@@ -305,31 +408,48 @@ class OpticalTracker:
         mask = (obs_blob >= 0) & full[:, None, None]
         return refine_pose_reprojection(R, tt, model, cams, pts, mask, iterations=iterations)
 
-    def _pixel_observations(self, cams, uv, obs_blob, p, q, ok, model):
-        F, C, B, _ = uv.shape
-        M = len(model)
-        obs = obs_blob.copy()
-        if ok.any():
-            X = quat.rotate(np.where(ok[:, None], q, quat.IDENTITY)[:, None], model) + np.where(ok[:, None], p, 0)[:, None]
-            for c, cam in enumerate(cams):
-                proj = cam.project(X)                                                     # (F,M,2)
-                d = np.linalg.norm(uv[:, c, None, :, :] - proj[:, :, None], axis=-1)      # (F,M,B)
-                d = np.where(np.isfinite(d) & ok[:, None, None], d, np.inf)
-                used = np.zeros((F, B), dtype=bool)
-                fi, mi = np.nonzero(obs[:, c] >= 0)
-                used[fi, obs[fi, c, mi]] = True
-                d = np.where(used[:, None], np.inf, d)
-                order = np.argsort(d, axis=2)
-                d1 = np.take_along_axis(d, order[..., :1], 2)[..., 0]
-                d2 = np.take_along_axis(d, order[..., 1:2], 2)[..., 0] if B > 1 else np.full(d1.shape, np.inf)
-                take = (obs[:, c] < 0) & (d1 < self.pixel_gate) & (d2 > 2 * d1)
-                # one blob per marker, one marker per blob
-                best = order[..., 0]
-                blob_claims = np.zeros((F, B), dtype=int)
-                np.add.at(blob_claims, (np.nonzero(take)[0], best[take]), 1)
-                take &= blob_claims[np.arange(F)[:, None], best] == 1
-                obs[:, c] = np.where(take, best, obs[:, c])
-        return obs
+    def _prune_pixels(self, cams, uv, obs_blob, p, q, idx, model, gate):
+        """Drop pixel observations of frames ``idx`` farther than ``gate`` from the pose's projection."""
+        X = quat.rotate(q[idx][:, None], model) + p[idx][:, None]
+        C = obs_blob.shape[1]
+        ob = obs_blob[idx]
+        b = np.where(ob >= 0, ob, 0)
+        pts = uv[idx[:, None, None], np.arange(C)[None, :, None], b]
+        proj = np.stack([cam.project(X) for cam in cams], 1)
+        far = (ob >= 0) & ~(np.linalg.norm(pts - proj, axis=-1) < gate)
+        obs_blob[idx] = np.where(far, -1, ob)
+
+    def _pixel_observations(self, cams, uv, obs_blob, p, q, idx, model, gate=None):
+        """Assign unlabelled blobs of frames ``idx`` to the nearest projected marker (in place).
+
+        A blob is taken when it is within ``gate`` px of a marker's projection from pose ``(p, q)``,
+        the next blob is at least twice as far, and no other marker claims it.
+        """
+        gate = self.pixel_gate if gate is None else gate
+        if len(idx) == 0:
+            return obs_blob
+        B = uv.shape[2]
+        n = len(idx)
+        X = quat.rotate(q[idx][:, None], model) + p[idx][:, None]
+        for c, cam in enumerate(cams):
+            obs = obs_blob[idx, c]                                                    # (n,M)
+            proj = cam.project(X)                                                     # (n,M,2)
+            d = np.linalg.norm(uv[idx, c, None, :, :] - proj[:, :, None], axis=-1)    # (n,M,B)
+            d = np.where(np.isfinite(d), d, np.inf)
+            taken = np.zeros((n, B), dtype=bool)
+            fi, mi = np.nonzero(obs >= 0)
+            taken[fi, obs[fi, mi]] = True
+            d = np.where(taken[:, None], np.inf, d)
+            order = np.argsort(d, axis=2)
+            d1 = np.take_along_axis(d, order[..., :1], 2)[..., 0]
+            d2 = np.take_along_axis(d, order[..., 1:2], 2)[..., 0] if B > 1 else np.full(d1.shape, np.inf)
+            take = (obs < 0) & (d1 < gate) & (d2 > 2 * d1)
+            best = order[..., 0]
+            claims = np.zeros((n, B), dtype=int)
+            np.add.at(claims, (np.nonzero(take)[0], best[take]), 1)
+            take &= claims[np.arange(n)[:, None], best] == 1
+            obs_blob[idx, c] = np.where(take, best, obs)
+        return obs_blob
 
 
 def _markers3d_arrays(rec):

@@ -1,0 +1,178 @@
+"""Optical tracking benchmark (issue 3): accuracy and speed figures.
+
+Run: ``python benchmarks/optical.py [--strokes N] [--quick]``.
+
+Accuracy on simulated sessions (mocap.simulate, 0.25 px blob noise, dropouts, spurious blobs, LED
+cone): triangulated marker RMSE, optical paddle pose RMSE (per frame and after the
+optical_trajectory orientation smoothing), the Cramér–Rao bound of the per-frame pose for this rig,
+pose coverage of frames whose three markers are visible, wrong labellings (default rig, many spurious
+blobs, a 3-camera rig). Calibration on rendered chessboards. Blob detection speed (dynamic window vs
+full frame) on rendered IR frames, and triangulation + labelling + pose speed, as CPU time of this
+process on one thread (the machine is shared: figures are rough).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+cv2.setNumThreads(1)
+
+from mocap import quaternion as quat  # noqa: E402
+from mocap.blobs import BlobTracker  # noqa: E402
+from mocap.calibration import calibrate_rig  # noqa: E402
+from mocap.chessboard import Chessboard, render_calibration_set  # noqa: E402
+from mocap.optical import OpticalTracker, blob_table, optical_trajectory  # noqa: E402
+from mocap.rig import Camera, load_rig, look_at  # noqa: E402
+from mocap.simulate import render_frames, simulate_session  # noqa: E402
+from mocap.trajectory import Trajectory  # noqa: E402
+
+
+def three_camera_rig():
+    """The default rig plus a third camera on the player's left, looking at the hitting area."""
+    rig = load_rig()
+    c = rig.cameras[0]
+    R, t = look_at([-0.2, 1.6, 1.3], [-0.3, 0.15, 0.25])
+    rig.cameras.append(Camera("ir2", c.K.copy(), np.array([-0.075, 0.013, 0.0002, 0.0001, 0.0]), R, t, 640, 480, 60.0))
+    return rig
+
+
+def visible_markers(rig, p, q):
+    """Truth visibility (F, C, M): in front, in the image, inside the LED cone."""
+    X = quat.rotate(q[:, None], rig.paddle.markers) + p[:, None]
+    axis = quat.rotate(q[:, None], rig.paddle.led_axis)
+    out = []
+    for cam in rig.cameras:
+        uv = cam.project(X)
+        to = cam.center - X
+        cos = np.sum(axis * to, -1) / np.linalg.norm(to, axis=-1)
+        out.append(np.isfinite(uv[..., 0]) & cam.in_image(np.nan_to_num(uv, nan=-1e6)) & (cos > np.cos(rig.paddle.led_half_angle)))
+    return np.stack(out, 1)
+
+
+def evaluate(rec, label, tracker=None):
+    truth = Trajectory.from_frame(rec.truth)
+    t, uv, _ = blob_table(rec)
+    tracker = tracker or OpticalTracker()
+    times = []
+    for _ in range(3):
+        c0 = time.process_time()
+        obs = tracker.track(rec.rig, t, uv)
+        times.append(time.process_time() - c0)
+    tr = truth.interpolate(t)
+    model = rec.rig.paddle.markers
+    X = quat.rotate(tr.q[:, None], model) + tr.p[:, None]
+    e = np.linalg.norm(obs.markers3d - X, axis=-1)
+    ok = obs.pose_ok
+    pe = np.linalg.norm(obs.p[ok] - tr.p[ok], axis=1)
+    ae = np.rad2deg(quat.angle_between(obs.q[ok], tr.q[ok]))
+    # rigid-body-constrained markers (from the pose)
+    Xp = quat.rotate(obs.q[ok][:, None], model) + obs.p[ok][:, None]
+    ce = np.linalg.norm(Xp - X[ok], axis=-1)
+    vis = visible_markers(rec.rig, tr.p, tr.q)
+    all3 = ((vis.sum(1) >= 2).all(1))
+    traj = optical_trajectory(obs)
+    tt = truth.interpolate(traj.t)
+    tpe = np.linalg.norm(traj.p - tt.p, axis=1)
+    tae = np.rad2deg(quat.angle_between(traj.q, tt.q))
+    cov = OpticalTracker(pixel_sigma=0.25).track(rec.rig, t, uv).pose_cov[ok] if label == "default" else None
+    wrong = int((e > 0.02).sum())
+    puv = np.stack([cam.project(X) for cam in rec.rig.cameras], 1)       # (F,C,M,2) truth pixels
+    perr = np.linalg.norm(obs.pix_uv - puv[obs.pix_frame, obs.pix_camera, obs.pix_marker], axis=1)
+    wrong_pix = int((perr > 5).sum())
+    print(f"\n[{label}] {len(t)} frames, {len(rec.rig.cameras)} cameras, "
+          f"spurious rate {rec.session['simulation']['spurious_rate']}")
+    print(f"  triangulated marker RMSE        {np.sqrt(np.nanmean(e ** 2)) * 1e3:6.2f} mm   (target <= 1.5; "
+          f"rigid-body-constrained markers from the pose: {np.sqrt(np.mean(ce ** 2)) * 1e3:.2f} mm)")
+    print(f"  paddle position RMSE per frame  {np.sqrt(np.mean(pe ** 2)) * 1e3:6.2f} mm   (target <= 1.5)")
+    print(f"  paddle orientation RMSE/frame   {np.sqrt(np.mean(ae ** 2)):6.2f} deg  (target <= 0.7)")
+    print(f"  optical_trajectory: position    {np.sqrt(np.mean(tpe ** 2)) * 1e3:6.2f} mm, orientation "
+          f"{np.sqrt(np.mean(tae ** 2)):.2f} deg (7-frame cubic orientation smoothing)")
+    if cov is not None:
+        crb_p = np.sqrt(np.mean(np.trace(cov[:, :3, :3], axis1=1, axis2=2))) * 1e3
+        crb_r = np.rad2deg(np.sqrt(np.mean(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))))
+        print(f"  Cramér–Rao bound per frame      {crb_p:6.2f} mm, {crb_r:.2f} deg (0.25 px, this rig)")
+    print(f"  frames with 3 markers visible in >= 2 cameras: {all3.sum()}, with a pose: "
+          f"{(ok & all3).sum() / max(all3.sum(), 1) * 100:.2f} %   (target >= 99 %)")
+    print(f"  wrong labellings (> 2 cm off)   {wrong} of {int(np.isfinite(e).sum())} labelled markers   (target 0)")
+    print(f"  wrong pixel labels (> 5 px off) {wrong_pix} of {len(perr)} pixel observations for fusion "
+          f"({np.isin(obs.pix_frame, np.flatnonzero(~ok)).sum()} of them in frames without a pose)")
+    print(f"  triangulation+labelling+pose    {len(t) / min(times):8.0f} frames/s CPU   (target >= 20000)")
+    return {"wrong": wrong + wrong_pix, "rate": len(t) / min(times)}
+
+
+def blob_speed(n_frames=120):
+    rec = simulate_session(n_strokes=2, seed=7)
+    cam = rec.rig.cameras[0].name
+    with tempfile.TemporaryDirectory() as d:
+        t0 = float(rec.strokes["t_start"].iloc[0])
+        info = render_frames(rec, d, cameras=[cam], t_range=(t0, t0 + n_frames / 60.0))
+        times = info[cam]
+        import cv2 as _cv2
+        frames = [_cv2.imread(str(Path(d) / "frames" / cam / f"{int(i):06d}.png"), _cv2.IMREAD_GRAYSCALE)
+                  for i in times["index"]]
+    res = {}
+    for dynamic in (True, False):
+        tr = BlobTracker(dynamic=dynamic)
+        best = np.inf
+        for _ in range(3):
+            tr.reset()
+            c0 = time.process_time()
+            for f in frames:
+                tr.detect(f)
+            best = min(best, time.process_time() - c0)
+        res[dynamic] = (len(frames) / best, tr.full_frames_)
+    print(f"\n[blob detection] {len(frames)} rendered 640x480 frames of camera {cam}")
+    print(f"  dynamic window  {res[True][0]:8.0f} frames/s CPU ({res[True][1]} full-frame searches)   (target >= 1000)")
+    print(f"  full frame      {res[False][0]:8.0f} frames/s CPU   ratio {res[True][0] / res[False][0]:.1f}x")
+
+
+def calibration(n_views=8, n_single=8):
+    rig = load_rig()
+    board = Chessboard(9, 6, 0.05)
+    origin = (0.05, 0.25, 0.0)
+    with tempfile.TemporaryDirectory() as d:
+        render_calibration_set(rig, board, d, n_views=n_views, n_single=n_single, table_origin=origin)
+        cal, rep = calibrate_rig(d, board, board_origin=origin)
+    print(f"\n[calibration] rendered chessboards 9x6 x 0.05 m: {n_views} shared + {n_single} close views per camera")
+    for c0, c1 in zip(rig.cameras, cal.cameras):
+        r = rep["cameras"][c1.name]
+        ferr = max(abs(c1.K[0, 0] / c0.K[0, 0] - 1), abs(c1.K[1, 1] / c0.K[1, 1] - 1)) * 100
+        rot = np.rad2deg(np.arccos(np.clip((np.trace(c1.R @ c0.R.T) - 1) / 2, -1, 1)))
+        print(f"  {c1.name}: focal error {ferr:.3f} % (target <= 0.5), reprojection RMS {r['rms_px']:.3f} px "
+              f"(target < 0.3), centre error {np.linalg.norm(c1.center - c0.center) * 1e3:.1f} mm, "
+              f"rotation error {rot:.3f} deg")
+    for pair, r in rep["pairs"].items():
+        print(f"  stereo {pair}: RMS {r['rms_px']:.3f} px")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--strokes", type=int, default=50, help="strokes of the default session (default 50)")
+    ap.add_argument("--quick", action="store_true", help="smaller sessions (10 strokes)")
+    ap.add_argument("--no-images", action="store_true", help="skip blob detection and calibration")
+    a = ap.parse_args()
+    n = 10 if a.quick else a.strokes
+    print("optical benchmark (CPU time, one thread; shared machine: speed figures are rough)")
+    evaluate(simulate_session(n_strokes=n, seed=0), "default")
+    evaluate(simulate_session(n_strokes=max(5, n // 3), seed=1, spurious_rate=1.0), "spurious blobs, 1.0 per camera frame")
+    evaluate(simulate_session(rig=three_camera_rig(), n_strokes=max(5, n // 3), seed=2), "3 cameras")
+    evaluate(simulate_session(rig=three_camera_rig(), n_strokes=max(5, n // 3), seed=3, spurious_rate=1.0),
+             "3 cameras, spurious blobs 1.0 per camera frame")
+    evaluate(simulate_session(n_strokes=max(5, n // 3), seed=4, level="vigorous"), "vigorous strokes")
+    if not a.no_images:
+        blob_speed()
+        calibration()
+
+
+if __name__ == "__main__":
+    main()
