@@ -222,6 +222,7 @@ SWAY_POS = 0.0015      # m, standard deviation of rest sway per axis
 SWAY_ROT = np.deg2rad(0.25)  # rad, standard deviation of rest sway per axis
 SWAY_STEP = (0.3, 0.6)     # s between sway knots
 REST = (0.5, 3.0)            # s, rest between strokes
+MAX_STROKE = 1.95            # s, longest stroke (the return is shortened to fit)
 
 
 def _rest_knots(rng, t0, t1, x0, r0):
@@ -317,7 +318,7 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         lateral = np.cross(direction, [0.0, 0.0, 1.0])
         lateral = np.cross(lateral, direction)
         lateral *= -rng.uniform(0.2, 0.5) / np.linalg.norm(lateral)
-        t_back = t + rng.uniform(0.30, 0.50) * np.sqrt(sc)
+        t_back = t + rng.uniform(0.35, 0.55) * sc ** 0.25
         knot(t_back, back, lateral, rot_ref(q_back), np.zeros(3))
         t_hit = t_back + h_f
         knot(t_hit, hit, direction * speed, r_hit, dr_hit)
@@ -326,7 +327,8 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         x_next, r_next = ready_pose(hits[nxt], q_hits[nxt])
         back_dir = (x_next - follow) / np.linalg.norm(x_next - follow)
         knot(t_follow, follow, back_dir * rng.uniform(0.2, 0.4), rot_ref(q_follow), np.zeros(3))
-        t = t_follow + rng.uniform(0.45, 0.75) * np.sqrt(sc)
+        t_return = rng.uniform(0.50, 0.80) * sc ** 0.25
+        t = t_follow + min(t_return, max(0.4, MAX_STROKE - (t_follow - t_start)))
         knot(t, x_next, np.zeros(3), r_next, np.zeros(3))
         strokes.append((t_start, t))
         hit_times.append(t_hit)

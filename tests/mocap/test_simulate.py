@@ -199,11 +199,12 @@ def test_quintic_spline_is_c2_and_interpolates_knots(n, dim, seed):
 def test_strokes_are_human_like(style):
     rng = np.random.default_rng(7)
     motion = generate_motion(rng, 12, style, "normal")
+    vigorous = generate_motion(rng, 12, style, "vigorous")
+    for m in (motion, vigorous):                                  # 1-2 s per stroke (paper Fig. 8)
+        assert np.all(np.diff(m.strokes, axis=1) >= 1.0) and np.all(np.diff(m.strokes, axis=1) <= 2.0)
     t = np.arange(0, motion.duration, 1 / 1000)
     s = motion.state(t)
     speed = np.linalg.norm(s["v"], axis=1)
-    durations = motion.strokes[:, 1] - motion.strokes[:, 0]
-    assert np.all((durations > 0.9) & (durations < 2.0))
     rests = motion.strokes[1:, 0] - motion.strokes[:-1, 1]
     assert np.all((rests >= 0.5) & (rests <= 3.0))
     in_stroke = np.zeros(len(t), bool)
