@@ -277,7 +277,7 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         all_t = np.concatenate([[t0], tt, [t1]])
         all_x = np.vstack([x0, xx, x0])
         all_r = np.vstack([r0, rr, r0])
-        for i in range(1, len(all_t) - 1):
+        for i in range(1, len(all_t) - 1):         # knot slope: half the central difference (rounder sway)
             dt = all_t[i + 1] - all_t[i - 1]
             knot(all_t[i], all_x[i], (all_x[i + 1] - all_x[i - 1]) / dt * 0.5,
                  all_r[i], (all_r[i + 1] - all_r[i - 1]) / dt * 0.5)
