@@ -212,7 +212,7 @@ def _check_files(session: dict, folder: Path, source: Path) -> dict:
     if session["format"] != FORMAT_NAME:
         raise InputError(f"must be {FORMAT_NAME!r}, got {session['format']!r}", file=source, field="format")
     version = session["version"]
-    if isinstance(version, bool) or not isinstance(version, int) or version != FORMAT_VERSION:
+    if isinstance(version, bool) or not isinstance(version, (int, float)) or version != FORMAT_VERSION:
         raise InputError(f"unsupported version {version!r} (this reader reads version {FORMAT_VERSION})",
                          file=source, field="version")
     entries = session["files"]

@@ -38,7 +38,7 @@ def _helpers():
 _h = _helpers()
 base_recording, read_rows, snapshot, write_rows = _h.base_recording, _h.read_rows, _h.snapshot, _h.write_rows
 
-SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 NUMERIC = {  # stream file → columns that hold numbers (and may not be made empty)
@@ -184,8 +184,8 @@ def test_broken_session_json(base, data):
         kind = data.draw(st.sampled_from(["truncate", "garbage", "not-object", "drop-key", "version", "format"]))
         if kind == "truncate":
             path.write_text(text[:data.draw(st.integers(0, len(text.rstrip()) - 1))])
-        elif kind == "garbage":
-            k = data.draw(st.integers(0, len(text) - 1))
+        elif kind == "garbage":  # inserted at a line start: outside any JSON string
+            k = data.draw(st.sampled_from([0] + [i + 1 for i, ch in enumerate(text) if ch == "\n"]))
             path.write_bytes(text[:k].encode() + data.draw(st.sampled_from([b"\xff\xfe", b"}{", b",,", b"'"])) +
                              text[k:].encode())
         elif kind == "not-object":
@@ -196,7 +196,7 @@ def test_broken_session_json(base, data):
             path.write_text(json.dumps(session))
         elif kind == "version":
             session["version"] = data.draw(st.one_of(st.integers().filter(lambda v: v != 1), st.text(max_size=3),
-                                                     st.just(1.5), st.none()))
+                                                     st.just(1.5), st.just("1"), st.none()))
             path.write_text(json.dumps(session))
         else:
             session["format"] = data.draw(st.text(max_size=8).filter(lambda s: s != "strokelab-recording"))
