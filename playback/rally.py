@@ -149,7 +149,8 @@ class ContactSimulator:
         pb.resetBasePositionAndOrientation(self.ball, list(p0), (0, 0, 0, 1), physicsClientId=c)
         pb.resetBaseVelocity(self.ball, list(v0), list(w0), physicsClientId=c)
         m = self.params.mass
-        contact, t_contact, p_contact = False, np.nan, np.full(3, np.nan)
+        contact, t_contact, p_contact, i_contact = False, np.nan, np.full(3, np.nan), -10
+        v_before = w_before = v_after = w_after = pad_contact = None
         for i in range(steps):
             pb.resetBasePositionAndOrientation(self.paddle, pp[i].tolist(), qq[i, [1, 2, 3, 0]].tolist(),
                                                physicsClientId=c)
@@ -160,11 +161,17 @@ class ContactSimulator:
             pb.applyExternalForce(self.ball, -1, force.tolist(), pos, pb.WORLD_FRAME, physicsClientId=c)
             pb.stepSimulation(physicsClientId=c)
             if not contact and pb.getContactPoints(self.ball, self.paddle, physicsClientId=c):
-                contact, t_contact = True, ts[i + 1]
+                contact, t_contact, i_contact = True, ts[i + 1], i
                 p_contact = np.array(pb.getBasePositionAndOrientation(self.ball, physicsClientId=c)[0])
+                v_before, w_before = np.array(v), np.array(w)
+                pad_contact = (vv[i].copy(), ww[i].copy(), qq[i].copy(), pp[i].copy())
+            if contact and i == i_contact + 4:
+                v_after = np.array(pb.getBaseVelocity(self.ball, physicsClientId=c)[0])
+                w_after = np.array(pb.getBaseVelocity(self.ball, physicsClientId=c)[1])
         pos, _ = pb.getBasePositionAndOrientation(self.ball, physicsClientId=c)
         v, w = pb.getBaseVelocity(self.ball, physicsClientId=c)
-        return {"contact": contact, "t_contact": t_contact, "p_contact": p_contact,
+        return {"contact": contact, "t_contact": t_contact, "p_contact": p_contact, "v_before": v_before,
+                "w_before": w_before, "v_after": v_after, "w_after": w_after, "paddle": pad_contact,
                 "p": np.array(pos), "v": np.array(v), "w": np.array(w), "t": ts[-1]}
 
 
@@ -303,6 +310,8 @@ class RallyConfig:
         The contact simulation runs from this long before the predicted hit to this long after (s).
     weighting : str
         IK weighting of the replay.
+    ilc_iterations, ilc_gain : int, float
+        Iterative-learning corrections of the replay (see :meth:`Rally._replay`).
     """
 
     target: tuple = (1.95, 0.0)
@@ -315,6 +324,8 @@ class RallyConfig:
     physics_hz: float = 2000.0
     contact_window: float = 0.04
     weighting: str = "limits"
+    ilc_iterations: int = 0
+    ilc_gain: float = 1.0
 
 
 @dataclass
@@ -393,6 +404,36 @@ class Rally:
                              duration=hit_rel + post)
         return new, sol
 
+    def _replay(self, grid, P, Q):
+        """Replay the desired paddle poses on the arm, with ``ilc_iterations`` of iterative learning.
+
+        Each iteration (seed 003's iterative learning control) commands ``desired + (desired -
+        actual)`` of the previous replay (positions; orientations by the rotation error), which
+        compensates the servo lag of the arm's position control at the hit.
+        """
+        from .replay import replay
+
+        cfg = self.config
+        cmd_p, cmd_q = P, Q
+        for it in range(cfg.ilc_iterations + 1):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                rep = replay(_trajectory_from_pose(grid, cmd_p, cmd_q), self.arm, weighting=cfg.weighting,
+                             rate_hz=cfg.rate_hz, max_time_scale=1.0)
+            n = len(rep.t)
+            if it == cfg.ilc_iterations:
+                break
+            cmd_p = cmd_p.copy()
+            cmd_q = cmd_q.copy()
+            cmd_p[:n] = cmd_p[:n] + cfg.ilc_gain * (P[:n] - rep.p)
+            err = quat.log(quat.multiply(Q[:n], quat.conjugate(quat.make_continuous(rep.quat))))
+            cmd_q[:n] = quat.normalize(quat.multiply(quat.exp(cfg.ilc_gain * err), cmd_q[:n]))
+        # report the tracking against the plan, not against the last (corrected) command
+        rep.desired = _trajectory_from_pose(grid[:n], P[:n], Q[:n])
+        rep.pos_err = np.linalg.norm(rep.p - P[:n], axis=1)
+        rep.rot_err = quat.angle_between(quat.make_continuous(rep.quat), Q[:n])
+        return rep
+
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:
         """Play one served ball (a one-ball :class:`~playback.pitcher.Serves`)."""
         cfg, prm = self.config, self.params
@@ -454,11 +495,7 @@ class Rally:
             return BallResult(row, plans, detail={"reason": "no prediction / plan in time"})
         row["pred_err_m"] = float(np.linalg.norm(last_pred.p_hit - p_hit_true))
         row["pred_err_s"] = float(last_pred.t_hit - t_hit_true)
-        desired = _trajectory_from_pose(grid, P, Q)
-        from .replay import replay
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            rep = replay(desired, self.arm, weighting=cfg.weighting, rate_hz=cfg.rate_hz, max_time_scale=1.0)
+        rep = self._replay(grid, P, Q)
         # actual paddle twist from the joint velocities (J q̇)
         J = np.stack([self.arm.jacobian(q) for q in rep.q])
         twist = np.einsum("nij,nj->ni", J, rep.qd if rep.qd is not None else np.gradient(rep.q, rep.t, axis=0))
@@ -479,9 +516,8 @@ class Rally:
         detail = {"t_hit_true": t_hit_true, "p_hit_true": p_hit_true, "contact": res, "t_end": t_end,
                   "racket": last_sol, "prediction": last_pred,
                   "pattern": k, "replay_pos_rmse": rep.metrics.get("pos_rmse_m"),
-                  "paddle_at_hit_err": float(np.linalg.norm(
-                      np.array([np.interp(last_pred.t_hit, rep.t, rep.p[:, i]) for i in range(3)])
-                      - np.array([np.interp(last_pred.t_hit, rep.t, P[: len(rep.t), i]) for i in range(3)])))}
+                  "paddle_at_hit_err": float(np.interp(last_pred.t_hit, rep.t, rep.pos_err)),
+                  "paddle_at_hit_rot_err": float(np.interp(last_pred.t_hit, rep.t, rep.rot_err))}
         return BallResult(row, plans, rep, detail)
 
     def play(self, balls: int = 100, seed: int = 0, progress=None) -> "RallyResult":
@@ -552,3 +588,110 @@ class RallyResult:
             "target": list(self.config.target),
             "paddle_model": {"restitution": self.paddle_model.restitution, "friction": self.paddle_model.friction},
         }
+
+
+def _rally_save(self: RallyResult, out_dir) -> list:
+    """Write ``rally.csv``, ``rally.json`` (summary) and ``rally.png`` (figure) into ``out_dir`` (atomically)."""
+    import io
+    import json
+    from pathlib import Path
+
+    from mocap.atomic import write_bytes, write_csv, write_text
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [write_csv(out / "rally.csv", self.table, float_format="%.6g")]
+    summary = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in self.summary().items()}
+    files.append(write_text(out / "rally.json", json.dumps(summary, indent=2) + "\n"))
+    fig = plot_rally(self)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    files.append(write_bytes(out / "rally.png", buf.getvalue()))
+    return files
+
+
+RallyResult.save = _rally_save
+
+
+def plot_rally(result: RallyResult):
+    """Figure: landing points on the opponent's court with the target and its 30 cm circle, and the
+    hitting-point prediction error at the last re-plan. Returns a matplotlib Figure (Agg)."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    from .ball import TABLE_LENGTH, TABLE_WIDTH
+
+    t = result.table
+    fig = Figure(figsize=(11, 4.5))
+    ax = fig.add_subplot(1, 2, 1)
+    ax.add_patch(matplotlib.patches.Rectangle((0, -TABLE_WIDTH / 2), TABLE_LENGTH, TABLE_WIDTH,
+                                              fill=False, color="0.3"))
+    ax.plot([NET_X, NET_X], [-TABLE_WIDTH / 2 - 0.15, TABLE_WIDTH / 2 + 0.15], color="k", lw=2)
+    tx, ty = result.config.target
+    ax.add_patch(matplotlib.patches.Circle((tx, ty), 0.30, fill=False, ls="--", color="tab:green"))
+    ax.plot(tx, ty, "x", color="tab:green", ms=10, label="target (30 cm circle)")
+    ok = t["returned"] == 1
+    ax.plot(t.loc[ok, "land_x"], t.loc[ok, "land_y"], "o", ms=4, color="tab:blue", label="returned")
+    bad = (t["returned"] == 0) & np.isfinite(t["land_x"])
+    ax.plot(t.loc[bad, "land_x"], t.loc[bad, "land_y"], "o", ms=4, color="tab:red", label="landed off court")
+    s = result.summary()
+    ax.set_title(f"{s['balls']} balls: hit {100 * s['hit_rate']:.0f} %, returned {100 * s['returned_rate']:.0f} %, "
+                 f"≤ 30 cm {100 * s['within_30cm_rate']:.0f} %", fontsize=10)
+    ax.set_xlim(-0.6, TABLE_LENGTH + 0.6)
+    ax.set_ylim(-1.1, 1.1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, table frame)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=8, loc="lower left")
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.plot(1000 * t["pred_err_m"], 1000 * t["pred_err_s"], ".", color="tab:purple")
+    ax2.axvline(10, color="0.5", ls=":")
+    ax2.axhline(10, color="0.5", ls=":")
+    ax2.axhline(-10, color="0.5", ls=":")
+    ax2.set_xlabel("hitting-point error at the last re-plan (mm)")
+    ax2.set_ylabel("hitting-time error (ms)")
+    ax2.set_title("prediction at the last re-plan (target ≤ 10 mm, ≤ 10 ms)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def default_patterns():
+    """Stroke patterns learned from the committed sample recording (``data/sample``: 8 simulated
+    backhand strokes, truth stream) — used when no patterns.json is given."""
+    from mocap.recording import load_recording
+    from mocap.rig import DATA_DIR
+    from patterns.patternset import learn
+    from segment.segmentation import segment_recording
+
+    _, strokes, _ = segment_recording(load_recording(DATA_DIR / "sample"), "truth")
+    return learn(strokes)
+
+
+def rally(balls: int = 100, seed: int = 0, target=None, patterns=None, config: RallyConfig | None = None,
+          progress=None) -> RallyResult:
+    """Play a simulated rally of ``balls`` nominal serves.
+
+    Parameters
+    ----------
+    balls : int
+    seed : int
+    target : (float, float), optional
+        Aimed landing point (m, table frame); default :class:`RallyConfig`'s.
+    patterns : PatternSet or list of StrokePattern, optional
+        Default :func:`default_patterns`.
+    config : RallyConfig, optional
+    progress : callable(fraction, message), optional
+    """
+    from dataclasses import replace
+
+    config = config or RallyConfig()
+    if target is not None:
+        config = replace(config, target=tuple(float(v) for v in target))
+    game = Rally(patterns if patterns is not None else default_patterns(), config)
+    try:
+        return game.play(balls, seed=seed, progress=progress)
+    finally:
+        game.close()

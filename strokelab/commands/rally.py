@@ -1,0 +1,59 @@
+"""``strokelab rally``: a simulated rally against the pitching machine (ball flight, prediction, stroke, contact)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+NAME = "rally"
+HELP = "simulate a rally: serves, hit prediction, retargeted strokes on the arm, contact; rally.csv + summary + figure"
+DESCRIPTION = (
+    "strokelab rally OUT --balls 100 --seed S [--target X,Y] [--patterns FILE] serves nominal balls from "
+    "the pitching machine, predicts each hitting point from simulated stereo observations, retargets a "
+    "stroke pattern (FILE, OUT/patterns.json if present, else patterns learned from data/sample) to it, "
+    "replays it on the simulated arm and resolves the contact in pybullet. Writes OUT/rally.csv "
+    "(ball,hit,returned,land_x,land_y,target_x,target_y,pred_err_m,pred_err_s), OUT/rally.json (summary) "
+    "and OUT/rally.png.")
+ORDER = 90
+
+
+def _point(text: str):
+    from mocap.errors import InputError
+
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"expected X,Y in metres, got '{text}'", field="--target") from None
+    return x, y
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("out", metavar="OUT", help="output folder")
+    parser.add_argument("--balls", type=int, default=100, help="number of served balls (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--target", type=str, default=None, metavar="X,Y",
+                        help="aimed landing point on the opponent's court (m, table frame; default 1.95,0)")
+    parser.add_argument("--patterns", type=str, default=None, metavar="FILE",
+                        help="patterns.json (default OUT/patterns.json if present, else learned from data/sample)")
+
+
+def run(args) -> int:
+    from mocap.errors import InputError
+    from patterns.patternset import PatternSet
+    from playback.ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
+    from playback.rally import rally
+
+    if args.balls < 1:
+        raise InputError("must be at least 1", field="--balls")
+    target = _point(args.target) if args.target else None
+    if target is not None and not (NET_X < target[0] <= TABLE_LENGTH and abs(target[1]) <= TABLE_WIDTH / 2):
+        raise InputError("target is not on the opponent's court (1.37 < x <= 2.74, |y| <= 0.7625)", field="--target")
+    out = Path(args.out)
+    path = Path(args.patterns) if args.patterns else out / "patterns.json"
+    patterns = PatternSet.load(path) if (args.patterns or path.is_file()) else None
+    result = rally(args.balls, args.seed, target, patterns)
+    result.save(out)
+    s = result.summary()
+    print(f"{s['balls']} balls: hit {100 * s['hit_rate']:.0f} %, returned {100 * s['returned_rate']:.0f} %, "
+          f"within 30 cm {100 * s['within_30cm_rate']:.0f} %, prediction error median "
+          f"{1000 * s['pred_err_m_median']:.1f} mm / {1000 * s['pred_err_s_abs_median']:.1f} ms; "
+          f"{s['real_time_factor']:.2f}x real time → {out / 'rally.csv'}")
+    return 0
