@@ -50,9 +50,10 @@ Everything is drawn from ``numpy.random.default_rng`` streams spawned from ``see
 arguments give byte-identical files. ``session["simulation"]`` records the arguments, the
 blackout intervals, the IMU turn-on biases (sensor frame) and the hit times and points.
 
-Note: the default rig's cameras stand behind the player, so they see the LEDs (on the forehand
-face) during backhand strokes; in ``forehand`` style the markers face away from them most of
-the time and the optical stream is sparse — use a rig with cameras in front for forehands.
+Rigs: the default rig's cameras stand behind the player, so they see the LEDs (on the forehand
+face) during backhand strokes. In a forehand the forehand face turns towards the opponent, so
+with ``rig=None`` a ``forehand`` session uses ``data/rigs/forehand.json``, whose cameras stand in
+front of the player; an explicit rig is used as given.
 """
 from __future__ import annotations
 
@@ -64,12 +65,14 @@ import pandas as pd
 from . import _sim_imu, _sim_motion, _sim_optics
 from .errors import InputError
 from .recording import DEFAULT_FILES, STREAM_COLUMNS, Recording
-from .rig import Rig, load_rig
+from .rig import DATA_DIR, DEFAULT_RIG, Rig, load_rig
 from .trajectory import COLUMNS as TRUTH_COLUMNS
 
 __all__ = ["simulate_session", "simulate", "render_frames", "STYLES", "LEVELS"]
 
 STYLES = tuple(_sim_motion.STYLES)
+STYLE_RIGS = {"backhand": DEFAULT_RIG, "forehand": DATA_DIR / "rigs" / "forehand.json"}
+"""Rig used for each stroke style when no rig is given (cameras where they see the LED face)."""
 LEVELS = tuple(_sim_motion.LEVELS)
 
 DEFAULT_PIXEL_NOISE = 0.25
@@ -147,7 +150,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
         ``session`` = ``rig.to_session()`` + ``files`` + ``simulation`` metadata.
     """
     if rig is None:
-        rig = load_rig()
+        rig = load_rig(STYLE_RIGS.get(style, DEFAULT_RIG))
     if occlusion < 0 or not np.isfinite(occlusion):
         raise ValueError("occlusion must be a non-negative number of seconds")
     for name, value in (("spurious_rate", spurious_rate), ("dropout_rate", dropout_rate),

@@ -15,7 +15,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("out", type=Path, help="recording folder to create (must not exist)")
     parser.add_argument("--strokes", type=int, default=50, help="number of strokes (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--rig", type=Path, default=None, help="rig JSON file (default data/rigs/default.json)")
+    parser.add_argument("--rig", type=Path, default=None, help="rig JSON file (default data/rigs/default.json; forehand.json for --style forehand)")
     parser.add_argument("--style", choices=["backhand", "forehand"], default="backhand", help="stroke type")
     parser.add_argument("--level", choices=["normal", "vigorous"], default="normal",
                         help="normal: 3-7.5 m/s; vigorous: up to ~15 m/s, IMU saturates now and then")
