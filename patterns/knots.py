@@ -9,9 +9,10 @@ squared reconstruction error of all training strokes in the PCA subspace,
     Σ_i ||(I − M_K)(μ + Σ_m s_im c_m)||² = k ||(I − M_K) μ||² + Σ_m (Σ_i s_im²) ||(I − M_K) c_m||²
 
 (scores are centred and uncorrelated), measured in the PCA metric (rotation columns × angle_scale).
-The rule: greedy forward selection (add the candidate that lowers the criterion most), followed by
-exchange passes (move one knot to another candidate while that lowers the criterion). Candidates
-are the grid points kept by the curvature compaction of the training strokes (or all points).
+The criterion is a sum over knot intervals of costs that depend only on each interval's two knots,
+so the rule minimises it *exactly* by dynamic programming (a shortest path through the candidates
+with the requested number of nodes, forced through the hit). Candidates are the grid points kept
+by the curvature compaction of the training strokes (or all points).
 Pure peaks of loading energy would cluster at the hit; this criterion spreads the knots where the
 spline would otherwise miss the modes' shape.
 """
@@ -70,9 +71,37 @@ def uniform_knots_with_hit(n: int, n_knots: int, hit_index: int) -> np.ndarray:
     return np.unique(k)
 
 
-def select_knots(times: np.ndarray, y: np.ndarray, n_knots: int, fixed=(), candidates=None,
-                 exchange_passes: int = 3, return_path: bool = False):
-    """Greedy forward selection + exchange passes minimising ``knot_error``.
+def segment_errors(times: np.ndarray, y: np.ndarray, cand: np.ndarray, dy: np.ndarray, ddy: np.ndarray,
+                   barrier: int | None = None) -> np.ndarray:
+    """Squared residual of ``y`` on every candidate interval under the quintic Hermite piece.
+
+    Returns ``E`` (C, C) with ``E[i, j]`` the error of grid points strictly between ``cand[i]`` and
+    ``cand[j]`` (i < j) when they are consecutive knots; ``inf`` below the diagonal and for intervals
+    that would step over ``barrier`` (a knot that must be kept).
+    """
+    c = len(cand)
+    e = np.full((c, c), np.inf)
+    for i in range(c - 1):  # C(C-1)/2 small vectorised pieces; not a hot path (one learn)
+        a = cand[i]
+        for j in range(i + 1, c):
+            b = cand[j]
+            if barrier is not None and a < barrier < b:
+                break
+            pts = np.arange(a + 1, b)
+            if len(pts) == 0:
+                e[i, j] = 0.0
+                continue
+            r = y[pts] - hermite5(times[[a, b]], y[[a, b]], dy[[a, b]], ddy[[a, b]], times[pts])
+            e[i, j] = float(np.sum(r * r))
+    return e
+
+
+def select_knots(times: np.ndarray, y: np.ndarray, n_knots: int, fixed=(), candidates=None) -> np.ndarray:
+    """The knot set of a given size that minimises ``knot_error`` exactly (dynamic programming).
+
+    The spline error is a sum over knot intervals of a cost that depends only on the interval's two
+    knots, so the best ``n_knots`` knots from the first to the last grid point form a shortest path
+    with exactly ``n_knots`` nodes: solved exactly by dynamic programming over the candidates.
 
     Parameters
     ----------
@@ -81,13 +110,11 @@ def select_knots(times: np.ndarray, y: np.ndarray, n_knots: int, fixed=(), candi
     y : ndarray, shape (n, C)
         The curves to reconstruct (e.g. :func:`subspace_matrix`).
     n_knots : int
-        Total number of knots, fixed ones included.
+        Total number of knots, the fixed ones included.
     fixed : sequence of int
-        Knots that are always kept (0 and n-1 are added).
+        Interior knots that are always kept (at most one, the hit; 0 and n-1 are always knots).
     candidates : array of int, optional
         Allowed indices; default all.
-    return_path : bool
-        Also return the greedy order (knot sets of every size, before exchange).
 
     Returns
     -------
@@ -95,42 +122,35 @@ def select_knots(times: np.ndarray, y: np.ndarray, n_knots: int, fixed=(), candi
         Sorted knot indices.
     """
     n = len(times)
-    fixed = sorted(set(int(f) for f in fixed) | {0, n - 1})
-    cand = np.arange(n) if candidates is None else np.unique(np.asarray(candidates, dtype=int))
-    cand = np.array([c for c in cand if c not in fixed], dtype=int)
-    if n_knots < len(fixed):
-        raise ValueError(f"n_knots={n_knots} is fewer than the {len(fixed)} fixed knots")
-    if n_knots - len(fixed) > len(cand):
-        raise ValueError(f"only {len(cand)} candidate knots for {n_knots - len(fixed)} free knots")
+    fixed = sorted(set(int(f) for f in fixed) - {0, n - 1})
+    if len(fixed) > 1:
+        raise ValueError("at most one fixed interior knot (the hit)")
+    cand = np.arange(n) if candidates is None else np.asarray(candidates, dtype=int)
+    cand = np.unique(np.concatenate([cand, [0, n - 1], fixed])).astype(int)
+    if n_knots < 2 + len(fixed):
+        raise ValueError(f"n_knots={n_knots} is fewer than the {2 + len(fixed)} fixed knots")
+    if n_knots > len(cand):
+        raise ValueError(f"only {len(cand)} candidate knots for {n_knots} knots")
     dy, ddy = curve_derivatives(times, y)
-    err = lambda knots: knot_error(times, y, np.array(sorted(knots)), dy, ddy)
-    chosen = list(fixed)
-    path = [np.array(sorted(chosen))]
-    while len(chosen) < n_knots:
-        free = [c for c in cand if c not in chosen]
-        errs = [err(chosen + [c]) for c in free]
-        chosen.append(int(free[int(np.argmin(errs))]))
-        path.append(np.array(sorted(chosen)))
-    best = err(chosen)
-    for _ in range(exchange_passes):
-        improved = False
-        for pos in range(len(fixed), len(chosen)):
-            others = chosen[:pos] + chosen[pos + 1:]
-            for c in cand:
-                if c in chosen:
-                    continue
-                e = err(others + [int(c)])
-                if e < best * (1 - 1e-9):
-                    best, chosen[pos], improved = e, int(c), True
-                    others = chosen[:pos] + chosen[pos + 1:]
-        if not improved:
-            break
-    result = np.array(sorted(chosen))
-    return (result, path) if return_path else result
+    barrier = fixed[0] if fixed else None
+    e = segment_errors(times, y, cand, dy, ddy, barrier)
+    c = len(cand)
+    best = np.full(c, np.inf)
+    best[0] = 0.0
+    back = np.zeros((n_knots, c), dtype=int)
+    for m in range(1, n_knots):               # best[j]: least error of a path 0 → cand[j] with m+1 nodes
+        total = best[:, None] + e
+        back[m] = np.argmin(total, axis=0)
+        best = total[back[m], np.arange(c)]
+    if not np.isfinite(best[-1]):
+        raise ValueError("no knot set of that size passes through the fixed knots")
+    path, j = [c - 1], c - 1
+    for m in range(n_knots - 1, 0, -1):
+        j = back[m, j]
+        path.append(j)
+    return cand[np.array(path[::-1])]
 
 
-def pca_knots(pca: StrokePCA, times: np.ndarray, hit_index: int, n_knots: int, candidates=None,
-              exchange_passes: int = 3) -> np.ndarray:
+def pca_knots(pca: StrokePCA, times: np.ndarray, hit_index: int, n_knots: int, candidates=None) -> np.ndarray:
     """Knots for a fitted :class:`StrokePCA` on the grid ``times`` (n,), hit always a knot."""
-    return select_knots(times, subspace_matrix(pca), n_knots, fixed=(hit_index,), candidates=candidates,
-                        exchange_passes=exchange_passes)
+    return select_knots(times, subspace_matrix(pca), n_knots, fixed=(hit_index,), candidates=candidates)

@@ -337,8 +337,8 @@ def learn(strokes: StrokeSet, n_knots: int = 10, n_components: int | float = 0.9
     say(f"knots at grid points {knots.tolist()}")
     ps = PatternSet(pca, h, aligned.q_ref, knots, [], strokes.segment_ids.copy(),
                     aligned.hit_positions.copy(), durations, aligned.rates[:, h, :3].copy(),
-                    {"knot_rule": "greedy forward selection + exchange, minimising the training strokes' "
-                                  "spline error in the PCA subspace",
+                    {"knot_rule": "exact minimisation (dynamic programming) of the training strokes' "
+                                  "spline error in the PCA subspace, hit always a knot",
                      "knot_candidates": "compacted" if cand is not None else "all",
                      "n_knots": int(n_knots), "angle_scale": float(angle_scale),
                      "compaction_tolerance": float(compaction_tolerance),
