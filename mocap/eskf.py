@@ -26,6 +26,7 @@ second of recording. ``tests/mocap/test_eskf.py`` checks our update against filt
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +34,7 @@ import numpy as np
 from . import quaternion as quat
 from scipy.linalg.lapack import dposv as _dposv
 
+from ._fusion_clip import reconstruct_clipped
 from ._fusion_meas import StackedCameras, chi2_gate
 from ._fusion_preint import Grid, build_grid, preintegrate
 
@@ -232,7 +234,8 @@ class ErrorStateKF:
     gyro_range, accel_range : float or None
         Sensor full-scale ranges (rad/s, m/s²); readings within ``clip_margin`` of them are clipped.
     clip_sigma : float
-        Standard deviation of a clipped reading's error, as a fraction of the range.
+        Smallest standard deviation of a clipped reading's error after bridging (see
+        :mod:`mocap._fusion_clip`), as a fraction of the range.
     pixel_sigma : float
         Pixel noise (px).
     marker_sigma : ndarray (3,) or float
@@ -245,10 +248,15 @@ class ErrorStateKF:
         Consecutive frames with every observation gated after which the covariance is reopened.
     max_steps : int
         Longest interval between epochs, in IMU samples.
+
+    Attributes
+    ----------
+    timing_ : dict
+        CPU seconds of the last :meth:`run`: ``preintegration_s``, ``filter_loop_s``.
     """
 
     def __init__(self, gyro_noise=8.7e-5, accel_noise=1.2e-3, gyro_walk=3.5e-5, accel_walk=5e-4,
-                 gyro_range=None, accel_range=None, clip_margin=0.995, clip_sigma=0.3,
+                 gyro_range=None, accel_range=None, clip_margin=0.995, clip_sigma=0.05,
                  pixel_sigma=0.5, marker_sigma=1e-3, pose_sigma=(1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3),
                  gate_prob=0.9995, recover_after=6, max_steps=12):
         self.gyro_noise = gyro_noise
@@ -277,20 +285,17 @@ class ErrorStateKF:
             a = (np.abs(accel) >= self.clip_margin * self.accel_range).any(axis=1)
         return g, a
 
-    def step_noise(self, grid: Grid, clip_g, clip_a) -> tuple:
-        """Per-step white-noise PSDs (N-1,) of gyro and accelerometer, inflated where clipped."""
-        h = np.diff(grid.t)
-        qg = np.full(len(h), self.gyro_noise**2)
-        qa = np.full(len(h), self.accel_noise**2)
-        cg = clip_g[:-1] | clip_g[1:]
-        ca = clip_a[:-1] | clip_a[1:]
-        if self.gyro_range:
-            qg = qg + cg * (self.clip_sigma * self.gyro_range) ** 2 * h
-        if self.accel_range:
-            qa = qa + ca * (self.clip_sigma * self.accel_range) ** 2 * h
-        return qg, qa
+    def step_noise(self, grid: Grid, sigma_g, sigma_a) -> tuple:
+        """Per-step white-noise PSDs (N-1,) of gyro and accelerometer.
 
-    # ------------------------------------------------------------------ run
+        ``sigma_g``, ``sigma_a`` (N,) are the extra standard deviations of clipped readings (rad/s,
+        m/s²); over a step of length ``h`` a reading error ``σ`` is a PSD of ``σ² h``.
+        """
+        h = np.diff(grid.t)
+        sg = np.maximum(sigma_g[:-1], sigma_g[1:])
+        sa = np.maximum(sigma_a[:-1], sigma_a[1:])
+        return self.gyro_noise**2 + sg**2 * h, self.accel_noise**2 + sa**2 * h
+
     @staticmethod
     def _associate(p, R, P, s_mT, s_skew, cams, uv_blobs, sigma2, gate):
         """Label a frame's raw blobs with the filter's prediction (mutually unique gated matches).
@@ -343,14 +348,18 @@ class ErrorStateKF:
         gyro = np.asarray(gyro, float)
         accel = np.asarray(accel, float)
         g = np.asarray(gravity, float)
-        cg, ca = self.clipped(gyro, accel)
+        # clipped samples: bridged, and their remaining error becomes extra sensor noise
+        gyro, sig_g, cg = reconstruct_clipped(t_imu, gyro, self.gyro_range, self.clip_margin,
+                                              floor=self.clip_sigma)
+        accel, sig_a, ca = reconstruct_clipped(t_imu, accel, self.accel_range, self.clip_margin,
+                                               floor=self.clip_sigma)
         t_frames = np.zeros(0) if obs is None or kind is None else np.asarray(obs.t, float)
         grid = build_grid(t_imu, gyro, accel, cg | ca, t_frames, init.t, self.max_steps)
-        cgg = np.interp(grid.t, t_imu, cg.astype(float)) > 0
-        cag = np.interp(grid.t, t_imu, ca.astype(float)) > 0
-        qg, qa = self.step_noise(grid, cgg, cag)
+        qg, qa = self.step_noise(grid, np.interp(grid.t, t_imu, sig_g), np.interp(grid.t, t_imu, sig_a))
         bbar_g, bbar_a = init.bg.copy(), init.ba.copy()
+        clock = time.process_time()
         d = preintegrate(grid, bbar_g, bbar_a, qg, qa, jacobians=True)
+        t_pre = time.process_time() - clock
         E = len(grid.epochs)
         C = E - 1
         # per-interval blocks for Φ: rows p and v over columns [δθ, δb_g, δb_a] (= 3:12)
@@ -393,6 +402,11 @@ class ErrorStateKF:
         s_skew = quat.skew(s_m) if M else np.zeros((0, 3, 3))
         r_skew = _skew(r_s)
         frame_of_epoch = grid.epoch_frame
+        if obs is not None and kind is not None:
+            obs_p = np.asarray(obs.p, float)
+            obs_q = np.asarray(obs.q, float)
+            obs_ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs_p).all(1) & np.isfinite(obs_q).all(1)
+            obs_R = quat.to_matrix(np.where(obs_ok[:, None], obs_q, [1.0, 0.0, 0.0, 0.0]))
         if kind == "pixels":
             cams = StackedCameras(cameras)
             nc = cams.n
@@ -583,10 +597,14 @@ class ErrorStateKF:
                     rejected_run += 1
                     if rejected_run < self.recover_after or attempt == 1:
                         break
-                    # every observation gated for too long: reopen the covariance and retry once
+                    # every observation gated for too long: reopen the covariance, restart the
+                    # pose from the optical one when this frame has it, and retry once
                     P = P.copy()
                     P.reshape(-1)[eye_diag] += reopen
                     Pminus = P
+                    if obs_ok[f]:
+                        R = obs_R[f] @ R_ps
+                        p = obs_p[f] + obs_R[f] @ r_p
                     recoveries += 1
                     rejected_run = 0
                 if res is not None and res[0] is not None:
@@ -607,6 +625,7 @@ class ErrorStateKF:
                 progress(j / max(C, 1))
         if progress is not None:
             progress(1.0)
+        self.timing_ = {"preintegration_s": t_pre, "filter_loop_s": time.process_time() - clock - t_pre}
         innov = {}
         if kind is not None and obs is not None:
             innov = {"kind": kind, "nu": rec_nu, "hph": rec_hph, "ok": rec_ok}

@@ -281,7 +281,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         ``auto``/``tight``: pixel updates for markers.csv, marker updates for markers3d.csv;
         ``loose``: always the optical pose.
     calibration_window : float
-        Length (s) of the measurement-noise calibration pass; 0 = use the filter's defaults.
+        Longest measurement-noise calibration pass (s; at most a quarter of the session, at least
+        10 s); 0 = use the filter's defaults.
     **filter_params
         Passed to :class:`mocap.eskf.ErrorStateKF` (override noise, gate, ...).
 
@@ -346,8 +347,13 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     info["measurement"] = kind
     info["initialisation"] = init_info
     user_noise = {"pixel_sigma", "marker_sigma", "pose_sigma"} & set(filter_params)
+    stages = {"optical_observations_s": time.process_time() - clock}
+    c0 = time.process_time()
     if calibration_window > 0 and not user_noise:
-        info["noise_calibration"] = _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, calibration_window)
+        # at most a quarter of the session (but at least 10 s): the pass costs that fraction
+        window = min(calibration_window, max(10.0, 0.25 * (t[-1] - init.t)))
+        info["noise_calibration"] = _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, window)
+    stages["noise_calibration_s"] = time.process_time() - c0
     say(0.2)
     blobs = None
     if kind == "pixels" and rec.markers is not None:
@@ -357,11 +363,15 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
             blobs = None
     fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
                   progress=lambda f: say(0.2 + 0.6 * f), blobs=blobs)
+    stages.update(ekf.timing_)
+    c0 = time.process_time()
     if causal:
         st = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
     else:
         st = smooth(fwd)
+    stages["smoother_s"] = time.process_time() - c0
     say(0.85)
+    c0 = time.process_time()
     states = imu_rate_states(fwd.grid, st["p"], st["v"], st["R"], st["bg"], st["ba"], rig.gravity, blend=not causal)
     grid = fwd.grid
     keep = grid.original & (grid.t >= init.t - 1e-12)
@@ -370,7 +380,9 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     first = {k: x[e0:e0 + 1] for k, x in states.items()}
     p0, v0, q0 = (x[0] for x in _sensor_state_to_paddle(first, rig.paddle))
     traj = _concat(_prefix(t, gyro, accel, init.t, (p0, v0, q0), st["bg"][0], st["ba"][0], rig), traj)
+    stages["imu_rate_output_s"] = time.process_time() - c0
     info.update(_filter_info(ekf, fwd, st, noise, period, causal))
+    info["timing_stages"] = stages
     return _finish(traj, info, clock, wall, say)
 
 
