@@ -16,7 +16,7 @@ Printed:
 
 One configuration for every file (the module defaults); nothing is tuned per file.
 
-Usage: ``python benchmarks/segment.py [--strokes 50] [--quick]``
+Usage: ``python benchmarks/segment.py [--strokes 50] [--seeds 1] [--quick] [--figures DIR]``
 """
 from __future__ import annotations
 
@@ -90,6 +90,15 @@ def baseline_segments(t, labels, signal):
     return segments_from_mask(t, mask, signal)
 
 
+def save_figures(folder: Path, name: str, det, X, traj, seg, truth) -> None:
+    from segment.plots import plot_class_marginals, plot_speed_segments
+
+    folder.mkdir(parents=True, exist_ok=True)
+    plot_class_marginals(det, X).savefig(folder / f"marginals_{name}.png", dpi=90)
+    t0 = float(truth["t_start"].iloc[0]) - 1.0
+    plot_speed_segments(traj, seg, truth, window=(t0, t0 + 15.0)).savefig(folder / f"segments_{name}.png", dpi=90)
+
+
 def fmt_row(name, s):
     return (f"  {name:<18} found {s['matched']:>3}/{s['n_true']:<3} split {s['split']:>2} merged {s['merged']:>2} "
             f"invented {s['invented']:>2} missed {s['missed']:>2}  F1 {s['f1']:.3f}  boundary err mean "
@@ -97,7 +106,7 @@ def fmt_row(name, s):
             f"within ±60 ms {100 * s['boundaries_within_tol']:5.1f} %")
 
 
-def simulated(n_strokes: int, seeds) -> list:
+def simulated(n_strokes: int, seeds, figures: Path | None = None) -> list:
     rows = []
     print(f"== simulated {n_strokes}-stroke sessions (min_rest {MIN_REST} s, min_stroke {MIN_STROKE} s)")
     for name, kwargs in CONDITIONS.items():
@@ -120,6 +129,16 @@ def simulated(n_strokes: int, seeds) -> list:
             print(fmt_row("speed threshold", thr))
             print(fmt_row("SHOE (IMU)", shoe))
             rows.append((name, seed, ours, thr, shoe))
+            if figures is not None and seed == seeds[0]:
+                save_figures(figures, name, det, X, traj, seg, rec.strokes)
+    print("summary over all simulated sessions (mean F1 / mean boundary error / worst boundary error / "
+          "share within ±60 ms):")
+    for k, method in ((2, "stopping detector"), (3, "speed threshold"), (4, "SHOE (IMU)")):
+        f1 = np.mean([r[k]["f1"] for r in rows])
+        mean = np.nanmean([r[k]["boundary_error_mean_ms"] for r in rows])
+        worst = np.nanmax([r[k]["boundary_error_max_ms"] for r in rows])
+        within = np.nanmean([r[k]["boundaries_within_tol"] for r in rows])
+        print(f"  {method:<18} F1 {f1:.3f}  mean {mean:5.1f} ms  worst {worst:6.1f} ms  within {100 * within:5.1f} %")
     ok = all(r[2]["matched"] == r[2]["n_true"] == r[2]["n_detected"] and r[2]["boundaries_within_tol"] == 1.0
              for r in rows)
     print(f"target (every stroke, none split/merged/invented, all boundaries within ±60 ms): "
@@ -151,6 +170,14 @@ def real_data() -> None:
             agree = float((_inside(t, seg) == truth).mean())
             print(f"  {folder.name:<28} source {source:<6} {len(seg):>3} segments for {len(rec.strokes)} phases; "
                   f"per-sample agreement {100 * agree:6.2f} % (target ≥ 97 %) {'ok' if agree >= 0.97 else 'BELOW'}")
+        from segment.features import trajectory_from_poses
+        poses = trajectory_from_poses(rec.poses)
+        thr = baseline_segments(poses.t, ThresholdDetector().predict(poses.speed), poses.speed)
+        shoe_lab = ShoeDetector().predict(rec.imu, rec.rig.gravity)
+        shoe = baseline_segments(t, shoe_lab, shoe_lab.astype(float))
+        print(f"  {'':<28} baselines: speed threshold (poses) {len(thr):>3} segments, agreement "
+              f"{100 * float((_inside(t, thr) == truth).mean()):6.2f} %; SHOE (imu) {len(shoe):>3} segments, "
+              f"agreement {100 * float((_inside(t, shoe) == truth).mean()):6.2f} %")
         try:
             from mocap.fusion import fuse
             traj = fuse(rec).trajectory
@@ -176,6 +203,13 @@ def real_data() -> None:
               f"{med:.3f} s vs period {period:.3f} s ({100 * err:+.1f} %, target ±5 %) "
               f"{'ok' if abs(err) <= 0.05 else 'OUTSIDE'}; interval IQR "
               f"{np.percentile(iv, 25):.3f}–{np.percentile(iv, 75):.3f} s")
+        t = rec.imu["t"].to_numpy(dtype=float)
+        lab = ShoeDetector().predict(rec.imu, rec.rig.gravity)
+        gyro = np.linalg.norm(rec.imu[["gx", "gy", "gz"]].to_numpy(dtype=float), axis=1)
+        shoe = baseline_segments(t, lab, gyro)
+        siv = np.diff(shoe["hit_time"].to_numpy(dtype=float))
+        print(f"  {'':<34} baseline SHOE: {len(shoe)} strokes, median interval "
+              f"{np.median(siv) if len(siv) else float('nan'):.3f} s")
 
 
 def speed(n_target: int = 2_000_000) -> None:
@@ -224,8 +258,10 @@ def main(argv=None) -> int:
     parser.add_argument("--strokes", type=int, default=50)
     parser.add_argument("--seeds", type=int, default=1, help="sessions per condition")
     parser.add_argument("--quick", action="store_true", help="10 strokes, no speed run")
+    parser.add_argument("--figures", type=Path, default=None, metavar="DIR",
+                        help="save the Fig. 7 / Fig. 8 plots of each condition as PNGs into DIR")
     args = parser.parse_args(argv)
-    simulated(10 if args.quick else args.strokes, range(args.seeds))
+    simulated(10 if args.quick else args.strokes, list(range(args.seeds)), args.figures)
     real_data()
     if not args.quick:
         speed()

@@ -13,9 +13,18 @@ Each remaining dynamic run is one stroke; its first and last samples are the bre
 Durations are measured between sample-cell edges (midpoints between samples), so a run of one
 sample at rate f lasts 1/f.
 
-Strokes that touch the first or last sample are incomplete (they began before or ended after the
-recording); they are dropped unless ``keep_partial`` (the number dropped is in
-``segments.attrs["dropped_partial"]`` and logged).
+No run continues across a time gap longer than :data:`MAX_GAP` (a long blackout with no samples):
+the state there is unknown. Strokes that touch the first or last sample or such a gap are
+incomplete (they began or ended where nothing was measured); they are dropped unless
+``keep_partial`` (the number dropped is in ``segments.attrs["dropped_partial"]`` and logged).
+
+Defaults (one configuration for every source and file): ``min_rest`` 0.25 s (the simulated rests
+between strokes last ≥ 0.5 s; a turnaround inside a stroke is shorter), ``min_stroke`` 0.2 s
+(a wrist-worn IMU's forward swing lasts ~0.25 s), :data:`MIN_BLIP` 0.03 s.
+
+Bad input: too few samples, NaN features, non-increasing times raise
+:class:`mocap.errors.InputError`; a fit that finds no stroke logs a warning (and the detector
+warns with :class:`segment.detector.DegenerateFitWarning` when the data look like one class).
 """
 from __future__ import annotations
 
