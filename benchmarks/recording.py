@@ -12,7 +12,7 @@ Printed per run: wall time, peak memory above the post-import baseline, and that
 the size of the loaded DataFrames ("x data"): a reader that holds everything twice would show
 ≥ 2. The machine is shared, so times are rough; compare the ratios measured side by side.
 
-Usage: ``python benchmarks/recording.py [--minutes 60] [--keep DIR]``
+Usage: ``python benchmarks/recording.py [--minutes 60] [--repeats 2] [--keep DIR | --recording DIR]``
 """
 from __future__ import annotations
 
@@ -116,6 +116,7 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--keep", type=Path, help="write the session here (kept) instead of a temp dir")
     parser.add_argument("--recording", type=Path, help="measure this existing imu + markers recording instead")
+    parser.add_argument("--repeats", type=int, default=2, help="runs per mode (fastest time, largest peak)")
     parser.add_argument("--child", nargs=2, metavar=("MODE", "FOLDER"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -137,7 +138,9 @@ def main() -> None:
         mb = 1e6
         results = {}
         for mode in ("reader", "pandas-dtypes", "pandas-infer"):
-            r = measure(mode, folder)
+            runs = [measure(mode, folder) for _ in range(args.repeats)]
+            r = min(runs, key=lambda x: x["time_s"])  # the least disturbed run (shared machine)
+            r["peak_extra_bytes"] = max(x["peak_extra_bytes"] for x in runs)
             results[mode] = r
             print(f"  {mode:<14} load {r['time_s']:6.2f} s   peak +{r['peak_extra_bytes'] / mb:7.0f} MB   "
                   f"data {r['data_bytes'] / mb:6.0f} MB   peak = {r['peak_extra_bytes'] / r['data_bytes']:.2f} x data")

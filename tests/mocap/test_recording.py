@@ -582,3 +582,22 @@ def test_cli_validate_bad_input_one_line_exit_2_nothing_written(rec_dir, tmp_pat
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and "imu.csv" in lines[0] and "row 12" in lines[0] and "'gz'" in lines[0]
     assert snapshot(rec_dir) == before and sorted(os.listdir(tmp_path)) == cwd_before
+
+
+def test_simulated_frames_load_and_read(tmp_path):
+    from mocap.simulate import render_frames, simulate_session
+
+    rec = simulate_session(n_strokes=1, seed=4)
+    rec.save(tmp_path / "rec", extra=lambda tmp: render_frames(rec, tmp, t_range=(0.0, 0.1)))
+    back = Recording.load(tmp_path / "rec")
+    assert set(back.frames) == set(back.rig.camera_names)
+    for name, times in back.frames.items():
+        first = int(times["index"].iat[0])
+        image = back.read_frame(name, first)
+        cam = back.rig.camera(name)
+        assert image.shape == (cam.height, cam.width) and image.dtype == np.uint8
+        # the frame's time is one of that camera's markers.csv frame times
+        m = back.markers
+        assert np.isin(times["t"].to_numpy(), m.loc[m["camera"] == name, "t"].to_numpy()).all()
+    s = back.summary()
+    assert s["frames"] == {n: len(f) for n, f in back.frames.items()}
