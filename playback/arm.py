@@ -33,14 +33,15 @@ from mocap.rig import DATA_DIR
 DEFAULT_URDF = DATA_DIR / "robots" / "humanoid_right_arm.urdf"
 """The strokelab humanoid (torso, head, 7-DOF right arm, paddle)."""
 
-DEFAULT_BASE_POSITION = np.array([-0.60, 0.0, -0.76])
+DEFAULT_BASE_POSITION = np.array([-0.80, 0.15, -0.76])
 """Robot base (floor under the chest) in the table frame (m): behind the end line where the
 right-handed backhand player stood; the floor is 0.76 m below the table surface, so the right
-shoulder (1.39 m above the floor, chest leaning 10°) is at z = 0.63 m in the table frame."""
+shoulder (1.29 m above the floor in the crouched ready stance) is at z ≈ 0.53 m in the table frame.
+Chosen so the demo's backhand patterns stay inside the workspace, clear of joint limits and body."""
 
-DEFAULT_BASE_ORIENTATION = np.array([np.cos(0.25), 0.0, 0.0, np.sin(0.25)])
-"""Base orientation ``[w, x, y, z]`` (base → table): a backhand stance, turned 0.5 rad (29°) to
-the robot's left from facing the net (+x), right shoulder forward."""
+DEFAULT_BASE_ORIENTATION = np.array([np.cos(0.1), 0.0, 0.0, np.sin(0.1)])
+"""Base orientation ``[w, x, y, z]`` (base → table): a backhand stance, turned 0.2 rad (11°) to
+the robot's left from facing the net (+x)."""
 
 PADDLE_LINK = "paddle"
 BODY_LINKS = ("base", "torso", "head")
@@ -211,6 +212,7 @@ class Arm:
             self._moved_by[self._link_index[name]] = k
         self.body_link_indices = [self._link_index[n] for n in BODY_LINKS if n in self._link_index]
         self.arm_link_indices = [self._link_index[n] for n in ARM_COLLISION_LINKS if n in self._link_index]
+        self._body_set = frozenset(self.body_link_indices)
         self._pb_q = None
 
     # ------------------------------------------------------------------ model
@@ -316,13 +318,27 @@ class Arm:
             J[:, :k] = cross(axes[:k], np.asarray(point) - origins[:k]).T
         return J
 
+    def distance_gradient(self, origins, axes, link_index: int, point, normal) -> np.ndarray:
+        """∂d/∂q = n̂ᵀ J_p (7,) of a distance measured along ``normal`` at a point fixed to a link.
+
+        Uses n̂ · (a_j × (p − o_j)) = −a_j · (n̂ × (p − o_j)) for the joints that move the link.
+        """
+        g = np.zeros(7)
+        k = self._moved_by[link_index]
+        if k:
+            nx, ny, nz = normal
+            S = np.array([[0.0, -nz, ny], [nz, 0.0, -nx], [-ny, nx, 0.0]])
+            d = point - origins[:k]
+            g[:k] = -np.einsum("ij,ij->i", axes[:k], d @ S.T)
+        return g
+
     # --------------------------------------------------------------- pybullet
     def set_joints(self, q) -> None:
         """Place the pybullet model at joint angles ``q`` (7,) (kinematic reset, zero velocity)."""
-        pb = self._pb
-        for i, a in zip(self.joint_indices, np.asarray(q, dtype=float)):
-            pb.resetJointState(self.body, i, float(a), 0.0, physicsClientId=self.client)
-        self._pb_q = np.array(q, dtype=float)
+        q = np.asarray(q, dtype=float)
+        self._pb.resetJointStatesMultiDof(self.body, self.joint_indices, [[float(a)] for a in q],
+                                          targetVelocities=[[0.0]] * 7, physicsClientId=self.client)
+        self._pb_q = q.copy()
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """pybullet joint positions (7,) rad and velocities (7,) rad/s."""
@@ -347,6 +363,7 @@ class Arm:
     def jacobian_pybullet(self, q) -> np.ndarray:
         """pybullet ``calculateJacobian`` of the paddle-frame origin, shape (6, 7), table frame.
 
+        pybullet returns the rows in the base frame; they are rotated into the table frame here.
         pybullet wants the point in the link's centre-of-mass frame (position of the point relative
         to the COM, axes of the inertial frame); the paddle link's inertial frame is its link frame,
         but the offset is computed anyway so the method is right for any link.
@@ -368,7 +385,10 @@ class Arm:
         Jt, Jr = pb.calculateJacobian(self.body, self.paddle_index, local.tolist(), qs, [0.0] * len(qs),
                                       [0.0] * len(qs), physicsClientId=self.client)
         cols = [movable.index(i) for i in self.joint_indices]
-        return np.vstack([np.array(Jt)[:, cols], np.array(Jr)[:, cols]])
+        # trap: for a fixed base pybullet returns the Jacobian in the *base* frame, not the world
+        _, base_xyzw = pb.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        Rb = quat.to_matrix(np.array(base_xyzw)[[3, 0, 1, 2]])
+        return np.vstack([Rb @ np.array(Jt)[:, cols], Rb @ np.array(Jr)[:, cols]])
 
     def body_contacts(self, q=None, max_distance: float = 0.3):
         """Closest points between arm links and the robot's body (pybullet ``getClosestPoints``).
@@ -389,16 +409,18 @@ class Arm:
         if q is not None:
             self.set_joints(q)
         pb = self._pb
+        body = self._body_set
         out = []
         for a in self.arm_link_indices:
             best = None
-            for b in self.body_link_indices:
-                for c in pb.getClosestPoints(self.body, self.body, max_distance, linkIndexA=a, linkIndexB=b,
-                                             physicsClientId=self.client):
-                    if best is None or c[8] < best[0]:
-                        best = (c[8], a, np.array(c[5]), np.array(c[7]))
+            # one query per arm link against the whole robot; keep the body links only (the
+            # other arm links touch their neighbours at the joints by construction)
+            for c in pb.getClosestPoints(self.body, self.body, max_distance, linkIndexA=a,
+                                         physicsClientId=self.client):
+                if c[4] in body and (best is None or c[8] < best[0]):
+                    best = (c[8], a, c[5], c[7])
             if best is not None:
-                out.append(best)
+                out.append((best[0], a, np.array(best[2]), np.array(best[3])))
         return out
 
     def body_distance(self, q=None, max_distance: float = 1.0) -> float:

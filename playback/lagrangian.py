@@ -20,17 +20,18 @@ Integration
 ``h`` (network time, s) per control step.  The default integrator is **implicit (backward) Euler**,
 (I − (h/ε) A) z⁺ = z + (h/ε) b, which is A-stable: any h/ε is stable and large h/ε converges in a
 few steps (explicit Euler needs h/ε below ~2/|λ_max(A)| and many thousand steps when J is poorly
-conditioned).  The step is solved by block elimination: with r = h/ε,
-(I + rW + r² JᵀJ) u⁺ = u − r Jᵀ (v − r ẋ), v⁺ = v − r ẋ + r J u⁺ — one n × n SPD factorisation per
-control step (J and W are constant during it, inverted once), then two matrix–vector products
-per network step.
+conditioned).  J, W and ẋ are constant during a control step, so the implicit step is an affine map
+z⁺ = G z + c with G = (I − rA)⁻¹ (one (n+m+1)² inverse per control step, in homogeneous form
+T = [[G, c], [0, 1]]).  It is applied by **step doubling**: z ← T z, then T ← T², so round j
+advances 2^(j−1) further implicit steps and j rounds integrate 2^j − 1 steps exactly — the network's
+convergence no longer costs one product per step when W is badly scaled (joint-limit weights up to
+1e4 make some modes slow).
 **Warm start**: the state (u, v) of the previous control step is the initial state.
-**Stopping rule**: stop when a network step changes u by at most ``atol`` + ``rtol`` ‖u‖∞ and the
-constraint residual ‖J u − ẋ‖∞ (= ‖v⁺ − v‖∞ / r, free in the implicit step) is at most
-``atol`` + ``rtol`` ‖ẋ‖∞, or after ``max_iter`` network steps.  (The multipliers v converge too but
+**Stopping rule**: stop when a round changes u by at most ``atol`` + ``rtol`` ‖u‖∞ and the
+constraint residual ‖J u − ẋ‖∞ is at most ``atol`` + ``rtol`` ‖ẋ‖∞, or after ``max_iter``
+network steps (``n_iter_`` counts implicit steps, 2^j − 1 after j rounds).  (The multipliers v converge too but
 are not needed to this precision.)  ``residual_`` reports ‖W u + Jᵀ v‖∞ / max(w) + ‖J u − ẋ‖∞.
-Defaults: ε = 1 µs (an analog network's time constant), h = 0.1 s of network time, so r = 10⁵;
-the implicit step is then close to the exact KKT solve and 2–4 steps reach 1e-10.
+Defaults: ε = 1 µs (an analog network's time constant), h = 0.1 s of network time, so r = h/ε = 10⁵.
 """
 from __future__ import annotations
 
@@ -93,7 +94,7 @@ class LagrangianNetwork:
     """
 
     def __init__(self, epsilon: float = 1e-6, step: float = 0.1, method: str = "implicit",
-                 atol: float = 1e-12, rtol: float = 1e-10, max_iter: int = 50, warm_start: bool = True):
+                 atol: float = 1e-12, rtol: float = 1e-10, max_iter: int = 100_000, warm_start: bool = True):
         self.epsilon = epsilon
         self.step = step
         self.method = method
@@ -149,24 +150,33 @@ class LagrangianNetwork:
         k = 0
         if res > tol:
             if self.method == "implicit":
-                S = r * r * (J.T @ J)
-                S[np.diag_indices(n)] += 1.0 + r * w
-                Sinv = np.linalg.inv(S)      # SPD n × n, once per control step
-                rJt = r * J.T
-                rJ = r * J
-                rxd = r * xdot
+                # backward-Euler map z⁺ = G z + c, G = (I − rA)⁻¹, c = G r b, applied by step
+                # doubling: T = [[G, c], [0, 1]] advances one step, T² two, T⁴ four, ... so after
+                # j rounds the network has advanced 2^j − 1 implicit steps exactly
+                N = n + m
+                M = np.zeros((N + 1, N + 1))
+                M[:n, :n] = np.diag(1.0 + r * w)
+                M[:n, n:N] = r * J.T
+                M[n:N, :n] = -r * J
+                M[n:N, n:N] = np.eye(m)
+                M[N, N] = 1.0
+                M[n:N, N] = r * xdot            # [[I − rA, −r b], [0, 1]] with b = [0; −ẋ]
+                T = np.linalg.inv(M)         # = [[G, c], [0, 1]]
+                z = np.concatenate([u, v, [1.0]])
+                steps = 1
                 while k < self.max_iter:
-                    u_new = Sinv @ (u - rJt @ (v - rxd))
-                    v_new = v - rxd + rJ @ u_new
-                    k += 1
-                    # exact identities of the implicit step: J u⁺ − ẋ = (v⁺ − v)/r and
-                    # W u⁺ + Jᵀ v⁺ = (u − u⁺)/r, so the stopping test costs two max-abs
-                    du = np.abs(u_new - u).max()
-                    dv = np.abs(v_new - v).max()
-                    u, v = u_new, v_new
-                    if du <= self.atol + self.rtol * np.abs(u).max() and dv <= r * tol:
+                    z_new = T @ z
+                    k += steps
+                    u_new = z_new[:n]
+                    du = np.abs(u_new - z[:n]).max()
+                    # constraint residual J u − ẋ of the new state
+                    cr = np.abs(J @ u_new - xdot).max()
+                    z = z_new
+                    if du <= self.atol + self.rtol * np.abs(u_new).max() and cr <= tol:
                         break
-                res = self._residual(J, xdot, w, u, v)
+                    T = T @ T
+                    steps *= 2
+                u, v = z[:n].copy(), z[n:N].copy()
             elif self.method == "euler":
                 while k < self.max_iter:
                     du, dv = self.derivative(J, xdot, w, u, v)

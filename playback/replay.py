@@ -240,7 +240,7 @@ class IKController:
             ff = np.concatenate([v_ff[i], w_ff[i]])
             q_next, u, P[i], RR[i], lim = self.step(q, desired.p[i], R_des[i], ff, dt)
             if self.weighting.mode == "full":
-                dist[i] = self.weighting.body.distance_
+                dist[i] = self.weighting.body.distance_      # last query (may be a few steps old)
             Q[i] = q
             Qd[i] = u
             limited += lim
@@ -462,16 +462,30 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     controller = controller or IKController(arm, weighting=weighting)
     dt = 1.0 / rate_hz
     base = resample(desired, rate_hz)
-    scale = 1.0
-    for attempt in range(6):
+    # time scaling: grow the scale (at most 2× per attempt) until the plan's peak joint velocity is
+    # below the margin, then bisect (geometrically) between the last failing and the passing scale
+    scale, failing, best = 1.0, None, None
+    for attempt in range(10):
         target = resample(time_scaled(base, scale), rate_hz) if scale != 1.0 else base
         clipped, mask = clip_to_workspace(target, arm)
-        report(0.1 + 0.1 * attempt, f"inverse kinematics (time scale {scale:.2f})")
+        report(min(0.6, 0.05 + 0.06 * attempt), f"inverse kinematics (time scale {scale:.2f})")
         ik = controller.track(clipped)
         peak = ik.peak_velocity_ratio
-        if peak <= velocity_margin or scale >= max_time_scale:
-            break
-        scale = min(max_time_scale, scale * peak / (0.95 * velocity_margin))
+        if peak <= velocity_margin:
+            best = (scale, target, mask, ik)
+            if failing is None or scale / failing < 1.05:
+                break
+            scale = float(np.sqrt(scale * failing))
+        else:
+            failing = scale
+            if best is not None:
+                scale = float(np.sqrt(scale * best[0]))
+            elif scale >= max_time_scale:
+                break
+            else:
+                scale = min(max_time_scale, scale * min(2.0, peak / (0.95 * velocity_margin)))
+    if best is not None:
+        scale, target, mask, ik = best
     if mask.any():
         warnings.warn(f"{int(mask.sum())} unreachable targets clipped to the workspace at "
                       f"{_ranges(target.t[mask], dt)}", stacklevel=2)

@@ -41,6 +41,8 @@ class JointLimitWeighting:
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
         self.max_term = max_term
+        self._span2 = (self.upper - self.lower) ** 2
+        self._sum = self.upper + self.lower
         self.previous_ = None
 
     def reset(self) -> "JointLimitWeighting":
@@ -55,12 +57,12 @@ class JointLimitWeighting:
         return float(np.sum(np.where(den > 0, span**2 / np.where(den > 0, den, 1.0), np.inf)))
 
     def gradient(self, q) -> np.ndarray:
-        """∂H/∂q, shape (n,) (rad⁻¹); ±1e12 at or beyond a limit."""
+        """∂H/∂q, shape (n,) (rad⁻¹); finite (distances to the limits floored at 1e-6 rad)."""
         q = np.asarray(q, dtype=float)
-        span = self.upper - self.lower
         a = np.maximum(self.upper - q, 1e-6)
         b = np.maximum(q - self.lower, 1e-6)
-        return np.clip(span**2 * (2.0 * q - self.upper - self.lower) / (4.0 * a * a * b * b), -1e12, 1e12)
+        ab = a * b
+        return self._span2 * (2.0 * q - self._sum) / (4.0 * ab * ab)
 
     def terms(self, q) -> np.ndarray:
         """a_i of the module docstring, shape (n,): |∂H/∂q_i| if growing, else 0."""
@@ -87,30 +89,47 @@ class BodyCollisionWeighting:
     previous_ : ndarray or None
         |∂P/∂q| at the previous call.
     distance_ : float
-        Minimum arm–body distance at the last call (m; ``influence`` if none nearer).
+        Minimum arm–body distance at the last query (m; 2 × ``influence`` if none nearer).
     """
 
-    def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4):
+    def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4,
+                 max_motion: float = 0.02):
         self.arm = arm
         self.influence = influence
         self.gain = gain
         self.max_term = max_term
+        self.max_motion = max_motion
         self.previous_ = None
         self.distance_ = influence
+        self._skip = 0
 
     def reset(self) -> "BodyCollisionWeighting":
         self.previous_ = None
         self.distance_ = self.influence
+        self._skip = 0
         return self
 
     def gradient(self, q, origins, axes) -> np.ndarray:
-        """∂P/∂q, shape (7,), from the arm state ``q`` with joint frames ``origins``/``axes`` (7, 3)."""
+        """∂P/∂q, shape (7,), from the arm state ``q`` with joint frames ``origins``/``axes`` (7, 3).
+
+        Calls may skip the pybullet query while the arm is provably outside the influence distance:
+        the body distance changes by at most ``max_motion`` (m) per call (a bound on the paddle and
+        link speeds over one control step), so after a query at distance d the next
+        ⌊(d − d₀) / max_motion⌋ calls return zeros.
+        """
         g = np.zeros(len(q))
-        contacts = self.arm.body_contacts(q, self.influence)
-        self.distance_ = min((c[0] for c in contacts), default=self.influence)
+        if self._skip > 0:
+            self._skip -= 1
+            return g
+        contacts = self.arm.body_contacts(q, 2.0 * self.influence)
+        self.distance_ = min((c[0] for c in contacts), default=2.0 * self.influence)
+        if self.max_motion > 0:
+            self._skip = max(0, int((self.distance_ - self.influence) / self.max_motion))
         for d, link, point, normal in contacts:
+            if d >= self.influence:
+                continue
             d = max(d, 1e-4)
-            dd_dq = normal @ self.arm.point_jacobian(origins, axes, link, point)
+            dd_dq = self.arm.distance_gradient(origins, axes, link, point, normal)
             g += -2.0 * (1.0 / d - 1.0 / self.influence) / (d * d) * dd_dq
         return g
 

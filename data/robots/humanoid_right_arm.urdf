@@ -3,8 +3,9 @@
   strokelab humanoid: fixed torso (pedestal, chest, head) and a 7-DOF right arm
   (shoulder pitch/roll/yaw, elbow, wrist yaw/pitch/roll) holding a table-tennis paddle.
   Units SI (m, kg, rad, rad/s, N m).  Base frame "base" (pedestal): origin on the floor under the
-  chest centre, x forward (the robot faces +x), y to the robot's left, z up.  The chest leans
-  0.17 rad (10 deg) forward at the waist (0.94 m); the shoulder frame is upright again.
+  chest centre, x forward (the robot faces +x), y to the robot's left, z up.  Ready stance: the
+  chest leans 0.35 rad (20 deg) forward at the waist (0.86 m above the floor), which puts the
+  shoulder 1.29 m above the floor (1.40 m when standing upright); the shoulder frame is upright.
   Zero pose: the arm hangs straight down, palm facing the body (+y).
   See README.md in this folder for the dimensions and the paddle frame.
 -->
@@ -24,8 +25,8 @@
       <inertia ixx="2.0" ixy="0" ixz="0" iyy="2.0" iyz="0" izz="0.5"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.47" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.12" length="0.94"/></geometry>
+      <origin xyz="0 0 0.43" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.12" length="0.86"/></geometry>
       <material name="joint"/>
     </visual>
     <visual>
@@ -34,16 +35,16 @@
       <material name="joint"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.47" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.12" length="0.94"/></geometry>
+      <origin xyz="0 0 0.43" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.12" length="0.86"/></geometry>
     </collision>
   </link>
 
-  <!-- ===== torso (chest), leaning 10 degrees forward in a ready stance ===== -->
+  <!-- ===== torso (chest), leaning 20 degrees forward in a crouched ready stance ===== -->
   <joint name="waist_fixed" type="fixed">
     <parent link="base"/>
     <child link="torso"/>
-    <origin xyz="0 0 0.94" rpy="0 0.17 0"/>
+    <origin xyz="0 0 0.86" rpy="0 0.35 0"/>
   </joint>
   <link name="torso">
     <inertial>
@@ -71,7 +72,7 @@
   <joint name="neck_fixed" type="fixed">
     <parent link="torso"/>
     <child link="head"/>
-    <origin xyz="0 0 0.68" rpy="0 -0.17 0"/>
+    <origin xyz="0 0 0.68" rpy="0 -0.35 0"/>
   </joint>
   <link name="head">
     <inertial>
@@ -104,7 +105,7 @@
   <joint name="r_shoulder_pitch" type="revolute">
     <parent link="torso"/>
     <child link="r_shoulder_pitch_link"/>
-    <origin xyz="0 -0.22 0.46" rpy="0 -0.17 0"/>
+    <origin xyz="0 -0.22 0.46" rpy="0 -0.35 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-1.0" upper="3.0" effort="90" velocity="3.0"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -263,13 +264,13 @@
   </link>
 
   <!-- ===== paddle: link frame = mocap paddle frame (origin blade centre, z forehand normal, y handle→tip).
-       Shake-hand grip: the handle is held 0.09 m from the wrist centre, its axis tilted 50 deg from the
+       Shake-hand grip: the handle is held 0.09 m from the wrist centre, its axis tilted 75 deg from the
        hand axis towards the thumb (+x of the hand), forehand face on the palm side (+y of the hand);
        the blade centre is 0.17 m along the handle axis from the grip point. ===== -->
   <joint name="paddle_fixed" type="fixed">
     <parent link="r_hand"/>
     <child link="paddle"/>
-    <origin xyz="0.1302 0 -0.1993" rpy="-1.5707963267948966 -0.8726646259971648 0"/>
+    <origin xyz="0.1642 0 -0.1340" rpy="-1.5707963267948966 -1.3089969389957472 0"/>
   </joint>
   <link name="paddle">
     <inertial>

@@ -25,7 +25,8 @@ def test_model_proportions_and_limits(arm):
     # upper arm ≈ 0.36 m, forearm + hand ≈ 0.48 m, shoulder ≈ 1.4 m above the floor (z = -0.76)
     assert np.linalg.norm(origins[3] - origins[0]) == pytest.approx(0.36, abs=0.01)
     assert np.linalg.norm(origins[6] - origins[3]) + 0.19 == pytest.approx(0.48, abs=0.02)
-    assert origins[0][2] + 0.76 == pytest.approx(1.4, abs=0.03)
+    # shoulder 1.29 m above the floor in the crouched ready stance (1.40 m upright: 0.86 + 0.46 + 0.08 neck)
+    assert origins[0][2] + 0.76 == pytest.approx(1.29, abs=0.02)
     # the shoulder is behind the end line (x < 0)
     assert arm.shoulder[0] < 0
 
@@ -56,12 +57,14 @@ def test_jacobian_against_pybullet_and_finite_differences(arm):
 
 def test_base_calibration_moves_everything(arm):
     q = _configs(arm, 1, seed=2)[0]
+    turn = quat.exp(np.array([0, 0, 0.3]))
     moved = Arm(base_position=arm.base_position + [0.1, -0.2, 0.0],
-                base_orientation=quat.exp(np.array([0, 0, 0.3])))
+                base_orientation=quat.multiply(turn, arm.base_orientation))
     p0, q0 = arm.fk(q)
     p1, q1 = moved.fk(q)
-    expected = quat.rotate(quat.exp(np.array([0, 0, 0.3])), p0 - arm.base_position) + moved.base_position
+    expected = quat.rotate(turn, p0 - arm.base_position) + moved.base_position
     assert np.allclose(p1, expected, atol=1e-12)
+    assert quat.angle_between(q1, quat.multiply(turn, q0)) < 1e-9
     pp, _ = moved.fk_pybullet(q)
     assert np.abs(pp - p1).max() < 1e-6
     moved.close()
@@ -94,3 +97,11 @@ def test_cross_matches_numpy():
     rng = np.random.default_rng(3)
     a, b = rng.normal(size=(7, 3)), rng.normal(size=(7, 3))
     assert np.allclose(cross(a, b), np.cross(a, b))
+
+
+def test_distance_gradient_equals_normal_times_point_jacobian(arm):
+    q = np.array([0.3, 0.2, 1.0, 1.2, 0.0, 0.8, -0.2])
+    origins, axes, _, _ = arm.frames(q)
+    for d, link, point, normal in arm.body_contacts(q, 0.5):
+        assert np.allclose(arm.distance_gradient(origins, axes, link, point, normal),
+                           normal @ arm.point_jacobian(origins, axes, link, point), atol=1e-12)
