@@ -91,6 +91,7 @@ def read_recording(path: str | Path) -> Recording:
         raise InputError("recording folder not found" if not folder.exists() else "is not a folder",
                          file=folder)
     session_path = folder / SESSION_FILE
+    _inside(folder, session_path, session_path, "")
     session = read_session(session_path)
     files = _check_files(session, folder, session_path)
     has_frames = (folder / "frames").exists()
@@ -165,6 +166,7 @@ def read_frame(rec: Recording, camera: str, index: int) -> np.ndarray:
         raise InputError(f"frame index {int(index)} is not listed in times.csv", file=path)
     if not path.is_file():
         raise InputError("missing frame image", file=path)
+    _inside(rec.path, path, path, "")
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise InputError("not a readable image", file=path)

@@ -601,3 +601,15 @@ def test_simulated_frames_load_and_read(tmp_path):
         assert np.isin(times["t"].to_numpy(), m.loc[m["camera"] == name, "t"].to_numpy()).all()
     s = back.summary()
     assert s["frames"] == {n: len(f) for n, f in back.frames.items()}
+
+
+def test_frame_image_symlink_out_of_the_folder_is_not_followed(rec_dir, tmp_path):
+    _write_frames(rec_dir, "ir0")
+    _write_frames(rec_dir, "ir1")
+    outside = tmp_path / "outside.png"
+    shutil.move(rec_dir / "frames" / "ir0" / "000001.png", outside)
+    (rec_dir / "frames" / "ir0" / "000001.png").symlink_to(outside)
+    rec = read_recording(rec_dir)
+    rec.read_frame("ir0", 0)
+    with pytest.raises(InputError, match="symbolic link"):
+        rec.read_frame("ir0", 1)
