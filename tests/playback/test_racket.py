@@ -1,0 +1,85 @@
+"""Racket parameters: seed 001 closed forms, the paddle impact model and the full inverse."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from playback import ball as B
+from playback import racket as R
+
+VAC = B.DEFAULT_BALL.without_air()
+
+
+def test_ballistic_return_crosses_the_net_at_the_height_and_lands_on_target():
+    p = np.array([-0.3, 0.15, 0.25])
+    v = R.ballistic_return(p, (2.0, -0.3), net_height=0.35, params=VAC)
+    fl = B.fly(p, v, np.zeros(3), 1.5, dt=1e-3, params=VAC, net=False)
+    tn, pn, _ = fl.crossing(B.NET_X, direction=+1)
+    assert abs(pn[0, 2] - 0.35) < 1e-9
+    tb, pb = fl.first_bounce()
+    np.testing.assert_allclose(pb[0, :2], [2.0, -0.3], atol=1e-9)
+
+
+def test_seed001_racket_is_exact_for_a_frictionless_paddle():
+    v_in, v_out = np.array([-2.3, 0.2, -1.0]), np.array([4.0, -0.3, 2.0])
+    n, speed = R.seed001_racket(v_in, v_out, 0.85)
+    model = R.PaddleModel(restitution=0.85, friction=0.0)
+    vo, _ = model.outgoing(v_in[None], np.zeros((1, 3)), n[None], (speed * n)[None])
+    np.testing.assert_allclose(vo[0], v_out, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-4, -1), st.floats(-1, 1), st.floats(-2, 1), st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1))
+def test_impact_is_galilean_invariant(vx, vy, vz, ux, uy, uz):
+    """Moving the whole scene by a constant velocity moves the outcome by the same velocity."""
+    v, w = np.array([[vx, vy, vz]]), np.array([[10.0, -40.0, 5.0]])
+    n = np.array([[0.9, -0.1, 0.42]]) / np.linalg.norm([0.9, -0.1, 0.42])
+    u = np.array([[1.2, 0.0, 0.4]])
+    shift = np.array([[ux, uy, uz]])
+    vo1, wo1 = B.impact(v, w, n, 0.85, 0.3, surface_velocity=u)
+    vo2, wo2 = B.impact(v + shift, w, n, 0.85, 0.3, surface_velocity=u + shift)
+    np.testing.assert_allclose(vo2, vo1 + shift, atol=1e-12)
+    np.testing.assert_allclose(wo2, wo1, atol=1e-9)
+
+
+def test_paddle_model_fit_recovers_restitution_and_friction():
+    rng = np.random.default_rng(0)
+    n = rng.normal([1.0, 0.0, 0.3], 0.1, (30, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    v_in = rng.normal([-2.5, 0.0, -0.5], 0.5, (30, 3))
+    w_in = rng.normal(0, 60, (30, 3))
+    u = n * rng.uniform(0.5, 2.0, (30, 1)) + rng.normal(0, 0.8, (30, 3))
+    for mu in (0.12, 0.42):
+        truth = R.PaddleModel(restitution=0.87, friction=mu)
+        v_out, _ = truth.outgoing(v_in, w_in, n, u)
+        fitted = R.PaddleModel().fit(v_in, w_in, n, u, v_out)
+        assert abs(fitted.restitution_ - 0.87) < 1e-9
+        # above the friction at which every impact reaches rolling, friction is not identifiable:
+        # the fitted model must reproduce the impacts, and recover mu where some impacts slide
+        np.testing.assert_allclose(fitted.outgoing(v_in, w_in, n, u)[0], v_out, atol=0.02)
+        if mu < 0.2:
+            assert abs(fitted.friction_ - mu) < 0.011
+
+
+def test_solve_racket_lands_on_target_and_is_mirror_symmetric():
+    p, v, w = np.array([-0.3, 0.15, 0.25]), np.array([-2.2, 0.3, -1.1]), np.array([5.0, -100.0, 8.0])
+    sol = R.solve_racket(p, v, w, (1.95, 0.1))
+    assert sol.error < 1e-3
+    land, z_net, _ = R.return_flight(p, sol.v_out[None], sol.w_out[None])
+    np.testing.assert_allclose(land[0], [1.95, 0.1], atol=1e-3)
+    assert abs(z_net[0] - 0.30) < 1e-3
+    m = np.array([1.0, -1.0, 1.0])
+    mirror = R.solve_racket(p * m, v * m, -w * m, (1.95, -0.1))
+    np.testing.assert_allclose(mirror.normal, sol.normal * m, atol=1e-4)
+    np.testing.assert_allclose(mirror.v_paddle, sol.v_paddle * m, atol=1e-3)
+    # with the paddle velocity fixed only the normal is solved
+    fixed = R.solve_racket(p, v, w, (2.05, 0.0), paddle_velocity=sol.v_paddle)
+    assert fixed.error < 2e-3
+    np.testing.assert_allclose(fixed.v_paddle, sol.v_paddle)
+
+
+def test_on_court():
+    assert list(R.on_court(np.array([[2.0, 0.0], [1.0, 0.0], [2.8, 0.0], [2.0, 0.8]]))) == [True, False, False, False]

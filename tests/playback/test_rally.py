@@ -1,0 +1,96 @@
+"""The rally loop: pybullet contact, pattern transforms, continuous re-planning, one short rally."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mocap import quaternion as quat
+from playback import rally as RL
+from playback.racket import PaddleModel
+
+
+@pytest.fixture(scope="module")
+def contact():
+    sim = RL.ContactSimulator(physics_hz=2000.0)
+    yield sim
+    sim.close()
+
+
+def _static_paddle(normal=(0.0, 0.0, 1.0), velocity=(0.0, 0.0, 0.0)):
+    q = quat.from_matrix(RL._frame_with_z(np.asarray(normal, float)))
+    v = np.asarray(velocity, float)
+    t = np.array([-1.0, 1.0])
+    return t, np.stack([-v, v]), np.stack([q, q]), np.stack([v, v]), np.zeros((2, 3))
+
+
+def test_contact_matches_the_calibrated_impact_model(contact):
+    model = RL.calibrate_paddle(contact, n=20, seed=1)
+    assert 0.75 < model.restitution < 0.95
+    t, p, q, v, w = _static_paddle(velocity=(0.0, 0.0, 1.0))
+    ball_p = np.array([0.0, 0.0, 0.05])
+    res = contact.run(t, p, q, v, w, ball_p, np.array([0.5, 0.0, -3.0]), np.array([0.0, 40.0, 0.0]), 0.0, 0.03)
+    assert res["contact"]
+    vo, _ = model.outgoing(res["v_before"][None], res["w_before"][None], np.array([[0.0, 0.0, 1.0]]),
+                           np.array([[0.0, 0.0, 1.0]]))
+    np.testing.assert_allclose(res["v_after"], vo[0], atol=0.06)
+
+
+def test_no_tunnelling_at_high_speed(contact):
+    """Continuous collision detection: a 25 m/s ball cannot pass through the 12 mm blade."""
+    t, p, q, v, w = _static_paddle(normal=(1.0, 0.0, 0.0))
+    res = contact.run(t, p, q, v, w, np.array([-0.2, 0.0, 0.0]), np.array([25.0, 0.0, 0.0]), np.zeros(3), 0.0, 0.03)
+    assert res["contact"] and res["p"][0] < 0.0 and res["v"][0] < 0
+
+
+def test_air_is_ours_in_pybullet(contact):
+    """With no contact, the pybullet ball follows our flight model (damping off, forces applied)."""
+    from playback.ball import fly
+
+    t, p, q, v, w = _static_paddle()
+    p[:, 2] = -5.0                                             # blade far away
+    p0, v0, w0 = np.array([0.0, 0.0, 0.5]), np.array([3.0, 0.2, 1.0]), np.array([0.0, -80.0, 10.0])
+    res = contact.run(t, p, q, v, w, p0, v0, w0, 0.0, 0.1)
+    ref = fly(p0, v0, w0, res["t"], dt=1e-4, table=False, net=False)
+    assert not res["contact"]
+    np.testing.assert_allclose(res["v"], ref.v[0, -1], atol=2e-3)
+    # bullet's semi-implicit Euler at 2 kHz lags RK4 by ~ g h t / 2 = 0.25 mm over 0.1 s
+    np.testing.assert_allclose(res["p"], ref.p[0, -1], atol=5e-4)
+
+
+@pytest.fixture(scope="module")
+def patterns():
+    return RL.default_patterns()
+
+
+def test_transform_pattern_rotates_and_scales_about_the_hit(patterns):
+    pat = patterns.patterns[0]
+    same = RL.transform_pattern(pat, np.array([1.0, 0, 0, 0]), 1.0)
+    np.testing.assert_allclose(same.knot_positions, pat.knot_positions, atol=1e-12)
+    rot = quat.exp(np.array([0.0, 0.0, 0.4]))
+    moved = RL.transform_pattern(pat, rot, 0.5)
+    h = pat.hit_knot
+    np.testing.assert_allclose(moved.knot_positions[h], pat.knot_positions[h], atol=1e-12)
+    np.testing.assert_allclose(moved.knot_velocities[h], 0.5 * quat.rotate(rot, pat.knot_velocities[h]), atol=1e-12)
+    np.testing.assert_allclose(quat.rotate(moved.knot_quaternions[h], [0, 0, 1.0]),
+                               quat.rotate(rot, quat.rotate(pat.knot_quaternions[h], [0, 0, 1.0])), atol=1e-12)
+
+
+def test_short_rally_replans_without_discontinuities(patterns):
+    game = RL.Rally(patterns, paddle_model=PaddleModel(restitution=0.86, friction=0.29))
+    try:
+        result = game.play(2, seed=3)
+    finally:
+        game.close()
+    t = result.table
+    assert list(t.columns) == RL.RALLY_COLUMNS
+    assert (t["pred_err_m"] < 0.010).all() and (t["pred_err_s"].abs() < 0.010).all()
+    for b in result.balls:
+        assert len(b.plans) >= 3                               # predictions updated, stroke re-planned
+        d = b.replay.desired
+        dt = d.t[1] - d.t[0]
+        acc = np.diff(d.p, 2, axis=0) / dt ** 2
+        jerk = np.abs(np.diff(acc, axis=0)).max() / dt
+        assert np.abs(acc).max() < 200.0 and jerk < 2e4        # no jumps at the re-plan instants
+    assert t["hit"].sum() >= 1
+    s = result.summary()
+    assert 0.0 <= s["returned_rate"] <= 1.0 and s["real_time_factor"] > 0
