@@ -394,8 +394,11 @@ def _locate_non_numeric(path: Path, columns: list) -> None:
 # checks shared by the streams (vectorised; rows reported 1-based)
 
 def _first(mask: np.ndarray):
-    idx = np.flatnonzero(mask)
-    return int(idx[0]) if len(idx) else None
+    """Index of the first True of a bool array, or None (no index array is built)."""
+    if len(mask) == 0:
+        return None
+    i = int(np.argmax(mask))
+    return i if mask[i] else None
 
 
 def _require_finite(frame: pd.DataFrame, path: Path, columns) -> None:
@@ -411,18 +414,16 @@ def _require_finite(frame: pd.DataFrame, path: Path, columns) -> None:
         raise InputError(f"value is {what}", file=path, row=i + 1, field=col)
 
 
-def _require_increasing(t: np.ndarray, path: Path, strict: bool = True, rows: np.ndarray | None = None,
-                        what: str = "") -> None:
-    """``t`` strictly increasing (``strict``) or non-decreasing; ``rows`` maps to file rows (0-based)."""
+def _require_increasing(t: np.ndarray, path: Path, strict: bool = True) -> None:
+    """InputError unless ``t`` (s, shape (N,)) strictly increases (``strict``) or never decreases."""
     if len(t) < 2:
         return
     d = np.diff(t)
     i = _first(d <= 0 if strict else d < 0)
     if i is None:
         return
-    row = int(rows[i + 1] if rows is not None else i + 1) + 1
     kind = "duplicate timestamp" if d[i] == 0 else "time goes backwards"
-    raise InputError(f"{kind}: {float(t[i + 1])!r} after {float(t[i])!r}{what}", file=path, row=row, field="t")
+    raise InputError(f"{kind}: {float(t[i + 1])!r} after {float(t[i])!r}", file=path, row=i + 2, field="t")
 
 
 def _require_integers(frame: pd.DataFrame, path: Path, col: str, low: int | None = None,
@@ -452,7 +453,7 @@ def _all_or_none_empty(frame: pd.DataFrame, path: Path, columns) -> np.ndarray:
     empty = np.logical_and.reduce(nan)
     some = np.logical_or.reduce(nan) & ~empty
     if (i := _first(some)) is not None:
-        col = next(c for c, m in zip(columns, nan) if m[i])
+        col = next(c for c, m in zip(columns, nan, strict=True) if m[i])
         raise InputError(f"{'/'.join(columns)} must be all given or all empty", file=path, row=i + 1, field=col)
     for col in columns:
         a = frame[col].to_numpy()
@@ -564,7 +565,7 @@ def _check_markers(frame, path, rig, session):
         # one camera at a time; temporaries are freed as soon as a check is done (memory: a
         # 1-hour session must not be held twice), file rows are looked up only on error
         sel = codes == k
-        row_of = lambda i: int(np.flatnonzero(sel)[i]) + 1  # noqa: E731
+        row_of = lambda i, sel=sel: int(np.flatnonzero(sel)[i]) + 1  # noqa: E731
         tk = t[sel]
         d = np.diff(tk)
         if (i := _first(d < 0)) is not None:

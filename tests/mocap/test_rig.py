@@ -75,7 +75,7 @@ def test_session_round_trip(rig):
     np.testing.assert_allclose(back.paddle.imu_quaternion, rig.paddle.imu_quaternion, atol=1e-12)
     np.testing.assert_allclose(back.paddle.led_axis, rig.paddle.led_axis)
     assert back.paddle.led_half_angle == pytest.approx(rig.paddle.led_half_angle)
-    for a, b in zip(back.cameras, rig.cameras):
+    for a, b in zip(back.cameras, rig.cameras, strict=True):
         assert (a.name, a.width, a.height, a.rate_hz) == (b.name, b.width, b.height, b.rate_hz)
         for k in ("K", "dist", "R", "t"):
             np.testing.assert_allclose(getattr(a, k), getattr(b, k))
