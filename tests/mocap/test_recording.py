@@ -613,3 +613,14 @@ def test_frame_image_symlink_out_of_the_folder_is_not_followed(rec_dir, tmp_path
     rec.read_frame("ir0", 0)
     with pytest.raises(InputError, match="symbolic link"):
         rec.read_frame("ir0", 1)
+
+
+@pytest.mark.parametrize("style, level", [("backhand", "vigorous"), ("forehand", "normal"), ("forehand", "vigorous")])
+def test_simulated_sessions_of_every_kind_pass_the_unit_checks(tmp_path, style, level):
+    """No false alarms of the unit-slip and range checks on fast (possibly saturating) strokes."""
+    from mocap.simulate import simulate_session
+
+    rec = simulate_session(n_strokes=3, seed=7, style=style, level=level)
+    rec.save(tmp_path / "rec")
+    back = Recording.load(tmp_path / "rec")
+    assert len(back.imu) == len(rec.imu)
