@@ -35,7 +35,7 @@ from mocap.trajectory import Trajectory
 
 from .arm import Arm, rotation_error
 from .lagrangian import LagrangianNetwork, weighted_least_norm
-from .weighting import Weighting
+from .weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 
 REPLAY_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 8)]
                   + ["px_des", "py_des", "pz_des", "qw_des", "qx_des", "qy_des", "qz_des",
@@ -200,15 +200,30 @@ class IKController:
         q_next = np.clip(q + u * dt, lo, hi)
         return q_next, (q_next - q) / dt, p, R, limited
 
-    def solve_pose(self, p_des, R_des, q0=None, iterations: int = 400, tol: float = 1e-9):
-        """Static IK for one pose from ``q0`` (default :data:`READY_POSE`): joint angles (7,)."""
+    def solve_pose(self, p_des, R_des, q0=None, iterations: int = 600, tol: float = 1e-9):
+        """Start posture for a pose: joint angles (7,) reaching (``p_des``, ``R_des``).
+
+        Damped pseudo-inverse steps on the pose error from ``q0`` (default :data:`READY_POSE`),
+        with a null-space descent of the Chan–Dubey criterion H and the body criterion P (the same
+        for every weighting mode, so replays with different W start from the same posture).
+        """
+        arm = self.arm
         q = np.array(READY_POSE if q0 is None else q0, dtype=float)
-        self.reset()
-        for _ in range(iterations):
-            q_next, _, p, R, _ = self.step(q, p_des, R_des, np.zeros(6), 0.01)
-            err = np.linalg.norm(p_des - p) + np.linalg.norm(rotation_error(R_des, R))
-            q = q_next
-            if err < tol:
+        limits = JointLimitWeighting(arm.lower, arm.upper)
+        body = BodyCollisionWeighting(arm, max_motion=0.0)
+        lo, hi = arm.lower + 0.02, arm.upper - 0.02
+        for it in range(iterations):
+            p, R, J, origins, axes = arm.kinematics(q)
+            e = np.concatenate([p_des - p, rotation_error(R_des, R)])
+            Jp = J.T @ np.linalg.inv(J @ J.T + 1e-6 * np.eye(6))
+            g = limits.gradient(q) + body.gradient(q, origins, axes)
+            null = -(np.eye(7) - Jp @ J) @ (g / (1.0 + np.abs(g)))
+            dq = Jp @ (0.5 * e) + 0.05 * null
+            step = np.abs(dq).max()
+            if step > 0.1:
+                dq *= 0.1 / step
+            q = np.clip(q + dq, lo, hi)
+            if np.linalg.norm(e) < tol and np.abs(0.05 * null).max() < 1e-6:
                 break
         self.reset()
         return q

@@ -64,7 +64,7 @@ def test_base_calibration_moves_everything(arm):
     p1, q1 = moved.fk(q)
     expected = quat.rotate(turn, p0 - arm.base_position) + moved.base_position
     assert np.allclose(p1, expected, atol=1e-12)
-    assert quat.angle_between(q1, quat.multiply(turn, q0)) < 1e-9
+    assert quat.angle_between(q1, quat.multiply(turn, q0)) < 1e-6   # arccos-limited precision
     pp, _ = moved.fk_pybullet(q)
     assert np.abs(pp - p1).max() < 1e-6
     moved.close()
