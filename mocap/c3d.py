@@ -6,7 +6,8 @@ Handling of odd files (each a one-line :class:`InputError` or a documented fall-
 
 * not a C3D / corrupt header or parameter section → InputError;
 * ``POINT:RATE`` missing → the header frame rate (the reader's fall-back); neither positive →
-  InputError unless a ``rate`` is passed;
+  InputError (the reader cannot lay out such a file's frames); a ``rate`` argument overrides a
+  present rate;
 * ``POINT:SCALE`` missing → the header scale factor (only integer data uses it; float data is read
   as stored);
 * ``POINT:UNITS`` missing or empty → millimetres (the C3D default), noted in ``info``; unknown unit
@@ -84,7 +85,7 @@ def read_c3d(path: str | Path, rate: float | None = None) -> C3DPoints:
     ----------
     path : str or Path
     rate : float, optional
-        Point rate (Hz) to use when the file gives none (or to override it).
+        Point rate (Hz) overriding the file's.
 
     Returns
     -------
@@ -95,6 +96,8 @@ def read_c3d(path: str | Path, rate: float | None = None) -> C3DPoints:
     InputError
         Unreadable file, no points, no usable rate, unknown units.
     """
+    import warnings
+
     import c3d
 
     path = Path(path)
@@ -102,7 +105,8 @@ def read_c3d(path: str | Path, rate: float | None = None) -> C3DPoints:
         raise InputError("file not found", file=path)
     info = {}
     try:
-        with open(path, "rb") as fh:
+        with open(path, "rb") as fh, warnings.catch_warnings():
+            warnings.simplefilter("ignore")              # e.g. "No analog data found in file."
             reader = c3d.Reader(fh)
             n_points = int(reader.point_used)
             if n_points <= 0:
@@ -126,6 +130,10 @@ def read_c3d(path: str | Path, rate: float | None = None) -> C3DPoints:
     except InputError:
         raise
     except Exception as exc:  # the reader raises assorted errors on corrupt files
+        rate_seen = locals().get("file_rate")
+        if rate_seen is not None and not (np.isfinite(rate_seen) and rate_seen > 0):
+            raise InputError(f"no usable point rate (POINT:RATE / header rate = {rate_seen!r}): the file cannot be "
+                             "read", file=path, field="POINT:RATE") from None
         raise InputError(f"not a readable C3D file ({type(exc).__name__}: {exc})", file=path) from None
     if not frames:
         raise InputError("the file has no frames", file=path)
@@ -232,7 +240,7 @@ def import_c3d(path: str | Path, markers, rate: float | None = None, rest_speed:
     markers : sequence of str
         Labels of the rigid body's markers (at least 3), in the order they get indices 0, 1, ...
     rate : float, optional
-        Point rate (Hz) if the file has none.
+        Point rate (Hz) overriding the file's.
     rest_speed : float
         Marker speed (m/s) below which the body counts as at rest (for the geometry).
 

@@ -15,7 +15,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--markers", required=True, metavar="NAME,NAME,NAME[,...]",
                         help="labels of the rigid body's markers (≥ 3), in index order")
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
-                        help="point rate to use when the file gives none")
+                        help="point rate (Hz) overriding the file's")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing REC")
 
 
