@@ -295,3 +295,50 @@ def test_cli_validate_corrupted_exits_2_one_line_nothing_written(base, data, cap
         lines = captured.err.splitlines()
         assert len(lines) == 1 and file in lines[0] and f"row {r}" in lines[0]
         assert snapshot(rec) == before and not os.listdir(work)
+
+
+@pytest.fixture(scope="module")
+def optical_variants(base, tmp_path_factory) -> dict:
+    """The base recording with poses.csv, and with markers3d.csv, instead of markers.csv."""
+    out = {}
+    for kind in ("poses", "markers3d"):
+        folder = Path(shutil.copytree(base, tmp_path_factory.mktemp(kind) / "rec"))
+        _h._optical_variant(folder, kind)
+        read_recording(folder)  # valid before corruption
+        out[kind] = folder
+    return out
+
+
+@SETTINGS
+@given(data=st.data())
+def test_optical_stream_corruptions(optical_variants, data):
+    kind = data.draw(st.sampled_from(sorted(optical_variants)))
+    file = f"{kind}.csv"
+    with Copy(optical_variants[kind]) as rec:
+        rows = read_rows(rec / file)
+        header = rows[0]
+        r = data.draw(st.integers(1, len(rows) - 1))
+        what = data.draw(st.sampled_from(["text", "duplicate", "special"]))
+        if what == "text":
+            col = data.draw(st.sampled_from(header))
+            rows[r][header.index(col)] = data.draw(NOT_A_NUMBER)
+            expected = dict(row=r, field=col)
+        elif what == "duplicate":
+            rows.insert(r + 1, list(rows[r]))
+            expected = dict(row=r + 1, field="t" if kind == "poses" else "marker")
+        elif kind == "poses":  # a non-unit quaternion
+            scale = data.draw(st.one_of(st.floats(0.0, 0.99), st.floats(1.01, 10.0)))
+            for col in ("qw", "qx", "qy", "qz"):
+                c = header.index(col)
+                rows[r][c] = repr(float(rows[r][c]) * scale)
+            expected = dict(row=r, field="qw,qx,qy,qz")
+        else:  # markers3d: a marker index that does not exist, or a half-empty position
+            if data.draw(st.booleans()):
+                rows[r][1] = data.draw(st.sampled_from(["3", "-1", "0.5", "17"]))
+                expected = dict(row=r, field="marker")
+            else:
+                col = data.draw(st.sampled_from(["x", "y", "z"]))
+                rows[r][header.index(col)] = ""
+                expected = dict(row=r, field=col)
+        write_rows(rec / file, rows)
+        assert_clean_error(rec, file, **expected)
