@@ -11,7 +11,15 @@ the simulator's own flight model; the "model mis-set" row shows it with wrong co
 """
 from __future__ import annotations
 
-import argparse
+import sys
+from pathlib import Path
+
+# run as a script, this folder is first on sys.path and its benchmarks/<stage>.py files would shadow
+# the stage packages of the same name (patterns, playback, ...): drop it
+if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
+    sys.path.pop(0)
+
+import argparse  # noqa: E402
 import time
 from dataclasses import replace
 

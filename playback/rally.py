@@ -87,8 +87,11 @@ class ContactSimulator:
         pb.setGravity(0, 0, 0, physicsClientId=c)               # gravity and air are ours
         pb.setTimeStep(1.0 / physics_hz, physicsClientId=c)
         # faithful restitution (no threshold, no warm start, split impulse; bullet3 issue #3094)
+        # and no position-error feedback (ERP 0): otherwise the penetration at the step the contact
+        # starts feeds back into the rebound and the effective restitution varies by +-3 % with the
+        # phase of the contact within the step
         pb.setPhysicsEngineParameter(restitutionVelocityThreshold=0, warmStartingFactor=0, useSplitImpulse=1,
-                                     contactSlop=0, physicsClientId=c)
+                                     contactSlop=0, erp=0.0, contactERP=0.0, frictionERP=0.0, physicsClientId=c)
         m, r = params.mass, params.radius
         inertia = params.inertia_factor * m * r * r
         shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
@@ -204,8 +207,9 @@ def calibrate_paddle(sim: ContactSimulator, n: int = 40, seed: int = 0) -> Paddl
                       p_ball, v_in, w_in, 0.0, 0.03)
         if not res["contact"]:
             continue
-        # remove the air's effect over the short window (tiny) by comparing with free flight
-        vin.append(v_in), win.append(w_in), nrm.append(normal), vpad.append(v_p), vout.append(res["v"])
+        # the ball state just before and 2 ms after the contact (air and gravity act over 2 ms only)
+        vin.append(res["v_before"]), win.append(res["w_before"]), nrm.append(normal), vpad.append(v_p)
+        vout.append(res["v_after"])
     return PaddleModel(params=prm).fit(np.array(vin), np.array(win), np.array(nrm), np.array(vpad), np.array(vout))
 
 
@@ -452,23 +456,29 @@ class Rally:
         frame = 1.0 / self.tracker.rate_hz
         # decision times: from the first frame available on, every replan_period
         plans, preds = [], []
+        clock = {"predict": 0.0, "plan": 0.0, "replay": 0.0, "contact": 0.0}
+        tic = time.perf_counter
         t_now = avail[0] if len(avail) else np.inf
         t0 = start_pose = grid = P = Q = None
         k = None
         last_pred = last_sol = None
         while t_now < t_hit_true:
             sel = avail <= t_now
+            c0 = tic()
             pred = self.predictor.predict(t_obs[sel], p_obs[sel], float(t_now)) if sel.sum() >= 6 else None
+            clock["predict"] += tic() - c0
             if pred is not None:
                 if pred.t_hit - t_now < cfg.last_replan_lead and last_pred is not None:
                     break
                 if t0 is None:
                     k = int(np.argmin(np.linalg.norm(self._hits - pred.p_hit, axis=1)))
                     t0 = float(t_now)
+                c0 = tic()
                 try:
                     new, sol = self._plan(k, pred, t0, start_pose, initial=last_sol)
                 except (ValueError, np.linalg.LinAlgError):
                     new = None
+                clock["plan"] += tic() - c0
                 if new is not None and np.isfinite(sol.error):
                     if start_pose is None:
                         start_pose = new.pose("start")
@@ -495,7 +505,10 @@ class Rally:
             return BallResult(row, plans, detail={"reason": "no prediction / plan in time"})
         row["pred_err_m"] = float(np.linalg.norm(last_pred.p_hit - p_hit_true))
         row["pred_err_s"] = float(last_pred.t_hit - t_hit_true)
+        c0 = tic()
         rep = self._replay(grid, P, Q)
+        clock["replay"] += tic() - c0
+        c0 = tic()
         # actual paddle twist from the joint velocities (J q̇)
         J = np.stack([self.arm.jacobian(q) for q in rep.q])
         twist = np.einsum("nij,nj->ni", J, rep.qd if rep.qd is not None else np.gradient(rep.q, rep.t, axis=0))
@@ -503,6 +516,7 @@ class Rally:
         p0, v0 = fl.state_at(np.array([ta]))
         w0 = fl.w[0, np.searchsorted(fl.t, ta)]
         res = self.contact.run(rep.t, rep.p, rep.quat, twist[:, :3], twist[:, 3:], p0[0, 0], v0[0, 0], w0, ta, tb_)
+        clock["contact"] += tic() - c0
         row["hit"] = int(res["contact"])
         t_end = tb_
         if res["contact"]:
@@ -514,7 +528,7 @@ class Rally:
                 row["land_x"], row["land_y"] = float(pl[0, 0]), float(pl[0, 1])
                 row["returned"] = int(on_court(pl[:, :2])[0] and after.status[0] == 0)
         detail = {"t_hit_true": t_hit_true, "p_hit_true": p_hit_true, "contact": res, "t_end": t_end,
-                  "racket": last_sol, "prediction": last_pred,
+                  "racket": last_sol, "prediction": last_pred, "timing": clock,
                   "pattern": k, "replay_pos_rmse": rep.metrics.get("pos_rmse_m"),
                   "paddle_at_hit_err": float(np.interp(last_pred.t_hit, rep.t, rep.pos_err)),
                   "paddle_at_hit_rot_err": float(np.interp(last_pred.t_hit, rep.t, rep.rot_err))}

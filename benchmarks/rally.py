@@ -1,0 +1,78 @@
+"""Rally benchmark: hit / return / placement rates, prediction error at the last re-plan, speed.
+
+Run: ``python benchmarks/rally.py [--balls 30] [--seed 0] [--target X,Y]``. Nominal serves from
+:class:`playback.pitcher.Pitcher` (distribution printed), patterns learned from data/sample, the
+simulated stereo tracker at 150 Hz, the drag-aware predictor, replay on the humanoid arm, contact
+in pybullet at 2 kHz. Targets (issue 9): hit >= 95 %, returned >= 90 %, within 30 cm of the target
+>= 80 %, hitting-point prediction <= 10 mm and <= 10 ms, >= 5x real time on one core. Speed
+figures are rough (shared machine): the real-time factor is simulated ball time (serve to the
+return's landing) over compute time, measured in the same run.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+# run as a script, this folder is first on sys.path and its benchmarks/<stage>.py files would shadow
+# the stage packages of the same name (patterns, playback, ...): drop it
+if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
+    sys.path.pop(0)
+
+import argparse  # noqa: E402
+import time
+
+import numpy as np
+
+from playback.rally import Rally, RallyConfig, default_patterns
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--balls", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--target", type=str, default=None)
+    args = ap.parse_args()
+    config = RallyConfig()
+    if args.target:
+        config = RallyConfig(target=tuple(float(v) for v in args.target.split(",")))
+    t0 = time.perf_counter()
+    patterns = default_patterns()
+    game = Rally(patterns, config)
+    setup = time.perf_counter() - t0
+    print("serve distribution:", game.pitcher.describe())
+    print(f"target {config.target} m, hitting plane x = {config.hit_x} m, re-plan every {config.replan_period * 1000:.0f} ms "
+          f"until {config.last_replan_lead * 1000:.0f} ms before the hit; paddle model fitted to pybullet: "
+          f"e = {game.paddle_model.restitution:.3f}, mu = {game.paddle_model.friction:.2f}; setup {setup:.1f} s")
+    res = game.play(args.balls, seed=args.seed)
+    game.close()
+    s = res.summary()
+    t = res.table
+    print()
+    print(f"{s['balls']} balls")
+    print(f"  hit rate           {100 * s['hit_rate']:5.1f} %   (target >= 95 %)")
+    print(f"  returned on court  {100 * s['returned_rate']:5.1f} %   (target >= 90 %)")
+    print(f"  within 30 cm       {100 * s['within_30cm_rate']:5.1f} %   (target >= 80 %)")
+    ret = t["returned"] == 1
+    if ret.any():
+        d = np.linalg.norm(t.loc[ret, ["land_x", "land_y"]].to_numpy() - np.array(config.target), axis=1)
+        mean = t.loc[ret, ["land_x", "land_y"]].mean().to_numpy()
+        print(f"  landing error (returned): median {100 * np.median(d):.1f} cm, p90 {100 * np.percentile(d, 90):.1f} cm; "
+              f"mean landing ({mean[0]:.3f}, {mean[1]:.3f}) m")
+    e, es = t["pred_err_m"].to_numpy() * 1000, np.abs(t["pred_err_s"].to_numpy()) * 1000
+    print(f"  prediction at the last re-plan: median {np.nanmedian(e):.1f} mm / {np.nanmedian(es):.2f} ms, "
+          f"max {np.nanmax(e):.1f} mm / {np.nanmax(es):.2f} ms (target <= 10 mm, <= 10 ms)")
+    hits = [b.detail.get("paddle_at_hit_err") for b in res.balls if b.detail.get("paddle_at_hit_err") is not None]
+    rots = [b.detail.get("paddle_at_hit_rot_err") for b in res.balls if b.detail.get("paddle_at_hit_rot_err") is not None]
+    if hits:
+        print(f"  arm tracking at the hit: median {1000 * np.median(hits):.1f} mm, {np.degrees(np.median(rots)):.2f} deg")
+    clock = {k: sum(b.detail.get("timing", {}).get(k, 0.0) for b in res.balls) for k in ("predict", "plan", "replay", "contact")}
+    print(f"  speed: {res.wall_time:.1f} s compute for {res.simulated_time:.1f} s of ball time = "
+          f"{s['real_time_factor']:.2f}x real time (target >= 5x; rough, shared machine)")
+    print("  compute split: " + ", ".join(f"{k} {100 * v / res.wall_time:.0f} %" for k, v in clock.items()))
+    reasons = [b.detail.get("reason") for b in res.balls if b.detail.get("reason")]
+    if reasons:
+        print(f"  balls not played: {len(reasons)} ({', '.join(sorted(set(reasons)))})")
+
+
+if __name__ == "__main__":
+    main()
