@@ -189,7 +189,6 @@ def _thin(rec, rate=30.0, gap=2.0, every=10.0):
     t = df["t"].to_numpy()
     grid = np.arange(t[0], t[-1], 1.0 / rate)
     idx = np.unique(np.clip(np.searchsorted(t, grid), 0, len(t) - 1))
-    idx = idx[np.abs(t[idx] - grid[np.searchsorted(grid, t[idx]).clip(0, len(grid) - 1)]) < 0.5 / rate]
     keep = idx[((t[idx] - t[0]) % every) < every - gap]
     streams = dict(rec.streams)
     streams["poses"] = df.iloc[keep].reset_index(drop=True)

@@ -274,6 +274,11 @@ class ErrorStateKF:
         self.recover_after = recover_after
         self.max_steps = max_steps
 
+    def get_params(self) -> dict:
+        """The constructor parameters (current values), scikit-learn style."""
+        import inspect
+        return {k: getattr(self, k) for k in inspect.signature(type(self).__init__).parameters if k != "self"}
+
     # ------------------------------------------------------------------ helpers
     def clipped(self, gyro, accel) -> tuple:
         """Boolean masks (N,) of gyro / accelerometer samples at the sensor range."""

@@ -30,7 +30,7 @@ from ._fusion_init import initial_state, rest_mask
 from ._fusion_output import imu_rate_states, paddle_trajectory
 from .atomic import write_text
 from .errors import InputError
-from .eskf import IBA, IBG, ErrorStateKF
+from .eskf import IBA, IBG, ErrorStateKF, InitialState
 from .smoother import smooth
 from .strapdown import integrate, integrate_backward
 from .trajectory import Trajectory
@@ -361,34 +361,67 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         t_blobs, blobs, _ = blob_table(rec)
         if len(t_blobs) != len(obs.t) or not np.allclose(t_blobs, obs.t, atol=1e-6):
             blobs = None
-    fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
-                  progress=lambda f: say(0.2 + 0.6 * f), blobs=blobs)
+    fwd, st, traj, tsm, tout = _run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
+                                         lambda f: say(0.2 + 0.6 * f))
     stages.update(ekf.timing_)
-    c0 = time.process_time()
-    if causal:
-        st = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
-    else:
-        st = smooth(fwd)
-    stages["smoother_s"] = time.process_time() - c0
+    stages["smoother_s"] = tsm
+    stages["imu_rate_output_s"] = tout
     say(0.85)
     c0 = time.process_time()
-    states = imu_rate_states(fwd.grid, st["p"], st["v"], st["R"], st["bg"], st["ba"], rig.gravity, blend=not causal)
-    grid = fwd.grid
-    keep = grid.original & (grid.t >= init.t - 1e-12)
-    traj = paddle_trajectory(grid.t, states, rig.paddle, keep)
-    e0 = grid.epochs[0]
-    first = {k: x[e0:e0 + 1] for k, x in states.items()}
-    p0, v0, q0 = (x[0] for x in _sensor_state_to_paddle(first, rig.paddle))
-    traj = _concat(_prefix(t, gyro, accel, init.t, (p0, v0, q0), st["bg"][0], st["ba"][0], rig), traj)
-    stages["imu_rate_output_s"] = time.process_time() - c0
+    if init.t > t[0] + 1e-9:
+        # IMU samples before the first optical pose: the same filter, run backwards in time from
+        # the start state (it still uses the pixels / blobs seen before the first pose)
+        # start covariance: the filter's settled uncertainty (median over its first seconds); the
+        # smoothed covariance at the start is not kept, and the initial prior is far too wide
+        settled = (fwd.t >= init.t + 0.5) & (fwd.t <= init.t + 3.0)
+        P0 = np.diag(np.median(fwd.P_diag[settled], axis=0).astype(float)) if settled.any() else init.P
+        # (no causal estimate exists before the filter starts: this part is always smoothed)
+        s0 = smooth(fwd) if causal else st
+        start = InitialState(-init.t, s0["p"][0], -s0["v"][0], s0["R"][0], -s0["bg"][0], s0["ba"][0], P0)
+        rev_ekf = ErrorStateKF(**ekf.get_params())
+        _, _, pre, _, _ = _run_pass(rev_ekf, -t[::-1], -gyro[::-1], accel[::-1], _reverse_obs(obs), kind, rig,
+                                    start, None if blobs is None else blobs[::-1], False, None)
+        info["before_first_pose"] = {
+            "t_end": init.t, "method": "filter + RTS smoother run backwards in time from the smoothed start "
+                                       "state (also in causal mode: nothing causal exists before the start)"}
+        pre = pre.slice(1, len(pre)) if len(pre) and abs(pre.t[0] + init.t) < 1e-12 else pre
+        rev = slice(None, None, -1)
+        traj = _concat(Trajectory(-pre.t[rev], pre.p[rev], pre.q[rev], -pre.v[rev], -pre.w[rev]), traj)
+        stages["before_first_pose_s"] = time.process_time() - c0
+
     info.update(_filter_info(ekf, fwd, st, noise, period, causal))
     info["timing_stages"] = stages
     return _finish(traj, info, clock, wall, say)
 
 
-def _sensor_state_to_paddle(s, paddle):
-    from .strapdown import sensor_to_paddle
-    return sensor_to_paddle(s["p"], s["v"], s["q"], s["w"], paddle.imu_position, paddle.imu_quaternion)
+def _run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress):
+    """Forward filter (+ smoother unless causal) and the IMU-rate paddle trajectory from ``init.t``."""
+    fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
+                  progress=progress, blobs=blobs)
+    c0 = time.process_time()
+    if causal:
+        st = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
+    else:
+        st = smooth(fwd)
+    c1 = time.process_time()
+    states = imu_rate_states(fwd.grid, st["p"], st["v"], st["R"], st["bg"], st["ba"], rig.gravity, blend=not causal)
+    keep = fwd.grid.original & (fwd.grid.t >= init.t - 1e-12)
+    traj = paddle_trajectory(fwd.grid.t, states, rig.paddle, keep)
+    return fwd, st, traj, c1 - c0, time.process_time() - c1
+
+
+def _reverse_obs(obs):
+    """Optical observations on the reversed time axis ``τ = -t`` (frames in reverse order)."""
+    from types import SimpleNamespace
+    F = len(obs.t)
+    r = slice(None, None, -1)
+    pc = getattr(obs, "pose_cov", None)
+    return SimpleNamespace(
+        t=-np.asarray(obs.t)[r], p=np.asarray(obs.p)[r], q=np.asarray(obs.q)[r],
+        pose_ok=np.asarray(obs.pose_ok)[r], markers3d=np.asarray(obs.markers3d)[r],
+        pix_frame=F - 1 - np.asarray(obs.pix_frame), pix_camera=np.asarray(obs.pix_camera),
+        pix_marker=np.asarray(obs.pix_marker), pix_uv=np.asarray(obs.pix_uv),
+        pose_cov=None if pc is None else np.asarray(pc)[r], source=getattr(obs, "source", "markers"))
 
 
 def _filter_info(ekf, fwd, st, noise, period, causal) -> dict:
