@@ -188,10 +188,12 @@ class BlobTracker:
     window : int
         Half-size of the square search window around each predicted marker (px).
     expected : int
-        Number of markers; when fewer blobs are found in the windows the next frame is searched
-        in full.
+        Number of markers; while fewer are tracked (one hidden by its LED cone, say) the full frame
+        is searched every ``refresh_missing`` frames so a reappearing marker is picked up.
     refresh : int
         Search the full frame at least every ``refresh`` frames (0 = never forced).
+    refresh_missing : int
+        See ``expected``.
     dynamic : bool
         False = always the full frame.
 
@@ -203,12 +205,13 @@ class BlobTracker:
         Frames processed.
     """
 
-    def __init__(self, detector: BlobDetector | None = None, window: int = 24, expected: int = 3,
-                 refresh: int = 30, dynamic: bool = True):
+    def __init__(self, detector: BlobDetector | None = None, window: int = 56, expected: int = 3,
+                 refresh: int = 30, refresh_missing: int = 4, dynamic: bool = True):
         self.detector = detector or BlobDetector()
         self.window = window
         self.expected = expected
         self.refresh = refresh
+        self.refresh_missing = refresh_missing
         self.dynamic = dynamic
         self.reset()
 
@@ -232,26 +235,37 @@ class BlobTracker:
         H, W = image.shape
         self.frames_ += 1
         pred = self._predict() if self.dynamic else None
-        full = pred is None or len(pred) == 0 or (self.refresh and self._since_full >= self.refresh)
+        missing = pred is not None and len(pred) < self.expected
+        full = pred is None or len(pred) == 0 or bool(self.refresh and self._since_full >= self.refresh) or \
+            bool(missing and self._since_full >= self.refresh_missing)
         if not full:
             thr = self._thr if self._thr is not None else self.detector.threshold_for(image)
             r = self.window
-            parts, lost = [], False
-            for u, v in np.round(pred).astype(int):
-                u0, u1 = max(0, u - r), min(W, u + r + 1)
-                v0, v1 = max(0, v - r), min(H, v + r + 1)
-                if u0 >= u1 or v0 >= v1:
-                    lost = True
-                    continue
-                b = self.detector.detect(image[v0:v1, u0:u1], thr, offset=(u0, v0))
-                # a blob cut by the window edge (not the image edge) is unreliable
-                cut = ((b.uv[:, 0] - b.radius < u0 - 0.5 + 1) & (u0 > 0)) | ((b.uv[:, 0] + b.radius > u1 - 0.5 - 1) & (u1 < W)) | \
-                      ((b.uv[:, 1] - b.radius < v0 - 0.5 + 1) & (v0 > 0)) | ((b.uv[:, 1] + b.radius > v1 - 0.5 - 1) & (v1 < H))
-                if len(b) == 0 or cut.any():
-                    lost = True
-                parts.append(b.select(~cut))
+            S = 2 * r + 1
+            c = np.round(pred).astype(int)
+            n = len(c)
+            # all windows stacked into one canvas (zero rows between them): one threshold +
+            # connected-components pass instead of one per window
+            canvas = np.zeros((n * (S + 1), S), dtype=np.uint8)
+            u0 = c[:, 0] - r
+            v0 = c[:, 1] - r
+            for k in range(n):
+                a0, a1 = max(0, u0[k]), min(W, u0[k] + S)
+                b0, b1 = max(0, v0[k]), min(H, v0[k] + S)
+                if a0 < a1 and b0 < b1:
+                    canvas[k * (S + 1) + b0 - v0[k]:k * (S + 1) + b1 - v0[k], a0 - u0[k]:a1 - u0[k]] = image[b0:b1, a0:a1]
+            found = self.detector.detect(canvas, thr)
+            k = np.clip((found.uv[:, 1] // (S + 1)).astype(int), 0, n - 1)
+            lu = found.uv[:, 0]
+            lv = found.uv[:, 1] - k * (S + 1)
+            # a blob cut by a window edge that is not an image edge is unreliable
+            cut = ((lu - found.radius < 0.5) & (u0[k] > 0)) | ((lu + found.radius > S - 1.5) & (u0[k] + S < W)) | \
+                  ((lv - found.radius < 0.5) & (v0[k] > 0)) | ((lv + found.radius > S - 1.5) & (v0[k] + S < H))
+            lost = bool(cut.any()) or len(np.unique(k[~cut])) < n
+            found.uv = np.stack([lu + u0[k], lv + v0[k]], 1)
+            parts = [found.select(~cut)]
             blobs = _dedupe(Blobs.concat(parts))
-            if lost or len(blobs) < self.expected:
+            if lost:
                 full = True       # 001: lost in the window → search the whole frame (this frame)
         if full:
             self._thr = self.detector.threshold_for(image)

@@ -16,8 +16,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, metavar="OUT", help="output folder (created; must not be inside REC)")
     parser.add_argument("--threshold", default="adaptive", metavar="T",
                         help="grey-level threshold 0-254 or 'adaptive' (default)")
-    parser.add_argument("--window", type=int, default=24, metavar="PX",
-                        help="half-size of the dynamic search window (px, default 24)")
+    parser.add_argument("--window", type=int, default=56, metavar="PX",
+                        help="half-size of the dynamic search window (px, default 56)")
     parser.add_argument("--full-frame", action="store_true", help="no dynamic window: always search the full frame")
 
 
