@@ -12,6 +12,13 @@ from pathlib import Path
 from typing import Iterator
 
 
+def _chmod_as_umask(path: Path, mode: int) -> None:
+    """Give a mkstemp/mkdtemp result (created 0600/0700) the permissions a plain create would."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, mode & ~umask)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary file path next to ``path``; rename it to ``path`` on success.
@@ -23,6 +30,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp = Path(tmp)
+    _chmod_as_umask(tmp, 0o666)
     try:
         yield tmp
         os.replace(tmp, path)
@@ -69,6 +77,7 @@ def atomic_dir(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
         raise FileExistsError(f"{path}: already exists (will not overwrite)")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    _chmod_as_umask(tmp, 0o777)
     try:
         yield tmp
         if path.exists():

@@ -26,3 +26,16 @@ def test_write_text_replaces(tmp_path):
     write_text(p, "two")
     assert p.read_text() == "two"
     assert [x.name for x in tmp_path.iterdir()] == ["f.txt"]
+
+
+def test_outputs_get_umask_permissions(tmp_path):
+    import os
+    umask = os.umask(0o022)
+    try:
+        with atomic_dir(tmp_path / "out") as tmp:
+            (tmp / "a").write_text("x")
+        p = write_text(tmp_path / "f.txt", "x")
+    finally:
+        os.umask(umask)
+    assert (tmp_path / "out").stat().st_mode & 0o777 == 0o755
+    assert p.stat().st_mode & 0o777 == 0o644
