@@ -146,21 +146,23 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
     obs = np.where(mask[..., None], xy, 0.0)
     ok = np.isfinite(X).all(1) & (mask.sum(1) >= 2)
     X = np.where(ok[:, None], X, 0.0)
+    RcT = np.swapaxes(Rc, 1, 2)
     for _ in range(iterations):
-        Xc = np.einsum("cij,nj->nci", Rc, X) + tc             # (N,C,3)
+        Xc = (X @ RcT).transpose(1, 0, 2) + tc                # (N,C,3)
         z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
-        proj = Xc[..., :2] / z[..., None]
-        r = (proj - obs) * w[..., None]                       # (N,C,2)
         inv = 1.0 / z
+        proj = Xc[..., :2] * inv[..., None]
+        r = (proj - obs) * w[..., None]                       # (N,C,2)
         dP = np.zeros(Xc.shape[:-1] + (2, 3))
         dP[..., 0, 0] = inv
         dP[..., 1, 1] = inv
         dP[..., 0, 2] = -proj[..., 0] * inv
         dP[..., 1, 2] = -proj[..., 1] * inv
-        J = np.einsum("ncij,cjk->ncik", dP, Rc) * w[..., None, None]   # (N,C,2,3)
+        J = (dP @ Rc[None]) * w[..., None, None]              # (N,C,2,3)
         J = J.reshape(len(X), -1, 3)
-        H = np.einsum("nki,nkj->nij", J, J) + 1e-12 * np.eye(3)
-        g = np.einsum("nki,nk->ni", J, r.reshape(len(X), -1))
+        JT = np.swapaxes(J, 1, 2)
+        H = JT @ J + 1e-12 * np.eye(3)
+        g = (JT @ r.reshape(len(X), -1, 1))[..., 0]
         H = np.where(ok[:, None, None], H, np.eye(3))
         step = np.linalg.solve(H, np.where(ok[:, None], g, 0.0)[..., None])[..., 0]
         X = X - np.where(np.abs(step) < 1e-15, 0.0, step)        # no denormals (slow) once converged
@@ -308,7 +310,7 @@ def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection
         return pts, views >= 0
 
     pts, m = gather(frame, views)
-    X, rms = triangulate(cameras, pts, m, refine=C > 2)
+    X, rms = triangulate(cameras, pts, m, refine=False)
     if C > 2 and len(frame):
         # Extend each candidate with the nearest consistent blob in the other cameras.
         Rc, tc, fc = _extrinsics(cameras)
