@@ -212,7 +212,7 @@ class Arm:
             self._moved_by[self._link_index[name]] = k
         self.body_link_indices = [self._link_index[n] for n in BODY_LINKS if n in self._link_index]
         self.arm_link_indices = [self._link_index[n] for n in ARM_COLLISION_LINKS if n in self._link_index]
-        self._body_set = frozenset(self.body_link_indices)
+        self._body_boxes = None
         self._pb_q = None
 
     # ------------------------------------------------------------------ model
@@ -409,18 +409,24 @@ class Arm:
         if q is not None:
             self.set_joints(q)
         pb = self._pb
-        body = self._body_set
+        c = self.client
+        if self._body_boxes is None:   # the body is the fixed base: its boxes never move
+            self._body_boxes = {b: np.array(pb.getAABB(self.body, b, physicsClientId=c)) for b in self.body_link_indices}
         out = []
         for a in self.arm_link_indices:
+            box = np.array(pb.getAABB(self.body, a, physicsClientId=c))
             best = None
-            # one query per arm link against the whole robot; keep the body links only (the
-            # other arm links touch their neighbours at the joints by construction)
-            for c in pb.getClosestPoints(self.body, self.body, max_distance, linkIndexA=a,
-                                         physicsClientId=self.client):
-                if c[4] in body and (best is None or c[8] < best[0]):
-                    best = (c[8], a, c[5], c[7])
+            for b, bbox in self._body_boxes.items():
+                # axis-aligned boxes contain the shapes: their gap is a lower bound of the distance
+                gap = np.maximum(np.maximum(bbox[0] - box[1], box[0] - bbox[1]), 0.0)
+                if gap @ gap >= max_distance * max_distance:
+                    continue
+                for r in pb.getClosestPoints(self.body, self.body, max_distance, linkIndexA=a, linkIndexB=b,
+                                             physicsClientId=c):
+                    if best is None or r[8] < best[0]:
+                        best = (r[8], r[5], r[7])
             if best is not None:
-                out.append((best[0], a, np.array(best[2]), np.array(best[3])))
+                out.append((best[0], a, np.array(best[1]), np.array(best[2])))
         return out
 
     def body_distance(self, q=None, max_distance: float = 1.0) -> float:

@@ -125,7 +125,9 @@ class IKResult:
         Arm–body distance seen by the weighting (m; the influence distance when none nearer,
         NaN when the weighting does not look).
     step_us : float
-        Mean wall time of one IK step (µs): kinematics + weighting + solver.
+        Mean CPU time of one IK step (µs, this process, one core): kinematics + weighting + solver.
+    step_us_wall : float
+        Mean wall time of one IK step (µs; inflated when the machine is shared).
     velocity_limited : int
         Steps whose joint velocities had to be scaled down to the limits.
     peak_velocity_ratio : float
@@ -143,6 +145,7 @@ class IKResult:
     velocity_limited: int
     peak_velocity_ratio: float = 0.0
     network_iterations: float = float("nan")
+    step_us_wall: float = float("nan")
 
 
 class IKController:
@@ -249,6 +252,7 @@ class IKController:
         iters = 0
         self.reset()
         t_start = time.perf_counter()
+        c_start = time.process_time()
         for i in range(n):
             # CLIK: q̇ = W-weighted least norm of ẋ_d + K (x_d(t_k) − x(q_k)), ẋ_d the forward
             # difference to the next sample, so K = 1/dt would close the error in one tick
@@ -262,10 +266,11 @@ class IKController:
             peak = max(peak, self.last_ratio_)
             iters += getattr(self.network, "n_iter_", 0)
             q = q_next
-        step_us = (time.perf_counter() - t_start) / n * 1e6
+        step_us = (time.process_time() - c_start) / n * 1e6
+        wall_us = (time.perf_counter() - t_start) / n * 1e6
         Qd[-1] = Qd[-2] if n > 1 else 0.0
         return IKResult(Q, Qd, P, RR, dist, step_us, limited, peak,
-                        iters / n if self.solver == "network" else float("nan"))
+                        iters / n if self.solver == "network" else float("nan"), wall_us)
 
 
 # ----------------------------------------------------------------------------- dynamics
@@ -514,7 +519,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     pos_err = np.linalg.norm(P - target.p, axis=1)
     rot_err = quat.angle_between(QQ, target.q)
     metrics = replay_metrics(arm, Q, QD, pos_err, rot_err, D)
-    metrics.update({"time_scale": scale, "ik_us_per_step": ik.step_us,
+    metrics.update({"time_scale": scale, "ik_us_per_step": ik.step_us, "ik_us_per_step_wall": ik.step_us_wall,
                     "network_iterations_per_step": ik.network_iterations,
                     "ik_velocity_limited_steps": ik.velocity_limited,
                     "clipped_samples": int(mask.sum()),
