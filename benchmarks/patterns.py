@@ -95,12 +95,21 @@ def knot_curve(s: StrokeSet, folds, counts) -> dict:
     return {k: v / len(folds) for k, v in out.items()}
 
 
-def generalisation(s: StrokeSet, folds, full_state: bool) -> dict:
+def loo_models(s: StrokeSet, folds) -> dict:
+    """Leave-one-out PatternSets (10 knots) and the mean learn time per fold (s)."""
+    models, t = {}, 0.0
+    for j in folds:
+        t0 = time.perf_counter()
+        models[j] = learn(subset(s, [i for i in range(len(s)) if i != j]), n_knots=10)
+        t += time.perf_counter() - t0
+    return {"models": models, "seconds": t / max(len(models), 1)}
+
+
+def generalisation(s: StrokeSet, models: dict, full_state: bool) -> dict:
     """Mean (phase RMSE, hit error) per method over held-out strokes."""
     methods = ("lwr+condition", "lwr", "condition", "ridge")
     res = {m: [] for m in methods + ("mean stroke shifted",)}
-    for j in folds:
-        ps = learn(subset(s, [i for i in range(len(s)) if i != j]), n_knots=10)
+    for j, ps in models.items():
         a = align_strokes(subset(s, [j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
         h = ps.hit_index
         truth, q = a.features[0, :, :3], a.quaternions[0]
@@ -142,20 +151,17 @@ def main(argv=None) -> int:
     t_all = time.perf_counter()
 
     print("== 1. held-out stroke from its pattern (knots refit to it), 10 knots ==")
+    sessions = {}
     for seed in args.seeds:
         s = session_strokes(seed)
         k = len(s)
-        folds = range(min(args.folds, k))
-        errs, t_learn = [], 0.0
-        for j in folds:
-            t0 = time.perf_counter()
-            ps = learn(subset(s, [i for i in range(k) if i != j]), n_knots=10)
-            t_learn += time.perf_counter() - t0
-            errs.append(stroke_error(ps.fit_stroke(s, j), s, j))
-        e = np.array(errs)
+        loo = loo_models(s, range(min(args.folds, k)))
+        sessions[seed] = (s, loo)
+        e = np.array([stroke_error(ps.fit_stroke(s, j), s, j) for j, ps in loo["models"].items()])
+        ps = next(iter(loo["models"].values()))
         print(f"  session seed {seed}: {k} strokes, LOO over {len(e)}: position RMSE mean {1e3 * e[:, 0].mean():.3f} mm"
               f" (max {1e3 * e[:, 0].max():.3f}; target <= 3), orientation RMSE mean {e[:, 1].mean():.4f} deg "
-              f"(max {e[:, 1].max():.4f}; target <= 1.5); learn {t_learn / len(e):.2f} s per fold")
+              f"(max {e[:, 1].max():.4f}; target <= 1.5); learn {loo['seconds']:.2f} s per fold")
         print(f"    PCA {ps.pca.n_components_} modes ({100 * ps.info['explained_variance_kept']:.2f}%), compaction keeps "
               f"{100 * ps.info['compaction_ratio']:.1f}% of the points, knots at grid {ps.knot_indices.tolist()} "
               f"(hit {ps.hit_index})")
@@ -177,16 +183,16 @@ def main(argv=None) -> int:
             plot_explained_variance(full).savefig(args.figures / "explained_variance.png", dpi=110)
 
     print("\n== 2. generalisation to a held-out stroke's hitting point (phase-grid RMSE) ==")
-    s = session_strokes(args.seeds[0])
-    folds = range(min(args.folds, len(s)))
-    print(f"  simulated session seed {args.seeds[0]} ({len(folds)} held-out strokes; targets: <= 15 mm, <= 5 mm at the "
-          "hit, >= 2x better than the shifted mean)")
-    print_generalisation("hitting position only", generalisation(s, folds, full_state=False))
+    s, loo = sessions[args.seeds[0]]
+    print(f"  simulated session seed {args.seeds[0]} ({len(loo['models'])} held-out strokes; targets: <= 15 mm, "
+          "<= 5 mm at the hit, >= 2x better than the shifted mean)")
+    print_generalisation("hitting position only", generalisation(s, loo["models"], full_state=False))
     print_generalisation("full hitting state (position, orientation, velocity, motion interval, initial/final poses)",
-                         generalisation(s, folds, full_state=True))
+                         generalisation(s, loo["models"], full_state=True))
     fam = family_strokes(50, seed=0)
     print("  synthetic family whose shape depends on the hitting point (tests/patterns/test_patterns_family.py):")
-    print_generalisation("hitting position only", generalisation(fam, range(0, 50, 2), full_state=False))
+    print_generalisation("hitting position only", generalisation(fam, loo_models(fam, range(0, 50, 2))["models"],
+                                                                 full_state=False))
 
     print("\n== 3. retarget, export ==")
     ps = learn(s, n_knots=10)

@@ -111,8 +111,8 @@ def condition_on_hit(prior_mean: np.ndarray, prior_cov: np.ndarray, hit_mean: np
         How each mode moves the observed features.
     target : ndarray, shape (c,)
         Requested hit features.
-    noise : float
-        Observation standard deviation (same units as ``target``).
+    noise : float or ndarray, shape (c,)
+        Observation standard deviation (same units as ``target``), one for all rows or per row.
 
     Returns
     -------
@@ -120,7 +120,7 @@ def condition_on_hit(prior_mean: np.ndarray, prior_cov: np.ndarray, hit_mean: np
         Posterior mean and covariance.
     """
     h = np.asarray(hit_modes, dtype=float)
-    s = h @ prior_cov @ h.T + noise**2 * np.eye(h.shape[0])
+    s = h @ prior_cov @ h.T + np.diag(np.broadcast_to(np.asarray(noise, dtype=float) ** 2, (h.shape[0],)))
     gain = np.linalg.solve(s, h @ prior_cov).T                  # (m, c)
     innovation = np.asarray(target, dtype=float) - (hit_mean + h @ prior_mean)
     return prior_mean + gain @ innovation, prior_cov - gain @ h @ prior_cov
@@ -182,11 +182,12 @@ class ScorePredictor:
         ----------
         x : array (d,)
             Input (hit position first).
-        constraint : (ndarray (c, m), ndarray (c,), ndarray (c,)), optional
-            Linear observation ``(H, offset, target)`` of the stroke, ``offset + H s = target``
-            (e.g. hit, start and end poses); used by the conditioning methods.
+        constraint : (ndarray (c, m), ndarray (c,), ndarray (c,)[, ndarray (c,)]), optional
+            Linear observation ``(H, offset, target[, sigma])`` of the stroke, ``offset + H s = target``
+            with per-row standard deviation ``sigma`` (e.g. hit, start and end poses); used by the
+            conditioning methods.
         noise : float
-            Observation standard deviation (m, rad).
+            Observation standard deviation when the constraint carries none.
         """
         x = np.asarray(x, dtype=float).reshape(1, -1)
         if x.shape[1] != self.X_.shape[1]:
@@ -199,8 +200,9 @@ class ScorePredictor:
         else:
             s, cov, d = self.score_map_.predict(x)[0], self.residual_cov_, self.duration_map_.predict(x)[0]
         if self.method != "lwr" and constraint is not None:
-            h, offset, target = constraint
-            s, _ = condition_on_hit(s, cov, offset, h, target, noise)
+            h, offset, target = constraint[:3]
+            sigma = constraint[3] if len(constraint) > 3 else noise
+            s, _ = condition_on_hit(s, cov, offset, h, target, sigma)
         return s, d
 
 

@@ -135,8 +135,9 @@ class PatternSet:
                                                                self.pca.explained_variance_)
         return self._predictors[key]
 
-    def constraint(self, observations, times: np.ndarray | None = None):
-        """Linear observation ``(H (c, m), offset (c,), target (c,))`` of the scores.
+    def constraint(self, observations, times: np.ndarray | None = None, sigma_position: float = 0.005,
+                   sigma_rotation: float = 0.25, sigma_velocity: float = 0.05):
+        """Linear observation ``(H (c, m), offset (c,), target (c,), sigma (c,))`` of the scores.
 
         Parameters
         ----------
@@ -145,9 +146,13 @@ class PatternSet:
         times : ndarray, shape (n,), optional
             Grid times (s), needed for velocity observations (a velocity is the cubic-spline
             derivative of the grid positions, linear in the scores).
+        sigma_position, sigma_rotation, sigma_velocity : float
+            Observation standard deviations (m, rad, m/s). Orientation is a weak observation by
+            default: in the simulated sessions conditioning hard on orientations made the
+            synthesised positions worse (the retarget then sets the requested orientations exactly).
         """
         comps, mean = self.pca.components_, self.pca.mean_
-        rows, offs, targets = [], [], []
+        rows, offs, targets, sig = [], [], [], []
         for ob in observations:
             idx, pos, q = ob[:3]
             vel = ob[3] if len(ob) > 3 else None
@@ -155,16 +160,19 @@ class PatternSet:
                 rows.append(comps[:, idx, :3].T)
                 offs.append(mean[idx, :3])
                 targets.append(np.asarray(pos, dtype=float).reshape(3))
+                sig.append(np.full(3, sigma_position))
             if q is not None:
                 rows.append(comps[:, idx, 3:].T)
                 offs.append(mean[idx, 3:])
                 targets.append(to_rotvec(np.asarray(q, dtype=float).reshape(4), self.q_ref))
+                sig.append(np.full(3, sigma_rotation))
             if vel is not None:
                 d = CubicSpline(times, np.eye(len(times)))(times[idx], 1)          # (n,)
                 rows.append(np.einsum("j,mjc->cm", d, comps[:, :, :3]))
                 offs.append(d @ mean[:, :3])
                 targets.append(np.asarray(vel, dtype=float).reshape(3))
-        return np.concatenate(rows), np.concatenate(offs), np.concatenate(targets)
+                sig.append(np.full(3, sigma_velocity))
+        return np.concatenate(rows), np.concatenate(offs), np.concatenate(targets), np.concatenate(sig)
 
     def synthesize(self, hit_position, hit_quaternion=None, hit_velocity=None, start_pose=None, end_pose=None,
                    hit_time: float | None = None, duration: float | None = None,

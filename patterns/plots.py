@@ -40,7 +40,15 @@ def plot_strokes_vs_patterns(strokes: StrokeSet, patternset: PatternSet, n: int 
         kp = pat.knot_positions
         ax_pat.scatter(kp[:, 0], kp[:, 1], kp[:, 2], color=col, s=14, depthshade=False)
         ax_pat.scatter(*kp[pat.hit_knot], color=col, marker="*", s=90, edgecolor="k", depthshade=False)
+    pts = strokes.records[list(idx), :, :3].reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 0.05 * (hi - lo).max()
     for ax, title in ((ax_raw, "raw strokes"), (ax_pat, f"patterns ({len(patternset.knot_indices)} knots, ★ = hit)")):
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_zlim(lo[2] - pad, hi[2] + pad)
+        ax.set_box_aspect(tuple(hi - lo + 2 * pad))
+        ax.view_init(elev=25, azim=-60)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
