@@ -36,7 +36,6 @@ from .strapdown import integrate, integrate_backward
 from .trajectory import Trajectory
 
 MODES = ("fused", "optical", "inertial")
-_MAD = 1.4826
 
 
 @dataclass
@@ -121,59 +120,123 @@ def _imu_noise(rec, t, gyro, accel) -> dict:
     return out
 
 
-def _robust_var(x):
-    x = x[np.isfinite(x)]
-    if len(x) < 10:
+def _matched_variance(nu, hph, floor, cap=25.0):
+    """Measurement variance ``r`` with ``mean(min(ν² / (hph + r), cap)) = 1`` (bisection in log r).
+
+    Normalising each innovation by its own predicted variance makes the estimate insensitive to how
+    the filter's uncertainty varies over the windows; the cap trims outliers (spurious matches).
+    """
+    ok = np.isfinite(nu) & np.isfinite(hph)
+    nu2, hph = nu[ok] ** 2, np.maximum(hph[ok], 0.0)
+    if len(nu2) < 10:
         return None
-    return float((_MAD * np.median(np.abs(x - np.median(x)))) ** 2)
+    f = lambda r: np.mean(np.minimum(nu2 / (hph + r), cap)) - 1.0
+    lo, hi = np.log(floor**2), np.log(max(float(np.max(nu2)), floor**2 * 4))
+    if f(np.exp(lo)) <= 0:
+        return floor**2
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(np.exp(mid)) > 0 else (lo, mid)
+    return float(np.exp(0.5 * (lo + hi)))
 
 
-def _matched_noise(fwd, floor) -> np.ndarray | None:
-    """Covariance matching: robust innovation variance minus the predicted part, per component."""
-    nu, hph = fwd.innov.get("nu"), fwd.innov.get("hph")
-    if nu is None:
+def _matched_noise(records, floor) -> np.ndarray | None:
+    """Covariance matching of the measurement noise, per component (standard deviations).
+
+    ``records`` is a list of ``(nu, hph, settled)``, one per calibration window. Each window gives
+    its own estimate; a window whose filter lost track (more than 10 % of its normalised
+    innovations beyond the trimming cap) is dropped, and the median over the rest is returned.
+    Everything the filter's process model leaves unexplained (IMU scale and alignment errors,
+    timing) is attributed to the measurement, which keeps the filter consistent on real data.
+    """
+    per_window = []
+    for nu_w, hph_w, settled in records:
+        nu = nu_w[settled].reshape(-1, nu_w.shape[-1])
+        hph = hph_w[settled].reshape(-1, hph_w.shape[-1])
+        est = [_matched_variance(nu[:, k], hph[:, k], floor[k]) for k in range(nu.shape[1])]
+        if any(e is None for e in est):
+            continue
+        est = np.array(est)
+        with np.errstate(invalid="ignore", over="ignore"):
+            z2 = nu**2 / (hph + est)
+        if np.mean(~(z2 <= 25.0)) > 0.1:
+            continue
+        per_window.append(est)
+    if not per_window:
         return None
-    nu = nu.reshape(-1, nu.shape[-1])
-    hph = hph.reshape(-1, hph.shape[-1])
-    out = []
-    for k in range(nu.shape[1]):
-        var = _robust_var(nu[:, k])
-        if var is None:
-            return None
-        h = hph[:, k][np.isfinite(hph[:, k])]
-        out.append(max(var - float(np.median(h)), floor[k] ** 2))
-    return np.sqrt(np.array(out))
+    return np.sqrt(np.median(np.array(per_window), axis=0))
 
 
-def _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, window, iterations=2) -> dict:
-    """Estimate the optical measurement noise on the first ``window`` s (covariance matching)."""
-    sel = t <= init.t + window
-    if sel.sum() < 10:
+def _calibration_windows(t, obs, t_start, length, count) -> list:
+    """Up to ``count`` windows ``(t0, t1)`` of ``length`` s spread over the session, each starting at
+    an optical pose (so the filter can be started there)."""
+    ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & (obs.t >= t_start) & (obs.t <= t[-1])
+    tp = obs.t[ok]
+    if len(tp) == 0:
+        return []
+    span = t[-1] - tp[0]
+    starts = tp[0] + np.linspace(0.0, max(span - length, 0.0), count) if span > length else [tp[0]]
+    wins = []
+    for s in starts:
+        i = np.searchsorted(tp, s)
+        if i < len(tp) and (not wins or tp[i] >= wins[-1][1]):
+            wins.append((float(tp[i]), float(min(tp[i] + length, t[-1]))))
+    return wins
+
+
+def _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, noise, length, count=3, iterations=2,
+               settle=2.0) -> dict:
+    """Estimate the optical measurement noise by covariance matching on a few windows of the session.
+
+    Each window is filtered from its own start (the first window from the session's initial state,
+    the others from the optical pose there); the first ``settle`` s of each are not used.
+    """
+    wins = _calibration_windows(t, obs, init.t, length, count)
+    if not wins:
         return {"estimated": False}
     gate = ekf.gate_prob
-    ekf.gate_prob = 1.0 - 1e-9          # keep (nearly) everything: the estimate is robust itself
+    ekf.gate_prob = 1.0 - 1e-9          # keep (nearly) everything: outliers are trimmed instead
     est = None
     try:
         for _ in range(iterations):
-            fwd = ekf.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
+            records = []
+            for w0, w1 in wins:
+                sel = (t >= w0 - 0.5) & (t <= w1)
+                if sel.sum() < 10:
+                    continue
+                if abs(w0 - init.t) < 1e-9:
+                    start = init
+                else:
+                    start, _ = initial_state(t[sel], gyro[sel], accel[sel], obs, rig.paddle, rig.gravity,
+                                             noise["gyro_bias_sigma"], noise["accel_bias_sigma"])
+                fwd = ekf.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity,
+                              start)
+                inn = fwd.innov
+                if kind == "pixels":
+                    frame_t = obs.t[np.asarray(obs.pix_frame)[np.argsort(obs.pix_frame, kind="stable")]]
+                else:
+                    frame_t = obs.t
+                settled = (frame_t >= start.t + settle) & (frame_t <= w1)
+                records.append((inn["nu"], inn["hph"], settled))
+            if not records:
+                break
             if kind == "pixels":
-                est = _matched_noise(fwd, [0.02, 0.02])
-                if est is None:
-                    break
-                ekf.pixel_sigma = float(np.sqrt(np.mean(est**2)))
+                est = _matched_noise(records, [0.02, 0.02])
+                if est is not None:
+                    ekf.pixel_sigma = float(np.sqrt(np.mean(est**2)))
             elif kind == "markers3d":
-                est = _matched_noise(fwd, [2e-5] * 3)
-                if est is None:
-                    break
-                ekf.marker_sigma = est
+                est = _matched_noise(records, [2e-5] * 3)
+                if est is not None:
+                    ekf.marker_sigma = est
             else:
-                est = _matched_noise(fwd, [2e-5] * 3 + [1e-5] * 3)
-                if est is None:
-                    break
-                ekf.pose_sigma = est
+                est = _matched_noise(records, [2e-5] * 3 + [1e-5] * 3)
+                if est is not None:
+                    ekf.pose_sigma = est
+            if est is None:
+                break
     finally:
         ekf.gate_prob = gate
-    return {"estimated": est is not None, "window_s": float(window)}
+    return {"estimated": est is not None, "windows": [list(w) for w in wins], "settle_s": settle}
 
 
 def _measurement_kind(obs, coupling, rig) -> str:
@@ -281,8 +344,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         ``auto``/``tight``: pixel updates for markers.csv, marker updates for markers3d.csv;
         ``loose``: always the optical pose.
     calibration_window : float
-        Longest measurement-noise calibration pass (s; at most a quarter of the session, at least
-        10 s); 0 = use the filter's defaults.
+        Total length (s) of the measurement-noise calibration windows (three, spread over the
+        session; each at most 10 % of it, at least 4 s); 0 = use the filter's defaults.
     **filter_params
         Passed to :class:`mocap.eskf.ErrorStateKF` (override noise, gate, ...).
 
@@ -350,9 +413,9 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     stages = {"optical_observations_s": time.process_time() - clock}
     c0 = time.process_time()
     if calibration_window > 0 and not user_noise:
-        # at most a quarter of the session (but at least 10 s): the pass costs that fraction
-        window = min(calibration_window, max(10.0, 0.25 * (t[-1] - init.t)))
-        info["noise_calibration"] = _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, window)
+        # three windows spread over the session, together at most ~30 % of it (at least 4 s each)
+        length = min(calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
+        info["noise_calibration"] = _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, noise, length)
     stages["noise_calibration_s"] = time.process_time() - c0
     say(0.2)
     blobs = None
