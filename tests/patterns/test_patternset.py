@@ -84,3 +84,19 @@ def test_bad_learning_input_is_refused():
     with pytest.raises(InputError, match="NaN or inf in stroke 4") as exc:
         learn(bad)
     assert exc.value.field == "velocities"
+
+
+def test_simulated_session_held_out_strokes_from_their_patterns():
+    from mocap.simulate import simulate_session
+    from mocap.trajectory import Trajectory
+    from segment.resample import resample_strokes
+
+    rec = simulate_session(n_strokes=14, seed=5)
+    s = resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
+    for j in (0, 7):
+        ps = learn(subset(s, [i for i in range(len(s)) if i != j]), n_knots=10)
+        pat = ps.fit_stroke(s, j)
+        tr = pat.evaluate(s.times[j] - s.times[j, 0])
+        pos = np.sqrt(np.mean(np.sum((tr.p - s.records[j, :, :3]) ** 2, axis=1)))
+        ang = np.rad2deg(np.sqrt(np.mean(quat.angle_between(tr.q, s.quaternions[j]) ** 2)))
+        assert pos < 3e-3 and ang < 1.5
