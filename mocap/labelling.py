@@ -16,10 +16,13 @@ from itertools import permutations
 
 import numpy as np
 
+from .errors import InputError
 from .pose import kabsch
 
 MAX_CANDIDATES = 10
 """Candidates per frame considered (lowest reprojection error first)."""
+MAX_MARKERS = 6
+"""Largest marker count labelled from unlabelled blobs (the tuple search grows as P!/(P-M)!)."""
 
 
 @dataclass
@@ -144,6 +147,9 @@ class MarkerLabeller:
         """
         model = self.model
         M = len(model)
+        if M > MAX_MARKERS:
+            raise InputError(f"labelling unlabelled blobs supports at most {MAX_MARKERS} markers, the paddle has {M}",
+                             field="paddle.markers")
         F = n_frames
         X = np.asarray(X, dtype=float)
         views = np.asarray(views, dtype=int).reshape(len(X), -1)
@@ -176,11 +182,17 @@ class MarkerLabeller:
         if P < M or F == 0:
             return out
         T = np.array(list(permutations(range(P), M)), dtype=int)       # (n_t, M)
-        err = D[:, T[:, iu], T[:, ju]] - Dm[iu, ju]                      # (F,n_t,npairs)
-        bad = conflict[:, T[:, iu], T[:, ju]].any(-1) | ~np.isfinite(err).all(-1) | (np.abs(err) > self.gate).any(-1)
-        chi2 = np.where(bad, np.inf, np.sum(err ** 2, -1) / self.sigma ** 2)
-        best = np.argmin(chi2, axis=1)
-        has = np.isfinite(chi2[np.arange(F), best])
+        best = np.zeros(F, dtype=int)
+        has = np.zeros(F, dtype=bool)
+        step = max(1, int(4e6 // (len(T) * len(iu))))                   # bounded memory
+        for a in range(0, F, step):
+            b = min(F, a + step)
+            err = D[a:b, T[:, iu], T[:, ju]] - Dm[iu, ju]                # (f,n_t,npairs)
+            bad = conflict[a:b, T[:, iu], T[:, ju]].any(-1) | ~np.isfinite(err).all(-1) | \
+                (np.abs(err) > self.gate).any(-1)
+            chi2 = np.where(bad, np.inf, np.sum(err ** 2, -1) / self.sigma ** 2)
+            best[a:b] = np.argmin(chi2, axis=1)
+            has[a:b] = np.isfinite(chi2[np.arange(b - a), best[a:b]])
         tau = T[best]                                                    # (F,M) slots
         # Costs of the M! relabellings of the chosen point set (plus LED-cone term).
         perms, comp, inv = _perm_tables(M)
