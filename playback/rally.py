@@ -314,8 +314,6 @@ class RallyConfig:
         The contact simulation runs from this long before the predicted hit to this long after (s).
     weighting : str
         IK weighting of the replay.
-    ilc_iterations, ilc_gain : int, float
-        Iterative-learning corrections of the replay (see :meth:`Rally._replay`).
     """
 
     target: tuple = (1.95, 0.0)
@@ -328,8 +326,6 @@ class RallyConfig:
     physics_hz: float = 2000.0
     contact_window: float = 0.04
     weighting: str = "limits"
-    ilc_iterations: int = 0
-    ilc_gain: float = 1.0
 
 
 @dataclass
@@ -409,34 +405,15 @@ class Rally:
         return new, sol
 
     def _replay(self, grid, P, Q):
-        """Replay the desired paddle poses on the arm, with ``ilc_iterations`` of iterative learning.
-
-        Each iteration (seed 003's iterative learning control) commands ``desired + (desired -
-        actual)`` of the previous replay (positions; orientations by the rotation error), which
-        compensates the servo lag of the arm's position control at the hit.
-        """
+        """Replay the desired paddle poses (table frame) on the arm at the control rate, without
+        time scaling (the hitting time must be kept)."""
         from .replay import replay
 
         cfg = self.config
-        cmd_p, cmd_q = P, Q
-        for it in range(cfg.ilc_iterations + 1):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                rep = replay(_trajectory_from_pose(grid, cmd_p, cmd_q), self.arm, weighting=cfg.weighting,
-                             rate_hz=cfg.rate_hz, max_time_scale=1.0)
-            n = len(rep.t)
-            if it == cfg.ilc_iterations:
-                break
-            cmd_p = cmd_p.copy()
-            cmd_q = cmd_q.copy()
-            cmd_p[:n] = cmd_p[:n] + cfg.ilc_gain * (P[:n] - rep.p)
-            err = quat.log(quat.multiply(Q[:n], quat.conjugate(quat.make_continuous(rep.quat))))
-            cmd_q[:n] = quat.normalize(quat.multiply(quat.exp(cfg.ilc_gain * err), cmd_q[:n]))
-        # report the tracking against the plan, not against the last (corrected) command
-        rep.desired = _trajectory_from_pose(grid[:n], P[:n], Q[:n])
-        rep.pos_err = np.linalg.norm(rep.p - P[:n], axis=1)
-        rep.rot_err = quat.angle_between(quat.make_continuous(rep.quat), Q[:n])
-        return rep
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")          # clipping warnings: the metrics report them
+            return replay(_trajectory_from_pose(grid, P, Q), self.arm, weighting=cfg.weighting,
+                          rate_hz=cfg.rate_hz, max_time_scale=1.0)
 
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:
         """Play one served ball (a one-ball :class:`~playback.pitcher.Serves`)."""
