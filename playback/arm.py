@@ -61,7 +61,7 @@ def _rpy_matrix(rpy) -> np.ndarray:
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of ``(n, 3)`` arrays (``np.cross`` is ~10× slower on small arrays)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
     ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
     bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
     out[..., 0] = ay * bz - az * by
@@ -411,15 +411,19 @@ class Arm:
         pb = self._pb
         c = self.client
         if self._body_boxes is None:   # the body is the fixed base: its boxes never move
-            self._body_boxes = {b: np.array(pb.getAABB(self.body, b, physicsClientId=c)) for b in self.body_link_indices}
+            self._body_boxes = [(b, tuple(pb.getAABB(self.body, b, physicsClientId=c)))
+                                for b in self.body_link_indices]
+        d2 = max_distance * max_distance
         out = []
         for a in self.arm_link_indices:
-            box = np.array(pb.getAABB(self.body, a, physicsClientId=c))
+            (ax0, ay0, az0), (ax1, ay1, az1) = pb.getAABB(self.body, a, physicsClientId=c)
             best = None
-            for b, bbox in self._body_boxes.items():
+            for b, ((bx0, by0, bz0), (bx1, by1, bz1)) in self._body_boxes:
                 # axis-aligned boxes contain the shapes: their gap is a lower bound of the distance
-                gap = np.maximum(np.maximum(bbox[0] - box[1], box[0] - bbox[1]), 0.0)
-                if gap @ gap >= max_distance * max_distance:
+                gx = max(bx0 - ax1, ax0 - bx1, 0.0)
+                gy = max(by0 - ay1, ay0 - by1, 0.0)
+                gz = max(bz0 - az1, az0 - bz1, 0.0)
+                if gx * gx + gy * gy + gz * gz >= d2:
                     continue
                 for r in pb.getClosestPoints(self.body, self.body, max_distance, linkIndexA=a, linkIndexB=b,
                                              physicsClientId=c):

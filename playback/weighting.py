@@ -89,8 +89,10 @@ class BodyCollisionWeighting:
     previous_ : ndarray or None
         |∂P/∂q| at the previous call.
     distance_ : float
-        Minimum arm–body distance at the last query (m; 2 × ``influence`` if none nearer).
+        Minimum arm–body distance at the last query (m; d₀ + LOOKAHEAD · max_motion if none nearer).
     """
+
+    LOOKAHEAD = 3
 
     def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4,
                  max_motion: float = 0.02):
@@ -115,14 +117,16 @@ class BodyCollisionWeighting:
         Calls may skip the pybullet query while the arm is provably outside the influence distance:
         the body distance changes by at most ``max_motion`` (m) per call (a bound on the paddle and
         link speeds over one control step), so after a query at distance d the next
-        ⌊(d − d₀) / max_motion⌋ calls return zeros.
+        ⌊(d − d₀) / max_motion⌋ calls return zeros (pairs are queried up to
+        d₀ + ``LOOKAHEAD`` · max_motion).
         """
         g = np.zeros(len(q))
         if self._skip > 0:
             self._skip -= 1
             return g
-        contacts = self.arm.body_contacts(q, 2.0 * self.influence)
-        self.distance_ = min((c[0] for c in contacts), default=2.0 * self.influence)
+        reach = self.influence + self.LOOKAHEAD * self.max_motion
+        contacts = self.arm.body_contacts(q, reach)
+        self.distance_ = min((c[0] for c in contacts), default=reach)
         if self.max_motion > 0:
             self._skip = max(0, int((self.distance_ - self.influence) / self.max_motion))
         for d, link, point, normal in contacts:
