@@ -24,7 +24,8 @@ def add_arguments(p):
                    help="pattern index (0-based); omit with --hit to synthesise a stroke for the hitting point")
     p.add_argument("--format", choices=["csv", "json"], default="csv", help="file format (default csv)")
     p.add_argument("--rate", type=float, default=200.0, help="servo rate, Hz (default 200 = 5 ms)")
-    p.add_argument("--hit", type=str, default=None, help="hitting point X,Y,Z (m, table frame)")
+    p.add_argument("--hit", type=str, default=None,
+                   help="hitting point X,Y,Z (m, table frame); write --hit=X,Y,Z when X is negative")
     p.add_argument("--at", type=float, default=None, help="hitting time after the stroke start (s)")
     p.add_argument("--out", type=Path, required=True, help="file to write")
 
