@@ -66,8 +66,9 @@ def main():
     if hits:
         print(f"  arm tracking at the hit: median {1000 * np.median(hits):.1f} mm, {np.degrees(np.median(rots)):.2f} deg")
     clock = {k: sum(b.detail.get("timing", {}).get(k, 0.0) for b in res.balls) for k in ("predict", "plan", "replay", "contact")}
-    print(f"  speed: {res.wall_time:.1f} s compute for {res.simulated_time:.1f} s of ball time = "
-          f"{s['real_time_factor']:.2f}x real time (target >= 5x; rough, shared machine)")
+    print(f"  speed: {res.simulated_time:.1f} s of ball time (serve to landing) in {res.wall_time:.1f} s wall / "
+          f"{res.cpu_time:.1f} s CPU = {s['real_time_factor']:.2f}x real time by the wall clock, "
+          f"{s['real_time_factor_cpu']:.2f}x by CPU time (target >= 5x; rough, shared machine)")
     print("  compute split: " + ", ".join(f"{k} {100 * v / res.wall_time:.0f} %" for k, v in clock.items()))
     reasons = [b.detail.get("reason") for b in res.balls if b.detail.get("reason")]
     if reasons:

@@ -319,7 +319,7 @@ class RallyConfig:
     target: tuple = (1.95, 0.0)
     hit_x: float = HIT_X
     net_height: float = 0.40
-    replan_period: float = 0.05
+    replan_period: float = 0.08
     last_replan_lead: float = 0.06
     post_hit: float | None = None
     rate_hz: float = 200.0
@@ -483,7 +483,10 @@ class Rally:
         row["pred_err_m"] = float(np.linalg.norm(last_pred.p_hit - p_hit_true))
         row["pred_err_s"] = float(last_pred.t_hit - t_hit_true)
         c0 = tic()
-        rep = self._replay(grid, P, Q)
+        # the arm is replayed up to just after the contact window: the rest of the follow-through
+        # (planned, smooth) cannot change the ball
+        keep = grid <= last_pred.t_hit + cfg.contact_window + 0.05
+        rep = self._replay(grid[keep], P[keep], Q[keep])
         clock["replay"] += tic() - c0
         c0 = tic()
         # actual paddle twist from the joint velocities (J q̇)
@@ -516,14 +519,14 @@ class Rally:
         rng = np.random.default_rng(seed)
         serves = self.pitcher.serve(balls, seed=rng)
         results = []
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), time.process_time()
         for i in range(balls):
             results.append(self.play_ball(serves.subset(slice(i, i + 1)), i, seed=rng))
             if progress is not None:
                 progress((i + 1) / balls, f"ball {i + 1}/{balls}")
-        wall = time.perf_counter() - t_start
+        wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
         return RallyResult(pd.DataFrame([r.row for r in results], columns=RALLY_COLUMNS), results, wall,
-                           self.config, self.pitcher.describe(), self.paddle_model)
+                           self.config, self.pitcher.describe(), self.paddle_model, cpu)
 
 
 @dataclass
@@ -536,10 +539,12 @@ class RallyResult:
         One row per ball, :data:`RALLY_COLUMNS`.
     balls : list of BallResult
     wall_time : float
-        Compute time (s).
+        Compute time (s, wall clock).
     config : RallyConfig
     serve_distribution : str
     paddle_model : PaddleModel
+    cpu_time : float
+        Compute time (s, CPU time of this process: fairer than the wall clock on a shared machine).
     """
 
     table: pd.DataFrame
@@ -548,6 +553,7 @@ class RallyResult:
     config: RallyConfig
     serve_distribution: str
     paddle_model: PaddleModel
+    cpu_time: float | None = None
 
     @property
     def simulated_time(self) -> float:
@@ -575,6 +581,8 @@ class RallyResult:
             "pred_err_s_abs_max": float(np.nanmax(np.abs(t["pred_err_s"]))),
             "wall_time_s": self.wall_time,
             "real_time_factor": self.simulated_time / self.wall_time if self.wall_time > 0 else None,
+            "cpu_time_s": self.cpu_time,
+            "real_time_factor_cpu": self.simulated_time / self.cpu_time if self.cpu_time else None,
             "serve_distribution": self.serve_distribution,
             "target": list(self.config.target),
             "paddle_model": {"restitution": self.paddle_model.restitution, "friction": self.paddle_model.friction},
