@@ -244,13 +244,19 @@ class OpticalTracker:
     prediction_gate : float
         Largest distance (m) of a triangulated point from a predicted marker to take its label; a
         pose from a prediction must land within twice this distance of it.
+    outlier_px : float
+        Largest raw-pixel residual of any observation from its frame's fitted pose; a labelled
+        marker that violates it (a ghost match) is dropped and the frame re-posed from the rest.
     pixel_sigma : float, optional
         Pixel noise (px) for ``pose_cov``; default: estimated from the residuals.
     """
 
+    _led_axis = None
+    _led_half_angle = np.pi
+
     def __init__(self, epipolar_gate=2.0, reprojection_gate=2.5, max_rms=2.0, sigma_distance=0.0015,
-                 distance_gate=0.012, refine=True, pixel_gate=6.0, predicted_pixel_gate=15.0, max_gap=10,
-                 prediction_gate=0.03, pixel_sigma=None):
+                 distance_gate=0.012, refine=True, pixel_gate=3.0, predicted_pixel_gate=15.0, max_gap=10,
+                 prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None):
         self.epipolar_gate = epipolar_gate
         self.reprojection_gate = reprojection_gate
         self.max_rms = max_rms
@@ -261,6 +267,7 @@ class OpticalTracker:
         self.predicted_pixel_gate = predicted_pixel_gate
         self.max_gap = max_gap
         self.prediction_gate = prediction_gate
+        self.outlier_px = outlier_px
         self.pixel_sigma = pixel_sigma
 
     def track(self, rig, t: np.ndarray, uv: np.ndarray) -> OpticalObservations:
@@ -281,6 +288,7 @@ class OpticalTracker:
         cams = rig.cameras
         paddle = rig.paddle
         paddle.check_geometry()
+        self._led_axis, self._led_half_angle = paddle.led_axis, paddle.led_half_angle
         model = paddle.markers
         F, C, B, _ = uv.shape
         M = len(model)
@@ -300,8 +308,23 @@ class OpticalTracker:
         R, tt = kabsch(model, np.where(full[:, None, None], markers, np.nan))
         H = np.zeros((F, 6, 6))
         rms_px = np.full(F, np.nan)
+        ghosts = np.zeros(0, dtype=int)
         if self.refine:
             R, tt, H, rms_px = self._refine(R, tt, model, cams, xy, obs_blob, full)
+            # a ghost match that fits the distances but not the rigid body: its observations
+            # disagree with the fitted pose → drop that marker and leave the frame to the partial step
+            res = self._residuals(cams, uv, obs_blob, R, tt, model, np.flatnonzero(full))
+            bad_obs = res > self.outlier_px                                           # (n,C,M)
+            fi = np.flatnonzero(full)[bad_obs.any((1, 2))]
+            if len(fi):
+                badm = bad_obs[bad_obs.any((1, 2))].any(1)                            # (k,M)
+                ff, mm = np.nonzero(badm)
+                ff = fi[ff]
+                markers[ff, mm] = np.nan
+                obs_blob[ff, :, mm] = -1
+                ghosts = lab.candidate[ff, mm]
+                lab.candidate[ff, mm] = -1
+                full[fi] = False
         p = np.where(full[:, None], tt, np.nan)
         q = np.full((F, 4), np.nan)
         if full.any():
@@ -311,6 +334,7 @@ class OpticalTracker:
         # reprojection error — then label the remaining gap frames from interpolated poses.
         used = np.zeros(len(cand.frame), dtype=bool)
         used[lab.candidate[lab.candidate >= 0]] = True
+        used[ghosts] = True                                      # never relabel a rejected ghost
         state = dict(p=p, q=q, H=H, rms=rms_px, markers=markers, obs=obs_blob, used=used)
         posed = full.copy()
         tried = full.copy()
@@ -381,13 +405,11 @@ class OpticalTracker:
             Rp, tp, Hp, rp = self._refine(Ri, pp[ii], model, cams, xy[ii], obs_blob[ii], np.ones(len(ii), bool),
                                           iterations=5)
             # every observation must agree with the pose (a wrongly gated blob must not slip in)
-            b = np.where(obs_blob[ii] >= 0, obs_blob[ii], 0)
-            C = obs_blob.shape[1]
-            pts = uv[ii[:, None, None], np.arange(C)[None, :, None], b]          # (n,C,M,2)
-            X = np.einsum("nij,mj->nmi", Rp, model) + tp[:, None]
-            proj = np.stack([cam.project(X) for cam in cams], 1)
-            res = np.where(obs_blob[ii] >= 0, np.linalg.norm(pts - proj, axis=-1), 0.0)
-            ok = (rp < self.max_rms) & (res.max((1, 2)) < self.pixel_gate / 2) & \
+            full_rp = np.full((F, 3, 3), np.nan)
+            full_tp = np.full((F, 3), np.nan)
+            full_rp[ii], full_tp[ii] = Rp, tp
+            res = self._residuals(cams, uv, obs_blob, full_rp, full_tp, model, ii)
+            ok = (rp < self.max_rms) & (res.max((1, 2)) < self.outlier_px) & \
                 (np.linalg.norm(tp - pp[ii], axis=1) < 2 * self.prediction_gate)
             g = ii[ok]
             st["p"][g] = tp[ok]
@@ -395,7 +417,15 @@ class OpticalTracker:
             st["H"][g] = Hp[ok]
             st["rms"][g] = rp[ok]
             good[g] = True
-        # frames left without a pose keep only pixel observations close to the prediction
+        # 3-D labels made here must agree with the frame's pose (or, without one, closely with the
+        # prediction); frames left without a pose keep only pixel observations close to the prediction
+        ref = np.where(good[:, None, None], quat.rotate(np.where(good[:, None], st["q"], quat.IDENTITY)[:, None], model)
+                       + np.where(good[:, None], st["p"], 0)[:, None], pred)
+        tol = np.full(F, self.prediction_gate / 3)
+        kf, km = cand.frame[k], lab3[lab3 >= 0]
+        off = ~(np.linalg.norm(markers[kf, km] - ref[kf, km], axis=-1) < tol[kf])
+        markers[kf[off], km[off]] = np.nan
+        obs_blob[kf[off], :, km[off]] = -1
         bad = idx[~good[idx]]
         if len(bad):
             self._prune_pixels(cams, uv, obs_blob, pp, qp, bad, model, self.pixel_gate)
@@ -407,6 +437,16 @@ class OpticalTracker:
         pts = xy[np.arange(F)[:, None, None], np.arange(C)[None, :, None], b]       # (F,C,M,2)
         mask = (obs_blob >= 0) & full[:, None, None]
         return refine_pose_reprojection(R, tt, model, cams, pts, mask, iterations=iterations)
+
+    def _residuals(self, cams, uv, obs_blob, R, t, model, idx):
+        """Raw-pixel residuals (n,C,M) of the labelled observations of frames ``idx`` (0 where none)."""
+        C = obs_blob.shape[1]
+        ob = obs_blob[idx]
+        b = np.where(ob >= 0, ob, 0)
+        pts = uv[idx[:, None, None], np.arange(C)[None, :, None], b]                # (n,C,M,2)
+        X = model @ np.swapaxes(R[idx], 1, 2) + t[idx][:, None]
+        proj = np.stack([cam.project(X) for cam in cams], 1)
+        return np.where(ob >= 0, np.nan_to_num(np.linalg.norm(pts - proj, axis=-1), nan=np.inf), 0.0)
 
     def _prune_pixels(self, cams, uv, obs_blob, p, q, idx, model, gate):
         """Drop pixel observations of frames ``idx`` farther than ``gate`` from the pose's projection."""
@@ -431,11 +471,17 @@ class OpticalTracker:
         B = uv.shape[2]
         n = len(idx)
         X = quat.rotate(q[idx][:, None], model) + p[idx][:, None]
+        axis = quat.rotate(q[idx][:, None], self._led_axis) if self._led_axis is not None else None
         for c, cam in enumerate(cams):
             obs = obs_blob[idx, c]                                                    # (n,M)
             proj = cam.project(X)                                                     # (n,M,2)
             d = np.linalg.norm(uv[idx, c, None, :, :] - proj[:, :, None], axis=-1)    # (n,M,B)
             d = np.where(np.isfinite(d), d, np.inf)
+            if axis is not None:
+                # a marker whose LED points away from this camera cannot be one of its blobs
+                to = cam.center - X
+                cos = np.sum(axis * to, -1) / np.linalg.norm(to, axis=-1)
+                d = np.where((cos < np.cos(min(np.pi, self._led_half_angle + np.deg2rad(5.0))))[..., None], np.inf, d)
             taken = np.zeros((n, B), dtype=bool)
             fi, mi = np.nonzero(obs >= 0)
             taken[fi, obs[fi, mi]] = True
