@@ -17,7 +17,7 @@ _STYLE = {"optical": dict(color="tab:orange", lw=0.8, alpha=0.8),
 
 
 def plot_fusion(trajectories: dict, window: tuple | None = None) -> Figure:
-    """Position per axis over time for several estimates of the same paddle motion.
+    """Position per axis over one stroke for several estimates of the same paddle motion.
 
     Parameters
     ----------
@@ -25,45 +25,52 @@ def plot_fusion(trajectories: dict, window: tuple | None = None) -> Figure:
         E.g. ``{"optical": ..., "inertial": ..., "fused": ..., "truth": ...}``; any subset.
         Positions are the paddle origin in the world frame (m).
     window : (float, float), optional
-        Time window (s) to show; default: the first 4 s of motion of the fused (or first) trajectory.
+        Time window (s); default: 2.5 s from just before the first motion of the fused
+        (or first) trajectory — about one stroke, as in the paper's Fig. 5.
 
     Returns
     -------
     Figure
-        Three rows (x, y, z position in mm) and a fourth row with the orientation error against
-        truth (deg) where truth is given.
+        Three rows of x, y, z position (mm; the axis limits follow the fused estimate, so a
+        drifting inertial curve leaves the plot rather than flattening it) and, where truth is
+        given, rows of position error (mm) and orientation error (deg) against truth, log scale.
     """
     trajectories = {k: v for k, v in trajectories.items() if v is not None and len(v)}
     ref = trajectories.get("fused") or next(iter(trajectories.values()))
     if window is None:
-        moving = np.flatnonzero(ref.speed > 0.5)
-        start = ref.t[moving[0]] - 0.5 if len(moving) else ref.t[0]
-        window = (max(start, ref.t[0]), max(start, ref.t[0]) + 4.0)
-    has_truth = "truth" in trajectories
-    rows = 4 if has_truth else 3
-    fig = Figure(figsize=(10, 2.2 * rows), constrained_layout=True)
+        moving = np.flatnonzero(ref.speed > 0.3)
+        start = max(ref.t[moving[0]] - 0.3, ref.t[0]) if len(moving) else ref.t[0]
+        window = (start, start + 2.5)
+    truth = trajectories.get("truth")
+    rows = 5 if truth is not None else 3
+    fig = Figure(figsize=(10, 1.9 * rows + 0.6), constrained_layout=True)
     axes = fig.subplots(rows, 1, sharex=True)
-    for name, tr in trajectories.items():
-        part = tr.between(*window)
-        style = _STYLE.get(name, {})
+    parts = {name: tr.between(*window) for name, tr in trajectories.items()}
+    limits = parts.get("fused", parts.get("truth", next(iter(parts.values())))).p * 1e3
+    for name, part in parts.items():
         for k, ax in enumerate(axes[:3]):
-            ax.plot(part.t, part.p[:, k] * 1e3, label=name, **style)
+            ax.plot(part.t, part.p[:, k] * 1e3, label=name, **_STYLE.get(name, {}))
     for k, ax in enumerate(axes[:3]):
+        lo, hi = limits[:, k].min(), limits[:, k].max()
+        pad = max(0.15 * (hi - lo), 20.0)
+        ax.set_ylim(lo - pad, hi + pad)
         ax.set_ylabel(f"{'xyz'[k]} (mm)")
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", ncol=len(trajectories), fontsize=8)
+    axes[0].legend(loc="upper right", ncol=len(parts), fontsize=8)
     axes[0].set_title("Paddle position, world frame: optical vs inertial vs fused")
-    if has_truth:
-        truth = trajectories["truth"]
-        for name, tr in trajectories.items():
-            if name == "truth":
+    if truth is not None:
+        for name, part in parts.items():
+            if name == "truth" or not len(part):
                 continue
-            part = tr.between(*window)
-            err = np.rad2deg(quat.angle_between(part.q, truth.interpolate(part.t).q))
-            axes[3].plot(part.t, err, label=name, **_STYLE.get(name, {}))
-        axes[3].set_ylabel("orientation error (deg)")
-        axes[3].set_yscale("log")
-        axes[3].grid(alpha=0.3)
+            ref_part = truth.interpolate(part.t)
+            style = _STYLE.get(name, {})
+            axes[3].plot(part.t, np.linalg.norm(part.p - ref_part.p, axis=1) * 1e3, label=name, **style)
+            axes[4].plot(part.t, np.rad2deg(quat.angle_between(part.q, ref_part.q)), label=name, **style)
+        for ax, label in ((axes[3], "position error (mm)"), (axes[4], "orientation error (deg)")):
+            ax.set_ylabel(label)
+            ax.set_yscale("log")
+            ax.grid(alpha=0.3, which="both")
+        axes[3].legend(loc="upper left", ncol=3, fontsize=8)
     axes[-1].set_xlabel("time (s)")
     return fig
 

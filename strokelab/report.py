@@ -10,6 +10,7 @@ import html
 import io
 import json
 import logging
+import re
 from pathlib import Path
 
 import numpy as np
@@ -55,8 +56,16 @@ class _Page:
                           f"<figcaption>{html.escape(caption)}</figcaption></figure>")
 
     def table(self, rows: list) -> None:
-        body = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>" for k, v in rows)
-        self.parts.append(f"<table>{body}</table>")
+        """Rows of ``(name, value)``, or ``(group, name, value)`` shown under group headings."""
+        body, group = [], None
+        for row in rows:
+            if len(row) == 3:
+                if row[0] != group:
+                    group = row[0]
+                    body.append(f'<tr class="group"><th colspan="2">{html.escape(str(group))}</th></tr>')
+                row = row[1:]
+            body.append(f"<tr><th>{html.escape(str(row[0]))}</th><td>{html.escape(str(row[1]))}</td></tr>")
+        self.parts.append(f"<table>{''.join(body)}</table>")
 
     def missing(self, why: str) -> None:
         self.parts.append(f'<p class="missing">{html.escape(why)}</p>')
@@ -69,14 +78,31 @@ h1{font-size:1.7em;margin-bottom:.2em} h2{border-bottom:1px solid #ddd;padding-b
 nav a{margin-right:1em} figure{margin:1em 0} img{max-width:100%;height:auto;border:1px solid #eee}
 figcaption{color:#555;font-size:.9em} table{border-collapse:collapse;margin:.5em 0}
 th,td{border:1px solid #ddd;padding:.3em .7em;text-align:left;font-variant-numeric:tabular-nums}
-th{background:#f6f6f6;font-weight:600} .missing{color:#8a6d3b;background:#fcf8e3;padding:.4em .7em}
+th{background:#f6f6f6;font-weight:600} tr.group th{background:#e8eef7} .missing{color:#8a6d3b;background:#fcf8e3;padding:.4em .7em}
 """
 
 
 def _fmt(x, digits=3):
+    if isinstance(x, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(str(_fmt(v, digits)) for v in x) + "]"
     if isinstance(x, (float, np.floating)):
         return f"{x:.{digits}g}" if abs(x) < 1e4 else f"{x:.0f}"
     return x
+
+
+_ERROR_LABELS = {"position_mm": "position (mm)", "orientation_deg": "orientation (deg)",
+                 "velocity_mps": "velocity (m/s)", "angular_velocity_dps": "angular velocity (deg/s)"}
+
+FUSION_METRICS = {
+    "mode": "mode", "measurement": "optical measurement",
+    "innovations.nis_per_dof": "NIS per degree of freedom (≈ 1 when consistent)",
+    "innovations.nis_within_95": "fraction of NIS within the 95 % bound",
+    "gating.rejected": "optical observations gated out", "gating.rejected_fraction": "gated fraction",
+    "clipped.samples": "clipped IMU samples", "biases.gyro_rad_s": "gyro bias (rad/s, sensor frame)",
+    "biases.accel_m_s2": "accelerometer bias (m/s², sensor frame)",
+    "timing.realtime_factor_cpu": "speed (× real time, CPU)",
+}
+"""fusion.json keys shown in the metrics table, with their labels."""
 
 
 def build_report(out: str | Path, recording: Recording | None = None) -> Path:
@@ -170,17 +196,18 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list):
                     "from the fused state at the window start), fused, and truth where present.")
     info_path = out / "fusion.json"
     if info_path.is_file():
-        info = json.loads(info_path.read_text())
-        for key, value in _flatten(info):
-            if isinstance(value, (int, float)) and not isinstance(value, bool):
-                metrics.append((f"fusion: {key}", _fmt(value)))
+        info = dict(_flatten(json.loads(info_path.read_text())))
+        for key, label in FUSION_METRICS.items():
+            if key in info:
+                metrics.append(("Fusion diagnostics", label, _fmt(info[key])))
+        metrics.append(("Fusion diagnostics", "optical gaps", len(info.get("optical_gaps", []))))
     if truth is not None:
         from mocap.evaluation import trajectory_errors
         for name, tr in curves.items():
             if name in ("truth", "inertial"):
                 continue
             for k, v in trajectory_errors(tr, truth).items():
-                metrics.append((f"{name} RMSE {k}", _fmt(v)))
+                metrics.append(("Fusion against truth (RMSE)", f"{name}: {_ERROR_LABELS.get(k, k)}", _fmt(v)))
     page.end()
     return fused
 
@@ -227,18 +254,19 @@ def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list):
         page.missing("no segments.csv")
         page.end()
         return None
-    metrics.append(("strokes detected", len(segments)))
+    metrics.append(("Segmentation", "strokes detected", len(segments)))
     if len(segments):
-        metrics.append(("stroke duration mean (s)", _fmt(float(segments["duration"].mean()))))
+        metrics.append(("Segmentation", "mean stroke duration (s)", _fmt(float(segments["duration"].mean()))))
+        metrics.append(("Segmentation", "mean peak speed (m/s)", _fmt(float(segments["peak_speed"].mean()))))
     truth_strokes = rec.strokes if rec is not None else None
     if trajectory is not None:
         from segment.plots import plot_speed_segments
         page.figure("segments", plot_speed_segments(trajectory, segments, truth_strokes),
                     "Speed of the paddle centre; shaded: detected strokes; ticks: truth where present.")
     if truth_strokes is not None and len(segments):
-        from segment.evaluation import score_segments
+        from segment.segmentation import score_segments
         for k, v in score_segments(segments, truth_strokes).items():
-            metrics.append((f"segmentation {k}", _fmt(v)))
+            metrics.append(("Segmentation against truth", re.sub(r"_(ms|s)$", r" (\1)", k).replace("_", " "), _fmt(v)))
     page.end()
     return segments
 
@@ -256,7 +284,7 @@ def _patterns_section(page: _Page, out: Path, metrics: list) -> None:
     ps, strokes = PatternSet.load(pj), StrokeSet.load(sn)
     page.figure("patterns", plot_strokes_vs_patterns(strokes, ps), "Left: raw strokes; right: patterns, knots marked.")
     page.figure("explained_variance", plot_explained_variance(ps), "PCA explained variance of the stroke set.")
-    metrics.append(("patterns", len(ps.patterns)))
+    metrics.append(("Patterns", "patterns", len(ps.patterns)))
     page.end()
 
 
@@ -276,7 +304,8 @@ def _replay_section(page: _Page, out: Path, metrics: list) -> None:
         page.missing(f"stills unavailable: {exc}")
     page.figure("replay_tracking", plot_tracking(rep), "Paddle tracking error and arm–body distance over time.")
     frame = rep.to_frame()
-    metrics.append(("replay position RMSE (mm)", _fmt(float(np.sqrt(np.mean(frame["pos_err"] ** 2)) * 1e3))))
-    metrics.append(("replay orientation RMSE (deg)", _fmt(float(np.rad2deg(np.sqrt(np.mean(frame["rot_err"] ** 2)))))))
-    metrics.append(("replay min arm–body distance (m)", _fmt(float(frame["body_dist"].min()))))
+    metrics.append(("Replay", "paddle position RMSE (mm)", _fmt(float(np.sqrt(np.mean(frame["pos_err"] ** 2)) * 1e3))))
+    metrics.append(("Replay", "paddle orientation RMSE (deg)",
+                    _fmt(float(np.rad2deg(np.sqrt(np.mean(frame["rot_err"] ** 2)))))))
+    metrics.append(("Replay", "minimum arm–body distance (m)", _fmt(float(frame["body_dist"].min()))))
     page.end()

@@ -1,0 +1,48 @@
+"""The CLI: reference docs in sync with --help, error conventions."""
+import subprocess
+import sys
+
+import pytest
+
+from strokelab.cli import main
+from strokelab.cli_reference import DOC, render, subcommands
+
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_cli_reference_is_in_sync_with_parsers():
+    assert DOC.is_file(), "run python -m strokelab.cli_reference"
+    assert DOC.read_text() == render(), "docs/cli.md is stale: run python -m strokelab.cli_reference"
+
+
+def test_readme_names_every_subcommand():
+    readme = (REPO / "README.md").read_text()
+    missing = [name for name in subcommands() if f"`strokelab {name}" not in readme]
+    assert not missing, f"README.md does not describe: {missing}"
+
+
+def test_python_dash_m_works():
+    out = subprocess.run([sys.executable, "-m", "strokelab", "--help"], capture_output=True, text=True, cwd=REPO)
+    assert out.returncode == 0 and "process" in out.stdout
+
+
+def test_missing_recording_exits_2_with_one_line(tmp_path, capsys):
+    code = main(["process", str(tmp_path / "nope"), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and "nope" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_unknown_stage_is_bad_input(tmp_path, capsys, sample_path):
+    code = main(["process", str(sample_path), "--out", str(tmp_path / "out"), "--stages", "fuse,dance"])
+    assert code == 2 and "dance" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_existing_output_is_refused(tmp_path, capsys, sample_path):
+    (tmp_path / "out").mkdir()
+    assert main(["process", str(sample_path), "--out", str(tmp_path / "out")]) == 2
+    assert "--force" in capsys.readouterr().err
