@@ -21,4 +21,5 @@ def test_report_renders_in_chromium(tmp_path, sample_path):
                    check=True, timeout=120)
     image = Image.open(shot).convert("L")
     # a blank page is one colour; a page with figures and tables has many
-    assert len(set(image.resize((120, 900)).getdata())) > 50
+    import numpy as np
+    assert len(np.unique(np.asarray(image.resize((120, 900))))) > 50
