@@ -27,6 +27,7 @@ import numpy as np
 
 from . import quaternion as quat
 from ._fusion_init import initial_state, rest_mask
+from ._fusion_timing import estimate_time_offset
 from ._fusion_output import imu_rate_states, paddle_trajectory
 from .atomic import write_text
 from .errors import InputError
@@ -167,31 +168,41 @@ def _matched_noise(records, floor) -> np.ndarray | None:
     return np.sqrt(np.median(np.array(per_window), axis=0))
 
 
-def _calibration_windows(t, obs, t_start, length, count) -> list:
-    """Up to ``count`` windows ``(t0, t1)`` of ``length`` s spread over the session, each starting at
-    an optical pose (so the filter can be started there)."""
+def _calibration_windows(t, gyro, accel, obs, t_start, length, count) -> list:
+    """The ``count`` most active windows ``(t0, t1)`` of ``length`` s (most IMU motion: largest
+    spread of gyro and accelerometer norms), each starting at an optical pose.
+
+    Innovations are largest while the paddle moves (IMU scale, alignment and timing errors show
+    there), so calibrating on the busiest windows keeps the filter consistent throughout.
+    """
     ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & (obs.t >= t_start) & (obs.t <= t[-1])
     tp = obs.t[ok]
     if len(tp) == 0:
         return []
-    span = t[-1] - tp[0]
-    starts = tp[0] + np.linspace(0.0, max(span - length, 0.0), count) if span > length else [tp[0]]
+    edges = np.arange(tp[0], max(t[-1] - 0.5 * length, tp[0]) + 1e-9, length)
+    gn = np.linalg.norm(gyro, axis=1)
+    an = np.linalg.norm(accel, axis=1)
+    scores = []
+    for e in edges:
+        m = (t >= e) & (t < e + length)
+        scores.append(np.std(gn[m]) + np.std(an[m]) / 9.81 if m.sum() > 10 else -1.0)
+    order = np.argsort(scores)[::-1][:count]
     wins = []
-    for s in starts:
-        i = np.searchsorted(tp, s)
-        if i < len(tp) and (not wins or tp[i] >= wins[-1][1]):
+    for e in sorted(edges[order]):
+        i = np.searchsorted(tp, e)
+        if i < len(tp) and tp[i] < e + length:
             wins.append((float(tp[i]), float(min(tp[i] + length, t[-1]))))
     return wins
 
 
 def _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, noise, length, count=3, iterations=2,
                settle=2.0) -> dict:
-    """Estimate the optical measurement noise by covariance matching on a few windows of the session.
+    """Estimate the optical measurement noise by covariance matching on the session's busiest windows.
 
     Each window is filtered from its own start (the first window from the session's initial state,
     the others from the optical pose there); the first ``settle`` s of each are not used.
     """
-    wins = _calibration_windows(t, obs, init.t, length, count)
+    wins = _calibration_windows(t, gyro, accel, obs, init.t, length, count)
     if not wins:
         return {"estimated": False}
     gate = ekf.gate_prob
@@ -327,7 +338,8 @@ def _inertial(rec, t, gyro, accel, obs, noise, info) -> Trajectory:
 
 
 def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
-         coupling: str = "auto", calibration_window: float = 30.0, **filter_params) -> FusionResult:
+         coupling: str = "auto", calibration_window: float = 30.0, estimate_offset: bool = True,
+         **filter_params) -> FusionResult:
     """Estimate the paddle trajectory of a recording.
 
     Parameters
@@ -344,8 +356,11 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         ``auto``/``tight``: pixel updates for markers.csv, marker updates for markers3d.csv;
         ``loose``: always the optical pose.
     calibration_window : float
-        Total length (s) of the measurement-noise calibration windows (three, spread over the
-        session; each at most 10 % of it, at least 4 s); 0 = use the filter's defaults.
+        Total length (s) of the measurement-noise calibration windows (the three with the most
+        motion; each at most 10 % of the session, at least 4 s); 0 = use the filter's defaults.
+    estimate_offset : bool
+        Estimate the IMU–optical time offset (:mod:`mocap._fusion_timing`) and apply it when it is
+        clearly identified.
     **filter_params
         Passed to :class:`mocap.eskf.ErrorStateKF` (override noise, gate, ...).
 
@@ -402,6 +417,15 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     params["max_steps"] = int(max(8, np.ceil(rate_imu * period) + 2))
     params.update(filter_params)
     ekf = ErrorStateKF(**params)
+    t_stamp = t
+    if estimate_offset:
+        timing = estimate_time_offset(t, gyro, obs)
+        # applied only when clearly identified (it must explain the optical rotations much better)
+        timing["applied"] = bool(timing["offset_s"] != 0.0 and timing["pairs"] >= 100
+                                 and timing["rms_rad"] < 0.7 * timing["rms_rad_at_zero"])
+        info["imu_time_offset"] = timing
+        if timing["applied"]:
+            t = t + timing["offset_s"]
     init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
                                     noise["accel_bias_sigma"])
     if not np.any(np.asarray(obs.pose_ok, bool)):
@@ -413,7 +437,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     stages = {"optical_observations_s": time.process_time() - clock}
     c0 = time.process_time()
     if calibration_window > 0 and not user_noise:
-        # three windows spread over the session, together at most ~30 % of it (at least 4 s each)
+        # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
         length = min(calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
         info["noise_calibration"] = _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, noise, length)
     stages["noise_calibration_s"] = time.process_time() - c0
@@ -452,6 +476,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         traj = _concat(Trajectory(-pre.t[rev], pre.p[rev], pre.q[rev], -pre.v[rev], -pre.w[rev]), traj)
         stages["before_first_pose_s"] = time.process_time() - c0
 
+    if t is not t_stamp:        # back to the IMU's own time stamps
+        traj = traj.interpolate(t_stamp)
     info.update(_filter_info(ekf, fwd, st, noise, period, causal))
     info["timing_stages"] = stages
     return _finish(traj, info, clock, wall, say)
