@@ -1,6 +1,6 @@
 """Benchmark of the patterns stage (issue 6): leave-one-out on simulated 50-stroke sessions.
 
-    python benchmarks/patterns.py [--seeds 0 1] [--folds 50] [--curve-folds 10] [--figures DIR]
+    python benchmarks/patterns.py [--seeds 0 1] [--folds 25] [--curve-folds 8] [--figures DIR]
 
 Prints
 1. held-out stroke from its pattern (knots refit to it): position / orientation RMSE with the PCA
@@ -143,7 +143,9 @@ def family_strokes(k: int, seed: int) -> StrokeSet:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--folds", type=int, default=50, help="held-out strokes per session (LOO, <= 50)")
+    ap.add_argument("--folds", type=int, default=25,
+                    help="held-out strokes per session, evenly spaced (50 = full leave-one-out; default 25 keeps "
+                         "the run near 3 min on the shared machine)")
     ap.add_argument("--curve-folds", type=int, default=8, help="held-out strokes for the knot curve")
     ap.add_argument("--figures", type=Path, default=None, help="write PNG figures here")
     args = ap.parse_args(argv)
@@ -155,7 +157,7 @@ def main(argv=None) -> int:
     for seed in args.seeds:
         s = session_strokes(seed)
         k = len(s)
-        loo = loo_models(s, range(min(args.folds, k)))
+        loo = loo_models(s, range(0, k, max(1, k // max(1, args.folds)))[:args.folds])
         sessions[seed] = (s, loo)
         e = np.array([stroke_error(ps.fit_stroke(s, j), s, j) for j, ps in loo["models"].items()])
         ps = next(iter(loo["models"].values()))
