@@ -1,6 +1,6 @@
 """Rally benchmark: hit / return / placement rates, prediction error at the last re-plan, speed.
 
-Run: ``python benchmarks/rally.py [--balls 30] [--seed 0] [--target X,Y]``. Nominal serves from
+Run: ``python benchmarks/rally.py [--balls 40] [--seed 0] [--target X,Y]``. Nominal serves from
 :class:`playback.pitcher.Pitcher` (distribution printed), patterns learned from data/sample, the
 simulated stereo tracker at 150 Hz, the drag-aware predictor, replay on the humanoid arm, contact
 in pybullet at 2 kHz. Targets (issue 9): hit >= 95 %, returned >= 90 %, within 30 cm of the target
@@ -28,7 +28,7 @@ from playback.rally import Rally, RallyConfig, default_patterns
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--balls", type=int, default=30)
+    ap.add_argument("--balls", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--target", type=str, default=None)
     args = ap.parse_args()

@@ -94,3 +94,22 @@ def test_short_rally_replans_without_discontinuities(patterns):
     assert t["hit"].sum() >= 1
     s = result.summary()
     assert 0.0 <= s["returned_rate"] <= 1.0 and s["real_time_factor"] > 0
+
+
+def test_rally_command_writes_csv_summary_and_figure(tmp_path, capsys):
+    import json
+
+    import pandas as pd
+
+    from strokelab.cli import main
+
+    assert main(["rally", str(tmp_path / "bad"), "--balls", "1", "--target", "1.0,0"]) == 2   # not their court
+    assert main(["rally", str(tmp_path / "bad"), "--target", "x"]) == 2
+    out = tmp_path / "out"
+    assert main(["rally", str(out), "--balls", "1", "--seed", "2", "--target", "2.0,0.2"]) == 0
+    table = pd.read_csv(out / "rally.csv")
+    assert list(table.columns) == RL.RALLY_COLUMNS and len(table) == 1
+    assert table.loc[0, "target_x"] == 2.0 and table.loc[0, "target_y"] == 0.2
+    summary = json.loads((out / "rally.json").read_text())
+    assert summary["balls"] == 1 and "U(4, 5) m/s" in summary["serve_distribution"]
+    assert (out / "rally.png").read_bytes()[:4] == b"\x89PNG"
