@@ -19,7 +19,7 @@ clamped at both ends by the initial and final paddle poses with their velocities
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import BPoly, CubicSpline
