@@ -59,6 +59,24 @@ def visible_markers(rig, p, q):
     return np.stack(out, 1)
 
 
+def triangulation_bound(cameras, X, seen, sigma=0.25):
+    """Cramér–Rao bound (m, RMS over points) of triangulating points X (N,3) seen by cameras seen (N,C)."""
+    H = np.zeros((len(X), 3, 3))
+    for c, cam in enumerate(cameras):
+        Xc = X @ cam.R.T + cam.t
+        z = Xc[:, 2]
+        f = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
+        dP = np.zeros((len(X), 2, 3))
+        dP[:, 0, 0] = dP[:, 1, 1] = f / z
+        dP[:, 0, 2] = -f * Xc[:, 0] / z ** 2
+        dP[:, 1, 2] = -f * Xc[:, 1] / z ** 2
+        J = dP @ cam.R
+        H += np.where(seen[:, c, None, None], np.swapaxes(J, 1, 2) @ J, 0.0)
+    ok = seen.sum(1) >= 2
+    cov = sigma ** 2 * np.linalg.inv(H[ok])
+    return float(np.sqrt(np.mean(np.trace(cov, axis1=1, axis2=2))))
+
+
 def evaluate(rec, label, tracker=None):
     truth = Trajectory.from_frame(rec.truth)
     t, uv, _ = blob_table(rec)
@@ -98,6 +116,9 @@ def evaluate(rec, label, tracker=None):
     print(f"  optical_trajectory: position    {np.sqrt(np.mean(tpe ** 2)) * 1e3:6.2f} mm, orientation "
           f"{np.sqrt(np.mean(tae ** 2)):.2f} deg (7-frame cubic orientation smoothing)")
     if cov is not None:
+        lab = np.isfinite(obs.markers3d).all(-1)
+        crb_m = triangulation_bound(rec.rig.cameras, X[lab], vis.transpose(0, 2, 1)[lab])
+        print(f"  Cramér–Rao bound, triangulated  {crb_m * 1e3:6.2f} mm (0.25 px, cameras that see each marker)")
         crb_p = np.sqrt(np.mean(np.trace(cov[:, :3, :3], axis1=1, axis2=2))) * 1e3
         crb_r = np.rad2deg(np.sqrt(np.mean(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))))
         print(f"  Cramér–Rao bound per frame      {crb_p:6.2f} mm, {crb_r:.2f} deg (0.25 px, this rig)")

@@ -7,8 +7,11 @@ poses, labelled 3-D markers and, for the fusion filter, labelled raw pixel obser
 frames where only one or two markers, or only one camera, saw the paddle.
 
 Frames of different cameras are grouped by time: rows within a quarter of the nominal frame period
-(``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times
-(cameras are assumed synchronised, as in the paper's software-triggered rig).
+(``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times.
+Cameras are assumed synchronised, as in the paper's software-triggered rig: with staggered
+triggers the triangulation sees the paddle at different instants (``info`` reports
+``max_camera_time_offset_s`` and ``mean_cameras_per_frame``); such rigs should go through the fusion
+filter's pixel observations rather than optical-only triangulation.
 """
 from __future__ import annotations
 
@@ -561,8 +564,13 @@ def optical_observations(rec, tracker: OpticalTracker | None = None, progress=No
             raise InputError(f"markers.csv needs at least two cameras, session.json defines {len(rig.cameras)}",
                              file=src, field="cameras")
         rig.paddle.check_geometry(src)
-        t, uv, _ = blob_table(rec)
+        t, uv, seen = blob_table(rec)
         obs = (tracker or OpticalTracker()).track(rig, t, uv)
+        # staggered triggers show here (see the module docstring)
+        t_rows = rec.markers["t"].to_numpy(dtype=float)
+        frame, _ = group_times(t_rows, rig.optical_rate_hz)
+        obs.info["mean_cameras_per_frame"] = float(seen.sum(1).mean()) if len(t) else 0.0
+        obs.info["max_camera_time_offset_s"] = float(np.max(np.abs(t_rows - t[frame]))) if len(t_rows) else 0.0
     if progress is not None:
         progress(1.0)
     return obs
