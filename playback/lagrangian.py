@@ -103,6 +103,10 @@ class LagrangianNetwork:
         self.max_iter = max_iter
         self.warm_start = warm_start
 
+    def get_params(self) -> dict:
+        """Constructor parameters (scikit-learn convention)."""
+        return {k: getattr(self, k) for k in ("epsilon", "step", "method", "atol", "rtol", "max_iter", "warm_start")}
+
     def reset(self) -> "LagrangianNetwork":
         """Forget the warm-start state."""
         for name in ("u_", "v_"):

@@ -172,10 +172,17 @@ class IKController:
         self.gain = gain
         self.limit_margin = limit_margin
         self.network = network if network is not None else LagrangianNetwork()
+        self._clamp_network = LagrangianNetwork(**self.network.get_params())
 
     def reset(self):
         self.weighting.reset()
         self.network.reset()
+        self._clamp_network.reset()
+
+    def _solve(self, J, xdot, w):
+        if self.solver == "network":
+            return self.network.solve(J, xdot, w)
+        return weighted_least_norm(J, xdot, w)
 
     def step(self, q, p_des, R_des, xdot_ff, dt):
         """One control step: returns (q_next (7,), u (7,), p (3,), R (3,3), limited: bool)."""
@@ -186,20 +193,35 @@ class IKController:
         xdot = xdot_ff.copy()
         xdot[:3] += k * (p_des - p)
         xdot[3:] += k * rotation_error(R_des, R)
-        if self.solver == "network":
-            u = self.network.solve(J, xdot, w)
-        else:
-            u = weighted_least_norm(J, xdot, w)
+        u = self._solve(J, xdot, w)
         if not np.all(np.isfinite(u)):
             u = np.zeros(7)
             self.network.reset()
+        lo = arm.lower + self.limit_margin
+        hi = arm.upper - self.limit_margin
+        # joint clamping: a joint the step would carry past its limit is stopped at the limit and
+        # the task is re-solved with the others (the w_i → ∞ limit of the weighting)
+        fixed = np.zeros(7, dtype=bool)
+        for _ in range(3):
+            q_try = q + u * dt
+            over = ((q_try > hi) | (q_try < lo)) & ~fixed
+            if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
+                break
+            fixed |= over
+            u_fixed = (np.clip(q_try, lo, hi) - q)[fixed] / dt
+            free = ~fixed
+            rhs = xdot - J[:, fixed] @ u_fixed
+            if self.solver == "network":     # a second network for the reduced problem
+                u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
+            else:
+                u_free = weighted_least_norm(J[:, free], rhs, w[free])
+            u = np.empty(7)
+            u[fixed], u[free] = u_fixed, u_free
         ratio = float(np.max(np.abs(u) / arm.velocity_limits))
         self.last_ratio_ = ratio
         limited = ratio > 1.0
         if limited:
             u = u / ratio
-        lo = arm.lower + self.limit_margin
-        hi = arm.upper - self.limit_margin
         q_next = np.clip(q + u * dt, lo, hi)
         return q_next, (q_next - q) / dt, p, R, limited
 

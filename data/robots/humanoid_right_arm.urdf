@@ -149,7 +149,7 @@
     <child link="r_upper_arm"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.6" upper="1.6" effort="60" velocity="3.5"/>
+    <limit lower="-2.0" upper="2.0" effort="60" velocity="3.5"/>
     <dynamics damping="0.3" friction="0.0"/>
   </joint>
   <link name="r_upper_arm">
@@ -197,7 +197,7 @@
     <child link="r_forearm"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.6" upper="1.6" effort="20" velocity="5.0"/>
+    <limit lower="-2.0" upper="2.0" effort="20" velocity="5.0"/>
     <dynamics damping="0.1" friction="0.0"/>
   </joint>
   <link name="r_forearm">
