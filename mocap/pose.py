@@ -238,14 +238,12 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
         r = (proj - obs) * wf                                          # (n,C,M,2) px
         if it == iterations:
             break
-        dP = np.zeros(Xc.shape[:-1] + (2, 3))
-        dP[..., 0, 0] = inv
-        dP[..., 1, 1] = inv
-        dP[..., 0, 2] = -proj[..., 0] * inv
-        dP[..., 1, 2] = -proj[..., 1] * inv
-        A = (dP @ Rc[None, :, None]) * wf[..., None]                   # (n,C,M,2,3)
-        # d X / d[δp, δθ] = [I, -[rm]×]
-        J = np.concatenate([A, -(A @ quat.skew(rm)[:, None])], axis=-1).reshape(n, -1, 6)
+        # d proj / d X = (R_c rows 0/1 − proj · R_c row 2) / z, weighted: (n,C,M,2,3)
+        s = (inv * wf[..., 0])[..., None]
+        A = np.stack([(Rc[None, :, None, 0] - proj[..., 0, None] * Rc[None, :, None, 2]) * s,
+                      (Rc[None, :, None, 1] - proj[..., 1, None] * Rc[None, :, None, 2]) * s], axis=-2)
+        # d X / d[δp, δθ] = [I, -[rm]×];  a ᵀ(-[r]×) = (r × a)ᵀ
+        J = np.concatenate([A, np.cross(rm[:, None, :, None, :], A)], axis=-1).reshape(n, -1, 6)
         rr = r.reshape(n, -1, 1)
         JT = np.swapaxes(J, 1, 2)
         H = JT @ J
