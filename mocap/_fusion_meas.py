@@ -26,59 +26,6 @@ class CameraSet:
         self.dist = np.array([c.dist for c in cameras]).reshape(-1, 5)
 
 
-def project_jacobian(cams: CameraSet, cam: np.ndarray, x: np.ndarray) -> tuple:
-    """Distorted pixels and their Jacobian w.r.t. the world point.
-
-    Parameters
-    ----------
-    cams : CameraSet
-    cam : ndarray (K,) int
-        Camera index of each point.
-    x : ndarray (K, 3)
-        World points (m).
-
-    Returns
-    -------
-    uv : ndarray (K, 2)
-        Pixels (OpenCV, same model as ``Camera.project``).
-    J : ndarray (K, 2, 3)
-        ``∂uv/∂x`` (px/m), world frame.
-    z : ndarray (K,)
-        Depth in the camera (m); non-positive means behind the camera.
-    """
-    Rc = cams.R[cam]
-    xc = np.matmul(Rc, x[:, :, None])[:, :, 0] + cams.t[cam]
-    z = xc[:, 2]
-    zs = np.where(np.abs(z) < 1e-9, 1e-9, z)
-    xn, yn = xc[:, 0] / zs, xc[:, 1] / zs
-    d = cams.dist[cam]
-    k1, k2, p1, p2, k3 = d[:, 0], d[:, 1], d[:, 2], d[:, 3], d[:, 4]
-    r2 = xn * xn + yn * yn
-    rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)          # d rad / d r2
-    xd = xn * rad + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn * xn)
-    yd = yn * rad + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xn * yn
-    fx, fy, sk = cams.fx[cam], cams.fy[cam], cams.skew[cam]
-    uv = np.stack([fx * xd + sk * yd + cams.cx[cam], fy * yd + cams.cy[cam]], axis=1)
-    # d(xd, yd) / d(xn, yn)
-    a11 = rad + 2 * xn * xn * drad + 2 * p1 * yn + 6 * p2 * xn
-    a12 = 2 * xn * yn * drad + 2 * p1 * xn + 2 * p2 * yn
-    a22 = rad + 2 * yn * yn * drad + 6 * p1 * yn + 2 * p2 * xn
-    D = np.empty((len(z), 2, 2))
-    D[:, 0, 0] = fx * a11 + sk * a12
-    D[:, 0, 1] = fx * a12 + sk * a22
-    D[:, 1, 0] = fy * a12
-    D[:, 1, 1] = fy * a22
-    # d(xn, yn) / d xc
-    Pn = np.zeros((len(z), 2, 3))
-    Pn[:, 0, 0] = 1 / zs
-    Pn[:, 1, 1] = 1 / zs
-    Pn[:, 0, 2] = -xn / zs
-    Pn[:, 1, 2] = -yn / zs
-    J = D @ Pn @ Rc
-    return uv, J, z
-
-
 def chi2_gate(dof: int, prob: float) -> float:
     """Chi-square quantile used as a Mahalanobis gate."""
     from scipy.special import chdtri

@@ -51,17 +51,9 @@ def _skew(v):
 
 
 def _exp_small(phi):
-    """Rotation matrix of a small rotation vector (second-order series + one polar step)."""
+    """Rotation matrix of a small rotation vector (second-order series; callers re-orthonormalise)."""
     K = _skew(phi)
     return np.eye(3) + K + 0.5 * (K @ K)
-
-
-def _exp_so3(phi):
-    a = math.sqrt(float(phi @ phi))
-    K = _skew(phi)
-    if a < 1e-6:
-        return np.eye(3) + K + 0.5 * (K @ K)
-    return np.eye(3) + (math.sin(a) / a) * K + ((1 - math.cos(a)) / (a * a)) * (K @ K)
 
 
 def _log_so3(M):

@@ -338,7 +338,7 @@ def _inertial(rec, t, gyro, accel, obs, noise, info) -> Trajectory:
 
 
 def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
-         coupling: str = "auto", calibration_window: float = 30.0, estimate_offset: bool = True,
+         coupling: str = "auto", calibration_window: float = 18.0, estimate_offset: bool = True,
          **filter_params) -> FusionResult:
     """Estimate the paddle trajectory of a recording.
 

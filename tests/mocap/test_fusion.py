@@ -165,3 +165,31 @@ def test_real_broad_trial_with_thinned_optical(shared_data):
     assert np.sqrt(np.mean(ang_err**2)) < 1.0
     gap = (ref.t > t0 + 30) & (ref.t < t0 + 32)
     assert pos_err[gap].max() < 30.0
+
+
+def test_time_offset_is_recovered_from_gyro_and_optical_rotations():
+    from mocap._fusion_synth import Motion, observe
+    from mocap._fusion_timing import estimate_time_offset
+    from mocap.rig import load_rig
+    m = Motion()
+    t_true = np.arange(0.0, 20.0, 1 / 400)
+    gyro, _ = m.imu(t_true)
+    obs = observe(m, np.arange(0.01, 20.0, 1 / 30), load_rig(), rot_sigma=np.deg2rad(0.05), seed=1)
+    for lag in (0.0, 0.006, -0.004):
+        est = estimate_time_offset(t_true - lag, gyro, obs)      # stamps late/early by ``lag``
+        assert est["offset_s"] == pytest.approx(lag, abs=5e-4)
+
+
+def test_clipped_runs_are_bridged_closer_to_the_truth():
+    from mocap._fusion_clip import reconstruct_clipped
+    t = np.arange(0.0, 0.2, 1 / 400)
+    x = np.column_stack([30 * np.sin(2 * np.pi * 5 * t), np.zeros_like(t), np.zeros_like(t)])
+    limit = 25.0
+    clipped = np.clip(x, -limit, limit)
+    x_hat, sigma, mask = reconstruct_clipped(t, clipped, limit)
+    assert mask.sum() > 10 and np.all(sigma[mask] > 0) and np.all(sigma[~mask] == 0)
+    err_clip = np.abs(clipped - x)[mask, 0]
+    err_hat = np.abs(x_hat - x)[mask, 0]
+    assert np.sqrt(np.mean(err_hat**2)) < 0.3 * np.sqrt(np.mean(err_clip**2))
+    # the stated uncertainty covers the remaining error
+    assert np.mean(err_hat <= 3 * sigma[mask]) > 0.9
