@@ -320,14 +320,21 @@ def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection
         d = np.where(present[frame], d, np.inf)
         best = np.argmin(d, -1)
         close = np.take_along_axis(d, best[..., None], -1)[..., 0] < reprojection_gate
+        pair_views = views
         views = np.where((views < 0) & close, best, views)
         # merge duplicates (same blob set)
         key = np.concatenate([frame[:, None], views], 1)
         _, first = np.unique(key, axis=0, return_index=True)
         first = np.sort(first)
-        frame, views = frame[first], views[first]
+        frame, views, pair_views = frame[first], views[first], pair_views[first]
         pts, m = gather(frame, views)
         X, rms = triangulate(cameras, pts, m)
+        # an extension that spoils the fit (a stray blob in the third view) falls back to the pair
+        spoilt = ~(rms <= max_rms) & ((views >= 0).sum(1) > 2)
+        if spoilt.any():
+            pp, pm = gather(frame[spoilt], pair_views[spoilt])
+            Xs, rs = triangulate(cameras, pp, pm)
+            X[spoilt], rms[spoilt], views[spoilt] = Xs, rs, pair_views[spoilt]
     keep = np.isfinite(X).all(1) & (rms <= max_rms)
     # in front of every camera that saw it
     Rc, tc, _ = _extrinsics(cameras)

@@ -93,3 +93,17 @@ def test_correspond_keeps_true_points_and_rejects_ghosts_with_three_cameras():
     three_view = (cand.views >= 0).sum(1) == 3
     assert three_view.sum() == 3 and (d[three_view].min(1) < 1e-9).all()
     assert (cand.rms[three_view] < 1e-6).all()
+
+
+def test_stray_blob_in_third_view_falls_back_to_the_pair():
+    rig = RIG3
+    X = np.array([[-0.30, 0.15, 0.25]])
+    xy, _ = _normalized(rig, X)
+    blobs = np.full((1, 3, 1, 2), np.nan)
+    blobs[0, :, 0] = xy[0]
+    f2 = rig.cameras[2].K[0, 0]
+    blobs[0, 2, 0] += [8.0 / f2, 0.0]                       # 8 px off in camera 2
+    cand = correspond(rig.cameras, blobs, reprojection_gate=10.0, max_rms=2.0)
+    good = np.linalg.norm(cand.X - X, axis=1) < 1e-9
+    assert good.any()                                        # kept from the clean pair
+    assert ((cand.views[good] >= 0).sum(1) == 2).all() and (cand.views[good][:, :2] == 0).all()
