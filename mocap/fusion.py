@@ -434,7 +434,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     info["measurement"] = kind
     info["initialisation"] = init_info
     user_noise = {"pixel_sigma", "marker_sigma", "pose_sigma"} & set(filter_params)
-    stages = {"optical_observations_s": time.process_time() - clock}
+    stages = {"setup_s": time.process_time() - clock}   # optical observations, IMU noise, time offset, start
     c0 = time.process_time()
     if calibration_window > 0 and not user_noise:
         # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
