@@ -153,12 +153,9 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
         inv = 1.0 / z
         proj = Xc[..., :2] * inv[..., None]
         r = (proj - obs) * w[..., None]                       # (N,C,2)
-        dP = np.zeros(Xc.shape[:-1] + (2, 3))
-        dP[..., 0, 0] = inv
-        dP[..., 1, 1] = inv
-        dP[..., 0, 2] = -proj[..., 0] * inv
-        dP[..., 1, 2] = -proj[..., 1] * inv
-        J = (dP @ Rc[None]) * w[..., None, None]              # (N,C,2,3)
+        s = (inv * w)[..., None]                              # d proj / d X, weighted: (N,C,2,3)
+        J = np.stack([(Rc[None, :, 0] - proj[..., 0, None] * Rc[None, :, 2]) * s,
+                      (Rc[None, :, 1] - proj[..., 1, None] * Rc[None, :, 2]) * s], axis=-2)
         J = J.reshape(len(X), -1, 3)
         JT = np.swapaxes(J, 1, 2)
         H = JT @ J + 1e-12 * np.eye(3)
