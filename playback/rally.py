@@ -444,9 +444,10 @@ class Rally:
             c0 = tic()
             pred = self.predictor.predict(t_obs[sel], p_obs[sel], float(t_now)) if sel.sum() >= 6 else None
             clock["predict"] += tic() - c0
-            if pred is not None:
-                if pred.t_hit - t_now < cfg.last_replan_lead and last_pred is not None:
-                    break
+            late = pred is not None and pred.t_hit - t_now < cfg.last_replan_lead
+            if late and last_pred is not None and (pred.phase == 2 or last_pred.phase == 2):
+                break                                   # too late for another re-plan
+            if pred is not None and not late:
                 if t0 is None:
                     k = int(np.argmin(np.linalg.norm(self._hits - pred.p_hit, axis=1)))
                     t0 = float(t_now)
@@ -473,9 +474,14 @@ class Rally:
                                   "normal": sol.normal, "speed": float(np.linalg.norm(sol.v_paddle)),
                                   "predicted_landing": sol.landing})
                     last_pred, last_sol = pred, sol
-                if t_now + cfg.replan_period > pred.t_hit - cfg.last_replan_lead:
+                # the last re-plan falls exactly last_replan_lead before the predicted hit, and
+                # re-planning goes on until a prediction made after the bounce has been used
+                if pred.phase == 2 and t_now >= pred.t_hit - cfg.last_replan_lead - 1e-9:
                     break
-                t_now += cfg.replan_period
+                t_next = t_now + cfg.replan_period
+                if pred.phase == 2:
+                    t_next = min(t_next, pred.t_hit - cfg.last_replan_lead)
+                t_now = max(t_next, t_now + frame)
             else:
                 t_now += frame
         if last_pred is None:
