@@ -3,8 +3,8 @@
 The stopping detector labels every sample static (0) or dynamic (1). Duration rules
 (hysteresis in time) turn that label sequence into strokes:
 
-0. a dynamic run shorter than :data:`MIN_BLIP` (single-sample noise flicker) is dropped first,
-   so that flicker in a rest next to a stroke is not bridged into it;
+0. a dynamic run shorter than :data:`MIN_BLIP` (noise flicker, a brief sway) is dropped first,
+   so that it is not bridged into a stroke next to it;
 1. a static run *inside* motion shorter than ``min_rest`` (s) is bridged — a slow turnaround
    (backswing → forward swing) never splits a stroke;
 2. a dynamic run shorter than ``min_stroke`` (s) is dropped — sway never makes a stroke.
@@ -20,7 +20,7 @@ incomplete (they began or ended where nothing was measured); they are dropped un
 
 Defaults (one configuration for every source and file): ``min_rest`` 0.25 s (the simulated rests
 between strokes last ≥ 0.5 s; a turnaround inside a stroke is shorter), ``min_stroke`` 0.2 s
-(a wrist-worn IMU's forward swing lasts ~0.25 s), :data:`MIN_BLIP` 0.03 s.
+(a wrist-worn IMU's forward swing lasts ~0.25 s), :data:`MIN_BLIP` 0.12 s.
 
 Bad input: too few samples, NaN features, non-increasing times raise
 :class:`mocap.errors.InputError`; a fit that finds no stroke logs a warning (and the detector
@@ -46,8 +46,9 @@ MIN_REST = 0.25
 """Default minimum rest (s): shorter static runs inside motion are bridged."""
 MIN_STROKE = 0.2
 """Default minimum stroke (s): shorter dynamic runs are dropped."""
-MIN_BLIP = 0.03
-"""Dynamic runs shorter than this (s) — single-sample noise flicker — are dropped before bridging."""
+MIN_BLIP = 0.12
+"""Dynamic runs shorter than this (s) are dropped before bridging: noise flicker and brief sway
+(the simulator's resting hand makes dynamic pieces of 0.1–0.2 s now and then) never join a stroke."""
 MAX_GAP = 1.0
 """Default longest time gap (s) between samples that runs may cross."""
 

@@ -61,7 +61,7 @@ def test_flicker_next_to_a_stroke_is_not_bridged_into_it():
     lab = _labels((0, 1.0), (1, MIN_BLIP / 3), (0, 0.15), (1, 0.8), (0, 1.0))
     t = np.arange(len(lab)) * DT
     a, _ = runs(apply_hysteresis(lab, t, min_rest=0.25, min_stroke=0.2))
-    assert len(a) == 1 and t[a[0]] == pytest.approx(1.16)
+    assert len(a) == 1 and t[a[0]] == pytest.approx(1.0 + round(MIN_BLIP / 3 / DT) * DT + 0.15)
 
 
 def test_a_long_time_gap_ends_a_stroke():
