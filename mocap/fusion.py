@@ -220,8 +220,9 @@ def _calibrate(ekf, t, gyro, accel, obs, kind, rig, init, noise, length, count=3
                 else:
                     start, _ = initial_state(t[sel], gyro[sel], accel[sel], obs, rig.paddle, rig.gravity,
                                              noise["gyro_bias_sigma"], noise["accel_bias_sigma"])
-                fwd = ekf.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity,
-                              start)
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):   # a window may lose track
+                    fwd = ekf.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity,
+                                  start)
                 inn = fwd.innov
                 if kind == "pixels":
                     frame_t = obs.t[np.asarray(obs.pix_frame)[np.argsort(obs.pix_frame, kind="stable")]]

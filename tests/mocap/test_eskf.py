@@ -265,3 +265,19 @@ def test_clipped_gyro_is_detected_and_filter_stays_bounded():
     ekf2, fwd2 = _filter(t, clipped, accel, obs)
     causal2 = _traj(fwd2, {"p": fwd2.p, "v": fwd2.v, "R": fwd2.R, "bg": fwd2.bg, "ba": fwd2.ba}, False)
     assert _rmse_mm(causal, m) < _rmse_mm(causal2, m)
+
+
+def test_filter_recovers_after_an_unmodelled_imu_fault():
+    # a 0.1 s accelerometer glitch of 40 m/s² that no noise model covers: the prediction leaves the
+    # gate, every observation is rejected, the filter reopens its covariance, restarts from the
+    # optical pose and tracks again
+    m, t, gyro, accel, obs = _session(T=6.0, seed=8)
+    glitch = (t > 3.0) & (t < 3.1)
+    accel = accel.copy()
+    accel[glitch, 0] += 40.0
+    ekf, fwd = _filter(t, gyro, accel, obs, kind="pose")
+    assert fwd.recoveries >= 1
+    causal = _traj(fwd, {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}, False)
+    late = causal.t > 4.5
+    ref = m.truth(causal.t[late])
+    assert np.abs(causal.p[late] - ref.p).max() < 5e-3
