@@ -363,7 +363,11 @@ class OpticalTracker:
         pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
         sigma = self.pixel_sigma
         if sigma is None:
-            sigma = float(np.nanmedian(rms_px[full])) if np.isfinite(rms_px[full]).any() else 0.25
+            # per-coordinate pixel noise from the residuals: σ² = Σ|r|² / (2 n_obs − 6)
+            n_obs = (obs_blob >= 0).sum((1, 2)).astype(float)
+            est = rms_px ** 2 * n_obs / np.maximum(2 * n_obs - 6, 1)
+            use = full & (n_obs > 3) & np.isfinite(est)
+            sigma = float(np.sqrt(np.median(est[use]))) if use.any() else 0.25
             sigma = max(sigma, 0.05)
         cov = np.full((F, 6, 6), np.nan)
         if self.refine and full_pose.any():
