@@ -389,6 +389,9 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     if mode == "fused" and not has_optical:
         mode = "inertial"
         info["note"] = "no optical stream: inertial only"
+    if mode == "fused" and not np.any(np.asarray(obs.pose_ok, bool)):
+        mode = "inertial"
+        info["note"] = "no optical frame gave a paddle pose to start the filter from: inertial only"
     if mode == "optical":
         if obs is None:
             raise InputError("mode optical needs an optical stream", file=rec.path)
@@ -429,8 +432,6 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
             t = t + timing["offset_s"]
     init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
                                     noise["accel_bias_sigma"])
-    if not np.any(np.asarray(obs.pose_ok, bool)):
-        raise InputError("no optical frame gave a paddle pose to start the filter from", file=rec.path)
     info["used_mode"] = "fused"
     info["measurement"] = kind
     info["initialisation"] = init_info
