@@ -218,6 +218,8 @@ LEVELS = {
     "vigorous": dict(speed=(7.0, 15.0), scale=1.7, swing_deg=(60.0, 125.0)),
 }
 
+ADAPT_SIZE = np.array([0.3, 0.0, 0.95])   # a higher, further ball → a larger swing (unit vector)
+ADAPT_SPEED = np.array([0.8, 0.0, -0.6])  # a ball met further forward and lower → a faster swing
 SWAY_POS = 0.0015      # m, standard deviation of rest sway per axis
 SWAY_ROT = np.deg2rad(0.25)  # rad, standard deviation of rest sway per axis
 SWAY_STEP = (0.3, 0.6)     # s between sway knots
@@ -283,8 +285,8 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
                  all_r[i], (all_r[i + 1] - all_r[i - 1]) / dt * 0.5)
 
     def ready_pose(hit, q_hit):
-        x = hit + np.asarray(S["ready"]) + rng.normal(0, 0.01, 3)
-        q = world_rot(np.asarray(S["ready_rot"]) + rng.normal(0, 3.0, 3), q_hit)
+        x = hit + np.asarray(S["ready"]) + rng.normal(0, 0.005, 3)
+        q = world_rot(np.asarray(S["ready_rot"]) + rng.normal(0, 1.5, 3), q_hit)
         return x, rot_ref(q)
 
     hits = center + np.clip(rng.normal(0, hit_spread, (n_strokes, 3)), -2.5 * hit_spread, 2.5 * hit_spread)
@@ -300,15 +302,23 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         t_start = t
         knot(t, x_rest, np.zeros(3), r_rest, np.zeros(3))
         hit, q_hit = hits[i], q_hits[i]
-        sc = L["scale"] * rng.uniform(0.85, 1.15)
-        back = hit + sc * np.asarray(S["back"]) + rng.normal(0, 0.015, 3)
-        follow = hit + sc * np.asarray(S["follow"]) + rng.normal(0, 0.015, 3)
-        speed = rng.uniform(*L["speed"])
+        # The player adapts the stroke to the ball: where it is met, relative to the centre of the
+        # hitting area, sets the swing's size, speed and timing; what is left is the small
+        # variation between repetitions of the same stroke.
+        u = (hit - center) / max(hit_spread, 1e-9)               # offset in spreads, |u| ≲ 2.5
+        a = float(np.clip(0.4 * (u @ ADAPT_SIZE) + rng.normal(0, 0.1), -1.0, 1.0))
+        sc = L["scale"] * (1.0 + 0.12 * a)
+        back = hit + sc * np.asarray(S["back"]) - 0.5 * (hit - center) + rng.normal(0, 0.004, 3)
+        follow = hit + sc * np.asarray(S["follow"]) + 0.4 * (hit - center) + rng.normal(0, 0.004, 3)
+        lo, hi = L["speed"]
+        speed = 0.5 * (lo + hi) + 0.5 * (hi - lo) * float(
+            np.clip(0.4 * (u @ ADAPT_SPEED) + rng.normal(0, 0.1), -1.0, 1.0))
         d_f, d_ft = np.linalg.norm(hit - back), np.linalg.norm(follow - hit)
         h_f, h_ft = 2 * d_f / speed, 2 * d_ft / speed          # smoothstep speed profile durations
         direction = (follow - back) / np.linalg.norm(follow - back)
         # Angular: the face turns about the swing axis, peak rate at the hit.
-        swing = np.deg2rad(rng.uniform(*L["swing_deg"]))
+        lo, hi = L["swing_deg"]
+        swing = np.deg2rad(0.5 * (lo + hi) + 0.5 * (hi - lo) * float(np.clip(a + rng.normal(0, 0.1), -1, 1)))
         omega = 2 * swing / h_f                                  # rad/s at the hit
         q_back = world_rot(np.rad2deg(-axis * swing) + np.asarray(S["tilt_back"]) * sc, q_hit)
         q_follow = world_rot(np.rad2deg(axis * omega * h_ft / 2) + np.asarray(S["tilt_follow"]) * sc, q_hit)
@@ -317,8 +327,8 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         # backswing: the paddle keeps drifting sideways / downwards while it reverses (no full stop)
         lateral = np.cross(direction, [0.0, 0.0, 1.0])
         lateral = np.cross(lateral, direction)
-        lateral *= -rng.uniform(0.2, 0.5) / np.linalg.norm(lateral)
-        t_back = t + rng.uniform(0.35, 0.55) * sc ** 0.25
+        lateral *= -(0.35 + 0.1 * a + rng.normal(0, 0.02)) / np.linalg.norm(lateral)
+        t_back = t + (0.45 + 0.08 * a + rng.normal(0, 0.015)) * sc ** 0.25
         knot(t_back, back, lateral, rot_ref(q_back), np.zeros(3))
         t_hit = t_back + h_f
         knot(t_hit, hit, direction * speed, r_hit, dr_hit)
@@ -326,8 +336,8 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         nxt = min(i + 1, n_strokes - 1)
         x_next, r_next = ready_pose(hits[nxt], q_hits[nxt])
         back_dir = (x_next - follow) / np.linalg.norm(x_next - follow)
-        knot(t_follow, follow, back_dir * rng.uniform(0.2, 0.4), rot_ref(q_follow), np.zeros(3))
-        t_return = rng.uniform(0.50, 0.80) * sc ** 0.25
+        knot(t_follow, follow, back_dir * (0.3 + 0.05 * a + rng.normal(0, 0.01)), rot_ref(q_follow), np.zeros(3))
+        t_return = (0.65 + 0.1 * a + rng.normal(0, 0.02)) * sc ** 0.25
         t = t_follow + min(t_return, max(0.4, MAX_STROKE - (t_follow - t_start)))
         knot(t, x_next, np.zeros(3), r_next, np.zeros(3))
         strokes.append((t_start, t))

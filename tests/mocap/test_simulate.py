@@ -67,9 +67,11 @@ def test_gyro_is_body_rate_of_truth_orientation(exact):
     rig = exact.rig
     t, _, q, _, w = _arrays(exact)
     dt = t[1] - t[0]
-    dq = (q[2:] - q[:-2]) / (2 * dt)
+    # five-point central difference: truncation error O(dt^4), far below the gyro noise
+    dq = (-q[4:] + 8 * q[3:-1] - 8 * q[1:-3] + q[:-4]) / (12 * dt)
+    q, w = q[1:-1], w[1:-1]
     w_body = 2 * quat.multiply(quat.conjugate(q[1:-1]), dq)[:, 1:]
-    gyro = exact.imu[["gx", "gy", "gz"]].to_numpy()[1:-1] - _bias(exact)[0]
+    gyro = exact.imu[["gx", "gy", "gz"]].to_numpy()[2:-2] - _bias(exact)[0]
     expected = quat.rotate_inverse(np.broadcast_to(rig.paddle.imu_quaternion, q[1:-1].shape), w_body)
     err = np.abs(gyro - expected).max(axis=1)
     sigma = rig.imu.gyro_noise_density * np.sqrt(400.0)
