@@ -103,6 +103,16 @@ class LagrangianNetwork:
         self.max_iter = max_iter
         self.warm_start = warm_start
 
+    def _buffer(self, n: int, m: int) -> np.ndarray:
+        """Reusable (n+m+1)² work matrix with its constant blocks (I in the v–v block, last row)."""
+        buf = getattr(self, "_M", None)
+        if buf is None or buf.shape != (n + m + 1, n + m + 1):
+            buf = np.zeros((n + m + 1, n + m + 1))
+            buf[n:n + m, n:n + m] = np.eye(m)
+            buf[n + m, n + m] = 1.0
+            self._M = buf
+        return buf
+
     def get_params(self) -> dict:
         """Constructor parameters (scikit-learn convention)."""
         return {k: getattr(self, k) for k in ("epsilon", "step", "method", "atol", "rtol", "max_iter", "warm_start")}
@@ -158,29 +168,28 @@ class LagrangianNetwork:
                 # doubling: T = [[G, c], [0, 1]] advances one step, T² two, T⁴ four, ... so after
                 # j rounds the network has advanced 2^j − 1 implicit steps exactly
                 N = n + m
-                M = np.zeros((N + 1, N + 1))
-                M[:n, :n] = np.diag(1.0 + r * w)
+                M = self._buffer(n, m)
+                M[:n, :n] = 0.0
+                M[np.arange(n), np.arange(n)] = 1.0 + r * w
                 M[:n, n:N] = r * J.T
                 M[n:N, :n] = -r * J
-                M[n:N, n:N] = np.eye(m)
-                M[N, N] = 1.0
                 M[n:N, N] = r * xdot            # [[I − rA, −r b], [0, 1]] with b = [0; −ẋ]
-                T = np.linalg.inv(M)         # = [[G, c], [0, 1]]
-                z = np.concatenate([u, v, [1.0]])
+                T = np.linalg.inv(M)             # = [[G, c], [0, 1]]
+                z = np.empty(N + 1)
+                z[:n], z[n:N], z[N] = u, v, 1.0
                 steps = 1
+                utol = self.atol + self.rtol * max(np.abs(u).max(), 1e-300)
                 while k < self.max_iter:
                     z_new = T @ z
                     k += steps
-                    u_new = z_new[:n]
-                    du = np.abs(u_new - z[:n]).max()
-                    # constraint residual J u − ẋ of the new state
-                    cr = np.abs(J @ u_new - xdot).max()
+                    du = np.abs(z_new[:n] - z[:n]).max()
                     z = z_new
-                    if du <= self.atol + self.rtol * np.abs(u_new).max() and cr <= tol:
+                    if du <= utol and np.abs(J @ z[:n] - xdot).max() <= tol:
                         break
                     T = T @ T
                     steps *= 2
                 u, v = z[:n].copy(), z[n:N].copy()
+                res = None                       # computed on demand by residual_
             elif self.method == "euler":
                 while k < self.max_iter:
                     du, dv = self.derivative(J, xdot, w, u, v)
@@ -192,8 +201,15 @@ class LagrangianNetwork:
                         break
             else:
                 raise ValueError(f"unknown method {self.method!r}")
-        self.u_, self.v_, self.n_iter_, self.residual_ = u, v, k, res
+        self.u_, self.v_, self.n_iter_ = u, v, k
+        self._last = (J, xdot, w, res)
         return u
+
+    @property
+    def residual_(self) -> float:
+        """KKT residual ‖W u + Jᵀ v‖∞ / max(w) + ‖J u − ẋ‖∞ after the last solve."""
+        J, xdot, w, res = self._last
+        return self._residual(J, xdot, w, self.u_, self.v_) if res is None else res
 
     def simulate(self, J, xdot, w, duration: float, u0=None, v0=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Integrate the network for ``duration`` (s, network time) without a stopping rule.

@@ -173,6 +173,9 @@ class IKController:
         self.limit_margin = limit_margin
         self.network = network if network is not None else LagrangianNetwork()
         self._clamp_network = LagrangianNetwork(**self.network.get_params())
+        self._lo = arm.lower + limit_margin
+        self._hi = arm.upper - limit_margin
+        self._inv_vmax = 1.0 / arm.velocity_limits
 
     def reset(self):
         self.weighting.reset()
@@ -190,39 +193,39 @@ class IKController:
         p, R, J, origins, axes = arm.kinematics(q)
         w = self.weighting(q, origins, axes)
         k = self.gain / dt
-        xdot = xdot_ff.copy()
-        xdot[:3] += k * (p_des - p)
-        xdot[3:] += k * rotation_error(R_des, R)
+        xdot = xdot_ff + k * np.concatenate([p_des - p, rotation_error(R_des, R)])
         u = self._solve(J, xdot, w)
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             u = np.zeros(7)
             self.network.reset()
-        lo = arm.lower + self.limit_margin
-        hi = arm.upper - self.limit_margin
+        lo, hi = self._lo, self._hi
         # joint clamping: a joint the step would carry past its limit is stopped at the limit and
         # the task is re-solved with the others (the w_i → ∞ limit of the weighting)
-        fixed = np.zeros(7, dtype=bool)
-        for _ in range(3):
-            q_try = q + u * dt
-            over = ((q_try > hi) | (q_try < lo)) & ~fixed
-            if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
-                break
-            fixed |= over
-            u_fixed = (np.clip(q_try, lo, hi) - q)[fixed] / dt
-            free = ~fixed
-            rhs = xdot - J[:, fixed] @ u_fixed
-            if self.solver == "network":     # a second network for the reduced problem
-                u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
-            else:
-                u_free = weighted_least_norm(J[:, free], rhs, w[free])
-            u = np.empty(7)
-            u[fixed], u[free] = u_fixed, u_free
-        ratio = float(np.max(np.abs(u) / arm.velocity_limits))
+        q_try = q + u * dt
+        over = (q_try > hi) | (q_try < lo)
+        if over.any():
+            fixed = np.zeros(7, dtype=bool)
+            for _ in range(3):
+                if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
+                    break
+                fixed |= over
+                u_fixed = (np.minimum(np.maximum(q_try, lo), hi) - q)[fixed] / dt
+                free = ~fixed
+                rhs = xdot - J[:, fixed] @ u_fixed
+                if self.solver == "network":     # a second network for the reduced problem
+                    u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
+                else:
+                    u_free = weighted_least_norm(J[:, free], rhs, w[free])
+                u = np.empty(7)
+                u[fixed], u[free] = u_fixed, u_free
+                q_try = q + u * dt
+                over = ((q_try > hi) | (q_try < lo)) & ~fixed
+        ratio = float((np.abs(u) * self._inv_vmax).max())
         self.last_ratio_ = ratio
         limited = ratio > 1.0
         if limited:
             u = u / ratio
-        q_next = np.clip(q + u * dt, lo, hi)
+        q_next = np.minimum(np.maximum(q + u * dt, lo), hi)
         return q_next, (q_next - q) / dt, p, R, limited
 
     def solve_pose(self, p_des, R_des, q0=None, iterations: int = 600, tol: float = 1e-9):
