@@ -208,6 +208,8 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         self._lin = Am[1] - Am[0]
         self._offset = float(self._const[1] - self._const[0]
                              - 0.5 * (self.means_[1] @ Am[1] - self.means_[0] @ Am[0]))
+        # the expanded form cancels terms of size |A| |μ|²: use it only where that loses < 1e-6
+        self._fast = bool(np.abs(A).max() * max(np.abs(self.means_).max(), 1.0) ** 2 < 1e10)
         if warn and self.regularized_.any():
             names = ", ".join(n for n, f in zip(("static", "dynamic"), self.regularized_) if f)
             warnings.warn(f"stopping detector: singular covariance of the {names} class regularised "
@@ -324,6 +326,9 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         """``d_1(x) - d_0(x)`` (Eq. 9): the log posterior odds of *dynamic*, shape (N,)."""
         check_is_fitted(self, "means_")
         X = self._validate(X, reset=False)
+        if not self._fast:
+            D = self._joint_log(X)
+            return D[:, 1] - D[:, 0]
         return np.einsum("ij,ij->i", X @ self._quad + self._lin, X) + self._offset
 
     def predict(self, X) -> np.ndarray:

@@ -154,3 +154,15 @@ def test_is_a_scikit_learn_estimator():
     assert c.get_params()["memory"] == 100 and c.get_params()["reg_covar"] == 1e-8
     X, y = _two_classes(13)
     assert list(c.fit(X, y).classes_) == [0, 1]
+
+
+def test_decision_is_exact_for_a_very_tight_class_far_from_zero():
+    """x ≈ μ of a class with σ = 1e-7: the fast expanded quadratic form would cancel badly."""
+    rng = np.random.default_rng(14)
+    X0 = 5.0 + 1e-7 * rng.standard_normal((500, 2))
+    X1 = rng.normal(3.0, 1.0, (500, 2))
+    X, y = np.r_[X0, X1], np.r_[np.zeros(500, int), np.ones(500, int)]
+    det = StoppingDetector().fit(X, y)
+    qda = QuadraticDiscriminantAnalysis(tol=1e-20).fit(X, y)
+    np.testing.assert_allclose(det.decision_function(X0[:50]), qda.decision_function(X0[:50]), rtol=1e-6)
+    assert (det.predict(X0) == 0).all()
