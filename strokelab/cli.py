@@ -11,6 +11,7 @@ import importlib
 import logging
 import pkgutil
 import sys
+import warnings
 
 from mocap.errors import InputError
 
@@ -48,6 +49,9 @@ def main(argv=None) -> int:
     level = logging.ERROR if args.quiet else (logging.DEBUG if args.verbose > 1 else
                                               logging.INFO if args.verbose else logging.WARNING)
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s")
+    # Library warnings (extrapolation, regularised fits, clipped targets) print as one log line.
+    warnings.showwarning = lambda message, category, *rest, **kw: logging.getLogger("strokelab").warning(
+        "%s", message)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
