@@ -160,12 +160,12 @@ class IKController:
     gain : float
         Task-space feedback K (1/s) as a fraction of the control rate: K = gain / dt.
     limit_margin : float
-        Joints are kept this far (rad) inside their limits.
+        Commanded joints are kept this far (rad) inside their limits (headroom for servo overshoot).
     network : LagrangianNetwork, optional
     """
 
     def __init__(self, arm: Arm, weighting: str = "full", solver: str = "network", gain: float = 0.8,
-                 limit_margin: float = 1e-3, network: LagrangianNetwork | None = None):
+                 limit_margin: float = 0.01, network: LagrangianNetwork | None = None):
         self.arm = arm
         self.weighting = Weighting(arm, mode=weighting)
         self.solver = solver
