@@ -476,6 +476,7 @@ class ErrorStateKF:
         G9[3:6, 3:6] = I3
         Phi = np.eye(15)
         db = np.empty(6)
+        dvp = np.empty((3, 2))
         eye_diag = np.arange(15) * 16
         reopen = np.zeros(15)
         reopen[IP] = 0.05**2
@@ -503,7 +504,9 @@ class ErrorStateKF:
             db[3:6] = ba - bbar_a
             corr = Jb[j] @ db
             dRc = dRs[j] @ _exp_small(corr[0:3])
-            RD = R @ np.column_stack([dvs[j] + corr[3:6], dps[j] + corr[6:9]])
+            dvp[:, 0] = dvs[j] + corr[3:6]
+            dvp[:, 1] = dps[j] + corr[6:9]
+            RD = R @ dvp
             p = p + v * dtj + gdt2[j] + RD[:, 1]
             v = v + gdt[j] + RD[:, 0]
             RB = R @ Bpv[j]
