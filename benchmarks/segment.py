@@ -73,16 +73,22 @@ def noisy_truth(rec, seed: int = 0) -> Trajectory:
     return Trajectory(truth.t, truth.p, truth.q, v, w)
 
 
-def estimated_trajectory(rec):
-    """(trajectory, label): the fused trajectory, or truth + noise if fusion is unavailable."""
+def estimated_trajectories(rec) -> list:
+    """[(trajectory, label)]: the fused trajectory, plus truth + noise if fusion is unavailable,
+    fails or returns an implausible trajectory (99th-percentile speed above 30 m/s)."""
     try:
         from mocap.fusion import fuse
     except ImportError:
-        return noisy_truth(rec), "truth+noise (mocap.fusion not available)"
+        return [(noisy_truth(rec), "truth+noise (mocap.fusion not available)")]
     try:
-        return fuse(rec).trajectory, "fused"
+        traj = fuse(rec).trajectory
     except Exception as exc:  # noqa: BLE001 - report and fall back, do not hide
-        return noisy_truth(rec), f"truth+noise (fuse failed: {type(exc).__name__}: {exc})"
+        return [(noisy_truth(rec), f"truth+noise (fuse failed: {type(exc).__name__}: {exc})")]
+    p99 = float(np.percentile(traj.speed, 99))
+    if p99 > 30.0:
+        return [(traj, f"fused — IMPLAUSIBLE (99th-percentile speed {p99:.0f} m/s: fusion diverged)"),
+                (noisy_truth(rec), "truth+noise (fused trajectory implausible)")]
+    return [(traj, "fused")]
 
 
 def baseline_segments(t, labels, signal):
@@ -112,25 +118,30 @@ def simulated(n_strokes: int, seeds, figures: Path | None = None) -> list:
     for name, kwargs in CONDITIONS.items():
         for seed in seeds:
             rec = simulate_session(n_strokes=n_strokes, seed=seed, **kwargs)
-            traj, label = estimated_trajectory(rec)
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                X = speed_features(traj, angular=True)
-                seg, det, _ = segment_features(traj.t, X)
-            ours = score_segments(seg, rec.strokes)
-            thr = score_segments(baseline_segments(traj.t, ThresholdDetector().predict(X), X[:, 0]), rec.strokes)
             imu_t = rec.imu["t"].to_numpy(dtype=float)
             shoe_lab = ShoeDetector().predict(rec.imu, rec.rig.gravity)
             gyro = np.linalg.norm(rec.imu[["gx", "gy", "gz"]].to_numpy(dtype=float), axis=1)
             shoe = score_segments(baseline_segments(imu_t, shoe_lab, gyro), rec.strokes)
-            print(f"-- {name}, seed {seed}, trajectory: {label}"
-                  + (f"; warnings: {'; '.join(str(w.message) for w in caught)}" if caught else ""))
-            print(fmt_row("stopping detector", ours))
-            print(fmt_row("speed threshold", thr))
-            print(fmt_row("SHOE (IMU)", shoe))
-            rows.append((name, seed, ours, thr, shoe))
-            if figures is not None and seed == seeds[0]:
-                save_figures(figures, name, det, X, traj, seg, rec.strokes)
+            for traj, label in estimated_trajectories(rec):
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    X = speed_features(traj, angular=True)
+                    seg, det, _ = segment_features(traj.t, X)
+                ours = score_segments(seg, rec.strokes)
+                thr = score_segments(baseline_segments(traj.t, ThresholdDetector().predict(X), X[:, 0]),
+                                     rec.strokes)
+                print(f"-- {name}, seed {seed}, trajectory: {label}"
+                      + (f"; warnings: {'; '.join(str(w.message) for w in caught)}" if caught else ""))
+                print(fmt_row("stopping detector", ours))
+                print(fmt_row("speed threshold", thr))
+                print(fmt_row("SHOE (IMU)", shoe))
+                if "IMPLAUSIBLE" not in label:
+                    rows.append((name, seed, ours, thr, shoe, label))
+                    if figures is not None and seed == seeds[0]:
+                        save_figures(figures, name, det, X, traj, seg, rec.strokes)
+    fallback = sorted({f"{r[0]} seed {r[1]}" for r in rows if not r[5].startswith("fused")})
+    if fallback:
+        print(f"NOTE: truth+noise stood in for the fused trajectory in: {', '.join(fallback)}")
     print("summary over all simulated sessions (mean F1 / mean boundary error / worst boundary error / "
           "share within ±60 ms):")
     for k, method in ((2, "stopping detector"), (3, "speed threshold"), (4, "SHOE (IMU)")):

@@ -7,7 +7,9 @@ The stopping detector labels every sample static (0) or dynamic (1). Duration ru
    so that it is not bridged into a stroke next to it;
 1. a static run *inside* motion shorter than ``min_rest`` (s) is bridged — a slow turnaround
    (backswing → forward swing) never splits a stroke;
-2. a dynamic run shorter than ``min_stroke`` (s) is dropped — sway never makes a stroke.
+2. a dynamic run shorter than ``min_stroke`` (s) is dropped — sway never makes a stroke;
+3. a run whose peak activity (feature column 0) stays below :data:`MIN_PEAK_FRACTION` of the
+   dynamic class mean is dropped — a slow sway drift of a few cm/s is no stroke however long.
 
 Each remaining dynamic run is one stroke; its first and last samples are the breaking points.
 Durations are measured between sample-cell edges (midpoints between samples), so a run of one
@@ -49,6 +51,9 @@ MIN_STROKE = 0.2
 MIN_BLIP = 0.12
 """Dynamic runs shorter than this (s) are dropped before bridging: noise flicker and brief sway
 (the simulator's resting hand makes dynamic pieces of 0.1–0.2 s now and then) never join a stroke."""
+MIN_PEAK_FRACTION = 0.1
+"""A stroke's peak activity (speed, gyro norm) reaches at least this fraction of the dynamic class
+mean; weaker dynamic runs are sway (a resting hand drifting at a few cm/s), not strokes."""
 MAX_GAP = 1.0
 """Default longest time gap (s) between samples that runs may cross."""
 
@@ -174,6 +179,39 @@ def apply_hysteresis(labels: np.ndarray, t: np.ndarray, min_rest: float = MIN_RE
     return _fill(n, a[keep], b[keep])
 
 
+def drop_weak(mask: np.ndarray, activity: np.ndarray, level: float, gaps: np.ndarray | None = None):
+    """Remove strokes whose peak activity never reaches ``level``.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (N,)
+        Stroke membership (:func:`apply_hysteresis`).
+    activity : ndarray, shape (N,)
+        Activity signal (feature column 0: speed m/s, or gyro norm rad/s).
+    level : float
+        Minimum peak (same unit); :func:`segment_features` uses :data:`MIN_PEAK_FRACTION` of the
+        dynamic class mean.
+    gaps : ndarray of bool, shape (N - 1,), optional
+        :func:`time_gaps`.
+
+    Returns
+    -------
+    mask : ndarray of bool, shape (N,)
+    dropped : int
+        Number of strokes removed.
+    """
+    a, b = runs(mask, gaps)
+    if not len(a):
+        return mask, 0
+    bounds = np.column_stack([a, b]).reshape(-1)
+    peak = np.maximum.reduceat(np.append(activity, 0.0), bounds)[::2]
+    weak = peak < level
+    if weak.any():
+        log.info("dropped %d weak dynamic run(s) (peak activity below %.3g)", int(weak.sum()), level)
+        mask = mask & ~_fill(len(mask), a[weak], b[weak])
+    return mask, int(weak.sum())
+
+
 def segments_from_mask(t: np.ndarray, mask: np.ndarray, signal: np.ndarray,
                        keep_partial: bool = False, max_gap: float | None = None,
                        gaps: np.ndarray | None = None) -> pd.DataFrame:
@@ -284,8 +322,10 @@ def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = N
     labels = detector.predict(X)
     gaps = time_gaps(t, max_gap)
     mask = apply_hysteresis(labels, t, min_rest, min_stroke, gaps=gaps)
+    mask, weak = drop_weak(mask, X[:, 0], MIN_PEAK_FRACTION * float(detector.means_[1, 0]), gaps)
     signal = X[:, 0] if signal is None else np.asarray(signal, dtype=float)
     segments = segments_from_mask(t, mask, signal, keep_partial=keep_partial, gaps=gaps)
+    segments.attrs["dropped_weak"] = weak
     if len(segments) == 0:
         log.warning("no stroke found (%d samples, %.1f %% classified dynamic before hysteresis)",
                     len(t), 100.0 * labels.mean())

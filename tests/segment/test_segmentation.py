@@ -197,3 +197,15 @@ def test_cli_segment_out_and_rec(tmp_path, session, capsys):
     err = capsys.readouterr().err
     assert "trajectory.csv" in err and "recording" in err
     assert {p.name: p.stat().st_mtime_ns for p in rec.iterdir()} == before      # the recording is untouched
+
+
+def test_slow_sway_drift_is_no_stroke():
+    """A 0.4 s drift at 4 cm/s is longer than min_stroke but far weaker than any stroke."""
+    rng = np.random.default_rng(2)
+    t = np.arange(0, 12, 0.0025)
+    bump = lambda t0, width, height: height * np.clip(np.sin(np.pi * (t - t0) / width), 0, None) * ((t > t0) & (t < t0 + width))
+    speed = np.abs(0.005 + 0.002 * rng.standard_normal(len(t))) + bump(2, 1.2, 4.0) + bump(6, 0.4, 0.04) + bump(8, 1.5, 3.0)
+    from segment.features import lagged_features
+    seg, det, _ = segment_features(t, lagged_features(speed))
+    assert len(seg) == 2 and seg.attrs["dropped_weak"] == 1
+    np.testing.assert_allclose(seg.hit_time, [2.6, 8.75], atol=0.01)
