@@ -323,6 +323,10 @@ class DragAwarePredictor:
         prior = np.zeros(3) if spin_prior is None else np.asarray(spin_prior, float)
         sd = self.spin_sd if spin_sd is None else spin_sd
         theta = np.concatenate([p0, v0, prior])
+        warm = getattr(self, "_warm", None)
+        if (warm is not None and warm[0] == t0 and warm[1] <= len(t)
+                and np.linalg.norm(warm[2][:3] - p0) < 0.01 and np.linalg.norm(warm[2][3:6] - v0) < 0.3):
+            theta = warm[2].copy()          # same window start, more observations: warm start
         scale = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3)
         # prior on the spin in a basis aligned with the velocity: the component along v has no
         # Magnus effect in flight and is held by the tighter axial prior
@@ -346,6 +350,7 @@ class DragAwarePredictor:
             theta = theta - step
             if np.abs(step[:6]).max() < 1e-6:
                 break
+        self._warm = (t0, len(t), theta.copy())
         pos = self._model(theta[None], t, t0)[0]
         return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
 

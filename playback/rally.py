@@ -314,6 +314,8 @@ class RallyConfig:
         The contact simulation runs from this long before the predicted hit to this long after (s).
     weighting : str
         IK weighting of the replay.
+    min_observations : int
+        Observations needed before the first prediction is used (the stroke starts then).
     """
 
     target: tuple = (1.95, 0.0)
@@ -326,6 +328,7 @@ class RallyConfig:
     physics_hz: float = 2000.0
     contact_window: float = 0.04
     weighting: str = "limits"
+    min_observations: int = 12
 
 
 @dataclass
@@ -442,7 +445,10 @@ class Rally:
         while t_now < t_hit_true:
             sel = avail <= t_now
             c0 = tic()
-            pred = self.predictor.predict(t_obs[sel], p_obs[sel], float(t_now)) if sel.sum() >= 6 else None
+            pred = (self.predictor.predict(t_obs[sel], p_obs[sel], float(t_now))
+                    if sel.sum() >= cfg.min_observations else None)
+            if pred is not None and pred.p_hit[2] < prm.radius:
+                pred = None                             # an implausible hit below the table
             clock["predict"] += tic() - c0
             late = pred is not None and pred.t_hit - t_now < cfg.last_replan_lead
             if late and last_pred is not None and (pred.phase == 2 or last_pred.phase == 2):
@@ -452,10 +458,14 @@ class Rally:
                     k = int(np.argmin(np.linalg.norm(self._hits - pred.p_hit, axis=1)))
                     t0 = float(t_now)
                 c0 = tic()
-                try:
-                    new, sol = self._plan(k, pred, t0, start_pose, initial=last_sol)
-                except (ValueError, np.linalg.LinAlgError):
-                    new = None
+                new = sol = None
+                for initial in ((last_sol, None) if last_sol is not None else (None,)):
+                    try:                                # warm start; cold start if that fails
+                        new, sol = self._plan(k, pred, t0, start_pose, initial=initial)
+                    except (ValueError, np.linalg.LinAlgError):
+                        new = None
+                    if new is not None and np.isfinite(sol.error):
+                        break
                 clock["plan"] += tic() - c0
                 if new is not None and np.isfinite(sol.error):
                     if start_pose is None:
