@@ -240,6 +240,10 @@ class ErrorStateKF:
         Consecutive frames with every observation gated after which the covariance is reopened.
     max_steps : int
         Longest interval between epochs, in IMU samples.
+    scale_sigma : float
+        Unmodelled scale-factor / misalignment error of both sensors, as a fraction of the
+        reading (0.5 %: typical MEMS scale-factor accuracy); enters as extra white noise
+        proportional to |ω| and |f|.
 
     Attributes
     ----------
@@ -250,7 +254,7 @@ class ErrorStateKF:
     def __init__(self, gyro_noise=8.7e-5, accel_noise=1.2e-3, gyro_walk=3.5e-5, accel_walk=5e-4,
                  gyro_range=None, accel_range=None, clip_margin=0.995, clip_sigma=0.05,
                  pixel_sigma=0.5, marker_sigma=1e-3, pose_sigma=(1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3),
-                 gate_prob=0.9995, recover_after=6, max_steps=12):
+                 gate_prob=0.9995, recover_after=6, max_steps=12, scale_sigma=0.005):
         self.gyro_noise = gyro_noise
         self.accel_noise = accel_noise
         self.gyro_walk = gyro_walk
@@ -265,6 +269,7 @@ class ErrorStateKF:
         self.gate_prob = gate_prob
         self.recover_after = recover_after
         self.max_steps = max_steps
+        self.scale_sigma = scale_sigma
 
     def get_params(self) -> dict:
         """The constructor parameters (current values), scikit-learn style."""
@@ -352,6 +357,9 @@ class ErrorStateKF:
                                                floor=self.clip_sigma)
         t_frames = np.zeros(0) if obs is None or kind is None else np.asarray(obs.t, float)
         grid = build_grid(t_imu, gyro, accel, cg | ca, t_frames, init.t, self.max_steps)
+        # unmodelled scale-factor / misalignment errors: a reading error proportional to the reading
+        sig_g = np.hypot(sig_g, self.scale_sigma * np.linalg.norm(gyro, axis=1))
+        sig_a = np.hypot(sig_a, self.scale_sigma * np.linalg.norm(accel, axis=1))
         qg, qa = self.step_noise(grid, np.interp(grid.t, t_imu, sig_g), np.interp(grid.t, t_imu, sig_a))
         bbar_g, bbar_a = init.bg.copy(), init.ba.copy()
         clock = time.process_time()

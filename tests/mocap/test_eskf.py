@@ -39,8 +39,9 @@ def _session(T=8.0, seed=1, pixel_sigma=0.3, gyro_scale=1.0, **motion):
 
 def _filter(t, gyro, accel, obs, kind="pixels", **kw):
     init, _ = initial_state(t, gyro, accel, obs, PAD, G, np.deg2rad(2.0), 0.3)
+    # the synthetic IMU has exactly these noises and no scale-factor error: a matched model
     params = dict(gyro_noise=GN, accel_noise=AN, pixel_sigma=0.3, marker_sigma=1e-3,
-                  pose_sigma=[1e-3] * 3 + [np.deg2rad(0.3)] * 3)
+                  pose_sigma=[1e-3] * 3 + [np.deg2rad(0.3)] * 3, scale_sigma=0.0)
     params.update(kw)
     ekf = ErrorStateKF(**params)
     return ekf, ekf.run(t, gyro, accel, obs, kind, PAD, RIG.cameras, G, init)
