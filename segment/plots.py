@@ -80,10 +80,21 @@ def plot_class_marginals(detector: StoppingDetector, X: np.ndarray, feature_name
             pdf = detector.priors_[i] * np.exp(-0.5 * ((grid - mu) / sd) ** 2) / (sd * np.sqrt(2 * np.pi))
             ax.plot(grid, pdf, color=_COLORS[i], lw=1.6,
                     label=f"{name}: μ={mu:.3g}, σ={sd:.3g}, P={detector.priors_[i]:.2f}")
+        # inset: the static class is far narrower than the dynamic one; zoom on it
+        mu0 = detector.means_[0, j]
+        sd0 = np.sqrt(max(detector.covariances_[0, j, j], 1e-300))
+        zoom = np.linspace(mu0 - 5 * sd0, mu0 + 5 * sd0, 200)
+        sel = x[(labels == 0) & (x >= zoom[0]) & (x <= zoom[-1])]
+        ins = ax.inset_axes([0.52, 0.32, 0.45, 0.4])
+        if len(sel):
+            ins.hist(sel, bins=40, density=True, color=_COLORS[0], alpha=0.35)
+        ins.plot(zoom, np.exp(-0.5 * ((zoom - mu0) / sd0) ** 2) / (sd0 * np.sqrt(2 * np.pi)), color=_COLORS[0])
+        ins.tick_params(labelsize=6)
+        ins.set_title("static class", fontsize=7)
         ax.set_xlabel(_LABELS.get(feature_names[j], feature_names[j]))
         ax.set_ylabel("P(ω) p(x | ω)")
         ax.set_yscale("symlog", linthresh=1e-2)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=6, loc="upper right")
     fig.suptitle("Stopping detector: univariate marginals of the two Gaussian classes")
     return fig
 
@@ -134,7 +145,7 @@ def plot_speed_segments(traj: Trajectory, segments: pd.DataFrame, truth_strokes:
                 first = False
     ax.set_xlabel("t (s)")
     ax.set_ylabel("speed (m/s)")
-    ax.set_title(f"Paddle speed and {len(segments)} detected strokes")
+    ax.set_title(f"Paddle speed and detected strokes ({len(segments)} in all)")
     ax.legend(loc="upper right", fontsize=8)
     if len(t):
         ax.set_xlim(t[0], t[-1])

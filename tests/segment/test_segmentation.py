@@ -209,3 +209,22 @@ def test_slow_sway_drift_is_no_stroke():
     seg, det, _ = segment_features(t, lagged_features(speed))
     assert len(seg) == 2 and seg.attrs["dropped_weak"] == 1
     np.testing.assert_allclose(seg.hit_time, [2.6, 8.75], atol=0.01)
+
+
+def test_figures_show_the_classes_and_the_segments(session):
+    from matplotlib.patches import Polygon, Rectangle
+
+    from segment.plots import plot_class_marginals, plot_speed_segments
+
+    traj = Trajectory.from_frame(session.truth)
+    seg, det = segment_trajectory(traj)
+    fig = plot_class_marginals(det, speed_features(traj, angular=True))
+    panels = [ax for ax in fig.axes if ax.get_xlabel()]
+    assert len(panels) == 4
+    # the dynamic-class curve peaks at the dynamic mean of the speed
+    line = panels[0].lines[1]
+    assert line.get_xdata()[np.argmax(line.get_ydata())] == pytest.approx(det.means_[1, 0], abs=0.05)
+    assert len([ax for ax in plot_class_marginals(det, speed_features(traj)).axes if ax.get_xlabel()]) == 3
+    fig = plot_speed_segments(traj, seg, session.strokes)
+    spans = [p for p in fig.axes[0].patches if isinstance(p, (Polygon, Rectangle))]
+    assert len(spans) == len(seg) == 6
