@@ -491,7 +491,8 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     rate_hz : float
         Control rate (Hz).
     progress : callable, optional
-        ``progress(fraction: float, message: str)``.
+        ``progress(done, total)`` (the project's callback convention), called with ``total = 100``:
+        0–60 while the time scale is searched, 70 before the dynamics, 100 at the end.
     velocity_margin : float
         Joint velocities of the kinematic plan must stay below this fraction of the limits; the
         trajectory is slowed down until they do.
@@ -502,7 +503,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     -------
     Replay
     """
-    report = progress or (lambda f, m: None)
+    report = progress or (lambda done, total: None)
     arm = arm if arm is not None else Arm()
     controller = controller or IKController(arm, weighting=weighting)
     dt = 1.0 / rate_hz
@@ -513,7 +514,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     for attempt in range(10):
         target = resample(time_scaled(base, scale), rate_hz) if scale != 1.0 else base
         clipped, mask = clip_to_workspace(target, arm)
-        report(min(0.6, 0.05 + 0.06 * attempt), f"inverse kinematics (time scale {scale:.2f})")
+        report(min(60, 5 + 6 * attempt), 100)
         ik = controller.track(clipped)
         peak = ik.peak_velocity_ratio
         if peak <= velocity_margin:
@@ -534,7 +535,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     if mask.any():
         warnings.warn(f"{int(mask.sum())} unreachable targets clipped to the workspace at "
                       f"{_ranges(target.t[mask], dt)}", stacklevel=2)
-    report(0.7, "dynamics")
+    report(70, 100)
     sim = arm.clone()
     try:
         Q, QD, P, QQ, D = simulate_dynamics(sim, ik.q, ik.qdot, dt)
@@ -551,7 +552,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
                     "cmd_min_limit_margin_rad": float(np.min(arm.limit_margin(ik.q))),
                     "cmd_min_body_distance_m": float(np.nanmin(ik.body_distance))
                     if np.isfinite(ik.body_distance).any() else None})
-    report(1.0, "done")
+    report(100, 100)
     return Replay(target.t, Q, ik.q, target, P, QQ, pos_err, rot_err, D, scale, weighting,
                   target.t[mask], {**arm.info(), "weighting": weighting}, metrics, QD)
 

@@ -103,3 +103,10 @@ def test_weighting_keeps_joints_further_from_limits(arm):
     ident = IKController(arm, "identity").track(desired)
     assert np.allclose(full.q[0], ident.q[0])
     assert arm.limit_margin(full.q).min() > 1.5 * arm.limit_margin(ident.q).min()
+
+
+def test_progress_callback_convention(arm, stroke):
+    calls = []
+    replay(stroke.slice(0, 40), arm, progress=lambda done, total: calls.append((done, total)))
+    assert calls and calls[-1] == (100, 100)
+    assert all(0 <= d <= t for d, t in calls)
