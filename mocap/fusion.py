@@ -419,6 +419,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     period = float(np.median(np.diff(obs.t))) if len(obs.t) > 1 else 1.0 / rig.optical_rate_hz
     rate_imu = info["imu"]["rate_hz"]
     params["max_steps"] = int(max(8, np.ceil(rate_imu * period) + 2))
+    params["recover_after"] = int(max(3, round(0.1 / period)))      # 0.1 s of fully rejected frames
     params.update(filter_params)
     ekf = ErrorStateKF(**params)
     t_stamp = t
