@@ -15,8 +15,8 @@ from mocap.atomic import write_bytes
 from .arm import Arm
 
 TABLE_LENGTH, TABLE_WIDTH, TABLE_HEIGHT = 2.74, 1.525, 0.76
-DEFAULT_CAMERA = {"eye": (0.55, -1.55, 0.75), "target": (-0.45, 0.0, 0.25)}
-"""Camera (table frame, m) in front of the robot and to its right, looking at the hitting area."""
+DEFAULT_CAMERA = {"eye": (1.0, -0.7, 0.8), "target": (-0.5, 0.05, 0.3)}
+"""Camera (table frame, m) over the table, in front of the robot and to its right."""
 
 
 def _add_scene(arm: Arm) -> None:
