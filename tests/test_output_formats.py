@@ -162,3 +162,11 @@ def test_documented_units_hold_on_the_sample(out):
     np.testing.assert_allclose(np.diff(rep["t"]), 1.0 / info["rate_hz"], atol=1e-6)
     assert len(info["joints"]) == sum(c.startswith("q") and c[1:].isdigit() for c in rep.columns)
     assert abs(info["metrics"]["pos_rmse_m"] - float(np.sqrt(np.mean(rep["pos_err"] ** 2)))) < 1e-6
+
+
+def test_report_figures_are_the_documented_ones(out):
+    documented = {re.fullmatch(r"`figures/([^`]+)`", cells[0]).group(1) for cells in _table("report.html` and `figures/", "file")}
+    written = {p.name for p in (out / "figures").glob("*.png")}
+    assert written == documented        # data/sample has every input, so every figure is drawn
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "src=\"data:image/png;base64," in html and "<img src=\"figures/" not in html
