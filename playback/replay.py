@@ -238,7 +238,7 @@ class IKController:
         arm = self.arm
         q = np.array(READY_POSE if q0 is None else q0, dtype=float)
         limits = JointLimitWeighting(arm.lower, arm.upper)
-        body = BodyCollisionWeighting(arm, max_motion=0.0)
+        body = BodyCollisionWeighting(arm, lever=float("inf"))    # query at every iteration
         lo, hi = arm.lower + 0.02, arm.upper - 0.02
         for it in range(iterations):
             p, R, J, origins, axes = arm.kinematics(q)

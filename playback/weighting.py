@@ -83,52 +83,58 @@ class BodyCollisionWeighting:
         d₀ (m): pairs farther apart do not contribute.
     gain : float
         Scale of the collision term.
+    max_term : float
+        Cap of the term.
+    lookahead : float
+        Pairs are queried up to d₀ + lookahead (m), so far-away arms are not re-queried each step.
+    lever : float
+        Upper bound (m) of the distance of any arm point from any arm joint axis (shoulder to paddle
+        rim ≈ 0.9 m), for the skip test in :meth:`gradient`.
 
     Attributes
     ----------
     previous_ : ndarray or None
         |∂P/∂q| at the previous call.
     distance_ : float
-        Minimum arm–body distance at the last query (m; d₀ + LOOKAHEAD · max_motion if none nearer).
+        Minimum arm–body distance at the last query (m; d₀ + lookahead if none nearer).
     """
 
-    LOOKAHEAD = 3
-
     def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4,
-                 max_motion: float = 0.02):
+                 lookahead: float = 0.06, lever: float = 1.0):
         self.arm = arm
         self.influence = influence
         self.gain = gain
         self.max_term = max_term
-        self.max_motion = max_motion
+        self.lookahead = lookahead
+        self.lever = lever
         self.previous_ = None
         self.distance_ = influence
-        self._skip = 0
+        self._q_query = None
+        self._d_query = 0.0
 
     def reset(self) -> "BodyCollisionWeighting":
         self.previous_ = None
         self.distance_ = self.influence
-        self._skip = 0
+        self._q_query = None
         return self
 
     def gradient(self, q, origins, axes) -> np.ndarray:
         """∂P/∂q, shape (7,), from the arm state ``q`` with joint frames ``origins``/``axes`` (7, 3).
 
-        Calls may skip the pybullet query while the arm is provably outside the influence distance:
-        the body distance changes by at most ``max_motion`` (m) per call (a bound on the paddle and
-        link speeds over one control step), so after a query at distance d the next
-        ⌊(d − d₀) / max_motion⌋ calls return zeros (pairs are queried up to
-        d₀ + ``LOOKAHEAD`` · max_motion).
+        The pybullet query is skipped while the arm is provably outside the influence distance: no
+        point of the arm is farther than ``lever`` (m) from any joint axis, so since the last query
+        (at joints q₀, distance d) every body distance has changed by at most lever · Σ|q − q₀|;
+        while that bound is below d − d₀ the gradient is zero without asking pybullet.
         """
         g = np.zeros(len(q))
-        if self._skip > 0:
-            self._skip -= 1
+        q = np.asarray(q, dtype=float)
+        if self._q_query is not None and \
+                self.lever * float(np.abs(q - self._q_query).sum()) < self._d_query - self.influence:
             return g
-        reach = self.influence + self.LOOKAHEAD * self.max_motion
+        reach = self.influence + self.lookahead
         contacts = self.arm.body_contacts(q, reach)
         self.distance_ = min((c[0] for c in contacts), default=reach)
-        if self.max_motion > 0:
-            self._skip = max(0, int((self.distance_ - self.influence) / self.max_motion))
+        self._q_query, self._d_query = q.copy(), self.distance_
         for d, link, point, normal in contacts:
             if d >= self.influence:
                 continue
