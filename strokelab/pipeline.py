@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from mocap.atomic import atomic_dir
+from mocap.atomic import atomic_dir, write_text
 from mocap.errors import InputError
 from mocap.recording import Recording
 
@@ -31,7 +31,7 @@ class Skip(Exception):
 
 @dataclass
 class StageOutcome:
-    """What one stage did: ``status`` is ``done``, ``skipped`` or ``failed``."""
+    """What one stage did: ``status`` is ``done`` or ``skipped`` (a failing stage aborts the run)."""
 
     stage: str
     status: str
@@ -197,4 +197,4 @@ def _write_manifest(ctx: Context, outcomes: list) -> None:
     relative = os.path.relpath(ctx.recording_path, ctx.work)
     manifest = {"recording": str(ctx.recording_path), "recording_relative": relative,
                 "stages": [asdict(o) for o in outcomes]}
-    (ctx.work / "process.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    write_text(ctx.work / "process.json", json.dumps(manifest, indent=2) + "\n")

@@ -257,7 +257,8 @@ def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list):
     metrics.append(("Segmentation", "strokes detected", len(segments)))
     if len(segments):
         metrics.append(("Segmentation", "mean stroke duration (s)", _fmt(float(segments["duration"].mean()))))
-        metrics.append(("Segmentation", "mean peak speed (m/s)", _fmt(float(segments["peak_speed"].mean()))))
+        unit = "m/s" if trajectory is not None else "rad/s, gyro norm: IMU-only segmentation"
+        metrics.append(("Segmentation", f"mean peak speed ({unit})", _fmt(float(segments["peak_speed"].mean()))))
     truth_strokes = rec.strokes if rec is not None else None
     if trajectory is not None:
         from segment.plots import plot_speed_segments
