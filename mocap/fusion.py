@@ -469,7 +469,9 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         s0 = smooth(fwd) if causal else st
         start = InitialState(-init.t, s0["p"][0], -s0["v"][0], s0["R"][0], -s0["bg"][0], s0["ba"][0], P0)
         rev_ekf = ErrorStateKF(**ekf.get_params())
-        _, _, pre, _, _ = _run_pass(rev_ekf, -t[::-1], -gyro[::-1], accel[::-1], _reverse_obs(obs), kind, rig,
+        near = t <= init.t + 0.05            # the samples before the start (+ a few for the stencils)
+        tr_, gr_, ar_ = -t[near][::-1], -gyro[near][::-1], accel[near][::-1]
+        _, _, pre, _, _ = _run_pass(rev_ekf, tr_, gr_, ar_, _reverse_obs(obs), kind, rig,
                                     start, None if blobs is None else blobs[::-1], False, None)
         info["before_first_pose"] = {
             "t_end": init.t, "method": "filter + RTS smoother run backwards in time from the smoothed start "
