@@ -244,8 +244,8 @@ def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list):
         from segment.plots import plot_class_marginals
         from segment.segmentation import segment_trajectory
         _, detector = segment_trajectory(trajectory)
-        page.figure("marginals", plot_class_marginals(detector, speed_features(trajectory)),
-                    "Static and dynamic class marginals of the 3-D feature [|v_t|, |v_t-1|, |v_t|-|v_t-1|].")
+        page.figure("marginals", plot_class_marginals(detector, speed_features(trajectory, angular=True)),
+                    "Static and dynamic class marginals of the features [|v_t|, |v_t-1|, |v_t|-|v_t-1|] and the angular speed |ω_t|.")
     else:
         page.missing("no trajectory: the detector ran on IMU features" if segments is not None else "not run")
     page.end()
