@@ -28,6 +28,9 @@ def select_pattern(patternset: PatternSet, pattern: int | None = None, hit=None,
                    at: float | None = None) -> StrokePattern:
     """The pattern to send: demonstrated pattern ``pattern``, retargeted or synthesised.
 
+    With neither ``pattern`` nor ``hit`` the set's representative pattern is returned (retimed
+    when ``at`` is given).
+
     Parameters
     ----------
     patternset : PatternSet
@@ -39,20 +42,20 @@ def select_pattern(patternset: PatternSet, pattern: int | None = None, hit=None,
     at : float, optional
         Stroke-relative hitting time (s); the post-hit duration is kept.
     """
-    if pattern is None and hit is None:
-        raise InputError("give a pattern index, a hitting point, or both", field="pattern")
     if pattern is not None:
         if not (0 <= int(pattern) < len(patternset.patterns)):
             raise InputError(f"pattern {pattern} does not exist (0 .. {len(patternset.patterns) - 1})",
                              field="pattern")
         base = patternset.patterns[int(pattern)]
+    elif hit is None:
+        base = patternset.representative()
     if hit is not None:
         hit = np.asarray(hit, dtype=float).reshape(-1)
         if hit.shape != (3,) or not np.isfinite(hit).all():
             raise InputError("hitting point must be three finite numbers X,Y,Z (m)", field="hit")
     if at is not None and not (np.isfinite(at) and at > 0):
         raise InputError(f"hitting time must be a positive number of seconds, got {at}", field="at")
-    if pattern is None:
+    if pattern is None and hit is not None:
         pat = patternset.synthesize(hit)
         if at is not None:
             pat = pat.retarget(hit_time=at, duration=at + pat.duration - pat.hit_time)

@@ -1,15 +1,13 @@
 """Figures of the patterns stage (matplotlib, Agg backend); each function returns a Figure."""
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from segment.strokes import StrokeSet
 
-from segment.strokes import StrokeSet  # noqa: E402
-
-from .patternset import PatternSet  # noqa: E402
+from .patternset import PatternSet
 
 
 def plot_strokes_vs_patterns(strokes: StrokeSet, patternset: PatternSet, n: int = 4, start: int = 0,
@@ -25,11 +23,11 @@ def plot_strokes_vs_patterns(strokes: StrokeSet, patternset: PatternSet, n: int 
     n, start : int
         Plot ``n`` consecutive strokes from index ``start``.
     """
-    fig = plt.figure(figsize=(11, 5))
+    fig = Figure(figsize=(11, 5))
     ax_raw = fig.add_subplot(1, 2, 1, projection="3d")
     ax_pat = fig.add_subplot(1, 2, 2, projection="3d")
     idx = range(start, min(start + n, len(strokes), len(patternset.patterns)))
-    colors = plt.cm.tab10(np.linspace(0, 1, 10))
+    colors = colormaps["tab10"](np.linspace(0, 1, 10))
     for c, i in enumerate(idx):
         col = colors[c % 10]
         p = strokes.records[i, :, :3]
@@ -61,7 +59,8 @@ def plot_strokes_vs_patterns(strokes: StrokeSet, patternset: PatternSet, n: int 
 def plot_explained_variance(patternset: PatternSet):
     """Explained variance per PCA mode (bars) and cumulative (line)."""
     r = patternset.pca.explained_variance_ratio_
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     m = np.arange(1, len(r) + 1)
     ax.bar(m, 100 * r, color="tab:blue", label="per mode")
     ax2 = ax.twinx()
@@ -86,7 +85,8 @@ def plot_knot_curve(n_knots: np.ndarray, curves: dict, target: float | None = No
     target : float, optional
         Horizontal target line.
     """
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     for name, y in curves.items():
         ax.semilogy(n_knots, y, "o-", ms=4, label=name)
     if target is not None:

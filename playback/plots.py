@@ -1,11 +1,9 @@
 """Figures of a replay: tracking errors (with limit margin and body distance) and stills (Fig. 10)."""
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
 
 
 def plot_tracking(replay, other=None, labels=("weighted", "W = I"), arm=None):
@@ -27,7 +25,8 @@ def plot_tracking(replay, other=None, labels=("weighted", "W = I"), arm=None):
 
     arm = arm if arm is not None else Arm(replay.info["urdf"], replay.info["base_position"],
                                           replay.info["base_orientation"])
-    fig, ax = plt.subplots(4, 1, figsize=(7, 8), sharex=True)
+    fig = Figure(figsize=(7, 8))
+    ax = fig.subplots(4, 1, sharex=True)
     for rep, style, label in ((replay, "-", labels[0]), (other, "--", labels[1])):
         if rep is None:
             continue
@@ -70,13 +69,52 @@ def plot_stills(images, times=None, title="Stills from the replayed stroke", n: 
         times = rep.t[still_indices(rep, n)]
         images = render_stills(rep, n)
     n = len(images)
-    fig, ax = plt.subplots(1, n, figsize=(3.2 * n, 2.8))
-    ax = np.atleast_1d(ax)
+    fig = Figure(figsize=(3.2 * n, 2.8))
+    ax = np.atleast_1d(fig.subplots(1, n))
     for i, (a, img) in enumerate(zip(ax, images)):
         a.imshow(img)
         a.set_axis_off()
         if times is not None:
             a.set_title(f"t = {times[i]:.2f} s", fontsize=9)
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_rally(result):
+    """Figure of a :class:`playback.rally.RallyResult`: landing points on the opponent's court with the target and its 30 cm circle, and the
+    hitting-point prediction error at the last re-plan. Returns a matplotlib Figure (Agg)."""
+    from .ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
+
+    t = result.table
+    fig = Figure(figsize=(11, 4.5))
+    ax = fig.add_subplot(1, 2, 1)
+    ax.add_patch(Rectangle((0, -TABLE_WIDTH / 2), TABLE_LENGTH, TABLE_WIDTH,
+                                              fill=False, color="0.3"))
+    ax.plot([NET_X, NET_X], [-TABLE_WIDTH / 2 - 0.15, TABLE_WIDTH / 2 + 0.15], color="k", lw=2)
+    tx, ty = result.config.target
+    ax.add_patch(Circle((tx, ty), 0.30, fill=False, ls="--", color="tab:green"))
+    ax.plot(tx, ty, "x", color="tab:green", ms=10, label="target (30 cm circle)")
+    ok = t["returned"] == 1
+    ax.plot(t.loc[ok, "land_x"], t.loc[ok, "land_y"], "o", ms=4, color="tab:blue", label="returned")
+    bad = (t["returned"] == 0) & np.isfinite(t["land_x"])
+    ax.plot(t.loc[bad, "land_x"], t.loc[bad, "land_y"], "o", ms=4, color="tab:red", label="landed off court")
+    s = result.summary()
+    ax.set_title(f"{s['balls']} balls: hit {100 * s['hit_rate']:.0f} %, returned {100 * s['returned_rate']:.0f} %, "
+                 f"≤ 30 cm {100 * s['within_30cm_rate']:.0f} %", fontsize=10)
+    ax.set_xlim(-0.6, TABLE_LENGTH + 0.6)
+    ax.set_ylim(-1.1, 1.1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, table frame)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=8, loc="lower left")
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.plot(1000 * t["pred_err_m"], 1000 * t["pred_err_s"], ".", color="tab:purple")
+    ax2.axvline(10, color="0.5", ls=":")
+    ax2.axhline(10, color="0.5", ls=":")
+    ax2.axhline(-10, color="0.5", ls=":")
+    ax2.set_xlabel("hitting-point error at the last re-plan (mm)")
+    ax2.set_ylabel("hitting-time error (ms)")
+    ax2.set_title("prediction at the last re-plan (target ≤ 10 mm, ≤ 10 ms)", fontsize=10)
     fig.tight_layout()
     return fig

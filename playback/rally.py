@@ -604,73 +604,26 @@ class RallyResult:
             "paddle_model": {"restitution": self.paddle_model.restitution, "friction": self.paddle_model.friction},
         }
 
+    def save(self, out_dir) -> list:
+        """Write ``rally.csv``, ``rally.json`` (summary) and ``rally.png`` (figure) into ``out_dir`` (atomically)."""
+        import io
+        import json
+        from pathlib import Path
 
-def _rally_save(self: RallyResult, out_dir) -> list:
-    """Write ``rally.csv``, ``rally.json`` (summary) and ``rally.png`` (figure) into ``out_dir`` (atomically)."""
-    import io
-    import json
-    from pathlib import Path
+        from mocap.atomic import write_bytes, write_csv, write_text
 
-    from mocap.atomic import write_bytes, write_csv, write_text
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files = [write_csv(out / "rally.csv", self.table, float_format="%.6g")]
+        summary = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in self.summary().items()}
+        files.append(write_text(out / "rally.json", json.dumps(summary, indent=2) + "\n"))
+        from .plots import plot_rally
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out / "rally.csv", self.table, float_format="%.6g")]
-    summary = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in self.summary().items()}
-    files.append(write_text(out / "rally.json", json.dumps(summary, indent=2) + "\n"))
-    fig = plot_rally(self)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    import matplotlib.pyplot as plt
-    plt.close(fig)
-    files.append(write_bytes(out / "rally.png", buf.getvalue()))
-    return files
-
-
-RallyResult.save = _rally_save
-
-
-def plot_rally(result: RallyResult):
-    """Figure: landing points on the opponent's court with the target and its 30 cm circle, and the
-    hitting-point prediction error at the last re-plan. Returns a matplotlib Figure (Agg)."""
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
-
-    from .ball import TABLE_LENGTH, TABLE_WIDTH
-
-    t = result.table
-    fig = Figure(figsize=(11, 4.5))
-    ax = fig.add_subplot(1, 2, 1)
-    ax.add_patch(matplotlib.patches.Rectangle((0, -TABLE_WIDTH / 2), TABLE_LENGTH, TABLE_WIDTH,
-                                              fill=False, color="0.3"))
-    ax.plot([NET_X, NET_X], [-TABLE_WIDTH / 2 - 0.15, TABLE_WIDTH / 2 + 0.15], color="k", lw=2)
-    tx, ty = result.config.target
-    ax.add_patch(matplotlib.patches.Circle((tx, ty), 0.30, fill=False, ls="--", color="tab:green"))
-    ax.plot(tx, ty, "x", color="tab:green", ms=10, label="target (30 cm circle)")
-    ok = t["returned"] == 1
-    ax.plot(t.loc[ok, "land_x"], t.loc[ok, "land_y"], "o", ms=4, color="tab:blue", label="returned")
-    bad = (t["returned"] == 0) & np.isfinite(t["land_x"])
-    ax.plot(t.loc[bad, "land_x"], t.loc[bad, "land_y"], "o", ms=4, color="tab:red", label="landed off court")
-    s = result.summary()
-    ax.set_title(f"{s['balls']} balls: hit {100 * s['hit_rate']:.0f} %, returned {100 * s['returned_rate']:.0f} %, "
-                 f"≤ 30 cm {100 * s['within_30cm_rate']:.0f} %", fontsize=10)
-    ax.set_xlim(-0.6, TABLE_LENGTH + 0.6)
-    ax.set_ylim(-1.1, 1.1)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m, table frame)")
-    ax.set_ylabel("y (m)")
-    ax.legend(fontsize=8, loc="lower left")
-    ax2 = fig.add_subplot(1, 2, 2)
-    ax2.plot(1000 * t["pred_err_m"], 1000 * t["pred_err_s"], ".", color="tab:purple")
-    ax2.axvline(10, color="0.5", ls=":")
-    ax2.axhline(10, color="0.5", ls=":")
-    ax2.axhline(-10, color="0.5", ls=":")
-    ax2.set_xlabel("hitting-point error at the last re-plan (mm)")
-    ax2.set_ylabel("hitting-time error (ms)")
-    ax2.set_title("prediction at the last re-plan (target ≤ 10 mm, ≤ 10 ms)", fontsize=10)
-    fig.tight_layout()
-    return fig
+        fig = plot_rally(self)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        files.append(write_bytes(out / "rally.png", buf.getvalue()))
+        return files
 
 
 def default_patterns():

@@ -591,19 +591,9 @@ def desired_from_patterns(patternset, pattern: int | None = None, hit=None, at: 
 
     ``pattern`` picks ``patternset.patterns[pattern]``; ``hit`` (3,) m synthesises a stroke for that
     hitting point (``at`` = stroke-relative hitting time, s); neither = the representative pattern.
-    With both, the chosen pattern is retargeted to hit ``hit`` (at ``at``).
+    With both, the chosen pattern is retargeted to hit ``hit`` (at ``at``). The selection is
+    :func:`patterns.export.select_pattern`'s, so a replay and an export of the same arguments agree.
     """
-    n = len(patternset.patterns)
-    if pattern is not None and not 0 <= pattern < n:
-        raise InputError(f"pattern index {pattern} out of range (0..{n - 1})", field="pattern")
-    if hit is not None:
-        hit = np.asarray(hit, dtype=float).reshape(3)
-        if pattern is None:
-            pat = patternset.synthesize(hit, hit_time=at)
-        else:
-            pat = patternset.patterns[pattern].retarget(hit_pose=(hit, None), hit_time=at)
-    elif pattern is not None:
-        pat = patternset.patterns[pattern]
-    else:
-        pat = patternset.representative()
-    return pat.sample(rate_hz)
+    from patterns.export import select_pattern, servo_trajectory
+
+    return servo_trajectory(select_pattern(patternset, pattern, hit, at), rate_hz)

@@ -7,18 +7,14 @@
 """
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
+from mocap.trajectory import Trajectory
 
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from mocap.trajectory import Trajectory  # noqa: E402
-
-from .detector import StoppingDetector  # noqa: E402
-from .features import SPEED_FEATURES  # noqa: E402
+from .detector import StoppingDetector
+from .features import SPEED_FEATURES
 
 _LABELS = {
     "speed": "|v_t| (m/s)", "speed_prev": "|v_{t-1}| (m/s)", "speed_diff": "|v_t| − |v_{t-1}| (m/s)",

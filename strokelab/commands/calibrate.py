@@ -35,16 +35,12 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from mocap.calibration import calibrate_rig, save_rig
     from mocap.chessboard import Chessboard
-    from mocap.errors import InputError
     from mocap.rig import DEFAULT_RIG, load_rig
 
+    from ._args import parse_vector
+
     board = Chessboard.parse(args.pattern)
-    try:
-        origin = [float(x) for x in args.board_origin.split(",")]
-        if len(origin) != 3:
-            raise ValueError
-    except ValueError:
-        raise InputError("must be X,Y,Z in metres", field="--board-origin") from None
+    origin = parse_vector(args.board_origin, 3, "--board-origin")
     base = load_rig(args.base_rig or DEFAULT_RIG)
     rig, report = calibrate_rig(args.images, board, base, origin, fix_k3=not args.free_k3)
     save_rig(rig, report, args.out)

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ._args import parse_vector
+
 NAME = "rally"
 HELP = "simulate a rally: serves, hit prediction, retargeted strokes on the arm, contact; rally.csv + summary + figure"
 DESCRIPTION = (
@@ -13,16 +15,6 @@ DESCRIPTION = (
     "(ball,hit,returned,land_x,land_y,target_x,target_y,pred_err_m,pred_err_s), OUT/rally.json (summary) "
     "and OUT/rally.png.")
 ORDER = 90
-
-
-def _point(text: str):
-    from mocap.errors import InputError
-
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(f"expected X,Y in metres, got '{text}'", field="--target") from None
-    return x, y
 
 
 def add_arguments(parser) -> None:
@@ -43,7 +35,7 @@ def run(args) -> int:
 
     if args.balls < 1:
         raise InputError("must be at least 1", field="--balls")
-    target = _point(args.target) if args.target else None
+    target = parse_vector(args.target, 2, "--target") if args.target else None
     if target is not None and not (NET_X < target[0] <= TABLE_LENGTH and abs(target[1]) <= TABLE_WIDTH / 2):
         raise InputError("target is not on the opponent's court (1.37 < x <= 2.74, |y| <= 0.7625)", field="--target")
     out = Path(args.out)

@@ -3,19 +3,11 @@ from pathlib import Path
 
 from mocap.errors import InputError
 
+from ._args import parse_vector
+
 NAME = "replay"
 HELP = "replay a learned pattern on the simulated humanoid arm (pybullet): replay.csv/json, joints, stills"
 ORDER = 55
-
-
-def _xyz(text: str):
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3:
-        raise InputError(f"--hit must be X,Y,Z in metres, got {text!r}", field="hit")
-    return values
 
 
 def add_arguments(p):
@@ -30,9 +22,6 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    import matplotlib
-
-    matplotlib.use("Agg")
     from mocap.atomic import atomic_path
     from patterns.patternset import PatternSet
     from playback.joint_export import write_joint_csv, write_joint_yaml
@@ -46,7 +35,7 @@ def run(args) -> int:
     if not path.is_file():
         raise InputError("file not found (run strokelab learn first)", file=path)
     ps = PatternSet.load(path)
-    hit = None if args.hit is None else _xyz(args.hit)
+    hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")
     desired = desired_from_patterns(ps, args.pattern, hit, args.at, args.rate)
     rep = replay(desired, weighting=args.weighting, rate_hz=args.rate)
     rep.save(args.folder)
