@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import InputError
+from .jsonio import read_json_object, short_message
 from .recording import STREAM_COLUMNS, Recording
 from .rig import Rig
 
@@ -107,31 +108,7 @@ def read_recording(path: str | Path) -> Recording:
 
 def read_session(path: Path) -> dict:
     """Parse ``session.json`` into a dict; InputError if missing, not JSON or not an object."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("missing file (every recording needs a session.json)", file=path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError:
-        raise InputError("not valid JSON (not UTF-8 text)", file=path) from None
-    except OSError as exc:
-        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
-
-    def no_constants(name):
-        raise ValueError(f"{name} is not allowed in JSON")
-
-    try:
-        session = json.loads(text, parse_constant=no_constants)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})",
-                         file=path) from None
-    except ValueError as exc:
-        raise InputError(f"not valid JSON ({_short(exc)})", file=path) from None
-    except RecursionError:
-        raise InputError("not valid JSON (nested too deeply)", file=path) from None
-    if not isinstance(session, dict):
-        raise InputError("must be a JSON object", file=path)
-    return session
+    return read_json_object(path, missing="missing file (every recording needs a session.json)")
 
 
 def session_schema() -> dict:
@@ -287,12 +264,8 @@ def _read_header(path: Path) -> list:
     except UnicodeDecodeError:
         raise InputError("not a UTF-8 text CSV file", file=path) from None
     except (pd.errors.ParserError, ValueError) as exc:
-        raise InputError(f"cannot read the header ({_short(exc)})", file=path) from None
+        raise InputError(f"cannot read the header ({short_message(exc, 160)})", file=path) from None
     return [str(c) for c in header.columns]
-
-
-def _short(exc: Exception) -> str:
-    return " ".join(str(exc).split())[:160]
 
 
 CHUNK_ROWS = 1 << 18
@@ -355,7 +328,7 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
     except pd.errors.ParserError as exc:
         match = re.search(r"line (\d+)", str(exc))
         row = int(match.group(1)) - 1 if match else None
-        raise InputError(f"malformed CSV row ({_short(exc)})", file=path, row=row) from None
+        raise InputError(f"malformed CSV row ({short_message(exc, 160)})", file=path, row=row) from None
     except UnicodeDecodeError:
         raise InputError("not a UTF-8 text CSV file", file=path) from None
     except OSError as exc:
@@ -363,7 +336,7 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
     except (ValueError, TypeError, OverflowError) as exc:
         del block, own, pieces
         _locate_non_numeric(path, [c for c in columns if c not in categorical])
-        raise InputError(f"cannot be parsed ({_short(exc)})", file=path) from None
+        raise InputError(f"cannot be parsed ({short_message(exc, 160)})", file=path) from None
     frame = pd.DataFrame(block[:, :n].T, columns=block_cols, copy=False)
     for c in columns:
         if c in own:

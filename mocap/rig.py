@@ -7,7 +7,6 @@ OpenCV axes (x right, y down, z forward) with ``x_cam = R · x_world + t``.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import numpy as np
 
 from . import quaternion as quat
 from .errors import InputError
+from .jsonio import read_json_object
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 """The project's ``data/`` folder (rigs, robots, sample recording)."""
@@ -376,13 +376,7 @@ class Rig:
 def load_rig(path: str | Path = DEFAULT_RIG) -> Rig:
     """Read a rig JSON file (the rig part of a session.json); raises InputError on bad content."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError("rig file not found", file=path)
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid JSON ({exc})", file=path) from None
-    return Rig.from_session(d, source=path)
+    return Rig.from_session(read_json_object(path, missing="rig file not found"), source=path)
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> tuple:

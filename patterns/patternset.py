@@ -16,6 +16,7 @@ from scipy.interpolate import CubicSpline
 
 from mocap.atomic import write_text
 from mocap.errors import InputError
+from mocap.jsonio import read_json_object
 from segment.strokes import StrokeSet
 
 from .compaction import compact_strokes
@@ -291,13 +292,7 @@ class PatternSet:
     def load(cls, path: str | Path) -> "PatternSet":
         """Read patterns.json; raises InputError on a missing or malformed file."""
         path = Path(path)
-        if not path.is_file():
-            raise InputError("file not found", file=path)
-        try:
-            d = json.loads(path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"not valid JSON ({exc})", file=path) from None
-        return cls.from_dict(d, source=path)
+        return cls.from_dict(read_json_object(path), source=path)
 
 
 def learn(strokes: StrokeSet, n_knots: int = 10, n_components: int | float = 0.999,
