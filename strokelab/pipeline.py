@@ -57,6 +57,15 @@ class Context:
     progress: Callable | None = None
 
 
+def _earlier(ctx: Context, attr: str, name: str, loader):
+    """An earlier stage's output: in memory, else read from the work folder (a ``--stages`` rerun)."""
+    value = getattr(ctx, attr)
+    if value is None and (ctx.work / name).is_file():
+        value = loader(ctx.work / name)
+        setattr(ctx, attr, value)
+    return value
+
+
 def _stage_fuse(ctx: Context) -> str:
     from mocap.fusion import fuse
 
@@ -76,11 +85,9 @@ def _stage_segment(ctx: Context) -> str:
     from segment.resample import resample_strokes
     from segment.segmentation import segment_imu, segment_trajectory
     from mocap.atomic import write_csv
+    from mocap.trajectory import Trajectory
 
-    if ctx.trajectory is None and (ctx.work / "trajectory.csv").is_file():
-        from mocap.trajectory import Trajectory
-        ctx.trajectory = Trajectory.read_csv(ctx.work / "trajectory.csv")
-    if ctx.trajectory is not None:
+    if _earlier(ctx, "trajectory", "trajectory.csv", Trajectory.read_csv) is not None:
         ctx.segments, ctx.detector = segment_trajectory(ctx.trajectory)
         write_csv(ctx.work / "segments.csv", ctx.segments)
         if len(ctx.segments) == 0:
@@ -100,9 +107,7 @@ def _stage_learn(ctx: Context) -> str:
     from patterns.patternset import learn
     from segment.strokes import StrokeSet
 
-    if ctx.strokes is None and (ctx.work / "strokes.npz").is_file():
-        ctx.strokes = StrokeSet.load(ctx.work / "strokes.npz")
-    if ctx.strokes is None:
+    if _earlier(ctx, "strokes", "strokes.npz", StrokeSet.load) is None:
         raise Skip("no strokes.npz (no paddle trajectory to learn from)")
     if len(ctx.strokes) < 3:
         raise Skip(f"only {len(ctx.strokes)} strokes: at least 3 are needed to learn patterns")
@@ -113,16 +118,14 @@ def _stage_learn(ctx: Context) -> str:
 
 def _stage_replay(ctx: Context) -> str:
     from patterns.patternset import PatternSet
-    from playback.replay import replay
+    from playback.replay import desired_from_patterns, replay
 
-    if ctx.patterns is None and (ctx.work / "patterns.json").is_file():
-        ctx.patterns = PatternSet.load(ctx.work / "patterns.json")
-    if ctx.patterns is None:
+    if _earlier(ctx, "patterns", "patterns.json", PatternSet.load) is None:
         raise Skip("no patterns.json")
-    desired = ctx.patterns.representative().sample(200.0)
-    ctx.replay = replay(desired, progress=ctx.progress)
+    ctx.replay = replay(desired_from_patterns(ctx.patterns, rate_hz=200.0), progress=ctx.progress)
     ctx.replay.save(ctx.work)
-    return f"representative pattern replayed at 200 Hz → replay.csv, replay.json"
+    return (f"representative pattern replayed at 200 Hz (time scale {ctx.replay.time_scale:.2f}) "
+            "→ replay.csv, replay.json")
 
 
 def _stage_report(ctx: Context) -> str:

@@ -133,7 +133,7 @@ def build_report(out: str | Path, recording: Recording | None = None) -> Path:
     metrics: list = []
     _recording_section(page, recording)
     trajectory = _fusion_section(page, out, recording, metrics)
-    segments = _segment_sections(page, out, recording, trajectory, metrics)
+    _segment_sections(page, out, recording, trajectory, metrics)
     _patterns_section(page, out, metrics)
     _replay_section(page, out, metrics)
     page.section("Metrics")
