@@ -47,6 +47,17 @@ def _check_finite(values: np.ndarray, field: str, source=None) -> None:
                          row=row, field=field)
 
 
+def _finite_columns(frame: pd.DataFrame, cols: list) -> np.ndarray:
+    """``frame[cols]`` as a float array (N, len(cols)); InputError on a missing column or a NaN."""
+    for c in cols:
+        if c not in frame.columns:
+            raise InputError("missing column", field=c)
+    values = frame[cols].to_numpy(dtype=float)
+    for k, c in enumerate(cols):
+        _check_finite(values[:, k], c)
+    return values
+
+
 def lagged_features(signal: np.ndarray) -> np.ndarray:
     """The paper's feature vector of a 1-D activity signal.
 
@@ -128,13 +139,7 @@ def imu_features(imu_frame: pd.DataFrame, gravity) -> np.ndarray:
     InputError
         On a missing column or a NaN value.
     """
-    cols = ["gx", "gy", "gz", "ax", "ay", "az"]
-    for c in cols:
-        if c not in imu_frame.columns:
-            raise InputError("missing column", field=c)
-    values = imu_frame[cols].to_numpy(dtype=float)
-    for k, c in enumerate(cols):
-        _check_finite(values[:, k], c)
+    values = _finite_columns(imu_frame, ["gx", "gy", "gz", "ax", "ay", "az"])
     g = float(np.linalg.norm(np.atleast_1d(np.asarray(gravity, dtype=float))))
     gyro = np.sqrt(np.einsum("ij,ij->i", values[:, :3], values[:, :3]))
     force = np.sqrt(np.einsum("ij,ij->i", values[:, 3:], values[:, 3:])) - g
@@ -171,13 +176,7 @@ def trajectory_from_poses(poses: pd.DataFrame, smooth_s: float = 0.05) -> Trajec
         derivative of the positions; ``w`` (rad/s, world frame) from central quaternion increments
         ``q_{k+1} ⊗ q_{k-1}*`` (world-frame rotation vectors), smoothed.
     """
-    cols = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"]
-    for c in cols:
-        if c not in poses.columns:
-            raise InputError("missing column", field=c)
-    values = poses[cols].to_numpy(dtype=float)
-    for k, c in enumerate(cols):
-        _check_finite(values[:, k], c)
+    values = _finite_columns(poses, ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"])
     t = values[:, 0]
     if len(t) < 3:
         raise InputError(f"pose stream too short to differentiate ({len(t)} rows)")
