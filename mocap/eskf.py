@@ -540,6 +540,7 @@ class ErrorStateKF:
             f = frame_of_epoch[k]
             if f >= 0:
                 res = None
+                restarted = None
                 for attempt in (0, 1):
                     if kind == "pixels":
                         a, b = starts[f], starts[f + 1]
@@ -611,6 +612,7 @@ class ErrorStateKF:
                     P.reshape(-1)[eye_diag] += reopen
                     Pminus = P
                     if obs_ok[f]:
+                        restarted = (p, R)
                         R = obs_R[f] @ R_ps
                         p = obs_p[f] + obs_R[f] @ r_p
                     recoveries += 1
@@ -626,6 +628,12 @@ class ErrorStateKF:
                         R = _orthonormalize(R)
                     bg = bg + dx[IBG]
                     ba = ba + dx[IBA]
+                if restarted is not None:
+                    # the restart moved the nominal pose: the smoother must see that jump as part of
+                    # this epoch's correction, or it cannot carry it back into the gap before
+                    p0, R0 = restarted
+                    out_dx[k, IP] = p - p0
+                    out_dx[k, IT] = _log_so3(R0.T @ R)
             # RTS gain for this interval (P⁺_j Φᵀ (P⁻_{j+1})⁻¹); Pminus is the prior at j+1
             gains[j] = _solve_spd(Pminus, FP).T
             store(k)

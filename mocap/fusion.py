@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from . import quaternion as quat
 from ._fusion_init import initial_state, rest_mask
+from ._fusion_lever import estimate_lever_arm
 from ._fusion_timing import estimate_time_offset
 from ._fusion_output import imu_rate_states, paddle_trajectory
 from .atomic import write_text
@@ -340,7 +341,7 @@ def _inertial(rec, t, gyro, accel, obs, noise, info) -> Trajectory:
 
 def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
          coupling: str = "auto", calibration_window: float = 18.0, estimate_offset: bool = True,
-         **filter_params) -> FusionResult:
+         estimate_lever: bool = True, **filter_params) -> FusionResult:
     """Estimate the paddle trajectory of a recording.
 
     Parameters
@@ -362,6 +363,10 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     estimate_offset : bool
         Estimate the IMU–optical time offset (:mod:`mocap._fusion_timing`) and apply it when it is
         clearly identified.
+    estimate_lever : bool
+        Estimate the IMU lever arm (the IMU origin relative to the optical body origin;
+        :mod:`mocap._fusion_lever`) from the optical poses and the IMU, and use it instead of the
+        session's ``paddle.imu.position`` when it is clearly identified (fusion.json ``lever_arm``).
     **filter_params
         Passed to :class:`mocap.eskf.ErrorStateKF` (override noise, gate, ...).
 
@@ -433,6 +438,17 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
             t = t + timing["offset_s"]
     init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
                                     noise["accel_bias_sigma"])
+    if estimate_lever:
+        lever = estimate_lever_arm(t, gyro, accel, obs, rig.paddle, rig.gravity, init.bg, init.ba)
+        info["lever_arm"] = lever
+        # applied only when clearly identified (significant and explaining the data clearly better)
+        lever["applied"] = bool(lever["identified"])
+        if lever["applied"]:
+            rig = replace(rig, paddle=replace(rig.paddle, imu_position=np.asarray(rig.paddle.imu_position, float)
+                                              + lever["correction_paddle_m"]))
+            lever["imu_position_used_m"] = rig.paddle.imu_position
+            init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity,
+                                            noise["gyro_bias_sigma"], noise["accel_bias_sigma"])
     info["used_mode"] = "fused"
     info["measurement"] = kind
     info["initialisation"] = init_info
