@@ -237,11 +237,31 @@ class Arm:
         # constant (base pose + origin of joint 1) starts the product.
         Rc = np.array([r for r, _ in self._pre])
         pc = np.array([t for _, t in self._pre])
-        self._R0, self._p0 = np.eye(3), np.zeros(3)
-        self._preR = Rc.copy()
-        self._preRK = np.einsum("nij,njk->nik", Rc, K)
-        self._preRK2 = np.einsum("nij,njk->nik", Rc, K2)
-        self._pa = np.stack([pc, np.einsum("nij,nj->ni", Rc, self._axes)], axis=2)
+        # homogeneous form: M_i = [[Rc_i Rot(a_i, q_i), pc_i], [0, 1]] = H0_i + sin q_i H1_i + (1 − cos q_i) H2_i
+        H = np.zeros((3, 7, 4, 4))
+        H[0, :, :3, :3] = Rc
+        H[0, :, :3, 3] = pc
+        H[0, :, 3, 3] = 1.0
+        H[1, :, :3, :3] = np.einsum("nij,njk->nik", Rc, K)
+        H[2, :, :3, :3] = np.einsum("nij,njk->nik", Rc, K2)
+        self._H = H
+        tip = np.eye(4)
+        tip[:3, :3], tip[:3, 3] = self._tip
+        self._tip_h = tip
+
+    def link_transforms(self, q) -> np.ndarray:
+        """World frames of the links after each joint, shape (7, 4, 4) homogeneous (table frame).
+
+        Entry i is the child link frame of joint i (its origin is joint i's origin). The chain
+        product is a prefix scan of the 7 joint transforms in three batched matrix products.
+        """
+        q = np.asarray(q, dtype=float)
+        H = self._H
+        M = H[0] + np.sin(q)[:, None, None] * H[1] + (1.0 - np.cos(q))[:, None, None] * H[2]
+        M[1:] = M[:-1] @ M[1:]
+        M[2:] = M[:-2] @ M[2:]
+        M[4:] = M[:-4] @ M[4:]
+        return M
 
     def frames(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Joint origins, joint axes and the paddle pose (world frame).
@@ -262,22 +282,15 @@ class Arm:
         R : ndarray, shape (3, 3)
             Paddle → world rotation.
         """
-        q = np.asarray(q, dtype=float)
-        s, c = np.sin(q), 1.0 - np.cos(q)
-        # M_i = C_i · Rot(axis_i, q_i): constant pre-rotation times the joint rotation (batched)
-        M = self._preR + s[:, None, None] * self._preRK + c[:, None, None] * self._preRK2
-        origins = np.empty((7, 3))
-        axes = np.empty((7, 3))
-        R = self._R0
-        p = self._p0
-        for i in range(7):
-            pa = R @ self._pa[i]            # (3, 2): [pre-translation, axis in the joint frame]
-            p = p + pa[:, 0]
-            origins[i] = p
-            axes[i] = pa[:, 1]
-            R = R @ M[i]
-        Rt, pt = self._tip
-        return origins, axes, p + R @ pt, R @ Rt
+        origins, axes, p, R, _ = self._frames(q)
+        return origins, axes, p, R
+
+    def _frames(self, q):
+        M = self.link_transforms(q)
+        # joint i's axis is fixed in its child link: a_world = R_child a_local
+        axes = np.einsum("nij,nj->ni", M[:, :3, :3], self._axes)
+        T = M[6] @ self._tip_h
+        return M[:, :3, 3], axes, T[:3, 3], T[:3, :3], M
 
     def fk(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Paddle pose: position (3,) in m and quaternion (4,) ``[w,x,y,z]`` paddle → table."""
@@ -306,9 +319,18 @@ class Arm:
         return self._geometric_jacobian(origins, axes, p)
 
     def kinematics(self, q):
-        """Everything one control step needs: ``(p (3,), R (3,3), J (6,7), origins (7,3), axes (7,3))``."""
-        origins, axes, p, R = self.frames(q)
+        """Everything one control step needs: ``(p (3,), R (3,3), J (6,7), origins (7,3), axes (7,3))``.
+
+        The link frames (:meth:`link_transforms`) of this ``q`` are kept in ``last_transforms_``.
+        """
+        origins, axes, p, R, M = self._frames(q)
+        self.last_transforms_ = M
         return p, R, self._geometric_jacobian(origins, axes, p), origins, axes
+
+    def moved_by(self, link_index: int) -> int:
+        """Number of leading arm joints that move a link (0 for the body); the link is rigidly
+        attached to the frame after joint ``moved_by − 1`` (:meth:`link_transforms`)."""
+        return self._moved_by[link_index]
 
     def point_jacobian(self, origins, axes, link_index: int, point) -> np.ndarray:
         """Positional Jacobian (3, 7) of a world point fixed to a link (columns of later joints zero)."""

@@ -191,7 +191,7 @@ class IKController:
         """One control step: returns (q_next (7,), u (7,), p (3,), R (3,3), limited: bool)."""
         arm = self.arm
         p, R, J, origins, axes = arm.kinematics(q)
-        w = self.weighting(q, origins, axes)
+        w = self.weighting(q, origins, axes, arm.last_transforms_)
         k = self.gain / dt
         xdot = xdot_ff + k * np.concatenate([p_des - p, rotation_error(R_des, R)])
         u = self._solve(J, xdot, w)
@@ -238,7 +238,7 @@ class IKController:
         arm = self.arm
         q = np.array(READY_POSE if q0 is None else q0, dtype=float)
         limits = JointLimitWeighting(arm.lower, arm.upper)
-        body = BodyCollisionWeighting(arm, lever=float("inf"))    # query at every iteration
+        body = BodyCollisionWeighting(arm, lever=float("inf"))    # exact query at every iteration
         lo, hi = arm.lower + 0.02, arm.upper - 0.02
         for it in range(iterations):
             p, R, J, origins, axes = arm.kinematics(q)

@@ -9,7 +9,8 @@ W = diag(w) with w_i = 1 + a_i + b_i, where
   one stops moving.
 * **body collision**: for each arm link and the robot's own body (torso, head), pybullet
   ``getClosestPoints`` gives the distance d, the point on the arm and the unit normal n̂ (body →
-  arm).  P(q) = Σ_links max(0, 1/d − 1/d₀)² (d₀ = influence distance), with
+  arm); between queries (at most ``tolerance`` of possible arm motion apart) the witness points
+  are carried rigidly with their links, d ≈ n̂ · (p(q) − p_body).  P(q) = Σ_links max(0, 1/d − 1/d₀)² (d₀ = influence distance), with
   ∂d/∂q = n̂ᵀ J_p (J_p the positional Jacobian of the arm point), so
   ∂P/∂q = Σ −2 (1/d − 1/d₀) / d² · n̂ᵀ J_p; b_i = gain · |∂P/∂q_i| while |∂P/∂q_i| is growing (the
   arm approaches the body), else 0.
@@ -89,52 +90,98 @@ class BodyCollisionWeighting:
         Pairs are queried up to d₀ + lookahead (m), so far-away arms are not re-queried each step.
     lever : float
         Upper bound (m) of the distance of any arm point from any arm joint axis (shoulder to paddle
-        rim ≈ 0.9 m), for the skip test in :meth:`gradient`.
+        rim ≈ 0.9 m), for the skip and re-query tests in :meth:`gradient`.
+    tolerance : float
+        Re-query pybullet once the arm may have moved this far (m, lever bound) since the last
+        query; in between, each contact's witness point is carried rigidly with its link (first
+        order). 0 queries at every call.
 
     Attributes
     ----------
     previous_ : ndarray or None
         |∂P/∂q| at the previous call.
     distance_ : float
-        Minimum arm–body distance at the last query (m; d₀ + lookahead if none nearer).
+        Minimum arm–body distance at the last call (m; d₀ + lookahead if none nearer): the pybullet
+        value at a query, the carried witness estimate in between.
+    queries_, calls_ : int
+        pybullet queries and calls of :meth:`gradient` since the last :meth:`reset`.
     """
 
     def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4,
-                 lookahead: float = 0.06, lever: float = 1.0):
+                 lookahead: float = 0.06, lever: float = 1.0, tolerance: float = 0.05):
         self.arm = arm
         self.influence = influence
         self.gain = gain
         self.max_term = max_term
         self.lookahead = lookahead
         self.lever = lever
-        self.previous_ = None
-        self.distance_ = influence
-        self._q_query = None
-        self._d_query = 0.0
+        self.tolerance = tolerance
+        self.reset()
 
     def reset(self) -> "BodyCollisionWeighting":
         self.previous_ = None
         self.distance_ = self.influence
         self._q_query = None
+        self._d_query = 0.0
+        self._witness = None
+        self.queries_ = self.calls_ = 0
         return self
 
-    def gradient(self, q, origins, axes) -> np.ndarray:
+    def _query(self, q, transforms):
+        """Exact contacts from pybullet; witness points kept in their link frames."""
+        reach = self.influence + self.lookahead
+        contacts = self.arm.body_contacts(q, reach)
+        self.queries_ += 1
+        self._q_query = q.copy()
+        self._d_query = min((c[0] for c in contacts), default=reach)
+        if contacts:
+            M = self.arm.link_transforms(q) if transforms is None else transforms
+            links = np.array([c[1] for c in contacts])
+            k = np.array([self.arm.moved_by(l) - 1 for l in links])
+            P = np.array([c[2] for c in contacts])
+            N = np.array([c[3] for c in contacts])
+            local = np.einsum("nji,nj->ni", M[k, :3, :3], P - M[k, :3, 3])
+            body = P - np.array([c[0] for c in contacts])[:, None] * N
+            self._witness = (links, k, local, N, body)
+        else:
+            self._witness = None
+        return [(c[0], c[1], c[2], c[3]) for c in contacts]
+
+    def _carried(self, q, transforms):
+        """Contacts estimated from the witness points of the last query, carried with their links:
+        point p = T_link(q) p_local, distance n̂ · (p − p_body) (exact to first order in the motion)."""
+        if self._witness is None:
+            return []
+        links, k, local, N, body = self._witness
+        M = self.arm.link_transforms(q) if transforms is None else transforms
+        P = np.einsum("nij,nj->ni", M[k, :3, :3], local) + M[k, :3, 3]
+        d = np.einsum("ij,ij->i", N, P - body)
+        return list(zip(d, links, P, N))
+
+    def gradient(self, q, origins, axes, transforms=None) -> np.ndarray:
         """∂P/∂q, shape (7,), from the arm state ``q`` with joint frames ``origins``/``axes`` (7, 3).
 
-        The pybullet query is skipped while the arm is provably outside the influence distance: no
-        point of the arm is farther than ``lever`` (m) from any joint axis, so since the last query
-        (at joints q₀, distance d) every body distance has changed by at most lever · Σ|q − q₀|;
-        while that bound is below d − d₀ the gradient is zero without asking pybullet.
+        ``transforms`` (7, 4, 4): the link frames of ``q`` (:meth:`~playback.arm.Arm.link_transforms`)
+        if the caller has them.
+
+        No point of the arm is farther than ``lever`` (m) from any joint axis, so since the last
+        query (at joints q₀, distance d) every body distance has changed by at most
+        b = lever · Σ|q − q₀|. While b < d − d₀ the gradient is provably zero (no pybullet query);
+        while b ≤ ``tolerance`` the contacts of the last query are carried with the links; beyond,
+        pybullet is queried again.
         """
         g = np.zeros(len(q))
         q = np.asarray(q, dtype=float)
-        if self._q_query is not None and \
-                self.lever * float(np.abs(q - self._q_query).sum()) < self._d_query - self.influence:
+        self.calls_ += 1
+        moved = np.inf if self._q_query is None else self.lever * float(np.abs(q - self._q_query).sum())
+        if moved < self._d_query - self.influence:
             return g
+        if moved <= self.tolerance:
+            contacts = self._carried(q, transforms)
+        else:
+            contacts = self._query(q, transforms)
         reach = self.influence + self.lookahead
-        contacts = self.arm.body_contacts(q, reach)
-        self.distance_ = min((c[0] for c in contacts), default=reach)
-        self._q_query, self._d_query = q.copy(), self.distance_
+        self.distance_ = float(min((c[0] for c in contacts), default=reach))
         for d, link, point, normal in contacts:
             if d >= self.influence:
                 continue
@@ -143,9 +190,9 @@ class BodyCollisionWeighting:
             g += -2.0 * (1.0 / d - 1.0 / self.influence) / (d * d) * dd_dq
         return g
 
-    def terms(self, q, origins, axes) -> np.ndarray:
+    def terms(self, q, origins, axes, transforms=None) -> np.ndarray:
         """b_i of the module docstring, shape (7,)."""
-        g = np.abs(self.gradient(q, origins, axes))
+        g = np.abs(self.gradient(q, origins, axes, transforms))
         growing = np.ones_like(g, dtype=bool) if self.previous_ is None else g >= self.previous_
         self.previous_ = g
         return np.minimum(self.gain * np.where(growing, g, 0.0), self.max_term)
@@ -178,12 +225,13 @@ class Weighting:
         self.body.reset()
         return self
 
-    def __call__(self, q, origins, axes) -> np.ndarray:
-        """Diagonal of W, shape (7,), at joint angles ``q`` with joint frames ``origins``/``axes``."""
+    def __call__(self, q, origins, axes, transforms=None) -> np.ndarray:
+        """Diagonal of W, shape (7,), at joint angles ``q`` with joint frames ``origins``/``axes``
+        (and optionally the link frames ``transforms`` (7, 4, 4) of ``q``)."""
         w = np.ones(len(q))
         if self.mode == "identity":
             return w
         w += self.limits.terms(q)
         if self.mode == "full":
-            w += self.body.terms(q, origins, axes)
+            w += self.body.terms(q, origins, axes, transforms)
         return w

@@ -57,3 +57,21 @@ def test_weighting_modes(arm):
     assert np.all(full >= limits) and np.all(limits >= 1.0)
     with pytest.raises(ValueError):
         Weighting(arm, "nonsense")
+
+
+def test_carried_witness_points_track_the_pybullet_distance(arm):
+    # between pybullet queries the contacts of the last query move rigidly with their links; over
+    # motions within the re-query tolerance the estimate stays within 1 mm of a fresh query, and
+    # beyond the tolerance pybullet is asked again
+    body = BodyCollisionWeighting(arm, influence=0.2, tolerance=0.05)
+    q0 = np.array([0.3, 0.2, 1.0, 1.2, 0.0, 0.8, -0.2])
+    step = np.array([0.004, -0.003, 0.005, 0.003, -0.004, 0.002, 0.003])   # Σ|Δq| = 0.024 rad
+    for i in range(4):
+        q = q0 + i * step
+        o, a, _, _ = arm.frames(q)
+        g = body.gradient(q, o, a, arm.link_transforms(q))
+        exact = arm.body_distance(q, max_distance=0.26)
+        assert body.distance_ == pytest.approx(exact, abs=1e-3)
+        assert np.isfinite(g).all()
+    assert body.queries_ == 2 and body.calls_ == 4          # at i = 0 and once Σ|q − q₀| > 0.05
+    assert arm.link_transforms(q0)[6, :3, 3] == pytest.approx(arm.frames(q0)[0][6], abs=1e-12)
