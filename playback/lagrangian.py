@@ -36,6 +36,7 @@ Defaults: ε = 1 µs (an analog network's time constant), h = 0.1 s of network t
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dgetrf, dgetri
 
 
 def weighted_least_norm(J: np.ndarray, xdot: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -160,47 +161,51 @@ class LagrangianNetwork:
             u, v = np.zeros(n), np.zeros(m)
         tol = self.atol + self.rtol * float(np.abs(xdot).max())
         r = self.step / self.epsilon
-        res = self._residual(J, xdot, w, u, v)
         k = 0
-        if res > tol:
-            if self.method == "implicit":
-                # backward-Euler map z⁺ = G z + c, G = (I − rA)⁻¹, c = G r b, applied by step
-                # doubling: T = [[G, c], [0, 1]] advances one step, T² two, T⁴ four, ... so after
-                # j rounds the network has advanced 2^j − 1 implicit steps exactly
-                N = n + m
-                M = self._buffer(n, m)
-                M[:n, :n] = 0.0
-                M[np.arange(n), np.arange(n)] = 1.0 + r * w
-                M[:n, n:N] = r * J.T
-                M[n:N, :n] = -r * J
-                M[n:N, N] = r * xdot            # [[I − rA, −r b], [0, 1]] with b = [0; −ẋ]
-                T = np.linalg.inv(M)             # = [[G, c], [0, 1]]
-                z = np.empty(N + 1)
-                z[:n], z[n:N], z[N] = u, v, 1.0
-                steps = 1
-                utol = self.atol + self.rtol * max(np.abs(u).max(), 1e-300)
-                while k < self.max_iter:
-                    z_new = T @ z
-                    k += steps
-                    du = np.abs(z_new[:n] - z[:n]).max()
-                    z = z_new
-                    if du <= utol and np.abs(J @ z[:n] - xdot).max() <= tol:
-                        break
-                    T = T @ T
-                    steps *= 2
-                u, v = z[:n].copy(), z[n:N].copy()
-                res = None                       # computed on demand by residual_
-            elif self.method == "euler":
-                while k < self.max_iter:
-                    du, dv = self.derivative(J, xdot, w, u, v)
-                    u = u + self.step * du
-                    v = v + self.step * dv
-                    k += 1
-                    res = self._residual(J, xdot, w, u, v)
-                    if not np.isfinite(res) or res <= tol:
-                        break
-            else:
-                raise ValueError(f"unknown method {self.method!r}")
+        res = None
+        if self.method == "implicit":
+            # backward-Euler map z⁺ = G z + c, G = (I − rA)⁻¹, c = G r b, applied by step
+            # doubling: T = [[G, c], [0, 1]] advances one step, T² two, T⁴ four, ... so after
+            # j rounds the network has advanced 2^j − 1 implicit steps exactly (an initial state
+            # already at equilibrium stops after the first round)
+            N = n + m
+            M = self._buffer(n, m)
+            M[:n, :n] = 0.0
+            M[np.arange(n), np.arange(n)] = 1.0 + r * w
+            M[:n, n:N] = r * J.T
+            M[n:N, :n] = -r * J
+            M[n:N, N] = r * xdot            # [[I − rA, −r b], [0, 1]] with b = [0; −ẋ]
+            lu, piv, info = dgetrf(M)        # LAPACK LU + inverse: = np.linalg.inv, less overhead
+            T, info2 = dgetri(lu, piv)       # = [[G, c], [0, 1]]
+            if info != 0 or info2 != 0:
+                raise np.linalg.LinAlgError("singular network matrix")
+            z = np.empty(N + 1)
+            z[:n], z[n:N], z[N] = u, v, 1.0
+            steps = 1
+            utol = self.atol + self.rtol * max(np.abs(u).max(), 1e-300)
+            while k < self.max_iter:
+                z_new = T @ z
+                k += steps
+                du = np.abs(z_new[:n] - z[:n]).max()
+                z = z_new
+                if du <= utol and np.abs(J @ z[:n] - xdot).max() <= tol:
+                    break
+                T = T @ T
+                steps *= 2
+            u, v = z[:n].copy(), z[n:N].copy()
+            res = None                       # computed on demand by residual_
+        elif self.method == "euler":
+            res = self._residual(J, xdot, w, u, v)
+            while res > tol and k < self.max_iter:
+                du, dv = self.derivative(J, xdot, w, u, v)
+                u = u + self.step * du
+                v = v + self.step * dv
+                k += 1
+                res = self._residual(J, xdot, w, u, v)
+                if not np.isfinite(res):
+                    break
+        else:
+            raise ValueError(f"unknown method {self.method!r}")
         self.u_, self.v_, self.n_iter_ = u, v, k
         self._last = (J, xdot, w, res)
         return u
