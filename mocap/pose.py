@@ -169,6 +169,16 @@ def project_normalized(cameras, X: np.ndarray) -> np.ndarray:
     return Xc[..., :2] / Xc[..., 2:3]
 
 
+def _cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out[...] = a × b`` (broadcast, last axis 3) without np.cross's temporaries."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
 def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, cameras, xy: np.ndarray,
                              mask: np.ndarray, iterations: int = 3, damping: float = 1e-9):
     """Refine poses by Gauss–Newton on the reprojection error over all views (vectorised over frames).
@@ -224,6 +234,9 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     n = len(sel)
     wf = w[..., None] * fc[None, :, None, None]                        # (n,C,M,1)
     RcT = np.swapaxes(Rc, 1, 2)[None, :, None]                         # (1,C,1,3,3)
+    C, M = len(cameras), len(model)
+    Rc01 = Rc[None, :, None, :2]                                       # (1,C,1,2,3) rows 0, 1
+    Rc2 = Rc[None, :, None, 2:3]                                       # (1,C,1,1,3) row 2
     H = np.zeros((n, 6, 6))
     nobs = w.sum((1, 2))
     solvable = nobs >= 3
@@ -239,15 +252,18 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
         if it == iterations:
             break
         # d proj / d X = (R_c rows 0/1 − proj · R_c row 2) / z, weighted: (n,C,M,2,3)
-        s = (inv * wf[..., 0])[..., None]
-        A = np.stack([(Rc[None, :, None, 0] - proj[..., 0, None] * Rc[None, :, None, 2]) * s,
-                      (Rc[None, :, None, 1] - proj[..., 1, None] * Rc[None, :, None, 2]) * s], axis=-2)
+        s = (inv * wf[..., 0])[..., None, None]
+        J = np.empty((n, C, M, 2, 6))
+        A = J[..., :3]
+        np.multiply(proj[..., None], Rc2, out=A)
+        np.subtract(Rc01, A, out=A)
+        A *= s
         # d X / d[δp, δθ] = [I, -[rm]×];  a ᵀ(-[r]×) = (r × a)ᵀ
-        J = np.concatenate([A, np.cross(rm[:, None, :, None, :], A)], axis=-1).reshape(n, -1, 6)
-        rr = r.reshape(n, -1, 1)
-        JT = np.swapaxes(J, 1, 2)
+        _cross_into(rm[:, None, :, None, :], A, J[..., 3:])
+        J = J.reshape(n, -1, 6)
+        JT = np.ascontiguousarray(np.swapaxes(J, 1, 2))
         H = JT @ J
-        g = (JT @ rr)[..., 0]
+        g = (JT @ r.reshape(n, -1, 1))[..., 0]
         Hd = H + damping * np.eye(6) * (1.0 + np.trace(H, axis1=1, axis2=2))[:, None, None] / 6.0
         Hd = np.where(solvable[:, None, None], Hd, np.eye(6))
         delta = -np.linalg.solve(Hd, np.where(solvable[:, None], g, 0.0)[..., None])[..., 0]

@@ -46,7 +46,8 @@ def _distort(camera, xy):
     x, y = xy[:, 0], xy[:, 1]
     k1, k2, p1, p2, k3 = camera.dist
     r2 = x * x + y * y
-    rad = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    r4 = r2 * r2
+    rad = 1 + k1 * r2 + k2 * r4 + k3 * (r4 * r2)        # no r2 ** 3: pow() is slow
     xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
     return np.stack([xd, yd], 1)
@@ -58,12 +59,18 @@ def _polish(camera, xy, uv, iterations=2):
     target = np.stack([(uv[:, 0] - K[0, 2] - K[0, 1] * (uv[:, 1] - K[1, 2]) / K[1, 1]) / K[0, 0],
                        (uv[:, 1] - K[1, 2]) / K[1, 1]], 1)
     h = 1e-7
+    shifts = np.array([[0, 0], [h, 0], [-h, 0], [0, h], [0, -h]], dtype=float)[:, None]   # (5,1,2)
     for _ in range(iterations):
-        r = _distort(camera, xy) - target
-        jx = (_distort(camera, xy + [h, 0]) - _distort(camera, xy - [h, 0])) / (2 * h)
-        jy = (_distort(camera, xy + [0, h]) - _distort(camera, xy - [0, h])) / (2 * h)
-        J = np.stack([jx, jy], -1)                   # (N, 2, 2)
-        xy = xy - np.linalg.solve(J, r[..., None])[..., 0]
+        # distort at xy and its four ±h neighbours in one call: (5N,2) → (5,N,2)
+        d = _distort(camera, (xy[None] + shifts).reshape(-1, 2)).reshape(5, -1, 2)
+        r = d[0] - target
+        jx = (d[1] - d[2]) / (2 * h)
+        jy = (d[3] - d[4]) / (2 * h)
+        # 2×2 solve J δ = r by Cramer's rule, J = [jx jy] (columns)
+        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+        dx = (r[:, 0] * jy[:, 1] - jy[:, 0] * r[:, 1]) / det
+        dy = (jx[:, 0] * r[:, 1] - r[:, 0] * jx[:, 1]) / det
+        xy = xy - np.stack([dx, dy], 1)
     return xy
 
 
@@ -120,8 +127,11 @@ def triangulate_dlt(cameras, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     rows1 = x[..., 0:1] * P[None, :, 2] - P[None, :, 0]      # (N,C,4)
     rows2 = x[..., 1:2] * P[None, :, 2] - P[None, :, 1]
     A = np.concatenate([rows1, rows2], axis=1) * np.concatenate([mask, mask], axis=1)[..., None]
-    _, _, Vt = np.linalg.svd(A)
-    Xh = Vt[:, -1]
+    # right singular vector of the smallest singular value = eigenvector of the smallest eigenvalue
+    # of AᵀA (4×4): eigh on the small normal matrix is several times faster than a batched SVD of A
+    # (the Gauss–Newton refinement in :func:`triangulate` removes the tiny extra rounding)
+    _, V = np.linalg.eigh(np.swapaxes(A, 1, 2) @ A)
+    Xh = V[..., 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         X = Xh[:, :3] / Xh[:, 3:4]
     return np.where((mask.sum(1) >= 2)[:, None], X, np.nan)
@@ -147,17 +157,19 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
     ok = np.isfinite(X).all(1) & (mask.sum(1) >= 2)
     X = np.where(ok[:, None], X, 0.0)
     RcT = np.swapaxes(Rc, 1, 2)
+    Rc01, Rc2 = Rc[None, :, :2], Rc[None, :, 2:3]             # (1,C,2,3), (1,C,1,3)
     for _ in range(iterations):
         Xc = (X @ RcT).transpose(1, 0, 2) + tc                # (N,C,3)
         z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
         inv = 1.0 / z
         proj = Xc[..., :2] * inv[..., None]
         r = (proj - obs) * w[..., None]                       # (N,C,2)
-        s = (inv * w)[..., None]                              # d proj / d X, weighted: (N,C,2,3)
-        J = np.stack([(Rc[None, :, 0] - proj[..., 0, None] * Rc[None, :, 2]) * s,
-                      (Rc[None, :, 1] - proj[..., 1, None] * Rc[None, :, 2]) * s], axis=-2)
+        s = (inv * w)[..., None, None]                        # d proj / d X, weighted: (N,C,2,3)
+        J = proj[..., None] * Rc2
+        np.subtract(Rc01, J, out=J)
+        J *= s
         J = J.reshape(len(X), -1, 3)
-        JT = np.swapaxes(J, 1, 2)
+        JT = np.ascontiguousarray(np.swapaxes(J, 1, 2))
         H = JT @ J + 1e-12 * np.eye(3)
         g = (JT @ r.reshape(len(X), -1, 1))[..., 0]
         H = np.where(ok[:, None, None], H, np.eye(3))
@@ -229,9 +241,10 @@ def epipolar_distance(cam_a, cam_b, xa: np.ndarray, xb: np.ndarray) -> np.ndarra
     E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
     ha = np.concatenate([xa, np.ones(xa.shape[:-1] + (1,))], -1)
     hb = np.concatenate([xb, np.ones(xb.shape[:-1] + (1,))], -1)
-    la = ha @ E.T                           # line in b:  hbᵀ (E ha) = 0
-    lb = hb @ E                             # line in a
-    num = np.abs(np.sum(hb * la, -1))
+    la = ha @ E.T                           # line in b:  hbᵀ (E ha) = 0  (shape of xa)
+    lb = hb @ E                             # line in a                  (shape of xb)
+    # hbᵀ la without the broadcast (..., 3) product (hb's last component is 1)
+    num = np.abs(xb[..., 0] * la[..., 0] + xb[..., 1] * la[..., 1] + la[..., 2])
     fa = 0.5 * (cam_a.K[0, 0] + cam_a.K[1, 1])
     fb = 0.5 * (cam_b.K[0, 0] + cam_b.K[1, 1])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -313,7 +326,8 @@ def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection
         Rc, tc, fc = _extrinsics(cameras)
         Xc = np.einsum("cij,kj->kci", Rc, X) + tc
         proj = Xc[..., :2] / Xc[..., 2:3]                     # (K,C,2)
-        d = np.linalg.norm(xy[frame] - proj[:, :, None], axis=-1) * fc[None, :, None]   # (K,C,B)
+        diff = xy[frame] - proj[:, :, None]                  # (K,C,B,2)
+        d = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) * fc[None, :, None]           # (K,C,B) px
         d = np.where(present[frame], d, np.inf)
         best = np.argmin(d, -1)
         close = np.take_along_axis(d, best[..., None], -1)[..., 0] < reprojection_gate
