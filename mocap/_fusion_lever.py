@@ -17,11 +17,12 @@ obeys, with the preintegrated deltas ``Δv``, ``Δp`` of :mod:`mocap._fusion_pre
 the accelerometer bias: a 6-parameter robust (Huber) least-squares problem over all
 frame triplets. Its uncertainty is a delete-one-block jackknife over contiguous blocks of
 triplets, which stays honest when residuals are correlated (shared frames) or the IMU model is
-imperfect (scale factors, timing); the correction is applied only when it is significant and
-explains the data clearly better (see :func:`estimate_lever_arm`).
+imperfect (scale factors, timing); the correction is applied only when it is significant, large
+enough to matter and lowers the residuals (see :func:`calibrate_mount`).
 
-A gyro scale-factor check runs on the same frame pairs: the optical rotation between two frames
-against the gyro's, fitted as ``θ_opt ≈ (I + M) θ_gyro`` (diagnostic, never applied).
+A gyro scale-factor / misalignment check runs on the same frame pairs: the optical rotation
+between two frames against the gyro's, fitted as ``θ_opt ≈ (I + M) θ_gyro + h δb_g``
+(:func:`gyro_scale_check`; the caller corrects the gyro when ``M`` is identified).
 """
 from __future__ import annotations
 
@@ -51,17 +52,36 @@ def _huber_lstsq(A, y, k=1.5, iterations=8):
     return x, y - A @ x, w
 
 
-def _triplets(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval, max_triplets):
+def _windows(t_imu, t_frames, max_span, window, margin=0.02):
+    """IMU samples (N,) and frames (F,) inside ``ceil(max_span / window)`` evenly spaced windows of
+    ``window`` s (all of them when the recording is shorter than 1.5 ``max_span``); frames keep
+    ``margin`` s from the window edges so every used interval has its IMU stencil inside."""
+    dur = float(t_imu[-1] - t_imu[0])
+    if not max_span or dur <= 1.5 * max_span:
+        return np.ones(len(t_imu), bool), np.ones(len(t_frames), bool)
+    n = int(np.ceil(max_span / window))
+    starts = t_imu[0] + (np.arange(n) + 0.5) * dur / n - 0.5 * window
+    k = np.clip(np.searchsorted(starts, t_imu, side="right") - 1, 0, n - 1)
+    imu = (t_imu >= starts[k]) & (t_imu <= starts[k] + window)
+    j = np.clip(np.searchsorted(starts, t_frames, side="right") - 1, 0, n - 1)
+    fr = (t_frames >= starts[j] + margin) & (t_frames <= starts[j] + window - margin)
+    return imu, fr
+
+
+def _triplets(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval, max_span, window):
     """Design ``A (T, 3, 6)`` and data ``y (T, 3)`` (m/s) of the triplet relation, their times,
-    and the frame-pair rotations for the gyro check."""
-    ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1)
-                        & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1]))
+    the stated lever arm, and the frame-pair rotations (optical, gyro) and intervals for the gyro check."""
+    ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1) \
+        & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1])
+    use_imu, use_fr = _windows(t_imu, np.asarray(obs.t, float), max_span, window)
+    t_imu, gyro, accel = t_imu[use_imu], gyro[use_imu], accel[use_imu]
+    ok = np.flatnonzero(ok & use_fr)
     if len(ok) < 10:
         return None
     # frames at least ``min_interval`` apart: the lever arm shows as ``Ω² h`` against position noise
-    # ``σ / h``, so very close frames carry almost no information; at most ``max_triplets`` of them
+    # ``σ / h``, so very close frames carry almost no information
     period = float(np.median(np.diff(np.asarray(obs.t, float)[ok])))
-    stride = max(int(round(min_interval / max(period, 1e-9))), 1, int(np.ceil(len(ok) / max_triplets)))
+    stride = max(int(round(min_interval / max(period, 1e-9))), 1)
     ok = ok[::stride]
     max_gap = max(max_gap, 2.5 * stride * period)
     tf = np.asarray(obs.t, float)[ok]
@@ -104,34 +124,84 @@ def _triplets(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap,
     cp = cp[pair]
     th_opt = quat.log(quat.from_matrix(np.swapaxes(R_all[fr[cp]], 1, 2) @ R_all[fr[cp + 1]]))
     th_gyro = quat.log(quat.from_matrix(d.dR[cp]))
-    return A, y, te[c + 1], r0, th_opt, th_gyro
+    return A, y, te[c + 1], r0, th_opt, th_gyro, d.dt[cp]
 
 
-def gyro_scale_check(th_opt, th_gyro, min_angle=0.05) -> dict:
-    """Fit ``θ_opt ≈ (I + M) θ_gyro`` over frame pairs rotating at least ``min_angle`` rad.
+def _jackknife(fit, n, blocks):
+    """Delete-one-block jackknife covariance of ``fit(keep_mask) -> (k,)`` over ``blocks``
+    contiguous blocks of ``n`` rows."""
+    edges = np.linspace(0, n, blocks + 1).astype(int)
+    xs = []
+    for b in range(blocks):
+        keep = np.ones(n, bool)
+        keep[edges[b]:edges[b + 1]] = False
+        xs.append(fit(keep))
+    xs = np.array(xs)
+    dev = xs - xs.mean(axis=0)
+    return (blocks - 1) / blocks * dev.T @ dev
 
-    Returns the diagonal of ``M`` (scale-factor errors), the off-diagonal RMS (misalignment),
-    and the RMS rotation mismatch (rad) before and after the fit.
+
+def _chi2(x, cov) -> float:
+    try:
+        return float(x @ np.linalg.lstsq(cov, x, rcond=None)[0])
+    except np.linalg.LinAlgError:
+        return 0.0
+
+
+def gyro_scale_check(th_opt, th_gyro, h, min_angle=0.05, blocks=10, significance=45.0,
+                     min_improvement=0.02, max_error=0.05) -> dict:
+    """Gyro scale-factor / misalignment matrix from frame pairs: ``θ_opt ≈ (I + M) θ_gyro + h δb_g``.
+
+    Parameters
+    ----------
+    th_opt, th_gyro : ndarray (P, 3)
+        Rotation vector between two optical frames seen by the optical tracker and by the
+        (bias-corrected) gyro, sensor frame (rad). h (P,) their intervals (s).
+    min_angle : float
+        Only pairs rotating at least this much (rad) are used.
+    significance : float
+        Threshold on ``mᵀ Σ⁻¹ m`` over the 9 entries of ``M`` (χ² with 9 dof; 45 ≈ p < 1e-6),
+        ``Σ`` the delete-one-block jackknife covariance.
+    min_improvement : float
+        The fit must lower the RMS rotation mismatch by at least this fraction.
+    max_error : float
+        Entries of ``M`` beyond this are implausible for a calibrated gyro: not applied.
+
+    Returns
+    -------
+    dict
+        ``matrix`` M (3, 3), ``scale_error`` its diagonal, ``misalignment_rms_rad`` RMS of the
+        off-diagonal, ``sigma`` (3, 3) jackknife standard deviations, ``chi2``, ``rms_rad`` /
+        ``rms_rad_fitted`` the RMS mismatch per pair before / after, ``identified``.
     """
     sel = np.linalg.norm(th_gyro, axis=1) >= min_angle
-    out = {"pairs": int(sel.sum())}
-    if sel.sum() < 30:
+    out = {"pairs": int(sel.sum()), "identified": False}
+    if sel.sum() < max(30, 10 * blocks):
         return out
-    a, b = th_gyro[sel], th_opt[sel]
-    Mt = np.linalg.lstsq(a, b - a, rcond=None)[0]                   # (b - a) ≈ a Mᵀ
-    M = Mt.T
-    rms0 = float(np.sqrt(np.mean(np.sum((b - a) ** 2, axis=1))))
-    rms1 = float(np.sqrt(np.mean(np.sum((b - a - a @ Mt) ** 2, axis=1))))
+    X = np.column_stack([th_gyro[sel], h[sel]])                   # (P, 4): M rows and δb_g
+    Y = th_opt[sel] - th_gyro[sel]
+
+    def fit(keep):
+        return np.linalg.lstsq(X[keep], Y[keep], rcond=None)[0]     # (4, 3)
+
+    W = fit(np.ones(len(X), bool))
+    M = W[:3].T
+    rms0 = float(np.sqrt(np.mean(np.sum((Y - np.outer(h[sel], W[3])) ** 2, axis=1))))
+    rms1 = float(np.sqrt(np.mean(np.sum((Y - X @ W) ** 2, axis=1))))
+    cov = _jackknife(lambda keep: fit(keep)[:3].T.ravel(), len(X), blocks)
+    chi2 = _chi2(M.ravel(), cov)
     off = M[~np.eye(3, dtype=bool)]
-    out.update({"scale_error": np.diag(M), "misalignment_rms_rad": float(np.sqrt(np.mean(off**2))),
-                "rms_rad": rms0, "rms_rad_fitted": rms1})
+    out.update({"matrix": M, "scale_error": np.diag(M), "misalignment_rms_rad": float(np.sqrt(np.mean(off**2))),
+                "sigma": np.sqrt(np.diag(cov)).reshape(3, 3), "chi2": chi2, "rms_rad": rms0, "rms_rad_fitted": rms1,
+                "identified": bool(chi2 >= significance and rms1 <= (1.0 - min_improvement) * rms0
+                                   and np.abs(M).max() <= max_error)})
     return out
 
 
-def estimate_lever_arm(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
-                       max_triplets=20000, blocks=10, min_triplets=200, significance=25.0,
-                       min_improvement=0.05) -> dict:
-    """Estimate the correction of the IMU lever arm from the optical poses and the IMU.
+def calibrate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
+                    max_span=60.0, window=3.0, blocks=10, min_triplets=200, significance=25.0,
+                    min_correction=3e-3) -> dict:
+    """Estimate the IMU lever-arm correction and the gyro scale / misalignment from optical poses.
 
     Parameters
     ----------
@@ -149,63 +219,57 @@ def estimate_lever_arm(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a,
         Longest frame interval used (s); at least 2.5 strides.
     min_interval : float
         Frames are taken every ``stride`` frames, the stride making them about this far apart (s).
-    max_triplets : int
-        The stride is also chosen to use at most about this many frames (bounds the cost).
+    max_span, window : float
+        Longer recordings use only ``max_span`` s of data, in evenly spaced windows of ``window`` s
+        (bounds the cost: the estimate needs a minute of motion, not an hour).
     blocks : int
         Contiguous blocks of the jackknife.
     min_triplets : int
         Fewer frame triplets: not identifiable.
     significance : float
-        Threshold on ``δᵀ Σ⁻¹ δ`` (χ² with 3 dof; 25 ≈ p < 2e-5) with ``Σ`` the jackknife covariance.
-    min_improvement : float
-        The fit must lower the robust residual RMS by at least this fraction.
+        Lever arm: threshold on ``δᵀ Σ⁻¹ δ`` (χ² with 3 dof; 25 ≈ p < 2e-5), ``Σ`` the jackknife
+        covariance.
+    min_correction : float
+        Lever arm: smaller corrections (m) are not applied. On simulated rigs whose mount is stated
+        right, the optical pose's own systematic errors (a pose from three nearby markers) give
+        significant-looking corrections of 1–2 mm; the fit must also lower the residual RMS.
 
     Returns
     -------
     dict
-        ``correction_sensor_m`` δ (3,) (IMU origin relative to the optical origin is ``r + δ``,
-        sensor frame), ``correction_paddle_m`` (the same in the paddle frame: add it to
-        ``imu_position``), ``sigma_m`` (3,) jackknife standard deviations, ``chi2``, ``triplets``,
-        ``rms_m_s`` / ``rms_m_s_at_zero`` (robust residual RMS with and without the correction),
-        ``identified`` (bool), ``gyro_check`` (see :func:`gyro_scale_check`).
+        ``lever_arm``: ``correction_sensor_m`` δ (3,) (the IMU origin relative to the optical
+        origin is ``r + δ``, sensor frame), ``correction_paddle_m`` (the same in the paddle frame:
+        add it to ``imu_position``), ``sigma_m`` (3,) jackknife standard deviations, ``chi2``,
+        ``triplets``, ``rms_m_s`` / ``rms_m_s_at_zero`` (robust residual RMS with and without the
+        correction), ``identified``; ``gyro_scale``: see :func:`gyro_scale_check`.
     """
-    out = {"identified": False, "triplets": 0}
+    lever = {"identified": False, "triplets": 0}
     data = _triplets(np.asarray(t_imu, float), np.asarray(gyro, float), np.asarray(accel, float), obs, paddle,
-                     gravity, bias_g, bias_a, max_gap, min_interval, max_triplets)
+                     gravity, bias_g, bias_a, max_gap, min_interval, max_span, window)
     if data is None:
-        return out
-    A, y, tt, r0, th_opt, th_gyro = data
-    out["gyro_check"] = gyro_scale_check(th_opt, th_gyro)
+        return {"lever_arm": lever, "gyro_scale": {"pairs": 0, "identified": False}}
+    A, y, tt, r0 = data[:4]
+    gyro_out = gyro_scale_check(*data[4:], blocks=blocks)
     T = len(y)
-    out["triplets"] = int(T)
+    lever["triplets"] = int(T)
     if T < max(min_triplets, 10 * blocks):
-        return out
+        return {"lever_arm": lever, "gyro_scale": gyro_out}
     x, res, w = _huber_lstsq(A, y)
     # the same robust fit without the lever-arm columns: what the correction explains
     x0, res0, _ = _huber_lstsq(A[:, :, 3:], y)
     rms = float(np.sqrt(np.median(np.sum(res**2, axis=1))))
     rms0 = float(np.sqrt(np.median(np.sum(res0**2, axis=1))))
     # delete-one-block jackknife over contiguous blocks of triplets
-    edges = np.linspace(0, T, blocks + 1).astype(int)
-    xs = []
-    for b in range(blocks):
-        keep = np.ones(T, bool)
-        keep[edges[b]:edges[b + 1]] = False
-        xs.append(_huber_lstsq(A[keep], y[keep], iterations=4)[0][:3])
-    xs = np.array(xs)
-    cov = (blocks - 1) / blocks * (xs - xs.mean(axis=0)).T @ (xs - xs.mean(axis=0))
+    cov = _jackknife(lambda keep: _huber_lstsq(A[keep], y[keep], iterations=4)[0][:3], T, blocks)
     delta = x[:3]
-    try:
-        chi2 = float(delta @ np.linalg.solve(cov, delta))
-    except np.linalg.LinAlgError:
-        chi2 = 0.0
+    chi2 = _chi2(delta, cov)
     R_ps = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
-    out.update({
+    lever.update({
         "correction_sensor_m": delta, "correction_paddle_m": R_ps @ delta,
         "sigma_m": np.sqrt(np.diag(cov)), "chi2": chi2,
         "lever_arm_stated_sensor_m": r0, "lever_arm_estimated_sensor_m": r0 + delta,
         "bias_correction_accel_m_s2": x[3:6],
         "rms_m_s": rms, "rms_m_s_at_zero": rms0,
-        "identified": bool(chi2 >= significance and rms <= (1.0 - min_improvement) * rms0),
+        "identified": bool(chi2 >= significance and np.linalg.norm(delta) >= min_correction and rms < rms0),
     })
-    return out
+    return {"lever_arm": lever, "gyro_scale": gyro_out}

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import quaternion as quat
 from ._fusion_init import initial_state, rest_mask
-from ._fusion_lever import estimate_lever_arm
+from ._fusion_lever import calibrate_mount
 from ._fusion_timing import estimate_time_offset
 from ._fusion_output import imu_rate_states, paddle_trajectory
 from .atomic import write_text
@@ -341,7 +341,7 @@ def _inertial(rec, t, gyro, accel, obs, noise, info) -> Trajectory:
 
 def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
          coupling: str = "auto", calibration_window: float = 18.0, estimate_offset: bool = True,
-         estimate_lever: bool = True, **filter_params) -> FusionResult:
+         estimate_lever: bool = True, estimate_gyro_scale: bool = True, **filter_params) -> FusionResult:
     """Estimate the paddle trajectory of a recording.
 
     Parameters
@@ -365,8 +365,12 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         clearly identified.
     estimate_lever : bool
         Estimate the IMU lever arm (the IMU origin relative to the optical body origin;
-        :mod:`mocap._fusion_lever`) from the optical poses and the IMU, and use it instead of the
+        :func:`mocap._fusion_lever.calibrate_mount`) from the optical poses and the IMU, and use it instead of the
         session's ``paddle.imu.position`` when it is clearly identified (fusion.json ``lever_arm``).
+    estimate_gyro_scale : bool
+        Estimate the gyro scale-factor / misalignment matrix ``M`` from the optical rotations
+        between frames (:func:`mocap._fusion_lever.gyro_scale_check`) and correct the
+        readings to ``(I + M) ω`` when it is clearly identified (fusion.json ``gyro_scale``).
     **filter_params
         Passed to :class:`mocap.eskf.ErrorStateKF` (override noise, gate, ...).
 
@@ -438,15 +442,21 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
             t = t + timing["offset_s"]
     init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
                                     noise["accel_bias_sigma"])
-    if estimate_lever:
-        lever = estimate_lever_arm(t, gyro, accel, obs, rig.paddle, rig.gravity, init.bg, init.ba)
-        info["lever_arm"] = lever
-        # applied only when clearly identified (significant and explaining the data clearly better)
-        lever["applied"] = bool(lever["identified"])
+    if estimate_lever or estimate_gyro_scale:
+        # one pass over the optical poses and the IMU; each correction applied only when clearly
+        # identified (see calibrate_mount and gyro_scale_check)
+        cal = calibrate_mount(t, gyro, accel, obs, rig.paddle, rig.gravity, init.bg, init.ba)
+        gcal, lever = cal["gyro_scale"], cal["lever_arm"]
+        gcal["applied"] = bool(estimate_gyro_scale and gcal["identified"])
+        lever["applied"] = bool(estimate_lever and lever["identified"])
+        info["gyro_scale"], info["lever_arm"] = gcal, lever
+        if gcal["applied"]:
+            gyro = gyro @ (np.eye(3) + gcal["matrix"]).T
         if lever["applied"]:
             rig = replace(rig, paddle=replace(rig.paddle, imu_position=np.asarray(rig.paddle.imu_position, float)
                                               + lever["correction_paddle_m"]))
             lever["imu_position_used_m"] = rig.paddle.imu_position
+        if gcal["applied"] or lever["applied"]:
             init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity,
                                             noise["gyro_bias_sigma"], noise["accel_bias_sigma"])
     info["used_mode"] = "fused"

@@ -193,3 +193,49 @@ def test_clipped_runs_are_bridged_closer_to_the_truth():
     assert np.sqrt(np.mean(err_hat**2)) < 0.3 * np.sqrt(np.mean(err_clip**2))
     # the stated uncertainty covers the remaining error
     assert np.mean(err_hat <= 3 * sigma[mask]) > 0.9
+
+
+def test_lever_arm_and_gyro_scale_are_recovered_from_closed_form_motion():
+    from mocap._fusion_lever import calibrate_mount
+    from mocap._fusion_synth import Motion, observe
+    from mocap.rig import load_rig
+    rig = load_rig()
+    pad = rig.paddle
+    m = Motion()
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 30.0, 1 / 400)
+    obs = observe(m, np.arange(0.004, 30.0, 1 / 60), rig, pos_sigma=2e-4, rot_sigma=np.deg2rad(0.03), seed=4)
+    offset = np.array([0.006, -0.008, 0.004])                  # paddle frame: the session is wrong by this
+    M = np.array([[4e-3, 1e-3, 0.0], [-1e-3, -3e-3, 2e-3], [0.0, 1.5e-3, 2e-3]])
+    for true_offset, true_M in ((np.zeros(3), np.zeros((3, 3))), (offset, M)):
+        gyro, accel = m.imu(t, rig.gravity, pad.imu_position + true_offset, pad.imu_quaternion)
+        # the gyro reads (I + M)⁻¹ ω: a calibration M makes (I + M) gyro the true rate
+        gyro = gyro @ np.linalg.inv(np.eye(3) + true_M).T + 1e-3 * rng.standard_normal(gyro.shape)
+        accel = accel + 0.02 * rng.standard_normal(accel.shape)
+        out = calibrate_mount(t, gyro, accel, obs, pad, rig.gravity, np.zeros(3), np.zeros(3))
+        lever, gs = out["lever_arm"], out["gyro_scale"]
+        np.testing.assert_allclose(lever["correction_paddle_m"], true_offset, atol=7e-4)
+        np.testing.assert_allclose(gs["matrix"], true_M, atol=7e-4)
+        assert lever["identified"] == bool(true_offset.any())
+        assert gs["identified"] == bool(true_M.any())
+        # the jackknife spread covers the error
+        assert np.all(np.abs(lever["correction_paddle_m"] - true_offset) < 5 * lever["sigma_m"] + 1e-4)
+
+
+def test_a_wrong_lever_arm_in_the_session_is_found_and_corrected(session):
+    from dataclasses import replace
+    rec, obs, truth = session
+    wrong = np.array([0.008, 0.005, -0.006])                      # paddle frame (m)
+    rig = replace(rec.rig, paddle=replace(rec.rig.paddle, imu_position=rec.rig.paddle.imu_position + wrong))
+    bad = Recording(rec.session, rig, dict(rec.streams), {}, None)
+    res = fuse(bad, observations=obs)
+    lever = res.info["lever_arm"]
+    assert lever["applied"]
+    np.testing.assert_allclose(lever["correction_paddle_m"], -wrong, atol=1.5e-3)
+    e = trajectory_errors(res.trajectory, truth)
+    uncorrected = trajectory_errors(fuse(bad, observations=obs, estimate_lever=False).trajectory, truth)
+    assert e["position_mm"] < 1.0 and e["orientation_deg"] < 0.3
+    assert e["position_mm"] < 0.5 * uncorrected["position_mm"]
+    # a session that states its mount right is left alone
+    assert not fuse(rec, observations=obs).info["lever_arm"]["applied"]
+    json.dumps(FusionResult(res.trajectory, res.info).info, default=lambda x: None)   # serialisable shape
