@@ -25,6 +25,11 @@ STAGES = ("fuse", "segment", "learn", "replay", "report")
 """Stage names, in the order they run."""
 
 
+MAX_REPLAY_DURATION = 5.0
+"""Longest pattern (s) the replay stage plays on the arm: strokes last 1–2 s (paper Fig. 8); longer
+"strokes" are motion bouts of other recordings (e.g. the BROAD trials), whose frame is not the table's."""
+
+
 class Skip(Exception):
     """A stage has no input to work on; the message says why."""
 
@@ -70,6 +75,10 @@ def _stage_fuse(ctx: Context) -> str:
     from mocap.fusion import fuse
 
     rec = ctx.recording
+    detected = ""
+    if rec.optical_kind is None and rec.frames:
+        _detect_blobs(ctx)
+        rec, detected = ctx.recording, "blobs detected in frames/ → markers.csv; "
     has_imu, optical = rec.imu is not None, rec.optical_kind
     if optical is None:
         raise Skip("no optical stream: an inertial-only position drifts, so strokes are cut from "
@@ -78,7 +87,23 @@ def _stage_fuse(ctx: Context) -> str:
     result = fuse(rec, mode=mode, progress=ctx.progress)
     result.save(ctx.work)
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
-    return f"mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json"
+    return f"{detected}mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json"
+
+
+def _detect_blobs(ctx: Context) -> None:
+    """Raw IR frames but no optical stream: detect the blobs first (→ OUT/markers.csv).
+
+    The blobs join an in-memory copy of the recording; the recording folder is not touched.
+    """
+    from dataclasses import replace
+
+    from mocap.atomic import write_csv
+    from mocap.blobs import detect_recording
+
+    markers = detect_recording(ctx.recording, progress=ctx.progress)
+    write_csv(ctx.work / "markers.csv", markers)
+    ctx.recording = replace(ctx.recording, streams={**ctx.recording.streams, "markers": markers})
+    log.info("fuse: detected %d blobs in the raw frames → markers.csv", int(markers["u"].notna().sum()))
 
 
 def _stage_segment(ctx: Context) -> str:
@@ -122,7 +147,11 @@ def _stage_replay(ctx: Context) -> str:
 
     if _earlier(ctx, "patterns", "patterns.json", PatternSet.load) is None:
         raise Skip("no patterns.json")
-    ctx.replay = replay(desired_from_patterns(ctx.patterns, rate_hz=200.0), progress=ctx.progress)
+    desired = desired_from_patterns(ctx.patterns, rate_hz=200.0)
+    if desired.duration > MAX_REPLAY_DURATION:
+        raise Skip(f"the representative pattern lasts {desired.duration:.1f} s: not a table-tennis stroke "
+                   f"(the arm replays strokes of at most {MAX_REPLAY_DURATION:.0f} s)")
+    ctx.replay = replay(desired, progress=ctx.progress)
     ctx.replay.save(ctx.work)
     return (f"representative pattern replayed at 200 Hz (time scale {ctx.replay.time_scale:.2f}) "
             "→ replay.csv, replay.json")

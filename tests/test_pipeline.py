@@ -1,0 +1,71 @@
+"""The pipeline on every kind of v1 recording, and batch processing."""
+import json
+import shutil
+
+import pandas as pd
+import pytest
+
+from mocap.evaluation import trajectory_errors
+from mocap.recording import Recording
+from mocap.simulate import simulate
+from mocap.trajectory import Trajectory
+from strokelab.batch import run_batch
+from strokelab.cli import main
+from strokelab.pipeline import process
+
+
+def _status(out):
+    return {s["stage"]: (s["status"], s["message"]) for s in json.loads((out / "process.json").read_text())["stages"]}
+
+
+def test_imu_only_recording_is_segmented_from_imu_features(tmp_path, shared_data):
+    out = tmp_path / "out"
+    process(shared_data / "applewatch-slow-block", out)
+    status = _status(out)
+    assert status["fuse"][0] == "skipped" and "no optical stream" in status["fuse"][1]
+    assert status["segment"][0] == "done"
+    assert status["learn"][0] == "skipped" and status["replay"][0] == "skipped"
+    assert len(pd.read_csv(out / "segments.csv")) > 20
+    assert (out / "report.html").is_file()
+
+
+def test_raw_frames_are_detected_then_fused(tmp_path):
+    rec_path = tmp_path / "rec"
+    simulate(rec_path, n_strokes=2, seed=4, frames=True)
+    session = json.loads((rec_path / "session.json").read_text())
+    del session["files"]["markers"]          # a rig that recorded frames only
+    (rec_path / "session.json").write_text(json.dumps(session))
+    (rec_path / "markers.csv").unlink()
+    before = sorted(p.name for p in rec_path.rglob("*"))
+    out = tmp_path / "out"
+    process(rec_path, out, stages=("fuse", "segment"))
+    assert "blobs detected" in _status(out)["fuse"][1]
+    assert (out / "markers.csv").is_file()
+    rec = Recording.load(rec_path)
+    errors = trajectory_errors(Trajectory.read_csv(out / "trajectory.csv"), Trajectory.from_frame(rec.truth))
+    assert errors["position_mm"] < 2.0 and errors["orientation_deg"] < 0.5
+    assert len(pd.read_csv(out / "segments.csv")) == 2
+    assert sorted(p.name for p in rec_path.rglob("*")) == before      # the recording is untouched
+
+
+def test_bad_recording_exits_2_and_leaves_no_output(tmp_path, sample_path, capsys):
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    lines = (rec / "imu.csv").read_text().splitlines()
+    lines[5] = lines[5].replace(lines[5].split(",")[2], "abc", 1)
+    (rec / "imu.csv").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    assert main(["process", str(rec), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "imu.csv" in err[0] and "row 5" in err[0]
+    assert not out.exists() and [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_batch_reports_a_failed_recording_and_goes_on(tmp_path, sample_path):
+    missing = tmp_path / "no-such-recording"
+    summary = run_batch([sample_path, missing], tmp_path / "batch", workers=2)
+    assert list(summary["status"]) == ["ok", "bad input"]
+    assert summary.loc[0, "strokes"] == len(Recording.load(sample_path).strokes)
+    assert "no-such-recording" in summary.loc[1, "message"]
+    assert (tmp_path / "batch" / "summary.csv").is_file()
+    assert (tmp_path / "batch" / "sample" / "report.html").is_file()
