@@ -12,7 +12,7 @@ from mocap._fusion_meas import StackedCameras
 from mocap._fusion_output import imu_rate_states, paddle_trajectory
 from mocap._fusion_preint import build_grid, preintegrate
 from mocap._fusion_synth import RestThenMove, observe
-from mocap.eskf import IBA, IBG, ErrorStateKF, kalman_update
+from mocap.eskf import IBA, IBG, IP, ErrorStateKF, kalman_update
 from mocap.rig import load_rig
 from mocap.smoother import rts_corrections, rts_gain, smooth
 from mocap.strapdown import integrate
@@ -282,3 +282,23 @@ def test_filter_recovers_after_an_unmodelled_imu_fault():
     late = causal.t > 4.5
     ref = m.truth(causal.t[late])
     assert np.abs(causal.p[late] - ref.p).max() < 5e-3
+
+
+def test_each_epochs_correction_is_the_whole_change_of_the_nominal_pose():
+    # the smoother carries corrections back in time: a covariance-reopening restart from the optical
+    # pose must appear in the epoch's correction too, or the smoothed gap before it keeps the drift
+    m, t, gyro, accel, obs = _session(T=6.0, seed=8)
+    glitch = (t > 3.0) & (t < 3.1)
+    accel = accel.copy()
+    accel[glitch, 0] += 40.0
+    ekf, fwd = _filter(t, gyro, accel, obs, kind="pose")
+    assert fwd.recoveries >= 1
+    d = preintegrate(fwd.grid, fwd.bg[:-1], fwd.ba[:-1])
+    p_pred = (fwd.p[:-1] + fwd.v[:-1] * d.dt[:, None] + 0.5 * G * d.dt[:, None] ** 2
+              + np.einsum("kij,kj->ki", fwd.R[:-1], d.dp))
+    R_pred = fwd.R[:-1] @ d.dR
+    jump = fwd.p[1:] - p_pred
+    rot = quat.log(quat.from_matrix(np.swapaxes(R_pred, 1, 2) @ fwd.R[1:]))
+    assert np.abs(jump).max() > 0.05                      # the restart moved the pose by centimetres
+    np.testing.assert_allclose(fwd.dx[1:, IP], jump, atol=2e-4)
+    np.testing.assert_allclose(fwd.dx[1:, 3:6], rot, atol=2e-4)
