@@ -300,7 +300,7 @@ class IKController:
 
 # ----------------------------------------------------------------------------- dynamics
 def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, substeps: int = 5,
-                      position_gain: float = 0.6, velocity_gain: float = 1.0):
+                      position_gain: float = 0.6, velocity_gain: float = 1.0, interpolate: bool = True):
     """Step the arm under gravity with position control; returns actual states per control tick.
 
     Parameters
@@ -311,6 +311,9 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
         Commanded joint angles (rad) and velocities (rad/s) at the control ticks.
     dt : float
         Control period (s); the physics runs ``substeps`` steps per period.
+    interpolate : bool
+        Move the position target along the commanded segment at every physics step (default);
+        False holds the end-of-period target for the whole period (the former servo).
 
     Returns
     -------
@@ -343,14 +346,23 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     P = np.empty((n, 3))
     QQ = np.empty((n, 4))
     D = np.empty(n)
+    joints = arm.joint_indices
+    kp, kd = [position_gain] * 7, [velocity_gain] * 7
+    frac = (np.arange(substeps) + 1.0) / substeps
     for i in range(n):
         if i > 0:
-            for k, j in enumerate(arm.joint_indices):
-                pb.setJointMotorControl2(arm.body, j, pb.POSITION_CONTROL, targetPosition=float(q_cmd[i, k]),
-                                         targetVelocity=float(qd_cmd[i - 1, k]), force=efforts[k],
-                                         positionGain=position_gain, velocityGain=velocity_gain,
-                                         maxVelocity=float(arm.velocity_limits[k]), physicsClientId=c)
-            for _ in range(substeps):
+            # the position target moves along the commanded segment within the control period
+            # (linear interpolation at the physics rate, velocity feed-forward = the segment's
+            # velocity): a target at the end of the period would make the joint rush ahead and
+            # wait, so the velocity at any instant would depend on its phase within the period
+            path = q_cmd[i - 1] + frac[:, None] * (q_cmd[i] - q_cmd[i - 1])
+            vel = qd_cmd[i - 1].tolist()
+            for s in range(substeps):
+                if interpolate or s == 0:
+                    pb.setJointMotorControlArray(arm.body, joints, pb.POSITION_CONTROL,
+                                                 targetPositions=(path[s] if interpolate else q_cmd[i]).tolist(),
+                                                 targetVelocities=vel, forces=efforts, positionGains=kp,
+                                                 velocityGains=kd, physicsClientId=c)
                 pb.stepSimulation(physicsClientId=c)
         Q[i], QD[i] = arm.joint_states()
         P[i], QQ[i] = arm.paddle_state()
