@@ -159,12 +159,18 @@ class MarkerLabeller:
         idx = np.where(valid, table, 0)
         Xp = np.where(valid[..., None], X[idx] if len(X) else np.zeros((F, P, 3)), np.nan)
         Vp = np.where(valid[..., None], views[idx] if len(X) else -np.ones((F, P, views.shape[1]), int), -1)
-        D = np.linalg.norm(Xp[:, :, None] - Xp[:, None], axis=-1)       # (F,P,P)
-        conflict = np.any((Vp[:, :, None] == Vp[:, None]) & (Vp[:, :, None] >= 0), axis=-1)
+        D = _pair_distances(Xp)                                          # (F,P,P)
+        conflict = np.zeros(D.shape, dtype=bool)                         # (F,P,P) share a blob
+        for c in range(Vp.shape[-1]):
+            v = Vp[..., c]
+            conflict |= (v[:, :, None] == v[:, None]) & (v[:, :, None] >= 0)
         Dm = np.linalg.norm(model[:, None] - model[None], axis=-1)
         iu, ju = np.triu_indices(M, 1)
         # Prune: a marker candidate needs M-1 partners at some inter-marker distance (no shared blob).
-        compat = (np.abs(D[..., None] - Dm[iu, ju]) <= self.gate).any(-1) & ~conflict
+        compat = np.zeros(D.shape, dtype=bool)
+        for dm in Dm[iu, ju]:
+            compat |= np.abs(D - dm) <= self.gate
+        compat &= ~conflict
         keep = valid & (compat.sum(-1) >= M - 1)
         if not keep.all():
             order = np.argsort(~keep, axis=1, kind="stable")
@@ -202,7 +208,8 @@ class MarkerLabeller:
         Dq = np.linalg.norm(Xs[:, :, iu] - Xs[:, :, ju], axis=-1)
         cost = np.sum((Dq - Dm[iu, ju]) ** 2, -1) / self.sigma ** 2      # (F,Q)
         if self.cameras is not None and self.led_axis is not None:
-            cost = cost + self._cone_cost(Xs, np.take_along_axis(Vp[:, None], slots[..., None], axis=2))
+            cost = cost + self._cone_cost(Xs, np.take_along_axis(Vp[:, None], slots[..., None], axis=2),
+                                          Xp[np.arange(F)[:, None], tau], perms)
         cost = np.where(has[:, None], cost, np.inf)
         # Continuity links between consecutive frames (centroid-relative configurations).
         Y = Xp[np.arange(F)[:, None], tau]                                # (F,M,3) slot order
@@ -239,25 +246,51 @@ class MarkerLabeller:
         out.run[ok] = run[ok]
         return out
 
-    def _cone_cost(self, Xs: np.ndarray, Vs: np.ndarray) -> np.ndarray:
-        """χ² penalty of sightings outside the LED cones. Xs (F,Q,M,3), Vs (F,Q,M,C) → (F,Q)."""
+    def _cone_cost(self, Xs: np.ndarray, Vs: np.ndarray, Y: np.ndarray | None = None,
+                   perms: np.ndarray | None = None) -> np.ndarray:
+        """χ² penalty of sightings outside the LED cones. Xs (F,Q,M,3), Vs (F,Q,M,C) → (F,Q).
+
+        When ``Xs[:, q] = Y[:, perms[q]]`` (the relabellings of one point set ``Y`` (F,M,3)), the
+        directions to the cameras are computed once per point and gathered.
+        """
         R = triad_rotation(self.model, Xs) if len(self.model) == 3 else kabsch(self.model, Xs)[0]   # (F,Q,3,3)
-        axis = np.einsum("fqij,mj->fqmi", R, self.led_axis)
+        axis = np.swapaxes(R @ self.led_axis.T, -1, -2)                 # (F,Q,M,3) world
         centers = np.stack([c.center for c in self.cameras])             # (C,3)
-        to_cam = centers[None, None, None] - Xs[..., None, :]            # (F,Q,M,C,3)
-        to_cam /= np.linalg.norm(to_cam, axis=-1, keepdims=True)
-        cosang = np.einsum("fqmi,fqmci->fqmc", axis, to_cam)
+        if Y is None:
+            to_cam = centers[None, None, None] - Xs[..., None, :]        # (F,Q,M,C,3)
+            to_cam /= np.linalg.norm(to_cam, axis=-1, keepdims=True)
+        else:
+            u = centers[None, None] - Y[..., None, :]                    # (F,M,C,3)
+            u /= np.linalg.norm(u, axis=-1, keepdims=True)
+            to_cam = u[:, perms]                                         # (F,Q,M,C,3)
+        a = axis[..., None, :]
+        cosang = a[..., 0] * to_cam[..., 0] + a[..., 1] * to_cam[..., 1] + a[..., 2] * to_cam[..., 2]   # (F,Q,M,C)
         limit = np.cos(min(np.pi, self.led_half_angle + self.cone_margin))
         violate = (cosang < limit) & (Vs >= 0)
         return self.cone_penalty * np.nan_to_num(violate.sum((-1, -2)).astype(float))
 
 
+def _pair_distances(X: np.ndarray) -> np.ndarray:
+    """Distances ``(..., P, P)`` between the points ``(..., P, 3)`` (NaN propagates)."""
+    d0 = X[..., :, None, 0] - X[..., None, :, 0]
+    d1 = X[..., :, None, 1] - X[..., None, :, 1]
+    d2 = X[..., :, None, 2] - X[..., None, :, 2]
+    return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
+def _cross(a, b):
+    """``a × b`` over the last axis (3), without np.cross's overhead."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _triad(P):
     e1 = P[..., 1, :] - P[..., 0, :]
-    e1 = e1 / np.linalg.norm(e1, axis=-1, keepdims=True)
-    e3 = np.cross(e1, P[..., 2, :] - P[..., 0, :])
-    e3 = e3 / np.linalg.norm(e3, axis=-1, keepdims=True)
-    return np.stack([e1, np.cross(e3, e1), e3], axis=-1)
+    e1 = e1 / np.sqrt(np.sum(e1 * e1, -1, keepdims=True))
+    e3 = _cross(e1, P[..., 2, :] - P[..., 0, :])
+    e3 = e3 / np.sqrt(np.sum(e3 * e3, -1, keepdims=True))
+    return np.stack([e1, _cross(e3, e1), e3], axis=-1)
 
 
 def triad_rotation(model: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -426,11 +426,11 @@ class OpticalTracker:
             good[g] = True
         # 3-D labels made here must agree with the frame's pose (or, without one, closely with the
         # prediction); frames left without a pose keep only pixel observations close to the prediction
-        ref = np.where(good[:, None, None], quat.rotate(np.where(good[:, None], st["q"], quat.IDENTITY)[:, None], model)
-                       + np.where(good[:, None], st["p"], 0)[:, None], pred)
-        tol = np.full(F, self.prediction_gate / 3)
         kf, km = cand.frame[k], lab3[lab3 >= 0]
-        off = ~(np.linalg.norm(markers[kf, km] - ref[kf, km], axis=-1) < tol[kf])
+        gk = good[kf]
+        ref = np.where(gk[:, None], quat.rotate(np.where(gk[:, None], st["q"][kf], quat.IDENTITY), model[km])
+                       + np.where(gk[:, None], st["p"][kf], 0), pred[kf, km])                   # (k,3)
+        off = ~(np.linalg.norm(markers[kf, km] - ref, axis=-1) < self.prediction_gate / 3)
         markers[kf[off], km[off]] = np.nan
         obs_blob[kf[off], :, km[off]] = -1
         bad = idx[~good[idx]]
@@ -482,8 +482,9 @@ class OpticalTracker:
         for c, cam in enumerate(cams):
             obs = obs_blob[idx, c]                                                    # (n,M)
             proj = cam.project(X)                                                     # (n,M,2)
-            d = np.linalg.norm(uv[idx, c, None, :, :] - proj[:, :, None], axis=-1)    # (n,M,B)
-            d = np.where(np.isfinite(d), d, np.inf)
+            diff = uv[idx, c, None, :, :] - proj[:, :, None]                          # (n,M,B,2)
+            d = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)                        # (n,M,B)
+            d[~np.isfinite(d)] = np.inf
             if axis is not None:
                 # a marker whose LED points away from this camera cannot be one of its blobs
                 to = cam.center - X
@@ -493,11 +494,14 @@ class OpticalTracker:
             fi, mi = np.nonzero(obs >= 0)
             taken[fi, obs[fi, mi]] = True
             d = np.where(taken[:, None], np.inf, d)
-            order = np.argsort(d, axis=2)
-            d1 = np.take_along_axis(d, order[..., :1], 2)[..., 0]
-            d2 = np.take_along_axis(d, order[..., 1:2], 2)[..., 0] if B > 1 else np.full(d1.shape, np.inf)
+            best = np.argmin(d, axis=2)                                               # (n,M)
+            d1 = np.take_along_axis(d, best[..., None], 2)[..., 0]
+            if B > 1:
+                np.put_along_axis(d, best[..., None], np.inf, 2)                      # next-nearest blob
+                d2 = d.min(2)
+            else:
+                d2 = np.full(d1.shape, np.inf)
             take = (obs < 0) & (d1 < gate) & (d2 > 2 * d1)
-            best = order[..., 0]
             claims = np.zeros((n, B), dtype=int)
             np.add.at(claims, (np.nonzero(take)[0], best[take]), 1)
             take &= claims[np.arange(n)[:, None], best] == 1

@@ -320,9 +320,12 @@ def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection
         return pts, views >= 0
 
     pts, m = gather(frame, views)
-    X, rms = triangulate(cameras, pts, m, refine=False)
     if C > 2 and len(frame):
-        # Extend each candidate with the nearest consistent blob in the other cameras.
+        # Extend each candidate with the nearest consistent blob in the other cameras. The pair's
+        # point here only locates the blob to collect (it is re-triangulated from all its views
+        # below), so the vectorised linear DLT serves (the same linear system cv2.triangulatePoints
+        # solves point by point, and a marker seen by three cameras comes from three pairs).
+        X = triangulate_dlt(cameras, pts, m)
         Rc, tc, fc = _extrinsics(cameras)
         Xc = np.einsum("cij,kj->kci", Rc, X) + tc
         proj = Xc[..., :2] / Xc[..., 2:3]                     # (K,C,2)
@@ -346,6 +349,8 @@ def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection
             pp, pm = gather(frame[spoilt], pair_views[spoilt])
             Xs, rs = triangulate(cameras, pp, pm)
             X[spoilt], rms[spoilt], views[spoilt] = Xs, rs, pair_views[spoilt]
+    else:
+        X, rms = triangulate(cameras, pts, m, refine=False)
     keep = np.isfinite(X).all(1) & (rms <= max_rms)
     # in front of every camera that saw it
     Rc, tc, _ = _extrinsics(cameras)
