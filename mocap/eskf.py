@@ -15,6 +15,8 @@ the Python loop runs at the epoch rate (60–120 Hz) rather than the IMU rate. U
 - ``pose`` (loosely coupled): the optical paddle pose (position + rotation), one 6-D gate.
 
 All use the IMU lever arm and mount. Clipped IMU samples (at the sensor range) get inflated noise.
+The first frame after a long optical gap is not gated (``gap_ungated_s``); a restart after frames
+were rejected for too long is recorded as that epoch's correction, so the smoother sees it.
 
 filterpy: the update is the textbook one of ``filterpy.kalman.KalmanFilter.update`` /
 ``filterpy.kalman.update`` (``K = P Hᵀ S⁻¹``, ``x += K ν``, ``P -= K S Kᵀ``); we go around it
@@ -244,6 +246,14 @@ class ErrorStateKF:
         Unmodelled scale-factor / misalignment error of both sensors, as a fraction of the
         reading (0.5 %: typical MEMS scale-factor accuracy); enters as extra white noise
         proportional to |ω| and |f|.
+    gap_ungated_s : float
+        After this long (s) without an accepted optical update, the next frame is not gated
+        (0 = always gate). Through a gap the prediction's covariance is only as good as the IMU
+        error model, and unmodelled scale-factor, misalignment or lever-arm errors accumulate
+        there; gating the first frames after it and then reopening the covariance would restart
+        the filter, and the smoother could not carry the correction back into the gap. Accepted,
+        the update goes through the ordinary gain chain, so the smoothed gap ends where the
+        optical data resume.
 
     Attributes
     ----------
@@ -254,7 +264,7 @@ class ErrorStateKF:
     def __init__(self, gyro_noise=8.7e-5, accel_noise=1.2e-3, gyro_walk=3.5e-5, accel_walk=5e-4,
                  gyro_range=None, accel_range=None, clip_margin=0.995, clip_sigma=0.05,
                  pixel_sigma=0.5, marker_sigma=1e-3, pose_sigma=(1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3),
-                 gate_prob=0.9995, recover_after=6, max_steps=12, scale_sigma=0.005):
+                 gate_prob=0.9995, recover_after=6, max_steps=12, scale_sigma=0.005, gap_ungated_s=0.5):
         self.gyro_noise = gyro_noise
         self.accel_noise = accel_noise
         self.gyro_walk = gyro_walk
@@ -270,6 +280,7 @@ class ErrorStateKF:
         self.recover_after = recover_after
         self.max_steps = max_steps
         self.scale_sigma = scale_sigma
+        self.gap_ungated_s = gap_ungated_s
 
     def get_params(self) -> dict:
         """The constructor parameters (current values), scikit-learn style."""
@@ -498,11 +509,15 @@ class ErrorStateKF:
 
         def gated_update(H6, nu, rdiag, block, gate_val, rfull=None):
             nonlocal P
+            if self.gap_ungated_s and t_ep[k] - t_last[0] > self.gap_ungated_s:
+                gate_val = np.inf          # first frame after a long optical gap: see gap_ungated_s
             out = kalman_update(P, H6, nu, rdiag, block, gate_val, rfull)
             if out[0] is not None:
                 P = out[5]
             return out
 
+        t_ep = grid.t[grid.epochs]
+        t_last = [t_ep[0]]                 # time of the last accepted update (list: set in the loop)
         store(0)
         report = max(C // 50, 1)
         for j in range(C):
@@ -602,6 +617,7 @@ class ErrorStateKF:
                     n_gated[k] = int((~res[3]).sum())
                     if res[0] is not None:
                         rejected_run = 0
+                        t_last[0] = t_ep[k]
                         break
                     rejected_run += 1
                     if rejected_run < self.recover_after or attempt == 1:

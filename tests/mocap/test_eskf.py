@@ -302,3 +302,20 @@ def test_each_epochs_correction_is_the_whole_change_of_the_nominal_pose():
     assert np.abs(jump).max() > 0.05                      # the restart moved the pose by centimetres
     np.testing.assert_allclose(fwd.dx[1:, IP], jump, atol=2e-4)
     np.testing.assert_allclose(fwd.dx[1:, 3:6], rot, atol=2e-4)
+
+
+def test_first_frame_after_a_long_gap_is_not_gated_so_the_smoother_closes_the_gap():
+    # a 2 % gyro scale error the filter does not model: after a 1 s optical gap the prediction has
+    # left its own gate; gating those frames and reopening the covariance leaves the smoothed gap
+    # with the drift, accepting the first one lets the smoother carry the correction back
+    from dataclasses import replace
+    m, t, gyro, accel, obs = _session(T=6.0, seed=8, gyro_scale=1.02)
+    gap = (obs.t > 3.0) & (obs.t < 4.0)
+    obs = replace(obs, pose_ok=obs.pose_ok & ~gap)
+    err = {}
+    for ungated in (0.0, 0.5):
+        ekf, fwd = _filter(t, gyro, accel, obs, kind="pose", gap_ungated_s=ungated)
+        sm = _traj(fwd, smooth(fwd), True)
+        inside = (sm.t > 3.0) & (sm.t < 4.0)
+        err[ungated] = np.sqrt(np.mean(np.sum((sm.p[inside] - m.truth(sm.t[inside]).p) ** 2, axis=1)))
+    assert err[0.5] < 0.6 * err[0.0]
