@@ -14,6 +14,8 @@ from itertools import combinations
 import cv2
 import numpy as np
 
+from .pose import solve_spd
+
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-13)
 
 
@@ -226,7 +228,7 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
         H = JT @ J + 1e-12 * np.eye(3)
         g = (JT @ r.reshape(len(X), -1, 1))[..., 0]
         H = np.where(ok[:, None, None], H, np.eye(3))
-        step = np.linalg.solve(H, np.where(ok[:, None], g, 0.0)[..., None])[..., 0]
+        step = solve_spd(H, np.where(ok[:, None], g, 0.0))
         X = X - np.where(np.abs(step) < 1e-15, 0.0, step)        # no denormals (slow) once converged
     return np.where(ok[:, None], X, np.nan)
 
