@@ -106,6 +106,7 @@ def simulated(n_strokes):
           f"{100 * info['innovations']['nis_within_95']:.1f}% of updates; gated {info['gating']['rejected']} of "
           f"{info['gating']['observations']} pixel observations; labelled by the filter "
           f"{info['gating']['labelled_by_filter']}; pixel sigma estimated {info['noise']['pixel_sigma_px']:.3f} px")
+    _mount(info)
     print(f"  estimated gyro bias {np.round(np.rad2deg(b['gyro_rad_s']), 4)} deg/s, "
           f"accel bias {np.round(b['accel_m_s2'], 4)} m/s²")
     if true_bias:
@@ -215,6 +216,21 @@ def broad():
         print(f"  NIS/dof {info['innovations']['nis_per_dof']:.2f}; estimated pose noise "
               f"{np.round(np.asarray(info['noise']['pose_sigma']) * [1e3, 1e3, 1e3, 57.3, 57.3, 57.3], 3)} (mm, deg); "
               f"IMU noise {info['noise']['imu_noise_source']}")
+        _mount(info)
+
+
+def _mount(info):
+    """The mount calibration of a fused run (lever arm, gyro scale / misalignment)."""
+    la, gs = info.get("lever_arm", {}), info.get("gyro_scale", {})
+    if "correction_paddle_m" in la:
+        print(f"  lever-arm correction (paddle frame) {np.round(1e3 * np.asarray(la['correction_paddle_m']), 2)} mm "
+              f"± {np.round(1e3 * np.asarray(la['sigma_m']), 2)} (jackknife), chi2 {la['chi2']:.0f}, residual RMS "
+              f"{la['rms_m_s_at_zero']:.4f} -> {la['rms_m_s']:.4f} m/s: {'applied' if la['applied'] else 'not applied'}")
+    if "scale_error" in gs:
+        print(f"  gyro scale error {np.round(100 * np.asarray(gs['scale_error']), 2)} %, misalignment RMS "
+              f"{1e3 * gs['misalignment_rms_rad']:.2f} mrad, chi2 {gs['chi2']:.0f}, rotation mismatch "
+              f"{1e3 * gs['rms_rad']:.2f} -> {1e3 * gs['rms_rad_fitted']:.2f} mrad: "
+              f"{'applied' if gs['applied'] else 'not applied'}")
 
 
 def long_session(minutes):
