@@ -183,9 +183,11 @@ def solve_spd(H: np.ndarray, g: np.ndarray) -> np.ndarray:
     ndarray, shape (N, n)
         Solutions. The factorisation runs over the n columns with numpy on length-N arrays, much
         faster than a batched LAPACK call for n ≤ 6; systems it cannot factor (not numerically
-        positive definite) go to ``np.linalg.solve``.
+        positive definite), and batches of fewer than 300, go to ``np.linalg.solve``.
     """
     N, n = g.shape
+    if N < 300:                                   # few systems: one LAPACK call is cheaper
+        return np.linalg.solve(H, g[..., None])[..., 0]
     h = [[H[:, i, j] for j in range(n)] for i in range(n)]
     L = [[None] * n for _ in range(n)]
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -270,8 +270,9 @@ def triangulate(cameras, xy: np.ndarray, mask: np.ndarray, refine: bool = True):
     if refine:
         X = refine_points(cameras, X, xy, mask)
     e = reprojection_error(cameras, X, xy, mask)
-    with np.errstate(invalid="ignore"):
-        rms = np.sqrt(np.nanmean(np.where(mask, e ** 2, np.nan), axis=1)) if C else np.zeros(N)
+    used = mask & ~np.isnan(e)                                 # (nanmean without its copies)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(np.sum(np.where(used, e ** 2, 0.0), axis=1) / used.sum(1)) if C else np.zeros(N)
     return X, np.where(nview >= 2, rms, np.nan)
 
 
