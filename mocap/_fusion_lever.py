@@ -1,4 +1,4 @@
-"""Lever-arm calibration: where the optical body origin sits relative to the IMU.
+"""Mount calibration: where the optical body origin sits relative to the IMU, and the gyro scale.
 
 The recording states the IMU mount in the paddle frame (``paddle.imu_position``); a tracker whose
 body origin is not where the session says (e.g. an OptiTrack rigid body defined from its

@@ -11,6 +11,12 @@
 - ``mode="inertial"``: strapdown integration (:mod:`mocap.strapdown`) from the initial state
   (first optical pose, resting accelerometer and gyro).
 
+Before filtering, the IMU mount is checked against the optical poses
+(:func:`mocap._fusion_lever.calibrate_mount`): a lever arm that differs from the session's
+(e.g. a tracker whose body origin is not the paddle origin the session assumes) and the gyro's
+scale-factor / misalignment matrix are estimated and used only when clearly identified; both
+are reported in fusion.json (``lever_arm``, ``gyro_scale``).
+
 Measurement noise that the recording does not state is estimated from the data: the IMU white
 noise from the initial rest, the optical noise by covariance matching on the innovations of a
 calibration pass over the first ``calibration_window`` seconds (robust: median absolute
@@ -365,8 +371,9 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         clearly identified.
     estimate_lever : bool
         Estimate the IMU lever arm (the IMU origin relative to the optical body origin;
-        :func:`mocap._fusion_lever.calibrate_mount`) from the optical poses and the IMU, and use it instead of the
-        session's ``paddle.imu.position`` when it is clearly identified (fusion.json ``lever_arm``).
+        :func:`mocap._fusion_lever.calibrate_mount`) from the optical poses and the IMU, and use
+        it instead of the session's ``paddle.imu.position`` when it is clearly identified
+        (fusion.json ``lever_arm``).
     estimate_gyro_scale : bool
         Estimate the gyro scale-factor / misalignment matrix ``M`` from the optical rotations
         between frames (:func:`mocap._fusion_lever.gyro_scale_check`) and correct the
