@@ -286,6 +286,7 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     wf = w[..., None] * fc[None, :, None, None]                        # (n,C,M,1)
     RcT = np.swapaxes(Rc, 1, 2)[None, :, None]                         # (1,C,1,3,3)
     C, M = len(cameras), len(model)
+    RcT_all = np.ascontiguousarray(np.swapaxes(Rc, 1, 2).transpose(1, 0, 2).reshape(3, 3 * C))   # [R_0ᵀ … R_Cᵀ]
     Rc01 = Rc[None, :, None, :2]                                       # (1,C,1,2,3) rows 0, 1
     Rc2 = Rc[None, :, None, 2:3]                                       # (1,C,1,1,3) row 2
     H = np.zeros((n, 6, 6))
@@ -294,7 +295,8 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     for it in range(iterations + 1):
         rm = model @ np.swapaxes(Rs, 1, 2)                             # (n,M,3) rotated model
         X = rm + ts[:, None]                                           # (n,M,3) world
-        Xc = X[:, None] @ RcT[:, :, 0] + tc[None, :, None]             # (n,C,M,3)
+        # all cameras in one product: (n·M,3) @ (3,3C) → (n,M,C,3) → (n,C,M,3)
+        Xc = (X.reshape(-1, 3) @ RcT_all).reshape(n, M, C, 3).transpose(0, 2, 1, 3) + tc[None, :, None]
         z = Xc[..., 2]
         z = np.where(np.abs(z) > 1e-9, z, 1e-9)
         inv = 1.0 / z

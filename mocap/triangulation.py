@@ -309,6 +309,23 @@ def epipolar_distance(cam_a, cam_b, xa: np.ndarray, xb: np.ndarray) -> np.ndarra
     return 0.5 * (da + db)
 
 
+def _frame_pairs(blobs_a, blobs_b, n_frames):
+    """All same-frame pairs of two cameras' blobs, in (frame, slot a, slot b) lexicographic order.
+
+    ``blobs_a = (frame, slot)`` arrays sorted by frame then slot (``np.nonzero`` of a presence
+    mask); likewise ``blobs_b``. Only present blobs are paired (Σ n_a n_b pairs, not F·B²).
+    """
+    fa, sa = blobs_a
+    fb, sb = blobs_b
+    nb = np.bincount(fb, minlength=n_frames)
+    start_b = np.concatenate([[0], np.cumsum(nb)[:-1]])
+    rep = nb[fa]                                              # partners of each a-blob
+    k = np.repeat(np.arange(len(fa)), rep)
+    first = np.cumsum(rep) - rep
+    j = start_b[fa[k]] + (np.arange(len(k)) - first[k])       # index into blobs_b
+    return fa[k], sa[k], sb[j]
+
+
 @dataclass
 class Candidates:
     """Candidate 3-D points of a sequence of multi-camera frames.
@@ -357,10 +374,12 @@ def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection
     F, C, B, _ = xy.shape
     present = np.isfinite(xy).all(-1)                         # (F,C,B)
     frames, views = [], []
+    blobs = [np.nonzero(present[:, c]) for c in range(C)]    # (frame, slot) of each blob, sorted
     for a, b in combinations(range(C), 2):
-        d = epipolar_distance(cameras[a], cameras[b], xy[:, a, :, None], xy[:, b, None, :])  # (F,B,B)
-        ok = present[:, a, :, None] & present[:, b, None, :] & (d < epipolar_gate)
-        f, ia, ib = np.nonzero(ok)
+        f, ia, ib = _frame_pairs(blobs[a], blobs[b], F)
+        d = epipolar_distance(cameras[a], cameras[b], xy[f, a, ia], xy[f, b, ib])
+        ok = d < epipolar_gate
+        f, ia, ib = f[ok], ia[ok], ib[ok]
         v = np.full((len(f), C), -1, dtype=int)
         v[:, a] = ia
         v[:, b] = ib
