@@ -31,16 +31,22 @@ def main():
     ap.add_argument("--balls", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--target", type=str, default=None)
+    ap.add_argument("--net-height", type=float, default=None,
+                    help="ball-centre height over the net aimed at (m; default RallyConfig's)")
     args = ap.parse_args()
+    from dataclasses import replace
+
     config = RallyConfig()
     if args.target:
-        config = RallyConfig(target=tuple(float(v) for v in args.target.split(",")))
+        config = replace(config, target=tuple(float(v) for v in args.target.split(",")))
+    if args.net_height is not None:
+        config = replace(config, net_height=args.net_height)
     t0 = time.perf_counter()
     patterns = default_patterns()
     game = Rally(patterns, config)
     setup = time.perf_counter() - t0
     print("serve distribution:", game.pitcher.describe())
-    print(f"target {config.target} m, hitting plane x = {config.hit_x} m, re-plan every {config.replan_period * 1000:.0f} ms "
+    print(f"target {config.target} m, net clearance aimed at {config.net_height:.2f} m, hitting plane x = {config.hit_x} m, re-plan every {config.replan_period * 1000:.0f} ms "
           f"until {config.last_replan_lead * 1000:.0f} ms before the hit; paddle model fitted to pybullet: "
           f"e = {game.paddle_model.restitution:.3f}, mu = {game.paddle_model.friction:.2f}; setup {setup:.1f} s")
     res = game.play(args.balls, seed=args.seed)

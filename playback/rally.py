@@ -316,6 +316,9 @@ class RallyConfig:
         IK weighting of the replay.
     min_observations : int
         Observations needed before the first prediction is used (the stroke starts then).
+    pattern_candidates : int
+        The stroke pattern is chosen among this many nearest (by hitting point) as the one whose
+        first plan leaves the workspace least (1 = the nearest).
     """
 
     target: tuple = (1.95, 0.0)
@@ -329,6 +332,7 @@ class RallyConfig:
     contact_window: float = 0.04
     weighting: str = "limits"
     min_observations: int = 12
+    pattern_candidates: int = 3
 
 
 @dataclass
@@ -407,6 +411,31 @@ class Rally:
                              duration=hit_rel + post)
         return new, sol
 
+    def _choose_pattern(self, pred, t0: float) -> int:
+        """Among the ``pattern_candidates`` patterns whose hitting points are nearest the prediction,
+        the one whose first plan leaves the arm's workspace least (samples that
+        :func:`playback.replay.clip_to_workspace` would move, at 100 Hz); ties go to the nearest."""
+        from .replay import clip_to_workspace
+
+        order = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
+        order = order[:max(1, self.config.pattern_candidates)]
+        if len(order) == 1:
+            return int(order[0])
+        best, best_score = int(order[0]), np.inf
+        for k in order:
+            try:
+                new, sol = self._plan(int(k), pred, t0, None)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            if not np.isfinite(sol.error):
+                continue
+            t = np.arange(0.0, new.duration, 0.01)
+            _, mask = clip_to_workspace(new.evaluate(t), self.arm)
+            score = int(mask.sum())
+            if score < best_score:
+                best, best_score = int(k), score
+        return best
+
     def _replay(self, grid, P, Q):
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
         time scaling (the hitting time must be kept)."""
@@ -455,8 +484,10 @@ class Rally:
                 break                                   # too late for another re-plan
             if pred is not None and not late:
                 if t0 is None:
-                    k = int(np.argmin(np.linalg.norm(self._hits - pred.p_hit, axis=1)))
                     t0 = float(t_now)
+                    c0 = tic()
+                    k = self._choose_pattern(pred, t0)
+                    clock["plan"] += tic() - c0
                 c0 = tic()
                 new = sol = None
                 for initial in ((last_sol, None) if last_sol is not None else (None,)):

@@ -162,10 +162,15 @@ class IKController:
     limit_margin : float
         Commanded joints are kept this far (rad) inside their limits (headroom for servo overshoot).
     network : LagrangianNetwork, optional
+    velocity_limiting : {"sns", "scale"}
+        A joint whose velocity exceeds its limit: "sns" runs it at the limit and re-solves the task
+        with the other joints (uniform scaling only for what stays infeasible); "scale" scales all
+        joint velocities down together (keeps the direction, loses task speed).
     """
 
     def __init__(self, arm: Arm, weighting: str = "full", solver: str = "network", gain: float = 0.8,
-                 limit_margin: float = 0.01, network: LagrangianNetwork | None = None):
+                 limit_margin: float = 0.01, network: LagrangianNetwork | None = None,
+                 velocity_limiting: str = "sns"):
         self.arm = arm
         self.weighting = Weighting(arm, mode=weighting)
         self.solver = solver
@@ -176,6 +181,10 @@ class IKController:
         self._lo = arm.lower + limit_margin
         self._hi = arm.upper - limit_margin
         self._inv_vmax = 1.0 / arm.velocity_limits
+        if velocity_limiting not in ("sns", "scale"):
+            raise ValueError(f"velocity_limiting must be 'sns' or 'scale', got {velocity_limiting!r}")
+        self.velocity_limiting = velocity_limiting
+        self._vmax_sns = arm.velocity_limits if velocity_limiting == "sns" else np.full(7, np.inf)
 
     def reset(self):
         self.weighting.reset()
@@ -199,32 +208,41 @@ class IKController:
             u = np.zeros(7)
             self.network.reset()
         lo, hi = self._lo, self._hi
-        # joint clamping: a joint the step would carry past its limit is stopped at the limit and
-        # the task is re-solved with the others (the w_i → ∞ limit of the weighting)
-        q_try = q + u * dt
-        over = (q_try > hi) | (q_try < lo)
+        # the peak ratio the solver asked for (drives the replay's time scaling)
+        ratio = float((np.abs(u) * self._inv_vmax).max())
+        self.last_ratio_ = ratio
+        # joint clamping: a joint the step would carry past a bound is stopped at the bound and the
+        # task is re-solved with the others (the w_i → ∞ limit of the weighting). The bounds are the
+        # position limits and, with velocity_limiting="sns", the velocity limits too (saturation in
+        # the null space, Flacco et al. 2012: a saturated joint runs at its limit and the redundancy
+        # of the others keeps the task velocity); what remains infeasible is scaled down uniformly.
+        vmax = self._vmax_sns
+        u_lo = np.maximum((lo - q) / dt, -vmax)
+        u_hi = np.minimum((hi - q) / dt, vmax)
+        over = (u > u_hi) | (u < u_lo)
+        sns = False
         if over.any():
             fixed = np.zeros(7, dtype=bool)
+            u_fix = np.zeros(7)
             for _ in range(3):
                 if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
                     break
+                u_fix[over] = np.minimum(np.maximum(u, u_lo), u_hi)[over]
                 fixed |= over
-                u_fixed = (np.minimum(np.maximum(q_try, lo), hi) - q)[fixed] / dt
                 free = ~fixed
-                rhs = xdot - J[:, fixed] @ u_fixed
+                rhs = xdot - J[:, fixed] @ u_fix[fixed]
                 if self.solver == "network":     # a second network for the reduced problem
                     u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
                 else:
                     u_free = weighted_least_norm(J[:, free], rhs, w[free])
-                u = np.empty(7)
-                u[fixed], u[free] = u_fixed, u_free
-                q_try = q + u * dt
-                over = ((q_try > hi) | (q_try < lo)) & ~fixed
-        ratio = float((np.abs(u) * self._inv_vmax).max())
-        self.last_ratio_ = ratio
-        limited = ratio > 1.0
-        if limited:
-            u = u / ratio
+                u = u_fix.copy()
+                u[free] = u_free
+                sns = True
+                over = ((u > u_hi) | (u < u_lo)) & ~fixed
+        r_after = float((np.abs(u) * self._inv_vmax).max())
+        limited = r_after > 1.0 + 1e-12 or (sns and ratio > 1.0)
+        if r_after > 1.0:
+            u = u / r_after
         q_next = np.minimum(np.maximum(q + u * dt, lo), hi)
         return q_next, (q_next - q) / dt, p, R, limited
 
