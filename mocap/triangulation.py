@@ -55,24 +55,34 @@ def _distort(camera, xy):
     return np.stack([xd, yd], 1)
 
 
-def _polish(camera, xy, uv, iterations=2):
-    """Newton steps (numeric 2×2 Jacobian) so that distort(xy) reproduces uv to float precision."""
+def _polish(camera, xy, uv, iterations=2, converged=1e-10):
+    """Newton steps (numeric 2×2 Jacobian) so that distort(xy) reproduces uv to float precision.
+
+    After the first step, only points whose last step exceeded ``converged`` (normalized units)
+    take further steps: from cv2's 1e-13 start one Newton step already lands at float precision.
+    """
     K = camera.K
     target = np.stack([(uv[:, 0] - K[0, 2] - K[0, 1] * (uv[:, 1] - K[1, 2]) / K[1, 1]) / K[0, 0],
                        (uv[:, 1] - K[1, 2]) / K[1, 1]], 1)
     h = 1e-7
     shifts = np.array([[0, 0], [h, 0], [-h, 0], [0, h], [0, -h]], dtype=float)[:, None]   # (5,1,2)
+    xy = np.array(xy, dtype=float)
+    act = np.arange(len(xy))
     for _ in range(iterations):
-        # distort at xy and its four ±h neighbours in one call: (5N,2) → (5,N,2)
-        d = _distort(camera, (xy[None] + shifts).reshape(-1, 2)).reshape(5, -1, 2)
-        r = d[0] - target
+        if len(act) == 0:
+            break
+        x = xy[act]
+        # distort at x and its four ±h neighbours in one call: (5n,2) → (5,n,2)
+        d = _distort(camera, (x[None] + shifts).reshape(-1, 2)).reshape(5, -1, 2)
+        r = d[0] - target[act]
         jx = (d[1] - d[2]) / (2 * h)
         jy = (d[3] - d[4]) / (2 * h)
         # 2×2 solve J δ = r by Cramer's rule, J = [jx jy] (columns)
         det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
         dx = (r[:, 0] * jy[:, 1] - jy[:, 0] * r[:, 1]) / det
         dy = (jx[:, 0] * r[:, 1] - r[:, 0] * jx[:, 1]) / det
-        xy = xy - np.stack([dx, dy], 1)
+        xy[act] = x - np.stack([dx, dy], 1)
+        act = act[~(np.maximum(np.abs(dx), np.abs(dy)) <= converged)]
     return xy
 
 
