@@ -283,46 +283,55 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     obs = np.where(w[..., None] > 0, xy, 0.0)
     Rs, ts = R[sel], t[sel]
     n = len(sel)
-    wf = w[..., None] * fc[None, :, None, None]                        # (n,C,M,1)
-    RcT = np.swapaxes(Rc, 1, 2)[None, :, None]                         # (1,C,1,3,3)
     C, M = len(cameras), len(model)
-    RcT_all = np.ascontiguousarray(np.swapaxes(Rc, 1, 2).transpose(1, 0, 2).reshape(3, 3 * C))   # [R_0ᵀ … R_Cᵀ]
-    Rc01 = Rc[None, :, None, :2]                                       # (1,C,1,2,3) rows 0, 1
-    Rc2 = Rc[None, :, None, 2:3]                                       # (1,C,1,1,3) row 2
+    # Frames on the last axis (structure of arrays): every elementwise step below runs over long
+    # contiguous rows instead of numpy's slow inner loops of length 2 or 3.
+    wf = np.ascontiguousarray((w * fc[None, :, None]).transpose(1, 2, 0))        # (C,M,n) px per unit
+    ox = np.ascontiguousarray(obs[..., 0].transpose(1, 2, 0))                    # (C,M,n)
+    oy = np.ascontiguousarray(obs[..., 1].transpose(1, 2, 0))
+    Rcol = Rc[:, :, :, None, None]                                               # (C,3,3,1,1)
+    tcol = tc[:, :, None, None]                                                  # (C,3,1,1)
+    J = np.empty((6, 2, C, M, n))                                                # d residual / d[δp, δθ]
+    diag = np.arange(6)
     H = np.zeros((n, 6, 6))
     nobs = w.sum((1, 2))
     solvable = nobs >= 3
     for it in range(iterations + 1):
-        rm = model @ np.swapaxes(Rs, 1, 2)                             # (n,M,3) rotated model
-        X = rm + ts[:, None]                                           # (n,M,3) world
-        # all cameras in one product: (n·M,3) @ (3,3C) → (n,M,C,3) → (n,C,M,3)
-        Xc = (X.reshape(-1, 3) @ RcT_all).reshape(n, M, C, 3).transpose(0, 2, 1, 3) + tc[None, :, None]
-        z = Xc[..., 2]
+        rm = np.ascontiguousarray((Rs.reshape(-1, 3) @ model.T).reshape(n, 3, M).transpose(1, 2, 0))   # (3,M,n)
+        X = rm + ts.T[:, None, :]                                                # (3,M,n) world
+        Xc = np.einsum("cij,jmn->cimn", Rc, X) + tcol                            # (C,3,M,n) camera frame
+        z = Xc[:, 2]
         z = np.where(np.abs(z) > 1e-9, z, 1e-9)
         inv = 1.0 / z
-        proj = Xc[..., :2] * inv[..., None]
-        r = (proj - obs) * wf                                          # (n,C,M,2) px
+        px = Xc[:, 0] * inv
+        py = Xc[:, 1] * inv
+        rx = (px - ox) * wf                                                      # (C,M,n) px
+        ry = (py - oy) * wf
         if it == iterations:
             break
-        # d proj / d X = (R_c rows 0/1 − proj · R_c row 2) / z, weighted: (n,C,M,2,3)
-        s = (inv * wf[..., 0])[..., None, None]
-        J = np.empty((n, C, M, 2, 6))
-        A = J[..., :3]
-        np.multiply(proj[..., None], Rc2, out=A)
-        np.subtract(Rc01, A, out=A)
-        A *= s
+        # d proj / d X = (R_c rows 0/1 − proj · R_c row 2) / z, weighted
+        s = inv * wf
+        for k, p in ((0, px), (1, py)):
+            for j in range(3):
+                np.multiply(p, Rcol[:, 2, j], out=J[j, k])
+                np.subtract(Rcol[:, k, j], J[j, k], out=J[j, k])
+                J[j, k] *= s
         # d X / d[δp, δθ] = [I, -[rm]×];  a ᵀ(-[r]×) = (r × a)ᵀ
-        _cross_into(rm[:, None, :, None, :], A, J[..., 3:])
-        J = J.reshape(n, -1, 6)
-        JT = np.ascontiguousarray(np.swapaxes(J, 1, 2))
-        H = JT @ J
-        g = (JT @ r.reshape(n, -1, 1))[..., 0]
-        Hd = H + damping * np.eye(6) * (1.0 + np.trace(H, axis1=1, axis2=2))[:, None, None] / 6.0
-        Hd = np.where(solvable[:, None, None], Hd, np.eye(6))
+        a0, a1, a2 = J[0], J[1], J[2]
+        np.subtract(rm[1] * a2, rm[2] * a1, out=J[3])
+        np.subtract(rm[2] * a0, rm[0] * a2, out=J[4])
+        np.subtract(rm[0] * a1, rm[1] * a0, out=J[5])
+        Jn = np.ascontiguousarray(J.reshape(6, -1, n).transpose(2, 0, 1))      # (n,6,2CM)
+        H = Jn @ np.swapaxes(Jn, 1, 2)
+        r = np.stack([rx, ry])                                                   # (2,C,M,n)
+        g = np.einsum("jkn,kn->nj", J.reshape(6, -1, n), r.reshape(-1, n))
+        Hd = H.copy()
+        Hd[:, diag, diag] += (damping * (1.0 + np.trace(H, axis1=1, axis2=2)) / 6.0)[:, None]
+        Hd[~solvable] = np.eye(6)
         delta = -solve_spd(Hd, np.where(solvable[:, None], g, 0.0))
         delta = np.where(np.abs(delta) < 1e-14, 0.0, delta)        # no denormals (slow) once converged
         ts = ts + delta[:, :3]
         Rs = quat.to_matrix(quat.exp(delta[:, 3:])) @ Rs
-    rms = np.sqrt(np.sum(r ** 2, axis=(1, 2, 3)) / np.maximum(nobs, 1.0))
+    rms = np.sqrt((np.sum(rx ** 2, axis=(0, 1)) + np.sum(ry ** 2, axis=(0, 1))) / np.maximum(nobs, 1.0))
     R_out[sel], t_out[sel], H_out[sel], rms_out[sel] = Rs, ts, H, rms
     return R_out, t_out, H_out, rms_out
