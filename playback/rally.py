@@ -384,14 +384,21 @@ class Rally:
         self.contact.close()
 
     # -- planning -----------------------------------------------------------------------------
-    def _plan(self, k: int, pred, t0: float, start_pose, initial=None):
-        """Retargeted pattern for prediction ``pred`` with the stroke starting at ``t0``."""
+    def _racket(self, pred, initial=None):
+        cfg = self.config
+        return solve_racket(pred.p_hit, pred.v_hit, pred.w_hit, cfg.target, model=self.paddle_model,
+                            net_height=cfg.net_height, params=self.params, initial=initial)
+
+    def _plan(self, k: int, pred, t0: float, start_pose, initial=None, sol=None):
+        """Retargeted pattern for prediction ``pred`` with the stroke starting at ``t0``
+        (``sol``: the racket solution if already solved for ``pred``; it does not depend on the
+        pattern)."""
         cfg = self.config
         pattern, face = self.patterns[k], self._faces[k]
         hv = pattern.evaluate(np.array([pattern.hit_time])).v[0]
         speed0 = np.linalg.norm(hv)
-        sol = solve_racket(pred.p_hit, pred.v_hit, pred.w_hit, cfg.target, model=self.paddle_model,
-                           net_height=cfg.net_height, params=self.params, initial=initial)
+        if sol is None:
+            sol = self._racket(pred, initial)
         # the stroke's path is turned about the hit so the paddle moves along the required normal,
         # then the blade is turned (about the hit) so its hitting face has that normal
         path_rot = _rotation_between(hv, sol.normal)
@@ -421,13 +428,17 @@ class Rally:
         order = order[:max(1, self.config.pattern_candidates)]
         if len(order) == 1:
             return int(order[0])
+        try:
+            sol = self._racket(pred)
+        except (ValueError, np.linalg.LinAlgError):
+            return int(order[0])
+        if not np.isfinite(sol.error):
+            return int(order[0])
         best, best_score = int(order[0]), np.inf
         for k in order:
             try:
-                new, sol = self._plan(int(k), pred, t0, None)
+                new, _ = self._plan(int(k), pred, t0, None, sol=sol)
             except (ValueError, np.linalg.LinAlgError):
-                continue
-            if not np.isfinite(sol.error):
                 continue
             t = np.arange(0.0, new.duration, 0.01)
             _, mask = clip_to_workspace(new.evaluate(t), self.arm)

@@ -256,14 +256,17 @@ class IKController:
         arm = self.arm
         q = np.array(READY_POSE if q0 is None else q0, dtype=float)
         limits = JointLimitWeighting(arm.lower, arm.upper)
-        body = BodyCollisionWeighting(arm, lever=float("inf"))    # exact query at every iteration
+        # body contacts carried with the links between pybullet queries (a query after every 1 cm
+        # of possible arm motion; the descent's last steps are far smaller)
+        body = BodyCollisionWeighting(arm, tolerance=0.01)
         lo, hi = arm.lower + 0.02, arm.upper - 0.02
+        eye6, eye7 = 1e-6 * np.eye(6), np.eye(7)
         for it in range(iterations):
             p, R, J, origins, axes = arm.kinematics(q)
             e = np.concatenate([p_des - p, rotation_error(R_des, R)])
-            Jp = J.T @ np.linalg.inv(J @ J.T + 1e-6 * np.eye(6))
-            g = limits.gradient(q) + body.gradient(q, origins, axes)
-            null = -(np.eye(7) - Jp @ J) @ (g / (1.0 + np.abs(g)))
+            Jp = J.T @ np.linalg.inv(J @ J.T + eye6)
+            g = limits.gradient(q) + body.gradient(q, origins, axes, arm.last_transforms_)
+            null = -(eye7 - Jp @ J) @ (g / (1.0 + np.abs(g)))
             dq = Jp @ (0.5 * e) + 0.05 * null
             step = np.abs(dq).max()
             if step > 0.1:
