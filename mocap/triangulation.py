@@ -221,23 +221,32 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
     obs = np.where(mask[..., None], xy, 0.0)
     ok = np.isfinite(X).all(1) & (mask.sum(1) >= 2)
     X = np.where(ok[:, None], X, 0.0)
-    RcT = np.swapaxes(Rc, 1, 2)
-    Rc01, Rc2 = Rc[None, :, :2], Rc[None, :, 2:3]             # (1,C,2,3), (1,C,1,3)
+    # points on the last axis (structure of arrays): long contiguous rows for every step
+    N, C = mask.shape
+    wT = np.ascontiguousarray(w.T)                            # (C,N)
+    ox = np.ascontiguousarray(obs[..., 0].T)                  # (C,N)
+    oy = np.ascontiguousarray(obs[..., 1].T)
+    Rcol = Rc[:, :, :, None]                                  # (C,3,3,1)
+    J = np.empty((3, 2, C, N))
+    eye = 1e-12 * np.eye(3)
     for _ in range(iterations):
-        Xc = (X @ RcT).transpose(1, 0, 2) + tc                # (N,C,3)
-        z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
+        Xc = np.einsum("cij,nj->cin", Rc, X) + tc[:, :, None]  # (C,3,N)
+        z = np.where(np.abs(Xc[:, 2]) > 1e-12, Xc[:, 2], 1e-12)
         inv = 1.0 / z
-        proj = Xc[..., :2] * inv[..., None]
-        r = (proj - obs) * w[..., None]                       # (N,C,2)
-        s = (inv * w)[..., None, None]                        # d proj / d X, weighted: (N,C,2,3)
-        J = proj[..., None] * Rc2
-        np.subtract(Rc01, J, out=J)
-        J *= s
-        J = J.reshape(len(X), -1, 3)
-        JT = np.ascontiguousarray(np.swapaxes(J, 1, 2))
-        H = JT @ J + 1e-12 * np.eye(3)
-        g = (JT @ r.reshape(len(X), -1, 1))[..., 0]
-        H = np.where(ok[:, None, None], H, np.eye(3))
+        px = Xc[:, 0] * inv
+        py = Xc[:, 1] * inv
+        r = np.stack([(px - ox) * wT, (py - oy) * wT])        # (2,C,N)
+        s = inv * wT                                          # d proj / d X, weighted
+        for k, p in ((0, px), (1, py)):
+            for j in range(3):
+                np.multiply(p, Rcol[:, 2, j], out=J[j, k])
+                np.subtract(Rcol[:, k, j], J[j, k], out=J[j, k])
+                J[j, k] *= s
+        Jf = J.reshape(3, -1, N)
+        Jn = np.ascontiguousarray(Jf.transpose(2, 0, 1))       # (N,3,2C)
+        H = Jn @ np.swapaxes(Jn, 1, 2) + eye
+        g = np.einsum("jkn,kn->nj", Jf, r.reshape(-1, N))
+        H[~ok] = np.eye(3)
         step = solve_spd(H, np.where(ok[:, None], g, 0.0))
         X = X - np.where(np.abs(step) < 1e-15, 0.0, step)        # no denormals (slow) once converged
     return np.where(ok[:, None], X, np.nan)
