@@ -184,7 +184,6 @@ class IKController:
         if velocity_limiting not in ("sns", "scale"):
             raise ValueError(f"velocity_limiting must be 'sns' or 'scale', got {velocity_limiting!r}")
         self.velocity_limiting = velocity_limiting
-        self._vmax_sns = arm.velocity_limits if velocity_limiting == "sns" else np.full(7, np.inf)
 
     def reset(self):
         self.weighting.reset()
@@ -195,6 +194,36 @@ class IKController:
         if self.solver == "network":
             return self.network.solve(J, xdot, w)
         return weighted_least_norm(J, xdot, w)
+
+    def _clamp(self, u, J, xdot, w, u_lo, u_hi):
+        """Joints whose velocity is outside [u_lo, u_hi] (7,) are held at the bound and the task
+        ``J u = xdot`` is re-solved with the others (up to 3 rounds, while 6 joints stay free)."""
+        over = (u > u_hi) | (u < u_lo)
+        if not over.any():
+            return u
+        fixed = np.zeros(7, dtype=bool)
+        u_fix = np.zeros(7)
+        for _ in range(3):
+            if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
+                break
+            u_fix[over] = np.minimum(np.maximum(u, u_lo), u_hi)[over]
+            fixed |= over
+            free = ~fixed
+            rhs = xdot - J[:, fixed] @ u_fix[fixed]
+            try:
+                if self.solver == "network":     # a second network for the reduced problem
+                    u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
+                else:
+                    u_free = weighted_least_norm(J[:, free], rhs, w[free])
+            except np.linalg.LinAlgError:
+                break
+            if not np.isfinite(u_free).all():
+                self._clamp_network.reset()
+                break
+            u = u_fix.copy()
+            u[free] = u_free
+            over = ((u > u_hi) | (u < u_lo)) & ~fixed
+        return u
 
     def step(self, q, p_des, R_des, xdot_ff, dt):
         """One control step: returns (q_next (7,), u (7,), p (3,), R (3,3), limited: bool)."""
@@ -211,36 +240,20 @@ class IKController:
         # the peak ratio the solver asked for (drives the replay's time scaling)
         ratio = float((np.abs(u) * self._inv_vmax).max())
         self.last_ratio_ = ratio
-        # joint clamping: a joint the step would carry past a bound is stopped at the bound and the
-        # task is re-solved with the others (the w_i → ∞ limit of the weighting). The bounds are the
-        # position limits and, with velocity_limiting="sns", the velocity limits too (saturation in
-        # the null space, Flacco et al. 2012: a saturated joint runs at its limit and the redundancy
-        # of the others keeps the task velocity); what remains infeasible is scaled down uniformly.
-        vmax = self._vmax_sns
-        u_lo = np.maximum((lo - q) / dt, -vmax)
-        u_hi = np.minimum((hi - q) / dt, vmax)
-        over = (u > u_hi) | (u < u_lo)
-        sns = False
-        if over.any():
-            fixed = np.zeros(7, dtype=bool)
-            u_fix = np.zeros(7)
-            for _ in range(3):
-                if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
-                    break
-                u_fix[over] = np.minimum(np.maximum(u, u_lo), u_hi)[over]
-                fixed |= over
-                free = ~fixed
-                rhs = xdot - J[:, fixed] @ u_fix[fixed]
-                if self.solver == "network":     # a second network for the reduced problem
-                    u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
-                else:
-                    u_free = weighted_least_norm(J[:, free], rhs, w[free])
-                u = u_fix.copy()
-                u[free] = u_free
-                sns = True
-                over = ((u > u_hi) | (u < u_lo)) & ~fixed
+        # joint clamping: a joint the step would carry past its position limit is stopped at the
+        # limit and the task is re-solved with the others (the w_i → ∞ limit of the weighting)
+        u = self._clamp(u, J, xdot, w, (lo - q) / dt, (hi - q) / dt)
         r_after = float((np.abs(u) * self._inv_vmax).max())
-        limited = r_after > 1.0 + 1e-12 or (sns and ratio > 1.0)
+        limited = r_after > 1.0
+        if limited and self.velocity_limiting == "sns":
+            # saturation in the null space (Flacco et al. 2012): a joint over its velocity limit
+            # runs at the limit and the others meet the task, if they can (not when the remaining
+            # joints lose rank, e.g. with the elbow fixed); otherwise uniform scaling
+            vmax = self.arm.velocity_limits
+            u_sns = self._clamp(u, J, xdot, w, np.maximum((lo - q) / dt, -vmax), np.minimum((hi - q) / dt, vmax))
+            ok = np.abs(u_sns) <= vmax * (1 + 1e-9)
+            if ok.all() and np.abs(J @ u_sns - xdot).max() <= 1e-6 * max(np.abs(xdot).max(), 1e-9):
+                u, r_after = u_sns, 1.0
         if r_after > 1.0:
             u = u / r_after
         q_next = np.minimum(np.maximum(q + u * dt, lo), hi)

@@ -110,3 +110,41 @@ def test_progress_callback_convention(arm, stroke):
     replay(stroke.slice(0, 40), arm, progress=lambda done, total: calls.append((done, total)))
     assert calls and calls[-1] == (100, 100)
     assert all(0 <= d <= t for d, t in calls)
+
+
+@pytest.mark.parametrize("solver", ["closed", "network"])
+def test_velocity_saturation_in_the_null_space_keeps_the_task(arm, solver):
+    # a task velocity whose least-norm joint velocities exceed one joint's limit by 20 %: uniform
+    # scaling slows the whole twist by 1/1.2, saturation in the null space runs that joint at its
+    # limit and meets the twist with the redundancy of the others
+    from playback.lagrangian import weighted_least_norm
+    from playback.replay import IKController
+
+    q = np.array([0.5, 0.6, 0.9, 1.5, -0.4, 0.5, 0.1])
+    p, R, J, _, _ = arm.kinematics(q)
+    vmax = arm.velocity_limits
+    rng = np.random.default_rng(4)
+    for _ in range(50):                  # a direction where one saturated joint leaves a feasible rest
+        xdot = rng.normal(size=6)
+        u0 = weighted_least_norm(J, xdot, np.ones(7))
+        xdot *= 1.2 / np.max(np.abs(u0) / vmax)
+        u0 = weighted_least_norm(J, xdot, np.ones(7))
+        i = int(np.argmax(np.abs(u0) / vmax))
+        if i == 3:
+            continue                     # the elbow: the other six lose rank (shoulder–wrist distance)
+        free = np.arange(7) != i
+        rest = weighted_least_norm(J[:, free], xdot - J[:, i] * np.sign(u0[i]) * vmax[i], np.ones(6))
+        if np.all(np.abs(rest) < vmax[free]):
+            break
+    else:
+        pytest.fail("no direction with a feasible saturated solution")
+    dt = 0.005
+    out = {}
+    for mode in ("sns", "scale"):
+        ctl = IKController(arm, "identity", solver=solver, velocity_limiting=mode)
+        _, u, _, _, limited = ctl.step(q, p, R, xdot, dt)
+        assert limited and np.all(np.abs(u) <= arm.velocity_limits * (1 + 1e-9))
+        assert ctl.last_ratio_ == pytest.approx(1.2, rel=1e-6)
+        out[mode] = np.linalg.norm(J @ u - xdot) / np.linalg.norm(xdot)
+    assert out["scale"] == pytest.approx(1 - 1 / 1.2, rel=1e-3)
+    assert out["sns"] < 1e-6
