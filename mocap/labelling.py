@@ -278,19 +278,25 @@ def _pair_distances(X: np.ndarray) -> np.ndarray:
     return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
-def _cross(a, b):
-    """``a × b`` over the last axis (3), without np.cross's overhead."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 def _triad(P):
-    e1 = P[..., 1, :] - P[..., 0, :]
-    e1 = e1 / np.sqrt(np.sum(e1 * e1, -1, keepdims=True))
-    e3 = _cross(e1, P[..., 2, :] - P[..., 0, :])
-    e3 = e3 / np.sqrt(np.sum(e3 * e3, -1, keepdims=True))
-    return np.stack([e1, _cross(e3, e1), e3], axis=-1)
+    """Orthonormal frame ``(..., 3, 3)`` (columns e1, e2, e3) of three points ``(..., 3, 3)``.
+
+    Written on coordinate arrays (no small trailing axes: numpy's inner loops stay long).
+    """
+    p0, p1, p2 = P[..., 0, :], P[..., 1, :], P[..., 2, :]
+    ax, ay, az = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1], p1[..., 2] - p0[..., 2]
+    n = np.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / n, ay / n, az / n                                  # e1
+    bx, by, bz = p2[..., 0] - p0[..., 0], p2[..., 1] - p0[..., 1], p2[..., 2] - p0[..., 2]
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    n = np.sqrt(cx * cx + cy * cy + cz * cz)
+    cx, cy, cz = cx / n, cy / n, cz / n                                  # e3
+    dx, dy, dz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax  # e2 = e3 × e1
+    out = np.empty(P.shape)
+    out[..., 0, 0], out[..., 1, 0], out[..., 2, 0] = ax, ay, az
+    out[..., 0, 1], out[..., 1, 1], out[..., 2, 1] = dx, dy, dz
+    out[..., 0, 2], out[..., 1, 2], out[..., 2, 2] = cx, cy, cz
+    return out
 
 
 def triad_rotation(model: np.ndarray, points: np.ndarray) -> np.ndarray:

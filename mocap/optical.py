@@ -488,7 +488,8 @@ class OpticalTracker:
             if axis is not None:
                 # a marker whose LED points away from this camera cannot be one of its blobs
                 to = cam.center - X
-                cos = np.sum(axis * to, -1) / np.linalg.norm(to, axis=-1)
+                t0, t1, t2 = to[..., 0], to[..., 1], to[..., 2]
+                cos = (axis[..., 0] * t0 + axis[..., 1] * t1 + axis[..., 2] * t2) / np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
                 d = np.where((cos < np.cos(min(np.pi, self._led_half_angle + np.deg2rad(5.0))))[..., None], np.inf, d)
             taken = np.zeros((n, B), dtype=bool)
             fi, mi = np.nonzero(obs >= 0)
