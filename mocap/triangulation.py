@@ -135,70 +135,79 @@ def triangulate_dlt(cameras, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """
     Rc, tc, _ = _extrinsics(cameras)
     P = np.concatenate([Rc, tc[..., None]], axis=-1)          # (C,3,4)
+    mask = np.asarray(mask, dtype=bool)
     x = np.where(mask[..., None], xy, 0.0)
-    rows1 = x[..., 0:1] * P[None, :, 2] - P[None, :, 0]      # (N,C,4)
-    rows2 = x[..., 1:2] * P[None, :, 2] - P[None, :, 1]
-    A = np.concatenate([rows1, rows2], axis=1) * np.concatenate([mask, mask], axis=1)[..., None]
-    # right singular vector of the smallest singular value = null direction of AᵀA (4×4)
-    Xh = _null_vector4(np.swapaxes(A, 1, 2) @ A)
+    # rows x·P₃ − P₁ and y·P₃ − P₂ of A per camera, as length-N coordinate arrays (masked views → 0)
+    rows = []
+    for c in range(P.shape[0]):
+        mk = mask[:, c].astype(float)
+        for k in (0, 1):
+            xc = x[:, c, k]
+            rows.append([(xc * P[c, 2, i] - P[c, k, i]) * mk for i in range(4)])
+    # S = AᵀA (4×4, symmetric), entry by entry
+    S = [[None] * 4 for _ in range(4)]
+    for i in range(4):
+        for j in range(i, 4):
+            acc = rows[0][i] * rows[0][j]
+            for r in rows[1:]:
+                acc = acc + r[i] * r[j]
+            S[i][j] = S[j][i] = acc
+    # right singular vector of A's smallest singular value = null direction of S
+    Xh = _null_vector4(S)
     with np.errstate(divide="ignore", invalid="ignore"):
         X = Xh[:, :3] / Xh[:, 3:4]
     return np.where((mask.sum(1) >= 2)[:, None], X, np.nan)
 
 
-def _adjugate4(a: np.ndarray) -> np.ndarray:
-    """Adjugate ``det(a) a⁻¹`` of 4×4 matrices ``(N, 4, 4)`` by 2×2 complementary minors (vectorised)."""
-    a00, a01, a02, a03 = a[:, 0, 0], a[:, 0, 1], a[:, 0, 2], a[:, 0, 3]
-    a10, a11, a12, a13 = a[:, 1, 0], a[:, 1, 1], a[:, 1, 2], a[:, 1, 3]
-    a20, a21, a22, a23 = a[:, 2, 0], a[:, 2, 1], a[:, 2, 2], a[:, 2, 3]
-    a30, a31, a32, a33 = a[:, 3, 0], a[:, 3, 1], a[:, 3, 2], a[:, 3, 3]
+def _adjugate4(a):
+    """Adjugate ``det(a) a⁻¹`` of 4×4 matrices given entry-wise (``a[i][j]``: arrays of shape (N,)).
+
+    By 2×2 complementary minors; returns the adjugate in the same nested-list form.
+    """
+    (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33) = a
     s0, s1, s2 = a00 * a11 - a10 * a01, a00 * a12 - a10 * a02, a00 * a13 - a10 * a03
     s3, s4, s5 = a01 * a12 - a11 * a02, a01 * a13 - a11 * a03, a02 * a13 - a12 * a03
     c5, c4, c3 = a22 * a33 - a32 * a23, a21 * a33 - a31 * a23, a21 * a32 - a31 * a22
     c2, c1, c0 = a20 * a33 - a30 * a23, a20 * a32 - a30 * a22, a20 * a31 - a30 * a21
-    b = np.empty(a.shape)
-    b[:, 0, 0] = a11 * c5 - a12 * c4 + a13 * c3
-    b[:, 0, 1] = -a01 * c5 + a02 * c4 - a03 * c3
-    b[:, 0, 2] = a31 * s5 - a32 * s4 + a33 * s3
-    b[:, 0, 3] = -a21 * s5 + a22 * s4 - a23 * s3
-    b[:, 1, 0] = -a10 * c5 + a12 * c2 - a13 * c1
-    b[:, 1, 1] = a00 * c5 - a02 * c2 + a03 * c1
-    b[:, 1, 2] = -a30 * s5 + a32 * s2 - a33 * s1
-    b[:, 1, 3] = a20 * s5 - a22 * s2 + a23 * s1
-    b[:, 2, 0] = a10 * c4 - a11 * c2 + a13 * c0
-    b[:, 2, 1] = -a00 * c4 + a01 * c2 - a03 * c0
-    b[:, 2, 2] = a30 * s4 - a31 * s2 + a33 * s0
-    b[:, 2, 3] = -a20 * s4 + a21 * s2 - a23 * s0
-    b[:, 3, 0] = -a10 * c3 + a11 * c1 - a12 * c0
-    b[:, 3, 1] = a00 * c3 - a01 * c1 + a02 * c0
-    b[:, 3, 2] = -a30 * s3 + a31 * s1 - a32 * s0
-    b[:, 3, 3] = a20 * s3 - a21 * s1 + a22 * s0
-    return b
+    return [[a11 * c5 - a12 * c4 + a13 * c3, -a01 * c5 + a02 * c4 - a03 * c3,
+             a31 * s5 - a32 * s4 + a33 * s3, -a21 * s5 + a22 * s4 - a23 * s3],
+            [-a10 * c5 + a12 * c2 - a13 * c1, a00 * c5 - a02 * c2 + a03 * c1,
+             -a30 * s5 + a32 * s2 - a33 * s1, a20 * s5 - a22 * s2 + a23 * s1],
+            [a10 * c4 - a11 * c2 + a13 * c0, -a00 * c4 + a01 * c2 - a03 * c0,
+             a30 * s4 - a31 * s2 + a33 * s0, -a20 * s4 + a21 * s2 - a23 * s0],
+            [-a10 * c3 + a11 * c1 - a12 * c0, a00 * c3 - a01 * c1 + a02 * c0,
+             -a30 * s3 + a31 * s1 - a32 * s0, a20 * s3 - a21 * s1 + a22 * s0]]
 
 
-def _null_vector4(S: np.ndarray, iterations: int = 4, tol: float = 1e-11) -> np.ndarray:
-    """Unit eigenvectors ``(N, 4)`` of the smallest eigenvalue of symmetric PSD matrices ``(N, 4, 4)``.
+def _null_vector4(S, iterations: int = 4, tol: float = 1e-11) -> np.ndarray:
+    """Unit eigenvectors ``(N, 4)`` of the smallest eigenvalue of symmetric PSD 4×4 matrices.
 
-    ``adj(S) = Σ_i (Π_{j≠i} λ_j) v_i v_iᵀ`` is dominated by ``v_1 v_1ᵀ`` when ``λ_1`` is far below the
-    others (a triangulation's algebraic residual against its geometry), so a few products with the
-    adjugate (inverse iteration without a solve) converge to ``v_1`` geometrically with ratio
-    ``λ_1 / λ_2``, vectorised over N — many times faster than a batched LAPACK eigensolver on tiny
-    matrices. Starting vector ``e_4`` (a finite point has a non-zero homogeneous coordinate).
-    Matrices whose last step still moved the vector by more than ``tol`` go to ``np.linalg.eigh``.
-    Rank-deficient ``S`` (fewer than two views) gives a meaningless vector, masked by the caller.
+    ``S`` is given entry-wise (``S[i][j]``: arrays of shape (N,)). ``adj(S) = Σ_i (Π_{j≠i} λ_j) v_i v_iᵀ``
+    is dominated by ``v_1 v_1ᵀ`` when ``λ_1`` is far below the others (a triangulation's algebraic
+    residual against its geometry), so a few products with the adjugate (inverse iteration without
+    a solve) converge to ``v_1`` geometrically with ratio ``λ_1 / λ_2``, vectorised over N — many
+    times faster than a batched LAPACK eigensolver on tiny matrices. Starting vector ``e_4`` (a
+    finite point has a non-zero homogeneous coordinate). Matrices whose last step still moved the
+    vector by more than ``tol`` go to ``np.linalg.eigh``. Rank-deficient ``S`` (fewer than two
+    views) gives a meaningless vector, masked by the caller.
     """
     adj = _adjugate4(S)
-    v = adj[:, :, 3]
+    v = [adj[i][3] for i in range(4)]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        v = v / np.linalg.norm(v, axis=1, keepdims=True)
+        def unit(v):
+            n = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3])
+            return [vi / n for vi in v]
+        v = unit(v)
         for _ in range(iterations - 1):
             prev = v
-            v = (adj @ v[..., None])[..., 0]
-            v = v / np.linalg.norm(v, axis=1, keepdims=True)
+            v = unit([adj[i][0] * v[0] + adj[i][1] * v[1] + adj[i][2] * v[2] + adj[i][3] * v[3]
+                      for i in range(4)])
+        v, prev = np.stack(v, 1), np.stack(prev, 1)
         v = v * np.where(np.sum(v * prev, axis=1) < 0, -1.0, 1.0)[:, None]
         slow = ~(np.linalg.norm(v - prev, axis=1) <= tol)
     if slow.any():
-        v[slow] = np.linalg.eigh(S[slow])[1][..., 0]
+        Sm = np.stack([np.stack([S[i][j][slow] for j in range(4)], -1) for i in range(4)], -2)
+        v[slow] = np.linalg.eigh(Sm)[1][..., 0]
     return v
 
 
@@ -420,11 +429,13 @@ def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection
         # below), so the vectorised linear DLT serves (the same linear system cv2.triangulatePoints
         # solves point by point, and a marker seen by three cameras comes from three pairs).
         X = triangulate_dlt(cameras, pts, m)
+        xs, ys = np.ascontiguousarray(xy[..., 0]), np.ascontiguousarray(xy[..., 1])   # (F,C,B)
         Rc, tc, fc = _extrinsics(cameras)
         Xc = np.einsum("cij,kj->kci", Rc, X) + tc
         proj = Xc[..., :2] / Xc[..., 2:3]                     # (K,C,2)
-        diff = xy[frame] - proj[:, :, None]                  # (K,C,B,2)
-        d = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) * fc[None, :, None]           # (K,C,B) px
+        dx = xs[frame] - proj[:, :, None, 0]                  # (K,C,B)
+        dy = ys[frame] - proj[:, :, None, 1]
+        d = np.sqrt(dx ** 2 + dy ** 2) * fc[None, :, None]   # (K,C,B) px
         d = np.where(present[frame], d, np.inf)
         best = np.argmin(d, -1)
         close = np.take_along_axis(d, best[..., None], -1)[..., 0] < reprojection_gate
