@@ -482,8 +482,10 @@ class OpticalTracker:
         for c, cam in enumerate(cams):
             obs = obs_blob[idx, c]                                                    # (n,M)
             proj = cam.project(X)                                                     # (n,M,2)
-            diff = uv[idx, c, None, :, :] - proj[:, :, None]                          # (n,M,B,2)
-            d = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)                        # (n,M,B)
+            u = uv[idx, c]                                                            # (n,B,2)
+            dx = u[:, None, :, 0] - proj[:, :, None, 0]                               # (n,M,B)
+            dy = u[:, None, :, 1] - proj[:, :, None, 1]
+            d = np.sqrt(dx ** 2 + dy ** 2)                                            # (n,M,B)
             d[~np.isfinite(d)] = np.inf
             if axis is not None:
                 # a marker whose LED points away from this camera cannot be one of its blobs

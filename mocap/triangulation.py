@@ -112,8 +112,9 @@ def reprojection_error(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray)
     """
     Rc, tc, fc = _extrinsics(cameras)
     Xc = np.einsum("cij,nj->nci", Rc, X) + tc
-    proj = Xc[..., :2] / Xc[..., 2:3]
-    e = np.linalg.norm(proj - xy, axis=-1) * fc
+    dx = Xc[..., 0] / Xc[..., 2] - xy[..., 0]                 # (N,C), coordinate by coordinate
+    dy = Xc[..., 1] / Xc[..., 2] - xy[..., 1]
+    e = np.sqrt(dx * dx + dy * dy) * fc
     return np.where(mask, e, np.nan)
 
 
