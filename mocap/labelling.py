@@ -205,7 +205,8 @@ class MarkerLabeller:
         Q = len(perms)
         slots = tau[:, perms]                                            # (F,Q,M)
         Xs = np.take_along_axis(Xp[:, None], slots[..., None], axis=2)   # (F,Q,M,3)
-        Dq = np.linalg.norm(Xs[:, :, iu] - Xs[:, :, ju], axis=-1)
+        dX = [Xs[:, :, iu, i] - Xs[:, :, ju, i] for i in range(3)]      # (F,Q,npairs) per coordinate
+        Dq = np.sqrt(dX[0] * dX[0] + dX[1] * dX[1] + dX[2] * dX[2])
         cost = np.sum((Dq - Dm[iu, ju]) ** 2, -1) / self.sigma ** 2      # (F,Q)
         if self.cameras is not None and self.led_axis is not None:
             cost = cost + self._cone_cost(Xs, np.take_along_axis(Vp[:, None], slots[..., None], axis=2),
@@ -259,12 +260,13 @@ class MarkerLabeller:
         if Y is None:
             to_cam = centers[None, None, None] - Xs[..., None, :]        # (F,Q,M,C,3)
             to_cam /= np.linalg.norm(to_cam, axis=-1, keepdims=True)
+            t0, t1, t2 = to_cam[..., 0], to_cam[..., 1], to_cam[..., 2]
         else:
             u = centers[None, None] - Y[..., None, :]                    # (F,M,C,3)
             u /= np.linalg.norm(u, axis=-1, keepdims=True)
-            to_cam = u[:, perms]                                         # (F,Q,M,C,3)
-        a = axis[..., None, :]
-        cosang = a[..., 0] * to_cam[..., 0] + a[..., 1] * to_cam[..., 1] + a[..., 2] * to_cam[..., 2]   # (F,Q,M,C)
+            # gathered per coordinate: (F,Q,M,C) each
+            t0, t1, t2 = (np.ascontiguousarray(u[..., i])[:, perms] for i in range(3))
+        cosang = axis[..., 0, None] * t0 + axis[..., 1, None] * t1 + axis[..., 2, None] * t2   # (F,Q,M,C)
         limit = np.cos(min(np.pi, self.led_half_angle + self.cone_margin))
         violate = (cosang < limit) & (Vs >= 0)
         return self.cone_penalty * np.nan_to_num(violate.sum((-1, -2)).astype(float))
@@ -272,9 +274,10 @@ class MarkerLabeller:
 
 def _pair_distances(X: np.ndarray) -> np.ndarray:
     """Distances ``(..., P, P)`` between the points ``(..., P, 3)`` (NaN propagates)."""
-    d0 = X[..., :, None, 0] - X[..., None, :, 0]
-    d1 = X[..., :, None, 1] - X[..., None, :, 1]
-    d2 = X[..., :, None, 2] - X[..., None, :, 2]
+    x0, x1, x2 = (np.ascontiguousarray(X[..., i]) for i in range(3))
+    d0 = x0[..., :, None] - x0[..., None, :]
+    d1 = x1[..., :, None] - x1[..., None, :]
+    d2 = x2[..., :, None] - x2[..., None, :]
     return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
