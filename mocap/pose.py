@@ -16,6 +16,13 @@ from . import quaternion as quat
 from .errors import InputError
 
 
+def _det3(A: np.ndarray) -> np.ndarray:
+    """Determinants ``(...)`` of 3×3 matrices ``(..., 3, 3)`` in closed form (no per-matrix LAPACK call)."""
+    return (A[..., 0, 0] * (A[..., 1, 1] * A[..., 2, 2] - A[..., 1, 2] * A[..., 2, 1])
+            - A[..., 0, 1] * (A[..., 1, 0] * A[..., 2, 2] - A[..., 1, 2] * A[..., 2, 0])
+            + A[..., 0, 2] * (A[..., 1, 0] * A[..., 2, 1] - A[..., 1, 1] * A[..., 2, 0]))
+
+
 def umeyama(src: np.ndarray, dst: np.ndarray, scale: bool = False, weights: np.ndarray | None = None):
     """Least-squares similarity (or rigid) transform ``dst ≈ s R src + t`` (Umeyama 1991).
 
@@ -55,7 +62,7 @@ def umeyama(src: np.ndarray, dst: np.ndarray, scale: bool = False, weights: np.n
     # Cross-covariance H = Σ w b0 a0ᵀ ; R = U diag(1, 1, d) Vᵀ
     H = np.swapaxes(w[..., None] * b0, -1, -2) @ a0
     U, S, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
+    d = np.sign(_det3(U) * _det3(Vt))                   # U, Vt orthogonal: det = ±1
     d = np.where(d == 0, 1.0, d)
     D = np.ones(S.shape)
     D[..., 2] = d
