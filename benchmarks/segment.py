@@ -43,7 +43,7 @@ from mocap.trajectory import Trajectory  # noqa: E402
 from segment.baselines import ShoeDetector, ThresholdDetector  # noqa: E402
 from segment.detector import StoppingDetector  # noqa: E402
 from segment.features import speed_features  # noqa: E402
-from segment.segmentation import (apply_hysteresis, score_segments, segment_features,  # noqa: E402
+from segment.segmentation import (apply_hysteresis, inside_segments, score_segments, segment_features,  # noqa: E402
                                   segment_recording, segments_from_mask, MIN_REST, MIN_STROKE)
 
 DATA = REPO.parent / "shared" / "data"
@@ -157,14 +157,6 @@ def simulated(n_strokes: int, seeds, figures: Path | None = None) -> list:
     return rows
 
 
-def _inside(t, table):
-    a = table["t_start"].to_numpy(dtype=float)
-    b = table["t_end"].to_numpy(dtype=float)
-    idx = np.searchsorted(a, t, side="right") - 1
-    ok = idx >= 0
-    out = np.zeros(len(t), dtype=bool)
-    out[ok] = t[ok] <= b[idx[ok]]
-    return out
 
 
 def real_data() -> None:
@@ -175,10 +167,10 @@ def real_data() -> None:
     for folder in sorted(DATA.glob("broad-*")):
         rec = Recording.load(folder)
         t = rec.imu["t"].to_numpy(dtype=float)
-        truth = _inside(t, rec.strokes)
+        truth = inside_segments(t, rec.strokes)
         for source in ("poses", "imu"):
             seg, _, _ = segment_recording(rec, source)
-            agree = float((_inside(t, seg) == truth).mean())
+            agree = float((inside_segments(t, seg) == truth).mean())
             print(f"  {folder.name:<28} source {source:<6} {len(seg):>3} segments for {len(rec.strokes)} phases; "
                   f"per-sample agreement {100 * agree:6.2f} % (target ≥ 97 %) {'ok' if agree >= 0.97 else 'BELOW'}")
         from segment.features import trajectory_from_poses
@@ -187,14 +179,14 @@ def real_data() -> None:
         shoe_lab = ShoeDetector().predict(rec.imu, rec.rig.gravity)
         shoe = baseline_segments(t, shoe_lab, shoe_lab.astype(float))
         print(f"  {'':<28} baselines: speed threshold (poses) {len(thr):>3} segments, agreement "
-              f"{100 * float((_inside(t, thr) == truth).mean()):6.2f} %; SHOE (imu) {len(shoe):>3} segments, "
-              f"agreement {100 * float((_inside(t, shoe) == truth).mean()):6.2f} %")
+              f"{100 * float((inside_segments(t, thr) == truth).mean()):6.2f} %; SHOE (imu) {len(shoe):>3} segments, "
+              f"agreement {100 * float((inside_segments(t, shoe) == truth).mean()):6.2f} %")
         try:
             from mocap.fusion import fuse
             traj = fuse(rec).trajectory
             X = speed_features(traj, angular=True)
             seg, _, _ = segment_features(traj.t, X)
-            agree = float((_inside(t, seg) == truth).mean())
+            agree = float((inside_segments(t, seg) == truth).mean())
             print(f"  {folder.name:<28} source fused  {len(seg):>3} segments; agreement {100 * agree:6.2f} %")
         except ImportError:
             print(f"  {folder.name:<28} source fused: mocap.fusion not available")

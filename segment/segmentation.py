@@ -445,6 +445,23 @@ def segment_imu(imu_frame: pd.DataFrame, gravity, min_rest: float = MIN_REST, mi
     return segments, detector
 
 
+def inside_segments(t: np.ndarray, segments: pd.DataFrame) -> np.ndarray:
+    """Boolean mask (N,): which times ``t`` (s) fall inside a segment ``[t_start, t_end]``.
+
+    ``segments`` needs ``t_start`` and ``t_end`` (s), sorted and non-overlapping (segments.csv,
+    truth_strokes.csv). This is the per-sample static (False) / dynamic (True) labelling used to
+    score a segmentation against labelled movement phases.
+    """
+    t = np.asarray(t, dtype=float)
+    a = segments["t_start"].to_numpy(dtype=float)
+    b = segments["t_end"].to_numpy(dtype=float)
+    idx = np.searchsorted(a, t, side="right") - 1
+    out = np.zeros(len(t), dtype=bool)
+    ok = idx >= 0
+    out[ok] = t[ok] <= b[idx[ok]]
+    return out
+
+
 def score_segments(segments: pd.DataFrame, truth: pd.DataFrame, tolerance: float = 0.06) -> dict:
     """Score detected segments against true strokes (one-to-one matching by overlap).
 

@@ -16,7 +16,7 @@ from mocap.simulate import simulate_session
 from mocap.trajectory import Trajectory
 from segment.detector import DegenerateFitWarning
 from segment.features import speed_features
-from segment.segmentation import (MIN_BLIP, apply_hysteresis, runs, score_segments, segment, segment_features,
+from segment.segmentation import (MIN_BLIP, apply_hysteresis, inside_segments, runs, score_segments, segment, segment_features,
                                   segment_imu, segment_recording, segment_trajectory, segments_from_mask)
 from segment.strokes import SEGMENT_COLUMNS, StrokeSet
 from strokelab.cli import main
@@ -156,17 +156,13 @@ def test_no_motion_warns_and_says_so(session, caplog):
     assert len(seg) == 0 and "no stroke found" in caplog.text
 
 
-def _inside(t, table):
-    return np.any((t[:, None] >= table.t_start.values) & (t[:, None] <= table.t_end.values), axis=1)
-
-
 @pytest.mark.parametrize("name", ["broad-14-slow-translation", "broad-09-fast-rotation"])
 def test_broad_movement_phases_agree(shared_data, name):
     rec = Recording.load(shared_data / name)
     t = rec.imu["t"].to_numpy()[::10]
     for source in ("imu", "poses"):
         seg, _, _ = segment_recording(rec, source)
-        assert (_inside(t, seg) == _inside(t, rec.strokes)).mean() >= 0.97, source
+        assert (inside_segments(t, seg) == inside_segments(t, rec.strokes)).mean() >= 0.97, source
 
 
 def test_applewatch_block_rhythm(shared_data):
