@@ -296,7 +296,7 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     wf = np.ascontiguousarray((w * fc[None, :, None]).transpose(1, 2, 0))        # (C,M,n) px per unit
     ox = np.ascontiguousarray(obs[..., 0].transpose(1, 2, 0))                    # (C,M,n)
     oy = np.ascontiguousarray(obs[..., 1].transpose(1, 2, 0))
-    Rcol = Rc[:, :, :, None, None]                                               # (C,3,3,1,1)
+    Rrow = np.ascontiguousarray(Rc.transpose(1, 2, 0))[:, :, :, None, None]     # (3 rows, 3 cols, C,1,1)
     tcol = tc[:, :, None, None]                                                  # (C,3,1,1)
     J = np.empty((6, 2, C, M, n))                                                # d residual / d[δp, δθ]
     diag = np.arange(6)
@@ -319,10 +319,10 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
         # d proj / d X = (R_c rows 0/1 − proj · R_c row 2) / z, weighted
         s = inv * wf
         for k, p in ((0, px), (1, py)):
-            for j in range(3):
-                np.multiply(p, Rcol[:, 2, j], out=J[j, k])
-                np.subtract(Rcol[:, k, j], J[j, k], out=J[j, k])
-                J[j, k] *= s
+            Jk = J[:3, k]                                                        # (3,C,M,n)
+            np.multiply(p, Rrow[2], out=Jk)
+            np.subtract(Rrow[k], Jk, out=Jk)
+            Jk *= s
         # d X / d[δp, δθ] = [I, -[rm]×];  a ᵀ(-[r]×) = (r × a)ᵀ
         a0, a1, a2 = J[0], J[1], J[2]
         np.subtract(rm[1] * a2, rm[2] * a1, out=J[3])

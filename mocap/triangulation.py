@@ -236,7 +236,7 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
     wT = np.ascontiguousarray(w.T)                            # (C,N)
     ox = np.ascontiguousarray(obs[..., 0].T)                  # (C,N)
     oy = np.ascontiguousarray(obs[..., 1].T)
-    Rcol = Rc[:, :, :, None]                                  # (C,3,3,1)
+    Rrow = np.ascontiguousarray(Rc.transpose(1, 2, 0))[..., None]   # (3 rows, 3 cols, C, 1)
     J = np.empty((3, 2, C, N))
     eye = 1e-12 * np.eye(3)
     for _ in range(iterations):
@@ -248,10 +248,10 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
         r = np.stack([(px - ox) * wT, (py - oy) * wT])        # (2,C,N)
         s = inv * wT                                          # d proj / d X, weighted
         for k, p in ((0, px), (1, py)):
-            for j in range(3):
-                np.multiply(p, Rcol[:, 2, j], out=J[j, k])
-                np.subtract(Rcol[:, k, j], J[j, k], out=J[j, k])
-                J[j, k] *= s
+            Jk = J[:, k]                                      # (3,C,N)
+            np.multiply(p, Rrow[2], out=Jk)
+            np.subtract(Rrow[k], Jk, out=Jk)
+            Jk *= s
         Jf = J.reshape(3, -1, N)
         Jn = np.ascontiguousarray(Jf.transpose(2, 0, 1))       # (N,3,2C)
         H = Jn @ np.swapaxes(Jn, 1, 2) + eye

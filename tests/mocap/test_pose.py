@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from mocap import quaternion as quat
 from mocap.errors import InputError
-from mocap.pose import align_frames, kabsch, pose_from_markers, refine_pose_reprojection, umeyama
+from mocap.pose import align_frames, kabsch, pose_from_markers, refine_pose_reprojection, solve_spd, umeyama
 from mocap.rig import load_rig
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
@@ -99,3 +99,17 @@ def test_reprojection_refinement_converges_to_exact_pose():
     assert np.nanmax(rms) < 1e-6
     assert np.allclose(H, np.swapaxes(H, 1, 2))
     assert (np.linalg.eigvalsh(H) > 0).all()
+
+
+@pytest.mark.parametrize("n_sys", [5, 2000])
+@pytest.mark.parametrize("dim", [3, 6])
+def test_solve_spd_matches_lapack(n_sys, dim):
+    """Vectorised Cholesky (large batches) and its LAPACK paths agree with np.linalg.solve; a
+    system that is not positive definite still gets the exact solution (fallback)."""
+    rng = np.random.default_rng(dim)
+    J = rng.normal(size=(n_sys, 12, dim))
+    H = np.swapaxes(J, 1, 2) @ J + 1e-9 * np.eye(dim)
+    H[0] = np.diag(np.arange(1.0, dim + 1)) - 2 * np.eye(dim) * (np.arange(dim) == 0)   # indefinite
+    g = rng.normal(size=(n_sys, dim))
+    ref = np.linalg.solve(H, g[..., None])[..., 0]
+    assert np.allclose(solve_spd(H, g), ref, rtol=1e-9, atol=1e-12)

@@ -57,6 +57,32 @@ def test_dlt_matches_two_view_and_needs_two_views():
     assert np.isnan(out[1]).all()
 
 
+def _svd_dlt(cameras, xy, mask):
+    """Reference homogeneous DLT by a full SVD of the stacked (2C, 4) system."""
+    P = np.stack([np.column_stack([c.R, c.t]) for c in cameras])
+    x = np.where(mask[..., None], xy, 0.0)
+    A = np.concatenate([x[..., 0:1] * P[None, :, 2] - P[None, :, 0], x[..., 1:2] * P[None, :, 2] - P[None, :, 1]], 1)
+    A = A * np.concatenate([mask, mask], 1)[..., None]
+    Xh = np.linalg.svd(A)[2][:, -1]
+    return Xh[:, :3] / Xh[:, 3:4]
+
+
+def test_dlt_equals_svd_solution_with_noise_and_wrong_matches():
+    """The adjugate-iteration DLT gives the SVD's least-squares point, also for wrong matches
+    (poorly separated smallest eigenvalues take the eigh fallback)."""
+    rng = np.random.default_rng(5)
+    X = np.column_stack([rng.uniform(-0.6, 0.1, 300), rng.uniform(-0.15, 0.45, 300), rng.uniform(0, 0.5, 300)])
+    xy, _ = _normalized(RIG3, X)
+    noisy = xy + rng.normal(0, 0.5 / 850, xy.shape)             # 0.5 px
+    wrong = noisy.copy()
+    wrong[:, 2] = rng.permutation(wrong[:, 2])                   # third view from another point
+    mask = np.ones((300, 3), bool)
+    mask[::3, 2] = False                                         # two-view rows too
+    for obs in (noisy, wrong):
+        ref = _svd_dlt(RIG3.cameras, obs, mask)
+        assert np.abs(triangulate_dlt(RIG3.cameras, obs, mask) - ref).max() < 1e-9
+
+
 def test_triangulation_error_scales_with_pixel_noise():
     rng = np.random.default_rng(0)
     X = rng.uniform([-0.5, -0.1, 0.1], [0.0, 0.4, 0.4], (2000, 3))
