@@ -277,27 +277,44 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         return f, n, vp, vo, wo
 
     eps = np.array([1e-4, 1e-4, 1e-3])[:m]
-    f0 = evaluate(x[None])[0][0]
+    probes = np.diag(eps)
+    ev = evaluate(x[None])
+    f0, cur = ev[0][0], tuple(a[0] for a in ev[1:])
+    J = None
     for _ in range(iterations):
         if not np.isfinite(f0).all() or np.abs(f0).max() < tolerance:
             break
-        xs = x + np.diag(eps)
-        fj = evaluate(xs)[0]
-        if not np.isfinite(fj).all():
-            break
-        J = ((fj - f0) / eps[:, None]).T                            # (eq, m)
+        if J is None:
+            fj = evaluate(x + probes)[0]
+            if not np.isfinite(fj).all():
+                break
+            J = ((fj - f0) / eps[:, None]).T                        # (eq, m)
         step, *_ = np.linalg.lstsq(J, f0, rcond=None)
         step = np.clip(step, -0.3, 0.3)
-        for _ in range(6):                                          # backtracking line search
-            x_new = x - step
-            f_new = evaluate(x_new[None])[0][0]
-            if np.isfinite(f_new).all() and np.linalg.norm(f_new) < np.linalg.norm(f0):
+        # backtracking line search (steps 1, 1/2, ..., 1/32), evaluated in batches of three with
+        # the finite-difference probes around the full step: one flight integration per Newton
+        # iteration when the full step is taken (the usual case), the same iterates as one by one
+        accepted = None
+        norm0 = np.linalg.norm(f0)
+        for first in (0, 3):
+            cand = x - step / (2.0 ** np.arange(first, first + 3))[:, None]
+            rows = np.vstack([cand, cand[0] + probes]) if first == 0 else cand
+            F, *rest = evaluate(rows)
+            for j in range(3):
+                if np.isfinite(F[j]).all() and np.linalg.norm(F[j]) < norm0:
+                    accepted = (first + j, cand[j], F[j], tuple(a[j] for a in rest))
+                    break
+            if accepted is not None:
                 break
-            step = step / 2
-        else:
+        if accepted is None:
             break
-        x, f0 = x_new, f_new
-    f, n, vp, vo, wo = evaluate(x[None])
+        j, x, f_new, cur = accepted
+        if j == 0 and np.isfinite(F[3:]).all():
+            J = ((F[3:] - f_new) / eps[:, None]).T
+        else:
+            J = None
+        f0 = f_new
+    n, vp, vo, wo = (a[None] for a in cur)
     land, _, _ = return_flight(p_hit, vo, wo, params)
     err = float(np.linalg.norm(land[0] - target)) if np.isfinite(land[0]).all() else float("nan")
     return RacketSolution(n[0], vp[0], vo[0], wo[0], land[0], err)
