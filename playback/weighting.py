@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arm import cross
+
 
 class JointLimitWeighting:
     """Chan & Dubey (1995) joint-limit weights.
@@ -128,35 +130,34 @@ class BodyCollisionWeighting:
         return self
 
     def _query(self, q, transforms):
-        """Exact contacts from pybullet; witness points kept in their link frames."""
+        """Exact contacts from pybullet (arrays d (C,), moved-by counts k (C,), points (C, 3),
+        normals (C, 3)); the witness points are kept in their link frames."""
         reach = self.influence + self.lookahead
         contacts = self.arm.body_contacts(q, reach)
         self.queries_ += 1
         self._q_query = q.copy()
         self._d_query = min((c[0] for c in contacts), default=reach)
-        if contacts:
-            M = self.arm.link_transforms(q) if transforms is None else transforms
-            links = np.array([c[1] for c in contacts])
-            k = np.array([self.arm.moved_by(l) - 1 for l in links])
-            P = np.array([c[2] for c in contacts])
-            N = np.array([c[3] for c in contacts])
-            local = np.einsum("nji,nj->ni", M[k, :3, :3], P - M[k, :3, 3])
-            body = P - np.array([c[0] for c in contacts])[:, None] * N
-            self._witness = (links, k, local, N, body)
-        else:
+        if not contacts:
             self._witness = None
-        return [(c[0], c[1], c[2], c[3]) for c in contacts]
+            return None
+        M = self.arm.link_transforms(q) if transforms is None else transforms
+        d = np.array([c[0] for c in contacts])
+        k = np.array([self.arm.moved_by(c[1]) for c in contacts])
+        P = np.array([c[2] for c in contacts])
+        N = np.array([c[3] for c in contacts])
+        local = np.einsum("nji,nj->ni", M[k - 1, :3, :3], P - M[k - 1, :3, 3])
+        self._witness = (k, local, N, P - d[:, None] * N)
+        return d, k, P, N
 
     def _carried(self, q, transforms):
         """Contacts estimated from the witness points of the last query, carried with their links:
         point p = T_link(q) p_local, distance n̂ · (p − p_body) (exact to first order in the motion)."""
         if self._witness is None:
-            return []
-        links, k, local, N, body = self._witness
+            return None
+        k, local, N, body = self._witness
         M = self.arm.link_transforms(q) if transforms is None else transforms
-        P = np.einsum("nij,nj->ni", M[k, :3, :3], local) + M[k, :3, 3]
-        d = np.einsum("ij,ij->i", N, P - body)
-        return list(zip(d, links, P, N))
+        P = np.einsum("nij,nj->ni", M[k - 1, :3, :3], local) + M[k - 1, :3, 3]
+        return np.einsum("ij,ij->i", N, P - body), k, P, N
 
     def gradient(self, q, origins, axes, transforms=None) -> np.ndarray:
         """∂P/∂q, shape (7,), from the arm state ``q`` with joint frames ``origins``/``axes`` (7, 3).
@@ -168,27 +169,28 @@ class BodyCollisionWeighting:
         query (at joints q₀, distance d) every body distance has changed by at most
         b = lever · Σ|q − q₀|. While b < d − d₀ the gradient is provably zero (no pybullet query);
         while b ≤ ``tolerance`` the contacts of the last query are carried with the links; beyond,
-        pybullet is queried again.
+        pybullet is queried again. ∂d/∂q_j = n̂ · (a_j × (p − o_j)) for the joints moving the link.
         """
-        g = np.zeros(len(q))
         q = np.asarray(q, dtype=float)
         self.calls_ += 1
         moved = np.inf if self._q_query is None else self.lever * float(np.abs(q - self._q_query).sum())
         if moved < self._d_query - self.influence:
-            return g
-        if moved <= self.tolerance:
-            contacts = self._carried(q, transforms)
-        else:
-            contacts = self._query(q, transforms)
-        reach = self.influence + self.lookahead
-        self.distance_ = float(min((c[0] for c in contacts), default=reach))
-        for d, link, point, normal in contacts:
-            if d >= self.influence:
-                continue
-            d = max(d, 1e-4)
-            dd_dq = self.arm.distance_gradient(origins, axes, link, point, normal)
-            g += -2.0 * (1.0 / d - 1.0 / self.influence) / (d * d) * dd_dq
-        return g
+            return np.zeros(len(q))
+        found = self._carried(q, transforms) if moved <= self.tolerance else self._query(q, transforms)
+        if found is None:
+            self.distance_ = self.influence + self.lookahead
+            return np.zeros(len(q))
+        d, k, P, N = found
+        self.distance_ = float(d.min())
+        near = d < self.influence
+        if not near.any():
+            return np.zeros(len(q))
+        d, k, P, N = np.maximum(d[near], 1e-4), k[near], P[near], N[near]
+        coef = -2.0 * (1.0 / d - 1.0 / self.influence) / (d * d)             # ∂P/∂d per contact
+        A = np.broadcast_to(axes, (len(d),) + axes.shape)
+        grad = np.einsum("cjk,ck->cj", cross(A, P[:, None, :] - origins[None]), N)   # (C, 7)
+        grad[np.arange(axes.shape[0])[None, :] >= k[:, None]] = 0.0
+        return coef @ grad
 
     def terms(self, q, origins, axes, transforms=None) -> np.ndarray:
         """b_i of the module docstring, shape (7,)."""
