@@ -135,6 +135,13 @@ def main(argv=None) -> int:
         ikn = net.track(target)
         closed = IKController(arm, "full", solver="closed")
         ikc = closed.track(target)
+        body = net.weighting.body
+        exact = np.array([arm.body_distance(q, max_distance=body.influence + body.lookahead) for q in ikn.q])
+        inside = exact < body.influence
+        dev = np.abs(ikn.body_distance - exact)[inside]
+        print(f"  body-distance queries: pybullet at {body.queries_} of {body.calls_} weighting calls "
+              f"(contacts carried with the links in between); |carried − exact| inside d0: "
+              f"max {1000 * dev.max() if dev.size else 0.0:.2f} mm over {int(inside.sum())} steps")
         q0 = ikn.q[0]
         qp, us_p, viol_p = pybullet_ik(arm, target, q0)
         print("  kinematic IK                 pos RMSE   rot RMSE   µs/step  limit viol.  notes")
