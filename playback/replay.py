@@ -8,13 +8,14 @@ Pipeline of :func:`replay`:
    workspace, with a warning listing the times;
 3. closed-loop inverse kinematics at each control step: ẋ = ẋ_d + K (x_d − x) with
    x the paddle pose of the commanded joints, W from :mod:`playback.weighting`, joint velocities from
-   the :class:`~playback.lagrangian.LagrangianNetwork` (warm-started), scaled down if any exceeds its
-   limit, joints kept inside their limits;
+   the :class:`~playback.lagrangian.LagrangianNetwork` (warm-started); a joint past its velocity
+   limit runs at the limit with the others meeting the task where they can (else all are scaled
+   down), joints kept inside their limits;
 4. time scaling: if the joint velocities of step 3 exceed ``velocity_margin`` × the limits, the
    desired trajectory is slowed down uniformly (t → t0 + s (t − t0)) and step 3 is repeated;
 5. dynamics: a second pybullet client steps the arm under gravity with position control of the
-   7 joints (target position and velocity of the next control tick, motor torques bounded by the
-   URDF efforts); the paddle pose is read from pybullet's link state of the paddle link and the
+   7 joints (the target moves along the commanded segment at every physics step, with the
+   segment's velocity as feed-forward; motor torques bounded by the URDF efforts); the paddle pose is read from pybullet's link state of the paddle link and the
    arm–body distance from ``getClosestPoints``.
 """
 from __future__ import annotations
