@@ -15,8 +15,9 @@ Pipeline of :func:`replay`:
    desired trajectory is slowed down uniformly (t → t0 + s (t − t0)) and step 3 is repeated;
 5. dynamics: a second pybullet client steps the arm under gravity with position control of the
    7 joints (the target moves along the commanded segment at every physics step, with the
-   segment's velocity as feed-forward; motor torques bounded by the URDF efforts); the paddle pose is read from pybullet's link state of the paddle link and the
-   arm–body distance from ``getClosestPoints``.
+   segment's velocity as feed-forward; motor torques bounded by the URDF efforts); the paddle
+   pose is read from pybullet's link state of the paddle link and the arm–body distance from
+   ``getClosestPoints``.
 """
 from __future__ import annotations
 
