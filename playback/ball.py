@@ -214,18 +214,85 @@ def table_bounce(v: np.ndarray, w: np.ndarray, params: BallParams = DEFAULT_BALL
                   params=params)
 
 
+def _magnus_matrix(w: np.ndarray, params: BallParams) -> np.ndarray:
+    """Row-vector Magnus operator: ``k_m (w x v) = v @ M`` for each ball.
+
+    Parameters
+    ----------
+    w : ndarray, shape (N, 3)
+        Spin (rad/s), table frame.
+
+    Returns
+    -------
+    M : ndarray, shape (N, 3, 3)
+        ``M[n] = k_m [w_n]_x^T`` (1/s).
+    """
+    km = _coefficients(params)[1]
+    w = np.asarray(w, dtype=float).reshape(-1, 3)
+    M = np.zeros((len(w), 3, 3))
+    M[:, 0, 1], M[:, 0, 2] = km * w[:, 2], -km * w[:, 1]
+    M[:, 1, 0], M[:, 1, 2] = -km * w[:, 2], km * w[:, 0]
+    M[:, 2, 0], M[:, 2, 1] = km * w[:, 1], -km * w[:, 0]
+    return M
+
+
+class _Field:
+    """Flight acceleration of N balls with their (constant) spins folded into a linear operator.
+
+    The same model as :func:`acceleration` with the per-call work cut to a few numpy calls (the
+    integration loops call it four times per RK4 step): ``a = v @ M + g - k_d |v| v``.
+
+    Parameters
+    ----------
+    w : ndarray, shape (N, 3)
+        Spin (rad/s), table frame.
+    params : BallParams
+    """
+
+    def __init__(self, w: np.ndarray, params: BallParams):
+        self.kd = _coefficients(params)[0]
+        self.g = np.asarray(params.gravity, dtype=float)
+        self.M = _magnus_matrix(w, params)
+        self._single = len(self.M) == 1
+        self._M0 = self.M[0] if self._single else None
+
+    def set_spin(self, idx: np.ndarray, w: np.ndarray, params: BallParams):
+        """Replace the spins of balls ``idx (B,)`` by ``w (B, 3)`` (after a bounce)."""
+        self.M[idx] = _magnus_matrix(w, params)
+
+    def subset(self, idx: np.ndarray) -> "_Field":
+        """The field of balls ``idx`` only (a copy)."""
+        out = object.__new__(_Field)
+        out.kd, out.g, out.M = self.kd, self.g, self.M[idx]
+        out._single = len(out.M) == 1
+        out._M0 = out.M[0] if out._single else None
+        return out
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        """Acceleration (N, 3) (m/s^2, table frame) at velocities ``v (N, 3)`` (m/s)."""
+        a = v @ self._M0 if self._single else np.matmul(v[:, None, :], self.M)[:, 0]
+        a += self.g
+        a -= (self.kd * np.sqrt((v * v).sum(1, keepdims=True))) * v
+        return a
+
+
+def _rk4_field(p, v, field_, h):
+    """One RK4 step of size ``h`` (scalar or (N, 1)) for positions/velocities (N, 3) in ``field_``."""
+    hh = 0.5 * h
+    a1 = field_(v)
+    v2 = v + hh * a1
+    a2 = field_(v2)
+    v3 = v + hh * a2
+    a3 = field_(v3)
+    v4 = v + h * a3
+    a4 = field_(v4)
+    h6 = h / 6
+    return p + h6 * (v + 2 * (v2 + v3) + v4), v + h6 * (a1 + 2 * (a2 + a3) + a4)
+
+
 def _rk4(p, v, w, h, params):
     """One RK4 step of size ``h`` ((N, 1) or scalar) for positions/velocities (N, 3)."""
-    a1 = acceleration(v, w, params)
-    v2 = v + 0.5 * h * a1
-    a2 = acceleration(v2, w, params)
-    v3 = v + 0.5 * h * a2
-    a3 = acceleration(v3, w, params)
-    v4 = v + h * a3
-    a4 = acceleration(v4, w, params)
-    p_new = p + h / 6 * (v + 2 * v2 + 2 * v3 + v4)
-    v_new = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-    return p_new, v_new
+    return _rk4_field(p, v, _Field(np.atleast_2d(w), params), h)
 
 
 def hermite(p0, v0, p1, v1, h, s):
@@ -455,18 +522,23 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
     events = {k: [] for k in ("ball", "step", "t", "p", "v_in", "v_out", "w_in", "w_out")}
     stops = {k: [] for k in ("ball", "t", "p", "kind")}
     last = steps
+    field_ = _Field(w, params)
+    bounced = np.zeros(n, dtype=bool)
+    any_stopped = False
     for k in range(steps):
-        live = status == FLYING
-        p1, v1 = _rk4(p, v, w, dt, params)
+        live = status == FLYING if any_stopped else None
+        p1, v1 = _rk4_field(p, v, field_, dt)
         # table bounce: centre height r crossed downwards over the table
         if table:
             zb0, zb1 = p[:, 2] - r, p1[:, 2] - r
-            hit = live & (zb0 >= 0) & (zb1 < 0) & (v1[:, 2] < 0)
+            hit = (zb0 >= 0) & (zb1 < 0) & (v1[:, 2] < 0)
+            if live is not None:
+                hit &= live
             if hit.any():
                 idx = np.flatnonzero(hit)
                 s = _crossing_fraction(zb0[idx], v[idx, 2], zb1[idx], v1[idx, 2], dt)
                 h1 = (s * dt)[:, None]
-                pe, ve = _rk4(p[idx], v[idx], w[idx], h1, params)
+                pe, ve = _rk4_field(p[idx], v[idx], field_.subset(idx), h1)
                 ok = _over_table(pe)
                 idx, pe, ve, h1 = idx[ok], pe[ok], ve[ok], h1[ok]
                 if len(idx):
@@ -482,11 +554,15 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                         events["w_in"].append(w[b].copy())
                         events["w_out"].append(wo[j].copy())
                     w[idx] = wo
-                    p1[idx], v1[idx] = _rk4(pe, vo, wo, dt - h1, params)
+                    field_.set_spin(idx, wo, params)
+                    bounced[idx] = True
+                    p1[idx], v1[idx] = _rk4_field(pe, vo, field_.subset(idx), dt - h1)
         # net: centre crosses x = NET_X below the net top (+ r) within the posts
         if net:
             fx0, fx1 = p[:, 0] - NET_X, p1[:, 0] - NET_X
-            crossing = live & (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
+            crossing = (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
+            if live is not None:
+                crossing &= live
             if crossing.any():
                 idx = np.flatnonzero(crossing)
                 s = _crossing_fraction(fx0[idx], v[idx, 0], fx1[idx], v1[idx, 0], dt)
@@ -495,29 +571,31 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                 for j in np.flatnonzero(blocked):
                     b = idx[j]
                     status[b] = NET
+                    any_stopped = True
                     p1[b], v1[b] = pc[j], 0.0
                     stops["ball"].append(b)
                     stops["t"].append(t[k] + s[j] * dt)
                     stops["p"].append(pc[j].copy())
                     stops["kind"].append(NET)
-        floor = live & (status == FLYING) & (p1[:, 2] - r <= FLOOR_Z)
+        floor = (status == FLYING) & (p1[:, 2] - r <= FLOOR_Z)
+        if live is not None:
+            floor &= live
         for b in np.flatnonzero(floor):
             status[b] = FLOOR
+            any_stopped = True
             v1[b] = 0.0
             stops["ball"].append(b)
             stops["t"].append(t[k + 1])
             stops["p"].append(p1[b].copy())
             stops["kind"].append(FLOOR)
-        dead = ~live
-        p1[dead], v1[dead] = p[dead], 0.0
+        if live is not None:
+            dead = ~live
+            p1[dead], v1[dead] = p[dead], 0.0
         p, v = p1, v1
         P[:, k + 1], V[:, k + 1], W[:, k + 1] = p, v, w
-        if until_bounce:
-            bounced = np.zeros(n, dtype=bool)
-            bounced[np.asarray(events["ball"], dtype=int)] = True
-            if (bounced | (status != FLYING)).all():
-                last = k + 1
-                break
+        if until_bounce and (bounced | (status != FLYING)).all():
+            last = k + 1
+            break
         if stop_x is not None:
             done = (status != FLYING) | ((p[:, 0] < stop_x) & (v[:, 0] < 0))
             if done.all():
@@ -561,8 +639,9 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
     P = np.empty((len(p), steps + 1, 3))
     V = np.empty_like(P)
     P[:, 0], V[:, 0] = p, v
+    field_ = _Field(np.broadcast_to(w, p.shape), params)
     for k in range(steps):
-        p, v = _rk4(p, v, w, dt, params)
+        p, v = _rk4_field(p, v, field_, dt)
         P[:, k + 1], V[:, k + 1] = p, v
         if stop_z is not None and ((p[:, 2] < stop_z) & (v[:, 2] < 0)).all():
             return P[:, :k + 2], V[:, :k + 2]
@@ -586,9 +665,10 @@ def propagate(p, v, w, duration, dt: float = 2e-3, params: BallParams = DEFAULT_
     if duration < 0:
         steps = max(1, int(np.ceil(-duration / dt)))
         h = duration / steps
-        p, v = np.array(p, dtype=float), np.array(v, dtype=float)
+        p, v = np.atleast_2d(np.array(p, dtype=float)), np.atleast_2d(np.array(v, dtype=float))
+        field_ = _Field(np.broadcast_to(w, p.shape), params)
         for _ in range(steps):
-            p, v = _rk4(p, v, w, h, params)
+            p, v = _rk4_field(p, v, field_, h)
         return p, v, np.array(w, dtype=float)
     fl = fly(p, v, w, duration, dt=min(dt, max(duration, 1e-6)), params=params, table=table, net=False)
     return fl.p[:, -1], fl.v[:, -1], fl.w[:, -1]
