@@ -47,6 +47,7 @@ def test_signs_the_ode_converges_from_rest():
     assert np.linalg.eigvals(flipped).real.max() > 0
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # the divergence it shows
 def test_explicit_euler_needs_small_steps():
     J, xdot, w = _problem(2)
     target = weighted_least_norm(J, xdot, w)
