@@ -1,5 +1,6 @@
 """Lagrangian network: equilibrium = weighted least-norm solution, dynamics, warm start."""
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from playback.lagrangian import LagrangianNetwork, weighted_least_norm
