@@ -280,7 +280,7 @@ class DragAwarePredictor:
     """
 
     def __init__(self, hit_x: float = HIT_X, params: BallParams = DEFAULT_BALL, window: float = 0.30,
-                 dt: float = 0.01, noise: float = 0.002, spin_sd: float = 150.0, post_spin_sd: float = 30.0,
+                 dt: float = 0.04, noise: float = 0.002, spin_sd: float = 150.0, post_spin_sd: float = 30.0,
                  axial_spin_sd: float = 10.0, iterations: int = 4, min_points: int = 6):
         self.hit_x = hit_x
         self.axial_spin_sd = axial_spin_sd
@@ -306,6 +306,25 @@ class DragAwarePredictor:
         pos, _ = hermite(P[:, k], V[:, k], P[:, k + 1], V[:, k + 1], h, frac)
         return pos
 
+    def _warm_start(self, t0: float):
+        """The previous fit's state ``theta (9,)`` carried in free flight to ``t0``, or None.
+
+        Successive predictions fit overlapping windows, so Gauss-Newton started there needs fewer
+        iterations (it stops once a step is below 1 um, 1 um/s). A state of the other phase (across
+        the bounce) is rejected by the caller's distance test against the polynomial start.
+        """
+        warm = getattr(self, "_warm", None)
+        if warm is None or abs(t0 - warm[0]) > self.window:
+            return None
+        theta = warm[1].copy()
+        span = t0 - warm[0]
+        if span != 0:
+            steps = max(1, int(np.ceil(abs(span) / self.dt)))
+            P, V = integrate_free(theta[None, :3], theta[None, 3:6], theta[None, 6:9], span / steps, steps,
+                                  self.params)
+            theta[:3], theta[3:6] = P[0, -1], V[0, -1]
+        return theta
+
     def fit_state(self, t: np.ndarray, p: np.ndarray, spin_prior=None, spin_sd: float | None = None):
         """Fit ``theta = [p, v, w]`` (9,) at ``t[0]`` to observations ``t (K,)``, ``p (K, 3)``.
 
@@ -323,10 +342,9 @@ class DragAwarePredictor:
         prior = np.zeros(3) if spin_prior is None else np.asarray(spin_prior, float)
         sd = self.spin_sd if spin_sd is None else spin_sd
         theta = np.concatenate([p0, v0, prior])
-        warm = getattr(self, "_warm", None)
-        if (warm is not None and warm[0] == t0 and warm[1] <= len(t)
-                and np.linalg.norm(warm[2][:3] - p0) < 0.01 and np.linalg.norm(warm[2][3:6] - v0) < 0.3):
-            theta = warm[2].copy()          # same window start, more observations: warm start
+        warm = self._warm_start(t0)
+        if warm is not None and np.linalg.norm(warm[:3] - p0) < 0.01 and np.linalg.norm(warm[3:6] - v0) < 0.3:
+            theta = warm                    # the previous fit carried to this window's start
         scale = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3)
         # prior on the spin in a basis aligned with the velocity: the component along v has no
         # Magnus effect in flight and is held by the tighter axial prior
@@ -350,7 +368,7 @@ class DragAwarePredictor:
             theta = theta - step
             if np.abs(step[:6]).max() < 1e-6:
                 break
-        self._warm = (t0, len(t), theta.copy())
+        self._warm = (t0, theta.copy())
         pos = self._model(theta[None], t, t0)[0]
         return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
 
