@@ -268,15 +268,20 @@ def test_clipped_gyro_is_detected_and_filter_stays_bounded():
     assert _rmse_mm(causal, m) < _rmse_mm(causal2, m)
 
 
-def test_filter_recovers_after_an_unmodelled_imu_fault():
-    # a 0.1 s accelerometer glitch of 40 m/s² that no noise model covers: the prediction leaves the
-    # gate, every observation is rejected, the filter reopens its covariance, restarts from the
-    # optical pose and tracks again
+def _glitched_filter():
+    """A pose-updated filter through a 0.1 s, 40 m/s² accelerometer glitch at t = 3 s."""
     m, t, gyro, accel, obs = _session(T=6.0, seed=8)
     glitch = (t > 3.0) & (t < 3.1)
     accel = accel.copy()
     accel[glitch, 0] += 40.0
-    ekf, fwd = _filter(t, gyro, accel, obs, kind="pose")
+    return m, _filter(t, gyro, accel, obs, kind="pose")[1]
+
+
+def test_filter_recovers_after_an_unmodelled_imu_fault():
+    # a 0.1 s accelerometer glitch of 40 m/s² that no noise model covers: the prediction leaves the
+    # gate, every observation is rejected, the filter reopens its covariance, restarts from the
+    # optical pose and tracks again
+    m, fwd = _glitched_filter()
     assert fwd.recoveries >= 1
     causal = _traj(fwd, {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}, False)
     late = causal.t > 4.5
@@ -287,11 +292,7 @@ def test_filter_recovers_after_an_unmodelled_imu_fault():
 def test_each_epochs_correction_is_the_whole_change_of_the_nominal_pose():
     # the smoother carries corrections back in time: a covariance-reopening restart from the optical
     # pose must appear in the epoch's correction too, or the smoothed gap before it keeps the drift
-    m, t, gyro, accel, obs = _session(T=6.0, seed=8)
-    glitch = (t > 3.0) & (t < 3.1)
-    accel = accel.copy()
-    accel[glitch, 0] += 40.0
-    ekf, fwd = _filter(t, gyro, accel, obs, kind="pose")
+    m, fwd = _glitched_filter()
     assert fwd.recoveries >= 1
     d = preintegrate(fwd.grid, fwd.bg[:-1], fwd.ba[:-1])
     p_pred = (fwd.p[:-1] + fwd.v[:-1] * d.dt[:, None] + 0.5 * G * d.dt[:, None] ** 2
