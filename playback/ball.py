@@ -516,7 +516,8 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
     P = np.empty((n, steps + 1, 3))
     V = np.empty_like(P)
     W = np.empty_like(P)
-    P[:, 0], V[:, 0], W[:, 0] = p, v, w
+    P[:, 0], V[:, 0] = p, v
+    W[:] = w[:, None]                       # spin changes only at bounces (rows rewritten there)
     status = np.zeros(n, dtype=int)
     r = params.radius
     events = {k: [] for k in ("ball", "step", "t", "p", "v_in", "v_out", "w_in", "w_out")}
@@ -529,7 +530,8 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
         live = status == FLYING if any_stopped else None
         p1, v1 = _rk4_field(p, v, field_, dt)
         # table bounce: centre height r crossed downwards over the table
-        if table:
+        # each event's full mask is built only when a cheap necessary condition holds
+        if table and p1[:, 2].min() - r < 0:
             zb0, zb1 = p[:, 2] - r, p1[:, 2] - r
             hit = (zb0 >= 0) & (zb1 < 0) & (v1[:, 2] < 0)
             if live is not None:
@@ -554,11 +556,12 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                         events["w_in"].append(w[b].copy())
                         events["w_out"].append(wo[j].copy())
                     w[idx] = wo
+                    W[idx, k + 1:] = wo[:, None]
                     field_.set_spin(idx, wo, params)
                     bounced[idx] = True
                     p1[idx], v1[idx] = _rk4_field(pe, vo, field_.subset(idx), dt - h1)
         # net: centre crosses x = NET_X below the net top (+ r) within the posts
-        if net:
+        if net and ((p[:, 0] - NET_X) * (p1[:, 0] - NET_X)).min() <= 0:
             fx0, fx1 = p[:, 0] - NET_X, p1[:, 0] - NET_X
             crossing = (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
             if live is not None:
@@ -577,9 +580,12 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                     stops["t"].append(t[k] + s[j] * dt)
                     stops["p"].append(pc[j].copy())
                     stops["kind"].append(NET)
-        floor = (status == FLYING) & (p1[:, 2] - r <= FLOOR_Z)
-        if live is not None:
-            floor &= live
+        if p1[:, 2].min() - r <= FLOOR_Z:
+            floor = (status == FLYING) & (p1[:, 2] - r <= FLOOR_Z)
+            if live is not None:
+                floor &= live
+        else:
+            floor = ()
         for b in np.flatnonzero(floor):
             status[b] = FLOOR
             any_stopped = True
@@ -592,13 +598,16 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
             dead = ~live
             p1[dead], v1[dead] = p[dead], 0.0
         p, v = p1, v1
-        P[:, k + 1], V[:, k + 1], W[:, k + 1] = p, v, w
+        P[:, k + 1], V[:, k + 1] = p, v
         if until_bounce and (bounced | (status != FLYING)).all():
             last = k + 1
             break
         if stop_x is not None:
-            done = (status != FLYING) | ((p[:, 0] < stop_x) & (v[:, 0] < 0))
-            if done.all():
+            if not any_stopped:
+                done = p[:, 0].max() < stop_x and v[:, 0].max() < 0
+            else:
+                done = ((status != FLYING) | ((p[:, 0] < stop_x) & (v[:, 0] < 0))).all()
+            if done:
                 last = k + 1
                 break
     t, P, V, W = t[:last + 1], P[:, :last + 1], V[:, :last + 1], W[:, :last + 1]
