@@ -7,7 +7,8 @@ Run: ``python benchmarks/prediction.py [--balls 60] [--seed 0]``. Serves come fr
 ``x = -0.30 m`` (Euclidean, mm) and of the hitting time (ms), for predictions made a given lead
 time before the true hit, using only observations available then. Target (issue 9): after the
 bounce <= 10 mm and <= 10 ms. Speed figures are rough (shared machine). The drag-aware fit uses
-the simulator's own flight model; the "model mis-set" row shows it with wrong coefficients.
+the simulator's own flight model; the "model mis-set" row shows it with wrong coefficients, the
+"RK4 step 0.01 s" row with the former, finer integration step (same accuracy, slower).
 """
 from __future__ import annotations
 
@@ -51,6 +52,8 @@ def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
         "two-phase (seed 001)": H.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
         "Algorithm 1 + EMA (seed 002)": H.PlanePredictor(),
         "drag-aware fit": H.DragAwarePredictor(),
+        # the same fit with the former 0.01 s RK4 step: the step's effect on accuracy and speed
+        "drag-aware, RK4 step 0.01 s": H.DragAwarePredictor(dt=0.01),
         # the same fit with a mis-calibrated model: C_D +10 %, C_M -10 %, table mu +20 %, e -0.02
         "drag-aware, model mis-set": H.DragAwarePredictor(params=replace(
             DEFAULT_BALL, drag_coefficient=DEFAULT_BALL.drag_coefficient * 1.1,

@@ -652,7 +652,7 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
     for k in range(steps):
         p, v = _rk4_field(p, v, field_, dt)
         P[:, k + 1], V[:, k + 1] = p, v
-        if stop_z is not None and ((p[:, 2] < stop_z) & (v[:, 2] < 0)).all():
+        if stop_z is not None and p[:, 2].max() < stop_z and v[:, 2].max() < 0:
             return P[:, :k + 2], V[:, :k + 2]
     return P, V
 

@@ -115,3 +115,21 @@ def test_pitcher_hits_its_bounce_targets():
     np.testing.assert_allclose(pb[:, :2], serves.bounce_target, atol=2e-3)
     assert (fl.status == B.FLYING).all()
     assert "U(4, 5) m/s" in pitcher.describe()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.floats(-8, 8), min_size=6, max_size=6), st.lists(st.floats(-300, 300), min_size=6, max_size=6))
+def test_integration_field_is_the_flight_acceleration(vs, ws):
+    """The RK4 loops' precomputed field (Magnus as a linear operator) is the model of ``acceleration``."""
+    v, w = np.reshape(vs, (2, 3)), np.reshape(ws, (2, 3))
+    np.testing.assert_allclose(B._Field(w, B.DEFAULT_BALL)(v), B.acceleration(v, w), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(B._Field(w[:1], B.DEFAULT_BALL)(v[:1]), B.acceleration(v[:1], w[:1]),
+                               rtol=1e-12, atol=1e-12)
+
+
+def test_spin_grid_changes_only_at_the_bounce():
+    fl = B.fly([[2.0, 0.0, 0.3]], [[-4.0, 0.0, 0.5]], [[0.0, -60.0, 0.0]], 0.6, dt=2e-3, net=False)
+    k = fl.bounces["step"][0]
+    np.testing.assert_array_equal(fl.w[0, :k + 1], np.broadcast_to(fl.bounces["w_in"][0], (k + 1, 3)))
+    np.testing.assert_array_equal(fl.w[0, k + 1:], np.broadcast_to(fl.bounces["w_out"][0], (len(fl.t) - k - 1, 3)))
+    assert not np.allclose(fl.bounces["w_in"][0], fl.bounces["w_out"][0])

@@ -95,3 +95,20 @@ def test_drag_free_model_misses_by_centimetres():
         miss.append(np.linalg.norm(hp.p_hit - ph[i]))
         assert np.linalg.norm(good.p_hit - ph[i]) < 0.01
     assert np.mean(miss) > 0.03
+
+
+def test_warm_start_and_step_do_not_change_the_prediction(noisy_serves):
+    """A warm-started fit (a predictor that has seen earlier windows) lands where a fresh one does, and the
+    default RK4 step agrees with a 4x finer one to well under a millimetre."""
+    fl, ob, tb, th, ph = noisy_serves
+    m = ob.valid()[0]
+    times = np.arange(tb[0] - 0.10, th[0] - 0.03, 0.02)
+    warm = H.prediction_history(H.DragAwarePredictor(), ob.t[m], ob.p[0, m], ob.available[0, m], times)
+    for k in (len(times) // 2, len(times) - 1):
+        cold = H.prediction_history(H.DragAwarePredictor(), ob.t[m], ob.p[0, m], ob.available[0, m], [times[k]])[0]
+        fine = H.prediction_history(H.DragAwarePredictor(dt=0.01), ob.t[m], ob.p[0, m], ob.available[0, m],
+                                    [times[k]])[0]
+        np.testing.assert_allclose(warm[k].p_hit, cold.p_hit, atol=2e-5)
+        assert abs(warm[k].t_hit - cold.t_hit) < 2e-5
+        np.testing.assert_allclose(fine.p_hit, cold.p_hit, atol=1e-4)
+        assert abs(fine.t_hit - cold.t_hit) < 1e-4
