@@ -421,19 +421,23 @@ class Rally:
     def _choose_pattern(self, pred, t0: float) -> int:
         """Among the ``pattern_candidates`` patterns whose hitting points are nearest the prediction,
         the one whose first plan leaves the arm's workspace least (samples that
-        :func:`playback.replay.clip_to_workspace` would move, at 100 Hz); ties go to the nearest."""
+        :func:`playback.replay.clip_to_workspace` would move, at 100 Hz); ties go to the nearest.
+
+        Returns the pattern index and the cold-started racket solution for ``pred`` if one was
+        solved (None otherwise): the first plan, also cold-started for the same prediction, reuses
+        it instead of solving it again."""
         from .replay import clip_to_workspace
 
         order = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
         order = order[:max(1, self.config.pattern_candidates)]
         if len(order) == 1:
-            return int(order[0])
+            return int(order[0]), None
         try:
             sol = self._racket(pred)
         except (ValueError, np.linalg.LinAlgError):
-            return int(order[0])
+            return int(order[0]), None
         if not np.isfinite(sol.error):
-            return int(order[0])
+            return int(order[0]), sol
         best, best_score = int(order[0]), np.inf
         for k in order:
             try:
@@ -445,7 +449,7 @@ class Rally:
             score = int(mask.sum())
             if score < best_score:
                 best, best_score = int(k), score
-        return best
+        return best, sol
 
     def _replay(self, grid, P, Q):
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
@@ -497,13 +501,16 @@ class Rally:
                 if t0 is None:
                     t0 = float(t_now)
                     c0 = tic()
-                    k = self._choose_pattern(pred, t0)
+                    k, first_sol = self._choose_pattern(pred, t0)
                     clock["plan"] += tic() - c0
+                else:
+                    first_sol = None
                 c0 = tic()
                 new = sol = None
                 for initial in ((last_sol, None) if last_sol is not None else (None,)):
                     try:                                # warm start; cold start if that fails
-                        new, sol = self._plan(k, pred, t0, start_pose, initial=initial)
+                        new, sol = self._plan(k, pred, t0, start_pose, initial=initial,
+                                              sol=first_sol if initial is None else None)
                     except (ValueError, np.linalg.LinAlgError):
                         new = None
                     if new is not None and np.isfinite(sol.error):
