@@ -42,7 +42,7 @@ import pandas as pd
 from mocap import quaternion as quat
 from mocap.trajectory import Trajectory
 
-from .ball import DEFAULT_BALL, NET_X, BallParams, acceleration, fly, hermite
+from .ball import DEFAULT_BALL, NET_X, BallParams, Flight, acceleration, fly, hermite
 from .ball_tracking import StereoTracker
 from .hit_prediction import HIT_X, DragAwarePredictor
 from .pitcher import Pitcher
@@ -286,6 +286,40 @@ def _trajectory_from_pose(t, p, q) -> Trajectory:
     return Trajectory(t, p, q, v, w)
 
 
+#: the true serve is integrated until the ball is this far (m) past the hitting plane (towards -x)
+SERVE_STOP_PAST_HIT = 0.30
+
+
+def _serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: float | None):
+    """The true flight of a one-ball serve on the grid ``dt * arange(ceil(duration / dt) + 1)``.
+
+    The RK4 integration (step ``dt``) stops once the ball is at ``x < stop_x`` moving towards -x
+    (the samples up to there are those of the full integration); the rest of the grid holds the
+    ball at its last position with zero velocity, as for a stopped ball. The grid keeps its full
+    length because the tracker's frame clock (and so its random draws) depends on it; frames after
+    the hit are discarded by the tracker anyway.
+
+    Returns
+    -------
+    flight : Flight
+    t_integrated : float
+        End of the integrated part of the grid (s).
+    """
+    fl = serve.fly(duration, dt=dt, params=params, stop_x=stop_x)
+    steps = int(np.ceil(duration / dt - 1e-9))
+    extra = steps + 1 - len(fl.t)
+    if extra <= 0:
+        return fl, float(fl.t[-1])
+    t = fl.t[0] + dt * np.arange(steps + 1)
+    t[:len(fl.t)] = fl.t
+
+    def hold(a, fill=None):
+        tail = np.repeat(a[:, -1:], extra, axis=1) if fill is None else np.full((len(a), extra, 3), fill)
+        return np.concatenate([a, tail], axis=1)
+
+    return Flight(t, hold(fl.p), hold(fl.v, 0.0), hold(fl.w), fl.status, fl.bounces, fl.stops), float(fl.t[-1])
+
+
 # ----------------------------------------------------------------------------- the rally
 @dataclass
 class RallyConfig:
@@ -466,7 +500,7 @@ class Rally:
         """Play one served ball (a one-ball :class:`~playback.pitcher.Serves`)."""
         cfg, prm = self.config, self.params
         rng = np.random.default_rng(seed)
-        fl = serve.fly(1.4, dt=1e-3, params=prm)
+        fl, t_integrated = _serve_flight(serve, 1.4, 1e-3, prm, cfg.hit_x - SERVE_STOP_PAST_HIT)
         tb, _ = fl.first_bounce(x_max=NET_X)
         th, ph, vh = fl.crossing(cfg.hit_x, after=tb)
         row = {"ball": index, "hit": 0, "returned": 0, "land_x": np.nan, "land_y": np.nan,
@@ -558,6 +592,8 @@ class Rally:
         J = np.stack([self.arm.jacobian(q) for q in rep.q])
         twist = np.einsum("nij,nj->ni", J, rep.qd if rep.qd is not None else np.gradient(rep.q, rep.t, axis=0))
         ta, tb_ = last_pred.t_hit - cfg.contact_window, last_pred.t_hit + cfg.contact_window
+        if ta >= t_integrated:                          # (never with sane predictions) the whole flight
+            fl = serve.fly(1.4, dt=1e-3, params=prm)
         p0, v0 = fl.state_at(np.array([ta]))
         w0 = fl.w[0, np.searchsorted(fl.t, ta)]
         res = self.contact.run(rep.t, rep.p, rep.quat, twist[:, :3], twist[:, 3:], p0[0, 0], v0[0, 0], w0, ta, tb_)
