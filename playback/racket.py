@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ball import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, Flight, fly, impact,
-                   integrate_free)
+from .ball import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, _crossing_fraction, fly,
+                   hermite, impact, integrate_free)
 
 
 @dataclass
@@ -136,15 +136,35 @@ def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
     P, V = integrate_free(p, v_out, np.broadcast_to(w_out, v_out.shape), dt, int(1.5 / dt), params,
                           stop_z=params.radius)
     t = dt * np.arange(P.shape[1])
-    fl = Flight(t, P, V, np.zeros_like(P), np.zeros(len(P), dtype=int), _NO_BOUNCES, {})
-    _, pl, _ = fl.crossing(params.radius, direction=-1, axis=2)
-    _, pn, _ = fl.crossing(NET_X, direction=+1)
+    pl = _free_crossing(t, P, V, params.radius, -1, 2)
+    pn = _free_crossing(t, P, V, NET_X, +1, 0)
     return pl[:, :2], pn[:, 2]
 
 
-_NO_BOUNCES = {"ball": np.zeros(0, dtype=int), "step": np.zeros(0, dtype=int), "t": np.zeros(0),
-               "p": np.zeros((0, 3)), "v_in": np.zeros((0, 3)), "v_out": np.zeros((0, 3)),
-               "w_in": np.zeros((0, 3)), "w_out": np.zeros((0, 3))}
+def _free_crossing(t, P, V, value: float, direction: int, axis: int) -> np.ndarray:
+    """Position (N, 3) at the first crossing of the plane ``p[axis] = value`` (NaN if none) of
+    bounce-free flights sampled at ``t (T,)`` (positions/velocities ``P, V (N, T, 3)``).
+
+    The same arithmetic as :meth:`playback.ball.Flight.crossing` (the same numbers), for all balls
+    at once instead of one interpolation per ball.
+    """
+    f = direction * (P[..., axis] - value)
+    cross = (f[:, :-1] < 0) & (f[:, 1:] >= 0)
+    rows = np.flatnonzero(cross.any(axis=1))
+    out = np.full((len(P), 3), np.nan)
+    if not len(rows):
+        return out
+    kk = np.argmax(cross, axis=1)[rows]
+    h = t[kk + 1] - t[kk]
+    s = _crossing_fraction(f[rows, kk], direction * V[rows, kk, axis], f[rows, kk + 1],
+                           direction * V[rows, kk + 1, axis], h)
+    tq = t[kk] + s * h
+    # Flight.state_at: the grid step holding tq and the fraction within it
+    k = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)
+    t0, t1 = t[k], t[k + 1]
+    out[rows], _ = hermite(P[rows, k], V[rows, k], P[rows, k + 1], V[rows, k + 1], (t1 - t0)[:, None],
+                           ((tq - t0) / (t1 - t0))[:, None])
+    return out
 
 
 def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
