@@ -42,7 +42,7 @@ import pandas as pd
 from mocap import quaternion as quat
 from mocap.trajectory import Trajectory
 
-from .ball import DEFAULT_BALL, NET_X, BallParams, Flight, acceleration, fly, hermite
+from .ball import DEFAULT_BALL, FLYING, NET_X, BallParams, Flight, acceleration, fly, hermite
 from .ball_tracking import StereoTracker
 from .hit_prediction import HIT_X, DragAwarePredictor
 from .pitcher import Pitcher
@@ -288,36 +288,69 @@ def _trajectory_from_pose(t, p, q) -> Trajectory:
 
 #: the true serve is integrated until the ball is this far (m) past the hitting plane (towards -x)
 SERVE_STOP_PAST_HIT = 0.30
+#: the true serve is integrated with the coarse step until the ball is this far (m) before the
+#: hitting plane (well before the contact window), with the fine step from there on
+SERVE_FINE_BEFORE_HIT = 0.30
 
 
-def _serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: float | None):
-    """The true flight of a one-ball serve on the grid ``dt * arange(ceil(duration / dt) + 1)``.
+def _serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: float | None,
+                  coarse_dt: float | None = None, fine_x: float | None = None):
+    """The true flight of a one-ball serve: RK4 steps of ``coarse_dt`` until the ball is at
+    ``x < fine_x`` moving towards -x, then of ``dt`` until it is at ``x < stop_x``.
 
-    The RK4 integration (step ``dt``) stops once the ball is at ``x < stop_x`` moving towards -x
-    (the samples up to there are those of the full integration); the rest of the grid holds the
-    ball at its last position with zero velocity, as for a stopped ball. The grid keeps its full
-    length because the tracker's frame clock (and so its random draws) depends on it; frames after
-    the hit are discarded by the tracker anyway.
+    Parameters
+    ----------
+    serve : playback.pitcher.Serves
+        One ball.
+    duration : float
+        The grid ends at ``dt * ceil(duration / dt)`` (s) after the serve.
+    dt, coarse_dt : float
+        Fine and coarse RK4 steps (s); no coarse part if ``coarse_dt`` or ``fine_x`` is None.
+    stop_x, fine_x : float or None
+        Planes (m, table frame) ending the fine integration and the coarse part.
 
     Returns
     -------
     flight : Flight
-    t_integrated : float
-        End of the integrated part of the grid (s).
+        On a non-uniform grid: the coarse part, the fine part, then the rest of the full grid
+        ``dt * arange(ceil(duration / dt) + 1)`` holding the ball at its last position with zero
+        velocity (as for a stopped ball). The grid keeps its full length because the tracker's frame
+        clock (and so its random draws) depends on it; frames after the hit are discarded by the
+        tracker anyway.
+    t_fine : (float, float)
+        Start and end (s) of the part integrated with the fine step.
     """
-    fl = serve.fly(duration, dt=dt, params=params, stop_x=stop_x)
     steps = int(np.ceil(duration / dt - 1e-9))
-    extra = steps + 1 - len(fl.t)
-    if extra <= 0:
-        return fl, float(fl.t[-1])
-    t = fl.t[0] + dt * np.arange(steps + 1)
-    t[:len(fl.t)] = fl.t
+    t_full = dt * np.arange(steps + 1)
+    if coarse_dt is None or fine_x is None:
+        fl = serve.fly(duration, dt=dt, params=params, stop_x=stop_x)
+        t_fine = float(fl.t[0])
+    else:
+        first = serve.fly(duration, dt=coarse_dt, params=params, stop_x=fine_x)
+        t_fine = float(first.t[-1])
+        if first.status[0] != FLYING or t_fine >= t_full[-1]:
+            fl = first
+        else:
+            second = fly(first.p[:, -1], first.v[:, -1], first.w[:, -1], t_full[-1] - t_fine, dt=dt,
+                         params=params, t0=t_fine, stop_x=stop_x)
+            off = len(first.t) - 1
+            bounces = {key: np.concatenate([first.bounces[key], second.bounces[key] + (off if key == "step" else 0)])
+                       for key in first.bounces}
+            stops = {key: np.concatenate([first.stops[key], second.stops[key]]) for key in first.stops}
+            cat = lambda a, b: np.concatenate([a, b[:, 1:]], axis=1)
+            fl = Flight(np.concatenate([first.t, second.t[1:]]), cat(first.p, second.p), cat(first.v, second.v),
+                        cat(first.w, second.w), second.status, bounces, stops)
+    t_end = float(fl.t[-1])
+    tail = t_full[t_full > t_end + 1e-9]
+    if not len(tail):
+        return fl, (t_fine, t_end)
 
     def hold(a, fill=None):
-        tail = np.repeat(a[:, -1:], extra, axis=1) if fill is None else np.full((len(a), extra, 3), fill)
-        return np.concatenate([a, tail], axis=1)
+        rest = np.repeat(a[:, -1:], len(tail), axis=1) if fill is None else np.full((len(a), len(tail), 3), fill)
+        return np.concatenate([a, rest], axis=1)
 
-    return Flight(t, hold(fl.p), hold(fl.v, 0.0), hold(fl.w), fl.status, fl.bounces, fl.stops), float(fl.t[-1])
+    return (Flight(np.concatenate([fl.t, tail]), hold(fl.p), hold(fl.v, 0.0), hold(fl.w), fl.status, fl.bounces,
+                   fl.stops), (t_fine, t_end))
 
 
 # ----------------------------------------------------------------------------- the rally
@@ -353,6 +386,9 @@ class RallyConfig:
     pattern_candidates : int
         The stroke pattern is chosen among this many nearest (by hitting point) as the one whose
         first plan leaves the workspace least (1 = the nearest).
+    serve_coarse_dt : float or None
+        RK4 step (s) of the true serve's flight until it is 0.3 m before the hitting plane (None:
+        the 1 ms step throughout); from there through the contact window the step is 1 ms.
     """
 
     target: tuple = (1.95, 0.0)
@@ -367,6 +403,7 @@ class RallyConfig:
     weighting: str = "limits"
     min_observations: int = 12
     pattern_candidates: int = 3
+    serve_coarse_dt: float | None = 4e-3
 
 
 @dataclass
@@ -500,7 +537,8 @@ class Rally:
         """Play one served ball (a one-ball :class:`~playback.pitcher.Serves`)."""
         cfg, prm = self.config, self.params
         rng = np.random.default_rng(seed)
-        fl, t_integrated = _serve_flight(serve, 1.4, 1e-3, prm, cfg.hit_x - SERVE_STOP_PAST_HIT)
+        fl, t_fine = _serve_flight(serve, 1.4, 1e-3, prm, cfg.hit_x - SERVE_STOP_PAST_HIT, cfg.serve_coarse_dt,
+                                   cfg.hit_x + SERVE_FINE_BEFORE_HIT)
         tb, _ = fl.first_bounce(x_max=NET_X)
         th, ph, vh = fl.crossing(cfg.hit_x, after=tb)
         row = {"ball": index, "hit": 0, "returned": 0, "land_x": np.nan, "land_y": np.nan,
@@ -592,8 +630,8 @@ class Rally:
         J = np.stack([self.arm.jacobian(q) for q in rep.q])
         twist = np.einsum("nij,nj->ni", J, rep.qd if rep.qd is not None else np.gradient(rep.q, rep.t, axis=0))
         ta, tb_ = last_pred.t_hit - cfg.contact_window, last_pred.t_hit + cfg.contact_window
-        if ta >= t_integrated:                          # (never with sane predictions) the whole flight
-            fl = serve.fly(1.4, dt=1e-3, params=prm)
+        if not t_fine[0] <= ta < t_fine[1]:             # (never with sane predictions) the whole flight
+            fl = serve.fly(1.4, dt=1e-3, params=prm)    # at the fine step
         p0, v0 = fl.state_at(np.array([ta]))
         w0 = fl.w[0, np.searchsorted(fl.t, ta)]
         res = self.contact.run(rep.t, rep.p, rep.quat, twist[:, :3], twist[:, 3:], p0[0, 0], v0[0, 0], w0, ta, tb_)

@@ -113,3 +113,26 @@ def test_rally_command_writes_csv_summary_and_figure(tmp_path, capsys):
     summary = json.loads((out / "rally.json").read_text())
     assert summary["balls"] == 1 and "U(4, 5) m/s" in summary["serve_distribution"]
     assert (out / "rally.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_serve_flight_truncated_and_coarse_parts_agree_with_the_full_1ms_flight():
+    from playback.pitcher import Pitcher
+
+    serves = Pitcher().serve(3, seed=4)
+    stop_x, fine_x = RL.HIT_X - RL.SERVE_STOP_PAST_HIT, RL.HIT_X + RL.SERVE_FINE_BEFORE_HIT
+    for i in range(3):
+        s = serves.subset(slice(i, i + 1))
+        full = s.fly(1.4, dt=1e-3)
+        # the truncated 1 ms flight: the same numbers up to the stop, the full grid kept
+        cut, (t0, t1) = RL._serve_flight(s, 1.4, 1e-3, RL.DEFAULT_BALL, stop_x)
+        assert cut.t[-1] == full.t[-1] and len(cut.t) == len(full.t) and t1 < 1.0
+        m = full.t <= t1
+        np.testing.assert_array_equal(cut.p[:, m], full.p[:, m])
+        np.testing.assert_array_equal(cut.v[:, cut.t > t1], 0.0)
+        # coarse (4 ms) until 0.3 m before the hitting plane, 1 ms through the hit
+        mixed, (f0, f1) = RL._serve_flight(s, 1.4, 1e-3, RL.DEFAULT_BALL, stop_x, 4e-3, fine_x)
+        assert mixed.t[-1] == full.t[-1] and f1 == pytest.approx(t1, abs=2e-3)
+        th, ph, vh = full.crossing(RL.HIT_X, after=full.first_bounce()[0])
+        th2, ph2, vh2 = mixed.crossing(RL.HIT_X, after=mixed.first_bounce()[0])
+        assert f0 < th2[0] - 0.04 and th2[0] + 0.04 < f1          # the contact window is in the 1 ms part
+        assert abs(th2[0] - th[0]) < 1e-9 and np.abs(ph2 - ph).max() < 1e-8 and np.abs(vh2 - vh).max() < 1e-7
