@@ -22,6 +22,7 @@ Pipeline of :func:`replay`:
 from __future__ import annotations
 
 import json
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -286,8 +287,8 @@ class IKController:
             step = np.abs(dq).max()
             if step > 0.1:
                 dq *= 0.1 / step
-            q = np.clip(q + dq, lo, hi)
-            if np.linalg.norm(e) < tol and np.abs(0.05 * null).max() < 1e-6:
+            q = np.minimum(np.maximum(q + dq, lo), hi)
+            if math.sqrt(e @ e) < tol and np.abs(0.05 * null).max() < 1e-6:
                 break
         self.reset()
         return q

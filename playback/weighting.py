@@ -75,6 +75,9 @@ class JointLimitWeighting:
         return np.minimum(np.where(growing, g, 0.0), self.max_term)
 
 
+_JOINT_INDEX = np.arange(64)[None, :]        # joint numbers, a row (arms of up to 64 joints)
+
+
 class BodyCollisionWeighting:
     """Body-collision weights from arm–torso/head distances (pybullet ``getClosestPoints``).
 
@@ -187,9 +190,8 @@ class BodyCollisionWeighting:
             return np.zeros(len(q))
         d, k, P, N = np.maximum(d[near], 1e-4), k[near], P[near], N[near]
         coef = -2.0 * (1.0 / d - 1.0 / self.influence) / (d * d)             # ∂P/∂d per contact
-        A = np.broadcast_to(axes, (len(d),) + axes.shape)
-        grad = np.einsum("cjk,ck->cj", cross(A, P[:, None, :] - origins[None]), N)   # (C, 7)
-        grad[np.arange(axes.shape[0])[None, :] >= k[:, None]] = 0.0
+        grad = np.einsum("cjk,ck->cj", cross(axes[None], P[:, None, :] - origins[None]), N)   # (C, 7)
+        grad[_JOINT_INDEX[:, :axes.shape[0]] >= k[:, None]] = 0.0
         return coef @ grad
 
     def terms(self, q, origins, axes, transforms=None) -> np.ndarray:
