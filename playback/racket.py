@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ball import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, _crossing_fraction, fly,
-                   hermite, impact, integrate_free)
+from .ball import (DEFAULT_BALL, FLYING, NET_HALF_SPAN, NET_HEIGHT, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams,
+                   _crossing_fraction, _Field, _rk4_field, fly, hermite, impact, integrate_free)
 
 
 @dataclass
@@ -196,6 +196,50 @@ def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: fl
     return land, pn[:, 2], np.where(bad, np.nan, tb)
 
 
+def _return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
+    """``return_flight(...)[0]`` of one ball, from the lean free-flight integration.
+
+    Before its first table contact the ball flies free, so :func:`playback.ball.integrate_free`
+    (the same RK4 steps as :func:`playback.ball.fly`) gives the same grid; the step holding the
+    contact, the net test of each step before it and the contact point are computed as
+    :func:`~playback.ball.fly` does (the same numbers). Where the two are not certain to agree
+    (the net plane crossed in the contact step, no contact within 2 s, a start below the table
+    height) this falls back to :func:`return_flight`.
+
+    Parameters
+    ----------
+    p_hit, v_out, w_out : ndarray, shape (3,)
+        Ball state just after the hit (m, m/s, rad/s), table frame.
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        Landing (x, y) on the opponent's court (m), NaN if none.
+    """
+    r = params.radius
+    p0, v0, w0 = (np.asarray(a, float).reshape(1, 3) for a in (p_hit, v_out, w_out))
+    steps = int(np.ceil(2.0 / dt - 1e-9))
+    P, V = integrate_free(p0, v0, w0, dt, steps, params, stop_z=r)
+    P, V = P[0], V[0]
+    k = len(P) - 2                                  # the step [k, k + 1] ends below r, descending
+    fx = P[:, 0] - NET_X
+    net_steps = np.flatnonzero((np.sign(fx[:-1]) != np.sign(fx[1:])) & (fx[:-1] != 0))
+    if p0[0, 2] < r or not (P[-1, 2] < r and V[-1, 2] < 0) or np.any(net_steps >= k):
+        return return_flight(p_hit, v_out[None], w_out[None], params, dt)[0][0]
+    if len(net_steps):                              # the net test of fly() for every crossing
+        j = net_steps
+        sn = _crossing_fraction(fx[j], V[j, 0], fx[j + 1], V[j + 1, 0], dt)
+        pc, _ = hermite(P[j], V[j], P[j + 1], V[j + 1], dt, sn[:, None])
+        if np.any((pc[:, 2] < NET_HEIGHT + r) & (np.abs(pc[:, 1]) < NET_HALF_SPAN) & (pc[:, 2] > -r)):
+            return np.full(2, np.nan)
+    zb0, zb1 = P[k:k + 1, 2] - r, P[k + 1:k + 2, 2] - r
+    s = _crossing_fraction(zb0, V[k:k + 1, 2], zb1, V[k + 1:k + 2, 2], dt)
+    pe, _ = _rk4_field(P[k:k + 1], V[k:k + 1], _Field(w0, params), (s * dt)[:, None])
+    if not (pe[0, 0] > NET_X and pe[0, 0] <= TABLE_LENGTH and abs(pe[0, 1]) <= TABLE_WIDTH / 2):
+        return np.full(2, np.nan)                   # no table contact (floor) or on our side
+    return pe[0, :2].copy()
+
+
 def _normal_from_angles(a):
     """Unit normals (N, 3) from (azimuth, elevation) angles (N, 2)."""
     az, el = a[:, 0], a[:, 1]
@@ -334,10 +378,10 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         else:
             J = None
         f0 = f_new
-    n, vp, vo, wo = (a[None] for a in cur)
-    land, _, _ = return_flight(p_hit, vo, wo, params)
-    err = float(np.linalg.norm(land[0] - target)) if np.isfinite(land[0]).all() else float("nan")
-    return RacketSolution(n[0], vp[0], vo[0], wo[0], land[0], err)
+    n, vp, vo, wo = cur
+    land = _return_landing(p_hit, vo, wo, params)
+    err = float(np.linalg.norm(land - target)) if np.isfinite(land).all() else float("nan")
+    return RacketSolution(n, vp, vo, wo, land, err)
 
 
 def on_court(land) -> np.ndarray:

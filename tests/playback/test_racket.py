@@ -83,3 +83,16 @@ def test_solve_racket_lands_on_target_and_is_mirror_symmetric():
 
 def test_on_court():
     assert list(R.on_court(np.array([[2.0, 0.0], [1.0, 0.0], [2.8, 0.0], [2.0, 0.8]]))) == [True, False, False, False]
+
+
+def test_return_landing_gives_return_flights_landing_exactly():
+    rng = np.random.default_rng(5)
+    landed = 0
+    for _ in range(150):
+        p = np.array([rng.uniform(-0.5, -0.1), rng.uniform(-0.4, 0.4), rng.uniform(0.1, 0.4)])
+        v = np.array([rng.uniform(3, 8), rng.uniform(-1.5, 1.5), rng.uniform(-0.5, 3)])
+        w = rng.normal(0, 60, 3)
+        full = R.return_flight(p, v[None], w[None])[0][0]
+        np.testing.assert_array_equal(R._return_landing(p, v, w), full)
+        landed += np.isfinite(full).all()
+    assert 20 < landed < 130                     # both landings and misses (net, long, short) occur
