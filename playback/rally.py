@@ -450,9 +450,13 @@ class Rally:
         self.paddle_model = paddle_model or calibrate_paddle(self.contact)
         self._hits = np.array([p.evaluate(np.array([p.hit_time])).p[0] for p in self.patterns])
         self._faces = [hitting_face(p) for p in self.patterns]
+        self._dynamics_arm = None                      # the arm clone running the replays' dynamics
 
     def close(self):
         self.contact.close()
+        if self._dynamics_arm is not None:
+            self._dynamics_arm.close()
+            self._dynamics_arm = None
 
     # -- planning -----------------------------------------------------------------------------
     def _racket(self, pred, initial=None):
@@ -530,8 +534,10 @@ class Rally:
         cfg = self.config
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")          # clipping warnings: the metrics report them
+            if self._dynamics_arm is None:
+                self._dynamics_arm = self.arm.clone()
             return replay(_trajectory_from_pose(grid, P, Q), self.arm, weighting=cfg.weighting,
-                          rate_hz=cfg.rate_hz, max_time_scale=1.0)
+                          rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm)
 
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:
         """Play one served ball (a one-ball :class:`~playback.pitcher.Serves`)."""

@@ -525,7 +525,7 @@ def replay_metrics(arm: Arm, q: np.ndarray, qd: np.ndarray, pos_err, rot_err, bo
 # ----------------------------------------------------------------------------- API
 def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full", rate_hz: float = 200.0,
            progress=None, velocity_margin: float = 0.9, max_time_scale: float = 20.0,
-           controller: IKController | None = None) -> Replay:
+           controller: IKController | None = None, dynamics_arm: Arm | None = None) -> Replay:
     """Replay a desired paddle trajectory on the humanoid arm.
 
     Parameters
@@ -547,6 +547,12 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         trajectory is slowed down until they do.
     max_time_scale : float
         Refuse to slow down more than this (then the velocity-limited plan is used as it is).
+    controller : IKController, optional
+        The IK controller (default: a new one with ``weighting``).
+    dynamics_arm : Arm, optional
+        A clone of ``arm`` (:meth:`~playback.arm.Arm.clone`) whose pybullet client runs the
+        dynamics, for reuse across replays (its simulation is reset first, so the result is that
+        of a fresh clone); default: a fresh clone, closed afterwards.
 
     Returns
     -------
@@ -585,11 +591,12 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         warnings.warn(f"{int(mask.sum())} unreachable targets clipped to the workspace at "
                       f"{_ranges(target.t[mask], dt)}", stacklevel=2)
     report(70, 100)
-    sim = arm.clone()
+    sim = dynamics_arm if dynamics_arm is not None else arm.clone()
     try:
         Q, QD, P, QQ, D = simulate_dynamics(sim, ik.q, ik.qdot, dt)
     finally:
-        sim.close()
+        if dynamics_arm is None:
+            sim.close()
     QQ = quat.make_continuous(QQ)
     pos_err = np.linalg.norm(P - target.p, axis=1)
     rot_err = quat.angle_between(QQ, target.q)

@@ -148,3 +148,15 @@ def test_velocity_saturation_in_the_null_space_keeps_the_task(arm, solver):
         out[mode] = np.linalg.norm(J @ u - xdot) / np.linalg.norm(xdot)
     assert out["scale"] == pytest.approx(1 - 1 / 1.2, rel=1e-3)
     assert out["sns"] < 1e-6
+
+
+def test_a_reused_dynamics_arm_gives_the_fresh_clones_replay(arm, stroke, replayed):
+    sim = arm.clone()
+    try:
+        other = synthetic_stroke(arm, duration=0.4, seed=3)
+        replay(other, arm, weighting=replayed.weighting, dynamics_arm=sim)       # leaves its own state
+        again = replay(stroke, arm, weighting=replayed.weighting, dynamics_arm=sim)
+    finally:
+        sim.close()
+    for name in ("q", "p", "quat", "pos_err", "body_dist"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(replayed, name))
