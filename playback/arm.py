@@ -30,6 +30,8 @@ from mocap import quaternion as quat
 from mocap.errors import InputError
 from mocap.rig import DATA_DIR
 
+from ._client import PybulletClient
+
 DEFAULT_URDF = DATA_DIR / "robots" / "humanoid_right_arm.urdf"
 """The strokelab humanoid (torso, head, 7-DOF right arm, paddle)."""
 
@@ -134,7 +136,7 @@ def _parse_urdf(path: Path) -> tuple[str, dict[str, _Joint]]:
     return roots.pop(), joints
 
 
-class Arm:
+class Arm(PybulletClient):
     """The humanoid's 7-DOF right arm in its own pybullet DIRECT client.
 
     Parameters
@@ -496,14 +498,3 @@ class Arm:
                 "base_orientation": self.base_orientation.tolist(), "paddle_link": self.paddle_link,
                 "joints": list(self.joint_names)}
 
-    def close(self) -> None:
-        """Disconnect the pybullet client."""
-        if getattr(self, "client", None) is not None:
-            try:
-                self._pb.disconnect(physicsClientId=self.client)
-            except Exception:  # noqa: BLE001 - already gone
-                pass
-            self.client = None
-
-    def __del__(self):
-        self.close()

@@ -42,6 +42,7 @@ import pandas as pd
 from mocap import quaternion as quat
 from mocap.trajectory import Trajectory
 
+from ._client import PybulletClient
 from .ball import DEFAULT_BALL, FLYING, NET_X, BallParams, Flight, acceleration, fly, hermite
 from .ball_tracking import StereoTracker
 from .hit_prediction import HIT_X, DragAwarePredictor
@@ -58,7 +59,7 @@ PADDLE_THICKNESS = 0.012
 
 
 # ----------------------------------------------------------------------------- contact
-class ContactSimulator:
+class ContactSimulator(PybulletClient):
     """Ball-paddle contact in pybullet (own DIRECT client).
 
     Parameters
@@ -106,17 +107,6 @@ class ContactSimulator:
         pb.changeDynamics(self.paddle, -1, linearDamping=0.0, angularDamping=0.0, restitution=paddle_restitution,
                           lateralFriction=paddle_friction, rollingFriction=0.0, spinningFriction=0.0,
                           contactProcessingThreshold=0.0, physicsClientId=c)
-
-    def close(self):
-        if self.client is not None:
-            try:
-                self._pb.disconnect(physicsClientId=self.client)
-            except Exception:  # noqa: BLE001 - already gone
-                pass
-            self.client = None
-
-    def __del__(self):
-        self.close()
 
     def run(self, paddle_t, paddle_p, paddle_q, paddle_v, paddle_w, p0, v0, w0, t0: float, t1: float):
         """Simulate ball and paddle from ``t0`` to ``t1``.
@@ -557,7 +547,7 @@ class Rally:
         t_obs, p_obs, avail = ob.t[m], ob.p[0, m], ob.available[0, m]
         frame = 1.0 / self.tracker.rate_hz
         # decision times: from the first frame available on, every replan_period
-        plans, preds = [], []
+        plans = []
         clock = {"predict": 0.0, "plan": 0.0, "replay": 0.0, "contact": 0.0}
         tic = time.perf_counter
         t_now = avail[0] if len(avail) else np.inf
