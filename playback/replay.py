@@ -262,12 +262,16 @@ class IKController:
         q_next = np.minimum(np.maximum(q + u * dt, lo), hi)
         return q_next, (q_next - q) / dt, p, R, limited
 
-    def solve_pose(self, p_des, R_des, q0=None, iterations: int = 600, tol: float = 1e-9):
+    def solve_pose(self, p_des, R_des, q0=None, iterations: int = 600, tol: float = 1e-9,
+                   stall: float = 1e-5):
         """Start posture for a pose: joint angles (7,) reaching (``p_des``, ``R_des``).
 
         Damped pseudo-inverse steps on the pose error from ``q0`` (default :data:`READY_POSE`),
         with a null-space descent of the Chan–Dubey criterion H and the body criterion P (the same
         for every weighting mode, so replays with different W start from the same posture).
+        Stops after ``iterations`` steps, once the pose error is below ``tol`` with a null-space
+        step below 1e-6 rad, or once the descent has stalled: over 10 steps the pose error has not
+        decreased (relative 1e-7) and no joint has moved by ``stall`` (rad) or more.
         """
         arm = self.arm
         q = np.array(READY_POSE if q0 is None else q0, dtype=float)
@@ -277,9 +281,24 @@ class IKController:
         body = BodyCollisionWeighting(arm, tolerance=0.01)
         lo, hi = arm.lower + 0.02, arm.upper - 0.02
         eye6, eye7 = 1e-6 * np.eye(6), np.eye(7)
+        # stall test: the last `window` postures and pose errors (ring buffers)
+        window = 10
+        q_hist = np.empty((window, 7))
+        e_hist = np.empty(window)
         for it in range(iterations):
             p, R, J, origins, axes = arm.kinematics(q)
             e = np.concatenate([p_des - p, rotation_error(R_des, R)])
+            e_norm = math.sqrt(e @ e)
+            slot = it % window
+            if it >= window:
+                # stalled: over the last `window` steps the pose error has not improved (relative
+                # 1e-7) and no joint has moved more than `stall` rad — the descent has reached its
+                # fixed point (a pose error left by a clamped joint or an unreachable target stays)
+                if (e_norm >= e_hist[slot] * (1.0 - 1e-7) and
+                        np.abs(q - q_hist[slot]).max() < stall):
+                    break
+            q_hist[slot] = q
+            e_hist[slot] = e_norm
             Jp = J.T @ np.linalg.inv(J @ J.T + eye6)
             g = limits.gradient(q) + body.gradient(q, origins, axes, arm.last_transforms_)
             null = -(eye7 - Jp @ J) @ (g / (1.0 + np.abs(g)))
@@ -288,7 +307,7 @@ class IKController:
             if step > 0.1:
                 dq *= 0.1 / step
             q = np.minimum(np.maximum(q + dq, lo), hi)
-            if math.sqrt(e @ e) < tol and np.abs(0.05 * null).max() < 1e-6:
+            if e_norm < tol and np.abs(0.05 * null).max() < 1e-6:
                 break
         self.reset()
         return q
