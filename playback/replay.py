@@ -263,7 +263,7 @@ class IKController:
         return q_next, (q_next - q) / dt, p, R, limited
 
     def solve_pose(self, p_des, R_des, q0=None, iterations: int = 600, tol: float = 1e-9,
-                   stall: float = 1e-5):
+                   stall: float = 1e-4):
         """Start posture for a pose: joint angles (7,) reaching (``p_des``, ``R_des``).
 
         Damped pseudo-inverse steps on the pose error from ``q0`` (default :data:`READY_POSE`),

@@ -9,7 +9,8 @@ import pytest
 from mocap.trajectory import Trajectory
 from playback.arm import Arm
 from playback.joint_export import joint_trajectory_yaml, write_joint_csv
-from playback.replay import REPLAY_COLUMNS, Replay, clip_to_workspace, replay, synthetic_stroke
+from playback.replay import (REPLAY_COLUMNS, IKController, Replay, clip_to_workspace, replay,
+                             synthetic_stroke)
 
 
 @pytest.fixture(scope="module")
@@ -160,3 +161,23 @@ def test_a_reused_dynamics_arm_gives_the_fresh_clones_replay(arm, stroke, replay
         sim.close()
     for name in ("q", "p", "quat", "pos_err", "body_dist"):
         np.testing.assert_array_equal(getattr(again, name), getattr(replayed, name))
+
+
+def test_solve_pose_stops_once_stalled_at_the_full_runs_posture(arm, stroke, monkeypatch):
+    from mocap import quaternion as quat
+    # a pose whose descent reaches a fixed point (others chatter within ~2e-3 rad and may run on)
+    p_des, R_des = stroke.p[10], quat.to_matrix(stroke.q[10:11])[0]
+    ik = IKController(arm)
+    calls = []
+    kinematics = arm.kinematics
+    monkeypatch.setattr(arm, "kinematics", lambda q: calls.append(1) or kinematics(q))
+    q_full = ik.solve_pose(p_des, R_des, stall=0.0)          # stall test off: all 600 steps
+    n_full = len(calls)
+    calls.clear()
+    q_stop = ik.solve_pose(p_des, R_des)
+    assert n_full == 600 and len(calls) < 300
+    # the same posture (what the full run still moves is below the stall threshold per 10 steps)
+    assert np.abs(q_stop - q_full).max() < 2e-4
+    for q in (q_stop, q_full):
+        p, _ = arm.fk(q)
+        assert np.linalg.norm(p - p_des) < 1e-5
