@@ -54,7 +54,7 @@ class Context:
     trajectory: object = None
     fusion_info: dict | None = None
     segments: object = None
-    detector: object = None
+    detector: object = None  # the stopping detector fitted on the trajectory (not on IMU features)
     strokes: object = None
     patterns: object = None
     replay: object = None
@@ -123,7 +123,7 @@ def _stage_segment(ctx: Context) -> str:
     rec = ctx.recording
     if rec.imu is None:
         raise Skip("no trajectory and no IMU stream")
-    ctx.segments, ctx.detector = segment_imu(rec.imu, rec.rig.gravity)
+    ctx.segments, _ = segment_imu(rec.imu, rec.rig.gravity)
     write_csv(ctx.work / "segments.csv", ctx.segments)
     return f"{len(ctx.segments)} strokes from IMU features → segments.csv (no strokes.npz: no paddle poses)"
 
@@ -160,7 +160,7 @@ def _stage_replay(ctx: Context) -> str:
 def _stage_report(ctx: Context) -> str:
     from .report import build_report
 
-    path = build_report(ctx.work, recording=ctx.recording)
+    path = build_report(ctx.work, recording=ctx.recording, detector=ctx.detector)
     return f"→ {path.name}"
 
 

@@ -105,7 +105,7 @@ FUSION_METRICS = {
 """fusion.json keys shown in the metrics table, with their labels."""
 
 
-def build_report(out: str | Path, recording: Recording | None = None) -> Path:
+def build_report(out: str | Path, recording: Recording | None = None, detector=None) -> Path:
     """Write ``out/report.html`` and ``out/figures/*.png`` from the outputs in ``out``.
 
     Parameters
@@ -114,6 +114,8 @@ def build_report(out: str | Path, recording: Recording | None = None) -> Path:
         An output folder of ``strokelab process`` (any subset of its files).
     recording : Recording, optional
         The recording it came from; read from ``out/process.json`` when not given.
+    detector : segment.StoppingDetector, optional
+        The detector the segment stage fitted on ``out/trajectory.csv``; refitted when not given.
 
     Returns
     -------
@@ -133,7 +135,7 @@ def build_report(out: str | Path, recording: Recording | None = None) -> Path:
     metrics: list = []
     _recording_section(page, recording)
     trajectory = _fusion_section(page, out, recording, metrics)
-    _segment_sections(page, out, recording, trajectory, metrics)
+    _segment_sections(page, out, recording, trajectory, metrics, detector)
     _patterns_section(page, out, metrics)
     _replay_section(page, out, metrics)
     page.section("Metrics")
@@ -235,15 +237,16 @@ def _flatten(d, prefix=""):
             yield f"{prefix}{k}", v
 
 
-def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list):
+def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list, detector=None):
     page.section("Stopping detector", "Univariate marginals of the two Gaussian classes (paper Fig. 7).")
     seg_path = out / "segments.csv"
     segments = pd.read_csv(seg_path) if seg_path.is_file() else None
     if trajectory is not None:
         from segment.features import speed_features
         from segment.plots import plot_class_marginals
-        from segment.segmentation import segment_trajectory
-        _, detector = segment_trajectory(trajectory)
+        if detector is None:
+            from segment.segmentation import segment_trajectory
+            _, detector = segment_trajectory(trajectory)
         page.figure("marginals", plot_class_marginals(detector, speed_features(trajectory, angular=True)),
                     "Static and dynamic class marginals of the features [|v_t|, |v_t-1|, |v_t|-|v_t-1|] and the angular speed |ω_t|.")
     else:
