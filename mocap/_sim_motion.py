@@ -15,7 +15,9 @@ A session is a series of strokes separated by rests. One stroke is the knot sequ
 
 ``ready (rest pose, v = 0) → backswing → hit (peak speed) → follow-through → next rest pose (v = 0)``
 
-and a rest is a few knots of small random sway around the rest pose.
+and a rest is a few knots of small random sway around the rest pose. The rest (ready) pose is the
+player's neutral stance for the hitting area, drawn afresh for each rest; the stroke adapts to the
+ball from the backswing on.
 """
 from __future__ import annotations
 
@@ -284,15 +286,17 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
             knot(all_t[i], all_x[i], (all_x[i + 1] - all_x[i - 1]) / dt * 0.5,
                  all_r[i], (all_r[i + 1] - all_r[i - 1]) / dt * 0.5)
 
-    def ready_pose(hit, q_hit):
-        x = hit + np.asarray(S["ready"]) + rng.normal(0, 0.005, 3)
-        q = world_rot(np.asarray(S["ready_rot"]) + rng.normal(0, 1.5, 3), q_hit)
+    def ready_pose():
+        # the ready pose is the player's neutral stance for the hitting area, not for the next ball:
+        # a stroke returns to it before the opponent has played the ball the next stroke meets
+        x = center + np.asarray(S["ready"]) + rng.normal(0, 0.005, 3)
+        q = world_rot(np.asarray(S["ready_rot"]) + rng.normal(0, 1.5, 3), q_ref)
         return x, rot_ref(q)
 
     hits = center + np.clip(rng.normal(0, hit_spread, (n_strokes, 3)), -2.5 * hit_spread, 2.5 * hit_spread)
     q_hits = quat.multiply(quat.exp(rng.normal(0, np.deg2rad(4.0), (n_strokes, 3))), q_ref)
     t = 0.0
-    x_rest, r_rest = ready_pose(hits[0], q_hits[0])
+    x_rest, r_rest = ready_pose()
     knot(t, x_rest, np.zeros(3), r_rest, np.zeros(3))
     t_rest = rng.uniform(1.0, 1.5)
     strokes, hit_times = [], []
@@ -333,8 +337,7 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         t_hit = t_back + h_f
         knot(t_hit, hit, direction * speed, r_hit, dr_hit)
         t_follow = t_hit + h_ft
-        nxt = min(i + 1, n_strokes - 1)
-        x_next, r_next = ready_pose(hits[nxt], q_hits[nxt])
+        x_next, r_next = ready_pose()
         back_dir = (x_next - follow) / np.linalg.norm(x_next - follow)
         knot(t_follow, follow, back_dir * (0.3 + 0.05 * a + rng.normal(0, 0.01)), rot_ref(q_follow), np.zeros(3))
         t_return = (0.65 + 0.1 * a + rng.normal(0, 0.02)) * sc ** 0.25
