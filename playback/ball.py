@@ -30,6 +30,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .arm import cross
+
 TABLE_LENGTH = 2.74
 """Table length (m) along x."""
 TABLE_WIDTH = 1.525
@@ -185,7 +187,7 @@ def impact(v: np.ndarray, w: np.ndarray, normal: np.ndarray, restitution, fricti
     vn = np.sum(rel * n, axis=1, keepdims=True)
     approaching = vn < 0
     jn = np.where(approaching, -(1 + e) * m * vn, 0.0)                 # (N, 1), >= 0
-    slip = rel - r * np.cross(w, n)                                     # contact-point velocity
+    slip = rel - r * cross(w, n)                                     # contact-point velocity
     slip_t = slip - np.sum(slip * n, axis=1, keepdims=True) * n
     slip_speed = np.linalg.norm(slip_t, axis=1, keepdims=True)
     j_roll = m * slip_speed / (1 + 1 / kappa)
@@ -194,7 +196,7 @@ def impact(v: np.ndarray, w: np.ndarray, normal: np.ndarray, restitution, fricti
         direction = np.where(slip_speed > 1e-12, slip_t / slip_speed, 0.0)
     jt = -jt_mag * direction
     v_out = v + (jn * n + jt) / m
-    w_out = w - np.cross(n, jt) / (kappa * m * r)
+    w_out = w - cross(n, jt) / (kappa * m * r)
     return v_out, w_out
 
 
@@ -321,11 +323,22 @@ def hermite(p0, v0, p1, v1, h, s):
 
 
 def _crossing_fraction(f0, df0, f1, df1, h, iterations=6):
-    """Fraction s in [0, 1] where the cubic Hermite of a scalar (N,) crosses zero (Newton + clamp)."""
+    """Fraction s in [0, 1] where the cubic Hermite of a scalar (N,) crosses zero (Newton + clamp).
+
+    The Hermite of :func:`hermite` written as the cubic ``a + b s + c s^2 + d s^3`` once, so each
+    Newton step is two Horner evaluations.
+    """
+    hv0, hv1 = h * df0, h * df1
+    b = hv0
+    c = 3.0 * (f1 - f0) - 2.0 * hv0 - hv1
+    d = 2.0 * (f0 - f1) + hv0 + hv1
+    b2, d3 = 2.0 * c, 3.0 * d
+    tiny = 1e-12 * np.abs(h)
     s = np.clip(f0 / np.where(f0 - f1 != 0, f0 - f1, 1.0), 0.0, 1.0)
     for _ in range(iterations):
-        f, df = hermite(f0, df0, f1, df1, h, s)
-        s = np.clip(s - f / np.where(np.abs(df) > 1e-12, df * h, 1e-12), 0.0, 1.0)
+        f = f0 + s * (b + s * (c + s * d))
+        dfds = b + s * (b2 + s * d3)
+        s = np.clip(s - f / np.where(np.abs(dfds) > tiny, dfds, 1e-12), 0.0, 1.0)
     return s
 
 

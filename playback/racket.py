@@ -119,10 +119,27 @@ def seed001_racket(v_in, v_out, restitution: float):
     return n, float(speed)
 
 
-def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.02):
+PLAN_DT = 0.05
+"""RK4 step (s) of the racket solve's return flights. The return flights are smooth (drag time
+constant ~1.5 s), so this step lands within 1 um of the 1 ms integration (checked by
+``tests/playback/test_racket.py``); the cost of a flight is its number of steps."""
+
+
+def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = PLAN_DT,
+                    return_grid: bool = False):
     """Where returned balls come down to the table plane, ignoring the net and the table's edges.
 
     A continuous function of the outgoing state (for Newton's method), unlike the real landing.
+
+    Parameters
+    ----------
+    p_hit : ndarray, shape (3,) or (N, 3)
+    v_out, w_out : ndarray, shape (N, 3)
+        Ball state just after the hit (m, m/s, rad/s), table frame.
+    dt : float
+        RK4 step (s).
+    return_grid : bool
+        Also return the integrated free flights (for :func:`_return_landing`).
 
     Returns
     -------
@@ -130,6 +147,9 @@ def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
         (x, y) of the first descent of the ball centre to height r (m); NaN if not within 1.5 s.
     z_net : ndarray, shape (N,)
         Ball-centre height at the net plane (m).
+    P, V : ndarray, shape (N, T, 3)
+        Only with ``return_grid``: positions and velocities at ``dt * arange(T)`` (table frame),
+        until every ball is below height r and descending (or 1.5 s).
     """
     v_out = np.atleast_2d(v_out)
     p = np.broadcast_to(np.asarray(p_hit, float), v_out.shape)
@@ -138,6 +158,8 @@ def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
     t = dt * np.arange(P.shape[1])
     pl = _free_crossing(t, P, V, params.radius, -1, 2)
     pn = _free_crossing(t, P, V, NET_X, +1, 0)
+    if return_grid:
+        return pl[:, :2], pn[:, 2], P, V
     return pl[:, :2], pn[:, 2]
 
 
@@ -196,20 +218,26 @@ def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: fl
     return land, pn[:, 2], np.where(bad, np.nan, tb)
 
 
-def _return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
+def _return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = PLAN_DT, grid=None):
     """``return_flight(...)[0]`` of one ball, from the lean free-flight integration.
 
     Before its first table contact the ball flies free, so :func:`playback.ball.integrate_free`
     (the same RK4 steps as :func:`playback.ball.fly`) gives the same grid; the step holding the
     contact, the net test of each step before it and the contact point are computed as
     :func:`~playback.ball.fly` does (the same numbers). Where the two are not certain to agree
-    (the net plane crossed in the contact step, no contact within 2 s, a start below the table
-    height) this falls back to :func:`return_flight`.
+    (the net plane crossed in the contact step, no contact within the grid, a start below the
+    table height) this falls back to :func:`return_flight`.
 
     Parameters
     ----------
     p_hit, v_out, w_out : ndarray, shape (3,)
         Ball state just after the hit (m, m/s, rad/s), table frame.
+    dt : float
+        RK4 step (s).
+    grid : (ndarray, ndarray), optional
+        The ball's free flight already integrated from this state at step ``dt``: positions and
+        velocities ``(T, 3)`` at ``dt * arange(T)`` (e.g. a row of :func:`virtual_landing`'s grid,
+        which may run past the descent); default: integrated here (up to 2 s).
 
     Returns
     -------
@@ -218,14 +246,21 @@ def _return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
     """
     r = params.radius
     p0, v0, w0 = (np.asarray(a, float).reshape(1, 3) for a in (p_hit, v_out, w_out))
-    steps = int(np.ceil(2.0 / dt - 1e-9))
-    P, V = integrate_free(p0, v0, w0, dt, steps, params, stop_z=r)
-    P, V = P[0], V[0]
+    if grid is None:
+        steps = int(np.ceil(2.0 / dt - 1e-9))
+        P, V = integrate_free(p0, v0, w0, dt, steps, params, stop_z=r)
+        P, V = P[0], V[0]
+    else:
+        # cut where integrate_free(stop_z=r) of this ball alone would have stopped
+        P, V = grid
+        down = np.flatnonzero((P[1:, 2] < r) & (V[1:, 2] < 0))
+        if len(down):
+            P, V = P[:down[0] + 2], V[:down[0] + 2]
     k = len(P) - 2                                  # the step [k, k + 1] ends below r, descending
     fx = P[:, 0] - NET_X
     net_steps = np.flatnonzero((np.sign(fx[:-1]) != np.sign(fx[1:])) & (fx[:-1] != 0))
     if p0[0, 2] < r or not (P[-1, 2] < r and V[-1, 2] < 0) or np.any(net_steps >= k):
-        return return_flight(p_hit, v_out[None], w_out[None], params, dt)[0][0]
+        return return_flight(p_hit, np.reshape(v_out, (1, 3)), np.reshape(w_out, (1, 3)), params, dt)[0][0]
     if len(net_steps):                              # the net test of fly() for every crossing
         j = net_steps
         sn = _crossing_fraction(fx[j], V[j, 0], fx[j + 1], V[j + 1, 0], dt)
@@ -334,25 +369,34 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
             vp = xs[:, 2:3] * np.array([direction(ni) for ni in n])
         k = len(xs)
         vo, wo = model.outgoing(np.broadcast_to(v_in, (k, 3)), np.broadcast_to(w_in, (k, 3)), n, vp)
-        land, z_net = virtual_landing(p_hit, vo, wo, params)
+        land, z_net, P, V = virtual_landing(p_hit, vo, wo, params, return_grid=True)
         f = land - target
         if not fixed:
             f = np.column_stack([f, z_net - net_height])
-        return f, n, vp, vo, wo
+        return f, n, vp, vo, wo, P, V
+
+    def row(ev, j):
+        """The state of candidate ``j`` of an evaluation: (normal, v_paddle, v_out, w_out, grid)."""
+        return ev[1][j], ev[2][j], ev[3][j], ev[4][j], (ev[5][j], ev[6][j])
 
     eps = np.array([1e-4, 1e-4, 1e-3])[:m]
     probes = np.diag(eps)
-    ev = evaluate(x[None])
-    f0, cur = ev[0][0], tuple(a[0] for a in ev[1:])
-    J = None
+    # the start and its finite-difference probes in one flight integration
+    ev = evaluate(np.vstack([x, x + probes]))
+    f0, cur = ev[0][0], row(ev, 0)
+    J = ((ev[0][1:] - f0) / eps[:, None]).T if np.isfinite(ev[0][1:]).all() else None    # (eq, m)
+    first = True
     for _ in range(iterations):
         if not np.isfinite(f0).all() or np.abs(f0).max() < tolerance:
             break
         if J is None:
+            if first:
+                break                                            # a probe did not land
             fj = evaluate(x + probes)[0]
             if not np.isfinite(fj).all():
                 break
             J = ((fj - f0) / eps[:, None]).T                        # (eq, m)
+        first = False
         step, *_ = np.linalg.lstsq(J, f0, rcond=None)
         step = np.clip(step, -0.3, 0.3)
         # backtracking line search (steps 1, 1/2, ..., 1/32), evaluated in batches of three with
@@ -360,13 +404,14 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         # iteration when the full step is taken (the usual case), the same iterates as one by one
         accepted = None
         norm0 = np.linalg.norm(f0)
-        for first in (0, 3):
-            cand = x - step / (2.0 ** np.arange(first, first + 3))[:, None]
-            rows = np.vstack([cand, cand[0] + probes]) if first == 0 else cand
-            F, *rest = evaluate(rows)
+        for first_step in (0, 3):
+            cand = x - step / (2.0 ** np.arange(first_step, first_step + 3))[:, None]
+            rows = np.vstack([cand, cand[0] + probes]) if first_step == 0 else cand
+            ev = evaluate(rows)
+            F = ev[0]
             for j in range(3):
                 if np.isfinite(F[j]).all() and np.linalg.norm(F[j]) < norm0:
-                    accepted = (first + j, cand[j], F[j], tuple(a[j] for a in rest))
+                    accepted = (first_step + j, cand[j], F[j], row(ev, j))
                     break
             if accepted is not None:
                 break
@@ -378,8 +423,8 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         else:
             J = None
         f0 = f_new
-    n, vp, vo, wo = cur
-    land = _return_landing(p_hit, vo, wo, params)
+    n, vp, vo, wo, grid = cur
+    land = _return_landing(p_hit, vo, wo, params, grid=grid)
     err = float(np.linalg.norm(land - target)) if np.isfinite(land).all() else float("nan")
     return RacketSolution(n, vp, vo, wo, land, err)
 

@@ -133,3 +133,21 @@ def test_spin_grid_changes_only_at_the_bounce():
     np.testing.assert_array_equal(fl.w[0, :k + 1], np.broadcast_to(fl.bounces["w_in"][0], (k + 1, 3)))
     np.testing.assert_array_equal(fl.w[0, k + 1:], np.broadcast_to(fl.bounces["w_out"][0], (len(fl.t) - k - 1, 3)))
     assert not np.allclose(fl.bounces["w_in"][0], fl.bounces["w_out"][0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.001, 0.5), st.floats(0.001, 0.5), st.floats(0.5, 1.5), st.floats(0.5, 1.5), st.floats(1e-4, 0.05))
+def test_crossing_fraction_is_the_hermite_root(f0, f1, a0, a1, h):
+    """The Horner-form Newton iteration equals the same iteration on :func:`hermite` (to rounding)
+    and lands on the zero of the cubic Hermite of a step that crosses zero."""
+    slope = -(f0 + f1) / h                              # a crossing from f0 > 0 to -f1 < 0 ...
+    f0, f1 = np.array([f0, -f0]), np.array([-f1, f1])   # ... and the mirrored one
+    df0, df1 = np.array([a0 * slope, -a0 * slope]), np.array([a1 * slope, -a1 * slope])
+    s = np.clip(f0 / np.where(f0 - f1 != 0, f0 - f1, 1.0), 0.0, 1.0)
+    for _ in range(6):                                  # the reference: Newton on hermite() itself
+        f, df = B.hermite(f0, df0, f1, df1, h, s)
+        s = np.clip(s - f / np.where(np.abs(df) > 1e-12, df * h, 1e-12), 0.0, 1.0)
+    got = B._crossing_fraction(f0, df0, f1, df1, h)
+    np.testing.assert_allclose(got, s, rtol=0, atol=1e-12)
+    value, _ = B.hermite(f0, df0, f1, df1, h, got)
+    np.testing.assert_allclose(value, 0.0, atol=1e-12)

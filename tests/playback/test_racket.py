@@ -92,7 +92,59 @@ def test_return_landing_gives_return_flights_landing_exactly():
         p = np.array([rng.uniform(-0.5, -0.1), rng.uniform(-0.4, 0.4), rng.uniform(0.1, 0.4)])
         v = np.array([rng.uniform(3, 8), rng.uniform(-1.5, 1.5), rng.uniform(-0.5, 3)])
         w = rng.normal(0, 60, 3)
-        full = R.return_flight(p, v[None], w[None])[0][0]
-        np.testing.assert_array_equal(R._return_landing(p, v, w), full)
+        for dt in (0.01, R.PLAN_DT):
+            full = R.return_flight(p, v[None], w[None], dt=dt)[0][0]
+            np.testing.assert_array_equal(R._return_landing(p, v, w, dt=dt), full)
         landed += np.isfinite(full).all()
     assert 20 < landed < 130                     # both landings and misses (net, long, short) occur
+
+
+def _random_returns(n, seed):
+    rng = np.random.default_rng(seed)
+    p = np.column_stack([rng.uniform(-0.5, -0.1, n), rng.uniform(-0.4, 0.4, n), rng.uniform(0.1, 0.4, n)])
+    v = np.column_stack([rng.uniform(3, 8, n), rng.uniform(-1.5, 1.5, n), rng.uniform(-0.5, 3, n)])
+    return p, v, rng.normal(0, 60, (n, 3))
+
+
+def test_return_landing_from_a_row_of_the_batched_grid_equals_its_own_integration():
+    """solve_racket's final check reuses the accepted candidate's flight from the batched
+    virtual_landing integration: the landing is that of the ball integrated alone."""
+    _, v, w = _random_returns(40, 6)
+    p = np.array([-0.3, 0.1, 0.25])
+    _, _, P, V = R.virtual_landing(p, v, w, return_grid=True)
+    landed = 0
+    for j in range(len(v)):
+        alone = R._return_landing(p, v[j], w[j])
+        batched = R._return_landing(p, v[j], w[j], grid=(P[j], V[j]))
+        np.testing.assert_allclose(batched, alone, rtol=0, atol=1e-12)
+        assert np.isfinite(batched).all() == np.isfinite(alone).all()
+        landed += np.isfinite(alone).all()
+    assert 5 < landed < 35
+
+
+def test_planning_step_lands_within_a_few_micrometres_of_the_1ms_flight():
+    """The racket solve's 50 ms RK4 step against the 1 ms integration: virtual landing, net height
+    and real landing within 5 um (the solve's own tolerance is 0.5 mm)."""
+    p, v, w = _random_returns(60, 7)
+    for j in range(len(v)):
+        land, z_net = R.virtual_landing(p[j], v[j], w[j])
+        ref_land, ref_z = R.virtual_landing(p[j], v[j], w[j], dt=1e-3)
+        if np.isfinite(ref_land).all():
+            np.testing.assert_allclose(land, ref_land, rtol=0, atol=5e-6)
+        if np.isfinite(ref_z).all():
+            np.testing.assert_allclose(z_net, ref_z, rtol=0, atol=5e-6)
+        real = R._return_landing(p[j], v[j], w[j])
+        ref = R.return_flight(p[j], v[j][None], w[j][None], dt=1e-3)[0][0]
+        assert np.isfinite(real).all() == np.isfinite(ref).all()
+        if np.isfinite(ref).all():
+            np.testing.assert_allclose(real, ref, rtol=0, atol=5e-6)
+
+
+def test_warm_started_solve_reaches_the_cold_solution():
+    p, v, w = np.array([-0.3, 0.15, 0.25]), np.array([-2.2, 0.3, -1.1]), np.array([5.0, -100.0, 8.0])
+    cold = R.solve_racket(p, v, w, (1.95, 0.1))
+    warm = R.solve_racket(p + [0, 0.003, 0.002], v, w, (1.95, 0.1), initial=cold)
+    again = R.solve_racket(p + [0, 0.003, 0.002], v, w, (1.95, 0.1))
+    assert cold.error < 1e-3 and warm.error < 1e-3
+    np.testing.assert_allclose(warm.normal, again.normal, atol=2e-4)
+    np.testing.assert_allclose(warm.v_paddle, again.v_paddle, atol=2e-3)
