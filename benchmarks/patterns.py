@@ -54,8 +54,8 @@ def subset(s: StrokeSet, idx) -> StrokeSet:
                      s.angular_velocities[idx], s.hit_times[idx], s.segment_ids[idx])
 
 
-def session_strokes(seed: int, n_strokes: int = 50) -> StrokeSet:
-    rec = simulate_session(n_strokes=n_strokes, seed=seed)
+def session_strokes(seed: int, n_strokes: int = 50, style: str = "backhand") -> StrokeSet:
+    rec = simulate_session(n_strokes=n_strokes, seed=seed, style=style)
     return resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
 
 
@@ -185,12 +185,19 @@ def main(argv=None) -> int:
             plot_explained_variance(full).savefig(args.figures / "explained_variance.png", dpi=110)
 
     print("\n== 2. generalisation to a held-out stroke's hitting point (phase-grid RMSE) ==")
-    s, loo = sessions[args.seeds[0]]
-    print(f"  simulated session seed {args.seeds[0]} ({len(loo['models'])} held-out strokes; targets: <= 15 mm, "
-          "<= 5 mm at the hit, >= 2x better than the shifted mean)")
-    print_generalisation("hitting position only", generalisation(s, loo["models"], full_state=False))
-    print_generalisation("full hitting state (position, orientation, velocity, motion interval, initial/final poses)",
-                         generalisation(s, loo["models"], full_state=True))
+    print("  targets: <= 15 mm, <= 5 mm at the hit, >= 2x better than the shifted mean")
+    forehand = session_strokes(args.seeds[0], style="forehand")
+    sessions_g = [(f"backhand session seed {seed}", *sessions[seed]) for seed in args.seeds]
+    sessions_g.append((f"forehand session seed {args.seeds[0]}", forehand,
+                       loo_models(forehand, range(0, len(forehand), max(1, len(forehand) // max(1, args.folds)))[
+                           :args.folds])))
+    for name, s, loo in sessions_g:
+        print(f"  simulated {name} ({len(loo['models'])} held-out strokes)")
+        print_generalisation("hitting position only", generalisation(s, loo["models"], full_state=False))
+        if name.startswith("backhand") and s is sessions[args.seeds[0]][0]:
+            print_generalisation("full hitting state (position, orientation, velocity, motion interval, "
+                                 "initial/final poses)", generalisation(s, loo["models"], full_state=True))
+    s = sessions[args.seeds[0]][0]
     fam = family_strokes(50, seed=0)
     print("  synthetic family whose shape depends on the hitting point (tests/patterns/test_patterns_family.py):")
     print_generalisation("hitting position only", generalisation(fam, loo_models(fam, range(0, 50, 2))["models"],
