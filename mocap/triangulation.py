@@ -16,7 +16,9 @@ import numpy as np
 
 from .pose import solve_spd
 
-_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-13)
+# cv2's fixed-point iteration gets within ~1e-13 in 10 steps on our lenses (at most 1e-9 in 5);
+# the Newton polish below then lands at float precision (the same to 2e-16 as 100 steps)
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 10, 1e-13)
 
 
 def undistort(camera, uv: np.ndarray) -> np.ndarray:
@@ -40,7 +42,7 @@ def undistort(camera, uv: np.ndarray) -> np.ndarray:
     if ok.any():
         src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
         out[ok] = cv2.undistortPoints(src, camera.K, camera.dist, None, None, criteria=_CRITERIA).reshape(-1, 2)
-        out[ok] = _polish(camera, out[ok], flat[ok])
+        out[ok] = _polish(camera, out[ok], flat[ok], iterations=3)
     return out.reshape(uv.shape)
 
 
@@ -253,8 +255,13 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
             np.subtract(Rrow[k], Jk, out=Jk)
             Jk *= s
         Jf = J.reshape(3, -1, N)
-        Jn = np.ascontiguousarray(Jf.transpose(2, 0, 1))       # (N,3,2C)
-        H = Jn @ np.swapaxes(Jn, 1, 2) + eye
+        # H = Jᵀ J from its 6 distinct entries, each a sum over long rows: faster here than a
+        # batched (3×2C)(2C×3) matmul per point (not so for the 6×6 pose normal matrices)
+        H = np.empty((N, 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                H[:, i, j] = H[:, j, i] = np.einsum("kn,kn->n", Jf[i], Jf[j])
+        H += eye
         g = np.einsum("jkn,kn->nj", Jf, r.reshape(-1, N))
         H[~ok] = np.eye(3)
         step = solve_spd(H, np.where(ok[:, None], g, 0.0))
@@ -443,8 +450,12 @@ def correspond(cameras, xy: np.ndarray, epipolar_gate: float = 2.0, reprojection
         pair_views = views
         views = np.where((views < 0) & close, best, views)
         # merge duplicates (same blob set)
-        key = np.concatenate([frame[:, None], views], 1)
-        _, first = np.unique(key, axis=0, return_index=True)
+        # one integer per (frame, blob set): views are -1..B-1, so base B + 1 digits (exact while
+        # F (B + 1)^C < 2^63); np.unique on rows (axis=0) is several times slower
+        key = frame.astype(np.int64)
+        for c in range(C):
+            key = key * (B + 1) + (views[:, c] + 1)
+        _, first = np.unique(key, return_index=True)
         first = np.sort(first)
         frame, views, pair_views = frame[first], views[first], pair_views[first]
         pts, m = gather(frame, views)
