@@ -49,9 +49,8 @@ def main():
     print(f"target {config.target} m, net clearance aimed at {config.net_height:.2f} m, hitting plane x = {config.hit_x} m, re-plan every {config.replan_period * 1000:.0f} ms "
           f"until {config.last_replan_lead * 1000:.0f} ms before the hit; paddle model fitted to pybullet: "
           f"e = {game.paddle_model.restitution:.3f}, mu = {game.paddle_model.friction:.2f}; setup {setup:.1f} s")
-    coarse = config.serve_coarse_dt
-    print("true serve: RK4 " + (f"{coarse * 1000:.0f} ms until 0.3 m before the hitting plane, then " if coarse else "")
-          + f"1 ms through the contact window; contact in pybullet at {config.physics_hz:.0f} Hz")
+    print(f"true flights: RK4 {config.serve_dt * 1000:g} ms (serve), {config.return_dt * 1000:g} ms (return after the "
+          f"contact window); contact in pybullet at {config.physics_hz:.0f} Hz")
     res = game.play(args.balls, seed=args.seed)
     game.close()
     s = res.summary()

@@ -491,6 +491,32 @@ def _over_table(p):
     return (p[:, 0] >= 0) & (p[:, 0] <= TABLE_LENGTH) & (np.abs(p[:, 1]) <= TABLE_WIDTH / 2)
 
 
+def _net_crossing(p0, v0, p1, v1, dt, r):
+    """Net-plane crossings inside one step of B balls that cross ``x = NET_X`` in it.
+
+    Returns the step fraction ``s (B,)``, the ball centre there ``(B, 3)`` (cubic Hermite of the
+    step) and whether the net stops the ball ``(B,)`` (centre below the net top + r, within the
+    posts, above the table's underside).
+    """
+    fx0, fx1 = p0[:, 0] - NET_X, p1[:, 0] - NET_X
+    s = _crossing_fraction(fx0, v0[:, 0], fx1, v1[:, 0], dt)
+    pc, _ = hermite(p0, v0, p1, v1, dt, s[:, None])
+    blocked = (pc[:, 2] < NET_HEIGHT + r) & (np.abs(pc[:, 1]) < NET_HALF_SPAN) & (pc[:, 2] > -r)
+    return s, pc, blocked
+
+
+def _net_first(p0, v0, p1, v1, dt, s_bounce, r):
+    """Mask (B,) of balls bouncing at step fraction ``s_bounce (B,)`` that the net stops earlier in
+    the same step (a ball hitting the net just above the table: the bounce must not be recorded)."""
+    fx0, fx1 = p0[:, 0] - NET_X, p1[:, 0] - NET_X
+    first = (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
+    if first.any():
+        j = np.flatnonzero(first)
+        s, _, blocked = _net_crossing(p0[j], v0[j], p1[j], v1[j], dt, r)
+        first[j] = blocked & (s <= s_bounce[j])
+    return first
+
+
 def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFAULT_BALL,
         t0: float = 0.0, table: bool = True, net: bool = True, stop_x: float | None = None,
         until_bounce: bool = False) -> Flight:
@@ -555,6 +581,8 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                 h1 = (s * dt)[:, None]
                 pe, ve = _rk4_field(p[idx], v[idx], field_.subset(idx), h1)
                 ok = _over_table(pe)
+                if net:                         # the net first if it stops the ball earlier in the step
+                    ok &= ~_net_first(p[idx], v[idx], p1[idx], v1[idx], dt, s, r)
                 idx, pe, ve, h1 = idx[ok], pe[ok], ve[ok], h1[ok]
                 if len(idx):
                     vo, wo = table_bounce(ve, w[idx], params)
@@ -581,9 +609,7 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                 crossing &= live
             if crossing.any():
                 idx = np.flatnonzero(crossing)
-                s = _crossing_fraction(fx0[idx], v[idx, 0], fx1[idx], v1[idx, 0], dt)
-                pc, _ = hermite(p[idx], v[idx], p1[idx], v1[idx], dt, s[:, None])
-                blocked = (pc[:, 2] < NET_HEIGHT + r) & (np.abs(pc[:, 1]) < NET_HALF_SPAN) & (pc[:, 2] > -r)
+                s, pc, blocked = _net_crossing(p[idx], v[idx], p1[idx], v1[idx], dt, r)
                 for j in np.flatnonzero(blocked):
                     b = idx[j]
                     status[b] = NET

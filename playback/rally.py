@@ -278,69 +278,91 @@ def _trajectory_from_pose(t, p, q) -> Trajectory:
 
 #: the true serve is integrated until the ball is this far (m) past the hitting plane (towards -x)
 SERVE_STOP_PAST_HIT = 0.30
-#: the true serve is integrated with the coarse step until the ball is this far (m) before the
-#: hitting plane (well before the contact window), with the fine step from there on
-SERVE_FINE_BEFORE_HIT = 0.30
 
 
 def _serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: float | None,
-                  coarse_dt: float | None = None, fine_x: float | None = None):
-    """The true flight of a one-ball serve: RK4 steps of ``coarse_dt`` until the ball is at
-    ``x < fine_x`` moving towards -x, then of ``dt`` until it is at ``x < stop_x``.
+                  clock_dt: float = 1e-3):
+    """The true flight of a one-ball serve: RK4 steps of ``dt`` until the ball is at ``x < stop_x``
+    moving towards -x.
 
     Parameters
     ----------
     serve : playback.pitcher.Serves
         One ball.
     duration : float
-        The grid ends at ``dt * ceil(duration / dt)`` (s) after the serve.
-    dt, coarse_dt : float
-        Fine and coarse RK4 steps (s); no coarse part if ``coarse_dt`` or ``fine_x`` is None.
-    stop_x, fine_x : float or None
-        Planes (m, table frame) ending the fine integration and the coarse part.
+        The grid ends at ``clock_dt * ceil(duration / clock_dt)`` (s) after the serve.
+    dt : float
+        RK4 step (s). The flight is smooth between the bounce (located inside its step) and the
+        hit, so 5 ms gives positions within 0.01 um and velocities within 0.1 um/s of the 1 ms
+        integration (``tests/playback/test_rally.py``).
+    stop_x : float or None
+        Plane (m, table frame) ending the integration.
+    clock_dt : float
+        Spacing (s) of the grid the flight is held on after the stop.
 
     Returns
     -------
     flight : Flight
-        On a non-uniform grid: the coarse part, the fine part, then the rest of the full grid
-        ``dt * arange(ceil(duration / dt) + 1)`` holding the ball at its last position with zero
-        velocity (as for a stopped ball). The grid keeps its full length because the tracker's frame
-        clock (and so its random draws) depends on it; frames after the hit are discarded by the
-        tracker anyway.
-    t_fine : (float, float)
-        Start and end (s) of the part integrated with the fine step.
+        The integrated part, then the rest of the grid ``clock_dt * arange(ceil(duration / clock_dt) + 1)``
+        holding the ball at its last position with zero velocity (as for a stopped ball). The grid
+        keeps its full length because the tracker's frame clock (and so its random draws) depends
+        on it; frames after the hit are discarded by the tracker anyway.
+    t_end : float
+        End (s) of the integrated part.
     """
-    steps = int(np.ceil(duration / dt - 1e-9))
-    t_full = dt * np.arange(steps + 1)
-    if coarse_dt is None or fine_x is None:
-        fl = serve.fly(duration, dt=dt, params=params, stop_x=stop_x)
-        t_fine = float(fl.t[0])
-    else:
-        first = serve.fly(duration, dt=coarse_dt, params=params, stop_x=fine_x)
-        t_fine = float(first.t[-1])
-        if first.status[0] != FLYING or t_fine >= t_full[-1]:
-            fl = first
-        else:
-            second = fly(first.p[:, -1], first.v[:, -1], first.w[:, -1], t_full[-1] - t_fine, dt=dt,
-                         params=params, t0=t_fine, stop_x=stop_x)
-            off = len(first.t) - 1
-            bounces = {key: np.concatenate([first.bounces[key], second.bounces[key] + (off if key == "step" else 0)])
-                       for key in first.bounces}
-            stops = {key: np.concatenate([first.stops[key], second.stops[key]]) for key in first.stops}
-            cat = lambda a, b: np.concatenate([a, b[:, 1:]], axis=1)
-            fl = Flight(np.concatenate([first.t, second.t[1:]]), cat(first.p, second.p), cat(first.v, second.v),
-                        cat(first.w, second.w), second.status, bounces, stops)
+    steps = int(np.ceil(duration / clock_dt - 1e-9))
+    t_full = clock_dt * np.arange(steps + 1)
+    fl = serve.fly(t_full[-1], dt=dt, params=params, stop_x=stop_x)
     t_end = float(fl.t[-1])
+    if t_end > t_full[-1] - 1e-9:                   # integrated to the end: the clock grid's end
+        fl.t[-1] = t_full[-1]
+        return fl, t_end
     tail = t_full[t_full > t_end + 1e-9]
-    if not len(tail):
-        return fl, (t_fine, t_end)
 
     def hold(a, fill=None):
         rest = np.repeat(a[:, -1:], len(tail), axis=1) if fill is None else np.full((len(a), len(tail), 3), fill)
         return np.concatenate([a, rest], axis=1)
 
     return (Flight(np.concatenate([fl.t, tail]), hold(fl.p), hold(fl.v, 0.0), hold(fl.w), fl.status, fl.bounces,
-                   fl.stops), (t_fine, t_end))
+                   fl.stops), t_end)
+
+
+def _stitch(plans, t: np.ndarray):
+    """The desired paddle poses at times ``t`` from the successive plans of one ball.
+
+    The first plan holds until the second's re-plan time; each later plan is blended in from its
+    re-plan time to its predicted hit by a quintic smoothstep (zero velocity and acceleration
+    change at the re-plan instant), positions linearly and orientations along the geodesic, and
+    holds from the hit on.
+
+    Parameters
+    ----------
+    plans : list of (StrokePattern, float, float, float)
+        ``(plan, t_start, t_replan, t_hit)``: the plan with its stroke-relative time origin
+        ``t_start``, the time (s) it was made and its predicted hitting time.
+    t : ndarray, shape (N,)
+        Times (s), increasing.
+
+    Returns
+    -------
+    P : ndarray, shape (N, 3)
+        Paddle positions (m), table frame.
+    Q : ndarray, shape (N, 4)
+        Paddle orientations ``[w,x,y,z]`` paddle → table.
+    """
+    first, t_start = plans[0][0], plans[0][1]
+    tr = first.evaluate(t - t_start)
+    P, Q = tr.p, tr.q
+    for new, t_start, t_replan, t_hit in plans[1:]:
+        i = int(np.searchsorted(t, t_replan, side="right"))     # the blend is 0 up to the re-plan time
+        if i >= len(t):
+            continue
+        tr = new.evaluate(t[i:] - t_start)
+        b = _smoothstep(t[i:], t_replan, t_hit)[:, None]
+        P[i:] = P[i:] + b * (tr.p - P[i:])
+        dq = quat.log(quat.multiply(tr.q, quat.conjugate(Q[i:])))
+        Q[i:] = quat.normalize(quat.multiply(quat.exp(b * dq), Q[i:]))
+    return P, Q
 
 
 # ----------------------------------------------------------------------------- the rally
@@ -376,9 +398,12 @@ class RallyConfig:
     pattern_candidates : int
         The stroke pattern is chosen among this many nearest (by hitting point) as the one whose
         first plan leaves the workspace least (1 = the nearest).
-    serve_coarse_dt : float or None
-        RK4 step (s) of the true serve's flight until it is 0.3 m before the hitting plane (None:
-        the 1 ms step throughout); from there through the contact window the step is 1 ms.
+    serve_dt : float
+        RK4 step (s) of the true serve's flight (see :func:`_serve_flight`: within 0.01 um of the
+        1 ms integration).
+    return_dt : float
+        RK4 step (s) of the true flight of the returned ball after the contact window (its landing
+        within 0.01 um of the 1 ms integration, ``tests/playback/test_rally.py``).
     """
 
     target: tuple = (1.95, 0.0)
@@ -393,7 +418,8 @@ class RallyConfig:
     weighting: str = "limits"
     min_observations: int = 12
     pattern_candidates: int = 3
-    serve_coarse_dt: float | None = 4e-3
+    serve_dt: float = 5e-3
+    return_dt: float = 5e-3
 
 
 @dataclass
@@ -440,6 +466,7 @@ class Rally:
         self.paddle_model = paddle_model or calibrate_paddle(self.contact)
         self._hits = np.array([p.evaluate(np.array([p.hit_time])).p[0] for p in self.patterns])
         self._faces = [hitting_face(p) for p in self.patterns]
+        self._hit_velocities = [p.evaluate(np.array([p.hit_time])).v[0] for p in self.patterns]
         self._dynamics_arm = None                      # the arm clone running the replays' dynamics
 
     def close(self):
@@ -460,7 +487,7 @@ class Rally:
         pattern)."""
         cfg = self.config
         pattern, face = self.patterns[k], self._faces[k]
-        hv = pattern.evaluate(np.array([pattern.hit_time])).v[0]
+        hv = self._hit_velocities[k]
         speed0 = np.linalg.norm(hv)
         if sol is None:
             sol = self._racket(pred, initial)
@@ -533,8 +560,7 @@ class Rally:
         """Play one served ball (a one-ball :class:`~playback.pitcher.Serves`)."""
         cfg, prm = self.config, self.params
         rng = np.random.default_rng(seed)
-        fl, t_fine = _serve_flight(serve, 1.4, 1e-3, prm, cfg.hit_x - SERVE_STOP_PAST_HIT, cfg.serve_coarse_dt,
-                                   cfg.hit_x + SERVE_FINE_BEFORE_HIT)
+        fl, t_flown = _serve_flight(serve, 1.4, cfg.serve_dt, prm, cfg.hit_x - SERVE_STOP_PAST_HIT)
         tb, _ = fl.first_bounce(x_max=NET_X)
         th, ph, vh = fl.crossing(cfg.hit_x, after=tb)
         row = {"ball": index, "hit": 0, "returned": 0, "land_x": np.nan, "land_y": np.nan,
@@ -551,8 +577,9 @@ class Rally:
         clock = {"predict": 0.0, "plan": 0.0, "replay": 0.0, "contact": 0.0}
         tic = time.perf_counter
         t_now = avail[0] if len(avail) else np.inf
-        t0 = start_pose = grid = P = Q = None
+        t0 = start_pose = grid = None
         k = None
+        stitch = []                                     # (plan, t0, re-plan time, predicted hit)
         last_pred = last_sol = None
         while t_now < t_hit_true:
             sel = avail <= t_now
@@ -589,14 +616,8 @@ class Rally:
                         start_pose = new.pose("start")
                         end = t0 + new.duration + 0.5
                         grid = t0 + np.arange(int(np.ceil((end - t0) * cfg.rate_hz)) + 1) / cfg.rate_hz
-                        tr = new.evaluate(grid - t0)
-                        P, Q = tr.p, tr.q
-                    else:
-                        tr = new.evaluate(grid - t0)
-                        b = _smoothstep(grid, t_now, pred.t_hit)[:, None]
-                        P = P + b * (tr.p - P)
-                        dq = quat.log(quat.multiply(tr.q, quat.conjugate(Q)))
-                        Q = quat.normalize(quat.multiply(quat.exp(b * dq), Q))
+                    # the plans are stitched (blended) once, over the replayed part of the grid
+                    stitch.append((new, t0, float(t_now), pred.t_hit))
                     plans.append({"t": float(t_now), "t_hit": pred.t_hit, "p_hit": pred.p_hit.copy(),
                                   "normal": sol.normal, "speed": float(np.linalg.norm(sol.v_paddle)),
                                   "predicted_landing": sol.landing})
@@ -616,26 +637,35 @@ class Rally:
         row["pred_err_m"] = float(np.linalg.norm(last_pred.p_hit - p_hit_true))
         row["pred_err_s"] = float(last_pred.t_hit - t_hit_true)
         c0 = tic()
-        # the arm is replayed up to just after the contact window: the rest of the follow-through
-        # (planned, smooth) cannot change the ball
-        keep = grid <= last_pred.t_hit + cfg.contact_window + 0.05
-        rep = self._replay(grid[keep], P[keep], Q[keep])
+        # the arm is replayed up to just after the contact window (two control periods past it, so
+        # the commands and the arm's motion through the window are those of a longer replay: the
+        # control loop is causal); the rest of the follow-through cannot change the ball
+        ta, tb_ = last_pred.t_hit - cfg.contact_window, last_pred.t_hit + cfg.contact_window
+        keep = grid <= tb_ + 2.0 / cfg.rate_hz + 1e-9
+        P, Q = _stitch(stitch, grid[keep])
+        rep = self._replay(grid[keep], P, Q)
         clock["replay"] += tic() - c0
         c0 = tic()
-        # actual paddle twist from the joint velocities (J q̇)
-        J = np.stack([self.arm.jacobian(q) for q in rep.q])
-        twist = np.einsum("nij,nj->ni", J, rep.qd if rep.qd is not None else np.gradient(rep.q, rep.t, axis=0))
-        ta, tb_ = last_pred.t_hit - cfg.contact_window, last_pred.t_hit + cfg.contact_window
-        if not t_fine[0] <= ta < t_fine[1]:             # (never with sane predictions) the whole flight
-            fl = serve.fly(1.4, dt=1e-3, params=prm)    # at the fine step
+        # actual paddle twist from the joint velocities (J q̇) at the samples the contact simulation
+        # interpolates (those around the contact window)
+        i0 = max(int(np.searchsorted(rep.t, ta, side="right")) - 2, 0)
+        i1 = min(int(np.searchsorted(rep.t, tb_, side="right")) + 2, len(rep.t))
+        win = slice(i0, i1)
+        qd = rep.qd if rep.qd is not None else np.gradient(rep.q, rep.t, axis=0)
+        J = np.stack([self.arm.jacobian(q) for q in rep.q[win]])
+        twist = np.einsum("nij,nj->ni", J, qd[win])
+        if ta >= t_flown:                               # (never with sane predictions) the whole flight
+            fl = serve.fly(1.4, dt=cfg.serve_dt, params=prm)
         p0, v0 = fl.state_at(np.array([ta]))
         w0 = fl.w[0, np.searchsorted(fl.t, ta)]
-        res = self.contact.run(rep.t, rep.p, rep.quat, twist[:, :3], twist[:, 3:], p0[0, 0], v0[0, 0], w0, ta, tb_)
+        res = self.contact.run(rep.t[win], rep.p[win], rep.quat[win], twist[:, :3], twist[:, 3:], p0[0, 0], v0[0, 0],
+                               w0, ta, tb_)
         clock["contact"] += tic() - c0
         row["hit"] = int(res["contact"])
         t_end = tb_
         if res["contact"]:
-            after = fly(res["p"], res["v"], res["w"], 2.0, dt=2e-3, params=prm, t0=res["t"], until_bounce=True)
+            after = fly(res["p"], res["v"], res["w"], 2.0, dt=cfg.return_dt, params=prm, t0=res["t"],
+                        until_bounce=True)
             tl, pl = after.first_bounce()
             t_end = after.t[-1]
             if np.isfinite(tl[0]):

@@ -151,3 +151,14 @@ def test_crossing_fraction_is_the_hermite_root(f0, f1, a0, a1, h):
     np.testing.assert_allclose(got, s, rtol=0, atol=1e-12)
     value, _ = B.hermite(f0, df0, f1, df1, h, got)
     np.testing.assert_allclose(value, 0.0, atol=1e-12)
+
+
+def test_a_ball_stopped_by_the_net_just_above_the_table_does_not_bounce_in_the_same_step():
+    """Net and table reached within one step: the earlier event (the net) wins at any step size."""
+    p, v, w = [-0.368, 0.070, 0.285], [4.2045, -0.6846, 1.7756], [-49.41, 7.16, -68.60]
+    ref = B.fly(p, v, w, 2.0, dt=1e-3, until_bounce=True)
+    assert ref.status[0] == B.NET and not len(ref.bounces["t"]) and ref.stops["p"][0, 2] < 0.03
+    for dt in (5e-3, 1e-2):
+        fl = B.fly(p, v, w, 2.0, dt=dt, until_bounce=True)
+        assert fl.status[0] == B.NET and not len(fl.bounces["t"])
+        np.testing.assert_allclose(fl.stops["p"], ref.stops["p"], atol=1e-7)

@@ -115,24 +115,69 @@ def test_rally_command_writes_csv_summary_and_figure(tmp_path, capsys):
     assert (out / "rally.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_serve_flight_truncated_and_coarse_parts_agree_with_the_full_1ms_flight():
+def test_serve_flight_truncated_and_at_its_step_agrees_with_the_full_1ms_flight():
     from playback.pitcher import Pitcher
 
     serves = Pitcher().serve(3, seed=4)
-    stop_x, fine_x = RL.HIT_X - RL.SERVE_STOP_PAST_HIT, RL.HIT_X + RL.SERVE_FINE_BEFORE_HIT
+    stop_x = RL.HIT_X - RL.SERVE_STOP_PAST_HIT
+    cfg = RL.RallyConfig()
     for i in range(3):
         s = serves.subset(slice(i, i + 1))
         full = s.fly(1.4, dt=1e-3)
         # the truncated 1 ms flight: the same numbers up to the stop, the full grid kept
-        cut, (t0, t1) = RL._serve_flight(s, 1.4, 1e-3, RL.DEFAULT_BALL, stop_x)
+        cut, t1 = RL._serve_flight(s, 1.4, 1e-3, RL.DEFAULT_BALL, stop_x)
         assert cut.t[-1] == full.t[-1] and len(cut.t) == len(full.t) and t1 < 1.0
         m = full.t <= t1
         np.testing.assert_array_equal(cut.p[:, m], full.p[:, m])
         np.testing.assert_array_equal(cut.v[:, cut.t > t1], 0.0)
-        # coarse (4 ms) until 0.3 m before the hitting plane, 1 ms through the hit
-        mixed, (f0, f1) = RL._serve_flight(s, 1.4, 1e-3, RL.DEFAULT_BALL, stop_x, 4e-3, fine_x)
-        assert mixed.t[-1] == full.t[-1] and f1 == pytest.approx(t1, abs=2e-3)
+        # at the rally's step: the grid still ends where the tracker's clock expects it
+        fl, t2 = RL._serve_flight(s, 1.4, cfg.serve_dt, RL.DEFAULT_BALL, stop_x)
+        assert fl.t[-1] == full.t[-1] and t2 == pytest.approx(t1, abs=cfg.serve_dt)
         th, ph, vh = full.crossing(RL.HIT_X, after=full.first_bounce()[0])
-        th2, ph2, vh2 = mixed.crossing(RL.HIT_X, after=mixed.first_bounce()[0])
-        assert f0 < th2[0] - 0.04 and th2[0] + 0.04 < f1          # the contact window is in the 1 ms part
+        th2, ph2, vh2 = fl.crossing(RL.HIT_X, after=fl.first_bounce()[0])
         assert abs(th2[0] - th[0]) < 1e-9 and np.abs(ph2 - ph).max() < 1e-8 and np.abs(vh2 - vh).max() < 1e-7
+        # the tracker's truth and the contact simulation's start state (state_at) on the flight
+        tq = np.linspace(0.0, th[0] + 0.04, 400)
+        p1, v1 = full.state_at(tq)
+        p2, v2 = fl.state_at(tq)
+        assert np.abs(p2 - p1).max() < 1e-8 and np.abs(v2 - v1).max() < 1e-6
+
+
+def test_return_flight_step_lands_where_the_1ms_flight_does():
+    from playback.ball import fly
+
+    cfg = RL.RallyConfig()
+    rng = np.random.default_rng(8)
+    p = np.column_stack([rng.uniform(-0.4, -0.1, 20), rng.uniform(-0.3, 0.3, 20), rng.uniform(0.15, 0.45, 20)])
+    v = np.column_stack([rng.uniform(3.5, 6, 20), rng.uniform(-1, 1, 20), rng.uniform(0.5, 2.5, 20)])
+    w = rng.normal(0, 50, (20, 3))
+    ref = fly(p, v, w, 2.0, dt=1e-3, until_bounce=True)
+    got = fly(p, v, w, 2.0, dt=cfg.return_dt, until_bounce=True)
+    (t1, p1), (t2, p2) = ref.first_bounce(), got.first_bounce()
+    assert np.isfinite(t1).sum() >= 10                       # most land (others: net, long)
+    np.testing.assert_array_equal(np.isfinite(t1), np.isfinite(t2))
+    np.testing.assert_allclose(p2, p1, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(t2, t1, rtol=0, atol=1e-9)
+
+
+def test_stitch_equals_the_running_blend_over_the_whole_grid(patterns):
+    """The plans stitched once over the replayed samples equal the re-plan-by-re-plan blend of the
+    whole grid (the former running update) there."""
+    pat = patterns.patterns[0]
+    plans = [(RL.transform_pattern(pat, quat.exp(np.array([0.0, 0.0, a])), s), 0.1, tr, th)
+             for a, s, tr, th in ((0.0, 1.0, 0.1, 0.62), (0.05, 1.05, 0.25, 0.61), (-0.03, 0.97, 0.41, 0.615))]
+    grid = 0.1 + np.arange(300) / 200.0
+    P = Q = None
+    for new, t0, t_replan, t_hit in plans:
+        tr = new.evaluate(grid - t0)
+        if P is None:
+            P, Q = tr.p, tr.q
+            continue
+        b = RL._smoothstep(grid, t_replan, t_hit)[:, None]
+        P = P + b * (tr.p - P)
+        Q = quat.normalize(quat.multiply(quat.exp(b * quat.log(quat.multiply(tr.q, quat.conjugate(Q)))), Q))
+    keep = grid <= 0.7
+    P2, Q2 = RL._stitch(plans, grid[keep])
+    np.testing.assert_allclose(P2, P[keep], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(Q2, Q[keep], rtol=0, atol=1e-12)
+    assert np.abs(P[keep] - plans[0][0].evaluate(grid[keep] - 0.1).p).max() > 1e-3    # the blends act
