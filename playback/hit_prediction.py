@@ -26,10 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .ball import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams, fly, hermite, integrate_free
+from .arm import cross
 from .ball_tracking import EMAFilter, detect_bounce
 
 HIT_X = -0.30
 """Default hitting plane x (m), table frame."""
+_UP = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass
@@ -334,6 +336,12 @@ class DragAwarePredictor:
         rms : float
             RMS residual (m).
         """
+        theta = self._fit(t, p, spin_prior, spin_sd)
+        pos = self._model(theta[None], t, t[0])[0]
+        return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
+
+    def _fit(self, t: np.ndarray, p: np.ndarray, spin_prior=None, spin_sd: float | None = None) -> np.ndarray:
+        """:meth:`fit_state`'s ``theta`` (9,) without the residual (the predictions do not use it)."""
         t0 = t[0]
         s = t - t0
         order = 2 if len(t) >= 4 else 1
@@ -349,9 +357,9 @@ class DragAwarePredictor:
         # prior on the spin in a basis aligned with the velocity: the component along v has no
         # Magnus effect in flight and is held by the tighter axial prior
         e1 = v0 / max(np.linalg.norm(v0), 1e-9)
-        e2 = np.cross(e1, [0.0, 0.0, 1.0])
+        e2 = cross(e1, _UP)
         e2 = e2 / np.linalg.norm(e2) if np.linalg.norm(e2) > 1e-9 else np.array([0.0, 1.0, 0.0])
-        basis = np.stack([e1, e2, np.cross(e1, e2)])
+        basis = np.stack([e1, e2, cross(e1, e2)])
         axial = self.axial_spin_sd if spin_prior is None else sd
         Wp = self.noise * np.diag([1 / axial, 1 / sd, 1 / sd]) @ basis
         for _ in range(self.iterations):
@@ -369,8 +377,7 @@ class DragAwarePredictor:
             if np.abs(step[:6]).max() < 1e-6:
                 break
         self._warm = (t0, theta.copy())
-        pos = self._model(theta[None], t, t0)[0]
-        return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
+        return theta
 
     def _forward(self, theta, t0, phase):
         """Integrate ``theta`` from ``t0`` (through the bounce in phase 1) to the plane: (t, p, v, w) or None."""
@@ -398,22 +405,22 @@ class DragAwarePredictor:
             if len(pre_t) >= self.min_points:
                 if key not in self._cache:
                     keep = pre_t >= pre_t[-1] - self.window
-                    theta, _ = self.fit_state(pre_t[keep], pre_p[keep])
+                    theta = self._fit(pre_t[keep], pre_p[keep])
                     fl = fly(theta[None, :3], theta[None, 3:6], theta[None, 6:9], 1.0, dt=self.dt,
                              params=self.params, t0=pre_t[keep][0], net=False, until_bounce=True)
                     self._cache = {key: fl.w[0, -1]}
                 spin_prior = self._cache[key]
             t2, p2 = t[kb:], p[kb:]
             keep = t2 >= t2[-1] - self.window
-            theta, _ = self.fit_state(t2[keep], p2[keep], spin_prior=spin_prior,
-                                      spin_sd=self.post_spin_sd if spin_prior is not None else None)
+            theta = self._fit(t2[keep], p2[keep], spin_prior=spin_prior,
+                              spin_sd=self.post_spin_sd if spin_prior is not None else None)
             res = self._forward(theta, t2[keep][0], 2)
             phase = 2
         else:
             if len(pre_t) < self.min_points:
                 return None
             keep = pre_t >= pre_t[-1] - self.window
-            theta, _ = self.fit_state(pre_t[keep], pre_p[keep])
+            theta = self._fit(pre_t[keep], pre_p[keep])
             res = self._forward(theta, pre_t[keep][0], 1)
             phase = 1
         if res is None:

@@ -510,27 +510,28 @@ class Rally:
                              duration=hit_rel + post)
         return new, sol
 
-    def _choose_pattern(self, pred, t0: float) -> int:
+    def _choose_pattern(self, pred, t0: float):
         """Among the ``pattern_candidates`` patterns whose hitting points are nearest the prediction,
         the one whose first plan leaves the arm's workspace least (samples that
         :func:`playback.replay.clip_to_workspace` would move, at 100 Hz); ties go to the nearest.
 
-        Returns the pattern index and the cold-started racket solution for ``pred`` if one was
-        solved (None otherwise): the first plan, also cold-started for the same prediction, reuses
-        it instead of solving it again."""
+        Returns the pattern index, the cold-started racket solution for ``pred`` if one was solved
+        (None otherwise) and the chosen pattern's plan for it (the first plan: ``_plan(k, pred, t0,
+        None, sol=sol)``; None if not made): the first plan, also cold-started for the same
+        prediction, reuses them instead of making them again."""
         from .replay import clip_to_workspace
 
         order = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
         order = order[:max(1, self.config.pattern_candidates)]
         if len(order) == 1:
-            return int(order[0]), None
+            return int(order[0]), None, None
         try:
             sol = self._racket(pred)
         except (ValueError, np.linalg.LinAlgError):
-            return int(order[0]), None
+            return int(order[0]), None, None
         if not np.isfinite(sol.error):
-            return int(order[0]), sol
-        best, best_score = int(order[0]), np.inf
+            return int(order[0]), sol, None
+        best, best_score, best_plan = int(order[0]), np.inf, None
         for k in order:
             try:
                 new, _ = self._plan(int(k), pred, t0, None, sol=sol)
@@ -540,8 +541,8 @@ class Rally:
             _, mask = clip_to_workspace(new.evaluate(t), self.arm)
             score = int(mask.sum())
             if score < best_score:
-                best, best_score = int(k), score
-        return best, sol
+                best, best_score, best_plan = int(k), score, new
+        return best, sol, best_plan
 
     def _replay(self, grid, P, Q):
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
@@ -596,16 +597,19 @@ class Rally:
                 if t0 is None:
                     t0 = float(t_now)
                     c0 = tic()
-                    k, first_sol = self._choose_pattern(pred, t0)
+                    k, first_sol, first_plan = self._choose_pattern(pred, t0)
                     clock["plan"] += tic() - c0
                 else:
-                    first_sol = None
+                    first_sol = first_plan = None
                 c0 = tic()
                 new = sol = None
                 for initial in ((last_sol, None) if last_sol is not None else (None,)):
                     try:                                # warm start; cold start if that fails
-                        new, sol = self._plan(k, pred, t0, start_pose, initial=initial,
-                                              sol=first_sol if initial is None else None)
+                        if initial is None and first_plan is not None:
+                            new, sol = first_plan, first_sol        # the pattern choice's plan
+                        else:
+                            new, sol = self._plan(k, pred, t0, start_pose, initial=initial,
+                                                  sol=first_sol if initial is None else None)
                     except (ValueError, np.linalg.LinAlgError):
                         new = None
                     if new is not None and np.isfinite(sol.error):
