@@ -77,7 +77,8 @@ def main():
     print(f"  speed: {res.simulated_time:.1f} s of ball time (serve to landing) in {res.wall_time:.1f} s wall / "
           f"{res.cpu_time:.1f} s CPU = {s['real_time_factor']:.2f}x real time by the wall clock, "
           f"{s['real_time_factor_cpu']:.2f}x by CPU time (target >= 5x; rough, shared machine)")
-    print("  compute split: " + ", ".join(f"{k} {100 * v / res.wall_time:.0f} %" for k, v in clock.items()))
+    print("  CPU split: " + ", ".join(f"{k} {100 * v / res.cpu_time:.0f} %" for k, v in clock.items())
+          + f", other (serve and return flights, tracker, stitching) {100 * (1 - sum(clock.values()) / res.cpu_time):.0f} %")
     reasons = [b.detail.get("reason") for b in res.balls if b.detail.get("reason")]
     if reasons:
         print(f"  balls not played: {len(reasons)} ({', '.join(sorted(set(reasons)))})")

@@ -575,8 +575,8 @@ class Rally:
         frame = 1.0 / self.tracker.rate_hz
         # decision times: from the first frame available on, every replan_period
         plans = []
-        clock = {"predict": 0.0, "plan": 0.0, "replay": 0.0, "contact": 0.0}
-        tic = time.perf_counter
+        clock = {"predict": 0.0, "plan": 0.0, "replay": 0.0, "contact": 0.0}     # CPU time (s) by phase
+        tic = time.process_time
         t_now = avail[0] if len(avail) else np.inf
         t0 = start_pose = grid = None
         k = None
