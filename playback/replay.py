@@ -263,52 +263,154 @@ class IKController:
         return q_next, (q_next - q) / dt, p, R, limited
 
     def solve_pose(self, p_des, R_des, q0=None, iterations: int = 600, tol: float = 1e-9,
-                   stall: float = 1e-4):
+                   xtol: float = 1e-7):
         """Start posture for a pose: joint angles (7,) reaching (``p_des``, ``R_des``).
 
-        Damped pseudo-inverse steps on the pose error from ``q0`` (default :data:`READY_POSE`),
-        with a null-space descent of the Chan–Dubey criterion H and the body criterion P (the same
-        for every weighting mode, so replays with different W start from the same posture).
-        Stops after ``iterations`` steps, once the pose error is below ``tol`` with a null-space
-        step below 1e-6 rad, or once the descent has stalled: over 10 steps the pose error has not
-        decreased (relative 1e-7) and no joint has moved by ``stall`` (rad) or more.
+        Follows the controller's weighting mode: with W = I (``"identity"``) it is plain damped
+        least-squares IK from the seed, no secondary criterion; the weighted modes (``"limits"``,
+        ``"full"``) start from a posture that also lowers C = H + P, H the Chan–Dubey joint-limit
+        criterion and P the body criterion of :mod:`playback.weighting` (the start posture of both
+        weighted modes keeps clear of the body; they differ in the tracking weights).
+
+        1. **reach**: steps Δq = J⁺(½e) on the pose error e (6,) (J⁺ = Jᵀ(JJᵀ + 10⁻⁶I)⁻¹) from ``q0``
+           (default :data:`READY_POSE`) until |e| < 10⁻³ or e has fallen by less than 1 % over 10
+           steps (an unreachable pose); weighted modes add −0.05 N∇C (at most 0.05 rad per joint,
+           N the exact null-space projector of J), so the arm is steered away from limits and body
+           on its way;
+        2. **polish**: Newton steps Δq = J⁺e while |e| at least halves, until |e| < ``tol``;
+        3. **self-motion** (weighted modes): Δq = J⁺e − α N∇C (null-space part at most 0.05 rad per
+           joint) with a backtracking gain α, followed by Newton steps back onto the pose (|e| ≤
+           max(10⁻⁸, |e| at the start of this phase)): the move is taken only if it lowers C, then α
+           grows 1.5×; otherwise it is undone and α halved (so the descent cannot oscillate).  The
+           first step moves one joint 0.05 rad; it ends once the next null-space step is below
+           ``xtol`` rad (or the null space is empty); then step 2 again.
+
+        Every step is at most 0.1 rad per joint and stops where a joint reaches its bound 0.02 rad
+        inside the limits; a joint at its bound that the step pushes outwards is held and the
+        others solve the pose.  At most ``iterations`` kinematics evaluations in all;
+        ``pose_iterations_`` reports how many were used, ``pose_rejections_`` the undone
+        self-motion steps.
         """
         arm = self.arm
-        q = np.array(READY_POSE if q0 is None else q0, dtype=float)
-        limits = JointLimitWeighting(arm.lower, arm.upper)
+        mode = self.weighting.mode
+        limits = JointLimitWeighting(arm.lower, arm.upper) if mode != "identity" else None
         # body contacts carried with the links between pybullet queries (a query after every 1 cm
-        # of possible arm motion; the descent's last steps are far smaller)
-        body = BodyCollisionWeighting(arm, tolerance=0.01)
+        # of possible arm motion; the descent's last steps are far smaller), with the weighting's
+        # influence distance. C = H + P: P at full weight (the weighting's gain 0.05 on P made the
+        # rally's start postures closer to the body and its returns worse, 76 vs 78 of 80 balls)
+        body = (BodyCollisionWeighting(arm, influence=self.weighting.body.influence, tolerance=0.01)
+                if mode != "identity" else None)
         lo, hi = arm.lower + 0.02, arm.upper - 0.02
-        eye6, eye7 = 1e-6 * np.eye(6), np.eye(7)
-        # stall test: the last `window` postures and pose errors (ring buffers)
-        window = 10
-        q_hist = np.empty((window, 7))
-        e_hist = np.empty(window)
-        for it in range(iterations):
+        eye6 = 1e-6 * np.eye(6)
+
+        def evaluate(q):
             p, R, J, origins, axes = arm.kinematics(q)
             e = np.concatenate([p_des - p, rotation_error(R_des, R)])
-            e_norm = math.sqrt(e @ e)
-            slot = it % window
-            if it >= window:
-                # stalled: over the last `window` steps the pose error has not improved (relative
-                # 1e-7) and no joint has moved more than `stall` rad — the descent has reached its
-                # fixed point (a pose error left by a clamped joint or an unreachable target stays)
-                if (e_norm >= e_hist[slot] * (1.0 - 1e-7) and
-                        np.abs(q - q_hist[slot]).max() < stall):
+            if limits is None:
+                return e, math.sqrt(e @ e), J, 0.0, None
+            C, g = limits.criterion(q), limits.gradient(q)
+            if body is not None:
+                g = g + body.gradient(q, origins, axes, arm.last_transforms_)
+                C += body.criterion_
+            return e, math.sqrt(e @ e), J, C, g
+
+        def task_step(q, J, e, gain, g=None, alpha=0.0, cap=0.05):
+            """DLS step on the pose error, with the null-space step −α N g if ``g`` is given
+            (at most ``cap`` rad per joint); joints at a bound the step pushes outwards are held
+            (up to 3 rounds). Returns (dq (7,), null-space part (7,))."""
+            free = np.ones(7, dtype=bool)
+            null = np.zeros(7)
+            for _ in range(3):
+                Jf = J[:, free]
+                Jp = Jf.T @ np.linalg.inv(Jf @ Jf.T + eye6)
+                dq = np.zeros(7)
+                dq[free] = Jp @ (gain * e)
+                null = np.zeros(7)
+                if g is not None:
+                    # −α N ∇C on the free joints, N = I − V Vᵀ the exact projector onto the null
+                    # space of Jf (the damped inverse's I − J⁺J leaks into near-singular
+                    # directions, where it would move the paddle)
+                    _, sv, Vt = np.linalg.svd(Jf, full_matrices=False)
+                    V = Vt[sv > 1e-9 * sv[0]]
+                    gf = g[free]
+                    null[free] = -alpha * (gf - V.T @ (V @ gf))
+                    big = np.abs(null).max()
+                    if big > cap:
+                        null *= cap / big
+                step = dq + null
+                out = free & (((q >= hi - 1e-12) & (step > 0)) | ((q <= lo + 1e-12) & (step < 0)))
+                if not out.any() or np.count_nonzero(free & ~out) < 6:
                     break
-            q_hist[slot] = q
-            e_hist[slot] = e_norm
-            Jp = J.T @ np.linalg.inv(J @ J.T + eye6)
-            g = limits.gradient(q) + body.gradient(q, origins, axes, arm.last_transforms_)
-            null = -(eye7 - Jp @ J) @ (g / (1.0 + np.abs(g)))
-            dq = Jp @ (0.5 * e) + 0.05 * null
-            step = np.abs(dq).max()
-            if step > 0.1:
-                dq *= 0.1 / step
-            q = np.minimum(np.maximum(q + dq, lo), hi)
-            if e_norm < tol and np.abs(0.05 * null).max() < 1e-6:
-                break
+                free &= ~out
+            return dq + null, null
+
+        def move(q, dq, cap):
+            """q + t dq, t ≤ 1 the largest factor keeping every joint within 0.1 rad of motion
+            and inside [lo, hi] (the step stops where a joint reaches its bound)."""
+            with np.errstate(divide="ignore", invalid="ignore"):
+                room = np.where(dq > 0, (hi - q) / dq, np.where(dq < 0, (lo - q) / dq, np.inf))
+            t = min(1.0, cap / max(np.abs(dq).max(), 1e-300), float(room.min()))
+            return np.minimum(np.maximum(q + max(t, 0.0) * dq, lo), hi)
+
+        budget = [iterations]
+
+        def newton(q, state, gain, stop, descent=False):
+            """Task steps from ``q`` until |e| < ``stop``, the budget is used, or e stops falling
+            (by 1 % over 10 steps at gain ½, by half per step at gain 1); with ``descent``, plus
+            the null-space step −0.05 N ∇C (at most 0.05 rad per joint)."""
+            history = [state[1]]
+            while budget[0] > 0 and state[1] >= stop:
+                if descent and state[4] is not None:
+                    dq, _ = task_step(q, state[2], state[0], gain, state[4], 0.05)
+                else:
+                    dq, _ = task_step(q, state[2], state[0], gain)
+                q_try = move(q, dq, 0.1)
+                trial = evaluate(q_try)
+                budget[0] -= 1
+                if gain == 1.0 and not trial[1] < 0.5 * state[1]:
+                    if trial[1] < state[1]:
+                        q, state = q_try, trial
+                    break
+                q, state = q_try, trial
+                history.append(state[1])
+                if len(history) > 10 and state[1] > 0.99 * history[-11]:
+                    break
+            return q, state
+
+        q = np.minimum(np.maximum(np.array(READY_POSE if q0 is None else q0, dtype=float), lo), hi)
+        state = evaluate(q)
+        budget[0] -= 1
+        rejected = 0
+        # 1. reach, 2. polish
+        q, state = newton(q, state, 0.5, 1e-3, descent=True)
+        q, state = newton(q, state, 1.0, tol)
+        # 3. self-motion: backtracking null-space descent of C, then 2. again
+        if state[4] is not None:
+            restore = max(state[1], 1e-8)
+            # first step: 0.05 rad on the joint the projected gradient moves most
+            _, null = task_step(q, state[2], state[0], 1.0, state[4], 1.0, np.inf)
+            alpha = 0.05 / max(np.abs(null).max(), 1e-300)
+            while budget[0] > 0:
+                e, _, J, C, g = state
+                dq, null = task_step(q, J, e, 1.0, g, alpha)
+                if np.abs(null).max() < xtol:
+                    break
+                q_try = move(q, dq, 0.1)
+                trial = evaluate(q_try)
+                budget[0] -= 1
+                # back onto the pose (the null-space step leaves a second-order error), so C is
+                # compared between postures that both reach it
+                q_try, trial = newton(q_try, trial, 1.0, restore)
+                if trial[3] < C and trial[1] <= restore:
+                    q, state = q_try, trial
+                    alpha *= 1.5
+                else:                  # undone: q keeps its evaluation (e, J, C, g)
+                    rejected += 1
+                    alpha *= 0.5
+            q, state = newton(q, state, 1.0, tol)
+        used = iterations - budget[0]
+        self.pose_iterations_ = used
+        self.pose_rejections_ = rejected
         self.reset()
         return q
 

@@ -10,9 +10,11 @@ W = diag(w) with w_i = 1 + a_i + b_i, where
 * **body collision**: for each arm link and the robot's own body (torso, head), pybullet
   ``getClosestPoints`` gives the distance d, the point on the arm and the unit normal n̂ (body →
   arm); between queries (at most ``tolerance`` of possible arm motion apart) the witness points
-  are carried rigidly with their links, d ≈ n̂ · (p(q) − p_body).  P(q) = Σ_links max(0, 1/d − 1/d₀)² (d₀ = influence distance), with
-  ∂d/∂q = n̂ᵀ J_p (J_p the positional Jacobian of the arm point), so
-  ∂P/∂q = Σ −2 (1/d − 1/d₀) / d² · n̂ᵀ J_p; b_i = gain · |∂P/∂q_i| while |∂P/∂q_i| is growing (the
+  are carried rigidly with their links, d ≈ n̂ · (p(q) − p_body).  P(q) = Σ_links p(d) with
+  p(d) = max(0, 1/d − 1/d₀)² (d₀ = influence distance) down to a contact distance d_c (5 mm) and its
+  tangent below d_c (so P stays finite and keeps falling as a link moves out of contact or
+  penetration), with ∂d/∂q = n̂ᵀ J_p (J_p the positional Jacobian of the arm point), so
+  ∂P/∂q = Σ −2 (1/d − 1/d₀) / d² · n̂ᵀ J_p (d ≥ d_c); b_i = gain · |∂P/∂q_i| while |∂P/∂q_i| is growing (the
   arm approaches the body), else 0.
 
 All weights are dimensionless (joint angles in rad, distances in m).  Each term is capped at
@@ -100,6 +102,8 @@ class BodyCollisionWeighting:
         Re-query pybullet once the arm may have moved this far (m, lever bound) since the last
         query; in between, each contact's witness point is carried rigidly with its link (first
         order). 0 queries at every call.
+    contact : float
+        d_c (m): below this distance P continues linearly (module docstring).
 
     Attributes
     ----------
@@ -108,12 +112,16 @@ class BodyCollisionWeighting:
     distance_ : float
         Minimum arm–body distance at the last call (m; d₀ + lookahead if none nearer): the pybullet
         value at a query, the carried witness estimate in between.
+    criterion_ : float
+        P(q) of the module docstring at the last call of :meth:`gradient` (dimensionless, from the
+        same distances as the gradient; 0 when no pair is nearer than d₀).
     queries_, calls_ : int
         pybullet queries and calls of :meth:`gradient` since the last :meth:`reset`.
     """
 
     def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4,
-                 lookahead: float = 0.06, lever: float = 1.0, tolerance: float = 0.05):
+                 lookahead: float = 0.06, lever: float = 1.0, tolerance: float = 0.05,
+                 contact: float = 0.005):
         self.arm = arm
         self.influence = influence
         self.gain = gain
@@ -121,11 +129,13 @@ class BodyCollisionWeighting:
         self.lookahead = lookahead
         self.lever = lever
         self.tolerance = tolerance
+        self.contact = contact
         self.reset()
 
     def reset(self) -> "BodyCollisionWeighting":
         self.previous_ = None
         self.distance_ = self.influence
+        self.criterion_ = 0.0
         self._q_query = None
         self._d_query = 0.0
         self._witness = None
@@ -176,6 +186,7 @@ class BodyCollisionWeighting:
         """
         q = np.asarray(q, dtype=float)
         self.calls_ += 1
+        self.criterion_ = 0.0
         moved = np.inf if self._q_query is None else self.lever * float(np.abs(q - self._q_query).sum())
         if moved < self._d_query - self.influence:
             return np.zeros(len(q))
@@ -188,8 +199,13 @@ class BodyCollisionWeighting:
         near = d < self.influence
         if not near.any():
             return np.zeros(len(q))
-        d, k, P, N = np.maximum(d[near], 1e-4), k[near], P[near], N[near]
-        coef = -2.0 * (1.0 / d - 1.0 / self.influence) / (d * d)             # ∂P/∂d per contact
+        d, k, P, N = d[near], k[near], P[near], N[near]
+        # p(d) = (1/d − 1/d₀)² down to d_c, continued by its tangent below (contact, penetration)
+        dc = self.contact
+        de = np.maximum(d, dc)
+        excess = 1.0 / de - 1.0 / self.influence
+        coef = -2.0 * excess / (de * de)                                      # ∂P/∂d per contact
+        self.criterion_ = float(excess @ excess + coef @ (d - de))
         grad = np.einsum("cjk,ck->cj", cross(axes[None], P[:, None, :] - origins[None]), N)   # (C, 7)
         grad[_JOINT_INDEX[:, :axes.shape[0]] >= k[:, None]] = 0.0
         return coef @ grad

@@ -93,16 +93,18 @@ def test_joint_export(replayed, tmp_path):
 
 def test_weighting_keeps_joints_further_from_limits(arm):
     # a simulated human backhand (slowed down 5×) drives the wrist towards its limits; the
-    # Chan–Dubey weighting keeps a larger margin than W = I from the same start posture
+    # Chan–Dubey weighting (and its start posture) keeps a larger margin than W = I
     from mocap.simulate import simulate_session
     from playback.replay import IKController, resample, time_scaled
+    from playback.weighting import JointLimitWeighting
 
     rec = simulate_session(n_strokes=3, seed=0)
     s = rec.strokes.iloc[1]
     desired = resample(time_scaled(Trajectory.from_frame(rec.truth).between(s.t_start, s.t_end), 5.0), 200)
     full = IKController(arm, "full").track(desired)
     ident = IKController(arm, "identity").track(desired)
-    assert np.allclose(full.q[0], ident.q[0])
+    H = JointLimitWeighting(arm.lower, arm.upper)
+    assert H.criterion(full.q[0]) < H.criterion(ident.q[0])
     assert arm.limit_margin(full.q).min() > 1.5 * arm.limit_margin(ident.q).min()
 
 
@@ -163,21 +165,74 @@ def test_a_reused_dynamics_arm_gives_the_fresh_clones_replay(arm, stroke, replay
         np.testing.assert_array_equal(getattr(again, name), getattr(replayed, name))
 
 
-def test_solve_pose_stops_once_stalled_at_the_full_runs_posture(arm, stroke, monkeypatch):
+# rally start poses (table frame: position m, quaternion [w,x,y,z]) on which the former fixed-gain
+# null-space descent ran to its 600-step cap, oscillating (the first also ended 3 mm off the pose)
+OSCILLATING_POSES = [
+    ([-0.35006730277029463, 0.39574109640977223, 0.15564994474019841],
+     [0.5043843216155482, 0.10352371645858288, -0.8513526259955593, -0.10038925465153922]),
+    ([-0.3392415686967905, 0.2827052824826572, 0.22916532371813997],
+     [0.5544001570258522, 0.13162204777233913, -0.8126010103940191, -0.12245693257854284]),
+    ([-0.3354726976834269, 0.30294212026145173, 0.23196502861960486],
+     [0.5702184664345655, 0.1442481091706857, -0.7996160352285864, -0.12106849194984835]),
+    ([-0.33504212594951793, 0.3242272237572177, 0.22349687488048472],
+     [0.5569643036542328, 0.14177052549073518, -0.8102353162231238, -0.11493743907818361]),
+]
+
+
+@pytest.mark.parametrize("pose", range(len(OSCILLATING_POSES)))
+def test_solve_pose_converges_where_the_fixed_gain_descent_oscillated(arm, pose):
     from mocap import quaternion as quat
-    # a pose whose descent reaches a fixed point (others chatter within ~2e-3 rad and may run on)
-    p_des, R_des = stroke.p[10], quat.to_matrix(stroke.q[10:11])[0]
-    ik = IKController(arm)
-    calls = []
-    kinematics = arm.kinematics
-    monkeypatch.setattr(arm, "kinematics", lambda q: calls.append(1) or kinematics(q))
-    q_full = ik.solve_pose(p_des, R_des, stall=0.0)          # stall test off: all 600 steps
-    n_full = len(calls)
-    calls.clear()
-    q_stop = ik.solve_pose(p_des, R_des)
-    assert n_full == 600 and len(calls) < 300
-    # the same posture (what the full run still moves is below the stall threshold per 10 steps)
-    assert np.abs(q_stop - q_full).max() < 2e-4
-    for q in (q_stop, q_full):
-        p, _ = arm.fk(q)
-        assert np.linalg.norm(p - p_des) < 1e-5
+    from playback.arm import rotation_error
+    from playback.weighting import BodyCollisionWeighting, JointLimitWeighting
+
+    p_des = np.array(OSCILLATING_POSES[pose][0])
+    R_des = quat.to_matrix(np.array([OSCILLATING_POSES[pose][1]]))[0]
+    H = JointLimitWeighting(arm.lower, arm.upper)
+    body = BodyCollisionWeighting(arm, tolerance=0.0)
+
+    def criterion(q):
+        o, a, _, _ = arm.frames(q)
+        body.gradient(q, o, a)
+        return H.criterion(q) + body.criterion_
+
+    ik = IKController(arm, "limits")
+    q = ik.solve_pose(p_des, R_des)
+    assert ik.pose_iterations_ < 150                         # the cap is 600
+    p, R = arm.fk_matrix(q)
+    assert np.linalg.norm(p - p_des) < 1e-6 and np.linalg.norm(rotation_error(R_des, R)) < 1e-6
+    assert np.all(q >= arm.lower + 0.02 - 1e-12) and np.all(q <= arm.upper - 0.02 + 1e-12)
+    # the descent lowered C = H + P below the plain least-squares posture's
+    plain = IKController(arm, "identity").solve_pose(p_des, R_des)
+    assert criterion(q) < criterion(plain)
+    # and ended at a (local) minimum along the self-motion: small moves either way do not lower C
+    J = arm.kinematics(q)[2]
+    n = np.linalg.svd(J)[2][-1]                                # null-space direction of J
+    for s in (-1e-3, 1e-3):
+        q2 = q + s * n
+        p2, R2 = arm.fk_matrix(q2)
+        assert criterion(q2) >= criterion(q) - 1e-6 * criterion(q)
+
+
+def test_identity_start_posture_is_plain_damped_least_squares(arm, stroke):
+    # W = I has no secondary criterion: its start posture is damped least squares from READY_POSE
+    # (½-gain steps of at most 0.1 rad to |e| < 1e-3, then full Newton steps), the same posture a
+    # minimal independent implementation reaches
+    from mocap import quaternion as quat
+    from playback.arm import rotation_error
+    from playback.replay import READY_POSE
+
+    for k in (0, 60, 100):
+        p_des, R_des = stroke.p[k], quat.to_matrix(stroke.q[k:k + 1])[0]
+        ik = IKController(arm, "identity")
+        q = ik.solve_pose(p_des, R_des)
+        assert ik.pose_rejections_ == 0
+        ref = READY_POSE.copy()
+        for _ in range(200):
+            p, R, J, _, _ = arm.kinematics(ref)
+            e = np.concatenate([p_des - p, rotation_error(R_des, R)])
+            if np.linalg.norm(e) < 1e-12:
+                break
+            dq = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), (0.5 if np.linalg.norm(e) >= 1e-3 else 1.0) * e)
+            ref = ref + dq * min(1.0, 0.1 / np.abs(dq).max())
+        assert np.all(ref > arm.lower + 0.02) and np.all(ref < arm.upper - 0.02)   # no bound involved
+        np.testing.assert_allclose(q, ref, atol=1e-8)
