@@ -26,6 +26,7 @@ split there, so event times are exact to the integration accuracy.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -272,7 +273,13 @@ class _Field:
 
     def __call__(self, v: np.ndarray) -> np.ndarray:
         """Acceleration (N, 3) (m/s^2, table frame) at velocities ``v (N, 3)`` (m/s)."""
-        a = v @ self._M0 if self._single else np.matmul(v[:, None, :], self.M)[:, 0]
+        if self._single:                    # one ball: the speed from Python floats (the same sum)
+            a = v @ self._M0
+            a += self.g
+            x, y, z = v[0].tolist()
+            a -= (self.kd * math.sqrt(x * x + y * y + z * z)) * v
+            return a
+        a = np.matmul(v[:, None, :], self.M)[:, 0]
         a += self.g
         a -= (self.kd * np.sqrt((v * v).sum(1, keepdims=True))) * v
         return a
@@ -565,12 +572,14 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
     field_ = _Field(w, params)
     bounced = np.zeros(n, dtype=bool)
     any_stopped = False
+    single = n == 1                         # one ball: scalar tests instead of reductions
     for k in range(steps):
         live = status == FLYING if any_stopped else None
         p1, v1 = _rk4_field(p, v, field_, dt)
+        zmin = p1[0, 2] if single else p1[:, 2].min()
         # table bounce: centre height r crossed downwards over the table
         # each event's full mask is built only when a cheap necessary condition holds
-        if table and p1[:, 2].min() - r < 0:
+        if table and zmin - r < 0:
             zb0, zb1 = p[:, 2] - r, p1[:, 2] - r
             hit = (zb0 >= 0) & (zb1 < 0) & (v1[:, 2] < 0)
             if live is not None:
@@ -601,6 +610,7 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                     field_.set_spin(idx, wo, params)
                     bounced[idx] = True
                     p1[idx], v1[idx] = _rk4_field(pe, vo, field_.subset(idx), dt - h1)
+                    zmin = p1[:, 2].min()
         # net: centre crosses x = NET_X below the net top (+ r) within the posts
         if net and ((p[:, 0] - NET_X) * (p1[:, 0] - NET_X)).min() <= 0:
             fx0, fx1 = p[:, 0] - NET_X, p1[:, 0] - NET_X
@@ -619,7 +629,9 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                     stops["t"].append(t[k] + s[j] * dt)
                     stops["p"].append(pc[j].copy())
                     stops["kind"].append(NET)
-        if p1[:, 2].min() - r <= FLOOR_Z:
+                if len(np.flatnonzero(blocked)):
+                    zmin = p1[:, 2].min()
+        if zmin - r <= FLOOR_Z:
             floor = (status == FLYING) & (p1[:, 2] - r <= FLOOR_Z)
             if live is not None:
                 floor &= live
@@ -642,7 +654,9 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
             last = k + 1
             break
         if stop_x is not None:
-            if not any_stopped:
+            if single:
+                done = status[0] != FLYING or (p[0, 0] < stop_x and v[0, 0] < 0)
+            elif not any_stopped:
                 done = p[:, 0].max() < stop_x and v[:, 0].max() < 0
             else:
                 done = ((status != FLYING) | ((p[:, 0] < stop_x) & (v[:, 0] < 0))).all()
