@@ -4,8 +4,14 @@ Desired trajectories: the demo's patterns (a simulated 20-stroke backhand sessio
 segmentation → patterns.learn), sampled at 200 Hz and time-scaled by :func:`playback.replay.replay`
 so joint velocity limits hold.  For each pattern:
 
-* the full replay (weighting "full" and "identity"): tracking RMSE of pybullet's paddle link against
-  the time-scaled pattern, joint-limit violations and margins, arm–body distance and contacts;
+* the full replay with the weighting ("full": joint-limit + body terms; "limits": joint-limit term
+  only) and with W = I ("identity": plain least-norm IK, its start posture plain damped least
+  squares): tracking RMSE of pybullet's paddle link against the time-scaled pattern, joint-limit
+  violations, min and mean joint-limit margin, min and mean arm–body distance, contacts, and the
+  start posture's solver iterations;
+* the task bound of the closest approach: at the step where the weighted replay comes closest to
+  the body, the largest arm–body distance of any posture reaching that paddle pose (IK from 40
+  perturbed seeds) — what no weighting can exceed;
 * the kinematic IK alone on the same time-scaled targets, three solvers side by side:
   the Lagrangian network (warm-started, step doubling), the closed-form weighted least-norm step
   (same W and feedback), and pybullet ``calculateInverseKinematics`` with null-space limits
@@ -14,7 +20,8 @@ so joint velocity limits hold.  For each pattern:
   control step (wall time, one core).
 
 The machine may be shared: absolute µs are rough, the ratios measured in this one run are the figure.
-Run: ``python benchmarks/ik.py [--patterns 3] [--figures DIR]``.
+Run: ``python benchmarks/ik.py [--patterns 3] [--figures DIR]`` (``--patterns 20``: all demo patterns,
+about 2 min).
 """
 from __future__ import annotations
 
@@ -87,6 +94,24 @@ def pybullet_ik(arm, target, q0, damping=0.05, iterations=20):
     return out, us, violations
 
 
+def closest_approach_bound(arm, rep, seeds: int = 40, spread: float = 0.6, seed: int = 0):
+    """At the tick where replay ``rep`` is nearest to the body: (t, the largest arm–body distance of
+    any joint solution of that tick's desired paddle pose found by IK from ``seeds`` seeds around the
+    commanded posture, the number of solutions found)."""
+    i = int(np.argmin(rep.body_dist))
+    p_des, R_des = rep.desired.p[i], quat.to_matrix(rep.desired.q[i:i + 1])[0]
+    rng = np.random.default_rng(seed)
+    ik = IKController(arm, "identity")
+    best, found = -np.inf, 0
+    for _ in range(seeds):
+        q = ik.solve_pose(p_des, R_des, np.clip(rep.q_cmd[i] + rng.normal(0, spread, 7), arm.lower, arm.upper))
+        p, R = arm.fk_matrix(q)
+        if np.linalg.norm(p - p_des) < 1e-6:
+            found += 1
+            best = max(best, arm.body_distance(q, max_distance=0.5))
+    return float(rep.t[i]), best, found
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--patterns", type=int, default=3,
@@ -109,11 +134,16 @@ def main(argv=None) -> int:
     print(f"arm: {arm.urdf.name}, base {np.round(arm.base_position, 3).tolist()} "
           f"q_base {np.round(arm.base_orientation, 4).tolist()}, shoulder {np.round(arm.shoulder, 3).tolist()}")
 
+    modes = ("full", "limits", "identity")
     rows, speed = [], {"network": [], "closed": [], "pybullet": []}
     first = None
     for k in chosen:
         desired = ps.patterns[k].sample(200.0)
-        reps = {w: replay(desired, arm, weighting=w) for w in ("full", "identity")}
+        reps, iters = {}, {}
+        for w in modes:
+            ctl = IKController(arm, weighting=w)
+            reps[w] = replay(desired, arm, weighting=w, controller=ctl)
+            iters[w] = ctl.pose_iterations_
         if first is None:
             first = reps
         full = reps["full"]
@@ -121,15 +151,20 @@ def main(argv=None) -> int:
         print(f"\npattern {k}: {desired.duration:.2f} s, peak paddle speed {desired.speed.max():.2f} m/s, "
               f"time scale {full.time_scale:.2f} → {target.duration:.2f} s, "
               f"{len(target)} control steps, clipped {full.metrics['clipped_samples']}")
-        print("  replay (pybullet dynamics)   pos RMSE   rot RMSE  limit viol.  min margin  mean min norm. margin"
-              "  min body dist  mean body dist  contacts  max |q̇|/limit")
+        print("  replay (pybullet dynamics)   pos RMSE   rot RMSE  limit viol.  margin min / mean   mean min norm."
+              "  body dist min / mean  contacts  max |q̇|/limit  start-posture it.")
         for w, r in reps.items():
             m = r.metrics
             print(f"  {w:<28} {m['pos_rmse_m'] * 1e3:6.3f} mm {m['rot_rmse_deg']:7.3f}°  {m['joint_limit_violations']:8d}"
-                  f"  {m['min_limit_margin_rad']:8.3f} rad  {m['mean_min_normalised_margin']:12.3f}"
-                  f"  {m['min_body_distance_m'] * 100:9.2f} cm  {m['mean_body_distance_m'] * 100:10.2f} cm"
-                  f"  {m['body_contacts']:6d}  {m['max_velocity_ratio']:9.2f}")
+                  f"  {m['min_limit_margin_rad']:7.3f} / {m['mean_limit_margin_rad']:.3f} rad  {m['mean_min_normalised_margin']:8.3f}"
+                  f"  {m['min_body_distance_m'] * 100:7.2f} / {m['mean_body_distance_m'] * 100:5.2f} cm"
+                  f"  {m['body_contacts']:6d}  {m['max_velocity_ratio']:9.2f}  {iters[w]:12d}")
             rows.append((k, w, m))
+        bound = closest_approach_bound(arm, full)
+        print(f"  closest approach of the weighted replay: {full.metrics['min_body_distance_m'] * 100:.2f} cm at "
+              f"t = {bound[0]:.2f} s; any posture reaching that paddle pose: at most {bound[1] * 100:.2f} cm "
+              f"({bound[2]} IK solutions from perturbed seeds)")
+        full.metrics["task_bound_m"] = bound[1]
         # kinematic IK, three solvers on the same targets
         net = IKController(arm, "full", solver="network")
         ikn = net.track(target)
@@ -159,16 +194,26 @@ def main(argv=None) -> int:
     print(f"  Lagrangian network {mean['network']:.1f} µs/step  ({5000 / mean['network']:.0f}× real time at 5 ms)")
     print(f"  closed-form WLN    {mean['closed']:.1f} µs/step  (network / closed = {mean['network'] / mean['closed']:.2f})")
     print(f"  pybullet IK        {mean['pybullet']:.1f} µs/step  (network / pybullet = {mean['network'] / mean['pybullet']:.2f})")
-    full_m = [m for _, w, m in rows if w == "full"]
-    id_m = [m for _, w, m in rows if w == "identity"]
-    print("\nweighting vs W = I over all patterns:")
-    for key, label in (("min_limit_margin_rad", "min joint-limit margin (rad)"),
-                       ("mean_min_normalised_margin", "mean min normalised margin"),
-                       ("min_body_distance_m", "min arm–body distance (m)"),
-                       ("mean_body_distance_m", "mean arm–body distance (m)")):
-        a = np.array([m[key] for m in full_m])
-        b = np.array([m[key] for m in id_m])
-        print(f"  {label:<32} full {np.round(a, 4).tolist()}  identity {np.round(b, 4).tolist()}")
+    by = {w: [m for _, ww, m in rows if ww == w] for w in modes}
+    col = lambda w, key: np.array([m[key] for m in by[w]])  # noqa: E731
+    print(f"\nweighting vs W = I over {len(chosen)} patterns (same time-scaled patterns, one run):")
+    print("  mode       pos RMSE max  rot RMSE max  violations  contacts  margin min  mean  "
+          "body dist min  mean of mean")
+    for w in modes:
+        print(f"  {w:<10} {col(w, 'pos_rmse_m').max() * 1e3:8.3f} mm  {col(w, 'rot_rmse_deg').max():8.3f}°  "
+              f"{col(w, 'joint_limit_violations').sum():8d}  {col(w, 'body_contacts').sum():8d}  "
+              f"{col(w, 'min_limit_margin_rad').min():8.3f} {col(w, 'mean_limit_margin_rad').mean():7.3f} rad "
+              f"{col(w, 'min_body_distance_m').min() * 100:8.2f} cm {col(w, 'mean_body_distance_m').mean() * 100:8.2f} cm")
+    for w in ("full", "limits"):
+        print(f"  {w} − identity, per pattern (mean [min, max]; patterns where {w} is larger):")
+        for key, unit, scale in (("min_limit_margin_rad", "rad", 1.0), ("mean_limit_margin_rad", "rad", 1.0),
+                                 ("min_body_distance_m", "mm", 1e3), ("mean_body_distance_m", "mm", 1e3)):
+            d = (col(w, key) - col("identity", key)) * scale
+            print(f"    {key:<24} {d.mean():+8.3f} [{d.min():+.3f}, {d.max():+.3f}] {unit}  {int((d > 0).sum())}/{len(d)}")
+    gap = (col("full", "task_bound_m") - col("full", "min_body_distance_m")) * 1e3
+    print(f"  closest approach of 'full' below the task bound by {gap.mean():.2f} mm on average (max {gap.max():.2f} mm)"
+          + (": the minimum body distance is set by the pattern's paddle pose; no weighting can raise it further"
+             if gap.max() < 1.0 else ""))
     if args.figures is not None:
         from mocap.atomic import atomic_path
         from playback.plots import plot_stills, plot_tracking

@@ -635,6 +635,7 @@ def replay_metrics(arm: Arm, q: np.ndarray, qd: np.ndarray, pos_err, rot_err, bo
         "rot_max_deg": float(np.degrees(np.max(rot_err))),
         "joint_limit_violations": int(np.sum(margin < -1e-6)),
         "min_limit_margin_rad": float(np.min(margin)),
+        "mean_limit_margin_rad": float(np.mean(np.min(margin, axis=1))),
         "mean_min_normalised_margin": float(np.mean(np.min(margin / span, axis=1))),
         "min_body_distance_m": float(np.min(body_dist)),
         "mean_body_distance_m": float(np.mean(body_dist)),

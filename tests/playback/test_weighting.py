@@ -75,3 +75,34 @@ def test_carried_witness_points_track_the_pybullet_distance(arm):
         assert np.isfinite(g).all()
     assert body.queries_ == 2 and body.calls_ == 4          # at i = 0 and once Σ|q − q₀| > 0.05
     assert arm.link_transforms(q0)[6, :3, 3] == pytest.approx(arm.frames(q0)[0][6], abs=1e-12)
+
+
+def test_body_criterion_matches_its_gradient_and_continues_through_contact(arm):
+    # P(q) (criterion_) and ∂P/∂q from the same pybullet contacts: central differences agree
+    body = BodyCollisionWeighting(arm, influence=0.2, tolerance=0.0)
+
+    def P(q):
+        o, a, _, _ = arm.frames(q)
+        g = body.gradient(q, o, a)
+        return body.criterion_, g, body.distance_
+
+    q = np.array([0.3, 0.05, 1.2, 1.3, 0.0, 0.8, 0.0])          # forearm ~4 cm from the chest
+    value, g, d = P(q)
+    assert 0.005 < d < 0.2 and value >= (1 / d - 1 / 0.2) ** 2 * (1 - 1e-9)   # the nearest pair's share
+    h = 1e-5
+    for i in range(7):
+        dq = np.zeros(7)
+        dq[i] = h
+        assert (P(q + dq)[0] - P(q - dq)[0]) / (2 * h) == pytest.approx(g[i], rel=1e-4, abs=1e-6 * np.abs(g).max())
+    # pushed into the body along ∇P: P stays finite and keeps growing (its tangent continues below
+    # the 5 mm contact distance), so a descent can lead the arm out of a penetration
+    direction = g / np.linalg.norm(g)
+    values, dists = [], []
+    for s in np.linspace(0.0, 0.3, 16):
+        v, _, dd = P(q + s * direction)
+        values.append(v)
+        dists.append(dd)
+    dists = np.array(dists)
+    assert dists.min() < 0.0 and np.all(np.isfinite(values))
+    inside = dists < 0.005
+    assert np.all(np.diff(np.array(values)[inside]) > 0)
