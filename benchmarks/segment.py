@@ -10,7 +10,8 @@ Printed:
    zero-velocity GLRT on the raw IMU (same hysteresis for all three).
 2. Real data (``../shared/data``): BROAD per-sample static/dynamic agreement with the dataset's
    movement phases (sources poses, imu, and fused when available); Apple Watch IMU-only: stroke
-   count and median interval between strokes against the ball robot's period.
+   count and median interval between strokes against the ball robot's period, and against the
+   recording's own rhythm (autocorrelation of the gyro magnitude, independent of the segmentation).
 3. Speed: features + predict + segmentation samples/s on one core (≥ 2 M/s asked), fit time;
    the machine is shared, so absolute times are rough.
 
@@ -213,6 +214,22 @@ def real_data() -> None:
         siv = np.diff(shoe["hit_time"].to_numpy(dtype=float))
         print(f"  {'':<34} baseline SHOE: {len(shoe)} strokes, median interval "
               f"{np.median(siv) if len(siv) else float('nan'):.3f} s")
+        own = signal_period(t, gyro)
+        print(f"  {'':<34} the recording's own rhythm (autocorrelation of |gyro|, no segmentation): "
+              f"{own:.3f} s; detector's median interval {100 * (med / own - 1):+.1f} % from it, the robot's "
+              f"period {100 * (period / own - 1):+.1f} %")
+
+
+def signal_period(t: np.ndarray, signal: np.ndarray, lo: float = 0.6, hi: float = 2.5) -> float:
+    """Dominant period (s) in [lo, hi] of a uniformly sampled signal, from its autocorrelation peak."""
+    fs = 1.0 / float(np.median(np.diff(t)))
+    x = signal - signal.mean()
+    n = 1 << int(np.ceil(np.log2(2 * len(x))))
+    f = np.fft.rfft(x, n)
+    ac = np.fft.irfft(f * np.conj(f), n)[:len(x)]
+    lags = np.arange(len(ac)) / fs
+    m = (lags >= lo) & (lags <= hi)
+    return float(lags[m][np.argmax(ac[m])])
 
 
 def speed(n_target: int = 2_000_000) -> None:
