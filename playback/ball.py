@@ -333,7 +333,8 @@ def _crossing_fraction(f0, df0, f1, df1, h, iterations=6):
     """Fraction s in [0, 1] where the cubic Hermite of a scalar (N,) crosses zero (Newton + clamp).
 
     The Hermite of :func:`hermite` written as the cubic ``a + b s + c s^2 + d s^3`` once, so each
-    Newton step is two Horner evaluations.
+    Newton step is two Horner evaluations; the iteration ends early at a fixed point (the same
+    result as all ``iterations`` steps).
     """
     hv0, hv1 = h * df0, h * df1
     b = hv0
@@ -345,7 +346,10 @@ def _crossing_fraction(f0, df0, f1, df1, h, iterations=6):
     for _ in range(iterations):
         f = f0 + s * (b + s * (c + s * d))
         dfds = b + s * (b2 + s * d3)
-        s = np.clip(s - f / np.where(np.abs(dfds) > tiny, dfds, 1e-12), 0.0, 1.0)
+        s_new = np.clip(s - f / np.where(np.abs(dfds) > tiny, dfds, 1e-12), 0.0, 1.0)
+        if np.array_equal(s_new, s):        # a fixed point: the remaining iterations keep it
+            break
+        s = s_new
     return s
 
 

@@ -156,37 +156,50 @@ def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
     P, V = integrate_free(p, v_out, np.broadcast_to(w_out, v_out.shape), dt, int(1.5 / dt), params,
                           stop_z=params.radius)
     t = dt * np.arange(P.shape[1])
-    pl = _free_crossing(t, P, V, params.radius, -1, 2)
-    pn = _free_crossing(t, P, V, NET_X, +1, 0)
+    pl, pn = _free_crossing(t, P, V, ((params.radius, -1, 2), (NET_X, +1, 0)))
     if return_grid:
         return pl[:, :2], pn[:, 2], P, V
     return pl[:, :2], pn[:, 2]
 
 
-def _free_crossing(t, P, V, value: float, direction: int, axis: int) -> np.ndarray:
-    """Position (N, 3) at the first crossing of the plane ``p[axis] = value`` (NaN if none) of
-    bounce-free flights sampled at ``t (T,)`` (positions/velocities ``P, V (N, T, 3)``).
+def _free_crossing(t, P, V, planes) -> tuple:
+    """Positions at the first crossing of each plane ``p[axis] = value`` by bounce-free flights.
 
     The same arithmetic as :meth:`playback.ball.Flight.crossing` (the same numbers), for all balls
-    at once instead of one interpolation per ball.
+    and planes at once instead of one interpolation per ball.
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Sample times (s).
+    P, V : ndarray, shape (N, T, 3)
+        Positions (m) and velocities (m/s) of the flights, table frame.
+    planes : sequence of (value, direction, axis)
+        The plane ``p[axis] = value`` (m), crossed while ``direction * p[axis]`` increases.
+
+    Returns
+    -------
+    tuple of ndarray, shape (N, 3)
+        One per plane: the position at its first crossing (NaN where there is none).
     """
-    f = direction * (P[..., axis] - value)
+    n = len(P)
+    f = np.concatenate([direction * (P[..., axis] - value) for value, direction, axis in planes])    # (M N, T)
+    df = np.concatenate([direction * V[..., axis] for _, direction, axis in planes])
     cross = (f[:, :-1] < 0) & (f[:, 1:] >= 0)
     rows = np.flatnonzero(cross.any(axis=1))
-    out = np.full((len(P), 3), np.nan)
-    if not len(rows):
-        return out
-    kk = np.argmax(cross, axis=1)[rows]
-    h = t[kk + 1] - t[kk]
-    s = _crossing_fraction(f[rows, kk], direction * V[rows, kk, axis], f[rows, kk + 1],
-                           direction * V[rows, kk + 1, axis], h)
-    tq = t[kk] + s * h
-    # Flight.state_at: the grid step holding tq and the fraction within it
-    k = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)
-    t0, t1 = t[k], t[k + 1]
-    out[rows], _ = hermite(P[rows, k], V[rows, k], P[rows, k + 1], V[rows, k + 1], (t1 - t0)[:, None],
-                           ((tq - t0) / (t1 - t0))[:, None])
-    return out
+    out = np.full((len(planes) * n, 3), np.nan)
+    if len(rows):
+        kk = np.argmax(cross, axis=1)[rows]
+        h = t[kk + 1] - t[kk]
+        s = _crossing_fraction(f[rows, kk], df[rows, kk], f[rows, kk + 1], df[rows, kk + 1], h)
+        tq = t[kk] + s * h
+        # Flight.state_at: the grid step holding tq and the fraction within it
+        k = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)
+        t0, t1 = t[k], t[k + 1]
+        ball = rows % n
+        out[rows], _ = hermite(P[ball, k], V[ball, k], P[ball, k + 1], V[ball, k + 1], (t1 - t0)[:, None],
+                               ((tq - t0) / (t1 - t0))[:, None])
+    return tuple(out[i * n:(i + 1) * n] for i in range(len(planes)))
 
 
 def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
@@ -348,15 +361,16 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
     n0, s0 = seed001_racket(v_in, v_ball, model.restitution)
     fixed = paddle_velocity is not None
     if paddle_direction is None:
-        direction = lambda n: n
+        direction = None                            # along the normal
     elif callable(paddle_direction):
         direction = paddle_direction
     else:
         u = np.asarray(paddle_direction, float) / np.linalg.norm(paddle_direction)
         direction = lambda n: u
-    s0 = s0 / max(np.dot(direction(n0), n0), 0.2)
+    along = (lambda n: n) if direction is None else direction
+    s0 = s0 / max(np.dot(along(n0), n0), 0.2)
     if initial is not None:
-        n0, s0 = initial.normal, float(np.linalg.norm(initial.v_paddle)) / max(np.dot(direction(initial.normal),
+        n0, s0 = initial.normal, float(np.linalg.norm(initial.v_paddle)) / max(np.dot(along(initial.normal),
                                                                                    initial.normal), 0.2)
     x = np.array([np.arctan2(n0[1], n0[0]), np.arcsin(np.clip(n0[2], -1, 1))] + ([] if fixed else [s0]))
     m = len(x)
@@ -366,7 +380,7 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         if fixed:
             vp = np.broadcast_to(np.asarray(paddle_velocity, float), n.shape)
         else:
-            vp = xs[:, 2:3] * np.array([direction(ni) for ni in n])
+            vp = xs[:, 2:3] * (n if direction is None else np.array([direction(ni) for ni in n]))
         k = len(xs)
         vo, wo = model.outgoing(np.broadcast_to(v_in, (k, 3)), np.broadcast_to(w_in, (k, 3)), n, vp)
         land, z_net, P, V = virtual_landing(p_hit, vo, wo, params, return_grid=True)

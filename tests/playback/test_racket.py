@@ -148,3 +148,19 @@ def test_warm_started_solve_reaches_the_cold_solution():
     assert cold.error < 1e-3 and warm.error < 1e-3
     np.testing.assert_allclose(warm.normal, again.normal, atol=2e-4)
     np.testing.assert_allclose(warm.v_paddle, again.v_paddle, atol=2e-3)
+
+
+def test_virtual_landing_is_flight_crossing_of_the_free_flights():
+    """Both plane crossings of all candidates at once equal Flight.crossing of each free flight."""
+    p, v, w = _random_returns(12, 9)
+    p = p[0]
+    land, z_net = R.virtual_landing(p, v, w)
+    fl = B.fly(np.broadcast_to(p, v.shape), v, w, 1.5, dt=R.PLAN_DT, table=False, net=False)
+    _, pl, _ = fl.crossing(B.DEFAULT_BALL.radius, direction=-1, axis=2)
+    _, pn, _ = fl.crossing(B.NET_X, direction=+1, axis=0)
+    np.testing.assert_allclose(land, pl[:, :2], rtol=0, atol=1e-12)
+    assert np.isfinite(land).all()
+    # fly stops a ball at the floor (the virtual flight does not): net crossings before that
+    before = np.isfinite(pn[:, 2])
+    assert before.sum() >= 6
+    np.testing.assert_allclose(z_net[before], pn[before, 2], rtol=0, atol=1e-12)
