@@ -293,7 +293,7 @@ def _serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x:
         The grid ends at ``clock_dt * ceil(duration / clock_dt)`` (s) after the serve.
     dt : float
         RK4 step (s). The flight is smooth between the bounce (located inside its step) and the
-        hit, so 5 ms gives positions within 0.01 um and velocities within 0.1 um/s of the 1 ms
+        hit, so 10 ms gives positions within 0.01 um and velocities within 1 um/s of the 1 ms
         integration (``tests/playback/test_rally.py``).
     stop_x : float or None
         Plane (m, table frame) ending the integration.
@@ -399,8 +399,8 @@ class RallyConfig:
         The stroke pattern is chosen among this many nearest (by hitting point) as the one whose
         first plan leaves the workspace least (1 = the nearest).
     serve_dt : float
-        RK4 step (s) of the true serve's flight (see :func:`_serve_flight`: within 0.01 um of the
-        1 ms integration).
+        RK4 step (s) of the true serve's flight (see :func:`_serve_flight`: positions within
+        0.01 um, velocities within 1 um/s of the 1 ms integration).
     return_dt : float
         RK4 step (s) of the true flight of the returned ball after the contact window (its landing
         within 0.01 um of the 1 ms integration, ``tests/playback/test_rally.py``).
@@ -418,8 +418,8 @@ class RallyConfig:
     weighting: str = "limits"
     min_observations: int = 12
     pattern_candidates: int = 3
-    serve_dt: float = 5e-3
-    return_dt: float = 5e-3
+    serve_dt: float = 1e-2
+    return_dt: float = 1e-2
 
 
 @dataclass

@@ -135,7 +135,7 @@ def test_serve_flight_truncated_and_at_its_step_agrees_with_the_full_1ms_flight(
         assert fl.t[-1] == full.t[-1] and t2 == pytest.approx(t1, abs=cfg.serve_dt)
         th, ph, vh = full.crossing(RL.HIT_X, after=full.first_bounce()[0])
         th2, ph2, vh2 = fl.crossing(RL.HIT_X, after=fl.first_bounce()[0])
-        assert abs(th2[0] - th[0]) < 1e-9 and np.abs(ph2 - ph).max() < 1e-8 and np.abs(vh2 - vh).max() < 1e-7
+        assert abs(th2[0] - th[0]) < 1e-9 and np.abs(ph2 - ph).max() < 1e-8 and np.abs(vh2 - vh).max() < 1e-6
         # the tracker's truth and the contact simulation's start state (state_at) on the flight
         tq = np.linspace(0.0, th[0] + 0.04, 400)
         p1, v1 = full.state_at(tq)
