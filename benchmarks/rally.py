@@ -78,7 +78,7 @@ def main():
           f"{res.cpu_time:.1f} s CPU = {s['real_time_factor']:.2f}x real time by the wall clock, "
           f"{s['real_time_factor_cpu']:.2f}x by CPU time (target >= 5x; rough, shared machine)")
     print("  CPU split: " + ", ".join(f"{k} {100 * v / res.cpu_time:.0f} %" for k, v in clock.items())
-          + f", other (serve and return flights, tracker, stitching) {100 * (1 - sum(clock.values()) / res.cpu_time):.0f} %")
+          + f", other (serve and return flights, tracker) {100 * (1 - sum(clock.values()) / res.cpu_time):.0f} %")
     reasons = [b.detail.get("reason") for b in res.balls if b.detail.get("reason")]
     if reasons:
         print(f"  balls not played: {len(reasons)} ({', '.join(sorted(set(reasons)))})")

@@ -640,13 +640,15 @@ class Rally:
             return BallResult(row, plans, detail={"reason": "no prediction / plan in time"})
         row["pred_err_m"] = float(np.linalg.norm(last_pred.p_hit - p_hit_true))
         row["pred_err_s"] = float(last_pred.t_hit - t_hit_true)
-        c0 = tic()
         # the arm is replayed up to just after the contact window (two control periods past it, so
         # the commands and the arm's motion through the window are those of a longer replay: the
         # control loop is causal); the rest of the follow-through cannot change the ball
         ta, tb_ = last_pred.t_hit - cfg.contact_window, last_pred.t_hit + cfg.contact_window
         keep = grid <= tb_ + 2.0 / cfg.rate_hz + 1e-9
+        c0 = tic()
         P, Q = _stitch(stitch, grid[keep])
+        clock["plan"] += tic() - c0
+        c0 = tic()
         rep = self._replay(grid[keep], P, Q)
         clock["replay"] += tic() - c0
         c0 = tic()
