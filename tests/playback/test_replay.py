@@ -1,6 +1,5 @@
 """Replay: tracking on a reachable stroke, time scaling, workspace clipping, outputs, joint export."""
 import json
-import warnings
 
 import numpy as np
 import pandas as pd
@@ -209,7 +208,6 @@ def test_solve_pose_converges_where_the_fixed_gain_descent_oscillated(arm, pose)
     n = np.linalg.svd(J)[2][-1]                                # null-space direction of J
     for s in (-1e-3, 1e-3):
         q2 = q + s * n
-        p2, R2 = arm.fk_matrix(q2)
         assert criterion(q2) >= criterion(q) - 1e-6 * criterion(q)
 
 
