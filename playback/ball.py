@@ -273,14 +273,16 @@ class _Field:
 
     def __call__(self, v: np.ndarray) -> np.ndarray:
         """Acceleration (N, 3) (m/s^2, table frame) at velocities ``v (N, 3)`` (m/s)."""
-        if self._single:                    # one ball: the speed from Python floats (the same sum)
+        if self._single:
             a = v @ self._M0
             a += self.g
-            x, y, z = v[0].tolist()
-            a -= (self.kd * math.sqrt(x * x + y * y + z * z)) * v
-            return a
-        a = np.matmul(v[:, None, :], self.M)[:, 0]
-        a += self.g
+            if len(v) == 1:                 # one ball: the speed from Python floats (the same sum)
+                x, y, z = v[0].tolist()
+                a -= (self.kd * math.sqrt(x * x + y * y + z * z)) * v
+                return a
+        else:
+            a = np.matmul(v[:, None, :], self.M)[:, 0]
+            a += self.g
         a -= (self.kd * np.sqrt((v * v).sum(1, keepdims=True))) * v
         return a
 
@@ -297,11 +299,6 @@ def _rk4_field(p, v, field_, h):
     a4 = field_(v4)
     h6 = h / 6
     return p + h6 * (v + 2 * (v2 + v3) + v4), v + h6 * (a1 + 2 * (a2 + a3) + a4)
-
-
-def _rk4(p, v, w, h, params):
-    """One RK4 step of size ``h`` ((N, 1) or scalar) for positions/velocities (N, 3)."""
-    return _rk4_field(p, v, _Field(np.atleast_2d(w), params), h)
 
 
 def hermite(p0, v0, p1, v1, h, s):

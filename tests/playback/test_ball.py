@@ -125,6 +125,9 @@ def test_integration_field_is_the_flight_acceleration(vs, ws):
     np.testing.assert_allclose(B._Field(w, B.DEFAULT_BALL)(v), B.acceleration(v, w), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(B._Field(w[:1], B.DEFAULT_BALL)(v[:1]), B.acceleration(v[:1], w[:1]),
                                rtol=1e-12, atol=1e-12)
+    # one spin for several balls (the one-ball shortcut must not take the first ball's speed)
+    np.testing.assert_allclose(B._Field(w[:1], B.DEFAULT_BALL)(v), B.acceleration(v, w[[0, 0]]),
+                               rtol=1e-12, atol=1e-12)
 
 
 def test_spin_grid_changes_only_at_the_bounce():
