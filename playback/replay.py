@@ -317,15 +317,18 @@ class IKController:
         def task_step(q, J, e, gain, g=None, alpha=0.0, cap=0.05):
             """DLS step on the pose error, with the null-space step −α N g if ``g`` is given
             (at most ``cap`` rad per joint); joints at a bound the step pushes outwards are held
-            (up to 3 rounds). Returns (dq (7,), null-space part (7,))."""
+            (up to 3 rounds). Returns (dq (7,), null-space part (7,), the factor ≤ 1 the cap
+            applied to α)."""
             free = np.ones(7, dtype=bool)
             null = np.zeros(7)
+            capped = 1.0
             for _ in range(3):
                 Jf = J[:, free]
                 Jp = Jf.T @ np.linalg.inv(Jf @ Jf.T + eye6)
                 dq = np.zeros(7)
                 dq[free] = Jp @ (gain * e)
                 null = np.zeros(7)
+                capped = 1.0
                 if g is not None:
                     # −α N ∇C on the free joints, N = I − V Vᵀ the exact projector onto the null
                     # space of Jf (the damped inverse's I − J⁺J leaks into near-singular
@@ -336,13 +339,14 @@ class IKController:
                     null[free] = -alpha * (gf - V.T @ (V @ gf))
                     big = np.abs(null).max()
                     if big > cap:
-                        null *= cap / big
+                        capped = cap / big
+                        null *= capped
                 step = dq + null
                 out = free & (((q >= hi - 1e-12) & (step > 0)) | ((q <= lo + 1e-12) & (step < 0)))
                 if not out.any() or np.count_nonzero(free & ~out) < 6:
                     break
                 free &= ~out
-            return dq + null, null
+            return dq + null, null, capped
 
         def move(q, dq, cap):
             """q + t dq, t ≤ 1 the largest factor keeping every joint within 0.1 rad of motion
@@ -361,9 +365,9 @@ class IKController:
             history = [state[1]]
             while budget[0] > 0 and state[1] >= stop:
                 if descent and state[4] is not None:
-                    dq, _ = task_step(q, state[2], state[0], gain, state[4], 0.05)
+                    dq, _, _ = task_step(q, state[2], state[0], gain, state[4], 0.05)
                 else:
-                    dq, _ = task_step(q, state[2], state[0], gain)
+                    dq, _, _ = task_step(q, state[2], state[0], gain)
                 q_try = move(q, dq, 0.1)
                 trial = evaluate(q_try)
                 budget[0] -= 1
@@ -388,11 +392,12 @@ class IKController:
         if state[4] is not None:
             restore = max(state[1], 1e-8)
             # first step: 0.05 rad on the joint the projected gradient moves most
-            _, null = task_step(q, state[2], state[0], 1.0, state[4], 1.0, np.inf)
+            _, null, _ = task_step(q, state[2], state[0], 1.0, state[4], 1.0, np.inf)
             alpha = 0.05 / max(np.abs(null).max(), 1e-300)
             while budget[0] > 0:
                 e, _, J, C, g = state
-                dq, null = task_step(q, J, e, 1.0, g, alpha)
+                dq, null, capped = task_step(q, J, e, 1.0, g, alpha)
+                alpha *= capped            # α of the step taken (growth beyond the cap is void)
                 if np.abs(null).max() < xtol:
                     break
                 q_try = move(q, dq, 0.1)
