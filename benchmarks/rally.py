@@ -6,7 +6,8 @@ simulated stereo tracker at 150 Hz, the drag-aware predictor, replay on the huma
 in pybullet at 2 kHz. Targets (issue 9): hit >= 95 %, returned >= 90 %, within 30 cm of the target
 >= 80 %, hitting-point prediction <= 10 mm and <= 10 ms, >= 5x real time on one core. Speed
 figures are rough (shared machine): the real-time factor is simulated ball time (serve to the
-return's landing) over compute time, measured in the same run.
+return's landing) over compute time, measured in the same run, by the wall clock and by this
+process's CPU time (fairer when other jobs share the cores); the split by phase is CPU time.
 """
 from __future__ import annotations
 
