@@ -112,6 +112,20 @@ def closest_approach_bound(arm, rep, seeds: int = 40, spread: float = 0.6, seed:
     return float(rep.t[i]), best, found
 
 
+def body_sweep(arm, target, grid=((0.05, 0.15), (0.5, 0.15), (5.0, 0.15), (0.05, 0.25), (0.5, 0.25))):
+    """Kinematic IK along ``target`` with W = I, the joint-limit term alone and the full weighting at
+    the body-term (gain, influence d0 in m) of ``grid``: min / mean arm–body distance of the
+    commanded joints (pybullet, every 2nd step), min joint-limit margin, peak velocity ratio."""
+    print("  body-term sweep (kinematic IK)   body dist min / mean    margin min  peak |q̇|/limit")
+    runs = [("identity", {}), ("limits", {})] + [("full", {"body_gain": g, "body_influence": d}) for g, d in grid]
+    for mode, kw in runs:
+        ik = IKController(arm, mode, **kw).track(target)
+        d = np.array([arm.body_distance(q, max_distance=0.5) for q in ik.q[::2]])
+        label = mode + (f" gain {kw['body_gain']:g}, d0 {kw['body_influence']:g} m" if kw else "")
+        print(f"    {label:<30} {d.min() * 100:6.2f} / {d.mean() * 100:5.2f} cm  {arm.limit_margin(ik.q).min():8.3f} rad"
+              f"  {ik.peak_velocity_ratio:8.2f}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--patterns", type=int, default=3,
@@ -119,6 +133,8 @@ def main(argv=None) -> int:
     parser.add_argument("--extreme", action="store_true",
                         help="also the pattern farthest from the mean (may leave the workspace; slow)")
     parser.add_argument("--figures", type=Path, default=None, help="write tracking and stills figures here")
+    parser.add_argument("--body-sweep", action="store_true",
+                        help="also the kinematic IK with other gains / influence distances of the body term")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
 
@@ -165,6 +181,8 @@ def main(argv=None) -> int:
               f"t = {bound[0]:.2f} s; any posture reaching that paddle pose: at most {bound[1] * 100:.2f} cm "
               f"({bound[2]} IK solutions from perturbed seeds)")
         full.metrics["task_bound_m"] = bound[1]
+        if args.body_sweep:
+            body_sweep(arm, target)
         # kinematic IK, three solvers on the same targets
         net = IKController(arm, "full", solver="network")
         ikn = net.track(target)

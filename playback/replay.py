@@ -169,13 +169,16 @@ class IKController:
         A joint whose velocity exceeds its limit: "sns" runs it at the limit and re-solves the task
         with the other joints (uniform scaling only for what stays infeasible); "scale" scales all
         joint velocities down together (keeps the direction, loses task speed).
+    body_gain, body_influence : float
+        Gain and influence distance d₀ (m) of the body-collision term of the weighting
+        (:class:`~playback.weighting.BodyCollisionWeighting`; d₀ is also the start posture's).
     """
 
     def __init__(self, arm: Arm, weighting: str = "full", solver: str = "network", gain: float = 0.8,
                  limit_margin: float = 0.01, network: LagrangianNetwork | None = None,
-                 velocity_limiting: str = "sns"):
+                 velocity_limiting: str = "sns", body_gain: float = 0.05, body_influence: float = 0.15):
         self.arm = arm
-        self.weighting = Weighting(arm, mode=weighting)
+        self.weighting = Weighting(arm, mode=weighting, influence=body_influence, gain=body_gain)
         self.solver = solver
         self.gain = gain
         self.limit_margin = limit_margin
