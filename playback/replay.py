@@ -172,6 +172,13 @@ class IKController:
     body_gain, body_influence : float
         Gain and influence distance d₀ (m) of the body-collision term of the weighting
         (:class:`~playback.weighting.BodyCollisionWeighting`; d₀ is also the start posture's).
+
+    Attributes
+    ----------
+    last_ratio_ : float
+        max_i |q̇_i| / q̇_max,i the solver asked for at the last :meth:`step`.
+    pose_iterations_, pose_rejections_ : int
+        Kinematics evaluations and undone self-motion steps of the last :meth:`solve_pose`.
     """
 
     def __init__(self, arm: Arm, weighting: str = "full", solver: str = "network", gain: float = 0.8,
