@@ -499,6 +499,13 @@ def _over_table(p):
     return (p[:, 0] >= 0) & (p[:, 0] <= TABLE_LENGTH) & (np.abs(p[:, 1]) <= TABLE_WIDTH / 2)
 
 
+def _crosses_net(p0, p1):
+    """Mask (B,) of balls whose centre crosses the net plane ``x = NET_X`` in the step from ``p0``
+    to ``p1`` (B, 3) (a start on the plane does not count)."""
+    fx0, fx1 = p0[:, 0] - NET_X, p1[:, 0] - NET_X
+    return (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
+
+
 def _net_crossing(p0, v0, p1, v1, dt, r):
     """Net-plane crossings inside one step of B balls that cross ``x = NET_X`` in it.
 
@@ -516,8 +523,7 @@ def _net_crossing(p0, v0, p1, v1, dt, r):
 def _net_first(p0, v0, p1, v1, dt, s_bounce, r):
     """Mask (B,) of balls bouncing at step fraction ``s_bounce (B,)`` that the net stops earlier in
     the same step (a ball hitting the net just above the table: the bounce must not be recorded)."""
-    fx0, fx1 = p0[:, 0] - NET_X, p1[:, 0] - NET_X
-    first = (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
+    first = _crosses_net(p0, p1)
     if first.any():
         j = np.flatnonzero(first)
         s, _, blocked = _net_crossing(p0[j], v0[j], p1[j], v1[j], dt, r)
@@ -614,8 +620,7 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                     zmin = p1[:, 2].min()
         # net: centre crosses x = NET_X below the net top (+ r) within the posts
         if net and ((p[:, 0] - NET_X) * (p1[:, 0] - NET_X)).min() <= 0:
-            fx0, fx1 = p[:, 0] - NET_X, p1[:, 0] - NET_X
-            crossing = (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
+            crossing = _crosses_net(p, p1)
             if live is not None:
                 crossing &= live
             if crossing.any():
@@ -630,7 +635,7 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
                     stops["t"].append(t[k] + s[j] * dt)
                     stops["p"].append(pc[j].copy())
                     stops["kind"].append(NET)
-                if len(np.flatnonzero(blocked)):
+                if blocked.any():
                     zmin = p1[:, 2].min()
         if zmin - r <= FLOOR_Z:
             floor = (status == FLYING) & (p1[:, 2] - r <= FLOOR_Z)

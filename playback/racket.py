@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ball import (DEFAULT_BALL, FLYING, NET_HALF_SPAN, NET_HEIGHT, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams,
-                   _crossing_fraction, _Field, _rk4_field, fly, hermite, impact, integrate_free)
+from .ball import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, _crosses_net,
+                   _crossing_fraction, _Field, _net_crossing, _rk4_field, fly, hermite, impact, integrate_free)
 
 
 @dataclass
@@ -270,15 +270,13 @@ def _return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
         if len(down):
             P, V = P[:down[0] + 2], V[:down[0] + 2]
     k = len(P) - 2                                  # the step [k, k + 1] ends below r, descending
-    fx = P[:, 0] - NET_X
-    net_steps = np.flatnonzero((np.sign(fx[:-1]) != np.sign(fx[1:])) & (fx[:-1] != 0))
+    net_steps = np.flatnonzero(_crosses_net(P[:-1], P[1:]))
     if p0[0, 2] < r or not (P[-1, 2] < r and V[-1, 2] < 0) or np.any(net_steps >= k):
         return return_flight(p_hit, np.reshape(v_out, (1, 3)), np.reshape(w_out, (1, 3)), params, dt)[0][0]
     if len(net_steps):                              # the net test of fly() for every crossing
         j = net_steps
-        sn = _crossing_fraction(fx[j], V[j, 0], fx[j + 1], V[j + 1, 0], dt)
-        pc, _ = hermite(P[j], V[j], P[j + 1], V[j + 1], dt, sn[:, None])
-        if np.any((pc[:, 2] < NET_HEIGHT + r) & (np.abs(pc[:, 1]) < NET_HALF_SPAN) & (pc[:, 2] > -r)):
+        _, _, blocked = _net_crossing(P[j], V[j], P[j + 1], V[j + 1], dt, r)
+        if blocked.any():
             return np.full(2, np.nan)
     zb0, zb1 = P[k:k + 1, 2] - r, P[k + 1:k + 2, 2] - r
     s = _crossing_fraction(zb0, V[k:k + 1, 2], zb1, V[k + 1:k + 2, 2], dt)
