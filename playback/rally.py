@@ -43,7 +43,7 @@ from mocap import quaternion as quat
 from mocap.trajectory import Trajectory
 
 from ._client import PybulletClient
-from .ball import DEFAULT_BALL, FLYING, NET_X, BallParams, Flight, acceleration, fly, hermite
+from .ball import DEFAULT_BALL, NET_X, BallParams, Flight, acceleration, fly, hermite
 from .ball_tracking import StereoTracker
 from .hit_prediction import HIT_X, DragAwarePredictor
 from .pitcher import Pitcher
@@ -464,9 +464,10 @@ class Rally:
         self.arm = arm if arm is not None else Arm()
         self.contact = ContactSimulator(self.config.physics_hz, params=params)
         self.paddle_model = paddle_model or calibrate_paddle(self.contact)
-        self._hits = np.array([p.evaluate(np.array([p.hit_time])).p[0] for p in self.patterns])
+        at_hit = [p.evaluate(np.array([p.hit_time])) for p in self.patterns]
+        self._hits = np.array([tr.p[0] for tr in at_hit])
         self._faces = [hitting_face(p) for p in self.patterns]
-        self._hit_velocities = [p.evaluate(np.array([p.hit_time])).v[0] for p in self.patterns]
+        self._hit_velocities = [tr.v[0] for tr in at_hit]
         self._dynamics_arm = None                      # the arm clone running the replays' dynamics
 
     def close(self):
