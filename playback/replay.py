@@ -302,27 +302,24 @@ class IKController:
         self-motion steps.
         """
         arm = self.arm
-        mode = self.weighting.mode
-        limits = JointLimitWeighting(arm.lower, arm.upper) if mode != "identity" else None
+        weighted = self.weighting.mode != "identity"
+        limits = JointLimitWeighting(arm.lower, arm.upper) if weighted else None
         # body contacts carried with the links between pybullet queries (a query after every 1 cm
         # of possible arm motion; the descent's last steps are far smaller), with the weighting's
         # influence distance. C = H + P: P at full weight (the weighting's gain 0.05 on P made the
         # rally's start postures closer to the body and its returns worse, 76 vs 78 of 80 balls)
         body = (BodyCollisionWeighting(arm, influence=self.weighting.body.influence, tolerance=0.01)
-                if mode != "identity" else None)
+                if weighted else None)
         lo, hi = arm.lower + 0.02, arm.upper - 0.02
         eye6 = 1e-6 * np.eye(6)
 
         def evaluate(q):
             p, R, J, origins, axes = arm.kinematics(q)
             e = np.concatenate([p_des - p, rotation_error(R_des, R)])
-            if limits is None:
+            if not weighted:
                 return e, math.sqrt(e @ e), J, 0.0, None
-            C, g = limits.criterion(q), limits.gradient(q)
-            if body is not None:
-                g = g + body.gradient(q, origins, axes, arm.last_transforms_)
-                C += body.criterion_
-            return e, math.sqrt(e @ e), J, C, g
+            g = limits.gradient(q) + body.gradient(q, origins, axes, arm.last_transforms_)
+            return e, math.sqrt(e @ e), J, limits.criterion(q) + body.criterion_, g
 
         def task_step(q, J, e, gain, g=None, alpha=0.0, cap=0.05):
             """DLS step on the pose error, with the null-space step −α N g if ``g`` is given
@@ -330,8 +327,6 @@ class IKController:
             (up to 3 rounds). Returns (dq (7,), null-space part (7,), the factor ≤ 1 the cap
             applied to α)."""
             free = np.ones(7, dtype=bool)
-            null = np.zeros(7)
-            capped = 1.0
             for _ in range(3):
                 Jf = J[:, free]
                 Jp = Jf.T @ np.linalg.inv(Jf @ Jf.T + eye6)
@@ -356,7 +351,7 @@ class IKController:
                 if not out.any() or np.count_nonzero(free & ~out) < 6:
                     break
                 free &= ~out
-            return dq + null, null, capped
+            return step, null, capped
 
         def move(q, dq, cap):
             """q + t dq, t ≤ 1 the largest factor keeping every joint within 0.1 rad of motion
@@ -423,8 +418,7 @@ class IKController:
                     rejected += 1
                     alpha *= 0.5
             q, state = newton(q, state, 1.0, tol)
-        used = iterations - budget[0]
-        self.pose_iterations_ = used
+        self.pose_iterations_ = iterations - budget[0]
         self.pose_rejections_ = rejected
         self.reset()
         return q
