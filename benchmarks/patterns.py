@@ -95,6 +95,11 @@ def knot_curve(s: StrokeSet, folds, counts) -> dict:
     return {k: v / len(folds) for k, v in out.items()}
 
 
+def even_folds(n: int, folds: int) -> range:
+    """At most ``folds`` held-out stroke indices evenly spaced over ``n`` strokes."""
+    return range(0, n, max(1, n // max(1, folds)))[:folds]
+
+
 def loo_models(s: StrokeSet, folds) -> dict:
     """Leave-one-out PatternSets (10 knots) and the mean learn time per fold (s)."""
     models, t = {}, 0.0
@@ -157,7 +162,7 @@ def main(argv=None) -> int:
     for seed in args.seeds:
         s = session_strokes(seed)
         k = len(s)
-        loo = loo_models(s, range(0, k, max(1, k // max(1, args.folds)))[:args.folds])
+        loo = loo_models(s, even_folds(k, args.folds))
         sessions[seed] = (s, loo)
         e = np.array([stroke_error(ps.fit_stroke(s, j), s, j) for j, ps in loo["models"].items()])
         ps = next(iter(loo["models"].values()))
@@ -189,12 +194,11 @@ def main(argv=None) -> int:
     forehand = session_strokes(args.seeds[0], style="forehand")
     sessions_g = [(f"backhand session seed {seed}", *sessions[seed]) for seed in args.seeds]
     sessions_g.append((f"forehand session seed {args.seeds[0]}", forehand,
-                       loo_models(forehand, range(0, len(forehand), max(1, len(forehand) // max(1, args.folds)))[
-                           :args.folds])))
+                       loo_models(forehand, even_folds(len(forehand), args.folds))))
     for name, s, loo in sessions_g:
         print(f"  simulated {name} ({len(loo['models'])} held-out strokes)")
         print_generalisation("hitting position only", generalisation(s, loo["models"], full_state=False))
-        if name.startswith("backhand") and s is sessions[args.seeds[0]][0]:
+        if s is sessions[args.seeds[0]][0]:
             print_generalisation("full hitting state (position, orientation, velocity, motion interval, "
                                  "initial/final poses)", generalisation(s, loo["models"], full_state=True))
     s = sessions[args.seeds[0]][0]
