@@ -397,18 +397,14 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
     ev = evaluate(np.vstack([x, x + probes]))
     f0, cur = ev[0][0], row(ev, 0)
     J = ((ev[0][1:] - f0) / eps[:, None]).T if np.isfinite(ev[0][1:]).all() else None    # (eq, m)
-    first = True
-    for _ in range(iterations):
+    for _ in range(iterations if J is not None else 0):         # none if a start probe did not land
         if not np.isfinite(f0).all() or np.abs(f0).max() < tolerance:
             break
         if J is None:
-            if first:
-                break                                            # a probe did not land
             fj = evaluate(x + probes)[0]
             if not np.isfinite(fj).all():
                 break
             J = ((fj - f0) / eps[:, None]).T                        # (eq, m)
-        first = False
         step, *_ = np.linalg.lstsq(J, f0, rcond=None)
         step = np.clip(step, -0.3, 0.3)
         # backtracking line search (steps 1, 1/2, ..., 1/32), evaluated in batches of three with
