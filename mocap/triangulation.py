@@ -42,7 +42,7 @@ def undistort(camera, uv: np.ndarray) -> np.ndarray:
     if ok.any():
         src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
         out[ok] = cv2.undistortPoints(src, camera.K, camera.dist, None, None, criteria=_CRITERIA).reshape(-1, 2)
-        out[ok] = _polish(camera, out[ok], flat[ok], iterations=3)
+        out[ok] = _polish(camera, out[ok], flat[ok])
     return out.reshape(uv.shape)
 
 
@@ -57,7 +57,7 @@ def _distort(camera, xy):
     return np.stack([xd, yd], 1)
 
 
-def _polish(camera, xy, uv, iterations=2, converged=1e-10):
+def _polish(camera, xy, uv, iterations=3, converged=1e-10):
     """Newton steps (numeric 2×2 Jacobian) so that distort(xy) reproduces uv to float precision.
 
     After the first step, only points whose last step exceeded ``converged`` (normalized units)
