@@ -690,9 +690,6 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
     ----------
     p, v, w : ndarray, shape (N, 3)
         Start state, table frame (m, m/s, rad/s).
-
-    Returns
-    -------
     stop_z : float, optional
         Stop early once every ball is below this height and descending (the grid is truncated).
 

@@ -112,3 +112,22 @@ def test_warm_start_and_step_do_not_change_the_prediction(noisy_serves):
         assert abs(warm[k].t_hit - cold.t_hit) < 2e-5
         np.testing.assert_allclose(fine.p_hit, cold.p_hit, atol=1e-4)
         assert abs(fine.t_hit - cold.t_hit) < 1e-4
+
+
+def test_fit_state_recovers_a_noise_free_flight_and_its_residual():
+    """Noise-free samples of a drag + Magnus flight (before the bounce): the fitted state at t[0]
+    is the true one and the RMS residual is ~0; noise of sigma per coordinate leaves an RMS residual just under sigma."""
+    p0, v0, w0 = np.array([2.0, 0.05, 0.40]), np.array([-4.2, 0.2, 0.5]), np.array([0.0, 25.0, 3.0])
+    dt, steps = 1 / 150, 25
+    P, V = B.integrate_free(p0[None], v0[None], w0[None], dt / 10, steps * 10)
+    t = dt * np.arange(steps)
+    p = P[0, ::10][:steps]                           # (steps, 3) at t
+    pred = H.DragAwarePredictor()
+    theta, rms = pred.fit_state(t, p, spin_prior=w0)
+    np.testing.assert_allclose(theta[:3], p0, atol=1e-6)
+    np.testing.assert_allclose(theta[3:6], v0, atol=1e-5)
+    assert rms < 1e-6
+    noisy = p + np.random.default_rng(0).normal(0, 2e-3, p.shape)
+    _, rms_noisy = H.DragAwarePredictor().fit_state(t, noisy, spin_prior=w0)
+    # least squares leaves sqrt((3K - 9) / 3K) sigma = 0.94 sigma on average
+    assert 1.5e-3 < rms_noisy < 2.2e-3
