@@ -32,6 +32,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from mocap import quaternion as quat  # noqa: E402
 from mocap.evaluation import trajectory_errors  # noqa: E402
 from mocap.fusion import fuse  # noqa: E402
 from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
@@ -196,6 +197,19 @@ def _thin(rec, rate=30.0, gap=2.0, every=10.0):
     return Recording(rec.session, rec.rig, streams, {}, None)
 
 
+def _causal_optical(obs, t: np.ndarray, extrapolate: bool) -> Trajectory:
+    """What optics alone give a real-time controller at times ``t``: the last pose seen (hold), or
+    that pose carried on at the velocity of the last two poses (constant-velocity extrapolation)."""
+    ok = np.flatnonzero(obs.pose_ok)
+    to, po, qo = obs.t[ok], obs.p[ok], obs.q[ok]
+    i = np.clip(np.searchsorted(to, t, side="right") - 1, 1, len(to) - 1)
+    h = (to[i] - to[i - 1])[:, None]
+    v = (po[i] - po[i - 1]) / h
+    w = quat.log(quat.multiply(qo[i], quat.conjugate(qo[i - 1]))) / h      # world frame
+    dt = np.maximum(t - to[i], 0.0)[:, None] if extrapolate else np.zeros((len(t), 1))
+    return Trajectory(t, po[i] + v * dt, quat.multiply(quat.exp(w * dt), qo[i]), v, w)
+
+
 def broad():
     for name in ("broad-14-slow-translation", "broad-09-fast-rotation"):
         path = SHARED / name
@@ -212,6 +226,10 @@ def broad():
               f"(30 Hz, 2 s gap every 10 s); scored at the reference times")
         _header()
         r = _four(thin, None, obs, score_at=ref)
+        for label, extra in (("hold last pose", False), ("extrapolate", True)):
+            e = trajectory_errors(_causal_optical(obs, ref.t, extra), ref)
+            print(f"  {'optical, causal':<16} {e['position_mm']:10.3f} {e['orientation_deg']:9.3f}   "
+                  f"({label}: what optics alone give in real time; optical-only above interpolates across gaps)")
         info = r["fused-smoothed"][1].info
         print(f"  NIS/dof {info['innovations']['nis_per_dof']:.2f}; estimated pose noise "
               f"{np.round(np.asarray(info['noise']['pose_sigma']) * [1e3, 1e3, 1e3, 57.3, 57.3, 57.3], 3)} (mm, deg); "
