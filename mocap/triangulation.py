@@ -58,32 +58,37 @@ def _distort(camera, xy):
 
 
 def _polish(camera, xy, uv, iterations=3, converged=1e-10):
-    """Newton steps (numeric 2×2 Jacobian) so that distort(xy) reproduces uv to float precision.
+    """Newton steps so that distort(xy) reproduces uv to float precision.
 
-    After the first step, only points whose last step exceeded ``converged`` (normalized units)
-    take further steps: from cv2's 1e-13 start one Newton step already lands at float precision.
+    The 2×2 Jacobian of the Brown–Conrady model is analytic. After the first step, only points whose
+    last step exceeded ``converged`` (normalized units) take further steps: from cv2's start one
+    Newton step already lands at float precision.
     """
     K = camera.K
+    k1, k2, p1, p2, k3 = camera.dist
     target = np.stack([(uv[:, 0] - K[0, 2] - K[0, 1] * (uv[:, 1] - K[1, 2]) / K[1, 1]) / K[0, 0],
                        (uv[:, 1] - K[1, 2]) / K[1, 1]], 1)
-    h = 1e-7
-    shifts = np.array([[0, 0], [h, 0], [-h, 0], [0, h], [0, -h]], dtype=float)[:, None]   # (5,1,2)
     xy = np.array(xy, dtype=float)
     act = np.arange(len(xy))
     for _ in range(iterations):
         if len(act) == 0:
             break
-        x = xy[act]
-        # distort at x and its four ±h neighbours in one call: (5n,2) → (5,n,2)
-        d = _distort(camera, (x[None] + shifts).reshape(-1, 2)).reshape(5, -1, 2)
-        r = d[0] - target[act]
-        jx = (d[1] - d[2]) / (2 * h)
-        jy = (d[3] - d[4]) / (2 * h)
-        # 2×2 solve J δ = r by Cramer's rule, J = [jx jy] (columns)
-        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
-        dx = (r[:, 0] * jy[:, 1] - jy[:, 0] * r[:, 1]) / det
-        dy = (jx[:, 0] * r[:, 1] - r[:, 0] * jx[:, 1]) / det
-        xy[act] = x - np.stack([dx, dy], 1)
+        x, y = xy[act, 0], xy[act, 1]
+        r2 = x * x + y * y
+        r4 = r2 * r2
+        rad = 1 + k1 * r2 + k2 * r4 + k3 * (r4 * r2)
+        drad = 2 * (k1 + 2 * k2 * r2 + 3 * k3 * r4)          # d rad / d(r²) times 2: d rad/dx = drad x
+        rx = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - target[act, 0]
+        ry = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - target[act, 1]
+        # J = [[a, b], [b, d]] = d(xd, yd) / d(x, y) (symmetric for this model)
+        a = rad + drad * x * x + 2 * p1 * y + 6 * p2 * x
+        b = drad * x * y + 2 * p1 * x + 2 * p2 * y
+        d = rad + drad * y * y + 6 * p1 * y + 2 * p2 * x
+        det = a * d - b * b
+        dx = (rx * d - b * ry) / det
+        dy = (a * ry - rx * b) / det
+        xy[act, 0] = x - dx
+        xy[act, 1] = y - dy
         act = act[~(np.maximum(np.abs(dx), np.abs(dy)) <= converged)]
     return xy
 
@@ -331,17 +336,20 @@ def epipolar_distance(cam_a, cam_b, xa: np.ndarray, xb: np.ndarray) -> np.ndarra
     R = cam_b.R @ cam_a.R.T                  # a → b
     t = cam_b.t - R @ cam_a.t
     E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
-    ha = np.concatenate([xa, np.ones(xa.shape[:-1] + (1,))], -1)
-    hb = np.concatenate([xb, np.ones(xb.shape[:-1] + (1,))], -1)
-    la = ha @ E.T                           # line in b:  hbᵀ (E ha) = 0  (shape of xa)
-    lb = hb @ E                             # line in a                  (shape of xb)
-    # hbᵀ la without the broadcast (..., 3) product (hb's last component is 1)
-    num = np.abs(xb[..., 0] * la[..., 0] + xb[..., 1] * la[..., 1] + la[..., 2])
+    # on coordinate arrays (numpy's inner loops stay long): la = E [xa; 1] is the epipolar line of
+    # xa in image b, lb = Eᵀ [xb; 1] that of xb in image a; hbᵀ la = 0 for a perfect match
+    xa0, xa1, xb0, xb1 = xa[..., 0], xa[..., 1], xb[..., 0], xb[..., 1]
+    la0 = E[0, 0] * xa0 + E[0, 1] * xa1 + E[0, 2]
+    la1 = E[1, 0] * xa0 + E[1, 1] * xa1 + E[1, 2]
+    la2 = E[2, 0] * xa0 + E[2, 1] * xa1 + E[2, 2]
+    lb0 = E[0, 0] * xb0 + E[1, 0] * xb1 + E[2, 0]
+    lb1 = E[0, 1] * xb0 + E[1, 1] * xb1 + E[2, 1]
+    num = np.abs(xb0 * la0 + xb1 * la1 + la2)
     fa = 0.5 * (cam_a.K[0, 0] + cam_a.K[1, 1])
     fb = 0.5 * (cam_b.K[0, 0] + cam_b.K[1, 1])
     with np.errstate(divide="ignore", invalid="ignore"):
-        da = num / np.hypot(lb[..., 0], lb[..., 1]) * fa
-        db = num / np.hypot(la[..., 0], la[..., 1]) * fb
+        da = num / np.sqrt(lb0 * lb0 + lb1 * lb1) * fa
+        db = num / np.sqrt(la0 * la0 + la1 * la1) * fb
     return 0.5 * (da + db)
 
 
