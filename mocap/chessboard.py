@@ -147,6 +147,27 @@ def board_on_table(board: Chessboard, origin=(0.0, 0.0, 0.0)):
     return R, np.asarray(origin, dtype=float)
 
 
+def _sees_board(camera, R: np.ndarray, corners: np.ndarray, margin: float, max_view_angle: float) -> bool:
+    """Whether ``camera`` sees all board ``corners`` (N, 3) (world, m), ``margin`` px inside its image,
+    with the printed face (board −z of rotation ``R``) at most ``max_view_angle`` (deg) from face on."""
+    uv = camera.project(corners)
+    view = camera.center - corners.mean(0)
+    return bool(np.all(np.isfinite(uv)) and camera.in_image(uv, margin=margin).all()
+                and (R[:, 2] @ view) < -np.cos(np.deg2rad(max_view_angle)) * np.linalg.norm(view))
+
+
+def _draw_poses(n: int, max_tries: int, propose, accept) -> list:
+    """Up to ``n`` board poses ``(R, t)`` from ``propose()`` that ``accept(R, t)``, in ``max_tries`` draws."""
+    poses = []
+    for _ in range(max_tries):
+        if len(poses) >= n:
+            break
+        R, t = propose()
+        if accept(R, t):
+            poses.append((R, t))
+    return poses
+
+
 def random_views(cameras, board: Chessboard, n: int, center, rng: np.random.Generator, spread: float = 0.15,
                  tilt_deg: float = 50.0, max_view_angle: float = 55.0, max_tries: int = 2000) -> list:
     """Board poses (board → world) near ``center`` that every camera sees completely, at most
@@ -161,30 +182,21 @@ def random_views(cameras, board: Chessboard, n: int, center, rng: np.random.Gene
     mean_dir /= np.linalg.norm(mean_dir)
     obj = board.object_points().astype(float)
     mid = obj.mean(0)
-    poses = []
-    for _ in range(max_tries):
-        if len(poses) >= n:
-            break
-        # board z must point away from the cameras (printed face towards them)
-        z = -mean_dir
-        tilt = Rotation.from_rotvec(rng.normal(0, np.deg2rad(tilt_deg) / 2, 3)).as_matrix()
-        x0 = np.cross([0.0, 0.0, 1.0], z)
-        x0 = x0 / np.linalg.norm(x0) if np.linalg.norm(x0) > 1e-6 else np.array([1.0, 0, 0])
-        base = np.column_stack([x0, np.cross(z, x0), z])
-        R = tilt @ base
-        t = center + rng.normal(0, spread, 3) - R @ mid
+    # board z must point away from the cameras (printed face towards them)
+    z = -mean_dir
+    x0 = np.cross([0.0, 0.0, 1.0], z)
+    x0 = x0 / np.linalg.norm(x0) if np.linalg.norm(x0) > 1e-6 else np.array([1.0, 0, 0])
+    base = np.column_stack([x0, np.cross(z, x0), z])
+
+    def propose():
+        R = Rotation.from_rotvec(rng.normal(0, np.deg2rad(tilt_deg) / 2, 3)).as_matrix() @ base
+        return R, center + rng.normal(0, spread, 3) - R @ mid
+
+    def accept(R, t):
         corners = obj @ R.T + t
-        good = True
-        for c in cameras:
-            uv = c.project(corners)
-            view = c.center - corners.mean(0)
-            if not np.all(np.isfinite(uv)) or not c.in_image(uv, margin=15).all() or \
-                    (R[:, 2] @ view) > -np.cos(np.deg2rad(max_view_angle)) * np.linalg.norm(view):
-                good = False
-                break
-        if good:
-            poses.append((R, t))
-    return poses
+        return all(_sees_board(c, R, corners, 15, max_view_angle) for c in cameras)
+
+    return _draw_poses(n, max_tries, propose, accept)
 
 
 def close_views(camera, board: Chessboard, n: int, rng: np.random.Generator, distance=(0.45, 0.8),
@@ -195,10 +207,8 @@ def close_views(camera, board: Chessboard, n: int, rng: np.random.Generator, dis
 
     obj = board.object_points().astype(float)
     mid = obj.mean(0)
-    poses = []
-    for _ in range(max_tries):
-        if len(poses) >= n:
-            break
+
+    def propose():
         u = rng.uniform(0.25, 0.75) * camera.width
         v = rng.uniform(0.25, 0.75) * camera.height
         ray = np.linalg.solve(camera.K, [u, v, 1.0])
@@ -206,16 +216,10 @@ def close_views(camera, board: Chessboard, n: int, rng: np.random.Generator, dis
         pc = ray * rng.uniform(*distance)                      # board centre, camera frame
         tilt = Rotation.from_rotvec(np.r_[rng.normal(0, np.deg2rad(tilt_deg) / 2, 2), rng.uniform(-0.4, 0.4)])
         Rbc = tilt.as_matrix()                                 # board z ≈ camera z (away from the camera)
-        tbc = pc - Rbc @ mid
         R = camera.R.T @ Rbc
-        t = camera.R.T @ (tbc - camera.t)
-        corners = obj @ R.T + t
-        uv = camera.project(corners)
-        view = camera.center - corners.mean(0)
-        if np.all(np.isfinite(uv)) and camera.in_image(uv, margin=12).all() and \
-                (R[:, 2] @ view) < -np.cos(np.deg2rad(55.0)) * np.linalg.norm(view):
-            poses.append((R, t))
-    return poses
+        return R, camera.R.T @ (pc - Rbc @ mid - camera.t)
+
+    return _draw_poses(n, max_tries, propose, lambda R, t: _sees_board(camera, R, obj @ R.T + t, 12, 55.0))
 
 
 def render_calibration_set(rig, board: Chessboard, folder, n_views: int = 8, n_single: int = 8, seed: int = 0,
