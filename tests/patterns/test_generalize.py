@@ -79,3 +79,30 @@ def test_far_out_hitting_point_warns_and_says_how_far(family):
     with pytest.warns(ExtrapolationWarning, match=f"{info['outside']:.3f} m outside"):
         ps.synthesize(far)
     assert info["outside"] > 0.3 and info["nearest"] > info["outside"]
+
+
+def test_simulated_strokes_generalise_from_the_hitting_point_alone():
+    """Issue 6's generalisation target on the simulator: a held-out stroke synthesised from its
+    hitting position alone is within 15 mm RMS over the stroke and at least 2x better than the mean
+    stroke shifted there (the simulated stroke adapts to its ball; its ready pose does not)."""
+    from mocap.simulate import simulate_session
+    from mocap.trajectory import Trajectory
+    from segment.resample import resample_strokes
+
+    rec = simulate_session(n_strokes=30, seed=3)
+    s = resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
+    held = [2, 9, 16, 23]
+    ps = learn(subset(s, [i for i in range(len(s)) if i not in held]), n_knots=10)
+    errs = {"lwr+condition": [], "mean": []}
+    for j in held:
+        a = align_strokes(subset(s, [j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
+        truth, h = a.features[0, :, :3], ps.hit_index
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ExtrapolationWarning)
+            pats = {"lwr+condition": ps.synthesize(truth[h]), "mean": ps.mean_pattern(shift_to=truth[h])}
+        for m, pat in pats.items():
+            t = np.r_[np.linspace(0, pat.hit_time, h + 1), np.linspace(pat.hit_time, pat.duration, ps.n_points - h)[1:]]
+            errs[m].append(np.sqrt(np.mean(np.sum((pat.evaluate(t).p - truth) ** 2, axis=1))))
+    rmse = {m: float(np.mean(v)) for m, v in errs.items()}
+    assert rmse["lwr+condition"] < 0.015
+    assert rmse["lwr+condition"] < 0.5 * rmse["mean"]
