@@ -14,6 +14,7 @@ from itertools import combinations
 import cv2
 import numpy as np
 
+from . import quaternion as quat
 from .pose import solve_spd
 
 # cv2's fixed-point iteration gets within ~1e-13 in 10 steps on our lenses (at most 1e-9 in 5);
@@ -44,17 +45,6 @@ def undistort(camera, uv: np.ndarray) -> np.ndarray:
         out[ok] = cv2.undistortPoints(src, camera.K, camera.dist, None, None, criteria=_CRITERIA).reshape(-1, 2)
         out[ok] = _polish(camera, out[ok], flat[ok])
     return out.reshape(uv.shape)
-
-
-def _distort(camera, xy):
-    x, y = xy[:, 0], xy[:, 1]
-    k1, k2, p1, p2, k3 = camera.dist
-    r2 = x * x + y * y
-    r4 = r2 * r2
-    rad = 1 + k1 * r2 + k2 * r4 + k3 * (r4 * r2)        # no r2 ** 3: pow() is slow
-    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return np.stack([xd, yd], 1)
 
 
 def _polish(camera, xy, uv, iterations=3, converged=1e-10):
@@ -335,7 +325,7 @@ def epipolar_distance(cam_a, cam_b, xa: np.ndarray, xb: np.ndarray) -> np.ndarra
     """
     R = cam_b.R @ cam_a.R.T                  # a → b
     t = cam_b.t - R @ cam_a.t
-    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
+    E = quat.skew(t) @ R                     # essential matrix [t×] R
     # on coordinate arrays (numpy's inner loops stay long): la = E [xa; 1] is the epipolar line of
     # xa in image b, lb = Eᵀ [xb; 1] that of xb in image a; hbᵀ la = 0 for a perfect match
     xa0, xa1, xb0, xb1 = xa[..., 0], xa[..., 1], xb[..., 0], xb[..., 1]
