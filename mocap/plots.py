@@ -14,6 +14,33 @@ _STYLE = {"optical": dict(color="tab:orange", lw=0.8, alpha=0.8),
           "inertial": dict(color="tab:green", lw=0.8, alpha=0.8),
           "fused": dict(color="tab:blue", lw=1.2),
           "truth": dict(color="black", lw=0.8, ls="--")}
+_ORDER = ("optical", "inertial", "fused", "truth")
+
+FUSION_WINDOW = 2.5
+"""Length (s) of the default window of :func:`plot_fusion`: about one stroke, as in the paper's Fig. 5."""
+
+
+def fusion_window(traj, length: float = FUSION_WINDOW, threshold: float = 0.3) -> tuple:
+    """The default window of :func:`plot_fusion`: ``length`` s from just before the first motion.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Reference estimate (paddle origin, world frame).
+    length : float
+        Window length (s).
+    threshold : float
+        Speed (m/s) that counts as motion; the window opens ``threshold`` s before it (never
+        before the first sample).
+
+    Returns
+    -------
+    (float, float)
+        Start and end time (s).
+    """
+    moving = np.flatnonzero(traj.speed > threshold)
+    start = max(traj.t[moving[0]] - threshold, traj.t[0]) if len(moving) else traj.t[0]
+    return float(start), float(start + length)
 
 
 def plot_fusion(trajectories: dict, window: tuple | None = None) -> Figure:
@@ -23,29 +50,27 @@ def plot_fusion(trajectories: dict, window: tuple | None = None) -> Figure:
     ----------
     trajectories : dict of str → Trajectory
         E.g. ``{"optical": ..., "inertial": ..., "fused": ..., "truth": ...}``; any subset.
-        Positions are the paddle origin in the world frame (m).
+        Positions are the paddle origin in the world frame (m). The title names the estimates given.
     window : (float, float), optional
-        Time window (s); default: 2.5 s from just before the first motion of the fused
-        (or first) trajectory — about one stroke, as in the paper's Fig. 5.
+        Time window (s); default :func:`fusion_window` of the fused (or first) trajectory.
 
     Returns
     -------
     Figure
         Three rows of x, y, z position (mm; the axis limits follow the fused estimate, so a
         drifting inertial curve leaves the plot rather than flattening it) and, where truth is
-        given, rows of position error (mm) and orientation error (deg) against truth, log scale.
+        given with another estimate, rows of position error (mm) and orientation error (deg)
+        against truth, log scale.
     """
     trajectories = {k: v for k, v in trajectories.items() if v is not None and len(v)}
     ref = trajectories.get("fused") or next(iter(trajectories.values()))
-    if window is None:
-        moving = np.flatnonzero(ref.speed > 0.3)
-        start = max(ref.t[moving[0]] - 0.3, ref.t[0]) if len(moving) else ref.t[0]
-        window = (start, start + 2.5)
+    window = fusion_window(ref) if window is None else window
     truth = trajectories.get("truth")
-    rows = 5 if truth is not None else 3
+    rows = 5 if truth is not None and len(trajectories) > 1 else 3
     fig = Figure(figsize=(10, 1.9 * rows + 0.6), constrained_layout=True)
     axes = fig.subplots(rows, 1, sharex=True)
-    parts = {name: tr.between(*window) for name, tr in trajectories.items()}
+    names = sorted(trajectories, key=lambda k: _ORDER.index(k) if k in _ORDER else len(_ORDER))
+    parts = {name: trajectories[name].between(*window) for name in names}
     limits = parts.get("fused", parts.get("truth", next(iter(parts.values())))).p * 1e3
     for name, part in parts.items():
         for k, ax in enumerate(axes[:3]):
@@ -57,56 +82,92 @@ def plot_fusion(trajectories: dict, window: tuple | None = None) -> Figure:
         ax.set_ylabel(f"{'xyz'[k]} (mm)")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", ncol=len(parts), fontsize=8)
-    axes[0].set_title("Paddle position, world frame: optical vs inertial vs fused")
-    if truth is not None:
-        for name, part in parts.items():
-            if name == "truth" or not len(part):
-                continue
-            ref_part = truth.interpolate(part.t)
-            style = _STYLE.get(name, {})
-            axes[3].plot(part.t, np.linalg.norm(part.p - ref_part.p, axis=1) * 1e3, label=name, **style)
-            axes[4].plot(part.t, np.rad2deg(quat.angle_between(part.q, ref_part.q)), label=name, **style)
-        for ax, label in ((axes[3], "position error (mm)"), (axes[4], "orientation error (deg)")):
-            ax.set_ylabel(label)
-            ax.set_yscale("log")
-            ax.grid(alpha=0.3, which="both")
-        axes[3].legend(loc="upper left", ncol=3, fontsize=8)
+    axes[0].set_title(f"Paddle position, world frame: {' vs '.join(names)}")
+    if rows == 5:
+        _plot_errors(axes[3], axes[4], parts, truth)
     axes[-1].set_xlabel("time (s)")
     return fig
 
 
-def plot_recording_overview(rec) -> Figure:
-    """Streams of a recording over time: IMU norms and optical observations per frame."""
-    fig = Figure(figsize=(10, 4.5), constrained_layout=True)
-    axes = fig.subplots(2, 1, sharex=True)
-    imu = rec.imu
-    if imu is not None:
-        t = imu["t"].to_numpy()
-        axes[0].plot(t, np.linalg.norm(imu[["gx", "gy", "gz"]].to_numpy(), axis=1), lw=0.6, label="|gyro| (rad/s)")
-        axes[0].plot(t, np.linalg.norm(imu[["ax", "ay", "az"]].to_numpy(), axis=1) / 9.81, lw=0.6,
-                     label="|specific force| (g)")
-        axes[0].legend(fontsize=8, loc="upper right")
-    axes[0].set_title("IMU")
-    axes[0].grid(alpha=0.3)
-    kind = rec.optical_kind
-    if kind == "markers":
-        m = rec.markers
-        for cam, group in m.groupby("camera", sort=True):
-            counts = group.dropna(subset=["u"]).groupby("t").size()
-            all_t = np.unique(group["t"].to_numpy())
-            axes[1].step(all_t, counts.reindex(all_t, fill_value=0).to_numpy(), where="mid", lw=0.6, label=str(cam))
-        axes[1].set_ylabel("blobs per frame")
-        axes[1].legend(fontsize=8, loc="upper right")
-    elif kind == "markers3d":
-        m = rec.markers3d.dropna(subset=["x"])
-        counts = m.groupby("t").size()
-        axes[1].step(counts.index, counts.to_numpy(), where="mid", lw=0.6)
-        axes[1].set_ylabel("markers per frame")
-    elif kind == "poses":
-        t = rec.poses["t"].to_numpy()
-        axes[1].plot(t[1:], np.diff(t) * 1e3, lw=0.6)
-        axes[1].set_ylabel("pose interval (ms)")
-    axes[1].set_title(f"optical stream: {kind or 'none'}")
-    axes[1].grid(alpha=0.3)
-    axes[1].set_xlabel("time (s)")
+def _plot_errors(ax_p, ax_q, parts: dict, truth) -> None:
+    """Position (mm) and orientation (deg) error against ``truth`` of every other estimate, log scale."""
+    for name, part in parts.items():
+        if name == "truth" or not len(part):
+            continue
+        ref_part = truth.interpolate(part.t)
+        style = _STYLE.get(name, {})
+        ax_p.plot(part.t, np.linalg.norm(part.p - ref_part.p, axis=1) * 1e3, label=name, **style)
+        ax_q.plot(part.t, np.rad2deg(quat.angle_between(part.q, ref_part.q)), label=name, **style)
+    for ax, label in ((ax_p, "position error (mm)"), (ax_q, "orientation error (deg)")):
+        ax.set_ylabel(label)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    ax_p.legend(loc="upper left", ncol=3, fontsize=8)
+
+
+def plot_recording_overview(rec, detected: bool = False) -> Figure | None:
+    """The streams a recording has, over time: one panel per stream, none for a missing one.
+
+    Parameters
+    ----------
+    rec : Recording
+        IMU norms (``|gyro|`` rad/s, ``|specific force|`` g) when it has ``imu``; observations
+        per frame for ``markers`` (IR blobs per camera), ``markers3d`` (labelled markers per
+        frame) or the sample interval (ms) of ``poses``.
+    detected : bool
+        The blobs were detected in the raw frames (OUT/markers.csv), not read from the recording.
+
+    Returns
+    -------
+    Figure or None
+        None when the recording has neither an IMU nor an optical stream.
+    """
+    panels = ([_imu_panel] if rec.imu is not None else []) + \
+        ([_OPTICAL_PANELS[rec.optical_kind]] if rec.optical_kind in _OPTICAL_PANELS else [])
+    if not panels:
+        return None
+    fig = Figure(figsize=(10, 0.6 + 2.2 * len(panels)), constrained_layout=True)
+    axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+    for panel, ax in zip(panels, axes):
+        panel(ax, rec, detected)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
     return fig
+
+
+def _imu_panel(ax, rec, detected) -> None:
+    imu = rec.imu
+    t = imu["t"].to_numpy()
+    ax.plot(t, np.linalg.norm(imu[["gx", "gy", "gz"]].to_numpy(), axis=1), lw=0.6, label="|gyro| (rad/s)")
+    ax.plot(t, np.linalg.norm(imu[["ax", "ay", "az"]].to_numpy(), axis=1) / 9.81, lw=0.6,
+            label="|specific force| (g)")
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title("IMU (imu.csv)")
+
+
+def _blobs_panel(ax, rec, detected) -> None:
+    for cam, group in rec.markers.groupby("camera", sort=True):
+        counts = group.dropna(subset=["u"]).groupby("t").size()
+        all_t = np.unique(group["t"].to_numpy())
+        ax.step(all_t, counts.reindex(all_t, fill_value=0).to_numpy(), where="mid", lw=0.6, label=str(cam))
+    ax.set_ylabel("blobs per frame")
+    ax.legend(fontsize=8, loc="upper right", title="camera", title_fontsize=8)
+    source = "detected in the raw frames → OUT/markers.csv" if detected else "markers.csv"
+    ax.set_title(f"IR blobs per camera frame, 2-D ({source})")
+
+
+def _markers3d_panel(ax, rec, detected) -> None:
+    counts = rec.markers3d.dropna(subset=["x"]).groupby("t").size()
+    ax.step(counts.index, counts.to_numpy(), where="mid", lw=0.6)
+    ax.set_ylabel("markers per frame")
+    ax.set_title("labelled 3-D markers seen per frame (markers3d.csv)")
+
+
+def _poses_panel(ax, rec, detected) -> None:
+    t = rec.poses["t"].to_numpy()
+    ax.plot(t[1:], np.diff(t) * 1e3, lw=0.6)
+    ax.set_ylabel("pose interval (ms)")
+    ax.set_title("optical poses: time between samples (poses.csv)")
+
+
+_OPTICAL_PANELS = {"markers": _blobs_panel, "markers3d": _markers3d_panel, "poses": _poses_panel}

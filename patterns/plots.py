@@ -10,8 +10,13 @@ from segment.strokes import StrokeSet
 from .patternset import PatternSet
 
 
+def spread_indices(total: int, n: int = 4) -> list:
+    """``min(n, total)`` indices spread evenly over ``range(total)``, first and last included."""
+    return sorted({int(round(i)) for i in np.linspace(0, total - 1, min(n, total))}) if total > 0 else []
+
+
 def plot_strokes_vs_patterns(strokes: StrokeSet, patternset: PatternSet, n: int = 4, start: int = 0,
-                             rate_hz: float = 200.0):
+                             rate_hz: float = 200.0, indices=None):
     """Paper Fig. 9: raw strokes in 3-D (left) beside their patterns with the knots marked (right).
 
     Parameters
@@ -22,11 +27,19 @@ def plot_strokes_vs_patterns(strokes: StrokeSet, patternset: PatternSet, n: int 
         Patterns learned from ``strokes`` (same order).
     n, start : int
         Plot ``n`` consecutive strokes from index ``start``.
+    indices : sequence of int, optional
+        The strokes to plot instead (e.g. :func:`spread_indices`).
+
+    Returns
+    -------
+    Figure
+        The titles say how many of the strokes are shown ("4 of 50 strokes").
     """
     fig = Figure(figsize=(11, 5))
     ax_raw = fig.add_subplot(1, 2, 1, projection="3d")
     ax_pat = fig.add_subplot(1, 2, 2, projection="3d")
-    idx = range(start, min(start + n, len(strokes), len(patternset.patterns)))
+    total = min(len(strokes), len(patternset.patterns))
+    idx = [i for i in indices if 0 <= i < total] if indices is not None else range(start, min(start + n, total))
     colors = colormaps["tab10"](np.linspace(0, 1, 10))
     for c, i in enumerate(idx):
         col = colors[c % 10]
@@ -41,7 +54,9 @@ def plot_strokes_vs_patterns(strokes: StrokeSet, patternset: PatternSet, n: int 
     pts = strokes.records[list(idx), :, :3].reshape(-1, 3)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     pad = 0.05 * (hi - lo).max()
-    for ax, title in ((ax_raw, "raw strokes"), (ax_pat, f"patterns ({len(patternset.knot_indices)} knots, ★ = hit)")):
+    shown = f"{len(idx)} of {total} strokes" if len(idx) < total else f"all {total} strokes"
+    for ax, title in ((ax_raw, f"raw strokes ({shown})"),
+                      (ax_pat, f"their patterns ({len(patternset.knot_indices)} knots, ★ = hit)")):
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
         ax.set_zlim(lo[2] - pad, hi[2] + pad)

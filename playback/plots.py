@@ -9,6 +9,9 @@ from matplotlib.patches import Circle, Rectangle
 def plot_tracking(replay, other=None, labels=("weighted", "W = I"), arm=None):
     """Paddle tracking error, joint-limit margin and arm–body distance over time.
 
+    Every line is in a legend: the replay(s), the tracking targets (RMSE ≤ 2 mm, ≤ 1°) and the
+    zero lines of the margin (a joint at its limit) and of the distance (contact with the body).
+
     Parameters
     ----------
     replay : playback.replay.Replay
@@ -30,19 +33,21 @@ def plot_tracking(replay, other=None, labels=("weighted", "W = I"), arm=None):
     for rep, style, label in ((replay, "-", labels[0]), (other, "--", labels[1])):
         if rep is None:
             continue
-        ax[0].plot(rep.t, rep.pos_err * 1000, style, label=label)
-        ax[1].plot(rep.t, np.degrees(rep.rot_err), style, label=label)
-        ax[2].plot(rep.t, np.min(arm.limit_margin(rep.q), axis=1), style, label=label)
-        ax[3].plot(rep.t, rep.body_dist * 100, style, label=label)
-    ax[0].axhline(2.0, color="grey", lw=0.8, ls=":")
-    ax[1].axhline(1.0, color="grey", lw=0.8, ls=":")
-    ax[3].axhline(0.0, color="red", lw=0.8, ls=":")
+        ax[0].plot(rep.t, rep.pos_err * 1000, style, label=label)     # the replays' legend: panel 0 only
+        ax[1].plot(rep.t, np.degrees(rep.rot_err), style)
+        ax[2].plot(rep.t, np.min(arm.limit_margin(rep.q), axis=1), style)
+        ax[3].plot(rep.t, rep.body_dist * 100, style)
+    ax[0].axhline(2.0, color="grey", lw=0.8, ls=":", label="target: RMSE ≤ 2 mm")
+    ax[1].axhline(1.0, color="grey", lw=0.8, ls=":", label="target: RMSE ≤ 1°")
+    ax[2].axhline(0.0, color="red", lw=0.8, ls=":", label="0: a joint at its limit")
+    ax[3].axhline(0.0, color="red", lw=0.8, ls=":", label="0: arm touches the body")
     ax[0].set_ylabel("position error (mm)")
     ax[1].set_ylabel("rotation error (°)")
     ax[2].set_ylabel("min joint-limit\nmargin (rad)")
     ax[3].set_ylabel("arm–body\ndistance (cm)")
     ax[3].set_xlabel(f"time (s), time scale {replay.time_scale:.2f}")
-    ax[0].legend(loc="upper right", fontsize=8)
+    for a in ax:
+        a.legend(loc="best", fontsize=7, framealpha=0.9)
     m = replay.metrics
     if m:
         ax[0].set_title(f"RMSE {m['pos_rmse_m'] * 1000:.2f} mm, {m['rot_rmse_deg']:.2f}°; "

@@ -3,13 +3,17 @@
 - :func:`plot_class_marginals`: the univariate marginals of both Gaussian classes of the
   stopping detector over the feature histograms (the paper's Fig. 7).
 - :func:`plot_speed_segments`: speed over time with the detected strokes shaded and the true
-  strokes marked (the paper's Fig. 8).
+  strokes marked (the paper's Fig. 8); :func:`plot_activity_segments` the same for any activity
+  signal (e.g. the gyro norm of an IMU-only recording).
 """
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator, NullLocator
 
 from mocap.trajectory import Trajectory
 
@@ -19,8 +23,28 @@ from .features import SPEED_FEATURES
 _LABELS = {
     "speed": "|v_t| (m/s)", "speed_prev": "|v_{t-1}| (m/s)", "speed_diff": "|v_t| − |v_{t-1}| (m/s)",
     "angular_speed": "|ω_t| (rad/s)",
+    "gyro": "|ω_t| gyro (rad/s)", "gyro_prev": "|ω_{t-1}| gyro (rad/s)",
+    "gyro_diff": "|ω_t| − |ω_{t-1}| (rad/s)", "specific_force_excess": "|f_t| − |g| (m/s²)",
 }
 _COLORS = ("tab:blue", "tab:red")
+_CLASSES = ("static", "dynamic")
+_DYNAMIC_RANGE = 1e-5
+"""Lowest density shown on the log axes of the marginals, relative to the highest."""
+
+
+def _predicted_classes(detector: StoppingDetector, X: np.ndarray) -> np.ndarray:
+    """Class (0 static, 1 dynamic) of every row of ``X`` (N, d' ≤ d)."""
+    if X.shape[1] == detector.means_.shape[1]:
+        return detector.predict(X)
+    # fewer columns: classify by the two classes' marginal densities of column 0
+    mu = detector.means_[:, 0]
+    sd = np.sqrt(np.maximum(detector.covariances_[:, 0, 0], 1e-300))
+    logp = np.log(detector.priors_) - np.log(sd) - 0.5 * ((X[:, :1] - mu) / sd) ** 2
+    return np.argmax(logp, axis=1)
+
+
+def _gauss(x: np.ndarray, mu: float, sd: float) -> np.ndarray:
+    return np.exp(-0.5 * ((x - mu) / sd) ** 2) / (sd * np.sqrt(2 * np.pi))
 
 
 def plot_class_marginals(detector: StoppingDetector, X: np.ndarray, feature_names=None,
@@ -35,15 +59,18 @@ def plot_class_marginals(detector: StoppingDetector, X: np.ndarray, feature_name
         Feature vectors it was fitted on (or the first ``d' ≤ d`` columns of them: the marginals
         of a Gaussian are the sub-blocks of its mean and covariance).
     feature_names : list of str, optional
-        Column names; default the speed features (+ angular speed).
+        Column names (e.g. :data:`segment.features.IMU_FEATURES`); default the speed features
+        (+ angular speed).
     bins : int
         Histogram bins.
 
     Returns
     -------
     Figure
-        One panel per feature: density histogram of the samples of each predicted class, scaled
-        by the class share, and the class's Gaussian marginal ``P(ω_i) N(μ_ij, Σ_ijj)``.
+        Top row, one panel per feature (the only axes with an x label): density histogram of the
+        samples of each predicted class, scaled by the class share, and the class's Gaussian
+        marginal ``P(ω_i) N(μ_ij, Σ_ijj)``, log density. Bottom row: the same feature zoomed on
+        the static class (±5 σ, linear density), which is far narrower than the dynamic one.
     """
     X = np.asarray(X, dtype=float)
     d = X.shape[1]
@@ -51,48 +78,69 @@ def plot_class_marginals(detector: StoppingDetector, X: np.ndarray, feature_name
         raise ValueError(f"X has {d} features, the detector {detector.means_.shape[1]}")
     if feature_names is None:
         feature_names = (SPEED_FEATURES + ["angular_speed"])[:d] if d <= 4 else [f"x{j}" for j in range(d)]
-    if X.shape[1] == detector.means_.shape[1]:
-        labels = detector.predict(X)
-    else:  # fewer columns: classify by the two classes' marginal densities of column 0
-        mu = detector.means_[:, 0]
-        sd = np.sqrt(np.maximum(detector.covariances_[:, 0, 0], 1e-300))
-        logp = np.log(detector.priors_) - np.log(sd) - 0.5 * ((X[:, :1] - mu) / sd) ** 2
-        labels = np.argmax(logp, axis=1)
-    fig = Figure(figsize=(4.0 * d, 3.4), constrained_layout=True)
-    axes = fig.subplots(1, d, squeeze=False)[0]
-    for j, ax in enumerate(axes):
-        x = X[:, j]
-        lo, hi = np.percentile(x, [0.1, 99.9])
-        span = max(hi - lo, 1e-9)
-        grid = np.linspace(lo - 0.05 * span, hi + 0.05 * span, 600)
-        edges = np.linspace(grid[0], grid[-1], bins + 1)
-        for i, name in enumerate(("static", "dynamic")):
-            sel = x[labels == i]
-            if len(sel):
-                hist, _ = np.histogram(sel, bins=edges, density=True)
-                ax.stairs(hist * len(sel) / len(x), edges, color=_COLORS[i], alpha=0.35, fill=True)
-            mu = detector.means_[i, j]
-            sd = np.sqrt(max(detector.covariances_[i, j, j], 1e-300))
-            pdf = detector.priors_[i] * np.exp(-0.5 * ((grid - mu) / sd) ** 2) / (sd * np.sqrt(2 * np.pi))
-            ax.plot(grid, pdf, color=_COLORS[i], lw=1.6,
-                    label=f"{name}: μ={mu:.3g}, σ={sd:.3g}, P={detector.priors_[i]:.2f}")
-        # inset: the static class is far narrower than the dynamic one; zoom on it
-        mu0 = detector.means_[0, j]
-        sd0 = np.sqrt(max(detector.covariances_[0, j, j], 1e-300))
-        zoom = np.linspace(mu0 - 5 * sd0, mu0 + 5 * sd0, 200)
-        sel = x[(labels == 0) & (x >= zoom[0]) & (x <= zoom[-1])]
-        ins = ax.inset_axes([0.52, 0.32, 0.45, 0.4])
-        if len(sel):
-            ins.hist(sel, bins=40, density=True, color=_COLORS[0], alpha=0.35)
-        ins.plot(zoom, np.exp(-0.5 * ((zoom - mu0) / sd0) ** 2) / (sd0 * np.sqrt(2 * np.pi)), color=_COLORS[0])
-        ins.tick_params(labelsize=6)
-        ins.set_title("static class", fontsize=7)
-        ax.set_xlabel(_LABELS.get(feature_names[j], feature_names[j]))
-        ax.set_ylabel("P(ω) p(x | ω)")
-        ax.set_yscale("symlog", linthresh=1e-2)
-        ax.legend(fontsize=6, loc="upper right")
-    fig.suptitle("Stopping detector: univariate marginals of the two Gaussian classes")
+    labels = _predicted_classes(detector, X)
+    fig = Figure(figsize=(3.6 * d + 0.4, 5.6), constrained_layout=True)
+    axes = fig.subplots(2, d, squeeze=False, height_ratios=(3, 2))
+    for j in range(d):
+        _marginal_panel(axes[0, j], detector, X[:, j], labels, j, bins)
+        _static_zoom_panel(axes[1, j], detector, X[:, j], labels, j)
+        axes[0, j].set_xlabel(_LABELS.get(feature_names[j], feature_names[j]))
+    axes[0, 0].set_ylabel("P(ω) p(x | ω)")
+    axes[1, 0].set_ylabel("p(x | static)")
+    handles = [Patch(color=_COLORS[i], alpha=0.35, label=f"{name}: histogram of its samples")
+               for i, name in enumerate(_CLASSES)]
+    handles += [Line2D([], [], color=_COLORS[i], lw=1.6, label=f"{name}: Gaussian marginal")
+                for i, name in enumerate(_CLASSES)]
+    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
+    pri = detector.priors_
+    fig.suptitle(f"Stopping detector: univariate marginals of the two Gaussian classes "
+                 f"(P(static) = {pri[0]:.2f}, P(dynamic) = {pri[1]:.2f}); bottom: zoom on the static class")
     return fig
+
+
+def _marginal_panel(ax, detector, x, labels, j, bins) -> None:
+    """Both classes' scaled histograms and Gaussian marginals of feature ``j``, log density."""
+    lo, hi = np.percentile(x, [0.1, 99.9])
+    span = max(hi - lo, 1e-9)
+    grid = np.linspace(lo - 0.05 * span, hi + 0.05 * span, 600)
+    edges = np.linspace(grid[0], grid[-1], bins + 1)
+    top, params = 0.0, []
+    for i, name in enumerate(_CLASSES):
+        sel = x[labels == i]
+        mu = detector.means_[i, j]
+        sd = np.sqrt(max(detector.covariances_[i, j, j], 1e-300))
+        pdf = detector.priors_[i] * _gauss(grid, mu, sd)
+        if len(sel):
+            hist, _ = np.histogram(sel, bins=edges, density=True)
+            hist = hist * len(sel) / len(x)
+            top = max(top, hist.max())
+            ax.stairs(np.where(hist > 0, hist, np.nan), edges, color=_COLORS[i], alpha=0.35, fill=True)
+        ax.plot(grid, pdf, color=_COLORS[i], lw=1.6)
+        top = max(top, pdf.max())
+        params.append(f"{name}: μ={mu:.2g}, σ={sd:.2g}")
+    ax.set_yscale("log")
+    ax.yaxis.set_minor_locator(NullLocator())        # decades only: readable, and the layout is 40 % faster
+    ax.set_ylim(top * _DYNAMIC_RANGE, top * 3)
+    ax.set_xlim(grid[0], grid[-1])
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.set_title("\n".join(params), fontsize=7, loc="left")
+    ax.grid(alpha=0.3, which="major")
+
+
+def _static_zoom_panel(ax, detector, x, labels, j) -> None:
+    """Feature ``j`` around the static class (±5 σ): its samples and its Gaussian, linear density."""
+    mu0 = detector.means_[0, j]
+    sd0 = np.sqrt(max(detector.covariances_[0, j, j], 1e-300))
+    zoom = np.linspace(mu0 - 5 * sd0, mu0 + 5 * sd0, 200)
+    sel = x[(labels == 0) & (x >= zoom[0]) & (x <= zoom[-1])]
+    if len(sel):
+        ax.hist(sel, bins=40, density=True, color=_COLORS[0], alpha=0.35)
+    ax.plot(zoom, _gauss(zoom, mu0, sd0), color=_COLORS[0])
+    ax.set_xlim(zoom[0], zoom[-1])
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.ticklabel_format(axis="both", style="sci", scilimits=(-2, 3), useMathText=True)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
 
 
 def plot_speed_segments(traj: Trajectory, segments: pd.DataFrame, truth_strokes: pd.DataFrame | None = None,
@@ -114,13 +162,36 @@ def plot_speed_segments(traj: Trajectory, segments: pd.DataFrame, truth_strokes:
     -------
     Figure
     """
+    return plot_activity_segments(traj.t, traj.speed, segments, truth_strokes, window)
+
+
+def plot_activity_segments(t: np.ndarray, signal: np.ndarray, segments: pd.DataFrame,
+                           truth_strokes: pd.DataFrame | None = None, window: tuple | None = None,
+                           label: str = "|v| paddle origin", ylabel: str = "speed (m/s)",
+                           what: str = "Paddle speed") -> Figure:
+    """An activity signal over time with the detected strokes shaded.
+
+    Parameters
+    ----------
+    t, signal : ndarray, shape (N,)
+        Times (s) and the activity signal the strokes were cut from (e.g. speed, m/s, or the
+        gyro norm, rad/s).
+    segments, truth_strokes, window
+        As in :func:`plot_speed_segments`.
+    label, ylabel, what : str
+        Legend entry of the curve, its y label, and the start of the title.
+
+    Returns
+    -------
+    Figure
+    """
     fig = Figure(figsize=(12, 3.6), constrained_layout=True)
     ax = fig.subplots()
-    t, speed = traj.t, traj.speed
+    t, speed = np.asarray(t, dtype=float), np.asarray(signal, dtype=float)
     if window is not None:
         sel = (t >= window[0]) & (t <= window[1])
         t, speed = t[sel], speed[sel]
-    ax.plot(t, speed, lw=0.8, color="k", label="|v| paddle origin")
+    ax.plot(t, speed, lw=0.8, color="k", label=label)
     top = float(speed.max()) if len(speed) else 1.0
     in_view = lambda a, b: len(t) and b >= t[0] and a <= t[-1]
     first = True
@@ -130,7 +201,7 @@ def plot_speed_segments(traj: Trajectory, segments: pd.DataFrame, truth_strokes:
         ax.axvspan(row.t_start, row.t_end, color="tab:green", alpha=0.25, lw=0,
                    label="detected stroke" if first else None)
         if hasattr(row, "hit_time"):
-            ax.axvline(row.hit_time, color="tab:green", lw=0.8, ls=":")
+            ax.axvline(row.hit_time, color="tab:green", lw=0.8, ls=":", label="peak (hit time)" if first else None)
         first = False
     if truth_strokes is not None:
         first = True
@@ -140,9 +211,14 @@ def plot_speed_segments(traj: Trajectory, segments: pd.DataFrame, truth_strokes:
                         label="true stroke" if first else None, solid_capstyle="butt")
                 first = False
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("speed (m/s)")
-    ax.set_title(f"Paddle speed and detected strokes ({len(segments)} in all)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{what} and detected strokes ({len(segments)} in all)")
     ax.legend(loc="upper right", fontsize=8)
     if len(t):
         ax.set_xlim(t[0], t[-1])
     return fig
+
+
+IMU_SIGNAL = dict(label="|ω| gyro norm", ylabel="gyro norm (rad/s)", what="IMU activity (gyro norm)")
+"""Keyword arguments of :func:`plot_activity_segments` for strokes cut from IMU features
+(:data:`segment.features.IMU_FEATURES`, column 0 is the gyro norm)."""

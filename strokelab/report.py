@@ -1,7 +1,9 @@
 """The HTML report of an output folder: one self-contained page (figures embedded) plus the PNGs.
 
 The report only arranges figures that the stages draw (``<stage>/plots.py``) and tabulates the
-metrics; it computes nothing a stage does not already offer.
+metrics; it computes nothing a stage does not already offer. A section appears only when it has
+something to show; the sections left out are listed at the top, with the reason (the stage's own
+message in process.json where it skipped).
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import io
 import json
 import logging
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +26,11 @@ from mocap.recording import Recording
 log = logging.getLogger("strokelab")
 
 SECTIONS = ("Recording", "Fusion", "Stopping detector", "Segments", "Patterns", "Replay", "Metrics")
-"""Section titles, in page order (tests look for them)."""
+"""Section titles, in page order (a recording with every input shows them all; tests look for them)."""
+
+_STAGE_OF = {"Fusion": "fuse", "Stopping detector": "segment", "Segments": "segment", "Patterns": "learn",
+             "Replay": "replay"}
+"""The pipeline stage whose outputs a section shows."""
 
 
 def _png(fig: Figure) -> bytes:
@@ -32,28 +39,50 @@ def _png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
+def _anchor(title: str) -> str:
+    return title.lower().replace(" ", "-")
+
+
 class _Page:
-    def __init__(self, out: Path):
+    """The page being built: sections in order, the figures written, and the sections left out."""
+
+    def __init__(self, out: Path, manifest: dict | None = None):
         self.out = out
         self.parts: list[str] = []
         self.figures: list[str] = []
+        self.titles: list[str] = []
+        self.absent: list[tuple] = []
+        self.stages = {s["stage"]: s for s in (manifest or {}).get("stages", [])}
 
     def section(self, title: str, note: str = "") -> None:
-        anchor = title.lower().replace(" ", "-")
-        self.parts.append(f'<section id="{anchor}"><h2>{html.escape(title)}</h2>')
+        self.titles.append(title)
+        self.parts.append(f'<section id="{_anchor(title)}"><h2>{html.escape(title)}</h2>')
         if note:
-            self.parts.append(f"<p>{html.escape(note)}</p>")
+            self.paragraph(note)
 
     def end(self) -> None:
         self.parts.append("</section>")
 
-    def figure(self, name: str, fig: Figure, caption: str) -> None:
+    def paragraph(self, text: str, cls: str = "") -> None:
+        attr = f' class="{cls}"' if cls else ""
+        self.parts.append(f"<p{attr}>{html.escape(text)}</p>")
+
+    def leave_out(self, title: str, why: str) -> None:
+        """Record that section ``title`` has no data (``why``; the stage's own reason when it skipped)."""
+        stage = self.stages.get(_STAGE_OF.get(title, ""), {})
+        if stage.get("status") == "skipped" and stage.get("message"):
+            why = f"{stage['stage']} skipped: {stage['message']}"
+        self.absent.append((title, why))
+
+    def figure(self, name: str, fig: Figure | None, caption: str) -> None:
+        if fig is None:
+            return
         data = _png(fig)
         write_bytes(self.out / "figures" / f"{name}.png", data)
         self.figures.append(name)
         b64 = base64.b64encode(data).decode("ascii")
-        self.parts.append(f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{b64}">'
-                          f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+        self.parts.append(f'<figure id="fig-{name}"><img alt="{html.escape(caption)}" '
+                          f'src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)}</figcaption></figure>')
 
     def table(self, rows: list) -> None:
         """Rows of ``(name, value)``, or ``(group, name, value)`` shown under group headings."""
@@ -68,7 +97,7 @@ class _Page:
         self.parts.append(f"<table>{''.join(body)}</table>")
 
     def missing(self, why: str) -> None:
-        self.parts.append(f'<p class="missing">{html.escape(why)}</p>')
+        self.paragraph(why, "missing")
 
 
 _CSS = """
@@ -79,6 +108,7 @@ nav a{margin-right:1em} figure{margin:1em 0} img{max-width:100%;height:auto;bord
 figcaption{color:#555;font-size:.9em} table{border-collapse:collapse;margin:.5em 0}
 th,td{border:1px solid #ddd;padding:.3em .7em;text-align:left;font-variant-numeric:tabular-nums}
 th{background:#f6f6f6;font-weight:600} tr.group th{background:#e8eef7} .missing{color:#8a6d3b;background:#fcf8e3;padding:.4em .7em}
+.absent{color:#555;font-size:.9em;margin-top:.8em} .absent ul{margin:.2em 0} .note{background:#f3f6fa;padding:.4em .7em}
 """
 
 
@@ -95,14 +125,17 @@ _ERROR_LABELS = {"position_mm": "position (mm)", "orientation_deg": "orientation
 
 FUSION_METRICS = {
     "mode": "mode", "measurement": "optical measurement",
-    "innovations.nis_per_dof": "NIS per degree of freedom (≈ 1 when consistent)",
-    "innovations.nis_within_95": "fraction of NIS within the 95 % bound",
+    "innovations.nis_per_dof": "NIS per degree of freedom (≈ 1 when the noise model is right; see Fusion)",
+    "innovations.nis_within_95": "fraction of NIS within the 95 % χ² interval (≈ 0.95 when right)",
     "gating.rejected": "optical observations gated out", "gating.rejected_fraction": "gated fraction",
     "clipped.samples": "clipped IMU samples", "biases.gyro_rad_s": "gyro bias (rad/s, sensor frame)",
     "biases.accel_m_s2": "accelerometer bias (m/s², sensor frame)",
     "timing.realtime_factor_cpu": "speed (× real time, CPU)",
 }
 """fusion.json keys shown in the metrics table, with their labels."""
+
+NIS_CONSISTENT = (0.8, 1.25)
+"""NIS per degree of freedom inside which the report calls the filter's noise model right."""
 
 
 def build_report(out: str | Path, recording: Recording | None = None, detector=None) -> Path:
@@ -120,89 +153,122 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     Returns
     -------
     Path
-        The report file.
+        The report file. Only sections with data appear; the others are listed, with the reason,
+        under "Not in this report" at the top of the page.
     """
     out = Path(out)
+    manifest = _read_manifest(out)
     if recording is None:
-        manifest = out / "process.json"
-        if manifest.is_file():
-            info = json.loads(manifest.read_text())
-            for path in (out / info.get("recording_relative", ""), Path(info.get("recording", ""))):
-                if info.get("recording") and (path / "session.json").is_file():
-                    recording = Recording.load(path)
-                    break
-    page = _Page(out)
+        recording = _recording_from_manifest(out, manifest)
+    recording, detected = _with_detected_blobs(recording, out)
+    page = _Page(out, manifest)
     metrics: list = []
-    _recording_section(page, recording)
+    _recording_section(page, recording, detected)
     trajectory = _fusion_section(page, out, recording, metrics)
     _segment_sections(page, out, recording, trajectory, metrics, detector)
     _patterns_section(page, out, metrics)
     _replay_section(page, out, metrics)
-    page.section("Metrics")
-    page.table(metrics) if metrics else page.missing("no metrics: nothing was processed")
-    page.end()
+    if metrics:
+        page.section("Metrics")
+        page.table(metrics)
+        page.end()
+    else:
+        page.leave_out("Metrics", "nothing was processed")
     title = f"strokelab report — {recording.path.name if recording is not None and recording.path else out.name}"
-    nav = "".join(f'<a href="#{s.lower().replace(" ", "-")}">{s}</a>' for s in SECTIONS)
+    nav = "".join(f'<a href="#{_anchor(s)}">{s}</a>' for s in page.titles)
     doc = (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
            f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{html.escape(title)}</title>"
            f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1><nav>{nav}</nav>"
-           + "".join(page.parts) + "</body></html>\n")
+           + _absent_list(page.absent) + "".join(page.parts) + "</body></html>\n")
     return write_text(out / "report.html", doc)
 
 
-def _recording_section(page: _Page, rec: Recording | None) -> None:
+def _read_manifest(out: Path) -> dict | None:
+    path = out / "process.json"
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def _recording_from_manifest(out: Path, manifest: dict | None) -> Recording | None:
+    if not manifest or not manifest.get("recording"):
+        return None
+    for path in (out / manifest.get("recording_relative", ""), Path(manifest["recording"])):
+        if (path / "session.json").is_file():
+            return Recording.load(path)
+    return None
+
+
+def _with_detected_blobs(rec: Recording | None, out: Path) -> tuple:
+    """``(rec, detected)``: a frames-only recording gets the blobs the fuse stage detected (OUT/markers.csv)."""
+    path = out / "markers.csv"
+    if rec is None or not path.is_file():
+        return rec, False
+    if rec.optical_kind is None:
+        rec = replace(rec, streams={**rec.streams, "markers": pd.read_csv(path)})
+    return rec, rec.optical_kind == "markers"
+
+
+def _absent_list(absent: list) -> str:
+    if not absent:
+        return ""
+    items = "".join(f"<li><b>{html.escape(t)}</b>: {html.escape(why)}</li>" for t, why in absent)
+    return f'<div id="not-shown" class="absent">Not in this report (no data):<ul>{items}</ul></div>'
+
+
+def _recording_section(page: _Page, rec: Recording | None, detected: bool) -> None:
     from mocap.plots import plot_recording_overview
 
-    page.section("Recording")
     if rec is None:
-        page.missing("recording not available")
-        page.end()
+        page.leave_out("Recording", "recording not available (pass --recording)")
         return
+    page.section("Recording")
     rows = [("folder", rec.path)]
     for role, frame in rec.streams.items():
         t = frame["t"] if "t" in frame else None
         span = f", {t.iloc[0]:.2f}–{t.iloc[-1]:.2f} s" if t is not None and len(t) else ""
-        rows.append((role, f"{len(frame)} rows{span}"))
+        label = f"{role} (detected in frames/ → OUT/markers.csv)" if role == "markers" and detected else role
+        rows.append((label, f"{len(frame)} rows{span}"))
+    rows += [(f"frames/{cam}/", f"{len(times)} images") for cam, times in rec.frames.items()]
     rows.append(("cameras", ", ".join(rec.rig.camera_names) or "none"))
     page.table(rows)
-    page.figure("recording", plot_recording_overview(rec), "IMU magnitudes and optical observations over time.")
+    streams = [name for name, present in (("IMU magnitudes", rec.imu is not None),
+                                           (_OPTICAL_CAPTION.get(rec.optical_kind, ""), rec.optical_kind))
+               if present]
+    caption = f"{' and '.join(streams)} over time (one panel per stream the recording has)."
+    page.figure("recording", plot_recording_overview(rec, detected=detected), caption[0].upper() + caption[1:])
     page.end()
+
+
+_OPTICAL_CAPTION = {"markers": "IR blobs per camera frame", "markers3d": "labelled 3-D markers per frame",
+                    "poses": "optical pose sample interval"}
 
 
 def _fusion_section(page: _Page, out: Path, rec, metrics: list):
     from mocap.trajectory import Trajectory
 
-    page.section("Fusion", "Kalman fusion of the IMU with the optical stream (paper Fig. 5).")
     path = out / "trajectory.csv"
     if not path.is_file():
-        page.missing("no trajectory.csv (fusion skipped: see process.json)")
-        page.end()
+        page.leave_out("Fusion", "no trajectory.csv")
         return None
     fused = Trajectory.read_csv(path)
-    curves = {"fused": fused}
-    truth = None
-    if rec is not None:
-        from mocap.plots import plot_fusion
-        try:
-            from mocap.fusion import fuse
-            if rec.optical_kind is not None:
-                curves["optical"] = fuse(rec, mode="optical").trajectory
-            if rec.imu is not None:
-                curves["inertial"] = _inertial_window(rec, fused)
-        except Exception as exc:  # noqa: BLE001 - a comparison curve is optional
-            log.warning("report: comparison curves unavailable (%s)", exc)
-        if rec.truth is not None:
-            truth = Trajectory.from_frame(rec.truth)
-            curves["truth"] = truth
-        page.figure("fusion", plot_fusion(curves), "Position per axis: optical-only, inertial-only (integrated "
-                    "from the fused state at the window start), fused, and truth where present.")
     info_path = out / "fusion.json"
-    if info_path.is_file():
-        info = dict(_flatten(json.loads(info_path.read_text())))
-        for key, label in FUSION_METRICS.items():
-            if key in info:
-                metrics.append(("Fusion diagnostics", label, _fmt(info[key])))
+    info = json.loads(info_path.read_text(encoding="utf-8")) if info_path.is_file() else {}
+    mode = info.get("mode", "fused" if rec is None or rec.imu is not None else "optical")
+    page.section("Fusion", "Kalman fusion of the IMU with the optical stream (paper Fig. 5)." if mode == "fused"
+                 else f"Paddle trajectory from the {mode} stream alone (mode {mode}: no other stream to fuse with).")
+    curves = _fusion_curves(rec, fused, mode)
+    _fusion_figure(page, curves, fused)
+    note = _consistency_note(info)
+    if note:
+        page.paragraph(note, "note")
+    flat = dict(_flatten(info))
+    for key, label in FUSION_METRICS.items():
+        if key in flat:
+            metrics.append(("Fusion diagnostics", label, _fmt(flat[key])))
+    if flat.get("innovations.nis_per_dof") is not None:
+        metrics.append(("Fusion diagnostics", "noise model (from the NIS)", _nis_verdict(flat["innovations.nis_per_dof"])[0]))
+    if info:
         metrics.append(("Fusion diagnostics", "optical gaps", len(info.get("optical_gaps", []))))
+    truth = curves.get("truth")
     if truth is not None:
         from mocap.evaluation import trajectory_errors
         for name, tr in curves.items():
@@ -214,15 +280,83 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list):
     return fused
 
 
-def _inertial_window(rec, fused):
-    """Inertial-only integration over the plot window, started from the fused state."""
+def _fusion_curves(rec, fused, mode: str) -> dict:
+    """The estimates to compare: trajectory.csv under its mode's name, the others where the recording allows."""
+    from mocap.plots import fusion_window
+    from mocap.trajectory import Trajectory
+
+    curves = {"fused" if mode == "fused" else mode: fused}
+    if rec is None:
+        return curves
+    if mode == "fused":
+        try:
+            from mocap.fusion import fuse
+            if rec.optical_kind is not None:
+                curves["optical"] = fuse(rec, mode="optical").trajectory
+            if rec.imu is not None:
+                curves["inertial"] = _inertial_window(rec, fused, fusion_window(fused))
+        except Exception as exc:  # noqa: BLE001 - a comparison curve is optional
+            log.warning("report: comparison curves unavailable (%s)", exc)
+    if rec.truth is not None:
+        curves["truth"] = Trajectory.from_frame(rec.truth)
+    return curves
+
+
+_CURVE_CAPTION = {"optical": "optical-only", "inertial": "inertial-only (integrated from the fused state at the "
+                  "window start)", "fused": "fused", "truth": "truth"}
+
+
+def _fusion_figure(page: _Page, curves: dict, fused) -> None:
+    from mocap.plots import fusion_window, plot_fusion
+
+    window = fusion_window(fused)
+    names = [_CURVE_CAPTION.get(k, k) for k in ("optical", "inertial", "fused", "truth") if k in curves]
+    span = f"{window[1] - window[0]:.1f} s of {fused.duration:.0f} s" if fused.duration >= 10 else \
+        f"{window[1] - window[0]:.1f} s of {fused.duration:.1f} s"
+    errors = "; below, the error of each against truth (log scale)" if "truth" in curves and len(curves) > 1 else ""
+    page.figure("fusion", plot_fusion(curves, window),
+                f"Position per axis (world frame): {', '.join(names)}. Shows {span} "
+                f"({window[0]:.2f}–{window[1]:.2f} s, from just before the first motion, about one stroke){errors}.")
+
+
+def _nis_verdict(nis: float) -> tuple:
+    """``(short verdict, explanation)`` of a NIS per degree of freedom."""
+    lo, hi = NIS_CONSISTENT
+    if nis < lo:
+        return ("pessimistic (NIS < 1): stated noise larger than the real one",
+                "Below 1: the optical measurements agree with the filter's predictions better than its noise "
+                "model expects, i.e. the stated IMU and optical noise are pessimistic (the sensors are less noisy "
+                "than configured). The trajectory is still usable; the uncertainty the filter states is too large, "
+                "and its weighting of IMU against optics is not the optimal one.")
+    if nis > hi:
+        return ("optimistic (NIS > 1): stated noise smaller than the real one",
+                "Above 1: the innovations are larger than the noise model allows, i.e. the stated noise is "
+                "optimistic, or the data has outliers, a miscalibrated rig or a time offset between the streams; "
+                "the fused trajectory may be worse, and more confident, than it should be.")
+    return ("right (NIS ≈ 1)", "Close to 1: the noise model matches the data.")
+
+
+def _consistency_note(info: dict) -> str | None:
+    """A plain-language reading of the filter's NIS for the Fusion section (None without innovations)."""
+    inn = info.get("innovations") or {}
+    nis = inn.get("nis_per_dof")
+    if nis is None:
+        return None
+    within = inn.get("nis_within_95")
+    share = f" and {100 * within:.0f} % of the updates inside its 95 % χ² interval (≈ 95 % when right)" \
+        if within is not None else ""
+    return (f"Filter consistency: NIS per degree of freedom {nis:.2f}{share}. The NIS (normalised innovation "
+            "squared) weighs each optical measurement's difference from the filter's prediction by the "
+            "uncertainty the filter expected from its noise model; averaged per measured degree of freedom it is "
+            "≈ 1 when the stated noise is right. " + _nis_verdict(nis)[1])
+
+
+def _inertial_window(rec, fused, window: tuple):
+    """Inertial-only integration over ``window`` (s), started from the fused state at its start."""
     from mocap.strapdown import integrate
 
-    moving = np.flatnonzero(fused.speed > 0.5)
-    t0 = fused.t[moving[0]] - 0.5 if len(moving) else fused.t[0]
     imu = rec.imu
-    sel = (imu["t"] >= t0) & (imu["t"] <= t0 + 4.0)
-    part = imu[sel]
+    part = imu[(imu["t"] >= window[0]) & (imu["t"] <= window[1])]
     start = fused.interpolate(np.array([part["t"].iloc[0]]))
     mount = rec.rig.paddle
     return integrate(part["t"].to_numpy(), part[["gx", "gy", "gz"]].to_numpy(), part[["ax", "ay", "az"]].to_numpy(),
@@ -238,35 +372,27 @@ def _flatten(d, prefix=""):
 
 
 def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list, detector=None):
-    page.section("Stopping detector", "Univariate marginals of the two Gaussian classes (paper Fig. 7).")
     seg_path = out / "segments.csv"
     segments = pd.read_csv(seg_path) if seg_path.is_file() else None
-    if trajectory is not None:
-        from segment.features import speed_features
-        from segment.plots import plot_class_marginals
-        if detector is None:
-            from segment.segmentation import segment_trajectory
-            _, detector = segment_trajectory(trajectory)
-        page.figure("marginals", plot_class_marginals(detector, speed_features(trajectory, angular=True)),
-                    "Static and dynamic class marginals of the features [|v_t|, |v_t-1|, |v_t|-|v_t-1|] and the angular speed |ω_t|.")
-    else:
-        page.missing("no trajectory: the detector ran on IMU features" if segments is not None else "not run")
-    page.end()
-    page.section("Segments", "Paddle speed with the detected strokes shaded (paper Fig. 8).")
     if segments is None:
-        page.missing("no segments.csv")
-        page.end()
+        page.leave_out("Stopping detector", "no segments.csv")
+        page.leave_out("Segments", "no segments.csv")
         return None
+    imu_only = trajectory is None
+    if imu_only and (rec is None or rec.imu is None):
+        page.leave_out("Stopping detector", "no trajectory and no IMU stream to show the features of")
+    else:
+        _marginals_figure(page, rec, trajectory, detector)
+    source = ("the IMU features (gyro norm; no optical stream, so no paddle trajectory)" if imu_only
+              else "the paddle speed")
+    page.section("Segments", f"Strokes cut from {source} by the stopping detector (paper Fig. 8).")
     metrics.append(("Segmentation", "strokes detected", len(segments)))
     if len(segments):
         metrics.append(("Segmentation", "mean stroke duration (s)", _fmt(float(segments["duration"].mean()))))
-        unit = "m/s" if trajectory is not None else "rad/s, gyro norm: IMU-only segmentation"
+        unit = "rad/s, gyro norm: IMU-only segmentation" if imu_only else "m/s"
         metrics.append(("Segmentation", f"mean peak speed ({unit})", _fmt(float(segments["peak_speed"].mean()))))
     truth_strokes = rec.strokes if rec is not None else None
-    if trajectory is not None:
-        from segment.plots import plot_speed_segments
-        page.figure("segments", plot_speed_segments(trajectory, segments, truth_strokes),
-                    "Speed of the paddle centre; shaded: detected strokes; ticks: truth where present.")
+    _segments_figure(page, rec, trajectory, segments, truth_strokes)
     if truth_strokes is not None and len(segments):
         from segment.segmentation import score_segments
         for k, v in score_segments(segments, truth_strokes).items():
@@ -275,38 +401,87 @@ def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list, de
     return segments
 
 
+def _marginals_figure(page: _Page, rec, trajectory, detector) -> None:
+    """The stopping detector's class marginals, on the speed features or (IMU only) the IMU features."""
+    from segment.plots import plot_class_marginals
+
+    if trajectory is not None:
+        from segment.features import speed_features
+        if detector is None:
+            from segment.segmentation import segment_trajectory
+            _, detector = segment_trajectory(trajectory)
+        X, names = speed_features(trajectory, angular=True), None
+        what = "[|v_t|, |v_t-1|, |v_t|-|v_t-1|] and the angular speed |ω_t|"
+    else:
+        from segment.features import IMU_FEATURES, imu_features
+        from segment.segmentation import segment_imu
+        _, detector = segment_imu(rec.imu, rec.rig.gravity)
+        X, names = imu_features(rec.imu, rec.rig.gravity), IMU_FEATURES
+        what = "of the IMU: [|ω_t|, |ω_t-1|, |ω_t|-|ω_t-1|] (gyro norm) and |f_t|-|g| (specific force minus gravity)"
+    page.section("Stopping detector", "Univariate marginals of the two Gaussian classes (paper Fig. 7).")
+    page.figure("marginals", plot_class_marginals(detector, X, feature_names=names),
+                f"Static and dynamic class marginals of the features {what}; bottom row: zoom on the static class.")
+    page.end()
+
+
+def _segments_figure(page: _Page, rec, trajectory, segments, truth_strokes) -> None:
+    from segment.plots import IMU_SIGNAL, plot_activity_segments, plot_speed_segments
+
+    ticks = "; orange bars: true strokes" if truth_strokes is not None else ""
+    if trajectory is not None:
+        page.figure("segments", plot_speed_segments(trajectory, segments, truth_strokes),
+                    f"Speed of the paddle centre; shaded: detected strokes; dotted: their peaks{ticks}.")
+    elif rec is not None and rec.imu is not None:
+        from segment.features import imu_features
+        gyro = imu_features(rec.imu, rec.rig.gravity)[:, 0]
+        page.figure("segments", plot_activity_segments(rec.imu["t"].to_numpy(), gyro, segments, truth_strokes,
+                                                       **IMU_SIGNAL),
+                    f"Gyro norm |ω| (rad/s) the strokes were cut from; shaded: detected strokes; dotted: their "
+                    f"peaks{ticks}.")
+    else:
+        page.missing("no trajectory and no IMU stream to plot the strokes on")
+
+
 def _patterns_section(page: _Page, out: Path, metrics: list) -> None:
-    page.section("Patterns", "Raw strokes beside the learned patterns with their knots (paper Fig. 9).")
     pj, sn = out / "patterns.json", out / "strokes.npz"
     if not (pj.is_file() and sn.is_file()):
-        page.missing("no patterns.json")
-        page.end()
+        page.leave_out("Patterns", "no patterns.json" if sn.is_file() else "no strokes.npz")
         return
     from patterns.patternset import PatternSet
-    from patterns.plots import plot_explained_variance, plot_strokes_vs_patterns
+    from patterns.plots import plot_explained_variance, plot_strokes_vs_patterns, spread_indices
     from segment.strokes import StrokeSet
+    page.section("Patterns", "Raw strokes beside the learned patterns with their knots (paper Fig. 9).")
     ps, strokes = PatternSet.load(pj), StrokeSet.load(sn)
-    page.figure("patterns", plot_strokes_vs_patterns(strokes, ps), "Left: raw strokes; right: patterns, knots marked.")
+    total = min(len(strokes), len(ps.patterns))
+    idx = spread_indices(total, 4)
+    ids = ", ".join(str(strokes.segment_ids[i]) for i in idx)
+    shown = (f"{len(idx)} of the {total} strokes (segments {ids}, spread over the session)" if len(idx) < total
+             else f"all {total} strokes")
+    page.figure("patterns", plot_strokes_vs_patterns(strokes, ps, indices=idx),
+                f"Left: {shown}, paddle origin in the world frame; right: their patterns, knots marked, ★ the "
+                "hitting point.")
     page.figure("explained_variance", plot_explained_variance(ps), "PCA explained variance of the stroke set.")
     metrics.append(("Patterns", "patterns", len(ps.patterns)))
     page.end()
 
 
 def _replay_section(page: _Page, out: Path, metrics: list) -> None:
-    page.section("Replay", "The representative pattern replayed on the simulated humanoid arm (paper Fig. 10).")
     rp = out / "replay.csv"
     if not rp.is_file():
-        page.missing("no replay.csv")
-        page.end()
+        page.leave_out("Replay", "no replay.csv")
         return
     from playback.plots import plot_tracking, plot_stills
     from playback.replay import Replay
+    page.section("Replay", "The representative pattern replayed on the simulated humanoid arm (paper Fig. 10).")
     rep = Replay.load(out)
     try:
         page.figure("replay_stills", plot_stills(rep), "Stills of the replay (pybullet TinyRenderer).")
     except Exception as exc:  # noqa: BLE001 - stills need the renderer; the numbers do not
         page.missing(f"stills unavailable: {exc}")
-    page.figure("replay_tracking", plot_tracking(rep), "Paddle tracking error and arm–body distance over time.")
+    page.figure("replay_tracking", plot_tracking(rep),
+                "Paddle position and rotation tracking error, smallest joint-limit margin and arm–body distance "
+                "over time; dotted: the tracking targets (RMSE ≤ 2 mm, ≤ 1°) and the zero lines (a joint at its "
+                "limit, contact with the body).")
     frame = rep.to_frame()
     metrics.append(("Replay", "paddle position RMSE (mm)", _fmt(float(np.sqrt(np.mean(frame["pos_err"] ** 2)) * 1e3))))
     metrics.append(("Replay", "paddle orientation RMSE (deg)",
