@@ -28,6 +28,10 @@ log = logging.getLogger("strokelab")
 SECTIONS = ("Recording", "Fusion", "Stopping detector", "Segments", "Patterns", "Replay", "Metrics")
 """Section titles, in page order (a recording with every input shows them all; tests look for them)."""
 
+FIGURES = frozenset({"recording", "fusion", "marginals", "segments", "patterns", "explained_variance",
+                     "replay_stills", "replay_tracking"})
+"""The figures the report draws (``figures/<name>.png``); one whose input is missing is not left behind."""
+
 _STAGE_OF = {"Fusion": "fuse", "Stopping detector": "segment", "Segments": "segment", "Patterns": "learn",
              "Replay": "replay"}
 """The pipeline stage whose outputs a section shows."""
@@ -180,6 +184,8 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
            f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{html.escape(title)}</title>"
            f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1><nav>{nav}</nav>"
            + _absent_list(page.absent) + "".join(page.parts) + "</body></html>\n")
+    for name in FIGURES - set(page.figures):      # a figure of an earlier run whose input is gone
+        (out / "figures" / f"{name}.png").unlink(missing_ok=True)
     return write_text(out / "report.html", doc)
 
 
@@ -193,7 +199,7 @@ def _recording_from_manifest(out: Path, manifest: dict | None) -> Recording | No
         return None
     for path in (out / manifest.get("recording_relative", ""), Path(manifest["recording"])):
         if (path / "session.json").is_file():
-            return Recording.load(path)
+            return Recording.load(path.resolve())
     return None
 
 
@@ -316,7 +322,7 @@ def _fusion_figure(page: _Page, curves: dict, fused) -> None:
     errors = "; below, the error of each against truth (log scale)" if "truth" in curves and len(curves) > 1 else ""
     page.figure("fusion", plot_fusion(curves, window),
                 f"Position per axis (world frame): {', '.join(names)}. Shows {span} "
-                f"({window[0]:.2f}–{window[1]:.2f} s, from just before the first motion, about one stroke){errors}.")
+                f"({window[0]:.2f}–{window[1]:.2f} s, from just before the first motion){errors}.")
 
 
 def _nis_verdict(nis: float) -> tuple:
@@ -343,7 +349,7 @@ def _consistency_note(info: dict) -> str | None:
     if nis is None:
         return None
     within = inn.get("nis_within_95")
-    share = f" and {100 * within:.0f} % of the updates inside its 95 % χ² interval (≈ 95 % when right)" \
+    share = f"; {100 * within:.0f} % of the updates fall inside the 95 % χ² interval (≈ 95 % when right)" \
         if within is not None else ""
     return (f"Filter consistency: NIS per degree of freedom {nis:.2f}{share}. The NIS (normalised innovation "
             "squared) weighs each optical measurement's difference from the filter's prediction by the "
@@ -478,7 +484,7 @@ def _replay_section(page: _Page, out: Path, metrics: list) -> None:
         page.figure("replay_stills", plot_stills(rep), "Stills of the replay (pybullet TinyRenderer).")
     except Exception as exc:  # noqa: BLE001 - stills need the renderer; the numbers do not
         page.missing(f"stills unavailable: {exc}")
-    page.figure("replay_tracking", plot_tracking(rep),
+    page.figure("replay_tracking", plot_tracking(rep, labels=("replayed pattern", "")),
                 "Paddle position and rotation tracking error, smallest joint-limit margin and arm–body distance "
                 "over time; dotted: the tracking targets (RMSE ≤ 2 mm, ≤ 1°) and the zero lines (a joint at its "
                 "limit, contact with the body).")

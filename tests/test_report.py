@@ -155,7 +155,10 @@ def test_raw_frames_only_shows_the_detected_blobs(session, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     session.markers.to_csv(out / "markers.csv", index=False)
+    (out / "figures").mkdir()
+    (out / "figures" / "patterns.png").write_bytes(b"from an earlier run")    # its input is gone now
     build_report(out, recording=Recording.load(frames))
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["recording.png"]
     report = _report(out)
     assert report.sections == ["Recording"]
     assert report.absent == ["Fusion", "Stopping detector", "Segments", "Patterns", "Replay", "Metrics"]
