@@ -206,7 +206,7 @@ def _recording_from_manifest(out: Path, manifest: dict | None) -> Recording | No
 def _with_detected_blobs(rec: Recording | None, out: Path) -> tuple:
     """``(rec, detected)``: a frames-only recording gets the blobs the fuse stage detected (OUT/markers.csv)."""
     path = out / "markers.csv"
-    if rec is None or not path.is_file():
+    if rec is None or not path.is_file() or "markers" in rec.session.get("files", {}):
         return rec, False
     if rec.optical_kind is None:
         rec = replace(rec, streams={**rec.streams, "markers": pd.read_csv(path)})
@@ -231,10 +231,12 @@ def _recording_section(page: _Page, rec: Recording | None, detected: bool) -> No
     for role, frame in rec.streams.items():
         t = frame["t"] if "t" in frame else None
         span = f", {t.iloc[0]:.2f}–{t.iloc[-1]:.2f} s" if t is not None and len(t) else ""
-        label = f"{role} (detected in frames/ → OUT/markers.csv)" if role == "markers" and detected else role
+        label = f"{role} (detected in frames/ → OUT/markers.csv)" if role == "markers" and detected else \
+            _ROLE_LABELS.get(role, role)
         rows.append((label, f"{len(frame)} rows{span}"))
     rows += [(f"frames/{cam}/", f"{len(times)} images") for cam, times in rec.frames.items()]
-    rows.append(("cameras", ", ".join(rec.rig.camera_names) or "none"))
+    if rec.rig.camera_names:
+        rows.append(("cameras", ", ".join(rec.rig.camera_names)))
     page.table(rows)
     streams = [name for name, present in (("IMU magnitudes", rec.imu is not None),
                                            (_OPTICAL_CAPTION.get(rec.optical_kind, ""), rec.optical_kind))
@@ -243,6 +245,8 @@ def _recording_section(page: _Page, rec: Recording | None, detected: bool) -> No
     page.figure("recording", plot_recording_overview(rec, detected=detected), caption[0].upper() + caption[1:])
     page.end()
 
+
+_ROLE_LABELS = {"strokes": "labelled strokes", "truth": "truth (paddle pose)"}
 
 _OPTICAL_CAPTION = {"markers": "IR blobs per camera frame", "markers3d": "labelled 3-D markers per frame",
                     "poses": "optical pose sample interval"}
