@@ -32,13 +32,13 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from mocap import quaternion as quat  # noqa: E402
-from mocap.evaluation import trajectory_errors  # noqa: E402
+from mocap.base import rotations as quat  # noqa: E402
+from mocap.base import trajectory_errors  # noqa: E402
 from mocap.fusion import fuse  # noqa: E402
 from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
-from mocap.recording import Recording  # noqa: E402
-from mocap.simulate import simulate_session  # noqa: E402
-from mocap.trajectory import Trajectory  # noqa: E402
+from mocap.io import Recording  # noqa: E402
+from mocap.sim import simulate_session  # noqa: E402
+from mocap.base import Trajectory  # noqa: E402
 
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 COLS = ("position_mm", "orientation_deg", "velocity_mps", "angular_velocity_dps")

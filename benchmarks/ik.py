@@ -36,8 +36,8 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 import numpy as np  # noqa: E402
 
-from mocap import quaternion as quat  # noqa: E402
-from mocap.simulate import simulate_session  # noqa: E402
+from mocap.base import rotations as quat  # noqa: E402
+from mocap.sim import simulate_session  # noqa: E402
 from patterns.patternset import learn  # noqa: E402
 from playback.arm import Arm  # noqa: E402
 from playback.replay import IKController, replay  # noqa: E402
@@ -233,7 +233,7 @@ def main(argv=None) -> int:
           + (": the minimum body distance is set by the pattern's paddle pose; no weighting can raise it further"
              if gap.max() < 1.0 else ""))
     if args.figures is not None:
-        from mocap.atomic import atomic_path
+        from mocap.base import atomic_path
         from playback.plots import plot_stills, plot_tracking
 
         args.figures.mkdir(parents=True, exist_ok=True)

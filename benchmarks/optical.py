@@ -27,14 +27,14 @@ import numpy as np  # noqa: E402
 
 cv2.setNumThreads(1)
 
-from mocap import quaternion as quat  # noqa: E402
-from mocap.blobs import BlobTracker  # noqa: E402
-from mocap.calibration import calibrate_rig  # noqa: E402
-from mocap.chessboard import Chessboard, render_calibration_set  # noqa: E402
+from mocap.base import rotations as quat  # noqa: E402
+from mocap.optical import BlobTracker  # noqa: E402
+from mocap.optical import calibrate_rig  # noqa: E402
+from mocap.optical import Chessboard, render_calibration_set  # noqa: E402
 from mocap.optical import OpticalTracker, blob_table, optical_trajectory  # noqa: E402
-from mocap.rig import Camera, load_rig, look_at  # noqa: E402
-from mocap.simulate import render_frames, simulate_session  # noqa: E402
-from mocap.trajectory import Trajectory  # noqa: E402
+from mocap.io import Camera, load_rig, look_at  # noqa: E402
+from mocap.sim import render_frames, simulate_session  # noqa: E402
+from mocap.base import Trajectory  # noqa: E402
 
 
 def three_camera_rig():

@@ -34,9 +34,9 @@ sys.path.insert(0, str(_HERE.parent))
 
 import numpy as np  # noqa: E402
 
-from mocap import quaternion as quat  # noqa: E402
-from mocap.simulate import simulate_session  # noqa: E402
-from mocap.trajectory import Trajectory  # noqa: E402
+from mocap.base import rotations as quat  # noqa: E402
+from mocap.sim import simulate_session  # noqa: E402
+from mocap.base import Trajectory  # noqa: E402
 from patterns.compaction import compact_strokes  # noqa: E402
 from patterns.generalize import ExtrapolationWarning  # noqa: E402
 from patterns.knots import pca_knots, uniform_knots_with_hit  # noqa: E402

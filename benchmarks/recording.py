@@ -40,9 +40,9 @@ def write_session(folder: Path, minutes: float, seed: int = 0) -> dict:
     ``θ'(t) n`` (rad/s, sensor frame) and the accelerometer reads gravity rotated into the sensor
     frame (m/s²) plus noise: plausible enough to pass the unit checks. Blobs are uniform pixels.
     """
-    from mocap import quaternion as quat
-    from mocap.rig import DEFAULT_RIG, load_rig
-    from mocap.recording import Recording
+    from mocap.base import rotations as quat
+    from mocap.io import DEFAULT_RIG, load_rig
+    from mocap.io import Recording
 
     rng = np.random.default_rng(seed)
     rig = load_rig(DEFAULT_RIG)
@@ -84,8 +84,8 @@ def _status(key: str) -> int:
 
 def child(mode: str, folder: str) -> None:
     """Run one load in this process and print its figures as JSON."""
-    import mocap.recording  # noqa: F401  (imports are part of the baseline)
-    from mocap._recording_reader import read_recording
+    import mocap.io  # noqa: F401  (imports are part of the baseline)
+    from mocap.io import read_recording
 
     folder = Path(folder)
     base = _status("VmRSS")

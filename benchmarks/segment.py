@@ -36,9 +36,9 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-from mocap.recording import Recording  # noqa: E402
-from mocap.simulate import simulate_session  # noqa: E402
-from mocap.trajectory import Trajectory  # noqa: E402
+from mocap.io import Recording  # noqa: E402
+from mocap.sim import simulate_session  # noqa: E402
+from mocap.base import Trajectory  # noqa: E402
 from segment.baselines import ShoeDetector, ThresholdDetector  # noqa: E402
 from segment.detector import StoppingDetector  # noqa: E402
 from segment.features import speed_features  # noqa: E402

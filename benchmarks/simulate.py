@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap.simulate import render_frames, simulate_session
+from mocap.sim import render_frames, simulate_session
 
 STEPS = ["strokes (splines)", "IMU + truth", "cameras (blobs)", "metadata"]
 """The steps simulate_session reports through its progress callback."""

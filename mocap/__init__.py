@@ -1,27 +1,32 @@
 """mocap: the capture rig — recordings, simulation, optical tracking, inertial navigation, fusion.
 
 Frames and conventions: SI units; world = table frame, z up; quaternions ``[w, x, y, z]``
-rotating paddle → world (see :mod:`mocap.quaternion`). The submodules hold the implementation;
-the names a notebook user needs are re-exported here.
+rotating paddle → world (see :mod:`mocap.base.rotations`). Sub-packages, in import order:
+
+- :mod:`mocap.base` — the shared base every stage may import: rotations, Trajectory, InputError,
+  atomic writes;
+- :mod:`mocap.io` — recordings, rig files, C3D;
+- :mod:`mocap.inertial` — strapdown integration, preintegration;
+- :mod:`mocap.optical` — blobs, triangulation, labelling, pose, camera calibration;
+- :mod:`mocap.fusion` — the error-state filter, smoother and :func:`fuse`;
+- :mod:`mocap.sim` — the session simulator.
+
+The names a notebook user needs are re-exported here.
 """
-from .errors import InputError
-from .rig import Camera, ImuSpec, Paddle, Rig, load_rig, look_at, DEFAULT_RIG, DATA_DIR
-from .recording import Recording, load_recording, summarize
-from .trajectory import Trajectory
-from .simulate import simulate_session, render_frames
-from .blobs import BlobDetector, BlobTracker, detect_blobs, detect_recording
-from .triangulation import triangulate, undistort
-from .pose import align_frames, kabsch, umeyama
+from .base import InputError, Trajectory, trajectory_errors
+from .io import Camera, ImuSpec, Paddle, Rig, load_rig, look_at, DEFAULT_RIG, DATA_DIR
+from .io import Recording, load_recording, summarize, import_c3d, read_c3d
+from .sim import simulate, simulate_session, render_frames
+from .optical import BlobDetector, BlobTracker, detect_blobs, detect_recording, triangulate, undistort
+from .optical import align_frames, kabsch, umeyama
 from .optical import OpticalObservations, optical_observations, optical_trajectory
-from .calibration import calibrate_rig
-from .c3d import import_c3d, read_c3d
-from .strapdown import integrate
+from .optical import calibrate_rig
+from .inertial import integrate
 from .fusion import FusionResult, fuse
-from .evaluation import trajectory_errors
 
 __all__ = [
     "InputError", "Camera", "ImuSpec", "Paddle", "Rig", "load_rig", "look_at", "DEFAULT_RIG", "DATA_DIR",
-    "Recording", "load_recording", "summarize", "Trajectory", "simulate_session", "render_frames",
+    "Recording", "load_recording", "summarize", "Trajectory", "simulate", "simulate_session", "render_frames",
     "BlobDetector", "BlobTracker", "detect_blobs", "detect_recording", "triangulate", "undistort",
     "align_frames", "kabsch", "umeyama", "OpticalObservations", "optical_observations", "optical_trajectory",
     "calibrate_rig", "import_c3d", "read_c3d", "integrate", "FusionResult", "fuse", "trajectory_errors",

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import quaternion as quat
+from .base import rotations as quat
 
 
 _STYLE = {"optical": dict(color="tab:orange", lw=0.8, alpha=0.8),

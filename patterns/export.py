@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap.atomic import write_text
-from mocap.errors import InputError
-from mocap.trajectory import COLUMNS, Trajectory
+from mocap.base import write_text
+from mocap.base import InputError
+from mocap.base import TRAJECTORY_COLUMNS as COLUMNS, Trajectory
 
 from .pattern import StrokePattern
 from .patternset import FRAME, UNITS, PatternSet

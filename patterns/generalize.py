@@ -23,7 +23,7 @@ import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.linear_model import RidgeCV
 
-from mocap.errors import InputError
+from mocap.base import InputError
 
 METHODS = ("lwr+condition", "lwr", "condition", "ridge")
 

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import BPoly, CubicSpline
 
-from mocap import quaternion as quat
-from mocap.trajectory import Trajectory
+from mocap.base import rotations as quat
+from mocap.base import Trajectory
 
 SPLINE_TYPE = "quintic-hermite-c2/rotvec-relative-to-hit"
 """Identifier of the interpolation written into patterns.json."""

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from mocap.atomic import write_text
-from mocap.errors import InputError
-from mocap.jsonio import read_json_object
+from mocap.base import write_text
+from mocap.base import InputError
+from mocap.io import read_json_object
 from segment.strokes import StrokeSet
 
 from .compaction import compact_strokes

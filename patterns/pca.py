@@ -22,8 +22,8 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 from sklearn.decomposition import PCA
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
+from mocap.base import rotations as quat
+from mocap.base import InputError
 from segment.strokes import StrokeSet
 
 from .pattern import left_jacobian, to_rotvec

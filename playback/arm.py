@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
-from mocap.rig import DATA_DIR
+from mocap.base import rotations as quat
+from mocap.base import InputError
+from mocap.io import DATA_DIR
 
 from ._client import PybulletClient
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocap.rig import Camera, look_at
+from mocap.io import Camera, look_at
 
 from .ball import DEFAULT_BALL, BallParams, Flight
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mocap.atomic import write_csv, write_text
+from mocap.base import write_csv, write_text
 
 JOINT_COLUMNS = ["t"] + [f"q{i}" for i in range(1, 8)]
 

@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from mocap import quaternion as quat
-from mocap.trajectory import Trajectory
+from mocap.base import rotations as quat
+from mocap.base import Trajectory
 
 from ._client import PybulletClient
 from .ball import DEFAULT_BALL, NET_X, BallParams, Flight, acceleration, fly, hermite
@@ -766,7 +766,7 @@ class RallyResult:
         import json
         from pathlib import Path
 
-        from mocap.atomic import write_bytes, write_csv, write_text
+        from mocap.base import write_bytes, write_csv, write_text
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -785,8 +785,8 @@ class RallyResult:
 def default_patterns():
     """Stroke patterns learned from the committed sample recording (``data/sample``: 8 simulated
     backhand strokes, truth stream) — used when no patterns.json is given."""
-    from mocap.recording import load_recording
-    from mocap.rig import DATA_DIR
+    from mocap.io import load_recording
+    from mocap.io import DATA_DIR
     from patterns.patternset import learn
     from segment.segmentation import segment_recording
 

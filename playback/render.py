@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap.atomic import write_bytes
+from mocap.base import write_bytes
 
 from .arm import Arm
 

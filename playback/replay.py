@@ -31,10 +31,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mocap import quaternion as quat
-from mocap.atomic import write_csv, write_text
-from mocap.errors import InputError
-from mocap.trajectory import Trajectory
+from mocap.base import rotations as quat
+from mocap.base import write_csv, write_text
+from mocap.base import InputError
+from mocap.base import Trajectory
 
 from .arm import Arm, rotation_error
 from .lagrangian import LagrangianNetwork, weighted_least_norm

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 from scipy.ndimage import uniform_filter1d
 
-from mocap.errors import InputError
+from mocap.base import InputError
 
 
 def hysteresis_threshold(signal: np.ndarray, on: float, off: float) -> np.ndarray:

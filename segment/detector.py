@@ -44,7 +44,7 @@ from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted
 
-from mocap.errors import InputError
+from mocap.base import InputError
 
 STATIC, DYNAMIC = 0, 1
 """Class labels."""

@@ -23,9 +23,9 @@ import numpy as np
 import pandas as pd
 from scipy.ndimage import uniform_filter1d
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
-from mocap.trajectory import Trajectory
+from mocap.base import rotations as quat
+from mocap.base import InputError
+from mocap.base import Trajectory
 
 SPEED_FEATURES = ["speed", "speed_prev", "speed_diff"]
 """Names of the columns of :func:`speed_features` (``angular=True`` appends ``angular_speed``)."""

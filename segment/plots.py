@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from mocap.trajectory import Trajectory
+from mocap.base import Trajectory
 
 from .detector import StoppingDetector
 from .features import SPEED_FEATURES

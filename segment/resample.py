@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
-from mocap.trajectory import Trajectory
+from mocap.base import rotations as quat
+from mocap.base import InputError
+from mocap.base import Trajectory
 
 from .strokes import EULER_SEQ, StrokeSet
 

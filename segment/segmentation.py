@@ -35,8 +35,8 @@ import logging
 import numpy as np
 import pandas as pd
 
-from mocap.errors import InputError
-from mocap.trajectory import Trajectory
+from mocap.base import InputError
+from mocap.base import Trajectory
 
 from .detector import StoppingDetector
 from .features import imu_features, speed_features, trajectory_from_poses

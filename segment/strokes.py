@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap.atomic import atomic_path
-from mocap.errors import InputError
+from mocap.base import atomic_path
+from mocap.base import InputError
 
 EULER_SEQ = "xyz"
 """scipy Euler sequence of the records (extrinsic x, then y, then z)."""

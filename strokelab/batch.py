@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from mocap.atomic import write_csv
-from mocap.errors import InputError
+from mocap.base import write_csv
+from mocap.base import InputError
 
 SUMMARY_COLUMNS = ["recording", "status", "strokes", "patterns", "seconds", "output", "message"]
 

@@ -13,7 +13,7 @@ import pkgutil
 import sys
 import warnings
 
-from mocap.errors import InputError
+from mocap.base import InputError
 
 from . import commands
 

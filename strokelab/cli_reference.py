@@ -39,7 +39,7 @@ def render() -> str:
 
 
 def main() -> int:
-    from mocap.atomic import write_text
+    from mocap.base import write_text
     write_text(DOC, render())
     print(f"wrote {DOC}")
     return 0

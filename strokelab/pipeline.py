@@ -15,9 +15,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from mocap.atomic import atomic_dir, write_text
-from mocap.errors import InputError
-from mocap.recording import Recording
+from mocap.base import atomic_dir, write_text
+from mocap.base import InputError
+from mocap.io import Recording
 
 log = logging.getLogger("strokelab")
 
@@ -97,8 +97,8 @@ def _detect_blobs(ctx: Context) -> None:
     """
     from dataclasses import replace
 
-    from mocap.atomic import write_csv
-    from mocap.blobs import detect_recording
+    from mocap.base import write_csv
+    from mocap.optical import detect_recording
 
     markers = detect_recording(ctx.recording, progress=ctx.progress)
     write_csv(ctx.work / "markers.csv", markers)
@@ -109,8 +109,8 @@ def _detect_blobs(ctx: Context) -> None:
 def _stage_segment(ctx: Context) -> str:
     from segment.resample import resample_strokes
     from segment.segmentation import segment_imu, segment_trajectory
-    from mocap.atomic import write_csv
-    from mocap.trajectory import Trajectory
+    from mocap.base import write_csv
+    from mocap.base import Trajectory
 
     if _earlier(ctx, "trajectory", "trajectory.csv", Trajectory.read_csv) is not None:
         ctx.segments, ctx.detector = segment_trajectory(ctx.trajectory)

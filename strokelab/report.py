@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from mocap.atomic import write_bytes, write_text
-from mocap.recording import Recording
+from mocap.base import write_bytes, write_text
+from mocap.io import Recording
 
 log = logging.getLogger("strokelab")
 
@@ -170,7 +170,7 @@ def _recording_section(page: _Page, rec: Recording | None) -> None:
 
 
 def _fusion_section(page: _Page, out: Path, rec, metrics: list):
-    from mocap.trajectory import Trajectory
+    from mocap.base import Trajectory
 
     page.section("Fusion", "Kalman fusion of the IMU with the optical stream (paper Fig. 5).")
     path = out / "trajectory.csv"
@@ -204,7 +204,7 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list):
                 metrics.append(("Fusion diagnostics", label, _fmt(info[key])))
         metrics.append(("Fusion diagnostics", "optical gaps", len(info.get("optical_gaps", []))))
     if truth is not None:
-        from mocap.evaluation import trajectory_errors
+        from mocap.base import trajectory_errors
         for name, tr in curves.items():
             if name in ("truth", "inertial"):
                 continue
@@ -216,7 +216,7 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list):
 
 def _inertial_window(rec, fused):
     """Inertial-only integration over the plot window, started from the fused state."""
-    from mocap.strapdown import integrate
+    from mocap.inertial import integrate
 
     moving = np.flatnonzero(fused.speed > 0.5)
     t0 = fused.t[moving[0]] - 0.5 if len(moving) else fused.t[0]

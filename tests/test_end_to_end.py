@@ -5,9 +5,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap.evaluation import trajectory_errors
-from mocap.recording import Recording
-from mocap.trajectory import Trajectory
+from mocap.base import trajectory_errors
+from mocap.io import Recording
+from mocap.base import Trajectory
 from strokelab.cli import main
 from strokelab.report import SECTIONS
 

@@ -5,10 +5,10 @@ import shutil
 import pandas as pd
 import pytest
 
-from mocap.evaluation import trajectory_errors
-from mocap.recording import Recording
-from mocap.simulate import simulate
-from mocap.trajectory import Trajectory
+from mocap.base import trajectory_errors
+from mocap.io import Recording
+from mocap.sim import simulate
+from mocap.base import Trajectory
 from strokelab.batch import run_batch
 from strokelab.cli import main
 from strokelab.pipeline import process

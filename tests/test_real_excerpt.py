@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mocap.evaluation import trajectory_errors
+from mocap.base import trajectory_errors
 from mocap.fusion import fuse
-from mocap.recording import Recording
-from mocap.trajectory import Trajectory
+from mocap.io import Recording
+from mocap.base import Trajectory
 from segment.features import trajectory_from_poses
 from segment.segmentation import inside_segments, segment_recording
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from mocap.errors import InputError
+from mocap.base import InputError
 
 
 def parse_vector(text: str, n: int, option: str, unit: str = "m") -> list:

@@ -33,9 +33,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from mocap.calibration import calibrate_rig, save_rig
-    from mocap.chessboard import Chessboard
-    from mocap.rig import DEFAULT_RIG, load_rig
+    from mocap.optical import calibrate_rig, save_rig
+    from mocap.optical import Chessboard
+    from mocap.io import DEFAULT_RIG, load_rig
 
     from ._args import parse_vector
 

@@ -17,8 +17,8 @@ def add_arguments(p):
 def run(args) -> int:
     import time
 
-    from mocap.atomic import atomic_dir
-    from mocap.simulate import simulate
+    from mocap.base import atomic_dir
+    from mocap.sim import simulate
 
     from ..pipeline import process
     from ..progress import tqdm_factory

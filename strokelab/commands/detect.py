@@ -22,10 +22,10 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from mocap.atomic import write_csv
-    from mocap.blobs import BlobDetector, BlobTracker, detect_recording
-    from mocap.errors import InputError
-    from mocap.recording import Recording
+    from mocap.base import write_csv
+    from mocap.optical import BlobDetector, BlobTracker, detect_recording
+    from mocap.base import InputError
+    from mocap.io import Recording
 
     rec_path = Path(args.rec).resolve()
     out = Path(args.out).resolve()

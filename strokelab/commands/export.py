@@ -1,7 +1,7 @@
 """strokelab export OUT --pattern K --format csv|json|yaml --rate 200 [--hit X,Y,Z] [--at T] [--space pose|joint] --out FILE."""
 from pathlib import Path
 
-from mocap.errors import InputError
+from mocap.base import InputError
 
 from ._args import parse_vector
 

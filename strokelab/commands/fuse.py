@@ -28,7 +28,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from mocap.fusion import fuse
-    from mocap.recording import Recording
+    from mocap.io import Recording
 
     out = Path(args.out)
     if (out / "trajectory.csv").exists() and not args.force:

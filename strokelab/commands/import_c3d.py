@@ -20,7 +20,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from mocap.c3d import import_c3d
+    from mocap.io import import_c3d
 
     rec = import_c3d(args.file, args.markers.split(","), rate=args.rate)
     rec.save(args.out, overwrite=args.overwrite)

@@ -28,7 +28,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from mocap.errors import InputError
+    from mocap.base import InputError
     from patterns.patternset import PatternSet
     from playback.ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
     from playback.rally import rally

@@ -1,7 +1,7 @@
 """strokelab replay OUT [--pattern K] [--hit X,Y,Z --at T] [--video]."""
 from pathlib import Path
 
-from mocap.errors import InputError
+from mocap.base import InputError
 
 from ._args import parse_vector
 
@@ -22,7 +22,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from mocap.atomic import atomic_path
+    from mocap.base import atomic_path
     from patterns.patternset import PatternSet
     from playback.joint_export import write_joint_csv, write_joint_yaml
     from playback.plots import plot_stills, plot_tracking

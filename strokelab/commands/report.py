@@ -13,8 +13,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from mocap.errors import InputError
-    from mocap.recording import Recording
+    from mocap.base import InputError
+    from mocap.io import Recording
 
     from ..report import build_report
 

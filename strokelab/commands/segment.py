@@ -34,10 +34,10 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from mocap.atomic import atomic_path
-    from mocap.errors import InputError
-    from mocap.recording import Recording
-    from mocap.trajectory import Trajectory
+    from mocap.base import atomic_path
+    from mocap.base import InputError
+    from mocap.io import Recording
+    from mocap.base import Trajectory
     from segment.segmentation import extract_strokes, segment_recording
 
     path = Path(args.path)

@@ -26,8 +26,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from mocap.errors import InputError
-    from mocap.simulate import simulate
+    from mocap.base import InputError
+    from mocap.sim import simulate
 
     if args.strokes < 1:
         raise InputError("must be at least 1", field="--strokes")

@@ -18,7 +18,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from mocap.recording import Recording, format_summary
+    from mocap.io import Recording, format_summary
 
     summary = Recording.load(args.rec).summary(gap_periods=args.gap_periods)
     print(json.dumps(summary, indent=2) if args.json else format_summary(summary))

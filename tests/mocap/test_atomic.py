@@ -1,7 +1,7 @@
 """The atomic writers leave nothing half-written."""
 import pytest
 
-from mocap.atomic import atomic_dir, write_text
+from mocap.base import atomic_dir, write_text
 
 
 def test_failed_folder_write_leaves_nothing(tmp_path):

@@ -3,8 +3,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap.blobs import BlobDetector, BlobTracker, adaptive_threshold, check_image, detect_blobs
-from mocap.errors import InputError
+from mocap.optical import BlobDetector, BlobTracker, adaptive_threshold, check_image, detect_blobs
+from mocap.base import InputError
 
 
 def render(uv, size=(480, 640), sigma=1.2, peak=200.0, bg=15.0, noise=2.0, seed=0, extra=None):
@@ -85,7 +85,7 @@ def test_dynamic_window_tracks_and_falls_back():
 
 
 def test_detect_command_end_to_end(tmp_path):
-    from mocap.simulate import render_frames, simulate_session
+    from mocap.sim import render_frames, simulate_session
     from strokelab.cli import main
 
     rec = simulate_session(n_strokes=1, seed=2)

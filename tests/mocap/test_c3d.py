@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from mocap.c3d import import_c3d, read_c3d
-from mocap.errors import InputError
+from mocap.io import import_c3d, read_c3d
+from mocap.base import InputError
 from mocap.optical import optical_observations, optical_trajectory
-from mocap.recording import Recording
+from mocap.io import Recording
 
 BOX = ["boite:gauche_ext", "boite:gauche_int", "boite:droite_int", "boite:droite_ext",
        "boite:avant_gauche", "boite:avant_droit", "boite:arriere_droit", "boite:arriere_gauche"]

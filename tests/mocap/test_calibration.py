@@ -5,10 +5,10 @@ import shutil
 import numpy as np
 import pytest
 
-from mocap.calibration import calibrate_rig, find_corners
-from mocap.chessboard import Chessboard, board_on_table, render_calibration_set, render_view
-from mocap.errors import InputError
-from mocap.rig import load_rig
+from mocap.optical import calibrate_rig, find_corners
+from mocap.optical import Chessboard, board_on_table, render_calibration_set, render_view
+from mocap.base import InputError
+from mocap.io import load_rig
 
 BOARD = Chessboard(9, 6, 0.05)
 ORIGIN = (0.05, 0.25, 0.0)
@@ -60,7 +60,7 @@ def test_calibration_recovers_the_rig(calibrated):
         assert np.arccos(np.clip((np.trace(c1.R @ c0.R.T) - 1) / 2, -1, 1)) < np.deg2rad(1.0)
     # triangulating with the calibrated rig works as with the true one
     X = np.array([[-0.3, 0.15, 0.3]])
-    from mocap.triangulation import triangulate, undistort
+    from mocap.optical import triangulate, undistort
     uv = [c.project(X) for c in rig.cameras]
     xy = np.stack([undistort(c, u) for c, u in zip(cal.cameras, uv)], 1)
     Xt, _ = triangulate(cal.cameras, xy, np.ones((1, 2), bool))

@@ -6,16 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mocap import quaternion as quat
-from mocap._fusion_init import initial_state
-from mocap._fusion_meas import StackedCameras
-from mocap._fusion_output import imu_rate_states, paddle_trajectory
-from mocap._fusion_preint import build_grid, preintegrate
-from mocap._fusion_synth import RestThenMove, observe
-from mocap.eskf import IBA, IBG, IP, ErrorStateKF, kalman_update
-from mocap.rig import load_rig
-from mocap.smoother import rts_corrections, rts_gain, smooth
-from mocap.strapdown import integrate
+from mocap.base import rotations as quat
+from mocap.fusion import initial_state
+from mocap.fusion import StackedCameras
+from mocap.fusion import imu_rate_states, paddle_trajectory
+from mocap.inertial import build_grid, preintegrate
+from .synth import RestThenMove, observe
+from mocap.fusion import IBA, IBG, IP, ErrorStateKF, kalman_update
+from mocap.io import load_rig
+from mocap.fusion import rts_corrections, rts_gain, smooth
+from mocap.inertial import integrate
 
 RIG = load_rig()
 PAD = RIG.paddle

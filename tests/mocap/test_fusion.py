@@ -8,12 +8,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap.evaluation import trajectory_errors
+from mocap.base import trajectory_errors
 from mocap.fusion import FusionResult, fuse
 from mocap.optical import optical_observations
-from mocap.recording import Recording
-from mocap.simulate import simulate_session
-from mocap.trajectory import COLUMNS, Trajectory
+from mocap.io import Recording
+from mocap.sim import simulate_session
+from mocap.base import TRAJECTORY_COLUMNS as COLUMNS, Trajectory
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +109,7 @@ def test_imu_only_and_optical_only_recordings(session):
     assert res.info["used_mode"] == "inertial" and len(res.trajectory) == len(rec.imu)
     # without optical data the start pose is unknown; the tilt comes from the resting accelerometer
     q_true = truth.interpolate(res.trajectory.t[:1]).q
-    from mocap import quaternion as quat
+    from mocap.base import rotations as quat
     up_est = quat.rotate_inverse(res.trajectory.q[0], [0, 0, 1.0])     # world up in the paddle frame
     up_true = quat.rotate_inverse(q_true[0], [0, 0, 1.0])
     # tilt error limited by the (unknown) accelerometer bias: asin(|b_a| / g)
@@ -159,7 +159,7 @@ def test_real_broad_trial_with_thinned_optical(shared_data):
     thin = Recording(rec.session, rec.rig, {"imu": imu, "poses": poses.iloc[keep].reset_index(drop=True)}, {}, None)
     fused = fuse(thin).trajectory.interpolate(ref.t)
     pos_err = np.linalg.norm(fused.p - ref.p, axis=1) * 1e3
-    from mocap import quaternion as quat
+    from mocap.base import rotations as quat
     ang_err = np.degrees(quat.angle_between(fused.q, ref.q))
     assert np.sqrt(np.mean(pos_err**2)) < 3.0
     assert np.sqrt(np.mean(ang_err**2)) < 1.0
@@ -168,9 +168,9 @@ def test_real_broad_trial_with_thinned_optical(shared_data):
 
 
 def test_time_offset_is_recovered_from_gyro_and_optical_rotations():
-    from mocap._fusion_synth import Motion, observe
-    from mocap._fusion_timing import estimate_time_offset
-    from mocap.rig import load_rig
+    from .synth import Motion, observe
+    from mocap.fusion import estimate_time_offset
+    from mocap.io import load_rig
     m = Motion()
     t_true = np.arange(0.0, 20.0, 1 / 400)
     gyro, _ = m.imu(t_true)
@@ -181,7 +181,7 @@ def test_time_offset_is_recovered_from_gyro_and_optical_rotations():
 
 
 def test_clipped_runs_are_bridged_closer_to_the_truth():
-    from mocap._fusion_clip import reconstruct_clipped
+    from mocap.inertial import reconstruct_clipped
     t = np.arange(0.0, 0.2, 1 / 400)
     x = np.column_stack([30 * np.sin(2 * np.pi * 5 * t), np.zeros_like(t), np.zeros_like(t)])
     limit = 25.0
@@ -196,9 +196,9 @@ def test_clipped_runs_are_bridged_closer_to_the_truth():
 
 
 def test_lever_arm_and_gyro_scale_are_recovered_from_closed_form_motion():
-    from mocap._fusion_lever import calibrate_mount
-    from mocap._fusion_synth import Motion, observe
-    from mocap.rig import load_rig
+    from mocap.fusion import calibrate_mount
+    from .synth import Motion, observe
+    from mocap.io import load_rig
     rig = load_rig()
     pad = rig.paddle
     m = Motion()

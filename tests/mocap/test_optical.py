@@ -3,14 +3,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
-from mocap.labelling import MarkerLabeller
+from mocap.base import rotations as quat
+from mocap.base import InputError
+from mocap.optical import MarkerLabeller
 from mocap.optical import OpticalObservations, blob_table, optical_observations, optical_trajectory
-from mocap.recording import Recording
-from mocap.rig import Rig, load_rig
-from mocap.simulate import simulate_session
-from mocap.trajectory import Trajectory
+from mocap.io import Recording
+from mocap.io import Rig, load_rig
+from mocap.sim import simulate_session
+from mocap.base import Trajectory
 
 
 @pytest.fixture(scope="module")

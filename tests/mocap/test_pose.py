@@ -5,10 +5,10 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
-from mocap.pose import align_frames, kabsch, pose_from_markers, refine_pose_reprojection, solve_spd, umeyama
-from mocap.rig import load_rig
+from mocap.base import rotations as quat
+from mocap.base import InputError
+from mocap.optical import align_frames, kabsch, pose_from_markers, refine_pose_reprojection, solve_spd, umeyama
+from mocap.io import load_rig
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
 

@@ -4,7 +4,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from mocap import quaternion as quat
+from mocap.base import rotations as quat
 
 finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 rotvecs = arrays(float, (3,), elements=st.floats(-3.0, 3.0, allow_nan=False))

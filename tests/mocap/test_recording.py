@@ -14,10 +14,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap import quaternion as quat
-from mocap._recording_reader import SCHEMA_PATH, read_frame, read_recording, session_schema
-from mocap.errors import InputError
-from mocap.recording import STREAM_COLUMNS, Recording, summarize
+from mocap.base import rotations as quat
+from mocap.io import SCHEMA_PATH, read_frame, read_recording, session_schema
+from mocap.base import InputError
+from mocap.io import STREAM_COLUMNS, Recording, summarize
 from strokelab.cli import main as cli_main
 
 REPO = Path(__file__).resolve().parents[2]
@@ -29,7 +29,7 @@ SAMPLE = REPO / "data" / "sample"
 
 def make_recording(folder: Path, n_strokes: int = 2, seed: int = 3) -> Path:
     """A small valid recording (imu, markers, truth, strokes) written to ``folder``."""
-    from mocap.simulate import simulate_session
+    from mocap.sim import simulate_session
 
     simulate_session(n_strokes=n_strokes, seed=seed).save(folder)
     return folder
@@ -98,7 +98,7 @@ def rec_dir(base, tmp_path) -> Path:
 # valid recordings
 
 def test_round_trip_keeps_values_dtypes_and_extra_keys(tmp_path):
-    from mocap.simulate import simulate_session
+    from mocap.sim import simulate_session
 
     rec = simulate_session(n_strokes=2, seed=5)
     rec.session["source"] = "test rig"
@@ -198,8 +198,8 @@ def test_summary_measures_rates_gaps_and_blobs(rec_dir):
 
 
 def test_summary_of_an_in_memory_recording_matches_the_loaded_one(tmp_path):
-    from mocap.recording import format_summary
-    from mocap.simulate import simulate_session
+    from mocap.io import format_summary
+    from mocap.sim import simulate_session
 
     rec = simulate_session(n_strokes=1, seed=2)
     mem = rec.summary()
@@ -366,7 +366,7 @@ def test_gyro_in_degrees_per_second_is_rejected(rec_dir):
 
 def test_gyro_in_degrees_per_second_at_rest_is_rejected(tmp_path):
     """A session that never exceeds the range: caught by the resting-gyro plausibility test."""
-    from mocap.rig import DEFAULT_RIG, load_rig
+    from mocap.io import DEFAULT_RIG, load_rig
 
     rig = load_rig(DEFAULT_RIG)
     n, rate = 4000, 400.0
@@ -542,7 +542,7 @@ def test_schema_ships_and_agrees_with_the_reader(rec_dir, shared_data):
     jsonschema = pytest.importorskip("jsonschema")
     import importlib.resources
 
-    assert (importlib.resources.files("mocap") / "schemas" / "session.schema.json").is_file()
+    assert (importlib.resources.files("mocap.io") / "schemas" / "session.schema.json").is_file()
     assert SCHEMA_PATH.is_file()
     validator = jsonschema.Draft202012Validator(session_schema())
     jsonschema.Draft202012Validator.check_schema(session_schema())
@@ -585,7 +585,7 @@ def test_cli_validate_bad_input_one_line_exit_2_nothing_written(rec_dir, tmp_pat
 
 
 def test_simulated_frames_load_and_read(tmp_path):
-    from mocap.simulate import render_frames, simulate_session
+    from mocap.sim import render_frames, simulate_session
 
     rec = simulate_session(n_strokes=1, seed=4)
     rec.save(tmp_path / "rec", extra=lambda tmp: render_frames(rec, tmp, t_range=(0.0, 0.1)))
@@ -618,7 +618,7 @@ def test_frame_image_symlink_out_of_the_folder_is_not_followed(rec_dir, tmp_path
 @pytest.mark.parametrize("style, level", [("backhand", "vigorous"), ("forehand", "normal"), ("forehand", "vigorous")])
 def test_simulated_sessions_of_every_kind_pass_the_unit_checks(tmp_path, style, level):
     """No false alarms of the unit-slip and range checks on fast (possibly saturating) strokes."""
-    from mocap.simulate import simulate_session
+    from mocap.sim import simulate_session
 
     rec = simulate_session(n_strokes=3, seed=7, style=style, level=level)
     rec.save(tmp_path / "rec")

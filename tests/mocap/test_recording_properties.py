@@ -19,8 +19,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mocap._recording_reader import read_recording
-from mocap.errors import InputError
+from mocap.io import read_recording
+from mocap.base import InputError
 from strokelab.cli import main as cli_main
 
 

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mocap.errors import InputError
-from mocap.rig import DEFAULT_RIG, Camera, Paddle, Rig, load_rig, look_at
+from mocap.base import InputError
+from mocap.io import DEFAULT_RIG, Camera, Paddle, Rig, load_rig, look_at
 
 
 @pytest.fixture(scope="module")

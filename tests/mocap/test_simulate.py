@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mocap import quaternion as quat
-from mocap._sim_motion import QuinticSpline, generate_motion
-from mocap.recording import Recording
-from mocap.rig import load_rig
-from mocap.simulate import render_frames, simulate, simulate_session
+from mocap.base import rotations as quat
+from mocap.sim import QuinticSpline, generate_motion
+from mocap.io import Recording
+from mocap.io import load_rig
+from mocap.sim import render_frames, simulate, simulate_session
 
 
 def _rig(imu_rate=None):
@@ -331,7 +331,7 @@ def test_committed_sample_is_what_its_readme_command_makes(tmp_path, sample_path
 
 @pytest.mark.parametrize("rate", [0.01, 0.2])
 def test_dropouts_come_in_short_runs_at_the_given_rate(rate):
-    from mocap._sim_optics import DROPOUT_RUN, burst_mask
+    from mocap.sim import DROPOUT_RUN, burst_mask
     lost = burst_mask(np.random.default_rng(1), 200_000, rate)
     edges = np.diff(np.concatenate([[0], lost.astype(int), [0]]))
     runs = np.nonzero(edges == -1)[0] - np.nonzero(edges == 1)[0]

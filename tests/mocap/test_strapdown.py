@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mocap import quaternion as quat
-from mocap import strapdown
-from mocap._fusion_synth import Motion, RestThenMove
+from mocap.base import rotations as quat
+from mocap import inertial as strapdown
+from .synth import Motion, RestThenMove
 
 LEVER = np.array([0.012, -0.025, -0.011])
 MOUNT = quat.normalize(np.array([0.00617, 0.70708, 0.70643, -0.03084]))

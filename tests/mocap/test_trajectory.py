@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
-from mocap.trajectory import COLUMNS, Trajectory
+from mocap.base import rotations as quat
+from mocap.base import InputError
+from mocap.base import TRAJECTORY_COLUMNS as COLUMNS, Trajectory
 
 
 def _traj(n=50):

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mocap.rig import Camera, load_rig, look_at
-from mocap.triangulation import correspond, epipolar_distance, triangulate, triangulate_dlt, undistort
+from mocap.io import Camera, load_rig, look_at
+from mocap.optical import correspond, epipolar_distance, triangulate, triangulate_dlt, undistort
 
 
 def three_camera_rig():

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap.trajectory import COLUMNS, Trajectory
+from mocap.base import TRAJECTORY_COLUMNS as COLUMNS, Trajectory
 from patterns.export import export
 from patterns.patternset import learn
 from strokelab.cli import main

@@ -85,8 +85,8 @@ def test_simulated_strokes_generalise_from_the_hitting_point_alone():
     """Issue 6's generalisation target on the simulator: a held-out stroke synthesised from its
     hitting position alone is within 15 mm RMS over the stroke and at least 2x better than the mean
     stroke shifted there (the simulated stroke adapts to its ball; its ready pose does not)."""
-    from mocap.simulate import simulate_session
-    from mocap.trajectory import Trajectory
+    from mocap.sim import simulate_session
+    from mocap.base import Trajectory
     from segment.resample import resample_strokes
 
     rec = simulate_session(n_strokes=30, seed=3)

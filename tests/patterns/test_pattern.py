@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mocap import quaternion as quat
+from mocap.base import rotations as quat
 from patterns.pattern import StrokePattern
 sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
 from test_patterns_family import make_strokes  # noqa: E402

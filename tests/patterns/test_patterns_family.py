@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap import quaternion as quat
+from mocap.base import rotations as quat
 from patterns.pattern import left_jacobian
 from segment.strokes import EULER_SEQ, StrokeSet
 

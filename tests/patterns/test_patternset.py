@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
+from mocap.base import rotations as quat
+from mocap.base import InputError
 from patterns.patternset import PatternSet, learn
 sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
 from test_patterns_family import make_strokes, subset  # noqa: E402
@@ -87,8 +87,8 @@ def test_bad_learning_input_is_refused():
 
 
 def test_simulated_session_held_out_strokes_from_their_patterns():
-    from mocap.simulate import simulate_session
-    from mocap.trajectory import Trajectory
+    from mocap.sim import simulate_session
+    from mocap.base import Trajectory
     from segment.resample import resample_strokes
 
     rec = simulate_session(n_strokes=14, seed=5)

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mocap.errors import InputError
+from mocap.base import InputError
 from patterns.pca import StrokePCA, align_strokes
 from segment.strokes import StrokeSet
 sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file

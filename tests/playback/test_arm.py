@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from mocap import quaternion as quat
+from mocap.base import rotations as quat
 from playback.arm import Arm, cross, rotation_error
 
 

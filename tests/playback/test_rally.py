@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mocap import quaternion as quat
+from mocap.base import rotations as quat
 from playback import rally as RL
 from playback.racket import PaddleModel
 

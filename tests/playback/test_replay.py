@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap.trajectory import Trajectory
+from mocap.base import Trajectory
 from playback.arm import Arm
 from playback.joint_export import joint_trajectory_yaml, write_joint_csv
 from playback.replay import (REPLAY_COLUMNS, IKController, Replay, clip_to_workspace, replay,
@@ -93,7 +93,7 @@ def test_joint_export(replayed, tmp_path):
 def test_weighting_keeps_joints_further_from_limits(arm):
     # a simulated human backhand (slowed down 5×) drives the wrist towards its limits; the
     # Chan–Dubey weighting (and its start posture) keeps a larger margin than W = I
-    from mocap.simulate import simulate_session
+    from mocap.sim import simulate_session
     from playback.replay import IKController, resample, time_scaled
     from playback.weighting import JointLimitWeighting
 
@@ -180,7 +180,7 @@ OSCILLATING_POSES = [
 
 @pytest.mark.parametrize("pose", range(len(OSCILLATING_POSES)))
 def test_solve_pose_converges_where_the_fixed_gain_descent_oscillated(arm, pose):
-    from mocap import quaternion as quat
+    from mocap.base import rotations as quat
     from playback.arm import rotation_error
     from playback.weighting import BodyCollisionWeighting, JointLimitWeighting
 
@@ -215,7 +215,7 @@ def test_identity_start_posture_is_plain_damped_least_squares(arm, stroke):
     # W = I has no secondary criterion: its start posture is damped least squares from READY_POSE
     # (½-gain steps of at most 0.1 rad to |e| < 1e-3, then full Newton steps), the same posture a
     # minimal independent implementation reaches
-    from mocap import quaternion as quat
+    from mocap.base import rotations as quat
     from playback.arm import rotation_error
     from playback.replay import READY_POSE
 

@@ -8,7 +8,7 @@ import pytest
 from sklearn.base import clone
 from sklearn.discriminant_analysis import QuadraticDiscriminantAnalysis
 
-from mocap.errors import InputError
+from mocap.base import InputError
 from segment.detector import DegenerateFitWarning, StoppingDetector
 from segment.features import lagged_features
 

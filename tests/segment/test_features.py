@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
-from mocap.trajectory import Trajectory
+from mocap.base import rotations as quat
+from mocap.base import InputError
+from mocap.base import Trajectory
 from segment.features import imu_features, lagged_features, speed_features, trajectory_from_poses
 
 

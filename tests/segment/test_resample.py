@@ -6,10 +6,10 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from mocap import quaternion as quat
-from mocap.errors import InputError
-from mocap.simulate import simulate_session
-from mocap.trajectory import Trajectory
+from mocap.base import rotations as quat
+from mocap.base import InputError
+from mocap.sim import simulate_session
+from mocap.base import Trajectory
 from segment.resample import resample_strokes
 from segment.segmentation import segment_trajectory
 from segment.strokes import EULER_SEQ, StrokeSet

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mocap.errors import InputError
-from mocap.recording import Recording
-from mocap.simulate import simulate_session
-from mocap.trajectory import Trajectory
+from mocap.base import InputError
+from mocap.io import Recording
+from mocap.sim import simulate_session
+from mocap.base import Trajectory
 from segment.detector import DegenerateFitWarning
 from segment.features import speed_features
 from segment.segmentation import (MIN_BLIP, apply_hysteresis, inside_segments, runs, score_segments, segment, segment_features,

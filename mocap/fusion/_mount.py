@@ -1,0 +1,275 @@
+"""Mount calibration: where the optical body origin sits relative to the IMU, and the gyro scale.
+
+The recording states the IMU mount in the paddle frame (``paddle.imu_position``); a tracker whose
+body origin is not where the session says (e.g. an OptiTrack rigid body defined from its
+markers' centroid) adds a rotation-dependent position error ``R(t) δ`` that the filter cannot
+explain: it shows up wherever the paddle rotates fast, worst inside optical gaps.
+
+The estimate uses only the optical poses and the IMU, before filtering. For three consecutive
+optical frames ``0, 1, 2`` (intervals ``h₀``, ``h₁``) the IMU point ``p = o + R r`` (``o`` optical
+position, ``R`` sensor → world, ``r`` the IMU origin relative to the optical origin, sensor frame)
+obeys, with the preintegrated deltas ``Δv``, ``Δp`` of :mod:`mocap._fusion_preint`::
+
+    (p₂ − p₁)/h₁ − (p₁ − p₀)/h₀ = g h₀ + ½ g (h₁ − h₀) + R₀ Δv₀ + R₁ Δp₁/h₁ − R₀ Δp₀/h₀
+
+(the velocities cancel). This is linear in the lever-arm correction ``δ`` (through
+``D = (R₂ − R₁)/h₁ − (R₁ − R₀)/h₀``) and, via the bias Jacobians of the deltas, in a correction of
+the accelerometer bias: a 6-parameter robust (Huber) least-squares problem over all
+frame triplets. Its uncertainty is a delete-one-block jackknife over contiguous blocks of
+triplets, which stays honest when residuals are correlated (shared frames) or the IMU model is
+imperfect (scale factors, timing); the correction is applied only when it is significant, large
+enough to matter and lowers the residuals (see :func:`calibrate_mount`).
+
+A gyro scale-factor / misalignment check runs on the same frame pairs: the optical rotation
+between two frames against the gyro's, fitted as ``θ_opt ≈ (I + M) θ_gyro + h δb_g``
+(:func:`gyro_scale_check`; the caller corrects the gyro when ``M`` is identified).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..base import rotations as quat
+from ..inertial import build_grid, preintegrate
+
+
+def _huber_lstsq(A, y, k=1.5, iterations=8):
+    """Huber-weighted least squares ``A x ≈ y`` with 3-row blocks weighted together.
+
+    Parameters: A (T, 3, n), y (T, 3). Returns x (n,), the residuals (T, 3) and the weights (T,).
+    """
+    T, _, n = A.shape
+    w = np.ones(T)
+    x = np.zeros(n)
+    for _ in range(iterations):
+        Aw = A * np.sqrt(w)[:, None, None]
+        yw = y * np.sqrt(w)[:, None]
+        x = np.linalg.lstsq(Aw.reshape(-1, n), yw.reshape(-1), rcond=None)[0]
+        r = y - A @ x
+        e = np.linalg.norm(r, axis=1)
+        s = 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12      # per-component scale of a 3-vector norm
+        u = e / (k * s * np.sqrt(3.0))
+        w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
+    return x, y - A @ x, w
+
+
+def _windows(t_imu, t_frames, max_span, window, margin=0.02):
+    """IMU samples (N,) and frames (F,) inside ``ceil(max_span / window)`` evenly spaced windows of
+    ``window`` s (all of them when the recording is shorter than 1.5 ``max_span``); frames keep
+    ``margin`` s from the window edges so every used interval has its IMU stencil inside."""
+    dur = float(t_imu[-1] - t_imu[0])
+    if not max_span or dur <= 1.5 * max_span:
+        return np.ones(len(t_imu), bool), np.ones(len(t_frames), bool)
+    n = int(np.ceil(max_span / window))
+    starts = t_imu[0] + (np.arange(n) + 0.5) * dur / n - 0.5 * window
+    k = np.clip(np.searchsorted(starts, t_imu, side="right") - 1, 0, n - 1)
+    imu = (t_imu >= starts[k]) & (t_imu <= starts[k] + window)
+    j = np.clip(np.searchsorted(starts, t_frames, side="right") - 1, 0, n - 1)
+    fr = (t_frames >= starts[j] + margin) & (t_frames <= starts[j] + window - margin)
+    return imu, fr
+
+
+def _triplets(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval, max_span, window):
+    """Design ``A (T, 3, 6)`` and data ``y (T, 3)`` (m/s) of the triplet relation, their times,
+    the stated lever arm, and the frame-pair rotations (optical, gyro) and intervals for the gyro check."""
+    ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1) \
+        & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1])
+    use_imu, use_fr = _windows(t_imu, np.asarray(obs.t, float), max_span, window)
+    t_imu, gyro, accel = t_imu[use_imu], gyro[use_imu], accel[use_imu]
+    ok = np.flatnonzero(ok & use_fr)
+    if len(ok) < 10:
+        return None
+    # frames at least ``min_interval`` apart: the lever arm shows as ``Ω² h`` against position noise
+    # ``σ / h``, so very close frames carry almost no information
+    period = float(np.median(np.diff(np.asarray(obs.t, float)[ok])))
+    stride = max(int(round(min_interval / max(period, 1e-9))), 1)
+    ok = ok[::stride]
+    max_gap = max(max_gap, 2.5 * stride * period)
+    tf = np.asarray(obs.t, float)[ok]
+    rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
+    grid = build_grid(t_imu, gyro, accel, np.zeros(len(t_imu), bool), tf, tf[0],
+                      int(np.ceil(max_gap * rate)) + 2)
+    d = preintegrate(grid, bias_g, bias_a, jacobians=True)
+    fr = grid.epoch_frame
+    te = grid.t[grid.epochs]
+    R_ps = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
+    r0 = R_ps.T @ np.asarray(paddle.imu_position, float)          # IMU origin rel. optical origin, sensor
+    o_all = np.asarray(obs.p, float)[ok]
+    R_all = quat.to_matrix(np.asarray(obs.q, float)[ok]) @ R_ps   # sensor → world at each frame
+    # consecutive intervals (c, c+1) between three frame epochs, none longer than max_gap
+    c = np.arange(len(d.dt) - 1)
+    good = (fr[c] >= 0) & (fr[c + 1] >= 0) & (fr[c + 2] >= 0) & (d.dt[c] <= max_gap) & (d.dt[c + 1] <= max_gap)
+    c = c[good]
+    g = np.asarray(gravity, float)
+    h0, h1 = d.dt[c][:, None], d.dt[c + 1][:, None]
+    f0, f1, f2 = fr[c], fr[c + 1], fr[c + 2]
+    o0, o1, o2 = o_all[f0], o_all[f1], o_all[f2]
+    # the rotations about the middle frame come from the gyro: the optical orientation noise,
+    # second-differenced, would otherwise sit in both ``D`` and the data (errors in variables,
+    # biasing the estimate towards cancelling the stated lever arm)
+    R1 = R_all[f1]
+    R0 = R1 @ np.swapaxes(d.dR[c], 1, 2)
+    R2 = R1 @ d.dR[c + 1]
+    D = (R2 - R1) / h1[:, :, None] - (R1 - R0) / h0[:, :, None]
+    lhs = (o2 - o1) / h1 - (o1 - o0) / h0 + D @ r0
+    imu = (g * h0 + 0.5 * g * (h1 - h0) + np.einsum("tij,tj->ti", R0, d.dv[c])
+           + np.einsum("tij,tj->ti", R1, d.dp[c + 1]) / h1 - np.einsum("tij,tj->ti", R0, d.dp[c]) / h0)
+    # accelerometer-bias column (the gyro bias hardly shows in a velocity difference over tens of
+    # ms: it is left to the filter, which sees it in the rotations)
+    B = R0 @ d.J_va[c] + R1 @ d.J_pa[c + 1] / h1[:, :, None] - R0 @ d.J_pa[c] / h0[:, :, None]
+    A = np.concatenate([-D, B], axis=2)                             # unknowns [δr, δb_a]
+    y = lhs - imu
+    # frame pairs for the gyro scale check: optical rotation vs gyro rotation (sensor frame)
+    cp = np.arange(len(d.dt))
+    pair = (fr[cp] >= 0) & (fr[cp + 1] >= 0) & (d.dt[cp] <= max_gap)
+    cp = cp[pair]
+    th_opt = quat.log(quat.from_matrix(np.swapaxes(R_all[fr[cp]], 1, 2) @ R_all[fr[cp + 1]]))
+    th_gyro = quat.log(quat.from_matrix(d.dR[cp]))
+    return A, y, te[c + 1], r0, th_opt, th_gyro, d.dt[cp]
+
+
+def _jackknife(fit, n, blocks):
+    """Delete-one-block jackknife covariance of ``fit(keep_mask) -> (k,)`` over ``blocks``
+    contiguous blocks of ``n`` rows."""
+    edges = np.linspace(0, n, blocks + 1).astype(int)
+    xs = []
+    for b in range(blocks):
+        keep = np.ones(n, bool)
+        keep[edges[b]:edges[b + 1]] = False
+        xs.append(fit(keep))
+    xs = np.array(xs)
+    dev = xs - xs.mean(axis=0)
+    return (blocks - 1) / blocks * dev.T @ dev
+
+
+def _chi2(x, cov) -> float:
+    try:
+        return float(x @ np.linalg.lstsq(cov, x, rcond=None)[0])
+    except np.linalg.LinAlgError:
+        return 0.0
+
+
+def gyro_scale_check(th_opt, th_gyro, h, min_angle=0.05, blocks=10, significance=45.0,
+                     min_improvement=0.02, max_error=0.05) -> dict:
+    """Gyro scale-factor / misalignment matrix from frame pairs: ``θ_opt ≈ (I + M) θ_gyro + h δb_g``.
+
+    Parameters
+    ----------
+    th_opt, th_gyro : ndarray (P, 3)
+        Rotation vector between two optical frames seen by the optical tracker and by the
+        (bias-corrected) gyro, sensor frame (rad). h (P,) their intervals (s).
+    min_angle : float
+        Only pairs rotating at least this much (rad) are used.
+    significance : float
+        Threshold on ``mᵀ Σ⁻¹ m`` over the 9 entries of ``M`` (χ² with 9 dof; 45 ≈ p < 1e-6),
+        ``Σ`` the delete-one-block jackknife covariance.
+    min_improvement : float
+        The fit must lower the RMS rotation mismatch by at least this fraction.
+    max_error : float
+        Entries of ``M`` beyond this are implausible for a calibrated gyro: not applied.
+
+    Returns
+    -------
+    dict
+        ``matrix`` M (3, 3), ``scale_error`` its diagonal, ``misalignment_rms_rad`` RMS of the
+        off-diagonal, ``sigma`` (3, 3) jackknife standard deviations, ``chi2``, ``rms_rad`` /
+        ``rms_rad_fitted`` the RMS mismatch per pair before / after, ``identified``.
+    """
+    sel = np.linalg.norm(th_gyro, axis=1) >= min_angle
+    out = {"pairs": int(sel.sum()), "identified": False}
+    if sel.sum() < max(30, 10 * blocks):
+        return out
+    X = np.column_stack([th_gyro[sel], h[sel]])                   # (P, 4): M rows and δb_g
+    Y = th_opt[sel] - th_gyro[sel]
+
+    def fit(keep):
+        return np.linalg.lstsq(X[keep], Y[keep], rcond=None)[0]     # (4, 3)
+
+    W = fit(np.ones(len(X), bool))
+    M = W[:3].T
+    rms0 = float(np.sqrt(np.mean(np.sum((Y - np.outer(h[sel], W[3])) ** 2, axis=1))))
+    rms1 = float(np.sqrt(np.mean(np.sum((Y - X @ W) ** 2, axis=1))))
+    cov = _jackknife(lambda keep: fit(keep)[:3].T.ravel(), len(X), blocks)
+    chi2 = _chi2(M.ravel(), cov)
+    off = M[~np.eye(3, dtype=bool)]
+    out.update({"matrix": M, "scale_error": np.diag(M), "misalignment_rms_rad": float(np.sqrt(np.mean(off**2))),
+                "sigma": np.sqrt(np.diag(cov)).reshape(3, 3), "chi2": chi2, "rms_rad": rms0, "rms_rad_fitted": rms1,
+                "identified": bool(chi2 >= significance and rms1 <= (1.0 - min_improvement) * rms0
+                                   and np.abs(M).max() <= max_error)})
+    return out
+
+
+def calibrate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
+                    max_span=60.0, window=3.0, blocks=10, min_triplets=200, significance=25.0,
+                    min_correction=3e-3) -> dict:
+    """Estimate the IMU lever-arm correction and the gyro scale / misalignment from optical poses.
+
+    Parameters
+    ----------
+    t_imu : ndarray (N,)
+        IMU times (s), on the optical clock. gyro (N, 3) rad/s, accel (N, 3) m/s², sensor frame.
+    obs : OpticalObservations-like
+        Uses ``t``, ``p``, ``q``, ``pose_ok`` (optical paddle pose, world frame).
+    paddle : mocap.rig.Paddle
+        The stated IMU mount (``imu_position``, ``imu_quaternion``).
+    gravity : ndarray (3,)
+        World gravity (m/s²).
+    bias_g, bias_a : ndarray (3,)
+        Bias estimates subtracted before preintegration (rad/s, m/s², sensor frame).
+    max_gap : float
+        Longest frame interval used (s); at least 2.5 strides.
+    min_interval : float
+        Frames are taken every ``stride`` frames, the stride making them about this far apart (s).
+    max_span, window : float
+        Longer recordings use only ``max_span`` s of data, in evenly spaced windows of ``window`` s
+        (bounds the cost: the estimate needs a minute of motion, not an hour).
+    blocks : int
+        Contiguous blocks of the jackknife.
+    min_triplets : int
+        Fewer frame triplets: not identifiable.
+    significance : float
+        Lever arm: threshold on ``δᵀ Σ⁻¹ δ`` (χ² with 3 dof; 25 ≈ p < 2e-5), ``Σ`` the jackknife
+        covariance.
+    min_correction : float
+        Lever arm: smaller corrections (m) are not applied. On simulated rigs whose mount is stated
+        right, the optical pose's own systematic errors (a pose from three nearby markers) give
+        significant-looking corrections of 1–2 mm; the fit must also lower the residual RMS.
+
+    Returns
+    -------
+    dict
+        ``lever_arm``: ``correction_sensor_m`` δ (3,) (the IMU origin relative to the optical
+        origin is ``r + δ``, sensor frame), ``correction_paddle_m`` (the same in the paddle frame:
+        add it to ``imu_position``), ``sigma_m`` (3,) jackknife standard deviations, ``chi2``,
+        ``triplets``, ``rms_m_s`` / ``rms_m_s_at_zero`` (robust residual RMS with and without the
+        correction), ``identified``; ``gyro_scale``: see :func:`gyro_scale_check`.
+    """
+    lever = {"identified": False, "triplets": 0}
+    data = _triplets(np.asarray(t_imu, float), np.asarray(gyro, float), np.asarray(accel, float), obs, paddle,
+                     gravity, bias_g, bias_a, max_gap, min_interval, max_span, window)
+    if data is None:
+        return {"lever_arm": lever, "gyro_scale": {"pairs": 0, "identified": False}}
+    A, y, tt, r0 = data[:4]
+    gyro_out = gyro_scale_check(*data[4:], blocks=blocks)
+    T = len(y)
+    lever["triplets"] = int(T)
+    if T < max(min_triplets, 10 * blocks):
+        return {"lever_arm": lever, "gyro_scale": gyro_out}
+    x, res, w = _huber_lstsq(A, y)
+    # the same robust fit without the lever-arm columns: what the correction explains
+    x0, res0, _ = _huber_lstsq(A[:, :, 3:], y)
+    rms = float(np.sqrt(np.median(np.sum(res**2, axis=1))))
+    rms0 = float(np.sqrt(np.median(np.sum(res0**2, axis=1))))
+    # delete-one-block jackknife over contiguous blocks of triplets
+    cov = _jackknife(lambda keep: _huber_lstsq(A[keep], y[keep], iterations=4)[0][:3], T, blocks)
+    delta = x[:3]
+    chi2 = _chi2(delta, cov)
+    R_ps = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
+    lever.update({
+        "correction_sensor_m": delta, "correction_paddle_m": R_ps @ delta,
+        "sigma_m": np.sqrt(np.diag(cov)), "chi2": chi2,
+        "lever_arm_stated_sensor_m": r0, "lever_arm_estimated_sensor_m": r0 + delta,
+        "bias_correction_accel_m_s2": x[3:6],
+        "rms_m_s": rms, "rms_m_s_at_zero": rms0,
+        "identified": bool(chi2 >= significance and np.linalg.norm(delta) >= min_correction and rms < rms0),
+    })
+    return {"lever_arm": lever, "gyro_scale": gyro_out}

@@ -1,0 +1,67 @@
+"""Rauch–Tung–Striebel smoothing over the error state of :mod:`mocap.eskf`.
+
+After each update the forward filter resets its error state into the nominal state, so every
+epoch's posterior is expressed around its own nominal ``x⁺_k``. The smoothed estimate is kept as
+a correction ``e_k`` to that nominal, ``x^s_k = x⁺_k ⊕ e_k``, and the RTS recursion becomes
+
+    e_k = C_k (δx_{k+1} + e_{k+1}),     C_k = P⁺_k Φ_kᵀ (P⁻_{k+1})⁻¹,
+
+where ``δx_{k+1}`` is the correction the filter applied at epoch ``k+1`` (so that
+``x^s_{k+1} ⊖ x⁻_{k+1} ≈ δx_{k+1} + e_{k+1}``; the reset Jacobian ``I - ½[δθ]×`` is taken as
+the identity, as is usual for small corrections). For a linear filter without resets this is
+exactly the RTS smoother; ``tests/mocap/test_eskf.py`` checks it against
+``filterpy.kalman.rts_smoother``. We do not call filterpy's smoother itself because it needs the
+full covariance sequences (15×15 per epoch, twice) in memory and re-predicts with ``F`` and
+``Q``, and it has no notion of the reset; the forward pass stores only the gains ``C_k``
+(float32, ~0.9 kB per epoch), so memory is linear and small in session length.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..base import rotations as quat
+
+
+def rts_gain(P_post: np.ndarray, Phi: np.ndarray, P_prior_next: np.ndarray) -> np.ndarray:
+    """``C = P⁺ Φᵀ (P⁻_next)⁻¹`` for one interval (all (n, n))."""
+    return np.linalg.solve(P_prior_next, Phi @ P_post).T
+
+
+def rts_corrections(gains: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    """Backward RTS recursion for the corrections ``e_k`` to the forward posteriors.
+
+    Parameters
+    ----------
+    gains : ndarray (E-1, n, n)
+        RTS gains ``C_k``.
+    dx : ndarray (E, n)
+        Forward-filter correction at each epoch (zeros where there was no update).
+
+    Returns
+    -------
+    ndarray (E, n)
+        ``e_k``; ``e_{E-1} = 0``.
+    """
+    E, n = dx.shape
+    e = np.zeros((E, n))
+    acc = np.zeros(n)
+    for k in range(E - 2, -1, -1):
+        acc = gains[k] @ (dx[k + 1] + acc)
+        e[k] = acc
+    return e
+
+
+def smooth(fwd) -> dict:
+    """Smoothed nominal states at the epochs of a :class:`mocap.eskf.ForwardPass`.
+
+    Returns
+    -------
+    dict
+        ``p``, ``v`` (E, 3) IMU point, world; ``R`` (E, 3, 3) sensor → world; ``bg``, ``ba``
+        (E, 3) sensor frame; ``e`` (E, 15) the corrections.
+    """
+    from ._filter import IBA, IBG, IP, IT, IV
+    e = rts_corrections(fwd.gain, fwd.dx)
+    R = fwd.R @ quat.to_matrix(quat.exp(e[:, IT]))
+    return {"p": fwd.p + e[:, IP], "v": fwd.v + e[:, IV], "R": R,
+            "bg": fwd.bg + e[:, IBG], "ba": fwd.ba + e[:, IBA], "e": e}

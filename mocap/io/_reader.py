@@ -1,0 +1,691 @@
+"""The validating reader behind :meth:`mocap.recording.Recording.load` (recording format v1).
+
+Everything a recording folder holds is checked where it is read, and the first problem raises
+:class:`mocap.errors.InputError` naming the file, the 1-based data row (the CSV header is row 0)
+and the field. The folder is only read, never written; files named in ``session.json`` must be
+plain file names inside the folder (no path separators, no ``..``, no symbolic link out of it).
+
+Reading is single-pass: each CSV is parsed once by pandas with explicit ``float64`` dtypes (the
+``camera`` column as a category), and the checks work column by column on views of the parsed
+arrays, so no second full copy of a stream is made. Only when parsing fails is the offending file
+parsed a second time, as text, to find the row and field of the bad value.
+
+Frame images are read lazily, one at a time, with :func:`read_frame`.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..base import InputError
+from ._jsonio import read_json_object, short_message
+from ._recording import STREAM_COLUMNS, Recording
+from ._rig import Rig
+
+SESSION_FILE = "session.json"
+SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json"
+"""JSON Schema (draft 2020-12) of session.json, shipped as package data."""
+FORMAT_NAME = "strokelab-recording"
+FORMAT_VERSION = 1
+OPTICAL_ROLES = ("markers", "markers3d", "poses")
+QUATERNION_TOLERANCE = 1e-3
+"""Largest accepted ``| |q| - 1 |`` of a quaternion in poses.csv / truth.csv."""
+GRAVITY_RANGE = (9.5, 10.1)
+"""Accepted ``|gravity|`` (m/s²): Earth's gravity; anything else is a unit slip."""
+GYRO_DEFAULT_LIMIT = np.deg2rad(4000.0)
+"""Largest plausible gyro reading (rad/s) when session.json declares no ``gyro_range_dps``."""
+RANGE_MARGIN = 1.1
+"""A reading may exceed the declared full-scale range by this factor (clipping, rounding)."""
+REST_WINDOW_S = 0.25
+"""Window (s) over which the accelerometer must be steady for a sample to count as rest."""
+REST_ACCEL_STD = 0.2
+"""Largest per-axis standard deviation (m/s²) of the accelerometer in a rest window."""
+REST_MIN_S = 1.0
+"""Least total rest (s) before the resting-sensor plausibility tests are applied."""
+REST_GYRO_MAX = 0.5
+"""Largest plausible median gyro magnitude at rest (rad/s, ≈ 29 °/s)."""
+REST_ACCEL_TOLERANCE = 0.2
+"""Largest relative deviation of the resting accelerometer magnitude from ``|gravity|``."""
+ACCEL_MEDIAN_MIN = 0.35
+"""Smallest plausible median ``|a| / |gravity|`` over a whole IMU stream."""
+
+_NAN_OK = {"markers": ("u", "v"), "markers3d": ("x", "y", "z")}
+"""Columns that may be empty, per role (each with its own rule)."""
+_INTEGER_COLUMNS = {"markers3d": ("marker",), "strokes": ("stroke",)}
+_FRAME_TIMES = "times.csv"
+_FRAME_COLUMNS = ["index", "t"]
+
+
+# --------------------------------------------------------------------------------------------
+# entry points
+
+def read_recording(path: str | Path) -> Recording:
+    """Read and validate a v1 recording folder.
+
+    Parameters
+    ----------
+    path : str or Path
+        The recording folder (or its ``session.json``).
+
+    Returns
+    -------
+    Recording
+        ``session`` as read (unknown keys kept), the parsed ``rig``, one DataFrame per present
+        stream (v1 columns in spec order; float64 SI values, ``markers.camera`` categorical,
+        ``markers3d.marker`` and ``strokes.stroke`` int64), ``frames`` (camera → ``index, t``
+        DataFrame of ``frames/<camera>/times.csv``) and ``path``.
+
+    Raises
+    ------
+    InputError
+        On the first problem found, naming file, row and field.
+    """
+    folder = Path(path)
+    if folder.name == SESSION_FILE and folder.is_file():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise InputError("recording folder not found" if not folder.exists() else "is not a folder",
+                         file=folder)
+    session_path = folder / SESSION_FILE
+    _inside(folder, session_path, session_path, "")
+    session = read_session(session_path)
+    files = _check_files(session, folder, session_path)
+    has_frames = (folder / "frames").exists()
+    rig = _check_rig(session, files, has_frames, session_path)
+
+    streams = {}
+    for role in STREAM_COLUMNS:
+        if role in files:
+            streams[role] = read_stream(files[role], role, rig, session)
+    frames = read_frame_index(folder, rig) if has_frames else {}
+    return Recording(session=session, rig=rig, streams=streams, frames=frames, path=folder)
+
+
+def read_session(path: Path) -> dict:
+    """Parse ``session.json`` into a dict; InputError if missing, not JSON or not an object."""
+    return read_json_object(path, missing="missing file (every recording needs a session.json)")
+
+
+def session_schema() -> dict:
+    """The JSON Schema of ``session.json`` (draft 2020-12) as a dict."""
+    return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+
+
+def read_frame(rec: Recording, camera: str, index: int) -> np.ndarray:
+    """Read one raw IR frame, checking it is 8-bit grayscale of the camera's size.
+
+    Parameters
+    ----------
+    rec : Recording
+        A recording read from a folder (``rec.path`` set).
+    camera : str
+        Camera name (one of ``rec.rig.camera_names``, with a ``frames/<camera>/`` folder).
+    index : int
+        Frame index, as listed in ``frames/<camera>/times.csv``.
+
+    Returns
+    -------
+    ndarray, shape (height, width), uint8
+        The image, rows top → bottom (OpenCV pixel convention).
+    """
+    import cv2
+
+    if camera not in rec.frames:
+        raise InputError(f"no raw frames for camera {camera!r}", file=_frames_folder(rec), field="camera")
+    times = rec.frames[camera]
+    path = rec.frame_path(camera, index)
+    if not np.any(times["index"].to_numpy() == int(index)):
+        raise InputError(f"frame index {int(index)} is not listed in times.csv", file=path)
+    if not path.is_file():
+        raise InputError("missing frame image", file=path)
+    _inside(rec.path, path, path, "")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError("not a readable image", file=path)
+    cam = rec.rig.camera(camera)
+    if image.dtype != np.uint8:
+        raise InputError(f"must be 8-bit grayscale, got dtype {image.dtype}", file=path)
+    if image.ndim != 2:
+        raise InputError(f"must be 8-bit grayscale (one channel), got shape {image.shape}", file=path)
+    if image.shape != (cam.height, cam.width):
+        raise InputError(f"size {image.shape[1]}x{image.shape[0]} does not match camera "
+                         f"{camera!r} ({cam.width}x{cam.height})", file=path)
+    return image
+
+
+# --------------------------------------------------------------------------------------------
+# session.json
+
+def _plain_name_problem(name) -> str | None:
+    if not isinstance(name, str) or not name:
+        return "must be a non-empty file name"
+    if "/" in name or "\\" in name or os.sep in name or (os.altsep and os.altsep in name):
+        return f"{name!r} is not a plain file name (path separators are not allowed)"
+    if name in (".", ".."):
+        return f"{name!r} is not a plain file name ('..' is not allowed)"
+    if os.path.isabs(name) or re.match(r"^[A-Za-z]:", name) or "\x00" in name:
+        return f"{name!r} is not a plain file name (absolute paths are not allowed)"
+    return None
+
+
+def _inside(folder: Path, path: Path, source: Path, field: str) -> None:
+    """InputError if ``path`` (a symbolic link) resolves outside ``folder``."""
+    if path.is_symlink():
+        target = path.resolve()
+        root = folder.resolve()
+        if target != root and root not in target.parents:
+            raise InputError("is a symbolic link out of the recording folder (not followed)",
+                             file=source if field else path, field=field or None)
+
+
+def _check_files(session: dict, folder: Path, source: Path) -> dict:
+    """Check ``format``, ``version`` and ``files``; return role → Path of the known roles."""
+    for key in ("format", "version", "files"):
+        if key not in session:
+            raise InputError("missing required key", file=source, field=key)
+    if session["format"] != FORMAT_NAME:
+        raise InputError(f"must be {FORMAT_NAME!r}, got {session['format']!r}", file=source, field="format")
+    version = session["version"]
+    if isinstance(version, bool) or not isinstance(version, (int, float)) or version != FORMAT_VERSION:
+        raise InputError(f"unsupported version {version!r} (this reader reads version {FORMAT_VERSION})",
+                         file=source, field="version")
+    entries = session["files"]
+    if not isinstance(entries, dict):
+        raise InputError("must be an object mapping stream roles to file names", file=source, field="files")
+    paths = {}
+    for role, name in entries.items():
+        problem = _plain_name_problem(name)
+        if problem:
+            raise InputError(problem, file=source, field=f"files.{role}")
+        if role not in STREAM_COLUMNS:
+            continue  # unknown roles are a rig's own metadata: ignored, never read
+        path = folder / name
+        _inside(folder, path, source, f"files.{role}")
+        if not path.exists():
+            raise InputError(f"names {name!r}, which is missing", file=source, field=f"files.{role}")
+        if not path.is_file():
+            raise InputError(f"names {name!r}, which is not a file", file=source, field=f"files.{role}")
+        paths[role] = path
+    optical = [r for r in OPTICAL_ROLES if r in paths]
+    if len(optical) > 1:
+        raise InputError(f"at most one optical stream is allowed, got {', '.join(optical)}",
+                         file=source, field="files")
+    if "imu" not in paths and not optical:
+        raise InputError("needs an imu stream, an optical stream (markers, markers3d, poses) or both",
+                         file=source, field="files")
+    return paths
+
+
+def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Rig:
+    """Parse the rig and check the parts the present streams require."""
+    rig = Rig.from_session(session, source=source)
+    g = float(np.linalg.norm(rig.gravity))
+    if not GRAVITY_RANGE[0] <= g <= GRAVITY_RANGE[1]:
+        raise InputError(f"|gravity| = {g:.4g} m/s² is not Earth's gravity (must be m/s², e.g. "
+                         "[0, 0, -9.81])", file=source, field="gravity")
+    paddle = session.get("paddle")
+    if "imu" in files:
+        imu = session.get("imu")
+        if not isinstance(imu, dict) or "rate_hz" not in imu:
+            raise InputError("required with an imu stream", file=source, field="imu.rate_hz")
+        mount = paddle.get("imu") if isinstance(paddle, dict) else None
+        if not isinstance(mount, dict):
+            raise InputError("required with an imu stream", file=source, field="paddle.imu")
+        for key in ("position", "quaternion"):
+            if key not in mount:
+                raise InputError("required with an imu stream", file=source, field=f"paddle.imu.{key}")
+    if "markers" in files or "markers3d" in files:
+        if not isinstance(paddle, dict) or not paddle.get("markers"):
+            raise InputError("required with markers.csv or markers3d.csv", file=source, field="paddle.markers")
+        rig.paddle.check_geometry(source)
+    if "markers" in files or has_frames:
+        if len(rig.cameras) < 2:
+            why = "markers.csv" if "markers" in files else "frames/"
+            raise InputError(f"two or more cameras are required with {why}, got {len(rig.cameras)}",
+                             file=source, field="cameras")
+    return rig
+
+
+# --------------------------------------------------------------------------------------------
+# CSV parsing
+
+def _read_header(path: Path) -> list:
+    try:
+        header = pd.read_csv(path, nrows=0)
+    except pd.errors.EmptyDataError:
+        raise InputError("empty file (no header row)", file=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
+    except UnicodeDecodeError:
+        raise InputError("not a UTF-8 text CSV file", file=path) from None
+    except (pd.errors.ParserError, ValueError) as exc:
+        raise InputError(f"cannot read the header ({short_message(exc, 160)})", file=path) from None
+    return [str(c) for c in header.columns]
+
+
+CHUNK_ROWS = 1 << 18
+"""Rows parsed per chunk: the parser's working memory is bounded by one chunk."""
+
+
+def _count_lines(path: Path) -> int:
+    """Number of lines of a text file (a last line without a newline counts)."""
+    n, last = 0, b"\n"
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 24):
+            n += block.count(b"\n")
+            last = block[-1:]
+    return n + (last != b"\n")
+
+
+def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple = ()) -> pd.DataFrame:
+    """Parse the named ``columns`` of a CSV file once, as float64 (``categorical`` as category).
+
+    The file is parsed in chunks straight into one preallocated ``(n_columns, n_rows)`` float64
+    array that becomes the DataFrame's block without a copy, so the peak memory is the data plus
+    one chunk. Columns in ``separate`` (float64) and ``categorical`` get their own arrays (so
+    they can be replaced without copying the block). Extra columns are ignored. Empty cells,
+    ``NaN`` and ``NA`` become NaN (the stream checks decide where that is allowed). InputError
+    names the row and field of the first value that is not a number, a missing column, or a
+    malformed row.
+    """
+    header = _read_header(path)
+    for col in columns:
+        if col not in header:
+            found = ", ".join(header[:12]) + (", ..." if len(header) > 12 else "")
+            raise InputError(f"missing column (found: {found})", file=path, field=col)
+    dtypes = {c: ("category" if c in categorical else "float64") for c in columns}
+    block_cols = [c for c in columns if c not in categorical and c not in separate]
+    own_cols = [c for c in columns if c in separate]
+    try:
+        capacity = max(_count_lines(path) - 1, 0)
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
+    block = np.empty((len(block_cols), capacity))
+    own = {c: np.empty(capacity) for c in own_cols}
+    pieces = {c: [] for c in categorical}
+    n = 0
+    try:
+        reader = pd.read_csv(path, usecols=columns, dtype=dtypes, skip_blank_lines=False, engine="c",
+                             chunksize=CHUNK_ROWS)
+        for chunk in reader:
+            k = len(chunk)
+            if n + k > capacity:  # more rows than lines counted (e.g. '\r' line ends): grow
+                capacity = 2 * (n + k)
+                block = np.concatenate([block[:, :n], np.empty((len(block_cols), capacity - n))], axis=1)
+                own = {c: np.concatenate([a[:n], np.empty(capacity - n)]) for c, a in own.items()}
+            for j, c in enumerate(block_cols):
+                block[j, n:n + k] = chunk[c].to_numpy()
+            for c in own_cols:
+                own[c][n:n + k] = chunk[c].to_numpy()
+            for c in categorical:
+                pieces[c].append(chunk[c].array)
+            n += k
+    except pd.errors.ParserError as exc:
+        match = re.search(r"line (\d+)", str(exc))
+        row = int(match.group(1)) - 1 if match else None
+        raise InputError(f"malformed CSV row ({short_message(exc, 160)})", file=path, row=row) from None
+    except UnicodeDecodeError:
+        raise InputError("not a UTF-8 text CSV file", file=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
+    except (ValueError, TypeError, OverflowError) as exc:
+        del block, own, pieces
+        _locate_non_numeric(path, [c for c in columns if c not in categorical])
+        raise InputError(f"cannot be parsed ({short_message(exc, 160)})", file=path) from None
+    frame = pd.DataFrame(block[:, :n].T, columns=block_cols, copy=False)
+    for c in columns:
+        if c in own:
+            frame.insert(columns.index(c), c, own[c][:n])
+        elif c in pieces:
+            values = (pd.api.types.union_categoricals(pieces[c]) if pieces[c]
+                      else pd.Categorical([], categories=pd.Index([], dtype=object)))
+            frame.insert(columns.index(c), c, values)
+    return frame
+
+
+def _locate_non_numeric(path: Path, columns: list) -> None:
+    """Error path only: re-read ``columns`` as text and raise at the first non-numeric cell."""
+    text = pd.read_csv(path, usecols=columns, dtype=str, skip_blank_lines=False, engine="c")
+    best = None
+    for col in columns:
+        raw = text[col]
+        number = pd.to_numeric(raw, errors="coerce")
+        bad = np.flatnonzero(number.isna().to_numpy() & raw.notna().to_numpy())
+        if len(bad) and (best is None or bad[0] < best[0]):
+            best = (int(bad[0]), col, raw.iloc[bad[0]])
+    if best is not None:
+        i, col, value = best
+        raise InputError(f"not a number: {str(value)[:40]!r}", file=path, row=i + 1, field=col)
+
+
+# --------------------------------------------------------------------------------------------
+# checks shared by the streams (vectorised; rows reported 1-based)
+
+def _first(mask: np.ndarray):
+    """Index of the first True of a bool array, or None (no index array is built)."""
+    if len(mask) == 0:
+        return None
+    i = int(np.argmax(mask))
+    return i if mask[i] else None
+
+
+def _require_finite(frame: pd.DataFrame, path: Path, columns) -> None:
+    best = None
+    for col in columns:
+        i = _first(~np.isfinite(frame[col].to_numpy()))
+        if i is not None and (best is None or i < best[0]):
+            best = (i, col)
+    if best is not None:
+        i, col = best
+        value = frame[col].iat[i]
+        what = "empty or NaN" if np.isnan(value) else f"{value} (must be finite)"
+        raise InputError(f"value is {what}", file=path, row=i + 1, field=col)
+
+
+def _require_increasing(t: np.ndarray, path: Path, strict: bool = True) -> None:
+    """InputError unless ``t`` (s, shape (N,)) strictly increases (``strict``) or never decreases."""
+    if len(t) < 2:
+        return
+    d = np.diff(t)
+    i = _first(d <= 0 if strict else d < 0)
+    if i is None:
+        return
+    kind = "duplicate timestamp" if d[i] == 0 else "time goes backwards"
+    raise InputError(f"{kind}: {float(t[i + 1])!r} after {float(t[i])!r}", file=path, row=i + 2, field="t")
+
+
+def _require_integers(frame: pd.DataFrame, path: Path, col: str, low: int | None = None,
+                      high: int | None = None) -> None:
+    a = frame[col].to_numpy()
+    i = _first(a != np.round(a))
+    if i is not None:
+        raise InputError(f"must be an integer, got {float(a[i])!r}", file=path, row=i + 1, field=col)
+    if low is not None and (i := _first(a < low)) is not None:
+        raise InputError(f"must be >= {low}, got {int(a[i])}", file=path, row=i + 1, field=col)
+    if high is not None and (i := _first(a >= high)) is not None:
+        raise InputError(f"must be < {high}, got {int(a[i])}", file=path, row=i + 1, field=col)
+
+
+def _require_unit_quaternions(frame: pd.DataFrame, path: Path) -> None:
+    q = [frame[c].to_numpy() for c in ("qw", "qx", "qy", "qz")]
+    norm = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    i = _first(np.abs(norm - 1.0) > QUATERNION_TOLERANCE)
+    if i is not None:
+        raise InputError(f"quaternion norm {norm[i]:.6g} is not 1 (tolerance {QUATERNION_TOLERANCE:g})",
+                         file=path, row=i + 1, field="qw,qx,qy,qz")
+
+
+def _all_or_none_empty(frame: pd.DataFrame, path: Path, columns) -> np.ndarray:
+    """Bool mask of rows whose ``columns`` are all NaN; InputError where only some are, or inf."""
+    nan = [np.isnan(frame[c].to_numpy()) for c in columns]
+    empty = np.logical_and.reduce(nan)
+    some = np.logical_or.reduce(nan) & ~empty
+    if (i := _first(some)) is not None:
+        col = next(c for c, m in zip(columns, nan, strict=True) if m[i])
+        raise InputError(f"{'/'.join(columns)} must be all given or all empty", file=path, row=i + 1, field=col)
+    for col in columns:
+        a = frame[col].to_numpy()
+        if (i := _first(np.isinf(a))) is not None:
+            raise InputError(f"value is {a[i]} (must be finite)", file=path, row=i + 1, field=col)
+    return empty
+
+
+# --------------------------------------------------------------------------------------------
+# streams
+
+def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
+    """Read and validate one stream file of the given role (``imu``, ``markers``, ...)."""
+    columns = STREAM_COLUMNS[role]
+    frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else (),
+                     separate=_INTEGER_COLUMNS.get(role, ()))
+    nan_ok = _NAN_OK.get(role, ())
+    _require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"])
+    for col in _INTEGER_COLUMNS.get(role, ()):
+        high = len(rig.paddle.markers) if col == "marker" else None
+        _require_integers(frame, path, col, low=0 if col == "marker" else None, high=high)
+    check = _CHECKS[role]
+    check(frame, path, rig, session)
+    for col in _INTEGER_COLUMNS.get(role, ()):
+        frame[col] = frame[col].astype(np.int64)
+    return frame
+
+
+def _check_imu(frame, path, rig, session):
+    t = frame["t"].to_numpy()
+    _require_increasing(t, path)
+    if len(t) < 2:
+        raise InputError(f"needs at least 2 samples, got {len(t)}", file=path)
+    declared = session.get("imu", {}).get("gyro_range_dps")
+    limit = rig.imu.gyro_range * RANGE_MARGIN if declared is not None else GYRO_DEFAULT_LIMIT
+    for col in ("gx", "gy", "gz"):
+        a = frame[col].to_numpy()
+        if (i := _first(np.abs(a) > limit)) is not None:
+            raise InputError(f"{a[i]:.5g} exceeds the gyro range ±{limit:.4g} rad/s "
+                             f"(±{np.rad2deg(limit):.0f} °/s): is the gyro in deg/s? It must be rad/s",
+                             file=path, row=i + 1, field=col)
+    if session.get("imu", {}).get("accel_range_g") is not None:
+        limit = rig.imu.accel_range * RANGE_MARGIN
+        for col in ("ax", "ay", "az"):
+            a = frame[col].to_numpy()
+            if (i := _first(np.abs(a) > limit)) is not None:
+                raise InputError(f"{a[i]:.5g} exceeds the accelerometer range ±{limit:.4g} m/s²",
+                                 file=path, row=i + 1, field=col)
+    _check_imu_at_rest(frame, path, rig)
+
+
+def _check_imu_at_rest(frame, path, rig):
+    """Unit plausibility from a resting sensor: |a| ≈ |gravity| (m/s², not g), small gyro (rad/s).
+
+    Rest = non-overlapping windows of ``REST_WINDOW_S`` in which every accelerometer axis varies by
+    less than ``REST_ACCEL_STD``. Works on window statistics, so temporaries stay a column or two.
+    """
+    g = float(np.linalg.norm(rig.gravity))
+    ax, ay, az = (frame[c].to_numpy() for c in ("ax", "ay", "az"))
+    a_norm = np.sqrt(ax * ax + ay * ay + az * az)
+    median = float(np.median(a_norm))
+    if median < ACCEL_MEDIAN_MIN * g:
+        hint = " (looks like g: it must be m/s²)" if 0.5 < median < 2.5 else ""
+        raise InputError(f"median accelerometer magnitude {median:.3g} m/s² is far below |gravity| = "
+                         f"{g:.3g} m/s²{hint}", file=path, field="ax,ay,az")
+    t = frame["t"].to_numpy()
+    dt = float((t[-1] - t[0]) / (len(t) - 1))
+    w = max(5, int(round(REST_WINDOW_S / dt))) if dt > 0 else 5
+    m = len(t) // w
+    if m == 0:
+        return
+    windows = lambda a: a[:m * w].reshape(m, w)
+    steady = np.ones(m, dtype=bool)
+    for a in (ax, ay, az):
+        steady &= windows(a).std(axis=1) < REST_ACCEL_STD
+    if steady.sum() * w * dt < REST_MIN_S:
+        return
+    first = int(np.flatnonzero(steady)[0]) * w + 1
+    rest_a = float(np.median(windows(a_norm)[steady].mean(axis=1)))
+    del a_norm
+    if abs(rest_a - g) > REST_ACCEL_TOLERANCE * g:
+        hint = " (looks like g: it must be m/s²)" if 0.5 < rest_a < 2.0 else ""
+        raise InputError(f"resting accelerometer magnitude {rest_a:.3g} m/s² differs from |gravity| = "
+                         f"{g:.3g} m/s²{hint}", file=path, row=first, field="ax,ay,az")
+    gyro = [windows(frame[c].to_numpy())[steady] for c in ("gx", "gy", "gz")]
+    rest_w = float(np.median(np.sqrt(gyro[0] ** 2 + gyro[1] ** 2 + gyro[2] ** 2)))
+    if rest_w > REST_GYRO_MAX:
+        raise InputError(f"resting gyro magnitude {rest_w:.3g} rad/s is implausible for a sensor at rest "
+                         "(is the gyro in deg/s? It must be rad/s)", file=path, row=first, field="gx,gy,gz")
+
+
+def _check_markers(frame, path, rig, session):
+    cam = frame["camera"]
+    codes = cam.cat.codes.to_numpy()
+    if (i := _first(codes < 0)) is not None:
+        raise InputError("empty camera name", file=path, row=i + 1, field="camera")
+    known = rig.camera_names
+    categories = list(cam.cat.categories)
+    for k, name in enumerate(categories):
+        if str(name) not in known:
+            i = _first(codes == k)
+            raise InputError(f"unknown camera {str(name)!r} (session.json cameras: {', '.join(known)})",
+                             file=path, row=i + 1, field="camera")
+    empty = _all_or_none_empty(frame, path, ("u", "v"))
+    t = frame["t"].to_numpy()
+    u = frame["u"].to_numpy()
+    v = frame["v"].to_numpy()
+    for k, name in enumerate(categories):
+        # one camera at a time; temporaries are freed as soon as a check is done (memory: a
+        # 1-hour session must not be held twice), file rows are looked up only on error
+        sel = codes == k
+        row_of = lambda i, sel=sel: int(np.flatnonzero(sel)[i]) + 1  # noqa: E731
+        tk = t[sel]
+        d = np.diff(tk)
+        if (i := _first(d < 0)) is not None:
+            raise InputError(f"time goes backwards for camera {str(name)!r}: {float(tk[i + 1])!r} after "
+                             f"{float(tk[i])!r}", file=path, row=row_of(i + 1), field="t")
+        frame_id = np.empty(len(tk), dtype=np.int32 if len(tk) < 2 ** 31 else np.int64)
+        if len(tk):
+            frame_id[0] = 0
+            np.cumsum(d > 0, out=frame_id[1:])
+        del d
+        camera = rig.camera(str(name))
+        uk, vk, ek = u[sel], v[sel], empty[sel]
+        for a, size, field in ((uk, camera.width, "u"), (vk, camera.height, "v")):
+            outside = ~ek & ~((a >= -1.5) & (a <= size + 0.5))
+            if (i := _first(outside)) is not None:
+                raise InputError(f"blob ({uk[i]:.6g}, {vk[i]:.6g}) px lies outside the {camera.width}x"
+                                 f"{camera.height} image of camera {str(name)!r}", file=path, row=row_of(i),
+                                 field=field)
+        del outside
+        if len(tk) < 2:
+            continue
+        sizes = np.bincount(frame_id)
+        lonely = ek & (sizes[frame_id] > 1)
+        if (i := _first(lonely)) is not None:
+            raise InputError("an empty 'camera saw nothing' row shares its frame with detected blobs",
+                             file=path, row=row_of(i), field="u")
+        del lonely
+        dup = _first_duplicate_blob(frame_id, uk, vk, ek, sizes)
+        if dup is not None:
+            raise InputError(f"duplicate blob: camera {str(name)!r} at t = {float(tk[dup])!r} already has "
+                             "a blob at this pixel", file=path, row=row_of(dup), field="u")
+
+
+_SMALL_FRAME = 8
+"""Frames with up to this many blobs are checked for duplicates by shifted comparison."""
+
+
+def _first_duplicate_blob(frame_id, u, v, empty, sizes):
+    """Index of the first row repeating an earlier (frame, u, v) of the same camera, or None.
+
+    Rows of a frame are contiguous; blobs within ``_SMALL_FRAME`` rows of each other are compared
+    by shifted arrays (a few vectorised passes), larger frames by sorting just their rows.
+    """
+    hits = []
+    for r in range(1, min(int(sizes.max()), _SMALL_FRAME + 1)):
+        same = frame_id[r:] == frame_id[:-r]
+        same &= u[r:] == u[:-r]
+        same &= v[r:] == v[:-r]
+        same &= ~empty[r:]
+        if (i := _first(same)) is not None:
+            hits.append(i + r)
+    if sizes.max() > _SMALL_FRAME + 1:
+        big = np.flatnonzero(sizes[frame_id] > _SMALL_FRAME + 1)
+        order = np.lexsort((big, v[big], u[big], frame_id[big]))
+        fb, ub, vb = frame_id[big][order], u[big][order], v[big][order]
+        same = (np.diff(fb) == 0) & (np.diff(ub) == 0) & (np.diff(vb) == 0) & ~empty[big][order][1:]
+        hits.extend(int(big[order[i + 1]]) for i in np.flatnonzero(same)[:1])
+    return min(hits) if hits else None
+
+
+def _check_markers3d(frame, path, rig, session):
+    t = frame["t"].to_numpy()
+    _require_increasing(t, path, strict=False)
+    _all_or_none_empty(frame, path, ("x", "y", "z"))
+    marker = frame["marker"].to_numpy()
+    if len(t) > 1:
+        # rows of one time may list the markers in any order: compare within sorted groups
+        order = np.lexsort((marker, t))
+        dup = (np.diff(t[order]) == 0) & (np.diff(marker[order]) == 0)
+        if (i := _first(dup)) is not None:
+            row = int(max(order[i], order[i + 1])) + 1
+            raise InputError(f"duplicate row for marker {int(marker[order[i]])} at t = {float(t[order[i]])!r}",
+                             file=path, row=row, field="marker")
+
+
+def _check_poses(frame, path, rig, session):
+    _require_increasing(frame["t"].to_numpy(), path)
+    _require_unit_quaternions(frame, path)
+
+
+def _check_truth(frame, path, rig, session):
+    _require_increasing(frame["t"].to_numpy(), path)
+    _require_unit_quaternions(frame, path)
+
+
+def _check_strokes(frame, path, rig, session):
+    t0 = frame["t_start"].to_numpy()
+    t1 = frame["t_end"].to_numpy()
+    if (i := _first(t1 <= t0)) is not None:
+        raise InputError(f"t_end {float(t1[i])!r} is not after t_start {float(t0[i])!r}", file=path, row=i + 1, field="t_end")
+    if len(t0) > 1 and (i := _first(np.diff(t0) <= 0)) is not None:
+        raise InputError(f"strokes must be listed in time order: t_start {float(t0[i + 1])!r} after {float(t0[i])!r}",
+                         file=path, row=i + 2, field="t_start")
+    ids = frame["stroke"].to_numpy()
+    order = np.argsort(ids, kind="stable")
+    if len(ids) > 1 and (i := _first(np.diff(ids[order]) == 0)) is not None:
+        raise InputError(f"duplicate stroke id {int(ids[order[i]])}", file=path,
+                         row=int(max(order[i], order[i + 1])) + 1, field="stroke")
+
+
+_CHECKS = {"imu": _check_imu, "markers": _check_markers, "markers3d": _check_markers3d,
+           "poses": _check_poses, "truth": _check_truth, "strokes": _check_strokes}
+
+
+# --------------------------------------------------------------------------------------------
+# frames/
+
+def _frames_folder(rec: Recording) -> Path:
+    return (rec.path or Path(".")) / "frames"
+
+
+def read_frame_index(folder: Path, rig: Rig) -> dict:
+    """Validate ``frames/`` and read each camera's ``times.csv`` (``index`` int64, ``t`` float64)."""
+    root = folder / "frames"
+    _inside(folder, root, root, "")
+    if not root.is_dir():
+        raise InputError("must be a folder of frames/<camera>/", file=root)
+    known = rig.camera_names
+    frames = {}
+    for entry in sorted(os.scandir(root), key=lambda e: e.name):
+        path = Path(entry.path)
+        if entry.name.startswith("."):
+            continue
+        if not entry.is_dir(follow_symlinks=False):
+            if entry.is_symlink():
+                raise InputError("is a symbolic link (not followed)", file=path)
+            raise InputError("unexpected file (frames/ holds one folder per camera)", file=path)
+        if entry.name not in known:
+            raise InputError(f"unknown camera {entry.name!r} (session.json cameras: {', '.join(known)})",
+                             file=path, field="camera")
+        times_path = path / _FRAME_TIMES
+        if not times_path.is_file():
+            raise InputError("missing file", file=times_path)
+        times = read_csv(times_path, _FRAME_COLUMNS, separate=("index",))
+        _require_finite(times, times_path, _FRAME_COLUMNS)
+        _require_integers(times, times_path, "index", low=0)
+        index = times["index"].to_numpy()
+        if len(index) > 1 and (i := _first(np.diff(index) <= 0)) is not None:
+            raise InputError(f"frame index {int(index[i + 1])} is not after {int(index[i])}",
+                             file=times_path, row=i + 2, field="index")
+        _require_increasing(times["t"].to_numpy(), times_path)
+        times["index"] = times["index"].astype(np.int64)
+        present = {n for n in os.listdir(path) if n.endswith(".png")}
+        names = [f"{int(k):06d}.png" for k in times["index"].to_numpy()]
+        missing = [k for k, n in enumerate(names) if n not in present]
+        if missing:
+            raise InputError(f"frame image {names[missing[0]]} is missing", file=times_path,
+                             row=missing[0] + 1, field="index")
+        frames[entry.name] = times
+    return frames

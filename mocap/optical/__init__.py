@@ -1,0 +1,27 @@
+"""mocap.optical: optical tracking of the paddle's IR markers.
+
+Owns blob detection and tracking in raw frames, undistortion and triangulation, marker labelling,
+rigid-body pose estimation, the frame-by-frame optical tracker (:class:`OpticalObservations`,
+:func:`optical_observations`, :func:`optical_trajectory`) and camera calibration from chessboard
+views (:func:`calibrate_rig`). Imports :mod:`mocap.base` and :mod:`mocap.io`.
+"""
+from ._blobs import (BlobDetector, Blobs, BlobTracker, adaptive_threshold, check_image, detect_blobs,
+                     detect_recording)
+from ._triangulation import (Candidates, correspond, epipolar_distance, refine_points, reprojection_error,
+                             triangulate, triangulate_dlt, undistort)
+from ._pose import (align_frames, kabsch, pose_from_markers, project_normalized, refine_pose_reprojection,
+                    solve_spd, umeyama)
+from ._labelling import Labels, MarkerLabeller, label_by_prediction, pad_by_frame, triad_rotation
+from ._tracking import (OpticalObservations, OpticalTracker, blob_table, group_times, optical_observations,
+                        optical_trajectory)
+from ._chessboard import Chessboard, board_on_table, close_views, random_views, render_calibration_set, render_view
+from ._camera_calibration import calibrate_rig, find_corners, save_rig, scan_folder
+
+__all__ = ["BlobDetector", "Blobs", "BlobTracker", "adaptive_threshold", "check_image", "detect_blobs",
+           "detect_recording", "Candidates", "correspond", "epipolar_distance", "refine_points",
+           "reprojection_error", "triangulate", "triangulate_dlt", "undistort", "align_frames", "kabsch",
+           "pose_from_markers", "project_normalized", "refine_pose_reprojection", "solve_spd", "umeyama",
+           "Labels", "MarkerLabeller", "label_by_prediction", "pad_by_frame", "triad_rotation",
+           "OpticalObservations", "OpticalTracker", "blob_table", "group_times", "optical_observations",
+           "optical_trajectory", "Chessboard", "board_on_table", "close_views", "random_views",
+           "render_calibration_set", "render_view", "calibrate_rig", "find_corners", "save_rig", "scan_folder"]

@@ -1,0 +1,355 @@
+"""Marker labelling: which triangulated candidate is which paddle marker.
+
+Per frame, every ordered tuple of distinct candidates that share no blob is scored by how well its
+inter-point distances match the rig's inter-marker distances (robust to spurious extra points and
+ghost matches). Where distances alone are ambiguous (a near-symmetric layout, three markers whose
+sides differ by a few millimetres), continuity decides: consecutive frames are linked by matching
+their centroid-relative marker configurations, and each linked run of frames takes the one
+labelling that fits the geometry best summed over the whole run. An optional LED-cone term
+penalises labellings that would have the paddle face turned away from a camera that saw it.
+Everything is vectorised over frames.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import permutations
+
+import numpy as np
+
+from ..base import InputError
+from ._pose import kabsch
+
+MAX_CANDIDATES = 10
+"""Candidates per frame considered (lowest reprojection error first)."""
+MAX_MARKERS = 6
+"""Largest marker count labelled from unlabelled blobs (the tuple search grows as P!/(P-M)!)."""
+
+
+@dataclass
+class Labels:
+    """Labelling result.
+
+    Attributes
+    ----------
+    markers : ndarray, shape (F, M, 3)
+        Labelled marker positions, world frame (m); NaN where not labelled.
+    candidate : ndarray of int, shape (F, M)
+        Index into the candidate arrays of each labelled marker (-1 = none).
+    cost : ndarray, shape (F,)
+        Distance χ² of the chosen labelling (NaN where none).
+    run : ndarray of int, shape (F,)
+        Id of the continuity run each labelled frame belongs to (-1 = none).
+    """
+
+    markers: np.ndarray
+    candidate: np.ndarray
+    cost: np.ndarray
+    run: np.ndarray
+
+
+def pad_by_frame(frame: np.ndarray, n_frames: int, order_key: np.ndarray | None = None,
+                 max_per_frame: int = MAX_CANDIDATES) -> np.ndarray:
+    """Index table ``(F, P)`` of the items of each frame (-1 = empty slot).
+
+    Items of one frame are ordered by ``order_key`` (ascending) and at most ``max_per_frame`` kept.
+    """
+    frame = np.asarray(frame, dtype=int)
+    key = np.zeros(len(frame)) if order_key is None else np.asarray(order_key, dtype=float)
+    order = np.lexsort((key, frame))
+    fs = frame[order]
+    counts = np.bincount(fs, minlength=n_frames)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(fs)) - start[fs]
+    P = int(min(max(counts.max(initial=0), 1), max_per_frame))
+    table = np.full((n_frames, P), -1, dtype=int)
+    keep = rank < P
+    table[fs[keep], rank[keep]] = order[keep]
+    return table
+
+
+def _perm_tables(M: int):
+    perms = np.array(list(permutations(range(M))), dtype=int)        # (Q, M)
+    index = {tuple(p): i for i, p in enumerate(perms)}
+    comp = np.array([[index[tuple(a[b])] for b in perms] for a in perms], dtype=int)   # a ∘ b
+    inv = np.array([index[tuple(np.argsort(p))] for p in perms], dtype=int)
+    return perms, comp, inv
+
+
+def _prefix_compose(rel: np.ndarray, comp: np.ndarray) -> np.ndarray:
+    """Inclusive scan ``S_f = rel_f ∘ rel_{f-1} ∘ … ∘ rel_0`` over permutation indices (log-step)."""
+    S = rel.copy()
+    k = 1
+    while k < len(S):
+        S[k:] = comp[S[k:], S[:-k]]
+        k *= 2
+    return S
+
+
+class MarkerLabeller:
+    """Label candidate 3-D points as paddle markers.
+
+    Parameters
+    ----------
+    model : ndarray, shape (M, 3)
+        Marker positions, paddle frame (m).
+    sigma : float
+        Standard deviation of a triangulated inter-marker distance (m).
+    gate : float
+        Largest accepted error of any inter-marker distance (m).
+    link_fraction : float
+        Consecutive frames are linked when their centroid-relative configurations match with an
+        RMS below ``link_fraction`` × the smallest marker spacing and the next-best relabelling is
+        at least twice as far.
+    cameras : list of Camera, optional
+        With ``led_axis``, enables the LED-cone check.
+    led_axis : ndarray, shape (M, 3), optional
+        LED emission axes, paddle frame.
+    led_half_angle : float
+        LED cone half-angle (rad); a camera more than ``led_half_angle + cone_margin`` off an LED's
+        axis cannot have seen it.
+    cone_margin : float
+        Tolerance (rad).
+    cone_penalty : float
+        χ² added per impossible (camera, marker) sighting.
+    """
+
+    def __init__(self, model, sigma=0.0015, gate=0.012, link_fraction=0.3, cameras=None, led_axis=None,
+                 led_half_angle=np.deg2rad(80.0), cone_margin=np.deg2rad(10.0), cone_penalty=50.0):
+        self.model = np.asarray(model, dtype=float)
+        self.sigma = sigma
+        self.gate = gate
+        self.link_fraction = link_fraction
+        self.cameras = cameras
+        self.led_axis = None if led_axis is None else np.asarray(led_axis, dtype=float)
+        self.led_half_angle = led_half_angle
+        self.cone_margin = cone_margin
+        self.cone_penalty = cone_penalty
+
+    def label(self, frame: np.ndarray, X: np.ndarray, views: np.ndarray, n_frames: int,
+              rms: np.ndarray | None = None) -> Labels:
+        """Label candidates.
+
+        Parameters
+        ----------
+        frame : ndarray of int, shape (K,)
+            Frame index of each candidate.
+        X : ndarray, shape (K, 3)
+            Candidate positions, world frame (m).
+        views : ndarray of int, shape (K, C)
+            Blob index per camera (-1 = unseen); candidates sharing a blob exclude each other.
+        n_frames : int
+        rms : ndarray, shape (K,), optional
+            Reprojection error, to keep the best candidates in crowded frames.
+
+        Returns
+        -------
+        Labels
+        """
+        model = self.model
+        M = len(model)
+        if M > MAX_MARKERS:
+            raise InputError(f"labelling unlabelled blobs supports at most {MAX_MARKERS} markers, the paddle has {M}",
+                             field="paddle.markers")
+        F = n_frames
+        X = np.asarray(X, dtype=float)
+        views = np.asarray(views, dtype=int).reshape(len(X), -1)
+        table = pad_by_frame(frame, F, rms)                              # (F,P)
+        P = table.shape[1]
+        valid = table >= 0
+        idx = np.where(valid, table, 0)
+        Xp = np.where(valid[..., None], X[idx] if len(X) else np.zeros((F, P, 3)), np.nan)
+        Vp = np.where(valid[..., None], views[idx] if len(X) else -np.ones((F, P, views.shape[1]), int), -1)
+        D = _pair_distances(Xp)                                          # (F,P,P)
+        conflict = np.zeros(D.shape, dtype=bool)                         # (F,P,P) share a blob
+        for c in range(Vp.shape[-1]):
+            v = Vp[..., c]
+            conflict |= (v[:, :, None] == v[:, None]) & (v[:, :, None] >= 0)
+        Dm = np.linalg.norm(model[:, None] - model[None], axis=-1)
+        iu, ju = np.triu_indices(M, 1)
+        # Prune: a marker candidate needs M-1 partners at some inter-marker distance (no shared blob).
+        compat = np.zeros(D.shape, dtype=bool)
+        for dm in Dm[iu, ju]:
+            compat |= np.abs(D - dm) <= self.gate
+        compat &= ~conflict
+        keep = valid & (compat.sum(-1) >= M - 1)
+        if not keep.all():
+            order = np.argsort(~keep, axis=1, kind="stable")
+            P = max(int(keep.sum(1).max(initial=0)), 1)
+            order = order[:, :P]
+            sel = np.take_along_axis(keep, order, 1)
+            table = np.where(sel, np.take_along_axis(table, order, 1), -1)
+            valid = table >= 0
+            Xp = np.where(valid[..., None], np.take_along_axis(Xp, order[..., None], 1), np.nan)
+            Vp = np.where(valid[..., None], np.take_along_axis(Vp, order[..., None], 1), -1)
+            D = np.take_along_axis(np.take_along_axis(D, order[:, :, None], 1), order[:, None, :], 2)
+            D = np.where(valid[:, :, None] & valid[:, None], D, np.nan)
+            conflict = np.take_along_axis(np.take_along_axis(conflict, order[:, :, None], 1), order[:, None, :], 2)
+        out = Labels(np.full((F, M, 3), np.nan), np.full((F, M), -1, int), np.full(F, np.nan), np.full(F, -1, int))
+        if P < M or F == 0:
+            return out
+        T = np.array(list(permutations(range(P), M)), dtype=int)       # (n_t, M)
+        best = np.zeros(F, dtype=int)
+        has = np.zeros(F, dtype=bool)
+        step = max(1, int(4e6 // (len(T) * len(iu))))                   # bounded memory
+        for a in range(0, F, step):
+            b = min(F, a + step)
+            err = D[a:b, T[:, iu], T[:, ju]] - Dm[iu, ju]                # (f,n_t,npairs)
+            bad = conflict[a:b, T[:, iu], T[:, ju]].any(-1) | ~np.isfinite(err).all(-1) | \
+                (np.abs(err) > self.gate).any(-1)
+            chi2 = np.where(bad, np.inf, np.sum(err ** 2, -1) / self.sigma ** 2)
+            best[a:b] = np.argmin(chi2, axis=1)
+            has[a:b] = np.isfinite(chi2[np.arange(b - a), best[a:b]])
+        tau = T[best]                                                    # (F,M) slots
+        # Costs of the M! relabellings of the chosen point set (plus LED-cone term).
+        perms, comp, inv = _perm_tables(M)
+        Q = len(perms)
+        slots = tau[:, perms]                                            # (F,Q,M)
+        Xs = np.take_along_axis(Xp[:, None], slots[..., None], axis=2)   # (F,Q,M,3)
+        dX = [Xs[:, :, iu, i] - Xs[:, :, ju, i] for i in range(3)]      # (F,Q,npairs) per coordinate
+        Dq = np.sqrt(dX[0] * dX[0] + dX[1] * dX[1] + dX[2] * dX[2])
+        cost = np.sum((Dq - Dm[iu, ju]) ** 2, -1) / self.sigma ** 2      # (F,Q)
+        if self.cameras is not None and self.led_axis is not None:
+            cost = cost + self._cone_cost(Xs, np.take_along_axis(Vp[:, None], slots[..., None], axis=2),
+                                          Xp[np.arange(F)[:, None], tau], perms)
+        cost = np.where(has[:, None], cost, np.inf)
+        # Continuity links between consecutive frames (centroid-relative configurations).
+        Y = Xp[np.arange(F)[:, None], tau]                                # (F,M,3) slot order
+        Y = Y - Y.mean(1, keepdims=True)
+        Yq = Y[:, perms]                                                 # (F,Q,M,3): slot perms[q][m]
+        e = np.sqrt(np.mean(np.sum((Yq[1:] - Y[:-1, None]) ** 2, -1), -1))   # (F-1,Q)
+        order = np.argsort(e, axis=1)
+        e1 = np.take_along_axis(e, order[:, :1], 1)[:, 0]
+        e2 = np.take_along_axis(e, order[:, 1:2], 1)[:, 0] if Q > 1 else np.full(F - 1, np.inf)
+        spacing = Dm[iu, ju].min()
+        link = has[1:] & has[:-1] & (e1 < self.link_fraction * spacing) & (e2 > 2.0 * e1)
+        rel = np.zeros(F, dtype=int)                                     # identity is perms[0]
+        rel[1:] = np.where(link, order[:, 0], 0)
+        Pcum = _prefix_compose(rel, comp)
+        start = np.ones(F, dtype=bool)
+        start[1:] = ~link
+        run = np.cumsum(start) - 1
+        first = np.flatnonzero(start)
+        G = comp[Pcum, inv[Pcum[first][run]]]                           # within-run composition
+        # Anchor per run: labelling o_f = G_f ∘ a minimising the run's summed cost.
+        choice = comp[G[:, None], np.arange(Q)[None]]                    # (F,Q) perm index per anchor
+        fc = np.take_along_axis(cost, choice, 1)
+        fc = np.where(np.isfinite(fc), fc, 1e6)
+        total = np.add.reduceat(fc, first, axis=0)                       # (runs,Q)
+        anchor = np.argmin(total, 1)
+        chosen = choice[np.arange(F), anchor[run]]
+        final = cost[np.arange(F), chosen]
+        ok = has & np.isfinite(final)
+        lab_slots = np.take_along_axis(tau, perms[chosen], 1)            # (F,M)
+        cand = np.take_along_axis(table, lab_slots, 1)
+        out.candidate[ok] = cand[ok]
+        out.markers[ok] = Xp[np.arange(F)[:, None], lab_slots][ok]
+        out.cost[ok] = final[ok]
+        out.run[ok] = run[ok]
+        return out
+
+    def _cone_cost(self, Xs: np.ndarray, Vs: np.ndarray, Y: np.ndarray | None = None,
+                   perms: np.ndarray | None = None) -> np.ndarray:
+        """χ² penalty of sightings outside the LED cones. Xs (F,Q,M,3), Vs (F,Q,M,C) → (F,Q).
+
+        When ``Xs[:, q] = Y[:, perms[q]]`` (the relabellings of one point set ``Y`` (F,M,3)), the
+        directions to the cameras are computed once per point and gathered.
+        """
+        R = triad_rotation(self.model, Xs) if len(self.model) == 3 else kabsch(self.model, Xs)[0]   # (F,Q,3,3)
+        axis = np.swapaxes(R @ self.led_axis.T, -1, -2)                 # (F,Q,M,3) world
+        centers = np.stack([c.center for c in self.cameras])             # (C,3)
+        if Y is None:
+            to_cam = centers[None, None, None] - Xs[..., None, :]        # (F,Q,M,C,3)
+            to_cam /= np.linalg.norm(to_cam, axis=-1, keepdims=True)
+            t0, t1, t2 = to_cam[..., 0], to_cam[..., 1], to_cam[..., 2]
+        else:
+            u = centers[None, None] - Y[..., None, :]                    # (F,M,C,3)
+            u /= np.linalg.norm(u, axis=-1, keepdims=True)
+            # gathered per coordinate: (F,Q,M,C) each
+            t0, t1, t2 = (np.ascontiguousarray(u[..., i])[:, perms] for i in range(3))
+        cosang = axis[..., 0, None] * t0 + axis[..., 1, None] * t1 + axis[..., 2, None] * t2   # (F,Q,M,C)
+        limit = np.cos(min(np.pi, self.led_half_angle + self.cone_margin))
+        violate = (cosang < limit) & (Vs >= 0)
+        return self.cone_penalty * np.nan_to_num(violate.sum((-1, -2)).astype(float))
+
+
+def _pair_distances(X: np.ndarray) -> np.ndarray:
+    """Distances ``(..., P, P)`` between the points ``(..., P, 3)`` (NaN propagates)."""
+    x0, x1, x2 = (np.ascontiguousarray(X[..., i]) for i in range(3))
+    d0 = x0[..., :, None] - x0[..., None, :]
+    d1 = x1[..., :, None] - x1[..., None, :]
+    d2 = x2[..., :, None] - x2[..., None, :]
+    return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
+def _triad(P):
+    """Orthonormal frame ``(..., 3, 3)`` (columns e1, e2, e3) of three points ``(..., 3, 3)``.
+
+    Written on coordinate arrays (no small trailing axes: numpy's inner loops stay long).
+    """
+    p0, p1, p2 = P[..., 0, :], P[..., 1, :], P[..., 2, :]
+    ax, ay, az = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1], p1[..., 2] - p0[..., 2]
+    n = np.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / n, ay / n, az / n                                  # e1
+    bx, by, bz = p2[..., 0] - p0[..., 0], p2[..., 1] - p0[..., 1], p2[..., 2] - p0[..., 2]
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    n = np.sqrt(cx * cx + cy * cy + cz * cz)
+    cx, cy, cz = cx / n, cy / n, cz / n                                  # e3
+    dx, dy, dz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax  # e2 = e3 × e1
+    out = np.empty(P.shape)
+    out[..., 0, 0], out[..., 1, 0], out[..., 2, 0] = ax, ay, az
+    out[..., 0, 1], out[..., 1, 1], out[..., 2, 1] = dx, dy, dz
+    out[..., 0, 2], out[..., 1, 2], out[..., 2, 2] = cx, cy, cz
+    return out
+
+
+def triad_rotation(model: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Rotation (body → world) from three points by the TRIAD construction (no SVD, fast).
+
+    Exact for noise-free points; with noise a close approximation of Kabsch, enough for
+    plausibility tests. ``model`` (3, 3) body frame, ``points`` (..., 3, 3) world → (..., 3, 3).
+    """
+    return _triad(points) @ _triad(np.asarray(model, dtype=float)).T
+
+
+def label_by_prediction(frame: np.ndarray, X: np.ndarray, predicted: np.ndarray, gate: float,
+                        taken: np.ndarray | None = None) -> np.ndarray:
+    """Label points by the nearest predicted marker (for partial frames).
+
+    Parameters
+    ----------
+    frame : ndarray of int, shape (K,)
+    X : ndarray, shape (K, 3) or (K, 2)
+        Points (world m, or pixels for a single camera).
+    predicted : ndarray, shape (F, M, 3) or (F, M, 2)
+        Predicted marker positions (NaN = no prediction).
+    gate : float
+        Largest accepted distance to the predicted marker; the next predicted marker must be at
+        least twice as far.
+    taken : ndarray of bool, shape (F, M), optional
+        Markers already labelled (not assigned again).
+
+    Returns
+    -------
+    ndarray of int, shape (K,)
+        Marker index per point (-1 = unlabelled). Where two points claim one marker, the nearer wins.
+    """
+    frame = np.asarray(frame, dtype=int)
+    if len(frame) == 0:
+        return np.zeros(0, dtype=int)
+    d = np.linalg.norm(predicted[frame] - X[:, None], axis=-1)          # (K,M)
+    if taken is not None:
+        d = np.where(taken[frame], np.inf, d)
+    d = np.where(np.isfinite(d), d, np.inf)
+    order = np.argsort(d, axis=1)
+    d1 = np.take_along_axis(d, order[:, :1], 1)[:, 0]
+    d2 = np.take_along_axis(d, order[:, 1:2], 1)[:, 0] if d.shape[1] > 1 else np.full(len(d), np.inf)
+    lab = np.where((d1 < gate) & (d2 > 2 * d1), order[:, 0], -1)
+    # resolve duplicates: keep the nearest point per (frame, marker)
+    sel = np.flatnonzero(lab >= 0)
+    if len(sel):
+        key = frame[sel] * d.shape[1] + lab[sel]
+        o = np.lexsort((d1[sel], key))
+        dup = np.zeros(len(o), dtype=bool)
+        dup[1:] = key[o][1:] == key[o][:-1]
+        lab[sel[o[dup]]] = -1
+    return lab

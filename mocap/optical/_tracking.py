@@ -1,0 +1,664 @@
+"""Optical tracking: from a recording's optical stream to paddle poses and observations for fusion.
+
+Three inputs (recording v1): ``markers.csv`` (unlabelled 2-D blobs per camera: correspondence →
+triangulation → labelling → pose), ``markers3d.csv`` (labelled 3-D markers → Kabsch pose) or
+``poses.csv`` (poses as they are). The result, :class:`OpticalObservations`, carries per-frame
+poses, labelled 3-D markers and, for the fusion filter, labelled raw pixel observations — also in
+frames where only one or two markers, or only one camera, saw the paddle.
+
+Frames of different cameras are grouped by time: rows within a quarter of the nominal frame period
+(``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times.
+Cameras are assumed synchronised, as in the paper's software-triggered rig: with staggered
+triggers the triangulation sees the paddle at different instants (``info`` reports
+``max_camera_time_offset_s`` and ``mean_cameras_per_frame``); such rigs should go through the fusion
+filter's pixel observations rather than optical-only triangulation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..base import rotations as quat
+from ..base import InputError
+from ._labelling import MarkerLabeller, label_by_prediction
+from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
+from ..base import Trajectory
+from ._triangulation import correspond, undistort
+
+
+@dataclass
+class OpticalObservations:
+    """Per-frame optical measurements of the paddle (world = table frame, SI units).
+
+    Attributes
+    ----------
+    t : ndarray, shape (F,)
+        Frame times (s).
+    p : ndarray, shape (F, 3)
+        Paddle origin, world frame (m); NaN where no pose.
+    q : ndarray, shape (F, 4)
+        Orientation ``[w, x, y, z]`` paddle → world; NaN where no pose.
+    pose_ok : ndarray of bool, shape (F,)
+    markers3d : ndarray, shape (F, M, 3)
+        Labelled triangulated markers, world frame (m); NaN where missing.
+    pix_frame, pix_camera, pix_marker : ndarray of int, shape (K,)
+        Frame index, camera index (into ``rig.cameras``) and marker index of each labelled pixel
+        observation.
+    pix_uv : ndarray, shape (K, 2)
+        Raw (distorted) pixel coordinates.
+    pose_cov : ndarray, shape (F, 6, 6) or None
+        Covariance of ``[position (m), rotation vector (rad, world frame: R = exp(δθ) R̂)]``;
+        NaN where no pose. None for poses.csv input.
+    source : str
+        ``markers``, ``markers3d`` or ``poses``.
+    info : dict
+        Counts and quality figures.
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+    pose_ok: np.ndarray
+    markers3d: np.ndarray
+    pix_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    pix_camera: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    pix_marker: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    pix_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    pose_cov: np.ndarray | None = None
+    source: str = "markers"
+    info: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def group_times(t: np.ndarray, rate_hz: float):
+    """Group sample times into frames (times within a quarter period are one frame).
+
+    Returns ``(frame_index (N,), frame_times (F,))``.
+    """
+    t = np.asarray(t, dtype=float)
+    if len(t) == 0:
+        return np.zeros(0, int), np.zeros(0)
+    u, inv = np.unique(t, return_inverse=True)
+    new = np.concatenate([[True], np.diff(u) > 0.25 / rate_hz])
+    gid = np.cumsum(new) - 1
+    frame_t = np.bincount(gid, weights=u) / np.bincount(gid)
+    return gid[inv], frame_t
+
+
+def blob_table(rec):
+    """markers.csv → padded blob arrays.
+
+    Returns
+    -------
+    t : ndarray, shape (F,)
+        Frame times (s).
+    uv : ndarray, shape (F, C, B, 2)
+        Raw pixels per frame, camera (index into ``rec.rig.cameras``) and blob slot; NaN = none.
+    seen : ndarray of bool, shape (F, C)
+        Whether the camera delivered that frame (possibly with no blob).
+    """
+    rig = rec.rig
+    df = rec.markers
+    source = (rec.path / rec.session.get("files", {}).get("markers", "markers.csv")) if rec.path else "markers.csv"
+    names = rig.camera_names
+    cam_names = df["camera"].astype(str).to_numpy()
+    lookup = {n: i for i, n in enumerate(names)}
+    cam = np.array([lookup.get(n, -1) for n in np.unique(cam_names)])
+    uniq, inv = np.unique(cam_names, return_inverse=True)
+    cam = cam[inv] if len(cam_names) else np.zeros(0, int)
+    if (cam < 0).any():
+        i = int(np.argmax(cam < 0))
+        raise InputError(f"unknown camera {cam_names[i]!r} (session.json cameras: {', '.join(names)})",
+                         file=source, row=i + 1, field="camera")
+    t = df["t"].to_numpy(dtype=float)
+    u = df["u"].to_numpy(dtype=float)
+    v = df["v"].to_numpy(dtype=float)
+    frame, frame_t = group_times(t, rig.optical_rate_hz)
+    F, C = len(frame_t), len(names)
+    seen = np.zeros((F, C), dtype=bool)
+    seen[frame, cam] = True
+    has = np.isfinite(u) & np.isfinite(v)
+    f, c, uu, vv = frame[has], cam[has], u[has], v[has]
+    key = f * C + c
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    counts = np.bincount(key, minlength=F * C)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(key)) - start[key]
+    B = max(int(counts.max(initial=0)), 1)
+    uv = np.full((F, C, B, 2), np.nan)
+    uv[f[order], c[order], rank] = np.stack([uu[order], vv[order]], 1)
+    return frame_t, uv, seen
+
+
+def _interpolate_poses(t, p, q, ok, max_gap):
+    """Predict poses at frames without one from the nearest posed frames on both sides.
+
+    Linear in position, slerp in orientation; only across gaps of at most ``max_gap`` frames.
+    Returns ``(p (F,3), q (F,4), ok (F,))`` for the gap frames (posed frames unchanged).
+    """
+    F = len(t)
+    idx = np.arange(F)
+    good = np.flatnonzero(ok)
+    pi, qi, oi = p.copy(), q.copy(), ok.copy()
+    if len(good) < 2:
+        return pi, qi, oi
+    nxt = np.searchsorted(good, idx)                       # first good >= idx
+    prv = nxt - 1
+    inside = (~ok) & (prv >= 0) & (nxt < len(good))
+    a = good[np.clip(prv, 0, len(good) - 1)]
+    b = good[np.clip(nxt, 0, len(good) - 1)]
+    inside &= (b - a - 1) <= max_gap
+    if not inside.any():
+        return pi, qi, oi
+    s = ((t - t[a]) / np.where(t[b] > t[a], t[b] - t[a], 1.0))[inside]
+    A, Bi = a[inside], b[inside]
+    pi[inside] = p[A] + s[:, None] * (p[Bi] - p[A])
+    qa = q[A]
+    qb = q[Bi] * np.sign(np.sum(q[A] * q[Bi], 1, keepdims=True) + 1e-300)
+    dq = quat.log(quat.multiply(qb, quat.conjugate(qa)))
+    qi[inside] = quat.multiply(quat.exp(s[:, None] * dq), qa)
+    oi[inside] = True
+    return pi, qi, oi
+
+
+def _predict_from_neighbours(t, p, q, posed, frames):
+    """Pose predictions (F,3), (F,4) for ``frames`` from posed neighbours: interpolation between the
+    two adjacent frames when both are posed, else constant-velocity extrapolation from the two posed
+    frames on one side, else the one adjacent pose."""
+    F = len(t)
+    pp = np.full((F, 3), np.nan)
+    qp = np.full((F, 4), np.nan)
+    idx = np.flatnonzero(frames)
+    if len(idx) == 0:
+        return pp, qp
+
+    def ok(j):
+        return (j >= 0) & (j < F) & posed[np.clip(j, 0, F - 1)]
+
+    def extrapolate(a, b, i):
+        """From posed frames a (nearer) and b (further) to frame i (constant velocity in time)."""
+        a, b = np.clip(a, 0, F - 1), np.clip(b, 0, F - 1)
+        s = (t[i] - t[a]) / np.where(t[a] != t[b], t[a] - t[b], 1.0)
+        qa = q[a]
+        qb = q[b] * np.sign(np.sum(qa * q[b], 1, keepdims=True) + 1e-300)
+        rot = quat.log(quat.multiply(qa, quat.conjugate(qb)))
+        return p[a] + s[:, None] * (p[a] - p[b]), quat.multiply(quat.exp(s[:, None] * rot), qa)
+
+    prev1, prev2, next1, next2 = ok(idx - 1), ok(idx - 2), ok(idx + 1), ok(idx + 2)
+    both = prev1 & next1
+    # interpolation between idx-1 and idx+1 == extrapolation from idx-1 "backwards" from idx+1
+    cases = [(both, idx - 1, idx + 1, True), (~both & prev1 & prev2, idx - 1, idx - 2, False),
+             (~both & ~(prev1 & prev2) & next1 & next2, idx + 1, idx + 2, False)]
+    done = np.zeros(len(idx), dtype=bool)
+    for m, a, b, interp in cases:
+        if not m.any():
+            continue
+        i = idx[m]
+        if interp:
+            a_, b_ = a[m], b[m]
+            s = (t[i] - t[a_]) / (t[b_] - t[a_])
+            qa = q[a_]
+            qb = q[b_] * np.sign(np.sum(qa * q[b_], 1, keepdims=True) + 1e-300)
+            rot = quat.log(quat.multiply(qb, quat.conjugate(qa)))
+            pp[i] = p[a_] + s[:, None] * (p[b_] - p[a_])
+            qp[i] = quat.multiply(quat.exp(s[:, None] * rot), qa)
+        else:
+            pp[i], qp[i] = extrapolate(a[m], b[m], i)
+        done |= m
+    single = ~done & (prev1 | next1)
+    if single.any():
+        j = np.where(prev1[single], idx[single] - 1, idx[single] + 1)
+        pp[idx[single]] = p[j]
+        qp[idx[single]] = q[j]
+    return pp, qp
+
+
+class OpticalTracker:
+    """markers.csv blobs → labelled markers, poses and pixel observations.
+
+    Parameters
+    ----------
+    epipolar_gate : float
+        Epipolar distance accepted for a cross-camera match (px).
+    reprojection_gate : float
+        Distance accepted when a candidate collects a third camera's blob (px).
+    max_rms : float
+        Largest RMS reprojection error of a triangulated candidate (px).
+    sigma_distance : float
+        Standard deviation of a triangulated inter-marker distance (m), for labelling.
+    distance_gate : float
+        Largest accepted inter-marker distance error (m).
+    refine : bool
+        Refine each Kabsch pose by Gauss–Newton on the reprojection error over all views.
+    pixel_gate : float
+        Largest distance (px) between a blob and a marker projected from the frame's pose for the
+        blob to be kept as that marker's pixel observation (frames where the marker was not
+        triangulated).
+    predicted_pixel_gate : float
+        The same for frames whose pose is predicted from neighbouring frames (px); the nearest blob
+        must also be at most half as far as the next one.
+    max_gap : int
+        Partial frames are posed by growing the posed set from its edges for up to this many frames;
+        remaining gap frames of at most this length are labelled from interpolated poses.
+    prediction_gate : float
+        Largest distance (m) of a triangulated point from a predicted marker to take its label; a
+        pose from a prediction must land within twice this distance of it.
+    outlier_px : float
+        Largest raw-pixel residual of any observation from its frame's fitted pose; a labelled
+        marker that violates it (a ghost match) is dropped and the frame re-posed from the rest.
+    pixel_sigma : float, optional
+        Pixel noise (px) for ``pose_cov``; default: estimated from the residuals.
+    """
+
+    _led_axis = None
+    _led_half_angle = np.pi
+
+    def __init__(self, epipolar_gate=2.0, reprojection_gate=2.5, max_rms=2.0, sigma_distance=0.0015,
+                 distance_gate=0.012, refine=True, pixel_gate=3.0, predicted_pixel_gate=15.0, max_gap=10,
+                 prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None):
+        self.epipolar_gate = epipolar_gate
+        self.reprojection_gate = reprojection_gate
+        self.max_rms = max_rms
+        self.sigma_distance = sigma_distance
+        self.distance_gate = distance_gate
+        self.refine = refine
+        self.pixel_gate = pixel_gate
+        self.predicted_pixel_gate = predicted_pixel_gate
+        self.max_gap = max_gap
+        self.prediction_gate = prediction_gate
+        self.outlier_px = outlier_px
+        self.pixel_sigma = pixel_sigma
+
+    def track(self, rig, t: np.ndarray, uv: np.ndarray) -> OpticalObservations:
+        """Track the paddle through blob frames.
+
+        Parameters
+        ----------
+        rig : Rig
+        t : ndarray, shape (F,)
+            Frame times (s).
+        uv : ndarray, shape (F, C, B, 2)
+            Raw blob pixels (NaN = no blob), cameras in ``rig.cameras`` order.
+
+        Returns
+        -------
+        OpticalObservations
+        """
+        cams = rig.cameras
+        paddle = rig.paddle
+        paddle.check_geometry()
+        self._led_axis, self._led_half_angle = paddle.led_axis, paddle.led_half_angle
+        model = paddle.markers
+        F, C, B, _ = uv.shape
+        M = len(model)
+        xy = np.stack([undistort(cams[c], uv[:, c]) for c in range(C)], axis=1)     # (F,C,B,2)
+        cand = correspond(cams, xy, self.epipolar_gate, self.reprojection_gate, self.max_rms)
+        labeller = MarkerLabeller(model, sigma=self.sigma_distance, gate=self.distance_gate, cameras=cams,
+                                  led_axis=paddle.led_axis, led_half_angle=paddle.led_half_angle)
+        lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms)
+        markers = lab.markers
+        full = (lab.candidate >= 0).all(1)
+        # pixel observations of the triangulated, labelled markers
+        obs_blob = np.full((F, C, M), -1, dtype=int)
+        ci = np.where(lab.candidate >= 0, lab.candidate, 0)
+        vb = cand.views[ci] if len(cand.frame) else np.full((F, M, C), -1)
+        obs_blob[:] = np.where((lab.candidate >= 0)[..., None], vb, -1).transpose(0, 2, 1)
+        # poses of fully labelled frames
+        R, tt = kabsch(model, np.where(full[:, None, None], markers, np.nan))
+        H = np.zeros((F, 6, 6))
+        rms_px = np.full(F, np.nan)
+        ghosts = np.zeros(0, dtype=int)
+        if self.refine:
+            R, tt, H, rms_px = self._refine(R, tt, model, cams, xy, obs_blob, full)
+            # a ghost match that fits the distances but not the rigid body: its observations
+            # disagree with the fitted pose → drop that marker and leave the frame to the partial step
+            res = self._residuals(cams, uv, obs_blob, R, tt, model, np.flatnonzero(full))
+            bad_obs = res > self.outlier_px                                           # (n,C,M)
+            fi = np.flatnonzero(full)[bad_obs.any((1, 2))]
+            if len(fi):
+                badm = bad_obs[bad_obs.any((1, 2))].any(1)                            # (k,M)
+                ff, mm = np.nonzero(badm)
+                ff = fi[ff]
+                markers[ff, mm] = np.nan
+                obs_blob[ff, :, mm] = -1
+                ghosts = lab.candidate[ff, mm]
+                lab.candidate[ff, mm] = -1
+                full[fi] = False
+        p = np.where(full[:, None], tt, np.nan)
+        q = np.full((F, 4), np.nan)
+        if full.any():
+            q[full] = quat.from_matrix(R[full])
+        # Partial frames (a marker missing in a camera, merged blobs, ...): grow the posed set frame by
+        # frame from its edges — predict from the posed neighbours, label by prediction, pose by
+        # reprojection error — then label the remaining gap frames from interpolated poses.
+        used = np.zeros(len(cand.frame), dtype=bool)
+        used[lab.candidate[lab.candidate >= 0]] = True
+        used[ghosts] = True                                      # never relabel a rejected ghost
+        state = dict(p=p, q=q, H=H, rms=rms_px, markers=markers, obs=obs_blob, used=used)
+        posed = full.copy()
+        tried = full.copy()
+        for _ in range(self.max_gap):
+            nb = np.zeros(F, dtype=bool)
+            nb[1:] |= posed[:-1]
+            nb[:-1] |= posed[1:]
+            frontier = nb & ~tried
+            if not frontier.any():
+                break
+            pp, qp = _predict_from_neighbours(t, p, q, posed, frontier)
+            good = self._partial_step(frontier, pp, qp, cams, model, uv, xy, cand, state)
+            tried |= frontier
+            posed |= good
+        pi, qi, oi = _interpolate_poses(t, p, q, posed, self.max_gap)
+        rest = oi & ~tried
+        if rest.any():
+            posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
+        # pixel observations in posed frames for markers not triangulated there
+        self._pixel_observations(cams, uv, obs_blob, p, q, np.flatnonzero(posed), model)
+        full_pose = posed
+        f_, c_, m_ = np.nonzero(obs_blob >= 0)
+        pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
+        sigma = self.pixel_sigma
+        if sigma is None:
+            # per-coordinate pixel noise from the residuals: σ² = Σ|r|² / (2 n_obs − 6)
+            n_obs = (obs_blob >= 0).sum((1, 2)).astype(float)
+            est = rms_px ** 2 * n_obs / np.maximum(2 * n_obs - 6, 1)
+            use = full & (n_obs > 3) & np.isfinite(est)
+            sigma = float(np.sqrt(np.median(est[use]))) if use.any() else 0.25
+            sigma = max(sigma, 0.05)
+        cov = np.full((F, 6, 6), np.nan)
+        if self.refine and full_pose.any():
+            Hf = H[full_pose] + 1e-12 * np.eye(6)
+            cov[full_pose] = sigma ** 2 * np.linalg.inv(Hf)
+        n_vis = np.isfinite(markers).all(-1).sum(1)
+        info = {"frames": int(F), "frames_with_pose": int(full_pose.sum()),
+                "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
+                "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
+                "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
+                "pixel_sigma_px": sigma}
+        return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    def _partial_step(self, frames, pp, qp, cams, model, uv, xy, cand, st):
+        """Label and (if possible) pose the ``frames`` (F,) from predicted poses ``pp, qp``; updates ``st``.
+
+        Returns the mask of frames that got a pose.
+        """
+        M = len(model)
+        F = len(frames)
+        idx = np.flatnonzero(frames)
+        good = np.zeros(F, dtype=bool)
+        if len(idx) == 0:
+            return good
+        pred = np.full((F, M, 3), np.nan)
+        pred[idx] = quat.rotate(qp[idx][:, None], model) + pp[idx][:, None]
+        markers, obs_blob, used = st["markers"], st["obs"], st["used"]
+        sel = np.flatnonzero(~used & frames[cand.frame]) if len(cand.frame) else np.zeros(0, int)
+        lab3 = label_by_prediction(cand.frame[sel], cand.X[sel], pred, self.prediction_gate,
+                                   taken=np.isfinite(markers).all(-1))
+        k = sel[lab3 >= 0]
+        markers[cand.frame[k], lab3[lab3 >= 0]] = cand.X[k]
+        obs_blob[cand.frame[k], :, lab3[lab3 >= 0]] = cand.views[k]
+        used[k] = True
+        self._pixel_observations(cams, uv, obs_blob, pp, qp, idx, model, self.predicted_pixel_gate)
+        ob = obs_blob[idx]                                                        # (n,C,M)
+        n_cam = (ob >= 0).sum(1)                                                  # (n,M) views per marker
+        can = ((n_cam > 0).sum(1) >= M) & ((n_cam >= 2).sum(1) >= 2) & self.refine
+        if can.any():
+            ii = idx[can]
+            Ri = quat.to_matrix(qp[ii])
+            Rp, tp, Hp, rp = self._refine(Ri, pp[ii], model, cams, xy[ii], obs_blob[ii], np.ones(len(ii), bool),
+                                          iterations=5)
+            # every observation must agree with the pose (a wrongly gated blob must not slip in)
+            full_rp = np.full((F, 3, 3), np.nan)
+            full_tp = np.full((F, 3), np.nan)
+            full_rp[ii], full_tp[ii] = Rp, tp
+            res = self._residuals(cams, uv, obs_blob, full_rp, full_tp, model, ii)
+            ok = (rp < self.max_rms) & (res.max((1, 2)) < self.outlier_px) & \
+                (np.linalg.norm(tp - pp[ii], axis=1) < 2 * self.prediction_gate)
+            g = ii[ok]
+            st["p"][g] = tp[ok]
+            st["q"][g] = quat.from_matrix(Rp[ok])
+            st["H"][g] = Hp[ok]
+            st["rms"][g] = rp[ok]
+            good[g] = True
+        # 3-D labels made here must agree with the frame's pose (or, without one, closely with the
+        # prediction); frames left without a pose keep only pixel observations close to the prediction
+        kf, km = cand.frame[k], lab3[lab3 >= 0]
+        gk = good[kf]
+        ref = np.where(gk[:, None], quat.rotate(np.where(gk[:, None], st["q"][kf], quat.IDENTITY), model[km])
+                       + np.where(gk[:, None], st["p"][kf], 0), pred[kf, km])                   # (k,3)
+        off = ~(np.linalg.norm(markers[kf, km] - ref, axis=-1) < self.prediction_gate / 3)
+        markers[kf[off], km[off]] = np.nan
+        obs_blob[kf[off], :, km[off]] = -1
+        bad = idx[~good[idx]]
+        if len(bad):
+            self._prune_pixels(cams, uv, obs_blob, pp, qp, bad, model, self.pixel_gate)
+        return good
+
+    def _refine(self, R, tt, model, cams, xy, obs_blob, full, iterations=3):
+        F, C, M = obs_blob.shape
+        b = np.where(obs_blob >= 0, obs_blob, 0)
+        pts = xy[np.arange(F)[:, None, None], np.arange(C)[None, :, None], b]       # (F,C,M,2)
+        mask = (obs_blob >= 0) & full[:, None, None]
+        return refine_pose_reprojection(R, tt, model, cams, pts, mask, iterations=iterations)
+
+    def _residuals(self, cams, uv, obs_blob, R, t, model, idx):
+        """Raw-pixel residuals (n,C,M) of the labelled observations of frames ``idx`` (0 where none)."""
+        C = obs_blob.shape[1]
+        ob = obs_blob[idx]
+        b = np.where(ob >= 0, ob, 0)
+        pts = uv[idx[:, None, None], np.arange(C)[None, :, None], b]                # (n,C,M,2)
+        X = model @ np.swapaxes(R[idx], 1, 2) + t[idx][:, None]
+        proj = np.stack([cam.project(X) for cam in cams], 1)
+        return np.where(ob >= 0, np.nan_to_num(np.linalg.norm(pts - proj, axis=-1), nan=np.inf), 0.0)
+
+    def _prune_pixels(self, cams, uv, obs_blob, p, q, idx, model, gate):
+        """Drop pixel observations of frames ``idx`` farther than ``gate`` from the pose's projection."""
+        X = quat.rotate(q[idx][:, None], model) + p[idx][:, None]
+        C = obs_blob.shape[1]
+        ob = obs_blob[idx]
+        b = np.where(ob >= 0, ob, 0)
+        pts = uv[idx[:, None, None], np.arange(C)[None, :, None], b]
+        proj = np.stack([cam.project(X) for cam in cams], 1)
+        far = (ob >= 0) & ~(np.linalg.norm(pts - proj, axis=-1) < gate)
+        obs_blob[idx] = np.where(far, -1, ob)
+
+    def _pixel_observations(self, cams, uv, obs_blob, p, q, idx, model, gate=None):
+        """Assign unlabelled blobs of frames ``idx`` to the nearest projected marker (in place).
+
+        A blob is taken when it is within ``gate`` px of a marker's projection from pose ``(p, q)``,
+        the next blob is at least twice as far, and no other marker claims it.
+        """
+        gate = self.pixel_gate if gate is None else gate
+        if len(idx) == 0:
+            return obs_blob
+        B = uv.shape[2]
+        n = len(idx)
+        X = quat.rotate(q[idx][:, None], model) + p[idx][:, None]
+        axis = quat.rotate(q[idx][:, None], self._led_axis) if self._led_axis is not None else None
+        for c, cam in enumerate(cams):
+            obs = obs_blob[idx, c]                                                    # (n,M)
+            proj = cam.project(X)                                                     # (n,M,2)
+            u = uv[idx, c]                                                            # (n,B,2)
+            dx = u[:, None, :, 0] - proj[:, :, None, 0]                               # (n,M,B)
+            dy = u[:, None, :, 1] - proj[:, :, None, 1]
+            d = np.sqrt(dx ** 2 + dy ** 2)                                            # (n,M,B)
+            d[~np.isfinite(d)] = np.inf
+            if axis is not None:
+                # a marker whose LED points away from this camera cannot be one of its blobs
+                to = cam.center - X
+                t0, t1, t2 = to[..., 0], to[..., 1], to[..., 2]
+                cos = (axis[..., 0] * t0 + axis[..., 1] * t1 + axis[..., 2] * t2) / np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+                d = np.where((cos < np.cos(min(np.pi, self._led_half_angle + np.deg2rad(5.0))))[..., None], np.inf, d)
+            taken = np.zeros((n, B), dtype=bool)
+            fi, mi = np.nonzero(obs >= 0)
+            taken[fi, obs[fi, mi]] = True
+            d = np.where(taken[:, None], np.inf, d)
+            best = np.argmin(d, axis=2)                                               # (n,M)
+            d1 = np.take_along_axis(d, best[..., None], 2)[..., 0]
+            if B > 1:
+                np.put_along_axis(d, best[..., None], np.inf, 2)                      # next-nearest blob
+                d2 = d.min(2)
+            else:
+                d2 = np.full(d1.shape, np.inf)
+            take = (obs < 0) & (d1 < gate) & (d2 > 2 * d1)
+            claims = np.zeros((n, B), dtype=int)
+            np.add.at(claims, (np.nonzero(take)[0], best[take]), 1)
+            take &= claims[np.arange(n)[:, None], best] == 1
+            obs_blob[idx, c] = np.where(take, best, obs)
+        return obs_blob
+
+
+def _markers3d_arrays(rec):
+    df = rec.markers3d
+    t_all = df["t"].to_numpy(dtype=float)
+    frame, t = group_times(t_all, rec.rig.optical_rate_hz)
+    M = len(rec.rig.paddle.markers)
+    marker = df["marker"].to_numpy()
+    source = (rec.path / rec.session.get("files", {}).get("markers3d", "markers3d.csv")) if rec.path else "markers3d.csv"
+    bad = (marker < 0) | (marker >= M) | (marker != np.round(marker))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"marker index {marker[i]!r} is not one of the {M} paddle markers", file=source, row=i + 1,
+                         field="marker")
+    X = np.full((len(t), M, 3), np.nan)
+    X[frame, marker.astype(int)] = df[["x", "y", "z"]].to_numpy(dtype=float)
+    return t, X
+
+
+def optical_observations(rec, tracker: OpticalTracker | None = None, progress=None) -> OpticalObservations:
+    """Optical observations of a recording, from whichever optical stream it has.
+
+    Parameters
+    ----------
+    rec : Recording
+    tracker : OpticalTracker, optional
+        Settings for markers.csv input.
+    progress : callable, optional
+        Called with a fraction in [0, 1].
+
+    Returns
+    -------
+    OpticalObservations
+
+    Raises
+    ------
+    InputError
+        No optical stream, bad camera parameters, unknown cameras, degenerate marker geometry.
+    """
+    kind = rec.optical_kind
+    rig = rec.rig
+    src = rec.path / "session.json" if rec.path else None
+    if kind is None:
+        raise InputError("recording has no optical stream (markers.csv, markers3d.csv or poses.csv)", file=rec.path)
+    if kind == "poses":
+        df = rec.poses
+        t = df["t"].to_numpy(dtype=float)
+        p = df[["px", "py", "pz"]].to_numpy(dtype=float)
+        q = quat.normalize(df[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float))
+        ok = np.isfinite(p).all(1) & np.isfinite(q).all(1)
+        M = len(rig.paddle.markers)
+        m3 = quat.rotate(q[:, None], rig.paddle.markers) + p[:, None] if M else np.zeros((len(t), 0, 3))
+        obs = OpticalObservations(t, p, q, ok, m3, source="poses", info={"frames": len(t), "frames_with_pose": int(ok.sum())})
+    elif kind == "markers3d":
+        rig.paddle.check_geometry(src)
+        t, X = _markers3d_arrays(rec)
+        p, q, ok, rms = pose_from_markers(rig.paddle.markers, X)
+        obs = OpticalObservations(t, p, q, ok, X, source="markers3d",
+                                  info={"frames": len(t), "frames_with_pose": int(ok.sum()),
+                                        "marker_fit_rms_m": float(np.nanmedian(rms)) if ok.any() else None})
+    else:
+        if len(rig.cameras) < 2:
+            raise InputError(f"markers.csv needs at least two cameras, session.json defines {len(rig.cameras)}",
+                             file=src, field="cameras")
+        rig.paddle.check_geometry(src)
+        t, uv, seen = blob_table(rec)
+        obs = (tracker or OpticalTracker()).track(rig, t, uv)
+        # staggered triggers show here (see the module docstring)
+        t_rows = rec.markers["t"].to_numpy(dtype=float)
+        frame, _ = group_times(t_rows, rig.optical_rate_hz)
+        obs.info["mean_cameras_per_frame"] = float(seen.sum(1).mean()) if len(t) else 0.0
+        obs.info["max_camera_time_offset_s"] = float(np.max(np.abs(t_rows - t[frame]))) if len(t_rows) else 0.0
+    if progress is not None:
+        progress(1.0)
+    return obs
+
+
+def _segments(t: np.ndarray, gap_factor: float = 2.5):
+    """Boolean array (N,): True where a new continuous segment starts (gap > factor × median step)."""
+    start = np.ones(len(t), dtype=bool)
+    if len(t) > 1:
+        dt = np.diff(t)
+        start[1:] = dt > gap_factor * np.median(dt)
+    return start
+
+
+def _savgol(x, window, polyorder, h):
+    from scipy.signal import savgol_filter
+    return (savgol_filter(x, window, polyorder, axis=0),
+            savgol_filter(x, window, polyorder, deriv=1, delta=h, axis=0))
+
+
+def optical_trajectory(source, tracker: OpticalTracker | None = None, position_window: int = 1,
+                       orientation_window: int = 7, polyorder: int = 3) -> Trajectory:
+    """Optical-only paddle trajectory at the optical frame times that have a pose.
+
+    The per-frame poses are split into continuous segments (a gap above 2.5 × the median frame
+    step breaks a segment). By default positions are the per-frame poses and velocities central
+    differences (one-sided at segment ends; a single sample gets zero velocity). Within segments of
+    at least the window length, a Savitzky–Golay filter of ``polyorder`` smooths the positions
+    (``position_window``) and the sign-continuous quaternion components (``orientation_window``),
+    the velocities being the filter's analytic derivative; angular velocity (world frame) is
+    ``2 q̇ ⊗ q*``. Window 1 = no smoothing. The defaults come from benchmarks/optical.py: on the
+    default simulated rig the per-frame position is already at its ~1 mm noise floor and smoothing
+    it at 60 Hz biases fast strokes by millimetres, while a 7-frame cubic on the orientation cuts
+    its error by ~40 %.
+
+    Parameters
+    ----------
+    source : Recording or OpticalObservations
+    tracker : OpticalTracker, optional
+    position_window, orientation_window : int
+        Odd Savitzky–Golay windows (frames); 1 = no smoothing.
+    polyorder : int
+
+    Returns
+    -------
+    Trajectory
+        World frame, paddle origin; times are the optical frame times with a pose.
+    """
+    obs = source if isinstance(source, OpticalObservations) else optical_observations(source, tracker)
+    ok = obs.pose_ok & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1)
+    t, p = obs.t[ok], obs.p[ok].copy()
+    if len(t) == 0:
+        raise InputError("no optical frame gave a paddle pose")
+    for wdw in (position_window, orientation_window):
+        if wdw < 1 or (wdw > 1 and (wdw % 2 == 0 or polyorder >= wdw)):
+            raise ValueError("windows must be 1 or odd and larger than polyorder")
+    q = quat.make_continuous(quat.normalize(obs.q[ok]))
+    start = _segments(t)
+    end = np.concatenate([start[1:], [True]])
+    N = len(t)
+    i = np.arange(N)
+    lo = np.where(start, i, i - 1)
+    hi = np.where(end, i, i + 1)
+    dt = t[hi] - t[lo]
+    safe = np.where(dt > 0, dt, 1.0)
+    v = np.where((dt > 0)[:, None], (p[hi] - p[lo]) / safe[:, None], 0.0)
+    w = np.where((dt > 0)[:, None], quat.log(quat.multiply(q[hi], quat.conjugate(q[lo]))) / safe[:, None], 0.0)
+    bounds = np.flatnonzero(np.concatenate([start, [True]]))
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        h = float(np.median(np.diff(t[a:b]))) if b - a > 1 else 1.0
+        if position_window > 1 and b - a >= position_window:
+            p[a:b], v[a:b] = _savgol(p[a:b], position_window, polyorder, h)
+        if orientation_window > 1 and b - a >= orientation_window:
+            qs, dqs = _savgol(q[a:b], orientation_window, polyorder, h)
+            norm = np.linalg.norm(qs, axis=1, keepdims=True)
+            qs = qs / norm
+            dqs = dqs / norm - qs * np.sum(qs * dqs / norm, axis=1, keepdims=True)
+            q[a:b] = qs
+            w[a:b] = 2.0 * quat.multiply(dqs, quat.conjugate(qs))[:, 1:]
+    return Trajectory(t, p, quat.normalize(q), v, w)
