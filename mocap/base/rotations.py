@@ -9,6 +9,8 @@ through :mod:`scipy.spatial.transform` where speed does not matter (:func:`to_sc
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -145,3 +147,33 @@ def skew(v: np.ndarray) -> np.ndarray:
         np.stack([z, o, -x], axis=-1),
         np.stack([-y, x, o], axis=-1),
     ], axis=-2)
+
+
+# ---------------------------------------------------------------- rotation matrices (SO(3))
+def log_matrix(M: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of one rotation matrix ``M`` (3, 3): the SO(3) logarithm.
+
+    Closed form from the trace and the antisymmetric part; near π it falls back to the quaternion
+    route (:func:`log` of :func:`from_matrix`), which stays accurate there.
+    """
+    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+    w = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    s = math.sqrt(float(w @ w))
+    a = math.atan2(s, max(min(c, 1.0), -1.0))
+    if s < 1e-9:
+        return w
+    if a > 3.0:  # near π: fall back to the robust conversion
+        return log(from_matrix(M))
+    return w * (a / s)
+
+
+def exp_small(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a small rotation vector ``phi`` (3,), second-order series
+    ``I + [φ]× + ½ [φ]×²`` (not orthonormal to third order: callers re-orthonormalise)."""
+    K = skew(phi)
+    return np.eye(3) + K + 0.5 * (K @ K)
+
+
+def orthonormalize(R: np.ndarray) -> np.ndarray:
+    """One Newton step of ``R ← R (3 I − RᵀR) / 2`` towards the nearest rotation (3, 3)."""
+    return R @ (1.5 * np.eye(3) - 0.5 * (R.T @ R))

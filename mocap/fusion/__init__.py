@@ -5,8 +5,14 @@ initialisation, the estimators run before it (time-offset, lever-arm/mount and g
 estimation), the IMU-rate output and :func:`fuse`. Imports :mod:`mocap.base`, :mod:`mocap.io`,
 :mod:`mocap.inertial` and :mod:`mocap.optical`.
 """
-from ._measurements import CameraSet, StackedCameras, chi2_gate, distort
-from ._filter import IBA, IBG, IP, IT, IV, KINDS, ErrorStateKF, ForwardPass, InitialState, kalman_update
+from ._state import IBA, IBG, IP, IT, IV, N_ERROR, ForwardPass, InitialState, NominalState
+from ._update import UpdateResult, chi2_gate, kalman_update
+from ._measurement import Linearisation, MeasurementModel, PaddleInSensorFrame
+from ._pixels import PixelModel, StackedCameras
+from ._markers import MarkerModel
+from ._poses import PoseModel
+from ._propagation import Propagation
+from ._filter import KINDS, ErrorStateKF, measurement_model
 from ._smoother import rts_corrections, rts_gain, smooth
 from ._initialisation import initial_state, rest_mask, tilt_from_accel
 from ._mount import calibrate_mount, gyro_scale_check
@@ -14,7 +20,8 @@ from ._time_offset import estimate_time_offset
 from ._output import imu_rate_states, paddle_trajectory
 from ._fuse import MODES, FusionResult, fuse
 
-__all__ = ["CameraSet", "StackedCameras", "chi2_gate", "distort", "IBA", "IBG", "IP", "IT", "IV", "KINDS",
-           "ErrorStateKF", "ForwardPass", "InitialState", "kalman_update", "rts_corrections", "rts_gain", "smooth",
+__all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialState", "NominalState", "UpdateResult",
+           "chi2_gate", "kalman_update", "Linearisation", "MeasurementModel", "PaddleInSensorFrame", "PixelModel",
+           "StackedCameras", "MarkerModel", "PoseModel", "Propagation", "KINDS", "ErrorStateKF", "measurement_model", "rts_corrections", "rts_gain", "smooth",
            "initial_state", "rest_mask", "tilt_from_accel", "calibrate_mount", "gyro_scale_check",
            "estimate_time_offset", "imu_rate_states", "paddle_trajectory", "MODES", "FusionResult", "fuse"]

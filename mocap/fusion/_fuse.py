@@ -38,7 +38,8 @@ from ._time_offset import estimate_time_offset
 from ._output import imu_rate_states, paddle_trajectory
 from ..base import write_text
 from ..base import InputError
-from ._filter import IBA, IBG, ErrorStateKF, InitialState
+from ._filter import ErrorStateKF
+from ._state import IBA, IBG, InitialState
 from ._smoother import smooth
 from ..inertial import integrate, integrate_backward
 from ..base import Trajectory
@@ -501,7 +502,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         # (no causal estimate exists before the filter starts: this part is always smoothed)
         s0 = smooth(fwd) if causal else st
         start = InitialState(-init.t, s0["p"][0], -s0["v"][0], s0["R"][0], -s0["bg"][0], s0["ba"][0], P0)
-        rev_ekf = ErrorStateKF(**ekf.get_params())
+        rev_ekf = replace(ekf)
         near = t <= init.t + 0.05            # the samples before the start (+ a few for the stencils)
         tr_, gr_, ar_ = -t[near][::-1], -gyro[near][::-1], accel[near][::-1]
         _, _, pre, _, _ = _run_pass(rev_ekf, tr_, gr_, ar_, _reverse_obs(obs), kind, rig,

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base import rotations as quat
-from ._filter import InitialState
+from ._state import InitialState
 
 
 def rest_mask(t, gyro, accel, g_norm, window=0.2, gyro_thr=0.25, accel_thr=0.6, accel_std=0.15):

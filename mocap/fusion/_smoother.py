@@ -1,4 +1,4 @@
-"""Rauch–Tung–Striebel smoothing over the error state of :mod:`mocap.eskf`.
+"""Rauch–Tung–Striebel smoothing over the error state of :mod:`mocap.fusion`.
 
 After each update the forward filter resets its error state into the nominal state, so every
 epoch's posterior is expressed around its own nominal ``x⁺_k``. The smoothed estimate is kept as
@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base import rotations as quat
+from ._state import IBA, IBG, IP, IT, IV
 
 
 def rts_gain(P_post: np.ndarray, Phi: np.ndarray, P_prior_next: np.ndarray) -> np.ndarray:
@@ -52,7 +53,7 @@ def rts_corrections(gains: np.ndarray, dx: np.ndarray) -> np.ndarray:
 
 
 def smooth(fwd) -> dict:
-    """Smoothed nominal states at the epochs of a :class:`mocap.eskf.ForwardPass`.
+    """Smoothed nominal states at the epochs of a :class:`mocap.fusion.ForwardPass`.
 
     Returns
     -------
@@ -60,7 +61,6 @@ def smooth(fwd) -> dict:
         ``p``, ``v`` (E, 3) IMU point, world; ``R`` (E, 3, 3) sensor → world; ``bg``, ``ba``
         (E, 3) sensor frame; ``e`` (E, 15) the corrections.
     """
-    from ._filter import IBA, IBG, IP, IT, IV
     e = rts_corrections(fwd.gain, fwd.dx)
     R = fwd.R @ quat.to_matrix(quat.exp(e[:, IT]))
     return {"p": fwd.p + e[:, IP], "v": fwd.v + e[:, IV], "R": R,

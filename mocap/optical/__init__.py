@@ -10,7 +10,7 @@ from ._blobs import (BlobDetector, Blobs, BlobTracker, adaptive_threshold, check
 from ._triangulation import (Candidates, correspond, epipolar_distance, refine_points, reprojection_error,
                              triangulate, triangulate_dlt, undistort)
 from ._pose import (align_frames, kabsch, pose_from_markers, project_normalized, refine_pose_reprojection,
-                    solve_spd, umeyama)
+                    umeyama)
 from ._labelling import Labels, MarkerLabeller, label_by_prediction, pad_by_frame, triad_rotation
 from ._tracking import (OpticalObservations, OpticalTracker, blob_table, group_times, optical_observations,
                         optical_trajectory)
@@ -20,7 +20,7 @@ from ._camera_calibration import calibrate_rig, find_corners, save_rig, scan_fol
 __all__ = ["BlobDetector", "Blobs", "BlobTracker", "adaptive_threshold", "check_image", "detect_blobs",
            "detect_recording", "Candidates", "correspond", "epipolar_distance", "refine_points",
            "reprojection_error", "triangulate", "triangulate_dlt", "undistort", "align_frames", "kabsch",
-           "pose_from_markers", "project_normalized", "refine_pose_reprojection", "solve_spd", "umeyama",
+           "pose_from_markers", "project_normalized", "refine_pose_reprojection", "umeyama",
            "Labels", "MarkerLabeller", "label_by_prediction", "pad_by_frame", "triad_rotation",
            "OpticalObservations", "OpticalTracker", "blob_table", "group_times", "optical_observations",
            "optical_trajectory", "Chessboard", "board_on_table", "close_views", "random_views",

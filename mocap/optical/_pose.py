@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base import rotations as quat
-from ..base import InputError
+from ..base import InputError, solve_spd_batch
 
 
 def _det3(A: np.ndarray) -> np.ndarray:
@@ -176,57 +176,6 @@ def project_normalized(cameras, X: np.ndarray) -> np.ndarray:
     return Xc[..., :2] / Xc[..., 2:3]
 
 
-def solve_spd(H: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Solve ``H x = g`` for many small symmetric positive-definite systems (vectorised Cholesky).
-
-    Parameters
-    ----------
-    H : ndarray, shape (N, n, n)
-        Symmetric positive-definite matrices (e.g. damped Gauss–Newton normal matrices).
-    g : ndarray, shape (N, n)
-
-    Returns
-    -------
-    ndarray, shape (N, n)
-        Solutions. The factorisation runs over the n columns with numpy on length-N arrays, much
-        faster than a batched LAPACK call for n ≤ 6; systems it cannot factor (not numerically
-        positive definite), and batches of fewer than 300, go to ``np.linalg.solve``.
-    """
-    N, n = g.shape
-    if N < 300:                                   # few systems: one LAPACK call is cheaper
-        return np.linalg.solve(H, g[..., None])[..., 0]
-    h = [[H[:, i, j] for j in range(n)] for i in range(n)]
-    L = [[None] * n for _ in range(n)]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        for j in range(n):
-            d = h[j][j]
-            for k in range(j):
-                d = d - L[j][k] * L[j][k]
-            L[j][j] = np.sqrt(d)
-            for i in range(j + 1, n):
-                v = h[i][j]
-                for k in range(j):
-                    v = v - L[i][k] * L[j][k]
-                L[i][j] = v / L[j][j]
-        y = [None] * n
-        for i in range(n):
-            v = g[:, i]
-            for k in range(i):
-                v = v - L[i][k] * y[k]
-            y[i] = v / L[i][i]
-        x = [None] * n
-        for i in range(n - 1, -1, -1):
-            v = y[i]
-            for k in range(i + 1, n):
-                v = v - L[k][i] * x[k]
-            x[i] = v / L[i][i]
-    out = np.stack(x, axis=1)
-    bad = ~np.isfinite(out).all(1)
-    if bad.any():
-        out[bad] = np.linalg.solve(H[bad], g[bad][..., None])[..., 0]
-    return out
-
-
 def _cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
     """``out[...] = a × b`` (broadcast, last axis 3) without np.cross's temporaries."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
@@ -335,7 +284,7 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
         Hd = H.copy()
         Hd[:, diag, diag] += (damping * (1.0 + np.trace(H, axis1=1, axis2=2)) / 6.0)[:, None]
         Hd[~solvable] = np.eye(6)
-        delta = -solve_spd(Hd, np.where(solvable[:, None], g, 0.0))
+        delta = -solve_spd_batch(Hd, np.where(solvable[:, None], g, 0.0))
         delta = np.where(np.abs(delta) < 1e-14, 0.0, delta)        # no denormals (slow) once converged
         ts = ts + delta[:, :3]
         Rs = quat.to_matrix(quat.exp(delta[:, 3:])) @ Rs

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from ..base import rotations as quat
-from ._pose import solve_spd
+from ..base import solve_spd_batch
 
 # cv2's fixed-point iteration gets within ~1e-13 in 10 steps on our lenses (at most 1e-9 in 5);
 # the Newton polish below then lands at float precision (the same to 2e-16 as 100 steps)
@@ -259,7 +259,7 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
         H += eye
         g = np.einsum("jkn,kn->nj", Jf, r.reshape(-1, N))
         H[~ok] = np.eye(3)
-        step = solve_spd(H, np.where(ok[:, None], g, 0.0))
+        step = solve_spd_batch(H, np.where(ok[:, None], g, 0.0))
         X = X - np.where(np.abs(step) < 1e-15, 0.0, step)        # no denormals (slow) once converged
     return np.where(ok[:, None], X, np.nan)
 

@@ -86,7 +86,8 @@ def test_update_matches_filterpy():
     H6 = rng.standard_normal((4, 6))
     nu = rng.standard_normal(4)
     r = np.array([0.5, 0.7, 0.2, 0.9])
-    dx, nis, dof, ok, hph, P_post = kalman_update(P, H6, nu, r, 2, 1e9)
+    res = kalman_update(P, H6, nu, r, 2, 1e9)
+    dx, nis, dof, ok, P_post = res.dx, res.nis, res.dof, res.ok, res.P
     kf = KalmanFilter(dim_x=15, dim_z=4)
     kf.x = np.zeros(15)
     kf.P = P.copy()
@@ -102,7 +103,8 @@ def test_gate_rejects_only_the_outlying_block():
     P = np.eye(15) * 1e-4
     H6 = np.hstack([np.eye(6), np.zeros((6, 0))])
     nu = np.array([0.001, -0.002, 0.5, 0.4, 0.0005, 0.001])     # block 1 (rows 2, 3) is an outlier
-    dx, nis, dof, ok, _, _ = kalman_update(P, H6, nu, np.full(6, 1e-4), 2, 13.8)
+    res = kalman_update(P, H6, nu, np.full(6, 1e-4), 2, 13.8)
+    dx, ok, dof = res.dx, res.ok, res.dof
     assert ok.tolist() == [True, False, True] and dof == 4
     assert abs(dx[2]) < 1e-12 and abs(dx[3]) < 1e-12
 

@@ -7,7 +7,8 @@ from scipy.spatial.transform import Rotation
 
 from mocap.base import rotations as quat
 from mocap.base import InputError
-from mocap.optical import align_frames, kabsch, pose_from_markers, refine_pose_reprojection, solve_spd, umeyama
+from mocap.base import solve_spd_batch
+from mocap.optical import align_frames, kabsch, pose_from_markers, refine_pose_reprojection, umeyama
 from mocap.io import load_rig
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
@@ -103,7 +104,7 @@ def test_reprojection_refinement_converges_to_exact_pose():
 
 @pytest.mark.parametrize("n_sys", [5, 2000])
 @pytest.mark.parametrize("dim", [3, 6])
-def test_solve_spd_matches_lapack(n_sys, dim):
+def test_solve_spd_batch_matches_lapack(n_sys, dim):
     """Vectorised Cholesky (large batches) and its LAPACK paths agree with np.linalg.solve; a
     system that is not positive definite still gets the exact solution (fallback)."""
     rng = np.random.default_rng(dim)
@@ -112,4 +113,4 @@ def test_solve_spd_matches_lapack(n_sys, dim):
     H[0] = np.diag(np.arange(1.0, dim + 1)) - 2 * np.eye(dim) * (np.arange(dim) == 0)   # indefinite
     g = rng.normal(size=(n_sys, dim))
     ref = np.linalg.solve(H, g[..., None])[..., 0]
-    assert np.allclose(solve_spd(H, g), ref, rtol=1e-9, atol=1e-12)
+    assert np.allclose(solve_spd_batch(H, g), ref, rtol=1e-9, atol=1e-12)

@@ -1,0 +1,198 @@
+"""The pixel measurement model (tightly coupled): each labelled marker's raw pixel in each camera.
+
+Observation: the distorted pixel ``z = π_c(p + R s_m)`` of marker ``m`` (sensor-frame offset
+``s_m`` from the IMU) in camera ``c``, with the camera model of :mod:`mocap.base` (pinhole +
+Brown–Conrady). Observed pixels are undistorted once, up front; per frame only the pinhole
+projection into normalised coordinates is linearised, and the residual is mapped back to pixels
+with the distortion Jacobian ``D`` at the observation, so the update is the pixel-space update of
+the full camera model to first order in the residual (a fraction of a pixel) while costing a third
+of the array operations. Frames whose blobs were not labelled by the optical tracker can be
+labelled here by the filter's prediction (:meth:`PixelModel.associate`). Each (marker, camera)
+pixel is gated on its own (2 dof).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..base import distort, distort_jacobian, undistort_pixels
+from ._measurement import Linearisation, MeasurementModel
+from ._update import chi2_gate
+
+
+class StackedCameras:
+    """All cameras at once, for the filter's pixel update.
+
+    Attributes: R (C, 3, 3) world→camera rotations, Rs (3C, 3) stacked, t (C, 3); K (C, 3, 3)
+    intrinsics; dist (C, 5) distortion ``[k1, k2, p1, p2, k3]``.
+    """
+
+    def __init__(self, cameras):
+        self.cameras = list(cameras)
+        self.n = len(self.cameras)
+        self.R = np.array([c.R for c in cameras]).reshape(-1, 3, 3)
+        self.Rs = self.R.reshape(-1, 3)
+        self.t = np.array([c.t for c in cameras]).reshape(-1, 3)
+        self.K = np.array([c.K for c in cameras]).reshape(-1, 3, 3)
+        self.dist = np.array([c.dist for c in cameras]).reshape(-1, 5)
+
+    def _pixels(self, xn, yn, K, dist) -> tuple:
+        """Pixels ``u, v`` and ``∂(u, v)/∂(xn, yn)`` as ``d00, d01, d10, d11`` (arrays broadcast)."""
+        fx, fy, sk, cx, cy = K[..., 0, 0], K[..., 1, 1], K[..., 0, 1], K[..., 0, 2], K[..., 1, 2]
+        xd, yd = distort(xn, yn, dist)
+        a, b, d = distort_jacobian(xn, yn, dist)
+        return fx * xd + sk * yd + cx, fy * yd + cy, fx * a + sk * b, fx * b + sk * d, fy * b, fy * d
+
+    def project(self, x: np.ndarray) -> tuple:
+        """Pixels ``uv (M, C, 2)``, Jacobians ``J (M, C, 2, 3)`` (px/m, world) and depths ``z (M, C)``
+        of world points ``x (M, 3)`` in every camera (same model as ``Camera.project``)."""
+        xc = (x @ self.Rs.T).reshape(len(x), self.n, 3) + self.t
+        z = xc[..., 2]
+        iz = 1.0 / np.where(np.abs(z) < 1e-9, 1e-9, z)
+        xn, yn = xc[..., 0] * iz, xc[..., 1] * iz
+        u, v, d00, d01, d10, d11 = self._pixels(xn, yn, self.K, self.dist.T[:, None, :])
+        Jc = np.stack([np.stack([d00, d01, -(d00 * xn + d01 * yn)], -1),
+                       np.stack([d10, d11, -(d10 * xn + d11 * yn)], -1)], -2) * iz[..., None, None]
+        return np.stack([u, v], -1), Jc @ self.R, z
+
+    def undistort(self, cam: np.ndarray, uv: np.ndarray, tol: float = 1e-6) -> tuple:
+        """Normalised coordinates of observed pixels and the distortion Jacobian there.
+
+        Parameters
+        ----------
+        cam : ndarray (K,) int
+        uv : ndarray (K, 2)
+            Distorted pixels.
+
+        Returns
+        -------
+        n : ndarray (K, 2)
+            Undistorted normalised coordinates (x/z, y/z), :func:`mocap.base.undistort_pixels`.
+        D : ndarray (K, 2, 2)
+            ``∂uv/∂n`` at ``n`` (px).
+        ok : ndarray (K,) bool
+            Converged (reprojection within ``tol`` px).
+        """
+        n = np.full((len(uv), 2), np.nan)
+        for c, camera in enumerate(self.cameras):
+            sel = cam == c
+            if sel.any():
+                n[sel] = undistort_pixels(camera.K, camera.dist, uv[sel])
+        u, v, d00, d01, d10, d11 = self._pixels(n[:, 0], n[:, 1], self.K[cam], self.dist[cam].T)
+        ok = np.hypot(u - uv[:, 0], v - uv[:, 1]) < tol
+        D = np.stack([np.stack([d00, d01], -1), np.stack([d10, d11], -1)], -2)
+        return n, D, ok & np.isfinite(n).all(1)
+
+    def project_normalized(self, x: np.ndarray) -> tuple:
+        """Normalised coordinates ``n (M, C, 2)``, ``∂n/∂x (M, C, 2, 3)`` (world) and depth ``z (M, C)``."""
+        xc = (x @ self.Rs.T).reshape(len(x), self.n, 3) + self.t
+        z = xc[..., 2:3]
+        iz = 1.0 / np.where(np.abs(z) < 1e-9, 1e-9, z)
+        n = xc[..., 0:2] * iz
+        Jn = np.zeros(xc.shape[:2] + (2, 3))
+        Jn[..., 0, 0] = iz[..., 0]
+        Jn[..., 1, 1] = iz[..., 0]
+        Jn[..., :, 2] = -n * iz
+        return n, Jn @ self.R, z[..., 0]
+
+
+def _mahalanobis2(S, r):
+    """``rᵀ S⁻¹ r`` for 2×2 ``S (..., 2, 2)`` and residuals ``r (..., B, 2)`` (S broadcast over B)."""
+    s_uu, s_uv, s_vv = S[..., 0, 0, None], S[..., 0, 1, None], S[..., 1, 1, None]
+    r_u, r_v = r[..., 0], r[..., 1]
+    return (s_vv * r_u * r_u - 2 * s_uv * r_u * r_v + s_uu * r_v * r_v) / (s_uu * s_vv - s_uv * s_uv)
+
+
+class PixelModel(MeasurementModel):
+    """Labelled raw pixels of the markers (2-D blocks, pixel noise ``pixel_sigma``).
+
+    Parameters
+    ----------
+    obs : OpticalObservations
+        Uses ``t`` and the labelled pixels ``pix_frame``, ``pix_camera``, ``pix_marker``, ``pix_uv``.
+    geometry : PaddleInSensorFrame
+    cameras : list of Camera
+    pixel_sigma : float
+        Pixel noise (px).
+    gate_prob : float
+        Gate probability (chi-square quantile, 2 dof).
+    blobs : ndarray (F, C, B, 2), optional
+        Raw blobs of every optical frame; frames without a labelled pixel are labelled by the
+        prediction.
+
+    Recorded per labelled pixel (in frame order): ``nu``, ``hph`` (K, 2), ``ok`` (K,).
+    """
+
+    kind = "pixels"
+    block = 2
+
+    def __init__(self, obs, geometry, cameras, pixel_sigma, gate_prob, blobs=None):
+        self.geometry = geometry
+        self.cams = StackedCameras(cameras)
+        frame = np.asarray(obs.pix_frame, np.int64)
+        order = np.argsort(frame, kind="stable")
+        self.frame = frame[order]
+        camera = np.asarray(obs.pix_camera, np.int64)[order]
+        self.marker_camera = np.asarray(obs.pix_marker, np.int64)[order] * self.cams.n + camera
+        # undistort once; per frame only the pinhole part is linearised
+        self.normalised, self.D, self.converged = self.cams.undistort(camera, np.asarray(obs.pix_uv, float)[order])
+        n_frames = len(obs.t)
+        self.starts = np.searchsorted(self.frame, np.arange(n_frames + 1))
+        self.sigma2 = float(pixel_sigma) ** 2
+        self.gate = chi2_gate(2, gate_prob)
+        self.nu = np.full((len(self.frame), 2), np.nan)
+        self.hph = np.full((len(self.frame), 2), np.nan)
+        self.ok = np.zeros(len(self.frame), bool)
+        self.blobs = None
+        if blobs is not None:
+            self.blobs = np.asarray(blobs, float)
+            if self.blobs.shape[0] != n_frames:
+                raise ValueError("blobs must have one entry per optical frame")
+            self.blob_any = np.isfinite(self.blobs).all(-1).any(axis=(1, 2))
+
+    def linearise(self, frame, x, P):
+        a, b = self.starts[frame], self.starts[frame + 1]
+        if b <= a:
+            if self.blobs is None or not self.blob_any[frame]:
+                return None
+            return self.associate(x, P, self.blobs[frame])
+        g = self.geometry
+        sel = self.marker_camera[a:b]
+        n_pred, Jn, z = self.cams.project_normalized(g.markers_world(x.p, x.R))       # (M, C, ...)
+        J_rot = Jn @ (x.R @ g.markers_skew)[:, None]                                 # (M, C, 2, 3)
+        D = self.D[a:b]
+        H = D @ np.concatenate([Jn.reshape(-1, 2, 3)[sel], -J_rot.reshape(-1, 2, 3)[sel]], axis=2)
+        nu = (D @ (self.normalised[a:b] - n_pred.reshape(-1, 2)[sel])[:, :, None])[:, :, 0]
+        valid = (z.reshape(-1)[sel] > 1e-3) & self.converged[a:b]
+        if not valid.all():
+            nu = np.where(valid[:, None], nu, 0.0)
+            H = np.where(valid[:, None, None], H, 0.0)
+        m = 2 * (b - a)
+        return Linearisation(H.reshape(m, 6), nu.reshape(-1), np.full(m, self.sigma2), where=(a, b), valid=valid)
+
+    def record(self, lin, result):
+        if lin.where is None:          # labelled by the filter itself: not part of the record
+            return
+        a, b = lin.where
+        self.nu[a:b] = lin.nu.reshape(b - a, 2)
+        self.hph[a:b] = result.hph.reshape(b - a, 2)
+        self.ok[a:b] = result.ok & lin.valid
+
+    def associate(self, x, P, uv_blobs) -> Linearisation | None:
+        """Label a frame's raw blobs ``uv_blobs`` (C, B, 2; NaN = none) with the prediction.
+
+        A blob is matched to a (marker, camera) when it is inside that projection's gate and the
+        match is unique both ways (one blob per marker and camera, one marker per blob).
+        """
+        g = self.geometry
+        uv, J, z = self.cams.project(g.markers_world(x.p, x.R))                 # (M, C, 2), (M, C, 2, 3)
+        H = np.concatenate([J, -(J @ (x.R @ g.markers_skew)[:, None])], axis=3)  # (M, C, 2, 6)
+        S = H @ P[0:6, 0:6] @ np.swapaxes(H, -1, -2) + self.sigma2 * np.eye(2)
+        r = uv_blobs[None] - uv[:, :, None]                                     # (M, C, B, 2)
+        d2 = _mahalanobis2(S, r)
+        inside = np.isfinite(d2) & (d2 <= self.gate) & (z[..., None] > 1e-3)
+        unique = inside & (inside.sum(axis=2, keepdims=True) == 1) & (inside.sum(axis=0, keepdims=True) == 1)
+        m, c, blob = np.nonzero(unique)
+        if len(m) == 0:
+            return None
+        nu = r[m, c, blob].reshape(-1)
+        return Linearisation(H[m, c].reshape(-1, 6), nu, np.full(len(nu), self.sigma2), associated=len(nu) // 2)

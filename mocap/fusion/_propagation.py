@@ -1,0 +1,127 @@
+"""Propagation of the nominal state and the error covariance over the intervals between epochs.
+
+The IMU samples between two epochs are preintegrated for all intervals at once
+(:func:`mocap.inertial.preintegrate`, after Forster et al. 2017, "On-manifold preintegration for
+real-time visual-inertial odometry"); this module turns those deltas into the per-interval
+blocks of the transition ``Φ`` and the process noise, so that one step of the filter loop is a
+handful of 3×3 and 15×15 products.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..base import rotations as quat
+from ._state import N_ERROR
+
+_POSE_VEL = np.r_[0:6, 12:15]
+_POSE_VEL_FLAT = (_POSE_VEL[:, None] * N_ERROR + _POSE_VEL[None, :]).ravel()
+"""Flat indices into P (15×15) of the [δp, δθ, δv] block, where the deltas' covariance goes."""
+_BG_DIAG = np.array([6 * 16, 7 * 16, 8 * 16])
+_BA_DIAG = np.array([9 * 16, 10 * 16, 11 * 16])
+_DELTA_ORDER = np.r_[0:3, 6:9, 3:6]
+"""The deltas' covariance [p, v, θ] reordered to the error-state order [p, θ, v]."""
+
+
+@dataclass
+class Propagation:
+    """Per-interval propagation blocks (C intervals between C + 1 epochs).
+
+    Attributes
+    ----------
+    dt : ndarray (C,)
+        Interval lengths (s).
+    dR, dv, dp, J_Rg : ndarray
+        Preintegrated deltas (start frame) and the rotation delta's gyro-bias Jacobian.
+    pv_blocks : ndarray (C, 2, 3, 9)
+        Rows p and v of ``Φ`` over the columns ``[δθ, δb_g, δb_a]``, before rotation to the world.
+    bias_jacobian : ndarray (C, 9, 6)
+        ``[dθ; dv; dp] = J [δb_g; δb_a]``: first-order bias corrections of the deltas.
+    delta_cov : ndarray (C, 9, 9)
+        Covariance of the deltas in the error-state order ``[p, θ, v]``.
+    q_bg, q_ba : ndarray (C,)
+        Bias random-walk variances per interval.
+    g_dt, g_dt2 : ndarray (C, 3)
+        ``g h`` and ``½ g h²`` (world, m/s, m).
+    bg_lin, ba_lin : ndarray (3,)
+        The biases the deltas were preintegrated with.
+    """
+
+    dt: np.ndarray
+    dR: np.ndarray
+    dv: np.ndarray
+    dp: np.ndarray
+    J_Rg: np.ndarray
+    pv_blocks: np.ndarray
+    bias_jacobian: np.ndarray
+    delta_cov: np.ndarray
+    q_bg: np.ndarray
+    q_ba: np.ndarray
+    g_dt: np.ndarray
+    g_dt2: np.ndarray
+    bg_lin: np.ndarray
+    ba_lin: np.ndarray
+
+    @classmethod
+    def from_deltas(cls, d, gravity, gyro_walk, accel_walk, bg_lin, ba_lin) -> "Propagation":
+        """Blocks from preintegrated deltas ``d`` (:class:`mocap.inertial.Deltas`, with Jacobians)."""
+        n = len(d.dt)
+        pv = np.zeros((n, 2, 3, 9))
+        pv[:, 0, :, 0:3] = -quat.skew(d.dp)
+        pv[:, 0, :, 3:6] = d.J_pg
+        pv[:, 0, :, 6:9] = d.J_pa
+        pv[:, 1, :, 0:3] = -quat.skew(d.dv)
+        pv[:, 1, :, 3:6] = d.J_vg
+        pv[:, 1, :, 6:9] = d.J_va
+        jb = np.zeros((n, 9, 6))
+        jb[:, 0:3, 0:3] = d.J_Rg
+        jb[:, 3:6, 0:3] = d.J_vg
+        jb[:, 3:6, 3:6] = d.J_va
+        jb[:, 6:9, 0:3] = d.J_pg
+        jb[:, 6:9, 3:6] = d.J_pa
+        g = np.asarray(gravity, float)
+        return cls(d.dt, d.dR, d.dv, d.dp, d.J_Rg, pv, jb, d.cov[:, _DELTA_ORDER][:, :, _DELTA_ORDER],
+                   gyro_walk**2 * d.dt, accel_walk**2 * d.dt, g[None, :] * d.dt[:, None],
+                   0.5 * g[None, :] * d.dt[:, None] ** 2, bg_lin, ba_lin)
+
+    def workspace(self) -> dict:
+        """Arrays one step reuses: ``Phi`` (15, 15), ``G`` (9, 9) noise rotation, ``db`` (6,), ``dvp`` (3, 2)."""
+        G = np.zeros((9, 9))
+        G[3:6, 3:6] = np.eye(3)
+        return {"Phi": np.eye(N_ERROR), "G": G, "db": np.empty(6), "dvp": np.empty((3, 2))}
+
+    def step(self, j: int, x, P, work: dict) -> tuple:
+        """Propagate nominal state ``x`` (in place) and covariance ``P`` over interval ``j``.
+
+        Returns the prior covariance at epoch ``j + 1`` and ``Φ P`` (for the RTS gain).
+        """
+        h = self.dt[j]
+        db, dvp, Phi, G = work["db"], work["dvp"], work["Phi"], work["G"]
+        db[0:3] = x.bg - self.bg_lin
+        db[3:6] = x.ba - self.ba_lin
+        corr = self.bias_jacobian[j] @ db
+        dR = self.dR[j] @ quat.exp_small(corr[0:3])
+        dvp[:, 0] = self.dv[j] + corr[3:6]
+        dvp[:, 1] = self.dp[j] + corr[6:9]
+        R_dvp = x.R @ dvp
+        x.p = x.p + x.v * h + self.g_dt2[j] + R_dvp[:, 1]
+        x.v = x.v + self.g_dt[j] + R_dvp[:, 0]
+        R_pv = x.R @ self.pv_blocks[j]
+        Phi[0:3, 3:12] = R_pv[0]
+        Phi[12:15, 3:12] = R_pv[1]
+        Phi[0:3, 12:15] = h * np.eye(3)
+        Phi[3:6, 3:6] = dR.T
+        Phi[3:6, 6:9] = self.J_Rg[j]
+        G[0:3, 0:3] = x.R
+        G[6:9, 6:9] = x.R
+        x.R = x.R @ dR
+        if j % 16 == 0:
+            x.R = quat.orthonormalize(x.R)
+        PhiP = Phi @ P
+        P = PhiP @ Phi.T
+        flat = P.reshape(-1)
+        flat[_POSE_VEL_FLAT] += (G @ self.delta_cov[j] @ G.T).reshape(-1)
+        flat[_BG_DIAG] += self.q_bg[j]
+        flat[_BA_DIAG] += self.q_ba[j]
+        return P, PhiP
