@@ -25,7 +25,7 @@ import numpy as np
 from scipy.interpolate import BPoly, CubicSpline
 
 from mocap.base import rotations as quat
-from mocap.base import Trajectory
+from mocap.base import QuinticSpline, Trajectory, smoothstep_derivatives
 
 SPLINE_TYPE = "quintic-hermite-c2/rotvec-relative-to-hit"
 """Identifier of the interpolation written into patterns.json."""
@@ -107,27 +107,13 @@ def hermite5(tk: np.ndarray, y: np.ndarray, dy: np.ndarray, ddy: np.ndarray, t: 
     ndarray, shape (N, C)
         Same curve as ``BPoly.from_derivatives(tk, [y, dy, ddy])(t)``, without its per-interval loop.
     """
-    tk = np.asarray(tk, dtype=float)
-    t = np.clip(np.asarray(t, dtype=float), tk[0], tk[-1])
-    j = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, len(tk) - 2)
-    h = (tk[j + 1] - tk[j])[:, None]
-    u = (t - tk[j])[:, None] / h
-    u2, u3 = u * u, u * u * u
-    u4, u5 = u3 * u, u3 * u2
-    return ((1 - 10 * u3 + 15 * u4 - 6 * u5) * y[j] + (u - 6 * u3 + 8 * u4 - 3 * u5) * h * dy[j]
-            + 0.5 * (u2 - 3 * u3 + 3 * u4 - u5) * h**2 * ddy[j] + (10 * u3 - 15 * u4 + 6 * u5) * y[j + 1]
-            + (-4 * u3 + 7 * u4 - 3 * u5) * h * dy[j + 1] + 0.5 * (u3 - 2 * u4 + u5) * h**2 * ddy[j + 1])
+    return QuinticSpline(tk, y, dy, ddy).evaluate(t, order=0)[0]
 
 
 def _blend(t: np.ndarray, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Quintic smoothstep b(t) rising from 0 at ``ta`` to 1 at ``tb`` (zero slope and curvature at
     both ends), and its first two time derivatives; all shape (N,)."""
-    d = tb - ta
-    u = np.clip((np.asarray(t, dtype=float) - ta) / d, 0.0, 1.0)
-    b = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
-    db = 30.0 * u**2 * (1.0 - u) ** 2 / d
-    ddb = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / d**2
-    return b, db, ddb
+    return smoothstep_derivatives(t, ta, tb)
 
 
 # --------------------------------------------------------------------------- the pattern

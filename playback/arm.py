@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from mocap.base import rotations as quat
+from mocap.base.rotations import cross
 from mocap.base import InputError
 from mocap.io import DATA_DIR
 
@@ -54,22 +55,7 @@ ARM_COLLISION_LINKS = ("r_upper_arm", "r_forearm", "r_hand", "paddle")
 
 def _rpy_matrix(rpy) -> np.ndarray:
     """URDF fixed-axis roll-pitch-yaw → rotation matrix ``Rz(y) Ry(p) Rx(r)``, shape (3, 3)."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of ``(n, 3)`` arrays (``np.cross`` is ~10× slower on small arrays)."""
-    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    out[..., 0] = ay * bz - az * by
-    out[..., 1] = az * bx - ax * bz
-    out[..., 2] = ax * by - ay * bx
-    return out
+    return quat.rpy_matrix(rpy)
 
 
 def rotation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -77,14 +63,7 @@ def rotation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
 
     Both are (3, 3) body → table matrices; the angle |e| is in [0, π].
     """
-    E = R_des @ R.T
-    v = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-    cos = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
-    s = 0.5 * math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    angle = math.atan2(s, cos)
-    if angle > 3.0:  # near π the antisymmetric part loses the axis: use the quaternion log
-        return quat.log(quat.from_matrix(E))
-    return v * (0.5 if s < 1e-12 else angle / (2.0 * s))
+    return quat.log_matrix(R_des @ R.T)
 
 
 def _floats(text: str | None, default, source, field) -> np.ndarray:

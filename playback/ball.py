@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .arm import cross
+from mocap.base.rotations import cross
 
 TABLE_LENGTH = 2.74
 """Table length (m) along x."""

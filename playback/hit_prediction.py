@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .ball import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams, fly, hermite, integrate_free
-from .arm import cross
+from mocap.base.rotations import cross
 from .ball_tracking import EMAFilter, detect_bounce
 
 HIT_X = -0.30

@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 
 from mocap.base import rotations as quat
-from mocap.base import Trajectory
+from mocap.base import Trajectory, smoothstep
 
 from ._client import PybulletClient
 from .ball import DEFAULT_BALL, NET_X, BallParams, Flight, acceleration, fly, hermite
@@ -216,11 +216,7 @@ def _frame_with_z(z: np.ndarray, x_hint=(0.0, 0.0, 1.0)) -> np.ndarray:
 # ----------------------------------------------------------------------------- pattern helpers
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Minimal rotation quaternion (4,) taking unit vector ``a`` onto ``b``."""
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    s = np.linalg.norm(axis)
-    angle = np.arctan2(s, np.dot(a, b))
-    return quat.exp(axis / s * angle) if s > 1e-12 else np.array([1.0, 0.0, 0.0, 0.0])
+    return quat.rotation_between(a, b)
 
 
 def hitting_face(pattern) -> np.ndarray:
@@ -263,17 +259,12 @@ def transform_pattern(pattern, rotation: np.ndarray, amplitude: float):
 
 def _smoothstep(t: np.ndarray, ta: float, tb: float) -> np.ndarray:
     """Quintic smoothstep from 0 at ``ta`` to 1 at ``tb`` (zero slope and curvature at both ends)."""
-    u = np.clip((t - ta) / max(tb - ta, 1e-9), 0.0, 1.0)
-    return u ** 3 * (10 - 15 * u + 6 * u * u)
+    return smoothstep(t, ta, tb)
 
 
 def _trajectory_from_pose(t, p, q) -> Trajectory:
     """Trajectory with velocities by differentiation of sampled poses (table frame)."""
-    q = quat.make_continuous(q)
-    v = np.gradient(p, t, axis=0)
-    dq = quat.log(quat.multiply(q[1:], quat.conjugate(q[:-1]))) / np.diff(t)[:, None]
-    w = np.vstack([dq, dq[-1:]])
-    return Trajectory(t, p, q, v, w)
+    return Trajectory.from_poses(t, p, q)
 
 
 #: the true serve is integrated until the ball is this far (m) past the hitting plane (towards -x)

@@ -34,7 +34,7 @@ import pandas as pd
 from mocap.base import rotations as quat
 from mocap.base import write_csv, write_text
 from mocap.base import InputError
-from mocap.base import Trajectory
+from mocap.base import Trajectory, smoothstep
 
 from .arm import Arm, rotation_error
 from .lagrangian import LagrangianNetwork, weighted_least_norm
@@ -758,18 +758,13 @@ def synthetic_stroke(arm: Arm | None = None, duration: float = 1.0, rate_hz: flo
     swing = np.array([-0.6, 0.4, -0.8, 0.6, -0.9, 0.6, 0.3]) * amplitude
     t = np.arange(int(round(duration * rate_hz)) + 1) / rate_hz
     s = t / duration
-    blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+    blend = smoothstep(s, 0.0, 1.0)
     Q = np.clip(hit - swing / 2 + blend[:, None] * swing[None, :], arm.lower + 0.05, arm.upper - 0.05)
     P = np.empty((len(t), 3))
     R = np.empty((len(t), 3, 3))
     for i, q in enumerate(Q):
         P[i], R[i] = arm.fk_matrix(q)
-    qq = quat.make_continuous(quat.from_matrix(R))
-    v = np.gradient(P, t, axis=0)
-    w = np.zeros_like(v)
-    w[:-1] = quat.log(quat.multiply(qq[1:], quat.conjugate(qq[:-1]))) * rate_hz
-    w[-1] = w[-2]
-    return Trajectory(t, P, qq, v, w)
+    return Trajectory.from_poses(t, P, quat.from_matrix(R))
 
 
 def desired_from_patterns(patternset, pattern: int | None = None, hit=None, at: float | None = None,

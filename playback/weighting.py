@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arm import cross
+from mocap.base.rotations import cross
 
 
 class JointLimitWeighting:

@@ -12,8 +12,9 @@ from ._errors import InputError
 from ._trajectory import COLUMNS as TRAJECTORY_COLUMNS, Trajectory
 from ._evaluation import trajectory_errors
 from ._camera import distort, distort_jacobian, polish_undistorted, project_pixels, to_pixels, undistort_pixels
+from ._splines import QuinticSpline, smoothstep, smoothstep_derivatives
 from ._linalg import solve_spd, solve_spd_batch
 
 __all__ = ["rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "InputError",
            "TRAJECTORY_COLUMNS", "Trajectory", "trajectory_errors", "solve_spd", "solve_spd_batch",
-           "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]
+           "QuinticSpline", "smoothstep", "smoothstep_derivatives", "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]

@@ -92,6 +92,17 @@ class Trajectory:
             q = quat.from_scipy(Slerp(self.t, quat.to_scipy(self.q))(tc))
         return Trajectory(t, lin(self.p), q, lin(self.v), lin(self.w))
 
+    @classmethod
+    def from_poses(cls, t: np.ndarray, p: np.ndarray, q: np.ndarray) -> "Trajectory":
+        """Trajectory from sampled poses: times ``t`` (N,), positions ``p`` (N, 3) and quaternions
+        ``q`` (N, 4) (made continuous); velocity by ``np.gradient``, angular velocity (world frame)
+        by forward differences of the rotation, the last repeated."""
+        q = quat.make_continuous(q)
+        v = np.gradient(p, t, axis=0)
+        dq = quat.log(quat.multiply(q[1:], quat.conjugate(q[:-1]))) / np.diff(t)[:, None]
+        w = np.vstack([dq, dq[-1:]])
+        return cls(t, p, q, v, w)
+
     def to_frame(self) -> pd.DataFrame:
         """The v1 columns ``t,px,py,pz,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz`` as a DataFrame."""
         data = np.column_stack([self.t, self.p, self.q, self.v, self.w])

@@ -1,4 +1,4 @@
-"""Vectorised unit-quaternion algebra, the project's only such module.
+"""Rotations: vectorised unit-quaternion algebra and SO(3) matrices, the project's only such module.
 
 Convention (stated once for all of strokelab): quaternions are ``[w, x, y, z]`` arrays of unit
 norm that rotate body-frame vectors into the world frame, ``v_world = q ⊗ v_body ⊗ q*``.
@@ -177,3 +177,58 @@ def exp_small(phi: np.ndarray) -> np.ndarray:
 def orthonormalize(R: np.ndarray) -> np.ndarray:
     """One Newton step of ``R ← R (3 I − RᵀR) / 2`` towards the nearest rotation (3, 3)."""
     return R @ (1.5 * np.eye(3) - 0.5 * (R.T @ R))
+
+
+def exp_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` of rotation vectors ``(..., 3)`` (rad): Rodrigues' formula via :func:`exp`."""
+    return to_matrix(exp(rotvec))
+
+
+def rx(a) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` about x by angles ``a (...)`` (rad)."""
+    c, s = np.cos(a), np.sin(a)
+    o, i = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([i, o, o], -1), np.stack([o, c, -s], -1), np.stack([o, s, c], -1)], -2)
+
+
+def ry(a) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` about y by angles ``a (...)`` (rad)."""
+    c, s = np.cos(a), np.sin(a)
+    o, i = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([c, o, s], -1), np.stack([o, i, o], -1), np.stack([-s, o, c], -1)], -2)
+
+
+def rz(a) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` about z by angles ``a (...)`` (rad)."""
+    c, s = np.cos(a), np.sin(a)
+    o, i = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([c, -s, o], -1), np.stack([s, c, o], -1), np.stack([o, o, i], -1)], -2)
+
+
+def rpy_matrix(rpy) -> np.ndarray:
+    """Fixed-axis roll-pitch-yaw (URDF ``rpy``, rad) → rotation matrix ``Rz(y) Ry(p) Rx(r)``, shape (3, 3)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Minimal rotation quaternion (4,) taking the direction of vector ``a`` (3,) onto that of ``b``."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis)
+    angle = np.arctan2(s, np.dot(a, b))
+    return exp(axis / s * angle) if s > 1e-12 else np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of ``(..., 3)`` arrays, broadcast (``np.cross`` is ~10× slower on small arrays)."""
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out

@@ -12,16 +12,19 @@ from ._pixels import PixelModel, StackedCameras
 from ._markers import MarkerModel
 from ._poses import PoseModel
 from ._propagation import Propagation
-from ._filter import KINDS, ErrorStateKF, measurement_model
+from ._filter import KINDS, MODELS, ErrorStateKF, measurement_model
 from ._smoother import rts_corrections, rts_gain, smooth
 from ._initialisation import initial_state, rest_mask, tilt_from_accel
-from ._mount import calibrate_mount, gyro_scale_check
+from ._robust import huber_lstsq, jackknife_covariance, wald_chi2
+from ._gyro_scale import estimate_gyro_scale
+from ._mount import MountData, estimate_mount
 from ._time_offset import estimate_time_offset
 from ._output import imu_rate_states, paddle_trajectory
 from ._fuse import MODES, FusionResult, fuse
 
 __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialState", "NominalState", "UpdateResult",
            "chi2_gate", "kalman_update", "Linearisation", "MeasurementModel", "PaddleInSensorFrame", "PixelModel",
-           "StackedCameras", "MarkerModel", "PoseModel", "Propagation", "KINDS", "ErrorStateKF", "measurement_model", "rts_corrections", "rts_gain", "smooth",
-           "initial_state", "rest_mask", "tilt_from_accel", "calibrate_mount", "gyro_scale_check",
+           "StackedCameras", "MarkerModel", "PoseModel", "Propagation", "KINDS", "MODELS", "ErrorStateKF", "measurement_model", "rts_corrections", "rts_gain", "smooth",
+           "initial_state", "rest_mask", "tilt_from_accel", "huber_lstsq", "jackknife_covariance", "wald_chi2", "estimate_gyro_scale", "MountData",
+           "estimate_mount",
            "estimate_time_offset", "imu_rate_states", "paddle_trajectory", "MODES", "FusionResult", "fuse"]

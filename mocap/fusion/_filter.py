@@ -36,13 +36,16 @@ from ._propagation import Propagation
 from ._state import IBA, IBG, IP, IT, IV, N_ERROR, ForwardPass, InitialState, NominalState
 from ._update import UpdateResult, kalman_update
 
-KINDS = ("pixels", "markers3d", "pose")
-
 _REOPEN = np.zeros(N_ERROR)
 _REOPEN[IP] = 0.05**2
 _REOPEN[IT] = np.deg2rad(10.0) ** 2
 _REOPEN[IV] = 1.0**2
 """Variances added to P when the filter reopens its covariance (5 cm, 10°, 1 m/s)."""
+
+
+MODELS = {model.kind: model for model in (PixelModel, MarkerModel, PoseModel)}
+"""The measurement model class of each kind (a new model registers here)."""
+KINDS = tuple(MODELS)
 
 
 def measurement_model(kind, obs, paddle, cameras, params, blobs=None) -> MeasurementModel | None:
@@ -52,14 +55,9 @@ def measurement_model(kind, obs, paddle, cameras, params, blobs=None) -> Measure
     """
     if obs is None or kind is None:
         return None
-    geometry = PaddleInSensorFrame.of(paddle)
-    if kind == "pixels":
-        return PixelModel(obs, geometry, cameras, params.pixel_sigma, params.gate_prob, blobs)
-    if kind == "markers3d":
-        return MarkerModel(obs, geometry, params.marker_sigma, params.gate_prob)
-    if kind == "pose":
-        return PoseModel(obs, geometry, params.pose_sigma, params.gate_prob)
-    raise ValueError(f"unknown measurement kind {kind!r}")
+    if kind not in MODELS:
+        raise ValueError(f"unknown measurement kind {kind!r}")
+    return MODELS[kind].build(obs, PaddleInSensorFrame.of(paddle), cameras, params, blobs)
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """Filter initialisation: rest detection, first optical pose, resting accelerometer.
 
 All states here are of the IMU point (world frame) with the sensor → world rotation, as used by
-:mod:`mocap.eskf`.
+:mod:`mocap.fusion`.
 """
 from __future__ import annotations
 
@@ -133,7 +133,7 @@ def initial_state(t_imu, gyro, accel, obs, paddle, gravity, gyro_bias_sigma, acc
         p, v = R_ws @ (R_ps.T @ r_p), np.zeros(3)   # paddle origin at the world origin
         sig_v, sig_bg, sig_ba = 0.05, gyro_bias_sigma, accel_bias_sigma
         info["rest_s"] = float(t_imu[b - 1] - t_imu[a]) if b > a else 0.0
-    # error-state order of mocap.eskf: [δp, δθ, δb_g, δb_a, δv]
+    # error-state order of mocap.fusion: [δp, δθ, δb_g, δb_a, δv]
     P = np.diag(np.concatenate([np.full(3, pos_sigma**2), np.full(3, rot_sigma**2), np.full(3, sig_bg**2),
                                 np.full(3, sig_ba**2), np.full(3, sig_v**2)]))
     info["t0"] = t0

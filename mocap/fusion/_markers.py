@@ -28,6 +28,20 @@ class MarkerModel(MeasurementModel):
 
     kind = "markers3d"
     block = 3
+    unit = "m (x, y, z world)"
+    noise_floor = (2e-5,) * 3
+
+    @classmethod
+    def build(cls, obs, geometry, cameras, params, blobs=None):
+        return cls(obs, geometry, params.marker_sigma, params.gate_prob)
+
+    @staticmethod
+    def noise_parameters(sigma):
+        return {"marker_sigma": sigma}
+
+    @staticmethod
+    def noise_report(params):
+        return {"marker_sigma_m": params.marker_sigma}
 
     def __init__(self, obs, geometry, marker_sigma, gate_prob):
         self.geometry = geometry

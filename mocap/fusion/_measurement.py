@@ -107,6 +107,30 @@ class MeasurementModel:
 
     kind = ""
     block = 0
+    unit = ""
+    """Unit of the innovations (fusion.json ``innovations.unit``)."""
+    noise_floor = ()
+    """Smallest standard deviation per innovation component the noise estimation may return."""
+
+    @classmethod
+    def build(cls, obs, geometry, cameras, params, blobs=None) -> "MeasurementModel":
+        """The model for observations ``obs`` with the noise and gate of ``params`` (an ErrorStateKF)."""
+        raise NotImplementedError
+
+    @staticmethod
+    def observation_times(obs) -> np.ndarray:
+        """Time (s) of each recorded observation, in the order of :attr:`nu`."""
+        return np.asarray(obs.t)
+
+    @staticmethod
+    def noise_parameters(sigma) -> dict:
+        """Filter parameters for estimated standard deviations ``sigma`` per innovation component."""
+        raise NotImplementedError
+
+    @staticmethod
+    def noise_report(params) -> dict:
+        """The model's noise setting in ``params`` for fusion.json ``noise``."""
+        raise NotImplementedError
 
     def linearise(self, frame: int, x, P) -> Linearisation | None:
         """The linearised measurement of optical ``frame`` at nominal state ``x`` with prior ``P``

@@ -1,4 +1,4 @@
-"""Mount calibration: where the optical body origin sits relative to the IMU, and the gyro scale.
+"""Lever-arm (mount) estimation: where the IMU origin sits relative to the optical body origin.
 
 The recording states the IMU mount in the paddle frame (``paddle.imu_position``); a tracker whose
 body origin is not where the session says (e.g. an OptiTrack rigid body defined from its
@@ -8,7 +8,7 @@ explain: it shows up wherever the paddle rotates fast, worst inside optical gaps
 The estimate uses only the optical poses and the IMU, before filtering. For three consecutive
 optical frames ``0, 1, 2`` (intervals ``h₀``, ``h₁``) the IMU point ``p = o + R r`` (``o`` optical
 position, ``R`` sensor → world, ``r`` the IMU origin relative to the optical origin, sensor frame)
-obeys, with the preintegrated deltas ``Δv``, ``Δp`` of :mod:`mocap._fusion_preint`::
+obeys, with the preintegrated deltas ``Δv``, ``Δp`` of :func:`mocap.inertial.preintegrate`::
 
     (p₂ − p₁)/h₁ − (p₁ − p₀)/h₀ = g h₀ + ½ g (h₁ − h₀) + R₀ Δv₀ + R₁ Δp₁/h₁ − R₀ Δp₀/h₀
 
@@ -18,38 +18,21 @@ the accelerometer bias: a 6-parameter robust (Huber) least-squares problem over 
 frame triplets. Its uncertainty is a delete-one-block jackknife over contiguous blocks of
 triplets, which stays honest when residuals are correlated (shared frames) or the IMU model is
 imperfect (scale factors, timing); the correction is applied only when it is significant, large
-enough to matter and lowers the residuals (see :func:`calibrate_mount`).
+enough to matter and lowers the residuals (see :func:`estimate_mount`).
 
-A gyro scale-factor / misalignment check runs on the same frame pairs: the optical rotation
-between two frames against the gyro's, fitted as ``θ_opt ≈ (I + M) θ_gyro + h δb_g``
-(:func:`gyro_scale_check`; the caller corrects the gyro when ``M`` is identified).
+Gyro-scale estimation (:func:`mocap.fusion.estimate_gyro_scale`) runs on frame pairs of the same
+pass, so :func:`estimate_mount` returns both.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
-
-
-def _huber_lstsq(A, y, k=1.5, iterations=8):
-    """Huber-weighted least squares ``A x ≈ y`` with 3-row blocks weighted together.
-
-    Parameters: A (T, 3, n), y (T, 3). Returns x (n,), the residuals (T, 3) and the weights (T,).
-    """
-    T, _, n = A.shape
-    w = np.ones(T)
-    x = np.zeros(n)
-    for _ in range(iterations):
-        Aw = A * np.sqrt(w)[:, None, None]
-        yw = y * np.sqrt(w)[:, None]
-        x = np.linalg.lstsq(Aw.reshape(-1, n), yw.reshape(-1), rcond=None)[0]
-        r = y - A @ x
-        e = np.linalg.norm(r, axis=1)
-        s = 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12      # per-component scale of a 3-vector norm
-        u = e / (k * s * np.sqrt(3.0))
-        w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
-    return x, y - A @ x, w
+from ._gyro_scale import estimate_gyro_scale
+from ._robust import huber_lstsq, jackknife_covariance, wald_chi2
 
 
 def _windows(t_imu, t_frames, max_span, window, margin=0.02):
@@ -68,9 +51,35 @@ def _windows(t_imu, t_frames, max_span, window, margin=0.02):
     return imu, fr
 
 
-def _triplets(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval, max_span, window):
-    """Design ``A (T, 3, 6)`` and data ``y (T, 3)`` (m/s) of the triplet relation, their times,
-    the stated lever arm, and the frame-pair rotations (optical, gyro) and intervals for the gyro check."""
+@dataclass
+class MountData:
+    """What one pass over the optical poses and the IMU gives the mount and gyro-scale estimates.
+
+    Attributes
+    ----------
+    A : ndarray (T, 3, 6)
+        Design of the frame-triplet relation over ``[δr, δb_a]``; ``y`` (T, 3) its data (m/s).
+    t : ndarray (T,)
+        Time of each triplet's middle frame (s).
+    lever_stated : ndarray (3,)
+        The session's IMU origin relative to the optical origin, sensor frame (m).
+    th_opt, th_gyro : ndarray (P, 3)
+        Rotation vectors between consecutive frames from the optical poses and from the gyro,
+        sensor frame (rad); ``h`` (P,) their intervals (s).
+    """
+
+    A: np.ndarray
+    y: np.ndarray
+    t: np.ndarray
+    lever_stated: np.ndarray
+    th_opt: np.ndarray
+    th_gyro: np.ndarray
+    h: np.ndarray
+
+
+def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval, max_span,
+                window) -> MountData | None:
+    """The frame triplets (lever arm) and frame pairs (gyro scale) of a session; None if too few frames."""
     ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1) \
         & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1])
     use_imu, use_fr = _windows(t_imu, np.asarray(obs.t, float), max_span, window)
@@ -124,81 +133,10 @@ def _triplets(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap,
     cp = cp[pair]
     th_opt = quat.log(quat.from_matrix(np.swapaxes(R_all[fr[cp]], 1, 2) @ R_all[fr[cp + 1]]))
     th_gyro = quat.log(quat.from_matrix(d.dR[cp]))
-    return A, y, te[c + 1], r0, th_opt, th_gyro, d.dt[cp]
+    return MountData(A, y, te[c + 1], r0, th_opt, th_gyro, d.dt[cp])
 
 
-def _jackknife(fit, n, blocks):
-    """Delete-one-block jackknife covariance of ``fit(keep_mask) -> (k,)`` over ``blocks``
-    contiguous blocks of ``n`` rows."""
-    edges = np.linspace(0, n, blocks + 1).astype(int)
-    xs = []
-    for b in range(blocks):
-        keep = np.ones(n, bool)
-        keep[edges[b]:edges[b + 1]] = False
-        xs.append(fit(keep))
-    xs = np.array(xs)
-    dev = xs - xs.mean(axis=0)
-    return (blocks - 1) / blocks * dev.T @ dev
-
-
-def _chi2(x, cov) -> float:
-    try:
-        return float(x @ np.linalg.lstsq(cov, x, rcond=None)[0])
-    except np.linalg.LinAlgError:
-        return 0.0
-
-
-def gyro_scale_check(th_opt, th_gyro, h, min_angle=0.05, blocks=10, significance=45.0,
-                     min_improvement=0.02, max_error=0.05) -> dict:
-    """Gyro scale-factor / misalignment matrix from frame pairs: ``θ_opt ≈ (I + M) θ_gyro + h δb_g``.
-
-    Parameters
-    ----------
-    th_opt, th_gyro : ndarray (P, 3)
-        Rotation vector between two optical frames seen by the optical tracker and by the
-        (bias-corrected) gyro, sensor frame (rad). h (P,) their intervals (s).
-    min_angle : float
-        Only pairs rotating at least this much (rad) are used.
-    significance : float
-        Threshold on ``mᵀ Σ⁻¹ m`` over the 9 entries of ``M`` (χ² with 9 dof; 45 ≈ p < 1e-6),
-        ``Σ`` the delete-one-block jackknife covariance.
-    min_improvement : float
-        The fit must lower the RMS rotation mismatch by at least this fraction.
-    max_error : float
-        Entries of ``M`` beyond this are implausible for a calibrated gyro: not applied.
-
-    Returns
-    -------
-    dict
-        ``matrix`` M (3, 3), ``scale_error`` its diagonal, ``misalignment_rms_rad`` RMS of the
-        off-diagonal, ``sigma`` (3, 3) jackknife standard deviations, ``chi2``, ``rms_rad`` /
-        ``rms_rad_fitted`` the RMS mismatch per pair before / after, ``identified``.
-    """
-    sel = np.linalg.norm(th_gyro, axis=1) >= min_angle
-    out = {"pairs": int(sel.sum()), "identified": False}
-    if sel.sum() < max(30, 10 * blocks):
-        return out
-    X = np.column_stack([th_gyro[sel], h[sel]])                   # (P, 4): M rows and δb_g
-    Y = th_opt[sel] - th_gyro[sel]
-
-    def fit(keep):
-        return np.linalg.lstsq(X[keep], Y[keep], rcond=None)[0]     # (4, 3)
-
-    W = fit(np.ones(len(X), bool))
-    M = W[:3].T
-    rms0 = float(np.sqrt(np.mean(np.sum((Y - np.outer(h[sel], W[3])) ** 2, axis=1))))
-    rms1 = float(np.sqrt(np.mean(np.sum((Y - X @ W) ** 2, axis=1))))
-    cov = _jackknife(lambda keep: fit(keep)[:3].T.ravel(), len(X), blocks)
-    chi2 = _chi2(M.ravel(), cov)
-    off = M[~np.eye(3, dtype=bool)]
-    out.update({"matrix": M, "scale_error": np.diag(M), "misalignment_rms_rad": float(np.sqrt(np.mean(off**2))),
-                "sigma": np.sqrt(np.diag(cov)).reshape(3, 3), "chi2": chi2, "rms_rad": rms0, "rms_rad_fitted": rms1,
-                "identified": bool(chi2 >= significance and rms1 <= (1.0 - min_improvement) * rms0
-                                   and np.abs(M).max() <= max_error)})
-    return out
-
-
-def calibrate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
+def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
                     max_span=60.0, window=3.0, blocks=10, min_triplets=200, significance=25.0,
                     min_correction=3e-3) -> dict:
     """Estimate the IMU lever-arm correction and the gyro scale / misalignment from optical poses.
@@ -209,7 +147,7 @@ def calibrate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, ma
         IMU times (s), on the optical clock. gyro (N, 3) rad/s, accel (N, 3) m/s², sensor frame.
     obs : OpticalObservations-like
         Uses ``t``, ``p``, ``q``, ``pose_ok`` (optical paddle pose, world frame).
-    paddle : mocap.rig.Paddle
+    paddle : mocap.io.Paddle
         The stated IMU mount (``imu_position``, ``imu_quaternion``).
     gravity : ndarray (3,)
         World gravity (m/s²).
@@ -241,28 +179,28 @@ def calibrate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, ma
         origin is ``r + δ``, sensor frame), ``correction_paddle_m`` (the same in the paddle frame:
         add it to ``imu_position``), ``sigma_m`` (3,) jackknife standard deviations, ``chi2``,
         ``triplets``, ``rms_m_s`` / ``rms_m_s_at_zero`` (robust residual RMS with and without the
-        correction), ``identified``; ``gyro_scale``: see :func:`gyro_scale_check`.
+        correction), ``identified``; ``gyro_scale``: see :func:`mocap.fusion.estimate_gyro_scale`.
     """
     lever = {"identified": False, "triplets": 0}
-    data = _triplets(np.asarray(t_imu, float), np.asarray(gyro, float), np.asarray(accel, float), obs, paddle,
+    data = _mount_data(np.asarray(t_imu, float), np.asarray(gyro, float), np.asarray(accel, float), obs, paddle,
                      gravity, bias_g, bias_a, max_gap, min_interval, max_span, window)
     if data is None:
         return {"lever_arm": lever, "gyro_scale": {"pairs": 0, "identified": False}}
-    A, y, tt, r0 = data[:4]
-    gyro_out = gyro_scale_check(*data[4:], blocks=blocks)
+    A, y, r0 = data.A, data.y, data.lever_stated
+    gyro_out = estimate_gyro_scale(data.th_opt, data.th_gyro, data.h, blocks=blocks)
     T = len(y)
     lever["triplets"] = int(T)
     if T < max(min_triplets, 10 * blocks):
         return {"lever_arm": lever, "gyro_scale": gyro_out}
-    x, res, w = _huber_lstsq(A, y)
+    x, res, w = huber_lstsq(A, y)
     # the same robust fit without the lever-arm columns: what the correction explains
-    x0, res0, _ = _huber_lstsq(A[:, :, 3:], y)
+    x0, res0, _ = huber_lstsq(A[:, :, 3:], y)
     rms = float(np.sqrt(np.median(np.sum(res**2, axis=1))))
     rms0 = float(np.sqrt(np.median(np.sum(res0**2, axis=1))))
     # delete-one-block jackknife over contiguous blocks of triplets
-    cov = _jackknife(lambda keep: _huber_lstsq(A[keep], y[keep], iterations=4)[0][:3], T, blocks)
+    cov = jackknife_covariance(lambda keep: huber_lstsq(A[keep], y[keep], iterations=4)[0][:3], T, blocks)
     delta = x[:3]
-    chi2 = _chi2(delta, cov)
+    chi2 = wald_chi2(delta, cov)
     R_ps = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
     lever.update({
         "correction_sensor_m": delta, "correction_paddle_m": R_ps @ delta,

@@ -124,6 +124,25 @@ class PixelModel(MeasurementModel):
 
     kind = "pixels"
     block = 2
+    unit = "px (u, v)"
+    noise_floor = (0.02, 0.02)
+
+    @classmethod
+    def build(cls, obs, geometry, cameras, params, blobs=None):
+        return cls(obs, geometry, cameras, params.pixel_sigma, params.gate_prob, blobs)
+
+    @staticmethod
+    def observation_times(obs):
+        frame = np.asarray(obs.pix_frame)
+        return obs.t[frame[np.argsort(obs.pix_frame, kind="stable")]]
+
+    @staticmethod
+    def noise_parameters(sigma):
+        return {"pixel_sigma": float(np.sqrt(np.mean(sigma**2)))}
+
+    @staticmethod
+    def noise_report(params):
+        return {"pixel_sigma_px": params.pixel_sigma}
 
     def __init__(self, obs, geometry, cameras, pixel_sigma, gate_prob, blobs=None):
         self.geometry = geometry

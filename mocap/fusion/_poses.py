@@ -31,6 +31,20 @@ class PoseModel(MeasurementModel):
 
     kind = "pose"
     block = 6
+    unit = "m (position), rad (rotation, world)"
+    noise_floor = (2e-5,) * 3 + (1e-5,) * 3
+
+    @classmethod
+    def build(cls, obs, geometry, cameras, params, blobs=None):
+        return cls(obs, geometry, params.pose_sigma, params.gate_prob)
+
+    @staticmethod
+    def noise_parameters(sigma):
+        return {"pose_sigma": sigma}
+
+    @staticmethod
+    def noise_report(params):
+        return {"pose_sigma": params.pose_sigma}
 
     def __init__(self, obs, geometry, pose_sigma, gate_prob):
         self.geometry = geometry

@@ -124,10 +124,6 @@ def build_grid(t_imu, gyro, accel, clipped, t_frames, t_start, max_steps) -> Gri
     return Grid(t_all, g, a, cl, original, ep.astype(np.int64), fr.astype(np.int64))
 
 
-def _rodrigues(theta: np.ndarray) -> np.ndarray:
-    return quat.to_matrix(quat.exp(theta))
-
-
 def _right_jacobian(theta: np.ndarray) -> np.ndarray:
     """SO(3) right Jacobian, series to second order (|θ| per IMU step is < 0.1 rad)."""
     s = quat.skew(theta)
@@ -210,7 +206,7 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
             break
         k = base[active] + s                       # grid step index (sample k → k+1)
         dt = h[k][:, None]
-        dRs = _rodrigues(theta[k])                 # (A,3,3)
+        dRs = quat.exp_matrix(theta[k])                 # (A,3,3)
         Rk = dR[active]
         f0, f1 = accel[k], accel[k + 1]
         fm = 0.5 * (f0 + np.einsum("aij,aj->ai", dRs, f1))       # start-of-step frame

@@ -1,7 +1,7 @@
-"""The validating reader behind :meth:`mocap.recording.Recording.load` (recording format v1).
+"""The validating reader behind :meth:`mocap.io.Recording.load` (recording format v1).
 
 Everything a recording folder holds is checked where it is read, and the first problem raises
-:class:`mocap.errors.InputError` naming the file, the 1-based data row (the CSV header is row 0)
+:class:`mocap.base.InputError` naming the file, the 1-based data row (the CSV header is row 0)
 and the field. The folder is only read, never written; files named in ``session.json`` must be
 plain file names inside the folder (no path separators, no ``..``, no symbolic link out of it).
 

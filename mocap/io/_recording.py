@@ -1,7 +1,7 @@
 """Capture recordings, format v1 (see docs/recording-format.md).
 
 A :class:`Recording` is the session metadata plus one pandas DataFrame per stream. Reading
-validates everything (bad input raises :class:`mocap.errors.InputError` naming file, row, field);
+validates everything (bad input raises :class:`mocap.base.InputError` naming file, row, field);
 writing is atomic (a temporary folder, then a rename). A recording is never modified in place.
 """
 from __future__ import annotations

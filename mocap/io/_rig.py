@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..base import rotations as quat
-from ..base import InputError
+from ..base import InputError, project_pixels, undistort_pixels
 from ._jsonio import read_json_object
 
 DATA_DIR = Path(__file__).resolve().parents[2] / "data"
@@ -86,24 +86,15 @@ class Camera:
         return np.asarray(points_world, dtype=float) @ self.R.T + self.t
 
     def project(self, points_world: np.ndarray) -> np.ndarray:
-        """Project world points ``(..., 3)`` to distorted pixels ``(..., 2)`` (OpenCV model).
+        """Project world points ``(..., 3)`` to distorted pixels ``(..., 2)`` (:func:`mocap.base.project_pixels`).
 
         Points behind the camera give NaN.
         """
-        pc = self.to_camera(points_world)
-        z = pc[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = pc[..., 0] / z
-            y = pc[..., 1] / z
-        k1, k2, p1, p2, k3 = self.dist
-        r2 = x * x + y * y
-        radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        u = self.K[0, 0] * xd + self.K[0, 1] * yd + self.K[0, 2]
-        v = self.K[1, 1] * yd + self.K[1, 2]
-        uv = np.stack([u, v], axis=-1)
-        return np.where((z > 1e-9)[..., None], uv, np.nan)
+        return project_pixels(self.K, self.dist, self.R, self.t, points_world)
+
+    def undistort(self, uv: np.ndarray) -> np.ndarray:
+        """Raw pixels ``(..., 2)`` → normalised undistorted coordinates ``(..., 2)`` (:func:`mocap.base.undistort_pixels`)."""
+        return undistort_pixels(self.K, self.dist, uv)
 
     def in_image(self, uv: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Boolean mask ``(...)`` of pixels ``(..., 2)`` inside the image (with ``margin`` px)."""

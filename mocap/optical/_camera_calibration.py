@@ -14,7 +14,7 @@ Steps: corners by ``cv2.findChessboardCornersSB`` (classic ``findChessboardCorne
 camera relative to the first with ``cv2.stereoCalibrate`` (intrinsics fixed); the first camera's pose
 in the table frame with ``cv2.solvePnP`` on ``table.png``.
 
-Table convention (see :func:`mocap.chessboard.board_on_table`): the board lies face up with its x
+Table convention (see :func:`mocap.optical.board_on_table`): the board lies face up with its x
 axis (the ``COLS`` direction) along the table's x axis (towards the opponent) and its first inner
 corner at ``board_origin`` (table frame, m). A chessboard's corner order has a 180° ambiguity; it is
 resolved by requiring the cameras to be on the player's side of the board (camera centre at smaller

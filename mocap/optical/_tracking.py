@@ -15,7 +15,7 @@ filter's pixel observations rather than optical-only triangulation.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -71,6 +71,16 @@ class OpticalObservations:
 
     def __len__(self) -> int:
         return len(self.t)
+
+    def time_reversed(self) -> "OpticalObservations":
+        """The same observations on the reversed time axis ``τ = −t`` (frames in reverse order)."""
+        n = len(self.t)
+        r = slice(None, None, -1)
+        return replace(self, t=-np.asarray(self.t)[r], p=np.asarray(self.p)[r], q=np.asarray(self.q)[r],
+                       pose_ok=np.asarray(self.pose_ok)[r], markers3d=np.asarray(self.markers3d)[r],
+                       pix_frame=n - 1 - np.asarray(self.pix_frame), pix_camera=np.asarray(self.pix_camera),
+                       pix_marker=np.asarray(self.pix_marker), pix_uv=np.asarray(self.pix_uv),
+                       pose_cov=None if self.pose_cov is None else np.asarray(self.pose_cov)[r], info={})
 
 
 def group_times(t: np.ndarray, rate_hz: float):

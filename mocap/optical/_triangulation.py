@@ -1,6 +1,6 @@
 """Multi-camera correspondence and triangulation of IR blobs.
 
-Pixels are undistorted with ``cv2.undistortPoints`` into normalized image coordinates
+Pixels are undistorted (:func:`mocap.base.undistort_pixels`) into normalized image coordinates
 (``x = X_cam / Z_cam``, ``y = Y_cam / Z_cam``, camera frame, OpenCV axes); all geometry below works
 on those. Points are triangulated with ``cv2.triangulatePoints`` when seen by two views, by a linear
 N-view DLT otherwise, then refined by Gauss–Newton on the reprojection error (px). Everything is
@@ -15,72 +15,13 @@ import cv2
 import numpy as np
 
 from ..base import rotations as quat
-from ..base import solve_spd_batch
-
-# cv2's fixed-point iteration gets within ~1e-13 in 10 steps on our lenses (at most 1e-9 in 5);
-# the Newton polish below then lands at float precision (the same to 2e-16 as 100 steps)
-_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 10, 1e-13)
+from ..base import solve_spd_batch, undistort_pixels
 
 
 def undistort(camera, uv: np.ndarray) -> np.ndarray:
-    """Raw (distorted) pixels → normalized undistorted image coordinates.
-
-    Parameters
-    ----------
-    camera : Camera
-    uv : ndarray, shape (..., 2)
-        Raw pixels (OpenCV convention); NaN passes through.
-
-    Returns
-    -------
-    ndarray, shape (..., 2)
-        Normalized coordinates ``(X/Z, Y/Z)`` in the camera frame.
-    """
-    uv = np.asarray(uv, dtype=float)
-    flat = uv.reshape(-1, 2)
-    out = np.full(flat.shape, np.nan)
-    ok = np.isfinite(flat).all(1)
-    if ok.any():
-        src = np.ascontiguousarray(flat[ok].reshape(-1, 1, 2))
-        out[ok] = cv2.undistortPoints(src, camera.K, camera.dist, None, None, criteria=_CRITERIA).reshape(-1, 2)
-        out[ok] = _polish(camera, out[ok], flat[ok])
-    return out.reshape(uv.shape)
-
-
-def _polish(camera, xy, uv, iterations=3, converged=1e-10):
-    """Newton steps so that distort(xy) reproduces uv to float precision.
-
-    The 2×2 Jacobian of the Brown–Conrady model is analytic. After the first step, only points whose
-    last step exceeded ``converged`` (normalized units) take further steps: from cv2's start one
-    Newton step already lands at float precision.
-    """
-    K = camera.K
-    k1, k2, p1, p2, k3 = camera.dist
-    target = np.stack([(uv[:, 0] - K[0, 2] - K[0, 1] * (uv[:, 1] - K[1, 2]) / K[1, 1]) / K[0, 0],
-                       (uv[:, 1] - K[1, 2]) / K[1, 1]], 1)
-    xy = np.array(xy, dtype=float)
-    act = np.arange(len(xy))
-    for _ in range(iterations):
-        if len(act) == 0:
-            break
-        x, y = xy[act, 0], xy[act, 1]
-        r2 = x * x + y * y
-        r4 = r2 * r2
-        rad = 1 + k1 * r2 + k2 * r4 + k3 * (r4 * r2)
-        drad = 2 * (k1 + 2 * k2 * r2 + 3 * k3 * r4)          # d rad / d(r²) times 2: d rad/dx = drad x
-        rx = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - target[act, 0]
-        ry = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - target[act, 1]
-        # J = [[a, b], [b, d]] = d(xd, yd) / d(x, y) (symmetric for this model)
-        a = rad + drad * x * x + 2 * p1 * y + 6 * p2 * x
-        b = drad * x * y + 2 * p1 * x + 2 * p2 * y
-        d = rad + drad * y * y + 6 * p1 * y + 2 * p2 * x
-        det = a * d - b * b
-        dx = (rx * d - b * ry) / det
-        dy = (a * ry - rx * b) / det
-        xy[act, 0] = x - dx
-        xy[act, 1] = y - dy
-        act = act[~(np.maximum(np.abs(dx), np.abs(dy)) <= converged)]
-    return xy
+    """Raw (distorted) pixels ``(..., 2)`` of ``camera`` → normalised undistorted coordinates ``(X/Z, Y/Z)``
+    (:func:`mocap.base.undistort_pixels`); NaN passes through."""
+    return undistort_pixels(camera.K, camera.dist, uv)
 
 
 def _extrinsics(cameras):

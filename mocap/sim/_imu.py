@@ -1,4 +1,4 @@
-"""IMU model for the simulator (private to :mod:`mocap.simulate`).
+"""IMU model for the simulator (private to :mod:`mocap.sim`).
 
 The ideal signals are derived exactly from the analytic paddle state:
 
@@ -30,7 +30,7 @@ def ideal_imu(state: dict, paddle: Paddle, gravity: np.ndarray) -> tuple:
     Parameters
     ----------
     state : dict
-        :meth:`mocap._sim_motion.Motion.state` output at the sample times (N samples).
+        :meth:`mocap.sim.Motion.state` output at the sample times (N samples).
     paddle : Paddle
         IMU mount (``imu_position`` paddle frame, ``imu_quaternion`` sensor → paddle).
     gravity : ndarray, shape (3,)

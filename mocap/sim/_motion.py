@@ -1,4 +1,4 @@
-"""Human-like table-tennis stroke kinematics for the simulator (private to :mod:`mocap.simulate`).
+"""Human-like table-tennis stroke kinematics for the simulator (private to :mod:`mocap.sim`).
 
 The paddle motion is a pair of piecewise quintic Hermite splines through via poses:
 
@@ -25,67 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..base import QuinticSpline
 from ..base import rotations as quat
-
-
-class QuinticSpline:
-    """Piecewise quintic Hermite spline, C2 by construction.
-
-    Parameters
-    ----------
-    t : ndarray, shape (K,)
-        Knot times (s), strictly increasing.
-    x, v, a : ndarray, shape (K, D)
-        Value, first and second time derivative at each knot.
-    """
-
-    def __init__(self, t, x, v, a):
-        t = np.asarray(t, dtype=float)
-        x, v, a = (np.asarray(z, dtype=float).reshape(len(t), -1) for z in (x, v, a))
-        if len(t) < 2 or np.any(np.diff(t) <= 0):
-            raise ValueError("knot times must be at least 2 and strictly increasing")
-        h = np.diff(t)[:, None]
-        P = x[1:] - x[:-1] - v[:-1] * h - 0.5 * a[:-1] * h ** 2
-        V = (v[1:] - v[:-1]) * h - a[:-1] * h ** 2
-        A = (a[1:] - a[:-1]) * h ** 2
-        # Polynomial coefficients in normalised time τ = (t - t_k) / h, shape (K-1, 6, D).
-        self.coef = np.stack([x[:-1], v[:-1] * h, 0.5 * a[:-1] * h ** 2,
-                              10 * P - 4 * V + 0.5 * A, -15 * P + 7 * V - A, 6 * P - 3 * V + 0.5 * A], axis=1)
-        self.t = t
-        self.h = h[:, 0]
-
-    def evaluate(self, t, order: int = 2) -> list:
-        """Value and derivatives up to ``order`` (≤ 3) at times ``t`` (clamped to the knot span).
-
-        Returns
-        -------
-        list of ndarray, each shape (N, D)
-            ``[x, dx/dt, d²x/dt², ...]``.
-        """
-        t = np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1])
-        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.h) - 1)
-        h = self.h[k][:, None]
-        tau = ((t - self.t[k]) / self.h[k])[:, None]
-        c = self.coef[k]                                     # (N, 6, D)
-        out = []
-        powers = np.arange(6)
-        for d in range(order + 1):
-            # d-th derivative coefficient factor j!/(j-d)! for j >= d.
-            fac = np.array([np.prod(np.arange(j - d + 1, j + 1)) if j >= d else 0.0 for j in powers])
-            val = np.zeros_like(c[:, 0])
-            for j in range(5, d - 1, -1):                     # Horner over 6 terms, vectorised over N
-                val = val * tau + fac[j] * c[:, j]
-            out.append(val / h ** d)
-        return out
-
-
-# Power series of c(u) = cos(√u / 2) and s(u) = sin(√u / 2) / √u, u = |r|²: entire functions, so
-# exp(r) = [c, s r] and its derivatives are smooth at r = 0 (no special case).
-_N_TERMS = 22
-_k = np.arange(_N_TERMS)
-_fact = np.array([float(np.prod(np.arange(1, n + 1))) for n in range(2 * _N_TERMS + 2)])
-_S_COEF = (-1.0) ** _k / (2.0 * 4.0 ** _k * _fact[2 * _k + 1])
-_C_COEF = (-1.0) ** _k / (4.0 ** _k * _fact[2 * _k])
 
 
 def _series(coef, u, deriv=0):

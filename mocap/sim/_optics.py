@@ -1,4 +1,4 @@
-"""Camera / IR blob model of the simulator (private to :mod:`mocap.simulate`).
+"""Camera / IR blob model of the simulator (private to :mod:`mocap.sim`).
 
 Blobs: each LED marker is projected with the camera's distortion model (:meth:`Camera.project`);
 it is seen only when it is in front of the camera, inside the image, and the camera lies inside

@@ -1,6 +1,6 @@
 """Simulated paddle rig: strokes against a pitching machine, with exact ground truth.
 
-:func:`simulate_session` builds an in-memory v1 :class:`~mocap.recording.Recording` with the
+:func:`simulate_session` builds an in-memory v1 :class:`~mocap.io.Recording` with the
 streams ``imu`` (imu.csv), ``markers`` (markers.csv, unlabelled 2-D blobs), ``truth``
 (truth.csv) and ``strokes`` (truth_strokes.csv); :func:`simulate` writes one atomically (with
 ``frames=True`` also 8-bit IR frames, :func:`render_frames`).
@@ -28,14 +28,14 @@ During rests the paddle-origin speed stays below ~0.05 m/s. Strokes are numbered
 
 Sensors
 -------
-IMU (see :mod:`mocap._sim_imu`): specific force at the IMU point
+IMU (see :mod:`mocap.sim._imu`): specific force at the IMU point
 ``a + α × r + ω × (ω × r) − g`` and body angular velocity, rotated into the sensor frame
 (``paddle.imu.quaternion`` sensor → paddle), plus turn-on bias, bias random walk, white noise
 ``density · √rate``, clipping at the ranges, 16-bit quantisation and timestamp jitter. The
 sensor samples on its regular clock ``k / rate``; truth.csv is sampled at these instants,
 imu.csv carries the jittered stamps.
 
-Cameras (see :mod:`mocap._sim_optics`): by default all cameras are synchronous, frame ``k`` at
+Cameras (see :mod:`mocap.sim._optics`): by default all cameras are synchronous, frame ``k`` at
 ``k / rate_hz`` (s) on the common clock, so rows of different cameras share frame times;
 ``camera_offset`` staggers the cameras' triggers (camera ``i`` at ``+ i · camera_offset``).
 Projection with distortion, pixel noise, the LED emission cone, random dropouts (runs of ~3
@@ -211,7 +211,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     session["description"] = f"strokelab simulated session: {n_strokes} {level} {style} strokes, seed {seed}"
     session["files"] = {role: DEFAULT_FILES[role] for role in STREAM_COLUMNS if role in streams}
     session["simulation"] = {
-        "generator": "mocap.simulate",
+        "generator": "mocap.sim",
         "seed": int(seed), "n_strokes": int(n_strokes), "style": style, "level": level,
         "occlusion": float(occlusion), "spurious_rate": float(spurious_rate),
         "dropout_rate": float(dropout_rate), "pixel_noise": float(pixel_noise), "noise": bool(noise),

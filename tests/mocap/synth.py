@@ -17,24 +17,6 @@ from mocap.base import rotations as quat
 from mocap.base import Trajectory
 
 
-def _rz(a):
-    c, s = np.cos(a), np.sin(a)
-    o, i = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, -s, o], -1), np.stack([s, c, o], -1), np.stack([o, o, i], -1)], -2)
-
-
-def _ry(a):
-    c, s = np.cos(a), np.sin(a)
-    o, i = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, o, s], -1), np.stack([o, i, o], -1), np.stack([-s, o, c], -1)], -2)
-
-
-def _rx(a):
-    c, s = np.cos(a), np.sin(a)
-    o, i = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([i, o, o], -1), np.stack([o, c, -s], -1), np.stack([o, s, c], -1)], -2)
-
-
 @dataclass
 class Motion:
     """Sinusoidal paddle motion.
@@ -58,7 +40,7 @@ class Motion:
     ang_amp: np.ndarray = field(default_factory=lambda: np.array([[0.8, 0.5, 0.6], [0.1, 0.15, 0.1]]))
     ang_freq: np.ndarray = field(default_factory=lambda: np.array([[3.5, 4.5, 6.0], [15.0, 12.0, 19.0]]))
     ang_phase: np.ndarray = field(default_factory=lambda: np.array([[0.0, 0.5, 1.0], [0.4, 0.9, 0.1]]))
-    r0: np.ndarray = field(default_factory=lambda: _rx(np.array(-0.9)) @ _rz(np.array(0.4)))
+    r0: np.ndarray = field(default_factory=lambda: quat.rx(np.array(-0.9)) @ quat.rz(np.array(0.4)))
 
     def _sin(self, t, a, f, ph, order):
         arg = t[:, None, None] * f[None] + ph[None]
@@ -74,7 +56,7 @@ class Motion:
         ang = self._sin(t, self.ang_amp, self.ang_freq, self.ang_phase, 0)
         d1 = self._sin(t, self.ang_amp, self.ang_freq, self.ang_phase, 1)
         d2 = self._sin(t, self.ang_amp, self.ang_freq, self.ang_phase, 2)
-        rz, ry, rx = _rz(ang[:, 0]), _ry(ang[:, 1]), _rx(ang[:, 2])
+        rz, ry, rx = quat.rz(ang[:, 0]), quat.ry(ang[:, 1]), quat.rx(ang[:, 2])
         ez = np.array([0.0, 0.0, 1.0])
         ey = rz @ np.array([0.0, 1.0, 0.0])
         ex = (rz @ ry) @ np.array([1.0, 0.0, 0.0])

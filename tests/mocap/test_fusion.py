@@ -196,7 +196,7 @@ def test_clipped_runs_are_bridged_closer_to_the_truth():
 
 
 def test_lever_arm_and_gyro_scale_are_recovered_from_closed_form_motion():
-    from mocap.fusion import calibrate_mount
+    from mocap.fusion import estimate_mount
     from .synth import Motion, observe
     from mocap.io import load_rig
     rig = load_rig()
@@ -212,7 +212,7 @@ def test_lever_arm_and_gyro_scale_are_recovered_from_closed_form_motion():
         # the gyro reads (I + M)⁻¹ ω: a calibration M makes (I + M) gyro the true rate
         gyro = gyro @ np.linalg.inv(np.eye(3) + true_M).T + 1e-3 * rng.standard_normal(gyro.shape)
         accel = accel + 0.02 * rng.standard_normal(accel.shape)
-        out = calibrate_mount(t, gyro, accel, obs, pad, rig.gravity, np.zeros(3), np.zeros(3))
+        out = estimate_mount(t, gyro, accel, obs, pad, rig.gravity, np.zeros(3), np.zeros(3))
         lever, gs = out["lever_arm"], out["gyro_scale"]
         np.testing.assert_allclose(lever["correction_paddle_m"], true_offset, atol=7e-4)
         np.testing.assert_allclose(gs["matrix"], true_M, atol=7e-4)

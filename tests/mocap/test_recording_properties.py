@@ -1,7 +1,7 @@
 """Property tests: random corruptions of a valid recording always give a clean InputError.
 
 The base recording is data/sample when it exists, else a small simulated one. Every corruption
-must be reported as :class:`mocap.errors.InputError` with a one-line message naming the broken file
+must be reported as :class:`mocap.base.InputError` with a one-line message naming the broken file
 (and the row and field where the corruption is one cell) — never any other exception — and
 `strokelab validate` must exit 2 with one line on stderr and write nothing.
 """

@@ -1,4 +1,4 @@
-"""Physical consistency of the simulated paddle rig (mocap.simulate)."""
+"""Physical consistency of the simulated paddle rig (mocap.sim)."""
 from __future__ import annotations
 
 import copy
@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from mocap.base import rotations as quat
-from mocap.sim import QuinticSpline, generate_motion
+from mocap.base import QuinticSpline
+from mocap.sim import generate_motion
 from mocap.io import Recording
 from mocap.io import load_rig
 from mocap.sim import render_frames, simulate, simulate_session

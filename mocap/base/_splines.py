@@ -1,0 +1,86 @@
+"""Quintic splines: the piecewise quintic Hermite spline and the quintic smoothstep.
+
+Both interpolate values with zero-jerk-free (C2) joins: the Hermite spline matches value, first
+and second derivative at every knot (the simulator's strokes, the stroke patterns); the
+smoothstep ``b(u) = 10u³ − 15u⁴ + 6u⁵`` rises from 0 to 1 with zero slope and curvature at both
+ends (blends and re-plans).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class QuinticSpline:
+    """Piecewise quintic Hermite spline, C2 by construction.
+
+    Parameters
+    ----------
+    t : ndarray, shape (K,)
+        Knot times (s), strictly increasing.
+    x, v, a : ndarray, shape (K, D)
+        Value, first and second time derivative at each knot.
+    """
+
+    def __init__(self, t, x, v, a):
+        t = np.asarray(t, dtype=float)
+        x, v, a = (np.asarray(z, dtype=float).reshape(len(t), -1) for z in (x, v, a))
+        if len(t) < 2 or np.any(np.diff(t) <= 0):
+            raise ValueError("knot times must be at least 2 and strictly increasing")
+        h = np.diff(t)[:, None]
+        P = x[1:] - x[:-1] - v[:-1] * h - 0.5 * a[:-1] * h ** 2
+        V = (v[1:] - v[:-1]) * h - a[:-1] * h ** 2
+        A = (a[1:] - a[:-1]) * h ** 2
+        # Polynomial coefficients in normalised time τ = (t - t_k) / h, shape (K-1, 6, D).
+        self.coef = np.stack([x[:-1], v[:-1] * h, 0.5 * a[:-1] * h ** 2,
+                              10 * P - 4 * V + 0.5 * A, -15 * P + 7 * V - A, 6 * P - 3 * V + 0.5 * A], axis=1)
+        self.t = t
+        self.h = h[:, 0]
+
+    def evaluate(self, t, order: int = 2) -> list:
+        """Value and derivatives up to ``order`` (≤ 3) at times ``t`` (clamped to the knot span).
+
+        Returns
+        -------
+        list of ndarray, each shape (N, D)
+            ``[x, dx/dt, d²x/dt², ...]``.
+        """
+        t = np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1])
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.h) - 1)
+        h = self.h[k][:, None]
+        tau = ((t - self.t[k]) / self.h[k])[:, None]
+        c = self.coef[k]                                     # (N, 6, D)
+        out = []
+        powers = np.arange(6)
+        for d in range(order + 1):
+            # d-th derivative coefficient factor j!/(j-d)! for j >= d.
+            fac = np.array([np.prod(np.arange(j - d + 1, j + 1)) if j >= d else 0.0 for j in powers])
+            val = np.zeros_like(c[:, 0])
+            for j in range(5, d - 1, -1):                     # Horner over 6 terms, vectorised over N
+                val = val * tau + fac[j] * c[:, j]
+            out.append(val / h ** d)
+        return out
+
+
+# Power series of c(u) = cos(√u / 2) and s(u) = sin(√u / 2) / √u, u = |r|²: entire functions, so
+# exp(r) = [c, s r] and its derivatives are smooth at r = 0 (no special case).
+_N_TERMS = 22
+_k = np.arange(_N_TERMS)
+_fact = np.array([float(np.prod(np.arange(1, n + 1))) for n in range(2 * _N_TERMS + 2)])
+_S_COEF = (-1.0) ** _k / (2.0 * 4.0 ** _k * _fact[2 * _k + 1])
+_C_COEF = (-1.0) ** _k / (4.0 ** _k * _fact[2 * _k])
+
+
+def smoothstep(t, ta: float, tb: float) -> np.ndarray:
+    """Quintic smoothstep from 0 at ``ta`` to 1 at ``tb`` (zero slope and curvature at both ends), shape of ``t``."""
+    u = np.clip((np.asarray(t, dtype=float) - ta) / max(tb - ta, 1e-9), 0.0, 1.0)
+    return u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+
+
+def smoothstep_derivatives(t, ta: float, tb: float) -> tuple:
+    """:func:`smoothstep` and its first two time derivatives ``b, db/dt, d²b/dt²`` (1/s, 1/s²)."""
+    d = max(tb - ta, 1e-9)
+    u = np.clip((np.asarray(t, dtype=float) - ta) / d, 0.0, 1.0)
+    b = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+    db = 30.0 * u**2 * (1.0 - u) ** 2 / d
+    ddb = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / d**2
+    return b, db, ddb

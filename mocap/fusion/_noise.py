@@ -1,0 +1,167 @@
+"""Noise the recording does not state, estimated from the data.
+
+The IMU white noise comes from the initial rest (:func:`imu_noise`); the optical measurement
+noise from covariance matching on the innovations of filter passes over the session's busiest
+windows (:func:`estimate_measurement_noise`; Mehra 1972, "Approaches to adaptive filtering").
+Everything the filter's process model leaves unexplained (IMU scale and alignment errors,
+timing) is attributed to the measurement, which keeps the filter consistent on real data.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ._filter import MODELS
+from ._initialisation import initial_state, rest_mask
+
+
+def imu_noise(rec, t, gyro, accel) -> dict:
+    """IMU noise parameters: session.json values, else estimated from the first rest, else defaults."""
+    spec = rec.rig.imu
+    given = rec.session.get("imu", {}) or {}
+    out = {"gyro_noise": spec.gyro_noise_density, "accel_noise": spec.accel_noise_density,
+           "gyro_walk": spec.gyro_bias_walk, "accel_walk": spec.accel_bias_walk,
+           "gyro_bias_sigma": spec.gyro_bias_sigma, "accel_bias_sigma": spec.accel_bias_sigma,
+           "source": {}}
+    g_norm = float(np.linalg.norm(rec.rig.gravity))
+    rest = rest_mask(t, gyro, accel, g_norm)
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    for key, data, name in (("gyro_noise", gyro, "gyro_noise_density"), ("accel_noise", accel, "accel_noise_density")):
+        if name in given:
+            out["source"][key] = "session"
+        elif rest.sum() >= max(50, int(0.3 * rate)):
+            x = data[rest]
+            # first differences remove the slowly varying part (bias, tilt sway): var(Δx) = 2 σ²
+            sd = float(np.median(np.std(np.diff(x, axis=0), axis=0))) / np.sqrt(2.0)
+            out[key] = max(sd / np.sqrt(rate), 1e-6)
+            out["source"][key] = "rest"
+        else:
+            out["source"][key] = "default"
+    return out
+
+
+
+def matched_variance(nu, hph, floor, cap=25.0):
+    """Measurement variance ``r`` with ``mean(min(ν² / (hph + r), cap)) = 1`` (bisection in log r).
+
+    Normalising each innovation by its own predicted variance makes the estimate insensitive to how
+    the filter's uncertainty varies over the windows; the cap trims outliers (spurious matches).
+    """
+    ok = np.isfinite(nu) & np.isfinite(hph)
+    nu2, hph = nu[ok] ** 2, np.maximum(hph[ok], 0.0)
+    if len(nu2) < 10:
+        return None
+    f = lambda r: np.mean(np.minimum(nu2 / (hph + r), cap)) - 1.0
+    lo, hi = np.log(floor**2), np.log(max(float(np.max(nu2)), floor**2 * 4))
+    if f(np.exp(lo)) <= 0:
+        return floor**2
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(np.exp(mid)) > 0 else (lo, mid)
+    return float(np.exp(0.5 * (lo + hi)))
+
+
+
+def matched_noise(records, floor) -> np.ndarray | None:
+    """Covariance matching of the measurement noise, per component (standard deviations).
+
+    ``records`` is a list of ``(nu, hph, settled)``, one per calibration window. Each window gives
+    its own estimate; a window whose filter lost track (more than 10 % of its normalised
+    innovations beyond the trimming cap) is dropped, and the median over the rest is returned.
+    Everything the filter's process model leaves unexplained (IMU scale and alignment errors,
+    timing) is attributed to the measurement, which keeps the filter consistent on real data.
+    """
+    per_window = []
+    for nu_w, hph_w, settled in records:
+        nu = nu_w[settled].reshape(-1, nu_w.shape[-1])
+        hph = hph_w[settled].reshape(-1, hph_w.shape[-1])
+        est = [matched_variance(nu[:, k], hph[:, k], floor[k]) for k in range(nu.shape[1])]
+        if any(e is None for e in est):
+            continue
+        est = np.array(est)
+        with np.errstate(invalid="ignore", over="ignore"):
+            z2 = nu**2 / (hph + est)
+        if np.mean(~(z2 <= 25.0)) > 0.1:
+            continue
+        per_window.append(est)
+    if not per_window:
+        return None
+    return np.sqrt(np.median(np.array(per_window), axis=0))
+
+
+
+def busiest_windows(t, gyro, accel, obs, t_start, length, count) -> list:
+    """The ``count`` most active windows ``(t0, t1)`` of ``length`` s (most IMU motion: largest
+    spread of gyro and accelerometer norms), each starting at an optical pose.
+
+    Innovations are largest while the paddle moves (IMU scale, alignment and timing errors show
+    there), so calibrating on the busiest windows keeps the filter consistent throughout.
+    """
+    ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & (obs.t >= t_start) & (obs.t <= t[-1])
+    tp = obs.t[ok]
+    if len(tp) == 0:
+        return []
+    edges = np.arange(tp[0], max(t[-1] - 0.5 * length, tp[0]) + 1e-9, length)
+    gn = np.linalg.norm(gyro, axis=1)
+    an = np.linalg.norm(accel, axis=1)
+    scores = []
+    for e in edges:
+        m = (t >= e) & (t < e + length)
+        scores.append(np.std(gn[m]) + np.std(an[m]) / 9.81 if m.sum() > 10 else -1.0)
+    order = np.argsort(scores)[::-1][:count]
+    wins = []
+    for e in sorted(edges[order]):
+        i = np.searchsorted(tp, e)
+        if i < len(tp) and tp[i] < e + length:
+            wins.append((float(tp[i]), float(min(tp[i] + length, t[-1]))))
+    return wins
+
+
+def estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init, noise, length, count=3, iterations=2,
+                               settle=2.0) -> tuple:
+    """Estimate the optical measurement noise by covariance matching on the session's busiest windows.
+
+    Each window is filtered from its own start (the first window from the session's initial state,
+    the others from the optical pose there) with a copy of ``ekf`` that gates (nearly) nothing;
+    the first ``settle`` s of each are not used.
+
+    Returns
+    -------
+    ekf : ErrorStateKF
+        ``ekf`` with the estimated noise of the ``kind`` model (unchanged when not estimated).
+    info : dict
+        fusion.json's ``noise_calibration``.
+    """
+    windows = busiest_windows(t, gyro, accel, obs, init.t, length, count)
+    if not windows:
+        return ekf, {"estimated": False}
+    model = MODELS[kind]
+    probe = replace(ekf, gate_prob=1.0 - 1e-9)    # keep (nearly) everything: outliers are trimmed instead
+    frame_t = model.observation_times(obs)
+    settings, est = {}, None
+    for _ in range(iterations):
+        records = []
+        for w0, w1 in windows:
+            sel = (t >= w0 - 0.5) & (t <= w1)
+            if sel.sum() < 10:
+                continue
+            if abs(w0 - init.t) < 1e-9:
+                start = init
+            else:
+                start, _ = initial_state(t[sel], gyro[sel], accel[sel], obs, rig.paddle, rig.gravity,
+                                         noise["gyro_bias_sigma"], noise["accel_bias_sigma"])
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):   # a window may lose track
+                fwd = probe.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity,
+                                start)
+            settled = (frame_t >= start.t + settle) & (frame_t <= w1)
+            records.append((fwd.innov["nu"], fwd.innov["hph"], settled))
+        if not records:
+            break
+        est = matched_noise(records, list(model.noise_floor))
+        if est is None:
+            break
+        settings = model.noise_parameters(est)
+        probe = replace(probe, **settings)
+    info = {"estimated": est is not None, "windows": [list(w) for w in windows], "settle_s": settle}
+    return replace(ekf, **settings), info

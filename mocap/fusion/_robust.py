@@ -1,0 +1,53 @@
+"""Robust least squares and its uncertainty, for the estimators run before the filter.
+
+Huber-weighted least squares, a delete-one-block jackknife covariance (Efron & Stein 1981;
+Künsch 1989 for blocks of correlated rows) and the Wald statistic ``xᵀ Σ⁻¹ x`` that decides whether
+an estimate is significant.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def huber_lstsq(A, y, k=1.5, iterations=8):
+    """Huber-weighted least squares ``A x ≈ y`` with 3-row blocks weighted together.
+
+    Parameters: A (T, 3, n), y (T, 3). Returns x (n,), the residuals (T, 3) and the weights (T,).
+    """
+    T, _, n = A.shape
+    w = np.ones(T)
+    x = np.zeros(n)
+    for _ in range(iterations):
+        Aw = A * np.sqrt(w)[:, None, None]
+        yw = y * np.sqrt(w)[:, None]
+        x = np.linalg.lstsq(Aw.reshape(-1, n), yw.reshape(-1), rcond=None)[0]
+        r = y - A @ x
+        e = np.linalg.norm(r, axis=1)
+        s = 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12      # per-component scale of a 3-vector norm
+        u = e / (k * s * np.sqrt(3.0))
+        w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
+    return x, y - A @ x, w
+
+
+
+def jackknife_covariance(fit, n, blocks):
+    """Delete-one-block jackknife covariance of ``fit(keep_mask) -> (k,)`` over ``blocks``
+    contiguous blocks of ``n`` rows."""
+    edges = np.linspace(0, n, blocks + 1).astype(int)
+    xs = []
+    for b in range(blocks):
+        keep = np.ones(n, bool)
+        keep[edges[b]:edges[b + 1]] = False
+        xs.append(fit(keep))
+    xs = np.array(xs)
+    dev = xs - xs.mean(axis=0)
+    return (blocks - 1) / blocks * dev.T @ dev
+
+
+
+def wald_chi2(x, cov) -> float:
+    """``xᵀ Σ⁻¹ x`` (least squares when ``Σ`` is singular; 0 if that fails)."""
+    try:
+        return float(x @ np.linalg.lstsq(cov, x, rcond=None)[0])
+    except np.linalg.LinAlgError:
+        return 0.0
