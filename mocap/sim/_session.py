@@ -62,9 +62,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import _imu as _sim_imu
-from . import _motion as _sim_motion
-from . import _optics as _sim_optics
+from . import _imu, _motion, _optics
 from ..base import InputError
 from ..io import DEFAULT_FILES, STREAM_COLUMNS, Recording
 from ..io import DATA_DIR, DEFAULT_RIG, Rig, load_rig
@@ -72,10 +70,10 @@ from ..base import TRAJECTORY_COLUMNS as TRUTH_COLUMNS
 
 __all__ = ["simulate_session", "simulate", "render_frames", "STYLES", "LEVELS"]
 
-STYLES = tuple(_sim_motion.STYLES)
+STYLES = tuple(_motion.STYLES)
 STYLE_RIGS = {"backhand": DEFAULT_RIG, "forehand": DATA_DIR / "rigs" / "forehand.json"}
 """Rig used for each stroke style when no rig is given (cameras where they see the LED face)."""
-LEVELS = tuple(_sim_motion.LEVELS)
+LEVELS = tuple(_motion.LEVELS)
 
 DEFAULT_PIXEL_NOISE = 0.25
 """Blob position noise (px, standard deviation per coordinate)."""
@@ -168,7 +166,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     seeds = np.random.SeedSequence(int(seed)).spawn(4)
     rng_motion, rng_imu, rng_optics, rng_order = (np.random.default_rng(s) for s in seeds)
 
-    motion = _sim_motion.generate_motion(rng_motion, int(n_strokes), style, level, hit_center)
+    motion = _motion.generate_motion(rng_motion, int(n_strokes), style, level, hit_center)
     report(1, 4)
 
     # IMU + truth at the regular sensor instants.
@@ -179,10 +177,10 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     for i in range(0, n_imu, _CHUNK):                # bounded memory for hour-long sessions
         st = motion.state(t_imu[i:i + _CHUNK])
         block[i:i + _CHUNK] = np.column_stack([st["p"], st["q"], st["v"], st["w"],
-                                               *_sim_imu.ideal_imu(st, rig.paddle, rig.gravity)])
+                                               *_imu.ideal_imu(st, rig.paddle, rig.gravity)])
     state = {"p": block[:, 0:3], "q": block[:, 3:7], "v": block[:, 7:10], "w": block[:, 10:13]}
     gyro, accel = block[:, 13:16], block[:, 16:19]
-    t_stamp, gyro, accel, errors = _sim_imu.add_errors(rng_imu, t_imu, gyro, accel, spec,
+    t_stamp, gyro, accel, errors = _imu.add_errors(rng_imu, t_imu, gyro, accel, spec,
                                                        noise=noise, bias=imu_bias)
     imu = pd.DataFrame(np.column_stack([t_stamp, gyro, accel]), columns=STREAM_COLUMNS["imu"])
     truth = pd.DataFrame(np.column_stack([t_imu, state["p"], state["q"], state["v"], state["w"]]),
@@ -196,13 +194,13 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     if rig.cameras and len(rig.paddle.markers):
         times, blobs = [], []
         for cam in rig.cameras:
-            tc = _sim_optics.frame_times(cam, motion.duration, len(times) * float(camera_offset))
-            uv, visible = _sim_optics.project_markers(motion.state(tc), rig.paddle, cam)
-            blobs.append(_sim_optics.camera_blobs(
+            tc = _optics.frame_times(cam, motion.duration, len(times) * float(camera_offset))
+            uv, visible = _optics.project_markers(motion.state(tc), rig.paddle, cam)
+            blobs.append(_optics.camera_blobs(
                 rng_optics, cam, tc, uv, visible, pixel_noise if noise else 0.0,
                 dropout_rate if noise else 0.0, spurious_rate if noise else 0.0, blackouts))
             times.append(tc)
-        streams["markers"] = _sim_optics.markers_frame(rng_order, rig.cameras, times, blobs)
+        streams["markers"] = _optics.markers_frame(rng_order, rig.cameras, times, blobs)
     streams["truth"] = truth
     streams["strokes"] = strokes
     report(3, 4)
@@ -345,14 +343,14 @@ def render_frames(rec: Recording, folder: str | Path, exposure: float = 0.002, s
         target = folder / "frames" / name
         target.mkdir(parents=True, exist_ok=True)
         sel = np.nonzero(keep)[0]
-        ambient = _sim_optics.ambient_image(rng, cam)
+        ambient = _optics.ambient_image(rng, cam)
         for c0 in range(0, len(sel), chunk):
             ids = sel[c0:c0 + chunk]
             blobs = [uv[bounds[i]:bounds[i + 1]] for i in ids]
             blobs = [b[np.isfinite(b).all(axis=1)] for b in blobs]
-            streaks, gains = _sim_optics.blob_streaks(cam, rec.rig.paddle, t_frames[ids], blobs, truth,
+            streaks, gains = _optics.blob_streaks(cam, rec.rig.paddle, t_frames[ids], blobs, truth,
                                                       exposure, 7)
-            images = _sim_optics.render_chunk(rng, cam, streaks, gains, ambient,
+            images = _optics.render_chunk(rng, cam, streaks, gains, ambient,
                                               distractor_rate=distractor_rate)
             for i, image in zip(ids, images):
                 if not cv2.imwrite(str(target / f"{int(index[i]):06d}.png"), image):
