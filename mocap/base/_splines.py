@@ -61,15 +61,6 @@ class QuinticSpline:
         return out
 
 
-# Power series of c(u) = cos(√u / 2) and s(u) = sin(√u / 2) / √u, u = |r|²: entire functions, so
-# exp(r) = [c, s r] and its derivatives are smooth at r = 0 (no special case).
-_N_TERMS = 22
-_k = np.arange(_N_TERMS)
-_fact = np.array([float(np.prod(np.arange(1, n + 1))) for n in range(2 * _N_TERMS + 2)])
-_S_COEF = (-1.0) ** _k / (2.0 * 4.0 ** _k * _fact[2 * _k + 1])
-_C_COEF = (-1.0) ** _k / (4.0 ** _k * _fact[2 * _k])
-
-
 def smoothstep(t, ta: float, tb: float) -> np.ndarray:
     """Quintic smoothstep from 0 at ``ta`` to 1 at ``tb`` (zero slope and curvature at both ends), shape of ``t``."""
     u = np.clip((np.asarray(t, dtype=float) - ta) / max(tb - ta, 1e-9), 0.0, 1.0)

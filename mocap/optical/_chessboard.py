@@ -2,7 +2,7 @@
 
 Used to test calibration end to end: :func:`render_view` draws a planar chessboard (anti-aliased by
 supersampling) as the distorted camera sees it; :func:`render_calibration_set` writes a complete
-image folder in the layout :mod:`mocap.optical.calibrate_rig` reads.
+image folder in the layout :func:`mocap.optical.calibrate_rig` reads.
 
 Board frame (OpenCV convention): origin at the first inner corner, x along the ``cols`` direction,
 y along the ``rows`` direction, z = x × y (into the board when its printed face is seen by the
@@ -224,7 +224,7 @@ def close_views(camera, board: Chessboard, n: int, rng: np.random.Generator, dis
 
 def render_calibration_set(rig, board: Chessboard, folder, n_views: int = 8, n_single: int = 8, seed: int = 0,
                            center=None, table_origin=(0.0, 0.0, 0.0), noise: float = 1.0) -> dict:
-    """Write a calibration image folder for all cameras of ``rig`` (layout of :mod:`mocap.optical.calibrate_rig`).
+    """Write a calibration image folder for all cameras of ``rig`` (layout of :func:`mocap.optical.calibrate_rig`).
 
     ``folder/<camera>/view_NNN.png`` are simultaneous views of the board in random poses near
     ``center`` (same name = same instant in every camera); ``folder/<camera>/<camera>_NNN.png`` are

@@ -29,6 +29,15 @@ from ..base import QuinticSpline
 from ..base import rotations as quat
 
 
+# Power series of c(u) = cos(√u / 2) and s(u) = sin(√u / 2) / √u, u = |r|²: entire functions, so
+# exp(r) = [c, s r] and its derivatives are smooth at r = 0 (no special case).
+_N_TERMS = 22
+_k = np.arange(_N_TERMS)
+_fact = np.array([float(np.prod(np.arange(1, n + 1))) for n in range(2 * _N_TERMS + 2)])
+_S_COEF = (-1.0) ** _k / (2.0 * 4.0 ** _k * _fact[2 * _k + 1])
+_C_COEF = (-1.0) ** _k / (4.0 ** _k * _fact[2 * _k])
+
+
 def _series(coef, u, deriv=0):
     c = coef.copy()
     for _ in range(deriv):

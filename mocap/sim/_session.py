@@ -209,7 +209,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     session["description"] = f"strokelab simulated session: {n_strokes} {level} {style} strokes, seed {seed}"
     session["files"] = {role: DEFAULT_FILES[role] for role in STREAM_COLUMNS if role in streams}
     session["simulation"] = {
-        "generator": "mocap.sim",
+        "generator": "mocap.simulate",
         "seed": int(seed), "n_strokes": int(n_strokes), "style": style, "level": level,
         "occlusion": float(occlusion), "spurious_rate": float(spurious_rate),
         "dropout_rate": float(dropout_rate), "pixel_noise": float(pixel_noise), "noise": bool(noise),
