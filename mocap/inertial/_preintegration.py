@@ -155,6 +155,53 @@ class Deltas:
     part_p: np.ndarray | None = None
 
 
+def _step_covariance(S, Rk, dRs, fm, dt, qg_step, qa_step) -> np.ndarray:
+    """One trapezoid step of the deltas' covariance ``S (A, 9, 9)`` (order ``[p, v, θ]``).
+
+    ``Rk`` (A, 3, 3) the rotation delta so far, ``dRs`` the step's, ``fm`` (A, 3) the mean specific
+    force in the step's start frame, ``dt`` (A, 1); ``qg_step`` (A,) the gyro noise variance of the
+    step (PSD × h), ``qa_step`` (A,) the accelerometer PSD.
+    """
+    I3 = np.eye(3)
+    X = -(Rk @ quat.skew(fm)) * dt[:, :, None]            # -ΔR [f]× dt
+    Y = 0.5 * X * dt[:, :, None]
+    A = np.zeros((len(S), 9, 9))
+    A[:, 0:3, 0:3] = I3
+    A[:, 0:3, 3:6] = I3 * dt[:, :, None]
+    A[:, 0:3, 6:9] = Y
+    A[:, 3:6, 3:6] = I3
+    A[:, 3:6, 6:9] = X
+    A[:, 6:9, 6:9] = np.transpose(dRs, (0, 2, 1))
+    S = A @ S @ np.transpose(A, (0, 2, 1))
+    qg = qg_step[:, None, None]
+    qa = qa_step[:, None, None]
+    d1, d2, d3 = dt[:, :, None], dt[:, :, None] ** 2, dt[:, :, None] ** 3
+    S[:, 6:9, 6:9] += qg * I3
+    S[:, 3:6, 3:6] += qa * d1 * I3
+    S[:, 0:3, 3:6] += 0.5 * qa * d2 * I3
+    S[:, 3:6, 0:3] += 0.5 * qa * d2 * I3
+    S[:, 0:3, 0:3] += 0.25 * qa * d3 * I3
+    return S
+
+
+def _step_jacobians(active, theta, dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J_pg, J_pa) -> None:
+    """Bias Jacobians of the deltas through one trapezoid step (``a0 = ΔR_k f0``, ``a1 = ΔR_k dR f1``),
+    updated in place for the ``active`` intervals."""
+    Jr = _right_jacobian(theta)
+    jrg = J_Rg[active]
+    jvg = J_vg[active]
+    jva = J_va[active]
+    d1 = dt[:, :, None]
+    jrg1 = np.transpose(dRs, (0, 2, 1)) @ jrg - Jr * d1
+    A0 = -(Rk @ quat.skew(f0)) @ jrg                      # ∂a0/∂b_g
+    A1 = -(Rk1 @ quat.skew(f1)) @ jrg1                    # ∂a1/∂b_g
+    J_pa[active] += jva * d1 - d1 * d1 * (Rk / 3.0 + Rk1 / 6.0)
+    J_pg[active] += jvg * d1 + d1 * d1 * (A0 / 3.0 + A1 / 6.0)
+    J_va[active] = jva - 0.5 * d1 * (Rk + Rk1)
+    J_vg[active] = jvg + 0.5 * d1 * (A0 + A1)
+    J_Rg[active] = jrg1
+
+
 def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobians=True,
                  partial=False) -> Deltas:
     """Preintegrate the grid's IMU samples over every epoch interval.
@@ -194,7 +241,6 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
         J_Rg, J_vg, J_va, J_pg, J_pa = (np.zeros((C, 3, 3)) for _ in range(5))
     if want_cov:
         cov = np.zeros((C, 9, 9))
-        I3 = np.eye(3)
     if partial:
         part_R = np.broadcast_to(np.eye(3), (N, 3, 3)).copy()
         part_v = np.zeros((N, 3))
@@ -214,42 +260,9 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
         Rk1 = Rk @ dRs
         a1 = np.einsum("aij,aj->ai", Rk1, f1)
         if want_cov:
-            X = -(Rk @ quat.skew(fm)) * dt[:, :, None]            # -ΔR [f]× dt
-            Y = 0.5 * X * dt[:, :, None]
-            S = cov[active]
-            # ordering inside cov: [p, v, θ]
-            A = np.zeros((len(active), 9, 9))
-            A[:, 0:3, 0:3] = I3
-            A[:, 0:3, 3:6] = I3 * dt[:, :, None]
-            A[:, 0:3, 6:9] = Y
-            A[:, 3:6, 3:6] = I3
-            A[:, 3:6, 6:9] = X
-            A[:, 6:9, 6:9] = np.transpose(dRs, (0, 2, 1))
-            S = A @ S @ np.transpose(A, (0, 2, 1))
-            qg = (q_gyro[k] * h[k])[:, None, None]
-            qa = q_accel[k][:, None, None]
-            d1, d2, d3 = dt[:, :, None], dt[:, :, None] ** 2, dt[:, :, None] ** 3
-            S[:, 6:9, 6:9] += qg * I3
-            S[:, 3:6, 3:6] += qa * d1 * I3
-            S[:, 0:3, 3:6] += 0.5 * qa * d2 * I3
-            S[:, 3:6, 0:3] += 0.5 * qa * d2 * I3
-            S[:, 0:3, 0:3] += 0.25 * qa * d3 * I3
-            cov[active] = S
+            cov[active] = _step_covariance(cov[active], Rk, dRs, fm, dt, q_gyro[k] * h[k], q_accel[k])
         if jacobians:
-            # derivatives of the trapezoid step above (a0 = ΔR_k f0, a1 = ΔR_k dR f1)
-            Jr = _right_jacobian(theta[k])
-            jrg = J_Rg[active]
-            jvg = J_vg[active]
-            jva = J_va[active]
-            d1 = dt[:, :, None]
-            jrg1 = np.transpose(dRs, (0, 2, 1)) @ jrg - Jr * d1
-            A0 = -(Rk @ quat.skew(f0)) @ jrg                      # ∂a0/∂b_g
-            A1 = -(Rk1 @ quat.skew(f1)) @ jrg1                    # ∂a1/∂b_g
-            J_pa[active] += jva * d1 - d1 * d1 * (Rk / 3.0 + Rk1 / 6.0)
-            J_pg[active] += jvg * d1 + d1 * d1 * (A0 / 3.0 + A1 / 6.0)
-            J_va[active] = jva - 0.5 * d1 * (Rk + Rk1)
-            J_vg[active] = jvg + 0.5 * d1 * (A0 + A1)
-            J_Rg[active] = jrg1
+            _step_jacobians(active, theta[k], dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J_pg, J_pa)
         dp[active] += dv[active] * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
         dv[active] += 0.5 * dt * (a0 + a1)
         dR[active] = Rk1

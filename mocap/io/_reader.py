@@ -23,9 +23,11 @@ import numpy as np
 import pandas as pd
 
 from ..base import InputError
-from ._jsonio import read_json_object, short_message
+from ._jsonio import read_json_object
 from ._recording import STREAM_COLUMNS, Recording
 from ._rig import Rig
+from ._csv import (all_or_none_empty, first_true, read_csv, require_finite, require_increasing, require_integers,
+                   require_unit_quaternions)
 
 SESSION_FILE = "session.json"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json"
@@ -33,8 +35,6 @@ SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json
 FORMAT_NAME = "strokelab-recording"
 FORMAT_VERSION = 1
 OPTICAL_ROLES = ("markers", "markers3d", "poses")
-QUATERNION_TOLERANCE = 1e-3
-"""Largest accepted ``| |q| - 1 |`` of a quaternion in poses.csv / truth.csv."""
 GRAVITY_RANGE = (9.5, 10.1)
 """Accepted ``|gravity|`` (m/s²): Earth's gravity; anything else is a unit slip."""
 GYRO_DEFAULT_LIMIT = np.deg2rad(4000.0)
@@ -254,200 +254,16 @@ def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Ri
 # --------------------------------------------------------------------------------------------
 # CSV parsing
 
-def _read_header(path: Path) -> list:
-    try:
-        header = pd.read_csv(path, nrows=0)
-    except pd.errors.EmptyDataError:
-        raise InputError("empty file (no header row)", file=path) from None
-    except OSError as exc:
-        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
-    except UnicodeDecodeError:
-        raise InputError("not a UTF-8 text CSV file", file=path) from None
-    except (pd.errors.ParserError, ValueError) as exc:
-        raise InputError(f"cannot read the header ({short_message(exc, 160)})", file=path) from None
-    return [str(c) for c in header.columns]
-
-
-CHUNK_ROWS = 1 << 18
-"""Rows parsed per chunk: the parser's working memory is bounded by one chunk."""
-
-
-def _count_lines(path: Path) -> int:
-    """Number of lines of a text file (a last line without a newline counts)."""
-    n, last = 0, b"\n"
-    with open(path, "rb") as fh:
-        while block := fh.read(1 << 24):
-            n += block.count(b"\n")
-            last = block[-1:]
-    return n + (last != b"\n")
-
-
-def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple = ()) -> pd.DataFrame:
-    """Parse the named ``columns`` of a CSV file once, as float64 (``categorical`` as category).
-
-    The file is parsed in chunks straight into one preallocated ``(n_columns, n_rows)`` float64
-    array that becomes the DataFrame's block without a copy, so the peak memory is the data plus
-    one chunk. Columns in ``separate`` (float64) and ``categorical`` get their own arrays (so
-    they can be replaced without copying the block). Extra columns are ignored. Empty cells,
-    ``NaN`` and ``NA`` become NaN (the stream checks decide where that is allowed). InputError
-    names the row and field of the first value that is not a number, a missing column, or a
-    malformed row.
-    """
-    header = _read_header(path)
-    for col in columns:
-        if col not in header:
-            found = ", ".join(header[:12]) + (", ..." if len(header) > 12 else "")
-            raise InputError(f"missing column (found: {found})", file=path, field=col)
-    dtypes = {c: ("category" if c in categorical else "float64") for c in columns}
-    block_cols = [c for c in columns if c not in categorical and c not in separate]
-    own_cols = [c for c in columns if c in separate]
-    try:
-        capacity = max(_count_lines(path) - 1, 0)
-    except OSError as exc:
-        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
-    block = np.empty((len(block_cols), capacity))
-    own = {c: np.empty(capacity) for c in own_cols}
-    pieces = {c: [] for c in categorical}
-    n = 0
-    try:
-        reader = pd.read_csv(path, usecols=columns, dtype=dtypes, skip_blank_lines=False, engine="c",
-                             chunksize=CHUNK_ROWS)
-        for chunk in reader:
-            k = len(chunk)
-            if n + k > capacity:  # more rows than lines counted (e.g. '\r' line ends): grow
-                capacity = 2 * (n + k)
-                block = np.concatenate([block[:, :n], np.empty((len(block_cols), capacity - n))], axis=1)
-                own = {c: np.concatenate([a[:n], np.empty(capacity - n)]) for c, a in own.items()}
-            for j, c in enumerate(block_cols):
-                block[j, n:n + k] = chunk[c].to_numpy()
-            for c in own_cols:
-                own[c][n:n + k] = chunk[c].to_numpy()
-            for c in categorical:
-                pieces[c].append(chunk[c].array)
-            n += k
-    except pd.errors.ParserError as exc:
-        match = re.search(r"line (\d+)", str(exc))
-        row = int(match.group(1)) - 1 if match else None
-        raise InputError(f"malformed CSV row ({short_message(exc, 160)})", file=path, row=row) from None
-    except UnicodeDecodeError:
-        raise InputError("not a UTF-8 text CSV file", file=path) from None
-    except OSError as exc:
-        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
-    except (ValueError, TypeError, OverflowError) as exc:
-        del block, own, pieces
-        _locate_non_numeric(path, [c for c in columns if c not in categorical])
-        raise InputError(f"cannot be parsed ({short_message(exc, 160)})", file=path) from None
-    frame = pd.DataFrame(block[:, :n].T, columns=block_cols, copy=False)
-    for c in columns:
-        if c in own:
-            frame.insert(columns.index(c), c, own[c][:n])
-        elif c in pieces:
-            values = (pd.api.types.union_categoricals(pieces[c]) if pieces[c]
-                      else pd.Categorical([], categories=pd.Index([], dtype=object)))
-            frame.insert(columns.index(c), c, values)
-    return frame
-
-
-def _locate_non_numeric(path: Path, columns: list) -> None:
-    """Error path only: re-read ``columns`` as text and raise at the first non-numeric cell."""
-    text = pd.read_csv(path, usecols=columns, dtype=str, skip_blank_lines=False, engine="c")
-    best = None
-    for col in columns:
-        raw = text[col]
-        number = pd.to_numeric(raw, errors="coerce")
-        bad = np.flatnonzero(number.isna().to_numpy() & raw.notna().to_numpy())
-        if len(bad) and (best is None or bad[0] < best[0]):
-            best = (int(bad[0]), col, raw.iloc[bad[0]])
-    if best is not None:
-        i, col, value = best
-        raise InputError(f"not a number: {str(value)[:40]!r}", file=path, row=i + 1, field=col)
-
-
-# --------------------------------------------------------------------------------------------
-# checks shared by the streams (vectorised; rows reported 1-based)
-
-def _first(mask: np.ndarray):
-    """Index of the first True of a bool array, or None (no index array is built)."""
-    if len(mask) == 0:
-        return None
-    i = int(np.argmax(mask))
-    return i if mask[i] else None
-
-
-def _require_finite(frame: pd.DataFrame, path: Path, columns) -> None:
-    best = None
-    for col in columns:
-        i = _first(~np.isfinite(frame[col].to_numpy()))
-        if i is not None and (best is None or i < best[0]):
-            best = (i, col)
-    if best is not None:
-        i, col = best
-        value = frame[col].iat[i]
-        what = "empty or NaN" if np.isnan(value) else f"{value} (must be finite)"
-        raise InputError(f"value is {what}", file=path, row=i + 1, field=col)
-
-
-def _require_increasing(t: np.ndarray, path: Path, strict: bool = True) -> None:
-    """InputError unless ``t`` (s, shape (N,)) strictly increases (``strict``) or never decreases."""
-    if len(t) < 2:
-        return
-    d = np.diff(t)
-    i = _first(d <= 0 if strict else d < 0)
-    if i is None:
-        return
-    kind = "duplicate timestamp" if d[i] == 0 else "time goes backwards"
-    raise InputError(f"{kind}: {float(t[i + 1])!r} after {float(t[i])!r}", file=path, row=i + 2, field="t")
-
-
-def _require_integers(frame: pd.DataFrame, path: Path, col: str, low: int | None = None,
-                      high: int | None = None) -> None:
-    a = frame[col].to_numpy()
-    i = _first(a != np.round(a))
-    if i is not None:
-        raise InputError(f"must be an integer, got {float(a[i])!r}", file=path, row=i + 1, field=col)
-    if low is not None and (i := _first(a < low)) is not None:
-        raise InputError(f"must be >= {low}, got {int(a[i])}", file=path, row=i + 1, field=col)
-    if high is not None and (i := _first(a >= high)) is not None:
-        raise InputError(f"must be < {high}, got {int(a[i])}", file=path, row=i + 1, field=col)
-
-
-def _require_unit_quaternions(frame: pd.DataFrame, path: Path) -> None:
-    q = [frame[c].to_numpy() for c in ("qw", "qx", "qy", "qz")]
-    norm = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
-    i = _first(np.abs(norm - 1.0) > QUATERNION_TOLERANCE)
-    if i is not None:
-        raise InputError(f"quaternion norm {norm[i]:.6g} is not 1 (tolerance {QUATERNION_TOLERANCE:g})",
-                         file=path, row=i + 1, field="qw,qx,qy,qz")
-
-
-def _all_or_none_empty(frame: pd.DataFrame, path: Path, columns) -> np.ndarray:
-    """Bool mask of rows whose ``columns`` are all NaN; InputError where only some are, or inf."""
-    nan = [np.isnan(frame[c].to_numpy()) for c in columns]
-    empty = np.logical_and.reduce(nan)
-    some = np.logical_or.reduce(nan) & ~empty
-    if (i := _first(some)) is not None:
-        col = next(c for c, m in zip(columns, nan, strict=True) if m[i])
-        raise InputError(f"{'/'.join(columns)} must be all given or all empty", file=path, row=i + 1, field=col)
-    for col in columns:
-        a = frame[col].to_numpy()
-        if (i := _first(np.isinf(a))) is not None:
-            raise InputError(f"value is {a[i]} (must be finite)", file=path, row=i + 1, field=col)
-    return empty
-
-
-# --------------------------------------------------------------------------------------------
-# streams
-
 def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
     """Read and validate one stream file of the given role (``imu``, ``markers``, ...)."""
     columns = STREAM_COLUMNS[role]
     frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else (),
                      separate=_INTEGER_COLUMNS.get(role, ()))
     nan_ok = _NAN_OK.get(role, ())
-    _require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"])
+    require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"])
     for col in _INTEGER_COLUMNS.get(role, ()):
         high = len(rig.paddle.markers) if col == "marker" else None
-        _require_integers(frame, path, col, low=0 if col == "marker" else None, high=high)
+        require_integers(frame, path, col, low=0 if col == "marker" else None, high=high)
     check = _CHECKS[role]
     check(frame, path, rig, session)
     for col in _INTEGER_COLUMNS.get(role, ()):
@@ -457,14 +273,14 @@ def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
 
 def _check_imu(frame, path, rig, session):
     t = frame["t"].to_numpy()
-    _require_increasing(t, path)
+    require_increasing(t, path)
     if len(t) < 2:
         raise InputError(f"needs at least 2 samples, got {len(t)}", file=path)
     declared = session.get("imu", {}).get("gyro_range_dps")
     limit = rig.imu.gyro_range * RANGE_MARGIN if declared is not None else GYRO_DEFAULT_LIMIT
     for col in ("gx", "gy", "gz"):
         a = frame[col].to_numpy()
-        if (i := _first(np.abs(a) > limit)) is not None:
+        if (i := first_true(np.abs(a) > limit)) is not None:
             raise InputError(f"{a[i]:.5g} exceeds the gyro range ±{limit:.4g} rad/s "
                              f"(±{np.rad2deg(limit):.0f} °/s): is the gyro in deg/s? It must be rad/s",
                              file=path, row=i + 1, field=col)
@@ -472,7 +288,7 @@ def _check_imu(frame, path, rig, session):
         limit = rig.imu.accel_range * RANGE_MARGIN
         for col in ("ax", "ay", "az"):
             a = frame[col].to_numpy()
-            if (i := _first(np.abs(a) > limit)) is not None:
+            if (i := first_true(np.abs(a) > limit)) is not None:
                 raise InputError(f"{a[i]:.5g} exceeds the accelerometer range ±{limit:.4g} m/s²",
                                  file=path, row=i + 1, field=col)
     _check_imu_at_rest(frame, path, rig)
@@ -521,16 +337,16 @@ def _check_imu_at_rest(frame, path, rig):
 def _check_markers(frame, path, rig, session):
     cam = frame["camera"]
     codes = cam.cat.codes.to_numpy()
-    if (i := _first(codes < 0)) is not None:
+    if (i := first_true(codes < 0)) is not None:
         raise InputError("empty camera name", file=path, row=i + 1, field="camera")
     known = rig.camera_names
     categories = list(cam.cat.categories)
     for k, name in enumerate(categories):
         if str(name) not in known:
-            i = _first(codes == k)
+            i = first_true(codes == k)
             raise InputError(f"unknown camera {str(name)!r} (session.json cameras: {', '.join(known)})",
                              file=path, row=i + 1, field="camera")
-    empty = _all_or_none_empty(frame, path, ("u", "v"))
+    empty = all_or_none_empty(frame, path, ("u", "v"))
     t = frame["t"].to_numpy()
     u = frame["u"].to_numpy()
     v = frame["v"].to_numpy()
@@ -541,7 +357,7 @@ def _check_markers(frame, path, rig, session):
         row_of = lambda i, sel=sel: int(np.flatnonzero(sel)[i]) + 1  # noqa: E731
         tk = t[sel]
         d = np.diff(tk)
-        if (i := _first(d < 0)) is not None:
+        if (i := first_true(d < 0)) is not None:
             raise InputError(f"time goes backwards for camera {str(name)!r}: {float(tk[i + 1])!r} after "
                              f"{float(tk[i])!r}", file=path, row=row_of(i + 1), field="t")
         frame_id = np.empty(len(tk), dtype=np.int32 if len(tk) < 2 ** 31 else np.int64)
@@ -553,7 +369,7 @@ def _check_markers(frame, path, rig, session):
         uk, vk, ek = u[sel], v[sel], empty[sel]
         for a, size, field in ((uk, camera.width, "u"), (vk, camera.height, "v")):
             outside = ~ek & ~((a >= -1.5) & (a <= size + 0.5))
-            if (i := _first(outside)) is not None:
+            if (i := first_true(outside)) is not None:
                 raise InputError(f"blob ({uk[i]:.6g}, {vk[i]:.6g}) px lies outside the {camera.width}x"
                                  f"{camera.height} image of camera {str(name)!r}", file=path, row=row_of(i),
                                  field=field)
@@ -562,7 +378,7 @@ def _check_markers(frame, path, rig, session):
             continue
         sizes = np.bincount(frame_id)
         lonely = ek & (sizes[frame_id] > 1)
-        if (i := _first(lonely)) is not None:
+        if (i := first_true(lonely)) is not None:
             raise InputError("an empty 'camera saw nothing' row shares its frame with detected blobs",
                              file=path, row=row_of(i), field="u")
         del lonely
@@ -588,7 +404,7 @@ def _first_duplicate_blob(frame_id, u, v, empty, sizes):
         same &= u[r:] == u[:-r]
         same &= v[r:] == v[:-r]
         same &= ~empty[r:]
-        if (i := _first(same)) is not None:
+        if (i := first_true(same)) is not None:
             hits.append(i + r)
     if sizes.max() > _SMALL_FRAME + 1:
         big = np.flatnonzero(sizes[frame_id] > _SMALL_FRAME + 1)
@@ -601,40 +417,40 @@ def _first_duplicate_blob(frame_id, u, v, empty, sizes):
 
 def _check_markers3d(frame, path, rig, session):
     t = frame["t"].to_numpy()
-    _require_increasing(t, path, strict=False)
-    _all_or_none_empty(frame, path, ("x", "y", "z"))
+    require_increasing(t, path, strict=False)
+    all_or_none_empty(frame, path, ("x", "y", "z"))
     marker = frame["marker"].to_numpy()
     if len(t) > 1:
         # rows of one time may list the markers in any order: compare within sorted groups
         order = np.lexsort((marker, t))
         dup = (np.diff(t[order]) == 0) & (np.diff(marker[order]) == 0)
-        if (i := _first(dup)) is not None:
+        if (i := first_true(dup)) is not None:
             row = int(max(order[i], order[i + 1])) + 1
             raise InputError(f"duplicate row for marker {int(marker[order[i]])} at t = {float(t[order[i]])!r}",
                              file=path, row=row, field="marker")
 
 
 def _check_poses(frame, path, rig, session):
-    _require_increasing(frame["t"].to_numpy(), path)
-    _require_unit_quaternions(frame, path)
+    require_increasing(frame["t"].to_numpy(), path)
+    require_unit_quaternions(frame, path)
 
 
 def _check_truth(frame, path, rig, session):
-    _require_increasing(frame["t"].to_numpy(), path)
-    _require_unit_quaternions(frame, path)
+    require_increasing(frame["t"].to_numpy(), path)
+    require_unit_quaternions(frame, path)
 
 
 def _check_strokes(frame, path, rig, session):
     t0 = frame["t_start"].to_numpy()
     t1 = frame["t_end"].to_numpy()
-    if (i := _first(t1 <= t0)) is not None:
+    if (i := first_true(t1 <= t0)) is not None:
         raise InputError(f"t_end {float(t1[i])!r} is not after t_start {float(t0[i])!r}", file=path, row=i + 1, field="t_end")
-    if len(t0) > 1 and (i := _first(np.diff(t0) <= 0)) is not None:
+    if len(t0) > 1 and (i := first_true(np.diff(t0) <= 0)) is not None:
         raise InputError(f"strokes must be listed in time order: t_start {float(t0[i + 1])!r} after {float(t0[i])!r}",
                          file=path, row=i + 2, field="t_start")
     ids = frame["stroke"].to_numpy()
     order = np.argsort(ids, kind="stable")
-    if len(ids) > 1 and (i := _first(np.diff(ids[order]) == 0)) is not None:
+    if len(ids) > 1 and (i := first_true(np.diff(ids[order]) == 0)) is not None:
         raise InputError(f"duplicate stroke id {int(ids[order[i]])}", file=path,
                          row=int(max(order[i], order[i + 1])) + 1, field="stroke")
 
@@ -673,13 +489,13 @@ def read_frame_index(folder: Path, rig: Rig) -> dict:
         if not times_path.is_file():
             raise InputError("missing file", file=times_path)
         times = read_csv(times_path, _FRAME_COLUMNS, separate=("index",))
-        _require_finite(times, times_path, _FRAME_COLUMNS)
-        _require_integers(times, times_path, "index", low=0)
+        require_finite(times, times_path, _FRAME_COLUMNS)
+        require_integers(times, times_path, "index", low=0)
         index = times["index"].to_numpy()
-        if len(index) > 1 and (i := _first(np.diff(index) <= 0)) is not None:
+        if len(index) > 1 and (i := first_true(np.diff(index) <= 0)) is not None:
             raise InputError(f"frame index {int(index[i + 1])} is not after {int(index[i])}",
                              file=times_path, row=i + 2, field="index")
-        _require_increasing(times["t"].to_numpy(), times_path)
+        require_increasing(times["t"].to_numpy(), times_path)
         times["index"] = times["index"].astype(np.int64)
         present = {n for n in os.listdir(path) if n.endswith(".png")}
         names = [f"{int(k):06d}.png" for k in times["index"].to_numpy()]

@@ -190,6 +190,44 @@ def _rest_knots(rng, t0, t1, x0, r0):
     return (np.array(times), x0 + rng.normal(0, SWAY_POS, (n, 3)), r0 + rng.normal(0, SWAY_ROT, (n, 3)))
 
 
+def _check_motion_arguments(n_strokes, style, level) -> None:
+    if style not in STYLES:
+        raise ValueError(f"style must be one of {sorted(STYLES)}, got {style!r}")
+    if level not in LEVELS:
+        raise ValueError(f"level must be one of {sorted(LEVELS)}, got {level!r}")
+    if n_strokes < 1:
+        raise ValueError("n_strokes must be at least 1")
+
+
+class _Knots:
+    """The knots of a session's position and rotation splines, in time order (zero acceleration)."""
+
+    def __init__(self):
+        self.t, self.x, self.v, self.r, self.dr = [], [], [], [], []
+
+    def add(self, t, x, v, r, dr):
+        """A knot at ``t``: position ``x``, velocity ``v`` (world), rotation vector ``r`` and its rate ``dr``."""
+        self.t.append(t), self.x.append(x), self.v.append(v), self.r.append(r), self.dr.append(dr)
+
+    def rest(self, rng, t0, t1, x0, r0):
+        """The sway knots of a rest at ``x0``, ``r0`` between ``t0`` and ``t1`` (exclusive)."""
+        tt, xx, rr = _rest_knots(rng, t0, t1, x0, r0)
+        all_t = np.concatenate([[t0], tt, [t1]])
+        all_x = np.vstack([x0, xx, x0])
+        all_r = np.vstack([r0, rr, r0])
+        for i in range(1, len(all_t) - 1):         # knot slope: half the central difference (rounder sway)
+            dt = all_t[i + 1] - all_t[i - 1]
+            self.add(all_t[i], all_x[i], (all_x[i + 1] - all_x[i - 1]) / dt * 0.5,
+                     all_r[i], (all_r[i + 1] - all_r[i - 1]) / dt * 0.5)
+
+    def splines(self) -> tuple:
+        """The position and rotation :class:`mocap.base.QuinticSpline`."""
+        t = np.array(self.t)
+        zeros = np.zeros((len(t), 3))
+        return (QuinticSpline(t, np.array(self.x), np.array(self.v), zeros),
+                QuinticSpline(t, np.array(self.r), np.array(self.dr), zeros))
+
+
 def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "backhand",
                     level: str = "normal", hit_center=None, hit_spread: float = 0.03) -> Motion:
     """Draw a session of ``n_strokes`` strokes with rests in between.
@@ -205,12 +243,7 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
     hit_spread : float
         Standard deviation of the hitting point per axis (m); clipped at ±2.5 σ.
     """
-    if style not in STYLES:
-        raise ValueError(f"style must be one of {sorted(STYLES)}, got {style!r}")
-    if level not in LEVELS:
-        raise ValueError(f"level must be one of {sorted(LEVELS)}, got {level!r}")
-    if n_strokes < 1:
-        raise ValueError("n_strokes must be at least 1")
+    _check_motion_arguments(n_strokes, style, level)
     S, L = STYLES[style], LEVELS[level]
     center = np.asarray(S["center"] if hit_center is None else hit_center, dtype=float)
     q_ref = _frame_quaternion(S["hit_y"], S["hit_z"])
@@ -221,20 +254,7 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
     def world_rot(deg, q):
         return quat.multiply(quat.exp(np.deg2rad(np.asarray(deg, float))), q)
 
-    ts, xs, vs, accs, rs, drs = [], [], [], [], [], []
-
-    def knot(t, x, v, r, dr):
-        ts.append(t), xs.append(x), vs.append(v), accs.append(np.zeros(3)), rs.append(r), drs.append(dr)
-
-    def rest(t0, t1, x0, r0):
-        tt, xx, rr = _rest_knots(rng, t0, t1, x0, r0)
-        all_t = np.concatenate([[t0], tt, [t1]])
-        all_x = np.vstack([x0, xx, x0])
-        all_r = np.vstack([r0, rr, r0])
-        for i in range(1, len(all_t) - 1):         # knot slope: half the central difference (rounder sway)
-            dt = all_t[i + 1] - all_t[i - 1]
-            knot(all_t[i], all_x[i], (all_x[i + 1] - all_x[i - 1]) / dt * 0.5,
-                 all_r[i], (all_r[i + 1] - all_r[i - 1]) / dt * 0.5)
+    knots = _Knots()
 
     def ready_pose():
         # the ready pose is the player's neutral stance for the hitting area, not for the next ball:
@@ -247,14 +267,14 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
     q_hits = quat.multiply(quat.exp(rng.normal(0, np.deg2rad(4.0), (n_strokes, 3))), q_ref)
     t = 0.0
     x_rest, r_rest = ready_pose()
-    knot(t, x_rest, np.zeros(3), r_rest, np.zeros(3))
+    knots.add(t, x_rest, np.zeros(3), r_rest, np.zeros(3))
     t_rest = rng.uniform(1.0, 1.5)
     strokes, hit_times = [], []
     for i in range(n_strokes):
-        rest(t, t + t_rest, x_rest, r_rest)
+        knots.rest(rng, t, t + t_rest, x_rest, r_rest)
         t += t_rest
         t_start = t
-        knot(t, x_rest, np.zeros(3), r_rest, np.zeros(3))
+        knots.add(t, x_rest, np.zeros(3), r_rest, np.zeros(3))
         hit, q_hit = hits[i], q_hits[i]
         # The player adapts the stroke to the ball: where it is met, relative to the centre of the
         # hitting area, sets the swing's size, speed and timing; what is left is the small
@@ -283,25 +303,23 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         lateral = np.cross(lateral, direction)
         lateral *= -(0.35 + 0.1 * a + rng.normal(0, 0.02)) / np.linalg.norm(lateral)
         t_back = t + (0.45 + 0.08 * a + rng.normal(0, 0.015)) * sc ** 0.25
-        knot(t_back, back, lateral, rot_ref(q_back), np.zeros(3))
+        knots.add(t_back, back, lateral, rot_ref(q_back), np.zeros(3))
         t_hit = t_back + h_f
-        knot(t_hit, hit, direction * speed, r_hit, dr_hit)
+        knots.add(t_hit, hit, direction * speed, r_hit, dr_hit)
         t_follow = t_hit + h_ft
         x_next, r_next = ready_pose()
         back_dir = (x_next - follow) / np.linalg.norm(x_next - follow)
-        knot(t_follow, follow, back_dir * (0.3 + 0.05 * a + rng.normal(0, 0.01)), rot_ref(q_follow), np.zeros(3))
+        knots.add(t_follow, follow, back_dir * (0.3 + 0.05 * a + rng.normal(0, 0.01)), rot_ref(q_follow), np.zeros(3))
         t_return = (0.65 + 0.1 * a + rng.normal(0, 0.02)) * sc ** 0.25
         t = t_follow + min(t_return, max(0.4, MAX_STROKE - (t_follow - t_start)))
-        knot(t, x_next, np.zeros(3), r_next, np.zeros(3))
+        knots.add(t, x_next, np.zeros(3), r_next, np.zeros(3))
         strokes.append((t_start, t))
         hit_times.append(t_hit)
         x_rest, r_rest = x_next, r_next
         t_rest = rng.uniform(*REST)
     t_rest = rng.uniform(1.0, 1.5)
-    rest(t, t + t_rest, x_rest, r_rest)
+    knots.rest(rng, t, t + t_rest, x_rest, r_rest)
     t += t_rest
-    knot(t, x_rest, np.zeros(3), r_rest, np.zeros(3))
-    ts = np.array(ts)
-    position = QuinticSpline(ts, np.array(xs), np.array(vs), np.array(accs))
-    rotation = QuinticSpline(ts, np.array(rs), np.array(drs), np.zeros((len(ts), 3)))
+    knots.add(t, x_rest, np.zeros(3), r_rest, np.zeros(3))
+    position, rotation = knots.splines()
     return Motion(position, rotation, q_ref, np.array(strokes), np.array(hit_times), hits, float(t))

@@ -100,6 +100,51 @@ def _blackouts(rng, strokes: np.ndarray, occlusion: float) -> list:
     return out
 
 
+def _check_arguments(rig, occlusion, spurious_rate, dropout_rate, pixel_noise, camera_offset) -> None:
+    """ValueError for arguments of :func:`simulate_session` out of range."""
+    if occlusion < 0 or not np.isfinite(occlusion):
+        raise ValueError("occlusion must be a non-negative number of seconds")
+    for name, value in (("spurious_rate", spurious_rate), ("dropout_rate", dropout_rate),
+                        ("pixel_noise", pixel_noise)):
+        if not (value >= 0 and np.isfinite(value)):
+            raise ValueError(f"{name} must be non-negative")
+    period = min((1.0 / c.rate_hz for c in rig.cameras), default=np.inf)
+    if not (camera_offset >= 0 and (len(rig.cameras) - 1) * camera_offset < period):
+        raise ValueError("camera_offset must be >= 0 and every camera's offset below one frame period")
+    if dropout_rate > 1:
+        raise ValueError("dropout_rate must be at most 1")
+
+
+def _imu_and_truth(motion, rig, rng, noise, bias) -> tuple:
+    """imu.csv and truth.csv frames at the IMU's regular sample instants, and the IMU's errors."""
+    spec = rig.imu
+    n_imu = int(np.floor(motion.duration * spec.rate_hz + 1e-9)) + 1
+    t_imu = np.arange(n_imu) / spec.rate_hz
+    block = np.empty((n_imu, 19))
+    for i in range(0, n_imu, _CHUNK):                # bounded memory for hour-long sessions
+        st = motion.state(t_imu[i:i + _CHUNK])
+        block[i:i + _CHUNK] = np.column_stack([st["p"], st["q"], st["v"], st["w"],
+                                               *_imu.ideal_imu(st, rig.paddle, rig.gravity)])
+    gyro, accel = block[:, 13:16], block[:, 16:19]
+    t_stamp, gyro, accel, errors = _imu.add_errors(rng, t_imu, gyro, accel, spec, noise=noise, bias=bias)
+    imu = pd.DataFrame(np.column_stack([t_stamp, gyro, accel]), columns=STREAM_COLUMNS["imu"])
+    truth = pd.DataFrame(np.column_stack([t_imu, block[:, 0:13]]), columns=TRUTH_COLUMNS)
+    return imu, truth, errors
+
+
+def _markers(motion, rig, rng_optics, rng_order, blackouts, camera_offset, pixel_noise, dropout_rate,
+             spurious_rate) -> pd.DataFrame:
+    """markers.csv: every camera's blobs (camera ``i`` triggered ``i · camera_offset`` s late)."""
+    times, blobs = [], []
+    for cam in rig.cameras:
+        tc = _optics.frame_times(cam, motion.duration, len(times) * float(camera_offset))
+        uv, visible = _optics.project_markers(motion.state(tc), rig.paddle, cam)
+        blobs.append(_optics.camera_blobs(rng_optics, cam, tc, uv, visible, pixel_noise, dropout_rate,
+                                          spurious_rate, blackouts))
+        times.append(tc)
+    return _optics.markers_frame(rng_order, rig.cameras, times, blobs)
+
+
 def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0, style: str = "backhand",
                      level: str = "normal", occlusion: float = 0.0,
                      spurious_rate: float = DEFAULT_SPURIOUS_RATE, dropout_rate: float = DEFAULT_DROPOUT_RATE,
@@ -151,17 +196,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     """
     if rig is None:
         rig = load_rig(STYLE_RIGS.get(style, DEFAULT_RIG))
-    if occlusion < 0 or not np.isfinite(occlusion):
-        raise ValueError("occlusion must be a non-negative number of seconds")
-    for name, value in (("spurious_rate", spurious_rate), ("dropout_rate", dropout_rate),
-                        ("pixel_noise", pixel_noise)):
-        if not (value >= 0 and np.isfinite(value)):
-            raise ValueError(f"{name} must be non-negative")
-    period = min((1.0 / c.rate_hz for c in rig.cameras), default=np.inf)
-    if not (camera_offset >= 0 and (len(rig.cameras) - 1) * camera_offset < period):
-        raise ValueError("camera_offset must be >= 0 and every camera's offset below one frame period")
-    if dropout_rate > 1:
-        raise ValueError("dropout_rate must be at most 1")
+    _check_arguments(rig, occlusion, spurious_rate, dropout_rate, pixel_noise, camera_offset)
     report = progress or (lambda done, total: None)
     seeds = np.random.SeedSequence(int(seed)).spawn(4)
     rng_motion, rng_imu, rng_optics, rng_order = (np.random.default_rng(s) for s in seeds)
@@ -169,22 +204,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     motion = _motion.generate_motion(rng_motion, int(n_strokes), style, level, hit_center)
     report(1, 4)
 
-    # IMU + truth at the regular sensor instants.
-    spec = rig.imu
-    n_imu = int(np.floor(motion.duration * spec.rate_hz + 1e-9)) + 1
-    t_imu = np.arange(n_imu) / spec.rate_hz
-    block = np.empty((n_imu, 19))
-    for i in range(0, n_imu, _CHUNK):                # bounded memory for hour-long sessions
-        st = motion.state(t_imu[i:i + _CHUNK])
-        block[i:i + _CHUNK] = np.column_stack([st["p"], st["q"], st["v"], st["w"],
-                                               *_imu.ideal_imu(st, rig.paddle, rig.gravity)])
-    state = {"p": block[:, 0:3], "q": block[:, 3:7], "v": block[:, 7:10], "w": block[:, 10:13]}
-    gyro, accel = block[:, 13:16], block[:, 16:19]
-    t_stamp, gyro, accel, errors = _imu.add_errors(rng_imu, t_imu, gyro, accel, spec,
-                                                       noise=noise, bias=imu_bias)
-    imu = pd.DataFrame(np.column_stack([t_stamp, gyro, accel]), columns=STREAM_COLUMNS["imu"])
-    truth = pd.DataFrame(np.column_stack([t_imu, state["p"], state["q"], state["v"], state["w"]]),
-                         columns=TRUTH_COLUMNS)
+    imu, truth, errors = _imu_and_truth(motion, rig, rng_imu, noise, imu_bias)
     strokes = pd.DataFrame({"stroke": np.arange(len(motion.strokes)),
                             "t_start": motion.strokes[:, 0], "t_end": motion.strokes[:, 1]})
     streams = {"imu": imu}
@@ -192,15 +212,9 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
 
     blackouts = _blackouts(rng_optics, motion.strokes, float(occlusion))
     if rig.cameras and len(rig.paddle.markers):
-        times, blobs = [], []
-        for cam in rig.cameras:
-            tc = _optics.frame_times(cam, motion.duration, len(times) * float(camera_offset))
-            uv, visible = _optics.project_markers(motion.state(tc), rig.paddle, cam)
-            blobs.append(_optics.camera_blobs(
-                rng_optics, cam, tc, uv, visible, pixel_noise if noise else 0.0,
-                dropout_rate if noise else 0.0, spurious_rate if noise else 0.0, blackouts))
-            times.append(tc)
-        streams["markers"] = _optics.markers_frame(rng_order, rig.cameras, times, blobs)
+        streams["markers"] = _markers(motion, rig, rng_optics, rng_order, blackouts, camera_offset,
+                                      pixel_noise if noise else 0.0, dropout_rate if noise else 0.0,
+                                      spurious_rate if noise else 0.0)
     streams["truth"] = truth
     streams["strokes"] = strokes
     report(3, 4)

@@ -1,0 +1,201 @@
+"""Validated CSV reading for the recording reader: one pandas pass with explicit dtypes, and the
+column checks that name the file, the 1-based data row (the header is row 0) and the field."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..base import InputError
+from ._jsonio import short_message
+
+QUATERNION_TOLERANCE = 1e-3
+"""Largest accepted ``| |q| - 1 |`` of a quaternion in poses.csv / truth.csv."""
+
+
+def _read_header(path: Path) -> list:
+    try:
+        header = pd.read_csv(path, nrows=0)
+    except pd.errors.EmptyDataError:
+        raise InputError("empty file (no header row)", file=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
+    except UnicodeDecodeError:
+        raise InputError("not a UTF-8 text CSV file", file=path) from None
+    except (pd.errors.ParserError, ValueError) as exc:
+        raise InputError(f"cannot read the header ({short_message(exc, 160)})", file=path) from None
+    return [str(c) for c in header.columns]
+
+
+CHUNK_ROWS = 1 << 18
+"""Rows parsed per chunk: the parser's working memory is bounded by one chunk."""
+
+
+def _count_lines(path: Path) -> int:
+    """Number of lines of a text file (a last line without a newline counts)."""
+    n, last = 0, b"\n"
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 24):
+            n += block.count(b"\n")
+            last = block[-1:]
+    return n + (last != b"\n")
+
+
+def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple = ()) -> pd.DataFrame:
+    """Parse the named ``columns`` of a CSV file once, as float64 (``categorical`` as category).
+
+    The file is parsed in chunks straight into one preallocated ``(n_columns, n_rows)`` float64
+    array that becomes the DataFrame's block without a copy, so the peak memory is the data plus
+    one chunk. Columns in ``separate`` (float64) and ``categorical`` get their own arrays (so
+    they can be replaced without copying the block). Extra columns are ignored. Empty cells,
+    ``NaN`` and ``NA`` become NaN (the stream checks decide where that is allowed). InputError
+    names the row and field of the first value that is not a number, a missing column, or a
+    malformed row.
+    """
+    header = _read_header(path)
+    for col in columns:
+        if col not in header:
+            found = ", ".join(header[:12]) + (", ..." if len(header) > 12 else "")
+            raise InputError(f"missing column (found: {found})", file=path, field=col)
+    dtypes = {c: ("category" if c in categorical else "float64") for c in columns}
+    block_cols = [c for c in columns if c not in categorical and c not in separate]
+    own_cols = [c for c in columns if c in separate]
+    try:
+        capacity = max(_count_lines(path) - 1, 0)
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
+    block = np.empty((len(block_cols), capacity))
+    own = {c: np.empty(capacity) for c in own_cols}
+    pieces = {c: [] for c in categorical}
+    n = 0
+    try:
+        reader = pd.read_csv(path, usecols=columns, dtype=dtypes, skip_blank_lines=False, engine="c",
+                             chunksize=CHUNK_ROWS)
+        for chunk in reader:
+            k = len(chunk)
+            if n + k > capacity:  # more rows than lines counted (e.g. '\r' line ends): grow
+                capacity = 2 * (n + k)
+                block = np.concatenate([block[:, :n], np.empty((len(block_cols), capacity - n))], axis=1)
+                own = {c: np.concatenate([a[:n], np.empty(capacity - n)]) for c, a in own.items()}
+            for j, c in enumerate(block_cols):
+                block[j, n:n + k] = chunk[c].to_numpy()
+            for c in own_cols:
+                own[c][n:n + k] = chunk[c].to_numpy()
+            for c in categorical:
+                pieces[c].append(chunk[c].array)
+            n += k
+    except pd.errors.ParserError as exc:
+        match = re.search(r"line (\d+)", str(exc))
+        row = int(match.group(1)) - 1 if match else None
+        raise InputError(f"malformed CSV row ({short_message(exc, 160)})", file=path, row=row) from None
+    except UnicodeDecodeError:
+        raise InputError("not a UTF-8 text CSV file", file=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
+    except (ValueError, TypeError, OverflowError) as exc:
+        del block, own, pieces
+        _locate_non_numeric(path, [c for c in columns if c not in categorical])
+        raise InputError(f"cannot be parsed ({short_message(exc, 160)})", file=path) from None
+    frame = pd.DataFrame(block[:, :n].T, columns=block_cols, copy=False)
+    for c in columns:
+        if c in own:
+            frame.insert(columns.index(c), c, own[c][:n])
+        elif c in pieces:
+            values = (pd.api.types.union_categoricals(pieces[c]) if pieces[c]
+                      else pd.Categorical([], categories=pd.Index([], dtype=object)))
+            frame.insert(columns.index(c), c, values)
+    return frame
+
+
+def _locate_non_numeric(path: Path, columns: list) -> None:
+    """Error path only: re-read ``columns`` as text and raise at the first non-numeric cell."""
+    text = pd.read_csv(path, usecols=columns, dtype=str, skip_blank_lines=False, engine="c")
+    best = None
+    for col in columns:
+        raw = text[col]
+        number = pd.to_numeric(raw, errors="coerce")
+        bad = np.flatnonzero(number.isna().to_numpy() & raw.notna().to_numpy())
+        if len(bad) and (best is None or bad[0] < best[0]):
+            best = (int(bad[0]), col, raw.iloc[bad[0]])
+    if best is not None:
+        i, col, value = best
+        raise InputError(f"not a number: {str(value)[:40]!r}", file=path, row=i + 1, field=col)
+
+
+# --------------------------------------------------------------------------------------------
+# checks shared by the streams (vectorised; rows reported 1-based)
+
+
+def first_true(mask: np.ndarray):
+    """Index of the first True of a bool array, or None (no index array is built)."""
+    if len(mask) == 0:
+        return None
+    i = int(np.argmax(mask))
+    return i if mask[i] else None
+
+
+def require_finite(frame: pd.DataFrame, path: Path, columns) -> None:
+    best = None
+    for col in columns:
+        i = first_true(~np.isfinite(frame[col].to_numpy()))
+        if i is not None and (best is None or i < best[0]):
+            best = (i, col)
+    if best is not None:
+        i, col = best
+        value = frame[col].iat[i]
+        what = "empty or NaN" if np.isnan(value) else f"{value} (must be finite)"
+        raise InputError(f"value is {what}", file=path, row=i + 1, field=col)
+
+
+def require_increasing(t: np.ndarray, path: Path, strict: bool = True) -> None:
+    """InputError unless ``t`` (s, shape (N,)) strictly increases (``strict``) or never decreases."""
+    if len(t) < 2:
+        return
+    d = np.diff(t)
+    i = first_true(d <= 0 if strict else d < 0)
+    if i is None:
+        return
+    kind = "duplicate timestamp" if d[i] == 0 else "time goes backwards"
+    raise InputError(f"{kind}: {float(t[i + 1])!r} after {float(t[i])!r}", file=path, row=i + 2, field="t")
+
+
+def require_integers(frame: pd.DataFrame, path: Path, col: str, low: int | None = None,
+                      high: int | None = None) -> None:
+    a = frame[col].to_numpy()
+    i = first_true(a != np.round(a))
+    if i is not None:
+        raise InputError(f"must be an integer, got {float(a[i])!r}", file=path, row=i + 1, field=col)
+    if low is not None and (i := first_true(a < low)) is not None:
+        raise InputError(f"must be >= {low}, got {int(a[i])}", file=path, row=i + 1, field=col)
+    if high is not None and (i := first_true(a >= high)) is not None:
+        raise InputError(f"must be < {high}, got {int(a[i])}", file=path, row=i + 1, field=col)
+
+
+def require_unit_quaternions(frame: pd.DataFrame, path: Path) -> None:
+    q = [frame[c].to_numpy() for c in ("qw", "qx", "qy", "qz")]
+    norm = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    i = first_true(np.abs(norm - 1.0) > QUATERNION_TOLERANCE)
+    if i is not None:
+        raise InputError(f"quaternion norm {norm[i]:.6g} is not 1 (tolerance {QUATERNION_TOLERANCE:g})",
+                         file=path, row=i + 1, field="qw,qx,qy,qz")
+
+
+def all_or_none_empty(frame: pd.DataFrame, path: Path, columns) -> np.ndarray:
+    """Bool mask of rows whose ``columns`` are all NaN; InputError where only some are, or inf."""
+    nan = [np.isnan(frame[c].to_numpy()) for c in columns]
+    empty = np.logical_and.reduce(nan)
+    some = np.logical_or.reduce(nan) & ~empty
+    if (i := first_true(some)) is not None:
+        col = next(c for c, m in zip(columns, nan, strict=True) if m[i])
+        raise InputError(f"{'/'.join(columns)} must be all given or all empty", file=path, row=i + 1, field=col)
+    for col in columns:
+        a = frame[col].to_numpy()
+        if (i := first_true(np.isinf(a))) is not None:
+            raise InputError(f"value is {a[i]} (must be finite)", file=path, row=i + 1, field=col)
+    return empty
+
+
+# --------------------------------------------------------------------------------------------
+# streams
