@@ -1,4 +1,5 @@
-"""Strapdown inertial navigation: the paper's Eqs. 1–4, vectorised.
+"""Strapdown inertial navigation: Lai & Tsay's Eqs. 1–4 ("Stroke motion learning for a
+humanoid robotic ping-pong player using a novel motion capture system"), vectorised.
 
 Gyro rates are integrated into orientation (Eq. 1) with a fourth-order Magnus (commutation-
 corrected rotation-vector) step per sample interval, the quaternion products are chained with a

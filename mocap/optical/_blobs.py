@@ -1,10 +1,11 @@
 """IR blob detection on camera frames.
 
-The multi-threshold segmentation of seed 001 adapted to active IR markers: an intensity threshold
+The multi-threshold segmentation of Li et al. (2012, "Ping-pong robotics with high-speed vision
+system") adapted to active IR markers: an intensity threshold
 (fixed, or adaptive from the background level), connected components
 (``cv2.connectedComponentsWithStats``), filters on area, radius and roundness
 (``roundness = area / (π r²)``, ``r`` the enclosing radius), and the intensity-weighted sub-pixel
-centroid of each accepted component (weights ``I − threshold``). :class:`BlobTracker` adds 001's
+centroid of each accepted component (weights ``I − threshold``). :class:`BlobTracker` adds their
 dynamic search window: once markers are found, the next frame is searched only in windows around
 their predicted positions (previous position + frame-to-frame motion), falling back to the full
 frame whenever a window loses its marker.
@@ -180,7 +181,7 @@ def detect_blobs(image: np.ndarray, threshold="adaptive", **kwargs) -> Blobs:
 
 
 class BlobTracker:
-    """Blob detection over a camera's frame sequence with seed 001's dynamic search window.
+    """Blob detection over a camera's frame sequence with Li et al.'s (2012) dynamic search window.
 
     Parameters
     ----------
@@ -266,7 +267,7 @@ class BlobTracker:
             parts = [found.select(~cut)]
             blobs = _dedupe(Blobs.concat(parts))
             if lost:
-                full = True       # 001: lost in the window → search the whole frame (this frame)
+                full = True       # Li et al.: lost in the window → search the whole frame (this frame)
         if full:
             self._thr = self.detector.threshold_for(image)
             blobs = self.detector.detect(image, self._thr)

@@ -18,7 +18,8 @@ Table convention (see :func:`mocap.optical.board_on_table`): the board lies face
 axis (the ``COLS`` direction) along the table's x axis (towards the opponent) and its first inner
 corner at ``board_origin`` (table frame, m). A chessboard's corner order has a 180° ambiguity; it is
 resolved by requiring the cameras to be on the player's side of the board (camera centre at smaller
-table x than the board), as in the paper's rig.
+table x than the board), as in Lai & Tsay's rig ("Stroke motion learning for a humanoid robotic
+ping-pong player using a novel motion capture system").
 """
 from __future__ import annotations
 

@@ -85,6 +85,19 @@ def _prefix_compose(rel: np.ndarray, comp: np.ndarray) -> np.ndarray:
     return S
 
 
+@dataclass
+class _Slots:
+    """Per-frame candidate slots (F frames, P slots): candidate index ``table`` (F, P; -1 empty),
+    positions ``X`` (F, P, 3), blob indices ``views`` (F, P, C), pair distances ``D`` (F, P, P) and
+    ``conflict`` (F, P, P): the two share a blob."""
+
+    table: np.ndarray
+    X: np.ndarray
+    views: np.ndarray
+    D: np.ndarray
+    conflict: np.ndarray
+
+
 class MarkerLabeller:
     """Label candidate 3-D points as paddle markers.
 
@@ -125,6 +138,42 @@ class MarkerLabeller:
         self.cone_margin = cone_margin
         self.cone_penalty = cone_penalty
 
+    def _slots(self, frame, X, views, n_frames, rms, model_distances, M) -> "_Slots":
+        """Candidates padded into per-frame slots, pruned to those with ``M - 1`` partners at some
+        inter-marker distance that share no blob with them."""
+        F = n_frames
+        X = np.asarray(X, dtype=float)
+        views = np.asarray(views, dtype=int).reshape(len(X), -1)
+        table = pad_by_frame(frame, F, rms)                              # (F,P)
+        P = table.shape[1]
+        valid = table >= 0
+        idx = np.where(valid, table, 0)
+        Xp = np.where(valid[..., None], X[idx] if len(X) else np.zeros((F, P, 3)), np.nan)
+        Vp = np.where(valid[..., None], views[idx] if len(X) else -np.ones((F, P, views.shape[1]), int), -1)
+        D = _pair_distances(Xp)                                          # (F,P,P)
+        conflict = np.zeros(D.shape, dtype=bool)                         # (F,P,P) share a blob
+        for c in range(Vp.shape[-1]):
+            v = Vp[..., c]
+            conflict |= (v[:, :, None] == v[:, None]) & (v[:, :, None] >= 0)
+        compat = np.zeros(D.shape, dtype=bool)
+        for dm in model_distances:
+            compat |= np.abs(D - dm) <= self.gate
+        compat &= ~conflict
+        keep = valid & (compat.sum(-1) >= M - 1)
+        if not keep.all():
+            order = np.argsort(~keep, axis=1, kind="stable")
+            P = max(int(keep.sum(1).max(initial=0)), 1)
+            order = order[:, :P]
+            sel = np.take_along_axis(keep, order, 1)
+            table = np.where(sel, np.take_along_axis(table, order, 1), -1)
+            valid = table >= 0
+            Xp = np.where(valid[..., None], np.take_along_axis(Xp, order[..., None], 1), np.nan)
+            Vp = np.where(valid[..., None], np.take_along_axis(Vp, order[..., None], 1), -1)
+            D = np.take_along_axis(np.take_along_axis(D, order[:, :, None], 1), order[:, None, :], 2)
+            D = np.where(valid[:, :, None] & valid[:, None], D, np.nan)
+            conflict = np.take_along_axis(np.take_along_axis(conflict, order[:, :, None], 1), order[:, None, :], 2)
+        return _Slots(table, Xp, Vp, D, conflict)
+
     def label(self, frame: np.ndarray, X: np.ndarray, views: np.ndarray, n_frames: int,
               rms: np.ndarray | None = None) -> Labels:
         """Label candidates.
@@ -151,39 +200,11 @@ class MarkerLabeller:
             raise InputError(f"labelling unlabelled blobs supports at most {MAX_MARKERS} markers, the paddle has {M}",
                              field="paddle.markers")
         F = n_frames
-        X = np.asarray(X, dtype=float)
-        views = np.asarray(views, dtype=int).reshape(len(X), -1)
-        table = pad_by_frame(frame, F, rms)                              # (F,P)
-        P = table.shape[1]
-        valid = table >= 0
-        idx = np.where(valid, table, 0)
-        Xp = np.where(valid[..., None], X[idx] if len(X) else np.zeros((F, P, 3)), np.nan)
-        Vp = np.where(valid[..., None], views[idx] if len(X) else -np.ones((F, P, views.shape[1]), int), -1)
-        D = _pair_distances(Xp)                                          # (F,P,P)
-        conflict = np.zeros(D.shape, dtype=bool)                         # (F,P,P) share a blob
-        for c in range(Vp.shape[-1]):
-            v = Vp[..., c]
-            conflict |= (v[:, :, None] == v[:, None]) & (v[:, :, None] >= 0)
-        Dm = np.linalg.norm(model[:, None] - model[None], axis=-1)
+        Dm = np.linalg.norm(model[:, None] - model[None], axis=-1)      # model inter-marker distances
         iu, ju = np.triu_indices(M, 1)
-        # Prune: a marker candidate needs M-1 partners at some inter-marker distance (no shared blob).
-        compat = np.zeros(D.shape, dtype=bool)
-        for dm in Dm[iu, ju]:
-            compat |= np.abs(D - dm) <= self.gate
-        compat &= ~conflict
-        keep = valid & (compat.sum(-1) >= M - 1)
-        if not keep.all():
-            order = np.argsort(~keep, axis=1, kind="stable")
-            P = max(int(keep.sum(1).max(initial=0)), 1)
-            order = order[:, :P]
-            sel = np.take_along_axis(keep, order, 1)
-            table = np.where(sel, np.take_along_axis(table, order, 1), -1)
-            valid = table >= 0
-            Xp = np.where(valid[..., None], np.take_along_axis(Xp, order[..., None], 1), np.nan)
-            Vp = np.where(valid[..., None], np.take_along_axis(Vp, order[..., None], 1), -1)
-            D = np.take_along_axis(np.take_along_axis(D, order[:, :, None], 1), order[:, None, :], 2)
-            D = np.where(valid[:, :, None] & valid[:, None], D, np.nan)
-            conflict = np.take_along_axis(np.take_along_axis(conflict, order[:, :, None], 1), order[:, None, :], 2)
+        slots = self._slots(frame, X, views, F, rms, Dm[iu, ju], M)
+        table, Xp, Vp, D, conflict = slots.table, slots.X, slots.views, slots.D, slots.conflict
+        P = table.shape[1]
         out = Labels(np.full((F, M, 3), np.nan), np.full((F, M), -1, int), np.full(F, np.nan), np.full(F, -1, int))
         if P < M or F == 0:
             return out

@@ -186,6 +186,25 @@ def _cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
     return out
 
 
+def _fill_jacobian(J, px, py, scale, Rrow, rm) -> None:
+    """Weighted reprojection Jacobian ``J (6, 2, C, M, n)`` w.r.t. ``[δp, δθ]``, in place.
+
+    ``px, py`` (C, M, n) normalised projections, ``scale`` (C, M, n) weight / depth, ``Rrow`` the
+    cameras' rotation rows (3, 3, C, 1, 1), ``rm`` (3, M, n) the rotated markers (world frame).
+    """
+    # d proj / d X = (R_c rows 0/1 − proj · R_c row 2) / z, weighted
+    for k, p in ((0, px), (1, py)):
+        Jk = J[:3, k]                                                        # (3,C,M,n)
+        np.multiply(p, Rrow[2], out=Jk)
+        np.subtract(Rrow[k], Jk, out=Jk)
+        Jk *= scale
+    # d X / d[δp, δθ] = [I, -[rm]×];  a ᵀ(-[r]×) = (r × a)ᵀ
+    a0, a1, a2 = J[0], J[1], J[2]
+    np.subtract(rm[1] * a2, rm[2] * a1, out=J[3])
+    np.subtract(rm[2] * a0, rm[0] * a2, out=J[4])
+    np.subtract(rm[0] * a1, rm[1] * a0, out=J[5])
+
+
 def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, cameras, xy: np.ndarray,
                              mask: np.ndarray, iterations: int = 3, damping: float = 1e-9):
     """Refine poses by Gauss–Newton on the reprojection error over all views (vectorised over frames).
@@ -265,18 +284,7 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
         ry = (py - oy) * wf
         if it == iterations:
             break
-        # d proj / d X = (R_c rows 0/1 − proj · R_c row 2) / z, weighted
-        s = inv * wf
-        for k, p in ((0, px), (1, py)):
-            Jk = J[:3, k]                                                        # (3,C,M,n)
-            np.multiply(p, Rrow[2], out=Jk)
-            np.subtract(Rrow[k], Jk, out=Jk)
-            Jk *= s
-        # d X / d[δp, δθ] = [I, -[rm]×];  a ᵀ(-[r]×) = (r × a)ᵀ
-        a0, a1, a2 = J[0], J[1], J[2]
-        np.subtract(rm[1] * a2, rm[2] * a1, out=J[3])
-        np.subtract(rm[2] * a0, rm[0] * a2, out=J[4])
-        np.subtract(rm[0] * a1, rm[1] * a0, out=J[5])
+        _fill_jacobian(J, px, py, inv * wf, Rrow, rm)
         Jn = np.ascontiguousarray(J.reshape(6, -1, n).transpose(2, 0, 1))      # (n,6,2CM)
         H = Jn @ np.swapaxes(Jn, 1, 2)
         r = np.stack([rx, ry])                                                   # (2,C,M,n)

@@ -8,7 +8,7 @@ frames where only one or two markers, or only one camera, saw the paddle.
 
 Frames of different cameras are grouped by time: rows within a quarter of the nominal frame period
 (``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times.
-Cameras are assumed synchronised, as in the paper's software-triggered rig: with staggered
+Cameras are assumed synchronised, as in Lai & Tsay's software-triggered rig: with staggered
 triggers the triangulation sees the paddle at different instants (``info`` reports
 ``max_camera_time_offset_s`` and ``mean_cameras_per_frame``); such rigs should go through the fusion
 filter's pixel observations rather than optical-only triangulation.
@@ -108,6 +108,15 @@ def _predict_from_neighbours(t, p, q, posed, frames):
     return pp, qp
 
 
+def _pixel_sigma(obs_blob, rms_px, full) -> float:
+    """Per-coordinate pixel noise (px) from the residuals of fully labelled frames: σ² = Σ|r|² / (2 n_obs − 6)."""
+    n_obs = (obs_blob >= 0).sum((1, 2)).astype(float)
+    est = rms_px ** 2 * n_obs / np.maximum(2 * n_obs - 6, 1)
+    use = full & (n_obs > 3) & np.isfinite(est)
+    sigma = float(np.sqrt(np.median(est[use]))) if use.any() else 0.25
+    return max(sigma, 0.05)
+
+
 class OpticalTracker:
     """markers.csv blobs → labelled markers, poses and pixel observations.
 
@@ -205,20 +214,7 @@ class OpticalTracker:
         ghosts = np.zeros(0, dtype=int)
         if self.refine:
             R, tt, H, rms_px = self._refine(R, tt, model, cams, xy, obs_blob, full)
-            # a ghost match that fits the distances but not the rigid body: its observations
-            # disagree with the fitted pose → drop that marker and leave the frame to the partial step
-            res = self._residuals(cams, uv, obs_blob, R, tt, model, np.flatnonzero(full))
-            bad_obs = res > self.outlier_px                                           # (n,C,M)
-            fi = np.flatnonzero(full)[bad_obs.any((1, 2))]
-            if len(fi):
-                badm = bad_obs[bad_obs.any((1, 2))].any(1)                            # (k,M)
-                ff, mm = np.nonzero(badm)
-                ff = fi[ff]
-                markers[ff, mm] = np.nan
-                obs_blob[ff, :, mm] = -1
-                ghosts = lab.candidate[ff, mm]
-                lab.candidate[ff, mm] = -1
-                full[fi] = False
+            ghosts = self._drop_ghosts(cams, uv, obs_blob, R, tt, model, full, markers, lab.candidate)
         p = np.where(full[:, None], tt, np.nan)
         q = np.full((F, 4), np.nan)
         if full.any():
@@ -252,14 +248,7 @@ class OpticalTracker:
         full_pose = posed
         f_, c_, m_ = np.nonzero(obs_blob >= 0)
         pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
-        sigma = self.pixel_sigma
-        if sigma is None:
-            # per-coordinate pixel noise from the residuals: σ² = Σ|r|² / (2 n_obs − 6)
-            n_obs = (obs_blob >= 0).sum((1, 2)).astype(float)
-            est = rms_px ** 2 * n_obs / np.maximum(2 * n_obs - 6, 1)
-            use = full & (n_obs > 3) & np.isfinite(est)
-            sigma = float(np.sqrt(np.median(est[use]))) if use.any() else 0.25
-            sigma = max(sigma, 0.05)
+        sigma = self.pixel_sigma if self.pixel_sigma is not None else _pixel_sigma(obs_blob, rms_px, full)
         cov = np.full((F, 6, 6), np.nan)
         if self.refine and full_pose.any():
             Hf = H[full_pose] + 1e-12 * np.eye(6)
@@ -271,6 +260,27 @@ class OpticalTracker:
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    def _drop_ghosts(self, cams, uv, obs_blob, R, tt, model, full, markers, candidate) -> np.ndarray:
+        """Drop ghost matches, in place; returns their candidate indices.
+
+        A ghost match fits the distances but not the rigid body: its observations disagree with the
+        fitted pose, so that marker is dropped and the frame left to the partial step.
+        """
+        res = self._residuals(cams, uv, obs_blob, R, tt, model, np.flatnonzero(full))
+        bad_obs = res > self.outlier_px                                           # (n,C,M)
+        fi = np.flatnonzero(full)[bad_obs.any((1, 2))]
+        if not len(fi):
+            return np.zeros(0, dtype=int)
+        badm = bad_obs[bad_obs.any((1, 2))].any(1)                                # (k,M)
+        ff, mm = np.nonzero(badm)
+        ff = fi[ff]
+        markers[ff, mm] = np.nan
+        obs_blob[ff, :, mm] = -1
+        ghosts = candidate[ff, mm]
+        candidate[ff, mm] = -1
+        full[fi] = False
+        return ghosts
 
     def _partial_step(self, frames, pp, qp, cams, model, uv, xy, cand, st):
         """Label and (if possible) pose the ``frames`` (F,) from predicted poses ``pp, qp``; updates ``st``.
