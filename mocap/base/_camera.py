@@ -8,6 +8,7 @@ pixels. This module is the only place the model is written down.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 
@@ -65,8 +66,6 @@ def undistort_pixels(K, dist, uv: np.ndarray) -> np.ndarray:
     ``cv2.undistortPoints`` for the start, then Newton steps on the analytic 2×2 Jacobian of
     :func:`distort` (:func:`polish_undistorted`). NaN passes through.
     """
-    import cv2   # heavy optional-at-import dependency: only the optical stages need it
-
     uv = np.asarray(uv, dtype=float)
     flat = uv.reshape(-1, 2)
     out = np.full(flat.shape, np.nan)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.spatial.transform import Slerp
 
 from . import rotations as quat
 from ._atomic import write_csv
@@ -88,7 +89,6 @@ class Trajectory:
         if len(self.t) == 1:
             q = np.repeat(self.q, len(t), axis=0)
         else:
-            from scipy.spatial.transform import Slerp
             q = quat.from_scipy(Slerp(self.t, quat.to_scipy(self.q))(tc))
         return Trajectory(t, lin(self.p), q, lin(self.v), lin(self.w))
 

@@ -22,6 +22,7 @@ imported rigid body is estimated from its first rest period (see :func:`body_fra
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +30,8 @@ import numpy as np
 import pandas as pd
 
 from ..base import InputError
-from ._rig import Paddle
+from ._recording import Recording
+from ._rig import Paddle, Rig
 
 UNITS = {"mm": 1e-3, "millimeter": 1e-3, "millimeters": 1e-3, "millimetre": 1e-3, "cm": 1e-2, "m": 1.0,
          "meter": 1.0, "meters": 1.0, "metre": 1.0}
@@ -96,9 +98,8 @@ def read_c3d(path: str | Path, rate: float | None = None) -> C3DPoints:
     InputError
         Unreadable file, no points, no usable rate, unknown units.
     """
-    import warnings
 
-    import c3d
+    import c3d   # optional dependency: only C3D import needs it
 
     path = Path(path)
     if not path.is_file():
@@ -256,8 +257,6 @@ def import_c3d(path: str | Path, markers, rate: float | None = None, rest_speed:
         Bad file (see :func:`read_c3d`), unknown or ambiguous labels, fewer than 3 markers, no rest
         period with all markers visible, degenerate marker geometry.
     """
-    from ._recording import Recording
-    from ._rig import Rig
 
     path = Path(path)
     names = [m.strip() for m in markers if m.strip()]

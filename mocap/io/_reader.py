@@ -19,6 +19,7 @@ import os
 import re
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 
@@ -133,8 +134,6 @@ def read_frame(rec: Recording, camera: str, index: int) -> np.ndarray:
     ndarray, shape (height, width), uint8
         The image, rows top → bottom (OpenCV pixel convention).
     """
-    import cv2
-
     if camera not in rec.frames:
         raise InputError(f"no raw frames for camera {camera!r}", file=_frames_folder(rec), field="camera")
     times = rec.frames[camera]

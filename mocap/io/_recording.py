@@ -79,7 +79,7 @@ class Recording:
 
     def read_frame(self, camera: str, index: int) -> np.ndarray:
         """Raw frame ``index`` of ``camera``, shape (height, width), uint8; InputError if bad."""
-        from ._reader import read_frame
+        from ._reader import read_frame          # the reader imports this module
         return read_frame(self, camera, index)
 
     def summary(self, gap_periods: float = 3.0) -> dict:
@@ -89,7 +89,7 @@ class Recording:
     @classmethod
     def load(cls, path: str | Path) -> "Recording":
         """Read and validate a v1 recording folder; raises InputError on bad input."""
-        from ._reader import read_recording
+        from ._reader import read_recording      # the reader imports this module
         return read_recording(path)
 
     def save(self, path: str | Path, overwrite: bool = False,

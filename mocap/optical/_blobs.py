@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ..base import InputError
+from ..io import read_frame
 
 
 @dataclass
@@ -322,7 +323,6 @@ def detect_recording(rec, tracker_factory=None, progress=None) -> pd.DataFrame:
     InputError
         No frames, frames of the wrong size or dtype, unreadable images.
     """
-    from ..io import read_frame
 
     if not rec.frames:
         raise InputError("recording has no raw frames (frames/<camera>/times.csv)", file=rec.path)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..base import atomic_path
 from ..base import InputError
@@ -175,7 +176,6 @@ def random_views(cameras, board: Chessboard, n: int, center, rng: np.random.Gene
 
     Returns a list of ``(R, t)``.
     """
-    from scipy.spatial.transform import Rotation
 
     center = np.asarray(center, dtype=float)
     mean_dir = np.mean([c.center - center for c in cameras], axis=0)
@@ -203,7 +203,6 @@ def close_views(camera, board: Chessboard, n: int, rng: np.random.Generator, dis
                 tilt_deg: float = 40.0, max_tries: int = 4000) -> list:
     """Board poses (board → world) close to one camera, filling much of its image at varied
     positions, depths and tilts (for intrinsics). Returns a list of ``(R, t)``."""
-    from scipy.spatial.transform import Rotation
 
     obj = board.object_points().astype(float)
     mid = obj.mean(0)

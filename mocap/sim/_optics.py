@@ -10,6 +10,7 @@ Blob order within a frame is random (blobs are unlabelled).
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pandas as pd
 
@@ -276,8 +277,6 @@ def render_chunk(rng: np.random.Generator, camera: Camera, streaks: list, gains:
     ``distractor_rate`` per frame a large bright disc (a lamp or a shiny object, radius 6–14 px,
     not a marker) is added. Values saturate at 255.
     """
-    import cv2
-
     F, H, W = len(streaks), camera.height, camera.width
     img = rng.standard_normal((F, H, W), dtype=np.float32)
     img *= read_noise

@@ -59,11 +59,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 
 from . import _imu, _motion, _optics
 from ..base import InputError
+from ..base import Trajectory, write_csv
 from ..io import DEFAULT_FILES, STREAM_COLUMNS, Recording
 from ..io import DATA_DIR, DEFAULT_RIG, Rig, load_rig
 from ..base import TRAJECTORY_COLUMNS as TRUTH_COLUMNS
@@ -321,10 +323,6 @@ def render_frames(rec: Recording, folder: str | Path, exposure: float = 0.002, s
     dict of str → DataFrame
         ``index, t`` per camera rendered (also set as ``rec.frames``).
     """
-    import cv2
-
-    from ..base import write_csv
-    from ..base import Trajectory
 
     markers = rec.markers
     if markers is None:
