@@ -4,13 +4,13 @@ Owns the synthetic strokes (paddle motion), the ideal and corrupted IMU, the cam
 raw frames, and the writing of a simulated recording (:func:`simulate`, :func:`simulate_session`,
 :func:`render_frames`). May import every other mocap sub-package, nothing outside mocap.
 """
-from ._motion import LEVELS, STYLES, Motion, generate_motion
+from ._motion import LEVELS, STYLES, Motion, PaddleMotion, generate_motion
 from ._imu import ImuErrors, add_errors, ideal_imu
 from ._optics import DROPOUT_RUN, burst_mask, camera_blobs, frame_times, project_markers
 from ._session import (DEFAULT_DROPOUT_RATE, DEFAULT_PIXEL_NOISE, DEFAULT_SPURIOUS_RATE, render_frames, simulate,
                        simulate_session)
 
-__all__ = ["LEVELS", "STYLES", "Motion", "generate_motion", "ImuErrors", "add_errors",
+__all__ = ["LEVELS", "STYLES", "Motion", "PaddleMotion", "generate_motion", "ImuErrors", "add_errors",
            "ideal_imu", "DROPOUT_RUN", "burst_mask", "camera_blobs", "frame_times", "project_markers",
            "DEFAULT_DROPOUT_RATE", "DEFAULT_PIXEL_NOISE", "DEFAULT_SPURIOUS_RATE", "render_frames", "simulate",
            "simulate_session"]

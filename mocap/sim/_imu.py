@@ -18,23 +18,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base import rotations as quat
-from ..io import ImuSpec, Paddle
+from ..io import ImuSpec
 
 ADC_BITS = 16
 """Output resolution: full scale ± range is ± 2**(ADC_BITS - 1) counts."""
 
 
-def ideal_imu(state: dict, paddle: Paddle, gravity: np.ndarray) -> tuple:
+def ideal_imu(state: dict, gravity, imu_position, imu_quaternion) -> tuple:
     """Noise-free gyro and accelerometer in the sensor frame.
 
     Parameters
     ----------
     state : dict
         :meth:`mocap.sim.Motion.state` output at the sample times (N samples).
-    paddle : Paddle
-        IMU mount (``imu_position`` paddle frame, ``imu_quaternion`` sensor → paddle).
     gravity : ndarray, shape (3,)
         World frame (m/s²).
+    imu_position : ndarray, shape (3,)
+        IMU origin, paddle frame (m).
+    imu_quaternion : ndarray, shape (4,)
+        Sensor → paddle rotation.
 
     Returns
     -------
@@ -44,11 +46,11 @@ def ideal_imu(state: dict, paddle: Paddle, gravity: np.ndarray) -> tuple:
         Specific force (m/s²), sensor frame.
     """
     q = state["q"]
-    r_w = quat.rotate(q, np.broadcast_to(paddle.imu_position, q[:, 1:].shape))
+    r_w = quat.rotate(q, np.broadcast_to(np.asarray(imu_position, float), q[:, 1:].shape))
     w, alpha = state["w"], state["alpha"]
     a_imu = state["a"] + np.cross(alpha, r_w) + np.cross(w, np.cross(w, r_w))
     f_body = quat.rotate_inverse(q, a_imu - np.asarray(gravity, float))
-    qs = np.broadcast_to(paddle.imu_quaternion, q.shape)
+    qs = np.broadcast_to(np.asarray(imu_quaternion, float), q.shape)
     return quat.rotate_inverse(qs, state["w_body"]), quat.rotate_inverse(qs, f_body)
 
 

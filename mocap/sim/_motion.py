@@ -25,8 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base import QuinticSpline
+from ..base import QuinticSpline, Trajectory
 from ..base import rotations as quat
+from ._imu import ideal_imu
 
 
 # Power series of c(u) = cos(√u / 2) and s(u) = sin(√u / 2) / √u, u = |r|²: entire functions, so
@@ -71,8 +72,36 @@ def exp_derivatives(r, dr, ddr):
     return e, de, dde
 
 
+class PaddleMotion:
+    """A paddle motion known in closed form: a subclass gives :meth:`state`; the true trajectory
+    and the exact IMU readings follow from it (the simulator's strokes, the tests' sinusoids)."""
+
+    def state(self, t) -> dict:
+        """Exact kinematic state at times ``t`` (s), shape (N,).
+
+        Returns
+        -------
+        dict of ndarray
+            ``p, v, a`` (N, 3): paddle-origin position (m), velocity (m/s), acceleration (m/s²),
+            world frame; ``q`` (N, 4) paddle → world; ``w_body``, ``alpha_body`` (N, 3): angular
+            velocity (rad/s) and angular acceleration (rad/s²) in the paddle frame; ``w``,
+            ``alpha`` (N, 3) the same in the world frame.
+        """
+        raise NotImplementedError
+
+    def truth(self, t) -> Trajectory:
+        """The true paddle trajectory at times ``t``."""
+        s = self.state(t)
+        return Trajectory(np.asarray(t, float), s["p"], s["q"], s["v"], s["w"])
+
+    def imu(self, t, gravity=(0.0, 0.0, -9.81), imu_position=(0, 0, 0), imu_quaternion=(1, 0, 0, 0)) -> tuple:
+        """Exact gyro (rad/s) and specific force (m/s²), sensor frame, each (N, 3), of an IMU at
+        ``imu_position`` (paddle frame) mounted with ``imu_quaternion`` (sensor → paddle)."""
+        return ideal_imu(self.state(t), np.asarray(gravity, float), imu_position, imu_quaternion)
+
+
 @dataclass
-class Motion:
+class Motion(PaddleMotion):
     """A simulated paddle motion (analytic).
 
     Attributes

@@ -126,7 +126,8 @@ def _imu_and_truth(motion, rig, rng, noise, bias) -> tuple:
     for i in range(0, n_imu, _CHUNK):                # bounded memory for hour-long sessions
         st = motion.state(t_imu[i:i + _CHUNK])
         block[i:i + _CHUNK] = np.column_stack([st["p"], st["q"], st["v"], st["w"],
-                                               *_imu.ideal_imu(st, rig.paddle, rig.gravity)])
+                                               *_imu.ideal_imu(st, rig.gravity, rig.paddle.imu_position,
+                                                               rig.paddle.imu_quaternion)])
     gyro, accel = block[:, 13:16], block[:, 16:19]
     t_stamp, gyro, accel, errors = _imu.add_errors(rng, t_imu, gyro, accel, spec, noise=noise, bias=bias)
     imu = pd.DataFrame(np.column_stack([t_stamp, gyro, accel]), columns=STREAM_COLUMNS["imu"])

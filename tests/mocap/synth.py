@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mocap.base import rotations as quat
-from mocap.base import Trajectory
+from mocap.sim import PaddleMotion
 
 
 @dataclass
-class Motion:
-    """Sinusoidal paddle motion.
+class SinusoidMotion(PaddleMotion):
+    """Sinusoidal paddle motion (a :class:`mocap.sim.PaddleMotion`: truth and IMU readings from its state).
 
     Attributes
     ----------
@@ -48,7 +48,7 @@ class Motion:
         return np.sum(a[None] * f[None] ** order * fn(arg), axis=1)  # (N, 3)
 
     def state(self, t: np.ndarray) -> dict:
-        """Exact kinematics at ``t`` (N,): p, v, a (N,3), R (N,3,3), w, dw (N,3) world frame."""
+        """Exact kinematics at ``t`` (N,): the keys of :meth:`mocap.sim.PaddleMotion.state`, and ``R`` (N, 3, 3)."""
         t = np.asarray(t, dtype=float)
         p = self.centre + self._sin(t, self.amp, self.freq, self.phase, 0)
         v = self._sin(t, self.amp, self.freq, self.phase, 1)
@@ -66,25 +66,13 @@ class Motion:
         dw = (d2[:, :1] * ez + d2[:, 1:2] * ey + d1[:, 1:2] * np.cross(w_z, ey)
               + d2[:, 2:3] * ex + d1[:, 2:3] * np.cross(w_zy, ex))
         R = rz @ ry @ rx @ self.r0
-        return {"p": p, "v": v, "a": a, "R": R, "w": w, "dw": dw}
-
-    def truth(self, t: np.ndarray) -> Trajectory:
-        s = self.state(t)
-        return Trajectory(t, s["p"], quat.make_continuous(quat.from_matrix(s["R"])), s["v"], s["w"])
-
-    def imu(self, t, gravity=(0.0, 0.0, -9.81), imu_position=(0, 0, 0), imu_quaternion=(1, 0, 0, 0)) -> tuple:
-        """Exact (gyro, accel) in the sensor frame, each (N, 3), at the lever arm."""
-        s = self.state(t)
-        r_w = np.einsum("nij,j->ni", s["R"], np.asarray(imu_position, float))
-        a_imu = s["a"] + np.cross(s["dw"], r_w) + np.cross(s["w"], np.cross(s["w"], r_w))
-        R_ws = s["R"] @ quat.to_matrix(np.asarray(imu_quaternion, float))
-        gyro = np.einsum("nji,nj->ni", R_ws, s["w"])
-        accel = np.einsum("nji,nj->ni", R_ws, a_imu - np.asarray(gravity, float))
-        return gyro, accel
+        body = lambda x: np.einsum("nji,nj->ni", R, x)         # world → paddle frame
+        return {"p": p, "v": v, "a": a, "R": R, "q": quat.make_continuous(quat.from_matrix(R)), "w": w, "alpha": dw,
+                "w_body": body(w), "alpha_body": body(dw)}
 
 
-class RestThenMove(Motion):
-    """:class:`Motion` multiplied by a smooth envelope: at rest for ``rest`` s, then moving."""
+class RestThenMove(SinusoidMotion):
+    """:class:`SinusoidMotion` multiplied by a smooth envelope: at rest for ``rest`` s, then moving."""
 
     def __init__(self, rest: float = 1.0, ramp: float = 0.5, **kw):
         super().__init__(**kw)
@@ -127,7 +115,7 @@ class SyntheticObservations:
     pose_cov: np.ndarray | None = None
 
 
-def observe(motion: Motion, t: np.ndarray, rig, pixel_sigma=0.0, pos_sigma=0.0, rot_sigma=0.0,
+def observe(motion: SinusoidMotion, t: np.ndarray, rig, pixel_sigma=0.0, pos_sigma=0.0, rot_sigma=0.0,
             marker_sigma=0.0, seed=0) -> SyntheticObservations:
     """Optical observations of ``motion`` at frame times ``t`` (F,) with Gaussian noise.
 

@@ -8,12 +8,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap.base import trajectory_errors
-from mocap.fusion import FusionResult, fuse
+from mocap.base import TRAJECTORY_COLUMNS as COLUMNS, Trajectory, trajectory_errors
+from mocap.fusion import FusionResult, estimate_mount, estimate_time_offset, fuse
+from mocap.io import Recording, load_rig
 from mocap.optical import optical_observations
-from mocap.io import Recording
 from mocap.sim import simulate_session
-from mocap.base import TRAJECTORY_COLUMNS as COLUMNS, Trajectory
+
+from .synth import SinusoidMotion, observe
 
 
 @pytest.fixture(scope="module")
@@ -168,10 +169,7 @@ def test_real_broad_trial_with_thinned_optical(shared_data):
 
 
 def test_time_offset_is_recovered_from_gyro_and_optical_rotations():
-    from .synth import Motion, observe
-    from mocap.fusion import estimate_time_offset
-    from mocap.io import load_rig
-    m = Motion()
+    m = SinusoidMotion()
     t_true = np.arange(0.0, 20.0, 1 / 400)
     gyro, _ = m.imu(t_true)
     obs = observe(m, np.arange(0.01, 20.0, 1 / 30), load_rig(), rot_sigma=np.deg2rad(0.05), seed=1)
@@ -196,12 +194,9 @@ def test_clipped_runs_are_bridged_closer_to_the_truth():
 
 
 def test_lever_arm_and_gyro_scale_are_recovered_from_closed_form_motion():
-    from mocap.fusion import estimate_mount
-    from .synth import Motion, observe
-    from mocap.io import load_rig
     rig = load_rig()
     pad = rig.paddle
-    m = Motion()
+    m = SinusoidMotion()
     rng = np.random.default_rng(3)
     t = np.arange(0.0, 30.0, 1 / 400)
     obs = observe(m, np.arange(0.004, 30.0, 1 / 60), rig, pos_sigma=2e-4, rot_sigma=np.deg2rad(0.03), seed=4)

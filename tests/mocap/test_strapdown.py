@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from mocap.base import rotations as quat
 from mocap import inertial as strapdown
-from .synth import Motion, RestThenMove
+from .synth import SinusoidMotion, RestThenMove
 
 LEVER = np.array([0.012, -0.025, -0.011])
 MOUNT = quat.normalize(np.array([0.00617, 0.70708, 0.70643, -0.03084]))
@@ -28,7 +28,7 @@ def _run(motion, rate=400.0, T=2.0, lever=LEVER, mount=MOUNT):
     return est, truth
 
 
-@pytest.mark.parametrize("motion", [Motion(), RestThenMove(rest=0.5, ramp=0.5)], ids=["sinusoids", "rest-then-move"])
+@pytest.mark.parametrize("motion", [SinusoidMotion(), RestThenMove(rest=0.5, ramp=0.5)], ids=["sinusoids", "rest-then-move"])
 def test_noise_free_imu_integrates_back_to_truth(motion):
     est, truth = _run(motion)
     assert np.abs(est.p - truth.p).max() <= 1e-6                        # issue target: 1e-6 m over 2 s
@@ -41,14 +41,14 @@ def test_fourth_order_convergence():
     # halving the step divides the error by ~16 (a 2nd-order scheme would give ~4)
     errs = []
     for rate in (100.0, 200.0):
-        est, truth = _run(Motion(), rate=rate)
+        est, truth = _run(SinusoidMotion(), rate=rate)
         errs.append(np.abs(est.p - truth.p).max())
     assert errs[0] / errs[1] > 10.0
 
 
 def test_backward_integration_recovers_the_start():
     t = np.arange(0.0, 2.0, 1 / 400)
-    m = Motion()
+    m = SinusoidMotion()
     truth = m.truth(t)
     gyro, accel = m.imu(t, G, LEVER, MOUNT)
     back = strapdown.integrate_backward(t, gyro, accel, truth.p[-1], truth.v[-1], truth.q[-1], gravity=G,
