@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mocap.io import Camera, look_at
+from mocap.optical import triangulate_dlt
 
 from .ball import DEFAULT_BALL, BallParams, Flight
 
@@ -51,21 +52,13 @@ def triangulate(cameras, uv: np.ndarray) -> np.ndarray:
     ndarray, shape (..., 3)
         Points, table frame (m).
     """
-    rows = []
-    for cam, pix in zip(cameras, uv):
-        P = cam.projection_matrix
-        rows.append(pix[..., 0:1] * P[2] - P[0])
-        rows.append(pix[..., 1:2] * P[2] - P[1])
-    A = np.stack(rows, axis=-2)                                  # (..., 2C, 4)
-    bad = ~np.isfinite(A).all(axis=(-1, -2))
-    A = np.where(bad[..., None, None], 0.0, A)
-    A = A / np.maximum(np.linalg.norm(A, axis=-1, keepdims=True), 1e-12)
-    _, _, vh = np.linalg.svd(A)
-    X = vh[..., -1, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p = X[..., :3] / X[..., 3:4]
-    p[bad] = np.nan
-    return p
+    uv = np.asarray(uv, dtype=float)
+    shape = uv.shape[1:-1]
+    xy = np.stack([cam.undistort(pix.reshape(-1, 2)) for cam, pix in zip(cameras, uv)], axis=1)   # (n, C, 2)
+    seen = np.isfinite(xy).all(-1)
+    p = triangulate_dlt(cameras, xy, seen, unit_rows=True)
+    p[~seen.all(1)] = np.nan
+    return p.reshape(shape + (3,))
 
 
 @dataclass

@@ -68,9 +68,7 @@ def _undistorted_grid(camera, supersample: int) -> np.ndarray:
         u = (np.arange(camera.width)[:, None] + off[None]).ravel()
         v = (np.arange(camera.height)[:, None] + off[None]).ravel()
         uu, vv = np.meshgrid(u, v)
-        pts = np.stack([uu.ravel(), vv.ravel()], 1).reshape(-1, 1, 2)
-        crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-9)
-        xy = cv2.undistortPoints(pts, camera.K, camera.dist, None, None, criteria=crit).reshape(uu.shape + (2,))
+        xy = camera.undistort(np.stack([uu, vv], -1))
         if len(_GRID_CACHE) >= 4:
             _GRID_CACHE.clear()
         _GRID_CACHE[key] = xy

@@ -56,7 +56,7 @@ def reprojection_error(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray)
     return np.where(mask, e, np.nan)
 
 
-def triangulate_dlt(cameras, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+def triangulate_dlt(cameras, xy: np.ndarray, mask: np.ndarray, unit_rows: bool = False) -> np.ndarray:
     """Linear N-view triangulation (homogeneous DLT), vectorised over points.
 
     Parameters
@@ -66,6 +66,9 @@ def triangulate_dlt(cameras, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
         Normalized image coordinates.
     mask : ndarray of bool, shape (N, C)
         Views to use (at least 2 per point, else NaN).
+    unit_rows : bool
+        Scale every row of the DLT system to unit length (equal weight per view and axis; the
+        same system as the pixel DLT with unit rows, whatever the focal lengths).
 
     Returns
     -------
@@ -83,6 +86,10 @@ def triangulate_dlt(cameras, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
         for k in (0, 1):
             xc = x[:, c, k]
             rows.append([(xc * P[c, 2, i] - P[c, k, i]) * mk for i in range(4)])
+    if unit_rows:
+        for r in rows:
+            norm = np.maximum(np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3]), 1e-12)
+            r[:] = [ri / norm for ri in r]
     # S = AᵀA (4×4, symmetric), entry by entry
     S = [[None] * 4 for _ in range(4)]
     for i in range(4):
