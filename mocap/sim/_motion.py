@@ -132,16 +132,7 @@ class Motion(PaddleMotion):
     duration: float
 
     def state(self, t) -> dict:
-        """Exact kinematic state at times ``t`` (s), shape (N,).
-
-        Returns
-        -------
-        dict of ndarray
-            ``p, v, a`` (N, 3): paddle-origin position (m), velocity (m/s), acceleration (m/s²),
-            world frame; ``q`` (N, 4) paddle → world; ``w_body``, ``alpha_body`` (N, 3): angular
-            velocity (rad/s) and angular acceleration (rad/s²) in the paddle frame; ``w``,
-            ``alpha`` (N, 3) the same in the world frame.
-        """
+        """Exact kinematic state at times ``t`` (s) from the splines (see :meth:`PaddleMotion.state`)."""
         p, v, a = self.position.evaluate(t, 2)
         r, dr, ddr = self.rotation.evaluate(t, 2)
         e, de, dde = exp_derivatives(r, dr, ddr)
