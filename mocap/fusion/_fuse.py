@@ -31,7 +31,7 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import blob_table, optical_observations, optical_trajectory
-from ._filter import ErrorStateKF
+from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
 from ._mount import estimate_mount
 from ._noise import estimate_measurement_noise, imu_noise
@@ -285,7 +285,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
                                                                     noise, length)
     stages["noise_calibration_s"] = time.process_time() - c0
     say(0.2)
-    blobs = _raw_blobs(rec, obs) if kind == "pixels" else None
+    blobs = _raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, lambda f: say(0.2 + 0.6 * f))
     stages.update(ekf.timing_)
     stages["smoother_s"] = done.smoother_s

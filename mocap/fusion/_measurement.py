@@ -111,6 +111,8 @@ class MeasurementModel:
     """Unit of the innovations (fusion.json ``innovations.unit``)."""
     noise_floor = ()
     """Smallest standard deviation per innovation component the noise estimation may return."""
+    uses_raw_blobs = False
+    """The model can label raw blobs itself (the filter is then given the recording's blob table)."""
 
     @classmethod
     def build(cls, obs, geometry, cameras, params, blobs=None) -> "MeasurementModel":

@@ -126,6 +126,7 @@ class PixelModel(MeasurementModel):
     block = 2
     unit = "px (u, v)"
     noise_floor = (0.02, 0.02)
+    uses_raw_blobs = True
 
     @classmethod
     def build(cls, obs, geometry, cameras, params, blobs=None):
