@@ -5,7 +5,7 @@ run), its linearisation at an epoch (innovation ``ν = z − h(x̂)`` and Jacobi
 ``[δp, δθ]``, the first six error-state columns), its noise and gate, and the record of its
 innovations. Kinds: ``pixels`` (:mod:`mocap.fusion._pixels`), ``markers3d``
 (:mod:`mocap.fusion._markers`), ``pose`` (:mod:`mocap.fusion._poses`). To add one, subclass
-:class:`MeasurementModel` and register it in :func:`mocap.fusion.measurement_model`.
+:class:`MeasurementModel` and register it in :data:`mocap.fusion.MODELS`.
 
 A point fixed on the paddle at ``s`` (sensor frame, relative to the IMU origin) is at
 ``x = p + R s`` in the world, so ``∂x/∂δp = I`` and ``∂x/∂δθ = −R [s]×``.

@@ -66,7 +66,7 @@ def matched_variance(nu, hph, floor, cap=25.0):
 def matched_noise(records, floor) -> np.ndarray | None:
     """Covariance matching of the measurement noise, per component (standard deviations).
 
-    ``records`` is a list of ``(nu, hph, settled)``, one per calibration window. Each window gives
+    ``records`` is a list of ``(nu, hph, settled)``, one per estimation window. Each window gives
     its own estimate; a window whose filter lost track (more than 10 % of its normalised
     innovations beyond the trimming cap) is dropped, and the median over the rest is returned.
     Everything the filter's process model leaves unexplained (IMU scale and alignment errors,
@@ -96,7 +96,7 @@ def busiest_windows(t, gyro, accel, obs, t_start, length, count) -> list:
     spread of gyro and accelerometer norms), each starting at an optical pose.
 
     Innovations are largest while the paddle moves (IMU scale, alignment and timing errors show
-    there), so calibrating on the busiest windows keeps the filter consistent throughout.
+    there), so estimating on the busiest windows keeps the filter consistent throughout.
     """
     ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & (obs.t >= t_start) & (obs.t <= t[-1])
     tp = obs.t[ok]

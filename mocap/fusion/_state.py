@@ -80,7 +80,7 @@ class ForwardPass:
     n_obs, n_gated : ndarray (E,) int
         Observation blocks offered and rejected by the gate at each epoch.
     innov : dict
-        Per-kind innovation records for statistics / noise calibration: ``kind``, and per
+        Per-kind innovation records for statistics / noise estimation: ``kind``, and per
         observation ``nu`` (innovation), ``hph`` (diagonal of ``H P Hᵀ``) and ``ok`` (accepted);
         see :meth:`mocap.fusion.MeasurementModel.innovations`. Empty without a measurement model.
     recoveries : int

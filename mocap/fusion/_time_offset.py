@@ -1,4 +1,4 @@
-"""Temporal calibration: the offset between the IMU clock and the optical clock.
+"""Time-offset estimation: the offset between the IMU clock and the optical clock.
 
 An IMU stamps each sample with some latency (internal filtering, transport), so its samples
 belong to slightly different instants than their time stamps on the common clock. The offset

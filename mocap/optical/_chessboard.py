@@ -1,6 +1,6 @@
-"""Chessboard calibration targets and their rendering through a rig's cameras.
+"""Chessboard targets for camera calibration, and their rendering through a rig's cameras.
 
-Used to test calibration end to end: :func:`render_view` draws a planar chessboard (anti-aliased by
+Used to test camera calibration end to end: :func:`render_view` draws a planar chessboard (anti-aliased by
 supersampling) as the distorted camera sees it; :func:`render_calibration_set` writes a complete
 image folder in the layout :func:`mocap.optical.calibrate_rig` reads.
 
