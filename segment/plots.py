@@ -15,7 +15,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator, NullLocator
 
-from mocap.trajectory import Trajectory
+from mocap.base import Trajectory
 
 from .detector import StoppingDetector
 from .features import SPEED_FEATURES

@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from mocap.atomic import write_bytes, write_text
-from mocap.recording import Recording
+from mocap.base import write_bytes, write_text
+from mocap.io import Recording
 
 log = logging.getLogger("strokelab")
 
@@ -253,7 +253,7 @@ _OPTICAL_CAPTION = {"markers": "IR blobs per camera frame", "markers3d": "labell
 
 
 def _fusion_section(page: _Page, out: Path, rec, metrics: list):
-    from mocap.trajectory import Trajectory
+    from mocap.base import Trajectory
 
     path = out / "trajectory.csv"
     if not path.is_file():
@@ -280,7 +280,7 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list):
         metrics.append(("Fusion diagnostics", "optical gaps", len(info.get("optical_gaps", []))))
     truth = curves.get("truth")
     if truth is not None:
-        from mocap.evaluation import trajectory_errors
+        from mocap.base import trajectory_errors
         for name, tr in curves.items():
             if name in ("truth", "inertial"):
                 continue
@@ -293,7 +293,7 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list):
 def _fusion_curves(rec, fused, mode: str) -> dict:
     """The estimates to compare: trajectory.csv under its mode's name, the others where the recording allows."""
     from mocap.plots import fusion_window
-    from mocap.trajectory import Trajectory
+    from mocap.base import Trajectory
 
     curves = {"fused" if mode == "fused" else mode: fused}
     if rec is None:
@@ -363,7 +363,7 @@ def _consistency_note(info: dict) -> str | None:
 
 def _inertial_window(rec, fused, window: tuple):
     """Inertial-only integration over ``window`` (s), started from the fused state at its start."""
-    from mocap.strapdown import integrate
+    from mocap.inertial import integrate
 
     imu = rec.imu
     part = imu[(imu["t"] >= window[0]) & (imu["t"] <= window[1])]

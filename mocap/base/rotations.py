@@ -1,0 +1,234 @@
+"""Rotations: vectorised unit-quaternion algebra and SO(3) matrices, the project's only such module.
+
+Convention (stated once for all of strokelab): quaternions are ``[w, x, y, z]`` arrays of unit
+norm that rotate body-frame vectors into the world frame, ``v_world = q ⊗ v_body ⊗ q*``.
+Every function broadcasts over leading axes: a ``(..., 4)`` array is a stack of quaternions and
+a ``(..., 3)`` array a stack of vectors. Conversions to and from other representations go
+through :mod:`scipy.spatial.transform` where speed does not matter (:func:`to_scipy`,
+:func:`from_scipy`).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def normalize(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions with ``w >= 0`` (the canonical hemisphere). Shape ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product ``p ⊗ q`` (apply ``q`` first, then ``p``). Shapes ``(..., 4)``."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack([
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    ], axis=-1)
+
+
+def conjugate(q: np.ndarray) -> np.ndarray:
+    """Conjugate (the inverse of a unit quaternion). Shape ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` (body frame, ``(..., 3)``) by ``q`` into the world frame."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    # t = 2 u × v;  v' = v + w t + u × t  (written out: np.cross is slow on small arrays)
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return np.stack([vx + w * tx + (y * tz - z * ty),
+                     vy + w * ty + (z * tx - x * tz),
+                     vz + w * tz + (x * ty - y * tx)], axis=-1)
+
+
+def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate world-frame vectors ``v`` into the body frame of ``q`` (``q* ⊗ v ⊗ q``)."""
+    return rotate(conjugate(q), v)
+
+
+def exp(rotvec: np.ndarray) -> np.ndarray:
+    """Quaternion of a rotation vector (axis × angle, rad). ``(..., 3)`` → ``(..., 4)``.
+
+    Uses the Taylor series below 1e-4 rad so that tiny increments stay exact to float precision.
+    """
+    rotvec = np.asarray(rotvec, dtype=float)
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    small = angle < 1e-4
+    safe = np.where(small, 1.0, angle)
+    sinc = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / safe)
+    return np.concatenate([np.cos(half), rotvec * sinc], axis=-1)
+
+
+def log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of unit quaternions, angle in ``[0, π]``. ``(..., 4)`` → ``(..., 3)``."""
+    q = normalize(q)
+    w = np.clip(q[..., :1], -1.0, 1.0)
+    u = q[..., 1:]
+    s = np.linalg.norm(u, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, w)
+    small = s < 1e-8
+    scale = np.where(small, 2.0 / np.where(w == 0, 1.0, w), angle / np.where(small, 1.0, s))
+    return u * scale
+
+
+def angle_between(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad, in ``[0, π]``) of ``p* ⊗ q``. Shapes ``(..., 4)`` → ``(...)``."""
+    d = np.abs(np.sum(normalize(p) * normalize(q), axis=-1))
+    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` (body → world) of quaternions ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+
+
+def from_matrix(m: np.ndarray) -> np.ndarray:
+    """Quaternions ``(..., 4)`` of rotation matrices ``(..., 3, 3)`` (via scipy)."""
+    m = np.asarray(m, dtype=float)
+    flat = m.reshape(-1, 3, 3)
+    q = from_scipy(Rotation.from_matrix(flat))
+    return q.reshape(m.shape[:-2] + (4,))
+
+
+def to_scipy(q: np.ndarray) -> Rotation:
+    """A scipy ``Rotation`` from ``[w, x, y, z]`` quaternions."""
+    q = np.asarray(q, dtype=float)
+    return Rotation.from_quat(q[..., [1, 2, 3, 0]])
+
+
+def from_scipy(rotation: Rotation) -> np.ndarray:
+    """``[w, x, y, z]`` quaternions (``w >= 0``) from a scipy ``Rotation``."""
+    xyzw = rotation.as_quat()
+    return normalize(xyzw[..., [3, 0, 1, 2]])
+
+
+def make_continuous(q: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 so consecutive quaternions lie in the same hemisphere. ``(N, 4)``."""
+    q = np.array(q, dtype=float)
+    if len(q) < 2:
+        return q
+    flips = np.sum(q[1:] * q[:-1], axis=-1) < 0
+    sign = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)])
+    return q * sign[:, None]
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Skew-symmetric cross-product matrices ``[v×]`` ``(..., 3, 3)`` of vectors ``(..., 3)``."""
+    v = np.asarray(v, dtype=float)
+    x, y, z = np.moveaxis(v, -1, 0)
+    o = np.zeros_like(x)
+    return np.stack([
+        np.stack([o, -z, y], axis=-1),
+        np.stack([z, o, -x], axis=-1),
+        np.stack([-y, x, o], axis=-1),
+    ], axis=-2)
+
+
+# ---------------------------------------------------------------- rotation matrices (SO(3))
+def log_matrix(M: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of one rotation matrix ``M`` (3, 3): the SO(3) logarithm.
+
+    Closed form from the trace and the antisymmetric part; near π it falls back to the quaternion
+    route (:func:`log` of :func:`from_matrix`), which stays accurate there.
+    """
+    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+    w = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    s = math.sqrt(float(w @ w))
+    a = math.atan2(s, max(min(c, 1.0), -1.0))
+    if s < 1e-9:
+        return w
+    if a > 3.0:  # near π: fall back to the robust conversion
+        return log(from_matrix(M))
+    return w * (a / s)
+
+
+def exp_small(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a small rotation vector ``phi`` (3,), second-order series
+    ``I + [φ]× + ½ [φ]×²`` (not orthonormal to third order: callers re-orthonormalise)."""
+    K = skew(phi)
+    return np.eye(3) + K + 0.5 * (K @ K)
+
+
+def orthonormalize(R: np.ndarray) -> np.ndarray:
+    """One Newton step of ``R ← R (3 I − RᵀR) / 2`` towards the nearest rotation (3, 3)."""
+    return R @ (1.5 * np.eye(3) - 0.5 * (R.T @ R))
+
+
+def exp_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` of rotation vectors ``(..., 3)`` (rad): Rodrigues' formula via :func:`exp`."""
+    return to_matrix(exp(rotvec))
+
+
+def rx(a) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` about x by angles ``a (...)`` (rad)."""
+    c, s = np.cos(a), np.sin(a)
+    o, i = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([i, o, o], -1), np.stack([o, c, -s], -1), np.stack([o, s, c], -1)], -2)
+
+
+def ry(a) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` about y by angles ``a (...)`` (rad)."""
+    c, s = np.cos(a), np.sin(a)
+    o, i = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([c, o, s], -1), np.stack([o, i, o], -1), np.stack([-s, o, c], -1)], -2)
+
+
+def rz(a) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` about z by angles ``a (...)`` (rad)."""
+    c, s = np.cos(a), np.sin(a)
+    o, i = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([c, -s, o], -1), np.stack([s, c, o], -1), np.stack([o, o, i], -1)], -2)
+
+
+def rpy_matrix(rpy) -> np.ndarray:
+    """Fixed-axis roll-pitch-yaw (URDF ``rpy``, rad) → rotation matrix ``Rz(y) Ry(p) Rx(r)``, shape (3, 3)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Minimal rotation quaternion (4,) taking the direction of vector ``a`` (3,) onto that of ``b``."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis)
+    angle = np.arctan2(s, np.dot(a, b))
+    return exp(axis / s * angle) if s > 1e-12 else np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of ``(..., 3)`` arrays, broadcast (``np.cross`` is ~10× slower on small arrays)."""
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out

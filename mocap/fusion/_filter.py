@@ -1,0 +1,347 @@
+"""Error-state (indirect, complementary) Kalman filter fusing the paddle IMU with optical data.
+
+State and error state: :mod:`mocap.fusion._state` (Solà 2017, "Quaternion kinematics for the
+error-state Kalman filter"; Roetenberg et al. 2007). Propagation covers every IMU sample: the
+samples between two epochs (optical frames, plus virtual epochs in long gaps) are preintegrated
+for all intervals at once (:mod:`mocap.fusion._propagation`), so the Python loop runs at the epoch
+rate (60–120 Hz) rather than the IMU rate. Updates come from one measurement model per kind —
+``pixels`` (:mod:`mocap.fusion._pixels`), ``markers3d`` (:mod:`mocap.fusion._markers`), ``pose``
+(:mod:`mocap.fusion._poses`) — each gated per observation block (:mod:`mocap.fusion._update`).
+
+All use the IMU lever arm and mount. Clipped IMU samples (at the sensor range) get inflated noise.
+The first frame after a long optical gap is not gated (``gap_ungated_s``); a restart after frames
+were rejected for too long is recorded as that epoch's correction, so the smoother sees it.
+
+filterpy: the update is the textbook one of ``filterpy.kalman.KalmanFilter.update``; we go around
+it because (a) the error state is reset into the nominal state after every update, which
+filterpy's classes do not model, (b) H touches only 6 of 15 columns, which we exploit, and (c)
+filterpy's per-call overhead (attribute bookkeeping, copies, ``inv``) would dominate at 60–120
+updates per second of recording. ``tests/mocap/test_eskf.py`` checks our update against filterpy's.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..base import rotations as quat
+from ..base import solve_spd
+from ..inertial import build_grid, preintegrate, reconstruct_clipped
+from ._markers import MarkerModel
+from ._measurement import MeasurementModel, PaddleInSensorFrame
+from ._pixels import PixelModel
+from ._poses import PoseModel
+from ._propagation import Propagation
+from ._state import IBA, IBG, IP, IT, IV, N_ERROR, ForwardPass, InitialState, NominalState
+from ._update import UpdateResult, kalman_update
+
+_REOPEN = np.zeros(N_ERROR)
+_REOPEN[IP] = 0.05**2
+_REOPEN[IT] = np.deg2rad(10.0) ** 2
+_REOPEN[IV] = 1.0**2
+"""Variances added to P when the filter reopens its covariance (5 cm, 10°, 1 m/s)."""
+
+
+MODELS = {model.kind: model for model in (PixelModel, MarkerModel, PoseModel)}
+"""The measurement model class of each kind (a new model registers here)."""
+KINDS = tuple(MODELS)
+
+
+def measurement_model(kind, obs, paddle, cameras, params, blobs=None) -> MeasurementModel | None:
+    """The measurement model of ``kind`` for observations ``obs`` (None if either is None).
+
+    ``params`` is the :class:`ErrorStateKF` (noise and gate settings).
+    """
+    if obs is None or kind is None:
+        return None
+    if kind not in MODELS:
+        raise ValueError(f"unknown measurement kind {kind!r}")
+    return MODELS[kind].build(obs, PaddleInSensorFrame.of(paddle), cameras, params, blobs)
+
+
+@dataclass
+class _Loop:
+    """The filter loop's running state."""
+
+    x: NominalState
+    P: np.ndarray
+    t_last_update: float
+    rejected_run: int = 0
+    recoveries: int = 0
+    associated: int = 0
+
+
+class _Trace:
+    """Per-epoch storage of the forward pass (E epochs)."""
+
+    def __init__(self, n_epochs):
+        E, C = n_epochs, n_epochs - 1
+        self.p, self.v, self.bg, self.ba = (np.empty((E, 3)) for _ in range(4))
+        self.R = np.empty((E, 3, 3))
+        self.dx = np.zeros((E, N_ERROR))
+        self.gain = np.empty((max(C, 0), N_ERROR, N_ERROR), np.float32)
+        self.P_diag = np.empty((E, N_ERROR), np.float32)
+        self.P_pose = np.empty((E, 6, 6), np.float32)
+        self.nis = np.zeros(E)
+        self.dof = np.zeros(E, np.int64)
+        self.n_obs = np.zeros(E, np.int64)
+        self.n_gated = np.zeros(E, np.int64)
+
+    def store(self, k, x, P):
+        self.p[k], self.v[k], self.R[k], self.bg[k], self.ba[k] = x.p, x.v, x.R, x.bg, x.ba
+        self.P_diag[k] = P.diagonal()
+        self.P_pose[k] = P[0:6, 0:6]
+
+    def result(self, grid, innov, loop) -> ForwardPass:
+        return ForwardPass(grid, grid.t[grid.epochs], self.p, self.v, self.R, self.bg, self.ba, self.dx,
+                           self.gain, self.P_diag, self.P_pose, self.nis, self.dof, self.n_obs, self.n_gated,
+                           innov, loop.recoveries, loop.associated)
+
+
+@dataclass
+class ErrorStateKF:
+    """Error-state Kalman filter for the paddle (parameters here, results from :meth:`run`).
+
+    Parameters
+    ----------
+    gyro_noise, accel_noise : float
+        White-noise densities (rad/s/√Hz, m/s²/√Hz).
+    gyro_walk, accel_walk : float
+        Bias random-walk densities (rad/s²/√Hz, m/s³/√Hz).
+    gyro_range, accel_range : float or None
+        Sensor full-scale ranges (rad/s, m/s²); readings within ``clip_margin`` of them are clipped.
+    clip_sigma : float
+        Smallest standard deviation of a clipped reading's error after bridging (see
+        :func:`mocap.inertial.reconstruct_clipped`), as a fraction of the range.
+    pixel_sigma : float
+        Pixel noise (px).
+    marker_sigma : ndarray (3,) or float
+        Triangulated-marker noise per world axis (m).
+    pose_sigma : ndarray (6,)
+        Optical pose noise: position and rotation (``R_meas = Exp(δθ) R``) per world axis (m, rad).
+    gate_prob : float
+        Mahalanobis gate probability (chi-square quantile).
+    recover_after : int
+        Consecutive frames with every observation gated after which the covariance is reopened.
+    max_steps : int
+        Longest interval between epochs, in IMU samples.
+    scale_sigma : float
+        Unmodelled scale-factor / misalignment error of both sensors, as a fraction of the
+        reading (0.5 %: typical MEMS scale-factor accuracy); enters as extra white noise
+        proportional to |ω| and |f|.
+    gap_ungated_s : float
+        After this long (s) without an accepted optical update, the next frame is not gated
+        (0 = always gate). Through a gap the prediction's covariance is only as good as the IMU
+        error model, and unmodelled scale-factor, misalignment or lever-arm errors accumulate
+        there; gating the first frames after it and then reopening the covariance would restart
+        the filter, and the smoother could not carry the correction back into the gap. Accepted,
+        the update goes through the ordinary gain chain, so the smoothed gap ends where the
+        optical data resume.
+
+    Attributes
+    ----------
+    timing_ : dict
+        CPU seconds of the last :meth:`run`: ``preintegration_s``, ``filter_loop_s``.
+    """
+
+    gyro_noise: float = 8.7e-5
+    accel_noise: float = 1.2e-3
+    gyro_walk: float = 3.5e-5
+    accel_walk: float = 5e-4
+    gyro_range: float | None = None
+    accel_range: float | None = None
+    clip_margin: float = 0.995
+    clip_sigma: float = 0.05
+    pixel_sigma: float = 0.5
+    marker_sigma: object = 1e-3
+    pose_sigma: object = (1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3)
+    gate_prob: float = 0.9995
+    recover_after: int = 6
+    max_steps: int = 12
+    scale_sigma: float = 0.005
+    gap_ungated_s: float = 0.5
+    timing_: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    # ------------------------------------------------------------------ IMU noise
+    def clipped(self, gyro, accel) -> tuple:
+        """Boolean masks (N,) of gyro / accelerometer samples at the sensor range."""
+        g = np.zeros(len(gyro), bool)
+        a = np.zeros(len(accel), bool)
+        if self.gyro_range:
+            g = (np.abs(gyro) >= self.clip_margin * self.gyro_range).any(axis=1)
+        if self.accel_range:
+            a = (np.abs(accel) >= self.clip_margin * self.accel_range).any(axis=1)
+        return g, a
+
+    def step_noise(self, grid, sigma_g, sigma_a) -> tuple:
+        """Per-step white-noise PSDs (N-1,) of gyro and accelerometer.
+
+        ``sigma_g``, ``sigma_a`` (N,) are the extra standard deviations of clipped readings (rad/s,
+        m/s²); over a step of length ``h`` a reading error ``σ`` is a PSD of ``σ² h``.
+        """
+        h = np.diff(grid.t)
+        sg = np.maximum(sigma_g[:-1], sigma_g[1:])
+        sa = np.maximum(sigma_a[:-1], sigma_a[1:])
+        return self.gyro_noise**2 + sg**2 * h, self.accel_noise**2 + sa**2 * h
+
+    def _preintegrated(self, t_imu, gyro, accel, t_frames, init):
+        """The epoch grid and the preintegrated deltas (with Jacobians) between its epochs."""
+        # clipped samples: bridged, and their remaining error becomes extra sensor noise
+        gyro, sig_g, clip_g = reconstruct_clipped(t_imu, gyro, self.gyro_range, self.clip_margin, floor=self.clip_sigma)
+        accel, sig_a, clip_a = reconstruct_clipped(t_imu, accel, self.accel_range, self.clip_margin,
+                                                   floor=self.clip_sigma)
+        grid = build_grid(t_imu, gyro, accel, clip_g | clip_a, t_frames, init.t, self.max_steps)
+        # unmodelled scale-factor / misalignment errors: a reading error proportional to the reading
+        sig_g = np.hypot(sig_g, self.scale_sigma * np.linalg.norm(gyro, axis=1))
+        sig_a = np.hypot(sig_a, self.scale_sigma * np.linalg.norm(accel, axis=1))
+        qg, qa = self.step_noise(grid, np.interp(grid.t, t_imu, sig_g), np.interp(grid.t, t_imu, sig_a))
+        return grid, preintegrate(grid, init.bg.copy(), init.ba.copy(), qg, qa, jacobians=True)
+
+    # ------------------------------------------------------------------ the filter
+    def run(self, t_imu, gyro, accel, obs, kind, paddle, cameras, gravity, init: InitialState,
+            progress=None, blobs=None) -> ForwardPass:
+        """Run the forward filter.
+
+        Parameters
+        ----------
+        t_imu : ndarray (N,)
+            IMU times (s). gyro (N, 3) rad/s, accel (N, 3) m/s², sensor frame.
+        obs : OpticalObservations or None
+            Optical observations (``t``, ``p``, ``q``, ``pose_ok``, ``markers3d``, ``pix_*``).
+        kind : {"pixels", "markers3d", "pose"} or None
+            Which measurement model to use (:func:`measurement_model`).
+        paddle : mocap.io.Paddle
+            Marker positions and IMU mount.
+        cameras : list of mocap.io.Camera
+        gravity : ndarray (3,)
+            World gravity (m/s²).
+        init : InitialState
+        progress : callable(float), optional
+            Called with the fraction done.
+        blobs : ndarray (F, C, B, 2), optional
+            Raw blobs of every optical frame (``mocap.optical.blob_table``); frames without any
+            labelled observation are then labelled here by the prediction, so the filter keeps
+            updating where the optical tracker could not label a frame (pixels only).
+
+        Returns
+        -------
+        ForwardPass
+        """
+        t_imu = np.asarray(t_imu, float)
+        t_frames = np.zeros(0) if obs is None or kind is None else np.asarray(obs.t, float)
+        clock = time.process_time()
+        grid, deltas = self._preintegrated(t_imu, np.asarray(gyro, float), np.asarray(accel, float), t_frames, init)
+        t_pre = time.process_time() - clock
+        prop = Propagation.from_deltas(deltas, gravity, self.gyro_walk, self.accel_walk, init.bg.copy(),
+                                       init.ba.copy())
+        model = measurement_model(kind, obs, paddle, cameras, self, blobs)
+        restart = _OpticalRestart(obs, PaddleInSensorFrame.of(paddle)) if model is not None else None
+        t_epochs = grid.t[grid.epochs]
+        n_intervals = len(grid.epochs) - 1
+        trace = _Trace(len(grid.epochs))
+        loop = _Loop(NominalState.start(init), init.P.astype(float).copy(), t_epochs[0])
+        trace.store(0, loop.x, loop.P)
+        work = prop.workspace()
+        report = max(n_intervals // 50, 1)
+        for j in range(n_intervals):
+            P_prior, PhiP = prop.step(j, loop.x, loop.P, work)
+            loop.P = P_prior
+            k = j + 1
+            if grid.epoch_frame[k] >= 0:
+                P_prior = self._update_epoch(k, grid.epoch_frame[k], t_epochs[k], model, restart, loop, trace)
+            # RTS gain for this interval (P⁺_j Φᵀ (P⁻_{j+1})⁻¹)
+            trace.gain[j] = solve_spd(P_prior, PhiP).T
+            trace.store(k, loop.x, loop.P)
+            if progress is not None and j % report == 0:
+                progress(j / max(n_intervals, 1))
+        if progress is not None:
+            progress(1.0)
+        self.timing_ = {"preintegration_s": t_pre, "filter_loop_s": time.process_time() - clock - t_pre}
+        return trace.result(grid, model.innovations() if model is not None else {}, loop)
+
+    def _gated_update(self, lin, model, t_epoch, loop) -> UpdateResult:
+        """Kalman update of ``loop.P`` with linearisation ``lin`` (no gate after a long optical gap)."""
+        gate = model.gate
+        if self.gap_ungated_s and t_epoch - loop.t_last_update > self.gap_ungated_s:
+            gate = np.inf          # first frame after a long optical gap: see gap_ungated_s
+        result = kalman_update(loop.P, lin.H, lin.nu, lin.rdiag, model.block, gate, lin.rfull)
+        if result.accepted:
+            loop.P = result.P
+        return result
+
+    def _update_epoch(self, k, frame, t_epoch, model, restart, loop, trace) -> np.ndarray:
+        """Measurement update at epoch ``k`` (optical ``frame``); returns the prior P for the RTS gain.
+
+        When every observation has been gated for ``recover_after`` frames, the covariance is
+        reopened, the pose restarted from the optical one (when this frame has it) and the update
+        retried once; the restart is recorded as this epoch's correction.
+        """
+        P_prior = loop.P
+        result, restarted = None, None
+        for attempt in (0, 1):
+            lin = model.linearise(frame, loop.x, loop.P)
+            if lin is None:
+                break
+            result = self._gated_update(lin, model, t_epoch, loop)
+            model.record(lin, result)
+            loop.associated += lin.associated
+            trace.n_obs[k] = len(result.ok)
+            trace.n_gated[k] = int((~result.ok).sum())
+            if result.accepted:
+                loop.rejected_run = 0
+                loop.t_last_update = t_epoch
+                break
+            loop.rejected_run += 1
+            if loop.rejected_run < self.recover_after or attempt == 1:
+                break
+            # every observation gated for too long: reopen the covariance, restart, retry once
+            loop.P = loop.P.copy()
+            loop.P.reshape(-1)[np.arange(N_ERROR) * (N_ERROR + 1)] += _REOPEN
+            P_prior = loop.P
+            restarted = restart.apply(frame, loop.x)
+            loop.recoveries += 1
+            loop.rejected_run = 0
+        if result is not None and result.accepted:
+            trace.nis[k], trace.dof[k] = result.nis, result.dof
+            trace.dx[k] = result.dx
+            _correct(loop.x, result.dx)
+        if restarted is not None:
+            # the restart moved the nominal pose: the smoother must see that jump as part of this
+            # epoch's correction, or it cannot carry it back into the gap before
+            p0, R0 = restarted
+            trace.dx[k, IP] = loop.x.p - p0
+            trace.dx[k, IT] = quat.log_matrix(R0.T @ loop.x.R)
+        return P_prior
+
+
+def _correct(x: NominalState, dx: np.ndarray) -> None:
+    """Inject the error-state correction ``dx`` (15,) into the nominal state ``x`` (the reset)."""
+    x.p = x.p + dx[IP]
+    x.v = x.v + dx[IV]
+    x.R = x.R @ quat.exp_small(dx[IT])
+    if dx[IT] @ dx[IT] > 1e-8:
+        x.R = quat.orthonormalize(x.R)
+    x.bg = x.bg + dx[IBG]
+    x.ba = x.ba + dx[IBA]
+
+
+class _OpticalRestart:
+    """Restarting the nominal pose from the optical paddle pose of a frame (after a long rejection)."""
+
+    def __init__(self, obs, geometry: PaddleInSensorFrame):
+        self.p = np.asarray(obs.p, float)
+        q = np.asarray(obs.q, float)
+        self.ok = np.asarray(obs.pose_ok, bool) & np.isfinite(self.p).all(1) & np.isfinite(q).all(1)
+        self.R_wp = quat.to_matrix(np.where(self.ok[:, None], q, [1.0, 0.0, 0.0, 0.0]))
+        self.geometry = geometry
+
+    def apply(self, frame, x: NominalState):
+        """Move ``x`` to the optical pose of ``frame``; returns the previous ``(p, R)``, or None
+        when the frame has no pose."""
+        if not self.ok[frame]:
+            return None
+        previous = (x.p, x.R)
+        x.R = self.R_wp[frame] @ self.geometry.R_ps
+        x.p = self.p[frame] + self.R_wp[frame] @ self.geometry.r_p
+        return previous

@@ -1,0 +1,327 @@
+"""The paddle trajectory from a recording: IMU + optical fusion, optical only, or inertial only.
+
+:func:`fuse` is the stage's entry point (``strokelab fuse`` calls it):
+
+- ``mode="fused"`` (default): the error-state Kalman filter (:class:`mocap.fusion.ErrorStateKF`;
+  tightly coupled pixel updates for markers.csv, 3-D marker updates for markers3d.csv, pose
+  updates for poses.csv) followed by the RTS smoother (:func:`mocap.fusion.smooth`;
+  ``causal=True``: the forward filter alone, what a real-time controller would see). Without an
+  optical stream it is IMU-only (strapdown); without imu.csv it is optical only.
+- ``mode="optical"``: :func:`mocap.optical.optical_trajectory` at the optical frame times.
+- ``mode="inertial"``: strapdown integration (:func:`mocap.inertial.integrate`) from the initial
+  state (first optical pose, resting accelerometer and gyro).
+
+Before filtering, three estimates are made and used only when clearly identified, each reported
+in fusion.json: time-offset estimation (``imu_time_offset``), lever-arm (mount) estimation
+(``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
+gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix).
+
+Measurement noise that the recording does not state is estimated from the data
+(:mod:`mocap.fusion._noise`): the IMU white noise from the initial rest, the optical noise by
+covariance matching on the innovations of filter passes over the busiest windows.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..base import InputError, Trajectory, write_text
+from ..optical import blob_table, optical_observations, optical_trajectory
+from ._filter import MODELS, ErrorStateKF
+from ._initialisation import initial_state
+from ._mount import estimate_mount
+from ._noise import estimate_measurement_noise, imu_noise
+from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
+from ._report import filter_report
+from ._time_offset import estimate_time_offset
+
+MODES = ("fused", "optical", "inertial")
+
+
+@dataclass
+class FusionResult:
+    """A fused paddle trajectory and what the fusion learnt on the way.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        Paddle origin, world frame, at the IMU sample times (optical frame times for mode optical).
+    info : dict
+        The fusion.json content: mode, estimated biases, noise, innovation / NIS statistics, gated
+        outliers, optical gaps, clipped samples, timing.
+    """
+
+    trajectory: Trajectory
+    info: dict
+
+    def save(self, out_dir, overwrite: bool = False) -> Path:
+        """Write ``out_dir/trajectory.csv`` and ``out_dir/fusion.json`` atomically.
+
+        ``out_dir`` is created if missing; an existing trajectory.csv raises FileExistsError
+        unless ``overwrite``.
+        """
+        out = Path(out_dir)
+        if (out / "trajectory.csv").exists() and not overwrite:
+            raise FileExistsError(f"{out / 'trajectory.csv'}: already exists (use --force to overwrite)")
+        out.mkdir(parents=True, exist_ok=True)
+        self.trajectory.to_csv(out / "trajectory.csv")
+        write_text(out / "fusion.json", json.dumps(_jsonable(self.info), indent=2) + "\n")
+        return out
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _imu_arrays(rec):
+    df = rec.imu
+    t = df["t"].to_numpy(float)
+    gyro = df[["gx", "gy", "gz"]].to_numpy(float)
+    accel = df[["ax", "ay", "az"]].to_numpy(float)
+    if len(t) < 4:
+        raise InputError("imu.csv needs at least 4 samples", file=rec.path / "imu.csv" if rec.path else None)
+    return t, gyro, accel
+
+
+def _measurement_kind(obs, coupling, rig) -> str:
+    src = getattr(obs, "source", "markers")
+    if coupling not in ("auto", "tight", "loose"):
+        raise ValueError("coupling must be auto, tight or loose")
+    if coupling == "loose" or src == "poses":
+        return "pose"
+    if src == "markers" and len(getattr(obs, "pix_frame", [])) and len(rig.cameras):
+        return "pixels"
+    if len(rig.paddle.markers) and np.isfinite(obs.markers3d).any():
+        return "markers3d"
+    return "pose"
+
+
+def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
+         coupling: str = "auto", calibration_window: float = 18.0, estimate_offset: bool = True,
+         estimate_lever: bool = True, estimate_gyro_scale: bool = True, **filter_params) -> FusionResult:
+    """Estimate the paddle trajectory of a recording.
+
+    Parameters
+    ----------
+    rec : Recording
+    mode : {"fused", "optical", "inertial"}
+    causal : bool
+        Fused mode: the forward filter only (no RTS smoothing).
+    progress : callable(float), optional
+        Called with the fraction done, in [0, 1].
+    observations : OpticalObservations, optional
+        Precomputed :func:`mocap.optical.optical_observations` of ``rec``.
+    coupling : {"auto", "tight", "loose"}
+        ``auto``/``tight``: pixel updates for markers.csv, marker updates for markers3d.csv;
+        ``loose``: always the optical pose.
+    calibration_window : float
+        Total length (s) of the measurement-noise estimation windows (the three with the most
+        motion; each at most 10 % of the session, at least 4 s); 0 = use the filter's defaults.
+    estimate_offset : bool
+        Time-offset estimation: estimate the IMU–optical time offset
+        (:func:`mocap.fusion.estimate_time_offset`) and apply it when it is clearly identified.
+    estimate_lever : bool
+        Lever-arm (mount) estimation: estimate the IMU lever arm (the IMU origin relative to the
+        optical body origin; :func:`mocap.fusion.estimate_mount`) from the optical poses and the IMU, and use
+        it instead of the session's ``paddle.imu.position`` when it is clearly identified
+        (fusion.json ``lever_arm``).
+    estimate_gyro_scale : bool
+        Gyro-scale estimation: estimate the gyro scale-factor / misalignment matrix ``M`` from the
+        optical rotations between frames (:func:`mocap.fusion.estimate_gyro_scale`) and correct the
+        readings to ``(I + M) ω`` when it is clearly identified (fusion.json ``gyro_scale``).
+    **filter_params
+        Passed to :class:`mocap.fusion.ErrorStateKF` (override noise, gate, ...).
+
+    Returns
+    -------
+    FusionResult
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}")
+    clock = time.process_time()
+    wall = time.perf_counter()
+    info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal)}
+    say = progress or (lambda f: None)
+    has_imu = rec.imu is not None and len(rec.imu) > 0
+    obs = observations
+    if obs is None and rec.optical_kind is not None:
+        obs = optical_observations(rec)
+    say(0.1)
+    mode = _usable_mode(mode, has_imu, obs, info)
+    if mode == "optical":
+        if obs is None:
+            raise InputError("mode optical needs an optical stream", file=rec.path)
+        info["used_mode"] = "optical"
+        info["optical"] = {"frames": len(obs.t), "frames_with_pose": int(np.sum(obs.pose_ok))}
+        return _finish(optical_trajectory(obs), info, clock, wall, say)
+    if not has_imu:
+        raise InputError("mode inertial needs imu.csv", file=rec.path)
+    t, gyro, accel = _imu_arrays(rec)
+    noise = imu_noise(rec, t, gyro, accel)
+    info["imu"] = {"samples": len(t), "rate_hz": float((len(t) - 1) / (t[-1] - t[0]))}
+    if mode == "inertial":
+        info["used_mode"] = "inertial"
+        traj = inertial_trajectory(rec, t, gyro, accel, obs, noise, info)
+        info["noise"] = {k: noise[k] for k in ("gyro_noise", "accel_noise")}
+        return _finish(traj, info, clock, wall, say)
+    settings = _Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
+                         filter_params)
+    traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
+    return _finish(traj, info, clock, wall, say)
+
+
+def _usable_mode(mode, has_imu, obs, info) -> str:
+    """The mode the data allow: fused falls back to optical or inertial (noted in ``info``)."""
+    if mode != "fused":
+        return mode
+    if not has_imu:
+        info["note"] = "no imu.csv: optical only"
+        return "optical"
+    if obs is None:
+        info["note"] = "no optical stream: inertial only"
+        return "inertial"
+    if not np.any(np.asarray(obs.pose_ok, bool)):
+        info["note"] = "no optical frame gave a paddle pose to start the filter from: inertial only"
+        return "inertial"
+    return mode
+
+
+@dataclass
+class _Settings:
+    """The fused mode's options of :func:`fuse`."""
+
+    coupling: str
+    calibration_window: float
+    estimate_offset: bool
+    estimate_lever: bool
+    estimate_gyro_scale: bool
+    filter_params: dict
+
+
+def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
+    """The filter with the session's IMU noise and ranges, and the optical frame period (s)."""
+    params = dict(gyro_noise=noise["gyro_noise"], accel_noise=noise["accel_noise"],
+                  gyro_walk=noise["gyro_walk"], accel_walk=noise["accel_walk"],
+                  gyro_range=rig.imu.gyro_range, accel_range=rig.imu.accel_range)
+    period = float(np.median(np.diff(obs.t))) if len(obs.t) > 1 else 1.0 / rig.optical_rate_hz
+    params["max_steps"] = int(max(8, np.ceil(imu_rate * period) + 2))
+    params["recover_after"] = int(max(3, round(0.1 / period)))      # 0.1 s of fully rejected frames
+    params.update(filter_params)
+    return ErrorStateKF(**params), period
+
+
+def _time_offset(t, gyro, obs, info):
+    """IMU times on the optical clock: shifted by the estimated offset when clearly identified."""
+    timing = estimate_time_offset(t, gyro, obs)
+    # applied only when clearly identified (it must explain the optical rotations much better)
+    timing["applied"] = bool(timing["offset_s"] != 0.0 and timing["pairs"] >= 100
+                             and timing["rms_rad"] < 0.7 * timing["rms_rad_at_zero"])
+    info["imu_time_offset"] = timing
+    return t + timing["offset_s"] if timing["applied"] else t
+
+
+def _start(t, gyro, accel, obs, rig, noise):
+    return initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
+                         noise["accel_bias_sigma"])
+
+
+def _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info, settings, info) -> tuple:
+    """Lever-arm and gyro-scale estimation (one pass over the optical poses and the IMU), each
+    applied only when clearly identified; returns the corrected gyro, rig and start state."""
+    est = estimate_mount(t, gyro, accel, obs, rig.paddle, rig.gravity, init.bg, init.ba)
+    gyro_scale, lever = est["gyro_scale"], est["lever_arm"]
+    gyro_scale["applied"] = bool(settings.estimate_gyro_scale and gyro_scale["identified"])
+    lever["applied"] = bool(settings.estimate_lever and lever["identified"])
+    info["gyro_scale"], info["lever_arm"] = gyro_scale, lever
+    if gyro_scale["applied"]:
+        gyro = gyro @ (np.eye(3) + gyro_scale["matrix"]).T
+    if lever["applied"]:
+        imu_position = np.asarray(rig.paddle.imu_position, float) + lever["correction_paddle_m"]
+        rig = replace(rig, paddle=replace(rig.paddle, imu_position=imu_position))
+        lever["imu_position_used_m"] = rig.paddle.imu_position
+    if gyro_scale["applied"] or lever["applied"]:
+        init, init_info = _start(t, gyro, accel, obs, rig, noise)
+    return gyro, rig, init, init_info
+
+
+def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) -> Trajectory:
+    """Mode fused: estimates before the filter, the filter + smoother, the part before the first pose."""
+    rig = rec.rig
+    kind = _measurement_kind(obs, settings.coupling, rig)
+    ekf, period = _filter_for(rig, obs, noise, info["imu"]["rate_hz"], settings.filter_params)
+    t_stamp = t
+    if settings.estimate_offset:
+        t = _time_offset(t, gyro, obs, info)
+    init, init_info = _start(t, gyro, accel, obs, rig, noise)
+    if settings.estimate_lever or settings.estimate_gyro_scale:
+        gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
+                                                           settings, info)
+    info["used_mode"] = "fused"
+    info["measurement"] = kind
+    info["initialisation"] = init_info
+    user_noise = {"pixel_sigma", "marker_sigma", "pose_sigma"} & set(settings.filter_params)
+    stages = {"setup_s": time.process_time() - clock}   # optical observations, IMU noise, time offset, start
+    c0 = time.process_time()
+    if settings.calibration_window > 0 and not user_noise:
+        # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
+        length = min(settings.calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
+        ekf, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
+                                                                    noise, length)
+    stages["noise_calibration_s"] = time.process_time() - c0
+    say(0.2)
+    blobs = _raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
+    done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, lambda f: say(0.2 + 0.6 * f))
+    stages.update(ekf.timing_)
+    stages["smoother_s"] = done.smoother_s
+    stages["imu_rate_output_s"] = done.output_s
+    say(0.85)
+    traj = done.trajectory
+    c0 = time.process_time()
+    if init.t > t[0] + 1e-9:
+        # IMU samples before the first optical pose: the same filter, run backwards in time
+        traj = concat(before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, done), traj)
+        info["before_first_pose"] = {
+            "t_end": init.t, "method": "filter + RTS smoother run backwards in time from the smoothed start "
+                                       "state (also in causal mode: nothing causal exists before the start)"}
+        stages["before_first_pose_s"] = time.process_time() - c0
+    if t is not t_stamp:        # back to the IMU's own time stamps
+        traj = traj.interpolate(t_stamp)
+    info.update(filter_report(ekf, done.forward, done.states, noise, period, causal))
+    info["timing_stages"] = stages
+    return traj
+
+
+def _raw_blobs(rec, obs):
+    """Raw blobs of every optical frame for the filter's own labelling (None if they do not line up)."""
+    if rec.markers is None:
+        return None
+    t_blobs, blobs, _ = blob_table(rec)
+    if len(t_blobs) != len(obs.t) or not np.allclose(t_blobs, obs.t, atol=1e-6):
+        return None
+    return blobs
+
+
+def _finish(traj, info, clock, wall, say) -> FusionResult:
+    cpu = time.process_time() - clock
+    elapsed = time.perf_counter() - wall
+    info["duration_s"] = traj.duration
+    info["timing"] = {"cpu_s": cpu, "wall_s": elapsed,
+                      "realtime_factor_cpu": traj.duration / cpu if cpu > 0 else None}
+    say(1.0)
+    return FusionResult(traj, info)
