@@ -1,7 +1,7 @@
 """IK benchmark: Lagrangian network vs closed-form weighted least norm vs pybullet IK, one run.
 
 Desired trajectories: the demo's patterns (a simulated 20-stroke backhand session → truth
-segmentation → patterns.learn), sampled at 200 Hz and time-scaled by :func:`playback.replay.replay`
+segmentation → patterns.learn), sampled at 200 Hz and time-scaled by :func:`playback.robot.replay`
 so joint velocity limits hold.  For each pattern:
 
 * the full replay with the weighting ("full": joint-limit + body terms; "limits": joint-limit term
@@ -37,10 +37,11 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 import numpy as np  # noqa: E402
 
 from mocap import quaternion as quat  # noqa: E402
+from mocap.atomic import atomic_path  # noqa: E402
 from mocap.simulate import simulate_session  # noqa: E402
 from patterns.patternset import learn  # noqa: E402
-from playback.arm import Arm  # noqa: E402
-from playback.replay import IKController, replay  # noqa: E402
+from playback.plots import plot_stills, plot_tracking  # noqa: E402
+from playback.robot import Arm, IKController, replay  # noqa: E402
 from segment.segmentation import segment_recording  # noqa: E402
 
 
@@ -68,7 +69,7 @@ def pybullet_ik(arm, target, q0, damping=0.05, iterations=20):
     avoided (DLS solver); the solver stops on position error only, so a fixed iteration budget is
     used; limits are not enforced, so the result is clipped and violations are counted before.
     """
-    pb = arm._pb
+    pb = arm.pybullet
     Rb = quat.to_matrix(arm.base_orientation)
     lower, upper = arm.lower.tolist(), arm.upper.tolist()
     ranges = (arm.upper - arm.lower).tolist()
@@ -126,6 +127,91 @@ def body_sweep(arm, target, grid=((0.05, 0.15), (0.5, 0.15), (5.0, 0.15), (0.05,
               f"  {ik.peak_velocity_ratio:8.2f}")
 
 
+def benchmark_pattern(arm, ps, k: int, modes, body_sweep_too: bool, rows: list, speed: dict) -> dict:
+    """Replays of pattern ``k`` in every weighting mode and the kinematic IK of the three solvers on its
+    time-scaled targets (printed; metrics appended to ``rows``, µs/step to ``speed``). Returns the replays."""
+    desired = ps.patterns[k].sample(200.0)
+    reps, iters = {}, {}
+    for w in modes:
+        ctl = IKController(arm, weighting=w)
+        reps[w] = replay(desired, arm, weighting=w, controller=ctl)
+        iters[w] = ctl.pose_iterations_
+    full = reps["full"]
+    target = full.desired
+    print(f"\npattern {k}: {desired.duration:.2f} s, peak paddle speed {desired.speed.max():.2f} m/s, "
+          f"time scale {full.time_scale:.2f} → {target.duration:.2f} s, "
+          f"{len(target)} control steps, clipped {full.metrics['clipped_samples']}")
+    print("  replay (pybullet dynamics)   pos RMSE   rot RMSE  limit viol.  margin min / mean   mean min norm."
+          "  body dist min / mean  contacts  max |q̇|/limit  start-posture it.")
+    for w, r in reps.items():
+        m = r.metrics
+        print(f"  {w:<28} {m['pos_rmse_m'] * 1e3:6.3f} mm {m['rot_rmse_deg']:7.3f}°  {m['joint_limit_violations']:8d}"
+              f"  {m['min_limit_margin_rad']:7.3f} / {m['mean_limit_margin_rad']:.3f} rad  {m['mean_min_normalised_margin']:8.3f}"
+              f"  {m['min_body_distance_m'] * 100:7.2f} / {m['mean_body_distance_m'] * 100:5.2f} cm"
+              f"  {m['body_contacts']:6d}  {m['max_velocity_ratio']:9.2f}  {iters[w]:12d}")
+        rows.append((k, w, m))
+    bound = closest_approach_bound(arm, full)
+    print(f"  closest approach of the weighted replay: {full.metrics['min_body_distance_m'] * 100:.2f} cm at "
+          f"t = {bound[0]:.2f} s; any posture reaching that paddle pose: at most {bound[1] * 100:.2f} cm "
+          f"({bound[2]} IK solutions from perturbed seeds)")
+    full.metrics["task_bound_m"] = bound[1]
+    if body_sweep_too:
+        body_sweep(arm, target)
+    # kinematic IK, three solvers on the same targets
+    net = IKController(arm, "full", solver="network")
+    ikn = net.track(target)
+    closed = IKController(arm, "full", solver="closed")
+    ikc = closed.track(target)
+    body = net.weighting.body
+    exact = np.array([arm.body_distance(q, max_distance=body.influence + body.lookahead) for q in ikn.q])
+    inside = exact < body.influence
+    dev = np.abs(ikn.body_distance - exact)[inside]
+    print(f"  body-distance queries: pybullet at {body.queries_} of {body.calls_} weighting calls "
+          f"(contacts carried with the links in between); |carried − exact| inside d0: "
+          f"max {1000 * dev.max() if dev.size else 0.0:.2f} mm over {int(inside.sum())} steps")
+    q0 = ikn.q[0]
+    qp, us_p, viol_p = pybullet_ik(arm, target, q0)
+    print("  kinematic IK                 pos RMSE   rot RMSE   µs/step  limit viol.  notes")
+    for name, Q, us, viol, note in (
+            ("Lagrangian network", ikn.q, ikn.step_us, 0,
+             f"{ikn.network_iterations:.1f} implicit steps/step; wall {ikn.step_us_wall:.0f} µs"),
+            ("closed-form weighted LN", ikc.q, ikc.step_us, 0, "same W, same feedback"),
+            ("pybullet IK (null space)", qp, us_p, viol_p, "DLS, 20 it., clipped to limits")):
+        pe, re = errors(arm, Q, target)
+        speed[{"Lagrangian network": "network", "closed-form weighted LN": "closed"}.get(name, "pybullet")].append(us)
+        print(f"  {name:<28} {pe * 1e3:6.3f} mm {re:7.3f}°  {us:8.1f}  {viol:8d}     {note}")
+    return reps
+
+
+def print_summary(chosen, modes, rows: list, speed: dict) -> None:
+    """The speed of the three solvers and the weighting against W = I over the benchmarked patterns."""
+    mean = {k: float(np.mean(v)) for k, v in speed.items()}
+    print("\nspeed (mean over patterns, CPU µs of one core, shared machine — rough):")
+    print(f"  Lagrangian network {mean['network']:.1f} µs/step  ({5000 / mean['network']:.0f}× real time at 5 ms)")
+    print(f"  closed-form WLN    {mean['closed']:.1f} µs/step  (network / closed = {mean['network'] / mean['closed']:.2f})")
+    print(f"  pybullet IK        {mean['pybullet']:.1f} µs/step  (network / pybullet = {mean['network'] / mean['pybullet']:.2f})")
+    by = {w: [m for _, ww, m in rows if ww == w] for w in modes}
+    col = lambda w, key: np.array([m[key] for m in by[w]])  # noqa: E731
+    print(f"\nweighting vs W = I over {len(chosen)} patterns (same time-scaled patterns, one run):")
+    print("  mode       pos RMSE max  rot RMSE max  violations  contacts  margin min  mean  "
+          "body dist min  mean of mean")
+    for w in modes:
+        print(f"  {w:<10} {col(w, 'pos_rmse_m').max() * 1e3:8.3f} mm  {col(w, 'rot_rmse_deg').max():8.3f}°  "
+              f"{col(w, 'joint_limit_violations').sum():8d}  {col(w, 'body_contacts').sum():8d}  "
+              f"{col(w, 'min_limit_margin_rad').min():8.3f} {col(w, 'mean_limit_margin_rad').mean():7.3f} rad "
+              f"{col(w, 'min_body_distance_m').min() * 100:8.2f} cm {col(w, 'mean_body_distance_m').mean() * 100:8.2f} cm")
+    for w in ("full", "limits"):
+        print(f"  {w} − identity, per pattern (mean [min, max]; patterns where {w} is larger):")
+        for key, unit, scale in (("min_limit_margin_rad", "rad", 1.0), ("mean_limit_margin_rad", "rad", 1.0),
+                                 ("min_body_distance_m", "mm", 1e3), ("mean_body_distance_m", "mm", 1e3)):
+            d = (col(w, key) - col("identity", key)) * scale
+            print(f"    {key:<24} {d.mean():+8.3f} [{d.min():+.3f}, {d.max():+.3f}] {unit}  {int((d > 0).sum())}/{len(d)}")
+    gap = (col("full", "task_bound_m") - col("full", "min_body_distance_m")) * 1e3
+    print(f"  closest approach of 'full' below the task bound by {gap.mean():.2f} mm on average (max {gap.max():.2f} mm)"
+          + (": the minimum body distance is set by the pattern's paddle pose; no weighting can raise it further"
+             if gap.max() < 1.0 else ""))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--patterns", type=int, default=3,
@@ -154,88 +240,10 @@ def main(argv=None) -> int:
     rows, speed = [], {"network": [], "closed": [], "pybullet": []}
     first = None
     for k in chosen:
-        desired = ps.patterns[k].sample(200.0)
-        reps, iters = {}, {}
-        for w in modes:
-            ctl = IKController(arm, weighting=w)
-            reps[w] = replay(desired, arm, weighting=w, controller=ctl)
-            iters[w] = ctl.pose_iterations_
-        if first is None:
-            first = reps
-        full = reps["full"]
-        target = full.desired
-        print(f"\npattern {k}: {desired.duration:.2f} s, peak paddle speed {desired.speed.max():.2f} m/s, "
-              f"time scale {full.time_scale:.2f} → {target.duration:.2f} s, "
-              f"{len(target)} control steps, clipped {full.metrics['clipped_samples']}")
-        print("  replay (pybullet dynamics)   pos RMSE   rot RMSE  limit viol.  margin min / mean   mean min norm."
-              "  body dist min / mean  contacts  max |q̇|/limit  start-posture it.")
-        for w, r in reps.items():
-            m = r.metrics
-            print(f"  {w:<28} {m['pos_rmse_m'] * 1e3:6.3f} mm {m['rot_rmse_deg']:7.3f}°  {m['joint_limit_violations']:8d}"
-                  f"  {m['min_limit_margin_rad']:7.3f} / {m['mean_limit_margin_rad']:.3f} rad  {m['mean_min_normalised_margin']:8.3f}"
-                  f"  {m['min_body_distance_m'] * 100:7.2f} / {m['mean_body_distance_m'] * 100:5.2f} cm"
-                  f"  {m['body_contacts']:6d}  {m['max_velocity_ratio']:9.2f}  {iters[w]:12d}")
-            rows.append((k, w, m))
-        bound = closest_approach_bound(arm, full)
-        print(f"  closest approach of the weighted replay: {full.metrics['min_body_distance_m'] * 100:.2f} cm at "
-              f"t = {bound[0]:.2f} s; any posture reaching that paddle pose: at most {bound[1] * 100:.2f} cm "
-              f"({bound[2]} IK solutions from perturbed seeds)")
-        full.metrics["task_bound_m"] = bound[1]
-        if args.body_sweep:
-            body_sweep(arm, target)
-        # kinematic IK, three solvers on the same targets
-        net = IKController(arm, "full", solver="network")
-        ikn = net.track(target)
-        closed = IKController(arm, "full", solver="closed")
-        ikc = closed.track(target)
-        body = net.weighting.body
-        exact = np.array([arm.body_distance(q, max_distance=body.influence + body.lookahead) for q in ikn.q])
-        inside = exact < body.influence
-        dev = np.abs(ikn.body_distance - exact)[inside]
-        print(f"  body-distance queries: pybullet at {body.queries_} of {body.calls_} weighting calls "
-              f"(contacts carried with the links in between); |carried − exact| inside d0: "
-              f"max {1000 * dev.max() if dev.size else 0.0:.2f} mm over {int(inside.sum())} steps")
-        q0 = ikn.q[0]
-        qp, us_p, viol_p = pybullet_ik(arm, target, q0)
-        print("  kinematic IK                 pos RMSE   rot RMSE   µs/step  limit viol.  notes")
-        for name, Q, us, viol, note in (
-                ("Lagrangian network", ikn.q, ikn.step_us, 0,
-                 f"{ikn.network_iterations:.1f} implicit steps/step; wall {ikn.step_us_wall:.0f} µs"),
-                ("closed-form weighted LN", ikc.q, ikc.step_us, 0, "same W, same feedback"),
-                ("pybullet IK (null space)", qp, us_p, viol_p, "DLS, 20 it., clipped to limits")):
-            pe, re = errors(arm, Q, target)
-            speed[{"Lagrangian network": "network", "closed-form weighted LN": "closed"}.get(name, "pybullet")].append(us)
-            print(f"  {name:<28} {pe * 1e3:6.3f} mm {re:7.3f}°  {us:8.1f}  {viol:8d}     {note}")
-
-    mean = {k: float(np.mean(v)) for k, v in speed.items()}
-    print("\nspeed (mean over patterns, CPU µs of one core, shared machine — rough):")
-    print(f"  Lagrangian network {mean['network']:.1f} µs/step  ({5000 / mean['network']:.0f}× real time at 5 ms)")
-    print(f"  closed-form WLN    {mean['closed']:.1f} µs/step  (network / closed = {mean['network'] / mean['closed']:.2f})")
-    print(f"  pybullet IK        {mean['pybullet']:.1f} µs/step  (network / pybullet = {mean['network'] / mean['pybullet']:.2f})")
-    by = {w: [m for _, ww, m in rows if ww == w] for w in modes}
-    col = lambda w, key: np.array([m[key] for m in by[w]])  # noqa: E731
-    print(f"\nweighting vs W = I over {len(chosen)} patterns (same time-scaled patterns, one run):")
-    print("  mode       pos RMSE max  rot RMSE max  violations  contacts  margin min  mean  "
-          "body dist min  mean of mean")
-    for w in modes:
-        print(f"  {w:<10} {col(w, 'pos_rmse_m').max() * 1e3:8.3f} mm  {col(w, 'rot_rmse_deg').max():8.3f}°  "
-              f"{col(w, 'joint_limit_violations').sum():8d}  {col(w, 'body_contacts').sum():8d}  "
-              f"{col(w, 'min_limit_margin_rad').min():8.3f} {col(w, 'mean_limit_margin_rad').mean():7.3f} rad "
-              f"{col(w, 'min_body_distance_m').min() * 100:8.2f} cm {col(w, 'mean_body_distance_m').mean() * 100:8.2f} cm")
-    for w in ("full", "limits"):
-        print(f"  {w} − identity, per pattern (mean [min, max]; patterns where {w} is larger):")
-        for key, unit, scale in (("min_limit_margin_rad", "rad", 1.0), ("mean_limit_margin_rad", "rad", 1.0),
-                                 ("min_body_distance_m", "mm", 1e3), ("mean_body_distance_m", "mm", 1e3)):
-            d = (col(w, key) - col("identity", key)) * scale
-            print(f"    {key:<24} {d.mean():+8.3f} [{d.min():+.3f}, {d.max():+.3f}] {unit}  {int((d > 0).sum())}/{len(d)}")
-    gap = (col("full", "task_bound_m") - col("full", "min_body_distance_m")) * 1e3
-    print(f"  closest approach of 'full' below the task bound by {gap.mean():.2f} mm on average (max {gap.max():.2f} mm)"
-          + (": the minimum body distance is set by the pattern's paddle pose; no weighting can raise it further"
-             if gap.max() < 1.0 else ""))
+        reps = benchmark_pattern(arm, ps, k, modes, args.body_sweep, rows, speed)
+        first = first or reps
+    print_summary(chosen, modes, rows, speed)
     if args.figures is not None:
-        from mocap.atomic import atomic_path
-        from playback.plots import plot_stills, plot_tracking
-
         args.figures.mkdir(parents=True, exist_ok=True)
         for name, fig in (("ik_tracking.png", plot_tracking(first["full"], first["identity"], arm=arm)),
                           ("ik_stills.png", plot_stills(first["full"]))):

@@ -1,7 +1,7 @@
 """Hitting-point prediction benchmark: accuracy by method, camera rate and lead time; speed.
 
 Run: ``python benchmarks/prediction.py [--balls 60] [--seed 0]``. Serves come from the nominal
-:class:`playback.pitcher.Pitcher` distribution (printed); the truth is the simulated flight
+:class:`playback.ball.Pitcher` distribution (printed); the truth is the simulated flight
 (RK4, 1 ms) and the observations come from the simulated stereo tracker (0.5 px centroid noise,
 10 ms +- 2 ms latency, 2 % dropouts per camera). Errors are of the hitting point on the plane
 ``x = -0.30 m`` (Euclidean, mm) and of the hitting time (ms), for predictions made a given lead
@@ -27,9 +27,9 @@ from dataclasses import replace
 import numpy as np
 
 from playback.ball import DEFAULT_BALL
-from playback import ball_tracking as T
-from playback import hit_prediction as H
-from playback.pitcher import Pitcher
+from playback import ball as T
+from playback import ball as H
+from playback.ball import Pitcher
 
 LEADS = (0.15, 0.10, 0.06, 0.03)
 
@@ -49,8 +49,8 @@ def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
     # bounce ratios for the two-phase method learned on a separate calibration set
     calib = pitcher.serve(30, seed=seed + 1000).fly(1.0, dt=2e-3)
     methods = {
-        "two-phase (seed 001)": H.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
-        "Algorithm 1 + EMA (seed 002)": H.PlanePredictor(),
+        "two-phase (Li et al. 2012)": H.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
+        "Algorithm 1 + EMA (SpikePingpong)": H.PlanePredictor(),
         "drag-aware fit": H.DragAwarePredictor(),
         # the same fit with the former 0.01 s RK4 step: the step's effect on accuracy and speed
         "drag-aware, RK4 step 0.01 s": H.DragAwarePredictor(dt=0.01),
@@ -61,7 +61,7 @@ def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
             table_friction=DEFAULT_BALL.table_friction * 1.2,
             table_restitution=DEFAULT_BALL.table_restitution - 0.02)),
     }
-    print(f"two-phase bounce ratios learned: K = {np.round(methods['two-phase (seed 001)'].k_, 3)}")
+    print(f"two-phase bounce ratios learned: K = {np.round(methods['two-phase (Li et al. 2012)'].k_, 3)}")
     rows = []
     timing = {}
     for rate in rates:

@@ -1,7 +1,7 @@
 """Rally benchmark: hit / return / placement rates, prediction error at the last re-plan, speed.
 
 Run: ``python benchmarks/rally.py [--balls 40] [--seed 0] [--target X,Y]``. Nominal serves from
-:class:`playback.pitcher.Pitcher` (distribution printed), patterns learned from data/sample, the
+:class:`playback.ball.Pitcher` (distribution printed), patterns learned from data/sample, the
 simulated stereo tracker at 150 Hz, the drag-aware predictor, replay on the humanoid arm, contact
 in pybullet at 2 kHz. Targets (issue 9): hit >= 95 %, returned >= 90 %, within 30 cm of the target
 >= 80 %, hitting-point prediction <= 10 mm and <= 10 ms, >= 5x real time on one core. Speed
@@ -20,11 +20,13 @@ if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
     sys.path.pop(0)
 
 import argparse  # noqa: E402
-import time
+import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
 
 import numpy as np
 
-from playback.rally import Rally, RallyConfig, default_patterns
+from playback.rally import Rally, RallyConfig
+from strokelab.defaults import default_patterns
 
 
 def main():
@@ -35,8 +37,6 @@ def main():
     ap.add_argument("--net-height", type=float, default=None,
                     help="ball-centre height over the net aimed at (m; default RallyConfig's)")
     args = ap.parse_args()
-    from dataclasses import replace
-
     config = RallyConfig()
     if args.target:
         config = replace(config, target=tuple(float(v) for v in args.target.split(",")))
@@ -49,7 +49,8 @@ def main():
     print("serve distribution:", game.pitcher.describe())
     print(f"target {config.target} m, net clearance aimed at {config.net_height:.2f} m, hitting plane x = {config.hit_x} m, re-plan every {config.replan_period * 1000:.0f} ms "
           f"until {config.last_replan_lead * 1000:.0f} ms before the hit; paddle model fitted to pybullet: "
-          f"e = {game.paddle_model.restitution:.3f}, mu = {game.paddle_model.friction:.2f}; setup {setup:.1f} s")
+          f"e = {game.paddle_model.coefficients[0]:.3f}, mu = {game.paddle_model.coefficients[1]:.2f}; "
+          f"setup {setup:.1f} s")
     print(f"true flights: RK4 {config.serve_dt * 1000:g} ms (serve), {config.return_dt * 1000:g} ms (return after the "
           f"contact window); contact in pybullet at {config.physics_hz:.0f} Hz")
     res = game.play(args.balls, seed=args.seed)

@@ -1,19 +1,17 @@
 """playback: the humanoid arm in pybullet, Lagrangian-network IK, replay, ball flight and rally.
 
-Imports mocap, segment and patterns only. Implementation in the submodules; the public names
-are re-exported here. (The rally entry point stays ``playback.rally.rally``: a package-level
-``rally`` function would hide the ``playback.rally`` module.)
+Imports mocap, segment and patterns only. Three sub-packages: :mod:`playback.robot` (the arm and
+its replay), :mod:`playback.ball` (flight, serve, tracking, prediction, racket; it uses the robot's
+public helpers, never the reverse) and :mod:`playback.rally` (the rally composing the two). The
+common public names are re-exported here. (The rally entry point stays ``playback.rally.rally``: a
+package-level ``rally`` function would hide the ``playback.rally`` sub-package.)
 """
-from .arm import DEFAULT_URDF, Arm, rotation_error
-from .lagrangian import LagrangianNetwork, weighted_least_norm
-from .weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
-from .replay import IKController, Replay, desired_from_patterns, replay
-from .joint_export import joint_trajectory_yaml, write_joint_csv, write_joint_yaml
-from .ball import DEFAULT_BALL, BallParams, fly, impact, table_bounce, topspin_vector
-from .pitcher import Pitcher
-from .ball_tracking import EMAFilter, KalmanFilter, StereoTracker
-from .hit_prediction import DragAwarePredictor, PlanePredictor, TwoPhasePredictor
-from .racket import PaddleModel, solve_racket
+from .robot import (DEFAULT_URDF, Arm, IKController, LagrangianNetwork, Replay, BodyCollisionWeighting,
+                    JointLimitWeighting, Weighting, desired_from_patterns, joint_trajectory_yaml, replay,
+                    rotation_error, weighted_least_norm, write_joint_csv, write_joint_yaml)
+from .ball import (DEFAULT_BALL, BallParams, DragAwarePredictor, EMAFilter, KalmanFilter, PaddleModel, Pitcher,
+                   PlanePredictor, StereoTracker, TwoPhasePredictor, fly, impact, solve_racket, table_bounce,
+                   topspin_vector)
 from .rally import Rally, RallyConfig, RallyResult
 
 __all__ = ["DEFAULT_URDF", "Arm", "rotation_error", "LagrangianNetwork", "weighted_least_norm",

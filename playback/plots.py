@@ -5,24 +5,25 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from .ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
+from .robot import Arm, render_stills, still_indices
+
 
 def plot_tracking(replay, other=None, labels=("weighted", "W = I"), arm=None):
     """Paddle tracking error, joint-limit margin and arm–body distance over time.
 
     Parameters
     ----------
-    replay : playback.replay.Replay
+    replay : playback.robot.Replay
     other : Replay, optional
         A second replay of the same desired trajectory (e.g. W = I) drawn dashed.
-    arm : playback.arm.Arm, optional
+    arm : playback.robot.Arm, optional
         For the joint limits; default limits from the URDF in ``replay.info``.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    from .arm import Arm
-
     arm = arm if arm is not None else Arm(replay.info["urdf"], replay.info["base_position"],
                                           replay.info["base_orientation"])
     fig = Figure(figsize=(7, 8))
@@ -63,8 +64,6 @@ def plot_stills(images, times=None, title="Stills from the replayed stroke", n: 
         Time (s) of each still, shown above it (taken from the replay when one is given).
     """
     if hasattr(images, "q") and hasattr(images, "t"):
-        from .render import render_stills, still_indices
-
         rep = images
         times = rep.t[still_indices(rep, n)]
         images = render_stills(rep, n)
@@ -84,8 +83,6 @@ def plot_stills(images, times=None, title="Stills from the replayed stroke", n: 
 def plot_rally(result):
     """Figure of a :class:`playback.rally.RallyResult`: landing points on the opponent's court with the target and its 30 cm circle, and the
     hitting-point prediction error at the last re-plan. Returns a matplotlib Figure (Agg)."""
-    from .ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
-
     t = result.table
     fig = Figure(figsize=(11, 4.5))
     ax = fig.add_subplot(1, 2, 1)

@@ -143,7 +143,7 @@ def _stage_learn(ctx: Context) -> str:
 
 def _stage_replay(ctx: Context) -> str:
     from patterns.patternset import PatternSet
-    from playback.replay import desired_from_patterns, replay
+    from playback.robot import desired_from_patterns, replay
 
     if _earlier(ctx, "patterns", "patterns.json", PatternSet.load) is None:
         raise Skip("no patterns.json")

@@ -300,7 +300,7 @@ def _replay_section(page: _Page, out: Path, metrics: list) -> None:
         page.end()
         return
     from playback.plots import plot_tracking, plot_stills
-    from playback.replay import Replay
+    from playback.robot import Replay
     rep = Replay.load(out)
     try:
         page.figure("replay_stills", plot_stills(rep), "Stills of the replay (pybullet TinyRenderer).")

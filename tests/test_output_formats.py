@@ -120,7 +120,7 @@ def test_csv_outputs_have_exactly_the_documented_columns(out, name):
 
 def test_documented_columns_are_the_code_constants():
     from mocap.trajectory import COLUMNS
-    from playback.replay import REPLAY_COLUMNS
+    from playback.robot import REPLAY_COLUMNS
     from segment.strokes import SEGMENT_COLUMNS
 
     assert documented_columns("trajectory.csv") == list(COLUMNS)

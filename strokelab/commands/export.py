@@ -46,8 +46,7 @@ def run(args) -> int:
     if args.space == "pose":
         path = export(ps, args.out, pattern=args.pattern, hit=hit, at=args.at, rate_hz=args.rate, fmt=args.format)
     else:
-        from playback.joint_export import write_joint_csv, write_joint_yaml
-        from playback.replay import replay
+        from playback.robot import replay, write_joint_csv, write_joint_yaml
 
         desired = servo_trajectory(select_pattern(ps, args.pattern, hit, args.at), args.rate)
         rep = replay(desired, rate_hz=args.rate)

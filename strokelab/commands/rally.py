@@ -32,6 +32,7 @@ def run(args) -> int:
     from patterns.patternset import PatternSet
     from playback.ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
     from playback.rally import rally
+    from strokelab.defaults import default_patterns
 
     if args.balls < 1:
         raise InputError("must be at least 1", field="--balls")
@@ -40,7 +41,7 @@ def run(args) -> int:
         raise InputError("target is not on the opponent's court (1.37 < x <= 2.74, |y| <= 0.7625)", field="--target")
     out = Path(args.out)
     path = Path(args.patterns) if args.patterns else out / "patterns.json"
-    patterns = PatternSet.load(path) if (args.patterns or path.is_file()) else None
+    patterns = PatternSet.load(path) if (args.patterns or path.is_file()) else default_patterns()
     result = rally(args.balls, args.seed, target, patterns)
     result.save(out)
     s = result.summary()

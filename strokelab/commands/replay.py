@@ -24,10 +24,8 @@ def add_arguments(p):
 def run(args) -> int:
     from mocap.atomic import atomic_path
     from patterns.patternset import PatternSet
-    from playback.joint_export import write_joint_csv, write_joint_yaml
     from playback.plots import plot_stills, plot_tracking
-    from playback.render import write_video
-    from playback.replay import desired_from_patterns, replay
+    from playback.robot import desired_from_patterns, replay, write_joint_csv, write_joint_yaml, write_video
 
     if args.at is not None and args.hit is None:
         raise InputError("--at needs --hit", field="at")

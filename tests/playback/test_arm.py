@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from mocap import quaternion as quat
-from playback.arm import Arm, cross, rotation_error
+from playback.robot import Arm, cross, rotation_error
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from playback import ball as B
-from playback.pitcher import Pitcher
+from playback.ball import Pitcher
 
 VAC = B.DEFAULT_BALL.without_air()
 
@@ -122,11 +122,11 @@ def test_pitcher_hits_its_bounce_targets():
 def test_integration_field_is_the_flight_acceleration(vs, ws):
     """The RK4 loops' precomputed field (Magnus as a linear operator) is the model of ``acceleration``."""
     v, w = np.reshape(vs, (2, 3)), np.reshape(ws, (2, 3))
-    np.testing.assert_allclose(B._Field(w, B.DEFAULT_BALL)(v), B.acceleration(v, w), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(B._Field(w[:1], B.DEFAULT_BALL)(v[:1]), B.acceleration(v[:1], w[:1]),
+    np.testing.assert_allclose(B.FlightField(w, B.DEFAULT_BALL)(v), B.acceleration(v, w), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(B.FlightField(w[:1], B.DEFAULT_BALL)(v[:1]), B.acceleration(v[:1], w[:1]),
                                rtol=1e-12, atol=1e-12)
     # one spin for several balls (the one-ball shortcut must not take the first ball's speed)
-    np.testing.assert_allclose(B._Field(w[:1], B.DEFAULT_BALL)(v), B.acceleration(v, w[[0, 0]]),
+    np.testing.assert_allclose(B.FlightField(w[:1], B.DEFAULT_BALL)(v), B.acceleration(v, w[[0, 0]]),
                                rtol=1e-12, atol=1e-12)
 
 
@@ -150,7 +150,7 @@ def test_crossing_fraction_is_the_hermite_root(f0, f1, a0, a1, h):
     for _ in range(6):                                  # the reference: Newton on hermite() itself
         f, df = B.hermite(f0, df0, f1, df1, h, s)
         s = np.clip(s - f / np.where(np.abs(df) > 1e-12, df * h, 1e-12), 0.0, 1.0)
-    got = B._crossing_fraction(f0, df0, f1, df1, h)
+    got = B.crossing_fraction(f0, df0, f1, df1, h)
     np.testing.assert_allclose(got, s, rtol=0, atol=1e-12)
     value, _ = B.hermite(f0, df0, f1, df1, h, got)
     np.testing.assert_allclose(value, 0.0, atol=1e-12)

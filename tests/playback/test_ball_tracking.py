@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from playback import ball as B
-from playback import ball_tracking as T
-from playback.pitcher import Pitcher
+from playback import ball as T
+from playback.ball import Pitcher
 
 
 def test_triangulation_of_exact_pixels_is_exact():

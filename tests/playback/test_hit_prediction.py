@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from playback import ball as B
-from playback import ball_tracking as T
-from playback import hit_prediction as H
-from playback.pitcher import Pitcher
+from playback import ball as T
+from playback import ball as H
+from playback.ball import Pitcher
 
 VAC = replace(B.DEFAULT_BALL.without_air(), table_friction=0.0)
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from playback.lagrangian import LagrangianNetwork, weighted_least_norm
+from playback.robot import LagrangianNetwork, weighted_least_norm
 
 
 def _problem(seed):

@@ -1,4 +1,4 @@
-"""Racket parameters: seed 001 closed forms, the paddle impact model and the full inverse."""
+"""Racket parameters: the closed forms of Li et al. (2012), the paddle impact model and the full inverse."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from playback import ball as B
-from playback import racket as R
+from playback import ball as R
 
 VAC = B.DEFAULT_BALL.without_air()
 
@@ -23,9 +23,9 @@ def test_ballistic_return_crosses_the_net_at_the_height_and_lands_on_target():
     np.testing.assert_allclose(pb[0, :2], [2.0, -0.3], atol=1e-9)
 
 
-def test_seed001_racket_is_exact_for_a_frictionless_paddle():
+def test_frictionless_racket_is_exact_for_a_frictionless_paddle():
     v_in, v_out = np.array([-2.3, 0.2, -1.0]), np.array([4.0, -0.3, 2.0])
-    n, speed = R.seed001_racket(v_in, v_out, 0.85)
+    n, speed = R.frictionless_racket(v_in, v_out, 0.85)
     model = R.PaddleModel(restitution=0.85, friction=0.0)
     vo, _ = model.outgoing(v_in[None], np.zeros((1, 3)), n[None], (speed * n)[None])
     np.testing.assert_allclose(vo[0], v_out, atol=1e-12)
@@ -94,7 +94,7 @@ def test_return_landing_gives_return_flights_landing_exactly():
         w = rng.normal(0, 60, 3)
         for dt in (0.01, R.PLAN_DT):
             full = R.return_flight(p, v[None], w[None], dt=dt)[0][0]
-            np.testing.assert_array_equal(R._return_landing(p, v, w, dt=dt), full)
+            np.testing.assert_array_equal(R.return_landing(p, v, w, dt=dt), full)
         landed += np.isfinite(full).all()
     assert 20 < landed < 130                     # both landings and misses (net, long, short) occur
 
@@ -114,8 +114,8 @@ def test_return_landing_from_a_row_of_the_batched_grid_equals_its_own_integratio
     _, _, P, V = R.virtual_landing(p, v, w, return_grid=True)
     landed = 0
     for j in range(len(v)):
-        alone = R._return_landing(p, v[j], w[j])
-        batched = R._return_landing(p, v[j], w[j], grid=(P[j], V[j]))
+        alone = R.return_landing(p, v[j], w[j])
+        batched = R.return_landing(p, v[j], w[j], grid=(P[j], V[j]))
         np.testing.assert_allclose(batched, alone, rtol=0, atol=1e-12)
         assert np.isfinite(batched).all() == np.isfinite(alone).all()
         landed += np.isfinite(alone).all()
@@ -133,7 +133,7 @@ def test_planning_step_lands_within_a_few_micrometres_of_the_1ms_flight():
             np.testing.assert_allclose(land, ref_land, rtol=0, atol=5e-6)
         if np.isfinite(ref_z).all():
             np.testing.assert_allclose(z_net, ref_z, rtol=0, atol=5e-6)
-        real = R._return_landing(p[j], v[j], w[j])
+        real = R.return_landing(p[j], v[j], w[j])
         ref = R.return_flight(p[j], v[j][None], w[j][None], dt=1e-3)[0][0]
         assert np.isfinite(real).all() == np.isfinite(ref).all()
         if np.isfinite(ref).all():

@@ -6,7 +6,9 @@ import pytest
 
 from mocap import quaternion as quat
 from playback import rally as RL
-from playback.racket import PaddleModel
+from playback.ball import DEFAULT_BALL, HIT_X, PaddleModel, Pitcher, fly
+from strokelab.cli import main
+from strokelab.defaults import default_patterns
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +19,7 @@ def contact():
 
 
 def _static_paddle(normal=(0.0, 0.0, 1.0), velocity=(0.0, 0.0, 0.0)):
-    q = quat.from_matrix(RL._frame_with_z(np.asarray(normal, float)))
+    q = quat.from_matrix(RL.frame_with_z(np.asarray(normal, float)))
     v = np.asarray(velocity, float)
     t = np.array([-1.0, 1.0])
     return t, np.stack([-v, v]), np.stack([q, q]), np.stack([v, v]), np.zeros((2, 3))
@@ -44,7 +46,6 @@ def test_no_tunnelling_at_high_speed(contact):
 
 def test_air_is_ours_in_pybullet(contact):
     """With no contact, the pybullet ball follows our flight model (damping off, forces applied)."""
-    from playback.ball import fly
 
     t, p, q, v, w = _static_paddle()
     p[:, 2] = -5.0                                             # blade far away
@@ -59,7 +60,7 @@ def test_air_is_ours_in_pybullet(contact):
 
 @pytest.fixture(scope="module")
 def patterns():
-    return RL.default_patterns()
+    return default_patterns()
 
 
 def test_transform_pattern_rotates_and_scales_about_the_hit(patterns):
@@ -101,7 +102,6 @@ def test_rally_command_writes_csv_summary_and_figure(tmp_path, capsys):
 
     import pandas as pd
 
-    from strokelab.cli import main
 
     assert main(["rally", str(tmp_path / "bad"), "--balls", "1", "--target", "1.0,0"]) == 2   # not their court
     assert main(["rally", str(tmp_path / "bad"), "--target", "x"]) == 2
@@ -116,25 +116,23 @@ def test_rally_command_writes_csv_summary_and_figure(tmp_path, capsys):
 
 
 def test_serve_flight_truncated_and_at_its_step_agrees_with_the_full_1ms_flight():
-    from playback.pitcher import Pitcher
-
     serves = Pitcher().serve(3, seed=4)
-    stop_x = RL.HIT_X - RL.SERVE_STOP_PAST_HIT
+    stop_x = HIT_X - RL.SERVE_STOP_PAST_HIT
     cfg = RL.RallyConfig()
     for i in range(3):
         s = serves.subset(slice(i, i + 1))
         full = s.fly(1.4, dt=1e-3)
         # the truncated 1 ms flight: the same numbers up to the stop, the full grid kept
-        cut, t1 = RL._serve_flight(s, 1.4, 1e-3, RL.DEFAULT_BALL, stop_x)
+        cut, t1 = RL.serve_flight(s, 1.4, 1e-3, DEFAULT_BALL, stop_x)
         assert cut.t[-1] == full.t[-1] and len(cut.t) == len(full.t) and t1 < 1.0
         m = full.t <= t1
         np.testing.assert_array_equal(cut.p[:, m], full.p[:, m])
         np.testing.assert_array_equal(cut.v[:, cut.t > t1], 0.0)
         # at the rally's step: the grid still ends where the tracker's clock expects it
-        fl, t2 = RL._serve_flight(s, 1.4, cfg.serve_dt, RL.DEFAULT_BALL, stop_x)
+        fl, t2 = RL.serve_flight(s, 1.4, cfg.serve_dt, DEFAULT_BALL, stop_x)
         assert fl.t[-1] == full.t[-1] and t2 == pytest.approx(t1, abs=cfg.serve_dt)
-        th, ph, vh = full.crossing(RL.HIT_X, after=full.first_bounce()[0])
-        th2, ph2, vh2 = fl.crossing(RL.HIT_X, after=fl.first_bounce()[0])
+        th, ph, vh = full.crossing(HIT_X, after=full.first_bounce()[0])
+        th2, ph2, vh2 = fl.crossing(HIT_X, after=fl.first_bounce()[0])
         assert abs(th2[0] - th[0]) < 1e-9 and np.abs(ph2 - ph).max() < 1e-8 and np.abs(vh2 - vh).max() < 1e-6
         # the tracker's truth and the contact simulation's start state (state_at) on the flight
         tq = np.linspace(0.0, th[0] + 0.04, 400)
@@ -144,8 +142,6 @@ def test_serve_flight_truncated_and_at_its_step_agrees_with_the_full_1ms_flight(
 
 
 def test_return_flight_step_lands_where_the_1ms_flight_does():
-    from playback.ball import fly
-
     cfg = RL.RallyConfig()
     rng = np.random.default_rng(8)
     p = np.column_stack([rng.uniform(-0.4, -0.1, 20), rng.uniform(-0.3, 0.3, 20), rng.uniform(0.15, 0.45, 20)])
@@ -173,11 +169,11 @@ def test_stitch_equals_the_running_blend_over_the_whole_grid(patterns):
         if P is None:
             P, Q = tr.p, tr.q
             continue
-        b = RL._smoothstep(grid, t_replan, t_hit)[:, None]
+        b = RL.smoothstep(grid, t_replan, t_hit)[:, None]
         P = P + b * (tr.p - P)
         Q = quat.normalize(quat.multiply(quat.exp(b * quat.log(quat.multiply(tr.q, quat.conjugate(Q)))), Q))
     keep = grid <= 0.7
-    P2, Q2 = RL._stitch(plans, grid[keep])
+    P2, Q2 = RL.stitch_plans(plans, grid[keep])
     np.testing.assert_allclose(P2, P[keep], rtol=0, atol=1e-12)
     np.testing.assert_allclose(Q2, Q[keep], rtol=0, atol=1e-12)
     assert np.abs(P[keep] - plans[0][0].evaluate(grid[keep] - 0.1).p).max() > 1e-3    # the blends act

@@ -5,10 +5,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mocap import quaternion as quat
+from mocap.simulate import simulate_session
 from mocap.trajectory import Trajectory
-from playback.arm import Arm
-from playback.joint_export import joint_trajectory_yaml, write_joint_csv
-from playback.replay import (REPLAY_COLUMNS, IKController, Replay, clip_to_workspace, replay,
+from playback.robot import (READY_POSE, Arm, BodyCollisionWeighting, JointLimitWeighting, joint_trajectory_yaml,
+                            resample, rotation_error, time_scaled, weighted_least_norm, write_joint_csv)
+from playback.robot import (REPLAY_COLUMNS, IKController, Replay, clip_to_workspace, replay,
                              synthetic_stroke)
 
 
@@ -93,10 +95,6 @@ def test_joint_export(replayed, tmp_path):
 def test_weighting_keeps_joints_further_from_limits(arm):
     # a simulated human backhand (slowed down 5×) drives the wrist towards its limits; the
     # Chan–Dubey weighting (and its start posture) keeps a larger margin than W = I
-    from mocap.simulate import simulate_session
-    from playback.replay import IKController, resample, time_scaled
-    from playback.weighting import JointLimitWeighting
-
     rec = simulate_session(n_strokes=3, seed=0)
     s = rec.strokes.iloc[1]
     desired = resample(time_scaled(Trajectory.from_frame(rec.truth).between(s.t_start, s.t_end), 5.0), 200)
@@ -119,9 +117,6 @@ def test_velocity_saturation_in_the_null_space_keeps_the_task(arm, solver):
     # a task velocity whose least-norm joint velocities exceed one joint's limit by 20 %: uniform
     # scaling slows the whole twist by 1/1.2, saturation in the null space runs that joint at its
     # limit and meets the twist with the redundancy of the others
-    from playback.lagrangian import weighted_least_norm
-    from playback.replay import IKController
-
     q = np.array([0.5, 0.6, 0.9, 1.5, -0.4, 0.5, 0.1])
     p, R, J, _, _ = arm.kinematics(q)
     vmax = arm.velocity_limits
@@ -180,10 +175,6 @@ OSCILLATING_POSES = [
 
 @pytest.mark.parametrize("pose", range(len(OSCILLATING_POSES)))
 def test_solve_pose_converges_where_the_fixed_gain_descent_oscillated(arm, pose):
-    from mocap import quaternion as quat
-    from playback.arm import rotation_error
-    from playback.weighting import BodyCollisionWeighting, JointLimitWeighting
-
     p_des = np.array(OSCILLATING_POSES[pose][0])
     R_des = quat.to_matrix(np.array([OSCILLATING_POSES[pose][1]]))[0]
     H = JointLimitWeighting(arm.lower, arm.upper)
@@ -215,10 +206,6 @@ def test_identity_start_posture_is_plain_damped_least_squares(arm, stroke):
     # W = I has no secondary criterion: its start posture is damped least squares from READY_POSE
     # (½-gain steps of at most 0.1 rad to |e| < 1e-3, then full Newton steps), the same posture a
     # minimal independent implementation reaches
-    from mocap import quaternion as quat
-    from playback.arm import rotation_error
-    from playback.replay import READY_POSE
-
     for k in (0, 60, 100):
         p_des, R_des = stroke.p[k], quat.to_matrix(stroke.q[k:k + 1])[0]
         ik = IKController(arm, "identity")

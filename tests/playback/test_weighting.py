@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from playback.arm import Arm
-from playback.weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
+from playback.robot import Arm
+from playback.robot import BodyCollisionWeighting, JointLimitWeighting, Weighting
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,14 @@ hitting area of the default session) while moving towards the player. Every pred
 ``t_now`` (times ``t (K,)``, positions ``p (K, 3)``); calling it again as observations arrive gives
 the updated prediction. Three methods:
 
-* :class:`TwoPhasePredictor` (seed 001): phase I fits ``x, y`` linear and ``z`` quadratic in time
-  to the pre-bounce observations and carries them through the bounce with velocity ratios
+* :class:`TwoPhasePredictor` (Li, Wu, Lou, Kühnlenz & Ravn (2012), *Ping-Pong Robotics with
+  High-Speed Vision System*): phase I fits ``x, y`` linear and ``z`` quadratic in time to the
+  pre-bounce observations and carries them through the bounce with velocity ratios
   ``K = (Kx, Ky, Kz)`` (``fit`` learns them from example bounces); phase II re-fits the same
   polynomials to the post-bounce observations only.
-* :class:`PlanePredictor` (seed 002, Algorithm 1): the EMA-filtered state projected ballistically
-  (gravity only, constant horizontal velocity) onto the hitting plane, with the rebound of
+* :class:`PlanePredictor` (Algorithm 1 of *SpikePingpong: High-Frequency Spike Vision-based Robot
+  Learning for Precise Striking in Table Tennis Game*, 2025): the EMA-filtered state projected
+  ballistically (gravity only, constant horizontal velocity) onto the hitting plane, with the rebound of
   equations (1)-(2) when the ball meets the table first.
 * :class:`DragAwarePredictor`: a nonlinear least-squares fit of the full flight model (gravity,
   quadratic drag, Magnus force with the spin as unknown) to the recent observations, integrated
@@ -25,9 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ball import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams, fly, hermite, integrate_free
-from .arm import cross
-from .ball_tracking import EMAFilter, detect_bounce
+from ..robot import cross
+from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams, hermite
+from ._fly import fly, integrate_free
+from ._tracking import BOUNCE_Z_MAX, EMAFilter, bounce_at_end, detect_bounce
 
 HIT_X = -0.30
 """Default hitting plane x (m), table frame."""
@@ -76,12 +79,13 @@ def _poly_hit(coef_x, coef_y, coef_z, t_ref, hit_x, t_min):
     return t_ref + s, p, v
 
 
-def _pre_bounce(t, p, kb, z_max: float = 0.08):
+def _pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
     """Observations before the bounce: cut at ``kb`` (detected bounce) or, with no bounce detected
-    yet, drop a trailing low rising observation (the bounce may be just behind it)."""
+    yet, drop a trailing low observation and the rising one after it (:func:`bounce_at_end`: the
+    bounce may be just behind them)."""
     if kb is not None:
         return t[:kb - 1], p[:kb - 1]
-    if len(t) >= 2 and p[-2, 2] < z_max and p[-1, 2] > p[-2, 2]:
+    if bounce_at_end(p[:, 2], z_max):
         return t[:-2], p[:-2]
     return t, p
 
@@ -91,7 +95,7 @@ def _over_table(x, y):
 
 
 class TwoPhasePredictor:
-    """Seed 001's two-phase polynomial prediction with a bounce model.
+    """The two-phase polynomial prediction of Li et al. (2012) with a bounce model.
 
     Parameters
     ----------
@@ -181,7 +185,7 @@ class TwoPhasePredictor:
 
 
 class PlanePredictor:
-    """Seed 002's Algorithm 1 on the hitting plane, from the EMA-filtered state.
+    """Algorithm 1 of SpikePingpong (2025) on the hitting plane, from the EMA-filtered state.
 
     The state is propagated with gravity only and constant horizontal velocity; if the ball
     reaches the table (centre height r) over the table before the plane, the rebound of

@@ -2,8 +2,8 @@
 
 Table frame as in :mod:`playback.ball`; the opponent's court is ``x > 1.37`` m. Two steps:
 
-1. **Seed 001's racket parameter equations** (:func:`ballistic_return`, :func:`seed001_racket`):
-   with gravity only, the outgoing velocity that crosses the net plane at a chosen height and lands
+1. **Racket parameter equations** of Li, Wu, Lou, Kühnlenz & Ravn (2012), *Ping-Pong Robotics
+   with High-Speed Vision System* (:func:`ballistic_return`, :func:`frictionless_racket`): with gravity only, the outgoing velocity that crosses the net plane at a chosen height and lands
    on the target has a closed form; for a frictionless impact the paddle normal is along the
    velocity change ``v_out - v_in`` and the paddle's normal speed is
    ``(v_out·n + e v_in·n) / (1 + e)``.
@@ -12,8 +12,9 @@ Table frame as in :mod:`playback.ball`; the opponent's court is ``x > 1.37`` m. 
    :class:`PaddleModel` (restitution and Coulomb friction with spin, :func:`playback.ball.impact`)
    and the return flight with drag and Magnus force, starting from step 1's answer.
 
-:class:`PaddleModel` can be fitted to observed impacts (e.g. pybullet's) — seed 003's map of the
-ball velocity change at the paddle.
+:class:`PaddleModel` can be fitted to observed impacts (e.g. pybullet's): map 2 of Matsushima,
+Hashimoto, Takeuchi & Miyazaki (2005), *A Learning Approach to Robotic Table Tennis*, the ball
+velocity change at the paddle.
 """
 from __future__ import annotations
 
@@ -21,8 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ball import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, _crosses_net,
-                   _crossing_fraction, _Field, _net_crossing, _rk4_field, fly, hermite, impact, integrate_free)
+from ._flight import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, FlightField,
+                      crossing_fraction, hermite, impact, rk4_step)
+from ._fly import crosses_net, fly, integrate_free, net_crossing
 
 
 @dataclass
@@ -59,32 +61,40 @@ class PaddleModel:
         -------
         v_out, w_out : ndarray, shape (N, 3)
         """
-        return impact(v_in, w_in, normal, self.restitution, self.friction, surface_velocity=v_paddle,
-                      params=self.params)
+        restitution, friction = self.coefficients
+        return impact(v_in, w_in, normal, restitution, friction, surface_velocity=v_paddle, params=self.params)
+
+    @property
+    def coefficients(self) -> tuple[float, float]:
+        """``(restitution, friction)`` the model uses: the fitted ``restitution_``, ``friction_``
+        after :meth:`fit`, else the parameters."""
+        return (getattr(self, "restitution_", self.restitution), getattr(self, "friction_", self.friction))
 
     def fit(self, v_in, w_in, normal, v_paddle, v_out) -> "PaddleModel":
         """Fit ``restitution`` and ``friction`` to observed impacts (all arrays shape (N, 3)).
 
         The restitution is the least-squares ratio of the relative normal velocities; the friction
         minimises the tangential velocity residual over a grid of values. Sets ``restitution_`` and
-        ``friction_`` and adopts them.
+        ``friction_``, which :meth:`outgoing` uses from then on; the parameters ``restitution`` and
+        ``friction`` stay as given (scikit-learn convention).
         """
         v_in, w_in, normal, v_paddle, v_out = (np.atleast_2d(np.asarray(a, float))
                                                for a in (v_in, w_in, normal, v_paddle, v_out))
         vn_in = np.sum((v_in - v_paddle) * normal, axis=1)
         vn_out = np.sum((v_out - v_paddle) * normal, axis=1)
-        self.restitution = self.restitution_ = float(-np.sum(vn_in * vn_out) / np.sum(vn_in * vn_in))
+        restitution = float(-np.sum(vn_in * vn_out) / np.sum(vn_in * vn_in))
         grid = np.linspace(0.0, 1.5, 151)
         cost = []
         for mu in grid:
-            vo, _ = impact(v_in, w_in, normal, self.restitution, mu, surface_velocity=v_paddle, params=self.params)
+            vo, _ = impact(v_in, w_in, normal, restitution, mu, surface_velocity=v_paddle, params=self.params)
             cost.append(np.sum((vo - v_out) ** 2))
-        self.friction = self.friction_ = float(grid[int(np.argmin(cost))])
+        self.restitution_ = restitution
+        self.friction_ = float(grid[int(np.argmin(cost))])
         return self
 
 
 def ballistic_return(p_hit, target, net_height: float = 0.30, params: BallParams = DEFAULT_BALL):
-    """Seed 001's outgoing velocity: gravity-only flight over the net at ``net_height`` to ``target``.
+    """Li et al. (2012)'s outgoing velocity: gravity-only flight over the net at ``net_height`` to ``target``.
 
     Parameters
     ----------
@@ -111,7 +121,7 @@ def ballistic_return(p_hit, target, net_height: float = 0.30, params: BallParams
     return np.array([D / tl, (target[1] - y0) / tl, (params.radius - z0 + 0.5 * g * tl2) / tl])
 
 
-def seed001_racket(v_in, v_out, restitution: float):
+def frictionless_racket(v_in, v_out, restitution: float):
     """Frictionless racket parameters: unit normal (3,) along ``v_out - v_in`` and normal paddle speed."""
     d = np.asarray(v_out, float) - np.asarray(v_in, float)
     n = d / np.linalg.norm(d)
@@ -139,7 +149,7 @@ def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
     dt : float
         RK4 step (s).
     return_grid : bool
-        Also return the integrated free flights (for :func:`_return_landing`).
+        Also return the integrated free flights (for :func:`return_landing`).
 
     Returns
     -------
@@ -191,7 +201,7 @@ def _free_crossing(t, P, V, planes) -> tuple:
     if len(rows):
         kk = np.argmax(cross, axis=1)[rows]
         h = t[kk + 1] - t[kk]
-        s = _crossing_fraction(f[rows, kk], df[rows, kk], f[rows, kk + 1], df[rows, kk + 1], h)
+        s = crossing_fraction(f[rows, kk], df[rows, kk], f[rows, kk + 1], df[rows, kk + 1], h)
         tq = t[kk] + s * h
         # Flight.state_at: the grid step holding tq and the fraction within it
         k = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)
@@ -231,7 +241,7 @@ def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: fl
     return land, pn[:, 2], np.where(bad, np.nan, tb)
 
 
-def _return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = PLAN_DT, grid=None):
+def return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = PLAN_DT, grid=None):
     """``return_flight(...)[0]`` of one ball, from the lean free-flight integration.
 
     Before its first table contact the ball flies free, so :func:`playback.ball.integrate_free`
@@ -270,17 +280,17 @@ def _return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
         if len(down):
             P, V = P[:down[0] + 2], V[:down[0] + 2]
     k = len(P) - 2                                  # the step [k, k + 1] ends below r, descending
-    net_steps = np.flatnonzero(_crosses_net(P[:-1], P[1:]))
+    net_steps = np.flatnonzero(crosses_net(P[:-1], P[1:]))
     if p0[0, 2] < r or not (P[-1, 2] < r and V[-1, 2] < 0) or np.any(net_steps >= k):
         return return_flight(p_hit, np.reshape(v_out, (1, 3)), np.reshape(w_out, (1, 3)), params, dt)[0][0]
     if len(net_steps):                              # the net test of fly() for every crossing
         j = net_steps
-        _, _, blocked = _net_crossing(P[j], V[j], P[j + 1], V[j + 1], dt, r)
+        _, _, blocked = net_crossing(P[j], V[j], P[j + 1], V[j + 1], dt, r)
         if blocked.any():
             return np.full(2, np.nan)
     zb0, zb1 = P[k:k + 1, 2] - r, P[k + 1:k + 2, 2] - r
-    s = _crossing_fraction(zb0, V[k:k + 1, 2], zb1, V[k + 1:k + 2, 2], dt)
-    pe, _ = _rk4_field(P[k:k + 1], V[k:k + 1], _Field(w0, params), (s * dt)[:, None])
+    s = crossing_fraction(zb0, V[k:k + 1, 2], zb1, V[k + 1:k + 2, 2], dt)
+    pe, _ = rk4_step(P[k:k + 1], V[k:k + 1], FlightField(w0, params), (s * dt)[:, None])
     if not (pe[0, 0] > NET_X and pe[0, 0] <= TABLE_LENGTH and abs(pe[0, 1]) <= TABLE_WIDTH / 2):
         return np.full(2, np.nan)                   # no table contact (floor) or on our side
     return pe[0, :2].copy()
@@ -343,7 +353,7 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
     net_height : float
         Ball-centre height at the net plane (m) for the speed solve.
     initial : RacketSolution, optional
-        Start Newton's method from this solution (e.g. the previous re-plan's) instead of seed 001's.
+        Start Newton's method from this solution (e.g. the previous re-plan's) instead of Li et al. (2012)'s frictionless one.
     tolerance : float
         Stop when every residual is below this (m).
 
@@ -356,7 +366,7 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
     w_in = np.nan_to_num(np.asarray(w_in, float))
     target = np.asarray(target, float)
     v_ball = ballistic_return(p_hit, target, net_height, params)
-    n0, s0 = seed001_racket(v_in, v_ball, model.restitution)
+    n0, s0 = frictionless_racket(v_in, v_ball, model.coefficients[0])
     fixed = paddle_velocity is not None
     if paddle_direction is None:
         direction = None                            # along the normal
@@ -432,7 +442,7 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
             J = None
         f0 = f_new
     n, vp, vo, wo, grid = cur
-    land = _return_landing(p_hit, vo, wo, params, grid=grid)
+    land = return_landing(p_hit, vo, wo, params, grid=grid)
     err = float(np.linalg.norm(land - target)) if np.isfinite(land).all() else float("nan")
     return RacketSolution(n, vp, vo, wo, land, err)
 

@@ -2,7 +2,7 @@
 
 Problem (one control step): minimise ½ q̇ᵀ W q̇ subject to J q̇ = ẋ, with ẋ = ẋ_d + K (x_d − x)
 (the task-space command, 6-vector ``[v; ω]`` in the table frame) and W symmetric positive definite
-(here diagonal, from :mod:`playback.weighting`).  The Lagrangian is L = ½ uᵀWu + vᵀ(Ju − ẋ);
+(here diagonal, from :mod:`playback.robot._weighting`).  The Lagrangian is L = ½ uᵀWu + vᵀ(Ju − ẋ);
 the network has joint-velocity neurons ``u`` (n) and Lagrange-multiplier neurons ``v`` (m):
 
     ε u̇ = −∂L/∂u = −W u − Jᵀ v
@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg.lapack import dgetrf, dgetri
+from sklearn.base import BaseEstimator
 
 
 def weighted_least_norm(J: np.ndarray, xdot: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -64,8 +65,11 @@ def weighted_least_norm(J: np.ndarray, xdot: np.ndarray, w: np.ndarray) -> np.nd
     return WiJt @ np.linalg.solve(J @ WiJt, xdot)
 
 
-class LagrangianNetwork:
+class LagrangianNetwork(BaseEstimator):
     """Recurrent Lagrangian network solving min ½uᵀWu s.t. Ju = ẋ (Wang, Hu & Jiang 1999).
+
+    A scikit-learn ``BaseEstimator`` for its ``get_params`` / ``set_params`` / ``clone``; the
+    parameters are never changed by :meth:`solve`.
 
     Parameters
     ----------
@@ -113,10 +117,6 @@ class LagrangianNetwork:
             buf[n + m, n + m] = 1.0
             self._M = buf
         return buf
-
-    def get_params(self) -> dict:
-        """Constructor parameters (scikit-learn convention)."""
-        return {k: getattr(self, k) for k in ("epsilon", "step", "method", "atol", "rtol", "max_iter", "warm_start")}
 
     def reset(self) -> "LagrangianNetwork":
         """Forget the warm-start state."""

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .arm import cross
+from ..robot import cross
 
 TABLE_LENGTH = 2.74
 """Table length (m) along x."""
@@ -239,7 +239,7 @@ def _magnus_matrix(w: np.ndarray, params: BallParams) -> np.ndarray:
     return M
 
 
-class _Field:
+class FlightField:
     """Flight acceleration of N balls with their (constant) spins folded into a linear operator.
 
     The same model as :func:`acceleration` with the per-call work cut to a few numpy calls (the
@@ -263,9 +263,9 @@ class _Field:
         """Replace the spins of balls ``idx (B,)`` by ``w (B, 3)`` (after a bounce)."""
         self.M[idx] = _magnus_matrix(w, params)
 
-    def subset(self, idx: np.ndarray) -> "_Field":
+    def subset(self, idx: np.ndarray) -> "FlightField":
         """The field of balls ``idx`` only (a copy)."""
-        out = object.__new__(_Field)
+        out = object.__new__(FlightField)
         out.kd, out.g, out.M = self.kd, self.g, self.M[idx]
         out._single = len(out.M) == 1
         out._M0 = out.M[0] if out._single else None
@@ -287,7 +287,7 @@ class _Field:
         return a
 
 
-def _rk4_field(p, v, field_, h):
+def rk4_step(p, v, field_, h):
     """One RK4 step of size ``h`` (scalar or (N, 1)) for positions/velocities (N, 3) in ``field_``."""
     hh = 0.5 * h
     a1 = field_(v)
@@ -326,7 +326,7 @@ def hermite(p0, v0, p1, v1, h, s):
     return pos, vel
 
 
-def _crossing_fraction(f0, df0, f1, df1, h, iterations=6):
+def crossing_fraction(f0, df0, f1, df1, h, iterations=6):
     """Fraction s in [0, 1] where the cubic Hermite of a scalar (N,) crosses zero (Newton + clamp).
 
     The Hermite of :func:`hermite` written as the cubic ``a + b s + c s^2 + d s^3`` once, so each
@@ -464,7 +464,7 @@ class Flight:
             return t_out, p_out, v_out
         kk = k[rows]
         h = self.t[kk + 1] - self.t[kk]
-        s = _crossing_fraction(f[rows, kk], direction * self.v[rows, kk, axis],
+        s = crossing_fraction(f[rows, kk], direction * self.v[rows, kk, axis],
                                f[rows, kk + 1], direction * self.v[rows, kk + 1, axis], h)
         tq = self.t[kk] + s * h
         t_out[rows] = tq
@@ -493,273 +493,3 @@ class Flight:
             if np.isnan(t_out[ball]) and x_min <= b["p"][i][0] <= x_max and b["t"][i] > after[ball]:
                 t_out[ball], p_out[ball] = b["t"][i], b["p"][i]
         return t_out, p_out
-
-
-def _over_table(p):
-    return (p[:, 0] >= 0) & (p[:, 0] <= TABLE_LENGTH) & (np.abs(p[:, 1]) <= TABLE_WIDTH / 2)
-
-
-def _crosses_net(p0, p1):
-    """Mask (B,) of balls whose centre crosses the net plane ``x = NET_X`` in the step from ``p0``
-    to ``p1`` (B, 3) (a start on the plane does not count)."""
-    fx0, fx1 = p0[:, 0] - NET_X, p1[:, 0] - NET_X
-    return (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
-
-
-def _net_crossing(p0, v0, p1, v1, dt, r):
-    """Net-plane crossings inside one step of B balls that cross ``x = NET_X`` in it.
-
-    Returns the step fraction ``s (B,)``, the ball centre there ``(B, 3)`` (cubic Hermite of the
-    step) and whether the net stops the ball ``(B,)`` (centre below the net top + r, within the
-    posts, above the table's underside).
-    """
-    fx0, fx1 = p0[:, 0] - NET_X, p1[:, 0] - NET_X
-    s = _crossing_fraction(fx0, v0[:, 0], fx1, v1[:, 0], dt)
-    pc, _ = hermite(p0, v0, p1, v1, dt, s[:, None])
-    blocked = (pc[:, 2] < NET_HEIGHT + r) & (np.abs(pc[:, 1]) < NET_HALF_SPAN) & (pc[:, 2] > -r)
-    return s, pc, blocked
-
-
-def _net_first(p0, v0, p1, v1, dt, s_bounce, r):
-    """Mask (B,) of balls bouncing at step fraction ``s_bounce (B,)`` that the net stops earlier in
-    the same step (a ball hitting the net just above the table: the bounce must not be recorded)."""
-    first = _crosses_net(p0, p1)
-    if first.any():
-        j = np.flatnonzero(first)
-        s, _, blocked = _net_crossing(p0[j], v0[j], p1[j], v1[j], dt, r)
-        first[j] = blocked & (s <= s_bounce[j])
-    return first
-
-
-def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFAULT_BALL,
-        t0: float = 0.0, table: bool = True, net: bool = True, stop_x: float | None = None,
-        until_bounce: bool = False) -> Flight:
-    """Integrate the flights of N balls from a common start time.
-
-    Parameters
-    ----------
-    p0, v0, w0 : ndarray, shape (N, 3) or (3,)
-        Initial ball-centre position (m), velocity (m/s) and spin (rad/s), table frame.
-    duration : float
-        Time to simulate (s); the grid is ``t0 + dt * arange(ceil(duration / dt) + 1)``.
-    dt : float
-        RK4 step (s).
-    params : BallParams
-    t0 : float
-        Start time (s).
-    table, net : bool
-        Model the table bounces / the net.
-    stop_x : float, optional
-        Stop integrating once every ball is at ``x < stop_x`` and moving towards -x, or stopped
-        (saves time for incoming balls); the grid is truncated there.
-    until_bounce : bool
-        Stop once every ball has bounced on the table at least once or stopped.
-
-    Returns
-    -------
-    Flight
-    """
-    p = np.atleast_2d(np.asarray(p0, dtype=float)).copy()
-    v = np.atleast_2d(np.asarray(v0, dtype=float)).copy()
-    w = np.atleast_2d(np.asarray(w0, dtype=float)).copy()
-    n = max(len(p), len(v), len(w))
-    p, v, w = (np.broadcast_to(a, (n, 3)).copy() for a in (p, v, w))
-    steps = int(np.ceil(duration / dt - 1e-9))
-    t = t0 + dt * np.arange(steps + 1)
-    P = np.empty((n, steps + 1, 3))
-    V = np.empty_like(P)
-    W = np.empty_like(P)
-    P[:, 0], V[:, 0] = p, v
-    W[:] = w[:, None]                       # spin changes only at bounces (rows rewritten there)
-    status = np.zeros(n, dtype=int)
-    r = params.radius
-    events = {k: [] for k in ("ball", "step", "t", "p", "v_in", "v_out", "w_in", "w_out")}
-    stops = {k: [] for k in ("ball", "t", "p", "kind")}
-    last = steps
-    field_ = _Field(w, params)
-    bounced = np.zeros(n, dtype=bool)
-    any_stopped = False
-    single = n == 1                         # one ball: scalar tests instead of reductions
-    for k in range(steps):
-        live = status == FLYING if any_stopped else None
-        p1, v1 = _rk4_field(p, v, field_, dt)
-        zmin = p1[0, 2] if single else p1[:, 2].min()
-        # table bounce: centre height r crossed downwards over the table
-        # each event's full mask is built only when a cheap necessary condition holds
-        if table and zmin - r < 0:
-            zb0, zb1 = p[:, 2] - r, p1[:, 2] - r
-            hit = (zb0 >= 0) & (zb1 < 0) & (v1[:, 2] < 0)
-            if live is not None:
-                hit &= live
-            if hit.any():
-                idx = np.flatnonzero(hit)
-                s = _crossing_fraction(zb0[idx], v[idx, 2], zb1[idx], v1[idx, 2], dt)
-                h1 = (s * dt)[:, None]
-                pe, ve = _rk4_field(p[idx], v[idx], field_.subset(idx), h1)
-                ok = _over_table(pe)
-                if net:                         # the net first if it stops the ball earlier in the step
-                    ok &= ~_net_first(p[idx], v[idx], p1[idx], v1[idx], dt, s, r)
-                idx, pe, ve, h1 = idx[ok], pe[ok], ve[ok], h1[ok]
-                if len(idx):
-                    vo, wo = table_bounce(ve, w[idx], params)
-                    pe[:, 2] = r
-                    for j, b in enumerate(idx):
-                        events["ball"].append(b)
-                        events["step"].append(k)
-                        events["t"].append(t[k] + h1[j, 0])
-                        events["p"].append(pe[j].copy())
-                        events["v_in"].append(ve[j].copy())
-                        events["v_out"].append(vo[j].copy())
-                        events["w_in"].append(w[b].copy())
-                        events["w_out"].append(wo[j].copy())
-                    w[idx] = wo
-                    W[idx, k + 1:] = wo[:, None]
-                    field_.set_spin(idx, wo, params)
-                    bounced[idx] = True
-                    p1[idx], v1[idx] = _rk4_field(pe, vo, field_.subset(idx), dt - h1)
-                    zmin = p1[:, 2].min()
-        # net: centre crosses x = NET_X below the net top (+ r) within the posts
-        if net and ((p[:, 0] - NET_X) * (p1[:, 0] - NET_X)).min() <= 0:
-            crossing = _crosses_net(p, p1)
-            if live is not None:
-                crossing &= live
-            if crossing.any():
-                idx = np.flatnonzero(crossing)
-                s, pc, blocked = _net_crossing(p[idx], v[idx], p1[idx], v1[idx], dt, r)
-                for j in np.flatnonzero(blocked):
-                    b = idx[j]
-                    status[b] = NET
-                    any_stopped = True
-                    p1[b], v1[b] = pc[j], 0.0
-                    stops["ball"].append(b)
-                    stops["t"].append(t[k] + s[j] * dt)
-                    stops["p"].append(pc[j].copy())
-                    stops["kind"].append(NET)
-                if blocked.any():
-                    zmin = p1[:, 2].min()
-        if zmin - r <= FLOOR_Z:
-            floor = (status == FLYING) & (p1[:, 2] - r <= FLOOR_Z)
-            if live is not None:
-                floor &= live
-        else:
-            floor = ()
-        for b in np.flatnonzero(floor):
-            status[b] = FLOOR
-            any_stopped = True
-            v1[b] = 0.0
-            stops["ball"].append(b)
-            stops["t"].append(t[k + 1])
-            stops["p"].append(p1[b].copy())
-            stops["kind"].append(FLOOR)
-        if live is not None:
-            dead = ~live
-            p1[dead], v1[dead] = p[dead], 0.0
-        p, v = p1, v1
-        P[:, k + 1], V[:, k + 1] = p, v
-        if until_bounce and (bounced | (status != FLYING)).all():
-            last = k + 1
-            break
-        if stop_x is not None:
-            if single:
-                done = status[0] != FLYING or (p[0, 0] < stop_x and v[0, 0] < 0)
-            elif not any_stopped:
-                done = p[:, 0].max() < stop_x and v[:, 0].max() < 0
-            else:
-                done = ((status != FLYING) | ((p[:, 0] < stop_x) & (v[:, 0] < 0))).all()
-            if done:
-                last = k + 1
-                break
-    t, P, V, W = t[:last + 1], P[:, :last + 1], V[:, :last + 1], W[:, :last + 1]
-    order = np.argsort(events["t"], kind="stable")
-    bounces = {key: (np.asarray(val)[order] if len(val) else
-                     np.zeros((0, 3)) if key in ("p", "v_in", "v_out", "w_in", "w_out") else
-                     np.zeros(0, dtype=int if key in ("ball", "step") else float))
-               for key, val in events.items()}
-    stops_out = {key: (np.asarray(val) if len(val) else
-                       np.zeros((0, 3)) if key == "p" else np.zeros(0, dtype=int if key != "t" else float))
-                 for key, val in stops.items()}
-    return Flight(t, P, V, W, status, bounces, stops_out)
-
-
-def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_BALL, stop_z: float | None = None):
-    """Free flight (no table, no net) of N balls on a grid of ``steps`` RK4 steps of ``dt`` (may be < 0).
-
-    The lean inner loop used by the trajectory fits.
-
-    Parameters
-    ----------
-    p, v, w : ndarray, shape (N, 3)
-        Start state, table frame (m, m/s, rad/s).
-    stop_z : float, optional
-        Stop early once every ball is below this height and descending (the grid is truncated).
-
-    Returns
-    -------
-    P, V : ndarray, shape (N, steps + 1, 3)
-        Positions and velocities at ``t0 + dt * arange(steps + 1)``.
-    """
-    p = np.asarray(p, dtype=float)
-    v = np.asarray(v, dtype=float)
-    w = np.asarray(w, dtype=float)
-    P = np.empty((len(p), steps + 1, 3))
-    V = np.empty_like(P)
-    P[:, 0], V[:, 0] = p, v
-    field_ = _Field(np.broadcast_to(w, p.shape), params)
-    for k in range(steps):
-        p, v = _rk4_field(p, v, field_, dt)
-        P[:, k + 1], V[:, k + 1] = p, v
-        if stop_z is not None and p[:, 2].max() < stop_z and v[:, 2].max() < 0:
-            return P[:, :k + 2], V[:, :k + 2]
-    return P, V
-
-
-def propagate(p, v, w, duration, dt: float = 2e-3, params: BallParams = DEFAULT_BALL, table: bool = True):
-    """Final state of N balls after ``duration`` (s) of flight (no grid stored; same model as :func:`fly`).
-
-    Parameters
-    ----------
-    p, v, w : ndarray, shape (N, 3)
-        Start state, table frame.
-    duration : float
-        May be negative (backwards in time; then no bounce is modelled).
-
-    Returns
-    -------
-    p, v, w : ndarray, shape (N, 3)
-    """
-    if duration < 0:
-        steps = max(1, int(np.ceil(-duration / dt)))
-        h = duration / steps
-        p, v = np.atleast_2d(np.array(p, dtype=float)), np.atleast_2d(np.array(v, dtype=float))
-        field_ = _Field(np.broadcast_to(w, p.shape), params)
-        for _ in range(steps):
-            p, v = _rk4_field(p, v, field_, h)
-        return p, v, np.array(w, dtype=float)
-    fl = fly(p, v, w, duration, dt=min(dt, max(duration, 1e-6)), params=params, table=table, net=False)
-    return fl.p[:, -1], fl.v[:, -1], fl.w[:, -1]
-
-
-def topspin_vector(direction: np.ndarray, topspin, sidespin=0.0) -> np.ndarray:
-    """Spin vector (rad/s, table frame) from topspin and sidespin about a horizontal travel direction.
-
-    Parameters
-    ----------
-    direction : ndarray, shape (N, 3) or (3,)
-        Travel direction (its horizontal part is used), table frame.
-    topspin : float or ndarray, shape (N,)
-        Positive = topspin (the top of the ball moves along the travel direction; Magnus force
-        down), negative = backspin (rad/s).
-    sidespin : float or ndarray, shape (N,)
-        Spin about +z (rad/s); positive curves the ball to the left of its travel direction.
-
-    Returns
-    -------
-    ndarray, shape (N, 3)
-    """
-    d = np.atleast_2d(np.asarray(direction, dtype=float)).copy()
-    d[:, 2] = 0.0
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    axis = np.cross(np.array([0.0, 0.0, 1.0]), d)          # horizontal, left of travel
-    top = np.asarray(topspin, dtype=float).reshape(-1, 1)
-    side = np.asarray(sidespin, dtype=float).reshape(-1, 1)
-    return top * axis + side * np.array([0.0, 0.0, 1.0])

@@ -217,6 +217,12 @@ class Arm(PybulletClient):
         self._body_boxes = None
         self._pb_q = None
 
+    @property
+    def pybullet(self):
+        """The pybullet module this arm's client belongs to (imported on first use: it prints a
+        banner on import)."""
+        return self._pb
+
     # ------------------------------------------------------------------ model
     def _build_chain(self, chain):
         """Pre-multiply the fixed transforms so FK is 7 joint rotations plus constants."""

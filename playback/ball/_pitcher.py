@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ball import DEFAULT_BALL, FLYING, BallParams, Flight, fly, topspin_vector
+from ._flight import DEFAULT_BALL, FLYING, BallParams, Flight
+from ._fly import fly, topspin_vector
 
 
 @dataclass

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arm import cross
+from ._arm import cross
 
 
 class JointLimitWeighting:
@@ -85,8 +85,8 @@ class BodyCollisionWeighting:
 
     Parameters
     ----------
-    arm : playback.arm.Arm
-        Supplies :meth:`~playback.arm.Arm.body_contacts` and point Jacobians.
+    arm : playback.robot.Arm
+        Supplies :meth:`~playback.robot.Arm.body_contacts` and point Jacobians.
     influence : float
         d₀ (m): pairs farther apart do not contribute.
     gain : float
@@ -175,7 +175,7 @@ class BodyCollisionWeighting:
     def gradient(self, q, origins, axes, transforms=None) -> np.ndarray:
         """∂P/∂q, shape (7,), from the arm state ``q`` with joint frames ``origins``/``axes`` (7, 3).
 
-        ``transforms`` (7, 4, 4): the link frames of ``q`` (:meth:`~playback.arm.Arm.link_transforms`)
+        ``transforms`` (7, 4, 4): the link frames of ``q`` (:meth:`~playback.robot.Arm.link_transforms`)
         if the caller has them.
 
         No point of the arm is farther than ``lever`` (m) from any joint axis, so since the last
@@ -223,7 +223,7 @@ class Weighting:
 
     Parameters
     ----------
-    arm : playback.arm.Arm
+    arm : playback.robot.Arm
     mode : {"full", "limits", "identity"}
         Both terms, the joint-limit term only, or W = I.
     influence, gain : float

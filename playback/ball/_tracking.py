@@ -7,10 +7,11 @@ detected centroids, a detection may drop out, and the two rays are triangulated 
 the 3-D noise is anisotropic (larger along the viewing direction) as on a real stereo rig. Each
 frame's result becomes available to the controller ``latency`` (+ jitter) seconds after exposure.
 
-Filters: :class:`EMAFilter` (seed 002: ballistic prediction mixed with each observation by per-axis
-constants) and :class:`KalmanFilter` (extended Kalman filter with gravity and quadratic drag,
+Filters: :class:`EMAFilter` (of *SpikePingpong: High-Frequency Spike Vision-based Robot Learning
+for Precise Striking in Table Tennis Game*, 2025: ballistic prediction mixed with each observation
+by per-axis constants) and :class:`KalmanFilter` (extended Kalman filter with gravity and quadratic drag,
 white-acceleration process noise for the unmodelled spin). Both restart their velocity estimate at
-a detected table bounce (:func:`detect_bounce`).
+a table bounce, by the one bounce rule of :func:`bounce_index` that the predictors use too.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from mocap.rig import Camera, look_at
 
-from .ball import DEFAULT_BALL, BallParams, Flight
+from ._flight import DEFAULT_BALL, BallParams, Flight
 
 
 def ball_camera(name: str, eye, target=(0.6, 0.0, 0.2), focal_px: float = 900.0,
@@ -150,11 +151,51 @@ class StereoTracker:
         return Observations(t, p, avail, truth)
 
 
-def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = 0.08) -> int | None:
-    """Index of the first observation after the first table bounce, or None.
+BOUNCE_Z_MAX = 0.08
+"""Ball-centre height (m, table frame) below which an observation can be the last before a table bounce."""
 
-    A bounce is declared at a low observation (centre height < ``z_max``) that is followed by two
-    rising observations.
+
+def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2) -> int | None:
+    """The bounce rule: index of the first observation after the first table bounce, or None.
+
+    The bounce is declared after observation ``k`` of the observed ball-centre heights ``z`` when
+    ``z[k] < z_max``, ``z[k]`` is lower than the observation before it (if there is one) and the
+    next ``confirm`` observations rise: ``z[k] < z[k+1] < ... < z[k+confirm]``; the result is
+    ``k + 1``. Every bounce test of the ball filters and predictors is this rule:
+    :func:`detect_bounce` on a whole sequence, :func:`bounce_at_end` as the observations arrive.
+
+    Parameters
+    ----------
+    z : array_like, shape (K,)
+        Observed ball-centre heights (m), table frame, in time order.
+    z_max : float
+        Height (m) below which the lowest observation must lie.
+    confirm : int
+        Rising observations that confirm the bounce.
+    """
+    z = np.asarray(z, dtype=float)
+    m = len(z) - confirm                    # candidates k < m have their `confirm` successors
+    if m < 1:
+        return None
+    candidate = z[:m] < z_max
+    candidate[1:] &= z[1:m] < z[:m - 1]
+    for j in range(1, confirm + 1):
+        candidate &= z[j:m + j] > z[j - 1:m + j - 1]
+    k = np.flatnonzero(candidate)
+    return int(k[0] + 1) if len(k) else None
+
+
+def bounce_at_end(z, z_max: float = BOUNCE_Z_MAX) -> bool:
+    """Whether the newest of the heights ``z`` (K,) rises from a bounce just before it: the rule of
+    :func:`bounce_index` with one confirming observation, at the last three observations (False
+    with fewer than three, or with two when the first is not low)."""
+    recent = np.asarray(z, dtype=float)[-3:]
+    return len(recent) >= 2 and bounce_index(recent, z_max, confirm=1) == len(recent) - 1
+
+
+def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = BOUNCE_Z_MAX) -> int | None:
+    """Index of the first observation after the first table bounce, or None (:func:`bounce_index`
+    with two rising observations confirming).
 
     Parameters
     ----------
@@ -162,16 +203,11 @@ def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = 0.08) -> int | No
     p : ndarray, shape (K, 3)
         Observed ball centres, table frame (m).
     """
-    z = p[:, 2]
-    if len(z) < 3:
-        return None
-    low = (z[:-2] < z_max) & (z[1:-1] > z[:-2]) & (z[2:] > z[1:-1])
-    k = np.flatnonzero(low)
-    return int(k[0] + 1) if len(k) else None
+    return bounce_index(p[:, 2], z_max)
 
 
 class EMAFilter:
-    """Seed 002's exponential-moving-average state filter.
+    """The exponential-moving-average state filter of SpikePingpong (2025).
 
     ``x_t = (1 - alpha) f(x_{t-1}) + alpha z_t`` for the position (``z_t`` the observation) and the
     velocity (``z_t`` the finite difference of the last two observations), ``f`` the ballistic step
@@ -206,7 +242,7 @@ class EMAFilter:
         if self.t_ is not None and t - self.t_ > self.reset_gap:
             self.reset()
         hist = self.history_
-        if len(hist) >= 2 and hist[-1][1][2] < 0.08 and hist[-2][1][2] > hist[-1][1][2] < z[2]:
+        if len(hist) >= 2 and bounce_at_end([hist[-2][1][2], hist[-1][1][2], z[2]]):
             hist.clear()                                    # bounce: restart from post-bounce frames
             self.p_ = None
         hist.append((t, np.asarray(z, dtype=float)))
@@ -277,7 +313,7 @@ class KalmanFilter:
         """Fold in observation ``z`` (3,) at ``t``; returns ``(p (3,), v (3,))``."""
         z = np.asarray(z, dtype=float)
         last = self._last
-        if len(last) >= 2 and last[-1][2] < 0.08 and last[-2][2] > last[-1][2] < z[2]:
+        if len(last) >= 2 and bounce_at_end([last[-2][2], last[-1][2], z[2]]):
             self.x_[5] = -self.params.table_restitution * self.x_[5]     # bounce: flip vz, widen P
             self.P_[3:, :] = 0.0
             self.P_[:, 3:] = 0.0

@@ -12,7 +12,7 @@ import numpy as np
 
 from mocap.atomic import write_bytes
 
-from .arm import Arm
+from ._arm import Arm
 
 TABLE_LENGTH, TABLE_WIDTH, TABLE_HEIGHT = 2.74, 1.525, 0.76
 DEFAULT_CAMERA = {"eye": (1.0, -0.7, 0.8), "target": (-0.5, 0.05, 0.3)}
@@ -20,7 +20,7 @@ DEFAULT_CAMERA = {"eye": (1.0, -0.7, 0.8), "target": (-0.5, 0.05, 0.3)}
 
 
 def _add_scene(arm: Arm) -> None:
-    pb, c = arm._pb, arm.client
+    pb, c = arm.pybullet, arm.client
     top = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[TABLE_LENGTH / 2, TABLE_WIDTH / 2, 0.015],
                                rgbaColor=[0.05, 0.25, 0.55, 1], physicsClientId=c)
     pb.createMultiBody(0, -1, top, [TABLE_LENGTH / 2, 0, -0.015], physicsClientId=c)
@@ -57,7 +57,7 @@ class Renderer:
         self.arm = arm.clone() if arm is not None else Arm()
         self.width, self.height = width, height
         cam = {**DEFAULT_CAMERA, **(camera or {})}
-        pb = self.arm._pb
+        pb = self.arm.pybullet
         self._view = pb.computeViewMatrix(list(cam["eye"]), list(cam["target"]), [0, 0, 1],
                                           physicsClientId=self.arm.client)
         self._proj = pb.computeProjectionMatrixFOV(45.0, width / height, 0.05, 10.0, physicsClientId=self.arm.client)
@@ -65,7 +65,7 @@ class Renderer:
 
     def render(self, q) -> np.ndarray:
         """Image (H, W, 3) uint8 of the arm at joint angles ``q`` (7,) rad."""
-        pb = self.arm._pb
+        pb = self.arm.pybullet
         self.arm.set_joints(q)
         _, _, rgba, _, _ = pb.getCameraImage(self.width, self.height, self._view, self._proj,
                                              renderer=pb.ER_TINY_RENDERER, physicsClientId=self.arm.client)

@@ -1,0 +1,31 @@
+"""playback.ball: the ball game without the robot — flight, serve, perception, prediction, racket.
+
+Owns the ball's flight physics (gravity, drag, Magnus force, table bounce, net; RK4 with events
+located inside their step), the pitching machine, the simulated stereo tracker and its state
+filters with the one bounce rule (:func:`bounce_index`), the hitting-point predictors and the
+racket solve (paddle normal and speed that return the ball to a target). Table frame throughout
+(see :mod:`playback.ball._flight`). Imports from :mod:`playback.robot` only its public helpers
+(the row-wise ``cross``); the rally (:mod:`playback.rally`) composes the two. Implementation in
+the private modules; the public names are re-exported here.
+"""
+from ._flight import (DEFAULT_BALL, FLOOR, FLOOR_Z, FLYING, GRAVITY, NET, NET_HALF_SPAN, NET_HEIGHT, NET_X,
+                      TABLE_LENGTH, TABLE_WIDTH, BallParams, Flight, FlightField, acceleration, crossing_fraction,
+                      hermite, impact, rk4_step, table_bounce)
+from ._fly import crosses_net, fly, integrate_free, net_crossing, over_table, propagate, topspin_vector
+from ._pitcher import Pitcher, Serves
+from ._tracking import (BOUNCE_Z_MAX, EMAFilter, KalmanFilter, Observations, StereoTracker, ball_camera,
+                        bounce_at_end, bounce_index, default_stereo, detect_bounce, triangulate)
+from ._prediction import (HIT_X, DragAwarePredictor, HitPrediction, PlanePredictor, TwoPhasePredictor,
+                          prediction_history)
+from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, frictionless_racket, on_court,
+                      return_flight, return_landing, solve_racket, virtual_landing)
+
+__all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_HALF_SPAN", "NET_HEIGHT", "NET_X",
+           "TABLE_LENGTH", "TABLE_WIDTH", "BallParams", "Flight", "FlightField", "acceleration",
+           "crossing_fraction", "hermite", "impact", "rk4_step", "table_bounce", "crosses_net", "fly",
+           "integrate_free", "net_crossing", "over_table", "propagate", "topspin_vector", "Pitcher", "Serves",
+           "BOUNCE_Z_MAX", "EMAFilter", "KalmanFilter", "Observations", "StereoTracker", "ball_camera",
+           "bounce_at_end", "bounce_index", "default_stereo", "detect_bounce", "triangulate", "HIT_X", "DragAwarePredictor",
+           "HitPrediction", "PlanePredictor", "TwoPhasePredictor", "prediction_history", "PLAN_DT", "PaddleModel",
+           "RacketSolution", "ballistic_return", "frictionless_racket", "on_court", "return_flight",
+           "return_landing", "solve_racket", "virtual_landing"]

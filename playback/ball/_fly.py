@@ -1,0 +1,338 @@
+"""Integration of ball flights: :func:`fly` (table bounces, net and floor stops located inside
+their RK4 step), the lean free flight of the trajectory fits (:func:`integrate_free`) and
+:func:`propagate`; the net tests they share.
+
+Model, frame and units as in :mod:`playback.ball._flight` (table frame; m, m/s, rad/s).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._flight import (DEFAULT_BALL, FLOOR_Z, FLYING, FLOOR, NET, NET_HALF_SPAN, NET_HEIGHT, NET_X, TABLE_LENGTH,
+                      TABLE_WIDTH, BallParams, Flight, FlightField, crossing_fraction, hermite, rk4_step,
+                      table_bounce)
+
+
+def over_table(p):
+    """Mask (B,) of ball centres ``p`` (B, 3) over the playing surface (table frame)."""
+    return (p[:, 0] >= 0) & (p[:, 0] <= TABLE_LENGTH) & (np.abs(p[:, 1]) <= TABLE_WIDTH / 2)
+
+
+def crosses_net(p0, p1):
+    """Mask (B,) of balls whose centre crosses the net plane ``x = NET_X`` in the step from ``p0``
+    to ``p1`` (B, 3) (a start on the plane does not count)."""
+    fx0, fx1 = p0[:, 0] - NET_X, p1[:, 0] - NET_X
+    return (np.sign(fx0) != np.sign(fx1)) & (fx0 != 0)
+
+
+def net_crossing(p0, v0, p1, v1, dt, r):
+    """Net-plane crossings inside one step of B balls that cross ``x = NET_X`` in it.
+
+    Returns the step fraction ``s (B,)``, the ball centre there ``(B, 3)`` (cubic Hermite of the
+    step) and whether the net stops the ball ``(B,)`` (centre below the net top + r, within the
+    posts, above the table's underside).
+    """
+    fx0, fx1 = p0[:, 0] - NET_X, p1[:, 0] - NET_X
+    s = crossing_fraction(fx0, v0[:, 0], fx1, v1[:, 0], dt)
+    pc, _ = hermite(p0, v0, p1, v1, dt, s[:, None])
+    blocked = (pc[:, 2] < NET_HEIGHT + r) & (np.abs(pc[:, 1]) < NET_HALF_SPAN) & (pc[:, 2] > -r)
+    return s, pc, blocked
+
+
+def _net_first(p0, v0, p1, v1, dt, s_bounce, r):
+    """Mask (B,) of balls bouncing at step fraction ``s_bounce (B,)`` that the net stops earlier in
+    the same step (a ball hitting the net just above the table: the bounce must not be recorded)."""
+    first = crosses_net(p0, p1)
+    if first.any():
+        j = np.flatnonzero(first)
+        s, _, blocked = net_crossing(p0[j], v0[j], p1[j], v1[j], dt, r)
+        first[j] = blocked & (s <= s_bounce[j])
+    return first
+
+
+class _FlightLog:
+    """Table bounces and net/floor stops recorded while :func:`fly` integrates (the
+    :attr:`Flight.bounces` and :attr:`Flight.stops` tables)."""
+
+    BOUNCE_KEYS = ("ball", "step", "t", "p", "v_in", "v_out", "w_in", "w_out")
+    STOP_KEYS = ("ball", "t", "p", "kind")
+
+    def __init__(self):
+        self.bounces = {k: [] for k in self.BOUNCE_KEYS}
+        self.stops = {k: [] for k in self.STOP_KEYS}
+
+    def add_bounce(self, ball, step, t, p, v_in, v_out, w_in, w_out) -> None:
+        for key, value in zip(self.BOUNCE_KEYS, (ball, step, t, p.copy(), v_in.copy(), v_out.copy(), w_in.copy(),
+                                                 w_out.copy())):
+            self.bounces[key].append(value)
+
+    def add_stop(self, ball, t, p, kind) -> None:
+        for key, value in zip(self.STOP_KEYS, (ball, t, p.copy(), kind)):
+            self.stops[key].append(value)
+
+    def bounce_table(self) -> dict:
+        """Bounces as arrays ordered by time (empty arrays of the right shapes when none)."""
+        order = np.argsort(self.bounces["t"], kind="stable")
+        return {key: (np.asarray(val)[order] if len(val) else
+                      np.zeros((0, 3)) if key in ("p", "v_in", "v_out", "w_in", "w_out") else
+                      np.zeros(0, dtype=int if key in ("ball", "step") else float))
+                for key, val in self.bounces.items()}
+
+    def stop_table(self) -> dict:
+        """Stops as arrays in the order they happened."""
+        return {key: (np.asarray(val) if len(val) else
+                      np.zeros((0, 3)) if key == "p" else np.zeros(0, dtype=int if key != "t" else float))
+                for key, val in self.stops.items()}
+
+
+class _Balls:
+    """State of the N balls :func:`fly` integrates: position, velocity, spin (N, 3) (table frame),
+    status (N,), whether each has bounced, the flight field of their spins."""
+
+    def __init__(self, p, v, w, params: BallParams):
+        self.p, self.v, self.w = p, v, w
+        self.status = np.zeros(len(p), dtype=int)
+        self.bounced = np.zeros(len(p), dtype=bool)
+        self.field = FlightField(w, params)
+        self.any_stopped = False
+
+    def live(self):
+        """Mask (N,) of balls still flying, None while none has stopped."""
+        return self.status == FLYING if self.any_stopped else None
+
+
+def _table_bounces(balls: _Balls, p1, v1, k: int, t_k: float, dt: float, params: BallParams, net: bool, live,
+                   log: _FlightLog, W) -> bool:
+    """Bounce the balls whose centre crosses height r downwards over the table in step ``k``.
+
+    The step is split at the crossing: ``p1``, ``v1`` (N, 3) (the step's end) are rewritten for the
+    bounced balls, their spins in ``balls`` and in the spin grid ``W`` (N, T, 3) from step k + 1 on.
+    A ball the net stops earlier in the same step does not bounce. Returns whether any bounced.
+    """
+    r = params.radius
+    zb0, zb1 = balls.p[:, 2] - r, p1[:, 2] - r
+    hit = (zb0 >= 0) & (zb1 < 0) & (v1[:, 2] < 0)
+    if live is not None:
+        hit &= live
+    if not hit.any():
+        return False
+    idx = np.flatnonzero(hit)
+    p, v = balls.p, balls.v
+    s = crossing_fraction(zb0[idx], v[idx, 2], zb1[idx], v1[idx, 2], dt)
+    h1 = (s * dt)[:, None]
+    pe, ve = rk4_step(p[idx], v[idx], balls.field.subset(idx), h1)
+    ok = over_table(pe)
+    if net:                         # the net first if it stops the ball earlier in the step
+        ok &= ~_net_first(p[idx], v[idx], p1[idx], v1[idx], dt, s, r)
+    idx, pe, ve, h1 = idx[ok], pe[ok], ve[ok], h1[ok]
+    if not len(idx):
+        return False
+    vo, wo = table_bounce(ve, balls.w[idx], params)
+    pe[:, 2] = r
+    for j, b in enumerate(idx):
+        log.add_bounce(b, k, t_k + h1[j, 0], pe[j], ve[j], vo[j], balls.w[b], wo[j])
+    balls.w[idx] = wo
+    W[idx, k + 1:] = wo[:, None]
+    balls.field.set_spin(idx, wo, params)
+    balls.bounced[idx] = True
+    p1[idx], v1[idx] = rk4_step(pe, vo, balls.field.subset(idx), dt - h1)
+    return True
+
+
+def _net_stops(balls: _Balls, p1, v1, t_k: float, dt: float, r: float, live, log: _FlightLog) -> bool:
+    """Stop the balls whose centre crosses x = NET_X below the net top (+ r) within the posts in
+    this step (``p1``, ``v1`` rewritten there). Returns whether any was stopped."""
+    crossing = crosses_net(balls.p, p1)
+    if live is not None:
+        crossing &= live
+    if not crossing.any():
+        return False
+    idx = np.flatnonzero(crossing)
+    s, pc, blocked = net_crossing(balls.p[idx], balls.v[idx], p1[idx], v1[idx], dt, r)
+    for j in np.flatnonzero(blocked):
+        b = idx[j]
+        balls.status[b] = NET
+        balls.any_stopped = True
+        p1[b], v1[b] = pc[j], 0.0
+        log.add_stop(b, t_k + s[j] * dt, pc[j], NET)
+    return bool(blocked.any())
+
+
+def _floor_stops(balls: _Balls, p1, v1, t_next: float, zmin: float, r: float, live, log: _FlightLog) -> None:
+    """Stop the flying balls whose centre is at most r above the floor at the step's end."""
+    if not zmin - r <= FLOOR_Z:
+        return
+    floor = (balls.status == FLYING) & (p1[:, 2] - r <= FLOOR_Z)
+    if live is not None:
+        floor &= live
+    for b in np.flatnonzero(floor):
+        balls.status[b] = FLOOR
+        balls.any_stopped = True
+        v1[b] = 0.0
+        log.add_stop(b, t_next, p1[b], FLOOR)
+
+
+def _finished(balls: _Balls, until_bounce: bool, stop_x: float | None) -> bool:
+    """Whether :func:`fly` may stop after this step (``until_bounce`` / ``stop_x``)."""
+    if until_bounce and (balls.bounced | (balls.status != FLYING)).all():
+        return True
+    if stop_x is None:
+        return False
+    p, v, status = balls.p, balls.v, balls.status
+    if len(p) == 1:
+        return status[0] != FLYING or (p[0, 0] < stop_x and v[0, 0] < 0)
+    if not balls.any_stopped:
+        return p[:, 0].max() < stop_x and v[:, 0].max() < 0
+    return ((status != FLYING) | ((p[:, 0] < stop_x) & (v[:, 0] < 0))).all()
+
+
+def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFAULT_BALL,
+        t0: float = 0.0, table: bool = True, net: bool = True, stop_x: float | None = None,
+        until_bounce: bool = False) -> Flight:
+    """Integrate the flights of N balls from a common start time.
+
+    Parameters
+    ----------
+    p0, v0, w0 : ndarray, shape (N, 3) or (3,)
+        Initial ball-centre position (m), velocity (m/s) and spin (rad/s), table frame.
+    duration : float
+        Time to simulate (s); the grid is ``t0 + dt * arange(ceil(duration / dt) + 1)``.
+    dt : float
+        RK4 step (s).
+    params : BallParams
+    t0 : float
+        Start time (s).
+    table, net : bool
+        Model the table bounces / the net.
+    stop_x : float, optional
+        Stop integrating once every ball is at ``x < stop_x`` and moving towards -x, or stopped
+        (saves time for incoming balls); the grid is truncated there.
+    until_bounce : bool
+        Stop once every ball has bounced on the table at least once or stopped.
+
+    Returns
+    -------
+    Flight
+    """
+    p = np.atleast_2d(np.asarray(p0, dtype=float)).copy()
+    v = np.atleast_2d(np.asarray(v0, dtype=float)).copy()
+    w = np.atleast_2d(np.asarray(w0, dtype=float)).copy()
+    n = max(len(p), len(v), len(w))
+    p, v, w = (np.broadcast_to(a, (n, 3)).copy() for a in (p, v, w))
+    steps = int(np.ceil(duration / dt - 1e-9))
+    t = t0 + dt * np.arange(steps + 1)
+    P = np.empty((n, steps + 1, 3))
+    V = np.empty_like(P)
+    W = np.empty_like(P)
+    P[:, 0], V[:, 0] = p, v
+    W[:] = w[:, None]                       # spin changes only at bounces (rows rewritten there)
+    r = params.radius
+    balls = _Balls(p, v, w, params)
+    log = _FlightLog()
+    last = steps
+    single = n == 1                         # one ball: scalar tests instead of reductions
+    for k in range(steps):
+        live = balls.live()
+        p1, v1 = rk4_step(balls.p, balls.v, balls.field, dt)
+        zmin = p1[0, 2] if single else p1[:, 2].min()
+        # each event's full mask is built only when a cheap necessary condition holds
+        if table and zmin - r < 0 and _table_bounces(balls, p1, v1, k, t[k], dt, params, net, live, log, W):
+            zmin = p1[:, 2].min()
+        if net and ((balls.p[:, 0] - NET_X) * (p1[:, 0] - NET_X)).min() <= 0 \
+                and _net_stops(balls, p1, v1, t[k], dt, r, live, log):
+            zmin = p1[:, 2].min()
+        _floor_stops(balls, p1, v1, t[k + 1], zmin, r, live, log)
+        if live is not None:
+            dead = ~live
+            p1[dead], v1[dead] = balls.p[dead], 0.0
+        balls.p, balls.v = p1, v1
+        P[:, k + 1], V[:, k + 1] = p1, v1
+        if _finished(balls, until_bounce, stop_x):
+            last = k + 1
+            break
+    t, P, V, W = t[:last + 1], P[:, :last + 1], V[:, :last + 1], W[:, :last + 1]
+    return Flight(t, P, V, W, balls.status, log.bounce_table(), log.stop_table())
+
+
+def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_BALL, stop_z: float | None = None):
+    """Free flight (no table, no net) of N balls on a grid of ``steps`` RK4 steps of ``dt`` (may be < 0).
+
+    The lean inner loop used by the trajectory fits.
+
+    Parameters
+    ----------
+    p, v, w : ndarray, shape (N, 3)
+        Start state, table frame (m, m/s, rad/s).
+    stop_z : float, optional
+        Stop early once every ball is below this height and descending (the grid is truncated).
+
+    Returns
+    -------
+    P, V : ndarray, shape (N, steps + 1, 3)
+        Positions and velocities at ``t0 + dt * arange(steps + 1)``.
+    """
+    p = np.asarray(p, dtype=float)
+    v = np.asarray(v, dtype=float)
+    w = np.asarray(w, dtype=float)
+    P = np.empty((len(p), steps + 1, 3))
+    V = np.empty_like(P)
+    P[:, 0], V[:, 0] = p, v
+    field_ = FlightField(np.broadcast_to(w, p.shape), params)
+    for k in range(steps):
+        p, v = rk4_step(p, v, field_, dt)
+        P[:, k + 1], V[:, k + 1] = p, v
+        if stop_z is not None and p[:, 2].max() < stop_z and v[:, 2].max() < 0:
+            return P[:, :k + 2], V[:, :k + 2]
+    return P, V
+
+
+def propagate(p, v, w, duration, dt: float = 2e-3, params: BallParams = DEFAULT_BALL, table: bool = True):
+    """Final state of N balls after ``duration`` (s) of flight (no grid stored; same model as :func:`fly`).
+
+    Parameters
+    ----------
+    p, v, w : ndarray, shape (N, 3)
+        Start state, table frame.
+    duration : float
+        May be negative (backwards in time; then no bounce is modelled).
+
+    Returns
+    -------
+    p, v, w : ndarray, shape (N, 3)
+    """
+    if duration < 0:
+        steps = max(1, int(np.ceil(-duration / dt)))
+        h = duration / steps
+        p, v = np.atleast_2d(np.array(p, dtype=float)), np.atleast_2d(np.array(v, dtype=float))
+        field_ = FlightField(np.broadcast_to(w, p.shape), params)
+        for _ in range(steps):
+            p, v = rk4_step(p, v, field_, h)
+        return p, v, np.array(w, dtype=float)
+    fl = fly(p, v, w, duration, dt=min(dt, max(duration, 1e-6)), params=params, table=table, net=False)
+    return fl.p[:, -1], fl.v[:, -1], fl.w[:, -1]
+
+
+def topspin_vector(direction: np.ndarray, topspin, sidespin=0.0) -> np.ndarray:
+    """Spin vector (rad/s, table frame) from topspin and sidespin about a horizontal travel direction.
+
+    Parameters
+    ----------
+    direction : ndarray, shape (N, 3) or (3,)
+        Travel direction (its horizontal part is used), table frame.
+    topspin : float or ndarray, shape (N,)
+        Positive = topspin (the top of the ball moves along the travel direction; Magnus force
+        down), negative = backspin (rad/s).
+    sidespin : float or ndarray, shape (N,)
+        Spin about +z (rad/s); positive curves the ball to the left of its travel direction.
+
+    Returns
+    -------
+    ndarray, shape (N, 3)
+    """
+    d = np.atleast_2d(np.asarray(direction, dtype=float)).copy()
+    d[:, 2] = 0.0
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    axis = np.cross(np.array([0.0, 0.0, 1.0]), d)          # horizontal, left of travel
+    top = np.asarray(topspin, dtype=float).reshape(-1, 1)
+    side = np.asarray(sidespin, dtype=float).reshape(-1, 1)
+    return top * axis + side * np.array([0.0, 0.0, 1.0])

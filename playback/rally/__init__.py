@@ -1,0 +1,18 @@
+"""playback.rally: the simulated rally, a thin composition of :mod:`playback.ball` and
+:mod:`playback.robot`.
+
+Owns what needs both: the ball–paddle contact in pybullet and the impact model fitted to it, the
+stroke planning that turns a racket solution into a retargeted pattern, and the rally loop (serve,
+observe, predict, re-plan, replay, contact, landing). The stroke patterns come from the caller
+(``strokelab.defaults.default_patterns()`` learns them from data/sample). Implementation in the
+private modules; the public names are re-exported here (the entry point is ``playback.rally.rally``).
+"""
+from ._contact import PADDLE_RADIUS, PADDLE_THICKNESS, ContactSimulator, calibrate_paddle, frame_with_z
+from ._planning import hitting_face, plan_stroke, smoothstep, stitch_plans, trajectory_from_pose, transform_pattern
+from ._result import RALLY_COLUMNS, RallyResult
+from ._rally import SERVE_STOP_PAST_HIT, BallResult, Rally, RallyConfig, rally, serve_flight
+
+__all__ = ["PADDLE_RADIUS", "PADDLE_THICKNESS", "ContactSimulator", "calibrate_paddle", "frame_with_z",
+           "hitting_face", "plan_stroke", "smoothstep", "stitch_plans", "trajectory_from_pose", "transform_pattern",
+           "RALLY_COLUMNS", "RallyResult", "SERVE_STOP_PAST_HIT", "BallResult", "Rally", "RallyConfig", "rally",
+           "serve_flight"]

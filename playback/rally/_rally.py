@@ -1,0 +1,504 @@
+"""The simulated rally: serve → perception → prediction → stroke planning → arm replay → contact.
+
+A thin composition of :mod:`playback.ball` (flight, pitcher, tracker, predictor, racket) and
+:mod:`playback.robot` (arm, replay), with the contact of :mod:`playback.rally._contact` and the
+stroke planning of :mod:`playback.rally._planning`. Table frame as in :mod:`playback.ball` (the
+pybullet world of the arm is the same). For each ball:
+
+1. the :class:`~playback.ball.Pitcher` serves; its true flight is integrated by
+   :func:`playback.ball.fly`, the :class:`~playback.ball.StereoTracker` observes it;
+2. from the first usable prediction on, at every ``replan_period`` until ``last_replan_lead``
+   before the predicted hit, the :class:`~playback.ball.DragAwarePredictor` predicts the hitting
+   point, time, ball velocity and spin on the plane ``x = hit_x``;
+3. :func:`playback.ball.solve_racket` gives the paddle normal and speed that send the ball to the
+   target, with the paddle moving along the chosen pattern's own hit direction (rotated with the
+   face);
+4. the pattern (the demonstrated stroke whose hitting point is nearest the prediction) is rotated
+   about its hit so its hitting face has that normal, scaled in amplitude so its hit speed is the
+   required one, and retargeted (:meth:`patterns.pattern.StrokePattern.retarget`) to the hitting
+   pose at the predicted time, starting at the first plan's time from the first plan's start pose;
+5. each re-plan is blended into the previous desired trajectory from the re-plan time to the hit
+   with a quintic smoothstep (zero velocity and acceleration change at the re-plan instant: no
+   discontinuity, the adaptive quintic path planning of Li, Wu, Lou, Kühnlenz & Ravn, *Ping-Pong
+   Robotics with High-Speed Vision System*), and at the hit the new plan holds;
+6. the final desired paddle trajectory is replayed on the humanoid arm (:func:`playback.robot.replay`,
+   no time scaling, so the timing is kept);
+7. ball and paddle meet in pybullet (:class:`~playback.rally.ContactSimulator`): ``physics_hz`` ≥ 1 kHz,
+   continuous collision detection for the ball, paddle restitution and friction, the actual replayed
+   paddle motion imposed on a heavy blade body, pybullet's damping set to zero and gravity, drag and
+   Magnus force applied by us as external forces each step;
+8. after the contact window the ball flies on (:func:`playback.ball.fly`) to its landing.
+
+The re-planning only depends on the ball observations (not on the arm's state), so the stitched
+plan can be replayed once after the last re-plan: the arm sees exactly the trajectory it would have
+been streamed.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pandas as pd
+
+from ..ball import (DEFAULT_BALL, HIT_X, NET_X, BallParams, DragAwarePredictor, Flight, HitPrediction, PaddleModel,
+                    Pitcher, RacketSolution, StereoTracker, fly, on_court, solve_racket)
+from ..robot import Arm, clip_to_workspace, replay
+from ._contact import ContactSimulator, calibrate_paddle
+from ._planning import hitting_face, plan_stroke, stitch_plans, trajectory_from_pose
+from ._result import RALLY_COLUMNS, RallyResult
+
+
+#: the true serve is integrated until the ball is this far (m) past the hitting plane (towards -x)
+SERVE_STOP_PAST_HIT = 0.30
+
+
+def serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: float | None,
+                  clock_dt: float = 1e-3):
+    """The true flight of a one-ball serve: RK4 steps of ``dt`` until the ball is at ``x < stop_x``
+    moving towards -x.
+
+    Parameters
+    ----------
+    serve : playback.ball.Serves
+        One ball.
+    duration : float
+        The grid ends at ``clock_dt * ceil(duration / clock_dt)`` (s) after the serve.
+    dt : float
+        RK4 step (s). The flight is smooth between the bounce (located inside its step) and the
+        hit, so 10 ms gives positions within 0.01 um and velocities within 1 um/s of the 1 ms
+        integration (``tests/playback/test_rally.py``).
+    stop_x : float or None
+        Plane (m, table frame) ending the integration.
+    clock_dt : float
+        Spacing (s) of the grid the flight is held on after the stop.
+
+    Returns
+    -------
+    flight : Flight
+        The integrated part, then the rest of the grid ``clock_dt * arange(ceil(duration / clock_dt) + 1)``
+        holding the ball at its last position with zero velocity (as for a stopped ball). The grid
+        keeps its full length because the tracker's frame clock (and so its random draws) depends
+        on it; frames after the hit are discarded by the tracker anyway.
+    t_end : float
+        End (s) of the integrated part.
+    """
+    steps = int(np.ceil(duration / clock_dt - 1e-9))
+    t_full = clock_dt * np.arange(steps + 1)
+    fl = serve.fly(t_full[-1], dt=dt, params=params, stop_x=stop_x)
+    t_end = float(fl.t[-1])
+    if t_end > t_full[-1] - 1e-9:                   # integrated to the end: the clock grid's end
+        fl.t[-1] = t_full[-1]
+        return fl, t_end
+    tail = t_full[t_full > t_end + 1e-9]
+
+    def hold(a, fill=None):
+        rest = np.repeat(a[:, -1:], len(tail), axis=1) if fill is None else np.full((len(a), len(tail), 3), fill)
+        return np.concatenate([a, rest], axis=1)
+
+    return (Flight(np.concatenate([fl.t, tail]), hold(fl.p), hold(fl.v, 0.0), hold(fl.w), fl.status, fl.bounces,
+                   fl.stops), t_end)
+
+
+@dataclass
+class RallyConfig:
+    """Parameters of the simulated rally.
+
+    Attributes
+    ----------
+    target : (float, float)
+        Aimed landing point on the opponent's court (m).
+    hit_x : float
+        Hitting plane (m).
+    net_height : float
+        Ball-centre height over the net aimed at by the racket solve (m).
+    replan_period : float
+        Time between re-plans (s).
+    last_replan_lead : float
+        No re-plan later than this before the predicted hit (s): the last re-plan.
+    post_hit : float or None
+        Longest stroke duration after the hit (s); the follow-through is otherwise the pattern's,
+        time-scaled like the stroke before the hit.
+    rate_hz : float
+        Arm control rate (Hz).
+    physics_hz : float
+        Contact physics rate (Hz).
+    contact_window : float
+        The contact simulation runs from this long before the predicted hit to this long after (s).
+    weighting : str
+        IK weighting of the replay.
+    min_observations : int
+        Observations needed before the first prediction is used (the stroke starts then).
+    pattern_candidates : int
+        The stroke pattern is chosen among this many nearest (by hitting point) as the one whose
+        first plan leaves the workspace least (1 = the nearest).
+    serve_dt : float
+        RK4 step (s) of the true serve's flight (see :func:`serve_flight`: positions within
+        0.01 um, velocities within 1 um/s of the 1 ms integration).
+    return_dt : float
+        RK4 step (s) of the true flight of the returned ball after the contact window (its landing
+        within 0.01 um of the 1 ms integration, ``tests/playback/test_rally.py``).
+    """
+
+    target: tuple = (1.95, 0.0)
+    hit_x: float = HIT_X
+    net_height: float = 0.40
+    replan_period: float = 0.08
+    last_replan_lead: float = 0.06
+    post_hit: float | None = None
+    rate_hz: float = 200.0
+    physics_hz: float = 2000.0
+    contact_window: float = 0.04
+    weighting: str = "limits"
+    min_observations: int = 12
+    pattern_candidates: int = 3
+    serve_dt: float = 1e-2
+    return_dt: float = 1e-2
+
+
+@dataclass
+class BallResult:
+    """Outcome of one ball (see :data:`RALLY_COLUMNS`) and its details."""
+
+    row: dict
+    plans: list = field(default_factory=list)
+    replay: object = None
+    detail: dict = field(default_factory=dict)
+
+
+@dataclass
+class _PatternChoice:
+    """The pattern chosen for the first prediction of a ball, with the cold-started racket solution
+    and plan made for it when the choice needed them (else None)."""
+
+    index: int
+    sol: RacketSolution | None = None
+    plan: object = None
+
+
+@dataclass
+class _BallPlan:
+    """The re-planning of one ball while its observations arrive.
+
+    Attributes
+    ----------
+    t0 : float or None
+        Stroke start (s): the time of the first usable prediction.
+    pattern : int or None
+        The stroke pattern chosen then.
+    start_pose : tuple or None
+        Start pose of the first plan (every later plan starts there).
+    grid : ndarray or None
+        Control-rate times (s) of the replay, from ``t0`` to 0.5 s past the first plan's end.
+    stitch : list of (StrokePattern, float, float, float)
+        ``(plan, t0, re-plan time, predicted hit time)`` of each plan (:func:`stitch_plans`).
+    plans : list of dict
+        One summary per plan (``BallResult.plans``).
+    last_pred : HitPrediction or None
+    last_sol : RacketSolution or None
+        The prediction and racket solution of the last plan.
+    clock : dict
+        CPU time (s) by phase.
+    """
+
+    t0: float | None = None
+    pattern: int | None = None
+    start_pose: tuple | None = None
+    grid: np.ndarray | None = None
+    stitch: list = field(default_factory=list)
+    plans: list = field(default_factory=list)
+    last_pred: HitPrediction | None = None
+    last_sol: RacketSolution | None = None
+    clock: dict = field(default_factory=lambda: {"predict": 0.0, "plan": 0.0, "replay": 0.0, "contact": 0.0})
+
+
+class Rally:
+    """The simulated rally (see the module docstring).
+
+    Parameters
+    ----------
+    patterns : patterns.patternset.PatternSet or list of StrokePattern
+    config : RallyConfig
+    pitcher : Pitcher
+    tracker : StereoTracker
+    predictor : object with ``predict(t, p, t_now)``
+    arm : playback.robot.Arm, optional
+    params : BallParams
+    paddle_model : PaddleModel, optional
+        Default: calibrated on the contact simulator (:func:`~playback.rally.calibrate_paddle`).
+    """
+
+    def __init__(self, patterns, config: RallyConfig | None = None, pitcher: Pitcher | None = None,
+                 tracker: StereoTracker | None = None, predictor=None, arm=None,
+                 params: BallParams = DEFAULT_BALL, paddle_model: PaddleModel | None = None):
+        self.patterns = list(getattr(patterns, "patterns", patterns if patterns is not None else []))
+        if not self.patterns:
+            raise ValueError("the rally needs at least one stroke pattern")
+        self.config = config or RallyConfig()
+        self.pitcher = pitcher or Pitcher(params=params)
+        self.tracker = tracker or StereoTracker()
+        self.predictor = predictor or DragAwarePredictor(hit_x=self.config.hit_x, params=params)
+        self.params = params
+        self.arm = arm if arm is not None else Arm()
+        self.contact = ContactSimulator(self.config.physics_hz, params=params)
+        self.paddle_model = paddle_model or calibrate_paddle(self.contact)
+        at_hit = [p.evaluate(np.array([p.hit_time])) for p in self.patterns]
+        self._hits = np.array([tr.p[0] for tr in at_hit])
+        self._faces = [hitting_face(p) for p in self.patterns]
+        self._hit_velocities = [tr.v[0] for tr in at_hit]
+        self._dynamics_arm = None                      # the arm clone running the replays' dynamics
+
+    def close(self):
+        self.contact.close()
+        if self._dynamics_arm is not None:
+            self._dynamics_arm.close()
+            self._dynamics_arm = None
+
+    # -- planning -----------------------------------------------------------------------------
+    def _racket(self, pred, initial=None):
+        cfg = self.config
+        return solve_racket(pred.p_hit, pred.v_hit, pred.w_hit, cfg.target, model=self.paddle_model,
+                            net_height=cfg.net_height, params=self.params, initial=initial)
+
+    def _plan(self, k: int, pred, t0: float, start_pose, initial=None, sol=None):
+        """Retargeted pattern ``k`` for prediction ``pred`` with the stroke starting at ``t0``, and
+        the racket solution (``sol``: the solution if already solved for ``pred``; it does not
+        depend on the pattern)."""
+        if sol is None:
+            sol = self._racket(pred, initial)
+        new = plan_stroke(self.patterns[k], self._faces[k], self._hit_velocities[k], pred, sol, t0, start_pose,
+                          self.params, self.config.post_hit)
+        return new, sol
+
+    def _choose_pattern(self, pred, t0: float) -> _PatternChoice:
+        """Among the ``pattern_candidates`` patterns whose hitting points are nearest the prediction,
+        the one whose first plan leaves the arm's workspace least (samples that
+        :func:`playback.robot.clip_to_workspace` would move, at 100 Hz); ties go to the nearest.
+
+        The racket solution and plan of the choice (:class:`_PatternChoice`) are cold-started for
+        ``pred``, so the first plan (also cold-started for the same prediction) reuses them instead
+        of making them again."""
+        order = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
+        order = order[:max(1, self.config.pattern_candidates)]
+        if len(order) == 1:
+            return _PatternChoice(int(order[0]))
+        try:
+            sol = self._racket(pred)
+        except (ValueError, np.linalg.LinAlgError):
+            return _PatternChoice(int(order[0]))
+        if not np.isfinite(sol.error):
+            return _PatternChoice(int(order[0]), sol)
+        best, best_score, best_plan = int(order[0]), np.inf, None
+        for k in order:
+            try:
+                new, _ = self._plan(int(k), pred, t0, None, sol=sol)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            t = np.arange(0.0, new.duration, 0.01)
+            _, mask = clip_to_workspace(new.evaluate(t), self.arm)
+            score = int(mask.sum())
+            if score < best_score:
+                best, best_score, best_plan = int(k), score, new
+        return _PatternChoice(best, sol, best_plan)
+
+    def _replay(self, grid, P, Q):
+        """Replay the desired paddle poses (table frame) on the arm at the control rate, without
+        time scaling (the hitting time must be kept)."""
+        cfg = self.config
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")          # clipping warnings: the metrics report them
+            if self._dynamics_arm is None:
+                self._dynamics_arm = self.arm.clone()
+            return replay(trajectory_from_pose(grid, P, Q), self.arm, weighting=cfg.weighting,
+                          rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm)
+
+    # -- one ball -----------------------------------------------------------------------------
+    def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:
+        """Play one served ball (a one-ball :class:`~playback.ball.Serves`)."""
+        cfg = self.config
+        rng = np.random.default_rng(seed)
+        fl, t_flown = serve_flight(serve, 1.4, cfg.serve_dt, self.params, cfg.hit_x - SERVE_STOP_PAST_HIT)
+        tb, _ = fl.first_bounce(x_max=NET_X)
+        th, ph, vh = fl.crossing(cfg.hit_x, after=tb)
+        row = {"ball": index, "hit": 0, "returned": 0, "land_x": np.nan, "land_y": np.nan,
+               "target_x": cfg.target[0], "target_y": cfg.target[1], "pred_err_m": np.nan, "pred_err_s": np.nan}
+        if not np.isfinite(th[0]):
+            return BallResult(row, detail={"reason": "serve does not reach the hitting plane"})
+        t_hit_true, p_hit_true = th[0], ph[0]
+        plan = self._replan(self.tracker.observe(fl, th, seed=rng), t_hit_true)
+        if plan.last_pred is None:
+            return BallResult(row, plan.plans, detail={"reason": "no prediction / plan in time"})
+        row["pred_err_m"] = float(np.linalg.norm(plan.last_pred.p_hit - p_hit_true))
+        row["pred_err_s"] = float(plan.last_pred.t_hit - t_hit_true)
+        rep, res, t_end = self._strike(serve, fl, t_flown, plan, row)
+        last_pred = plan.last_pred
+        detail = {"t_hit_true": t_hit_true, "p_hit_true": p_hit_true, "contact": res, "t_end": t_end,
+                  "racket": plan.last_sol, "prediction": last_pred, "timing": plan.clock,
+                  "pattern": plan.pattern, "replay_pos_rmse": rep.metrics.get("pos_rmse_m"),
+                  "paddle_at_hit_err": float(np.interp(last_pred.t_hit, rep.t, rep.pos_err)),
+                  "paddle_at_hit_rot_err": float(np.interp(last_pred.t_hit, rep.t, rep.rot_err))}
+        return BallResult(row, plan.plans, rep, detail)
+
+    def _replan(self, observations, t_hit_true: float) -> _BallPlan:
+        """Predict and re-plan as the observations become available, from the first frame on: every
+        frame until a prediction is usable, then every ``replan_period`` until the last re-plan
+        (``last_replan_lead`` before the predicted hit, once a prediction made after the bounce
+        has been used)."""
+        cfg = self.config
+        valid = observations.valid()[0]
+        t_obs, p_obs, avail = observations.t[valid], observations.p[0, valid], observations.available[0, valid]
+        frame = 1.0 / self.tracker.rate_hz
+        plan = _BallPlan()
+        tic = time.process_time
+        t_now = avail[0] if len(avail) else np.inf
+        while t_now < t_hit_true:
+            sel = avail <= t_now
+            c0 = tic()
+            pred = (self.predictor.predict(t_obs[sel], p_obs[sel], float(t_now))
+                    if sel.sum() >= cfg.min_observations else None)
+            if pred is not None and pred.p_hit[2] < self.params.radius:
+                pred = None                             # an implausible hit below the table
+            plan.clock["predict"] += tic() - c0
+            late = pred is not None and pred.t_hit - t_now < cfg.last_replan_lead
+            if late and plan.last_pred is not None and (pred.phase == 2 or plan.last_pred.phase == 2):
+                break                                   # too late for another re-plan
+            if pred is None or late:
+                t_now += frame
+                continue
+            self._update_plan(plan, pred, float(t_now))
+            # the last re-plan falls exactly last_replan_lead before the predicted hit, and
+            # re-planning goes on until a prediction made after the bounce has been used
+            if pred.phase == 2 and t_now >= pred.t_hit - cfg.last_replan_lead - 1e-9:
+                break
+            t_next = t_now + cfg.replan_period
+            if pred.phase == 2:
+                t_next = min(t_next, pred.t_hit - cfg.last_replan_lead)
+            t_now = max(t_next, t_now + frame)
+        return plan
+
+    def _update_plan(self, plan: _BallPlan, pred: HitPrediction, t_now: float) -> None:
+        """A new plan for prediction ``pred`` made at ``t_now`` (the first one also chooses the
+        pattern and starts the stroke): the racket solve warm-started from the last plan's,
+        cold-started if that fails; added to ``plan`` when it returns the ball."""
+        tic = time.process_time
+        choice = None
+        if plan.t0 is None:
+            plan.t0 = t_now
+            c0 = tic()
+            choice = self._choose_pattern(pred, plan.t0)
+            plan.pattern = choice.index
+            plan.clock["plan"] += tic() - c0
+        c0 = tic()
+        new = sol = None
+        for initial in ((plan.last_sol, None) if plan.last_sol is not None else (None,)):
+            try:
+                if initial is None and choice is not None and choice.plan is not None:
+                    new, sol = choice.plan, choice.sol          # the pattern choice's plan
+                else:
+                    cold = choice.sol if (initial is None and choice is not None) else None
+                    new, sol = self._plan(plan.pattern, pred, plan.t0, plan.start_pose, initial=initial, sol=cold)
+            except (ValueError, np.linalg.LinAlgError):
+                new = None
+            if new is not None and np.isfinite(sol.error):
+                break
+        plan.clock["plan"] += tic() - c0
+        if new is None or not np.isfinite(sol.error):
+            return
+        if plan.start_pose is None:
+            rate = self.config.rate_hz
+            plan.start_pose = new.pose("start")
+            end = plan.t0 + new.duration + 0.5
+            plan.grid = plan.t0 + np.arange(int(np.ceil((end - plan.t0) * rate)) + 1) / rate
+        # the plans are stitched (blended) once, over the replayed part of the grid
+        plan.stitch.append((new, plan.t0, t_now, pred.t_hit))
+        plan.plans.append({"t": t_now, "t_hit": pred.t_hit, "p_hit": pred.p_hit.copy(), "normal": sol.normal,
+                           "speed": float(np.linalg.norm(sol.v_paddle)), "predicted_landing": sol.landing})
+        plan.last_pred, plan.last_sol = pred, sol
+
+    def _strike(self, serve, fl: Flight, t_flown: float, plan: _BallPlan, row: dict):
+        """Replay the stitched plan, meet the ball in pybullet and fly the return to its landing.
+
+        Fills ``row`` (hit, returned, landing); returns ``(replay, contact result, t_end)`` with
+        ``t_end`` the end (s) of the ball time simulated.
+        """
+        cfg, prm, clock, tic = self.config, self.params, plan.clock, time.process_time
+        # the arm is replayed up to just after the contact window (two control periods past it, so
+        # the commands and the arm's motion through the window are those of a longer replay: the
+        # control loop is causal); the rest of the follow-through cannot change the ball
+        t_hit = plan.last_pred.t_hit
+        ta, tb = t_hit - cfg.contact_window, t_hit + cfg.contact_window
+        keep = plan.grid <= tb + 2.0 / cfg.rate_hz + 1e-9
+        c0 = tic()
+        P, Q = stitch_plans(plan.stitch, plan.grid[keep])
+        clock["plan"] += tic() - c0
+        c0 = tic()
+        rep = self._replay(plan.grid[keep], P, Q)
+        clock["replay"] += tic() - c0
+        c0 = tic()
+        # actual paddle twist from the joint velocities (J q̇) at the samples the contact simulation
+        # interpolates (those around the contact window)
+        i0 = max(int(np.searchsorted(rep.t, ta, side="right")) - 2, 0)
+        i1 = min(int(np.searchsorted(rep.t, tb, side="right")) + 2, len(rep.t))
+        win = slice(i0, i1)
+        qd = rep.qd if rep.qd is not None else np.gradient(rep.q, rep.t, axis=0)
+        J = np.stack([self.arm.jacobian(q) for q in rep.q[win]])
+        twist = np.einsum("nij,nj->ni", J, qd[win])
+        if ta >= t_flown:                               # (never with sane predictions) the whole flight
+            fl = serve.fly(1.4, dt=cfg.serve_dt, params=prm)
+        p0, v0 = fl.state_at(np.array([ta]))
+        w0 = fl.w[0, np.searchsorted(fl.t, ta)]
+        res = self.contact.run(rep.t[win], rep.p[win], rep.quat[win], twist[:, :3], twist[:, 3:], p0[0, 0], v0[0, 0],
+                               w0, ta, tb)
+        clock["contact"] += tic() - c0
+        row["hit"] = int(res["contact"])
+        t_end = tb
+        if res["contact"]:
+            after = fly(res["p"], res["v"], res["w"], 2.0, dt=cfg.return_dt, params=prm, t0=res["t"],
+                        until_bounce=True)
+            tl, pl = after.first_bounce()
+            t_end = after.t[-1]
+            if np.isfinite(tl[0]):
+                t_end = float(tl[0])
+                row["land_x"], row["land_y"] = float(pl[0, 0]), float(pl[0, 1])
+                row["returned"] = int(on_court(pl[:, :2])[0] and after.status[0] == 0)
+        return rep, res, t_end
+
+    def play(self, balls: int = 100, seed: int = 0, progress=None) -> RallyResult:
+        """Serve and play ``balls`` balls; returns a :class:`RallyResult`."""
+        rng = np.random.default_rng(seed)
+        serves = self.pitcher.serve(balls, seed=rng)
+        results = []
+        t_start, c_start = time.perf_counter(), time.process_time()
+        for i in range(balls):
+            results.append(self.play_ball(serves.subset(slice(i, i + 1)), i, seed=rng))
+            if progress is not None:
+                progress((i + 1) / balls, f"ball {i + 1}/{balls}")
+        wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
+        return RallyResult(pd.DataFrame([r.row for r in results], columns=RALLY_COLUMNS), results, wall,
+                           self.config, self.pitcher.describe(), self.paddle_model, cpu)
+
+
+def rally(balls: int = 100, seed: int = 0, target=None, patterns=None, config: RallyConfig | None = None,
+          progress=None) -> RallyResult:
+    """Play a simulated rally of ``balls`` nominal serves.
+
+    Parameters
+    ----------
+    balls : int
+    seed : int
+    target : (float, float), optional
+        Aimed landing point (m, table frame); default :class:`RallyConfig`'s.
+    patterns : PatternSet or list of StrokePattern
+        The strokes to play (``strokelab.defaults.default_patterns()`` learns them from data/sample).
+    config : RallyConfig, optional
+    progress : callable(fraction, message), optional
+    """
+    config = config or RallyConfig()
+    if target is not None:
+        config = replace(config, target=tuple(float(v) for v in target))
+    game = Rally(patterns, config)
+    try:
+        return game.play(balls, seed=seed, progress=progress)
+    finally:
+        game.close()

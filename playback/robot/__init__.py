@@ -1,0 +1,30 @@
+"""playback.robot: the humanoid arm and how it replays a stroke.
+
+Owns the arm model (URDF in a headless pybullet client, float64 kinematics), the Lagrangian
+network of Wang, Hu & Jiang (1999) and the weighting that keeps joints off their limits and the arm
+off the body, the closed-loop IK controller, the replay (time scaling, workspace clipping,
+dynamics), joint-space export and rendering. Knows nothing of the ball (:mod:`playback.ball`
+imports from here, never the reverse). Implementation in the private modules; the public names
+are re-exported here.
+"""
+from ._client import PybulletClient
+from ._arm import (ARM_COLLISION_LINKS, BODY_LINKS, DEFAULT_BASE_ORIENTATION, DEFAULT_BASE_POSITION, DEFAULT_URDF,
+                   PADDLE_LINK, Arm, cross, rotation_error)
+from ._lagrangian import LagrangianNetwork, weighted_least_norm
+from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
+from ._ik import READY_POSE, ControlStep, IKController, IKResult, PoseEvaluation, TaskStep
+from ._dynamics import simulate_dynamics
+from ._replay import (REPLAY_COLUMNS, KinematicPlan, Replay, clip_to_workspace, desired_from_patterns,
+                      plan_time_scale, replay, replay_metrics, resample, synthetic_stroke, time_scaled)
+from ._joint_export import JOINT_COLUMNS, joint_frame, joint_trajectory_yaml, write_joint_csv, write_joint_yaml
+from ._render import DEFAULT_CAMERA, Renderer, render_stills, still_indices, write_video
+
+__all__ = ["PybulletClient", "ARM_COLLISION_LINKS", "BODY_LINKS", "DEFAULT_BASE_ORIENTATION",
+           "DEFAULT_BASE_POSITION", "DEFAULT_URDF", "PADDLE_LINK", "Arm", "cross", "rotation_error",
+           "LagrangianNetwork", "weighted_least_norm", "BodyCollisionWeighting", "JointLimitWeighting",
+           "Weighting", "READY_POSE", "ControlStep", "IKController", "IKResult", "PoseEvaluation", "TaskStep",
+           "simulate_dynamics", "REPLAY_COLUMNS", "KinematicPlan", "Replay", "clip_to_workspace",
+           "desired_from_patterns", "plan_time_scale", "replay", "replay_metrics", "resample",
+           "synthetic_stroke", "time_scaled", "JOINT_COLUMNS", "joint_frame", "joint_trajectory_yaml",
+           "write_joint_csv", "write_joint_yaml", "DEFAULT_CAMERA", "Renderer", "render_stills",
+           "still_indices", "write_video"]

@@ -1,0 +1,479 @@
+"""Closed-loop weighted least-norm inverse kinematics of the arm: one control step at a time
+(:meth:`IKController.step`), along a trajectory (:meth:`IKController.track`), and the start posture
+of a pose (:meth:`IKController.solve_pose`, in steps held by :class:`_PoseSearch`).
+
+Frames: poses and task velocities ``[v; ω]`` in the table frame; joint vectors in
+:attr:`~playback.robot.Arm.joint_names` order (rad).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from sklearn.base import clone
+
+from mocap import quaternion as quat
+from mocap.trajectory import Trajectory
+
+from ._arm import Arm, rotation_error
+from ._lagrangian import LagrangianNetwork, weighted_least_norm
+from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
+
+READY_POSE = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
+"""Seed configuration (rad) for the first IK solve: upper arm forward, elbow bent, hand in front."""
+
+
+class ControlStep(NamedTuple):
+    """One control step of :meth:`IKController.step`.
+
+    Attributes
+    ----------
+    q_next : ndarray, shape (7,)
+        Commanded joint angles for the next tick (rad).
+    u : ndarray, shape (7,)
+        Joint velocities taken over the step (rad/s).
+    p : ndarray, shape (3,)
+        Paddle position at the step's start ``q`` (table frame, m).
+    R : ndarray, shape (3, 3)
+        Paddle → table rotation at ``q``.
+    limited : bool
+        The joint velocities had to be limited.
+    """
+
+    q_next: np.ndarray
+    u: np.ndarray
+    p: np.ndarray
+    R: np.ndarray
+    limited: bool
+
+
+@dataclass
+class IKResult:
+    """Commanded joint trajectory of the kinematic loop.
+
+    Attributes
+    ----------
+    q : ndarray, shape (N, 7)
+        Joint angles (rad) at the desired sample times.
+    qdot : ndarray, shape (N, 7)
+        Joint velocities (rad/s) used from sample k to k+1 (last row repeats the previous).
+    p : ndarray, shape (N, 3)
+        Paddle position of ``q`` (table frame, m).
+    R : ndarray, shape (N, 3, 3)
+        Paddle → table rotations of ``q``.
+    body_distance : ndarray, shape (N,)
+        Arm–body distance seen by the weighting (m; the influence distance when none nearer,
+        NaN when the weighting does not look).
+    step_us : float
+        Mean CPU time of one IK step (µs, this process, one core): kinematics + weighting + solver.
+    step_us_wall : float
+        Mean wall time of one IK step (µs; inflated when the machine is shared).
+    velocity_limited : int
+        Steps whose joint velocities had to be scaled down to the limits.
+    peak_velocity_ratio : float
+        Largest max_i |q̇_i| / q̇_max,i the solver asked for, before limiting.
+    network_iterations : float
+        Mean network steps per control step (NaN for the closed-form solver).
+    """
+
+    q: np.ndarray
+    qdot: np.ndarray
+    p: np.ndarray
+    R: np.ndarray
+    body_distance: np.ndarray
+    step_us: float
+    velocity_limited: int
+    peak_velocity_ratio: float = 0.0
+    network_iterations: float = float("nan")
+    step_us_wall: float = float("nan")
+
+
+class IKController:
+    """Closed-loop weighted least-norm IK, one control step at a time.
+
+    Parameters
+    ----------
+    arm : Arm
+    weighting : {"full", "limits", "identity"}
+    solver : {"network", "closed"}
+        The Lagrangian network or the closed-form weighted least-norm step (benchmark baseline).
+    gain : float
+        Task-space feedback K (1/s) as a fraction of the control rate: K = gain / dt.
+    limit_margin : float
+        Commanded joints are kept this far (rad) inside their limits (headroom for servo overshoot).
+    network : LagrangianNetwork, optional
+    velocity_limiting : {"sns", "scale"}
+        A joint whose velocity exceeds its limit: "sns" runs it at the limit and re-solves the task
+        with the other joints (uniform scaling only for what stays infeasible); "scale" scales all
+        joint velocities down together (keeps the direction, loses task speed).
+    body_gain, body_influence : float
+        Gain and influence distance d₀ (m) of the body-collision term of the weighting
+        (:class:`~playback.robot.BodyCollisionWeighting`; d₀ is also the start posture's).
+
+    Attributes
+    ----------
+    last_ratio_ : float
+        max_i |q̇_i| / q̇_max,i the solver asked for at the last :meth:`step`.
+    pose_iterations_, pose_rejections_ : int
+        Kinematics evaluations and undone self-motion steps of the last :meth:`solve_pose`.
+    """
+
+    def __init__(self, arm: Arm, weighting: str = "full", solver: str = "network", gain: float = 0.8,
+                 limit_margin: float = 0.01, network: LagrangianNetwork | None = None,
+                 velocity_limiting: str = "sns", body_gain: float = 0.05, body_influence: float = 0.15):
+        self.arm = arm
+        self.weighting = Weighting(arm, mode=weighting, influence=body_influence, gain=body_gain)
+        self.solver = solver
+        self.gain = gain
+        self.limit_margin = limit_margin
+        self.network = network if network is not None else LagrangianNetwork()
+        self._clamp_network = clone(self.network)
+        self._lo = arm.lower + limit_margin
+        self._hi = arm.upper - limit_margin
+        self._inv_vmax = 1.0 / arm.velocity_limits
+        if velocity_limiting not in ("sns", "scale"):
+            raise ValueError(f"velocity_limiting must be 'sns' or 'scale', got {velocity_limiting!r}")
+        self.velocity_limiting = velocity_limiting
+
+    def reset(self):
+        self.weighting.reset()
+        self.network.reset()
+        self._clamp_network.reset()
+
+    def _solve(self, J, xdot, w):
+        if self.solver == "network":
+            return self.network.solve(J, xdot, w)
+        return weighted_least_norm(J, xdot, w)
+
+    def _clamp(self, u, J, xdot, w, u_lo, u_hi):
+        """Joints whose velocity is outside [u_lo, u_hi] (7,) are held at the bound and the task
+        ``J u = xdot`` is re-solved with the others (up to 3 rounds, while 6 joints stay free)."""
+        over = (u > u_hi) | (u < u_lo)
+        if not over.any():
+            return u
+        fixed = np.zeros(7, dtype=bool)
+        u_fix = np.zeros(7)
+        for _ in range(3):
+            if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
+                break
+            u_fix[over] = np.minimum(np.maximum(u, u_lo), u_hi)[over]
+            fixed |= over
+            free = ~fixed
+            rhs = xdot - J[:, fixed] @ u_fix[fixed]
+            try:
+                if self.solver == "network":     # a second network for the reduced problem
+                    u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
+                else:
+                    u_free = weighted_least_norm(J[:, free], rhs, w[free])
+            except np.linalg.LinAlgError:
+                break
+            if not np.isfinite(u_free).all():
+                self._clamp_network.reset()
+                break
+            u = u_fix.copy()
+            u[free] = u_free
+            over = ((u > u_hi) | (u < u_lo)) & ~fixed
+        return u
+
+    def step(self, q, p_des, R_des, xdot_ff, dt) -> "ControlStep":
+        """One control step from joint angles ``q`` (7,) towards the pose (``p_des``, ``R_des``) with
+        the task-velocity feed-forward ``xdot_ff`` (6,) ``[v; ω]`` (table frame) over ``dt`` (s)."""
+        arm = self.arm
+        p, R, J, origins, axes = arm.kinematics(q)
+        w = self.weighting(q, origins, axes, arm.last_transforms_)
+        k = self.gain / dt
+        xdot = xdot_ff + k * np.concatenate([p_des - p, rotation_error(R_des, R)])
+        u = self._solve(J, xdot, w)
+        if not np.isfinite(u).all():
+            u = np.zeros(7)
+            self.network.reset()
+        lo, hi = self._lo, self._hi
+        # the peak ratio the solver asked for (drives the replay's time scaling)
+        ratio = float((np.abs(u) * self._inv_vmax).max())
+        self.last_ratio_ = ratio
+        # joint clamping: a joint the step would carry past its position limit is stopped at the
+        # limit and the task is re-solved with the others (the w_i → ∞ limit of the weighting)
+        u = self._clamp(u, J, xdot, w, (lo - q) / dt, (hi - q) / dt)
+        r_after = float((np.abs(u) * self._inv_vmax).max())
+        limited = r_after > 1.0
+        if limited and self.velocity_limiting == "sns":
+            # saturation in the null space (Flacco et al. 2012): a joint over its velocity limit
+            # runs at the limit and the others meet the task, if they can (not when the remaining
+            # joints lose rank, e.g. with the elbow fixed); otherwise uniform scaling
+            vmax = self.arm.velocity_limits
+            u_sns = self._clamp(u, J, xdot, w, np.maximum((lo - q) / dt, -vmax), np.minimum((hi - q) / dt, vmax))
+            ok = np.abs(u_sns) <= vmax * (1 + 1e-9)
+            if ok.all() and np.abs(J @ u_sns - xdot).max() <= 1e-6 * max(np.abs(xdot).max(), 1e-9):
+                u, r_after = u_sns, 1.0
+        if r_after > 1.0:
+            u = u / r_after
+        q_next = np.minimum(np.maximum(q + u * dt, lo), hi)
+        return ControlStep(q_next, (q_next - q) / dt, p, R, limited)
+
+    def solve_pose(self, p_des, R_des, q0=None, iterations: int = 600, tol: float = 1e-9,
+                   xtol: float = 1e-7):
+        """Start posture for a pose: joint angles (7,) reaching (``p_des``, ``R_des``).
+
+        Follows the controller's weighting mode: with W = I (``"identity"``) it is plain damped
+        least-squares IK from the seed, no secondary criterion; the weighted modes (``"limits"``,
+        ``"full"``) start from a posture that also lowers C = H + P, H the Chan–Dubey joint-limit
+        criterion and P the body criterion of :mod:`playback.robot._weighting` (the start posture of both
+        weighted modes keeps clear of the body; they differ in the tracking weights).
+
+        1. **reach**: steps Δq = J⁺(½e) on the pose error e (6,) (J⁺ = Jᵀ(JJᵀ + 10⁻⁶I)⁻¹) from ``q0``
+           (default :data:`READY_POSE`) until |e| < 10⁻³ or e has fallen by less than 1 % over 10
+           steps (an unreachable pose); weighted modes add −0.05 N∇C (at most 0.05 rad per joint,
+           N the exact null-space projector of J), so the arm is steered away from limits and body
+           on its way;
+        2. **polish**: Newton steps Δq = J⁺e while |e| at least halves, until |e| < ``tol``;
+        3. **self-motion** (weighted modes): Δq = J⁺e − α N∇C (null-space part at most 0.05 rad per
+           joint) with a backtracking gain α, followed by Newton steps back onto the pose (|e| ≤
+           max(10⁻⁸, |e| at the start of this phase)): the move is taken only if it lowers C, then α
+           grows 1.5×; otherwise it is undone and α halved (so the descent cannot oscillate).  The
+           first step moves one joint 0.05 rad; it ends once the next null-space step is below
+           ``xtol`` rad (or the null space is empty); then step 2 again.
+
+        Every step is at most 0.1 rad per joint and stops where a joint reaches its bound 0.02 rad
+        inside the limits; a joint at its bound that the step pushes outwards is held and the
+        others solve the pose.  At most ``iterations`` kinematics evaluations in all;
+        ``pose_iterations_`` reports how many were used, ``pose_rejections_`` the undone
+        self-motion steps.
+        """
+        search = _PoseSearch.for_controller(self, p_des, R_des, iterations)
+        q = search.clip(np.array(READY_POSE if q0 is None else q0, dtype=float))
+        state = search.evaluate(q)
+        q, state = search.newton(q, state, 0.5, 1e-3, descent=True)        # 1. reach
+        q, state = search.newton(q, state, 1.0, tol)                       # 2. polish
+        rejected = 0
+        if state.gradient is not None:                                     # 3. self-motion, then 2.
+            q, state, rejected = search.self_motion(q, state, xtol)
+            q, state = search.newton(q, state, 1.0, tol)
+        self.pose_iterations_ = iterations - search.budget
+        self.pose_rejections_ = rejected
+        self.reset()
+        return q
+
+    def track(self, desired: Trajectory, q0=None) -> IKResult:
+        """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose."""
+        n = len(desired)
+        dt = float(desired.t[1] - desired.t[0])
+        R_des = quat.to_matrix(desired.q)
+        # feed-forward task velocity from the samples themselves (consistent with any time scaling)
+        v_ff = np.zeros((n, 3))
+        w_ff = np.zeros((n, 3))
+        v_ff[:-1] = np.diff(desired.p, axis=0) / dt
+        w_ff[:-1] = quat.log(quat.multiply(desired.q[1:], quat.conjugate(desired.q[:-1]))) / dt
+        q = self.solve_pose(desired.p[0], R_des[0], q0)
+        q_cmd = np.empty((n, 7))
+        qd_cmd = np.zeros((n, 7))
+        p_paddle = np.empty((n, 3))
+        R_paddle = np.empty((n, 3, 3))
+        dist = np.full(n, np.nan)
+        limited = 0
+        peak = 0.0
+        iters = 0
+        self.reset()
+        t_start = time.perf_counter()
+        c_start = time.process_time()
+        for i in range(n):
+            # CLIK: q̇ = W-weighted least norm of ẋ_d + K (x_d(t_k) − x(q_k)), ẋ_d the forward
+            # difference to the next sample, so K = 1/dt would close the error in one tick
+            ff = np.concatenate([v_ff[i], w_ff[i]])
+            q_next, u, p_paddle[i], R_paddle[i], lim = self.step(q, desired.p[i], R_des[i], ff, dt)
+            if self.weighting.mode == "full":
+                dist[i] = self.weighting.body.distance_      # last query (may be a few steps old)
+            q_cmd[i] = q
+            qd_cmd[i] = u
+            limited += lim
+            peak = max(peak, self.last_ratio_)
+            iters += getattr(self.network, "n_iter_", 0)
+            q = q_next
+        step_us = (time.process_time() - c_start) / n * 1e6
+        wall_us = (time.perf_counter() - t_start) / n * 1e6
+        qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
+        return IKResult(q_cmd, qd_cmd, p_paddle, R_paddle, dist, step_us, limited, peak,
+                        iters / n if self.solver == "network" else float("nan"), wall_us)
+
+
+# ----------------------------------------------------------------------------- start posture
+@dataclass
+class PoseEvaluation:
+    """The pose error at one joint vector and what a step from there needs.
+
+    Attributes
+    ----------
+    error : ndarray, shape (6,)
+        ``[p_des − p; rotation_error(R_des, R)]`` (m, rad), table frame.
+    norm : float
+        |error|.
+    J : ndarray, shape (6, 7)
+        Geometric Jacobian of the paddle frame.
+    cost : float
+        C = H + P (joint-limit + body criteria; 0 with W = I).
+    gradient : ndarray, shape (7,) or None
+        ∂C/∂q (None with W = I: no secondary criterion).
+    """
+
+    error: np.ndarray
+    norm: float
+    J: np.ndarray
+    cost: float
+    gradient: np.ndarray | None
+
+
+@dataclass
+class TaskStep:
+    """A damped least-squares step on the pose error with its null-space part.
+
+    Attributes
+    ----------
+    dq : ndarray, shape (7,)
+        The whole step (rad).
+    null : ndarray, shape (7,)
+        Its null-space part −α N ∇C (after the cap).
+    capped : float
+        Factor ≤ 1 the cap applied to α.
+    """
+
+    dq: np.ndarray
+    null: np.ndarray
+    capped: float
+
+
+@dataclass
+class _PoseSearch:
+    """State of one :meth:`IKController.solve_pose`: the target, the criteria, the joint bounds
+    and the kinematics evaluations left (``budget``)."""
+
+    arm: Arm
+    p_des: np.ndarray
+    R_des: np.ndarray
+    limits: JointLimitWeighting | None
+    body: BodyCollisionWeighting | None
+    lo: np.ndarray
+    hi: np.ndarray
+    budget: int
+
+    @classmethod
+    def for_controller(cls, controller: IKController, p_des, R_des, iterations: int) -> "_PoseSearch":
+        """The search of ``controller``'s weighting mode: C = H + P for the weighted modes, none for W = I.
+
+        Body contacts are carried with the links between pybullet queries (a query after every 1 cm
+        of possible arm motion; the descent's last steps are far smaller), with the weighting's
+        influence distance. P at full weight (the weighting's gain 0.05 on P made the rally's start
+        postures closer to the body and its returns worse, 76 vs 78 of 80 balls).
+        """
+        arm = controller.arm
+        weighted = controller.weighting.mode != "identity"
+        limits = JointLimitWeighting(arm.lower, arm.upper) if weighted else None
+        body = (BodyCollisionWeighting(arm, influence=controller.weighting.body.influence, tolerance=0.01)
+                if weighted else None)
+        return cls(arm, p_des, R_des, limits, body, arm.lower + 0.02, arm.upper - 0.02, iterations)
+
+    def clip(self, q: np.ndarray) -> np.ndarray:
+        """``q`` (7,) inside the search's joint bounds."""
+        return np.minimum(np.maximum(q, self.lo), self.hi)
+
+    def evaluate(self, q: np.ndarray) -> PoseEvaluation:
+        """The pose error and criterion at ``q`` (uses one evaluation of the budget)."""
+        self.budget -= 1
+        p, R, J, origins, axes = self.arm.kinematics(q)
+        e = np.concatenate([self.p_des - p, rotation_error(self.R_des, R)])
+        if self.limits is None:
+            return PoseEvaluation(e, math.sqrt(e @ e), J, 0.0, None)
+        g = self.limits.gradient(q) + self.body.gradient(q, origins, axes, self.arm.last_transforms_)
+        return PoseEvaluation(e, math.sqrt(e @ e), J, self.limits.criterion(q) + self.body.criterion_, g)
+
+    def task_step(self, q, state: PoseEvaluation, gain: float, gradient=None, alpha: float = 0.0,
+                  cap: float = 0.05) -> TaskStep:
+        """DLS step Δq = J⁺(gain e) (J⁺ = Jᵀ(JJᵀ + 10⁻⁶I)⁻¹), plus the null-space step −α N ∇C if
+        ``gradient`` is given (at most ``cap`` rad per joint); joints at a bound the step pushes
+        outwards are held and the others solve the pose (up to 3 rounds)."""
+        free = np.ones(7, dtype=bool)
+        for _ in range(3):
+            J_free = state.J[:, free]
+            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + 1e-6 * np.eye(6))
+            dq = np.zeros(7)
+            dq[free] = J_pinv @ (gain * state.error)
+            null = np.zeros(7)
+            capped = 1.0
+            if gradient is not None:
+                # −α N ∇C on the free joints, N = I − V Vᵀ the exact projector onto the null space
+                # of J_free (the damped inverse's I − J⁺J leaks into near-singular directions,
+                # where it would move the paddle)
+                _, sv, Vt = np.linalg.svd(J_free, full_matrices=False)
+                V = Vt[sv > 1e-9 * sv[0]]
+                g_free = gradient[free]
+                null[free] = -alpha * (g_free - V.T @ (V @ g_free))
+                big = np.abs(null).max()
+                if big > cap:
+                    capped = cap / big
+                    null *= capped
+            step = dq + null
+            out = free & (((q >= self.hi - 1e-12) & (step > 0)) | ((q <= self.lo + 1e-12) & (step < 0)))
+            if not out.any() or np.count_nonzero(free & ~out) < 6:
+                break
+            free &= ~out
+        return TaskStep(step, null, capped)
+
+    def move(self, q, dq, cap: float = 0.1) -> np.ndarray:
+        """q + t dq, t ≤ 1 the largest factor keeping every joint within ``cap`` rad of motion and
+        inside the bounds (the step stops where a joint reaches its bound)."""
+        lo, hi = self.lo, self.hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(dq > 0, (hi - q) / dq, np.where(dq < 0, (lo - q) / dq, np.inf))
+        t = min(1.0, cap / max(np.abs(dq).max(), 1e-300), float(room.min()))
+        return np.minimum(np.maximum(q + max(t, 0.0) * dq, lo), hi)
+
+    def newton(self, q, state: PoseEvaluation, gain: float, stop: float, descent: bool = False):
+        """Task steps from ``q`` until |e| < ``stop``, the budget is used, or e stops falling (by 1 %
+        over 10 steps at gain ½, by half per step at gain 1); with ``descent``, plus the null-space
+        step −0.05 N ∇C (at most 0.05 rad per joint). Returns ``(q, state)``."""
+        history = [state.norm]
+        while self.budget > 0 and state.norm >= stop:
+            if descent and state.gradient is not None:
+                step = self.task_step(q, state, gain, state.gradient, 0.05)
+            else:
+                step = self.task_step(q, state, gain)
+            q_try = self.move(q, step.dq)
+            trial = self.evaluate(q_try)
+            if gain == 1.0 and not trial.norm < 0.5 * state.norm:
+                if trial.norm < state.norm:
+                    q, state = q_try, trial
+                break
+            q, state = q_try, trial
+            history.append(state.norm)
+            if len(history) > 10 and state.norm > 0.99 * history[-11]:
+                break
+        return q, state
+
+    def self_motion(self, q, state: PoseEvaluation, xtol: float):
+        """Backtracking null-space descent of C (step 3 of :meth:`IKController.solve_pose`).
+
+        Returns ``(q, state, rejected)``, ``rejected`` the undone steps.
+        """
+        restore = max(state.norm, 1e-8)
+        # first step: 0.05 rad on the joint the projected gradient moves most
+        first = self.task_step(q, state, 1.0, state.gradient, 1.0, np.inf)
+        alpha = 0.05 / max(np.abs(first.null).max(), 1e-300)
+        rejected = 0
+        while self.budget > 0:
+            step = self.task_step(q, state, 1.0, state.gradient, alpha)
+            alpha *= step.capped            # α of the step taken (growth beyond the cap is void)
+            if np.abs(step.null).max() < xtol:
+                break
+            q_try = self.move(q, step.dq)
+            trial = self.evaluate(q_try)
+            # back onto the pose (the null-space step leaves a second-order error), so C is
+            # compared between postures that both reach it
+            q_try, trial = self.newton(q_try, trial, 1.0, restore)
+            if trial.cost < state.cost and trial.norm <= restore:
+                q, state = q_try, trial
+                alpha *= 1.5
+            else:                           # undone: q keeps its evaluation
+                rejected += 1
+                alpha *= 0.5
+        return q, state, rejected

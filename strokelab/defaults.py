@@ -1,0 +1,14 @@
+"""Defaults the app layer supplies to the stages: the stroke patterns used when none are given."""
+from __future__ import annotations
+
+from mocap.recording import load_recording
+from mocap.rig import DATA_DIR
+from patterns.patternset import PatternSet, learn
+from segment.segmentation import segment_recording
+
+
+def default_patterns() -> PatternSet:
+    """Stroke patterns learned from the committed sample recording (``data/sample``: 8 simulated
+    backhand strokes, truth stream; load → segment → learn) — used when no patterns.json is given."""
+    _, strokes, _ = segment_recording(load_recording(DATA_DIR / "sample"), "truth")
+    return learn(strokes)
