@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
 
 from mocap.rig import Camera, look_at
 
@@ -277,11 +278,37 @@ class EMAFilter:
         return ph, vh
 
 
+class _BallEKF(ExtendedKalmanFilter):
+    """filterpy's extended Kalman filter with the ball's flight (gravity and quadratic drag, one
+    midpoint step of ``dt``) as its state transition; the state ``x`` (6, 1) is ``[p; v]`` (table
+    frame, m and m/s)."""
+
+    def __init__(self, params: BallParams):
+        super().__init__(dim_x=6, dim_z=3)
+        self.params = params
+        self.dt = 0.0
+
+    def predict_x(self, u=0):
+        prm, dt = self.params, self.dt
+        p, v = self.x[:3, 0], self.x[3:, 0]
+        a = prm.gravity - prm.k_drag * np.linalg.norm(v) * v
+        v_mid = v + 0.5 * dt * a
+        a_mid = prm.gravity - prm.k_drag * np.linalg.norm(v_mid) * v_mid
+        self.x = np.concatenate([p + dt * v_mid, v + dt * a_mid])[:, None]
+
+
+_MEASURE_POSITION = np.hstack([np.eye(3), np.zeros((3, 3))])
+"""Measurement matrix H (3, 6): the tracker observes the ball centre."""
+
+
 class KalmanFilter:
-    """Extended Kalman filter of the ball state ``[p, v]`` with gravity and quadratic drag.
+    """Extended Kalman filter of the ball state ``[p, v]`` with gravity and quadratic drag
+    (filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter`).
 
     Spin (Magnus force) is not in the model; white process acceleration of spectral density
-    ``accel_noise^2`` absorbs it. The velocity is re-initialised at a detected bounce.
+    ``accel_noise^2`` absorbs it. Prediction: one midpoint step of the flight; its Jacobian F from
+    the drag at the prior velocity. The velocity is re-initialised at a bounce (:func:`bounce_at_end`):
+    vz flipped with the table's restitution, the velocity covariance reset.
 
     Parameters
     ----------
@@ -290,6 +317,13 @@ class KalmanFilter:
     accel_noise : float
         Process acceleration standard deviation (m/s^2 per sqrt(s)).
     params : BallParams
+
+    Attributes
+    ----------
+    x_ : ndarray, shape (6,)
+        State ``[p, v]`` after the last update (table frame, m, m/s); None before the first.
+    P_ : ndarray, shape (6, 6)
+        Its covariance.
     """
 
     def __init__(self, position_noise: float = 0.003, accel_noise: float = 3.0, params: BallParams = DEFAULT_BALL):
@@ -299,53 +333,65 @@ class KalmanFilter:
         self.reset()
 
     def reset(self):
-        self.x_ = None
-        self.P_ = None
+        self._ekf = None
         self.t_ = None
         self._last = []
 
+    @property
+    def x_(self):
+        return None if self._ekf is None else self._ekf.x[:, 0]
+
+    @property
+    def P_(self):
+        return None if self._ekf is None else self._ekf.P
+
     def _init(self, t, z):
-        self.x_ = np.concatenate([z, np.zeros(3)])
-        self.P_ = np.diag([self.position_noise ** 2] * 3 + [25.0] * 3)
-        self.t_ = t
+        ekf = _BallEKF(self.params)
+        ekf.x = np.concatenate([z, np.zeros(3)])[:, None]
+        ekf.P = np.diag([self.position_noise ** 2] * 3 + [25.0] * 3)
+        ekf.R = self.position_noise ** 2 * np.eye(3)
+        self._ekf, self.t_ = ekf, t
+
+    def _restart_velocity(self):
+        """At a bounce: flip vz with the table's restitution, forget the velocity's covariance."""
+        ekf = self._ekf
+        ekf.x[5, 0] = -self.params.table_restitution * ekf.x[5, 0]
+        ekf.P[3:, :] = 0.0
+        ekf.P[:, 3:] = 0.0
+        ekf.P[:3, :3] += np.diag([1e-4, 1e-4, 1e-4])
+        ekf.P[3:, 3:] = np.diag([0.5, 0.5, 1.0]) ** 2
+
+    def _transition(self, dt: float):
+        """F (Jacobian of the midpoint step at the prior velocity) and Q (white acceleration) of a step ``dt``."""
+        v = self._ekf.x[3:, 0]
+        speed = np.linalg.norm(v)
+        dadv = -self.params.k_drag * (speed * np.eye(3) + (np.outer(v, v) / speed if speed > 0 else 0.0))
+        F = np.eye(6)
+        F[:3, 3:] = dt * np.eye(3)
+        F[3:, 3:] += dt * dadv
+        Q = np.block([[dt ** 3 / 3 * np.eye(3), dt ** 2 / 2 * np.eye(3)],
+                      [dt ** 2 / 2 * np.eye(3), dt * np.eye(3)]]) * self.accel_noise ** 2
+        return F, Q
 
     def update(self, t: float, z: np.ndarray):
         """Fold in observation ``z`` (3,) at ``t``; returns ``(p (3,), v (3,))``."""
         z = np.asarray(z, dtype=float)
         last = self._last
         if len(last) >= 2 and bounce_at_end([last[-2][2], last[-1][2], z[2]]):
-            self.x_[5] = -self.params.table_restitution * self.x_[5]     # bounce: flip vz, widen P
-            self.P_[3:, :] = 0.0
-            self.P_[:, 3:] = 0.0
-            self.P_[:3, :3] += np.diag([1e-4, 1e-4, 1e-4])
-            self.P_[3:, 3:] = np.diag([0.5, 0.5, 1.0]) ** 2
+            self._restart_velocity()
         last.append(z)
         del last[:-2]
-        if self.x_ is None:
+        if self._ekf is None:
             self._init(t, z)
-            return self.x_[:3].copy(), self.x_[3:].copy()
-        dt = t - self.t_
-        prm = self.params
-        p, v = self.x_[:3], self.x_[3:]
-        speed = np.linalg.norm(v)
-        a = prm.gravity - prm.k_drag * speed * v
-        vm = v + 0.5 * dt * a
-        am = prm.gravity - prm.k_drag * np.linalg.norm(vm) * vm
-        x_pred = np.concatenate([p + dt * vm, v + dt * am])
-        dadv = -prm.k_drag * (speed * np.eye(3) + (np.outer(v, v) / speed if speed > 0 else 0.0))
-        F = np.eye(6)
-        F[:3, 3:] = dt * np.eye(3)
-        F[3:, 3:] += dt * dadv
-        q = self.accel_noise ** 2
-        Q = np.block([[dt ** 3 / 3 * np.eye(3), dt ** 2 / 2 * np.eye(3)],
-                      [dt ** 2 / 2 * np.eye(3), dt * np.eye(3)]]) * q
-        P = F @ self.P_ @ F.T + Q
-        S = P[:3, :3] + self.position_noise ** 2 * np.eye(3)
-        K = np.linalg.solve(S, P[:3, :]).T
-        self.x_ = x_pred + K @ (z - x_pred[:3])
-        self.P_ = P - K @ P[:3, :]
-        self.t_ = t
-        return self.x_[:3].copy(), self.x_[3:].copy()
+        else:
+            ekf = self._ekf
+            ekf.dt = t - self.t_
+            ekf.F, ekf.Q = self._transition(ekf.dt)
+            ekf.predict()
+            ekf.update(z[:, None], lambda x: _MEASURE_POSITION, lambda x: _MEASURE_POSITION @ x)
+            self.t_ = t
+        x = self._ekf.x[:, 0]
+        return x[:3].copy(), x[3:].copy()
 
     def run(self, t: np.ndarray, p: np.ndarray):
         """Filter a whole sequence: ``(t (K,), p (K, 3))`` → ``(p_hat (K, 3), v_hat (K, 3))``."""

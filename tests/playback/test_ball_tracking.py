@@ -66,3 +66,64 @@ def test_detect_bounce_finds_the_first_post_bounce_frame():
     assert t[k - 1] < tb + 1e-9 or t[k - 1] - tb < 0.01
     assert t[k] > tb
     assert T.detect_bounce(t[t < tb], p[t < tb]) is None
+
+
+def _hand_written_ekf(t, z, sigma=0.003, q_accel=3.0, prm=B.DEFAULT_BALL):
+    """The tracker's filter before it ran on filterpy: the same model written out (simple
+    covariance update P − K H P instead of filterpy's Joseph form), for the side-by-side test."""
+    x, P, out = None, None, []
+    for i in range(len(t)):
+        if i >= 2 and T.bounce_at_end(z[i - 2:i + 1, 2]):
+            x[5] = -prm.table_restitution * x[5]
+            P[3:, :], P[:, 3:] = 0.0, 0.0
+            P[:3, :3] += 1e-4 * np.eye(3)
+            P[3:, 3:] = np.diag([0.5, 0.5, 1.0]) ** 2
+        if x is None:
+            x, P = np.concatenate([z[i], np.zeros(3)]), np.diag([sigma ** 2] * 3 + [25.0] * 3)
+        else:
+            dt = t[i] - t[i - 1]
+            v = x[3:]
+            speed = np.linalg.norm(v)
+            vm = v + 0.5 * dt * (prm.gravity - prm.k_drag * speed * v)
+            x_pred = np.concatenate([x[:3] + dt * vm, v + dt * (prm.gravity - prm.k_drag * np.linalg.norm(vm) * vm)])
+            F = np.eye(6)
+            F[:3, 3:] = dt * np.eye(3)
+            F[3:, 3:] += -dt * prm.k_drag * (speed * np.eye(3) + (np.outer(v, v) / speed if speed else 0.0))
+            Q = np.block([[dt ** 3 / 3 * np.eye(3), dt ** 2 / 2 * np.eye(3)],
+                          [dt ** 2 / 2 * np.eye(3), dt * np.eye(3)]]) * q_accel ** 2
+            P = F @ P @ F.T + Q
+            K = np.linalg.solve(P[:3, :3] + sigma ** 2 * np.eye(3), P[:3, :]).T
+            x, P = x_pred + K @ (z[i] - x_pred[:3]), P - K @ P[:3, :]
+        out.append(x.copy())
+    return np.array(out)
+
+
+def test_kalman_filter_on_filterpy_equals_the_hand_written_filter():
+    """Through the bounce on 10 simulated serves: 4e-16 m / 4e-14 m/s apart when measured
+    (the two covariance updates round differently); asserted to 1e-12 m, 1e-10 m/s."""
+    serves = Pitcher().serve(10, seed=11)
+    ob = T.StereoTracker().observe(serves.fly(1.4, dt=1e-3), seed=12)
+    bounced = 0
+    for b in range(10):
+        t, p = ob.for_ball(b)
+        ph, vh = T.KalmanFilter().run(t, p)
+        ref = _hand_written_ekf(t, p)
+        np.testing.assert_allclose(ph, ref[:, :3], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(vh, ref[:, 3:], rtol=0, atol=1e-10)
+        bounced += T.detect_bounce(t, p) is not None
+    assert bounced >= 8                                  # the bounce restart is compared too
+
+
+def test_the_bounce_rule_is_shared():
+    """The streaming test (filters, the pre-bounce cut) fires exactly where the batch rule with
+    one confirming observation ends: a low local minimum followed by a rise."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        z = np.abs(rng.normal(0.1, 0.08, 6))
+        fires = T.bounce_at_end(z)
+        a, b, c = z[-3:]
+        assert fires == (b < T.BOUNCE_Z_MAX and a > b < c)
+        k = T.bounce_index(z)
+        if k is not None:
+            assert z[k - 1] < T.BOUNCE_Z_MAX and z[k - 1] < z[k] < z[k + 1]
+            assert k == 1 or z[k - 2] > z[k - 1]
