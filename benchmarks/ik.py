@@ -53,11 +53,11 @@ def demo_patterns(n_strokes: int = 20, seed: int = 0):
 
 def errors(arm, Q, target):
     P = np.empty((len(Q), 3))
-    Qq = np.empty((len(Q), 4))
+    quats = np.empty((len(Q), 4))
     for i, q in enumerate(Q):
-        P[i], Qq[i] = arm.fk(q)
+        P[i], quats[i] = arm.fk(q)
     pe = np.linalg.norm(P - target.p, axis=1)
-    re = quat.angle_between(Qq, target.q)
+    re = quat.angle_between(quats, target.q)
     return float(np.sqrt(np.mean(pe**2))), float(np.degrees(np.sqrt(np.mean(re**2))))
 
 
@@ -190,7 +190,7 @@ def print_summary(chosen, modes, rows: list, speed: dict) -> None:
     print(f"  Lagrangian network {mean['network']:.1f} µs/step  ({5000 / mean['network']:.0f}× real time at 5 ms)")
     print(f"  closed-form WLN    {mean['closed']:.1f} µs/step  (network / closed = {mean['network'] / mean['closed']:.2f})")
     print(f"  pybullet IK        {mean['pybullet']:.1f} µs/step  (network / pybullet = {mean['network'] / mean['pybullet']:.2f})")
-    by = {w: [m for _, ww, m in rows if ww == w] for w in modes}
+    by = {w: [m for _, mode, m in rows if mode == w] for w in modes}
     col = lambda w, key: np.array([m[key] for m in by[w]])  # noqa: E731
     print(f"\nweighting vs W = I over {len(chosen)} patterns (same time-scaled patterns, one run):")
     print("  mode       pos RMSE max  rot RMSE max  violations  contacts  margin min  mean  "

@@ -289,16 +289,16 @@ class FlightField:
 
 def rk4_step(p, v, field_, h):
     """One RK4 step of size ``h`` (scalar or (N, 1)) for positions/velocities (N, 3) in ``field_``."""
-    hh = 0.5 * h
+    half = 0.5 * h
     a1 = field_(v)
-    v2 = v + hh * a1
+    v2 = v + half * a1
     a2 = field_(v2)
-    v3 = v + hh * a2
+    v3 = v + half * a2
     a3 = field_(v3)
     v4 = v + h * a3
     a4 = field_(v4)
-    h6 = h / 6
-    return p + h6 * (v + 2 * (v2 + v3) + v4), v + h6 * (a1 + 2 * (a2 + a3) + a4)
+    sixth = h / 6
+    return p + sixth * (v + 2 * (v2 + v3) + v4), v + sixth * (a1 + 2 * (a2 + a3) + a4)
 
 
 def hermite(p0, v0, p1, v1, h, s):
@@ -416,16 +416,17 @@ class Flight:
             sel = np.flatnonzero(k == step)
             if not len(sel):
                 continue
-            tb, ta = self.t[step], self.t[step + 1]
-            for mask, (pa, va, ta_, pb, vb, tb_) in (
-                    (times[sel] <= te, (self.p[ball, step], self.v[ball, step], tb, b["p"][i], b["v_in"][i], te)),
-                    (times[sel] > te, (b["p"][i], b["v_out"][i], te, self.p[ball, step + 1], self.v[ball, step + 1], ta))):
+            t_start, t_end = self.t[step], self.t[step + 1]
+            # the step split at the bounce: (p, v, t) at the ends of the parts before and after it
+            before = (self.p[ball, step], self.v[ball, step], t_start, b["p"][i], b["v_in"][i], te)
+            after = (b["p"][i], b["v_out"][i], te, self.p[ball, step + 1], self.v[ball, step + 1], t_end)
+            for mask, (pa, va, t_a, pb, vb, t_b) in ((times[sel] <= te, before), (times[sel] > te, after)):
                 idx = sel[mask]
-                if not len(idx) or tb_ - ta_ <= 0:
+                if not len(idx) or t_b - t_a <= 0:
                     continue
-                hh = tb_ - ta_
-                ss = ((times[idx] - ta_) / hh)[:, None]
-                p[ball, idx], v[ball, idx] = hermite(pa, va, pb, vb, hh, ss)
+                span = t_b - t_a
+                frac = ((times[idx] - t_a) / span)[:, None]
+                p[ball, idx], v[ball, idx] = hermite(pa, va, pb, vb, span, frac)
         return p, v
 
     def crossing(self, x_plane: float, direction: int = -1, after: np.ndarray | None = None, axis: int = 0):
@@ -462,11 +463,11 @@ class Flight:
         rows = np.flatnonzero(has)
         if not len(rows):
             return t_out, p_out, v_out
-        kk = k[rows]
-        h = self.t[kk + 1] - self.t[kk]
-        s = crossing_fraction(f[rows, kk], direction * self.v[rows, kk, axis],
-                               f[rows, kk + 1], direction * self.v[rows, kk + 1, axis], h)
-        tq = self.t[kk] + s * h
+        k_row = k[rows]
+        h = self.t[k_row + 1] - self.t[k_row]
+        s = crossing_fraction(f[rows, k_row], direction * self.v[rows, k_row, axis],
+                               f[rows, k_row + 1], direction * self.v[rows, k_row + 1, axis], h)
+        tq = self.t[k_row] + s * h
         t_out[rows] = tq
         for j, row in enumerate(rows):      # few balls; state_at handles a bounce inside the step
             pq, vq = self.state_at(tq[j:j + 1])

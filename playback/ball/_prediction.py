@@ -365,17 +365,17 @@ class DragAwarePredictor:
         e2 = e2 / np.linalg.norm(e2) if np.linalg.norm(e2) > 1e-9 else np.array([0.0, 1.0, 0.0])
         basis = np.stack([e1, e2, cross(e1, e2)])
         axial = self.axial_spin_sd if spin_prior is None else sd
-        Wp = self.noise * np.diag([1 / axial, 1 / sd, 1 / sd]) @ basis
+        prior_weight = self.noise * np.diag([1 / axial, 1 / sd, 1 / sd]) @ basis
         for _ in range(self.iterations):
             thetas = np.vstack([theta, theta + np.diag(scale)])
             pos = self._model(thetas, t, t0)
             r0 = (pos[0] - p).ravel()
             J = ((pos[1:] - pos[0]).reshape(9, -1) / scale[:, None]).T           # (3K, 9)
-            rp = Wp @ (theta[6:] - prior)
-            Jp = np.zeros((3, 9))
-            Jp[:, 6:] = Wp
-            A = np.vstack([J, Jp])
-            b = np.concatenate([r0, rp])
+            prior_residual = prior_weight @ (theta[6:] - prior)
+            prior_jacobian = np.zeros((3, 9))
+            prior_jacobian[:, 6:] = prior_weight
+            A = np.vstack([J, prior_jacobian])
+            b = np.concatenate([r0, prior_residual])
             step, *_ = np.linalg.lstsq(A, b, rcond=None)
             theta = theta - step
             if np.abs(step[:6]).max() < 1e-6:

@@ -199,10 +199,10 @@ def _free_crossing(t, P, V, planes) -> tuple:
     rows = np.flatnonzero(cross.any(axis=1))
     out = np.full((len(planes) * n, 3), np.nan)
     if len(rows):
-        kk = np.argmax(cross, axis=1)[rows]
-        h = t[kk + 1] - t[kk]
-        s = crossing_fraction(f[rows, kk], df[rows, kk], f[rows, kk + 1], df[rows, kk + 1], h)
-        tq = t[kk] + s * h
+        k_row = np.argmax(cross, axis=1)[rows]
+        h = t[k_row + 1] - t[k_row]
+        s = crossing_fraction(f[rows, k_row], df[rows, k_row], f[rows, k_row + 1], df[rows, k_row + 1], h)
+        tq = t[k_row] + s * h
         # Flight.state_at: the grid step holding tq and the fraction within it
         k = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)
         t0, t1 = t[k], t[k + 1]
@@ -353,7 +353,8 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
     net_height : float
         Ball-centre height at the net plane (m) for the speed solve.
     initial : RacketSolution, optional
-        Start Newton's method from this solution (e.g. the previous re-plan's) instead of Li et al. (2012)'s frictionless one.
+        Start Newton's method from this solution (e.g. the previous re-plan's) instead of the
+        frictionless one of Li et al. (2012).
     tolerance : float
         Stop when every residual is below this (m).
 
@@ -381,37 +382,88 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         n0, s0 = initial.normal, float(np.linalg.norm(initial.v_paddle)) / max(np.dot(along(initial.normal),
                                                                                    initial.normal), 0.2)
     x = np.array([np.arctan2(n0[1], n0[0]), np.arcsin(np.clip(n0[2], -1, 1))] + ([] if fixed else [s0]))
-    m = len(x)
+    problem = _ReturnProblem(p_hit, v_in, w_in, target, model, params, net_height,
+                             None if not fixed else np.asarray(paddle_velocity, float), direction)
+    best = _newton(problem, x, iterations, tolerance)
+    land = return_landing(p_hit, best.v_out, best.w_out, params, grid=best.grid)
+    err = float(np.linalg.norm(land - target)) if np.isfinite(land).all() else float("nan")
+    return RacketSolution(best.normal, best.v_paddle, best.v_out, best.w_out, land, err)
 
-    def evaluate(xs):
+
+@dataclass
+class _Candidate:
+    """Racket parameters of one candidate: face normal, paddle velocity, the ball's outgoing velocity
+    and spin (3,) (table frame) and its free return flight ``grid`` ((T, 3), (T, 3))."""
+
+    normal: np.ndarray
+    v_paddle: np.ndarray
+    v_out: np.ndarray
+    w_out: np.ndarray
+    grid: tuple
+
+
+@dataclass
+class _Candidates:
+    """M candidates evaluated together: the residuals (M, equations) and their racket parameters."""
+
+    residual: np.ndarray
+    normal: np.ndarray
+    v_paddle: np.ndarray
+    v_out: np.ndarray
+    w_out: np.ndarray
+    P: np.ndarray
+    V: np.ndarray
+
+    def pick(self, j: int) -> _Candidate:
+        return _Candidate(self.normal[j], self.v_paddle[j], self.v_out[j], self.w_out[j], (self.P[j], self.V[j]))
+
+
+@dataclass
+class _ReturnProblem:
+    """The equations :func:`solve_racket` solves: the virtual landing (x, y) at ``target`` and, when
+    the paddle speed is unknown (``paddle_velocity`` None), the ball-centre height ``net_height`` at
+    the net plane. Unknowns: the face normal's azimuth and elevation (rad) and the paddle speed (m/s)."""
+
+    p_hit: np.ndarray
+    v_in: np.ndarray
+    w_in: np.ndarray
+    target: np.ndarray
+    model: PaddleModel
+    params: BallParams
+    net_height: float
+    paddle_velocity: np.ndarray | None
+    direction: object                               # callable(normal) -> paddle direction, or None: the normal
+
+    def evaluate(self, xs: np.ndarray) -> _Candidates:
+        """The M candidates ``xs`` (M, 2 or 3), their flights integrated together."""
         n = _normal_from_angles(xs[:, :2])
-        if fixed:
-            vp = np.broadcast_to(np.asarray(paddle_velocity, float), n.shape)
+        if self.paddle_velocity is not None:
+            vp = np.broadcast_to(self.paddle_velocity, n.shape)
         else:
-            vp = xs[:, 2:3] * (n if direction is None else np.array([direction(ni) for ni in n]))
+            vp = xs[:, 2:3] * (n if self.direction is None else np.array([self.direction(ni) for ni in n]))
         k = len(xs)
-        vo, wo = model.outgoing(np.broadcast_to(v_in, (k, 3)), np.broadcast_to(w_in, (k, 3)), n, vp)
-        land, z_net, P, V = virtual_landing(p_hit, vo, wo, params, return_grid=True)
-        f = land - target
-        if not fixed:
-            f = np.column_stack([f, z_net - net_height])
-        return f, n, vp, vo, wo, P, V
+        vo, wo = self.model.outgoing(np.broadcast_to(self.v_in, (k, 3)), np.broadcast_to(self.w_in, (k, 3)), n, vp)
+        land, z_net, P, V = virtual_landing(self.p_hit, vo, wo, self.params, return_grid=True)
+        f = land - self.target
+        if self.paddle_velocity is None:
+            f = np.column_stack([f, z_net - self.net_height])
+        return _Candidates(f, n, vp, vo, wo, P, V)
 
-    def row(ev, j):
-        """The state of candidate ``j`` of an evaluation: (normal, v_paddle, v_out, w_out, grid)."""
-        return ev[1][j], ev[2][j], ev[3][j], ev[4][j], (ev[5][j], ev[6][j])
 
-    eps = np.array([1e-4, 1e-4, 1e-3])[:m]
+def _newton(problem: _ReturnProblem, x: np.ndarray, iterations: int, tolerance: float) -> _Candidate:
+    """Newton's method with a finite-difference Jacobian and a backtracking line search from ``x``;
+    returns the last accepted candidate (the start if none is)."""
+    eps = np.array([1e-4, 1e-4, 1e-3])[:len(x)]
     probes = np.diag(eps)
     # the start and its finite-difference probes in one flight integration
-    ev = evaluate(np.vstack([x, x + probes]))
-    f0, cur = ev[0][0], row(ev, 0)
-    J = ((ev[0][1:] - f0) / eps[:, None]).T if np.isfinite(ev[0][1:]).all() else None    # (eq, m)
+    ev = problem.evaluate(np.vstack([x, x + probes]))
+    f0, cur = ev.residual[0], ev.pick(0)
+    J = ((ev.residual[1:] - f0) / eps[:, None]).T if np.isfinite(ev.residual[1:]).all() else None    # (eq, m)
     for _ in range(iterations if J is not None else 0):         # none if a start probe did not land
         if not np.isfinite(f0).all() or np.abs(f0).max() < tolerance:
             break
         if J is None:
-            fj = evaluate(x + probes)[0]
+            fj = problem.evaluate(x + probes).residual
             if not np.isfinite(fj).all():
                 break
             J = ((fj - f0) / eps[:, None]).T                        # (eq, m)
@@ -424,27 +476,24 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
         norm0 = np.linalg.norm(f0)
         for first_step in (0, 3):
             cand = x - step / (2.0 ** np.arange(first_step, first_step + 3))[:, None]
-            rows = np.vstack([cand, cand[0] + probes]) if first_step == 0 else cand
-            ev = evaluate(rows)
-            F = ev[0]
+            ev = problem.evaluate(np.vstack([cand, cand[0] + probes]) if first_step == 0 else cand)
+            F = ev.residual
             for j in range(3):
                 if np.isfinite(F[j]).all() and np.linalg.norm(F[j]) < norm0:
-                    accepted = (first_step + j, cand[j], F[j], row(ev, j))
+                    accepted = (first_step + j, j)
                     break
             if accepted is not None:
                 break
         if accepted is None:
             break
-        j, x, f_new, cur = accepted
-        if j == 0 and np.isfinite(F[3:]).all():
+        halvings, j = accepted
+        x, f_new, cur = cand[j], F[j], ev.pick(j)
+        if halvings == 0 and np.isfinite(F[3:]).all():
             J = ((F[3:] - f_new) / eps[:, None]).T
         else:
             J = None
         f0 = f_new
-    n, vp, vo, wo, grid = cur
-    land = return_landing(p_hit, vo, wo, params, grid=grid)
-    err = float(np.linalg.norm(land - target)) if np.isfinite(land).all() else float("nan")
-    return RacketSolution(n, vp, vo, wo, land, err)
+    return cur
 
 
 def on_court(land) -> np.ndarray:

@@ -37,7 +37,7 @@ class ContactSimulator(PybulletClient):
 
     def __init__(self, physics_hz: float = 2000.0, ball_restitution: float = 0.92, paddle_restitution: float = 0.92,
                  paddle_friction: float = 0.30, params: BallParams = DEFAULT_BALL):
-        import pybullet as pb
+        import pybullet as pb           # here, not at module level: pybullet prints a banner on import
 
         if physics_hz < 1000:
             raise ValueError("contact physics must run at >= 1 kHz")
@@ -94,20 +94,20 @@ class ContactSimulator(PybulletClient):
         k = np.clip(np.searchsorted(paddle_t, ts, side="right") - 1, 0, len(paddle_t) - 2)
         dt = paddle_t[k + 1] - paddle_t[k]
         s = ((ts - paddle_t[k]) / dt)[:, None]
-        pp, vv = hermite(paddle_p[k], paddle_v[k], paddle_p[k + 1], paddle_v[k + 1], dt[:, None], s)
-        qq = quat.normalize(quat.multiply(quat.exp(s * quat.log(quat.multiply(paddle_q[k + 1],
+        pad_p, pad_v = hermite(paddle_p[k], paddle_v[k], paddle_p[k + 1], paddle_v[k + 1], dt[:, None], s)
+        pad_q = quat.normalize(quat.multiply(quat.exp(s * quat.log(quat.multiply(paddle_q[k + 1],
                                                                                quat.conjugate(paddle_q[k])))),
                                           paddle_q[k]))
-        ww = paddle_w[k] + s * (paddle_w[k + 1] - paddle_w[k])
+        pad_w = paddle_w[k] + s * (paddle_w[k + 1] - paddle_w[k])
         pb.resetBasePositionAndOrientation(self.ball, list(p0), (0, 0, 0, 1), physicsClientId=c)
         pb.resetBaseVelocity(self.ball, list(v0), list(w0), physicsClientId=c)
         m = self.params.mass
         contact, t_contact, p_contact, i_contact = False, np.nan, np.full(3, np.nan), -10
         v_before = w_before = v_after = w_after = pad_contact = None
         for i in range(steps):
-            pb.resetBasePositionAndOrientation(self.paddle, pp[i].tolist(), qq[i, [1, 2, 3, 0]].tolist(),
+            pb.resetBasePositionAndOrientation(self.paddle, pad_p[i].tolist(), pad_q[i, [1, 2, 3, 0]].tolist(),
                                                physicsClientId=c)
-            pb.resetBaseVelocity(self.paddle, vv[i].tolist(), ww[i].tolist(), physicsClientId=c)
+            pb.resetBaseVelocity(self.paddle, pad_v[i].tolist(), pad_w[i].tolist(), physicsClientId=c)
             pos, _ = pb.getBasePositionAndOrientation(self.ball, physicsClientId=c)
             v, w = pb.getBaseVelocity(self.ball, physicsClientId=c)
             force = m * acceleration(np.array(v), np.array(w), self.params)
@@ -117,7 +117,7 @@ class ContactSimulator(PybulletClient):
                 contact, t_contact, i_contact = True, ts[i + 1], i
                 p_contact = np.array(pb.getBasePositionAndOrientation(self.ball, physicsClientId=c)[0])
                 v_before, w_before = np.array(v), np.array(w)
-                pad_contact = (vv[i].copy(), ww[i].copy(), qq[i].copy(), pp[i].copy())
+                pad_contact = (pad_v[i].copy(), pad_w[i].copy(), pad_q[i].copy(), pad_p[i].copy())
             if contact and i == i_contact + 4:
                 v_after = np.array(pb.getBaseVelocity(self.ball, physicsClientId=c)[0])
                 w_after = np.array(pb.getBaseVelocity(self.ball, physicsClientId=c)[1])
@@ -138,7 +138,7 @@ def calibrate_paddle(sim: ContactSimulator, n: int = 40, seed: int = 0) -> Paddl
     fitted to pybullet's outgoing velocities.
     """
     rng = np.random.default_rng(seed)
-    prm = sim.params
+    ball = sim.params
     vin, win, nrm, vpad, vout = [], [], [], [], []
     for _ in range(n):
         normal = np.array([1.0, rng.normal(0, 0.2), rng.normal(0.2, 0.2)])
@@ -148,7 +148,7 @@ def calibrate_paddle(sim: ContactSimulator, n: int = 40, seed: int = 0) -> Paddl
         w_in = rng.normal(0, 60, 3)
         v_p = normal * rng.uniform(0.5, 2.0) + rng.normal(0, 0.5, 3)
         t = np.array([0.0, 0.1])
-        gap = prm.radius + PADDLE_THICKNESS / 2 + 0.01
+        gap = ball.radius + PADDLE_THICKNESS / 2 + 0.01
         rel = v_in - v_p
         closing = -np.dot(rel, normal)
         if closing < 0.3:
@@ -162,7 +162,7 @@ def calibrate_paddle(sim: ContactSimulator, n: int = 40, seed: int = 0) -> Paddl
         # the ball state just before and 2 ms after the contact (air and gravity act over 2 ms only)
         vin.append(res["v_before"]), win.append(res["w_before"]), nrm.append(normal), vpad.append(v_p)
         vout.append(res["v_after"])
-    return PaddleModel(params=prm).fit(np.array(vin), np.array(win), np.array(nrm), np.array(vpad), np.array(vout))
+    return PaddleModel(params=ball).fit(np.array(vin), np.array(win), np.array(nrm), np.array(vpad), np.array(vout))
 
 
 def frame_with_z(z: np.ndarray, x_hint=(0.0, 0.0, 1.0)) -> np.ndarray:

@@ -164,7 +164,7 @@ class Arm(PybulletClient):
 
     def __init__(self, urdf=DEFAULT_URDF, base_position=DEFAULT_BASE_POSITION,
                  base_orientation=DEFAULT_BASE_ORIENTATION, paddle_link: str = PADDLE_LINK):
-        import pybullet as pb
+        import pybullet as pb           # here, not at module level: pybullet prints a banner on import
 
         self._pb = pb
         self.urdf = Path(urdf).resolve()

@@ -59,10 +59,10 @@ def weighted_least_norm(J: np.ndarray, xdot: np.ndarray, w: np.ndarray) -> np.nd
     """
     w = np.asarray(w, dtype=float)
     if w.ndim == 2:
-        WiJt = np.linalg.solve(w, J.T)
+        winv_jt = np.linalg.solve(w, J.T)
     else:
-        WiJt = J.T / w[:, None]
-    return WiJt @ np.linalg.solve(J @ WiJt, xdot)
+        winv_jt = J.T / w[:, None]
+    return winv_jt @ np.linalg.solve(J @ winv_jt, xdot)
 
 
 class LagrangianNetwork(BaseEstimator):

@@ -105,7 +105,7 @@ def write_video(replay, path, fps: float = 30.0, arm: Arm | None = None, width: 
 
     Frames are taken at ``fps`` in replay time divided by ``speed`` (speed < 1 = slow motion).
     """
-    import cv2
+    import cv2                          # OpenCV only when a video is written
 
     path = Path(path)
     arm = arm if arm is not None else _arm_of(replay)

@@ -367,12 +367,12 @@ def synthetic_stroke(arm: Arm | None = None, duration: float = 1.0, rate_hz: flo
     R = np.empty((len(t), 3, 3))
     for i, q in enumerate(Q):
         P[i], R[i] = arm.fk_matrix(q)
-    qq = quat.make_continuous(quat.from_matrix(R))
+    q_paddle = quat.make_continuous(quat.from_matrix(R))
     v = np.gradient(P, t, axis=0)
     w = np.zeros_like(v)
-    w[:-1] = quat.log(quat.multiply(qq[1:], quat.conjugate(qq[:-1]))) * rate_hz
+    w[:-1] = quat.log(quat.multiply(q_paddle[1:], quat.conjugate(q_paddle[:-1]))) * rate_hz
     w[-1] = w[-2]
-    return Trajectory(t, P, qq, v, w)
+    return Trajectory(t, P, q_paddle, v, w)
 
 
 def desired_from_patterns(patternset, pattern: int | None = None, hit=None, at: float | None = None,

@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
+from sklearn.base import clone
 
 from playback.robot import LagrangianNetwork, weighted_least_norm
 
@@ -69,3 +70,12 @@ def test_warm_start_takes_fewer_steps():
     net.reset()
     net.solve(J + 1e-4, xdot * 1.001, w)
     assert net.n_iter_ >= cold - 1
+
+
+def test_parameters_are_scikit_learn_s():
+    net = LagrangianNetwork(epsilon=2e-6, method="euler", max_iter=50)
+    assert net.get_params() == {"epsilon": 2e-6, "step": 0.1, "method": "euler", "atol": 1e-12, "rtol": 1e-10,
+                                "max_iter": 50, "warm_start": True}
+    twin = clone(net)
+    assert twin is not net and twin.get_params() == net.get_params()
+    assert net.set_params(max_iter=7).max_iter == 7

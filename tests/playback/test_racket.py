@@ -62,6 +62,9 @@ def test_paddle_model_fit_recovers_restitution_and_friction():
         np.testing.assert_allclose(fitted.outgoing(v_in, w_in, n, u)[0], v_out, atol=0.02)
         if mu < 0.2:
             assert abs(fitted.friction_ - mu) < 0.011
+        # scikit-learn convention: fit leaves the hyper-parameters as constructed
+        assert (fitted.restitution, fitted.friction) == (R.PaddleModel().restitution, R.PaddleModel().friction)
+        assert fitted.coefficients == (fitted.restitution_, fitted.friction_)
 
 
 def test_solve_racket_lands_on_target_and_is_mirror_symmetric():
