@@ -36,7 +36,7 @@ def joint_trajectory_yaml(replay, commanded: bool = True, frame_id: str = "") ->
 
     Parameters
     ----------
-    replay : playback.robot.Replay
+    replay : playback.replay.Replay
     commanded : bool
         Export the commanded joints (what a controller should run; default) or the simulated ones.
     frame_id : str

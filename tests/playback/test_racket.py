@@ -1,8 +1,6 @@
 """Racket parameters: the closed forms of Li et al. (2012), the paddle impact model and the full inverse."""
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st

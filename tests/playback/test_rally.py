@@ -1,12 +1,15 @@
 """The rally loop: pybullet contact, pattern transforms, continuous re-planning, one short rally."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pandas as pd
 import pytest
 
 from mocap import quaternion as quat
 from playback import rally as RL
-from playback.ball import DEFAULT_BALL, HIT_X, PaddleModel, Pitcher, fly
+from playback.ball import DEFAULT_BALL, HIT_X, PaddleModel, Pitcher, fly, on_court
 from strokelab.cli import main
 from strokelab.defaults import default_patterns
 
@@ -94,15 +97,12 @@ def test_short_rally_replans_without_discontinuities(patterns):
         assert np.abs(acc).max() < 200.0 and jerk < 2e4        # no jumps at the re-plan instants
     assert t["hit"].sum() >= 1
     s = result.summary()
-    assert 0.0 <= s["returned_rate"] <= 1.0 and s["real_time_factor"] > 0
+    returned = t["returned"] == 1                              # returned = landed on their court
+    assert on_court(t.loc[returned, ["land_x", "land_y"]].to_numpy()).all()
+    assert s["returned_rate"] == returned.mean() and s["real_time_factor"] > 0
 
 
 def test_rally_command_writes_csv_summary_and_figure(tmp_path, capsys):
-    import json
-
-    import pandas as pd
-
-
     assert main(["rally", str(tmp_path / "bad"), "--balls", "1", "--target", "1.0,0"]) == 2   # not their court
     assert main(["rally", str(tmp_path / "bad"), "--target", "x"]) == 2
     out = tmp_path / "out"
