@@ -21,15 +21,13 @@ if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
     sys.path.pop(0)
 
 import argparse  # noqa: E402
-import time
-from dataclasses import replace
+import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
 
-import numpy as np
+import numpy as np  # noqa: E402
 
-from playback.ball import DEFAULT_BALL
-from playback import ball as T
-from playback import ball as H
-from playback.ball import Pitcher
+from playback import ball as B  # noqa: E402
+from playback.ball import DEFAULT_BALL, Pitcher  # noqa: E402
 
 LEADS = (0.15, 0.10, 0.06, 0.03)
 
@@ -40,22 +38,22 @@ def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
     serves = pitcher.serve(balls, seed=seed)
     fl = serves.fly(1.2, dt=1e-3)
     tb, _ = fl.first_bounce()
-    th, ph, vh = fl.crossing(H.HIT_X, after=tb)
+    th, ph, vh = fl.crossing(B.HIT_X, after=tb)
     ok = np.isfinite(th)
-    print(f"{balls} serves, {ok.sum()} reach the hitting plane x = {H.HIT_X} m after their bounce; "
+    print(f"{balls} serves, {ok.sum()} reach the hitting plane x = {B.HIT_X} m after their bounce; "
           f"hit height {np.nanmin(ph[:, 2]):.3f}-{np.nanmax(ph[:, 2]):.3f} m, hit speed "
           f"{np.nanmin(np.linalg.norm(vh, axis=1)):.2f}-{np.nanmax(np.linalg.norm(vh, axis=1)):.2f} m/s, "
           f"time bounce→hit {np.nanmin(th - tb) * 1000:.0f}-{np.nanmax(th - tb) * 1000:.0f} ms")
     # bounce ratios for the two-phase method learned on a separate calibration set
     calib = pitcher.serve(30, seed=seed + 1000).fly(1.0, dt=2e-3)
     methods = {
-        "two-phase (Li et al. 2012)": H.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
-        "Algorithm 1 + EMA (SpikePingpong)": H.PlanePredictor(),
-        "drag-aware fit": H.DragAwarePredictor(),
+        "two-phase (Li et al. 2012)": B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
+        "Algorithm 1 + EMA (SpikePingpong)": B.PlanePredictor(),
+        "drag-aware fit": B.DragAwarePredictor(),
         # the same fit with the former 0.01 s RK4 step: the step's effect on accuracy and speed
-        "drag-aware, RK4 step 0.01 s": H.DragAwarePredictor(dt=0.01),
+        "drag-aware, RK4 step 0.01 s": B.DragAwarePredictor(dt=0.01),
         # the same fit with a mis-calibrated model: C_D +10 %, C_M -10 %, table mu +20 %, e -0.02
-        "drag-aware, model mis-set": H.DragAwarePredictor(params=replace(
+        "drag-aware, model mis-set": B.DragAwarePredictor(params=replace(
             DEFAULT_BALL, drag_coefficient=DEFAULT_BALL.drag_coefficient * 1.1,
             magnus_coefficient=DEFAULT_BALL.magnus_coefficient * 0.9,
             table_friction=DEFAULT_BALL.table_friction * 1.2,
@@ -65,7 +63,7 @@ def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
     rows = []
     timing = {}
     for rate in rates:
-        ob = T.StereoTracker(rate_hz=rate).observe(fl, th, seed=seed + int(rate))
+        ob = B.StereoTracker(rate_hz=rate).observe(fl, th, seed=seed + int(rate))
         for name, pred in methods.items():
             errs = {lead: [] for lead in LEADS}
             phase1 = []
@@ -74,7 +72,7 @@ def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
                 m = ob.valid()[i]
                 times = [th[i] - lead for lead in LEADS] + [tb[i] - 0.02]
                 t0 = time.perf_counter()
-                hist = H.prediction_history(pred, ob.t[m], ob.p[i, m], ob.available[i, m], times)
+                hist = B.prediction_history(pred, ob.t[m], ob.p[i, m], ob.available[i, m], times)
                 t_spent += time.perf_counter() - t0
                 n_calls += len(times)
                 for lead, hp in zip(LEADS, hist[:-1]):

@@ -4,15 +4,14 @@ from __future__ import annotations
 import numpy as np
 
 from playback import ball as B
-from playback import ball as T
 from playback.ball import Pitcher
 
 
 def test_triangulation_of_exact_pixels_is_exact():
-    cams = T.default_stereo()
+    cams = B.default_stereo()
     pts = np.array([[0.2, 0.1, 0.3], [-0.3, 0.4, 0.25], [1.0, -0.5, 0.5]])
     uv = np.stack([c.project(pts) for c in cams])
-    np.testing.assert_allclose(T.triangulate(cams, uv), pts, atol=1e-9)
+    np.testing.assert_allclose(B.triangulate(cams, uv), pts, atol=1e-9)
 
 
 def _serves(n=3, seed=4):
@@ -22,13 +21,13 @@ def _serves(n=3, seed=4):
 
 def test_observations_noise_latency_and_dropouts():
     _, fl = _serves()
-    tracker = T.StereoTracker(rate_hz=120.0, pixel_noise=0.5, latency=0.012, dropout=0.05)
+    tracker = B.StereoTracker(rate_hz=120.0, pixel_noise=0.5, latency=0.012, dropout=0.05)
     ob = tracker.observe(fl, seed=1)
     assert np.allclose(np.diff(ob.t), 1 / 120.0)
     err = (ob.p - ob.truth)[ob.valid()]
     assert 0.0003 < np.std(err) < 0.005                          # mm-level stereo noise
     assert (ob.available >= ob.t[None, :] + 0.012).all()
-    exact = T.StereoTracker(pixel_noise=0.0, dropout=0.0).observe(fl, seed=1)
+    exact = B.StereoTracker(pixel_noise=0.0, dropout=0.0).observe(fl, seed=1)
     v = exact.valid()
     np.testing.assert_allclose(exact.p[v], exact.truth[v], atol=1e-9)
     assert ob.valid().mean() < exact.valid().mean()              # dropouts remove frames
@@ -38,19 +37,19 @@ def test_ema_is_exact_on_a_noise_free_vacuum_parabola():
     p0, v0 = np.array([2.0, 0.1, 0.4]), np.array([-4.0, 0.3, 1.2])
     t = np.arange(30) / 150.0
     p = p0 + v0 * t[:, None] + 0.5 * B.GRAVITY * t[:, None] ** 2
-    ph, vh = T.EMAFilter().run(t, p)
+    ph, vh = B.EMAFilter().run(t, p)
     np.testing.assert_allclose(ph[3:], p[3:], atol=1e-9)
     np.testing.assert_allclose(vh[3:], v0 + B.GRAVITY * t[3:, None], atol=1e-6)
 
 
 def test_kalman_filter_beats_the_raw_observations():
     _, fl = _serves(1, seed=7)
-    ob = T.StereoTracker(pixel_noise=1.0, dropout=0.0).observe(fl, seed=2)
+    ob = B.StereoTracker(pixel_noise=1.0, dropout=0.0).observe(fl, seed=2)
     t, p = ob.for_ball(0)
     tb = fl.bounce_times(0)[0]
     pre = t < tb - 0.01
     truth, vtruth = fl.state_at(t[pre])
-    ph, vh = T.KalmanFilter(position_noise=0.004).run(t[pre], p[pre])
+    ph, vh = B.KalmanFilter(position_noise=0.004).run(t[pre], p[pre])
     raw = np.sqrt(np.mean((p[pre][10:] - truth[0, 10:]) ** 2))
     filt = np.sqrt(np.mean((ph[10:] - truth[0, 10:]) ** 2))
     assert filt < 0.8 * raw
@@ -59,13 +58,13 @@ def test_kalman_filter_beats_the_raw_observations():
 
 def test_detect_bounce_finds_the_first_post_bounce_frame():
     _, fl = _serves(1, seed=8)
-    ob = T.StereoTracker().observe(fl, seed=3)
+    ob = B.StereoTracker().observe(fl, seed=3)
     t, p = ob.for_ball(0)
-    k = T.detect_bounce(t, p)
+    k = B.detect_bounce(t, p)
     tb = fl.bounce_times(0)[0]
     assert t[k - 1] < tb + 1e-9 or t[k - 1] - tb < 0.01
     assert t[k] > tb
-    assert T.detect_bounce(t[t < tb], p[t < tb]) is None
+    assert B.detect_bounce(t[t < tb], p[t < tb]) is None
 
 
 def _hand_written_ekf(t, z, sigma=0.003, q_accel=3.0, prm=B.DEFAULT_BALL):
@@ -73,7 +72,7 @@ def _hand_written_ekf(t, z, sigma=0.003, q_accel=3.0, prm=B.DEFAULT_BALL):
     covariance update P − K H P instead of filterpy's Joseph form), for the side-by-side test."""
     x, P, out = None, None, []
     for i in range(len(t)):
-        if i >= 2 and T.bounce_at_end(z[i - 2:i + 1, 2]):
+        if i >= 2 and B.bounce_at_end(z[i - 2:i + 1, 2]):
             x[5] = -prm.table_restitution * x[5]
             P[3:, :], P[:, 3:] = 0.0, 0.0
             P[:3, :3] += 1e-4 * np.eye(3)
@@ -102,15 +101,15 @@ def test_kalman_filter_on_filterpy_equals_the_hand_written_filter():
     """Through the bounce on 10 simulated serves: 4e-16 m / 4e-14 m/s apart when measured
     (the two covariance updates round differently); asserted to 1e-12 m, 1e-10 m/s."""
     serves = Pitcher().serve(10, seed=11)
-    ob = T.StereoTracker().observe(serves.fly(1.4, dt=1e-3), seed=12)
+    ob = B.StereoTracker().observe(serves.fly(1.4, dt=1e-3), seed=12)
     bounced = 0
     for b in range(10):
         t, p = ob.for_ball(b)
-        ph, vh = T.KalmanFilter().run(t, p)
+        ph, vh = B.KalmanFilter().run(t, p)
         ref = _hand_written_ekf(t, p)
         np.testing.assert_allclose(ph, ref[:, :3], rtol=0, atol=1e-12)
         np.testing.assert_allclose(vh, ref[:, 3:], rtol=0, atol=1e-10)
-        bounced += T.detect_bounce(t, p) is not None
+        bounced += B.detect_bounce(t, p) is not None
     assert bounced >= 8                                  # the bounce restart is compared too
 
 
@@ -120,10 +119,10 @@ def test_the_bounce_rule_is_shared():
     rng = np.random.default_rng(5)
     for _ in range(200):
         z = np.abs(rng.normal(0.1, 0.08, 6))
-        fires = T.bounce_at_end(z)
+        fires = B.bounce_at_end(z)
         a, b, c = z[-3:]
-        assert fires == (b < T.BOUNCE_Z_MAX and a > b < c)
-        k = T.bounce_index(z)
+        assert fires == (b < B.BOUNCE_Z_MAX and a > b < c)
+        k = B.bounce_index(z)
         if k is not None:
-            assert z[k - 1] < T.BOUNCE_Z_MAX and z[k - 1] < z[k] < z[k + 1]
+            assert z[k - 1] < B.BOUNCE_Z_MAX and z[k - 1] < z[k] < z[k + 1]
             assert k == 1 or z[k - 2] > z[k - 1]

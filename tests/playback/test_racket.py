@@ -6,14 +6,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from playback import ball as B
-from playback import ball as R
 
 VAC = B.DEFAULT_BALL.without_air()
 
 
 def test_ballistic_return_crosses_the_net_at_the_height_and_lands_on_target():
     p = np.array([-0.3, 0.15, 0.25])
-    v = R.ballistic_return(p, (2.0, -0.3), net_height=0.35, params=VAC)
+    v = B.ballistic_return(p, (2.0, -0.3), net_height=0.35, params=VAC)
     fl = B.fly(p, v, np.zeros(3), 1.5, dt=1e-3, params=VAC, net=False)
     tn, pn, _ = fl.crossing(B.NET_X, direction=+1)
     assert abs(pn[0, 2] - 0.35) < 1e-9
@@ -23,8 +22,8 @@ def test_ballistic_return_crosses_the_net_at_the_height_and_lands_on_target():
 
 def test_frictionless_racket_is_exact_for_a_frictionless_paddle():
     v_in, v_out = np.array([-2.3, 0.2, -1.0]), np.array([4.0, -0.3, 2.0])
-    n, speed = R.frictionless_racket(v_in, v_out, 0.85)
-    model = R.PaddleModel(restitution=0.85, friction=0.0)
+    n, speed = B.frictionless_racket(v_in, v_out, 0.85)
+    model = B.PaddleModel(restitution=0.85, friction=0.0)
     vo, _ = model.outgoing(v_in[None], np.zeros((1, 3)), n[None], (speed * n)[None])
     np.testing.assert_allclose(vo[0], v_out, atol=1e-12)
 
@@ -51,9 +50,9 @@ def test_paddle_model_fit_recovers_restitution_and_friction():
     w_in = rng.normal(0, 60, (30, 3))
     u = n * rng.uniform(0.5, 2.0, (30, 1)) + rng.normal(0, 0.8, (30, 3))
     for mu in (0.12, 0.42):
-        truth = R.PaddleModel(restitution=0.87, friction=mu)
+        truth = B.PaddleModel(restitution=0.87, friction=mu)
         v_out, _ = truth.outgoing(v_in, w_in, n, u)
-        fitted = R.PaddleModel().fit(v_in, w_in, n, u, v_out)
+        fitted = B.PaddleModel().fit(v_in, w_in, n, u, v_out)
         assert abs(fitted.restitution_ - 0.87) < 1e-9
         # above the friction at which every impact reaches rolling, friction is not identifiable:
         # the fitted model must reproduce the impacts, and recover mu where some impacts slide
@@ -61,29 +60,29 @@ def test_paddle_model_fit_recovers_restitution_and_friction():
         if mu < 0.2:
             assert abs(fitted.friction_ - mu) < 0.011
         # scikit-learn convention: fit leaves the hyper-parameters as constructed
-        assert (fitted.restitution, fitted.friction) == (R.PaddleModel().restitution, R.PaddleModel().friction)
+        assert (fitted.restitution, fitted.friction) == (B.PaddleModel().restitution, B.PaddleModel().friction)
         assert fitted.coefficients == (fitted.restitution_, fitted.friction_)
 
 
 def test_solve_racket_lands_on_target_and_is_mirror_symmetric():
     p, v, w = np.array([-0.3, 0.15, 0.25]), np.array([-2.2, 0.3, -1.1]), np.array([5.0, -100.0, 8.0])
-    sol = R.solve_racket(p, v, w, (1.95, 0.1))
+    sol = B.solve_racket(p, v, w, (1.95, 0.1))
     assert sol.error < 1e-3
-    land, z_net, _ = R.return_flight(p, sol.v_out[None], sol.w_out[None])
+    land, z_net, _ = B.return_flight(p, sol.v_out[None], sol.w_out[None])
     np.testing.assert_allclose(land[0], [1.95, 0.1], atol=1e-3)
     assert abs(z_net[0] - 0.30) < 1e-3
     m = np.array([1.0, -1.0, 1.0])
-    mirror = R.solve_racket(p * m, v * m, -w * m, (1.95, -0.1))
+    mirror = B.solve_racket(p * m, v * m, -w * m, (1.95, -0.1))
     np.testing.assert_allclose(mirror.normal, sol.normal * m, atol=1e-4)
     np.testing.assert_allclose(mirror.v_paddle, sol.v_paddle * m, atol=1e-3)
     # with the paddle velocity fixed only the normal is solved
-    fixed = R.solve_racket(p, v, w, (2.05, 0.0), paddle_velocity=sol.v_paddle)
+    fixed = B.solve_racket(p, v, w, (2.05, 0.0), paddle_velocity=sol.v_paddle)
     assert fixed.error < 2e-3
     np.testing.assert_allclose(fixed.v_paddle, sol.v_paddle)
 
 
 def test_on_court():
-    assert list(R.on_court(np.array([[2.0, 0.0], [1.0, 0.0], [2.8, 0.0], [2.0, 0.8]]))) == [True, False, False, False]
+    assert list(B.on_court(np.array([[2.0, 0.0], [1.0, 0.0], [2.8, 0.0], [2.0, 0.8]]))) == [True, False, False, False]
 
 
 def test_return_landing_gives_return_flights_landing_exactly():
@@ -93,9 +92,9 @@ def test_return_landing_gives_return_flights_landing_exactly():
         p = np.array([rng.uniform(-0.5, -0.1), rng.uniform(-0.4, 0.4), rng.uniform(0.1, 0.4)])
         v = np.array([rng.uniform(3, 8), rng.uniform(-1.5, 1.5), rng.uniform(-0.5, 3)])
         w = rng.normal(0, 60, 3)
-        for dt in (0.01, R.PLAN_DT):
-            full = R.return_flight(p, v[None], w[None], dt=dt)[0][0]
-            np.testing.assert_array_equal(R.return_landing(p, v, w, dt=dt), full)
+        for dt in (0.01, B.PLAN_DT):
+            full = B.return_flight(p, v[None], w[None], dt=dt)[0][0]
+            np.testing.assert_array_equal(B.return_landing(p, v, w, dt=dt), full)
         landed += np.isfinite(full).all()
     assert 20 < landed < 130                     # both landings and misses (net, long, short) occur
 
@@ -112,11 +111,11 @@ def test_return_landing_from_a_row_of_the_batched_grid_equals_its_own_integratio
     virtual_landing integration: the landing is that of the ball integrated alone."""
     _, v, w = _random_returns(40, 6)
     p = np.array([-0.3, 0.1, 0.25])
-    _, _, P, V = R.virtual_landing(p, v, w, return_grid=True)
+    _, _, P, V = B.virtual_landing(p, v, w, return_grid=True)
     landed = 0
     for j in range(len(v)):
-        alone = R.return_landing(p, v[j], w[j])
-        batched = R.return_landing(p, v[j], w[j], grid=(P[j], V[j]))
+        alone = B.return_landing(p, v[j], w[j])
+        batched = B.return_landing(p, v[j], w[j], grid=(P[j], V[j]))
         np.testing.assert_allclose(batched, alone, rtol=0, atol=1e-12)
         assert np.isfinite(batched).all() == np.isfinite(alone).all()
         landed += np.isfinite(alone).all()
@@ -128,14 +127,14 @@ def test_planning_step_lands_within_a_few_micrometres_of_the_1ms_flight():
     and real landing within 5 um (the solve's own tolerance is 0.5 mm)."""
     p, v, w = _random_returns(60, 7)
     for j in range(len(v)):
-        land, z_net = R.virtual_landing(p[j], v[j], w[j])
-        ref_land, ref_z = R.virtual_landing(p[j], v[j], w[j], dt=1e-3)
+        land, z_net = B.virtual_landing(p[j], v[j], w[j])
+        ref_land, ref_z = B.virtual_landing(p[j], v[j], w[j], dt=1e-3)
         if np.isfinite(ref_land).all():
             np.testing.assert_allclose(land, ref_land, rtol=0, atol=5e-6)
         if np.isfinite(ref_z).all():
             np.testing.assert_allclose(z_net, ref_z, rtol=0, atol=5e-6)
-        real = R.return_landing(p[j], v[j], w[j])
-        ref = R.return_flight(p[j], v[j][None], w[j][None], dt=1e-3)[0][0]
+        real = B.return_landing(p[j], v[j], w[j])
+        ref = B.return_flight(p[j], v[j][None], w[j][None], dt=1e-3)[0][0]
         assert np.isfinite(real).all() == np.isfinite(ref).all()
         if np.isfinite(ref).all():
             np.testing.assert_allclose(real, ref, rtol=0, atol=5e-6)
@@ -143,9 +142,9 @@ def test_planning_step_lands_within_a_few_micrometres_of_the_1ms_flight():
 
 def test_warm_started_solve_reaches_the_cold_solution():
     p, v, w = np.array([-0.3, 0.15, 0.25]), np.array([-2.2, 0.3, -1.1]), np.array([5.0, -100.0, 8.0])
-    cold = R.solve_racket(p, v, w, (1.95, 0.1))
-    warm = R.solve_racket(p + [0, 0.003, 0.002], v, w, (1.95, 0.1), initial=cold)
-    again = R.solve_racket(p + [0, 0.003, 0.002], v, w, (1.95, 0.1))
+    cold = B.solve_racket(p, v, w, (1.95, 0.1))
+    warm = B.solve_racket(p + [0, 0.003, 0.002], v, w, (1.95, 0.1), initial=cold)
+    again = B.solve_racket(p + [0, 0.003, 0.002], v, w, (1.95, 0.1))
     assert cold.error < 1e-3 and warm.error < 1e-3
     np.testing.assert_allclose(warm.normal, again.normal, atol=2e-4)
     np.testing.assert_allclose(warm.v_paddle, again.v_paddle, atol=2e-3)
@@ -155,8 +154,8 @@ def test_virtual_landing_is_flight_crossing_of_the_free_flights():
     """Both plane crossings of all candidates at once equal Flight.crossing of each free flight."""
     p, v, w = _random_returns(12, 9)
     p = p[0]
-    land, z_net = R.virtual_landing(p, v, w)
-    fl = B.fly(np.broadcast_to(p, v.shape), v, w, 1.5, dt=R.PLAN_DT, table=False, net=False)
+    land, z_net = B.virtual_landing(p, v, w)
+    fl = B.fly(np.broadcast_to(p, v.shape), v, w, 1.5, dt=B.PLAN_DT, table=False, net=False)
     _, pl, _ = fl.crossing(B.DEFAULT_BALL.radius, direction=-1, axis=2)
     _, pn, _ = fl.crossing(B.NET_X, direction=+1, axis=0)
     np.testing.assert_allclose(land, pl[:, :2], rtol=0, atol=1e-12)
