@@ -156,6 +156,12 @@ BOUNCE_Z_MAX = 0.08
 """Ball-centre height (m, table frame) below which an observation can be the last before a table bounce."""
 
 
+def _last_before_bounce(before, z, after, z_max: float):
+    """The bounce rule's test of an observed height ``z``: below ``z_max``, lower than the
+    observation ``before`` it and than the one ``after`` it (floats or arrays, elementwise)."""
+    return (z < z_max) & (z < before) & (after > z)
+
+
 def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2) -> int | None:
     """The bounce rule: index of the first observation after the first table bounce, or None.
 
@@ -172,15 +178,15 @@ def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2) -> int | None
     z_max : float
         Height (m) below which the lowest observation must lie.
     confirm : int
-        Rising observations that confirm the bounce.
+        Rising observations that confirm the bounce (≥ 1).
     """
     z = np.asarray(z, dtype=float)
     m = len(z) - confirm                    # candidates k < m have their `confirm` successors
     if m < 1:
         return None
-    candidate = z[:m] < z_max
-    candidate[1:] &= z[1:m] < z[:m - 1]
-    for j in range(1, confirm + 1):
+    before = np.concatenate([[np.inf], z[:m - 1]])
+    candidate = _last_before_bounce(before, z[:m], z[1:m + 1], z_max)
+    for j in range(2, confirm + 1):
         candidate &= z[j:m + j] > z[j - 1:m + j - 1]
     k = np.flatnonzero(candidate)
     return int(k[0] + 1) if len(k) else None
@@ -188,10 +194,11 @@ def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2) -> int | None
 
 def bounce_at_end(z, z_max: float = BOUNCE_Z_MAX) -> bool:
     """Whether the newest of the heights ``z`` (K,) rises from a bounce just before it: the rule of
-    :func:`bounce_index` with one confirming observation, at the last three observations (False
-    with fewer than three, or with two when the first is not low)."""
-    recent = np.asarray(z, dtype=float)[-3:]
-    return len(recent) >= 2 and bounce_index(recent, z_max, confirm=1) == len(recent) - 1
+    :func:`bounce_index` with one confirming observation, tested at the one before the newest
+    (False with fewer than two observations). Scalar arithmetic: the filters call it per sample."""
+    if len(z) < 2:
+        return False
+    return bool(_last_before_bounce(z[-3] if len(z) >= 3 else np.inf, z[-2], z[-1], z_max))
 
 
 def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = BOUNCE_Z_MAX) -> int | None:
