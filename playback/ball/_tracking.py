@@ -308,6 +308,16 @@ _MEASURE_POSITION = np.hstack([np.eye(3), np.zeros((3, 3))])
 """Measurement matrix H (3, 6): the tracker observes the ball centre."""
 
 
+def _position_jacobian(x):
+    """H of the measurement model (its Jacobian: the model is linear)."""
+    return _MEASURE_POSITION
+
+
+def _position(x):
+    """The measurement model h(x) = H x: the ball centre (3, 1) of the state (6, 1)."""
+    return _MEASURE_POSITION @ x
+
+
 class KalmanFilter:
     """Extended Kalman filter of the ball state ``[p, v]`` with gravity and quadratic drag
     (filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter`).
@@ -395,7 +405,7 @@ class KalmanFilter:
             ekf.dt = t - self.t_
             ekf.F, ekf.Q = self._transition(ekf.dt)
             ekf.predict()
-            ekf.update(z[:, None], lambda x: _MEASURE_POSITION, lambda x: _MEASURE_POSITION @ x)
+            ekf.update(z[:, None], _position_jacobian, _position)
             self.t_ = t
         x = self._ekf.x[:, 0]
         return x[:3].copy(), x[3:].copy()
