@@ -466,7 +466,7 @@ class Flight:
         k_row = k[rows]
         h = self.t[k_row + 1] - self.t[k_row]
         s = crossing_fraction(f[rows, k_row], direction * self.v[rows, k_row, axis],
-                               f[rows, k_row + 1], direction * self.v[rows, k_row + 1, axis], h)
+                              f[rows, k_row + 1], direction * self.v[rows, k_row + 1, axis], h)
         tq = self.t[k_row] + s * h
         t_out[rows] = tq
         for j, row in enumerate(rows):      # few balls; state_at handles a bounce inside the step

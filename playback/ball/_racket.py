@@ -379,8 +379,8 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
     along = (lambda n: n) if direction is None else direction
     s0 = s0 / max(np.dot(along(n0), n0), 0.2)
     if initial is not None:
-        n0, s0 = initial.normal, float(np.linalg.norm(initial.v_paddle)) / max(np.dot(along(initial.normal),
-                                                                                   initial.normal), 0.2)
+        n0 = initial.normal
+        s0 = float(np.linalg.norm(initial.v_paddle)) / max(np.dot(along(n0), n0), 0.2)
     x = np.array([np.arctan2(n0[1], n0[0]), np.arcsin(np.clip(n0[2], -1, 1))] + ([] if fixed else [s0]))
     problem = _ReturnProblem(p_hit, v_in, w_in, target, model, params, net_height,
                              None if not fixed else np.asarray(paddle_velocity, float), direction)

@@ -95,9 +95,8 @@ class ContactSimulator(PybulletClient):
         dt = paddle_t[k + 1] - paddle_t[k]
         s = ((ts - paddle_t[k]) / dt)[:, None]
         pad_p, pad_v = hermite(paddle_p[k], paddle_v[k], paddle_p[k + 1], paddle_v[k + 1], dt[:, None], s)
-        pad_q = quat.normalize(quat.multiply(quat.exp(s * quat.log(quat.multiply(paddle_q[k + 1],
-                                                                               quat.conjugate(paddle_q[k])))),
-                                          paddle_q[k]))
+        step_rotation = quat.log(quat.multiply(paddle_q[k + 1], quat.conjugate(paddle_q[k])))
+        pad_q = quat.normalize(quat.multiply(quat.exp(s * step_rotation), paddle_q[k]))
         pad_w = paddle_w[k] + s * (paddle_w[k + 1] - paddle_w[k])
         pb.resetBasePositionAndOrientation(self.ball, list(p0), (0, 0, 0, 1), physicsClientId=c)
         pb.resetBaseVelocity(self.ball, list(v0), list(w0), physicsClientId=c)

@@ -55,7 +55,7 @@ SERVE_STOP_PAST_HIT = 0.30
 
 
 def serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: float | None,
-                  clock_dt: float = 1e-3):
+                 clock_dt: float = 1e-3):
     """The true flight of a one-ball serve: RK4 steps of ``dt`` until the ball is at ``x < stop_x``
     moving towards -x.
 
@@ -92,13 +92,15 @@ def serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: 
         fl.t[-1] = t_full[-1]
         return fl, t_end
     tail = t_full[t_full > t_end + 1e-9]
+    n = len(tail)
+    return (Flight(np.concatenate([fl.t, tail]), _held(fl.p, n), _held(fl.v, n, 0.0), _held(fl.w, n), fl.status,
+                   fl.bounces, fl.stops), t_end)
 
-    def hold(a, fill=None):
-        rest = np.repeat(a[:, -1:], len(tail), axis=1) if fill is None else np.full((len(a), len(tail), 3), fill)
-        return np.concatenate([a, rest], axis=1)
 
-    return (Flight(np.concatenate([fl.t, tail]), hold(fl.p), hold(fl.v, 0.0), hold(fl.w), fl.status, fl.bounces,
-                   fl.stops), t_end)
+def _held(a: np.ndarray, n: int, fill: float | None = None) -> np.ndarray:
+    """``a`` (N, T, 3) extended by ``n`` samples holding its last value (or ``fill``)."""
+    rest = np.repeat(a[:, -1:], n, axis=1) if fill is None else np.full((len(a), n, 3), fill)
+    return np.concatenate([a, rest], axis=1)
 
 
 @dataclass

@@ -8,10 +8,9 @@ import pytest
 from mocap import quaternion as quat
 from mocap.simulate import simulate_session
 from mocap.trajectory import Trajectory
-from playback.robot import (READY_POSE, Arm, BodyCollisionWeighting, JointLimitWeighting, joint_trajectory_yaml,
-                            resample, rotation_error, time_scaled, weighted_least_norm, write_joint_csv)
-from playback.robot import (REPLAY_COLUMNS, IKController, Replay, clip_to_workspace, replay,
-                             synthetic_stroke)
+from playback.robot import (READY_POSE, REPLAY_COLUMNS, Arm, BodyCollisionWeighting, IKController,
+                            JointLimitWeighting, Replay, clip_to_workspace, joint_trajectory_yaml, replay, resample,
+                            rotation_error, synthetic_stroke, time_scaled, weighted_least_norm, write_joint_csv)
 
 
 @pytest.fixture(scope="module")
