@@ -48,7 +48,7 @@ def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
     calib = pitcher.serve(30, seed=seed + 1000).fly(1.0, dt=2e-3)
     methods = {
         "two-phase (Li et al. 2012)": B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
-        "Algorithm 1 + EMA (SpikePingpong)": B.PlanePredictor(),
+        "Alg. 1 + EMA (SpikePingpong)": B.PlanePredictor(),
         "drag-aware fit": B.DragAwarePredictor(),
         # the same fit with the former 0.01 s RK4 step: the step's effect on accuracy and speed
         "drag-aware, RK4 step 0.01 s": B.DragAwarePredictor(dt=0.01),
