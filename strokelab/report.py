@@ -481,7 +481,7 @@ def _replay_section(page: _Page, out: Path, metrics: list) -> None:
         page.leave_out("Replay", "no replay.csv")
         return
     from playback.plots import plot_tracking, plot_stills
-    from playback.replay import Replay
+    from playback.robot import Replay
     page.section("Replay", "The representative pattern replayed on the simulated humanoid arm (paper Fig. 10).")
     rep = Replay.load(out)
     try:

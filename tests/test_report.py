@@ -16,9 +16,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mocap import quaternion as quat
-from mocap.recording import Recording
-from mocap.simulate import simulate_session
+from mocap.base import rotations as quat
+from mocap.io import Recording
+from mocap.sim import simulate_session
 from strokelab.pipeline import process
 from strokelab.report import NIS_CONSISTENT, _consistency_note, _nis_verdict, build_report
 
@@ -182,7 +182,7 @@ def test_more_strokes_than_shown_says_how_many(tmp_path):
     from patterns.plots import plot_strokes_vs_patterns, spread_indices
     from patterns.patternset import learn
     from segment.segmentation import extract_strokes
-    from mocap.trajectory import Trajectory
+    from mocap.base import Trajectory
 
     rec = simulate_session(n_strokes=7, seed=1)
     _, strokes, _ = extract_strokes(Trajectory.from_frame(rec.truth))

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from mocap.base import rotations as quat
-from playback.arm import Arm, cross, rotation_error
+from mocap.base.rotations import cross
+from playback.robot import Arm, rotation_error
 
 
 @pytest.fixture(scope="module")

@@ -143,7 +143,7 @@ class Arm(PybulletClient):
 
     def __init__(self, urdf=DEFAULT_URDF, base_position=DEFAULT_BASE_POSITION,
                  base_orientation=DEFAULT_BASE_ORIENTATION, paddle_link: str = PADDLE_LINK):
-        import pybullet as pb
+        import pybullet as pb           # here, not at module level: pybullet prints a banner on import
 
         self._pb = pb
         self.urdf = Path(urdf).resolve()
@@ -195,6 +195,12 @@ class Arm(PybulletClient):
         self.arm_link_indices = [self._link_index[n] for n in ARM_COLLISION_LINKS if n in self._link_index]
         self._body_boxes = None
         self._pb_q = None
+
+    @property
+    def pybullet(self):
+        """The pybullet module this arm's client belongs to (imported on first use: it prints a
+        banner on import)."""
+        return self._pb
 
     # ------------------------------------------------------------------ model
     def _build_chain(self, chain):

@@ -7,12 +7,14 @@ hitting area of the default session) while moving towards the player. Every pred
 ``t_now`` (times ``t (K,)``, positions ``p (K, 3)``); calling it again as observations arrive gives
 the updated prediction. Three methods:
 
-* :class:`TwoPhasePredictor` (seed 001): phase I fits ``x, y`` linear and ``z`` quadratic in time
-  to the pre-bounce observations and carries them through the bounce with velocity ratios
+* :class:`TwoPhasePredictor` (Li, Wu, Lou, Kühnlenz & Ravn (2012), *Ping-Pong Robotics with
+  High-Speed Vision System*): phase I fits ``x, y`` linear and ``z`` quadratic in time to the
+  pre-bounce observations and carries them through the bounce with velocity ratios
   ``K = (Kx, Ky, Kz)`` (``fit`` learns them from example bounces); phase II re-fits the same
   polynomials to the post-bounce observations only.
-* :class:`PlanePredictor` (seed 002, Algorithm 1): the EMA-filtered state projected ballistically
-  (gravity only, constant horizontal velocity) onto the hitting plane, with the rebound of
+* :class:`PlanePredictor` (Algorithm 1 of *SpikePingpong: High-Frequency Spike Vision-based Robot
+  Learning for Precise Striking in Table Tennis Game*, 2025): the EMA-filtered state projected
+  ballistically (gravity only, constant horizontal velocity) onto the hitting plane, with the rebound of
   equations (1)-(2) when the ball meets the table first.
 * :class:`DragAwarePredictor`: a nonlinear least-squares fit of the full flight model (gravity,
   quadratic drag, Magnus force with the spin as unknown) to the recent observations, integrated
@@ -25,9 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ball import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams, fly, hermite, integrate_free
 from mocap.base.rotations import cross
-from .ball_tracking import EMAFilter, detect_bounce
+
+from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams, hermite
+from ._fly import fly, integrate_free
+from ._tracking import BOUNCE_Z_MAX, EMAFilter, bounce_at_end, detect_bounce
 
 HIT_X = -0.30
 """Default hitting plane x (m), table frame."""
@@ -76,12 +80,13 @@ def _poly_hit(coef_x, coef_y, coef_z, t_ref, hit_x, t_min):
     return t_ref + s, p, v
 
 
-def _pre_bounce(t, p, kb, z_max: float = 0.08):
+def _pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
     """Observations before the bounce: cut at ``kb`` (detected bounce) or, with no bounce detected
-    yet, drop a trailing low rising observation (the bounce may be just behind it)."""
+    yet, drop a trailing low observation and the rising one after it (:func:`bounce_at_end`: the
+    bounce may be just behind them)."""
     if kb is not None:
         return t[:kb - 1], p[:kb - 1]
-    if len(t) >= 2 and p[-2, 2] < z_max and p[-1, 2] > p[-2, 2]:
+    if bounce_at_end(p[:, 2], z_max):
         return t[:-2], p[:-2]
     return t, p
 
@@ -91,7 +96,7 @@ def _over_table(x, y):
 
 
 class TwoPhasePredictor:
-    """Seed 001's two-phase polynomial prediction with a bounce model.
+    """The two-phase polynomial prediction of Li et al. (2012) with a bounce model.
 
     Parameters
     ----------
@@ -181,7 +186,7 @@ class TwoPhasePredictor:
 
 
 class PlanePredictor:
-    """Seed 002's Algorithm 1 on the hitting plane, from the EMA-filtered state.
+    """Algorithm 1 of SpikePingpong (2025) on the hitting plane, from the EMA-filtered state.
 
     The state is propagated with gravity only and constant horizontal velocity; if the ball
     reaches the table (centre height r) over the table before the plane, the rebound of
@@ -361,17 +366,17 @@ class DragAwarePredictor:
         e2 = e2 / np.linalg.norm(e2) if np.linalg.norm(e2) > 1e-9 else np.array([0.0, 1.0, 0.0])
         basis = np.stack([e1, e2, cross(e1, e2)])
         axial = self.axial_spin_sd if spin_prior is None else sd
-        Wp = self.noise * np.diag([1 / axial, 1 / sd, 1 / sd]) @ basis
+        prior_weight = self.noise * np.diag([1 / axial, 1 / sd, 1 / sd]) @ basis
         for _ in range(self.iterations):
             thetas = np.vstack([theta, theta + np.diag(scale)])
             pos = self._model(thetas, t, t0)
             r0 = (pos[0] - p).ravel()
             J = ((pos[1:] - pos[0]).reshape(9, -1) / scale[:, None]).T           # (3K, 9)
-            rp = Wp @ (theta[6:] - prior)
-            Jp = np.zeros((3, 9))
-            Jp[:, 6:] = Wp
-            A = np.vstack([J, Jp])
-            b = np.concatenate([r0, rp])
+            prior_residual = prior_weight @ (theta[6:] - prior)
+            prior_jacobian = np.zeros((3, 9))
+            prior_jacobian[:, 6:] = prior_weight
+            A = np.vstack([J, prior_jacobian])
+            b = np.concatenate([r0, prior_residual])
             step, *_ = np.linalg.lstsq(A, b, rcond=None)
             theta = theta - step
             if np.abs(step[:6]).max() < 1e-6:

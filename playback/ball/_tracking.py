@@ -7,21 +7,23 @@ detected centroids, a detection may drop out, and the two rays are triangulated 
 the 3-D noise is anisotropic (larger along the viewing direction) as on a real stereo rig. Each
 frame's result becomes available to the controller ``latency`` (+ jitter) seconds after exposure.
 
-Filters: :class:`EMAFilter` (seed 002: ballistic prediction mixed with each observation by per-axis
-constants) and :class:`KalmanFilter` (extended Kalman filter with gravity and quadratic drag,
+Filters: :class:`EMAFilter` (of *SpikePingpong: High-Frequency Spike Vision-based Robot Learning
+for Precise Striking in Table Tennis Game*, 2025: ballistic prediction mixed with each observation
+by per-axis constants) and :class:`KalmanFilter` (extended Kalman filter with gravity and quadratic drag,
 white-acceleration process noise for the unmodelled spin). Both restart their velocity estimate at
-a detected table bounce (:func:`detect_bounce`).
+a table bounce, by the one bounce rule of :func:`bounce_index` that the predictors use too.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
 
 from mocap.io import Camera, look_at
 from mocap.optical import triangulate_dlt
 
-from .ball import DEFAULT_BALL, BallParams, Flight
+from ._flight import DEFAULT_BALL, BallParams, Flight
 
 
 def ball_camera(name: str, eye, target=(0.6, 0.0, 0.2), focal_px: float = 900.0,
@@ -143,11 +145,58 @@ class StereoTracker:
         return Observations(t, p, avail, truth)
 
 
-def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = 0.08) -> int | None:
-    """Index of the first observation after the first table bounce, or None.
+BOUNCE_Z_MAX = 0.08
+"""Ball-centre height (m, table frame) below which an observation can be the last before a table bounce."""
 
-    A bounce is declared at a low observation (centre height < ``z_max``) that is followed by two
-    rising observations.
+
+def _last_before_bounce(before, z, after, z_max: float):
+    """The bounce rule's test of an observed height ``z``: below ``z_max``, lower than the
+    observation ``before`` it and than the one ``after`` it (floats or arrays, elementwise)."""
+    return (z < z_max) & (z < before) & (after > z)
+
+
+def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2) -> int | None:
+    """The bounce rule: index of the first observation after the first table bounce, or None.
+
+    The bounce is declared after observation ``k`` of the observed ball-centre heights ``z`` when
+    ``z[k] < z_max``, ``z[k]`` is lower than the observation before it (if there is one) and the
+    next ``confirm`` observations rise: ``z[k] < z[k+1] < ... < z[k+confirm]``; the result is
+    ``k + 1``. Every bounce test of the ball filters and predictors is this rule:
+    :func:`detect_bounce` on a whole sequence, :func:`bounce_at_end` as the observations arrive.
+
+    Parameters
+    ----------
+    z : array_like, shape (K,)
+        Observed ball-centre heights (m), table frame, in time order.
+    z_max : float
+        Height (m) below which the lowest observation must lie.
+    confirm : int
+        Rising observations that confirm the bounce (≥ 1).
+    """
+    z = np.asarray(z, dtype=float)
+    m = len(z) - confirm                    # candidates k < m have their `confirm` successors
+    if m < 1:
+        return None
+    before = np.concatenate([[np.inf], z[:m - 1]])
+    candidate = _last_before_bounce(before, z[:m], z[1:m + 1], z_max)
+    for j in range(2, confirm + 1):
+        candidate &= z[j:m + j] > z[j - 1:m + j - 1]
+    k = np.flatnonzero(candidate)
+    return int(k[0] + 1) if len(k) else None
+
+
+def bounce_at_end(z, z_max: float = BOUNCE_Z_MAX) -> bool:
+    """Whether the newest of the heights ``z`` (K,) rises from a bounce just before it: the rule of
+    :func:`bounce_index` with one confirming observation, tested at the one before the newest
+    (False with fewer than two observations). Scalar arithmetic: the filters call it per sample."""
+    if len(z) < 2:
+        return False
+    return bool(_last_before_bounce(z[-3] if len(z) >= 3 else np.inf, z[-2], z[-1], z_max))
+
+
+def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = BOUNCE_Z_MAX) -> int | None:
+    """Index of the first observation after the first table bounce, or None (:func:`bounce_index`
+    with two rising observations confirming).
 
     Parameters
     ----------
@@ -155,16 +204,11 @@ def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = 0.08) -> int | No
     p : ndarray, shape (K, 3)
         Observed ball centres, table frame (m).
     """
-    z = p[:, 2]
-    if len(z) < 3:
-        return None
-    low = (z[:-2] < z_max) & (z[1:-1] > z[:-2]) & (z[2:] > z[1:-1])
-    k = np.flatnonzero(low)
-    return int(k[0] + 1) if len(k) else None
+    return bounce_index(p[:, 2], z_max)
 
 
 class EMAFilter:
-    """Seed 002's exponential-moving-average state filter.
+    """The exponential-moving-average state filter of SpikePingpong (2025).
 
     ``x_t = (1 - alpha) f(x_{t-1}) + alpha z_t`` for the position (``z_t`` the observation) and the
     velocity (``z_t`` the finite difference of the last two observations), ``f`` the ballistic step
@@ -199,7 +243,7 @@ class EMAFilter:
         if self.t_ is not None and t - self.t_ > self.reset_gap:
             self.reset()
         hist = self.history_
-        if len(hist) >= 2 and hist[-1][1][2] < 0.08 and hist[-2][1][2] > hist[-1][1][2] < z[2]:
+        if len(hist) >= 2 and bounce_at_end([hist[-2][1][2], hist[-1][1][2], z[2]]):
             hist.clear()                                    # bounce: restart from post-bounce frames
             self.p_ = None
         hist.append((t, np.asarray(z, dtype=float)))
@@ -234,11 +278,47 @@ class EMAFilter:
         return ph, vh
 
 
+class _BallEKF(ExtendedKalmanFilter):
+    """filterpy's extended Kalman filter with the ball's flight (gravity and quadratic drag, one
+    midpoint step of ``dt``) as its state transition; the state ``x`` (6, 1) is ``[p; v]`` (table
+    frame, m and m/s)."""
+
+    def __init__(self, params: BallParams):
+        super().__init__(dim_x=6, dim_z=3)
+        self.params = params
+        self.dt = 0.0
+
+    def predict_x(self, u=0):
+        prm, dt = self.params, self.dt
+        p, v = self.x[:3, 0], self.x[3:, 0]
+        a = prm.gravity - prm.k_drag * np.linalg.norm(v) * v
+        v_mid = v + 0.5 * dt * a
+        a_mid = prm.gravity - prm.k_drag * np.linalg.norm(v_mid) * v_mid
+        self.x = np.concatenate([p + dt * v_mid, v + dt * a_mid])[:, None]
+
+
+_MEASURE_POSITION = np.hstack([np.eye(3), np.zeros((3, 3))])
+"""Measurement matrix H (3, 6): the tracker observes the ball centre."""
+
+
+def _position_jacobian(x):
+    """H of the measurement model (its Jacobian: the model is linear)."""
+    return _MEASURE_POSITION
+
+
+def _position(x):
+    """The measurement model h(x) = H x: the ball centre (3, 1) of the state (6, 1)."""
+    return _MEASURE_POSITION @ x
+
+
 class KalmanFilter:
-    """Extended Kalman filter of the ball state ``[p, v]`` with gravity and quadratic drag.
+    """Extended Kalman filter of the ball state ``[p, v]`` with gravity and quadratic drag
+    (filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter`).
 
     Spin (Magnus force) is not in the model; white process acceleration of spectral density
-    ``accel_noise^2`` absorbs it. The velocity is re-initialised at a detected bounce.
+    ``accel_noise^2`` absorbs it. Prediction: one midpoint step of the flight; its Jacobian F from
+    the drag at the prior velocity. The velocity is re-initialised at a bounce (:func:`bounce_at_end`):
+    vz flipped with the table's restitution, the velocity covariance reset.
 
     Parameters
     ----------
@@ -247,6 +327,13 @@ class KalmanFilter:
     accel_noise : float
         Process acceleration standard deviation (m/s^2 per sqrt(s)).
     params : BallParams
+
+    Attributes
+    ----------
+    x_ : ndarray, shape (6,)
+        State ``[p, v]`` after the last update (table frame, m, m/s); None before the first.
+    P_ : ndarray, shape (6, 6)
+        Its covariance.
     """
 
     def __init__(self, position_noise: float = 0.003, accel_noise: float = 3.0, params: BallParams = DEFAULT_BALL):
@@ -256,53 +343,65 @@ class KalmanFilter:
         self.reset()
 
     def reset(self):
-        self.x_ = None
-        self.P_ = None
+        self._ekf = None
         self.t_ = None
         self._last = []
 
+    @property
+    def x_(self):
+        return None if self._ekf is None else self._ekf.x[:, 0]
+
+    @property
+    def P_(self):
+        return None if self._ekf is None else self._ekf.P
+
     def _init(self, t, z):
-        self.x_ = np.concatenate([z, np.zeros(3)])
-        self.P_ = np.diag([self.position_noise ** 2] * 3 + [25.0] * 3)
-        self.t_ = t
+        ekf = _BallEKF(self.params)
+        ekf.x = np.concatenate([z, np.zeros(3)])[:, None]
+        ekf.P = np.diag([self.position_noise ** 2] * 3 + [25.0] * 3)
+        ekf.R = self.position_noise ** 2 * np.eye(3)
+        self._ekf, self.t_ = ekf, t
+
+    def _restart_velocity(self):
+        """At a bounce: flip vz with the table's restitution, forget the velocity's covariance."""
+        ekf = self._ekf
+        ekf.x[5, 0] = -self.params.table_restitution * ekf.x[5, 0]
+        ekf.P[3:, :] = 0.0
+        ekf.P[:, 3:] = 0.0
+        ekf.P[:3, :3] += np.diag([1e-4, 1e-4, 1e-4])
+        ekf.P[3:, 3:] = np.diag([0.5, 0.5, 1.0]) ** 2
+
+    def _transition(self, dt: float):
+        """F (Jacobian of the midpoint step at the prior velocity) and Q (white acceleration) of a step ``dt``."""
+        v = self._ekf.x[3:, 0]
+        speed = np.linalg.norm(v)
+        dadv = -self.params.k_drag * (speed * np.eye(3) + (np.outer(v, v) / speed if speed > 0 else 0.0))
+        F = np.eye(6)
+        F[:3, 3:] = dt * np.eye(3)
+        F[3:, 3:] += dt * dadv
+        Q = np.block([[dt ** 3 / 3 * np.eye(3), dt ** 2 / 2 * np.eye(3)],
+                      [dt ** 2 / 2 * np.eye(3), dt * np.eye(3)]]) * self.accel_noise ** 2
+        return F, Q
 
     def update(self, t: float, z: np.ndarray):
         """Fold in observation ``z`` (3,) at ``t``; returns ``(p (3,), v (3,))``."""
         z = np.asarray(z, dtype=float)
         last = self._last
-        if len(last) >= 2 and last[-1][2] < 0.08 and last[-2][2] > last[-1][2] < z[2]:
-            self.x_[5] = -self.params.table_restitution * self.x_[5]     # bounce: flip vz, widen P
-            self.P_[3:, :] = 0.0
-            self.P_[:, 3:] = 0.0
-            self.P_[:3, :3] += np.diag([1e-4, 1e-4, 1e-4])
-            self.P_[3:, 3:] = np.diag([0.5, 0.5, 1.0]) ** 2
+        if len(last) >= 2 and bounce_at_end([last[-2][2], last[-1][2], z[2]]):
+            self._restart_velocity()
         last.append(z)
         del last[:-2]
-        if self.x_ is None:
+        if self._ekf is None:
             self._init(t, z)
-            return self.x_[:3].copy(), self.x_[3:].copy()
-        dt = t - self.t_
-        prm = self.params
-        p, v = self.x_[:3], self.x_[3:]
-        speed = np.linalg.norm(v)
-        a = prm.gravity - prm.k_drag * speed * v
-        vm = v + 0.5 * dt * a
-        am = prm.gravity - prm.k_drag * np.linalg.norm(vm) * vm
-        x_pred = np.concatenate([p + dt * vm, v + dt * am])
-        dadv = -prm.k_drag * (speed * np.eye(3) + (np.outer(v, v) / speed if speed > 0 else 0.0))
-        F = np.eye(6)
-        F[:3, 3:] = dt * np.eye(3)
-        F[3:, 3:] += dt * dadv
-        q = self.accel_noise ** 2
-        Q = np.block([[dt ** 3 / 3 * np.eye(3), dt ** 2 / 2 * np.eye(3)],
-                      [dt ** 2 / 2 * np.eye(3), dt * np.eye(3)]]) * q
-        P = F @ self.P_ @ F.T + Q
-        S = P[:3, :3] + self.position_noise ** 2 * np.eye(3)
-        K = np.linalg.solve(S, P[:3, :]).T
-        self.x_ = x_pred + K @ (z - x_pred[:3])
-        self.P_ = P - K @ P[:3, :]
-        self.t_ = t
-        return self.x_[:3].copy(), self.x_[3:].copy()
+        else:
+            ekf = self._ekf
+            ekf.dt = t - self.t_
+            ekf.F, ekf.Q = self._transition(ekf.dt)
+            ekf.predict()
+            ekf.update(z[:, None], _position_jacobian, _position)
+            self.t_ = t
+        x = self._ekf.x[:, 0]
+        return x[:3].copy(), x[3:].copy()
 
     def run(self, t: np.ndarray, p: np.ndarray):
         """Filter a whole sequence: ``(t (K,), p (K, 3))`` → ``(p_hat (K, 3), v_hat (K, 3))``."""
