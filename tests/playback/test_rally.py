@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from mocap.base import rotations as quat
+from mocap.base import smoothstep
 from playback import rally as RL
 from playback.ball import DEFAULT_BALL, HIT_X, PaddleModel, Pitcher, fly, on_court
 from strokelab.cli import main
@@ -169,7 +170,7 @@ def test_stitch_equals_the_running_blend_over_the_whole_grid(patterns):
         if P is None:
             P, Q = tr.p, tr.q
             continue
-        b = RL.smoothstep(grid, t_replan, t_hit)[:, None]
+        b = smoothstep(grid, t_replan, t_hit)[:, None]
         P = P + b * (tr.p - P)
         Q = quat.normalize(quat.multiply(quat.exp(b * quat.log(quat.multiply(tr.q, quat.conjugate(Q)))), Q))
     keep = grid <= 0.7
