@@ -46,7 +46,7 @@ from segment.segmentation import segment_recording  # noqa: E402
 
 def demo_patterns(n_strokes: int = 20, seed: int = 0):
     rec = simulate_session(n_strokes=n_strokes, seed=seed)
-    _, strokes, _ = segment_recording(rec, "truth", n=100)
+    strokes = segment_recording(rec, "truth", n=100).strokes
     return learn(strokes)
 
 

@@ -125,7 +125,8 @@ def simulated(n_strokes: int, seeds, figures: Path | None = None) -> list:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
                     X = speed_features(traj, angular=True)
-                    seg, det, _ = segment_features(traj.t, X)
+                    found = segment_features(traj.t, X)
+                    seg, det = found.segments, found.detector
                 ours = score_segments(seg, rec.strokes)
                 thr = score_segments(baseline_segments(traj.t, ThresholdDetector().predict(X), X[:, 0]),
                                      rec.strokes)
@@ -168,7 +169,7 @@ def real_data() -> None:
         t = rec.imu["t"].to_numpy(dtype=float)
         truth = inside_segments(t, rec.strokes)
         for source in ("poses", "imu"):
-            seg, _, _ = segment_recording(rec, source)
+            seg = segment_recording(rec, source).segments
             agree = float((inside_segments(t, seg) == truth).mean())
             print(f"  {folder.name:<28} source {source:<6} {len(seg):>3} segments for {len(rec.strokes)} phases; "
                   f"per-sample agreement {100 * agree:6.2f} % (target ≥ 97 %) {'ok' if agree >= 0.97 else 'BELOW'}")
@@ -184,7 +185,7 @@ def real_data() -> None:
             from mocap.fusion import fuse
             traj = fuse(rec).trajectory
             X = speed_features(traj, angular=True)
-            seg, _, _ = segment_features(traj.t, X)
+            seg = segment_features(traj.t, X).segments
             agree = float((inside_segments(t, seg) == truth).mean())
             print(f"  {folder.name:<28} source fused  {len(seg):>3} segments; agreement {100 * agree:6.2f} %")
         except ImportError:
@@ -193,7 +194,7 @@ def real_data() -> None:
             print(f"  {folder.name:<28} source fused: fuse failed ({type(exc).__name__}: {exc})")
     for folder in sorted(DATA.glob("applewatch-*")):
         rec = Recording.load(folder)
-        seg, _, _ = segment_recording(rec, "imu")
+        seg = segment_recording(rec, "imu").segments
         period = float(rec.session["play"]["ball_robot_period_s"])
         hits = seg["hit_time"].to_numpy(dtype=float)
         iv = np.diff(hits)
@@ -254,7 +255,7 @@ def _speed(n_target: int) -> None:
     for _ in range(5):
         c0, w0 = time.process_time(), time.perf_counter()
         X = speed_features(traj, angular=True)
-        seg, _, _ = segment_features(traj.t, X, detector=det)
+        seg = segment_features(traj.t, X, detector=det).segments
         best_cpu = min(best_cpu, time.process_time() - c0)
         best_wall = min(best_wall, time.perf_counter() - w0)
     c0 = time.process_time()

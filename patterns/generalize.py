@@ -4,8 +4,9 @@ Three predictors of the scores ``s`` (m,) and of the timing ``[pre, post]`` dura
 input ``x`` (hitting position, m, world frame; optionally followed by the incoming ball velocity,
 m/s, world frame):
 
-* ``"lwr"`` — locally weighted regression (seed 003): a local linear model fitted at each query
-  by weighted least squares with Gaussian weights ``exp(-|x - x_i|² / 2h²)`` on standardised
+* ``"lwr"`` — locally weighted regression, as in the input–output maps of Matsushima, Hashimoto,
+  Takeuchi and Miyazaki, "A Learning Approach to Robotic Table Tennis" (IEEE Trans. Robotics, 2005):
+  a local linear model fitted at each query by weighted least squares with Gaussian weights ``exp(-|x - x_i|² / 2h²)`` on standardised
   inputs; the bandwidth ``h`` is chosen by leave-one-out cross-validation.
 * ``"condition"`` — Gaussian conditioning (as ProMPs condition on a via-point): the scores'
   distribution ``N(0, diag(explained variance))`` conditioned on the hitting position, which is
@@ -22,6 +23,7 @@ import warnings
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.linear_model import RidgeCV
+from sklearn.utils.validation import check_is_fitted, validate_data
 
 from mocap.errors import InputError
 
@@ -32,8 +34,11 @@ class ExtrapolationWarning(UserWarning):
     """A hitting point lies outside the demonstrated range (the prediction extrapolates)."""
 
 
-class LWRMap(BaseEstimator, RegressorMixin):
+class LWRMap(RegressorMixin, BaseEstimator):
     """Locally weighted (linear) regression, vectorised over queries.
+
+    A conforming scikit-learn regressor (``check_estimator`` passes): inputs checked by
+    ``validate_data`` (NaN, inf, shape, ``n_features_in_``), one or several outputs.
 
     Parameters
     ----------
@@ -50,6 +55,13 @@ class LWRMap(BaseEstimator, RegressorMixin):
     bandwidth_ : float
     loo_residuals_ : ndarray, shape (k, p)
         Leave-one-out residuals at the chosen bandwidth.
+    x_mean_, x_std_ : ndarray, shape (d,)
+        Standardisation of the inputs.
+    X_ : ndarray, shape (k, d)
+        Standardised training inputs.
+    Y_ : ndarray, shape (k, p)
+        Training outputs.
+    n_features_in_ : int
     """
 
     def __init__(self, bandwidth=None, ridge=1e-3, bandwidths=(0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)):
@@ -58,9 +70,9 @@ class LWRMap(BaseEstimator, RegressorMixin):
         self.bandwidths = bandwidths
 
     def fit(self, X, Y) -> "LWRMap":
-        X = np.asarray(X, dtype=float)
-        Y = np.asarray(Y, dtype=float)
-        self._y1 = Y.ndim == 1
+        """Standardise the inputs X (k, d) and choose the bandwidth for the outputs Y (k,) or (k, p)."""
+        X, Y = validate_data(self, X, Y, dtype=np.float64, multi_output=True, y_numeric=True)
+        self._single_output = Y.ndim == 1
         Y = Y.reshape(len(Y), -1)
         self.x_mean_ = X.mean(axis=0)
         self.x_std_ = np.where(X.std(axis=0) > 0, X.std(axis=0), 1.0)
@@ -69,31 +81,39 @@ class LWRMap(BaseEstimator, RegressorMixin):
         grid = [self.bandwidth] if self.bandwidth is not None else list(self.bandwidths)
         best = None
         for h in grid:
-            res = Y - self._predict_std(self.X_, h, loo=True)
+            res = Y - self._predict_standardised(self.X_, h, loo=True)
             err = float(np.sum(res**2))
             if best is None or err < best[0]:
                 best = (err, h, res)
         _, self.bandwidth_, self.loo_residuals_ = best
         return self
 
-    def _predict_std(self, Z: np.ndarray, h: float, loo: bool = False) -> np.ndarray:
-        d = Z[:, None, :] - self.X_[None, :, :]                     # (q, k, d)
-        w = np.exp(-0.5 * np.sum(d**2, axis=2) / h**2)              # (q, k)
+    def _predict_standardised(self, Z: np.ndarray, h: float, loo: bool = False) -> np.ndarray:
+        """Local linear fits at standardised queries Z (q, d) with kernel width h: predictions (q, p)."""
+        offsets = Z[:, None, :] - self.X_[None, :, :]                         # (q, k, d)
+        weights = np.exp(-0.5 * np.sum(offsets**2, axis=2) / h**2)            # (q, k)
         if loo:
-            np.fill_diagonal(w, 0.0)
-        a = np.concatenate([np.ones(d.shape[:2] + (1,)), -d], axis=2)  # local design [1, x_i - x_q]
-        g = np.einsum("qk,qki,qkj->qij", w, a, a)
-        reg = np.full(a.shape[2], self.ridge)
+            np.fill_diagonal(weights, 0.0)
+        design = np.concatenate([np.ones(offsets.shape[:2] + (1,)), -offsets], axis=2)  # [1, x_i - x_q]
+        gram = np.einsum("qk,qki,qkj->qij", weights, design, design)
+        reg = np.full(design.shape[2], self.ridge)
         reg[0] = 1e-12
-        g += np.eye(a.shape[2]) * reg * np.maximum(w.sum(axis=1), 1e-12)[:, None, None]
-        rhs = np.einsum("qk,qki,kp->qip", w, a, self.Y_)
-        beta = np.linalg.solve(g, rhs)
+        gram += np.eye(design.shape[2]) * reg * np.maximum(weights.sum(axis=1), 1e-12)[:, None, None]
+        rhs = np.einsum("qk,qki,kp->qip", weights, design, self.Y_)
+        beta = np.linalg.solve(gram, rhs)
         return beta[:, 0, :]
 
     def predict(self, X) -> np.ndarray:
-        Z = (np.atleast_2d(np.asarray(X, dtype=float)) - self.x_mean_) / self.x_std_
-        out = self._predict_std(Z, self.bandwidth_)
-        return out[:, 0] if self._y1 else out
+        """Predictions (q,) or (q, p) at inputs X (q, d)."""
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        out = self._predict_standardised((X - self.x_mean_) / self.x_std_, self.bandwidth_)
+        return out[:, 0] if self._single_output else out
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        return tags
 
 
 def condition_on_hit(prior_mean: np.ndarray, prior_cov: np.ndarray, hit_mean: np.ndarray,

@@ -13,9 +13,10 @@ follows from the left Jacobian of SO(3), ``ω = J_l(r) ṙ`` (world frame).
 
 Each knot carries the pose and its first two time derivatives (velocity and acceleration, linear
 and angular). Position and rotation vector are one 6-D piecewise *quintic Hermite* spline (scipy
-``BPoly.from_derivatives``; each piece is the fifth-order polynomial of seed 003 that meets the
-position, velocity and acceleration at both of its ends), so the pattern is C2 in time and is
-clamped at both ends by the initial and final paddle poses with their velocities and accelerations.
+``BPoly.from_derivatives``; each piece is the fifth-order polynomial that meets the position,
+velocity and acceleration at both of its ends, as the paddle path of Matsushima, Hashimoto,
+Takeuchi and Miyazaki, "A Learning Approach to Robotic Table Tennis", IEEE Trans. Robotics, 2005),
+so the pattern is C2 in time and is clamped at both ends by the initial and final paddle poses with their velocities and accelerations.
 """
 from __future__ import annotations
 

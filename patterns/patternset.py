@@ -188,7 +188,8 @@ class PatternSet:
         hit_quaternion : array (4,), optional
             Requested hitting orientation; default the predicted one.
         hit_velocity : array (3,), optional
-            Requested paddle velocity at the hit (m/s, world frame; seed 003's impact velocity);
+            Requested paddle velocity at the hit (m/s, world frame; the impact velocity
+            of Matsushima et al.'s virtual targets, see :mod:`patterns.generalize`);
             used as a regression input and, by the conditioning methods, as an observation.
         start_pose, end_pose : (position (3,), quaternion (4,) or None), optional
             Initial and final paddle poses (the paper fits the spline "according to the initial and
@@ -221,7 +222,7 @@ class PatternSet:
             if pose is not None:
                 obs.append((idx, pose[0], pose[1]))
         scores, _ = pred.predict(inp, self.constraint(obs, times))
-        pat = self.pattern_from_features(self.pca.reconstruct(scores), times)
+        pat = self.pattern_from_features(self.pca.inverse_transform(scores), times)
         if exact:
             pat = pat.retarget(start_pose=start_pose, hit_pose=(x, hit_quaternion), end_pose=end_pose)
         pat.source = f"synthesised ({method})"

@@ -20,13 +20,16 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
+from scipy.spatial.transform import Slerp
+from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.decomposition import PCA
+from sklearn.utils.validation import check_is_fitted
 
 from mocap import quaternion as quat
 from mocap.errors import InputError
 from segment.strokes import StrokeSet
 
-from .pattern import left_jacobian, to_rotvec
+from .pattern import from_rotvec, left_jacobian, to_rotvec
 
 ANGLE_SCALE = 0.1
 """Default weight of rotation-vector features in the PCA (m per rad)."""
@@ -70,7 +73,6 @@ class AlignedStrokes:
     @property
     def quaternions(self) -> np.ndarray:
         """(k, n, 4) orientations ``[w, x, y, z]``."""
-        from .pattern import from_rotvec
         return from_rotvec(self.features[..., 3:], self.q_ref)
 
     @property
@@ -158,12 +160,15 @@ def align_strokes(strokes: StrokeSet, n_points: int | None = None, q_ref: np.nda
 
 
 def _interp_quaternion(t: np.ndarray, q: np.ndarray, at: float) -> np.ndarray:
-    from scipy.spatial.transform import Slerp
+    """Orientation (4,) at time ``at`` (s) by slerp of orientations q (N, 4) at times t (N,)."""
     return quat.from_scipy(Slerp(t, quat.to_scipy(q))([at]))[0]
 
 
-class StrokePCA:
+class StrokePCA(TransformerMixin, BaseEstimator):
     """PCA of the hit-aligned k × 6n stroke matrix (scikit-learn ``PCA``).
+
+    A scikit-learn transformer: :meth:`fit` learns the modes, :meth:`transform` gives scores,
+    :meth:`inverse_transform` the aligned features of scores; ``get_params`` / ``clone`` work.
 
     Parameters
     ----------
@@ -185,6 +190,8 @@ class StrokePCA:
     scores_ : ndarray, shape (k, m)
         Scores of the training strokes (m, scaled metric).
     n_components_ : int
+    aligned_ : AlignedStrokes
+        The training strokes on the phase grid (only when fitted on a StrokeSet or AlignedStrokes).
     """
 
     def __init__(self, n_components: int | float = 0.999, angle_scale: float = ANGLE_SCALE):
@@ -193,6 +200,17 @@ class StrokePCA:
 
     def _weights(self, n: int) -> np.ndarray:
         return np.tile([1.0, 1.0, 1.0, self.angle_scale, self.angle_scale, self.angle_scale], n)
+
+    def _check_n_components(self, k: int) -> None:
+        m = self.n_components
+        if isinstance(m, (int, np.integer)) and not isinstance(m, bool):
+            if m < 1 or m >= k:
+                raise InputError(f"{k} strokes cannot give {m} modes: need more strokes than modes "
+                                 f"(at least {m + 1}), or fewer modes")
+        elif not (0.0 < float(m) < 1.0):
+            raise InputError(f"n_components must be an int >= 1 or a fraction in (0, 1), got {m}")
+        if k < 2:
+            raise InputError(f"need at least 2 strokes for a PCA, got {k}")
 
     def fit(self, X, y=None) -> "StrokePCA":
         """Fit on aligned features ``X`` (k, n, 6) or an AlignedStrokes / StrokeSet (aligned first)."""
@@ -208,17 +226,9 @@ class StrokePCA:
             row = int(np.argwhere(~np.isfinite(X))[0][0])
             raise InputError(f"NaN or inf in stroke {row}", row=row + 1)
         k, n, _ = X.shape
-        m = self.n_components
-        if isinstance(m, (int, np.integer)) and not isinstance(m, bool):
-            if m < 1 or m >= k:
-                raise InputError(f"{k} strokes cannot give {m} modes: need more strokes than modes "
-                                 f"(at least {m + 1}), or fewer modes")
-        elif not (0.0 < float(m) < 1.0):
-            raise InputError(f"n_components must be an int >= 1 or a fraction in (0, 1), got {m}")
-        if k < 2:
-            raise InputError(f"need at least 2 strokes for a PCA, got {k}")
+        self._check_n_components(k)
         w = self._weights(n)
-        pca = PCA(n_components=m, svd_solver="full").fit(X.reshape(k, -1) * w)
+        pca = PCA(n_components=self.n_components, svd_solver="full").fit(X.reshape(k, -1) * w)
         keep = min(pca.n_components_, k - 1)
         self.n_components_ = int(keep)
         self.mean_ = (pca.mean_ / w).reshape(n, 6)
@@ -228,17 +238,23 @@ class StrokePCA:
         self.scores_ = self.transform(X)
         return self
 
+    def fit_transform(self, X, y=None) -> np.ndarray:
+        """:meth:`fit`, then the training scores ``scores_`` (k, m) (X may be a StrokeSet)."""
+        return self.fit(X).scores_
+
     def transform(self, X) -> np.ndarray:
         """Scores (..., m) of aligned features (..., n, 6)."""
+        check_is_fitted(self)
         X = np.asarray(X, dtype=float)
         n = self.mean_.shape[0]
         w2 = self._weights(n) ** 2
         d = (X - self.mean_).reshape(X.shape[:-2] + (-1,))
         return (d * w2) @ self.components_.reshape(self.n_components_, -1).T
 
-    def reconstruct(self, scores) -> np.ndarray:
-        """Aligned features (..., n, 6) of scores (..., m): ``mean + scores · modes``."""
-        s = np.asarray(scores, dtype=float)
+    def inverse_transform(self, X) -> np.ndarray:
+        """Aligned features (..., n, 6) of scores X (..., m): ``mean + scores · modes``."""
+        check_is_fitted(self)
+        s = np.asarray(X, dtype=float)
         if s.shape[-1] != self.n_components_:
             raise ValueError(f"scores must have {self.n_components_} columns, got {s.shape[-1]}")
         flat = s @ self.components_.reshape(self.n_components_, -1)

@@ -790,7 +790,7 @@ def default_patterns():
     from patterns.patternset import learn
     from segment.segmentation import segment_recording
 
-    _, strokes, _ = segment_recording(load_recording(DATA_DIR / "sample"), "truth")
+    strokes = segment_recording(load_recording(DATA_DIR / "sample"), "truth").strokes
     return learn(strokes)
 
 

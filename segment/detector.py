@@ -10,7 +10,9 @@ with the larger discriminant (Eqs. 9–10)::
 Fitting
 -------
 - ``fit(X, y)``: supervised, Eqs. 7–8 per class; given the same labels the classifier is the one
-  of scikit-learn's ``QuadraticDiscriminantAnalysis`` (which divides by ``n - 1``).
+  of scikit-learn's ``QuadraticDiscriminantAnalysis`` (which divides by ``n - 1``). Any two class
+  labels are accepted; the per-class arrays follow ``classes_`` (the sorted labels), so with the
+  labels 0 (static) and 1 (dynamic) index 0 is static.
 - ``fit(X)``: unsupervised and adaptive. Initialised from quantiles of column 0 (the activity
   signal, e.g. the speed): samples below the ``init_quantiles[0]`` quantile seed the static class,
   samples above ``init_quantiles[1]`` the dynamic one; then EM iterates to a maximum of the
@@ -33,7 +35,12 @@ Degenerate input
 - An unsupervised fit whose classes are barely separated (the data look like one class: all
   static or all dynamic) or whose smaller class holds under ``min_prior`` of the samples warns
   with :class:`DegenerateFitWarning`; the fit is still returned.
-- Too few samples, NaN or infinite features: :class:`mocap.errors.InputError` (a ValueError).
+- Too few samples, NaN or infinite features, a feature count other than the fit's:
+  :class:`mocap.errors.InputError` (a ValueError, as scikit-learn's conventions ask).
+
+The detector is a conforming scikit-learn classifier (``check_estimator`` passes, see
+tests/segment/test_detector.py): input checked by ``validate_data``, ``n_features_in_``,
+``check_is_fitted``, binary-only tags.
 """
 from __future__ import annotations
 
@@ -42,7 +49,8 @@ import warnings
 import numpy as np
 from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, ClassifierMixin
-from sklearn.utils.validation import check_is_fitted
+from sklearn.utils.multiclass import check_classification_targets, type_of_target
+from sklearn.utils.validation import check_is_fitted, validate_data
 
 from mocap.errors import InputError
 
@@ -106,7 +114,9 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
     Attributes
     ----------
     classes_ : ndarray, shape (2,)
-        ``[0, 1]`` (static, dynamic).
+        The labels :meth:`predict` returns: ``[0, 1]`` (static, dynamic) after an unsupervised fit,
+        the sorted labels of ``y`` after a supervised one. The arrays below are indexed like
+        ``classes_``: 0 static and 1 dynamic after an unsupervised fit or with 0/1 labels.
     means_ : ndarray, shape (2, d)
         Class means (Eq. 7), feature units.
     covariances_ : ndarray, shape (2, d, d)
@@ -118,7 +128,8 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
     basis_ : ndarray, shape (d, r)
         Orthonormal basis of the column space the densities live in.
     n_iter_ : int
-        EM iterations of the last unsupervised fit (0 for a supervised one).
+        M-steps of the last fit: EM iterations of an unsupervised fit, 1 for a supervised one (a
+        single M-step with the given labels).
     converged_ : bool
         Whether EM converged within ``max_iter``.
     regularized_ : ndarray of bool, shape (2,)
@@ -139,12 +150,22 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         self.max_em_samples = max_em_samples
 
     # ------------------------------------------------------------------ validation
-    def _validate(self, X, reset: bool) -> np.ndarray:
-        X = np.asarray(X, dtype=float)
-        if X.ndim == 1:
-            X = X[:, None]
-        if X.ndim != 2:
-            raise InputError(f"features must be a 2-D array (N, d), got shape {X.shape}")
+    def _validate(self, X, reset: bool, y=None):
+        """``X`` as a finite float (N, d) array (and ``y`` as 1-D labels when given).
+
+        scikit-learn's ``validate_data`` checks the shape, dtype, sparsity and ``n_features_in_``;
+        its ValueErrors become :class:`InputError` with the same message. NaN and inf are found
+        here so that the message names the first bad sample.
+        """
+        try:
+            if y is None:
+                X = validate_data(self, X, reset=reset, dtype=np.float64, ensure_all_finite=False)
+            else:
+                X, y = validate_data(self, X, y, reset=reset, dtype=np.float64, ensure_all_finite=False)
+        except InputError:
+            raise
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
         if not np.isfinite(X.sum()):
             bad = ~np.isfinite(X).all(axis=1)
             raise InputError(f"features contain NaN or inf ({int(bad.sum())} samples, first at sample "
@@ -152,20 +173,22 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         if reset:
             need = max(10, 2 * (X.shape[1] + 1))
             if len(X) < need:
-                raise InputError(f"too short to fit the stopping detector: {len(X)} samples, need ≥ {need}")
-            self.n_features_in_ = X.shape[1]
-        elif X.shape[1] != self.n_features_in_:
-            raise InputError(f"expected {self.n_features_in_} features, got {X.shape[1]}")
-        return X
+                raise InputError(f"too short to fit the stopping detector: {len(X)} sample(s), need ≥ {need}")
+        return X if y is None else (X, y)
+
+    def _class_index(self, y) -> np.ndarray:
+        """Index (0 static, 1 dynamic) of each label of ``y`` in :attr:`classes_`."""
+        idx = np.searchsorted(self.classes_, y)
+        known = (idx < len(self.classes_)) & (self.classes_[np.minimum(idx, len(self.classes_) - 1)] == y)
+        if not known.all():
+            raise InputError(f"label {y[np.argmax(~known)]!r} is not one of the fitted classes "
+                             f"{self.classes_.tolist()}", row=int(np.argmax(~known)) + 1)
+        return idx
 
     @staticmethod
-    def _labels(y, n) -> np.ndarray:
-        y = np.asarray(y).reshape(-1)
-        if len(y) != n:
-            raise InputError(f"{len(y)} labels for {n} samples")
-        if not np.isin(y, [0, 1]).all():
-            raise InputError("labels must be 0 (static) or 1 (dynamic)")
-        return y.astype(int)
+    def _hard_weights(idx: np.ndarray) -> np.ndarray:
+        """One-hot class weights (N, 2) of class indices (N,)."""
+        return np.column_stack([idx == 0, idx == 1]).astype(float)
 
     # ------------------------------------------------------------------ parameters
     def _set_basis(self, X: np.ndarray) -> None:
@@ -226,28 +249,34 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
 
     # ------------------------------------------------------------------ fitting
     def fit(self, X, y=None):
-        """Fit supervised (``y`` given: 0 static, 1 dynamic) or unsupervised (EM).
+        """Fit supervised (``y`` given: two class labels, static first) or unsupervised (EM).
 
         Parameters
         ----------
         X : array_like, shape (N, d)
             Features (e.g. :func:`segment.features.speed_features`); column 0 is the activity signal.
-        y : array_like of int, shape (N,), optional
-            Class labels.
+        y : array_like, shape (N,), optional
+            Class labels, two distinct values (0 static and 1 dynamic, or any other two).
         """
-        X = self._validate(X, reset=True)
-        self.classes_ = np.array([STATIC, DYNAMIC])
+        if y is None:
+            X = self._validate(X, reset=True)
+            self.classes_ = np.array([STATIC, DYNAMIC])
+            self._set_basis(X)
+            return self._fit_em(X)
+        X, y = self._validate(X, reset=True, y=y)
+        check_classification_targets(y)
+        kind = type_of_target(y, input_name="y")
+        if kind != "binary":
+            raise InputError(f"Only binary classification is supported. The type of the target is {kind} "
+                             "(the stopping detector has two classes: static and dynamic).")
+        self.classes_, idx = np.unique(y, return_inverse=True)
+        if len(self.classes_) != 2:
+            raise InputError(f"fit(X, y) needs samples of both classes (static and dynamic), got "
+                             f"{len(self.classes_)} class(es)")
         self._set_basis(X)
-        if y is not None:
-            y = self._labels(y, len(X))
-            missing = [name for c, name in ((0, "static"), (1, "dynamic")) if not (y == c).any()]
-            if missing:
-                raise InputError(f"fit(X, y) needs samples of both classes; no {missing[0]} sample")
-            R = np.column_stack([y == 0, y == 1]).astype(float)
-            self._set_stats(_weighted_stats(X, R))
-            self.n_iter_, self.converged_ = 0, True
-            return self
-        return self._fit_em(X)
+        self._set_stats(_weighted_stats(X, self._hard_weights(idx)))
+        self.n_iter_, self.converged_ = 1, True
+        return self
 
     def _fit_em(self, X_all: np.ndarray):
         stride = 1
@@ -304,16 +333,17 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
 
         The first call fits (as :meth:`fit`). Later calls merge the batch's sufficient statistics
         (labels ``y`` if given, else the current posterior) into the model, after decaying the old
-        ones by ``exp(-len(X) / memory)`` when ``memory`` is set.
+        ones by ``exp(-len(X) / memory)`` when ``memory`` is set. ``classes`` is accepted for
+        scikit-learn's streaming convention; the classes are those of the first batch.
         """
         if not hasattr(self, "means_"):
             return self.fit(X, y)
-        X = self._validate(X, reset=False)
         if y is not None:
-            y = self._labels(y, len(X))
-            R = np.column_stack([y == 0, y == 1]).astype(float)
+            X, y = self._validate(X, reset=False, y=y)
+            R = self._hard_weights(self._class_index(y))
         else:
-            R = self.predict_proba(X)
+            X = self._validate(X, reset=False)
+            R = self._posterior(X)
         W, m, C = self._stats
         if self.memory:
             f = np.exp(-len(X) / float(self.memory))
@@ -323,8 +353,8 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
 
     # ------------------------------------------------------------------ prediction
     def decision_function(self, X) -> np.ndarray:
-        """``d_1(x) - d_0(x)`` (Eq. 9): the log posterior odds of *dynamic*, shape (N,)."""
-        check_is_fitted(self, "means_")
+        """``d_1(x) - d_0(x)`` (Eq. 9): the log posterior odds of ``classes_[1]`` (dynamic), shape (N,)."""
+        check_is_fitted(self)
         X = self._validate(X, reset=False)
         if not self._fast:
             D = self._joint_log(X)
@@ -332,22 +362,32 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         return np.einsum("ij,ij->i", X @ self._quad + self._lin, X) + self._offset
 
     def predict(self, X) -> np.ndarray:
-        """Class of each sample by Eq. 10 (0 static, 1 dynamic), shape (N,)."""
-        return (self.decision_function(X) > 0).view(np.int8).astype(int)
+        """Class label of each sample by Eq. 10 (:attr:`classes_`: 0 static, 1 dynamic), shape (N,)."""
+        second = self.decision_function(X) > 0
+        return self.classes_[second.view(np.int8)]
+
+    def _posterior(self, X: np.ndarray) -> np.ndarray:
+        """Posterior class probabilities (N, 2) of validated features."""
+        D = self._joint_log(X)
+        return np.exp(D - logsumexp(D, axis=1)[:, None])
 
     def predict_proba(self, X) -> np.ndarray:
         """Posterior class probabilities, shape (N, 2)."""
-        check_is_fitted(self, "means_")
-        D = self._joint_log(self._validate(X, reset=False))
-        return np.exp(D - logsumexp(D, axis=1)[:, None])
+        check_is_fitted(self)
+        return self._posterior(self._validate(X, reset=False))
 
     def predict_log_proba(self, X) -> np.ndarray:
         """Log posterior class probabilities, shape (N, 2)."""
-        check_is_fitted(self, "means_")
+        check_is_fitted(self)
         D = self._joint_log(self._validate(X, reset=False))
         return D - logsumexp(D, axis=1)[:, None]
 
     def score_samples(self, X) -> np.ndarray:
         """Log density of the two-class mixture ``ln Σ_i P(ω_i) p(x | ω_i)`` per sample, shape (N,)."""
-        check_is_fitted(self, "means_")
+        check_is_fitted(self)
         return logsumexp(self._joint_log(self._validate(X, reset=False)), axis=1)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.classifier_tags.multi_class = False          # two classes: static and dynamic
+        return tags

@@ -1,5 +1,10 @@
 """Segmentation: class sequence → breaking points → piece records (segments.csv).
 
+Entry point: :func:`segment_features` (times and feature vectors → :class:`Segmentation`); the
+thin helpers :func:`segment_trajectory`, :func:`segment_imu` and :func:`segment_recording` build
+the features of a trajectory, an IMU stream or a recording's stream, call it, and return the same
+:class:`Segmentation` (with the strokes resampled where there are poses).
+
 The stopping detector labels every sample static (0) or dynamic (1). Duration rules
 (hysteresis in time) turn that label sequence into strokes:
 
@@ -31,6 +36,7 @@ warns with :class:`segment.detector.DegenerateFitWarning` when the data look lik
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -40,7 +46,8 @@ from mocap.trajectory import Trajectory
 
 from .detector import StoppingDetector
 from .features import imu_features, speed_features, trajectory_from_poses
-from .strokes import SEGMENT_COLUMNS
+from .resample import resample_strokes
+from .strokes import SEGMENT_COLUMNS, StrokeSet
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +63,8 @@ MIN_PEAK_FRACTION = 0.1
 mean; weaker dynamic runs are sway (a resting hand drifting at a few cm/s), not strokes."""
 MAX_GAP = 1.0
 """Default longest time gap (s) between samples that runs may cross."""
+N_POINTS = 100
+"""Default points per resampled stroke (strokes.npz)."""
 
 
 def runs(mask: np.ndarray, breaks: np.ndarray | None = None):
@@ -280,10 +289,50 @@ def _ranges(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arange(lengths.sum()) + offsets
 
 
-def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = None,
+@dataclass
+class Segmentation:
+    """The result of segmenting one stream (every entry point of this module returns one).
+
+    Attributes
+    ----------
+    segments : DataFrame
+        One row per stroke, columns :data:`segment.strokes.SEGMENT_COLUMNS` (segments.csv);
+        ``attrs["dropped_partial"]`` and ``attrs["dropped_weak"]`` count the strokes the rules dropped.
+    detector : StoppingDetector
+        The fitted (or the given) detector.
+    t : ndarray, shape (N,)
+        Sample times (s).
+    features : ndarray, shape (N, d)
+        The detector's features (:mod:`segment.features`); column 0 is the activity signal.
+    dynamic : ndarray of bool, shape (N,)
+        The detector's class per sample (True: dynamic), before the duration rules.
+    mask : ndarray of bool, shape (N,)
+        Stroke membership per sample, after the duration rules.
+    strokes : StrokeSet or None
+        The strokes resampled to ``n`` points (:func:`segment.resample.resample_strokes`); None
+        when not asked for or when there is no pose to resample (IMU-only segmentation).
+    """
+
+    segments: pd.DataFrame
+    detector: StoppingDetector
+    t: np.ndarray
+    features: np.ndarray
+    dynamic: np.ndarray
+    mask: np.ndarray
+    strokes: StrokeSet | None = None
+
+    def __len__(self) -> int:
+        return len(self.segments)
+
+
+def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = None, *,
                      detector: StoppingDetector | None = None, min_rest: float = MIN_REST,
-                     min_stroke: float = MIN_STROKE, keep_partial: bool = False, max_gap: float | None = None):
-    """Classify feature vectors and cut the sequence into strokes.
+                     min_stroke: float = MIN_STROKE, keep_partial: bool = False,
+                     max_gap: float | None = None) -> Segmentation:
+    """Classify feature vectors and cut the sequence into strokes: the segmentation entry point.
+
+    Every other entry point (:func:`segment_trajectory`, :func:`segment_imu`,
+    :func:`segment_recording`) builds the features of its stream and calls this one.
 
     Parameters
     ----------
@@ -294,7 +343,8 @@ def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = N
     signal : ndarray, shape (N,), optional
         Signal for ``peak_speed`` / ``hit_time``; default ``X[:, 0]``.
     detector : StoppingDetector, optional
-        A fitted detector to use as is; by default a new one is fitted (unsupervised) to ``X``.
+        A fitted detector to use as is (any two labels: its class of higher mean activity is the
+        dynamic one); by default a new one is fitted (unsupervised) to ``X``.
     min_rest, min_stroke : float
         Hysteresis durations (s).
     keep_partial : bool
@@ -304,12 +354,8 @@ def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = N
 
     Returns
     -------
-    segments : DataFrame
-        :data:`SEGMENT_COLUMNS`.
-    detector : StoppingDetector
-        The fitted detector.
-    mask : ndarray of bool, shape (N,)
-        Stroke membership per sample.
+    Segmentation
+        Without ``strokes`` (there is no pose here to resample).
     """
     t = np.asarray(t, dtype=float).reshape(-1)
     X = np.asarray(X, dtype=float)
@@ -319,28 +365,31 @@ def segment_features(t: np.ndarray, X: np.ndarray, signal: np.ndarray | None = N
         raise InputError("times must strictly increase", row=int(np.argmax(np.diff(t) <= 0)) + 2, field="t")
     if detector is None:
         detector = StoppingDetector().fit(X)
-    labels = detector.predict(X)
+    active = int(np.argmax(detector.means_[:, 0]))      # the dynamic class: the more active one
+    dynamic = detector.predict(X) == detector.classes_[active]
     gaps = time_gaps(t, max_gap)
-    mask = apply_hysteresis(labels, t, min_rest, min_stroke, gaps=gaps)
-    mask, weak = drop_weak(mask, X[:, 0], MIN_PEAK_FRACTION * float(detector.means_[1, 0]), gaps)
+    mask = apply_hysteresis(dynamic, t, min_rest, min_stroke, gaps=gaps)
+    mask, weak = drop_weak(mask, X[:, 0], MIN_PEAK_FRACTION * float(detector.means_[active, 0]), gaps)
     signal = X[:, 0] if signal is None else np.asarray(signal, dtype=float)
     segments = segments_from_mask(t, mask, signal, keep_partial=keep_partial, gaps=gaps)
     segments.attrs["dropped_weak"] = weak
     if len(segments) == 0:
         log.warning("no stroke found (%d samples, %.1f %% classified dynamic before hysteresis)",
-                    len(t), 100.0 * labels.mean())
-    return segments, detector, mask
+                    len(t), 100.0 * dynamic.mean())
+    return Segmentation(segments, detector, t, X, dynamic, mask)
 
 
-def segment_trajectory(traj: Trajectory, detector: StoppingDetector | None = None, angular: bool = True,
-                       min_rest: float = MIN_REST, min_stroke: float = MIN_STROKE,
-                       keep_partial: bool = False):
-    """Segment a paddle trajectory into strokes.
+def segment_trajectory(traj: Trajectory, *, n: int | None = N_POINTS, detector: StoppingDetector | None = None,
+                       angular: bool = True, min_rest: float = MIN_REST, min_stroke: float = MIN_STROKE,
+                       keep_partial: bool = False) -> Segmentation:
+    """Segment a paddle trajectory into strokes and resample each to ``n`` points.
 
     Parameters
     ----------
     traj : Trajectory
         Paddle trajectory (world frame).
+    n : int or None
+        Points per resampled stroke; None: do not resample (``strokes`` is None).
     detector : StoppingDetector, optional
         Fitted detector; default: fit one to this trajectory (unsupervised, adaptive).
     angular : bool
@@ -350,78 +399,18 @@ def segment_trajectory(traj: Trajectory, detector: StoppingDetector | None = Non
 
     Returns
     -------
-    segments : DataFrame
-        :data:`SEGMENT_COLUMNS` (``peak_speed`` m/s, ``hit_time`` s at the peak speed).
-    detector : StoppingDetector
+    Segmentation
+        ``peak_speed`` in m/s, ``hit_time`` (s) at the peak speed.
     """
-    X = speed_features(traj, angular=angular)
-    segments, detector, _ = segment_features(traj.t, X, None, detector, min_rest, min_stroke, keep_partial)
-    return segments, detector
+    found = segment_features(traj.t, speed_features(traj, angular=angular), detector=detector,
+                             min_rest=min_rest, min_stroke=min_stroke, keep_partial=keep_partial)
+    if n is not None:
+        found.strokes = resample_strokes(traj, found.segments, n=n)
+    return found
 
 
-def segment(traj: Trajectory, detector: StoppingDetector | None = None, min_rest: float = MIN_REST,
-            min_stroke: float = MIN_STROKE, angular: bool = True) -> pd.DataFrame:
-    """Segments of a trajectory (see :func:`segment_trajectory`, which also returns the detector)."""
-    return segment_trajectory(traj, detector, angular=angular, min_rest=min_rest, min_stroke=min_stroke)[0]
-
-
-SOURCES = ("truth", "poses", "imu")
-"""Streams of a recording :func:`segment_recording` can segment."""
-
-
-def extract_strokes(traj: Trajectory, n: int = 100, min_rest: float = MIN_REST, min_stroke: float = MIN_STROKE):
-    """Segment a trajectory and resample every stroke to ``n`` points.
-
-    Returns
-    -------
-    segments : DataFrame
-        :data:`SEGMENT_COLUMNS`.
-    strokes : StrokeSet
-        :func:`segment.resample.resample_strokes` of the segments (k × n × 6 records).
-    detector : StoppingDetector
-    """
-    from .resample import resample_strokes
-
-    segments, detector = segment_trajectory(traj, min_rest=min_rest, min_stroke=min_stroke)
-    return segments, resample_strokes(traj, segments, n=n), detector
-
-
-def segment_recording(rec, source: str = "truth", n: int = 100, min_rest: float = MIN_REST,
-                      min_stroke: float = MIN_STROKE):
-    """Segment a recording using one of its own streams.
-
-    Parameters
-    ----------
-    rec : mocap.recording.Recording
-    source : {"truth", "poses", "imu"}
-        ``truth``: truth.csv as is; ``poses``: poses.csv with velocities by smoothed
-        differentiation (:func:`segment.features.trajectory_from_poses`); ``imu``: the IMU-only
-        feature set (:func:`segment.features.imu_features`; ``peak_speed`` is then the peak gyro
-        norm in rad/s).
-    n : int
-        Points per resampled stroke.
-
-    Returns
-    -------
-    segments : DataFrame
-    strokes : StrokeSet or None
-        The resampled strokes (None for ``imu``: there is no pose to resample).
-    detector : StoppingDetector
-    """
-    if source not in SOURCES:
-        raise InputError(f"unknown source '{source}' (choose from {', '.join(SOURCES)})")
-    frame = getattr(rec, source)
-    path = getattr(rec, "path", None)
-    if frame is None:
-        raise InputError(f"the recording has no {source} stream", file=path)
-    if source == "imu":
-        segments, detector = segment_imu(frame, rec.rig.gravity, min_rest, min_stroke)
-        return segments, None, detector
-    traj = Trajectory.from_frame(frame, source=path) if source == "truth" else trajectory_from_poses(frame)
-    return extract_strokes(traj, n=n, min_rest=min_rest, min_stroke=min_stroke)
-
-
-def segment_imu(imu_frame: pd.DataFrame, gravity, min_rest: float = MIN_REST, min_stroke: float = MIN_STROKE):
+def segment_imu(imu_frame: pd.DataFrame, gravity, *, min_rest: float = MIN_REST,
+                min_stroke: float = MIN_STROKE) -> Segmentation:
     """Segment an IMU stream alone (:func:`segment.features.imu_features`).
 
     Parameters
@@ -433,16 +422,48 @@ def segment_imu(imu_frame: pd.DataFrame, gravity, min_rest: float = MIN_REST, mi
 
     Returns
     -------
-    segments : DataFrame
-        :data:`SEGMENT_COLUMNS`; ``peak_speed`` is the peak gyro norm (rad/s) and ``hit_time`` its time.
-    detector : StoppingDetector
+    Segmentation
+        ``peak_speed`` is the peak gyro norm (rad/s) and ``hit_time`` its time; no ``strokes``.
     """
     if "t" not in imu_frame.columns:
         raise InputError("missing column", field="t")
-    X = imu_features(imu_frame, gravity)
-    segments, detector, _ = segment_features(imu_frame["t"].to_numpy(dtype=float), X, None, None,
-                                             min_rest, min_stroke)
-    return segments, detector
+    return segment_features(imu_frame["t"].to_numpy(dtype=float), imu_features(imu_frame, gravity),
+                            min_rest=min_rest, min_stroke=min_stroke)
+
+
+SOURCES = ("truth", "poses", "imu")
+"""Streams of a recording :func:`segment_recording` can segment."""
+
+
+def segment_recording(rec, source: str = "truth", *, n: int | None = N_POINTS, min_rest: float = MIN_REST,
+                      min_stroke: float = MIN_STROKE) -> Segmentation:
+    """Segment a recording using one of its own streams.
+
+    Parameters
+    ----------
+    rec : mocap.recording.Recording
+    source : {"truth", "poses", "imu"}
+        ``truth``: truth.csv as is; ``poses``: poses.csv with velocities by smoothed
+        differentiation (:func:`segment.features.trajectory_from_poses`); ``imu``: the IMU-only
+        feature set (:func:`segment.features.imu_features`; ``peak_speed`` is then the peak gyro
+        norm in rad/s).
+    n : int or None
+        Points per resampled stroke (no strokes for ``imu``: there is no pose to resample).
+
+    Returns
+    -------
+    Segmentation
+    """
+    if source not in SOURCES:
+        raise InputError(f"unknown source '{source}' (choose from {', '.join(SOURCES)})")
+    frame = getattr(rec, source)
+    path = getattr(rec, "path", None)
+    if frame is None:
+        raise InputError(f"the recording has no {source} stream", file=path)
+    if source == "imu":
+        return segment_imu(frame, rec.rig.gravity, min_rest=min_rest, min_stroke=min_stroke)
+    traj = Trajectory.from_frame(frame, source=path) if source == "truth" else trajectory_from_poses(frame)
+    return segment_trajectory(traj, n=n, min_rest=min_rest, min_stroke=min_stroke)
 
 
 def inside_segments(t: np.ndarray, segments: pd.DataFrame) -> np.ndarray:

@@ -113,7 +113,8 @@ def _stage_segment(ctx: Context) -> str:
     from mocap.trajectory import Trajectory
 
     if _earlier(ctx, "trajectory", "trajectory.csv", Trajectory.read_csv) is not None:
-        ctx.segments, ctx.detector = segment_trajectory(ctx.trajectory)
+        found = segment_trajectory(ctx.trajectory, n=None)
+        ctx.segments, ctx.detector = found.segments, found.detector
         write_csv(ctx.work / "segments.csv", ctx.segments)
         if len(ctx.segments) == 0:
             return "no strokes found"
@@ -123,7 +124,7 @@ def _stage_segment(ctx: Context) -> str:
     rec = ctx.recording
     if rec.imu is None:
         raise Skip("no trajectory and no IMU stream")
-    ctx.segments, _ = segment_imu(rec.imu, rec.rig.gravity)
+    ctx.segments = segment_imu(rec.imu, rec.rig.gravity).segments
     write_csv(ctx.work / "segments.csv", ctx.segments)
     return f"{len(ctx.segments)} strokes from IMU features → segments.csv (no strokes.npz: no paddle poses)"
 

@@ -246,7 +246,7 @@ def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list, de
         from segment.plots import plot_class_marginals
         if detector is None:
             from segment.segmentation import segment_trajectory
-            _, detector = segment_trajectory(trajectory)
+            detector = segment_trajectory(trajectory, n=None).detector
         page.figure("marginals", plot_class_marginals(detector, speed_features(trajectory, angular=True)),
                     "Static and dynamic class marginals of the features [|v_t|, |v_t-1|, |v_t|-|v_t-1|] and the angular speed |ω_t|.")
     else:

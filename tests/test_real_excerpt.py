@@ -25,7 +25,7 @@ def rec():
 
 @pytest.mark.parametrize("source", ["imu", "poses"])
 def test_movement_phase_is_found(rec, source):
-    seg, _, _ = segment_recording(rec, source)
+    seg = segment_recording(rec, source).segments
     t = rec.imu["t"].to_numpy()
     assert (inside_segments(t, seg) == inside_segments(t, rec.strokes)).mean() >= 0.97
 

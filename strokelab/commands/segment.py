@@ -38,7 +38,7 @@ def run(args) -> int:
     from mocap.errors import InputError
     from mocap.recording import Recording
     from mocap.trajectory import Trajectory
-    from segment.segmentation import extract_strokes, segment_recording
+    from segment.segmentation import segment_recording, segment_trajectory
 
     path = Path(args.path)
     options = dict(n=args.points, min_rest=args.min_rest, min_stroke=args.min_stroke)
@@ -46,14 +46,15 @@ def run(args) -> int:
         if args.out is not None and Path(args.out).resolve() != path.resolve():
             raise InputError("--out is only used with --source (OUT is the folder with trajectory.csv)")
         out = path
-        segments, strokes, _ = extract_strokes(Trajectory.read_csv(path / "trajectory.csv"), **options)
+        found = segment_trajectory(Trajectory.read_csv(path / "trajectory.csv"), **options)
     else:
         if args.out is None:
             raise InputError("--out OUT is required with --source (a recording folder is never written)")
         out = Path(args.out)
         if out.resolve() == path.resolve():
             raise InputError("--out must not be the recording folder (recordings are never modified)", file=out)
-        segments, strokes, _ = segment_recording(Recording.load(path), args.source, **options)
+        found = segment_recording(Recording.load(path), args.source, **options)
+    segments, strokes = found.segments, found.strokes
     out.mkdir(parents=True, exist_ok=True)
     with contextlib.ExitStack() as stack:      # both files renamed only once both are complete
         seg_tmp = stack.enter_context(atomic_path(out / "segments.csv"))

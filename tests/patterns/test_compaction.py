@@ -1,14 +1,11 @@
 """Curvature compaction (time-synchronised 6-D Douglas–Peucker)."""
-import sys
-from pathlib import Path
 
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from patterns.compaction import compact_curve, compact_strokes
 from patterns.pca import align_strokes
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes  # noqa: E402
+from tests.helpers.stroke_family import make_strokes
 
 
 def test_uniform_straight_motion_compacts_to_its_ends():

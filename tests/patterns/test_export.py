@@ -1,7 +1,5 @@
 """Export at the servo rate and the learn / export commands."""
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -11,8 +9,7 @@ from mocap.trajectory import COLUMNS, Trajectory
 from patterns.export import export
 from patterns.patternset import learn
 from strokelab.cli import main
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes  # noqa: E402
+from tests.helpers.stroke_family import make_strokes
 
 
 @pytest.fixture(scope="module")

@@ -1,16 +1,15 @@
 """Generalisation to unseen hitting points: LWR, Gaussian conditioning, ridge; far-out warnings."""
-import sys
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
+from sklearn.exceptions import NotFittedError
+from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from patterns.generalize import ExtrapolationWarning, LWRMap, condition_on_hit, extrapolation
 from patterns.patternset import learn
 from patterns.pca import align_strokes
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes, subset  # noqa: E402
+from tests.helpers.stroke_family import make_strokes, subset
 
 
 def test_lwr_is_exact_on_linear_maps_and_beats_a_global_line_on_curved_ones():
@@ -29,6 +28,26 @@ def test_lwr_is_exact_on_linear_maps_and_beats_a_global_line_on_curved_ones():
     err_lin = np.sqrt(np.mean((np.column_stack([np.ones(10), q]) @ beta - f(q)) ** 2))
     assert err_lwr < 0.5 * err_lin
     assert lwr.bandwidth_ in lwr.bandwidths
+
+
+@parametrize_with_checks([LWRMap(bandwidths=(0.5, 2.0))])    # two bandwidths: the search, 4x faster
+def test_lwr_map_passes_scikit_learn_check_estimator(estimator, check):
+    check(estimator)
+
+
+def test_lwr_map_validates_its_input():
+    X = np.random.default_rng(3).normal(size=(20, 3))
+    with pytest.raises(NotFittedError):
+        LWRMap().predict(X)
+    m = LWRMap().fit(X, X[:, 0])
+    assert m.n_features_in_ == 3 and m.predict(X[:4]).shape == (4,)
+    assert m.get_params() == LWRMap().get_params()              # fit changed no hyper-parameter
+    bad = X.copy()
+    bad[5, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        LWRMap().fit(bad, X[:, 0])
+    with pytest.raises(ValueError, match="features"):
+        m.predict(X[:, :2])
 
 
 def test_gaussian_conditioning_meets_the_observation_and_shrinks_the_covariance():

@@ -1,6 +1,4 @@
 """Knot selection from the PCA."""
-import sys
-from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import BPoly
@@ -9,8 +7,7 @@ from patterns.knots import knot_error, pca_knots, subspace_matrix, uniform_knots
 from patterns.pattern import hermite5
 from patterns.patternset import grid_times
 from patterns.pca import StrokePCA, align_strokes
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes  # noqa: E402
+from tests.helpers.stroke_family import make_strokes
 
 
 def test_hermite5_is_the_quintic_hermite_spline():
@@ -30,7 +27,7 @@ def test_pca_knots_beat_uniform_knots_and_contain_start_hit_end():
     times = grid_times(a.hit_index, 80, a.pre_durations.mean(), a.post_durations.mean())
     y = subspace_matrix(pca)
     # the subspace matrix carries the total training error: compare with the explicit sum
-    rec = pca.reconstruct(pca.scores_)
+    rec = pca.inverse_transform(pca.scores_)
     w = np.array([1, 1, 1, 0.1, 0.1, 0.1])
     explicit = sum(knot_error(times, (r * w), uniform_knots(80, 8)) for r in rec)
     np.testing.assert_allclose(knot_error(times, y, uniform_knots(80, 8)), explicit, rtol=1e-6)

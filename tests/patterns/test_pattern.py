@@ -1,6 +1,4 @@
 """StrokePattern: C2 quintic spline through knot poses, orientation without flips, retargeting."""
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,8 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 from mocap import quaternion as quat
 from patterns.pattern import StrokePattern
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes  # noqa: E402
+from tests.helpers.stroke_family import make_strokes
 
 
 def _pattern(seed=0, n_knots=9):

@@ -1,6 +1,5 @@
 """PatternSet: learn, patterns.json (schema, round trip, bad files), bad input."""
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,8 +8,7 @@ import pytest
 from mocap import quaternion as quat
 from mocap.errors import InputError
 from patterns.patternset import PatternSet, learn
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes, subset  # noqa: E402
+from tests.helpers.stroke_family import make_strokes, subset
 
 SCHEMA = Path(__file__).resolve().parents[2] / "docs" / "schemas" / "patterns.schema.json"
 
@@ -42,7 +40,7 @@ def test_patterns_json_validates_and_round_trips(learned, tmp_path):
     again = PatternSet.load(path)
     t = np.linspace(0, ps.patterns[2].duration, 50)
     np.testing.assert_allclose(again.patterns[2].evaluate(t).p, ps.patterns[2].evaluate(t).p, atol=1e-12)
-    np.testing.assert_allclose(again.pca.reconstruct(again.pca.scores_), ps.pca.reconstruct(ps.pca.scores_), atol=1e-12)
+    np.testing.assert_allclose(again.pca.inverse_transform(again.pca.scores_), ps.pca.inverse_transform(ps.pca.scores_), atol=1e-12)
     hit = ps.hit_positions.mean(axis=0)
     np.testing.assert_allclose(again.synthesize(hit).sample(200).p, ps.synthesize(hit).sample(200).p, atol=1e-9)
     # a broken document fails the schema

@@ -1,15 +1,14 @@
 """Hit alignment and StrokePCA."""
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from sklearn.base import clone
+from sklearn.exceptions import NotFittedError
 
 from mocap.errors import InputError
 from patterns.pca import StrokePCA, align_strokes
 from segment.strokes import StrokeSet
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import CENTRE, SPREAD, make_strokes, subset  # noqa: E402
+from tests.helpers.stroke_family import CENTRE, SPREAD, make_strokes, subset
 
 
 @pytest.fixture(scope="module")
@@ -32,15 +31,15 @@ def test_alignment_puts_every_hit_on_one_grid_index(strokes):
 def test_pca_reconstructs_training_strokes_and_orders_modes(strokes):
     a = align_strokes(strokes)
     pca = StrokePCA(n_components=len(strokes) - 1).fit(a)
-    rec = pca.reconstruct(pca.scores_)
+    rec = pca.inverse_transform(pca.scores_)
     np.testing.assert_allclose(rec, a.features, atol=1e-9)
     r = pca.explained_variance_ratio_
     assert np.all(np.diff(r) <= 1e-12) and r.sum() <= 1 + 1e-9
     np.testing.assert_allclose(pca.transform(a.features), pca.scores_, atol=1e-12)
     # reconstruct is affine in the scores
     s1, s2 = pca.scores_[0], pca.scores_[1]
-    np.testing.assert_allclose(pca.reconstruct(0.3 * s1 + 0.7 * s2),
-                               0.3 * pca.reconstruct(s1) + 0.7 * pca.reconstruct(s2), atol=1e-12)
+    np.testing.assert_allclose(pca.inverse_transform(0.3 * s1 + 0.7 * s2),
+                               0.3 * pca.inverse_transform(s1) + 0.7 * pca.inverse_transform(s2), atol=1e-12)
     # a fraction keeps at least that much variance
     pca99 = StrokePCA(0.99).fit(a)
     assert pca99.explained_variance_ratio_.sum() >= 0.99 and pca99.n_components_ < pca.n_components_
@@ -65,3 +64,15 @@ def test_unequal_lengths_are_an_error():
     with pytest.raises(ValueError):
         StrokeSet(np.concatenate([a.records, b.records[:, :40]]), a.quaternions, a.times, a.velocities,
                   a.angular_velocities, a.hit_times, a.segment_ids)
+
+
+def test_stroke_pca_is_a_scikit_learn_transformer(strokes):
+    pca = StrokePCA(n_components=0.99, angle_scale=0.2)
+    assert clone(pca).get_params() == {"n_components": 0.99, "angle_scale": 0.2}
+    with pytest.raises(NotFittedError):
+        pca.transform(np.zeros((2, strokes.n_points, 6)))
+    scores = pca.fit_transform(strokes)                           # a StrokeSet is aligned first
+    assert pca.get_params() == {"n_components": 0.99, "angle_scale": 0.2}   # fit set n_components_ only
+    assert 1 <= pca.n_components_ < len(strokes) and scores.shape == (len(strokes), pca.n_components_)
+    np.testing.assert_allclose(pca.transform(pca.aligned_.features), scores, atol=1e-12)
+    np.testing.assert_allclose(pca.transform(pca.inverse_transform(scores)), scores, atol=1e-9)

@@ -7,10 +7,13 @@ import numpy as np
 import pytest
 from sklearn.base import clone
 from sklearn.discriminant_analysis import QuadraticDiscriminantAnalysis
+from sklearn.exceptions import NotFittedError
+from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from mocap.errors import InputError
 from segment.detector import DegenerateFitWarning, StoppingDetector
 from segment.features import lagged_features
+from segment.segmentation import segment_features
 
 
 def _two_classes(seed=0, n0=3000, n1=2000):
@@ -154,6 +157,30 @@ def test_is_a_scikit_learn_estimator():
     assert c.get_params()["memory"] == 100 and c.get_params()["reg_covar"] == 1e-8
     X, y = _two_classes(13)
     assert list(c.fit(X, y).classes_) == [0, 1]
+    assert c.get_params() == det.get_params()                  # fit changed no hyper-parameter
+    with pytest.raises(NotFittedError):
+        StoppingDetector().predict(X)
+
+
+@pytest.mark.filterwarnings("ignore::segment.detector.DegenerateFitWarning")   # the checks' random data
+@parametrize_with_checks([StoppingDetector()])
+def test_scikit_learn_check_estimator(estimator, check):
+    check(estimator)
+
+
+def test_any_two_labels_and_segmentation_with_a_supervised_detector():
+    """Labels need not be 0/1: 'dynamic' sorts before 'static', and segmentation still finds the
+    more active class as the dynamic one."""
+    X, y = _two_classes(15)
+    names = np.where(y == 1, "dynamic", "static")
+    det = StoppingDetector().fit(X, names)
+    assert list(det.classes_) == ["dynamic", "static"]
+    np.testing.assert_array_equal(det.predict(X) == "dynamic", StoppingDetector().fit(X, y).predict(X) == 1)
+    t = np.arange(len(X)) * 0.01
+    order = np.r_[np.flatnonzero(y == 0)[:1000], np.flatnonzero(y == 1)[:300], np.flatnonzero(y == 0)[1000:2000]]
+    found = segment_features(t[:len(order)], X[order], detector=det)
+    assert len(found.segments) == 1
+    assert found.segments.t_start[0] == pytest.approx(t[1000]) and found.segments.t_end[0] == pytest.approx(t[1299])
 
 
 def test_decision_is_exact_for_a_very_tight_class_far_from_zero():

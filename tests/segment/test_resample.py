@@ -58,8 +58,9 @@ def test_euler_angles_are_unwrapped_and_match_the_quaternions():
 def test_simulated_strokes_round_trip_through_npz(tmp_path):
     rec = simulate_session(n_strokes=3, seed=5)
     traj = Trajectory.from_frame(rec.truth)
-    seg, _ = segment_trajectory(traj)
-    s = resample_strokes(traj, seg)
+    found = segment_trajectory(traj)
+    seg, s = found.segments, found.strokes
+    np.testing.assert_array_equal(resample_strokes(traj, seg).records, s.records)
     assert s.records.shape == (3, 100, 6)
     # the resampled peak speed is close to the segment's peak speed
     np.testing.assert_allclose(np.linalg.norm(s.velocities, axis=2).max(axis=1), seg.peak_speed, rtol=0.05)

@@ -16,8 +16,9 @@ from mocap.simulate import simulate_session
 from mocap.trajectory import Trajectory
 from segment.detector import DegenerateFitWarning
 from segment.features import speed_features
-from segment.segmentation import (MIN_BLIP, apply_hysteresis, inside_segments, runs, score_segments, segment, segment_features,
-                                  segment_imu, segment_recording, segment_trajectory, segments_from_mask)
+from segment.segmentation import (MIN_BLIP, apply_hysteresis, inside_segments, runs, score_segments,
+                                  segment_features, segment_imu, segment_recording, segment_trajectory,
+                                  segments_from_mask)
 from segment.strokes import SEGMENT_COLUMNS, StrokeSet
 from strokelab.cli import main
 
@@ -112,17 +113,25 @@ def test_segments_table_hit_time_is_peak_speed():
 
 def test_simulated_session_every_stroke_within_60_ms(session):
     traj = Trajectory.from_frame(session.truth)
-    seg, det = segment_trajectory(traj)
+    found = segment_trajectory(traj)
+    seg, det = found.segments, found.detector
     score = score_segments(seg, session.strokes)
     assert score["matched"] == score["n_true"] == score["n_detected"] == 6
     assert score["boundary_error_max_ms"] < 60
     assert (seg.hit_time > seg.t_start).all() and (seg.hit_time < seg.t_end).all()
     assert det.means_[0, 0] < 0.05 < det.means_[1, 0]     # static below sway level, dynamic above
-    pd.testing.assert_frame_equal(segment(traj), seg)
+    # the one result type: per-sample arrays aligned with the trajectory, strokes resampled from seg
+    assert len(found) == 6 and np.array_equal(found.t, traj.t)
+    assert found.features.shape == (len(traj), 4) and found.mask.shape == found.dynamic.shape == (len(traj),)
+    assert (inside_segments(traj.t, seg) == found.mask).all()
+    assert found.strokes.records.shape == (6, 100, 6)
+    np.testing.assert_array_equal(found.strokes.segment_ids, seg.stroke)
+    assert segment_trajectory(traj, n=None).strokes is None
+    pd.testing.assert_frame_equal(segment_trajectory(traj, n=None).segments, seg)
 
 
 def test_imu_only_segmentation_finds_the_strokes(session):
-    seg, _ = segment_imu(session.imu, session.rig.gravity)
+    seg = segment_imu(session.imu, session.rig.gravity).segments
     score = score_segments(seg, session.strokes)
     assert score["matched"] == 6 and score["boundary_error_max_ms"] < 60
 
@@ -152,7 +161,7 @@ def test_bad_input_is_loud(session):
 def test_no_motion_warns_and_says_so(session, caplog):
     rest = Trajectory.from_frame(session.truth).between(0.0, session.strokes.t_start[0] - 0.05)
     with pytest.warns(DegenerateFitWarning), caplog.at_level(logging.WARNING):
-        seg, _ = segment_trajectory(rest)
+        seg = segment_trajectory(rest).segments
     assert len(seg) == 0 and "no stroke found" in caplog.text
 
 
@@ -161,13 +170,15 @@ def test_broad_movement_phases_agree(shared_data, name):
     rec = Recording.load(shared_data / name)
     t = rec.imu["t"].to_numpy()[::10]
     for source in ("imu", "poses"):
-        seg, _, _ = segment_recording(rec, source)
+        seg = segment_recording(rec, source).segments
         assert (inside_segments(t, seg) == inside_segments(t, rec.strokes)).mean() >= 0.97, source
 
 
 def test_applewatch_block_rhythm(shared_data):
     rec = Recording.load(shared_data / "applewatch-slow-block")
-    seg, _, _ = segment_recording(rec, "imu")
+    found = segment_recording(rec, "imu")
+    seg = found.segments
+    assert found.strokes is None                          # no pose to resample
     period = rec.session["play"]["ball_robot_period_s"]
     assert abs(np.median(np.diff(seg.hit_time)) / period - 1) < 0.05
     assert abs(len(seg) - rec.imu.t.iloc[-1] / period) < 5
@@ -202,7 +213,7 @@ def test_slow_sway_drift_is_no_stroke():
     bump = lambda t0, width, height: height * np.clip(np.sin(np.pi * (t - t0) / width), 0, None) * ((t > t0) & (t < t0 + width))
     speed = np.abs(0.005 + 0.002 * rng.standard_normal(len(t))) + bump(2, 1.2, 4.0) + bump(6, 0.4, 0.04) + bump(8, 1.5, 3.0)
     from segment.features import lagged_features
-    seg, det, _ = segment_features(t, lagged_features(speed))
+    seg = segment_features(t, lagged_features(speed)).segments
     assert len(seg) == 2 and seg.attrs["dropped_weak"] == 1
     np.testing.assert_allclose(seg.hit_time, [2.6, 8.75], atol=0.01)
 
@@ -213,7 +224,8 @@ def test_figures_show_the_classes_and_the_segments(session):
     from segment.plots import plot_class_marginals, plot_speed_segments
 
     traj = Trajectory.from_frame(session.truth)
-    seg, det = segment_trajectory(traj)
+    found = segment_trajectory(traj, n=None)
+    seg, det = found.segments, found.detector
     fig = plot_class_marginals(det, speed_features(traj, angular=True))
     panels = [ax for ax in fig.axes if ax.get_xlabel()]
     assert len(panels) == 4
