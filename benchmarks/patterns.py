@@ -44,15 +44,7 @@ from patterns.patternset import PatternSet, grid_times, learn  # noqa: E402
 from patterns.pca import StrokePCA, align_strokes  # noqa: E402
 from segment.resample import resample_strokes  # noqa: E402
 from segment.strokes import StrokeSet  # noqa: E402
-
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def subset(s: StrokeSet, idx) -> StrokeSet:
-    idx = np.asarray(idx)
-    return StrokeSet(s.records[idx], s.quaternions[idx], s.times[idx], s.velocities[idx],
-                     s.angular_velocities[idx], s.hit_times[idx], s.segment_ids[idx])
-
+from tests.helpers.stroke_family import make_strokes  # noqa: E402
 
 def session_strokes(seed: int, n_strokes: int = 50, style: str = "backhand") -> StrokeSet:
     rec = simulate_session(n_strokes=n_strokes, seed=seed, style=style)
@@ -79,7 +71,7 @@ def knot_curve(s: StrokeSet, folds, counts) -> dict:
     """Held-out position / orientation RMSE per knot count for the PCA rule and uniform knots."""
     out = {"pca rule": np.zeros((len(counts), 2)), "uniform": np.zeros((len(counts), 2))}
     for j in folds:
-        train = subset(s, [i for i in range(len(s)) if i != j])
+        train = s.subset([i for i in range(len(s)) if i != j])
         a = align_strokes(train)
         pca = StrokePCA(0.999).fit(a)
         comp = compact_strokes(a.times, a.features)
@@ -105,7 +97,7 @@ def loo_models(s: StrokeSet, folds) -> dict:
     models, t = {}, 0.0
     for j in folds:
         t0 = time.perf_counter()
-        models[j] = learn(subset(s, [i for i in range(len(s)) if i != j]), n_knots=10)
+        models[j] = learn(s.subset([i for i in range(len(s)) if i != j]), n_knots=10)
         t += time.perf_counter() - t0
     return {"models": models, "seconds": t / max(len(models), 1)}
 
@@ -115,7 +107,7 @@ def generalisation(s: StrokeSet, models: dict, full_state: bool) -> dict:
     methods = ("lwr+condition", "lwr", "condition", "ridge")
     res = {m: [] for m in methods + ("mean stroke shifted",)}
     for j, ps in models.items():
-        a = align_strokes(subset(s, [j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
+        a = align_strokes(s.subset([j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
         h = ps.hit_index
         truth, q = a.features[0, :, :3], a.quaternions[0]
         kw = {}
@@ -139,30 +131,15 @@ def print_generalisation(title: str, res: dict) -> None:
         print(f"    {m:22s} {1e3 * rmse:10.2f} {1e3 * hit:12.4f} {base / rmse:15.2f}x")
 
 
-def family_strokes(k: int, seed: int) -> StrokeSet:
-    sys.path.insert(0, str(ROOT / "tests" / "patterns"))
-    from test_patterns_family import make_strokes
-    return make_strokes(k, seed=seed, n=100)
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--folds", type=int, default=25,
-                    help="held-out strokes per session, evenly spaced (50 = full leave-one-out; default 25 keeps "
-                         "the run near 3 min on the shared machine)")
-    ap.add_argument("--curve-folds", type=int, default=8, help="held-out strokes for the knot curve")
-    ap.add_argument("--figures", type=Path, default=None, help="write PNG figures here")
-    args = ap.parse_args(argv)
-    counts = [4, 5, 6, 7, 8, 10, 12, 14]
-    t_all = time.perf_counter()
-
+def held_out_from_patterns(seeds, folds: int, curve_folds: int, figures: Path | None) -> dict:
+    """Section 1: held-out strokes from their patterns, and the RMSE-vs-knots curve; the sessions."""
     print("== 1. held-out stroke from its pattern (knots refit to it), 10 knots ==")
+    counts = [4, 5, 6, 7, 8, 10, 12, 14]
     sessions = {}
-    for seed in args.seeds:
+    for seed in seeds:
         s = session_strokes(seed)
         k = len(s)
-        loo = loo_models(s, even_folds(k, args.folds))
+        loo = loo_models(s, even_folds(k, folds))
         sessions[seed] = (s, loo)
         e = np.array([stroke_error(ps.fit_stroke(s, j), s, j) for j, ps in loo["models"].items()])
         ps = next(iter(loo["models"].values()))
@@ -173,42 +150,53 @@ def main(argv=None) -> int:
               f"{100 * ps.info['compaction_ratio']:.1f}% of the points, knots at grid {ps.knot_indices.tolist()} "
               f"(hit {ps.hit_index})")
 
-        print(f"  RMSE vs number of knots (seed {seed}, {args.curve_folds} held-out strokes):")
-        curve = knot_curve(s, range(0, k, max(1, k // args.curve_folds))[:args.curve_folds], counts)
+        print(f"  RMSE vs number of knots (seed {seed}, {curve_folds} held-out strokes):")
+        curve = knot_curve(s, range(0, k, max(1, k // curve_folds))[:curve_folds], counts)
         print(f"    {'knots':>5s} {'rule pos (mm)':>14s} {'uniform pos (mm)':>17s} {'rule ori (deg)':>15s} "
               f"{'uniform ori (deg)':>18s} {'ratio':>6s}")
         for c, nk in enumerate(counts):
             r, u = curve["pca rule"][c], curve["uniform"][c]
             print(f"    {nk:5d} {1e3 * r[0]:14.3f} {1e3 * u[0]:17.3f} {r[1]:15.4f} {u[1]:18.4f} {u[0] / r[0]:5.1f}x")
-        if args.figures and seed == args.seeds[0]:
-            from patterns.plots import plot_explained_variance, plot_knot_curve, plot_strokes_vs_patterns
-            args.figures.mkdir(parents=True, exist_ok=True)
-            plot_knot_curve(np.array(counts), {n: 1e3 * v[:, 0] for n, v in curve.items()}, 3.0).savefig(
-                args.figures / "knot_curve.png", dpi=110)
-            full = learn(s, n_knots=10)
-            plot_strokes_vs_patterns(s, full).savefig(args.figures / "strokes_vs_patterns.png", dpi=110)
-            plot_explained_variance(full).savefig(args.figures / "explained_variance.png", dpi=110)
+        if figures and seed == seeds[0]:
+            save_figures(figures, s, counts, curve)
+    return sessions
 
+
+def save_figures(folder: Path, s: StrokeSet, counts, curve: dict) -> None:
+    """The knot curve, strokes vs patterns and explained variance as PNGs (matplotlib only here)."""
+    from patterns.plots import plot_explained_variance, plot_knot_curve, plot_strokes_vs_patterns
+
+    folder.mkdir(parents=True, exist_ok=True)
+    plot_knot_curve(np.array(counts), {n: 1e3 * v[:, 0] for n, v in curve.items()}, 3.0).savefig(
+        folder / "knot_curve.png", dpi=110)
+    full = learn(s, n_knots=10)
+    plot_strokes_vs_patterns(s, full).savefig(folder / "strokes_vs_patterns.png", dpi=110)
+    plot_explained_variance(full).savefig(folder / "explained_variance.png", dpi=110)
+
+
+def generalisation_section(seeds, folds: int, sessions: dict) -> None:
+    """Section 2: synthesised strokes for held-out hitting points against the shifted mean stroke."""
     print("\n== 2. generalisation to a held-out stroke's hitting point (phase-grid RMSE) ==")
     print("  targets: <= 15 mm, <= 5 mm at the hit, >= 2x better than the shifted mean")
-    forehand = session_strokes(args.seeds[0], style="forehand")
-    sessions_g = [(f"backhand session seed {seed}", *sessions[seed]) for seed in args.seeds]
-    sessions_g.append((f"forehand session seed {args.seeds[0]}", forehand,
-                       loo_models(forehand, even_folds(len(forehand), args.folds))))
+    forehand = session_strokes(seeds[0], style="forehand")
+    sessions_g = [(f"backhand session seed {seed}", *sessions[seed]) for seed in seeds]
+    sessions_g.append((f"forehand session seed {seeds[0]}", forehand,
+                       loo_models(forehand, even_folds(len(forehand), folds))))
     for name, s, loo in sessions_g:
         print(f"  simulated {name} ({len(loo['models'])} held-out strokes)")
         print_generalisation("hitting position only", generalisation(s, loo["models"], full_state=False))
-        if s is sessions[args.seeds[0]][0]:
+        if s is sessions[seeds[0]][0]:
             print_generalisation("full hitting state (position, orientation, velocity, motion interval, "
                                  "initial/final poses)", generalisation(s, loo["models"], full_state=True))
-    s = sessions[args.seeds[0]][0]
-    fam = family_strokes(50, seed=0)
-    print("  synthetic family whose shape depends on the hitting point (tests/patterns/test_patterns_family.py):")
+    fam = make_strokes(50, seed=0, n=100)
+    print("  synthetic family whose shape depends on the hitting point (tests/helpers/stroke_family.py):")
     print_generalisation("hitting position only", generalisation(fam, loo_models(fam, range(0, 50, 2))["models"],
                                                                  full_state=False))
 
+
+def retarget_section(ps: PatternSet) -> None:
+    """Section 3: random retargets hit exactly and stay C2; the 200 Hz export."""
     print("\n== 3. retarget, export ==")
-    ps = learn(s, n_knots=10)
     rng = np.random.default_rng(0)
     worst_p = worst_q = worst_jump = 0.0
     for i in range(200):
@@ -236,11 +224,14 @@ def main(argv=None) -> int:
           f"position: max {np.abs(v_num[2:-2] - tr.v[2:-2]).max():.4f} m/s of peak {np.abs(tr.v).max():.2f} m/s "
           "(central differences at 5 ms)")
 
+
+def bad_input_section(s: StrokeSet, ps: PatternSet) -> None:
+    """Section 4: what learn and synthesize refuse or warn about."""
     print("\n== 4. bad input ==")
     cases = {
-        "fewer strokes than modes": lambda: learn(subset(s, range(5)), n_components=8),
-        "two strokes": lambda: learn(subset(s, [0, 1])),
-        "unequal lengths (list of StrokeSets)": lambda: align_strokes([subset(s, [0]), subset(s, [1])]),
+        "fewer strokes than modes": lambda: learn(s.subset(range(5)), n_components=8),
+        "two strokes": lambda: learn(s.subset([0, 1])),
+        "unequal lengths (list of StrokeSets)": lambda: align_strokes([s.subset([0]), s.subset([1])]),
         "NaN in a stroke": lambda: learn(_with_nan(s)),
     }
     for name, fn in cases.items():
@@ -254,6 +245,9 @@ def main(argv=None) -> int:
         ps.synthesize(ps.hit_positions.mean(axis=0) + [0.0, 0.4, 0.0])
     print(f"  far-out hitting point: {w[0].category.__name__}: {w[0].message}" if w else "  far-out: NO WARNING")
 
+
+def speed_section(s: StrokeSet, ps: PatternSet) -> None:
+    """Section 5: learn, sample and synthesise times (rough: the machine is shared)."""
     print("\n== 5. speed (rough: shared machine) ==")
     t0 = time.perf_counter()
     learn(s, n_knots=10, candidates="compacted")
@@ -271,12 +265,32 @@ def main(argv=None) -> int:
     t2 = time.perf_counter()
     print(f"  sample one pattern at 200 Hz: {1e3 * (t1 - t0) / 20:.2f} ms; synthesise one stroke: "
           f"{1e3 * (t2 - t1) / 20:.2f} ms")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--folds", type=int, default=25,
+                    help="held-out strokes per session, evenly spaced (50 = full leave-one-out; default 25 keeps "
+                         "the run near 3 min on the shared machine)")
+    ap.add_argument("--curve-folds", type=int, default=8, help="held-out strokes for the knot curve")
+    ap.add_argument("--figures", type=Path, default=None, help="write PNG figures here")
+    args = ap.parse_args(argv)
+    t_all = time.perf_counter()
+    sessions = held_out_from_patterns(args.seeds, args.folds, args.curve_folds, args.figures)
+    generalisation_section(args.seeds, args.folds, sessions)
+    s = sessions[args.seeds[0]][0]
+    ps = learn(s, n_knots=10)
+    retarget_section(ps)
+    bad_input_section(s, ps)
+    speed_section(s, ps)
     print(f"\ntotal {time.perf_counter() - t_all:.0f} s")
     return 0
 
 
 def _with_nan(s: StrokeSet) -> StrokeSet:
-    bad = subset(s, range(len(s)))
+    """A copy of s with one NaN position."""
+    bad = s.subset(range(len(s)))
     bad.records[7, 20, 2] = np.nan
     return bad
 

@@ -35,13 +35,14 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 from mocap.recording import Recording  # noqa: E402
 from mocap.simulate import simulate_session  # noqa: E402
 from mocap.trajectory import Trajectory  # noqa: E402
 from segment.baselines import ShoeDetector, ThresholdDetector  # noqa: E402
 from segment.detector import StoppingDetector  # noqa: E402
-from segment.features import speed_features  # noqa: E402
+from segment.features import speed_features, trajectory_from_poses  # noqa: E402
 from segment.segmentation import (apply_hysteresis, inside_segments, score_segments, segment_features,  # noqa: E402
                                   segment_recording, segments_from_mask, MIN_REST, MIN_STROKE)
 
@@ -173,7 +174,6 @@ def real_data() -> None:
             agree = float((inside_segments(t, seg) == truth).mean())
             print(f"  {folder.name:<28} source {source:<6} {len(seg):>3} segments for {len(rec.strokes)} phases; "
                   f"per-sample agreement {100 * agree:6.2f} % (target ≥ 97 %) {'ok' if agree >= 0.97 else 'BELOW'}")
-        from segment.features import trajectory_from_poses
         poses = trajectory_from_poses(rec.poses)
         thr = baseline_segments(poses.t, ThresholdDetector().predict(poses.speed), poses.speed)
         shoe_lab = ShoeDetector().predict(rec.imu, rec.rig.gravity)
@@ -232,8 +232,6 @@ def signal_period(t: np.ndarray, signal: np.ndarray, lo: float = 0.6, hi: float 
 
 
 def speed(n_target: int = 2_000_000) -> None:
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(limits=1):
         _speed(n_target)
 

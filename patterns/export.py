@@ -17,6 +17,7 @@ from mocap.atomic import write_text
 from mocap.errors import InputError
 from mocap.trajectory import COLUMNS, Trajectory
 
+from .generalize import check_hit
 from .pattern import StrokePattern
 from .patternset import FRAME, UNITS, PatternSet
 
@@ -62,7 +63,6 @@ def select_pattern(patternset: PatternSet, pattern: int | None = None, hit=None,
         return pat
     if hit is None and at is None:
         return base
-    from .generalize import check_hit
     if hit is not None:
         check_hit(patternset.hit_positions, hit)
     hit_time = base.hit_time if at is None else float(at)

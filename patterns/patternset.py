@@ -106,10 +106,7 @@ class PatternSet:
 
     def fit_stroke(self, strokes: StrokeSet, i: int) -> StrokePattern:
         """The pattern of stroke ``i`` of any StrokeSet on this model's grid and knots."""
-        one = StrokeSet(strokes.records[i:i + 1], strokes.quaternions[i:i + 1], strokes.times[i:i + 1],
-                        strokes.velocities[i:i + 1], strokes.angular_velocities[i:i + 1],
-                        strokes.hit_times[i:i + 1], strokes.segment_ids[i:i + 1])
-        a = align_strokes(one, n_points=self.n_points, q_ref=self.q_ref, hit_index=self.hit_index)
+        a = align_strokes(strokes.subset([i]), n_points=self.n_points, q_ref=self.q_ref, hit_index=self.hit_index)
         pat = self.pattern_from_features(a.features[0], a.times[0], f"stroke {int(strokes.segment_ids[i])}",
                                          a.rates[0], a.accelerations[0])
         pat.t0 = float(a.times[0, 0])

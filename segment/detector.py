@@ -207,32 +207,32 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         self.covariances_ = scatter / np.where(W > 0, W, 1.0)[:, None, None]
         self.priors_ = W / W.sum()
         self._stats = stats
-        B = self.basis_
-        r = B.shape[1]
-        self._proj = np.empty((2, r, B.shape[0]))
+        basis = self.basis_                                   # (d, r)
+        rank = basis.shape[1]
+        self._proj = np.empty((2, rank, basis.shape[0]))
         self._const = np.empty(2)
         self.regularized_ = np.zeros(2, dtype=bool)
         for i in range(2):
-            S = B.T @ self.covariances_[i] @ B
-            lam = np.linalg.eigvalsh(S)
+            cov = basis.T @ self.covariances_[i] @ basis      # class covariance in the column space
+            lam = np.linalg.eigvalsh(cov)
             floor = self.reg_covar * max(lam.max(), self.reg_covar * self._pooled_scale, np.finfo(float).tiny)
             if lam.min() < floor:
-                S = S + floor * np.eye(r)
+                cov = cov + floor * np.eye(rank)
                 self.regularized_[i] = True
-            L = np.linalg.cholesky(S)
-            self._proj[i] = np.linalg.solve(L, B.T)          # z = L⁻¹ Bᵀ (x - μ)
-            logdet = 2.0 * np.log(np.diag(L)).sum()
+            chol = np.linalg.cholesky(cov)
+            self._proj[i] = np.linalg.solve(chol, basis.T)    # z = L⁻¹ Bᵀ (x - μ)
+            logdet = 2.0 * np.log(np.diag(chol)).sum()
             with np.errstate(divide="ignore"):
-                self._const[i] = np.log(self.priors_[i]) - 0.5 * logdet - 0.5 * r * np.log(2 * np.pi)
+                self._const[i] = np.log(self.priors_[i]) - 0.5 * logdet - 0.5 * rank * np.log(2 * np.pi)
         # d_1 - d_0 as one quadratic form xᵀQx + bᵀx + k (fast path of decision_function/predict)
-        A = np.einsum("irj,irk->ijk", self._proj, self._proj)
-        Am = np.einsum("ijk,ik->ij", A, self.means_)
-        self._quad = -0.5 * (A[1] - A[0])
-        self._lin = Am[1] - Am[0]
+        precision = np.einsum("irj,irk->ijk", self._proj, self._proj)     # Σ_i⁻¹ (pseudo-inverse), (2, d, d)
+        precision_mean = np.einsum("ijk,ik->ij", precision, self.means_)
+        self._quad = -0.5 * (precision[1] - precision[0])
+        self._lin = precision_mean[1] - precision_mean[0]
         self._offset = float(self._const[1] - self._const[0]
-                             - 0.5 * (self.means_[1] @ Am[1] - self.means_[0] @ Am[0]))
-        # the expanded form cancels terms of size |A| |μ|²: use it only where that loses < 1e-6
-        self._fast = bool(np.abs(A).max() * max(np.abs(self.means_).max(), 1.0) ** 2 < 1e10)
+                             - 0.5 * (self.means_[1] @ precision_mean[1] - self.means_[0] @ precision_mean[0]))
+        # the expanded form cancels terms of size |Σ⁻¹| |μ|²: use it only where that loses < 1e-6
+        self._fast = bool(np.abs(precision).max() * max(np.abs(self.means_).max(), 1.0) ** 2 < 1e10)
         if warn and self.regularized_.any():
             names = ", ".join(n for n, f in zip(("static", "dynamic"), self.regularized_) if f)
             warnings.warn(f"stopping detector: singular covariance of the {names} class regularised "
@@ -243,8 +243,8 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         """Discriminants d_i(x) of Eq. 9, shape (N, 2)."""
         D = np.empty((len(X), 2))
         for i in range(2):
-            Z = (X - self.means_[i]) @ self._proj[i].T
-            D[:, i] = self._const[i] - 0.5 * np.einsum("ij,ij->i", Z, Z)
+            whitened = (X - self.means_[i]) @ self._proj[i].T
+            D[:, i] = self._const[i] - 0.5 * np.einsum("ij,ij->i", whitened, whitened)
         return D
 
     # ------------------------------------------------------------------ fitting

@@ -504,30 +504,30 @@ def score_segments(segments: pd.DataFrame, truth: pd.DataFrame, tolerance: float
         ``boundary_error_max_ms`` (absolute, over both boundaries of matched strokes),
         ``boundaries_within_tol`` (fraction of matched boundaries within ``tolerance``).
     """
-    s0 = segments["t_start"].to_numpy(dtype=float)
-    s1 = segments["t_end"].to_numpy(dtype=float)
-    g0 = truth["t_start"].to_numpy(dtype=float)
-    g1 = truth["t_end"].to_numpy(dtype=float)
-    overlap = (s0[:, None] < g1[None, :]) & (s1[:, None] > g0[None, :])   # (k_det, k_true)
+    det_start = segments["t_start"].to_numpy(dtype=float)
+    det_end = segments["t_end"].to_numpy(dtype=float)
+    true_start = truth["t_start"].to_numpy(dtype=float)
+    true_end = truth["t_end"].to_numpy(dtype=float)
+    overlap = (det_start[:, None] < true_end[None, :]) & (det_end[:, None] > true_start[None, :])  # (k_det, k_true)
     per_true = overlap.sum(axis=0)
     per_det = overlap.sum(axis=1)
     one_one = overlap & (per_det[:, None] == 1) & (per_true[None, :] == 1)
-    di, gi = np.nonzero(one_one)
-    n_det, n_true, matched = len(s0), len(g0), len(di)
+    det_i, true_i = np.nonzero(one_one)
+    n_det, n_true, matched = len(det_start), len(true_start), len(det_i)
     precision = matched / n_det if n_det else 0.0
     recall = matched / n_true if n_true else 0.0
     f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
-    e0 = s0[di] - g0[gi]
-    e1 = s1[di] - g1[gi]
-    both = np.abs(np.concatenate([e0, e1]))
+    start_err = det_start[det_i] - true_start[true_i]
+    end_err = det_end[det_i] - true_end[true_i]
+    both = np.abs(np.concatenate([start_err, end_err]))
     nan = float("nan")
     return {
         "n_true": n_true, "n_detected": n_det, "matched": matched,
         "missed": int((per_true == 0).sum()), "split": int((per_true >= 2).sum()),
         "merged": int((per_det >= 2).sum()), "invented": int((per_det == 0).sum()),
         "precision": precision, "recall": recall, "f1": f1,
-        "start_error_mean_ms": 1e3 * float(e0.mean()) if matched else nan,
-        "end_error_mean_ms": 1e3 * float(e1.mean()) if matched else nan,
+        "start_error_mean_ms": 1e3 * float(start_err.mean()) if matched else nan,
+        "end_error_mean_ms": 1e3 * float(end_err.mean()) if matched else nan,
         "boundary_error_mean_ms": 1e3 * float(both.mean()) if matched else nan,
         "boundary_error_max_ms": 1e3 * float(both.max()) if matched else nan,
         "boundaries_within_tol": float((both <= tolerance).mean()) if matched else nan,

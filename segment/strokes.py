@@ -77,6 +77,12 @@ class StrokeSet:
         """Duration of each stroke (s), shape (k,)."""
         return self.times[:, -1] - self.times[:, 0]
 
+    def subset(self, idx) -> "StrokeSet":
+        """The strokes ``idx`` (int array, slice or boolean mask over k) as a new StrokeSet."""
+        idx = np.arange(len(self))[idx] if isinstance(idx, slice) else np.asarray(idx)
+        return StrokeSet(self.records[idx], self.quaternions[idx], self.times[idx], self.velocities[idx],
+                         self.angular_velocities[idx], self.hit_times[idx], self.segment_ids[idx])
+
     def save(self, path: str | Path) -> Path:
         """Write ``strokes.npz`` atomically."""
         path = Path(path)

@@ -87,10 +87,3 @@ def make_strokes(k: int = 20, seed: int = 0, n: int = 80, noise: float = 0.002, 
         hits.append(t0 + th)
     return StrokeSet(np.array(recs), np.array(qs), np.array(ts), np.array(vs), np.array(ws), np.array(hits),
                      np.arange(k))
-
-
-def subset(strokes: StrokeSet, idx) -> StrokeSet:
-    """Strokes ``idx`` of a StrokeSet."""
-    idx = np.asarray(idx)
-    return StrokeSet(strokes.records[idx], strokes.quaternions[idx], strokes.times[idx], strokes.velocities[idx],
-                     strokes.angular_velocities[idx], strokes.hit_times[idx], strokes.segment_ids[idx])

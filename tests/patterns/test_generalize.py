@@ -9,7 +9,7 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 from patterns.generalize import ExtrapolationWarning, LWRMap, condition_on_hit, extrapolation
 from patterns.patternset import learn
 from patterns.pca import align_strokes
-from tests.helpers.stroke_family import make_strokes, subset
+from tests.helpers.stroke_family import make_strokes
 
 
 def test_lwr_is_exact_on_linear_maps_and_beats_a_global_line_on_curved_ones():
@@ -68,10 +68,10 @@ def family():
 
 def test_synthesised_strokes_beat_the_shifted_mean_stroke(family):
     held = [3, 11, 19, 27]
-    ps = learn(subset(family, [i for i in range(len(family)) if i not in held]), n_knots=10)
+    ps = learn(family.subset([i for i in range(len(family)) if i not in held]), n_knots=10)
     errs = {m: [] for m in ("lwr+condition", "lwr", "ridge", "mean")}
     for j in held:
-        a = align_strokes(subset(family, [j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
+        a = align_strokes(family.subset([j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
         truth = a.features[0, :, :3]
         hit = truth[ps.hit_index]
         for m in errs:
@@ -88,7 +88,7 @@ def test_synthesised_strokes_beat_the_shifted_mean_stroke(family):
 
 
 def test_far_out_hitting_point_warns_and_says_how_far(family):
-    ps = learn(subset(family, range(12)), n_knots=8)
+    ps = learn(family.subset(range(12)), n_knots=8)
     centre = ps.hit_positions.mean(axis=0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -111,10 +111,10 @@ def test_simulated_strokes_generalise_from_the_hitting_point_alone():
     rec = simulate_session(n_strokes=30, seed=3)
     s = resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
     held = [2, 9, 16, 23]
-    ps = learn(subset(s, [i for i in range(len(s)) if i not in held]), n_knots=10)
+    ps = learn(s.subset([i for i in range(len(s)) if i not in held]), n_knots=10)
     errs = {"lwr+condition": [], "mean": []}
     for j in held:
-        a = align_strokes(subset(s, [j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
+        a = align_strokes(s.subset([j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
         truth, h = a.features[0, :, :3], ps.hit_index
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ExtrapolationWarning)

@@ -8,7 +8,7 @@ import pytest
 from mocap import quaternion as quat
 from mocap.errors import InputError
 from patterns.patternset import PatternSet, learn
-from tests.helpers.stroke_family import make_strokes, subset
+from tests.helpers.stroke_family import make_strokes
 
 SCHEMA = Path(__file__).resolve().parents[2] / "docs" / "schemas" / "patterns.schema.json"
 
@@ -74,10 +74,10 @@ def test_bad_learning_input_is_refused():
     with pytest.raises(InputError, match="modes"):
         learn(s, n_components=6)
     with pytest.raises(InputError, match="at least 3 strokes"):
-        learn(subset(s, [0, 1]))
+        learn(s.subset([0, 1]))
     with pytest.raises(InputError, match="knots"):
         learn(s, n_knots=2)
-    bad = subset(s, range(6))
+    bad = s.subset(range(6))
     bad.velocities[4, 3, 0] = np.inf
     with pytest.raises(InputError, match="NaN or inf in stroke 4") as exc:
         learn(bad)
@@ -92,7 +92,7 @@ def test_simulated_session_held_out_strokes_from_their_patterns():
     rec = simulate_session(n_strokes=14, seed=5)
     s = resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
     for j in (0, 7):
-        ps = learn(subset(s, [i for i in range(len(s)) if i != j]), n_knots=10)
+        ps = learn(s.subset([i for i in range(len(s)) if i != j]), n_knots=10)
         pat = ps.fit_stroke(s, j)
         tr = pat.evaluate(s.times[j] - s.times[j, 0])
         pos = np.sqrt(np.mean(np.sum((tr.p - s.records[j, :, :3]) ** 2, axis=1)))

@@ -8,7 +8,7 @@ from sklearn.exceptions import NotFittedError
 from mocap.errors import InputError
 from patterns.pca import StrokePCA, align_strokes
 from segment.strokes import StrokeSet
-from tests.helpers.stroke_family import CENTRE, SPREAD, make_strokes, subset
+from tests.helpers.stroke_family import CENTRE, SPREAD, make_strokes
 
 
 @pytest.fixture(scope="module")
@@ -47,11 +47,11 @@ def test_pca_reconstructs_training_strokes_and_orders_modes(strokes):
 
 def test_fewer_strokes_than_modes_is_an_error(strokes):
     with pytest.raises(InputError, match="more strokes than modes"):
-        StrokePCA(n_components=8).fit(align_strokes(subset(strokes, range(5))))
+        StrokePCA(n_components=8).fit(align_strokes(strokes.subset(range(5))))
 
 
 def test_nan_in_strokes_is_an_error(strokes):
-    bad = subset(strokes, range(6))
+    bad = strokes.subset(range(6))
     bad.records[2, 10, 1] = np.nan
     with pytest.raises(InputError, match="NaN"):
         align_strokes(bad)
