@@ -193,6 +193,8 @@ def real_data() -> None:
         except Exception as exc:  # noqa: BLE001
             print(f"  {folder.name:<28} source fused: fuse failed ({type(exc).__name__}: {exc})")
     for folder in sorted(DATA.glob("applewatch-*")):
+        if not (folder / "session.json").is_file():       # applewatch-sessions/ holds many recordings
+            continue
         rec = Recording.load(folder)
         seg = segment_recording(rec, "imu").segments
         period = float(rec.session["play"]["ball_robot_period_s"])

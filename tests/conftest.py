@@ -1,10 +1,16 @@
-"""Shared test fixtures."""
+"""Shared test fixtures: the data folders, and the heavy products built once per test session.
+
+Helpers that are plain functions (the parametric stroke family) live in :mod:`tests.helpers`.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import matplotlib
 import pytest
+
+from mocap.simulate import simulate_session
+from strokelab.cli import main
 
 matplotlib.use("Agg")
 
@@ -27,3 +33,36 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data not present")
     return SHARED_DATA
+
+
+def pytest_collection_modifyitems(items):
+    """Every test that reads the full pipeline run (:func:`processed_sample`) is ``slow``."""
+    for item in items:
+        if "processed_sample" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture(scope="session")
+def processed_sample(tmp_path_factory, sample_path) -> Path:
+    """``strokelab process data/sample`` run once for the whole test session: the output folder.
+
+    Tests read it and must not write into it; they are marked ``slow`` (see above).
+    """
+    out = tmp_path_factory.mktemp("processed") / "out"
+    assert main(["-q", "process", str(sample_path), "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def six_strokes():
+    """A simulated 6-stroke backhand session (seed 3), in memory; tests must not modify it."""
+    return simulate_session(n_strokes=6, seed=3)
+
+
+@pytest.fixture(scope="session")
+def three_stroke_recording(tmp_path_factory) -> Path:
+    """A simulated 3-stroke session (seed 5) saved as a v1 recording folder: the smallest
+    recording every pipeline stage runs on (learning needs 3 strokes)."""
+    path = tmp_path_factory.mktemp("three") / "three-strokes"
+    simulate_session(n_strokes=3, seed=5).save(path)
+    return path

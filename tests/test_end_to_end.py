@@ -8,15 +8,13 @@ import pytest
 from mocap.evaluation import trajectory_errors
 from mocap.recording import Recording
 from mocap.trajectory import Trajectory
-from strokelab.cli import main
 from strokelab.report import SECTIONS
 
 
-@pytest.fixture(scope="module")
-def processed(tmp_path_factory, sample_path):
-    out = tmp_path_factory.mktemp("e2e") / "out"
-    assert main(["-q", "process", str(sample_path), "--out", str(out)]) == 0
-    return out
+@pytest.fixture
+def processed(processed_sample):
+    """The full pipeline run on data/sample (once per test session; marks these tests slow)."""
+    return processed_sample
 
 
 def test_every_stage_ran(processed):
@@ -44,7 +42,7 @@ def test_fusion_is_accurate(processed, sample_path):
 
 def test_patterns_and_replay(processed):
     patterns = json.loads((processed / "patterns.json").read_text())
-    assert len(patterns["patterns"]) >= 1
+    assert len(patterns["patterns"]) == len(pd.read_csv(processed / "segments.csv"))   # one per stroke
     replay = pd.read_csv(processed / "replay.csv")
     assert np.isfinite(replay.filter(like="q").to_numpy()).all()
     assert np.sqrt(np.mean(replay["pos_err"] ** 2)) < 0.01

@@ -13,6 +13,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mocap.trajectory import COLUMNS
+from playback.replay import REPLAY_COLUMNS
+from segment.strokes import SEGMENT_COLUMNS
+
 jsonschema = pytest.importorskip("jsonschema")
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -73,13 +77,10 @@ def schema(name: str) -> dict:
 
 
 # ----------------------------------------------------------------------------- the outputs
-@pytest.fixture(scope="module")
-def out(sample_path, tmp_path_factory) -> Path:
-    from strokelab.cli import main
-
-    folder = tmp_path_factory.mktemp("outfmt") / "out"
-    assert main(["-q", "process", str(sample_path), "--out", str(folder)]) == 0
-    return folder
+@pytest.fixture
+def out(processed_sample) -> Path:
+    """The outputs of ``strokelab process data/sample`` (run once per test session, in conftest)."""
+    return processed_sample
 
 
 @pytest.mark.parametrize("name", ["fusion", "replay", "process"])
@@ -119,10 +120,6 @@ def test_csv_outputs_have_exactly_the_documented_columns(out, name):
 
 
 def test_documented_columns_are_the_code_constants():
-    from mocap.trajectory import COLUMNS
-    from playback.replay import REPLAY_COLUMNS
-    from segment.strokes import SEGMENT_COLUMNS
-
     assert documented_columns("trajectory.csv") == list(COLUMNS)
     assert documented_columns("segments.csv") == list(SEGMENT_COLUMNS)
     assert documented_columns("replay.csv") == list(REPLAY_COLUMNS)

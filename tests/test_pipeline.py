@@ -29,9 +29,10 @@ def test_imu_only_recording_is_segmented_from_imu_features(tmp_path, shared_data
     assert (out / "report.html").is_file()
 
 
+@pytest.mark.slow
 def test_raw_frames_are_detected_then_fused(tmp_path):
     rec_path = tmp_path / "rec"
-    simulate(rec_path, n_strokes=2, seed=4, frames=True)
+    simulate(rec_path, n_strokes=1, seed=4, frames=True)
     session = json.loads((rec_path / "session.json").read_text())
     del session["files"]["markers"]          # a rig that recorded frames only
     (rec_path / "session.json").write_text(json.dumps(session))
@@ -44,7 +45,7 @@ def test_raw_frames_are_detected_then_fused(tmp_path):
     rec = Recording.load(rec_path)
     errors = trajectory_errors(Trajectory.read_csv(out / "trajectory.csv"), Trajectory.from_frame(rec.truth))
     assert errors["position_mm"] < 2.0 and errors["orientation_deg"] < 0.5
-    assert len(pd.read_csv(out / "segments.csv")) == 2
+    assert len(pd.read_csv(out / "segments.csv")) == 1
     assert sorted(p.name for p in rec_path.rglob("*")) == before      # the recording is untouched
 
 
@@ -61,11 +62,14 @@ def test_bad_recording_exits_2_and_leaves_no_output(tmp_path, sample_path, capsy
     assert not out.exists() and [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
-def test_batch_reports_a_failed_recording_and_goes_on(tmp_path, sample_path):
+@pytest.mark.slow
+def test_batch_reports_a_failed_recording_and_goes_on(tmp_path, three_stroke_recording):
+    """Every stage on the smallest recording that has them all (3 strokes), then a missing one."""
     missing = tmp_path / "no-such-recording"
-    summary = run_batch([sample_path, missing], tmp_path / "batch", workers=2)
+    summary = run_batch([three_stroke_recording, missing], tmp_path / "batch", workers=2)
     assert list(summary["status"]) == ["ok", "bad input"]
-    assert summary.loc[0, "strokes"] == len(Recording.load(sample_path).strokes)
+    assert summary.loc[0, "strokes"] == len(Recording.load(three_stroke_recording).strokes) == 3
     assert "no-such-recording" in summary.loc[1, "message"]
     assert (tmp_path / "batch" / "summary.csv").is_file()
-    assert (tmp_path / "batch" / "sample" / "report.html").is_file()
+    assert _status(tmp_path / "batch" / "three-strokes")["replay"][0] == "done"
+    assert (tmp_path / "batch" / "three-strokes" / "report.html").is_file()

@@ -9,6 +9,7 @@ vectors about a fixed hitting orientation. Velocities and angular velocities are
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from mocap import quaternion as quat
 from patterns.pattern import left_jacobian
@@ -68,8 +69,6 @@ def stroke(z: np.ndarray, t: np.ndarray, noise: np.ndarray | None = None):
 
 def make_strokes(k: int = 20, seed: int = 0, n: int = 80, noise: float = 0.002, spread: float = 1.0) -> StrokeSet:
     """k strokes of n samples; hit offsets uniform in [-spread, spread]^3; shape noise (m) per bump."""
-    from scipy.spatial.transform import Rotation
-
     rng = np.random.default_rng(seed)
     zs = rng.uniform(-spread, spread, (k, 3))
     recs, qs, ts, vs, ws, hits = [], [], [], [], [], []

@@ -138,7 +138,7 @@ def test_save_and_cli(tmp_path, session, results):
     assert main(["fuse", str(folder), "--out", str(out), "--force", "--mode", "inertial"]) == 0
     assert json.loads((out / "fusion.json").read_text())["used_mode"] == "inertial"
     assert main(["fuse", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
-    assert isinstance(results["smoothed"], FusionResult)
+    assert np.allclose(frame[["px", "py", "pz"]].to_numpy(), results["causal"].trajectory.p, atol=1e-6)
 
 
 def test_real_broad_trial_with_thinned_optical(shared_data):

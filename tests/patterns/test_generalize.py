@@ -6,9 +6,12 @@ import pytest
 from sklearn.exceptions import NotFittedError
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
+from mocap.simulate import simulate_session
+from mocap.trajectory import Trajectory
 from patterns.generalize import ExtrapolationWarning, LWRMap, condition_on_hit, extrapolation
 from patterns.patternset import learn
 from patterns.pca import align_strokes
+from segment.resample import resample_strokes
 from tests.helpers.stroke_family import make_strokes
 
 
@@ -104,10 +107,6 @@ def test_simulated_strokes_generalise_from_the_hitting_point_alone():
     """Issue 6's generalisation target on the simulator: a held-out stroke synthesised from its
     hitting position alone is within 15 mm RMS over the stroke and at least 2x better than the mean
     stroke shifted there (the simulated stroke adapts to its ball; its ready pose does not)."""
-    from mocap.simulate import simulate_session
-    from mocap.trajectory import Trajectory
-    from segment.resample import resample_strokes
-
     rec = simulate_session(n_strokes=30, seed=3)
     s = resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
     held = [2, 9, 16, 23]

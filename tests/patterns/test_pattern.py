@@ -1,8 +1,10 @@
 """StrokePattern: C2 quintic spline through knot poses, orientation without flips, retargeting."""
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
+from scipy.interpolate import make_interp_spline
 
 from mocap import quaternion as quat
 from patterns.pattern import StrokePattern
@@ -38,8 +40,6 @@ def test_pattern_is_c2_and_velocities_are_derivatives():
     pat, _ = _pattern()
     assert _jumps(pat, 1) < 1e-6 and _jumps(pat, 2) < 1e-6
     # the measure sees a real kink: a quadratic spline through the same knots is only C1
-    from types import SimpleNamespace
-    from scipy.interpolate import make_interp_spline
     quad = make_interp_spline(pat.knot_times, pat.knot_positions, k=2)
     c1 = SimpleNamespace(knot_times=np.unique(quad.t), duration=pat.duration, derivative=lambda t, o: quad(t, o))
     assert _jumps(c1, 2) > 1e-2 and _jumps(c1, 1) < 1e-6

@@ -7,7 +7,10 @@ import pytest
 
 from mocap import quaternion as quat
 from mocap.errors import InputError
+from mocap.simulate import simulate_session
+from mocap.trajectory import Trajectory
 from patterns.patternset import PatternSet, learn
+from segment.resample import resample_strokes
 from tests.helpers.stroke_family import make_strokes
 
 SCHEMA = Path(__file__).resolve().parents[2] / "docs" / "schemas" / "patterns.schema.json"
@@ -85,10 +88,6 @@ def test_bad_learning_input_is_refused():
 
 
 def test_simulated_session_held_out_strokes_from_their_patterns():
-    from mocap.simulate import simulate_session
-    from mocap.trajectory import Trajectory
-    from segment.resample import resample_strokes
-
     rec = simulate_session(n_strokes=14, seed=5)
     s = resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
     for j in (0, 7):

@@ -93,7 +93,7 @@ def test_short_rally_replans_without_discontinuities(patterns):
         assert np.abs(acc).max() < 200.0 and jerk < 2e4        # no jumps at the re-plan instants
     assert t["hit"].sum() >= 1
     s = result.summary()
-    assert 0.0 <= s["returned_rate"] <= 1.0 and s["real_time_factor"] > 0
+    assert s["balls"] == 2 and s["returned_rate"] == t["returned"].mean() and s["real_time_factor"] > 0
 
 
 def test_rally_command_writes_csv_summary_and_figure(tmp_path, capsys):

@@ -8,7 +8,6 @@ from scipy.spatial.transform import Rotation
 
 from mocap import quaternion as quat
 from mocap.errors import InputError
-from mocap.simulate import simulate_session
 from mocap.trajectory import Trajectory
 from segment.resample import resample_strokes
 from segment.segmentation import segment_trajectory
@@ -55,13 +54,12 @@ def test_euler_angles_are_unwrapped_and_match_the_quaternions():
     assert (dots > 0).all()                                 # sign-continuous along each stroke
 
 
-def test_simulated_strokes_round_trip_through_npz(tmp_path):
-    rec = simulate_session(n_strokes=3, seed=5)
-    traj = Trajectory.from_frame(rec.truth)
+def test_simulated_strokes_round_trip_through_npz(tmp_path, six_strokes):
+    traj = Trajectory.from_frame(six_strokes.truth)
     found = segment_trajectory(traj)
     seg, s = found.segments, found.strokes
     np.testing.assert_array_equal(resample_strokes(traj, seg).records, s.records)
-    assert s.records.shape == (3, 100, 6)
+    assert s.records.shape == (6, 100, 6)
     # the resampled peak speed is close to the segment's peak speed
     np.testing.assert_allclose(np.linalg.norm(s.velocities, axis=2).max(axis=1), seg.peak_speed, rtol=0.05)
     back = StrokeSet.load(s.save(tmp_path / "strokes.npz"))

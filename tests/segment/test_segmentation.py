@@ -9,13 +9,14 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from matplotlib.patches import Polygon, Rectangle
 
 from mocap.errors import InputError
 from mocap.recording import Recording
-from mocap.simulate import simulate_session
 from mocap.trajectory import Trajectory
 from segment.detector import DegenerateFitWarning
-from segment.features import speed_features
+from segment.features import lagged_features, speed_features
+from segment.plots import plot_class_marginals, plot_speed_segments
 from segment.segmentation import (MIN_BLIP, apply_hysteresis, inside_segments, runs, score_segments,
                                   segment_features, segment_imu, segment_recording, segment_trajectory,
                                   segments_from_mask)
@@ -30,9 +31,10 @@ def _labels(*pieces):
     return np.concatenate([np.full(int(round(d / DT)), v) for v, d in pieces])
 
 
-@pytest.fixture(scope="module")
-def session():
-    return simulate_session(n_strokes=6, seed=3)
+@pytest.fixture
+def session(six_strokes):
+    """The simulated 6-stroke session of conftest (built once per test session)."""
+    return six_strokes
 
 
 def test_runs_and_breaks():
@@ -212,17 +214,12 @@ def test_slow_sway_drift_is_no_stroke():
     t = np.arange(0, 12, 0.0025)
     bump = lambda t0, width, height: height * np.clip(np.sin(np.pi * (t - t0) / width), 0, None) * ((t > t0) & (t < t0 + width))
     speed = np.abs(0.005 + 0.002 * rng.standard_normal(len(t))) + bump(2, 1.2, 4.0) + bump(6, 0.4, 0.04) + bump(8, 1.5, 3.0)
-    from segment.features import lagged_features
     seg = segment_features(t, lagged_features(speed)).segments
     assert len(seg) == 2 and seg.attrs["dropped_weak"] == 1
     np.testing.assert_allclose(seg.hit_time, [2.6, 8.75], atol=0.01)
 
 
 def test_figures_show_the_classes_and_the_segments(session):
-    from matplotlib.patches import Polygon, Rectangle
-
-    from segment.plots import plot_class_marginals, plot_speed_segments
-
     traj = Trajectory.from_frame(session.truth)
     found = segment_trajectory(traj, n=None)
     seg, det = found.segments, found.detector
