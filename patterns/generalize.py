@@ -6,8 +6,9 @@ m/s, world frame):
 
 * ``"lwr"`` — locally weighted regression, as in the input–output maps of Matsushima, Hashimoto,
   Takeuchi and Miyazaki, "A Learning Approach to Robotic Table Tennis" (IEEE Trans. Robotics, 2005):
-  a local linear model fitted at each query by weighted least squares with Gaussian weights ``exp(-|x - x_i|² / 2h²)`` on standardised
-  inputs; the bandwidth ``h`` is chosen by leave-one-out cross-validation.
+  a local linear model fitted at each query by weighted least squares with Gaussian weights
+  ``exp(-|x - x_i|² / 2h²)`` on standardised inputs; the bandwidth ``h`` is chosen by leave-one-out
+  cross-validation.
 * ``"condition"`` — Gaussian conditioning (as ProMPs condition on a via-point): the scores'
   distribution ``N(0, diag(explained variance))`` conditioned on the hitting position, which is
   linear in the scores, ``p_hit = μ_h + C_h s``, and on any other known pose (the initial and
@@ -140,8 +141,8 @@ def condition_on_hit(prior_mean: np.ndarray, prior_cov: np.ndarray, hit_mean: np
         Posterior mean and covariance.
     """
     h = np.asarray(hit_modes, dtype=float)
-    s = h @ prior_cov @ h.T + np.diag(np.broadcast_to(np.asarray(noise, dtype=float) ** 2, (h.shape[0],)))
-    gain = np.linalg.solve(s, h @ prior_cov).T                  # (m, c)
+    innovation_cov = h @ prior_cov @ h.T + np.diag(np.broadcast_to(np.asarray(noise, dtype=float) ** 2, (h.shape[0],)))
+    gain = np.linalg.solve(innovation_cov, h @ prior_cov).T     # (m, c)
     innovation = np.asarray(target, dtype=float) - (hit_mean + h @ prior_mean)
     return prior_mean + gain @ innovation, prior_cov - gain @ h @ prior_cov
 
@@ -189,8 +190,9 @@ class ScorePredictor:
             self.residual_cov_ = res.T @ res / max(len(res) - 1, 1)
         elif self.method == "ridge":
             alphas = np.logspace(-6, 2, 17)
-            self._sx = (self.X_.mean(axis=0), np.where(self.X_.std(axis=0) > 0, self.X_.std(axis=0), 1.0))
-            z = (self.X_ - self._sx[0]) / self._sx[1]
+            self._x_mean = self.X_.mean(axis=0)
+            self._x_std = np.where(self.X_.std(axis=0) > 0, self.X_.std(axis=0), 1.0)
+            z = (self.X_ - self._x_mean) / self._x_std
             self.score_map_ = RidgeCV(alphas=alphas).fit(z, self.scores_)
             self.duration_map_ = RidgeCV(alphas=alphas).fit(z, self.durations_)
         return self
@@ -213,7 +215,7 @@ class ScorePredictor:
         if x.shape[1] != self.X_.shape[1]:
             raise ValueError(f"input must have {self.X_.shape[1]} values, got {x.shape[1]}")
         if self.method == "ridge":
-            z = (x - self._sx[0]) / self._sx[1]
+            z = (x - self._x_mean) / self._x_std
             return self.score_map_.predict(z)[0], self.duration_map_.predict(z)[0]
         if self.method == "condition":
             s, cov, d = np.zeros(self.scores_.shape[1]), self.prior_cov_, self.durations_.mean(axis=0)

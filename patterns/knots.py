@@ -79,21 +79,21 @@ def segment_errors(times: np.ndarray, y: np.ndarray, cand: np.ndarray, dy: np.nd
     ``cand[j]`` (i < j) when they are consecutive knots; ``inf`` below the diagonal and for intervals
     that would step over ``barrier`` (a knot that must be kept).
     """
-    c = len(cand)
-    e = np.full((c, c), np.inf)
-    for i in range(c - 1):  # C(C-1)/2 small vectorised pieces; not a hot path (one learn)
+    n_cand = len(cand)
+    errors = np.full((n_cand, n_cand), np.inf)
+    for i in range(n_cand - 1):  # C(C-1)/2 small vectorised pieces; not a hot path (one learn)
         a = cand[i]
-        for j in range(i + 1, c):
+        for j in range(i + 1, n_cand):
             b = cand[j]
             if barrier is not None and a < barrier < b:
                 break
             pts = np.arange(a + 1, b)
             if len(pts) == 0:
-                e[i, j] = 0.0
+                errors[i, j] = 0.0
                 continue
             r = y[pts] - hermite5(times[[a, b]], y[[a, b]], dy[[a, b]], ddy[[a, b]], times[pts])
-            e[i, j] = float(np.sum(r * r))
-    return e
+            errors[i, j] = float(np.sum(r * r))
+    return errors
 
 
 def select_knots(times: np.ndarray, y: np.ndarray, n_knots: int, fixed=(), candidates=None) -> np.ndarray:
@@ -133,13 +133,13 @@ def select_knots(times: np.ndarray, y: np.ndarray, n_knots: int, fixed=(), candi
         raise ValueError(f"only {len(cand)} candidate knots for {n_knots} knots")
     dy, ddy = curve_derivatives(times, y)
     barrier = fixed[0] if fixed else None
-    e = segment_errors(times, y, cand, dy, ddy, barrier)
+    errors = segment_errors(times, y, cand, dy, ddy, barrier)
     c = len(cand)
     best = np.full(c, np.inf)
     best[0] = 0.0
     back = np.zeros((n_knots, c), dtype=int)
     for m in range(1, n_knots):               # best[j]: least error of a path 0 → cand[j] with m+1 nodes
-        total = best[:, None] + e
+        total = best[:, None] + errors
         back[m] = np.argmin(total, axis=0)
         best = total[back[m], np.arange(c)]
     if not np.isfinite(best[-1]):

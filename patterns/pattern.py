@@ -16,7 +16,8 @@ and angular). Position and rotation vector are one 6-D piecewise *quintic Hermit
 ``BPoly.from_derivatives``; each piece is the fifth-order polynomial that meets the position,
 velocity and acceleration at both of its ends, as the paddle path of Matsushima, Hashimoto,
 Takeuchi and Miyazaki, "A Learning Approach to Robotic Table Tennis", IEEE Trans. Robotics, 2005),
-so the pattern is C2 in time and is clamped at both ends by the initial and final paddle poses with their velocities and accelerations.
+so the pattern is C2 in time and is clamped at both ends by the initial and final paddle poses with
+their velocities and accelerations.
 """
 from __future__ import annotations
 

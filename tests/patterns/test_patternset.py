@@ -43,7 +43,8 @@ def test_patterns_json_validates_and_round_trips(learned, tmp_path):
     again = PatternSet.load(path)
     t = np.linspace(0, ps.patterns[2].duration, 50)
     np.testing.assert_allclose(again.patterns[2].evaluate(t).p, ps.patterns[2].evaluate(t).p, atol=1e-12)
-    np.testing.assert_allclose(again.pca.inverse_transform(again.pca.scores_), ps.pca.inverse_transform(ps.pca.scores_), atol=1e-12)
+    np.testing.assert_allclose(again.pca.inverse_transform(again.pca.scores_),
+                               ps.pca.inverse_transform(ps.pca.scores_), atol=1e-12)
     hit = ps.hit_positions.mean(axis=0)
     np.testing.assert_allclose(again.synthesize(hit).sample(200).p, ps.synthesize(hit).sample(200).p, atol=1e-9)
     # a broken document fails the schema
