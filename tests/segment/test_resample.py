@@ -79,3 +79,13 @@ def test_bad_segments_are_input_errors():
         resample_strokes(traj, SEGMENTS, n=1)
     empty = resample_strokes(traj, SEGMENTS.iloc[:0])
     assert empty.records.shape == (0, 100, 6)
+
+
+def test_subset_takes_the_strokes_asked_for(six_strokes):
+    s = segment_trajectory(Trajectory.from_frame(six_strokes.truth)).strokes
+    part = s.subset([4, 1])
+    np.testing.assert_array_equal(part.segment_ids, s.segment_ids[[4, 1]])
+    np.testing.assert_array_equal(part.records, s.records[[4, 1]])
+    np.testing.assert_array_equal(s.subset(slice(2, 4)).hit_times, s.hit_times[2:4])
+    part.records[0] = 0.0
+    assert (s.records[4] != 0.0).any()                              # a copy, not a view
