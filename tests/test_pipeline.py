@@ -69,6 +69,7 @@ def test_batch_reports_a_failed_recording_and_goes_on(tmp_path, three_stroke_rec
     summary = run_batch([three_stroke_recording, missing], tmp_path / "batch", workers=2)
     assert list(summary["status"]) == ["ok", "bad input"]
     assert summary.loc[0, "strokes"] == len(Recording.load(three_stroke_recording).strokes) == 3
+    assert summary.loc[0, "patterns"] == 3                     # learn ran in the worker too
     assert "no-such-recording" in summary.loc[1, "message"]
     assert (tmp_path / "batch" / "summary.csv").is_file()
     assert _status(tmp_path / "batch" / "three-strokes")["replay"][0] == "done"
