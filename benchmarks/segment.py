@@ -35,13 +35,14 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 from mocap.io import Recording  # noqa: E402
 from mocap.sim import simulate_session  # noqa: E402
 from mocap.base import Trajectory  # noqa: E402
 from segment.baselines import ShoeDetector, ThresholdDetector  # noqa: E402
 from segment.detector import StoppingDetector  # noqa: E402
-from segment.features import speed_features  # noqa: E402
+from segment.features import speed_features, trajectory_from_poses  # noqa: E402
 from segment.segmentation import (apply_hysteresis, inside_segments, score_segments, segment_features,  # noqa: E402
                                   segment_recording, segments_from_mask, MIN_REST, MIN_STROKE)
 
@@ -125,7 +126,8 @@ def simulated(n_strokes: int, seeds, figures: Path | None = None) -> list:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
                     X = speed_features(traj, angular=True)
-                    seg, det, _ = segment_features(traj.t, X)
+                    found = segment_features(traj.t, X)
+                    seg, det = found.segments, found.detector
                 ours = score_segments(seg, rec.strokes)
                 thr = score_segments(baseline_segments(traj.t, ThresholdDetector().predict(X), X[:, 0]),
                                      rec.strokes)
@@ -168,11 +170,10 @@ def real_data() -> None:
         t = rec.imu["t"].to_numpy(dtype=float)
         truth = inside_segments(t, rec.strokes)
         for source in ("poses", "imu"):
-            seg, _, _ = segment_recording(rec, source)
+            seg = segment_recording(rec, source).segments
             agree = float((inside_segments(t, seg) == truth).mean())
             print(f"  {folder.name:<28} source {source:<6} {len(seg):>3} segments for {len(rec.strokes)} phases; "
                   f"per-sample agreement {100 * agree:6.2f} % (target ≥ 97 %) {'ok' if agree >= 0.97 else 'BELOW'}")
-        from segment.features import trajectory_from_poses
         poses = trajectory_from_poses(rec.poses)
         thr = baseline_segments(poses.t, ThresholdDetector().predict(poses.speed), poses.speed)
         shoe_lab = ShoeDetector().predict(rec.imu, rec.rig.gravity)
@@ -184,7 +185,7 @@ def real_data() -> None:
             from mocap.fusion import fuse
             traj = fuse(rec).trajectory
             X = speed_features(traj, angular=True)
-            seg, _, _ = segment_features(traj.t, X)
+            seg = segment_features(traj.t, X).segments
             agree = float((inside_segments(t, seg) == truth).mean())
             print(f"  {folder.name:<28} source fused  {len(seg):>3} segments; agreement {100 * agree:6.2f} %")
         except ImportError:
@@ -192,8 +193,10 @@ def real_data() -> None:
         except Exception as exc:  # noqa: BLE001
             print(f"  {folder.name:<28} source fused: fuse failed ({type(exc).__name__}: {exc})")
     for folder in sorted(DATA.glob("applewatch-*")):
+        if not (folder / "session.json").is_file():       # applewatch-sessions/ holds many recordings
+            continue
         rec = Recording.load(folder)
-        seg, _, _ = segment_recording(rec, "imu")
+        seg = segment_recording(rec, "imu").segments
         period = float(rec.session["play"]["ball_robot_period_s"])
         hits = seg["hit_time"].to_numpy(dtype=float)
         iv = np.diff(hits)
@@ -231,8 +234,6 @@ def signal_period(t: np.ndarray, signal: np.ndarray, lo: float = 0.6, hi: float 
 
 
 def speed(n_target: int = 2_000_000) -> None:
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(limits=1):
         _speed(n_target)
 
@@ -254,7 +255,7 @@ def _speed(n_target: int) -> None:
     for _ in range(5):
         c0, w0 = time.process_time(), time.perf_counter()
         X = speed_features(traj, angular=True)
-        seg, _, _ = segment_features(traj.t, X, detector=det)
+        seg = segment_features(traj.t, X, detector=det).segments
         best_cpu = min(best_cpu, time.process_time() - c0)
         best_wall = min(best_wall, time.perf_counter() - w0)
     c0 = time.process_time()

@@ -17,6 +17,7 @@ from mocap.base import write_text
 from mocap.base import InputError
 from mocap.base import TRAJECTORY_COLUMNS as COLUMNS, Trajectory
 
+from .generalize import check_hit
 from .pattern import StrokePattern
 from .patternset import FRAME, UNITS, PatternSet
 
@@ -62,7 +63,6 @@ def select_pattern(patternset: PatternSet, pattern: int | None = None, hit=None,
         return pat
     if hit is None and at is None:
         return base
-    from .generalize import check_hit
     if hit is not None:
         check_hit(patternset.hit_positions, hit)
     hit_time = base.hit_time if at is None else float(at)

@@ -9,5 +9,5 @@ from segment.segmentation import segment_recording
 def default_patterns() -> PatternSet:
     """Stroke patterns learned from the committed sample recording (``data/sample``: 8 simulated
     backhand strokes, truth stream; load → segment → learn) — used when no patterns.json is given."""
-    _, strokes, _ = segment_recording(load_recording(DATA_DIR / "sample"), "truth")
+    strokes = segment_recording(load_recording(DATA_DIR / "sample"), "truth").strokes
     return learn(strokes)

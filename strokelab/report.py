@@ -419,13 +419,13 @@ def _marginals_figure(page: _Page, rec, trajectory, detector) -> None:
         from segment.features import speed_features
         if detector is None:
             from segment.segmentation import segment_trajectory
-            _, detector = segment_trajectory(trajectory)
+            detector = segment_trajectory(trajectory, n=None).detector
         X, names = speed_features(trajectory, angular=True), None
         what = "[|v_t|, |v_t-1|, |v_t|-|v_t-1|] and the angular speed |ω_t|"
     else:
         from segment.features import IMU_FEATURES, imu_features
         from segment.segmentation import segment_imu
-        _, detector = segment_imu(rec.imu, rec.rig.gravity)
+        detector = segment_imu(rec.imu, rec.rig.gravity).detector
         X, names = imu_features(rec.imu, rec.rig.gravity), IMU_FEATURES
         what = "of the IMU: [|ω_t|, |ω_t-1|, |ω_t|-|ω_t-1|] (gyro norm) and |f_t|-|g| (specific force minus gravity)"
     page.section("Stopping detector", "Univariate marginals of the two Gaussian classes (paper Fig. 7).")

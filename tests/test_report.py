@@ -181,11 +181,11 @@ def _frame_index(rec: Recording, folder: Path) -> None:
 def test_more_strokes_than_shown_says_how_many(tmp_path):
     from patterns.plots import plot_strokes_vs_patterns, spread_indices
     from patterns.patternset import learn
-    from segment.segmentation import extract_strokes
+    from segment.segmentation import segment_trajectory
     from mocap.base import Trajectory
 
     rec = simulate_session(n_strokes=7, seed=1)
-    _, strokes, _ = extract_strokes(Trajectory.from_frame(rec.truth))
+    strokes = segment_trajectory(Trajectory.from_frame(rec.truth)).strokes
     ps = learn(strokes)
     idx = spread_indices(len(strokes), 4)
     assert idx == [0, 2, 4, 6]

@@ -1,16 +1,18 @@
 """Generalisation to unseen hitting points: LWR, Gaussian conditioning, ridge; far-out warnings."""
-import sys
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
+from sklearn.exceptions import NotFittedError
+from sklearn.utils.estimator_checks import parametrize_with_checks
 
+from mocap.sim import simulate_session
+from mocap.base import Trajectory
 from patterns.generalize import ExtrapolationWarning, LWRMap, condition_on_hit, extrapolation
 from patterns.patternset import learn
 from patterns.pca import align_strokes
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes, subset  # noqa: E402
+from segment.resample import resample_strokes
+from tests.helpers.stroke_family import make_strokes
 
 
 def test_lwr_is_exact_on_linear_maps_and_beats_a_global_line_on_curved_ones():
@@ -31,6 +33,26 @@ def test_lwr_is_exact_on_linear_maps_and_beats_a_global_line_on_curved_ones():
     assert lwr.bandwidth_ in lwr.bandwidths
 
 
+@parametrize_with_checks([LWRMap(bandwidths=(0.5, 2.0))])    # two bandwidths: the search, 4x faster
+def test_lwr_map_passes_scikit_learn_check_estimator(estimator, check):
+    check(estimator)
+
+
+def test_lwr_map_validates_its_input():
+    X = np.random.default_rng(3).normal(size=(20, 3))
+    with pytest.raises(NotFittedError):
+        LWRMap().predict(X)
+    m = LWRMap().fit(X, X[:, 0])
+    assert m.n_features_in_ == 3 and m.predict(X[:4]).shape == (4,)
+    assert m.get_params() == LWRMap().get_params()              # fit changed no hyper-parameter
+    bad = X.copy()
+    bad[5, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        LWRMap().fit(bad, X[:, 0])
+    with pytest.raises(ValueError, match="features"):
+        m.predict(X[:, :2])
+
+
 def test_gaussian_conditioning_meets_the_observation_and_shrinks_the_covariance():
     rng = np.random.default_rng(1)
     cov = np.diag([4.0, 1.0, 0.25, 0.1])
@@ -49,10 +71,10 @@ def family():
 
 def test_synthesised_strokes_beat_the_shifted_mean_stroke(family):
     held = [3, 11, 19, 27]
-    ps = learn(subset(family, [i for i in range(len(family)) if i not in held]), n_knots=10)
+    ps = learn(family.subset([i for i in range(len(family)) if i not in held]), n_knots=10)
     errs = {m: [] for m in ("lwr+condition", "lwr", "ridge", "mean")}
     for j in held:
-        a = align_strokes(subset(family, [j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
+        a = align_strokes(family.subset([j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
         truth = a.features[0, :, :3]
         hit = truth[ps.hit_index]
         for m in errs:
@@ -69,7 +91,7 @@ def test_synthesised_strokes_beat_the_shifted_mean_stroke(family):
 
 
 def test_far_out_hitting_point_warns_and_says_how_far(family):
-    ps = learn(subset(family, range(12)), n_knots=8)
+    ps = learn(family.subset(range(12)), n_knots=8)
     centre = ps.hit_positions.mean(axis=0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -85,17 +107,13 @@ def test_simulated_strokes_generalise_from_the_hitting_point_alone():
     """Issue 6's generalisation target on the simulator: a held-out stroke synthesised from its
     hitting position alone is within 15 mm RMS over the stroke and at least 2x better than the mean
     stroke shifted there (the simulated stroke adapts to its ball; its ready pose does not)."""
-    from mocap.sim import simulate_session
-    from mocap.base import Trajectory
-    from segment.resample import resample_strokes
-
     rec = simulate_session(n_strokes=30, seed=3)
     s = resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
     held = [2, 9, 16, 23]
-    ps = learn(subset(s, [i for i in range(len(s)) if i not in held]), n_knots=10)
+    ps = learn(s.subset([i for i in range(len(s)) if i not in held]), n_knots=10)
     errs = {"lwr+condition": [], "mean": []}
     for j in held:
-        a = align_strokes(subset(s, [j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
+        a = align_strokes(s.subset([j]), n_points=ps.n_points, q_ref=ps.q_ref, hit_index=ps.hit_index)
         truth, h = a.features[0, :, :3], ps.hit_index
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ExtrapolationWarning)

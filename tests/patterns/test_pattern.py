@@ -1,15 +1,14 @@
 """StrokePattern: C2 quintic spline through knot poses, orientation without flips, retargeting."""
-import sys
-from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
+from scipy.interpolate import make_interp_spline
 
 from mocap.base import rotations as quat
 from patterns.pattern import StrokePattern
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes  # noqa: E402
+from tests.helpers.stroke_family import make_strokes
 
 
 def _pattern(seed=0, n_knots=9):
@@ -41,8 +40,6 @@ def test_pattern_is_c2_and_velocities_are_derivatives():
     pat, _ = _pattern()
     assert _jumps(pat, 1) < 1e-6 and _jumps(pat, 2) < 1e-6
     # the measure sees a real kink: a quadratic spline through the same knots is only C1
-    from types import SimpleNamespace
-    from scipy.interpolate import make_interp_spline
     quad = make_interp_spline(pat.knot_times, pat.knot_positions, k=2)
     c1 = SimpleNamespace(knot_times=np.unique(quad.t), duration=pat.duration, derivative=lambda t, o: quad(t, o))
     assert _jumps(c1, 2) > 1e-2 and _jumps(c1, 1) < 1e-6

@@ -1,6 +1,5 @@
 """PatternSet: learn, patterns.json (schema, round trip, bad files), bad input."""
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -8,9 +7,11 @@ import pytest
 
 from mocap.base import rotations as quat
 from mocap.base import InputError
+from mocap.sim import simulate_session
+from mocap.base import Trajectory
 from patterns.patternset import PatternSet, learn
-sys.path.insert(0, str(Path(__file__).parent))  # the stroke family beside this file
-from test_patterns_family import make_strokes, subset  # noqa: E402
+from segment.resample import resample_strokes
+from tests.helpers.stroke_family import make_strokes
 
 SCHEMA = Path(__file__).resolve().parents[2] / "docs" / "schemas" / "patterns.schema.json"
 
@@ -42,7 +43,8 @@ def test_patterns_json_validates_and_round_trips(learned, tmp_path):
     again = PatternSet.load(path)
     t = np.linspace(0, ps.patterns[2].duration, 50)
     np.testing.assert_allclose(again.patterns[2].evaluate(t).p, ps.patterns[2].evaluate(t).p, atol=1e-12)
-    np.testing.assert_allclose(again.pca.reconstruct(again.pca.scores_), ps.pca.reconstruct(ps.pca.scores_), atol=1e-12)
+    np.testing.assert_allclose(again.pca.inverse_transform(again.pca.scores_),
+                               ps.pca.inverse_transform(ps.pca.scores_), atol=1e-12)
     hit = ps.hit_positions.mean(axis=0)
     np.testing.assert_allclose(again.synthesize(hit).sample(200).p, ps.synthesize(hit).sample(200).p, atol=1e-9)
     # a broken document fails the schema
@@ -76,10 +78,10 @@ def test_bad_learning_input_is_refused():
     with pytest.raises(InputError, match="modes"):
         learn(s, n_components=6)
     with pytest.raises(InputError, match="at least 3 strokes"):
-        learn(subset(s, [0, 1]))
+        learn(s.subset([0, 1]))
     with pytest.raises(InputError, match="knots"):
         learn(s, n_knots=2)
-    bad = subset(s, range(6))
+    bad = s.subset(range(6))
     bad.velocities[4, 3, 0] = np.inf
     with pytest.raises(InputError, match="NaN or inf in stroke 4") as exc:
         learn(bad)
@@ -87,14 +89,10 @@ def test_bad_learning_input_is_refused():
 
 
 def test_simulated_session_held_out_strokes_from_their_patterns():
-    from mocap.sim import simulate_session
-    from mocap.base import Trajectory
-    from segment.resample import resample_strokes
-
     rec = simulate_session(n_strokes=14, seed=5)
     s = resample_strokes(Trajectory.from_frame(rec.truth), rec.strokes, n=100)
     for j in (0, 7):
-        ps = learn(subset(s, [i for i in range(len(s)) if i != j]), n_knots=10)
+        ps = learn(s.subset([i for i in range(len(s)) if i != j]), n_knots=10)
         pat = ps.fit_stroke(s, j)
         tr = pat.evaluate(s.times[j] - s.times[j, 0])
         pos = np.sqrt(np.mean(np.sum((tr.p - s.records[j, :, :3]) ** 2, axis=1)))

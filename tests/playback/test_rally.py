@@ -100,7 +100,7 @@ def test_short_rally_replans_without_discontinuities(patterns):
     s = result.summary()
     returned = t["returned"] == 1                              # returned = landed on their court
     assert on_court(t.loc[returned, ["land_x", "land_y"]].to_numpy()).all()
-    assert s["returned_rate"] == returned.mean() and s["real_time_factor"] > 0
+    assert s["balls"] == 2 and s["returned_rate"] == returned.mean() and s["real_time_factor"] > 0
 
 
 def test_rally_command_writes_csv_summary_and_figure(tmp_path, capsys):

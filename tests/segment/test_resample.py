@@ -8,7 +8,6 @@ from scipy.spatial.transform import Rotation
 
 from mocap.base import rotations as quat
 from mocap.base import InputError
-from mocap.sim import simulate_session
 from mocap.base import Trajectory
 from segment.resample import resample_strokes
 from segment.segmentation import segment_trajectory
@@ -55,12 +54,12 @@ def test_euler_angles_are_unwrapped_and_match_the_quaternions():
     assert (dots > 0).all()                                 # sign-continuous along each stroke
 
 
-def test_simulated_strokes_round_trip_through_npz(tmp_path):
-    rec = simulate_session(n_strokes=3, seed=5)
-    traj = Trajectory.from_frame(rec.truth)
-    seg, _ = segment_trajectory(traj)
-    s = resample_strokes(traj, seg)
-    assert s.records.shape == (3, 100, 6)
+def test_simulated_strokes_round_trip_through_npz(tmp_path, six_strokes):
+    traj = Trajectory.from_frame(six_strokes.truth)
+    found = segment_trajectory(traj)
+    seg, s = found.segments, found.strokes
+    np.testing.assert_array_equal(resample_strokes(traj, seg).records, s.records)
+    assert s.records.shape == (6, 100, 6)
     # the resampled peak speed is close to the segment's peak speed
     np.testing.assert_allclose(np.linalg.norm(s.velocities, axis=2).max(axis=1), seg.peak_speed, rtol=0.05)
     back = StrokeSet.load(s.save(tmp_path / "strokes.npz"))
@@ -80,3 +79,13 @@ def test_bad_segments_are_input_errors():
         resample_strokes(traj, SEGMENTS, n=1)
     empty = resample_strokes(traj, SEGMENTS.iloc[:0])
     assert empty.records.shape == (0, 100, 6)
+
+
+def test_subset_takes_the_strokes_asked_for(six_strokes):
+    s = segment_trajectory(Trajectory.from_frame(six_strokes.truth)).strokes
+    part = s.subset([4, 1])
+    np.testing.assert_array_equal(part.segment_ids, s.segment_ids[[4, 1]])
+    np.testing.assert_array_equal(part.records, s.records[[4, 1]])
+    np.testing.assert_array_equal(s.subset(slice(2, 4)).hit_times, s.hit_times[2:4])
+    part.records[0] = 0.0
+    assert (s.records[4] != 0.0).any()                              # a copy, not a view
