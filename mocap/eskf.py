@@ -350,8 +350,8 @@ class ErrorStateKF:
         gravity : ndarray (3,)
             World gravity (m/s²).
         init : InitialState
-        progress : callable(float), optional
-            Called with the fraction done.
+        progress : callable, optional
+            ``progress(done, total)`` over the optical epochs.
         blobs : ndarray (F, C, B, 2), optional
             Raw blobs of every optical frame (``mocap.optical.blob_table``); frames without any
             labelled observation are then labelled here by the prediction, so the filter keeps
@@ -654,9 +654,9 @@ class ErrorStateKF:
             gains[j] = _solve_spd(Pminus, FP).T
             store(k)
             if progress is not None and j % report == 0:
-                progress(j / max(C, 1))
+                progress(j, max(C, 1))
         if progress is not None:
-            progress(1.0)
+            progress(max(C, 1), max(C, 1))
         self.timing_ = {"preintegration_s": t_pre, "filter_loop_s": time.process_time() - clock - t_pre}
         innov = {}
         if kind is not None and obs is not None:

@@ -356,8 +356,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     mode : {"fused", "optical", "inertial"}
     causal : bool
         Fused mode: the forward filter only (no RTS smoothing).
-    progress : callable(float), optional
-        Called with the fraction done, in [0, 1].
+    progress : callable, optional
+        ``progress(done, total)``, in percent (``total = 100``).
     observations : OpticalObservations, optional
         Precomputed ``mocap.optical.optical_observations(rec)``.
     coupling : {"auto", "tight", "loose"}
@@ -393,7 +393,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal)}
     has_imu = rec.imu is not None and len(rec.imu) > 0
     has_optical = rec.optical_kind is not None or observations is not None
-    say = progress or (lambda f: None)
+    say = (lambda f: progress(round(100 * f), 100)) if progress is not None else (lambda f: None)
     obs = observations
     if has_optical and obs is None:
         from .optical import optical_observations
@@ -485,7 +485,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         if len(t_blobs) != len(obs.t) or not np.allclose(t_blobs, obs.t, atol=1e-6):
             blobs = None
     fwd, st, traj, tsm, tout = _run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
-                                         lambda f: say(0.2 + 0.6 * f))
+                                         lambda done, total: say(0.2 + 0.6 * done / total))
     stages.update(ekf.timing_)
     stages["smoother_s"] = tsm
     stages["imu_rate_output_s"] = tout

@@ -538,7 +538,7 @@ def optical_observations(rec, tracker: OpticalTracker | None = None, progress=No
     tracker : OpticalTracker, optional
         Settings for markers.csv input.
     progress : callable, optional
-        Called with a fraction in [0, 1].
+        ``progress(done, total)``; called once, at the end.
 
     Returns
     -------
@@ -583,7 +583,7 @@ def optical_observations(rec, tracker: OpticalTracker | None = None, progress=No
         obs.info["mean_cameras_per_frame"] = float(seen.sum(1).mean()) if len(t) else 0.0
         obs.info["max_camera_time_offset_s"] = float(np.max(np.abs(t_rows - t[frame]))) if len(t_rows) else 0.0
     if progress is not None:
-        progress(1.0)
+        progress(1, 1)
     return obs
 
 

@@ -240,8 +240,7 @@ def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: in
     frames : bool
         Also render IR frames into ``out/frames/`` (:func:`render_frames`).
     progress : callable, optional
-        ``progress(done, total)`` over the frames rendered (only with ``frames=True``; the
-        simulation itself takes about a second per 10 minutes of session).
+        ``progress(done, total)``: the simulation steps, then (``frames=True``) the frames rendered.
     **kwargs
         Further :func:`simulate_session` parameters (style, level, occlusion, ...).
 
@@ -257,7 +256,7 @@ def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: in
         rig = load_rig(rig)
     if frames and rig is not None and not (rig.cameras and len(rig.paddle.markers)):
         raise InputError("the rig needs cameras and paddle markers to render frames", field="cameras")
-    rec = simulate_session(rig, n_strokes=n_strokes, seed=seed, **kwargs)
+    rec = simulate_session(rig, n_strokes=n_strokes, seed=seed, progress=progress, **kwargs)
     extra = None
     if frames:
         extra = lambda tmp: render_frames(rec, tmp, seed=seed, progress=progress)

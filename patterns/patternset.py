@@ -314,10 +314,11 @@ def learn(strokes: StrokeSet, n_knots: int = 10, n_components: int | float = 0.9
         Douglas–Peucker tolerance (m, scaled metric).
     candidates : {"compacted", "all"}
         Candidate knot points: those the compaction keeps, or every grid point.
-    progress : callable(str), optional
-        Called with a short message after each step.
+    progress : callable, optional
+        ``progress(done, total)`` over the 5 steps (each named in the code by its message).
     """
-    say = progress or (lambda msg: None)
+    steps = iter(range(1, 6))
+    say = (lambda msg: progress(next(steps), 5)) if progress is not None else (lambda msg: None)
     check_strokes(strokes, min_strokes=3)
     n = strokes.n_points
     if not (isinstance(n_knots, (int, np.integer)) and 3 <= n_knots <= n):

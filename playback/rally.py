@@ -695,7 +695,7 @@ class Rally:
         for i in range(balls):
             results.append(self.play_ball(serves.subset(slice(i, i + 1)), i, seed=rng))
             if progress is not None:
-                progress((i + 1) / balls, f"ball {i + 1}/{balls}")
+                progress(i + 1, balls)
         wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
         return RallyResult(pd.DataFrame([r.row for r in results], columns=RALLY_COLUMNS), results, wall,
                            self.config, self.pitcher.describe(), self.paddle_model, cpu)
@@ -807,7 +807,8 @@ def rally(balls: int = 100, seed: int = 0, target=None, patterns=None, config: R
     patterns : PatternSet or list of StrokePattern, optional
         Default :func:`default_patterns`.
     config : RallyConfig, optional
-    progress : callable(fraction, message), optional
+    progress : callable, optional
+        ``progress(done, total)`` in balls played.
     """
     from dataclasses import replace
 

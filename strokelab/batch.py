@@ -17,14 +17,14 @@ from mocap.errors import InputError
 SUMMARY_COLUMNS = ["recording", "status", "strokes", "patterns", "seconds", "output", "message"]
 
 
-def _one(recording: str, out: str) -> dict:
+def _one(recording: str, out: str, force: bool = False) -> dict:
     """Process one recording (runs in a worker); never raises."""
     from .pipeline import process
 
     start = time.perf_counter()
     row = {"recording": recording, "output": out, "strokes": None, "patterns": None}
     try:
-        outcomes = process(recording, out)
+        outcomes = process(recording, out, force=force)
         row["status"] = "ok"
         row["message"] = "; ".join(f"{o.stage} {o.status}" for o in outcomes)
         seg, pat = Path(out) / "segments.csv", Path(out) / "patterns.json"
@@ -51,7 +51,7 @@ def output_names(recordings: list) -> list:
 
 
 def run_batch(recordings: list, out: str | Path, workers: int | None = None,
-              scheduler: str | None = None, progress=None) -> pd.DataFrame:
+              scheduler: str | None = None, progress=None, force: bool = False) -> pd.DataFrame:
     """Process ``recordings`` into ``out/<name>/`` and write ``out/summary.csv``.
 
     Parameters
@@ -60,14 +60,16 @@ def run_batch(recordings: list, out: str | Path, workers: int | None = None,
         v1 recording folders.
     out : path
         Folder for the per-recording outputs and the summary (created if missing; a
-        recording whose output folder already exists is reported as bad input).
+        recording whose output folder already exists is reported as bad input unless ``force``).
     workers : int, optional
         Local worker processes (default: CPU count).
     scheduler : str, optional
         Address of a Dask distributed scheduler (``tcp://host:8786``); needs the
         ``distributed`` extra.
     progress : callable, optional
-        ``progress(done, total)``.
+        ``progress(done, total)`` in recordings.
+    force : bool
+        Replace existing per-recording output folders.
 
     Returns
     -------
@@ -85,14 +87,14 @@ def run_batch(recordings: list, out: str | Path, workers: int | None = None,
             raise InputError("a Dask scheduler needs the 'distributed' extra: pip install 'strokelab[distributed]'",
                              field="--scheduler") from None
         with Client(scheduler) as client:
-            futures = [client.submit(_one, r, o, pure=False) for r, o in jobs]
+            futures = [client.submit(_one, r, o, force, pure=False) for r, o in jobs]
             for fut in dask_completed(futures):
                 rows.append(fut.result())
                 if progress:
                     progress(len(rows), len(jobs))
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_one, r, o) for r, o in jobs]
+            futures = [pool.submit(_one, r, o, force) for r, o in jobs]
             for fut in as_completed(futures):
                 rows.append(fut.result())
                 if progress:
@@ -100,5 +102,6 @@ def run_batch(recordings: list, out: str | Path, workers: int | None = None,
     order = {r: i for i, (r, _) in enumerate(jobs)}
     rows.sort(key=lambda row: order[row["recording"]])
     summary = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+    summary[["strokes", "patterns"]] = summary[["strokes", "patterns"]].astype("Int64")   # counts, blank when absent
     write_csv(out / "summary.csv", summary)
     return summary

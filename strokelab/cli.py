@@ -1,21 +1,30 @@
 """The ``strokelab`` command line: a thin layer that parses arguments and calls one API function.
 
 Each subcommand is a module in :mod:`strokelab.commands` that defines ``NAME``, ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> int``. Bad input (``InputError``, a refused
-overwrite) prints one line and exits 2; anything else is an internal error, exit 1.
+``add_arguments(parser)`` and ``run(args) -> int``.
+
+Exit codes, one rule for every command: 0 success; 2 for anything about the user's input or
+output paths (``InputError``, a refused overwrite, an OS error on a path such as "permission
+denied"), printed as one line; 1 an internal error (one line, the traceback with ``-vv``). A closed
+pipe (``strokelab validate REC | head -1``) ends the command silently.
 """
 from __future__ import annotations
 
-import argparse
+import contextlib
 import importlib
 import logging
+import os
 import pkgutil
 import sys
+import traceback
 import warnings
 
 from mocap.errors import InputError
 
-from . import commands
+from . import __version__, commands, quiet_import
+from .commands._args import Parser
+
+log = logging.getLogger("strokelab")
 
 
 def _command_modules():
@@ -29,12 +38,14 @@ def _command_modules():
     return sorted(mods, key=lambda m: getattr(m, "ORDER", 100))
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_parser() -> Parser:
+    parser = Parser(
         prog="strokelab",
         description="Turn table-tennis strokes captured with a paddle IMU and IR markers into robot motion.")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
-    parser.add_argument("-q", "--quiet", action="store_true", help="only errors")
+    parser.add_argument("--version", action="version", version=f"strokelab {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output (-vv: debug, with the traceback of an internal error)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="only errors (no progress bars)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for mod in _command_modules():
         p = sub.add_parser(mod.NAME, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP))
@@ -43,33 +54,75 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _path_error(exc: OSError) -> str:
+    """``[Errno 13] Permission denied: 'x'`` → ``x: permission denied``."""
+    where = exc.filename if exc.filename is not None else ""
+    text = (exc.strerror or str(exc)).lower()
+    return f"{where}: {text}" if where else text
+
+
+def _silence_stdout() -> None:
+    """After a closed pipe: point stdout at /dev/null so the interpreter's final flush is quiet."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+
+
+def _run(args) -> int:
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    with logging_redirect_tqdm() if sys.stderr.isatty() else contextlib.nullcontext():
+        code = int(args._run(args) or 0)
+    sys.stdout.flush()
+    return code
+
+
 def main(argv=None) -> int:
+    quiet_import.install()
     parser = build_parser()
     args = parser.parse_args(argv)
-    level = logging.ERROR if args.quiet else (logging.DEBUG if args.verbose > 1 else
+    debug = args.verbose > 1
+    level = logging.ERROR if args.quiet else (logging.DEBUG if debug else
                                               logging.INFO if args.verbose else logging.WARNING)
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s")
+    logging.getLogger().setLevel(level)        # also when main() runs again in one process
     # Library warnings (extrapolation, regularised fits, clipped targets) print as one log line.
-    warnings.showwarning = lambda message, category, *rest, **kw: logging.getLogger("strokelab").warning(
-        "%s", message)
+    warnings.showwarning = lambda message, category, *rest, **kw: log.warning("%s", message)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    prefix = f"strokelab {args.command}"
     try:
-        return int(args._run(args) or 0)
-    except InputError as exc:
-        print(f"strokelab {args.command}: error: {exc.one_line()}", file=sys.stderr)
-        return 2
-    except FileExistsError as exc:
-        print(f"strokelab {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return _run(args)
+    except BrokenPipeError:
+        _silence_stdout()
+        return 141          # what a shell reports for a command ended by SIGPIPE (128 + 13)
     except KeyboardInterrupt:
         return 130
+    except InputError as exc:
+        log.debug("bad input", exc_info=True)
+        print(f"{prefix}: error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    except FileExistsError as exc:
+        log.debug("refused", exc_info=True)
+        print(f"{prefix}: error: {exc if exc.filename is None else _path_error(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if exc.filename is None:
+            return _internal(prefix, exc, debug)
+        log.debug("path error", exc_info=True)
+        print(f"{prefix}: error: {_path_error(exc)}", file=sys.stderr)
+        return 2
     except Exception as exc:  # noqa: BLE001 - the CLI's last line of defence
-        logging.getLogger("strokelab").debug("internal error", exc_info=True)
-        print(f"strokelab {args.command}: internal error: {type(exc).__name__}: {exc} (run with -vv for a traceback)",
-              file=sys.stderr)
-        return 1
+        return _internal(prefix, exc, debug)
+
+
+def _internal(prefix: str, exc: BaseException, debug: bool) -> int:
+    if debug:
+        traceback.print_exception(exc, file=sys.stderr)
+    hint = "" if debug else " (run with -vv for a traceback)"
+    print(f"{prefix}: internal error: {type(exc).__name__}: {exc}{hint}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":

@@ -19,15 +19,20 @@ from mocap.atomic import atomic_dir, write_text
 from mocap.errors import InputError
 from mocap.recording import Recording
 
+from .outputs import check_output_folder
+
 log = logging.getLogger("strokelab")
 
 STAGES = ("fuse", "segment", "learn", "replay", "report")
 """Stage names, in the order they run."""
 
 
-MAX_REPLAY_DURATION = 5.0
-"""Longest pattern (s) the replay stage plays on the arm: strokes last 1–2 s (paper Fig. 8); longer
-"strokes" are motion bouts of other recordings (e.g. the BROAD trials), whose frame is not the table's."""
+MAX_STROKE_DURATION = 5.0
+"""Longest plausible stroke (s): table-tennis strokes last 1–2 s (paper Fig. 8); longer "strokes" are
+motion bouts of other recordings (e.g. the BROAD trials), whose frame is not the table's."""
+
+MAX_REPLAY_DURATION = MAX_STROKE_DURATION
+"""Longest pattern (s) the replay stage plays on the arm."""
 
 
 class Skip(Exception):
@@ -48,7 +53,7 @@ class StageOutcome:
 class Context:
     """What the stages share while a pipeline runs (all in memory, written to ``work``)."""
 
-    recording_path: Path
+    recording_path: Path  # as named in process.json and the report
     work: Path
     recording: Recording | None = None
     trajectory: object = None
@@ -133,12 +138,39 @@ def _stage_learn(ctx: Context) -> str:
     from segment.strokes import StrokeSet
 
     if _earlier(ctx, "strokes", "strokes.npz", StrokeSet.load) is None:
-        raise Skip("no strokes.npz (no paddle trajectory to learn from)")
+        if not (ctx.work / "segments.csv").is_file():
+            raise Skip("no strokes.npz: the segment stage has not run (--stages segment,learn)")
+        raise Skip("no strokes.npz (no paddle trajectory to learn from: strokes were cut from IMU features)")
     if len(ctx.strokes) < 3:
         raise Skip(f"only {len(ctx.strokes)} strokes: at least 3 are needed to learn patterns")
-    ctx.patterns = learn(ctx.strokes)
+    ctx.patterns = learn(ctx.strokes, progress=ctx.progress)
     ctx.patterns.save(ctx.work / "patterns.json")
-    return f"{len(ctx.patterns.patterns)} patterns → patterns.json"
+    warning = long_strokes_warning(ctx.strokes)
+    if warning:
+        log.warning("learn: %s", warning)
+    return f"{len(ctx.patterns.patterns)} patterns → patterns.json" + (f"; warning: {warning}" if warning else "")
+
+
+def long_strokes_warning(strokes, limit: float = MAX_STROKE_DURATION) -> str | None:
+    """A warning when strokes last longer than a table-tennis stroke can (None when all are plausible).
+
+    Parameters
+    ----------
+    strokes : segment.strokes.StrokeSet
+        ``times`` (k, n), s.
+    limit : float
+        Longest plausible stroke, s.
+    """
+    import numpy as np
+
+    durations = strokes.times[:, -1] - strokes.times[:, 0]
+    long = durations > limit
+    if not long.any():
+        return None
+    return (f"{int(long.sum())} of {len(durations)} strokes last longer than {limit:g} s (up to "
+            f"{float(durations.max()):.1f} s, median {float(np.median(durations)):.1f} s): table-tennis strokes "
+            "last 1-2 s, so these are probably motion bouts, not strokes; check segments.csv before using "
+            "the patterns")
 
 
 def _stage_replay(ctx: Context) -> str:
@@ -146,7 +178,7 @@ def _stage_replay(ctx: Context) -> str:
     from playback.replay import desired_from_patterns, replay
 
     if _earlier(ctx, "patterns", "patterns.json", PatternSet.load) is None:
-        raise Skip("no patterns.json")
+        raise Skip("no patterns.json (the learn stage has not run or learned nothing)")
     desired = desired_from_patterns(ctx.patterns, rate_hz=200.0)
     if desired.duration > MAX_REPLAY_DURATION:
         raise Skip(f"the representative pattern lasts {desired.duration:.1f} s: not a table-tennis stroke "
@@ -158,9 +190,13 @@ def _stage_replay(ctx: Context) -> str:
 
 
 def _stage_report(ctx: Context) -> str:
+    from dataclasses import replace
+
     from .report import build_report
 
-    path = build_report(ctx.work, recording=ctx.recording, detector=ctx.detector)
+    # the report names the recording as the user knows it (not a staging folder it was built in)
+    rec = replace(ctx.recording, path=ctx.recording_path) if ctx.recording is not None else None
+    path = build_report(ctx.work, recording=rec, detector=ctx.detector)
     return f"→ {path.name}"
 
 
@@ -180,7 +216,7 @@ def parse_stages(text: str | None) -> tuple:
 
 
 def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool = False,
-            progress_factory: Callable | None = None) -> list:
+            progress_factory: Callable | None = None, recorded_as: str | Path | None = None) -> list:
     """Run the pipeline on one recording.
 
     Parameters
@@ -193,23 +229,28 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
     stages : sequence of str
         Subset of :data:`STAGES` to run.
     progress_factory : callable, optional
-        ``progress_factory(stage_name)`` returns a progress callback for that stage.
+        ``progress_factory(stage_name)`` returns a ``progress(done, total)`` callback for that
+        stage, or None; a callback with a ``close()`` method is closed when the stage ends.
+    recorded_as : str or Path, optional
+        Where the recording will be found once the caller has put it in place (process.json and
+        the report name it); default ``recording``. The demo builds its recording in a staging
+        folder that is renamed at the end.
 
     Returns
     -------
     list of StageOutcome
     """
     recording, out = Path(recording), Path(out)
-    if out.exists() and not force:
-        raise FileExistsError(f"{out}: already exists (use --force to overwrite)")
+    check_output_folder(out, force)
     if out.resolve() == recording.resolve() or recording.resolve() in out.resolve().parents:
         raise InputError("the output folder must not be inside the recording", file=out)
     rec = Recording.load(recording)
     outcomes = []
+    relative = os.path.relpath(recording.resolve(), out.resolve())   # stays valid when both move together
     with atomic_dir(out, overwrite=force) as work:
         if out.exists():
             shutil.copytree(out, work, dirs_exist_ok=True)
-        ctx = Context(recording.resolve(), work, recording=rec)
+        ctx = Context(Path(recorded_as or recording).resolve(), work, recording=rec)
         for name in stages:
             ctx.progress = progress_factory(name) if progress_factory else None
             start = time.perf_counter()
@@ -218,15 +259,16 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
                 outcome = StageOutcome(name, "done", message)
             except Skip as why:
                 outcome = StageOutcome(name, "skipped", str(why))
+            finally:
+                getattr(ctx.progress, "close", lambda: None)()
             outcome.seconds = round(time.perf_counter() - start, 3)
             log.info("%s: %s %s (%.1f s)", name, outcome.status, outcome.message, outcome.seconds)
             outcomes.append(outcome)
-            _write_manifest(ctx, outcomes)
+            _write_manifest(ctx, outcomes, relative)
     return outcomes
 
 
-def _write_manifest(ctx: Context, outcomes: list) -> None:
-    relative = os.path.relpath(ctx.recording_path, ctx.work)
+def _write_manifest(ctx: Context, outcomes: list, relative: str) -> None:
     manifest = {"recording": str(ctx.recording_path), "recording_relative": relative,
                 "stages": [asdict(o) for o in outcomes]}
     write_text(ctx.work / "process.json", json.dumps(manifest, indent=2) + "\n")

@@ -1,17 +1,46 @@
 """Argument helpers shared by the subcommands."""
 from __future__ import annotations
 
+import argparse
 import math
+import re
+import sys
 
 from mocap.errors import InputError
 
+_NEGATIVE = re.compile(r"^-\.?\d")
+"""An argument that starts like a negative number (``-0.15,0.02,0.30``, ``-.5``, ``-1e-3``)."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, except that an option's value may be written as it reads: ``--hit -0.15,0.02,0.30``.
+
+    Plain argparse takes ``-0.15,0.02,0.30`` (and ``-1e-3``) for an option and stops with "expected
+    one argument"; here a value that starts with ``-`` and a digit right after an option that takes
+    one value is joined to it (``--hit=-0.15,0.02,0.30``) before parsing. No strokelab option is
+    named like a number, so the joined form is the only reading.
+    """
+
+    def parse_known_args(self, args=None, namespace=None):
+        args = list(sys.argv[1:] if args is None else args)
+        valued = {s for a in self._actions if a.option_strings and a.nargs in (None, 1) for s in a.option_strings}
+        joined, i = [], 0
+        while i < len(args):
+            arg = args[i]
+            if arg == "--":
+                joined += args[i:]
+                break
+            if arg in valued and i + 1 < len(args) and _NEGATIVE.match(args[i + 1]):
+                joined.append(f"{arg}={args[i + 1]}")
+                i += 2
+                continue
+            joined.append(arg)
+            i += 1
+        return super().parse_known_args(joined, namespace)
+
 
 def parse_vector(text: str, n: int, option: str, unit: str = "m") -> list:
-    """``"X,Y,Z"`` → ``[x, y, z]`` (``n`` finite numbers); raises InputError naming ``option``.
-
-    A negative first value must be written ``--option=-0.3,...`` (argparse reads ``-0.3,...`` as
-    an option otherwise).
-    """
+    """``"X,Y,Z"`` → ``[x, y, z]`` (``n`` finite numbers); raises InputError naming ``option``."""
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
@@ -20,3 +49,9 @@ def parse_vector(text: str, n: int, option: str, unit: str = "m") -> list:
         names = ",".join("XYZW"[:n]) if n <= 4 else f"{n} numbers"
         raise InputError(f"must be {names} in {unit}, got {text!r}", field=option)
     return values
+
+
+def add_force(parser, what: str) -> None:
+    """``--force``: the one overwrite rule (refuse an existing output; replace it with --force)."""
+    parser.add_argument("--force", action="store_true",
+                        help=f"replace {what} if it exists (default: refuse, exit 2)")

@@ -1,6 +1,8 @@
 """``strokelab calibrate --images DIR --pattern chessboard:COLSxROWS:SQUARE_M --out rig.json``."""
 from __future__ import annotations
 
+from ._args import add_force, parse_vector
+
 NAME = "calibrate"
 HELP = "calibrate the IR cameras from chessboard images and write a rig JSON"
 DESCRIPTION = """Calibrate the IR cameras from chessboard images and write a rig JSON.
@@ -26,10 +28,12 @@ def add_arguments(parser) -> None:
                         help="board: inner corners and square side, e.g. chessboard:9x6:0.05")
     parser.add_argument("--out", required=True, metavar="RIG.json", help="rig file to write")
     parser.add_argument("--board-origin", default="0,0,0", metavar="X,Y,Z",
-                        help="table-frame position (m) of the table board's first inner corner (default 0,0,0)")
+                        help="table-frame position (m) of the table board's first inner corner (default 0,0,0), "
+                             "e.g. --board-origin -0.6,0.3,0")
     parser.add_argument("--base-rig", default=None, metavar="FILE",
                         help="rig file giving paddle, IMU and camera rates (default: the default rig)")
     parser.add_argument("--free-k3", action="store_true", help="also estimate the k3 distortion term")
+    add_force(parser, "RIG.json")
 
 
 def run(args) -> int:
@@ -37,13 +41,18 @@ def run(args) -> int:
     from mocap.chessboard import Chessboard
     from mocap.rig import DEFAULT_RIG, load_rig
 
-    from ._args import parse_vector
+    from ..outputs import check_output_file
+    from ..progress import progress_bar
 
     board = Chessboard.parse(args.pattern)
     origin = parse_vector(args.board_origin, 3, "--board-origin")
+    check_output_file(args.out, args.force)
     base = load_rig(args.base_rig or DEFAULT_RIG)
-    rig, report = calibrate_rig(args.images, board, base, origin, fix_k3=not args.free_k3)
+    with progress_bar("calibrate", not args.quiet) as bar:
+        rig, report = calibrate_rig(args.images, board, base, origin, fix_k3=not args.free_k3, progress=bar)
     save_rig(rig, report, args.out)
+    if args.quiet:
+        return 0
     for name, r in report["cameras"].items():
         print(f"{name}: {r['views']} views, fx {r['fx']:.2f} fy {r['fy']:.2f} px, RMS {r['rms_px']:.3f} px, "
               f"table RMS {r['table_rms_px']:.3f} px")

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ._args import add_force
+
 NAME = "detect"
 HELP = "detect IR marker blobs in a recording's frames/ and write OUT/markers.csv (v1 columns t,camera,u,v)"
 DESCRIPTION = (HELP + ". Threshold (fixed or adaptive), connected components, area/radius/roundness "
@@ -19,6 +21,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--window", type=int, default=56, metavar="PX",
                         help="half-size of the dynamic search window (px, default 56)")
     parser.add_argument("--full-frame", action="store_true", help="no dynamic window: always search the full frame")
+    add_force(parser, "OUT/markers.csv")
 
 
 def run(args) -> int:
@@ -26,6 +29,9 @@ def run(args) -> int:
     from mocap.blobs import BlobDetector, BlobTracker, detect_recording
     from mocap.errors import InputError
     from mocap.recording import Recording
+
+    from ..outputs import check_output_file
+    from ..progress import progress_bar
 
     rec_path = Path(args.rec).resolve()
     out = Path(args.out).resolve()
@@ -41,10 +47,14 @@ def run(args) -> int:
             raise InputError("must be an integer 0-254 or 'adaptive'", field="--threshold")
     if args.window < 2:
         raise InputError("must be at least 2 px", field="--window")
+    check_output_file(out / "markers.csv", args.force)
     rec = Recording.load(rec_path)
     n_markers = max(1, len(rec.rig.paddle.markers))
-    frame = detect_recording(rec, lambda cam: BlobTracker(BlobDetector(threshold=thr), window=args.window,
-                                                          expected=n_markers, dynamic=not args.full_frame))
+    with progress_bar("detect", not args.quiet) as bar:
+        frame = detect_recording(rec, lambda cam: BlobTracker(BlobDetector(threshold=thr), window=args.window,
+                                                              expected=n_markers, dynamic=not args.full_frame),
+                                 progress=bar)
     write_csv(out / "markers.csv", frame)
-    print(f"{out / 'markers.csv'}: {len(frame)} rows")
+    if not args.quiet:
+        print(f"{out / 'markers.csv'}: {len(frame)} rows")
     return 0

@@ -1,17 +1,19 @@
-"""strokelab export OUT --pattern K --format csv|json|yaml --rate 200 [--hit X,Y,Z] [--at T] [--space pose|joint] --out FILE."""
+"""strokelab export OUT --pattern K --format csv|json|yaml|mcap --rate 200 [--hit X,Y,Z] [--at T] [--space pose|joint] --out FILE."""
 from pathlib import Path
 
 from mocap.errors import InputError
 
-from ._args import parse_vector
+from ._args import add_force, parse_vector
 
 NAME = "export"
 HELP = "sample a pattern (retargeted / synthesised for a hitting point) at the servo rate for a robot controller"
 DESCRIPTION = (
     "Pose space (default): the paddle trajectory t,px,py,pz,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz (table frame) "
     "sampled at --rate, as CSV or JSON. Joint space (--space joint): the pattern replayed on the simulated "
-    "humanoid arm (Lagrangian-network IK, time-scaled to the joint velocity limits), q1..q7 at --rate as CSV, "
-    "or as a ROS trajectory_msgs/JointTrajectory YAML (--format yaml) with the URDF's joint names.")
+    "humanoid arm (Lagrangian-network IK, time-scaled to the joint velocity limits) at --rate: CSV "
+    "t_s,<joint>_rad,..., a trajectory_msgs/JointTrajectory YAML (--format yaml; ROS 2 layout, --ros 1 for "
+    "ROS 1) or a ROS 2 MCAP file with that message on /joint_trajectory (--format mcap; ros2 bag play). "
+    "Example: strokelab export OUT --hit -0.15,0.02,0.30 --space joint --format yaml --out stroke.yaml")
 ORDER = 50
 
 
@@ -20,41 +22,57 @@ def add_arguments(p):
     p.add_argument("--pattern", type=int, default=None,
                    help="pattern index (0-based); omit with --hit to synthesise a stroke for the hitting point; "
                         "omit both for the representative pattern")
-    p.add_argument("--format", choices=["csv", "json", "yaml"], default="csv",
-                   help="file format (default csv; yaml = ROS JointTrajectory, joint space only)")
+    p.add_argument("--format", choices=["csv", "json", "yaml", "mcap"], default="csv",
+                   help="file format (default csv; yaml = ROS JointTrajectory, mcap = ROS 2 bag: joint space only)")
     p.add_argument("--space", choices=["pose", "joint"], default="pose",
                    help="paddle poses (default) or the arm's joint angles")
+    p.add_argument("--ros", type=int, choices=[1, 2], default=2,
+                   help="message layout of --format yaml: ROS 2 (default: stamp sec/nanosec) or ROS 1 (seq, secs/nsecs)")
     p.add_argument("--rate", type=float, default=200.0, help="servo rate, Hz (default 200 = 5 ms)")
-    p.add_argument("--hit", type=str, default=None,
-                   help="hitting point X,Y,Z (m, table frame); write --hit=X,Y,Z when X is negative")
-    p.add_argument("--at", type=float, default=None, help="hitting time after the stroke start (s)")
-    p.add_argument("--out", type=Path, required=True, help="file to write")
+    p.add_argument("--hit", type=str, default=None, metavar="X,Y,Z",
+                   help="hitting point (m, table frame), e.g. --hit -0.15,0.02,0.30")
+    p.add_argument("--at", type=float, default=None, metavar="T", help="hitting time after the stroke start (s)")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE", help="file to write")
+    add_force(p, "FILE")
 
 
 def run(args) -> int:
     from patterns.export import export, select_pattern, servo_trajectory
     from patterns.patternset import PatternSet
 
+    from ..outputs import check_output_file
+
     if not args.rate > 0:
         raise InputError(f"must be a positive rate in Hz, got {args.rate}", field="--rate")
-    if args.space == "pose" and args.format == "yaml":
-        raise InputError("yaml is the ROS JointTrajectory format: use it with --space joint", field="--format")
+    if args.space == "pose" and args.format in ("yaml", "mcap"):
+        raise InputError(f"{args.format} carries a ROS JointTrajectory: use it with --space joint", field="--format")
     if args.space == "joint" and args.format == "json":
-        raise InputError("joint space is written as csv or yaml", field="--format")
+        raise InputError("joint space is written as csv, yaml or mcap", field="--format")
+    if args.ros != 2 and args.format != "yaml":
+        raise InputError("only --format yaml has a ROS 1 layout", field="--ros")
+    check_output_file(args.out, args.force)
     ps = PatternSet.load(args.folder / "patterns.json")
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")
     if args.space == "pose":
         path = export(ps, args.out, pattern=args.pattern, hit=hit, at=args.at, rate_hz=args.rate, fmt=args.format)
     else:
-        from playback.joint_export import write_joint_csv, write_joint_yaml
-        from playback.replay import replay
-
-        desired = servo_trajectory(select_pattern(ps, args.pattern, hit, args.at), args.rate)
-        rep = replay(desired, rate_hz=args.rate)
-        writer = write_joint_yaml if args.format == "yaml" else write_joint_csv
-        path = writer(rep, args.out, commanded=True)
-        if not args.quiet:
-            print(f"joint trajectory time-scaled by {rep.time_scale:.2f} to respect the joint velocity limits")
+        path = _export_joints(args, ps, hit, select_pattern, servo_trajectory)
     if not args.quiet:
         print(f"→ {path}")
     return 0
+
+
+def _export_joints(args, ps, hit, select_pattern, servo_trajectory) -> Path:
+    from playback.joint_export import WRITERS
+    from playback.replay import replay
+
+    from ..progress import progress_bar
+
+    desired = servo_trajectory(select_pattern(ps, args.pattern, hit, args.at), args.rate)
+    with progress_bar("replay", not args.quiet) as bar:
+        rep = replay(desired, rate_hz=args.rate, progress=bar)
+    options = {"ros": args.ros} if args.format == "yaml" else {}
+    path = WRITERS[args.format](rep, args.out, commanded=True, **options)
+    if not args.quiet:
+        print(f"joint trajectory time-scaled by {rep.time_scale:.2f} to respect the joint velocity limits")
+    return path

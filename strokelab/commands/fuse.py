@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ._args import add_force
+
 NAME = "fuse"
 HELP = "fuse IMU and optical data (Kalman filter + RTS smoother): OUT/trajectory.csv + OUT/fusion.json"
 DESCRIPTION = (
@@ -12,9 +14,10 @@ DESCRIPTION = (
     "gated outliers, optical gaps). --mode fused (default) runs the error-state Kalman filter and the "
     "RTS smoother (--causal: the forward filter only, as a real-time controller would see it); "
     "--mode optical gives the optical-only trajectory at the optical frame times, --mode inertial the "
-    "strapdown (IMU-only) trajectory. OUT is created if missing; an existing OUT/trajectory.csv is "
-    "kept unless --force.")
+    "strapdown (IMU-only) trajectory. OUT is created if missing; an existing OUT/trajectory.csv or "
+    "OUT/fusion.json is refused unless --force.")
 ORDER = 25
+OUTPUTS = ("trajectory.csv", "fusion.json")
 
 
 def add_arguments(parser) -> None:
@@ -23,20 +26,23 @@ def add_arguments(parser) -> None:
     parser.add_argument("--mode", choices=("fused", "optical", "inertial"), default="fused",
                         help="fused (default), optical only, or inertial only")
     parser.add_argument("--causal", action="store_true", help="forward filter only (no smoothing)")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing OUT/trajectory.csv")
+    add_force(parser, "OUT/trajectory.csv and OUT/fusion.json")
 
 
 def run(args) -> int:
     from mocap.fusion import fuse
     from mocap.recording import Recording
 
-    out = Path(args.out)
-    if (out / "trajectory.csv").exists() and not args.force:
-        raise FileExistsError(f"{out / 'trajectory.csv'}: already exists (use --force to overwrite)")
-    rec = Recording.load(args.recording)
-    result = fuse(rec, mode=args.mode, causal=args.causal)
+    from ..outputs import check_output_folder
+    from ..progress import progress_bar
+
+    out = check_output_folder(args.out, args.force, OUTPUTS)
+    with progress_bar("load", not args.quiet):
+        rec = Recording.load(args.recording)
+    with progress_bar("fuse", not args.quiet) as bar:
+        result = fuse(rec, mode=args.mode, causal=args.causal, progress=bar)
     result.save(out, overwrite=args.force)
-    if not getattr(args, "quiet", False):
+    if not args.quiet:
         info = result.info
         rt = info.get("timing", {}).get("realtime_factor_cpu")
         print(f"{info.get('used_mode', args.mode)}: {len(result.trajectory)} samples, "

@@ -1,17 +1,19 @@
 """strokelab process REC --out OUT: fuse → segment → learn → replay → report."""
 from pathlib import Path
 
+from ._args import add_force
+
 NAME = "process"
 HELP = "process a recording end to end (fuse, segment, learn, replay, report)"
 ORDER = 10
 
 
 def add_arguments(p):
-    p.add_argument("recording", type=Path, help="v1 recording folder (read only)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (must not exist unless --force)")
+    p.add_argument("recording", type=Path, metavar="REC", help="v1 recording folder (read only)")
+    p.add_argument("--out", type=Path, required=True, metavar="OUT", help="output folder")
     p.add_argument("--stages", default=None,
                    help="comma-separated subset of fuse,segment,learn,replay,report (default: all)")
-    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    add_force(p, "the output folder (the stages not re-run keep their earlier outputs as inputs)")
 
 
 def run(args) -> int:

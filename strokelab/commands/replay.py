@@ -3,22 +3,26 @@ from pathlib import Path
 
 from mocap.errors import InputError
 
-from ._args import parse_vector
+from ._args import add_force, parse_vector
 
 NAME = "replay"
 HELP = "replay a learned pattern on the simulated humanoid arm (pybullet): replay.csv/json, joints, stills"
 ORDER = 55
+OUTPUTS = ("replay.csv", "replay.json", "joints.csv", "joint_trajectory.yaml", "replay_tracking.png",
+           "replay_stills.png")
 
 
 def add_arguments(p):
     p.add_argument("folder", type=Path, metavar="OUT", help="output folder holding patterns.json")
     p.add_argument("--pattern", type=int, default=None, help="pattern index (0-based; default the representative)")
-    p.add_argument("--hit", type=str, default=None, help="hitting point X,Y,Z (m, table frame)")
-    p.add_argument("--at", type=float, default=None, help="hitting time after the stroke start (s)")
+    p.add_argument("--hit", type=str, default=None, metavar="X,Y,Z",
+                   help="hitting point (m, table frame), e.g. --hit -0.15,0.02,0.30")
+    p.add_argument("--at", type=float, default=None, metavar="T", help="hitting time after the stroke start (s)")
     p.add_argument("--weighting", choices=["full", "limits", "identity"], default="full",
                    help="IK weighting matrix (default full: joint limits + body collision)")
     p.add_argument("--rate", type=float, default=200.0, help="control rate, Hz (default 200)")
     p.add_argument("--video", action="store_true", help="also write replay.mp4 (TinyRenderer, slow)")
+    add_force(p, "the replay outputs in OUT (replay.csv, replay.json, joints.csv, joint_trajectory.yaml, figures)")
 
 
 def run(args) -> int:
@@ -29,23 +33,30 @@ def run(args) -> int:
     from playback.render import write_video
     from playback.replay import desired_from_patterns, replay
 
+    from ..outputs import check_output_folder
+    from ..progress import progress_bar
+
     if args.at is not None and args.hit is None:
         raise InputError("--at needs --hit", field="at")
     path = args.folder / "patterns.json"
     if not path.is_file():
         raise InputError("file not found (run strokelab learn first)", file=path)
+    check_output_folder(args.folder, args.force, OUTPUTS + (("replay.mp4",) if args.video else ()))
     ps = PatternSet.load(path)
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")
     desired = desired_from_patterns(ps, args.pattern, hit, args.at, args.rate)
-    rep = replay(desired, weighting=args.weighting, rate_hz=args.rate)
+    with progress_bar("replay", not args.quiet) as bar:
+        rep = replay(desired, weighting=args.weighting, rate_hz=args.rate, progress=bar)
     rep.save(args.folder)
     write_joint_csv(rep, args.folder / "joints.csv", commanded=True)
     write_joint_yaml(rep, args.folder / "joint_trajectory.yaml")
-    for name, fig in (("replay_tracking.png", plot_tracking(rep)), ("replay_stills.png", plot_stills(rep))):
-        with atomic_path(args.folder / name) as tmp:
-            fig.savefig(tmp, format="png", dpi=110)
+    with progress_bar("figures", not args.quiet):
+        for name, fig in (("replay_tracking.png", plot_tracking(rep)), ("replay_stills.png", plot_stills(rep))):
+            with atomic_path(args.folder / name) as tmp:
+                fig.savefig(tmp, format="png", dpi=110)
     if args.video:
-        write_video(rep, args.folder / "replay.mp4")
+        with progress_bar("video", not args.quiet):
+            write_video(rep, args.folder / "replay.mp4")
     if not args.quiet:
         m = rep.metrics
         print(f"replayed {rep.t[-1] - rep.t[0]:.2f} s (time scale {rep.time_scale:.2f}): "

@@ -5,6 +5,8 @@ import contextlib
 import logging
 from pathlib import Path
 
+from ._args import add_force
+
 NAME = "segment"
 HELP = "segment a trajectory into strokes with the stopping detector: segments.csv + strokes.npz"
 DESCRIPTION = (
@@ -12,8 +14,10 @@ DESCRIPTION = (
     "(stroke,t_start,t_end,duration,peak_speed,hit_time) and OUT/strokes.npz (k x n x 6 records). "
     "strokelab segment REC --source truth|poses|imu --out OUT segments a recording's own stream "
     "(poses: velocities by smoothed differentiation; imu: the IMU-only features, segments.csv only "
-    "since there is no pose to resample). Both files are written atomically.")
+    "since there is no pose to resample). Both files are written atomically; existing ones are refused "
+    "unless --force.")
 ORDER = 40
+OUTPUTS = ("segments.csv", "strokes.npz")
 
 log = logging.getLogger("strokelab.segment")
 
@@ -31,6 +35,7 @@ def add_arguments(parser) -> None:
                         help=f"shorter rests inside motion are bridged (s, default {MIN_REST})")
     parser.add_argument("--min-stroke", type=float, default=MIN_STROKE, metavar="S",
                         help=f"shorter motions are not strokes (s, default {MIN_STROKE})")
+    add_force(parser, "OUT/segments.csv and OUT/strokes.npz")
 
 
 def run(args) -> int:
@@ -40,20 +45,26 @@ def run(args) -> int:
     from mocap.trajectory import Trajectory
     from segment.segmentation import extract_strokes, segment_recording
 
+    from ..outputs import check_output_folder
+    from ..progress import progress_bar
+
     path = Path(args.path)
     options = dict(n=args.points, min_rest=args.min_rest, min_stroke=args.min_stroke)
     if args.source is None:
         if args.out is not None and Path(args.out).resolve() != path.resolve():
             raise InputError("--out is only used with --source (OUT is the folder with trajectory.csv)")
-        out = path
-        segments, strokes, _ = extract_strokes(Trajectory.read_csv(path / "trajectory.csv"), **options)
+        out = check_output_folder(path, args.force, OUTPUTS)
+        with progress_bar("segment", not args.quiet):
+            segments, strokes, _ = extract_strokes(Trajectory.read_csv(path / "trajectory.csv"), **options)
     else:
         if args.out is None:
             raise InputError("--out OUT is required with --source (a recording folder is never written)")
         out = Path(args.out)
         if out.resolve() == path.resolve():
             raise InputError("--out must not be the recording folder (recordings are never modified)", file=out)
-        segments, strokes, _ = segment_recording(Recording.load(path), args.source, **options)
+        check_output_folder(out, args.force, OUTPUTS)
+        with progress_bar("segment", not args.quiet):
+            segments, strokes, _ = segment_recording(Recording.load(path), args.source, **options)
     out.mkdir(parents=True, exist_ok=True)
     with contextlib.ExitStack() as stack:      # both files renamed only once both are complete
         seg_tmp = stack.enter_context(atomic_path(out / "segments.csv"))
@@ -62,6 +73,8 @@ def run(args) -> int:
             strokes.save(stack.enter_context(atomic_path(out / "strokes.npz")))
     if len(segments) == 0:
         log.warning("no stroke found: segments.csv has no rows")
+    if args.quiet:
+        return 0
     if strokes is None:
         if (out / "strokes.npz").exists():
             log.warning("%s is from an earlier run (IMU-only segmentation writes no strokes.npz)",

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ._args import add_force
+
 NAME = "simulate"
 HELP = "simulate a session of strokes and write it as a v1 recording"
 DESCRIPTION = ("Simulate a right-handed player's strokes against a pitching machine with the paddle rig "
@@ -12,7 +14,7 @@ ORDER = 20
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("out", type=Path, help="recording folder to create (must not exist)")
+    parser.add_argument("out", type=Path, metavar="OUT", help="recording folder to create")
     parser.add_argument("--strokes", type=int, default=50, help="number of strokes (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--rig", type=Path, default=None, help="rig JSON file (default data/rigs/default.json; forehand.json for --style forehand)")
@@ -23,32 +25,32 @@ def add_arguments(parser) -> None:
                         help="also render 8-bit IR frames into OUT/frames/ (about 0.1 MB per frame and camera)")
     parser.add_argument("--occlusion", type=float, default=0.0, metavar="SECONDS",
                         help="one total optical blackout of this length inside every stroke")
+    add_force(parser, "OUT")
 
 
 def run(args) -> int:
+    from mocap.atomic import atomic_dir
     from mocap.errors import InputError
     from mocap.simulate import simulate
+
+    from ..outputs import check_output_folder
+    from ..progress import progress_bar
 
     if args.strokes < 1:
         raise InputError("must be at least 1", field="--strokes")
     if not args.occlusion >= 0:
         raise InputError("must be a non-negative number of seconds", field="--occlusion")
-    bar = None
-    if args.frames and not getattr(args, "quiet", False):
-        from tqdm import tqdm
-        bar = tqdm(unit="frame", desc="rendering IR frames")
-
-    def progress(done, total):
-        bar.total = total
-        bar.update(done - bar.n)
-
-    try:
-        rec = simulate(args.out, rig=args.rig, n_strokes=args.strokes, seed=args.seed, style=args.style,
-                       level=args.level, occlusion=args.occlusion, frames=args.frames,
-                       progress=progress if bar is not None else None)
-    finally:
-        if bar is not None:
-            bar.close()
+    check_output_folder(args.out, args.force)
+    # built in a staging folder that replaces OUT only once complete (--force: the old OUT goes last)
+    with atomic_dir(args.out, overwrite=args.force) as work, progress_bar("simulate", not args.quiet) as bar:
+        staged = work / ".recording"
+        rec = simulate(staged, rig=args.rig, n_strokes=args.strokes, seed=args.seed, style=args.style,
+                       level=args.level, occlusion=args.occlusion, frames=args.frames, progress=bar)
+        for item in staged.iterdir():
+            item.rename(work / item.name)
+        staged.rmdir()
+    if args.quiet:
+        return 0
     duration = float(rec.truth["t"].iloc[-1])
     print(f"simulated {args.strokes} {args.level} {args.style} strokes ({duration:.1f} s, seed {args.seed}) "
           f"→ {args.out}")

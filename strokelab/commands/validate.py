@@ -6,7 +6,8 @@ import json
 NAME = "validate"
 HELP = "check a recording folder (format v1) and print a summary: duration, rates, gaps, blobs per frame"
 DESCRIPTION = (HELP + ". A valid recording exits 0; the first problem found is printed as one line "
-               "naming file, row and field, with exit code 2. Nothing is written.")
+               "naming file, row and field, with exit code 2 (with --json also as "
+               '{"valid": false, "error": {"message", "file", "row", "field"}} on stdout). Nothing is written.')
 ORDER = 20
 
 
@@ -14,12 +15,24 @@ def add_arguments(parser) -> None:
     parser.add_argument("rec", metavar="REC", help="recording folder (with session.json)")
     parser.add_argument("--gap-periods", type=float, default=3.0, metavar="N",
                         help="count intervals longer than N nominal sample periods as gaps (default 3)")
-    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--json", action="store_true",
+                        help='print the summary as JSON (with "valid": true), or the error as JSON')
 
 
 def run(args) -> int:
+    from mocap.errors import InputError
     from mocap.recording import Recording, format_summary
 
-    summary = Recording.load(args.rec).summary(gap_periods=args.gap_periods)
-    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    from ..progress import progress_bar
+
+    try:
+        with progress_bar("validate", not args.quiet):
+            summary = Recording.load(args.rec).summary(gap_periods=args.gap_periods)
+    except InputError as exc:
+        if args.json:
+            error = {"message": " ".join(str(exc.message).split()), "file": exc.file, "row": exc.row,
+                     "field": exc.field}
+            print(json.dumps({"valid": False, "error": error}, indent=2))
+        raise
+    print(json.dumps({"valid": True, **summary}, indent=2) if args.json else format_summary(summary))
     return 0

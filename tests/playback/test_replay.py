@@ -82,12 +82,12 @@ def test_save_writes_the_contract(replayed, tmp_path):
 def test_joint_export(replayed, tmp_path):
     write_joint_csv(replayed, tmp_path / "joints.csv")
     frame = pd.read_csv(tmp_path / "joints.csv")
-    assert list(frame.columns) == ["t"] + [f"q{i}" for i in range(1, 8)]
-    assert np.allclose(np.diff(frame["t"]), 0.005)
+    assert list(frame.columns) == ["t_s"] + [f"{name}_rad" for name in replayed.info["joints"]]
+    assert np.allclose(np.diff(frame["t_s"]), 0.005)
     text = joint_trajectory_yaml(replayed)
     assert "joint_names: [" + ", ".join(replayed.info["joints"]) + "]" in text
     assert text.count("positions:") == len(replayed.t)
-    assert "time_from_start: {secs: 0, nsecs: 5000000}" in text
+    assert "time_from_start: {sec: 0, nanosec: 5000000}" in text
 
 
 def test_weighting_keeps_joints_further_from_limits(arm):
