@@ -6,6 +6,7 @@ The whole output folder is built under a temporary name and renamed at the end, 
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -244,7 +245,8 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
     check_output_folder(out, force)
     if out.resolve() == recording.resolve() or recording.resolve() in out.resolve().parents:
         raise InputError("the output folder must not be inside the recording", file=out)
-    rec = Recording.load(recording)
+    with _bar(progress_factory, "load"):
+        rec = Recording.load(recording)
     outcomes = []
     relative = os.path.relpath(recording.resolve(), out.resolve())   # stays valid when both move together
     with atomic_dir(out, overwrite=force) as work:
@@ -252,20 +254,27 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
             shutil.copytree(out, work, dirs_exist_ok=True)
         ctx = Context(Path(recorded_as or recording).resolve(), work, recording=rec)
         for name in stages:
-            ctx.progress = progress_factory(name) if progress_factory else None
             start = time.perf_counter()
-            try:
-                message = _RUNNERS[name](ctx)
-                outcome = StageOutcome(name, "done", message)
-            except Skip as why:
-                outcome = StageOutcome(name, "skipped", str(why))
-            finally:
-                getattr(ctx.progress, "close", lambda: None)()
+            with _bar(progress_factory, name) as ctx.progress:
+                try:
+                    outcome = StageOutcome(name, "done", _RUNNERS[name](ctx))
+                except Skip as why:
+                    outcome = StageOutcome(name, "skipped", str(why))
             outcome.seconds = round(time.perf_counter() - start, 3)
             log.info("%s: %s %s (%.1f s)", name, outcome.status, outcome.message, outcome.seconds)
             outcomes.append(outcome)
             _write_manifest(ctx, outcomes, relative)
     return outcomes
+
+
+@contextlib.contextmanager
+def _bar(factory: Callable | None, name: str):
+    """The step's progress callback from ``factory`` (or None), closed when the step ends."""
+    progress = factory(name) if factory else None
+    try:
+        yield progress
+    finally:
+        getattr(progress, "close", lambda: None)()
 
 
 def _write_manifest(ctx: Context, outcomes: list, relative: str) -> None:
