@@ -10,7 +10,7 @@ ORDER = 45
 
 
 def add_arguments(p):
-    p.add_argument("out", type=Path, help="output folder holding strokes.npz (from strokelab segment)")
+    p.add_argument("out", type=Path, metavar="OUT", help="output folder holding strokes.npz (from strokelab segment)")
     p.add_argument("--knots", type=int, default=10, help="knots per pattern, start/hit/end included (default 10)")
     p.add_argument("--components", type=float, default=0.999,
                    help="PCA modes (integer) or fraction of variance to keep (default 0.999)")
