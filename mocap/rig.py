@@ -17,10 +17,10 @@ from .errors import InputError
 from .jsonio import read_json_object
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+"""The project's ``data/`` folder (rigs, robots, sample recording); a wheel installs it as ``strokelab_data``."""
 if not (DATA_DIR / "rigs" / "default.json").is_file():    # not a source checkout: the wheel's copy
     from importlib.resources import files
     DATA_DIR = Path(str(files("strokelab_data")))
-"""The project's ``data/`` folder (rigs, robots, sample recording), installed as ``strokelab_data``."""
 
 DEFAULT_RIG = DATA_DIR / "rigs" / "default.json"
 
