@@ -217,8 +217,8 @@ class ErrorStateKF:
         gravity : ndarray (3,)
             World gravity (m/s²).
         init : InitialState
-        progress : callable(float), optional
-            Called with the fraction done.
+        progress : callable, optional
+            ``progress(done, total)`` over the optical epochs.
         blobs : ndarray (F, C, B, 2), optional
             Raw blobs of every optical frame (``mocap.optical.blob_table``); frames without any
             labelled observation are then labelled here by the prediction, so the filter keeps
@@ -254,9 +254,9 @@ class ErrorStateKF:
             trace.gain[j] = solve_spd(P_prior, PhiP).T
             trace.store(k, loop.x, loop.P)
             if progress is not None and j % report == 0:
-                progress(j / max(n_intervals, 1))
+                progress(j, max(n_intervals, 1))
         if progress is not None:
-            progress(1.0)
+            progress(max(n_intervals, 1), max(n_intervals, 1))
         self.timing_ = {"preintegration_s": t_pre, "filter_loop_s": time.process_time() - clock - t_pre}
         return trace.result(grid, model.innovations() if model is not None else {}, loop)
 

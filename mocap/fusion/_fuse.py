@@ -123,8 +123,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     mode : {"fused", "optical", "inertial"}
     causal : bool
         Fused mode: the forward filter only (no RTS smoothing).
-    progress : callable(float), optional
-        Called with the fraction done, in [0, 1].
+    progress : callable, optional
+        ``progress(done, total)``, in percent (``total = 100``).
     observations : OpticalObservations, optional
         Precomputed :func:`mocap.optical.optical_observations` of ``rec``.
     coupling : {"auto", "tight", "loose"}
@@ -157,7 +157,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     clock = time.process_time()
     wall = time.perf_counter()
     info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal)}
-    say = progress or (lambda f: None)
+    say = (lambda f: progress(round(100 * f), 100)) if progress is not None else (lambda f: None)
     has_imu = rec.imu is not None and len(rec.imu) > 0
     obs = observations
     if obs is None and rec.optical_kind is not None:
@@ -286,7 +286,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     stages["noise_calibration_s"] = time.process_time() - c0
     say(0.2)
     blobs = _raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
-    done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, lambda f: say(0.2 + 0.6 * f))
+    done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
+                    lambda step, steps: say(0.2 + 0.6 * step / steps))
     stages.update(ekf.timing_)
     stages["smoother_s"] = done.smoother_s
     stages["imu_rate_output_s"] = done.output_s

@@ -17,7 +17,10 @@ from ..base import InputError, project_pixels, undistort_pixels
 from ._jsonio import read_json_object
 
 DATA_DIR = Path(__file__).resolve().parents[2] / "data"
-"""The project's ``data/`` folder (rigs, robots, sample recording)."""
+"""The project's ``data/`` folder (rigs, robots, sample recording); a wheel installs it as ``strokelab_data``."""
+if not (DATA_DIR / "rigs" / "default.json").is_file():    # not a source checkout: the wheel's copy
+    from importlib.resources import files
+    DATA_DIR = Path(str(files("strokelab_data")))
 
 DEFAULT_RIG = DATA_DIR / "rigs" / "default.json"
 

@@ -16,7 +16,8 @@ from ._ik import READY_POSE, ControlStep, IKController, IKResult, PoseEvaluation
 from ._dynamics import simulate_dynamics
 from ._replay import (REPLAY_COLUMNS, KinematicPlan, Replay, clip_to_workspace, desired_from_patterns,
                       plan_time_scale, replay, replay_metrics, resample, synthetic_stroke, time_scaled)
-from ._joint_export import JOINT_COLUMNS, joint_frame, joint_trajectory_yaml, write_joint_csv, write_joint_yaml
+from ._joint_export import (ROS_VERSIONS, TOPIC, WRITERS, joint_columns, joint_frame, joint_trajectory_message,
+                            joint_trajectory_yaml, write_joint_csv, write_joint_mcap, write_joint_yaml)
 from ._render import DEFAULT_CAMERA, Renderer, render_stills, still_indices, write_video
 
 __all__ = ["PybulletClient", "ARM_COLLISION_LINKS", "BODY_LINKS", "DEFAULT_BASE_ORIENTATION",
@@ -25,6 +26,6 @@ __all__ = ["PybulletClient", "ARM_COLLISION_LINKS", "BODY_LINKS", "DEFAULT_BASE_
            "Weighting", "READY_POSE", "ControlStep", "IKController", "IKResult", "PoseEvaluation", "TaskStep",
            "simulate_dynamics", "REPLAY_COLUMNS", "KinematicPlan", "Replay", "clip_to_workspace",
            "desired_from_patterns", "plan_time_scale", "replay", "replay_metrics", "resample",
-           "synthetic_stroke", "time_scaled", "JOINT_COLUMNS", "joint_frame", "joint_trajectory_yaml",
+           "synthetic_stroke", "time_scaled", "ROS_VERSIONS", "TOPIC", "WRITERS", "joint_columns", "joint_frame", "joint_trajectory_message", "write_joint_mcap", "joint_trajectory_yaml",
            "write_joint_csv", "write_joint_yaml", "DEFAULT_CAMERA", "Renderer", "render_stills",
            "still_indices", "write_video"]
