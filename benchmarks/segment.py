@@ -42,6 +42,7 @@ from mocap.trajectory import Trajectory  # noqa: E402
 from segment.baselines import ShoeDetector, ThresholdDetector  # noqa: E402
 from segment.detector import StoppingDetector  # noqa: E402
 from segment.features import speed_features  # noqa: E402
+from segment.rhythm import signal_period  # noqa: E402
 from segment.segmentation import (apply_hysteresis, inside_segments, score_segments, segment_features,  # noqa: E402
                                   segment_recording, segments_from_mask, MIN_REST, MIN_STROKE)
 
@@ -216,18 +217,6 @@ def real_data() -> None:
         print(f"  {'':<34} the recording's own rhythm (autocorrelation of |gyro|, no segmentation): "
               f"{own:.3f} s; detector's median interval {100 * (med / own - 1):+.1f} % from it, the robot's "
               f"period {100 * (period / own - 1):+.1f} %")
-
-
-def signal_period(t: np.ndarray, signal: np.ndarray, lo: float = 0.6, hi: float = 2.5) -> float:
-    """Dominant period (s) in [lo, hi] of a uniformly sampled signal, from its autocorrelation peak."""
-    fs = 1.0 / float(np.median(np.diff(t)))
-    x = signal - signal.mean()
-    n = 1 << int(np.ceil(np.log2(2 * len(x))))
-    f = np.fft.rfft(x, n)
-    ac = np.fft.irfft(f * np.conj(f), n)[:len(x)]
-    lags = np.arange(len(ac)) / fs
-    m = (lags >= lo) & (lags <= hi)
-    return float(lags[m][np.argmax(ac[m])])
 
 
 def speed(n_target: int = 2_000_000) -> None:

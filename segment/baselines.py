@@ -133,3 +133,38 @@ class ShoeDetector:
         """Labels (N,) per IMU sample: 0 static (zero velocity), 1 dynamic."""
         T = shoe_statistic(imu_frame, gravity, self.window_s, self.sigma_a, self.sigma_w)
         return (T >= self.gamma).astype(int)
+
+
+class PeakWindowDetector:
+    """Peak threshold with fixed windows (baseline for real play, as the Apple Watch dataset's authors cut it).
+
+    Every peak of the activity signal above ``height`` (at least ``distance`` s after the previous
+    one) is a stroke spanning ``±half_window`` s around it.
+
+    Parameters
+    ----------
+    height : float
+        Minimum peak (rad/s for the gyro norm).
+    distance : float
+        Minimum time between peaks (s).
+    half_window : float
+        Half the fixed window (s).
+    """
+
+    def __init__(self, height: float = 5.0, distance: float = 0.5, half_window: float = 0.4):
+        self.height = height
+        self.distance = distance
+        self.half_window = half_window
+
+    def segments(self, t: np.ndarray, signal: np.ndarray) -> pd.DataFrame:
+        """Segments (``stroke, t_start, t_end, duration, peak_speed, hit_time``) of a signal (N,) at times t (N,) s."""
+        from scipy.signal import find_peaks
+
+        t = np.asarray(t, dtype=float)
+        s = np.asarray(signal, dtype=float)
+        step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+        idx, _ = find_peaks(s, height=self.height, distance=max(1, int(round(self.distance / step))))
+        t0 = np.maximum(t[idx] - self.half_window, t[0]) if len(t) else t[idx]
+        t1 = np.minimum(t[idx] + self.half_window, t[-1]) if len(t) else t[idx]
+        return pd.DataFrame({"stroke": np.arange(len(idx)), "t_start": t0, "t_end": t1, "duration": t1 - t0,
+                             "peak_speed": s[idx], "hit_time": t[idx]})

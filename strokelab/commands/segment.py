@@ -1,7 +1,6 @@
 """``strokelab segment``: cut a trajectory into strokes (stopping detector) and resample them."""
 from __future__ import annotations
 
-import contextlib
 import logging
 from pathlib import Path
 
@@ -31,35 +30,52 @@ def add_arguments(parser) -> None:
                         help=f"shorter rests inside motion are bridged (s, default {MIN_REST})")
     parser.add_argument("--min-stroke", type=float, default=MIN_STROKE, metavar="S",
                         help=f"shorter motions are not strokes (s, default {MIN_STROKE})")
+    parser.add_argument("--stroke-model", default=None, metavar="FILE|none",
+                        help="stroke model (strokelab train-strokes): rejects non-strokes into rejected.csv and adds "
+                             "stroke_type, stroke_type_p to segments.csv (default: the shipped wrist model for "
+                             "recordings whose session.json imu.placement says wrist; 'none': no model)")
 
 
 def run(args) -> int:
-    from mocap.atomic import atomic_path
     from mocap.errors import InputError
     from mocap.recording import Recording
     from mocap.trajectory import Trajectory
     from segment.segmentation import extract_strokes, segment_recording
+    from segment.stroke_model import choose_model, recording_placement
 
     path = Path(args.path)
     options = dict(n=args.points, min_rest=args.min_rest, min_stroke=args.min_stroke)
+    rejected = None
     if args.source is None:
         if args.out is not None and Path(args.out).resolve() != path.resolve():
             raise InputError("--out is only used with --source (OUT is the folder with trajectory.csv)")
         out = path
-        segments, strokes, _ = extract_strokes(Trajectory.read_csv(path / "trajectory.csv"), **options)
+        traj = Trajectory.read_csv(path / "trajectory.csv")
+        model = choose_model(args.stroke_model, "pose", "paddle")
+        if model is None:
+            segments, strokes, _ = extract_strokes(traj, **options)
+        else:
+            from segment.train import segment_trajectory_with_model
+            segments, rejected, strokes = segment_trajectory_with_model(traj, model, **options)
     else:
         if args.out is None:
             raise InputError("--out OUT is required with --source (a recording folder is never written)")
         out = Path(args.out)
         if out.resolve() == path.resolve():
             raise InputError("--out must not be the recording folder (recordings are never modified)", file=out)
-        segments, strokes, _ = segment_recording(Recording.load(path), args.source, **options)
-    out.mkdir(parents=True, exist_ok=True)
-    with contextlib.ExitStack() as stack:      # both files renamed only once both are complete
-        seg_tmp = stack.enter_context(atomic_path(out / "segments.csv"))
-        segments.to_csv(seg_tmp, index=False, float_format="%.9g", lineterminator="\n")
-        if strokes is not None:
-            strokes.save(stack.enter_context(atomic_path(out / "strokes.npz")))
+        rec = Recording.load(path)
+        model = choose_model(args.stroke_model, "imu" if args.source == "imu" else "pose",
+                             recording_placement(rec.session))
+        if model is None:
+            segments, strokes, _ = segment_recording(rec, args.source, **options)
+        else:
+            from segment.train import segment_with_model
+            segments, rejected, strokes = segment_with_model(rec, args.source, model, **options)
+    _write(out, segments, strokes, rejected)
+    if rejected is not None:
+        types = segments["stroke_type"].value_counts().to_dict() if "stroke_type" in segments.columns else {}
+        print(f"stroke model: {len(rejected)} bouts rejected → {out / 'rejected.csv'}"
+              + (f"; stroke types {types}" if types else ""))
     if len(segments) == 0:
         log.warning("no stroke found: segments.csv has no rows")
     if strokes is None:
@@ -71,3 +87,20 @@ def run(args) -> int:
         print(f"{len(segments)} strokes → {out / 'segments.csv'}, {out / 'strokes.npz'} "
               f"({len(strokes)} × {strokes.n_points} × 6)")
     return 0
+
+
+def _write(out: Path, segments, strokes, rejected) -> None:
+    """segments.csv (+ strokes.npz, + rejected.csv), all renamed only once all are complete."""
+    import contextlib
+
+    from mocap.atomic import atomic_path
+
+    out.mkdir(parents=True, exist_ok=True)
+    with contextlib.ExitStack() as stack:
+        seg_tmp = stack.enter_context(atomic_path(out / "segments.csv"))
+        segments.to_csv(seg_tmp, index=False, float_format="%.9g", lineterminator="\n")
+        if strokes is not None:
+            strokes.save(stack.enter_context(atomic_path(out / "strokes.npz")))
+        if rejected is not None:
+            rejected.to_csv(stack.enter_context(atomic_path(out / "rejected.csv")), index=False,
+                            float_format="%.9g", lineterminator="\n")

@@ -1,0 +1,204 @@
+"""Benchmark: real play — strokes and only strokes, and which stroke it was (issue 20).
+
+Leave-one-session-out on ../shared/data/applewatch-sessions (34 labelled Apple Watch sessions, wrist
+IMU at 50 Hz; 26 stroke sessions of five types, 8 rest sessions): for every session, a stroke model
+is trained (:func:`segment.train.fit_stroke_model`) on the bouts of the 33 others and applied to it
+(:func:`segment.stroke_model.judge_bouts`). Printed, per session and in total:
+
+- rest sessions: phantom strokes per minute (kept bouts / minutes; target ≤ 1);
+- stroke sessions: rhythm agreement — the median interval between detected strokes within 5 % of
+  the recording's own rhythm, the autocorrelation peak of the gyro magnitude
+  (:func:`segment.rhythm.signal_period`, the rhythm benchmarks/segment.py reports; target ≥ 98 % of
+  sessions); also against :func:`segment.rhythm.session_rhythm` (the fundamental, when the
+  autocorrelation peaks at twice the rhythm);
+- stroke type: accuracy over all detected strokes of stroke sessions and per type, confusion matrix
+  (targets ≥ 95 %, ≥ 90 % per type);
+- the same phantom / rhythm figures for two baselines: a peak threshold with fixed windows
+  (:class:`segment.baselines.PeakWindowDetector`) and the stopping detector without the stroke
+  decision and without the rhythm repair;
+- a later-day check: the model trained on all 34 sessions on applewatch-fast-backhand-topspin
+  (2021-04-12, a backhand topspin = ``topspin_left``);
+- unchanged elsewhere: simulated sessions and BROAD through the new hook with no model (F1,
+  per-sample agreement, against the detector alone).
+
+One configuration for every session; nothing is tuned per file.
+
+Usage: ``python benchmarks/real_play.py [--quick]`` (``--quick``: 12 sessions)
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import warnings
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from mocap.recording import Recording  # noqa: E402
+from segment.baselines import PeakWindowDetector  # noqa: E402
+from segment.bouts import bout_features  # noqa: E402
+from segment.rhythm import refine_bouts, session_rhythm, signal_period  # noqa: E402
+from segment.stroke_model import NON_STROKE, judge_bouts, type_accuracy  # noqa: E402
+from segment.train import bout_labels, fit_stroke_model, recording_bouts  # noqa: E402
+
+DATA = REPO.parent / "shared" / "data"
+TYPES = ["block", "flip_left", "flip_right", "topspin_left", "topspin_right"]
+
+
+def load_sessions(limit: int | None = None) -> list:
+    """[(name, rec, signals, detector bouts, features, labels)] of the labelled sessions."""
+    folders = sorted((DATA / "applewatch-sessions").iterdir())
+    if limit:
+        folders = folders[::max(1, len(folders) // limit)][:limit]
+    out = []
+    for folder in folders:
+        rec = Recording.load(folder)
+        signals, bouts, _ = recording_bouts(rec, "imu")
+        refined = refine_bouts(signals.t, signals.activity, bouts)
+        out.append((folder.name, rec, signals, bouts, bout_features(signals, refined), bout_labels(rec, refined)))
+    return out
+
+
+def interval_error(hits: np.ndarray, period: float) -> float:
+    """Median interval between hit times (s) relative to ``period`` minus 1 (NaN for < 2 hits)."""
+    iv = np.diff(np.sort(hits))
+    return float(np.median(iv) / period - 1.0) if len(iv) else float("nan")
+
+
+def evaluate(sessions: list) -> dict:
+    rows, true, pred = [], [], []
+    for i, (name, rec, signals, bouts, _, _) in enumerate(sessions):
+        others = [s for j, s in enumerate(sessions) if j != i]
+        model = fit_stroke_model(pd.concat([s[4] for s in others], ignore_index=True),
+                                 np.concatenate([s[5] for s in others]), "imu", "wrist")
+        kept, rejected = judge_bouts(signals, bouts, model)
+        label = rec.session["play"]["stroke_type"]
+        minutes = float(signals.t[-1] - signals.t[0]) / 60.0
+        own = signal_period(signals.t, signals.activity)
+        fundamental, _ = session_rhythm(signals.t, signals.activity)
+        peaks = PeakWindowDetector().segments(signals.t, signals.activity)
+        row = dict(name=name, label=label, minutes=minutes, bouts=len(bouts), kept=len(kept), rejected=len(rejected),
+                   own=own, err=interval_error(kept["hit_time"].to_numpy(), own),
+                   err_fund=interval_error(kept["hit_time"].to_numpy(), fundamental),
+                   err_det=interval_error(bouts["hit_time"].to_numpy(), own),
+                   err_peak=interval_error(peaks["hit_time"].to_numpy(), own), peaks=len(peaks),
+                   repaired=kept.attrs.get("repaired", {}))
+        if label != NON_STROKE and "stroke_type" in kept.columns:
+            row["type_acc"] = float((kept["stroke_type"] == label).mean()) if len(kept) else float("nan")
+            true += [label] * len(kept)
+            pred += list(kept["stroke_type"])
+        rows.append(row)
+        print(f"  {name:<42} {label:<13} {len(bouts):>3} bouts → {len(kept):>3} kept, {len(rejected):>3} rejected"
+              f"{' ' + str(row['repaired']) if row['repaired'] else ''}; "
+              + (f"{len(kept) / minutes:5.1f} phantom/min (detector alone {len(bouts) / minutes:5.1f}, "
+                 f"peak threshold {len(peaks) / minutes:5.1f})" if label == NON_STROKE else
+                 f"median interval {100 * row['err']:+6.1f} % of own rhythm {own:.3f} s (detector alone "
+                 f"{100 * row['err_det']:+6.1f} %, peak threshold {100 * row['err_peak']:+6.1f} %); type right "
+                 f"{100 * row.get('type_acc', float('nan')):5.1f} %"))
+    return dict(rows=rows, true=np.array(true, dtype=object), pred=np.array(pred, dtype=object))
+
+
+def summary(result: dict) -> None:
+    rows = result["rows"]
+    rest = [r for r in rows if r["label"] == NON_STROKE]
+    play = [r for r in rows if r["label"] != NON_STROKE]
+    minutes = sum(r["minutes"] for r in rest)
+    print("== summary (leave-one-session-out)")
+    if rest:
+        worst = max(rest, key=lambda r: r["kept"] / r["minutes"])
+        print(f"  rest sessions ({len(rest)}, {minutes:.1f} min): phantom strokes/min — with the stroke decision "
+              f"{sum(r['kept'] for r in rest) / minutes:.2f} (target ≤ 1; worst session {worst['name']} "
+              f"{worst['kept'] / worst['minutes']:.1f}/min), detector alone {sum(r['bouts'] for r in rest) / minutes:.2f}, "
+              f"peak threshold + fixed windows {sum(r['peaks'] for r in rest) / minutes:.2f}")
+    if play:
+        ok = lambda key: np.mean([abs(r[key]) <= 0.05 for r in play])
+        print(f"  stroke sessions ({len(play)}): median interval within 5 % of the own rhythm (autocorrelation peak) — "
+              f"ours {100 * ok('err'):.1f} % (target ≥ 98 %), detector alone {100 * ok('err_det'):.1f} %, peak "
+              f"threshold {100 * ok('err_peak'):.1f} %; ours against the fundamental (shortest strong "
+              f"autocorrelation peak) {100 * ok('err_fund'):.1f} %")
+        off = [f"{r['name']} {100 * r['err']:+.1f} %" for r in play if not abs(r["err"]) <= 0.05]
+        if off:
+            print(f"  outside 5 %: {'; '.join(off)}")
+    if len(result["true"]):
+        acc, m = type_accuracy(result["true"], result["pred"], TYPES)
+        per = m.diagonal() / np.maximum(m.sum(axis=1), 1)
+        print(f"  stroke type right for {100 * acc:.1f} % of {len(result['true'])} detected strokes (target ≥ 95 %); per "
+              f"type: " + ", ".join(f"{c} {100 * p:.0f} %" for c, p in zip(TYPES, per)) + " (target ≥ 90 % each)")
+        print("  confusion matrix (rows true, columns predicted): " + " ".join(f"{c[:10]:>10}" for c in TYPES))
+        for c, line in zip(TYPES, m):
+            print(f"  {c:>50} " + " ".join(f"{v:>10d}" for v in line))
+
+
+def later_day(sessions: list) -> None:
+    folder = DATA / "applewatch-fast-backhand-topspin"
+    if not folder.is_dir():
+        return
+    model = fit_stroke_model(pd.concat([s[4] for s in sessions], ignore_index=True),
+                             np.concatenate([s[5] for s in sessions]), "imu", "wrist")
+    rec = Recording.load(folder)
+    signals, bouts, _ = recording_bouts(rec, "imu")
+    kept, rejected = judge_bouts(signals, bouts, model)
+    own = signal_period(signals.t, signals.activity)
+    counts = kept["stroke_type"].value_counts().to_dict() if len(kept) else {}
+    print(f"== later day ({folder.name}, 2021-04-12, model on all {len(sessions)} sessions): {len(bouts)} bouts → "
+          f"{len(kept)} kept, {len(rejected)} rejected; median interval {100 * interval_error(kept['hit_time'].to_numpy(), own):+.1f} % "
+          f"of its rhythm; types {counts} (true: topspin_left, a backhand topspin) → "
+          f"{100 * counts.get('topspin_left', 0) / max(len(kept), 1):.1f} % right")
+
+
+def unchanged() -> None:
+    """Simulated and BROAD through the hook with no model: the same segments as the detector alone."""
+    from mocap.simulate import simulate_session
+    from segment.bouts import BoutSignals
+    from segment.segmentation import inside_segments, score_segments, segment_recording, segment_trajectory
+
+    print("== unchanged where there is no stroke model (hook with rhythm repair, no decision)")
+    for name, kwargs in (("default", {}), ("forehand", dict(style="forehand")), ("vigorous", dict(level="vigorous"))):
+        rec = simulate_session(n_strokes=50, seed=0, **kwargs)
+        from mocap.trajectory import Trajectory
+        traj = Trajectory.from_frame(rec.truth)
+        seg, _ = segment_trajectory(traj)
+        kept, _ = judge_bouts(BoutSignals.from_trajectory(traj), seg)
+        a, b = score_segments(seg, rec.strokes)["f1"], score_segments(kept, rec.strokes)["f1"]
+        print(f"  simulated {name:<9} F1 detector {a:.3f}, through the hook {b:.3f} "
+              f"{'same' if np.allclose(seg[['t_start', 't_end']], kept[['t_start', 't_end']]) else 'CHANGED'}")
+    for folder in sorted(DATA.glob("broad-*")):
+        rec = Recording.load(folder)
+        t = rec.imu["t"].to_numpy(dtype=float)
+        truth = inside_segments(t, rec.strokes)
+        for source in ("poses", "imu"):
+            seg, _, _ = segment_recording(rec, source)
+            signals, bouts, _ = recording_bouts(rec, source)
+            kept, _ = judge_bouts(signals, bouts)
+            a = float((inside_segments(t, seg) == truth).mean())
+            b = float((inside_segments(t, kept) == truth).mean())
+            print(f"  {folder.name:<26} {source:<5} agreement detector {100 * a:.2f} %, through the hook {100 * b:.2f} %")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="12 sessions only, no later-day / unchanged checks")
+    args = parser.parse_args(argv)
+    if not (DATA / "applewatch-sessions").is_dir():
+        print("../shared/data/applewatch-sessions not present: skipped")
+        return 0
+    warnings.simplefilter("ignore")
+    sessions = load_sessions(12 if args.quick else None)
+    print(f"== leave-one-session-out over {len(sessions)} sessions")
+    summary(evaluate(sessions))
+    if not args.quick:
+        later_day(sessions)
+        unchanged()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,254 @@
+"""The stroke model file and the one hook that applies it to detected bouts (issue 20).
+
+A stroke model holds two :class:`segment.stroke_types.StrokeClassifier`: ``decision`` (stroke /
+non-stroke, on whole-bout features) and ``types`` (the stroke type of a stroke), the feature names
+each reads (:mod:`segment.bouts`), the kind of recording it was trained on, and the sessions it was
+trained on. It is a JSON file (``format: strokelab-stroke-model``, ``version: 1``; see
+docs/output-formats.md); loading it executes nothing.
+
+Which recordings a model fits
+-----------------------------
+``signals`` (``"imu"``: features from an IMU stream alone; ``"pose"``: from a paddle trajectory)
+and ``placement`` (where the IMU sits). A recording says where its IMU is worn in ``session.json``
+``imu.placement`` (free text); :func:`recording_placement` reads ``"wrist"`` when that text
+contains the word *wrist* (the Apple Watch sessions: "wrist (Apple Watch on the playing arm), not
+the paddle"), else ``"paddle"`` (the v1 default: the IMU on the paddle's back).
+
+:func:`judge_bouts` is the hook segmentation calls: detected bouts in, kept strokes (with
+``stroke_type``, ``stroke_type_p``) and rejected bouts (with ``p_stroke`` and ``reason``) out, the
+rhythm repair of :func:`segment.rhythm.refine_bouts` in between.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mocap.atomic import write_text
+from mocap.errors import InputError
+
+from .bouts import BoutSignals, bout_features
+from .rhythm import refine_bouts
+from .stroke_types import StrokeClassifier
+from .strokes import SEGMENT_COLUMNS
+
+FORMAT = "strokelab-stroke-model"
+VERSION = 1
+NON_STROKE = "rest"
+"""The label of bouts that are no stroke (``play.stroke_type`` of a rest session)."""
+TYPE_COLUMNS = ["stroke_type", "stroke_type_p"]
+"""Columns the stroke model adds to segments.csv."""
+REJECTED_COLUMNS = ["t_start", "t_end", "duration", "peak_speed", "hit_time", "p_stroke", "reason"]
+"""Columns of rejected.csv (s, s, s, activity unit, s, probability, text)."""
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "models" / "wrist_strokes.json"
+"""The shipped model (wrist IMU, trained on ../shared/data/applewatch-sessions)."""
+
+
+def recording_placement(session: dict) -> str:
+    """``"wrist"`` if ``session.json`` ``imu.placement`` mentions the wrist, else ``"paddle"``."""
+    text = str((session.get("imu") or {}).get("placement", "")).lower()
+    return "wrist" if "wrist" in text else "paddle"
+
+
+@dataclass
+class StrokeModel:
+    """Stroke / non-stroke decision and stroke-type classifier, with what they were trained on.
+
+    Attributes
+    ----------
+    signals : str
+        ``"imu"`` or ``"pose"`` (:class:`segment.bouts.BoutSignals` kind).
+    placement : str
+        ``"wrist"`` or ``"paddle"``.
+    decision, types : StrokeClassifier or None
+        Fitted classifiers (``decision`` classes ``rest`` / ``stroke``).
+    decision_features, type_features : list of str
+        Feature columns (:data:`segment.bouts.ALL_FEATURES` names) each classifier reads.
+    training_sessions : list of dict
+        ``{"name", "label", "bouts"}`` per training recording.
+    threshold : float
+        Bouts with ``p_stroke`` below it are rejected.
+    """
+
+    signals: str
+    placement: str
+    decision: StrokeClassifier | None
+    types: StrokeClassifier | None
+    decision_features: list
+    type_features: list
+    training_sessions: list = field(default_factory=list)
+    threshold: float = 0.5
+    command: str = ""
+
+    def fits(self, signals: str, placement: str) -> bool:
+        """Whether the model was trained on recordings of this kind."""
+        return self.signals == signals and self.placement == placement
+
+    def p_stroke(self, features: pd.DataFrame) -> np.ndarray:
+        """Probability (k,) that each bout is a stroke (1 without a decision classifier)."""
+        if self.decision is None or len(features) == 0:
+            return np.ones(len(features))
+        p = self.decision.predict_proba(features[self.decision_features].to_numpy(dtype=float))
+        return p[:, list(self.decision.classes_).index("stroke")]
+
+    def classify(self, features: pd.DataFrame):
+        """Stroke type (k,) and its probability (k,) of each stroke."""
+        if self.types is None or len(features) == 0:
+            return np.zeros(0, dtype=object), np.zeros(0)
+        p = self.types.predict_proba(features[self.type_features].to_numpy(dtype=float))
+        best = np.argmax(p, axis=1)
+        return self.types.classes_[best], p[np.arange(len(p)), best]
+
+    def to_dict(self) -> dict:
+        return {"format": FORMAT, "version": VERSION, "signals": self.signals, "placement": self.placement,
+                "threshold": self.threshold, "command": self.command,
+                "training_sessions": self.training_sessions,
+                "decision": None if self.decision is None else {"features": list(self.decision_features),
+                                                                 **self.decision.to_dict()},
+                "types": None if self.types is None else {"features": list(self.type_features),
+                                                           **self.types.to_dict()}}
+
+    def save(self, path) -> Path:
+        """Write the model as JSON, atomically."""
+        return write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def from_dict(cls, data: dict, source=None) -> "StrokeModel":
+        if not isinstance(data, dict) or data.get("format") != FORMAT:
+            raise InputError(f"not a stroke model (format must be '{FORMAT}')", file=source, field="format")
+        if data.get("version") != VERSION:
+            raise InputError(f"unsupported version {data.get('version')!r}", file=source, field="version")
+        parts = {}
+        for name in ("decision", "types"):
+            part = data.get(name)
+            if part is None:
+                parts[name] = (None, [])
+                continue
+            features = part.get("features")
+            if not isinstance(features, list) or not all(isinstance(f, str) for f in features):
+                raise InputError("feature names must be a list of strings", file=source, field=f"{name}.features")
+            model = StrokeClassifier.from_dict(part, source)
+            if model.n_features_in_ != len(features):
+                raise InputError(f"{len(features)} feature names for {model.n_features_in_} features", file=source,
+                                 field=f"{name}.features")
+            parts[name] = (model, features)
+        if data.get("signals") not in ("imu", "pose"):
+            raise InputError("signals must be 'imu' or 'pose'", file=source, field="signals")
+        return cls(data["signals"], str(data.get("placement", "paddle")), parts["decision"][0], parts["types"][0],
+                   parts["decision"][1], parts["types"][1], list(data.get("training_sessions", [])),
+                   float(data.get("threshold", 0.5)), str(data.get("command", "")))
+
+    @classmethod
+    def load(cls, path) -> "StrokeModel":
+        """Read a model file; InputError on a missing file, bad JSON or malformed fields."""
+        path = Path(path)
+        if not path.is_file():
+            raise InputError("file not found", file=path)
+        try:
+            data = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"not valid JSON ({exc})", file=path) from None
+        return cls.from_dict(data, path)
+
+
+def choose_model(spec: str | None, signals: str, placement: str) -> StrokeModel | None:
+    """The stroke model for a recording of this kind.
+
+    Parameters
+    ----------
+    spec : str or None
+        A model file, ``"none"`` (no model), or None: :data:`DEFAULT_MODEL` for wrist-IMU
+        recordings (``signals == "imu"`` and ``placement == "wrist"``), no model otherwise.
+    signals, placement : str
+        The recording's kind (:func:`recording_placement`).
+
+    Raises
+    ------
+    InputError
+        If the named model file is unreadable or was trained on another kind of recording.
+    """
+    if spec is not None and str(spec).lower() == "none":
+        return None
+    if spec is None:
+        if signals == "imu" and placement == "wrist" and DEFAULT_MODEL.is_file():
+            return StrokeModel.load(DEFAULT_MODEL)
+        return None
+    model = StrokeModel.load(spec)
+    if not model.fits(signals, placement):
+        raise InputError(f"the stroke model is for {model.placement} {model.signals} recordings, not "
+                         f"{placement} {signals}", file=spec)
+    return model
+
+
+def judge_bouts(signals: BoutSignals, bouts: pd.DataFrame, model: StrokeModel | None = None,
+                rhythm: bool = True):
+    """Detected bouts → kept strokes and rejected bouts (the segmentation hook).
+
+    1. the stroke / non-stroke decision on every bout (``model.decision``; all kept without one);
+    2. the rhythm repair of the kept strokes (:func:`segment.rhythm.refine_bouts`: merge, split,
+       recover), the decision again on the bouts it made;
+    3. the stroke type of every kept stroke (``model.types``).
+
+    Parameters
+    ----------
+    signals : BoutSignals
+        The recording's signals (the activity signal the bouts were found in).
+    bouts : DataFrame
+        The detector's segments (:data:`segment.strokes.SEGMENT_COLUMNS`).
+    model : StrokeModel, optional
+    rhythm : bool
+        Apply the rhythm repair.
+
+    Returns
+    -------
+    kept : DataFrame
+        :data:`SEGMENT_COLUMNS` (``stroke`` renumbered from 0), plus :data:`TYPE_COLUMNS` when the
+        model has a type classifier; ``attrs["repaired"]``: counts of merged / split / recovered.
+    rejected : DataFrame
+        :data:`REJECTED_COLUMNS`.
+    """
+    p = model.p_stroke(bout_features(signals, bouts)) if model is not None else np.ones(len(bouts))
+    threshold = model.threshold if model is not None else 0.0
+    keep = p >= threshold
+    rejected = [_rejected(bouts[~keep], p[~keep])]
+    kept = bouts[keep].drop(columns=["stroke"], errors="ignore").reset_index(drop=True)
+    if rhythm:
+        kept = refine_bouts(signals.t, signals.activity, kept)
+        new = kept["origin"].to_numpy() != "detector"
+        if model is not None and new.any():
+            pn = model.p_stroke(bout_features(signals, kept[new]))
+            drop = np.flatnonzero(new)[pn < threshold]
+            rejected.append(_rejected(kept.iloc[drop], pn[pn < threshold]))
+            kept = kept.drop(index=kept.index[drop]).reset_index(drop=True)
+    origin = kept["origin"] if "origin" in kept.columns else pd.Series([], dtype=str)
+    kept = kept.reindex(columns=SEGMENT_COLUMNS)
+    kept["stroke"] = np.arange(len(kept), dtype=int)
+    kept.attrs["repaired"] = {k: int(v) for k, v in origin.value_counts().items() if k != "detector"}
+    if model is not None and model.types is not None:
+        kept["stroke_type"], kept["stroke_type_p"] = model.classify(bout_features(signals, kept))
+    rejected = pd.concat([r for r in rejected if len(r)] or [pd.DataFrame(columns=REJECTED_COLUMNS)],
+                         ignore_index=True).sort_values("t_start").reset_index(drop=True)
+    return kept, rejected
+
+
+def _rejected(rows: pd.DataFrame, p: np.ndarray) -> pd.DataFrame:
+    """Rejected-bout rows (:data:`REJECTED_COLUMNS`) with the decision's probability and reason."""
+    out = rows.reindex(columns=REJECTED_COLUMNS[:5]).reset_index(drop=True)
+    out["p_stroke"] = p
+    out["reason"] = [f"not a stroke (p_stroke {x:.2f})" for x in p]
+    return out
+
+
+def type_accuracy(true: np.ndarray, pred: np.ndarray, labels) -> tuple:
+    """Accuracy over all strokes and the confusion matrix (rows true, columns predicted, ``labels`` order)."""
+    index = {c: i for i, c in enumerate(labels)}
+    m = np.zeros((len(labels), len(labels)), dtype=int)
+    ti = np.array([index[c] for c in true], dtype=int)
+    pi = np.array([index.get(c, -1) for c in pred], dtype=int)
+    ok = pi >= 0
+    np.add.at(m, (ti[ok], pi[ok]), 1)
+    return (float(np.mean(np.asarray(true) == np.asarray(pred))) if len(true) else math.nan), m
