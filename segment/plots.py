@@ -146,3 +146,69 @@ def plot_speed_segments(traj: Trajectory, segments: pd.DataFrame, truth_strokes:
     if len(t):
         ax.set_xlim(t[0], t[-1])
     return fig
+
+
+_TYPE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
+
+
+def plot_stroke_types(t: np.ndarray, activity: np.ndarray, segments: pd.DataFrame, rejected: pd.DataFrame | None = None,
+                      window: tuple | None = None, unit: str = "rad/s") -> Figure:
+    """Activity over time with the strokes shaded in the colour of their type, rejected bouts hatched.
+
+    Parameters
+    ----------
+    t, activity : ndarray, shape (N,)
+        Times (s) and the activity signal (gyro norm rad/s, or speed m/s).
+    segments : DataFrame
+        segments.csv with ``stroke_type`` (strokes without it are grey).
+    rejected : DataFrame, optional
+        rejected.csv (``t_start``, ``t_end``).
+    window : (float, float), optional
+        Time range (s) shown; default the first 30 s of strokes.
+    unit : str
+        Unit of ``activity`` for the axis label.
+    """
+    fig = Figure(figsize=(10, 3.2))
+    ax = fig.add_subplot(111)
+    if window is None:
+        start = float(segments["t_start"].min()) - 1.0 if len(segments) else float(t[0])
+        window = (start, start + 30.0)
+    m = (t >= window[0]) & (t <= window[1])
+    ax.plot(t[m], activity[m], color="k", lw=0.7)
+    types = segments["stroke_type"].astype(str) if "stroke_type" in segments.columns else pd.Series([""] * len(segments))
+    names = sorted(set(types) - {""})
+    colors = {n: _TYPE_COLORS[i % len(_TYPE_COLORS)] for i, n in enumerate(names)}
+    for (a, b), name in zip(segments[["t_start", "t_end"]].to_numpy(), types):
+        ax.axvspan(a, b, color=colors.get(name, "0.6"), alpha=0.45, lw=0)
+    if rejected is not None:
+        for a, b in rejected[["t_start", "t_end"]].to_numpy():
+            ax.axvspan(a, b, facecolor="none", edgecolor="0.4", hatch="///", lw=0)
+    from matplotlib.patches import Patch
+    handles = [Patch(color=colors[n], alpha=0.45, label=n) for n in names]
+    if rejected is not None and len(rejected):
+        handles.append(Patch(facecolor="none", edgecolor="0.4", hatch="///", label="rejected (no stroke)"))
+    if handles:
+        ax.legend(handles=handles, loc="upper right", fontsize=7, ncol=min(len(handles), 6))
+    ax.set_xlim(*window)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(f"activity ({unit})")
+    fig.tight_layout()
+    return fig
+
+
+def plot_type_confusion(matrix: np.ndarray, labels) -> Figure:
+    """Confusion matrix of stroke types (rows true, columns predicted; counts annotated)."""
+    matrix = np.asarray(matrix)
+    fig = Figure(figsize=(5.2, 4.4))
+    ax = fig.add_subplot(111)
+    rows = np.maximum(matrix.sum(axis=1, keepdims=True), 1)
+    ax.imshow(matrix / rows, cmap="Blues", vmin=0, vmax=1)
+    for (i, j), v in np.ndenumerate(matrix):
+        ax.text(j, i, str(int(v)), ha="center", va="center", fontsize=8,
+                color="white" if v / rows[i, 0] > 0.5 else "black")
+    ax.set_xticks(range(len(labels)), labels, rotation=35, ha="right", fontsize=8)
+    ax.set_yticks(range(len(labels)), labels, fontsize=8)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    fig.tight_layout()
+    return fig

@@ -72,6 +72,11 @@ class StrokeSet:
     def n_points(self) -> int:
         return self.records.shape[1]
 
+    def select(self, index) -> "StrokeSet":
+        """The strokes at ``index`` (boolean mask (k,) or integer indices), as a new StrokeSet."""
+        return StrokeSet(self.records[index], self.quaternions[index], self.times[index], self.velocities[index],
+                         self.angular_velocities[index], self.hit_times[index], self.segment_ids[index])
+
     @property
     def durations(self) -> np.ndarray:
         """Duration of each stroke (s), shape (k,)."""

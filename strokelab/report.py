@@ -272,6 +272,8 @@ def _segment_sections(page: _Page, out: Path, rec, trajectory, metrics: list, de
         for k, v in score_segments(segments, truth_strokes).items():
             metrics.append(("Segmentation against truth", re.sub(r"_(ms|s)$", r" (\1)", k).replace("_", " "), _fmt(v)))
     page.end()
+    if "stroke_type" in segments.columns:
+        _stroke_type_section(page, out, rec, trajectory, segments, metrics)
     return segments
 
 
@@ -312,4 +314,38 @@ def _replay_section(page: _Page, out: Path, metrics: list) -> None:
     metrics.append(("Replay", "paddle orientation RMSE (deg)",
                     _fmt(float(np.rad2deg(np.sqrt(np.mean(frame["rot_err"] ** 2)))))))
     metrics.append(("Replay", "minimum arm–body distance (m)", _fmt(float(frame["body_dist"].min()))))
+    page.end()
+
+
+def _stroke_type_section(page: _Page, out: Path, rec, trajectory, segments, metrics: list) -> None:
+    """Strokes coloured by type (segment --stroke-model), and the confusion matrix where labels exist."""
+    import numpy as np
+
+    from segment.plots import plot_stroke_types, plot_type_confusion
+    from segment.stroke_model import type_accuracy
+
+    page.section("Stroke types", "Strokes coloured by the stroke model's type; hatched: bouts rejected as no stroke.")
+    rejected = pd.read_csv(out / "rejected.csv") if (out / "rejected.csv").is_file() else None
+    if trajectory is not None:
+        t, act, unit = trajectory.t, trajectory.speed, "m/s"
+    elif rec is not None and rec.imu is not None:
+        t = rec.imu["t"].to_numpy(dtype=float)
+        act, unit = np.linalg.norm(rec.imu[["gx", "gy", "gz"]].to_numpy(dtype=float), axis=1), "rad/s"
+    else:
+        t = act = None
+    if t is not None:
+        page.figure("stroke_types", plot_stroke_types(t, act, segments, rejected, unit=unit),
+                    "Activity signal; shaded: strokes by type; hatched: rejected bouts (rejected.csv).")
+    metrics.append(("Stroke types", "strokes per type", ", ".join(
+        f"{k} {v}" for k, v in segments["stroke_type"].value_counts().sort_index().items())))
+    if rejected is not None:
+        metrics.append(("Stroke types", "bouts rejected (no stroke)", len(rejected)))
+    label = ((rec.session.get("play") or {}).get("stroke_type") if rec is not None else None)
+    if label is not None and len(segments):
+        pred = segments["stroke_type"].astype(str).to_numpy()
+        names = sorted(set(pred) | {label})
+        acc, m = type_accuracy(np.full(len(pred), label, dtype=object), pred, names)
+        metrics.append(("Stroke types", f"right (session label {label})", _fmt(acc)))
+        page.figure("type_confusion", plot_type_confusion(m, names),
+                    f"Stroke types against the session's label play.stroke_type = {label}.")
     page.end()

@@ -88,3 +88,29 @@ def test_cli_train_strokes_then_segment_with_the_model(tmp_path, capsys):
     assert main(["segment", str(DATA / "broad-14-excerpt"), "--source", "poses", "--out", str(tmp_path / "o3"),
                  "--stroke-model", str(model)]) == 2
     assert "stroke model is for wrist imu" in capsys.readouterr().err
+
+
+def test_learn_one_pattern_set_per_type(tmp_path, sample_path):
+    out = tmp_path / "out"
+    assert main(["-q", "segment", str(sample_path), "--source", "truth", "--out", str(out)]) == 0
+    seg = pd.read_csv(out / "segments.csv")
+    seg["stroke_type"] = np.where(seg["stroke"] % 2 == 0, "block", "flip_left")
+    seg.to_csv(out / "segments.csv", index=False)
+    assert main(["-q", "learn", str(out), "--per-type", "--components", "2", "--knots", "5"]) == 0
+    for name in ("block", "flip_left"):
+        data = json.loads((out / f"patterns_{name}.json").read_text())
+        ids = data["demonstrations"]["segment_ids"]
+        assert sorted(ids) == sorted(seg.loc[seg["stroke_type"] == name, "stroke"].tolist())
+
+
+def test_type_figures_draw_and_the_confusion_counts():
+    from segment.plots import plot_stroke_types, plot_type_confusion
+    from segment.stroke_model import type_accuracy
+
+    acc, m = type_accuracy(np.array(["a", "a", "b"], dtype=object), np.array(["a", "b", "b"], dtype=object), ["a", "b"])
+    assert acc == pytest.approx(2 / 3) and m.tolist() == [[1, 1], [0, 1]]
+    seg = pd.DataFrame({"t_start": [1.0, 3.0], "t_end": [1.5, 3.4], "stroke_type": ["a", "b"]})
+    t = np.linspace(0, 5, 251)
+    fig = plot_stroke_types(t, np.abs(np.sin(t)), seg, seg.iloc[:1], window=(0, 5))
+    assert len(fig.axes[0].patches) == 3
+    assert plot_type_confusion(m, ["a", "b"]).axes[0].get_xlabel() == "predicted"
