@@ -114,3 +114,13 @@ def test_type_figures_draw_and_the_confusion_counts():
     fig = plot_stroke_types(t, np.abs(np.sin(t)), seg, seg.iloc[:1], window=(0, 5))
     assert len(fig.axes[0].patches) == 3
     assert plot_type_confusion(m, ["a", "b"]).axes[0].get_xlabel() == "predicted"
+
+
+def test_rejected_csv_columns_are_documented():
+    import re
+
+    from segment.stroke_model import REJECTED_COLUMNS
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "output-formats.md").read_text()
+    section = re.search(r"^## `rejected.csv`\s*$(.*?)(?=^## |\Z)", text, flags=re.M | re.S).group(1)
+    assert re.findall(r"^\| `([^`]+)` \|", section, flags=re.M) == REJECTED_COLUMNS
