@@ -158,7 +158,7 @@ def unchanged() -> None:
     """Simulated and BROAD through the hook with no model: the same segments as the detector alone."""
     from mocap.simulate import simulate_session
     from segment.bouts import BoutSignals
-    from segment.segmentation import inside_segments, score_segments, segment_recording, segment_trajectory
+    from segment.segmentation import inside_segments, score_segments, segment_trajectory
 
     print("== unchanged where there is no stroke model (hook with rhythm repair, no decision)")
     for name, kwargs in (("default", {}), ("forehand", dict(style="forehand")), ("vigorous", dict(level="vigorous"))):
@@ -172,15 +172,12 @@ def unchanged() -> None:
               f"{'same' if np.allclose(seg[['t_start', 't_end']], kept[['t_start', 't_end']]) else 'CHANGED'}")
     for folder in sorted(DATA.glob("broad-*")):
         rec = Recording.load(folder)
-        t = rec.imu["t"].to_numpy(dtype=float)
-        truth = inside_segments(t, rec.strokes)
+        phases = inside_segments(rec.imu["t"].to_numpy(dtype=float), rec.strokes)
+        agree = lambda seg: 100 * float((inside_segments(rec.imu["t"].to_numpy(dtype=float), seg) == phases).mean())
         for source in ("poses", "imu"):
-            seg, _, _ = segment_recording(rec, source)
             signals, bouts, _ = recording_bouts(rec, source)
-            kept, _ = judge_bouts(signals, bouts)
-            a = float((inside_segments(t, seg) == truth).mean())
-            b = float((inside_segments(t, kept) == truth).mean())
-            print(f"  {folder.name:<26} {source:<5} agreement detector {100 * a:.2f} %, through the hook {100 * b:.2f} %")
+            print(f"  {folder.name:<26} {source:<5} agreement detector {agree(bouts):.2f} %, through the hook "
+                  f"{agree(judge_bouts(signals, bouts)[0]):.2f} %")
 
 
 def main(argv=None) -> int:

@@ -52,7 +52,14 @@ STAT_FEATURES = [f"{stat}_{name}{axis}" for stat in ("min", "max", "std", "sum")
 """Per component of the two 3-vectors over the ``±WINDOW_S`` window: minimum, maximum, standard
 deviation, and the integral over the bout (``sum_a``: the gyro's integral, rad, a rotation-vector
 estimate of the swing)."""
-ALL_FEATURES = SHAPE_FEATURES + VECTOR_FEATURES + WINDOW_FEATURES + STAT_FEATURES
+CONTEXT_S = 0.8
+"""Half-width (s) of the wider window of :data:`CONTEXT_FEATURES` (backswing and follow-through)."""
+CONTEXT_FEATURES = ([f"ctx_{stat}_{name}{axis}" for stat in ("mean", "std", "min", "max") for name in ("a", "b")
+                     for axis in "xyz"] + [f"dir_b{axis}" for axis in "xyz"])
+"""Per component of the two 3-vectors over ``±CONTEXT_S`` around the peak: mean, standard deviation,
+minimum, maximum; and the direction (unit vector) of the mean of ``b`` there — for a wrist IMU the
+mean specific force is about gravity, so this is the wrist's attitude during the stroke."""
+ALL_FEATURES = SHAPE_FEATURES + VECTOR_FEATURES + WINDOW_FEATURES + STAT_FEATURES + CONTEXT_FEATURES
 """Every column :func:`bout_features` returns, in order."""
 
 
@@ -193,5 +200,10 @@ def bout_features(signals: BoutSignals, segments: pd.DataFrame) -> pd.DataFrame:
     dense = np.stack([np.interp(fine, t, vec[:, c]) for c in range(6)], axis=1)          # (k, 6, 4P)
     stats = np.column_stack([dense.min(axis=2), dense.max(axis=2), dense.std(axis=2),
                              _reduce(vec * dt[:, None], a, b, np.add)])
-    out = np.column_stack([shape, mean_vec, vec[hit], window.reshape(len(a), -1), stats])
+    wide = t[hit][:, None] + np.linspace(-CONTEXT_S, CONTEXT_S, 41)[None, :]
+    ctx = np.stack([np.interp(wide, t, vec[:, c]) for c in range(6)], axis=1)                # (k, 6, 41)
+    mean_b = ctx[:, 3:].mean(axis=2)
+    direction = mean_b / np.maximum(np.linalg.norm(mean_b, axis=1, keepdims=True), tiny)
+    context = np.column_stack([ctx.mean(axis=2), ctx.std(axis=2), ctx.min(axis=2), ctx.max(axis=2), direction])
+    out = np.column_stack([shape, mean_vec, vec[hit], window.reshape(len(a), -1), stats, context])
     return pd.DataFrame(out, columns=ALL_FEATURES)

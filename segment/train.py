@@ -17,7 +17,7 @@ import pandas as pd
 from mocap.errors import InputError
 from mocap.trajectory import Trajectory
 
-from .bouts import SHAPE_FEATURES, STAT_FEATURES, BoutSignals, bout_features
+from .bouts import CONTEXT_FEATURES, SHAPE_FEATURES, STAT_FEATURES, BoutSignals, bout_features
 from .features import trajectory_from_poses
 from .resample import resample_strokes
 from .rhythm import refine_bouts
@@ -25,10 +25,17 @@ from .segmentation import MIN_REST, MIN_STROKE, segment_recording, segment_traje
 from .stroke_model import NON_STROKE, StrokeModel, judge_bouts, recording_placement
 from .stroke_types import StrokeClassifier
 
-DECISION_FEATURES = SHAPE_FEATURES + STAT_FEATURES
-"""Features of the stroke / non-stroke decision (whole-bout shape, peak and integral, per-axis stats)."""
+DECISION_FEATURES = SHAPE_FEATURES + STAT_FEATURES + CONTEXT_FEATURES
+"""Features of the stroke / non-stroke decision (whole-bout shape, peak and integral, per-axis stats,
+the ±0.8 s context and the wrist's attitude)."""
 TYPE_FEATURES = SHAPE_FEATURES + STAT_FEATURES
-"""Features of the stroke-type classifier (the best of the sets tried leave-one-session-out)."""
+"""Features of the stroke-type classifier."""
+DECISION_C, TYPE_C = 1.0, 0.1
+"""Inverse regularisation of the two classifiers.
+
+Feature sets and strengths were chosen among a few (shape only, + per-axis stats, + context,
+C 0.01–1) by leave-one-session-out on ../shared/data/applewatch-sessions, so the benchmark's figures
+on those sessions are slightly optimistic."""
 
 
 def default_source(rec) -> str:
@@ -92,7 +99,7 @@ def labelled_features(rec, source: str):
 
 
 def fit_stroke_model(features: pd.DataFrame, labels: np.ndarray, signals: str, placement: str,
-                     sessions: list | None = None, C: float = 0.1, command: str = "") -> StrokeModel:
+                     sessions: list | None = None, C: float | None = None, command: str = "") -> StrokeModel:
     """Fit both classifiers to the bouts of labelled sessions.
 
     Parameters
@@ -105,18 +112,18 @@ def fit_stroke_model(features: pd.DataFrame, labels: np.ndarray, signals: str, p
         What the recordings were (:class:`StrokeModel`).
     sessions : list of dict, optional
         ``{"name", "label", "bouts"}`` per training session, recorded in the model.
-    C : float
-        Inverse regularisation of both classifiers.
+    C : float, optional
+        Inverse regularisation of both classifiers (default :data:`DECISION_C`, :data:`TYPE_C`).
     """
     labels = np.asarray(labels, dtype=object)
     is_stroke = labels != NON_STROKE
     decision = None
     if is_stroke.any() and (~is_stroke).any():
-        decision = StrokeClassifier(C=C).fit(features[DECISION_FEATURES].to_numpy(float),
+        decision = StrokeClassifier(C=C or DECISION_C).fit(features[DECISION_FEATURES].to_numpy(float),
                                              np.where(is_stroke, "stroke", NON_STROKE))
     types = None
     if len(set(labels[is_stroke])) >= 2:
-        types = StrokeClassifier(C=C).fit(features.loc[is_stroke, TYPE_FEATURES].to_numpy(float),
+        types = StrokeClassifier(C=C or TYPE_C).fit(features.loc[is_stroke, TYPE_FEATURES].to_numpy(float),
                                           labels[is_stroke].astype(str))
     if decision is None and types is None:
         raise InputError("the training recordings hold one label only: need rest and stroke sessions, "
@@ -125,7 +132,8 @@ def fit_stroke_model(features: pd.DataFrame, labels: np.ndarray, signals: str, p
                        sessions or [], command=command)
 
 
-def train_stroke_model(recordings, source: str | None = None, C: float = 0.1, command: str = "") -> StrokeModel:
+def train_stroke_model(recordings, source: str | None = None, C: float | None = None,
+                       command: str = "") -> StrokeModel:
     """Train a stroke model from labelled recordings (:func:`bout_labels`).
 
     Parameters

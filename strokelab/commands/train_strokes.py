@@ -23,7 +23,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", type=Path, required=True, metavar="MODEL", help="model file to write (JSON)")
     parser.add_argument("--source", choices=SOURCES, default=None,
                         help="stream to segment (default: poses, else truth, else imu)")
-    parser.add_argument("--C", type=float, default=0.1, help="inverse regularisation strength (default 0.1)")
+    parser.add_argument("--C", type=float, default=None,
+                        help="inverse regularisation strength of both classifiers (default 1.0 decision, 0.1 types)")
 
 
 def _expand(paths) -> list:
