@@ -117,7 +117,10 @@ def summary(result: dict) -> None:
         print(f"  rest sessions ({len(rest)}, {minutes:.1f} min): phantom strokes/min — with the stroke decision "
               f"{sum(r['kept'] for r in rest) / minutes:.2f} (target ≤ 1; worst session {worst['name']} "
               f"{worst['kept'] / worst['minutes']:.1f}/min), detector alone {sum(r['bouts'] for r in rest) / minutes:.2f}, "
-              f"peak threshold + fixed windows {sum(r['peaks'] for r in rest) / minutes:.2f}")
+              f"peak threshold + fixed windows {sum(r['peaks'] for r in rest) / minutes:.2f}; median over the sessions "
+              f"{np.median([r['kept'] / r['minutes'] for r in rest]):.2f} (detector alone "
+              f"{np.median([r['bouts'] / r['minutes'] for r in rest]):.2f}); without the worst session "
+              f"{sum(r['kept'] for r in rest if r is not worst) / (minutes - worst['minutes']):.2f}")
     if play:
         ok = lambda key: np.mean([abs(r[key]) <= 0.05 for r in play])
         print(f"  stroke sessions ({len(play)}): median interval within 5 % of the own rhythm (autocorrelation peak) — "

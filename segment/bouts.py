@@ -35,6 +35,8 @@ import pandas as pd
 
 from mocap.errors import InputError
 
+from .segmentation import _ranges
+
 WINDOW_S = 0.5
 """Half-width (s) of the window around each bout's peak that is resampled for the shape."""
 WINDOW_POINTS = 11
@@ -133,15 +135,22 @@ def _reduce(values: np.ndarray, a: np.ndarray, b: np.ndarray, ufunc) -> np.ndarr
     return out
 
 
+def _first_argmax(s: np.ndarray, a: np.ndarray, b: np.ndarray, peak: np.ndarray) -> np.ndarray:
+    """Sample index (k,) of the first maximum ``peak[j]`` of ``s`` (N,) in each range ``[a_j, b_j)``."""
+    idx = _ranges(a, b)
+    seg = np.repeat(np.arange(len(a)), b - a)
+    at = np.flatnonzero(s[idx] == peak[seg])
+    _, first = np.unique(seg[at], return_index=True)
+    return idx[at[first]]
+
+
 def _peaks_features(s: np.ndarray, t: np.ndarray, a: np.ndarray, b: np.ndarray, peak: np.ndarray):
     """Number of separate peaks above half the bout's maximum, and the time (s) from first to last."""
     n = len(s)
     local = np.zeros(n, dtype=bool)
     local[1:-1] = (s[1:-1] >= s[:-2]) & (s[1:-1] > s[2:])
     seg = np.full(n, -1)
-    lengths = b - a
-    idx = np.repeat(np.arange(len(a)), lengths)
-    seg[np.concatenate([np.arange(x, y) for x, y in zip(a, b)]) if len(a) else np.zeros(0, int)] = idx
+    seg[_ranges(a, b)] = np.repeat(np.arange(len(a)), b - a)
     # above half peak, counted as separate when a dip below half separates them
     half = np.zeros(n)
     half[seg >= 0] = 0.5 * peak[seg[seg >= 0]]
@@ -188,7 +197,7 @@ def bout_features(signals: BoutSignals, segments: pd.DataFrame) -> pd.DataFrame:
     lengths = (b - a).astype(float)
     mean_vec = _reduce(vec, a, b, np.add) / lengths[:, None]
     n_peaks, gap = _peaks_features(s, t, a, b, peak)
-    i2 = np.array([x + int(np.argmax(s2[x:y])) for x, y in zip(a, b)])
+    i2 = _first_argmax(s2, a, b, peak2)
     tiny = 1e-6
     shape = np.column_stack([
         duration, np.log(peak + tiny), np.log(integral + tiny), integral / (duration * peak + tiny),

@@ -30,6 +30,7 @@ import pandas as pd
 
 from mocap.atomic import write_text
 from mocap.errors import InputError
+from mocap.rig import DATA_DIR
 
 from .bouts import BoutSignals, bout_features
 from .rhythm import refine_bouts
@@ -44,7 +45,7 @@ TYPE_COLUMNS = ["stroke_type", "stroke_type_p"]
 """Columns the stroke model adds to segments.csv."""
 REJECTED_COLUMNS = ["t_start", "t_end", "duration", "peak_speed", "hit_time", "p_stroke", "reason"]
 """Columns of rejected.csv (s, s, s, activity unit, s, probability, text)."""
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "models" / "wrist_strokes.json"
+DEFAULT_MODEL = DATA_DIR / "models" / "wrist_strokes.json"
 """The shipped model (wrist IMU, trained on ../shared/data/applewatch-sessions)."""
 
 

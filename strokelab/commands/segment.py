@@ -11,7 +11,10 @@ DESCRIPTION = (
     "(stroke,t_start,t_end,duration,peak_speed,hit_time) and OUT/strokes.npz (k x n x 6 records). "
     "strokelab segment REC --source truth|poses|imu --out OUT segments a recording's own stream "
     "(poses: velocities by smoothed differentiation; imu: the IMU-only features, segments.csv only "
-    "since there is no pose to resample). Both files are written atomically.")
+    "since there is no pose to resample). Both files are written atomically. Bouts are made consistent with the "
+    "session's own rhythm (merge / split / recover, segment.rhythm); with a stroke model (--stroke-model, or the "
+    "shipped wrist model for recordings whose session.json imu.placement mentions the wrist) bouts that are no "
+    "stroke go to OUT/rejected.csv with the reason, and segments.csv gets stroke_type and stroke_type_p.")
 ORDER = 40
 
 log = logging.getLogger("strokelab.segment")
@@ -40,8 +43,8 @@ def run(args) -> int:
     from mocap.errors import InputError
     from mocap.recording import Recording
     from mocap.trajectory import Trajectory
-    from segment.segmentation import extract_strokes, segment_recording
     from segment.stroke_model import choose_model, recording_placement
+    from segment.train import segment_trajectory_with_model, segment_with_model
 
     path = Path(args.path)
     options = dict(n=args.points, min_rest=args.min_rest, min_stroke=args.min_stroke)
@@ -52,11 +55,7 @@ def run(args) -> int:
         out = path
         traj = Trajectory.read_csv(path / "trajectory.csv")
         model = choose_model(args.stroke_model, "pose", "paddle")
-        if model is None:
-            segments, strokes, _ = extract_strokes(traj, **options)
-        else:
-            from segment.train import segment_trajectory_with_model
-            segments, rejected, strokes = segment_trajectory_with_model(traj, model, **options)
+        segments, rejected, strokes = segment_trajectory_with_model(traj, model, **options)
     else:
         if args.out is None:
             raise InputError("--out OUT is required with --source (a recording folder is never written)")
@@ -66,12 +65,13 @@ def run(args) -> int:
         rec = Recording.load(path)
         model = choose_model(args.stroke_model, "imu" if args.source == "imu" else "pose",
                              recording_placement(rec.session))
-        if model is None:
-            segments, strokes, _ = segment_recording(rec, args.source, **options)
-        else:
-            from segment.train import segment_with_model
-            segments, rejected, strokes = segment_with_model(rec, args.source, model, **options)
+        segments, rejected, strokes = segment_with_model(rec, args.source, model, **options)
+    if model is None:
+        rejected = None                  # no decision: nothing rejected, no rejected.csv
     _write(out, segments, strokes, rejected)
+    repaired = segments.attrs.get("repaired") or {}
+    if repaired:
+        log.info("rhythm repair: %s", ", ".join(f"{v} {k}" for k, v in repaired.items()))
     if rejected is not None:
         types = segments["stroke_type"].value_counts().to_dict() if "stroke_type" in segments.columns else {}
         print(f"stroke model: {len(rejected)} bouts rejected → {out / 'rejected.csv'}"
