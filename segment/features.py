@@ -47,7 +47,7 @@ def _check_finite(values: np.ndarray, field: str, source=None) -> None:
                          row=row, field=field)
 
 
-def _finite_columns(frame: pd.DataFrame, cols: list) -> np.ndarray:
+def finite_columns(frame: pd.DataFrame, cols: list) -> np.ndarray:
     """``frame[cols]`` as a float array (N, len(cols)); InputError on a missing column or a NaN."""
     for c in cols:
         if c not in frame.columns:
@@ -139,7 +139,7 @@ def imu_features(imu_frame: pd.DataFrame, gravity) -> np.ndarray:
     InputError
         On a missing column or a NaN value.
     """
-    values = _finite_columns(imu_frame, ["gx", "gy", "gz", "ax", "ay", "az"])
+    values = finite_columns(imu_frame, ["gx", "gy", "gz", "ax", "ay", "az"])
     g = float(np.linalg.norm(np.atleast_1d(np.asarray(gravity, dtype=float))))
     gyro = np.sqrt(np.einsum("ij,ij->i", values[:, :3], values[:, :3]))
     force = np.sqrt(np.einsum("ij,ij->i", values[:, 3:], values[:, 3:])) - g
@@ -176,7 +176,7 @@ def trajectory_from_poses(poses: pd.DataFrame, smooth_s: float = 0.05) -> Trajec
         derivative of the positions; ``w`` (rad/s, world frame) from central quaternion increments
         ``q_{k+1} ⊗ q_{k-1}*`` (world-frame rotation vectors), smoothed.
     """
-    values = _finite_columns(poses, ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"])
+    values = finite_columns(poses, ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"])
     t = values[:, 0]
     if len(t) < 3:
         raise InputError(f"pose stream too short to differentiate ({len(t)} rows)")

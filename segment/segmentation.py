@@ -264,7 +264,7 @@ def segments_from_mask(t: np.ndarray, mask: np.ndarray, signal: np.ndarray,
         peak = np.maximum.reduceat(np.append(signal, 0.0), bounds)[::2]   # max over [a_j, b_j)
         # time of each run's (first) maximum
         seg = np.repeat(np.arange(len(a)), b - a)
-        idx = _ranges(a, b)
+        idx = concatenated_ranges(a, b)
         at_peak = np.flatnonzero(signal[idx] == peak[seg])
         _, first = np.unique(seg[at_peak], return_index=True)
         hit = t[idx[at_peak[first]]]
@@ -282,7 +282,7 @@ def segments_from_mask(t: np.ndarray, mask: np.ndarray, signal: np.ndarray,
     return frame
 
 
-def _ranges(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def concatenated_ranges(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Concatenation of ``arange(a[j], b[j])`` for all j, vectorised."""
     lengths = b - a
     offsets = np.repeat(a - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)

@@ -1,7 +1,6 @@
 """``strokelab segment``: cut a trajectory into strokes (stopping detector) and resample them."""
 from __future__ import annotations
 
-import contextlib
 import logging
 from pathlib import Path
 
@@ -14,10 +13,13 @@ DESCRIPTION = (
     "(stroke,t_start,t_end,duration,peak_speed,hit_time) and OUT/strokes.npz (k x n x 6 records). "
     "strokelab segment REC --source truth|poses|imu --out OUT segments a recording's own stream "
     "(poses: velocities by smoothed differentiation; imu: the IMU-only features, segments.csv only "
-    "since there is no pose to resample). Both files are written atomically; existing ones are refused "
-    "unless --force.")
+    "since there is no pose to resample). Both files are written atomically. Bouts are made consistent with the "
+    "session's own rhythm (merge / split / recover, segment.rhythm); with a stroke model (--stroke-model, or the "
+    "shipped wrist model for recordings whose session.json imu.placement mentions the wrist) bouts that are no "
+    "stroke go to OUT/rejected.csv with the reason, and segments.csv gets stroke_type and stroke_type_p. "
+    "Existing outputs are refused unless --force.")
 ORDER = 40
-OUTPUTS = ("segments.csv", "strokes.npz")
+OUTPUTS = ("segments.csv", "strokes.npz", "rejected.csv")
 
 log = logging.getLogger("strokelab.segment")
 
@@ -35,27 +37,34 @@ def add_arguments(parser) -> None:
                         help=f"shorter rests inside motion are bridged (s, default {MIN_REST})")
     parser.add_argument("--min-stroke", type=float, default=MIN_STROKE, metavar="S",
                         help=f"shorter motions are not strokes (s, default {MIN_STROKE})")
-    add_force(parser, "OUT/segments.csv and OUT/strokes.npz")
+    parser.add_argument("--stroke-model", default=None, metavar="FILE|none",
+                        help="stroke model (strokelab train-strokes): rejects non-strokes into rejected.csv and adds "
+                             "stroke_type, stroke_type_p to segments.csv (default: the shipped wrist model for "
+                             "recordings whose session.json imu.placement says wrist; 'none': no model)")
+    add_force(parser, "OUT/segments.csv, OUT/strokes.npz and OUT/rejected.csv")
 
 
 def run(args) -> int:
-    from mocap.base import atomic_path
     from mocap.base import InputError
     from mocap.io import Recording
     from mocap.base import Trajectory
-    from segment.segmentation import segment_recording, segment_trajectory
+    from segment.stroke_model import choose_model, recording_placement
+    from segment.train import segment_trajectory_with_model, segment_with_model
 
     from ..outputs import check_output_folder
     from ..progress import progress_bar
 
     path = Path(args.path)
     options = dict(n=args.points, min_rest=args.min_rest, min_stroke=args.min_stroke)
+    rejected = None
     if args.source is None:
         if args.out is not None and Path(args.out).resolve() != path.resolve():
             raise InputError("--out is only used with --source (OUT is the folder with trajectory.csv)")
         out = check_output_folder(path, args.force, OUTPUTS)
+        traj = Trajectory.read_csv(path / "trajectory.csv")
+        model = choose_model(args.stroke_model, "pose", "paddle")
         with progress_bar("segment", not args.quiet):
-            found = segment_trajectory(Trajectory.read_csv(path / "trajectory.csv"), **options)
+            segments, rejected, strokes = segment_trajectory_with_model(traj, model, **options)
     else:
         if args.out is None:
             raise InputError("--out OUT is required with --source (a recording folder is never written)")
@@ -63,19 +72,25 @@ def run(args) -> int:
         if out.resolve() == path.resolve():
             raise InputError("--out must not be the recording folder (recordings are never modified)", file=out)
         check_output_folder(out, args.force, OUTPUTS)
+        rec = Recording.load(path)
+        model = choose_model(args.stroke_model, "imu" if args.source == "imu" else "pose",
+                             recording_placement(rec.session))
         with progress_bar("segment", not args.quiet):
-            found = segment_recording(Recording.load(path), args.source, **options)
-    segments, strokes = found.segments, found.strokes
-    out.mkdir(parents=True, exist_ok=True)
-    with contextlib.ExitStack() as stack:      # both files renamed only once both are complete
-        seg_tmp = stack.enter_context(atomic_path(out / "segments.csv"))
-        segments.to_csv(seg_tmp, index=False, float_format="%.9g", lineterminator="\n")
-        if strokes is not None:
-            strokes.save(stack.enter_context(atomic_path(out / "strokes.npz")))
+            segments, rejected, strokes = segment_with_model(rec, args.source, model, **options)
+    if model is None:
+        rejected = None                  # no decision: nothing rejected, no rejected.csv
+    _write(out, segments, strokes, rejected)
+    repaired = segments.attrs.get("repaired") or {}
+    if repaired:
+        log.info("rhythm repair: %s", ", ".join(f"{v} {k}" for k, v in repaired.items()))
     if len(segments) == 0:
         log.warning("no stroke found: segments.csv has no rows")
     if args.quiet:
         return 0
+    if rejected is not None:
+        types = segments["stroke_type"].value_counts().to_dict() if "stroke_type" in segments.columns else {}
+        print(f"stroke model: {len(rejected)} bouts rejected → {out / 'rejected.csv'}"
+              + (f"; stroke types {types}" if types else ""))
     if strokes is None:
         if (out / "strokes.npz").exists():
             log.warning("%s is from an earlier run (IMU-only segmentation writes no strokes.npz)",
@@ -85,3 +100,20 @@ def run(args) -> int:
         print(f"{len(segments)} strokes → {out / 'segments.csv'}, {out / 'strokes.npz'} "
               f"({len(strokes)} × {strokes.n_points} × 6)")
     return 0
+
+
+def _write(out: Path, segments, strokes, rejected) -> None:
+    """segments.csv (+ strokes.npz, + rejected.csv), all renamed only once all are complete."""
+    import contextlib
+
+    from mocap.base import atomic_path
+
+    out.mkdir(parents=True, exist_ok=True)
+    with contextlib.ExitStack() as stack:
+        seg_tmp = stack.enter_context(atomic_path(out / "segments.csv"))
+        segments.to_csv(seg_tmp, index=False, float_format="%.9g", lineterminator="\n")
+        if strokes is not None:
+            strokes.save(stack.enter_context(atomic_path(out / "strokes.npz")))
+        if rejected is not None:
+            rejected.to_csv(stack.enter_context(atomic_path(out / "rejected.csv")), index=False,
+                            float_format="%.9g", lineterminator="\n")
