@@ -5,6 +5,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from ._args import add_force
+
 NAME = "train-strokes"
 HELP = "train a stroke model (stroke or not, and the stroke type) from labelled recordings → MODEL (JSON)"
 DESCRIPTION = (
@@ -25,6 +27,7 @@ def add_arguments(parser) -> None:
                         help="stream to segment (default: poses, else truth, else imu)")
     parser.add_argument("--C", type=float, default=None,
                         help="inverse regularisation strength of both classifiers (default 1.0 decision, 0.1 types)")
+    add_force(parser, "MODEL")
 
 
 def _expand(paths) -> list:
@@ -46,10 +49,13 @@ def run(args) -> int:
     from mocap.io import Recording
     from segment.train import train_stroke_model
 
+    from ..outputs import check_output_file
+
+    target = check_output_file(args.out, args.force)
     recordings = [Recording.load(p) for p in _expand(args.recordings)]
     command = "strokelab " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
     model = train_stroke_model(recordings, args.source, C=args.C, command=command)
-    model.save(args.out)
+    model.save(target)
     if not args.quiet:
         types = ", ".join(model.types.classes_) if model.types is not None else "none"
         print(f"stroke model from {len(recordings)} recordings ({sum(s['bouts'] for s in model.training_sessions)} "
