@@ -9,6 +9,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium not installed (Debian package chromium)")
+@pytest.mark.slow
 def test_report_renders_in_chromium(tmp_path, sample_path):
     from PIL import Image
 

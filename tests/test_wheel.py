@@ -21,7 +21,7 @@ pytestmark = pytest.mark.slow
 DATA_FILES = ["strokelab_data/rigs/default.json", "strokelab_data/rigs/forehand.json",
               "strokelab_data/robots/humanoid_right_arm.urdf", "strokelab_data/sample/session.json",
               "strokelab_data/sample/imu.csv", "strokelab_data/sample/markers.csv",
-              "mocap/schemas/session.schema.json"]
+              "mocap/io/schemas/session.schema.json"]
 
 
 @pytest.fixture(scope="module")
