@@ -12,17 +12,21 @@ Everything is vectorised over frames.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import permutations
+from itertools import combinations, permutations
 
 import numpy as np
 
 from ..base import InputError
+from ..base import rotations as quat
 from ._pose import kabsch
+from ._runs import choose_anchors
 
 MAX_CANDIDATES = 10
 """Candidates per frame considered (lowest reprojection error first)."""
 MAX_MARKERS = 6
 """Largest marker count labelled from unlabelled blobs (the tuple search grows as P!/(P-M)!)."""
+MISSING_PENALTY = 25.0
+"""χ² of a marker left unseen in a frame's labelling (paddles with 4 or more markers)."""
 
 
 @dataclass
@@ -39,12 +43,15 @@ class Labels:
         Distance χ² of the chosen labelling (NaN where none).
     run : ndarray of int, shape (F,)
         Id of the continuity run each labelled frame belongs to (-1 = none).
+    ambiguous : ndarray of bool, shape (F,)
+        Frames with a geometrically valid labelling that is not decided (left unlabelled).
     """
 
     markers: np.ndarray
     candidate: np.ndarray
     cost: np.ndarray
     run: np.ndarray
+    ambiguous: np.ndarray | None = None
 
 
 def pad_by_frame(frame: np.ndarray, n_frames: int, order_key: np.ndarray | None = None,
@@ -65,6 +72,34 @@ def pad_by_frame(frame: np.ndarray, n_frames: int, order_key: np.ndarray | None 
     keep = rank < P
     table[fs[keep], rank[keep]] = order[keep]
     return table
+
+
+def _tuples(P: int, M: int) -> np.ndarray:
+    """Candidate tuples ``(n_t, M)``: slot per marker out of ``P`` slots, slot ``P`` = unseen.
+
+    All ordered M-tuples of distinct slots, then (for M ≥ 4) those with up to ``M − 3`` markers unseen.
+    """
+    parts = [np.array(list(permutations(range(P), M)), dtype=int).reshape(-1, M)]
+    for k in range(1, M - 2):
+        for gone in combinations(range(M), k):
+            seen = [m for m in range(M) if m not in gone]
+            sub = np.array(list(permutations(range(P), M - k)), dtype=int).reshape(-1, M - k)
+            block = np.full((len(sub), M), P, dtype=int)
+            block[:, seen] = sub
+            parts.append(block)
+    return np.concatenate(parts)
+
+
+def _with_missing_slot(s: "_Slots") -> "_Slots":
+    """The slots with one more, empty slot at index P (NaN position, no blobs, no conflicts)."""
+    def pad(a, value, axis=1):
+        shape = list(a.shape)
+        shape[axis] = 1
+        return np.concatenate([a, np.full(shape, value, dtype=a.dtype)], axis)
+
+    D = pad(pad(s.D, np.nan, 2), np.nan, 1)
+    conflict = pad(pad(s.conflict, False, 2), False, 1)
+    return _Slots(pad(s.table, -1), pad(s.X, np.nan), pad(s.views, -1), D, conflict)
 
 
 def _perm_tables(M: int):
@@ -124,10 +159,20 @@ class MarkerLabeller:
         Tolerance (rad).
     cone_penalty : float
         χ² added per impossible (camera, marker) sighting.
+    margin : float
+        With frame times, a run's labels are kept only when its anchor beats every other by this χ².
+    up_sigma, up_cap : float
+        Standard deviation (rad) and cap (χ² per frame) of the measured-up term (``label(up_body=)``).
+    up_world : array-like (3,)
+        The world's up direction (unit, world frame).
+
+    With ``M`` ≥ 4 markers any 3 of them (triangulated, fitting the distances) label a frame; each
+    unseen marker costs :data:`MISSING_PENALTY`.
     """
 
     def __init__(self, model, sigma=0.0015, gate=0.012, link_fraction=0.3, cameras=None, led_axis=None,
-                 led_half_angle=np.deg2rad(80.0), cone_margin=np.deg2rad(10.0), cone_penalty=50.0):
+                 led_half_angle=np.deg2rad(80.0), cone_margin=np.deg2rad(10.0), cone_penalty=50.0, margin=9.0,
+                 up_sigma=np.deg2rad(5.0), up_cap=25.0, up_world=(0.0, 0.0, 1.0)):
         self.model = np.asarray(model, dtype=float)
         self.sigma = sigma
         self.gate = gate
@@ -137,6 +182,10 @@ class MarkerLabeller:
         self.led_half_angle = led_half_angle
         self.cone_margin = cone_margin
         self.cone_penalty = cone_penalty
+        self.margin = margin
+        self.up_sigma = up_sigma
+        self.up_cap = up_cap
+        self.up_world = np.asarray(up_world, dtype=float)
 
     def _slots(self, frame, X, views, n_frames, rms, model_distances, M) -> "_Slots":
         """Candidates padded into per-frame slots, pruned to those with ``M - 1`` partners at some
@@ -175,7 +224,8 @@ class MarkerLabeller:
         return _Slots(table, Xp, Vp, D, conflict)
 
     def label(self, frame: np.ndarray, X: np.ndarray, views: np.ndarray, n_frames: int,
-              rms: np.ndarray | None = None) -> Labels:
+              rms: np.ndarray | None = None, t: np.ndarray | None = None,
+              up_body: np.ndarray | None = None) -> Labels:
         """Label candidates.
 
         Parameters
@@ -189,6 +239,15 @@ class MarkerLabeller:
         n_frames : int
         rms : ndarray, shape (K,), optional
             Reprojection error, to keep the best candidates in crowded frames.
+        t : ndarray, shape (F,), optional
+            Frame times (s). With them, runs are linked through the predicted orientation and
+            anchors chosen jointly (:func:`~mocap.optical._runs.choose_anchors`); frames of runs
+            still undecided by ``margin`` are left unlabelled (``Labels.ambiguous``). Without them,
+            each run takes its best anchor.
+        up_body : ndarray, shape (F, 3), optional
+            Measured "up" direction (unit, paddle frame; NaN where unknown), e.g. the
+            accelerometer at rest: a labelling whose orientation tilts it away from the world's
+            up costs ``(angle / up_sigma)²``, capped at ``up_cap``.
 
         Returns
         -------
@@ -203,48 +262,32 @@ class MarkerLabeller:
         Dm = np.linalg.norm(model[:, None] - model[None], axis=-1)      # model inter-marker distances
         iu, ju = np.triu_indices(M, 1)
         slots = self._slots(frame, X, views, F, rms, Dm[iu, ju], M)
-        table, Xp, Vp, D, conflict = slots.table, slots.X, slots.views, slots.D, slots.conflict
-        P = table.shape[1]
-        out = Labels(np.full((F, M, 3), np.nan), np.full((F, M), -1, int), np.full(F, np.nan), np.full(F, -1, int))
-        if P < M or F == 0:
+        P = slots.table.shape[1]
+        empty = np.zeros(F, dtype=bool)
+        out = Labels(np.full((F, M, 3), np.nan), np.full((F, M), -1, int), np.full(F, np.nan), np.full(F, -1, int),
+                     empty)
+        T = _tuples(P, M)
+        if len(T) == 0 or F == 0:
             return out
-        T = np.array(list(permutations(range(P), M)), dtype=int)       # (n_t, M)
-        best = np.zeros(F, dtype=int)
-        has = np.zeros(F, dtype=bool)
-        step = max(1, int(4e6 // (len(T) * len(iu))))                   # bounded memory
-        for a in range(0, F, step):
-            b = min(F, a + step)
-            err = D[a:b, T[:, iu], T[:, ju]] - Dm[iu, ju]                # (f,n_t,npairs)
-            bad = conflict[a:b, T[:, iu], T[:, ju]].any(-1) | ~np.isfinite(err).all(-1) | \
-                (np.abs(err) > self.gate).any(-1)
-            chi2 = np.where(bad, np.inf, np.sum(err ** 2, -1) / self.sigma ** 2)
-            best[a:b] = np.argmin(chi2, axis=1)
-            has[a:b] = np.isfinite(chi2[np.arange(b - a), best[a:b]])
+        slots = _with_missing_slot(slots)                                # slot P = "marker not seen"
+        table, Xp, Vp = slots.table, slots.X, slots.views
+        best, has = self._best_tuples(slots, T, Dm, iu, ju, P)
         tau = T[best]                                                    # (F,M) slots
         # Costs of the M! relabellings of the chosen point set (plus LED-cone term).
         perms, comp, inv = _perm_tables(M)
         Q = len(perms)
-        slots = tau[:, perms]                                            # (F,Q,M)
-        Xs = np.take_along_axis(Xp[:, None], slots[..., None], axis=2)   # (F,Q,M,3)
+        lab = tau[:, perms]                                              # (F,Q,M)
+        Xs = np.take_along_axis(Xp[:, None], lab[..., None], axis=2)     # (F,Q,M,3)
         dX = [Xs[:, :, iu, i] - Xs[:, :, ju, i] for i in range(3)]      # (F,Q,npairs) per coordinate
         Dq = np.sqrt(dX[0] * dX[0] + dX[1] * dX[1] + dX[2] * dX[2])
-        cost = np.sum((Dq - Dm[iu, ju]) ** 2, -1) / self.sigma ** 2      # (F,Q)
+        sq = (Dq - Dm[iu, ju]) ** 2
+        cost = np.sum(np.where(np.isfinite(sq), sq, 0.0), -1) / self.sigma ** 2 + \
+            MISSING_PENALTY * (tau == P).sum(1)[:, None]                 # (F,Q)
         if self.cameras is not None and self.led_axis is not None:
-            cost = cost + self._cone_cost(Xs, np.take_along_axis(Vp[:, None], slots[..., None], axis=2),
+            cost = cost + self._cone_cost(Xs, np.take_along_axis(Vp[:, None], lab[..., None], axis=2),
                                           Xp[np.arange(F)[:, None], tau], perms)
         cost = np.where(has[:, None], cost, np.inf)
-        # Continuity links between consecutive frames (centroid-relative configurations).
-        Y = Xp[np.arange(F)[:, None], tau]                                # (F,M,3) slot order
-        Y = Y - Y.mean(1, keepdims=True)
-        Yq = Y[:, perms]                                                 # (F,Q,M,3): slot perms[q][m]
-        e = np.sqrt(np.mean(np.sum((Yq[1:] - Y[:-1, None]) ** 2, -1), -1))   # (F-1,Q)
-        order = np.argsort(e, axis=1)
-        e1 = np.take_along_axis(e, order[:, :1], 1)[:, 0]
-        e2 = np.take_along_axis(e, order[:, 1:2], 1)[:, 0] if Q > 1 else np.full(F - 1, np.inf)
-        spacing = Dm[iu, ju].min()
-        link = has[1:] & has[:-1] & (e1 < self.link_fraction * spacing) & (e2 > 2.0 * e1)
-        rel = np.zeros(F, dtype=int)                                     # identity is perms[0]
-        rel[1:] = np.where(link, order[:, 0], 0)
+        link, rel = self._links(Xp, tau, perms, has, Dm[iu, ju].min(), P)
         Pcum = _prefix_compose(rel, comp)
         start = np.ones(F, dtype=bool)
         start[1:] = ~link
@@ -256,10 +299,20 @@ class MarkerLabeller:
         fc = np.take_along_axis(cost, choice, 1)
         fc = np.where(np.isfinite(fc), fc, 1e6)
         total = np.add.reduceat(fc, first, axis=0)                       # (runs,Q)
-        anchor = np.argmin(total, 1)
+        if up_body is not None:
+            total = total + np.add.reduceat(np.take_along_axis(self._up_cost(Xs, up_body), choice, 1), first, axis=0)
+        if t is None:
+            anchor, decided = np.argmin(total, 1), np.ones(len(first), dtype=bool)
+        else:
+            def orientation(frames, anchors):
+                sl = np.take_along_axis(tau[frames][:, None], perms[choice[frames[:, None], anchors]], 2)
+                return quat.from_matrix(self._rotation(Xp[frames[:, None, None], sl]))
+            anchor, decided = choose_anchors(np.asarray(t, dtype=float), total, first, has[first], orientation,
+                                             self.margin)
         chosen = choice[np.arange(F), anchor[run]]
         final = cost[np.arange(F), chosen]
-        ok = has & np.isfinite(final)
+        ok = has & np.isfinite(final) & decided[run]
+        out.ambiguous = has & np.isfinite(final) & ~decided[run]
         lab_slots = np.take_along_axis(tau, perms[chosen], 1)            # (F,M)
         cand = np.take_along_axis(table, lab_slots, 1)
         out.candidate[ok] = cand[ok]
@@ -267,6 +320,72 @@ class MarkerLabeller:
         out.cost[ok] = final[ok]
         out.run[ok] = run[ok]
         return out
+
+    def _best_tuples(self, slots, T, Dm, iu, ju, P) -> tuple:
+        """Best-fitting tuple ``(F,)`` (index into ``T``) of every frame and whether it fits at all ``(F,)``."""
+        D, conflict = slots.D, slots.conflict
+        F = len(D)
+        miss = (T[:, iu] == P) | (T[:, ju] == P)                         # (n_t,npairs) pair with an unseen marker
+        penalty = MISSING_PENALTY * (T == P).sum(1)
+        best = np.zeros(F, dtype=int)
+        has = np.zeros(F, dtype=bool)
+        step = max(1, int(4e6 // (len(T) * len(iu))))                   # bounded memory
+        for a in range(0, F, step):
+            b = min(F, a + step)
+            err = D[a:b, T[:, iu], T[:, ju]] - Dm[iu, ju]                # (f,n_t,npairs)
+            if miss.any():
+                err = np.where(miss, 0.0, err)
+            bad = conflict[a:b, T[:, iu], T[:, ju]].any(-1) | ~np.isfinite(err).all(-1) | \
+                (np.abs(err) > self.gate).any(-1)
+            chi2 = np.where(bad, np.inf, np.sum(err ** 2, -1) / self.sigma ** 2 + penalty)
+            best[a:b] = np.argmin(chi2, axis=1)
+            has[a:b] = np.isfinite(chi2[np.arange(b - a), best[a:b]])
+        return best, has
+
+    def _links(self, Xp, tau, perms, has, spacing, P) -> tuple:
+        """Continuity links between consecutive frames: ``link`` (F-1,) and the relabelling ``rel`` (F,)
+        (perm index; 0 = identity) that carries frame f-1's labels to frame f.
+
+        Configurations are compared centroid-relative, over the markers seen in both frames."""
+        F = len(tau)
+        Q = len(perms)
+        Y = Xp[np.arange(F)[:, None], tau]                                # (F,M,3) slot order
+        if not (tau == P).any():
+            Y = Y - Y.mean(1, keepdims=True)
+            Yq = Y[:, perms]                                             # (F,Q,M,3): slot perms[q][m]
+            e = np.sqrt(np.mean(np.sum((Yq[1:] - Y[:-1, None]) ** 2, -1), -1))   # (F-1,Q)
+        else:
+            Yq = Y[:, perms][1:]
+            Y0 = np.broadcast_to(Y[:-1, None], Yq.shape)
+            common = (np.isfinite(Yq).all(-1) & np.isfinite(Y0).all(-1))[..., None]   # (F-1,Q,M,1)
+            n = common.sum(2)
+            c1 = np.where(common, Yq, 0).sum(2, keepdims=True) / np.maximum(n, 1)[:, :, None]
+            c0 = np.where(common, Y0, 0).sum(2, keepdims=True) / np.maximum(n, 1)[:, :, None]
+            d2 = np.where(common, (Yq - c1) - (Y0 - c0), 0.0)
+            e = np.sqrt(np.sum(d2 ** 2, (-1, -2)) / np.maximum(n[..., 0], 1))
+            e = np.where(n[..., 0] >= 3, e, np.inf)
+        order = np.argsort(e, axis=1)
+        e1 = np.take_along_axis(e, order[:, :1], 1)[:, 0]
+        e2 = np.take_along_axis(e, order[:, 1:2], 1)[:, 0] if Q > 1 else np.full(F - 1, np.inf)
+        link = has[1:] & has[:-1] & (e1 < self.link_fraction * spacing) & (e2 > 2.0 * e1)
+        rel = np.zeros(F, dtype=int)                                     # identity is perms[0]
+        rel[1:] = np.where(link, order[:, 0], 0)
+        return link, rel
+
+    def _rotation(self, points: np.ndarray) -> np.ndarray:
+        """Rotations ``(..., 3, 3)`` (paddle → world) of labelled points ``(..., M, 3)`` (NaN = unseen)."""
+        if len(self.model) == 3:
+            return triad_rotation(self.model, points)
+        return kabsch(self.model, points)[0]
+
+    def _up_cost(self, Xs: np.ndarray, up_body: np.ndarray) -> np.ndarray:
+        """χ² ``(F, Q)`` of the measured up direction ``up_body`` (F, 3) against each relabelling ``Xs`` (F,Q,M,3)."""
+        R = self._rotation(Xs)                                           # (F,Q,3,3)
+        up = np.asarray(up_body, dtype=float)
+        u = np.einsum("fqij,fj->fqi", R, np.where(np.isfinite(up), up, 0.0))
+        cos = np.clip(u @ self.up_world, -1.0, 1.0)
+        c = np.minimum((np.arccos(cos) / self.up_sigma) ** 2, self.up_cap)
+        return np.where(np.isfinite(up).all(-1)[:, None] & np.isfinite(c), c, 0.0)
 
     def _cone_cost(self, Xs: np.ndarray, Vs: np.ndarray, Y: np.ndarray | None = None,
                    perms: np.ndarray | None = None) -> np.ndarray:

@@ -22,6 +22,8 @@ from ..base import InputError
 from ._labelling import MarkerLabeller, label_by_prediction
 from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
 from ._observations import OpticalObservations, blob_table, group_times
+from ._gravity import rest_up_direction
+from ._runs import layout_ambiguity
 from ._triangulation import correspond, undistort
 
 
@@ -173,7 +175,7 @@ class OpticalTracker:
         self.outlier_px = outlier_px
         self.pixel_sigma = pixel_sigma
 
-    def track(self, rig, t: np.ndarray, uv: np.ndarray) -> OpticalObservations:
+    def track(self, rig, t: np.ndarray, uv: np.ndarray, up_body: np.ndarray | None = None) -> OpticalObservations:
         """Track the paddle through blob frames.
 
         Parameters
@@ -199,9 +201,9 @@ class OpticalTracker:
         cand = correspond(cams, xy, self.epipolar_gate, self.reprojection_gate, self.max_rms)
         labeller = MarkerLabeller(model, sigma=self.sigma_distance, gate=self.distance_gate, cameras=cams,
                                   led_axis=paddle.led_axis, led_half_angle=paddle.led_half_angle)
-        lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms)
+        lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms, t=t, up_body=up_body)
         markers = lab.markers
-        full = (lab.candidate >= 0).all(1)
+        full = (lab.candidate >= 0).sum(1) >= 3                  # any 3 labelled markers give a pose
         # pixel observations of the triangulated, labelled markers
         obs_blob = np.full((F, C, M), -1, dtype=int)
         ci = np.where(lab.candidate >= 0, lab.candidate, 0)
@@ -257,6 +259,7 @@ class OpticalTracker:
         info = {"frames": int(F), "frames_with_pose": int(full_pose.sum()),
                 "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
                 "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
+                "ambiguous_frames": int((lab.ambiguous & ~full_pose).sum()),
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
@@ -477,7 +480,9 @@ def optical_observations(rec, tracker: OpticalTracker | None = None, progress=No
                              file=src, field="cameras")
         rig.paddle.check_geometry(src)
         t, uv, seen = blob_table(rec)
-        obs = (tracker or OpticalTracker()).track(rig, t, uv)
+        tracker = tracker or OpticalTracker()
+        ambiguous = layout_ambiguity(rig.paddle.markers)["relabelling_rms_m"] < tracker.sigma_distance
+        obs = tracker.track(rig, t, uv, up_body=rest_up_direction(rec, t) if ambiguous else None)
         # staggered triggers show here (see the module docstring)
         t_rows = rec.markers["t"].to_numpy(dtype=float)
         frame, _ = group_times(t_rows, rig.optical_rate_hz)
