@@ -163,6 +163,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     if obs is None and rec.optical_kind is not None:
         obs = optical_observations(rec)
     say(0.1)
+    if obs is not None:             # frames whose labelling stayed ambiguous: no pose, bridged by the IMU
+        info["ambiguous_frames"] = int(obs.info.get("ambiguous_frames", 0))
     mode = _usable_mode(mode, has_imu, obs, info)
     if mode == "optical":
         if obs is None:
@@ -265,6 +267,10 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     rig = rec.rig
     kind = _measurement_kind(obs, settings.coupling, rig)
     ekf, period = _filter_for(rig, obs, noise, info["imu"]["rate_hz"], settings.filter_params)
+    blobs = _raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
+    if kind == "pixels" and obs.staggered:        # staggered triggers: each camera's pixels at its own time
+        obs, blobs = obs.per_camera(blobs)
+        info["optical_update_times"] = "per camera"
     t_stamp = t
     if settings.estimate_offset:
         t = _time_offset(t, gyro, obs, info)
@@ -285,7 +291,6 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
                                                                     noise, length)
     stages["noise_calibration_s"] = time.process_time() - c0
     say(0.2)
-    blobs = _raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, lambda f: say(0.2 + 0.6 * f))
     stages.update(ekf.timing_)
     stages["smoother_s"] = done.smoother_s

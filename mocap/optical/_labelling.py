@@ -192,7 +192,8 @@ class MarkerLabeller:
         inter-marker distance that share no blob with them."""
         F = n_frames
         X = np.asarray(X, dtype=float)
-        views = np.asarray(views, dtype=int).reshape(len(X), -1)
+        views = np.asarray(views, dtype=int)
+        views = views.reshape(len(X), -1) if len(X) else views.reshape(0, max(views.shape[-1] if views.ndim > 1 else 1, 1))
         table = pad_by_frame(frame, F, rms)                              # (F,P)
         P = table.shape[1]
         valid = table >= 0

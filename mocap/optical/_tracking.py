@@ -7,11 +7,14 @@ poses, labelled 3-D markers and, for the fusion filter, labelled raw pixel obser
 frames where only one or two markers, or only one camera, saw the paddle.
 
 Frames of different cameras are grouped by time: rows within a quarter of the nominal frame period
-(``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times.
-Cameras are assumed synchronised, as in Lai & Tsay's software-triggered rig: with staggered
-triggers the triangulation sees the paddle at different instants (``info`` reports
-``max_camera_time_offset_s`` and ``mean_cameras_per_frame``); such rigs should go through the fusion
-filter's pixel observations rather than optical-only triangulation.
+(``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times;
+staggered triggers are grouped by trigger cycle (:func:`group_camera_rows`). The triangulation
+assumes the cameras of a frame saw the paddle at one instant, as in Lai & Tsay's software-triggered
+rig: with staggered triggers it holds at rests and fails (no candidates) in fast motion. ``info``
+reports ``camera_time_offsets_s`` (each camera's trigger offset from the first, found in the
+timestamps), ``max_camera_time_offset_s`` and ``mean_cameras_per_frame``; the observations keep
+every camera's own time (``camera_t``), and the fusion filter updates with each camera's pixels at
+that time (:meth:`OpticalObservations.per_camera`).
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
 from ._observations import OpticalObservations, blob_table, group_times
 from ._gravity import rest_up_direction
 from ._runs import layout_ambiguity
+from ._stagger import stagger_motion
 from ._triangulation import correspond, undistort
 
 
@@ -154,6 +158,9 @@ class OpticalTracker:
         marker that violates it (a ghost match) is dropped and the frame re-posed from the rest.
     pixel_sigma : float, optional
         Pixel noise (px) for ``pose_cov``; default: estimated from the residuals.
+    max_stagger_motion : float
+        Largest marker motion (m) over a frame's camera-time spread for its triangulation to count
+        (staggered triggers; :func:`~mocap.optical._stagger.stagger_motion`).
     """
 
     _led_axis = None
@@ -161,7 +168,7 @@ class OpticalTracker:
 
     def __init__(self, epipolar_gate=2.0, reprojection_gate=2.5, max_rms=2.0, sigma_distance=0.0015,
                  distance_gate=0.012, refine=True, pixel_gate=3.0, predicted_pixel_gate=15.0, max_gap=10,
-                 prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None):
+                 prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None, max_stagger_motion=0.003):
         self.epipolar_gate = epipolar_gate
         self.reprojection_gate = reprojection_gate
         self.max_rms = max_rms
@@ -174,8 +181,10 @@ class OpticalTracker:
         self.prediction_gate = prediction_gate
         self.outlier_px = outlier_px
         self.pixel_sigma = pixel_sigma
+        self.max_stagger_motion = max_stagger_motion
 
-    def track(self, rig, t: np.ndarray, uv: np.ndarray, up_body: np.ndarray | None = None) -> OpticalObservations:
+    def track(self, rig, t: np.ndarray, uv: np.ndarray, up_body: np.ndarray | None = None,
+              camera_t: np.ndarray | None = None) -> OpticalObservations:
         """Track the paddle through blob frames.
 
         Parameters
@@ -185,6 +194,11 @@ class OpticalTracker:
             Frame times (s).
         uv : ndarray, shape (F, C, B, 2)
             Raw blob pixels (NaN = no blob), cameras in ``rig.cameras`` order.
+        up_body : ndarray, shape (F, 3), optional
+            Measured up direction, paddle frame (see :meth:`MarkerLabeller.label`).
+        camera_t : ndarray, shape (F, C), optional
+            Each camera's own capture time (s): frames whose markers moved more than
+            ``max_stagger_motion`` over the spread of their camera times get no pose and no labels.
 
         Returns
         -------
@@ -247,6 +261,12 @@ class OpticalTracker:
             posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
         # pixel observations in posed frames for markers not triangulated there
         self._pixel_observations(cams, uv, obs_blob, p, q, np.flatnonzero(posed), model)
+        moved = np.zeros(F, dtype=bool)
+        if camera_t is not None:       # staggered cameras: triangulation only while the paddle was still enough
+            moved = stagger_motion(t, camera_t, markers) > self.max_stagger_motion
+            posed &= ~moved
+            p[moved], q[moved], markers[moved] = np.nan, np.nan, np.nan
+            obs_blob[moved] = -1
         full_pose = posed
         f_, c_, m_ = np.nonzero(obs_blob >= 0)
         pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
@@ -260,6 +280,7 @@ class OpticalTracker:
                 "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
                 "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
                 "ambiguous_frames": int((lab.ambiguous & ~full_pose).sum()),
+                "stagger_dropped_frames": int(moved.sum()),
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
@@ -479,15 +500,18 @@ def optical_observations(rec, tracker: OpticalTracker | None = None, progress=No
             raise InputError(f"markers.csv needs at least two cameras, session.json defines {len(rig.cameras)}",
                              file=src, field="cameras")
         rig.paddle.check_geometry(src)
-        t, uv, seen = blob_table(rec)
+        t, uv, seen, camera_t = blob_table(rec, camera_times=True)
         tracker = tracker or OpticalTracker()
         ambiguous = layout_ambiguity(rig.paddle.markers)["relabelling_rms_m"] < tracker.sigma_distance
-        obs = tracker.track(rig, t, uv, up_body=rest_up_direction(rec, t) if ambiguous else None)
+        obs = tracker.track(rig, t, uv, up_body=rest_up_direction(rec, t) if ambiguous else None,
+                            camera_t=camera_t)
         # staggered triggers show here (see the module docstring)
-        t_rows = rec.markers["t"].to_numpy(dtype=float)
-        frame, _ = group_times(t_rows, rig.optical_rate_hz)
+        obs.camera_t = camera_t
         obs.info["mean_cameras_per_frame"] = float(seen.sum(1).mean()) if len(t) else 0.0
-        obs.info["max_camera_time_offset_s"] = float(np.max(np.abs(t_rows - t[frame]))) if len(t_rows) else 0.0
+        obs.info["max_camera_time_offset_s"] = float(np.nanmax(np.abs(camera_t - t[:, None]), initial=0.0))
+        off = np.nanmedian(np.where(seen, camera_t - camera_t[:, :1], np.nan), axis=0) if len(t) else np.zeros(0)
+        obs.info["camera_time_offsets_s"] = {n: (float(o) if np.isfinite(o) else None)
+                                             for n, o in zip(rig.camera_names, off)}
     if progress is not None:
         progress(1.0)
     return obs

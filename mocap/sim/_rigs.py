@@ -32,6 +32,7 @@ def _on_circle(angles_deg) -> np.ndarray:
 
 LAYOUTS = {
     "equilateral": _on_circle([0.0, 120.0, 240.0]),
+    "near-equilateral": _on_circle([0.0, 118.5, 240.5]),
     "isosceles": _on_circle([0.0, 135.0, 225.0]),
     "near-collinear": np.array([[0.0, 0.075, MARKER_HEIGHT], [-0.02, 0.0, MARKER_HEIGHT],
                                 [0.0, -0.075, MARKER_HEIGHT]]),
@@ -42,7 +43,7 @@ LAYOUTS = {
     "asymmetric5": _on_circle([0.0, 62.0, 150.0, 218.0, 290.0]),
 }
 """Marker layouts (M, 3), paddle frame (m): exactly symmetric ones (equilateral, isosceles, square,
-pentagon, hexagon, kite), a near-collinear triangle (a 20 mm bend over 15 cm) and an asymmetric 5."""
+pentagon, hexagon, kite), a near-equilateral triangle (sides within 2 mm), a near-collinear triangle (a 20 mm bend over 15 cm) and an asymmetric 5."""
 
 
 def led_axes(markers: np.ndarray) -> np.ndarray:
