@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..base import atomic_dir
-from ._rig import Rig
+from ._rig import Rig, layout_warning
 
 STREAM_COLUMNS = {
     "imu": ["t", "gx", "gy", "gz", "ax", "ay", "az"],
@@ -184,7 +184,8 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
         ``cameras``: for markers.csv, camera → frame statistics with ``frames``,
         ``blobs_per_frame`` and ``blob_histogram`` (frames with 0, 1, 2, 3, 4+ blobs);
         ``frames``: camera → number of raw frames; ``strokes``: number of labelled strokes or
-        None; ``ignored_files``: roles in ``files`` that v1 does not define.
+        None; ``ignored_files``: roles in ``files`` that v1 does not define; ``warnings``: list of
+        one-line warnings (a marker layout ambiguous by distance alone, :func:`layout_warning`).
     """
     files = rec.session.get("files", {}) if isinstance(rec.session.get("files"), dict) else {}
     nominal = {"imu": rec.rig.imu.rate_hz if "imu" in rec.streams else None,
@@ -195,6 +196,7 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
            "frames": {c: int(len(f)) for c, f in rec.frames.items()},
            "strokes": int(len(rec.streams["strokes"])) if "strokes" in rec.streams else None,
            "ignored_files": {r: n for r, n in files.items() if r not in STREAM_COLUMNS}}
+    out["warnings"] = [w for w in [layout_warning(rec.rig.paddle.markers)] if w]
     starts, ends = [], []
     for role, frame in rec.streams.items():
         entry = {"file": files.get(role, DEFAULT_FILES[role]), "rows": int(len(frame))}
@@ -259,6 +261,7 @@ def format_summary(summary: dict) -> str:
                  + (f"{summary['strokes']} labelled" if summary["strokes"] is not None else "none"))
     if summary["ignored_files"]:
         lines.append("ignored (not v1 roles): " + ", ".join(f"{r}={n}" for r, n in summary["ignored_files"].items()))
+    lines.extend(f"warning: {w}" for w in summary.get("warnings", []))
     return "\n".join(lines)
 
 

@@ -8,6 +8,7 @@ OpenCV axes (x right, y down, z forward) with ``x_cam = R · x_world + t``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import permutations
 from pathlib import Path
 
 import numpy as np
@@ -362,6 +363,58 @@ class Rig:
         if not _is_number(rate) or not 0 < rate < np.inf:
             raise InputError("must be a positive number", file=source, field="optical.rate_hz")
         return cls(paddle, spec, cameras, float(rate), g)
+
+
+def layout_ambiguity(model: np.ndarray) -> dict:
+    """How well inter-marker distances alone tell a marker layout's labellings apart.
+
+    Parameters
+    ----------
+    model : ndarray, shape (M, 3)
+        Marker positions, paddle frame (m).
+
+    Returns
+    -------
+    dict
+        ``min_distance_difference_m``: the smallest difference between two inter-marker distances
+        (0 for a layout with a symmetry); ``relabelling_rms_m``: the RMS distance error (m) of the
+        relabelling of the markers that fits the layout's own distances best (0: a relabelling is
+        indistinguishable by distances).
+    """
+    m = np.asarray(model, dtype=float)
+    M = len(m)
+    D = np.linalg.norm(m[:, None] - m[None], axis=-1)
+    iu, ju = np.triu_indices(M, 1)
+    d = np.sort(D[iu, ju])
+    perms = np.array([p for p in permutations(range(M)) if p != tuple(range(M))], dtype=int)
+    err = D[perms[:, iu], perms[:, ju]] - D[iu, ju]
+    return {"min_distance_difference_m": float(np.min(np.diff(d))) if len(d) > 1 else float("inf"),
+            "relabelling_rms_m": float(np.sqrt(np.min(np.mean(err ** 2, 1)))) if len(perms) else float("inf")}
+
+
+DISTANCE_NOISE = 0.0015
+"""Standard deviation (m) of a triangulated inter-marker distance the labeller assumes
+(``mocap.optical.OpticalTracker.sigma_distance``); the layout warning compares against it."""
+
+
+def layout_warning(model: np.ndarray, noise: float = DISTANCE_NOISE) -> str | None:
+    """One-line warning when a marker layout is ambiguous by distances alone (None otherwise).
+
+    Ambiguous: the relabelling of the markers that best fits the layout's own inter-marker
+    distances is off by less than ``noise`` (m) RMS, so one frame's distances cannot tell it apart.
+    """
+    m = np.asarray(model, dtype=float)
+    if len(m) < 3:
+        return None
+    a = layout_ambiguity(m)
+    if not a["relabelling_rms_m"] < noise:
+        return None
+    return (f"paddle.markers: the marker layout is ambiguous by distance alone: the smallest difference "
+            f"between inter-marker distances is {a['min_distance_difference_m'] * 1e3:.2f} mm and the "
+            f"best-fitting relabelling is off by {a['relabelling_rms_m'] * 1e3:.2f} mm RMS, against "
+            f"{noise * 1e3:.1f} mm triangulation noise of a distance ({a['relabelling_rms_m'] / noise:.2f} sigma); "
+            f"labels then rest on continuity, the LED cones and the accelerometer at rests, and frames that "
+            f"stay ambiguous get no optical pose (fusion.json ambiguous_frames)")
 
 
 def load_rig(path: str | Path = DEFAULT_RIG) -> Rig:

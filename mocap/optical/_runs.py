@@ -13,7 +13,6 @@ anchor does not beat the next best by ``margin`` (χ²) is *ambiguous*: its fram
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import permutations
 
 import numpy as np
 
@@ -179,30 +178,3 @@ def choose_anchors(t: np.ndarray, total: np.ndarray, first: np.ndarray, valid: n
     anchor[vi] = np.take_along_axis(kept, order[:, :1], 1)[:, 0]
     decided[vi] = second - best >= margin
     return anchor, decided
-
-
-def layout_ambiguity(model: np.ndarray) -> dict:
-    """How well inter-marker distances alone tell a marker layout's labellings apart.
-
-    Parameters
-    ----------
-    model : ndarray, shape (M, 3)
-        Marker positions, paddle frame (m).
-
-    Returns
-    -------
-    dict
-        ``min_distance_difference_m``: the smallest difference between two inter-marker distances
-        (0 for a layout with a symmetry); ``relabelling_rms_m``: the RMS distance error (m) of the
-        relabelling of the markers that fits the layout's own distances best (0: a relabelling is
-        indistinguishable by distances).
-    """
-    m = np.asarray(model, dtype=float)
-    M = len(m)
-    D = np.linalg.norm(m[:, None] - m[None], axis=-1)
-    iu, ju = np.triu_indices(M, 1)
-    d = np.sort(D[iu, ju])
-    perms = np.array([p for p in permutations(range(M)) if p != tuple(range(M))], dtype=int)
-    err = D[perms[:, iu], perms[:, ju]] - D[iu, ju]
-    return {"min_distance_difference_m": float(np.min(np.diff(d))) if len(d) > 1 else float("inf"),
-            "relabelling_rms_m": float(np.sqrt(np.min(np.mean(err ** 2, 1)))) if len(perms) else float("inf")}

@@ -22,11 +22,11 @@ import numpy as np
 
 from ..base import rotations as quat
 from ..base import InputError
+from ..io import layout_ambiguity
 from ._labelling import MarkerLabeller, label_by_prediction
 from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
 from ._observations import OpticalObservations, blob_table, group_times
 from ._gravity import rest_up_direction
-from ._runs import layout_ambiguity
 from ._stagger import stagger_motion
 from ._triangulation import correspond, undistort
 
