@@ -188,8 +188,8 @@ class MarkerLabeller:
         self.up_world = np.asarray(up_world, dtype=float)
 
     def _slots(self, frame, X, views, n_frames, rms, model_distances, M) -> "_Slots":
-        """Candidates padded into per-frame slots, pruned to those with ``M - 1`` partners at some
-        inter-marker distance that share no blob with them."""
+        """Candidates padded into per-frame slots, pruned to those with at least 2 partners (any 3 markers
+        give a pose) at some inter-marker distance that share no blob with them."""
         F = n_frames
         X = np.asarray(X, dtype=float)
         views = np.asarray(views, dtype=int)
@@ -209,7 +209,7 @@ class MarkerLabeller:
         for dm in model_distances:
             compat |= np.abs(D - dm) <= self.gate
         compat &= ~conflict
-        keep = valid & (compat.sum(-1) >= M - 1)
+        keep = valid & (compat.sum(-1) >= 2)                             # part of some 3 markers
         if not keep.all():
             order = np.argsort(~keep, axis=1, kind="stable")
             P = max(int(keep.sum(1).max(initial=0)), 1)

@@ -149,7 +149,7 @@ def group_camera_rows(t: np.ndarray, cam: np.ndarray, n_cameras: int, rate_hz: f
     Each camera's trigger offset from the reference camera (the first with rows) is the median
     time from its rows to the nearest reference row. When all offsets lie within a quarter period
     this is :func:`group_times`; otherwise a row joins the frame of the reference row nearest to
-    its time minus its camera's offset.
+    its time minus its camera's offset (or a frame of its own a whole period beyond it).
 
     Returns
     -------
@@ -179,7 +179,9 @@ def group_camera_rows(t: np.ndarray, cam: np.ndarray, n_cameras: int, rate_hz: f
     if not (np.nanmax(np.abs(offsets), initial=0.0) > 0.25 / rate_hz):
         frame, frame_t = group_times(t, rate_hz)
         return frame, frame_t, offsets
-    j = nearest(t - offsets[cam])
+    shifted = t - offsets[cam]
+    j = nearest(shifted)
+    j = j + np.round((shifted - ref[j]) * rate_hz).astype(int)      # beyond the reference camera's rows
     u, frame = np.unique(j, return_inverse=True)
     frame_t = np.bincount(frame, weights=t) / np.bincount(frame)
     return frame, frame_t, offsets

@@ -43,4 +43,7 @@ def stagger_motion(t: np.ndarray, camera_t: np.ndarray, markers: np.ndarray) -> 
         speed[:-1, 1] = vmax
     known = np.isfinite(speed).any(1)
     s = np.where(known, np.nanmax(np.where(np.isfinite(speed), speed, -np.inf), 1), np.inf)
-    return np.where(spread > 0, s * spread, 0.0)
+    out = np.zeros(F)
+    moving = spread > 0
+    out[moving] = s[moving] * spread[moving]
+    return out

@@ -161,6 +161,10 @@ class OpticalTracker:
     max_stagger_motion : float
         Largest marker motion (m) over a frame's camera-time spread for its triangulation to count
         (staggered triggers; :func:`~mocap.optical._stagger.stagger_motion`).
+    link_runs : bool
+        Link the labeller's runs through the predicted orientation and leave ambiguous runs
+        unlabelled (default); False: every run takes its best anchor by distances and LED cones
+        alone (the labeller before run linking).
     """
 
     _led_axis = None
@@ -168,7 +172,8 @@ class OpticalTracker:
 
     def __init__(self, epipolar_gate=2.0, reprojection_gate=2.5, max_rms=2.0, sigma_distance=0.0015,
                  distance_gate=0.012, refine=True, pixel_gate=3.0, predicted_pixel_gate=15.0, max_gap=10,
-                 prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None, max_stagger_motion=0.003):
+                 prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None, max_stagger_motion=0.003,
+                 link_runs=True):
         self.epipolar_gate = epipolar_gate
         self.reprojection_gate = reprojection_gate
         self.max_rms = max_rms
@@ -182,6 +187,7 @@ class OpticalTracker:
         self.outlier_px = outlier_px
         self.pixel_sigma = pixel_sigma
         self.max_stagger_motion = max_stagger_motion
+        self.link_runs = link_runs
 
     def track(self, rig, t: np.ndarray, uv: np.ndarray, up_body: np.ndarray | None = None,
               camera_t: np.ndarray | None = None) -> OpticalObservations:
@@ -215,7 +221,8 @@ class OpticalTracker:
         cand = correspond(cams, xy, self.epipolar_gate, self.reprojection_gate, self.max_rms)
         labeller = MarkerLabeller(model, sigma=self.sigma_distance, gate=self.distance_gate, cameras=cams,
                                   led_axis=paddle.led_axis, led_half_angle=paddle.led_half_angle)
-        lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms, t=t, up_body=up_body)
+        lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms, t=t if self.link_runs else None,
+                              up_body=up_body)
         markers = lab.markers
         full = (lab.candidate >= 0).sum(1) >= 3                  # any 3 labelled markers give a pose
         # pixel observations of the triangulated, labelled markers

@@ -1,0 +1,147 @@
+"""Capture on any rig: symmetric marker layouts, 4-marker paddles, staggered triggers, the layout warning."""
+import numpy as np
+import pytest
+
+from mocap.base import Trajectory
+from mocap.base import rotations as quat
+from mocap.io import Recording, layout_ambiguity, layout_warning, load_rig
+from mocap.optical import OpticalTracker, blob_table, group_camera_rows, optical_observations
+from mocap.sim import LAYOUTS, make_rig, project_markers, simulate_session, stagger_offset
+
+
+def _orientation_errors(rec, obs):
+    """Orientation error (deg) of every posed frame."""
+    truth = Trajectory.from_frame(rec.truth).interpolate(obs.t)
+    ok = obs.pose_ok
+    return np.rad2deg(quat.angle_between(obs.q[ok], truth.q[ok]))
+
+
+@pytest.fixture(scope="module")
+def equilateral():
+    rig = make_rig("equilateral", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
+    return simulate_session(rig, n_strokes=3, seed=21, dropout_rate=0.05)
+
+
+def test_make_rig_layouts_cameras_and_rates():
+    rig = make_rig("hexagon", n_cameras=5, camera_rate_hz=240, imu_rate_hz=200)
+    assert rig.paddle.markers.shape == (6, 3) and rig.paddle.led_axis.shape == (6, 3)
+    assert np.allclose(np.linalg.norm(rig.paddle.led_axis, axis=1), 1.0)
+    assert len(rig.cameras) == 5 and {c.rate_hz for c in rig.cameras} == {240.0}
+    assert rig.optical_rate_hz == 240.0 and rig.imu.rate_hz == 200.0
+    assert len({c.name for c in rig.cameras}) == 5
+    # every camera looks at the hitting area and stands behind the player (x < target's)
+    for c in rig.cameras:
+        assert c.center[0] < -1.0 and np.isfinite(c.project(np.array([[-0.3, 0.15, 0.25]]))).all()
+    assert load_rig().paddle.markers.tolist() == make_rig().paddle.markers.tolist()
+    d = np.linalg.norm(LAYOUTS["equilateral"][:, None] - LAYOUTS["equilateral"][None], axis=-1)
+    assert np.ptp(d[np.triu_indices(3, 1)]) < 1e-12                     # exactly equilateral
+    assert stagger_offset(rig) == pytest.approx(1 / (5 * 240))
+
+
+def test_equilateral_session_no_frame_more_than_5_degrees_off(equilateral):
+    obs = optical_observations(equilateral)
+    ae = _orientation_errors(equilateral, obs)
+    assert obs.pose_ok.mean() > 0.8                  # the accelerometer at rests resolves the symmetry
+    assert ae.max() < 5.0
+    assert np.sqrt(np.mean(ae ** 2)) < 1.0
+
+
+def test_ambiguous_frames_are_dropped_not_guessed(equilateral):
+    """Without the accelerometer an exactly equilateral layout cannot be labelled: no pose, counted."""
+    t, uv, _ = blob_table(equilateral)
+    obs = OpticalTracker().track(equilateral.rig, t, uv)
+    ae = _orientation_errors(equilateral, obs)
+    assert ae.size == 0 or ae.max() < 5.0
+    assert obs.info["ambiguous_frames"] > 0.5 * len(t)
+    # the labeller of before (each run takes its best anchor) guesses, and is wrong by ~120° on many frames
+    old = OpticalTracker(link_runs=False).track(equilateral.rig, t, uv)
+    assert (_orientation_errors(equilateral, old) > 60).sum() > 0.1 * len(t)
+
+
+def test_default_rig_labels_and_poses_unchanged():
+    rec = simulate_session(n_strokes=3, seed=11, spurious_rate=0.3)
+    t, uv, _ = blob_table(rec)
+    new = OpticalTracker().track(rec.rig, t, uv)
+    old = OpticalTracker(link_runs=False).track(rec.rig, t, uv)
+    assert np.array_equal(new.pose_ok, old.pose_ok)
+    assert np.array_equal(new.q, old.q, equal_nan=True) and np.array_equal(new.p, old.p, equal_nan=True)
+    assert np.array_equal(new.markers3d, old.markers3d, equal_nan=True)
+    assert np.array_equal(new.pix_uv, old.pix_uv) and np.array_equal(new.pix_marker, old.pix_marker)
+    assert new.info["ambiguous_frames"] == 0
+
+
+def _hide_marker(rec, marker, hidden):
+    """A copy of ``rec`` without the blobs of ``marker`` in the frames where ``hidden(t)`` holds."""
+    df = rec.markers.copy()
+    truth = Trajectory.from_frame(rec.truth).interpolate(df["t"].to_numpy())
+    X = quat.rotate(truth.q, rec.rig.paddle.markers[marker]) + truth.p
+    drop = np.zeros(len(df), dtype=bool)
+    for cam in rec.rig.cameras:
+        rows = (df["camera"] == cam.name).to_numpy()
+        uv = cam.project(X[rows])
+        near = np.linalg.norm(df.loc[rows, ["u", "v"]].to_numpy() - uv, axis=1) < 2.0
+        drop[np.flatnonzero(rows)[near]] = True
+    drop &= hidden(df["t"].to_numpy())
+    streams = dict(rec.streams, markers=df[~drop].reset_index(drop=True))
+    return Recording(session=rec.session, rig=rec.rig, streams=streams)
+
+
+def test_four_marker_paddle_any_three_give_a_pose():
+    rig = make_rig("kite", n_cameras=3, camera_rate_hz=100, imu_rate_hz=400)
+    rec = simulate_session(rig, n_strokes=2, seed=4, spurious_rate=0.0, dropout_rate=0.0)
+    rec = _hide_marker(rec, 2, lambda t: (t // 0.5) % 2 == 0)           # hidden half of the time
+    obs = optical_observations(rec)
+    ae = _orientation_errors(rec, obs)
+    assert ae.max() < 5.0
+    # every frame in which 3 markers are seen by 2 cameras (truth visibility) has a pose
+    truth = Trajectory.from_frame(rec.truth)
+    state = {"p": truth.interpolate(obs.t).p, "q": truth.interpolate(obs.t).q}
+    vis = np.stack([project_markers(state, rig.paddle, cam)[1] for cam in rig.cameras], 1)   # (F,C,M)
+    hidden = (obs.t // 0.5) % 2 == 0
+    vis[hidden, :, 2] = False
+    seen3 = (vis.sum(1) >= 2).sum(1) >= 3
+    assert seen3[hidden].sum() > 100 and seen3[~hidden].sum() > 100
+    assert obs.pose_ok[seen3].all()
+
+
+def test_validate_warns_on_a_layout_ambiguous_by_distance(equilateral):
+    warnings = equilateral.summary()["warnings"]
+    assert len(warnings) == 1
+    assert "ambiguous by distance alone" in warnings[0]
+    assert "smallest difference between inter-marker distances is 0.00 mm" in warnings[0]
+    assert "1.5 mm triangulation noise" in warnings[0]
+    assert layout_warning(load_rig().paddle.markers) is None           # the default layout is not
+    a = layout_ambiguity(load_rig().paddle.markers)
+    assert a["min_distance_difference_m"] == pytest.approx(0.00372, abs=1e-5)
+    assert layout_warning(LAYOUTS["square"]) is not None and layout_warning(LAYOUTS["asymmetric5"]) is None
+
+
+def test_staggered_triggers_are_grouped_by_cycle_and_keep_camera_times():
+    period = 1 / 60
+    t = np.concatenate([np.arange(20) * period + i * period / 3 for i in range(3)])
+    cam = np.repeat(np.arange(3), 20)
+    frame, frame_t, offsets = group_camera_rows(t, cam, 3, 60.0)
+    assert len(frame_t) in (20, 21)
+    assert np.allclose(np.sort(np.abs(offsets)), [0, period / 3, period / 3])
+    counts = np.bincount(frame)
+    assert counts.max() == 3 and (counts == 3).sum() >= 19
+    # synchronous cameras: the quarter-period grouping as before
+    frame, frame_t, offsets = group_camera_rows(np.tile(np.arange(20) * period, 2), np.repeat([0, 1], 20), 2, 60.0)
+    assert len(frame_t) == 20 and np.allclose(offsets, 0)
+
+
+def test_staggered_session_split_per_camera():
+    rig = make_rig("default", n_cameras=3, camera_rate_hz=60, imu_rate_hz=400)
+    rec = simulate_session(rig, n_strokes=1, seed=2, camera_offset=stagger_offset(rig))
+    obs = optical_observations(rec)
+    offs = obs.info["camera_time_offsets_s"]
+    assert offs["ir0"] == 0.0 and sorted(abs(v) for v in offs.values())[1:] == pytest.approx([1 / 180] * 2)
+    assert obs.staggered and np.isfinite(obs.camera_t).sum(1).mean() > 2.9
+    ae = _orientation_errors(rec, obs)
+    assert ae.max() < 5.0                           # frames that moved over the camera spread are left out
+    split, _ = obs.per_camera()
+    assert np.all(np.diff(split.t) > 0) and split.pose_ok.sum() == obs.pose_ok.sum()
+    # every labelled pixel sits on a row of its own camera, at that camera's time
+    assert np.array_equal(np.isfinite(split.camera_t[split.pix_frame, split.pix_camera]),
+                          np.ones(len(split.pix_frame), bool))
+    assert np.allclose(split.t[split.pix_frame], obs.camera_t[obs.pix_frame, obs.pix_camera])
