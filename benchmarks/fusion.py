@@ -13,6 +13,10 @@ Run: ``python benchmarks/fusion.py [--strokes N] [--minutes M] [--quick]``.
    thinned to 30 Hz with a 2 s gap every 10 s is fused with the IMU and everything is scored
    against the full-rate optical pose (velocities of the reference by central differences).
 4. With ``--minutes M``: a long session (M minutes) for the speed and memory targets.
+5. With ``--rigs N`` (issue 14, sessions of N strokes, 90 ≈ 5 minutes): an exactly equilateral
+   3-LED paddle, 3 cameras at 100 Hz, IMU at 1 kHz, 5 % marker dropouts (optical-only and fused
+   smoothed errors, worst sample, ambiguous frames); 3 cameras at 60 Hz with staggered triggers
+   (camera i offset by i/3 of a frame) against the same motion with synchronised triggers.
 
 The machine is shared with other jobs: speed figures are rough.
 """
@@ -37,7 +41,7 @@ from mocap.base import trajectory_errors  # noqa: E402
 from mocap.fusion import fuse  # noqa: E402
 from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
 from mocap.io import Recording  # noqa: E402
-from mocap.sim import simulate_session  # noqa: E402
+from mocap.sim import make_rig, simulate_session, stagger_offset  # noqa: E402
 from mocap.base import Trajectory  # noqa: E402
 
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
@@ -281,13 +285,60 @@ def memory_per_second(r):
           f"= {total / 1e9:.2f} GB per hour of this session (target < 2 GB)")
 
 
+def _worst_deg(traj, truth):
+    est = traj.interpolate(truth.t)
+    return float(np.nanmax(np.rad2deg(quat.angle_between(est.q, truth.q))))
+
+
+def rigs(n_strokes):
+    print(f"\n== rigs (issue 14): sessions of {n_strokes} strokes ==")
+    rig = make_rig("equilateral", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
+    rec = simulate_session(rig, n_strokes=n_strokes, seed=14, dropout_rate=0.05)
+    truth = Trajectory.from_frame(rec.truth)
+    obs = optical_observations(rec)
+    print(f"  equilateral 3-LED paddle, 3 cameras at 100 Hz, IMU 1 kHz, 5 % dropouts: {truth.duration / 60:.1f} min, "
+          f"{len(obs.t)} frames, {obs.info['ambiguous_frames']} ambiguous frames left without a pose")
+    _header()
+    r = _four(rec, truth, obs)
+    op, sm = r["optical-only"], r["fused-smoothed"]
+    frame_err = np.rad2deg(quat.angle_between(obs.q[obs.pose_ok], truth.interpolate(obs.t[obs.pose_ok]).q))
+    print(f"  optical frames > 5 deg off: {int((frame_err > 5).sum())} of {len(frame_err)} posed (target 0) -> "
+          f"{_ok((frame_err > 5).sum() == 0)}; optical-only <= 1.0 mm / 0.7 deg -> "
+          f"{_ok(op[0]['position_mm'] <= 1.0 and op[0]['orientation_deg'] <= 0.7)}")
+    worst = _worst_deg(sm[1].trajectory, truth)
+    print(f"  fused smoothed <= 0.3 mm / 0.05 deg -> {_ok(sm[0]['position_mm'] <= 0.3 and sm[0]['orientation_deg'] <= 0.05)}"
+          f"; worst sample {worst:.3f} deg (target <= 2) -> {_ok(worst <= 2)}; fusion.json ambiguous_frames "
+          f"{sm[1].info.get('ambiguous_frames')}")
+    rig = make_rig("default", n_cameras=3, camera_rate_hz=60, imu_rate_hz=1000)
+    out = {}
+    for name, offset in (("synchronised", 0.0), ("staggered", stagger_offset(rig))):
+        rec = simulate_session(rig, n_strokes=n_strokes, seed=15, camera_offset=offset)
+        truth = Trajectory.from_frame(rec.truth)
+        obs = optical_observations(rec)
+        res, cpu = _cpu(lambda: fuse(rec, observations=obs))
+        out[name] = trajectory_errors(res.trajectory, truth)
+        offs = ", ".join(f"{k} {1e3 * v:+.2f} ms" for k, v in obs.info["camera_time_offsets_s"].items())
+        print(f"  3 cameras 60 Hz {name:<12}: fused smoothed {out[name]['position_mm']:.3f} mm, "
+              f"{out[name]['orientation_deg']:.4f} deg, worst {_worst_deg(res.trajectory, truth):.3f} deg; optical "
+              f"found camera offsets {offs} (modulo one frame); frames without a pose (cameras moved apart) "
+              f"{obs.info['stagger_dropped_frames']}; updates {res.info.get('optical_update_times', 'per frame')}")
+    ratio = max(out["staggered"][k] / out["synchronised"][k] for k in ("position_mm", "orientation_deg"))
+    print(f"  staggered / synchronised (worse of position, orientation): {ratio:.3f} (target <= 1.2) -> {_ok(ratio <= 1.2)}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strokes", type=int, default=50, help="strokes in the default session (default 50)")
     ap.add_argument("--minutes", type=float, default=0.0, help="also time a session of this many minutes")
     ap.add_argument("--quick", action="store_true", help="smaller fault sessions, no BROAD")
+    ap.add_argument("--rigs", type=int, default=0, metavar="N",
+                    help="also the issue-14 rigs, sessions of N strokes (90 ≈ 5 minutes)")
+    ap.add_argument("--rigs-only", action="store_true", help="only the rigs section")
     args = ap.parse_args(argv)
     print("strokelab fusion benchmark (CPU times of one process on a shared machine: rough)")
+    if args.rigs_only:
+        rigs(args.rigs or 90)
+        return 0
     r = simulated(args.strokes)
     memory_per_second(r)
     k = 4 if args.quick else 10
@@ -298,6 +349,8 @@ def main(argv=None):
         broad()
     if args.minutes > 0:
         long_session(args.minutes)
+    if args.rigs:
+        rigs(args.rigs)
     return 0
 
 

@@ -9,6 +9,11 @@ pose coverage of frames whose three markers are visible, wrong labellings (defau
 blobs, a 3-camera rig). Calibration on rendered chessboards. Blob detection speed (dynamic window vs
 full frame) on rendered IR frames, and triangulation + labelling + pose speed, as CPU time of this
 process on one thread (the machine is shared: figures are rough).
+
+With ``--rigs N`` (issue 14, sessions of N strokes; 90 ≈ 5 minutes at 100 Hz): an exactly
+equilateral 3-LED paddle (3 cameras at 100 Hz, IMU 1 kHz, 5 % dropouts), a 4-LED paddle with one
+LED hidden half of the time, and the default rig and 3 cameras with spurious blobs, each with the
+labeller of before (``OpticalTracker(link_runs=False)``) and the new one side by side in one run.
 """
 from __future__ import annotations
 
@@ -33,7 +38,8 @@ from mocap.optical import calibrate_rig  # noqa: E402
 from mocap.optical import Chessboard, render_calibration_set  # noqa: E402
 from mocap.optical import OpticalTracker, blob_table, optical_trajectory  # noqa: E402
 from mocap.io import Camera, load_rig, look_at  # noqa: E402
-from mocap.sim import render_frames, simulate_session  # noqa: E402
+from mocap.sim import hide_marker, make_rig, project_markers, render_frames, simulate_session  # noqa: E402
+from mocap.optical import optical_observations  # noqa: E402
 from mocap.base import Trajectory  # noqa: E402
 
 
@@ -131,6 +137,65 @@ def evaluate(rec, label, tracker=None):
     return {"wrong": wrong + wrong_pix, "rate": len(t) / min(times)}
 
 
+def _frame_errors(rec, obs):
+    tr = Trajectory.from_frame(rec.truth).interpolate(obs.t)
+    ok = obs.pose_ok
+    return (np.rad2deg(quat.angle_between(obs.q[ok], tr.q[ok])),
+            np.linalg.norm(obs.p[ok] - tr.p[ok], axis=1) * 1e3)
+
+
+def _timed_track(tracker, rig, t, uv, **kw):
+    best, obs = np.inf, None
+    for _ in range(2):
+        c0 = time.process_time()
+        obs = tracker.track(rig, t, uv, **kw)
+        best = min(best, time.process_time() - c0)
+    return obs, len(t) / best
+
+
+def rigs(n):
+    print(f"\n[rigs, issue 14] sessions of {n} strokes; old = OpticalTracker(link_runs=False), the labeller before")
+    rig = make_rig("equilateral", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
+    rec = simulate_session(rig, n_strokes=n, seed=14, dropout_rate=0.05)
+    obs = optical_observations(rec)
+    ae, pe = _frame_errors(rec, obs)
+    t, uv, _ = blob_table(rec)
+    old = OpticalTracker(link_runs=False).track(rec.rig, t, uv)
+    ae_old, _ = _frame_errors(rec, old)
+    traj = optical_trajectory(obs)
+    tt = Trajectory.from_frame(rec.truth).interpolate(traj.t)
+    print(f"  equilateral, 3 cameras 100 Hz, 5 % dropouts ({len(t)} frames, {len(t) / 6000:.1f} min):")
+    print(f"    new: {obs.pose_ok.sum()} frames posed, {obs.info['ambiguous_frames']} ambiguous (no pose); frames > 5 deg "
+          f"{(ae > 5).sum()} (target 0) -> {'OK' if (ae > 5).sum() == 0 else 'MISSED'}; per frame RMSE "
+          f"{np.sqrt(np.mean(pe ** 2)):.2f} mm, {np.sqrt(np.mean(ae ** 2)):.2f} deg (max {ae.max():.2f}); "
+          f"optical_trajectory {np.sqrt(np.mean(np.sum((traj.p - tt.p) ** 2, 1))) * 1e3:.2f} mm, "
+          f"{np.sqrt(np.mean(np.rad2deg(quat.angle_between(traj.q, tt.q)) ** 2)):.2f} deg (targets 1.0 mm, 0.7 deg)")
+    print(f"    old: {old.pose_ok.sum()} frames posed; frames > 5 deg {(ae_old > 5).sum()}, median error {np.median(ae_old):.1f} deg")
+    rig = make_rig("kite", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
+    rec = hide_marker(simulate_session(rig, n_strokes=n, seed=16, dropout_rate=0.01),
+                      2, lambda tt: (tt // 0.5) % 2 == 0)
+    obs = optical_observations(rec)
+    ae, _ = _frame_errors(rec, obs)
+    tr = Trajectory.from_frame(rec.truth).interpolate(obs.t)
+    vis = np.stack([project_markers({"p": tr.p, "q": tr.q}, rig.paddle, c)[1] for c in rig.cameras], 1)
+    vis[(obs.t // 0.5) % 2 == 0, :, 2] = False
+    seen3 = (vis.sum(1) >= 2).sum(1) >= 3
+    print(f"  4-LED paddle, LED 2 hidden half of the time: {seen3.sum()} frames with 3 LEDs seen by 2 cameras, "
+          f"{(seen3 & ~obs.pose_ok).sum()} of them without a pose (target 0: dropouts of the other LEDs count); "
+          f"frames > 5 deg {(ae > 5).sum()}, RMSE {np.sqrt(np.mean(ae ** 2)):.2f} deg")
+    for label, rec in (("default rig", simulate_session(n_strokes=n, seed=0)),
+                       ("3 cameras, spurious blobs 1.0/frame",
+                        simulate_session(rig=three_camera_rig(), n_strokes=max(5, n // 3), seed=3, spurious_rate=1.0))):
+        t, uv, _ = blob_table(rec)
+        new, r_new = _timed_track(OpticalTracker(), rec.rig, t, uv)
+        old, r_old = _timed_track(OpticalTracker(link_runs=False), rec.rig, t, uv)
+        same = all(np.array_equal(getattr(new, k), getattr(old, k), equal_nan=True)
+                   for k in ("pose_ok", "p", "q", "markers3d", "pix_uv"))
+        ae, _ = _frame_errors(rec, new)
+        print(f"  {label}: {len(t)} frames; new {r_new:.0f} frames/s, old {r_old:.0f} frames/s CPU "
+              f"(ratio {r_new / r_old:.2f}); outputs identical to old: {same}; frames > 5 deg {(ae > 5).sum()}")
+
+
 def blob_speed(n_frames=120):
     rec = simulate_session(n_strokes=2, seed=7)
     cam = rec.rig.cameras[0].name
@@ -181,15 +246,22 @@ def main():
     ap.add_argument("--strokes", type=int, default=50, help="strokes of the default session (default 50)")
     ap.add_argument("--quick", action="store_true", help="smaller sessions (10 strokes)")
     ap.add_argument("--no-images", action="store_true", help="skip blob detection and calibration")
+    ap.add_argument("--rigs", type=int, default=0, metavar="N", help="also the issue-14 rigs (N strokes; 90 ≈ 5 min)")
+    ap.add_argument("--rigs-only", action="store_true", help="only the rigs section")
     a = ap.parse_args()
     n = 10 if a.quick else a.strokes
     print("optical benchmark (CPU time, one thread; shared machine: speed figures are rough)")
+    if a.rigs_only:
+        rigs(a.rigs or 90)
+        return
     evaluate(simulate_session(n_strokes=n, seed=0), "default")
     evaluate(simulate_session(n_strokes=max(5, n // 3), seed=1, spurious_rate=1.0), "spurious blobs, 1.0 per camera frame")
     evaluate(simulate_session(rig=three_camera_rig(), n_strokes=max(5, n // 3), seed=2), "3 cameras")
     evaluate(simulate_session(rig=three_camera_rig(), n_strokes=max(5, n // 3), seed=3, spurious_rate=1.0),
              "3 cameras, spurious blobs 1.0 per camera frame")
     evaluate(simulate_session(n_strokes=max(5, n // 3), seed=4, level="vigorous"), "vigorous strokes")
+    if a.rigs:
+        rigs(a.rigs)
     if not a.no_images:
         blob_speed()
         calibration()

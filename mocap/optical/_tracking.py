@@ -268,12 +268,7 @@ class OpticalTracker:
             posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
         # pixel observations in posed frames for markers not triangulated there
         self._pixel_observations(cams, uv, obs_blob, p, q, np.flatnonzero(posed), model)
-        moved = np.zeros(F, dtype=bool)
-        if camera_t is not None:       # staggered cameras: triangulation only while the paddle was still enough
-            moved = stagger_motion(t, camera_t, markers) > self.max_stagger_motion
-            posed &= ~moved
-            p[moved], q[moved], markers[moved] = np.nan, np.nan, np.nan
-            obs_blob[moved] = -1
+        moved = self._drop_moved(t, camera_t, state, posed)
         full_pose = posed
         f_, c_, m_ = np.nonzero(obs_blob >= 0)
         pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
@@ -291,6 +286,17 @@ class OpticalTracker:
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    def _drop_moved(self, t, camera_t, st, posed) -> np.ndarray:
+        """Staggered cameras: drop (in place) the poses and labels of frames whose markers moved more
+        than ``max_stagger_motion`` over the spread of the frame's camera times; returns their mask."""
+        if camera_t is None:
+            return np.zeros(len(t), dtype=bool)
+        moved = stagger_motion(t, camera_t, st["markers"]) > self.max_stagger_motion
+        posed &= ~moved
+        st["p"][moved], st["q"][moved], st["markers"][moved] = np.nan, np.nan, np.nan
+        st["obs"][moved] = -1
+        return moved
 
     def _drop_ghosts(self, cams, uv, obs_blob, R, tt, model, full, markers, candidate) -> np.ndarray:
         """Drop ghost matches, in place; returns their candidate indices.

@@ -5,7 +5,8 @@ marker layout (:data:`LAYOUTS`, or explicit positions), 2–8 cameras on an arc 
 area behind the player (where they see the LED face in backhand strokes), the cameras' frame rate
 and the IMU's sample rate. Triggers are staggered at simulation time
 (``simulate_session(camera_offset=...)``; :func:`stagger_offset` gives the offset that spreads N
-cameras evenly over one frame).
+cameras evenly over one frame). :func:`hide_marker` removes one marker's blobs for a while (a
+marker hidden by the hand, say).
 """
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ import copy
 
 import numpy as np
 
-from ..io import Camera, Rig, load_rig, look_at
+from ..base import Trajectory
+from ..base import rotations as quat
+from ..io import Camera, Recording, Rig, load_rig, look_at
 
 BLADE_RADIUS = 0.075
 """Radius (m) of the circle the generated markers sit on, paddle frame (the default rig's LEDs are 6.8–7.6 cm out)."""
@@ -120,3 +123,34 @@ def make_rig(layout="default", n_cameras: int | None = None, camera_rate_hz: flo
 def stagger_offset(rig: Rig) -> float:
     """Trigger offset (s) that spreads the rig's N cameras evenly over one frame: camera ``i`` at ``i / N`` of a period."""
     return 1.0 / (len(rig.cameras) * rig.optical_rate_hz)
+
+
+def hide_marker(rec: Recording, marker: int, hidden) -> Recording:
+    """A copy of a simulated recording without one marker's blobs where ``hidden(t)`` holds.
+
+    Parameters
+    ----------
+    rec : Recording
+        Needs ``markers`` and ``truth`` streams (a simulated session).
+    marker : int
+        Index of the paddle marker to hide.
+    hidden : callable
+        ``hidden(t) -> bool array`` for row times ``t`` (s).
+
+    Returns
+    -------
+    Recording
+        The blobs within 2 px of the marker's true projection are removed in those rows.
+    """
+    df = rec.markers
+    truth = Trajectory.from_frame(rec.truth).interpolate(df["t"].to_numpy())
+    X = quat.rotate(truth.q, rec.rig.paddle.markers[marker]) + truth.p
+    drop = np.zeros(len(df), dtype=bool)
+    uv = df[["u", "v"]].to_numpy()
+    for cam in rec.rig.cameras:
+        rows = (df["camera"] == cam.name).to_numpy()
+        near = np.linalg.norm(uv[rows] - cam.project(X[rows]), axis=1) < 2.0
+        drop[np.flatnonzero(rows)[near]] = True
+    drop &= np.asarray(hidden(df["t"].to_numpy()), dtype=bool)
+    streams = dict(rec.streams, markers=df[~drop].reset_index(drop=True))
+    return Recording(session=rec.session, rig=rec.rig, streams=streams)

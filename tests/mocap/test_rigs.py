@@ -4,9 +4,9 @@ import pytest
 
 from mocap.base import Trajectory
 from mocap.base import rotations as quat
-from mocap.io import Recording, layout_ambiguity, layout_warning, load_rig
+from mocap.io import layout_ambiguity, layout_warning, load_rig
 from mocap.optical import OpticalTracker, blob_table, group_camera_rows, optical_observations
-from mocap.sim import LAYOUTS, make_rig, project_markers, simulate_session, stagger_offset
+from mocap.sim import LAYOUTS, hide_marker, make_rig, project_markers, simulate_session, stagger_offset
 
 
 def _orientation_errors(rec, obs):
@@ -70,26 +70,10 @@ def test_default_rig_labels_and_poses_unchanged():
     assert new.info["ambiguous_frames"] == 0
 
 
-def _hide_marker(rec, marker, hidden):
-    """A copy of ``rec`` without the blobs of ``marker`` in the frames where ``hidden(t)`` holds."""
-    df = rec.markers.copy()
-    truth = Trajectory.from_frame(rec.truth).interpolate(df["t"].to_numpy())
-    X = quat.rotate(truth.q, rec.rig.paddle.markers[marker]) + truth.p
-    drop = np.zeros(len(df), dtype=bool)
-    for cam in rec.rig.cameras:
-        rows = (df["camera"] == cam.name).to_numpy()
-        uv = cam.project(X[rows])
-        near = np.linalg.norm(df.loc[rows, ["u", "v"]].to_numpy() - uv, axis=1) < 2.0
-        drop[np.flatnonzero(rows)[near]] = True
-    drop &= hidden(df["t"].to_numpy())
-    streams = dict(rec.streams, markers=df[~drop].reset_index(drop=True))
-    return Recording(session=rec.session, rig=rec.rig, streams=streams)
-
-
 def test_four_marker_paddle_any_three_give_a_pose():
     rig = make_rig("kite", n_cameras=3, camera_rate_hz=100, imu_rate_hz=400)
     rec = simulate_session(rig, n_strokes=2, seed=4, spurious_rate=0.0, dropout_rate=0.0)
-    rec = _hide_marker(rec, 2, lambda t: (t // 0.5) % 2 == 0)           # hidden half of the time
+    rec = hide_marker(rec, 2, lambda t: (t // 0.5) % 2 == 0)           # hidden half of the time
     obs = optical_observations(rec)
     ae = _orientation_errors(rec, obs)
     assert ae.max() < 5.0
