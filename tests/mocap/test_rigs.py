@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from mocap.base import Trajectory
+from mocap.base import Trajectory, trajectory_errors
+from mocap.fusion import fuse
 from mocap.base import rotations as quat
 from mocap.io import layout_ambiguity, layout_warning, load_rig
 from mocap.optical import OpticalTracker, blob_table, group_camera_rows, optical_observations
@@ -129,3 +130,23 @@ def test_staggered_session_split_per_camera():
     assert np.array_equal(np.isfinite(split.camera_t[split.pix_frame, split.pix_camera]),
                           np.ones(len(split.pix_frame), bool))
     assert np.allclose(split.t[split.pix_frame], obs.camera_t[obs.pix_frame, obs.pix_camera])
+
+
+def test_fusion_reports_ambiguous_frames(equilateral):
+    t, uv, _ = blob_table(equilateral)
+    obs = OpticalTracker().track(equilateral.rig, t, uv)          # no accelerometer: many ambiguous frames
+    res = fuse(equilateral, observations=obs)                   # no pose at all: falls back to inertial
+    assert res.info["ambiguous_frames"] == obs.info["ambiguous_frames"] > 0
+    assert res.info["used_mode"] == "inertial"
+
+
+def test_staggered_fused_as_good_as_synchronised():
+    rig = make_rig("default", n_cameras=3, camera_rate_hz=60, imu_rate_hz=400)
+    err = {}
+    for name, offset in (("sync", 0.0), ("staggered", stagger_offset(rig))):
+        rec = simulate_session(rig, n_strokes=2, seed=8, camera_offset=offset)
+        res = fuse(rec, calibration_window=0.0)
+        err[name] = trajectory_errors(res.trajectory, Trajectory.from_frame(rec.truth))
+        assert (res.info.get("optical_update_times") == "per camera") == (offset > 0)
+    assert err["staggered"]["position_mm"] < 1.3 * err["sync"]["position_mm"]
+    assert err["staggered"]["orientation_deg"] < 1.3 * err["sync"]["orientation_deg"]
