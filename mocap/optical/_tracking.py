@@ -161,6 +161,9 @@ class OpticalTracker:
     max_stagger_motion : float
         Largest marker motion (m) over a frame's camera-time spread for its triangulation to count
         (staggered triggers; :func:`~mocap.optical._stagger.stagger_motion`).
+    max_partial_sigma : float
+        Largest predicted rotation standard deviation (rad) of a partial frame's pose on a symmetric
+        layout (``track(symmetric=True)``).
     link_runs : bool
         Link the labeller's runs through the predicted orientation and leave ambiguous runs
         unlabelled (default); False: every run takes its best anchor by distances and LED cones
@@ -173,7 +176,7 @@ class OpticalTracker:
     def __init__(self, epipolar_gate=2.0, reprojection_gate=2.5, max_rms=2.0, sigma_distance=0.0015,
                  distance_gate=0.012, refine=True, pixel_gate=3.0, predicted_pixel_gate=15.0, max_gap=10,
                  prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None, max_stagger_motion=0.003,
-                 link_runs=True):
+                 max_partial_sigma=np.deg2rad(1.0), link_runs=True):
         self.epipolar_gate = epipolar_gate
         self.reprojection_gate = reprojection_gate
         self.max_rms = max_rms
@@ -188,9 +191,10 @@ class OpticalTracker:
         self.pixel_sigma = pixel_sigma
         self.max_stagger_motion = max_stagger_motion
         self.link_runs = link_runs
+        self.max_partial_sigma = max_partial_sigma
 
     def track(self, rig, t: np.ndarray, uv: np.ndarray, up_body: np.ndarray | None = None,
-              camera_t: np.ndarray | None = None) -> OpticalObservations:
+              camera_t: np.ndarray | None = None, symmetric: bool = False) -> OpticalObservations:
         """Track the paddle through blob frames.
 
         Parameters
@@ -205,6 +209,10 @@ class OpticalTracker:
         camera_t : ndarray, shape (F, C), optional
             Each camera's own capture time (s): frames whose markers moved more than
             ``max_stagger_motion`` over the spread of their camera times get no pose and no labels.
+        symmetric : bool
+            The layout is ambiguous by distances (:func:`mocap.io.layout_warning`): a partial
+            frame's labels then rest on the prediction alone, and its pose is kept only when well
+            conditioned (rotation σ ≤ ``max_partial_sigma``).
 
         Returns
         -------
@@ -277,15 +285,27 @@ class OpticalTracker:
         if self.refine and full_pose.any():
             Hf = H[full_pose] + 1e-12 * np.eye(6)
             cov[full_pose] = sigma ** 2 * np.linalg.inv(Hf)
+        weak = self._drop_weak(symmetric, full_pose, full, p, q, cov)
         n_vis = np.isfinite(markers).all(-1).sum(1)
         info = {"frames": int(F), "frames_with_pose": int(full_pose.sum()),
                 "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
                 "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
                 "ambiguous_frames": int((lab.ambiguous & ~full_pose).sum()),
-                "stagger_dropped_frames": int(moved.sum()),
+                "stagger_dropped_frames": int(moved.sum()), "weak_partial_poses_dropped": int(weak.sum()),
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    def _drop_weak(self, symmetric, posed, full, p, q, cov) -> np.ndarray:
+        """Symmetric layouts: drop (in place) the poses of partial frames whose predicted rotation
+        standard deviation exceeds ``max_partial_sigma``; their pixel observations stay. Returns the mask."""
+        if not symmetric:
+            return np.zeros(len(posed), dtype=bool)
+        sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
+        weak = posed & ~full & ~(sd <= self.max_partial_sigma)
+        posed &= ~weak
+        p[weak], q[weak], cov[weak] = np.nan, np.nan, np.nan
+        return weak
 
     def _drop_moved(self, t, camera_t, st, posed) -> np.ndarray:
         """Staggered cameras: drop (in place) the poses and labels of frames whose markers moved more
@@ -517,7 +537,7 @@ def optical_observations(rec, tracker: OpticalTracker | None = None, progress=No
         tracker = tracker or OpticalTracker()
         ambiguous = layout_ambiguity(rig.paddle.markers)["relabelling_rms_m"] < tracker.sigma_distance
         obs = tracker.track(rig, t, uv, up_body=rest_up_direction(rec, t) if ambiguous else None,
-                            camera_t=camera_t)
+                            camera_t=camera_t, symmetric=ambiguous)
         # staggered triggers show here (see the module docstring)
         obs.camera_t = camera_t
         obs.info["mean_cameras_per_frame"] = float(seen.sum(1).mean()) if len(t) else 0.0
