@@ -193,7 +193,10 @@ class MarkerLabeller:
         F = n_frames
         X = np.asarray(X, dtype=float)
         views = np.asarray(views, dtype=int)
-        views = views.reshape(len(X), -1) if len(X) else views.reshape(0, max(views.shape[-1] if views.ndim > 1 else 1, 1))
+        if len(X):
+            views = views.reshape(len(X), -1)
+        else:
+            views = views.reshape(0, max(views.shape[-1] if views.ndim > 1 else 1, 1))
         table = pad_by_frame(frame, F, rms)                              # (F,P)
         P = table.shape[1]
         valid = table >= 0

@@ -71,7 +71,8 @@ def _scan(M: np.ndarray, reverse: bool = False) -> np.ndarray:
 
 
 def min_marginals(unary: np.ndarray, pair: np.ndarray) -> np.ndarray:
-    """Min-marginals of a chain: ``m[i, a]`` = the least total cost of any anchor sequence with anchor ``a`` at run ``i``.
+    """Min-marginals of a chain: ``m[i, a]``, the least total cost of any anchor sequence with
+    anchor ``a`` at run ``i``.
 
     Parameters
     ----------

@@ -46,7 +46,8 @@ LAYOUTS = {
     "asymmetric5": _on_circle([0.0, 62.0, 150.0, 218.0, 290.0]),
 }
 """Marker layouts (M, 3), paddle frame (m): exactly symmetric ones (equilateral, isosceles, square,
-pentagon, hexagon, kite), a near-equilateral triangle (sides within 2 mm), a near-collinear triangle (a 20 mm bend over 15 cm) and an asymmetric 5."""
+pentagon, hexagon, kite), a near-equilateral triangle (sides within 2 mm), a near-collinear
+triangle (a 20 mm bend over 15 cm) and an asymmetric 5."""
 
 
 def led_axes(markers: np.ndarray) -> np.ndarray:
@@ -121,7 +122,7 @@ def make_rig(layout="default", n_cameras: int | None = None, camera_rate_hz: flo
 
 
 def stagger_offset(rig: Rig) -> float:
-    """Trigger offset (s) that spreads the rig's N cameras evenly over one frame: camera ``i`` at ``i / N`` of a period."""
+    """Trigger offset (s) spreading the rig's N cameras evenly over one frame (camera ``i`` at ``i / N`` of a period)."""
     return 1.0 / (len(rig.cameras) * rig.optical_rate_hz)
 
 
