@@ -7,11 +7,14 @@ poses, labelled 3-D markers and, for the fusion filter, labelled raw pixel obser
 frames where only one or two markers, or only one camera, saw the paddle.
 
 Frames of different cameras are grouped by time: rows within a quarter of the nominal frame period
-(``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times.
-Cameras are assumed synchronised, as in Lai & Tsay's software-triggered rig: with staggered
-triggers the triangulation sees the paddle at different instants (``info`` reports
-``max_camera_time_offset_s`` and ``mean_cameras_per_frame``); such rigs should go through the fusion
-filter's pixel observations rather than optical-only triangulation.
+(``optical.rate_hz``) form one multi-camera frame, whose time is the mean of its camera times;
+staggered triggers are grouped by trigger cycle (:func:`group_camera_rows`). The triangulation
+assumes the cameras of a frame saw the paddle at one instant, as in Lai & Tsay's software-triggered
+rig: with staggered triggers it holds at rests and fails (no candidates) in fast motion. ``info``
+reports ``camera_time_offsets_s`` (each camera's trigger offset from the first, found in the
+timestamps), ``max_camera_time_offset_s`` and ``mean_cameras_per_frame``; the observations keep
+every camera's own time (``camera_t``), and the fusion filter updates with each camera's pixels at
+that time (:meth:`OpticalObservations.per_camera`).
 """
 from __future__ import annotations
 
@@ -19,9 +22,12 @@ import numpy as np
 
 from ..base import rotations as quat
 from ..base import InputError
+from ..io import layout_ambiguity
 from ._labelling import MarkerLabeller, label_by_prediction
 from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
 from ._observations import OpticalObservations, blob_table, group_times
+from ._gravity import rest_up_direction
+from ._stagger import stagger_motion
 from ._triangulation import correspond, undistort
 
 
@@ -152,6 +158,16 @@ class OpticalTracker:
         marker that violates it (a ghost match) is dropped and the frame re-posed from the rest.
     pixel_sigma : float, optional
         Pixel noise (px) for ``pose_cov``; default: estimated from the residuals.
+    max_stagger_motion : float
+        Largest marker motion (m) over a frame's camera-time spread for its triangulation to count
+        (staggered triggers; :func:`~mocap.optical._stagger.stagger_motion`).
+    max_partial_sigma : float
+        Largest predicted rotation standard deviation (rad) of a partial frame's pose on a symmetric
+        layout (``track(symmetric=True)``).
+    link_runs : bool
+        Link the labeller's runs through the predicted orientation and leave ambiguous runs
+        unlabelled (default); False: every run takes its best anchor by distances and LED cones
+        alone (the labeller before run linking).
     """
 
     _led_axis = None
@@ -159,7 +175,8 @@ class OpticalTracker:
 
     def __init__(self, epipolar_gate=2.0, reprojection_gate=2.5, max_rms=2.0, sigma_distance=0.0015,
                  distance_gate=0.012, refine=True, pixel_gate=3.0, predicted_pixel_gate=15.0, max_gap=10,
-                 prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None):
+                 prediction_gate=0.03, outlier_px=1.5, pixel_sigma=None, max_stagger_motion=0.003,
+                 max_partial_sigma=np.deg2rad(1.0), link_runs=True):
         self.epipolar_gate = epipolar_gate
         self.reprojection_gate = reprojection_gate
         self.max_rms = max_rms
@@ -172,8 +189,12 @@ class OpticalTracker:
         self.prediction_gate = prediction_gate
         self.outlier_px = outlier_px
         self.pixel_sigma = pixel_sigma
+        self.max_stagger_motion = max_stagger_motion
+        self.link_runs = link_runs
+        self.max_partial_sigma = max_partial_sigma
 
-    def track(self, rig, t: np.ndarray, uv: np.ndarray) -> OpticalObservations:
+    def track(self, rig, t: np.ndarray, uv: np.ndarray, up_body: np.ndarray | None = None,
+              camera_t: np.ndarray | None = None, symmetric: bool = False) -> OpticalObservations:
         """Track the paddle through blob frames.
 
         Parameters
@@ -183,6 +204,15 @@ class OpticalTracker:
             Frame times (s).
         uv : ndarray, shape (F, C, B, 2)
             Raw blob pixels (NaN = no blob), cameras in ``rig.cameras`` order.
+        up_body : ndarray, shape (F, 3), optional
+            Measured up direction, paddle frame (see :meth:`MarkerLabeller.label`).
+        camera_t : ndarray, shape (F, C), optional
+            Each camera's own capture time (s): frames whose markers moved more than
+            ``max_stagger_motion`` over the spread of their camera times get no pose and no labels.
+        symmetric : bool
+            The layout is ambiguous by distances (:func:`mocap.io.layout_warning`): a partial
+            frame's labels then rest on the prediction alone, and its pose is kept only when well
+            conditioned (rotation σ ≤ ``max_partial_sigma``).
 
         Returns
         -------
@@ -199,9 +229,10 @@ class OpticalTracker:
         cand = correspond(cams, xy, self.epipolar_gate, self.reprojection_gate, self.max_rms)
         labeller = MarkerLabeller(model, sigma=self.sigma_distance, gate=self.distance_gate, cameras=cams,
                                   led_axis=paddle.led_axis, led_half_angle=paddle.led_half_angle)
-        lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms)
+        lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms, t=t if self.link_runs else None,
+                              up_body=up_body)
         markers = lab.markers
-        full = (lab.candidate >= 0).all(1)
+        full = (lab.candidate >= 0).sum(1) >= 3                  # any 3 labelled markers give a pose
         # pixel observations of the triangulated, labelled markers
         obs_blob = np.full((F, C, M), -1, dtype=int)
         ci = np.where(lab.candidate >= 0, lab.candidate, 0)
@@ -245,6 +276,7 @@ class OpticalTracker:
             posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
         # pixel observations in posed frames for markers not triangulated there
         self._pixel_observations(cams, uv, obs_blob, p, q, np.flatnonzero(posed), model)
+        moved = self._drop_moved(t, camera_t, state, posed)
         full_pose = posed
         f_, c_, m_ = np.nonzero(obs_blob >= 0)
         pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
@@ -253,13 +285,38 @@ class OpticalTracker:
         if self.refine and full_pose.any():
             Hf = H[full_pose] + 1e-12 * np.eye(6)
             cov[full_pose] = sigma ** 2 * np.linalg.inv(Hf)
+        weak = self._drop_weak(symmetric, full_pose, full, p, q, cov)
         n_vis = np.isfinite(markers).all(-1).sum(1)
         info = {"frames": int(F), "frames_with_pose": int(full_pose.sum()),
                 "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
                 "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
+                "ambiguous_frames": int((lab.ambiguous & ~full_pose).sum()),
+                "stagger_dropped_frames": int(moved.sum()), "weak_partial_poses_dropped": int(weak.sum()),
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    def _drop_weak(self, symmetric, posed, full, p, q, cov) -> np.ndarray:
+        """Symmetric layouts: drop (in place) the poses of partial frames whose predicted rotation
+        standard deviation exceeds ``max_partial_sigma``; their pixel observations stay. Returns the mask."""
+        if not symmetric:
+            return np.zeros(len(posed), dtype=bool)
+        sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
+        weak = posed & ~full & ~(sd <= self.max_partial_sigma)
+        posed &= ~weak
+        p[weak], q[weak], cov[weak] = np.nan, np.nan, np.nan
+        return weak
+
+    def _drop_moved(self, t, camera_t, st, posed) -> np.ndarray:
+        """Staggered cameras: drop (in place) the poses and labels of frames whose markers moved more
+        than ``max_stagger_motion`` over the spread of the frame's camera times; returns their mask."""
+        if camera_t is None:
+            return np.zeros(len(t), dtype=bool)
+        moved = stagger_motion(t, camera_t, st["markers"]) > self.max_stagger_motion
+        posed &= ~moved
+        st["p"][moved], st["q"][moved], st["markers"][moved] = np.nan, np.nan, np.nan
+        st["obs"][moved] = -1
+        return moved
 
     def _drop_ghosts(self, cams, uv, obs_blob, R, tt, model, full, markers, candidate) -> np.ndarray:
         """Drop ghost matches, in place; returns their candidate indices.
@@ -476,13 +533,18 @@ def optical_observations(rec, tracker: OpticalTracker | None = None, progress=No
             raise InputError(f"markers.csv needs at least two cameras, session.json defines {len(rig.cameras)}",
                              file=src, field="cameras")
         rig.paddle.check_geometry(src)
-        t, uv, seen = blob_table(rec)
-        obs = (tracker or OpticalTracker()).track(rig, t, uv)
+        t, uv, seen, camera_t = blob_table(rec, camera_times=True)
+        tracker = tracker or OpticalTracker()
+        ambiguous = layout_ambiguity(rig.paddle.markers)["relabelling_rms_m"] < tracker.sigma_distance
+        obs = tracker.track(rig, t, uv, up_body=rest_up_direction(rec, t) if ambiguous else None,
+                            camera_t=camera_t, symmetric=ambiguous)
         # staggered triggers show here (see the module docstring)
-        t_rows = rec.markers["t"].to_numpy(dtype=float)
-        frame, _ = group_times(t_rows, rig.optical_rate_hz)
+        obs.camera_t = camera_t
         obs.info["mean_cameras_per_frame"] = float(seen.sum(1).mean()) if len(t) else 0.0
-        obs.info["max_camera_time_offset_s"] = float(np.max(np.abs(t_rows - t[frame]))) if len(t_rows) else 0.0
+        obs.info["max_camera_time_offset_s"] = float(np.nanmax(np.abs(camera_t - t[:, None]), initial=0.0))
+        off = np.nanmedian(np.where(seen, camera_t - camera_t[:, :1], np.nan), axis=0) if len(t) else np.zeros(0)
+        obs.info["camera_time_offsets_s"] = {n: (float(o) if np.isfinite(o) else None)
+                                             for n, o in zip(rig.camera_names, off)}
     if progress is not None:
         progress(1, 1)
     return obs
