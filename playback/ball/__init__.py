@@ -3,7 +3,9 @@
 Owns the ball's flight physics (gravity, drag, Magnus force, table bounce, net; RK4 with events
 located inside their step), the pitching machine, the simulated stereo tracker and its state
 filters with the one bounce rule (:func:`bounce_index`), the hitting-point predictors and the
-racket solve (paddle normal and speed that return the ball to a target). Table frame throughout
+racket solve (paddle normal and speed that return the ball to a target), the ball parameters
+fitted to recorded flights (:func:`fit_ball_params`) and rally-like incoming flights for the
+benchmarks (:func:`incoming_flights`). Table frame throughout
 (see :mod:`playback.ball._flight`). Imports nothing of :mod:`playback.robot`; the rally
 (:mod:`playback.rally`) composes the two. Implementation in
 the private modules; the public names are re-exported here.
@@ -15,8 +17,11 @@ from ._fly import crosses_net, fly, integrate_free, net_crossing, over_table, pr
 from ._pitcher import Pitcher, Serves
 from ._tracking import (BOUNCE_Z_MAX, EMAFilter, KalmanFilter, Observations, StereoTracker, ball_camera,
                         bounce_at_end, bounce_index, default_stereo, detect_bounce, triangulate)
-from ._prediction import (HIT_X, DragAwarePredictor, HitPrediction, PlanePredictor, TwoPhasePredictor,
-                          prediction_history)
+from ._prediction import HIT_X, HitPrediction, PlanePredictor, TwoPhasePredictor, prediction_history
+from ._dragaware import DragAwarePredictor
+from ._ballfit import PRIOR_SD, BallFit, FlightEstimate, combine_estimates, estimate_flight, fit_ball_params
+from ._trajfit import SegmentFit, fit_segment
+from ._incoming import RALLY_PITCHER, IncomingFlights, incoming_flights
 from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, frictionless_racket, on_court,
                       return_flight, return_landing, solve_racket, virtual_landing)
 
@@ -28,4 +33,6 @@ __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_
            "bounce_at_end", "bounce_index", "default_stereo", "detect_bounce", "triangulate", "HIT_X", "DragAwarePredictor",
            "HitPrediction", "PlanePredictor", "TwoPhasePredictor", "prediction_history", "PLAN_DT", "PaddleModel",
            "RacketSolution", "ballistic_return", "frictionless_racket", "on_court", "return_flight",
-           "return_landing", "solve_racket", "virtual_landing"]
+           "return_landing", "solve_racket", "virtual_landing", "PRIOR_SD", "BallFit", "FlightEstimate",
+           "combine_estimates", "estimate_flight", "fit_ball_params", "SegmentFit", "fit_segment", "RALLY_PITCHER",
+           "IncomingFlights", "incoming_flights"]

@@ -103,6 +103,16 @@ class BallParams:
         """``k_m`` (dimensionless): Magnus acceleration is ``k_m (w x v)``."""
         return self.rho * self.magnus_coefficient * self.area * self.radius / (2 * self.mass)
 
+    @classmethod
+    def fit(cls, flights, prior: "BallParams | None" = None, **kw):
+        """Fit drag, Magnus, restitution and friction to recorded flights (with uncertainty).
+
+        ``flights``: iterable of ``(t (K,), p (K, 3))`` (s; m, table frame). Returns a
+        :class:`playback.ball.BallFit` (see :func:`playback.ball.fit_ball_params`).
+        """
+        from ._ballfit import fit_ball_params     # the fit integrates flights: it needs this module first
+        return fit_ball_params(flights, prior if prior is not None else cls(), **kw)
+
     def without_air(self) -> "BallParams":
         """The same ball in vacuum (no drag, no Magnus): flight is the parabola."""
         return replace(self, drag_coefficient=0.0, magnus_coefficient=0.0)
@@ -266,8 +276,8 @@ class FlightField:
     def subset(self, idx: np.ndarray) -> "FlightField":
         """The field of balls ``idx`` only (a copy)."""
         out = object.__new__(FlightField)
-        out.kd, out.g, out.M = self.kd, self.g, self.M[idx]
-        out._single = len(out.M) == 1
+        out.kd, out.g, out.M = (self.kd[idx] if np.ndim(self.kd) else self.kd), self.g, self.M[idx]
+        out._single = len(out.M) == 1 and not np.ndim(out.kd)
         out._M0 = out.M[0] if out._single else None
         return out
 

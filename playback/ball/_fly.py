@@ -50,6 +50,15 @@ def _net_first(p0, v0, p1, v1, dt, s_bounce, r):
     return first
 
 
+def _field(w, params: BallParams, k_drag=None) -> FlightField:
+    """The flight field of spins ``w`` (N, 3), with per-ball drag constants ``k_drag`` (N,) (1/m) if given."""
+    field_ = FlightField(w, params)
+    if k_drag is not None:
+        field_.kd = np.asarray(k_drag, dtype=float).reshape(-1, 1)
+        field_._single = False              # the per-ball path of FlightField.__call__
+    return field_
+
+
 class _FlightLog:
     """Table bounces and net/floor stops recorded while :func:`fly` integrates (the
     :attr:`Flight.bounces` and :attr:`Flight.stops` tables)."""
@@ -89,11 +98,11 @@ class _Balls:
     """State of the N balls :func:`fly` integrates: position, velocity, spin (N, 3) (table frame),
     status (N,), whether each has bounced, the flight field of their spins."""
 
-    def __init__(self, p, v, w, params: BallParams):
+    def __init__(self, p, v, w, params: BallParams, k_drag=None):
         self.p, self.v, self.w = p, v, w
         self.status = np.zeros(len(p), dtype=int)
         self.bounced = np.zeros(len(p), dtype=bool)
-        self.field = FlightField(w, params)
+        self.field = _field(w, params, k_drag)
         self.any_stopped = False
 
     def live(self):
@@ -188,7 +197,7 @@ def _finished(balls: _Balls, until_bounce: bool, stop_x: float | None) -> bool:
 
 def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFAULT_BALL,
         t0: float = 0.0, table: bool = True, net: bool = True, stop_x: float | None = None,
-        until_bounce: bool = False) -> Flight:
+        until_bounce: bool = False, k_drag=None) -> Flight:
     """Integrate the flights of N balls from a common start time.
 
     Parameters
@@ -209,6 +218,8 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
         (saves time for incoming balls); the grid is truncated there.
     until_bounce : bool
         Stop once every ball has bounced on the table at least once or stopped.
+    k_drag : ndarray, shape (N,), optional
+        Per-ball drag constant ``k_d`` (1/m) in place of the one of ``params``.
 
     Returns
     -------
@@ -227,7 +238,7 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
     P[:, 0], V[:, 0] = p, v
     W[:] = w[:, None]                       # spin changes only at bounces (rows rewritten there)
     r = params.radius
-    balls = _Balls(p, v, w, params)
+    balls = _Balls(p, v, w, params, k_drag)
     log = _FlightLog()
     last = steps
     single = n == 1                         # one ball: scalar tests instead of reductions
@@ -254,7 +265,8 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
     return Flight(t, P, V, W, balls.status, log.bounce_table(), log.stop_table())
 
 
-def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_BALL, stop_z: float | None = None):
+def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_BALL, stop_z: float | None = None,
+                   k_drag=None):
     """Free flight (no table, no net) of N balls on a grid of ``steps`` RK4 steps of ``dt`` (may be < 0).
 
     The lean inner loop used by the trajectory fits.
@@ -265,6 +277,8 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
         Start state, table frame (m, m/s, rad/s).
     stop_z : float, optional
         Stop early once every ball is below this height and descending (the grid is truncated).
+    k_drag : ndarray, shape (N,), optional
+        Per-ball drag constant ``k_d`` (1/m) in place of the one of ``params`` (the parameter fits).
 
     Returns
     -------
@@ -277,7 +291,7 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
     P = np.empty((len(p), steps + 1, 3))
     V = np.empty_like(P)
     P[:, 0], V[:, 0] = p, v
-    field_ = FlightField(np.broadcast_to(w, p.shape), params)
+    field_ = _field(np.broadcast_to(w, p.shape), params, k_drag)
     for k in range(steps):
         p, v = rk4_step(p, v, field_, dt)
         P[:, k + 1], V[:, k + 1] = p, v

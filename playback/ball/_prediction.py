@@ -16,26 +16,22 @@ the updated prediction. Three methods:
   Learning for Precise Striking in Table Tennis Game*, 2025): the EMA-filtered state projected
   ballistically (gravity only, constant horizontal velocity) onto the hitting plane, with the rebound of
   equations (1)-(2) when the ball meets the table first.
-* :class:`DragAwarePredictor`: a nonlinear least-squares fit of the full flight model (gravity,
-  quadratic drag, Magnus force with the spin as unknown) to the recent observations, integrated
-  through the table bounce model to the plane; after the bounce it re-fits to the post-bounce
-  observations with the spin carried through the bounce as a prior.
+* :class:`~playback.ball.DragAwarePredictor` (:mod:`playback.ball._dragaware`): a robust
+  nonlinear least-squares fit of the full flight model (gravity, quadratic drag, Magnus force with
+  the spin as unknown) integrated through the table bounce model to the plane, with uncertainty,
+  learning the ball parameters flight by flight.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocap.base.rotations import cross
-
-from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams, hermite
-from ._fly import fly, integrate_free
+from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams
 from ._tracking import BOUNCE_Z_MAX, EMAFilter, bounce_at_end, detect_bounce
 
 HIT_X = -0.30
 """Default hitting plane x (m), table frame."""
-_UP = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass
@@ -54,6 +50,11 @@ class HitPrediction:
         1 = predicted before the bounce was observed, 2 = after.
     t_made : float
         Time (s) the prediction was made.
+    cov : ndarray, shape (3, 3)
+        Covariance (m^2) of ``p_hit``, table frame (zero along x: the plane fixes it); NaN where the
+        method gives none.
+    t_sd : float
+        Standard deviation (s) of ``t_hit`` (NaN where the method gives none).
     """
 
     t_hit: float
@@ -62,6 +63,8 @@ class HitPrediction:
     w_hit: np.ndarray
     phase: int
     t_made: float
+    cov: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
+    t_sd: float = np.nan
 
 
 def _poly_hit(coef_x, coef_y, coef_z, t_ref, hit_x, t_min):
@@ -86,7 +89,7 @@ def _pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
     bounce may be just behind them)."""
     if kb is not None:
         return t[:kb - 1], p[:kb - 1]
-    if bounce_at_end(p[:, 2], z_max):
+    if len(p) >= 2 and bounce_at_end(p[:, 2], z_max, x_low=p[-2, 0]):
         return t[:-2], p[:-2]
     return t, p
 
@@ -253,185 +256,6 @@ class PlanePredictor:
         if res is None:
             return None
         return HitPrediction(float(res[2]), res[0], res[1], np.full(3, np.nan), phase, float(t_now))
-
-
-class DragAwarePredictor:
-    """Least-squares fit of the full flight model (drag, Magnus, bounce) to the observations.
-
-    Unknowns: ball position, velocity and spin at the first observation of the fitting window
-    (9 parameters); Gauss-Newton with a finite-difference Jacobian (the 10 perturbed flights are
-    integrated together), a weak zero-mean prior on the spin (``spin_sd``; ``axial_spin_sd`` along the
-    velocity) before the bounce and,
-    after the bounce, a prior equal to the pre-bounce spin carried through the bounce model
-    (``post_spin_sd``). The fitted state is integrated forward through the table bounce to the plane.
-
-    Parameters
-    ----------
-    hit_x : float
-    params : BallParams
-        The flight model used for fitting and prediction.
-    window : float
-        Length (s) of the fitting window (the last ``window`` seconds of the current phase).
-    dt : float
-        RK4 step (s) of the fit and the prediction.
-    noise : float
-        Observation standard deviation (m) used to weigh the priors.
-    spin_sd, post_spin_sd : float
-        Prior standard deviations of the spin (rad/s) before / after the bounce.
-    axial_spin_sd : float
-        Prior standard deviation (rad/s) of the pre-bounce spin component along the velocity
-        (unobservable in flight, but it deflects the ball sideways at the bounce).
-    iterations : int
-        Gauss-Newton iterations.
-    min_points : int
-    """
-
-    def __init__(self, hit_x: float = HIT_X, params: BallParams = DEFAULT_BALL, window: float = 0.30,
-                 dt: float = 0.04, noise: float = 0.002, spin_sd: float = 150.0, post_spin_sd: float = 30.0,
-                 axial_spin_sd: float = 10.0, iterations: int = 4, min_points: int = 6):
-        self.hit_x = hit_x
-        self.axial_spin_sd = axial_spin_sd
-        self.params = params
-        self.window = window
-        self.dt = dt
-        self.noise = noise
-        self.spin_sd = spin_sd
-        self.post_spin_sd = post_spin_sd
-        self.iterations = iterations
-        self.min_points = min_points
-        self._cache = {}
-
-    def _model(self, theta, t_obs, t0):
-        """Positions (M, K, 3) at ``t_obs`` for M parameter vectors ``theta (M, 9)`` at ``t0``."""
-        span = t_obs[-1] - t0
-        steps = max(1, int(np.ceil(span / self.dt)))
-        h = span / steps if span > 0 else self.dt
-        P, V = integrate_free(theta[:, :3], theta[:, 3:6], theta[:, 6:9], h, steps, self.params)
-        s = (t_obs - t0) / h
-        k = np.clip(np.floor(s).astype(int), 0, steps - 1)
-        frac = (s - k)[None, :, None]
-        pos, _ = hermite(P[:, k], V[:, k], P[:, k + 1], V[:, k + 1], h, frac)
-        return pos
-
-    def _warm_start(self, t0: float):
-        """The previous fit's state ``theta (9,)`` carried in free flight to ``t0``, or None.
-
-        Successive predictions fit overlapping windows, so Gauss-Newton started there needs fewer
-        iterations (it stops once a step is below 1 um, 1 um/s). A state of the other phase (across
-        the bounce) is rejected by the caller's distance test against the polynomial start.
-        """
-        warm = getattr(self, "_warm", None)
-        if warm is None or abs(t0 - warm[0]) > self.window:
-            return None
-        theta = warm[1].copy()
-        span = t0 - warm[0]
-        if span != 0:
-            steps = max(1, int(np.ceil(abs(span) / self.dt)))
-            P, V = integrate_free(theta[None, :3], theta[None, 3:6], theta[None, 6:9], span / steps, steps,
-                                  self.params)
-            theta[:3], theta[3:6] = P[0, -1], V[0, -1]
-        return theta
-
-    def fit_state(self, t: np.ndarray, p: np.ndarray, spin_prior=None, spin_sd: float | None = None):
-        """Fit ``theta = [p, v, w]`` (9,) at ``t[0]`` to observations ``t (K,)``, ``p (K, 3)``.
-
-        Returns
-        -------
-        theta : ndarray, shape (9,)
-        rms : float
-            RMS residual (m).
-        """
-        theta = self._fit(t, p, spin_prior, spin_sd)
-        pos = self._model(theta[None], t, t[0])[0]
-        return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
-
-    def _fit(self, t: np.ndarray, p: np.ndarray, spin_prior=None, spin_sd: float | None = None) -> np.ndarray:
-        """:meth:`fit_state`'s ``theta`` (9,) without the residual (the predictions do not use it)."""
-        t0 = t[0]
-        s = t - t0
-        order = 2 if len(t) >= 4 else 1
-        coef = np.polyfit(s, p, order)
-        p0, v0 = coef[-1], coef[-2]
-        prior = np.zeros(3) if spin_prior is None else np.asarray(spin_prior, float)
-        sd = self.spin_sd if spin_sd is None else spin_sd
-        theta = np.concatenate([p0, v0, prior])
-        warm = self._warm_start(t0)
-        if warm is not None and np.linalg.norm(warm[:3] - p0) < 0.01 and np.linalg.norm(warm[3:6] - v0) < 0.3:
-            theta = warm                    # the previous fit carried to this window's start
-        scale = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3)
-        # prior on the spin in a basis aligned with the velocity: the component along v has no
-        # Magnus effect in flight and is held by the tighter axial prior
-        e1 = v0 / max(np.linalg.norm(v0), 1e-9)
-        e2 = cross(e1, _UP)
-        e2 = e2 / np.linalg.norm(e2) if np.linalg.norm(e2) > 1e-9 else np.array([0.0, 1.0, 0.0])
-        basis = np.stack([e1, e2, cross(e1, e2)])
-        axial = self.axial_spin_sd if spin_prior is None else sd
-        prior_weight = self.noise * np.diag([1 / axial, 1 / sd, 1 / sd]) @ basis
-        for _ in range(self.iterations):
-            thetas = np.vstack([theta, theta + np.diag(scale)])
-            pos = self._model(thetas, t, t0)
-            r0 = (pos[0] - p).ravel()
-            J = ((pos[1:] - pos[0]).reshape(9, -1) / scale[:, None]).T           # (3K, 9)
-            prior_residual = prior_weight @ (theta[6:] - prior)
-            prior_jacobian = np.zeros((3, 9))
-            prior_jacobian[:, 6:] = prior_weight
-            A = np.vstack([J, prior_jacobian])
-            b = np.concatenate([r0, prior_residual])
-            step, *_ = np.linalg.lstsq(A, b, rcond=None)
-            theta = theta - step
-            if np.abs(step[:6]).max() < 1e-6:
-                break
-        self._warm = (t0, theta.copy())
-        return theta
-
-    def _forward(self, theta, t0, phase):
-        """Integrate ``theta`` from ``t0`` (through the bounce in phase 1) to the plane: (t, p, v, w) or None."""
-        p0, v0, w0 = theta[None, :3], theta[None, 3:6], theta[None, 6:9]
-        fl = fly(p0, v0, w0, 2.0, dt=self.dt, params=self.params, t0=t0, net=False, stop_x=self.hit_x - 0.05)
-        if phase == 1:
-            tb, _ = fl.first_bounce(x_max=1.37)
-            if np.isnan(tb[0]):
-                return None
-            after = tb
-        else:
-            after = np.array([t0])
-        tc, pc, vc = fl.crossing(self.hit_x, after=after)
-        if np.isnan(tc[0]):
-            return None
-        return tc[0], pc[0], vc[0], fl.w[0, -1]
-
-    def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
-        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
-        kb = detect_bounce(t, p)
-        pre_t, pre_p = _pre_bounce(t, p, kb)
-        if kb is not None and len(t) - kb >= self.min_points:
-            spin_prior = None
-            key = (len(pre_t), float(pre_t[-1]) if len(pre_t) else None)
-            if len(pre_t) >= self.min_points:
-                if key not in self._cache:
-                    keep = pre_t >= pre_t[-1] - self.window
-                    theta = self._fit(pre_t[keep], pre_p[keep])
-                    fl = fly(theta[None, :3], theta[None, 3:6], theta[None, 6:9], 1.0, dt=self.dt,
-                             params=self.params, t0=pre_t[keep][0], net=False, until_bounce=True)
-                    self._cache = {key: fl.w[0, -1]}
-                spin_prior = self._cache[key]
-            t2, p2 = t[kb:], p[kb:]
-            keep = t2 >= t2[-1] - self.window
-            theta = self._fit(t2[keep], p2[keep], spin_prior=spin_prior,
-                              spin_sd=self.post_spin_sd if spin_prior is not None else None)
-            res = self._forward(theta, t2[keep][0], 2)
-            phase = 2
-        else:
-            if len(pre_t) < self.min_points:
-                return None
-            keep = pre_t >= pre_t[-1] - self.window
-            theta = self._fit(pre_t[keep], pre_p[keep])
-            res = self._forward(theta, pre_t[keep][0], 1)
-            phase = 1
-        if res is None:
-            return None
-        t_hit, p_hit, v_hit, w_hit = res
-        return HitPrediction(float(t_hit), p_hit, v_hit, w_hit, phase, float(t_now))
 
 
 def prediction_history(predictor, t_obs: np.ndarray, p_obs: np.ndarray, available: np.ndarray,

@@ -23,7 +23,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from mocap.io import Camera, look_at
 from mocap.optical import triangulate_dlt
 
-from ._flight import DEFAULT_BALL, BallParams, Flight
+from ._flight import DEFAULT_BALL, NET_X, BallParams, Flight
 
 
 def ball_camera(name: str, eye, target=(0.6, 0.0, 0.2), focal_px: float = 900.0,
@@ -155,7 +155,7 @@ def _last_before_bounce(before, z, after, z_max: float):
     return (z < z_max) & (z < before) & (after > z)
 
 
-def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2) -> int | None:
+def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2, x=None) -> int | None:
     """The bounce rule: index of the first observation after the first table bounce, or None.
 
     The bounce is declared after observation ``k`` of the observed ball-centre heights ``z`` when
@@ -172,6 +172,9 @@ def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2) -> int | None
         Height (m) below which the lowest observation must lie.
     confirm : int
         Rising observations that confirm the bounce (≥ 1).
+    x : array_like, shape (K,), optional
+        Observed x (m): only a low observation on the receiver's half (``x < NET_X``) counts, so a
+        serve's bounce on the server's own half is not taken for the bounce.
     """
     z = np.asarray(z, dtype=float)
     m = len(z) - confirm                    # candidates k < m have their `confirm` successors
@@ -179,17 +182,20 @@ def bounce_index(z, z_max: float = BOUNCE_Z_MAX, confirm: int = 2) -> int | None
         return None
     before = np.concatenate([[np.inf], z[:m - 1]])
     candidate = _last_before_bounce(before, z[:m], z[1:m + 1], z_max)
+    if x is not None:
+        candidate &= np.asarray(x, dtype=float)[:m] < NET_X
     for j in range(2, confirm + 1):
         candidate &= z[j:m + j] > z[j - 1:m + j - 1]
     k = np.flatnonzero(candidate)
     return int(k[0] + 1) if len(k) else None
 
 
-def bounce_at_end(z, z_max: float = BOUNCE_Z_MAX) -> bool:
+def bounce_at_end(z, z_max: float = BOUNCE_Z_MAX, x_low: float | None = None) -> bool:
     """Whether the newest of the heights ``z`` (K,) rises from a bounce just before it: the rule of
     :func:`bounce_index` with one confirming observation, tested at the one before the newest
-    (False with fewer than two observations). Scalar arithmetic: the filters call it per sample."""
-    if len(z) < 2:
+    (False with fewer than two observations; False when that one's x, ``x_low`` (m), is given and
+    not on the receiver's half). Scalar arithmetic: the filters call it per sample."""
+    if len(z) < 2 or (x_low is not None and x_low >= NET_X):
         return False
     return bool(_last_before_bounce(z[-3] if len(z) >= 3 else np.inf, z[-2], z[-1], z_max))
 
@@ -204,7 +210,7 @@ def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = BOUNCE_Z_MAX) -> 
     p : ndarray, shape (K, 3)
         Observed ball centres, table frame (m).
     """
-    return bounce_index(p[:, 2], z_max)
+    return bounce_index(p[:, 2], z_max, x=p[:, 0])
 
 
 class EMAFilter:
@@ -243,7 +249,7 @@ class EMAFilter:
         if self.t_ is not None and t - self.t_ > self.reset_gap:
             self.reset()
         hist = self.history_
-        if len(hist) >= 2 and bounce_at_end([hist[-2][1][2], hist[-1][1][2], z[2]]):
+        if len(hist) >= 2 and bounce_at_end([hist[-2][1][2], hist[-1][1][2], z[2]], x_low=hist[-1][1][0]):
             hist.clear()                                    # bounce: restart from post-bounce frames
             self.p_ = None
         hist.append((t, np.asarray(z, dtype=float)))
@@ -387,7 +393,7 @@ class KalmanFilter:
         """Fold in observation ``z`` (3,) at ``t``; returns ``(p (3,), v (3,))``."""
         z = np.asarray(z, dtype=float)
         last = self._last
-        if len(last) >= 2 and bounce_at_end([last[-2][2], last[-1][2], z[2]]):
+        if len(last) >= 2 and bounce_at_end([last[-2][2], last[-1][2], z[2]], x_low=last[-1][0]):
             self._restart_velocity()
         last.append(z)
         del last[:-2]

@@ -1,0 +1,271 @@
+"""Ball parameters from recorded flights: drag, Magnus, table restitution and friction, with uncertainty.
+
+Table frame, SI units as in :mod:`playback.ball`. A recorded flight is times ``t (K,)`` (s) and ball
+centres ``p (K, 3)`` (m) from the opponent's hit over the net, through one bounce on the receiver's
+half, to the receiver's hit. Per flight (:func:`estimate_flight`):
+
+* each free-flight segment (before / after the bounce) is fitted robustly with its own drag constant
+  ``k_d`` (:func:`playback.ball._trajfit.fit_segment`, a weak prior) — drag from every segment;
+* the two fits are extrapolated to the table (centre height r); the bounce is at the mean of the two
+  crossing times, with the incoming and outgoing velocity of the two fits there — normal restitution
+  ``e = -v_out,z / v_in,z`` and the horizontal velocity ratio;
+* Magnus: in flight only the product ``k_m w`` is observable (the fit's spin is ``w k_m,true /
+  k_m,prior``), but the bounce changes the true spin by ``dw = -n x dv_t / (kappa r)`` (the impulse
+  that changes the tangential velocity, :func:`playback.ball.impact`), so the change of the fitted
+  spins across the bounce measures ``k_m,true / k_m,prior`` along ``dw``;
+* friction ``mu``: the value on a grid that reproduces the observed tangential velocity change with
+  the impact model (bounces that reach the rolling limit only bound it from below and are left out).
+
+:func:`combine_estimates` pools the flights with the prior (precision weighting; per-flight values
+without a formal variance weighed by their scatter) and returns a :class:`BallFit` with standard
+deviations. Priors (``PRIOR_SD``): C_D of a smooth sphere at the Reynolds numbers of a 40 mm ball at
+3-20 m/s (Re 8e3-5e4), subcritical, ≈ 0.4-0.5 (Achenbach 1972, *J. Fluid Mech.* 54, 565-575), sd
+15 %; C_M sd 30 % (published table-tennis lift coefficients scatter widely); table restitution:
+the ITTF ball rule (a drop from 305 mm rebounds 240-260 mm: e ≈ 0.89-0.92), while the 135 real rally
+bounces of issue 15 gave ≈ 0.95 vertically — sd 0.05 covers both; friction sd 0.10.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ._flight import DEFAULT_BALL, BallParams, impact
+from ._fly import integrate_free
+from ._trajfit import fit_segment
+from ._tracking import bounce_index
+
+PRIOR_SD = {"drag_coefficient": 0.15, "magnus_coefficient": 0.30, "table_restitution": 0.05,
+            "table_friction": 0.10}
+"""Prior standard deviations: relative for the drag and Magnus coefficients, absolute otherwise."""
+_MU_GRID = np.linspace(0.02, 0.8, 79)
+_MIN_SEGMENT = 8
+
+
+@dataclass
+class FlightEstimate:
+    """What one flight says about the ball (see the module docstring).
+
+    Attributes
+    ----------
+    k_drag, k_drag_var : ndarray, shape (S,)
+        Drag constant (1/m) of each fitted segment and its variance.
+    bounce : bool
+        Whether both segments of a bounce were fitted (the fields below are NaN otherwise).
+    t_bounce : float
+    v_in, v_out : ndarray, shape (3,)
+        Velocities (m/s) just before / after the bounce, table frame.
+    w_in, w_out : ndarray, shape (3,)
+        Fitted (effective) spins (rad/s) before / after, in the prior's Magnus units.
+    dw_var : ndarray, shape (3, 3)
+        Covariance of ``w_out - w_in``.
+    restitution, tangential_ratio : float
+    post_state : ndarray, shape (10,)
+        The post-bounce fit ``[p, v, w, k_d]`` at ``post_t0`` (s) (NaN without a bounce).
+    """
+
+    k_drag: np.ndarray
+    k_drag_var: np.ndarray
+    bounce: bool = False
+    t_bounce: float = np.nan
+    v_in: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    v_out: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    w_in: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    w_out: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    dw_var: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
+    restitution: float = np.nan
+    tangential_ratio: float = np.nan
+    post_state: np.ndarray = field(default_factory=lambda: np.full(10, np.nan))
+    post_t0: float = np.nan
+
+
+@dataclass(frozen=True)
+class BallFit:
+    """Fitted ball parameters.
+
+    Attributes
+    ----------
+    params : BallParams
+        The prior with the fitted drag and Magnus coefficients, restitution and friction.
+    sd : dict of str to float
+        Standard deviations of ``drag_coefficient``, ``magnus_coefficient``, ``table_restitution``,
+        ``table_friction`` and ``tangential_ratio``.
+    tangential_ratio : float
+        Mean horizontal velocity ratio after / before the bounce (NaN without bounces).
+    n_flights, n_bounces : int
+    """
+
+    params: BallParams
+    sd: dict
+    tangential_ratio: float
+    n_flights: int
+    n_bounces: int
+
+
+def _table_crossing(theta, t0, t_end, params, r, h=0.002):
+    """Time, velocity (3,) where the free flight of ``theta`` (10,) from ``t0`` towards ``t_end`` (earlier
+    or later) first comes down to the table (centre height ``r``, in the direction of integration), or None."""
+    span = t_end - t0
+    steps = max(2, int(np.ceil(abs(span) / h)))
+    dt = span / steps
+    P, V = integrate_free(theta[None, :3], theta[None, 3:6], theta[None, 6:9], dt, steps, params,
+                          k_drag=theta[None, 9])
+    z = P[0, :, 2] - r
+    k = np.flatnonzero((z[:-1] >= 0) & (z[1:] < 0))
+    if not len(k):
+        return None
+    k = k[0]
+    s = z[k] / (z[k] - z[k + 1])
+    return t0 + dt * (k + s), V[0, k] + s * (V[0, k + 1] - V[0, k])
+
+
+def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_BALL, noise: float = 0.001,
+                    dt: float = 0.04) -> FlightEstimate | None:
+    """Per-flight drag, bounce and spin estimates from ``t (K,)`` (s), ``p (K, 3)`` (m, table frame).
+
+    Returns None when no segment has enough observations (8).
+    """
+    t, p = np.asarray(t, dtype=float), np.asarray(p, dtype=float)
+    kb = bounce_index(p[:, 2], x=p[:, 0])
+    # the lowest observation (kb - 1) may lie on either side of the bounce: in neither segment
+    cuts = [(0, len(t))] if kb is None else [(0, kb - 1), (kb, len(t))]
+    fits = []
+    for a, b in cuts:
+        if b - a >= _MIN_SEGMENT:
+            fits.append(fit_segment(t[a:b], p[a:b], params, dt=dt, spin_sd=400.0, noise=noise, iterations=6,
+                                    drag_sd=0.5 * params.k_drag))
+        else:
+            fits.append(None)
+    good = [f for f in fits if f is not None]
+    if not good:
+        return None
+    est = FlightEstimate(np.array([f.theta[9] for f in good]), np.array([f.cov[9, 9] for f in good]))
+    if kb is None or len(good) < 2:
+        return est
+    pre, post = fits
+    r = params.radius
+    hit_in = _table_crossing(pre.theta, pre.t0, t[kb] + 0.01, params, r)
+    hit_out = _table_crossing(post.theta, post.t0, t[kb - 1] - 0.01, params, r)    # backwards in time
+    if hit_in is None or hit_out is None:
+        return est
+    tb = 0.5 * (hit_in[0] + hit_out[0])
+    v_in, v_out = hit_in[1], hit_out[1]
+    if v_in[2] >= 0 or v_out[2] <= 0:
+        return est
+    vt_in, vt_out = v_in[:2], v_out[:2]
+    est.bounce, est.t_bounce = True, float(tb)
+    est.v_in, est.v_out = v_in, v_out
+    est.w_in, est.w_out = pre.theta[6:9], post.theta[6:9]
+    est.dw_var = pre.cov[6:9, 6:9] + post.cov[6:9, 6:9]
+    est.restitution = float(-v_out[2] / v_in[2])
+    est.tangential_ratio = float(vt_out @ vt_in / max(vt_in @ vt_in, 1e-9))
+    est.post_state, est.post_t0 = post.theta.copy(), post.t0
+    return est
+
+
+def _pool(values, var, prior: float, prior_sd: float):
+    """Precision-weighted mean of ``values (n,)`` (variances ``var (n,)``) and the prior; the variances
+    are inflated by the reduced chi-square of the values' scatter when it exceeds 1. Returns (mean, sd)."""
+    values, var = np.asarray(values, float), np.asarray(var, float)
+    ok = np.isfinite(values) & np.isfinite(var) & (var > 0)
+    values, var = values[ok], var[ok]
+    if len(values) >= 2:
+        mean = np.sum(values / var) / np.sum(1 / var)
+        chi2 = np.sum((values - mean) ** 2 / var) / (len(values) - 1)
+        var = var * max(chi2, 1.0)
+    precision = 1 / prior_sd ** 2 + np.sum(1 / var)
+    mean = (prior / prior_sd ** 2 + np.sum(values / var)) / precision
+    return float(mean), float(np.sqrt(1 / precision))
+
+
+def _scatter_var(values):
+    """Per-value variance (n,) of values without a formal one: their robust scatter (MAD)."""
+    values = np.asarray(values, float)
+    if len(values) < 3:
+        return np.full(len(values), np.inf)
+    mad = 1.4826 * np.median(np.abs(values - np.median(values)))
+    return np.full(len(values), max(mad, 1e-3) ** 2)
+
+
+def _friction_per_bounce(est: list, params: BallParams, magnus_ratio: float):
+    """Friction (n,) reproducing each bounce's tangential velocity change with the impact model
+    (NaN where the bounce reaches the rolling limit: there the change does not depend on mu)."""
+    v_in = np.array([e.v_in for e in est])
+    w_in = np.array([e.w_in for e in est]) / magnus_ratio      # fitted spin to true spin
+    e_n = np.array([e.restitution for e in est])
+    n, g = len(est), len(_MU_GRID)
+    vo, _ = impact(np.repeat(v_in, g, 0), np.repeat(w_in, g, 0), np.array([0.0, 0.0, 1.0]),
+                   np.repeat(e_n, g), np.tile(_MU_GRID, n), params=params)
+    err = np.linalg.norm(vo.reshape(n, g, 3)[:, :, :2] - np.array([e.v_out[:2] for e in est])[:, None], axis=2)
+    best = np.argmin(err, axis=1)
+    flat = np.ptp(err[:, best.min():], axis=1) < 1e-3
+    mu = _MU_GRID[best].astype(float)
+    mu[flat | (best == g - 1)] = np.nan
+    return mu
+
+
+def combine_estimates(estimates, prior: BallParams = DEFAULT_BALL, prior_sd: dict | None = None) -> BallFit:
+    """Pool per-flight estimates (:func:`estimate_flight`, made with ``prior``) into a :class:`BallFit`.
+
+    Parameters
+    ----------
+    estimates : sequence of FlightEstimate (None entries are skipped)
+    prior : BallParams
+        The parameters the estimates were made with, also the prior of the pooled values.
+    prior_sd : dict, optional
+        Overrides of :data:`PRIOR_SD`.
+    """
+    sd0 = dict(PRIOR_SD, **(prior_sd or {}))
+    est = [e for e in estimates if e is not None]
+    kd_scale = prior.k_drag / prior.drag_coefficient            # k_d per unit C_D
+    kd = np.concatenate([e.k_drag for e in est]) if est else np.zeros(0)
+    kd_var = np.concatenate([e.k_drag_var for e in est]) if est else np.zeros(0)
+    cd, cd_sd = _pool(kd / kd_scale, kd_var / kd_scale ** 2, prior.drag_coefficient,
+                      sd0["drag_coefficient"] * prior.drag_coefficient)
+    bounces = [e for e in est if e.bounce]
+    e_vals = np.array([e.restitution for e in bounces])
+    e_hat, e_sd = _pool(e_vals, _scatter_var(e_vals), prior.table_restitution, sd0["table_restitution"])
+    # Magnus ratio along the spin change the bounce impulse must have made
+    c_vals, c_var = [], []
+    kappa, r = prior.inertia_factor, prior.radius
+    for e in bounces:
+        dv = e.v_out - e.v_in
+        dw = -np.cross([0.0, 0.0, 1.0], np.array([dv[0], dv[1], 0.0])) / (kappa * r)
+        norm2 = dw @ dw
+        if norm2 < 100.0:                                       # < 10 rad/s: no information
+            continue
+        u = dw / np.sqrt(norm2)
+        c_vals.append(u @ (e.w_out - e.w_in) / np.sqrt(norm2))
+        c_var.append(u @ e.dw_var @ u / norm2)
+    c_hat, c_sd = _pool(c_vals, c_var, 1.0, sd0["magnus_coefficient"])
+    c_hat = float(np.clip(c_hat, 0.3, 3.0))
+    mu_vals = _friction_per_bounce(bounces, prior, c_hat) if bounces else np.zeros(0)
+    mu_vals = mu_vals[np.isfinite(mu_vals)]
+    mu_hat, mu_sd = _pool(mu_vals, _scatter_var(mu_vals), prior.table_friction, sd0["table_friction"])
+    ratios = np.array([e.tangential_ratio for e in bounces])
+    params = replace(prior, drag_coefficient=max(cd, 0.0), magnus_coefficient=c_hat * prior.magnus_coefficient,
+                     table_restitution=float(np.clip(e_hat, 0.0, 1.0)), table_friction=max(mu_hat, 0.0))
+    sd = {"drag_coefficient": cd_sd, "magnus_coefficient": c_sd * prior.magnus_coefficient,
+          "table_restitution": e_sd, "table_friction": mu_sd,
+          "tangential_ratio": float(np.std(ratios) / np.sqrt(len(ratios))) if len(ratios) > 1 else np.nan}
+    return BallFit(params, sd, float(np.mean(ratios)) if len(ratios) else np.nan, len(est), len(bounces))
+
+
+def fit_ball_params(flights, prior: BallParams = DEFAULT_BALL, noise: float = 0.001,
+                    prior_sd: dict | None = None) -> BallFit:
+    """Fit drag, Magnus, restitution and friction to recorded flights.
+
+    Parameters
+    ----------
+    flights : iterable of (t (K,), p (K, 3))
+        Times (s) and ball centres (m, table frame) of each flight (one bounce on the receiver's half).
+    prior : BallParams
+        Starting point and prior (see :data:`PRIOR_SD`).
+    noise : float
+        Observation standard deviation (m) the priors of the segment fits are weighed against.
+
+    Returns
+    -------
+    BallFit
+    """
+    return combine_estimates([estimate_flight(t, p, prior, noise) for t, p in flights], prior, prior_sd)

@@ -1,0 +1,291 @@
+"""The drag-aware hitting-point predictor: a robust fit of the full flight model, uncertainty at the
+plane, and ball parameters learned flight by flight (:meth:`DragAwarePredictor.partial_fit`).
+
+Table frame, SI units as in :mod:`playback.ball`; the predictor interface of
+:mod:`playback.ball._prediction` (``predict(t, p, t_now) -> HitPrediction | None``).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ._ballfit import PRIOR_SD, BallFit, combine_estimates, estimate_flight
+from ._flight import DEFAULT_BALL, NET_X, BallParams, impact
+from ._fly import fly, integrate_free
+from ._prediction import HIT_X, HitPrediction, _pre_bounce
+from ._tracking import detect_bounce
+from ._trajfit import SegmentFit, fit_segment, initial_state, segment_positions
+
+_STEPS = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3)
+"""Finite-difference steps of the state ``[p, v, w]`` for the plane Jacobian."""
+_CHI2_2_MEDIAN = 1.386
+_CHI2_1_MEDIAN = 0.455
+_CALIBRATION_MEMORY = 40
+_LEADS = (0.20, 0.05)
+"""Lead times (s) before the crossing, and 40 ms after the bounce, of the calibration replays."""
+
+
+def _absolute_sd(params: BallParams) -> dict:
+    """The prior standard deviations of :data:`PRIOR_SD` in absolute units for ``params``."""
+    return {"drag_coefficient": PRIOR_SD["drag_coefficient"] * params.drag_coefficient,
+            "magnus_coefficient": PRIOR_SD["magnus_coefficient"] * params.magnus_coefficient,
+            "table_restitution": PRIOR_SD["table_restitution"], "table_friction": PRIOR_SD["table_friction"]}
+
+
+class DragAwarePredictor:
+    """Least-squares fit of the full flight model (drag, Magnus, bounce) to the observations.
+
+    Unknowns: ball position, velocity and spin at the first observation of the fitting window
+    (9 parameters); robust Gauss-Newton (:func:`playback.ball._trajfit.fit_segment`: outliers
+    rejected), a weak zero-mean prior on the spin (``spin_sd``; ``axial_spin_sd`` along the
+    velocity) before the bounce and, after it, a prior equal to the pre-bounce spin carried through
+    the bounce model (``post_spin_sd``). The fitted state is integrated through the table bounce to
+    the plane ``x = hit_x`` (public: a caller may move it between flights). The prediction's
+    ``cov`` (3x3, table frame; zero along x) and ``t_sd`` propagate the fit's covariance and the ball
+    parameters' uncertainty (drag; restitution and friction before the bounce) linearly to the
+    plane, times a per-phase calibration factor that :meth:`partial_fit` learns from replays.
+
+    :meth:`partial_fit` takes a whole observed flight: it replays the predictions this predictor
+    would have made on it (before learning from it) to calibrate the uncertainty, then re-estimates
+    the ball parameters from all flights seen so far (:mod:`playback.ball._ballfit`).
+
+    Parameters
+    ----------
+    hit_x : float
+    params : BallParams
+        The flight model's prior (updated by :meth:`partial_fit`; the current one is ``params``).
+    window : float
+        Length (s) of the fitting window (the last ``window`` seconds of the current phase).
+    dt : float
+        RK4 step (s) of the fit and the prediction.
+    noise : float
+        Observation standard deviation (m) used to weigh the priors.
+    spin_sd, post_spin_sd, axial_spin_sd : float
+        Prior standard deviations of the spin (rad/s), see above.
+    iterations : int
+        Gauss-Newton iterations.
+    min_points : int
+    robust : bool
+        Reject outliers in the fits.
+    """
+
+    def __init__(self, hit_x: float = HIT_X, params: BallParams = DEFAULT_BALL, window: float = 0.30,
+                 dt: float = 0.04, noise: float = 0.002, spin_sd: float = 150.0, post_spin_sd: float = 30.0,
+                 axial_spin_sd: float = 10.0, iterations: int = 4, min_points: int = 6, robust: bool = True):
+        self.hit_x = hit_x
+        self.prior = params
+        self.params = params
+        self.param_sd = _absolute_sd(params)
+        self.window, self.dt, self.noise = window, dt, noise
+        self.spin_sd, self.post_spin_sd, self.axial_spin_sd = spin_sd, post_spin_sd, axial_spin_sd
+        self.iterations, self.min_points, self.robust = iterations, min_points, robust
+        self.fit_: BallFit | None = None
+        self.scale_ = {1: 1.0, 2: 1.0}
+        self.t_scale_ = {1: 1.0, 2: 1.0}
+        self._estimates, self._scores = [], {1: [], 2: []}
+        self._cache, self._warm = {}, None
+
+    # -- fitting -----------------------------------------------------------------------------
+    def _model(self, theta, t_obs, t0):
+        """Positions (M, K, 3) at ``t_obs`` for M parameter vectors ``theta (M, 9)`` at ``t0``."""
+        return segment_positions(theta, t_obs, t0, self.params, self.dt)
+
+    def _warm_start(self, t0: float):
+        """The previous fit's state ``theta (9,)`` carried in free flight to ``t0``, or None.
+
+        Successive predictions fit overlapping windows, so Gauss-Newton started there needs fewer
+        iterations. A state of the other phase (across the bounce) is rejected by the caller's
+        distance test against the polynomial start.
+        """
+        if self._warm is None or abs(t0 - self._warm[0]) > self.window:
+            return None
+        theta = self._warm[1].copy()
+        span = t0 - self._warm[0]
+        if span != 0:
+            steps = max(1, int(np.ceil(abs(span) / self.dt)))
+            P, V = integrate_free(theta[None, :3], theta[None, 3:6], theta[None, 6:9], span / steps, steps,
+                                  self.params)
+            theta[:3], theta[3:6] = P[0, -1], V[0, -1]
+        return theta
+
+    def _fit(self, t, p, spin_prior=None, spin_sd=None) -> SegmentFit:
+        """Robust fit of the state at ``t[0]`` to ``t (K,)``, ``p (K, 3)``, warm-started when it fits."""
+        start = self._warm_start(t[0])
+        if start is not None:
+            s0 = initial_state(t, p)
+            if np.linalg.norm(start[:3] - s0[:3]) > 0.01 or np.linalg.norm(start[3:6] - s0[3:]) > 0.3:
+                start = None                                    # the polynomial start and the spin prior
+        fit = fit_segment(t, p, self.params, dt=self.dt, start=start, spin_prior=spin_prior,
+                          spin_sd=self.spin_sd if spin_sd is None else spin_sd, axial_sd=self.axial_spin_sd,
+                          noise=self.noise, iterations=self.iterations, robust=self.robust)
+        self._warm = (fit.t0, fit.theta.copy())
+        return fit
+
+    def fit_state(self, t: np.ndarray, p: np.ndarray, spin_prior=None, spin_sd: float | None = None):
+        """Fit ``theta = [p, v, w]`` (9,) at ``t[0]`` to observations ``t (K,)``, ``p (K, 3)``.
+
+        Returns
+        -------
+        theta : ndarray, shape (9,)
+        rms : float
+            RMS residual (m) of all observations.
+        """
+        theta = self._fit(t, p, spin_prior, spin_sd).theta
+        pos = self._model(theta[None], t, t[0])[0]
+        return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
+
+    # -- forward to the plane ----------------------------------------------------------------
+    def _fly_states(self, thetas, t0, phase, k_drag=None, table=True):
+        """Crossings ``(t (M,), p (M, 3), v (M, 3))`` of M states and the flight (NaN where none)."""
+        fl = fly(thetas[:, :3], thetas[:, 3:6], thetas[:, 6:9], 2.0, dt=self.dt, params=self.params, t0=t0,
+                 net=False, table=table, stop_x=self.hit_x - 0.05, k_drag=k_drag)
+        if phase == 1 and table:
+            after, _ = fl.first_bounce(x_max=NET_X)
+        else:
+            after = np.full(len(thetas), t0)
+        tc, pc, vc = fl.crossing(self.hit_x, after=after)
+        return tc, pc, vc, fl
+
+    def _forward(self, fit: SegmentFit, phase: int):
+        """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None."""
+        theta = fit.theta[:9]
+        kd = self.params.k_drag
+        kd_sd = self.param_sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
+        thetas = np.vstack([theta, theta + np.diag(_STEPS), theta])
+        dkd = max(kd_sd, 1e-4)
+        tc, pc, vc, fl = self._fly_states(thetas, fit.t0, phase, np.r_[np.full(10, kd), kd + dkd])
+        if not np.isfinite(tc).all():
+            if np.isnan(tc[0]):
+                return None
+            return tc[0], pc[0], vc[0], fl.w[0, -1], np.full((3, 3), np.nan), np.nan
+        Y = np.column_stack([pc[:, 1:], tc])                  # (11, 3): y, z, t at the plane
+        J = ((Y[1:10] - Y[0]) / _STEPS[:, None]).T            # (3, 9)
+        C = J @ fit.cov[:9, :9] @ J.T
+        C += np.outer(Y[10] - Y[0], Y[10] - Y[0]) * (kd_sd / dkd) ** 2
+        if phase == 1:
+            C += self._bounce_cov(fl, Y[0])
+        cov = np.zeros((3, 3))
+        cov[1:, 1:] = C[:2, :2] * self.scale_[phase]
+        return tc[0], pc[0], vc[0], fl.w[0, -1], cov, C[2, 2] * self.t_scale_[phase]
+
+    def _bounce_cov(self, fl, y0):
+        """Covariance (3, 3) of (y, z, t) at the plane from the restitution and friction uncertainty."""
+        b = fl.bounces
+        first = np.flatnonzero(b["ball"] == 0)
+        if not len(first):
+            return np.zeros((3, 3))
+        i = first[0]
+        sd_e, sd_mu = self.param_sd["table_restitution"], self.param_sd["table_friction"]
+        e, mu = self.params.table_restitution, self.params.table_friction
+        v_in, w_in = np.repeat(b["v_in"][i][None], 2, 0), np.repeat(b["w_in"][i][None], 2, 0)
+        vo, wo = impact(v_in, w_in, np.array([0.0, 0.0, 1.0]), [e + sd_e, e], [mu, mu + sd_mu],
+                        params=self.params)
+        pb = np.repeat(b["p"][i][None], 2, 0)
+        tc, pc, _, _ = self._fly_states(np.hstack([pb, vo, wo]), b["t"][i], 2, table=False)
+        if not np.isfinite(tc).all():
+            return np.zeros((3, 3))
+        D = np.column_stack([pc[:, 1:], tc]) - y0             # (2, 3): one sd of e, of mu
+        return D.T @ D
+
+    # -- prediction --------------------------------------------------------------------------
+    def _spin_prior(self, pre_t, pre_p):
+        """The pre-bounce fit's spin carried through the bounce (3,), or None (cached per data)."""
+        if len(pre_t) < self.min_points:
+            return None
+        key = (len(pre_t), float(pre_t[-1]))
+        if key not in self._cache:
+            keep = pre_t >= pre_t[-1] - self.window
+            theta = self._fit(pre_t[keep], pre_p[keep]).theta
+            fl = fly(theta[None, :3], theta[None, 3:6], theta[None, 6:9], 1.0, dt=self.dt, params=self.params,
+                     t0=pre_t[keep][0], net=False, until_bounce=True)
+            self._cache = {key: fl.w[0, -1]}
+        return self._cache[key]
+
+    def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
+        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
+        kb = detect_bounce(t, p)
+        pre_t, pre_p = _pre_bounce(t, p, kb)
+        if kb is not None and len(t) - kb >= self.min_points:
+            spin_prior = self._spin_prior(pre_t, pre_p)
+            t2, p2 = t[kb:], p[kb:]
+            keep = t2 >= t2[-1] - self.window
+            fit = self._fit(t2[keep], p2[keep], spin_prior=spin_prior,
+                            spin_sd=self.post_spin_sd if spin_prior is not None else None)
+            phase = 2
+        else:
+            if len(pre_t) < self.min_points:
+                return None
+            keep = pre_t >= pre_t[-1] - self.window
+            fit = self._fit(pre_t[keep], pre_p[keep])
+            phase = 1
+        res = self._forward(fit, phase)
+        if res is None:
+            return None
+        t_hit, p_hit, v_hit, w_hit, cov, t_var = res
+        return HitPrediction(float(t_hit), p_hit, v_hit, w_hit, phase, float(t_now), cov, float(np.sqrt(t_var)))
+
+    # -- learning ----------------------------------------------------------------------------
+    def partial_fit(self, t: np.ndarray, p: np.ndarray) -> "DragAwarePredictor":
+        """Learn from one whole observed flight: times ``t (K,)`` (s), ball centres ``p (K, 3)`` (m, table frame).
+
+        First the predictions this predictor makes on the flight (200 and 50 ms before it crosses
+        ``hit_x``, 40 ms after the bounce) are scored against the crossing the flight shows, which
+        calibrates ``cov`` and ``t_sd`` per phase (the median normalised error over the last 40
+        scores); then the ball parameters are re-estimated from every flight so far (``fit_``,
+        ``params``, ``param_sd``). A flight without a bounce on the receiver's half only updates
+        the drag; one that does not reach the plane is not scored.
+        """
+        t, p = np.asarray(t, dtype=float), np.asarray(p, dtype=float)
+        est = estimate_flight(t, p, self.prior, noise=self.noise)
+        if est is None:
+            return self
+        if est.bounce:
+            self._score(t, p, est)
+        self._estimates.append(est)
+        self.fit_ = combine_estimates(self._estimates, self.prior)
+        self.params = self.fit_.params
+        self.param_sd = {k: self.fit_.sd[k] for k in self.param_sd}
+        self._cache, self._warm = {}, None
+        return self
+
+    def _observed_crossing(self, t, est):
+        """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data."""
+        theta, t0 = est.post_state, est.post_t0
+        span = t[-1] + 0.03 - t0
+        steps = max(2, int(np.ceil(span / 0.002)))
+        P, _ = integrate_free(theta[None, :3], theta[None, 3:6], theta[None, 6:9], span / steps, steps, self.prior,
+                              k_drag=theta[None, 9])
+        x = P[0, :, 0]
+        k = np.flatnonzero((x[:-1] >= self.hit_x) & (x[1:] < self.hit_x))
+        if not len(k):
+            return None
+        k = k[0]
+        s = (x[k] - self.hit_x) / (x[k] - x[k + 1])
+        y, z = P[0, k, 1:] + s * (P[0, k + 1, 1:] - P[0, k, 1:])
+        return t0 + span / steps * (k + s), y, z
+
+    def _score(self, t, p, est):
+        """Score the replayed predictions on one flight and update the calibration factors."""
+        truth = self._observed_crossing(t, est)
+        if truth is None:
+            return
+        tc = truth[0]
+        times = [tc - lead for lead in _LEADS] + ([est.t_bounce + 0.04] if est.t_bounce + 0.04 < tc else [])
+        for tn in times:
+            m = t <= tn
+            hp = self.predict(t[m], p[m], tn) if m.sum() >= self.min_points else None
+            if hp is None or not np.isfinite(hp.cov).all() or not np.isfinite(hp.t_sd):
+                continue
+            raw = hp.cov[1:, 1:] / self.scale_[hp.phase]
+            err = hp.p_hit[1:] - np.array(truth[1:])
+            d2 = float(err @ np.linalg.solve(raw + 1e-12 * np.eye(2), err))
+            z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / self.t_scale_[hp.phase], 1e-12)
+            scores = self._scores[hp.phase]
+            scores.append((d2, z2))
+            del scores[:-_CALIBRATION_MEMORY]
+            if len(scores) >= 4:
+                d2s, z2s = np.array(scores).T
+                self.scale_[hp.phase] = float(max(np.median(d2s) / _CHI2_2_MEDIAN, 0.25))
+                self.t_scale_[hp.phase] = float(max(np.median(z2s) / _CHI2_1_MEDIAN, 0.25))
+        self._cache, self._warm = {}, None

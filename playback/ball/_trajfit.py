@@ -1,0 +1,146 @@
+"""Robust Gauss-Newton fit of the flight model to one free-flight segment of observed ball centres.
+
+Table frame, SI units as in :mod:`playback.ball`. Unknowns: the ball's position, velocity and spin
+at the segment's first observation (9) and, optionally, its drag constant ``k_d`` (1/m), a 10th
+unknown of the parameter fits (:mod:`playback.ball._ballfit`). The Jacobian is by finite
+differences (the perturbed flights integrated together), the spin held by a prior in a basis
+aligned with the velocity (the component along ``v`` has no Magnus effect). Outliers are rejected
+at every iteration: an observation whose residual norm exceeds 4 robust standard deviations (the
+median residual norm / 1.538, the median of a 3-D isotropic Gaussian's norm) has no weight, so a
+5 % rate of 20 mm outliers leaves the fit of 1 mm-noise data as it is.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mocap.base.rotations import cross
+
+from ._flight import BallParams, hermite
+from ._fly import integrate_free
+
+_UP = np.array([0.0, 0.0, 1.0])
+_CHI3_MEDIAN = 1.538
+"""Median of the norm of a 3-D standard Gaussian vector."""
+_REJECT = 4.0
+"""Residual norms above this many robust standard deviations are outliers."""
+_SIGMA_FLOOR = 2e-4
+"""Smallest per-axis observation noise (m) the fit assumes (a perfect fit has no zero covariance)."""
+
+
+@dataclass
+class SegmentFit:
+    """A fitted segment.
+
+    Attributes
+    ----------
+    theta : ndarray, shape (9,) or (10,)
+        ``[p (3) m, v (3) m/s, w (3) rad/s, (k_d 1/m)]`` at ``t0``, table frame.
+    t0 : float
+        Time (s) of the state.
+    cov : ndarray, shape (n, n)
+        Covariance of ``theta`` (linearised, from the per-axis noise ``sigma``).
+    sigma : float
+        Per-axis residual standard deviation (m) of the inliers (at least the floor).
+    inliers : ndarray of bool, shape (K,)
+    """
+
+    theta: np.ndarray
+    t0: float
+    cov: np.ndarray
+    sigma: float
+    inliers: np.ndarray
+
+
+def velocity_basis(v: np.ndarray) -> np.ndarray:
+    """Rows ``(e_v, e_side, e_up')`` (3, 3): unit velocity, horizontal normal, their cross product."""
+    e1 = v / max(np.linalg.norm(v), 1e-9)
+    e2 = cross(e1, _UP)
+    e2 = e2 / np.linalg.norm(e2) if np.linalg.norm(e2) > 1e-9 else np.array([0.0, 1.0, 0.0])
+    return np.stack([e1, e2, cross(e1, e2)])
+
+
+def segment_positions(theta: np.ndarray, t_obs: np.ndarray, t0: float, params: BallParams, dt: float):
+    """Positions (M, K, 3) at ``t_obs (K,)`` of M states ``theta (M, 9 or 10)`` at ``t0`` (free flight)."""
+    span = t_obs[-1] - t0
+    steps = max(1, int(np.ceil(span / dt)))
+    h = span / steps if span > 0 else dt
+    kd = theta[:, 9] if theta.shape[1] > 9 else None
+    P, V = integrate_free(theta[:, :3], theta[:, 3:6], theta[:, 6:9], h, steps, params, k_drag=kd)
+    s = (t_obs - t0) / h
+    k = np.clip(np.floor(s).astype(int), 0, steps - 1)
+    frac = (s - k)[None, :, None]
+    pos, _ = hermite(P[:, k], V[:, k], P[:, k + 1], V[:, k + 1], h, frac)
+    return pos
+
+
+def initial_state(t: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Position and velocity (6,) at ``t[0]`` of a polynomial fit (quadratic from 4 points on)."""
+    coef = np.polyfit(t - t[0], p, 2 if len(t) >= 4 else 1)
+    return np.concatenate([coef[-1], coef[-2]])
+
+
+def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float = 0.04, start=None,
+                spin_prior=None, spin_sd: float = 150.0, axial_sd: float = 10.0, noise: float = 0.002,
+                iterations: int = 4, drag_sd: float | None = None, robust: bool = True) -> SegmentFit:
+    """Fit the flight model to observations ``t (K,)`` (s), ``p (K, 3)`` (m) of one free flight.
+
+    Parameters
+    ----------
+    params : BallParams
+        The flight model (its ``k_d`` is the drag prior when ``drag_sd`` is given).
+    start : ndarray, shape (9,), optional
+        Starting state at ``t[0]`` (a warm start); else a polynomial fit and ``spin_prior``.
+    spin_prior : ndarray, shape (3,), optional
+        Prior mean of the spin (rad/s); zero if None (then ``axial_sd`` holds the axial component).
+    spin_sd, axial_sd : float
+        Prior standard deviations (rad/s) of the spin across / along the velocity.
+    noise : float
+        Observation standard deviation (m) the priors are weighed against.
+    drag_sd : float, optional
+        Fit ``k_d`` too, with this prior standard deviation (1/m) about ``params.k_drag``.
+    robust : bool
+        Reject outliers (see the module docstring).
+
+    Returns
+    -------
+    SegmentFit
+    """
+    t = np.asarray(t, dtype=float)
+    p = np.asarray(p, dtype=float)
+    t0 = t[0]
+    prior = np.zeros(3) if spin_prior is None else np.asarray(spin_prior, dtype=float)
+    theta = np.concatenate([initial_state(t, p), prior]) if start is None else np.asarray(start, float).copy()
+    n = 9
+    scale = [1e-4] * 3 + [1e-3] * 3 + [1.0] * 3
+    if drag_sd is not None:
+        theta, n = np.append(theta, params.k_drag), 10
+        scale.append(1e-3)
+    scale = np.array(scale)
+    axial = axial_sd if spin_prior is None else spin_sd
+    prior_jac = np.zeros((3 if drag_sd is None else 4, n))
+    prior_jac[:3, 6:9] = noise * np.diag([1 / axial, 1 / spin_sd, 1 / spin_sd]) @ velocity_basis(theta[3:6])
+    if drag_sd is not None:
+        prior_jac[3, 9] = noise / drag_sd
+    prior_mean = np.concatenate([prior, [params.k_drag]])[:n - 6]
+    keep = np.ones(len(t), dtype=bool)
+    for _ in range(iterations):
+        pos = segment_positions(np.vstack([theta, theta + np.diag(scale)]), t, t0, params, dt)
+        res = pos[0] - p
+        if robust and len(t) > n:
+            r = np.sqrt(np.sum(res * res, axis=1))
+            cut = _REJECT * max(np.median(r[keep]) / _CHI3_MEDIAN, _SIGMA_FLOOR)
+            keep = r <= cut
+        J = ((pos[1:, keep] - pos[0, keep]).reshape(n, -1) / scale[:, None]).T        # (3K', n)
+        A = np.vstack([J, prior_jac])
+        b = np.concatenate([res[keep].ravel(), prior_jac[:, 6:] @ (theta[6:] - prior_mean)])
+        step, *_ = np.linalg.lstsq(A, b, rcond=None)
+        theta = theta - step
+        if np.abs(step[:6]).max() < 1e-6:
+            break
+    resid = res[keep].ravel() - J @ step            # linearised residual after the last step
+    dof = max(resid.size - n, 1)
+    sigma = max(float(np.sqrt(resid @ resid / dof)), _SIGMA_FLOOR)
+    cov = sigma ** 2 * np.linalg.pinv(A.T @ A)
+    return SegmentFit(theta, float(t0), cov, sigma, keep)
