@@ -1,6 +1,8 @@
 """Hitting-point prediction benchmark: accuracy by method, camera rate and lead time; speed.
 
-Run: ``python benchmarks/prediction.py [--balls 60] [--seed 0]``. Serves come from the nominal
+Run: ``python benchmarks/prediction.py [--balls 60] [--seed 0] [--part serves|gap|robust|all]``.
+
+``serves`` (the issue-9 benchmark): Serves come from the nominal
 :class:`playback.ball.Pitcher` distribution (printed); the truth is the simulated flight
 (RK4, 1 ms) and the observations come from the simulated stereo tracker (0.5 px centroid noise,
 10 ms +- 2 ms latency, 2 % dropouts per camera). Errors are of the hitting point on the plane
@@ -9,6 +11,18 @@ time before the true hit, using only observations available then. Target (issue 
 bounce <= 10 mm and <= 10 ms. Speed figures are rough (shared machine). The drag-aware fit uses
 the simulator's own flight model; the "model mis-set" row shows it with wrong coefficients, the
 "RK4 step 0.01 s" row with the former, finer integration step (same accuracy, slower).
+
+``gap`` (issue 15, the model gap): rally-like incoming flights (:func:`playback.ball.incoming_flights`:
+launch 5-12 m/s, topspin and backspin, hitting planes from over the table to 1 m behind it, 20-455 ms
+after the bounce) observed at 179 Hz with 1 mm noise and 5 % outliers of 20 mm, flown by "worlds"
+whose drag and Magnus coefficients and table restitution are each 10 % above or below the
+predictor's prior (and friction 20 %). Per world: the cold drag-aware predictor, the same after
+``partial_fit`` on 20 flights, and an oracle that knows the true parameters, on 40 other flights,
+200 and 50 ms before the crossing and 40 ms after the bounce: median / 90th percentile error at
+the plane, median bias (z, t), coverage of the 95 % ellipse of ``cov`` (y, z) and of ``t ± 1.96 t_sd``.
+
+``robust``: every method on the same flights with and without the outliers: median error and the
+number of predictions that are None once the method has answered.
 """
 from __future__ import annotations
 
@@ -104,12 +118,141 @@ def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
                   f"runs at {1 / (sec * rate):6.1f}x real time, re-predicting every 20 ms at {0.02 / sec:6.1f}x")
 
 
+GAP_WORLDS = ((1.1, 0.9, 1.1, 1.2), (0.9, 1.1, 0.9, 0.8), (1.1, 1.1, 0.9, 1.2), (0.9, 0.9, 1.1, 0.8))
+"""Factors of the true (C_D, C_M, e, mu) over the prior's, per world (e capped at 0.98)."""
+
+
+def _true_ball(factors):
+    cd, cm, e, mu = factors
+    return replace(DEFAULT_BALL, drag_coefficient=DEFAULT_BALL.drag_coefficient * cd,
+                   magnus_coefficient=DEFAULT_BALL.magnus_coefficient * cm,
+                   table_restitution=min(DEFAULT_BALL.table_restitution * e, 0.98),
+                   table_friction=DEFAULT_BALL.table_friction * mu)
+
+
+def _when(fs, i):
+    """Decision times (s) of flight i: 200 and 50 ms before the crossing, 40 ms after the bounce."""
+    return {"200 ms before": fs.t_cross[i] - 0.2, "50 ms before": fs.t_cross[i] - 0.05,
+            "40 ms after bounce": min(fs.t_bounce[i] + 0.04, fs.t_cross[i] - 0.005)}
+
+
+def _score(pred, fs):
+    """Per decision time: rows (err_y, err_z, err_t, d2, t/t_sd) of predictor ``pred`` on flights ``fs``."""
+    out, t_spent, calls = {}, 0.0, 0
+    for i in range(len(fs)):
+        pred.hit_x = fs.hit_x[i]
+        for name, tn in _when(fs, i).items():
+            m = fs.t[i] <= tn
+            t0 = time.perf_counter()
+            hp = pred.predict(fs.t[i][m], fs.p[i][m], tn) if m.sum() >= 3 else None
+            t_spent, calls = t_spent + time.perf_counter() - t0, calls + 1
+            if hp is None:
+                out.setdefault(name, []).append([np.nan] * 5)
+                continue
+            e = hp.p_hit[1:] - fs.p_cross[i, 1:]
+            cov = hp.cov[1:, 1:]
+            d2 = float(e @ np.linalg.solve(cov, e)) if np.isfinite(cov).all() and np.linalg.det(cov) > 0 else np.nan
+            out.setdefault(name, []).append([e[0], e[1], hp.t_hit - fs.t_cross[i], d2,
+                                             (hp.t_hit - fs.t_cross[i]) / hp.t_sd])
+    return {k: np.array(v) for k, v in out.items()}, t_spent / max(calls, 1)
+
+
+def _gap_row(world, name, when, e):
+    good = np.isfinite(e[:, 0])
+    g = e[good]
+    err = np.hypot(g[:, 0], g[:, 1]) * 1000
+    cover = np.mean(g[np.isfinite(g[:, 3]), 3] <= 5.991) * 100
+    t_cover = np.mean(np.abs(g[np.isfinite(g[:, 4]), 4]) <= 1.96) * 100
+    print(f"{world:>5} {name:<22} {when:<19} {good.mean() * 100:4.0f}% {np.median(err):8.1f}mm "
+          f"{np.percentile(err, 90):6.1f}mm {np.median(g[:, 1]) * 1000:+7.1f}mm {np.median(g[:, 2]) * 1000:+7.1f}ms "
+          f"{np.median(np.abs(g[:, 2])) * 1000:7.1f}ms {cover:6.0f}% {t_cover:6.0f}%")
+    return np.median(err)
+
+
+def model_gap(train: int = 20, test: int = 40, seed: int = 0, worlds=GAP_WORLDS):
+    print(f"model gap: {len(worlds)} worlds, partial_fit on {train} flights, scored on {test} others")
+    print(f"{'world':>5} {'predictor':<22} {'prediction made':<19} {'valid':>5} {'median':>10} {'p90':>8} "
+          f"{'bias z':>9} {'bias t':>9} {'|t| med':>9} {'cov95':>7} {'t cov':>7}")
+    ratios, fits_ms, pred_ms = [], [], []
+    for w, factors in enumerate(worlds):
+        true = _true_ball(factors)
+        fs_train = B.incoming_flights(train, true, seed=seed + 100 * w)
+        fs_test = B.incoming_flights(test, true, seed=seed + 100 * w + 1)
+        learned = B.DragAwarePredictor()
+        for i in range(train):
+            learned.hit_x = fs_train.hit_x[i]
+            t0 = time.perf_counter()
+            learned.partial_fit(fs_train.t[i], fs_train.p[i])
+            fits_ms.append((time.perf_counter() - t0) * 1000)
+        oracle = B.DragAwarePredictor(params=true)
+        oracle.param_sd = {k: 0.0 for k in oracle.param_sd}
+        medians = {}
+        for name, pred in (("cold (prior)", B.DragAwarePredictor()), (f"after {train} flights", learned),
+                           ("oracle (true params)", oracle)):
+            scores, sec = _score(pred, fs_test)
+            pred_ms.append(sec * 1000)
+            for when, e in scores.items():
+                medians[(name, when)] = _gap_row(w, name, when, e)
+        for when in scores:
+            ratios.append(medians[(f"after {train} flights", when)] / medians[("oracle (true params)", when)])
+        f, sd = learned.fit_, learned.fit_.sd
+        print(f"      true C_D {true.drag_coefficient:.3f} C_M {true.magnus_coefficient:.3f} "
+              f"e {true.table_restitution:.3f} mu {true.table_friction:.3f}; fitted "
+              f"{f.params.drag_coefficient:.3f}±{sd['drag_coefficient']:.3f} "
+              f"{f.params.magnus_coefficient:.3f}±{sd['magnus_coefficient']:.3f} "
+              f"{f.params.table_restitution:.3f}±{sd['table_restitution']:.3f} "
+              f"{f.params.table_friction:.3f}±{sd['table_friction']:.3f}; tangential ratio "
+              f"{f.tangential_ratio:.3f}; calibration factors {learned.scale_}")
+    print(f"learned / oracle median error: {np.round(ratios, 2)} (max {max(ratios):.2f}; target ≤ 1.2)")
+    print(f"speed (rough, shared machine): prediction {np.median(pred_ms):.1f} ms median over predictors, "
+          f"partial_fit {np.median(fits_ms):.1f} ms median, {max(fits_ms):.1f} ms max")
+
+
+def robust(flights: int = 30, seed: int = 0):
+    """Every method with and without 5 % of 20 mm outliers on the same rally-like flights."""
+    print("robustness: the same flights with / without 5 % of 20 mm outliers (prior ball, truth = prior)")
+    sets = {"outliers": B.incoming_flights(flights, seed=seed + 7),
+            "clean": B.incoming_flights(flights, seed=seed + 7, outlier_rate=0.0)}
+    calib = Pitcher().serve(30, seed=seed + 1000).fly(1.0, dt=2e-3)
+    makers = {"two-phase": lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
+              "Alg. 1 + EMA": B.PlanePredictor, "drag-aware": B.DragAwarePredictor}
+    for name, make in makers.items():
+        line = f"  {name:<14}"
+        for label, fs in sets.items():
+            scores, _ = _score(make(), fs)
+            meds = [np.nanmedian(np.hypot(e[:, 0], e[:, 1])) * 1000 for e in scores.values()]
+            line += f" {label}: " + " / ".join(f"{m:5.1f}" for m in meds) + " mm"
+        blind = _blind_count(make(), sets["outliers"])
+        print(line + f"   None after answering: {blind}")
+    print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce)")
+
+
+def _blind_count(pred, fs, step: float = 1 / 179):
+    """Predictions that are None at a sample after the method first answered (per flight, to the crossing)."""
+    count = 0
+    for i in range(len(fs)):
+        pred.hit_x = fs.hit_x[i]
+        answered = False
+        for k in range(3, int(np.sum(fs.t[i] < fs.t_cross[i]))):
+            hp = pred.predict(fs.t[i][:k + 1], fs.p[i][:k + 1], fs.t[i][k])
+            answered |= hp is not None
+            count += answered and hp is None
+    return count
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--balls", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--part", choices=("serves", "gap", "robust", "all"), default="all")
+    ap.add_argument("--worlds", type=int, default=len(GAP_WORLDS))
     args = ap.parse_args()
-    run(args.balls, args.seed)
+    if args.part in ("serves", "all"):
+        run(args.balls, args.seed)
+    if args.part in ("gap", "all"):
+        model_gap(seed=args.seed, worlds=GAP_WORLDS[:args.worlds])
+    if args.part in ("robust", "all"):
+        robust(seed=args.seed)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from ._prediction import HIT_X, HitPrediction, PlanePredictor, TwoPhasePredictor
 from ._dragaware import DragAwarePredictor
 from ._ballfit import PRIOR_SD, BallFit, FlightEstimate, combine_estimates, estimate_flight, fit_ball_params
 from ._trajfit import SegmentFit, fit_segment
-from ._incoming import RALLY_PITCHER, IncomingFlights, incoming_flights
+from ._incoming import RALLY, IncomingFlights, incoming_flights
 from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, frictionless_racket, on_court,
                       return_flight, return_landing, solve_racket, virtual_landing)
 
@@ -34,5 +34,5 @@ __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_
            "HitPrediction", "PlanePredictor", "TwoPhasePredictor", "prediction_history", "PLAN_DT", "PaddleModel",
            "RacketSolution", "ballistic_return", "frictionless_racket", "on_court", "return_flight",
            "return_landing", "solve_racket", "virtual_landing", "PRIOR_SD", "BallFit", "FlightEstimate",
-           "combine_estimates", "estimate_flight", "fit_ball_params", "SegmentFit", "fit_segment", "RALLY_PITCHER",
+           "combine_estimates", "estimate_flight", "fit_ball_params", "SegmentFit", "fit_segment", "RALLY",
            "IncomingFlights", "incoming_flights"]

@@ -102,7 +102,7 @@ class BallFit:
     n_bounces: int
 
 
-def _table_crossing(theta, t0, t_end, params, r, h=0.002):
+def _table_crossing(theta, t0, t_end, params, r, h=0.005):
     """Time, velocity (3,) where the free flight of ``theta`` (10,) from ``t0`` towards ``t_end`` (earlier
     or later) first comes down to the table (centre height ``r``, in the direction of integration), or None."""
     span = t_end - t0
@@ -198,7 +198,7 @@ def _friction_per_bounce(est: list, params: BallParams, magnus_ratio: float):
                    np.repeat(e_n, g), np.tile(_MU_GRID, n), params=params)
     err = np.linalg.norm(vo.reshape(n, g, 3)[:, :, :2] - np.array([e.v_out[:2] for e in est])[:, None], axis=2)
     best = np.argmin(err, axis=1)
-    flat = np.ptp(err[:, best.min():], axis=1) < 1e-3
+    flat = err[:, -1] - err[np.arange(n), best] < 0.05          # m/s: a larger mu changes nothing
     mu = _MU_GRID[best].astype(float)
     mu[flat | (best == g - 1)] = np.nan
     return mu

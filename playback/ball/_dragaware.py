@@ -39,8 +39,9 @@ class DragAwarePredictor:
     Unknowns: ball position, velocity and spin at the first observation of the fitting window
     (9 parameters); robust Gauss-Newton (:func:`playback.ball._trajfit.fit_segment`: outliers
     rejected), a weak zero-mean prior on the spin (``spin_sd``; ``axial_spin_sd`` along the
-    velocity) before the bounce and, after it, a prior equal to the pre-bounce spin carried through
-    the bounce model (``post_spin_sd``). The fitted state is integrated through the table bounce to
+    velocity) before the bounce and, after it, a prior on the whole state: the pre-bounce fit carried
+    through the bounce model, with its uncertainty and that of the restitution and friction
+    (``post_spin_sd`` on the spin), so a few post-bounce observations refine it rather than start over. The fitted state is integrated through the table bounce to
     the plane ``x = hit_x`` (public: a caller may move it between flights). The prediction's
     ``cov`` (3x3, table frame; zero along x) and ``t_sd`` propagate the fit's covariance and the ball
     parameters' uncertainty (drag; restitution and friction before the bounce) linearly to the
@@ -109,7 +110,7 @@ class DragAwarePredictor:
             theta[:3], theta[3:6] = P[0, -1], V[0, -1]
         return theta
 
-    def _fit(self, t, p, spin_prior=None, spin_sd=None) -> SegmentFit:
+    def _fit(self, t, p, spin_prior=None, spin_sd=None, state_prior=None) -> SegmentFit:
         """Robust fit of the state at ``t[0]`` to ``t (K,)``, ``p (K, 3)``, warm-started when it fits."""
         start = self._warm_start(t[0])
         if start is not None:
@@ -118,7 +119,7 @@ class DragAwarePredictor:
                 start = None                                    # the polynomial start and the spin prior
         fit = fit_segment(t, p, self.params, dt=self.dt, start=start, spin_prior=spin_prior,
                           spin_sd=self.spin_sd if spin_sd is None else spin_sd, axial_sd=self.axial_spin_sd,
-                          noise=self.noise, iterations=self.iterations, robust=self.robust)
+                          noise=self.noise, iterations=self.iterations, robust=self.robust, state_prior=state_prior)
         self._warm = (fit.t0, fit.theta.copy())
         return fit
 
@@ -189,17 +190,31 @@ class DragAwarePredictor:
         return D.T @ D
 
     # -- prediction --------------------------------------------------------------------------
-    def _spin_prior(self, pre_t, pre_p):
-        """The pre-bounce fit's spin carried through the bounce (3,), or None (cached per data)."""
+    def _post_prior(self, pre_t, pre_p, t0):
+        """Prior ``(mean (9,), sd (9,))`` on the state at ``t0`` after the bounce: the pre-bounce fit
+        flown through the bounce model, or None without enough pre-bounce observations (cached)."""
         if len(pre_t) < self.min_points:
             return None
-        key = (len(pre_t), float(pre_t[-1]))
+        key = (len(pre_t), float(pre_t[-1]), float(t0))
         if key not in self._cache:
             keep = pre_t >= pre_t[-1] - self.window
-            theta = self._fit(pre_t[keep], pre_p[keep]).theta
-            fl = fly(theta[None, :3], theta[None, 3:6], theta[None, 6:9], 1.0, dt=self.dt, params=self.params,
-                     t0=pre_t[keep][0], net=False, until_bounce=True)
-            self._cache = {key: fl.w[0, -1]}
+            fit = self._fit(pre_t[keep], pre_p[keep])
+            theta = fit.theta
+            fl = fly(theta[None, :3], theta[None, 3:6], theta[None, 6:9], t0 - fit.t0 + self.dt, dt=self.dt,
+                     params=self.params, t0=fit.t0, net=False)
+            tb, _ = fl.first_bounce(x_max=NET_X)
+            if np.isnan(tb[0]) or tb[0] > t0:
+                self._cache = {key: None}
+                return None
+            p0, v0 = fl.state_at(np.array([t0]))
+            v_in = fl.bounces["v_in"][0]
+            vz = abs(v_in[2])
+            sd_v = np.sqrt(np.diag(fit.cov)[3:6]) + 0.03
+            sd_v[:2] += self.param_sd["table_friction"] * 2 * vz
+            sd_v[2] += self.param_sd["table_restitution"] * vz
+            sd_p = np.sqrt(np.diag(fit.cov)[:3]) + 0.002 + sd_v * (t0 - tb[0])
+            mean = np.concatenate([p0[0, 0], v0[0, 0], fl.w[0, -1]])
+            self._cache = {key: (mean, np.concatenate([sd_p, sd_v, np.full(3, self.post_spin_sd)]))}
         return self._cache[key]
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
@@ -207,11 +222,10 @@ class DragAwarePredictor:
         kb = detect_bounce(t, p)
         pre_t, pre_p = _pre_bounce(t, p, kb)
         if kb is not None and len(t) - kb >= self.min_points:
-            spin_prior = self._spin_prior(pre_t, pre_p)
             t2, p2 = t[kb:], p[kb:]
             keep = t2 >= t2[-1] - self.window
-            fit = self._fit(t2[keep], p2[keep], spin_prior=spin_prior,
-                            spin_sd=self.post_spin_sd if spin_prior is not None else None)
+            prior = self._post_prior(pre_t, pre_p, t2[keep][0])
+            fit = self._fit(t2[keep], p2[keep], state_prior=prior)
             phase = 2
         else:
             if len(pre_t) < self.min_points:
@@ -253,7 +267,7 @@ class DragAwarePredictor:
         """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data."""
         theta, t0 = est.post_state, est.post_t0
         span = t[-1] + 0.03 - t0
-        steps = max(2, int(np.ceil(span / 0.002)))
+        steps = max(2, int(np.ceil(span / 0.005)))
         P, _ = integrate_free(theta[None, :3], theta[None, 3:6], theta[None, 6:9], span / steps, steps, self.prior,
                               k_drag=theta[None, 9])
         x = P[0, :, 0]

@@ -1,10 +1,13 @@
 """Rally-like incoming flights with per-flight hitting planes, observed with noise and outliers.
 
-Table frame, SI units as in :mod:`playback.ball`. :data:`RALLY_PITCHER` draws an opponent's hit
-behind the far end (launch point spread over 0.2 m x 0.25 m x 0.08 m), speeds 3-11 m/s, topspin
-N(150, 80^2) rad/s reversed into backspin for 35 % of the balls, a bounce spread over the receiver's
-half — the ranges the 135 real rally flights of issue 15 showed. Each flight gets a hitting plane:
-over the table (two flights in three) or up to 1 m behind the end line, 20-455 ms after the bounce
+Table frame, SI units as in :mod:`playback.ball`. The flights are drawn at their bounce (:data:`RALLY`):
+a bounce point on the receiver's half, an incoming speed of 3.5-10 m/s descending 8-35 degrees,
+topspin of N(150, 80^2) rad/s reversed into backspin for 35 % of the balls, sidespin; the flight is
+integrated backwards to the opponent's hit 2.9-3.5 m from the receiver's end line (kept if that hit is
+0.05-0.7 m above the table and the ball clears the net and the opponent's court), then forwards from
+there through the bounce — no aiming, so any ball model can fly them. The ranges follow the 135 real
+rally flights of issue 15 (incoming speeds 3-11 m/s, topspin and backspin, early hits over the table). Each flight gets a hitting plane:
+over the table (drawn for four flights in five; the 20 ms minimum rejects some) or up to 1 m behind the end line, 20-455 ms after the bounce
 and before any second bounce. The observations are a camera clock at ``rate_hz`` (random phase),
 from the opponent's hit to ``follow`` s past the plane (the receiver's hit), Gaussian noise and
 a fraction of outliers of a fixed size in a random direction.
@@ -15,13 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._flight import DEFAULT_BALL, NET_X, BallParams, Flight
-from ._pitcher import Pitcher
+from ._flight import DEFAULT_BALL, NET_HEIGHT, NET_X, TABLE_LENGTH, BallParams, Flight
+from ._fly import fly, integrate_free, topspin_vector
 
-RALLY_PITCHER = Pitcher(position=(3.0, 0.0, 0.30), position_sd=(0.2, 0.25, 0.08), speed=(5.0, 12.0),
-                        target=(0.6, 0.0), placement_sd=(0.3, 0.3), topspin=(150.0, 80.0), sidespin=(0.0, 30.0),
-                        backspin_fraction=0.35)
-"""Opponent's hits of a rally between amateurs (see the module docstring)."""
+RALLY = {"bounce_x": (0.15, 1.2), "bounce_y": (-0.6, 0.6), "speed": (3.5, 10.0), "descent_deg": (8.0, 35.0),
+         "azimuth": (-0.25, 0.25), "spin": (150.0, 80.0), "backspin_fraction": 0.35, "sidespin_sd": 30.0,
+         "launch_x": (2.9, 3.5), "launch_z": (0.05, 0.7)}
+"""The incoming-flight distribution (see the module docstring): uniform ranges, spin N(mean, sd^2)."""
 
 
 @dataclass
@@ -39,8 +42,6 @@ class IncomingFlights:
         True bounce time and plane crossing time (s).
     p_cross, v_cross : ndarray, shape (N, 3)
         True ball centre (m) and velocity (m/s) at the crossing.
-    flight : Flight
-        The true flights (2 ms grid).
     """
 
     t: list
@@ -69,15 +70,44 @@ def _plane(fl: Flight, i: int, tb: float, x_h: float, t_end: float):
     return fl.t[k] + s * (fl.t[k + 1] - fl.t[k]), p, v
 
 
-def incoming_flights(n: int, params: BallParams = DEFAULT_BALL, seed=None, pitcher: Pitcher = RALLY_PITCHER,
+def _launches(n: int, params: BallParams, rng, dist: dict):
+    """Launch states ``p0, v0, w0`` (M, 3), M <= n, of flights drawn at their bounce (module docstring)."""
+    u = lambda key: rng.uniform(*dist[key], n)
+    speed, descent, azim = u("speed"), np.radians(u("descent_deg")), np.pi + u("azimuth")
+    v_in = speed[:, None] * np.stack([np.cos(descent) * np.cos(azim), np.cos(descent) * np.sin(azim),
+                                      -np.sin(descent)], axis=1)
+    top = np.abs(rng.normal(*dist["spin"], n)) * np.where(rng.random(n) < dist["backspin_fraction"], -1, 1)
+    w = topspin_vector(v_in, top, rng.normal(0.0, dist["sidespin_sd"], n))
+    pb = np.stack([u("bounce_x"), u("bounce_y"), np.full(n, params.radius)], axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):             # backwards, drag grows fast balls' speed
+        P, V = integrate_free(pb, v_in, w, -2e-3, 400, params)     # 0.8 s
+        P[~np.isfinite(P)] = np.inf
+    x_launch = u("launch_x")
+    reached = P[:, :, 0] >= x_launch[:, None]
+    k = np.argmax(reached, axis=1)
+    ok = reached.any(axis=1)
+    rows = np.arange(n)
+    p0, v0 = P[rows, k], V[rows, k]
+    ok &= (p0[:, 2] >= dist["launch_z"][0]) & (p0[:, 2] <= dist["launch_z"][1])
+    before = np.arange(P.shape[1])[None] < k[:, None]
+    over = before & (P[:, :, 0] > NET_X) & (P[:, :, 0] < TABLE_LENGTH)
+    ok &= ~np.any(over & (P[:, :, 2] < params.radius), axis=1)          # clear of the opponent's court
+    near_net = before & (np.abs(P[:, :, 0] - NET_X) < 0.03)
+    ok &= ~np.any(near_net & (P[:, :, 2] < NET_HEIGHT + params.radius + 0.01), axis=1)
+    return p0[ok], v0[ok], w[ok]
+
+
+def incoming_flights(n: int, params: BallParams = DEFAULT_BALL, seed=None, dist: dict = RALLY,
                      rate_hz: float = 179.0, noise: float = 0.001, outlier_rate: float = 0.05,
-                     outlier_size: float = 0.02, over_table: float = 2 / 3, follow: float = 0.04) -> IncomingFlights:
+                     outlier_size: float = 0.02, over_table: float = 0.8, follow: float = 0.04) -> IncomingFlights:
     """Draw ``n`` incoming flights flown with ``params`` and observe them (see the module docstring)."""
     rng = np.random.default_rng(seed)
     keep_t, keep_p, keep_o, rows = [], [], [], []
     while len(rows) < n:
-        serves = pitcher.serve(2 * (n - len(rows)) + 4, seed=rng)
-        fl = serves.fly(1.3, dt=2e-3, params=params)
+        p0, v0, w0 = _launches(4 * (n - len(rows)) + 8, params, rng, dist)
+        if not len(p0):
+            continue
+        fl = fly(p0, v0, w0, 1.3, dt=2e-3, params=params)
         tb, pb = fl.first_bounce(0.0, NET_X)
         for i in np.flatnonzero(np.isfinite(tb)):
             later = fl.bounces["t"][(fl.bounces["ball"] == i) & (fl.bounces["t"] > tb[i])]

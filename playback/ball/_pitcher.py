@@ -7,8 +7,6 @@ player's court, so machines for slow robot play sit on the table). Each serve dr
 * a launch speed ``|v0| ~ U(speed[0], speed[1])`` (m/s; default 4-5 m/s, the paper's speed),
 * a bounce point on the player's court ``~ N(target, diag(placement_sd)^2)`` (m),
 * topspin ``~ N(topspin[0], topspin[1]^2)`` and sidespin ``~ N(sidespin[0], sidespin[1]^2)`` (rad/s),
-  the topspin's sign flipped (backspin) for a fraction ``backspin_fraction`` of the serves,
-* optionally a launch point ``~ N(position, diag(position_sd)^2)`` (m) (an opponent's hits),
 
 and the machine aims (elevation and azimuth, solved through the full flight model with drag and
 Magnus force by Newton's method) so that the ball's first bounce lands on the drawn point. Serves
@@ -78,10 +76,6 @@ class Pitcher:
         Standard deviations of the bounce point in x and y (m).
     topspin, sidespin : (float, float)
         Mean and standard deviation (rad/s).
-    backspin_fraction : float
-        Fraction of the serves whose topspin is reversed (backspin).
-    position_sd : (float, float, float)
-        Standard deviation (m) of the launch point about ``position``.
     params : BallParams
         The ball the machine is aimed with (and that flies).
     """
@@ -92,8 +86,6 @@ class Pitcher:
     placement_sd: tuple = (0.04, 0.04)
     topspin: tuple = (30.0, 10.0)
     sidespin: tuple = (0.0, 10.0)
-    backspin_fraction: float = 0.0
-    position_sd: tuple = (0.0, 0.0, 0.0)
     params: BallParams = field(default_factory=lambda: DEFAULT_BALL)
 
     def describe(self) -> str:
@@ -101,10 +93,8 @@ class Pitcher:
         return (f"pitcher at ({self.position[0]:.2f}, {self.position[1]:.2f}, {self.position[2]:.2f}) m, "
                 f"launch speed U({self.speed[0]:g}, {self.speed[1]:g}) m/s, first bounce "
                 f"N(({self.target[0]:g}, {self.target[1]:g}) m, sd ({self.placement_sd[0]:g}, "
-                f"{self.placement_sd[1]:g}) m), topspin N({self.topspin[0]:g}, {self.topspin[1]:g}^2) rad/s"
-                + (f" ({self.backspin_fraction:.0%} reversed)" if self.backspin_fraction else "")
-                + f", sidespin N({self.sidespin[0]:g}, {self.sidespin[1]:g}^2) rad/s"
-                + (f", launch point sd {tuple(self.position_sd)} m" if any(self.position_sd) else ""))
+                f"{self.placement_sd[1]:g}) m), topspin N({self.topspin[0]:g}, {self.topspin[1]:g}^2) rad/s, "
+                f"sidespin N({self.sidespin[0]:g}, {self.sidespin[1]:g}^2) rad/s")
 
     def serve(self, n: int, seed=None) -> Serves:
         """Draw ``n`` serves and aim each of them.
@@ -125,13 +115,9 @@ class Pitcher:
             speed = rng.uniform(self.speed[0], self.speed[1], need)
             target = np.asarray(self.target) + rng.normal(size=(need, 2)) * np.asarray(self.placement_sd)
             top = rng.normal(self.topspin[0], self.topspin[1], need)
-            if self.backspin_fraction:
-                top = np.where(rng.random(need) < self.backspin_fraction, -top, top)
             side = rng.normal(self.sidespin[0], self.sidespin[1], need)
+            v0, w0, ok = self._aim(speed, target, top, side)
             p0 = np.broadcast_to(np.asarray(self.position, dtype=float), (need, 3)).copy()
-            if any(self.position_sd):
-                p0 = p0 + rng.normal(size=(need, 3)) * np.asarray(self.position_sd)
-            v0, w0, ok = self._aim(speed, target, top, side, p0)
             out.append(Serves(p0[ok], v0[ok], w0[ok], speed[ok], target[ok], top[ok], side[ok]))
             need -= int(ok.sum())
             if need <= 0:
@@ -146,19 +132,21 @@ class Pitcher:
         d = np.stack([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)], axis=1)
         return speed[:, None] * d, topspin_vector(d, top, side)
 
-    def _bounce(self, speed, elev, azim, top, side, p0):
+    def _bounce(self, speed, elev, azim, top, side):
         v0, w0 = self._launch(speed, elev, azim, top, side)
+        p0 = np.broadcast_to(np.asarray(self.position, dtype=float), v0.shape)
         fl = fly(p0, v0, w0, 2.0, dt=2e-3, params=self.params, until_bounce=True)
         tb, pb = fl.first_bounce()
         ok = (fl.status == FLYING) & np.isfinite(tb)
         return pb[:, :2], ok
 
-    def _aim(self, speed, target, top, side, pos, iterations: int = 8):
+    def _aim(self, speed, target, top, side, iterations: int = 8):
         g = -self.params.gravity[2]
-        rel = target - pos[:, :2]
+        pos = np.asarray(self.position, dtype=float)
+        rel = target - pos[:2]
         dist = np.linalg.norm(rel, axis=1)
         azim = np.arctan2(rel[:, 1], rel[:, 0])
-        dz = self.params.radius - pos[:, 2]
+        dz = self.params.radius - pos[2]
         disc = speed ** 4 - g * (g * dist ** 2 + 2 * dz * speed ** 2)
         elev = np.where(disc > 0, np.arctan((speed ** 2 - np.sqrt(np.maximum(disc, 0))) / (g * dist)), np.pi / 4)
         x = np.stack([elev, azim], axis=1)
@@ -167,14 +155,14 @@ class Pitcher:
         for _ in range(iterations):
             xs = np.concatenate([x, x + [eps, 0.0], x + [0.0, eps]])
             rep = lambda a: np.concatenate([a, a, a])
-            pb, ok = self._bounce(rep(speed), xs[:, 0], xs[:, 1], rep(top), rep(side), rep(pos))
+            pb, ok = self._bounce(rep(speed), xs[:, 0], xs[:, 1], rep(top), rep(side))
             f = pb[:n] - target
             J = np.stack([(pb[n:2 * n] - pb[:n]) / eps, (pb[2 * n:] - pb[:n]) / eps], axis=2)   # (n, 2, 2)
             good = ok[:n] & ok[n:2 * n] & ok[2 * n:] & (np.abs(np.linalg.det(J)) > 1e-9)
             step = np.zeros_like(x)
             step[good] = np.linalg.solve(J[good], f[good][..., None])[..., 0]
             x = x - np.clip(step, -0.2, 0.2)
-        pb, ok = self._bounce(speed, x[:, 0], x[:, 1], top, side, pos)
+        pb, ok = self._bounce(speed, x[:, 0], x[:, 1], top, side)
         ok &= np.linalg.norm(pb - target, axis=1) < 2e-3
         ok &= x[:, 0] < np.radians(60)              # the low arc only
         v0, w0 = self._launch(speed, x[:, 0], x[:, 1], top, side)

@@ -83,7 +83,8 @@ def initial_state(t: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float = 0.04, start=None,
                 spin_prior=None, spin_sd: float = 150.0, axial_sd: float = 10.0, noise: float = 0.002,
-                iterations: int = 4, drag_sd: float | None = None, robust: bool = True) -> SegmentFit:
+                iterations: int = 4, drag_sd: float | None = None, robust: bool = True,
+                state_prior=None) -> SegmentFit:
     """Fit the flight model to observations ``t (K,)`` (s), ``p (K, 3)`` (m) of one free flight.
 
     Parameters
@@ -100,6 +101,9 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
         Observation standard deviation (m) the priors are weighed against.
     drag_sd : float, optional
         Fit ``k_d`` too, with this prior standard deviation (1/m) about ``params.k_drag``.
+    state_prior : (ndarray (9,), ndarray (9,)), optional
+        A prior on the whole state at ``t[0]``: mean and standard deviations (independent; table
+        frame), e.g. the pre-bounce flight carried through the bounce; replaces the spin prior.
     robust : bool
         Reject outliers (see the module docstring).
 
@@ -124,6 +128,14 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
     if drag_sd is not None:
         prior_jac[3, 9] = noise / drag_sd
     prior_mean = np.concatenate([prior, [params.k_drag]])[:n - 6]
+    first = 6
+    if state_prior is not None:
+        mean, sd = (np.asarray(a, dtype=float) for a in state_prior)
+        prior_jac = np.zeros((9, n))
+        prior_jac[:, :9] = np.diag(noise / sd)
+        prior_mean, first = mean, 0
+        if start is None:
+            theta[:9] = mean
     keep = np.ones(len(t), dtype=bool)
     for _ in range(iterations):
         pos = segment_positions(np.vstack([theta, theta + np.diag(scale)]), t, t0, params, dt)
@@ -134,7 +146,8 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
             keep = r <= cut
         J = ((pos[1:, keep] - pos[0, keep]).reshape(n, -1) / scale[:, None]).T        # (3K', n)
         A = np.vstack([J, prior_jac])
-        b = np.concatenate([res[keep].ravel(), prior_jac[:, 6:] @ (theta[6:] - prior_mean)])
+        b = np.concatenate([res[keep].ravel(), prior_jac[:, first:first + len(prior_mean)] @
+                            (theta[first:first + len(prior_mean)] - prior_mean)])
         step, *_ = np.linalg.lstsq(A, b, rcond=None)
         theta = theta - step
         if np.abs(step[:6]).max() < 1e-6:
