@@ -6,9 +6,10 @@ half, to the receiver's hit. Per flight (:func:`estimate_flight`):
 
 * each free-flight segment (before / after the bounce) is fitted robustly with its own drag constant
   ``k_d`` (:func:`playback.ball._trajfit.fit_segment`, a weak prior) — drag from every segment;
-* the two fits are extrapolated to the table (centre height r); the bounce is at the mean of the two
-  crossing times, with the incoming and outgoing velocity of the two fits there — normal restitution
-  ``e = -v_out,z / v_in,z`` and the horizontal velocity ratio;
+* the pre-bounce fit is extrapolated to the table (centre height r): the bounce's time, point and
+  incoming velocity; the post-bounce segment is fitted from that point (a pseudo-observation weighing
+  three) — the outgoing velocity; normal restitution ``e = -v_out,z / v_in,z`` and the horizontal
+  velocity ratio;
 * Magnus: in flight only the product ``k_m w`` is observable (the fit's spin is ``w k_m,true /
   k_m,prior``), but the bounce changes the true spin by ``dw = -n x dv_t / (kappa r)`` (the impulse
   that changes the tangential velocity, :func:`playback.ball.impact`), so the change of the fitted
@@ -40,6 +41,8 @@ PRIOR_SD = {"drag_coefficient": 0.15, "magnus_coefficient": 0.30, "table_restitu
 """Prior standard deviations: relative for the drag and Magnus coefficients, absolute otherwise."""
 _MU_GRID = np.linspace(0.02, 0.8, 79)
 _MIN_SEGMENT = 8
+_ANCHOR = 3
+_MIN_POST = 4
 
 
 @dataclass
@@ -103,7 +106,7 @@ class BallFit:
 
 
 def _table_crossing(theta, t0, t_end, params, r, h=0.005):
-    """Time, velocity (3,) where the free flight of ``theta`` (10,) from ``t0`` towards ``t_end`` (earlier
+    """Time, position (3,), velocity (3,) where the free flight of ``theta`` (10,) from ``t0`` towards ``t_end`` (earlier
     or later) first comes down to the table (centre height ``r``, in the direction of integration), or None."""
     span = t_end - t0
     steps = max(2, int(np.ceil(abs(span) / h)))
@@ -116,7 +119,7 @@ def _table_crossing(theta, t0, t_end, params, r, h=0.005):
         return None
     k = k[0]
     s = z[k] / (z[k] - z[k + 1])
-    return t0 + dt * (k + s), V[0, k] + s * (V[0, k + 1] - V[0, k])
+    return t0 + dt * (k + s), P[0, k] + s * (P[0, k + 1] - P[0, k]), V[0, k] + s * (V[0, k + 1] - V[0, k])
 
 
 def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_BALL, noise: float = 0.001,
@@ -127,29 +130,29 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
     """
     t, p = np.asarray(t, dtype=float), np.asarray(p, dtype=float)
     kb = bounce_index(p[:, 2], x=p[:, 0])
+
+    def segment(tt, pp, least=_MIN_SEGMENT):
+        return fit_segment(tt, pp, params, dt=dt, spin_sd=400.0, noise=noise, iterations=6,
+                           drag_sd=0.5 * params.k_drag) if len(tt) >= least else None
+
+    def drag_only(*fits):
+        fits = [f for f in fits if f is not None]
+        return FlightEstimate(np.array([f.theta[9] for f in fits]), np.array([f.cov[9, 9] for f in fits])) \
+            if fits else None
+
+    if kb is None:
+        return drag_only(segment(t, p))
     # the lowest observation (kb - 1) may lie on either side of the bounce: in neither segment
-    cuts = [(0, len(t))] if kb is None else [(0, kb - 1), (kb, len(t))]
-    fits = []
-    for a, b in cuts:
-        if b - a >= _MIN_SEGMENT:
-            fits.append(fit_segment(t[a:b], p[a:b], params, dt=dt, spin_sd=400.0, noise=noise, iterations=6,
-                                    drag_sd=0.5 * params.k_drag))
-        else:
-            fits.append(None)
-    good = [f for f in fits if f is not None]
-    if not good:
-        return None
-    est = FlightEstimate(np.array([f.theta[9] for f in good]), np.array([f.cov[9, 9] for f in good]))
-    if kb is None or len(good) < 2:
-        return est
-    pre, post = fits
-    r = params.radius
-    hit_in = _table_crossing(pre.theta, pre.t0, t[kb] + 0.01, params, r)
-    hit_out = _table_crossing(post.theta, post.t0, t[kb - 1] - 0.01, params, r)    # backwards in time
-    if hit_in is None or hit_out is None:
-        return est
-    tb = 0.5 * (hit_in[0] + hit_out[0])
-    v_in, v_out = hit_in[1], hit_out[1]
+    pre = segment(t[:kb - 1], p[:kb - 1])
+    hit_in = None if pre is None else _table_crossing(pre.theta, pre.t0, t[kb] + 0.01, params, params.radius)
+    if hit_in is None or len(t) - kb < _MIN_POST:
+        return drag_only(pre, segment(t[kb:], p[kb:]))
+    tb, pb, v_in = hit_in
+    # the post-bounce fit starts at the bounce the pre-bounce fit found: its point, as a pseudo-observation
+    # of the weight of _ANCHOR observations, ties the outgoing velocity to it
+    post = segment(np.r_[np.full(_ANCHOR, tb), t[kb:]], np.vstack([np.repeat(pb[None], _ANCHOR, 0), p[kb:]]))
+    est = drag_only(pre, post)
+    v_out = post.theta[3:6]
     if v_in[2] >= 0 or v_out[2] <= 0:
         return est
     vt_in, vt_out = v_in[:2], v_out[:2]

@@ -94,6 +94,19 @@ def _pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
     return t, p
 
 
+def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
+    """Mask (K,) of the observations ``p (K, 3)`` at ``s (K,)`` whose residual norm from a first fit
+    ``fit(s, p, None) -> [coef_x, coef_y, coef_z]`` (polynomials in s) is within ``reject`` robust
+    standard deviations (median norm / 1.538, at least ``floor`` m): the outlier rejection of the
+    polynomial predictors."""
+    if len(s) < 5:
+        return np.ones(len(s), dtype=bool)
+    coef = fit(s, p, None)
+    res = np.column_stack([np.polyval(c, s) for c in coef]) - p
+    r = np.sqrt(np.sum(res * res, axis=1))
+    return r <= reject * max(np.median(r) / 1.538, floor)
+
+
 def _over_table(x, y):
     return 0 <= x <= TABLE_LENGTH and abs(y) <= TABLE_WIDTH / 2
 
@@ -145,42 +158,71 @@ class TwoPhasePredictor:
             keep = t >= t[-1] - self.window
             t, p = t[keep], p[keep]
         s = t - t_ref
-        return np.polyfit(s, p[:, 0], 1), np.polyfit(s, p[:, 1], 1), np.polyfit(s, p[:, 2], 2)
+        keep = _inliers(s, p, lambda s_, p_, _: [np.polyfit(s_, p_[:, 0], 1), np.polyfit(s_, p_[:, 1], 1),
+                                                 np.polyfit(s_, p_[:, 2], 2)])
+        return np.polyfit(s[keep], p[keep, 0], 1), np.polyfit(s[keep], p[keep, 1], 1), \
+            np.polyfit(s[keep], p[keep, 2], 2)
+
+    def _bounce(self, t1, p1):
+        """Phase I: ``(t_b, p_b (3,), v_out (3,))`` of the bounce the pre-bounce fit predicts, or None."""
+        r = self.params.radius
+        t_ref = t1[-1]
+        cx, cy, cz = self._polyfit(t1, p1, t_ref)
+        cz_r = cz.copy()
+        cz_r[-1] -= r
+        roots = np.roots(cz_r)
+        roots = roots[np.isreal(roots)].real
+        roots = roots[roots > -0.05]
+        if not len(roots):
+            return None
+        sb = roots.max()                                            # the descending crossing
+        pb = np.array([np.polyval(cx, sb), np.polyval(cy, sb), r])
+        vb = np.array([cx[0], cy[0], 2 * cz[0] * sb + cz[1]])
+        return t_ref + sb, pb, self._k * vb
+
+    def _phase2(self, t2, p2, bounce):
+        """Phase II polynomials in ``t - t_b``: x, y linear and z with gravity's fixed curvature,
+        anchored to the phase-I bounce (point and velocity as priors) when there is one."""
+        g = -self.params.gravity[2]
+        if bounce is None:
+            t_b, pb, vo, prior_w = t2[0], p2[0], np.zeros(3), 0.0
+        else:
+            (t_b, pb, vo), prior_w = bounce, 1.0
+        s = t2 - t_b
+        y = p2.copy()
+        y[:, 2] += 0.5 * g * s * s                                  # gravity's known part
+        noise, sd_p, sd_v = 0.002, 0.005, 0.5
+        P = prior_w * np.diag([1 / sd_p, 1 / sd_v])
+
+        def solve(s_, y_, w):
+            rows = np.column_stack([np.ones_like(s_), s_]) / noise * (w[:, None] if w is not None else 1.0)
+            A_ = np.vstack([rows, P])
+            b_ = np.vstack([y_ / noise * (w[:, None] if w is not None else 1.0),
+                            P @ np.vstack([pb, vo])])
+            return list(np.linalg.lstsq(A_, b_, rcond=None)[0].T[:, ::-1])     # per axis [v, p0]
+
+        keep = _inliers(s, y, solve)
+        c = solve(s[keep], y[keep], None)
+        cz = np.array([-g / 2, c[2][0], c[2][1]])
+        return c[0], c[1], cz, t_b
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
         """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
         g = -self.params.gravity[2]
         r = self.params.radius
         kb = detect_bounce(t, p)
-        if kb is not None and len(t) - kb >= self.min_points:          # phase II
-            t2, p2 = t[kb:], p[kb:]
-            t_ref = t2[-1]
-            cx, cy, cz = self._polyfit(t2, p2, t_ref)
-            hit = _poly_hit(cx, cy, cz, t_ref, self.hit_x, t_ref - 1.0)
+        t1, p1 = _pre_bounce(t, p, kb)
+        bounce = self._bounce(t1, p1) if len(t1) >= self.min_points else None
+        if kb is not None and len(t) - kb >= 3 and (bounce is not None or len(t) - kb >= self.min_points):
+            cx, cy, cz, t_ref = self._phase2(t[kb:], p[kb:], bounce)         # phase II
+            hit = _poly_hit(cx, cy, cz, t_ref, self.hit_x, t_ref)
             phase = 2
         else:                                                           # phase I
-            t1, p1 = _pre_bounce(t, p, kb)
-            if len(t1) < self.min_points:
+            if bounce is None:
                 return None
-            t_ref = t1[-1]
-            cx, cy, cz = self._polyfit(t1, p1, t_ref)
-            cz_r = cz.copy()
-            cz_r[-1] -= r
-            roots = np.roots(cz_r)
-            roots = roots[np.isreal(roots)].real
-            roots = roots[roots > -0.05]
-            if not len(roots):
-                return None
-            sb = roots.max()                                            # the descending crossing
-            pb = np.array([np.polyval(cx, sb), np.polyval(cy, sb), r])
-            vb = np.array([cx[0], cy[0], 2 * cz[0] * sb + cz[1]])
-            k = self._k
-            vo = k * vb
-            # post-bounce polynomials in (t - t_ref): x = pb + vo (s - sb), z = r + vo_z (s - sb) - g/2 (s - sb)^2
-            cx2 = np.array([vo[0], pb[0] - vo[0] * sb])
-            cy2 = np.array([vo[1], pb[1] - vo[1] * sb])
-            cz2 = np.array([-g / 2, vo[2] + g * sb, r - vo[2] * sb - g / 2 * sb * sb])
-            hit = _poly_hit(cx2, cy2, cz2, t_ref, self.hit_x, t_ref + sb)
+            t_b, pb, vo = bounce
+            # post-bounce polynomials in (t - t_b): x = pb + vo s, z = r + vo_z s - g/2 s^2
+            hit = _poly_hit([vo[0], pb[0]], [vo[1], pb[1]], [-g / 2, vo[2], r], t_b, self.hit_x, t_b)
             phase = 1
         if hit is None:
             return None
@@ -202,10 +244,16 @@ class PlanePredictor:
         ``e`` of equation (2).
     ema : EMAFilter, optional
     params : BallParams
+    gate : float or None
+        Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`).
+
+    While the EMA filter restarts after the bounce (3 observations) the prediction is made from its
+    last state before the bounce, so the method answers on every sample once it has answered.
     """
 
     def __init__(self, hit_x: float = HIT_X, restitution: float = DEFAULT_BALL.table_restitution,
-                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL):
+                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = 0.015):
+        self.gate = gate
         self.hit_x = hit_x
         self.restitution = restitution
         self.ema = ema
@@ -247,12 +295,15 @@ class PlanePredictor:
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
         """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
-        ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity)
+        ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate)
         ph, vh = ema.run(t, p)
-        if not len(t) or not np.isfinite(ph[-1]).all():
+        ready = np.flatnonzero(np.isfinite(ph).all(axis=1))
+        if not len(ready):
             return None
-        phase = 2 if detect_bounce(t, p) is not None else 1
-        res = self.hittable(ph[-1], vh[-1], t[-1], require_bounce=phase == 1)
+        k = ready[-1]                       # while the filter restarts after the bounce: its last state
+        kb = detect_bounce(t, p)
+        phase = 2 if kb is not None and k >= kb else 1
+        res = self.hittable(ph[k], vh[k], t[k], require_bounce=phase == 1)
         if res is None:
             return None
         return HitPrediction(float(res[2]), res[0], res[1], np.full(3, np.nan), phase, float(t_now))

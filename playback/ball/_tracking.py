@@ -228,12 +228,17 @@ class EMAFilter:
     reset_gap : float
         Gap (s) after which the history is discarded.
     gravity : ndarray, shape (3,)
+    gate : float, optional
+        Outlier gate (m): an observation farther than this from the ballistic prediction is ignored,
+        except below ``BOUNCE_Z_MAX`` where the bounce must get through (None: no gate, the paper's filter).
     """
 
-    def __init__(self, alpha=(0.15, 0.15, 0.25), reset_gap: float = 1.0, gravity=DEFAULT_BALL.gravity):
+    def __init__(self, alpha=(0.15, 0.15, 0.25), reset_gap: float = 1.0, gravity=DEFAULT_BALL.gravity,
+                 gate: float | None = None):
         self.alpha = alpha
         self.reset_gap = reset_gap
         self.gravity = gravity
+        self.gate = gate
         self.reset()
 
     def reset(self):
@@ -248,6 +253,11 @@ class EMAFilter:
         g = np.asarray(self.gravity, dtype=float)
         if self.t_ is not None and t - self.t_ > self.reset_gap:
             self.reset()
+        if self.gate is not None and self.p_ is not None and z[2] > BOUNCE_Z_MAX:
+            dt = t - self.t_
+            p_pred = self.p_ + self.v_ * dt + 0.5 * g * dt * dt
+            if np.linalg.norm(z - p_pred) > self.gate:
+                return p_pred, self.v_ + g * dt                  # an outlier: not folded in
         hist = self.history_
         if len(hist) >= 2 and bounce_at_end([hist[-2][1][2], hist[-1][1][2], z[2]], x_low=hist[-1][1][0]):
             hist.clear()                                    # bounce: restart from post-bounce frames
