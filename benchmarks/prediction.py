@@ -173,7 +173,7 @@ def model_gap(train: int = 20, test: int = 40, seed: int = 0, worlds=GAP_WORLDS)
     print(f"model gap: {len(worlds)} worlds, partial_fit on {train} flights, scored on {test} others")
     print(f"{'world':>5} {'predictor':<22} {'prediction made':<19} {'valid':>5} {'median':>10} {'p90':>8} "
           f"{'bias z':>9} {'bias t':>9} {'|t| med':>9} {'cov95':>7} {'t cov':>7}")
-    ratios, fits_ms, pred_ms = [], [], []
+    ratios, fits_ms, pred_ms, pooled = [], [], [], {}
     for w, factors in enumerate(worlds):
         true = _true_ball(factors)
         fs_train = B.incoming_flights(train, true, seed=seed + 100 * w)
@@ -193,6 +193,7 @@ def model_gap(train: int = 20, test: int = 40, seed: int = 0, worlds=GAP_WORLDS)
             pred_ms.append(sec * 1000)
             for when, e in scores.items():
                 medians[(name, when)] = _gap_row(w, name, when, e)
+                pooled.setdefault((name.split(" (")[0], when), []).append(e)
         for when in scores:
             ratios.append(medians[(f"after {train} flights", when)] / medians[("oracle (true params)", when)])
         f, sd = learned.fit_, learned.fit_.sd
@@ -204,6 +205,9 @@ def model_gap(train: int = 20, test: int = 40, seed: int = 0, worlds=GAP_WORLDS)
               f"{f.params.table_friction:.3f}±{sd['table_friction']:.3f}; tangential ratio "
               f"{f.tangential_ratio:.3f}; calibration factors {learned.scale_}")
     print(f"learned / oracle median error: {np.round(ratios, 2)} (max {max(ratios):.2f}; target ≤ 1.2)")
+    print("pooled over the worlds:")
+    for (name, when), es in pooled.items():
+        _gap_row("all", name, when, np.vstack(es))
     print(f"speed (rough, shared machine): prediction {np.median(pred_ms):.1f} ms median over predictors, "
           f"partial_fit {np.median(fits_ms):.1f} ms median, {max(fits_ms):.1f} ms max")
 
@@ -223,14 +227,15 @@ def robust(flights: int = 30, seed: int = 0):
             meds = [np.nanmedian(np.hypot(e[:, 0], e[:, 1])) * 1000 for e in scores.values()]
             line += f" {label}: " + " / ".join(f"{m:5.1f}" for m in meds) + " mm"
         blind = _blind_count(make(), sets["outliers"])
-        print(line + f"   None after answering: {blind}")
+        print(line + f"   None after answering (10 flights, every sample): {blind}")
     print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce)")
 
 
-def _blind_count(pred, fs, step: float = 1 / 179):
-    """Predictions that are None at a sample after the method first answered (per flight, to the crossing)."""
+def _blind_count(pred, fs, flights: int = 10):
+    """Predictions that are None at a sample after the method first answered (per flight, every sample
+    to the crossing; the first ``flights`` flights)."""
     count = 0
-    for i in range(len(fs)):
+    for i in range(min(flights, len(fs))):
         pred.hit_x = fs.hit_x[i]
         answered = False
         for k in range(3, int(np.sum(fs.t[i] < fs.t_cross[i]))):

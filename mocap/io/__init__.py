@@ -12,9 +12,10 @@ from ._rig import DATA_DIR, DEFAULT_RIG, Camera, ImuSpec, Paddle, Rig, load_rig,
 from ._recording import DEFAULT_FILES, STREAM_COLUMNS, Recording, format_summary, load_recording, summarize
 from ._reader import SCHEMA_PATH, read_frame, read_recording, session_schema
 from ._c3d import C3DPoints, body_frame, import_c3d, read_c3d, rest_window
+from ._ball import BALL_FORMS, read_ball
 
 __all__ = ["InputError", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text",
            "read_json_object", "short_message", "DATA_DIR", "DEFAULT_RIG", "Camera", "ImuSpec", "Paddle", "Rig",
            "load_rig", "look_at", "DEFAULT_FILES", "STREAM_COLUMNS", "Recording", "format_summary",
            "load_recording", "summarize", "SCHEMA_PATH", "read_frame", "read_recording", "session_schema",
-           "C3DPoints", "body_frame", "import_c3d", "read_c3d", "rest_window"]
+           "C3DPoints", "body_frame", "import_c3d", "read_c3d", "rest_window", "BALL_FORMS", "read_ball"]

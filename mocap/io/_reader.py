@@ -25,6 +25,7 @@ import pandas as pd
 
 from ..base import InputError
 from ._jsonio import read_json_object
+from ._ball import read_ball
 from ._recording import STREAM_COLUMNS, Recording
 from ._rig import Rig
 from ._csv import (all_or_none_empty, first_true, read_csv, require_finite, require_increasing, require_integers,
@@ -214,8 +215,8 @@ def _check_files(session: dict, folder: Path, source: Path) -> dict:
     if len(optical) > 1:
         raise InputError(f"at most one optical stream is allowed, got {', '.join(optical)}",
                          file=source, field="files")
-    if "imu" not in paths and not optical:
-        raise InputError("needs an imu stream, an optical stream (markers, markers3d, poses) or both",
+    if "imu" not in paths and not optical and "ball" not in paths:
+        raise InputError("needs an imu stream, an optical stream (markers, markers3d, poses), a ball stream or both",
                          file=source, field="files")
     return paths
 
@@ -255,6 +256,8 @@ def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Ri
 
 def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
     """Read and validate one stream file of the given role (``imu``, ``markers``, ...)."""
+    if role == "ball":
+        return read_ball(path, rig)
     columns = STREAM_COLUMNS[role]
     frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else (),
                      separate=_INTEGER_COLUMNS.get(role, ()))

@@ -22,6 +22,7 @@ from ._dragaware import DragAwarePredictor
 from ._ballfit import PRIOR_SD, BallFit, FlightEstimate, combine_estimates, estimate_flight, fit_ball_params
 from ._trajfit import SegmentFit, fit_segment
 from ._incoming import RALLY, IncomingFlights, incoming_flights
+from ._recorded import PREDICTION_COLUMNS, plot_predictions, predict_recorded, recorded_flights
 from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, frictionless_racket, on_court,
                       return_flight, return_landing, solve_racket, virtual_landing)
 
@@ -35,4 +36,5 @@ __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_
            "RacketSolution", "ballistic_return", "frictionless_racket", "on_court", "return_flight",
            "return_landing", "solve_racket", "virtual_landing", "PRIOR_SD", "BallFit", "FlightEstimate",
            "combine_estimates", "estimate_flight", "fit_ball_params", "SegmentFit", "fit_segment", "RALLY",
-           "IncomingFlights", "incoming_flights"]
+           "IncomingFlights", "incoming_flights", "recorded_flights", "PREDICTION_COLUMNS",
+           "plot_predictions", "predict_recorded"]

@@ -13,7 +13,7 @@ import numpy as np
 from ._ballfit import PRIOR_SD, BallFit, combine_estimates, estimate_flight
 from ._flight import DEFAULT_BALL, NET_X, BallParams, impact
 from ._fly import fly, integrate_free
-from ._prediction import HIT_X, HitPrediction, _pre_bounce
+from ._prediction import HIT_X, HitPrediction, _pre_bounce, held
 from ._tracking import detect_bounce
 from ._trajfit import SegmentFit, fit_segment, initial_state, segment_positions
 
@@ -218,7 +218,11 @@ class DragAwarePredictor:
         return self._cache[key]
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
-        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
+        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now`` (the last answer
+        on this flight while a fit cannot answer, :func:`playback.ball._prediction.held`)."""
+        return held(self, t, p, t_now, self._predict(t, p, t_now))
+
+    def _predict(self, t, p, t_now):
         kb = detect_bounce(t, p)
         pre_t, pre_p = _pre_bounce(t, p, kb)
         if kb is not None and len(t) - kb >= self.min_points:
@@ -262,6 +266,12 @@ class DragAwarePredictor:
         self.param_sd = {k: self.fit_.sd[k] for k in self.param_sd}
         self._cache, self._warm = {}, None
         return self
+
+    def observed_crossing(self, t: np.ndarray, p: np.ndarray):
+        """Where a whole observed flight ``t (K,)``, ``p (K, 3)`` crosses ``hit_x`` after its bounce:
+        ``(t, y, z)`` of its post-bounce fit (s, m), or None (no bounce, or the data end > 30 ms before)."""
+        est = estimate_flight(np.asarray(t, float), np.asarray(p, float), self.prior, noise=self.noise)
+        return None if est is None or not est.bounce else self._observed_crossing(np.asarray(t, float), est)
 
     def _observed_crossing(self, t, est):
         """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data."""

@@ -23,7 +23,7 @@ the updated prediction. Three methods:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -94,17 +94,34 @@ def _pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
     return t, p
 
 
+def held(predictor, t: np.ndarray, p: np.ndarray, t_now: float, hp: HitPrediction | None) -> HitPrediction | None:
+    """``hp``, or while a method cannot answer (a fit that fails on the newest observations), its last
+    answer on the same flight (same first observation) re-issued at ``t_now``: once a method has
+    answered on a flight it answers on every sample. Kept in ``predictor._held``."""
+    key = (float(t[0]), *map(float, p[0])) if len(t) else None
+    if hp is not None:
+        predictor._held = (key, hp)
+        return hp
+    last = getattr(predictor, "_held", None)
+    if last is None or last[0] != key:
+        return None
+    return replace(last[1], t_made=float(t_now))
+
+
 def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
     """Mask (K,) of the observations ``p (K, 3)`` at ``s (K,)`` whose residual norm from a first fit
     ``fit(s, p, None) -> [coef_x, coef_y, coef_z]`` (polynomials in s) is within ``reject`` robust
     standard deviations (median norm / 1.538, at least ``floor`` m): the outlier rejection of the
     polynomial predictors."""
+    keep = np.ones(len(s), dtype=bool)
     if len(s) < 5:
-        return np.ones(len(s), dtype=bool)
-    coef = fit(s, p, None)
-    res = np.column_stack([np.polyval(c, s) for c in coef]) - p
-    r = np.sqrt(np.sum(res * res, axis=1))
-    return r <= reject * max(np.median(r) / 1.538, floor)
+        return keep
+    for _ in range(2):                      # twice: the first fit's residuals are inflated by the outliers
+        coef = fit(s[keep], p[keep], None)
+        res = np.column_stack([np.polyval(c, s) for c in coef]) - p
+        r = np.sqrt(np.sum(res * res, axis=1))
+        keep = r <= reject * max(np.median(r[keep]) / 1.538, floor)
+    return keep
 
 
 def _over_table(x, y):
@@ -207,7 +224,10 @@ class TwoPhasePredictor:
         return c[0], c[1], cz, t_b
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
-        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
+        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now`` (:func:`held`)."""
+        return held(self, t, p, t_now, self._predict(t, p, t_now))
+
+    def _predict(self, t, p, t_now):
         g = -self.params.gravity[2]
         r = self.params.radius
         kb = detect_bounce(t, p)
@@ -252,7 +272,7 @@ class PlanePredictor:
     """
 
     def __init__(self, hit_x: float = HIT_X, restitution: float = DEFAULT_BALL.table_restitution,
-                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = 0.015):
+                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = 0.008):
         self.gate = gate
         self.hit_x = hit_x
         self.restitution = restitution
@@ -294,7 +314,10 @@ class PlanePredictor:
         return p_hit, v_hit, t_current + t_hit
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
-        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
+        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now`` (:func:`held`)."""
+        return held(self, t, p, t_now, self._predict(t, p, t_now))
+
+    def _predict(self, t, p, t_now):
         ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate)
         ph, vh = ema.run(t, p)
         ready = np.flatnonzero(np.isfinite(ph).all(axis=1))
