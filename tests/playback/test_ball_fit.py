@@ -1,0 +1,104 @@
+"""Ball parameters from flights, robust segment fits, learning prediction with calibrated uncertainty."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from playback import ball as B
+
+TRUE = replace(B.DEFAULT_BALL, drag_coefficient=0.45 * 0.9, magnus_coefficient=0.6 * 1.1,
+               table_restitution=0.95, table_friction=0.3)
+
+
+@pytest.fixture(scope="module")
+def flights():
+    return B.incoming_flights(24, TRUE, seed=21)
+
+
+def test_incoming_flights_cover_the_issue_ranges(flights):
+    b2h = flights.t_cross - flights.t_bounce
+    assert b2h.min() >= 0.02 and b2h.max() <= 0.455
+    assert (flights.hit_x >= -1.0).all() and (flights.hit_x < 1.37).all()
+    assert np.mean(flights.hit_x > 0) > 0.5                                 # mostly over the table
+    assert 0.02 < np.mean(np.concatenate(flights.outlier)) < 0.08
+
+
+def test_fit_recovers_parameters_off_the_prior_within_their_sd(flights):
+    fit = B.BallParams.fit(zip(flights.t[:16], flights.p[:16]))
+    assert fit.n_bounces >= 12
+    for name in ("drag_coefficient", "magnus_coefficient", "table_restitution", "table_friction"):
+        got, want, sd = getattr(fit.params, name), getattr(TRUE, name), fit.sd[name]
+        assert 0 < sd < 0.5 * abs(getattr(B.DEFAULT_BALL, name) - want) + 0.01, name
+        assert abs(got - want) < max(4 * sd, 0.01 * want), (name, got, want, sd)
+    # the prior is far off: the fit moved every parameter most of the way
+    assert abs(fit.params.table_restitution - 0.95) < 0.3 * abs(0.89 - 0.95)
+
+
+def test_segment_fit_ignores_outliers():
+    rng = np.random.default_rng(2)
+    p0, v0, w0 = np.array([[2.8, 0.1, 0.3]]), np.array([[-7.0, 0.2, 0.5]]), np.array([[0.0, -150.0, 0.0]])
+    t = np.arange(0, 0.25, 1 / 179)
+    P, _ = B.integrate_free(p0, v0, w0, 1 / 179, len(t) - 1)
+    clean = P[0] + rng.normal(0, 1e-3, P[0].shape)
+    dirty = clean.copy()
+    bad = rng.random(len(t)) < 0.08
+    dirty[bad] += 0.02 * np.array([0.0, 0.6, 0.8])
+    a, b = B.fit_segment(t, clean, B.DEFAULT_BALL), B.fit_segment(t, dirty, B.DEFAULT_BALL)
+    assert not b.inliers[bad].any() and b.inliers[~bad].mean() > 0.98
+    assert np.linalg.norm(a.theta[:3] - b.theta[:3]) < 3e-4
+    assert np.linalg.norm(B.fit_segment(t, dirty, B.DEFAULT_BALL, robust=False).theta[:3] - a.theta[:3]) > 5e-4
+
+
+def test_bounce_on_the_servers_half_is_not_the_bounce():
+    z = np.array([0.30, 0.2, 0.1, 0.05, 0.10, 0.15, 0.2, 0.15, 0.08, 0.03, 0.07, 0.1])
+    x = np.array([2.5, 2.3, 2.1, 1.9, 1.7, 1.5, 1.3, 1.1, 0.9, 0.7, 0.5, 0.3])
+    assert B.bounce_index(z) == 4
+    assert B.bounce_index(z, x=x) == 10
+
+
+def _scores(pred, fs):
+    d2, err = [], []
+    for i in range(len(fs)):
+        pred.hit_x = fs.hit_x[i]
+        tn = fs.t_cross[i] - 0.05
+        m = fs.t[i] <= tn
+        hp = pred.predict(fs.t[i][m], fs.p[i][m], tn)
+        e = hp.p_hit[1:] - fs.p_cross[i, 1:]
+        err.append(np.linalg.norm(e))
+        d2.append(e @ np.linalg.solve(hp.cov[1:, 1:], e))
+    return np.array(err), np.array(d2)
+
+
+def test_partial_fit_learns_the_ball_and_calibrates_the_ellipse(flights):
+    pred = B.DragAwarePredictor()
+    cold_err, _ = _scores(B.DragAwarePredictor(), flights.__class__(*(getattr(flights, k)[16:] for k in (
+        "t", "p", "outlier", "hit_x", "t_bounce", "t_cross", "p_cross", "v_cross"))))
+    for i in range(16):
+        pred.hit_x = flights.hit_x[i]
+        pred.partial_fit(flights.t[i], flights.p[i])
+    assert pred.fit_.n_flights == 16
+    assert abs(pred.params.table_restitution - 0.95) < 0.02
+    test = flights.__class__(*(getattr(flights, k)[16:] for k in (
+        "t", "p", "outlier", "hit_x", "t_bounce", "t_cross", "p_cross", "v_cross")))
+    err, d2 = _scores(pred, test)
+    assert np.median(err) < 0.6 * np.median(cold_err)
+    assert 0.6 <= np.mean(d2 <= 5.991) <= 1.0
+    hp = pred.predict(test.t[0][:60], test.p[0][:60], test.t[0][59])
+    assert hp.cov.shape == (3, 3) and np.all(hp.cov[0] == 0) and hp.t_sd > 0
+
+
+def test_every_method_answers_once_it_has_answered(flights):
+    calib = B.Pitcher().serve(10, seed=3).fly(1.0, dt=2e-3)
+    for pred in (B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]), B.PlanePredictor()):
+        for i in range(4):
+            pred.hit_x = flights.hit_x[i]
+            answered = False
+            for k in range(3, int(np.sum(flights.t[i] < flights.t_cross[i]))):
+                hp = pred.predict(flights.t[i][:k + 1], flights.p[i][:k + 1], flights.t[i][k])
+                assert hp is not None or not answered, (type(pred).__name__, i, k)
+                answered |= hp is not None
+            assert answered
+        # a new flight does not inherit the last one's answer
+        assert pred.predict(flights.t[5][:2] + 10, flights.p[5][:2], 10.0) is None
