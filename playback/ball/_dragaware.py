@@ -13,7 +13,7 @@ import numpy as np
 from ._ballfit import PRIOR_SD, BallFit, combine_estimates, estimate_flight
 from ._flight import DEFAULT_BALL, NET_X, BallParams, impact
 from ._fly import fly, integrate_free
-from ._prediction import HIT_X, HitPrediction, _pre_bounce, held
+from ._prediction import HIT_X, HitPrediction, pre_bounce, held
 from ._tracking import detect_bounce
 from ._trajfit import SegmentFit, fit_segment, initial_state, segment_positions
 
@@ -224,7 +224,7 @@ class DragAwarePredictor:
 
     def _predict(self, t, p, t_now):
         kb = detect_bounce(t, p)
-        pre_t, pre_p = _pre_bounce(t, p, kb)
+        pre_t, pre_p = pre_bounce(t, p, kb)
         if kb is not None and len(t) - kb >= self.min_points:
             t2, p2 = t[kb:], p[kb:]
             keep = t2 >= t2[-1] - self.window

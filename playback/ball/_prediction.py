@@ -83,7 +83,7 @@ def _poly_hit(coef_x, coef_y, coef_z, t_ref, hit_x, t_min):
     return t_ref + s, p, v
 
 
-def _pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
+def pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
     """Observations before the bounce: cut at ``kb`` (detected bounce) or, with no bounce detected
     yet, drop a trailing low observation and the rising one after it (:func:`bounce_at_end`: the
     bounce may be just behind them)."""
@@ -106,6 +106,17 @@ def held(predictor, t: np.ndarray, p: np.ndarray, t_now: float, hp: HitPredictio
     if last is None or last[0] != key:
         return None
     return replace(last[1], t_made=float(t_now))
+
+
+def spikes(p: np.ndarray, threshold: float = 0.008, z_min: float = BOUNCE_Z_MAX) -> np.ndarray:
+    """Mask (K,) of isolated outliers among consecutive ball centres ``p (K, 3)`` (m): an interior
+    observation farther than ``threshold`` from the mean of its two neighbours (a flight bends it by
+    well under 1 mm at camera rates), unless it is below ``z_min`` where the bounce bends it."""
+    out = np.zeros(len(p), dtype=bool)
+    if len(p) >= 3:
+        mid = 0.5 * (p[:-2] + p[2:])
+        out[1:-1] = (np.linalg.norm(p[1:-1] - mid, axis=1) > threshold) & (p[1:-1, 2] > z_min)
+    return out
 
 
 def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
@@ -230,8 +241,10 @@ class TwoPhasePredictor:
     def _predict(self, t, p, t_now):
         g = -self.params.gravity[2]
         r = self.params.radius
+        keep = ~spikes(p)
+        t, p = t[keep], p[keep]
         kb = detect_bounce(t, p)
-        t1, p1 = _pre_bounce(t, p, kb)
+        t1, p1 = pre_bounce(t, p, kb)
         bounce = self._bounce(t1, p1) if len(t1) >= self.min_points else None
         if kb is not None and len(t) - kb >= 3 and (bounce is not None or len(t) - kb >= self.min_points):
             cx, cy, cz, t_ref = self._phase2(t[kb:], p[kb:], bounce)         # phase II
@@ -265,14 +278,15 @@ class PlanePredictor:
     ema : EMAFilter, optional
     params : BallParams
     gate : float or None
-        Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`).
+        Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`; off by default: isolated
+        outliers are dropped before the filter, :func:`spikes`).
 
     While the EMA filter restarts after the bounce (3 observations) the prediction is made from its
     last state before the bounce, so the method answers on every sample once it has answered.
     """
 
     def __init__(self, hit_x: float = HIT_X, restitution: float = DEFAULT_BALL.table_restitution,
-                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = 0.008):
+                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = None):
         self.gate = gate
         self.hit_x = hit_x
         self.restitution = restitution
@@ -318,6 +332,8 @@ class PlanePredictor:
         return held(self, t, p, t_now, self._predict(t, p, t_now))
 
     def _predict(self, t, p, t_now):
+        keep = ~spikes(p)
+        t, p = t[keep], p[keep]
         ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate)
         ph, vh = ema.run(t, p)
         ready = np.flatnonzero(np.isfinite(ph).all(axis=1))
