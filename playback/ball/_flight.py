@@ -479,9 +479,14 @@ class Flight:
                               f[rows, k_row + 1], direction * self.v[rows, k_row + 1, axis], h)
         tq = self.t[k_row] + s * h
         t_out[rows] = tq
-        for j, row in enumerate(rows):      # few balls; state_at handles a bounce inside the step
-            pq, vq = self.state_at(tq[j:j + 1])
-            p_out[row], v_out[row] = pq[row, 0], vq[row, 0]
+        frac = ((tq - self.t[k_row]) / h)[:, None]
+        p_out[rows], v_out[rows] = hermite(self.p[rows, k_row], self.v[rows, k_row], self.p[rows, k_row + 1],
+                                           self.v[rows, k_row + 1], h[:, None], frac)
+        split = set(zip(self.bounces["ball"].tolist(), self.bounces["step"].tolist()))
+        for j, row in enumerate(rows):      # a step split by a bounce: state_at interpolates its parts
+            if (int(row), int(k_row[j])) in split:
+                pq, vq = self.state_at(tq[j:j + 1])
+                p_out[row], v_out[row] = pq[row, 0], vq[row, 0]
         return t_out, p_out, v_out
 
     def first_bounce(self, x_min: float = -np.inf, x_max: float = np.inf, after: np.ndarray | None = None):

@@ -108,14 +108,18 @@ def held(predictor, t: np.ndarray, p: np.ndarray, t_now: float, hp: HitPredictio
     return replace(last[1], t_made=float(t_now))
 
 
-def spikes(p: np.ndarray, threshold: float = 0.008, z_min: float = BOUNCE_Z_MAX) -> np.ndarray:
+def spikes(p: np.ndarray, threshold: float = 0.008, z_min: float = 0.05) -> np.ndarray:
     """Mask (K,) of isolated outliers among consecutive ball centres ``p (K, 3)`` (m): an interior
     observation farther than ``threshold`` from the mean of its two neighbours (a flight bends it by
-    well under 1 mm at camera rates), unless it is below ``z_min`` where the bounce bends it."""
+    well under 1 mm at camera rates), unless one of the three is below ``z_min`` (the bounce bends them); the
+    newest observation is tested against the line through the two before it."""
     out = np.zeros(len(p), dtype=bool)
     if len(p) >= 3:
         mid = 0.5 * (p[:-2] + p[2:])
-        out[1:-1] = (np.linalg.norm(p[1:-1] - mid, axis=1) > threshold) & (p[1:-1, 2] > z_min)
+        low = np.minimum(np.minimum(p[:-2, 2], p[1:-1, 2]), p[2:, 2]) <= z_min
+        out[1:-1] = (np.linalg.norm(p[1:-1] - mid, axis=1) > threshold) & ~low
+    if len(p) >= 4 and not out[-3:-1].any():        # the newest: against the line through the two before it
+        out[-1] = np.linalg.norm(p[-1] - (2 * p[-2] - p[-3])) > threshold and p[-3:, 2].min() > z_min
     return out
 
 
