@@ -21,6 +21,7 @@ _STEPS = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3)
 """Finite-difference steps of the state ``[p, v, w]`` for the plane Jacobian."""
 _CHI2_2_MEDIAN = 1.386
 _CHI2_1_MEDIAN = 0.455
+_CHI2_2_Q90, _CHI2_1_Q90 = 4.605, 2.706
 _CALIBRATION_MEMORY = 40
 _LEADS = (0.20, 0.05)
 """Lead times (s) before the crossing, and 40 ms after the bounce, of the calibration replays."""
@@ -249,8 +250,8 @@ class DragAwarePredictor:
 
         First the predictions this predictor makes on the flight (200 and 50 ms before it crosses
         ``hit_x``, 40 ms after the bounce) are scored against the crossing the flight shows, which
-        calibrates ``cov`` and ``t_sd`` per phase (the median normalised error over the last 40
-        scores); then the ball parameters are re-estimated from every flight so far (``fit_``,
+        calibrates ``cov`` and ``t_sd`` per phase (the 90 % quantile of the normalised errors of the
+        last 40 scores matched to the chi-square's, the median while there are fewer than 10); then the ball parameters are re-estimated from every flight so far (``fit_``,
         ``params``, ``param_sd``). A flight without a bounce on the receiver's half only updates
         the drag; one that does not reach the plane is not scored.
         """
@@ -310,6 +311,9 @@ class DragAwarePredictor:
             del scores[:-_CALIBRATION_MEMORY]
             if len(scores) >= 4:
                 d2s, z2s = np.array(scores).T
-                self.scale_[hp.phase] = float(max(np.median(d2s) / _CHI2_2_MEDIAN, 0.25))
-                self.t_scale_[hp.phase] = float(max(np.median(z2s) / _CHI2_1_MEDIAN, 0.25))
+                if len(scores) >= 10:       # match the 90 % quantile: the ellipse's coverage is in the tail
+                    d2, z2 = np.percentile(d2s, 90) / _CHI2_2_Q90, np.percentile(z2s, 90) / _CHI2_1_Q90
+                else:
+                    d2, z2 = np.median(d2s) / _CHI2_2_MEDIAN, np.median(z2s) / _CHI2_1_MEDIAN
+                self.scale_[hp.phase], self.t_scale_[hp.phase] = float(max(d2, 0.25)), float(max(z2, 0.25))
         self._cache, self._warm = {}, None
