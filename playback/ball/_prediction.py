@@ -16,26 +16,22 @@ the updated prediction. Three methods:
   Learning for Precise Striking in Table Tennis Game*, 2025): the EMA-filtered state projected
   ballistically (gravity only, constant horizontal velocity) onto the hitting plane, with the rebound of
   equations (1)-(2) when the ball meets the table first.
-* :class:`DragAwarePredictor`: a nonlinear least-squares fit of the full flight model (gravity,
-  quadratic drag, Magnus force with the spin as unknown) to the recent observations, integrated
-  through the table bounce model to the plane; after the bounce it re-fits to the post-bounce
-  observations with the spin carried through the bounce as a prior.
+* :class:`~playback.ball.DragAwarePredictor` (:mod:`playback.ball._dragaware`): a robust
+  nonlinear least-squares fit of the full flight model (gravity, quadratic drag, Magnus force with
+  the spin as unknown) integrated through the table bounce model to the plane, with uncertainty,
+  learning the ball parameters flight by flight.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mocap.base.rotations import cross
-
-from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams, hermite
-from ._fly import fly, integrate_free
+from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams
 from ._tracking import BOUNCE_Z_MAX, EMAFilter, bounce_at_end, detect_bounce
 
 HIT_X = -0.30
 """Default hitting plane x (m), table frame."""
-_UP = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass
@@ -54,6 +50,11 @@ class HitPrediction:
         1 = predicted before the bounce was observed, 2 = after.
     t_made : float
         Time (s) the prediction was made.
+    cov : ndarray, shape (3, 3)
+        Covariance (m^2) of ``p_hit``, table frame (zero along x: the plane fixes it); NaN where the
+        method gives none.
+    t_sd : float
+        Standard deviation (s) of ``t_hit`` (NaN where the method gives none).
     """
 
     t_hit: float
@@ -62,6 +63,8 @@ class HitPrediction:
     w_hit: np.ndarray
     phase: int
     t_made: float
+    cov: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
+    t_sd: float = np.nan
 
 
 def _poly_hit(coef_x, coef_y, coef_z, t_ref, hit_x, t_min):
@@ -80,15 +83,60 @@ def _poly_hit(coef_x, coef_y, coef_z, t_ref, hit_x, t_min):
     return t_ref + s, p, v
 
 
-def _pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
+def pre_bounce(t, p, kb, z_max: float = BOUNCE_Z_MAX):
     """Observations before the bounce: cut at ``kb`` (detected bounce) or, with no bounce detected
     yet, drop a trailing low observation and the rising one after it (:func:`bounce_at_end`: the
     bounce may be just behind them)."""
     if kb is not None:
         return t[:kb - 1], p[:kb - 1]
-    if bounce_at_end(p[:, 2], z_max):
+    if len(p) >= 2 and bounce_at_end(p[:, 2], z_max, x_low=p[-2, 0]):
         return t[:-2], p[:-2]
     return t, p
+
+
+def held(predictor, t: np.ndarray, p: np.ndarray, t_now: float, hp: HitPrediction | None) -> HitPrediction | None:
+    """``hp``, or while a method cannot answer (a fit that fails on the newest observations), its last
+    answer on the same flight (same first observation) re-issued at ``t_now``: once a method has
+    answered on a flight it answers on every sample. Kept in ``predictor._held``."""
+    key = (float(t[0]), *map(float, p[0])) if len(t) else None
+    if hp is not None:
+        predictor._held = (key, hp)
+        return hp
+    last = getattr(predictor, "_held", None)
+    if last is None or last[0] != key:
+        return None
+    return replace(last[1], t_made=float(t_now))
+
+
+def spikes(p: np.ndarray, threshold: float = 0.008, z_min: float = 0.05) -> np.ndarray:
+    """Mask (K,) of isolated outliers among consecutive ball centres ``p (K, 3)`` (m): an interior
+    observation farther than ``threshold`` from the mean of its two neighbours (a flight bends it by
+    well under 1 mm at camera rates), unless one of the three is below ``z_min`` (the bounce bends them); the
+    newest observation is tested against the line through the two before it."""
+    out = np.zeros(len(p), dtype=bool)
+    if len(p) >= 3:
+        mid = 0.5 * (p[:-2] + p[2:])
+        low = np.minimum(np.minimum(p[:-2, 2], p[1:-1, 2]), p[2:, 2]) <= z_min
+        out[1:-1] = (np.linalg.norm(p[1:-1] - mid, axis=1) > threshold) & ~low
+    if len(p) >= 4 and not out[-3:-1].any():        # the newest: against the line through the two before it
+        out[-1] = np.linalg.norm(p[-1] - (2 * p[-2] - p[-3])) > threshold and p[-3:, 2].min() > z_min
+    return out
+
+
+def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
+    """Mask (K,) of the observations ``p (K, 3)`` at ``s (K,)`` whose residual norm from a first fit
+    ``fit(s, p, None) -> [coef_x, coef_y, coef_z]`` (polynomials in s) is within ``reject`` robust
+    standard deviations (median norm / 1.538, at least ``floor`` m): the outlier rejection of the
+    polynomial predictors."""
+    keep = np.ones(len(s), dtype=bool)
+    if len(s) < 5:
+        return keep
+    for _ in range(2):                      # twice: the first fit's residuals are inflated by the outliers
+        coef = fit(s[keep], p[keep], None)
+        res = np.column_stack([np.polyval(c, s) for c in coef]) - p
+        r = np.sqrt(np.sum(res * res, axis=1))
+        keep = r <= reject * max(np.median(r[keep]) / 1.538, floor)
+    return keep
 
 
 def _over_table(x, y):
@@ -142,42 +190,76 @@ class TwoPhasePredictor:
             keep = t >= t[-1] - self.window
             t, p = t[keep], p[keep]
         s = t - t_ref
-        return np.polyfit(s, p[:, 0], 1), np.polyfit(s, p[:, 1], 1), np.polyfit(s, p[:, 2], 2)
+        keep = _inliers(s, p, lambda s_, p_, _: [np.polyfit(s_, p_[:, 0], 1), np.polyfit(s_, p_[:, 1], 1),
+                                                 np.polyfit(s_, p_[:, 2], 2)])
+        return np.polyfit(s[keep], p[keep, 0], 1), np.polyfit(s[keep], p[keep, 1], 1), \
+            np.polyfit(s[keep], p[keep, 2], 2)
+
+    def _bounce(self, t1, p1):
+        """Phase I: ``(t_b, p_b (3,), v_out (3,))`` of the bounce the pre-bounce fit predicts, or None."""
+        r = self.params.radius
+        t_ref = t1[-1]
+        cx, cy, cz = self._polyfit(t1, p1, t_ref)
+        cz_r = cz.copy()
+        cz_r[-1] -= r
+        roots = np.roots(cz_r)
+        roots = roots[np.isreal(roots)].real
+        roots = roots[roots > -0.05]
+        if not len(roots):
+            return None
+        sb = roots.max()                                            # the descending crossing
+        pb = np.array([np.polyval(cx, sb), np.polyval(cy, sb), r])
+        vb = np.array([cx[0], cy[0], 2 * cz[0] * sb + cz[1]])
+        return t_ref + sb, pb, self._k * vb
+
+    def _phase2(self, t2, p2, bounce):
+        """Phase II polynomials in ``t - t_b``: x, y linear and z with gravity's fixed curvature,
+        anchored to the phase-I bounce (point and velocity as priors) when there is one."""
+        g = -self.params.gravity[2]
+        if bounce is None:
+            t_b, pb, vo, prior_w = t2[0], p2[0], np.zeros(3), 0.0
+        else:
+            (t_b, pb, vo), prior_w = bounce, 1.0
+        s = t2 - t_b
+        y = p2.copy()
+        y[:, 2] += 0.5 * g * s * s                                  # gravity's known part
+        noise, sd_p, sd_v = 0.002, 0.005, 0.5
+        P = prior_w * np.diag([1 / sd_p, 1 / sd_v])
+
+        def solve(s_, y_, w):
+            rows = np.column_stack([np.ones_like(s_), s_]) / noise * (w[:, None] if w is not None else 1.0)
+            A_ = np.vstack([rows, P])
+            b_ = np.vstack([y_ / noise * (w[:, None] if w is not None else 1.0),
+                            P @ np.vstack([pb, vo])])
+            return list(np.linalg.lstsq(A_, b_, rcond=None)[0].T[:, ::-1])     # per axis [v, p0]
+
+        keep = _inliers(s, y, solve)
+        c = solve(s[keep], y[keep], None)
+        cz = np.array([-g / 2, c[2][0], c[2][1]])
+        return c[0], c[1], cz, t_b
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
-        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
+        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now`` (:func:`held`)."""
+        return held(self, t, p, t_now, self._predict(t, p, t_now))
+
+    def _predict(self, t, p, t_now):
         g = -self.params.gravity[2]
         r = self.params.radius
+        keep = ~spikes(p)
+        t, p = t[keep], p[keep]
         kb = detect_bounce(t, p)
-        if kb is not None and len(t) - kb >= self.min_points:          # phase II
-            t2, p2 = t[kb:], p[kb:]
-            t_ref = t2[-1]
-            cx, cy, cz = self._polyfit(t2, p2, t_ref)
-            hit = _poly_hit(cx, cy, cz, t_ref, self.hit_x, t_ref - 1.0)
+        t1, p1 = pre_bounce(t, p, kb)
+        bounce = self._bounce(t1, p1) if len(t1) >= self.min_points else None
+        if kb is not None and len(t) - kb >= 3 and (bounce is not None or len(t) - kb >= self.min_points):
+            cx, cy, cz, t_ref = self._phase2(t[kb:], p[kb:], bounce)         # phase II
+            hit = _poly_hit(cx, cy, cz, t_ref, self.hit_x, t_ref)
             phase = 2
         else:                                                           # phase I
-            t1, p1 = _pre_bounce(t, p, kb)
-            if len(t1) < self.min_points:
+            if bounce is None:
                 return None
-            t_ref = t1[-1]
-            cx, cy, cz = self._polyfit(t1, p1, t_ref)
-            cz_r = cz.copy()
-            cz_r[-1] -= r
-            roots = np.roots(cz_r)
-            roots = roots[np.isreal(roots)].real
-            roots = roots[roots > -0.05]
-            if not len(roots):
-                return None
-            sb = roots.max()                                            # the descending crossing
-            pb = np.array([np.polyval(cx, sb), np.polyval(cy, sb), r])
-            vb = np.array([cx[0], cy[0], 2 * cz[0] * sb + cz[1]])
-            k = self._k
-            vo = k * vb
-            # post-bounce polynomials in (t - t_ref): x = pb + vo (s - sb), z = r + vo_z (s - sb) - g/2 (s - sb)^2
-            cx2 = np.array([vo[0], pb[0] - vo[0] * sb])
-            cy2 = np.array([vo[1], pb[1] - vo[1] * sb])
-            cz2 = np.array([-g / 2, vo[2] + g * sb, r - vo[2] * sb - g / 2 * sb * sb])
-            hit = _poly_hit(cx2, cy2, cz2, t_ref, self.hit_x, t_ref + sb)
+            t_b, pb, vo = bounce
+            # post-bounce polynomials in (t - t_b): x = pb + vo s, z = r + vo_z s - g/2 s^2
+            hit = _poly_hit([vo[0], pb[0]], [vo[1], pb[1]], [-g / 2, vo[2], r], t_b, self.hit_x, t_b)
             phase = 1
         if hit is None:
             return None
@@ -199,10 +281,17 @@ class PlanePredictor:
         ``e`` of equation (2).
     ema : EMAFilter, optional
     params : BallParams
+    gate : float or None
+        Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`; off by default: isolated
+        outliers are dropped before the filter, :func:`spikes`).
+
+    While the EMA filter restarts after the bounce (3 observations) the prediction is made from its
+    last state before the bounce, so the method answers on every sample once it has answered.
     """
 
     def __init__(self, hit_x: float = HIT_X, restitution: float = DEFAULT_BALL.table_restitution,
-                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL):
+                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = None):
+        self.gate = gate
         self.hit_x = hit_x
         self.restitution = restitution
         self.ema = ema
@@ -243,195 +332,24 @@ class PlanePredictor:
         return p_hit, v_hit, t_current + t_hit
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
-        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
-        ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity)
+        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now`` (:func:`held`)."""
+        return held(self, t, p, t_now, self._predict(t, p, t_now))
+
+    def _predict(self, t, p, t_now):
+        keep = ~spikes(p)
+        t, p = t[keep], p[keep]
+        ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate)
         ph, vh = ema.run(t, p)
-        if not len(t) or not np.isfinite(ph[-1]).all():
+        ready = np.flatnonzero(np.isfinite(ph).all(axis=1))
+        if not len(ready):
             return None
-        phase = 2 if detect_bounce(t, p) is not None else 1
-        res = self.hittable(ph[-1], vh[-1], t[-1], require_bounce=phase == 1)
+        k = ready[-1]                       # while the filter restarts after the bounce: its last state
+        kb = detect_bounce(t, p)
+        phase = 2 if kb is not None and k >= kb else 1
+        res = self.hittable(ph[k], vh[k], t[k], require_bounce=phase == 1)
         if res is None:
             return None
         return HitPrediction(float(res[2]), res[0], res[1], np.full(3, np.nan), phase, float(t_now))
-
-
-class DragAwarePredictor:
-    """Least-squares fit of the full flight model (drag, Magnus, bounce) to the observations.
-
-    Unknowns: ball position, velocity and spin at the first observation of the fitting window
-    (9 parameters); Gauss-Newton with a finite-difference Jacobian (the 10 perturbed flights are
-    integrated together), a weak zero-mean prior on the spin (``spin_sd``; ``axial_spin_sd`` along the
-    velocity) before the bounce and,
-    after the bounce, a prior equal to the pre-bounce spin carried through the bounce model
-    (``post_spin_sd``). The fitted state is integrated forward through the table bounce to the plane.
-
-    Parameters
-    ----------
-    hit_x : float
-    params : BallParams
-        The flight model used for fitting and prediction.
-    window : float
-        Length (s) of the fitting window (the last ``window`` seconds of the current phase).
-    dt : float
-        RK4 step (s) of the fit and the prediction.
-    noise : float
-        Observation standard deviation (m) used to weigh the priors.
-    spin_sd, post_spin_sd : float
-        Prior standard deviations of the spin (rad/s) before / after the bounce.
-    axial_spin_sd : float
-        Prior standard deviation (rad/s) of the pre-bounce spin component along the velocity
-        (unobservable in flight, but it deflects the ball sideways at the bounce).
-    iterations : int
-        Gauss-Newton iterations.
-    min_points : int
-    """
-
-    def __init__(self, hit_x: float = HIT_X, params: BallParams = DEFAULT_BALL, window: float = 0.30,
-                 dt: float = 0.04, noise: float = 0.002, spin_sd: float = 150.0, post_spin_sd: float = 30.0,
-                 axial_spin_sd: float = 10.0, iterations: int = 4, min_points: int = 6):
-        self.hit_x = hit_x
-        self.axial_spin_sd = axial_spin_sd
-        self.params = params
-        self.window = window
-        self.dt = dt
-        self.noise = noise
-        self.spin_sd = spin_sd
-        self.post_spin_sd = post_spin_sd
-        self.iterations = iterations
-        self.min_points = min_points
-        self._cache = {}
-
-    def _model(self, theta, t_obs, t0):
-        """Positions (M, K, 3) at ``t_obs`` for M parameter vectors ``theta (M, 9)`` at ``t0``."""
-        span = t_obs[-1] - t0
-        steps = max(1, int(np.ceil(span / self.dt)))
-        h = span / steps if span > 0 else self.dt
-        P, V = integrate_free(theta[:, :3], theta[:, 3:6], theta[:, 6:9], h, steps, self.params)
-        s = (t_obs - t0) / h
-        k = np.clip(np.floor(s).astype(int), 0, steps - 1)
-        frac = (s - k)[None, :, None]
-        pos, _ = hermite(P[:, k], V[:, k], P[:, k + 1], V[:, k + 1], h, frac)
-        return pos
-
-    def _warm_start(self, t0: float):
-        """The previous fit's state ``theta (9,)`` carried in free flight to ``t0``, or None.
-
-        Successive predictions fit overlapping windows, so Gauss-Newton started there needs fewer
-        iterations (it stops once a step is below 1 um, 1 um/s). A state of the other phase (across
-        the bounce) is rejected by the caller's distance test against the polynomial start.
-        """
-        warm = getattr(self, "_warm", None)
-        if warm is None or abs(t0 - warm[0]) > self.window:
-            return None
-        theta = warm[1].copy()
-        span = t0 - warm[0]
-        if span != 0:
-            steps = max(1, int(np.ceil(abs(span) / self.dt)))
-            P, V = integrate_free(theta[None, :3], theta[None, 3:6], theta[None, 6:9], span / steps, steps,
-                                  self.params)
-            theta[:3], theta[3:6] = P[0, -1], V[0, -1]
-        return theta
-
-    def fit_state(self, t: np.ndarray, p: np.ndarray, spin_prior=None, spin_sd: float | None = None):
-        """Fit ``theta = [p, v, w]`` (9,) at ``t[0]`` to observations ``t (K,)``, ``p (K, 3)``.
-
-        Returns
-        -------
-        theta : ndarray, shape (9,)
-        rms : float
-            RMS residual (m).
-        """
-        theta = self._fit(t, p, spin_prior, spin_sd)
-        pos = self._model(theta[None], t, t[0])[0]
-        return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
-
-    def _fit(self, t: np.ndarray, p: np.ndarray, spin_prior=None, spin_sd: float | None = None) -> np.ndarray:
-        """:meth:`fit_state`'s ``theta`` (9,) without the residual (the predictions do not use it)."""
-        t0 = t[0]
-        s = t - t0
-        order = 2 if len(t) >= 4 else 1
-        coef = np.polyfit(s, p, order)
-        p0, v0 = coef[-1], coef[-2]
-        prior = np.zeros(3) if spin_prior is None else np.asarray(spin_prior, float)
-        sd = self.spin_sd if spin_sd is None else spin_sd
-        theta = np.concatenate([p0, v0, prior])
-        warm = self._warm_start(t0)
-        if warm is not None and np.linalg.norm(warm[:3] - p0) < 0.01 and np.linalg.norm(warm[3:6] - v0) < 0.3:
-            theta = warm                    # the previous fit carried to this window's start
-        scale = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3)
-        # prior on the spin in a basis aligned with the velocity: the component along v has no
-        # Magnus effect in flight and is held by the tighter axial prior
-        e1 = v0 / max(np.linalg.norm(v0), 1e-9)
-        e2 = cross(e1, _UP)
-        e2 = e2 / np.linalg.norm(e2) if np.linalg.norm(e2) > 1e-9 else np.array([0.0, 1.0, 0.0])
-        basis = np.stack([e1, e2, cross(e1, e2)])
-        axial = self.axial_spin_sd if spin_prior is None else sd
-        prior_weight = self.noise * np.diag([1 / axial, 1 / sd, 1 / sd]) @ basis
-        for _ in range(self.iterations):
-            thetas = np.vstack([theta, theta + np.diag(scale)])
-            pos = self._model(thetas, t, t0)
-            r0 = (pos[0] - p).ravel()
-            J = ((pos[1:] - pos[0]).reshape(9, -1) / scale[:, None]).T           # (3K, 9)
-            prior_residual = prior_weight @ (theta[6:] - prior)
-            prior_jacobian = np.zeros((3, 9))
-            prior_jacobian[:, 6:] = prior_weight
-            A = np.vstack([J, prior_jacobian])
-            b = np.concatenate([r0, prior_residual])
-            step, *_ = np.linalg.lstsq(A, b, rcond=None)
-            theta = theta - step
-            if np.abs(step[:6]).max() < 1e-6:
-                break
-        self._warm = (t0, theta.copy())
-        return theta
-
-    def _forward(self, theta, t0, phase):
-        """Integrate ``theta`` from ``t0`` (through the bounce in phase 1) to the plane: (t, p, v, w) or None."""
-        p0, v0, w0 = theta[None, :3], theta[None, 3:6], theta[None, 6:9]
-        fl = fly(p0, v0, w0, 2.0, dt=self.dt, params=self.params, t0=t0, net=False, stop_x=self.hit_x - 0.05)
-        if phase == 1:
-            tb, _ = fl.first_bounce(x_max=1.37)
-            if np.isnan(tb[0]):
-                return None
-            after = tb
-        else:
-            after = np.array([t0])
-        tc, pc, vc = fl.crossing(self.hit_x, after=after)
-        if np.isnan(tc[0]):
-            return None
-        return tc[0], pc[0], vc[0], fl.w[0, -1]
-
-    def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
-        """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now``."""
-        kb = detect_bounce(t, p)
-        pre_t, pre_p = _pre_bounce(t, p, kb)
-        if kb is not None and len(t) - kb >= self.min_points:
-            spin_prior = None
-            key = (len(pre_t), float(pre_t[-1]) if len(pre_t) else None)
-            if len(pre_t) >= self.min_points:
-                if key not in self._cache:
-                    keep = pre_t >= pre_t[-1] - self.window
-                    theta = self._fit(pre_t[keep], pre_p[keep])
-                    fl = fly(theta[None, :3], theta[None, 3:6], theta[None, 6:9], 1.0, dt=self.dt,
-                             params=self.params, t0=pre_t[keep][0], net=False, until_bounce=True)
-                    self._cache = {key: fl.w[0, -1]}
-                spin_prior = self._cache[key]
-            t2, p2 = t[kb:], p[kb:]
-            keep = t2 >= t2[-1] - self.window
-            theta = self._fit(t2[keep], p2[keep], spin_prior=spin_prior,
-                              spin_sd=self.post_spin_sd if spin_prior is not None else None)
-            res = self._forward(theta, t2[keep][0], 2)
-            phase = 2
-        else:
-            if len(pre_t) < self.min_points:
-                return None
-            keep = pre_t >= pre_t[-1] - self.window
-            theta = self._fit(pre_t[keep], pre_p[keep])
-            res = self._forward(theta, pre_t[keep][0], 1)
-            phase = 1
-        if res is None:
-            return None
-        t_hit, p_hit, v_hit, w_hit = res
-        return HitPrediction(float(t_hit), p_hit, v_hit, w_hit, phase, float(t_now))
 
 
 def prediction_history(predictor, t_obs: np.ndarray, p_obs: np.ndarray, available: np.ndarray,
