@@ -5,6 +5,7 @@ raw frames, and the writing of a simulated recording (:func:`simulate`, :func:`s
 :func:`render_frames`). May import every other mocap sub-package, nothing outside mocap.
 """
 from ._motion import LEVELS, STYLES, Motion, PaddleMotion, generate_motion
+from ._players import PLAYERS, Player, mirror_motion, mirror_quaternion, player
 from ._imu import ImuErrors, add_errors, ideal_imu
 from ._optics import DROPOUT_RUN, burst_mask, camera_blobs, frame_times, project_markers
 from ._session import (DEFAULT_DROPOUT_RATE, DEFAULT_PIXEL_NOISE, DEFAULT_SPURIOUS_RATE, render_frames, simulate,
@@ -13,4 +14,4 @@ from ._session import (DEFAULT_DROPOUT_RATE, DEFAULT_PIXEL_NOISE, DEFAULT_SPURIO
 __all__ = ["LEVELS", "STYLES", "Motion", "PaddleMotion", "generate_motion", "ImuErrors", "add_errors",
            "ideal_imu", "DROPOUT_RUN", "burst_mask", "camera_blobs", "frame_times", "project_markers",
            "DEFAULT_DROPOUT_RATE", "DEFAULT_PIXEL_NOISE", "DEFAULT_SPURIOUS_RATE", "render_frames", "simulate",
-           "simulate_session"]
+           "simulate_session", "PLAYERS", "Player", "mirror_motion", "mirror_quaternion", "player"]

@@ -249,7 +249,8 @@ class _Knots:
 
 
 def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "backhand",
-                    level: str = "normal", hit_center=None, hit_spread: float = 0.03) -> Motion:
+                    level: str = "normal", hit_center=None, hit_spread: float = 0.03,
+                    level_overrides: dict | None = None) -> Motion:
     """Draw a session of ``n_strokes`` strokes with rests in between.
 
     Parameters
@@ -262,9 +263,12 @@ def generate_motion(rng: np.random.Generator, n_strokes: int, style: str = "back
         Centre of the hitting area (m, world frame); default per style.
     hit_spread : float
         Standard deviation of the hitting point per axis (m); clipped at ±2.5 σ.
+    level_overrides : dict, optional
+        Entries replacing those of ``LEVELS[level]`` (a player's stroke size and speed,
+        :class:`mocap.sim.Player`).
     """
     _check_motion_arguments(n_strokes, style, level)
-    S, L = STYLES[style], LEVELS[level]
+    S, L = STYLES[style], {**LEVELS[level], **(level_overrides or {})}
     center = np.asarray(S["center"] if hit_center is None else hit_center, dtype=float)
     q_ref = _frame_quaternion(S["hit_y"], S["hit_z"])
     axis = np.asarray(S["swing_axis"], float)

@@ -64,6 +64,7 @@ import numpy as np
 import pandas as pd
 
 from . import _imu, _motion, _optics
+from ._players import Player
 from ..base import InputError
 from ..base import Trajectory, write_csv
 from ..io import DEFAULT_FILES, STREAM_COLUMNS, Recording
@@ -152,7 +153,8 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
                      level: str = "normal", occlusion: float = 0.0,
                      spurious_rate: float = DEFAULT_SPURIOUS_RATE, dropout_rate: float = DEFAULT_DROPOUT_RATE,
                      pixel_noise: float = DEFAULT_PIXEL_NOISE, noise: bool = True, imu_bias: bool = True,
-                     hit_center=None, camera_offset: float = 0.0, progress=None) -> Recording:
+                     hit_center=None, camera_offset: float = 0.0, progress=None,
+                     player: Player | None = None) -> Recording:
     """Simulate a session of strokes in memory.
 
     Parameters
@@ -190,6 +192,9 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
         ``k / rate_hz + i · camera_offset``. Default 0: all cameras synchronous.
     progress : callable, optional
         Called as ``progress(done, total)`` after each of the simulation steps.
+    player : Player, optional
+        Who plays (:class:`mocap.sim.Player`): its style replaces ``style``; ``hit_center`` is
+        ignored. None = the default right-handed player of ``style``.
 
     Returns
     -------
@@ -197,6 +202,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
         Streams ``imu``, ``markers`` (if the rig has cameras and markers), ``truth``, ``strokes``;
         ``session`` = ``rig.to_session()`` + ``files`` + ``simulation`` metadata.
     """
+    style = player.style if player is not None else style
     if rig is None:
         rig = load_rig(STYLE_RIGS.get(style, DEFAULT_RIG))
     _check_arguments(rig, occlusion, spurious_rate, dropout_rate, pixel_noise, camera_offset)
@@ -204,7 +210,10 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     seeds = np.random.SeedSequence(int(seed)).spawn(4)
     rng_motion, rng_imu, rng_optics, rng_order = (np.random.default_rng(s) for s in seeds)
 
-    motion = _motion.generate_motion(rng_motion, int(n_strokes), style, level, hit_center)
+    if player is None:
+        motion = _motion.generate_motion(rng_motion, int(n_strokes), style, level, hit_center)
+    else:
+        motion = player.motion(rng_motion, int(n_strokes), level)
     report(1, 4)
 
     imu, truth, errors = _imu_and_truth(motion, rig, rng_imu, noise, imu_bias)
@@ -238,6 +247,8 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
         "hit_times": motion.hit_times.tolist(),
         "hit_points": motion.hit_points.tolist(),
     }
+    if player is not None:
+        session["simulation"]["player"] = player.to_dict()
     report(4, 4)
     return Recording(session=session, rig=rig, streams=streams)
 
