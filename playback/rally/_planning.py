@@ -10,9 +10,9 @@ import numpy as np
 
 from mocap.base import rotations as quat
 from mocap.base import smoothstep
-from patterns.pattern import StrokePattern
 
 from ..ball import BallParams, HitPrediction, RacketSolution
+from ..robot import transform_pattern
 from ._contact import PADDLE_THICKNESS
 
 
@@ -22,34 +22,6 @@ def hitting_face(pattern) -> np.ndarray:
     tr = pattern.evaluate(np.array([pattern.hit_time]))
     z = quat.rotate(tr.q[0], np.array([0.0, 0.0, 1.0]))
     return z if np.dot(z, tr.v[0]) >= 0 else -z
-
-
-def transform_pattern(pattern, rotation: np.ndarray, amplitude: float):
-    """The pattern rotated rigidly about its hitting point and scaled in amplitude about it.
-
-    Positions ``p' = p_h + a R (p - p_h)``, velocities and accelerations ``a R v``, ``a R acc``;
-    orientations ``q' = exp(a R log(q q_h*)) R q_h`` with angular rates ``a R w`` (exact for the
-    hit, first-order away from it). Times are unchanged.
-
-    Parameters
-    ----------
-    pattern : patterns.pattern.StrokePattern
-    rotation : ndarray, shape (4,)
-        ``R`` as a quaternion, table frame.
-    amplitude : float
-        ``a`` > 0.
-    """
-    h = pattern.hit_knot
-    ph, qh = pattern.knot_positions[h], pattern.knot_quaternions[h]
-    rot = lambda x: quat.rotate(rotation, x)
-    p = ph + amplitude * rot(pattern.knot_positions - ph)
-    rel = quat.log(quat.multiply(pattern.knot_quaternions, quat.conjugate(qh)))
-    q = quat.multiply(quat.exp(amplitude * rot(rel)), quat.multiply(rotation, qh))
-    return StrokePattern(pattern.knot_times, p, q, amplitude * rot(pattern.knot_velocities),
-                         amplitude * rot(pattern.knot_accelerations),
-                         amplitude * rot(pattern.knot_angular_velocities),
-                         amplitude * rot(pattern.knot_angular_accelerations), h, t0=0.0,
-                         source=(pattern.source + " transformed").strip())
 
 
 def stitch_plans(plans, t: np.ndarray):

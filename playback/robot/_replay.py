@@ -135,6 +135,12 @@ class Replay:
         Arm model and calibration (:meth:`Arm.info`).
     metrics : dict
         Summary figures (see :func:`replay_metrics`).
+    qd : ndarray, shape (N, 7) or None
+        Actual joint velocities (rad/s).
+    embodiment : dict
+        What the embodiment mapping kept (:class:`~playback.robot.MappedStroke` ``report``), if used.
+    feasible : bool or None
+        The verdict of :func:`~playback.robot.verdict` (None when not judged), with its ``reasons``.
     """
 
     t: np.ndarray
@@ -152,6 +158,9 @@ class Replay:
     info: dict
     metrics: dict = field(default_factory=dict)
     qd: np.ndarray | None = None
+    embodiment: dict = field(default_factory=dict)
+    feasible: bool | None = None
+    reasons: list = field(default_factory=list)
 
     def to_frame(self) -> pd.DataFrame:
         """replay.csv as a DataFrame (:data:`REPLAY_COLUMNS`)."""
@@ -164,7 +173,8 @@ class Replay:
         return {**self.info, "weighting": self.weighting, "time_scale": self.time_scale,
                 "rate_hz": float(round(1.0 / (self.t[1] - self.t[0]), 6)) if len(self.t) > 1 else None,
                 "clipped_times": [round(float(t), 6) for t in self.clipped_times],
-                "metrics": self.metrics}
+                "metrics": self.metrics, "feasible": self.feasible, "reasons": list(self.reasons),
+                "embodiment": self.embodiment}
 
     def save(self, out_dir) -> tuple[Path, Path]:
         """Write ``replay.csv`` and ``replay.json`` into ``out_dir`` (atomically)."""
@@ -196,7 +206,8 @@ class Replay:
         return cls(t, a[:, 1:8], a[:, 1:8].copy(), des, a[:, 15:18], a[:, 18:22], a[:, 22], a[:, 23], a[:, 24],
                    float(info.get("time_scale", 1.0)), str(info.get("weighting", "")),
                    np.array(info.get("clipped_times", [])), {k: info[k] for k in keys if k in info},
-                   info.get("metrics", {}))
+                   info.get("metrics", {}), None, info.get("embodiment", {}), info.get("feasible"),
+                   info.get("reasons", []))
 
 
 def replay_metrics(arm: Arm, q: np.ndarray, qd: np.ndarray, pos_err, rot_err, body_dist) -> dict:

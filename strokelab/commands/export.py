@@ -29,10 +29,12 @@ def add_arguments(p):
                    help="hitting point X,Y,Z (m, table frame); write --hit=X,Y,Z when X is negative")
     p.add_argument("--at", type=float, default=None, help="hitting time after the stroke start (s)")
     p.add_argument("--out", type=Path, required=True, help="file to write")
+    p.add_argument("--extrapolate", action="store_true",
+                   help="joint space: play a request the patterns or the arm cannot meet instead of refusing it")
 
 
 def run(args) -> int:
-    from patterns.export import export, select_pattern, servo_trajectory
+    from patterns.export import export
     from patterns.patternset import PatternSet
 
     if not args.rate > 0:
@@ -46,14 +48,20 @@ def run(args) -> int:
     if args.space == "pose":
         path = export(ps, args.out, pattern=args.pattern, hit=hit, at=args.at, rate_hz=args.rate, fmt=args.format)
     else:
-        from playback.robot import replay, write_joint_csv, write_joint_yaml
+        from playback.robot import embodied_stroke, replay_embodied, write_joint_csv, write_joint_yaml
 
-        desired = servo_trajectory(select_pattern(ps, args.pattern, hit, args.at), args.rate)
-        rep = replay(desired, rate_hz=args.rate)
+        mapped = embodied_stroke(ps, args.pattern, hit, args.at, rate_hz=args.rate, extrapolate=args.extrapolate)
+        rep = replay_embodied(mapped, rate_hz=args.rate)
+        if rep.metrics["joint_limit_violations"]:
+            raise InputError(f"the joint trajectory would break the URDF's joint limits "
+                             f"({rep.metrics['joint_limit_violations']} samples): not written", field="--pattern")
         writer = write_joint_yaml if args.format == "yaml" else write_joint_csv
         path = writer(rep, args.out, commanded=True)
         if not args.quiet:
-            print(f"joint trajectory time-scaled by {rep.time_scale:.2f} to respect the joint velocity limits")
+            e = rep.embodiment
+            print(f"joint trajectory retimed {e['time_scale']:.2f}x under the joint velocity and acceleration limits "
+                  f"(hit speed {e['hit_speed']:.2f} of {e['hit_speed_demonstrated']:.2f} m/s, hit at "
+                  f"{e['hit_time']:.3f} s)" + ("" if rep.feasible else "; NOT feasible: " + "; ".join(rep.reasons)))
     if not args.quiet:
         print(f"→ {path}")
     return 0

@@ -19,13 +19,16 @@ def add_arguments(p):
                    help="IK weighting matrix (default full: joint limits + body collision)")
     p.add_argument("--rate", type=float, default=200.0, help="control rate, Hz (default 200)")
     p.add_argument("--video", action="store_true", help="also write replay.mp4 (TinyRenderer, slow)")
+    p.add_argument("--extrapolate", action="store_true",
+                   help="play a request the patterns or the arm cannot meet (a hitting point outside the "
+                        "demonstrated range, a hitting time too early) instead of refusing it")
 
 
 def run(args) -> int:
     from mocap.base import atomic_path
     from patterns.patternset import PatternSet
     from playback.plots import plot_stills, plot_tracking
-    from playback.robot import desired_from_patterns, replay, write_joint_csv, write_joint_yaml, write_video
+    from playback.robot import embodied_stroke, replay_embodied, write_joint_csv, write_joint_yaml, write_video
 
     if args.at is not None and args.hit is None:
         raise InputError("--at needs --hit", field="at")
@@ -34,20 +37,28 @@ def run(args) -> int:
         raise InputError("file not found (run strokelab learn first)", file=path)
     ps = PatternSet.load(path)
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")
-    desired = desired_from_patterns(ps, args.pattern, hit, args.at, args.rate)
-    rep = replay(desired, weighting=args.weighting, rate_hz=args.rate)
+    mapped = embodied_stroke(ps, args.pattern, hit, args.at, rate_hz=args.rate, extrapolate=args.extrapolate)
+    rep = replay_embodied(mapped, weighting=args.weighting, rate_hz=args.rate)
     rep.save(args.folder)
-    write_joint_csv(rep, args.folder / "joints.csv", commanded=True)
-    write_joint_yaml(rep, args.folder / "joint_trajectory.yaml")
+    within_limits = rep.metrics["joint_limit_violations"] == 0
+    if within_limits:                    # a joint trajectory past the URDF's limits is never written
+        write_joint_csv(rep, args.folder / "joints.csv", commanded=True)
+        write_joint_yaml(rep, args.folder / "joint_trajectory.yaml")
     for name, fig in (("replay_tracking.png", plot_tracking(rep)), ("replay_stills.png", plot_stills(rep))):
         with atomic_path(args.folder / name) as tmp:
             fig.savefig(tmp, format="png", dpi=110)
     if args.video:
         write_video(rep, args.folder / "replay.mp4")
     if not args.quiet:
-        m = rep.metrics
+        m, e = rep.metrics, rep.embodiment
+        print(f"mapped onto the arm: amplitude {e['amplitude']:.2f} (shape deviation {e['shape_deviation_m'] * 1000:.1f} mm"
+              f" / {e['shape_deviation_deg']:.1f}°), hit speed {e['hit_speed']:.2f} of {e['hit_speed_demonstrated']:.2f}"
+              f" m/s, hit at {e['hit_time']:.3f} s" + (", mirrored (left-handed)" if e["mirrored"] else ""))
         print(f"replayed {rep.t[-1] - rep.t[0]:.2f} s (time scale {rep.time_scale:.2f}): "
               f"RMSE {m['pos_rmse_m'] * 1000:.2f} mm / {m['rot_rmse_deg']:.2f}°, "
               f"{m['joint_limit_violations']} limit violations, {m['body_contacts']} body contacts "
               f"→ {args.folder}/replay.csv")
+        print("feasible" if rep.feasible else "NOT feasible: " + "; ".join(rep.reasons))
+        if not within_limits:
+            print("joints.csv / joint_trajectory.yaml not written: the trajectory breaks the joint limits")
     return 0

@@ -1,0 +1,342 @@
+"""The embodiment mapping: a human's stroke pattern → a stroke the arm can play (reach, body, limits,
+timing). Private to :mod:`playback.robot`; :class:`EmbodimentMap` is the public name.
+
+Design (docs/players.md says why): a pattern is mapped in three steps, each keeping the stroke's
+shape as far as the arm allows, and reports what it kept.
+
+1. **Hand**: a left-handed player's stroke is mirrored in the table's x–z plane
+   (:func:`mocap.sim.mirror_quaternion`: ``p → M p``, ``R → M R N``), so the right arm plays its
+   mirror image. The hand is estimated from the patterns (:func:`stroke_side`) unless given.
+2. **Hitting area**: the stroke is translated rigidly so the centre of the human's hitting area
+   (the mean demonstrated hitting point) moves into the robot's (:data:`ROBOT_HITTING_AREAS`, a
+   ball of ``area_radius`` around the point the robot's base was calibrated for: a human already
+   inside it is left where it is).
+3. **Workspace**: if a sample's wrist centre leaves the arm's reach shell, or the paddle or the
+   wrist comes nearer than ``body_margin`` to the robot's body (its URDF collision shapes), the
+   stroke is scaled about its hitting point (positions and rotation vectors about the hitting
+   pose, :func:`transform_pattern`) by the largest amplitude ≤ 1 that is inside: one similarity,
+   no sample is clipped.
+4. **Timing** (:meth:`EmbodimentMap.retime`): the path's joint trajectory (closed-loop IK along
+   the path, at a time scale where no velocity limit binds) is re-parameterised by
+   :func:`playback.robot._retiming.speed_profile` under the URDF velocity limits (× a margin) and
+   acceleration limits (:func:`acceleration_limits`), never faster than demonstrated.
+
+Frames: table frame throughout; quaternions ``[w, x, y, z]`` paddle → table.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mocap.base import Trajectory
+from mocap.base import rotations as quat
+from mocap.sim import mirror_quaternion
+from patterns.pattern import StrokePattern
+
+from ._arm import Arm
+from ._ik import READY_POSE, IKController
+from ._retiming import retimed_times, speed_profile
+
+MIRROR = np.array([1.0, -1.0, 1.0])
+"""The table-frame mirror y → −y as a diagonal."""
+
+ROBOT_HITTING_AREAS = {"backhand": (-0.30, 0.15, 0.25), "forehand": (-0.30, -0.30, 0.25)}
+"""Centre of the robot's hitting area per stroke type (m, table frame), for the default base pose
+(:data:`~playback.robot.DEFAULT_BASE_POSITION`): where the base was calibrated for the backhand."""
+
+
+def transform_pattern(pattern, rotation: np.ndarray, amplitude: float):
+    """The pattern rotated rigidly about its hitting point and scaled in amplitude about it.
+
+    Positions ``p' = p_h + a R (p - p_h)``, velocities and accelerations ``a R v``, ``a R acc``;
+    orientations ``q' = exp(a R log(q q_h*)) R q_h`` with angular rates ``a R w`` (exact for the
+    hit, first-order away from it). Times are unchanged.
+
+    Parameters
+    ----------
+    pattern : patterns.pattern.StrokePattern
+    rotation : ndarray, shape (4,)
+        ``R`` as a quaternion, table frame.
+    amplitude : float
+        ``a`` > 0.
+    """
+    h = pattern.hit_knot
+    ph, qh = pattern.knot_positions[h], pattern.knot_quaternions[h]
+    rot = lambda x: quat.rotate(rotation, x)
+    p = ph + amplitude * rot(pattern.knot_positions - ph)
+    rel = quat.log(quat.multiply(pattern.knot_quaternions, quat.conjugate(qh)))
+    q = quat.multiply(quat.exp(amplitude * rot(rel)), quat.multiply(rotation, qh))
+    return StrokePattern(pattern.knot_times, p, q, amplitude * rot(pattern.knot_velocities),
+                         amplitude * rot(pattern.knot_accelerations),
+                         amplitude * rot(pattern.knot_angular_velocities),
+                         amplitude * rot(pattern.knot_angular_accelerations), h, t0=0.0,
+                         source=(pattern.source + " transformed").strip())
+
+
+def mirror_pattern(pattern: StrokePattern) -> StrokePattern:
+    """The pattern's mirror image in the table's x–z plane (exact: the knots' images)."""
+    return StrokePattern(pattern.knot_times, pattern.knot_positions * MIRROR,
+                         mirror_quaternion(pattern.knot_quaternions), pattern.knot_velocities * MIRROR,
+                         pattern.knot_accelerations * MIRROR, -pattern.knot_angular_velocities * MIRROR,
+                         -pattern.knot_angular_accelerations * MIRROR, pattern.hit_knot, pattern.t0,
+                         (pattern.source + " mirrored").strip())
+
+
+def translate_pattern(pattern: StrokePattern, shift) -> StrokePattern:
+    """The pattern moved rigidly by ``shift`` (3,) m (table frame)."""
+    return StrokePattern(pattern.knot_times, pattern.knot_positions + np.asarray(shift, float),
+                         pattern.knot_quaternions, pattern.knot_velocities, pattern.knot_accelerations,
+                         pattern.knot_angular_velocities, pattern.knot_angular_accelerations, pattern.hit_knot,
+                         pattern.t0, pattern.source)
+
+
+def stroke_side(patterns) -> tuple[str, str]:
+    """``(style, hand)`` of demonstrated patterns: a forehand hits with the paddle's +z face
+    towards the opponent (+x), a backhand with −z; a right-hander's backhand sweeps towards −y at
+    the hit and a forehand towards +y (a left-hander's the other way)."""
+    face_x, vy = [], []
+    for p in patterns:
+        tr = p.evaluate(np.array([p.hit_time]))
+        face_x.append(quat.rotate(tr.q[0], np.array([0.0, 0.0, 1.0]))[0])
+        vy.append(tr.v[0, 1])
+    style = "forehand" if np.median(face_x) > 0 else "backhand"
+    right = np.median(vy) < 0 if style == "backhand" else np.median(vy) > 0
+    return style, "right" if right else "left"
+
+
+def _box_distance(local, half):
+    d = np.abs(local) - half
+    return np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(axis=-1), 0.0)
+
+
+def body_shapes(arm: Arm) -> list:
+    """The robot body's collision shapes from pybullet: ``(kind, centre (3,), R (3, 3), dims)``."""
+    pb, c = arm.pybullet, arm.client
+    shapes = []
+    for link in arm.body_link_indices:
+        if link == -1:
+            pos, orn = pb.getBasePositionAndOrientation(arm.body, physicsClientId=c)
+        else:
+            s = pb.getLinkState(arm.body, link, computeForwardKinematics=True, physicsClientId=c)
+            pos, orn = s[0], s[1]
+        R_link = quat.to_matrix(np.array(orn)[[3, 0, 1, 2]])
+        for d in pb.getCollisionShapeData(arm.body, link, physicsClientId=c):
+            kind, dims, lpos, lorn = d[2], np.array(d[3]), np.array(d[5]), np.array(d[6])
+            R = R_link @ quat.to_matrix(lorn[[3, 0, 1, 2]])
+            shapes.append((kind, np.array(pos) + R_link @ lpos, R, dims))
+    return shapes
+
+
+def body_clearance(arm: Arm, points: np.ndarray, shapes=None) -> np.ndarray:
+    """Signed distance (N,) m of table-frame points (N, 3) to the robot's body (negative inside)."""
+    pb = arm.pybullet
+    shapes = body_shapes(arm) if shapes is None else shapes
+    out = np.full(len(points), np.inf)
+    for kind, centre, R, dims in shapes:
+        local = (points - centre) @ R
+        if kind == pb.GEOM_BOX:
+            d = _box_distance(local, dims / 2)
+        elif kind == pb.GEOM_SPHERE:
+            d = np.linalg.norm(local, axis=1) - dims[0]
+        elif kind in (pb.GEOM_CYLINDER, pb.GEOM_CAPSULE):
+            radial = np.linalg.norm(local[:, :2], axis=1)
+            d = _box_distance(np.column_stack([radial, np.abs(local[:, 2])]), np.array([dims[1], dims[0] / 2]))
+        else:
+            continue
+        out = np.minimum(out, d)
+    return out
+
+
+def acceleration_limits(arm: Arm, q=READY_POSE, headroom: float = 0.5) -> np.ndarray:
+    """Joint acceleration limits (7,) rad/s²: ``headroom`` × URDF effort / the joint's own inertia
+    (diagonal of pybullet's mass matrix at ``q``), so the rest of the effort holds gravity and the
+    coupling to the other joints (the URDF itself gives no acceleration limits)."""
+    pb, c = arm.pybullet, arm.client
+    effort = np.array([pb.getJointInfo(arm.body, j, physicsClientId=c)[10] for j in arm.joint_indices])
+    M = np.array(pb.calculateMassMatrix(arm.body, [float(a) for a in q], physicsClientId=c))
+    return headroom * effort / np.diag(M)[:7]
+
+
+@dataclass
+class MappedStroke:
+    """A human pattern mapped onto the arm.
+
+    Attributes
+    ----------
+    pattern : StrokePattern
+        Mirrored, re-anchored and scaled pattern, demonstrated timing (table frame).
+    trajectory : Trajectory or None
+        The retimed paddle trajectory at the control rate (after :meth:`EmbodimentMap.retime`).
+    joints : ndarray, shape (N, 7) or None
+        The joint path of the retiming at the trajectory's times (rad).
+    report : dict
+        ``mirrored, shift_m, amplitude, shape_deviation_m, shape_deviation_deg, hit_speed_demonstrated,
+        hit_speed, hit_speed_kept, time_scale, hit_time, map_ms`` and the feasibility ``reasons``.
+    """
+
+    pattern: StrokePattern
+    trajectory: Trajectory | None = None
+    joints: np.ndarray | None = None
+    report: dict = field(default_factory=dict)
+
+
+class EmbodimentMap:
+    """Human stroke patterns → strokes inside the arm's reach, body clearance, limits and timing.
+
+    Parameters
+    ----------
+    arm : Arm
+    hand : {"right", "left"}
+        The human's playing hand.
+    style : {"backhand", "forehand"}
+    human_area : array_like (3,)
+        Centre of the human's hitting area (m, table frame, the human's side).
+    area_radius : float
+        Radius of the robot's hitting area (m): a human centre within it is not moved.
+    reach_margin, body_margin : float
+        Wrist-shell margin (m, as :func:`~playback.robot.clip_to_workspace`) and least paddle /
+        wrist distance to the body (m).
+    velocity_margin : float
+        Fraction of the URDF velocity limits the retimed joint path may use.
+    """
+
+    def __init__(self, arm: Arm, hand: str = "right", style: str = "backhand", human_area=None,
+                 area_radius: float = 0.05, reach_margin: float = 0.03, body_margin: float = 0.06,
+                 velocity_margin: float = 0.8, min_amplitude: float = 0.4):
+        if hand not in ("right", "left"):
+            raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
+        self.arm, self.hand, self.style = arm, hand, style
+        self.robot_area = np.array(ROBOT_HITTING_AREAS[style], float)
+        centre = self.robot_area if human_area is None else np.asarray(human_area, float)
+        centre = centre * MIRROR if hand == "left" else centre
+        offset = self.robot_area - centre
+        dist = float(np.linalg.norm(offset))
+        self.shift = offset * max(0.0, 1.0 - area_radius / dist) if dist > 0 else np.zeros(3)
+        self.reach_margin, self.body_margin = reach_margin, body_margin
+        self.velocity_margin, self.min_amplitude = velocity_margin, min_amplitude
+        self._shapes = body_shapes(arm)
+        self.v_max = arm.velocity_limits * velocity_margin
+        self.a_max = acceleration_limits(arm)
+        self._controller = None
+
+    @classmethod
+    def for_patterns(cls, patternset, arm: Arm, hand: str | None = None, **kwargs) -> "EmbodimentMap":
+        """The map of a PatternSet's (or a list of patterns') player: style and hand estimated
+        (:func:`stroke_side`), the human area the mean demonstrated hitting point."""
+        pats = list(getattr(patternset, "patterns", patternset))
+        style, estimated = stroke_side(pats)
+        hits = np.array([p.knot_positions[p.hit_knot] for p in pats])
+        return cls(arm, hand or estimated, style, hits.mean(axis=0), **kwargs)
+
+    # ---------------------------------------------------------------- geometry
+    def to_robot(self, point) -> np.ndarray:
+        """A human-side table-frame point (3,) in the robot's frame of the stroke (mirror, shift)."""
+        p = np.asarray(point, float)
+        return (p * MIRROR if self.hand == "left" else p) + self.shift
+
+    def to_human(self, point) -> np.ndarray:
+        """Inverse of :meth:`to_robot`."""
+        p = np.asarray(point, float) - self.shift
+        return p * MIRROR if self.hand == "left" else p
+
+    def violation(self, traj: Trajectory) -> np.ndarray:
+        """How far (m, ≥ 0) each sample is outside the reach shell or inside the body margin."""
+        R = quat.to_matrix(traj.q)
+        wrist = traj.p + R @ self.arm.wrist_offset
+        dist = np.linalg.norm(wrist - self.arm.shoulder, axis=1)
+        r_min, r_max = self.arm.reach
+        reach = np.maximum(np.maximum(r_min + self.reach_margin - dist, dist - (r_max - self.reach_margin)), 0.0)
+        clear = body_clearance(self.arm, np.vstack([traj.p, wrist]), self._shapes)
+        body = np.maximum(self.body_margin - clear, 0.0).reshape(2, -1).max(axis=0)
+        return np.maximum(reach, body)
+
+    def fit(self, pattern: StrokePattern, rate_hz: float = 100.0) -> tuple[StrokePattern, float]:
+        """The largest scaling about the hit (amplitude in [min_amplitude, 1]) inside the workspace
+        (bisection, 12 steps); the pattern itself when it already is inside."""
+        t = np.arange(0.0, pattern.duration, 1.0 / rate_hz)
+        if not self.violation(pattern.evaluate(t)).any():
+            return pattern, 1.0
+        ident = np.array([1.0, 0.0, 0.0, 0.0])
+        lo, hi = self.min_amplitude, 1.0
+        if self.violation(transform_pattern(pattern, ident, lo).evaluate(t)).any():
+            return transform_pattern(pattern, ident, lo), lo
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            if self.violation(transform_pattern(pattern, ident, mid).evaluate(t)).any():
+                hi = mid
+            else:
+                lo = mid
+        return transform_pattern(pattern, ident, lo), lo
+
+    def map_geometry(self, pattern: StrokePattern) -> MappedStroke:
+        """Steps 1–3: mirror, re-anchor, fit; the report says what was kept."""
+        c0 = time.perf_counter()
+        moved = mirror_pattern(pattern) if self.hand == "left" else pattern
+        if np.any(self.shift != 0):
+            moved = translate_pattern(moved, self.shift)
+        fitted, amplitude = self.fit(moved)
+        t = np.linspace(0.0, pattern.duration, 200)
+        a, b = moved.evaluate(t), fitted.evaluate(t)
+        ha, hb = moved.hit_knot, fitted.hit_knot
+        dev_p = (b.p - fitted.knot_positions[hb]) - (a.p - moved.knot_positions[ha])
+        ra = quat.log(quat.multiply(a.q, quat.conjugate(moved.knot_quaternions[ha])))
+        rb = quat.log(quat.multiply(b.q, quat.conjugate(fitted.knot_quaternions[hb])))
+        remaining = self.violation(fitted.evaluate(np.arange(0.0, fitted.duration, 0.01)))
+        report = {"hand": self.hand, "style": self.style, "mirrored": self.hand == "left",
+                  "shift_m": self.shift.tolist(), "amplitude": amplitude,
+                  "shape_deviation_m": float(np.sqrt(np.mean(np.sum(dev_p ** 2, axis=1)))),
+                  "shape_deviation_deg": float(np.degrees(np.sqrt(np.mean(np.sum((rb - ra) ** 2, axis=1))))),
+                  "outside_workspace_m": float(remaining.max()), "reasons": []}
+        if remaining.max() > 0:
+            report["reasons"].append(f"unreachable: {remaining.max() * 1000:.0f} mm outside the workspace "
+                                     f"at the smallest amplitude {amplitude:.2f}")
+        report["map_ms"] = (time.perf_counter() - c0) * 1000
+        return MappedStroke(fitted, report=report)
+
+    # ---------------------------------------------------------------- timing
+    def joint_path(self, pattern: StrokePattern, rate_hz: float = 100.0):
+        """Path times ``s`` (N,), joint path ``q(s)`` (N, 7) and its IK position error (N,) m:
+        the IK loop along the path slowed 20× (no velocity limit binds), sampled at ``rate_hz``."""
+        if self._controller is None:
+            self._controller = IKController(self.arm, weighting="limits")
+        tr = pattern.sample(rate_hz)
+        slow = Trajectory(tr.t * 20.0, tr.p, tr.q, tr.v / 20.0, tr.w / 20.0)
+        ik = self._controller.track(slow)
+        return tr.t, ik.q, np.linalg.norm(ik.p - tr.p, axis=1)
+
+    def retime(self, mapped: MappedStroke, rate_hz: float = 200.0, path_rate_hz: float = 100.0) -> MappedStroke:
+        """Step 4: the retimed trajectory at ``rate_hz``; adds hit speed and time scale to the report."""
+        c0 = time.perf_counter()
+        pat = mapped.pattern
+        s, q, ik_err = self.joint_path(pat, path_rate_hz)
+        ds = s[1] - s[0]
+        dq = np.gradient(q, ds, axis=0)
+        ddq = np.gradient(dq, ds, axis=0)
+        x = speed_profile(dq, ddq, ds, self.v_max, self.a_max, cap=1.0)
+        t_new = retimed_times(x, ds)
+        n = int(np.floor(t_new[-1] * rate_hz + 1e-9)) + 1
+        t_out = np.arange(n) / rate_hz
+        s_out = np.interp(t_out, t_new, s)
+        sdot = np.interp(t_out, t_new, np.sqrt(x))
+        tr = pat.evaluate(s_out)
+        traj = Trajectory(t_out, tr.p, tr.q, tr.v * sdot[:, None], tr.w * sdot[:, None])
+        hit_time = float(np.interp(pat.hit_time, s, t_new))
+        demo = float(np.linalg.norm(pat.evaluate(np.array([pat.hit_time])).v[0]))
+        sdot_hit = float(np.sqrt(np.interp(pat.hit_time, s, x)))
+        report = dict(mapped.report)
+        report.update({"hit_speed_demonstrated": demo, "hit_speed": demo * sdot_hit, "hit_speed_kept": sdot_hit,
+                       "time_scale": float(t_new[-1] / s[-1]), "hit_time": hit_time,
+                       "demonstrated_hit_time": float(pat.hit_time),
+                       "path_ik_error_max_m": float(ik_err.max()),
+                       "retime_ms": (time.perf_counter() - c0) * 1000})
+        report["reasons"] = list(mapped.report.get("reasons", []))
+        if ik_err.max() > 0.005:
+            report["reasons"].append(f"limits: the joint path misses the stroke by up to {ik_err.max() * 1000:.0f} mm "
+                                     "(joint position limits)")
+        return MappedStroke(pat, traj, np.array([np.interp(t_out, t_new, qi) for qi in q.T]).T, report)
+
+    def map(self, pattern: StrokePattern, rate_hz: float = 200.0) -> MappedStroke:
+        """All four steps (:meth:`map_geometry`, :meth:`retime`)."""
+        return self.retime(self.map_geometry(pattern), rate_hz)
