@@ -143,18 +143,20 @@ def _stage_learn(ctx: Context) -> str:
 
 def _stage_replay(ctx: Context) -> str:
     from patterns.patternset import PatternSet
-    from playback.robot import desired_from_patterns, replay
+    from playback.robot import embodied_stroke, replay_embodied
 
     if _earlier(ctx, "patterns", "patterns.json", PatternSet.load) is None:
         raise Skip("no patterns.json")
-    desired = desired_from_patterns(ctx.patterns, rate_hz=200.0)
-    if desired.duration > MAX_REPLAY_DURATION:
-        raise Skip(f"the representative pattern lasts {desired.duration:.1f} s: not a table-tennis stroke "
+    duration = ctx.patterns.representative().duration
+    if duration > MAX_REPLAY_DURATION:
+        raise Skip(f"the representative pattern lasts {duration:.1f} s: not a table-tennis stroke "
                    f"(the arm replays strokes of at most {MAX_REPLAY_DURATION:.0f} s)")
-    ctx.replay = replay(desired, progress=ctx.progress)
+    mapped = embodied_stroke(ctx.patterns, rate_hz=200.0)
+    ctx.replay = replay_embodied(mapped, progress=ctx.progress)
     ctx.replay.save(ctx.work)
-    return (f"representative pattern replayed at 200 Hz (time scale {ctx.replay.time_scale:.2f}) "
-            "→ replay.csv, replay.json")
+    verdict = "feasible" if ctx.replay.feasible else "NOT feasible: " + "; ".join(ctx.replay.reasons)
+    return (f"representative pattern mapped onto the arm and replayed at 200 Hz (retimed "
+            f"{mapped.report['time_scale']:.2f}x, {verdict}) → replay.csv, replay.json")
 
 
 def _stage_report(ctx: Context) -> str:

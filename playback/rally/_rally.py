@@ -44,9 +44,9 @@ import pandas as pd
 
 from mocap.base import Trajectory
 
-from ..ball import (DEFAULT_BALL, HIT_X, NET_X, BallParams, DragAwarePredictor, Flight, HitPrediction, PaddleModel,
+from ..ball import (DEFAULT_BALL, HIT_X, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, DragAwarePredictor, Flight, HitPrediction, PaddleModel,
                     Pitcher, RacketSolution, StereoTracker, fly, on_court, solve_racket)
-from ..robot import Arm, clip_to_workspace, replay
+from ..robot import ROBOT_HITTING_AREAS, Arm, EmbodimentMap, clip_to_workspace, replay
 from ._contact import ContactSimulator, calibrate_paddle
 from ._planning import hitting_face, plan_stroke, stitch_plans
 from ._result import RALLY_COLUMNS, RallyResult
@@ -99,6 +99,17 @@ def serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: 
                    fl.bounces, fl.stops), t_end)
 
 
+def miss_reason(land_x: float, land_y: float) -> str:
+    """Why a returned ball is not on the opponent's court: ``net`` (no landing past the net),
+    ``long`` (past the end line) or ``wide`` (past a side line); landing point in m, table frame
+    (a landing on the court that is no return touched the net: ``net``)."""
+    if not np.isfinite(land_x) or land_x <= NET_X:
+        return "net"
+    if land_x > TABLE_LENGTH:
+        return "long"
+    return "wide" if abs(land_y) > TABLE_WIDTH / 2 else "net"      # on the court after touching the net
+
+
 def _held(a: np.ndarray, n: int, fill: float | None = None) -> np.ndarray:
     """``a`` (N, T, 3) extended by ``n`` samples holding its last value (or ``fill``)."""
     rest = np.repeat(a[:, -1:], n, axis=1) if fill is None else np.full((len(a), n, 3), fill)
@@ -143,6 +154,10 @@ class RallyConfig:
     return_dt : float
         RK4 step (s) of the true flight of the returned ball after the contact window (its landing
         within 0.01 um of the 1 ms integration, ``tests/playback/test_rally.py``).
+    embodiment : bool
+        Map the patterns onto the arm first (:meth:`playback.robot.EmbodimentMap.map_geometry`:
+        mirror for a left hand, re-anchor the hitting area, scale into the workspace). The
+        timing is the rally's own: each stroke is retargeted to the predicted hitting time.
     """
 
     target: tuple = (1.95, 0.0)
@@ -159,6 +174,7 @@ class RallyConfig:
     pattern_candidates: int = 3
     serve_dt: float = 1e-2
     return_dt: float = 1e-2
+    embodiment: bool = True
 
 
 @dataclass
@@ -247,6 +263,12 @@ class Rally:
         self.arm = arm if arm is not None else Arm()
         self.contact = ContactSimulator(self.config.physics_hz, params=params)
         self.paddle_model = paddle_model or calibrate_paddle(self.contact)
+        self.embodiment = None
+        if self.config.embodiment:
+            # the balls come to the hitting plane near the robot's backhand area (the pitcher's aim)
+            self.embodiment = EmbodimentMap.for_patterns(self.patterns, self.arm,
+                                                         robot_area=ROBOT_HITTING_AREAS["backhand"])
+            self.patterns = [self.embodiment.map_geometry(p).pattern for p in self.patterns]
         at_hit = [p.evaluate(np.array([p.hit_time])) for p in self.patterns]
         self._hits = np.array([tr.p[0] for tr in at_hit])
         self._faces = [hitting_face(p) for p in self.patterns]
@@ -326,12 +348,15 @@ class Rally:
         tb, _ = fl.first_bounce(x_max=NET_X)
         th, ph, vh = fl.crossing(cfg.hit_x, after=tb)
         row = {"ball": index, "hit": 0, "returned": 0, "land_x": np.nan, "land_y": np.nan,
-               "target_x": cfg.target[0], "target_y": cfg.target[1], "pred_err_m": np.nan, "pred_err_s": np.nan}
+               "target_x": cfg.target[0], "target_y": cfg.target[1], "pred_err_m": np.nan, "pred_err_s": np.nan,
+               "reason": ""}
         if not np.isfinite(th[0]):
+            row["reason"] = "serve short"
             return BallResult(row, detail={"reason": "serve does not reach the hitting plane"})
         t_hit_true, p_hit_true = th[0], ph[0]
         plan = self._replan(self.tracker.observe(fl, th, seed=rng), t_hit_true)
         if plan.last_pred is None:
+            row["reason"] = "late"
             return BallResult(row, plan.plans, detail={"reason": "no prediction / plan in time"})
         row["pred_err_m"] = float(np.linalg.norm(plan.last_pred.p_hit - p_hit_true))
         row["pred_err_s"] = float(plan.last_pred.t_hit - t_hit_true)
@@ -457,7 +482,12 @@ class Rally:
         clock["contact"] += tic() - c0
         row["hit"] = int(res["contact"])
         t_end = tb
-        if res["contact"]:
+        if not res["contact"]:
+            near = np.abs(rep.t - t_hit) <= cfg.contact_window
+            at_hit = float(np.interp(t_hit, rep.t, rep.pos_err))
+            row["reason"] = ("unreachable" if rep.metrics.get("clipped_samples", 0) and
+                             np.isin(rep.t[near], rep.clipped_times).any() or at_hit > 0.02 else "contact missed")
+        else:
             after = fly(res["p"], res["v"], res["w"], 2.0, dt=cfg.return_dt, params=prm, t0=res["t"],
                         until_bounce=True)
             tl, pl = after.first_bounce()
@@ -466,6 +496,7 @@ class Rally:
                 t_end = float(tl[0])
                 row["land_x"], row["land_y"] = float(pl[0, 0]), float(pl[0, 1])
                 row["returned"] = int(on_court(pl[:, :2])[0] and after.status[0] == 0)
+            row["reason"] = "" if row["returned"] else miss_reason(row["land_x"], row["land_y"])
         return rep, res, t_end
 
     def play(self, balls: int = 100, seed: int = 0, progress=None) -> RallyResult:

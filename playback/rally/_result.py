@@ -14,8 +14,11 @@ from mocap.base import write_bytes, write_csv, write_text
 
 from ..ball import PaddleModel
 
-RALLY_COLUMNS = ["ball", "hit", "returned", "land_x", "land_y", "target_x", "target_y", "pred_err_m", "pred_err_s"]
-"""Columns of rally.csv, in order."""
+RALLY_COLUMNS = ["ball", "hit", "returned", "land_x", "land_y", "target_x", "target_y", "pred_err_m", "pred_err_s",
+                 "reason"]
+"""Columns of rally.csv, in order. ``reason`` is empty for a ball hit and returned, else one of
+``serve short``, ``late`` (no prediction in time), ``unreachable``, ``contact missed`` (not hit),
+``net``, ``long``, ``wide`` (hit, not on the opponent's court)."""
 
 
 @dataclass

@@ -195,6 +195,9 @@ class EmbodimentMap:
         Centre of the human's hitting area (m, table frame, the human's side).
     area_radius : float
         Radius of the robot's hitting area (m): a human centre within it is not moved.
+    robot_area : array_like (3,), optional
+        Centre of the robot's hitting area (m, table frame); default ``ROBOT_HITTING_AREAS[style]``
+        (the rally passes where its balls come).
     reach_margin, body_margin : float
         Wrist-shell margin (m, as :func:`~playback.robot.clip_to_workspace`) and least paddle /
         wrist distance to the body (m).
@@ -204,11 +207,11 @@ class EmbodimentMap:
 
     def __init__(self, arm: Arm, hand: str = "right", style: str = "backhand", human_area=None,
                  area_radius: float = 0.05, reach_margin: float = 0.03, body_margin: float = 0.06,
-                 velocity_margin: float = 0.8, min_amplitude: float = 0.4):
+                 velocity_margin: float = 0.8, min_amplitude: float = 0.4, robot_area=None):
         if hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
         self.arm, self.hand, self.style = arm, hand, style
-        self.robot_area = np.array(ROBOT_HITTING_AREAS[style], float)
+        self.robot_area = np.array(ROBOT_HITTING_AREAS[style] if robot_area is None else robot_area, float)
         centre = self.robot_area if human_area is None else np.asarray(human_area, float)
         centre = centre * MIRROR if hand == "left" else centre
         offset = self.robot_area - centre

@@ -12,7 +12,7 @@ DESCRIPTION = (
     "the pitching machine, predicts each hitting point from simulated stereo observations, retargets a "
     "stroke pattern (FILE, OUT/patterns.json if present, else patterns learned from data/sample) to it, "
     "replays it on the simulated arm and resolves the contact in pybullet. Writes OUT/rally.csv "
-    "(ball,hit,returned,land_x,land_y,target_x,target_y,pred_err_m,pred_err_s), OUT/rally.json (summary) "
+    "(ball,hit,returned,land_x,land_y,target_x,target_y,pred_err_m,pred_err_s,reason: why a ball was not hit or not returned), OUT/rally.json (summary) "
     "and OUT/rally.png.")
 ORDER = 90
 
