@@ -42,6 +42,9 @@ from ._retiming import retimed_times, speed_profile
 MIRROR = np.array([1.0, -1.0, 1.0])
 """The table-frame mirror y → −y as a diagonal."""
 
+IK_TOLERANCE = 0.01
+"""Largest distance (m) between the retiming's joint path and the stroke it should follow."""
+
 ROBOT_HITTING_AREAS = {"backhand": (-0.30, 0.15, 0.25), "forehand": (-0.30, -0.30, 0.25)}
 """Centre of the robot's hitting area per stroke type (m, table frame), for the default base pose
 (:data:`~playback.robot.DEFAULT_BASE_POSITION`): where the base was calibrated for the backhand."""
@@ -255,14 +258,19 @@ class EmbodimentMap:
         body = np.maximum(self.body_margin - clear, 0.0).reshape(2, -1).max(axis=0)
         return np.maximum(reach, body)
 
-    def fit(self, pattern: StrokePattern, rate_hz: float = 100.0) -> tuple[StrokePattern, float]:
-        """The largest scaling about the hit (amplitude in [min_amplitude, 1]) inside the workspace
-        (bisection, 12 steps); the pattern itself when it already is inside."""
+    def fit(self, pattern: StrokePattern, rate_hz: float = 100.0,
+            max_amplitude: float = 1.0) -> tuple[StrokePattern, float]:
+        """The largest scaling about the hit (amplitude in [min_amplitude, max_amplitude]) inside the
+        workspace (bisection, 12 steps); the pattern itself when it already is inside."""
         t = np.arange(0.0, pattern.duration, 1.0 / rate_hz)
-        if not self.violation(pattern.evaluate(t)).any():
-            return pattern, 1.0
         ident = np.array([1.0, 0.0, 0.0, 0.0])
-        lo, hi = self.min_amplitude, 1.0
+        if max_amplitude < 1.0:
+            pattern_max = transform_pattern(pattern, ident, max_amplitude)
+            if not self.violation(pattern_max.evaluate(t)).any():
+                return pattern_max, max_amplitude
+        elif not self.violation(pattern.evaluate(t)).any():
+            return pattern, 1.0
+        lo, hi = self.min_amplitude, max_amplitude
         if self.violation(transform_pattern(pattern, ident, lo).evaluate(t)).any():
             return transform_pattern(pattern, ident, lo), lo
         for _ in range(12):
@@ -273,13 +281,14 @@ class EmbodimentMap:
                 lo = mid
         return transform_pattern(pattern, ident, lo), lo
 
-    def map_geometry(self, pattern: StrokePattern) -> MappedStroke:
-        """Steps 1–3: mirror, re-anchor, fit; the report says what was kept."""
+    def map_geometry(self, pattern: StrokePattern, max_amplitude: float = 1.0) -> MappedStroke:
+        """Steps 1–3: mirror, re-anchor, fit (amplitude at most ``max_amplitude``); the report says
+        what was kept."""
         c0 = time.perf_counter()
         moved = mirror_pattern(pattern) if self.hand == "left" else pattern
         if np.any(self.shift != 0):
             moved = translate_pattern(moved, self.shift)
-        fitted, amplitude = self.fit(moved)
+        fitted, amplitude = self.fit(moved, max_amplitude=max_amplitude)
         t = np.linspace(0.0, pattern.duration, 200)
         a, b = moved.evaluate(t), fitted.evaluate(t)
         ha, hb = moved.hit_knot, fitted.hit_knot
@@ -303,7 +312,7 @@ class EmbodimentMap:
         """Path times ``s`` (N,), joint path ``q(s)`` (N, 7) and its IK position error (N,) m:
         the IK loop along the path slowed 20× (no velocity limit binds), sampled at ``rate_hz``."""
         if self._controller is None:
-            self._controller = IKController(self.arm, weighting="limits")
+            self._controller = IKController(self.arm, weighting="full")   # the replay's weighting
         tr = pattern.sample(rate_hz)
         slow = Trajectory(tr.t * 20.0, tr.p, tr.q, tr.v / 20.0, tr.w / 20.0)
         ik = self._controller.track(slow)
@@ -335,11 +344,21 @@ class EmbodimentMap:
                        "path_ik_error_max_m": float(ik_err.max()),
                        "retime_ms": (time.perf_counter() - c0) * 1000})
         report["reasons"] = list(mapped.report.get("reasons", []))
-        if ik_err.max() > 0.005:
+        if ik_err.max() > IK_TOLERANCE:
             report["reasons"].append(f"limits: the joint path misses the stroke by up to {ik_err.max() * 1000:.0f} mm "
                                      "(joint position limits)")
         return MappedStroke(pat, traj, np.array([np.interp(t_out, t_new, qi) for qi in q.T]).T, report)
 
-    def map(self, pattern: StrokePattern, rate_hz: float = 200.0) -> MappedStroke:
-        """All four steps (:meth:`map_geometry`, :meth:`retime`)."""
-        return self.retime(self.map_geometry(pattern), rate_hz)
+    def map(self, pattern: StrokePattern, rate_hz: float = 200.0, attempts: int = 3) -> MappedStroke:
+        """All four steps (:meth:`map_geometry`, :meth:`retime`). Where the joint path cannot follow
+        the stroke (a joint at its position limit: IK error above :data:`IK_TOLERANCE`), the stroke
+        is scaled down by 0.85 and mapped again, at most ``attempts`` more times."""
+        geom = self.map_geometry(pattern)
+        out = self.retime(geom, rate_hz)
+        for _ in range(attempts):
+            amplitude = geom.report["amplitude"]
+            if out.report["path_ik_error_max_m"] <= IK_TOLERANCE or amplitude <= self.min_amplitude:
+                break
+            geom = self.map_geometry(pattern, max(self.min_amplitude, 0.85 * amplitude))
+            out = self.retime(geom, rate_hz)
+        return out

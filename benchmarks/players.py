@@ -1,0 +1,119 @@
+"""Players benchmark: any player's strokes on the robot, one run.
+
+For each simulated player (:data:`mocap.sim.PLAYERS`): simulate a session of that player
+(``--strokes``), fuse it (IMU + cameras), segment the fused trajectory and learn the patterns — the
+player's own patterns — then
+
+* map every pattern onto the arm (:class:`playback.robot.EmbodimentMap`: mirror for a left hand,
+  re-anchor, scale into the workspace, retime under the joint limits) and replay it
+  (:func:`playback.robot.replay_embodied`): shape deviation (mm / deg, median over the patterns), hit
+  speed kept (retimed / demonstrated paddle speed at the hit, median), time scale (median), tracking
+  RMSE (worst pattern, mm / deg), body-contact samples, joint-limit violations and clipped samples
+  (sums), feasible patterns, mapping time per pattern (geometry; retiming with its IK path);
+* play a rally of ``--balls`` nominal serves with the patterns (:func:`playback.rally.rally`): hit,
+  return and within-30-cm rates, and the rally's real-time factor (CPU time).
+
+A last row plays the data/sample patterns (``strokelab.defaults.default_patterns``) for the
+no-regression check (97.5 / 97.5 / 82.5 % at 40 balls before the embodiment mapping).
+
+Run: ``python benchmarks/players.py [--players left,tall] [--strokes 12] [--balls 20] [--sample-balls 40]``.
+The machine may be shared: times are rough.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+# benchmarks/patterns.py would shadow the patterns package when run as a script from here
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np  # noqa: E402
+
+from mocap.fusion import fuse  # noqa: E402
+from mocap.sim import PLAYERS, simulate_session  # noqa: E402
+from patterns.patternset import learn  # noqa: E402
+from playback.rally import rally  # noqa: E402
+from playback.robot import Arm, EmbodimentMap, replay_embodied  # noqa: E402
+from segment.resample import resample_strokes  # noqa: E402
+from segment.segmentation import segment_trajectory  # noqa: E402
+
+DEFAULT_PLAYERS = ("default", "left", "tall", "short", "fast-forehand", "wide", "left-forehand", "slow-close")
+HEADER = ("player", "hand", "style", "pat", "shape mm", "shape °", "hit kept", "t-scale", "RMSE mm", "RMSE °",
+          "contacts", "viol", "clipped", "feasible", "map ms", "retime ms", "hit %", "ret %", "30cm %", "RT×")
+
+
+def own_patterns(name: str, strokes: int, seed: int):
+    """The player's patterns: simulate → fuse → segment → learn."""
+    rec = simulate_session(n_strokes=strokes, seed=seed, player=PLAYERS[name])
+    traj = fuse(rec).trajectory
+    segments, _ = segment_trajectory(traj)
+    return learn(resample_strokes(traj, segments))
+
+
+def replay_all(ps, arm: Arm) -> dict:
+    """Map and replay every pattern; the table's mapping and tracking columns."""
+    emb = EmbodimentMap.for_patterns(ps, arm)
+    rows = []
+    for pat in ps.patterns:
+        geom = emb.map_geometry(pat)
+        mapped = emb.retime(geom)
+        rep = replay_embodied(mapped, arm)
+        rows.append((mapped.report, rep.metrics, rep.feasible))
+    rep_, met, ok = zip(*rows)
+    med = lambda key: float(np.median([r[key] for r in rep_]))
+    return {"hand": emb.hand, "style": emb.style, "pat": len(rows),
+            "shape mm": 1000 * med("shape_deviation_m"), "shape °": med("shape_deviation_deg"),
+            "hit kept": med("hit_speed_kept"), "t-scale": med("time_scale"),
+            "RMSE mm": 1000 * max(m["pos_rmse_m"] for m in met), "RMSE °": max(m["rot_rmse_deg"] for m in met),
+            "contacts": sum(m["body_contacts"] for m in met), "viol": sum(m["joint_limit_violations"] for m in met),
+            "clipped": sum(m["clipped_samples"] for m in met), "feasible": f"{sum(ok)}/{len(ok)}",
+            "map ms": med("map_ms"), "retime ms": med("retime_ms")}
+
+
+def rally_rates(ps, balls: int, seed: int) -> dict:
+    """Hit, return and within-30-cm rates (%) and the real-time factor of a rally."""
+    if balls <= 0:
+        return {}
+    s = rally(balls, seed, patterns=ps).summary()
+    return {"hit %": 100 * s["hit_rate"], "ret %": 100 * s["returned_rate"], "30cm %": 100 * s["within_30cm_rate"],
+            "RT×": s["real_time_factor_cpu"]}
+
+
+def _cell(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.3g}" if abs(v) < 100 else f"{v:.0f}"
+    return str(v)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--players", default=",".join(DEFAULT_PLAYERS))
+    ap.add_argument("--strokes", type=int, default=12)
+    ap.add_argument("--balls", type=int, default=20)
+    ap.add_argument("--sample-balls", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    arm = Arm()
+    print("| " + " | ".join(HEADER) + " |")
+    print("|" + "---|" * len(HEADER))
+    todo = [(n, None) for n in args.players.split(",") if n]
+    if args.sample_balls:
+        from strokelab.defaults import default_patterns
+        todo.append(("data/sample", default_patterns()))
+    for name, ps in todo:
+        t0 = time.perf_counter()
+        ps = ps if ps is not None else own_patterns(name, args.strokes, args.seed)
+        row = {"player": name, **replay_all(ps, arm),
+               **rally_rates(ps, args.sample_balls if name == "data/sample" else args.balls, args.seed)}
+        print("| " + " | ".join(_cell(row.get(h, "")) for h in HEADER) + " |", flush=True)
+        print(f"<!-- {name}: {time.perf_counter() - t0:.0f} s -->", file=sys.stderr, flush=True)
+    arm.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
