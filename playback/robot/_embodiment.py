@@ -312,7 +312,8 @@ class EmbodimentMap:
         """Path times ``s`` (N,), joint path ``q(s)`` (N, 7) and its IK position error (N,) m:
         the IK loop along the path slowed 20× (no velocity limit binds), sampled at ``rate_hz``."""
         if self._controller is None:
-            self._controller = IKController(self.arm, weighting="full")   # the replay's weighting
+            # joint-limit weighting: a smooth path (the body term, queried every few steps, adds kinks)
+            self._controller = IKController(self.arm, weighting="limits")
         tr = pattern.sample(rate_hz)
         slow = Trajectory(tr.t * 20.0, tr.p, tr.q, tr.v / 20.0, tr.w / 20.0)
         ik = self._controller.track(slow)
