@@ -178,3 +178,12 @@ def test_stitch_equals_the_running_blend_over_the_whole_grid(patterns):
     np.testing.assert_allclose(P2, P[keep], rtol=0, atol=1e-12)
     np.testing.assert_allclose(Q2, Q[keep], rtol=0, atol=1e-12)
     assert np.abs(P[keep] - plans[0][0].evaluate(grid[keep] - 0.1).p).max() > 1e-3    # the blends act
+
+
+def test_miss_reason_names_where_a_return_went():
+    from playback.ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
+
+    assert RL.miss_reason(np.nan, np.nan) == "net" and RL.miss_reason(NET_X - 0.2, 0.0) == "net"
+    assert RL.miss_reason(TABLE_LENGTH + 0.1, 0.0) == "long"
+    assert RL.miss_reason(2.0, TABLE_WIDTH / 2 + 0.05) == "wide" and RL.miss_reason(2.0, -TABLE_WIDTH) == "wide"
+    assert RL.miss_reason(2.0, 0.1) == "net"          # on the court but no return: it touched the net
