@@ -44,6 +44,8 @@ MIRROR = np.array([1.0, -1.0, 1.0])
 
 IK_TOLERANCE = 0.01
 """Largest distance (m) between the retiming's joint path and the stroke it should follow."""
+BODY_TOLERANCE = 0.02
+"""Least arm–body distance (m, pybullet's closest points of all arm links) along the joint path."""
 
 ROBOT_HITTING_AREAS = {"backhand": (-0.30, 0.15, 0.25), "forehand": (-0.30, -0.30, 0.25)}
 """Centre of the robot's hitting area per stroke type (m, table frame), for the default base pose
@@ -335,6 +337,7 @@ class EmbodimentMap:
         sdot = np.interp(t_out, t_new, np.sqrt(x))
         tr = pat.evaluate(s_out)
         traj = Trajectory(t_out, tr.p, tr.q, tr.v * sdot[:, None], tr.w * sdot[:, None])
+        clearance = min(self.arm.body_distance(qk, max_distance=0.3) for qk in q[::4])
         hit_time = float(np.interp(pat.hit_time, s, t_new))
         demo = float(np.linalg.norm(pat.evaluate(np.array([pat.hit_time])).v[0]))
         sdot_hit = float(np.sqrt(np.interp(pat.hit_time, s, x)))
@@ -342,23 +345,28 @@ class EmbodimentMap:
         report.update({"hit_speed_demonstrated": demo, "hit_speed": demo * sdot_hit, "hit_speed_kept": sdot_hit,
                        "time_scale": float(t_new[-1] / s[-1]), "hit_time": hit_time,
                        "demonstrated_hit_time": float(pat.hit_time),
-                       "path_ik_error_max_m": float(ik_err.max()),
+                       "path_ik_error_max_m": float(ik_err.max()), "path_body_distance_m": float(clearance),
                        "retime_ms": (time.perf_counter() - c0) * 1000})
         report["reasons"] = list(mapped.report.get("reasons", []))
         if ik_err.max() > IK_TOLERANCE:
             report["reasons"].append(f"limits: the joint path misses the stroke by up to {ik_err.max() * 1000:.0f} mm "
                                      "(joint position limits)")
+        if clearance < BODY_TOLERANCE:
+            report["reasons"].append(f"contact: the arm comes within {clearance * 1000:.0f} mm of the body")
         return MappedStroke(pat, traj, np.array([np.interp(t_out, t_new, qi) for qi in q.T]).T, report)
 
     def map(self, pattern: StrokePattern, rate_hz: float = 200.0, attempts: int = 3) -> MappedStroke:
         """All four steps (:meth:`map_geometry`, :meth:`retime`). Where the joint path cannot follow
-        the stroke (a joint at its position limit: IK error above :data:`IK_TOLERANCE`), the stroke
-        is scaled down by 0.85 and mapped again, at most ``attempts`` more times."""
+        the stroke (a joint at its position limit: IK error above :data:`IK_TOLERANCE`) or an arm
+        link comes nearer the body than :data:`BODY_TOLERANCE`, the stroke is scaled down by 0.85
+        and mapped again, at most ``attempts`` more times."""
         geom = self.map_geometry(pattern)
         out = self.retime(geom, rate_hz)
         for _ in range(attempts):
             amplitude = geom.report["amplitude"]
-            if out.report["path_ik_error_max_m"] <= IK_TOLERANCE or amplitude <= self.min_amplitude:
+            r = out.report
+            ok = r["path_ik_error_max_m"] <= IK_TOLERANCE and r["path_body_distance_m"] >= BODY_TOLERANCE
+            if ok or amplitude <= self.min_amplitude:
                 break
             geom = self.map_geometry(pattern, max(self.min_amplitude, 0.85 * amplitude))
             out = self.retime(geom, rate_hz)
