@@ -58,8 +58,7 @@ def replay_all(ps, arm: Arm) -> dict:
     emb = EmbodimentMap.for_patterns(ps, arm)
     rows = []
     for pat in ps.patterns:
-        geom = emb.map_geometry(pat)
-        mapped = emb.retime(geom)
+        mapped = emb.map(pat)
         rep = replay_embodied(mapped, arm)
         rows.append((mapped.report, rep.metrics, rep.feasible))
     rep_, met, ok = zip(*rows)
