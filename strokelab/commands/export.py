@@ -34,10 +34,12 @@ def add_arguments(p):
     p.add_argument("--at", type=float, default=None, metavar="T", help="hitting time after the stroke start (s)")
     p.add_argument("--out", type=Path, required=True, metavar="FILE", help="file to write")
     add_force(p, "FILE")
+    p.add_argument("--extrapolate", action="store_true",
+                   help="joint space: play a request the patterns or the arm cannot meet instead of refusing it")
 
 
 def run(args) -> int:
-    from patterns.export import export, select_pattern, servo_trajectory
+    from patterns.export import export
     from patterns.patternset import PatternSet
 
     from ..outputs import check_output_file
@@ -56,23 +58,30 @@ def run(args) -> int:
     if args.space == "pose":
         path = export(ps, args.out, pattern=args.pattern, hit=hit, at=args.at, rate_hz=args.rate, fmt=args.format)
     else:
-        path = _export_joints(args, ps, hit, select_pattern, servo_trajectory)
+        path = _export_joints(args, ps, hit)
     if not args.quiet:
         print(f"→ {path}")
     return 0
 
 
-def _export_joints(args, ps, hit, select_pattern, servo_trajectory) -> Path:
-    from playback.robot import WRITERS
-    from playback.robot import replay
+def _export_joints(args, ps, hit) -> Path:
+    """The pattern mapped onto the arm (embodiment mapping, retimed under the joint limits), replayed, written
+    in ``args.format``; refused (exit 2) when it would break the URDF's joint limits."""
+    from playback.robot import WRITERS, embodied_stroke, replay_embodied
 
     from ..progress import progress_bar
 
-    desired = servo_trajectory(select_pattern(ps, args.pattern, hit, args.at), args.rate)
+    mapped = embodied_stroke(ps, args.pattern, hit, args.at, rate_hz=args.rate, extrapolate=args.extrapolate)
     with progress_bar("replay", not args.quiet) as bar:
-        rep = replay(desired, rate_hz=args.rate, progress=bar)
+        rep = replay_embodied(mapped, rate_hz=args.rate, progress=bar)
+    if rep.metrics["joint_limit_violations"]:
+        raise InputError(f"the joint trajectory would break the URDF's joint limits "
+                         f"({rep.metrics['joint_limit_violations']} samples): not written", field="--pattern")
     options = {"ros": args.ros} if args.format == "yaml" else {}
     path = WRITERS[args.format](rep, args.out, commanded=True, **options)
     if not args.quiet:
-        print(f"joint trajectory time-scaled by {rep.time_scale:.2f} to respect the joint velocity limits")
+        e = rep.embodiment
+        print(f"joint trajectory retimed {e['time_scale']:.2f}x under the joint velocity and acceleration limits "
+              f"(hit speed {e['hit_speed']:.2f} of {e['hit_speed_demonstrated']:.2f} m/s, hit at "
+              f"{e['hit_time']:.3f} s)" + ("" if rep.feasible else "; NOT feasible: " + "; ".join(rep.reasons)))
     return path

@@ -23,13 +23,16 @@ def add_arguments(p):
     p.add_argument("--rate", type=float, default=200.0, help="control rate, Hz (default 200)")
     p.add_argument("--video", action="store_true", help="also write replay.mp4 (TinyRenderer, slow)")
     add_force(p, "the replay outputs in OUT (replay.csv, replay.json, joints.csv, joint_trajectory.yaml, figures)")
+    p.add_argument("--extrapolate", action="store_true",
+                   help="play a request the patterns or the arm cannot meet (a hitting point outside the "
+                        "demonstrated range, a hitting time too early) instead of refusing it")
 
 
 def run(args) -> int:
     from mocap.base import atomic_path
     from patterns.patternset import PatternSet
     from playback.plots import plot_stills, plot_tracking
-    from playback.robot import desired_from_patterns, replay, write_joint_csv, write_joint_yaml, write_video
+    from playback.robot import embodied_stroke, replay_embodied, write_joint_csv, write_joint_yaml, write_video
 
     from ..outputs import check_output_folder
     from ..progress import progress_bar
@@ -42,12 +45,14 @@ def run(args) -> int:
     check_output_folder(args.folder, args.force, OUTPUTS + (("replay.mp4",) if args.video else ()))
     ps = PatternSet.load(path)
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")
-    desired = desired_from_patterns(ps, args.pattern, hit, args.at, args.rate)
+    mapped = embodied_stroke(ps, args.pattern, hit, args.at, rate_hz=args.rate, extrapolate=args.extrapolate)
     with progress_bar("replay", not args.quiet) as bar:
-        rep = replay(desired, weighting=args.weighting, rate_hz=args.rate, progress=bar)
+        rep = replay_embodied(mapped, weighting=args.weighting, rate_hz=args.rate, progress=bar)
     rep.save(args.folder)
-    write_joint_csv(rep, args.folder / "joints.csv", commanded=True)
-    write_joint_yaml(rep, args.folder / "joint_trajectory.yaml")
+    within_limits = rep.metrics["joint_limit_violations"] == 0
+    if within_limits:                    # a joint trajectory past the URDF's limits is never written
+        write_joint_csv(rep, args.folder / "joints.csv", commanded=True)
+        write_joint_yaml(rep, args.folder / "joint_trajectory.yaml")
     with progress_bar("figures", not args.quiet):
         for name, fig in (("replay_tracking.png", plot_tracking(rep)), ("replay_stills.png", plot_stills(rep))):
             with atomic_path(args.folder / name) as tmp:
@@ -56,9 +61,15 @@ def run(args) -> int:
         with progress_bar("video", not args.quiet):
             write_video(rep, args.folder / "replay.mp4")
     if not args.quiet:
-        m = rep.metrics
+        m, e = rep.metrics, rep.embodiment
+        print(f"mapped onto the arm: amplitude {e['amplitude']:.2f} (shape deviation {e['shape_deviation_m'] * 1000:.1f} mm"
+              f" / {e['shape_deviation_deg']:.1f}°), hit speed {e['hit_speed']:.2f} of {e['hit_speed_demonstrated']:.2f}"
+              f" m/s, hit at {e['hit_time']:.3f} s" + (", mirrored (left-handed)" if e["mirrored"] else ""))
         print(f"replayed {rep.t[-1] - rep.t[0]:.2f} s (time scale {rep.time_scale:.2f}): "
               f"RMSE {m['pos_rmse_m'] * 1000:.2f} mm / {m['rot_rmse_deg']:.2f}°, "
               f"{m['joint_limit_violations']} limit violations, {m['body_contacts']} body contacts "
               f"→ {args.folder}/replay.csv")
+        print("feasible" if rep.feasible else "NOT feasible: " + "; ".join(rep.reasons))
+        if not within_limits:
+            print("joints.csv / joint_trajectory.yaml not written: the trajectory breaks the joint limits")
     return 0
