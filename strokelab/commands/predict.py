@@ -3,30 +3,41 @@ from pathlib import Path
 
 from mocap.base import InputError
 
+from ._args import add_force
+
 NAME = "predict"
 HELP = "predict where each recorded ball flight (ball.csv) crosses the hitting plane: predictions.csv + figure"
 ORDER = 58
+OUTPUTS = ("predictions.csv", "predictions.png")
 
 
 def add_arguments(p):
     p.add_argument("recording", type=Path, metavar="REC", help="recording folder (session.json) with a ball stream")
     p.add_argument("--hit-x", type=float, default=None, help="hitting plane x (m, table frame; default -0.30)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (created; files replaced atomically)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (created; files written atomically)")
     p.add_argument("--every", type=float, default=0.02, help="time between predictions (s, default 0.02)")
+    add_force(p, "OUT/predictions.csv and OUT/predictions.png")
 
 
 def run(args) -> int:
     from mocap.io import read_recording, write_csv
     from playback.ball import HIT_X, plot_predictions, predict_recorded
 
+    from ..outputs import check_output_folder
+    from ..progress import progress_bar
+
     if args.every <= 0:
         raise InputError("must be > 0", field="every")
+    if args.out.resolve() == args.recording.resolve():
+        raise InputError("--out must not be the recording folder (recordings are never modified)", file=args.out)
+    check_output_folder(args.out, args.force, OUTPUTS)
     rec = read_recording(args.recording)
     if "ball" not in rec.streams:
         raise InputError("has no ball stream (files.ball in session.json)", file=args.recording / "session.json",
                          field="files.ball")
-    table = predict_recorded(rec.streams["ball"], rec.rig.cameras, HIT_X if args.hit_x is None else args.hit_x,
-                             args.every)
+    with progress_bar("predict", not args.quiet):
+        table = predict_recorded(rec.streams["ball"], rec.rig.cameras, HIT_X if args.hit_x is None else args.hit_x,
+                                 args.every)
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(args.out / "predictions.csv", table)
     plot_predictions(table, args.out / "predictions.png")
