@@ -32,6 +32,7 @@ from mocap.base import InputError
 from mocap.io import DATA_DIR
 
 from ._client import PybulletClient
+from ._kernels import chain_kinematics
 
 DEFAULT_URDF = DATA_DIR / "robots" / "humanoid_right_arm.urdf"
 """The strokelab humanoid (torso, head, 7-DOF right arm, paddle)."""
@@ -216,7 +217,7 @@ class Arm(PybulletClient):
                 pre.append((acc_R, acc_p, j.axis))
                 acc_R, acc_p = np.eye(3), np.zeros(3)
         self._pre = [(r.copy(), t.copy()) for r, t, _ in pre]
-        self._axes = np.array([a for _, _, a in pre])
+        self._axes = np.ascontiguousarray([a for _, _, a in pre], dtype=float)
         self._tip = (acc_R.copy(), acc_p.copy())
         K = np.array([quat.skew(a) for a in self._axes])
         K2 = np.einsum("nij,njk->nik", K, K)
@@ -239,16 +240,20 @@ class Arm(PybulletClient):
     def link_transforms(self, q) -> np.ndarray:
         """World frames of the links after each joint, shape (7, 4, 4) homogeneous (table frame).
 
-        Entry i is the child link frame of joint i (its origin is joint i's origin). The chain
-        product is a prefix scan of the 7 joint transforms in three batched matrix products.
+        Entry i is the child link frame of joint i (its origin is joint i's origin), from one pass
+        of the compiled chain (:func:`~playback.robot._kernels.chain_kinematics`).
         """
-        q = np.asarray(q, dtype=float)
-        H = self._H
-        M = H[0] + np.sin(q)[:, None, None] * H[1] + (1.0 - np.cos(q))[:, None, None] * H[2]
-        M[1:] = M[:-1] @ M[1:]
-        M[2:] = M[:-2] @ M[2:]
-        M[4:] = M[:-4] @ M[4:]
-        return M
+        return self._chain(q)[0]
+
+    def _chain(self, q, out=None):
+        """``(M, origins, axes, p, R, J)`` of :func:`~playback.robot._kernels.chain_kinematics`,
+        in new arrays or in the arrays ``out``."""
+        if out is None:
+            n = self.n_joints
+            out = (np.empty((n, 4, 4)), np.empty((n, 3)), np.empty((n, 3)), np.empty(3), np.empty((3, 3)),
+                   np.empty((6, n)))
+        chain_kinematics(np.asarray(q, dtype=float), self._H, self._axes, self._tip_h, *out)
+        return out
 
     def frames(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Joint origins, joint axes and the paddle pose (world frame).
@@ -269,15 +274,8 @@ class Arm(PybulletClient):
         R : ndarray, shape (3, 3)
             Paddle → world rotation.
         """
-        origins, axes, p, R, _ = self._frames(q)
+        _, origins, axes, p, R, _ = self._chain(q)
         return origins, axes, p, R
-
-    def _frames(self, q):
-        M = self.link_transforms(q)
-        # joint i's axis is fixed in its child link: a_world = R_child a_local
-        axes = np.einsum("nij,nj->ni", M[:, :3, :3], self._axes)
-        T = M[6] @ self._tip_h
-        return M[:, :3, 3], axes, T[:3, 3], T[:3, :3], M
 
     def fk(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Paddle pose: position (3,) in m and quaternion (4,) ``[w,x,y,z]`` paddle → table."""
@@ -289,30 +287,27 @@ class Arm(PybulletClient):
         _, _, p, R = self.frames(q)
         return p, R
 
-    @staticmethod
-    def _geometric_jacobian(origins, axes, point) -> np.ndarray:
-        J = np.empty((6, origins.shape[0]))
-        J[:3] = cross(axes, point - origins).T
-        J[3:] = axes.T
-        return J
-
     def jacobian(self, q) -> np.ndarray:
         """Geometric Jacobian of the paddle frame, shape (6, 7): rows ``[v; ω]`` in the table frame.
 
         ``[v; ω] = J q̇`` with v the velocity of the paddle origin (m/s) and ω the angular velocity
         (rad/s), both in the table frame.
         """
-        origins, axes, p, _ = self.frames(q)
-        return self._geometric_jacobian(origins, axes, p)
+        return self._chain(q)[5]
 
-    def kinematics(self, q):
-        """Everything one control step needs: ``(p (3,), R (3,3), J (6,7), origins (7,3), axes (7,3))``.
+    def kinematics(self, q, reuse: bool = False):
+        """Everything one control step needs: ``(p (3,), R (3,3), J (6,7), origins (7,3), axes (7,3))``,
+        from one pass of the chain (frames and Jacobian together).
 
         The link frames (:meth:`link_transforms`) of this ``q`` are kept in ``last_transforms_``.
+        ``reuse``: write into this arm's work arrays instead of new ones (no allocation; the arrays
+        are overwritten by the next ``reuse`` call — for the control loop).
         """
-        origins, axes, p, R, M = self._frames(q)
+        if reuse and getattr(self, "_work", None) is None:
+            self._work = self._chain(q)
+        M, origins, axes, p, R, J = self._chain(q, self._work if reuse else None)
         self.last_transforms_ = M
-        return p, R, self._geometric_jacobian(origins, axes, p), origins, axes
+        return p, R, J, origins, axes
 
     def moved_by(self, link_index: int) -> int:
         """Number of leading arm joints that move a link (0 for the body); the link is rigidly

@@ -182,7 +182,8 @@ class IKController:
         """One control step from joint angles ``q`` (7,) towards the pose (``p_des``, ``R_des``) with
         the task-velocity feed-forward ``xdot_ff`` (6,) ``[v; ω]`` (table frame) over ``dt`` (s)."""
         arm = self.arm
-        p, R, J, origins, axes = arm.kinematics(q)
+        p, R, J, origins, axes = arm.kinematics(q, reuse=True)
+        p, R = p.copy(), R.copy()            # returned; the work arrays are reused by the next step
         w = self.weighting(q, origins, axes, arm.last_transforms_)
         k = self.gain / dt
         xdot = xdot_ff + k * np.concatenate([p_des - p, rotation_error(R_des, R)])

@@ -20,24 +20,30 @@ Integration
 ``h`` (network time, s) per control step.  The default integrator is **implicit (backward) Euler**,
 (I − (h/ε) A) z⁺ = z + (h/ε) b, which is A-stable: any h/ε is stable and large h/ε converges in a
 few steps (explicit Euler needs h/ε below ~2/|λ_max(A)| and many thousand steps when J is poorly
-conditioned).  J, W and ẋ are constant during a control step, so the implicit step is an affine map
-z⁺ = G z + c with G = (I − rA)⁻¹ (one (n+m+1)² inverse per control step, in homogeneous form
-T = [[G, c], [0, 1]]).  It is applied by **step doubling**: z ← T z, then T ← T², so round j
-advances 2^(j−1) further implicit steps and j rounds integrate 2^j − 1 steps exactly — the network's
-convergence no longer costs one product per step when W is badly scaled (joint-limit weights up to
-1e4 make some modes slow).
+conditioned).  J, W and ẋ are constant during a control step, so each implicit step solves the
+same system; it is solved by the **Schur complement** of its diagonal block D = I + rW (r = h/ε):
+S = I + r² J D⁻¹ Jᵀ (m × m, SPD, one Cholesky per control step), v⁺ = S⁻¹(v − rẋ + rJD⁻¹u),
+u⁺ = D⁻¹(u − rJᵀv⁺) — no (n+m)² inverse, two m × m triangular solves per network step (compiled:
+:func:`playback.robot._kernels.network_implicit`).
 **Warm start**: the state (u, v) of the previous control step is the initial state.
-**Stopping rule**: stop when a round changes u by at most ``atol`` + ``rtol`` ‖u‖∞ and the
-constraint residual ‖J u − ẋ‖∞ is at most ``atol`` + ``rtol`` ‖ẋ‖∞, or after ``max_iter``
-network steps (``n_iter_`` counts implicit steps, 2^j − 1 after j rounds).  (The multipliers v converge too but
-are not needed to this precision.)  ``residual_`` reports ‖W u + Jᵀ v‖∞ / max(w) + ‖J u − ẋ‖∞.
+**Stopping rule**: stop after the first step that changes u by at most ``atol`` + ``rtol`` ‖u₀‖∞
+(u₀ the initial state) with the constraint residual ‖J u − ẋ‖∞ at most ``atol`` + ``rtol`` ‖ẋ‖∞.
+**Bounded iteration count**: at most ``max_iter`` network steps (default 64; on the demo patterns
+the network settles in 1–15 steps).  A network that has not settled by then (badly scaled W makes
+some modes slow: 43 000 steps were seen on strokes that need the null space hard) is replaced by
+its equilibrium, solved directly (v* = −(J W⁻¹ Jᵀ)⁻¹ ẋ, u* = −W⁻¹ Jᵀ v*, one Cholesky); ``settled_``
+says which.  Either way the returned u meets the stopping rule's constraint residual, and it is
+within the stopping rule's tolerance of the equilibrium the unbounded network converges to.
+(The multipliers v converge too but are not needed to this precision.)  ``residual_`` reports
+‖W u + Jᵀ v‖∞ / max(w) + ‖J u − ẋ‖∞.
 Defaults: ε = 1 µs (an analog network's time constant), h = 0.1 s of network time, so r = h/ε = 10⁵.
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dgetrf, dgetri
 from sklearn.base import BaseEstimator
+
+from ._kernels import network_equilibrium, network_implicit
 
 
 def weighted_least_norm(J: np.ndarray, xdot: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -85,6 +91,9 @@ class LagrangianNetwork(BaseEstimator):
         Maximum network steps per :meth:`solve`.
     warm_start : bool
         Start each solve from the previous state (u, v).
+    settle : bool
+        Implicit method: a network not settled after ``max_iter`` steps is replaced by its
+        equilibrium (module docstring); False returns the state after ``max_iter`` steps.
 
     Attributes
     ----------
@@ -94,12 +103,16 @@ class LagrangianNetwork(BaseEstimator):
         Lagrange-multiplier neurons after the last solve.
     n_iter_ : int
         Network steps taken by the last solve.
+    settled_ : bool
+        The last solve met the stopping rule within ``max_iter`` steps (else, with ``settle``, its
+        result is the equilibrium).
     residual_ : float
         KKT residual after the last solve.
     """
 
     def __init__(self, epsilon: float = 1e-6, step: float = 0.1, method: str = "implicit",
-                 atol: float = 1e-12, rtol: float = 1e-10, max_iter: int = 100_000, warm_start: bool = True):
+                 atol: float = 1e-12, rtol: float = 1e-10, max_iter: int = 64, warm_start: bool = True,
+                 settle: bool = True):
         self.epsilon = epsilon
         self.step = step
         self.method = method
@@ -107,16 +120,7 @@ class LagrangianNetwork(BaseEstimator):
         self.rtol = rtol
         self.max_iter = max_iter
         self.warm_start = warm_start
-
-    def _buffer(self, n: int, m: int) -> np.ndarray:
-        """Reusable (n+m+1)² work matrix with its constant blocks (I in the v–v block, last row)."""
-        buf = getattr(self, "_M", None)
-        if buf is None or buf.shape != (n + m + 1, n + m + 1):
-            buf = np.zeros((n + m + 1, n + m + 1))
-            buf[n:n + m, n:n + m] = np.eye(m)
-            buf[n + m, n + m] = 1.0
-            self._M = buf
-        return buf
+        self.settle = settle
 
     def reset(self) -> "LagrangianNetwork":
         """Forget the warm-start state."""
@@ -163,37 +167,12 @@ class LagrangianNetwork(BaseEstimator):
         r = self.step / self.epsilon
         k = 0
         res = None
+        settled = True
         if self.method == "implicit":
-            # backward-Euler map z⁺ = G z + c, G = (I − rA)⁻¹, c = G r b, applied by step
-            # doubling: T = [[G, c], [0, 1]] advances one step, T² two, T⁴ four, ... so after
-            # j rounds the network has advanced 2^j − 1 implicit steps exactly (an initial state
-            # already at equilibrium stops after the first round)
-            N = n + m
-            M = self._buffer(n, m)
-            M[:n, :n] = 0.0
-            M[np.arange(n), np.arange(n)] = 1.0 + r * w
-            M[:n, n:N] = r * J.T
-            M[n:N, :n] = -r * J
-            M[n:N, N] = r * xdot            # [[I − rA, −r b], [0, 1]] with b = [0; −ẋ]
-            lu, piv, info = dgetrf(M)        # LAPACK LU + inverse: = np.linalg.inv, less overhead
-            T, info2 = dgetri(lu, piv)       # = [[G, c], [0, 1]]
-            if info != 0 or info2 != 0:
-                raise np.linalg.LinAlgError("singular network matrix")
-            z = np.empty(N + 1)
-            z[:n], z[n:N], z[N] = u, v, 1.0
-            steps = 1
             utol = self.atol + self.rtol * max(np.abs(u).max(), 1e-300)
-            while k < self.max_iter:
-                z_new = T @ z
-                k += steps
-                du = np.abs(z_new[:n] - z[:n]).max()
-                z = z_new
-                if du <= utol and np.abs(J @ z[:n] - xdot).max() <= tol:
-                    break
-                T = T @ T
-                steps *= 2
-            u, v = z[:n].copy(), z[n:N].copy()
-            res = None                       # computed on demand by residual_
+            k, settled = network_implicit(J, xdot, w, u, v, r, utol, tol, self.max_iter)   # u, v in place
+            if k < 0 or (not settled and self.settle and not network_equilibrium(J, xdot, w, u, v)):
+                raise np.linalg.LinAlgError("singular network matrix")
         elif self.method == "euler":
             res = self._residual(J, xdot, w, u, v)
             while res > tol and k < self.max_iter:
@@ -204,9 +183,10 @@ class LagrangianNetwork(BaseEstimator):
                 res = self._residual(J, xdot, w, u, v)
                 if not np.isfinite(res):
                     break
+            settled = res <= tol
         else:
             raise ValueError(f"unknown method {self.method!r}")
-        self.u_, self.v_, self.n_iter_ = u, v, k
+        self.u_, self.v_, self.n_iter_, self.settled_ = u, v, k, settled
         self._last = (J, xdot, w, res)
         return u
 
@@ -227,8 +207,8 @@ class LagrangianNetwork(BaseEstimator):
         v = np.zeros(m) if v0 is None else np.array(v0, dtype=float)
         steps = int(np.ceil(duration / self.step))
         us, vs = [u], [v]
-        saved = (self.max_iter, self.atol, self.rtol, self.warm_start)
-        self.max_iter, self.atol, self.rtol, self.warm_start = 1, -1.0, 0.0, True
+        saved = (self.max_iter, self.atol, self.rtol, self.warm_start, self.settle)
+        self.max_iter, self.atol, self.rtol, self.warm_start, self.settle = 1, -1.0, 0.0, True, False
         try:
             self.u_, self.v_ = u, v
             for _ in range(steps):
@@ -236,5 +216,5 @@ class LagrangianNetwork(BaseEstimator):
                 us.append(self.u_)
                 vs.append(self.v_)
         finally:
-            self.max_iter, self.atol, self.rtol, self.warm_start = saved
+            self.max_iter, self.atol, self.rtol, self.warm_start, self.settle = saved
         return np.arange(steps + 1) * self.step, np.array(us), np.array(vs)

@@ -25,7 +25,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap.base.rotations import cross
+from ._kernels import body_gradient, carried_contacts, growing_terms, limit_gradient
+
+
+def _growing(term, g, gain: float) -> np.ndarray:
+    """min(gain |g_i|, term.max_term) where |g_i| ≥ ``term.previous_`` (all at the first call), else
+    0, shape (n,); ``term.previous_`` becomes |g|."""
+    first = term.previous_ is None
+    if first:
+        term.previous_ = np.empty(len(g))
+    out = np.empty(len(g))
+    growing_terms(g, term.previous_, first, gain, term.max_term, out)
+    return out
 
 
 class JointLimitWeighting:
@@ -46,8 +57,6 @@ class JointLimitWeighting:
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
         self.max_term = max_term
-        self._span2 = (self.upper - self.lower) ** 2
-        self._sum = self.upper + self.lower
         self.previous_ = None
 
     def reset(self) -> "JointLimitWeighting":
@@ -63,21 +72,13 @@ class JointLimitWeighting:
 
     def gradient(self, q) -> np.ndarray:
         """∂H/∂q, shape (n,) (rad⁻¹); finite (distances to the limits floored at 1e-6 rad)."""
-        q = np.asarray(q, dtype=float)
-        a = np.maximum(self.upper - q, 1e-6)
-        b = np.maximum(q - self.lower, 1e-6)
-        ab = a * b
-        return self._span2 * (2.0 * q - self._sum) / (4.0 * ab * ab)
+        out = np.empty(len(self.lower))
+        limit_gradient(np.asarray(q, dtype=float), self.lower, self.upper, out)
+        return out
 
     def terms(self, q) -> np.ndarray:
         """a_i of the module docstring, shape (n,): |∂H/∂q_i| if growing, else 0."""
-        g = np.abs(self.gradient(q))
-        growing = np.ones_like(g, dtype=bool) if self.previous_ is None else g >= self.previous_
-        self.previous_ = g
-        return np.minimum(np.where(growing, g, 0.0), self.max_term)
-
-
-_JOINT_INDEX = np.arange(64)[None, :]        # joint numbers, a row (arms of up to 64 joints)
+        return _growing(self, self.gradient(q), 1.0)
 
 
 class BodyCollisionWeighting:
@@ -155,7 +156,7 @@ class BodyCollisionWeighting:
             return None
         M = self.arm.link_transforms(q) if transforms is None else transforms
         d = np.array([c[0] for c in contacts])
-        k = np.array([self.arm.moved_by(c[1]) for c in contacts])
+        k = np.array([self.arm.moved_by(c[1]) for c in contacts], dtype=np.int64)
         P = np.array([c[2] for c in contacts])
         N = np.array([c[3] for c in contacts])
         local = np.einsum("nji,nj->ni", M[k - 1, :3, :3], P - M[k - 1, :3, 3])
@@ -169,8 +170,9 @@ class BodyCollisionWeighting:
             return None
         k, local, N, body = self._witness
         M = self.arm.link_transforms(q) if transforms is None else transforms
-        P = np.einsum("nij,nj->ni", M[k - 1, :3, :3], local) + M[k - 1, :3, 3]
-        return np.einsum("ij,ij->i", N, P - body), k, P, N
+        d, P = np.empty(len(k)), np.empty((len(k), 3))
+        carried_contacts(M, k, local, N, body, d, P)
+        return d, k, P, N
 
     def gradient(self, q, origins, axes, transforms=None) -> np.ndarray:
         """∂P/∂q, shape (7,), from the arm state ``q`` with joint frames ``origins``/``axes`` (7, 3).
@@ -196,26 +198,14 @@ class BodyCollisionWeighting:
             return np.zeros(len(q))
         d, k, P, N = found
         self.distance_ = float(d.min())
-        near = d < self.influence
-        if not near.any():
-            return np.zeros(len(q))
-        d, k, P, N = d[near], k[near], P[near], N[near]
         # p(d) = (1/d − 1/d₀)² down to d_c, continued by its tangent below (contact, penetration)
-        dc = self.contact
-        de = np.maximum(d, dc)
-        excess = 1.0 / de - 1.0 / self.influence
-        coef = -2.0 * excess / (de * de)                                      # ∂P/∂d per contact
-        self.criterion_ = float(excess @ excess + coef @ (d - de))
-        grad = np.einsum("cjk,ck->cj", cross(axes[None], P[:, None, :] - origins[None]), N)   # (C, 7)
-        grad[_JOINT_INDEX[:, :axes.shape[0]] >= k[:, None]] = 0.0
-        return coef @ grad
+        grad = np.empty(len(q))
+        self.criterion_ = body_gradient(d, k, P, N, origins, axes, self.influence, self.contact, grad)
+        return grad
 
     def terms(self, q, origins, axes, transforms=None) -> np.ndarray:
         """b_i of the module docstring, shape (7,)."""
-        g = np.abs(self.gradient(q, origins, axes, transforms))
-        growing = np.ones_like(g, dtype=bool) if self.previous_ is None else g >= self.previous_
-        self.previous_ = g
-        return np.minimum(self.gain * np.where(growing, g, 0.0), self.max_term)
+        return _growing(self, self.gradient(q, origins, axes, transforms), self.gain)
 
 
 class Weighting:

@@ -75,7 +75,7 @@ def test_warm_start_takes_fewer_steps():
 def test_parameters_are_scikit_learn_s():
     net = LagrangianNetwork(epsilon=2e-6, method="euler", max_iter=50)
     assert net.get_params() == {"epsilon": 2e-6, "step": 0.1, "method": "euler", "atol": 1e-12, "rtol": 1e-10,
-                                "max_iter": 50, "warm_start": True}
+                                "max_iter": 50, "warm_start": True, "settle": True}
     twin = clone(net)
     assert twin is not net and twin.get_params() == net.get_params()
     assert net.set_params(max_iter=7).max_iter == 7
