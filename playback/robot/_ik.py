@@ -19,6 +19,7 @@ from mocap.base import rotations as quat
 from mocap.base import Trajectory
 
 from ._arm import Arm, rotation_error
+from ._kernels import advance, task_command, velocity_check
 from ._lagrangian import LagrangianNetwork, weighted_least_norm
 from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 
@@ -186,19 +187,24 @@ class IKController:
         p, R = p.copy(), R.copy()            # returned; the work arrays are reused by the next step
         w = self.weighting(q, origins, axes, arm.last_transforms_)
         k = self.gain / dt
-        xdot = xdot_ff + k * np.concatenate([p_des - p, rotation_error(R_des, R)])
+        xdot = np.empty(6)
+        if not task_command(xdot_ff, k, p_des, p, R_des, R, xdot):   # rotation error beyond 3 rad
+            xdot = xdot_ff + k * np.concatenate([p_des - p, rotation_error(R_des, R)])
         u = self._solve(J, xdot, w)
-        if not np.isfinite(u).all():
+        lo, hi = self._lo, self._hi
+        ratio, finite, inside = velocity_check(q, u, lo, hi, dt, self._inv_vmax)
+        if not finite:
             u = np.zeros(7)
             self.network.reset()
-        lo, hi = self._lo, self._hi
+            ratio, _, inside = velocity_check(q, u, lo, hi, dt, self._inv_vmax)
         # the peak ratio the solver asked for (drives the replay's time scaling)
-        ratio = float((np.abs(u) * self._inv_vmax).max())
         self.last_ratio_ = ratio
-        # joint clamping: a joint the step would carry past its position limit is stopped at the
-        # limit and the task is re-solved with the others (the w_i → ∞ limit of the weighting)
-        u = self._clamp(u, J, xdot, w, (lo - q) / dt, (hi - q) / dt)
-        r_after = float((np.abs(u) * self._inv_vmax).max())
+        r_after = ratio
+        if not inside:
+            # joint clamping: a joint the step would carry past its position limit is stopped at
+            # the limit and the task is re-solved with the others (the w_i → ∞ limit of the weighting)
+            u = self._clamp(u, J, xdot, w, (lo - q) / dt, (hi - q) / dt)
+            r_after = float((np.abs(u) * self._inv_vmax).max())
         limited = r_after > 1.0
         if limited and self.velocity_limiting == "sns":
             # saturation in the null space (Flacco et al. 2012): a joint over its velocity limit
@@ -211,8 +217,9 @@ class IKController:
                 u, r_after = u_sns, 1.0
         if r_after > 1.0:
             u = u / r_after
-        q_next = np.minimum(np.maximum(q + u * dt, lo), hi)
-        return ControlStep(q_next, (q_next - q) / dt, p, R, limited)
+        q_next, u_taken = np.empty(7), np.empty(7)
+        advance(q, u, dt, lo, hi, q_next, u_taken)
+        return ControlStep(q_next, u_taken, p, R, limited)
 
     def solve_pose(self, p_des, R_des, q0=None, iterations: int = 600, tol: float = 1e-9,
                    xtol: float = 1e-7):

@@ -121,15 +121,15 @@ def _cho_solve(L, b):
 
 
 @njit(cache=True)
-def network_implicit(J, xdot, w, u, v, r, utol, tol, max_iter):
+def network_implicit(J, xdot, w, u, v, r, atol, rtol, max_iter):
     """Backward-Euler steps of the Lagrangian network from the state (u (n,), v (m,)), updated in
     place, until it settles.
 
     One step solves (I − rA) z⁺ = z + r b with A = [[−W, −Jᵀ], [J, 0]], b = [0; −ẋ] by the
     Schur complement of the diagonal block D = I + rW: S = I + r² J D⁻¹ Jᵀ (m, m, SPD, one
     Cholesky per call), then v⁺ = S⁻¹(v − rẋ + r J D⁻¹ u), u⁺ = D⁻¹(u − r Jᵀ v⁺) — no inverse.
-    Stops after the first step that changes u by at most ``utol`` (∞-norm) with ‖J u − ẋ‖∞ ≤ ``tol``,
-    or after ``max_iter`` steps.
+    Stops after the first step that changes u by at most atol + rtol ‖u₀‖∞ (∞-norm, u₀ the initial
+    state) with ‖J u − ẋ‖∞ ≤ atol + rtol ‖ẋ‖∞, or after ``max_iter`` steps.
 
     Returns
     -------
@@ -138,6 +138,8 @@ def network_implicit(J, xdot, w, u, v, r, utol, tol, max_iter):
     converged : bool
     """
     m, n = J.shape
+    utol = atol + rtol * max(np.abs(u).max(), 1e-300)
+    tol = atol + rtol * np.abs(xdot).max()
     Dinv = 1.0 / (1.0 + r * w)
     S = np.empty((m, m))
     for i in range(m):
@@ -267,3 +269,58 @@ def growing_terms(g, previous, first, gain, max_term, out):
         a = abs(g[i])
         out[i] = min(gain * a, max_term) if first or a >= previous[i] else 0.0
         previous[i] = a
+
+
+@njit(cache=True)
+def task_command(xdot_ff, gain, p_des, p, R_des, R, out):
+    """Task command ``out`` (6,) = ẋ_ff + gain [p_des − p; log(R_des Rᵀ)] (table frame; m/s, rad/s).
+
+    The SO(3) logarithm by the closed form of :func:`mocap.base.rotations.log_matrix`; returns False
+    (``out`` unfinished) when the rotation error is beyond 3 rad, where the caller must use the
+    robust route.
+    """
+    E = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            E[r, c] = R_des[r, 0] * R[c, 0] + R_des[r, 1] * R[c, 1] + R_des[r, 2] * R[c, 2]
+    cth = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+    wx, wy, wz = 0.5 * (E[2, 1] - E[1, 2]), 0.5 * (E[0, 2] - E[2, 0]), 0.5 * (E[1, 0] - E[0, 1])
+    s = math.sqrt(wx * wx + wy * wy + wz * wz)
+    a = math.atan2(s, max(min(cth, 1.0), -1.0))
+    if s < 1e-9:
+        f = 1.0
+    elif a > 3.0:
+        return False
+    else:
+        f = a / s
+    for i in range(3):
+        out[i] = xdot_ff[i] + gain * (p_des[i] - p[i])
+    out[3] = xdot_ff[3] + gain * wx * f
+    out[4] = xdot_ff[4] + gain * wy * f
+    out[5] = xdot_ff[5] + gain * wz * f
+    return True
+
+
+@njit(cache=True)
+def velocity_check(q, u, lo, hi, dt, inv_vmax):
+    """For joint velocities u (n,) from q (n,) over dt (s): (max_i |u_i| / q̇_max,i, all u finite,
+    every joint stays in [lo, hi] (rad): (lo − q)/dt ≤ u ≤ (hi − q)/dt)."""
+    ratio = 0.0
+    finite = True
+    inside = True
+    for i in range(q.shape[0]):
+        if not math.isfinite(u[i]):
+            finite = False
+        ratio = max(ratio, abs(u[i]) * inv_vmax[i])
+        if u[i] > (hi[i] - q[i]) / dt or u[i] < (lo[i] - q[i]) / dt:
+            inside = False
+    return ratio, finite, inside
+
+
+@njit(cache=True)
+def advance(q, u, dt, lo, hi, q_next, u_taken):
+    """q_next = clip(q + u dt, lo, hi) (rad) and the velocity taken (q_next − q)/dt (rad/s), (n,)."""
+    for i in range(q.shape[0]):
+        x = min(max(q[i] + u[i] * dt, lo[i]), hi[i])
+        q_next[i] = x
+        u_taken[i] = (x - q[i]) / dt

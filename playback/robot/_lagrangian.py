@@ -163,17 +163,16 @@ class LagrangianNetwork(BaseEstimator):
             u, v = self.u_.copy(), self.v_.copy()
         else:
             u, v = np.zeros(n), np.zeros(m)
-        tol = self.atol + self.rtol * float(np.abs(xdot).max())
         r = self.step / self.epsilon
         k = 0
         res = None
         settled = True
         if self.method == "implicit":
-            utol = self.atol + self.rtol * max(np.abs(u).max(), 1e-300)
-            k, settled = network_implicit(J, xdot, w, u, v, r, utol, tol, self.max_iter)   # u, v in place
+            k, settled = network_implicit(J, xdot, w, u, v, r, self.atol, self.rtol, self.max_iter)   # in place
             if k < 0 or (not settled and self.settle and not network_equilibrium(J, xdot, w, u, v)):
                 raise np.linalg.LinAlgError("singular network matrix")
         elif self.method == "euler":
+            tol = self.atol + self.rtol * float(np.abs(xdot).max())
             res = self._residual(J, xdot, w, u, v)
             while res > tol and k < self.max_iter:
                 du, dv = self.derivative(J, xdot, w, u, v)
