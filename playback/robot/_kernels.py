@@ -264,10 +264,11 @@ def limit_gradient(q, lower, upper, out):
 @njit(cache=True)
 def growing_terms(g, previous, first, gain, max_term, out):
     """Weighting terms min(gain |g_i|, max_term) where |g_i| has grown since ``previous`` (all of
-    them when ``first``), else 0, into ``out`` (n,); ``previous`` is updated to |g| in place."""
+    them when ``first``), else 0, added to ``out`` (n,); ``previous`` is updated to |g| in place."""
     for i in range(g.shape[0]):
         a = abs(g[i])
-        out[i] = min(gain * a, max_term) if first or a >= previous[i] else 0.0
+        if first or a >= previous[i]:
+            out[i] += min(gain * a, max_term)
         previous[i] = a
 
 

@@ -28,13 +28,13 @@ import numpy as np
 from ._kernels import body_gradient, carried_contacts, growing_terms, limit_gradient
 
 
-def _growing(term, g, gain: float) -> np.ndarray:
+def _growing(term, g, gain: float, out=None) -> np.ndarray:
     """min(gain |g_i|, term.max_term) where |g_i| ≥ ``term.previous_`` (all at the first call), else
-    0, shape (n,); ``term.previous_`` becomes |g|."""
+    0, shape (n,), added to ``out`` if given; ``term.previous_`` becomes |g|."""
     first = term.previous_ is None
     if first:
         term.previous_ = np.empty(len(g))
-    out = np.empty(len(g))
+    out = np.zeros(len(g)) if out is None else out
     growing_terms(g, term.previous_, first, gain, term.max_term, out)
     return out
 
@@ -76,9 +76,10 @@ class JointLimitWeighting:
         limit_gradient(np.asarray(q, dtype=float), self.lower, self.upper, out)
         return out
 
-    def terms(self, q) -> np.ndarray:
-        """a_i of the module docstring, shape (n,): |∂H/∂q_i| if growing, else 0."""
-        return _growing(self, self.gradient(q), 1.0)
+    def terms(self, q, out=None) -> np.ndarray:
+        """a_i of the module docstring, shape (n,): |∂H/∂q_i| if growing, else 0 (added to ``out``
+        if given)."""
+        return _growing(self, self.gradient(q), 1.0, out)
 
 
 class BodyCollisionWeighting:
@@ -160,7 +161,7 @@ class BodyCollisionWeighting:
         P = np.array([c[2] for c in contacts])
         N = np.array([c[3] for c in contacts])
         local = np.einsum("nji,nj->ni", M[k - 1, :3, :3], P - M[k - 1, :3, 3])
-        self._witness = (k, local, N, P - d[:, None] * N)
+        self._witness = (k, local, N, P - d[:, None] * N, np.empty(len(k)), np.empty((len(k), 3)))
         return d, k, P, N
 
     def _carried(self, q, transforms):
@@ -168,10 +169,9 @@ class BodyCollisionWeighting:
         point p = T_link(q) p_local, distance n̂ · (p − p_body) (exact to first order in the motion)."""
         if self._witness is None:
             return None
-        k, local, N, body = self._witness
+        k, local, N, body, d, P = self._witness
         M = self.arm.link_transforms(q) if transforms is None else transforms
-        d, P = np.empty(len(k)), np.empty((len(k), 3))
-        carried_contacts(M, k, local, N, body, d, P)
+        carried_contacts(M, k, local, N, body, d, P)     # into the witness's work arrays d, P
         return d, k, P, N
 
     def gradient(self, q, origins, axes, transforms=None) -> np.ndarray:
@@ -203,9 +203,9 @@ class BodyCollisionWeighting:
         self.criterion_ = body_gradient(d, k, P, N, origins, axes, self.influence, self.contact, grad)
         return grad
 
-    def terms(self, q, origins, axes, transforms=None) -> np.ndarray:
-        """b_i of the module docstring, shape (7,)."""
-        return _growing(self, self.gradient(q, origins, axes, transforms), self.gain)
+    def terms(self, q, origins, axes, transforms=None, out=None) -> np.ndarray:
+        """b_i of the module docstring, shape (7,) (added to ``out`` if given)."""
+        return _growing(self, self.gradient(q, origins, axes, transforms), self.gain, out)
 
 
 class Weighting:
@@ -241,7 +241,7 @@ class Weighting:
         w = np.ones(len(q))
         if self.mode == "identity":
             return w
-        w += self.limits.terms(q)
+        self.limits.terms(q, out=w)
         if self.mode == "full":
-            w += self.body.terms(q, origins, axes, transforms)
+            self.body.terms(q, origins, axes, transforms, out=w)
         return w

@@ -1,0 +1,212 @@
+"""Speed benchmark (issue 18): the project's hot paths and their peers, interleaved in one run.
+
+Run: ``python benchmarks/speed.py [--strokes 10] [--rounds 3] [--balls 4]``.
+
+Every round runs each measurement once, in turn (so a slow spell of the shared machine hits all of
+them alike); each figure is the best of the rounds, CPU time of this process (one thread):
+
+* **fuse** smoothed and causal on a default simulated session (``simulate_session``, ``--strokes``
+  strokes, seed 0; the issue's figure is the 50-stroke, 10-minute session: 10 strokes ≈ 2 minutes
+  keep a run short), × real time, optical observations computed once beforehand;
+* peers on the same IMU stream: **imufusion**'s C AHRS (orientation only; skipped if not
+  installed) and a **plain filterpy** Kalman filter (6 states, position and velocity driven by the
+  accelerometer rotated by the truth orientation, optical position updates) — a floor of what one
+  filterpy predict/update costs per sample, not an equivalent of the project's 15-state filter;
+* **IK** µs per 5 ms control step with the full weighting: the Lagrangian network, the closed-form
+  weighted least norm and pybullet ``calculateInverseKinematics`` (benchmarks/ik.py's set-up) on
+  the first default pattern sampled at 200 Hz, with the network's accuracy (paddle position error
+  against the target, joint-limit violations);
+* the **rally** (``--balls`` balls, default patterns) × real time by CPU;
+* **start-up**: ``python -m strokelab --help`` wall time in a fresh interpreter.
+
+Ratios are printed against the issue's targets (fuse smoothed ≥ 200×, causal ≥ 300×, IK ≤ 60 µs
+and ≥ 4× faster than pybullet IK, rally ≥ 20×, start-up ≤ 1 s).
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+# benchmarks/<stage>.py would shadow the stage packages of the same name when run as a script
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np  # noqa: E402
+
+from mocap.base import Trajectory  # noqa: E402
+from mocap.base import rotations as quat  # noqa: E402
+from mocap.fusion import fuse  # noqa: E402
+from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
+from mocap.sim import simulate_session  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _cpu(fn) -> float:
+    c = time.process_time()
+    fn()
+    return time.process_time() - c
+
+
+def imufusion_ahrs(imu: np.ndarray):
+    """imufusion's AHRS over the IMU rows ``[t, gx, gy, gz, ax, ay, az]`` (rad/s, m/s²); None if
+    imufusion is not installed."""
+    try:
+        import imufusion
+    except ImportError:
+        return None
+    ahrs = imufusion.Ahrs()
+    dt = float(np.median(np.diff(imu[:, 0])))
+    gyro_dps = np.degrees(imu[:, 1:4])
+    acc_g = imu[:, 4:7] / 9.80665
+    for g, a in zip(gyro_dps, acc_g):
+        ahrs.update_no_magnetometer(g, a, dt)
+    return ahrs.quaternion
+
+
+def filterpy_kf(imu: np.ndarray, R_imu: np.ndarray, optical: Trajectory) -> np.ndarray:
+    """A plain filterpy KalmanFilter: x = [p, v] (table frame), predicted with the accelerometer
+    rotated into the table frame by ``R_imu`` (N, 3, 3), updated with the optical positions at their
+    times; returns the positions (N, 3)."""
+    from filterpy.kalman import KalmanFilter
+    kf = KalmanFilter(dim_x=6, dim_z=3, dim_u=3)
+    dt = float(np.median(np.diff(imu[:, 0])))
+    kf.F = np.eye(6)
+    kf.F[:3, 3:] = dt * np.eye(3)
+    kf.B = np.vstack([0.5 * dt * dt * np.eye(3), dt * np.eye(3)])
+    kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+    kf.R *= 1e-6
+    kf.Q = np.eye(6) * 1e-6
+    kf.x = np.concatenate([optical.p[0], np.zeros(3)])
+    gravity = np.array([0.0, 0.0, -9.80665])
+    j, out = 0, np.empty((len(imu), 3))
+    for i, row in enumerate(imu):
+        kf.predict(u=R_imu[i] @ row[4:7] + gravity)
+        while j < len(optical) and optical.t[j] <= row[0]:
+            kf.update(optical.p[j])
+            j += 1
+        out[i] = kf.x[:3]
+    return out
+
+
+def ik_runs(pattern):
+    """(network, closed, pybullet) closures on the pattern sampled at 200 Hz, and the accuracy check."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from ik import errors, pybullet_ik
+    sys.path.pop(0)
+    from playback.robot import Arm, IKController
+    arm = Arm()
+    target = pattern.sample(200.0)
+    q0 = IKController(arm, "full").solve_pose(target.p[0], quat.to_matrix(target.q[:1])[0])
+    us = {}
+
+    def track(solver):
+        res = IKController(arm, "full", solver=solver).track(target)
+        us[solver] = res.step_us
+        if solver == "network":
+            us["accuracy"] = (errors(arm, res.q, target)[0],
+                              int(((res.q < arm.lower) | (res.q > arm.upper)).sum()))
+
+    def pyb():
+        us["pybullet"] = pybullet_ik(arm, target, q0)[1]
+
+    return us, (lambda: track("network"), lambda: track("closed"), pyb)
+
+
+def startup() -> float:
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "strokelab", "--help"], env=env, check=True, capture_output=True)
+    return time.perf_counter() - t
+
+
+def rally_run(patterns, balls: int):
+    from playback.rally import Rally, RallyConfig
+    game = Rally(patterns, RallyConfig())
+    out = {}
+
+    def play():
+        res = game.play(balls, seed=0)
+        out["factor"] = res.simulated_time / res.cpu_time
+    return out, play, game
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--strokes", type=int, default=10, help="strokes of the simulated session (50 = 10 min)")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds; each figure is the best")
+    ap.add_argument("--balls", type=int, default=4, help="rally balls per round")
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    from strokelab.defaults import default_patterns
+
+    rec = simulate_session(n_strokes=args.strokes, seed=0)
+    imu = rec.imu[["t", "gx", "gy", "gz", "ax", "ay", "az"]].to_numpy()
+    duration = float(imu[-1, 0] - imu[0, 0])
+    obs = optical_observations(rec)
+    truth = Trajectory.from_frame(rec.truth).interpolate(imu[:, 0])
+    R_imu = quat.to_matrix(truth.q)
+    optical = optical_trajectory(obs)
+    patterns = default_patterns()
+    ik_us, ik_fns = ik_runs(patterns.patterns[0])
+    rally, play, game = rally_run(patterns, args.balls)
+    print(f"session: {args.strokes} strokes, {duration:.0f} s, IMU {len(imu)} samples; "
+          f"{args.rounds} rounds, best of each (CPU time, one thread)")
+    best: dict[str, float] = {}
+
+    def keep(name, value, low=True):
+        if name not in best or (value < best[name] if low else value > best[name]):
+            best[name] = value
+
+    for r in range(args.rounds):
+        keep("fuse smoothed s", _cpu(lambda: fuse(rec, observations=obs)))
+        keep("fuse causal s", _cpu(lambda: fuse(rec, observations=obs, causal=True)))
+        cpu = _cpu(lambda: imufusion_ahrs(imu))
+        if imufusion_ahrs(imu[:2]) is not None:
+            keep("imufusion s", cpu)
+        keep("filterpy s", _cpu(lambda: filterpy_kf(imu, R_imu, optical)))
+        for fn in ik_fns:
+            fn()
+        for k in ("network", "closed", "pybullet"):
+            keep(f"ik {k} us", ik_us[k])
+        play()
+        keep("rally x", rally["factor"], low=False)
+        keep("startup s", startup())
+        print(f"  round {r + 1} done", flush=True)
+    game.close()
+
+    sm, ca = duration / best["fuse smoothed s"], duration / best["fuse causal s"]
+    ok = lambda flag: "met" if flag else "NOT met"  # noqa: E731
+    print("\nfigure                                  value      target")
+    print(f"fuse smoothed                         {sm:7.1f}×    ≥ 200× ({ok(sm >= 200)})")
+    print(f"fuse causal                           {ca:7.1f}×    ≥ 300× ({ok(ca >= 300)}); causal / smoothed time "
+          f"{best['fuse causal s'] / best['fuse smoothed s']:.2f}")
+    if "imufusion s" in best:
+        print(f"imufusion AHRS (orientation only)     {duration / best['imufusion s']:7.1f}×    "
+              f"fuse smoothed / imufusion time {best['fuse smoothed s'] / best['imufusion s']:.1f}")
+    else:
+        print("imufusion                             not installed (pip install imufusion)")
+    print(f"plain filterpy KF (6 states)          {duration / best['filterpy s']:7.1f}×    "
+          f"fuse smoothed / filterpy time {best['fuse smoothed s'] / best['filterpy s']:.2f}")
+    net, closed, pyb = best["ik network us"], best["ik closed us"], best["ik pybullet us"]
+    pe, viol = ik_us["accuracy"]
+    print(f"IK network (full weighting)           {net:7.1f} µs  ≤ 60 µs ({ok(net <= 60)}); "
+          f"pybullet / network {pyb / net:.2f} (≥ 4: {ok(pyb / net >= 4)}); pos RMSE {pe * 1e3:.4f} mm, "
+          f"{viol} limit violations")
+    print(f"IK closed form                        {closed:7.1f} µs  network / closed {net / closed:.2f}")
+    print(f"IK pybullet calculateInverseKinematics{pyb:7.1f} µs")
+    print(f"rally by CPU                          {best['rally x']:7.2f}×    ≥ 20× ({ok(best['rally x'] >= 20)})")
+    print(f"strokelab --help start-up             {best['startup s']:7.2f} s    ≤ 1 s ({ok(best['startup s'] <= 1)})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
