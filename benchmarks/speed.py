@@ -14,8 +14,8 @@ them alike); each figure is the best of the rounds, CPU time of this process (on
   filterpy predict/update costs per sample, not an equivalent of the project's 15-state filter;
 * **IK** µs per 5 ms control step with the full weighting: the Lagrangian network, the closed-form
   weighted least norm and pybullet ``calculateInverseKinematics`` (benchmarks/ik.py's set-up) on
-  the first default pattern sampled at 200 Hz, with the network's accuracy (paddle position error
-  against the target, joint-limit violations);
+  the first default pattern sampled at 200 Hz and time-scaled by ``replay``, with the network's
+  accuracy (paddle position error against the target, joint-limit violations);
 * the **rally** (``--balls`` balls, default patterns) × real time by CPU;
 * **start-up**: ``python -m strokelab --help`` wall time in a fresh interpreter.
 
@@ -64,12 +64,12 @@ def imufusion_ahrs(imu: np.ndarray):
     except ImportError:
         return None
     ahrs = imufusion.Ahrs()
-    dt = float(np.median(np.diff(imu[:, 0])))
+    ahrs.set_sample_period(float(np.median(np.diff(imu[:, 0]))))   # imufusion ≥ 1.3 API
     gyro_dps = np.degrees(imu[:, 1:4])
     acc_g = imu[:, 4:7] / 9.80665
     for g, a in zip(gyro_dps, acc_g):
-        ahrs.update_no_magnetometer(g, a, dt)
-    return ahrs.quaternion
+        ahrs.update_no_magnetometer(g, a)
+    return ahrs.get_quaternion()
 
 
 def filterpy_kf(imu: np.ndarray, R_imu: np.ndarray, optical: Trajectory) -> np.ndarray:
@@ -102,10 +102,11 @@ def ik_runs(pattern):
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from ik import errors, pybullet_ik
     sys.path.pop(0)
-    from playback.robot import Arm, IKController
+    from playback.robot import Arm, IKController, replay
     arm = Arm()
-    target = pattern.sample(200.0)
-    q0 = IKController(arm, "full").solve_pose(target.p[0], quat.to_matrix(target.q[:1])[0])
+    # time-scaled so the joint velocity limits hold, as in benchmarks/ik.py
+    target = replay(pattern.sample(200.0), arm, weighting="full", controller=IKController(arm, "full")).desired
+    q0 = IKController(arm, "full").track(target).q[0]
     us = {}
 
     def track(solver):

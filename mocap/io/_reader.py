@@ -65,13 +65,16 @@ _FRAME_COLUMNS = ["index", "t"]
 # --------------------------------------------------------------------------------------------
 # entry points
 
-def read_recording(path: str | Path) -> Recording:
+def read_recording(path: str | Path, skip=()) -> Recording:
     """Read and validate a v1 recording folder.
 
     Parameters
     ----------
     path : str or Path
         The recording folder (or its ``session.json``).
+    skip : iterable of str
+        Stream roles not to read (nor validate), e.g. ``("truth", "strokes")`` for a stage that never
+        uses them; they are absent from ``streams``.
 
     Returns
     -------
@@ -101,7 +104,7 @@ def read_recording(path: str | Path) -> Recording:
 
     streams = {}
     for role in STREAM_COLUMNS:
-        if role in files:
+        if role in files and role not in skip:
             streams[role] = read_stream(files[role], role, rig, session)
     frames = read_frame_index(folder, rig) if has_frames else {}
     return Recording(session=session, rig=rig, streams=streams, frames=frames, path=folder)

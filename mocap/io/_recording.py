@@ -87,10 +87,11 @@ class Recording:
         return summarize(self, gap_periods)
 
     @classmethod
-    def load(cls, path: str | Path) -> "Recording":
-        """Read and validate a v1 recording folder; raises InputError on bad input."""
+    def load(cls, path: str | Path, skip=()) -> "Recording":
+        """Read and validate a v1 recording folder; raises InputError on bad input. ``skip``: stream
+        roles not to read (:func:`~mocap.io.read_recording`)."""
         from ._reader import read_recording      # the reader imports this module
-        return read_recording(path)
+        return read_recording(path, skip)
 
     def save(self, path: str | Path, overwrite: bool = False,
              extra: Callable[[Path], None] | None = None) -> Path:
