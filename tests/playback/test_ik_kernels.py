@@ -5,8 +5,7 @@ from hypothesis import given, settings, strategies as st
 from scipy.linalg.lapack import dgetrf, dgetri
 
 from mocap.base.rotations import cross, log_matrix
-from playback.robot import Arm, IKController, LagrangianNetwork
-from playback.robot._kernels import body_gradient, task_command
+from playback.robot import Arm, BodyCollisionWeighting, IKController, LagrangianNetwork, weighted_least_norm
 
 
 @pytest.fixture(scope="module")
@@ -103,6 +102,22 @@ def test_unsettled_network_takes_its_equilibrium():
     assert np.abs(raw.solve(J, xdot, w) - exact).max() > 0.0   # one step from rest is not there yet
 
 
+class _FakeArm:
+    """Contacts given by the test: link i is moved by the first k_i joints, at the identity frames."""
+
+    def __init__(self, contacts, k):
+        self.contacts, self.k = contacts, k
+
+    def body_contacts(self, q, max_distance):
+        return self.contacts
+
+    def moved_by(self, link):
+        return self.k[link]
+
+    def link_transforms(self, q):
+        return np.tile(np.eye(4), (7, 1, 1))
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 10_000))
 def test_body_gradient_equals_the_einsum(seed):
@@ -113,8 +128,9 @@ def test_body_gradient_equals_the_einsum(seed):
     d = rng.uniform(-0.01, 0.2, size=C)
     k = rng.integers(1, 8, size=C).astype(np.int64)
     influence, contact = 0.15, 0.005
-    grad = np.empty(7)
-    crit = body_gradient(d, k, P, N, origins, axes, influence, contact, grad)
+    arm = _FakeArm([(d[c], c, P[c], N[c]) for c in range(C)], {c: int(k[c]) for c in range(C)})
+    body = BodyCollisionWeighting(arm, influence=influence, contact=contact, tolerance=0.0)
+    grad = body.gradient(np.zeros(7), origins, axes)
     near = d < influence
     d, k, P, N = d[near], k[near], P[near], N[near]
     de = np.maximum(d, contact)
@@ -123,23 +139,23 @@ def test_body_gradient_equals_the_einsum(seed):
     g = np.einsum("cjk,ck->cj", cross(axes[None], P[:, None, :] - origins[None]), N)
     g[np.arange(7)[None, :] >= k[:, None]] = 0.0
     assert np.allclose(grad, coef @ g, rtol=1e-12, atol=1e-9)
-    assert crit == pytest.approx(float(excess @ excess + coef @ (d - de)), rel=1e-12, abs=1e-12)
+    assert body.criterion_ == pytest.approx(float(excess @ excess + coef @ (d - de)), rel=1e-12, abs=1e-12)
 
 
 def test_task_command_equals_the_log_map(arm):
+    """The compiled task command inside the step: with W = I, the closed form, no limit in reach,
+    the step's velocity is the least-norm solution of ẋ_ff + K [p_des − p; log(R_des Rᵀ)]."""
     rng = np.random.default_rng(5)
-    for _ in range(50):
-        q1, q2 = rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 7)
-        p, R = arm.fk_matrix(q1)
-        p_des, R_des = arm.fk_matrix(q2)
-        ff = rng.normal(size=6)
-        out = np.empty(6)
-        ok = task_command(ff, 160.0, p_des, p, R_des, R, out)
-        ref = ff + 160.0 * np.concatenate([p_des - p, log_matrix(R_des @ R.T)])
-        if ok:
-            assert np.abs(out - ref).max() <= 1e-10
-        else:
-            assert np.linalg.norm(log_matrix(R_des @ R.T)) > 3.0
+    ctl = IKController(arm, "identity", solver="closed")
+    q = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
+    p, R = arm.fk_matrix(q)
+    J = arm.jacobian(q)
+    for _ in range(20):
+        p_des, R_des = arm.fk_matrix(q + rng.uniform(-2e-4, 2e-4, 7))
+        ff = 1e-3 * rng.normal(size=6)
+        step = ctl.step(q, p_des, R_des, ff, 0.005)
+        xdot = ff + ctl.gain / 0.005 * np.concatenate([p_des - p, log_matrix(R_des @ R.T)])
+        assert np.abs(step.u - weighted_least_norm(J, xdot, np.ones(7))).max() <= 1e-9
 
 
 def test_control_loop_matches_the_closed_form(arm):
