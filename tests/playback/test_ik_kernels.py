@@ -1,0 +1,174 @@
+"""The compiled IK kernels against the numpy code they replaced (reference copies kept here only)."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.linalg.lapack import dgetrf, dgetri
+
+from mocap.base.rotations import cross, log_matrix
+from playback.robot import Arm, BodyCollisionWeighting, IKController, LagrangianNetwork, weighted_least_norm
+
+
+@pytest.fixture(scope="module")
+def arm():
+    a = Arm()
+    yield a
+    a.close()
+
+
+def _old_kinematics(arm, q):
+    """The numpy chain before the kernels: prefix scan of the joint transforms, then the Jacobian."""
+    H = arm._H
+    M = H[0] + np.sin(q)[:, None, None] * H[1] + (1.0 - np.cos(q))[:, None, None] * H[2]
+    M[1:] = M[:-1] @ M[1:]
+    M[2:] = M[:-2] @ M[2:]
+    M[4:] = M[:-4] @ M[4:]
+    axes = np.einsum("nij,nj->ni", M[:, :3, :3], arm._axes)
+    T = M[6] @ arm._tip_h
+    origins, p = M[:, :3, 3], T[:3, 3]
+    J = np.vstack([cross(axes, p - origins).T, axes.T])
+    return p, T[:3, :3], J, origins, axes, M
+
+
+def _old_network(J, xdot, w, u, v, r=1e5, atol=1e-12, rtol=1e-10, max_iter=100_000):
+    """The backward-Euler network by step doubling of the explicitly inverted map (the old solve)."""
+    m, n = J.shape
+    N = n + m
+    M = np.zeros((N + 1, N + 1))
+    M[n:N, n:N] = np.eye(m)
+    M[N, N] = 1.0
+    M[np.arange(n), np.arange(n)] = 1.0 + r * w
+    M[:n, n:N] = r * J.T
+    M[n:N, :n] = -r * J
+    M[n:N, N] = r * xdot
+    lu, piv, _ = dgetrf(M)
+    T, _ = dgetri(lu, piv)
+    z = np.concatenate([u, v, [1.0]])
+    tol = atol + rtol * np.abs(xdot).max()
+    utol = atol + rtol * max(np.abs(u).max(), 1e-300)
+    k, steps = 0, 1
+    while k < max_iter:
+        z_new = T @ z
+        k += steps
+        du = np.abs(z_new[:n] - z[:n]).max()
+        z = z_new
+        if du <= utol and np.abs(J @ z[:n] - xdot).max() <= tol:
+            break
+        T = T @ T
+        steps *= 2
+    return z[:n], z[n:N]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.floats(-2.5, 2.5), min_size=7, max_size=7))
+def test_one_pass_kinematics_equal_the_numpy_chain(arm, q):
+    q = np.array(q)
+    new = arm.kinematics(q)
+    old = _old_kinematics(arm, q)
+    for a, b in zip(new, old):
+        assert np.abs(a - b).max() <= 1e-14
+    assert np.abs(arm.last_transforms_ - old[5]).max() <= 1e-14
+    again = arm.kinematics(q, reuse=True)
+    assert all(np.array_equal(a, b) for a, b in zip(new, again))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.floats(1.0, 1e4), st.booleans())
+def test_network_equals_the_step_doubling_network(seed, spread, warm):
+    rng = np.random.default_rng(seed)
+    J = rng.normal(size=(6, 7))
+    xdot = rng.normal(size=6)
+    w = np.exp(rng.uniform(0.0, np.log(spread), size=7))
+    u0 = rng.normal(size=7) if warm else np.zeros(7)
+    v0 = rng.normal(size=6) if warm else np.zeros(6)
+    u_old, _ = _old_network(J, xdot, w, u0, v0)
+    net = LagrangianNetwork()
+    net.u_, net.v_ = u0.copy(), v0.copy()
+    u = net.solve(J, xdot, w)
+    scale = max(1.0, np.abs(u_old).max())
+    assert np.abs(u - u_old).max() <= 1e-8 * scale
+    assert np.abs(J @ u - xdot).max() <= 1e-12 + 1e-10 * np.abs(xdot).max() + 1e-12 * scale
+    assert net.n_iter_ <= net.max_iter
+
+
+def test_unsettled_network_takes_its_equilibrium():
+    rng = np.random.default_rng(3)
+    J, xdot, w = rng.normal(size=(6, 7)), rng.normal(size=6), 1.0 + rng.uniform(0, 1e4, size=7)
+    net = LagrangianNetwork(max_iter=1, atol=0.0, rtol=0.0)
+    u = net.solve(J, xdot, w)
+    assert net.n_iter_ == 1 and not net.settled_
+    exact = (J.T / w[:, None]) @ np.linalg.solve((J / w) @ J.T, xdot)
+    assert np.abs(u - exact).max() <= 1e-10 * max(1.0, np.abs(exact).max())
+    raw = LagrangianNetwork(max_iter=1, atol=0.0, rtol=0.0, settle=False)
+    assert np.abs(raw.solve(J, xdot, w) - exact).max() > 0.0   # one step from rest is not there yet
+
+
+class _FakeArm:
+    """Contacts given by the test: link i is moved by the first k_i joints, at the identity frames."""
+
+    def __init__(self, contacts, k):
+        self.contacts, self.k = contacts, k
+
+    def body_contacts(self, q, max_distance):
+        return self.contacts
+
+    def moved_by(self, link):
+        return self.k[link]
+
+    def link_transforms(self, q):
+        return np.tile(np.eye(4), (7, 1, 1))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000))
+def test_body_gradient_equals_the_einsum(seed):
+    rng = np.random.default_rng(seed)
+    C = int(rng.integers(1, 6))
+    origins, axes = rng.normal(size=(7, 3)), rng.normal(size=(7, 3))
+    P, N = rng.normal(size=(C, 3)), rng.normal(size=(C, 3))
+    d = rng.uniform(-0.01, 0.2, size=C)
+    k = rng.integers(1, 8, size=C).astype(np.int64)
+    influence, contact = 0.15, 0.005
+    arm = _FakeArm([(d[c], c, P[c], N[c]) for c in range(C)], {c: int(k[c]) for c in range(C)})
+    body = BodyCollisionWeighting(arm, influence=influence, contact=contact, tolerance=0.0)
+    grad = body.gradient(np.zeros(7), origins, axes)
+    near = d < influence
+    d, k, P, N = d[near], k[near], P[near], N[near]
+    de = np.maximum(d, contact)
+    excess = 1.0 / de - 1.0 / influence
+    coef = -2.0 * excess / (de * de)
+    g = np.einsum("cjk,ck->cj", cross(axes[None], P[:, None, :] - origins[None]), N)
+    g[np.arange(7)[None, :] >= k[:, None]] = 0.0
+    assert np.allclose(grad, coef @ g, rtol=1e-12, atol=1e-9)
+    assert body.criterion_ == pytest.approx(float(excess @ excess + coef @ (d - de)), rel=1e-12, abs=1e-12)
+
+
+def test_task_command_equals_the_log_map(arm):
+    """The compiled task command inside the step: with W = I, the closed form, no limit in reach,
+    the step's velocity is the least-norm solution of ẋ_ff + K [p_des − p; log(R_des Rᵀ)]."""
+    rng = np.random.default_rng(5)
+    ctl = IKController(arm, "identity", solver="closed")
+    q = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
+    p, R = arm.fk_matrix(q)
+    J = arm.jacobian(q)
+    for _ in range(20):
+        p_des, R_des = arm.fk_matrix(q + rng.uniform(-2e-4, 2e-4, 7))
+        ff = 1e-3 * rng.normal(size=6)
+        step = ctl.step(q, p_des, R_des, ff, 0.005)
+        xdot = ff + ctl.gain / 0.005 * np.concatenate([p_des - p, log_matrix(R_des @ R.T)])
+        assert np.abs(step.u - weighted_least_norm(J, xdot, np.ones(7))).max() <= 1e-9
+
+
+def test_control_loop_matches_the_closed_form(arm):
+    """The whole step (kinematics, weighting, network) tracks as the closed-form step does."""
+    from mocap.base import Trajectory
+    t = np.arange(200) * 0.005
+    q_path = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0]) + 0.2 * np.sin(2 * np.pi * t)[:, None] * np.array(
+        [1, 0.5, -0.5, 0.3, 0.5, -0.5, 0.2])
+    poses = [arm.fk(q) for q in q_path]
+    p = np.array([a for a, _ in poses])
+    quats = np.array([b for _, b in poses])
+    target = Trajectory(t, p, quats, np.zeros_like(p), np.zeros_like(p))
+    net = IKController(arm, "full", solver="network").track(target)
+    closed = IKController(arm, "full", solver="closed").track(target)
+    assert np.abs(net.q - closed.q).max() <= 1e-9
+    assert np.linalg.norm(net.p - target.p, axis=1).max() <= 5e-5
