@@ -37,7 +37,8 @@ from ._mount import estimate_mount
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
 from ._report import filter_report
-from ._time_offset import estimate_time_offset
+from ._time_offset import corrected_times, estimate_time_offset
+from ._warnings import warn
 
 MODES = ("fused", "optical", "inertial")
 
@@ -227,13 +228,38 @@ def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
 
 
 def _time_offset(t, gyro, obs, info):
-    """IMU times on the optical clock: shifted by the estimated offset when clearly identified."""
+    """IMU times on the optical clock: shifted by the estimated offset (and drift) when clearly
+    identified; a warning for every correction applied and for an offset not identified."""
     timing = estimate_time_offset(t, gyro, obs)
     # applied only when clearly identified (it must explain the optical rotations much better)
-    timing["applied"] = bool(timing["offset_s"] != 0.0 and timing["pairs"] >= 100
+    timing["applied"] = bool(timing["identified"] and timing["offset_s"] != 0.0 and timing["pairs"] >= 100
                              and timing["rms_rad"] < 0.7 * timing["rms_rad_at_zero"])
+    timing["drift_applied"] = _drift_identified(timing)
     info["imu_time_offset"] = timing
-    return t + timing["offset_s"] if timing["applied"] else t
+    if not timing["identified"]:
+        warn(info, "time_offset_unidentified", f"IMU-optical time offset not identified within "
+             f"±{timing['search_s']:g} s ({timing['pairs']} rotating frame pairs): fused as if the clocks agreed",
+             timing["pairs"])
+    if timing["applied"]:
+        sd = timing.get("offset_sigma_s")
+        warn(info, "time_offset_applied", f"IMU clock offset {1e3 * timing['offset_s']:+.1f}"
+             + (f" ± {1e3 * sd:.1f}" if sd is not None else "") + " ms found and applied (true time = IMU stamp + "
+             "offset)", timing["offset_s"])
+    if timing["drift_applied"]:
+        warn(info, "clock_drift_applied", f"IMU clock drift {timing['drift_ppm']:+.0f} ± "
+             f"{timing['drift_sigma_ppm']:.0f} ppm found and applied", timing["drift_ppm"])
+    if timing["applied"] or timing["drift_applied"]:
+        return corrected_times(t, timing)
+    return t
+
+
+def _drift_identified(timing, significance=5.0, min_ppm=20.0, min_improvement=0.02) -> bool:
+    """A drift is applied when significant, large enough to matter and lowering the mismatch."""
+    if not timing["identified"] or "drift_ppm" not in timing:
+        return False
+    k, sk = abs(timing["drift_ppm"]), timing["drift_sigma_ppm"]
+    return bool(k >= min_ppm and k >= significance * sk
+                and timing["rms_rad_with_drift"] <= (1 - min_improvement) * timing["rms_rad"])
 
 
 def _start(t, gyro, accel, obs, rig, noise):

@@ -1,20 +1,100 @@
-"""Time-offset estimation: the offset between the IMU clock and the optical clock.
+"""Time-offset estimation: the offset and linear drift between the IMU clock and the optical clock.
 
-An IMU stamps each sample with some latency (internal filtering, transport), so its samples
-belong to slightly different instants than their time stamps on the common clock. The offset
-``d`` (true time = stamp + d) is found by comparing, for consecutive optical poses, the rotation
-angle between them with the angle of the gyro rate integrated over the same interval shifted by
-``d`` (least squares over a grid of offsets, refined by a parabola).
+An IMU stamps each sample with some latency (internal filtering, transport, a wireless link), and
+its clock may run slightly fast or slow, so its samples belong to other instants than their time
+stamps on the common clock. The offset ``d(t) = d₀ + k (t − t_m)`` (true time = stamp + d) is
+found by comparing, for consecutive optical poses, the rotation angle between them with the angle
+of the gyro rate integrated over the same interval shifted by ``d``. The angle does not depend on
+the IMU mount, so a wrong mount rotation does not disturb the estimate.
+
+Coarse to fine: a 5 ms grid over ±``max_offset`` (0.5 s), then a 0.25 ms grid around the best
+coarse offset, refined by a parabola. Then offset and drift together by robust Gauss-Newton on
+the pair mismatches; their uncertainty is a delete-one-block jackknife over blocks of pairs.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..base import rotations as quat
+from ._robust import huber_lstsq, jackknife_covariance
 
 
-def estimate_time_offset(t_imu, gyro, obs, max_offset=0.05, min_angle=0.05, max_gap=0.1) -> dict:
-    """Estimate the IMU time offset from gyro and optical orientations.
+def _pairs(t_imu, obs, margin, min_angle, max_gap):
+    """Consecutive optical poses (a, b) inside the IMU span that rotate at least ``min_angle``."""
+    ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
+                        & (obs.t >= t_imu[0] + margin) & (obs.t <= t_imu[-1] - margin))
+    if len(ok) < 3:
+        return ok[:0], ok[:0], np.zeros(0)
+    a, b = ok[:-1], ok[1:]
+    keep = (obs.t[b] - obs.t[a]) <= max_gap
+    a, b = a[keep], b[keep]
+    ang = quat.angle_between(obs.q[a], obs.q[b])
+    sel = ang >= min_angle
+    return a[sel], b[sel], ang[sel]
+
+
+class _AngleCost:
+    """RMS mismatch between the optical rotation angles of frame pairs and the shifted gyro's."""
+
+    def __init__(self, t_imu, gyro, ta, tb, ang):
+        self.t = t_imu
+        # cumulative gyro integral (trapezoid), sensor frame (N, 3)
+        self.G = np.vstack([np.zeros(3), np.cumsum(0.5 * (gyro[1:] + gyro[:-1]) * np.diff(t_imu)[:, None], axis=0)])
+        self.ta, self.tb, self.ang = ta, tb, ang
+
+    def __call__(self, d, sel=slice(None)) -> float:
+        """RMS mismatch (rad) for the offset ``d`` (s; a scalar or one per selected pair), the
+        pairs beyond 5 median absolute mismatches left out."""
+        r = self.residuals(d, sel)
+        r = r[np.abs(r) < 5 * np.median(np.abs(r)) + 1e-9]
+        return float(np.sqrt(np.mean(r * r)))
+
+    def residuals(self, d, sel=slice(None)) -> np.ndarray:
+        """Gyro angle minus optical angle (rad) of each selected pair for the offset ``d`` (s)."""
+        ga = np.column_stack([np.interp(self.ta[sel] - d, self.t, self.G[:, k]) for k in range(3)])
+        gb = np.column_stack([np.interp(self.tb[sel] - d, self.t, self.G[:, k]) for k in range(3)])
+        return np.linalg.norm(gb - ga, axis=1) - self.ang[sel]
+
+    def search(self, lo, hi, step, sel=slice(None)) -> tuple:
+        """Best offset on a grid over [lo, hi] (parabola-refined) and whether it lies inside."""
+        grid = np.arange(lo, hi + step / 2, step)
+        c = np.array([self(d, sel) for d in grid])
+        i = int(np.argmin(c))
+        d = grid[i]
+        if 0 < i < len(grid) - 1:
+            den = c[i - 1] - 2 * c[i] + c[i + 1]
+            if den > 0:
+                d = d + 0.5 * step * (c[i - 1] - c[i + 1]) / den
+        return float(d), 0 < i < len(grid) - 1
+
+
+def _drift(cost, t_mid, d0, blocks, iterations=4, h=1e-4):
+    """Offset ``d₀`` at ``t_mid`` and slope ``k`` of ``d(t) = d₀ + k (t − t_mid)``: robust Gauss-Newton
+    on the pair mismatches from the constant offset ``d0``, with a delete-one-block jackknife
+    covariance over ``blocks`` contiguous blocks of pairs."""
+    tau = cost.ta - t_mid
+
+    def fit(keep):
+        x = np.array([d0, 0.0])
+        for _ in range(iterations):
+            d = x[0] + x[1] * tau[keep]
+            r = cost.residuals(d, keep)
+            J = (cost.residuals(d + h, keep) - cost.residuals(d - h, keep)) / (2 * h)
+            A = (J[:, None] * np.column_stack([np.ones(len(d)), tau[keep]]))[:, None, :]
+            dx, _, _ = huber_lstsq(A, -r[:, None], iterations=4)
+            x = x + dx
+        return x
+
+    n = len(tau)
+    x = fit(np.arange(n))
+    cov = jackknife_covariance(lambda keep: fit(np.flatnonzero(keep)), n, blocks)
+    return {"offset_s": float(x[0]), "slope": float(x[1]), "offset_sigma_s": float(np.sqrt(cov[0, 0])),
+            "slope_sigma": float(np.sqrt(cov[1, 1]))}
+
+
+def estimate_time_offset(t_imu, gyro, obs, max_offset=0.5, min_angle=0.05, max_gap=0.1, blocks=10,
+                         min_pairs=20) -> dict:
+    """Estimate the IMU time offset (and its linear drift) from gyro and optical orientations.
 
     Parameters
     ----------
@@ -28,48 +108,48 @@ def estimate_time_offset(t_imu, gyro, obs, max_offset=0.05, min_angle=0.05, max_
         Only frame pairs rotating at least this much (rad) carry timing information.
     max_gap : float
         Longest frame pair interval used (s).
+    blocks : int
+        Contiguous blocks of pairs of the drift fit's jackknife (at least 10 pairs per block).
+    min_pairs : int
+        Fewer pairs: not identifiable.
 
     Returns
     -------
     dict
-        ``offset_s`` (true time = stamp + offset; 0 when not identifiable), ``pairs`` used,
-        ``rms_rad`` residual at the optimum and ``rms_rad_at_zero``.
+        ``offset_s`` (true time = stamp + offset at ``t_ref_s``; 0 when not identifiable),
+        ``identified``, ``pairs`` used, ``rms_rad`` residual at the optimum and ``rms_rad_at_zero``;
+        with enough pairs ``offset_sigma_s``, ``drift_ppm`` (offset slope ×1e6: the IMU clock
+        runs that many ppm slow), ``drift_sigma_ppm`` (jackknife), ``offset_at_ref_s`` (the
+        offset at ``t_ref_s`` of the drift fit) and ``rms_rad_with_drift``.
     """
-    ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
-                        & (obs.t >= t_imu[0] + max_offset) & (obs.t <= t_imu[-1] - max_offset))
-    out = {"offset_s": 0.0, "pairs": 0}
-    if len(ok) < 3:
+    t_imu = np.asarray(t_imu, float)
+    a, b, ang = _pairs(t_imu, obs, max_offset + 0.05, min_angle, max_gap)
+    out = {"offset_s": 0.0, "identified": False, "pairs": int(len(a)), "search_s": float(max_offset)}
+    if len(a) < min_pairs:
         return out
-    a, b = ok[:-1], ok[1:]
-    keep = (obs.t[b] - obs.t[a]) <= max_gap
-    a, b = a[keep], b[keep]
-    ang_opt = quat.angle_between(obs.q[a], obs.q[b])
-    sel = ang_opt >= min_angle
-    a, b, ang_opt = a[sel], b[sel], ang_opt[sel]
-    out["pairs"] = int(len(a))
-    if len(a) < 20:
-        return out
-    # cumulative gyro integral (trapezoid), sensor frame
-    G = np.vstack([np.zeros(3), np.cumsum(0.5 * (gyro[1:] + gyro[:-1]) * np.diff(t_imu)[:, None], axis=0)])
-
-    def cost(d):
-        ga = np.column_stack([np.interp(obs.t[a] - d, t_imu, G[:, k]) for k in range(3)])
-        gb = np.column_stack([np.interp(obs.t[b] - d, t_imu, G[:, k]) for k in range(3)])
-        r = np.linalg.norm(gb - ga, axis=1) - ang_opt
-        r = r[np.abs(r) < 5 * np.median(np.abs(r)) + 1e-9]
-        return float(np.sqrt(np.mean(r * r)))
-
-    step = 0.5e-3
-    grid = np.arange(-max_offset, max_offset + step / 2, step)
-    c = np.array([cost(d) for d in grid])
-    i = int(np.argmin(c))
-    d = grid[i]
-    if 0 < i < len(grid) - 1:
-        den = c[i - 1] - 2 * c[i] + c[i + 1]
-        if den > 0:
-            d = d + 0.5 * step * (c[i - 1] - c[i + 1]) / den
+    cost = _AngleCost(t_imu, np.asarray(gyro, float), obs.t[a], obs.t[b], ang)
+    coarse = 5e-3
+    reach = max_offset + 4 * coarse            # an offset at ±max_offset is inside the grid
+    d, inside = cost.search(-reach, reach, coarse)
+    if inside:
+        d, inside = cost.search(d - 2 * coarse, d + 2 * coarse, 0.25e-3)
     out.update({"rms_rad": cost(d), "rms_rad_at_zero": cost(0.0)})
-    if i in (0, len(grid) - 1):
+    if not inside or abs(d) > max_offset + coarse:
         return out          # at the edge of the search: not identifiable
-    out["offset_s"] = float(d)
+    out.update({"offset_s": float(d), "identified": True})
+    t_mid = float(0.5 * (cost.ta[0] + cost.ta[-1]))
+    if len(a) >= 10 * blocks:
+        fit = _drift(cost, t_mid, d, blocks)
+        out.update({"t_ref_s": t_mid, "offset_sigma_s": fit["offset_sigma_s"], "drift_ppm": 1e6 * fit["slope"],
+                    "drift_sigma_ppm": 1e6 * fit["slope_sigma"], "offset_at_ref_s": fit["offset_s"]})
+        out["rms_rad_with_drift"] = cost(fit["offset_s"] + fit["slope"] * (cost.ta - t_mid))
     return out
+
+
+def corrected_times(t_imu, est) -> np.ndarray:
+    """IMU stamps on the optical clock for an estimate of :func:`estimate_time_offset`:
+    ``t + offset`` or, with ``drift_applied``, ``t + offset_at_ref + drift (t − t_ref)``."""
+    t_imu = np.asarray(t_imu, float)
+    if est.get("drift_applied"):
+        return t_imu + est["offset_at_ref_s"] + 1e-6 * est["drift_ppm"] * (t_imu - est["t_ref_s"])
+    return t_imu + est["offset_s"]

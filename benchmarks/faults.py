@@ -1,0 +1,209 @@
+"""Rig-fault benchmark (issue 19): clock offset and drift, a wrong IMU mount, a miscalibrated camera.
+
+Run: ``python benchmarks/faults.py [--strokes N] [--no-real] [--only NAME]``.
+
+Each fault is injected at three severities into a short simulated session (``simulate_session``,
+12 strokes by default) and, where it can be injected, into the real BROAD recording
+``../shared/data/broad-14-slow-translation`` (poses.csv: no camera to miscalibrate). For every run
+the table prints the fused error (RMSE of position mm / orientation deg; simulated: against
+truth.csv; real: against its own full-rate optical poses), the ratio to the
+no-fault session, and what fusion.json says: the warning codes, whether the fault was *detected*
+(a warning naming it), *corrected* (an estimate applied), or the fusion *stopped* (InputError,
+exit 2). The quality targets of the issue are checked per row:
+
+- clock / mount / lever faults: error within 2x nominal and the fault named in fusion.json;
+- camera fault: named in a warning and within 2x nominal after the refinement;
+- never exit 0 with an error above 10x nominal and no warning.
+
+Faults (how they are injected into the recording in memory; the data are otherwise unchanged):
+
+- ``offset D``: imu.csv stamps ``t + D`` (the IMU clock D late; true time = stamp + offset, so the
+  estimate should be ``-D``);
+- ``drift P``: imu.csv stamps ``t + P·1e-6·(t − t₀)`` (the IMU clock runs P ppm fast);
+- ``mount``: session.json's ``paddle.imu.quaternion`` replaced by ``q_err ⊗ q`` (the stated
+  sensor → paddle rotation wrong by ``q_err``);
+- ``lever``: ``paddle.imu.position`` moved by the given vector (paddle frame);
+- ``camera``: camera 1's extrinsics moved (centre by 5 mm, rotation by 0.5°, or both).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from mocap.base import InputError, Trajectory, trajectory_errors  # noqa: E402
+from mocap.base import rotations as quat  # noqa: E402
+from mocap.fusion import fuse  # noqa: E402
+from mocap.io import Recording  # noqa: E402
+from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
+from mocap.sim import simulate_session  # noqa: E402
+
+SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
+REAL = "broad-14-slow-translation"
+
+
+# --- fault injection (a modified copy of the recording; the original is not touched) -------------
+
+def with_imu_times(rec, fn):
+    """A copy of ``rec`` whose imu.csv stamps are ``fn(t)``."""
+    imu = rec.imu.copy()
+    imu["t"] = fn(imu["t"].to_numpy(float))
+    return replace(rec, streams={**rec.streams, "imu": imu})
+
+
+def offset(d):
+    return lambda rec: with_imu_times(rec, lambda t: t + d)
+
+
+def drift(ppm):
+    return lambda rec: with_imu_times(rec, lambda t: t + ppm * 1e-6 * (t - t[0]))
+
+
+def with_paddle(rec, **changes):
+    rig = replace(rec.rig, paddle=replace(rec.rig.paddle, **changes))
+    return replace(rec, rig=rig)
+
+
+def mount(rotvec_deg):
+    q_err = quat.exp(np.deg2rad(np.asarray(rotvec_deg, float)))
+    return lambda rec: with_paddle(rec, imu_quaternion=quat.multiply(q_err, rec.rig.paddle.imu_quaternion))
+
+
+def lever(dp_m):
+    return lambda rec: with_paddle(rec, imu_position=np.asarray(rec.rig.paddle.imu_position, float) + dp_m)
+
+
+def camera(index, shift_m, angle_deg):
+    """Camera ``index``'s centre moved by ``shift_m`` (m, world x) and its rotation by ``angle_deg``
+    about an oblique axis (world frame)."""
+    def inject(rec):
+        cams = list(rec.rig.cameras)
+        c = cams[index]
+        dR = Rotation.from_rotvec(np.deg2rad(angle_deg) * np.array([1.0, 2.0, 2.0]) / 3.0).as_matrix()
+        R = c.R @ dR.T                                   # the stated world → camera rotation
+        centre = c.center + np.array([shift_m, 0.0, 0.0])
+        cams[index] = replace(c, R=R, t=-R @ centre)
+        return replace(rec, rig=replace(rec.rig, cameras=cams))
+    return inject
+
+
+ARBITRARY = np.rad2deg(Rotation.from_euler("zyx", [130.0, -40.0, 75.0], degrees=True).as_rotvec())
+
+FAULTS = [  # (group, label, injector, simulated only)
+    ("offset", "IMU clock 30 ms late", offset(0.030), False),
+    ("offset", "IMU clock 50 ms early", offset(-0.050), False),
+    ("offset", "IMU clock 0.5 s late", offset(0.5), False),
+    ("offset", "IMU clock 0.5 s early", offset(-0.5), False),
+    ("drift", "IMU clock +200 ppm", drift(200.0), False),
+    ("drift", "IMU clock -200 ppm", drift(-200.0), False),
+    ("mount", "mount 5 deg about x", mount([5.0, 0.0, 0.0]), False),
+    ("mount", "mount 90 deg about z", mount([0.0, 0.0, 90.0]), False),
+    ("mount", "mount arbitrary 150 deg", mount(ARBITRARY), False),
+    ("lever", "lever arm +20 mm x", lever(np.array([0.02, 0.0, 0.0])), False),
+    ("lever", "lever arm -50 mm y", lever(np.array([0.0, -0.05, 0.0])), False),
+    ("lever", "lever arm 50 mm xyz", lever(np.array([0.03, 0.03, -0.03])), False),
+    ("camera", "camera 1 off 5 mm", camera(1, 0.005, 0.0), True),
+    ("camera", "camera 1 off 0.5 deg", camera(1, 0.0, 0.5), True),
+    ("camera", "camera 1 off 5 mm + 0.5 deg", camera(1, 0.005, 0.5), True),
+]
+
+EXPECTED = {  # warning codes that name each fault group
+    "offset": ("time_offset",), "drift": ("clock_drift",), "mount": ("imu_mount_rotation",),
+    "lever": ("lever_arm",), "camera": ("camera_bias",),
+}
+
+
+# --- running and scoring --------------------------------------------------------------------------
+
+def run(rec, reference):
+    """Fuse ``rec``; returns (errors or None, warnings, error message or None, cpu s)."""
+    c = time.process_time()
+    try:
+        res = fuse(rec)
+    except InputError as exc:
+        return None, [], str(exc), time.process_time() - c
+    e = trajectory_errors(res.trajectory.between(reference.t[0], reference.t[-1]), reference)
+    return e, res.info.get("warnings", []), None, time.process_time() - c
+
+
+def verdict(group, e, warnings, stopped, nominal):
+    codes = [w["code"] for w in warnings]
+    named = any(any(c.startswith(x) for x in EXPECTED[group]) for c in codes)
+    corrected = any(c.endswith("_corrected") or c.endswith("_applied") or c.endswith("_refined") for c in codes)
+    if stopped:
+        return named, corrected, "stopped (exit 2)", True
+    ratio = max(e["position_mm"] / nominal["position_mm"], e["orientation_deg"] / nominal["orientation_deg"])
+    silent_bad = ratio > 10 and not codes
+    ok = ratio <= 2.0 and named and not silent_bad
+    return named, corrected, f"{ratio:6.2f}x", ok
+
+
+def table(title, rec, reference, faults):
+    print(f"\n== {title} ==")
+    nominal, warn0, err0, cpu0 = run(rec, reference)
+    if err0:
+        print(f"  nominal session failed: {err0}")
+        return []
+    print(f"  nominal: {nominal['position_mm']:.3f} mm / {nominal['orientation_deg']:.3f} deg, "
+          f"warnings {[w['code'] for w in warn0] or 'none'} ({cpu0:.1f} s CPU)")
+    print(f"  {'fault':<28} {'pos mm':>9} {'ori deg':>8} {'ratio':>8}  {'named':>5} {'fixed':>5} {'target':>6}  "
+          f"warnings / error")
+    rows = []
+    for group, label, inject, _ in faults:
+        e, warnings, err, cpu = run(inject(rec), reference)
+        named, corrected, ratio, ok = verdict(group, e, warnings, err, nominal)
+        pos = f"{e['position_mm']:9.3f} {e['orientation_deg']:8.3f}" if e else f"{'-':>9} {'-':>8}"
+        what = err if err else ", ".join(f"{w['code']}={_short(w.get('value'))}" for w in warnings) or "-"
+        print(f"  {label:<28} {pos} {ratio:>8}  {_yn(named):>5} {_yn(corrected):>5} {_ok(ok):>6}  {what}")
+        rows.append((label, ok))
+    return rows
+
+
+def _short(v):
+    if isinstance(v, (float, int)):
+        return f"{v:.4g}"
+    if isinstance(v, (list, tuple)) and len(v) <= 4:
+        return "[" + ",".join(f"{x:.3g}" if isinstance(x, (float, int)) else str(x) for x in v) + "]"
+    return str(v)
+
+
+def _yn(flag):
+    return "yes" if flag else "no"
+
+
+def _ok(flag):
+    return "OK" if flag else "MISSED"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--strokes", type=int, default=12)
+    ap.add_argument("--no-real", action="store_true", help="skip the BROAD recording")
+    ap.add_argument("--only", default=None, help="run only the fault groups given (comma list: offset,mount,...)")
+    args = ap.parse_args(argv)
+    faults = [f for f in FAULTS if args.only is None or f[0] in args.only.split(",")]
+    rec = simulate_session(n_strokes=args.strokes, seed=0)
+    truth = Trajectory.from_frame(rec.truth)
+    rows = table(f"simulated session ({args.strokes} strokes, seed 0; error against truth)", rec, truth, faults)
+    real = SHARED / REAL
+    if not args.no_real and (real / "session.json").is_file():
+        rec = Recording.load(real)
+        reference = optical_trajectory(optical_observations(rec))
+        rows += table(f"real: {REAL} (BROAD, Laidig et al. 2021, CC BY 4.0; error against its optical "
+                      f"poses)", rec, reference, [f for f in faults if not f[3]])
+    missed = [label for label, ok in rows if not ok]
+    print(f"\n  targets met {len(rows) - len(missed)} of {len(rows)}" +
+          (f"; missed: {', '.join(missed)}" if missed else ""))
+
+
+if __name__ == "__main__":
+    main()
