@@ -116,9 +116,10 @@ FAULTS = [  # (group, label, injector, simulated only)
     ("camera", "camera 1 off 5 mm + 0.5 deg", camera(1, 0.005, 0.5), True),
 ]
 
-EXPECTED = {  # warning codes that name each fault group
-    "offset": ("time_offset",), "drift": ("clock_drift",), "mount": ("imu_mount_rotation",),
-    "lever": ("lever_arm",), "camera": ("camera_bias",),
+EXPECTED = {  # warning codes that name each fault group (and the words that name it in an error)
+    "offset": ("time_offset", "clock offset"), "drift": ("clock_drift", "drift"),
+    "mount": ("imu_mount_rotation", "mount rotation"), "lever": ("lever_arm", "lever arm"),
+    "camera": ("camera_bias", "camera"),
 }
 
 
@@ -137,7 +138,8 @@ def run(rec, reference):
 
 def verdict(group, e, warnings, stopped, nominal):
     codes = [w["code"] for w in warnings]
-    named = any(any(c.startswith(x) for x in EXPECTED[group]) for c in codes)
+    named = any(c.startswith(EXPECTED[group][0]) and not c.endswith("_unidentified") for c in codes)
+    named = named or bool(stopped and EXPECTED[group][1] in stopped)
     corrected = any(c.endswith("_corrected") or c.endswith("_applied") or c.endswith("_refined") for c in codes)
     if stopped:
         return named, corrected, "stopped (exit 2)", True

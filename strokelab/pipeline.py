@@ -87,6 +87,8 @@ def _stage_fuse(ctx: Context) -> str:
     result = fuse(rec, mode=mode, progress=ctx.progress)
     result.save(ctx.work)
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
+    for w in result.info.get("warnings", []):
+        log.warning("fuse: %s: %s", w["code"], w["message"])
     return f"{detected}mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json"
 
 

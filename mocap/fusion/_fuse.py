@@ -31,9 +31,11 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import blob_table, optical_observations, optical_trajectory
+from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
 from ._mount import estimate_mount
+from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
 from ._report import filter_report
@@ -157,7 +159,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         raise ValueError(f"mode must be one of {MODES}")
     clock = time.process_time()
     wall = time.perf_counter()
-    info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal)}
+    info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal), "warnings": []}
     say = progress or (lambda f: None)
     has_imu = rec.imu is not None and len(rec.imu) > 0
     obs = observations
@@ -213,6 +215,7 @@ class _Settings:
     estimate_lever: bool
     estimate_gyro_scale: bool
     filter_params: dict
+    estimate_mount_rotation: bool = True
 
 
 def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
@@ -262,6 +265,25 @@ def _drift_identified(timing, significance=5.0, min_ppm=20.0, min_improvement=0.
                 and timing["rms_rad_with_drift"] <= (1 - min_improvement) * timing["rms_rad"])
 
 
+def _mount_rotation(t, gyro, obs, rig, info, min_angle_deg=2.0, significance=5.0):
+    """The rig with the IMU mount rotation estimated from the data when the session's disagrees
+    clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas)."""
+    est = estimate_mount_rotation(t, gyro, obs, rig.paddle.imu_quaternion)
+    info["imu_mount_rotation"] = est
+    est["applied"] = bool(est["identified"] and est["angle_deg"] > max(min_angle_deg, significance * np.max(est["sigma_deg"]))
+                          and est["rms_rad"] < est["rms_rad_stated"])
+    if est["applied"]:
+        warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
+             f"{np.round(est['quaternion_stated'], 4).tolist()}) disagrees with the data by {est['angle_deg']:.1f} ± "
+             f"{np.max(est['sigma_deg']):.1f} deg; used the estimate {np.round(est['quaternion_estimated'], 4).tolist()}",
+             est["angle_deg"])
+        return replace(rig, paddle=replace(rig.paddle, imu_quaternion=est["quaternion_estimated"]))
+    if not est["identified"]:
+        warn(info, "imu_mount_rotation_unidentified", f"the IMU mount rotation could not be checked against the data "
+             f"({est['pairs']} rotating frame pairs, axis spread {est.get('spread', 0.0):.3f})", est["pairs"])
+    return rig
+
+
 def _start(t, gyro, accel, obs, rig, noise):
     return initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
                          noise["accel_bias_sigma"])
@@ -281,6 +303,15 @@ def _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info, sett
         imu_position = np.asarray(rig.paddle.imu_position, float) + lever["correction_paddle_m"]
         rig = replace(rig, paddle=replace(rig.paddle, imu_position=imu_position))
         lever["imu_position_used_m"] = rig.paddle.imu_position
+        d = 1e3 * np.asarray(lever["correction_paddle_m"])
+        warn(info, "lever_arm_corrected", f"the IMU lever arm in session.json (paddle.imu.position "
+             f"{np.round(1e3 * (imu_position - lever['correction_paddle_m']), 1).tolist()} mm) disagrees with the data "
+             f"by {np.round(d, 1).tolist()} ± {np.round(1e3 * np.asarray(lever['sigma_m']), 1).tolist()} mm; used "
+             f"{np.round(1e3 * imu_position, 1).tolist()} mm", float(np.linalg.norm(d)) * 1e-3)
+    if gyro_scale["applied"]:
+        warn(info, "gyro_scale_corrected", f"gyro scale error {np.round(100 * gyro_scale['scale_error'], 2).tolist()} % "
+             f"and misalignment {1e3 * gyro_scale['misalignment_rms_rad']:.1f} mrad RMS found and corrected",
+             gyro_scale["scale_error"])
     if gyro_scale["applied"] or lever["applied"]:
         init, init_info = _start(t, gyro, accel, obs, rig, noise)
     return gyro, rig, init, init_info
@@ -294,6 +325,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     t_stamp = t
     if settings.estimate_offset:
         t = _time_offset(t, gyro, obs, info)
+    if settings.estimate_mount_rotation:
+        rig = _mount_rotation(t, gyro, obs, rig, info)
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
         gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
@@ -329,6 +362,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if t is not t_stamp:        # back to the IMU's own time stamps
         traj = traj.interpolate(t_stamp)
     info.update(filter_report(ekf, done.forward, done.states, noise, period, causal))
+    check_divergence(done.forward, traj, obs, info, likely_cause(info))
     info["timing_stages"] = stages
     return traj
 

@@ -1,6 +1,7 @@
 """``strokelab fuse REC --out OUT``: the paddle trajectory from IMU + optical data."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 NAME = "fuse"
@@ -36,6 +37,8 @@ def run(args) -> int:
     rec = Recording.load(args.recording)
     result = fuse(rec, mode=args.mode, causal=args.causal)
     result.save(out, overwrite=args.force)
+    for w in result.info.get("warnings", []):
+        print(f"warning: {w['code']}: {w['message']}", file=sys.stderr)
     if not getattr(args, "quiet", False):
         info = result.info
         rt = info.get("timing", {}).get("realtime_factor_cpu")
