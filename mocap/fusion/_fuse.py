@@ -265,7 +265,7 @@ def _drift_identified(timing, significance=5.0, min_ppm=20.0, min_improvement=0.
                 and timing["rms_rad_with_drift"] <= (1 - min_improvement) * timing["rms_rad"])
 
 
-def _mount_rotation(t, gyro, obs, rig, info, min_angle_deg=2.0, significance=5.0):
+def _mount_rotation(t, gyro, obs, rig, info, min_angle_deg=0.5, significance=5.0):
     """The rig with the IMU mount rotation estimated from the data when the session's disagrees
     clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas)."""
     est = estimate_mount_rotation(t, gyro, obs, rig.paddle.imu_quaternion)
