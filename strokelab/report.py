@@ -107,7 +107,7 @@ class _Page:
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
 padding:0 1em;color:#1d1d1f;line-height:1.45}
-h1{font-size:1.7em;margin-bottom:.2em} h2{border-bottom:1px solid #ddd;padding-bottom:.2em;margin-top:1.8em}
+h1{font-size:1.7em;margin-bottom:.2em} .warnings{background:#fff4e5;border:1px solid #f0a040;padding:.4em .8em} h2{border-bottom:1px solid #ddd;padding-bottom:.2em;margin-top:1.8em}
 nav a{margin-right:1em} figure{margin:1em 0} img{max-width:100%;height:auto;border:1px solid #eee}
 figcaption{color:#555;font-size:.9em} table{border-collapse:collapse;margin:.5em 0}
 th,td{border:1px solid #ddd;padding:.3em .7em;text-align:left;font-variant-numeric:tabular-nums}
@@ -183,10 +183,22 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     doc = (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
            f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{html.escape(title)}</title>"
            f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1><nav>{nav}</nav>"
-           + _absent_list(page.absent) + "".join(page.parts) + "</body></html>\n")
+           + _warnings_list(out) + _absent_list(page.absent) + "".join(page.parts) + "</body></html>\n")
     for name in FIGURES - set(page.figures):      # a figure of an earlier run whose input is gone
         (out / "figures" / f"{name}.png").unlink(missing_ok=True)
     return write_text(out / "report.html", doc)
+
+
+def _warnings_list(out: Path) -> str:
+    """fusion.json's ``warnings`` (estimates not identified, corrections applied, failed checks)
+    as a box at the top of the page; empty when there are none."""
+    try:
+        warnings = json.loads((out / "fusion.json").read_text()).get("warnings") or []
+    except (OSError, ValueError, AttributeError):
+        return ""
+    items = "".join(f"<li><code>{html.escape(str(w.get('code')))}</code>: {html.escape(str(w.get('message')))}</li>"
+                    for w in warnings if isinstance(w, dict))
+    return f'<div class="warnings"><b>Fusion warnings</b><ul>{items}</ul></div>' if items else ""
 
 
 def _read_manifest(out: Path) -> dict | None:

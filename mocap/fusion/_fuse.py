@@ -11,10 +11,15 @@
 - ``mode="inertial"``: strapdown integration (:func:`mocap.inertial.integrate`) from the initial
   state (first optical pose, resting accelerometer and gyro).
 
-Before filtering, three estimates are made and used only when clearly identified, each reported
-in fusion.json: time-offset estimation (``imu_time_offset``), lever-arm (mount) estimation
+Before filtering, four estimates are made and used only when clearly identified, each reported
+in fusion.json: time-offset estimation (``imu_time_offset``: offset within ±0.5 s and linear
+drift), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
 (``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
 gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix).
+
+Every correction applied and every estimate not identified is an entry of fusion.json
+``warnings`` (:func:`mocap.fusion.warn`); a fusion that diverged raises
+:class:`mocap.fusion.FusionDiverged` (an InputError) instead of returning a trajectory.
 
 Measurement noise that the recording does not state is estimated from the data
 (:mod:`mocap.fusion._noise`): the IMU white noise from the initial rest, the optical noise by
@@ -39,7 +44,7 @@ from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
 from ._report import filter_report
-from ._time_offset import corrected_times, estimate_time_offset
+from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
 from ._warnings import warn
 
 MODES = ("fused", "optical", "inertial")
@@ -117,7 +122,8 @@ def _measurement_kind(obs, coupling, rig) -> str:
 
 def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
          coupling: str = "auto", calibration_window: float = 18.0, estimate_offset: bool = True,
-         estimate_lever: bool = True, estimate_gyro_scale: bool = True, **filter_params) -> FusionResult:
+         estimate_lever: bool = True, estimate_gyro_scale: bool = True, estimate_mount_rotation: bool = True,
+         **filter_params) -> FusionResult:
     """Estimate the paddle trajectory of a recording.
 
     Parameters
@@ -148,6 +154,10 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         Gyro-scale estimation: estimate the gyro scale-factor / misalignment matrix ``M`` from the
         optical rotations between frames (:func:`mocap.fusion.estimate_gyro_scale`) and correct the
         readings to ``(I + M) ω`` when it is clearly identified (fusion.json ``gyro_scale``).
+    estimate_mount_rotation : bool
+        Mount-rotation estimation: the sensor → paddle rotation from gyro vs optical rotations
+        (:func:`mocap.fusion.estimate_mount_rotation`), used instead of the session's
+        ``paddle.imu.quaternion`` when they disagree clearly (fusion.json ``imu_mount_rotation``).
     **filter_params
         Passed to :class:`mocap.fusion.ErrorStateKF` (override noise, gate, ...).
 
@@ -184,7 +194,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         info["noise"] = {k: noise[k] for k in ("gyro_noise", "accel_noise")}
         return _finish(traj, info, clock, wall, say)
     settings = _Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
-                         filter_params)
+                         filter_params, estimate_mount_rotation)
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
     return _finish(traj, info, clock, wall, say)
 
@@ -327,6 +337,11 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         t = _time_offset(t, gyro, obs, info)
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
+    if t is not t_stamp:        # an offset was applied: refined on the full rotation vectors, mount known
+        fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion)
+        info["imu_time_offset"]["refinement"] = fine
+        info["imu_time_offset"]["offset_s"] += fine["correction_s"]
+        t = t + fine["correction_s"]
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
         gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,

@@ -153,3 +153,50 @@ def corrected_times(t_imu, est) -> np.ndarray:
     if est.get("drift_applied"):
         return t_imu + est["offset_at_ref_s"] + 1e-6 * est["drift_ppm"] * (t_imu - est["t_ref_s"])
     return t_imu + est["offset_s"]
+
+
+def refine_time_offset(t_imu, gyro, obs, mount_q, max_gap=0.1, iterations=3, h=1e-4) -> dict:
+    """Fine constant correction of the IMU times with the mount known: robust Gauss-Newton on the
+    full rotation vectors of all consecutive frame pairs (not only their angles), with a gyro bias.
+
+    Parameters
+    ----------
+    t_imu : ndarray (N,)
+        IMU times already on the optical clock (s). gyro (N, 3) rad/s, sensor frame.
+    obs : OpticalObservations-like
+        Uses ``t``, ``q`` (paddle → world), ``pose_ok``.
+    mount_q : ndarray (4,)
+        Sensor → paddle rotation.
+
+    Returns
+    -------
+    dict
+        ``correction_s`` δ (true time = t_imu + δ), ``sigma_s``, ``pairs``.
+    """
+    t_imu = np.asarray(t_imu, float)
+    ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
+                        & (obs.t >= t_imu[0] + 0.05) & (obs.t <= t_imu[-1] - 0.05))
+    out = {"correction_s": 0.0, "sigma_s": None, "pairs": 0}
+    if len(ok) < 30:
+        return out
+    a, b = ok[:-1], ok[1:]
+    keep = (obs.t[b] - obs.t[a]) <= max_gap
+    a, b = a[keep], b[keep]
+    th = quat.log(quat.multiply(quat.conjugate(obs.q[a]), obs.q[b])) @ quat.to_matrix(np.asarray(mount_q, float))
+    cost = _AngleCost(t_imu, np.asarray(gyro, float), obs.t[a], obs.t[b], np.zeros(len(a)))
+    dt = (obs.t[b] - obs.t[a])
+
+    def vec(d):
+        return np.stack([np.interp(cost.tb - d, t_imu, cost.G[:, k]) - np.interp(cost.ta - d, t_imu, cost.G[:, k])
+                         for k in range(3)], axis=1)
+
+    x = np.zeros(4)                                   # [δ, bias (3)]
+    for _ in range(iterations):
+        r = th - (vec(x[0]) - dt[:, None] * x[1:])
+        J = (vec(x[0] + h) - vec(x[0] - h)) / (2 * h)                 # ∂(model)/∂δ (P, 3)
+        A = np.concatenate([J[:, :, None], np.broadcast_to(-dt[:, None, None] * np.eye(3), (len(dt), 3, 3))], axis=2)
+        dx, res, w = huber_lstsq(A, r, iterations=4)
+        x = x + dx
+    cov = jackknife_covariance(lambda k: huber_lstsq(A[k], r[k], iterations=4)[0][:1], len(dt), 10)
+    out.update({"correction_s": float(x[0]), "sigma_s": float(np.sqrt(cov[0, 0])), "pairs": int(len(dt))})
+    return out

@@ -1,0 +1,67 @@
+"""Rig faults (issue 19): found, fixed or reported, never silent."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mocap.base import InputError, Trajectory, trajectory_errors
+from mocap.base import rotations as quat
+from mocap.fusion import FusionDiverged, fuse
+from mocap.sim import simulate_session
+
+
+@pytest.fixture(scope="module")
+def session():
+    rec = simulate_session(n_strokes=6, seed=2)
+    return rec, Trajectory.from_frame(rec.truth), fuse(rec)
+
+
+def _shifted_imu(rec, fn):
+    imu = rec.imu.copy()
+    imu["t"] = fn(imu["t"].to_numpy(float))
+    return replace(rec, streams={**rec.streams, "imu": imu})
+
+
+def _mount(rec, rotvec):
+    pad = rec.rig.paddle
+    pad = replace(pad, imu_quaternion=quat.multiply(quat.exp(np.asarray(rotvec, float)), pad.imu_quaternion))
+    return replace(rec, rig=replace(rec.rig, paddle=pad))
+
+
+def test_clean_session_has_no_warnings_and_the_trajectory_without_the_estimates(session):
+    rec, truth, clean = session
+    assert clean.info["warnings"] == []
+    bare = fuse(rec, estimate_offset=False, estimate_lever=False, estimate_gyro_scale=False,
+                estimate_mount_rotation=False)
+    np.testing.assert_array_equal(clean.trajectory.p, bare.trajectory.p)
+    np.testing.assert_array_equal(clean.trajectory.q, bare.trajectory.q)
+
+
+@pytest.mark.parametrize("lag", [0.3, -0.5])
+def test_clock_offset_up_to_half_a_second_is_found_applied_and_named(session, lag):
+    rec, truth, clean = session
+    res = fuse(_shifted_imu(rec, lambda t: t + lag))
+    codes = [w["code"] for w in res.info["warnings"]]
+    assert "time_offset_applied" in codes
+    assert res.info["imu_time_offset"]["offset_s"] == pytest.approx(-lag, abs=5e-4)
+    e, e0 = trajectory_errors(res.trajectory.between(truth.t[0], truth.t[-1]), truth), \
+        trajectory_errors(clean.trajectory, truth)
+    assert e["position_mm"] < 2 * e0["position_mm"]
+
+
+def test_wrong_mount_rotation_is_corrected_and_named(session):
+    rec, truth, clean = session
+    res = fuse(_mount(rec, [0.0, 0.0, np.pi / 2]))
+    w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"]
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(90.0, abs=1.0)
+    e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
+    assert e["orientation_deg"] < 3 * e0["orientation_deg"] + 0.05
+
+
+def test_a_diverging_fusion_stops_with_an_input_error_naming_the_mount(session):
+    rec, _, _ = session
+    with pytest.raises(FusionDiverged, match="mount rotation") as exc:
+        fuse(_mount(rec, [0.0, 0.0, np.pi / 2]), estimate_mount_rotation=False)
+    assert isinstance(exc.value, InputError)
