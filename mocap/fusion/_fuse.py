@@ -338,10 +338,13 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
     if t is not t_stamp:        # an offset was applied: refined on the full rotation vectors, mount known
-        fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion)
-        info["imu_time_offset"]["refinement"] = fine
-        info["imu_time_offset"]["offset_s"] += fine["correction_s"]
-        t = t + fine["correction_s"]
+        timing = info["imu_time_offset"]
+        fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=timing["drift_applied"])
+        timing["refinement"] = fine
+        timing["offset_s"] += fine["correction_s"]
+        if timing["drift_applied"]:
+            timing["drift_ppm"] += fine["drift_correction_ppm"]
+        t = t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
         gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,

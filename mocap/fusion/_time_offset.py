@@ -155,7 +155,7 @@ def corrected_times(t_imu, est) -> np.ndarray:
     return t_imu + est["offset_s"]
 
 
-def refine_time_offset(t_imu, gyro, obs, mount_q, max_gap=0.1, iterations=3, h=1e-4) -> dict:
+def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iterations=3, h=1e-4) -> dict:
     """Fine constant correction of the IMU times with the mount known: robust Gauss-Newton on the
     full rotation vectors of all consecutive frame pairs (not only their angles), with a gyro bias.
 
@@ -167,11 +167,13 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, max_gap=0.1, iterations=3, h=1
         Uses ``t``, ``q`` (paddle → world), ``pose_ok``.
     mount_q : ndarray (4,)
         Sensor → paddle rotation.
+    drift : bool
+        Also fit a linear drift correction ``k`` (true time = t_imu + δ + k (t_imu − t_ref)).
 
     Returns
     -------
     dict
-        ``correction_s`` δ (true time = t_imu + δ), ``sigma_s``, ``pairs``.
+        ``correction_s`` δ, ``drift_correction_ppm`` k·1e6, ``t_ref_s``, ``sigma_s``, ``pairs``.
     """
     t_imu = np.asarray(t_imu, float)
     ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
@@ -190,13 +192,20 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, max_gap=0.1, iterations=3, h=1
         return np.stack([np.interp(cost.tb - d, t_imu, cost.G[:, k]) - np.interp(cost.ta - d, t_imu, cost.G[:, k])
                          for k in range(3)], axis=1)
 
-    x = np.zeros(4)                                   # [δ, bias (3)]
+    t_ref = float(np.mean(cost.ta))
+    tau = (cost.ta - t_ref) if drift else np.zeros(len(dt))
+    x = np.zeros(5)                                   # [δ, k, bias (3)]
     for _ in range(iterations):
-        r = th - (vec(x[0]) - dt[:, None] * x[1:])
-        J = (vec(x[0] + h) - vec(x[0] - h)) / (2 * h)                 # ∂(model)/∂δ (P, 3)
-        A = np.concatenate([J[:, :, None], np.broadcast_to(-dt[:, None, None] * np.eye(3), (len(dt), 3, 3))], axis=2)
+        d = x[0] + x[1] * tau
+        r = th - (vec(d) - dt[:, None] * x[2:])
+        J = (vec(d + h) - vec(d - h)) / (2 * h)                       # ∂(model)/∂δ (P, 3)
+        A = np.concatenate([J[:, :, None], (J * tau[:, None])[:, :, None],
+                            np.broadcast_to(-dt[:, None, None] * np.eye(3), (len(dt), 3, 3))], axis=2)
+        if not drift:
+            A = A[:, :, [0, 2, 3, 4]]
         dx, res, w = huber_lstsq(A, r, iterations=4)
-        x = x + dx
+        x = x + (dx if drift else np.insert(dx, 1, 0.0))
     cov = jackknife_covariance(lambda k: huber_lstsq(A[k], r[k], iterations=4)[0][:1], len(dt), 10)
-    out.update({"correction_s": float(x[0]), "sigma_s": float(np.sqrt(cov[0, 0])), "pairs": int(len(dt))})
+    out.update({"correction_s": float(x[0]), "drift_correction_ppm": 1e6 * float(x[1]), "t_ref_s": t_ref,
+                "sigma_s": float(np.sqrt(cov[0, 0])), "pairs": int(len(dt))})
     return out

@@ -57,7 +57,8 @@ def test_wrong_mount_rotation_is_corrected_and_named(session):
     w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"]
     assert len(w) == 1 and w[0]["value"] == pytest.approx(90.0, abs=1.0)
     e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
-    assert e["orientation_deg"] < 3 * e0["orientation_deg"] + 0.05
+    # 6 strokes identify the mount to ~0.1 deg (12 strokes: 1.8x nominal, benchmarks/faults.py)
+    assert e["orientation_deg"] < 0.25 and e["position_mm"] < 3 * e0["position_mm"]
 
 
 def test_a_diverging_fusion_stops_with_an_input_error_naming_the_mount(session):
