@@ -36,6 +36,7 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import blob_table, optical_observations, optical_trajectory
+from ._camera_check import camera_residuals, with_refitted_cameras
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
@@ -123,7 +124,7 @@ def _measurement_kind(obs, coupling, rig) -> str:
 def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
          coupling: str = "auto", calibration_window: float = 18.0, estimate_offset: bool = True,
          estimate_lever: bool = True, estimate_gyro_scale: bool = True, estimate_mount_rotation: bool = True,
-         **filter_params) -> FusionResult:
+         check_cameras: bool = True, **filter_params) -> FusionResult:
     """Estimate the paddle trajectory of a recording.
 
     Parameters
@@ -158,6 +159,10 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         Mount-rotation estimation: the sensor → paddle rotation from gyro vs optical rotations
         (:func:`mocap.fusion.estimate_mount_rotation`), used instead of the session's
         ``paddle.imu.quaternion`` when they disagree clearly (fusion.json ``imu_mount_rotation``).
+    check_cameras : bool
+        Camera self-check (pixel measurements): per-camera reprojection residuals of the fused
+        poses (:func:`mocap.fusion.camera_residuals`); a biased camera is named in a warning, its
+        extrinsics refitted and the session fused again (fusion.json ``camera_check``).
     **filter_params
         Passed to :class:`mocap.fusion.ErrorStateKF` (override noise, gate, ...).
 
@@ -194,9 +199,45 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         info["noise"] = {k: noise[k] for k in ("gyro_noise", "accel_noise")}
         return _finish(traj, info, clock, wall, say)
     settings = _Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
-                         filter_params, estimate_mount_rotation)
+                         filter_params, estimate_mount_rotation, check_cameras)
+    base = {**info, "warnings": list(info["warnings"])}
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
+    if settings.check_cameras and info.get("measurement") == "pixels":
+        traj = _camera_self_check(rec, obs, traj, (t, gyro, accel, noise, causal, settings), base, info, clock, say)
     return _finish(traj, info, clock, wall, say)
+
+
+def _camera_self_check(rec, obs, traj, args, base, info, clock, say, rounds=3) -> Trajectory:
+    """Per-camera reprojection check of the fused poses; a biased camera is named and, while the
+    check still finds it biased (at most ``rounds`` times), refitted and the session fused again."""
+    checks = camera_residuals(traj, obs, rec.rig)
+    first, refits = checks, 0
+    while any(e["biased"] for e in checks) and refits < rounds:
+        rec = replace(rec, rig=with_refitted_cameras(rec.rig, checks))
+        obs = optical_observations(rec)
+        refits += 1
+        if not np.any(obs.pose_ok):
+            break
+        trial = {**base, "warnings": list(base["warnings"])}
+        traj = _fused(rec, obs, *args, trial, clock, say)
+        info.clear()
+        info.update(trial)
+        checks = camera_residuals(traj, obs, rec.rig)
+    strip = lambda es: [{k: v for k, v in e.items() if k not in ("R", "t")} for e in es]
+    info["camera_check"] = {"first": strip(first), "final": strip(checks), "refits": refits}
+    for e in first:
+        if e["biased"]:
+            warn(info, "camera_bias", f"camera {e['camera']}: reprojection residuals {e['rms_px']:.2f} px RMS "
+                 f"drop to {e['rms_px_refitted']:.2f} px when its extrinsics move {1e3 * e['shift_m']:.1f} mm / "
+                 f"{e['angle_deg']:.2f} deg: its calibration (session.json cameras) is off", e["camera"])
+    if refits:
+        cams = {c.name: c for c in rec.rig.cameras}
+        info["camera_check"]["refitted"] = {e["camera"]: {"R": cams[e["camera"]].R, "t": cams[e["camera"]].t}
+                                            for e in first if e["biased"]}
+        warn(info, "camera_refined", f"extrinsics of {', '.join(e['camera'] for e in first if e['biased'])} refitted "
+             f"from the session ({refits} rounds; fusion.json camera_check.refitted) and the session fused again",
+             refits)
+    return traj
 
 
 def _usable_mode(mode, has_imu, obs, info) -> str:
@@ -211,6 +252,8 @@ def _usable_mode(mode, has_imu, obs, info) -> str:
         return "inertial"
     if not np.any(np.asarray(obs.pose_ok, bool)):
         info["note"] = "no optical frame gave a paddle pose to start the filter from: inertial only"
+        warn(info, "optical_unusable", "no optical frame gave a paddle pose (likely cause: the camera calibration "
+             "in session.json, or markers not seen): inertial only, the position drifts", 0)
         return "inertial"
     return mode
 
@@ -226,6 +269,7 @@ class _Settings:
     estimate_gyro_scale: bool
     filter_params: dict
     estimate_mount_rotation: bool = True
+    check_cameras: bool = True
 
 
 def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
