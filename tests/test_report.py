@@ -7,6 +7,8 @@ Each report is parsed for its section titles, figures and captions.
 """
 from __future__ import annotations
 
+import json
+
 import re
 from dataclasses import replace
 from html.parser import HTMLParser
@@ -203,3 +205,16 @@ def test_nis_is_explained(nis, word):
     assert f"{nis:.2f}" in note and "≈ 1 when the stated noise is right" in note and "50 %" in note
     assert (NIS_CONSISTENT[0] <= nis <= NIS_CONSISTENT[1]) == ("matches the data" in note)
     assert _consistency_note({"mode": "optical"}) is None
+
+
+def test_fusion_warnings_are_shown_at_the_top(tmp_path):
+    warning = {"code": "time_offset_applied", "message": "IMU clock offset -30.0 ms found and applied", "value": -0.03}
+    (tmp_path / "fusion.json").write_text(json.dumps({"format": "strokelab-fusion", "warnings": [warning]}))
+    page = build_report(tmp_path).read_text()
+    assert "time_offset_applied" in page and "IMU clock offset -30.0 ms" in page
+    assert page.index("</nav>") < page.index("Fusion warnings") < page.index("Not in this report")
+
+
+def test_no_warnings_box_without_warnings(tmp_path):
+    (tmp_path / "fusion.json").write_text(json.dumps({"format": "strokelab-fusion", "warnings": []}))
+    assert "Fusion warnings" not in build_report(tmp_path).read_text()

@@ -293,21 +293,25 @@ def _time_offset(t, gyro, obs, info):
                              and timing["rms_rad"] < 0.7 * timing["rms_rad_at_zero"])
     timing["drift_applied"] = _drift_identified(timing)
     info["imu_time_offset"] = timing
+    if timing["applied"] or timing["drift_applied"]:
+        return corrected_times(t, timing)
+    return t
+
+
+def _timing_warnings(timing, info) -> None:
+    """Warnings for the time offset / drift: not identified, or applied (final values)."""
     if not timing["identified"]:
         warn(info, "time_offset_unidentified", f"IMU-optical time offset not identified within "
              f"±{timing['search_s']:g} s ({timing['pairs']} rotating frame pairs): fused as if the clocks agreed",
              timing["pairs"])
     if timing["applied"]:
-        sd = timing.get("offset_sigma_s")
+        sd = timing.get("refinement", {}).get("sigma_s") or timing.get("offset_sigma_s")
         warn(info, "time_offset_applied", f"IMU clock offset {1e3 * timing['offset_s']:+.1f}"
              + (f" ± {1e3 * sd:.1f}" if sd is not None else "") + " ms found and applied (true time = IMU stamp + "
              "offset)", timing["offset_s"])
     if timing["drift_applied"]:
         warn(info, "clock_drift_applied", f"IMU clock drift {timing['drift_ppm']:+.0f} ± "
              f"{timing['drift_sigma_ppm']:.0f} ppm found and applied", timing["drift_ppm"])
-    if timing["applied"] or timing["drift_applied"]:
-        return corrected_times(t, timing)
-    return t
 
 
 def _drift_identified(timing, significance=5.0, min_ppm=20.0, min_improvement=0.02) -> bool:
@@ -389,6 +393,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         if timing["drift_applied"]:
             timing["drift_ppm"] += fine["drift_correction_ppm"]
         t = t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
+    if settings.estimate_offset:
+        _timing_warnings(info["imu_time_offset"], info)
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
         gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
