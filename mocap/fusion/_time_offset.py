@@ -19,12 +19,17 @@ from ..base import rotations as quat
 from ._robust import huber_lstsq, jackknife_covariance
 
 
-def _pairs(t_imu, obs, margin, min_angle, max_gap):
-    """Consecutive optical poses (a, b) inside the IMU span that rotate at least ``min_angle``."""
+def _pairs(t_imu, obs, margin, min_angle, max_gap, min_interval=0.015):
+    """Consecutive optical poses (a, b) inside the IMU span that rotate at least ``min_angle``;
+    from fast optical streams every ``stride``-th pose, so pairs are at least ``min_interval`` s apart."""
     ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
                         & (obs.t >= t_imu[0] + margin) & (obs.t <= t_imu[-1] - margin))
     if len(ok) < 3:
         return ok[:0], ok[:0], np.zeros(0)
+    period = float(np.median(np.diff(np.asarray(obs.t, float)[ok])))
+    stride = max(int(round(min_interval / max(period, 1e-9))), 1)
+    ok = ok[::stride]
+    max_gap = max(max_gap, 2.5 * stride * period)
     a, b = ok[:-1], ok[1:]
     keep = (obs.t[b] - obs.t[a]) <= max_gap
     a, b = a[keep], b[keep]
