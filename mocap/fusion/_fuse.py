@@ -11,10 +11,15 @@
 - ``mode="inertial"``: strapdown integration (:func:`mocap.inertial.integrate`) from the initial
   state (first optical pose, resting accelerometer and gyro).
 
-Before filtering, three estimates are made and used only when clearly identified, each reported
-in fusion.json: time-offset estimation (``imu_time_offset``), lever-arm (mount) estimation
+Before filtering, four estimates are made and used only when clearly identified, each reported
+in fusion.json: time-offset estimation (``imu_time_offset``: offset within ±0.5 s and linear
+drift), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
 (``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
 gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix).
+
+Every correction applied and every estimate not identified is an entry of fusion.json
+``warnings`` (:func:`mocap.fusion.warn`); a fusion that diverged raises
+:class:`mocap.fusion.FusionDiverged` (an InputError) instead of returning a trajectory.
 
 Measurement noise that the recording does not state is estimated from the data
 (:mod:`mocap.fusion._noise`): the IMU white noise from the initial rest, the optical noise by
@@ -31,13 +36,17 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import blob_table, optical_observations, optical_trajectory
+from ._camera_check import camera_residuals, with_refitted_cameras
+from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
 from ._mount import estimate_mount
+from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
 from ._report import filter_report
-from ._time_offset import estimate_time_offset
+from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
+from ._warnings import warn
 
 MODES = ("fused", "optical", "inertial")
 
@@ -114,7 +123,8 @@ def _measurement_kind(obs, coupling, rig) -> str:
 
 def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observations=None,
          coupling: str = "auto", calibration_window: float = 18.0, estimate_offset: bool = True,
-         estimate_lever: bool = True, estimate_gyro_scale: bool = True, **filter_params) -> FusionResult:
+         estimate_lever: bool = True, estimate_gyro_scale: bool = True, estimate_mount_rotation: bool = True,
+         check_cameras: bool = True, **filter_params) -> FusionResult:
     """Estimate the paddle trajectory of a recording.
 
     Parameters
@@ -145,6 +155,14 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         Gyro-scale estimation: estimate the gyro scale-factor / misalignment matrix ``M`` from the
         optical rotations between frames (:func:`mocap.fusion.estimate_gyro_scale`) and correct the
         readings to ``(I + M) ω`` when it is clearly identified (fusion.json ``gyro_scale``).
+    estimate_mount_rotation : bool
+        Mount-rotation estimation: the sensor → paddle rotation from gyro vs optical rotations
+        (:func:`mocap.fusion.estimate_mount_rotation`), used instead of the session's
+        ``paddle.imu.quaternion`` when they disagree clearly (fusion.json ``imu_mount_rotation``).
+    check_cameras : bool
+        Camera self-check (pixel measurements): per-camera reprojection residuals of the fused
+        poses (:func:`mocap.fusion.camera_residuals`); a biased camera is named in a warning, its
+        extrinsics refitted and the session fused again (fusion.json ``camera_check``).
     **filter_params
         Passed to :class:`mocap.fusion.ErrorStateKF` (override noise, gate, ...).
 
@@ -156,7 +174,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         raise ValueError(f"mode must be one of {MODES}")
     clock = time.process_time()
     wall = time.perf_counter()
-    info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal)}
+    info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal), "warnings": []}
     say = (lambda f: progress(round(100 * f), 100)) if progress is not None else (lambda f: None)
     has_imu = rec.imu is not None and len(rec.imu) > 0
     obs = observations
@@ -183,9 +201,45 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         info["noise"] = {k: noise[k] for k in ("gyro_noise", "accel_noise")}
         return _finish(traj, info, clock, wall, say)
     settings = _Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
-                         filter_params)
+                         filter_params, estimate_mount_rotation, check_cameras)
+    base = {**info, "warnings": list(info["warnings"])}
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
+    if settings.check_cameras and info.get("measurement") == "pixels":
+        traj = _camera_self_check(rec, obs, traj, (t, gyro, accel, noise, causal, settings), base, info, clock, say)
     return _finish(traj, info, clock, wall, say)
+
+
+def _camera_self_check(rec, obs, traj, args, base, info, clock, say, rounds=3) -> Trajectory:
+    """Per-camera reprojection check of the fused poses; a biased camera is named and, while the
+    check still finds it biased (at most ``rounds`` times), refitted and the session fused again."""
+    checks = camera_residuals(traj, obs, rec.rig)
+    first, refits = checks, 0
+    while any(e["biased"] for e in checks) and refits < rounds:
+        rec = replace(rec, rig=with_refitted_cameras(rec.rig, checks))
+        obs = optical_observations(rec)
+        refits += 1
+        if not np.any(obs.pose_ok):
+            break
+        trial = {**base, "warnings": list(base["warnings"])}
+        traj = _fused(rec, obs, *args, trial, clock, say)
+        info.clear()
+        info.update(trial)
+        checks = camera_residuals(traj, obs, rec.rig)
+    strip = lambda es: [{k: v for k, v in e.items() if k not in ("R", "t")} for e in es]
+    info["camera_check"] = {"first": strip(first), "final": strip(checks), "refits": refits}
+    for e in first:
+        if e["biased"]:
+            warn(info, "camera_bias", f"camera {e['camera']}: reprojection residuals {e['rms_px']:.2f} px RMS "
+                 f"drop to {e['rms_px_refitted']:.2f} px when its extrinsics move {1e3 * e['shift_m']:.1f} mm / "
+                 f"{e['angle_deg']:.2f} deg: its calibration (session.json cameras) is off", e["camera"])
+    if refits:
+        cams = {c.name: c for c in rec.rig.cameras}
+        info["camera_check"]["refitted"] = {e["camera"]: {"R": cams[e["camera"]].R, "t": cams[e["camera"]].t}
+                                            for e in first if e["biased"]}
+        warn(info, "camera_refined", f"extrinsics of {', '.join(e['camera'] for e in first if e['biased'])} refitted "
+             f"from the session ({refits} rounds; fusion.json camera_check.refitted) and the session fused again",
+             refits)
+    return traj
 
 
 def _usable_mode(mode, has_imu, obs, info) -> str:
@@ -200,6 +254,8 @@ def _usable_mode(mode, has_imu, obs, info) -> str:
         return "inertial"
     if not np.any(np.asarray(obs.pose_ok, bool)):
         info["note"] = "no optical frame gave a paddle pose to start the filter from: inertial only"
+        warn(info, "optical_unusable", "no optical frame gave a paddle pose (likely cause: the camera calibration "
+             "in session.json, or markers not seen): inertial only, the position drifts", 0)
         return "inertial"
     return mode
 
@@ -214,6 +270,8 @@ class _Settings:
     estimate_lever: bool
     estimate_gyro_scale: bool
     filter_params: dict
+    estimate_mount_rotation: bool = True
+    check_cameras: bool = True
 
 
 def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
@@ -229,13 +287,61 @@ def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
 
 
 def _time_offset(t, gyro, obs, info):
-    """IMU times on the optical clock: shifted by the estimated offset when clearly identified."""
+    """IMU times on the optical clock: shifted by the estimated offset (and drift) when clearly
+    identified; a warning for every correction applied and for an offset not identified."""
     timing = estimate_time_offset(t, gyro, obs)
     # applied only when clearly identified (it must explain the optical rotations much better)
-    timing["applied"] = bool(timing["offset_s"] != 0.0 and timing["pairs"] >= 100
+    timing["applied"] = bool(timing["identified"] and timing["offset_s"] != 0.0 and timing["pairs"] >= 100
                              and timing["rms_rad"] < 0.7 * timing["rms_rad_at_zero"])
+    timing["drift_applied"] = _drift_identified(timing)
     info["imu_time_offset"] = timing
-    return t + timing["offset_s"] if timing["applied"] else t
+    if timing["applied"] or timing["drift_applied"]:
+        return corrected_times(t, timing)
+    return t
+
+
+def _timing_warnings(timing, info) -> None:
+    """Warnings for the time offset / drift: not identified, or applied (final values)."""
+    if not timing["identified"]:
+        warn(info, "time_offset_unidentified", f"IMU-optical time offset not identified within "
+             f"±{timing['search_s']:g} s ({timing['pairs']} rotating frame pairs): fused as if the clocks agreed",
+             timing["pairs"])
+    if timing["applied"]:
+        sd = timing.get("refinement", {}).get("sigma_s") or timing.get("offset_sigma_s")
+        warn(info, "time_offset_applied", f"IMU clock offset {1e3 * timing['offset_s']:+.1f}"
+             + (f" ± {1e3 * sd:.1f}" if sd is not None else "") + " ms found and applied (true time = IMU stamp + "
+             "offset)", timing["offset_s"])
+    if timing["drift_applied"]:
+        warn(info, "clock_drift_applied", f"IMU clock drift {timing['drift_ppm']:+.0f} ± "
+             f"{timing['drift_sigma_ppm']:.0f} ppm found and applied", timing["drift_ppm"])
+
+
+def _drift_identified(timing, significance=5.0, min_ppm=20.0, min_improvement=0.02) -> bool:
+    """A drift is applied when significant, large enough to matter and lowering the mismatch."""
+    if not timing["identified"] or "drift_ppm" not in timing:
+        return False
+    k, sk = abs(timing["drift_ppm"]), timing["drift_sigma_ppm"]
+    return bool(k >= min_ppm and k >= significance * sk
+                and timing["rms_rad_with_drift"] <= (1 - min_improvement) * timing["rms_rad"])
+
+
+def _mount_rotation(t, gyro, obs, rig, info, min_angle_deg=0.5, significance=5.0):
+    """The rig with the IMU mount rotation estimated from the data when the session's disagrees
+    clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas)."""
+    est = estimate_mount_rotation(t, gyro, obs, rig.paddle.imu_quaternion)
+    info["imu_mount_rotation"] = est
+    est["applied"] = bool(est["identified"] and est["angle_deg"] > max(min_angle_deg, significance * np.max(est["sigma_deg"]))
+                          and est["rms_rad"] < est["rms_rad_stated"])
+    if est["applied"]:
+        warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
+             f"{np.round(est['quaternion_stated'], 4).tolist()}) disagrees with the data by {est['angle_deg']:.1f} ± "
+             f"{np.max(est['sigma_deg']):.1f} deg; used the estimate {np.round(est['quaternion_estimated'], 4).tolist()}",
+             est["angle_deg"])
+        return replace(rig, paddle=replace(rig.paddle, imu_quaternion=est["quaternion_estimated"]))
+    if not est["identified"]:
+        warn(info, "imu_mount_rotation_unidentified", f"the IMU mount rotation could not be checked against the data "
+             f"({est['pairs']} rotating frame pairs, axis spread {est.get('spread', 0.0):.3f})", est["pairs"])
+    return rig
 
 
 def _start(t, gyro, accel, obs, rig, noise):
@@ -257,6 +363,15 @@ def _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info, sett
         imu_position = np.asarray(rig.paddle.imu_position, float) + lever["correction_paddle_m"]
         rig = replace(rig, paddle=replace(rig.paddle, imu_position=imu_position))
         lever["imu_position_used_m"] = rig.paddle.imu_position
+        d = 1e3 * np.asarray(lever["correction_paddle_m"])
+        warn(info, "lever_arm_corrected", f"the IMU lever arm in session.json (paddle.imu.position "
+             f"{np.round(1e3 * (imu_position - lever['correction_paddle_m']), 1).tolist()} mm) disagrees with the data "
+             f"by {np.round(d, 1).tolist()} ± {np.round(1e3 * np.asarray(lever['sigma_m']), 1).tolist()} mm; used "
+             f"{np.round(1e3 * imu_position, 1).tolist()} mm", float(np.linalg.norm(d)) * 1e-3)
+    if gyro_scale["applied"]:
+        warn(info, "gyro_scale_corrected", f"gyro scale error {np.round(100 * gyro_scale['scale_error'], 2).tolist()} % "
+             f"and misalignment {1e3 * gyro_scale['misalignment_rms_rad']:.1f} mrad RMS found and corrected",
+             gyro_scale["scale_error"])
     if gyro_scale["applied"] or lever["applied"]:
         init, init_info = _start(t, gyro, accel, obs, rig, noise)
     return gyro, rig, init, init_info
@@ -274,6 +389,18 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     t_stamp = t
     if settings.estimate_offset:
         t = _time_offset(t, gyro, obs, info)
+    if settings.estimate_mount_rotation:
+        rig = _mount_rotation(t, gyro, obs, rig, info)
+    if t is not t_stamp:        # an offset was applied: refined on the full rotation vectors, mount known
+        timing = info["imu_time_offset"]
+        fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=timing["drift_applied"])
+        timing["refinement"] = fine
+        timing["offset_s"] += fine["correction_s"]
+        if timing["drift_applied"]:
+            timing["drift_ppm"] += fine["drift_correction_ppm"]
+        t = t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
+    if settings.estimate_offset:
+        _timing_warnings(info["imu_time_offset"], info)
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
         gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
@@ -309,6 +436,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if t is not t_stamp:        # back to the IMU's own time stamps
         traj = traj.interpolate(t_stamp)
     info.update(filter_report(ekf, done.forward, done.states, noise, period, causal))
+    check_divergence(done.forward, traj, obs, info, likely_cause(info))
     info["timing_stages"] = stages
     return traj
 

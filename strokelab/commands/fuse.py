@@ -1,6 +1,7 @@
 """``strokelab fuse REC --out OUT``: the paddle trajectory from IMU + optical data."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from ._args import add_force
@@ -42,6 +43,8 @@ def run(args) -> int:
     with progress_bar("fuse", not args.quiet) as bar:
         result = fuse(rec, mode=args.mode, causal=args.causal, progress=bar)
     result.save(out, overwrite=args.force)
+    for w in result.info.get("warnings", []):
+        print(f"warning: {w['code']}: {w['message']}", file=sys.stderr)
     if not args.quiet:
         info = result.info
         rt = info.get("timing", {}).get("realtime_factor_cpu")
