@@ -250,30 +250,9 @@ class OpticalTracker:
         q = np.full((F, 4), np.nan)
         if full.any():
             q[full] = quat.from_matrix(R[full])
-        # Partial frames (a marker missing in a camera, merged blobs, ...): grow the posed set frame by
-        # frame from its edges — predict from the posed neighbours, label by prediction, pose by
-        # reprojection error — then label the remaining gap frames from interpolated poses.
-        used = np.zeros(len(cand.frame), dtype=bool)
-        used[lab.candidate[lab.candidate >= 0]] = True
-        used[ghosts] = True                                      # never relabel a rejected ghost
-        state = dict(p=p, q=q, H=H, rms=rms_px, markers=markers, obs=obs_blob, used=used)
-        posed = full.copy()
-        tried = full.copy()
-        for _ in range(self.max_gap):
-            nb = np.zeros(F, dtype=bool)
-            nb[1:] |= posed[:-1]
-            nb[:-1] |= posed[1:]
-            frontier = nb & ~tried
-            if not frontier.any():
-                break
-            pp, qp = _predict_from_neighbours(t, p, q, posed, frontier)
-            good = self._partial_step(frontier, pp, qp, cams, model, uv, xy, cand, state)
-            tried |= frontier
-            posed |= good
-        pi, qi, oi = _interpolate_poses(t, p, q, posed, self.max_gap)
-        rest = oi & ~tried
-        if rest.any():
-            posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
+        state = dict(p=p, q=q, H=H, rms=rms_px, markers=markers, obs=obs_blob,
+                     used=self._used_candidates(len(cand.frame), lab.candidate, ghosts))
+        posed = self._grow_partial(t, full, cams, model, uv, xy, cand, state)
         # pixel observations in posed frames for markers not triangulated there
         self._pixel_observations(cams, uv, obs_blob, p, q, np.flatnonzero(posed), model)
         moved = self._drop_moved(t, camera_t, state, posed)
@@ -295,6 +274,40 @@ class OpticalTracker:
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    @staticmethod
+    def _used_candidates(n_candidates: int, labelled: np.ndarray, ghosts: np.ndarray) -> np.ndarray:
+        """Candidates already labelled or rejected as ghosts (never relabelled), mask (K,)."""
+        used = np.zeros(n_candidates, dtype=bool)
+        used[labelled[labelled >= 0]] = True
+        used[ghosts] = True
+        return used
+
+    def _grow_partial(self, t, full, cams, model, uv, xy, cand, state) -> np.ndarray:
+        """Partial frames (a marker missing in a camera, merged blobs, ...): grow the posed set frame by
+        frame from its edges — predict from the posed neighbours, label by prediction, pose by
+        reprojection error — then label the remaining gap frames from interpolated poses. Updates
+        ``state`` in place; returns the posed mask (F,)."""
+        p, q = state["p"], state["q"]
+        F = len(full)
+        posed = full.copy()
+        tried = full.copy()
+        for _ in range(self.max_gap):
+            nb = np.zeros(F, dtype=bool)
+            nb[1:] |= posed[:-1]
+            nb[:-1] |= posed[1:]
+            frontier = nb & ~tried
+            if not frontier.any():
+                break
+            pp, qp = _predict_from_neighbours(t, p, q, posed, frontier)
+            good = self._partial_step(frontier, pp, qp, cams, model, uv, xy, cand, state)
+            tried |= frontier
+            posed |= good
+        pi, qi, oi = _interpolate_poses(t, p, q, posed, self.max_gap)
+        rest = oi & ~tried
+        if rest.any():
+            posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
+        return posed
 
     def _drop_weak(self, symmetric, posed, full, p, q, cov) -> np.ndarray:
         """Symmetric layouts: drop (in place) the poses of partial frames whose predicted rotation

@@ -231,15 +231,26 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     streams["strokes"] = strokes
     report(3, 4)
 
+    session = _session_json(rig, streams, motion, blackouts, errors, player, dict(
+        seed=int(seed), n_strokes=int(n_strokes), style=style, level=level, occlusion=float(occlusion),
+        spurious_rate=float(spurious_rate), dropout_rate=float(dropout_rate), pixel_noise=float(pixel_noise),
+        noise=bool(noise), camera_offset=float(camera_offset)))
+    report(4, 4)
+    return Recording(session=session, rig=rig, streams=streams)
+
+
+def _session_json(rig, streams, motion, blackouts, errors, player, settings: dict) -> dict:
+    """session.json of a simulated recording: the rig, the files present and the simulation settings."""
     session = rig.to_session()
-    session["description"] = f"strokelab simulated session: {n_strokes} {level} {style} strokes, seed {seed}"
+    session["description"] = (f"strokelab simulated session: {settings['n_strokes']} {settings['level']} "
+                              f"{settings['style']} strokes, seed {settings['seed']}")
     session["files"] = {role: DEFAULT_FILES[role] for role in STREAM_COLUMNS if role in streams}
     session["simulation"] = {
         "generator": "mocap.simulate",
-        "seed": int(seed), "n_strokes": int(n_strokes), "style": style, "level": level,
-        "occlusion": float(occlusion), "spurious_rate": float(spurious_rate),
-        "dropout_rate": float(dropout_rate), "pixel_noise": float(pixel_noise), "noise": bool(noise),
-        "camera_offset": float(camera_offset),
+        "seed": settings["seed"], "n_strokes": settings["n_strokes"], "style": settings["style"],
+        "level": settings["level"], "occlusion": settings["occlusion"], "spurious_rate": settings["spurious_rate"],
+        "dropout_rate": settings["dropout_rate"], "pixel_noise": settings["pixel_noise"],
+        "noise": settings["noise"], "camera_offset": settings["camera_offset"],
         "camera_sync": "camera i captures frame k at k / rate_hz + i * camera_offset (s)",
         "blackouts": [list(b) for b in blackouts],
         "imu_turn_on_bias": {"gyro": errors.gyro_bias0.tolist(), "accel": errors.accel_bias0.tolist(),
@@ -249,8 +260,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     }
     if player is not None:
         session["simulation"]["player"] = player.to_dict()
-    report(4, 4)
-    return Recording(session=session, rig=rig, streams=streams)
+    return session
 
 
 def simulate(out: str | Path, rig: Rig | str | Path | None = None, n_strokes: int = 50, seed: int = 0,

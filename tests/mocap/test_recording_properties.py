@@ -22,21 +22,8 @@ from hypothesis import strategies as st
 from mocap.io import read_recording
 from mocap.base import InputError
 from strokelab.cli import main as cli_main
+from tests.helpers.recordings import base_recording, optical_variant, read_rows, snapshot, write_rows
 
-
-def _helpers():
-    """The helpers of test_recording.py (tests run with --import-mode=importlib: load by path)."""
-    import importlib.util
-
-    path = Path(__file__).with_name("test_recording.py")
-    spec = importlib.util.spec_from_file_location("_strokelab_recording_test_helpers", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-_h = _helpers()
-base_recording, read_rows, snapshot, write_rows = _h.base_recording, _h.read_rows, _h.snapshot, _h.write_rows
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -303,7 +290,7 @@ def optical_variants(base, tmp_path_factory) -> dict:
     out = {}
     for kind in ("poses", "markers3d"):
         folder = Path(shutil.copytree(base, tmp_path_factory.mktemp(kind) / "rec"))
-        _h._optical_variant(folder, kind)
+        optical_variant(folder, kind)
         read_recording(folder)  # valid before corruption
         out[kind] = folder
     return out
