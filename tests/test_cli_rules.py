@@ -76,7 +76,7 @@ def test_every_coordinate_option_takes_negative_values_as_written():
 def test_docs_show_negative_coordinates_as_written():
     for doc in ("docs/cli.md", "docs/patterns-format.md"):
         text = (REPO / doc).read_text()
-        assert "--hit -0.15,0.02,0.30" in text and "--hit=" not in text, doc
+        assert "--hit -0.27,0.17,0.28" in text and "--hit=" not in text, doc
 
 
 def test_every_writing_command_has_force_and_import_c3d_keeps_overwrite_hidden():

@@ -98,7 +98,7 @@ def test_export_joint_space_with_a_negative_hitting_point(fused, work):
     if not (fused / "patterns.json").is_file():
         check(*run_in_terminal(["learn", fused], work))
     out = work / "stroke.yaml"
-    code, text = run_in_terminal(["export", fused, "--hit", "-0.15,0.02,0.30", "--space", "joint",
+    code, text = run_in_terminal(["export", fused, "--hit", "-0.27,0.17,0.28", "--space", "joint",
                                   "--format", "yaml", "--out", out], work)
     check(code, text, ["replay"])
     assert "stamp: {sec: 0, nanosec: 0}" in out.read_text()

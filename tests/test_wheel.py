@@ -52,7 +52,7 @@ def _run(site: Path, cwd: Path, *args):
 
 
 def test_data_is_found_inside_the_installed_package(installed, tmp_path):
-    out = _run(installed, tmp_path, "-c", "import mocap.rig as r, playback.arm as a; "
+    out = _run(installed, tmp_path, "-c", "import mocap.io as r, playback.robot as a; "
                "print(r.DATA_DIR); print(a.DEFAULT_URDF.is_file())")
     assert out.returncode == 0, out.stderr
     data_dir, urdf = out.stdout.split()

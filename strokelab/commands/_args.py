@@ -9,15 +9,15 @@ import sys
 from mocap.base import InputError
 
 _NEGATIVE = re.compile(r"^-\.?\d")
-"""An argument that starts like a negative number (``-0.15,0.02,0.30``, ``-.5``, ``-1e-3``)."""
+"""An argument that starts like a negative number (``-0.27,0.17,0.28``, ``-.5``, ``-1e-3``)."""
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse, except that an option's value may be written as it reads: ``--hit -0.15,0.02,0.30``.
+    """argparse, except that an option's value may be written as it reads: ``--hit -0.27,0.17,0.28``.
 
-    Plain argparse takes ``-0.15,0.02,0.30`` (and ``-1e-3``) for an option and stops with "expected
+    Plain argparse takes ``-0.27,0.17,0.28`` (and ``-1e-3``) for an option and stops with "expected
     one argument"; here a value that starts with ``-`` and a digit right after an option that takes
-    one value is joined to it (``--hit=-0.15,0.02,0.30``) before parsing. No strokelab option is
+    one value is joined to it (``--hit=-0.27,0.17,0.28``) before parsing. No strokelab option is
     named like a number, so the joined form is the only reading.
     """
 

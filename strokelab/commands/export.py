@@ -13,7 +13,7 @@ DESCRIPTION = (
     "humanoid arm (Lagrangian-network IK, time-scaled to the joint velocity limits) at --rate: CSV "
     "t_s,<joint>_rad,..., a trajectory_msgs/JointTrajectory YAML (--format yaml; ROS 2 layout, --ros 1 for "
     "ROS 1) or a ROS 2 MCAP file with that message on /joint_trajectory (--format mcap; ros2 bag play). "
-    "Example: strokelab export OUT --hit -0.15,0.02,0.30 --space joint --format yaml --out stroke.yaml")
+    "Example: strokelab export OUT --hit -0.27,0.17,0.28 --space joint --format yaml --out stroke.yaml")
 ORDER = 50
 
 
@@ -30,7 +30,7 @@ def add_arguments(p):
                    help="message layout of --format yaml: ROS 2 (default: stamp sec/nanosec) or ROS 1 (seq, secs/nsecs)")
     p.add_argument("--rate", type=float, default=200.0, help="servo rate, Hz (default 200 = 5 ms)")
     p.add_argument("--hit", type=str, default=None, metavar="X,Y,Z",
-                   help="hitting point (m, table frame), e.g. --hit -0.15,0.02,0.30")
+                   help="hitting point (m, table frame), e.g. --hit -0.27,0.17,0.28")
     p.add_argument("--at", type=float, default=None, metavar="T", help="hitting time after the stroke start (s)")
     p.add_argument("--out", type=Path, required=True, metavar="FILE", help="file to write")
     add_force(p, "FILE")

@@ -16,7 +16,7 @@ def add_arguments(p):
     p.add_argument("folder", type=Path, metavar="OUT", help="output folder holding patterns.json")
     p.add_argument("--pattern", type=int, default=None, help="pattern index (0-based; default the representative)")
     p.add_argument("--hit", type=str, default=None, metavar="X,Y,Z",
-                   help="hitting point (m, table frame), e.g. --hit -0.15,0.02,0.30")
+                   help="hitting point (m, table frame), e.g. --hit -0.27,0.17,0.28")
     p.add_argument("--at", type=float, default=None, metavar="T", help="hitting time after the stroke start (s)")
     p.add_argument("--weighting", choices=["full", "limits", "identity"], default="full",
                    help="IK weighting matrix (default full: joint limits + body collision)")
