@@ -7,13 +7,6 @@ from mocap.base.rotations import cross
 from playback.robot import Arm, rotation_error
 
 
-@pytest.fixture(scope="module")
-def arm():
-    a = Arm()
-    yield a
-    a.close()
-
-
 def _configs(arm, n=5, seed=0):
     rng = np.random.default_rng(seed)
     return rng.uniform(arm.lower + 0.05, arm.upper - 0.05, size=(n, 7))

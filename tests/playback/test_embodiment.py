@@ -5,18 +5,11 @@ import pytest
 
 from mocap.base import InputError
 from mocap.base import rotations as quat
-from playback.robot import (Arm, EmbodimentMap, embodied_stroke, mirror_pattern, stroke_side, transform_pattern,
+from playback.robot import (EmbodimentMap, embodied_stroke, mirror_pattern, stroke_side, transform_pattern,
                             translate_pattern)
 from strokelab.defaults import default_patterns
 
 IDENT = np.array([1.0, 0.0, 0.0, 0.0])
-
-
-@pytest.fixture(scope="module")
-def arm():
-    a = Arm()
-    yield a
-    a.close()
 
 
 @pytest.fixture(scope="module")

@@ -5,14 +5,7 @@ from hypothesis import given, settings, strategies as st
 from scipy.linalg.lapack import dgetrf, dgetri
 
 from mocap.base.rotations import cross, log_matrix
-from playback.robot import Arm, BodyCollisionWeighting, IKController, LagrangianNetwork, weighted_least_norm
-
-
-@pytest.fixture(scope="module")
-def arm():
-    a = Arm()
-    yield a
-    a.close()
+from playback.robot import BodyCollisionWeighting, IKController, LagrangianNetwork, weighted_least_norm
 
 
 def _old_kinematics(arm, q):

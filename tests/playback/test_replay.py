@@ -8,16 +8,9 @@ import pytest
 from mocap.base import rotations as quat
 from mocap.sim import simulate_session
 from mocap.base import Trajectory
-from playback.robot import (READY_POSE, REPLAY_COLUMNS, Arm, BodyCollisionWeighting, IKController,
+from playback.robot import (READY_POSE, REPLAY_COLUMNS, BodyCollisionWeighting, IKController,
                             JointLimitWeighting, Replay, clip_to_workspace, joint_trajectory_yaml, replay, resample,
                             rotation_error, synthetic_stroke, time_scaled, weighted_least_norm, write_joint_csv)
-
-
-@pytest.fixture(scope="module")
-def arm():
-    a = Arm()
-    yield a
-    a.close()
 
 
 @pytest.fixture(scope="module")

@@ -2,15 +2,7 @@
 import numpy as np
 import pytest
 
-from playback.robot import Arm
 from playback.robot import BodyCollisionWeighting, JointLimitWeighting, Weighting
-
-
-@pytest.fixture(scope="module")
-def arm():
-    a = Arm()
-    yield a
-    a.close()
 
 
 def test_joint_limit_gradient_matches_finite_difference():
