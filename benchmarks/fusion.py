@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/fusion.py [--strokes N] [--minutes M] [--quick]``.
 
-1. Default simulated session (``mocap.simulate.simulate_session()``, 50 strokes): RMSE of
+1. Default simulated session (``mocap.sim.simulate_session()``, 50 strokes): RMSE of
    position (mm), orientation (deg), velocity (m/s), angular velocity (deg/s) against truth for
    inertial-only, optical-only, fused-causal and fused-smoothed, and the speed of each as a
    multiple of real time (CPU time of this process, one thread; optical tracking timed apart).

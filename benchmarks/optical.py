@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/optical.py [--strokes N] [--quick]``.
 
-Accuracy on simulated sessions (mocap.simulate, 0.25 px blob noise, dropouts, spurious blobs, LED
+Accuracy on simulated sessions (mocap.sim, 0.25 px blob noise, dropouts, spurious blobs, LED
 cone): triangulated marker RMSE, optical paddle pose RMSE (per frame and after the
 optical_trajectory orientation smoothing), the Cramér–Rao bound of the per-frame pose for this rig,
 pose coverage of frames whose three markers are visible, wrong labellings (default rig, many spurious

@@ -36,7 +36,7 @@ Degenerate input
   static or all dynamic) or whose smaller class holds under ``min_prior`` of the samples warns
   with :class:`DegenerateFitWarning`; the fit is still returned.
 - Too few samples, NaN or infinite features, a feature count other than the fit's:
-  :class:`mocap.errors.InputError` (a ValueError, as scikit-learn's conventions ask).
+  :class:`mocap.base.InputError` (a ValueError, as scikit-learn's conventions ask).
 
 The detector is a conforming scikit-learn classifier (``check_estimator`` passes, see
 tests/segment/test_detector.py): input checked by ``validate_data``, ``n_features_in_``,

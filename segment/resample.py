@@ -2,7 +2,7 @@
 
 Every stroke ``[t_start, t_end]`` is resampled to ``n`` points at equally spaced normalised times
 ``τ = 0, 1/(n-1), …, 1`` (``t = t_start + τ · duration``): positions, velocities and angular
-velocities linearly, orientations by slerp (:meth:`mocap.trajectory.Trajectory.interpolate`).
+velocities linearly, orientations by slerp (:meth:`mocap.base.Trajectory.interpolate`).
 Quaternions are made sign-continuous along each stroke; the Euler angles of the records follow
 :data:`segment.strokes.EULER_SEQ` (scipy ``"xyz"``: extrinsic x, y, z) and are unwrapped along
 each stroke. Near θ = ±π/2 (gimbal lock) Euler angles are ill-conditioned whatever is done; the

@@ -30,7 +30,7 @@ between strokes last ≥ 0.5 s; a turnaround inside a stroke is shorter), ``min_
 (a wrist-worn IMU's forward swing lasts ~0.25 s), :data:`MIN_BLIP` 0.12 s.
 
 Bad input: too few samples, NaN features, non-increasing times raise
-:class:`mocap.errors.InputError`; a fit that finds no stroke logs a warning (and the detector
+:class:`mocap.base.InputError`; a fit that finds no stroke logs a warning (and the detector
 warns with :class:`segment.detector.DegenerateFitWarning` when the data look like one class).
 """
 from __future__ import annotations
@@ -441,7 +441,7 @@ def segment_recording(rec, source: str = "truth", *, n: int | None = N_POINTS, m
 
     Parameters
     ----------
-    rec : mocap.recording.Recording
+    rec : mocap.io.Recording
     source : {"truth", "poses", "imu"}
         ``truth``: truth.csv as is; ``poses``: poses.csv with velocities by smoothed
         differentiation (:func:`segment.features.trajectory_from_poses`); ``imu``: the IMU-only

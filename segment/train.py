@@ -138,7 +138,7 @@ def train_stroke_model(recordings, source: str | None = None, C: float | None = 
 
     Parameters
     ----------
-    recordings : list of mocap.recording.Recording
+    recordings : list of mocap.io.Recording
         All of one kind (same signals and placement).
     source : {"imu", "poses", "truth"}, optional
         Stream the bouts come from (default :func:`default_source` of the first recording).

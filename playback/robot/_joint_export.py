@@ -89,7 +89,7 @@ def joint_trajectory_yaml(replay, commanded: bool = True, frame_id: str = "", ro
 
     Parameters
     ----------
-    replay : playback.replay.Replay
+    replay : playback.robot.Replay
     commanded : bool
         Export the commanded joints (what a controller should run; default) or the simulated ones.
     frame_id : str
