@@ -21,6 +21,7 @@ from mocap.base import Trajectory
 from ._arm import Arm, rotation_error
 from ._kernels import advance, task_command, velocity_check
 from ._lagrangian import LagrangianNetwork, weighted_least_norm
+from ._loop import CompiledLoop
 from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 
 READY_POSE = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
@@ -286,11 +287,18 @@ class IKController:
         self.reset()
         t_start = time.perf_counter()
         c_start = time.process_time()
-        for i in range(n):
+        ff = np.hstack([v_ff, w_ff])
+        loop = CompiledLoop(self, desired.p, R_des, ff, dt) if CompiledLoop.supports(self) else None
+        i = 0
+        while i < n:
+            if loop is not None and loop.ready():
+                # the common steps compiled, in one call, up to the first one left to Python
+                i, q, peak, iters = loop.run(i, q, (q_cmd, qd_cmd, p_paddle, R_paddle, dist), peak, iters)
+                if i == n:
+                    break
             # CLIK: q̇ = W-weighted least norm of ẋ_d + K (x_d(t_k) − x(q_k)), ẋ_d the forward
             # difference to the next sample, so K = 1/dt would close the error in one tick
-            ff = np.concatenate([v_ff[i], w_ff[i]])
-            q_next, u, p_paddle[i], R_paddle[i], lim = self.step(q, desired.p[i], R_des[i], ff, dt)
+            q_next, u, p_paddle[i], R_paddle[i], lim = self.step(q, desired.p[i], R_des[i], ff[i], dt)
             if self.weighting.mode == "full":
                 dist[i] = self.weighting.body.distance_      # last query (may be a few steps old)
             q_cmd[i] = q
@@ -299,6 +307,7 @@ class IKController:
             peak = max(peak, self.last_ratio_)
             iters += getattr(self.network, "n_iter_", 0)
             q = q_next
+            i += 1
         step_us = (time.process_time() - c_start) / n * 1e6
         wall_us = (time.perf_counter() - t_start) / n * 1e6
         qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0

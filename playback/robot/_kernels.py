@@ -325,3 +325,119 @@ def advance(q, u, dt, lo, hi, q_next, u_taken):
         x = min(max(q[i] + u[i] * dt, lo[i]), hi[i])
         q_next[i] = x
         u_taken[i] = (x - q[i]) / dt
+
+
+# ------------------------------------------------------------------ the whole control loop
+# indices of the float parameters ``fp`` and the float state ``fs`` of :func:`control_loop`
+FP_DT, FP_GAIN, FP_LIMIT_CAP, FP_BODY_GAIN, FP_BODY_CAP, FP_INFLUENCE, FP_LEVER, FP_TOLERANCE, FP_CONTACT, \
+    FP_REACH, FP_R, FP_ATOL, FP_RTOL = range(13)
+FS_D_QUERY, FS_DISTANCE, FS_CRITERION, FS_PEAK, FS_RATIO = range(5)
+# integer parameters / state ``ist``: weighting mode (0 identity, 1 limits, 2 full), network max_iter,
+# warm start, settle, has a witness, body calls, network iterations (sum), last n_iter, last settled
+IS_MODE, IS_MAX_ITER, IS_WARM, IS_SETTLE, IS_WITNESS, IS_CALLS, IS_ITERS, IS_N_ITER, IS_SETTLED = range(9)
+
+
+@njit(cache=True)
+def _body_term(q, M, origins, axes, fp, fs, ist, q_query, wk, wlocal, wN, wbody, wd, wP, grad):
+    """The body-collision gradient of :meth:`~playback.robot.BodyCollisionWeighting.gradient` from the
+    last query's witness points (into ``grad`` (n,)); False when a fresh (pybullet) query is due.
+    Updates the distance and criterion in ``fs`` only when it returns True."""
+    moved = 0.0
+    for i in range(q.shape[0]):
+        moved += abs(q[i] - q_query[i])
+    moved *= fp[FP_LEVER]
+    grad[:] = 0.0
+    if moved < fs[FS_D_QUERY] - fp[FP_INFLUENCE]:
+        fs[FS_CRITERION] = 0.0
+        return True
+    if not moved <= fp[FP_TOLERANCE]:
+        return False
+    if ist[IS_WITNESS] == 0:
+        fs[FS_CRITERION] = 0.0
+        fs[FS_DISTANCE] = fp[FP_REACH]
+        return True
+    carried_contacts(M, wk, wlocal, wN, wbody, wd, wP)
+    fs[FS_DISTANCE] = wd.min()
+    fs[FS_CRITERION] = body_gradient(wd, wk, wP, wN, origins, axes, fp[FP_INFLUENCE], fp[FP_CONTACT], grad)
+    return True
+
+
+@njit(cache=True)
+def control_loop(i, q, P_des, R_des, FF, H, axes_local, tip, lower, upper, lo, hi, inv_vmax, fp, fs, ist,
+                 lim_prev, body_prev, q_query, wk, wlocal, wN, wbody, wd, wP, u_net, v_net, work,
+                 q_cmd, qd_cmd, p_out, R_out, dist_out):
+    """Control steps i, i+1, … of :meth:`~playback.robot.IKController.track` with the network solver,
+    each the same arithmetic as :meth:`~playback.robot.IKController.step` (the same kernels in the
+    same order), until the end or a step this loop leaves to Python; returns that step's index.
+
+    Left to Python (nothing of that step is committed): a due pybullet body query, a rotation error
+    beyond 3 rad, a failed Cholesky, a non-finite velocity, a joint the step would carry past its
+    limit, a velocity over its limit.  ``q`` (n,) is the current joint vector (updated in place);
+    ``P_des`` (N, 3), ``R_des`` (N, 3, 3), ``FF`` (N, 6) the targets and feed-forward (table frame);
+    ``lim_prev``, ``body_prev`` (n,), ``u_net`` (n,), ``v_net`` (m,) the weighting's and the network's
+    state, committed in place after each step; ``work`` a tuple of scratch arrays
+    (:func:`control_work`); outputs rows i… of ``q_cmd``, ``qd_cmd`` (N, n), ``p_out`` (N, 3),
+    ``R_out`` (N, 3, 3), ``dist_out`` (N,).
+    """
+    M, origins, axes, p, R, J, w, g, grad, lim_new, body_new, xdot, u, v, q_next, u_taken, fs_try = work
+    n = q.shape[0]
+    mode = ist[IS_MODE]
+    dt = fp[FP_DT]
+    N = P_des.shape[0]
+    while i < N:
+        chain_kinematics(q, H, axes_local, tip, M, origins, axes, p, R, J)
+        w[:] = 1.0
+        fs_try[:] = fs
+        if mode > 0:
+            limit_gradient(q, lower, upper, g)
+            lim_new[:] = lim_prev
+            growing_terms(g, lim_new, False, 1.0, fp[FP_LIMIT_CAP], w)
+        if mode == 2:
+            if not _body_term(q, M, origins, axes, fp, fs_try, ist, q_query, wk, wlocal, wN, wbody, wd, wP, grad):
+                return i
+            body_new[:] = body_prev
+            growing_terms(grad, body_new, False, fp[FP_BODY_GAIN], fp[FP_BODY_CAP], w)
+        if not task_command(FF[i], fp[FP_GAIN], P_des[i], p, R_des[i], R, xdot):
+            return i
+        if ist[IS_WARM]:
+            u[:] = u_net
+            v[:] = v_net
+        else:
+            u[:] = 0.0
+            v[:] = 0.0
+        k, settled = network_implicit(J, xdot, w, u, v, fp[FP_R], fp[FP_ATOL], fp[FP_RTOL], ist[IS_MAX_ITER])
+        if k < 0 or (not settled and ist[IS_SETTLE] and not network_equilibrium(J, xdot, w, u, v)):
+            return i
+        ratio, finite, inside = velocity_check(q, u, lo, hi, dt, inv_vmax)
+        if not (finite and inside and ratio <= 1.0):
+            return i
+        advance(q, u, dt, lo, hi, q_next, u_taken)
+        # commit the step
+        if mode > 0:
+            lim_prev[:] = lim_new
+        if mode == 2:
+            body_prev[:] = body_new
+            ist[IS_CALLS] += 1
+            dist_out[i] = fs_try[FS_DISTANCE]
+        fs[:] = fs_try
+        fs[FS_RATIO] = ratio
+        fs[FS_PEAK] = max(fs[FS_PEAK], ratio)
+        u_net[:] = u
+        v_net[:] = v
+        ist[IS_ITERS] += k
+        ist[IS_N_ITER] = k
+        ist[IS_SETTLED] = settled
+        q_cmd[i] = q
+        qd_cmd[i] = u_taken
+        p_out[i] = p
+        R_out[i] = R
+        q[:] = q_next
+        i += 1
+    return i
+
+
+def control_work(n: int = 7, m: int = 6) -> tuple:
+    """Scratch arrays of :func:`control_loop` for n joints and m task rows."""
+    e = np.empty
+    return (e((n, 4, 4)), e((n, 3)), e((n, 3)), e(3), e((3, 3)), e((m, n)), e(n), e(n), e(n), e(n), e(n),
+            e(m), e(n), e(m), e(n), e(n), e(5))

@@ -165,3 +165,48 @@ def test_control_loop_matches_the_closed_form(arm):
     closed = IKController(arm, "full", solver="closed").track(target)
     assert np.abs(net.q - closed.q).max() <= 1e-9
     assert np.linalg.norm(net.p - target.p, axis=1).max() <= 5e-5
+
+
+def _python_track(ctl, target):
+    """The loop of :meth:`IKController.track` before the compiled loop: one ``step`` call per sample."""
+    from mocap.base import rotations as quat
+    n, dt = len(target), float(target.t[1] - target.t[0])
+    R_des = quat.to_matrix(target.q)
+    ff = np.zeros((n, 6))
+    ff[:-1, :3] = np.diff(target.p, axis=0) / dt
+    ff[:-1, 3:] = quat.log(quat.multiply(target.q[1:], quat.conjugate(target.q[:-1]))) / dt
+    q = ctl.solve_pose(target.p[0], R_des[0])
+    ctl.reset()
+    Q, dist, iters = np.empty((n, 7)), np.full(n, np.nan), 0
+    for i in range(n):
+        q_next, _, _, _, _ = ctl.step(q, target.p[i], R_des[i], ff[i], dt)
+        if ctl.weighting.mode == "full":
+            dist[i] = ctl.weighting.body.distance_
+        Q[i], q = q, q_next
+        iters += ctl.network.n_iter_
+    return Q, dist, iters / n
+
+
+@pytest.mark.parametrize("mode", ["full", "limits", "identity"])
+@pytest.mark.parametrize("amplitude", [0.35, 0.6])
+def test_compiled_loop_equals_the_python_steps(arm, mode, amplitude):
+    """track() runs its common steps in one compiled call and the rest (pybullet queries, clamping,
+    velocity limiting) in Python: the joints, body distances and network steps are those of calling
+    step() at every sample, bit for bit, on strokes that come near the body (0.35 rad: to 3 mm) or
+    into it and past the velocity limits (0.6 rad: clamping and velocity limiting on ~1/2 the steps)."""
+    from mocap.base import Trajectory
+    t = np.arange(300) * 0.005
+    q_path = np.array([0.3, 0.05, 1.2, 1.3, 0.0, 0.8, 0.0]) + amplitude * np.sin(2 * np.pi * t)[:, None] * np.array(
+        [1, 0.5, -0.5, 0.6, 0.5, -0.5, 0.2])
+    poses = [arm.fk(q) for q in q_path]
+    target = Trajectory(t, np.array([a for a, _ in poses]), np.array([b for _, b in poses]),
+                        np.zeros((len(t), 3)), np.zeros((len(t), 3)))
+    ctl = IKController(arm, mode)
+    res = ctl.track(target)
+    Q, dist, iters = _python_track(IKController(arm, mode), target)
+    assert np.array_equal(res.q, Q)
+    assert np.array_equal(res.body_distance, dist, equal_nan=True)
+    assert res.network_iterations == pytest.approx(iters, abs=0.0)
+    assert (res.velocity_limited > 100) == (amplitude > 0.5)
+    if mode == "full":
+        assert np.nanmin(dist) < ctl.weighting.body.influence and ctl.weighting.body.queries_ > 1
