@@ -32,6 +32,7 @@ from mocap.base import InputError
 from mocap.io import DATA_DIR
 
 from ._client import PybulletClient
+from ._distance import CollisionShapes, body_witnesses, gjk_scratch
 from ._kernels import chain_kinematics
 
 DEFAULT_URDF = DATA_DIR / "robots" / "humanoid_right_arm.urdf"
@@ -196,6 +197,7 @@ class Arm(PybulletClient):
         self.arm_link_indices = [self._link_index[n] for n in ARM_COLLISION_LINKS if n in self._link_index]
         self._body_boxes = None
         self._pb_q = None
+        self._build_shapes(root, joints)
 
     @property
     def pybullet(self):
@@ -236,6 +238,46 @@ class Arm(PybulletClient):
         tip = np.eye(4)
         tip[:3, :3], tip[:3, 3] = self._tip
         self._tip_h = tip
+
+    def _build_shapes(self, root: str, joints: dict) -> None:
+        """Collision shapes of :data:`ARM_COLLISION_LINKS` (in the frames of :meth:`link_transforms`) and
+        of :data:`BODY_LINKS` (table frame), for :meth:`body_witnesses`."""
+        base = np.eye(4)
+        base[:3, :3], base[:3, 3] = quat.to_matrix(self.base_orientation), self.base_position
+
+        def frame_of(name):      # (frame index, link frame in it): fixed joints up to a moving one
+            T = np.eye(4)
+            while name != root and joints[name].kind == "fixed":
+                J = np.eye(4)
+                J[:3, :3], J[:3, 3] = joints[name].R, joints[name].xyz
+                T, name = J @ T, joints[name].parent
+            if name == root:
+                return -1, base @ T
+            return self.joint_names.index(joints[name].name), T
+
+        def shapes(names):
+            return CollisionShapes.from_urdf(self.urdf, {self._link_index[n]: (n, *frame_of(n)) for n in names
+                                                         if n in self._link_index})
+        self._arm_shapes = shapes(ARM_COLLISION_LINKS)
+        self._body_shapes = shapes(BODY_LINKS)
+        assert (self._body_shapes.frame == -1).all(), "the body links must not move with the arm"
+        a, b = self._arm_shapes, self._body_shapes
+        self.shape_arrays = (a.link, a.frame, a.start, a.vertices, a.radius, a.center, a.bound,
+                             np.asarray(self.arm_link_indices, dtype=np.int64), b.start, b.vertices, b.radius, b.center,
+                             b.bound, np.empty((len(a.vertices) + len(a.link), 3)), *gjk_scratch())
+        """The arguments of :func:`~playback.robot._distance.body_witnesses` after ``M``: 13 shape arrays
+        before ``max_distance``, 3 scratch arrays after the outputs."""
+
+    def body_witnesses(self, M, max_distance: float, out) -> int:
+        """:meth:`body_contacts` from the arm's own collision geometry (compiled,
+        :func:`~playback.robot._distance.body_witnesses`), at the link frames ``M`` (7, 4, 4).
+
+        ``out`` = (k, local, N, body, d, P) arrays of at least 4 rows, filled in for the C links found:
+        moved-by counts, arm point in its link frame, unit normal body → arm, body point, distance (m),
+        arm point (table frame).  Returns C, or −1 when a pair's cores overlap (ask pybullet).
+        """
+        s = self.shape_arrays
+        return body_witnesses(M, *s[:13], max_distance, *out, *s[13:])
 
     def link_transforms(self, q) -> np.ndarray:
         """World frames of the links after each joint, shape (7, 4, 4) homogeneous (table frame).

@@ -386,8 +386,8 @@ class _PoseSearch:
         arm = controller.arm
         weighted = controller.weighting.mode != "identity"
         limits = JointLimitWeighting(arm.lower, arm.upper) if weighted else None
-        body = (BodyCollisionWeighting(arm, influence=controller.weighting.body.influence, tolerance=0.01)
-                if weighted else None)
+        body = (BodyCollisionWeighting(arm, influence=controller.weighting.body.influence, tolerance=0.01,
+                                       distances=controller.weighting.body.distances) if weighted else None)
         return cls(arm, p_des, R_des, limits, body, arm.lower + 0.02, arm.upper - 0.02, iterations)
 
     def clip(self, q: np.ndarray) -> np.ndarray:

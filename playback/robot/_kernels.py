@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ._distance import body_witnesses
+
 
 @njit(cache=True)
 def chain_kinematics(q, H, axes_local, tip, M, origins, axes, p, R, J):
@@ -333,51 +335,74 @@ FP_DT, FP_GAIN, FP_LIMIT_CAP, FP_BODY_GAIN, FP_BODY_CAP, FP_INFLUENCE, FP_LEVER,
     FP_REACH, FP_R, FP_ATOL, FP_RTOL = range(13)
 FS_D_QUERY, FS_DISTANCE, FS_CRITERION, FS_PEAK, FS_RATIO = range(5)
 # integer parameters / state ``ist``: weighting mode (0 identity, 1 limits, 2 full), network max_iter,
-# warm start, settle, has a witness, body calls, network iterations (sum), last n_iter, last settled
-IS_MODE, IS_MAX_ITER, IS_WARM, IS_SETTLE, IS_WITNESS, IS_CALLS, IS_ITERS, IS_N_ITER, IS_SETTLED = range(9)
+# warm start, settle, compiled body queries, witness count, body calls, body queries, network
+# iterations (sum), last n_iter, last settled
+IS_MODE, IS_MAX_ITER, IS_WARM, IS_SETTLE, IS_COMPILED, IS_WITNESS, IS_CALLS, IS_QUERIES, IS_ITERS, IS_N_ITER, \
+    IS_SETTLED = range(11)
 
 
 @njit(cache=True)
-def _body_term(q, M, origins, axes, fp, fs, ist, q_query, wk, wlocal, wN, wbody, wd, wP, grad):
-    """The body-collision gradient of :meth:`~playback.robot.BodyCollisionWeighting.gradient` from the
-    last query's witness points (into ``grad`` (n,)); False when a fresh (pybullet) query is due.
-    Updates the distance and criterion in ``fs`` only when it returns True."""
+def _body_term(q, M, origins, axes, fp, fs, ist, wit, fresh, shapes, grad):
+    """The body-collision gradient of :meth:`~playback.robot.BodyCollisionWeighting.gradient` into
+    ``grad`` (n,), from the witness points ``wit`` = (q_query (n,), k (4,), local, N, body (4, 3),
+    d (4,), P (4, 3)) of the last query carried with the links, or from a fresh compiled query
+    (:func:`~playback.robot._distance.body_witnesses`, into ``fresh``, laid out as ``wit``).
+
+    Returns the fresh query's witness count (≥ 0), −1 when none was made, −2 when the step must go
+    to Python (pybullet query due).  Updates ``fs``'s distance, criterion and (fresh) query distance.
+    """
+    q_query, wk, wlocal, wN, wbody, wd, wP = wit
     moved = 0.0
     for i in range(q.shape[0]):
         moved += abs(q[i] - q_query[i])
     moved *= fp[FP_LEVER]
     grad[:] = 0.0
+    fs[FS_CRITERION] = 0.0
     if moved < fs[FS_D_QUERY] - fp[FP_INFLUENCE]:
-        fs[FS_CRITERION] = 0.0
-        return True
-    if not moved <= fp[FP_TOLERANCE]:
-        return False
-    if ist[IS_WITNESS] == 0:
-        fs[FS_CRITERION] = 0.0
-        fs[FS_DISTANCE] = fp[FP_REACH]
-        return True
-    carried_contacts(M, wk, wlocal, wN, wbody, wd, wP)
-    fs[FS_DISTANCE] = wd.min()
-    fs[FS_CRITERION] = body_gradient(wd, wk, wP, wN, origins, axes, fp[FP_INFLUENCE], fp[FP_CONTACT], grad)
-    return True
+        return -1
+    C = ist[IS_WITNESS]
+    if moved <= fp[FP_TOLERANCE]:
+        if C == 0:
+            fs[FS_DISTANCE] = fp[FP_REACH]
+            return -1
+        carried_contacts(M, wk[:C], wlocal[:C], wN[:C], wbody[:C], wd[:C], wP[:C])
+        fs[FS_DISTANCE] = wd[:C].min()
+        fs[FS_CRITERION] = body_gradient(wd[:C], wk[:C], wP[:C], wN[:C], origins, axes, fp[FP_INFLUENCE],
+                                         fp[FP_CONTACT], grad)
+        return -1
+    if ist[IS_COMPILED] == 0:
+        return -2
+    fq, fk, flocal, fN, fbody, fd, fP = fresh
+    C = body_witnesses(M, *shapes[:13], fp[FP_REACH], fk, flocal, fN, fbody, fd, fP, *shapes[13:])
+    if C < 0:
+        return -2
+    fq[:] = q
+    if C == 0:
+        fs[FS_D_QUERY] = fs[FS_DISTANCE] = fp[FP_REACH]
+        return 0
+    fs[FS_D_QUERY] = fs[FS_DISTANCE] = fd[:C].min()
+    fs[FS_CRITERION] = body_gradient(fd[:C], fk[:C], fP[:C], fN[:C], origins, axes, fp[FP_INFLUENCE],
+                                     fp[FP_CONTACT], grad)
+    return C
 
 
 @njit(cache=True)
 def control_loop(i, q, P_des, R_des, FF, H, axes_local, tip, lower, upper, lo, hi, inv_vmax, fp, fs, ist,
-                 lim_prev, body_prev, q_query, wk, wlocal, wN, wbody, wd, wP, u_net, v_net, work,
-                 q_cmd, qd_cmd, p_out, R_out, dist_out):
+                 lim_prev, body_prev, wit, fresh, shapes, u_net, v_net, work, q_cmd, qd_cmd, p_out, R_out, dist_out):
     """Control steps i, i+1, … of :meth:`~playback.robot.IKController.track` with the network solver,
     each the same arithmetic as :meth:`~playback.robot.IKController.step` (the same kernels in the
     same order), until the end or a step this loop leaves to Python; returns that step's index.
 
-    Left to Python (nothing of that step is committed): a due pybullet body query, a rotation error
-    beyond 3 rad, a failed Cholesky, a non-finite velocity, a joint the step would carry past its
-    limit, a velocity over its limit.  ``q`` (n,) is the current joint vector (updated in place);
-    ``P_des`` (N, 3), ``R_des`` (N, 3, 3), ``FF`` (N, 6) the targets and feed-forward (table frame);
-    ``lim_prev``, ``body_prev`` (n,), ``u_net`` (n,), ``v_net`` (m,) the weighting's and the network's
-    state, committed in place after each step; ``work`` a tuple of scratch arrays
-    (:func:`control_work`); outputs rows i… of ``q_cmd``, ``qd_cmd`` (N, n), ``p_out`` (N, 3),
-    ``R_out`` (N, 3, 3), ``dist_out`` (N,).
+    Left to Python (nothing of that step is committed): a pybullet body query (compiled queries
+    off, or cores overlapping), a rotation error beyond 3 rad, a failed Cholesky, a non-finite
+    velocity, a joint the step would carry past its limit, a velocity over its limit.  ``q`` (n,) is
+    the current joint vector (updated in place); ``P_des`` (N, 3), ``R_des`` (N, 3, 3), ``FF`` (N, 6)
+    the targets and feed-forward (table frame); ``lim_prev``, ``body_prev`` (n,), ``wit`` (the body
+    witness points, :func:`_body_term`), ``u_net`` (n,), ``v_net`` (m,) the weighting's and the
+    network's state, committed in place after each step; ``fresh`` scratch laid out as ``wit``;
+    ``shapes`` the collision shapes and GJK scratch (:meth:`~playback.robot.Arm.body_witnesses`);
+    ``work`` scratch arrays (:func:`control_work`); outputs rows i… of ``q_cmd``, ``qd_cmd`` (N, n),
+    ``p_out`` (N, 3), ``R_out`` (N, 3, 3), ``dist_out`` (N,).
     """
     M, origins, axes, p, R, J, w, g, grad, lim_new, body_new, xdot, u, v, q_next, u_taken, fs_try = work
     n = q.shape[0]
@@ -392,8 +417,10 @@ def control_loop(i, q, P_des, R_des, FF, H, axes_local, tip, lower, upper, lo, h
             limit_gradient(q, lower, upper, g)
             lim_new[:] = lim_prev
             growing_terms(g, lim_new, False, 1.0, fp[FP_LIMIT_CAP], w)
+        queried = -1
         if mode == 2:
-            if not _body_term(q, M, origins, axes, fp, fs_try, ist, q_query, wk, wlocal, wN, wbody, wd, wP, grad):
+            queried = _body_term(q, M, origins, axes, fp, fs_try, ist, wit, fresh, shapes, grad)
+            if queried == -2:
                 return i
             body_new[:] = body_prev
             growing_terms(grad, body_new, False, fp[FP_BODY_GAIN], fp[FP_BODY_CAP], w)
@@ -419,6 +446,16 @@ def control_loop(i, q, P_des, R_des, FF, H, axes_local, tip, lower, upper, lo, h
             body_prev[:] = body_new
             ist[IS_CALLS] += 1
             dist_out[i] = fs_try[FS_DISTANCE]
+            if queried >= 0:
+                wit[1][:] = fresh[1]
+                wit[0][:] = fresh[0]
+                wit[2][:] = fresh[2]
+                wit[3][:] = fresh[3]
+                wit[4][:] = fresh[4]
+                wit[5][:] = fresh[5]
+                wit[6][:] = fresh[6]
+                ist[IS_WITNESS] = queried
+                ist[IS_QUERIES] += 1
         fs[:] = fs_try
         fs[FS_RATIO] = ratio
         fs[FS_PEAK] = max(fs[FS_PEAK], ratio)

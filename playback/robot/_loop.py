@@ -40,12 +40,14 @@ class CompiledLoop:
                             body.lever, body.tolerance, body.contact, body.influence + body.lookahead,
                             net.step / net.epsilon, net.atol, net.rtol])
         self.fs = np.zeros(5)
-        self.ist = np.zeros(9, dtype=np.int64)
-        self.ist[[K.IS_MODE, K.IS_MAX_ITER, K.IS_WARM, K.IS_SETTLE]] = (self.mode, net.max_iter, net.warm_start,
-                                                                         net.settle)
+        self.ist = np.zeros(11, dtype=np.int64)
+        self.ist[[K.IS_MODE, K.IS_MAX_ITER, K.IS_WARM, K.IS_SETTLE, K.IS_COMPILED]] = (
+            self.mode, net.max_iter, net.warm_start, net.settle, body.distances == "compiled")
         self.work = K.control_work()
-        self._none = (np.zeros(1, dtype=np.int64), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)),
-                      np.zeros(1), np.zeros((1, 3)))
+        L = len(arm.arm_link_indices)
+        # body witness points (q_query, k, local, N, body, d, P): committed and a fresh query's
+        self.wit, self.fresh = ((np.zeros(7), np.zeros(L, dtype=np.int64), np.zeros((L, 3)), np.zeros((L, 3)),
+                                 np.zeros((L, 3)), np.zeros(L), np.zeros((L, 3))) for _ in range(2))
         self._zeros = np.zeros(7)
 
     @staticmethod
@@ -76,22 +78,21 @@ class CompiledLoop:
         c = self.c
         arm, lim, body, net = c.arm, c.weighting.limits, c.weighting.body, c.network
         fs, ist = self.fs, self.ist
-        fs[K.FS_D_QUERY], fs[K.FS_DISTANCE], fs[K.FS_PEAK] = body._d_query, body.distance_, peak
-        ist[K.IS_WITNESS] = body._witness is not None
-        ist[K.IS_CALLS], ist[K.IS_ITERS] = body.calls_, iters
-        witness = body._witness if body._witness is not None else self._none
         full = self.mode == 2
+        fs[K.FS_D_QUERY], fs[K.FS_DISTANCE], fs[K.FS_PEAK] = body._d_query, body.distance_, peak
+        ist[K.IS_CALLS], ist[K.IS_QUERIES], ist[K.IS_ITERS] = body.calls_, body.queries_, iters
+        if full:
+            self._load_witness(body)
         warm = net.warm_start
         q = np.array(q, dtype=float)
         j = K.control_loop(i, q, *self.targets, arm._H, arm._axes, arm._tip_h, lim.lower, lim.upper, c._lo, c._hi,
                            c._inv_vmax, self.fp, fs, ist,
                            lim.previous_ if self.mode else self._zeros, body.previous_ if full else self._zeros,
-                           body._q_query if full else self._zeros, *witness,
+                           self.wit, self.fresh, arm.shape_arrays,
                            net.u_ if warm else np.zeros(7), net.v_ if warm else np.zeros(6), self.work, *out)
         if j > i:
             if full:
-                body.distance_, body.criterion_, body.calls_ = float(fs[K.FS_DISTANCE]), float(fs[K.FS_CRITERION]), \
-                    int(ist[K.IS_CALLS])
+                self._store_witness(body)
             net.n_iter_, net.settled_ = int(ist[K.IS_N_ITER]), bool(ist[K.IS_SETTLED])
             if not warm:       # the network's state is that of the last step (the arrays passed)
                 net.u_, net.v_ = self.work[12].copy(), self.work[13].copy()
@@ -99,3 +100,24 @@ class CompiledLoop:
             net._last = (J.copy(), self.work[11].copy(), w.copy(), None)
             c.last_ratio_ = float(fs[K.FS_RATIO])
         return j, q, float(fs[K.FS_PEAK]), int(ist[K.IS_ITERS])
+
+    def _load_witness(self, body) -> None:
+        """The body weighting's last query into the loop's witness arrays."""
+        self.wit[0][:] = body._q_query
+        C = 0 if body._witness is None else len(body._witness[0])
+        self.ist[K.IS_WITNESS] = C
+        if C:
+            for a, b in zip(self.wit[1:], body._witness):
+                a[:C] = b
+
+    def _store_witness(self, body) -> None:
+        """The loop's state back into the body weighting (a new query: its witness points)."""
+        fs, ist = self.fs, self.ist
+        body.distance_, body.criterion_ = float(fs[K.FS_DISTANCE]), float(fs[K.FS_CRITERION])
+        body.calls_ = int(ist[K.IS_CALLS])
+        if ist[K.IS_QUERIES] != body.queries_:
+            body.queries_ = int(ist[K.IS_QUERIES])
+            body._q_query = self.wit[0].copy()
+            body._d_query = float(fs[K.FS_D_QUERY])
+            C = int(ist[K.IS_WITNESS])
+            body._witness = tuple(a[:C].copy() for a in self.wit[1:]) if C else None

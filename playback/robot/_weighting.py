@@ -7,8 +7,9 @@ W = diag(w) with w_i = 1 + a_i + b_i, where
   a_i = |∂H/∂q_i| while |∂H/∂q_i| is growing (the joint moves towards a limit), else 0 — so a joint
   moving away from its limit is not slowed down.  ∂H/∂q → ∞ at a limit, so a joint that reaches
   one stops moving.
-* **body collision**: for each arm link and the robot's own body (torso, head), pybullet
-  ``getClosestPoints`` gives the distance d, the point on the arm and the unit normal n̂ (body →
+* **body collision**: for each arm link and the robot's own body (torso, head), the closest points
+  (compiled GJK on pybullet's own collision shapes, :mod:`playback.robot._distance`, or pybullet
+  ``getClosestPoints``) give the distance d, the point on the arm and the unit normal n̂ (body →
   arm); between queries (at most ``tolerance`` of possible arm motion apart) the witness points
   are carried rigidly with their links, d ≈ n̂ · (p(q) − p_body).  P(q) = Σ_links p(d) with
   p(d) = max(0, 1/d − 1/d₀)² (d₀ = influence distance) down to a contact distance d_c (5 mm) and its
@@ -106,6 +107,10 @@ class BodyCollisionWeighting:
         order). 0 queries at every call.
     contact : float
         d_c (m): below this distance P continues linearly (module docstring).
+    distances : {"compiled", "pybullet"}
+        Closest points from the compiled GJK on the arm's collision shapes
+        (:meth:`~playback.robot.Arm.body_witnesses`; pybullet where two shapes' cores overlap) or
+        from pybullet ``getClosestPoints`` (:meth:`~playback.robot.Arm.body_contacts`) at every query.
 
     Attributes
     ----------
@@ -123,7 +128,9 @@ class BodyCollisionWeighting:
 
     def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4,
                  lookahead: float = 0.06, lever: float = 1.0, tolerance: float = 0.05,
-                 contact: float = 0.005):
+                 contact: float = 0.005, distances: str = "compiled"):
+        if distances not in ("compiled", "pybullet"):
+            raise ValueError(f"distances must be 'compiled' or 'pybullet', got {distances!r}")
         self.arm = arm
         self.influence = influence
         self.gain = gain
@@ -132,6 +139,7 @@ class BodyCollisionWeighting:
         self.lever = lever
         self.tolerance = tolerance
         self.contact = contact
+        self.distances = distances
         self.reset()
 
     def reset(self) -> "BodyCollisionWeighting":
@@ -145,23 +153,34 @@ class BodyCollisionWeighting:
         return self
 
     def _query(self, q, transforms):
-        """Exact contacts from pybullet (arrays d (C,), moved-by counts k (C,), points (C, 3),
-        normals (C, 3)); the witness points are kept in their link frames."""
+        """Exact contacts (arrays d (C,), moved-by counts k (C,), points (C, 3), normals (C, 3)), or
+        None when no arm link is within reach; the witness points are kept in their link frames."""
         reach = self.influence + self.lookahead
-        contacts = self.arm.body_contacts(q, reach)
+        M = self.arm.link_transforms(q) if transforms is None else transforms
         self.queries_ += 1
         self._q_query = q.copy()
-        self._d_query = min((c[0] for c in contacts), default=reach)
-        if not contacts:
+        C = -1
+        if self.distances == "compiled":
+            n = len(self.arm.arm_link_indices)
+            out = (np.empty(n, dtype=np.int64), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n),
+                   np.empty((n, 3)))
+            C = self.arm.body_witnesses(M, reach, out)
+        if C >= 0:          # compiled: witness points of the query itself
+            k, local, N, body, d, P = (a[:C] for a in out)
+        else:               # pybullet
+            contacts = self.arm.body_contacts(q, reach)
+            C = len(contacts)
+            d = np.array([c[0] for c in contacts])
+            k = np.array([self.arm.moved_by(c[1]) for c in contacts], dtype=np.int64)
+            P = np.array([c[2] for c in contacts]).reshape(C, 3)
+            N = np.array([c[3] for c in contacts]).reshape(C, 3)
+            local = np.einsum("nji,nj->ni", M[k - 1, :3, :3], P - M[k - 1, :3, 3])
+            body = P - d[:, None] * N
+        self._d_query = float(d.min()) if C else reach
+        if not C:
             self._witness = None
             return None
-        M = self.arm.link_transforms(q) if transforms is None else transforms
-        d = np.array([c[0] for c in contacts])
-        k = np.array([self.arm.moved_by(c[1]) for c in contacts], dtype=np.int64)
-        P = np.array([c[2] for c in contacts])
-        N = np.array([c[3] for c in contacts])
-        local = np.einsum("nji,nj->ni", M[k - 1, :3, :3], P - M[k - 1, :3, 3])
-        self._witness = (k, local, N, P - d[:, None] * N, np.empty(len(k)), np.empty((len(k), 3)))
+        self._witness = (k, local, N, body, np.empty(C), np.empty((C, 3)))
         return d, k, P, N
 
     def _carried(self, q, transforms):

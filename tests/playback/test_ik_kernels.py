@@ -122,7 +122,7 @@ def test_body_gradient_equals_the_einsum(seed):
     k = rng.integers(1, 8, size=C).astype(np.int64)
     influence, contact = 0.15, 0.005
     arm = _FakeArm([(d[c], c, P[c], N[c]) for c in range(C)], {c: int(k[c]) for c in range(C)})
-    body = BodyCollisionWeighting(arm, influence=influence, contact=contact, tolerance=0.0)
+    body = BodyCollisionWeighting(arm, influence=influence, contact=contact, tolerance=0.0, distances="pybullet")
     grad = body.gradient(np.zeros(7), origins, axes)
     near = d < influence
     d, k, P, N = d[near], k[near], P[near], N[near]
