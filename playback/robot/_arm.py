@@ -267,6 +267,11 @@ class Arm(PybulletClient):
                              b.bound, np.empty((len(a.vertices) + len(a.link), 3)), *gjk_scratch())
         """The arguments of :func:`~playback.robot._distance.body_witnesses` after ``M``: 13 shape arrays
         before ``max_distance``, 3 scratch arrays after the outputs."""
+        L = len(self.arm_link_indices)
+        self._distance_out = (np.empty(L, dtype=np.int64), np.empty((L, 3)), np.empty((L, 3)), np.empty((L, 3)),
+                              np.empty(L), np.empty((L, 3)))
+        self._distance_work = (np.empty((7, 4, 4)), np.empty((7, 3)), np.empty((7, 3)), np.empty(3), np.empty((3, 3)),
+                               np.empty((6, 7)))
 
     def body_witnesses(self, M, max_distance: float, out) -> int:
         """:meth:`body_contacts` from the arm's own collision geometry (compiled,
@@ -479,8 +484,22 @@ class Arm(PybulletClient):
                 out.append((best[0], a, np.array(best[1]), np.array(best[2])))
         return out
 
-    def body_distance(self, q=None, max_distance: float = 1.0) -> float:
-        """Minimum arm–body distance (m); ``max_distance`` when nothing is nearer."""
+    def body_distance(self, q=None, max_distance: float = 1.0, distances: str = "compiled") -> float:
+        """Minimum arm–body distance (m); ``max_distance`` when nothing is nearer.
+
+        ``q`` (7,) joint angles (rad), or None for pybullet's current joint state.  ``distances``:
+        "compiled" from the arm's collision shapes (:meth:`body_witnesses`; pybullet's distances to
+        within 50 µm, pybullet itself where two shapes' cores overlap), "pybullet" from
+        :meth:`body_contacts` (which also places the pybullet model at ``q``).
+        """
+        if distances == "compiled":
+            q = self.joint_states()[0] if q is None else np.asarray(q, dtype=float)
+            out = self._distance_out
+            C = self.body_witnesses(self._chain(q, self._distance_work)[0], max_distance, out)
+            if C >= 0:
+                return float(out[4][:C].min()) if C else float(max_distance)
+        elif distances != "pybullet":
+            raise ValueError(f"distances must be 'compiled' or 'pybullet', got {distances!r}")
         contacts = self.body_contacts(q, max_distance)
         return min((c[0] for c in contacts), default=float(max_distance))
 

@@ -336,9 +336,9 @@ FP_DT, FP_GAIN, FP_LIMIT_CAP, FP_BODY_GAIN, FP_BODY_CAP, FP_INFLUENCE, FP_LEVER,
 FS_D_QUERY, FS_DISTANCE, FS_CRITERION, FS_PEAK, FS_RATIO = range(5)
 # integer parameters / state ``ist``: weighting mode (0 identity, 1 limits, 2 full), network max_iter,
 # warm start, settle, compiled body queries, witness count, body calls, body queries, network
-# iterations (sum), last n_iter, last settled
+# iterations (sum), last n_iter, last settled, solver (0 network, 1 closed form)
 IS_MODE, IS_MAX_ITER, IS_WARM, IS_SETTLE, IS_COMPILED, IS_WITNESS, IS_CALLS, IS_QUERIES, IS_ITERS, IS_N_ITER, \
-    IS_SETTLED = range(11)
+    IS_SETTLED, IS_SOLVER = range(12)
 
 
 @njit(cache=True)
@@ -389,9 +389,10 @@ def _body_term(q, M, origins, axes, fp, fs, ist, wit, fresh, shapes, grad):
 @njit(cache=True)
 def control_loop(i, q, P_des, R_des, FF, H, axes_local, tip, lower, upper, lo, hi, inv_vmax, fp, fs, ist,
                  lim_prev, body_prev, wit, fresh, shapes, u_net, v_net, work, q_cmd, qd_cmd, p_out, R_out, dist_out):
-    """Control steps i, i+1, … of :meth:`~playback.robot.IKController.track` with the network solver,
-    each the same arithmetic as :meth:`~playback.robot.IKController.step` (the same kernels in the
-    same order), until the end or a step this loop leaves to Python; returns that step's index.
+    """Control steps i, i+1, … of :meth:`~playback.robot.IKController.track`, each the same arithmetic
+    as :meth:`~playback.robot.IKController.step` (the same kernels in the same order; the closed-form
+    solver by Cholesky, :func:`network_equilibrium`, where the Python step uses LU), until the end or
+    a step this loop leaves to Python; returns that step's index.
 
     Left to Python (nothing of that step is committed): a pybullet body query (compiled queries
     off, or cores overlapping), a rotation error beyond 3 rad, a failed Cholesky, a non-finite
@@ -432,9 +433,14 @@ def control_loop(i, q, P_des, R_des, FF, H, axes_local, tip, lower, upper, lo, h
         else:
             u[:] = 0.0
             v[:] = 0.0
-        k, settled = network_implicit(J, xdot, w, u, v, fp[FP_R], fp[FP_ATOL], fp[FP_RTOL], ist[IS_MAX_ITER])
-        if k < 0 or (not settled and ist[IS_SETTLE] and not network_equilibrium(J, xdot, w, u, v)):
-            return i
+        if ist[IS_SOLVER] == 1:         # the closed form (the network's equilibrium, one Cholesky)
+            k, settled = 0, network_equilibrium(J, xdot, w, u, v)
+            if not settled:
+                return i
+        else:
+            k, settled = network_implicit(J, xdot, w, u, v, fp[FP_R], fp[FP_ATOL], fp[FP_RTOL], ist[IS_MAX_ITER])
+            if k < 0 or (not settled and ist[IS_SETTLE] and not network_equilibrium(J, xdot, w, u, v)):
+                return i
         ratio, finite, inside = velocity_check(q, u, lo, hi, dt, inv_vmax)
         if not (finite and inside and ratio <= 1.0):
             return i

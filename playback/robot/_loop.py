@@ -18,7 +18,7 @@ class CompiledLoop:
     Parameters
     ----------
     controller : IKController
-        With the network solver, implicit method (see :meth:`supports`).
+        With the closed form or the network solver, implicit method (see :meth:`supports`).
     P_des : ndarray, shape (N, 3)
         Desired paddle positions (table frame, m).
     R_des : ndarray, shape (N, 3, 3)
@@ -40,9 +40,10 @@ class CompiledLoop:
                             body.lever, body.tolerance, body.contact, body.influence + body.lookahead,
                             net.step / net.epsilon, net.atol, net.rtol])
         self.fs = np.zeros(5)
-        self.ist = np.zeros(11, dtype=np.int64)
-        self.ist[[K.IS_MODE, K.IS_MAX_ITER, K.IS_WARM, K.IS_SETTLE, K.IS_COMPILED]] = (
-            self.mode, net.max_iter, net.warm_start, net.settle, body.distances == "compiled")
+        self.ist = np.zeros(12, dtype=np.int64)
+        self.closed = c.solver == "closed"
+        self.ist[[K.IS_MODE, K.IS_MAX_ITER, K.IS_WARM, K.IS_SETTLE, K.IS_COMPILED, K.IS_SOLVER]] = (
+            self.mode, net.max_iter, net.warm_start, net.settle, body.distances == "compiled", self.closed)
         self.work = K.control_work()
         L = len(arm.arm_link_indices)
         # body witness points (q_query, k, local, N, body, d, P): committed and a fresh query's
@@ -52,14 +53,14 @@ class CompiledLoop:
 
     @staticmethod
     def supports(controller) -> bool:
-        """The loop runs the network solver with the implicit method only."""
-        return controller.solver == "network" and controller.network.method == "implicit"
+        """The loop runs the closed form and the network with the implicit method."""
+        return controller.solver == "closed" or controller.network.method == "implicit"
 
     def ready(self) -> bool:
         """The controller's state is one the compiled loop continues (after the first step)."""
         c = self.c
         net = c.network
-        if net.warm_start and (getattr(net, "u_", None) is None or net.u_.shape != (7,) or net.v_.shape != (6,)):
+        if not self.closed and net.warm_start and (getattr(net, "u_", None) is None or net.u_.shape != (7,) or net.v_.shape != (6,)):
             return False
         if self.mode == 0:
             return True
@@ -83,7 +84,7 @@ class CompiledLoop:
         ist[K.IS_CALLS], ist[K.IS_QUERIES], ist[K.IS_ITERS] = body.calls_, body.queries_, iters
         if full:
             self._load_witness(body)
-        warm = net.warm_start
+        warm = net.warm_start and not self.closed
         q = np.array(q, dtype=float)
         j = K.control_loop(i, q, *self.targets, arm._H, arm._axes, arm._tip_h, lim.lower, lim.upper, c._lo, c._hi,
                            c._inv_vmax, self.fp, fs, ist,
@@ -93,13 +94,18 @@ class CompiledLoop:
         if j > i:
             if full:
                 self._store_witness(body)
-            net.n_iter_, net.settled_ = int(ist[K.IS_N_ITER]), bool(ist[K.IS_SETTLED])
-            if not warm:       # the network's state is that of the last step (the arrays passed)
-                net.u_, net.v_ = self.work[12].copy(), self.work[13].copy()
-            J, w = self.work[5], self.work[6]
-            net._last = (J.copy(), self.work[11].copy(), w.copy(), None)
+            if not self.closed:
+                self._store_network(net, warm)
             c.last_ratio_ = float(fs[K.FS_RATIO])
         return j, q, float(fs[K.FS_PEAK]), int(ist[K.IS_ITERS])
+
+    def _store_network(self, net, warm: bool) -> None:
+        """The network's last step into its attributes (the neurons are updated in place if ``warm``)."""
+        net.n_iter_, net.settled_ = int(self.ist[K.IS_N_ITER]), bool(self.ist[K.IS_SETTLED])
+        if not warm:           # the network's state is that of the last step (the arrays passed)
+            net.u_, net.v_ = self.work[12].copy(), self.work[13].copy()
+        J, w = self.work[5], self.work[6]
+        net._last = (J.copy(), self.work[11].copy(), w.copy(), None)
 
     def _load_witness(self, body) -> None:
         """The body weighting's last query into the loop's witness arrays."""

@@ -97,3 +97,15 @@ def test_tracking_with_compiled_distances_matches_pybullet_distances(arm):
     err = lambda r: np.linalg.norm(r.p - target.p, axis=1).max()  # noqa: E731
     assert err(a) == pytest.approx(err(b), rel=1e-3, abs=1e-9)
     assert pybullet.weighting.body.queries_ == compiled.weighting.body.queries_
+
+
+def test_body_distance_compiled_and_pybullet(arm):
+    """Arm.body_distance from the compiled shapes equals pybullet's, at given joints and at pybullet's
+    current state (q=None), within pybullet's 50 µm."""
+    rng = np.random.default_rng(4)
+    for q in rng.uniform(arm.lower, arm.upper, size=(40, 7)):
+        exact = arm.body_distance(q, 0.5, distances="pybullet")         # also places the model at q
+        assert arm.body_distance(q, 0.5) == pytest.approx(exact, abs=5e-5)
+        assert arm.body_distance(None, 0.5) == pytest.approx(exact, abs=5e-5)
+    with pytest.raises(ValueError):
+        arm.body_distance(q, 0.5, distances="nonsense")

@@ -183,7 +183,7 @@ def _python_track(ctl, target):
         if ctl.weighting.mode == "full":
             dist[i] = ctl.weighting.body.distance_
         Q[i], q = q, q_next
-        iters += ctl.network.n_iter_
+        iters += getattr(ctl.network, "n_iter_", 0)
     return Q, dist, iters / n
 
 
@@ -210,3 +210,18 @@ def test_compiled_loop_equals_the_python_steps(arm, mode, amplitude):
     assert (res.velocity_limited > 100) == (amplitude > 0.5)
     if mode == "full":
         assert np.nanmin(dist) < ctl.weighting.body.influence and ctl.weighting.body.queries_ > 1
+
+
+def test_compiled_closed_form_equals_the_python_steps(arm):
+    """The closed-form solver in the compiled loop (Cholesky) against the Python step (LU): the same
+    joints to rounding."""
+    from mocap.base import Trajectory
+    t = np.arange(300) * 0.005
+    q_path = np.array([0.3, 0.05, 1.2, 1.3, 0.0, 0.8, 0.0]) + 0.35 * np.sin(2 * np.pi * t)[:, None] * np.array(
+        [1, 0.5, -0.5, 0.6, 0.5, -0.5, 0.2])
+    poses = [arm.fk(q) for q in q_path]
+    target = Trajectory(t, np.array([a for a, _ in poses]), np.array([b for _, b in poses]),
+                        np.zeros((len(t), 3)), np.zeros((len(t), 3)))
+    res = IKController(arm, "full", solver="closed").track(target)
+    Q, _, _ = _python_track(IKController(arm, "full", solver="closed"), target)
+    assert np.abs(res.q - Q).max() <= 1e-10
