@@ -17,7 +17,8 @@ so joint velocity limits hold.  For each pattern:
   (same W and feedback), and pybullet ``calculateInverseKinematics`` with null-space limits
   (lower/upper limits, ranges, rest pose = start posture, tuned damping), warm-started from the
   previous solution; accuracy = FK of the joint solution against the target, speed = µs per 5 ms
-  control step (wall time, one core).
+  control step (CPU time, one core); and the network with pybullet ``getClosestPoints`` body
+  queries instead of the compiled distances (the code before them), its speed and joint difference.
 
 The machine may be shared: absolute µs are rough, the ratios measured in this one run are the figure.
 Run: ``python benchmarks/ik.py [--patterns 3] [--figures DIR]`` (``--patterns 20``: all demo patterns,
@@ -95,6 +96,11 @@ def pybullet_ik(arm, target, q0, damping=0.05, iterations=20):
     return out, us, violations
 
 
+def _violations(arm, Q) -> int:
+    """Joint-limit violations (joint samples outside the limits) of Q (N, 7)."""
+    return int(((Q < arm.lower) | (Q > arm.upper)).sum())
+
+
 def closest_approach_bound(arm, rep, seeds: int = 40, spread: float = 0.6, seed: int = 0):
     """At the tick where replay ``rep`` is nearest to the body: (t, the largest arm–body distance of
     any joint solution of that tick's desired paddle pose found by IK from ``seeds`` seeds around the
@@ -162,20 +168,26 @@ def benchmark_pattern(arm, ps, k: int, modes, body_sweep_too: bool, rows: list, 
     ikn = net.track(target)
     closed = IKController(arm, "full", solver="closed")
     ikc = closed.track(target)
+    before = IKController(arm, "full", solver="network")
+    before.weighting.body.distances = "pybullet"
+    ikb = before.track(target)
     body = net.weighting.body
-    exact = np.array([arm.body_distance(q, max_distance=body.influence + body.lookahead) for q in ikn.q])
+    exact = np.array([arm.body_distance(q, max_distance=body.influence + body.lookahead, distances="pybullet")
+                      for q in ikn.q])
     inside = exact < body.influence
     dev = np.abs(ikn.body_distance - exact)[inside]
-    print(f"  body-distance queries: pybullet at {body.queries_} of {body.calls_} weighting calls "
-          f"(contacts carried with the links in between); |carried − exact| inside d0: "
+    print(f"  body-distance queries: {body.queries_} of {body.calls_} weighting calls, compiled (pybullet where "
+          f"cores overlap; contacts carried with the links in between); |carried − pybullet exact| inside d0: "
           f"max {1000 * dev.max() if dev.size else 0.0:.2f} mm over {int(inside.sum())} steps")
+    print(f"  network with pybullet body queries (the code before): {ikb.step_us:.1f} µs/step, joints differ by "
+          f"{np.abs(ikb.q - ikn.q).max():.1e} rad")
     q0 = ikn.q[0]
     qp, us_p, viol_p = pybullet_ik(arm, target, q0)
     print("  kinematic IK                 pos RMSE   rot RMSE   µs/step  limit viol.  notes")
     for name, Q, us, viol, note in (
-            ("Lagrangian network", ikn.q, ikn.step_us, 0,
+            ("Lagrangian network", ikn.q, ikn.step_us, _violations(arm, ikn.q),
              f"{ikn.network_iterations:.1f} implicit steps/step; wall {ikn.step_us_wall:.0f} µs"),
-            ("closed-form weighted LN", ikc.q, ikc.step_us, 0, "same W, same feedback"),
+            ("closed-form weighted LN", ikc.q, ikc.step_us, _violations(arm, ikc.q), "same W, same feedback"),
             ("pybullet IK (null space)", qp, us_p, viol_p, "DLS, 20 it., clipped to limits")):
         pe, re = errors(arm, Q, target)
         speed[{"Lagrangian network": "network", "closed-form weighted LN": "closed"}.get(name, "pybullet")].append(us)

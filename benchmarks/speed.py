@@ -13,9 +13,11 @@ them alike); each figure is the best of the rounds, CPU time of this process (on
   accelerometer rotated by the truth orientation, optical position updates) — a floor of what one
   filterpy predict/update costs per sample, not an equivalent of the project's 15-state filter;
 * **IK** µs per 5 ms control step with the full weighting: the Lagrangian network, the closed-form
-  weighted least norm and pybullet ``calculateInverseKinematics`` (benchmarks/ik.py's set-up) on
-  the first default pattern sampled at 200 Hz and time-scaled by ``replay``, with the network's
-  accuracy (paddle position error against the target, joint-limit violations);
+  weighted least norm, the network with pybullet ``getClosestPoints`` body queries instead of the
+  compiled distances (the code before them; the largest joint difference is printed) and pybullet
+  ``calculateInverseKinematics`` (benchmarks/ik.py's set-up) on the first default pattern sampled at
+  200 Hz and time-scaled by ``replay``, with the network's accuracy (paddle position error against
+  the target, joint-limit violations);
 * the **rally** (``--balls`` balls, default patterns) × real time by CPU;
 * **start-up**: ``python -m strokelab --help`` wall time in a fresh interpreter.
 
@@ -98,7 +100,9 @@ def filterpy_kf(imu: np.ndarray, R_imu: np.ndarray, optical: Trajectory) -> np.n
 
 
 def ik_runs(pattern):
-    """(network, closed, pybullet) closures on the pattern sampled at 200 Hz, and the accuracy check."""
+    """Closures timing the IK on the pattern sampled at 200 Hz (time-scaled by ``replay``): the network
+    and the closed form (compiled loop, compiled body distances), the network with pybullet body
+    queries (the code before the compiled distances) and pybullet IK; and the accuracy check."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from ik import errors, pybullet_ik
     sys.path.pop(0)
@@ -109,17 +113,21 @@ def ik_runs(pattern):
     q0 = IKController(arm, "full").track(target).q[0]
     us = {}
 
-    def track(solver):
-        res = IKController(arm, "full", solver=solver).track(target)
-        us[solver] = res.step_us
-        if solver == "network":
+    def track(solver, distances="compiled"):
+        ctl = IKController(arm, "full", solver=solver)
+        ctl.weighting.body.distances = distances
+        res = ctl.track(target)
+        key = solver if distances == "compiled" else f"{solver} {distances}"
+        us[key] = res.step_us
+        us[f"q {key}"] = res.q
+        if key == "network":
             us["accuracy"] = (errors(arm, res.q, target)[0],
                               int(((res.q < arm.lower) | (res.q > arm.upper)).sum()))
 
     def pyb():
         us["pybullet"] = pybullet_ik(arm, target, q0)[1]
 
-    return us, (lambda: track("network"), lambda: track("closed"), pyb)
+    return us, (lambda: track("network"), lambda: track("closed"), lambda: track("network", "pybullet"), pyb)
 
 
 def startup() -> float:
@@ -176,7 +184,7 @@ def main(argv=None) -> int:
         keep("filterpy s", _cpu(lambda: filterpy_kf(imu, R_imu, optical)))
         for fn in ik_fns:
             fn()
-        for k in ("network", "closed", "pybullet"):
+        for k in ("network", "closed", "network pybullet", "pybullet"):
             keep(f"ik {k} us", ik_us[k])
         play()
         keep("rally x", rally["factor"], low=False)
@@ -198,11 +206,15 @@ def main(argv=None) -> int:
     print(f"plain filterpy KF (6 states)          {duration / best['filterpy s']:7.1f}×    "
           f"fuse smoothed / filterpy time {best['fuse smoothed s'] / best['filterpy s']:.2f}")
     net, closed, pyb = best["ik network us"], best["ik closed us"], best["ik pybullet us"]
+    before = best["ik network pybullet us"]
     pe, viol = ik_us["accuracy"]
+    dq = float(np.abs(ik_us["q network"] - ik_us["q network pybullet"]).max())
     print(f"IK network (full weighting)           {net:7.1f} µs  ≤ 60 µs ({ok(net <= 60)}); "
           f"pybullet / network {pyb / net:.2f} (≥ 4: {ok(pyb / net >= 4)}); pos RMSE {pe * 1e3:.4f} mm, "
           f"{viol} limit violations")
     print(f"IK closed form                        {closed:7.1f} µs  network / closed {net / closed:.2f}")
+    print(f"IK network, pybullet body queries     {before:7.1f} µs  (the body distances before; / network "
+          f"{before / net:.1f}); joints differ by {dq:.1e} rad")
     print(f"IK pybullet calculateInverseKinematics{pyb:7.1f} µs")
     print(f"rally by CPU                          {best['rally x']:7.2f}×    ≥ 20× ({ok(best['rally x'] >= 20)})")
     print(f"strokelab --help start-up             {best['startup s']:7.2f} s    ≤ 1 s ({ok(best['startup s'] <= 1)})")
