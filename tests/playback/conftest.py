@@ -10,3 +10,21 @@ def arm():
     a = Arm()
     yield a
     a.close()
+
+
+@pytest.fixture(scope="module")
+def near_body_stroke(arm):
+    """``make(amplitude)``: a 1.5 s, 200 Hz paddle trajectory of the arm swinging its joints by
+    ``amplitude`` (rad) about a forearm-across-the-chest posture (0.35: passes 3 mm from the body;
+    0.6: into it, past the velocity limits)."""
+    import numpy as np
+    from mocap.base import Trajectory
+
+    def make(amplitude: float) -> Trajectory:
+        t = np.arange(300) * 0.005
+        q_path = np.array([0.3, 0.05, 1.2, 1.3, 0.0, 0.8, 0.0]) + amplitude * np.sin(2 * np.pi * t)[:, None] \
+            * np.array([1, 0.5, -0.5, 0.6, 0.5, -0.5, 0.2])
+        poses = [arm.fk(q) for q in q_path]
+        return Trajectory(t, np.array([a for a, _ in poses]), np.array([b for _, b in poses]),
+                          np.zeros((len(t), 3)), np.zeros((len(t), 3)))
+    return make

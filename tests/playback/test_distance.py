@@ -3,7 +3,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mocap.base import Trajectory
 from playback.robot import IKController
 from playback.robot._distance import core_distance, gjk_scratch
 
@@ -77,16 +76,11 @@ def test_compiled_body_distances_equal_pybullets(arm):
     assert np.percentile(normals, 99) <= 2e-3
 
 
-def test_tracking_with_compiled_distances_matches_pybullet_distances(arm):
+def test_tracking_with_compiled_distances_matches_pybullet_distances(arm, near_body_stroke):
     """The full weighting with compiled distances against the same loop with pybullet queries (the
     code before): on a stroke passing 3 mm from the body the joints agree within 1e-5 rad and the
     tracking error is the same."""
-    t = np.arange(300) * 0.005
-    q_path = np.array([0.3, 0.05, 1.2, 1.3, 0.0, 0.8, 0.0]) + 0.35 * np.sin(2 * np.pi * t)[:, None] * np.array(
-        [1, 0.5, -0.5, 0.6, 0.5, -0.5, 0.2])
-    poses = [arm.fk(q) for q in q_path]
-    target = Trajectory(t, np.array([a for a, _ in poses]), np.array([b for _, b in poses]),
-                        np.zeros((len(t), 3)), np.zeros((len(t), 3)))
+    target = near_body_stroke(0.35)
     compiled = IKController(arm, "full")
     pybullet = IKController(arm, "full")
     pybullet.weighting.body.distances = "pybullet"

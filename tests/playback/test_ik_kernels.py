@@ -189,18 +189,12 @@ def _python_track(ctl, target):
 
 @pytest.mark.parametrize("mode", ["full", "limits", "identity"])
 @pytest.mark.parametrize("amplitude", [0.35, 0.6])
-def test_compiled_loop_equals_the_python_steps(arm, mode, amplitude):
+def test_compiled_loop_equals_the_python_steps(arm, near_body_stroke, mode, amplitude):
     """track() runs its common steps in one compiled call and the rest (pybullet queries, clamping,
     velocity limiting) in Python: the joints, body distances and network steps are those of calling
     step() at every sample, bit for bit, on strokes that come near the body (0.35 rad: to 3 mm) or
     into it and past the velocity limits (0.6 rad: clamping and velocity limiting on ~1/2 the steps)."""
-    from mocap.base import Trajectory
-    t = np.arange(300) * 0.005
-    q_path = np.array([0.3, 0.05, 1.2, 1.3, 0.0, 0.8, 0.0]) + amplitude * np.sin(2 * np.pi * t)[:, None] * np.array(
-        [1, 0.5, -0.5, 0.6, 0.5, -0.5, 0.2])
-    poses = [arm.fk(q) for q in q_path]
-    target = Trajectory(t, np.array([a for a, _ in poses]), np.array([b for _, b in poses]),
-                        np.zeros((len(t), 3)), np.zeros((len(t), 3)))
+    target = near_body_stroke(amplitude)
     ctl = IKController(arm, mode)
     res = ctl.track(target)
     Q, dist, iters = _python_track(IKController(arm, mode), target)
@@ -212,16 +206,10 @@ def test_compiled_loop_equals_the_python_steps(arm, mode, amplitude):
         assert np.nanmin(dist) < ctl.weighting.body.influence and ctl.weighting.body.queries_ > 1
 
 
-def test_compiled_closed_form_equals_the_python_steps(arm):
+def test_compiled_closed_form_equals_the_python_steps(arm, near_body_stroke):
     """The closed-form solver in the compiled loop (Cholesky) against the Python step (LU): the same
     joints to rounding."""
-    from mocap.base import Trajectory
-    t = np.arange(300) * 0.005
-    q_path = np.array([0.3, 0.05, 1.2, 1.3, 0.0, 0.8, 0.0]) + 0.35 * np.sin(2 * np.pi * t)[:, None] * np.array(
-        [1, 0.5, -0.5, 0.6, 0.5, -0.5, 0.2])
-    poses = [arm.fk(q) for q in q_path]
-    target = Trajectory(t, np.array([a for a, _ in poses]), np.array([b for _, b in poses]),
-                        np.zeros((len(t), 3)), np.zeros((len(t), 3)))
+    target = near_body_stroke(0.35)
     res = IKController(arm, "full", solver="closed").track(target)
     Q, _, _ = _python_track(IKController(arm, "full", solver="closed"), target)
     assert np.abs(res.q - Q).max() <= 1e-10
