@@ -201,7 +201,7 @@ def print_summary(chosen, modes, rows: list, speed: dict) -> None:
     print("\nspeed (mean over patterns, CPU µs of one core, shared machine — rough):")
     print(f"  Lagrangian network {mean['network']:.1f} µs/step  ({5000 / mean['network']:.0f}× real time at 5 ms)")
     print(f"  closed-form WLN    {mean['closed']:.1f} µs/step  (network / closed = {mean['network'] / mean['closed']:.2f})")
-    print(f"  pybullet IK        {mean['pybullet']:.1f} µs/step  (network / pybullet = {mean['network'] / mean['pybullet']:.2f})")
+    print(f"  pybullet IK        {mean['pybullet']:.1f} µs/step  (pybullet / network = {mean['pybullet'] / mean['network']:.1f})")
     by = {w: [m for _, mode, m in rows if mode == w] for w in modes}
     col = lambda w, key: np.array([m[key] for m in by[w]])  # noqa: E731
     print(f"\nweighting vs W = I over {len(chosen)} patterns (same time-scaled patterns, one run):")
