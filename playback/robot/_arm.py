@@ -258,20 +258,23 @@ class Arm(PybulletClient):
         def shapes(names):
             return CollisionShapes.from_urdf(self.urdf, {self._link_index[n]: (n, *frame_of(n)) for n in names
                                                          if n in self._link_index})
-        self._arm_shapes = shapes(ARM_COLLISION_LINKS)
-        self._body_shapes = shapes(BODY_LINKS)
-        assert (self._body_shapes.frame == -1).all(), "the body links must not move with the arm"
-        a, b = self._arm_shapes, self._body_shapes
-        self.shape_arrays = (a.link, a.frame, a.start, a.vertices, a.radius, a.center, a.bound,
-                             np.asarray(self.arm_link_indices, dtype=np.int64), b.start, b.vertices, b.radius, b.center,
-                             b.bound, np.empty((len(a.vertices) + len(a.link), 3)), *gjk_scratch())
-        """The arguments of :func:`~playback.robot._distance.body_witnesses` after ``M``: 13 shape arrays
-        before ``max_distance``, 3 scratch arrays after the outputs."""
         L = len(self.arm_link_indices)
         self._distance_out = (np.empty(L, dtype=np.int64), np.empty((L, 3)), np.empty((L, 3)), np.empty((L, 3)),
                               np.empty(L), np.empty((L, 3)))
         self._distance_work = (np.empty((7, 4, 4)), np.empty((7, 3)), np.empty((7, 3)), np.empty(3), np.empty((3, 3)),
                                np.empty((6, 7)))
+        try:
+            a, b = shapes(ARM_COLLISION_LINKS), shapes(BODY_LINKS)
+        except ValueError:      # a geometry the compiled distances do not model (e.g. a mesh): pybullet's
+            self.shape_arrays = None
+            return
+        assert (b.frame == -1).all(), "the body links must not move with the arm"
+        self.shape_arrays = (a.link, a.frame, a.start, a.vertices, a.radius, a.center, a.bound,
+                             np.asarray(self.arm_link_indices, dtype=np.int64), b.start, b.vertices, b.radius, b.center,
+                             b.bound, np.empty((len(a.vertices) + len(a.link), 3)), *gjk_scratch())
+        """The arguments of :func:`~playback.robot._distance.body_witnesses` after ``M``: 13 shape arrays
+        before ``max_distance``, 3 scratch arrays after the outputs (None when the URDF has a collision
+        geometry the compiled distances do not model: pybullet answers every query)."""
 
     def body_witnesses(self, M, max_distance: float, out) -> int:
         """:meth:`body_contacts` from the arm's own collision geometry (compiled,
@@ -279,9 +282,12 @@ class Arm(PybulletClient):
 
         ``out`` = (k, local, N, body, d, P) arrays of at least 4 rows, filled in for the C links found:
         moved-by counts, arm point in its link frame, unit normal body → arm, body point, distance (m),
-        arm point (table frame).  Returns C, or −1 when a pair's cores overlap (ask pybullet).
+        arm point (table frame).  Returns C, or −1 when a pair's cores overlap or the shapes are not
+        modelled (``shape_arrays`` None): ask pybullet.
         """
         s = self.shape_arrays
+        if s is None:
+            return -1
         return body_witnesses(M, *s[:13], max_distance, *out, *s[13:])
 
     def link_transforms(self, q) -> np.ndarray:

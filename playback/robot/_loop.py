@@ -12,6 +12,14 @@ from . import _kernels as K
 _MODES = {"identity": 0, "limits": 1, "full": 2}
 
 
+def _no_shapes() -> tuple:
+    """Stand-in :attr:`~playback.robot.Arm.shape_arrays` (one empty shape each) for an arm without them."""
+    from ._distance import gjk_scratch
+    i, f = np.zeros(1, dtype=np.int64), np.zeros(1)
+    return (i, i, np.zeros(2, dtype=np.int64), np.zeros((1, 3)), f, np.zeros((1, 3)), f, i,
+            np.zeros(2, dtype=np.int64), np.zeros((1, 3)), f, np.zeros((1, 3)), f, np.zeros((2, 3)), *gjk_scratch())
+
+
 class CompiledLoop:
     """Runs steps of ``controller``'s loop in :func:`~playback.robot._kernels.control_loop`.
 
@@ -43,13 +51,16 @@ class CompiledLoop:
         self.ist = np.zeros(12, dtype=np.int64)
         self.closed = c.solver == "closed"
         self.ist[[K.IS_MODE, K.IS_MAX_ITER, K.IS_WARM, K.IS_SETTLE, K.IS_COMPILED, K.IS_SOLVER]] = (
-            self.mode, net.max_iter, net.warm_start, net.settle, body.distances == "compiled", self.closed)
+            self.mode, net.max_iter, net.warm_start, net.settle,
+            body.distances == "compiled" and arm.shape_arrays is not None, self.closed)
         self.work = K.control_work()
         L = len(arm.arm_link_indices)
         # body witness points (q_query, k, local, N, body, d, P): committed and a fresh query's
         self.wit, self.fresh = ((np.zeros(7), np.zeros(L, dtype=np.int64), np.zeros((L, 3)), np.zeros((L, 3)),
                                  np.zeros((L, 3)), np.zeros(L), np.zeros((L, 3))) for _ in range(2))
         self._zeros = np.zeros(7)
+        # pybullet-only arms pass shapes that are never queried (IS_COMPILED 0)
+        self._shapes = arm.shape_arrays if arm.shape_arrays is not None else _no_shapes()
 
     @staticmethod
     def supports(controller) -> bool:
@@ -89,7 +100,7 @@ class CompiledLoop:
         j = K.control_loop(i, q, *self.targets, arm._H, arm._axes, arm._tip_h, lim.lower, lim.upper, c._lo, c._hi,
                            c._inv_vmax, self.fp, fs, ist,
                            lim.previous_ if self.mode else self._zeros, body.previous_ if full else self._zeros,
-                           self.wit, self.fresh, arm.shape_arrays,
+                           self.wit, self.fresh, self._shapes,
                            net.u_ if warm else np.zeros(7), net.v_ if warm else np.zeros(6), self.work, *out)
         if j > i:
             if full:

@@ -103,3 +103,24 @@ def test_body_distance_compiled_and_pybullet(arm):
         assert arm.body_distance(None, 0.5) == pytest.approx(exact, abs=5e-5)
     with pytest.raises(ValueError):
         arm.body_distance(q, 0.5, distances="nonsense")
+
+
+def test_unmodelled_geometry_falls_back_to_pybullet(arm, near_body_stroke):
+    """A collision geometry the compiled distances do not model (a mesh) is refused by the shape
+    builder; an arm without compiled shapes answers every body query by pybullet, in the loop too."""
+    import xml.etree.ElementTree as ET
+    from playback.robot._distance import _core
+    with pytest.raises(ValueError, match="mesh"):
+        _core(ET.fromstring('<geometry><mesh filename="arm.stl"/></geometry>'))
+    bare = arm.clone()
+    try:
+        bare.shape_arrays = None
+        q = np.array([0.3, 0.05, 1.2, 1.3, 0.0, 0.8, 0.0])
+        assert bare.body_witnesses(bare.link_transforms(q), 0.3, _witness_buffers()) == -1
+        assert bare.body_distance(q, 0.5) == arm.body_distance(q, 0.5, distances="pybullet")
+        target = near_body_stroke(0.35)
+        via_pybullet = IKController(arm, "full")
+        via_pybullet.weighting.body.distances = "pybullet"
+        assert np.array_equal(IKController(bare, "full").track(target).q, via_pybullet.track(target).q)
+    finally:
+        bare.close()
