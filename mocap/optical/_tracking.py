@@ -27,6 +27,7 @@ from ._labelling import MarkerLabeller, label_by_prediction
 from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
 from ._observations import OpticalObservations, blob_table, group_times
 from ._gravity import rest_up_direction
+from ._consistency import inconsistent_poses
 from ._stagger import stagger_motion
 from ._triangulation import correspond, undistort
 
@@ -257,19 +258,21 @@ class OpticalTracker:
         self._pixel_observations(cams, uv, obs_blob, p, q, np.flatnonzero(posed), model)
         moved = self._drop_moved(t, camera_t, state, posed)
         full_pose = posed
-        f_, c_, m_ = np.nonzero(obs_blob >= 0)
-        pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
         sigma = self.pixel_sigma if self.pixel_sigma is not None else _pixel_sigma(obs_blob, rms_px, full)
         cov = np.full((F, 6, 6), np.nan)
         if self.refine and full_pose.any():
             Hf = H[full_pose] + 1e-12 * np.eye(6)
             cov[full_pose] = sigma ** 2 * np.linalg.inv(Hf)
         weak = self._drop_weak(symmetric, full_pose, full, p, q, cov)
+        odd = self._drop_inconsistent(t, full_pose, state, cov)
+        f_, c_, m_ = np.nonzero(obs_blob >= 0)
+        pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
         n_vis = np.isfinite(markers).all(-1).sum(1)
         info = {"frames": int(F), "frames_with_pose": int(full_pose.sum()),
                 "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
                 "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
-                "ambiguous_frames": int((lab.ambiguous & ~full_pose).sum()),
+                "ambiguous_frames": int(((lab.ambiguous | odd) & ~full_pose).sum()),
+                "inconsistent_poses_dropped": int(odd.sum()),
                 "stagger_dropped_frames": int(moved.sum()), "weak_partial_poses_dropped": int(weak.sum()),
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
@@ -319,6 +322,17 @@ class OpticalTracker:
         posed &= ~weak
         p[weak], q[weak], cov[weak] = np.nan, np.nan, np.nan
         return weak
+
+    @staticmethod
+    def _drop_inconsistent(t, posed, st, cov) -> np.ndarray:
+        """Drop (in place) the poses, labels and pixel observations of frames whose orientation the
+        neighbouring poses rule out (:func:`~mocap.optical._consistency.inconsistent_poses`); returns the mask."""
+        sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
+        odd = inconsistent_poses(t, st["q"], posed, sd)
+        posed &= ~odd
+        st["p"][odd], st["q"][odd], st["markers"][odd], cov[odd] = np.nan, np.nan, np.nan, np.nan
+        st["obs"][odd] = -1
+        return odd
 
     def _drop_moved(self, t, camera_t, st, posed) -> np.ndarray:
         """Staggered cameras: drop (in place) the poses and labels of frames whose markers moved more
