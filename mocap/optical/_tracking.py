@@ -390,7 +390,7 @@ class OpticalTracker:
         self._pixel_observations(cams, uv, obs_blob, pp, qp, idx, model, self.predicted_pixel_gate)
         ob = obs_blob[idx]                                                        # (n,C,M)
         n_cam = (ob >= 0).sum(1)                                                  # (n,M) views per marker
-        can = ((n_cam > 0).sum(1) >= M) & ((n_cam >= 2).sum(1) >= 2) & self.refine
+        can = ((n_cam > 0).sum(1) >= min(M, 3)) & ((n_cam >= 2).sum(1) >= 2) & self.refine   # any 3 markers
         if can.any():
             ii = idx[can]
             Ri = quat.to_matrix(qp[ii])

@@ -126,7 +126,7 @@ def stagger_offset(rig: Rig) -> float:
     return 1.0 / (len(rig.cameras) * rig.optical_rate_hz)
 
 
-def hide_marker(rec: Recording, marker: int, hidden) -> Recording:
+def hide_marker(rec: Recording, marker: int, hidden, cameras=None) -> Recording:
     """A copy of a simulated recording without one marker's blobs where ``hidden(t)`` holds.
 
     Parameters
@@ -137,6 +137,8 @@ def hide_marker(rec: Recording, marker: int, hidden) -> Recording:
         Index of the paddle marker to hide.
     hidden : callable
         ``hidden(t) -> bool array`` for row times ``t`` (s).
+    cameras : list of str, optional
+        Hide it from these cameras only (default: all).
 
     Returns
     -------
@@ -149,6 +151,8 @@ def hide_marker(rec: Recording, marker: int, hidden) -> Recording:
     drop = np.zeros(len(df), dtype=bool)
     uv = df[["u", "v"]].to_numpy()
     for cam in rec.rig.cameras:
+        if cameras is not None and cam.name not in cameras:
+            continue
         rows = (df["camera"] == cam.name).to_numpy()
         near = np.linalg.norm(uv[rows] - cam.project(X[rows]), axis=1) < 2.0
         drop[np.flatnonzero(rows)[near]] = True

@@ -89,6 +89,21 @@ def test_four_marker_paddle_any_three_give_a_pose():
     assert obs.pose_ok[seen3].all()
 
 
+def test_three_of_four_markers_pose_a_frame_with_one_of_them_seen_by_one_camera():
+    """Marker 2 hidden, marker 3 seen by ir0 alone for 0.3 s: 2 triangulated markers and one ray give a pose."""
+    rig = make_rig("kite", n_cameras=3, camera_rate_hz=100, imu_rate_hz=400)
+    rec = simulate_session(rig, n_strokes=1, seed=5, spurious_rate=0.0, dropout_rate=0.0)
+    rec = hide_marker(rec, 2, lambda t: np.ones(len(t), bool))
+    t0 = float(rec.strokes["t_start"].iloc[0])
+    window = (lambda t: (t > t0) & (t < t0 + 0.3))
+    rec = hide_marker(rec, 3, window, cameras=["ir1", "ir2"])
+    t, uv, _ = blob_table(rec)
+    obs = OpticalTracker().track(rec.rig, t, uv, symmetric=False)
+    inside = window(obs.t)
+    assert inside.sum() > 20 and obs.pose_ok[inside].mean() > 0.9
+    assert _orientation_errors(rec, obs).max() < 5.0
+
+
 def test_validate_warns_on_a_layout_ambiguous_by_distance(equilateral):
     warnings = equilateral.summary()["warnings"]
     assert len(warnings) == 1
