@@ -23,7 +23,7 @@ import numpy as np
 from ..base import rotations as quat
 from ..base import InputError
 from ..io import layout_ambiguity
-from ._labelling import MarkerLabeller, label_by_prediction
+from ._labelling import MarkerLabeller, label_by_prediction, triad_rotation
 from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
 from ._observations import OpticalObservations, blob_table, group_times
 from ._gravity import rest_up_direction
@@ -240,7 +240,7 @@ class OpticalTracker:
         vb = cand.views[ci] if len(cand.frame) else np.full((F, M, C), -1)
         obs_blob[:] = np.where((lab.candidate >= 0)[..., None], vb, -1).transpose(0, 2, 1)
         # poses of fully labelled frames
-        R, tt = kabsch(model, np.where(full[:, None, None], markers, np.nan))
+        R, tt = self._initial_poses(model, markers, full)
         H = np.zeros((F, 6, 6))
         rms_px = np.full(F, np.nan)
         ghosts = np.zeros(0, dtype=int)
@@ -277,6 +277,21 @@ class OpticalTracker:
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    def _initial_poses(self, model, markers, full) -> tuple:
+        """Poses ``(R (F,3,3), t (F,3))`` of the fully labelled frames from their 3-D markers (NaN elsewhere).
+
+        Kabsch; three markers followed by the reprojection refinement start from the TRIAD rotation
+        instead (exact without noise, a close start for Gauss–Newton, no SVD: many times faster).
+        """
+        if not (self.refine and len(model) == 3):
+            return kabsch(model, np.where(full[:, None, None], markers, np.nan))
+        R = np.full((len(full), 3, 3), np.nan)
+        t = np.full((len(full), 3), np.nan)
+        Y = markers[full]
+        R[full] = triad_rotation(model, Y)
+        t[full] = Y.mean(1) - R[full] @ model.mean(0)
+        return R, t
 
     @staticmethod
     def _used_candidates(n_candidates: int, labelled: np.ndarray, ghosts: np.ndarray) -> np.ndarray:

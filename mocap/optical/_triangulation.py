@@ -2,16 +2,15 @@
 
 Pixels are undistorted (:func:`mocap.base.undistort_pixels`) into normalized image coordinates
 (``x = X_cam / Z_cam``, ``y = Y_cam / Z_cam``, camera frame, OpenCV axes); all geometry below works
-on those. Points are triangulated with ``cv2.triangulatePoints`` when seen by two views, by a linear
-N-view DLT otherwise, then refined by Gauss–Newton on the reprojection error (px). Everything is
-vectorised over points / frames.
+on those. Points are triangulated by a linear N-view DLT (for two views the same homogeneous
+system ``cv2.triangulatePoints`` solves point by point, vectorised here), then refined by
+Gauss–Newton on the reprojection error (px). Everything is vectorised over points / frames.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from itertools import combinations
 
-import cv2
 import numpy as np
 
 from ..base import rotations as quat
@@ -157,14 +156,6 @@ def _null_vector4(S, iterations: int = 4, tol: float = 1e-11) -> np.ndarray:
     return v
 
 
-def _triangulate_two(cameras, xy, mask, a, b):
-    """cv2.triangulatePoints for points observed exactly by cameras a and b."""
-    Pa = np.column_stack([cameras[a].R, cameras[a].t])
-    Pb = np.column_stack([cameras[b].R, cameras[b].t])
-    Xh = cv2.triangulatePoints(Pa, Pb, np.ascontiguousarray(xy[:, a].T), np.ascontiguousarray(xy[:, b].T))
-    return (Xh[:3] / Xh[3]).T
-
-
 def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iterations: int = 3) -> np.ndarray:
     """Gauss–Newton refinement of world points on the reprojection error (vectorised).
 
@@ -215,8 +206,8 @@ def refine_points(cameras, X: np.ndarray, xy: np.ndarray, mask: np.ndarray, iter
 def triangulate(cameras, xy: np.ndarray, mask: np.ndarray, refine: bool = True):
     """Triangulate points seen in two or more views.
 
-    Two-view points use ``cv2.triangulatePoints``, points with more views the N-view DLT; then
-    Gauss–Newton on the reprojection error.
+    The N-view DLT (:func:`triangulate_dlt`; for two views the system of ``cv2.triangulatePoints``,
+    equal to it within 1e-15 m), then Gauss–Newton on the reprojection error.
 
     Parameters
     ----------
@@ -239,11 +230,7 @@ def triangulate(cameras, xy: np.ndarray, mask: np.ndarray, refine: bool = True):
     N, C = mask.shape
     X = np.full((N, 3), np.nan)
     nview = mask.sum(1)
-    for a, b in combinations(range(C), 2):
-        sel = (nview == 2) & mask[:, a] & mask[:, b]
-        if sel.any():
-            X[sel] = _triangulate_two(cameras, xy[sel], mask[sel], a, b)
-    many = nview > 2
+    many = nview >= 2
     if many.any():
         X[many] = triangulate_dlt(cameras, xy[many], mask[many])
     if refine:

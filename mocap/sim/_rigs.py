@@ -6,7 +6,7 @@ area behind the player (where they see the LED face in backhand strokes), the ca
 and the IMU's sample rate. Triggers are staggered at simulation time
 (``simulate_session(camera_offset=...)``; :func:`stagger_offset` gives the offset that spreads N
 cameras evenly over one frame). :func:`hide_marker` removes one marker's blobs for a while (a
-marker hidden by the hand, say).
+marker hidden by the hand, say); :func:`offset_camera_clocks` gives cameras clocks of their own.
 """
 from __future__ import annotations
 
@@ -159,3 +159,30 @@ def hide_marker(rec: Recording, marker: int, hidden, cameras=None) -> Recording:
     drop &= np.asarray(hidden(df["t"].to_numpy()), dtype=bool)
     streams = dict(rec.streams, markers=df[~drop].reset_index(drop=True))
     return Recording(session=rec.session, rig=rec.rig, streams=streams)
+
+
+def offset_camera_clocks(rec: Recording, offsets: dict) -> Recording:
+    """A copy of a recording whose cameras stamp their frames on clocks of their own.
+
+    Parameters
+    ----------
+    rec : Recording
+        Needs a ``markers`` stream.
+    offsets : dict
+        Camera name → clock offset (s): that camera's stamps read ``true time + offset`` (its clock
+        runs ``offset`` ahead of the IMU's). Cameras not named keep the common clock.
+
+    Returns
+    -------
+    Recording
+        markers.csv rows re-stamped (and re-sorted by time); ``session.json`` ``simulation``
+        gains ``camera_clock_offsets_s``.
+    """
+    df = rec.markers.copy()
+    shift = df["camera"].map(lambda name: float(offsets.get(name, 0.0))).to_numpy(dtype=float)
+    df["t"] = df["t"].to_numpy(dtype=float) + shift
+    df = df.sort_values("t", kind="stable").reset_index(drop=True)
+    session = copy.deepcopy(rec.session)
+    session.setdefault("simulation", {})["camera_clock_offsets_s"] = {c.name: float(offsets.get(c.name, 0.0))
+                                                                      for c in rec.rig.cameras}
+    return Recording(session=session, rig=rec.rig, streams=dict(rec.streams, markers=df))
