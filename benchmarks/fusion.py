@@ -41,7 +41,7 @@ from mocap.base import trajectory_errors  # noqa: E402
 from mocap.fusion import fuse  # noqa: E402
 from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
 from mocap.io import Recording  # noqa: E402
-from mocap.sim import make_rig, simulate_session, stagger_offset  # noqa: E402
+from mocap.sim import make_rig, offset_camera_clocks, simulate_session, stagger_offset  # noqa: E402
 from mocap.base import Trajectory  # noqa: E402
 
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
@@ -324,6 +324,28 @@ def rigs(n_strokes):
               f"{obs.info['stagger_dropped_frames']}; updates {res.info.get('optical_update_times', 'per frame')}")
     ratio = max(out["staggered"][k] / out["synchronised"][k] for k in ("position_mm", "orientation_deg"))
     print(f"  staggered / synchronised (worse of position, orientation): {ratio:.3f} (target <= 1.2) -> {_ok(ratio <= 1.2)}")
+    camera_clocks(n_strokes)
+
+
+def camera_clocks(n_strokes, offsets=None):
+    """Cameras with clocks of their own: each camera's offset against the IMU, as fusion.json reports it."""
+    offsets = offsets or {"ir0": 0.0, "ir1": 0.001, "ir2": -0.0015}
+    rig = make_rig("default", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
+    rec = offset_camera_clocks(simulate_session(rig, n_strokes=n_strokes, seed=31), offsets)
+    res = fuse(rec)
+    est = res.info["camera_imu_time_offsets"]
+    mean = np.mean(list(offsets.values()))
+    print(f"  3 cameras 100 Hz on clocks of their own ({', '.join(f'{k} {1e3 * v:+.2f} ms' for k, v in offsets.items())}); "
+          f"fusion.json camera_imu_time_offsets: common {1e3 * est['common_offset_s']:+.3f} ms"
+          + (f" ± {1e3 * est['common_sigma_s']:.3f}" if est["common_sigma_s"] else " (not identified)"))
+    for name, v in est["cameras"].items():
+        rel, sd = v["relative_s"], v["relative_sigma_s"]
+        print(f"    {name}: offset {1e3 * v['offset_s']:+.3f} ms"
+              + (f" ± {1e3 * v['offset_sigma_s']:.3f}" if v["offset_sigma_s"] else "")
+              + f"; against the others {1e3 * rel:+.3f}" + (f" ± {1e3 * sd:.3f}" if sd else "")
+              + f" ms (truth {1e3 * (offsets[name] - mean):+.3f}); {v['observations']} pixel observations")
+    print(f"    spread {1e3 * (est['spread_s'] or 0):.3f} ± {1e3 * (est['spread_sigma_s'] or 0):.3f} ms (truth "
+          f"{1e3 * np.ptp(list(offsets.values())):.3f}); cameras differ: {est['differ']}")
 
 
 def main(argv=None):

@@ -8,8 +8,8 @@ offset against the others shows in its pixels: where the paddle moves, a camera 
 pixels alone) puts it ``δ`` earlier, ``r = −v δ`` for the pixel velocity ``v``. ``δ_c`` is that
 least-squares fit over the camera's pixel observations (blocks jackknifed for its uncertainty), and
 the camera–IMU offset is the common offset plus ``δ_c (C − 1) / C`` (``δ_c`` is against the mean of
-the other ``C − 1`` cameras). ``spread_s`` is the largest difference between identified cameras
-and ``differ`` says whether it exceeds ``significance`` times its standard deviation.
+the other ``C − 1`` cameras). ``spread_s`` is the largest difference between cameras whose relative
+offset is identified and ``differ`` says whether it exceeds ``significance`` times its standard deviation.
 """
 from __future__ import annotations
 
@@ -88,14 +88,15 @@ def relative_offset(obs, rig, c: int, xy, mask, min_speed_px: float = 100.0, gat
             d = -np.sum(np.where(w[..., None], vk * rk, 0.0)) / max(np.sum(np.where(w[..., None], vk * vk, 0.0)), 1e-12)
         return np.array([d])
 
-    if len(rows) < 10 * blocks:
+    if len(rows) < 5 * blocks:
         return {"offset_s": 0.0, "sigma_s": None, "n": int(good.sum())}
     d = float(fit(np.arange(len(rows)))[0])
     sd = float(np.sqrt(jackknife_covariance(lambda keep: fit(np.flatnonzero(keep)), len(rows), blocks)[0, 0]))
     return {"offset_s": d, "sigma_s": sd, "n": int(good.sum())}
 
 
-def camera_imu_offsets(t_imu, gyro, obs, rig, significance: float = 3.0, **search) -> dict:
+def camera_imu_offsets(t_imu, gyro, obs, rig, common: dict | None = None, significance: float = 3.0,
+                       **search) -> dict:
     """Each camera's clock offset against the IMU (see the module docstring).
 
     Parameters
@@ -105,6 +106,9 @@ def camera_imu_offsets(t_imu, gyro, obs, rig, significance: float = 3.0, **searc
     obs : OpticalObservations
         From markers.csv (pixel observations, ``camera_t``), two or more cameras.
     rig : Rig
+    common : dict, optional
+        The optical clock's offset already estimated (fusion.json ``imu_time_offset``, refined or
+        not); default: estimated here.
     significance : float
         Cameras *differ* when the spread exceeds this many standard deviations.
     **search
@@ -115,11 +119,13 @@ def camera_imu_offsets(t_imu, gyro, obs, rig, significance: float = 3.0, **searc
     dict
         ``common_offset_s`` / ``common_sigma_s`` (the optical clock as a whole), ``cameras``: name →
         ``offset_s`` (that camera stamps an instant at IMU stamp + offset), ``offset_sigma_s``,
-        ``relative_s`` / ``relative_sigma_s`` (against the other cameras), ``identified``,
-        ``observations``; ``spread_s``, ``spread_sigma_s`` and ``differ`` over the identified cameras.
+        ``relative_s`` / ``relative_sigma_s`` (against the other cameras), ``identified`` (the
+        offset against the IMU), ``relative_identified``, ``observations``; ``spread_s``,
+        ``spread_sigma_s`` and ``differ`` over the cameras whose relative offset is identified.
     """
-    common = estimate_time_offset(t_imu, gyro, obs, **search)
-    d0, s0 = float(common["offset_s"]), common.get("offset_sigma_s")
+    common = common if common is not None else estimate_time_offset(t_imu, gyro, obs, **search)
+    d0 = float(common["offset_s"])
+    s0 = common.get("refinement", {}).get("sigma_s") or common.get("offset_sigma_s")
     xy, mask = _pixels(obs, rig)
     C = len(rig.cameras)
     cams = {}
@@ -131,10 +137,11 @@ def camera_imu_offsets(t_imu, gyro, obs, rig, significance: float = 3.0, **searc
                           "offset_sigma_s": float(np.hypot(s0, k * rel["sigma_s"])) if ident else None,
                           "relative_s": k * rel["offset_s"],
                           "relative_sigma_s": None if rel["sigma_s"] is None else k * rel["sigma_s"],
-                          "identified": ident, "observations": rel["n"]}
+                          "identified": ident, "relative_identified": rel["sigma_s"] is not None,
+                          "observations": rel["n"]}
     res = {"common_offset_s": d0, "common_sigma_s": s0, "cameras": cams, "spread_s": None,
            "spread_sigma_s": None, "differ": False}
-    ids = [v for v in cams.values() if v["identified"]]
+    ids = [v for v in cams.values() if v["relative_identified"]]
     if len(ids) >= 2:
         o = np.array([v["relative_s"] for v in ids])
         s = np.array([v["relative_sigma_s"] for v in ids])

@@ -37,6 +37,7 @@ import numpy as np
 from ..base import InputError, Trajectory, write_text
 from ..optical import blob_table, optical_observations, optical_trajectory
 from ._camera_check import camera_residuals, with_refitted_cameras
+from ._camera_offsets import camera_imu_offsets
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
@@ -383,6 +384,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     kind = _measurement_kind(obs, settings.coupling, rig)
     ekf, period = _filter_for(rig, obs, noise, info["imu"]["rate_hz"], settings.filter_params)
     blobs = _raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
+    frames = obs
     if kind == "pixels" and obs.staggered:        # staggered triggers: each camera's pixels at its own time
         obs, blobs = obs.per_camera(blobs)
         info["optical_update_times"] = "per camera"
@@ -401,6 +403,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         t = t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
     if settings.estimate_offset:
         _timing_warnings(info["imu_time_offset"], info)
+        if frames.source == "markers" and len(rig.cameras) >= 3:      # each camera's own clock
+            info["camera_imu_time_offsets"] = camera_imu_offsets(t_stamp, gyro, frames, rig, info["imu_time_offset"])
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
         gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,

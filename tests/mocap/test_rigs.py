@@ -3,11 +3,12 @@ import numpy as np
 import pytest
 
 from mocap.base import Trajectory, trajectory_errors
-from mocap.fusion import fuse
+from mocap.fusion import camera_imu_offsets, fuse
 from mocap.base import rotations as quat
 from mocap.io import layout_ambiguity, layout_warning, load_rig
 from mocap.optical import OpticalTracker, blob_table, group_camera_rows, optical_observations
-from mocap.sim import LAYOUTS, hide_marker, make_rig, project_markers, simulate_session, stagger_offset
+from mocap.sim import (LAYOUTS, hide_marker, make_rig, offset_camera_clocks, project_markers, simulate_session,
+                       stagger_offset)
 
 
 def _orientation_errors(rec, obs):
@@ -163,5 +164,28 @@ def test_staggered_fused_as_good_as_synchronised():
         res = fuse(rec, calibration_window=0.0)
         err[name] = trajectory_errors(res.trajectory, Trajectory.from_frame(rec.truth))
         assert (res.info.get("optical_update_times") == "per camera") == (offset > 0)
+        cams = res.info["camera_imu_time_offsets"]["cameras"]           # triggers staggered, clocks shared
+        assert set(cams) == {"ir0", "ir1", "ir2"} and not res.info["camera_imu_time_offsets"]["differ"]
     assert err["staggered"]["position_mm"] < 1.3 * err["sync"]["position_mm"]
     assert err["staggered"]["orientation_deg"] < 1.3 * err["sync"]["orientation_deg"]
+
+
+def test_each_camera_clock_offset_is_found_with_its_uncertainty():
+    """Cameras stamping on clocks of their own (ir1 1 ms ahead, ir2 1.5 ms behind): each offset against
+    the others within 3 sigma and 0.2 ms; with one common clock, no difference is claimed."""
+    rig = make_rig("default", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
+    rec = simulate_session(rig, n_strokes=6, seed=31)
+    imu = rec.imu
+    t, gyro = imu["t"].to_numpy(), imu[["gx", "gy", "gz"]].to_numpy()
+    same = camera_imu_offsets(t, gyro, optical_observations(rec), rig)
+    assert not same["differ"]
+    offsets = {"ir0": 0.0, "ir1": 0.001, "ir2": -0.0015}
+    own = offset_camera_clocks(rec, offsets)
+    res = camera_imu_offsets(t, gyro, optical_observations(own), rig)
+    mean = np.mean(list(offsets.values()))
+    for name, e in offsets.items():
+        cam = res["cameras"][name]
+        assert cam["relative_sigma_s"] is not None and cam["relative_sigma_s"] < 2e-4
+        assert abs(cam["relative_s"] - (e - mean)) < max(3 * cam["relative_sigma_s"], 2e-4)
+    assert res["differ"] and res["spread_s"] == pytest.approx(0.0025, abs=3e-4)
+    assert own.session["simulation"]["camera_clock_offsets_s"] == offsets
