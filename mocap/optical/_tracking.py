@@ -23,10 +23,11 @@ import numpy as np
 from ..base import rotations as quat
 from ..base import InputError
 from ..io import layout_ambiguity
-from ._labelling import MarkerLabeller, label_by_prediction
+from ._labelling import MarkerLabeller, label_by_prediction, triad_rotation
 from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
 from ._observations import OpticalObservations, blob_table, group_times
 from ._gravity import rest_up_direction
+from ._consistency import inconsistent_poses
 from ._stagger import stagger_motion
 from ._triangulation import correspond, undistort
 
@@ -239,7 +240,7 @@ class OpticalTracker:
         vb = cand.views[ci] if len(cand.frame) else np.full((F, M, C), -1)
         obs_blob[:] = np.where((lab.candidate >= 0)[..., None], vb, -1).transpose(0, 2, 1)
         # poses of fully labelled frames
-        R, tt = kabsch(model, np.where(full[:, None, None], markers, np.nan))
+        R, tt = self._initial_poses(model, markers, full)
         H = np.zeros((F, 6, 6))
         rms_px = np.full(F, np.nan)
         ghosts = np.zeros(0, dtype=int)
@@ -257,23 +258,40 @@ class OpticalTracker:
         self._pixel_observations(cams, uv, obs_blob, p, q, np.flatnonzero(posed), model)
         moved = self._drop_moved(t, camera_t, state, posed)
         full_pose = posed
-        f_, c_, m_ = np.nonzero(obs_blob >= 0)
-        pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
         sigma = self.pixel_sigma if self.pixel_sigma is not None else _pixel_sigma(obs_blob, rms_px, full)
         cov = np.full((F, 6, 6), np.nan)
         if self.refine and full_pose.any():
             Hf = H[full_pose] + 1e-12 * np.eye(6)
             cov[full_pose] = sigma ** 2 * np.linalg.inv(Hf)
         weak = self._drop_weak(symmetric, full_pose, full, p, q, cov)
+        odd = self._drop_inconsistent(t, full_pose, state, cov)
+        f_, c_, m_ = np.nonzero(obs_blob >= 0)
+        pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
         n_vis = np.isfinite(markers).all(-1).sum(1)
         info = {"frames": int(F), "frames_with_pose": int(full_pose.sum()),
                 "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
                 "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
-                "ambiguous_frames": int((lab.ambiguous & ~full_pose).sum()),
+                "ambiguous_frames": int(((lab.ambiguous | odd) & ~full_pose).sum()),
+                "inconsistent_poses_dropped": int(odd.sum()),
                 "stagger_dropped_frames": int(moved.sum()), "weak_partial_poses_dropped": int(weak.sum()),
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
                 "pixel_sigma_px": sigma}
         return OpticalObservations(t, p, q, full_pose, markers, *pix, pose_cov=cov, source="markers", info=info)
+
+    def _initial_poses(self, model, markers, full) -> tuple:
+        """Poses ``(R (F,3,3), t (F,3))`` of the fully labelled frames from their 3-D markers (NaN elsewhere).
+
+        Kabsch; three markers followed by the reprojection refinement start from the TRIAD rotation
+        instead (exact without noise, a close start for Gauss–Newton, no SVD: many times faster).
+        """
+        if not (self.refine and len(model) == 3):
+            return kabsch(model, np.where(full[:, None, None], markers, np.nan))
+        R = np.full((len(full), 3, 3), np.nan)
+        t = np.full((len(full), 3), np.nan)
+        Y = markers[full]
+        R[full] = triad_rotation(model, Y)
+        t[full] = Y.mean(1) - R[full] @ model.mean(0)
+        return R, t
 
     @staticmethod
     def _used_candidates(n_candidates: int, labelled: np.ndarray, ghosts: np.ndarray) -> np.ndarray:
@@ -319,6 +337,17 @@ class OpticalTracker:
         posed &= ~weak
         p[weak], q[weak], cov[weak] = np.nan, np.nan, np.nan
         return weak
+
+    @staticmethod
+    def _drop_inconsistent(t, posed, st, cov) -> np.ndarray:
+        """Drop (in place) the poses, labels and pixel observations of frames whose orientation the
+        neighbouring poses rule out (:func:`~mocap.optical._consistency.inconsistent_poses`); returns the mask."""
+        sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
+        odd = inconsistent_poses(t, st["q"], posed, sd)
+        posed &= ~odd
+        st["p"][odd], st["q"][odd], st["markers"][odd], cov[odd] = np.nan, np.nan, np.nan, np.nan
+        st["obs"][odd] = -1
+        return odd
 
     def _drop_moved(self, t, camera_t, st, posed) -> np.ndarray:
         """Staggered cameras: drop (in place) the poses and labels of frames whose markers moved more
@@ -376,7 +405,7 @@ class OpticalTracker:
         self._pixel_observations(cams, uv, obs_blob, pp, qp, idx, model, self.predicted_pixel_gate)
         ob = obs_blob[idx]                                                        # (n,C,M)
         n_cam = (ob >= 0).sum(1)                                                  # (n,M) views per marker
-        can = ((n_cam > 0).sum(1) >= M) & ((n_cam >= 2).sum(1) >= 2) & self.refine
+        can = ((n_cam > 0).sum(1) >= min(M, 3)) & ((n_cam >= 2).sum(1) >= 2) & self.refine   # any 3 markers
         if can.any():
             ii = idx[can]
             Ri = quat.to_matrix(qp[ii])
