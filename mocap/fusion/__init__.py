@@ -22,7 +22,7 @@ from ._mount_rotation import estimate_mount_rotation
 from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
 from ._output import imu_rate_states, paddle_trajectory
 from ._warnings import warn
-from ._camera_check import camera_residuals, with_refitted_cameras
+from ._camera_check import camera_residuals, no_pose_cause, repair_cameras, with_refitted_cameras
 from ._divergence import FusionDiverged, check_divergence, likely_cause, windowed_nis
 from ._fuse import MODES, FusionResult, fuse
 
@@ -32,4 +32,4 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
            "initial_state", "rest_mask", "tilt_from_accel", "huber_lstsq", "jackknife_covariance", "wald_chi2", "estimate_gyro_scale", "MountData",
            "estimate_mount",
            "estimate_time_offset", "imu_rate_states", "paddle_trajectory", "MODES", "FusionResult", "fuse",
-           "warn", "camera_residuals", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]
+           "warn", "camera_residuals", "no_pose_cause", "repair_cameras", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]

@@ -1,19 +1,36 @@
-"""Camera self-check: per-camera reprojection residuals of the fused poses, and extrinsics refit.
+"""Camera self-check: a camera with biased extrinsics found, named and refined from the session.
 
-The paddle's markers are a calibration object whose geometry is known: with the fused paddle
-poses, every labelled pixel observation gives a 3-D point (world frame) and its pixel. For each
-camera the residuals ``uv_observed − project(X)`` are summarised (RMS, mean), and the camera's
-extrinsics are refitted to them (``cv2.solvePnP`` from the stated pose, all observations of the
-session). A camera whose residual RMS the refit lowers well beyond its noise has biased
-extrinsics: it is named, and its refitted extrinsics can replace the stated ones (camera 0 stays
-the reference of the world frame, so only the others are refitted).
+Two checks, both with the paddle's markers as a calibration object of known geometry:
+
+- before the fusion, on the optical data alone (:func:`repair_cameras`): a session bundle
+  adjustment (:func:`mocap.optical.refine_extrinsics`) of every camera but the first (camera 0 is
+  the reference of the world frame, as the calibration defines it) against all the others. A
+  camera whose refined extrinsics differ from session.json's by far more than their uncertainty,
+  and lower the pixel residuals clearly, is named (warning ``camera_bias``), its extrinsics
+  replaced by the refinement and the optical stage run again (``camera_refined``). When the stated
+  calibration lets labelling find (almost) no pose, the labelling is first run with wide gates
+  (tens of pixels) to get labelled pixels for the adjustment. The IMU mount, lever-arm and
+  gyro-scale estimates then see repaired optical data; when the check fails they are not applied.
+- after the fusion (:func:`camera_residuals`): the per-camera reprojection residuals of the fused
+  poses and a ``cv2.solvePnP`` refit of each camera to them, reported in fusion.json
+  ``camera_check.fused`` (a camera still biased there is a warning).
 """
 from __future__ import annotations
+
+from dataclasses import replace
 
 import cv2
 import numpy as np
 
 from ..base import rotations as quat
+from ..optical import OpticalTracker, optical_observations, refine_extrinsics, with_extrinsics
+from ._warnings import warn
+
+WIDE_GATES = (dict(epipolar_gate=12.0, reprojection_gate=12.0, max_rms=8.0, outlier_px=8.0, pixel_gate=8.0,
+                   distance_gate=0.02),
+              dict(epipolar_gate=30.0, reprojection_gate=30.0, max_rms=20.0, outlier_px=20.0, pixel_gate=20.0,
+                   distance_gate=0.03))
+"""Tracker gates (px, m) of the wide labelling tried when the stated calibration gives (almost) no pose."""
 
 
 def _points(traj, obs, markers):
@@ -82,9 +99,138 @@ def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3) -> list
 
 def with_refitted_cameras(rig, entries):
     """The rig with the extrinsics of the cameras ``entries`` found biased replaced by their refit."""
-    cams = list(rig.cameras)
-    for c, e in enumerate(entries):
-        if e.get("biased"):
-            cams[c] = cams[c].__class__(cams[c].name, cams[c].K, cams[c].dist, e["R"], e["t"], cams[c].width,
-                                        cams[c].height, cams[c].rate_hz)
-    return rig.__class__(rig.paddle, rig.imu, cams, rig.optical_rate_hz, rig.gravity)
+    return with_extrinsics(rig, {c: (e["R"], e["t"]) for c, e in enumerate(entries) if e.get("biased")})
+
+
+def _pose_fraction(obs) -> float:
+    return float(np.mean(obs.pose_ok)) if len(obs.t) else 0.0
+
+
+def _wide_observations(rec, obs, min_fraction):
+    """Observations from the wide-gate labelling when the stated calibration posed too few frames
+    (None when it did not pose clearly more)."""
+    if _pose_fraction(obs) >= min_fraction:
+        return None
+    for gates in WIDE_GATES:
+        wide = optical_observations(rec, tracker=OpticalTracker(**gates))
+        if _pose_fraction(wide) >= min_fraction:
+            return wide
+    return None
+
+
+def _biased(ba, free, min_significance, min_gain) -> list:
+    """Cameras whose refined extrinsics differ significantly and lower the residual RMS clearly."""
+    if not ba.get("cameras"):
+        return []
+    gain = 1.0 - ba["rms_px_refined"] / max(ba["rms_px_stated"], 1e-12)
+    return [j for j in free if ba["significance"][j] > min_significance and gain > min_gain]
+
+
+def _summary(ba, cams) -> dict:
+    """The bundle adjustment's figures for fusion.json (per camera by name)."""
+    keys = ("frames", "observations", "sigma_px", "rms_px_stated", "rms_px_refined", "chi2_gain")
+    out = {k: ba[k] for k in keys if k in ba}
+    for j in ba.get("cameras", {}):
+        out.setdefault("cameras", {})[cams[j].name] = {
+            "shift_m": ba["shift_m"][j], "angle_deg": ba["angle_deg"][j], "significance": ba["significance"][j],
+            "sigma_centre_m": ba["sigma_centre_m"][j], "sigma_rotation_deg": ba["sigma_rotation_deg"][j]}
+    return out
+
+
+def repair_cameras(rec, obs, info, min_fraction=0.5, min_significance=100.0, min_gain=0.05,
+                   check_frames=600) -> tuple:
+    """The camera check before the fusion (module docstring): returns ``(rec, obs, passed)``.
+
+    Parameters
+    ----------
+    rec : Recording
+        Its rig's cameras are checked (markers.csv input with two or more cameras; otherwise
+        nothing is done).
+    obs : OpticalObservations
+        The optical stage's result with the stated calibration.
+    info : dict
+        fusion.json content: gets ``camera_check``; warnings appended.
+    min_fraction : float
+        Fewer posed frames than this fraction: the wide-gate labelling is tried.
+    min_significance, min_gain : float
+        A camera is biased when its refinement's χ² (6 dof) exceeds ``min_significance`` and the
+        residual RMS drops by more than ``min_gain`` (fraction).
+    check_frames : int
+        Frames used by the check (spread over the session); the refinement uses all.
+
+    Returns
+    -------
+    rec : Recording
+        With the refined extrinsics of the biased cameras (else unchanged).
+    obs : OpticalObservations
+        The optical stage run again with them (else unchanged).
+    passed : bool
+        False when a camera stays biased after the refinement or the wide labelling was needed
+        and did not help.
+    """
+    cams = rec.rig.cameras
+    if getattr(obs, "source", None) != "markers" or len(cams) < 2:
+        return rec, obs, True
+    free = list(range(1, len(cams)))
+    wide = _wide_observations(rec, obs, min_fraction)
+    tried = _pose_fraction(obs) < min_fraction
+    check = info["camera_check"] = {"wide_labelling": ("used" if wide is not None else "tried, too few poses")
+                                    if tried else "not needed"}
+    start = wide if wide is not None else obs
+    ba = refine_extrinsics(rec.rig, start, free, max_frames=None if wide is not None else check_frames)
+    check["stated"] = _summary(ba, cams)
+    biased = _biased(ba, free, min_significance, min_gain)
+    if not biased:
+        return rec, obs, bool(_pose_fraction(obs) >= min_fraction or wide is None)
+    if wide is None:        # the check used a subset: refine on all frames
+        ba = refine_extrinsics(rec.rig, obs, biased)
+    for _ in range(2):      # re-label with the refined cameras, refine again on the new labels
+        rec = replace(rec, rig=with_extrinsics(rec.rig, {j: ba["cameras"][j] for j in biased}))
+        obs = optical_observations(rec)
+        ba = refine_extrinsics(rec.rig, obs, biased)
+    check["refined"] = _summary(ba, cams)
+    check["refitted"] = {cams[j].name: {"R": rec.rig.cameras[j].R, "t": rec.rig.cameras[j].t} for j in biased}
+    passed = bool(ba.get("cameras")) and not _biased(ba, biased, min_significance, min_gain)
+    _bias_warnings(check, [(cams[j], rec.rig.cameras[j]) for j in biased], wide is not None, passed, info)
+    return rec, obs, passed
+
+
+def _bias_warnings(check, pairs, wide, passed, info) -> None:
+    """``camera_bias`` per biased camera (``pairs`` of stated and refined cameras): its name and
+    offset; ``camera_refined`` once."""
+    names = [stated.name for stated, _ in pairs]
+    for stated, refined in pairs:
+        name = stated.name
+        e = check["stated"]["cameras"][name]
+        total = (float(np.linalg.norm(refined.center - stated.center)),
+                 float(np.rad2deg(np.linalg.norm(quat.log_matrix(refined.R @ stated.R.T)))))
+        check["refitted"][name].update(shift_m=total[0], angle_deg=total[1])
+        warn(info, "camera_bias", f"camera {name}: its extrinsics in session.json are off by "
+             f"{1e3 * total[0]:.1f} mm / {total[1]:.2f} deg (session bundle adjustment with the paddle's markers, "
+             f"χ² {e['significance']:.0f} on 6 dof; residuals {check['stated']['rms_px_stated']:.2f} px RMS "
+             f"→ {check['refined']['rms_px_refined']:.2f} px)"
+             + ("; with them optical labelling found almost no paddle pose" if wide else ""),
+             [name, total[0], total[1]])
+    warn(info, "camera_refined", f"extrinsics of {', '.join(names)} refined from the session and the optical "
+         f"stage run again (fusion.json camera_check.refitted)" + ("" if passed else
+         "; the refined camera still disagrees with the others: the camera check failed"), names)
+
+
+
+def no_pose_cause(obs, rec, info) -> str:
+    """The likely cause, in words, of an optical stream that gave no paddle pose at all."""
+    if obs.source == "poses":
+        return "poses.csv has no row with a finite pose"
+    if obs.source == "markers3d":
+        return ("markers3d.csv has no frame whose markers fit the paddle's layout (session.json paddle.markers; "
+                "three finite markers needed)")
+    cams = rec.markers["camera"].nunique() if rec.markers is not None else 0
+    if cams < 2:
+        return f"markers.csv has blobs of {cams} camera(s): triangulation needs two"
+    wide = info.get("camera_check", {}).get("wide_labelling") == "tried, too few poses"
+    also = f" (also with gates of {WIDE_GATES[-1]['epipolar_gate']:g} px)" if wide else ""
+    if obs.info.get("candidates", 0) == 0:
+        return (f"the cameras' blobs never meet on epipolar lines{also}: the camera calibration in session.json "
+                "(cameras[].K, dist, R, t) is off, or the cameras did not see the markers at the same time")
+    return (f"the triangulated points never match the paddle's marker layout{also}: session.json paddle.markers "
+            "or the camera calibration (cameras[]) is off")

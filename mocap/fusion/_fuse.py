@@ -36,7 +36,7 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import blob_table, optical_observations, optical_trajectory
-from ._camera_check import camera_residuals, with_refitted_cameras
+from ._camera_check import camera_residuals, no_pose_cause, repair_cameras
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
@@ -181,9 +181,10 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     if obs is None and rec.optical_kind is not None:
         obs = optical_observations(rec)
     say(0.1)
+    rec, obs, cameras_ok = _checked_cameras(rec, obs, mode, check_cameras, info)
     if obs is not None:             # frames whose labelling stayed ambiguous: no pose, bridged by the IMU
         info["ambiguous_frames"] = int(obs.info.get("ambiguous_frames", 0))
-    mode = _usable_mode(mode, has_imu, obs, info)
+    mode = _usable_mode(mode, has_imu, obs, info, rec)
     if mode == "optical":
         if obs is None:
             raise InputError("mode optical needs an optical stream", file=rec.path)
@@ -200,63 +201,55 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         traj = inertial_trajectory(rec, t, gyro, accel, obs, noise, info)
         info["noise"] = {k: noise[k] for k in ("gyro_noise", "accel_noise")}
         return _finish(traj, info, clock, wall, say)
+    if not cameras_ok:
+        estimate_lever = estimate_gyro_scale = estimate_mount_rotation = False
+        warn(info, "mount_estimates_skipped", "the camera check failed: the IMU mount rotation, lever-arm and "
+             "gyro-scale estimates are not applied (a bad camera would make them fit its error)", 0)
     settings = _Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
                          filter_params, estimate_mount_rotation, check_cameras)
-    base = {**info, "warnings": list(info["warnings"])}
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
     if settings.check_cameras and info.get("measurement") == "pixels":
-        traj = _camera_self_check(rec, obs, traj, (t, gyro, accel, noise, causal, settings), base, info, clock, say)
+        _fused_camera_check(rec, obs, traj, info)
     return _finish(traj, info, clock, wall, say)
 
 
-def _camera_self_check(rec, obs, traj, args, base, info, clock, say, rounds=3) -> Trajectory:
-    """Per-camera reprojection check of the fused poses; a biased camera is named and, while the
-    check still finds it biased (at most ``rounds`` times), refitted and the session fused again."""
-    checks = camera_residuals(traj, obs, rec.rig)
-    first, refits = checks, 0
-    while any(e["biased"] for e in checks) and refits < rounds:
-        rec = replace(rec, rig=with_refitted_cameras(rec.rig, checks))
-        obs = optical_observations(rec)
-        refits += 1
-        if not np.any(obs.pose_ok):
-            break
-        trial = {**base, "warnings": list(base["warnings"])}
-        traj = _fused(rec, obs, *args, trial, clock, say)
-        info.clear()
-        info.update(trial)
-        checks = camera_residuals(traj, obs, rec.rig)
+def _checked_cameras(rec, obs, mode, check_cameras, info) -> tuple:
+    """The camera check before everything else (:func:`mocap.fusion.repair_cameras`): the recording
+    and observations with a biased camera's extrinsics refined, and whether the check passed."""
+    if not check_cameras or obs is None or mode == "inertial":
+        return rec, obs, True
+    return repair_cameras(rec, obs, info)
+
+
+def _fused_camera_check(rec, obs, traj, info) -> None:
+    """Per-camera reprojection residuals of the fused poses (fusion.json ``camera_check.fused``); a
+    camera still biased against them is a warning."""
     strip = lambda es: [{k: v for k, v in e.items() if k not in ("R", "t")} for e in es]
-    info["camera_check"] = {"first": strip(first), "final": strip(checks), "refits": refits}
-    for e in first:
+    checks = camera_residuals(traj, obs, rec.rig)
+    info.setdefault("camera_check", {})["fused"] = strip(checks)
+    for e in checks:
         if e["biased"]:
-            warn(info, "camera_bias", f"camera {e['camera']}: reprojection residuals {e['rms_px']:.2f} px RMS "
-                 f"drop to {e['rms_px_refitted']:.2f} px when its extrinsics move {1e3 * e['shift_m']:.1f} mm / "
-                 f"{e['angle_deg']:.2f} deg: its calibration (session.json cameras) is off", e["camera"])
-    if refits:
-        cams = {c.name: c for c in rec.rig.cameras}
-        info["camera_check"]["refitted"] = {e["camera"]: {"R": cams[e["camera"]].R, "t": cams[e["camera"]].t}
-                                            for e in first if e["biased"]}
-        warn(info, "camera_refined", f"extrinsics of {', '.join(e['camera'] for e in first if e['biased'])} refitted "
-             f"from the session ({refits} rounds; fusion.json camera_check.refitted) and the session fused again",
-             refits)
-    return traj
+            warn(info, "camera_residuals_biased", f"camera {e['camera']}: reprojection residuals of the fused poses "
+                 f"{e['rms_px']:.2f} px RMS drop to {e['rms_px_refitted']:.2f} px when its extrinsics move "
+                 f"{1e3 * e['shift_m']:.1f} mm / {e['angle_deg']:.2f} deg: its calibration may be off", e["camera"])
 
 
-def _usable_mode(mode, has_imu, obs, info) -> str:
-    """The mode the data allow: fused falls back to optical or inertial (noted in ``info``)."""
-    if mode != "fused":
+def _usable_mode(mode, has_imu, obs, info, rec) -> str:
+    """The mode the data allow: fused falls back to optical (no imu.csv) or inertial (no optical
+    stream); an optical stream without a single pose is an error naming the likely cause."""
+    if mode == "inertial":
         return mode
-    if not has_imu:
+    if mode == "fused" and not has_imu:
         info["note"] = "no imu.csv: optical only"
         return "optical"
     if obs is None:
-        info["note"] = "no optical stream: inertial only"
-        return "inertial"
+        if mode == "fused":
+            info["note"] = "no optical stream: inertial only"
+            return "inertial"
+        return mode
     if not np.any(np.asarray(obs.pose_ok, bool)):
-        info["note"] = "no optical frame gave a paddle pose to start the filter from: inertial only"
-        warn(info, "optical_unusable", "no optical frame gave a paddle pose (likely cause: the camera calibration "
-             "in session.json, or markers not seen): inertial only, the position drifts", 0)
-        return "inertial"
+        raise InputError(f"no optical frame gave a paddle pose, nothing written; likely cause: {no_pose_cause(obs, rec, info)}",
+                         file=rec.path)
     return mode
 
 

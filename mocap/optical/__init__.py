@@ -3,7 +3,8 @@
 Owns blob detection and tracking in raw frames, undistortion and triangulation, marker labelling,
 rigid-body pose estimation, the frame-by-frame optical tracker (:class:`OpticalObservations`,
 :func:`optical_observations`, :func:`optical_trajectory`) and camera calibration from chessboard
-views (:func:`calibrate_rig`). Imports :mod:`mocap.base` and :mod:`mocap.io`.
+views (:func:`calibrate_rig`) and the session bundle adjustment of camera extrinsics
+(:func:`refine_extrinsics`). Imports :mod:`mocap.base` and :mod:`mocap.io`.
 """
 from ._blobs import (BlobDetector, Blobs, BlobTracker, adaptive_threshold, check_image, detect_blobs,
                      detect_recording)
@@ -17,6 +18,7 @@ from ._tracking import OpticalTracker, optical_observations
 from ._optical_trajectory import optical_trajectory
 from ._chessboard import Chessboard, board_on_table, close_views, random_views, render_calibration_set, render_view
 from ._camera_calibration import calibrate_rig, find_corners, save_rig, scan_folder
+from ._bundle import refine_extrinsics, with_extrinsics
 
 __all__ = ["BlobDetector", "Blobs", "BlobTracker", "adaptive_threshold", "check_image", "detect_blobs",
            "detect_recording", "Candidates", "correspond", "epipolar_distance", "refine_points",
@@ -26,4 +28,5 @@ __all__ = ["BlobDetector", "Blobs", "BlobTracker", "adaptive_threshold", "check_
            "OpticalObservations", "OpticalTracker", "blob_table", "group_camera_rows", "group_times",
            "optical_observations",
            "optical_trajectory", "Chessboard", "board_on_table", "close_views", "random_views",
-           "render_calibration_set", "render_view", "calibrate_rig", "find_corners", "save_rig", "scan_folder"]
+           "render_calibration_set", "render_view", "calibrate_rig", "find_corners", "save_rig", "scan_folder",
+           "refine_extrinsics", "with_extrinsics"]

@@ -1,0 +1,264 @@
+"""Session bundle adjustment: camera extrinsics refined with the paddle's markers as calibration object.
+
+The paddle's marker layout (paddle frame) is known exactly, so every frame in which cameras saw
+labelled markers is a view of a calibration object: the unknowns are the extrinsics of the cameras
+to refine (``free``) and the paddle pose of every used frame; the other cameras stay fixed and define
+the world frame (camera 0 by convention, as the calibration defines it), the marker layout gives the
+scale. The cost is the robust (Huber) sum of squared pixel residuals ``uv_observed − project(X)``,
+minimised by Gauss–Newton with Levenberg damping on the reduced camera system (the per-frame 6×6
+pose blocks eliminated by the Schur complement), derivatives by central differences, vectorised
+over all observations.
+
+Parametrisation (SI units): a camera's rotation ``R = exp([δθ]×) R₀`` (δθ in the camera frame,
+rad) and its centre ``c = c₀ + δc`` (world frame, m; ``t = −R c``); a frame's orientation
+``q = exp(δφ) ⊗ q₀`` (δφ world frame, rad) and position ``p = p₀ + δp`` (world frame, m).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..base import project_pixels
+from ..base import rotations as quat
+
+_H = 1e-6          # central-difference step (rad, m)
+
+
+def _camera_pose(R0, c0, d):
+    """(R, t) of a camera perturbed by ``d = [δθ (3), δc (3)]``."""
+    R = quat.exp_matrix(d[:3]) @ R0
+    return R, -R @ (c0 + d[3:])
+
+
+def _points(p, q, markers, f, m):
+    """World points (K, 3) of observations (frame ``f``, marker ``m``) for poses ``p (F, 3)``, ``q (F, 4)``."""
+    return p[f] + quat.rotate(q[f], markers[m])
+
+
+class _Problem:
+    """Observations, fixed data and the residual function of one bundle adjustment."""
+
+    def __init__(self, cams, free, markers, f, c, m, uv):
+        self.cams, self.free, self.markers = cams, list(free), np.asarray(markers, float)
+        self.f, self.c, self.m, self.uv = f, c, m, uv
+        self.R0 = [cams[i].R for i in self.free]
+        self.c0 = [cams[i].center for i in self.free]
+        self.slot = {i: s for s, i in enumerate(self.free)}
+        self.starts = np.flatnonzero(np.r_[True, np.diff(f) != 0])      # f is sorted, every frame present
+
+    def residuals(self, p, q, dcam):
+        """Pixel residuals (K, 2) of poses ``p (F, 3)``, ``q (F, 4)`` and camera increments ``dcam (n_free, 6)``."""
+        return self.residuals_at(_points(p, q, self.markers, self.f, self.m), dcam)
+
+    def residuals_at(self, X, dcam):
+        """Pixel residuals (K, 2) of the observed points ``X (K, 3)`` (world frame)."""
+        r = np.empty((len(self.f), 2))
+        for j, cam in enumerate(self.cams):
+            sel = self.c == j
+            if not sel.any():
+                continue
+            if j in self.slot:
+                s = self.slot[j]
+                R, t = _camera_pose(self.R0[s], self.c0[s], dcam[s])
+            else:
+                R, t = cam.R, cam.t
+            r[sel] = project_pixels(cam.K, cam.dist, R, t, X[sel]) - self.uv[sel]
+        return r
+
+    def jacobians(self, p, q, dcam):
+        """Residual derivatives: poses (K, 2, 6) and free cameras (K, 2, 6·n_free).
+
+        The pose part by the chain rule, ``∂uv/∂X · [−[a]×, I]`` with ``a = X − p`` (world frame)
+        and ``∂uv/∂X`` by central differences; the camera part by central differences.
+        """
+        K, n = len(self.f), len(self.free)
+        X = _points(p, q, self.markers, self.f, self.m)
+        dX = np.empty((K, 2, 3))
+        for d in range(3):
+            e = np.zeros(3)
+            e[d] = _H
+            dX[:, :, d] = (self.residuals_at(X + e, dcam) - self.residuals_at(X - e, dcam)) / (2 * _H)
+        Jp = np.concatenate([-np.einsum("kai,kij->kaj", dX, quat.skew(X - p[self.f])), dX], axis=2)
+        Jc = np.zeros((K, 2, 6 * n))
+        for s, j in enumerate(self.free):
+            sel = self.c == j
+            cam = self.cams[j]
+            for d in range(6):
+                e = dcam[s].copy()
+                e[d] += _H
+                up = project_pixels(cam.K, cam.dist, *_camera_pose(self.R0[s], self.c0[s], e), X[sel])
+                e[d] -= 2 * _H
+                down = project_pixels(cam.K, cam.dist, *_camera_pose(self.R0[s], self.c0[s], e), X[sel])
+                Jc[sel, :, 6 * s + d] = (up - down) / (2 * _H)
+        return Jp, Jc
+
+
+def _sum_by_frame(starts, A):
+    """Sums of ``A (K, ...)`` over the runs of observations of each frame (observations sorted by frame)."""
+    return np.add.reduceat(A, starts, axis=0)
+
+
+def _blocks(Jp, Jc, r, w, starts):
+    """Weighted normal-equation blocks: H_ff (F,6,6), H_fc (F,6,6n), H_cc, g_f (F,6), g_c."""
+    Jpw = Jp * w[:, None, None]
+    Hff = _sum_by_frame(starts, np.einsum("kai,kaj->kij", Jpw, Jp))
+    Hfc = _sum_by_frame(starts, np.einsum("kai,kaj->kij", Jpw, Jc))
+    gf = _sum_by_frame(starts, -np.einsum("kai,ka->ki", Jpw, r))
+    Jcw = Jc * w[:, None, None]
+    return Hff, Hfc, np.einsum("kai,kaj->ij", Jcw, Jc), gf, -np.einsum("kai,ka->i", Jcw, r)
+
+
+def _weights(r, k):
+    """Huber weights (K,) on the residual norms, threshold ``k`` px."""
+    a = np.linalg.norm(r, axis=1)
+    return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
+
+
+def _cost(r, k):
+    a = np.linalg.norm(r, axis=1)
+    return float(np.sum(np.where(a <= k, 0.5 * a ** 2, k * a - 0.5 * k ** 2)))
+
+
+def _solve(Hff, Hfc, Hcc, gf, gc, lam, cameras):
+    """Damped Gauss–Newton step (camera increment (6n,), pose increments (F, 6)) by the Schur complement."""
+    A = Hff + lam * (np.einsum("kii->ki", Hff)[:, :, None] * np.eye(6) + 1e-12 * np.eye(6))
+    Ainv = np.linalg.inv(A)
+    if not cameras:
+        return np.zeros(Hcc.shape[0]), np.einsum("kij,kj->ki", Ainv, gf)
+    AinvB = Ainv @ Hfc                                             # (F, 6, 6n)
+    S = Hcc + lam * np.diag(np.diag(Hcc)) - np.einsum("kia,kib->ab", Hfc, AinvB)     # reduced camera system
+    b = gc - np.einsum("kia,ki->a", AinvB, gf)
+    dc = np.linalg.solve(S, b)
+    dp = np.einsum("kij,kj->ki", Ainv, gf) - np.einsum("kia,a->ki", AinvB, dc)
+    return dc, dp
+
+
+def _adjust(prob, p, q, dcam, k, cameras, iterations):
+    """Levenberg–Marquardt on poses (and the free cameras when ``cameras``). Returns the final
+    (p, q, dcam, residuals)."""
+    lam = 1e-3
+    r = prob.residuals(p, q, dcam)
+    cost = _cost(r, k)
+    for _ in range(iterations):
+        w = _weights(r, k)
+        Jp, Jc = prob.jacobians(p, q, dcam)
+        blocks = _blocks(Jp, Jc, r, w, prob.starts)
+        for _ in range(8):
+            dc, dp = _solve(*blocks, lam, cameras)
+            q1 = quat.multiply(quat.exp(dp[:, :3]), q)
+            p1, d1 = p + dp[:, 3:], dcam + dc.reshape(dcam.shape)
+            r1 = prob.residuals(p1, q1, d1)
+            c1 = _cost(r1, k)
+            if c1 <= cost:
+                break
+            lam *= 10.0
+        else:
+            break
+        done = cost - c1 < 1e-9 * cost
+        p, q, dcam, r, cost, lam = p1, q1, d1, r1, c1, max(lam / 10.0, 1e-7)
+        if done:
+            break
+    return p, q, dcam, r
+
+
+def _camera_information(prob, p, q, dcam, k):
+    """Reduced (poses eliminated) information matrix (6n, 6n) of the free cameras, in px⁻²·σ²."""
+    r = prob.residuals(p, q, dcam)
+    Hff, Hfc, Hcc, _, _ = _blocks(*prob.jacobians(p, q, dcam), r, _weights(r, k), prob.starts)
+    return Hcc - np.einsum("kia,kib->ab", Hfc, np.linalg.solve(Hff, Hfc))
+
+
+def _noise_px(r):
+    """Per-coordinate pixel noise (px) from residuals (K, 2): the median residual norm of a 2-D
+    Gaussian is σ·√(2 ln 2)."""
+    return float(np.median(np.linalg.norm(r, axis=1))) / np.sqrt(2 * np.log(2))
+
+
+def _observations(obs, free, max_frames=None, min_views=2, min_observations=5):
+    """Frames (indices) and labelled pixel observations of the frames seen by a free camera and another
+    (at most ``max_frames``, spread evenly over the session)."""
+    F = len(obs.t)
+    f, c = np.asarray(obs.pix_frame, int), np.asarray(obs.pix_camera, int)
+    seen = np.zeros((F, int(c.max()) + 1 if len(c) else 1), int)
+    np.add.at(seen, (f, c), 1)
+    views = (seen >= 2).sum(1)
+    by_free = (seen[:, list(free)] >= 2).any(1)
+    frames = np.flatnonzero(np.asarray(obs.pose_ok, bool) & (views >= min_views) & by_free
+                            & (seen.sum(1) >= min_observations) & np.isfinite(obs.p).all(1))
+    if max_frames is not None and len(frames) > max_frames:
+        frames = frames[np.unique(np.linspace(0, len(frames) - 1, max_frames).round().astype(int))]
+    index = np.full(F, -1)
+    index[frames] = np.arange(len(frames))
+    k = np.flatnonzero(index[f] >= 0)
+    k = k[np.argsort(index[f[k]], kind="stable")]
+    return frames, index[f[k]], c[k], np.asarray(obs.pix_marker, int)[k], np.asarray(obs.pix_uv, float)[k]
+
+
+def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations: int = 20,
+                      huber_sigmas: float = 3.0) -> dict:
+    """Bundle adjustment of the extrinsics of cameras ``free`` over a session's labelled pixels.
+
+    Parameters
+    ----------
+    rig : Rig
+        Cameras (the ones not in ``free`` stay fixed: they define the world frame) and the paddle's
+        marker layout (paddle frame, m).
+    obs : OpticalObservations
+        Labelled pixel observations (``pix_*``) and start poses (``p``, ``q``, ``pose_ok``; world frame).
+    free : sequence of int
+        Indices into ``rig.cameras`` of the cameras to refine.
+    max_frames : int, optional
+        Use at most this many frames (spread evenly over the session); default all.
+    huber_sigmas : float
+        Huber threshold of the robust cost, in pixel-noise standard deviations.
+
+    Returns
+    -------
+    dict
+        ``cameras``: {index: (R (3,3) world → camera, t (3,) m)}; ``sigma_rotation_deg`` and
+        ``sigma_centre_m``: {index: (3,)} one-sigma uncertainties; ``shift_m``, ``angle_deg``: {index:
+        float} change from the stated extrinsics; ``significance``: {index: float} that change's
+        Mahalanobis distance squared (χ², 6 degrees of freedom); ``rms_px_stated`` / ``rms_px_refined``: RMS pixel
+        residual with the poses adjusted and the stated / refined cameras; ``chi2_gain``: the drop
+        of the robust cost in units of the pixel noise variance; ``sigma_px``; ``frames``,
+        ``observations``. Empty ``cameras`` when no frame is usable.
+    """
+    free = [int(i) for i in free]
+    frames, f, c, m, uv = _observations(obs, free, max_frames)
+    out = {"frames": int(len(frames)), "observations": int(len(f)), "cameras": {}}
+    if len(frames) < 20 or not free:
+        return out
+    prob = _Problem(rig.cameras, free, rig.paddle.markers, f, c, m, uv)
+    p0, q0 = np.asarray(obs.p, float)[frames], quat.normalize(np.asarray(obs.q, float)[frames])
+    zero = np.zeros((len(free), 6))
+    # the stated cameras, poses adjusted: the reference cost (a robust threshold from its residuals)
+    *_, r = _adjust(prob, p0, q0, zero, 1e6, False, 3)
+    k = huber_sigmas * max(_noise_px(r), 1e-3)
+    p, q, _, r0 = _adjust(prob, p0, q0, zero, k, False, iterations)
+    cost0 = _cost(r0, k)
+    p, q, dcam, r1 = _adjust(prob, p, q, zero, k, True, iterations)
+    sigma = _noise_px(r1)
+    cov = np.linalg.pinv(_camera_information(prob, p, q, dcam, k)) * sigma ** 2
+    rms = lambda x: float(np.sqrt(np.mean(np.sum(x ** 2, axis=1))))
+    out.update(sigma_px=sigma, rms_px_stated=rms(r0), rms_px_refined=rms(r1),
+               chi2_gain=(cost0 - _cost(r1, k)) / sigma ** 2, sigma_rotation_deg={}, sigma_centre_m={},
+               shift_m={}, angle_deg={}, significance={})
+    for s, j in enumerate(free):
+        R, t = _camera_pose(prob.R0[s], prob.c0[s], dcam[s])
+        block = cov[6 * s:6 * s + 6, 6 * s:6 * s + 6]
+        sd = np.sqrt(np.diag(block))
+        out["significance"][j] = float(dcam[s] @ np.linalg.solve(block, dcam[s])) if np.isfinite(block).all() else 0.0
+        out["cameras"][j] = (R, t)
+        out["sigma_rotation_deg"][j], out["sigma_centre_m"][j] = np.rad2deg(sd[:3]), sd[3:]
+        out["shift_m"][j] = float(np.linalg.norm(dcam[s, 3:]))
+        out["angle_deg"][j] = float(np.rad2deg(np.linalg.norm(dcam[s, :3])))
+    return out
+
+
+def with_extrinsics(rig, cameras: dict):
+    """The rig with the extrinsics ``{index: (R, t)}`` replacing those of its cameras."""
+    cams = list(rig.cameras)
+    for j, (R, t) in cameras.items():
+        cams[j] = replace(cams[j], R=np.asarray(R, float), t=np.asarray(t, float))
+    return replace(rig, cameras=cams)
