@@ -103,6 +103,7 @@ FAULTS = [  # (group, label, injector, simulated only)
     ("offset", "IMU clock 50 ms early", offset(-0.050), False),
     ("offset", "IMU clock 0.5 s late", offset(0.5), False),
     ("offset", "IMU clock 0.5 s early", offset(-0.5), False),
+    ("drift", "IMU clock +50 ppm", drift(50.0), False),
     ("drift", "IMU clock +200 ppm", drift(200.0), False),
     ("drift", "IMU clock -200 ppm", drift(-200.0), False),
     ("mount", "mount 5 deg about x", mount([5.0, 0.0, 0.0]), False),
@@ -111,9 +112,15 @@ FAULTS = [  # (group, label, injector, simulated only)
     ("lever", "lever arm +20 mm x", lever(np.array([0.02, 0.0, 0.0])), False),
     ("lever", "lever arm -50 mm y", lever(np.array([0.0, -0.05, 0.0])), False),
     ("lever", "lever arm 50 mm xyz", lever(np.array([0.03, 0.03, -0.03])), False),
+    ("camera", "camera 1 off 2 mm", camera(1, 0.002, 0.0), True),
     ("camera", "camera 1 off 5 mm", camera(1, 0.005, 0.0), True),
+    ("camera", "camera 1 off 20 mm", camera(1, 0.020, 0.0), True),
+    ("camera", "camera 1 off 0.2 deg", camera(1, 0.0, 0.2), True),
     ("camera", "camera 1 off 0.5 deg", camera(1, 0.0, 0.5), True),
+    ("camera", "camera 1 off 1 deg", camera(1, 0.0, 1.0), True),
     ("camera", "camera 1 off 5 mm + 0.5 deg", camera(1, 0.005, 0.5), True),
+    ("camera", "camera 1 off 20 mm + 1 deg", camera(1, 0.020, 1.0), True),
+    ("camera", "camera 1 off 5 deg", camera(1, 0.0, 5.0), True),
 ]
 
 EXPECTED = {  # warning codes that name each fault group (and the words that name it in an error)

@@ -180,7 +180,7 @@ def _observations(obs, free, max_frames=None, min_views=2, min_observations=5):
     (at most ``max_frames``, spread evenly over the session)."""
     F = len(obs.t)
     f, c = np.asarray(obs.pix_frame, int), np.asarray(obs.pix_camera, int)
-    seen = np.zeros((F, int(c.max()) + 1 if len(c) else 1), int)
+    seen = np.zeros((F, max(int(c.max()) + 1 if len(c) else 0, max(free) + 1)), int)
     np.add.at(seen, (f, c), 1)
     views = (seen >= 2).sum(1)
     by_free = (seen[:, list(free)] >= 2).any(1)

@@ -1,0 +1,85 @@
+"""A miscalibrated camera (issue 19): found by the session bundle adjustment, named, refined — or an exit 2."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from mocap.base import InputError, Trajectory, trajectory_errors
+from mocap.base import rotations as quat
+from mocap.fusion import fuse
+from mocap.optical import optical_observations, refine_extrinsics, with_extrinsics
+from mocap.sim import simulate_session
+from strokelab.cli import main
+
+
+def _camera_off(rec, shift_m, angle_deg, index=1):
+    """``rec`` with camera ``index``'s stated centre moved by ``shift_m`` (world x) and its rotation by
+    ``angle_deg`` about an oblique axis: the session.json calibration is wrong, the data are not."""
+    cams = list(rec.rig.cameras)
+    c = cams[index]
+    R = c.R @ Rotation.from_rotvec(np.deg2rad(angle_deg) * np.array([1.0, 2.0, 2.0]) / 3.0).as_matrix().T
+    cams[index] = replace(c, R=R, t=-R @ (c.center + np.array([shift_m, 0.0, 0.0])))
+    return replace(rec, rig=replace(rec.rig, cameras=cams))
+
+
+def _camera_error(cam, true):
+    return (np.linalg.norm(cam.center - true.center),
+            np.rad2deg(np.linalg.norm(quat.log_matrix(cam.R @ true.R.T))))
+
+
+@pytest.fixture(scope="module")
+def session():
+    rec = simulate_session(n_strokes=6, seed=2)
+    return rec, Trajectory.from_frame(rec.truth), fuse(rec)
+
+
+def test_bundle_adjustment_recovers_the_camera_exactly_from_noise_free_labels():
+    rec = simulate_session(n_strokes=2, seed=1, noise=False)
+    obs = optical_observations(rec)                       # labels and poses with the true calibration
+    bad = _camera_off(rec, 0.008, 0.4)
+    out = refine_extrinsics(bad.rig, obs, [1])
+    shift, angle = _camera_error(with_extrinsics(bad.rig, out["cameras"]).cameras[1], rec.rig.cameras[1])
+    assert shift < 1e-6 and angle < 1e-5
+    assert out["shift_m"][1] == pytest.approx(0.008, abs=1e-5) and out["angle_deg"][1] == pytest.approx(0.4, abs=1e-3)
+    assert out["rms_px_refined"] < 1e-4 < out["rms_px_stated"]
+
+
+def test_bundle_adjustment_finds_nothing_significant_in_a_correct_rig(session):
+    rec, _, _ = session
+    out = refine_extrinsics(rec.rig, optical_observations(rec), [1])
+    assert out["significance"][1] < 100                   # the camera check's threshold
+    assert out["rms_px_refined"] > 0.99 * out["rms_px_stated"]
+
+
+@pytest.mark.parametrize("shift, angle", [(0.005, 0.0), (0.0, 0.5), (0.005, 0.5)])
+def test_a_camera_off_is_named_refined_and_the_fusion_stays_within_twice_nominal(session, shift, angle):
+    rec, truth, clean = session
+    res = fuse(_camera_off(rec, shift, angle))
+    bias = [w for w in res.info["warnings"] if w["code"] == "camera_bias"]
+    assert len(bias) == 1 and bias[0]["value"][0] == "ir1"
+    assert bias[0]["value"][1] == pytest.approx(shift, abs=0.003)      # the estimated offset (m, deg)
+    assert bias[0]["value"][2] == pytest.approx(angle, abs=0.1)
+    codes = {w["code"] for w in res.info["warnings"]}
+    assert codes == {"camera_bias", "camera_refined"}                  # no spurious mount / lever fix
+    e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
+    assert e["position_mm"] < 2 * e0["position_mm"] and e["orientation_deg"] < 2 * e0["orientation_deg"]
+
+
+def test_a_camera_beyond_repair_stops_with_exit_2_naming_the_calibration(tmp_path, capsys):
+    rec = _camera_off(simulate_session(n_strokes=2, seed=3), 0.0, 5.0)
+    with pytest.raises(InputError, match="no optical frame gave a paddle pose.*camera calibration"):
+        fuse(rec)
+    replace(rec, session={**rec.session, "cameras": rec.rig.to_session()["cameras"]}).save(tmp_path / "rec")
+    assert main(["--quiet", "fuse", str(tmp_path / "rec"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "likely cause" in err[0] and "camera calibration" in err[0]
+    assert not (tmp_path / "out" / "trajectory.csv").exists()
+
+
+def test_without_the_camera_check_an_unusable_optical_stream_is_still_an_error(session):
+    rec, _, _ = session
+    with pytest.raises(InputError, match="likely cause: the cameras' blobs never meet|likely cause: the triang"):
+        fuse(_camera_off(rec, 0.0, 0.5), check_cameras=False)
