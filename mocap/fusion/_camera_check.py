@@ -138,7 +138,7 @@ def _summary(ba, cams) -> dict:
 
 
 def repair_cameras(rec, obs, info, min_fraction=0.5, min_significance=100.0, min_gain=0.05,
-                   check_frames=600) -> tuple:
+                   check_frames=300) -> tuple:
     """The camera check before the fusion (module docstring): returns ``(rec, obs, passed)``.
 
     Parameters

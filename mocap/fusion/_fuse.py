@@ -11,7 +11,12 @@
 - ``mode="inertial"``: strapdown integration (:func:`mocap.inertial.integrate`) from the initial
   state (first optical pose, resting accelerometer and gyro).
 
-Before filtering, four estimates are made and used only when clearly identified, each reported
+First the camera check (markers.csv): a camera whose extrinsics in session.json are off is found
+by a session bundle adjustment with the paddle's markers as calibration object, named and refined,
+and the optical stage run again (:func:`mocap.fusion.repair_cameras`). An optical stream that
+then gives no paddle pose at all is an :class:`mocap.base.InputError` naming the likely cause (no
+silent fall-back to an inertial trajectory that drifts metres). Then, before filtering, four
+estimates are made on the (repaired) data and used only when clearly identified, each reported
 in fusion.json: time-offset estimation (``imu_time_offset``: offset within ±0.5 s and linear
 drift), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
 (``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
@@ -160,9 +165,12 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         (:func:`mocap.fusion.estimate_mount_rotation`), used instead of the session's
         ``paddle.imu.quaternion`` when they disagree clearly (fusion.json ``imu_mount_rotation``).
     check_cameras : bool
-        Camera self-check (pixel measurements): per-camera reprojection residuals of the fused
-        poses (:func:`mocap.fusion.camera_residuals`); a biased camera is named in a warning, its
-        extrinsics refitted and the session fused again (fusion.json ``camera_check``).
+        Camera self-check (markers.csv, two or more cameras), first of all the estimates: a session
+        bundle adjustment (:func:`mocap.fusion.repair_cameras`) names a camera with biased
+        extrinsics (warning ``camera_bias``), refines them and runs the optical stage again, so that
+        the time-offset, mount and lever-arm estimates see repaired optical data (not applied when
+        the check fails); after the fusion the per-camera reprojection residuals of the fused poses
+        are reported (fusion.json ``camera_check``).
     **filter_params
         Passed to :class:`mocap.fusion.ErrorStateKF` (override noise, gate, ...).
 

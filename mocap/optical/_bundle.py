@@ -66,7 +66,7 @@ class _Problem:
             r[sel] = project_pixels(cam.K, cam.dist, R, t, X[sel]) - self.uv[sel]
         return r
 
-    def jacobians(self, p, q, dcam):
+    def jacobians(self, p, q, dcam, cameras=True):
         """Residual derivatives: poses (K, 2, 6) and free cameras (K, 2, 6·n_free).
 
         The pose part by the chain rule, ``∂uv/∂X · [−[a]×, I]`` with ``a = X − p`` (world frame)
@@ -81,7 +81,7 @@ class _Problem:
             dX[:, :, d] = (self.residuals_at(X + e, dcam) - self.residuals_at(X - e, dcam)) / (2 * _H)
         Jp = np.concatenate([-np.einsum("kai,kij->kaj", dX, quat.skew(X - p[self.f])), dX], axis=2)
         Jc = np.zeros((K, 2, 6 * n))
-        for s, j in enumerate(self.free):
+        for s, j in enumerate(self.free if cameras else ()):
             sel = self.c == j
             cam = self.cams[j]
             for d in range(6):
@@ -142,7 +142,7 @@ def _adjust(prob, p, q, dcam, k, cameras, iterations):
     cost = _cost(r, k)
     for _ in range(iterations):
         w = _weights(r, k)
-        Jp, Jc = prob.jacobians(p, q, dcam)
+        Jp, Jc = prob.jacobians(p, q, dcam, cameras)
         blocks = _blocks(Jp, Jc, r, w, prob.starts)
         for _ in range(8):
             dc, dp = _solve(*blocks, lam, cameras)
@@ -155,7 +155,7 @@ def _adjust(prob, p, q, dcam, k, cameras, iterations):
             lam *= 10.0
         else:
             break
-        done = cost - c1 < 1e-9 * cost
+        done = cost - c1 < 1e-7 * cost
         p, q, dcam, r, cost, lam = p1, q1, d1, r1, c1, max(lam / 10.0, 1e-7)
         if done:
             break
@@ -233,8 +233,7 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
     p0, q0 = np.asarray(obs.p, float)[frames], quat.normalize(np.asarray(obs.q, float)[frames])
     zero = np.zeros((len(free), 6))
     # the stated cameras, poses adjusted: the reference cost (a robust threshold from its residuals)
-    *_, r = _adjust(prob, p0, q0, zero, 1e6, False, 3)
-    k = huber_sigmas * max(_noise_px(r), 1e-3)
+    k = huber_sigmas * max(_noise_px(prob.residuals(p0, q0, zero)), 1e-3)
     p, q, _, r0 = _adjust(prob, p0, q0, zero, k, False, iterations)
     cost0 = _cost(r0, k)
     p, q, dcam, r1 = _adjust(prob, p, q, zero, k, True, iterations)
