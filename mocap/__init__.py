@@ -11,18 +11,20 @@ rotating paddle → world (see :mod:`mocap.base.rotations`). Sub-packages, in im
 - :mod:`mocap.fusion` — the error-state filter, smoother and :func:`fuse`;
 - :mod:`mocap.sim` — the session simulator.
 
-The names a notebook user needs are re-exported here.
+The names a notebook user needs are re-exported here, imported on first use.
 """
-from .base import InputError, Trajectory, trajectory_errors
-from .io import Camera, ImuSpec, Paddle, Rig, load_rig, look_at, DEFAULT_RIG, DATA_DIR
-from .io import Recording, load_recording, summarize, import_c3d, read_c3d
-from .sim import simulate, simulate_session, render_frames
-from .optical import BlobDetector, BlobTracker, detect_blobs, detect_recording, triangulate, undistort
-from .optical import align_frames, kabsch, umeyama
-from .optical import OpticalObservations, optical_observations, optical_trajectory
-from .optical import calibrate_rig
-from .inertial import integrate
-from .fusion import FusionResult, fuse
+from .base import exports, lazy_exports
+
+__getattr__, __dir__ = lazy_exports(__name__, exports({
+    ".base": "InputError Trajectory trajectory_errors",
+    ".io": "Camera ImuSpec Paddle Rig load_rig look_at DEFAULT_RIG DATA_DIR Recording load_recording summarize "
+           "import_c3d read_c3d",
+    ".sim": "simulate simulate_session render_frames",
+    ".optical": "BlobDetector BlobTracker detect_blobs detect_recording triangulate undistort align_frames kabsch "
+                "umeyama OpticalObservations optical_observations optical_trajectory calibrate_rig",
+    ".inertial": "integrate",
+    ".fusion": "FusionResult fuse",
+}))
 
 __all__ = [
     "InputError", "Camera", "ImuSpec", "Paddle", "Rig", "load_rig", "look_at", "DEFAULT_RIG", "DATA_DIR",

@@ -38,7 +38,12 @@ def _command_modules():
     return sorted(mods, key=lambda m: getattr(m, "ORDER", 100))
 
 
-def build_parser() -> Parser:
+def build_parser(only: str | None = None) -> Parser:
+    """The CLI's parser; with ``only`` just that subcommand gets its arguments (``""``: none).
+
+    A command's ``add_arguments`` may import its stage for choices and defaults, so ``main`` asks only
+    for the command it runs: ``strokelab --help`` then imports no stage at all.
+    """
     parser = Parser(
         prog="strokelab",
         description="Turn table-tennis strokes captured with a paddle IMU and IR markers into robot motion.")
@@ -49,7 +54,8 @@ def build_parser() -> Parser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for mod in _command_modules():
         p = sub.add_parser(mod.NAME, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP))
-        mod.add_arguments(p)
+        if only is None or only == mod.NAME:
+            mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
 
@@ -77,9 +83,15 @@ def _run(args) -> int:
     return code
 
 
+def _command_named(argv) -> str:
+    """The subcommand in ``argv`` (the first argument that is not an option; "" if none): no
+    top-level option takes a value."""
+    return next((a for a in argv if not a.startswith("-")), "")
+
+
 def main(argv=None) -> int:
     quiet_import.install()
-    parser = build_parser()
+    parser = build_parser(_command_named(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     debug = args.verbose > 1
     level = logging.ERROR if args.quiet else (logging.DEBUG if debug else

@@ -6,15 +6,19 @@ the camera model (pinhole + Brown–Conrady distortion, its inverse), the :class
 (:class:`InputError`), the one atomic writer, and :func:`trajectory_errors`. It imports no other
 mocap sub-package.
 """
-from . import rotations
-from ._atomic import atomic_dir, atomic_path, write_bytes, write_csv, write_text
 from ._errors import InputError
-from ._trajectory import COLUMNS as TRAJECTORY_COLUMNS, Trajectory
-from ._evaluation import trajectory_errors
-from ._camera import distort, distort_jacobian, polish_undistorted, project_pixels, to_pixels, undistort_pixels
-from ._splines import QuinticSpline, smoothstep, smoothstep_derivatives
-from ._linalg import solve_spd, solve_spd_batch
+from ._lazy import exports, lazy_exports
 
-__all__ = ["rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "InputError",
+_WHERE = exports({
+    "._atomic": "atomic_dir atomic_path write_bytes write_csv write_text",
+    "._trajectory": "TRAJECTORY_COLUMNS=COLUMNS Trajectory",
+    "._evaluation": "trajectory_errors",
+    "._camera": "distort distort_jacobian polish_undistorted project_pixels to_pixels undistort_pixels",
+    "._splines": "QuinticSpline smoothstep smoothstep_derivatives",
+    "._linalg": "solve_spd solve_spd_batch",
+})
+_WHERE["rotations"] = (".rotations", None)
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE)
+__all__ = ["exports", "lazy_exports", "rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "InputError",
            "TRAJECTORY_COLUMNS", "Trajectory", "trajectory_errors", "solve_spd", "solve_spd_batch",
            "QuinticSpline", "smoothstep", "smoothstep_derivatives", "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]
