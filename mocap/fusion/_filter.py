@@ -24,17 +24,20 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from ..base import rotations as quat
 from ..base import solve_spd
 from ..inertial import build_grid, preintegrate, reconstruct_clipped
+from . import _kernels
+from ._epoch_loop import EXIT_GAIN, note_compile, run_epochs
 from ._markers import MarkerModel
 from ._measurement import MeasurementModel, PaddleInSensorFrame
 from ._pixels import PixelModel
 from ._poses import PoseModel
 from ._propagation import Propagation
 from ._state import IBA, IBG, IP, IT, IV, N_ERROR, ForwardPass, InitialState, NominalState
-from ._update import UpdateResult, kalman_update
+from ._update import UpdateResult, kalman_update, kalman_update_compiled
 
 _REOPEN = np.zeros(N_ERROR)
 _REOPEN[IP] = 0.05**2
@@ -48,16 +51,23 @@ MODELS = {model.kind: model for model in (PixelModel, MarkerModel, PoseModel)}
 KINDS = tuple(MODELS)
 
 
-def measurement_model(kind, obs, paddle, cameras, params, blobs=None) -> MeasurementModel | None:
+def measurement_model(kind, obs, paddle, cameras, params, blobs=None, frames=None) -> MeasurementModel | None:
     """The measurement model of ``kind`` for observations ``obs`` (None if either is None).
 
-    ``params`` is the :class:`ErrorStateKF` (noise and gate settings).
+    ``params`` is the :class:`ErrorStateKF` (noise and gate settings); ``frames`` ``(f0, f1)``: only
+    the optical frames ``f0 ≤ f < f1`` will be linearised (the model prepares only those; None: all).
     """
     if obs is None or kind is None:
         return None
     if kind not in MODELS:
         raise ValueError(f"unknown measurement kind {kind!r}")
-    return MODELS[kind].build(obs, PaddleInSensorFrame.of(paddle), cameras, params, blobs)
+    return MODELS[kind].build(obs, PaddleInSensorFrame.of(paddle), cameras, params, blobs, frames=frames)
+
+
+def frames_within(t_frames, t0, t1) -> tuple:
+    """``(f0, f1)``: the range of optical frames with ``t0 ≤ t ≤ t1`` (the ones a run filters)."""
+    inside = np.nonzero((t_frames >= t0) & (t_frames <= t1))[0]
+    return (int(inside[0]), int(inside[-1]) + 1) if len(inside) else (0, 0)
 
 
 @dataclass
@@ -75,8 +85,8 @@ class _Loop:
 class _Trace:
     """Per-epoch storage of the forward pass (E epochs)."""
 
-    def __init__(self, n_epochs):
-        E, C = n_epochs, n_epochs - 1
+    def __init__(self, n_epochs, n_gains):
+        E, C = n_epochs, n_gains
         self.p, self.v, self.bg, self.ba = (np.empty((E, 3)) for _ in range(4))
         self.R = np.empty((E, 3, 3))
         self.dx = np.zeros((E, N_ERROR))
@@ -138,6 +148,9 @@ class ErrorStateKF:
         the filter, and the smoother could not carry the correction back into the gap. Accepted,
         the update goes through the ordinary gain chain, so the smoothed gap ends where the
         optical data resume.
+    compiled : bool
+        Run the per-epoch work with the compiled kernels of :mod:`mocap.fusion._kernels` (False: the
+        numpy reference code, same results to rounding).
 
     Attributes
     ----------
@@ -161,6 +174,7 @@ class ErrorStateKF:
     max_steps: int = 12
     scale_sigma: float = 0.005
     gap_ungated_s: float = 0.5
+    compiled: bool = True
     timing_: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ IMU noise
@@ -200,7 +214,7 @@ class ErrorStateKF:
 
     # ------------------------------------------------------------------ the filter
     def run(self, t_imu, gyro, accel, obs, kind, paddle, cameras, gravity, init: InitialState,
-            progress=None, blobs=None) -> ForwardPass:
+            progress=None, blobs=None, gains_until=None) -> ForwardPass:
         """Run the forward filter.
 
         Parameters
@@ -223,6 +237,9 @@ class ErrorStateKF:
             Raw blobs of every optical frame (``mocap.optical.blob_table``); frames without any
             labelled observation are then labelled here by the prediction, so the filter keeps
             updating where the optical tracker could not label a frame (pixels only).
+        gains_until : float, optional
+            Store the RTS gains only for the intervals ending within this many seconds of the start
+            (default: all). A causal run needs them only to smooth its start state.
 
         Returns
         -------
@@ -233,39 +250,107 @@ class ErrorStateKF:
         clock = time.process_time()
         grid, deltas = self._preintegrated(t_imu, np.asarray(gyro, float), np.asarray(accel, float), t_frames, init)
         t_pre = time.process_time() - clock
+        self.timing_ = {}
         prop = Propagation.from_deltas(deltas, gravity, self.gyro_walk, self.accel_walk, init.bg.copy(),
                                        init.ba.copy())
-        model = measurement_model(kind, obs, paddle, cameras, self, blobs)
+        model = measurement_model(kind, obs, paddle, cameras, self, blobs,
+                                  frames_within(t_frames, init.t - 1e-6, t_imu[-1] + 1e-6))
         restart = _OpticalRestart(obs, PaddleInSensorFrame.of(paddle)) if model is not None else None
         t_epochs = grid.t[grid.epochs]
-        n_intervals = len(grid.epochs) - 1
-        trace = _Trace(len(grid.epochs))
+        n_gains = self._n_gains(t_epochs, gains_until)
+        trace = _Trace(len(grid.epochs), n_gains)
         loop = _Loop(NominalState.start(init), init.P.astype(float).copy(), t_epochs[0])
         trace.store(0, loop.x, loop.P)
+        kernel = model.kernel() if self.compiled and model is not None else None
+        if self.compiled and (model is None or kernel is not None):
+            self._loop_compiled(prop, grid, t_epochs, model, kernel, restart, loop, trace, progress)
+        else:
+            self._loop(prop, grid, t_epochs, model, restart, loop, trace, progress)
+        self.timing_.update(preintegration_s=t_pre, filter_loop_s=time.process_time() - clock - t_pre)
+        return trace.result(grid, model.innovations() if model is not None else {}, loop)
+
+    @staticmethod
+    def _n_gains(t_epochs, gains_until) -> int:
+        """How many intervals get an RTS gain (see :meth:`run`'s ``gains_until``)."""
+        n = len(t_epochs) - 1
+        if gains_until is None or n <= 0:
+            return max(n, 0)
+        return int(np.searchsorted(t_epochs[1:], t_epochs[0] + gains_until, side="right"))
+
+    def _loop(self, prop, grid, t_epochs, model, restart, loop, trace, progress) -> None:
+        """The epoch loop: propagate, update at optical epochs, RTS gain, store."""
+        n_intervals = len(grid.epochs) - 1
+        n_gains = len(trace.gain)
         work = prop.workspace()
+        step = prop.step_compiled if self.compiled else prop.step
+        posterior = np.empty((N_ERROR, N_ERROR))       # the compiled path's posterior buffer
         report = max(n_intervals // 50, 1)
         for j in range(n_intervals):
-            P_prior, PhiP = prop.step(j, loop.x, loop.P, work)
+            P_prior, PhiP = step(j, loop.x, loop.P, work)
             loop.P = P_prior
             k = j + 1
             if grid.epoch_frame[k] >= 0:
                 P_prior = self._update_epoch(k, grid.epoch_frame[k], t_epochs[k], model, restart, loop, trace)
-            # RTS gain for this interval (P⁺_j Φᵀ (P⁻_{j+1})⁻¹)
-            trace.gain[j] = solve_spd(P_prior, PhiP).T
+            if j < n_gains:             # RTS gain for this interval (P⁺_j Φᵀ (P⁻_{j+1})⁻¹)
+                if not (self.compiled and _kernels.rts_gain_into(P_prior, PhiP, trace.gain[j])):
+                    trace.gain[j] = solve_spd(P_prior, PhiP).T
+            if self.compiled and loop.P is not posterior:
+                # the kernels overwrite the prior and ΦP buffers at the next step
+                posterior[...] = loop.P
+                loop.P = posterior
             trace.store(k, loop.x, loop.P)
             if progress is not None and j % report == 0:
                 progress(j, max(n_intervals, 1))
         if progress is not None:
             progress(max(n_intervals, 1), max(n_intervals, 1))
-        self.timing_ = {"preintegration_s": t_pre, "filter_loop_s": time.process_time() - clock - t_pre}
-        return trace.result(grid, model.innovations() if model is not None else {}, loop)
+
+    def _loop_compiled(self, prop, grid, t_epochs, model, kernel, restart, loop, trace, progress) -> None:
+        """:meth:`_loop` as the compiled kernel :func:`mocap.fusion._epoch_loop.run_epochs`, in chunks
+        (for ``progress``); the intervals it leaves to Python go through :meth:`_update_epoch`."""
+        n_intervals = len(grid.epochs) - 1
+        update, arrays = kernel if kernel is not None else (_no_update, ())
+        epoch_frame = grid.epoch_frame if model is not None else np.full(len(grid.epochs), -1, np.int64)
+        P, Pp, PhiP, Phi = loop.P, np.empty_like(loop.P), np.empty_like(loop.P), np.eye(N_ERROR)
+        blocks = (prop.dt, prop.dR, prop.dv, prop.dp, prop.J_Rg, prop.pv_blocks, prop.bias_jacobian, prop.delta_cov,
+                  prop.q_bg, prop.q_ba, prop.g_dt, prop.g_dt2, prop.bg_lin, prop.ba_lin)
+        stored = (trace.p, trace.v, trace.R, trace.bg, trace.ba, trace.P_diag, trace.P_pose)
+        records = (trace.dx, trace.gain, trace.nis, trace.dof, trace.n_obs, trace.n_gated)
+        gate = model.gate if model is not None else np.inf
+        ctrl = np.array([loop.t_last_update, 0.0, self.recover_after, self.gap_ungated_s or 0.0, gate])
+        report = max(n_intervals // 50, 1) if progress is not None else max(n_intervals, 1)
+        j = 0
+        while j < n_intervals:
+            x = loop.x
+            end = min(j + report, n_intervals)
+            compiled_before, wall = len(run_epochs.signatures), time.perf_counter()
+            j, code = run_epochs(j, end, update, arrays, epoch_frame, t_epochs, blocks, (x.p, x.v, x.R, x.bg, x.ba),
+                                 (P, Pp, PhiP, Phi), stored, records, ctrl)
+            if len(run_epochs.signatures) > compiled_before:     # compiled, or loaded from numba's cache
+                note_compile(time.perf_counter() - wall)
+            if j < end:                 # interval j left to Python (propagated: prior in Pp)
+                k = j + 1
+                P_prior = Pp
+                if code != EXIT_GAIN:
+                    loop.P, loop.t_last_update, loop.rejected_run = Pp.copy(), ctrl[0], int(ctrl[1])
+                    P_prior = self._update_epoch(k, grid.epoch_frame[k], t_epochs[k], model, restart, loop, trace)
+                    P[...] = loop.P
+                    ctrl[0], ctrl[1] = loop.t_last_update, loop.rejected_run
+                if j < len(trace.gain) and not _kernels.rts_gain_into(P_prior, PhiP, trace.gain[j]):
+                    trace.gain[j] = solve_spd(P_prior, PhiP).T
+                loop.P = P
+                trace.store(k, loop.x, P)
+                j += 1
+            if progress is not None:
+                progress(j, max(n_intervals, 1))
+        loop.P, loop.t_last_update, loop.rejected_run = P, ctrl[0], int(ctrl[1])
 
     def _gated_update(self, lin, model, t_epoch, loop) -> UpdateResult:
         """Kalman update of ``loop.P`` with linearisation ``lin`` (no gate after a long optical gap)."""
         gate = model.gate
         if self.gap_ungated_s and t_epoch - loop.t_last_update > self.gap_ungated_s:
             gate = np.inf          # first frame after a long optical gap: see gap_ungated_s
-        result = kalman_update(loop.P, lin.H, lin.nu, lin.rdiag, model.block, gate, lin.rfull)
+        update = kalman_update_compiled if self.compiled else kalman_update
+        result = update(loop.P, lin.H, lin.nu, lin.rdiag, model.block, gate, lin.rfull)
         if result.accepted:
             loop.P = result.P
         return result
@@ -305,7 +390,11 @@ class ErrorStateKF:
         if result is not None and result.accepted:
             trace.nis[k], trace.dof[k] = result.nis, result.dof
             trace.dx[k] = result.dx
-            _correct(loop.x, result.dx)
+            if self.compiled:
+                x = loop.x
+                _kernels.correct(x.p, x.v, x.R, x.bg, x.ba, result.dx)
+            else:
+                _correct(loop.x, result.dx)
         if restarted is not None:
             # the restart moved the nominal pose: the smoother must see that jump as part of this
             # epoch's correction, or it cannot carry it back into the gap before
@@ -313,6 +402,12 @@ class ErrorStateKF:
             trace.dx[k, IP] = loop.x.p - p0
             trace.dx[k, IT] = quat.log_matrix(R0.T @ loop.x.R)
         return P_prior
+
+
+@njit(cache=True)
+def _no_update(model, frame, p, R, P_prior, gate, P_out, dx):
+    """The compiled loop's update without a measurement model: nothing to update with."""
+    return 2, 0.0, 0, 0, 0
 
 
 def _correct(x: NominalState, dx: np.ndarray) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._measurement import Linearisation, MeasurementModel
+from ._model_kernels import update_markers
 from ._update import chi2_gate
 
 
@@ -32,7 +33,7 @@ class MarkerModel(MeasurementModel):
     noise_floor = (2e-5,) * 3
 
     @classmethod
-    def build(cls, obs, geometry, cameras, params, blobs=None):
+    def build(cls, obs, geometry, cameras, params, blobs=None, frames=None):
         return cls(obs, geometry, params.marker_sigma, params.gate_prob)
 
     @staticmethod
@@ -65,6 +66,11 @@ class MarkerModel(MeasurementModel):
         nu = self.markers3d[frame][idx] - self.geometry.markers_world(x.p, x.R)[idx]
         return Linearisation(self.H[idx].reshape(-1, 6), nu.reshape(-1), self.rdiag[: 3 * len(idx)],
                              where=(frame, idx))
+
+    def kernel(self) -> tuple:
+        """The compiled update (:func:`mocap.fusion._model_kernels.update_markers`) and its arrays."""
+        g = self.geometry
+        return update_markers, (np.ascontiguousarray(self.markers3d), self.rdiag, self.nu, self.hph, self.ok, g.markers_T, g.markers_skew)
 
     def record(self, lin, result):
         frame, idx = lin.where

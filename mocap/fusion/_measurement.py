@@ -115,8 +115,9 @@ class MeasurementModel:
     """The model can label raw blobs itself (the filter is then given the recording's blob table)."""
 
     @classmethod
-    def build(cls, obs, geometry, cameras, params, blobs=None) -> "MeasurementModel":
-        """The model for observations ``obs`` with the noise and gate of ``params`` (an ErrorStateKF)."""
+    def build(cls, obs, geometry, cameras, params, blobs=None, frames=None) -> "MeasurementModel":
+        """The model for observations ``obs`` with the noise and gate of ``params`` (an ErrorStateKF);
+        ``frames`` ``(f0, f1)``: only those optical frames will be linearised (None: all)."""
         raise NotImplementedError
 
     @staticmethod
@@ -138,6 +139,11 @@ class MeasurementModel:
         """The linearised measurement of optical ``frame`` at nominal state ``x`` with prior ``P``
         (None: nothing to update with)."""
         raise NotImplementedError
+
+    def kernel(self) -> tuple | None:
+        """``(update, arrays)`` for the compiled epoch loop (:mod:`mocap.fusion._model_kernels`), or
+        None: the filter then runs its Python loop."""
+        return None
 
     def record(self, lin: Linearisation, result) -> None:
         """Keep the innovations of ``lin`` and the gate's verdict (an :class:`UpdateResult`)."""

@@ -15,7 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..base import distort, distort_jacobian, undistort_pixels
+from ._kernels import pixel_linearise
 from ._measurement import Linearisation, MeasurementModel
+from ._model_kernels import update_pixels
 from ._update import chi2_gate
 
 
@@ -129,8 +131,9 @@ class PixelModel(MeasurementModel):
     uses_raw_blobs = True
 
     @classmethod
-    def build(cls, obs, geometry, cameras, params, blobs=None):
-        return cls(obs, geometry, cameras, params.pixel_sigma, params.gate_prob, blobs)
+    def build(cls, obs, geometry, cameras, params, blobs=None, frames=None):
+        return cls(obs, geometry, cameras, params.pixel_sigma, params.gate_prob, blobs, frames,
+                   getattr(params, "compiled", False))
 
     @staticmethod
     def observation_times(obs):
@@ -145,23 +148,29 @@ class PixelModel(MeasurementModel):
     def noise_report(params):
         return {"pixel_sigma_px": params.pixel_sigma}
 
-    def __init__(self, obs, geometry, cameras, pixel_sigma, gate_prob, blobs=None):
+    def __init__(self, obs, geometry, cameras, pixel_sigma, gate_prob, blobs=None, frames=None, compiled=False):
         self.geometry = geometry
         self.cams = StackedCameras(cameras)
+        self.compiled = compiled
         frame = np.asarray(obs.pix_frame, np.int64)
         order = np.argsort(frame, kind="stable")
-        self.frame = frame[order]
-        camera = np.asarray(obs.pix_camera, np.int64)[order]
-        self.marker_camera = np.asarray(obs.pix_marker, np.int64)[order] * self.cams.n + camera
-        # undistort once; per frame only the pinhole part is linearised
-        self.normalised, self.D, self.converged = self.cams.undistort(camera, np.asarray(obs.pix_uv, float)[order])
+        frame = frame[order]
         n_frames = len(obs.t)
-        self.starts = np.searchsorted(self.frame, np.arange(n_frames + 1))
+        self.starts = np.searchsorted(frame, np.arange(n_frames + 1))
+        # only the rows of the frames this run filters are prepared (undistorted once, up front; per
+        # frame only the pinhole part is linearised); row r is at r - row0 in the prepared arrays
+        f0, f1 = (0, n_frames) if frames is None else frames
+        self.row0, row1 = int(self.starts[f0]), int(self.starts[max(f1, f0)])
+        rows = order[self.row0:row1]
+        camera = np.asarray(obs.pix_camera, np.int64)[rows]
+        self.marker_camera = np.asarray(obs.pix_marker, np.int64)[rows] * self.cams.n + camera
+        self.normalised, self.D, self.converged = self.cams.undistort(camera, np.asarray(obs.pix_uv, float)[rows])
         self.sigma2 = float(pixel_sigma) ** 2
+        self.rdiag = np.full(2 * max(np.max(np.diff(self.starts[f0:max(f1, f0) + 1]), initial=0), 1), self.sigma2)
         self.gate = chi2_gate(2, gate_prob)
-        self.nu = np.full((len(self.frame), 2), np.nan)
-        self.hph = np.full((len(self.frame), 2), np.nan)
-        self.ok = np.zeros(len(self.frame), bool)
+        self.nu = np.full((len(frame), 2), np.nan)
+        self.hph = np.full((len(frame), 2), np.nan)
+        self.ok = np.zeros(len(frame), bool)
         self.blobs = None
         if blobs is not None:
             self.blobs = np.asarray(blobs, float)
@@ -175,19 +184,39 @@ class PixelModel(MeasurementModel):
             if self.blobs is None or not self.blob_any[frame]:
                 return None
             return self.associate(x, P, self.blobs[frame])
+        m = 2 * (b - a)
+        i, j = a - self.row0, b - self.row0
+        if self.compiled:
+            H, nu, valid = np.empty((m, 6)), np.empty(m), np.empty(b - a, bool)
+            g = self.geometry
+            pixel_linearise(x.p, x.R, g.markers_T, g.markers_skew, self.cams.R, self.cams.t, self.marker_camera[i:j],
+                            self.D[i:j], self.normalised[i:j], self.converged[i:j], H, nu, valid)
+            return Linearisation(H, nu, self.rdiag[:m], where=(a, b), valid=valid)
+        return self._linearise_numpy(i, j, x, (a, b))
+
+    def _linearise_numpy(self, i, j, x, where):
+        """:meth:`linearise` of the prepared rows ``i:j`` in numpy (the reference of the kernel)."""
         g = self.geometry
-        sel = self.marker_camera[a:b]
+        sel = self.marker_camera[i:j]
         n_pred, Jn, z = self.cams.project_normalized(g.markers_world(x.p, x.R))       # (M, C, ...)
         J_rot = Jn @ (x.R @ g.markers_skew)[:, None]                                 # (M, C, 2, 3)
-        D = self.D[a:b]
+        D = self.D[i:j]
         H = D @ np.concatenate([Jn.reshape(-1, 2, 3)[sel], -J_rot.reshape(-1, 2, 3)[sel]], axis=2)
-        nu = (D @ (self.normalised[a:b] - n_pred.reshape(-1, 2)[sel])[:, :, None])[:, :, 0]
-        valid = (z.reshape(-1)[sel] > 1e-3) & self.converged[a:b]
+        nu = (D @ (self.normalised[i:j] - n_pred.reshape(-1, 2)[sel])[:, :, None])[:, :, 0]
+        valid = (z.reshape(-1)[sel] > 1e-3) & self.converged[i:j]
         if not valid.all():
             nu = np.where(valid[:, None], nu, 0.0)
             H = np.where(valid[:, None, None], H, 0.0)
-        m = 2 * (b - a)
-        return Linearisation(H.reshape(m, 6), nu.reshape(-1), np.full(m, self.sigma2), where=(a, b), valid=valid)
+        m = 2 * (j - i)
+        return Linearisation(H.reshape(m, 6), nu.reshape(-1), np.full(m, self.sigma2), where=where, valid=valid)
+
+    def kernel(self) -> tuple:
+        """The compiled update (:func:`mocap.fusion._model_kernels.update_pixels`) and its arrays."""
+        g = self.geometry
+        blob_any = self.blob_any if self.blobs is not None else np.zeros(0, bool)
+        return update_pixels, (self.starts, self.row0, self.marker_camera, self.D, self.normalised, self.converged,
+                               self.rdiag, self.nu, self.hph, self.ok, blob_any, self.cams.R, self.cams.t,
+                               g.markers_T, g.markers_skew)
 
     def record(self, lin, result):
         if lin.where is None:          # labelled by the filter itself: not part of the record

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ._measurement import Linearisation, MeasurementModel
+from ._model_kernels import update_pose
 from ._update import chi2_gate
 
 
@@ -35,7 +36,7 @@ class PoseModel(MeasurementModel):
     noise_floor = (2e-5,) * 3 + (1e-5,) * 3
 
     @classmethod
-    def build(cls, obs, geometry, cameras, params, blobs=None):
+    def build(cls, obs, geometry, cameras, params, blobs=None, frames=None):
         return cls(obs, geometry, params.pose_sigma, params.gate_prob)
 
     @staticmethod
@@ -75,6 +76,13 @@ class PoseModel(MeasurementModel):
         if self.pose_cov is not None and np.isfinite(self.pose_cov[frame]).all():
             rfull = np.asarray(self.pose_cov[frame], float)
         return Linearisation(self.H, nu, self.rdiag, where=frame, rfull=rfull)
+
+    def kernel(self) -> tuple:
+        """The compiled update (:func:`mocap.fusion._model_kernels.update_pose`) and its arrays."""
+        g = self.geometry
+        cov = np.zeros((0, 6, 6)) if self.pose_cov is None else np.ascontiguousarray(self.pose_cov, float)
+        return update_pose, (np.ascontiguousarray(self.position), self.R_meas, np.ascontiguousarray(self.seen), cov, self.rdiag, self.nu, self.hph, self.ok,
+                             g.r_s, g.r_skew)
 
     def record(self, lin, result):
         self.nu[lin.where] = lin.nu

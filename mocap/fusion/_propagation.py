@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base import rotations as quat
+from ._kernels import propagate
 from ._state import N_ERROR
 
 _POSE_VEL = np.r_[0:6, 12:15]
@@ -86,10 +87,20 @@ class Propagation:
                    0.5 * g[None, :] * d.dt[:, None] ** 2, bg_lin, ba_lin)
 
     def workspace(self) -> dict:
-        """Arrays one step reuses: ``Phi`` (15, 15), ``G`` (9, 9) noise rotation, ``db`` (6,), ``dvp`` (3, 2)."""
+        """Arrays one step reuses: ``Phi`` (15, 15), ``G`` (9, 9) noise rotation, ``db`` (6,), ``dvp`` (3, 2);
+        for :meth:`step_compiled` ``PhiP`` and ``P_prior`` (15, 15)."""
         G = np.zeros((9, 9))
         G[3:6, 3:6] = np.eye(3)
-        return {"Phi": np.eye(N_ERROR), "G": G, "db": np.empty(6), "dvp": np.empty((3, 2))}
+        return {"Phi": np.eye(N_ERROR), "G": G, "db": np.empty(6), "dvp": np.empty((3, 2)),
+                "PhiP": np.empty((N_ERROR, N_ERROR)), "P_prior": np.empty((N_ERROR, N_ERROR))}
+
+    def step_compiled(self, j: int, x, P, work: dict) -> tuple:
+        """:meth:`step` by the compiled kernel (:func:`mocap.fusion._kernels.propagate`): ``x`` in
+        place; returns ``work["P_prior"]`` and ``work["PhiP"]``, overwritten by the next call."""
+        propagate(j, self.dt[j], self.dR, self.dv, self.dp, self.J_Rg, self.pv_blocks, self.bias_jacobian,
+                  self.delta_cov, self.q_bg, self.q_ba, self.g_dt, self.g_dt2, self.bg_lin, self.ba_lin,
+                  x.p, x.v, x.R, x.bg, x.ba, P, work["Phi"], work["PhiP"], work["P_prior"], j % 16 == 0)
+        return work["P_prior"], work["PhiP"]
 
     def step(self, j: int, x, P, work: dict) -> tuple:
         """Propagate nominal state ``x`` (in place) and covariance ``P`` over interval ``j``.

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import chdtri
 
+from ._epoch_loop import take_compile_seconds
 from ._filter import MODELS
 from ._state import IBA, IBG
 
@@ -41,7 +42,11 @@ def filter_report(ekf, fwd, states, noise, period, causal) -> dict:
     model = MODELS.get(kind)
     n_obs, n_gated = int(fwd.n_obs.sum()), int(fwd.n_gated.sum())
     meas_noise = model.noise_report(ekf) if model is not None else {}
+    compile_s = take_compile_seconds()
+    compiled = {"compile": {"seconds": compile_s, "note": "numba compiled the filter kernels (or loaded them from "
+                            "its cache) in this run, included in the timing; later runs reuse them"}} if compile_s else {}
     return {
+        **compiled,
         "biases": {
             "gyro_rad_s": states["bg"][-1], "accel_m_s2": states["ba"][-1],
             "gyro_initial_rad_s": fwd.bg[0], "accel_initial_m_s2": fwd.ba[0],

@@ -55,13 +55,17 @@ def rts_corrections(gains: np.ndarray, dx: np.ndarray) -> np.ndarray:
 def smooth(fwd) -> dict:
     """Smoothed nominal states at the epochs of a :class:`mocap.fusion.ForwardPass`.
 
+    With gains for only the first ``G`` intervals (a causal run, ``ErrorStateKF.gains_until_s``)
+    the smoother runs over the first ``G + 1`` epochs alone, as if the session ended there.
+
     Returns
     -------
     dict
-        ``p``, ``v`` (E, 3) IMU point, world; ``R`` (E, 3, 3) sensor → world; ``bg``, ``ba``
-        (E, 3) sensor frame; ``e`` (E, 15) the corrections.
+        ``p``, ``v`` (G+1, 3) IMU point, world; ``R`` (G+1, 3, 3) sensor → world; ``bg``, ``ba``
+        (G+1, 3) sensor frame; ``e`` (G+1, 15) the corrections (G + 1 = E with every gain).
     """
-    e = rts_corrections(fwd.gain, fwd.dx)
-    R = fwd.R @ quat.to_matrix(quat.exp(e[:, IT]))
-    return {"p": fwd.p + e[:, IP], "v": fwd.v + e[:, IV], "R": R,
-            "bg": fwd.bg + e[:, IBG], "ba": fwd.ba + e[:, IBA], "e": e}
+    n = len(fwd.gain) + 1
+    e = rts_corrections(fwd.gain, fwd.dx[:n])
+    R = fwd.R[:n] @ quat.to_matrix(quat.exp(e[:, IT]))
+    return {"p": fwd.p[:n] + e[:, IP], "v": fwd.v[:n] + e[:, IV], "R": R,
+            "bg": fwd.bg[:n] + e[:, IBG], "ba": fwd.ba[:n] + e[:, IBA], "e": e}

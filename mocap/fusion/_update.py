@@ -12,6 +12,7 @@ import numpy as np
 from scipy.special import chdtri
 
 from ..base import solve_spd
+from ._kernels import gated_update
 
 
 def chi2_gate(dof: int, prob: float) -> float:
@@ -107,3 +108,22 @@ def kalman_update(P, H6, nu, rdiag, block, gate, rfull=None) -> UpdateResult:
     dx = PHt @ X[:, 0]
     P = P - PHt @ X[:, 1:]
     return UpdateResult(dx, float(nu @ X[:, 0]), len(nu), ok, hph, 0.5 * (P + P.T))
+
+
+_NO_FULL = np.zeros((0, 0))
+
+
+def kalman_update_compiled(P, H6, nu, rdiag, block, gate, rfull=None) -> UpdateResult:
+    """:func:`kalman_update` by the compiled kernel (:func:`mocap.fusion._kernels.gated_update`);
+    falls back to :func:`kalman_update` when an innovation covariance is not positive definite."""
+    m = len(nu)
+    P_out, dx = np.empty_like(P), np.empty(len(P))
+    ok, hph = np.zeros(max(m // block, 1), bool), np.empty(m)
+    use_full = rfull is not None
+    status, nis, dof = gated_update(P, H6, nu, rdiag, rfull if use_full else _NO_FULL, use_full, block, gate,
+                                    P_out, dx, ok, hph)
+    if status < 0:
+        return kalman_update(P, H6, nu, rdiag, block, gate, rfull)
+    if status == 0:
+        return UpdateResult(None, 0.0, 0, ok, hph, None)
+    return UpdateResult(dx, nis, dof, ok, hph, P_out)

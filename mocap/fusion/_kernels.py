@@ -1,0 +1,382 @@
+"""Compiled per-epoch kernels of the error-state filter (numba, ``cache=True``).
+
+The filter loop runs at the epoch rate (60–120 Hz); each step is a handful of 3×3 and 15×15
+products whose cost, in numpy, is almost all call overhead (≈ 60 small-array calls per step). These
+kernels do the same arithmetic in compiled loops, in place on preallocated buffers: the nominal-state
+propagation and covariance prediction (:func:`propagate`), the block-gated Kalman update
+(:func:`gated_update`), the error-state reset (:func:`correct`), the RTS gain (:func:`rts_gain_into`)
+and the pixel model's linearisation (:func:`pixel_linearise`). They compute what the numpy code of
+:mod:`mocap.fusion._propagation`, :mod:`mocap.fusion._update` and :mod:`mocap.fusion._pixels`
+computes, to rounding (``tests/mocap/test_kernels.py`` compares them side by side).
+
+``cache=True`` writes the compiled code next to this module: only the first run of a fresh install
+compiles (a few seconds, reported as fusion.json ``timing_stages.compile_s``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+N_ERROR = 15
+_POSE_VEL = (0, 1, 2, 3, 4, 5, 12, 13, 14)
+
+
+@njit(cache=True)
+def _exp_small(phi, out):
+    """``I + [φ]× + ½ [φ]×²`` into ``out`` (3, 3) (the series of :func:`mocap.base.rotations.exp_small`)."""
+    x, y, z = phi[0], phi[1], phi[2]
+    out[0, 0] = 1.0 + 0.5 * (-z * z - y * y)
+    out[0, 1] = -z + 0.5 * (x * y)
+    out[0, 2] = y + 0.5 * (x * z)
+    out[1, 0] = z + 0.5 * (x * y)
+    out[1, 1] = 1.0 + 0.5 * (-z * z - x * x)
+    out[1, 2] = -x + 0.5 * (y * z)
+    out[2, 0] = -y + 0.5 * (x * z)
+    out[2, 1] = x + 0.5 * (y * z)
+    out[2, 2] = 1.0 + 0.5 * (-y * y - x * x)
+
+
+@njit(cache=True)
+def _matmul3(A, B, out):
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+@njit(cache=True)
+def _orthonormalize(R, tmp, out):
+    """One Newton step ``R (3 I − RᵀR) / 2`` (as :func:`mocap.base.rotations.orthonormalize`)."""
+    for i in range(3):
+        for j in range(3):
+            s = R[0, i] * R[0, j] + R[1, i] * R[1, j] + R[2, i] * R[2, j]
+            tmp[i, j] = (1.5 if i == j else 0.0) - 0.5 * s
+    _matmul3(R, tmp, out)
+
+
+@njit(cache=True)
+def propagate(j, h, dR, dv, dp, J_Rg, pv, jb, dcov, q_bg, q_ba, g_dt, g_dt2, bg_lin, ba_lin,
+              p, v, R, bg, ba, P, Phi, PhiP, P_prior, orthonormalize):
+    """Propagate the nominal state (``p``, ``v``, ``R`` in place) and the covariance over interval ``j``.
+
+    The arrays are the fields of :class:`mocap.fusion.Propagation` (all intervals). ``P`` (15, 15)
+    is the posterior at epoch ``j``; ``Phi`` (15, 15) the transition (a workspace that holds the
+    identity outside the blocks written here), ``PhiP`` receives ``Φ P`` and ``P_prior`` the prior
+    ``Φ P Φᵀ + Q`` at epoch ``j + 1``. ``orthonormalize``: one Newton step on the new ``R``.
+    """
+    db = np.empty(6)
+    for k in range(3):
+        db[k] = bg[k] - bg_lin[k]
+        db[3 + k] = ba[k] - ba_lin[k]
+    corr = np.zeros(9)
+    for r in range(9):
+        s = 0.0
+        for c in range(6):
+            s += jb[j, r, c] * db[c]
+        corr[r] = s
+    E = np.empty((3, 3))
+    _exp_small(corr[0:3], E)
+    dRc = np.empty((3, 3))
+    _matmul3(dR[j], E, dRc)
+    for k in range(3):
+        a_v = R[k, 0] * (dv[j, 0] + corr[3]) + R[k, 1] * (dv[j, 1] + corr[4]) + R[k, 2] * (dv[j, 2] + corr[5])
+        a_p = R[k, 0] * (dp[j, 0] + corr[6]) + R[k, 1] * (dp[j, 1] + corr[7]) + R[k, 2] * (dp[j, 2] + corr[8])
+        p[k] = p[k] + v[k] * h + g_dt2[j, k] + a_p
+        v[k] = v[k] + g_dt[j, k] + a_v
+    for r in range(3):
+        for c in range(9):
+            s0 = R[r, 0] * pv[j, 0, 0, c] + R[r, 1] * pv[j, 0, 1, c] + R[r, 2] * pv[j, 0, 2, c]
+            s1 = R[r, 0] * pv[j, 1, 0, c] + R[r, 1] * pv[j, 1, 1, c] + R[r, 2] * pv[j, 1, 2, c]
+            Phi[r, 3 + c] = s0
+            Phi[12 + r, 3 + c] = s1
+        for c in range(3):
+            Phi[r, 12 + c] = h if r == c else 0.0
+            Phi[3 + r, 3 + c] = dRc[c, r]
+            Phi[3 + r, 6 + c] = J_Rg[j, r, c]
+    R_old = R.copy()
+    _matmul3(R_old, dRc, R)
+    if orthonormalize:
+        tmp = np.empty((3, 3))
+        _orthonormalize(R.copy(), tmp, R)
+    _predict_covariance(Phi, P, PhiP, P_prior)
+    _add_delta_noise(R_old, dcov[j], P_prior)
+    for k in range(3):
+        P_prior[6 + k, 6 + k] += q_bg[j]
+        P_prior[9 + k, 9 + k] += q_ba[j]
+
+
+@njit(cache=True)
+def _predict_covariance(Phi, P, PhiP, P_prior):
+    """``PhiP = Φ P``, ``P_prior = PhiP Φᵀ`` (15 × 15)."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(n):
+                s += Phi[i, k] * P[k, j]
+            PhiP[i, j] = s
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(n):
+                s += PhiP[i, k] * Phi[j, k]
+            P_prior[i, j] = s
+
+
+@njit(cache=True)
+def _add_delta_noise(R, cov, P):
+    """``P[pvθ, pvθ] += G cov Gᵀ`` with ``G = diag(R, I, R)`` (the deltas' noise rotated to the world)."""
+    G = np.zeros((9, 9))
+    for r in range(3):
+        G[3 + r, 3 + r] = 1.0
+        for c in range(3):
+            G[r, c] = R[r, c]
+            G[6 + r, 6 + c] = R[r, c]
+    GC = np.zeros((9, 9))
+    for i in range(9):
+        for j in range(9):
+            s = 0.0
+            for k in range(9):
+                s += G[i, k] * cov[k, j]
+            GC[i, j] = s
+    for i in range(9):
+        for j in range(9):
+            s = 0.0
+            for k in range(9):
+                s += GC[i, k] * G[j, k]
+            P[_POSE_VEL[i], _POSE_VEL[j]] += s
+
+
+@njit(cache=True)
+def _cholesky(A, n, L):
+    """Lower Cholesky factor of ``A[:n, :n]`` into ``L``; False when not positive definite."""
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        L[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    return True
+
+
+@njit(cache=True)
+def _cho_solve(L, n, B, k):
+    """``B[:n, :k] ← A⁻¹ B`` with the Cholesky factor ``L`` of ``A``."""
+    for c in range(k):
+        for i in range(n):
+            s = B[i, c]
+            for m in range(i):
+                s -= L[i, m] * B[m, c]
+            B[i, c] = s / L[i, i]
+        for i in range(n - 1, -1, -1):
+            s = B[i, c]
+            for m in range(i + 1, n):
+                s -= L[m, i] * B[m, c]
+            B[i, c] = s / L[i, i]
+
+
+@njit(cache=True)
+def rts_gain_into(P_prior, PhiP, out):
+    """``out = ((P⁻)⁻¹ Φ P)ᵀ`` (the RTS gain ``P⁺ Φᵀ (P⁻)⁻¹``, float32 (15, 15)); False when
+    ``P_prior`` is not numerically positive definite (the caller falls back to least squares)."""
+    n = P_prior.shape[0]
+    L = np.zeros((n, n))
+    if not _cholesky(P_prior, n, L):
+        return False
+    B = PhiP.copy()
+    _cho_solve(L, n, B, n)
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = B[j, i]
+    return True
+
+
+@njit(cache=True)
+def _block_distances(S, nu, m, block, d):
+    """Mahalanobis distances ``νᵀ S⁻¹ ν`` of the ``block``-sized diagonal blocks of ``S[:m, :m]``
+    into ``d``; False when a block is not positive definite."""
+    nb = m // block
+    if nb <= 1:
+        L = np.zeros((m, m))
+        if not _cholesky(S, m, L):
+            return False
+        y = np.empty((m, 1))
+        y[:, 0] = nu[:m]
+        _cho_solve(L, m, y, 1)
+        s = 0.0
+        for i in range(m):
+            s += nu[i] * y[i, 0]
+        d[0] = s
+        return True
+    if block == 2:
+        for b in range(nb):
+            i = 2 * b
+            s_uu, s_uv, s_vv = S[i, i], S[i, i + 1], S[i + 1, i + 1]
+            nu_u, nu_v = nu[i], nu[i + 1]
+            d[b] = (s_vv * nu_u * nu_u - 2 * s_uv * nu_u * nu_v + s_uu * nu_v * nu_v) / (s_uu * s_vv - s_uv * s_uv)
+        return True
+    Sb = np.empty((block, block))
+    L = np.zeros((block, block))
+    y = np.empty((block, 1))
+    for b in range(nb):
+        o = b * block
+        for i in range(block):
+            y[i, 0] = nu[o + i]
+            for j in range(block):
+                Sb[i, j] = S[o + i, o + j]
+        if not _cholesky(Sb, block, L):
+            return False
+        _cho_solve(L, block, y, 1)
+        s = 0.0
+        for i in range(block):
+            s += nu[o + i] * y[i, 0]
+        d[b] = s
+    return True
+
+
+@njit(cache=True)
+def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, hph):
+    """Kalman update of the error state with a per-block Mahalanobis gate (as
+    :func:`mocap.fusion.kalman_update`).
+
+    ``P`` (15, 15) prior; ``H`` (m, 6) Jacobian w.r.t. ``[δp, δθ]``; ``nu`` (m,); noise ``rdiag``
+    (m,) or, with ``use_full``, ``rfull`` (m, m). Writes the posterior into ``P_out``, the correction
+    into ``dx`` (15,), the accepted blocks into ``ok`` (m // block,) and ``diag(H P Hᵀ)`` into
+    ``hph`` (m,). Returns ``(status, nis, dof)``: status 1 updated, 0 every block gated, −1 an
+    innovation covariance not positive definite (the caller falls back to the numpy update).
+    """
+    n = P.shape[0]
+    m = H.shape[0]
+    PHt = np.empty((n, m))
+    for i in range(n):
+        for a in range(m):
+            s = 0.0
+            for k in range(6):
+                s += P[i, k] * H[a, k]
+            PHt[i, a] = s
+    S = np.empty((m, m))
+    for a in range(m):
+        for b in range(m):
+            s = 0.0
+            for k in range(6):
+                s += H[a, k] * PHt[k, b]
+            S[a, b] = s
+        hph[a] = S[a, a]
+    for a in range(m):
+        if use_full:
+            for b in range(m):
+                S[a, b] += rfull[a, b]
+        else:
+            S[a, a] += rdiag[a]
+    nb = m // block
+    d = np.empty(max(nb, 1))
+    if not _block_distances(S, nu, m, block, d):
+        return -1, 0.0, 0
+    rows = np.empty(m, np.int64)
+    mk = 0
+    for b in range(nb):
+        ok[b] = d[b] <= gate
+        if ok[b]:
+            for i in range(block):
+                rows[mk] = b * block + i
+                mk += 1
+    if mk == 0:
+        return 0, 0.0, 0
+    Ss = np.empty((mk, mk))
+    X = np.empty((mk, n + 1))
+    for a in range(mk):
+        for b in range(mk):
+            Ss[a, b] = S[rows[a], rows[b]]
+        X[a, 0] = nu[rows[a]]
+        for i in range(n):
+            X[a, 1 + i] = PHt[i, rows[a]]
+    L = np.zeros((mk, mk))
+    if not _cholesky(Ss, mk, L):
+        return -1, 0.0, 0
+    _cho_solve(L, mk, X, n + 1)
+    nis = 0.0
+    for a in range(mk):
+        nis += nu[rows[a]] * X[a, 0]
+    for i in range(n):
+        s = 0.0
+        for a in range(mk):
+            s += PHt[i, rows[a]] * X[a, 0]
+        dx[i] = s
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for a in range(mk):
+                s += PHt[i, rows[a]] * X[a, 1 + j]
+            P_out[i, j] = P[i, j] - s
+    for i in range(n):
+        for j in range(i + 1, n):
+            sym = 0.5 * (P_out[i, j] + P_out[j, i])
+            P_out[i, j] = sym
+            P_out[j, i] = sym
+    return 1, nis, mk
+
+
+@njit(cache=True)
+def correct(p, v, R, bg, ba, dx):
+    """Inject the correction ``dx`` (15,) into the nominal state, in place (the error-state reset)."""
+    for k in range(3):
+        p[k] += dx[k]
+        v[k] += dx[12 + k]
+        bg[k] += dx[6 + k]
+        ba[k] += dx[9 + k]
+    E = np.empty((3, 3))
+    _exp_small(dx[3:6], E)
+    R_old = R.copy()
+    _matmul3(R_old, E, R)
+    if dx[3] * dx[3] + dx[4] * dx[4] + dx[5] * dx[5] > 1e-8:
+        tmp = np.empty((3, 3))
+        _orthonormalize(R.copy(), tmp, R)
+
+
+@njit(cache=True)
+def pixel_linearise(p, R, markers_T, markers_skew, cam_R, cam_t, sel, D, normalised, converged, H, nu, valid):
+    """Linearised pixel measurements of one frame (as :meth:`mocap.fusion.PixelModel.linearise`).
+
+    ``sel`` (K,) the observations' ``marker * C + camera``; ``D`` (K, 2, 2) the distortion Jacobians
+    and ``normalised`` (K, 2) the undistorted observations; ``converged`` (K,). Writes ``H``
+    (2K, 6), ``nu`` (2K,) (zero rows where not ``valid``) and ``valid`` (K,).
+    """
+    C = cam_R.shape[0]
+    x = np.empty(3)
+    xc = np.empty(3)
+    Jn = np.empty((2, 3))
+    Jw = np.empty((2, 3))
+    RS = np.empty((3, 3))
+    Hn = np.empty((2, 6))
+    for i in range(len(sel)):
+        m, c = sel[i] // C, sel[i] % C
+        for r in range(3):
+            x[r] = p[r] + R[r, 0] * markers_T[0, m] + R[r, 1] * markers_T[1, m] + R[r, 2] * markers_T[2, m]
+        for r in range(3):
+            xc[r] = cam_R[c, r, 0] * x[0] + cam_R[c, r, 1] * x[1] + cam_R[c, r, 2] * x[2] + cam_t[c, r]
+        z = xc[2]
+        iz = 1.0 / (1e-9 if abs(z) < 1e-9 else z)
+        n0, n1 = xc[0] * iz, xc[1] * iz
+        for r in range(3):
+            Jw[0, r] = iz * cam_R[c, 0, r] - n0 * iz * cam_R[c, 2, r]
+            Jw[1, r] = iz * cam_R[c, 1, r] - n1 * iz * cam_R[c, 2, r]
+        _matmul3(R, markers_skew[m], RS)
+        for a in range(2):
+            for r in range(3):
+                Hn[a, r] = Jw[a, r]
+                Hn[a, 3 + r] = -(Jw[a, 0] * RS[0, r] + Jw[a, 1] * RS[1, r] + Jw[a, 2] * RS[2, r])
+        ok = z > 1e-3 and converged[i]
+        valid[i] = ok
+        r0, r1 = normalised[i, 0] - n0, normalised[i, 1] - n1
+        for a in range(2):
+            row = 2 * i + a
+            nu[row] = (D[i, a, 0] * r0 + D[i, a, 1] * r1) if ok else 0.0
+            for k in range(6):
+                H[row, k] = (D[i, a, 0] * Hn[0, k] + D[i, a, 1] * Hn[1, k]) if ok else 0.0

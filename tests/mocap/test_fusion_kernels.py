@@ -1,0 +1,77 @@
+"""The compiled filter (issue 18) against the numpy reference code, side by side.
+
+``ErrorStateKF(compiled=False)`` runs the numpy implementation the kernels replaced (the
+propagation of :class:`mocap.fusion.Propagation`, :func:`mocap.fusion.kalman_update`, the models'
+numpy linearisations); both must give the same forward pass, smoothed trajectory and innovation
+record to rounding (1e-9 in every state), for each measurement model; the causal pass keeps the
+RTS gains of its first seconds only, and its start (smoothed over those) stays within 1 mm / 0.05°
+of the start smoothed over the whole session.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mocap.fusion import ErrorStateKF, fuse, initial_state
+from mocap.fusion import _passes
+from mocap.optical import optical_observations
+from mocap.sim import simulate_session
+
+
+@pytest.fixture(scope="module")
+def session():
+    rec = simulate_session(n_strokes=2, seed=5)
+    return rec, optical_observations(rec)
+
+
+def _run(rec, obs, kind, compiled):
+    imu = rec.imu
+    t, gyro, accel = imu["t"].to_numpy(), imu[["gx", "gy", "gz"]].to_numpy(), imu[["ax", "ay", "az"]].to_numpy()
+    rig = rec.rig
+    init, _ = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, rig.imu.gyro_bias_sigma,
+                            rig.imu.accel_bias_sigma)
+    ekf = ErrorStateKF(gyro_range=rig.imu.gyro_range, accel_range=rig.imu.accel_range, compiled=compiled)
+    return ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
+
+
+@pytest.mark.parametrize("kind", ["pixels", "markers3d", "pose"])
+def test_compiled_forward_pass_equals_the_numpy_reference(session, kind):
+    rec, obs = session
+    a, b = _run(rec, obs, kind, True), _run(rec, obs, kind, False)
+    assert len(a.t) == len(b.t) > 100 and (a.dof > 0).sum() > 100
+    for name in ("p", "v", "R", "bg", "ba", "dx", "nis"):
+        assert np.allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-9), name
+    for name in ("dof", "n_obs", "n_gated"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.allclose(a.gain, b.gain, rtol=1e-4, atol=1e-5)            # float32 storage
+    assert np.allclose(a.P_diag, b.P_diag, rtol=1e-5, atol=1e-12)
+    for key in ("nu", "hph"):
+        assert np.allclose(a.innov[key], b.innov[key], rtol=0, atol=1e-9, equal_nan=True), key
+    assert np.array_equal(a.innov["ok"], b.innov["ok"])
+    assert (a.recoveries, a.associated) == (b.recoveries, b.associated)
+
+
+@pytest.mark.parametrize("causal", [False, True])
+def test_compiled_fuse_equals_the_numpy_reference(session, causal):
+    rec, obs = session
+    a = fuse(rec, observations=obs, causal=causal).trajectory
+    b = fuse(rec, observations=obs, causal=causal, compiled=False).trajectory
+    assert np.array_equal(a.t, b.t)
+    assert np.abs(a.p - b.p).max() < 1e-9 and np.abs(a.v - b.v).max() < 1e-9
+    assert np.abs(a.q - b.q).max() < 1e-9 and np.abs(a.w - b.w).max() < 1e-9
+
+
+def test_causal_pass_smooths_its_start_over_its_first_seconds_only(session, monkeypatch):
+    rec, obs = session
+    short = fuse(rec, observations=obs, causal=True)
+    assert short.info["before_first_pose"]["t_end"] > rec.imu["t"].iloc[0]
+    monkeypatch.setattr(_passes, "CAUSAL_GAINS_S", None)            # every gain, as before issue 18
+    full = fuse(rec, observations=obs, causal=True)
+    a, b = short.trajectory, full.trajectory
+    pre = a.t < short.info["before_first_pose"]["t_end"]
+    assert pre.sum() >= 5
+    assert np.abs(a.p[pre] - b.p[pre]).max() < 1e-3
+    angle = 2 * np.arccos(np.clip(np.abs(np.sum(a.q[pre] * b.q[pre], axis=1)), 0, 1))
+    assert np.degrees(angle).max() < 0.05
+    after = ~pre
+    assert np.array_equal(a.p[after], b.p[after]) and np.array_equal(a.q[after], b.q[after])
