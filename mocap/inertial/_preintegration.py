@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base import rotations as quat
+from ._preintegration_kernel import preintegrate_intervals
 from ._strapdown import interpolate_cubic, rotation_increments
 
 
@@ -203,7 +204,7 @@ def _step_jacobians(active, theta, dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J
 
 
 def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobians=True,
-                 partial=False) -> Deltas:
+                 partial=False, compiled=True) -> Deltas:
     """Preintegrate the grid's IMU samples over every epoch interval.
 
     Parameters
@@ -218,6 +219,9 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
         Compute the bias Jacobians.
     partial : bool
         Also return the deltas at every grid sample (for the IMU-rate output).
+    compiled : bool
+        One compiled pass over the intervals (:mod:`mocap.inertial._preintegration_kernel`); False:
+        the numpy loop over the step index (the reference, same results to rounding).
     """
     ep = grid.epochs
     C = len(ep) - 1
@@ -245,6 +249,29 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
         part_R = np.broadcast_to(np.eye(3), (N, 3, 3)).copy()
         part_v = np.zeros((N, 3))
         part_p = np.zeros((N, 3))
+    if compiled and C:
+        empty = np.zeros((0, 3, 3))
+        preintegrate_intervals(ep, h, theta, accel, q_gyro if want_cov else h, q_accel if want_cov else h, want_cov,
+                               jacobians, partial, dR, dv, dp, *((J_Rg, J_vg, J_va, J_pg, J_pa) if jacobians else
+                                                                 (empty,) * 5),
+                               cov if want_cov else np.zeros((0, 9, 9)), part_R if partial else empty,
+                               part_v if partial else dv[:0], part_p if partial else dp[:0])
+    else:
+        _preintegrate_steps(ep, steps, L, h, theta, accel, q_gyro, q_accel, dR, dv, dp,
+                            (J_Rg, J_vg, J_va, J_pg, J_pa) if jacobians else None, cov if want_cov else None,
+                            (part_R, part_v, part_p) if partial else None)
+    out = Deltas(grid.t[ep[1:]] - grid.t[ep[:-1]], dR, dv, dp)
+    if jacobians:
+        out.J_Rg, out.J_vg, out.J_va, out.J_pg, out.J_pa = J_Rg, J_vg, J_va, J_pg, J_pa
+    if want_cov:
+        out.cov = cov
+    if partial:
+        out.part_R, out.part_v, out.part_p = part_R, part_v, part_p
+    return out
+
+
+def _preintegrate_steps(ep, steps, L, h, theta, accel, q_gyro, q_accel, dR, dv, dp, jac, cov, part) -> None:
+    """:func:`preintegrate`'s numpy loop over the step index (all intervals at once), in place."""
     base = ep[:-1]
     for s in range(L):
         active = np.nonzero(steps > s)[0]
@@ -259,22 +286,14 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
         a0 = np.einsum("aij,aj->ai", Rk, f0)
         Rk1 = Rk @ dRs
         a1 = np.einsum("aij,aj->ai", Rk1, f1)
-        if want_cov:
+        if cov is not None:
             cov[active] = _step_covariance(cov[active], Rk, dRs, fm, dt, q_gyro[k] * h[k], q_accel[k])
-        if jacobians:
-            _step_jacobians(active, theta[k], dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J_pg, J_pa)
+        if jac is not None:
+            _step_jacobians(active, theta[k], dRs, Rk, Rk1, f0, f1, dt, *jac)
         dp[active] += dv[active] * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
         dv[active] += 0.5 * dt * (a0 + a1)
         dR[active] = Rk1
-        if partial:
-            part_R[k + 1] = Rk1
-            part_v[k + 1] = dv[active]
-            part_p[k + 1] = dp[active]
-    out = Deltas(grid.t[ep[1:]] - grid.t[ep[:-1]], dR, dv, dp)
-    if jacobians:
-        out.J_Rg, out.J_vg, out.J_va, out.J_pg, out.J_pa = J_Rg, J_vg, J_va, J_pg, J_pa
-    if want_cov:
-        out.cov = cov
-    if partial:
-        out.part_R, out.part_v, out.part_p = part_R, part_v, part_p
-    return out
+        if part is not None:
+            part[0][k + 1] = Rk1
+            part[1][k + 1] = dv[active]
+            part[2][k + 1] = dp[active]

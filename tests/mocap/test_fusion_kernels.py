@@ -14,6 +14,7 @@ import pytest
 
 from mocap.fusion import ErrorStateKF, fuse, initial_state
 from mocap.fusion import _passes
+from mocap.inertial import preintegrate
 from mocap.optical import optical_observations
 from mocap.sim import simulate_session
 
@@ -75,3 +76,19 @@ def test_causal_pass_smooths_its_start_over_its_first_seconds_only(session, monk
     assert np.degrees(angle).max() < 0.05
     after = ~pre
     assert np.array_equal(a.p[after], b.p[after]) and np.array_equal(a.q[after], b.q[after])
+
+
+@pytest.mark.parametrize("jacobians, partial", [(True, False), (False, True)])
+def test_compiled_preintegration_equals_the_numpy_loop(session, jacobians, partial):
+    rec, obs = session
+    fwd = _run(rec, obs, "pixels", True)
+    grid = fwd.grid
+    q = np.full(len(grid.t) - 1, 1e-6)
+    kw = dict(jacobians=jacobians, partial=partial, q_gyro=q if jacobians else None, q_accel=q if jacobians else None)
+    a = preintegrate(grid, fwd.bg[:-1], fwd.ba[:-1], compiled=True, **kw)
+    b = preintegrate(grid, fwd.bg[:-1], fwd.ba[:-1], compiled=False, **kw)
+    names = ["dR", "dv", "dp"] + (["J_Rg", "J_vg", "J_va", "J_pg", "J_pa", "cov"] if jacobians else []) + \
+        (["part_R", "part_v", "part_p"] if partial else [])
+    for name in names:
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.allclose(x, y, rtol=1e-12, atol=1e-14 * max(np.abs(y).max(), 1.0)), name

@@ -1,0 +1,137 @@
+"""Compiled preintegration (numba, ``cache=True``): :func:`mocap.inertial.preintegrate`'s loop over
+intervals and their IMU steps, one pass in compiled code instead of a numpy pass per step index
+over every interval (no (intervals × 9 × 9) temporaries per step). Same arithmetic as the numpy
+code of :mod:`mocap.inertial._preintegration`, to rounding (``tests/mocap/test_eskf.py``)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _exp_matrix(th, out):
+    """Rotation matrix of rotation vector ``th`` (via the quaternion, as ``rotations.exp_matrix``)."""
+    angle = math.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2])
+    half = 0.5 * angle
+    sinc = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(half) / angle
+    w, x, y, z = math.cos(half), th[0] * sinc, th[1] * sinc, th[2] * sinc
+    out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    out[1, 0], out[1, 1], out[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    out[2, 0], out[2, 1], out[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True)
+def _mm(A, B, out):
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s
+
+
+@njit(cache=True)
+def _skew_times(R, f, out):
+    """``R [f]×`` (3, 3)."""
+    for i in range(3):
+        out[i, 0] = R[i, 1] * f[2] - R[i, 2] * f[1]
+        out[i, 1] = R[i, 2] * f[0] - R[i, 0] * f[2]
+        out[i, 2] = R[i, 0] * f[1] - R[i, 1] * f[0]
+
+
+@njit(cache=True)
+def _covariance_step(S, Rk, dRs, fm, dt, qg, qa, A, T):
+    """One trapezoid step of the deltas' covariance ``S`` (9, 9), order ``[p, v, θ]``, in place."""
+    X = np.empty((3, 3))
+    _skew_times(Rk, fm, X)
+    A[:, :] = 0.0
+    for i in range(3):
+        A[i, i] = 1.0
+        A[3 + i, 3 + i] = 1.0
+        A[i, 3 + i] = dt
+        for j in range(3):
+            A[3 + i, 6 + j] = -X[i, j] * dt
+            A[i, 6 + j] = 0.5 * (-X[i, j] * dt) * dt
+            A[6 + i, 6 + j] = dRs[j, i]
+    _mm(A, S, T)
+    for i in range(9):
+        for j in range(9):
+            s = 0.0
+            for k in range(9):
+                s += T[i, k] * A[j, k]
+            S[i, j] = s
+    for i in range(3):
+        S[6 + i, 6 + i] += qg
+        S[3 + i, 3 + i] += qa * dt
+        S[i, 3 + i] += 0.5 * qa * dt * dt
+        S[3 + i, i] += 0.5 * qa * dt * dt
+        S[i, i] += 0.25 * qa * dt * dt * dt
+
+
+@njit(cache=True)
+def _jacobian_step(th, dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J_pg, J_pa):
+    """Bias Jacobians (3, 3 each) through one trapezoid step, in place (as ``_step_jacobians``)."""
+    K = np.zeros((3, 3))
+    K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = -th[2], th[1], th[2], -th[0], -th[1], th[0]
+    K2 = np.empty((3, 3))
+    _mm(K, K, K2)
+    jrg1 = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = dRs[0, i] * J_Rg[0, j] + dRs[1, i] * J_Rg[1, j] + dRs[2, i] * J_Rg[2, j]
+            jr = (1.0 if i == j else 0.0) - 0.5 * K[i, j] + K2[i, j] / 6.0
+            jrg1[i, j] = s - jr * dt
+    M0, M1, A0, A1 = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    _skew_times(Rk, f0, M0)
+    _skew_times(Rk1, f1, M1)
+    _mm(M0, J_Rg, A0)
+    _mm(M1, jrg1, A1)
+    for i in range(3):
+        for j in range(3):
+            a0, a1 = -A0[i, j], -A1[i, j]
+            J_pa[i, j] += J_va[i, j] * dt - dt * dt * (Rk[i, j] / 3.0 + Rk1[i, j] / 6.0)
+            J_pg[i, j] += J_vg[i, j] * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
+            J_va[i, j] = J_va[i, j] - 0.5 * dt * (Rk[i, j] + Rk1[i, j])
+            J_vg[i, j] = J_vg[i, j] + 0.5 * dt * (a0 + a1)
+            J_Rg[i, j] = jrg1[i, j]
+
+
+@njit(cache=True)
+def preintegrate_intervals(ep, h, theta, accel, q_gyro, q_accel, want_cov, jacobians, partial, dR, dv, dp,
+                           J_Rg, J_vg, J_va, J_pg, J_pa, cov, part_R, part_v, part_p):
+    """Every interval ``i`` (samples ``ep[i] … ep[i+1]``) in turn, into the output arrays.
+
+    ``h`` (N-1,) step lengths, ``theta`` (N-1, 3) rotation increments, ``accel`` (N, 3) bias-corrected;
+    ``q_gyro``, ``q_accel`` (N-1,) the white-noise PSDs (used with ``want_cov``). Outputs as
+    :class:`mocap.inertial.Deltas` (``dR`` starts as identities, the rest as zeros).
+    """
+    Rk, Rk1, dRs = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    A, T = np.empty((9, 9)), np.empty((9, 9))
+    fm, a0, a1, f1r = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for i in range(len(ep) - 1):
+        for k in range(ep[i], ep[i + 1]):
+            dt = h[k]
+            _exp_matrix(theta[k], dRs)
+            Rk[:, :] = dR[i]
+            f0, f1 = accel[k], accel[k + 1]
+            for r in range(3):
+                f1r[r] = dRs[r, 0] * f1[0] + dRs[r, 1] * f1[1] + dRs[r, 2] * f1[2]
+                fm[r] = 0.5 * (f0[r] + f1r[r])
+                a0[r] = Rk[r, 0] * f0[0] + Rk[r, 1] * f0[1] + Rk[r, 2] * f0[2]
+            _mm(Rk, dRs, Rk1)
+            for r in range(3):
+                a1[r] = Rk1[r, 0] * f1[0] + Rk1[r, 1] * f1[1] + Rk1[r, 2] * f1[2]
+            if want_cov:
+                _covariance_step(cov[i], Rk, dRs, fm, dt, q_gyro[k] * h[k], q_accel[k], A, T)
+            if jacobians:
+                _jacobian_step(theta[k], dRs, Rk, Rk1, f0, f1, dt, J_Rg[i], J_vg[i], J_va[i], J_pg[i], J_pa[i])
+            for r in range(3):
+                dp[i, r] += dv[i, r] * dt + dt * dt * (a0[r] / 3.0 + a1[r] / 6.0)
+                dv[i, r] += 0.5 * dt * (a0[r] + a1[r])
+            dR[i] = Rk1
+            if partial:
+                part_R[k + 1] = Rk1
+                part_v[k + 1] = dv[i]
+                part_p[k + 1] = dp[i]
