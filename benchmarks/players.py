@@ -37,7 +37,6 @@ from mocap.sim import PLAYERS, simulate_session  # noqa: E402
 from patterns.patternset import learn  # noqa: E402
 from playback.rally import rally  # noqa: E402
 from playback.robot import Arm, EmbodimentMap, replay_embodied  # noqa: E402
-from segment.resample import resample_strokes  # noqa: E402
 from segment.segmentation import segment_trajectory  # noqa: E402
 
 DEFAULT_PLAYERS = ("default", "left", "tall", "short", "fast-forehand", "wide", "left-forehand", "slow-close")
@@ -49,8 +48,7 @@ def own_patterns(name: str, strokes: int, seed: int):
     """The player's patterns: simulate → fuse → segment → learn."""
     rec = simulate_session(n_strokes=strokes, seed=seed, player=PLAYERS[name])
     traj = fuse(rec).trajectory
-    segments, _ = segment_trajectory(traj)
-    return learn(resample_strokes(traj, segments))
+    return learn(segment_trajectory(traj).strokes)
 
 
 def replay_all(ps, arm: Arm) -> dict:

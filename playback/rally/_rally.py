@@ -46,7 +46,7 @@ from mocap.base import Trajectory
 
 from ..ball import (DEFAULT_BALL, HIT_X, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, DragAwarePredictor, Flight, HitPrediction, PaddleModel,
                     Pitcher, RacketSolution, StereoTracker, fly, on_court, solve_racket)
-from ..robot import ROBOT_HITTING_AREAS, Arm, EmbodimentMap, clip_to_workspace, replay
+from ..robot import ROBOT_HITTING_AREA, Arm, EmbodimentMap, clip_to_workspace, replay
 from ._contact import ContactSimulator, calibrate_paddle
 from ._planning import hitting_face, plan_stroke, stitch_plans
 from ._result import RALLY_COLUMNS, RallyResult
@@ -267,7 +267,7 @@ class Rally:
         if self.config.embodiment:
             # the balls come to the hitting plane near the robot's backhand area (the pitcher's aim)
             self.embodiment = EmbodimentMap.for_patterns(self.patterns, self.arm,
-                                                         robot_area=ROBOT_HITTING_AREAS["backhand"])
+                                                         robot_area=ROBOT_HITTING_AREA)
             self.patterns = [self.embodiment.map_geometry(p).pattern for p in self.patterns]
         at_hit = [p.evaluate(np.array([p.hit_time])) for p in self.patterns]
         self._hits = np.array([tr.p[0] for tr in at_hit])

@@ -17,8 +17,8 @@ from ._dynamics import simulate_dynamics
 from ._replay import (REPLAY_COLUMNS, KinematicPlan, Replay, clip_to_workspace, desired_from_patterns,
                       plan_time_scale, replay, replay_metrics, resample, synthetic_stroke, time_scaled)
 from ._retiming import max_velocity_curve, retimed_times, speed_profile
-from ._embodiment import (ROBOT_HITTING_AREAS, EmbodimentMap, MappedStroke, acceleration_limits, body_clearance,
-                          mirror_pattern, stroke_side, transform_pattern, translate_pattern)
+from ._embodiment import (ROBOT_HITTING_AREA, EmbodimentMap, MappedStroke, acceleration_limits, body_clearance,
+                          flip_blade, mirror_pattern, stroke_side, transform_pattern, translate_pattern)
 from ._request import embodied_stroke, replay_embodied, verdict
 from ._joint_export import (ROS_VERSIONS, TOPIC, WRITERS, joint_columns, joint_frame, joint_trajectory_message,
                             joint_trajectory_yaml, write_joint_csv, write_joint_mcap, write_joint_yaml)
@@ -33,6 +33,6 @@ __all__ = ["PybulletClient", "ARM_COLLISION_LINKS", "BODY_LINKS", "DEFAULT_BASE_
            "synthetic_stroke", "time_scaled", "ROS_VERSIONS", "TOPIC", "WRITERS", "joint_columns", "joint_frame", "joint_trajectory_message", "write_joint_mcap", "joint_trajectory_yaml",
            "write_joint_csv", "write_joint_yaml", "DEFAULT_CAMERA", "Renderer", "render_stills",
            "still_indices", "write_video", "max_velocity_curve", "retimed_times", "speed_profile",
-           "ROBOT_HITTING_AREAS", "EmbodimentMap", "MappedStroke", "acceleration_limits", "body_clearance",
-           "mirror_pattern", "stroke_side", "transform_pattern", "translate_pattern", "embodied_stroke",
+           "ROBOT_HITTING_AREA", "EmbodimentMap", "MappedStroke", "acceleration_limits", "body_clearance",
+           "flip_blade", "mirror_pattern", "stroke_side", "transform_pattern", "translate_pattern", "embodied_stroke",
            "replay_embodied", "verdict"]

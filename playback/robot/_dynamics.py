@@ -39,8 +39,13 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     pb = arm.pybullet
     c = arm.client
     pb.resetSimulation(physicsClientId=c)
+    # the URDF's inertias (pybullet's default computes them from the collision shapes: the shoulder's
+    # pitch and roll links have none, and with next to no inertia the shoulder's pitch and yaw motors
+    # fought each other wherever the two axes line up at roll = π/2, up to 0.3 rad off the commands)
     arm.body = pb.loadURDF(str(arm.urdf), arm.base_position.tolist(),
-                           arm.base_orientation[[1, 2, 3, 0]].tolist(), useFixedBase=True, physicsClientId=c)
+                           arm.base_orientation[[1, 2, 3, 0]].tolist(), useFixedBase=True,
+                           flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                           physicsClientId=c)
     pb.setGravity(0, 0, -9.81, physicsClientId=c)
     pb.setTimeStep(dt / substeps, physicsClientId=c)
     efforts = [pb.getJointInfo(arm.body, j, physicsClientId=c)[10] for j in arm.joint_indices]

@@ -47,9 +47,10 @@ IK_TOLERANCE = 0.01
 BODY_TOLERANCE = 0.02
 """Least arm–body distance (m, pybullet's closest points of all arm links) along the joint path."""
 
-ROBOT_HITTING_AREAS = {"backhand": (-0.30, 0.15, 0.25), "forehand": (-0.30, -0.30, 0.25)}
-"""Centre of the robot's hitting area per stroke type (m, table frame), for the default base pose
-(:data:`~playback.robot.DEFAULT_BASE_POSITION`): where the base was calibrated for the backhand."""
+ROBOT_HITTING_AREA = (-0.30, 0.15, 0.25)
+"""Centre of the robot's hitting area (m, table frame) for the default base pose
+(:data:`~playback.robot.DEFAULT_BASE_POSITION`): where the base was calibrated for, on the arm's
+backhand side (every stroke is played there, a forehand mirrored and its blade turned over)."""
 
 
 def transform_pattern(pattern, rotation: np.ndarray, amplitude: float):
@@ -87,6 +88,20 @@ def mirror_pattern(pattern: StrokePattern) -> StrokePattern:
                          pattern.knot_accelerations * MIRROR, -pattern.knot_angular_velocities * MIRROR,
                          -pattern.knot_angular_accelerations * MIRROR, pattern.hit_knot, pattern.t0,
                          (pattern.source + " mirrored").strip())
+
+
+BLADE_FLIP = np.array([0.0, 0.0, 1.0, 0.0])
+"""The paddle turned over about its own handle → tip axis (y): 180°, ``R → R diag(−1, 1, −1)``."""
+
+
+def flip_blade(pattern: StrokePattern) -> StrokePattern:
+    """The pattern with the blade turned over about its handle → tip axis (exact: ``q → q ⊗ [0, 0, 1, 0]``;
+    positions, velocities and the table-frame angular rates are unchanged), so the other face hits."""
+    return StrokePattern(pattern.knot_times, pattern.knot_positions,
+                         quat.multiply(pattern.knot_quaternions, BLADE_FLIP), pattern.knot_velocities,
+                         pattern.knot_accelerations, pattern.knot_angular_velocities,
+                         pattern.knot_angular_accelerations, pattern.hit_knot, pattern.t0,
+                         (pattern.source + " flipped").strip())
 
 
 def translate_pattern(pattern: StrokePattern, shift) -> StrokePattern:
@@ -215,10 +230,16 @@ class EmbodimentMap:
                  velocity_margin: float = 0.8, min_amplitude: float = 0.4, robot_area=None):
         if hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
+        if style not in ("backhand", "forehand"):
+            raise ValueError(f"style must be 'backhand' or 'forehand', got {style!r}")
         self.arm, self.hand, self.style = arm, hand, style
-        self.robot_area = np.array(ROBOT_HITTING_AREAS[style] if robot_area is None else robot_area, float)
-        centre = self.robot_area if human_area is None else np.asarray(human_area, float)
-        centre = centre * MIRROR if hand == "left" else centre
+        # a right-hander's backhand is the arm's own stroke; a left hand or a forehand puts the
+        # stroke on the other side of the body: mirrored (both: twice, i.e. not at all)
+        self.mirrored = (hand == "left") != (style == "forehand")
+        self.flipped = style == "forehand"
+        self.robot_area = np.array(ROBOT_HITTING_AREA if robot_area is None else robot_area, float)
+        centre = np.asarray(human_area, float) * (MIRROR if self.mirrored else 1.0) if human_area is not None \
+            else self.robot_area
         offset = self.robot_area - centre
         dist = float(np.linalg.norm(offset))
         self.shift = offset * max(0.0, 1.0 - area_radius / dist) if dist > 0 else np.zeros(3)
@@ -242,12 +263,12 @@ class EmbodimentMap:
     def to_robot(self, point) -> np.ndarray:
         """A human-side table-frame point (3,) in the robot's frame of the stroke (mirror, shift)."""
         p = np.asarray(point, float)
-        return (p * MIRROR if self.hand == "left" else p) + self.shift
+        return (p * MIRROR if self.mirrored else p) + self.shift
 
     def to_human(self, point) -> np.ndarray:
         """Inverse of :meth:`to_robot`."""
         p = np.asarray(point, float) - self.shift
-        return p * MIRROR if self.hand == "left" else p
+        return p * MIRROR if self.mirrored else p
 
     def violation(self, traj: Trajectory) -> np.ndarray:
         """How far (m, ≥ 0) each sample is outside the reach shell or inside the body margin."""
@@ -287,7 +308,8 @@ class EmbodimentMap:
         """Steps 1–3: mirror, re-anchor, fit (amplitude at most ``max_amplitude``); the report says
         what was kept."""
         c0 = time.perf_counter()
-        moved = mirror_pattern(pattern) if self.hand == "left" else pattern
+        moved = mirror_pattern(pattern) if self.mirrored else pattern
+        moved = flip_blade(moved) if self.flipped else moved
         if np.any(self.shift != 0):
             moved = translate_pattern(moved, self.shift)
         fitted, amplitude = self.fit(moved, max_amplitude=max_amplitude)
@@ -298,7 +320,7 @@ class EmbodimentMap:
         ra = quat.log(quat.multiply(a.q, quat.conjugate(moved.knot_quaternions[ha])))
         rb = quat.log(quat.multiply(b.q, quat.conjugate(fitted.knot_quaternions[hb])))
         remaining = self.violation(fitted.evaluate(np.arange(0.0, fitted.duration, 0.01)))
-        report = {"hand": self.hand, "style": self.style, "mirrored": self.hand == "left",
+        report = {"hand": self.hand, "style": self.style, "mirrored": self.mirrored, "blade_flipped": self.flipped,
                   "shift_m": self.shift.tolist(), "amplitude": amplitude,
                   "shape_deviation_m": float(np.sqrt(np.mean(np.sum(dev_p ** 2, axis=1)))),
                   "shape_deviation_deg": float(np.degrees(np.sqrt(np.mean(np.sum((rb - ra) ** 2, axis=1))))),

@@ -5,7 +5,7 @@ import pytest
 
 from mocap.base import InputError
 from mocap.base import rotations as quat
-from playback.robot import (EmbodimentMap, embodied_stroke, mirror_pattern, stroke_side, transform_pattern,
+from playback.robot import (EmbodimentMap, embodied_stroke, flip_blade, mirror_pattern, stroke_side, transform_pattern,
                             translate_pattern)
 from strokelab.defaults import default_patterns
 
@@ -93,3 +93,33 @@ def test_impossible_requests_are_refused_unless_extrapolated(arm, patterns, emb)
         embodied_stroke(patterns, 0, at=0.05, arm=arm, embodiment=emb)
     m = embodied_stroke(patterns, 0, at=0.05, arm=arm, embodiment=emb, extrapolate=True)
     assert any(r.startswith("time:") for r in m.report["reasons"])
+
+
+def test_blade_flip_turns_the_face_over_and_keeps_the_path(patterns):
+    pat = patterns.patterns[0]
+    flipped = flip_blade(pat)
+    t = np.linspace(0, pat.duration, 200)
+    a, b = pat.evaluate(t), flipped.evaluate(t)
+    np.testing.assert_allclose(b.p, a.p, atol=1e-12)
+    Ra, Rb = quat.to_matrix(a.q), quat.to_matrix(b.q)
+    np.testing.assert_allclose(Rb[:, :, 1], Ra[:, :, 1], atol=1e-12)       # handle → tip kept
+    np.testing.assert_allclose(Rb[:, :, 2], -Ra[:, :, 2], atol=1e-12)      # the other face
+    np.testing.assert_allclose(flipped.knot_angular_velocities, pat.knot_angular_velocities)
+
+
+def test_forehand_is_played_on_the_arms_backhand_side(arm, patterns):
+    # a right-hander's forehand built from the backhands: the mirror image with the blade turned over
+    forehands = [flip_blade(mirror_pattern(p)) for p in patterns.patterns]
+    assert stroke_side(forehands) == ("forehand", "right")
+    emb = EmbodimentMap.for_patterns(forehands, arm)
+    assert emb.mirrored and emb.flipped and np.all(emb.shift == 0)
+    m = emb.map_geometry(forehands[0])
+    assert m.report["mirrored"] and m.report["blade_flipped"] and m.report["amplitude"] == 1.0
+    # mirrored and flipped back: exactly the backhand the arm plays body-free
+    np.testing.assert_allclose(m.pattern.knot_positions, patterns.patterns[0].knot_positions, atol=1e-12)
+    dq = quat.angle_between(m.pattern.knot_quaternions, patterns.patterns[0].knot_quaternions)
+    assert dq.max() < 1e-7
+    assert stroke_side([m.pattern]) == ("backhand", "right")
+    # a left-hander's forehand is on the arm's backhand side already: flipped, not mirrored
+    left = EmbodimentMap.for_patterns([flip_blade(p) for p in patterns.patterns], arm)
+    assert (left.hand, left.style, left.mirrored, left.flipped) == ("left", "forehand", False, True)

@@ -213,3 +213,22 @@ def test_identity_start_posture_is_plain_damped_least_squares(arm, stroke):
             ref = ref + dq * min(1.0, 0.1 / np.abs(dq).max())
         assert np.all(ref > arm.lower + 0.02) and np.all(ref < arm.upper - 0.02)   # no bound involved
         np.testing.assert_allclose(q, ref, atol=1e-8)
+
+
+def test_dynamics_follow_through_the_shoulder_gimbal(arm):
+    """At shoulder roll π/2 the pitch and yaw axes line up; with the URDF's inertias (not pybullet's
+    shape-derived ones, next to none for the shoulder's inner links) the servo still follows."""
+    from playback.robot import simulate_dynamics
+    dt = 1.0 / 200
+    t = np.arange(0.0, 1.0, dt)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])
+    q0 = np.array([0.9, 1.5, 1.3, 1.6, -1.5, 0.7, 0.5])
+    q1 = np.array([1.1, 1.64, 1.4, 1.7, -1.9, 0.75, 0.3])        # roll through π/2, slowly
+    q = q0 + s[:, None] * (q1 - q0)
+    qd = np.gradient(q, dt, axis=0)
+    sim = arm.clone()
+    try:
+        q_act, *_ = simulate_dynamics(sim, q, qd, dt)
+    finally:
+        sim.close()
+    assert np.abs(q_act - q).max() < 0.005                     # 0.034 rad with pybullet's inertias
