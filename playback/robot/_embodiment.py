@@ -246,9 +246,11 @@ class EmbodimentMap:
         self.reach_margin, self.body_margin = reach_margin, body_margin
         self.velocity_margin, self.min_amplitude = velocity_margin, min_amplitude
         self._shapes = body_shapes(arm)
+        # constants of the arm's kinematics (each a forward-kinematics pass)
+        self._wrist_offset, self._shoulder, self._reach_range = arm.wrist_offset, arm.shoulder, arm.reach
         self.v_max = arm.velocity_limits * velocity_margin
         self.a_max = acceleration_limits(arm)
-        self._controller = None
+        self._controller = self._reach = self._seed = None
 
     @classmethod
     def for_patterns(cls, patternset, arm: Arm, hand: str | None = None, **kwargs) -> "EmbodimentMap":
@@ -273,53 +275,77 @@ class EmbodimentMap:
     def violation(self, traj: Trajectory) -> np.ndarray:
         """How far (m, ≥ 0) each sample is outside the reach shell or inside the body margin."""
         R = quat.to_matrix(traj.q)
-        wrist = traj.p + R @ self.arm.wrist_offset
-        dist = np.linalg.norm(wrist - self.arm.shoulder, axis=1)
-        r_min, r_max = self.arm.reach
+        wrist = traj.p + R @ self._wrist_offset
+        dist = np.linalg.norm(wrist - self._shoulder, axis=1)
+        r_min, r_max = self._reach_range
         reach = np.maximum(np.maximum(r_min + self.reach_margin - dist, dist - (r_max - self.reach_margin)), 0.0)
         clear = body_clearance(self.arm, np.vstack([traj.p, wrist]), self._shapes)
         body = np.maximum(self.body_margin - clear, 0.0).reshape(2, -1).max(axis=0)
         return np.maximum(reach, body)
 
-    def fit(self, pattern: StrokePattern, rate_hz: float = 100.0,
-            max_amplitude: float = 1.0) -> tuple[StrokePattern, float]:
+    def fit(self, pattern: StrokePattern, rate_hz: float = 50.0, max_amplitude: float = 1.0):
         """The largest scaling about the hit (amplitude in [min_amplitude, max_amplitude]) inside the
-        workspace (bisection, 12 steps); the pattern itself when it already is inside."""
+        workspace; the pattern itself when it already is inside.
+
+        The bisection (10 steps) scales the pattern's samples at ``rate_hz`` (positions exactly,
+        rotations as :func:`transform_pattern` does at the knots), so the pattern is evaluated once;
+        the scaled pattern is then evaluated and, should it still leave the workspace between the
+        knots, scaled by a further 0.98 (at most 5 times).
+
+        Returns
+        -------
+        fitted : StrokePattern
+        amplitude : float
+        samples : (Trajectory, Trajectory)
+            The pattern's and the fitted pattern's samples at ``rate_hz`` (times from 0, s).
+        """
         t = np.arange(0.0, pattern.duration, 1.0 / rate_hz)
-        ident = np.array([1.0, 0.0, 0.0, 0.0])
-        if max_amplitude < 1.0:
-            pattern_max = transform_pattern(pattern, ident, max_amplitude)
-            if not self.violation(pattern_max.evaluate(t)).any():
-                return pattern_max, max_amplitude
-        elif not self.violation(pattern.evaluate(t)).any():
-            return pattern, 1.0
-        lo, hi = self.min_amplitude, max_amplitude
-        if self.violation(transform_pattern(pattern, ident, lo).evaluate(t)).any():
-            return transform_pattern(pattern, ident, lo), lo
-        for _ in range(12):
-            mid = 0.5 * (lo + hi)
-            if self.violation(transform_pattern(pattern, ident, mid).evaluate(t)).any():
-                hi = mid
-            else:
-                lo = mid
-        return transform_pattern(pattern, ident, lo), lo
+        tr = pattern.evaluate(t)
+        h = pattern.hit_knot
+        ph, qh = pattern.knot_positions[h], pattern.knot_quaternions[h]
+        rel = quat.log(quat.multiply(tr.q, quat.conjugate(qh)))
+
+        def scaled(a):
+            return Trajectory(t, ph + a * (tr.p - ph), quat.multiply(quat.exp(a * rel), qh), a * tr.v, a * tr.w)
+
+        def inside(a):
+            return not self.violation(tr if a == 1.0 else scaled(a)).any()
+
+        if inside(max_amplitude):
+            amplitude = max_amplitude
+        elif not inside(self.min_amplitude):
+            amplitude = self.min_amplitude
+        else:
+            lo, hi = self.min_amplitude, max_amplitude
+            for _ in range(10):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if inside(mid) else (lo, mid)
+            amplitude = lo
+        if amplitude == 1.0:
+            return pattern, 1.0, (tr, tr)
+        for _ in range(5):
+            fitted = transform_pattern(pattern, np.array([1.0, 0.0, 0.0, 0.0]), amplitude)
+            out = fitted.evaluate(t)
+            if amplitude <= self.min_amplitude or not self.violation(out).any():
+                break
+            amplitude = max(self.min_amplitude, 0.98 * amplitude)
+        return fitted, amplitude, (tr, out)
 
     def map_geometry(self, pattern: StrokePattern, max_amplitude: float = 1.0) -> MappedStroke:
         """Steps 1–3: mirror, re-anchor, fit (amplitude at most ``max_amplitude``); the report says
-        what was kept."""
+        what was kept (the shape deviation: RMS over 50 Hz samples of the hit-relative positions and
+        rotations, fitted against the mirrored and re-anchored pattern)."""
         c0 = time.perf_counter()
         moved = mirror_pattern(pattern) if self.mirrored else pattern
         moved = flip_blade(moved) if self.flipped else moved
         if np.any(self.shift != 0):
             moved = translate_pattern(moved, self.shift)
-        fitted, amplitude = self.fit(moved, max_amplitude=max_amplitude)
-        t = np.linspace(0.0, pattern.duration, 200)
-        a, b = moved.evaluate(t), fitted.evaluate(t)
+        fitted, amplitude, (a, b) = self.fit(moved, max_amplitude=max_amplitude)
         ha, hb = moved.hit_knot, fitted.hit_knot
         dev_p = (b.p - fitted.knot_positions[hb]) - (a.p - moved.knot_positions[ha])
         ra = quat.log(quat.multiply(a.q, quat.conjugate(moved.knot_quaternions[ha])))
         rb = quat.log(quat.multiply(b.q, quat.conjugate(fitted.knot_quaternions[hb])))
-        remaining = self.violation(fitted.evaluate(np.arange(0.0, fitted.duration, 0.01)))
+        remaining = self.violation(b)
         report = {"hand": self.hand, "style": self.style, "mirrored": self.mirrored, "blade_flipped": self.flipped,
                   "shift_m": self.shift.tolist(), "amplitude": amplitude,
                   "shape_deviation_m": float(np.sqrt(np.mean(np.sum(dev_p ** 2, axis=1)))),
@@ -332,22 +358,35 @@ class EmbodimentMap:
         return MappedStroke(fitted, report=report)
 
     # ---------------------------------------------------------------- timing
-    def joint_path(self, pattern: StrokePattern, rate_hz: float = 100.0):
+    def joint_path(self, pattern: StrokePattern, rate_hz: float = 100.0, search: bool = False):
         """Path times ``s`` (N,), joint path ``q(s)`` (N, 7) and its IK position error (N,) m:
-        the IK loop along the path slowed 20× (no velocity limit binds), sampled at ``rate_hz``."""
+        the IK loop along the path slowed 20× (no velocity limit binds), sampled at ``rate_hz``.
+
+        The start posture: the full search of :meth:`~playback.robot.IKController.solve_pose`
+        (joint limits and body) for the map's first stroke or with ``search``; otherwise damped
+        least squares from the last searched posture (a few ms instead of some 50: a player's
+        strokes start near each other, and :meth:`map` searches again if the path fails)."""
         if self._controller is None:
             # joint-limit weighting: a smooth path (the body term, queried every few steps, adds kinks)
             self._controller = IKController(self.arm, weighting="limits")
+            self._reach = IKController(self.arm, weighting="identity")
         tr = pattern.sample(rate_hz)
         slow = Trajectory(tr.t * 20.0, tr.p, tr.q, tr.v / 20.0, tr.w / 20.0)
-        ik = self._controller.track(slow)
+        R0 = quat.to_matrix(tr.q[0])
+        if search or self._seed is None:
+            q0 = self._seed = self._controller.solve_pose(tr.p[0], R0)
+        else:
+            q0 = self._reach.solve_pose(tr.p[0], R0, self._seed)
+        ik = self._controller.track(slow, q0, solve_start=False)
         return tr.t, ik.q, np.linalg.norm(ik.p - tr.p, axis=1)
 
-    def retime(self, mapped: MappedStroke, rate_hz: float = 200.0, path_rate_hz: float = 100.0) -> MappedStroke:
-        """Step 4: the retimed trajectory at ``rate_hz``; adds hit speed and time scale to the report."""
+    def retime(self, mapped: MappedStroke, rate_hz: float = 200.0, path_rate_hz: float = 100.0,
+               search: bool = False) -> MappedStroke:
+        """Step 4: the retimed trajectory at ``rate_hz``; adds hit speed and time scale to the report
+        (``search``: the start posture's full search, :meth:`joint_path`)."""
         c0 = time.perf_counter()
         pat = mapped.pattern
-        s, q, ik_err = self.joint_path(pat, path_rate_hz)
+        s, q, ik_err = self.joint_path(pat, path_rate_hz, search)
         ds = s[1] - s[0]
         dq = np.gradient(q, ds, axis=0)
         ddq = np.gradient(dq, ds, axis=0)
@@ -359,7 +398,7 @@ class EmbodimentMap:
         sdot = np.interp(t_out, t_new, np.sqrt(x))
         tr = pat.evaluate(s_out)
         traj = Trajectory(t_out, tr.p, tr.q, tr.v * sdot[:, None], tr.w * sdot[:, None])
-        clearance = min(self.arm.body_distance(qk, max_distance=0.3) for qk in q[::4])
+        clearance = min(self.arm.body_distance(qk, max_distance=0.1) for qk in q[::2])
         hit_time = float(np.interp(pat.hit_time, s, t_new))
         demo = float(np.linalg.norm(pat.evaluate(np.array([pat.hit_time])).v[0]))
         sdot_hit = float(np.sqrt(np.interp(pat.hit_time, s, x)))
@@ -381,15 +420,19 @@ class EmbodimentMap:
         """All four steps (:meth:`map_geometry`, :meth:`retime`). Where the joint path cannot follow
         the stroke (a joint at its position limit: IK error above :data:`IK_TOLERANCE`) or an arm
         link comes nearer the body than :data:`BODY_TOLERANCE`, the stroke is scaled down by 0.85
-        and mapped again, at most ``attempts`` more times."""
+        and mapped again, at most ``attempts`` more times; if the last attempt fails too, its start
+        posture is searched afresh (:meth:`joint_path`)."""
+        def ok(r):
+            return r["path_ik_error_max_m"] <= IK_TOLERANCE and r["path_body_distance_m"] >= BODY_TOLERANCE
+
         geom = self.map_geometry(pattern)
         out = self.retime(geom, rate_hz)
         for _ in range(attempts):
             amplitude = geom.report["amplitude"]
-            r = out.report
-            ok = r["path_ik_error_max_m"] <= IK_TOLERANCE and r["path_body_distance_m"] >= BODY_TOLERANCE
-            if ok or amplitude <= self.min_amplitude:
+            if ok(out.report) or amplitude <= self.min_amplitude:
                 break
             geom = self.map_geometry(pattern, max(self.min_amplitude, 0.85 * amplitude))
             out = self.retime(geom, rate_hz)
+        if not ok(out.report):
+            out = self.retime(geom, rate_hz, search=True)
         return out

@@ -264,8 +264,9 @@ class IKController:
         self.reset()
         return q
 
-    def track(self, desired: Trajectory, q0=None) -> IKResult:
-        """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose."""
+    def track(self, desired: Trajectory, q0=None, solve_start: bool = True) -> IKResult:
+        """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose
+        (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself)."""
         n = len(desired)
         dt = float(desired.t[1] - desired.t[0])
         R_des = quat.to_matrix(desired.q)
@@ -274,7 +275,7 @@ class IKController:
         w_ff = np.zeros((n, 3))
         v_ff[:-1] = np.diff(desired.p, axis=0) / dt
         w_ff[:-1] = quat.log(quat.multiply(desired.q[1:], quat.conjugate(desired.q[:-1]))) / dt
-        q = self.solve_pose(desired.p[0], R_des[0], q0)
+        q = self.solve_pose(desired.p[0], R_des[0], q0) if solve_start else np.array(q0, dtype=float)
         q_cmd = np.empty((n, 7))
         qd_cmd = np.zeros((n, 7))
         p_paddle = np.empty((n, 3))

@@ -15,11 +15,13 @@ With ``cap = 1`` it is the fastest timing that is never faster than the demonstr
 stroke keeps its human timing wherever the arm can follow it and slows down only where a limit
 binds. (toppra 0.6 solves the same problem as a sequence of LPs; it would be a compiled
 dependency for ~80 lines, and :mod:`tests.playback.test_retiming` checks this one against a
-brute-force search instead.)
+brute-force search instead.) The two sequential passes are compiled (numba, as the IK kernels);
+the maximum velocity curve is vectorised over the path points.
 """
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 _EPS = 1e-9
 
@@ -33,6 +35,37 @@ def _u_bounds(dq, ddq, x, a_max):
     lo = np.where(moving, np.minimum(b1, b2), -np.inf).max(axis=1)
     hi = np.where(moving, np.maximum(b1, b2), np.inf).min(axis=1)
     return lo, hi
+
+
+@njit(cache=True)
+def _u_bound(dq, ddq, x, a_max, upper):
+    """The upper (``upper``) or lower bound of ``u`` at one path point (``dq``, ``ddq`` (J,)) and ``x``:
+    the scalar form of :func:`_u_bounds`, for the sequential passes."""
+    out = np.inf if upper else -np.inf
+    for j in range(dq.shape[0]):
+        d = dq[j]
+        if abs(d) > _EPS:
+            b1 = (-a_max[j] - ddq[j] * x) / d
+            b2 = (a_max[j] - ddq[j] * x) / d
+            if upper:
+                out = min(out, max(b1, b2))
+            else:
+                out = max(out, min(b1, b2))
+    return out
+
+
+@njit(cache=True)
+def _integrate(dq, ddq, ds, a_max, x):
+    """The forward (largest acceleration) and backward (largest deceleration) passes, in place on
+    the maximum velocity curve ``x`` (N,)."""
+    n = x.shape[0]
+    for k in range(n - 1):
+        hi = _u_bound(dq[k], ddq[k], x[k], a_max, True)
+        x[k + 1] = min(x[k + 1], max(x[k] + 2.0 * ds * hi, 0.0))
+    for k in range(n - 1, 0, -1):
+        lo = _u_bound(dq[k], ddq[k], x[k], a_max, False)
+        x[k - 1] = min(x[k - 1], max(x[k] - 2.0 * ds * lo, 0.0))
+    return x
 
 
 def max_velocity_curve(dq, ddq, v_max, a_max, cap: float = 1.0, iterations: int = 40) -> np.ndarray:
@@ -76,14 +109,9 @@ def speed_profile(dq, ddq, ds: float, v_max, a_max, cap: float = 1.0, x_start=No
         x[0] = min(x[0], x_start)
     if x_end is not None:
         x[-1] = min(x[-1], x_end)
-    n = len(x)
-    for k in range(n - 1):                   # forward: the largest acceleration from x_k
-        _, hi = _u_bounds(dq[k:k + 1], ddq[k:k + 1], x[k:k + 1], a_max)
-        x[k + 1] = min(x[k + 1], max(x[k] + 2.0 * ds * hi[0], 0.0))
-    for k in range(n - 1, 0, -1):            # backward: the largest deceleration into x_k
-        lo, _ = _u_bounds(dq[k:k + 1], ddq[k:k + 1], x[k:k + 1], a_max)
-        x[k - 1] = min(x[k - 1], max(x[k] - 2.0 * ds * lo[0], 0.0))
-    return x
+    # forward at the largest acceleration from x_k, backward at the largest deceleration into x_k
+    return _integrate(np.ascontiguousarray(dq), np.ascontiguousarray(ddq), float(ds),
+                      np.ascontiguousarray(a_max, dtype=float), x)
 
 
 def retimed_times(x: np.ndarray, ds: float, floor: float = 1e-6) -> np.ndarray:
