@@ -9,14 +9,16 @@ player's own patterns — then
   (:func:`playback.robot.replay_embodied`): shape deviation (mm / deg, median over the patterns), hit
   speed kept (retimed / demonstrated paddle speed at the hit, median), time scale (median), tracking
   RMSE (worst pattern, mm / deg), body-contact samples, joint-limit violations and clipped samples
-  (sums), feasible patterns, mapping time per pattern (geometry; retiming with its IK path);
+  (sums), feasible patterns, mapping time per pattern (CPU time of :meth:`EmbodimentMap.map`, all
+  steps with the retiming and its retries; median and worst, the first stroke's full start-posture
+  search included);
 * play a rally of ``--balls`` nominal serves with the patterns (:func:`playback.rally.rally`): hit,
   return and within-30-cm rates, and the rally's real-time factor (CPU time).
 
 A last row plays the data/sample patterns (``strokelab.defaults.default_patterns``) for the
 no-regression check (97.5 / 97.5 / 82.5 % at 40 balls before the embodiment mapping).
 
-Run: ``python benchmarks/players.py [--players left,tall] [--strokes 12] [--balls 20] [--sample-balls 40]``.
+Run: ``python benchmarks/players.py [--players left,tall] [--strokes 12] [--balls 100] [--sample-balls 40]``.
 The machine may be shared: times are rough.
 """
 from __future__ import annotations
@@ -41,7 +43,7 @@ from segment.segmentation import segment_trajectory  # noqa: E402
 
 DEFAULT_PLAYERS = ("default", "left", "tall", "short", "fast-forehand", "wide", "left-forehand", "slow-close")
 HEADER = ("player", "hand", "style", "pat", "shape mm", "shape °", "hit kept", "t-scale", "RMSE mm", "RMSE °",
-          "contacts", "viol", "clipped", "feasible", "map ms", "retime ms", "hit %", "ret %", "30cm %", "RT×")
+          "contacts", "viol", "clipped", "feasible", "map ms", "map max ms", "hit %", "ret %", "30cm %", "RT×")
 
 
 def own_patterns(name: str, strokes: int, seed: int):
@@ -53,10 +55,14 @@ def own_patterns(name: str, strokes: int, seed: int):
 
 def replay_all(ps, arm: Arm) -> dict:
     """Map and replay every pattern; the table's mapping and tracking columns."""
+    EmbodimentMap.for_patterns(ps, arm).map(ps.patterns[0])      # warm-up: the compiled kernels
     emb = EmbodimentMap.for_patterns(ps, arm)
     rows = []
+    cpu = []
     for pat in ps.patterns:
+        c0 = time.process_time()
         mapped = emb.map(pat)
+        cpu.append(1000 * (time.process_time() - c0))
         rep = replay_embodied(mapped, arm)
         rows.append((mapped.report, rep.metrics, rep.feasible))
     rep_, met, ok = zip(*rows)
@@ -67,7 +73,7 @@ def replay_all(ps, arm: Arm) -> dict:
             "RMSE mm": 1000 * max(m["pos_rmse_m"] for m in met), "RMSE °": max(m["rot_rmse_deg"] for m in met),
             "contacts": sum(m["body_contacts"] for m in met), "viol": sum(m["joint_limit_violations"] for m in met),
             "clipped": sum(m["clipped_samples"] for m in met), "feasible": f"{sum(ok)}/{len(ok)}",
-            "map ms": med("map_ms"), "retime ms": med("retime_ms")}
+            "map ms": float(np.median(cpu)), "map max ms": float(np.max(cpu))}
 
 
 def rally_rates(ps, balls: int, seed: int) -> dict:
@@ -89,7 +95,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--players", default=",".join(DEFAULT_PLAYERS))
     ap.add_argument("--strokes", type=int, default=12)
-    ap.add_argument("--balls", type=int, default=20)
+    ap.add_argument("--balls", type=int, default=100)
     ap.add_argument("--sample-balls", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)

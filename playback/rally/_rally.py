@@ -142,7 +142,7 @@ class RallyConfig:
     contact_window : float
         The contact simulation runs from this long before the predicted hit to this long after (s).
     weighting : str
-        IK weighting of the replay.
+        IK weighting of the replay (default "full": the body-collision term on).
     min_observations : int
         Observations needed before the first prediction is used (the stroke starts then).
     pattern_candidates : int
@@ -154,6 +154,10 @@ class RallyConfig:
     return_dt : float
         RK4 step (s) of the true flight of the returned ball after the contact window (its landing
         within 0.01 um of the 1 ms integration, ``tests/playback/test_rally.py``).
+    synthesize : bool
+        With a PatternSet, also synthesise a stroke for each ball's first usable prediction
+        (:meth:`patterns.patternset.PatternSet.synthesize`, the paper's PCA + knots synthesis) and
+        make it the first of the ``pattern_candidates``.
     embodiment : bool
         Map the patterns onto the arm first (:meth:`playback.robot.EmbodimentMap.map_geometry`:
         mirror for a left hand, re-anchor the hitting area, scale into the workspace). The
@@ -169,12 +173,13 @@ class RallyConfig:
     rate_hz: float = 200.0
     physics_hz: float = 2000.0
     contact_window: float = 0.04
-    weighting: str = "limits"
+    weighting: str = "full"
     min_observations: int = 12
     pattern_candidates: int = 3
     serve_dt: float = 1e-2
     return_dt: float = 1e-2
     embodiment: bool = True
+    synthesize: bool = True
 
 
 @dataclass
@@ -273,6 +278,10 @@ class Rally:
         self._hits = np.array([tr.p[0] for tr in at_hit])
         self._faces = [hitting_face(p) for p in self.patterns]
         self._hit_velocities = [tr.v[0] for tr in at_hit]
+        # the PCA + knots synthesis needs the PatternSet; its stroke for the ball at hand is the slot
+        # after the stored patterns (index self._n_stored)
+        self._patternset = patterns if self.config.synthesize and hasattr(patterns, "synthesize") else None
+        self._n_stored = len(self.patterns)
         self._dynamics_arm = None                      # the arm clone running the replays' dynamics
 
     def close(self):
@@ -297,6 +306,29 @@ class Rally:
                           self.params, self.config.post_hit)
         return new, sol
 
+    def _synthesized(self, pred) -> int | None:
+        """Index of the stroke synthesised for ``pred`` (:meth:`patterns.patternset.PatternSet.synthesize`
+        at the predicted hitting point taken back to the human's side, then mapped onto the arm), or
+        None without a PatternSet or when the synthesis fails."""
+        if self._patternset is None:
+            return None
+        emb = self.embodiment
+        hit = emb.to_human(pred.p_hit) if emb is not None else pred.p_hit
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")             # extrapolation: the candidates' score judges
+                pat = self._patternset.synthesize(hit)
+            pat = emb.map_geometry(pat).pattern if emb is not None else pat
+        except (ValueError, np.linalg.LinAlgError):
+            return None
+        k = self._n_stored
+        tr = pat.evaluate(np.array([pat.hit_time]))
+        del self.patterns[k:], self._faces[k:], self._hit_velocities[k:]
+        self.patterns.append(pat)
+        self._faces.append(hitting_face(pat))
+        self._hit_velocities.append(tr.v[0])
+        return k
+
     def _choose_pattern(self, pred, t0: float) -> _PatternChoice:
         """Among the ``pattern_candidates`` patterns whose hitting points are nearest the prediction,
         the one whose first plan leaves the arm's workspace least (samples that
@@ -307,6 +339,9 @@ class Rally:
         of making them again."""
         order = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
         order = order[:max(1, self.config.pattern_candidates)]
+        synth = self._synthesized(pred)
+        if synth is not None:                               # the synthesised stroke first: it wins ties
+            order = np.concatenate([[synth], order])
         if len(order) == 1:
             return _PatternChoice(int(order[0]))
         try:
