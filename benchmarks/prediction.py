@@ -169,7 +169,7 @@ def _gap_row(world, name, when, e):
     return np.median(err)
 
 
-def model_gap(train: int = 20, test: int = 40, seed: int = 0, worlds=GAP_WORLDS):
+def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS):
     print(f"model gap: {len(worlds)} worlds, partial_fit on {train} flights, scored on {test} others")
     print(f"{'world':>5} {'predictor':<22} {'prediction made':<19} {'valid':>5} {'median':>10} {'p90':>8} "
           f"{'bias z':>9} {'bias t':>9} {'|t| med':>9} {'cov95':>7} {'t cov':>7}")
@@ -203,7 +203,8 @@ def model_gap(train: int = 20, test: int = 40, seed: int = 0, worlds=GAP_WORLDS)
               f"{f.params.magnus_coefficient:.3f}±{sd['magnus_coefficient']:.3f} "
               f"{f.params.table_restitution:.3f}±{sd['table_restitution']:.3f} "
               f"{f.params.table_friction:.3f}±{sd['table_friction']:.3f}; tangential ratio "
-              f"{f.tangential_ratio:.3f}; calibration factors {learned.scale_}")
+              f"{f.tangential_ratio:.3f}")
+        print("      calibration (phase, lead bin): (position, time factor, scores)", learned.calibration.summary())
     print(f"learned / oracle median error: {np.round(ratios, 2)} (max {max(ratios):.2f}; target ≤ 1.2)")
     print("pooled over the worlds:")
     for (name, when), es in pooled.items():
@@ -251,11 +252,13 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--part", choices=("serves", "gap", "robust", "all"), default="all")
     ap.add_argument("--worlds", type=int, default=len(GAP_WORLDS))
+    ap.add_argument("--train", type=int, default=20, help="flights partial_fit learns from, per world (gap)")
+    ap.add_argument("--test", type=int, default=160, help="flights scored per world (gap)")
     args = ap.parse_args()
     if args.part in ("serves", "all"):
         run(args.balls, args.seed)
     if args.part in ("gap", "all"):
-        model_gap(seed=args.seed, worlds=GAP_WORLDS[:args.worlds])
+        model_gap(args.train, args.test, seed=args.seed, worlds=GAP_WORLDS[:args.worlds])
     if args.part in ("robust", "all"):
         robust(seed=args.seed)
 

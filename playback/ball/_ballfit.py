@@ -228,18 +228,18 @@ def combine_estimates(estimates, prior: BallParams = DEFAULT_BALL, prior_sd: dic
     bounces = [e for e in est if e.bounce]
     e_vals = np.array([e.restitution for e in bounces])
     e_hat, e_sd = _pool(e_vals, _scatter_var(e_vals), prior.table_restitution, sd0["table_restitution"])
-    # Magnus ratio along the spin change the bounce impulse must have made
-    c_vals, c_var = [], []
-    kappa, r = prior.inertia_factor, prior.radius
-    for e in bounces:
-        dv = e.v_out - e.v_in
-        dw = -np.cross([0.0, 0.0, 1.0], np.array([dv[0], dv[1], 0.0])) / (kappa * r)
-        norm2 = dw @ dw
-        if norm2 < 100.0:                                       # < 10 rad/s: no information
-            continue
-        u = dw / np.sqrt(norm2)
-        c_vals.append(u @ (e.w_out - e.w_in) / np.sqrt(norm2))
-        c_var.append(u @ e.dw_var @ u / norm2)
+    # Magnus ratio along the spin change the bounce impulse must have made: dw = -z x dv_t / (kappa r)
+    c_vals, c_var = np.zeros(0), np.zeros(0)
+    if bounces:
+        dv = np.array([e.v_out - e.v_in for e in bounces])
+        dw = np.column_stack([dv[:, 1], -dv[:, 0], np.zeros(len(dv))]) / (prior.inertia_factor * prior.radius)
+        norm2 = np.sum(dw * dw, axis=1)
+        ok = norm2 >= 100.0                                     # < 10 rad/s: no information
+        u = dw[ok] / np.sqrt(norm2[ok])[:, None]
+        dw_fit = np.array([e.w_out - e.w_in for e in bounces])[ok]
+        var = np.array([e.dw_var for e in bounces])[ok]
+        c_vals = np.sum(u * dw_fit, axis=1) / np.sqrt(norm2[ok])
+        c_var = np.einsum("ni,nij,nj->n", u, var, u) / norm2[ok]
     c_hat, c_sd = _pool(c_vals, c_var, 1.0, sd0["magnus_coefficient"])
     c_hat = float(np.clip(c_hat, 0.3, 3.0))
     mu_vals = _friction_per_bounce(bounces, prior, c_hat) if bounces else np.zeros(0)

@@ -11,20 +11,18 @@ from dataclasses import replace
 import numpy as np
 
 from ._ballfit import PRIOR_SD, BallFit, combine_estimates, estimate_flight
-from ._flight import DEFAULT_BALL, NET_X, BallParams, impact
-from ._fly import fly, integrate_free
+from ._calibration import Calibration
+from ._flight import DEFAULT_BALL, NET_X, BallParams
+from ._fly import integrate_free, plane_crossings
 from ._prediction import HIT_X, HitPrediction, pre_bounce, held
 from ._tracking import detect_bounce
 from ._trajfit import SegmentFit, fit_segment, initial_state, segment_positions
 
 _STEPS = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3)
 """Finite-difference steps of the state ``[p, v, w]`` for the plane Jacobian."""
-_CHI2_2_MEDIAN = 1.386
-_CHI2_1_MEDIAN = 0.455
-_CHI2_2_Q90, _CHI2_1_Q90 = 4.605, 2.706
-_CALIBRATION_MEMORY = 40
-_LEADS = (0.20, 0.05)
-"""Lead times (s) before the crossing, and 40 ms after the bounce, of the calibration replays."""
+_LEADS = (0.25, 0.20, 0.15, 0.10, 0.07, 0.05, 0.03)
+_AFTER_BOUNCE = (0.03, 0.04, 0.06)
+"""Lead times (s) before the crossing and times after the bounce of the calibration replays."""
 
 
 def _absolute_sd(params: BallParams) -> dict:
@@ -46,7 +44,8 @@ class DragAwarePredictor:
     the plane ``x = hit_x`` (public: a caller may move it between flights). The prediction's
     ``cov`` (3x3, table frame; zero along x) and ``t_sd`` propagate the fit's covariance and the ball
     parameters' uncertainty (drag; restitution and friction before the bounce) linearly to the
-    plane, times a per-phase calibration factor that :meth:`partial_fit` learns from replays.
+    plane, times the factor of its phase and lead (``calibration``, :class:`playback.ball._calibration.Calibration`)
+    that :meth:`partial_fit` learns from replays.
 
     :meth:`partial_fit` takes a whole observed flight: it replays the predictions this predictor
     would have made on it (before learning from it) to calibrate the uncertainty, then re-estimates
@@ -83,9 +82,8 @@ class DragAwarePredictor:
         self.spin_sd, self.post_spin_sd, self.axial_spin_sd = spin_sd, post_spin_sd, axial_spin_sd
         self.iterations, self.min_points, self.robust = iterations, min_points, robust
         self.fit_: BallFit | None = None
-        self.scale_ = {1: 1.0, 2: 1.0}
-        self.t_scale_ = {1: 1.0, 2: 1.0}
-        self._estimates, self._scores = [], {1: [], 2: []}
+        self.calibration = Calibration()
+        self._estimates = []
         self._cache, self._warm = {}, None
 
     # -- fitting -----------------------------------------------------------------------------
@@ -138,57 +136,35 @@ class DragAwarePredictor:
         return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
 
     # -- forward to the plane ----------------------------------------------------------------
-    def _fly_states(self, thetas, t0, phase, k_drag=None, table=True):
-        """Crossings ``(t (M,), p (M, 3), v (M, 3))`` of M states and the flight (NaN where none)."""
-        fl = fly(thetas[:, :3], thetas[:, 3:6], thetas[:, 6:9], 2.0, dt=self.dt, params=self.params, t0=t0,
-                 net=False, table=table, stop_x=self.hit_x - 0.05, k_drag=k_drag)
-        if phase == 1 and table:
-            after, _ = fl.first_bounce(x_max=NET_X)
-        else:
-            after = np.full(len(thetas), t0)
-        tc, pc, vc = fl.crossing(self.hit_x, after=after)
-        return tc, pc, vc, fl
-
-    def _forward(self, fit: SegmentFit, phase: int):
+    def _forward(self, fit: SegmentFit, phase: int, t_now: float):
         """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None."""
         theta = fit.theta[:9]
         kd = self.params.k_drag
         kd_sd = self.param_sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
-        thetas = np.vstack([theta, theta + np.diag(_STEPS), theta])
+        # rows: the state, its 9 perturbations, drag + 1 sd, restitution + 1 sd, friction + 1 sd
+        thetas = np.vstack([theta, theta + np.diag(_STEPS), theta, theta, theta])
         dkd = max(kd_sd, 1e-4)
-        tc, pc, vc, fl = self._fly_states(thetas, fit.t0, phase, np.r_[np.full(10, kd), kd + dkd])
-        if not np.isfinite(tc).all():
+        e, mu = self.params.table_restitution, self.params.table_friction
+        tc, pc, vc, wc, _ = plane_crossings(
+            thetas[:, :3], thetas[:, 3:6], thetas[:, 6:9], fit.t0, self.hit_x, self.dt, self.params,
+            k_drag=np.r_[np.full(10, kd), kd + dkd, kd, kd], bounce_x_max=NET_X if phase == 1 else None,
+            restitution=np.r_[np.full(11, e), e + self.param_sd["table_restitution"], e],
+            friction=np.r_[np.full(12, mu), mu + self.param_sd["table_friction"]])
+        if not np.isfinite(tc[:11]).all():
             if np.isnan(tc[0]):
                 return None
-            return tc[0], pc[0], vc[0], fl.w[0, -1], np.full((3, 3), np.nan), np.nan
-        Y = np.column_stack([pc[:, 1:], tc])                  # (11, 3): y, z, t at the plane
+            return tc[0], pc[0], vc[0], wc[0], np.full((3, 3), np.nan), np.nan
+        Y = np.column_stack([pc[:, 1:], tc])                  # (13, 3): y, z, t at the plane
         J = ((Y[1:10] - Y[0]) / _STEPS[:, None]).T            # (3, 9)
         C = J @ fit.cov[:9, :9] @ J.T
         C += np.outer(Y[10] - Y[0], Y[10] - Y[0]) * (kd_sd / dkd) ** 2
-        if phase == 1:
-            C += self._bounce_cov(fl, Y[0])
+        if phase == 1 and np.isfinite(tc[11:]).all():        # one sd of e, of mu (before the bounce)
+            D = Y[11:] - Y[0]
+            C += D.T @ D
+        scale, t_scale = self.calibration.factors(Calibration.cell(phase, tc[0] - t_now))
         cov = np.zeros((3, 3))
-        cov[1:, 1:] = C[:2, :2] * self.scale_[phase]
-        return tc[0], pc[0], vc[0], fl.w[0, -1], cov, C[2, 2] * self.t_scale_[phase]
-
-    def _bounce_cov(self, fl, y0):
-        """Covariance (3, 3) of (y, z, t) at the plane from the restitution and friction uncertainty."""
-        b = fl.bounces
-        first = np.flatnonzero(b["ball"] == 0)
-        if not len(first):
-            return np.zeros((3, 3))
-        i = first[0]
-        sd_e, sd_mu = self.param_sd["table_restitution"], self.param_sd["table_friction"]
-        e, mu = self.params.table_restitution, self.params.table_friction
-        v_in, w_in = np.repeat(b["v_in"][i][None], 2, 0), np.repeat(b["w_in"][i][None], 2, 0)
-        vo, wo = impact(v_in, w_in, np.array([0.0, 0.0, 1.0]), [e + sd_e, e], [mu, mu + sd_mu],
-                        params=self.params)
-        pb = np.repeat(b["p"][i][None], 2, 0)
-        tc, pc, _, _ = self._fly_states(np.hstack([pb, vo, wo]), b["t"][i], 2, table=False)
-        if not np.isfinite(tc).all():
-            return np.zeros((3, 3))
-        D = np.column_stack([pc[:, 1:], tc]) - y0             # (2, 3): one sd of e, of mu
-        return D.T @ D
+        cov[1:, 1:] = C[:2, :2] * scale
+        return tc[0], pc[0], vc[0], wc[0], cov, C[2, 2] * t_scale
 
     # -- prediction --------------------------------------------------------------------------
     def _post_prior(self, pre_t, pre_p, t0):
@@ -201,20 +177,23 @@ class DragAwarePredictor:
             keep = pre_t >= pre_t[-1] - self.window
             fit = self._fit(pre_t[keep], pre_p[keep])
             theta = fit.theta
-            fl = fly(theta[None, :3], theta[None, 3:6], theta[None, 6:9], t0 - fit.t0 + self.dt, dt=self.dt,
-                     params=self.params, t0=fit.t0, net=False)
-            tb, _ = fl.first_bounce(x_max=NET_X)
+            _, _, _, _, b = plane_crossings(theta[None, :3], theta[None, 3:6], theta[None, 6:9], fit.t0, -np.inf,
+                                            self.dt, self.params, bounce_x_max=NET_X,
+                                            duration=t0 - fit.t0 + self.dt, max_bounces=2)
+            tb = b["t"]
             if np.isnan(tb[0]) or tb[0] > t0:
                 self._cache = {key: None}
                 return None
-            p0, v0 = fl.state_at(np.array([t0]))
-            v_in = fl.bounces["v_in"][0]
+            span = t0 - tb[0]
+            steps = max(1, int(np.ceil(span / self.dt)))
+            P, V = integrate_free(b["p"], b["v_out"], b["w_out"], span / steps, steps, self.params)
+            v_in = b["v_in"][0]
             vz = abs(v_in[2])
             sd_v = np.sqrt(np.diag(fit.cov)[3:6]) + 0.03
             sd_v[:2] += self.param_sd["table_friction"] * 2 * vz
             sd_v[2] += self.param_sd["table_restitution"] * vz
             sd_p = np.sqrt(np.diag(fit.cov)[:3]) + 0.002 + sd_v * (t0 - tb[0])
-            mean = np.concatenate([p0[0, 0], v0[0, 0], fl.w[0, -1]])
+            mean = np.concatenate([P[0, -1], V[0, -1], b["w_out"][0]])
             self._cache = {key: (mean, np.concatenate([sd_p, sd_v, np.full(3, self.post_spin_sd)]))}
         return self._cache[key]
 
@@ -238,7 +217,7 @@ class DragAwarePredictor:
             keep = pre_t >= pre_t[-1] - self.window
             fit = self._fit(pre_t[keep], pre_p[keep])
             phase = 1
-        res = self._forward(fit, phase)
+        res = self._forward(fit, phase, t_now)
         if res is None:
             return None
         t_hit, p_hit, v_hit, w_hit, cov, t_var = res
@@ -248,10 +227,10 @@ class DragAwarePredictor:
     def partial_fit(self, t: np.ndarray, p: np.ndarray) -> "DragAwarePredictor":
         """Learn from one whole observed flight: times ``t (K,)`` (s), ball centres ``p (K, 3)`` (m, table frame).
 
-        First the predictions this predictor makes on the flight (200 and 50 ms before it crosses
-        ``hit_x``, 40 ms after the bounce) are scored against the crossing the flight shows, which
-        calibrates ``cov`` and ``t_sd`` per phase (the 90 % quantile of the normalised errors of the
-        last 40 scores matched to the chi-square's, the median while there are fewer than 10); then the ball parameters are re-estimated from every flight so far (``fit_``,
+        First the predictions this predictor makes on the flight (250 to 30 ms before it crosses
+        ``hit_x``, 30 to 60 ms after the bounce: :data:`_LEADS`, :data:`_AFTER_BOUNCE`) are scored
+        against the crossing the flight shows, which calibrates ``cov`` and ``t_sd`` per phase and
+        lead (``calibration``); then the ball parameters are re-estimated from every flight so far (``fit_``,
         ``params``, ``param_sd``). A flight without a bounce on the receiver's half only updates
         the drag; one that does not reach the plane is not scored.
         """
@@ -277,18 +256,9 @@ class DragAwarePredictor:
     def _observed_crossing(self, t, est):
         """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data."""
         theta, t0 = est.post_state, est.post_t0
-        span = t[-1] + 0.03 - t0
-        steps = max(2, int(np.ceil(span / 0.005)))
-        P, _ = integrate_free(theta[None, :3], theta[None, 3:6], theta[None, 6:9], span / steps, steps, self.prior,
-                              k_drag=theta[None, 9])
-        x = P[0, :, 0]
-        k = np.flatnonzero((x[:-1] >= self.hit_x) & (x[1:] < self.hit_x))
-        if not len(k):
-            return None
-        k = k[0]
-        s = (x[k] - self.hit_x) / (x[k] - x[k + 1])
-        y, z = P[0, k, 1:] + s * (P[0, k + 1, 1:] - P[0, k, 1:])
-        return t0 + span / steps * (k + s), y, z
+        tc, pc, _, _, _ = plane_crossings(theta[None, :3], theta[None, 3:6], theta[None, 6:9], t0, self.hit_x, 0.005,
+                                          self.prior, k_drag=theta[None, 9], table=False, duration=t[-1] + 0.03 - t0)
+        return None if np.isnan(tc[0]) else (float(tc[0]), float(pc[0, 1]), float(pc[0, 2]))
 
     def _score(self, t, p, est):
         """Score the replayed predictions on one flight and update the calibration factors."""
@@ -296,24 +266,17 @@ class DragAwarePredictor:
         if truth is None:
             return
         tc = truth[0]
-        times = [tc - lead for lead in _LEADS] + ([est.t_bounce + 0.04] if est.t_bounce + 0.04 < tc else [])
+        times = [tc - lead for lead in _LEADS] + [est.t_bounce + d for d in _AFTER_BOUNCE if est.t_bounce + d < tc]
         for tn in times:
             m = t <= tn
             hp = self.predict(t[m], p[m], tn) if m.sum() >= self.min_points else None
             if hp is None or not np.isfinite(hp.cov).all() or not np.isfinite(hp.t_sd):
                 continue
-            raw = hp.cov[1:, 1:] / self.scale_[hp.phase]
+            cell = Calibration.cell(hp.phase, hp.t_hit - tn)
+            scale, t_scale = self.calibration.factors(cell)
+            raw = hp.cov[1:, 1:] / scale
             err = hp.p_hit[1:] - np.array(truth[1:])
             d2 = float(err @ np.linalg.solve(raw + 1e-12 * np.eye(2), err))
-            z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / self.t_scale_[hp.phase], 1e-12)
-            scores = self._scores[hp.phase]
-            scores.append((d2, z2))
-            del scores[:-_CALIBRATION_MEMORY]
-            if len(scores) >= 4:
-                d2s, z2s = np.array(scores).T
-                if len(scores) >= 10:       # match the 90 % quantile: the ellipse's coverage is in the tail
-                    d2, z2 = np.percentile(d2s, 90) / _CHI2_2_Q90, np.percentile(z2s, 90) / _CHI2_1_Q90
-                else:
-                    d2, z2 = np.median(d2s) / _CHI2_2_MEDIAN, np.median(z2s) / _CHI2_1_MEDIAN
-                self.scale_[hp.phase], self.t_scale_[hp.phase] = float(max(d2, 0.25)), float(max(z2, 0.25))
+            z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / t_scale, 1e-12)
+            self.calibration.add(cell, d2, z2)
         self._cache, self._warm = {}, None

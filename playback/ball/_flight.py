@@ -439,19 +439,23 @@ class Flight:
                 p[ball, idx], v[ball, idx] = hermite(pa, va, pb, vb, span, frac)
         return p, v
 
-    def crossing(self, x_plane: float, direction: int = -1, after: np.ndarray | None = None, axis: int = 0):
+    def crossing(self, x_plane, direction: int = -1, after: np.ndarray | None = None, axis: int = 0,
+                 before: np.ndarray | None = None):
         """First time each ball's centre crosses the plane ``x = x_plane`` (or ``y``, ``z`` = value).
 
         Parameters
         ----------
-        x_plane : float
-            Plane position (m), table frame.
+        x_plane : float or ndarray, shape (N,)
+            Plane position (m), table frame (one per ball, or one for all).
         direction : int
             -1: crossing while moving towards -x (towards the player); +1 towards +x.
         axis : int
             0, 1, 2: the plane is normal to x, y or z.
         after : ndarray, shape (N,), optional
             Only crossings later than these times (s) count (e.g. after the first bounce).
+        before : ndarray, shape (N,), optional
+            Only crossings in a grid step that starts before these times (s) count (e.g. before a
+            second bounce).
 
         Returns
         -------
@@ -460,10 +464,13 @@ class Flight:
         p, v : ndarray, shape (N, 3)
             Position and velocity at the crossing (NaN where none).
         """
-        f = direction * (self.p[..., axis] - x_plane)       # (N, T): crosses from < 0 to >= 0
+        plane = np.asarray(x_plane, dtype=float)
+        f = direction * (self.p[..., axis] - (plane[:, None] if plane.ndim else plane))   # (N, T): < 0 to >= 0
         cross = (f[:, :-1] < 0) & (f[:, 1:] >= 0)
         if after is not None:
             cross &= self.t[None, 1:] > np.asarray(after, dtype=float)[:, None]
+        if before is not None:
+            cross &= self.t[None, :-1] < np.asarray(before, dtype=float)[:, None]
         has = cross.any(axis=1)
         k = np.argmax(cross, axis=1)
         n = self.n_balls

@@ -10,7 +10,8 @@ import numpy as np
 
 from ._flight import (DEFAULT_BALL, FLOOR_Z, FLYING, FLOOR, NET, NET_HALF_SPAN, NET_HEIGHT, NET_X, TABLE_LENGTH,
                       TABLE_WIDTH, BallParams, Flight, FlightField, crossing_fraction, hermite, rk4_step,
-                      table_bounce)
+                      _coefficients, table_bounce)
+from ._kernels import free_grid, to_plane
 
 
 def over_table(p):
@@ -269,7 +270,8 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
                    k_drag=None):
     """Free flight (no table, no net) of N balls on a grid of ``steps`` RK4 steps of ``dt`` (may be < 0).
 
-    The lean inner loop used by the trajectory fits.
+    The lean inner loop used by the trajectory fits, compiled (:func:`playback.ball._kernels.free_grid`:
+    the same numbers as :func:`playback.ball.rk4_step` in :class:`playback.ball.FlightField`).
 
     Parameters
     ----------
@@ -285,19 +287,14 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
     P, V : ndarray, shape (N, steps + 1, 3)
         Positions and velocities at ``t0 + dt * arange(steps + 1)``.
     """
-    p = np.asarray(p, dtype=float)
-    v = np.asarray(v, dtype=float)
-    w = np.asarray(w, dtype=float)
+    p, v, w = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), np.shape(p))) for a in (p, v, w))
+    kd = np.full(len(p), _coefficients(params)[0]) if k_drag is None else \
+        np.ascontiguousarray(np.broadcast_to(np.asarray(k_drag, dtype=float).reshape(-1), len(p)))
     P = np.empty((len(p), steps + 1, 3))
     V = np.empty_like(P)
-    P[:, 0], V[:, 0] = p, v
-    field_ = _field(np.broadcast_to(w, p.shape), params, k_drag)
-    for k in range(steps):
-        p, v = rk4_step(p, v, field_, dt)
-        P[:, k + 1], V[:, k + 1] = p, v
-        if stop_z is not None and p[:, 2].max() < stop_z and v[:, 2].max() < 0:
-            return P[:, :k + 2], V[:, :k + 2]
-    return P, V
+    m = free_grid(p, v, w, kd, _coefficients(params)[1], np.asarray(params.gravity, dtype=float), float(dt), int(steps),
+                  np.nan if stop_z is None else float(stop_z), P, V)
+    return P[:, :m], V[:, :m]
 
 
 def propagate(p, v, w, duration, dt: float = 2e-3, params: BallParams = DEFAULT_BALL, table: bool = True):
@@ -350,3 +347,54 @@ def topspin_vector(direction: np.ndarray, topspin, sidespin=0.0) -> np.ndarray:
     top = np.asarray(topspin, dtype=float).reshape(-1, 1)
     side = np.asarray(sidespin, dtype=float).reshape(-1, 1)
     return top * axis + side * np.array([0.0, 0.0, 1.0])
+
+
+def plane_crossings(p, v, w, t0, x_plane: float, dt: float, params: BallParams = DEFAULT_BALL, k_drag=None,
+                    table: bool = True, bounce_x_max: float | None = None, duration: float = 2.0,
+                    max_bounces: int = 10, restitution=None, friction=None):
+    """First crossing of the plane ``x = x_plane`` towards -x by N balls, through their table bounces.
+
+    The model of :func:`fly` without the net (RK4 steps of ``dt`` from each ball's start; a bounce is
+    located inside its step and the ball restarts from it), compiled
+    (:func:`playback.ball._kernels.to_plane`): the predictors' forward flight to the hitting plane.
+
+    Parameters
+    ----------
+    p, v, w : ndarray, shape (N, 3)
+        Start states (m, m/s, rad/s), table frame.
+    t0 : float or ndarray, shape (N,)
+        Start times (s).
+    k_drag, restitution, friction : ndarray, shape (N,), optional
+        Per-ball drag constants (1/m), table restitution and friction in place of those of ``params``.
+    table : bool
+        Model the table bounces.
+    bounce_x_max : float, optional
+        Only a crossing after a first bounce at ``x <= bounce_x_max`` counts (e.g. the receiver's
+        half, ``NET_X``); default: any crossing.
+    duration : float
+        Longest flight (s) from each start.
+
+    Returns
+    -------
+    t : ndarray, shape (N,)
+        Crossing times (s), NaN where none.
+    p, v, w : ndarray, shape (N, 3)
+        State at the crossing (NaN where none).
+    bounce : dict of ndarray
+        The first bounce at ``x <= bounce_x_max`` (any without it): ``t (N,)``, ``p``, ``v_in``,
+        ``w_in``, ``v_out``, ``w_out`` (N, 3); NaN where none.
+    """
+    p, v, w = (np.ascontiguousarray(a, dtype=float) for a in (p, v, w))
+    n = len(p)
+    kd, km = _coefficients(params)
+    per_ball = lambda x, default: np.full(n, default) if x is None else np.ascontiguousarray(x, dtype=float)
+    t0 = np.full(n, float(t0)) if np.ndim(t0) == 0 else np.ascontiguousarray(t0, dtype=float)
+    cross, bounce = np.empty((n, 10)), np.empty((n, 16))
+    to_plane(p, v, w, per_ball(k_drag, kd), per_ball(restitution, params.table_restitution),
+             per_ball(friction, params.table_friction), t0, km, np.asarray(params.gravity, float),
+             float(dt), float(duration), params.radius, params.mass, params.inertia_factor, float(x_plane),
+             np.inf if bounce_x_max is None else float(bounce_x_max), bool(table and bounce_x_max is not None),
+             bool(table), int(max_bounces), FLOOR_Z, TABLE_LENGTH / 2, TABLE_WIDTH / 2, cross, bounce)
+    b = {"t": bounce[:, 0], "p": bounce[:, 1:4], "v_in": bounce[:, 4:7], "w_in": bounce[:, 7:10],
+         "v_out": bounce[:, 10:13], "w_out": bounce[:, 13:16]}
+    return cross[:, 0], cross[:, 1:4], cross[:, 4:7], cross[:, 7:10], b

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._flight import DEFAULT_BALL, NET_HEIGHT, NET_X, TABLE_LENGTH, BallParams, Flight
+from ._flight import DEFAULT_BALL, NET_HEIGHT, NET_X, TABLE_LENGTH, BallParams
 from ._fly import fly, integrate_free, topspin_vector
 
 RALLY = {"bounce_x": (0.15, 1.2), "bounce_y": (-0.6, 0.6), "speed": (3.5, 10.0), "descent_deg": (8.0, 35.0),
@@ -55,19 +55,6 @@ class IncomingFlights:
 
     def __len__(self) -> int:
         return len(self.t)
-
-
-def _plane(fl: Flight, i: int, tb: float, x_h: float, t_end: float):
-    """First crossing of ``x = x_h`` moving to -x after ``tb`` and before ``t_end``: (t, p, v) or None."""
-    x = fl.p[i, :, 0]
-    k = np.flatnonzero((x[:-1] >= x_h) & (x[1:] < x_h) & (fl.t[1:] > tb) & (fl.t[:-1] < t_end))
-    if not len(k):
-        return None
-    k = k[0]
-    s = (x[k] - x_h) / (x[k] - x[k + 1])
-    p = fl.p[i, k] + s * (fl.p[i, k + 1] - fl.p[i, k])
-    v = fl.v[i, k] + s * (fl.v[i, k + 1] - fl.v[i, k])
-    return fl.t[k] + s * (fl.t[k + 1] - fl.t[k]), p, v
 
 
 def _launches(n: int, params: BallParams, rng, dist: dict):
@@ -109,17 +96,19 @@ def incoming_flights(n: int, params: BallParams = DEFAULT_BALL, seed=None, dist:
             continue
         fl = fly(p0, v0, w0, 1.3, dt=2e-3, params=params)
         tb, pb = fl.first_bounce(0.0, NET_X)
-        for i in np.flatnonzero(np.isfinite(tb)):
-            later = fl.bounces["t"][(fl.bounces["ball"] == i) & (fl.bounces["t"] > tb[i])]
-            t_end = later[0] if len(later) else fl.t[-1]
-            for _ in range(8):
-                x_h = rng.uniform(0.0, pb[i, 0] - 0.05) if rng.random() < over_table else rng.uniform(-1.0, 0.0)
-                hit = _plane(fl, i, tb[i], x_h, t_end)
-                if hit is not None and 0.02 <= hit[0] - tb[i] <= 0.455 and hit[1][2] > params.radius:
-                    break
-            else:
-                continue
-            t_obs = np.arange(rng.uniform(0, 1 / rate_hz), min(hit[0] + follow, t_end), 1 / rate_hz)
+        ball, step = fl.bounces["ball"], fl.bounces["t"]
+        t_end = np.array([np.min(step[(ball == i) & (step > tb[i])], initial=fl.t[-1]) for i in range(len(tb))])
+        x_h, hit = np.full(len(tb), np.nan), np.zeros(len(tb), dtype=bool)
+        for _ in range(8):                  # a plane for each ball that has none yet
+            todo = np.isfinite(tb) & ~hit
+            draw = np.where(rng.random(len(tb)) < over_table, rng.uniform(0.0, 1.0, len(tb)) * (pb[:, 0] - 0.05),
+                            rng.uniform(-1.0, 0.0, len(tb)))
+            x_h[todo] = draw[todo]
+            tc, pc, vc = fl.crossing(np.nan_to_num(x_h, nan=-9.0), after=tb, before=t_end)
+            hit |= todo & (tc - tb >= 0.02) & (tc - tb <= 0.455) & (pc[:, 2] > params.radius)
+        tc, pc, vc = fl.crossing(np.nan_to_num(x_h, nan=-9.0), after=tb, before=t_end)
+        for i in np.flatnonzero(hit):
+            t_obs = np.arange(rng.uniform(0, 1 / rate_hz), min(tc[i] + follow, t_end[i]), 1 / rate_hz)
             truth = fl.state_at(t_obs)[0][i]
             out = rng.random(len(t_obs)) < outlier_rate
             d = rng.normal(size=(len(t_obs), 3))
@@ -127,7 +116,7 @@ def incoming_flights(n: int, params: BallParams = DEFAULT_BALL, seed=None, dist:
             keep_t.append(t_obs)
             keep_p.append(truth + rng.normal(0.0, noise, truth.shape) + out[:, None] * outlier_size * d)
             keep_o.append(out)
-            rows.append((x_h, tb[i], *hit))
+            rows.append((x_h[i], tb[i], tc[i], pc[i], vc[i]))
             if len(rows) == n:
                 break
     hit_x, t_b, t_c, p_c, v_c = (np.array([r[k] for r in rows]) for k in range(5))

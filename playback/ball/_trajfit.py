@@ -3,7 +3,8 @@
 Table frame, SI units as in :mod:`playback.ball`. Unknowns: the ball's position, velocity and spin
 at the segment's first observation (9) and, optionally, its drag constant ``k_d`` (1/m), a 10th
 unknown of the parameter fits (:mod:`playback.ball._ballfit`). The Jacobian is by finite
-differences (the perturbed flights integrated together), the spin held by a prior in a basis
+differences (the perturbed flights integrated together; the iterations compiled,
+:func:`playback.ball._kernels.gauss_newton`), the spin held by a prior in a basis
 aligned with the velocity (the component along ``v`` has no Magnus effect). Outliers are rejected
 at every iteration: an observation whose residual norm exceeds 4 robust standard deviations (the
 median residual norm / 1.538, the median of a 3-D isotropic Gaussian's norm) has no weight, so a
@@ -11,16 +12,14 @@ median residual norm / 1.538, the median of a 3-D isotropic Gaussian's norm) has
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from mocap.base.rotations import cross
+from ._flight import BallParams, _coefficients
+from ._kernels import gauss_newton, poly_start, sample_free
 
-from ._flight import BallParams, hermite
-from ._fly import integrate_free
-
-_UP = np.array([0.0, 0.0, 1.0])
 _CHI3_MEDIAN = 1.538
 """Median of the norm of a 3-D standard Gaussian vector."""
 _REJECT = 4.0
@@ -55,30 +54,40 @@ class SegmentFit:
 
 def velocity_basis(v: np.ndarray) -> np.ndarray:
     """Rows ``(e_v, e_side, e_up')`` (3, 3): unit velocity, horizontal normal, their cross product."""
-    e1 = v / max(np.linalg.norm(v), 1e-9)
-    e2 = cross(e1, _UP)
-    e2 = e2 / np.linalg.norm(e2) if np.linalg.norm(e2) > 1e-9 else np.array([0.0, 1.0, 0.0])
-    return np.stack([e1, e2, cross(e1, e2)])
+    x, y, z = (float(c) for c in v)
+    n = max(math.sqrt(x * x + y * y + z * z), 1e-9)
+    x, y, z = x / n, y / n, z / n
+    side = math.hypot(x, y)                                   # |e_v x up|
+    sx, sy = (y / side, -x / side) if side > 1e-9 else (0.0, 1.0)
+    return np.array([[x, y, z], [sx, sy, 0.0], [-z * sy, z * sx, x * sy - y * sx]])
+
+
+def _grid(t_obs, t0, dt):
+    """RK4 grid ``(h, steps)`` from ``t0`` to the last observation: ``ceil(span / dt)`` equal steps."""
+    span = t_obs[-1] - t0
+    steps = max(1, int(np.ceil(span / dt)))
+    return (span / steps if span > 0 else dt), steps
 
 
 def segment_positions(theta: np.ndarray, t_obs: np.ndarray, t0: float, params: BallParams, dt: float):
-    """Positions (M, K, 3) at ``t_obs (K,)`` of M states ``theta (M, 9 or 10)`` at ``t0`` (free flight)."""
-    span = t_obs[-1] - t0
-    steps = max(1, int(np.ceil(span / dt)))
-    h = span / steps if span > 0 else dt
-    kd = theta[:, 9] if theta.shape[1] > 9 else None
-    P, V = integrate_free(theta[:, :3], theta[:, 3:6], theta[:, 6:9], h, steps, params, k_drag=kd)
-    s = (t_obs - t0) / h
-    k = np.clip(np.floor(s).astype(int), 0, steps - 1)
-    frac = (s - k)[None, :, None]
-    pos, _ = hermite(P[:, k], V[:, k], P[:, k + 1], V[:, k + 1], h, frac)
+    """Positions (M, K, 3) at ``t_obs (K,)`` of M states ``theta (M, 9 or 10)`` at ``t0`` (free flight;
+    compiled, :func:`playback.ball._kernels.sample_free`)."""
+    theta = np.ascontiguousarray(theta, dtype=float)
+    t_obs = np.ascontiguousarray(t_obs, dtype=float)
+    h, steps = _grid(t_obs, t0, dt)
+    kd_, km = _coefficients(params)
+    kd = theta[:, 9].copy() if theta.shape[1] > 9 else np.full(len(theta), kd_)
+    pos = np.empty((len(theta), len(t_obs), 3))
+    sample_free(theta, kd, t_obs, float(t0), km, np.asarray(params.gravity, float), h, steps, pos)
     return pos
 
 
 def initial_state(t: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Position and velocity (6,) at ``t[0]`` of a polynomial fit (quadratic from 4 points on)."""
-    coef = np.polyfit(t - t[0], p, 2 if len(t) >= 4 else 1)
-    return np.concatenate([coef[-1], coef[-2]])
+    """Position and velocity (6,) at ``t[0]`` of a polynomial least-squares fit in ``t - t[0]``
+    (quadratic from 4 points on; :func:`playback.ball._kernels.poly_start`)."""
+    out = np.empty(6)
+    poly_start(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(p, dtype=float), out)
+    return out
 
 
 def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float = 0.04, start=None,
@@ -111,9 +120,9 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
     -------
     SegmentFit
     """
-    t = np.asarray(t, dtype=float)
-    p = np.asarray(p, dtype=float)
-    t0 = t[0]
+    t = np.ascontiguousarray(t, dtype=float)
+    p = np.ascontiguousarray(p, dtype=float)
+    t0 = float(t[0])
     prior = np.zeros(3) if spin_prior is None else np.asarray(spin_prior, dtype=float)
     theta = np.concatenate([initial_state(t, p), prior]) if start is None else np.asarray(start, float).copy()
     n = 9
@@ -136,24 +145,10 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
         prior_mean, first = mean, 0
         if start is None:
             theta[:9] = mean
-    keep = np.ones(len(t), dtype=bool)
-    for _ in range(iterations):
-        pos = segment_positions(np.vstack([theta, theta + np.diag(scale)]), t, t0, params, dt)
-        res = pos[0] - p
-        if robust and len(t) > n:
-            r = np.sqrt(np.sum(res * res, axis=1))
-            cut = _REJECT * max(np.median(r[keep]) / _CHI3_MEDIAN, _SIGMA_FLOOR)
-            keep = r <= cut
-        J = ((pos[1:, keep] - pos[0, keep]).reshape(n, -1) / scale[:, None]).T        # (3K', n)
-        A = np.vstack([J, prior_jac])
-        b = np.concatenate([res[keep].ravel(), prior_jac[:, first:first + len(prior_mean)] @
-                            (theta[first:first + len(prior_mean)] - prior_mean)])
-        step, *_ = np.linalg.lstsq(A, b, rcond=None)
-        theta = theta - step
-        if np.abs(step[:6]).max() < 1e-6:
-            break
-    resid = res[keep].ravel() - J @ step            # linearised residual after the last step
-    dof = max(resid.size - n, 1)
-    sigma = max(float(np.sqrt(resid @ resid / dof)), _SIGMA_FLOOR)
-    cov = sigma ** 2 * np.linalg.pinv(A.T @ A)
-    return SegmentFit(theta, float(t0), cov, sigma, keep)
+    h, steps = _grid(t, t0, dt)
+    kd_, km = _coefficients(params)
+    keep, cov = np.empty(len(t), dtype=bool), np.empty((n, n))
+    sigma = gauss_newton(theta, scale, np.full(n + 1, kd_), t, t0, km, np.asarray(params.gravity, float), h, steps, p,
+                         robust and len(t) > n, _REJECT, _SIGMA_FLOOR, _CHI3_MEDIAN, prior_jac,
+                         np.ascontiguousarray(prior_mean, dtype=float), first, iterations, keep, cov)
+    return SegmentFit(theta, t0, cov, sigma, keep)
