@@ -1,4 +1,5 @@
-"""Figures of a replay: tracking errors (with limit margin and body distance) and stills (Fig. 10)."""
+"""Figures of playback: a replay's tracking errors (with limit margin and body distance) and stills (Fig. 10),
+a rally, and the hitting-plane predictions on recorded ball flights."""
 from __future__ import annotations
 
 import numpy as np
@@ -118,5 +119,27 @@ def plot_rally(result):
     ax2.set_xlabel("hitting-point error at the last re-plan (mm)")
     ax2.set_ylabel("hitting-time error (ms)")
     ax2.set_title("prediction at the last re-plan (target ≤ 10 mm, ≤ 10 ms)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_predictions(table):
+    """Figure of predictions on recorded flights (a :data:`playback.ball.PREDICTION_COLUMNS` frame):
+    the error (mm) at the hitting plane against the lead time (ms) before the observed crossing, or the
+    predicted heights against time where no crossing was observed. Returns a matplotlib Figure (Agg)."""
+    fig = Figure(figsize=(6.5, 4))
+    ax = fig.add_subplot(1, 1, 1)
+    scored = table.dropna(subset=["err_mm"])
+    if len(scored):
+        sc = ax.scatter(scored["lead_ms"], scored["err_mm"], c=scored["flight"], s=8, cmap="viridis")
+        ax.set_xlabel("time before the observed crossing (ms)")
+        ax.set_ylabel("error at the hitting plane (mm)")
+        ax.invert_xaxis()
+        fig.colorbar(sc, ax=ax, label="flight")
+    else:
+        ax.scatter(table["t_made"], table["z_hit"], s=8)
+        ax.set_xlabel("prediction time (s)")
+        ax.set_ylabel("predicted height at the plane (m)")
+    ax.set_title(f"{table['flight'].nunique()} flights, {len(table)} predictions")
     fig.tight_layout()
     return fig

@@ -17,7 +17,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from matplotlib.figure import Figure
 
 from mocap.base import write_bytes, write_text
@@ -29,7 +28,7 @@ SECTIONS = ("Recording", "Fusion", "Stopping detector", "Segments", "Patterns", 
 """Section titles, in page order (a recording with every input shows them all; tests look for them)."""
 
 FIGURES = frozenset({"recording", "fusion", "marginals", "segments", "patterns", "explained_variance",
-                     "replay_stills", "replay_tracking"})
+                     "replay_stills", "replay_tracking", "predictions"})
 """The figures the report draws (``figures/<name>.png``); one whose input is missing is not left behind."""
 
 _STAGE_OF = {"Fusion": "fuse", "Stopping detector": "segment", "Segments": "segment", "Patterns": "learn",
@@ -172,6 +171,7 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     _segment_sections(page, out, recording, trajectory, metrics, detector)
     _patterns_section(page, out, metrics)
     _replay_section(page, out, metrics)
+    _predictions_section(page, out, metrics)
     if metrics:
         page.section("Metrics")
         page.table(metrics)
@@ -511,6 +511,28 @@ def _replay_section(page: _Page, out: Path, metrics: list) -> None:
     metrics.append(("Replay", "paddle orientation RMSE (deg)",
                     _fmt(float(np.rad2deg(np.sqrt(np.mean(frame["rot_err"] ** 2)))))))
     metrics.append(("Replay", "minimum arm–body distance (m)", _fmt(float(frame["body_dist"].min()))))
+    page.end()
+
+
+def _predictions_section(page: _Page, out: Path, metrics: list) -> None:
+    """Hitting-plane predictions on recorded ball flights (``strokelab predict``), only when predictions.csv exists."""
+    path = out / "predictions.csv"
+    if not path.is_file():
+        return
+    import pandas as pd
+    from playback.plots import plot_predictions
+    table = pd.read_csv(path)
+    page.section("Predictions", "Where each recorded ball flight crosses the hitting plane, predicted from the "
+                 "observations so far by the drag-aware predictor learning flight by flight (strokelab predict).")
+    page.figure("predictions", plot_predictions(table), "Prediction error at the hitting plane against the time "
+                "before the observed crossing (colour: flight).")
+    scored = table.dropna(subset=["err_mm"])
+    metrics.append(("Predictions", "flights / predictions", f"{table['flight'].nunique()} / {len(table)}"))
+    for lead in (200, 50):
+        near = scored[(scored["lead_ms"] - lead).abs() <= 10]
+        if len(near):
+            metrics.append(("Predictions", f"median error {lead} ± 10 ms before the crossing (mm)",
+                            _fmt(float(near["err_mm"].median()))))
     page.end()
 
 

@@ -5,7 +5,8 @@ located inside their step), the pitching machine, the simulated stereo tracker a
 filters with the one bounce rule (:func:`bounce_index`), the hitting-point predictors and the
 racket solve (paddle normal and speed that return the ball to a target), the ball parameters
 fitted to recorded flights (:func:`fit_ball_params`) and rally-like incoming flights for the
-benchmarks (:func:`incoming_flights`). Table frame throughout
+benchmarks (:func:`incoming_flights`). The fits' and predictors' free-flight loops are compiled
+(numba, :mod:`playback.ball._kernels`). Table frame throughout
 (see :mod:`playback.ball._flight`). Imports nothing of :mod:`playback.robot`; the rally
 (:mod:`playback.rally`) composes the two. Implementation in
 the private modules; the public names are re-exported here.
@@ -14,15 +15,15 @@ from ._flight import (DEFAULT_BALL, FLOOR, FLOOR_Z, FLYING, GRAVITY, NET, NET_HA
                       TABLE_LENGTH, TABLE_WIDTH, BallParams, Flight, FlightField, acceleration, crossing_fraction,
                       hermite, impact, rk4_step, table_bounce)
 from ._fly import crosses_net, fly, integrate_free, net_crossing, over_table, propagate, topspin_vector
-from ._pitcher import Pitcher, Serves
+from ._pitcher import SERVE_DISTRIBUTIONS, Pitcher, Serves
 from ._tracking import (BOUNCE_Z_MAX, EMAFilter, KalmanFilter, Observations, StereoTracker, ball_camera,
                         bounce_at_end, bounce_index, default_stereo, detect_bounce, triangulate)
 from ._prediction import HIT_X, HitPrediction, PlanePredictor, TwoPhasePredictor, prediction_history
 from ._dragaware import DragAwarePredictor
 from ._ballfit import PRIOR_SD, BallFit, FlightEstimate, combine_estimates, estimate_flight, fit_ball_params
 from ._trajfit import SegmentFit, fit_segment
-from ._incoming import RALLY, IncomingFlights, incoming_flights
-from ._recorded import PREDICTION_COLUMNS, plot_predictions, predict_recorded, recorded_flights
+from ._incoming import RALLY, IncomingFlights, incoming_flights, launches
+from ._recorded import PREDICTION_COLUMNS, predict_recorded, recorded_flights
 from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, frictionless_racket, on_court,
                       return_flight, return_landing, solve_racket, virtual_landing)
 
@@ -30,11 +31,11 @@ __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_
            "TABLE_LENGTH", "TABLE_WIDTH", "BallParams", "Flight", "FlightField", "acceleration",
            "crossing_fraction", "hermite", "impact", "rk4_step", "table_bounce", "crosses_net", "fly",
            "integrate_free", "net_crossing", "over_table", "propagate", "topspin_vector", "Pitcher", "Serves",
+           "SERVE_DISTRIBUTIONS", "launches",
            "BOUNCE_Z_MAX", "EMAFilter", "KalmanFilter", "Observations", "StereoTracker", "ball_camera",
            "bounce_at_end", "bounce_index", "default_stereo", "detect_bounce", "triangulate", "HIT_X", "DragAwarePredictor",
            "HitPrediction", "PlanePredictor", "TwoPhasePredictor", "prediction_history", "PLAN_DT", "PaddleModel",
            "RacketSolution", "ballistic_return", "frictionless_racket", "on_court", "return_flight",
            "return_landing", "solve_racket", "virtual_landing", "PRIOR_SD", "BallFit", "FlightEstimate",
            "combine_estimates", "estimate_flight", "fit_ball_params", "SegmentFit", "fit_segment", "RALLY",
-           "IncomingFlights", "incoming_flights", "recorded_flights", "PREDICTION_COLUMNS",
-           "plot_predictions", "predict_recorded"]
+           "IncomingFlights", "incoming_flights", "recorded_flights", "PREDICTION_COLUMNS", "predict_recorded"]

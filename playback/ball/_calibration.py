@@ -40,7 +40,7 @@ class Calibration:
     @staticmethod
     def cell(phase: int, lead: float) -> tuple:
         """The cell ``(phase, bin)`` of a prediction of ``phase`` made ``lead`` s before its crossing."""
-        return phase, int(np.searchsorted(LEAD_EDGES, lead))
+        return phase, sum(lead >= edge for edge in LEAD_EDGES)
 
     def factors(self, cell: tuple) -> tuple:
         """``(position factor, time factor)`` of a cell (1, 1 before any score); the time factor is
@@ -49,17 +49,19 @@ class Calibration:
         phase = self._factors.get(cell[:1], (1.0, 1.0))
         return self._factors.get(cell, phase)[0], phase[1]
 
-    def add(self, cell: tuple, d2: float, z2: float) -> None:
-        """Add one score (``d2``, ``z2`` of the *unscaled* uncertainty) and update the cell's factors."""
-        for key in (cell, cell[:1]):
-            scores = self._scores.setdefault(key, [])
-            scores.append((d2, z2))
-            del scores[:-self.memory]
-            if len(scores) >= 4:
-                self._factors[key] = self._match(np.array(scores))
-        for key in list(self._factors):               # cells still short of scores follow their phase
-            if len(key) == 2 and len(self._scores.get(key, ())) < 4:
-                del self._factors[key]
+    def add(self, scores) -> None:
+        """Add scores ``(cell, d2, z2)`` (``d2``, ``z2`` of the *unscaled* uncertainty) and update the
+        factors of the cells they fall in."""
+        touched = set()
+        for cell, d2, z2 in scores:
+            for key in (cell, cell[:1]):
+                self._scores.setdefault(key, []).append((d2, z2))
+                touched.add(key)
+        for key in touched:
+            kept = self._scores[key]
+            del kept[:-self.memory]
+            if len(kept) >= 4:
+                self._factors[key] = self._match(np.array(kept))
 
     def _match(self, scores: np.ndarray) -> tuple:
         q = 95 if len(scores) >= 20 else 90 if len(scores) >= 10 else 50

@@ -267,6 +267,7 @@ class DragAwarePredictor:
             return
         tc = truth[0]
         times = [tc - lead for lead in _LEADS] + [est.t_bounce + d for d in _AFTER_BOUNCE if est.t_bounce + d < tc]
+        scores = []
         for tn in times:
             m = t <= tn
             hp = self.predict(t[m], p[m], tn) if m.sum() >= self.min_points else None
@@ -278,5 +279,6 @@ class DragAwarePredictor:
             err = hp.p_hit[1:] - np.array(truth[1:])
             d2 = float(err @ np.linalg.solve(raw + 1e-12 * np.eye(2), err))
             z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / t_scale, 1e-12)
-            self.calibration.add(cell, d2, z2)
+            scores.append((cell, d2, z2))
+        self.calibration.add(scores)
         self._cache, self._warm = {}, None

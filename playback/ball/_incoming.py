@@ -1,7 +1,7 @@
 """Rally-like incoming flights with per-flight hitting planes, observed with noise and outliers.
 
 Table frame, SI units as in :mod:`playback.ball`. The flights are drawn at their bounce (:data:`RALLY`):
-a bounce point on the receiver's half, an incoming speed of 3.5-10 m/s descending 8-35 degrees,
+a bounce point on the receiver's half, an incoming speed of 3-11 m/s descending 8-35 degrees,
 topspin of N(150, 80^2) rad/s reversed into backspin for 35 % of the balls, sidespin; the flight is
 integrated backwards to the opponent's hit 2.9-3.5 m from the receiver's end line (kept if that hit is
 0.05-0.7 m above the table and the ball clears the net and the opponent's court), then forwards from
@@ -21,7 +21,7 @@ import numpy as np
 from ._flight import DEFAULT_BALL, NET_HEIGHT, NET_X, TABLE_LENGTH, BallParams
 from ._fly import fly, integrate_free, topspin_vector
 
-RALLY = {"bounce_x": (0.15, 1.2), "bounce_y": (-0.6, 0.6), "speed": (3.5, 10.0), "descent_deg": (8.0, 35.0),
+RALLY = {"bounce_x": (0.15, 1.2), "bounce_y": (-0.6, 0.6), "speed": (3.0, 11.0), "descent_deg": (8.0, 35.0),
          "azimuth": (-0.25, 0.25), "spin": (150.0, 80.0), "backspin_fraction": 0.35, "sidespin_sd": 30.0,
          "launch_x": (2.9, 3.5), "launch_z": (0.05, 0.7)}
 """The incoming-flight distribution (see the module docstring): uniform ranges, spin N(mean, sd^2)."""
@@ -57,14 +57,16 @@ class IncomingFlights:
         return len(self.t)
 
 
-def _launches(n: int, params: BallParams, rng, dist: dict):
-    """Launch states ``p0, v0, w0`` (M, 3), M <= n, of flights drawn at their bounce (module docstring)."""
+def launches(n: int, params: BallParams, rng, dist: dict = RALLY):
+    """Launch states of flights drawn at their bounce (module docstring): ``p0, v0, w0`` (M, 3), M <= n,
+    with the drawn bounce point ``(x, y)`` (M, 2) (m), topspin and sidespin (M,) (rad/s)."""
     u = lambda key: rng.uniform(*dist[key], n)
     speed, descent, azim = u("speed"), np.radians(u("descent_deg")), np.pi + u("azimuth")
     v_in = speed[:, None] * np.stack([np.cos(descent) * np.cos(azim), np.cos(descent) * np.sin(azim),
                                       -np.sin(descent)], axis=1)
     top = np.abs(rng.normal(*dist["spin"], n)) * np.where(rng.random(n) < dist["backspin_fraction"], -1, 1)
-    w = topspin_vector(v_in, top, rng.normal(0.0, dist["sidespin_sd"], n))
+    side = rng.normal(0.0, dist["sidespin_sd"], n)
+    w = topspin_vector(v_in, top, side)
     pb = np.stack([u("bounce_x"), u("bounce_y"), np.full(n, params.radius)], axis=1)
     with np.errstate(over="ignore", invalid="ignore"):             # backwards, drag grows fast balls' speed
         P, V = integrate_free(pb, v_in, w, -2e-3, 400, params)     # 0.8 s
@@ -81,23 +83,31 @@ def _launches(n: int, params: BallParams, rng, dist: dict):
     ok &= ~np.any(over & (P[:, :, 2] < params.radius), axis=1)          # clear of the opponent's court
     near_net = before & (np.abs(P[:, :, 0] - NET_X) < 0.03)
     ok &= ~np.any(near_net & (P[:, :, 2] < NET_HEIGHT + params.radius + 0.01), axis=1)
-    return p0[ok], v0[ok], w[ok]
+    return p0[ok], v0[ok], w[ok], pb[ok, :2], top[ok], side[ok]
 
 
 def incoming_flights(n: int, params: BallParams = DEFAULT_BALL, seed=None, dist: dict = RALLY,
                      rate_hz: float = 179.0, noise: float = 0.001, outlier_rate: float = 0.05,
-                     outlier_size: float = 0.02, over_table: float = 0.8, follow: float = 0.04) -> IncomingFlights:
-    """Draw ``n`` incoming flights flown with ``params`` and observe them (see the module docstring)."""
+                     outlier_size: float = 0.02, over_table: float = 0.8, follow: float = 0.04,
+                     pitcher=None) -> IncomingFlights:
+    """Draw ``n`` incoming flights flown with ``params`` and observe them (see the module docstring);
+    with a :class:`playback.ball.Pitcher`, its serves' launch states instead of :func:`launches` of ``dist``."""
     rng = np.random.default_rng(seed)
     keep_t, keep_p, keep_o, rows = [], [], [], []
     while len(rows) < n:
-        p0, v0, w0 = _launches(4 * (n - len(rows)) + 8, params, rng, dist)
+        m = 4 * (n - len(rows)) + 8
+        if pitcher is None:
+            p0, v0, w0 = launches(m, params, rng, dist)[:3]
+        else:
+            serves = pitcher.serve(m, seed=rng)
+            p0, v0, w0 = serves.p0, serves.v0, serves.w0
         if not len(p0):
             continue
         fl = fly(p0, v0, w0, 1.3, dt=2e-3, params=params)
         tb, pb = fl.first_bounce(0.0, NET_X)
-        ball, step = fl.bounces["ball"], fl.bounces["t"]
-        t_end = np.array([np.min(step[(ball == i) & (step > tb[i])], initial=fl.t[-1]) for i in range(len(tb))])
+        ball, t_bounces = fl.bounces["ball"], fl.bounces["t"]
+        t_end = np.array([np.min(t_bounces[(ball == i) & (t_bounces > tb[i])], initial=fl.t[-1])
+                          for i in range(len(tb))])
         x_h, hit = np.full(len(tb), np.nan), np.zeros(len(tb), dtype=bool)
         for _ in range(8):                  # a plane for each ball that has none yet
             todo = np.isfinite(tb) & ~hit

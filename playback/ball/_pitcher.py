@@ -11,6 +11,13 @@ player's court, so machines for slow robot play sit on the table). Each serve dr
 and the machine aims (elevation and azimuth, solved through the full flight model with drag and
 Magnus force by Newton's method) so that the ball's first bounce lands on the drawn point. Serves
 that cannot reach the drawn point at the drawn speed, or that would hit the net, are redrawn.
+
+A machine that fires serves like an opponent's rally hits instead draws each serve at its bounce
+(``at_bounce``, a distribution like :data:`playback.ball.RALLY`) and flies it back to the hit
+(:mod:`playback.ball._incoming`). :data:`SERVE_DISTRIBUTIONS` names the two (:meth:`Pitcher.named`):
+``nominal`` (the defaults, slow topspin balls for the paper's robot) and ``rally`` (the real
+amateur rallies of issue 15: incoming speeds 3-11 m/s, topspin and backspin, bounces anywhere on
+the receiver's half, hit from behind the far end line; ``tests/playback/test_pitcher.py``).
 """
 from __future__ import annotations
 
@@ -20,6 +27,7 @@ import numpy as np
 
 from ._flight import DEFAULT_BALL, FLYING, BallParams, Flight
 from ._fly import fly, topspin_vector
+from ._incoming import RALLY, launches
 
 
 @dataclass
@@ -33,7 +41,7 @@ class Serves:
     speed : ndarray, shape (N,)
         Launch speed (m/s).
     bounce_target : ndarray, shape (N, 2)
-        Aimed first-bounce point (x, y) on the player's court (m).
+        Aimed (or, for serves drawn at the bounce, drawn) first-bounce point (x, y) on the player's court (m).
     topspin, sidespin : ndarray, shape (N,)
         Spin components (rad/s), see :func:`playback.ball.topspin_vector`.
     """
@@ -87,9 +95,23 @@ class Pitcher:
     topspin: tuple = (30.0, 10.0)
     sidespin: tuple = (0.0, 10.0)
     params: BallParams = field(default_factory=lambda: DEFAULT_BALL)
+    at_bounce: dict | None = None
+
+    @classmethod
+    def named(cls, name: str, params: BallParams = DEFAULT_BALL) -> "Pitcher":
+        """The machine of :data:`SERVE_DISTRIBUTIONS` ``name`` (``nominal`` or ``rally``) with ball ``params``."""
+        if name not in SERVE_DISTRIBUTIONS:
+            raise ValueError(f"unknown serve distribution {name!r}: one of {', '.join(SERVE_DISTRIBUTIONS)}")
+        return cls(params=params, **SERVE_DISTRIBUTIONS[name])
 
     def describe(self) -> str:
         """One-line statement of the serve distribution."""
+        if self.at_bounce is not None:
+            d = self.at_bounce
+            return (f"rally-like serves drawn at the bounce: x U{d['bounce_x']} m, y U{d['bounce_y']} m, speed "
+                    f"U{d['speed']} m/s descending U{d['descent_deg']} deg, topspin |N({d['spin'][0]:g}, "
+                    f"{d['spin'][1]:g}^2)| rad/s, {100 * d['backspin_fraction']:g} % backspin, sidespin "
+                    f"N(0, {d['sidespin_sd']:g}^2) rad/s; hit from x U{d['launch_x']} m, z U{d['launch_z']} m")
         return (f"pitcher at ({self.position[0]:.2f}, {self.position[1]:.2f}, {self.position[2]:.2f}) m, "
                 f"launch speed U({self.speed[0]:g}, {self.speed[1]:g}) m/s, first bounce "
                 f"N(({self.target[0]:g}, {self.target[1]:g}) m, sd ({self.placement_sd[0]:g}, "
@@ -109,6 +131,8 @@ class Pitcher:
         Serves
         """
         rng = np.random.default_rng(seed)
+        if self.at_bounce is not None:
+            return self._rally_serves(n, rng)
         out = []
         need = n
         for _ in range(20):
@@ -126,6 +150,17 @@ class Pitcher:
             raise ValueError(f"pitcher cannot reach the serve distribution ({self.describe()})")
         return Serves(*(np.concatenate([getattr(s, k) for s in out])[:n]
                         for k in ("p0", "v0", "w0", "speed", "bounce_target", "topspin", "sidespin")))
+
+    def _rally_serves(self, n: int, rng) -> Serves:
+        """``n`` serves drawn at their bounce from ``at_bounce`` (module docstring)."""
+        out = []
+        for _ in range(20):
+            p0, v0, w0, bounce, top, side = launches(2 * n + 8, self.params, rng, self.at_bounce)
+            out.append(Serves(p0, v0, w0, np.linalg.norm(v0, axis=1), bounce, top, side))
+            if sum(map(len, out)) >= n:
+                return Serves(*(np.concatenate([getattr(s, k) for s in out])[:n]
+                                for k in ("p0", "v0", "w0", "speed", "bounce_target", "topspin", "sidespin")))
+        raise ValueError(f"cannot draw the serve distribution ({self.describe()})")
 
     # -- aiming --------------------------------------------------------------------------------
     def _launch(self, speed, elev, azim, top, side):
@@ -167,3 +202,7 @@ class Pitcher:
         ok &= x[:, 0] < np.radians(60)              # the low arc only
         v0, w0 = self._launch(speed, x[:, 0], x[:, 1], top, side)
         return v0, w0, ok
+
+
+SERVE_DISTRIBUTIONS = {"nominal": {}, "rally": {"at_bounce": RALLY}}
+"""Named serve distributions (:meth:`Pitcher.named`): overrides of the :class:`Pitcher` defaults."""

@@ -97,29 +97,3 @@ def predict_recorded(frame: pd.DataFrame, cameras, hit_x: float, every: float = 
         pred.partial_fit(t, p)
     return pd.DataFrame(rows, columns=PREDICTION_COLUMNS)
 
-
-def plot_predictions(table: pd.DataFrame, path) -> None:
-    """Figure of the prediction error (mm) against the lead time (ms) before the observed crossing,
-    written atomically to ``path`` (png); the predicted heights against time where nothing was observed."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from mocap.base import atomic_path
-
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    scored = table.dropna(subset=["err_mm"])
-    if len(scored):
-        sc = ax.scatter(scored["lead_ms"], scored["err_mm"], c=scored["flight"], s=8, cmap="viridis")
-        ax.set_xlabel("time before the observed crossing (ms)")
-        ax.set_ylabel("error at the hitting plane (mm)")
-        ax.invert_xaxis()
-        fig.colorbar(sc, ax=ax, label="flight")
-    else:
-        ax.scatter(table["t_made"], table["z_hit"], s=8)
-        ax.set_xlabel("prediction time (s)")
-        ax.set_ylabel("predicted height at the plane (m)")
-    ax.set_title(f"{table['flight'].nunique()} flights, {len(table)} predictions")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)

@@ -158,6 +158,8 @@ class RallyConfig:
         Map the patterns onto the arm first (:meth:`playback.robot.EmbodimentMap.map_geometry`:
         mirror for a left hand, re-anchor the hitting area, scale into the workspace). The
         timing is the rally's own: each stroke is retargeted to the predicted hitting time.
+    serves : str
+        The pitcher's serve distribution, :data:`playback.ball.SERVE_DISTRIBUTIONS` (``nominal``, ``rally``).
     """
 
     target: tuple = (1.95, 0.0)
@@ -175,6 +177,7 @@ class RallyConfig:
     serve_dt: float = 1e-2
     return_dt: float = 1e-2
     embodiment: bool = True
+    serves: str = "nominal"
 
 
 @dataclass
@@ -256,7 +259,7 @@ class Rally:
         if not self.patterns:
             raise ValueError("the rally needs at least one stroke pattern")
         self.config = config or RallyConfig()
-        self.pitcher = pitcher or Pitcher(params=params)
+        self.pitcher = pitcher or Pitcher.named(self.config.serves, params=params)
         self.tracker = tracker or StereoTracker()
         self.predictor = predictor or DragAwarePredictor(hit_x=self.config.hit_x, params=params)
         self.params = params

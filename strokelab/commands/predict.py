@@ -20,8 +20,10 @@ def add_arguments(p):
 
 
 def run(args) -> int:
+    from mocap.base import atomic_path
     from mocap.io import read_recording, write_csv
-    from playback.ball import HIT_X, plot_predictions, predict_recorded
+    from playback.ball import HIT_X, predict_recorded
+    from playback.plots import plot_predictions
 
     from ..outputs import check_output_folder
     from ..progress import progress_bar
@@ -40,7 +42,8 @@ def run(args) -> int:
                                  args.every)
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(args.out / "predictions.csv", table)
-    plot_predictions(table, args.out / "predictions.png")
+    with atomic_path(args.out / "predictions.png") as tmp:
+        plot_predictions(table).savefig(tmp, format="png", dpi=110)
     if not args.quiet:
         scored = table.dropna(subset=["err_mm"])
         print(f"{table['flight'].nunique()} flights, {len(table)} predictions "

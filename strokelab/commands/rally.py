@@ -8,8 +8,8 @@ from ._args import add_force, parse_vector
 NAME = "rally"
 HELP = "simulate a rally: serves, hit prediction, retargeted strokes on the arm, contact; rally.csv + summary + figure"
 DESCRIPTION = (
-    "strokelab rally OUT --balls 100 --seed S [--target X,Y] [--patterns FILE] serves nominal balls from "
-    "the pitching machine, predicts each hitting point from simulated stereo observations, retargets a "
+    "strokelab rally OUT --balls 100 --seed S [--target X,Y] [--patterns FILE] [--serves nominal|rally] serves "
+    "balls from the pitching machine, predicts each hitting point from simulated stereo observations, retargets a "
     "stroke pattern (FILE, OUT/patterns.json if present, else patterns learned from data/sample) to it, "
     "replays it on the simulated arm and resolves the contact in pybullet. Writes OUT/rally.csv "
     "(ball,hit,returned,land_x,land_y,target_x,target_y,pred_err_m,pred_err_s,reason: why a ball was not hit or not returned), OUT/rally.json (summary) "
@@ -27,6 +27,9 @@ def add_arguments(parser) -> None:
                              "e.g. --target 2.2,-0.4")
     parser.add_argument("--patterns", type=str, default=None, metavar="FILE",
                         help="patterns.json (default OUT/patterns.json if present, else learned from data/sample)")
+    parser.add_argument("--serves", choices=("nominal", "rally"), default="nominal",
+                        help="serve distribution: nominal (slow topspin machine balls, the default) or rally "
+                             "(an amateur opponent's hits: 3-11 m/s, topspin and backspin, anywhere on the half)")
     add_force(parser, "OUT/rally.csv, rally.json and rally.png")
 
 
@@ -34,7 +37,7 @@ def run(args) -> int:
     from mocap.base import InputError
     from patterns.patternset import PatternSet
     from playback.ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
-    from playback.rally import rally
+    from playback.rally import RallyConfig, rally
     from strokelab.defaults import default_patterns
 
     from ..outputs import check_output_folder
@@ -49,7 +52,7 @@ def run(args) -> int:
     path = Path(args.patterns) if args.patterns else out / "patterns.json"
     patterns = PatternSet.load(path) if (args.patterns or path.is_file()) else default_patterns()
     with progress_bar("rally", not args.quiet) as bar:
-        result = rally(args.balls, args.seed, target, patterns, progress=bar)
+        result = rally(args.balls, args.seed, target, patterns, config=RallyConfig(serves=args.serves), progress=bar)
     result.save(out)
     if args.quiet:
         return 0

@@ -84,3 +84,11 @@ def test_predict_command_writes_predictions_and_a_figure(tmp_path, fs):
     empty.mkdir()
     (empty / "session.json").write_text(json.dumps({"format": "strokelab-recording", "version": 1, "files": {}}))
     assert main(["-q", "predict", str(empty), "--out", str(out)]) == 2
+    # the report of that folder shows the predictions (and a folder without them has no such section)
+    assert main(["-q", "report", str(out)]) == 0
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert 'id="predictions"' in page and "median error 50" in page and (out / "figures" / "predictions.png").is_file()
+    (out / "predictions.csv").unlink()
+    assert main(["-q", "report", str(out), "--force"]) == 0
+    assert "Predictions" not in (out / "report.html").read_text(encoding="utf-8")
+    assert not (out / "figures" / "predictions.png").exists()
