@@ -12,6 +12,7 @@ from ._arm import (ARM_COLLISION_LINKS, BODY_LINKS, DEFAULT_BASE_ORIENTATION, DE
                    PADDLE_LINK, Arm, rotation_error)
 from ._lagrangian import LagrangianNetwork, weighted_least_norm
 from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
+from ._distance import CollisionShapes, core_distance, gjk_scratch
 from ._ik import READY_POSE, ControlStep, IKController, IKResult, PoseEvaluation, TaskStep
 from ._dynamics import simulate_dynamics
 from ._replay import (REPLAY_COLUMNS, KinematicPlan, Replay, clip_to_workspace, desired_from_patterns,
@@ -27,6 +28,7 @@ from ._render import DEFAULT_CAMERA, Renderer, render_stills, still_indices, wri
 __all__ = ["PybulletClient", "ARM_COLLISION_LINKS", "BODY_LINKS", "DEFAULT_BASE_ORIENTATION",
            "DEFAULT_BASE_POSITION", "DEFAULT_URDF", "PADDLE_LINK", "Arm", "rotation_error",
            "LagrangianNetwork", "weighted_least_norm", "BodyCollisionWeighting", "JointLimitWeighting",
+           "CollisionShapes", "core_distance", "gjk_scratch",
            "Weighting", "READY_POSE", "ControlStep", "IKController", "IKResult", "PoseEvaluation", "TaskStep",
            "simulate_dynamics", "REPLAY_COLUMNS", "KinematicPlan", "Replay", "clip_to_workspace",
            "desired_from_patterns", "plan_time_scale", "replay", "replay_metrics", "resample",

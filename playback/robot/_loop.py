@@ -1,20 +1,23 @@
 """The compiled control loop's glue: the state of an :class:`~playback.robot.IKController` (weighting
 terms, body witness points, network neurons) handed to :func:`~playback.robot._kernels.control_loop`
 and back, so :meth:`~playback.robot.IKController.track` runs its common steps in one numba call and
-only the rare ones (a pybullet body query, joint clamping, velocity limiting, …) in Python.
+only the rare ones (joint clamping, velocity limiting, a pybullet body query where the compiled
+distances cannot answer, …) in Python.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels as K
+from ._kernels import (FS_CRITERION, FS_DISTANCE, FS_D_QUERY, FS_PEAK, FS_RATIO, IS_CALLS, IS_COMPILED, IS_ITERS,
+                       IS_MAX_ITER, IS_MODE, IS_N_ITER, IS_QUERIES, IS_SETTLE, IS_SETTLED, IS_SOLVER, IS_WARM, IS_WITNESS,
+                       control_loop, control_work)
+from ._distance import gjk_scratch
 
 _MODES = {"identity": 0, "limits": 1, "full": 2}
 
 
 def _no_shapes() -> tuple:
     """Stand-in :attr:`~playback.robot.Arm.shape_arrays` (one empty shape each) for an arm without them."""
-    from ._distance import gjk_scratch
     i, f = np.zeros(1, dtype=np.int64), np.zeros(1)
     return (i, i, np.zeros(2, dtype=np.int64), np.zeros((1, 3)), f, np.zeros((1, 3)), f, i,
             np.zeros(2, dtype=np.int64), np.zeros((1, 3)), f, np.zeros((1, 3)), f, np.zeros((2, 3)), *gjk_scratch())
@@ -50,10 +53,10 @@ class CompiledLoop:
         self.fs = np.zeros(5)
         self.ist = np.zeros(12, dtype=np.int64)
         self.closed = c.solver == "closed"
-        self.ist[[K.IS_MODE, K.IS_MAX_ITER, K.IS_WARM, K.IS_SETTLE, K.IS_COMPILED, K.IS_SOLVER]] = (
+        self.ist[[IS_MODE, IS_MAX_ITER, IS_WARM, IS_SETTLE, IS_COMPILED, IS_SOLVER]] = (
             self.mode, net.max_iter, net.warm_start, net.settle,
             body.distances == "compiled" and arm.shape_arrays is not None, self.closed)
-        self.work = K.control_work()
+        self.work = control_work()
         L = len(arm.arm_link_indices)
         # body witness points (q_query, k, local, N, body, d, P): committed and a fresh query's
         self.wit, self.fresh = ((np.zeros(7), np.zeros(L, dtype=np.int64), np.zeros((L, 3)), np.zeros((L, 3)),
@@ -91,13 +94,13 @@ class CompiledLoop:
         arm, lim, body, net = c.arm, c.weighting.limits, c.weighting.body, c.network
         fs, ist = self.fs, self.ist
         full = self.mode == 2
-        fs[K.FS_D_QUERY], fs[K.FS_DISTANCE], fs[K.FS_PEAK] = body._d_query, body.distance_, peak
-        ist[K.IS_CALLS], ist[K.IS_QUERIES], ist[K.IS_ITERS] = body.calls_, body.queries_, iters
+        fs[FS_D_QUERY], fs[FS_DISTANCE], fs[FS_PEAK] = body._d_query, body.distance_, peak
+        ist[IS_CALLS], ist[IS_QUERIES], ist[IS_ITERS] = body.calls_, body.queries_, iters
         if full:
             self._load_witness(body)
         warm = net.warm_start and not self.closed
         q = np.array(q, dtype=float)
-        j = K.control_loop(i, q, *self.targets, arm._H, arm._axes, arm._tip_h, lim.lower, lim.upper, c._lo, c._hi,
+        j = control_loop(i, q, *self.targets, arm._H, arm._axes, arm._tip_h, lim.lower, lim.upper, c._lo, c._hi,
                            c._inv_vmax, self.fp, fs, ist,
                            lim.previous_ if self.mode else self._zeros, body.previous_ if full else self._zeros,
                            self.wit, self.fresh, self._shapes,
@@ -107,12 +110,12 @@ class CompiledLoop:
                 self._store_witness(body)
             if not self.closed:
                 self._store_network(net, warm)
-            c.last_ratio_ = float(fs[K.FS_RATIO])
-        return j, q, float(fs[K.FS_PEAK]), int(ist[K.IS_ITERS])
+            c.last_ratio_ = float(fs[FS_RATIO])
+        return j, q, float(fs[FS_PEAK]), int(ist[IS_ITERS])
 
     def _store_network(self, net, warm: bool) -> None:
         """The network's last step into its attributes (the neurons are updated in place if ``warm``)."""
-        net.n_iter_, net.settled_ = int(self.ist[K.IS_N_ITER]), bool(self.ist[K.IS_SETTLED])
+        net.n_iter_, net.settled_ = int(self.ist[IS_N_ITER]), bool(self.ist[IS_SETTLED])
         if not warm:           # the network's state is that of the last step (the arrays passed)
             net.u_, net.v_ = self.work[12].copy(), self.work[13].copy()
         J, w = self.work[5], self.work[6]
@@ -122,7 +125,7 @@ class CompiledLoop:
         """The body weighting's last query into the loop's witness arrays."""
         self.wit[0][:] = body._q_query
         C = 0 if body._witness is None else len(body._witness[0])
-        self.ist[K.IS_WITNESS] = C
+        self.ist[IS_WITNESS] = C
         if C:
             for a, b in zip(self.wit[1:], body._witness):
                 a[:C] = b
@@ -130,11 +133,11 @@ class CompiledLoop:
     def _store_witness(self, body) -> None:
         """The loop's state back into the body weighting (a new query: its witness points)."""
         fs, ist = self.fs, self.ist
-        body.distance_, body.criterion_ = float(fs[K.FS_DISTANCE]), float(fs[K.FS_CRITERION])
-        body.calls_ = int(ist[K.IS_CALLS])
-        if ist[K.IS_QUERIES] != body.queries_:
-            body.queries_ = int(ist[K.IS_QUERIES])
+        body.distance_, body.criterion_ = float(fs[FS_DISTANCE]), float(fs[FS_CRITERION])
+        body.calls_ = int(ist[IS_CALLS])
+        if ist[IS_QUERIES] != body.queries_:
+            body.queries_ = int(ist[IS_QUERIES])
             body._q_query = self.wit[0].copy()
-            body._d_query = float(fs[K.FS_D_QUERY])
-            C = int(ist[K.IS_WITNESS])
+            body._d_query = float(fs[FS_D_QUERY])
+            C = int(ist[IS_WITNESS])
             body._witness = tuple(a[:C].copy() for a in self.wit[1:]) if C else None

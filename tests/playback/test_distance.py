@@ -3,8 +3,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from playback.robot import IKController
-from playback.robot._distance import core_distance, gjk_scratch
+from playback.robot import CollisionShapes, IKController, core_distance, gjk_scratch
 
 
 def _witness_buffers(n=4):
@@ -105,13 +104,14 @@ def test_body_distance_compiled_and_pybullet(arm):
         arm.body_distance(q, 0.5, distances="nonsense")
 
 
-def test_unmodelled_geometry_falls_back_to_pybullet(arm, near_body_stroke):
+def test_unmodelled_geometry_falls_back_to_pybullet(arm, near_body_stroke, tmp_path):
     """A collision geometry the compiled distances do not model (a mesh) is refused by the shape
     builder; an arm without compiled shapes answers every body query by pybullet, in the loop too."""
-    import xml.etree.ElementTree as ET
-    from playback.robot._distance import _core
+    urdf = tmp_path / "mesh.urdf"
+    urdf.write_text('<robot name="r"><link name="a"><collision><geometry><mesh filename="a.stl"/></geometry>'
+                    '</collision></link></robot>')
     with pytest.raises(ValueError, match="mesh"):
-        _core(ET.fromstring('<geometry><mesh filename="arm.stl"/></geometry>'))
+        CollisionShapes.from_urdf(urdf, {0: ("a", -1, np.eye(4))})
     bare = arm.clone()
     try:
         bare.shape_arrays = None
