@@ -378,7 +378,7 @@ class _PoseSearch:
     def for_controller(cls, controller: IKController, p_des, R_des, iterations: int) -> "_PoseSearch":
         """The search of ``controller``'s weighting mode: C = H + P for the weighted modes, none for W = I.
 
-        Body contacts are carried with the links between pybullet queries (a query after every 1 cm
+        Body contacts are carried with the links between distance queries (a query after every 1 cm
         of possible arm motion; the descent's last steps are far smaller), with the weighting's
         influence distance. P at full weight (the weighting's gain 0.05 on P made the rally's start
         postures closer to the body and its returns worse, 76 vs 78 of 80 balls).

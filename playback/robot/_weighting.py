@@ -84,7 +84,7 @@ class JointLimitWeighting:
 
 
 class BodyCollisionWeighting:
-    """Body-collision weights from arm–torso/head distances (pybullet ``getClosestPoints``).
+    """Body-collision weights from arm–torso/head distances (closest points of the collision shapes).
 
     Parameters
     ----------
@@ -102,7 +102,7 @@ class BodyCollisionWeighting:
         Upper bound (m) of the distance of any arm point from any arm joint axis (shoulder to paddle
         rim ≈ 0.9 m), for the skip and re-query tests in :meth:`gradient`.
     tolerance : float
-        Re-query pybullet once the arm may have moved this far (m, lever bound) since the last
+        Query the distances again once the arm may have moved this far (m, lever bound) since the last
         query; in between, each contact's witness point is carried rigidly with its link (first
         order). 0 queries at every call.
     contact : float
@@ -117,13 +117,13 @@ class BodyCollisionWeighting:
     previous_ : ndarray or None
         |∂P/∂q| at the previous call.
     distance_ : float
-        Minimum arm–body distance at the last call (m; d₀ + lookahead if none nearer): the pybullet
+        Minimum arm–body distance at the last call (m; d₀ + lookahead if none nearer): the queried
         value at a query, the carried witness estimate in between.
     criterion_ : float
         P(q) of the module docstring at the last call of :meth:`gradient` (dimensionless, from the
         same distances as the gradient; 0 when no pair is nearer than d₀).
     queries_, calls_ : int
-        pybullet queries and calls of :meth:`gradient` since the last :meth:`reset`.
+        Distance queries and calls of :meth:`gradient` since the last :meth:`reset`.
     """
 
     def __init__(self, arm, influence: float = 0.15, gain: float = 0.05, max_term: float = 1e4,
@@ -201,9 +201,9 @@ class BodyCollisionWeighting:
 
         No point of the arm is farther than ``lever`` (m) from any joint axis, so since the last
         query (at joints q₀, distance d) every body distance has changed by at most
-        b = lever · Σ|q − q₀|. While b < d − d₀ the gradient is provably zero (no pybullet query);
+        b = lever · Σ|q − q₀|. While b < d − d₀ the gradient is provably zero (no query);
         while b ≤ ``tolerance`` the contacts of the last query are carried with the links; beyond,
-        pybullet is queried again. ∂d/∂q_j = n̂ · (a_j × (p − o_j)) for the joints moving the link.
+        the distances are queried again. ∂d/∂q_j = n̂ · (a_j × (p − o_j)) for the joints moving the link.
         """
         q = np.asarray(q, dtype=float)
         self.calls_ += 1
