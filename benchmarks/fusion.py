@@ -331,9 +331,17 @@ def camera_clocks(n_strokes, offsets=None):
     """Cameras with clocks of their own: each camera's offset against the IMU, as fusion.json reports it."""
     offsets = offsets or {"ir0": 0.0, "ir1": 0.001, "ir2": -0.0015}
     rig = make_rig("default", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
-    rec = offset_camera_clocks(simulate_session(rig, n_strokes=n_strokes, seed=31), offsets)
+    shared = simulate_session(rig, n_strokes=n_strokes, seed=31)
+    truth = Trajectory.from_frame(shared.truth)
+    rec = offset_camera_clocks(shared, offsets)
     res = fuse(rec)
     est = res.info["camera_imu_time_offsets"]
+    e_own = trajectory_errors(res.trajectory, truth)
+    e_shared = trajectory_errors(fuse(shared).trajectory, truth)
+    print(f"  3 cameras 100 Hz, {truth.duration / 60:.1f} min: fused smoothed on shared clocks {e_shared['position_mm']:.3f} mm, "
+          f"{e_shared['orientation_deg']:.4f} deg; on clocks of their own, each camera's pixels at its corrected time "
+          f"{e_own['position_mm']:.3f} mm, {e_own['orientation_deg']:.4f} deg "
+          f"(warnings {[w['code'] for w in res.info['warnings']]})")
     mean = np.mean(list(offsets.values()))
     print(f"  3 cameras 100 Hz on clocks of their own ({', '.join(f'{k} {1e3 * v:+.2f} ms' for k, v in offsets.items())}); "
           f"fusion.json camera_imu_time_offsets: common {1e3 * est['common_offset_s']:+.3f} ms"

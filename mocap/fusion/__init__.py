@@ -23,7 +23,7 @@ from ._time_offset import corrected_times, estimate_time_offset, refine_time_off
 from ._output import imu_rate_states, paddle_trajectory
 from ._warnings import warn
 from ._camera_check import camera_residuals, with_refitted_cameras
-from ._camera_offsets import camera_imu_offsets
+from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, with_camera_clocks
 from ._divergence import FusionDiverged, check_divergence, likely_cause, windowed_nis
 from ._fuse import MODES, FusionResult, fuse
 
@@ -33,4 +33,4 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
            "initial_state", "rest_mask", "tilt_from_accel", "huber_lstsq", "jackknife_covariance", "wald_chi2", "estimate_gyro_scale", "MountData",
            "estimate_mount",
            "estimate_time_offset", "imu_rate_states", "paddle_trajectory", "MODES", "FusionResult", "fuse",
-           "warn", "camera_imu_offsets", "camera_residuals", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]
+           "warn", "camera_clock_offsets", "camera_imu_offsets", "with_camera_clocks", "camera_residuals", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]

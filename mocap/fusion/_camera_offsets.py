@@ -9,16 +9,19 @@ pixels alone) puts it ``δ`` earlier, ``r = −v δ`` for the pixel velocity ``v
 least-squares fit over the camera's pixel observations (blocks jackknifed for its uncertainty), and
 the camera–IMU offset is the common offset plus ``δ_c (C − 1) / C`` (``δ_c`` is against the mean of
 the other ``C − 1`` cameras). ``spread_s`` is the largest difference between cameras whose relative
-offset is identified and ``differ`` says whether it exceeds ``significance`` times its standard deviation.
+offset is identified and ``differ`` says whether it exceeds ``significance`` times its standard
+deviation; then :func:`with_camera_clocks` moves each camera's stamps onto the common clock, and
+the fusion updates with each camera's pixels at its corrected time.
 """
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
 from ..base import rotations as quat
 from ..optical import refine_pose_reprojection, undistort
 from ._robust import jackknife_covariance
-from ._time_offset import estimate_time_offset
 
 
 def _pixels(obs, rig):
@@ -95,52 +98,34 @@ def relative_offset(obs, rig, c: int, xy, mask, min_speed_px: float = 100.0, gat
     return {"offset_s": d, "sigma_s": sd, "n": int(good.sum())}
 
 
-def camera_imu_offsets(t_imu, gyro, obs, rig, common: dict | None = None, significance: float = 3.0,
-                       **search) -> dict:
-    """Each camera's clock offset against the IMU (see the module docstring).
+def camera_clock_offsets(obs, rig, significance: float = 3.0) -> dict:
+    """Each camera's clock offset against the mean of the cameras (see the module docstring).
 
     Parameters
     ----------
-    t_imu : ndarray (N,)
-        IMU stamps (s); gyro (N, 3) rad/s, sensor frame.
     obs : OpticalObservations
-        From markers.csv (pixel observations, ``camera_t``), two or more cameras.
+        From markers.csv (pixel observations, ``camera_t``), three or more cameras.
     rig : Rig
-    common : dict, optional
-        The optical clock's offset already estimated (fusion.json ``imu_time_offset``, refined or
-        not); default: estimated here.
     significance : float
         Cameras *differ* when the spread exceeds this many standard deviations.
-    **search
-        Passed to :func:`~mocap.fusion._time_offset.estimate_time_offset` (``max_offset`` …).
 
     Returns
     -------
     dict
-        ``common_offset_s`` / ``common_sigma_s`` (the optical clock as a whole), ``cameras``: name →
-        ``offset_s`` (that camera stamps an instant at IMU stamp + offset), ``offset_sigma_s``,
-        ``relative_s`` / ``relative_sigma_s`` (against the other cameras), ``identified`` (the
-        offset against the IMU), ``relative_identified``, ``observations``; ``spread_s``,
-        ``spread_sigma_s`` and ``differ`` over the cameras whose relative offset is identified.
+        ``cameras``: name → ``relative_s`` / ``relative_sigma_s`` (the camera's stamp of an instant
+        minus the cameras' mean), ``relative_identified``, ``observations``; ``spread_s``,
+        ``spread_sigma_s`` and ``differ`` over the cameras whose offset is identified.
     """
-    common = common if common is not None else estimate_time_offset(t_imu, gyro, obs, **search)
-    d0 = float(common["offset_s"])
-    s0 = common.get("refinement", {}).get("sigma_s") or common.get("offset_sigma_s")
     xy, mask = _pixels(obs, rig)
     C = len(rig.cameras)
+    k = (C - 1) / C
     cams = {}
     for c, cam in enumerate(rig.cameras):
         rel = relative_offset(obs, rig, c, xy, mask)
-        k = (C - 1) / C
-        ident = bool(common["identified"] and s0 is not None and rel["sigma_s"] is not None)
-        cams[cam.name] = {"offset_s": d0 + k * rel["offset_s"],
-                          "offset_sigma_s": float(np.hypot(s0, k * rel["sigma_s"])) if ident else None,
-                          "relative_s": k * rel["offset_s"],
+        cams[cam.name] = {"relative_s": k * rel["offset_s"],
                           "relative_sigma_s": None if rel["sigma_s"] is None else k * rel["sigma_s"],
-                          "identified": ident, "relative_identified": rel["sigma_s"] is not None,
-                          "observations": rel["n"]}
-    res = {"common_offset_s": d0, "common_sigma_s": s0, "cameras": cams, "spread_s": None,
-           "spread_sigma_s": None, "differ": False}
+                          "relative_identified": rel["sigma_s"] is not None, "observations": rel["n"]}
+    res = {"cameras": cams, "spread_s": None, "spread_sigma_s": None, "differ": False}
     ids = [v for v in cams.values() if v["relative_identified"]]
     if len(ids) >= 2:
         o = np.array([v["relative_s"] for v in ids])
@@ -149,3 +134,34 @@ def camera_imu_offsets(t_imu, gyro, obs, rig, common: dict | None = None, signif
         spread, sd = float(o[i] - o[j]), float(np.hypot(s[i], s[j]))
         res.update({"spread_s": spread, "spread_sigma_s": sd, "differ": bool(spread > significance * sd)})
     return res
+
+
+def with_camera_clocks(obs, clocks: dict, rig):
+    """The observations with every identified camera's stamps moved onto the cameras' common clock
+    (``camera_t − relative_s``) when the cameras differ (:func:`camera_clock_offsets`); else ``obs``."""
+    if not clocks["differ"] or obs.camera_t is None:
+        return obs
+    shift = np.array([v["relative_s"] if v["relative_identified"] else 0.0
+                      for v in (clocks["cameras"][c.name] for c in rig.cameras)])
+    return replace(obs, camera_t=np.asarray(obs.camera_t, dtype=float) - shift[None])
+
+
+def camera_imu_offsets(clocks: dict, common: dict) -> dict:
+    """Each camera's clock offset against the IMU: the optical clock's offset ``common`` (fusion.json
+    ``imu_time_offset``, refined or not) plus the camera's offset against the others ``clocks``
+    (:func:`camera_clock_offsets`).
+
+    Returns
+    -------
+    dict
+        ``clocks`` with ``common_offset_s`` / ``common_sigma_s`` and, per camera, ``offset_s`` (that
+        camera stamps an instant at IMU stamp + offset), ``offset_sigma_s`` and ``identified``.
+    """
+    d0 = float(common["offset_s"])
+    s0 = common.get("refinement", {}).get("sigma_s") or common.get("offset_sigma_s")
+    out = dict(clocks, common_offset_s=d0, common_sigma_s=s0, cameras={})
+    for name, v in clocks["cameras"].items():
+        ident = bool(common["identified"] and s0 is not None and v["relative_identified"])
+        out["cameras"][name] = dict(v, offset_s=d0 + v["relative_s"], identified=ident,
+                                    offset_sigma_s=float(np.hypot(s0, v["relative_sigma_s"])) if ident else None)
+    return out

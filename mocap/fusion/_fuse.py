@@ -37,7 +37,7 @@ import numpy as np
 from ..base import InputError, Trajectory, write_text
 from ..optical import blob_table, optical_observations, optical_trajectory
 from ._camera_check import camera_residuals, with_refitted_cameras
-from ._camera_offsets import camera_imu_offsets
+from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
@@ -384,7 +384,10 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     kind = _measurement_kind(obs, settings.coupling, rig)
     ekf, period = _filter_for(rig, obs, noise, info["imu"]["rate_hz"], settings.filter_params)
     blobs = _raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
-    frames = obs
+    clocks = None
+    if settings.estimate_offset and obs.source == "markers" and len(rig.cameras) >= 3:   # cameras' own clocks
+        clocks = camera_clock_offsets(obs, rig)
+        obs = with_camera_clocks(obs, clocks, rig)
     if kind == "pixels" and obs.staggered:        # staggered triggers: each camera's pixels at its own time
         obs, blobs = obs.per_camera(blobs)
         info["optical_update_times"] = "per camera"
@@ -403,8 +406,12 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         t = t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
     if settings.estimate_offset:
         _timing_warnings(info["imu_time_offset"], info)
-        if frames.source == "markers" and len(rig.cameras) >= 3:      # each camera's own clock
-            info["camera_imu_time_offsets"] = camera_imu_offsets(t_stamp, gyro, frames, rig, info["imu_time_offset"])
+        if clocks is not None:
+            info["camera_imu_time_offsets"] = camera_imu_offsets(clocks, info["imu_time_offset"])
+            if clocks["differ"]:
+                warn(info, "camera_clocks_applied", f"cameras' clocks differ by up to {1e3 * clocks['spread_s']:.2f} ± "
+                     f"{1e3 * clocks['spread_sigma_s']:.2f} ms: each camera's pixels used at its corrected time",
+                     clocks["spread_s"])
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
         gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from mocap.base import Trajectory, trajectory_errors
-from mocap.fusion import camera_imu_offsets, fuse
+from mocap.fusion import camera_clock_offsets, fuse
 from mocap.base import rotations as quat
 from mocap.io import layout_ambiguity, layout_warning, load_rig
 from mocap.optical import OpticalTracker, blob_table, group_camera_rows, optical_observations
@@ -175,13 +175,10 @@ def test_each_camera_clock_offset_is_found_with_its_uncertainty():
     the others within 3 sigma and 0.2 ms; with one common clock, no difference is claimed."""
     rig = make_rig("default", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
     rec = simulate_session(rig, n_strokes=6, seed=31)
-    imu = rec.imu
-    t, gyro = imu["t"].to_numpy(), imu[["gx", "gy", "gz"]].to_numpy()
-    same = camera_imu_offsets(t, gyro, optical_observations(rec), rig)
-    assert not same["differ"]
+    assert not camera_clock_offsets(optical_observations(rec), rig)["differ"]
     offsets = {"ir0": 0.0, "ir1": 0.001, "ir2": -0.0015}
     own = offset_camera_clocks(rec, offsets)
-    res = camera_imu_offsets(t, gyro, optical_observations(own), rig)
+    res = camera_clock_offsets(optical_observations(own), rig)
     mean = np.mean(list(offsets.values()))
     for name, e in offsets.items():
         cam = res["cameras"][name]
@@ -189,3 +186,11 @@ def test_each_camera_clock_offset_is_found_with_its_uncertainty():
         assert abs(cam["relative_s"] - (e - mean)) < max(3 * cam["relative_sigma_s"], 2e-4)
     assert res["differ"] and res["spread_s"] == pytest.approx(0.0025, abs=3e-4)
     assert own.session["simulation"]["camera_clock_offsets_s"] == offsets
+    # fused: the offsets against the IMU are reported and each camera's pixels used at its corrected time
+    fused = fuse(own, calibration_window=0.0)
+    est = fused.info["camera_imu_time_offsets"]
+    assert est["differ"] and "camera_clocks_applied" in {w["code"] for w in fused.info["warnings"]}
+    assert fused.info["optical_update_times"] == "per camera"
+    assert set(est["cameras"]) == set(offsets) and "offset_s" in est["cameras"]["ir1"]
+    err = trajectory_errors(fused.trajectory, Trajectory.from_frame(rec.truth))
+    assert err["position_mm"] < 0.3
