@@ -20,7 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..base import rotations as quat
-from ..optical import refine_pose_reprojection, undistort
+from ..optical import refine_pose_reprojection, stagger_motion, undistort
 from ._robust import jackknife_covariance
 
 
@@ -136,14 +136,24 @@ def camera_clock_offsets(obs, rig, significance: float = 3.0) -> dict:
     return res
 
 
-def with_camera_clocks(obs, clocks: dict, rig):
+def with_camera_clocks(obs, clocks: dict, rig, max_motion: float = 0.003):
     """The observations with every identified camera's stamps moved onto the cameras' common clock
-    (``camera_t − relative_s``) when the cameras differ (:func:`camera_clock_offsets`); else ``obs``."""
+    (``camera_t − relative_s``) when the cameras differ (:func:`camera_clock_offsets`); else ``obs``.
+
+    The cameras of a frame then captured at different instants: a frame whose markers moved more
+    than ``max_motion`` (m) over its corrected camera times (:func:`mocap.optical.stagger_motion`)
+    was triangulated from views of different paddle positions and loses its pose (its pixel
+    observations stay, each used at its camera's time).
+    """
     if not clocks["differ"] or obs.camera_t is None:
         return obs
     shift = np.array([v["relative_s"] if v["relative_identified"] else 0.0
                       for v in (clocks["cameras"][c.name] for c in rig.cameras)])
-    return replace(obs, camera_t=np.asarray(obs.camera_t, dtype=float) - shift[None])
+    camera_t = np.asarray(obs.camera_t, dtype=float) - shift[None]
+    moved = stagger_motion(obs.t, camera_t, obs.markers3d) > max_motion
+    nan = np.where(moved[:, None], np.nan, 1.0)
+    return replace(obs, camera_t=camera_t, pose_ok=np.asarray(obs.pose_ok, bool) & ~moved, p=obs.p * nan,
+                   q=obs.q * nan, info=dict(obs.info, clock_moved_frames=int((moved & obs.pose_ok).sum())))
 
 
 def camera_imu_offsets(clocks: dict, common: dict) -> dict:
