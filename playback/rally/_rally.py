@@ -157,7 +157,9 @@ class RallyConfig:
     synthesize : bool
         With a PatternSet, also synthesise a stroke for each ball's first usable prediction
         (:meth:`patterns.patternset.PatternSet.synthesize`, the paper's PCA + knots synthesis) and
-        make it the first of the ``pattern_candidates``.
+        make it the first of the ``pattern_candidates``. Off by default: measured worse than the
+        stored patterns alone (player "short", 30 balls: hit / returned / within 30 cm 93 / 70 / 57 %
+        against 97 / 87 / 83 %; docs/players.md).
     embodiment : bool
         Map the patterns onto the arm first (:meth:`playback.robot.EmbodimentMap.map_geometry`:
         mirror for a left hand, re-anchor the hitting area, scale into the workspace). The
@@ -179,7 +181,7 @@ class RallyConfig:
     serve_dt: float = 1e-2
     return_dt: float = 1e-2
     embodiment: bool = True
-    synthesize: bool = True
+    synthesize: bool = False
 
 
 @dataclass

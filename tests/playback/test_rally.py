@@ -187,3 +187,25 @@ def test_miss_reason_names_where_a_return_went():
     assert RL.miss_reason(TABLE_LENGTH + 0.1, 0.0) == "long"
     assert RL.miss_reason(2.0, TABLE_WIDTH / 2 + 0.05) == "wide" and RL.miss_reason(2.0, -TABLE_WIDTH) == "wide"
     assert RL.miss_reason(2.0, 0.1) == "net"          # on the court but no return: it touched the net
+
+
+def test_synthesised_stroke_for_a_predicted_hit_is_a_candidate(patterns, arm):
+    from types import SimpleNamespace
+    game = RL.Rally(patterns, RL.RallyConfig(synthesize=True), arm=arm,
+                    paddle_model=PaddleModel(params=DEFAULT_BALL))
+    try:
+        hit = patterns.hit_positions.mean(axis=0) + [0.0, 0.02, -0.01]      # data/sample: no shift
+        k = game._synthesized(SimpleNamespace(p_hit=hit))
+        assert k == len(patterns.patterns) == game._n_stored
+        pat = game.patterns[k]
+        assert "synthesised" in pat.source
+        np.testing.assert_allclose(pat.evaluate(np.array([pat.hit_time])).p[0], hit, atol=1e-9)
+        # the next ball's synthesis replaces the slot
+        assert game._synthesized(SimpleNamespace(p_hit=hit)) == k and len(game.patterns) == k + 1
+    finally:
+        game.close()
+    off = RL.Rally(patterns, RL.RallyConfig(), arm=arm, paddle_model=PaddleModel(params=DEFAULT_BALL))
+    try:
+        assert off._synthesized(SimpleNamespace(p_hit=hit)) is None
+    finally:
+        off.close()
