@@ -64,7 +64,8 @@ def run(args) -> int:
         m, e = rep.metrics, rep.embodiment
         print(f"mapped onto the arm: amplitude {e['amplitude']:.2f} (shape deviation {e['shape_deviation_m'] * 1000:.1f} mm"
               f" / {e['shape_deviation_deg']:.1f}°), hit speed {e['hit_speed']:.2f} of {e['hit_speed_demonstrated']:.2f}"
-              f" m/s, hit at {e['hit_time']:.3f} s" + (", mirrored (left-handed)" if e["mirrored"] else ""))
+              f" m/s, hit at {e['hit_time']:.3f} s" + (", mirrored" if e["mirrored"] else "")
+              + (", blade turned over (forehand)" if e.get("blade_flipped") else ""))
         print(f"replayed {rep.t[-1] - rep.t[0]:.2f} s (time scale {rep.time_scale:.2f}): "
               f"RMSE {m['pos_rmse_m'] * 1000:.2f} mm / {m['rot_rmse_deg']:.2f}°, "
               f"{m['joint_limit_violations']} limit violations, {m['body_contacts']} body contacts "
