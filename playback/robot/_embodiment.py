@@ -1,14 +1,17 @@
 """The embodiment mapping: a human's stroke pattern → a stroke the arm can play (reach, body, limits,
 timing). Private to :mod:`playback.robot`; :class:`EmbodimentMap` is the public name.
 
-Design (docs/players.md says why): a pattern is mapped in three steps, each keeping the stroke's
+Design (docs/players.md says why): a pattern is mapped in four steps, each keeping the stroke's
 shape as far as the arm allows, and reports what it kept.
 
-1. **Hand**: a left-handed player's stroke is mirrored in the table's x–z plane
-   (:func:`mocap.sim.mirror_quaternion`: ``p → M p``, ``R → M R N``), so the right arm plays its
-   mirror image. The hand is estimated from the patterns (:func:`stroke_side`) unless given.
+1. **Side**: the arm plays every stroke on its own backhand side. A left-hander's backhand and a
+   right-hander's forehand are mirrored in the table's x–z plane
+   (:func:`mocap.sim.mirror_quaternion`: ``p → M p``, ``R → M R N``); a forehand's blade is also
+   turned over about its handle axis (:func:`flip_blade`), because within the URDF's joint ranges
+   no forehand grip posture on the arm's right side is clear of its body. Hand and style are
+   estimated from the patterns (:func:`stroke_side`) unless given.
 2. **Hitting area**: the stroke is translated rigidly so the centre of the human's hitting area
-   (the mean demonstrated hitting point) moves into the robot's (:data:`ROBOT_HITTING_AREAS`, a
+   (the mean demonstrated hitting point) moves into the robot's (:data:`ROBOT_HITTING_AREA`, a
    ball of ``area_radius`` around the point the robot's base was calibrated for: a human already
    inside it is left where it is).
 3. **Workspace**: if a sample's wrist centre leaves the arm's reach shell, or the paddle or the
@@ -17,7 +20,8 @@ shape as far as the arm allows, and reports what it kept.
    pose, :func:`transform_pattern`) by the largest amplitude ≤ 1 that is inside: one similarity,
    no sample is clipped.
 4. **Timing** (:meth:`EmbodimentMap.retime`): the path's joint trajectory (closed-loop IK along
-   the path, at a time scale where no velocity limit binds) is re-parameterised by
+   the path, at a time scale where no velocity limit binds; start posture in :meth:`joint_path`)
+   is re-parameterised by
    :func:`playback.robot._retiming.speed_profile` under the URDF velocity limits (× a margin) and
    acceleration limits (:func:`acceleration_limits`), never faster than demonstrated.
 
@@ -216,7 +220,7 @@ class EmbodimentMap:
     area_radius : float
         Radius of the robot's hitting area (m): a human centre within it is not moved.
     robot_area : array_like (3,), optional
-        Centre of the robot's hitting area (m, table frame); default ``ROBOT_HITTING_AREAS[style]``
+        Centre of the robot's hitting area (m, table frame); default :data:`ROBOT_HITTING_AREA`
         (the rally passes where its balls come).
     reach_margin, body_margin : float
         Wrist-shell margin (m, as :func:`~playback.robot.clip_to_workspace`) and least paddle /
