@@ -3,7 +3,8 @@
 Run: ``python benchmarks/prediction.py [--balls 60] [--seed 0] [--part serves|gap|robust|all]``.
 
 ``serves`` (the issue-9 benchmark): Serves come from the nominal
-:class:`playback.ball.Pitcher` distribution (printed); the truth is the simulated flight
+:class:`playback.ball.Pitcher` distribution, or with ``--serves rally`` from the rally-like one
+(:meth:`playback.ball.Pitcher.named`; printed); the truth is the simulated flight
 (RK4, 1 ms) and the observations come from the simulated stereo tracker (0.5 px centroid noise,
 10 ms +- 2 ms latency, 2 % dropouts per camera). Errors are of the hitting point on the plane
 ``x = -0.30 m`` (Euclidean, mm) and of the hitting time (ms), for predictions made a given lead
@@ -12,12 +13,14 @@ bounce <= 10 mm and <= 10 ms. Speed figures are rough (shared machine). The drag
 the simulator's own flight model; the "model mis-set" row shows it with wrong coefficients, the
 "RK4 step 0.01 s" row with the former, finer integration step (same accuracy, slower).
 
-``gap`` (issue 15, the model gap): rally-like incoming flights (:func:`playback.ball.incoming_flights`:
-launch 5-12 m/s, topspin and backspin, hitting planes from over the table to 1 m behind it, 20-455 ms
+``gap`` (issue 15, the model gap): rally-like incoming flights (:func:`playback.ball.incoming_flights`,
+the distribution of ``Pitcher.named("rally")``: 3-11 m/s at the bounce, topspin and backspin, hitting planes from over the table to 1 m behind it, 20-455 ms
 after the bounce) observed at 179 Hz with 1 mm noise and 5 % outliers of 20 mm, flown by "worlds"
 whose drag and Magnus coefficients and table restitution are each 10 % above or below the
 predictor's prior (and friction 20 %). Per world: the cold drag-aware predictor, the same after
-``partial_fit`` on 20 flights, and an oracle that knows the true parameters, on 40 other flights,
+``partial_fit`` on 20 flights, and an oracle that knows the true parameters, on 160 other flights
+(``--test``; with 40, a perfectly calibrated 95 % ellipse still shows 100 % or <= 87.5 % in a cell
+one time in six),
 200 and 50 ms before the crossing and 40 ms after the bounce: median / 90th percentile error at
 the plane, median bias (z, t), coverage of the 95 % ellipse of ``cov`` (y, z) and of ``t ± 1.96 t_sd``.
 
@@ -46,8 +49,8 @@ from playback.ball import DEFAULT_BALL, Pitcher  # noqa: E402
 LEADS = (0.15, 0.10, 0.06, 0.03)
 
 
-def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0)):
-    pitcher = Pitcher()
+def run(balls: int = 60, seed: int = 0, rates=(60.0, 100.0, 150.0), serves: str = "nominal"):
+    pitcher = Pitcher.named(serves)
     print("serve distribution:", pitcher.describe())
     serves = pitcher.serve(balls, seed=seed)
     fl = serves.fly(1.2, dt=1e-3)
@@ -252,11 +255,13 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--part", choices=("serves", "gap", "robust", "all"), default="all")
     ap.add_argument("--worlds", type=int, default=len(GAP_WORLDS))
+    ap.add_argument("--serves", choices=tuple(B.SERVE_DISTRIBUTIONS), default="nominal",
+                    help="serve distribution of the serves part (rally: an amateur opponent's hits)")
     ap.add_argument("--train", type=int, default=20, help="flights partial_fit learns from, per world (gap)")
     ap.add_argument("--test", type=int, default=160, help="flights scored per world (gap)")
     args = ap.parse_args()
     if args.part in ("serves", "all"):
-        run(args.balls, args.seed)
+        run(args.balls, args.seed, serves=args.serves)
     if args.part in ("gap", "all"):
         model_gap(args.train, args.test, seed=args.seed, worlds=GAP_WORLDS[:args.worlds])
     if args.part in ("robust", "all"):

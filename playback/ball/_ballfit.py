@@ -65,6 +65,8 @@ class FlightEstimate:
     restitution, tangential_ratio : float
     post_state : ndarray, shape (10,)
         The post-bounce fit ``[p, v, w, k_d]`` at ``post_t0`` (s) (NaN without a bounce).
+    post_cov : ndarray, shape (10, 10)
+        Its covariance.
     """
 
     k_drag: np.ndarray
@@ -80,6 +82,7 @@ class FlightEstimate:
     tangential_ratio: float = np.nan
     post_state: np.ndarray = field(default_factory=lambda: np.full(10, np.nan))
     post_t0: float = np.nan
+    post_cov: np.ndarray = field(default_factory=lambda: np.full((10, 10), np.nan))
 
 
 @dataclass(frozen=True)
@@ -162,7 +165,7 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
     est.dw_var = pre.cov[6:9, 6:9] + post.cov[6:9, 6:9]
     est.restitution = float(-v_out[2] / v_in[2])
     est.tangential_ratio = float(vt_out @ vt_in / max(vt_in @ vt_in, 1e-9))
-    est.post_state, est.post_t0 = post.theta.copy(), post.t0
+    est.post_state, est.post_t0, est.post_cov = post.theta.copy(), post.t0, post.cov
     return est
 
 

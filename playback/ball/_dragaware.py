@@ -253,18 +253,28 @@ class DragAwarePredictor:
         est = estimate_flight(np.asarray(t, float), np.asarray(p, float), self.prior, noise=self.noise)
         return None if est is None or not est.bounce else self._observed_crossing(np.asarray(t, float), est)
 
-    def _observed_crossing(self, t, est):
-        """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data."""
+    def _observed_crossing(self, t, est, with_cov: bool = False):
+        """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data;
+        ``with_cov``: and the covariance (2, 2) of (y, z) from the fit's (finite differences)."""
         theta, t0 = est.post_state, est.post_t0
-        tc, pc, _, _, _ = plane_crossings(theta[None, :3], theta[None, 3:6], theta[None, 6:9], t0, self.hit_x, 0.005,
-                                          self.prior, k_drag=theta[None, 9], table=False, duration=t[-1] + 0.03 - t0)
-        return None if np.isnan(tc[0]) else (float(tc[0]), float(pc[0, 1]), float(pc[0, 2]))
+        rows = np.vstack([theta, theta + np.diag(np.r_[_STEPS, 1e-3])]) if with_cov else theta[None]
+        tc, pc, _, _, _ = plane_crossings(rows[:, :3], rows[:, 3:6], rows[:, 6:9], t0, self.hit_x, 0.005, self.prior,
+                                          k_drag=rows[:, 9], table=False, duration=t[-1] + 0.03 - t0)
+        if np.isnan(tc[0]):
+            return None
+        out = (float(tc[0]), float(pc[0, 1]), float(pc[0, 2]))
+        if not with_cov:
+            return out
+        J = (pc[1:, 1:] - pc[0, 1:]) / np.r_[_STEPS, 1e-3][:, None]           # (10, 2)
+        cov = J.T @ est.post_cov @ J
+        return out, (cov if np.isfinite(cov).all() else np.zeros((2, 2)))
 
     def _score(self, t, p, est):
         """Score the replayed predictions on one flight and update the calibration factors."""
-        truth = self._observed_crossing(t, est)
-        if truth is None:
+        seen = self._observed_crossing(t, est, with_cov=True)
+        if seen is None:
             return
+        truth, truth_cov = seen
         tc = truth[0]
         times = [tc - lead for lead in _LEADS] + [est.t_bounce + d for d in _AFTER_BOUNCE if est.t_bounce + d < tc]
         scores = []
@@ -275,7 +285,8 @@ class DragAwarePredictor:
                 continue
             cell = Calibration.cell(hp.phase, hp.t_hit - tn)
             scale, t_scale = self.calibration.factors(cell)
-            raw = hp.cov[1:, 1:] / scale
+            # the truth is a fit too: its covariance (in the calibrated units) is not the prediction's error
+            raw = hp.cov[1:, 1:] / scale + truth_cov / scale
             err = hp.p_hit[1:] - np.array(truth[1:])
             d2 = float(err @ np.linalg.solve(raw + 1e-12 * np.eye(2), err))
             z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / t_scale, 1e-12)
