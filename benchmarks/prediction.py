@@ -14,7 +14,7 @@ the simulator's own flight model; the "model mis-set" row shows it with wrong co
 "RK4 step 0.01 s" row with the former, finer integration step (same accuracy, slower).
 
 ``gap`` (issue 15, the model gap): rally-like incoming flights (:func:`playback.ball.incoming_flights`,
-the distribution of ``Pitcher.named("rally")``: 3-11 m/s at the bounce, topspin and backspin, hitting planes from over the table to 1 m behind it, 20-455 ms
+the distribution of ``Pitcher.named("rally")``: 3.5-10 m/s at the bounce, topspin and backspin, hitting planes from over the table to 1 m behind it, 20-455 ms
 after the bounce) observed at 179 Hz with 1 mm noise and 5 % outliers of 20 mm, flown by "worlds"
 whose drag and Magnus coefficients and table restitution are each 10 % above or below the
 predictor's prior (and friction 20 %). Per world: the cold drag-aware predictor, the same after

@@ -14,14 +14,15 @@ the private modules; the public names are re-exported here.
 from ._flight import (DEFAULT_BALL, FLOOR, FLOOR_Z, FLYING, GRAVITY, NET, NET_HALF_SPAN, NET_HEIGHT, NET_X,
                       TABLE_LENGTH, TABLE_WIDTH, BallParams, Flight, FlightField, acceleration, crossing_fraction,
                       hermite, impact, rk4_step, table_bounce)
-from ._fly import crosses_net, fly, integrate_free, net_crossing, over_table, propagate, topspin_vector
+from ._fly import (crosses_net, fly, integrate_free, net_crossing, over_table, plane_crossings, propagate,
+                   topspin_vector)
 from ._pitcher import SERVE_DISTRIBUTIONS, Pitcher, Serves
 from ._tracking import (BOUNCE_Z_MAX, EMAFilter, KalmanFilter, Observations, StereoTracker, ball_camera,
                         bounce_at_end, bounce_index, default_stereo, detect_bounce, triangulate)
 from ._prediction import HIT_X, HitPrediction, PlanePredictor, TwoPhasePredictor, prediction_history
 from ._dragaware import DragAwarePredictor
 from ._ballfit import PRIOR_SD, BallFit, FlightEstimate, combine_estimates, estimate_flight, fit_ball_params
-from ._trajfit import SegmentFit, fit_segment
+from ._trajfit import SegmentFit, fit_segment, segment_positions
 from ._incoming import RALLY, IncomingFlights, incoming_flights, launches
 from ._recorded import PREDICTION_COLUMNS, predict_recorded, recorded_flights
 from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, frictionless_racket, on_court,
@@ -31,7 +32,7 @@ __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_
            "TABLE_LENGTH", "TABLE_WIDTH", "BallParams", "Flight", "FlightField", "acceleration",
            "crossing_fraction", "hermite", "impact", "rk4_step", "table_bounce", "crosses_net", "fly",
            "integrate_free", "net_crossing", "over_table", "propagate", "topspin_vector", "Pitcher", "Serves",
-           "SERVE_DISTRIBUTIONS", "launches",
+           "SERVE_DISTRIBUTIONS", "launches", "plane_crossings", "segment_positions",
            "BOUNCE_Z_MAX", "EMAFilter", "KalmanFilter", "Observations", "StereoTracker", "ball_camera",
            "bounce_at_end", "bounce_index", "default_stereo", "detect_bounce", "triangulate", "HIT_X", "DragAwarePredictor",
            "HitPrediction", "PlanePredictor", "TwoPhasePredictor", "prediction_history", "PLAN_DT", "PaddleModel",

@@ -276,7 +276,8 @@ class DragAwarePredictor:
             return
         truth, truth_cov = seen
         tc = truth[0]
-        times = [tc - lead for lead in _LEADS] + [est.t_bounce + d for d in _AFTER_BOUNCE if est.t_bounce + d < tc]
+        # in time order: each replay's fit warm-starts the next
+        times = sorted([tc - lead for lead in _LEADS] + [est.t_bounce + d for d in _AFTER_BOUNCE if est.t_bounce + d < tc])
         scores = []
         for tn in times:
             m = t <= tn

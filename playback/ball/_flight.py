@@ -137,7 +137,7 @@ def acceleration(v: np.ndarray, w: np.ndarray, params: BallParams = DEFAULT_BALL
         ``g - k_d |v| v + k_m (w x v)`` (m/s^2), table frame.
     """
     speed = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
-    kd, km = _coefficients(params)
+    kd, km = flight_constants(params)
     a = params.gravity - kd * speed * v
     if km:
         c = np.empty_like(a)
@@ -151,7 +151,7 @@ def acceleration(v: np.ndarray, w: np.ndarray, params: BallParams = DEFAULT_BALL
 _COEF_CACHE: dict = {}
 
 
-def _coefficients(params: BallParams):
+def flight_constants(params: BallParams):
     """``(k_d, k_m)`` of ``params`` (cached: the properties are recomputed otherwise)."""
     key = id(params)
     hit = _COEF_CACHE.get(key)
@@ -240,7 +240,7 @@ def _magnus_matrix(w: np.ndarray, params: BallParams) -> np.ndarray:
     M : ndarray, shape (N, 3, 3)
         ``M[n] = k_m [w_n]_x^T`` (1/s).
     """
-    km = _coefficients(params)[1]
+    km = flight_constants(params)[1]
     w = np.asarray(w, dtype=float).reshape(-1, 3)
     M = np.zeros((len(w), 3, 3))
     M[:, 0, 1], M[:, 0, 2] = km * w[:, 2], -km * w[:, 1]
@@ -263,7 +263,7 @@ class FlightField:
     """
 
     def __init__(self, w: np.ndarray, params: BallParams):
-        self.kd = _coefficients(params)[0]
+        self.kd = flight_constants(params)[0]
         self.g = np.asarray(params.gravity, dtype=float)
         self.M = _magnus_matrix(w, params)
         self._single = len(self.M) == 1

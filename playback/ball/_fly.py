@@ -10,7 +10,7 @@ import numpy as np
 
 from ._flight import (DEFAULT_BALL, FLOOR_Z, FLYING, FLOOR, NET, NET_HALF_SPAN, NET_HEIGHT, NET_X, TABLE_LENGTH,
                       TABLE_WIDTH, BallParams, Flight, FlightField, crossing_fraction, hermite, rk4_step,
-                      _coefficients, table_bounce)
+                      flight_constants, table_bounce)
 from ._kernels import free_grid, to_plane
 
 
@@ -288,11 +288,11 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
         Positions and velocities at ``t0 + dt * arange(steps + 1)``.
     """
     p, v, w = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), np.shape(p))) for a in (p, v, w))
-    kd = np.full(len(p), _coefficients(params)[0]) if k_drag is None else \
+    kd = np.full(len(p), flight_constants(params)[0]) if k_drag is None else \
         np.ascontiguousarray(np.broadcast_to(np.asarray(k_drag, dtype=float).reshape(-1), len(p)))
     P = np.empty((len(p), steps + 1, 3))
     V = np.empty_like(P)
-    m = free_grid(p, v, w, kd, _coefficients(params)[1], np.asarray(params.gravity, dtype=float), float(dt), int(steps),
+    m = free_grid(p, v, w, kd, flight_constants(params)[1], np.asarray(params.gravity, dtype=float), float(dt), int(steps),
                   np.nan if stop_z is None else float(stop_z), P, V)
     return P[:, :m], V[:, :m]
 
@@ -386,7 +386,7 @@ def plane_crossings(p, v, w, t0, x_plane: float, dt: float, params: BallParams =
     """
     p, v, w = (np.ascontiguousarray(a, dtype=float) for a in (p, v, w))
     n = len(p)
-    kd, km = _coefficients(params)
+    kd, km = flight_constants(params)
     per_ball = lambda x, default: np.full(n, default) if x is None else np.ascontiguousarray(x, dtype=float)
     t0 = np.full(n, float(t0)) if np.ndim(t0) == 0 else np.ascontiguousarray(t0, dtype=float)
     cross, bounce = np.empty((n, 10)), np.empty((n, 16))

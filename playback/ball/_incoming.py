@@ -1,7 +1,7 @@
 """Rally-like incoming flights with per-flight hitting planes, observed with noise and outliers.
 
 Table frame, SI units as in :mod:`playback.ball`. The flights are drawn at their bounce (:data:`RALLY`):
-a bounce point on the receiver's half, an incoming speed of 3-11 m/s descending 8-35 degrees,
+a bounce point on the receiver's half, an incoming speed of 3.5-10 m/s descending 8-35 degrees,
 topspin of N(150, 80^2) rad/s reversed into backspin for 35 % of the balls, sidespin; the flight is
 integrated backwards to the opponent's hit 2.9-3.5 m from the receiver's end line (kept if that hit is
 0.05-0.7 m above the table and the ball clears the net and the opponent's court), then forwards from
@@ -21,7 +21,7 @@ import numpy as np
 from ._flight import DEFAULT_BALL, NET_HEIGHT, NET_X, TABLE_LENGTH, BallParams
 from ._fly import fly, integrate_free, topspin_vector
 
-RALLY = {"bounce_x": (0.15, 1.2), "bounce_y": (-0.6, 0.6), "speed": (3.0, 11.0), "descent_deg": (8.0, 35.0),
+RALLY = {"bounce_x": (0.15, 1.2), "bounce_y": (-0.6, 0.6), "speed": (3.5, 10.0), "descent_deg": (8.0, 35.0),
          "azimuth": (-0.25, 0.25), "spin": (150.0, 80.0), "backspin_fraction": 0.35, "sidespin_sd": 30.0,
          "launch_x": (2.9, 3.5), "launch_z": (0.05, 0.7)}
 """The incoming-flight distribution (see the module docstring): uniform ranges, spin N(mean, sd^2)."""

@@ -16,8 +16,8 @@ A machine that fires serves like an opponent's rally hits instead draws each ser
 (``at_bounce``, a distribution like :data:`playback.ball.RALLY`) and flies it back to the hit
 (:mod:`playback.ball._incoming`). :data:`SERVE_DISTRIBUTIONS` names the two (:meth:`Pitcher.named`):
 ``nominal`` (the defaults, slow topspin balls for the paper's robot) and ``rally`` (the real
-amateur rallies of issue 15: incoming speeds 3-11 m/s, topspin and backspin, bounces anywhere on
-the receiver's half, hit from behind the far end line; ``tests/playback/test_pitcher.py``).
+amateur rallies of issue 15: incoming speeds 3.5-11 m/s over the net, 3.5-10 m/s at the bounce,
+topspin and backspin, bounces anywhere on the receiver's half, hit from behind the far end line; ``tests/playback/test_pitcher.py``).
 """
 from __future__ import annotations
 

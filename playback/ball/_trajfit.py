@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._flight import BallParams, _coefficients
+from ._flight import BallParams, flight_constants
 from ._kernels import gauss_newton, poly_start, sample_free
 
 _CHI3_MEDIAN = 1.538
@@ -75,7 +75,7 @@ def segment_positions(theta: np.ndarray, t_obs: np.ndarray, t0: float, params: B
     theta = np.ascontiguousarray(theta, dtype=float)
     t_obs = np.ascontiguousarray(t_obs, dtype=float)
     h, steps = _grid(t_obs, t0, dt)
-    kd_, km = _coefficients(params)
+    kd_, km = flight_constants(params)
     kd = theta[:, 9].copy() if theta.shape[1] > 9 else np.full(len(theta), kd_)
     pos = np.empty((len(theta), len(t_obs), 3))
     sample_free(theta, kd, t_obs, float(t0), km, np.asarray(params.gravity, float), h, steps, pos)
@@ -146,7 +146,7 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
         if start is None:
             theta[:9] = mean
     h, steps = _grid(t, t0, dt)
-    kd_, km = _coefficients(params)
+    kd_, km = flight_constants(params)
     keep, cov = np.empty(len(t), dtype=bool), np.empty((n, n))
     sigma = gauss_newton(theta, scale, np.full(n + 1, kd_), t, t0, km, np.asarray(params.gravity, float), h, steps, p,
                          robust and len(t) > n, _REJECT, _SIGMA_FLOOR, _CHI3_MEDIAN, prior_jac,

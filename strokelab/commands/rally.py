@@ -29,7 +29,7 @@ def add_arguments(parser) -> None:
                         help="patterns.json (default OUT/patterns.json if present, else learned from data/sample)")
     parser.add_argument("--serves", choices=("nominal", "rally"), default="nominal",
                         help="serve distribution: nominal (slow topspin machine balls, the default) or rally "
-                             "(an amateur opponent's hits: 3-11 m/s, topspin and backspin, anywhere on the half)")
+                             "(an amateur opponent's hits: 3.5-11 m/s over the net, topspin and backspin, anywhere on the half)")
     add_force(parser, "OUT/rally.csv, rally.json and rally.png")
 
 

@@ -1,13 +1,9 @@
-"""The compiled flight kernels (playback.ball._kernels through its public callers) against the numpy model."""
+"""The compiled flight kernels (playback.ball._kernels, through their public callers) against the numpy model:
+the free flight bit for bit, the bounce (its time, the table impulse) and the plane crossing against fly()."""
 import numpy as np
-import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
-from playback.ball import (DEFAULT_BALL, NET_X, FlightField, crossing_fraction, fly, impact, integrate_free,
-                           rk4_step, table_bounce)
-from playback.ball._fly import plane_crossings
-from playback.ball._trajfit import segment_positions
+from playback.ball import (DEFAULT_BALL, NET_X, FlightField, fly, integrate_free, plane_crossings, rk4_step,
+                           segment_positions, table_bounce)
 
 RNG = np.random.default_rng(3)
 
@@ -33,29 +29,6 @@ def test_free_flight_stops_once_every_ball_is_down():
     P, V = integrate_free(p, v, w, 0.01, 200, DEFAULT_BALL, stop_z=0.0)
     assert P.shape[1] < 201
     assert (P[:, -1, 2] < 0).all() and (V[:, -1, 2] < 0).all() and not (P[:, -2, 2] < 0).all()
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.floats(-1, 1), st.floats(-20, 20), st.floats(-1, 1), st.floats(-20, 20), st.floats(1e-3, 0.05))
-def test_scalar_crossing_fraction_is_the_vectorised_one(f0, df0, f1, df1, h):
-    from playback.ball._kernels import crossing_fraction1
-    ref = crossing_fraction(np.array([f0]), np.array([df0]), np.array([f1]), np.array([df1]), h)[0]
-    assert crossing_fraction1(f0, df0, f1, df1, h) == pytest.approx(ref, abs=1e-12)
-
-
-def test_scalar_table_impact_is_impact_on_the_table():
-    from playback.ball._kernels import table_impact
-    v = np.column_stack([RNG.normal(0, 5, 50), RNG.normal(0, 2, 50), -RNG.uniform(0.1, 5, 50)])
-    v[:5, 2] = 1.0                                              # leaving the table: unchanged
-    w = RNG.normal(0, 300, (50, 3))
-    e, mu = RNG.uniform(0.8, 0.95, 50), RNG.uniform(0.05, 0.6, 50)
-    ref_v, ref_w = impact(v, w, np.array([0.0, 0.0, 1.0]), e, mu)
-    out_v, out_w = np.empty(3), np.empty(3)
-    for i in range(50):
-        b = DEFAULT_BALL
-        table_impact(v[i], w[i], e[i], mu[i], b.mass, b.radius, b.inertia_factor, out_v, out_w)
-        np.testing.assert_allclose(out_v, ref_v[i], atol=1e-12)
-        np.testing.assert_allclose(out_w, ref_w[i], atol=1e-9)
 
 
 def test_plane_crossings_match_fly_through_the_bounce():

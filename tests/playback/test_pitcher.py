@@ -20,6 +20,8 @@ def test_rally_serves_match_the_real_rallies(rally_serves):
     first = [np.flatnonzero((fl.bounces["ball"] == i) & (fl.bounces["t"] == tb[i]))[0] for i in range(60)]
     speed = np.linalg.norm(fl.bounces["v_in"][first], axis=1)
     assert 3.0 <= speed.min() and speed.max() <= 11.0 and np.ptp(speed) > 4.0
+    over_net = np.linalg.norm(fl.crossing(NET_X)[2], axis=1)
+    assert 3.0 <= over_net.min() and over_net.max() <= 12.0 and over_net.max() > 9.0
     assert 0.2 < np.mean(serves.topspin < 0) < 0.5                # topspin and backspin
     assert (serves.p0[:, 0] > 2.74).all()                         # hit behind the far end line
     np.testing.assert_allclose(pb[:, :2], serves.bounce_target, atol=2e-3)   # the drawn bounce is flown
