@@ -25,11 +25,17 @@ _AFTER_BOUNCE = (0.03, 0.04, 0.06)
 """Lead times (s) before the crossing and times after the bounce of the calibration replays."""
 
 
-def _absolute_sd(params: BallParams) -> dict:
-    """The prior standard deviations of :data:`PRIOR_SD` in absolute units for ``params``."""
-    return {"drag_coefficient": PRIOR_SD["drag_coefficient"] * params.drag_coefficient,
-            "magnus_coefficient": PRIOR_SD["magnus_coefficient"] * params.magnus_coefficient,
-            "table_restitution": PRIOR_SD["table_restitution"], "table_friction": PRIOR_SD["table_friction"]}
+_SD_FLOOR = {"drag_coefficient": 0.01, "magnus_coefficient": 0.03, "table_restitution": 0.006, "table_friction": 0.01}
+"""Smallest parameter uncertainty propagated to the plane (relative for drag and Magnus): the pooled
+fit's standard deviations shrink with the flights, the per-flight estimates' bias does not (the
+post-bounce prior keeps the fit's own, :attr:`DragAwarePredictor.param_sd`)."""
+
+
+def _absolute_sd(params: BallParams, sd: dict = PRIOR_SD) -> dict:
+    """Standard deviations ``sd`` (default :data:`PRIOR_SD`) in absolute units for ``params``."""
+    return {"drag_coefficient": sd["drag_coefficient"] * params.drag_coefficient,
+            "magnus_coefficient": sd["magnus_coefficient"] * params.magnus_coefficient,
+            "table_restitution": sd["table_restitution"], "table_friction": sd["table_friction"]}
 
 
 class DragAwarePredictor:
@@ -139,8 +145,10 @@ class DragAwarePredictor:
     def _forward(self, fit: SegmentFit, phase: int, t_now: float):
         """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None."""
         theta = fit.theta[:9]
+        floor = _absolute_sd(self.params, _SD_FLOOR)
+        sd = {k: max(v, floor[k]) for k, v in self.param_sd.items()}
         kd = self.params.k_drag
-        kd_sd = self.param_sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
+        kd_sd = sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
         # rows: the state, its 9 perturbations, drag + 1 sd, restitution + 1 sd, friction + 1 sd
         thetas = np.vstack([theta, theta + np.diag(_STEPS), theta, theta, theta])
         dkd = max(kd_sd, 1e-4)
@@ -148,8 +156,8 @@ class DragAwarePredictor:
         tc, pc, vc, wc, _ = plane_crossings(
             thetas[:, :3], thetas[:, 3:6], thetas[:, 6:9], fit.t0, self.hit_x, self.dt, self.params,
             k_drag=np.r_[np.full(10, kd), kd + dkd, kd, kd], bounce_x_max=NET_X if phase == 1 else None,
-            restitution=np.r_[np.full(11, e), e + self.param_sd["table_restitution"], e],
-            friction=np.r_[np.full(12, mu), mu + self.param_sd["table_friction"]])
+            restitution=np.r_[np.full(11, e), e + sd["table_restitution"], e],
+            friction=np.r_[np.full(12, mu), mu + sd["table_friction"]])
         if not np.isfinite(tc[:11]).all():
             if np.isnan(tc[0]):
                 return None
