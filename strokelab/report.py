@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from matplotlib.figure import Figure
 
 from mocap.base import write_bytes, write_text
@@ -519,7 +520,6 @@ def _predictions_section(page: _Page, out: Path, metrics: list) -> None:
     path = out / "predictions.csv"
     if not path.is_file():
         return
-    import pandas as pd
     from playback.plots import plot_predictions
     table = pd.read_csv(path)
     page.section("Predictions", "Where each recorded ball flight crosses the hitting plane, predicted from the "
