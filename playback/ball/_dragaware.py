@@ -25,11 +25,17 @@ _AFTER_BOUNCE = (0.03, 0.04, 0.06)
 """Lead times (s) before the crossing and times after the bounce of the calibration replays."""
 
 
-def _absolute_sd(params: BallParams) -> dict:
-    """The prior standard deviations of :data:`PRIOR_SD` in absolute units for ``params``."""
-    return {"drag_coefficient": PRIOR_SD["drag_coefficient"] * params.drag_coefficient,
-            "magnus_coefficient": PRIOR_SD["magnus_coefficient"] * params.magnus_coefficient,
-            "table_restitution": PRIOR_SD["table_restitution"], "table_friction": PRIOR_SD["table_friction"]}
+_SD_FLOOR = {"drag_coefficient": 0.01, "magnus_coefficient": 0.03, "table_restitution": 0.006, "table_friction": 0.01}
+"""Smallest parameter uncertainty propagated to the plane (relative for drag and Magnus): the pooled
+fit's standard deviations shrink with the flights, the per-flight estimates' bias does not (the
+post-bounce prior keeps the fit's own, :attr:`DragAwarePredictor.param_sd`)."""
+
+
+def _absolute_sd(params: BallParams, sd: dict = PRIOR_SD) -> dict:
+    """Standard deviations ``sd`` (default :data:`PRIOR_SD`) in absolute units for ``params``."""
+    return {"drag_coefficient": sd["drag_coefficient"] * params.drag_coefficient,
+            "magnus_coefficient": sd["magnus_coefficient"] * params.magnus_coefficient,
+            "table_restitution": sd["table_restitution"], "table_friction": sd["table_friction"]}
 
 
 class DragAwarePredictor:
@@ -139,8 +145,10 @@ class DragAwarePredictor:
     def _forward(self, fit: SegmentFit, phase: int, t_now: float):
         """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None."""
         theta = fit.theta[:9]
+        floor = _absolute_sd(self.params, _SD_FLOOR)
+        sd = {k: max(v, floor[k]) for k, v in self.param_sd.items()}
         kd = self.params.k_drag
-        kd_sd = self.param_sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
+        kd_sd = sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
         # rows: the state, its 9 perturbations, drag + 1 sd, restitution + 1 sd, friction + 1 sd
         thetas = np.vstack([theta, theta + np.diag(_STEPS), theta, theta, theta])
         dkd = max(kd_sd, 1e-4)
@@ -148,8 +156,8 @@ class DragAwarePredictor:
         tc, pc, vc, wc, _ = plane_crossings(
             thetas[:, :3], thetas[:, 3:6], thetas[:, 6:9], fit.t0, self.hit_x, self.dt, self.params,
             k_drag=np.r_[np.full(10, kd), kd + dkd, kd, kd], bounce_x_max=NET_X if phase == 1 else None,
-            restitution=np.r_[np.full(11, e), e + self.param_sd["table_restitution"], e],
-            friction=np.r_[np.full(12, mu), mu + self.param_sd["table_friction"]])
+            restitution=np.r_[np.full(11, e), e + sd["table_restitution"], e],
+            friction=np.r_[np.full(12, mu), mu + sd["table_friction"]])
         if not np.isfinite(tc[:11]).all():
             if np.isnan(tc[0]):
                 return None
@@ -253,20 +261,31 @@ class DragAwarePredictor:
         est = estimate_flight(np.asarray(t, float), np.asarray(p, float), self.prior, noise=self.noise)
         return None if est is None or not est.bounce else self._observed_crossing(np.asarray(t, float), est)
 
-    def _observed_crossing(self, t, est):
-        """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data."""
+    def _observed_crossing(self, t, est, with_cov: bool = False):
+        """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data;
+        ``with_cov``: and the covariance (2, 2) of (y, z) from the fit's (finite differences)."""
         theta, t0 = est.post_state, est.post_t0
-        tc, pc, _, _, _ = plane_crossings(theta[None, :3], theta[None, 3:6], theta[None, 6:9], t0, self.hit_x, 0.005,
-                                          self.prior, k_drag=theta[None, 9], table=False, duration=t[-1] + 0.03 - t0)
-        return None if np.isnan(tc[0]) else (float(tc[0]), float(pc[0, 1]), float(pc[0, 2]))
+        rows = np.vstack([theta, theta + np.diag(np.r_[_STEPS, 1e-3])]) if with_cov else theta[None]
+        tc, pc, _, _, _ = plane_crossings(rows[:, :3], rows[:, 3:6], rows[:, 6:9], t0, self.hit_x, 0.005, self.prior,
+                                          k_drag=rows[:, 9], table=False, duration=t[-1] + 0.03 - t0)
+        if np.isnan(tc[0]):
+            return None
+        out = (float(tc[0]), float(pc[0, 1]), float(pc[0, 2]))
+        if not with_cov:
+            return out
+        J = (pc[1:, 1:] - pc[0, 1:]) / np.r_[_STEPS, 1e-3][:, None]           # (10, 2)
+        cov = J.T @ est.post_cov @ J
+        return out, (cov if np.isfinite(cov).all() else np.zeros((2, 2)))
 
     def _score(self, t, p, est):
         """Score the replayed predictions on one flight and update the calibration factors."""
-        truth = self._observed_crossing(t, est)
-        if truth is None:
+        seen = self._observed_crossing(t, est, with_cov=True)
+        if seen is None:
             return
+        truth, truth_cov = seen
         tc = truth[0]
-        times = [tc - lead for lead in _LEADS] + [est.t_bounce + d for d in _AFTER_BOUNCE if est.t_bounce + d < tc]
+        # in time order: each replay's fit warm-starts the next
+        times = sorted([tc - lead for lead in _LEADS] + [est.t_bounce + d for d in _AFTER_BOUNCE if est.t_bounce + d < tc])
         scores = []
         for tn in times:
             m = t <= tn
@@ -275,7 +294,8 @@ class DragAwarePredictor:
                 continue
             cell = Calibration.cell(hp.phase, hp.t_hit - tn)
             scale, t_scale = self.calibration.factors(cell)
-            raw = hp.cov[1:, 1:] / scale
+            # the truth is a fit too: its covariance (in the calibrated units) is not the prediction's error
+            raw = hp.cov[1:, 1:] / scale + truth_cov / scale
             err = hp.p_hit[1:] - np.array(truth[1:])
             d2 = float(err @ np.linalg.solve(raw + 1e-12 * np.eye(2), err))
             z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / t_scale, 1e-12)
