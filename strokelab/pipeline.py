@@ -66,6 +66,7 @@ class Context:
     replay: object = None
     metrics: dict = field(default_factory=dict)
     progress: Callable | None = None
+    stroke_model: str | None = None  # --stroke-model: a model file, 'none', or None (the shipped wrist model)
 
 
 def _earlier(ctx: Context, attr: str, name: str, loader):
@@ -115,26 +116,42 @@ def _detect_blobs(ctx: Context) -> None:
 
 
 def _stage_segment(ctx: Context) -> str:
+    from segment.bouts import BoutSignals
     from segment.resample import resample_strokes
-    from segment.segmentation import segment_imu, segment_trajectory
+    from segment.segmentation import segment_trajectory
+    from segment.stroke_model import choose_model, judge_bouts, recording_placement
+    from segment.train import segment_with_model
     from mocap.base import write_csv
     from mocap.base import Trajectory
 
+    rejected = None
     if _earlier(ctx, "trajectory", "trajectory.csv", Trajectory.read_csv) is not None:
+        model = choose_model(ctx.stroke_model, "pose", "paddle")
         found = segment_trajectory(ctx.trajectory, n=None)
-        ctx.segments, ctx.detector = found.segments, found.detector
-        write_csv(ctx.work / "segments.csv", ctx.segments)
-        if len(ctx.segments) == 0:
-            return "no strokes found"
-        ctx.strokes = resample_strokes(ctx.trajectory, ctx.segments)
-        ctx.strokes.save(ctx.work / "strokes.npz")
-        return f"{len(ctx.segments)} strokes → segments.csv, strokes.npz"
-    rec = ctx.recording
-    if rec.imu is None:
-        raise Skip("no trajectory and no IMU stream")
-    ctx.segments = segment_imu(rec.imu, rec.rig.gravity).segments
+        ctx.detector = found.detector
+        ctx.segments, rejected = judge_bouts(BoutSignals.from_trajectory(ctx.trajectory), found.segments, model)
+        what = "strokes"
+    else:
+        rec = ctx.recording
+        if rec.imu is None:
+            raise Skip("no trajectory and no IMU stream")
+        model = choose_model(ctx.stroke_model, "imu", recording_placement(rec.session))
+        ctx.segments, rejected, _ = segment_with_model(rec, "imu", model, n=None)
+        what = "strokes from IMU features"
     write_csv(ctx.work / "segments.csv", ctx.segments)
-    return f"{len(ctx.segments)} strokes from IMU features → segments.csv (no strokes.npz: no paddle poses)"
+    note = ""
+    if model is not None:
+        write_csv(ctx.work / "rejected.csv", rejected)
+        types = (ctx.segments["stroke_type"].value_counts().to_dict()
+                 if "stroke_type" in ctx.segments.columns else {})
+        note = f"; stroke model: {len(rejected)} bouts rejected → rejected.csv" + (f", types {types}" if types else "")
+    if ctx.trajectory is None:
+        return f"{len(ctx.segments)} {what} → segments.csv (no strokes.npz: no paddle poses){note}"
+    if len(ctx.segments) == 0:
+        return f"no strokes found{note}"
+    ctx.strokes = resample_strokes(ctx.trajectory, ctx.segments)
+    ctx.strokes.save(ctx.work / "strokes.npz")
+    return f"{len(ctx.segments)} {what} → segments.csv, strokes.npz{note}"
 
 
 def _stage_learn(ctx: Context) -> str:
@@ -222,7 +239,8 @@ def parse_stages(text: str | None) -> tuple:
 
 
 def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool = False,
-            progress_factory: Callable | None = None, recorded_as: str | Path | None = None) -> list:
+            progress_factory: Callable | None = None, recorded_as: str | Path | None = None,
+            stroke_model: str | Path | None = None) -> list:
     """Run the pipeline on one recording.
 
     Parameters
@@ -241,6 +259,9 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
         Where the recording will be found once the caller has put it in place (process.json and
         the report name it); default ``recording``. The demo builds its recording in a staging
         folder that is renamed at the end.
+    stroke_model : str or Path, optional
+        The segment stage's stroke model, as ``strokelab segment --stroke-model``: a model file,
+        ``"none"``, or None (the shipped wrist model for wrist-IMU recordings, no model otherwise).
 
     Returns
     -------
@@ -257,7 +278,8 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
     with atomic_dir(out, overwrite=force) as work:
         if out.exists():
             shutil.copytree(out, work, dirs_exist_ok=True)
-        ctx = Context(Path(recorded_as or recording).resolve(), work, recording=rec)
+        ctx = Context(Path(recorded_as or recording).resolve(), work, recording=rec,
+                      stroke_model=None if stroke_model is None else str(stroke_model))
         for name in stages:
             start = time.perf_counter()
             with _bar(progress_factory, name) as ctx.progress:

@@ -29,6 +29,25 @@ def test_imu_only_recording_is_segmented_from_imu_features(tmp_path, shared_data
     assert (out / "report.html").is_file()
 
 
+def test_process_uses_the_stroke_model_like_segment(tmp_path):
+    """A wrist-IMU recording: process's segment stage applies the shipped wrist model (as segment does)."""
+    from pathlib import Path
+
+    rec = Path(__file__).resolve().parent / "data" / "applewatch-topspin-excerpt"
+    out = tmp_path / "out"
+    process(rec, out, stages=("segment",))
+    seg = pd.read_csv(out / "segments.csv")
+    assert {"stroke_type", "stroke_type_p"} <= set(seg.columns) and len(seg) > 5
+    assert (out / "rejected.csv").is_file() and "stroke model" in _status(out)["segment"][1]
+    segmented = tmp_path / "seg"
+    assert main(["-q", "segment", str(rec), "--source", "imu", "--out", str(segmented)]) == 0
+    pd.testing.assert_frame_equal(seg, pd.read_csv(segmented / "segments.csv"))
+    # --stroke-model none: no decision, no rejected.csv, no type columns
+    out2 = tmp_path / "out2"
+    assert main(["-q", "process", str(rec), "--out", str(out2), "--stages", "segment", "--stroke-model", "none"]) == 0
+    assert not (out2 / "rejected.csv").exists() and "stroke_type" not in pd.read_csv(out2 / "segments.csv").columns
+
+
 @pytest.mark.slow
 def test_raw_frames_are_detected_then_fused(tmp_path):
     rec_path = tmp_path / "rec"

@@ -13,6 +13,9 @@ def add_arguments(p):
     p.add_argument("--out", type=Path, required=True, metavar="OUT", help="output folder")
     p.add_argument("--stages", default=None,
                    help="comma-separated subset of fuse,segment,learn,replay,report (default: all)")
+    p.add_argument("--stroke-model", default=None, metavar="FILE|none",
+                   help="stroke model for the segment stage, as in strokelab segment (default: the shipped wrist model "
+                        "for recordings whose session.json imu.placement says wrist; 'none': no model)")
     add_force(p, "the output folder (the stages not re-run keep their earlier outputs as inputs)")
 
 
@@ -21,7 +24,7 @@ def run(args) -> int:
     from ..progress import tqdm_factory
 
     outcomes = process(args.recording, args.out, stages=parse_stages(args.stages), force=args.force,
-                       progress_factory=tqdm_factory(not args.quiet))
+                       progress_factory=tqdm_factory(not args.quiet), stroke_model=args.stroke_model)
     if not args.quiet:
         for o in outcomes:
             print(f"{o.stage:8s} {o.status:8s} {o.message} ({o.seconds:.1f} s)")
