@@ -82,12 +82,13 @@ def evaluate(sessions: list) -> dict:
         kept, rejected = judge_bouts(signals, bouts, model)
         label = rec.session["play"]["stroke_type"]
         minutes = float(signals.t[-1] - signals.t[0]) / 60.0
-        own = signal_period(signals.t, signals.activity)
-        fundamental, _ = session_rhythm(signals.t, signals.activity)
+        peak_period = signal_period(signals.t, signals.activity)
+        own, _ = session_rhythm(signals.t, signals.activity)
+        robot = float(rec.session["play"].get("ball_robot_period_s", float("nan")))
         peaks = PeakWindowDetector().segments(signals.t, signals.activity)
         row = dict(name=name, label=label, minutes=minutes, bouts=len(bouts), kept=len(kept), rejected=len(rejected),
-                   own=own, err=interval_error(kept["hit_time"].to_numpy(), own),
-                   err_fund=interval_error(kept["hit_time"].to_numpy(), fundamental),
+                   own=own, robot=robot, peak_period=peak_period, err=interval_error(kept["hit_time"].to_numpy(), own),
+                   err_peak_ref=interval_error(kept["hit_time"].to_numpy(), peak_period),
                    err_det=interval_error(bouts["hit_time"].to_numpy(), own),
                    err_peak=interval_error(peaks["hit_time"].to_numpy(), own), peaks=len(peaks),
                    repaired=kept.attrs.get("repaired", {}))
@@ -100,7 +101,8 @@ def evaluate(sessions: list) -> dict:
               f"{' ' + str(row['repaired']) if row['repaired'] else ''}; "
               + (f"{len(kept) / minutes:5.1f} phantom/min (detector alone {len(bouts) / minutes:5.1f}, "
                  f"peak threshold {len(peaks) / minutes:5.1f})" if label == NON_STROKE else
-                 f"median interval {100 * row['err']:+6.1f} % of own rhythm {own:.3f} s (detector alone "
+                 f"median interval {100 * row['err']:+6.1f} % of own rhythm {own:.3f} s (ball robot {robot:.3f} s, "
+                 f"autocorrelation peak {peak_period:.3f} s; detector alone "
                  f"{100 * row['err_det']:+6.1f} %, peak threshold {100 * row['err_peak']:+6.1f} %); type right "
                  f"{100 * row.get('type_acc', float('nan')):5.1f} %"))
     return dict(rows=rows, true=np.array(true, dtype=object), pred=np.array(pred, dtype=object))
@@ -123,10 +125,14 @@ def summary(result: dict) -> None:
               f"{sum(r['kept'] for r in rest if r is not worst) / (minutes - worst['minutes']):.2f}")
     if play:
         ok = lambda key: np.mean([abs(r[key]) <= 0.05 for r in play])
-        print(f"  stroke sessions ({len(play)}): median interval within 5 % of the own rhythm (autocorrelation peak) — "
-              f"ours {100 * ok('err'):.1f} % (target ≥ 98 %), detector alone {100 * ok('err_det'):.1f} %, peak "
-              f"threshold {100 * ok('err_peak'):.1f} %; ours against the fundamental (shortest strong "
-              f"autocorrelation peak) {100 * ok('err_fund'):.1f} %")
+        print(f"  stroke sessions ({len(play)}): median interval within 5 % of the own rhythm (the fundamental: "
+              f"shortest strong autocorrelation peak) — ours {100 * ok('err'):.1f} % (target ≥ 98 %), detector alone "
+              f"{100 * ok('err_det'):.1f} %, peak threshold {100 * ok('err_peak'):.1f} %; ours against the highest "
+              f"autocorrelation peak (last session's reference) {100 * ok('err_peak_ref'):.1f} %")
+        ref = [f"{r['name']} {r['peak_period']:.3f} s" for r in play if abs(r["peak_period"] / r["own"] - 1) > 0.05]
+        print(f"  the own rhythm agrees with the ball robot's period within 15 % in "
+              f"{sum(abs(r['own'] / r['robot'] - 1) <= 0.15 for r in play)} of {len(play)} sessions; the highest "
+              f"autocorrelation peak is a multiple of it in: {'; '.join(ref) or 'none'}")
         off = [f"{r['name']} {100 * r['err']:+.1f} %" for r in play if not abs(r["err"]) <= 0.05]
         if off:
             print(f"  outside 5 %: {'; '.join(off)}")
@@ -168,7 +174,7 @@ def unchanged() -> None:
         rec = simulate_session(n_strokes=50, seed=0, **kwargs)
         from mocap.base import Trajectory
         traj = Trajectory.from_frame(rec.truth)
-        seg, _ = segment_trajectory(traj)
+        seg = segment_trajectory(traj).segments
         kept, _ = judge_bouts(BoutSignals.from_trajectory(traj), seg)
         a, b = score_segments(seg, rec.strokes)["f1"], score_segments(kept, rec.strokes)["f1"]
         print(f"  simulated {name:<9} F1 detector {a:.3f}, through the hook {b:.3f} "

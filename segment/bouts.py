@@ -62,7 +62,15 @@ CONTEXT_FEATURES = ([f"ctx_{stat}_{name}{axis}" for stat in ("mean", "std", "min
 """Per component of the two 3-vectors over ``±CONTEXT_S`` around the peak: mean, standard deviation,
 minimum, maximum; and the direction (unit vector) of the mean of ``b`` there — for a wrist IMU the
 mean specific force is about gravity, so this is the wrist's attitude during the stroke."""
-ALL_FEATURES = SHAPE_FEATURES + VECTOR_FEATURES + WINDOW_FEATURES + STAT_FEATURES + CONTEXT_FEATURES
+GAIT_S, GAIT_LAGS_S = 1.5, (0.3, 0.8)
+"""Half-width (s) of the window of :data:`GAIT_FEATURES`, and the lags (s) searched there."""
+GAIT_FEATURES = ["gait_second", "gait_activity", "gait_excess"]
+"""Periodicity of the second norm around the peak (for a wrist IMU, ``|f| - |g|``: the body's bounce
+at every step of walking or jogging, 0.3–0.8 s apart, while the arm swings once per stride):
+the highest normalised autocorrelation of ``second`` over ±``GAIT_S`` at a lag in ``GAIT_LAGS_S``,
+that of ``activity`` at the same lag, and the first minus the positive part of the second (high
+for gait, where the bounce repeats at a lag the arm's rotation does not)."""
+ALL_FEATURES = SHAPE_FEATURES + VECTOR_FEATURES + WINDOW_FEATURES + STAT_FEATURES + CONTEXT_FEATURES + GAIT_FEATURES
 """Every column :func:`bout_features` returns, in order."""
 
 
@@ -167,6 +175,31 @@ def _peaks_features(s: np.ndarray, t: np.ndarray, a: np.ndarray, b: np.ndarray, 
     return count, np.nan_to_num(last - first)
 
 
+def _windowed_autocorrelation(x: np.ndarray, centres: np.ndarray, half: int, lags: np.ndarray) -> np.ndarray:
+    """Normalised correlation (k, L) of ``x`` (N,) over ``[c - half, c + half]`` with itself ``lag`` samples on."""
+    k = np.arange(-half, half + 1)
+    a = x[np.clip(centres[:, None] + k[None, :], 0, len(x) - 1)]                               # (k, W)
+    b = x[np.clip(centres[:, None, None] + k[None, None, :] + lags[None, :, None], 0, len(x) - 1)]  # (k, L, W)
+    a = a - a.mean(axis=1, keepdims=True)
+    b = b - b.mean(axis=2, keepdims=True)
+    num = np.einsum("kw,klw->kl", a, b)
+    return num / np.sqrt((a * a).sum(axis=1)[:, None] * (b * b).sum(axis=2) + 1e-12)
+
+
+def gait_features(signals: BoutSignals, hit: np.ndarray) -> np.ndarray:
+    """:data:`GAIT_FEATURES` (k, 3) of the bouts peaking at samples ``hit`` (k,)."""
+    t = signals.t
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    lags = np.arange(max(1, round(GAIT_LAGS_S[0] / step)), max(2, round(GAIT_LAGS_S[1] / step)) + 1)
+    half = max(2, round(GAIT_S / step))
+    second = _windowed_autocorrelation(np.asarray(signals.second, float), hit, half, lags)
+    activity = _windowed_autocorrelation(np.asarray(signals.activity, float), hit, half, lags)
+    best = np.argmax(second, axis=1)
+    rows = np.arange(len(hit))
+    s2, s1 = second[rows, best], activity[rows, best]
+    return np.column_stack([s2, s1, s2 - np.maximum(s1, 0.0)])
+
+
 def bout_features(signals: BoutSignals, segments: pd.DataFrame) -> pd.DataFrame:
     """Features of every bout, one row per row of ``segments``.
 
@@ -213,5 +246,6 @@ def bout_features(signals: BoutSignals, segments: pd.DataFrame) -> pd.DataFrame:
     mean_b = ctx[:, 3:].mean(axis=2)
     direction = mean_b / np.maximum(np.linalg.norm(mean_b, axis=1, keepdims=True), tiny)
     context = np.column_stack([ctx.mean(axis=2), ctx.std(axis=2), ctx.min(axis=2), ctx.max(axis=2), direction])
-    out = np.column_stack([shape, mean_vec, vec[hit], window.reshape(len(a), -1), stats, context])
+    out = np.column_stack([shape, mean_vec, vec[hit], window.reshape(len(a), -1), stats, context,
+                           gait_features(signals, hit)])
     return pd.DataFrame(out, columns=ALL_FEATURES)

@@ -17,7 +17,7 @@ import pandas as pd
 from mocap.base import InputError
 from mocap.base import Trajectory
 
-from .bouts import CONTEXT_FEATURES, SHAPE_FEATURES, STAT_FEATURES, BoutSignals, bout_features
+from .bouts import CONTEXT_FEATURES, GAIT_FEATURES, SHAPE_FEATURES, STAT_FEATURES, BoutSignals, bout_features
 from .features import trajectory_from_poses
 from .resample import resample_strokes
 from .rhythm import refine_bouts
@@ -25,7 +25,7 @@ from .segmentation import MIN_REST, MIN_STROKE, segment_recording, segment_traje
 from .stroke_model import NON_STROKE, StrokeModel, judge_bouts, recording_placement
 from .stroke_types import StrokeClassifier
 
-DECISION_FEATURES = SHAPE_FEATURES + STAT_FEATURES + CONTEXT_FEATURES
+DECISION_FEATURES = SHAPE_FEATURES + STAT_FEATURES + CONTEXT_FEATURES + GAIT_FEATURES
 """Features of the stroke / non-stroke decision (whole-bout shape, peak and integral, per-axis stats,
 the ±0.8 s context and the wrist's attitude)."""
 TYPE_FEATURES = SHAPE_FEATURES + STAT_FEATURES

@@ -44,6 +44,23 @@ def test_features_have_the_documented_columns_and_units():
     assert np.allclose(F["sum_ax"], np.exp(F["log_integral"]), rtol=0.02)
 
 
+def test_gait_features_see_a_bounce_the_arm_does_not_repeat():
+    """|f|-|g| bouncing every 0.5 s (steps) around a once-per-second arm swing: high gait_excess;
+    a stroke whose force excess comes with its own rotation: low."""
+    fs = 50.0
+    t = np.arange(0, 20, 1 / fs)
+    swing = 4.0 + 3.0 * np.sin(2 * np.pi * 1.0 * t)          # arm swing, period 1 s
+    bounce = 8.0 * np.sin(2 * np.pi * 2.0 * t)               # steps, period 0.5 s
+    vec = np.zeros((len(t), 6))
+    hits = np.array([5.25, 10.25, 15.25])
+    seg = pd.DataFrame({"t_start": hits - 0.2, "t_end": hits + 0.2, "hit_time": hits})
+    gait = bout_features(BoutSignals(t, swing, bounce, vec, "imu"), seg)
+    t2, s, centres = _pulses(period=1.1, n=15)
+    stroke = bout_features(BoutSignals(t2, s, 2.0 * s, np.zeros((len(t2), 6)), "imu"), _bouts(t2, s, centres[3:-3]))
+    assert (gait["gait_second"] > 0.9).all() and (gait["gait_excess"] > 0.9).all()
+    assert (stroke["gait_excess"] < 0.2).all()
+
+
 def test_rhythm_prefers_the_fundamental_and_matches_the_autocorrelation():
     t, s, _ = _pulses(period=1.1)
     s = s.copy()
