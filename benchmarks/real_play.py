@@ -7,10 +7,13 @@ is trained (:func:`segment.train.fit_stroke_model`) on the bouts of the 33 other
 
 - rest sessions: phantom strokes per minute (kept bouts / minutes; target ≤ 1);
 - stroke sessions: rhythm agreement — the median interval between detected strokes within 5 % of
-  the recording's own rhythm, the autocorrelation peak of the gyro magnitude
-  (:func:`segment.rhythm.signal_period`, the rhythm benchmarks/segment.py reports; target ≥ 98 % of
-  sessions); also against :func:`segment.rhythm.session_rhythm` (the fundamental, when the
-  autocorrelation peaks at twice the rhythm);
+  the recording's own rhythm, the fundamental of the gyro magnitude's autocorrelation (its shortest
+  strong peak, :func:`segment.rhythm.session_rhythm`; target ≥ 98 % of sessions). Printed beside it:
+  the highest autocorrelation peak (:func:`segment.rhythm.signal_period`, the reference of the last
+  session's figures) and the ball robot's nominal period (``play.ball_robot_period_s``). The highest
+  peak is the wrong reference where alternate strokes differ: in fast_block_2021-04-08_20_23_58 it
+  is 2.295 s, twice the 1.138 s fundamental, while the ball robot fires every 1.166 s and the
+  detected strokes are 1.177 s apart;
 - stroke type: accuracy over all detected strokes of stroke sessions and per type, confusion matrix
   (targets ≥ 95 %, ≥ 90 % per type);
 - the same phantom / rhythm figures for two baselines: a peak threshold with fixed windows
