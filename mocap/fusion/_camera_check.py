@@ -23,7 +23,8 @@ import cv2
 import numpy as np
 
 from ..base import rotations as quat
-from ..optical import OpticalTracker, optical_observations, refine_extrinsics, with_extrinsics
+from ..optical import (OpticalTracker, associated_observations, blob_table, optical_observations, refine_extrinsics,
+                       with_extrinsics)
 from ._warnings import warn
 
 WIDE_GATES = (dict(epipolar_gate=12.0, reprojection_gate=12.0, max_rms=8.0, outlier_px=8.0, pixel_gate=8.0,
@@ -171,28 +172,69 @@ def repair_cameras(rec, obs, info, min_fraction=0.5, min_significance=100.0, min
     cams = rec.rig.cameras
     if getattr(obs, "source", None) != "markers" or len(cams) < 2:
         return rec, obs, True
-    free = list(range(1, len(cams)))
+    blobs = raw_blobs(rec, obs)
     wide = _wide_observations(rec, obs, min_fraction)
     tried = _pose_fraction(obs) < min_fraction
     check = info["camera_check"] = {"wide_labelling": ("used" if wide is not None else "tried, too few poses")
                                     if tried else "not needed"}
-    start = wide if wide is not None else obs
-    ba = refine_extrinsics(rec.rig, start, free, max_frames=None if wide is not None else check_frames)
+    start = _session_obs(rec, wide if wide is not None else obs, blobs)
+    limits = (min_significance, min_gain)
+    ba, biased = _find_biased(rec.rig, start, None if wide is not None else check_frames, limits, check)
     check["stated"] = _summary(ba, cams)
-    biased = _biased(ba, free, min_significance, min_gain)
     if not biased:
         return rec, obs, bool(_pose_fraction(obs) >= min_fraction or wide is None)
     if wide is None:        # the check used a subset: refine on all frames
-        ba = refine_extrinsics(rec.rig, obs, biased)
+        ba = refine_extrinsics(rec.rig, start, biased)
     for _ in range(2):      # re-label with the refined cameras, refine again on the new labels
         rec = replace(rec, rig=with_extrinsics(rec.rig, {j: ba["cameras"][j] for j in biased}))
         obs = optical_observations(rec)
-        ba = refine_extrinsics(rec.rig, obs, biased)
+        ba = refine_extrinsics(rec.rig, _session_obs(rec, obs, blobs), biased)
     check["refined"] = _summary(ba, cams)
     check["refitted"] = {cams[j].name: {"R": rec.rig.cameras[j].R, "t": rec.rig.cameras[j].t} for j in biased}
-    passed = bool(ba.get("cameras")) and not _biased(ba, biased, min_significance, min_gain)
+    passed = bool(ba.get("cameras")) and not _biased(ba, biased, *limits)
     _bias_warnings(check, [(cams[j], rec.rig.cameras[j]) for j in biased], wide is not None, passed, info)
     return rec, obs, passed
+
+
+def raw_blobs(rec, obs):
+    """Raw blobs (F, C, B, 2) of every optical frame of ``obs`` (None if they do not line up)."""
+    if rec.markers is None:
+        return None
+    t_blobs, blobs, _ = blob_table(rec)
+    if len(t_blobs) != len(obs.t) or not np.allclose(t_blobs, obs.t, atol=1e-6):
+        return None
+    return blobs
+
+
+def _session_obs(rec, obs, blobs):
+    """The bundle adjustment's input: with three or more cameras every camera's blobs associated to
+    the posed frames (:func:`mocap.optical.associated_observations`), since the tracker drops the
+    pixels of a camera the others outvote; with two, the tracker's labels."""
+    if blobs is None or len(rec.rig.cameras) < 3:
+        return obs
+    return associated_observations(rec.rig, obs, blobs)
+
+
+def _find_biased(rig, start, max_frames, limits, check) -> tuple:
+    """The bundle adjustment that names the biased camera(s), and their indices.
+
+    All cameras but the first are refined together; if that finds a bias and there are three or
+    more cameras, each camera is refined alone with all the others fixed (leave one camera out):
+    the one whose refinement alone explains the residuals best is the biased one (it may be the
+    first camera)."""
+    C = len(rig.cameras)
+    free = list(range(1, C))
+    ba = refine_extrinsics(rig, start, free, max_frames=max_frames)
+    biased = _biased(ba, free, *limits)
+    if not biased or C < 3:
+        return ba, biased
+    check["joint"] = _summary(ba, rig.cameras)
+    singles = {j: refine_extrinsics(rig, start, [j], max_frames=max_frames) for j in range(C)}
+    singles = {j: s for j, s in singles.items() if s.get("cameras")}
+    if not singles:
+        return ba, biased
+    j = min(singles, key=lambda j: singles[j]["rms_px_refined"])
+    return singles[j], _biased(singles[j], [j], *limits)
 
 
 def _bias_warnings(check, pairs, wide, passed, info) -> None:

@@ -40,8 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from ..base import InputError, Trajectory, write_text
-from ..optical import blob_table, optical_observations, optical_trajectory
-from ._camera_check import camera_residuals, no_pose_cause, repair_cameras
+from ..optical import optical_observations, optical_trajectory
+from ._camera_check import camera_residuals, no_pose_cause, raw_blobs, repair_cameras
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
@@ -383,7 +383,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     rig = rec.rig
     kind = _measurement_kind(obs, settings.coupling, rig)
     ekf, period = _filter_for(rig, obs, noise, info["imu"]["rate_hz"], settings.filter_params)
-    blobs = _raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
+    blobs = raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
     if kind == "pixels" and obs.staggered:        # staggered triggers: each camera's pixels at its own time
         obs, blobs = obs.per_camera(blobs)
         info["optical_update_times"] = "per camera"
@@ -440,16 +440,6 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     check_divergence(done.forward, traj, obs, info, likely_cause(info))
     info["timing_stages"] = stages
     return traj
-
-
-def _raw_blobs(rec, obs):
-    """Raw blobs of every optical frame for the filter's own labelling (None if they do not line up)."""
-    if rec.markers is None:
-        return None
-    t_blobs, blobs, _ = blob_table(rec)
-    if len(t_blobs) != len(obs.t) or not np.allclose(t_blobs, obs.t, atol=1e-6):
-        return None
-    return blobs
 
 
 def _finish(traj, info, clock, wall, say) -> FusionResult:

@@ -18,7 +18,7 @@ from ._tracking import OpticalTracker, optical_observations
 from ._optical_trajectory import optical_trajectory
 from ._chessboard import Chessboard, board_on_table, close_views, random_views, render_calibration_set, render_view
 from ._camera_calibration import calibrate_rig, find_corners, save_rig, scan_folder
-from ._bundle import refine_extrinsics, with_extrinsics
+from ._bundle import associated_observations, refine_extrinsics, with_extrinsics
 
 __all__ = ["BlobDetector", "Blobs", "BlobTracker", "adaptive_threshold", "check_image", "detect_blobs",
            "detect_recording", "Candidates", "correspond", "epipolar_distance", "refine_points",
@@ -29,4 +29,4 @@ __all__ = ["BlobDetector", "Blobs", "BlobTracker", "adaptive_threshold", "check_
            "optical_observations",
            "optical_trajectory", "Chessboard", "board_on_table", "close_views", "random_views",
            "render_calibration_set", "render_view", "calibrate_rig", "find_corners", "save_rig", "scan_folder",
-           "refine_extrinsics", "with_extrinsics"]
+           "associated_observations", "refine_extrinsics", "with_extrinsics"]

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..base import project_pixels
 from ..base import rotations as quat
+from ._tracking import OpticalTracker
 
 _H = 1e-6          # central-difference step (rad, m)
 
@@ -253,6 +254,32 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
         out["shift_m"][j] = float(np.linalg.norm(dcam[s, 3:]))
         out["angle_deg"][j] = float(np.rad2deg(np.linalg.norm(dcam[s, :3])))
     return out
+
+
+def associated_observations(rig, obs, blobs, gate: float = 25.0):
+    """``obs`` with its labelled pixels replaced by every camera's blobs nearest the markers
+    projected from the frame's pose (posed frames; within ``gate`` px, the next blob at least twice
+    as far, one marker per blob): a camera whose pixels the tracker rejected as outliers (outvoted
+    by the others) keeps them for the bundle adjustment.
+
+    Parameters
+    ----------
+    rig : Rig
+    obs : OpticalObservations
+        Poses (world frame) per frame.
+    blobs : ndarray, shape (F, C, B, 2)
+        Raw blob pixels of ``obs``' frames (NaN = none), cameras in ``rig.cameras`` order.
+    gate : float
+        Largest blob distance from a projected marker (px).
+    """
+    tracker = OpticalTracker(pixel_gate=gate)
+    tracker._led_axis, tracker._led_half_angle = rig.paddle.led_axis, rig.paddle.led_half_angle
+    F, C = blobs.shape[:2]
+    obs_blob = np.full((F, C, len(rig.paddle.markers)), -1, dtype=int)
+    posed = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1))
+    tracker._pixel_observations(rig.cameras, blobs, obs_blob, obs.p, obs.q, posed, rig.paddle.markers)
+    f, c, m = np.nonzero(obs_blob >= 0)
+    return replace(obs, pix_frame=f, pix_camera=c, pix_marker=m, pix_uv=blobs[f, c, obs_blob[f, c, m]])
 
 
 def with_extrinsics(rig, cameras: dict):

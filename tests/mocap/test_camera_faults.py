@@ -83,3 +83,17 @@ def test_without_the_camera_check_an_unusable_optical_stream_is_still_an_error(s
     rec, _, _ = session
     with pytest.raises(InputError, match="likely cause: the cameras' blobs never meet|likely cause: the triang"):
         fuse(_camera_off(rec, 0.0, 0.5), check_cameras=False)
+
+
+def test_with_four_cameras_the_one_that_disagrees_is_named_even_the_reference():
+    from mocap.sim import make_rig
+    rec = simulate_session(rig=make_rig(n_cameras=4), n_strokes=3, seed=5)
+    truth = Trajectory.from_frame(rec.truth)
+    e0 = trajectory_errors(fuse(rec, estimate_lever=False, estimate_gyro_scale=False).trajectory, truth)
+    for index in (2, 0):        # the tracker outvotes the bad camera: its blobs are re-associated for the check
+        res = fuse(_camera_off(rec, 0.005, 0.5, index=index), estimate_lever=False, estimate_gyro_scale=False)
+        bias = [w["value"] for w in res.info["warnings"] if w["code"] == "camera_bias"]
+        assert [b[0] for b in bias] == [rec.rig.cameras[index].name]
+        assert bias[0][2] == pytest.approx(0.5, abs=0.1)
+        e = trajectory_errors(res.trajectory, truth)
+        assert e["position_mm"] < 2 * e0["position_mm"] and e["orientation_deg"] < 2 * e0["orientation_deg"]
