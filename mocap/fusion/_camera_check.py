@@ -182,7 +182,8 @@ def repair_cameras(rec, obs, info, min_fraction=0.5, min_significance=100.0, min
     ba, biased = _find_biased(rec.rig, start, None if wide is not None else check_frames, limits, check)
     check["stated"] = _summary(ba, cams)
     if not biased:
-        return rec, obs, bool(_pose_fraction(obs) >= min_fraction or wide is None)
+        check["passed"] = bool(_pose_fraction(obs) >= min_fraction or wide is None)
+        return rec, obs, check["passed"]
     if wide is None:        # the check used a subset: refine on all frames
         ba = refine_extrinsics(rec.rig, start, biased)
     for _ in range(2):      # re-label with the refined cameras, refine again on the new labels
@@ -191,7 +192,7 @@ def repair_cameras(rec, obs, info, min_fraction=0.5, min_significance=100.0, min
         ba = refine_extrinsics(rec.rig, _session_obs(rec, obs, blobs), biased)
     check["refined"] = _summary(ba, cams)
     check["refitted"] = {cams[j].name: {"R": rec.rig.cameras[j].R, "t": rec.rig.cameras[j].t} for j in biased}
-    passed = bool(ba.get("cameras")) and not _biased(ba, biased, *limits)
+    passed = check["passed"] = bool(ba.get("cameras")) and not _biased(ba, biased, *limits)
     _bias_warnings(check, [(cams[j], rec.rig.cameras[j]) for j in biased], wide is not None, passed, info)
     return rec, obs, passed
 

@@ -80,6 +80,11 @@ def likely_cause(info) -> str:
     timing = info.get("imu_time_offset", {})
     mount = info.get("imu_mount_rotation", {})
     gs = info.get("gyro_scale", {})
+    cams = info.get("camera_check", {})
+    if cams.get("passed") is False:
+        named = ", ".join(cams.get("refitted", {})) or "one of the cameras"
+        return (f"the camera calibration in session.json ({named}: the camera check failed, "
+                "fusion.json camera_check)")
     if timing and not timing.get("identified", True):
         return "an IMU-camera clock offset beyond the ±0.5 s searched, or no usable rotation in the session"
     if mount.get("angle_deg") is not None and not mount.get("applied") and mount["angle_deg"] > 1.0:
