@@ -301,6 +301,41 @@ def _time_offset(t, gyro, obs, info):
     return t
 
 
+def _refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift=10.0, significance=5.0,
+                   drift_significance=3.0):
+    """IMU times after the fine time-offset estimate (full rotation vectors, mount known).
+
+    An applied coarse offset is refined (with the drift when that was applied). Otherwise the fine
+    estimate, offset and drift together, is applied on its own when it is significant: an offset of
+    at least ``min_offset`` s and ``significance`` sigmas, or a drift of at least ``min_drift`` ppm
+    and ``drift_significance`` sigmas (the drift's jackknife sigma is about three times its scatter
+    over simulated sessions; a small offset or drift the coarse search cannot separate from
+    zero, e.g. 50 ppm over 40 s, yet enough to cost millimetres in fast strokes)."""
+    if t is not t_stamp:        # a coarse offset was applied
+        fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=timing["drift_applied"])
+        timing["refinement"] = fine
+        timing["offset_s"] += fine["correction_s"]
+        if timing["drift_applied"]:
+            timing["drift_ppm"] += fine["drift_correction_ppm"]
+        return t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
+    if not timing["identified"]:
+        return t
+    fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=True)
+    timing["refinement"] = fine
+    if fine["sigma_s"] is None:
+        return t
+    offset = abs(fine["correction_s"]) >= max(min_offset, significance * fine["sigma_s"])
+    drift = abs(fine["drift_correction_ppm"]) >= max(min_drift, drift_significance * fine["drift_sigma_ppm"])
+    if not (offset or drift):
+        return t
+    k = fine["drift_correction_ppm"] if drift else 0.0
+    timing.update(applied=True, offset_s=fine["correction_s"], offset_at_ref_s=fine["correction_s"],
+                  offset_sigma_s=fine["sigma_s"], t_ref_s=fine["t_ref_s"])
+    if drift:
+        timing.update(drift_applied=True, drift_ppm=k, drift_sigma_ppm=fine["drift_sigma_ppm"])
+    return t + fine["correction_s"] + 1e-6 * k * (t - fine["t_ref_s"])
+
+
 def _timing_warnings(timing, info) -> None:
     """Warnings for the time offset / drift: not identified, or applied (final values)."""
     if not timing["identified"]:
@@ -392,14 +427,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         t = _time_offset(t, gyro, obs, info)
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
-    if t is not t_stamp:        # an offset was applied: refined on the full rotation vectors, mount known
-        timing = info["imu_time_offset"]
-        fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=timing["drift_applied"])
-        timing["refinement"] = fine
-        timing["offset_s"] += fine["correction_s"]
-        if timing["drift_applied"]:
-            timing["drift_ppm"] += fine["drift_correction_ppm"]
-        t = t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
+    if settings.estimate_offset:
+        t = _refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"])
     if settings.estimate_offset:
         _timing_warnings(info["imu_time_offset"], info)
     init, init_info = _start(t, gyro, accel, obs, rig, noise)

@@ -178,7 +178,8 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iter
     Returns
     -------
     dict
-        ``correction_s`` δ, ``drift_correction_ppm`` k·1e6, ``t_ref_s``, ``sigma_s``, ``pairs``.
+        ``correction_s`` δ, ``drift_correction_ppm`` k·1e6, ``t_ref_s``, ``sigma_s``, ``pairs``
+        (``drift``: also ``drift_sigma_ppm``; jackknife standard deviations).
     """
     t_imu = np.asarray(t_imu, float)
     ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
@@ -210,7 +211,10 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iter
             A = A[:, :, [0, 2, 3, 4]]
         dx, res, w = huber_lstsq(A, r, iterations=4)
         x = x + (dx if drift else np.insert(dx, 1, 0.0))
-    cov = jackknife_covariance(lambda k: huber_lstsq(A[k], r[k], iterations=4)[0][:1], len(dt), 10)
+    n = 2 if drift else 1
+    cov = jackknife_covariance(lambda k: huber_lstsq(A[k], r[k], iterations=4)[0][:n], len(dt), 10)
     out.update({"correction_s": float(x[0]), "drift_correction_ppm": 1e6 * float(x[1]), "t_ref_s": t_ref,
                 "sigma_s": float(np.sqrt(cov[0, 0])), "pairs": int(len(dt))})
+    if drift:
+        out["drift_sigma_ppm"] = 1e6 * float(np.sqrt(cov[1, 1]))
     return out
