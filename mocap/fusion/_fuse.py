@@ -301,7 +301,7 @@ def _time_offset(t, gyro, obs, info):
     return t
 
 
-def _refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift=10.0, significance=5.0,
+def _refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift=10.0, significance=4.0,
                    drift_significance=3.0):
     """IMU times after the fine time-offset estimate (full rotation vectors, mount known).
 

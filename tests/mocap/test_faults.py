@@ -66,3 +66,15 @@ def test_a_diverging_fusion_stops_with_an_input_error_naming_the_mount(session):
     with pytest.raises(FusionDiverged, match="mount rotation") as exc:
         fuse(_mount(rec, [0.0, 0.0, np.pi / 2]), estimate_mount_rotation=False)
     assert isinstance(exc.value, InputError)
+
+
+def test_a_clock_offset_too_small_for_the_coarse_search_is_found_by_the_fine_estimate(session):
+    rec, truth, clean = session
+    res = fuse(_shifted_imu(rec, lambda t: t + 0.002))
+    timing = res.info["imu_time_offset"]
+    assert timing["rms_rad"] >= 0.7 * timing["rms_rad_at_zero"]           # the coarse rule would not apply it
+    w = [w for w in res.info["warnings"] if w["code"] == "time_offset_applied"]
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(-0.002, abs=5e-4)
+    e, e0 = trajectory_errors(res.trajectory.between(truth.t[0], truth.t[-1]), truth), \
+        trajectory_errors(clean.trajectory, truth)
+    assert e["position_mm"] < 2 * e0["position_mm"]
