@@ -23,7 +23,11 @@ Faults (how they are injected into the recording in memory; the data are otherwi
 - ``mount``: session.json's ``paddle.imu.quaternion`` replaced by ``q_err ⊗ q`` (the stated
   sensor → paddle rotation wrong by ``q_err``);
 - ``lever``: ``paddle.imu.position`` moved by the given vector (paddle frame);
-- ``camera``: camera 1's extrinsics moved (centre by 5 mm, rotation by 0.5°, or both).
+- ``camera``: camera 1's stated extrinsics moved (centre by 2, 5 or 20 mm, rotation by 0.2, 0.5 or
+  1°, both, and 5° — beyond what the wide labelling can bridge: an exit-2 stop naming the camera
+  calibration is the expected outcome there).
+
+Each fault group has at least three severities.
 """
 from __future__ import annotations
 

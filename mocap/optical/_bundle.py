@@ -6,8 +6,10 @@ to refine (``free``) and the paddle pose of every used frame; the other cameras 
 the world frame (camera 0 by convention, as the calibration defines it), the marker layout gives the
 scale. The cost is the robust (Huber) sum of squared pixel residuals ``uv_observed − project(X)``,
 minimised by Gauss–Newton with Levenberg damping on the reduced camera system (the per-frame 6×6
-pose blocks eliminated by the Schur complement), derivatives by central differences, vectorised
-over all observations.
+pose blocks eliminated by the Schur complement), vectorised over all observations (pixel
+derivatives by central differences; the pose part by the chain rule through the world point).
+With three or more cameras the tracker drops the pixels of a camera the others outvote;
+:func:`associated_observations` gives every camera's blobs near the projected markers back.
 
 Parametrisation (SI units): a camera's rotation ``R = exp([δθ]×) R₀`` (δθ in the camera frame,
 rad) and its centre ``c = c₀ + δc`` (world frame, m; ``t = −R c``); a frame's orientation
