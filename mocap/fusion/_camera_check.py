@@ -272,6 +272,10 @@ def no_pose_cause(obs, rec, info) -> str:
         return f"markers.csv has blobs of {cams} camera(s): triangulation needs two"
     wide = info.get("camera_check", {}).get("wide_labelling") == "tried, too few poses"
     also = f" (also with gates of {WIDE_GATES[-1]['epipolar_gate']:g} px)" if wide else ""
+    ambiguous = int(obs.info.get("ambiguous_frames", 0))
+    if ambiguous:
+        return (f"the marker labelling stayed ambiguous ({ambiguous} frames): the marker layout (session.json "
+                "paddle.markers) is symmetric and no up direction from the accelerometer resolved it")
     if obs.info.get("candidates", 0) == 0:
         return (f"the cameras' blobs never meet on epipolar lines{also}: the camera calibration in session.json "
                 "(cameras[].K, dist, R, t) is off, or the cameras did not see the markers at the same time")

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from mocap.base import Trajectory, trajectory_errors
+from mocap.base import InputError, Trajectory, trajectory_errors
 from mocap.fusion import fuse
 from mocap.base import rotations as quat
 from mocap.io import layout_ambiguity, layout_warning, load_rig
@@ -135,9 +135,10 @@ def test_staggered_session_split_per_camera():
 def test_fusion_reports_ambiguous_frames(equilateral):
     t, uv, _ = blob_table(equilateral)
     obs = OpticalTracker().track(equilateral.rig, t, uv)          # no accelerometer: many ambiguous frames
-    res = fuse(equilateral, observations=obs)                   # no pose at all: falls back to inertial
-    assert res.info["ambiguous_frames"] == obs.info["ambiguous_frames"] > 0
-    assert res.info["used_mode"] == "inertial"
+    assert obs.info["ambiguous_frames"] > 0 and not obs.pose_ok.any()
+    # no pose at all: an error naming the ambiguity, not an inertial trajectory that drifts (issue 19)
+    with pytest.raises(InputError, match=f"labelling stayed ambiguous \\({obs.info['ambiguous_frames']} frames"):
+        fuse(equilateral, observations=obs)
 
 
 def test_staggered_fused_as_good_as_synchronised():
