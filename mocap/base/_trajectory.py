@@ -14,7 +14,7 @@ import pandas as pd
 from scipy.spatial.transform import Slerp
 
 from . import rotations as quat
-from ._atomic import write_csv
+from ._atomic import atomic_path
 from ._errors import InputError
 
 COLUMNS = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"]
@@ -132,9 +132,13 @@ class Trajectory:
             raise InputError("quaternion is not of unit norm", file=source, row=row, field="qw")
         return cls(t, values[:, 1:4], q / norm[:, None], values[:, 8:11], values[:, 11:14])
 
-    def to_csv(self, path: str | Path) -> Path:
-        """Write the v1 CSV atomically."""
-        return write_csv(path, self.to_frame(), float_format="%.9g")
+    def to_csv(self, path: str | Path, chunk: int = 50_000) -> Path:
+        """Write the v1 CSV atomically, ``chunk`` rows at a time (no copy of the whole trajectory)."""
+        with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+            for i in range(0, max(len(self), 1), chunk):
+                self.slice(i, i + chunk).to_frame().to_csv(f, header=i == 0, index=False, float_format="%.9g",
+                                                           lineterminator="\n")
+        return Path(path)
 
     @classmethod
     def read_csv(cls, path: str | Path) -> "Trajectory":

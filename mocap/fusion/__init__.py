@@ -20,7 +20,7 @@ from ._gyro_scale import estimate_gyro_scale
 from ._mount import MountData, estimate_mount
 from ._mount_rotation import estimate_mount_rotation
 from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
-from ._output import imu_rate_states, paddle_trajectory
+from ._output import imu_rate_states, imu_rate_trajectory, paddle_trajectory
 from ._warnings import warn
 from ._camera_check import camera_residuals, with_refitted_cameras
 from ._divergence import FusionDiverged, check_divergence, likely_cause, windowed_nis
@@ -31,5 +31,5 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
            "StackedCameras", "MarkerModel", "PoseModel", "Propagation", "KINDS", "MODELS", "ErrorStateKF", "measurement_model", "rts_corrections", "rts_gain", "smooth",
            "initial_state", "rest_mask", "tilt_from_accel", "huber_lstsq", "jackknife_covariance", "wald_chi2", "estimate_gyro_scale", "MountData",
            "estimate_mount",
-           "estimate_time_offset", "imu_rate_states", "paddle_trajectory", "MODES", "FusionResult", "fuse",
+           "estimate_time_offset", "imu_rate_states", "imu_rate_trajectory", "paddle_trajectory", "MODES", "FusionResult", "fuse",
            "warn", "camera_residuals", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]

@@ -11,12 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..base import rotations as quat
-from ..inertial import Grid, preintegrate
+from ..inertial import Grid, partial_deltas
 from ..inertial import sensor_to_paddle
 from ..base import Trajectory
 
 
-def imu_rate_states(grid: Grid, p, v, R, bg, ba, gravity, blend: bool) -> dict:
+def imu_rate_states(grid: Grid, p, v, R, bg, ba, gravity, blend: bool, chunk: int = 4096):
     """States at every grid sample.
 
     Parameters
@@ -31,6 +31,8 @@ def imu_rate_states(grid: Grid, p, v, R, bg, ba, gravity, blend: bool) -> dict:
     gravity : ndarray (3,)
     blend : bool
         Spread the end-of-interval mismatch linearly.
+    chunk : int
+        Epoch intervals computed at a time (memory is proportional to it, not to the session).
 
     Returns
     -------
@@ -38,39 +40,83 @@ def imu_rate_states(grid: Grid, p, v, R, bg, ba, gravity, blend: bool) -> dict:
         ``p``, ``v`` (N, 3), ``q`` (N, 4) sensor → world, ``w`` (N, 3) world angular velocity,
         at the grid samples.
     """
+    parts = list(_state_chunks(grid, p, v, R, bg, ba, gravity, blend, chunk))
+    return {k: np.concatenate([s[k] for _, s in parts]) for k in ("p", "v", "q", "w")}
+
+
+def _state_chunks(grid: Grid, p, v, R, bg, ba, gravity, blend: bool, chunk: int):
+    """:func:`imu_rate_states` chunk by chunk: yields ``(samples, states)`` for consecutive sample
+    slices (quaternions continuous across chunks)."""
     ep = grid.epochs
     E = len(ep)
     N = len(grid.t)
     g = np.asarray(gravity, float)
-    d = preintegrate(grid, bg[:-1], ba[:-1], jacobians=False, partial=True)
-    owner = np.clip(np.searchsorted(ep, np.arange(N), side="right") - 1, 0, E - 2)
-    at_epoch = np.zeros(N, bool)
-    at_epoch[ep] = True
-    tau = (grid.t - grid.t[ep[owner]])[:, None]
-    pR = np.where(at_epoch[:, None, None], np.eye(3), d.part_R)
-    pv = np.where(at_epoch[:, None], 0.0, d.part_v)
-    pp = np.where(at_epoch[:, None], 0.0, d.part_p)
-    R0 = R[owner]
-    Rn = R0 @ pR
-    vn = v[owner] + g * tau + np.einsum("nij,nj->ni", R0, pv)
-    pn = p[owner] + v[owner] * tau + 0.5 * g * tau**2 + np.einsum("nij,nj->ni", R0, pp)
-    if blend and E > 1:
-        k = np.arange(E - 1)
-        dt = d.dt[:, None]
-        R_end = R[k] @ d.dR
-        v_end = v[k] + g * dt + np.einsum("kij,kj->ki", R[k], d.dv)
-        p_end = p[k] + v[k] * dt + 0.5 * g * dt**2 + np.einsum("kij,kj->ki", R[k], d.dp)
-        mis_p = p[1:] - p_end
-        mis_v = v[1:] - v_end
-        mis_th = quat.log(quat.from_matrix(np.transpose(R_end, (0, 2, 1)) @ R[1:]))
-        alpha = np.where(at_epoch, 0.0, tau[:, 0] / np.where(d.dt[owner] > 0, d.dt[owner], 1.0))[:, None]
-        pn = pn + alpha * mis_p[owner]
-        vn = vn + alpha * mis_v[owner]
-        Rn = Rn @ quat.to_matrix(quat.exp(alpha * mis_th[owner]))
-    q = quat.make_continuous(quat.from_matrix(Rn))
-    bias_g = bg[owner]
-    w = np.einsum("nij,nj->ni", Rn, grid.gyro - bias_g)
-    return {"p": pn, "v": vn, "q": q, "w": w}
+    q_last = None
+    for c0, c1, d in partial_deltas(grid, bg[:-1], ba[:-1], chunk):
+        a = 0 if c0 == 0 else ep[c0]                 # the chunk's samples a … b-1 (the first chunk also has
+        b = N if c1 == E - 1 else ep[c1]             # the samples before the first epoch: extrapolated)
+        n = np.arange(a, b)
+        owner = np.clip(np.searchsorted(ep, n, side="right") - 1, 0, E - 2)
+        at_epoch = np.zeros(b - a, bool)
+        at_epoch[ep[c0:c1 + 1][ep[c0:c1 + 1] < b] - a] = True
+        tau = (grid.t[n] - grid.t[ep[owner]])[:, None]
+        local = n - ep[c0]
+        none = at_epoch | (local < 0)                # no delta: at an epoch, or before the first
+        local = np.maximum(local, 0)
+        pR = np.where(none[:, None, None], np.eye(3), d.part_R[local])
+        pv = np.where(none[:, None], 0.0, d.part_v[local])
+        pp = np.where(none[:, None], 0.0, d.part_p[local])
+        R0 = R[owner]
+        Rn = R0 @ pR
+        vn = v[owner] + g * tau + np.einsum("nij,nj->ni", R0, pv)
+        pn = p[owner] + v[owner] * tau + 0.5 * g * tau**2 + np.einsum("nij,nj->ni", R0, pp)
+        if blend and E > 1:
+            pn, vn, Rn = _blend(p, v, R, g, d, c0, c1, owner, at_epoch, tau, pn, vn, Rn)
+        q = quat.make_continuous(quat.from_matrix(Rn))
+        if q_last is not None and q[0] @ q_last < 0:
+            q = -q
+        q_last = q[-1]
+        w = np.einsum("nij,nj->ni", Rn, grid.gyro[n] - bg[owner])
+        yield n, {"p": pn, "v": vn, "q": q, "w": w}
+
+
+def _blend(p, v, R, g, d, c0, c1, owner, at_epoch, tau, pn, vn, Rn) -> tuple:
+    """Spread each interval's end mismatch (propagated vs next epoch state) linearly over it."""
+    k = np.arange(c0, c1)
+    dt = d.dt[:, None]
+    R_end = R[k] @ d.dR
+    v_end = v[k] + g * dt + np.einsum("kij,kj->ki", R[k], d.dv)
+    p_end = p[k] + v[k] * dt + 0.5 * g * dt**2 + np.einsum("kij,kj->ki", R[k], d.dp)
+    mis_p = p[k + 1] - p_end
+    mis_v = v[k + 1] - v_end
+    mis_th = quat.log(quat.from_matrix(np.transpose(R_end, (0, 2, 1)) @ R[k + 1]))
+    o = owner - c0
+    alpha = np.where(at_epoch, 0.0, tau[:, 0] / np.where(d.dt[o] > 0, d.dt[o], 1.0))[:, None]
+    return (pn + alpha * mis_p[o], vn + alpha * mis_v[o], Rn @ quat.to_matrix(quat.exp(alpha * mis_th[o])))
+
+
+def imu_rate_trajectory(grid: Grid, states: dict, gravity, blend: bool, paddle, select, chunk: int = 4096) -> Trajectory:
+    """:func:`paddle_trajectory` of :func:`imu_rate_states` at the ``select``-ed grid samples, computed
+    ``chunk`` epoch intervals at a time into the output arrays (a long session never holds the
+    IMU-rate states of every grid sample at once)."""
+    idx = np.flatnonzero(select)
+    M = len(idx)
+    t, p, q, v, w = grid.t[idx], np.empty((M, 3)), np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 3))
+    filled, q_last = 0, None
+    for n, s in _state_chunks(grid, states["p"], states["v"], states["R"], states["bg"], states["ba"], gravity,
+                              blend, chunk):
+        part = paddle_trajectory(grid.t[n], s, paddle, select[n])
+        m = len(part)
+        if m == 0:
+            continue
+        qp = part.q
+        if q_last is not None and qp[0] @ q_last < 0:
+            qp = -qp
+        q_last = qp[-1]
+        sl = slice(filled, filled + m)
+        p[sl], q[sl], v[sl], w[sl] = part.p, qp, part.v, part.w
+        filled += m
+    return Trajectory(t, p, q, v, w)
 
 
 def paddle_trajectory(t, states: dict, paddle, select=None) -> Trajectory:

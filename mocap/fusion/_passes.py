@@ -11,7 +11,7 @@ from ..base import Trajectory
 from ..base import rotations as quat
 from ..inertial import integrate, integrate_backward
 from ._initialisation import initial_state
-from ._output import imu_rate_states, paddle_trajectory
+from ._output import imu_rate_trajectory
 from ._smoother import smooth
 from ._state import InitialState
 
@@ -54,10 +54,8 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress)
     else:
         states = smooth(fwd)
     c1 = time.process_time()
-    out = imu_rate_states(fwd.grid, states["p"], states["v"], states["R"], states["bg"], states["ba"], rig.gravity,
-                          blend=not causal)
     keep = fwd.grid.original & (fwd.grid.t >= init.t - 1e-12)
-    traj = paddle_trajectory(fwd.grid.t, out, rig.paddle, keep)
+    traj = imu_rate_trajectory(fwd.grid, states, rig.gravity, not causal, rig.paddle, keep)
     return FilterPass(fwd, states, traj, c1 - c0, time.process_time() - c1)
 
 

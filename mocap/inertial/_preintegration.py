@@ -270,6 +270,37 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
     return out
 
 
+def partial_deltas(grid: Grid, bias_g, bias_a, chunk: int = 4096):
+    """:func:`preintegrate` with ``partial=True`` (no Jacobians, no covariance), ``chunk`` intervals
+    at a time, for the IMU-rate output of a long session without (N, 3, 3) arrays.
+
+    Yields ``(c0, c1, deltas)``: intervals ``c0 … c1-1``, ``deltas.part_*`` at the grid samples
+    ``epochs[c0] … epochs[c1]`` (inclusive). Same values as one :func:`preintegrate` call.
+    """
+    ep = grid.epochs
+    C = len(ep) - 1
+    N = len(grid.t)
+    bias_g = np.broadcast_to(np.asarray(bias_g, float), (C, 3))
+    bias_a = np.broadcast_to(np.asarray(bias_a, float), (C, 3))
+    owner = np.clip(np.searchsorted(ep, np.arange(N), side="right") - 1, 0, C - 1)
+    accel = grid.accel - bias_a[owner]
+    theta = rotation_increments(grid.t, grid.gyro - bias_g[owner])
+    del owner
+    h = np.diff(grid.t)
+    none3, none9 = np.zeros((0, 3, 3)), np.zeros((0, 9, 9))
+    for c0 in range(0, C, chunk):
+        c1 = min(c0 + chunk, C)
+        a, b = ep[c0], ep[c1]
+        n = c1 - c0
+        dR, dv, dp = np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), np.zeros((n, 3)), np.zeros((n, 3))
+        part_R = np.broadcast_to(np.eye(3), (b - a + 1, 3, 3)).copy()
+        part_v, part_p = np.zeros((b - a + 1, 3)), np.zeros((b - a + 1, 3))
+        preintegrate_intervals(ep[c0:c1 + 1] - a, h[a:b], theta[a:b], accel[a:b + 1], h, h, False, False, True,
+                               dR, dv, dp, none3, none3, none3, none3, none3, none9, part_R, part_v, part_p)
+        yield c0, c1, Deltas(grid.t[ep[c0 + 1:c1 + 1]] - grid.t[ep[c0:c1]], dR, dv, dp, part_R=part_R, part_v=part_v,
+                             part_p=part_p)
+
+
 def _preintegrate_steps(ep, steps, L, h, theta, accel, q_gyro, q_accel, dR, dv, dp, jac, cov, part) -> None:
     """:func:`preintegrate`'s numpy loop over the step index (all intervals at once), in place."""
     base = ep[:-1]

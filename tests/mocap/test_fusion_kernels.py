@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mocap.fusion import ErrorStateKF, fuse, initial_state
+from mocap.fusion import ErrorStateKF, fuse, imu_rate_states, imu_rate_trajectory, initial_state, paddle_trajectory
 from mocap.fusion import _passes
 from mocap.inertial import preintegrate
 from mocap.optical import optical_observations
@@ -92,3 +92,18 @@ def test_compiled_preintegration_equals_the_numpy_loop(session, jacobians, parti
     for name in names:
         x, y = getattr(a, name), getattr(b, name)
         assert np.allclose(x, y, rtol=1e-12, atol=1e-14 * max(np.abs(y).max(), 1.0)), name
+
+
+@pytest.mark.parametrize("blend", [True, False])
+def test_chunked_imu_rate_output_equals_one_chunk(session, blend):
+    rec, obs = session
+    fwd = _run(rec, obs, "pixels", True)
+    st = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
+    keep = fwd.grid.original
+    whole = imu_rate_trajectory(fwd.grid, st, rec.rig.gravity, blend, rec.rig.paddle, keep, chunk=10**9)
+    one = paddle_trajectory(fwd.grid.t, imu_rate_states(fwd.grid, *st.values(), rec.rig.gravity, blend, chunk=10**9),
+                            rec.rig.paddle, keep)
+    small = imu_rate_trajectory(fwd.grid, st, rec.rig.gravity, blend, rec.rig.paddle, keep, chunk=7)
+    for a in (one, small):
+        for name in ("t", "p", "q", "v", "w"):
+            assert np.allclose(getattr(a, name), getattr(whole, name), rtol=0, atol=1e-12), name
