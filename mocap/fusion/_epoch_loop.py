@@ -50,10 +50,10 @@ def _store(k, p, v, R, bg, ba, P, trace):
 
 
 @njit(cache=True)
-def run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, state, bufs, trace, records, ctrl):
+def run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
     """Intervals ``j0 … j1-1`` of the filter loop; returns ``(j, exit)`` (``j = j1``, exit 0 when done).
 
-    ``prop``: the :class:`mocap.fusion.Propagation` arrays; ``state``: ``(p, v, R, bg, ba)`` (in
+    ``prop``: the :class:`mocap.fusion.Propagation` arrays of intervals ``offset …`` (a chunk); ``state``: ``(p, v, R, bg, ba)`` (in
     place); ``bufs``: ``(P, Pp, PhiP, Phi)`` (posterior, prior, ``Φ P``, transition); ``trace``: the
     stored ``(p, v, R, bg, ba, P_diag, P_pose)``; ``records``: ``(dx, gain, nis, dof, n_obs,
     n_gated)``; ``ctrl`` float64 ``[t_last_update, rejected_run, recover_after, gap_ungated_s,
@@ -66,7 +66,7 @@ def run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, state, bufs, 
     n = P.shape[0]
     dx_k = np.zeros(n)
     for j in range(j0, j1):
-        propagate(j, dt[j], dR, dv, dp, J_Rg, pv, jb, dcov, q_bg, q_ba, g_dt, g_dt2, bg_lin, ba_lin,
+        propagate(j - offset, dt[j - offset], dR, dv, dp, J_Rg, pv, jb, dcov, q_bg, q_ba, g_dt, g_dt2, bg_lin, ba_lin,
                   p, v, R, bg, ba, P, Phi, PhiP, Pp, j % 16 == 0)
         k = j + 1
         frame = epoch_frame[k]

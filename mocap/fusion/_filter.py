@@ -28,7 +28,7 @@ from numba import njit
 
 from ..base import rotations as quat
 from ..base import solve_spd
-from ..inertial import build_grid, preintegrate, reconstruct_clipped
+from ..inertial import build_grid, deltas_in_chunks, preintegrate, reconstruct_clipped
 from . import _kernels
 from ._epoch_loop import EXIT_GAIN, note_compile, run_epochs
 from ._markers import MarkerModel
@@ -200,7 +200,7 @@ class ErrorStateKF:
         return self.gyro_noise**2 + sg**2 * h, self.accel_noise**2 + sa**2 * h
 
     def _preintegrated(self, t_imu, gyro, accel, t_frames, init):
-        """The epoch grid and the preintegrated deltas (with Jacobians) between its epochs."""
+        """The epoch grid and the white-noise PSDs of its steps (see :meth:`step_noise`)."""
         # clipped samples: bridged, and their remaining error becomes extra sensor noise
         gyro, sig_g, clip_g = reconstruct_clipped(t_imu, gyro, self.gyro_range, self.clip_margin, floor=self.clip_sigma)
         accel, sig_a, clip_a = reconstruct_clipped(t_imu, accel, self.accel_range, self.clip_margin,
@@ -210,7 +210,19 @@ class ErrorStateKF:
         sig_g = np.hypot(sig_g, self.scale_sigma * np.linalg.norm(gyro, axis=1))
         sig_a = np.hypot(sig_a, self.scale_sigma * np.linalg.norm(accel, axis=1))
         qg, qa = self.step_noise(grid, np.interp(grid.t, t_imu, sig_g), np.interp(grid.t, t_imu, sig_a))
-        return grid, preintegrate(grid, init.bg.copy(), init.ba.copy(), qg, qa, jacobians=True)
+        return grid, qg, qa
+
+    def _propagation_chunks(self, grid, qg, qa, gravity, init, chunk):
+        """:class:`Propagation` blocks ``chunk`` intervals at a time: yields ``(c0, c1, prop)``
+        (all in one when not compiled), so a long session never holds every interval's blocks."""
+        bg, ba = init.bg.astype(float), init.ba.astype(float)
+        make = lambda d: Propagation.from_deltas(d, gravity, self.gyro_walk, self.accel_walk, bg.copy(), ba.copy())
+        if not self.compiled:
+            d = preintegrate(grid, bg.copy(), ba.copy(), qg, qa, jacobians=True)
+            yield 0, len(d.dt), make(d)
+            return
+        for c0, c1, d in deltas_in_chunks(grid, bg, ba, chunk, qg, qa, jacobians=True):
+            yield c0, c1, make(d)
 
     # ------------------------------------------------------------------ the filter
     def run(self, t_imu, gyro, accel, obs, kind, paddle, cameras, gravity, init: InitialState,
@@ -248,11 +260,8 @@ class ErrorStateKF:
         t_imu = np.asarray(t_imu, float)
         t_frames = np.zeros(0) if obs is None or kind is None else np.asarray(obs.t, float)
         clock = time.process_time()
-        grid, deltas = self._preintegrated(t_imu, np.asarray(gyro, float), np.asarray(accel, float), t_frames, init)
-        t_pre = time.process_time() - clock
-        self.timing_ = {}
-        prop = Propagation.from_deltas(deltas, gravity, self.gyro_walk, self.accel_walk, init.bg.copy(),
-                                       init.ba.copy())
+        grid, qg, qa = self._preintegrated(t_imu, np.asarray(gyro, float), np.asarray(accel, float), t_frames, init)
+        self.timing_ = {"preintegration_s": time.process_time() - clock}
         model = measurement_model(kind, obs, paddle, cameras, self, blobs,
                                   frames_within(t_frames, init.t - 1e-6, t_imu[-1] + 1e-6))
         restart = _OpticalRestart(obs, PaddleInSensorFrame.of(paddle)) if model is not None else None
@@ -262,11 +271,14 @@ class ErrorStateKF:
         loop = _Loop(NominalState.start(init), init.P.astype(float).copy(), t_epochs[0])
         trace.store(0, loop.x, loop.P)
         kernel = model.kernel() if self.compiled and model is not None else None
+        n_intervals = len(grid.epochs) - 1
+        chunk = min(_CHUNK, max(n_intervals // 50, 1)) if progress is not None else _CHUNK
+        chunks = _timed(self._propagation_chunks(grid, qg, qa, gravity, init, chunk), self.timing_)
         if self.compiled and (model is None or kernel is not None):
-            self._loop_compiled(prop, grid, t_epochs, model, kernel, restart, loop, trace, progress)
+            self._loop_compiled(chunks, grid, t_epochs, model, kernel, restart, loop, trace, progress)
         else:
-            self._loop(prop, grid, t_epochs, model, restart, loop, trace, progress)
-        self.timing_.update(preintegration_s=t_pre, filter_loop_s=time.process_time() - clock - t_pre)
+            self._loop(next(chunks)[2], grid, t_epochs, model, restart, loop, trace, progress)
+        self.timing_["filter_loop_s"] = time.process_time() - clock - self.timing_["preintegration_s"]
         return trace.result(grid, model.innovations() if model is not None else {}, loop)
 
     @staticmethod
@@ -304,45 +316,50 @@ class ErrorStateKF:
         if progress is not None:
             progress(max(n_intervals, 1), max(n_intervals, 1))
 
-    def _loop_compiled(self, prop, grid, t_epochs, model, kernel, restart, loop, trace, progress) -> None:
-        """:meth:`_loop` as the compiled kernel :func:`mocap.fusion._epoch_loop.run_epochs`, in chunks
-        (for ``progress``); the intervals it leaves to Python go through :meth:`_update_epoch`."""
+    def _loop_compiled(self, chunks, grid, t_epochs, model, kernel, restart, loop, trace, progress) -> None:
+        """:meth:`_loop` as the compiled kernel :func:`mocap.fusion._epoch_loop.run_epochs`, chunk by
+        chunk of :class:`Propagation` blocks; the intervals it leaves to Python go through
+        :meth:`_update_epoch`."""
         n_intervals = len(grid.epochs) - 1
         update, arrays = kernel if kernel is not None else (_no_update, ())
-        epoch_frame = grid.epoch_frame if model is not None else np.full(len(grid.epochs), -1, np.int64)
         P, Pp, PhiP, Phi = loop.P, np.empty_like(loop.P), np.empty_like(loop.P), np.eye(N_ERROR)
-        blocks = (prop.dt, prop.dR, prop.dv, prop.dp, prop.J_Rg, prop.pv_blocks, prop.bias_jacobian, prop.delta_cov,
-                  prop.q_bg, prop.q_ba, prop.g_dt, prop.g_dt2, prop.bg_lin, prop.ba_lin)
         stored = (trace.p, trace.v, trace.R, trace.bg, trace.ba, trace.P_diag, trace.P_pose)
         records = (trace.dx, trace.gain, trace.nis, trace.dof, trace.n_obs, trace.n_gated)
         gate = model.gate if model is not None else np.inf
         ctrl = np.array([loop.t_last_update, 0.0, self.recover_after, self.gap_ungated_s or 0.0, gate])
-        report = max(n_intervals // 50, 1) if progress is not None else max(n_intervals, 1)
-        j = 0
-        while j < n_intervals:
-            x = loop.x
-            end = min(j + report, n_intervals)
-            compiled_before, wall = len(run_epochs.signatures), time.perf_counter()
-            j, code = run_epochs(j, end, update, arrays, epoch_frame, t_epochs, blocks, (x.p, x.v, x.R, x.bg, x.ba),
-                                 (P, Pp, PhiP, Phi), stored, records, ctrl)
-            if len(run_epochs.signatures) > compiled_before:     # compiled, or loaded from numba's cache
-                note_compile(time.perf_counter() - wall)
-            if j < end:                 # interval j left to Python (propagated: prior in Pp)
-                k = j + 1
-                P_prior = Pp
-                if code != EXIT_GAIN:
-                    loop.P, loop.t_last_update, loop.rejected_run = Pp.copy(), ctrl[0], int(ctrl[1])
-                    P_prior = self._update_epoch(k, grid.epoch_frame[k], t_epochs[k], model, restart, loop, trace)
-                    P[...] = loop.P
-                    ctrl[0], ctrl[1] = loop.t_last_update, loop.rejected_run
-                if j < len(trace.gain) and not _kernels.rts_gain_into(P_prior, PhiP, trace.gain[j]):
-                    trace.gain[j] = solve_spd(P_prior, PhiP).T
-                loop.P = P
-                trace.store(k, loop.x, P)
-                j += 1
+        for c0, end, prop in chunks:
+            blocks = (prop.dt, prop.dR, prop.dv, prop.dp, prop.J_Rg, prop.pv_blocks, prop.bias_jacobian,
+                      prop.delta_cov, prop.q_bg, prop.q_ba, prop.g_dt, prop.g_dt2, prop.bg_lin, prop.ba_lin)
+            j = c0
+            while j < end:
+                x = loop.x
+                compiled_before, wall = len(run_epochs.signatures), time.perf_counter()
+                j, code = run_epochs(j, end, update, arrays, grid.epoch_frame, t_epochs, blocks, c0,
+                                     (x.p, x.v, x.R, x.bg, x.ba), (P, Pp, PhiP, Phi), stored, records, ctrl)
+                if len(run_epochs.signatures) > compiled_before:     # compiled, or loaded from numba's cache
+                    note_compile(time.perf_counter() - wall)
+                if j < end:                 # interval j left to Python (propagated: prior in Pp)
+                    self._python_epoch(j, code, grid, t_epochs, model, restart, loop, trace, ctrl, (P, Pp, PhiP))
+                    j += 1
             if progress is not None:
-                progress(j, max(n_intervals, 1))
+                progress(end, max(n_intervals, 1))
         loop.P, loop.t_last_update, loop.rejected_run = P, ctrl[0], int(ctrl[1])
+
+    def _python_epoch(self, j, code, grid, t_epochs, model, restart, loop, trace, ctrl, bufs) -> None:
+        """The rest of interval ``j`` (propagated by the kernel) on the Python path (see
+        :mod:`mocap.fusion._epoch_loop` for the exits)."""
+        P, Pp, PhiP = bufs
+        k = j + 1
+        P_prior = Pp
+        if code != EXIT_GAIN:
+            loop.P, loop.t_last_update, loop.rejected_run = Pp.copy(), ctrl[0], int(ctrl[1])
+            P_prior = self._update_epoch(k, grid.epoch_frame[k], t_epochs[k], model, restart, loop, trace)
+            P[...] = loop.P
+            ctrl[0], ctrl[1] = loop.t_last_update, loop.rejected_run
+        if j < len(trace.gain) and not _kernels.rts_gain_into(P_prior, PhiP, trace.gain[j]):
+            trace.gain[j] = solve_spd(P_prior, PhiP).T
+        loop.P = P
+        trace.store(k, loop.x, P)
 
     def _gated_update(self, lin, model, t_epoch, loop) -> UpdateResult:
         """Kalman update of ``loop.P`` with linearisation ``lin`` (no gate after a long optical gap)."""
@@ -402,6 +419,22 @@ class ErrorStateKF:
             trace.dx[k, IP] = loop.x.p - p0
             trace.dx[k, IT] = quat.log_matrix(R0.T @ loop.x.R)
         return P_prior
+
+
+_CHUNK = 4096
+"""Intervals preintegrated and filtered at a time by the compiled loop."""
+
+
+def _timed(chunks, timing):
+    """``chunks`` (a generator), with the CPU time spent producing them added to
+    ``timing["preintegration_s"]``."""
+    while True:
+        clock = time.process_time()
+        item = next(chunks, None)
+        timing["preintegration_s"] += time.process_time() - clock
+        if item is None:
+            return
+        yield item
 
 
 @njit(cache=True)

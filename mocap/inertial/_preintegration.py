@@ -277,6 +277,14 @@ def partial_deltas(grid: Grid, bias_g, bias_a, chunk: int = 4096):
     Yields ``(c0, c1, deltas)``: intervals ``c0 … c1-1``, ``deltas.part_*`` at the grid samples
     ``epochs[c0] … epochs[c1]`` (inclusive). Same values as one :func:`preintegrate` call.
     """
+    return deltas_in_chunks(grid, bias_g, bias_a, chunk, partial=True)
+
+
+def deltas_in_chunks(grid: Grid, bias_g, bias_a, chunk: int = 4096, q_gyro=None, q_accel=None,
+                     jacobians=False, partial=False):
+    """:func:`preintegrate` (compiled) ``chunk`` intervals at a time: yields ``(c0, c1, deltas)`` for
+    intervals ``c0 … c1-1`` (``part_*`` at the samples ``epochs[c0] … epochs[c1]``), so a long session
+    never holds the deltas, Jacobians and covariances of every interval at once."""
     ep = grid.epochs
     C = len(ep) - 1
     N = len(grid.t)
@@ -287,18 +295,26 @@ def partial_deltas(grid: Grid, bias_g, bias_a, chunk: int = 4096):
     theta = rotation_increments(grid.t, grid.gyro - bias_g[owner])
     del owner
     h = np.diff(grid.t)
-    none3, none9 = np.zeros((0, 3, 3)), np.zeros((0, 9, 9))
+    want_cov = q_gyro is not None
+    qg, qa = (q_gyro, q_accel) if want_cov else (h, h)
     for c0 in range(0, C, chunk):
         c1 = min(c0 + chunk, C)
         a, b = ep[c0], ep[c1]
-        n = c1 - c0
-        dR, dv, dp = np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), np.zeros((n, 3)), np.zeros((n, 3))
-        part_R = np.broadcast_to(np.eye(3), (b - a + 1, 3, 3)).copy()
-        part_v, part_p = np.zeros((b - a + 1, 3)), np.zeros((b - a + 1, 3))
-        preintegrate_intervals(ep[c0:c1 + 1] - a, h[a:b], theta[a:b], accel[a:b + 1], h, h, False, False, True,
-                               dR, dv, dp, none3, none3, none3, none3, none3, none9, part_R, part_v, part_p)
-        yield c0, c1, Deltas(grid.t[ep[c0 + 1:c1 + 1]] - grid.t[ep[c0:c1]], dR, dv, dp, part_R=part_R, part_v=part_v,
-                             part_p=part_p)
+        n, m = c1 - c0, (b - a + 1) if partial else 0
+        d = Deltas(grid.t[ep[c0 + 1:c1 + 1]] - grid.t[ep[c0:c1]], np.broadcast_to(np.eye(3), (n, 3, 3)).copy(),
+                   np.zeros((n, 3)), np.zeros((n, 3)))
+        jac = [np.zeros((n if jacobians else 0, 3, 3)) for _ in range(5)]
+        cov = np.zeros((n if want_cov else 0, 9, 9))
+        part = (np.broadcast_to(np.eye(3), (m, 3, 3)).copy(), np.zeros((m, 3)), np.zeros((m, 3)))
+        preintegrate_intervals(ep[c0:c1 + 1] - a, h[a:b], theta[a:b], accel[a:b + 1], qg[a:b], qa[a:b], want_cov,
+                               jacobians, partial, d.dR, d.dv, d.dp, *jac, cov, *part)
+        if jacobians:
+            d.J_Rg, d.J_vg, d.J_va, d.J_pg, d.J_pa = jac
+        if want_cov:
+            d.cov = cov
+        if partial:
+            d.part_R, d.part_v, d.part_p = part
+        yield c0, c1, d
 
 
 def _preintegrate_steps(ep, steps, L, h, theta, accel, q_gyro, q_accel, dR, dv, dp, jac, cov, part) -> None:
