@@ -6,8 +6,10 @@ Every round runs each measurement once, in turn (so a slow spell of the shared m
 them alike); each figure is the best of the rounds, CPU time of this process (one thread):
 
 * **fuse** smoothed and causal on a default simulated session (``simulate_session``, ``--strokes``
-  strokes, seed 0; the issue's figure is the 50-stroke, 10-minute session: 10 strokes ≈ 2 minutes
-  keep a run short), × real time, optical observations computed once beforehand;
+  strokes, seed 0; the 50-stroke default session lasts 160 s, 10 strokes ≈ 35 s keep a run short),
+  × real time, optical observations computed once beforehand, with the compiled filter and with
+  ``compiled=False`` (the numpy filter loop it replaced, same results to rounding) side by side;
+  the compile time of a first run (numba's cache) is excluded by a warm-up fuse;
 * peers on the same IMU stream: **imufusion**'s C AHRS (orientation only; skipped if not
   installed) and a **plain filterpy** Kalman filter (6 states, position and velocity driven by the
   accelerometer rotated by the truth orientation, optical position updates) — a floor of what one
@@ -142,9 +144,10 @@ def rally_run(patterns, balls: int):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--strokes", type=int, default=10, help="strokes of the simulated session (50 = 10 min)")
+    ap.add_argument("--strokes", type=int, default=10, help="strokes of the simulated session (50 = 160 s)")
     ap.add_argument("--rounds", type=int, default=3, help="rounds; each figure is the best")
     ap.add_argument("--balls", type=int, default=4, help="rally balls per round")
+    ap.add_argument("--fuse-only", action="store_true", help="only fuse, its peers and the start-up (no IK, rally)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     from strokelab.defaults import default_patterns
@@ -156,9 +159,10 @@ def main(argv=None) -> int:
     truth = Trajectory.from_frame(rec.truth).interpolate(imu[:, 0])
     R_imu = quat.to_matrix(truth.q)
     optical = optical_trajectory(obs)
-    patterns = default_patterns()
-    ik_us, ik_fns = ik_runs(patterns.patterns[0])
-    rally, play, game = rally_run(patterns, args.balls)
+    if not args.fuse_only:
+        patterns = default_patterns()
+        ik_us, ik_fns = ik_runs(patterns.patterns[0])
+        rally, play, game = rally_run(patterns, args.balls)
     print(f"session: {args.strokes} strokes, {duration:.0f} s, IMU {len(imu)} samples; "
           f"{args.rounds} rounds, best of each (CPU time, one thread)")
     best: dict[str, float] = {}
@@ -167,22 +171,31 @@ def main(argv=None) -> int:
         if name not in best or (value < best[name] if low else value > best[name]):
             best[name] = value
 
+    warm = fuse(rec, observations=obs)             # numba: compiled once, or loaded from its cache
+    if "compile" in warm.info:
+        print(f"first fuse compiled the filter kernels: {warm.info['compile']['seconds']:.1f} s (excluded)")
     for r in range(args.rounds):
         keep("fuse smoothed s", _cpu(lambda: fuse(rec, observations=obs)))
         keep("fuse causal s", _cpu(lambda: fuse(rec, observations=obs, causal=True)))
+        keep("fuse smoothed numpy s", _cpu(lambda: fuse(rec, observations=obs, compiled=False)))
+        keep("fuse causal numpy s", _cpu(lambda: fuse(rec, observations=obs, causal=True, compiled=False)))
         cpu = _cpu(lambda: imufusion_ahrs(imu))
         if imufusion_ahrs(imu[:2]) is not None:
             keep("imufusion s", cpu)
         keep("filterpy s", _cpu(lambda: filterpy_kf(imu, R_imu, optical)))
-        for fn in ik_fns:
-            fn()
-        for k in ("network", "closed", "pybullet"):
-            keep(f"ik {k} us", ik_us[k])
-        play()
-        keep("rally x", rally["factor"], low=False)
+        if not args.fuse_only:
+            for fn in ik_fns:
+                fn()
+            for k in ("network", "closed", "pybullet"):
+                keep(f"ik {k} us", ik_us[k])
+            play()
+            keep("rally x", rally["factor"], low=False)
         keep("startup s", startup())
         print(f"  round {r + 1} done", flush=True)
-    game.close()
+    if not args.fuse_only:
+        game.close()
+    stages = fuse(rec, observations=obs).info["timing_stages"]
+    print("fuse smoothed CPU by stage (s): " + ", ".join(f"{k.removesuffix('_s')} {v:.2f}" for k, v in stages.items()))
 
     sm, ca = duration / best["fuse smoothed s"], duration / best["fuse causal s"]
     ok = lambda flag: "met" if flag else "NOT met"  # noqa: E731
@@ -190,6 +203,10 @@ def main(argv=None) -> int:
     print(f"fuse smoothed                         {sm:7.1f}×    ≥ 200× ({ok(sm >= 200)})")
     print(f"fuse causal                           {ca:7.1f}×    ≥ 300× ({ok(ca >= 300)}); causal / smoothed time "
           f"{best['fuse causal s'] / best['fuse smoothed s']:.2f}")
+    print(f"  numpy filter loop (compiled=False)  {duration / best['fuse smoothed numpy s']:7.1f}× smoothed, "
+          f"{duration / best['fuse causal numpy s']:.1f}× causal; compiled / numpy speed "
+          f"{best['fuse smoothed numpy s'] / best['fuse smoothed s']:.2f} smoothed, "
+          f"{best['fuse causal numpy s'] / best['fuse causal s']:.2f} causal")
     if "imufusion s" in best:
         print(f"imufusion AHRS (orientation only)     {duration / best['imufusion s']:7.1f}×    "
               f"fuse smoothed / imufusion time {best['fuse smoothed s'] / best['imufusion s']:.1f}")
@@ -197,6 +214,13 @@ def main(argv=None) -> int:
         print("imufusion                             not installed (pip install imufusion)")
     print(f"plain filterpy KF (6 states)          {duration / best['filterpy s']:7.1f}×    "
           f"fuse smoothed / filterpy time {best['fuse smoothed s'] / best['filterpy s']:.2f}")
+    if not args.fuse_only:
+        _print_ik_and_rally(best, ik_us, ok)
+    print(f"strokelab --help start-up             {best['startup s']:7.2f} s    ≤ 1 s ({ok(best['startup s'] <= 1)})")
+    return 0
+
+
+def _print_ik_and_rally(best, ik_us, ok) -> None:
     net, closed, pyb = best["ik network us"], best["ik closed us"], best["ik pybullet us"]
     pe, viol = ik_us["accuracy"]
     print(f"IK network (full weighting)           {net:7.1f} µs  ≤ 60 µs ({ok(net <= 60)}); "
@@ -205,8 +229,6 @@ def main(argv=None) -> int:
     print(f"IK closed form                        {closed:7.1f} µs  network / closed {net / closed:.2f}")
     print(f"IK pybullet calculateInverseKinematics{pyb:7.1f} µs")
     print(f"rally by CPU                          {best['rally x']:7.2f}×    ≥ 20× ({ok(best['rally x'] >= 20)})")
-    print(f"strokelab --help start-up             {best['startup s']:7.2f} s    ≤ 1 s ({ok(best['startup s'] <= 1)})")
-    return 0
 
 
 if __name__ == "__main__":

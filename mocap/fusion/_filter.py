@@ -151,6 +151,10 @@ class ErrorStateKF:
     compiled : bool
         Run the per-epoch work with the compiled kernels of :mod:`mocap.fusion._kernels` (False: the
         numpy reference code, same results to rounding).
+    causal_gains_s : float or None
+        A causal pass (``fuse(causal=True)``) keeps the RTS gains of its first seconds only (None:
+        all): the part before the first optical pose smooths its start state over them, a short
+        backward pass over the first window instead of the whole session.
 
     Attributes
     ----------
@@ -175,6 +179,7 @@ class ErrorStateKF:
     scale_sigma: float = 0.005
     gap_ungated_s: float = 0.5
     compiled: bool = True
+    causal_gains_s: float | None = 10.0
     timing_: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ IMU noise

@@ -39,15 +39,10 @@ class FilterPass:
     output_s: float
 
 
-CAUSAL_GAINS_S = 10.0
-"""A causal pass keeps the RTS gains of its first seconds only: :func:`before_first_pose` smooths the
-start state over them (a short backward pass over the first window, not the whole session)."""
-
-
 def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress) -> FilterPass:
     """Forward filter (+ smoother unless causal) and the IMU-rate paddle trajectory from ``init.t``."""
     fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
-                  progress=progress, blobs=blobs, gains_until=CAUSAL_GAINS_S if causal else None)
+                  progress=progress, blobs=blobs, gains_until=ekf.causal_gains_s if causal else None)
     c0 = time.process_time()
     if causal:
         states = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
@@ -62,7 +57,7 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress)
 def before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, done: FilterPass) -> Trajectory:
     """The IMU samples before the first optical pose: the same filter, run backwards in time from
     the (smoothed) start state of the pass ``done``; returns that part of the trajectory (forward time).
-    A causal pass smooths its start over its first :data:`CAUSAL_GAINS_S` seconds only.
+    A causal pass smooths its start over its first ``ekf.causal_gains_s`` seconds only.
 
     It still uses the pixels / blobs seen before the first pose. Start covariance: the filter's
     settled uncertainty (median over its first seconds); the smoothed covariance at the start is not

@@ -1,4 +1,5 @@
-"""Compiled preintegration (numba, ``cache=True``): :func:`mocap.inertial.preintegrate`'s loop over
+"""Compiled kernels of mocap.inertial (numba, ``cache=True``): the cubic Lagrange interpolation of
+:mod:`mocap.inertial._strapdown` (:func:`lagrange4`) and the preintegration, :func:`mocap.inertial.preintegrate`'s loop over
 intervals and their IMU steps, one pass in compiled code instead of a numpy pass per step index
 over every interval (no (intervals × 9 × 9) temporaries per step). Same arithmetic as the numpy
 code of :mod:`mocap.inertial._preintegration`, to rounding (``tests/mocap/test_eskf.py``)."""
@@ -135,3 +136,22 @@ def preintegrate_intervals(ep, h, theta, accel, q_gyro, q_accel, want_cov, jacob
                 part_R[k + 1] = Rk1
                 part_v[k + 1] = dv[i]
                 part_p[k + 1] = dp[i]
+
+
+@njit(cache=True)
+def lagrange4(t, y, tq, first, out):
+    """Cubic Lagrange interpolation of ``y`` (N, D) at ``tq`` (M,) through the samples ``first + 0..3``
+    into ``out`` (M, D) (as the numpy ``_lagrange4`` of :mod:`mocap.inertial._strapdown`)."""
+    w = np.empty(4)
+    for i in range(len(tq)):
+        f = first[i]
+        for j in range(4):
+            w[j] = 1.0
+            for m in range(4):
+                if m != j:
+                    w[j] *= (tq[i] - t[f + m]) / (t[f + j] - t[f + m])
+        for d in range(y.shape[1]):
+            s = 0.0
+            for j in range(4):
+                s += w[j] * y[f + j, d]
+            out[i, d] = s

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ..base import Trajectory
+from ._preintegration_kernel import lagrange4
 
 _G1 = 0.5 - np.sqrt(3.0) / 6.0
 _G2 = 0.5 + np.sqrt(3.0) / 6.0
@@ -28,8 +29,14 @@ def _stencil(n: int) -> np.ndarray:
     return np.clip(start, 0, max(n - 4, 0))
 
 
-def _lagrange4(t: np.ndarray, y: np.ndarray, tq: np.ndarray, first: np.ndarray) -> np.ndarray:
-    """Cubic Lagrange interpolation of ``y`` (N, D) at ``tq`` (M,) through samples ``first + 0..3``."""
+def _lagrange4(t: np.ndarray, y: np.ndarray, tq: np.ndarray, first: np.ndarray, compiled=True) -> np.ndarray:
+    """Cubic Lagrange interpolation of ``y`` (N, D) at ``tq`` (M,) through samples ``first + 0..3``
+    (compiled: :func:`mocap.inertial._preintegration_kernel.lagrange4`, same values to rounding)."""
+    if compiled:
+        out = np.empty((len(tq), y.shape[1]))
+        lagrange4(np.ascontiguousarray(t, float), np.ascontiguousarray(y, float), np.ascontiguousarray(tq, float),
+                  np.ascontiguousarray(first, np.int64), out)
+        return out
     idx = first[:, None] + np.arange(4)                      # (M, 4)
     tt = t[idx]                                              # (M, 4)
     w = np.ones_like(tt)

@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 
 from mocap.fusion import ErrorStateKF, fuse, imu_rate_states, imu_rate_trajectory, initial_state, paddle_trajectory
-from mocap.fusion import _passes
-from mocap.inertial import preintegrate
+from mocap.inertial import interpolate_cubic, preintegrate
 from mocap.optical import optical_observations
 from mocap.sim import simulate_session
 
@@ -62,12 +61,11 @@ def test_compiled_fuse_equals_the_numpy_reference(session, causal):
     assert np.abs(a.q - b.q).max() < 1e-9 and np.abs(a.w - b.w).max() < 1e-9
 
 
-def test_causal_pass_smooths_its_start_over_its_first_seconds_only(session, monkeypatch):
+def test_causal_pass_smooths_its_start_over_its_first_seconds_only(session):
     rec, obs = session
     short = fuse(rec, observations=obs, causal=True)
     assert short.info["before_first_pose"]["t_end"] > rec.imu["t"].iloc[0]
-    monkeypatch.setattr(_passes, "CAUSAL_GAINS_S", None)            # every gain, as before issue 18
-    full = fuse(rec, observations=obs, causal=True)
+    full = fuse(rec, observations=obs, causal=True, causal_gains_s=None)     # every gain, as before issue 18
     a, b = short.trajectory, full.trajectory
     pre = a.t < short.info["before_first_pose"]["t_end"]
     assert pre.sum() >= 5
@@ -107,3 +105,12 @@ def test_chunked_imu_rate_output_equals_one_chunk(session, blend):
     for a in (one, small):
         for name in ("t", "p", "q", "v", "w"):
             assert np.allclose(getattr(a, name), getattr(whole, name), rtol=0, atol=1e-12), name
+
+
+def test_compiled_cubic_interpolation_is_exact_for_cubics():
+    rng = np.random.default_rng(0)
+    t = np.cumsum(rng.uniform(0.001, 0.004, 500))
+    c = rng.normal(size=(4, 3))
+    cubic = lambda x: ((c[0] * (x - 1)[:, None] + c[1]) * (x - 1)[:, None] + c[2]) * (x - 1)[:, None] + c[3]
+    tq = rng.uniform(t[0], t[-1], 300)
+    assert np.allclose(interpolate_cubic(t, cubic(t), tq), cubic(tq), rtol=0, atol=1e-9)
