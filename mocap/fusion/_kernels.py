@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..base import matmul_into, matmul_t_into
+
 N_ERROR = 15
 _POSE_VEL = (0, 1, 2, 3, 4, 5, 12, 13, 14)
 
@@ -109,19 +111,8 @@ def propagate(j, h, dR, dv, dp, J_Rg, pv, jb, dcov, q_bg, q_ba, g_dt, g_dt2, bg_
 @njit(cache=True)
 def _predict_covariance(Phi, P, PhiP, P_prior):
     """``PhiP = Φ P``, ``P_prior = PhiP Φᵀ`` (15 × 15)."""
-    n = P.shape[0]
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += Phi[i, k] * P[k, j]
-            PhiP[i, j] = s
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += PhiP[i, k] * Phi[j, k]
-            P_prior[i, j] = s
+    matmul_into(Phi, P, PhiP)
+    matmul_t_into(PhiP, Phi, P_prior)
 
 
 @njit(cache=True)
@@ -133,19 +124,12 @@ def _add_delta_noise(R, cov, P):
         for c in range(3):
             G[r, c] = R[r, c]
             G[6 + r, 6 + c] = R[r, c]
-    GC = np.zeros((9, 9))
+    GC, GCG = np.empty((9, 9)), np.empty((9, 9))
+    matmul_into(G, cov, GC)
+    matmul_t_into(GC, G, GCG)
     for i in range(9):
         for j in range(9):
-            s = 0.0
-            for k in range(9):
-                s += G[i, k] * cov[k, j]
-            GC[i, j] = s
-    for i in range(9):
-        for j in range(9):
-            s = 0.0
-            for k in range(9):
-                s += GC[i, k] * G[j, k]
-            P[_POSE_VEL[i], _POSE_VEL[j]] += s
+            P[_POSE_VEL[i], _POSE_VEL[j]] += GCG[i, j]
 
 
 @njit(cache=True)
@@ -254,20 +238,10 @@ def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, h
     """
     n = P.shape[0]
     m = H.shape[0]
-    PHt = np.empty((n, m))
-    for i in range(n):
-        for a in range(m):
-            s = 0.0
-            for k in range(6):
-                s += P[i, k] * H[a, k]
-            PHt[i, a] = s
-    S = np.empty((m, m))
+    PHt, S = np.empty((n, m)), np.empty((m, m))
+    matmul_t_into(P[:, 0:6], H, PHt)
+    matmul_into(H, PHt[0:6], S)
     for a in range(m):
-        for b in range(m):
-            s = 0.0
-            for k in range(6):
-                s += H[a, k] * PHt[k, b]
-            S[a, b] = s
         hph[a] = S[a, a]
     for a in range(m):
         if use_full:

@@ -10,6 +10,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..base import matmul_into, matmul_t_into
+
 
 @njit(cache=True)
 def _exp_matrix(th, out):
@@ -21,16 +23,6 @@ def _exp_matrix(th, out):
     out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
     out[1, 0], out[1, 1], out[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
     out[2, 0], out[2, 1], out[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-
-
-@njit(cache=True)
-def _mm(A, B, out):
-    for i in range(A.shape[0]):
-        for j in range(B.shape[1]):
-            s = 0.0
-            for k in range(A.shape[1]):
-                s += A[i, k] * B[k, j]
-            out[i, j] = s
 
 
 @njit(cache=True)
@@ -56,13 +48,8 @@ def _covariance_step(S, Rk, dRs, fm, dt, qg, qa, A, T):
             A[3 + i, 6 + j] = -X[i, j] * dt
             A[i, 6 + j] = 0.5 * (-X[i, j] * dt) * dt
             A[6 + i, 6 + j] = dRs[j, i]
-    _mm(A, S, T)
-    for i in range(9):
-        for j in range(9):
-            s = 0.0
-            for k in range(9):
-                s += T[i, k] * A[j, k]
-            S[i, j] = s
+    matmul_into(A, S, T)
+    matmul_t_into(T, A, S)
     for i in range(3):
         S[6 + i, 6 + i] += qg
         S[3 + i, 3 + i] += qa * dt
@@ -77,7 +64,7 @@ def _jacobian_step(th, dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J_pg, J_pa):
     K = np.zeros((3, 3))
     K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = -th[2], th[1], th[2], -th[0], -th[1], th[0]
     K2 = np.empty((3, 3))
-    _mm(K, K, K2)
+    matmul_into(K, K, K2)
     jrg1 = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
@@ -87,8 +74,8 @@ def _jacobian_step(th, dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J_pg, J_pa):
     M0, M1, A0, A1 = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     _skew_times(Rk, f0, M0)
     _skew_times(Rk1, f1, M1)
-    _mm(M0, J_Rg, A0)
-    _mm(M1, jrg1, A1)
+    matmul_into(M0, J_Rg, A0)
+    matmul_into(M1, jrg1, A1)
     for i in range(3):
         for j in range(3):
             a0, a1 = -A0[i, j], -A1[i, j]
@@ -121,7 +108,7 @@ def preintegrate_intervals(ep, h, theta, accel, q_gyro, q_accel, want_cov, jacob
                 f1r[r] = dRs[r, 0] * f1[0] + dRs[r, 1] * f1[1] + dRs[r, 2] * f1[2]
                 fm[r] = 0.5 * (f0[r] + f1r[r])
                 a0[r] = Rk[r, 0] * f0[0] + Rk[r, 1] * f0[1] + Rk[r, 2] * f0[2]
-            _mm(Rk, dRs, Rk1)
+            matmul_into(Rk, dRs, Rk1)
             for r in range(3):
                 a1[r] = Rk1[r, 0] * f1[0] + Rk1[r, 1] * f1[1] + Rk1[r, 2] * f1[2]
             if want_cov:
