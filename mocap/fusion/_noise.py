@@ -106,9 +106,9 @@ def busiest_windows(t, gyro, accel, obs, t_start, length, count) -> list:
     gn = np.linalg.norm(gyro, axis=1)
     an = np.linalg.norm(accel, axis=1)
     scores = []
-    for e in edges:
-        m = (t >= e) & (t < e + length)
-        scores.append(np.std(gn[m]) + np.std(an[m]) / 9.81 if m.sum() > 10 else -1.0)
+    lo, hi = np.searchsorted(t, edges, side="left"), np.searchsorted(t, edges + length, side="left")
+    for i0, i1 in zip(lo, hi):          # the samples e <= t < e + length (t increasing)
+        scores.append(np.std(gn[i0:i1]) + np.std(an[i0:i1]) / 9.81 if i1 - i0 > 10 else -1.0)
     order = np.argsort(scores)[::-1][:count]
     wins = []
     for e in sorted(edges[order]):
