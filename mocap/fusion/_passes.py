@@ -11,7 +11,7 @@ from ..base import Trajectory
 from ..base import rotations as quat
 from ..inertial import integrate, integrate_backward
 from ._initialisation import initial_state
-from ._output import imu_rate_states, paddle_trajectory
+from ._output import imu_rate_trajectory
 from ._smoother import smooth
 from ._state import InitialState
 
@@ -39,32 +39,25 @@ class FilterPass:
     output_s: float
 
 
-CAUSAL_GAINS_S = 10.0
-"""A causal pass keeps the RTS gains of its first seconds only: :func:`before_first_pose` smooths the
-start state over them (a short backward pass over the first window, not the whole session)."""
-
-
 def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress) -> FilterPass:
     """Forward filter (+ smoother unless causal) and the IMU-rate paddle trajectory from ``init.t``."""
     fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
-                  progress=progress, blobs=blobs, gains_until=CAUSAL_GAINS_S if causal else None)
+                  progress=progress, blobs=blobs, gains_until=ekf.causal_gains_s if causal else None)
     c0 = time.process_time()
     if causal:
         states = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
     else:
         states = smooth(fwd)
     c1 = time.process_time()
-    out = imu_rate_states(fwd.grid, states["p"], states["v"], states["R"], states["bg"], states["ba"], rig.gravity,
-                          blend=not causal)
     keep = fwd.grid.original & (fwd.grid.t >= init.t - 1e-12)
-    traj = paddle_trajectory(fwd.grid.t, out, rig.paddle, keep)
+    traj = imu_rate_trajectory(fwd.grid, states, rig.gravity, not causal, rig.paddle, keep)
     return FilterPass(fwd, states, traj, c1 - c0, time.process_time() - c1)
 
 
 def before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, done: FilterPass) -> Trajectory:
     """The IMU samples before the first optical pose: the same filter, run backwards in time from
     the (smoothed) start state of the pass ``done``; returns that part of the trajectory (forward time).
-    A causal pass smooths its start over its first :data:`CAUSAL_GAINS_S` seconds only.
+    A causal pass smooths its start over its first ``ekf.causal_gains_s`` seconds only.
 
     It still uses the pixels / blobs seen before the first pose. Start covariance: the filter's
     settled uncertainty (median over its first seconds); the smoothed covariance at the start is not
