@@ -96,7 +96,10 @@ def _stage_fuse(ctx: Context) -> str:
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):
         log.warning("fuse: %s: %s", w["code"], w["message"])
-    return f"{detected}mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json"
+    compiled = result.info.get("compile")
+    first = (f" (first run: {compiled['seconds']:.0f} s of it compiling the filter kernels, cached for later runs)"
+             if compiled else "")
+    return f"{detected}mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json{first}"
 
 
 def _detect_blobs(ctx: Context) -> None:
