@@ -1,6 +1,6 @@
 """Rig-fault benchmark (issue 19): clock offset and drift, a wrong IMU mount, a miscalibrated camera.
 
-Run: ``python benchmarks/faults.py [--strokes N] [--no-real] [--only NAME]``.
+Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--only NAME]``.
 
 Each fault is injected at three severities into a short simulated session (``simulate_session``,
 12 strokes by default) and, where it can be injected, into the real BROAD recording
@@ -201,12 +201,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strokes", type=int, default=12)
     ap.add_argument("--no-real", action="store_true", help="skip the BROAD recording")
+    ap.add_argument("--real-only", action="store_true", help="skip the simulated session (only the BROAD rows)")
     ap.add_argument("--only", default=None, help="run only the fault groups given (comma list: offset,mount,...)")
     args = ap.parse_args(argv)
     faults = [f for f in FAULTS if args.only is None or f[0] in args.only.split(",")]
-    rec = simulate_session(n_strokes=args.strokes, seed=0)
-    truth = Trajectory.from_frame(rec.truth)
-    rows = table(f"simulated session ({args.strokes} strokes, seed 0; error against truth)", rec, truth, faults)
+    rows = []
+    if not args.real_only:
+        rec = simulate_session(n_strokes=args.strokes, seed=0)
+        truth = Trajectory.from_frame(rec.truth)
+        rows = table(f"simulated session ({args.strokes} strokes, seed 0; error against truth)", rec, truth, faults)
     real = SHARED / REAL
     if not args.no_real and (real / "session.json").is_file():
         rec = Recording.load(real)

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import optical_observations, optical_trajectory
+from ._accel_offset import accel_timing
 from ._camera_check import camera_residuals, no_pose_cause, raw_blobs, repair_cameras
 from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
@@ -288,14 +289,16 @@ def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
     return ErrorStateKF(**params), period
 
 
-def _time_offset(t, gyro, obs, info):
+def _time_offset(t, gyro, accel, obs, gravity, info):
     """IMU times on the optical clock: shifted by the estimated offset (and drift) when clearly
-    identified; a warning for every correction applied and for an offset not identified."""
+    identified, from the gyro or, when rotation does not identify it, from the accelerometer."""
     timing = estimate_time_offset(t, gyro, obs)
     # applied only when clearly identified (it must explain the optical rotations much better)
     timing["applied"] = bool(timing["identified"] and timing["offset_s"] != 0.0 and timing["pairs"] >= 100
                              and timing["rms_rad"] < 0.7 * timing["rms_rad_at_zero"])
     timing["drift_applied"] = _drift_identified(timing)
+    if not timing["identified"]:
+        timing = accel_timing(t, accel, obs, gravity, timing)
     info["imu_time_offset"] = timing
     if timing["applied"] or timing["drift_applied"]:
         return corrected_times(t, timing)
@@ -312,6 +315,8 @@ def _refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drif
     and ``drift_significance`` sigmas (the drift's jackknife sigma is about three times its scatter
     over simulated sessions; a small offset or drift the coarse search cannot separate from
     zero, e.g. 50 ppm over 40 s, yet enough to cost millimetres in fast strokes)."""
+    if timing.get("method") == "accelerometer":      # rotation does not identify a finer offset
+        return t
     if t is not t_stamp:        # a coarse offset was applied
         fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=timing["drift_applied"])
         timing["refinement"] = fine
@@ -346,8 +351,8 @@ def _timing_warnings(timing, info) -> None:
     if timing["applied"]:
         sd = timing.get("refinement", {}).get("sigma_s") or timing.get("offset_sigma_s")
         warn(info, "time_offset_applied", f"IMU clock offset {1e3 * timing['offset_s']:+.1f}"
-             + (f" ± {1e3 * sd:.1f}" if sd is not None else "") + " ms found and applied (true time = IMU stamp + "
-             "offset)", timing["offset_s"])
+             + (f" ± {1e3 * sd:.1f}" if sd is not None else "") + f" ms found ({timing.get('method', 'gyro')}) and "
+             "applied (true time = IMU stamp + offset)", timing["offset_s"])
     if timing["drift_applied"]:
         warn(info, "clock_drift_applied", f"IMU clock drift {timing['drift_ppm']:+.0f} ± "
              f"{timing['drift_sigma_ppm']:.0f} ppm found and applied", timing["drift_ppm"])
@@ -429,7 +434,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         info["optical_update_times"] = "per camera"
     t_stamp = t
     if settings.estimate_offset:
-        t = _time_offset(t, gyro, obs, info)
+        t = _time_offset(t, gyro, accel, obs, rig.gravity, info)
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
     if settings.estimate_offset:

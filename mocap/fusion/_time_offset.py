@@ -62,15 +62,21 @@ class _AngleCost:
 
     def search(self, lo, hi, step, sel=slice(None)) -> tuple:
         """Best offset on a grid over [lo, hi] (parabola-refined) and whether it lies inside."""
-        grid = np.arange(lo, hi + step / 2, step)
-        c = np.array([self(d, sel) for d in grid])
-        i = int(np.argmin(c))
-        d = grid[i]
-        if 0 < i < len(grid) - 1:
-            den = c[i - 1] - 2 * c[i] + c[i + 1]
-            if den > 0:
-                d = d + 0.5 * step * (c[i - 1] - c[i + 1]) / den
-        return float(d), 0 < i < len(grid) - 1
+        return grid_search(self, lo, hi, step, sel)
+
+
+def grid_search(cost, lo, hi, step, sel=slice(None)) -> tuple:
+    """Offset (s) minimising ``cost(d, sel)`` on a grid of ``step`` over [lo, hi], refined by a
+    parabola, and whether the grid minimum lies inside the grid."""
+    grid = np.arange(lo, hi + step / 2, step)
+    c = np.array([cost(d, sel) for d in grid])
+    i = int(np.argmin(c))
+    d = grid[i]
+    if 0 < i < len(grid) - 1:
+        den = c[i - 1] - 2 * c[i] + c[i + 1]
+        if den > 0:
+            d = d + 0.5 * step * (c[i - 1] - c[i + 1]) / den
+    return float(d), 0 < i < len(grid) - 1
 
 
 def _drift(cost, t_mid, d0, blocks, iterations=4, h=1e-4):
