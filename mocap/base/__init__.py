@@ -16,10 +16,10 @@ _WHERE = exports({
     "._camera": "distort distort_jacobian polish_undistorted project_pixels to_pixels undistort_pixels",
     "._splines": "QuinticSpline smoothstep smoothstep_derivatives",
     "._linalg": "solve_spd solve_spd_batch",
-    "._linalg_kernels": "matmul_into matmul_t_into",
+    "._linalg_kernels": "cholesky_into matmul_into matmul_t_into",
 })
 _WHERE["rotations"] = (".rotations", None)
 __getattr__, __dir__ = lazy_exports(__name__, _WHERE)
 __all__ = ["exports", "lazy_exports", "rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "InputError",
-           "TRAJECTORY_COLUMNS", "Trajectory", "trajectory_errors", "solve_spd", "solve_spd_batch", "matmul_into", "matmul_t_into",
+           "TRAJECTORY_COLUMNS", "Trajectory", "trajectory_errors", "solve_spd", "solve_spd_batch", "cholesky_into", "matmul_into", "matmul_t_into",
            "QuinticSpline", "smoothstep", "smoothstep_derivatives", "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]

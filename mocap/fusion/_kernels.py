@@ -14,12 +14,10 @@ compiles (a few seconds, reported as fusion.json ``timing_stages.compile_s``).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
-from ..base import matmul_into, matmul_t_into
+from ..base import cholesky_into, matmul_into, matmul_t_into
 
 N_ERROR = 15
 _POSE_VEL = (0, 1, 2, 3, 4, 5, 12, 13, 14)
@@ -133,24 +131,6 @@ def _add_delta_noise(R, cov, P):
 
 
 @njit(cache=True)
-def _cholesky(A, n, L):
-    """Lower Cholesky factor of ``A[:n, :n]`` into ``L``; False when not positive definite."""
-    for j in range(n):
-        d = A[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if not d > 0.0:
-            return False
-        L[j, j] = math.sqrt(d)
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
-    return True
-
-
-@njit(cache=True)
 def _cho_solve(L, n, B, k):
     """``B[:n, :k] ← A⁻¹ B`` with the Cholesky factor ``L`` of ``A``."""
     for c in range(k):
@@ -172,7 +152,7 @@ def rts_gain_into(P_prior, PhiP, out):
     ``P_prior`` is not numerically positive definite (the caller falls back to least squares)."""
     n = P_prior.shape[0]
     L = np.zeros((n, n))
-    if not _cholesky(P_prior, n, L):
+    if not cholesky_into(P_prior, n, L):
         return False
     B = PhiP.copy()
     _cho_solve(L, n, B, n)
@@ -189,7 +169,7 @@ def _block_distances(S, nu, m, block, d):
     nb = m // block
     if nb <= 1:
         L = np.zeros((m, m))
-        if not _cholesky(S, m, L):
+        if not cholesky_into(S, m, L):
             return False
         y = np.empty((m, 1))
         y[:, 0] = nu[:m]
@@ -215,7 +195,7 @@ def _block_distances(S, nu, m, block, d):
             y[i, 0] = nu[o + i]
             for j in range(block):
                 Sb[i, j] = S[o + i, o + j]
-        if not _cholesky(Sb, block, L):
+        if not cholesky_into(Sb, block, L):
             return False
         _cho_solve(L, block, y, 1)
         s = 0.0
@@ -272,7 +252,7 @@ def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, h
         for i in range(n):
             X[a, 1 + i] = PHt[i, rows[a]]
     L = np.zeros((mk, mk))
-    if not _cholesky(Ss, mk, L):
+    if not cholesky_into(Ss, mk, L):
         return -1, 0.0, 0
     _cho_solve(L, mk, X, n + 1)
     nis = 0.0
@@ -325,7 +305,6 @@ def pixel_linearise(p, R, markers_T, markers_skew, cam_R, cam_t, sel, D, normali
     C = cam_R.shape[0]
     x = np.empty(3)
     xc = np.empty(3)
-    Jn = np.empty((2, 3))
     Jw = np.empty((2, 3))
     RS = np.empty((3, 3))
     Hn = np.empty((2, 6))

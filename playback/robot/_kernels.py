@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from mocap.base import cholesky_into
+
 from ._distance import body_witnesses
 
 
@@ -87,26 +89,6 @@ def chain_kinematics(q, H, axes_local, tip, M, origins, axes, p, R, J):
 
 
 @njit(cache=True)
-def _cholesky(S):
-    """Lower Cholesky factor of the SPD matrix ``S`` (m, m) in place; False if not SPD."""
-    m = S.shape[0]
-    for j in range(m):
-        d = S[j, j]
-        for k in range(j):
-            d -= S[j, k] * S[j, k]
-        if not d > 0.0:
-            return False
-        d = math.sqrt(d)
-        S[j, j] = d
-        for i in range(j + 1, m):
-            acc = S[i, j]
-            for k in range(j):
-                acc -= S[i, k] * S[j, k]
-            S[i, j] = acc / d
-    return True
-
-
-@njit(cache=True)
 def _cho_solve(L, b):
     """Solve (L Lᵀ) x = b in place in ``b`` (m,)."""
     m = L.shape[0]
@@ -150,7 +132,7 @@ def network_implicit(J, xdot, w, u, v, r, atol, rtol, max_iter):
             for c in range(n):
                 acc += J[i, c] * Dinv[c] * J[j, c]
             S[i, j] = r * r * acc + (1.0 if i == j else 0.0)
-    if not _cholesky(S):
+    if not cholesky_into(S, S.shape[0], S):
         return -1, False
     y = np.empty(m)
     k = 0
@@ -198,7 +180,7 @@ def network_equilibrium(J, xdot, w, u, v):
             for c in range(n):
                 acc += J[i, c] * J[j, c] / w[c]
             S[i, j] = acc
-    if not _cholesky(S):
+    if not cholesky_into(S, S.shape[0], S):
         return False
     for i in range(m):
         v[i] = -xdot[i]
@@ -406,7 +388,6 @@ def control_loop(i, q, P_des, R_des, FF, H, axes_local, tip, lower, upper, lo, h
     ``p_out`` (N, 3), ``R_out`` (N, 3, 3), ``dist_out`` (N,).
     """
     M, origins, axes, p, R, J, w, g, grad, lim_new, body_new, xdot, u, v, q_next, u_taken, fs_try = work
-    n = q.shape[0]
     mode = ist[IS_MODE]
     dt = fp[FP_DT]
     N = P_des.shape[0]
