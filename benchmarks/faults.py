@@ -1,6 +1,11 @@
 """Rig-fault benchmark (issue 19): clock offset and drift, a wrong IMU mount, a miscalibrated camera.
 
-Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--only NAME]``.
+Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--short] [--only NAME]``.
+
+``--short``: the short-session row set instead of the 12-stroke session: three 6-stroke (about 20 s)
+sessions, seeds 0-2 with the players ``default``, ``tall`` and ``fast-forehand``, each with the
+clock faults (offsets, drifts including +60 ppm: about 1.2 ms by the end) and one mount and lever
+fault; a short session is where the rotation pins the timing least.
 
 Each fault is injected at three severities into a short simulated session (``simulate_session``,
 12 strokes by default) and, where it can be injected, into the real BROAD recording
@@ -49,7 +54,7 @@ from mocap.base import rotations as quat  # noqa: E402
 from mocap.fusion import fuse  # noqa: E402
 from mocap.io import Recording  # noqa: E402
 from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
-from mocap.sim import simulate_session  # noqa: E402
+from mocap.sim import player, simulate_session  # noqa: E402
 
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 REAL = "broad-14-slow-translation"
@@ -108,6 +113,7 @@ FAULTS = [  # (group, label, injector, simulated only)
     ("offset", "IMU clock 0.5 s late", offset(0.5), False),
     ("offset", "IMU clock 0.5 s early", offset(-0.5), False),
     ("drift", "IMU clock +50 ppm", drift(50.0), False),
+    ("drift", "IMU clock +60 ppm", drift(60.0), False),
     ("drift", "IMU clock +200 ppm", drift(200.0), False),
     ("drift", "IMU clock -200 ppm", drift(-200.0), False),
     ("mount", "mount 5 deg about x", mount([5.0, 0.0, 0.0]), False),
@@ -126,6 +132,10 @@ FAULTS = [  # (group, label, injector, simulated only)
     ("camera", "camera 1 off 20 mm + 1 deg", camera(1, 0.020, 1.0), True),
     ("camera", "camera 1 off 5 deg", camera(1, 0.0, 5.0), True),
 ]
+
+SHORT_PLAYERS = [(0, "default"), (1, "tall"), (2, "fast-forehand")]
+SHORT_FAULTS = ("IMU clock 30 ms late", "IMU clock 0.5 s late", "IMU clock 0.5 s early", "IMU clock +60 ppm",
+                "IMU clock +200 ppm", "IMU clock -200 ppm", "mount 90 deg about z", "lever arm 50 mm xyz")
 
 EXPECTED = {  # warning codes that name each fault group (and the words that name it in an error)
     "offset": ("time_offset", "clock offset"), "drift": ("clock_drift", "drift"),
@@ -202,16 +212,22 @@ def main(argv=None):
     ap.add_argument("--strokes", type=int, default=12)
     ap.add_argument("--no-real", action="store_true", help="skip the BROAD recording")
     ap.add_argument("--real-only", action="store_true", help="skip the simulated session (only the BROAD rows)")
+    ap.add_argument("--short", action="store_true", help="the short-session rows (6 strokes, 3 seeds/players)")
     ap.add_argument("--only", default=None, help="run only the fault groups given (comma list: offset,mount,...)")
     args = ap.parse_args(argv)
     faults = [f for f in FAULTS if args.only is None or f[0] in args.only.split(",")]
     rows = []
-    if not args.real_only:
+    if args.short:
+        for seed, name in SHORT_PLAYERS:
+            rec = simulate_session(n_strokes=6, seed=seed, player=player(name))
+            rows += table(f"short simulated session (6 strokes, seed {seed}, player {name}; error against truth)",
+                          rec, Trajectory.from_frame(rec.truth), [f for f in faults if f[1] in SHORT_FAULTS])
+    elif not args.real_only:
         rec = simulate_session(n_strokes=args.strokes, seed=0)
         truth = Trajectory.from_frame(rec.truth)
         rows = table(f"simulated session ({args.strokes} strokes, seed 0; error against truth)", rec, truth, faults)
     real = SHARED / REAL
-    if not args.no_real and (real / "session.json").is_file():
+    if not (args.no_real or args.short) and (real / "session.json").is_file():
         rec = Recording.load(real)
         reference = optical_trajectory(optical_observations(rec))
         rows += table(f"real: {REAL} (BROAD, Laidig et al. 2021, CC BY 4.0; error against its optical "

@@ -41,8 +41,8 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import optical_observations, optical_trajectory
-from ._accel_offset import accel_timing
 from ._camera_check import camera_residuals, no_pose_cause, raw_blobs, repair_cameras
+from ._clock import coarse_times, innovation_times, refined_times, timing_warnings
 from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
@@ -52,7 +52,6 @@ from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
 from ._report import filter_report
-from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
 from ._warnings import warn
 
 MODES = ("fused", "optical", "inertial")
@@ -289,84 +288,6 @@ def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
     return ErrorStateKF(**params), period
 
 
-def _time_offset(t, gyro, accel, obs, gravity, info):
-    """IMU times on the optical clock: shifted by the estimated offset (and drift) when clearly
-    identified, from the gyro or, when rotation does not identify it, from the accelerometer."""
-    timing = estimate_time_offset(t, gyro, obs)
-    # applied only when clearly identified (it must explain the optical rotations much better)
-    timing["applied"] = bool(timing["identified"] and timing["offset_s"] != 0.0 and timing["pairs"] >= 100
-                             and timing["rms_rad"] < 0.7 * timing["rms_rad_at_zero"])
-    timing["drift_applied"] = _drift_identified(timing)
-    if not timing["identified"]:
-        timing = accel_timing(t, accel, obs, gravity, timing)
-    info["imu_time_offset"] = timing
-    if timing["applied"] or timing["drift_applied"]:
-        return corrected_times(t, timing)
-    return t
-
-
-def _refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift=10.0, significance=4.0,
-                   drift_significance=3.0):
-    """IMU times after the fine time-offset estimate (full rotation vectors, mount known).
-
-    An applied coarse offset is refined (with the drift when that was applied). Otherwise the fine
-    estimate, offset and drift together, is applied on its own when it is significant: an offset of
-    at least ``min_offset`` s and ``significance`` sigmas, or a drift of at least ``min_drift`` ppm
-    and ``drift_significance`` sigmas (the drift's jackknife sigma is about three times its scatter
-    over simulated sessions; a small offset or drift the coarse search cannot separate from
-    zero, e.g. 50 ppm over 40 s, yet enough to cost millimetres in fast strokes)."""
-    if timing.get("method") == "accelerometer":      # rotation does not identify a finer offset
-        return t
-    if t is not t_stamp:        # a coarse offset was applied
-        fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=timing["drift_applied"])
-        timing["refinement"] = fine
-        timing["offset_s"] += fine["correction_s"]
-        if timing["drift_applied"]:
-            timing["drift_ppm"] += fine["drift_correction_ppm"]
-        return t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
-    if not timing["identified"]:
-        return t
-    fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=True)
-    timing["refinement"] = fine
-    if fine["sigma_s"] is None:
-        return t
-    offset = abs(fine["correction_s"]) >= max(min_offset, significance * fine["sigma_s"])
-    drift = abs(fine["drift_correction_ppm"]) >= max(min_drift, drift_significance * fine["drift_sigma_ppm"])
-    if not (offset or drift):
-        return t
-    k = fine["drift_correction_ppm"] if drift else 0.0
-    timing.update(applied=True, offset_s=fine["correction_s"], offset_at_ref_s=fine["correction_s"],
-                  offset_sigma_s=fine["sigma_s"], t_ref_s=fine["t_ref_s"])
-    if drift:
-        timing.update(drift_applied=True, drift_ppm=k, drift_sigma_ppm=fine["drift_sigma_ppm"])
-    return t + fine["correction_s"] + 1e-6 * k * (t - fine["t_ref_s"])
-
-
-def _timing_warnings(timing, info) -> None:
-    """Warnings for the time offset / drift: not identified, or applied (final values)."""
-    if not timing["identified"]:
-        warn(info, "time_offset_unidentified", f"IMU-optical time offset not identified within "
-             f"±{timing['search_s']:g} s ({timing['pairs']} rotating frame pairs): fused as if the clocks agreed",
-             timing["pairs"])
-    if timing["applied"]:
-        sd = timing.get("refinement", {}).get("sigma_s") or timing.get("offset_sigma_s")
-        warn(info, "time_offset_applied", f"IMU clock offset {1e3 * timing['offset_s']:+.1f}"
-             + (f" ± {1e3 * sd:.1f}" if sd is not None else "") + f" ms found ({timing.get('method', 'gyro')}) and "
-             "applied (true time = IMU stamp + offset)", timing["offset_s"])
-    if timing["drift_applied"]:
-        warn(info, "clock_drift_applied", f"IMU clock drift {timing['drift_ppm']:+.0f} ± "
-             f"{timing['drift_sigma_ppm']:.0f} ppm found and applied", timing["drift_ppm"])
-
-
-def _drift_identified(timing, significance=5.0, min_ppm=20.0, min_improvement=0.02) -> bool:
-    """A drift is applied when significant, large enough to matter and lowering the mismatch."""
-    if not timing["identified"] or "drift_ppm" not in timing:
-        return False
-    k, sk = abs(timing["drift_ppm"]), timing["drift_sigma_ppm"]
-    return bool(k >= min_ppm and k >= significance * sk
-                and timing["rms_rad_with_drift"] <= (1 - min_improvement) * timing["rms_rad"])
-
-
 def _mount_rotation(t, gyro, obs, rig, info, min_angle_deg=0.5, significance=5.0):
     """The rig with the IMU mount rotation estimated from the data when the session's disagrees
     clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas)."""
@@ -434,35 +355,25 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         info["optical_update_times"] = "per camera"
     t_stamp = t
     if settings.estimate_offset:
-        t = _time_offset(t, gyro, accel, obs, rig.gravity, info)
+        t = coarse_times(t, gyro, accel, obs, rig.gravity, info)
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
     if settings.estimate_offset:
-        t = _refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"])
+        t = refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"])
+    stages = {"setup_s": time.process_time() - clock}   # optical observations, IMU noise, time offset
+    ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages)
     if settings.estimate_offset:
-        _timing_warnings(info["imu_time_offset"], info)
-        if clocks is not None:
-            info["camera_imu_time_offsets"] = camera_imu_offsets(clocks, info["imu_time_offset"])
-            if clocks["differ"]:
-                warn(info, "camera_clocks_applied", f"cameras' clocks differ by up to {1e3 * clocks['spread_s']:.2f} ± "
-                     f"{1e3 * clocks['spread_sigma_s']:.2f} ms: each camera's pixels used at its corrected time",
-                     clocks["spread_s"])
-    init, init_info = _start(t, gyro, accel, obs, rig, noise)
-    if settings.estimate_lever or settings.estimate_gyro_scale:
-        gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
-                                                           settings, info)
-    info["used_mode"] = "fused"
-    info["measurement"] = kind
-    info["initialisation"] = init_info
-    user_noise = {"pixel_sigma", "marker_sigma", "pose_sigma"} & set(settings.filter_params)
-    stages = {"setup_s": time.process_time() - clock}   # optical observations, IMU noise, time offset, start
-    c0 = time.process_time()
-    if settings.calibration_window > 0 and not user_noise:
-        # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
-        length = min(settings.calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
-        ekf, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
-                                                                    noise, length)
-    stages["noise_calibration_s"] = time.process_time() - c0
+        c0 = time.process_time()
+        t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
+                                 info["imu_time_offset"])
+        stages["innovation_timing_s"] = time.process_time() - c0
+        if t_new is not t:       # everything after the timing again, on the corrected times
+            t = t_new
+            ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings,
+                                                           info, stages)
+        _clock_report(info, clocks)
+    info.pop("_warnings_before_prepared", None)
+    ekf, gyro, rig = ekf_cal, gyro_used, rig_used
     say(0.2)
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
                     lambda step, steps: say(0.2 + 0.6 * step / steps))
@@ -485,6 +396,41 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     check_divergence(done.forward, traj, obs, info, likely_cause(info))
     info["timing_stages"] = stages
     return traj
+
+
+def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages) -> tuple:
+    """The start state, the lever-arm and gyro-scale estimates and the noise calibration for the IMU
+    times ``t``: (calibrated filter, corrected gyro, rig, start state). Run again after a timing
+    correction, it replaces the warnings and entries of its first run."""
+    first = info.setdefault("_warnings_before_prepared", len(info["warnings"]))
+    del info["warnings"][first:]
+    init, init_info = _start(t, gyro, accel, obs, rig, noise)
+    if settings.estimate_lever or settings.estimate_gyro_scale:
+        gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
+                                                           settings, info)
+    info["used_mode"] = "fused"
+    info["measurement"] = kind
+    info["initialisation"] = init_info
+    user_noise = {"pixel_sigma", "marker_sigma", "pose_sigma"} & set(settings.filter_params)
+    c0 = time.process_time()
+    if settings.calibration_window > 0 and not user_noise:
+        # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
+        length = min(settings.calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
+        ekf, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
+                                                                    noise, length)
+    stages["noise_calibration_s"] = stages.get("noise_calibration_s", 0.0) + time.process_time() - c0
+    return ekf, gyro, rig, init
+
+
+def _clock_report(info, clocks) -> None:
+    """The timing warnings and, with the cameras' own clocks, their offsets to the IMU's."""
+    timing_warnings(info["imu_time_offset"], info)
+    if clocks is not None:
+        info["camera_imu_time_offsets"] = camera_imu_offsets(clocks, info["imu_time_offset"])
+        if clocks["differ"]:
+            warn(info, "camera_clocks_applied", f"cameras' clocks differ by up to {1e3 * clocks['spread_s']:.2f} ± "
+                 f"{1e3 * clocks['spread_sigma_s']:.2f} ms: each camera's pixels used at its corrected time",
+                 clocks["spread_s"])
 
 
 def _finish(traj, info, clock, wall, say) -> FusionResult:

@@ -78,3 +78,16 @@ def test_a_clock_offset_too_small_for_the_coarse_search_is_found_by_the_fine_est
     e, e0 = trajectory_errors(res.trajectory.between(truth.t[0], truth.t[-1]), truth), \
         trajectory_errors(clean.trajectory, truth)
     assert e["position_mm"] < 2 * e0["position_mm"]
+
+
+def test_a_small_drift_on_a_short_session_is_found_from_the_innovations_and_named(session):
+    # 60 ppm over 20 s is 1.2 ms by the end: too little for the rotation to pin (issue 19)
+    rec, truth, clean = session
+    res = fuse(_shifted_imu(rec, lambda t: t + 60e-6 * (t - t[0])))
+    timing = res.info["imu_time_offset"]
+    assert timing["innovations"]["applied"]
+    w = [w for w in res.info["warnings"] if w["code"] == "clock_drift_applied"]
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(-60.0, abs=10.0)
+    e, e0 = trajectory_errors(res.trajectory.between(truth.t[0], truth.t[-1]), truth), \
+        trajectory_errors(clean.trajectory, truth)
+    assert e["position_mm"] < 1.5 * e0["position_mm"] and e["orientation_deg"] < 1.5 * e0["orientation_deg"]

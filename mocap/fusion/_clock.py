@@ -1,0 +1,139 @@
+"""The IMU clock on the optical clock: the time-offset estimates of :func:`mocap.fusion.fuse` in order.
+
+1. :func:`coarse_times`: offset within ±0.5 s and drift from the gyro against the optical rotation
+   angles (:func:`mocap.fusion.estimate_time_offset`) or, when rotation does not identify it, from
+   the accelerometer (:mod:`._accel_offset`);
+2. :func:`refined_times`: the fine offset (and drift) from the full rotation vectors, the mount known;
+3. :func:`innovation_times`: on short sessions, the offset and drift from the filter's own
+   innovations (:func:`mocap.fusion._innovation_timing.innovation_timing`), which pin them to a
+   few hundredths of a millisecond and a few ppm where the rotation pins them only to tenths of a
+   millisecond and tens of ppm;
+4. :func:`timing_warnings`: what was applied or not identified, as fusion.json warnings.
+
+True time = IMU stamp + offset; all corrections are linear in time.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._accel_offset import accel_timing
+from ._innovation_timing import innovation_timing
+from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
+from ._warnings import warn
+
+
+def coarse_times(t, gyro, accel, obs, gravity, info):
+    """IMU times on the optical clock: shifted by the estimated offset (and drift) when clearly
+    identified, from the gyro or, when rotation does not identify it, from the accelerometer."""
+    timing = estimate_time_offset(t, gyro, obs)
+    # applied only when clearly identified (it must explain the optical rotations much better)
+    timing["applied"] = bool(timing["identified"] and timing["offset_s"] != 0.0 and timing["pairs"] >= 100
+                             and timing["rms_rad"] < 0.7 * timing["rms_rad_at_zero"])
+    timing["drift_applied"] = _drift_identified(timing)
+    if not timing["identified"]:
+        timing = accel_timing(t, accel, obs, gravity, timing)
+    info["imu_time_offset"] = timing
+    if timing["applied"] or timing["drift_applied"]:
+        return corrected_times(t, timing)
+    return t
+
+
+def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift=10.0, significance=4.0,
+                   drift_significance=3.0):
+    """IMU times after the fine time-offset estimate (full rotation vectors, mount known).
+
+    An applied coarse offset is refined (with the drift when that was applied). Otherwise the fine
+    estimate, offset and drift together, is applied on its own when it is significant: an offset of
+    at least ``min_offset`` s and ``significance`` sigmas, or a drift of at least ``min_drift`` ppm
+    and ``drift_significance`` sigmas (the drift's jackknife sigma is about three times its scatter
+    over simulated sessions; a small offset or drift the coarse search cannot separate from
+    zero, e.g. 50 ppm over 40 s, yet enough to cost millimetres in fast strokes)."""
+    if timing.get("method") == "accelerometer":      # rotation does not identify a finer offset
+        return t
+    if t is not t_stamp:        # a coarse offset was applied
+        fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=timing["drift_applied"])
+        timing["refinement"] = fine
+        timing["offset_s"] += fine["correction_s"]
+        if timing["drift_applied"]:
+            timing["drift_ppm"] += fine["drift_correction_ppm"]
+        return t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
+    if not timing["identified"]:
+        return t
+    fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=True)
+    timing["refinement"] = fine
+    if fine["sigma_s"] is None:
+        return t
+    offset = abs(fine["correction_s"]) >= max(min_offset, significance * fine["sigma_s"])
+    drift = abs(fine["drift_correction_ppm"]) >= max(min_drift, drift_significance * fine["drift_sigma_ppm"])
+    if not (offset or drift):
+        return t
+    k = fine["drift_correction_ppm"] if drift else 0.0
+    timing.update(applied=True, offset_s=fine["correction_s"], offset_at_ref_s=fine["correction_s"],
+                  offset_sigma_s=fine["sigma_s"], t_ref_s=fine["t_ref_s"])
+    if drift:
+        timing.update(drift_applied=True, drift_ppm=k, drift_sigma_ppm=fine["drift_sigma_ppm"])
+    return t + fine["correction_s"] + 1e-6 * k * (t - fine["t_ref_s"])
+
+
+def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing, max_session_s=60.0,
+                     significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0):
+    """IMU times after the innovation-based offset and drift (sessions of at most ``max_session_s``
+    s of filtering: its cost is about eighteen forward passes at most).
+
+    Applied when the offset correction is at least ``min_offset`` s and ``significance`` sigmas or
+    the drift correction at least ``min_drift`` ppm and ``significance`` sigmas, and the
+    innovations got smaller; then ``timing`` holds the total correction (all stages) as one line in
+    the IMU stamps: ``offset_s`` = ``offset_at_ref_s`` at ``t_ref_s``, ``drift_ppm``. A drift whose
+    sigma exceeds ``uncertain_ppm`` is flagged ``drift_uncertain`` (a warning)."""
+    if t[-1] - init.t > max_session_s:
+        return t
+    est = innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init)
+    timing["innovations"] = est
+    est["applied"] = False
+    if not est["identified"]:
+        return t
+    sd, sk = est["offset_sigma_s"], est["drift_sigma_ppm"]
+    offset = abs(est["offset_s"]) >= max(min_offset, significance * sd)
+    drift = abs(est["drift_ppm"]) >= max(min_drift, significance * sk)
+    timing["drift_uncertain"] = bool(sk > uncertain_ppm)
+    if not ((offset or drift) and est["cost_after"] < est["cost_before"]):
+        return t
+    est["applied"] = True
+    t_new = t + est["offset_s"] + 1e-6 * est["drift_ppm"] * (t - est["t_ref_s"])
+    slope, at_ref = np.polyfit(t_stamp - est["t_ref_s"], t_new - t_stamp, 1)
+    timing.update(applied=True, offset_s=float(at_ref), offset_at_ref_s=float(at_ref), t_ref_s=est["t_ref_s"],
+                  offset_sigma_s=sd, method=f"{timing.get('method', 'gyro')} + innovations")
+    if abs(1e6 * slope) >= max(min_drift, significance * sk) or timing.get("drift_applied"):
+        timing.update(drift_applied=True, drift_ppm=1e6 * float(slope), drift_sigma_ppm=sk)
+    return t_new
+
+
+def timing_warnings(timing, info) -> None:
+    """Warnings for the time offset / drift: not identified, or applied (final values)."""
+    if not timing["identified"]:
+        warn(info, "time_offset_unidentified", f"IMU-optical time offset not identified within "
+             f"±{timing['search_s']:g} s ({timing['pairs']} rotating frame pairs): fused as if the clocks agreed",
+             timing["pairs"])
+    if timing["applied"]:
+        sd = (timing.get("innovations", {}).get("offset_sigma_s") if timing.get("innovations", {}).get("applied")
+              else None) or timing.get("refinement", {}).get("sigma_s") or timing.get("offset_sigma_s")
+        warn(info, "time_offset_applied", f"IMU clock offset {1e3 * timing['offset_s']:+.1f}"
+             + (f" ± {1e3 * sd:.1f}" if sd is not None else "") + f" ms found ({timing.get('method', 'gyro')}) and "
+             "applied (true time = IMU stamp + offset)", timing["offset_s"])
+    if timing.get("drift_uncertain"):
+        k = timing["innovations"]
+        warn(info, "clock_drift_uncertain", f"IMU clock drift not identified: {k['drift_ppm']:+.0f} ± "
+             f"{k['drift_sigma_ppm']:.0f} ppm (best estimate" + (", applied)" if k["applied"] else ", not applied)"),
+             k["drift_sigma_ppm"])
+    if timing["drift_applied"]:
+        warn(info, "clock_drift_applied", f"IMU clock drift {timing['drift_ppm']:+.0f} ± "
+             f"{timing['drift_sigma_ppm']:.0f} ppm found and applied", timing["drift_ppm"])
+
+
+def _drift_identified(timing, significance=5.0, min_ppm=20.0, min_improvement=0.02) -> bool:
+    """A drift is applied when significant, large enough to matter and lowering the mismatch."""
+    if not timing["identified"] or "drift_ppm" not in timing:
+        return False
+    k, sk = abs(timing["drift_ppm"]), timing["drift_sigma_ppm"]
+    return bool(k >= min_ppm and k >= significance * sk
+                and timing["rms_rad_with_drift"] <= (1 - min_improvement) * timing["rms_rad"])

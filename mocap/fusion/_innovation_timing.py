@@ -1,0 +1,157 @@
+"""IMU clock offset and drift from the filter's own innovations, for short sessions.
+
+On a short session the gyro-vs-optical rotation comparison (:mod:`._time_offset`) pins the offset
+only to about 0.3 ms and a drift only to tens of ppm, while a fast stroke (5 m/s) turns 0.2 ms into
+a millimetre. The filter sees far more: every pixel (or marker, pose) innovation of a moving
+paddle depends on where the IMU-propagated state is at the frame's instant. So the forward filter
+(gating nothing, no RTS gains, no blob relabelling) is run with the IMU times shifted uniformly by
+a few candidate offsets, and the normalised innovations ``z² = ν² / (H P Hᵀ + r)`` (``r`` fixed
+from the unshifted run, each capped at 25) are summed per time block. A parabola through each
+block's costs gives that block's offset and its curvature; the line through the block offsets,
+weighted by the curvatures, gives the offset at ``t_ref`` and the drift (true time = t + δ + k (t −
+t_ref)). A second round with small shifts about that line removes the bias the first round has
+where the offsets of the blocks differ. The uncertainty is a delete-one-block jackknife of the line
+(at least its curvature-based sigma).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ._filter import MODELS
+from ._noise import matched_variance
+from ._robust import jackknife_covariance
+
+
+class _InnovationCost:
+    """Per-block sums of the capped normalised innovations of the forward filter for shifted IMU times."""
+
+    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, init, block_s, cap=25.0):
+        self.ekf = replace(ekf, gate_prob=1.0 - 1e-9)     # gate (nearly) nothing: the cost is smooth
+        self.args = (gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
+        self.t, self.cap = t, cap
+        self.t_ref = 0.5 * (init.t + t[-1])
+        rows = MODELS[kind].observation_times(obs)
+        n_blocks = int(np.clip(round((t[-1] - init.t) / block_s), 4, 40))
+        edges = np.linspace(init.t, t[-1], n_blocks + 1)
+        self.block = np.clip(np.searchsorted(edges, rows, side="right") - 1, 0, n_blocks - 1)
+        self.t_block = 0.5 * (edges[1:] + edges[:-1]) - self.t_ref
+        self.r = None
+        self.runs = 0
+
+    def __call__(self, d0, k) -> np.ndarray:
+        """Cost per block (B,) with the IMU times ``t + d0 + k (t − t_ref)``."""
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad shift may lose track
+            fwd = self.ekf.run(self.t + d0 + k * (self.t - self.t_ref), *self.args, blobs=None, gains_until=0.0)
+        self.runs += 1
+        nu, hph = fwd.innov["nu"], fwd.innov["hph"]
+        if self.r is None:                                # the measurement variance of the first run
+            r = [matched_variance(nu[:, c], hph[:, c], 1e-6) for c in range(nu.shape[1])]
+            self.r = np.array([np.nan if v is None else v for v in r])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            z2 = np.minimum(np.nan_to_num(nu * nu / (hph + self.r), nan=0.0, posinf=self.cap), self.cap)
+        return np.bincount(self.block, weights=z2.sum(axis=1), minlength=len(self.t_block))
+
+
+def _vertices(shifts, costs) -> tuple:
+    """Per block (columns of ``costs`` (S, B) at ``shifts`` (S,)): the parabola vertex through the
+    lowest grid point and its neighbours, clipped to the grid, and the parabola's curvature
+    (``c ≈ a (s − vertex)² + c₀``: ``a``; 0 where the cost is flat or concave)."""
+    S, B = costs.shape
+    i = np.clip(np.argmin(costs, axis=0), 1, S - 2)
+    cols = np.arange(B)
+    cm, c0, cp = costs[i - 1, cols], costs[i, cols], costs[i + 1, cols]
+    h = shifts[1] - shifts[0]
+    a = (cp + cm - 2 * c0) / (2 * h * h)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = shifts[i] + np.where(a > 0, (cm - cp) / (4 * a * h), 0.0)
+    v = np.clip(v, shifts[0], shifts[-1])
+    return v, np.where(a > 0, a, 0.0)
+
+
+def _line(tb, d, a, keep) -> np.ndarray:
+    """Weighted line ``d ≈ x0 + x1 tb`` over the blocks ``keep`` (weights ``a``): (x0, x1)."""
+    A = np.column_stack([np.ones(len(tb)), tb])[keep] * np.sqrt(a[keep])[:, None]
+    return np.linalg.lstsq(A, d[keep] * np.sqrt(a[keep]), rcond=None)[0]
+
+
+def _round(cost, x, shifts) -> tuple:
+    """One round: block costs for uniform shifts about the line ``x`` (d0, k); block offsets
+    (absolute, on the line's scale), curvatures and the cost at the line itself (B,)."""
+    costs = np.array([cost(x[0] + s, x[1]) for s in shifts])
+    v, a = _vertices(shifts, costs)
+    d = x[0] + x[1] * cost.t_block + v
+    return d, a, costs[len(shifts) // 2]
+
+
+def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, step=0.5e-3, reach=2,
+                      fine_step=0.25e-3, min_blocks=3, max_rounds=3) -> dict:
+    """Offset and drift correction of the IMU times from the filter's innovations.
+
+    Parameters
+    ----------
+    ekf : ErrorStateKF
+        The filter with its calibrated noise.
+    t : ndarray (N,)
+        IMU times (s, already corrected by the earlier estimates). gyro, accel (N, 3), sensor frame.
+    obs, kind, rig, init
+        As for :meth:`ErrorStateKF.run`.
+    block_s : float
+        Length of the time blocks (s; 4 to 40 blocks).
+    step, reach : float, int
+        First round: uniform shifts ``step · (−reach … reach)`` (s).
+    fine_step : float
+        Second round: shifts ``−fine_step, 0, +fine_step`` about the first round's line (s).
+    min_blocks : int
+        Fewer blocks with a curvature: not identified.
+    max_rounds : int
+        First-round repeats about the latest line while its offsets exceed half the shifts' reach
+        (drifts of a few hundred ppm).
+
+    Returns
+    -------
+    dict
+        ``identified``, ``offset_s`` δ at ``t_ref_s`` and ``drift_ppm`` k·1e6 (true time = t + δ +
+        k (t − t_ref)), their jackknife sigmas ``offset_sigma_s`` / ``drift_sigma_ppm``,
+        ``cost_before`` / ``cost_after`` (summed capped normalised innovations), ``blocks``,
+        ``filter_runs``.
+    """
+    cost = _InnovationCost(ekf, t, gyro, accel, obs, kind, rig, init, block_s)
+    out = {"method": "innovations", "identified": False, "offset_s": 0.0, "drift_ppm": 0.0,
+           "t_ref_s": float(cost.t_ref), "blocks": len(cost.t_block)}
+    x = np.zeros(2)
+    d, a, c_zero = _round(cost, x, step * np.arange(-reach, reach + 1))
+    keep = a > 0
+    if keep.sum() < min_blocks or not np.isfinite(cost.r).all():
+        out["filter_runs"] = cost.runs
+        return out
+    x = _line(cost.t_block, d, a, keep)
+    for _ in range(max_rounds - 1):                 # coarse again while the line moves by half a step
+        moved = np.abs(x[0] + x[1] * cost.t_block)[keep]
+        if np.max(moved, initial=0.0) < 0.5 * step * reach:
+            break
+        d, a, _ = _round(cost, x, step * np.arange(-reach, reach + 1))
+        keep = a > 0
+        if keep.sum() < min_blocks:
+            break
+        x_new = _line(cost.t_block, d, a, keep)
+        if np.max(np.abs((x_new - x) @ np.vstack([np.ones(len(cost.t_block)), cost.t_block]))) < 0.5 * step:
+            x = x_new
+            break
+        x = x_new
+    d, a, c_line = _round(cost, x, fine_step * np.arange(-1, 2))
+    keep = a > 0
+    out.update(cost_before=float(c_zero.sum()), cost_after=float(c_line.sum()), filter_runs=cost.runs)
+    if keep.sum() < min_blocks:
+        return out
+    x = _line(cost.t_block, d, a, keep)
+    B = len(cost.t_block)
+    jack = jackknife_covariance(lambda m: _line(cost.t_block, d, a, m & keep), B, B)
+    A = np.column_stack([np.ones(B), cost.t_block])[keep]
+    fisher = np.linalg.inv((A * a[keep][:, None]).T @ A)    # cost ≈ Σ a (d − line)²: 1σ at Δcost = 1
+    sd = np.sqrt(np.maximum(np.diag(jack), np.diag(fisher)))
+    out.update(identified=True, offset_s=float(x[0]), drift_ppm=1e6 * float(x[1]), offset_sigma_s=float(sd[0]),
+               drift_sigma_ppm=1e6 * float(sd[1]),
+               block_offsets_s=d.tolist(), block_weights=a.tolist(), block_t_s=(cost.t_block + cost.t_ref).tolist())
+    return out
