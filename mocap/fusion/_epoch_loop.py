@@ -14,10 +14,14 @@ buffer, ``Φ P`` in ``PhiP``):
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit
+from numba.extending import overload
 
 from ._kernels import correct, propagate, rts_gain_into
+from ._model_kernels import update_markers, update_pixels, update_pose
 
 EXIT_DONE, EXIT_UPDATE, EXIT_GAIN = 0, 1, 2
 _COMPILE_S = [0.0]
@@ -50,8 +54,15 @@ def _store(k, p, v, R, bg, ba, P, trace):
 
 
 @njit(cache=True)
-def run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
-    """Intervals ``j0 … j1-1`` of the filter loop; returns ``(j, exit)`` (``j = j1``, exit 0 when done).
+def no_update(model, frame, p, R, P_prior, gate, P_out, dx):
+    """The compiled loop's update without a measurement model: nothing to update with."""
+    return 2, 0.0, 0, 0, 0
+
+
+@njit
+def _run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
+    """Intervals ``j0 … j1-1`` of the filter loop with the model update ``update``; returns ``(j, exit)``
+    (``j = j1``, exit 0 when done). Not cached itself: see :func:`run_epochs`.
 
     ``prop``: the :class:`mocap.fusion.Propagation` arrays of intervals ``offset …`` (a chunk); ``state``: ``(p, v, R, bg, ba)`` (in
     place); ``bufs``: ``(P, Pp, PhiP, Phi)`` (posterior, prior, ``Φ P``, transition); ``trace``: the
@@ -95,3 +106,45 @@ def run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, state
             return j, EXIT_GAIN
         _store(k, p, v, R, bg, ba, P, trace)
     return j1, EXIT_DONE
+
+
+# numba types a dispatcher passed as an argument by the function object's identity, so a cached
+# kernel taking the update as an argument never hit its cache in a new process (every process
+# compiled the loop again, ~10 s), and its index, holding keys of vanished dispatchers, could fail
+# to save ("underlying object has vanished"). The update is therefore chosen at compile time from
+# the type of the model's array tuple (its length differs per model kind): the cache key holds
+# array types only.
+_BY_ARITY = {15: update_pixels, 7: update_markers, 10: update_pose, 0: no_update}
+
+
+def _update(model, frame, p, R, P_prior, gate, P_out, dx):
+    """The model update of the compiled loop (chosen by :data:`_BY_ARITY`)."""
+    raise NotImplementedError
+
+
+@overload(_update)
+def _update_for(model, frame, p, R, P_prior, gate, P_out, dx):
+    fn = _BY_ARITY[len(model)]
+
+    def impl(model, frame, p, R, P_prior, gate, P_out, dx):
+        return fn(model, frame, p, R, P_prior, gate, P_out, dx)
+    return impl
+
+
+@njit(cache=True)
+def _run_epochs_cached(j0, j1, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
+    return _run_epochs(j0, j1, _update, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records,
+                       ctrl)
+
+
+def run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
+    """Intervals ``j0 … j1-1`` of the filter loop (see :func:`_run_epochs`) with the model update
+    ``update`` (one of :data:`_BY_ARITY`, for its array tuple ``model``); the time spent compiling
+    the kernel (or loading it from numba's cache) is noted."""
+    if _BY_ARITY.get(len(model)) is not update:
+        raise ValueError("the compiled loop does not know this model update")
+    before, wall = len(_run_epochs_cached.overloads), time.perf_counter()
+    out = _run_epochs_cached(j0, j1, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl)
+    if len(_run_epochs_cached.overloads) > before:
+        note_compile(time.perf_counter() - wall)
+    return out

@@ -24,13 +24,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from ..base import rotations as quat
 from ..base import solve_spd
 from ..inertial import build_grid, deltas_in_chunks, preintegrate, reconstruct_clipped
 from . import _kernels
-from ._epoch_loop import EXIT_GAIN, note_compile, run_epochs
+from ._epoch_loop import EXIT_GAIN, no_update, run_epochs
 from ._markers import MarkerModel
 from ._measurement import MeasurementModel, PaddleInSensorFrame
 from ._pixels import PixelModel
@@ -326,7 +325,7 @@ class ErrorStateKF:
         chunk of :class:`Propagation` blocks; the intervals it leaves to Python go through
         :meth:`_update_epoch`."""
         n_intervals = len(grid.epochs) - 1
-        update, arrays = kernel if kernel is not None else (_no_update, ())
+        update, arrays = kernel if kernel is not None else (no_update, ())
         P, Pp, PhiP, Phi = loop.P, np.empty_like(loop.P), np.empty_like(loop.P), np.eye(N_ERROR)
         stored = (trace.p, trace.v, trace.R, trace.bg, trace.ba, trace.P_diag, trace.P_pose)
         records = (trace.dx, trace.gain, trace.nis, trace.dof, trace.n_obs, trace.n_gated)
@@ -338,11 +337,8 @@ class ErrorStateKF:
             j = c0
             while j < end:
                 x = loop.x
-                compiled_before, wall = len(run_epochs.signatures), time.perf_counter()
                 j, code = run_epochs(j, end, update, arrays, grid.epoch_frame, t_epochs, blocks, c0,
                                      (x.p, x.v, x.R, x.bg, x.ba), (P, Pp, PhiP, Phi), stored, records, ctrl)
-                if len(run_epochs.signatures) > compiled_before:     # compiled, or loaded from numba's cache
-                    note_compile(time.perf_counter() - wall)
                 if j < end:                 # interval j left to Python (propagated: prior in Pp)
                     self._python_epoch(j, code, grid, t_epochs, model, restart, loop, trace, ctrl, (P, Pp, PhiP))
                     j += 1
@@ -440,12 +436,6 @@ def _timed(chunks, timing):
         if item is None:
             return
         yield item
-
-
-@njit(cache=True)
-def _no_update(model, frame, p, R, P_prior, gate, P_out, dx):
-    """The compiled loop's update without a measurement model: nothing to update with."""
-    return 2, 0.0, 0, 0, 0
 
 
 def _correct(x: NominalState, dx: np.ndarray) -> None:
