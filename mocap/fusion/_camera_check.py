@@ -17,9 +17,11 @@ Two checks, both with the paddle's markers as a calibration object of known geom
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import replace
 
 import cv2
+
 import numpy as np
 
 from ..base import rotations as quat
@@ -197,11 +199,20 @@ def repair_cameras(rec, obs, info, min_fraction=0.5, min_significance=100.0, min
     return rec, obs, passed
 
 
+_LAST_TABLE: list = [None, None]
+"""The last blob table built (a weak reference to its markers.csv frame, the table): the camera
+check and the filter both need it, and building it is a sort of every blob."""
+
+
 def raw_blobs(rec, obs):
     """Raw blobs (F, C, B, 2) of every optical frame of ``obs`` (None if they do not line up)."""
     if rec.markers is None:
         return None
-    t_blobs, blobs, _ = blob_table(rec)
+    ref, table = _LAST_TABLE
+    if ref is None or ref() is not rec.markers:
+        table = blob_table(rec)
+        _LAST_TABLE[:] = [weakref.ref(rec.markers), table]
+    t_blobs, blobs, _ = table
     if len(t_blobs) != len(obs.t) or not np.allclose(t_blobs, obs.t, atol=1e-6):
         return None
     return blobs

@@ -59,7 +59,9 @@ def check_divergence(fwd, traj, obs, info, cause, window=1.0, min_duration=2.0, 
     high = float(np.sum(r > stop_level) * window)
     raised = float(np.sum(r > warn_level) * window)
     ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & (obs.t >= traj.t[0]) & (obs.t <= traj.t[-1])
-    dist = np.linalg.norm(traj.interpolate(obs.t[ok]).p - obs.p[ok], axis=1) if ok.any() else np.zeros(0)
+    # positions only (linear, as Trajectory.interpolate): no slerp of the whole trajectory's orientations
+    at = np.column_stack([np.interp(obs.t[ok], traj.t, traj.p[:, k]) for k in range(3)])
+    dist = np.linalg.norm(at - obs.p[ok], axis=1) if ok.any() else np.zeros(0)
     far = float(np.mean(dist > max_distance)) if len(dist) else 0.0
     info["divergence_check"] = {"nis_per_dof_max_window": float(np.nanmax(r)) if np.isfinite(r).any() else None,
                                 "seconds_nis_above_stop_level": high, "seconds_nis_above_warn_level": raised,

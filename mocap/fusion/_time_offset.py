@@ -104,7 +104,7 @@ def _drift(cost, t_mid, d0, blocks, iterations=4, h=1e-4):
 
 
 def estimate_time_offset(t_imu, gyro, obs, max_offset=0.5, min_angle=0.05, max_gap=0.1, blocks=10,
-                         min_pairs=20) -> dict:
+                         min_pairs=20, coarse_pairs=1000) -> dict:
     """Estimate the IMU time offset (and its linear drift) from gyro and optical orientations.
 
     Parameters
@@ -123,6 +123,8 @@ def estimate_time_offset(t_imu, gyro, obs, max_offset=0.5, min_angle=0.05, max_g
         Contiguous blocks of pairs of the drift fit's jackknife (at least 10 pairs per block).
     min_pairs : int
         Fewer pairs: not identifiable.
+    coarse_pairs : int
+        The coarse grid uses every k-th pair, at most about this many.
 
     Returns
     -------
@@ -141,7 +143,9 @@ def estimate_time_offset(t_imu, gyro, obs, max_offset=0.5, min_angle=0.05, max_g
     cost = _AngleCost(t_imu, np.asarray(gyro, float), obs.t[a], obs.t[b], ang)
     coarse = 5e-3
     reach = max_offset + 4 * coarse            # an offset at ±max_offset is inside the grid
-    d, inside = cost.search(-reach, reach, coarse)
+    # the coarse grid on at most ``coarse_pairs`` evenly spread pairs (it only picks the 5 ms cell;
+    # the fine grid around it uses every pair)
+    d, inside = cost.search(-reach, reach, coarse, slice(None, None, max(1, len(a) // coarse_pairs)))
     if inside:
         d, inside = cost.search(d - 2 * coarse, d + 2 * coarse, 0.25e-3)
     out.update({"rms_rad": cost(d), "rms_rad_at_zero": cost(0.0)})
