@@ -187,6 +187,18 @@ def group_camera_rows(t: np.ndarray, cam: np.ndarray, n_cameras: int, rate_hz: f
     return frame, frame_t, offsets
 
 
+def _camera_codes(column) -> tuple:
+    """Camera names of a markers table's ``camera`` column: ``(names (list of str), codes (N,) int)``.
+
+    A categorical column (as the reader gives) is used through its codes, without one string per
+    row; code -1 = missing name.
+    """
+    if hasattr(column, "cat"):
+        return [str(c) for c in column.cat.categories], column.cat.codes.to_numpy()
+    uniq, codes = np.unique(np.asarray(column).astype(str), return_inverse=True)
+    return [str(c) for c in uniq], codes.reshape(-1)
+
+
 def blob_table(rec, camera_times: bool = False):
     """markers.csv → padded blob arrays.
 
@@ -205,15 +217,13 @@ def blob_table(rec, camera_times: bool = False):
     df = rec.markers
     source = (rec.path / rec.session.get("files", {}).get("markers", "markers.csv")) if rec.path else "markers.csv"
     names = rig.camera_names
-    cam_names = df["camera"].astype(str).to_numpy()
+    uniq, codes = _camera_codes(df["camera"])
     lookup = {n: i for i, n in enumerate(names)}
-    cam = np.array([lookup.get(n, -1) for n in np.unique(cam_names)])
-    uniq, inv = np.unique(cam_names, return_inverse=True)
-    cam = cam[inv] if len(cam_names) else np.zeros(0, int)
+    cam = np.array([lookup.get(n, -1) for n in uniq] + [-1], dtype=np.int32)[codes]   # code -1: no name
     if (cam < 0).any():
         i = int(np.argmax(cam < 0))
-        raise InputError(f"unknown camera {cam_names[i]!r} (session.json cameras: {', '.join(names)})",
-                         file=source, row=i + 1, field="camera")
+        raise InputError(f"unknown camera {uniq[codes[i]] if codes[i] >= 0 else 'nan'!r} (session.json cameras: "
+                         f"{', '.join(names)})", file=source, row=i + 1, field="camera")
     t = df["t"].to_numpy(dtype=float)
     u = df["u"].to_numpy(dtype=float)
     v = df["v"].to_numpy(dtype=float)

@@ -29,90 +29,8 @@ from ._observations import OpticalObservations, blob_table, group_times
 from ._gravity import rest_up_direction
 from ._consistency import inconsistent_poses
 from ._stagger import stagger_motion
-from ._triangulation import correspond, undistort
-
-
-def _interpolate_poses(t, p, q, ok, max_gap):
-    """Predict poses at frames without one from the nearest posed frames on both sides.
-
-    Linear in position, slerp in orientation; only across gaps of at most ``max_gap`` frames.
-    Returns ``(p (F,3), q (F,4), ok (F,))`` for the gap frames (posed frames unchanged).
-    """
-    F = len(t)
-    idx = np.arange(F)
-    good = np.flatnonzero(ok)
-    pi, qi, oi = p.copy(), q.copy(), ok.copy()
-    if len(good) < 2:
-        return pi, qi, oi
-    nxt = np.searchsorted(good, idx)                       # first good >= idx
-    prv = nxt - 1
-    inside = (~ok) & (prv >= 0) & (nxt < len(good))
-    a = good[np.clip(prv, 0, len(good) - 1)]
-    b = good[np.clip(nxt, 0, len(good) - 1)]
-    inside &= (b - a - 1) <= max_gap
-    if not inside.any():
-        return pi, qi, oi
-    s = ((t - t[a]) / np.where(t[b] > t[a], t[b] - t[a], 1.0))[inside]
-    A, Bi = a[inside], b[inside]
-    pi[inside] = p[A] + s[:, None] * (p[Bi] - p[A])
-    qa = q[A]
-    qb = q[Bi] * np.sign(np.sum(q[A] * q[Bi], 1, keepdims=True) + 1e-300)
-    dq = quat.log(quat.multiply(qb, quat.conjugate(qa)))
-    qi[inside] = quat.multiply(quat.exp(s[:, None] * dq), qa)
-    oi[inside] = True
-    return pi, qi, oi
-
-
-def _predict_from_neighbours(t, p, q, posed, frames):
-    """Pose predictions (F,3), (F,4) for ``frames`` from posed neighbours: interpolation between the
-    two adjacent frames when both are posed, else constant-velocity extrapolation from the two posed
-    frames on one side, else the one adjacent pose."""
-    F = len(t)
-    pp = np.full((F, 3), np.nan)
-    qp = np.full((F, 4), np.nan)
-    idx = np.flatnonzero(frames)
-    if len(idx) == 0:
-        return pp, qp
-
-    def ok(j):
-        return (j >= 0) & (j < F) & posed[np.clip(j, 0, F - 1)]
-
-    def extrapolate(a, b, i):
-        """From posed frames a (nearer) and b (further) to frame i (constant velocity in time)."""
-        a, b = np.clip(a, 0, F - 1), np.clip(b, 0, F - 1)
-        s = (t[i] - t[a]) / np.where(t[a] != t[b], t[a] - t[b], 1.0)
-        qa = q[a]
-        qb = q[b] * np.sign(np.sum(qa * q[b], 1, keepdims=True) + 1e-300)
-        rot = quat.log(quat.multiply(qa, quat.conjugate(qb)))
-        return p[a] + s[:, None] * (p[a] - p[b]), quat.multiply(quat.exp(s[:, None] * rot), qa)
-
-    prev1, prev2, next1, next2 = ok(idx - 1), ok(idx - 2), ok(idx + 1), ok(idx + 2)
-    both = prev1 & next1
-    # interpolation between idx-1 and idx+1 == extrapolation from idx-1 "backwards" from idx+1
-    cases = [(both, idx - 1, idx + 1, True), (~both & prev1 & prev2, idx - 1, idx - 2, False),
-             (~both & ~(prev1 & prev2) & next1 & next2, idx + 1, idx + 2, False)]
-    done = np.zeros(len(idx), dtype=bool)
-    for m, a, b, interp in cases:
-        if not m.any():
-            continue
-        i = idx[m]
-        if interp:
-            a_, b_ = a[m], b[m]
-            s = (t[i] - t[a_]) / (t[b_] - t[a_])
-            qa = q[a_]
-            qb = q[b_] * np.sign(np.sum(qa * q[b_], 1, keepdims=True) + 1e-300)
-            rot = quat.log(quat.multiply(qb, quat.conjugate(qa)))
-            pp[i] = p[a_] + s[:, None] * (p[b_] - p[a_])
-            qp[i] = quat.multiply(quat.exp(s[:, None] * rot), qa)
-        else:
-            pp[i], qp[i] = extrapolate(a[m], b[m], i)
-        done |= m
-    single = ~done & (prev1 | next1)
-    if single.any():
-        j = np.where(prev1[single], idx[single] - 1, idx[single] + 1)
-        pp[idx[single]] = p[j]
-        qp[idx[single]] = q[j]
-    return pp, qp
+from ._blocks import blocks, correspond_in_blocks, undistort_in_blocks
+from ._prediction import interpolate_poses, predict_from_neighbours
 
 
 def _pixel_sigma(obs_blob, rms_px, full) -> float:
@@ -226,8 +144,8 @@ class OpticalTracker:
         model = paddle.markers
         F, C, B, _ = uv.shape
         M = len(model)
-        xy = np.stack([undistort(cams[c], uv[:, c]) for c in range(C)], axis=1)     # (F,C,B,2)
-        cand = correspond(cams, xy, self.epipolar_gate, self.reprojection_gate, self.max_rms)
+        xy = undistort_in_blocks(cams, uv)                                          # (F,C,B,2)
+        cand = correspond_in_blocks(cams, xy, self.epipolar_gate, self.reprojection_gate, self.max_rms)
         labeller = MarkerLabeller(model, sigma=self.sigma_distance, gate=self.distance_gate, cameras=cams,
                                   led_axis=paddle.led_axis, led_half_angle=paddle.led_half_angle)
         lab = labeller.label(cand.frame, cand.X, cand.views, F, cand.rms, t=t if self.link_runs else None,
@@ -260,9 +178,10 @@ class OpticalTracker:
         full_pose = posed
         sigma = self.pixel_sigma if self.pixel_sigma is not None else _pixel_sigma(obs_blob, rms_px, full)
         cov = np.full((F, 6, 6), np.nan)
-        if self.refine and full_pose.any():
-            Hf = H[full_pose] + 1e-12 * np.eye(6)
-            cov[full_pose] = sigma ** 2 * np.linalg.inv(Hf)
+        posed_idx = np.flatnonzero(full_pose) if self.refine else np.zeros(0, int)
+        for s in blocks(len(posed_idx)):
+            ii = posed_idx[s]
+            cov[ii] = sigma ** 2 * np.linalg.inv(H[ii] + 1e-12 * np.eye(6))
         weak = self._drop_weak(symmetric, full_pose, full, p, q, cov)
         odd = self._drop_inconsistent(t, full_pose, state, cov)
         f_, c_, m_ = np.nonzero(obs_blob >= 0)
@@ -317,11 +236,11 @@ class OpticalTracker:
             frontier = nb & ~tried
             if not frontier.any():
                 break
-            pp, qp = _predict_from_neighbours(t, p, q, posed, frontier)
+            pp, qp = predict_from_neighbours(t, p, q, posed, frontier)
             good = self._partial_step(frontier, pp, qp, cams, model, uv, xy, cand, state)
             tried |= frontier
             posed |= good
-        pi, qi, oi = _interpolate_poses(t, p, q, posed, self.max_gap)
+        pi, qi, oi = interpolate_poses(t, p, q, posed, self.max_gap)
         rest = oi & ~tried
         if rest.any():
             posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
@@ -439,32 +358,50 @@ class OpticalTracker:
         return good
 
     def _refine(self, R, tt, model, cams, xy, obs_blob, full, iterations=3):
+        """:func:`refine_pose_reprojection` of the frames with a start pose, a block at a time.
+
+        Returns ``R (F,3,3), t (F,3), H (F,6,6), rms (F,)``; frames without a start pose: NaN
+        (H zero), as the one-call form; only the ``full`` frames' labelled observations count.
+        """
         F, C, M = obs_blob.shape
-        b = np.where(obs_blob >= 0, obs_blob, 0)
-        pts = xy[np.arange(F)[:, None, None], np.arange(C)[None, :, None], b]       # (F,C,M,2)
-        mask = (obs_blob >= 0) & full[:, None, None]
-        return refine_pose_reprojection(R, tt, model, cams, pts, mask, iterations=iterations)
+        R_out, t_out = np.full((F, 3, 3), np.nan), np.full((F, 3), np.nan)
+        H_out, rms_out = np.zeros((F, 6, 6)), np.full(F, np.nan)
+        idx = np.flatnonzero(np.isfinite(R).all((-1, -2)) & np.isfinite(tt).all(-1))
+        for s in blocks(len(idx)):
+            ii = idx[s]
+            ob = obs_blob[ii]
+            pts = xy[ii[:, None, None], np.arange(C)[None, :, None], np.where(ob >= 0, ob, 0)]   # (n,C,M,2)
+            mask = (ob >= 0) & full[ii, None, None]
+            R_out[ii], t_out[ii], H_out[ii], rms_out[ii] = refine_pose_reprojection(
+                R[ii], tt[ii], model, cams, pts, mask, iterations=iterations)
+        return R_out, t_out, H_out, rms_out
 
     def _residuals(self, cams, uv, obs_blob, R, t, model, idx):
         """Raw-pixel residuals (n,C,M) of the labelled observations of frames ``idx`` (0 where none)."""
-        C = obs_blob.shape[1]
-        ob = obs_blob[idx]
-        b = np.where(ob >= 0, ob, 0)
-        pts = uv[idx[:, None, None], np.arange(C)[None, :, None], b]                # (n,C,M,2)
-        X = model @ np.swapaxes(R[idx], 1, 2) + t[idx][:, None]
-        proj = np.stack([cam.project(X) for cam in cams], 1)
-        return np.where(ob >= 0, np.nan_to_num(np.linalg.norm(pts - proj, axis=-1), nan=np.inf), 0.0)
+        C, M = obs_blob.shape[1:]
+        out = np.empty((len(idx), C, M))
+        for s in blocks(len(idx)):
+            ii = idx[s]
+            ob = obs_blob[ii]
+            b = np.where(ob >= 0, ob, 0)
+            pts = uv[ii[:, None, None], np.arange(C)[None, :, None], b]             # (n,C,M,2)
+            X = model @ np.swapaxes(R[ii], 1, 2) + t[ii][:, None]
+            proj = np.stack([cam.project(X) for cam in cams], 1)
+            out[s] = np.where(ob >= 0, np.nan_to_num(np.linalg.norm(pts - proj, axis=-1), nan=np.inf), 0.0)
+        return out
 
     def _prune_pixels(self, cams, uv, obs_blob, p, q, idx, model, gate):
         """Drop pixel observations of frames ``idx`` farther than ``gate`` from the pose's projection."""
-        X = quat.rotate(q[idx][:, None], model) + p[idx][:, None]
         C = obs_blob.shape[1]
-        ob = obs_blob[idx]
-        b = np.where(ob >= 0, ob, 0)
-        pts = uv[idx[:, None, None], np.arange(C)[None, :, None], b]
-        proj = np.stack([cam.project(X) for cam in cams], 1)
-        far = (ob >= 0) & ~(np.linalg.norm(pts - proj, axis=-1) < gate)
-        obs_blob[idx] = np.where(far, -1, ob)
+        for s in blocks(len(idx)):
+            ii = idx[s]
+            X = quat.rotate(q[ii][:, None], model) + p[ii][:, None]
+            ob = obs_blob[ii]
+            b = np.where(ob >= 0, ob, 0)
+            pts = uv[ii[:, None, None], np.arange(C)[None, :, None], b]
+            proj = np.stack([cam.project(X) for cam in cams], 1)
+            far = (ob >= 0) & ~(np.linalg.norm(pts - proj, axis=-1) < gate)
+            obs_blob[ii] = np.where(far, -1, ob)
 
     def _pixel_observations(self, cams, uv, obs_blob, p, q, idx, model, gate=None):
         """Assign unlabelled blobs of frames ``idx`` to the nearest projected marker (in place).
@@ -473,8 +410,12 @@ class OpticalTracker:
         the next blob is at least twice as far, and no other marker claims it.
         """
         gate = self.pixel_gate if gate is None else gate
-        if len(idx) == 0:
-            return obs_blob
+        for s in blocks(len(idx)):
+            self._pixel_block(cams, uv, obs_blob, p, q, idx[s], model, gate)
+        return obs_blob
+
+    def _pixel_block(self, cams, uv, obs_blob, p, q, idx, model, gate):
+        """:meth:`_pixel_observations` of one block of frames ``idx``."""
         B = uv.shape[2]
         n = len(idx)
         X = quat.rotate(q[idx][:, None], model) + p[idx][:, None]
