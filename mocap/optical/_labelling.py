@@ -18,6 +18,7 @@ import numpy as np
 
 from ..base import InputError
 from ..base import rotations as quat
+from ._blocks import blocks
 from ._pose import kabsch
 from ._runs import choose_anchors
 
@@ -287,6 +288,7 @@ class MarkerLabeller:
         sq = (Dq - Dm[iu, ju]) ** 2
         cost = np.sum(np.where(np.isfinite(sq), sq, 0.0), -1) / self.sigma ** 2 + \
             MISSING_PENALTY * (tau == P).sum(1)[:, None]                 # (F,Q)
+        del dX, Dq, sq                                                   # memory: (F,Q,...) each
         if self.cameras is not None and self.led_axis is not None:
             cost = cost + self._cone_cost(Xs, np.take_along_axis(Vp[:, None], lab[..., None], axis=2),
                                           Xp[np.arange(F)[:, None], tau], perms)
@@ -354,20 +356,10 @@ class MarkerLabeller:
         F = len(tau)
         Q = len(perms)
         Y = Xp[np.arange(F)[:, None], tau]                                # (F,M,3) slot order
-        if not (tau == P).any():
-            Y = Y - Y.mean(1, keepdims=True)
-            Yq = Y[:, perms]                                             # (F,Q,M,3): slot perms[q][m]
-            e = np.sqrt(np.mean(np.sum((Yq[1:] - Y[:-1, None]) ** 2, -1), -1))   # (F-1,Q)
-        else:
-            Yq = Y[:, perms][1:]
-            Y0 = np.broadcast_to(Y[:-1, None], Yq.shape)
-            common = (np.isfinite(Yq).all(-1) & np.isfinite(Y0).all(-1))[..., None]   # (F-1,Q,M,1)
-            n = common.sum(2)
-            c1 = np.where(common, Yq, 0).sum(2, keepdims=True) / np.maximum(n, 1)[:, :, None]
-            c0 = np.where(common, Y0, 0).sum(2, keepdims=True) / np.maximum(n, 1)[:, :, None]
-            d2 = np.where(common, (Yq - c1) - (Y0 - c0), 0.0)
-            e = np.sqrt(np.sum(d2 ** 2, (-1, -2)) / np.maximum(n[..., 0], 1))
-            e = np.where(n[..., 0] >= 3, e, np.inf)
+        missing = bool((tau == P).any())
+        e = np.empty((max(F - 1, 0), Q))
+        for b in blocks(F - 1):                                          # memory: a block of frames at a time
+            e[b] = self._link_errors(Y[b.start:b.stop + 1], perms, missing)
         order = np.argsort(e, axis=1)
         e1 = np.take_along_axis(e, order[:, :1], 1)[:, 0]
         e2 = np.take_along_axis(e, order[:, 1:2], 1)[:, 0] if Q > 1 else np.full(F - 1, np.inf)
@@ -375,6 +367,24 @@ class MarkerLabeller:
         rel = np.zeros(F, dtype=int)                                     # identity is perms[0]
         rel[1:] = np.where(link, order[:, 0], 0)
         return link, rel
+
+    @staticmethod
+    def _link_errors(Y, perms, missing) -> np.ndarray:
+        """Centroid-relative RMS distance ``(F-1, Q)`` from frame f-1's points to frame f's under each
+        relabelling, over the markers seen in both (``missing``: some may be unseen). Y (F,M,3)."""
+        if not missing:
+            Y = Y - Y.mean(1, keepdims=True)
+            Yq = Y[:, perms]                                             # (F,Q,M,3): slot perms[q][m]
+            return np.sqrt(np.mean(np.sum((Yq[1:] - Y[:-1, None]) ** 2, -1), -1))   # (F-1,Q)
+        Yq = Y[:, perms][1:]
+        Y0 = np.broadcast_to(Y[:-1, None], Yq.shape)
+        common = (np.isfinite(Yq).all(-1) & np.isfinite(Y0).all(-1))[..., None]   # (F-1,Q,M,1)
+        n = common.sum(2)
+        c1 = np.where(common, Yq, 0).sum(2, keepdims=True) / np.maximum(n, 1)[:, :, None]
+        c0 = np.where(common, Y0, 0).sum(2, keepdims=True) / np.maximum(n, 1)[:, :, None]
+        d2 = np.where(common, (Yq - c1) - (Y0 - c0), 0.0)
+        e = np.sqrt(np.sum(d2 ** 2, (-1, -2)) / np.maximum(n[..., 0], 1))
+        return np.where(n[..., 0] >= 3, e, np.inf)
 
     def _rotation(self, points: np.ndarray) -> np.ndarray:
         """Rotations ``(..., 3, 3)`` (paddle → world) of labelled points ``(..., M, 3)`` (NaN = unseen)."""
@@ -396,8 +406,12 @@ class MarkerLabeller:
         """χ² penalty of sightings outside the LED cones. Xs (F,Q,M,3), Vs (F,Q,M,C) → (F,Q).
 
         When ``Xs[:, q] = Y[:, perms[q]]`` (the relabellings of one point set ``Y`` (F,M,3)), the
-        directions to the cameras are computed once per point and gathered.
+        directions to the cameras are computed once per point and gathered. Runs a block of frames
+        at a time (memory).
         """
+        parts = blocks(len(Xs))
+        if len(parts) > 1:
+            return np.concatenate([self._cone_cost(Xs[b], Vs[b], None if Y is None else Y[b], perms) for b in parts])
         R = triad_rotation(self.model, Xs) if len(self.model) == 3 else kabsch(self.model, Xs)[0]   # (F,Q,3,3)
         axis = np.swapaxes(R @ self.led_axis.T, -1, -2)                 # (F,Q,M,3) world
         centers = np.stack([c.center for c in self.cameras])             # (C,3)
