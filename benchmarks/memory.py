@@ -1,0 +1,120 @@
+"""Benchmark: peak memory of ``strokelab fuse`` on a long simulated session (issue 18: ≤ 1 GB at 60 min).
+
+A session of ``--minutes`` (default 60; 1190 normal backhand strokes ≈ 62 min) is simulated once
+with ``strokelab simulate`` into ``--session`` (default ``/tmp/strokelab-memory-<minutes>min``) and
+reused when present. Each measurement runs in a fresh subprocess, so its peak resident memory
+(``ru_maxrss``, imports included) belongs to that one run:
+
+- ``imports`` — the interpreter with numpy, pandas, numba and the stages imported;
+- ``read`` — :func:`mocap.io.read_recording` as ``fuse`` reads it (truth and truth strokes skipped);
+- ``read + optical`` — the same plus :func:`mocap.optical.optical_observations`;
+- ``fuse`` — the whole ``strokelab fuse REC --out OUT`` command, writing trajectory.csv.
+
+``--compare TREE`` runs the same in another source tree (e.g. ``/work/main``) interleaved with this
+one, each row best of ``--repeats`` (smallest peak; CPU seconds of that run). The kernels compile
+on a tree's first run (numba, cached): warm both trees with a short fuse before measuring.
+
+Usage: ``python benchmarks/memory.py [--minutes 60] [--session DIR] [--compare TREE] [--repeats 1]``
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+TARGET_MB = 1000.0
+SECONDS_PER_STROKE = 3737.2 / 1190
+"""Simulated session length per stroke (s; default player, seed 0)."""
+
+_CHILD = r"""
+import resource, sys, time
+stage, rec, out = sys.argv[1:4]
+cpu = time.process_time()
+def peak():
+    print(f"PEAK {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3:.1f} "
+          f"{time.process_time() - cpu:.2f}", file=sys.stderr)
+if stage == "fuse":
+    from strokelab.cli import main
+    sys.argv = ["strokelab", "fuse", rec, "--out", out]
+    try:
+        main()
+    finally:
+        peak()
+else:
+    import mocap.fusion, mocap.optical, mocap.io, numba, pandas   # noqa: F401  (what fuse imports)
+    if stage != "imports":
+        rec = mocap.io.read_recording(rec, skip=("truth", "strokes"))
+        if stage == "optical":
+            mocap.optical.optical_observations(rec)
+    peak()
+"""
+
+STAGES = (("imports", "imports"), ("read", "read"), ("optical", "read + optical"), ("fuse", "fuse"))
+
+
+def session(folder: Path, minutes: float) -> Path:
+    """The simulated session of ``minutes`` in ``folder``, simulated once (reused when present)."""
+    if (folder / "session.json").is_file():
+        return folder
+    strokes = max(1, round(minutes * 60.0 / SECONDS_PER_STROKE))
+    print(f"simulating {strokes} strokes into {folder} (once) ...", flush=True)
+    subprocess.run([sys.executable, "-m", "strokelab", "simulate", str(folder), "--strokes", str(strokes)],
+                   check=True, cwd=ROOT, env=_env(ROOT), stdout=subprocess.DEVNULL)
+    return folder
+
+
+def _env(tree: Path) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(tree)
+    return env
+
+
+def measure(tree: Path, stage: str, rec: Path) -> tuple:
+    """Peak RSS (MB) and CPU time (s) of one stage run in a fresh interpreter on ``tree``'s code."""
+    with tempfile.TemporaryDirectory() as out:
+        run = subprocess.run([sys.executable, "-c", _CHILD, stage, str(rec), out], cwd=tree, env=_env(tree),
+                             capture_output=True, text=True)
+    lines = [ln for ln in run.stderr.splitlines() if ln.startswith("PEAK ")]
+    if run.returncode != 0 or not lines:
+        raise RuntimeError(f"{stage} on {tree} failed (exit {run.returncode}):\n{run.stderr[-2000:]}")
+    mb, cpu = lines[-1].split()[1:]
+    return float(mb), float(cpu)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=60.0)
+    ap.add_argument("--session", type=Path, help="recording folder (simulated there once if missing)")
+    ap.add_argument("--compare", type=Path, help="another source tree to measure side by side (e.g. /work/main)")
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--stages", default="imports,read,optical,fuse", help="comma-separated subset")
+    args = ap.parse_args()
+    rec = session(args.session or Path(tempfile.gettempdir()) / f"strokelab-memory-{args.minutes:g}min", args.minutes)
+    trees = [("this tree", ROOT)] + ([("compare", args.compare.resolve())] if args.compare else [])
+    wanted = args.stages.split(",")
+    print(f"session {rec}; peak RSS per fresh process (MB), best of {args.repeats}; CPU s in brackets")
+    print(f"{'stage':<16}" + "".join(f"{name:>22}" for name, _ in trees) + ("   ratio" if args.compare else ""))
+    for stage, label in STAGES:
+        if stage not in wanted:
+            continue
+        best = {}
+        for _ in range(args.repeats):
+            for name, tree in trees:                    # interleaved
+                mb, cpu = measure(tree, stage, rec)
+                if name not in best or mb < best[name][0]:
+                    best[name] = (mb, cpu)
+        row = f"{label:<16}" + "".join(f"{best[n][0]:>13.0f} ({best[n][1]:5.1f} s)" for n, _ in trees)
+        if args.compare:
+            row += f"   {best['this tree'][0] / best['compare'][0]:5.2f}×"
+        if stage == "fuse":
+            mb = best["this tree"][0]
+            row += f"   target ≤ {TARGET_MB:.0f} MB: {'met' if mb <= TARGET_MB else 'NOT met'}"
+        print(row, flush=True)
+
+
+if __name__ == "__main__":
+    main()
