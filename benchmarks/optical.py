@@ -144,6 +144,12 @@ def _frame_errors(rec, obs):
             np.linalg.norm(obs.p[ok] - tr.p[ok], axis=1) * 1e3)
 
 
+def _partial_errors(obs, ae):
+    """Count and largest orientation error (deg) of the posed frames with fewer than 3 triangulated markers."""
+    part = (np.isfinite(obs.markers3d).all(-1).sum(1) < 3)[obs.pose_ok]
+    return f"{part.sum()} posed, max {ae[part].max() if part.any() else float('nan'):.2f} deg"
+
+
 def _seen_in_blobs(rec, tr):
     """(F, C, M): a blob lies within 2 px of the marker's true projection (the marker was seen, after dropouts)."""
     t, uv, _ = blob_table(rec)
@@ -193,10 +199,12 @@ def rigs(n):
     blobs3 = blobs3.sum(1) >= 3
     print(f"  4-LED paddle, LED 2 hidden half of the time: {blobs3.sum()} frames with 3 LEDs whose blobs 2 cameras "
           f"saw, {(blobs3 & ~obs.pose_ok).sum()} of them without a pose (target 0); {seen3.sum()} frames with 3 LEDs "
-          f"in view of 2 cameras before dropouts, {(seen3 & ~obs.pose_ok).sum()} of them without a pose (frames "
-          f"where a dropout left 2 LEDs triangulated and the third in one camera: the symmetric layout's pose there "
-          f"is dropped when its rotation sigma exceeds 1 deg); {obs.pose_ok.sum()} frames posed, "
-          f"frames > 5 deg {(ae > 5).sum()}, RMSE {np.sqrt(np.mean(ae ** 2)):.2f} deg")
+          f"in view of 2 cameras before dropouts, {(seen3 & ~obs.pose_ok).sum()} of them without a pose (target 0; "
+          f"frames where a dropout left 2 LEDs triangulated and the third in one camera: posed from all pixels and "
+          f"the neighbours' orientation prior, kept when the rotation sigma is <= 1 deg, else counted ambiguous: "
+          f"{obs.info['ambiguous_frames']}); {obs.pose_ok.sum()} frames posed, "
+          f"frames > 5 deg {(ae > 5).sum()}, RMSE {np.sqrt(np.mean(ae ** 2)):.2f} deg, of the frames with fewer than "
+          f"3 triangulated LEDs {_partial_errors(obs, ae)}")
     for label, rec in (("default rig", simulate_session(n_strokes=n, seed=0)),
                        ("3 cameras, spurious blobs 1.0/frame",
                         simulate_session(rig=three_camera_rig(), n_strokes=max(5, n // 3), seed=3, spurious_rate=1.0))):

@@ -10,8 +10,9 @@ least-squares fit over the camera's pixel observations (blocks jackknifed for it
 the camera–IMU offset is the common offset plus ``δ_c (C − 1) / C`` (``δ_c`` is against the mean of
 the other ``C − 1`` cameras). ``spread_s`` is the largest difference between cameras whose relative
 offset is identified and ``differ`` says whether it exceeds ``significance`` times its standard
-deviation; then :func:`with_camera_clocks` moves each camera's stamps onto the common clock, and
-the fusion updates with each camera's pixels at its corrected time.
+deviation; then :func:`with_camera_clocks` moves each camera's stamps onto the common clock and
+tracks the paddle again on it (before the IMU clock search), and the fusion updates with each
+camera's pixels at its corrected time.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..base import rotations as quat
-from ..optical import refine_pose_reprojection, stagger_motion, undistort
+from ..optical import optical_observations, refine_pose_reprojection, undistort
 from ._robust import jackknife_covariance
 
 
@@ -136,24 +137,35 @@ def camera_clock_offsets(obs, rig, significance: float = 3.0) -> dict:
     return res
 
 
-def with_camera_clocks(obs, clocks: dict, rig, max_motion: float = 0.003):
-    """The observations with every identified camera's stamps moved onto the cameras' common clock
-    (``camera_t − relative_s``) when the cameras differ (:func:`camera_clock_offsets`); else ``obs``.
+def with_camera_clocks(rec, obs, clocks: dict) -> tuple:
+    """The recording with every identified camera's stamps moved onto the cameras' common clock
+    (``t − relative_s`` on its markers.csv rows) and its observations tracked again from it, when
+    the cameras differ (:func:`camera_clock_offsets`); else ``(rec, obs)``.
 
-    The cameras of a frame then captured at different instants: a frame whose markers moved more
-    than ``max_motion`` (m) over its corrected camera times (:func:`mocap.optical.stagger_motion`)
-    was triangulated from views of different paddle positions and loses its pose (its pixel
-    observations stay, each used at its camera's time).
+    Tracking again matters: on the stamps as recorded, the clocks' differences look like staggered
+    triggers, so the tracker drops the poses, labels and pixels of every moving frame (the cameras
+    seem to have captured it at different instants) and the IMU clock search that follows would see
+    only the slow frames. On the common clock the cameras of a frame share one instant again. The
+    recording itself (files, the ``rec`` object) is not changed: a copy of the markers table is.
+
+    Returns
+    -------
+    rec : Recording
+        A copy with re-stamped markers.csv rows (re-sorted by time), or ``rec``.
+    obs : OpticalObservations
+        :func:`mocap.optical.optical_observations` of that copy (``info['camera_clocks_applied_s']``:
+        the shift of each camera, s), or ``obs``.
     """
-    if not clocks["differ"] or obs.camera_t is None:
-        return obs
-    shift = np.array([v["relative_s"] if v["relative_identified"] else 0.0
-                      for v in (clocks["cameras"][c.name] for c in rig.cameras)])
-    camera_t = np.asarray(obs.camera_t, dtype=float) - shift[None]
-    moved = stagger_motion(obs.t, camera_t, obs.markers3d) > max_motion
-    nan = np.where(moved[:, None], np.nan, 1.0)
-    return replace(obs, camera_t=camera_t, pose_ok=np.asarray(obs.pose_ok, bool) & ~moved, p=obs.p * nan,
-                   q=obs.q * nan, info=dict(obs.info, clock_moved_frames=int((moved & obs.pose_ok).sum())))
+    if not clocks["differ"] or rec.markers is None or obs.camera_t is None:
+        return rec, obs
+    shift = {name: (v["relative_s"] if v["relative_identified"] else 0.0) for name, v in clocks["cameras"].items()}
+    df = rec.markers.copy()
+    df["t"] = df["t"].to_numpy(dtype=float) - df["camera"].map(lambda n: shift.get(n, 0.0)).to_numpy(dtype=float)
+    df = df.sort_values("t", kind="stable").reset_index(drop=True)
+    rec = replace(rec, streams=dict(rec.streams, markers=df))
+    obs = optical_observations(rec)
+    obs.info["camera_clocks_applied_s"] = shift
+    return rec, obs
 
 
 def camera_imu_offsets(clocks: dict, common: dict) -> dict:

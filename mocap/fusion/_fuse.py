@@ -424,11 +424,11 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     rig = rec.rig
     kind = _measurement_kind(obs, settings.coupling, rig)
     ekf, period = _filter_for(rig, obs, noise, info["imu"]["rate_hz"], settings.filter_params)
-    blobs = raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
     clocks = None
     if settings.estimate_offset and obs.source == "markers" and len(rig.cameras) >= 3:   # cameras' own clocks
         clocks = camera_clock_offsets(obs, rig)
-        obs = with_camera_clocks(obs, clocks, rig)
+        rec, obs = with_camera_clocks(rec, obs, clocks)        # re-stamped and tracked again
+    blobs = raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
     if kind == "pixels" and obs.staggered:        # staggered triggers: each camera's pixels at its own time
         obs, blobs = obs.per_camera(blobs)
         info["optical_update_times"] = "per camera"

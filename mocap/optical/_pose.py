@@ -206,7 +206,7 @@ def _fill_jacobian(J, px, py, scale, Rrow, rm) -> None:
 
 
 def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, cameras, xy: np.ndarray,
-                             mask: np.ndarray, iterations: int = 3, damping: float = 1e-9):
+                             mask: np.ndarray, iterations: int = 3, damping: float = 1e-9, prior=None):
     """Refine poses by Gauss–Newton on the reprojection error over all views (vectorised over frames).
 
     Minimises ``Σ_c Σ_m f_c² |π(R_c (R m + t) + t_c) − xy[c, m]|²`` in undistorted pixel units.
@@ -227,13 +227,16 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     iterations : int
     damping : float
         Levenberg–Marquardt damping added to the normal equations' diagonal.
+    prior : tuple, optional
+        ``(R0 (F,3,3), Λ (F,3,3))``: adds ``δθ₀ᵀ Λ δθ₀`` to the cost, ``δθ₀ = log(R R0ᵀ)`` (world-frame
+        rotation vector, rad) and ``Λ`` in px² rad⁻² (``σ² Σ_prior⁻¹`` for a pixel noise ``σ``).
 
     Returns
     -------
     R : ndarray, shape (F, 3, 3)
     t : ndarray, shape (F, 3)
     H : ndarray, shape (F, 6, 6)
-        Gauss–Newton information matrix ``JᵀJ`` (pixel⁻² units) for ``[δp, δθ]``, where ``δθ`` is a
+        Gauss–Newton information matrix ``JᵀJ`` (pixel⁻² units; with ``prior``, ``Λ`` included) for ``[δp, δθ]``, where ``δθ`` is a
         world-frame rotation vector (``R ← exp(δθ) R``); ``σ² H⁻¹`` is the pose covariance for a
         pixel noise ``σ``.
     rms : ndarray, shape (F,)
@@ -257,6 +260,8 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     w = (np.asarray(mask, dtype=bool)[sel] & np.isfinite(xy).all(-1)).astype(float)   # (n,C,M)
     obs = np.where(w[..., None] > 0, xy, 0.0)
     Rs, ts = R[sel], t[sel]
+    if prior is not None:
+        R0p, Lp = np.asarray(prior[0], float)[sel], np.asarray(prior[1], float)[sel]
     n = len(sel)
     C, M = len(cameras), len(model)
     # Frames on the last axis (structure of arrays): every elementwise step below runs over long
@@ -289,6 +294,9 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
         H = Jn @ np.swapaxes(Jn, 1, 2)
         r = np.stack([rx, ry])                                                   # (2,C,M,n)
         g = np.einsum("jkn,kn->nj", J.reshape(6, -1, n), r.reshape(-1, n))
+        if prior is not None:
+            H[:, 3:, 3:] += Lp
+            g[:, 3:] += np.einsum("nij,nj->ni", Lp, quat.log(quat.from_matrix(Rs @ np.swapaxes(R0p, 1, 2))))
         Hd = H.copy()
         Hd[:, diag, diag] += (damping * (1.0 + np.trace(H, axis1=1, axis2=2)) / 6.0)[:, None]
         Hd[~solvable] = np.eye(6)

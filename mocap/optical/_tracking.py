@@ -28,6 +28,7 @@ from ._pose import kabsch, pose_from_markers, refine_pose_reprojection
 from ._observations import OpticalObservations, blob_table, group_times
 from ._gravity import rest_up_direction
 from ._consistency import inconsistent_poses
+from ._pose_prior import repose_weak
 from ._stagger import stagger_motion
 from ._triangulation import correspond, undistort
 
@@ -263,7 +264,9 @@ class OpticalTracker:
         if self.refine and full_pose.any():
             Hf = H[full_pose] + 1e-12 * np.eye(6)
             cov[full_pose] = sigma ** 2 * np.linalg.inv(Hf)
-        weak = self._drop_weak(symmetric, full_pose, full, p, q, cov)
+        weak = self._drop_weak(symmetric, full_pose, full, p, q, cov, lambda w: repose_weak(
+            t, w, full_pose & ~w, state, cov, model, cams, xy, sigma, self,
+            lambda R_, t_, i_: self._residuals(cams, uv, state["obs"], R_, t_, model, i_)))
         odd = self._drop_inconsistent(t, full_pose, state, cov)
         f_, c_, m_ = np.nonzero(obs_blob >= 0)
         pix = (f_, c_, m_, uv[f_, c_, obs_blob[f_, c_, m_]])
@@ -271,7 +274,7 @@ class OpticalTracker:
         info = {"frames": int(F), "frames_with_pose": int(full_pose.sum()),
                 "frames_with_triangulated_pose": int(full.sum()), "candidates": int(len(cand.frame)),
                 "partial_frames": int(((n_vis > 0) & ~full_pose).sum()), "pixel_observations": int(len(pix[0])),
-                "ambiguous_frames": int(((lab.ambiguous | odd) & ~full_pose).sum()),
+                "ambiguous_frames": int(((lab.ambiguous | odd | weak) & ~full_pose).sum()),
                 "inconsistent_poses_dropped": int(odd.sum()),
                 "stagger_dropped_frames": int(moved.sum()), "weak_partial_poses_dropped": int(weak.sum()),
                 "reprojection_rms_px": float(np.nanmedian(rms_px)) if np.isfinite(rms_px).any() else None,
@@ -327,13 +330,17 @@ class OpticalTracker:
             posed |= self._partial_step(rest, pi, qi, cams, model, uv, xy, cand, state)
         return posed
 
-    def _drop_weak(self, symmetric, posed, full, p, q, cov) -> np.ndarray:
-        """Symmetric layouts: drop (in place) the poses of partial frames whose predicted rotation
-        standard deviation exceeds ``max_partial_sigma``; their pixel observations stay. Returns the mask."""
+    def _drop_weak(self, symmetric, posed, full, p, q, cov, repose) -> np.ndarray:
+        """Symmetric layouts: partial frames whose rotation standard deviation exceeds
+        ``max_partial_sigma`` are re-posed with their neighbours' orientation prior (``repose(mask)``
+        → re-posed mask, :func:`~mocap.optical._pose_prior.repose_weak`); the others lose (in place) their poses, their pixel
+        observations stay. Returns the mask of the poses dropped."""
         if not symmetric:
             return np.zeros(len(posed), dtype=bool)
         sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
         weak = posed & ~full & ~(sd <= self.max_partial_sigma)
+        if weak.any():
+            weak &= ~repose(weak)
         posed &= ~weak
         p[weak], q[weak], cov[weak] = np.nan, np.nan, np.nan
         return weak

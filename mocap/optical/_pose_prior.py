@@ -1,0 +1,181 @@
+"""Poses of weakly observed frames from all their pixels and the orientation their neighbours predict.
+
+A partial frame whose pixels fix its rotation poorly (two markers triangulated and a third seen by
+one camera, on a symmetric layout: the rotation about the axis through the two markers rests on one
+ray) is posed by minimising, over the 6-DOF pose, the reprojection error of all its labelled pixel
+observations in every camera plus a Gaussian prior on its orientation: the slerp between (or the
+extrapolation from) the nearest well-posed frames, with covariance
+
+``Σ_prior = (1 − s)² Σ_a + s² Σ_b + (½ α |Δt_a Δt_b|)² I``
+
+(``Σ_a``, ``Σ_b`` the neighbours' rotation covariances, ``Δt_a``, ``Δt_b`` the times to them, ``α``
+the session's angular acceleration scale from :func:`acceleration_scale`). The frame's labels were
+decided by its predicted pose (the tracker's partial step: prediction gate, LED cone, nearest-blob
+ratio); the pose is kept only when its pixels agree with it (RMS and largest residual), the prior
+agrees with the pixels (χ² of the orientation against the prediction) and the posterior rotation
+uncertainty is small; else the frame stays without a pose.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..base import rotations as quat
+from ._consistency import _neighbours, _slerp
+from ._pose import refine_pose_reprojection
+from ._runs import MAX_ANGULAR_ACCELERATION
+
+PRIOR_CHI2 = 16.27
+"""Largest χ² (3 dof, 99.9 %) of a prior-constrained orientation against its prediction."""
+
+
+def acceleration_scale(t: np.ndarray, q: np.ndarray, ok: np.ndarray, sd: np.ndarray, k: float = 3.0) -> float:
+    """Angular acceleration scale (rad/s²) of a session, from its posed frames.
+
+    Each posed frame between two posed neighbours leaves their slerp by ``½ α Δt_a Δt_b`` plus
+    noise. The mean square of that deviation, less the mean square noise (``sd``, RMS rotation angle
+    per frame, rad), gives the RMS of ``½ α Δt_a Δt_b``; ``k`` times the RMS ``α`` is returned
+    (accelerations are heavy-tailed: strokes against rests), capped at
+    :data:`~mocap.optical._runs.MAX_ANGULAR_ACCELERATION` (that cap where fewer than 20 triples exist).
+    """
+    i = np.flatnonzero(ok[1:-1] & ok[:-2] & ok[2:] & np.isfinite(sd[1:-1]) & np.isfinite(sd[:-2])
+                       & np.isfinite(sd[2:])) + 1
+    if len(i) < 20:
+        return MAX_ANGULAR_ACCELERATION
+    a, b = i - 1, i + 1
+    s = (t[i] - t[a]) / (t[b] - t[a])
+    dev = quat.angle_between(q[i], _slerp(q[a], q[b], s))
+    noise2 = sd[i] ** 2 + (1 - s) ** 2 * sd[a] ** 2 + s ** 2 * sd[b] ** 2
+    motion = np.sqrt(max(np.mean(dev ** 2) - np.mean(noise2), 0.0))
+    return float(min(k * 2.0 * motion / np.mean((t[i] - t[a]) * (t[b] - t[i])), MAX_ANGULAR_ACCELERATION))
+
+
+def orientation_prior(t: np.ndarray, q: np.ndarray, ok: np.ndarray, rot_cov: np.ndarray, frames: np.ndarray,
+                      acceleration: float, max_gap: int) -> tuple:
+    """Predicted orientation and its covariance for ``frames`` from the posed frames ``ok``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (F,)
+        Frame times (s).
+    q : ndarray, shape (F, 4)
+        Orientations paddle → world (used where ``ok``).
+    ok : ndarray of bool, shape (F,)
+        Frames to predict from.
+    rot_cov : ndarray, shape (F, 3, 3)
+        Rotation covariance of each pose (rad², world-frame rotation vector).
+    frames : ndarray of bool, shape (F,)
+        Frames to predict.
+    acceleration : float
+        Angular acceleration scale (rad/s²).
+    max_gap : int
+        Largest distance (frames) of a neighbour.
+
+    Returns
+    -------
+    q_pred : ndarray, shape (F, 4)
+        NaN where a frame has no prediction (no posed neighbour on both sides, nor two on one side).
+    P : ndarray, shape (F, 3, 3)
+        Prior covariance (rad²).
+    """
+    F = len(t)
+    qp = np.full((F, 4), np.nan)
+    P = np.full((F, 3, 3), np.nan)
+    p1, n1, p2, n2 = _neighbours(ok, max_gap)
+    f = np.arange(F)
+    both = frames & (p1 >= 0) & (n1 >= 0)
+    back = frames & ~both & (p1 >= 0) & (p2 >= 0)
+    fwd = frames & ~both & ~back & (n1 >= 0) & (n2 >= 0)
+    for mask, a, b in ((both, p1, n1), (back, p1, p2), (fwd, n1, n2)):
+        i = f[mask]
+        if not len(i):
+            continue
+        a_, b_ = a[mask], b[mask]
+        s = (t[i] - t[a_]) / (t[b_] - t[a_])              # in (0, 1) between, < 0 beyond a_
+        motion = 0.5 * acceleration * np.abs((t[i] - t[a_]) * (t[i] - t[b_]))
+        qp[i] = _slerp(q[a_], q[b_], s)
+        P[i] = ((1 - s) ** 2)[:, None, None] * rot_cov[a_] + (s ** 2)[:, None, None] * rot_cov[b_] \
+            + (motion ** 2)[:, None, None] * np.eye(3)
+    return qp, P
+
+
+def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, max_gap, iterations=5) -> tuple:
+    """Re-pose ``frames`` from their pixel observations and the orientation prior of the frames ``ok``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (F,)
+    frames, ok : ndarray of bool, shape (F,)
+        Frames to pose; well-posed frames to predict from.
+    p, q : ndarray, shapes (F, 3), (F, 4)
+        Current poses (start position of ``frames``; orientations of ``ok``).
+    cov : ndarray, shape (F, 6, 6)
+        Pose covariances ``[δp, δθ]`` (m², rad²).
+    model : ndarray, shape (M, 3)
+    cams : list of Camera
+    xy : ndarray, shape (F, C, B, 2)
+        Undistorted normalised blob coordinates.
+    obs_blob : ndarray of int, shape (F, C, M)
+        Blob of each labelled pixel observation (-1: none).
+    sigma : float
+        Pixel noise (px).
+    max_gap : int
+    iterations : int
+
+    Returns
+    -------
+    idx : ndarray of int, shape (n,)
+        Frames that had a prior.
+    R, tt, H, rms : ndarray
+        Refined rotations (n,3,3), positions (n,3), information (n,6,6, prior included, px⁻²) and
+        pixel RMS (n,) of those frames.
+    chi2 : ndarray, shape (n,)
+        χ² of each refined orientation against its prediction.
+    """
+    sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
+    acc = acceleration_scale(t, q, ok, sd)
+    rot_cov = np.where(np.isfinite(cov[:, 3:, 3:]), cov[:, 3:, 3:], 0.0)
+    qp, P = orientation_prior(t, q, ok, rot_cov, frames, acc, max_gap)
+    idx = np.flatnonzero(frames & np.isfinite(qp).all(1))
+    if not len(idx):
+        e = np.zeros(0)
+        return idx, e.reshape(0, 3, 3), e.reshape(0, 3), e.reshape(0, 6, 6), e, e
+    R0 = quat.to_matrix(qp[idx])
+    info = sigma ** 2 * np.linalg.inv(P[idx] + 1e-12 * np.eye(3))
+    F, C, M = obs_blob[idx].shape
+    b = np.where(obs_blob[idx] >= 0, obs_blob[idx], 0)
+    pts = xy[idx[:, None, None], np.arange(C)[None, :, None], b]
+    R, tt, H, rms = refine_pose_reprojection(R0, p[idx], model, cams, pts, obs_blob[idx] >= 0,
+                                             iterations=iterations, prior=(R0, info))
+    d = quat.log(quat.from_matrix(R @ np.swapaxes(R0, 1, 2)))
+    chi2 = np.einsum("ni,nij,nj->n", d, np.linalg.inv(P[idx] + 1e-12 * np.eye(3)), d)
+    return idx, R, tt, H, rms, chi2
+
+
+def repose_weak(t, frames, ok, st, cov, model, cams, xy, sigma, gates, residuals) -> np.ndarray:
+    """Pose ``frames`` with the orientation prior of the frames ``ok`` (:func:`pose_with_prior`) and
+    keep the poses that pass the checks; updates the tracker state ``st`` and ``cov`` in place.
+
+    ``gates`` carries ``max_rms`` (px), ``outlier_px`` (px), ``max_partial_sigma`` (rad) and
+    ``max_gap`` (frames), as :class:`~mocap.optical.OpticalTracker` does; ``residuals(R (F,3,3),
+    t (F,3), idx (n,))`` gives the raw-pixel residuals (n,C,M) of the labelled observations. A pose
+    is kept when its pixel RMS and largest residual are within the gates, its orientation agrees
+    with the prediction (χ² < :data:`PRIOR_CHI2`) and its posterior rotation standard deviation is
+    at most ``max_partial_sigma``. Returns the mask (F,) of the frames posed.
+    """
+    F = len(t)
+    idx, R, tp, H, rms, chi2 = pose_with_prior(t, frames, ok, st["p"], st["q"], cov, model, cams, xy,
+                                               st["obs"], sigma, gates.max_gap)
+    out = np.zeros(F, dtype=bool)
+    if not len(idx):
+        return out
+    full_rp, full_tp = np.full((F, 3, 3), np.nan), np.full((F, 3), np.nan)
+    full_rp[idx], full_tp[idx] = R, tp
+    res = residuals(full_rp, full_tp, idx).max((1, 2))
+    cv = sigma ** 2 * np.linalg.inv(H + 1e-12 * np.eye(6))
+    good = (rms < gates.max_rms) & (res < gates.outlier_px) & (chi2 < PRIOR_CHI2) & \
+        (np.sqrt(np.trace(cv[:, 3:, 3:], axis1=1, axis2=2)) <= gates.max_partial_sigma)
+    g = idx[good]
+    st["p"][g], st["q"][g], st["H"][g], st["rms"][g] = tp[good], quat.from_matrix(R[good]), H[good], rms[good]
+    cov[g] = cv[good]
+    out[g] = True
+    return out
