@@ -170,7 +170,8 @@ def with_camera_clocks(rec, obs, clocks: dict) -> tuple:
 
 def camera_imu_offsets(clocks: dict, common: dict) -> dict:
     """Each camera's clock offset against the IMU: the optical clock's offset ``common`` (fusion.json
-    ``imu_time_offset``, refined or not) plus the camera's offset against the others ``clocks``
+    ``imu_time_offset``: the applied offset, refined; or, when none was applied, the fine estimate
+    ``refinement.correction_s``) plus the camera's offset against the others ``clocks``
     (:func:`camera_clock_offsets`).
 
     Returns
@@ -179,8 +180,11 @@ def camera_imu_offsets(clocks: dict, common: dict) -> dict:
         ``clocks`` with ``common_offset_s`` / ``common_sigma_s`` and, per camera, ``offset_s`` (that
         camera stamps an instant at IMU stamp + offset), ``offset_sigma_s`` and ``identified``.
     """
-    d0 = float(common["offset_s"])
-    s0 = common.get("refinement", {}).get("sigma_s") or common.get("offset_sigma_s")
+    fine = common.get("refinement") or {}
+    if common.get("applied") or fine.get("sigma_s") is None:
+        d0, s0 = float(common["offset_s"]), fine.get("sigma_s") or common.get("offset_sigma_s")
+    else:                           # not applied: the fine estimate (from zero), not the coarse search's
+        d0, s0 = float(fine["correction_s"]), fine["sigma_s"]
     out = dict(clocks, common_offset_s=d0, common_sigma_s=s0, cameras={})
     for name, v in clocks["cameras"].items():
         ident = bool(common["identified"] and s0 is not None and v["relative_identified"])

@@ -438,7 +438,9 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
     if settings.estimate_offset:
-        t = _refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"])
+        # cameras moved onto their mean clock: no reason left to expect it on the IMU's, so no minimum offset
+        t = _refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"],
+                           **({"min_offset": 0.0} if clocks is not None and clocks["differ"] else {}))
     if settings.estimate_offset:
         _timing_warnings(info["imu_time_offset"], info)
         if clocks is not None:

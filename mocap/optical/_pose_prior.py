@@ -33,7 +33,8 @@ def acceleration_scale(t: np.ndarray, q: np.ndarray, ok: np.ndarray, sd: np.ndar
 
     Each posed frame between two posed neighbours leaves their slerp by ``½ α Δt_a Δt_b`` plus
     noise. The mean square of that deviation, less the mean square noise (``sd``, RMS rotation angle
-    per frame, rad), gives the RMS of ``½ α Δt_a Δt_b``; ``k`` times the RMS ``α`` is returned
+    per frame, rad; at least a quarter of it is kept: less is not measurable), gives the RMS of
+    ``½ α Δt_a Δt_b``; ``k`` times the RMS ``α`` is returned
     (accelerations are heavy-tailed: strokes against rests), capped at
     :data:`~mocap.optical._runs.MAX_ANGULAR_ACCELERATION` (that cap where fewer than 20 triples exist).
     """
@@ -45,7 +46,7 @@ def acceleration_scale(t: np.ndarray, q: np.ndarray, ok: np.ndarray, sd: np.ndar
     s = (t[i] - t[a]) / (t[b] - t[a])
     dev = quat.angle_between(q[i], _slerp(q[a], q[b], s))
     noise2 = sd[i] ** 2 + (1 - s) ** 2 * sd[a] ** 2 + s ** 2 * sd[b] ** 2
-    motion = np.sqrt(max(np.mean(dev ** 2) - np.mean(noise2), 0.0))
+    motion = np.sqrt(max(np.mean(dev ** 2) - np.mean(noise2), 0.25 * np.mean(noise2), 1e-24))  # ≥ half the noise
     return float(min(k * 2.0 * motion / np.mean((t[i] - t[a]) * (t[b] - t[i])), MAX_ANGULAR_ACCELERATION))
 
 
@@ -98,6 +99,69 @@ def orientation_prior(t: np.ndarray, q: np.ndarray, ok: np.ndarray, rot_cov: np.
     return qp, P
 
 
+def _second_differences(t: np.ndarray) -> np.ndarray:
+    """Second divided differences (K−2, K) over nodes at times ``t`` (K,), scaled to rad per
+    rad/s² of mean angular acceleration: row ``k`` is ``(δ_{k+2} − δ_{k+1})/h₂ − (δ_{k+1} − δ_k)/h₁``
+    divided by ``(h₁ + h₂)/2``."""
+    h = np.diff(t)
+    K = len(t)
+    D = np.zeros((K - 2, K))
+    k = np.arange(K - 2)
+    half = 0.5 * (h[:-1] + h[1:])
+    D[k, k] = 1.0 / h[:-1] / half
+    D[k, k + 1] = -(1.0 / h[:-1] + 1.0 / h[1:]) / half
+    D[k, k + 2] = 1.0 / h[1:] / half
+    return D
+
+
+def run_priors(t, q, ok, rot_cov, frames, acceleration, max_gap) -> tuple:
+    """Leave-one-out orientation priors for runs of consecutive ``frames`` between two posed frames.
+
+    Over the frames ``a..b`` (``a``, ``b`` the nearest frames of ``ok`` before and after a run,
+    within ``max_gap``) the orientation is ``exp(δ_k) · slerp(q_a, q_b, s_k)``: the ends measure
+    ``δ = 0`` with their covariances, every frame of the run its own pixel pose ``q`` with
+    ``rot_cov``, and the second differences of ``δ`` (angular acceleration) have standard
+    deviation ``acceleration``. The prior of a run frame is that linear-Gaussian smoother's estimate
+    from everything but the frame's own pose (so its pixels are not counted twice): consecutive weak
+    frames share their information. Returns ``(q_pred (F,4), P (F,3,3))``, NaN outside such runs.
+    """
+    F = len(t)
+    qp = np.full((F, 4), np.nan)
+    P = np.full((F, 3, 3), np.nan)
+    p1, n1, _, _ = _neighbours(ok, max_gap)
+    idx = np.flatnonzero(frames & (p1 >= 0) & (n1 >= 0))
+    if not len(idx):
+        return qp, P
+    for a in np.unique(p1[idx]):                      # one small system per run (runs are rare)
+        b = n1[a + 1]
+        if b < 0 or b - a > max_gap + 1:
+            continue
+        nodes = np.arange(a, b + 1)
+        K = len(nodes)
+        ref = _slerp(np.repeat(q[a][None], K, 0), np.repeat(q[b][None], K, 0), (t[nodes] - t[a]) / (t[b] - t[a]))
+        D = np.kron(_second_differences(t[nodes]), np.eye(3)) / acceleration
+        N = D.T @ D
+        rhs = np.zeros(3 * K)
+        meas = [k for k in range(1, K - 1) if frames[nodes[k]] and np.isfinite(q[nodes[k]]).all()]
+        info = {0: np.linalg.inv(rot_cov[a] + 1e-12 * np.eye(3)), K - 1: np.linalg.inv(rot_cov[b] + 1e-12 * np.eye(3))}
+        dhat = {0: np.zeros(3), K - 1: np.zeros(3)}
+        for k in meas:
+            info[k] = np.linalg.inv(rot_cov[nodes[k]] + 1e-12 * np.eye(3))
+            dhat[k] = quat.log(quat.multiply(q[nodes[k]], quat.conjugate(ref[k])))
+        for k, L in info.items():
+            N[3 * k:3 * k + 3, 3 * k:3 * k + 3] += L
+            rhs[3 * k:3 * k + 3] += L @ dhat[k]
+        for k in meas:
+            blk = slice(3 * k, 3 * k + 3)
+            Nk, rk = N.copy(), rhs.copy()
+            Nk[blk, blk] -= info[k]
+            rk[blk] -= info[k] @ dhat[k]
+            inv = np.linalg.inv(Nk)
+            P[nodes[k]] = inv[blk, blk]
+            qp[nodes[k]] = quat.multiply(quat.exp(inv[blk] @ rk), ref[k])
+    return qp, P
+
+
 def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, max_gap, iterations=5) -> tuple:
     """Re-pose ``frames`` from their pixel observations and the orientation prior of the frames ``ok``.
 
@@ -135,6 +199,9 @@ def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, 
     acc = acceleration_scale(t, q, ok, sd)
     rot_cov = np.where(np.isfinite(cov[:, 3:, 3:]), cov[:, 3:, 3:], 0.0)
     qp, P = orientation_prior(t, q, ok, rot_cov, frames, acc, max_gap)
+    qr, Pr = run_priors(t, q, ok, rot_cov, frames, acc, max_gap)
+    run = np.isfinite(qr).all(1)
+    qp[run], P[run] = qr[run], Pr[run]
     idx = np.flatnonzero(frames & np.isfinite(qp).all(1))
     if not len(idx):
         e = np.zeros(0)

@@ -114,3 +114,33 @@ def test_solve_spd_batch_matches_lapack(n_sys, dim):
     g = rng.normal(size=(n_sys, dim))
     ref = np.linalg.solve(H, g[..., None])[..., 0]
     assert np.allclose(solve_spd_batch(H, g), ref, rtol=1e-9, atol=1e-12)
+
+
+def test_reprojection_refinement_with_an_orientation_prior():
+    """Two markers seen: the rotation about the line through them is unobservable, the prior fixes
+    it (and only it); a zero-information prior changes nothing; H includes the prior's information."""
+    rig = load_rig()
+    model = rig.paddle.markers
+    rng = np.random.default_rng(9)
+    F = 20
+    R = Rotation.from_rotvec(rng.normal(0, 0.5, (F, 3))).as_matrix() @ Rotation.from_euler("x", 180, degrees=True).as_matrix()
+    t = rng.normal([-0.3, 0.15, 0.3], 0.05, (F, 3))
+    X = np.einsum("fij,mj->fmi", R, model) + t[:, None]
+    xy = np.stack([(X @ c.R.T + c.t)[..., :2] / (X @ c.R.T + c.t)[..., 2:] for c in rig.cameras], 1)
+    mask = np.ones(xy.shape[:-1], bool)
+    mask[:, :, 2] = False                                   # marker 2 in no camera
+    axis = np.einsum("fij,j->fi", R, model[1] - model[0])
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)    # world frame
+    R0 = Rotation.from_rotvec(0.02 * axis).as_matrix() @ R  # prior: 0.02 rad about the unobservable axis
+    info = np.repeat(np.eye(3)[None], F, 0) * 1e4
+    Re, te, H, rms = refine_pose_reprojection(R0, t, model, rig.cameras, xy, mask, iterations=8, prior=(R0, info))
+    d = Rotation.from_matrix(Re @ np.swapaxes(R, 1, 2)).as_rotvec()
+    assert np.allclose(np.sum(d * axis, 1), 0.02, atol=1e-4)           # the prior decides about the axis
+    assert np.abs(d - np.sum(d * axis, 1)[:, None] * axis).max() < 1e-3   # the pixels decide the rest
+    assert np.allclose(H[:, 3:, 3:] - info, np.swapaxes(H[:, 3:, 3:] - info, 1, 2))
+    assert (np.linalg.eigvalsh(H) > 0).all()
+    mask[:, :, 2] = True
+    Rz, tz, _, _ = refine_pose_reprojection(R0, t, model, rig.cameras, xy, mask, iterations=6,
+                                            prior=(R0, np.zeros((F, 3, 3))))
+    Rn, tn, _, _ = refine_pose_reprojection(R0, t, model, rig.cameras, xy, mask, iterations=6)
+    assert np.allclose(Rz, Rn) and np.allclose(tz, tn)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from mocap.base import InputError, Trajectory, trajectory_errors
-from mocap.fusion import camera_clock_offsets, fuse
+from mocap.fusion import camera_clock_offsets, fuse, with_camera_clocks
 from mocap.base import rotations as quat
 from mocap.io import layout_ambiguity, layout_warning, load_rig
 from mocap.optical import OpticalTracker, blob_table, group_camera_rows, optical_observations
@@ -105,6 +105,25 @@ def test_three_of_four_markers_pose_a_frame_with_one_of_them_seen_by_one_camera(
     assert _orientation_errors(rec, obs).max() < 5.0
 
 
+def test_symmetric_layout_weak_frames_posed_with_the_neighbours_prior(monkeypatch):
+    """Kite, marker 2 hidden, marker 3 seen by ir0 alone 40 ms of every 300 ms: two triangulated markers
+    and one ray fix the rotation about their axis poorly; with the neighbours' orientation prior more
+    of those frames get a pose than from their pixels alone, none more than 5° off, the rest count
+    as ambiguous."""
+    rig = make_rig("kite", n_cameras=3, camera_rate_hz=100, imu_rate_hz=400)
+    rec = simulate_session(rig, n_strokes=2, seed=5, spurious_rate=0.0, dropout_rate=0.0)
+    rec = hide_marker(rec, 2, lambda t: np.ones(len(t), bool))
+    window = (lambda t: (t % 0.3) < 0.04)
+    rec = hide_marker(rec, 3, window, cameras=["ir1", "ir2"])
+    obs = optical_observations(rec)                                  # the kite is symmetric: partial poses checked
+    part = window(obs.t) & (np.isfinite(obs.markers3d).all(-1).sum(1) < 3)
+    assert _orientation_errors(rec, obs).max() < 5.0
+    assert obs.info["ambiguous_frames"] >= obs.info["weak_partial_poses_dropped"] > 0
+    monkeypatch.setitem(OpticalTracker.track.__globals__, "repose_weak", lambda t, *a: np.zeros(len(t), bool))
+    alone = optical_observations(rec)                                # no prior: weak poses dropped
+    assert part.sum() > 50 and obs.pose_ok[part].sum() >= alone.pose_ok[part].sum() + 2
+
+
 def test_validate_warns_on_a_layout_ambiguous_by_distance(equilateral):
     warnings = equilateral.summary()["warnings"]
     assert len(warnings) == 1
@@ -187,11 +206,21 @@ def test_each_camera_clock_offset_is_found_with_its_uncertainty():
         assert abs(cam["relative_s"] - (e - mean)) < max(3 * cam["relative_sigma_s"], 2e-4)
     assert res["differ"] and res["spread_s"] == pytest.approx(0.0025, abs=3e-4)
     assert own.session["simulation"]["camera_clock_offsets_s"] == offsets
+    # on the common clock the moving frames are posed again (not taken for staggered triggers), as on one clock
+    obs_own = optical_observations(own)
+    stamps = own.markers["t"].to_numpy().copy()
+    own2, obs2 = with_camera_clocks(own, obs_own, res)
+    assert np.array_equal(own.markers["t"].to_numpy(), stamps) and own2 is not own        # recording untouched
+    n_shared = optical_observations(rec).pose_ok.sum()
+    assert obs_own.pose_ok.sum() < 0.9 * n_shared and obs2.pose_ok.sum() > 0.99 * n_shared
+    assert obs2.info["stagger_dropped_frames"] == 0
     # fused: the offsets against the IMU are reported and each camera's pixels used at its corrected time
     fused = fuse(own, calibration_window=0.0)
     est = fused.info["camera_imu_time_offsets"]
     assert est["differ"] and "camera_clocks_applied" in {w["code"] for w in fused.info["warnings"]}
     assert fused.info["optical_update_times"] == "per camera"
     assert set(est["cameras"]) == set(offsets) and "offset_s" in est["cameras"]["ir1"]
+    # the common offset against the IMU is the cameras' mean clock's (the IMU stamps the true time)
+    assert abs(est["common_offset_s"] - mean) < max(3 * est["common_sigma_s"], 1e-4)
     err = trajectory_errors(fused.trajectory, Trajectory.from_frame(rec.truth))
     assert err["position_mm"] < 0.3
