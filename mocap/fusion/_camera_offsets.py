@@ -177,7 +177,8 @@ def camera_imu_offsets(clocks: dict, common: dict) -> dict:
     Returns
     -------
     dict
-        ``clocks`` with ``common_offset_s`` / ``common_sigma_s`` and, per camera, ``offset_s`` (that
+        ``clocks`` with ``common_offset_s`` / ``common_sigma_s``, ``trajectory_clock`` (``imu`` when
+        the cameras differ: :func:`onto_imu_clock`; else ``cameras``) and, per camera, ``offset_s`` (that
         camera stamps an instant at IMU stamp + offset), ``offset_sigma_s`` and ``identified``.
     """
     fine = common.get("refinement") or {}
@@ -185,9 +186,31 @@ def camera_imu_offsets(clocks: dict, common: dict) -> dict:
         d0, s0 = float(common["offset_s"]), fine.get("sigma_s") or common.get("offset_sigma_s")
     else:                           # not applied: the fine estimate (from zero), not the coarse search's
         d0, s0 = float(fine["correction_s"]), fine["sigma_s"]
-    out = dict(clocks, common_offset_s=d0, common_sigma_s=s0, cameras={})
+    out = dict(clocks, common_offset_s=d0, common_sigma_s=s0, cameras={},
+               trajectory_clock="imu" if clocks["differ"] else "cameras")          # see onto_imu_clock
     for name, v in clocks["cameras"].items():
         ident = bool(common["identified"] and s0 is not None and v["relative_identified"])
         out["cameras"][name] = dict(v, offset_s=d0 + v["relative_s"], identified=ident,
                                     offset_sigma_s=float(np.hypot(s0, v["relative_sigma_s"])) if ident else None)
     return out
+
+
+def onto_imu_clock(obs, t_stamp: np.ndarray, t_imu: np.ndarray):
+    """Observations whose times (``t``, ``camera_t``) are moved from the cameras' common clock onto
+    the IMU's, for IMU stamps ``t_stamp`` (N,) that read ``t_imu`` (N,) on the common clock (s; the
+    applied IMU time offset and drift).
+
+    Cameras on clocks of their own have no one camera clock to put the result on: their mean is a
+    convention, so the trajectory stays on the IMU's clock, whose offset against each camera
+    ``camera_imu_time_offsets`` reports. Returns ``obs`` when the two clocks agree.
+    """
+    t_stamp, t_imu = np.asarray(t_stamp, float), np.asarray(t_imu, float)
+    shift = t_imu - t_stamp                                   # optical-clock reading minus IMU stamp
+    if not np.any(shift):
+        return obs
+
+    def back(x):
+        return x - np.interp(x, t_imu, shift)                 # the ends keep their shift
+
+    ct = None if obs.camera_t is None else back(np.asarray(obs.camera_t, float))
+    return replace(obs, t=back(np.asarray(obs.t, float)), camera_t=ct)

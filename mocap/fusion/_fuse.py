@@ -43,7 +43,7 @@ from ..base import InputError, Trajectory, write_text
 from ..optical import optical_observations, optical_trajectory
 from ._accel_offset import accel_timing
 from ._camera_check import camera_residuals, no_pose_cause, raw_blobs, repair_cameras
-from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, with_camera_clocks
+from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_clock, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
@@ -438,9 +438,12 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
     if settings.estimate_offset:
-        # cameras moved onto their mean clock: no reason left to expect it on the IMU's, so no minimum offset
+        # cameras moved onto their mean clock: no reason left to expect it on the IMU's, the fine estimate is used
+        own = clocks is not None and clocks["differ"]
         t = _refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"],
-                           **({"min_offset": 0.0} if clocks is not None and clocks["differ"] else {}))
+                           **({"min_offset": 0.0, "significance": 0.0} if own else {}))
+        if own:                                         # no one camera clock to put the result on: the IMU's
+            obs, t = onto_imu_clock(obs, t_stamp, t), t_stamp
     if settings.estimate_offset:
         _timing_warnings(info["imu_time_offset"], info)
         if clocks is not None:

@@ -81,16 +81,23 @@ def test_align_frames_capture_to_robot():
         align_frames(pts[:, :2], pts[:, :2])
 
 
-def test_reprojection_refinement_converges_to_exact_pose():
+def _exact_views(rng, F):
+    """Random paddle poses in front of the default rig and their exact normalized image points.
+
+    Returns ``rig, R (F,3,3), t (F,3), xy (F,C,M,2), mask (F,C,M)`` (all views present)."""
     rig = load_rig()
-    model = rig.paddle.markers
-    rng = np.random.default_rng(5)
-    F = 50
     R = Rotation.from_rotvec(rng.normal(0, 0.5, (F, 3))).as_matrix() @ Rotation.from_euler("x", 180, degrees=True).as_matrix()
     t = rng.normal([-0.3, 0.15, 0.3], 0.05, (F, 3))
-    X = np.einsum("fij,mj->fmi", R, model) + t[:, None]
+    X = np.einsum("fij,mj->fmi", R, rig.paddle.markers) + t[:, None]
     xy = np.stack([(X @ c.R.T + c.t)[..., :2] / (X @ c.R.T + c.t)[..., 2:] for c in rig.cameras], 1)
-    mask = np.ones(xy.shape[:-1], bool)
+    return rig, R, t, xy, np.ones(xy.shape[:-1], bool)
+
+
+def test_reprojection_refinement_converges_to_exact_pose():
+    rng = np.random.default_rng(5)
+    F = 50
+    rig, R, t, xy, mask = _exact_views(rng, F)
+    model = rig.paddle.markers
     mask[0, 1, 2] = False                 # a marker missing in one camera
     R0 = R @ Rotation.from_rotvec(rng.normal(0, 0.03, (F, 3))).as_matrix()
     t0 = t + rng.normal(0, 0.005, (F, 3))
@@ -119,15 +126,9 @@ def test_solve_spd_batch_matches_lapack(n_sys, dim):
 def test_reprojection_refinement_with_an_orientation_prior():
     """Two markers seen: the rotation about the line through them is unobservable, the prior fixes
     it (and only it); a zero-information prior changes nothing; H includes the prior's information."""
-    rig = load_rig()
-    model = rig.paddle.markers
-    rng = np.random.default_rng(9)
     F = 20
-    R = Rotation.from_rotvec(rng.normal(0, 0.5, (F, 3))).as_matrix() @ Rotation.from_euler("x", 180, degrees=True).as_matrix()
-    t = rng.normal([-0.3, 0.15, 0.3], 0.05, (F, 3))
-    X = np.einsum("fij,mj->fmi", R, model) + t[:, None]
-    xy = np.stack([(X @ c.R.T + c.t)[..., :2] / (X @ c.R.T + c.t)[..., 2:] for c in rig.cameras], 1)
-    mask = np.ones(xy.shape[:-1], bool)
+    rig, R, t, xy, mask = _exact_views(np.random.default_rng(9), F)
+    model = rig.paddle.markers
     mask[:, :, 2] = False                                   # marker 2 in no camera
     axis = np.einsum("fij,j->fi", R, model[1] - model[0])
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)    # world frame

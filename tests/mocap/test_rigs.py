@@ -222,5 +222,6 @@ def test_each_camera_clock_offset_is_found_with_its_uncertainty():
     assert set(est["cameras"]) == set(offsets) and "offset_s" in est["cameras"]["ir1"]
     # the common offset against the IMU is the cameras' mean clock's (the IMU stamps the true time)
     assert abs(est["common_offset_s"] - mean) < max(3 * est["common_sigma_s"], 1e-4)
+    assert est["trajectory_clock"] == "imu"                     # the result on the IMU's clock, the truth's here
     err = trajectory_errors(fused.trajectory, Trajectory.from_frame(rec.truth))
     assert err["position_mm"] < 0.3
