@@ -10,8 +10,9 @@ least-squares fit over the camera's pixel observations (blocks jackknifed for it
 the camera–IMU offset is the common offset plus ``δ_c (C − 1) / C`` (``δ_c`` is against the mean of
 the other ``C − 1`` cameras). ``spread_s`` is the largest difference between cameras whose relative
 offset is identified and ``differ`` says whether it exceeds ``significance`` times its standard
-deviation; then :func:`with_camera_clocks` moves each camera's stamps onto the common clock, and
-the fusion updates with each camera's pixels at its corrected time.
+deviation; then :func:`with_camera_clocks` moves each camera's stamps onto the common clock and
+tracks the paddle again on it (before the IMU clock search), and the fusion updates with each
+camera's pixels at its corrected time.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..base import rotations as quat
-from ..optical import refine_pose_reprojection, stagger_motion, undistort
+from ..optical import optical_observations, refine_pose_reprojection, undistort
 from ._robust import jackknife_covariance
 
 
@@ -136,42 +137,80 @@ def camera_clock_offsets(obs, rig, significance: float = 3.0) -> dict:
     return res
 
 
-def with_camera_clocks(obs, clocks: dict, rig, max_motion: float = 0.003):
-    """The observations with every identified camera's stamps moved onto the cameras' common clock
-    (``camera_t − relative_s``) when the cameras differ (:func:`camera_clock_offsets`); else ``obs``.
+def with_camera_clocks(rec, obs, clocks: dict) -> tuple:
+    """The recording with every identified camera's stamps moved onto the cameras' common clock
+    (``t − relative_s`` on its markers.csv rows) and its observations tracked again from it, when
+    the cameras differ (:func:`camera_clock_offsets`); else ``(rec, obs)``.
 
-    The cameras of a frame then captured at different instants: a frame whose markers moved more
-    than ``max_motion`` (m) over its corrected camera times (:func:`mocap.optical.stagger_motion`)
-    was triangulated from views of different paddle positions and loses its pose (its pixel
-    observations stay, each used at its camera's time).
+    Tracking again matters: on the stamps as recorded, the clocks' differences look like staggered
+    triggers, so the tracker drops the poses, labels and pixels of every moving frame (the cameras
+    seem to have captured it at different instants) and the IMU clock search that follows would see
+    only the slow frames. On the common clock the cameras of a frame share one instant again. The
+    recording itself (files, the ``rec`` object) is not changed: a copy of the markers table is.
+
+    Returns
+    -------
+    rec : Recording
+        A copy with re-stamped markers.csv rows (re-sorted by time), or ``rec``.
+    obs : OpticalObservations
+        :func:`mocap.optical.optical_observations` of that copy (``info['camera_clocks_applied_s']``:
+        the shift of each camera, s), or ``obs``.
     """
-    if not clocks["differ"] or obs.camera_t is None:
-        return obs
-    shift = np.array([v["relative_s"] if v["relative_identified"] else 0.0
-                      for v in (clocks["cameras"][c.name] for c in rig.cameras)])
-    camera_t = np.asarray(obs.camera_t, dtype=float) - shift[None]
-    moved = stagger_motion(obs.t, camera_t, obs.markers3d) > max_motion
-    nan = np.where(moved[:, None], np.nan, 1.0)
-    return replace(obs, camera_t=camera_t, pose_ok=np.asarray(obs.pose_ok, bool) & ~moved, p=obs.p * nan,
-                   q=obs.q * nan, info=dict(obs.info, clock_moved_frames=int((moved & obs.pose_ok).sum())))
+    if not clocks["differ"] or rec.markers is None or obs.camera_t is None:
+        return rec, obs
+    shift = {name: (v["relative_s"] if v["relative_identified"] else 0.0) for name, v in clocks["cameras"].items()}
+    df = rec.markers.copy()
+    df["t"] = df["t"].to_numpy(dtype=float) - df["camera"].map(lambda n: shift.get(n, 0.0)).to_numpy(dtype=float)
+    df = df.sort_values("t", kind="stable").reset_index(drop=True)
+    rec = replace(rec, streams=dict(rec.streams, markers=df))
+    obs = optical_observations(rec)
+    obs.info["camera_clocks_applied_s"] = shift
+    return rec, obs
 
 
 def camera_imu_offsets(clocks: dict, common: dict) -> dict:
     """Each camera's clock offset against the IMU: the optical clock's offset ``common`` (fusion.json
-    ``imu_time_offset``, refined or not) plus the camera's offset against the others ``clocks``
+    ``imu_time_offset``: the applied offset, refined; or, when none was applied, the fine estimate
+    ``refinement.correction_s``) plus the camera's offset against the others ``clocks``
     (:func:`camera_clock_offsets`).
 
     Returns
     -------
     dict
-        ``clocks`` with ``common_offset_s`` / ``common_sigma_s`` and, per camera, ``offset_s`` (that
+        ``clocks`` with ``common_offset_s`` / ``common_sigma_s``, ``trajectory_clock`` (``imu`` when
+        the cameras differ: :func:`onto_imu_clock`; else ``cameras``) and, per camera, ``offset_s`` (that
         camera stamps an instant at IMU stamp + offset), ``offset_sigma_s`` and ``identified``.
     """
-    d0 = float(common["offset_s"])
-    s0 = common.get("refinement", {}).get("sigma_s") or common.get("offset_sigma_s")
-    out = dict(clocks, common_offset_s=d0, common_sigma_s=s0, cameras={})
+    fine = common.get("refinement") or {}
+    if common.get("applied") or fine.get("sigma_s") is None:
+        d0, s0 = float(common["offset_s"]), fine.get("sigma_s") or common.get("offset_sigma_s")
+    else:                           # not applied: the fine estimate (from zero), not the coarse search's
+        d0, s0 = float(fine["correction_s"]), fine["sigma_s"]
+    out = dict(clocks, common_offset_s=d0, common_sigma_s=s0, cameras={},
+               trajectory_clock="imu" if clocks["differ"] else "cameras")          # see onto_imu_clock
     for name, v in clocks["cameras"].items():
         ident = bool(common["identified"] and s0 is not None and v["relative_identified"])
         out["cameras"][name] = dict(v, offset_s=d0 + v["relative_s"], identified=ident,
                                     offset_sigma_s=float(np.hypot(s0, v["relative_sigma_s"])) if ident else None)
     return out
+
+
+def onto_imu_clock(obs, t_stamp: np.ndarray, t_imu: np.ndarray):
+    """Observations whose times (``t``, ``camera_t``) are moved from the cameras' common clock onto
+    the IMU's, for IMU stamps ``t_stamp`` (N,) that read ``t_imu`` (N,) on the common clock (s; the
+    applied IMU time offset and drift).
+
+    Cameras on clocks of their own have no one camera clock to put the result on: their mean is a
+    convention, so the trajectory stays on the IMU's clock, whose offset against each camera
+    ``camera_imu_time_offsets`` reports. Returns ``obs`` when the two clocks agree.
+    """
+    t_stamp, t_imu = np.asarray(t_stamp, float), np.asarray(t_imu, float)
+    shift = t_imu - t_stamp                                   # optical-clock reading minus IMU stamp
+    if not np.any(shift):
+        return obs
+
+    def back(x):
+        return x - np.interp(x, t_imu, shift)                 # the ends keep their shift
+
+    ct = None if obs.camera_t is None else back(np.asarray(obs.camera_t, float))
+    return replace(obs, t=back(np.asarray(obs.t, float)), camera_t=ct)

@@ -43,7 +43,7 @@ from ..base import InputError, Trajectory, write_text
 from ..optical import optical_observations, optical_trajectory
 from ._camera_check import camera_residuals, no_pose_cause, raw_blobs, repair_cameras
 from ._clock import coarse_times, innovation_times, refined_times, timing_warnings
-from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, with_camera_clocks
+from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_clock, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
@@ -345,11 +345,11 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     rig = rec.rig
     kind = _measurement_kind(obs, settings.coupling, rig)
     ekf, period = _filter_for(rig, obs, noise, info["imu"]["rate_hz"], settings.filter_params)
-    blobs = raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
     clocks = None
     if settings.estimate_offset and obs.source == "markers" and len(rig.cameras) >= 3:   # cameras' own clocks
         clocks = camera_clock_offsets(obs, rig)
-        obs = with_camera_clocks(obs, clocks, rig)
+        rec, obs = with_camera_clocks(rec, obs, clocks)        # re-stamped and tracked again
+    blobs = raw_blobs(rec, obs) if MODELS[kind].uses_raw_blobs else None
     if kind == "pixels" and obs.staggered:        # staggered triggers: each camera's pixels at its own time
         obs, blobs = obs.per_camera(blobs)
         info["optical_update_times"] = "per camera"
@@ -359,7 +359,12 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
     if settings.estimate_offset:
-        t = refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"])
+        # cameras moved onto their mean clock: no reason left to expect it on the IMU's, the fine estimate is used
+        own = clocks is not None and clocks["differ"]
+        t = refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"],
+                          **({"min_offset": 0.0, "significance": 0.0} if own else {}))
+        if own:                                         # no one camera clock to put the result on: the IMU's
+            obs, t = onto_imu_clock(obs, t_stamp, t), t_stamp
     stages = {"setup_s": time.process_time() - clock}   # optical observations, IMU noise, time offset
     ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages)
     if settings.estimate_offset:
