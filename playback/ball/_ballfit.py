@@ -43,6 +43,9 @@ _MU_GRID = np.linspace(0.02, 0.8, 79)
 _MIN_SEGMENT = 8
 _ANCHOR = 3
 _MIN_POST = 4
+_OUTLIER = 4.0
+"""Per-flight values farther from their median than this many robust standard deviations (or of
+their median formal sd, if larger) are left out of the pooled estimate."""
 
 
 @dataclass
@@ -170,11 +173,16 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
 
 
 def _pool(values, var, prior: float, prior_sd: float):
-    """Precision-weighted mean of ``values (n,)`` (variances ``var (n,)``) and the prior; the variances
-    are inflated by the reduced chi-square of the values' scatter when it exceeds 1. Returns (mean, sd)."""
+    """Precision-weighted mean of ``values (n,)`` (variances ``var (n,)``) and the prior; from 3 values on,
+    those off by more than :data:`_OUTLIER` robust sd are left out, and the variances are inflated by
+    the reduced chi-square of the kept values' scatter when it exceeds 1. Returns (mean, sd)."""
     values, var = np.asarray(values, float), np.asarray(var, float)
     ok = np.isfinite(values) & np.isfinite(var) & (var > 0)
     values, var = values[ok], var[ok]
+    if len(values) >= 3:                    # a value off by > 4 robust sd is a failed estimate, not data
+        dev = np.abs(values - np.median(values))
+        keep = dev <= _OUTLIER * max(1.4826 * np.median(dev), np.sqrt(np.median(var)))
+        values, var = values[keep], var[keep]
     if len(values) >= 2:
         mean = np.sum(values / var) / np.sum(1 / var)
         chi2 = np.sum((values - mean) ** 2 / var) / (len(values) - 1)

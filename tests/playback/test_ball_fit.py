@@ -102,3 +102,15 @@ def test_every_method_answers_once_it_has_answered(flights):
             assert answered
         # a new flight does not inherit the last one's answer
         assert pred.predict(flights.t[5][:2] + 10, flights.p[5][:2], 10.0) is None
+
+
+def test_failed_per_flight_estimates_do_not_move_the_pooled_friction(flights):
+    """A few bounces whose spin fit failed give friction values far from the rest: they are left out."""
+    est = [B.estimate_flight(t, p, noise=0.002) for t, p in zip(flights.t[:16], flights.p[:16])]
+    good = B.combine_estimates(est)
+    bounced = [e for e in est if e is not None and e.bounce]
+    # the same bounces with a wildly wrong incoming spin
+    bad = [replace(e, w_in=e.w_in + np.array([0.0, 400.0, 0.0])) for e in bounced[:3]]
+    fit = B.combine_estimates(est + bad)
+    assert abs(fit.params.table_friction - good.params.table_friction) < 0.01
+    assert abs(fit.params.table_friction - TRUE.table_friction) < 0.02
