@@ -1,6 +1,6 @@
 """Hitting-point prediction benchmark: accuracy by method, camera rate and lead time; speed.
 
-Run: ``python benchmarks/prediction.py [--balls 60] [--seed 0] [--part serves|gap|robust|all]``.
+Run: ``python benchmarks/prediction.py [--balls 60] [--seed 0] [--part serves|gap|robust|fitspeed|all]``.
 
 ``serves`` (the issue-9 benchmark): Serves come from the nominal
 :class:`playback.ball.Pitcher` distribution, or with ``--serves rally`` from the rally-like one
@@ -23,6 +23,11 @@ predictor's prior (and friction 20 %). Per world: the cold drag-aware predictor,
 one time in six),
 200 and 50 ms before the crossing and 40 ms after the bounce: median / 90th percentile error at
 the plane, median bias (z, t), coverage of the 95 % ellipse of ``cov`` (y, z) and of ``t ± 1.96 t_sd``.
+
+``fitspeed``: ``partial_fit`` on 20 rally-like flights (world 0 of the model gap), CPU and wall time
+per flight, in fresh interpreters, this tree and each ``--against`` tree (e.g. ``/work/main``,
+on its own ``PYTHONPATH``) taking turns for ``--rounds`` rounds (a slow spell of the shared
+machine hits both alike); the first flight (compilation) is not timed.
 
 ``robust``: every method on the same flights with and without the outliers: median error and the
 number of predictions that are None once the method has answered.
@@ -249,16 +254,64 @@ def _blind_count(pred, fs, flights: int = 10):
     return count
 
 
+_FITSPEED = """
+import json, time, sys
+import numpy as np
+from playback import ball as B
+from dataclasses import replace
+d = B.DEFAULT_BALL
+true = replace(d, drag_coefficient=d.drag_coefficient * 1.1, magnus_coefficient=d.magnus_coefficient * 0.9,
+               table_restitution=min(d.table_restitution * 1.1, 0.98), table_friction=d.table_friction * 1.2)
+fs = B.incoming_flights(21, true, seed=int(sys.argv[1]))
+pred = B.DragAwarePredictor()
+cpu, wall = [], []
+for i in range(21):
+    pred.hit_x = fs.hit_x[i]
+    c, w = time.process_time(), time.perf_counter()
+    pred.partial_fit(fs.t[i], fs.p[i])
+    cpu.append(time.process_time() - c)
+    wall.append(time.perf_counter() - w)
+print(json.dumps({"cpu": cpu[1:], "wall": wall[1:]}))
+"""
+
+
+def fit_speed(against=(), rounds: int = 3, seed: int = 0):
+    """``partial_fit`` time per flight, this tree against ``against`` trees (module docstring)."""
+    import json
+    import os
+    import subprocess
+    here = str(Path(__file__).resolve().parent.parent)
+    trees = {"this tree": here, **{str(a): str(Path(a).resolve()) for a in against}}
+    got = {name: {"cpu": [], "wall": []} for name in trees}
+    for r in range(rounds):
+        for name, root in trees.items():
+            env = dict(os.environ, PYTHONPATH=root, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+            out = subprocess.run([sys.executable, "-c", _FITSPEED, str(seed)], env=env, cwd=root,
+                                 capture_output=True, text=True, check=True)
+            res = json.loads(out.stdout.strip().splitlines()[-1])
+            for k in ("cpu", "wall"):
+                got[name][k] += res[k]
+    print(f"partial_fit per flight ({rounds} rounds x 20 flights; median, 90th percentile, ms):")
+    base = np.median(got["this tree"]["cpu"])
+    for name, g in got.items():
+        cpu, wall = np.array(g["cpu"]) * 1000, np.array(g["wall"]) * 1000
+        print(f"  {name:<20} CPU {np.median(cpu):6.1f} / {np.percentile(cpu, 90):6.1f}   wall "
+              f"{np.median(wall):6.1f} / {np.percentile(wall, 90):6.1f}   CPU ratio to this tree "
+              f"{np.median(cpu) / 1000 / base:5.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--balls", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--part", choices=("serves", "gap", "robust", "all"), default="all")
+    ap.add_argument("--part", choices=("serves", "gap", "robust", "fitspeed", "all"), default="all")
     ap.add_argument("--worlds", type=int, default=len(GAP_WORLDS))
     ap.add_argument("--serves", choices=tuple(B.SERVE_DISTRIBUTIONS), default="nominal",
                     help="serve distribution of the serves part (rally: an amateur opponent's hits)")
     ap.add_argument("--train", type=int, default=20, help="flights partial_fit learns from, per world (gap)")
     ap.add_argument("--test", type=int, default=160, help="flights scored per world (gap)")
+    ap.add_argument("--against", nargs="*", default=(), help="other source trees to time partial_fit against (fitspeed)")
+    ap.add_argument("--rounds", type=int, default=3, help="turns of each tree (fitspeed)")
     args = ap.parse_args()
     if args.part in ("serves", "all"):
         run(args.balls, args.seed, serves=args.serves)
@@ -266,6 +319,8 @@ def main():
         model_gap(args.train, args.test, seed=args.seed, worlds=GAP_WORLDS[:args.worlds])
     if args.part in ("robust", "all"):
         robust(seed=args.seed)
+    if args.part == "fitspeed":
+        fit_speed(args.against, args.rounds, args.seed)
 
 
 if __name__ == "__main__":

@@ -172,6 +172,13 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
     return est
 
 
+def _median(x) -> float:
+    """Median of a short 1-D array (``numpy.median`` without its overhead)."""
+    x = np.sort(np.asarray(x, dtype=float))
+    n = len(x)
+    return float(0.5 * (x[(n - 1) // 2] + x[n // 2])) if n else np.nan
+
+
 def _pool(values, var, prior: float, prior_sd: float):
     """Precision-weighted mean of ``values (n,)`` (variances ``var (n,)``) and the prior; from 3 values on,
     those off by more than :data:`_OUTLIER` robust sd are left out, and the variances are inflated by
@@ -180,8 +187,8 @@ def _pool(values, var, prior: float, prior_sd: float):
     ok = np.isfinite(values) & np.isfinite(var) & (var > 0)
     values, var = values[ok], var[ok]
     if len(values) >= 3:                    # a value off by > 4 robust sd is a failed estimate, not data
-        dev = np.abs(values - np.median(values))
-        keep = dev <= _OUTLIER * max(1.4826 * np.median(dev), np.sqrt(np.median(var)))
+        dev = np.abs(values - _median(values))
+        keep = dev <= _OUTLIER * max(1.4826 * _median(dev), np.sqrt(_median(var)))
         values, var = values[keep], var[keep]
     if len(values) >= 2:
         mean = np.sum(values / var) / np.sum(1 / var)
@@ -197,7 +204,7 @@ def _scatter_var(values):
     values = np.asarray(values, float)
     if len(values) < 3:
         return np.full(len(values), np.inf)
-    mad = 1.4826 * np.median(np.abs(values - np.median(values)))
+    mad = 1.4826 * _median(np.abs(values - _median(values)))
     return np.full(len(values), max(mad, 1e-3) ** 2)
 
 

@@ -21,6 +21,15 @@ _CHI2 = {1: {50: 0.455, 90: 2.706, 95: 3.841}, 2: {50: 1.386, 90: 4.605, 95: 5.9
 """Quantiles of the chi-square distributions with 1 and 2 degrees of freedom."""
 
 
+def _percentile(x: np.ndarray, q: float) -> np.ndarray:
+    """``numpy.percentile(x, q, axis=0)`` (linear interpolation) of ``x (n, m)``, without its overhead."""
+    x = np.sort(x, axis=0)
+    pos = q / 100 * (len(x) - 1)
+    lo = int(pos)
+    hi = min(lo + 1, len(x) - 1)
+    return x[lo] + (pos - lo) * (x[hi] - x[lo])
+
+
 class Calibration:
     """Per-cell scale factors of a predictor's covariance and time variance (module docstring).
 
@@ -65,7 +74,7 @@ class Calibration:
 
     def _match(self, scores: np.ndarray) -> tuple:
         q = 95 if len(scores) >= 20 else 90 if len(scores) >= 10 else 50
-        d2, z2 = np.percentile(scores, q, axis=0)
+        d2, z2 = _percentile(scores, q)
         return float(max(d2 / _CHI2[2][q], self.floor)), float(max(z2 / _CHI2[1][q], self.floor))
 
     def summary(self) -> dict:

@@ -20,6 +20,7 @@ from ._trajfit import SegmentFit, fit_segment, initial_state, segment_positions
 
 _STEPS = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3)
 """Finite-difference steps of the state ``[p, v, w]`` for the plane Jacobian."""
+_DIAG = np.arange(9)
 _LEADS = (0.25, 0.20, 0.15, 0.10, 0.07, 0.05, 0.03)
 _AFTER_BOUNCE = (0.03, 0.04, 0.06)
 """Lead times (s) before the crossing and times after the bounce of the calibration replays."""
@@ -144,28 +145,32 @@ class DragAwarePredictor:
     # -- forward to the plane ----------------------------------------------------------------
     def _forward(self, fit: SegmentFit, phase: int, t_now: float):
         """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None."""
-        theta = fit.theta[:9]
         floor = _absolute_sd(self.params, _SD_FLOOR)
         sd = {k: max(v, floor[k]) for k, v in self.param_sd.items()}
         kd = self.params.k_drag
         kd_sd = sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
-        # rows: the state, its 9 perturbations, drag + 1 sd, restitution + 1 sd, friction + 1 sd
-        thetas = np.vstack([theta, theta + np.diag(_STEPS), theta, theta, theta])
         dkd = max(kd_sd, 1e-4)
-        e, mu = self.params.table_restitution, self.params.table_friction
+        # rows: the state, its 9 perturbations, drag + 1 sd, restitution + 1 sd, friction + 1 sd
+        thetas = np.empty((13, 9))
+        thetas[:] = fit.theta[:9]
+        thetas[_DIAG + 1, _DIAG] += _STEPS
+        k_drag, restitution, friction = (np.full(13, x) for x in (kd, self.params.table_restitution,
+                                                                  self.params.table_friction))
+        k_drag[10] += dkd
+        restitution[11] += sd["table_restitution"]
+        friction[12] += sd["table_friction"]
         tc, pc, vc, wc, _ = plane_crossings(
             thetas[:, :3], thetas[:, 3:6], thetas[:, 6:9], fit.t0, self.hit_x, self.dt, self.params,
-            k_drag=np.r_[np.full(10, kd), kd + dkd, kd, kd], bounce_x_max=NET_X if phase == 1 else None,
-            restitution=np.r_[np.full(11, e), e + sd["table_restitution"], e],
-            friction=np.r_[np.full(12, mu), mu + sd["table_friction"]])
+            k_drag=k_drag, bounce_x_max=NET_X if phase == 1 else None, restitution=restitution, friction=friction)
         if not np.isfinite(tc[:11]).all():
             if np.isnan(tc[0]):
                 return None
             return tc[0], pc[0], vc[0], wc[0], np.full((3, 3), np.nan), np.nan
         Y = np.column_stack([pc[:, 1:], tc])                  # (13, 3): y, z, t at the plane
-        J = ((Y[1:10] - Y[0]) / _STEPS[:, None]).T            # (3, 9)
-        C = J @ fit.cov[:9, :9] @ J.T
-        C += np.outer(Y[10] - Y[0], Y[10] - Y[0]) * (kd_sd / dkd) ** 2
+        J = (Y[1:10] - Y[0]) / _STEPS[:, None]                # (9, 3)
+        C = J.T @ fit.cov[:9, :9] @ J
+        D = Y[10] - Y[0]
+        C += np.outer(D, D) * (kd_sd / dkd) ** 2
         if phase == 1 and np.isfinite(tc[11:]).all():        # one sd of e, of mu (before the bounce)
             D = Y[11:] - Y[0]
             C += D.T @ D
