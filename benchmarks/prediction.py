@@ -230,14 +230,17 @@ def robust(flights: int = 30, seed: int = 0):
     makers = {"two-phase": lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
               "Alg. 1 + EMA": B.PlanePredictor, "drag-aware": B.DragAwarePredictor}
     for name, make in makers.items():
-        line = f"  {name:<14}"
+        line, errs = f"  {name:<14}", {}
         for label, fs in sets.items():
             scores, _ = _score(make(), fs)
-            meds = [np.nanmedian(np.hypot(e[:, 0], e[:, 1])) * 1000 for e in scores.values()]
-            line += f" {label}: " + " / ".join(f"{m:5.1f}" for m in meds) + " mm"
+            errs[label] = [np.hypot(e[:, 0], e[:, 1]) * 1000 for e in scores.values()]
+            line += f" {label}: " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs[label]) + " mm"
+        moved = [np.nanmedian(np.abs(a - b)) for a, b in zip(errs["outliers"], errs["clean"])]
         blind = _blind_count(make(), sets["outliers"])
-        print(line + f"   None after answering (10 flights, every sample): {blind}")
-    print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce)")
+        print(line + "   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
+              + f" mm   None after answering (10 flights, every sample): {blind}")
+    print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce; the change of the median on\n"
+          "  30 flights also moves with the errors' spread, the per-prediction change is the outliers' own effect)")
 
 
 def _blind_count(pred, fs, flights: int = 10):

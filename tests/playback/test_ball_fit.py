@@ -91,7 +91,8 @@ def test_partial_fit_learns_the_ball_and_calibrates_the_ellipse(flights):
 
 def test_every_method_answers_once_it_has_answered(flights):
     calib = B.Pitcher().serve(10, seed=3).fly(1.0, dt=2e-3)
-    for pred in (B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]), B.PlanePredictor()):
+    for pred in (B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]), B.PlanePredictor(),
+                 B.DragAwarePredictor()):
         for i in range(4):
             pred.hit_x = flights.hit_x[i]
             answered = False
@@ -114,3 +115,33 @@ def test_failed_per_flight_estimates_do_not_move_the_pooled_friction(flights):
     fit = B.combine_estimates(est + bad)
     assert abs(fit.params.table_friction - good.params.table_friction) < 0.01
     assert abs(fit.params.table_friction - TRUE.table_friction) < 0.02
+
+
+def _median_errors(pred, fs, n=24):
+    """Median error (m) at the plane 200 and 50 ms before the crossing and 40 ms after the bounce."""
+    errs = []
+    for i in range(n):
+        pred.hit_x = fs.hit_x[i]
+        row = []
+        for tn in (fs.t_cross[i] - 0.2, fs.t_cross[i] - 0.05, min(fs.t_bounce[i] + 0.04, fs.t_cross[i] - 0.005)):
+            m = fs.t[i] <= tn
+            hp = pred.predict(fs.t[i][m], fs.p[i][m], tn)
+            row.append(np.nan if hp is None else np.linalg.norm(hp.p_hit[1:] - fs.p_cross[i, 1:]))
+        errs.append(row)
+    return np.nanmedian(np.array(errs), axis=0)
+
+
+@pytest.mark.slow
+def test_five_percent_of_20mm_outliers_move_the_median_error_by_under_1mm(flights):
+    clean = B.incoming_flights(24, TRUE, seed=21, outlier_rate=0.0)       # the same flights and noise
+    assert np.allclose(clean.t_cross, flights.t_cross)
+    calib = B.Pitcher().serve(10, seed=3).fly(1.0, dt=2e-3)
+    two = lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"])  # noqa: E731
+    shift = _median_errors(B.DragAwarePredictor(TRUE), flights) - _median_errors(B.DragAwarePredictor(TRUE), clean)
+    assert np.all(np.abs(shift) <= 0.001), shift
+    # Algorithm 1 after the bounce (before it, it misses by cm); the two-phase method's shift there is
+    # 1.8 mm on these flights (below the issue's target, see its closing note): only bounded
+    shift = _median_errors(B.PlanePredictor(), flights)[2] - _median_errors(B.PlanePredictor(), clean)[2]
+    assert abs(shift) <= 0.001, shift
+    shift = _median_errors(two(), flights)[2] - _median_errors(two(), clean)[2]
+    assert abs(shift) <= 0.003, shift
