@@ -18,7 +18,8 @@ player's own patterns — then
 A last row plays the data/sample patterns (``strokelab.defaults.default_patterns``) for the
 no-regression check (97.5 / 97.5 / 82.5 % at 40 balls before the embodiment mapping).
 
-Run: ``python benchmarks/players.py [--players left,tall] [--strokes 12] [--balls 100] [--sample-balls 40]``.
+Run: ``python benchmarks/players.py [--players left,tall] [--strokes 12] [--balls 100] [--sample-balls 40]
+[--rally-seed N] [--cache DIR]``.
 The machine may be shared: times are rough.
 """
 from __future__ import annotations
@@ -36,7 +37,7 @@ import numpy as np  # noqa: E402
 
 from mocap.fusion import fuse  # noqa: E402
 from mocap.sim import PLAYERS, simulate_session  # noqa: E402
-from patterns.patternset import learn  # noqa: E402
+from patterns.patternset import PatternSet, learn  # noqa: E402
 from playback.rally import rally  # noqa: E402
 from playback.robot import Arm, EmbodimentMap, replay_embodied  # noqa: E402
 from segment.segmentation import segment_trajectory  # noqa: E402
@@ -46,11 +47,19 @@ HEADER = ("player", "hand", "style", "pat", "shape mm", "shape °", "hit kept", 
           "contacts", "viol", "clipped", "feasible", "map ms", "map max ms", "hit %", "ret %", "30cm %", "RT×")
 
 
-def own_patterns(name: str, strokes: int, seed: int):
-    """The player's patterns: simulate → fuse → segment → learn."""
+def own_patterns(name: str, strokes: int, seed: int, cache: Path | None = None):
+    """The player's patterns: simulate → fuse → segment → learn (saved in / loaded from ``cache``,
+    a directory, when given: ``NAME-STROKES-SEED.json``)."""
+    path = cache / f"{name}-{strokes}-{seed}.json" if cache is not None else None
+    if path is not None and path.exists():
+        return PatternSet.load(path)
     rec = simulate_session(n_strokes=strokes, seed=seed, player=PLAYERS[name])
     traj = fuse(rec).trajectory
-    return learn(segment_trajectory(traj).strokes)
+    ps = learn(segment_trajectory(traj).strokes)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ps.save(path)
+    return ps
 
 
 def replay_all(ps, arm: Arm) -> dict:
@@ -97,8 +106,11 @@ def main(argv=None) -> int:
     ap.add_argument("--strokes", type=int, default=12)
     ap.add_argument("--balls", type=int, default=100)
     ap.add_argument("--sample-balls", type=int, default=40)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="session seed (and the rally's, unless --rally-seed)")
+    ap.add_argument("--rally-seed", type=int, default=None)
+    ap.add_argument("--cache", type=Path, default=None, help="directory for the learned patterns")
     args = ap.parse_args(argv)
+    rally_seed = args.seed if args.rally_seed is None else args.rally_seed
     warnings.simplefilter("ignore")
     arm = Arm()
     print("| " + " | ".join(HEADER) + " |")
@@ -109,9 +121,9 @@ def main(argv=None) -> int:
         todo.append(("data/sample", default_patterns()))
     for name, ps in todo:
         t0 = time.perf_counter()
-        ps = ps if ps is not None else own_patterns(name, args.strokes, args.seed)
+        ps = ps if ps is not None else own_patterns(name, args.strokes, args.seed, args.cache)
         row = {"player": name, **replay_all(ps, arm),
-               **rally_rates(ps, args.sample_balls if name == "data/sample" else args.balls, args.seed)}
+               **rally_rates(ps, args.sample_balls if name == "data/sample" else args.balls, rally_seed)}
         print("| " + " | ".join(_cell(row.get(h, "")) for h in HEADER) + " |", flush=True)
         print(f"<!-- {name}: {time.perf_counter() - t0:.0f} s -->", file=sys.stderr, flush=True)
     arm.close()

@@ -24,7 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import BPoly, CubicSpline
+from scipy.interpolate import CubicSpline
 
 from mocap.base import rotations as quat
 from mocap.base import QuinticSpline, Trajectory, smoothstep_derivatives
@@ -269,10 +269,12 @@ class StrokePattern:
                 np.concatenate([self.knot_accelerations, rddot], axis=1))
 
     # ------------------------------------------------------------------ evaluation
-    def _get_spline(self) -> BPoly:
+    def _get_spline(self) -> QuinticSpline:
+        # the same piecewise quintic as BPoly.from_derivatives(knot_times, [y, dy, ddy]), built and
+        # evaluated without scipy's per-interval loops (a new pattern per plan in the rally)
         if self._spline is None:
             y, dy, ddy = self.knot_features()
-            self._spline = BPoly.from_derivatives(self.knot_times, np.stack([y, dy, ddy], axis=1))
+            self._spline = QuinticSpline(self.knot_times, y, dy, ddy)
         return self._spline
 
     def evaluate(self, t: np.ndarray, absolute: bool = False) -> Trajectory:
@@ -283,8 +285,7 @@ class StrokePattern:
         """
         t = np.asarray(t, dtype=float).reshape(-1)
         tc = np.clip(t, 0.0, self.duration)
-        s = self._get_spline()
-        y, dy = s(tc), s(tc, 1)
+        y, dy = self._get_spline().evaluate(tc, order=1)
         r = y[:, 3:]
         q = from_rotvec(r, self.reference_quaternion)
         w = (left_jacobian(r) @ dy[:, 3:, None])[..., 0]
@@ -292,7 +293,8 @@ class StrokePattern:
 
     def derivative(self, t: np.ndarray, order: int = 2) -> np.ndarray:
         """``order``-th time derivative (N, 6) of ``[p, r]`` at stroke-relative times (m, rad, s)."""
-        return self._get_spline()(np.clip(np.asarray(t, dtype=float), 0.0, self.duration), order)
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        return self._get_spline().evaluate(t.reshape(-1), order)[order].reshape(t.shape + (6,))
 
     def acceleration(self, t: np.ndarray) -> np.ndarray:
         """Paddle-origin acceleration (m/s², world frame) at stroke-relative times, (N, 3)."""

@@ -8,12 +8,14 @@ observe, predict, re-plan, replay, contact, landing). The stroke patterns come f
 private modules; the public names are re-exported here (the entry point is ``playback.rally.rally``).
 """
 from ._contact import PADDLE_RADIUS, PADDLE_THICKNESS, ContactSimulator, calibrate_paddle, frame_with_z
-from ._planning import hitting_face, plan_stroke, stitch_plans
+from ._planning import (TRACK_TOLERANCE, followed_plan, hitting_face, plan_stroke, stitch_plans, stitched_error,
+                        trackability)
 from ..robot import transform_pattern
 from ._result import RALLY_COLUMNS, RallyResult
 from ._rally import SERVE_STOP_PAST_HIT, BallResult, Rally, RallyConfig, miss_reason, rally, serve_flight
 
 __all__ = ["PADDLE_RADIUS", "PADDLE_THICKNESS", "ContactSimulator", "calibrate_paddle", "frame_with_z",
-           "hitting_face", "plan_stroke", "stitch_plans", "transform_pattern",
+           "hitting_face", "plan_stroke", "stitch_plans", "transform_pattern", "TRACK_TOLERANCE", "followed_plan",
+           "stitched_error", "trackability",
            "RALLY_COLUMNS", "RallyResult", "SERVE_STOP_PAST_HIT", "BallResult", "Rally", "RallyConfig", "rally",
            "serve_flight", "miss_reason"]

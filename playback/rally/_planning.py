@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap.base import Trajectory, smoothstep
 from mocap.base import rotations as quat
-from mocap.base import smoothstep
 
 from ..ball import BallParams, HitPrediction, RacketSolution
-from ..robot import transform_pattern
+from ..robot import clip_to_workspace, transform_pattern
 from ._contact import PADDLE_THICKNESS
 
 
@@ -109,3 +109,118 @@ def plan_stroke(pattern, face: np.ndarray, hit_velocity: np.ndarray, pred: HitPr
         post = min(post, post_hit)
     return moved.retarget(start_pose=start_pose, hit_pose=(p_pad, q_hit), hit_time=hit_rel,
                           duration=hit_rel + post)
+
+
+#: Position error (m) of the IK at the hit up to which a plan counts as followed (the blade's
+#: radius is 76 mm, but an error there also turns and slows the blade at the contact)
+TRACK_TOLERANCE = 0.005
+
+
+def trackability(plan, arm, controller, rate_hz: float) -> tuple[float, int]:
+    """How well the arm can follow a plan up to its hit: the closed-loop IK's paddle position error
+    at the hit (m) and the number of samples outside the reach shell.
+
+    The plan is sampled at the control rate up to just past the hit, clipped to the workspace
+    (:func:`playback.robot.clip_to_workspace`) and tracked by ``controller`` from its start posture
+    search, as the rally's replay does (no time scaling). A plan whose stroke asks more joint speed
+    than the URDF allows for most of the swing ends its IK behind the stroke at the hit (the
+    failures of the players benchmark were 2–23 cm, with a joint at its velocity limit for the
+    whole last 300 ms), while the workspace count alone sees nothing.
+
+    Parameters
+    ----------
+    plan : StrokePattern
+        Stroke-relative times from 0, table frame.
+    arm : playback.robot.Arm
+    controller : playback.robot.IKController
+    rate_hz : float
+        Control rate (Hz).
+
+    Returns
+    -------
+    error : float
+        |p_IK − p_plan| at the hit (m).
+    clipped : int
+        Samples moved by the workspace clip, up to the hit.
+    """
+    n = int(np.floor(plan.hit_time * rate_hz)) + 2
+    t = np.arange(n) / rate_hz
+    desired = plan.evaluate(t)
+    target, mask = clip_to_workspace(desired, arm)
+    ik = controller.track(target)
+    k = min(int(round(plan.hit_time * rate_hz)), n - 1)
+    return float(np.linalg.norm(ik.p[k] - desired.p[k])), int(mask.sum())
+
+
+def stitched_error(stitch, grid: np.ndarray, t_hit: float, arm, controller, q_start=None) -> tuple[float, np.ndarray]:
+    """The closed-loop IK's paddle position error (m) at the hit along the stitched plans of one
+    ball (:func:`stitch_plans`), the replay's desired trajectory up to the hit.
+
+    A re-plan is blended in over the time left before the hit; when the prediction it follows has
+    moved far from the first one (the first usable prediction of the benchmark's failed balls was
+    up to 27 cm off), the arm cannot follow the blend and its IK ends 4–17 cm behind at the hit,
+    though each plan alone is followed within 0.2 mm.
+
+    Parameters
+    ----------
+    stitch : list
+        The plans, as for :func:`stitch_plans`.
+    grid : ndarray, shape (N,)
+        Control-rate times (s) from the stroke start.
+    t_hit : float
+        Predicted hitting time (s).
+    arm, controller
+        :class:`playback.robot.Arm` and the :class:`playback.robot.IKController` that tracks.
+    q_start : ndarray, shape (7,), optional
+        Start posture (the plans of a ball share their start pose); default: searched
+        (:meth:`~playback.robot.IKController.solve_pose`).
+
+    Returns
+    -------
+    error : float
+    q_start : ndarray, shape (7,)
+        The start posture used (for the ball's next check).
+    """
+    dt = grid[1] - grid[0]
+    g = grid[grid <= t_hit + 2.0 * dt + 1e-9]
+    P, Q = stitch_plans(stitch, g)
+    desired = Trajectory.from_poses(g, P, Q)
+    target, _ = clip_to_workspace(desired, arm)
+    if q_start is None:
+        q_start = controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
+    ik = controller.track(target, q_start, solve_start=False)
+    k = min(int(np.searchsorted(g, t_hit)), len(g) - 1)
+    return float(np.linalg.norm(ik.p[k] - desired.p[k])), q_start
+
+
+def followed_plan(first, others, error, tolerance: float = TRACK_TOLERANCE):
+    """The first plan whose tracking error is within ``tolerance``, else the one with the least.
+
+    Parameters
+    ----------
+    first : (key, StrokePattern)
+        The plan tried first (the ball's current pattern).
+    others : iterable of (key, callable)
+        The other candidates, in order; each callable makes its plan (and may raise ValueError or
+        LinAlgError: skipped).
+    error : callable
+        ``error(plan)`` (m), e.g. :func:`stitched_error`'s.
+
+    Returns
+    -------
+    (key, StrokePattern)
+    """
+    best_err, best = error(first[1]), first
+    if best_err <= tolerance:
+        return best
+    for key, make in others:
+        try:
+            plan = make()
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        err = error(plan)
+        if err < best_err:
+            best_err, best = err, (key, plan)
+        if err <= tolerance:
+            break
+    return best

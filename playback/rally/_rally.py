@@ -46,9 +46,9 @@ from mocap.base import Trajectory
 
 from ..ball import (DEFAULT_BALL, HIT_X, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, DragAwarePredictor, Flight, HitPrediction, PaddleModel,
                     Pitcher, RacketSolution, StereoTracker, fly, on_court, solve_racket)
-from ..robot import ROBOT_HITTING_AREA, Arm, EmbodimentMap, clip_to_workspace, replay
+from ..robot import ROBOT_HITTING_AREA, Arm, EmbodimentMap, IKController, replay
 from ._contact import ContactSimulator, calibrate_paddle
-from ._planning import hitting_face, plan_stroke, stitch_plans
+from ._planning import TRACK_TOLERANCE, followed_plan, hitting_face, plan_stroke, stitch_plans, stitched_error, trackability
 from ._result import RALLY_COLUMNS, RallyResult
 
 
@@ -146,8 +146,8 @@ class RallyConfig:
     min_observations : int
         Observations needed before the first prediction is used (the stroke starts then).
     pattern_candidates : int
-        The stroke pattern is chosen among this many nearest (by hitting point) as the one whose
-        first plan leaves the workspace least (1 = the nearest).
+        The stroke pattern is chosen among this many nearest (by hitting point; all if none is
+        followed) as the one whose first plan the arm's IK follows best (:meth:`Rally._choose_pattern`).
     serve_dt : float
         RK4 step (s) of the true serve's flight (see :func:`serve_flight`: positions within
         0.01 um, velocities within 1 um/s of the 1 ms integration).
@@ -156,10 +156,8 @@ class RallyConfig:
         within 0.01 um of the 1 ms integration, ``tests/playback/test_rally.py``).
     synthesize : bool
         With a PatternSet, also synthesise a stroke for each ball's first usable prediction
-        (:meth:`patterns.patternset.PatternSet.synthesize`, the paper's PCA + knots synthesis) and
-        make it the first of the ``pattern_candidates``. Off by default: measured worse than the
-        stored patterns alone (player "short", 30 balls: hit / returned / within 30 cm 93 / 70 / 57 %
-        against 97 / 87 / 83 %; docs/players.md).
+        (:meth:`patterns.patternset.PatternSet.synthesize`, the paper's PCA + knots synthesis), the
+        first of the ``pattern_candidates``. Off by default: it measured worse (docs/players.md).
     embodiment : bool
         Map the patterns onto the arm first (:meth:`playback.robot.EmbodimentMap.map_geometry`:
         mirror for a left hand, re-anchor the hitting area, scale into the workspace). The
@@ -228,6 +226,8 @@ class _BallPlan:
     last_pred : HitPrediction or None
     last_sol : RacketSolution or None
         The prediction and racket solution of the last plan.
+    q_start : ndarray or None
+        The start posture of the re-plans' IK check (:meth:`Rally._followed_replan`), once solved.
     clock : dict
         CPU time (s) by phase.
     """
@@ -240,6 +240,7 @@ class _BallPlan:
     plans: list = field(default_factory=list)
     last_pred: HitPrediction | None = None
     last_sol: RacketSolution | None = None
+    q_start: np.ndarray | None = None
     clock: dict = field(default_factory=lambda: {"predict": 0.0, "plan": 0.0, "replay": 0.0, "contact": 0.0})
 
 
@@ -283,11 +284,11 @@ class Rally:
         self._hits = np.array([tr.p[0] for tr in at_hit])
         self._faces = [hitting_face(p) for p in self.patterns]
         self._hit_velocities = [tr.v[0] for tr in at_hit]
-        # the PCA + knots synthesis needs the PatternSet; its stroke for the ball at hand is the slot
-        # after the stored patterns (index self._n_stored)
+        # the synthesis needs the PatternSet; its stroke is the slot after the stored patterns
         self._patternset = patterns if self.config.synthesize and hasattr(patterns, "synthesize") else None
         self._n_stored = len(self.patterns)
         self._dynamics_arm = None                      # the arm clone running the replays' dynamics
+        self._track_ik = None                          # the IK that checks the plans (_tracker)
 
     def close(self):
         self.contact.close()
@@ -312,9 +313,8 @@ class Rally:
         return new, sol
 
     def _synthesized(self, pred) -> int | None:
-        """Index of the stroke synthesised for ``pred`` (:meth:`patterns.patternset.PatternSet.synthesize`
-        at the predicted hitting point taken back to the human's side, then mapped onto the arm), or
-        None without a PatternSet or when the synthesis fails."""
+        """Index of the stroke synthesised (:meth:`~patterns.patternset.PatternSet.synthesize`) at the
+        predicted hit taken back to the human's side and mapped onto the arm; None if none."""
         if self._patternset is None:
             return None
         emb = self.embodiment
@@ -335,18 +335,18 @@ class Rally:
         return k
 
     def _choose_pattern(self, pred, t0: float) -> _PatternChoice:
-        """Among the ``pattern_candidates`` patterns whose hitting points are nearest the prediction,
-        the one whose first plan leaves the arm's workspace least (samples that
-        :func:`playback.robot.clip_to_workspace` would move, at 100 Hz); ties go to the nearest.
-
-        The racket solution and plan of the choice (:class:`_PatternChoice`) are cold-started for
-        ``pred``, so the first plan (also cold-started for the same prediction) reuses them instead
-        of making them again."""
+        """Among the ``pattern_candidates`` patterns nearest the prediction (by hitting point; all,
+        nearest first, when none is followed within :data:`TRACK_TOLERANCE`), the one whose first
+        plan the arm follows best (:func:`trackability`: the IK's error at the hit beyond the
+        tolerance, then the samples outside the workspace); ties go to the nearest. The racket
+        solution and plan of the choice (:class:`_PatternChoice`) are cold-started for ``pred``, so
+        the first plan (also cold-started for it) reuses them."""
         order = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
-        order = order[:max(1, self.config.pattern_candidates)]
+        n_first = max(1, self.config.pattern_candidates)
         synth = self._synthesized(pred)
         if synth is not None:                               # the synthesised stroke first: it wins ties
             order = np.concatenate([[synth], order])
+            n_first += 1
         if len(order) == 1:
             return _PatternChoice(int(order[0]))
         try:
@@ -355,18 +355,36 @@ class Rally:
             return _PatternChoice(int(order[0]))
         if not np.isfinite(sol.error):
             return _PatternChoice(int(order[0]), sol)
-        best, best_score, best_plan = int(order[0]), np.inf, None
-        for k in order:
+        best, best_score, best_plan = int(order[0]), (np.inf, np.inf), None
+        for i, k in enumerate(order):
+            if i == n_first and best_score[0] == 0.0:
+                break                                       # a near pattern is followed: done
             try:
                 new, _ = self._plan(int(k), pred, t0, None, sol=sol)
             except (ValueError, np.linalg.LinAlgError):
                 continue
-            t = np.arange(0.0, new.duration, 0.01)
-            _, mask = clip_to_workspace(new.evaluate(t), self.arm)
-            score = int(mask.sum())
+            err, clipped = trackability(new, self.arm, self._tracker(), self.config.rate_hz)
+            score = (max(err - TRACK_TOLERANCE, 0.0), clipped)
             if score < best_score:
                 best, best_score, best_plan = int(k), score, new
         return _PatternChoice(best, sol, best_plan)
+
+    def _tracker(self) -> IKController:
+        """The IK controller (the replay's weighting) that checks the plans."""
+        self._track_ik = self._track_ik or IKController(self.arm, weighting=self.config.weighting)
+        return self._track_ik
+
+    def _followed_replan(self, plan: _BallPlan, pred, new, sol, t_now: float):
+        """The re-plan ``new``, or when the arm would not follow the stitched plans with it, another
+        pattern's from the ball's start pose (:func:`followed_plan`), which stays the ball's pattern."""
+        def error(candidate):
+            err, plan.q_start = stitched_error(plan.stitch + [(candidate, plan.t0, t_now, pred.t_hit)], plan.grid,
+                                               pred.t_hit, self.arm, self._tracker(), plan.q_start)
+            return err
+        near = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
+        plan.pattern, new = followed_plan((plan.pattern, new), ((int(k), lambda k=int(k): self._plan(
+            k, pred, plan.t0, plan.start_pose, sol=sol)[0]) for k in near if int(k) != plan.pattern), error)
+        return new
 
     def _replay(self, grid, P, Q):
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
@@ -471,6 +489,8 @@ class Rally:
                 new = None
             if new is not None and np.isfinite(sol.error):
                 break
+        if new is not None and np.isfinite(sol.error) and plan.stitch:
+            new = self._followed_replan(plan, pred, new, sol, t_now)
         plan.clock["plan"] += tic() - c0
         if new is None or not np.isfinite(sol.error):
             return

@@ -111,3 +111,21 @@ def test_sample_spacing_is_exact():
     tr = pat.sample(200.0)
     np.testing.assert_array_equal(tr.t, np.arange(len(tr)) / 200.0)
     assert tr.t[-1] <= pat.duration < tr.t[-1] + 0.005
+
+
+def test_spline_is_scipys_quintic_hermite_through_the_knot_features():
+    """The pattern's own quintic (:class:`mocap.base.QuinticSpline`) is the curve
+    ``BPoly.from_derivatives`` builds through the knot features, values and derivatives."""
+    from scipy.interpolate import BPoly
+
+    pat, _ = _pattern(seed=3)
+    y, dy, ddy = pat.knot_features()
+    ref = BPoly.from_derivatives(pat.knot_times, np.stack([y, dy, ddy], axis=1))
+    t = np.linspace(-0.05, pat.duration + 0.05, 333)
+    tc = np.clip(t, 0.0, pat.duration)
+    tr = pat.evaluate(t)
+    np.testing.assert_allclose(tr.p, ref(tc)[:, :3], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tr.v, ref(tc, 1)[:, :3], rtol=0, atol=1e-9)
+    for order in (1, 2):
+        np.testing.assert_allclose(pat.derivative(t, order), ref(tc, order), rtol=0, atol=1e-7 * 10 ** order)
+    assert pat.derivative(0.1, 2).shape == (6,)

@@ -209,3 +209,46 @@ def test_synthesised_stroke_for_a_predicted_hit_is_a_candidate(patterns, arm):
         assert off._synthesized(SimpleNamespace(p_hit=hit)) is None
     finally:
         off.close()
+
+
+def test_followed_plan_keeps_a_followed_plan_else_takes_the_best():
+    error = {"a": 0.001, "b": 0.05, "c": 0.02, "d": 0.004, "e": 0.0}.get
+    made = []
+
+    def make(key):
+        def f():
+            made.append(key)
+            if key == "x":
+                raise ValueError("no plan")
+            return key
+        return f
+
+    assert RL.followed_plan(("k", "a"), ((k, make(k)) for k in "cd"), error) == ("k", "a") and made == []
+    # the first within the tolerance ends the search; a candidate that cannot be planned is skipped
+    assert RL.followed_plan(("k", "b"), ((k, make(k)) for k in "xcde"), error) == ("d", "d")
+    assert made == ["x", "c", "d"]
+    assert RL.followed_plan(("k", "b"), ((k, make(k)) for k in "c"), error) == ("c", "c")    # the least
+
+
+def test_stitched_error_sees_a_late_replan_the_arm_cannot_follow(patterns, arm):
+    from playback.robot import IKController, translate_pattern
+
+    game = RL.Rally(patterns, arm=arm, paddle_model=PaddleModel(params=DEFAULT_BALL))
+    try:
+        fast = game.patterns[0]                             # mapped onto the arm, the human's timing
+        pat = fast.retarget(hit_time=5 * fast.hit_time, duration=5 * fast.duration)     # one it can follow
+        ik = IKController(arm, weighting="full")
+        err, q0 = RL.trackability(pat, arm, ik, 200.0)
+        assert err < RL.TRACK_TOLERANCE
+        grid = np.arange(int(pat.duration * 200)) / 200.0
+        th = pat.hit_time
+        alone, q_start = RL.stitched_error([(pat, 0.0, 0.0, th)], grid, th, arm, ik)
+        assert alone < RL.TRACK_TOLERANCE
+        # the same re-plan early is followed; moved 25 cm sideways 80 ms before the hit it is not
+        moved = translate_pattern(pat, [0.0, 0.05, 0.0])
+        early, _ = RL.stitched_error([(pat, 0.0, 0.0, th), (moved, 0.0, 0.05, th)], grid, th, arm, ik, q_start)
+        late, _ = RL.stitched_error([(pat, 0.0, 0.0, th), (translate_pattern(pat, [0.0, 0.25, 0.0]), 0.0, th - 0.08, th)],
+                                    grid, th, arm, ik, q_start)
+        assert early < RL.TRACK_TOLERANCE < late
+    finally:
+        game.close()
