@@ -362,14 +362,16 @@ class EmbodimentMap:
         return MappedStroke(fitted, report=report)
 
     # ---------------------------------------------------------------- timing
-    def joint_path(self, pattern: StrokePattern, rate_hz: float = 100.0, search: bool = False):
+    def joint_path(self, pattern: StrokePattern, rate_hz: float = 100.0, search: bool = False, seed=None):
         """Path times ``s`` (N,), joint path ``q(s)`` (N, 7) and its IK position error (N,) m:
         the IK loop along the path slowed 20× (no velocity limit binds), sampled at ``rate_hz``.
 
         The start posture: the full search of :meth:`~playback.robot.IKController.solve_pose`
         (joint limits and body) for the map's first stroke or with ``search``; otherwise damped
         least squares from the last searched posture (a few ms instead of some 50: a player's
-        strokes start near each other, and :meth:`map` searches again if the path fails)."""
+        strokes start near each other, and :meth:`map` searches again if the path fails); ``seed``
+        (7,) replaces that posture as the least-squares seed (:meth:`map`'s retries start from the
+        attempt before, whose start pose is nearer)."""
         if self._controller is None:
             # joint-limit weighting: a smooth path (the body term, queried every few steps, adds kinks)
             self._controller = IKController(self.arm, weighting="limits")
@@ -380,17 +382,17 @@ class EmbodimentMap:
         if search or self._seed is None:
             q0 = self._seed = self._controller.solve_pose(tr.p[0], R0)
         else:
-            q0 = self._reach.solve_pose(tr.p[0], R0, self._seed)
+            q0 = self._reach.solve_pose(tr.p[0], R0, self._seed if seed is None else seed)
         ik = self._controller.track(slow, q0, solve_start=False)
         return tr.t, ik.q, np.linalg.norm(ik.p - tr.p, axis=1)
 
     def retime(self, mapped: MappedStroke, rate_hz: float = 200.0, path_rate_hz: float = 100.0,
-               search: bool = False) -> MappedStroke:
+               search: bool = False, seed=None) -> MappedStroke:
         """Step 4: the retimed trajectory at ``rate_hz``; adds hit speed and time scale to the report
-        (``search``: the start posture's full search, :meth:`joint_path`)."""
+        (``search``, ``seed``: the start posture, :meth:`joint_path`)."""
         c0 = time.perf_counter()
         pat = mapped.pattern
-        s, q, ik_err = self.joint_path(pat, path_rate_hz, search)
+        s, q, ik_err = self.joint_path(pat, path_rate_hz, search, seed)
         ds = s[1] - s[0]
         dq = np.gradient(q, ds, axis=0)
         ddq = np.gradient(dq, ds, axis=0)
@@ -402,7 +404,7 @@ class EmbodimentMap:
         sdot = np.interp(t_out, t_new, np.sqrt(x))
         tr = pat.evaluate(s_out)
         traj = Trajectory(t_out, tr.p, tr.q, tr.v * sdot[:, None], tr.w * sdot[:, None])
-        clearance = min(self.arm.body_distance(qk, max_distance=0.1) for qk in q[::2])
+        clearance = self._path_clearance(q)
         hit_time = float(np.interp(pat.hit_time, s, t_new))
         demo = float(np.linalg.norm(pat.evaluate(np.array([pat.hit_time])).v[0]))
         sdot_hit = float(np.sqrt(np.interp(pat.hit_time, s, x)))
@@ -420,6 +422,17 @@ class EmbodimentMap:
             report["reasons"].append(f"contact: the arm comes within {clearance * 1000:.0f} mm of the body")
         return MappedStroke(pat, traj, np.array([np.interp(t_out, t_new, qi) for qi in q.T]).T, report)
 
+    def _path_clearance(self, q: np.ndarray, step: int = 2, coarse: int = 8) -> float:
+        """Least arm–body distance (m, at most 0.1) over every ``step``-th posture of a joint path
+        (N, 7); the postures every ``coarse`` first, and when they already come nearer than
+        :data:`BODY_TOLERANCE` (the path fails) their distance, an upper bound of the least."""
+        dist = lambda qs: min(self.arm.body_distance(qk, max_distance=0.1) for qk in qs)
+        first = dist(q[::coarse])
+        if first < BODY_TOLERANCE:
+            return first
+        rest = [qk for i, qk in enumerate(q) if i % step == 0 and i % coarse != 0]
+        return min(first, dist(rest)) if rest else first
+
     def map(self, pattern: StrokePattern, rate_hz: float = 200.0, attempts: int = 3) -> MappedStroke:
         """All four steps (:meth:`map_geometry`, :meth:`retime`). Where the joint path cannot follow
         the stroke (a joint at its position limit: IK error above :data:`IK_TOLERANCE`) or an arm
@@ -436,7 +449,10 @@ class EmbodimentMap:
             if ok(out.report) or amplitude <= self.min_amplitude:
                 break
             geom = self.map_geometry(pattern, max(self.min_amplitude, 0.85 * amplitude))
-            out = self.retime(geom, rate_hz)
+            # a retry after a body contact starts from the attempt's start posture, after a joint
+            # limit from the searched one
+            seed = out.joints[0] if out.report["path_ik_error_max_m"] <= IK_TOLERANCE else None
+            out = self.retime(geom, rate_hz, seed=seed)
         if not ok(out.report):
             out = self.retime(geom, rate_hz, search=True)
         return out
