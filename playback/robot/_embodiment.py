@@ -386,13 +386,20 @@ class EmbodimentMap:
         ik = self._controller.track(slow, q0, solve_start=False)
         return tr.t, ik.q, np.linalg.norm(ik.p - tr.p, axis=1)
 
+    def path_check(self, pattern: StrokePattern, path_rate_hz: float = 100.0, search: bool = False, seed=None):
+        """The joint path of a pattern (:meth:`joint_path`) and its two checks: ``(s, q, ik_err,
+        clearance)``, ``clearance`` the least arm–body distance along it (m, :meth:`_path_clearance`)."""
+        s, q, ik_err = self.joint_path(pattern, path_rate_hz, search, seed)
+        return s, q, ik_err, self._path_clearance(q)
+
     def retime(self, mapped: MappedStroke, rate_hz: float = 200.0, path_rate_hz: float = 100.0,
-               search: bool = False, seed=None) -> MappedStroke:
+               search: bool = False, seed=None, path=None) -> MappedStroke:
         """Step 4: the retimed trajectory at ``rate_hz``; adds hit speed and time scale to the report
-        (``search``, ``seed``: the start posture, :meth:`joint_path`)."""
+        (``search``, ``seed``: the start posture, :meth:`joint_path`; ``path``: the pattern's
+        :meth:`path_check` when already made)."""
         c0 = time.perf_counter()
         pat = mapped.pattern
-        s, q, ik_err = self.joint_path(pat, path_rate_hz, search, seed)
+        s, q, ik_err, clearance = path if path is not None else self.path_check(pat, path_rate_hz, search, seed)
         ds = s[1] - s[0]
         dq = np.gradient(q, ds, axis=0)
         ddq = np.gradient(dq, ds, axis=0)
@@ -404,7 +411,6 @@ class EmbodimentMap:
         sdot = np.interp(t_out, t_new, np.sqrt(x))
         tr = pat.evaluate(s_out)
         traj = Trajectory(t_out, tr.p, tr.q, tr.v * sdot[:, None], tr.w * sdot[:, None])
-        clearance = self._path_clearance(q)
         hit_time = float(np.interp(pat.hit_time, s, t_new))
         demo = float(np.linalg.norm(pat.evaluate(np.array([pat.hit_time])).v[0]))
         sdot_hit = float(np.sqrt(np.interp(pat.hit_time, s, x)))
@@ -439,20 +445,20 @@ class EmbodimentMap:
         link comes nearer the body than :data:`BODY_TOLERANCE`, the stroke is scaled down by 0.85
         and mapped again, at most ``attempts`` more times; if the last attempt fails too, its start
         posture is searched afresh (:meth:`joint_path`)."""
-        def ok(r):
-            return r["path_ik_error_max_m"] <= IK_TOLERANCE and r["path_body_distance_m"] >= BODY_TOLERANCE
+        def ok(path):
+            return path[2].max() <= IK_TOLERANCE and path[3] >= BODY_TOLERANCE
 
+        # the retries check the joint path only; the retiming runs once, on the last attempt
         geom = self.map_geometry(pattern)
-        out = self.retime(geom, rate_hz)
+        path = self.path_check(geom.pattern)
         for _ in range(attempts):
             amplitude = geom.report["amplitude"]
-            if ok(out.report) or amplitude <= self.min_amplitude:
+            if ok(path) or amplitude <= self.min_amplitude:
                 break
             geom = self.map_geometry(pattern, max(self.min_amplitude, 0.85 * amplitude))
             # a retry after a body contact starts from the attempt's start posture, after a joint
             # limit from the searched one
-            seed = out.joints[0] if out.report["path_ik_error_max_m"] <= IK_TOLERANCE else None
-            out = self.retime(geom, rate_hz, seed=seed)
-        if not ok(out.report):
-            out = self.retime(geom, rate_hz, search=True)
-        return out
+            path = self.path_check(geom.pattern, seed=path[1][0] if path[2].max() <= IK_TOLERANCE else None)
+        if not ok(path):
+            path = self.path_check(geom.pattern, search=True)
+        return self.retime(geom, rate_hz, path=path)
