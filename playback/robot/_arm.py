@@ -31,6 +31,7 @@ from mocap.base.rotations import cross
 from mocap.base import InputError
 from mocap.io import DATA_DIR
 
+from ._batch import body_distances
 from ._client import PybulletClient
 from ._distance import CollisionShapes, body_witnesses, gjk_scratch
 from ._kernels import chain_kinematics
@@ -508,6 +509,22 @@ class Arm(PybulletClient):
             raise ValueError(f"distances must be 'compiled' or 'pybullet', got {distances!r}")
         contacts = self.body_contacts(q, max_distance)
         return min((c[0] for c in contacts), default=float(max_distance))
+
+    def body_distances(self, Q, max_distance: float = 1.0) -> np.ndarray:
+        """:meth:`body_distance` of each posture ``Q`` (N, 7) (rad), shape (N,) m, in one compiled call
+        (:func:`~playback.robot._batch.body_distances`; the same numbers). Rows whose shapes' cores
+        overlap are asked of pybullet (:meth:`body_contacts`, which places the model there)."""
+        Q = np.ascontiguousarray(Q, dtype=float).reshape(-1, self.n_joints)
+        out = np.empty(len(Q))
+        s = self.shape_arrays
+        if s is None:
+            out[:] = np.nan
+        else:
+            body_distances(Q, self._H, self._axes, self._tip_h, *s[:13], float(max_distance), *self._distance_out,
+                           *s[13:], *self._distance_work, out)
+        for i in np.flatnonzero(np.isnan(out)):
+            out[i] = self.body_distance(Q[i], max_distance, distances="pybullet")
+        return out
 
     # --------------------------------------------------------------- helpers
     def limit_margin(self, q) -> np.ndarray:

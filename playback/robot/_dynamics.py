@@ -4,17 +4,52 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap.base import rotations as quat
+
 from ._arm import Arm
+
+
+def _dynamics_world(arm: Arm, step: float) -> list:
+    """Make ``arm``'s pybullet world the dynamics world (physics step ``step`` s) and return the
+    joints' effort limits (N·m).
+
+    The first call resets the simulation and loads the URDF with its inertias; later calls with
+    the same step keep that body (its joint states are reset by the caller), which gives the same
+    numbers as a fresh load (``tests/playback/test_replay.py``) without re-parsing the URDF.
+    """
+    pb, c = arm.pybullet, arm.client
+    world = getattr(arm, "_dynamics", None)
+    if world is not None and world[0] == arm.body and world[1] == step and world[2] == c:
+        return world[3]
+    pb.resetSimulation(physicsClientId=c)
+    # the URDF's inertias (pybullet's default computes them from the collision shapes: the shoulder's
+    # pitch and roll links have none, and with next to no inertia the shoulder's pitch and yaw motors
+    # fought each other wherever the two axes line up at roll = π/2, up to 0.3 rad off the commands)
+    arm.body = pb.loadURDF(str(arm.urdf), arm.base_position.tolist(),
+                           arm.base_orientation[[1, 2, 3, 0]].tolist(), useFixedBase=True,
+                           flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                           physicsClientId=c)
+    pb.setGravity(0, 0, -9.81, physicsClientId=c)
+    pb.setTimeStep(step, physicsClientId=c)
+    efforts = [pb.getJointInfo(arm.body, j, physicsClientId=c)[10] for j in arm.joint_indices]
+    arm._dynamics = (arm.body, step, c, efforts)
+    return efforts
 
 
 def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, substeps: int = 5,
                       position_gain: float = 0.6, velocity_gain: float = 1.0, interpolate: bool = True):
     """Step the arm under gravity with position control; returns actual states per control tick.
 
+    The loop makes only the pybullet calls (one motor command per physics step, one joint-state and
+    one paddle-link query per control tick); the arrays, the quaternion normalisation and the
+    body distances (:meth:`~playback.robot.Arm.body_distances`, one compiled call) are computed from
+    the collected states afterwards.
+
     Parameters
     ----------
     arm : Arm
-        Its pybullet client is used for the simulation (reset to ``q_cmd[0]`` first).
+        Its pybullet client is used for the simulation (reset to ``q_cmd[0]`` first; the body is
+        loaded on the first call and kept for later ones).
     q_cmd, qd_cmd : ndarray, shape (N, 7)
         Commanded joint angles (rad) and velocities (rad/s) at the control ticks.
     dt : float
@@ -38,46 +73,43 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     """
     pb = arm.pybullet
     c = arm.client
-    pb.resetSimulation(physicsClientId=c)
-    # the URDF's inertias (pybullet's default computes them from the collision shapes: the shoulder's
-    # pitch and roll links have none, and with next to no inertia the shoulder's pitch and yaw motors
-    # fought each other wherever the two axes line up at roll = π/2, up to 0.3 rad off the commands)
-    arm.body = pb.loadURDF(str(arm.urdf), arm.base_position.tolist(),
-                           arm.base_orientation[[1, 2, 3, 0]].tolist(), useFixedBase=True,
-                           flags=pb.URDF_USE_INERTIA_FROM_FILE,
-                           physicsClientId=c)
-    pb.setGravity(0, 0, -9.81, physicsClientId=c)
-    pb.setTimeStep(dt / substeps, physicsClientId=c)
-    efforts = [pb.getJointInfo(arm.body, j, physicsClientId=c)[10] for j in arm.joint_indices]
+    efforts = _dynamics_world(arm, dt / substeps)
+    body, joints, paddle = arm.body, arm.joint_indices, arm.paddle_index
+    # joint angles and velocities at once (the former set_joints, then resetJointState of each
+    # joint to its angle with the commanded velocity)
+    pb.resetJointStatesMultiDof(body, joints, [[float(a)] for a in q_cmd[0]],
+                                targetVelocities=[[float(v)] for v in qd_cmd[0]], physicsClientId=c)
+    arm._pb_q = np.asarray(q_cmd[0], dtype=float).copy()
     n = len(q_cmd)
-    arm.set_joints(q_cmd[0])
-    for j, v in zip(arm.joint_indices, qd_cmd[0]):
-        pb.resetJointState(arm.body, j, float(pb.getJointState(arm.body, j, physicsClientId=c)[0]), float(v),
-                           physicsClientId=c)
-    q_act = np.empty((n, 7))
-    qd_act = np.empty((n, 7))
-    p_paddle = np.empty((n, 3))
-    quat_paddle = np.empty((n, 4))
-    body_dist = np.empty(n)
-    joints = arm.joint_indices
     kp, kd = [position_gain] * 7, [velocity_gain] * 7
     frac = (np.arange(substeps) + 1.0) / substeps
-    for i in range(n):
-        if i > 0:
-            # the position target moves along the commanded segment within the control period
-            # (linear interpolation at the physics rate, velocity feed-forward = the segment's
-            # velocity): a target at the end of the period would make the joint rush ahead and
-            # wait, so the velocity at any instant would depend on its phase within the period
-            path = q_cmd[i - 1] + frac[:, None] * (q_cmd[i] - q_cmd[i - 1])
-            vel = qd_cmd[i - 1].tolist()
-            for s in range(substeps):
-                if interpolate or s == 0:
-                    pb.setJointMotorControlArray(arm.body, joints, pb.POSITION_CONTROL,
-                                                 targetPositions=(path[s] if interpolate else q_cmd[i]).tolist(),
-                                                 targetVelocities=vel, forces=efforts, positionGains=kp,
-                                                 velocityGains=kd, physicsClientId=c)
-                pb.stepSimulation(physicsClientId=c)
-        q_act[i], qd_act[i] = arm.joint_states()
-        p_paddle[i], quat_paddle[i] = arm.paddle_state()
-        body_dist[i] = arm.body_distance(None, max_distance=1.0)
+    # the position targets of every physics step (linear interpolation of the commanded segment
+    # at the physics rate, velocity feed-forward = the segment's velocity): a target at the end of
+    # the period would make the joint rush ahead and wait, so the velocity at any instant would
+    # depend on its phase within the period
+    q_cmd = np.asarray(q_cmd, dtype=float)
+    if interpolate:
+        paths = (q_cmd[:-1, None, :] + frac[None, :, None] * (q_cmd[1:] - q_cmd[:-1])[:, None, :]).tolist()
+    else:
+        paths = q_cmd[1:, None, :].repeat(1, axis=1).tolist()
+    vels = np.asarray(qd_cmd, dtype=float)[:-1].tolist()
+    control, step = pb.setJointMotorControlArray, pb.stepSimulation
+    joint_states, link_state, mode = pb.getJointStates, pb.getLinkState, pb.POSITION_CONTROL
+    states = [joint_states(body, joints, physicsClientId=c)]
+    links = [link_state(body, paddle, computeForwardKinematics=True, physicsClientId=c)]
+    for path, vel in zip(paths, vels):
+        for s in range(substeps):
+            if interpolate or s == 0:
+                control(body, joints, mode, targetPositions=path[s if interpolate else 0], targetVelocities=vel,
+                        forces=efforts, positionGains=kp, velocityGains=kd, physicsClientId=c)
+            step(physicsClientId=c)
+        states.append(joint_states(body, joints, physicsClientId=c))
+        links.append(link_state(body, paddle, computeForwardKinematics=True, physicsClientId=c))
+    js = np.array([[j[:2] for j in tick] for tick in states])             # (N, 7, 2)
+    q_act = np.ascontiguousarray(js[:, :, 0])
+    qd_act = np.ascontiguousarray(js[:, :, 1])
+    p_paddle = np.array([s[4] for s in links])
+    xyzw = np.array([s[5] for s in links])
+    quat_paddle = quat.normalize(xyzw[:, [3, 0, 1, 2]])
+    body_dist = arm.body_distances(q_act, max_distance=1.0)
     return q_act, qd_act, p_paddle, quat_paddle, body_dist
