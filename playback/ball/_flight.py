@@ -33,6 +33,8 @@ import numpy as np
 
 from mocap.base.rotations import cross
 
+from ._crossings import crossing_fractions
+
 TABLE_LENGTH = 2.74
 """Table length (m) along x."""
 TABLE_WIDTH = 1.525
@@ -340,24 +342,16 @@ def crossing_fraction(f0, df0, f1, df1, h, iterations=6):
     """Fraction s in [0, 1] where the cubic Hermite of a scalar (N,) crosses zero (Newton + clamp).
 
     The Hermite of :func:`hermite` written as the cubic ``a + b s + c s^2 + d s^3`` once, so each
-    Newton step is two Horner evaluations; the iteration ends early at a fixed point (the same
-    result as all ``iterations`` steps).
+    Newton step is two Horner evaluations, from the chord's zero; an element's iteration ends at a
+    fixed point (the same result as all ``iterations`` steps). Compiled, element by element
+    (:func:`playback.ball._crossings.crossing_fractions`). ``h`` (s) is a scalar or (N,).
     """
-    hv0, hv1 = h * df0, h * df1
-    b = hv0
-    c = 3.0 * (f1 - f0) - 2.0 * hv0 - hv1
-    d = 2.0 * (f0 - f1) + hv0 + hv1
-    b2, d3 = 2.0 * c, 3.0 * d
-    tiny = 1e-12 * np.abs(h)
-    s = np.clip(f0 / np.where(f0 - f1 != 0, f0 - f1, 1.0), 0.0, 1.0)
-    for _ in range(iterations):
-        f = f0 + s * (b + s * (c + s * d))
-        dfds = b + s * (b2 + s * d3)
-        s_new = np.clip(s - f / np.where(np.abs(dfds) > tiny, dfds, 1e-12), 0.0, 1.0)
-        if np.array_equal(s_new, s):        # a fixed point: the remaining iterations keep it
-            break
-        s = s_new
-    return s
+    args = [np.asarray(a, dtype=float) for a in (f0, df0, f1, df1, h)]
+    shape = np.broadcast_shapes(*(a.shape for a in args))
+    flat = [np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape)).reshape(-1) for a in args]
+    out = np.empty(shape)
+    crossing_fractions(*flat, int(iterations), out.reshape(-1))
+    return out
 
 
 @dataclass

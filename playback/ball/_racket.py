@@ -24,6 +24,7 @@ import numpy as np
 
 from ._flight import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, FlightField,
                       crossing_fraction, hermite, impact, rk4_step)
+from ._crossings import free_crossings
 from ._fly import crosses_net, fly, integrate_free, net_crossing
 
 
@@ -176,7 +177,7 @@ def _free_crossing(t, P, V, planes) -> tuple:
     """Positions at the first crossing of each plane ``p[axis] = value`` by bounce-free flights.
 
     The same arithmetic as :meth:`playback.ball.Flight.crossing` (the same numbers), for all balls
-    and planes at once instead of one interpolation per ball.
+    and planes in one compiled call (:func:`playback.ball._crossings.free_crossings`).
 
     Parameters
     ----------
@@ -192,24 +193,10 @@ def _free_crossing(t, P, V, planes) -> tuple:
     tuple of ndarray, shape (N, 3)
         One per plane: the position at its first crossing (NaN where there is none).
     """
-    n = len(P)
-    f = np.concatenate([direction * (P[..., axis] - value) for value, direction, axis in planes])    # (M N, T)
-    df = np.concatenate([direction * V[..., axis] for _, direction, axis in planes])
-    cross = (f[:, :-1] < 0) & (f[:, 1:] >= 0)
-    rows = np.flatnonzero(cross.any(axis=1))
-    out = np.full((len(planes) * n, 3), np.nan)
-    if len(rows):
-        k_row = np.argmax(cross, axis=1)[rows]
-        h = t[k_row + 1] - t[k_row]
-        s = crossing_fraction(f[rows, k_row], df[rows, k_row], f[rows, k_row + 1], df[rows, k_row + 1], h)
-        tq = t[k_row] + s * h
-        # Flight.state_at: the grid step holding tq and the fraction within it
-        k = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)
-        t0, t1 = t[k], t[k + 1]
-        ball = rows % n
-        out[rows], _ = hermite(P[ball, k], V[ball, k], P[ball, k + 1], V[ball, k + 1], (t1 - t0)[:, None],
-                               ((tq - t0) / (t1 - t0))[:, None])
-    return tuple(out[i * n:(i + 1) * n] for i in range(len(planes)))
+    out = np.empty((len(planes), len(P), 3))
+    free_crossings(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(P), np.ascontiguousarray(V),
+                   np.array(planes, dtype=float).reshape(-1, 3), out)
+    return tuple(out)
 
 
 def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
