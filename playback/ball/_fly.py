@@ -11,6 +11,7 @@ import numpy as np
 from ._flight import (DEFAULT_BALL, FLOOR_Z, FLYING, FLOOR, NET, NET_HALF_SPAN, NET_HEIGHT, NET_X, TABLE_LENGTH,
                       TABLE_WIDTH, BallParams, Flight, FlightField, crossing_fraction, hermite, rk4_step,
                       flight_constants, table_bounce)
+from ._fly_one import fly_one
 from ._kernels import free_grid, to_plane
 
 
@@ -198,7 +199,7 @@ def _finished(balls: _Balls, until_bounce: bool, stop_x: float | None) -> bool:
 
 def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFAULT_BALL,
         t0: float = 0.0, table: bool = True, net: bool = True, stop_x: float | None = None,
-        until_bounce: bool = False, k_drag=None) -> Flight:
+        until_bounce: bool = False, k_drag=None, compiled: bool = True) -> Flight:
     """Integrate the flights of N balls from a common start time.
 
     Parameters
@@ -221,6 +222,9 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
         Stop once every ball has bounced on the table at least once or stopped.
     k_drag : ndarray, shape (N,), optional
         Per-ball drag constant ``k_d`` (1/m) in place of the one of ``params``.
+    compiled : bool
+        One ball (without ``k_drag``) is flown by the compiled twin of the loop
+        (:func:`playback.ball._fly_one.fly_one`, the same numbers); False: the numpy loop.
 
     Returns
     -------
@@ -233,6 +237,8 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
     p, v, w = (np.broadcast_to(a, (n, 3)).copy() for a in (p, v, w))
     steps = int(np.ceil(duration / dt - 1e-9))
     t = t0 + dt * np.arange(steps + 1)
+    if compiled and n == 1 and k_drag is None:      # one ball: the compiled twin of the loop below
+        return _fly_compiled(p[0], v[0], w[0], t, dt, params, table, net, stop_x, until_bounce)
     P = np.empty((n, steps + 1, 3))
     V = np.empty_like(P)
     W = np.empty_like(P)
@@ -264,6 +270,27 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
             break
     t, P, V, W = t[:last + 1], P[:, :last + 1], V[:, :last + 1], W[:, :last + 1]
     return Flight(t, P, V, W, balls.status, log.bounce_table(), log.stop_table())
+
+
+def _fly_compiled(p, v, w, t, dt: float, params: BallParams, table: bool, net: bool, stop_x, until_bounce: bool):
+    """:func:`fly` of one ball by :func:`playback.ball._fly_one.fly_one` (the same numbers), as a Flight."""
+    steps = len(t) - 1
+    kd, km = flight_constants(params)
+    P, V, W = np.empty((steps + 1, 3)), np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
+    rows, stop = np.empty((max(steps, 1), 17)), np.empty(5)
+    m, nb, status = fly_one(p, v, w, kd, km, np.asarray(params.gravity, dtype=float), float(dt), float(t[0]), steps,
+                            bool(table), bool(net), np.nan if stop_x is None else float(stop_x), bool(until_bounce),
+                            params.radius, params.mass, params.inertia_factor, float(params.table_restitution),
+                            float(params.table_friction), NET_X, NET_HEIGHT, NET_HALF_SPAN, TABLE_LENGTH,
+                            TABLE_WIDTH / 2, FLOOR_Z, P, V, W, rows, stop)
+    b = rows[:nb]
+    bounces = {"ball": np.zeros(nb, dtype=int), "step": b[:, 0].astype(int), "t": b[:, 1].copy(),
+               "p": b[:, 2:5].copy(), "v_in": b[:, 5:8].copy(), "v_out": b[:, 8:11].copy(),
+               "w_in": b[:, 11:14].copy(), "w_out": b[:, 14:17].copy()}
+    k = int(stop[4])
+    stops = {"ball": np.zeros(1 if k else 0, dtype=int), "t": stop[:1].copy() if k else np.zeros(0),
+             "p": stop[None, 1:4].copy() if k else np.zeros((0, 3)), "kind": np.full(1 if k else 0, k, dtype=int)}
+    return Flight(t[:m], P[None, :m], V[None, :m], W[None, :m], np.array([status], dtype=int), bounces, stops)
 
 
 def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_BALL, stop_z: float | None = None,
