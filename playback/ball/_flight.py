@@ -34,6 +34,7 @@ import numpy as np
 from mocap.base.rotations import cross
 
 from ._crossings import crossing_fractions
+from ._impact import impact_rows
 
 TABLE_LENGTH = 2.74
 """Table length (m) along x."""
@@ -191,25 +192,12 @@ def impact(v: np.ndarray, w: np.ndarray, normal: np.ndarray, restitution, fricti
     """
     v = np.atleast_2d(np.asarray(v, dtype=float))
     w = np.atleast_2d(np.asarray(w, dtype=float))
-    n = np.broadcast_to(np.asarray(normal, dtype=float), v.shape)
-    u = np.zeros_like(v) if surface_velocity is None else np.broadcast_to(surface_velocity, v.shape)
-    e = np.broadcast_to(np.asarray(restitution, dtype=float), v.shape[:1])[:, None]
-    mu = np.broadcast_to(np.asarray(friction, dtype=float), v.shape[:1])[:, None]
-    m, r, kappa = params.mass, params.radius, params.inertia_factor
-    rel = v - u
-    vn = np.sum(rel * n, axis=1, keepdims=True)
-    approaching = vn < 0
-    jn = np.where(approaching, -(1 + e) * m * vn, 0.0)                 # (N, 1), >= 0
-    slip = rel - r * cross(w, n)                                     # contact-point velocity
-    slip_t = slip - np.sum(slip * n, axis=1, keepdims=True) * n
-    slip_speed = np.linalg.norm(slip_t, axis=1, keepdims=True)
-    j_roll = m * slip_speed / (1 + 1 / kappa)
-    jt_mag = np.minimum(mu * jn, j_roll)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        direction = np.where(slip_speed > 1e-12, slip_t / slip_speed, 0.0)
-    jt = -jt_mag * direction
-    v_out = v + (jn * n + jt) / m
-    w_out = w - cross(n, jt) / (kappa * m * r)
+    shape, rows = v.shape, v.shape[:1]
+    row = lambda a, s: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), s))      # noqa: E731
+    v_out, w_out = np.empty(shape), np.empty(shape)
+    impact_rows(row(v, shape), row(w, shape), row(normal, shape), row(0.0 if surface_velocity is None else
+                surface_velocity, shape), row(restitution, rows), row(friction, rows), float(params.mass),
+                float(params.radius), float(params.inertia_factor), v_out, w_out)
     return v_out, w_out
 
 

@@ -4,7 +4,7 @@ numpy calls per RK4 step.
 
 Every step, event test and split is :func:`~playback.ball.fly`'s, in its operation order (RK4 of
 :func:`playback.ball._kernels._rk4`, the crossings of :mod:`playback.ball._crossings`, the table
-impulse of :func:`playback.ball.impact` for the normal +z), so the grid, the bounces and the stops
+impulse of :mod:`playback.ball._impact`), so the grid, the bounces and the stops
 are the same numbers (``tests/playback/test_fly_one.py``). Table frame; m, m/s, rad/s, s.
 """
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from ._crossings import _fraction
+from ._impact import impact_row
 from ._kernels import _rk4
 
 
@@ -25,21 +26,6 @@ def _hermite_p(p0, v0, p1, v1, h, s, out):
     h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
     for j in range(3):
         out[j] = h00 * p0[j] + h10 * h * v0[j] + h01 * p1[j] + h11 * h * v1[j]
-
-
-@njit(cache=True)
-def _table_impact(v, w, e, mu, m, r, kappa, v_out, w_out):
-    """:func:`playback.ball.impact` with the table (normal +z, at rest), its arithmetic for that
-    normal: ``v, w (3,)`` → ``v_out, w_out (3,)``."""
-    vn = v[2]
-    jn = -(1 + e) * m * vn if vn < 0 else 0.0
-    sx, sy = v[0] - r * w[1], v[1] + r * w[0]
-    speed = math.sqrt(sx * sx + sy * sy)
-    jt = min(mu * jn, m * speed / (1 + 1 / kappa))
-    jx, jy = ((-jt) * (sx / speed), (-jt) * (sy / speed)) if speed > 1e-12 else (0.0, 0.0)
-    v_out[0], v_out[1], v_out[2] = v[0] + jx / m, v[1] + jy / m, v[2] + jn / m
-    k = kappa * m * r
-    w_out[0], w_out[1], w_out[2] = w[0] + jy / k, w[1] - jx / k, w[2]
 
 
 @njit(cache=True)
@@ -75,6 +61,7 @@ def fly_one(p0, v0, w0, kd, km, g, dt, t0, steps, table, net, stop_x, until_boun
     w = w0.copy()
     p1, v1, pe, ve, vo, wo, pc = (np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
                                   np.empty(3))
+    up, rest = np.array([0.0, 0.0, 1.0]), np.zeros(3)          # the table's normal and velocity
     status, nb, bounced = 0, 0, False
     stop[4] = 0.0
     for k in range(steps):
@@ -94,7 +81,7 @@ def fly_one(p0, v0, w0, kd, km, g, dt, t0, steps, table, net, stop_x, until_boun
                 s_net, blocked = _net_block(p, v, p1, v1, dt, r, net_x, net_top, half_span, pc)
                 ok = not (blocked and s_net <= s)
             if ok:
-                _table_impact(ve, w, e, mu, m, r, kappa, vo, wo)
+                impact_row(ve, w, up, rest, e, mu, m, r, kappa, vo, wo)
                 pe[2] = r
                 row = bounces[nb]
                 row[0], row[1] = k, tk + h1

@@ -2,7 +2,7 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from playback.ball import DEFAULT_BALL, crossing_fraction, hermite, integrate_free
+from playback.ball import DEFAULT_BALL, crossing_fraction, hermite, impact, integrate_free
 from playback.ball._racket import _free_crossing
 
 
@@ -70,3 +70,35 @@ def test_free_crossing_equals_the_numpy_version(seed):
     planes = ((DEFAULT_BALL.radius, -1, 2), (1.37, +1, 0), (10.0, +1, 0))      # the last never crossed
     for a, b in zip(_free_crossing(t, P, V, planes), _numpy_free_crossing(t, P, V, planes)):
         np.testing.assert_array_equal(a, b)
+
+
+def _numpy_impact(v, w, n, restitution, friction, u, params=DEFAULT_BALL):
+    """The former impact (numpy)."""
+    e, mu = np.broadcast_to(restitution, v.shape[:1])[:, None], np.broadcast_to(friction, v.shape[:1])[:, None]
+    m, r, kappa = params.mass, params.radius, params.inertia_factor
+    rel = v - u
+    vn = np.sum(rel * n, axis=1, keepdims=True)
+    jn = np.where(vn < 0, -(1 + e) * m * vn, 0.0)
+    slip = rel - r * np.cross(w, n)
+    slip_t = slip - np.sum(slip * n, axis=1, keepdims=True) * n
+    speed = np.linalg.norm(slip_t, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        jt = -np.minimum(mu * jn, m * speed / (1 + 1 / kappa)) * np.where(speed > 1e-12, slip_t / speed, 0.0)
+    return v + (jn * n + jt) / m, w - np.cross(n, jt) / (kappa * m * r)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 100_000))
+def test_impact_equals_the_numpy_version(seed):
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(1, 12))
+    v, w, u = rng.normal(0, 5, (k, 3)), rng.normal(0, 100, (k, 3)), rng.normal(0, 3, (k, 3))
+    n = rng.normal(size=(k, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    w[0] = [0.0, 0.0, 0.0]                              # no slip at all on the first row's table bounce
+    v[0] = [0.0, 0.0, -3.0]
+    e, mu = rng.uniform(0.5, 0.95, k), float(rng.uniform(0.0, 0.6))
+    for args in ((v, w, n, e, mu, u), (v, w, np.array([0.0, 0.0, 1.0]), 0.9, 0.25, np.zeros(3))):
+        got = impact(*args[:5], surface_velocity=args[5])
+        for a, b in zip(got, _numpy_impact(args[0], args[1], np.broadcast_to(args[2], v.shape), *args[3:])):
+            np.testing.assert_array_equal(a, b)
