@@ -1,6 +1,9 @@
 """Rally benchmark: hit / return / placement rates, prediction error at the last re-plan, speed.
 
-Run: ``python benchmarks/rally.py [--balls 40] [--seed 0] [--target X,Y]``. Nominal serves from
+Run: ``python benchmarks/rally.py [--balls 40] [--seed 0] [--target X,Y]``; ``--against DIR`` plays the
+same rally with this tree's packages and with those of another checkout (e.g. ``/work/main``) in
+alternating child processes (``--rounds``, best of each) and prints their real-time factors side by
+side and whether the rally tables agree. Nominal serves from
 :class:`playback.ball.Pitcher` (distribution printed), patterns learned from data/sample, the
 simulated stereo tracker at 150 Hz, the drag-aware predictor, replay on the humanoid arm, contact
 in pybullet at 2 kHz. Targets (issue 9): hit >= 95 %, returned >= 90 %, within 30 cm of the target
@@ -20,6 +23,10 @@ if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
     sys.path.pop(0)
 
 import argparse  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import subprocess  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 
@@ -36,7 +43,13 @@ def main():
     ap.add_argument("--target", type=str, default=None)
     ap.add_argument("--net-height", type=float, default=None,
                     help="ball-centre height over the net aimed at (m; default RallyConfig's)")
+    ap.add_argument("--against", type=str, default=None,
+                    help="another checkout: play the same rally with its packages too, side by side")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of --against (best of each)")
+    ap.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.against:
+        return compare(args)
     config = RallyConfig()
     if args.target:
         config = replace(config, target=tuple(float(v) for v in args.target.split(",")))
@@ -53,8 +66,15 @@ def main():
           f"setup {setup:.1f} s")
     print(f"true flights: RK4 {config.serve_dt * 1000:g} ms (serve), {config.return_dt * 1000:g} ms (return after the "
           f"contact window); contact in pybullet at {config.physics_hz:.0f} Hz")
+    if args.child:                                  # one measurement for compare(): warm, then timed
+        game.play(1, seed=args.seed + 1)
     res = game.play(args.balls, seed=args.seed)
     game.close()
+    if args.child:
+        with open(args.child, "w") as f:
+            json.dump({"cpu": res.simulated_time / res.cpu_time, "wall": res.simulated_time / res.wall_time,
+                       "table": res.table.to_json(double_precision=15)}, f)
+        return
     s = res.summary()
     t = res.table
     print()
@@ -84,6 +104,32 @@ def main():
     reasons = [b.detail.get("reason") for b in res.balls if b.detail.get("reason")]
     if reasons:
         print(f"  balls not played: {len(reasons)} ({', '.join(sorted(set(reasons)))})")
+
+
+def compare(args) -> None:
+    """This tree against ``args.against``: the rally in alternating child processes, best of rounds."""
+    here = str(Path(__file__).resolve().parents[1])
+    trees = {"this tree": here, "against": str(Path(args.against).resolve())}
+    best, tables = {k: 0.0 for k in trees}, {}
+    extra = [a for flag, value in (("--target", args.target), ("--net-height", args.net_height)) if value is not None
+             for a in (flag, str(value))]
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            for name, root in trees.items():
+                out = os.path.join(tmp, "child.json")
+                env = dict(os.environ, PYTHONPATH=root)
+                subprocess.run([sys.executable, __file__, "--balls", str(args.balls), "--seed", str(args.seed),
+                                "--child", out, *extra], env=env, cwd=root, check=True, capture_output=True)
+                with open(out) as f:
+                    got = json.load(f)
+                best[name] = max(best[name], got["cpu"])
+                tables[name] = got["table"]
+                print(f"round {r + 1}: {name:9s} {got['cpu']:6.2f}x real time by CPU ({got['wall']:.2f}x wall)",
+                      flush=True)
+    print(f"best of {args.rounds}, {args.balls} balls: this tree {best['this tree']:.2f}x, {args.against} "
+          f"{best['against']:.2f}x by CPU; ratio {best['this tree'] / best['against']:.2f}")
+    print("rally tables (hit, returned, landing, prediction errors, reasons) "
+          + ("identical" if tables["this tree"] == tables["against"] else "DIFFER"))
 
 
 if __name__ == "__main__":
