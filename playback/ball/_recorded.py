@@ -71,18 +71,23 @@ crossing), error (mm, at the plane); the observed columns are empty where the fl
 its crossing."""
 
 
-def predict_recorded(frame: pd.DataFrame, cameras, hit_x: float, every: float = 0.02) -> pd.DataFrame:
+def predict_recorded(frame: pd.DataFrame, cameras, hit_x: float, every: float = 0.02,
+                     hit_before: float | None = None) -> pd.DataFrame:
     """Predictions every ``every`` s on each recorded flight, learning flight by flight in recording order.
 
     A :class:`~playback.ball.DragAwarePredictor` predicts from the observations up to each decision time
     (until the observed crossing, or the flight's end), then learns from the whole flight
-    (``partial_fit``). Returns a frame of :data:`PREDICTION_COLUMNS`.
+    (``partial_fit``). The hitting plane is ``x = hit_x`` (m), or with ``hit_before`` (s) each flight's
+    own: where its ball is ``hit_before`` s before its last observation (the receiver's hit; issue 15
+    measured its real flights with 0.04). Returns a frame of :data:`PREDICTION_COLUMNS`.
     """
     pred = DragAwarePredictor(hit_x=hit_x)
     rows = []
     for fid, t, p in recorded_flights(frame, cameras):
         if len(t) < 3:
             continue
+        if hit_before is not None:
+            pred.hit_x = float(np.interp(t[-1] - hit_before, t, p[:, 0]))
         obs = pred.observed_crossing(t, p)
         end = t[-1] if obs is None else min(obs[0], t[-1])
         for tn in np.arange(t[0] + every, end, every):

@@ -80,6 +80,16 @@ def test_predict_command_writes_predictions_and_a_figure(tmp_path, fs):
     assert (out / "predictions.png").stat().st_size > 1000
     scored = table.dropna(subset=["err_mm"])
     assert len(scored) and scored["err_mm"].median() < 30
+    # each flight's own plane, 40 ms before its last observation (issue 15's real-flight measure)
+    out2 = tmp_path / "own"
+    assert main(["-q", "predict", str(rec), "--hit-before", "0.04", "--out", str(out2)]) == 0
+    own = pd.read_csv(out2 / "predictions.csv")
+    for i in range(len(fs)):
+        want = np.interp(fs.t[i][-1] - 0.04, fs.t[i], fs.p[i][:, 0])
+        np.testing.assert_allclose(own[own["flight"] == i]["x_hit"], want)
+    assert own["err_mm"].notna().any()
+    assert main(["-q", "predict", str(rec), "--hit-before", "0.04", "--hit-x", "0", "--out", str(out2),
+                 "--force"]) == 2
     empty = tmp_path / "noball"
     empty.mkdir()
     (empty / "session.json").write_text(json.dumps({"format": "strokelab-recording", "version": 1, "files": {}}))
