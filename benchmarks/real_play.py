@@ -14,6 +14,7 @@ is trained (:func:`segment.train.fit_stroke_model`) on the bouts of the 33 other
   peak is the wrong reference where alternate strokes differ: in fast_block_2021-04-08_20_23_58 it
   is 2.295 s, twice the 1.138 s fundamental, while the ball robot fires every 1.166 s and the
   detected strokes are 1.177 s apart;
+- bouts rejected as walking (:mod:`segment.gait`) in rest and in stroke sessions (must be 0);
 - stroke type: accuracy over all detected strokes of stroke sessions and per type, confusion matrix
   (targets ≥ 95 %, ≥ 90 % per type);
 - the same phantom / rhythm figures for two baselines: a peak threshold with fixed windows
@@ -94,7 +95,8 @@ def evaluate(sessions: list) -> dict:
                    err_peak_ref=interval_error(kept["hit_time"].to_numpy(), peak_period),
                    err_det=interval_error(bouts["hit_time"].to_numpy(), own),
                    err_peak=interval_error(peaks["hit_time"].to_numpy(), own), peaks=len(peaks),
-                   repaired=kept.attrs.get("repaired", {}))
+                   repaired=kept.attrs.get("repaired", {}),
+                   walking=int(rejected["reason"].astype(str).str.startswith("walking").sum()))
         if label != NON_STROKE and "stroke_type" in kept.columns:
             row["type_acc"] = float((kept["stroke_type"] == label).mean()) if len(kept) else float("nan")
             true += [label] * len(kept)
@@ -126,6 +128,8 @@ def summary(result: dict) -> None:
               f"{np.median([r['kept'] / r['minutes'] for r in rest]):.2f} (detector alone "
               f"{np.median([r['bouts'] / r['minutes'] for r in rest]):.2f}); without the worst session "
               f"{sum(r['kept'] for r in rest if r is not worst) / (minutes - worst['minutes']):.2f}")
+    print(f"  rejected as walking (the gait check): {sum(r['walking'] for r in rest)} bouts of the rest sessions, "
+          f"{sum(r['walking'] for r in play)} of the stroke sessions (must be 0)")
     if play:
         ok = lambda key: np.mean([abs(r[key]) <= 0.05 for r in play])
         print(f"  stroke sessions ({len(play)}): median interval within 5 % of the own rhythm (the fundamental: "

@@ -20,7 +20,9 @@ quoted in the README can be reproduced. Three parts:
    force, gravity from a 3 s moving mean of the specific force) with a ridge classifier, a
    1-nearest-neighbour (Euclidean on the resampled windows) and ROCKET-style random-convolution
    features (max and proportion of positive values of 400 random dilated kernels) with a ridge
-   classifier.
+   classifier; and the shipped features standardised per session (each session to zero mean and
+   unit variance). The oracle bounds any session-level mirror detector: a detector can at best
+   un-mirror the sessions the oracle does.
 3. **Why the left types fail**: the sessions' mean standardised feature vectors (the shipped type
    features), each session's nearest other sessions, and the cosine between the
    ``flip_left - topspin_left`` differences of the five recording blocks (one session of each type
@@ -63,6 +65,17 @@ GRAVITY_MEAN_S = 3.0
 def mirrored(name: str) -> bool:
     """Whether a session is of the mirrored block (2021-04-08 19:16–19:40, by its name's start time)."""
     return "2021-04-08_19_" in name and int(name[-5:-3]) <= 40
+
+
+def recording_block(name: str) -> str:
+    """The recording block of a session (by its name's date and start time): 04-08 19:16–19:40
+    (mirrored), 19:51–20:14, 20:19–20:35, 20:44–20:50 (two extra topspin_right), 04-09 fast, 04-09 slow;
+    each of the first three and the 04-09 blocks holds one session per type."""
+    day, minute = name[-19:-9], int(name[-8:-6]) * 60 + int(name[-5:-3])
+    if day == "2021-04-09":
+        return f"{day} {name.split('_')[0]}"
+    return f"{day} " + ("19:16" if minute <= 19 * 60 + 40 else "19:51" if minute <= 20 * 60 + 14
+                        else "20:19" if minute <= 20 * 60 + 35 else "20:44")
 
 
 def unmirror(signals: BoutSignals) -> BoutSignals:
@@ -116,6 +129,39 @@ def gait_cues(signals: BoutSignals, hits: np.ndarray) -> np.ndarray:
                             np.log(norm[:, half] + 1e-6), f0])
 
 
+def filtered_up(signals: BoutSignals, tau: float = 2.0) -> np.ndarray:
+    """Gravity direction (N, 3, sensor frame) from a complementary filter: the gyro turns it, the
+    specific force's direction pulls it back with time constant ``tau`` (s). A Python loop: study only."""
+    t, g, f = signals.t, signals.vectors[:, :3], signals.vectors[:, 3:]
+    dt = np.diff(t, prepend=t[0])
+    unit = f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-9)
+    up = np.empty_like(f)
+    u = unit[:50].mean(axis=0)
+    u /= np.linalg.norm(u)
+    for k in range(len(t)):
+        u = u - np.cross(g[k], u) * dt[k]
+        u = u + (dt[k] / tau) * (unit[k] - u)
+        u /= np.linalg.norm(u)
+        up[k] = u
+    return up
+
+
+def step_regularity(signals: BoutSignals, hits: np.ndarray) -> np.ndarray:
+    """Highest normalised autocorrelation (k,) of the vertical specific force (filtered gravity) over
+    ±``GAIT_WINDOW_S`` at a step lag of a 1.4–2.4 steps/s cadence."""
+    step = float(np.median(np.diff(signals.t)))
+    fv = np.einsum("ij,ij->i", signals.vectors[:, 3:], filtered_up(signals))
+    k = np.arange(-round(GAIT_WINDOW_S / step), round(GAIT_WINDOW_S / step) + 1)
+    lags = np.arange(round(1 / 2.4 / step), round(1 / 1.4 / step) + 1)
+    c = np.searchsorted(signals.t, hits)
+    a = fv[np.clip(c[:, None] + k, 0, len(fv) - 1)]
+    b = fv[np.clip(c[:, None, None] + k[None, None, :] + lags[None, :, None], 0, len(fv) - 1)]
+    a = a - a.mean(axis=1, keepdims=True)
+    b = b - b.mean(axis=2, keepdims=True)
+    r = np.einsum("kw,klw->kl", a, b) / np.sqrt((a * a).sum(axis=1)[:, None] * (b * b).sum(axis=2) + 1e-12)
+    return r.max(axis=1)
+
+
 def part_gait(sessions: list) -> None:
     names = ["purity", "crest", "log_even/odd", "planarity", "log_peak", "f0"]
     print(f"== 1. gait cues per session (medians over its bouts, ±{GAIT_WINDOW_S:.0f} s windows): " + ", ".join(names))
@@ -123,6 +169,16 @@ def part_gait(sessions: list) -> None:
     for name, rec, signals, bouts, _, _ in sessions:
         cues[name] = gait_cues(signals, bouts["hit_time"].to_numpy(float))
         print(f"  {name:<42} " + " ".join(f"{v:7.2f}" for v in np.median(cues[name], axis=0)))
+    steps = {name: step_regularity(signals, bouts["hit_time"].to_numpy(float))
+             for name, _, signals, bouts, _, _ in sessions}
+    walk_r = steps[WALKING]
+    print(f"  step regularity (vertical force, complementary-filter gravity): {WALKING} median "
+          f"{np.median(walk_r):.2f}; stroke sessions above 0.3 at the median: " + ", ".join(
+              f"{n} {np.median(r):.2f}" for n, r in steps.items() if "rest" not in n and np.median(r) > 0.3))
+    strokes_r = np.concatenate([r for n, r in steps.items() if "rest" not in n])
+    print(f"  a threshold on it rejecting no stroke bout ({strokes_r.max():.2f}) rejects "
+          f"{100 * np.mean(walk_r > strokes_r.max()):.0f} % of the walking bouts; at the 99th percentile of the "
+          f"stroke bouts ({np.quantile(strokes_r, 0.99):.2f}) {100 * np.mean(walk_r > np.quantile(strokes_r, 0.99)):.0f} %")
     strokes = np.vstack([c for n, c in cues.items() if "rest" not in n])
     walk = cues[WALKING]
     X = np.vstack([strokes, walk])
@@ -202,6 +258,9 @@ def part_types(sessions: list) -> None:
         refined = [refine_bouts(s[2].t, s[2].activity, s[3]) for s in play]
         feats = [bout_features(sig, r)[TYPE_FEATURES].to_numpy(float) for sig, r in zip(signals, refined)]
         _report("shipped features + classifier" + tag, *leave_one_out(feats, labels, shipped))
+        if not fix:
+            own = [(f - f.mean(axis=0)) / (f.std(axis=0) + 1e-9) for f in feats]
+            _report("shipped features standardised per session + classifier", *leave_one_out(own, labels, shipped))
         win = [windows(sig, h) for sig, h in zip(signals, hits)]
         scale = np.concatenate(win).std(axis=(0, 2), keepdims=True)
         for name, cs in (("sensor frame", slice(0, 6)), ("gravity frame", slice(6, 10))):
@@ -235,9 +294,7 @@ def part_why(sessions: list) -> None:
         print(f"  {short(name):<30} " + ", ".join(f"{short(names[j])} {D[i, j]:.1f}" for j in near))
     blocks = {}
     for i, name in enumerate(names):
-        day, clock = name[-19:-9], name[-8:]
-        block = "mirrored" if mirrored(name) else f"{day} {'slow' if name.startswith('slow') else clock[:2]}"
-        blocks.setdefault(block, {})[play[i][5][0]] = i
+        blocks.setdefault(recording_block(name), {})[play[i][5][0]] = i
     pairs = [(b["flip_left"], b["topspin_left"]) for b in blocks.values() if "flip_left" in b and "topspin_left" in b]
     V = np.array([M[a] - M[b] for a, b in pairs])
     V /= np.linalg.norm(V, axis=1, keepdims=True)

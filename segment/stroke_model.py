@@ -33,6 +33,7 @@ from mocap.base import InputError
 from mocap.io import DATA_DIR
 
 from .bouts import BoutSignals, bout_features
+from .gait import walking
 from .rhythm import refine_bouts
 from .stroke_types import StrokeClassifier
 from .strokes import SEGMENT_COLUMNS
@@ -73,6 +74,9 @@ class StrokeModel:
         ``{"name", "label", "bouts"}`` per training recording.
     threshold : float
         Bouts with ``p_stroke`` below it are rejected.
+    reject_walking : bool
+        Reject the bouts of IMU recordings that :func:`segment.gait.walking` calls walking (the
+        physics check for wrist IMUs; JSON key ``reject_walking``, absent = false).
     """
 
     signals: str
@@ -84,6 +88,7 @@ class StrokeModel:
     training_sessions: list = field(default_factory=list)
     threshold: float = 0.5
     command: str = ""
+    reject_walking: bool = False
 
     def fits(self, signals: str, placement: str) -> bool:
         """Whether the model was trained on recordings of this kind."""
@@ -106,7 +111,7 @@ class StrokeModel:
 
     def to_dict(self) -> dict:
         return {"format": FORMAT, "version": VERSION, "signals": self.signals, "placement": self.placement,
-                "threshold": self.threshold, "command": self.command,
+                "threshold": self.threshold, "command": self.command, "reject_walking": self.reject_walking,
                 "training_sessions": self.training_sessions,
                 "decision": None if self.decision is None else {"features": list(self.decision_features),
                                                                  **self.decision.to_dict()},
@@ -141,7 +146,8 @@ class StrokeModel:
             raise InputError("signals must be 'imu' or 'pose'", file=source, field="signals")
         return cls(data["signals"], str(data.get("placement", "paddle")), parts["decision"][0], parts["types"][0],
                    parts["decision"][1], parts["types"][1], list(data.get("training_sessions", [])),
-                   float(data.get("threshold", 0.5)), str(data.get("command", "")))
+                   float(data.get("threshold", 0.5)), str(data.get("command", "")),
+                   bool(data.get("reject_walking", False)))
 
     @classmethod
     def load(cls, path) -> "StrokeModel":
@@ -189,9 +195,11 @@ def judge_bouts(signals: BoutSignals, bouts: pd.DataFrame, model: StrokeModel | 
                 rhythm: bool = True):
     """Detected bouts → kept strokes and rejected bouts (the segmentation hook).
 
-    1. the stroke / non-stroke decision on every bout (``model.decision``; all kept without one);
+    0. with ``model.reject_walking`` and an IMU recording, the gait check
+       (:func:`segment.gait.walking`): walking bouts are rejected (reason ``walking``);
+    1. the stroke / non-stroke decision on every other bout (``model.decision``; all kept without one);
     2. the rhythm repair of the kept strokes (:func:`segment.rhythm.refine_bouts`: merge, split,
-       recover), the decision again on the bouts it made;
+       recover), the gait check and the decision again on the bouts it made;
     3. the stroke type of every kept stroke (``model.types``).
 
     Parameters
@@ -212,18 +220,32 @@ def judge_bouts(signals: BoutSignals, bouts: pd.DataFrame, model: StrokeModel | 
     rejected : DataFrame
         :data:`REJECTED_COLUMNS`.
     """
+    gait = model is not None and model.reject_walking and signals.kind == "imu"
+    context = bouts["hit_time"].to_numpy(float)
+    rejected = []
+    if gait and len(bouts):
+        walk, score = walking(signals.t, signals.vectors[:, :3], signals.vectors[:, 3:], context)
+        rejected.append(_rejected(bouts[walk], np.full(int(walk.sum()), np.nan), score[walk]))
+        bouts = bouts[~walk]
     p = model.p_stroke(bout_features(signals, bouts)) if model is not None else np.ones(len(bouts))
     threshold = model.threshold if model is not None else 0.0
     keep = p >= threshold
-    rejected = [_rejected(bouts[~keep], p[~keep])]
+    rejected.append(_rejected(bouts[~keep], p[~keep]))
     kept = bouts[keep].drop(columns=["stroke"], errors="ignore").reset_index(drop=True)
     if rhythm:
         kept = refine_bouts(signals.t, signals.activity, kept)
         new = kept["origin"].to_numpy() != "detector"
         if model is not None and new.any():
             pn = model.p_stroke(bout_features(signals, kept[new]))
-            drop = np.flatnonzero(new)[pn < threshold]
-            rejected.append(_rejected(kept.iloc[drop], pn[pn < threshold]))
+            walk = np.zeros(int(new.sum()), dtype=bool)
+            score = np.full(len(walk), np.nan)
+            if gait:
+                walk, score = walking(signals.t, signals.vectors[:, :3], signals.vectors[:, 3:],
+                                      kept.loc[new, "hit_time"].to_numpy(float), context)
+            bad = (pn < threshold) | walk
+            drop = np.flatnonzero(new)[bad]
+            rejected.append(_rejected(kept.iloc[drop], np.where(walk, np.nan, pn)[bad],
+                                      np.where(walk, score, np.nan)[bad]))
             kept = kept.drop(index=kept.index[drop]).reset_index(drop=True)
     origin = kept["origin"] if "origin" in kept.columns else pd.Series([], dtype=str)
     kept = kept.reindex(columns=SEGMENT_COLUMNS)
@@ -236,11 +258,17 @@ def judge_bouts(signals: BoutSignals, bouts: pd.DataFrame, model: StrokeModel | 
     return kept, rejected
 
 
-def _rejected(rows: pd.DataFrame, p: np.ndarray) -> pd.DataFrame:
-    """Rejected-bout rows (:data:`REJECTED_COLUMNS`) with the decision's probability and reason."""
+def _rejected(rows: pd.DataFrame, p: np.ndarray, gait=None) -> pd.DataFrame:
+    """Rejected-bout rows (:data:`REJECTED_COLUMNS`) with the decision's probability and reason.
+
+    ``gait`` (k,), optional: gait scores; rows with a finite one were rejected as walking
+    (``p_stroke`` NaN: the decision did not see them).
+    """
     out = rows.reindex(columns=REJECTED_COLUMNS[:5]).reset_index(drop=True)
     out["p_stroke"] = p
-    out["reason"] = [f"not a stroke (p_stroke {x:.2f})" for x in p]
+    g = np.full(len(out), np.nan) if gait is None else np.asarray(gait, dtype=float)
+    out["reason"] = [f"walking (gait score {s:.2f})" if np.isfinite(s) else f"not a stroke (p_stroke {x:.2f})"
+                     for x, s in zip(p, g)]
     return out
 
 

@@ -129,7 +129,7 @@ def fit_stroke_model(features: pd.DataFrame, labels: np.ndarray, signals: str, p
         raise InputError("the training recordings hold one label only: need rest and stroke sessions, "
                          "or at least two stroke types")
     return StrokeModel(signals, placement, decision, types, list(DECISION_FEATURES), list(TYPE_FEATURES),
-                       sessions or [], command=command)
+                       sessions or [], command=command, reject_walking=signals == "imu" and placement == "wrist")
 
 
 def train_stroke_model(recordings, source: str | None = None, C: float | None = None,
