@@ -4,7 +4,9 @@ A learned stroke / non-stroke decision cannot reject walking when no walking is 
 set, and a walker's arm swing (once per stride, about 1 s) looks like a stroke rhythm. Gait has
 a signature strokes lack: the body bounces at every *step* (a cadence of 1.4–2.4 steps/s), so the
 specific force along gravity repeats at the step lag, while the arm's angular rate repeats only per
-stride (two steps). For every bout:
+stride (two steps): the forward and the backward swing differ (in the walking rest session of
+../shared/data/applewatch-sessions ``|ω|`` correlates −0.19 at the step lag; a perfectly symmetric
+pendulum would repeat ``|ω|`` every step and defeat this check). For every bout:
 
 1. the gravity direction in the sensor frame, from a complementary filter (:func:`gravity_up`:
    the gyro turns it, the specific force's direction pulls it back with time constant
