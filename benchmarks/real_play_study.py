@@ -9,8 +9,8 @@ quoted in the README can be reproduced. Three parts:
    dominant 0.55–1.3 Hz frequency ``f0`` (*purity*: a pendulum arm swing is a sinusoid), the crest
    factor of ``|ω|`` (peak / RMS: a stroke is a sharp burst), the even/odd harmonic ratio of the
    vertical specific force (step impacts at ``2 f0``), the planarity of the gyro (largest
-   eigenvalue share), log peak angular rate and ``f0``. Printed: the per-session medians, and the
-   best any linear rule on them can do *fitted on the walking session itself* (an upper bound: the
+   eigenvalue share), log peak angular rate and ``f0``. Printed: the per-session medians; the shipped gait check's
+   scores (:mod:`segment.gait`); and the best any linear rule on the other cues can do *fitted on the walking session itself* (an upper bound: the
    share of its bouts rejected while rejecting no bout, or 1 % of the bouts, of the 26 stroke
    sessions).
 2. **Stroke-type classifiers**, leave-one-session-out over the 26 stroke sessions: the shipped
@@ -49,6 +49,7 @@ from sklearn.pipeline import make_pipeline  # noqa: E402
 from sklearn.preprocessing import StandardScaler  # noqa: E402
 
 from segment.bouts import BoutSignals, bout_features  # noqa: E402
+from segment.gait import WALKING_SCORE, walking  # noqa: E402
 from segment.rhythm import refine_bouts  # noqa: E402
 from segment.stroke_model import NON_STROKE, type_accuracy  # noqa: E402
 from segment.stroke_types import StrokeClassifier  # noqa: E402
@@ -129,39 +130,6 @@ def gait_cues(signals: BoutSignals, hits: np.ndarray) -> np.ndarray:
                             np.log(norm[:, half] + 1e-6), f0])
 
 
-def filtered_up(signals: BoutSignals, tau: float = 2.0) -> np.ndarray:
-    """Gravity direction (N, 3, sensor frame) from a complementary filter: the gyro turns it, the
-    specific force's direction pulls it back with time constant ``tau`` (s). A Python loop: study only."""
-    t, g, f = signals.t, signals.vectors[:, :3], signals.vectors[:, 3:]
-    dt = np.diff(t, prepend=t[0])
-    unit = f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-9)
-    up = np.empty_like(f)
-    u = unit[:50].mean(axis=0)
-    u /= np.linalg.norm(u)
-    for k in range(len(t)):
-        u = u - np.cross(g[k], u) * dt[k]
-        u = u + (dt[k] / tau) * (unit[k] - u)
-        u /= np.linalg.norm(u)
-        up[k] = u
-    return up
-
-
-def step_regularity(signals: BoutSignals, hits: np.ndarray) -> np.ndarray:
-    """Highest normalised autocorrelation (k,) of the vertical specific force (filtered gravity) over
-    ±``GAIT_WINDOW_S`` at a step lag of a 1.4–2.4 steps/s cadence."""
-    step = float(np.median(np.diff(signals.t)))
-    fv = np.einsum("ij,ij->i", signals.vectors[:, 3:], filtered_up(signals))
-    k = np.arange(-round(GAIT_WINDOW_S / step), round(GAIT_WINDOW_S / step) + 1)
-    lags = np.arange(round(1 / 2.4 / step), round(1 / 1.4 / step) + 1)
-    c = np.searchsorted(signals.t, hits)
-    a = fv[np.clip(c[:, None] + k, 0, len(fv) - 1)]
-    b = fv[np.clip(c[:, None, None] + k[None, None, :] + lags[None, :, None], 0, len(fv) - 1)]
-    a = a - a.mean(axis=1, keepdims=True)
-    b = b - b.mean(axis=2, keepdims=True)
-    r = np.einsum("kw,klw->kl", a, b) / np.sqrt((a * a).sum(axis=1)[:, None] * (b * b).sum(axis=2) + 1e-12)
-    return r.max(axis=1)
-
-
 def part_gait(sessions: list) -> None:
     names = ["purity", "crest", "log_even/odd", "planarity", "log_peak", "f0"]
     print(f"== 1. gait cues per session (medians over its bouts, ±{GAIT_WINDOW_S:.0f} s windows): " + ", ".join(names))
@@ -169,16 +137,13 @@ def part_gait(sessions: list) -> None:
     for name, rec, signals, bouts, _, _ in sessions:
         cues[name] = gait_cues(signals, bouts["hit_time"].to_numpy(float))
         print(f"  {name:<42} " + " ".join(f"{v:7.2f}" for v in np.median(cues[name], axis=0)))
-    steps = {name: step_regularity(signals, bouts["hit_time"].to_numpy(float))
-             for name, _, signals, bouts, _, _ in sessions}
-    walk_r = steps[WALKING]
-    print(f"  step regularity (vertical force, complementary-filter gravity): {WALKING} median "
-          f"{np.median(walk_r):.2f}; stroke sessions above 0.3 at the median: " + ", ".join(
-              f"{n} {np.median(r):.2f}" for n, r in steps.items() if "rest" not in n and np.median(r) > 0.3))
-    strokes_r = np.concatenate([r for n, r in steps.items() if "rest" not in n])
-    print(f"  a threshold on it rejecting no stroke bout ({strokes_r.max():.2f}) rejects "
-          f"{100 * np.mean(walk_r > strokes_r.max()):.0f} % of the walking bouts; at the 99th percentile of the "
-          f"stroke bouts ({np.quantile(strokes_r, 0.99):.2f}) {100 * np.mean(walk_r > np.quantile(strokes_r, 0.99)):.0f} %")
+    scores = {name: walking(signals.t, signals.vectors[:, :3], signals.vectors[:, 3:],
+                            bouts["hit_time"].to_numpy(float))[1] for name, _, signals, bouts, _, _ in sessions}
+    top = max((n for n in scores if "rest" not in n), key=lambda n: scores[n].max())
+    print(f"  the shipped gait check (segment.gait.walking, complementary-filter gravity): {WALKING} median "
+          f"{np.median(scores[WALKING]):.2f}, {np.mean(scores[WALKING] > WALKING_SCORE) * 100:.0f} % of its bouts "
+          f"above {WALKING_SCORE}; highest stroke bout {scores[top].max():.2f} ({top}); other rest sessions' bouts "
+          f"above: {sum(int((v > WALKING_SCORE).sum()) for n, v in scores.items() if 'rest' in n and n != WALKING)}")
     strokes = np.vstack([c for n, c in cues.items() if "rest" not in n])
     walk = cues[WALKING]
     X = np.vstack([strokes, walk])

@@ -29,6 +29,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .bouts import _windowed_autocorrelation
+
 GAIT_TAU_S = 2.0
 """Time constant (s) of the complementary filter's pull towards the specific force's direction."""
 GAIT_WINDOW_S = 3.0
@@ -85,16 +87,6 @@ def gravity_up(t: np.ndarray, gyro: np.ndarray, force: np.ndarray, tau: float = 
     return up
 
 
-def _autocorrelation(x: np.ndarray, centres: np.ndarray, half: int, lags: np.ndarray) -> np.ndarray:
-    """Normalised correlation (k, L) of ``x`` (N,) over ``[c - half, c + half]`` with itself ``lag`` samples on."""
-    k = np.arange(-half, half + 1)
-    a = x[np.clip(centres[:, None] + k[None, :], 0, len(x) - 1)]
-    b = x[np.clip(centres[:, None, None] + k[None, None, :] + lags[None, :, None], 0, len(x) - 1)]
-    a = a - a.mean(axis=1, keepdims=True)
-    b = b - b.mean(axis=2, keepdims=True)
-    return np.einsum("kw,klw->kl", a, b) / np.sqrt((a * a).sum(axis=1)[:, None] * (b * b).sum(axis=2) + 1e-12)
-
-
 def gait_scores(t: np.ndarray, gyro: np.ndarray, force: np.ndarray, hits: np.ndarray) -> np.ndarray:
     """Gait score (k,) of the bouts peaking at times ``hits`` (s), before the neighbourhood median.
 
@@ -109,8 +101,8 @@ def gait_scores(t: np.ndarray, gyro: np.ndarray, force: np.ndarray, hits: np.nda
     lags = np.arange(max(1, round(1.0 / CADENCE[1] / step)), max(2, round(1.0 / CADENCE[0] / step)) + 1)
     half = max(2, round(GAIT_WINDOW_S / step))
     centres = np.minimum(np.searchsorted(t, hits), len(t) - 1)
-    r_v = _autocorrelation(vertical, centres, half, lags)
-    r_g = _autocorrelation(np.linalg.norm(np.asarray(gyro, float), axis=1), centres, half, lags)
+    r_v = _windowed_autocorrelation(vertical, centres, half, lags)
+    r_g = _windowed_autocorrelation(np.linalg.norm(np.asarray(gyro, float), axis=1), centres, half, lags)
     best = np.argmax(r_v, axis=1)
     rows = np.arange(len(hits))
     return r_v[rows, best] - np.maximum(r_g[rows, best], 0.0)
