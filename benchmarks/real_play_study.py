@@ -9,8 +9,8 @@ quoted in the README can be reproduced. Three parts:
    dominant 0.55–1.3 Hz frequency ``f0`` (*purity*: a pendulum arm swing is a sinusoid), the crest
    factor of ``|ω|`` (peak / RMS: a stroke is a sharp burst), the even/odd harmonic ratio of the
    vertical specific force (step impacts at ``2 f0``), the planarity of the gyro (largest
-   eigenvalue share), log peak angular rate and ``f0``. Printed: the per-session medians, and the
-   best any linear rule on them can do *fitted on the walking session itself* (an upper bound: the
+   eigenvalue share), log peak angular rate and ``f0``. Printed: the per-session medians; the shipped gait check's
+   scores (:mod:`segment.gait`); and the best any linear rule on the other cues can do *fitted on the walking session itself* (an upper bound: the
    share of its bouts rejected while rejecting no bout, or 1 % of the bouts, of the 26 stroke
    sessions).
 2. **Stroke-type classifiers**, leave-one-session-out over the 26 stroke sessions: the shipped
@@ -20,7 +20,9 @@ quoted in the README can be reproduced. Three parts:
    force, gravity from a 3 s moving mean of the specific force) with a ridge classifier, a
    1-nearest-neighbour (Euclidean on the resampled windows) and ROCKET-style random-convolution
    features (max and proportion of positive values of 400 random dilated kernels) with a ridge
-   classifier.
+   classifier; and the shipped features standardised per session (each session to zero mean and
+   unit variance). The oracle bounds any session-level mirror detector: a detector can at best
+   un-mirror the sessions the oracle does.
 3. **Why the left types fail**: the sessions' mean standardised feature vectors (the shipped type
    features), each session's nearest other sessions, and the cosine between the
    ``flip_left - topspin_left`` differences of the five recording blocks (one session of each type
@@ -47,6 +49,7 @@ from sklearn.pipeline import make_pipeline  # noqa: E402
 from sklearn.preprocessing import StandardScaler  # noqa: E402
 
 from segment.bouts import BoutSignals, bout_features  # noqa: E402
+from segment.gait import WALKING_SCORE, walking  # noqa: E402
 from segment.rhythm import refine_bouts  # noqa: E402
 from segment.stroke_model import NON_STROKE, type_accuracy  # noqa: E402
 from segment.stroke_types import StrokeClassifier  # noqa: E402
@@ -63,6 +66,17 @@ GRAVITY_MEAN_S = 3.0
 def mirrored(name: str) -> bool:
     """Whether a session is of the mirrored block (2021-04-08 19:16–19:40, by its name's start time)."""
     return "2021-04-08_19_" in name and int(name[-5:-3]) <= 40
+
+
+def recording_block(name: str) -> str:
+    """The recording block of a session (by its name's date and start time): 04-08 19:16–19:40
+    (mirrored), 19:51–20:14, 20:19–20:35, 20:44–20:50 (two extra topspin_right), 04-09 fast, 04-09 slow;
+    each of the first three and the 04-09 blocks holds one session per type."""
+    day, minute = name[-19:-9], int(name[-8:-6]) * 60 + int(name[-5:-3])
+    if day == "2021-04-09":
+        return f"{day} {name.split('_')[0]}"
+    return f"{day} " + ("19:16" if minute <= 19 * 60 + 40 else "19:51" if minute <= 20 * 60 + 14
+                        else "20:19" if minute <= 20 * 60 + 35 else "20:44")
 
 
 def unmirror(signals: BoutSignals) -> BoutSignals:
@@ -123,6 +137,13 @@ def part_gait(sessions: list) -> None:
     for name, rec, signals, bouts, _, _ in sessions:
         cues[name] = gait_cues(signals, bouts["hit_time"].to_numpy(float))
         print(f"  {name:<42} " + " ".join(f"{v:7.2f}" for v in np.median(cues[name], axis=0)))
+    scores = {name: walking(signals.t, signals.vectors[:, :3], signals.vectors[:, 3:],
+                            bouts["hit_time"].to_numpy(float))[1] for name, _, signals, bouts, _, _ in sessions}
+    top = max((n for n in scores if "rest" not in n), key=lambda n: scores[n].max())
+    print(f"  the shipped gait check (segment.gait.walking, complementary-filter gravity): {WALKING} median "
+          f"{np.median(scores[WALKING]):.2f}, {np.mean(scores[WALKING] > WALKING_SCORE) * 100:.0f} % of its bouts "
+          f"above {WALKING_SCORE}; highest stroke bout {scores[top].max():.2f} ({top}); other rest sessions' bouts "
+          f"above: {sum(int((v > WALKING_SCORE).sum()) for n, v in scores.items() if 'rest' in n and n != WALKING)}")
     strokes = np.vstack([c for n, c in cues.items() if "rest" not in n])
     walk = cues[WALKING]
     X = np.vstack([strokes, walk])
@@ -202,6 +223,9 @@ def part_types(sessions: list) -> None:
         refined = [refine_bouts(s[2].t, s[2].activity, s[3]) for s in play]
         feats = [bout_features(sig, r)[TYPE_FEATURES].to_numpy(float) for sig, r in zip(signals, refined)]
         _report("shipped features + classifier" + tag, *leave_one_out(feats, labels, shipped))
+        if not fix:
+            own = [(f - f.mean(axis=0)) / (f.std(axis=0) + 1e-9) for f in feats]
+            _report("shipped features standardised per session + classifier", *leave_one_out(own, labels, shipped))
         win = [windows(sig, h) for sig, h in zip(signals, hits)]
         scale = np.concatenate(win).std(axis=(0, 2), keepdims=True)
         for name, cs in (("sensor frame", slice(0, 6)), ("gravity frame", slice(6, 10))):
@@ -235,9 +259,7 @@ def part_why(sessions: list) -> None:
         print(f"  {short(name):<30} " + ", ".join(f"{short(names[j])} {D[i, j]:.1f}" for j in near))
     blocks = {}
     for i, name in enumerate(names):
-        day, clock = name[-19:-9], name[-8:]
-        block = "mirrored" if mirrored(name) else f"{day} {'slow' if name.startswith('slow') else clock[:2]}"
-        blocks.setdefault(block, {})[play[i][5][0]] = i
+        blocks.setdefault(recording_block(name), {})[play[i][5][0]] = i
     pairs = [(b["flip_left"], b["topspin_left"]) for b in blocks.values() if "flip_left" in b and "topspin_left" in b]
     V = np.array([M[a] - M[b] for a, b in pairs])
     V /= np.linalg.norm(V, axis=1, keepdims=True)
