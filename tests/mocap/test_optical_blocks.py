@@ -1,10 +1,14 @@
 """Optical tracking a block of frames at a time equals tracking the whole session at once."""
+import importlib
+
 import numpy as np
 import pytest
 
-from mocap.optical import _blocks, optical_observations
-from mocap.optical._blocks import blocks
+from mocap.optical import optical_observations
 from mocap.sim import make_rig, simulate_session
+
+_blocks = importlib.import_module("mocap.optical._blocks")     # the block size is an implementation detail
+blocks = _blocks.blocks
 
 FIELDS = ("t", "p", "q", "pose_ok", "markers3d", "pix_frame", "pix_camera", "pix_marker", "pix_uv", "pose_cov")
 
