@@ -193,12 +193,23 @@ def impact(v: np.ndarray, w: np.ndarray, normal: np.ndarray, restitution, fricti
     v = np.atleast_2d(np.asarray(v, dtype=float))
     w = np.atleast_2d(np.asarray(w, dtype=float))
     shape, rows = v.shape, v.shape[:1]
-    row = lambda a, s: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), s))      # noqa: E731
     v_out, w_out = np.empty(shape), np.empty(shape)
-    impact_rows(row(v, shape), row(w, shape), row(normal, shape), row(0.0 if surface_velocity is None else
-                surface_velocity, shape), row(restitution, rows), row(friction, rows), float(params.mass),
-                float(params.radius), float(params.inertia_factor), v_out, w_out)
+    impact_rows(as_rows(v, shape), as_rows(w, shape), as_rows(normal, shape),
+                as_rows(0.0 if surface_velocity is None else surface_velocity, shape), as_rows(restitution, rows),
+                as_rows(friction, rows), float(params.mass), float(params.radius), float(params.inertia_factor),
+                v_out, w_out)
     return v_out, w_out
+
+
+def as_rows(a, shape: tuple) -> np.ndarray:
+    """``a`` broadcast to ``shape`` as a C-contiguous float array (for the compiled kernels; no copy
+    when it already is one)."""
+    a = np.asarray(a, dtype=float)
+    if a.shape == shape:
+        return np.ascontiguousarray(a)
+    if a.ndim == 0:
+        return np.full(shape, float(a))
+    return np.ascontiguousarray(np.broadcast_to(a, shape))
 
 
 def table_bounce(v: np.ndarray, w: np.ndarray, params: BallParams = DEFAULT_BALL):

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._flight import (DEFAULT_BALL, FLOOR_Z, FLYING, FLOOR, NET, NET_HALF_SPAN, NET_HEIGHT, NET_X, TABLE_LENGTH,
-                      TABLE_WIDTH, BallParams, Flight, FlightField, crossing_fraction, hermite, rk4_step,
+                      TABLE_WIDTH, BallParams, Flight, FlightField, as_rows, crossing_fraction, hermite, rk4_step,
                       flight_constants, table_bounce)
 from ._fly_one import fly_one
 from ._kernels import free_grid, to_plane
@@ -314,9 +314,10 @@ def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_
     P, V : ndarray, shape (N, steps + 1, 3)
         Positions and velocities at ``t0 + dt * arange(steps + 1)``.
     """
-    p, v, w = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), np.shape(p))) for a in (p, v, w))
+    shape = np.shape(p)
+    p, v, w = (as_rows(a, shape) for a in (p, v, w))
     kd = np.full(len(p), flight_constants(params)[0]) if k_drag is None else \
-        np.ascontiguousarray(np.broadcast_to(np.asarray(k_drag, dtype=float).reshape(-1), len(p)))
+        as_rows(np.asarray(k_drag, dtype=float).reshape(-1), (len(p),))
     P = np.empty((len(p), steps + 1, 3))
     V = np.empty_like(P)
     m = free_grid(p, v, w, kd, flight_constants(params)[1], np.asarray(params.gravity, dtype=float), float(dt), int(steps),
