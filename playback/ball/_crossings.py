@@ -11,47 +11,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True, inline="always")
-def _clip01(x):
-    """``numpy.clip(x, 0, 1)`` of a float (NaN stays NaN)."""
-    if x < 0.0:
-        return 0.0
-    if x > 1.0:
-        return 1.0
-    return x
+from ._kernels import crossing_fraction1
 
 
 @njit(cache=True)
-def _fraction(f0, df0, f1, df1, h, iterations):
-    """The crossing fraction of one step (see :func:`crossing_fractions`)."""
-    hv0, hv1 = h * df0, h * df1
-    b = hv0
-    c = 3.0 * (f1 - f0) - 2.0 * hv0 - hv1
-    d = 2.0 * (f0 - f1) + hv0 + hv1
-    b2, d3 = 2.0 * c, 3.0 * d
-    tiny = 1e-12 * abs(h)
-    s = _clip01(f0 / (f0 - f1 if f0 - f1 != 0 else 1.0))
-    for _ in range(iterations):
-        f = f0 + s * (b + s * (c + s * d))
-        dfds = b + s * (b2 + s * d3)
-        s_new = _clip01(s - f / (dfds if abs(dfds) > tiny else 1e-12))
-        if s_new == s:                      # a fixed point (NaN never is: it stays NaN)
-            break
-        s = s_new
-    return s
-
-
-@njit(cache=True)
-def crossing_fractions(f0, df0, f1, df1, h, iterations, out):
+def crossing_fractions(f0, df0, f1, df1, h, out):
     """Fraction s in [0, 1] where the cubic Hermite of each step crosses zero, into ``out`` (N,).
 
     ``f0, df0, f1, df1, h`` (N,): the function and its time derivative at both ends of each step
-    and the step length (s). The Newton iteration of :func:`playback.ball.crossing_fraction`, per
-    element (its early end at a common fixed point gives each element's own fixed point).
+    and the step length (s). The Newton iteration of :func:`playback.ball.crossing_fraction` per
+    element (:func:`playback.ball._kernels.crossing_fraction1`: its early end at a common fixed
+    point gives each element's own fixed point; NaN stays NaN).
     """
     for i in range(out.shape[0]):
-        out[i] = _fraction(f0[i], df0[i], f1[i], df1[i], h[i], iterations)
+        out[i] = crossing_fraction1(f0[i], df0[i], f1[i], df1[i], h[i])
 
 
 @njit(cache=True)
@@ -74,7 +47,7 @@ def free_crossings(t, P, V, planes, out):
                 fb = direction * (P[b, k + 1, axis] - value)
                 if fa < 0 and fb >= 0:
                     h = t[k + 1] - t[k]
-                    s = _fraction(fa, direction * V[b, k, axis], fb, direction * V[b, k + 1, axis], h, 6)
+                    s = crossing_fraction1(fa, direction * V[b, k, axis], fb, direction * V[b, k + 1, axis], h)
                     tq = t[k] + s * h
                     j = np.searchsorted(t, tq, side="right") - 1
                     j = min(max(j, 0), T - 2)

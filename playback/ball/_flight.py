@@ -337,19 +337,19 @@ def hermite(p0, v0, p1, v1, h, s):
     return pos, vel
 
 
-def crossing_fraction(f0, df0, f1, df1, h, iterations=6):
+def crossing_fraction(f0, df0, f1, df1, h):
     """Fraction s in [0, 1] where the cubic Hermite of a scalar (N,) crosses zero (Newton + clamp).
 
     The Hermite of :func:`hermite` written as the cubic ``a + b s + c s^2 + d s^3`` once, so each
-    Newton step is two Horner evaluations, from the chord's zero; an element's iteration ends at a
-    fixed point (the same result as all ``iterations`` steps). Compiled, element by element
+    Newton step is two Horner evaluations, from the chord's zero; at most 6 steps, an element's
+    iteration ends at a fixed point (the same result as all 6). Compiled, element by element
     (:func:`playback.ball._crossings.crossing_fractions`). ``h`` (s) is a scalar or (N,).
     """
     args = [np.asarray(a, dtype=float) for a in (f0, df0, f1, df1, h)]
     shape = np.broadcast_shapes(*(a.shape for a in args))
     flat = [np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape)).reshape(-1) for a in args]
     out = np.empty(shape)
-    crossing_fractions(*flat, int(iterations), out.reshape(-1))
+    crossing_fractions(*flat, out.reshape(-1))
     return out
 
 

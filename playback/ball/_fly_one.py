@@ -3,7 +3,7 @@
 numpy calls per RK4 step.
 
 Every step, event test and split is :func:`~playback.ball.fly`'s, in its operation order (RK4 of
-:func:`playback.ball._kernels._rk4`, the crossings of :mod:`playback.ball._crossings`, the table
+:func:`playback.ball._kernels._rk4`, the crossings of :func:`playback.ball._kernels.crossing_fraction1`, the table
 impulse of :mod:`playback.ball._impact`), so the grid, the bounces and the stops
 are the same numbers (``tests/playback/test_fly_one.py``). Table frame; m, m/s, rad/s, s.
 """
@@ -14,9 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ._crossings import _fraction
 from ._impact import impact_row
-from ._kernels import _rk4
+from ._kernels import _rk4, crossing_fraction1
 
 
 @njit(cache=True, inline="always")
@@ -32,7 +31,7 @@ def _hermite_p(p0, v0, p1, v1, h, s, out):
 def _net_block(p0, v0, p1, v1, dt, r, net_x, net_top, half_span, pc):
     """Step fraction of the net-plane crossing of a step (:func:`playback.ball._fly.net_crossing`),
     the centre there in ``pc (3,)``; returns ``(s, blocked)``."""
-    s = _fraction(p0[0] - net_x, v0[0], p1[0] - net_x, v1[0], dt, 6)
+    s = crossing_fraction1(p0[0] - net_x, v0[0], p1[0] - net_x, v1[0], dt)
     _hermite_p(p0, v0, p1, v1, dt, s, pc)
     return s, pc[2] < net_top + r and abs(pc[1]) < half_span and pc[2] > -r
 
@@ -73,7 +72,7 @@ def fly_one(p0, v0, w0, kd, km, g, dt, t0, steps, table, net, stop_x, until_boun
             continue
         _rk4(p, v, w, kd, km, g, dt, p1, v1)
         if table and p[2] - r >= 0 and p1[2] - r < 0 and v1[2] < 0:
-            s = _fraction(p[2] - r, v[2], p1[2] - r, v1[2], dt, 6)
+            s = crossing_fraction1(p[2] - r, v[2], p1[2] - r, v1[2], dt)
             h1 = s * dt
             _rk4(p, v, w, kd, km, g, h1, pe, ve)
             ok = pe[0] >= 0 and pe[0] <= length and abs(pe[1]) <= half_width
