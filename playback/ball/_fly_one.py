@@ -3,7 +3,7 @@
 numpy calls per RK4 step.
 
 Every step, event test and split is :func:`~playback.ball.fly`'s, in its operation order (RK4 of
-:func:`playback.ball._kernels._rk4`, the crossings of :func:`playback.ball._kernels.crossing_fraction1`, the table
+:func:`playback.ball._kernels.rk4_one`, the crossings of :func:`playback.ball._kernels.crossing_fraction1`, the table
 impulse of :mod:`playback.ball._impact`), so the grid, the bounces and the stops
 are the same numbers (``tests/playback/test_fly_one.py``). Table frame; m, m/s, rad/s, s.
 """
@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from ._impact import impact_row
-from ._kernels import _rk4, crossing_fraction1
+from ._kernels import crossing_fraction1, rk4_one
 
 
 @njit(cache=True, inline="always")
@@ -70,11 +70,11 @@ def fly_one(p0, v0, w0, kd, km, g, dt, t0, steps, table, net, stop_x, until_boun
             for j in range(3):
                 P[k + 1, j], V[k + 1, j] = p[j], 0.0
             continue
-        _rk4(p, v, w, kd, km, g, dt, p1, v1)
+        rk4_one(p, v, w, kd, km, g, dt, p1, v1)
         if table and p[2] - r >= 0 and p1[2] - r < 0 and v1[2] < 0:
             s = crossing_fraction1(p[2] - r, v[2], p1[2] - r, v1[2], dt)
             h1 = s * dt
-            _rk4(p, v, w, kd, km, g, h1, pe, ve)
+            rk4_one(p, v, w, kd, km, g, h1, pe, ve)
             ok = pe[0] >= 0 and pe[0] <= length and abs(pe[1]) <= half_width
             if ok and net and _crosses(p[0], p1[0], net_x):
                 s_net, blocked = _net_block(p, v, p1, v1, dt, r, net_x, net_top, half_span, pc)
@@ -93,7 +93,7 @@ def fly_one(p0, v0, w0, kd, km, g, dt, t0, steps, table, net, stop_x, until_boun
                     for j in range(3):
                         W[q, j] = wo[j]
                 bounced = True
-                _rk4(pe, vo, w, kd, km, g, dt - h1, p1, v1)
+                rk4_one(pe, vo, w, kd, km, g, dt - h1, p1, v1)
         if net and (p[0] - net_x) * (p1[0] - net_x) <= 0 and _crosses(p[0], p1[0], net_x):
             s_net, blocked = _net_block(p, v, p1, v1, dt, r, net_x, net_top, half_span, pc)
             if blocked:

@@ -48,6 +48,10 @@ def _rk4(p, v, w, kd, km, g, h, out_p, out_v):
         out_v[j] = v[j] + sixth * (a1[j] + 2 * (a2[j] + a3[j]) + a4[j])
 
 
+rk4_one = _rk4
+"""One RK4 step of one ball (:func:`_rk4`), for the compiled flights of other modules."""
+
+
 @njit(cache=True)
 def free_grid(p, v, w, kd, km, g, h, steps, stop_z, P, V):
     """Free flights of N balls on a grid of ``steps`` steps of ``h`` (s, may be < 0).

@@ -2,8 +2,7 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from playback.ball import DEFAULT_BALL, crossing_fraction, hermite, impact, integrate_free
-from playback.ball._racket import _free_crossing
+from playback.ball import DEFAULT_BALL, crossing_fraction, hermite, impact, integrate_free, virtual_landing
 
 
 def _numpy_fraction(f0, df0, f1, df1, h, iterations=6):
@@ -60,16 +59,18 @@ def test_crossing_fraction_equals_the_numpy_iteration(seed):
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 100_000))
 def test_free_crossing_equals_the_numpy_version(seed):
+    """virtual_landing's crossings (compiled) against the former numpy ones on the same flights."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(1, 8))
     p = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.5, 0.5, n), rng.uniform(0.1, 0.4, n)])
     v = np.column_stack([rng.uniform(2, 8, n), rng.normal(0, 1, n), rng.uniform(-1, 3, n)])
     w = rng.normal(0, 60, (n, 3))
-    P, V = integrate_free(p, v, w, 0.05, 30, DEFAULT_BALL, stop_z=DEFAULT_BALL.radius)
+    land, z_net, P, V = virtual_landing(p, v, w, return_grid=True)
     t = 0.05 * np.arange(P.shape[1])
-    planes = ((DEFAULT_BALL.radius, -1, 2), (1.37, +1, 0), (10.0, +1, 0))      # the last never crossed
-    for a, b in zip(_free_crossing(t, P, V, planes), _numpy_free_crossing(t, P, V, planes)):
-        np.testing.assert_array_equal(a, b)
+    pl, pn = _numpy_free_crossing(t, P, V, ((DEFAULT_BALL.radius, -1, 2), (1.37, +1, 0)))
+    np.testing.assert_array_equal(land, pl[:, :2])
+    np.testing.assert_array_equal(z_net, pn[:, 2])
+    assert np.isfinite(land).any()
 
 
 def _numpy_impact(v, w, n, restitution, friction, u, params=DEFAULT_BALL):
