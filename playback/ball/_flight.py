@@ -31,8 +31,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mocap.base.rotations import cross
-
 from ._crossings import crossing_fractions
 from ._impact import impact_rows
 

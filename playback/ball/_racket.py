@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._flight import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, FlightField,
-                      crossing_fraction, hermite, impact, rk4_step)
+                      crossing_fraction, impact, rk4_step)
 from ._crossings import free_crossings
 from ._fly import crosses_net, fly, integrate_free, net_crossing
 

@@ -84,7 +84,6 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     pb.resetJointStatesMultiDof(body, joints, [[float(a)] for a in q_cmd[0]],
                                 targetVelocities=[[float(v)] for v in qd_cmd[0]], physicsClientId=c)
     arm._pb_q = np.asarray(q_cmd[0], dtype=float).copy()
-    n = len(q_cmd)
     kp, kd = [position_gain] * 7, [velocity_gain] * 7
     frac = (np.arange(substeps) + 1.0) / substeps
     # the position targets of every physics step (linear interpolation of the commanded segment

@@ -2,7 +2,7 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from playback.ball import DEFAULT_BALL, crossing_fraction, hermite, impact, integrate_free, virtual_landing
+from playback.ball import DEFAULT_BALL, crossing_fraction, hermite, impact, virtual_landing
 
 
 def _numpy_fraction(f0, df0, f1, df1, h, iterations=6):
