@@ -31,8 +31,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mocap.base.rotations import cross
-
 from ._crossings import crossing_fractions
 from ._impact import impact_rows
 
@@ -193,12 +191,23 @@ def impact(v: np.ndarray, w: np.ndarray, normal: np.ndarray, restitution, fricti
     v = np.atleast_2d(np.asarray(v, dtype=float))
     w = np.atleast_2d(np.asarray(w, dtype=float))
     shape, rows = v.shape, v.shape[:1]
-    row = lambda a, s: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), s))      # noqa: E731
     v_out, w_out = np.empty(shape), np.empty(shape)
-    impact_rows(row(v, shape), row(w, shape), row(normal, shape), row(0.0 if surface_velocity is None else
-                surface_velocity, shape), row(restitution, rows), row(friction, rows), float(params.mass),
-                float(params.radius), float(params.inertia_factor), v_out, w_out)
+    impact_rows(as_rows(v, shape), as_rows(w, shape), as_rows(normal, shape),
+                as_rows(0.0 if surface_velocity is None else surface_velocity, shape), as_rows(restitution, rows),
+                as_rows(friction, rows), float(params.mass), float(params.radius), float(params.inertia_factor),
+                v_out, w_out)
     return v_out, w_out
+
+
+def as_rows(a, shape: tuple) -> np.ndarray:
+    """``a`` broadcast to ``shape`` as a C-contiguous float array (for the compiled kernels; no copy
+    when it already is one)."""
+    a = np.asarray(a, dtype=float)
+    if a.shape == shape:
+        return np.ascontiguousarray(a)
+    if a.ndim == 0:
+        return np.full(shape, float(a))
+    return np.ascontiguousarray(np.broadcast_to(a, shape))
 
 
 def table_bounce(v: np.ndarray, w: np.ndarray, params: BallParams = DEFAULT_BALL):
@@ -326,19 +335,19 @@ def hermite(p0, v0, p1, v1, h, s):
     return pos, vel
 
 
-def crossing_fraction(f0, df0, f1, df1, h, iterations=6):
+def crossing_fraction(f0, df0, f1, df1, h):
     """Fraction s in [0, 1] where the cubic Hermite of a scalar (N,) crosses zero (Newton + clamp).
 
     The Hermite of :func:`hermite` written as the cubic ``a + b s + c s^2 + d s^3`` once, so each
-    Newton step is two Horner evaluations, from the chord's zero; an element's iteration ends at a
-    fixed point (the same result as all ``iterations`` steps). Compiled, element by element
+    Newton step is two Horner evaluations, from the chord's zero; at most 6 steps, an element's
+    iteration ends at a fixed point (the same result as all 6). Compiled, element by element
     (:func:`playback.ball._crossings.crossing_fractions`). ``h`` (s) is a scalar or (N,).
     """
     args = [np.asarray(a, dtype=float) for a in (f0, df0, f1, df1, h)]
     shape = np.broadcast_shapes(*(a.shape for a in args))
     flat = [np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape)).reshape(-1) for a in args]
     out = np.empty(shape)
-    crossing_fractions(*flat, int(iterations), out.reshape(-1))
+    crossing_fractions(*flat, out.reshape(-1))
     return out
 
 
