@@ -12,6 +12,8 @@ pixel is gated on its own (2 dof).
 """
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from ..base import distort, distort_jacobian, undistort_pixels
@@ -104,6 +106,24 @@ def _mahalanobis2(S, r):
     return (s_vv * r_u * r_u - 2 * s_uv * r_u * r_v + s_uu * r_v * r_v) / (s_uu * s_vv - s_uv * s_uv)
 
 
+_LAST_ORDER: list = [None, None]
+"""The last :func:`frame_order` (a weak reference to its ``pix_frame`` array, the order)."""
+
+
+def frame_order(pix_frame) -> np.ndarray:
+    """Stable order (K,) of the pixel rows by frame. Every filter run (the calibration windows, the
+    timing passes, the final pass) needs it; sorting every row of the session each time made the
+    cost of a window grow with the session's length, so the last one is kept."""
+    ref, order = _LAST_ORDER
+    if ref is None or ref() is not pix_frame:
+        order = np.argsort(np.asarray(pix_frame, np.int64), kind="stable")
+        try:
+            _LAST_ORDER[:] = [weakref.ref(pix_frame), order]
+        except TypeError:           # not weak-referenceable (a list): not kept
+            pass
+    return order
+
+
 class PixelModel(MeasurementModel):
     """Labelled raw pixels of the markers (2-D blocks, pixel noise ``pixel_sigma``).
 
@@ -138,7 +158,7 @@ class PixelModel(MeasurementModel):
     @staticmethod
     def observation_times(obs):
         frame = np.asarray(obs.pix_frame)
-        return obs.t[frame[np.argsort(obs.pix_frame, kind="stable")]]
+        return obs.t[frame[frame_order(obs.pix_frame)]]
 
     @staticmethod
     def noise_parameters(sigma):
@@ -152,9 +172,8 @@ class PixelModel(MeasurementModel):
         self.geometry = geometry
         self.cams = StackedCameras(cameras)
         self.compiled = compiled
-        frame = np.asarray(obs.pix_frame, np.int64)
-        order = np.argsort(frame, kind="stable")
-        frame = frame[order]
+        order = frame_order(obs.pix_frame)
+        frame = np.asarray(obs.pix_frame, np.int64)[order]
         n_frames = len(obs.t)
         self.starts = np.searchsorted(frame, np.arange(n_frames + 1))
         # only the rows of the frames this run filters are prepared (undistorted once, up front; per
