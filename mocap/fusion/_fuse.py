@@ -18,7 +18,7 @@ then gives no paddle pose at all is an :class:`mocap.base.InputError` naming the
 silent fall-back to an inertial trajectory that drifts metres). Then, before filtering, four
 estimates are made on the (repaired) data and used only when clearly identified, each reported
 in fusion.json: time-offset estimation (``imu_time_offset``: offset within ±0.5 s and linear
-drift), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
+drift, on short sessions refined from the filter's innovations; :mod:`mocap.fusion._clock`), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
 (``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
 gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix).
 
