@@ -33,8 +33,8 @@ def acceleration_scale(t: np.ndarray, q: np.ndarray, ok: np.ndarray, sd: np.ndar
 
     Each posed frame between two posed neighbours leaves their slerp by ``½ α Δt_a Δt_b`` plus
     noise. The mean square of that deviation, less the mean square noise (``sd``, RMS rotation angle
-    per frame, rad; at least a quarter of it is kept: less is not measurable), gives the RMS of
-    ``½ α Δt_a Δt_b``; ``k`` times the RMS ``α`` is returned
+    per frame, rad; but at least two standard errors of that mean: less is not measured), gives the
+    RMS of ``½ α Δt_a Δt_b``; ``k`` times the RMS ``α`` is returned
     (accelerations are heavy-tailed: strokes against rests), capped at
     :data:`~mocap.optical._runs.MAX_ANGULAR_ACCELERATION` (that cap where fewer than 20 triples exist).
     """
@@ -46,7 +46,9 @@ def acceleration_scale(t: np.ndarray, q: np.ndarray, ok: np.ndarray, sd: np.ndar
     s = (t[i] - t[a]) / (t[b] - t[a])
     dev = quat.angle_between(q[i], _slerp(q[a], q[b], s))
     noise2 = sd[i] ** 2 + (1 - s) ** 2 * sd[a] ** 2 + s ** 2 * sd[b] ** 2
-    motion = np.sqrt(max(np.mean(dev ** 2) - np.mean(noise2), 0.25 * np.mean(noise2), 1e-24))  # ≥ half the noise
+    excess = dev ** 2 - noise2
+    resolvable = 2.0 * np.std(excess) / np.sqrt(len(i))       # less than two standard errors is not measured
+    motion = np.sqrt(max(np.mean(excess), resolvable, 1e-24))
     return float(min(k * 2.0 * motion / np.mean((t[i] - t[a]) * (t[b] - t[i])), MAX_ANGULAR_ACCELERATION))
 
 
