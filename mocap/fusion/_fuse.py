@@ -438,10 +438,9 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if settings.estimate_mount_rotation:
         rig = _mount_rotation(t, gyro, obs, rig, info)
     if settings.estimate_offset:
-        # cameras moved onto their mean clock: no reason left to expect it on the IMU's, the fine estimate is used
+        # cameras moved onto their mean clock: no reason left to expect it on the IMU's, so no minimum offset
         own = clocks is not None and clocks["differ"]
-        t = _refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"],
-                           **({"min_offset": 0.0, "significance": 0.0} if own else {}))
+        t = _refined_times(t, t_stamp, gyro, obs, rig, info["imu_time_offset"], **({"min_offset": 0.0} if own else {}))
         if own:                                         # no one camera clock to put the result on: the IMU's
             obs, t = onto_imu_clock(obs, t_stamp, t), t_stamp
     if settings.estimate_offset:

@@ -331,10 +331,10 @@ class OpticalTracker:
         return posed
 
     def _drop_weak(self, symmetric, posed, full, p, q, cov, repose) -> np.ndarray:
-        """Symmetric layouts: partial frames whose rotation standard deviation exceeds
-        ``max_partial_sigma`` are re-posed with their neighbours' orientation prior (``repose(mask)``
-        → re-posed mask, :func:`~mocap.optical._pose_prior.repose_weak`); the others lose (in place) their poses, their pixel
-        observations stay. Returns the mask of the poses dropped."""
+        """Symmetric layouts: partial frames whose rotation sigma exceeds ``max_partial_sigma`` are
+        re-posed with their neighbours' orientation prior (``repose(mask)`` → mask re-posed, see
+        :func:`~mocap.optical._pose_prior.repose_weak`); the others lose (in place) their poses,
+        their pixel observations stay. Returns the mask of the poses dropped."""
         if not symmetric:
             return np.zeros(len(posed), dtype=bool)
         sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
