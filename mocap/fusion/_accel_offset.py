@@ -50,10 +50,12 @@ def _optical_specific_force(obs, gravity, t_lo, t_hi, step, sigma):
     j = np.clip(np.searchsorted(t, tau), 1, len(t) - 1)
     gap = (t[j] - t[j - 1]) > 3 * period + 1e-9
     s = sigma / step
-    bad = gaussian_filter1d(gap.astype(float), s, truncate=3.0) > 0
-    bad[: int(3 * s) + 1] = bad[-int(3 * s) - 1:] = True
+    kernel = _second_derivative_kernel(s)
+    half = len(kernel) // 2             # the kernel's whole support: an interpolated gap inside it biases a
+    bad = np.convolve(gap.astype(float), np.ones(2 * half + 1), mode="same") > 0
+    bad[: half + 1] = bad[-half - 1:] = True
     P = np.column_stack([np.interp(tau, t, p[:, k]) for k in range(3)])
-    a = convolve1d(P, _second_derivative_kernel(s), axis=0, mode="nearest") / step ** 2
+    a = convolve1d(P, kernel, axis=0, mode="nearest") / step ** 2
     R = quat.to_matrix(q[np.clip(np.searchsorted(t, tau), 0, len(t) - 1)])
     y = np.einsum("nji,nj->ni", R, a - np.asarray(gravity, float))
     return tau, y, ~bad

@@ -56,3 +56,21 @@ def test_a_resting_paddle_identifies_nothing():
     obs.p[:] = obs.p[0]
     est = estimate_accel_offset(t, accel * 0 + accel[0], obs, G)
     assert not est["identified"] and est["offset_s"] == 0.0
+
+
+def test_staggered_triggers_leave_too_little_motion_to_time_the_accelerometer():
+    """Staggered triggers: tracking leaves the moving frames without a pose, so the positions around
+    the gaps hold almost no acceleration. Interpolated gaps inside the smoothing kernel's support
+    used to bias the estimate by ~15 ms with a jackknife sigma of ~2 ms, and it was applied
+    (16 mm fused error on 90 strokes); the true offset is zero, so nothing of that size may be applied."""
+    from mocap.optical import optical_observations
+    from mocap.sim import make_rig, simulate_session, stagger_offset
+
+    rig = make_rig("default", n_cameras=3, camera_rate_hz=60, imu_rate_hz=1000)
+    rec = simulate_session(rig, n_strokes=30, seed=15, camera_offset=stagger_offset(rig))
+    obs = optical_observations(rec)
+    t = rec.imu["t"].to_numpy(float)
+    accel, gyro = rec.imu[["ax", "ay", "az"]].to_numpy(float), rec.imu[["gx", "gy", "gz"]].to_numpy(float)
+    timing = accel_timing(t, accel, obs, rig.gravity, estimate_time_offset(t, gyro, obs))
+    assert timing.get("accelerometer", timing)["seconds"] > 20.0         # enough data to be tempted
+    assert not timing["applied"] or abs(timing["offset_s"]) < 2e-3
