@@ -205,6 +205,17 @@ def _fill_jacobian(J, px, py, scale, Rrow, rm) -> None:
     np.subtract(rm[0] * a1, rm[1] * a0, out=J[5])
 
 
+def _damped_step(H, g, damping, solvable):
+    """Levenberg–Marquardt steps (n, 6) from information ``H`` (n, 6, 6) and gradient ``g`` (n, 6);
+    0 for frames that are not ``solvable``."""
+    Hd = H.copy()
+    diag = np.arange(6)
+    Hd[:, diag, diag] += (damping * (1.0 + np.trace(H, axis1=1, axis2=2)) / 6.0)[:, None]
+    Hd[~solvable] = np.eye(6)
+    delta = -solve_spd_batch(Hd, np.where(solvable[:, None], g, 0.0))
+    return np.where(np.abs(delta) < 1e-14, 0.0, delta)          # no denormals (slow) once converged
+
+
 def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, cameras, xy: np.ndarray,
                              mask: np.ndarray, iterations: int = 3, damping: float = 1e-9, prior=None):
     """Refine poses by Gauss–Newton on the reprojection error over all views (vectorised over frames).
@@ -272,7 +283,6 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
     Rrow = np.ascontiguousarray(Rc.transpose(1, 2, 0))[:, :, :, None, None]     # (3 rows, 3 cols, C,1,1)
     tcol = tc[:, :, None, None]                                                  # (C,3,1,1)
     J = np.empty((6, 2, C, M, n))                                                # d residual / d[δp, δθ]
-    diag = np.arange(6)
     H = np.zeros((n, 6, 6))
     nobs = w.sum((1, 2))
     solvable = nobs >= 3
@@ -297,11 +307,7 @@ def refine_pose_reprojection(R: np.ndarray, t: np.ndarray, model: np.ndarray, ca
         if prior is not None:
             H[:, 3:, 3:] += Lp
             g[:, 3:] += np.einsum("nij,nj->ni", Lp, quat.log(quat.from_matrix(Rs @ np.swapaxes(R0p, 1, 2))))
-        Hd = H.copy()
-        Hd[:, diag, diag] += (damping * (1.0 + np.trace(H, axis1=1, axis2=2)) / 6.0)[:, None]
-        Hd[~solvable] = np.eye(6)
-        delta = -solve_spd_batch(Hd, np.where(solvable[:, None], g, 0.0))
-        delta = np.where(np.abs(delta) < 1e-14, 0.0, delta)        # no denormals (slow) once converged
+        delta = _damped_step(H, g, damping, solvable)
         ts = ts + delta[:, :3]
         Rs = quat.to_matrix(quat.exp(delta[:, 3:])) @ Rs
     rms = np.sqrt((np.sum(rx ** 2, axis=(0, 1)) + np.sum(ry ** 2, axis=(0, 1))) / np.maximum(nobs, 1.0))
