@@ -85,6 +85,7 @@ def test_without_the_camera_check_an_unusable_optical_stream_is_still_an_error(s
         fuse(_camera_off(rec, 0.0, 0.5), check_cameras=False)
 
 
+@pytest.mark.slow            # ~11 s warm: the longest test of the fast suite, so in the slow one (CI runs both)
 def test_with_four_cameras_the_one_that_disagrees_is_named_even_the_reference():
     from mocap.sim import make_rig
     rec = simulate_session(rig=make_rig(n_cameras=4), n_strokes=3, seed=5)
