@@ -365,7 +365,9 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         if own:                                         # no one camera clock to put the result on: the IMU's
             obs, t = onto_imu_clock(obs, t_stamp, t), t_stamp
     stages = {"setup_s": time.process_time() - clock}   # optical observations, IMU noise, time offset
-    ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages)
+    first_warning = len(info["warnings"])                # the entries _prepared makes start here
+    ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages,
+                                                   first_warning)
     if settings.estimate_offset:
         c0 = time.process_time()
         t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
@@ -374,9 +376,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         if t_new is not t:       # everything after the timing again, on the corrected times
             t = t_new
             ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings,
-                                                           info, stages)
+                                                           info, stages, first_warning)
         _clock_report(info, clocks)
-    info.pop("_warnings_before_prepared", None)
     ekf, gyro, rig = ekf_cal, gyro_used, rig_used
     say(0.2)
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
@@ -402,12 +403,12 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     return traj
 
 
-def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages) -> tuple:
+def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages, first_warning: int) -> tuple:
     """The start state, the lever-arm and gyro-scale estimates and the noise calibration for the IMU
-    times ``t``: (calibrated filter, corrected gyro, rig, start state). Run again after a timing
-    correction, it replaces the warnings and entries of its first run."""
-    first = info.setdefault("_warnings_before_prepared", len(info["warnings"]))
-    del info["warnings"][first:]
+    times ``t``: (calibrated filter, corrected gyro, rig, start state). The warnings from index
+    ``first_warning`` on are its own: run again after a timing correction, it replaces them (and the
+    entries of its first run)."""
+    del info["warnings"][first_warning:]
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
         gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
