@@ -99,6 +99,7 @@ def evaluate(sessions: list) -> dict:
                    walking=int(rejected["reason"].astype(str).str.startswith("walking").sum()))
         if label != NON_STROKE and "stroke_type" in kept.columns:
             row["type_acc"] = float((kept["stroke_type"] == label).mean()) if len(kept) else float("nan")
+            row["predicted"] = kept["stroke_type"].value_counts().to_dict()
             true += [label] * len(kept)
             pred += list(kept["stroke_type"])
         rows.append(row)
@@ -151,6 +152,30 @@ def summary(result: dict) -> None:
         print("  confusion matrix (rows true, columns predicted): " + " ".join(f"{c[:10]:>10}" for c in TYPES))
         for c, line in zip(TYPES, m):
             print(f"  {c:>50} " + " ".join(f"{v:>10d}" for v in line))
+        session_figures(play, result)
+
+
+def session_figures(play: list, result: dict) -> None:
+    """Per held-out session: what its strokes were called; the session vote; backhand types merged.
+
+    The session vote (every stroke takes its session's most frequent predicted type) relies on a
+    session holding one stroke type, as these do and real play does not: it is printed beside the
+    per-stroke figure, never instead of it.
+    """
+    print("  per held-out session, the types its strokes were given (most frequent first):")
+    for r in play:
+        if "predicted" in r:
+            calls = sorted(r["predicted"].items(), key=lambda kv: -kv[1])
+            print(f"    {r['name']:<42} {r['label']:<13} " + ", ".join(f"{c} {n}" for c, n in calls))
+    voted = [r for r in play if r.get("predicted")]
+    right = [r for r in voted if max(r["predicted"], key=r["predicted"].get) == r["label"]]
+    strokes = sum(r["kept"] for r in voted)
+    print(f"  session vote (ONE TYPE PER SESSION assumed — true of these sessions, not of real play): {len(right)} of "
+          f"{len(voted)} sessions right, {100 * sum(r['kept'] for r in right) / max(strokes, 1):.1f} % of the strokes")
+    merge = lambda a: np.array([("backhand" if str(c).endswith("_left") and c != "block" else str(c)) for c in a])
+    true, pred = merge(result["true"]), merge(result["pred"])
+    print(f"  with flip_left and topspin_left merged into one backhand class (4 classes): "
+          f"{100 * float(np.mean(true == pred)):.1f} % right per stroke")
 
 
 def later_day(sessions: list) -> None:
