@@ -28,7 +28,18 @@ quoted in the README can be reproduced. Three parts:
    ``flip_left - topspin_left`` differences of the five recording blocks (one session of each type
    per block).
 
-Usage: ``python benchmarks/real_play_study.py [--part 1|2|3]`` (a few minutes on 2 cores).
+4. **The nuisance, undone** (the fresh look of the third session): per session, the share of
+   strokes whose specific force along the watch's x axis is negative around the peak (the
+   centripetal force of the swing points from the wrist to the elbow, so a negative x means the
+   watch sits reversed along the forearm); the shipped classifier with that reversal undone per
+   session (a 180° turn about the watch's z axis, estimated without labels); ±0.6 s windows of
+   channels unchanged by the reversal and by a mirror of the arm (force x and z, gyro y, the
+   products force y·gyro z, force y·gyro x, gyro x·gyro z, and the magnitudes of force y, gyro x,
+   gyro z) with shrinkage LDA; and the median time courses of ``|ω|`` and ``|f|`` (each scaled to
+   its peak; unchanged by any placement of the watch and by a mirror) — RMS distance between the
+   two left types of one block against that between sessions of one type in different blocks.
+
+Usage: ``python benchmarks/real_play_study.py [--part 1|2|3|4]`` (a few minutes on 2 cores).
 """
 from __future__ import annotations
 
@@ -273,16 +284,75 @@ def part_why(sessions: list) -> None:
           f"differences: {off.min():+.2f} … {off.max():+.2f} (mean {off.mean():+.2f})")
 
 
+def reversed_share(signals: BoutSignals, hits: np.ndarray) -> np.ndarray:
+    """Per stroke (k,): whether the mean specific force along sensor x over ±0.1 s of the peak is negative."""
+    grid = hits[:, None] + np.linspace(-0.1, 0.1, 11)[None, :]
+    return np.interp(grid, signals.t, signals.vectors[:, 3]).mean(axis=1) < 0
+
+
+def turned(signals: BoutSignals) -> BoutSignals:
+    """The signals with the watch turned 180° about its z axis (x and y of gyro and force negated)."""
+    v = signals.vectors * np.array([-1.0, -1.0, 1.0, -1.0, -1.0, 1.0])
+    return BoutSignals(signals.t, signals.activity, signals.second, v, signals.kind)
+
+
+def invariant_windows(signals: BoutSignals, hits: np.ndarray, points: int = 13) -> np.ndarray:
+    """Features (k, 9 * (points + 4)) of the channels a forearm reversal and an arm mirror leave alone."""
+    w = windows(signals, hits, points=61)
+    gx, gy, gz, fx, fy, fz = (w[:, c] for c in range(6))
+    chans = [fx, fz, gy, fy * gz / 10, fy * gx / 10, gx * gz / 10, np.abs(fy), np.abs(gx), np.abs(gz)]
+    pick = np.linspace(0, 60, points).round().astype(int)
+    return np.column_stack([np.column_stack([c[:, pick], c.min(1), c.max(1), c.std(1), c.mean(1)]) for c in chans])
+
+
+def part_nuisance(sessions: list) -> None:
+    from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
+    play = [s for s in sessions if s[5][0] != NON_STROKE]
+    labels = [np.asarray(s[5], dtype=str) for s in play]
+    refined = [refine_bouts(s[2].t, s[2].activity, s[3]) for s in play]
+    hits = [r["hit_time"].to_numpy(float) for r in refined]
+    share = [float(reversed_share(s[2], h).mean()) for s, h in zip(play, hits)]
+    print("== 4. the watch reversed along the forearm (share of strokes with force x < 0 at the peak): "
+          + ", ".join(f"{short(s[0])} {x:.2f}" for s, x in zip(play, share) if x > 0.05))
+    fixed = [turned(s[2]) if x > 0.5 else s[2] for s, x in zip(play, share)]
+    feats = [bout_features(sig, r)[TYPE_FEATURES].to_numpy(float) for sig, r in zip(fixed, refined)]
+    _report("shipped features + classifier, reversal undone per session", *leave_one_out(
+        feats, labels, lambda: StrokeClassifier(C=TYPE_C)))
+    lda = lambda: make_pipeline(StandardScaler(), LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto"))
+    _report("reversal- and mirror-invariant ±0.6 s windows, shrinkage LDA", *leave_one_out(
+        [invariant_windows(sig, h) for sig, h in zip(fixed, hits)], labels, lda))
+    grid = np.linspace(-0.6, 0.6, 61)
+    courses = []
+    for s, h in zip(play, hits):
+        g = h[:, None] + grid[None, :]
+        c = [np.median(np.interp(g, s[2].t, x), axis=0) for x in (s[2].activity, s[2].second + 9.81)]
+        courses.append(np.concatenate([x / x.max() for x in c]))
+    C = np.array(courses)
+    D = np.sqrt(((C[:, None] - C[None]) ** 2).mean(axis=2))
+    block = [recording_block(s[0]) for s in play]
+    kind = [lab[0] for lab in labels]
+    n = range(len(play))
+    pair = [D[i, j] for i in n for j in n if i < j and block[i] == block[j]
+            and {kind[i], kind[j]} == {"flip_left", "topspin_left"}]
+    same = [D[i, j] for i in n for j in n if i < j and block[i] != block[j] and kind[i] == kind[j]]
+    left = [i for i in n if kind[i].endswith("_left")]
+    twin = sum(kind[int(np.argsort(D[i])[1])] != kind[i] and kind[int(np.argsort(D[i])[1])].endswith("_left")
+               and block[int(np.argsort(D[i])[1])] == block[i] for i in left)
+    print(f"  median courses of |ω| and |f| (scaled to their peaks): flip_left vs topspin_left of one block "
+          f"{min(pair):.3f}–{max(pair):.3f} apart (RMS), one type in two blocks median {np.median(same):.3f}; for "
+          f"{twin} of {len(left)} left sessions the nearest session is the other left type of the same block")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--part", type=int, choices=(1, 2, 3), help="one part only")
+    parser.add_argument("--part", type=int, choices=(1, 2, 3, 4), help="one part only")
     args = parser.parse_args(argv)
     if not (DATA / "applewatch-sessions").is_dir():
         print("../shared/data/applewatch-sessions not present: skipped")
         return 0
     warnings.simplefilter("ignore")
     sessions = load_sessions()
-    for number, part in ((1, part_gait), (3, part_why), (2, part_types)):
+    for number, part in ((1, part_gait), (3, part_why), (4, part_nuisance), (2, part_types)):
         if args.part in (None, number):
             part(sessions)
     return 0
