@@ -172,7 +172,7 @@ def session_figures(play: list, result: dict) -> None:
     strokes = sum(r["kept"] for r in voted)
     print(f"  session vote (ONE TYPE PER SESSION assumed — true of these sessions, not of real play): {len(right)} of "
           f"{len(voted)} sessions right, {100 * sum(r['kept'] for r in right) / max(strokes, 1):.1f} % of the strokes")
-    merge = lambda a: np.array([("backhand" if str(c).endswith("_left") and c != "block" else str(c)) for c in a])
+    merge = lambda a: np.array(["backhand" if str(c).endswith("_left") else str(c) for c in a])
     true, pred = merge(result["true"]), merge(result["pred"])
     print(f"  with flip_left and topspin_left merged into one backhand class (4 classes): "
           f"{100 * float(np.mean(true == pred)):.1f} % right per stroke")
