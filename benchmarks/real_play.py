@@ -20,6 +20,8 @@ is trained (:func:`segment.train.fit_stroke_model`) on the bouts of the 33 other
 - the same phantom / rhythm figures for two baselines: a peak threshold with fixed windows
   (:class:`segment.baselines.PeakWindowDetector`) and the stopping detector without the stroke
   decision and without the rhythm repair;
+- stroke type leave-one-*block*-out (:func:`leave_one_block_out`): the held-out session's four
+  block mates (the other types of the same day and wearing) leave training too;
 - a later-day check: the model trained on all 34 sessions on applewatch-fast-backhand-topspin
   (2021-04-12, a backhand topspin = ``topspin_left``);
 - unchanged elsewhere: simulated sessions and BROAD through the new hook with no model (F1,
@@ -69,6 +71,42 @@ def load_sessions(limit: int | None = None) -> list:
         refined = refine_bouts(signals.t, signals.activity, bouts)
         out.append((folder.name, rec, signals, bouts, bout_features(signals, refined), bout_labels(rec, refined)))
     return out
+
+
+def recording_block(name: str) -> str:
+    """The recording block of a session (by its name's date and start time): 04-08 19:16–19:40
+    (mirrored), 19:51–20:14, 20:19–20:35, 20:44–20:50 (two extra topspin_right), 04-09 fast, 04-09 slow;
+    each of the first three and the 04-09 blocks holds one session per type."""
+    day, minute = name[-19:-9], int(name[-8:-6]) * 60 + int(name[-5:-3])
+    if day == "2021-04-09":
+        return f"{day} {name.split('_')[0]}"
+    return f"{day} " + ("19:16" if minute <= 19 * 60 + 40 else "19:51" if minute <= 20 * 60 + 14
+                        else "20:19" if minute <= 20 * 60 + 35 else "20:44")
+
+
+def leave_one_block_out(sessions: list) -> None:
+    """Stroke type with every session of the held-out session's recording block left out of training.
+
+    Leave-one-session-out keeps the held-out session's block mates (the other four types, same
+    day and wearing) in training; this protocol does not, as for sessions of a later day.
+    """
+    true, pred = [], []
+    blocks = [recording_block(s[0]) if s[5][0] != NON_STROKE else None for s in sessions]
+    for block in sorted({b for b in blocks if b is not None}):
+        train = [s for s, b in zip(sessions, blocks) if b != block]
+        model = fit_stroke_model(pd.concat([s[4] for s in train], ignore_index=True),
+                                 np.concatenate([s[5] for s in train]), "imu", "wrist")
+        for s in (s for s, b in zip(sessions, blocks) if b == block):
+            kept, _ = judge_bouts(s[2], s[3], model)
+            true += [s[5][0]] * len(kept)
+            pred += list(kept["stroke_type"])
+    acc, m = type_accuracy(np.array(true, dtype=object), np.array(pred, dtype=object), TYPES)
+    per = m.diagonal() / np.maximum(m.sum(axis=1), 1)
+    print(f"== leave-one-block-out (all sessions of the held-out recording block left out): stroke type right for "
+          f"{100 * acc:.1f} % of {len(true)} strokes; per type: "
+          + ", ".join(f"{c} {100 * p:.0f} %" for c, p in zip(TYPES, per)))
+    print("  confusion matrix (rows true, columns predicted): " + " ".join(" ".join(f"{v:d}" for v in line).join("[]")
+                                                                         for line in m))
 
 
 def interval_error(hits: np.ndarray, period: float) -> float:
@@ -233,6 +271,7 @@ def main(argv=None) -> int:
     print(f"== leave-one-session-out over {len(sessions)} sessions")
     summary(evaluate(sessions))
     if not args.quick:
+        leave_one_block_out(sessions)
         later_day(sessions)
         unchanged()
     return 0

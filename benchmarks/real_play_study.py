@@ -50,7 +50,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from real_play import DATA, TYPES, load_sessions  # noqa: E402  (also sets the thread variables)
+from real_play import DATA, TYPES, load_sessions, recording_block  # noqa: E402  (also sets the thread variables)
 
 import numpy as np  # noqa: E402
 from scipy.ndimage import uniform_filter1d  # noqa: E402
@@ -77,17 +77,6 @@ GRAVITY_MEAN_S = 3.0
 def mirrored(name: str) -> bool:
     """Whether a session is of the mirrored block (2021-04-08 19:16–19:40, by its name's start time)."""
     return "2021-04-08_19_" in name and int(name[-5:-3]) <= 40
-
-
-def recording_block(name: str) -> str:
-    """The recording block of a session (by its name's date and start time): 04-08 19:16–19:40
-    (mirrored), 19:51–20:14, 20:19–20:35, 20:44–20:50 (two extra topspin_right), 04-09 fast, 04-09 slow;
-    each of the first three and the 04-09 blocks holds one session per type."""
-    day, minute = name[-19:-9], int(name[-8:-6]) * 60 + int(name[-5:-3])
-    if day == "2021-04-09":
-        return f"{day} {name.split('_')[0]}"
-    return f"{day} " + ("19:16" if minute <= 19 * 60 + 40 else "19:51" if minute <= 20 * 60 + 14
-                        else "20:19" if minute <= 20 * 60 + 35 else "20:44")
 
 
 def unmirror(signals: BoutSignals) -> BoutSignals:
