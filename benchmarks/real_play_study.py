@@ -32,7 +32,8 @@ quoted in the README can be reproduced. Three parts:
    strokes whose specific force along the watch's x axis is negative around the peak (the
    centripetal force of the swing points from the wrist to the elbow, so a negative x means the
    watch sits reversed along the forearm); the shipped classifier with that reversal undone per
-   session (a 180° turn about the watch's z axis, estimated without labels); ±0.6 s windows of
+   session (a 180° turn about the watch's z axis, estimated without labels), leave-one-session-out
+   and leave-one-block-out (every session of the held-out one's recording block left out); ±0.6 s windows of
    channels unchanged by the reversal and by a mirror of the arm (force x and z, gyro y, the
    products force y·gyro z, force y·gyro x, gyro x·gyro z, and the magnitudes of force y, gyro x,
    gyro z) with shrinkage LDA; and the median time courses of ``|ω|`` and ``|f|`` (each scaled to
@@ -191,11 +192,14 @@ def rocket_features(X: np.ndarray, kernels: list) -> np.ndarray:
     return out
 
 
-def leave_one_out(blocks: list, labels: list, make) -> tuple:
-    """Leave-one-session-out predictions: ``blocks`` (per session, (k_i, d)), ``labels`` (k_i,)."""
+def leave_one_out(blocks: list, labels: list, make, groups: list | None = None) -> tuple:
+    """Leave-one-session-out predictions: ``blocks`` (per session, (k_i, d)), ``labels`` (k_i,).
+
+    ``groups`` (per session), optional: leave out every session of the held-out session's group.
+    """
     true, pred = [], []
     for i in range(len(blocks)):
-        train = [j for j in range(len(blocks)) if j != i]
+        train = [j for j in range(len(blocks)) if j != i and (groups is None or groups[j] != groups[i])]
         model = make().fit(np.vstack([blocks[j] for j in train]), np.concatenate([labels[j] for j in train]))
         true.append(labels[i])
         pred.append(model.predict(blocks[i]))
@@ -305,8 +309,12 @@ def part_nuisance(sessions: list) -> None:
           + ", ".join(f"{short(s[0])} {x:.2f}" for s, x in zip(play, share) if x > 0.05))
     fixed = [turned(s[2]) if x > 0.5 else s[2] for s, x in zip(play, share)]
     feats = [bout_features(sig, r)[TYPE_FEATURES].to_numpy(float) for sig, r in zip(fixed, refined)]
-    _report("shipped features + classifier, reversal undone per session", *leave_one_out(
-        feats, labels, lambda: StrokeClassifier(C=TYPE_C)))
+    shipped = lambda: StrokeClassifier(C=TYPE_C)
+    _report("shipped features + classifier, reversal undone per session", *leave_one_out(feats, labels, shipped))
+    block = [recording_block(s[0]) for s in play]
+    plain = [bout_features(s[2], r)[TYPE_FEATURES].to_numpy(float) for s, r in zip(play, refined)]
+    _report("the same, leave-one-block-out, shipped", *leave_one_out(plain, labels, shipped, block))
+    _report("the same, leave-one-block-out, reversal undone", *leave_one_out(feats, labels, shipped, block))
     lda = lambda: make_pipeline(StandardScaler(), LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto"))
     _report("reversal- and mirror-invariant ±0.6 s windows, shrinkage LDA", *leave_one_out(
         [invariant_windows(sig, h) for sig, h in zip(fixed, hits)], labels, lda))
@@ -318,7 +326,6 @@ def part_nuisance(sessions: list) -> None:
         courses.append(np.concatenate([x / x.max() for x in c]))
     C = np.array(courses)
     D = np.sqrt(((C[:, None] - C[None]) ** 2).mean(axis=2))
-    block = [recording_block(s[0]) for s in play]
     kind = [lab[0] for lab in labels]
     n = range(len(play))
     pair = [D[i, j] for i in n for j in n if i < j and block[i] == block[j]
