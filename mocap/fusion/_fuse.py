@@ -48,6 +48,7 @@ from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
 from ._mount import estimate_mount
+from ._mount_refinement import refined_rig
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
@@ -418,13 +419,22 @@ def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages
     info["initialisation"] = init_info
     user_noise = {"pixel_sigma", "marker_sigma", "pose_sigma"} & set(settings.filter_params)
     c0 = time.process_time()
-    if settings.calibration_window > 0 and not user_noise:
-        # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
-        length = min(settings.calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
-        ekf, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
-                                                                    noise, length)
+    # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
+    length = min(settings.calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
+    calibrate = settings.calibration_window > 0 and not user_noise
+    ekf_cal = ekf
+    if calibrate:
+        ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
+                                                                        noise, length)
+    refined = refined_rig(ekf_cal, t, gyro, accel, obs, kind, rig, noise, info)   # a mount fault found: refined
+    if refined is not None:
+        rig = refined
+        init, info["initialisation"] = _start(t, gyro, accel, obs, rig, noise)
+        if calibrate:
+            ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig,
+                                                                            init, noise, length)
     stages["noise_calibration_s"] = stages.get("noise_calibration_s", 0.0) + time.process_time() - c0
-    return ekf, gyro, rig, init
+    return ekf_cal, gyro, rig, init
 
 
 def _clock_report(info, clocks) -> None:

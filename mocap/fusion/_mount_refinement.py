@@ -1,0 +1,197 @@
+"""The IMU mount refined from the filter's own innovations, once a mount fault has been found.
+
+The estimates before the filter find a wrong mount (:func:`mocap.fusion.estimate_mount_rotation`,
+:func:`mocap.fusion.estimate_mount`) to about 0.1–0.4° and a few millimetres. The filter trusts the
+gyro far more than one optical orientation, so the fused orientation inherits most of what is left:
+on a short session 0.3° of mount error costs 0.08° against 0.02° with the right mount. The forward
+filter's innovations pin the mount much better (the prediction-error method; Ljung, *System
+Identification*, ch. 7): every innovation of a rotating paddle depends on the gyro's rotation seen
+through the mount, and on the IMU point's lever arm through ``ω × (ω × r)`` and ``α × r``.
+
+So the forward filter (gating nothing, no RTS gains, no blob relabelling) is run with the mount
+perturbed, and the innovations normalised by their predicted standard deviation (``hph + r``, ``r``
+matched on the first run) are fitted by Gauss-Newton with forward-difference Jacobians and Huber
+weights. The unknowns are a rotation ``δθ`` of the sensor → paddle rotation (sensor frame;
+``R_ps ← R_ps exp(δθ)``) and a lever-arm correction ``δr`` (paddle frame; ``imu_position ← + δr``),
+each only where the earlier estimate corrected it. Its uncertainty is the Gauss-Newton covariance
+(innovations of a consistent filter are white).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..base import rotations as quat
+from ._initialisation import initial_state
+from ._noise import matched_variance
+from ._warnings import warn
+
+
+def perturbed_paddle(paddle, x, which):
+    """``paddle`` with the mount moved by ``x`` over the unknowns ``which`` (indices into
+    ``[δθ (3, rad, sensor frame), δr (3, m, paddle frame)]``)."""
+    full = np.zeros(6)
+    full[which] = x
+    R = quat.to_matrix(np.asarray(paddle.imu_quaternion, float)) @ quat.to_matrix(quat.exp(full[:3]))
+    return replace(paddle, imu_quaternion=quat.from_matrix(R),
+                   imu_position=np.asarray(paddle.imu_position, float) + full[3:])
+
+
+class _Innovations:
+    """Normalised forward-filter innovations (flattened, NaN where none) for a perturbed mount."""
+
+    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, noise, which, max_span):
+        keep = t <= t[0] + max_span if max_span else np.ones(len(t), bool)
+        self.ekf = replace(ekf, gate_prob=1.0 - 1e-9)     # gate (nearly) nothing: the residuals are smooth
+        self.t, self.gyro, self.accel = t[keep], gyro[keep], accel[keep]
+        self.obs, self.kind, self.rig, self.noise, self.which = obs, kind, rig, noise, which
+        self.scale = None
+        self.runs = 0
+
+    def __call__(self, x) -> np.ndarray:
+        paddle = perturbed_paddle(self.rig.paddle, x, self.which)
+        rig = self.rig
+        init = initial_state(self.t, self.gyro, self.accel, self.obs, paddle, rig.gravity,
+                             self.noise["gyro_bias_sigma"], self.noise["accel_bias_sigma"])[0]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad step may lose track
+            fwd = self.ekf.run(self.t, self.gyro, self.accel, self.obs, self.kind, paddle, rig.cameras, rig.gravity,
+                               init, blobs=None, gains_until=0.0)
+        self.runs += 1
+        nu, hph = fwd.innov["nu"], fwd.innov["hph"]
+        if self.scale is None:                            # predicted sd of the unperturbed run, kept fixed
+            r = np.array([matched_variance(nu[:, c], hph[:, c], 1e-6) or np.nan for c in range(nu.shape[1])])
+            self.scale = np.sqrt(hph + r)
+        with np.errstate(invalid="ignore"):
+            return (nu / self.scale).ravel()
+
+
+def _normal_equations(res, x, e0, steps, huber) -> tuple:
+    """Gauss-Newton normal matrix, gradient and the robust cost at ``x`` (residuals ``e0``)."""
+    cols = []
+    for k, h in enumerate(steps):
+        dx = np.zeros(len(x))
+        dx[k] = h
+        cols.append((res(x + dx) - e0) / h)
+    J = np.stack(cols, axis=1)
+    m = np.isfinite(e0) & np.isfinite(J).all(axis=1)
+    e, J = e0[m], J[m]
+    w = np.minimum(1.0, huber / np.maximum(np.abs(e), 1e-12))       # Huber weights
+    return (J * w[:, None]).T @ J, (J * w[:, None]).T @ e, int(m.sum())
+
+
+def robust_cost(e, huber=3.0) -> float:
+    """Huber cost of normalised residuals ``e`` (NaN ignored): ``½e²`` within ``huber``, linear beyond."""
+    a = np.abs(e[np.isfinite(e)])
+    return float(np.sum(np.where(a <= huber, 0.5 * a * a, huber * a - 0.5 * huber * huber)))
+
+
+def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, lever=True, iterations=3,
+                 rot_step=1e-3, lever_step=1e-3, huber=3.0, max_rotation=np.deg2rad(2.0), max_lever=0.02,
+                 max_span=60.0) -> dict:
+    """Refine the IMU mount rotation and / or lever arm from the forward filter's innovations.
+
+    Parameters
+    ----------
+    ekf : ErrorStateKF
+        The filter with its calibrated noise.
+    t : ndarray (N,)
+        IMU times on the optical clock (s). gyro, accel (N, 3): rad/s, m/s², sensor frame (gyro
+        already scale-corrected).
+    obs, kind, rig : as for :meth:`ErrorStateKF.run` (``rig`` gives paddle, cameras, gravity).
+    noise : dict
+        IMU noise (``gyro_bias_sigma``, ``accel_bias_sigma`` for the start state).
+    rotation, lever : bool
+        Which unknowns: the sensor → paddle rotation (3) and the lever arm (3).
+    iterations : int
+        Gauss-Newton steps at most (each ``1 + unknowns`` forward passes; halved while the cost rises).
+    rot_step, lever_step : float
+        Forward-difference steps (rad, m).
+    huber : float
+        Huber threshold on the normalised innovations.
+    max_rotation, max_lever : float
+        A refinement beyond these (rad, m) is not a refinement: not identified.
+    max_span : float
+        Only the first ``max_span`` s of IMU data are filtered (0: all).
+
+    Returns
+    -------
+    dict
+        ``identified``; ``rotation_correction_rad`` (3,) δθ (sensor frame) and
+        ``lever_correction_paddle_m`` (3,) δr with their sigmas ``rotation_sigma_rad`` /
+        ``lever_sigma_m``; ``paddle`` the refined mount; ``cost_before`` / ``cost_after`` (robust
+        cost of the normalised innovations); ``innovations`` used, ``filter_runs``.
+    """
+    which = ([0, 1, 2] if rotation else []) + ([3, 4, 5] if lever else [])
+    out = {"identified": False, "filter_runs": 0}
+    if not which:
+        return out
+    res = _Innovations(ekf, np.asarray(t, float), np.asarray(gyro, float), np.asarray(accel, float), obs, kind, rig,
+                       noise, which, max_span)
+    steps = np.array([rot_step if k < 3 else lever_step for k in which])
+    x = np.zeros(len(which))
+    e = res(x)
+    cost0 = cost = robust_cost(e, huber)
+    H = None
+    for _ in range(iterations):
+        H, g, n = _normal_equations(res, x, e, steps, huber)
+        try:
+            dx = -np.linalg.solve(H, g)
+        except np.linalg.LinAlgError:
+            break
+        for _halving in range(4):                         # step halving while the cost rises
+            e_new = res(x + dx)
+            c_new = robust_cost(e_new, huber)
+            if c_new < cost:
+                break
+            dx = 0.5 * dx
+        else:
+            break
+        x, e, cost = x + dx, e_new, c_new
+        if np.all(np.abs(dx) < 0.01 * steps):
+            break
+    out.update(filter_runs=res.runs, cost_before=cost0, cost_after=cost)
+    if H is None or not np.isfinite(x).all():
+        return out
+    full, sd = np.zeros(6), np.zeros(6)
+    full[which] = x
+    try:
+        sd[which] = np.sqrt(np.maximum(np.diag(np.linalg.inv(H)), 0.0))
+    except np.linalg.LinAlgError:
+        return out
+    small = np.linalg.norm(full[:3]) <= max_rotation and np.linalg.norm(full[3:]) <= max_lever
+    out.update(rotation_correction_rad=full[:3], rotation_sigma_rad=sd[:3], lever_correction_paddle_m=full[3:],
+               lever_sigma_m=sd[3:], innovations=n, paddle=perturbed_paddle(rig.paddle, x, which),
+               identified=bool(small and cost < cost0))
+    return out
+
+
+def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info):
+    """The rig with its IMU mount refined (:func:`refine_mount`) where an estimate before the filter
+    corrected it (fusion.json ``imu_mount_rotation`` / ``lever_arm`` ``applied``), or None.
+
+    Records fusion.json ``mount_refinement`` and, when applied, a warning per refined quantity
+    (``imu_mount_rotation_refined``, ``lever_arm_refined``) with the values used."""
+    rotation = bool(info.get("imu_mount_rotation", {}).get("applied"))
+    lever = bool(info.get("lever_arm", {}).get("applied"))
+    if not (rotation or lever):
+        return None
+    est = refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=rotation, lever=lever)
+    paddle = est.pop("paddle", None)
+    est["applied"] = est["identified"]
+    info["mount_refinement"] = est
+    if not est["applied"]:
+        return None
+    if rotation:
+        d, s = np.rad2deg(est["rotation_correction_rad"]), np.rad2deg(est["rotation_sigma_rad"])
+        est["quaternion_used"] = paddle.imu_quaternion
+        warn(info, "imu_mount_rotation_refined", f"IMU mount rotation refined from the filter's innovations by "
+             f"{np.round(d, 3).tolist()} ± {np.round(s, 3).tolist()} deg (sensor frame); used "
+             f"{np.round(paddle.imu_quaternion, 5).tolist()}", float(np.linalg.norm(d)))
+    if lever:
+        d, s = 1e3 * est["lever_correction_paddle_m"], 1e3 * est["lever_sigma_m"]
+        est["imu_position_used_m"] = paddle.imu_position
+        warn(info, "lever_arm_refined", f"IMU lever arm refined from the filter's innovations by "
+             f"{np.round(d, 2).tolist()} ± {np.round(s, 2).tolist()} mm (paddle frame); used "
+             f"{np.round(1e3 * paddle.imu_position, 2).tolist()} mm", 1e-3 * float(np.linalg.norm(d)))
+    return replace(rig, paddle=paddle)
