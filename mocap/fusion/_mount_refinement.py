@@ -41,9 +41,10 @@ def perturbed_paddle(paddle, x, which):
 class _Innovations:
     """Normalised forward-filter innovations (flattened, NaN where none) for a perturbed mount."""
 
-    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, noise, which, max_span):
+    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, noise, which, max_span, scale_sigma):
         keep = t <= t[0] + max_span if max_span else np.ones(len(t), bool)
-        self.ekf = replace(ekf, gate_prob=1.0 - 1e-9)     # gate (nearly) nothing: the residuals are smooth
+        # gate (nearly) nothing: the residuals are smooth
+        self.ekf = replace(ekf, gate_prob=1.0 - 1e-9, scale_sigma=min(scale_sigma, ekf.scale_sigma))
         self.t, self.gyro, self.accel = t[keep], gyro[keep], accel[keep]
         self.obs, self.kind, self.rig, self.noise, self.which = obs, kind, rig, noise, which
         self.scale = None
@@ -88,7 +89,7 @@ def robust_cost(e, huber=3.0) -> float:
 
 def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, lever=True, iterations=3,
                  rot_step=1e-3, lever_step=1e-3, huber=3.0, max_rotation=np.deg2rad(2.0), max_lever=0.02,
-                 max_span=60.0) -> dict:
+                 max_span=60.0, scale_sigma=0.002) -> dict:
     """Refine the IMU mount rotation and / or lever arm from the forward filter's innovations.
 
     Parameters
@@ -127,7 +128,7 @@ def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, leve
     if not which:
         return out
     res = _Innovations(ekf, np.asarray(t, float), np.asarray(gyro, float), np.asarray(accel, float), obs, kind, rig,
-                       noise, which, max_span)
+                       noise, which, max_span, scale_sigma)
     steps = np.array([rot_step if k < 3 else lever_step for k in which])
     x = np.zeros(len(which))
     e = res(x)
