@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +49,7 @@ from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
 from ._mount import estimate_mount
-from ._mount_refinement import refined_rig
+from ._mount_refinement import refined_rig, stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
@@ -289,13 +290,18 @@ def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
     return ErrorStateKF(**params), period
 
 
-def _mount_rotation(t, gyro, obs, rig, info, min_angle_deg=0.5, significance=5.0):
+def _mount_rotation(t, gyro, obs, rig, info, check=None, min_angle_deg=0.5, significance=5.0):
     """The rig with the IMU mount rotation estimated from the data when the session's disagrees
-    clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas)."""
+    clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas, and, with
+    ``check``, still after the estimate is refined from the filter's innovations:
+    :func:`mocap.fusion._mount_refinement.stated_rotation_fits`)."""
     est = estimate_mount_rotation(t, gyro, obs, rig.paddle.imu_quaternion)
     info["imu_mount_rotation"] = est
     est["applied"] = bool(est["identified"] and est["angle_deg"] > max(min_angle_deg, significance * np.max(est["sigma_deg"]))
                           and est["rms_rad"] < est["rms_rad_stated"])
+    if est["applied"] and check is not None:
+        est["innovation_check"] = check(est["quaternion_estimated"])
+        est["applied"] = not est["innovation_check"]["agrees"]
     if est["applied"]:
         warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
              f"{np.round(est['quaternion_stated'], 4).tolist()}) disagrees with the data by {est['angle_deg']:.1f} ± "
@@ -358,7 +364,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if settings.estimate_offset:
         t = coarse_times(t, gyro, accel, obs, rig.gravity, info)
     if settings.estimate_mount_rotation:
-        rig = _mount_rotation(t, gyro, obs, rig, info)
+        check = partial(stated_rotation_fits, ekf, t, gyro, accel, obs, kind, rig, noise)
+        rig = _mount_rotation(t, gyro, obs, rig, info, check)
     if settings.estimate_offset:
         # cameras moved onto their mean clock: no reason left to expect it on the IMU's, so no minimum offset
         own = clocks is not None and clocks["differ"]

@@ -89,7 +89,7 @@ def robust_cost(e, huber=3.0) -> float:
 
 def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, lever=True, iterations=3,
                  rot_step=1e-3, lever_step=1e-3, huber=3.0, max_rotation=np.deg2rad(2.0), max_lever=0.02,
-                 max_span=60.0, scale_sigma=0.002) -> dict:
+                 max_span=60.0, scale_sigma=0.0005) -> dict:
     """Refine the IMU mount rotation and / or lever arm from the forward filter's innovations.
 
     Parameters
@@ -196,3 +196,30 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info):
              f"{np.round(d, 2).tolist()} ± {np.round(s, 2).tolist()} mm (paddle frame); used "
              f"{np.round(1e3 * paddle.imu_position, 2).tolist()} mm", 1e-3 * float(np.linalg.norm(d)))
     return replace(rig, paddle=paddle)
+
+
+def stated_rotation_fits(ekf, t, gyro, accel, obs, kind, rig, noise, q_estimated, significance=25.0,
+                         max_angle=np.deg2rad(0.5)) -> dict:
+    """Check an estimated mount rotation before it replaces the session's: refined from the
+    innovations (:func:`refine_mount`, rotation only, starting at ``q_estimated``), does it still
+    disagree with ``rig.paddle.imu_quaternion``?
+
+    Returns
+    -------
+    dict
+        ``identified`` (the refinement converged); ``difference_rad`` (3,) the refined rotation
+        relative to the stated one (sensor frame), ``chi2`` its Wald statistic against the
+        refinement's sigmas and ``agrees``: ``chi2 < significance`` and the angle below
+        ``max_angle`` (rad) — the stated mount fits the data and the estimate should not replace it.
+    """
+    start = replace(rig, paddle=replace(rig.paddle, imu_quaternion=np.asarray(q_estimated, float)))
+    est = refine_mount(ekf, t, gyro, accel, obs, kind, start, noise, rotation=True, lever=False)
+    out = {"identified": est["identified"], "filter_runs": est["filter_runs"], "agrees": False}
+    if not est["identified"]:
+        return out
+    R_stated = quat.to_matrix(np.asarray(rig.paddle.imu_quaternion, float))
+    d = quat.log(quat.from_matrix(R_stated.T @ quat.to_matrix(est["paddle"].imu_quaternion)))
+    chi2 = float(np.sum((d / np.maximum(est["rotation_sigma_rad"], 1e-9)) ** 2))
+    out.update(difference_rad=d, sigma_rad=est["rotation_sigma_rad"], chi2=chi2,
+               agrees=bool(chi2 < significance and np.linalg.norm(d) < max_angle))
+    return out

@@ -57,8 +57,26 @@ def test_wrong_mount_rotation_is_corrected_and_named(session):
     w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"]
     assert len(w) == 1 and w[0]["value"] == pytest.approx(90.0, abs=1.0)
     e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
-    # 6 strokes identify the mount to ~0.1 deg (12 strokes: 1.8x nominal, benchmarks/faults.py)
-    assert e["orientation_deg"] < 0.25 and e["position_mm"] < 3 * e0["position_mm"]
+    # the estimate before the filter is 0.1-0.4 deg off; refined from the innovations it is a few hundredths
+    refined = res.info["mount_refinement"]
+    assert refined["applied"] and "imu_mount_rotation_refined" in [w["code"] for w in res.info["warnings"]]
+    angle = lambda q: np.rad2deg(np.linalg.norm(quat.log(quat.multiply(quat.conjugate(q), rec.rig.paddle.imu_quaternion))))
+    assert angle(refined["quaternion_used"]) < 0.5 * angle(res.info["imu_mount_rotation"]["quaternion_estimated"])
+    assert e["orientation_deg"] < 2 * e0["orientation_deg"] and e["position_mm"] < 2 * e0["position_mm"]
+
+
+@pytest.mark.slow
+def test_wrong_lever_arm_is_corrected_refined_and_named(session):
+    rec, truth, clean = session
+    pad = rec.rig.paddle
+    res = fuse(replace(rec, rig=replace(rec.rig, paddle=replace(pad, imu_position=pad.imu_position + [0.03, 0.03, -0.03]))))
+    codes = [w["code"] for w in res.info["warnings"]]
+    assert "lever_arm_corrected" in codes and "lever_arm_refined" in codes
+    used = res.info["mount_refinement"]["imu_position_used_m"]
+    assert np.linalg.norm(used - pad.imu_position) < min(1e-3, np.linalg.norm(res.info["lever_arm"]["imu_position_used_m"]
+                                                                                - pad.imu_position))
+    e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
+    assert e["orientation_deg"] < 2 * e0["orientation_deg"] and e["position_mm"] < 2 * e0["position_mm"]
 
 
 def test_a_diverging_fusion_stops_with_an_input_error_naming_the_mount(session):
