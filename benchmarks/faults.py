@@ -14,7 +14,9 @@ the table prints the fused error (RMSE of position mm / orientation deg; simulat
 truth.csv; real: against its own full-rate optical poses), the ratio to the
 no-fault session, and what fusion.json says: the warning codes, whether the fault was *detected*
 (a warning naming it), *corrected* (an estimate applied), or the fusion *stopped* (InputError,
-exit 2). The quality targets of the issue are checked per row:
+exit 2); mount and lever rows add, in brackets, how far the mount the fusion used is from the
+recording's own (simulated: the truth; BROAD: its session.json, whose lever arm is itself ~7 mm off).
+The quality targets of the issue are checked per row:
 
 - clock / mount / lever faults: error within 2x nominal and the fault named in fusion.json;
 - camera fault: named in a warning and within 2x nominal after the refinement;
@@ -147,14 +149,38 @@ EXPECTED = {  # warning codes that name each fault group (and the words that nam
 # --- running and scoring --------------------------------------------------------------------------
 
 def run(rec, reference):
-    """Fuse ``rec``; returns (errors or None, warnings, error message or None, cpu s)."""
+    """Fuse ``rec``; returns (errors or None, fusion.json info ({} when stopped), error message or None, cpu s)."""
     c = time.process_time()
     try:
         res = fuse(rec)
     except InputError as exc:
-        return None, [], str(exc), time.process_time() - c
+        return None, {}, str(exc), time.process_time() - c
     e = trajectory_errors(res.trajectory.between(reference.t[0], reference.t[-1]), reference)
-    return e, res.info.get("warnings", []), None, time.process_time() - c
+    return e, res.info, None, time.process_time() - c
+
+
+def mount_used(info, paddle):
+    """The IMU mount the fusion used (sensor → paddle quaternion, lever arm in the paddle frame, m),
+    ``paddle`` the session.json values it was given."""
+    q, p = np.asarray(paddle.imu_quaternion, float), np.asarray(paddle.imu_position, float)
+    rot, lev, ref = info.get("imu_mount_rotation", {}), info.get("lever_arm", {}), info.get("mount_refinement", {})
+    if rot.get("applied"):
+        q = np.asarray(rot["quaternion_estimated"], float)
+    if lev.get("applied"):
+        p = np.asarray(lev["imu_position_used_m"], float)
+    if ref.get("applied"):
+        q = np.asarray(ref.get("quaternion_used", q), float)
+        p = np.asarray(ref.get("imu_position_used_m", p), float)
+    return q, p
+
+
+def mount_error(info, faulty, right) -> str:
+    """How far the mount the fusion used is from the right one (``right``: the recording's paddle
+    before the fault): rotation deg, lever arm mm."""
+    q, p = mount_used(info, faulty)
+    dq = quat.multiply(quat.conjugate(np.asarray(right.imu_quaternion, float)), q)
+    return (f"mount off {np.rad2deg(np.linalg.norm(quat.log(dq))):.3f} deg, "
+            f"lever off {1e3 * np.linalg.norm(p - np.asarray(right.imu_position, float)):.2f} mm")
 
 
 def verdict(group, e, warnings, stopped, nominal):
@@ -172,7 +198,8 @@ def verdict(group, e, warnings, stopped, nominal):
 
 def table(title, rec, reference, faults):
     print(f"\n== {title} ==")
-    nominal, warn0, err0, cpu0 = run(rec, reference)
+    nominal, info0, err0, cpu0 = run(rec, reference)
+    warn0 = info0.get("warnings", [])
     if err0:
         print(f"  nominal session failed: {err0}")
         return []
@@ -182,10 +209,14 @@ def table(title, rec, reference, faults):
           f"warnings / error")
     rows = []
     for group, label, inject, _ in faults:
-        e, warnings, err, cpu = run(inject(rec), reference)
+        faulty = inject(rec)
+        e, info, err, cpu = run(faulty, reference)
+        warnings = info.get("warnings", [])
         named, corrected, ratio, ok = verdict(group, e, warnings, err, nominal)
         pos = f"{e['position_mm']:9.3f} {e['orientation_deg']:8.3f}" if e else f"{'-':>9} {'-':>8}"
         what = err if err else ", ".join(f"{w['code']}={_short(w.get('value'))}" for w in warnings) or "-"
+        if group in ("mount", "lever") and not err:     # against the recording's own mount (sim: the truth)
+            what += f"  [{mount_error(info, faulty.rig.paddle, rec.rig.paddle)}]"
         print(f"  {label:<28} {pos} {ratio:>8}  {_yn(named):>5} {_yn(corrected):>5} {_ok(ok):>6}  {what}")
         rows.append((label, ok))
     return rows
