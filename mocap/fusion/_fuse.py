@@ -20,7 +20,9 @@ estimates are made on the (repaired) data and used only when clearly identified,
 in fusion.json: time-offset estimation (``imu_time_offset``: offset within ±0.5 s and linear
 drift, on short sessions refined from the filter's innovations; :mod:`mocap.fusion._clock`), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
 (``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
-gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix).
+gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix). A mount rotation or lever arm
+corrected there is refined from the filter's own innovations (``mount_refinement``;
+:mod:`mocap.fusion._mount_refinement`).
 
 Every correction applied and every estimate not identified is an entry of fusion.json
 ``warnings`` (:func:`mocap.fusion.warn`); a fusion that diverged raises
@@ -35,6 +37,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +51,7 @@ from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._initialisation import initial_state
 from ._mount import estimate_mount
+from ._mount_refinement import refined_rig, stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
@@ -288,13 +292,18 @@ def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
     return ErrorStateKF(**params), period
 
 
-def _mount_rotation(t, gyro, obs, rig, info, min_angle_deg=0.5, significance=5.0):
+def _mount_rotation(t, gyro, obs, rig, info, check=None, min_angle_deg=0.5, significance=5.0):
     """The rig with the IMU mount rotation estimated from the data when the session's disagrees
-    clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas)."""
+    clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas, and, with
+    ``check``, still after the estimate is refined from the filter's innovations:
+    :func:`mocap.fusion._mount_refinement.stated_rotation_fits`)."""
     est = estimate_mount_rotation(t, gyro, obs, rig.paddle.imu_quaternion)
     info["imu_mount_rotation"] = est
     est["applied"] = bool(est["identified"] and est["angle_deg"] > max(min_angle_deg, significance * np.max(est["sigma_deg"]))
                           and est["rms_rad"] < est["rms_rad_stated"])
+    if est["applied"] and check is not None:
+        est["innovation_check"] = check(est["quaternion_estimated"])
+        est["applied"] = not est["innovation_check"]["agrees"]
     if est["applied"]:
         warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
              f"{np.round(est['quaternion_stated'], 4).tolist()}) disagrees with the data by {est['angle_deg']:.1f} ± "
@@ -357,7 +366,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     if settings.estimate_offset:
         t = coarse_times(t, gyro, accel, obs, rig.gravity, info)
     if settings.estimate_mount_rotation:
-        rig = _mount_rotation(t, gyro, obs, rig, info)
+        check = partial(stated_rotation_fits, ekf, t, gyro, accel, obs, kind, rig, noise)
+        rig = _mount_rotation(t, gyro, obs, rig, info, check)
     if settings.estimate_offset:
         # cameras moved onto their mean clock: no reason left to expect it on the IMU's, so no minimum offset
         own = clocks is not None and clocks["differ"]
@@ -418,13 +428,22 @@ def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages
     info["initialisation"] = init_info
     user_noise = {"pixel_sigma", "marker_sigma", "pose_sigma"} & set(settings.filter_params)
     c0 = time.process_time()
-    if settings.calibration_window > 0 and not user_noise:
-        # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
-        length = min(settings.calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
-        ekf, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
-                                                                    noise, length)
+    # the three busiest windows, together at most ~30 % of the session (at least 4 s each)
+    length = min(settings.calibration_window / 3.0, max(4.0, 0.1 * (t[-1] - init.t)))
+    calibrate = settings.calibration_window > 0 and not user_noise
+    ekf_cal = ekf
+    if calibrate:
+        ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
+                                                                        noise, length)
+    refined = refined_rig(ekf_cal, t, gyro, accel, obs, kind, rig, noise, info)   # a mount fault found: refined
+    if refined is not None:
+        rig = refined
+        init, info["initialisation"] = _start(t, gyro, accel, obs, rig, noise)
+        if calibrate:
+            ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig,
+                                                                            init, noise, length)
     stages["noise_calibration_s"] = stages.get("noise_calibration_s", 0.0) + time.process_time() - c0
-    return ekf, gyro, rig, init
+    return ekf_cal, gyro, rig, init
 
 
 def _clock_report(info, clocks) -> None:
