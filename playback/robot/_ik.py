@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from sklearn.base import clone
 
 from mocap.base import rotations as quat
 from mocap.base import Trajectory
@@ -21,6 +20,7 @@ from mocap.base import Trajectory
 from ._arm import Arm, rotation_error
 from ._kernels import advance, task_command, velocity_check
 from ._lagrangian import LagrangianNetwork, weighted_least_norm
+from ._limiting import limit_velocities
 from ._loop import CompiledLoop
 from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 
@@ -107,6 +107,8 @@ class IKController:
     limit_margin : float
         Commanded joints are kept this far (rad) inside their limits (headroom for servo overshoot).
     network : LagrangianNetwork, optional
+        The solver's network (implicit method; the reduced problems of joint clamping and SNS are
+        solved by a second network with its parameters, :mod:`playback.robot._limiting`).
     velocity_limiting : {"sns", "scale"}
         A joint whose velocity exceeds its limit: "sns" runs it at the limit and re-solves the task
         with the other joints (uniform scaling only for what stays infeasible); "scale" scales all
@@ -132,7 +134,9 @@ class IKController:
         self.gain = gain
         self.limit_margin = limit_margin
         self.network = network if network is not None else LagrangianNetwork()
-        self._clamp_network = clone(self.network)
+        # the warm-start state of the network that re-solves the task with fewer joints (joint
+        # clamping, SNS): neurons u (7,), v (6,), and the number of free joints they belong to (−1: none)
+        self._clamp_state = (np.zeros(7), np.zeros(6), np.full(1, -1, dtype=np.int64))
         self._lo = arm.lower + limit_margin
         self._hi = arm.upper - limit_margin
         self._inv_vmax = 1.0 / arm.velocity_limits
@@ -143,42 +147,12 @@ class IKController:
     def reset(self):
         self.weighting.reset()
         self.network.reset()
-        self._clamp_network.reset()
+        self._clamp_state[2][0] = -1
 
     def _solve(self, J, xdot, w):
         if self.solver == "network":
             return self.network.solve(J, xdot, w)
         return weighted_least_norm(J, xdot, w)
-
-    def _clamp(self, u, J, xdot, w, u_lo, u_hi):
-        """Joints whose velocity is outside [u_lo, u_hi] (7,) are held at the bound and the task
-        ``J u = xdot`` is re-solved with the others (up to 3 rounds, while 6 joints stay free)."""
-        over = (u > u_hi) | (u < u_lo)
-        if not over.any():
-            return u
-        fixed = np.zeros(7, dtype=bool)
-        u_fix = np.zeros(7)
-        for _ in range(3):
-            if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
-                break
-            u_fix[over] = np.minimum(np.maximum(u, u_lo), u_hi)[over]
-            fixed |= over
-            free = ~fixed
-            rhs = xdot - J[:, fixed] @ u_fix[fixed]
-            try:
-                if self.solver == "network":     # a second network for the reduced problem
-                    u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
-                else:
-                    u_free = weighted_least_norm(J[:, free], rhs, w[free])
-            except np.linalg.LinAlgError:
-                break
-            if not np.isfinite(u_free).all():
-                self._clamp_network.reset()
-                break
-            u = u_fix.copy()
-            u[free] = u_free
-            over = ((u > u_hi) | (u < u_lo)) & ~fixed
-        return u
 
     def step(self, q, p_des, R_des, xdot_ff, dt) -> "ControlStep":
         """One control step from joint angles ``q`` (7,) towards the pose (``p_des``, ``R_des``) with
@@ -200,24 +174,17 @@ class IKController:
             ratio, _, inside = velocity_check(q, u, lo, hi, dt, self._inv_vmax)
         # the peak ratio the solver asked for (drives the replay's time scaling)
         self.last_ratio_ = ratio
-        r_after = ratio
-        if not inside:
-            # joint clamping: a joint the step would carry past its position limit is stopped at
-            # the limit and the task is re-solved with the others (the w_i → ∞ limit of the weighting)
-            u = self._clamp(u, J, xdot, w, (lo - q) / dt, (hi - q) / dt)
-            r_after = float((np.abs(u) * self._inv_vmax).max())
-        limited = r_after > 1.0
-        if limited and self.velocity_limiting == "sns":
-            # saturation in the null space (Flacco et al. 2012): a joint over its velocity limit
-            # runs at the limit and the others meet the task, if they can (not when the remaining
-            # joints lose rank, e.g. with the elbow fixed); otherwise uniform scaling
-            vmax = self.arm.velocity_limits
-            u_sns = self._clamp(u, J, xdot, w, np.maximum((lo - q) / dt, -vmax), np.minimum((hi - q) / dt, vmax))
-            ok = np.abs(u_sns) <= vmax * (1 + 1e-9)
-            if ok.all() and np.abs(J @ u_sns - xdot).max() <= 1e-6 * max(np.abs(xdot).max(), 1e-9):
-                u, r_after = u_sns, 1.0
-        if r_after > 1.0:
-            u = u / r_after
+        limited = False
+        if not inside or ratio > 1.0:
+            # joint clamping (a joint the step would carry past its position limit is stopped at
+            # the limit, the task re-solved with the others), then SNS or uniform velocity limiting
+            u_cmd = np.empty(7)
+            net = self.network
+            limited = limit_velocities(q, u, J, xdot, w, lo, hi, dt, self._inv_vmax, self.arm.velocity_limits,
+                                       ratio, inside, self.velocity_limiting == "sns", self.solver == "closed",
+                                       net.warm_start, net.settle, net.max_iter, net.step / net.epsilon, net.atol,
+                                       net.rtol, *self._clamp_state, u_cmd)
+            u = u_cmd
         q_next, u_taken = np.empty(7), np.empty(7)
         advance(q, u, dt, lo, hi, q_next, u_taken)
         return ControlStep(q_next, u_taken, p, R, limited)
@@ -294,7 +261,8 @@ class IKController:
         while i < n:
             if loop is not None and loop.ready():
                 # the common steps compiled, in one call, up to the first one left to Python
-                i, q, peak, iters = loop.run(i, q, (q_cmd, qd_cmd, p_paddle, R_paddle, dist), peak, iters)
+                i, q, peak, iters, limited = loop.run(i, q, (q_cmd, qd_cmd, p_paddle, R_paddle, dist), peak, iters,
+                                                      limited)
                 if i == n:
                     break
             # CLIK: q̇ = W-weighted least norm of ẋ_d + K (x_d(t_k) − x(q_k)), ẋ_d the forward

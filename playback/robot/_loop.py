@@ -1,16 +1,16 @@
 """The compiled control loop's glue: the state of an :class:`~playback.robot.IKController` (weighting
 terms, body witness points, network neurons) handed to :func:`~playback.robot._kernels.control_loop`
-and back, so :meth:`~playback.robot.IKController.track` runs its common steps in one numba call and
-only the rare ones (joint clamping, velocity limiting, a pybullet body query where the compiled
-distances cannot answer, …) in Python.
+and back, so :meth:`~playback.robot.IKController.track` runs its steps in one numba call and only
+the rare ones (a pybullet body query where the compiled distances cannot answer, a rotation error
+beyond 3 rad, a non-finite solve, …) in Python.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ._kernels import (FS_CRITERION, FS_DISTANCE, FS_D_QUERY, FS_PEAK, FS_RATIO, IS_CALLS, IS_COMPILED, IS_ITERS,
-                       IS_MAX_ITER, IS_MODE, IS_N_ITER, IS_QUERIES, IS_SETTLE, IS_SETTLED, IS_SOLVER, IS_WARM, IS_WITNESS,
-                       control_loop, control_work)
+from ._loop_kernel import (FS_CRITERION, FS_DISTANCE, FS_D_QUERY, FS_PEAK, FS_RATIO, IS_CALLS, IS_COMPILED, IS_ITERS,
+                           IS_LIMITED, IS_MAX_ITER, IS_MODE, IS_N_ITER, IS_QUERIES, IS_SETTLE, IS_SETTLED, IS_SNS,
+                           IS_SOLVER, IS_WARM, IS_WITNESS, control_loop, control_work)
 from ._distance import gjk_scratch
 
 _MODES = {"identity": 0, "limits": 1, "full": 2}
@@ -51,11 +51,11 @@ class CompiledLoop:
                             body.lever, body.tolerance, body.contact, body.influence + body.lookahead,
                             net.step / net.epsilon, net.atol, net.rtol])
         self.fs = np.zeros(5)
-        self.ist = np.zeros(12, dtype=np.int64)
+        self.ist = np.zeros(14, dtype=np.int64)
         self.closed = c.solver == "closed"
-        self.ist[[IS_MODE, IS_MAX_ITER, IS_WARM, IS_SETTLE, IS_COMPILED, IS_SOLVER]] = (
+        self.ist[[IS_MODE, IS_MAX_ITER, IS_WARM, IS_SETTLE, IS_COMPILED, IS_SOLVER, IS_SNS]] = (
             self.mode, net.max_iter, net.warm_start, net.settle,
-            body.distances == "compiled" and arm.shape_arrays is not None, self.closed)
+            body.distances == "compiled" and arm.shape_arrays is not None, self.closed, c.velocity_limiting == "sns")
         self.work = control_work()
         L = len(arm.arm_link_indices)
         # body witness points (q_query, k, local, N, body, d, P): committed and a fresh query's
@@ -83,35 +83,37 @@ class CompiledLoop:
         body = c.weighting.body
         return self.mode == 1 or (body.previous_ is not None and body._q_query is not None)
 
-    def run(self, i: int, q: np.ndarray, out, peak: float, iters: int):
+    def run(self, i: int, q: np.ndarray, out, peak: float, iters: int, limited: int):
         """Steps i, … from joints ``q`` (7,) until the end or a step left to Python.
 
         ``out`` = (q_cmd, qd_cmd, p, R, body_distance) arrays of the track, filled in from row i.
-        Returns ``(j, q, peak, iters)``: the first step not done (``len`` when all are done), the joints
-        there, the peak velocity ratio and the sum of network iterations so far.
+        Returns ``(j, q, peak, iters, limited)``: the first step not done (``len`` when all are done),
+        the joints there, the peak velocity ratio, the sum of network iterations and the number of
+        velocity-limited steps so far.
         """
         c = self.c
         arm, lim, body, net = c.arm, c.weighting.limits, c.weighting.body, c.network
         fs, ist = self.fs, self.ist
         full = self.mode == 2
         fs[FS_D_QUERY], fs[FS_DISTANCE], fs[FS_PEAK] = body._d_query, body.distance_, peak
-        ist[IS_CALLS], ist[IS_QUERIES], ist[IS_ITERS] = body.calls_, body.queries_, iters
+        ist[IS_CALLS], ist[IS_QUERIES], ist[IS_ITERS], ist[IS_LIMITED] = body.calls_, body.queries_, iters, limited
         if full:
             self._load_witness(body)
         warm = net.warm_start and not self.closed
         q = np.array(q, dtype=float)
         j = control_loop(i, q, *self.targets, arm._H, arm._axes, arm._tip_h, lim.lower, lim.upper, c._lo, c._hi,
-                           c._inv_vmax, self.fp, fs, ist,
+                           c._inv_vmax, arm.velocity_limits, self.fp, fs, ist,
                            lim.previous_ if self.mode else self._zeros, body.previous_ if full else self._zeros,
                            self.wit, self.fresh, self._shapes,
-                           net.u_ if warm else np.zeros(7), net.v_ if warm else np.zeros(6), self.work, *out)
+                           net.u_ if warm else np.zeros(7), net.v_ if warm else np.zeros(6), *c._clamp_state, self.work,
+                           *out)
         if j > i:
             if full:
                 self._store_witness(body)
             if not self.closed:
                 self._store_network(net, warm)
             c.last_ratio_ = float(fs[FS_RATIO])
-        return j, q, float(fs[FS_PEAK]), int(ist[IS_ITERS])
+        return j, q, float(fs[FS_PEAK]), int(ist[IS_ITERS]), int(ist[IS_LIMITED])
 
     def _store_network(self, net, warm: bool) -> None:
         """The network's last step into its attributes (the neurons are updated in place if ``warm``)."""

@@ -213,3 +213,75 @@ def test_compiled_closed_form_equals_the_python_steps(arm, near_body_stroke):
     res = IKController(arm, "full", solver="closed").track(target)
     Q, _, _ = _python_track(IKController(arm, "full", solver="closed"), target)
     assert np.abs(res.q - Q).max() <= 1e-10
+
+
+class _NumpyLimiting(IKController):
+    """The control step as it was in numpy before joint clamping and SNS were compiled (reference
+    copy kept here only): every step in Python, the reduced problems by a second network."""
+
+    def reset(self):
+        super().reset()
+        self._clamp_network = LagrangianNetwork(**self.network.get_params())
+
+    def _clamp(self, u, J, xdot, w, u_lo, u_hi):
+        over = (u > u_hi) | (u < u_lo)
+        if not over.any():
+            return u
+        fixed, u_fix = np.zeros(7, dtype=bool), np.zeros(7)
+        for _ in range(3):
+            if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
+                break
+            u_fix[over] = np.minimum(np.maximum(u, u_lo), u_hi)[over]
+            fixed |= over
+            free = ~fixed
+            rhs = xdot - J[:, fixed] @ u_fix[fixed]
+            try:
+                u_free = (self._clamp_network.solve(J[:, free], rhs, w[free]) if self.solver == "network"
+                          else weighted_least_norm(J[:, free], rhs, w[free]))
+            except np.linalg.LinAlgError:
+                break
+            if not np.isfinite(u_free).all():
+                self._clamp_network.reset()
+                break
+            u = u_fix.copy()
+            u[free] = u_free
+            over = ((u > u_hi) | (u < u_lo)) & ~fixed
+        return u
+
+    def step(self, q, p_des, R_des, xdot_ff, dt):
+        p, R, J, origins, axes = self.arm.kinematics(q)
+        w = self.weighting(q, origins, axes, self.arm.last_transforms_)
+        xdot = xdot_ff + self.gain / dt * np.concatenate([p_des - p, log_matrix(R_des @ R.T)])
+        u = self.network.solve(J, xdot, w) if self.solver == "network" else weighted_least_norm(J, xdot, w)
+        lo, hi, vmax = self._lo, self._hi, self.arm.velocity_limits
+        self.last_ratio_ = r_after = float((np.abs(u) / vmax).max())
+        if ((q + u * dt > hi) | (q + u * dt < lo)).any():
+            u = self._clamp(u, J, xdot, w, (lo - q) / dt, (hi - q) / dt)
+            r_after = float((np.abs(u) / vmax).max())
+        limited = r_after > 1.0
+        if limited and self.velocity_limiting == "sns":
+            u_sns = self._clamp(u, J, xdot, w, np.maximum((lo - q) / dt, -vmax), np.minimum((hi - q) / dt, vmax))
+            if (np.abs(u_sns) <= vmax * (1 + 1e-9)).all() and \
+                    np.abs(J @ u_sns - xdot).max() <= 1e-6 * max(np.abs(xdot).max(), 1e-9):
+                u, r_after = u_sns, 1.0
+        if r_after > 1.0:
+            u = u / r_after
+        q_next = np.clip(q + u * dt, lo, hi)
+        return q_next, (q_next - q) / dt, p.copy(), R.copy(), limited
+
+
+@pytest.mark.parametrize("solver,limiting", [("network", "sns"), ("closed", "sns"), ("network", "scale")])
+def test_compiled_limiting_equals_the_numpy_step(arm, near_body_stroke, solver, limiting):
+    """Joint clamping and velocity limiting run in the compiled loop (no step of a stroke past the
+    velocity limits and the last joint's position limits goes to Python after the first) and give the
+    joints of the numpy step within 1e-9 rad (measured: 1e-12; the closed form by Cholesky against LU)."""
+    target = near_body_stroke(0.6, wrist=2.5)
+    ctl = IKController(arm, "limits", solver=solver, velocity_limiting=limiting)
+    calls = []
+    step = ctl.step
+    ctl.step = lambda *a: calls.append(1) or step(*a)
+    res = ctl.track(target)
+    Q, _, _ = _python_track(_NumpyLimiting(arm, "limits", solver=solver, velocity_limiting=limiting), target)
+    assert len(calls) == 1 and res.velocity_limited > 100
+    assert np.isclose(np.abs(res.q[:, 6]), arm.upper[6] - ctl.limit_margin).sum() >= 20      # held at the limit
+    assert np.abs(res.q - Q).max() <= 1e-9
