@@ -11,11 +11,13 @@ from ._contact import PADDLE_RADIUS, PADDLE_THICKNESS, ContactSimulator, calibra
 from ._planning import (TRACK_TOLERANCE, followed_plan, hitting_face, plan_stroke, stitch_plans, stitched_error,
                         trackability)
 from ..robot import transform_pattern
-from ._result import RALLY_COLUMNS, RallyResult
-from ._rally import SERVE_STOP_PAST_HIT, BallResult, Rally, RallyConfig, miss_reason, rally, serve_flight
+from ._result import RALLY_COLUMNS, RallyResult, miss_reason
+from ._serve import SERVE_STOP_PAST_HIT, serve_flight
+from ._stitched import StitchedPlan, blend_plan
+from ._rally import BallResult, Rally, RallyConfig, rally
 
 __all__ = ["PADDLE_RADIUS", "PADDLE_THICKNESS", "ContactSimulator", "calibrate_paddle", "frame_with_z",
            "hitting_face", "plan_stroke", "stitch_plans", "transform_pattern", "TRACK_TOLERANCE", "followed_plan",
-           "stitched_error", "trackability",
+           "stitched_error", "trackability", "StitchedPlan", "blend_plan",
            "RALLY_COLUMNS", "RallyResult", "SERVE_STOP_PAST_HIT", "BallResult", "Rally", "RallyConfig", "rally",
            "serve_flight", "miss_reason"]

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap.base import Trajectory, smoothstep
 from mocap.base import rotations as quat
 
 from ..ball import BallParams, HitPrediction, RacketSolution
 from ..robot import clip_to_workspace, transform_pattern
 from ._contact import PADDLE_THICKNESS
+from ._stitched import StitchedPlan, blend_plan
 
 
 def hitting_face(pattern) -> np.ndarray:
@@ -51,14 +51,7 @@ def stitch_plans(plans, t: np.ndarray):
     tr = first.evaluate(t - t_start)
     P, Q = tr.p, tr.q
     for new, t_start, t_replan, t_hit in plans[1:]:
-        i = int(np.searchsorted(t, t_replan, side="right"))     # the blend is 0 up to the re-plan time
-        if i >= len(t):
-            continue
-        tr = new.evaluate(t[i:] - t_start)
-        b = smoothstep(t[i:], t_replan, t_hit)[:, None]
-        P[i:] = P[i:] + b * (tr.p - P[i:])
-        dq = quat.log(quat.multiply(tr.q, quat.conjugate(Q[i:])))
-        Q[i:] = quat.normalize(quat.multiply(quat.exp(b * dq), Q[i:]))
+        blend_plan(P, Q, new, t_start, t_replan, t_hit, t)
     return P, Q
 
 
@@ -116,9 +109,9 @@ def plan_stroke(pattern, face: np.ndarray, hit_velocity: np.ndarray, pred: HitPr
 TRACK_TOLERANCE = 0.005
 
 
-def trackability(plan, arm, controller, rate_hz: float) -> tuple[float, int]:
+def trackability(plan, arm, controller, rate_hz: float) -> tuple[float, int, np.ndarray]:
     """How well the arm can follow a plan up to its hit: the closed-loop IK's paddle position error
-    at the hit (m) and the number of samples outside the reach shell.
+    at the hit (m) and the number of samples outside the reach shell (and the start posture).
 
     The plan is sampled at the control rate up to just past the hit, clipped to the workspace
     (:func:`playback.robot.clip_to_workspace`) and tracked by ``controller`` from its start posture
@@ -142,6 +135,8 @@ def trackability(plan, arm, controller, rate_hz: float) -> tuple[float, int]:
         |p_IK − p_plan| at the hit (m).
     clipped : int
         Samples moved by the workspace clip, up to the hit.
+    q_start : ndarray, shape (7,)
+        The start posture the IK searched for the plan's first pose (rad).
     """
     n = int(np.floor(plan.hit_time * rate_hz)) + 2
     t = np.arange(n) / rate_hz
@@ -149,12 +144,13 @@ def trackability(plan, arm, controller, rate_hz: float) -> tuple[float, int]:
     target, mask = clip_to_workspace(desired, arm)
     ik = controller.track(target)
     k = min(int(round(plan.hit_time * rate_hz)), n - 1)
-    return float(np.linalg.norm(ik.p[k] - desired.p[k])), int(mask.sum())
+    return float(np.linalg.norm(ik.p[k] - desired.p[k])), int(mask.sum()), ik.q[0].copy()
 
 
 def stitched_error(stitch, grid: np.ndarray, t_hit: float, arm, controller, q_start=None) -> tuple[float, np.ndarray]:
     """The closed-loop IK's paddle position error (m) at the hit along the stitched plans of one
-    ball (:func:`stitch_plans`), the replay's desired trajectory up to the hit.
+    ball (:func:`stitch_plans`), the replay's desired trajectory up to the hit, from the stroke
+    start (:meth:`playback.rally.StitchedPlan.error` is the same check resumed at the re-plan).
 
     A re-plan is blended in over the time left before the hit; when the prediction it follows has
     moved far from the first one (the first usable prediction of the benchmark's failed balls was
@@ -164,7 +160,7 @@ def stitched_error(stitch, grid: np.ndarray, t_hit: float, arm, controller, q_st
     Parameters
     ----------
     stitch : list
-        The plans, as for :func:`stitch_plans`.
+        The plans, as for :func:`stitch_plans`; the last one's predicted hit is ``t_hit``.
     grid : ndarray, shape (N,)
         Control-rate times (s) from the stroke start.
     t_hit : float
@@ -181,16 +177,11 @@ def stitched_error(stitch, grid: np.ndarray, t_hit: float, arm, controller, q_st
     q_start : ndarray, shape (7,)
         The start posture used (for the ball's next check).
     """
-    dt = grid[1] - grid[0]
-    g = grid[grid <= t_hit + 2.0 * dt + 1e-9]
-    P, Q = stitch_plans(stitch, g)
-    desired = Trajectory.from_poses(g, P, Q)
-    target, _ = clip_to_workspace(desired, arm)
-    if q_start is None:
-        q_start = controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
-    ik = controller.track(target, q_start, solve_start=False)
-    k = min(int(np.searchsorted(g, t_hit)), len(g) - 1)
-    return float(np.linalg.norm(ik.p[k] - desired.p[k])), q_start
+    plans = StitchedPlan(grid, arm, controller, q_start)
+    for plan in stitch[:-1]:
+        plans.add(*plan)
+    last, t_start, t_replan, _ = stitch[-1]
+    return plans.error(last, t_start, t_replan, t_hit, resume=False), plans.q_start
 
 
 def followed_plan(first, others, error, tolerance: float = TRACK_TOLERANCE):

@@ -44,76 +44,14 @@ import pandas as pd
 
 from mocap.base import Trajectory
 
-from ..ball import (DEFAULT_BALL, HIT_X, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, DragAwarePredictor, Flight, HitPrediction, PaddleModel,
+from ..ball import (DEFAULT_BALL, HIT_X, NET_X, BallParams, DragAwarePredictor, Flight, HitPrediction, PaddleModel,
                     Pitcher, RacketSolution, StereoTracker, fly, on_court, solve_racket)
 from ..robot import ROBOT_HITTING_AREA, Arm, EmbodimentMap, IKController, replay
 from ._contact import ContactSimulator, calibrate_paddle
-from ._planning import TRACK_TOLERANCE, followed_plan, hitting_face, plan_stroke, stitch_plans, stitched_error, trackability
-from ._result import RALLY_COLUMNS, RallyResult
-
-
-#: the true serve is integrated until the ball is this far (m) past the hitting plane (towards -x)
-SERVE_STOP_PAST_HIT = 0.30
-
-
-def serve_flight(serve, duration: float, dt: float, params: BallParams, stop_x: float | None,
-                 clock_dt: float = 1e-3):
-    """The true flight of a one-ball serve: RK4 steps of ``dt`` until the ball is at ``x < stop_x``
-    moving towards -x.
-
-    Parameters
-    ----------
-    serve : playback.ball.Serves
-        One ball.
-    duration : float
-        The grid ends at ``clock_dt * ceil(duration / clock_dt)`` (s) after the serve.
-    dt : float
-        RK4 step (s). The flight is smooth between the bounce (located inside its step) and the
-        hit, so 10 ms gives positions within 0.01 um and velocities within 1 um/s of the 1 ms
-        integration (``tests/playback/test_rally.py``).
-    stop_x : float or None
-        Plane (m, table frame) ending the integration.
-    clock_dt : float
-        Spacing (s) of the grid the flight is held on after the stop.
-
-    Returns
-    -------
-    flight : Flight
-        The integrated part, then the rest of the grid ``clock_dt * arange(ceil(duration / clock_dt) + 1)``
-        holding the ball at its last position with zero velocity (as for a stopped ball). The grid
-        keeps its full length because the tracker's frame clock (and so its random draws) depends
-        on it; frames after the hit are discarded by the tracker anyway.
-    t_end : float
-        End (s) of the integrated part.
-    """
-    steps = int(np.ceil(duration / clock_dt - 1e-9))
-    t_full = clock_dt * np.arange(steps + 1)
-    fl = serve.fly(t_full[-1], dt=dt, params=params, stop_x=stop_x)
-    t_end = float(fl.t[-1])
-    if t_end > t_full[-1] - 1e-9:                   # integrated to the end: the clock grid's end
-        fl.t[-1] = t_full[-1]
-        return fl, t_end
-    tail = t_full[t_full > t_end + 1e-9]
-    n = len(tail)
-    return (Flight(np.concatenate([fl.t, tail]), _held(fl.p, n), _held(fl.v, n, 0.0), _held(fl.w, n), fl.status,
-                   fl.bounces, fl.stops), t_end)
-
-
-def miss_reason(land_x: float, land_y: float) -> str:
-    """Why a returned ball is not on the opponent's court: ``net`` (no landing past the net),
-    ``long`` (past the end line) or ``wide`` (past a side line); landing point in m, table frame
-    (a landing on the court that is no return touched the net: ``net``)."""
-    if not np.isfinite(land_x) or land_x <= NET_X:
-        return "net"
-    if land_x > TABLE_LENGTH:
-        return "long"
-    return "wide" if abs(land_y) > TABLE_WIDTH / 2 else "net"      # on the court after touching the net
-
-
-def _held(a: np.ndarray, n: int, fill: float | None = None) -> np.ndarray:
-    """``a`` (N, T, 3) extended by ``n`` samples holding its last value (or ``fill``)."""
-    rest = np.repeat(a[:, -1:], n, axis=1) if fill is None else np.full((len(a), n, 3), fill)
-    return np.concatenate([a, rest], axis=1)
+from ._planning import TRACK_TOLERANCE, followed_plan, hitting_face, plan_stroke, trackability
+from ._result import RALLY_COLUMNS, RallyResult, miss_reason
+from ._serve import SERVE_STOP_PAST_HIT, serve_flight
+from ._stitched import StitchedPlan
 
 
 @dataclass
@@ -197,12 +135,14 @@ class BallResult:
 
 @dataclass
 class _PatternChoice:
-    """The pattern chosen for the first prediction of a ball, with the cold-started racket solution
-    and plan made for it when the choice needed them (else None)."""
+    """The pattern chosen for the first prediction of a ball, with the cold-started racket solution,
+    the plan made for it and the IK's start posture for that plan when the choice needed them (else
+    None)."""
 
     index: int
     sol: RacketSolution | None = None
     plan: object = None
+    q_start: np.ndarray | None = None
 
 
 @dataclass
@@ -219,15 +159,14 @@ class _BallPlan:
         Start pose of the first plan (every later plan starts there).
     grid : ndarray or None
         Control-rate times (s) of the replay, from ``t0`` to 0.5 s past the first plan's end.
-    stitch : list of (StrokePattern, float, float, float)
-        ``(plan, t0, re-plan time, predicted hit time)`` of each plan (:func:`stitch_plans`).
+    stitch : StitchedPlan or None
+        The plans ``(plan, t0, re-plan time, predicted hit time)`` stitched over the grid, with the
+        IK checks of the re-plans (:meth:`Rally._followed_replan`).
     plans : list of dict
         One summary per plan (``BallResult.plans``).
     last_pred : HitPrediction or None
     last_sol : RacketSolution or None
         The prediction and racket solution of the last plan.
-    q_start : ndarray or None
-        The start posture of the re-plans' IK check (:meth:`Rally._followed_replan`), once solved.
     clock : dict
         CPU time (s) by phase.
     """
@@ -236,11 +175,10 @@ class _BallPlan:
     pattern: int | None = None
     start_pose: tuple | None = None
     grid: np.ndarray | None = None
-    stitch: list = field(default_factory=list)
+    stitch: StitchedPlan | None = None
     plans: list = field(default_factory=list)
     last_pred: HitPrediction | None = None
     last_sol: RacketSolution | None = None
-    q_start: np.ndarray | None = None
     clock: dict = field(default_factory=lambda: {"predict": 0.0, "plan": 0.0, "replay": 0.0, "contact": 0.0})
 
 
@@ -355,7 +293,7 @@ class Rally:
             return _PatternChoice(int(order[0]))
         if not np.isfinite(sol.error):
             return _PatternChoice(int(order[0]), sol)
-        best, best_score, best_plan = int(order[0]), (np.inf, np.inf), None
+        best, best_score, best_plan, best_q = int(order[0]), (np.inf, np.inf), None, None
         for i, k in enumerate(order):
             if i == n_first and best_score[0] == 0.0:
                 break                                       # a near pattern is followed: done
@@ -363,11 +301,11 @@ class Rally:
                 new, _ = self._plan(int(k), pred, t0, None, sol=sol)
             except (ValueError, np.linalg.LinAlgError):
                 continue
-            err, clipped = trackability(new, self.arm, self._tracker(), self.config.rate_hz)
+            err, clipped, q_start = trackability(new, self.arm, self._tracker(), self.config.rate_hz)
             score = (max(err - TRACK_TOLERANCE, 0.0), clipped)
             if score < best_score:
-                best, best_score, best_plan = int(k), score, new
-        return _PatternChoice(best, sol, best_plan)
+                best, best_score, best_plan, best_q = int(k), score, new, q_start
+        return _PatternChoice(best, sol, best_plan, best_q)
 
     def _tracker(self) -> IKController:
         """The IK controller (the replay's weighting) that checks the plans."""
@@ -378,9 +316,7 @@ class Rally:
         """The re-plan ``new``, or when the arm would not follow the stitched plans with it, another
         pattern's from the ball's start pose (:func:`followed_plan`), which stays the ball's pattern."""
         def error(candidate):
-            err, plan.q_start = stitched_error(plan.stitch + [(candidate, plan.t0, t_now, pred.t_hit)], plan.grid,
-                                               pred.t_hit, self.arm, self._tracker(), plan.q_start)
-            return err
+            return plan.stitch.error(candidate, plan.t0, t_now, pred.t_hit)
         near = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
         plan.pattern, new = followed_plan((plan.pattern, new), ((int(k), lambda k=int(k): self._plan(
             k, pred, plan.t0, plan.start_pose, sol=sol)[0]) for k in near if int(k) != plan.pattern), error)
@@ -489,7 +425,7 @@ class Rally:
                 new = None
             if new is not None and np.isfinite(sol.error):
                 break
-        if new is not None and np.isfinite(sol.error) and plan.stitch:
+        if new is not None and np.isfinite(sol.error) and plan.stitch is not None:
             new = self._followed_replan(plan, pred, new, sol, t_now)
         plan.clock["plan"] += tic() - c0
         if new is None or not np.isfinite(sol.error):
@@ -499,8 +435,11 @@ class Rally:
             plan.start_pose = new.pose("start")
             end = plan.t0 + new.duration + 0.5
             plan.grid = plan.t0 + np.arange(int(np.ceil((end - plan.t0) * rate)) + 1) / rate
+            # the choice's start posture is the first plan's when the choice made that plan
+            q_start = choice.q_start if choice is not None and new is choice.plan else None
+            plan.stitch = StitchedPlan(plan.grid, self.arm, self._tracker(), q_start)
         # the plans are stitched (blended) once, over the replayed part of the grid
-        plan.stitch.append((new, plan.t0, t_now, pred.t_hit))
+        plan.stitch.add(new, plan.t0, t_now, pred.t_hit)
         plan.plans.append({"t": t_now, "t_hit": pred.t_hit, "p_hit": pred.p_hit.copy(), "normal": sol.normal,
                            "speed": float(np.linalg.norm(sol.v_paddle)), "predicted_landing": sol.landing})
         plan.last_pred, plan.last_sol = pred, sol
@@ -519,7 +458,7 @@ class Rally:
         ta, tb = t_hit - cfg.contact_window, t_hit + cfg.contact_window
         keep = plan.grid <= tb + 2.0 / cfg.rate_hz + 1e-9
         c0 = tic()
-        P, Q = stitch_plans(plan.stitch, plan.grid[keep])
+        P, Q = plan.stitch.P[keep], plan.stitch.Q[keep]
         clock["plan"] += tic() - c0
         c0 = tic()
         rep = self._replay(plan.grid[keep], P, Q)

@@ -12,13 +12,24 @@ import pandas as pd
 
 from mocap.base import write_bytes, write_csv, write_text
 
-from ..ball import PaddleModel
+from ..ball import NET_X, TABLE_LENGTH, TABLE_WIDTH, PaddleModel
 
 RALLY_COLUMNS = ["ball", "hit", "returned", "land_x", "land_y", "target_x", "target_y", "pred_err_m", "pred_err_s",
                  "reason"]
 """Columns of rally.csv, in order. ``reason`` is empty for a ball hit and returned, else one of
 ``serve short``, ``late`` (no prediction in time), ``unreachable``, ``contact missed`` (not hit),
 ``net``, ``long``, ``wide`` (hit, not on the opponent's court)."""
+
+
+def miss_reason(land_x: float, land_y: float) -> str:
+    """Why a returned ball is not on the opponent's court: ``net`` (no landing past the net),
+    ``long`` (past the end line) or ``wide`` (past a side line); landing point in m, table frame
+    (a landing on the court that is no return touched the net: ``net``)."""
+    if not np.isfinite(land_x) or land_x <= NET_X:
+        return "net"
+    if land_x > TABLE_LENGTH:
+        return "long"
+    return "wide" if abs(land_y) > TABLE_WIDTH / 2 else "net"      # on the court after touching the net
 
 
 @dataclass

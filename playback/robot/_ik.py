@@ -79,6 +79,11 @@ class IKResult:
         Largest max_i |q̇_i| / q̇_max,i the solver asked for, before limiting.
     network_iterations : float
         Mean network steps per control step (NaN for the closed-form solver).
+    end : TrackState or None
+        Where the run stopped (with :meth:`IKController.track`'s ``stop``), to resume it from.
+
+    Rows of a run resumed or stopped early (:meth:`IKController.track`'s ``start`` / ``stop``) are
+    those of the steps it ran; the others are NaN (``qdot``: 0) and the step figures count its steps.
     """
 
     q: np.ndarray
@@ -91,6 +96,27 @@ class IKResult:
     peak_velocity_ratio: float = 0.0
     network_iterations: float = float("nan")
     step_us_wall: float = float("nan")
+    end: "TrackState | None" = None
+
+
+@dataclass
+class TrackState:
+    """Where a run of :meth:`IKController.track` stands before one of its steps.
+
+    Attributes
+    ----------
+    index : int
+        The next step (sample index of the desired trajectory).
+    q : ndarray, shape (7,)
+        Joint angles there (rad).
+    memory : tuple
+        The controller's state carried between steps (network neurons, the clamping network's,
+        the weighting's; copies, see :meth:`IKController.memory`).
+    """
+
+    index: int
+    q: np.ndarray
+    memory: tuple
 
 
 class IKController:
@@ -148,6 +174,23 @@ class IKController:
         self.weighting.reset()
         self.network.reset()
         self._clamp_state[2][0] = -1
+
+    def memory(self) -> tuple:
+        """The state carried from one control step to the next (copies): the network's neurons (None
+        before the first solve), the clamping network's and the weighting's (:meth:`Weighting.memory`)."""
+        net = self.network
+        neurons = (net.u_.copy(), net.v_.copy()) if getattr(net, "u_", None) is not None else None
+        return neurons, tuple(a.copy() for a in self._clamp_state), self.weighting.memory()
+
+    def recall(self, memory: tuple) -> None:
+        """Continue from a state of :meth:`memory` (copied in)."""
+        neurons, clamp, weighting = memory
+        self.network.reset()
+        if neurons is not None:
+            self.network.u_, self.network.v_ = neurons[0].copy(), neurons[1].copy()
+        for a, b in zip(self._clamp_state, clamp):
+            a[:] = b
+        self.weighting.recall(weighting)
 
     def _solve(self, J, xdot, w):
         if self.solver == "network":
@@ -232,9 +275,16 @@ class IKController:
         self.reset()
         return q
 
-    def track(self, desired: Trajectory, q0=None, solve_start: bool = True) -> IKResult:
+    def track(self, desired: Trajectory, q0=None, solve_start: bool = True, start: TrackState | None = None,
+              stop: int | None = None) -> IKResult:
         """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose
-        (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself)."""
+        (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself).
+
+        ``start`` resumes a run (``q0`` unused) from the state it reached at ``start.index`` along a
+        trajectory whose samples up to that index equal ``desired``'s (the feed-forward of step i
+        reads sample i + 1): the steps from there are those of the whole run.  ``stop``: the steps
+        before sample ``stop`` only, the result's ``end`` the state there.
+        """
         n = len(desired)
         dt = float(desired.t[1] - desired.t[0])
         R_des = quat.to_matrix(desired.q)
@@ -243,21 +293,28 @@ class IKController:
         w_ff = np.zeros((n, 3))
         v_ff[:-1] = np.diff(desired.p, axis=0) / dt
         w_ff[:-1] = quat.log(quat.multiply(desired.q[1:], quat.conjugate(desired.q[:-1]))) / dt
-        q = self.solve_pose(desired.p[0], R_des[0], q0) if solve_start else np.array(q0, dtype=float)
-        q_cmd = np.empty((n, 7))
+        if start is None:
+            q = self.solve_pose(desired.p[0], R_des[0], q0) if solve_start else np.array(q0, dtype=float)
+        q_cmd = np.full((n, 7), np.nan)
         qd_cmd = np.zeros((n, 7))
-        p_paddle = np.empty((n, 3))
-        R_paddle = np.empty((n, 3, 3))
+        p_paddle = np.full((n, 3), np.nan)
+        R_paddle = np.full((n, 3, 3), np.nan)
         dist = np.full(n, np.nan)
         limited = 0
         peak = 0.0
         iters = 0
-        self.reset()
+        if start is None:
+            self.reset()
+            i = 0
+        else:
+            self.recall(start.memory)
+            i, q = start.index, start.q.copy()
+        first = i
+        n = n if stop is None else stop
         t_start = time.perf_counter()
         c_start = time.process_time()
         ff = np.hstack([v_ff, w_ff])
-        loop = CompiledLoop(self, desired.p, R_des, ff, dt) if CompiledLoop.supports(self) else None
-        i = 0
+        loop = CompiledLoop(self, desired.p[:n], R_des[:n], ff[:n], dt) if CompiledLoop.supports(self) else None
         while i < n:
             if loop is not None and loop.ready():
                 # the common steps compiled, in one call, up to the first one left to Python
@@ -277,11 +334,14 @@ class IKController:
             iters += getattr(self.network, "n_iter_", 0)
             q = q_next
             i += 1
-        step_us = (time.process_time() - c_start) / n * 1e6
-        wall_us = (time.perf_counter() - t_start) / n * 1e6
-        qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
+        steps = max(n - first, 1)
+        step_us = (time.process_time() - c_start) / steps * 1e6
+        wall_us = (time.perf_counter() - t_start) / steps * 1e6
+        end = TrackState(n, q.copy(), self.memory()) if stop is not None else None
+        if stop is None:
+            qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
         return IKResult(q_cmd, qd_cmd, p_paddle, R_paddle, dist, step_us, limited, peak,
-                        iters / n if self.solver == "network" else float("nan"), wall_us)
+                        iters / steps if self.solver == "network" else float("nan"), wall_us, end)
 
 
 # ----------------------------------------------------------------------------- start posture

@@ -24,6 +24,8 @@ the network integrates well in float64.
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from ._kernels import body_gradient, carried_contacts, growing_terms, limit_gradient
@@ -253,6 +255,21 @@ class Weighting:
         self.limits.reset()
         self.body.reset()
         return self
+
+    #: the terms' attributes carried from one call to the next (:meth:`memory`)
+    MEMORY = {"limits": ("previous_",), "body": ("previous_", "distance_", "criterion_", "_q_query", "_d_query",
+                                                 "_witness", "queries_", "calls_")}
+
+    def memory(self) -> dict:
+        """The terms' state carried between calls (copies; the arrays are updated in place by the
+        compiled loop), for :meth:`recall`."""
+        return {(part, name): copy.deepcopy(getattr(getattr(self, part), name))
+                for part, names in self.MEMORY.items() for name in names}
+
+    def recall(self, memory: dict) -> None:
+        """Continue from a state of :meth:`memory` (copied in)."""
+        for (part, name), value in memory.items():
+            setattr(getattr(self, part), name, copy.deepcopy(value))
 
     def __call__(self, q, origins, axes, transforms=None) -> np.ndarray:
         """Diagonal of W, shape (7,), at joint angles ``q`` with joint frames ``origins``/``axes``

@@ -285,3 +285,26 @@ def test_compiled_limiting_equals_the_numpy_step(arm, near_body_stroke, solver, 
     assert len(calls) == 1 and res.velocity_limited > 100
     assert np.isclose(np.abs(res.q[:, 6]), arm.upper[6] - ctl.limit_margin).sum() >= 20      # held at the limit
     assert np.abs(res.q - Q).max() <= 1e-9
+
+
+@pytest.mark.parametrize("mode", ["full", "limits"])
+def test_a_resumed_track_equals_the_whole_run(arm, near_body_stroke, mode):
+    """A run stopped at sample r and resumed from its state along a trajectory that differs only
+    after sample r (the feed-forward of step r − 1 reads sample r) gives the steps of the whole run
+    along that trajectory, bit for bit (clamping, velocity limiting and body queries on the way)."""
+    from mocap.base import Trajectory
+    base, other = near_body_stroke(0.6, wrist=2.5), near_body_stroke(0.5, wrist=2.0)
+    r = 150
+    P, Q = base.p.copy(), base.q.copy()
+    P[r + 1:], Q[r + 1:] = other.p[r + 1:], other.q[r + 1:]
+    changed = Trajectory.from_poses(base.t, P, Q)
+    ctl = IKController(arm, mode)
+    whole = ctl.track(changed)
+    head = ctl.track(base, stop=r)
+    assert head.end.index == r and np.isnan(head.q[r:]).all() and np.array_equal(head.q[:r], whole.q[:r])
+    ctl.track(other)                                 # the controller's state is the resumed run's own
+    tail = ctl.track(changed, start=head.end)
+    assert np.isnan(tail.q[:r]).all()
+    for a, b in [(tail.q, whole.q), (tail.p, whole.p), (tail.qdot, whole.qdot), (tail.body_distance, whole.body_distance)]:
+        assert np.array_equal(a[r:], b[r:], equal_nan=True)
+    assert tail.velocity_limited > 50

@@ -238,7 +238,7 @@ def test_stitched_error_sees_a_late_replan_the_arm_cannot_follow(patterns, arm):
         fast = game.patterns[0]                             # mapped onto the arm, the human's timing
         pat = fast.retarget(hit_time=5 * fast.hit_time, duration=5 * fast.duration)     # one it can follow
         ik = IKController(arm, weighting="full")
-        err, q0 = RL.trackability(pat, arm, ik, 200.0)
+        err, _, _ = RL.trackability(pat, arm, ik, 200.0)
         assert err < RL.TRACK_TOLERANCE
         grid = np.arange(int(pat.duration * 200)) / 200.0
         th = pat.hit_time
@@ -250,5 +250,34 @@ def test_stitched_error_sees_a_late_replan_the_arm_cannot_follow(patterns, arm):
         late, _ = RL.stitched_error([(pat, 0.0, 0.0, th), (translate_pattern(pat, [0.0, 0.25, 0.0]), 0.0, th - 0.08, th)],
                                     grid, th, arm, ik, q_start)
         assert early < RL.TRACK_TOLERANCE < late
+    finally:
+        game.close()
+
+
+def test_stitched_checks_resumed_at_the_replan_equal_the_checks_from_the_start(patterns, arm):
+    """StitchedPlan's checks resume the IK at each re-plan (and blend each plan once): the errors of
+    every candidate and the stitched poses are those of the from-scratch stitched_error and
+    stitch_plans, bit for bit, along a ball's re-plans (candidates followed and not)."""
+    from playback.robot import IKController, translate_pattern
+
+    game = RL.Rally(patterns, arm=arm, paddle_model=PaddleModel(params=DEFAULT_BALL))
+    try:
+        fast = game.patterns[0]
+        pat = fast.retarget(hit_time=4 * fast.hit_time, duration=4 * fast.duration)
+        th, ik = pat.hit_time, IKController(arm, weighting="full")
+        grid = np.arange(int(pat.duration * 200)) / 200.0
+        plans = RL.StitchedPlan(grid, arm, ik)
+        plans.add(pat, 0.0, 0.0, th)
+        resumed, scratch = [], []
+        for t_replan, shifts in ((0.08, (0.01, 0.2)), (0.16, (0.02,)), (0.17, (0.03, -0.1)), (th - 0.06, (0.0,))):
+            for dy in shifts:
+                cand = translate_pattern(pat, [0.0, dy, 0.0])
+                resumed.append(plans.error(cand, 0.0, t_replan, th))
+                scratch.append(RL.stitched_error(plans.plans + [(cand, 0.0, t_replan, th)], grid, th, arm, ik,
+                                                 plans.q_start)[0])
+            plans.add(cand, 0.0, t_replan, th)
+        assert resumed == scratch and max(resumed) > 10 * min(resumed)
+        P, Q = RL.stitch_plans(plans.plans, grid)
+        assert np.array_equal(P, plans.P) and np.array_equal(Q, plans.Q)
     finally:
         game.close()

@@ -1,0 +1,120 @@
+"""The stitched plans of one ball and the IK checks of its re-plans (:class:`StitchedPlan`).
+
+Each re-plan is blended into the plans before it from its re-plan time on (:func:`blend_plan`), so
+the desired trajectory before that time, and with it the closed-loop IK along it, is the one the
+earlier checks already ran.  The checks therefore resume the IK from its state at the re-plan
+(:meth:`playback.robot.IKController.track`'s ``start``) instead of running it from the stroke start,
+and the plans are blended once each over the ball's grid.  Both give the numbers of the
+from-scratch computation bit for bit (``tests/playback/test_rally.py``).
+
+Table frame as in :mod:`playback.ball`; paddle orientations ``[w, x, y, z]`` paddle → table.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from mocap.base import Trajectory, smoothstep
+from mocap.base import rotations as quat
+
+from ..robot import clip_to_workspace
+
+
+def blend_plan(P: np.ndarray, Q: np.ndarray, plan, t_start: float, t_replan: float, t_hit: float,
+               t: np.ndarray) -> int:
+    """Blend ``plan`` into the paddle poses ``P`` (N, 3) and ``Q`` (N, 4) at times ``t`` (N,), in place:
+    nothing up to ``t_replan``, then a quintic smoothstep to the plan at ``t_hit`` (positions
+    linearly, orientations along the geodesic), the plan from there on.
+
+    ``plan`` (StrokePattern) runs in stroke-relative time from ``t_start`` (s). Returns the first
+    sample changed (N when none is).
+    """
+    i = int(np.searchsorted(t, t_replan, side="right"))     # the blend is 0 up to the re-plan time
+    if i >= len(t):
+        return len(t)
+    tr = plan.evaluate(t[i:] - t_start)
+    b = smoothstep(t[i:], t_replan, t_hit)[:, None]
+    P[i:] = P[i:] + b * (tr.p - P[i:])
+    dq = quat.log(quat.multiply(tr.q, quat.conjugate(Q[i:])))
+    Q[i:] = quat.normalize(quat.multiply(quat.exp(b * dq), Q[i:]))
+    return i
+
+
+class StitchedPlan:
+    """The plans of one ball stitched over its control grid, and the closed-loop IK's error at the
+    hit along them with a candidate re-plan (:meth:`error`).
+
+    Parameters
+    ----------
+    grid : ndarray, shape (N,)
+        Control-rate times (s) of the ball's replay, increasing.
+    arm : playback.robot.Arm
+    controller : playback.robot.IKController
+        The IK that checks (the replay's weighting).
+    q_start : ndarray, shape (7,), optional
+        Start posture of the stroke (the plans of a ball share their start pose); default: searched
+        (:meth:`~playback.robot.IKController.solve_pose`) at the first check.
+
+    Attributes
+    ----------
+    plans : list of (StrokePattern, float, float, float)
+        ``(plan, t_start, t_replan, t_hit)`` as added.
+    P, Q : ndarray, shape (N, 3) and (N, 4), or None
+        The stitched paddle poses over the grid (table frame; None before the first plan).
+    """
+
+    def __init__(self, grid: np.ndarray, arm, controller, q_start=None):
+        self.grid = grid
+        self.arm = arm
+        self.controller = controller
+        self.q_start = q_start
+        self.plans = []
+        self.P = self.Q = None
+        self._state = None             # the IK's TrackState along the stitched plans (at a re-plan)
+
+    def add(self, plan, t_start: float, t_replan: float, t_hit: float) -> None:
+        """Stitch the next plan in (the first one holds until the second's re-plan time)."""
+        self.plans.append((plan, t_start, t_replan, t_hit))
+        if self.P is None:
+            tr = plan.evaluate(self.grid - t_start)
+            self.P, self.Q = tr.p, tr.q
+            return
+        i = blend_plan(self.P, self.Q, plan, t_start, t_replan, t_hit, self.grid)
+        if self._state is not None and self._state.index > i - 1:
+            self._state = None          # (never with re-plans in time order) the IK state is stale
+
+    def _target(self, n: int, P, Q):
+        """The desired and the workspace-clipped trajectories of the first ``n`` grid samples."""
+        desired = Trajectory.from_poses(self.grid[:n], P, Q)
+        return desired, clip_to_workspace(desired, self.arm)[0]
+
+    def _resume_state(self, r: int):
+        """The IK's state before step ``r`` along the stitched plans (None: the start), from the
+        last one, run on from there."""
+        state = self._state if self._state is not None and self._state.index <= r else None
+        if r <= 0 or (state is not None and state.index == r):
+            return state
+        _, target = self._target(r + 1, self.P[:r + 1], self.Q[:r + 1])
+        self._state = self.controller.track(target, self.q_start, solve_start=False, start=state, stop=r).end
+        return self._state
+
+    def error(self, candidate, t_start: float, t_replan: float, t_hit: float, resume: bool = True) -> float:
+        """|p_IK − p_desired| (m) at the predicted hit ``t_hit`` along the stitched plans with
+        ``candidate`` added (as :meth:`add` would), the replay's desired trajectory up to the hit;
+        the IK resumed at the re-plan (``resume=False``: run from the stroke start)."""
+        dt = self.grid[1] - self.grid[0]
+        n = int(np.searchsorted(self.grid, t_hit + 2.0 * dt + 1e-9, side="right"))
+        g = self.grid[:n]
+        if self.P is None:
+            tr = candidate.evaluate(g - t_start)
+            P, Q, first = tr.p, tr.q, 0
+        else:
+            P, Q = self.P[:n].copy(), self.Q[:n].copy()
+            first = blend_plan(P, Q, candidate, t_start, t_replan, t_hit, g)
+        desired, target = self._target(n, P, Q)
+        if self.q_start is None:
+            self.q_start = self.controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
+        # the feed-forward of step first − 1 reads the first changed sample: resume before it
+        start = self._resume_state(first - 1) if self.P is not None and resume else None
+        ik = self.controller.track(target, self.q_start, solve_start=False, start=start)
+        k = min(int(np.searchsorted(g, t_hit)), n - 1)
+        return float(np.linalg.norm(ik.p[k] - desired.p[k]))
