@@ -276,7 +276,8 @@ class Rally:
         """Among the ``pattern_candidates`` patterns nearest the prediction (by hitting point; all,
         nearest first, when none is followed within :data:`TRACK_TOLERANCE`), the one whose first
         plan the arm follows best (:func:`trackability`: the IK's error at the hit beyond the
-        tolerance, then the samples outside the workspace); ties go to the nearest. The racket
+        tolerance, then the samples outside the workspace); ties go to the nearest, so the search
+        stops at the first candidate followed within the tolerance with no sample outside. The racket
         solution and plan of the choice (:class:`_PatternChoice`) are cold-started for ``pred``, so
         the first plan (also cold-started for it) reuses them."""
         order = np.argsort(np.linalg.norm(self._hits - pred.p_hit, axis=1), kind="stable")
@@ -305,6 +306,8 @@ class Rally:
             score = (max(err - TRACK_TOLERANCE, 0.0), clipped)
             if score < best_score:
                 best, best_score, best_plan, best_q = int(k), score, new, q_start
+            if best_score == (0.0, 0):
+                break                                       # no later candidate can score lower
         return _PatternChoice(best, sol, best_plan, best_q)
 
     def _tracker(self) -> IKController:
