@@ -83,8 +83,10 @@ class StitchedPlan:
             self._state = None          # (never with re-plans in time order) the IK state is stale
 
     def _target(self, n: int, P, Q):
-        """The desired and the workspace-clipped trajectories of the first ``n`` grid samples."""
-        desired = Trajectory.from_poses(self.grid[:n], P, Q)
+        """The desired and the workspace-clipped trajectories of the first ``n`` grid samples (poses
+        as :meth:`~mocap.base.Trajectory.from_poses` makes them; the IK reads no velocities: zero)."""
+        zeros = np.zeros((n, 3))
+        desired = Trajectory(self.grid[:n], P, quat.make_continuous(Q), zeros, zeros)
         return desired, clip_to_workspace(desired, self.arm)[0]
 
     def _resume_state(self, r: int):

@@ -287,12 +287,14 @@ class IKController:
         """
         n = len(desired)
         dt = float(desired.t[1] - desired.t[0])
-        R_des = quat.to_matrix(desired.q)
+        a = 0 if start is None else start.index          # the rows before a resumed run are not read
+        R_des = np.zeros((n, 3, 3))
+        R_des[a:] = quat.to_matrix(desired.q[a:])
         # feed-forward task velocity from the samples themselves (consistent with any time scaling)
         v_ff = np.zeros((n, 3))
         w_ff = np.zeros((n, 3))
-        v_ff[:-1] = np.diff(desired.p, axis=0) / dt
-        w_ff[:-1] = quat.log(quat.multiply(desired.q[1:], quat.conjugate(desired.q[:-1]))) / dt
+        v_ff[a:-1] = np.diff(desired.p[a:], axis=0) / dt
+        w_ff[a:-1] = quat.log(quat.multiply(desired.q[a + 1:], quat.conjugate(desired.q[a:-1]))) / dt
         if start is None:
             q = self.solve_pose(desired.p[0], R_des[0], q0) if solve_start else np.array(q0, dtype=float)
         q_cmd = np.full((n, 7), np.nan)
