@@ -18,7 +18,7 @@ from mocap.base import rotations as quat
 from mocap.base import Trajectory
 
 from ._arm import Arm, rotation_error
-from ._kernels import advance, task_command, velocity_check
+from ._kernels import advance, bounded_move, task_command, velocity_check
 from ._lagrangian import LagrangianNetwork, weighted_least_norm
 from ._limiting import limit_velocities
 from ._loop import CompiledLoop
@@ -470,11 +470,9 @@ class _PoseSearch:
     def move(self, q, dq, cap: float = 0.1) -> np.ndarray:
         """q + t dq, t ≤ 1 the largest factor keeping every joint within ``cap`` rad of motion and
         inside the bounds (the step stops where a joint reaches its bound)."""
-        lo, hi = self.lo, self.hi
-        with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(dq > 0, (hi - q) / dq, np.where(dq < 0, (lo - q) / dq, np.inf))
-        t = min(1.0, cap / max(np.abs(dq).max(), 1e-300), float(room.min()))
-        return np.minimum(np.maximum(q + max(t, 0.0) * dq, lo), hi)
+        out = np.empty(7)
+        bounded_move(q, dq, self.lo, self.hi, cap, out)
+        return out
 
     def newton(self, q, state: PoseEvaluation, gain: float, stop: float, descent: bool = False):
         """Task steps from ``q`` until |e| < ``stop``, the budget is used, or e stops falling (by 1 %

@@ -234,6 +234,35 @@ def body_gradient(d, k, P, N, origins, axes, influence, contact, grad):
 
 
 @njit(cache=True)
+def limit_criterion(q, lower, upper):
+    """Chan–Dubey H(q) = Σ_i (q_max − q_min)² / (4 (q_max − q)(q − q_min)) (+∞ at or beyond a limit),
+    summed in order."""
+    acc = 0.0
+    for i in range(q.shape[0]):
+        span = upper[i] - lower[i]
+        den = 4.0 * (upper[i] - q[i]) * (q[i] - lower[i])
+        acc += span * span / den if den > 0 else math.inf
+    return acc
+
+
+@njit(cache=True)
+def bounded_move(q, dq, lo, hi, cap, out):
+    """``out`` (n,) = q + t dq (rad), t ≤ 1 the largest factor keeping every joint within ``cap`` rad
+    of motion and inside [lo, hi] (the step stops where a joint reaches its bound; t ≥ 0)."""
+    big = 0.0
+    room = math.inf
+    for i in range(q.shape[0]):
+        big = max(big, abs(dq[i]))
+        if dq[i] > 0:
+            room = min(room, (hi[i] - q[i]) / dq[i])
+        elif dq[i] < 0:
+            room = min(room, (lo[i] - q[i]) / dq[i])
+    t = max(min(1.0, cap / max(big, 1e-300), room), 0.0)
+    for i in range(q.shape[0]):
+        out[i] = min(max(q[i] + t * dq[i], lo[i]), hi[i])
+
+
+@njit(cache=True)
 def limit_gradient(q, lower, upper, out):
     """Chan–Dubey ∂H/∂q (rad⁻¹) into ``out`` (n,): (q_max − q_min)² (2q − q_max − q_min) /
     (4 (q_max − q)² (q − q_min)²), distances to the limits floored at 1e-6 rad."""

@@ -28,7 +28,7 @@ import copy
 
 import numpy as np
 
-from ._kernels import body_gradient, carried_contacts, growing_terms, limit_gradient
+from ._kernels import body_gradient, carried_contacts, growing_terms, limit_criterion, limit_gradient
 
 
 def _growing(term, g, gain: float, out=None) -> np.ndarray:
@@ -68,10 +68,7 @@ class JointLimitWeighting:
 
     def criterion(self, q) -> float:
         """H(q) (dimensionless, ≥ n/…; +∞ at or beyond a limit)."""
-        q = np.asarray(q, dtype=float)
-        span = self.upper - self.lower
-        den = 4.0 * (self.upper - q) * (q - self.lower)
-        return float(np.sum(np.where(den > 0, span**2 / np.where(den > 0, den, 1.0), np.inf)))
+        return limit_criterion(np.asarray(q, dtype=float), self.lower, self.upper)
 
     def gradient(self, q) -> np.ndarray:
         """∂H/∂q, shape (n,) (rad⁻¹); finite (distances to the limits floored at 1e-6 rad)."""
