@@ -13,14 +13,14 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from sklearn.base import clone
 
 from mocap.base import rotations as quat
 from mocap.base import Trajectory
 
 from ._arm import Arm, rotation_error
-from ._kernels import advance, task_command, velocity_check
+from ._kernels import advance, bounded_move, task_command, velocity_check
 from ._lagrangian import LagrangianNetwork, weighted_least_norm
+from ._limiting import limit_velocities
 from ._loop import CompiledLoop
 from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 
@@ -79,6 +79,11 @@ class IKResult:
         Largest max_i |q̇_i| / q̇_max,i the solver asked for, before limiting.
     network_iterations : float
         Mean network steps per control step (NaN for the closed-form solver).
+    end : TrackState or None
+        Where the run stopped (with :meth:`IKController.track`'s ``stop``), to resume it from.
+
+    Rows of a run resumed or stopped early (:meth:`IKController.track`'s ``start`` / ``stop``) are
+    those of the steps it ran; the others are NaN (``qdot``: 0) and the step figures count its steps.
     """
 
     q: np.ndarray
@@ -91,6 +96,27 @@ class IKResult:
     peak_velocity_ratio: float = 0.0
     network_iterations: float = float("nan")
     step_us_wall: float = float("nan")
+    end: "TrackState | None" = None
+
+
+@dataclass
+class TrackState:
+    """Where a run of :meth:`IKController.track` stands before one of its steps.
+
+    Attributes
+    ----------
+    index : int
+        The next step (sample index of the desired trajectory).
+    q : ndarray, shape (7,)
+        Joint angles there (rad).
+    memory : tuple
+        The controller's state carried between steps (network neurons, the clamping network's,
+        the weighting's; copies, see :meth:`IKController.memory`).
+    """
+
+    index: int
+    q: np.ndarray
+    memory: tuple
 
 
 class IKController:
@@ -107,6 +133,8 @@ class IKController:
     limit_margin : float
         Commanded joints are kept this far (rad) inside their limits (headroom for servo overshoot).
     network : LagrangianNetwork, optional
+        The solver's network (implicit method; the reduced problems of joint clamping and SNS are
+        solved by a second network with its parameters, :mod:`playback.robot._limiting`).
     velocity_limiting : {"sns", "scale"}
         A joint whose velocity exceeds its limit: "sns" runs it at the limit and re-solves the task
         with the other joints (uniform scaling only for what stays infeasible); "scale" scales all
@@ -132,7 +160,9 @@ class IKController:
         self.gain = gain
         self.limit_margin = limit_margin
         self.network = network if network is not None else LagrangianNetwork()
-        self._clamp_network = clone(self.network)
+        # the warm-start state of the network that re-solves the task with fewer joints (joint
+        # clamping, SNS): neurons u (7,), v (6,), and the number of free joints they belong to (−1: none)
+        self._clamp_state = (np.zeros(7), np.zeros(6), np.full(1, -1, dtype=np.int64))
         self._lo = arm.lower + limit_margin
         self._hi = arm.upper - limit_margin
         self._inv_vmax = 1.0 / arm.velocity_limits
@@ -143,42 +173,29 @@ class IKController:
     def reset(self):
         self.weighting.reset()
         self.network.reset()
-        self._clamp_network.reset()
+        self._clamp_state[2][0] = -1
+
+    def memory(self) -> tuple:
+        """The state carried from one control step to the next (copies): the network's neurons (None
+        before the first solve), the clamping network's and the weighting's (:meth:`Weighting.memory`)."""
+        net = self.network
+        neurons = (net.u_.copy(), net.v_.copy()) if getattr(net, "u_", None) is not None else None
+        return neurons, tuple(a.copy() for a in self._clamp_state), self.weighting.memory()
+
+    def recall(self, memory: tuple) -> None:
+        """Continue from a state of :meth:`memory` (copied in)."""
+        neurons, clamp, weighting = memory
+        self.network.reset()
+        if neurons is not None:
+            self.network.u_, self.network.v_ = neurons[0].copy(), neurons[1].copy()
+        for a, b in zip(self._clamp_state, clamp):
+            a[:] = b
+        self.weighting.recall(weighting)
 
     def _solve(self, J, xdot, w):
         if self.solver == "network":
             return self.network.solve(J, xdot, w)
         return weighted_least_norm(J, xdot, w)
-
-    def _clamp(self, u, J, xdot, w, u_lo, u_hi):
-        """Joints whose velocity is outside [u_lo, u_hi] (7,) are held at the bound and the task
-        ``J u = xdot`` is re-solved with the others (up to 3 rounds, while 6 joints stay free)."""
-        over = (u > u_hi) | (u < u_lo)
-        if not over.any():
-            return u
-        fixed = np.zeros(7, dtype=bool)
-        u_fix = np.zeros(7)
-        for _ in range(3):
-            if not over.any() or np.count_nonzero(~(fixed | over)) < J.shape[0]:
-                break
-            u_fix[over] = np.minimum(np.maximum(u, u_lo), u_hi)[over]
-            fixed |= over
-            free = ~fixed
-            rhs = xdot - J[:, fixed] @ u_fix[fixed]
-            try:
-                if self.solver == "network":     # a second network for the reduced problem
-                    u_free = self._clamp_network.solve(J[:, free], rhs, w[free])
-                else:
-                    u_free = weighted_least_norm(J[:, free], rhs, w[free])
-            except np.linalg.LinAlgError:
-                break
-            if not np.isfinite(u_free).all():
-                self._clamp_network.reset()
-                break
-            u = u_fix.copy()
-            u[free] = u_free
-            over = ((u > u_hi) | (u < u_lo)) & ~fixed
-        return u
 
     def step(self, q, p_des, R_des, xdot_ff, dt) -> "ControlStep":
         """One control step from joint angles ``q`` (7,) towards the pose (``p_des``, ``R_des``) with
@@ -200,24 +217,17 @@ class IKController:
             ratio, _, inside = velocity_check(q, u, lo, hi, dt, self._inv_vmax)
         # the peak ratio the solver asked for (drives the replay's time scaling)
         self.last_ratio_ = ratio
-        r_after = ratio
-        if not inside:
-            # joint clamping: a joint the step would carry past its position limit is stopped at
-            # the limit and the task is re-solved with the others (the w_i → ∞ limit of the weighting)
-            u = self._clamp(u, J, xdot, w, (lo - q) / dt, (hi - q) / dt)
-            r_after = float((np.abs(u) * self._inv_vmax).max())
-        limited = r_after > 1.0
-        if limited and self.velocity_limiting == "sns":
-            # saturation in the null space (Flacco et al. 2012): a joint over its velocity limit
-            # runs at the limit and the others meet the task, if they can (not when the remaining
-            # joints lose rank, e.g. with the elbow fixed); otherwise uniform scaling
-            vmax = self.arm.velocity_limits
-            u_sns = self._clamp(u, J, xdot, w, np.maximum((lo - q) / dt, -vmax), np.minimum((hi - q) / dt, vmax))
-            ok = np.abs(u_sns) <= vmax * (1 + 1e-9)
-            if ok.all() and np.abs(J @ u_sns - xdot).max() <= 1e-6 * max(np.abs(xdot).max(), 1e-9):
-                u, r_after = u_sns, 1.0
-        if r_after > 1.0:
-            u = u / r_after
+        limited = False
+        if not inside or ratio > 1.0:
+            # joint clamping (a joint the step would carry past its position limit is stopped at
+            # the limit, the task re-solved with the others), then SNS or uniform velocity limiting
+            u_cmd = np.empty(7)
+            net = self.network
+            limited = limit_velocities(q, u, J, xdot, w, lo, hi, dt, self._inv_vmax, self.arm.velocity_limits,
+                                       ratio, inside, self.velocity_limiting == "sns", self.solver == "closed",
+                                       net.warm_start, net.settle, net.max_iter, net.step / net.epsilon, net.atol,
+                                       net.rtol, *self._clamp_state, u_cmd)
+            u = u_cmd
         q_next, u_taken = np.empty(7), np.empty(7)
         advance(q, u, dt, lo, hi, q_next, u_taken)
         return ControlStep(q_next, u_taken, p, R, limited)
@@ -265,36 +275,53 @@ class IKController:
         self.reset()
         return q
 
-    def track(self, desired: Trajectory, q0=None, solve_start: bool = True) -> IKResult:
+    def track(self, desired: Trajectory, q0=None, solve_start: bool = True, start: TrackState | None = None,
+              stop: int | None = None) -> IKResult:
         """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose
-        (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself)."""
+        (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself).
+
+        ``start`` resumes a run (``q0`` unused) from the state it reached at ``start.index`` along a
+        trajectory whose samples up to that index equal ``desired``'s (the feed-forward of step i
+        reads sample i + 1): the steps from there are those of the whole run.  ``stop``: the steps
+        before sample ``stop`` only, the result's ``end`` the state there.
+        """
         n = len(desired)
         dt = float(desired.t[1] - desired.t[0])
-        R_des = quat.to_matrix(desired.q)
+        a = 0 if start is None else start.index          # the rows before a resumed run are not read
+        R_des = np.zeros((n, 3, 3))
+        R_des[a:] = quat.to_matrix(desired.q[a:])
         # feed-forward task velocity from the samples themselves (consistent with any time scaling)
         v_ff = np.zeros((n, 3))
         w_ff = np.zeros((n, 3))
-        v_ff[:-1] = np.diff(desired.p, axis=0) / dt
-        w_ff[:-1] = quat.log(quat.multiply(desired.q[1:], quat.conjugate(desired.q[:-1]))) / dt
-        q = self.solve_pose(desired.p[0], R_des[0], q0) if solve_start else np.array(q0, dtype=float)
-        q_cmd = np.empty((n, 7))
+        v_ff[a:-1] = np.diff(desired.p[a:], axis=0) / dt
+        w_ff[a:-1] = quat.log(quat.multiply(desired.q[a + 1:], quat.conjugate(desired.q[a:-1]))) / dt
+        if start is None:
+            q = self.solve_pose(desired.p[0], R_des[0], q0) if solve_start else np.array(q0, dtype=float)
+        q_cmd = np.full((n, 7), np.nan)
         qd_cmd = np.zeros((n, 7))
-        p_paddle = np.empty((n, 3))
-        R_paddle = np.empty((n, 3, 3))
+        p_paddle = np.full((n, 3), np.nan)
+        R_paddle = np.full((n, 3, 3), np.nan)
         dist = np.full(n, np.nan)
         limited = 0
         peak = 0.0
         iters = 0
-        self.reset()
+        if start is None:
+            self.reset()
+            i = 0
+        else:
+            self.recall(start.memory)
+            i, q = start.index, start.q.copy()
+        first = i
+        n = n if stop is None else stop
         t_start = time.perf_counter()
         c_start = time.process_time()
         ff = np.hstack([v_ff, w_ff])
-        loop = CompiledLoop(self, desired.p, R_des, ff, dt) if CompiledLoop.supports(self) else None
-        i = 0
+        loop = CompiledLoop(self, desired.p[:n], R_des[:n], ff[:n], dt) if CompiledLoop.supports(self) else None
         while i < n:
             if loop is not None and loop.ready():
                 # the common steps compiled, in one call, up to the first one left to Python
-                i, q, peak, iters = loop.run(i, q, (q_cmd, qd_cmd, p_paddle, R_paddle, dist), peak, iters)
+                i, q, peak, iters, limited = loop.run(i, q, (q_cmd, qd_cmd, p_paddle, R_paddle, dist), peak, iters,
+                                                      limited)
                 if i == n:
                     break
             # CLIK: q̇ = W-weighted least norm of ẋ_d + K (x_d(t_k) − x(q_k)), ẋ_d the forward
@@ -309,11 +336,14 @@ class IKController:
             iters += getattr(self.network, "n_iter_", 0)
             q = q_next
             i += 1
-        step_us = (time.process_time() - c_start) / n * 1e6
-        wall_us = (time.perf_counter() - t_start) / n * 1e6
-        qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
+        steps = max(n - first, 1)
+        step_us = (time.process_time() - c_start) / steps * 1e6
+        wall_us = (time.perf_counter() - t_start) / steps * 1e6
+        end = TrackState(n, q.copy(), self.memory()) if stop is not None else None
+        if stop is None:
+            qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
         return IKResult(q_cmd, qd_cmd, p_paddle, R_paddle, dist, step_us, limited, peak,
-                        iters / n if self.solver == "network" else float("nan"), wall_us)
+                        iters / steps if self.solver == "network" else float("nan"), wall_us, end)
 
 
 # ----------------------------------------------------------------------------- start posture
@@ -440,11 +470,9 @@ class _PoseSearch:
     def move(self, q, dq, cap: float = 0.1) -> np.ndarray:
         """q + t dq, t ≤ 1 the largest factor keeping every joint within ``cap`` rad of motion and
         inside the bounds (the step stops where a joint reaches its bound)."""
-        lo, hi = self.lo, self.hi
-        with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(dq > 0, (hi - q) / dq, np.where(dq < 0, (lo - q) / dq, np.inf))
-        t = min(1.0, cap / max(np.abs(dq).max(), 1e-300), float(room.min()))
-        return np.minimum(np.maximum(q + max(t, 0.0) * dq, lo), hi)
+        out = np.empty(7)
+        bounded_move(q, dq, self.lo, self.hi, cap, out)
+        return out
 
     def newton(self, q, state: PoseEvaluation, gain: float, stop: float, descent: bool = False):
         """Task steps from ``q`` until |e| < ``stop``, the budget is used, or e stops falling (by 1 %

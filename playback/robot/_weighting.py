@@ -24,9 +24,11 @@ the network integrates well in float64.
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
-from ._kernels import body_gradient, carried_contacts, growing_terms, limit_gradient
+from ._kernels import body_gradient, carried_contacts, growing_terms, limit_criterion, limit_gradient
 
 
 def _growing(term, g, gain: float, out=None) -> np.ndarray:
@@ -66,10 +68,7 @@ class JointLimitWeighting:
 
     def criterion(self, q) -> float:
         """H(q) (dimensionless, ≥ n/…; +∞ at or beyond a limit)."""
-        q = np.asarray(q, dtype=float)
-        span = self.upper - self.lower
-        den = 4.0 * (self.upper - q) * (q - self.lower)
-        return float(np.sum(np.where(den > 0, span**2 / np.where(den > 0, den, 1.0), np.inf)))
+        return limit_criterion(np.asarray(q, dtype=float), self.lower, self.upper)
 
     def gradient(self, q) -> np.ndarray:
         """∂H/∂q, shape (n,) (rad⁻¹); finite (distances to the limits floored at 1e-6 rad)."""
@@ -253,6 +252,21 @@ class Weighting:
         self.limits.reset()
         self.body.reset()
         return self
+
+    #: the terms' attributes carried from one call to the next (:meth:`memory`)
+    MEMORY = {"limits": ("previous_",), "body": ("previous_", "distance_", "criterion_", "_q_query", "_d_query",
+                                                 "_witness", "queries_", "calls_")}
+
+    def memory(self) -> dict:
+        """The terms' state carried between calls (copies; the arrays are updated in place by the
+        compiled loop), for :meth:`recall`."""
+        return {(part, name): copy.deepcopy(getattr(getattr(self, part), name))
+                for part, names in self.MEMORY.items() for name in names}
+
+    def recall(self, memory: dict) -> None:
+        """Continue from a state of :meth:`memory` (copied in)."""
+        for (part, name), value in memory.items():
+            setattr(getattr(self, part), name, copy.deepcopy(value))
 
     def __call__(self, q, origins, axes, transforms=None) -> np.ndarray:
         """Diagonal of W, shape (7,), at joint angles ``q`` with joint frames ``origins``/``axes``
