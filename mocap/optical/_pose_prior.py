@@ -12,8 +12,12 @@ extrapolation from) the nearest well-posed frames, with covariance
 the session's angular acceleration scale from :func:`acceleration_scale`). The frame's labels were
 decided by its predicted pose (the tracker's partial step: prediction gate, LED cone, nearest-blob
 ratio); the pose is kept only when its pixels agree with it (RMS and largest residual), the prior
-agrees with the pixels (χ² of the orientation against the prediction) and the posterior rotation
-uncertainty is small; else the frame stays without a pose.
+agrees with the pixels (χ² of the orientation against the prediction) and the prior rules out every
+other labelling of the frame's markers (:mod:`~mocap.optical._relabellings`): the labels are then
+certain, and a weak rotation is stated by the pose's covariance, not by leaving the frame out. The
+prior comes from the posed frames that their own neighbours do not rule out
+(:func:`~mocap.optical._consistency.inconsistent_poses`): a wrong pose must not lend a neighbour
+its error.
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ import numpy as np
 from ..base import rotations as quat
 from ._consistency import _neighbours, _slerp
 from ._pose import refine_pose_reprojection
+from ._relabellings import alternative_chi2
 from ._runs import MAX_ANGULAR_ACCELERATION
 
 PRIOR_CHI2 = 16.27
@@ -196,6 +201,8 @@ def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, 
         pixel RMS (n,) of those frames.
     chi2 : ndarray, shape (n,)
         χ² of each refined orientation against its prediction.
+    q_prior, P : ndarray, shapes (n, 4), (n, 3, 3)
+        The prediction and its covariance (rad²).
     """
     sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
     acc = acceleration_scale(t, q, ok, sd)
@@ -207,7 +214,7 @@ def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, 
     idx = np.flatnonzero(frames & np.isfinite(qp).all(1))
     if not len(idx):
         e = np.zeros(0)
-        return idx, e.reshape(0, 3, 3), e.reshape(0, 3), e.reshape(0, 6, 6), e, e
+        return idx, e.reshape(0, 3, 3), e.reshape(0, 3), e.reshape(0, 6, 6), e, e, e.reshape(0, 4), e.reshape(0, 3, 3)
     R0 = quat.to_matrix(qp[idx])
     info = sigma ** 2 * np.linalg.inv(P[idx] + 1e-12 * np.eye(3))
     F, C, M = obs_blob[idx].shape
@@ -217,23 +224,25 @@ def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, 
                                              iterations=iterations, prior=(R0, info))
     d = quat.log(quat.from_matrix(R @ np.swapaxes(R0, 1, 2)))
     chi2 = np.einsum("ni,nij,nj->n", d, np.linalg.inv(P[idx] + 1e-12 * np.eye(3)), d)
-    return idx, R, tt, H, rms, chi2
+    return idx, R, tt, H, rms, chi2, qp[idx], P[idx]
 
 
 def repose_weak(t, frames, ok, st, cov, model, cams, xy, sigma, gates, residuals) -> np.ndarray:
     """Pose ``frames`` with the orientation prior of the frames ``ok`` (:func:`pose_with_prior`) and
-    keep the poses that pass the checks; updates the tracker state ``st`` and ``cov`` in place.
+    keep the poses whose labelling is certain; updates the tracker state ``st`` and ``cov`` in place.
 
-    ``gates`` carries ``max_rms`` (px), ``outlier_px`` (px), ``max_partial_sigma`` (rad) and
-    ``max_gap`` (frames), as :class:`~mocap.optical.OpticalTracker` does; ``residuals(R (F,3,3),
-    t (F,3), idx (n,))`` gives the raw-pixel residuals (n,C,M) of the labelled observations. A pose
-    is kept when its pixel RMS and largest residual are within the gates, its orientation agrees
-    with the prediction (χ² < :data:`PRIOR_CHI2`) and its posterior rotation standard deviation is
-    at most ``max_partial_sigma``. Returns the mask (F,) of the frames posed.
+    ``gates`` carries ``max_rms`` (px), ``outlier_px`` (px), ``distance_gate`` (m) and ``max_gap``
+    (frames), as :class:`~mocap.optical.OpticalTracker` does; ``residuals(R (F,3,3), t (F,3),
+    idx (n,))`` gives the raw-pixel residuals (n,C,M) of the labelled observations. A pose is kept
+    when its pixel RMS and largest residual are within the gates, its orientation agrees with the
+    prediction (χ² < :data:`PRIOR_CHI2`) and the prediction rules out every other labelling of its
+    markers that distances allow (:func:`~mocap.optical._relabellings.alternative_chi2` ≥
+    :data:`PRIOR_CHI2`). However weak its rotation, such a pose is kept, with its posterior
+    covariance (pixels and prior) in ``cov``. Returns the mask (F,) of the frames posed.
     """
     F = len(t)
-    idx, R, tp, H, rms, chi2 = pose_with_prior(t, frames, ok, st["p"], st["q"], cov, model, cams, xy,
-                                               st["obs"], sigma, gates.max_gap)
+    idx, R, tp, H, rms, chi2, q_prior, P = pose_with_prior(t, frames, ok, st["p"], st["q"], cov, model, cams, xy,
+                                                           st["obs"], sigma, gates.max_gap)
     out = np.zeros(F, dtype=bool)
     if not len(idx):
         return out
@@ -241,10 +250,11 @@ def repose_weak(t, frames, ok, st, cov, model, cams, xy, sigma, gates, residuals
     full_rp[idx], full_tp[idx] = R, tp
     res = residuals(full_rp, full_tp, idx).max((1, 2))
     cv = sigma ** 2 * np.linalg.inv(H + 1e-12 * np.eye(6))
-    good = (rms < gates.max_rms) & (res < gates.outlier_px) & (chi2 < PRIOR_CHI2) & \
-        (np.sqrt(np.trace(cv[:, 3:, 3:], axis1=1, axis2=2)) <= gates.max_partial_sigma)
+    qr = quat.from_matrix(R)
+    other = alternative_chi2(qr, q_prior, P, (st["obs"][idx] >= 0).any(1), model, gates.distance_gate)
+    good = (rms < gates.max_rms) & (res < gates.outlier_px) & (chi2 < PRIOR_CHI2) & (other >= PRIOR_CHI2)
     g = idx[good]
-    st["p"][g], st["q"][g], st["H"][g], st["rms"][g] = tp[good], quat.from_matrix(R[good]), H[good], rms[good]
+    st["p"][g], st["q"][g], st["H"][g], st["rms"][g] = tp[good], qr[good], H[good], rms[good]
     cov[g] = cv[good]
     out[g] = True
     return out

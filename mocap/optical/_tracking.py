@@ -82,8 +82,9 @@ class OpticalTracker:
         Largest marker motion (m) over a frame's camera-time spread for its triangulation to count
         (staggered triggers; :func:`~mocap.optical._stagger.stagger_motion`).
     max_partial_sigma : float
-        Largest predicted rotation standard deviation (rad) of a partial frame's pose on a symmetric
-        layout (``track(symmetric=True)``).
+        Largest rotation standard deviation (rad) of a partial frame's pose from its pixels alone on
+        a symmetric layout (``track(symmetric=True)``); a weaker one is re-posed with its neighbours'
+        orientation prior and kept when that prior rules out every other labelling.
     link_runs : bool
         Link the labeller's runs through the predicted orientation and leave ambiguous runs
         unlabelled (default); False: every run takes its best anchor by distances and LED cones
@@ -131,8 +132,9 @@ class OpticalTracker:
             ``max_stagger_motion`` over the spread of their camera times get no pose and no labels.
         symmetric : bool
             The layout is ambiguous by distances (:func:`mocap.io.layout_warning`): a partial
-            frame's labels then rest on the prediction alone, and its pose is kept only when well
-            conditioned (rotation σ ≤ ``max_partial_sigma``).
+            frame's labels then rest on the prediction alone: a pose weaker than
+            ``max_partial_sigma`` is re-posed with its neighbours' orientation prior and kept only when
+            that prior rules out every other labelling of its markers.
 
         Returns
         -------
@@ -184,7 +186,7 @@ class OpticalTracker:
             ii = posed_idx[s]
             cov[ii] = sigma ** 2 * np.linalg.inv(H[ii] + 1e-12 * np.eye(6))
         weak = self._drop_weak(symmetric, full_pose, full, p, q, cov, lambda w: repose_weak(
-            t, w, full_pose & ~w, state, cov, model, cams, xy, sigma, self,
+            t, w, self._prior_frames(t, full_pose & ~w, q, cov), state, cov, model, cams, xy, sigma, self,
             lambda R_, t_, i_: self._residuals(cams, uv, state["obs"], R_, t_, model, i_)))
         odd = self._drop_inconsistent(t, full_pose, state, cov)
         f_, c_, m_ = np.nonzero(obs_blob >= 0)
@@ -252,8 +254,9 @@ class OpticalTracker:
     def _drop_weak(self, symmetric, posed, full, p, q, cov, repose) -> np.ndarray:
         """Symmetric layouts: partial frames whose rotation sigma exceeds ``max_partial_sigma`` are
         re-posed with their neighbours' orientation prior (``repose(mask)`` → mask re-posed, see
-        :func:`~mocap.optical._pose_prior.repose_weak`); the others lose (in place) their poses,
-        their pixel observations stay. Returns the mask of the poses dropped."""
+        :func:`~mocap.optical._pose_prior.repose_weak`: kept, with their covariance, when the prior
+        makes their labelling certain); the others lose (in place) their poses, their pixel
+        observations stay. Returns the mask of the poses dropped."""
         if not symmetric:
             return np.zeros(len(posed), dtype=bool)
         sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
@@ -263,6 +266,13 @@ class OpticalTracker:
         posed &= ~weak
         p[weak], q[weak], cov[weak] = np.nan, np.nan, np.nan
         return weak
+
+    @staticmethod
+    def _prior_frames(t, ok, q, cov) -> np.ndarray:
+        """The frames of ``ok`` (F,) that may lend a weak neighbour its orientation prior: those whose
+        own neighbours do not rule them out (:func:`~mocap.optical._consistency.inconsistent_poses`)."""
+        sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
+        return ok & ~inconsistent_poses(t, q, ok, sd)
 
     @staticmethod
     def _drop_inconsistent(t, posed, st, cov) -> np.ndarray:

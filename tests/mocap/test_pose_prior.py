@@ -2,7 +2,8 @@
 import numpy as np
 
 from mocap.base import rotations as quat
-from mocap.optical import acceleration_scale, orientation_prior, run_priors
+from mocap.optical import acceleration_scale, alternative_chi2, orientation_prior, relabelling_rotations, run_priors
+from mocap.sim import LAYOUTS
 
 
 def _trajectory(F=60, rate=100.0, alpha=20.0):
@@ -47,3 +48,39 @@ def test_run_prior_pools_the_run_and_leaves_each_frame_out():
     qm, _ = run_priors(t, q_moved, ok, cov, run, acceleration=15.0, max_gap=10)
     assert quat.angle_between(qm[23:24], qp[23:24])[0] < 1e-9
     assert quat.angle_between(qm[22:23], qp[22:23])[0] > 1e-4
+
+
+def test_relabellings_that_distances_allow():
+    """Kite with its axis marker 2 hidden: markers 0, 1, 3 have one other labelling (1 ↔ 3), a half
+    turn about the blade's symmetry axis; all four seen: the same mirror; an equilateral triangle: five
+    (two thirds of a turn about the normal, three half turns)."""
+    kite = LAYOUTS["kite"]
+    S = relabelling_rotations(kite, np.array([True, True, False, True]), 0.012)
+    assert len(S) == 1
+    axis = quat.log(quat.from_matrix(S))[0]
+    assert abs(np.rad2deg(np.linalg.norm(axis)) - 180) < 1e-6
+    assert abs(abs(axis[1]) / np.linalg.norm(axis) - 1) < 1e-9          # about the paddle's y axis (through 0 and 2)
+    assert len(relabelling_rotations(kite, np.ones(4, bool), 0.012)) == 1
+    eq = relabelling_rotations(LAYOUTS["equilateral"], np.ones(3, bool), 0.012)
+    angles = np.sort(np.rad2deg(quat.angle_between(quat.from_matrix(eq), np.array([1.0, 0, 0, 0]))))
+    assert np.allclose(angles, [120, 120, 180, 180, 180], atol=1e-6)
+    # the asymmetric 5 has a mirror relabelling within the labeller's 12 mm gate, none within 2 mm
+    assert len(relabelling_rotations(LAYOUTS["asymmetric5"], np.ones(5, bool), 0.012)) == 1
+    assert len(relabelling_rotations(LAYOUTS["asymmetric5"], np.ones(5, bool), 0.002)) == 0
+    assert len(relabelling_rotations(kite, np.array([True, True, False, False]), 0.012)) == 0   # two markers
+
+
+def test_alternative_labellings_ruled_out_by_a_narrow_prior_only():
+    """Equilateral triangle: with a 2° prior the other labellings (≥ 120° away) are far beyond the gate;
+    with a 90° prior they are not (the frame's labelling is then ambiguous)."""
+    rng = np.random.default_rng(1)
+    q = quat.normalize(rng.normal(size=(4, 4)))
+    q_prior = quat.multiply(quat.exp(np.deg2rad(1.0) * rng.normal(size=(4, 3))), q)
+    seen = np.ones((4, 3), bool)
+    narrow = alternative_chi2(q, q_prior, np.repeat(np.eye(3)[None] * np.deg2rad(2.0) ** 2, 4, 0), seen,
+                              LAYOUTS["equilateral"], 0.012)
+    wide = alternative_chi2(q, q_prior, np.repeat(np.eye(3)[None] * np.deg2rad(90.0) ** 2, 4, 0), seen,
+                            LAYOUTS["equilateral"], 0.012)
+    assert (narrow > 1e3).all() and (wide < 16.27).all()
+    assert np.isinf(alternative_chi2(q, q_prior, np.repeat(np.eye(3)[None], 4, 0), np.ones((4, 5), bool),
+                                     LAYOUTS["asymmetric5"], 0.002)).all()      # no other labelling at all

@@ -107,9 +107,10 @@ def test_three_of_four_markers_pose_a_frame_with_one_of_them_seen_by_one_camera(
 
 def test_symmetric_layout_weak_frames_posed_with_the_neighbours_prior(monkeypatch):
     """Kite, marker 2 hidden, marker 3 seen by ir0 alone 40 ms of every 300 ms: two triangulated markers
-    and one ray fix the rotation about their axis poorly; with the neighbours' orientation prior more
-    of those frames get a pose than from their pixels alone, none more than 5° off, the rest count
-    as ambiguous."""
+    and one ray fix the rotation about their axis poorly. The neighbours' orientation prior rules out the
+    other labelling (a half turn), so every such frame gets a pose, none more than 5° off, the weak ones
+    with a covariance that says so; where the prior cannot rule it out the frame is left out, counted
+    ambiguous; from their pixels alone fewer frames get a pose."""
     rig = make_rig("kite", n_cameras=3, camera_rate_hz=100, imu_rate_hz=400)
     rec = simulate_session(rig, n_strokes=2, seed=5, spurious_rate=0.0, dropout_rate=0.0)
     rec = hide_marker(rec, 2, lambda t: np.ones(len(t), bool))
@@ -117,11 +118,23 @@ def test_symmetric_layout_weak_frames_posed_with_the_neighbours_prior(monkeypatc
     rec = hide_marker(rec, 3, window, cameras=["ir1", "ir2"])
     obs = optical_observations(rec)                                  # the kite is symmetric: partial poses checked
     part = window(obs.t) & (np.isfinite(obs.markers3d).all(-1).sum(1) < 3)
+    seen = np.zeros((len(obs.t), 4), bool)
+    seen[obs.pix_frame, obs.pix_marker] = True
+    three = part & (seen.sum(1) >= 3)                                # 2 triangulated markers and one ray
     assert _orientation_errors(rec, obs).max() < 5.0
-    assert obs.info["ambiguous_frames"] >= obs.info["weak_partial_poses_dropped"] > 0
+    assert three.sum() > 50 and obs.pose_ok[three].all()
+    sd = np.sqrt(np.trace(obs.pose_cov[three][:, 3:, 3:], axis1=1, axis2=2))
+    assert (sd > OpticalTracker().max_partial_sigma).sum() >= 3       # weak poses kept, their covariance says so
+    prior_module = OpticalTracker.track.__globals__["repose_weak"].__globals__
     monkeypatch.setitem(OpticalTracker.track.__globals__, "repose_weak", lambda t, *a: np.zeros(len(t), bool))
     alone = optical_observations(rec)                                # no prior: weak poses dropped
-    assert part.sum() > 50 and obs.pose_ok[part].sum() >= alone.pose_ok[part].sum() + 2
+    assert obs.pose_ok[part].sum() >= alone.pose_ok[part].sum() + 10
+    assert alone.info["ambiguous_frames"] == alone.info["weak_partial_poses_dropped"] > 0
+    monkeypatch.undo()
+    monkeypatch.setitem(prior_module, "alternative_chi2", lambda q, *a: np.zeros(len(q)))
+    undecided = optical_observations(rec)                            # the other labelling not ruled out
+    assert not undecided.pose_ok[three & ~alone.pose_ok].any()
+    assert undecided.info["ambiguous_frames"] == alone.info["ambiguous_frames"]
 
 
 def test_validate_warns_on_a_layout_ambiguous_by_distance(equilateral):
