@@ -150,6 +150,22 @@ def _partial_errors(obs, ae):
     return f"{part.sum()} posed, max {ae[part].max() if part.any() else float('nan'):.2f} deg"
 
 
+def _weak_kept(rec, obs, weak=np.deg2rad(1.0)):
+    """The posed frames with fewer than 3 triangulated markers whose rotation sigma exceeds ``weak``: count,
+    largest error and sigma (deg), and the mean chi2 of their orientation errors against their own covariance."""
+    tr = Trajectory.from_frame(rec.truth).interpolate(obs.t)
+    sd = np.sqrt(np.trace(obs.pose_cov[:, 3:, 3:], axis1=1, axis2=2))
+    w = np.flatnonzero(obs.pose_ok & (np.isfinite(obs.markers3d).all(-1).sum(1) < 3) & (sd > weak))
+    if not len(w):
+        return "no weak pose kept"
+    dq = quat.multiply(obs.q[w], quat.conjugate(tr.q[w]))
+    e = quat.log(dq * np.where(dq[:, :1] < 0, -1.0, 1.0))                          # world-frame error, rad
+    chi2 = np.einsum("ni,nij,nj->n", e, np.linalg.inv(obs.pose_cov[w][:, 3:, 3:]), e)
+    return (f"{len(w)} weak poses kept (rotation sigma > {np.rad2deg(weak):.0f} deg, at most "
+            f"{np.rad2deg(sd[w].max()):.2f}), largest error {np.rad2deg(np.linalg.norm(e, axis=1)).max():.2f} deg, "
+            f"mean chi2 against their covariance {chi2.mean():.2f} (3 expected)")
+
+
 def _seen_in_blobs(rec, tr):
     """(F, C, M): a blob lies within 2 px of the marker's true projection (the marker was seen, after dropouts)."""
     t, uv, _ = blob_table(rec)
@@ -184,7 +200,8 @@ def rigs(n):
           f"{(ae > 5).sum()} (target 0) -> {'OK' if (ae > 5).sum() == 0 else 'MISSED'}; per frame RMSE "
           f"{np.sqrt(np.mean(pe ** 2)):.2f} mm, {np.sqrt(np.mean(ae ** 2)):.2f} deg (max {ae.max():.2f}); "
           f"optical_trajectory {np.sqrt(np.mean(np.sum((traj.p - tt.p) ** 2, 1))) * 1e3:.2f} mm, "
-          f"{np.sqrt(np.mean(np.rad2deg(quat.angle_between(traj.q, tt.q)) ** 2)):.2f} deg (targets 1.0 mm, 0.7 deg)")
+          f"{np.sqrt(np.mean(np.rad2deg(quat.angle_between(traj.q, tt.q)) ** 2)):.2f} deg (targets 1.0 mm, 0.7 deg); "
+          f"{_weak_kept(rec, obs)}")
     print(f"    old: {old.pose_ok.sum()} frames posed; frames > 5 deg {(ae_old > 5).sum()}, median error {np.median(ae_old):.1f} deg")
     rig = make_rig("kite", n_cameras=3, camera_rate_hz=100, imu_rate_hz=1000)
     rec = hide_marker(simulate_session(rig, n_strokes=n, seed=16, dropout_rate=0.01),
@@ -201,8 +218,9 @@ def rigs(n):
           f"saw, {(blobs3 & ~obs.pose_ok).sum()} of them without a pose (target 0); {seen3.sum()} frames with 3 LEDs "
           f"in view of 2 cameras before dropouts, {(seen3 & ~obs.pose_ok).sum()} of them without a pose (target 0; "
           f"frames where a dropout left 2 LEDs triangulated and the third in one camera: posed from all pixels and "
-          f"the neighbours' orientation prior, kept when the rotation sigma is <= 1 deg, else counted ambiguous: "
-          f"{obs.info['ambiguous_frames']}); {obs.pose_ok.sum()} frames posed, "
+          f"the neighbours' orientation prior, kept with their covariance when that prior rules out every other "
+          f"labelling, else counted ambiguous: {obs.info['ambiguous_frames']}; {_weak_kept(rec, obs)}); "
+          f"{obs.pose_ok.sum()} frames posed, "
           f"frames > 5 deg {(ae > 5).sum()}, RMSE {np.sqrt(np.mean(ae ** 2)):.2f} deg, of the frames with fewer than "
           f"3 triangulated LEDs {_partial_errors(obs, ae)}")
     for label, rec in (("default rig", simulate_session(n_strokes=n, seed=0)),
