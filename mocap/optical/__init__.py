@@ -16,8 +16,8 @@ from ._labelling import Labels, MarkerLabeller, label_by_prediction, pad_by_fram
 from ._observations import OpticalObservations, blob_table, group_camera_rows, group_times
 from ._tracking import OpticalTracker, optical_observations
 from ._consistency import inconsistent_poses
-from ._pose_prior import acceleration_scale, orientation_prior, run_priors
-from ._relabellings import alternative_chi2, relabelling_rotations
+from ._pose_prior import acceleration_scale, carry_labels, orientation_prior, run_priors
+from ._relabellings import alternative_chi2, alternative_orientations, relabelling_rotations
 from ._stagger import stagger_motion
 from ._optical_trajectory import optical_trajectory
 from ._chessboard import Chessboard, board_on_table, close_views, random_views, render_calibration_set, render_view
@@ -30,7 +30,7 @@ __all__ = ["BlobDetector", "Blobs", "BlobTracker", "adaptive_threshold", "check_
            "pose_from_markers", "project_normalized", "refine_pose_reprojection", "umeyama",
            "Labels", "MarkerLabeller", "label_by_prediction", "pad_by_frame", "triad_rotation",
            "OpticalObservations", "OpticalTracker", "inconsistent_poses", "acceleration_scale", "orientation_prior",
-           "run_priors", "alternative_chi2", "relabelling_rotations", "stagger_motion", "blob_table", "group_camera_rows", "group_times",
+           "run_priors", "carry_labels", "alternative_chi2", "alternative_orientations", "relabelling_rotations", "stagger_motion", "blob_table", "group_camera_rows", "group_times",
            "optical_observations",
            "optical_trajectory", "Chessboard", "board_on_table", "close_views", "random_views",
            "render_calibration_set", "render_view", "calibrate_rig", "find_corners", "save_rig", "scan_folder",

@@ -26,8 +26,8 @@ import numpy as np
 from ..base import rotations as quat
 from ._consistency import _neighbours, _slerp
 from ._pose import refine_pose_reprojection
-from ._relabellings import alternative_chi2
-from ._runs import MAX_ANGULAR_ACCELERATION
+from ._relabellings import alternative_chi2, alternative_orientations
+from ._runs import MAX_ANGULAR_ACCELERATION, MAX_ANGULAR_VELOCITY, ORIENTATION_NOISE
 
 PRIOR_CHI2 = 16.27
 """Largest χ² (3 dof, 99.9 %) of a prior-constrained orientation against its prediction."""
@@ -227,6 +227,50 @@ def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, 
     return idx, R, tt, H, rms, chi2, qp[idx], P[idx]
 
 
+def carry_labels(t, idx, fits, decided, q, q_alt, ok, q_ok, max_steps) -> np.ndarray:
+    """Labels carried frame to frame through runs of re-posed frames: frame ``idx[j]`` is decided when
+    a neighbouring frame (one before or after) is trusted — in ``ok`` or already decided — its chosen
+    orientation lies within the physical bound of that neighbour's and every other labelling's does not
+    (bound ``ORIENTATION_NOISE + MAX_ANGULAR_VELOCITY |Δt|``, as the labeller's run links).
+
+    Parameters
+    ----------
+    t : ndarray, shape (F,)
+    idx : ndarray of int, shape (n,)
+        Re-posed frames.
+    fits, decided : ndarray of bool, shape (n,)
+        Poses that pass the pixel and prior checks; those whose labelling the prior already decides.
+    q, q_alt : ndarray, shapes (n, 4), (n, K, 4)
+        Chosen orientations and the other labellings' (NaN-padded).
+    ok : ndarray of bool, shape (F,)
+        Trusted posed frames; ``q_ok`` (F, 4) their orientations.
+    max_steps : int
+        Frames the labels are carried at most.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+        ``decided`` grown by continuity.
+    """
+    F = len(t)
+    trusted, qf = ok.copy(), np.where(ok[:, None], q_ok, np.nan)
+    decided = decided & fits
+    trusted[idx[decided]], qf[idx[decided]] = True, q[decided]
+    for _ in range(max_steps):
+        add = np.zeros(len(idx), dtype=bool)
+        for side in (-1, 1):
+            nb = np.clip(idx + side, 0, F - 1)
+            bound = ORIENTATION_NOISE + MAX_ANGULAR_VELOCITY * np.abs(t[idx] - t[nb])
+            other = np.nan_to_num(quat.angle_between(q_alt, qf[nb][:, None]), nan=np.inf).min(1, initial=np.inf)
+            add |= (nb == idx + side) & trusted[nb] & (quat.angle_between(q, qf[nb]) <= bound) & (other > bound)
+        add &= fits & ~decided
+        if not add.any():
+            break
+        decided |= add
+        trusted[idx[add]], qf[idx[add]] = True, q[add]
+    return decided
+
+
 def repose_weak(t, frames, ok, st, cov, model, cams, xy, sigma, gates, residuals) -> np.ndarray:
     """Pose ``frames`` with the orientation prior of the frames ``ok`` (:func:`pose_with_prior`) and
     keep the poses whose labelling is certain; updates the tracker state ``st`` and ``cov`` in place.
@@ -235,10 +279,12 @@ def repose_weak(t, frames, ok, st, cov, model, cams, xy, sigma, gates, residuals
     (frames), as :class:`~mocap.optical.OpticalTracker` does; ``residuals(R (F,3,3), t (F,3),
     idx (n,))`` gives the raw-pixel residuals (n,C,M) of the labelled observations. A pose is kept
     when its pixel RMS and largest residual are within the gates, its orientation agrees with the
-    prediction (χ² < :data:`PRIOR_CHI2`) and the prediction rules out every other labelling of its
-    markers that distances allow (:func:`~mocap.optical._relabellings.alternative_chi2` ≥
-    :data:`PRIOR_CHI2`). However weak its rotation, such a pose is kept, with its posterior
-    covariance (pixels and prior) in ``cov``. Returns the mask (F,) of the frames posed.
+    prediction (χ² < :data:`PRIOR_CHI2`) and its labelling is certain: the prediction rules out
+    every other labelling of its markers that distances allow
+    (:func:`~mocap.optical._relabellings.alternative_chi2` ≥ :data:`PRIOR_CHI2`), or the labels carry
+    from a neighbouring trusted frame (:func:`carry_labels`). However weak its rotation, such a pose
+    is kept, with its posterior covariance (pixels and prior) in ``cov``. Returns the mask (F,) of
+    the frames posed.
     """
     F = len(t)
     idx, R, tp, H, rms, chi2, q_prior, P = pose_with_prior(t, frames, ok, st["p"], st["q"], cov, model, cams, xy,
@@ -251,8 +297,10 @@ def repose_weak(t, frames, ok, st, cov, model, cams, xy, sigma, gates, residuals
     res = residuals(full_rp, full_tp, idx).max((1, 2))
     cv = sigma ** 2 * np.linalg.inv(H + 1e-12 * np.eye(6))
     qr = quat.from_matrix(R)
-    other = alternative_chi2(qr, q_prior, P, (st["obs"][idx] >= 0).any(1), model, gates.distance_gate)
-    good = (rms < gates.max_rms) & (res < gates.outlier_px) & (chi2 < PRIOR_CHI2) & (other >= PRIOR_CHI2)
+    q_alt = alternative_orientations(qr, (st["obs"][idx] >= 0).any(1), model, gates.distance_gate)
+    fits = (rms < gates.max_rms) & (res < gates.outlier_px) & (chi2 < PRIOR_CHI2)
+    good = carry_labels(t, idx, fits, alternative_chi2(q_alt, q_prior, P) >= PRIOR_CHI2, qr, q_alt, ok, st["q"],
+                        gates.max_gap)
     g = idx[good]
     st["p"][g], st["q"][g], st["H"][g], st["rms"][g] = tp[good], qr[good], H[good], rms[good]
     cov[g] = cv[good]

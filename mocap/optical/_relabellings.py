@@ -46,42 +46,38 @@ def relabelling_rotations(model: np.ndarray, labelled: np.ndarray, tol: float) -
     return _relabelling_rotations(m.tobytes(), len(m), tuple(np.flatnonzero(labelled).tolist()), float(tol))
 
 
-def alternative_chi2(q: np.ndarray, q_prior: np.ndarray, P: np.ndarray, labelled: np.ndarray, model: np.ndarray,
-                     tol: float) -> np.ndarray:
-    """Least χ² (3 dof) against the orientation prior of any other labelling of each frame's markers.
+def alternative_orientations(q: np.ndarray, labelled: np.ndarray, model: np.ndarray, tol: float) -> np.ndarray:
+    """Paddle orientations (n, K, 4) the other labellings of each frame's markers imply (NaN-padded).
 
     Parameters
     ----------
     q : ndarray, shape (n, 4)
         Orientations under the chosen labels (paddle → world).
-    q_prior : ndarray, shape (n, 4)
-        Prior (predicted) orientations.
-    P : ndarray, shape (n, 3, 3)
-        Prior covariances (rad², world-frame rotation vector).
     labelled : ndarray of bool, shape (n, M)
         Markers with a labelled observation in each frame.
     model : ndarray, shape (M, 3)
         Marker layout, paddle frame (m).
     tol : float
-        Distance tolerance (m) of a relabelling.
-
-    Returns
-    -------
-    ndarray, shape (n,)
-        ``inf`` where no other labelling fits the distances.
+        Distance tolerance (m) of a relabelling (:func:`relabelling_rotations`).
     """
-    out = np.full(len(q), np.inf)
-    if not len(q):
-        return out
-    Pinv = np.linalg.inv(P + 1e-12 * np.eye(3))
-    masks, inverse = np.unique(labelled, axis=0, return_inverse=True)
-    for u, mask in enumerate(masks):                                       # a few distinct marker subsets
-        S = relabelling_rotations(model, mask, tol)
-        i = np.flatnonzero(inverse.ravel() == u)
-        if not len(S) or not len(i):
-            continue
-        q_alt = quat.multiply(q[i][:, None], quat.conjugate(quat.from_matrix(S))[None])       # (n,K,4): R Sᵀ
-        dq = quat.multiply(q_alt, quat.conjugate(q_prior[i])[:, None])
-        d = quat.log(dq * np.where(dq[..., :1] < 0, -1.0, 1.0))                                # (n,K,3), |d| <= π
-        out[i] = np.einsum("nki,nij,nkj->nk", d, Pinv[i], d).min(1)
+    masks, inverse = np.unique(labelled, axis=0, return_inverse=True) if len(q) else (np.zeros((0, 0)), [])
+    rots = [relabelling_rotations(model, mask, tol) for mask in masks]      # a few distinct marker subsets
+    out = np.full((len(q), max([len(S) for S in rots], default=0), 4), np.nan)
+    inverse = np.asarray(inverse).ravel()
+    for u, S in enumerate(rots):
+        i = np.flatnonzero(inverse == u)
+        if len(S) and len(i):
+            out[i, :len(S)] = quat.multiply(q[i][:, None], quat.conjugate(quat.from_matrix(S))[None])   # R Sᵀ
     return out
+
+
+def alternative_chi2(q_alt: np.ndarray, q_prior: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Least χ² (3 dof) of the other labellings' orientations ``q_alt`` (n, K, 4; NaN = none, from
+    :func:`alternative_orientations`) against the orientation prior ``q_prior`` (n, 4), covariance
+    ``P`` (n, 3, 3; rad², world-frame rotation vector). ``inf`` where no other labelling fits the distances."""
+    if not q_alt.shape[1]:
+        return np.full(len(q_alt), np.inf)
+    dq = quat.multiply(q_alt, quat.conjugate(q_prior)[:, None])
+    d = quat.log(dq * np.where(dq[..., :1] < 0, -1.0, 1.0))                                  # (n,K,3), |d| <= π
+    chi2 = np.einsum("nki,nij,nkj->nk", d, np.linalg.inv(P + 1e-12 * np.eye(3)), d)
+    return np.where(np.isfinite(chi2), chi2, np.inf).min(1)

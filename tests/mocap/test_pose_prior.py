@@ -2,7 +2,8 @@
 import numpy as np
 
 from mocap.base import rotations as quat
-from mocap.optical import acceleration_scale, alternative_chi2, orientation_prior, relabelling_rotations, run_priors
+from mocap.optical import (acceleration_scale, alternative_chi2, alternative_orientations, carry_labels, orientation_prior,
+                           relabelling_rotations, run_priors)
 from mocap.sim import LAYOUTS
 
 
@@ -76,11 +77,34 @@ def test_alternative_labellings_ruled_out_by_a_narrow_prior_only():
     rng = np.random.default_rng(1)
     q = quat.normalize(rng.normal(size=(4, 4)))
     q_prior = quat.multiply(quat.exp(np.deg2rad(1.0) * rng.normal(size=(4, 3))), q)
-    seen = np.ones((4, 3), bool)
-    narrow = alternative_chi2(q, q_prior, np.repeat(np.eye(3)[None] * np.deg2rad(2.0) ** 2, 4, 0), seen,
-                              LAYOUTS["equilateral"], 0.012)
-    wide = alternative_chi2(q, q_prior, np.repeat(np.eye(3)[None] * np.deg2rad(90.0) ** 2, 4, 0), seen,
-                            LAYOUTS["equilateral"], 0.012)
+    q_alt = alternative_orientations(q, np.ones((4, 3), bool), LAYOUTS["equilateral"], 0.012)
+    assert q_alt.shape == (4, 5, 4)
+    narrow = alternative_chi2(q_alt, q_prior, np.repeat(np.eye(3)[None] * np.deg2rad(2.0) ** 2, 4, 0))
+    wide = alternative_chi2(q_alt, q_prior, np.repeat(np.eye(3)[None] * np.deg2rad(90.0) ** 2, 4, 0))
     assert (narrow > 1e3).all() and (wide < 16.27).all()
-    assert np.isinf(alternative_chi2(q, q_prior, np.repeat(np.eye(3)[None], 4, 0), np.ones((4, 5), bool),
-                                     LAYOUTS["asymmetric5"], 0.002)).all()      # no other labelling at all
+    none = alternative_orientations(q, np.ones((4, 5), bool), LAYOUTS["asymmetric5"], 0.002)
+    assert np.isinf(alternative_chi2(none, q_prior, np.repeat(np.eye(3)[None], 4, 0))).all()
+
+
+def test_labels_carried_from_a_trusted_frame_through_a_run():
+    """A run of 6 re-posed frames after a trusted one, 10 ms apart, turning 1°/frame: the other labelling
+    (a half turn) is ruled out frame by frame from the trusted end; a frame whose pose leaves its
+    neighbour by more than a paddle can turn in 10 ms stops the carrying there."""
+    t = np.arange(10) * 0.01
+    axis = np.array([0.0, 0.0, 1.0])
+    q_all = quat.exp(np.deg2rad(1.0) * np.arange(10)[:, None] * axis)
+    ok = np.zeros(10, bool)
+    ok[:2] = True
+    idx = np.arange(2, 8)
+    half = quat.exp(np.pi * np.array([0.0, 1.0, 0.0]))
+    q_alt = quat.multiply(q_all[idx], half)[:, None]
+    fits = np.ones(6, bool)
+    undecided = np.zeros(6, bool)
+    assert carry_labels(t, idx, fits, undecided, q_all[idx], q_alt, ok, q_all, 10).all()
+    assert not carry_labels(t, idx, fits, undecided, q_all[idx], q_alt, ok, q_all, 3)[3:].any()   # 3 steps
+    q = q_all[idx].copy()
+    q[3] = quat.multiply(quat.exp(np.deg2rad(60.0) * axis), q[3])     # 60° in 10 ms: beyond the bound
+    got = carry_labels(t, idx, fits, undecided, q, quat.multiply(q, half)[:, None], ok, q_all, 10)
+    assert got[:3].all() and not got[3:].any()
+    same = carry_labels(t, idx, fits, undecided, q_all[idx], q_all[idx][:, None], ok, q_all, 10)
+    assert not same.any()                                              # an alternative as close: never decided

@@ -109,8 +109,8 @@ def test_symmetric_layout_weak_frames_posed_with_the_neighbours_prior(monkeypatc
     """Kite, marker 2 hidden, marker 3 seen by ir0 alone 40 ms of every 300 ms: two triangulated markers
     and one ray fix the rotation about their axis poorly. The neighbours' orientation prior rules out the
     other labelling (a half turn), so every such frame gets a pose, none more than 5° off, the weak ones
-    with a covariance that says so; where the prior cannot rule it out the frame is left out, counted
-    ambiguous; from their pixels alone fewer frames get a pose."""
+    with a covariance that says so; where neither the prior nor continuity can rule another labelling out
+    the frame is left out, counted ambiguous; from their pixels alone fewer frames get a pose."""
     rig = make_rig("kite", n_cameras=3, camera_rate_hz=100, imu_rate_hz=400)
     rec = simulate_session(rig, n_strokes=2, seed=5, spurious_rate=0.0, dropout_rate=0.0)
     rec = hide_marker(rec, 2, lambda t: np.ones(len(t), bool))
@@ -131,8 +131,9 @@ def test_symmetric_layout_weak_frames_posed_with_the_neighbours_prior(monkeypatc
     assert obs.pose_ok[part].sum() >= alone.pose_ok[part].sum() + 10
     assert alone.info["ambiguous_frames"] == alone.info["weak_partial_poses_dropped"] > 0
     monkeypatch.undo()
-    monkeypatch.setitem(prior_module, "alternative_chi2", lambda q, *a: np.zeros(len(q)))
-    undecided = optical_observations(rec)                            # the other labelling not ruled out
+    # another labelling implying the same orientation can be ruled out neither by the prior nor by continuity
+    monkeypatch.setitem(prior_module, "alternative_orientations", lambda q, *a: q[:, None].copy())
+    undecided = optical_observations(rec)
     assert not undecided.pose_ok[three & ~alone.pose_ok].any()
     assert undecided.info["ambiguous_frames"] == alone.info["ambiguous_frames"]
 
