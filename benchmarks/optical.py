@@ -218,8 +218,9 @@ def rigs(n):
           f"saw, {(blobs3 & ~obs.pose_ok).sum()} of them without a pose (target 0); {seen3.sum()} frames with 3 LEDs "
           f"in view of 2 cameras before dropouts, {(seen3 & ~obs.pose_ok).sum()} of them without a pose (target 0; "
           f"frames where a dropout left 2 LEDs triangulated and the third in one camera: posed from all pixels and "
-          f"the neighbours' orientation prior, kept with their covariance when that prior rules out every other "
-          f"labelling, else counted ambiguous: {obs.info['ambiguous_frames']}; {_weak_kept(rec, obs)}); "
+          f"the neighbours' orientation prior, kept with their covariance when that prior, or continuity from a "
+          f"trusted neighbour, rules out every other labelling, else counted ambiguous: "
+          f"{obs.info['ambiguous_frames']}; {_weak_kept(rec, obs)}); "
           f"{obs.pose_ok.sum()} frames posed, "
           f"frames > 5 deg {(ae > 5).sum()}, RMSE {np.sqrt(np.mean(ae ** 2)):.2f} deg, of the frames with fewer than "
           f"3 triangulated LEDs {_partial_errors(obs, ae)}")
