@@ -12,8 +12,12 @@ extrapolation from) the nearest well-posed frames, with covariance
 the session's angular acceleration scale from :func:`acceleration_scale`). The frame's labels were
 decided by its predicted pose (the tracker's partial step: prediction gate, LED cone, nearest-blob
 ratio); the pose is kept only when its pixels agree with it (RMS and largest residual), the prior
-agrees with the pixels (χ² of the orientation against the prediction) and the posterior rotation
-uncertainty is small; else the frame stays without a pose.
+agrees with the pixels (χ² of the orientation against the prediction) and the prior rules out every
+other labelling of the frame's markers (:mod:`~mocap.optical._relabellings`): the labels are then
+certain, and a weak rotation is stated by the pose's covariance, not by leaving the frame out. The
+prior comes from the posed frames that their own neighbours do not rule out
+(:func:`~mocap.optical._consistency.inconsistent_poses`): a wrong pose must not lend a neighbour
+its error.
 """
 from __future__ import annotations
 
@@ -22,7 +26,8 @@ import numpy as np
 from ..base import rotations as quat
 from ._consistency import _neighbours, _slerp
 from ._pose import refine_pose_reprojection
-from ._runs import MAX_ANGULAR_ACCELERATION
+from ._relabellings import alternative_chi2, alternative_orientations
+from ._runs import MAX_ANGULAR_ACCELERATION, MAX_ANGULAR_VELOCITY, ORIENTATION_NOISE
 
 PRIOR_CHI2 = 16.27
 """Largest χ² (3 dof, 99.9 %) of a prior-constrained orientation against its prediction."""
@@ -196,6 +201,8 @@ def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, 
         pixel RMS (n,) of those frames.
     chi2 : ndarray, shape (n,)
         χ² of each refined orientation against its prediction.
+    q_prior, P : ndarray, shapes (n, 4), (n, 3, 3)
+        The prediction and its covariance (rad²).
     """
     sd = np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
     acc = acceleration_scale(t, q, ok, sd)
@@ -207,7 +214,7 @@ def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, 
     idx = np.flatnonzero(frames & np.isfinite(qp).all(1))
     if not len(idx):
         e = np.zeros(0)
-        return idx, e.reshape(0, 3, 3), e.reshape(0, 3), e.reshape(0, 6, 6), e, e
+        return idx, e.reshape(0, 3, 3), e.reshape(0, 3), e.reshape(0, 6, 6), e, e, e.reshape(0, 4), e.reshape(0, 3, 3)
     R0 = quat.to_matrix(qp[idx])
     info = sigma ** 2 * np.linalg.inv(P[idx] + 1e-12 * np.eye(3))
     F, C, M = obs_blob[idx].shape
@@ -217,23 +224,71 @@ def pose_with_prior(t, frames, ok, p, q, cov, model, cams, xy, obs_blob, sigma, 
                                              iterations=iterations, prior=(R0, info))
     d = quat.log(quat.from_matrix(R @ np.swapaxes(R0, 1, 2)))
     chi2 = np.einsum("ni,nij,nj->n", d, np.linalg.inv(P[idx] + 1e-12 * np.eye(3)), d)
-    return idx, R, tt, H, rms, chi2
+    return idx, R, tt, H, rms, chi2, qp[idx], P[idx]
+
+
+def carry_labels(t, idx, fits, decided, q, q_alt, ok, q_ok, max_steps) -> np.ndarray:
+    """Labels carried frame to frame through runs of re-posed frames: frame ``idx[j]`` is decided when
+    a neighbouring frame (one before or after) is trusted — in ``ok`` or already decided — its chosen
+    orientation lies within the physical bound of that neighbour's and every other labelling's does not
+    (bound ``ORIENTATION_NOISE + MAX_ANGULAR_VELOCITY |Δt|``, as the labeller's run links).
+
+    Parameters
+    ----------
+    t : ndarray, shape (F,)
+    idx : ndarray of int, shape (n,)
+        Re-posed frames.
+    fits, decided : ndarray of bool, shape (n,)
+        Poses that pass the pixel and prior checks; those whose labelling the prior already decides.
+    q, q_alt : ndarray, shapes (n, 4), (n, K, 4)
+        Chosen orientations and the other labellings' (NaN-padded).
+    ok : ndarray of bool, shape (F,)
+        Trusted posed frames; ``q_ok`` (F, 4) their orientations.
+    max_steps : int
+        Frames the labels are carried at most.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+        ``decided`` grown by continuity.
+    """
+    F = len(t)
+    trusted, qf = ok.copy(), np.where(ok[:, None], q_ok, np.nan)
+    decided = decided & fits
+    trusted[idx[decided]], qf[idx[decided]] = True, q[decided]
+    for _ in range(max_steps):
+        add = np.zeros(len(idx), dtype=bool)
+        for side in (-1, 1):
+            nb = np.clip(idx + side, 0, F - 1)
+            bound = ORIENTATION_NOISE + MAX_ANGULAR_VELOCITY * np.abs(t[idx] - t[nb])
+            other = np.nan_to_num(quat.angle_between(q_alt, qf[nb][:, None]), nan=np.inf).min(1, initial=np.inf)
+            add |= (nb == idx + side) & trusted[nb] & (quat.angle_between(q, qf[nb]) <= bound) & (other > bound)
+        add &= fits & ~decided
+        if not add.any():
+            break
+        decided |= add
+        trusted[idx[add]], qf[idx[add]] = True, q[add]
+    return decided
 
 
 def repose_weak(t, frames, ok, st, cov, model, cams, xy, sigma, gates, residuals) -> np.ndarray:
     """Pose ``frames`` with the orientation prior of the frames ``ok`` (:func:`pose_with_prior`) and
-    keep the poses that pass the checks; updates the tracker state ``st`` and ``cov`` in place.
+    keep the poses whose labelling is certain; updates the tracker state ``st`` and ``cov`` in place.
 
-    ``gates`` carries ``max_rms`` (px), ``outlier_px`` (px), ``max_partial_sigma`` (rad) and
-    ``max_gap`` (frames), as :class:`~mocap.optical.OpticalTracker` does; ``residuals(R (F,3,3),
-    t (F,3), idx (n,))`` gives the raw-pixel residuals (n,C,M) of the labelled observations. A pose
-    is kept when its pixel RMS and largest residual are within the gates, its orientation agrees
-    with the prediction (χ² < :data:`PRIOR_CHI2`) and its posterior rotation standard deviation is
-    at most ``max_partial_sigma``. Returns the mask (F,) of the frames posed.
+    ``gates`` carries ``max_rms`` (px), ``outlier_px`` (px), ``distance_gate`` (m) and ``max_gap``
+    (frames), as :class:`~mocap.optical.OpticalTracker` does; ``residuals(R (F,3,3), t (F,3),
+    idx (n,))`` gives the raw-pixel residuals (n,C,M) of the labelled observations. A pose is kept
+    when its pixel RMS and largest residual are within the gates, its orientation agrees with the
+    prediction (χ² < :data:`PRIOR_CHI2`) and its labelling is certain: the prediction rules out
+    every other labelling of its markers that distances allow
+    (:func:`~mocap.optical._relabellings.alternative_chi2` ≥ :data:`PRIOR_CHI2`), or the labels carry
+    from a neighbouring trusted frame (:func:`carry_labels`). However weak its rotation, such a pose
+    is kept, with its posterior covariance (pixels and prior) in ``cov``. Returns the mask (F,) of
+    the frames posed.
     """
     F = len(t)
-    idx, R, tp, H, rms, chi2 = pose_with_prior(t, frames, ok, st["p"], st["q"], cov, model, cams, xy,
-                                               st["obs"], sigma, gates.max_gap)
+    idx, R, tp, H, rms, chi2, q_prior, P = pose_with_prior(t, frames, ok, st["p"], st["q"], cov, model, cams, xy,
+                                                           st["obs"], sigma, gates.max_gap)
     out = np.zeros(F, dtype=bool)
     if not len(idx):
         return out
@@ -241,10 +296,13 @@ def repose_weak(t, frames, ok, st, cov, model, cams, xy, sigma, gates, residuals
     full_rp[idx], full_tp[idx] = R, tp
     res = residuals(full_rp, full_tp, idx).max((1, 2))
     cv = sigma ** 2 * np.linalg.inv(H + 1e-12 * np.eye(6))
-    good = (rms < gates.max_rms) & (res < gates.outlier_px) & (chi2 < PRIOR_CHI2) & \
-        (np.sqrt(np.trace(cv[:, 3:, 3:], axis1=1, axis2=2)) <= gates.max_partial_sigma)
+    qr = quat.from_matrix(R)
+    q_alt = alternative_orientations(qr, (st["obs"][idx] >= 0).any(1), model, gates.distance_gate)
+    fits = (rms < gates.max_rms) & (res < gates.outlier_px) & (chi2 < PRIOR_CHI2)
+    good = carry_labels(t, idx, fits, alternative_chi2(q_alt, q_prior, P) >= PRIOR_CHI2, qr, q_alt, ok, st["q"],
+                        gates.max_gap)
     g = idx[good]
-    st["p"][g], st["q"][g], st["H"][g], st["rms"][g] = tp[good], quat.from_matrix(R[good]), H[good], rms[good]
+    st["p"][g], st["q"][g], st["H"][g], st["rms"][g] = tp[good], qr[good], H[good], rms[good]
     cov[g] = cv[good]
     out[g] = True
     return out
