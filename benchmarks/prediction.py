@@ -22,7 +22,10 @@ predictor's prior (and friction 20 %). Per world: the cold drag-aware predictor,
 (``--test``; with 40, a perfectly calibrated 95 % ellipse still shows 100 % or <= 87.5 % in a cell
 one time in six),
 200 and 50 ms before the crossing and 40 ms after the bounce: median / 90th percentile error at
-the plane, median bias (z, t), coverage of the 95 % ellipse of ``cov`` (y, z) and of ``t ± 1.96 t_sd``.
+the plane, median bias (z, t), coverage of the 95 % ellipse of ``cov`` (y, z) and of ``t ± 1.96 t_sd``;
+the count of learned cells (world x prediction time) whose coverage is within 90-98 %.
+``--random-worlds SEED``: 4 worlds drawn at random (:func:`random_worlds`) in place of ``GAP_WORLDS``
+(held-out checks: run it with several ``--seed`` / ``SEED`` values, not one).
 
 ``fitspeed``: ``partial_fit`` on 20 rally-like flights (world 0 of the model gap), CPU and wall time
 per flight, in fresh interpreters, this tree and each ``--against`` tree (e.g. ``/work/main``,
@@ -130,6 +133,13 @@ GAP_WORLDS = ((1.1, 0.9, 1.1, 1.2), (0.9, 1.1, 0.9, 0.8), (1.1, 1.1, 0.9, 1.2), 
 """Factors of the true (C_D, C_M, e, mu) over the prior's, per world (e capped at 0.98)."""
 
 
+def random_worlds(seed: int, n: int = 4):
+    """``n`` worlds like :data:`GAP_WORLDS` with factors drawn uniformly (``numpy.random.default_rng(seed)``):
+    C_D, C_M and e within ±12 %, mu within ±22 % (held-out worlds: nothing was tuned on them)."""
+    rng = np.random.default_rng(seed)
+    return [tuple(np.r_[rng.uniform(0.88, 1.12, 3), rng.uniform(0.78, 1.22)]) for _ in range(n)]
+
+
 def _true_ball(factors):
     cd, cm, e, mu = factors
     return replace(DEFAULT_BALL, drag_coefficient=DEFAULT_BALL.drag_coefficient * cd,
@@ -174,14 +184,14 @@ def _gap_row(world, name, when, e):
     print(f"{world:>5} {name:<22} {when:<19} {good.mean() * 100:4.0f}% {np.median(err):8.1f}mm "
           f"{np.percentile(err, 90):6.1f}mm {np.median(g[:, 1]) * 1000:+7.1f}mm {np.median(g[:, 2]) * 1000:+7.1f}ms "
           f"{np.median(np.abs(g[:, 2])) * 1000:7.1f}ms {cover:6.0f}% {t_cover:6.0f}%")
-    return np.median(err)
+    return np.median(err), cover
 
 
 def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS):
     print(f"model gap: {len(worlds)} worlds, partial_fit on {train} flights, scored on {test} others")
     print(f"{'world':>5} {'predictor':<22} {'prediction made':<19} {'valid':>5} {'median':>10} {'p90':>8} "
           f"{'bias z':>9} {'bias t':>9} {'|t| med':>9} {'cov95':>7} {'t cov':>7}")
-    ratios, fits_ms, pred_ms, pooled = [], [], [], {}
+    ratios, fits_ms, pred_ms, pooled, covered = [], [], [], {}, []
     for w, factors in enumerate(worlds):
         true = _true_ball(factors)
         fs_train = B.incoming_flights(train, true, seed=seed + 100 * w)
@@ -200,7 +210,9 @@ def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS
             scores, sec = _score(pred, fs_test)
             pred_ms.append(sec * 1000)
             for when, e in scores.items():
-                medians[(name, when)] = _gap_row(w, name, when, e)
+                medians[(name, when)], cover = _gap_row(w, name, when, e)
+                if name.startswith("after"):
+                    covered.append(cover)
                 pooled.setdefault((name.split(" (")[0], when), []).append(e)
         for when in scores:
             ratios.append(medians[(f"after {train} flights", when)] / medians[("oracle (true params)", when)])
@@ -212,8 +224,11 @@ def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS
               f"{f.params.table_restitution:.3f}±{sd['table_restitution']:.3f} "
               f"{f.params.table_friction:.3f}±{sd['table_friction']:.3f}; tangential ratio "
               f"{f.tangential_ratio:.3f}")
-        print("      calibration (phase, lead bin): (position, time factor, scores)", learned.calibration.summary())
+        print("      calibration per phase: (position, time factor, scores, flights)", learned.calibration.summary())
     print(f"learned / oracle median error: {np.round(ratios, 2)} (max {max(ratios):.2f}; target ≤ 1.2)")
+    covered = np.array(covered)
+    print(f"learned coverage of the 95 % ellipse per cell (world x prediction time): {np.round(covered).astype(int)}; "
+          f"{np.sum((covered >= 90) & (covered <= 98))} of {len(covered)} within 90-98 %")
     print("pooled over the worlds:")
     for (name, when), es in pooled.items():
         _gap_row("all", name, when, np.vstack(es))
@@ -309,6 +324,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--part", choices=("serves", "gap", "robust", "fitspeed", "all"), default="all")
     ap.add_argument("--worlds", type=int, default=len(GAP_WORLDS))
+    ap.add_argument("--random-worlds", type=int, default=None, metavar="SEED",
+                    help="gap: 4 worlds drawn from this seed (random_worlds) instead of GAP_WORLDS")
     ap.add_argument("--serves", choices=tuple(B.SERVE_DISTRIBUTIONS), default="nominal",
                     help="serve distribution of the serves part (rally: an amateur opponent's hits)")
     ap.add_argument("--train", type=int, default=20, help="flights partial_fit learns from, per world (gap)")
@@ -319,7 +336,8 @@ def main():
     if args.part in ("serves", "all"):
         run(args.balls, args.seed, serves=args.serves)
     if args.part in ("gap", "all"):
-        model_gap(args.train, args.test, seed=args.seed, worlds=GAP_WORLDS[:args.worlds])
+        worlds = GAP_WORLDS if args.random_worlds is None else random_worlds(args.random_worlds)
+        model_gap(args.train, args.test, seed=args.seed, worlds=worlds[:args.worlds])
     if args.part in ("robust", "all"):
         robust(seed=args.seed)
     if args.part == "fitspeed":

@@ -6,8 +6,6 @@ Table frame, SI units as in :mod:`playback.ball`; the predictor interface of
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from ._ballfit import PRIOR_SD, BallFit, combine_estimates, estimate_flight
@@ -49,10 +47,12 @@ class DragAwarePredictor:
     through the bounce model, with its uncertainty and that of the restitution and friction
     (``post_spin_sd`` on the spin), so a few post-bounce observations refine it rather than start over. The fitted state is integrated through the table bounce to
     the plane ``x = hit_x`` (public: a caller may move it between flights). The prediction's
-    ``cov`` (3x3, table frame; zero along x) and ``t_sd`` propagate the fit's covariance and the ball
-    parameters' uncertainty (drag; restitution and friction before the bounce) linearly to the
-    plane, times the factor of its phase and lead (``calibration``, :class:`playback.ball._calibration.Calibration`)
-    that :meth:`partial_fit` learns from replays.
+    ``cov`` (3x3, table frame; zero along x) and ``t_sd`` propagate the fit's covariance (after the
+    bounce the sandwich of a fit whose prior is weighed by its ``sd`` but off by the propagated
+    covariance of the pre-bounce fit, :meth:`_state_cov`) and the ball parameters' uncertainty (drag;
+    restitution and friction before the bounce) linearly to the plane, times the factor of its phase
+    (``calibration``, :class:`playback.ball._calibration.Calibration`) that :meth:`partial_fit` learns
+    from replays.
 
     :meth:`partial_fit` takes a whole observed flight: it replays the predictions this predictor
     would have made on it (before learning from it) to calibrate the uncertainty, then re-estimates
@@ -143,8 +143,24 @@ class DragAwarePredictor:
         return theta, float(np.sqrt(np.mean((pos - p) ** 2)))
 
     # -- forward to the plane ----------------------------------------------------------------
-    def _forward(self, fit: SegmentFit, phase: int, t_now: float):
-        """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None."""
+    def _state_cov(self, fit: SegmentFit, prior=None) -> np.ndarray:
+        """Covariance (9, 9) of the fitted state ``fit.theta[:9]``: the fit's own, or with a state prior
+        ``(mean, sd, err_cov)`` the sandwich ``H^-1 (sigma^2 J^T J + P err_cov P) H^-1`` of the fit's normal
+        matrix ``H = J^T J + P`` (``P = diag(noise / sd)^2``, the prior's weight in the fit): the fit
+        weighs the prior with ``sd``, its mean is off by ``err_cov`` (:meth:`_post_prior`)."""
+        if prior is None or len(prior) < 3:
+            return fit.cov[:9, :9]
+        _, sd, err_cov = prior
+        s2 = max(fit.sigma, 1e-12) ** 2
+        ptp = (self.noise / np.asarray(sd, float)) ** 2
+        G = fit.cov[:9, :9] / s2 * ptp                          # H^-1 P
+        # sigma^2 H^-1 (H - P) H^-1 = cov - sigma^2 H^-1 P H^-1
+        C = fit.cov[:9, :9] - s2 * G @ (fit.cov[:9, :9] / s2) + G @ err_cov @ G.T
+        return 0.5 * (C + C.T)
+
+    def _forward(self, fit: SegmentFit, phase: int, t_now: float, prior=None):
+        """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None
+        (``prior``: the state prior of a post-bounce fit, :meth:`_state_cov`)."""
         floor = _absolute_sd(self.params, _SD_FLOOR)
         sd = {k: max(v, floor[k]) for k, v in self.param_sd.items()}
         kd = self.params.k_drag
@@ -168,7 +184,7 @@ class DragAwarePredictor:
             return tc[0], pc[0], vc[0], wc[0], np.full((3, 3), np.nan), np.nan
         Y = np.column_stack([pc[:, 1:], tc])                  # (13, 3): y, z, t at the plane
         J = (Y[1:10] - Y[0]) / _STEPS[:, None]                # (9, 3)
-        C = J.T @ fit.cov[:9, :9] @ J
+        C = J.T @ self._state_cov(fit, prior) @ J
         D = Y[10] - Y[0]
         C += np.outer(D, D) * (kd_sd / dkd) ** 2
         if phase == 1 and np.isfinite(tc[11:]).all():        # one sd of e, of mu (before the bounce)
@@ -207,8 +223,36 @@ class DragAwarePredictor:
             sd_v[2] += self.param_sd["table_restitution"] * vz
             sd_p = np.sqrt(np.diag(fit.cov)[:3]) + 0.002 + sd_v * (t0 - tb[0])
             mean = np.concatenate([P[0, -1], V[0, -1], b["w_out"][0]])
-            self._cache = {key: (mean, np.concatenate([sd_p, sd_v, np.full(3, self.post_spin_sd)]))}
+            self._cache = {key: (mean, np.concatenate([sd_p, sd_v, np.full(3, self.post_spin_sd)]),
+                                 self._prior_error(fit, t0))}
         return self._cache[key]
+
+    def _prior_error(self, fit: SegmentFit, t0: float) -> np.ndarray:
+        """Covariance (9, 9) of the post-bounce prior's mean at ``t0``: the pre-bounce fit's covariance
+        (``fit``) and one sd of the restitution and of the friction (``param_sd``), flown through the
+        bounce (finite differences of the same flight; a row whose bounce moves by ``d`` is shifted back
+        by ``d``)."""
+        rows = np.empty((12, 9))
+        rows[:] = fit.theta[:9]
+        rows[_DIAG + 1, _DIAG] += _STEPS
+        restitution = np.full(12, self.params.table_restitution)
+        friction = np.full(12, self.params.table_friction)
+        restitution[10] += max(self.param_sd["table_restitution"], 1e-4)
+        friction[11] += max(self.param_sd["table_friction"], 1e-4)
+        _, _, _, _, b = plane_crossings(rows[:, :3], rows[:, 3:6], rows[:, 6:9], fit.t0, -np.inf, self.dt, self.params,
+                                        bounce_x_max=NET_X, duration=t0 - fit.t0 + self.dt, max_bounces=2,
+                                        restitution=restitution, friction=friction)
+        if not np.isfinite(b["t"]).all():
+            return np.diag(np.full(9, np.inf))
+        span = t0 - b["t"][0]
+        steps = max(1, int(np.ceil(span / self.dt)))
+        P, V = integrate_free(b["p"], b["v_out"], b["w_out"], span / steps, steps, self.params)
+        shift = (b["t"] - b["t"][0])[:, None]
+        acc = (V[:, -1] - b["v_out"]) / span if span > 0 else np.asarray(self.params.gravity, float)
+        S = np.column_stack([P[:, -1] - V[:, -1] * shift, V[:, -1] - acc * shift, b["w_out"]])
+        J = (S[1:10] - S[0]) / _STEPS[:, None]                # (9 pre, 9 post)
+        D = S[10:] - S[0]
+        return J.T @ fit.cov[:9, :9] @ J + D.T @ D
 
     def predict(self, t: np.ndarray, p: np.ndarray, t_now: float) -> HitPrediction | None:
         """Predict the hit from observations ``t (K,)``, ``p (K, 3)`` available at ``t_now`` (the last answer
@@ -222,15 +266,15 @@ class DragAwarePredictor:
             t2, p2 = t[kb:], p[kb:]
             keep = t2 >= t2[-1] - self.window
             prior = self._post_prior(pre_t, pre_p, t2[keep][0])
-            fit = self._fit(t2[keep], p2[keep], state_prior=prior)
+            fit = self._fit(t2[keep], p2[keep], state_prior=None if prior is None else prior[:2])
             phase = 2
         else:
             if len(pre_t) < self.min_points:
                 return None
             keep = pre_t >= pre_t[-1] - self.window
-            fit = self._fit(pre_t[keep], pre_p[keep])
+            fit, prior = self._fit(pre_t[keep], pre_p[keep]), None
             phase = 1
-        res = self._forward(fit, phase, t_now)
+        res = self._forward(fit, phase, t_now, prior if phase == 2 else None)
         if res is None:
             return None
         t_hit, p_hit, v_hit, w_hit, cov, t_var = res
@@ -242,8 +286,8 @@ class DragAwarePredictor:
 
         First the predictions this predictor makes on the flight (250 to 30 ms before it crosses
         ``hit_x``, 30 to 60 ms after the bounce: :data:`_LEADS`, :data:`_AFTER_BOUNCE`) are scored
-        against the crossing the flight shows, which calibrates ``cov`` and ``t_sd`` per phase and
-        lead (``calibration``); then the ball parameters are re-estimated from every flight so far (``fit_``,
+        against the crossing the flight shows, which calibrates ``cov`` and ``t_sd`` per phase
+        (``calibration``); then the ball parameters are re-estimated from every flight so far (``fit_``,
         ``params``, ``param_sd``). A flight without a bounce on the receiver's half only updates
         the drag; one that does not reach the plane is not scored.
         """
@@ -299,11 +343,8 @@ class DragAwarePredictor:
                 continue
             cell = Calibration.cell(hp.phase, hp.t_hit - tn)
             scale, t_scale = self.calibration.factors(cell)
-            # the truth is a fit too: its covariance (in the calibrated units) is not the prediction's error
-            raw = hp.cov[1:, 1:] / scale + truth_cov / scale
-            err = hp.p_hit[1:] - np.array(truth[1:])
-            d2 = float(err @ np.linalg.solve(raw + 1e-12 * np.eye(2), err))
+            # the truth is a fit too: its covariance joins the derived one in the score
             z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / t_scale, 1e-12)
-            scores.append((cell, d2, z2))
+            scores.append((cell, hp.p_hit[1:] - np.array(truth[1:]), hp.cov[1:, 1:] / scale, truth_cov, z2))
         self.calibration.add(scores)
         self._cache, self._warm = {}, None

@@ -145,3 +145,43 @@ def test_five_percent_of_20mm_outliers_move_the_median_error_by_under_1mm(flight
     assert abs(shift) <= 0.001, shift
     shift = _median_errors(two(), flights)[2] - _median_errors(two(), clean)[2]
     assert abs(shift) <= 0.003, shift
+
+
+def _calibration_scores(rng, n, scale, truth=0.0):
+    """``n`` scores ``(cell, err, C, Ct, z2)`` of phase 1 whose errors have covariance ``scale C + Ct``."""
+    out = []
+    for _ in range(n):
+        a = rng.normal(size=(2, 2)) * 1e-3
+        C = a @ a.T + 1e-7 * np.eye(2)
+        Ct = truth * C
+        err = rng.multivariate_normal(np.zeros(2), scale * C + Ct)
+        out.append(((1, 0), err, C, Ct, 1.0))
+    return out
+
+
+def test_calibration_finds_the_scale_of_the_derived_covariance_and_shrinks_it_towards_one():
+    rng = np.random.default_rng(4)
+    free = B.Calibration(memory=4000, prior_flights=0)
+    free.add(_calibration_scores(rng, 3000, 4.0, truth=1.0))       # the truth's own covariance is taken out
+    assert 3.5 < free.factors((1, 2))[0] < 4.5
+    assert free.factors((2, 0)) == (1.0, 1.0)                      # the other phase: no scores, no change
+    shrunk = B.Calibration(memory=400)
+    for _ in range(20):                                            # 20 flights: half way to 4 in log
+        shrunk.add(_calibration_scores(rng, 20, 4.0))
+    assert 1.6 < shrunk.factors((1, 0))[0] < 2.6
+
+
+def test_post_bounce_covariance_is_the_fits_own_when_the_prior_is_as_good_as_it_is_weighed(flights):
+    pred = B.DragAwarePredictor()
+    i = int(np.argmax(flights.t_cross - flights.t_bounce))
+    t, p = flights.t[i], flights.p[i]
+    m = t <= flights.t_bounce[i] + 0.05
+    kb = B.detect_bounce(t[m], p[m])
+    prior = pred._post_prior(t[:kb], p[:kb], t[kb])
+    fit = B.fit_segment(t[kb:][m[kb:]], p[kb:][m[kb:]], pred.params, dt=pred.dt, noise=pred.noise,
+                        state_prior=prior[:2])
+    implied = np.diag((fit.sigma * prior[1] / pred.noise) ** 2)
+    assert np.allclose(pred._state_cov(fit, (*prior[:2], implied)), fit.cov[:9, :9], rtol=1e-6, atol=1e-14)
+    sandwich = pred._state_cov(fit, prior)
+    assert np.all(np.linalg.eigvalsh(sandwich) > -1e-12 * np.abs(sandwich).max())
+    assert np.trace(sandwich[:3, :3]) < np.trace(fit.cov[:3, :3])   # the prior's mean is better than its sd says
