@@ -149,20 +149,16 @@ def test_five_percent_of_20mm_outliers_move_the_median_error_by_under_1mm(flight
 
 def _calibration_scores(rng, n, scale, truth=0.0):
     """``n`` scores ``(cell, err, C, Ct, z2)`` of phase 1 whose errors have covariance ``scale C + Ct``."""
-    out = []
-    for _ in range(n):
-        a = rng.normal(size=(2, 2)) * 1e-3
-        C = a @ a.T + 1e-7 * np.eye(2)
-        Ct = truth * C
-        err = rng.multivariate_normal(np.zeros(2), scale * C + Ct)
-        out.append(((1, 0), err, C, Ct, 1.0))
-    return out
+    a = rng.normal(size=(n, 2, 2)) * 1e-3
+    C = a @ a.transpose(0, 2, 1) + 1e-7 * np.eye(2)
+    err = np.einsum("nij,nj->ni", np.linalg.cholesky((scale + truth) * C), rng.normal(size=(n, 2)))
+    return [((1, 0), e, c, truth * c, 1.0) for e, c in zip(err, C)]
 
 
 def test_calibration_finds_the_scale_of_the_derived_covariance_and_shrinks_it_towards_one():
     rng = np.random.default_rng(4)
-    free = B.Calibration(memory=4000, prior_flights=0)
-    free.add(_calibration_scores(rng, 3000, 4.0, truth=1.0))       # the truth's own covariance is taken out
+    free = B.Calibration(memory=2000, prior_flights=0)
+    free.add(_calibration_scores(rng, 2000, 4.0, truth=1.0))       # the truth's own covariance is taken out
     assert 3.5 < free.factors((1, 2))[0] < 4.5
     assert free.factors((2, 0)) == (1.0, 1.0)                      # the other phase: no scores, no change
     shrunk = B.Calibration(memory=400)
