@@ -11,6 +11,7 @@ from ._lazy import exports, lazy_exports
 
 _WHERE = exports({
     "._atomic": "atomic_dir atomic_path write_bytes write_csv write_text",
+    "._csv_writer": "write_numeric_csv",
     "._trajectory": "TRAJECTORY_COLUMNS=COLUMNS Trajectory",
     "._evaluation": "trajectory_errors",
     "._camera": "distort distort_jacobian polish_undistorted project_pixels to_pixels undistort_pixels",
@@ -20,6 +21,6 @@ _WHERE = exports({
 })
 _WHERE["rotations"] = (".rotations", None)
 __getattr__, __dir__ = lazy_exports(__name__, _WHERE)
-__all__ = ["exports", "lazy_exports", "rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "InputError",
+__all__ = ["exports", "lazy_exports", "rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "write_numeric_csv", "InputError",
            "TRAJECTORY_COLUMNS", "Trajectory", "trajectory_errors", "solve_spd", "solve_spd_batch", "cholesky_into", "matmul_into", "matmul_t_into",
            "QuinticSpline", "smoothstep", "smoothstep_derivatives", "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]

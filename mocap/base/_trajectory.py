@@ -14,7 +14,7 @@ import pandas as pd
 from scipy.spatial.transform import Slerp
 
 from . import rotations as quat
-from ._atomic import atomic_path
+from ._csv_writer import write_numeric_csv
 from ._errors import InputError
 
 COLUMNS = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"]
@@ -78,19 +78,31 @@ class Trajectory:
         i1 = np.searchsorted(self.t, t1, side="right")
         return self.slice(int(i0), int(i1))
 
-    def interpolate(self, t: np.ndarray) -> "Trajectory":
+    def interpolate(self, t: np.ndarray, block: int = 1 << 16) -> "Trajectory":
         """Resample at times ``t`` (s): linear for vectors, slerp for orientation.
 
-        Times outside the span are clamped to the end samples.
+        Times outside the span are clamped to the end samples. Computed ``block`` query times at a
+        time from the samples around them only, into the output arrays (same values as all at once;
+        a long trajectory is not copied for the interpolation).
         """
-        t = np.asarray(t, dtype=float)
+        t = np.asarray(t, dtype=float).reshape(-1)
         tc = np.clip(t, self.t[0], self.t[-1])
-        lin = lambda a: np.stack([np.interp(tc, self.t, a[:, k]) for k in range(a.shape[1])], axis=1)
-        if len(self.t) == 1:
-            q = np.repeat(self.q, len(t), axis=0)
-        else:
-            q = quat.from_scipy(Slerp(self.t, quat.to_scipy(self.q))(tc))
-        return Trajectory(t, lin(self.p), q, lin(self.v), lin(self.w))
+        out = [np.empty((len(t), k)) for k in (3, 4, 3, 3)]
+        for i in range(0, len(t), block):
+            part = tc[i:i + block]
+            # the samples around these times, the intervals chosen as Slerp chooses them (a time at a
+            # sample ends the interval before it)
+            lo = max(int(np.searchsorted(self.t, part.min())) - 1, 0)
+            hi = min(max(int(np.searchsorted(self.t, part.max())) + 1, lo + 2), len(self.t))
+            src = self.slice(max(min(lo, hi - 2), 0), hi)
+            lin = lambda a: np.stack([np.interp(part, src.t, a[:, k]) for k in range(a.shape[1])], axis=1)  # noqa: E731
+            if len(src) == 1:
+                q = np.repeat(src.q, len(part), axis=0)
+            else:
+                q = quat.from_scipy(Slerp(src.t, quat.to_scipy(src.q))(part))
+            for o, x in zip(out, (lin(src.p), q, lin(src.v), lin(src.w))):
+                o[i:i + block] = x
+        return Trajectory(t, *out)
 
     @classmethod
     def from_poses(cls, t: np.ndarray, p: np.ndarray, q: np.ndarray) -> "Trajectory":
@@ -132,13 +144,10 @@ class Trajectory:
             raise InputError("quaternion is not of unit norm", file=source, row=row, field="qw")
         return cls(t, values[:, 1:4], q / norm[:, None], values[:, 8:11], values[:, 11:14])
 
-    def to_csv(self, path: str | Path, chunk: int = 50_000) -> Path:
-        """Write the v1 CSV atomically, ``chunk`` rows at a time (no copy of the whole trajectory)."""
-        with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
-            for i in range(0, max(len(self), 1), chunk):
-                self.slice(i, i + chunk).to_frame().to_csv(f, header=i == 0, index=False, float_format="%.9g",
-                                                           lineterminator="\n")
-        return Path(path)
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the v1 CSV atomically, block by block (:func:`mocap.base.write_numeric_csv`; no copy
+        of the whole trajectory; ``%.9g`` values)."""
+        return write_numeric_csv(path, COLUMNS, [self.t, self.p, self.q, self.v, self.w])
 
     @classmethod
     def read_csv(cls, path: str | Path) -> "Trajectory":

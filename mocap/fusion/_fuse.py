@@ -50,7 +50,7 @@ from ._initialisation import initial_state
 from ._mount import estimate_mount
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
-from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
+from ._passes import before_first_pose, inertial_trajectory, run_pass
 from ._report import filter_report
 from ._warnings import warn
 
@@ -380,21 +380,20 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         _clock_report(info, clocks)
     ekf, gyro, rig = ekf_cal, gyro_used, rig_used
     say(0.2)
+    early = init.t > t[0] + 1e-9     # IMU samples before the first optical pose: the same filter, run backwards
+    before = (lambda d: before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, d)) if early else None
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
-                    lambda step, steps: say(0.2 + 0.6 * step / steps))
+                    lambda step, steps: say(0.2 + 0.6 * step / steps), before=before)
     stages.update(ekf.timing_)
     stages["smoother_s"] = done.smoother_s
     stages["imu_rate_output_s"] = done.output_s
     say(0.85)
     traj = done.trajectory
-    c0 = time.process_time()
-    if init.t > t[0] + 1e-9:
-        # IMU samples before the first optical pose: the same filter, run backwards in time
-        traj = concat(before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, done), traj)
+    if early:
         info["before_first_pose"] = {
             "t_end": init.t, "method": "filter + RTS smoother run backwards in time from the smoothed start "
                                        "state (also in causal mode: nothing causal exists before the start)"}
-        stages["before_first_pose_s"] = time.process_time() - c0
+        stages["before_first_pose_s"] = done.before_s
     if t is not t_stamp:        # back to the IMU's own time stamps
         traj = traj.interpolate(t_stamp)
     info.update(filter_report(ekf, done.forward, done.states, noise, period, causal))

@@ -33,42 +33,79 @@ def _fit(th_p, th_s):
     return R, S, keep
 
 
-def _frame_rotations(t_imu, gyro, obs, max_gap, levels):
-    """Optical frames' relative rotations over spans of 1, 2, 4, ... frame intervals, in the paddle
-    frame (from the optical poses) and the sensor frame (the gyro, preintegrated, zero bias).
+def _interval_rotations(t_imu, gyro, tf, bias, max_gap, chunk):
+    """Gyro rotation between consecutive frames ``tf`` (F,) in the sensor frame, preintegrated with
+    the gyro bias ``bias`` (3,), ``chunk`` frames at a time (each block's own grid: memory follows
+    the block, not the session; same values as one grid over the session).
 
-    Returns (Q_p, Q_s, h): (P, 3, 3), (P, 3, 3) and the spans (P,) s; and a function giving ``Q_s``
-    again for a gyro bias (3,).
+    Returns (dR, valid): (F-1, 3, 3) and (F-1,) bool, an interval being valid when no longer than
+    ``max_gap`` and not split by a virtual epoch.
+    """
+    rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
+    max_steps = int(np.ceil(max_gap * rate)) + 2
+    F = len(tf)
+    dR = np.empty((F - 1, 3, 3))
+    valid = np.zeros(F - 1, bool)
+    for f0 in range(0, F - 1, chunk):
+        f1 = min(f0 + chunk, F - 1)                # frames f0 … f1, intervals f0 … f1-1
+        i0 = max(int(np.searchsorted(t_imu, tf[f0])) - 3, 0)            # the stencils' samples around
+        i1 = min(int(np.searchsorted(t_imu, tf[f1], side="right")) + 3, len(t_imu))
+        sub = slice(i0, i1)
+        grid = build_grid(t_imu[sub], gyro[sub], gyro[sub], np.zeros(i1 - i0, bool), tf[f0:f1 + 1], tf[f0],
+                          max_steps)
+        fr, ep = grid.epoch_frame, grid.epochs
+        d = preintegrate(grid, bias, np.zeros(3), jacobians=False).dR
+        both = (fr[:-1] >= 0) & (fr[1:] >= 0)      # consecutive frames, no virtual epoch between
+        k = fr[:-1][both] + f0
+        dR[k] = d[both]
+        valid[k] = (grid.t[ep[1:]] - grid.t[ep[:-1]])[both] <= max_gap
+    return dR, valid
+
+
+def _spans(dR, valid, levels):
+    """Rotations over spans of 1, 2, 4, ... frame intervals from those of single intervals:
+    yields ``(first frame, span, rotations)`` per level (valid spans only)."""
+    Rs = dR
+    for j in range(levels):
+        n = 1 << j
+        if j:
+            half = n >> 1
+            Rs = Rs[:-half] @ Rs[half:]
+            valid = valid[:-half] & valid[half:]
+        yield np.flatnonzero(valid), n, Rs[valid]
+
+
+def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
+    """Optical frames' relative rotations over spans of 1, 2, 4, ... frame intervals, as rotation
+    vectors: in the paddle frame (from the optical poses) and the sensor frame (the gyro,
+    preintegrated between the frames, ``chunk`` frames at a time).
+
+    Returns (th_p, sensor, h): (P, 3) rad, a function giving the sensor-frame ``th_s`` (P, 3) for
+    a gyro bias (3,), and the spans (P,) s; no (P, 3, 3) array of all pairs is held.
     """
     ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
                         & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1]))
     if len(ok) < 3:
         return None
     tf = np.asarray(obs.t, float)[ok]
-    rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
-    grid = build_grid(t_imu, gyro, gyro, np.zeros(len(t_imu), bool), tf, tf[0], int(np.ceil(max_gap * rate)) + 2)
-    fr = grid.epoch_frame
     Rp = quat.to_matrix(np.asarray(obs.q, float)[ok])
-    dt = np.diff(grid.t[grid.epochs])
-    valid0 = (fr[:-1] >= 0) & (fr[1:] >= 0) & (dt <= max_gap)
+    as_vector = lambda R: quat.log(quat.from_matrix(R))         # noqa: E731
 
     def sensor(bias):
-        dR = preintegrate(grid, np.broadcast_to(bias, (len(dt), 3)), np.zeros((len(dt), 3)), jacobians=False).dR
-        Rs, valid, out = dR, valid0, []
-        for j in range(levels):
-            n = 1 << j
-            if j:
-                half = n >> 1
-                Rs = Rs[:-half] @ Rs[half:]
-                valid = valid[:-half] & valid[half:]
-            out.append((np.flatnonzero(valid), n, Rs[valid]))
-        return out
+        if not np.any(bias):
+            return th_s0
+        dR, valid = _interval_rotations(t_imu, gyro, tf, bias, max_gap, chunk)
+        return np.concatenate([as_vector(R) for _, _, R in _spans(dR, valid, levels)])
 
-    spans = sensor(np.zeros(3))
-    a = np.concatenate([i for i, _, _ in spans])
-    b = np.concatenate([i + n for i, n, _ in spans])
-    Q_p = np.swapaxes(Rp[fr[a]], 1, 2) @ Rp[fr[b]]
-    return Q_p, lambda bias: np.concatenate([R for _, _, R in sensor(bias)]), tf[fr[b]] - tf[fr[a]]
+    dR, valid = _interval_rotations(t_imu, gyro, tf, np.zeros(3), max_gap, chunk)
+    th_p, th_s0, h = [], [], []
+    for a, n, R in _spans(dR, valid, levels):
+        th_p.append(as_vector(np.swapaxes(Rp[a], 1, 2) @ Rp[a + n]))
+        th_s0.append(as_vector(R))
+        h.append(tf[a + n] - tf[a])
+    del dR
+    th_s0 = np.concatenate(th_s0)
+    return np.concatenate(th_p), sensor, np.concatenate(h)
 
 
 def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angle=2.5, max_gap=0.1, levels=6,
@@ -112,11 +149,10 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
     rel = _frame_rotations(t_imu, gyro, obs, max_gap, levels)
     if rel is None:
         return out
-    Q_p, sensor, h = rel
-    th_p = quat.log(quat.from_matrix(Q_p))
+    th_p, sensor, h = rel
     bias = np.zeros(3)
     for it in range(iterations + 1):
-        th_s = quat.log(quat.from_matrix(sensor(bias)))
+        th_s = sensor(bias)
         sel = ((np.linalg.norm(th_s, axis=1) >= min_angle) & (np.linalg.norm(th_s, axis=1) <= max_angle)
                & (np.linalg.norm(th_p, axis=1) <= max_angle))
         if sel.sum() < max(min_pairs, 10 * blocks):

@@ -95,14 +95,25 @@ def _blend(p, v, R, g, d, c0, c1, owner, at_epoch, tau, pn, vn, Rn) -> tuple:
     return (pn + alpha * mis_p[o], vn + alpha * mis_v[o], Rn @ quat.to_matrix(quat.exp(alpha * mis_th[o])))
 
 
-def imu_rate_trajectory(grid: Grid, states: dict, gravity, blend: bool, paddle, select, chunk: int = 4096) -> Trajectory:
+def imu_rate_trajectory(grid: Grid, states: dict, gravity, blend: bool, paddle, select, chunk: int = 4096,
+                        lead: Trajectory | None = None) -> Trajectory:
     """:func:`paddle_trajectory` of :func:`imu_rate_states` at the ``select``-ed grid samples, computed
     ``chunk`` epoch intervals at a time into the output arrays (a long session never holds the
-    IMU-rate states of every grid sample at once)."""
+    IMU-rate states of every grid sample at once).
+
+    ``lead`` (optional): the samples before these, put first into the same arrays (the trajectory
+    is assembled once, not concatenated); quaternions continuous across it, as
+    :func:`mocap.fusion._passes.concat` makes them.
+    """
     idx = np.flatnonzero(select)
-    M = len(idx)
-    t, p, q, v, w = grid.t[idx], np.empty((M, 3)), np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 3))
-    filled, q_last = 0, None
+    L = 0 if lead is None else len(lead)
+    M = L + len(idx)
+    t, p, q, v, w = np.empty(M), np.empty((M, 3)), np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 3))
+    t[L:] = grid.t[idx]
+    filled, q_last = L, None
+    if L:
+        t[:L], p[:L], q[:L], v[:L], w[:L] = lead.t, lead.p, quat.make_continuous(lead.q), lead.v, lead.w
+        q_last = q[L - 1]
     for n, s in _state_chunks(grid, states["p"], states["v"], states["R"], states["bg"], states["ba"], gravity,
                               blend, chunk):
         part = paddle_trajectory(grid.t[n], s, paddle, select[n])

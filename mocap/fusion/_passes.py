@@ -27,20 +27,28 @@ class FilterPass:
         Epoch states used for the output: smoothed (:func:`mocap.fusion.smooth`) or, causal, the
         forward posteriors (``p``, ``v``, ``R``, ``bg``, ``ba``).
     trajectory : Trajectory
-        Paddle origin at the IMU samples from the start state on.
-    smoother_s, output_s : float
-        CPU seconds of the smoother and of the IMU-rate output.
+        Paddle origin at the IMU samples from the start state on (with ``before``: also those
+        before it).
+    smoother_s, output_s, before_s : float
+        CPU seconds of the smoother, of the IMU-rate output and of ``before``.
     """
 
     forward: object
     states: dict
-    trajectory: Trajectory
+    trajectory: Trajectory | None
     smoother_s: float
     output_s: float
+    before_s: float = 0.0
 
 
-def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress) -> FilterPass:
-    """Forward filter (+ smoother unless causal) and the IMU-rate paddle trajectory from ``init.t``."""
+def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress, before=None) -> FilterPass:
+    """Forward filter (+ smoother unless causal) and the IMU-rate paddle trajectory from ``init.t``.
+
+    ``before(done)`` (optional, given this pass without its trajectory) returns the samples before
+    ``init.t`` (:func:`before_first_pose`); they head the trajectory, which is assembled once.
+    Once smoothed, the forward pass's RTS gains are dropped (``forward.gain`` left empty): they are
+    the largest part of its history and nothing needs them afterwards.
+    """
     fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
                   progress=progress, blobs=blobs, gains_until=ekf.causal_gains_s if causal else None)
     c0 = time.process_time()
@@ -48,10 +56,15 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress)
         states = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
     else:
         states = smooth(fwd)
+        fwd.gain = np.zeros((0,) + fwd.gain.shape[1:], fwd.gain.dtype)
     c1 = time.process_time()
+    done = FilterPass(fwd, states, None, c1 - c0, 0.0)
+    lead = before(done) if before is not None else None
+    c2 = time.process_time()
     keep = fwd.grid.original & (fwd.grid.t >= init.t - 1e-12)
-    traj = imu_rate_trajectory(fwd.grid, states, rig.gravity, not causal, rig.paddle, keep)
-    return FilterPass(fwd, states, traj, c1 - c0, time.process_time() - c1)
+    done.trajectory = imu_rate_trajectory(fwd.grid, states, rig.gravity, not causal, rig.paddle, keep, lead=lead)
+    done.before_s, done.output_s = c2 - c1, time.process_time() - c2
+    return done
 
 
 def before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, done: FilterPass) -> Trajectory:

@@ -290,23 +290,25 @@ def deltas_in_chunks(grid: Grid, bias_g, bias_a, chunk: int = 4096, q_gyro=None,
     N = len(grid.t)
     bias_g = np.broadcast_to(np.asarray(bias_g, float), (C, 3))
     bias_a = np.broadcast_to(np.asarray(bias_a, float), (C, 3))
-    owner = np.clip(np.searchsorted(ep, np.arange(N), side="right") - 1, 0, C - 1)
-    accel = grid.accel - bias_a[owner]
-    theta = rotation_increments(grid.t, grid.gyro - bias_g[owner])
-    del owner
-    h = np.diff(grid.t)
     want_cov = q_gyro is not None
-    qg, qa = (q_gyro, q_accel) if want_cov else (h, h)
     for c0 in range(0, C, chunk):
         c1 = min(c0 + chunk, C)
         a, b = ep[c0], ep[c1]
         n, m = c1 - c0, (b - a + 1) if partial else 0
+        # the chunk's samples and the stencil's (one before, two after): same values as the whole grid
+        s1 = min(b + 3, N)
+        s0 = max(min(a - 1, s1 - 4), 0)
+        owner = np.clip(np.searchsorted(ep, np.arange(s0, s1), side="right") - 1, 0, C - 1)
+        accel = (grid.accel[s0:s1] - bias_a[owner])[a - s0:]
+        theta = rotation_increments(grid.t[s0:s1], grid.gyro[s0:s1] - bias_g[owner])[a - s0:]
+        h = np.diff(grid.t[a:b + 1])
+        qg, qa = (q_gyro[a:b], q_accel[a:b]) if want_cov else (h, h)
         d = Deltas(grid.t[ep[c0 + 1:c1 + 1]] - grid.t[ep[c0:c1]], np.broadcast_to(np.eye(3), (n, 3, 3)).copy(),
                    np.zeros((n, 3)), np.zeros((n, 3)))
         jac = [np.zeros((n if jacobians else 0, 3, 3)) for _ in range(5)]
         cov = np.zeros((n if want_cov else 0, 9, 9))
         part = (np.broadcast_to(np.eye(3), (m, 3, 3)).copy(), np.zeros((m, 3)), np.zeros((m, 3)))
-        preintegrate_intervals(ep[c0:c1 + 1] - a, h[a:b], theta[a:b], accel[a:b + 1], qg[a:b], qa[a:b], want_cov,
+        preintegrate_intervals(ep[c0:c1 + 1] - a, h, theta[:b - a], accel[:b - a + 1], qg, qa, want_cov,
                                jacobians, partial, d.dR, d.dv, d.dp, *jac, cov, *part)
         if jacobians:
             d.J_Rg, d.J_vg, d.J_va, d.J_pg, d.J_pa = jac

@@ -1,0 +1,96 @@
+"""Memory-bounded paths give the same numbers as the whole-session computation they replace
+(issue 18): chunked preintegration, the mount-rotation pairs block by block, the trajectory
+assembled in place, and the block-wise trajectory writer."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from mocap.base import Trajectory, write_numeric_csv
+from mocap.fusion._mount_rotation import _frame_rotations
+from mocap.inertial import build_grid, deltas_in_chunks, preintegrate
+from mocap.io import load_rig
+from .synth import RestThenMove, observe
+
+RIG = load_rig()
+
+
+def _imu(T=3.0, gaps=False):
+    m = RestThenMove(rest=0.3)
+    t = np.arange(0.0, T, 1 / 400)
+    gyro, accel = m.imu(t, RIG.gravity, RIG.paddle.imu_position, RIG.paddle.imu_quaternion)
+    tf = np.arange(0.004, T, 1 / 60)
+    if gaps:                                     # long gaps: virtual epochs, invalid spans
+        tf = tf[(tf < 1.0) | (tf > 1.4)]
+    return m, t, gyro, accel, tf
+
+
+def test_deltas_in_chunks_equal_one_preintegration():
+    _, t, gyro, accel, tf = _imu(gaps=True)
+    grid = build_grid(t, gyro, accel, np.zeros(len(t), bool), tf, 0.1, 12)
+    C = len(grid.epochs) - 1
+    rng = np.random.default_rng(0)
+    bg, ba = 1e-3 * rng.standard_normal((C, 3)), 1e-2 * rng.standard_normal((C, 3))
+    qg, qa = np.full(len(grid.t) - 1, 1e-8), np.full(len(grid.t) - 1, 1e-5)
+    whole = preintegrate(grid, bg, ba, qg, qa, jacobians=True, partial=True)
+    for chunk in (1, 7, C):
+        parts = list(deltas_in_chunks(grid, bg, ba, chunk, qg, qa, jacobians=True, partial=True))
+        for name in ("dt", "dR", "dv", "dp", "J_Rg", "J_vg", "J_va", "J_pg", "J_pa", "cov"):
+            assert np.array_equal(np.concatenate([getattr(d, name) for _, _, d in parts]), getattr(whole, name)), name
+        for c0, c1, d in parts:
+            a, b = grid.epochs[c0], grid.epochs[c1]
+            assert np.array_equal(d.part_R[1:-1], whole.part_R[a + 1:b])      # inside the chunk's intervals
+            assert np.array_equal(d.part_p[-1], whole.dp[c1 - 1])
+
+
+def test_mount_rotation_pairs_block_by_block_equal_whole_session():
+    m, t, gyro, _, tf = _imu(T=4.0, gaps=True)
+    obs = observe(m, tf, RIG, rot_sigma=np.deg2rad(0.2), seed=3)
+    bias = np.array([2e-3, -1e-3, 5e-4])
+    ref = _frame_rotations(t, gyro, obs, 0.1, 6, chunk=10 ** 9)
+    assert len(ref[0]) > 500
+    for chunk in (5, 64):
+        got = _frame_rotations(t, gyro, obs, 0.1, 6, chunk=chunk)
+        assert np.array_equal(got[0], ref[0]) and np.array_equal(got[2], ref[2])
+        assert np.array_equal(got[1](np.zeros(3)), ref[1](np.zeros(3)))
+        assert np.array_equal(got[1](bias), ref[1](bias))
+
+
+def test_trajectory_csv_is_the_text_pandas_writes(tmp_path):
+    rng = np.random.default_rng(1)
+    n = 2500
+    q = rng.standard_normal((n, 4))
+    t = np.cumsum(rng.uniform(1e-4, 3e-3, n)) - 0.01
+    traj = Trajectory(t, 1e3 * rng.standard_normal((n, 3)), q / np.linalg.norm(q, axis=1, keepdims=True),
+                      rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-12, 6, (n, 3)), np.zeros((n, 3)) - 0.0)
+    path = traj.to_csv(tmp_path / "trajectory.csv")
+    ref = traj.to_frame().to_csv(index=False, float_format="%.9g", lineterminator="\n")
+    assert path.read_text() == ref
+    back = Trajectory.read_csv(path)
+    assert np.allclose(back.p, traj.p, rtol=1e-8, atol=0) and np.allclose(back.t, t, rtol=1e-8, atol=1e-12)
+
+
+def test_numeric_csv_blocks_and_non_finite_values(tmp_path):
+    x = np.array([[1.0, np.nan], [np.inf, -0.0], [1e-300, 2.5]])
+    for block in (1, 2, 10):
+        write_numeric_csv(tmp_path / "a.csv", ["a", "b"], [x[:, :1], x[:, 1]], block=block)
+        assert (tmp_path / "a.csv").read_text() == pd.DataFrame(x, columns=["a", "b"]).to_csv(
+            index=False, float_format="%.9g", lineterminator="\n")
+    assert [p.name for p in tmp_path.iterdir()] == ["a.csv"]          # atomic: no temporary left
+
+
+def test_interpolate_block_by_block_equals_all_at_once():
+    from scipy.spatial.transform import Slerp
+    from mocap.base import rotations as quat
+    rng = np.random.default_rng(2)
+    n = 400
+    t = np.cumsum(rng.uniform(1e-3, 3e-3, n))
+    q = quat.make_continuous(quat.normalize(rng.standard_normal((n, 4)) * 0.1 + [1, 0, 0, 0]))
+    traj = Trajectory(t, rng.standard_normal((n, 3)), q, rng.standard_normal((n, 3)), rng.standard_normal((n, 3)))
+    tq = np.sort(np.concatenate([rng.uniform(t[0] - 0.01, t[-1] + 0.01, 700), t[::7], t[-1:], t[:1], t[:1]]))
+    tc = np.clip(tq, t[0], t[-1])                 # the reference: one Slerp over every sample
+    ref_q = quat.from_scipy(Slerp(t, quat.to_scipy(q))(tc))
+    for block in (1, 5, 64, 10 ** 6):
+        got = traj.interpolate(tq, block=block)
+        assert np.array_equal(got.q, ref_q)
+        assert np.array_equal(got.p[:, 1], np.interp(tc, t, traj.p[:, 1]))
