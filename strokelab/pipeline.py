@@ -92,7 +92,7 @@ def _stage_fuse(ctx: Context) -> str:
                    "IMU features and no paddle trajectory is written")
     mode = "fused" if has_imu else "optical"
     result = fuse(rec, mode=mode, progress=ctx.progress)
-    result.save(ctx.work)
+    result.save(ctx.work, overwrite=True)    # --force: earlier outputs were copied into work
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):
         log.warning("fuse: %s: %s", w["code"], w["message"])

@@ -46,6 +46,7 @@ from ._clock import coarse_times, innovation_times, refined_times, timing_warnin
 from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_clock, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
+from ._heap import release_freed_memory
 from ._initialisation import initial_state
 from ._mount import estimate_mount
 from ._mount_rotation import estimate_mount_rotation
@@ -191,6 +192,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         obs = optical_observations(rec)
     say(0.1)
     rec, obs, cameras_ok = _checked_cameras(rec, obs, mode, check_cameras, info)
+    release_freed_memory()          # the optical stage's temporaries: not kept under the filter's history
     if obs is not None:             # frames whose labelling stayed ambiguous: no pose, bridged by the IMU
         info["ambiguous_frames"] = int(obs.info.get("ambiguous_frames", 0))
     mode = _usable_mode(mode, has_imu, obs, info, rec)
@@ -379,6 +381,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
                                                            info, stages, first_warning)
         _clock_report(info, clocks)
     ekf, gyro, rig = ekf_cal, gyro_used, rig_used
+    release_freed_memory()
     say(0.2)
     early = init.t > t[0] + 1e-9     # IMU samples before the first optical pose: the same filter, run backwards
     before = (lambda d: before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, d)) if early else None

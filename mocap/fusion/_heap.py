@@ -1,0 +1,26 @@
+"""Give the freed heap back to the operating system between the stages of a long fusion.
+
+The optical stage's and the estimates' temporaries (hundreds of MB on an hour of capture) are
+freed, but glibc's allocator keeps most of them mapped for reuse: the resident memory stays at the
+stage's peak and the filter's history is then added on top of it. ``malloc_trim(0)`` hands the free
+pages back (it changes no value, only what the process holds). Elsewhere (not glibc) a no-op.
+"""
+from __future__ import annotations
+
+import ctypes
+import sys
+
+_LIBC = None
+
+
+def release_freed_memory() -> bool:
+    """Return the allocator's free pages to the OS (glibc ``malloc_trim``); True if it did."""
+    global _LIBC
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        if _LIBC is None:
+            _LIBC = ctypes.CDLL("libc.so.6")
+        return bool(_LIBC.malloc_trim(0))
+    except (OSError, AttributeError):
+        return False
