@@ -109,7 +109,7 @@ def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
 
 
 def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angle=2.5, max_gap=0.1, levels=6,
-                            min_pairs=100, blocks=10, min_spread=0.005, iterations=2) -> dict:
+                            min_pairs=100, blocks=10, min_spread=0.005, iterations=2, chunk=8192) -> dict:
     """Estimate the sensor → paddle rotation from gyro and optical orientations.
 
     Parameters
@@ -133,6 +133,8 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
         identified).
     iterations : int
         Rounds of gyro-bias estimation (from the residuals) and refit.
+    chunk : int
+        Frames preintegrated at a time (memory follows it, not the session; same result).
 
     Returns
     -------
@@ -146,7 +148,7 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
     gyro = np.asarray(gyro, float)
     stated_q = np.asarray(stated_q, float)
     out = {"quaternion_stated": stated_q, "pairs": 0, "identified": False}
-    rel = _frame_rotations(t_imu, gyro, obs, max_gap, levels)
+    rel = _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk)
     if rel is None:
         return out
     th_p, sensor, h = rel

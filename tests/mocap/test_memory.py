@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 
 from mocap.base import Trajectory, write_numeric_csv
-from mocap.fusion._mount_rotation import _frame_rotations
+from mocap.fusion import estimate_mount_rotation
 from mocap.inertial import build_grid, deltas_in_chunks, preintegrate
 from mocap.io import load_rig
 from .synth import RestThenMove, observe
@@ -43,17 +43,17 @@ def test_deltas_in_chunks_equal_one_preintegration():
             assert np.array_equal(d.part_p[-1], whole.dp[c1 - 1])
 
 
-def test_mount_rotation_pairs_block_by_block_equal_whole_session():
+def test_mount_rotation_block_by_block_equals_whole_session():
     m, t, gyro, _, tf = _imu(T=4.0, gaps=True)
     obs = observe(m, tf, RIG, rot_sigma=np.deg2rad(0.2), seed=3)
-    bias = np.array([2e-3, -1e-3, 5e-4])
-    ref = _frame_rotations(t, gyro, obs, 0.1, 6, chunk=10 ** 9)
-    assert len(ref[0]) > 500
+    gyro = gyro + [2e-3, -1e-3, 5e-4]                  # a bias: the refits preintegrate again
+    stated = np.array([0.9, 0.1, -0.3, 0.2]) / np.linalg.norm([0.9, 0.1, -0.3, 0.2])
+    ref = estimate_mount_rotation(t, gyro, obs, stated, min_pairs=50, blocks=5, chunk=10 ** 9)
+    assert ref["pairs"] > 500 and ref["identified"]
     for chunk in (5, 64):
-        got = _frame_rotations(t, gyro, obs, 0.1, 6, chunk=chunk)
-        assert np.array_equal(got[0], ref[0]) and np.array_equal(got[2], ref[2])
-        assert np.array_equal(got[1](np.zeros(3)), ref[1](np.zeros(3)))
-        assert np.array_equal(got[1](bias), ref[1](bias))
+        got = estimate_mount_rotation(t, gyro, obs, stated, min_pairs=50, blocks=5, chunk=chunk)
+        assert got.keys() == ref.keys()
+        assert all(np.array_equal(np.asarray(got[k]), np.asarray(ref[k])) for k in ref)
 
 
 def test_trajectory_csv_is_the_text_pandas_writes(tmp_path):
