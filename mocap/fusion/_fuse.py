@@ -46,7 +46,7 @@ from ._clock import coarse_times, innovation_times, refined_times, timing_warnin
 from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_clock, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
-from ._heap import release_freed_memory
+from ._heap import large_arrays_mapped, release_freed_memory
 from ._initialisation import initial_state
 from ._mount import estimate_mount
 from ._mount_rotation import estimate_mount_rotation
@@ -187,6 +187,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal), "warnings": []}
     say = (lambda f: progress(round(100 * f), 100)) if progress is not None else (lambda f: None)
     has_imu = rec.imu is not None and len(rec.imu) > 0
+    large_arrays_mapped()
     obs = observations
     if obs is None and rec.optical_kind is not None:
         obs = optical_observations(rec)
@@ -218,6 +219,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
              "gyro-scale estimates are not applied (a bad camera would make them fit its error)", 0)
     settings = _Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
                          filter_params, estimate_mount_rotation, check_cameras)
+    if observations is None and obs.pose_cov is not None and _measurement_kind(obs, coupling, rec.rig) != "pose":
+        obs = replace(obs, pose_cov=None)       # only the pose updates use it (64 MB an hour); obs is ours
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
     if settings.check_cameras and info.get("measurement") == "pixels":
         _fused_camera_check(rec, obs, traj, info)
