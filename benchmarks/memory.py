@@ -15,6 +15,12 @@ one, each row best of ``--repeats`` (smallest peak; CPU seconds of that run). Th
 on a tree's first run (numba, cached): warm both trees with a short fuse before measuring.
 
 Usage: ``python benchmarks/memory.py [--minutes 60] [--session DIR] [--compare TREE] [--repeats 1]``
+
+Measured (issue 18, 62-min session, ``strokelab fuse`` under ``/usr/bin/time -v``, machine loaded ~20):
+main (5ed0033) 1719 MB, branch ``memory`` 1112 MB, trajectory.csv and fusion.json byte-identical.
+The peak is now the filter's history (≈ 320 MB at 224 k epochs, 200 MB of it the float32 RTS gains)
+filling on top of ≈ 900 MB (imports ≈ 250, the recording ≈ 170, the observations ≈ 90, the blob
+table, the filter's grid ≈ 100, the pixel model).
 """
 from __future__ import annotations
 
