@@ -49,12 +49,13 @@ from ._clock import coarse_times, innovation_times, refined_times, timing_warnin
 from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_clock, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
+from ._heap import large_arrays_mapped, release_freed_memory
 from ._initialisation import initial_state
 from ._mount import estimate_mount
 from ._mount_refinement import refined_rig, stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
-from ._passes import before_first_pose, concat, inertial_trajectory, run_pass
+from ._passes import before_first_pose, inertial_trajectory, run_pass
 from ._report import filter_report
 from ._warnings import warn
 
@@ -190,11 +191,13 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal), "warnings": []}
     say = (lambda f: progress(round(100 * f), 100)) if progress is not None else (lambda f: None)
     has_imu = rec.imu is not None and len(rec.imu) > 0
+    large_arrays_mapped()
     obs = observations
     if obs is None and rec.optical_kind is not None:
         obs = optical_observations(rec)
     say(0.1)
     rec, obs, cameras_ok = _checked_cameras(rec, obs, mode, check_cameras, info)
+    release_freed_memory()          # the optical stage's temporaries: not kept under the filter's history
     if obs is not None:             # frames whose labelling stayed ambiguous: no pose, bridged by the IMU
         info["ambiguous_frames"] = int(obs.info.get("ambiguous_frames", 0))
     mode = _usable_mode(mode, has_imu, obs, info, rec)
@@ -220,6 +223,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
              "gyro-scale estimates are not applied (a bad camera would make them fit its error)", 0)
     settings = _Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
                          filter_params, estimate_mount_rotation, check_cameras)
+    if observations is None and obs.pose_cov is not None and _measurement_kind(obs, coupling, rec.rig) != "pose":
+        obs = replace(obs, pose_cov=None)       # only the pose updates use it (64 MB an hour); obs is ours
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
     if settings.check_cameras and info.get("measurement") == "pixels":
         _fused_camera_check(rec, obs, traj, info)
@@ -389,22 +394,22 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
                                                            info, stages, first_warning)
         _clock_report(info, clocks)
     ekf, gyro, rig = ekf_cal, gyro_used, rig_used
+    release_freed_memory()
     say(0.2)
+    early = init.t > t[0] + 1e-9     # IMU samples before the first optical pose: the same filter, run backwards
+    before = (lambda d: before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, d)) if early else None
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
-                    lambda step, steps: say(0.2 + 0.6 * step / steps))
+                    lambda step, steps: say(0.2 + 0.6 * step / steps), before=before)
     stages.update(ekf.timing_)
     stages["smoother_s"] = done.smoother_s
     stages["imu_rate_output_s"] = done.output_s
     say(0.85)
     traj = done.trajectory
-    c0 = time.process_time()
-    if init.t > t[0] + 1e-9:
-        # IMU samples before the first optical pose: the same filter, run backwards in time
-        traj = concat(before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, done), traj)
+    if early:
         info["before_first_pose"] = {
             "t_end": init.t, "method": "filter + RTS smoother run backwards in time from the smoothed start "
                                        "state (also in causal mode: nothing causal exists before the start)"}
-        stages["before_first_pose_s"] = time.process_time() - c0
+        stages["before_first_pose_s"] = done.before_s
     if t is not t_stamp:        # back to the IMU's own time stamps
         traj = traj.interpolate(t_stamp)
     info.update(filter_report(ekf, done.forward, done.states, noise, period, causal))
