@@ -108,10 +108,26 @@ def to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def from_matrix(m: np.ndarray) -> np.ndarray:
-    """Quaternions ``(..., 4)`` of rotation matrices ``(..., 3, 3)`` (via scipy)."""
+    """Quaternions ``(..., 4)`` (``w >= 0``) of rotation matrices ``(..., 3, 3)``.
+
+    As scipy's ``Rotation.from_matrix`` (a non-positive determinant is a ValueError; a matrix not
+    orthogonal to 1e-12 is replaced by its nearest rotation, ``U Vᵀ`` of its SVD), in compiled code.
+    """
+    from ._rotation_kernels import markley_quaternions, matrix_checks
     m = np.asarray(m, dtype=float)
-    flat = m.reshape(-1, 3, 3)
-    q = from_scipy(Rotation.from_matrix(flat))
+    flat = np.ascontiguousarray(m.reshape(-1, 3, 3))
+    det, orthogonal = np.empty(len(flat)), np.empty(len(flat), bool)
+    matrix_checks(flat, det, orthogonal)
+    if np.any(det <= 0):
+        i = int(np.flatnonzero(det <= 0)[0])
+        raise ValueError(f"Non-positive determinant (left-handed or null coordinate frame) in rotation matrix {i}: "
+                         f"{flat[i]}.")
+    if not orthogonal.all():
+        U, _, Vt = np.linalg.svd(flat[~orthogonal], full_matrices=False)
+        flat = flat.copy()
+        flat[~orthogonal] = U @ Vt
+    q = np.empty((len(flat), 4))
+    markley_quaternions(flat, q)
     return q.reshape(m.shape[:-2] + (4,))
 
 

@@ -18,6 +18,7 @@ full covariance sequences (15×15 per epoch, twice) in memory and re-predicts wi
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..base import rotations as quat
 from ._state import IBA, IBG, IP, IT, IV
@@ -43,13 +44,27 @@ def rts_corrections(gains: np.ndarray, dx: np.ndarray) -> np.ndarray:
     ndarray (E, n)
         ``e_k``; ``e_{E-1} = 0``.
     """
-    E, n = dx.shape
-    e = np.zeros((E, n))
-    acc = np.zeros(n)
-    for k in range(E - 2, -1, -1):
-        acc = gains[k] @ (dx[k + 1] + acc)
-        e[k] = acc
+    e = np.zeros(dx.shape)
+    _rts_backward(gains, np.asarray(dx, float), e)
     return e
+
+
+@njit(cache=True)
+def _rts_backward(gains, dx, e):
+    """``e[k] = gains[k] (dx[k+1] + e[k+1])`` for ``k = E-2 … 0`` into ``e`` (E, n), in compiled code
+    (the float32 gains taken to float64)."""
+    E, n = dx.shape
+    acc = np.zeros(n)
+    s = np.empty(n)
+    for k in range(E - 2, -1, -1):
+        for c in range(n):
+            s[c] = dx[k + 1, c] + acc[c]
+        for r in range(n):
+            a = 0.0
+            for c in range(n):
+                a += np.float64(gains[k, r, c]) * s[c]
+            acc[r] = a
+            e[k, r] = a
 
 
 def smooth(fwd) -> dict:

@@ -1,5 +1,6 @@
 """Closed-form and property checks of the vectorised quaternion module."""
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
@@ -54,3 +55,17 @@ def test_make_continuous_removes_sign_flips():
 def test_skew_is_cross_product():
     a, b = np.array([1.0, 2, 3]), np.array([-4.0, 0.5, 2])
     np.testing.assert_allclose(quat.skew(a) @ b, np.cross(a, b))
+
+
+def test_from_matrix_matches_scipy():
+    """The compiled conversion equals scipy's, also for near-orthogonal matrices (projected by
+    SVD), half turns and a left-handed matrix (an error)."""
+    m = Rotation.random(200, random_state=4).as_matrix()
+    m[:5] += 1e-7 * np.random.default_rng(5).normal(size=(5, 3, 3))
+    m[5], m[6], m[7] = np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])
+    want = quat.from_scipy(Rotation.from_matrix(m))
+    np.testing.assert_allclose(quat.from_matrix(m), want, atol=1e-15)
+    np.testing.assert_allclose(quat.from_matrix(m.reshape(20, 10, 3, 3)), want.reshape(20, 10, 4), atol=1e-15)
+    assert quat.from_matrix(np.eye(3)).tolist() == [1.0, 0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="determinant"):
+        quat.from_matrix(np.diag([1.0, 1, -1]))
