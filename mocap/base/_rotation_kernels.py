@@ -58,3 +58,52 @@ def markley_quaternions(m, out):
         out[i, 1] = sign * q[0] / n
         out[i, 2] = sign * q[1] / n
         out[i, 3] = sign * q[2] / n
+
+
+@njit(cache=True)
+def _qmul(a, b, out):
+    """Hamilton product ``a ⊗ b`` of ``[w, x, y, z]`` quaternions into ``out``."""
+    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
+    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
+    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
+    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+
+
+@njit(cache=True)
+def slerp_into(t, q, tq, out):
+    """Spherical linear interpolation of the unit quaternions ``q`` (N, 4) at the times ``t`` (N,),
+    increasing, at ``tq`` (M,), inside ``[t[0], t[-1]]``) into ``out`` (M, 4), ``w ≥ 0`` — as scipy's
+    ``Slerp``: interval ``i = searchsorted(t, tq) - 1`` (0 at ``t[0]``), ``q_i ⊗ Exp(α Log(q_i* ⊗ q_{i+1}))``
+    with the shortest rotation between the two."""
+    n = len(t)
+    rel, step, qi = np.empty(4), np.empty(4), np.empty(4)
+    i = 0
+    for m in range(len(tq)):
+        x = tq[m]
+        # the first i with t[i] < x <= t[i+1] (searchsorted side left, minus one), from the last one
+        if i > n - 2 or i < 0 or not (t[i] < x <= t[i + 1]):
+            lo, hi = 0, n       # t[lo - 1] < x <= t[hi] ... binary search for the left insertion point
+            while lo < hi:
+                mid = (lo + hi) >> 1
+                if t[mid] < x:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            i = max(lo - 1, 0)
+            i = min(i, n - 2)
+        alpha = (x - t[i]) / (t[i + 1] - t[i])
+        qi[0], qi[1], qi[2], qi[3] = q[i, 0], -q[i, 1], -q[i, 2], -q[i, 3]
+        _qmul(qi, q[i + 1], rel)
+        if rel[0] < 0:
+            for k in range(4):
+                rel[k] = -rel[k]
+        nv = math.sqrt(rel[1] * rel[1] + rel[2] * rel[2] + rel[3] * rel[3])
+        angle = 2.0 * math.atan2(nv, rel[0])              # rotation angle of rel, in [0, π]
+        half = 0.5 * alpha * angle
+        s = math.sin(half) / nv if nv > 0 else 0.0
+        step[0], step[1], step[2], step[3] = math.cos(half), rel[1] * s, rel[2] * s, rel[3] * s
+        _qmul(q[i], step, qi)
+        nq = math.sqrt(qi[0] * qi[0] + qi[1] * qi[1] + qi[2] * qi[2] + qi[3] * qi[3])
+        sign = -1.0 if qi[0] < 0 else 1.0
+        for k in range(4):
+            out[m, k] = sign * qi[k] / nq

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.spatial.transform import Slerp
 
 from . import rotations as quat
 from ._atomic import atomic_path
@@ -88,8 +87,9 @@ class Trajectory:
         lin = lambda a: np.stack([np.interp(tc, self.t, a[:, k]) for k in range(a.shape[1])], axis=1)
         if len(self.t) == 1:
             q = np.repeat(self.q, len(t), axis=0)
-        else:
-            q = quat.from_scipy(Slerp(self.t, quat.to_scipy(self.q))(tc))
+        else:       # scipy's Slerp, compiled
+            from .rotations import slerp
+            q = slerp(self.t, self.q, tc)
         return Trajectory(t, lin(self.p), q, lin(self.v), lin(self.w))
 
     @classmethod

@@ -131,6 +131,24 @@ def from_matrix(m: np.ndarray) -> np.ndarray:
     return q.reshape(m.shape[:-2] + (4,))
 
 
+def slerp(t: np.ndarray, q: np.ndarray, tq: np.ndarray) -> np.ndarray:
+    """Quaternions ``(M, 4)`` (``w >= 0``) interpolated by slerp from ``q`` ``(N, 4)`` at the increasing
+    times ``t`` ``(N,)`` to ``tq`` ``(M,)`` within ``[t[0], t[-1]]``, as ``scipy.spatial.transform.Slerp``
+    (shortest rotation between neighbours), in compiled code."""
+    from ._rotation_kernels import slerp_into
+    t = np.ascontiguousarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    q = np.ascontiguousarray(q / np.linalg.norm(q, axis=1, keepdims=True))
+    tq = np.ascontiguousarray(np.asarray(tq, dtype=float).reshape(-1))
+    if len(t) < 2 or not np.all(np.diff(t) > 0):
+        raise ValueError("slerp needs at least two strictly increasing times")
+    if len(tq) and (tq.min() < t[0] or tq.max() > t[-1]):
+        raise ValueError("slerp: interpolation times outside the key times")
+    out = np.empty((len(tq), 4))
+    slerp_into(t, q, tq, out)
+    return out
+
+
 def to_scipy(q: np.ndarray) -> Rotation:
     """A scipy ``Rotation`` from ``[w, x, y, z]`` quaternions."""
     q = np.asarray(q, dtype=float)

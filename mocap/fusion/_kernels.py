@@ -333,3 +333,55 @@ def pixel_linearise(p, R, markers_T, markers_skew, cam_R, cam_t, sel, D, normali
             nu[row] = (D[i, a, 0] * r0 + D[i, a, 1] * r1) if ok else 0.0
             for k in range(6):
                 H[row, k] = (D[i, a, 0] * Hn[0, k] + D[i, a, 1] * Hn[1, k]) if ok else 0.0
+
+
+@njit(cache=True)
+def _interp_columns(x, xp, fp, out):
+    n = len(xp)
+    guess = 0
+    for i in range(len(x)):
+        xi = x[i]
+        if xi <= xp[0] or n == 1:
+            j = -1
+        elif xi >= xp[n - 1]:
+            j = n
+        else:
+            j = min(max(guess, 0), n - 2)     # sorted queries: a few steps from the last one
+            steps = 0
+            while steps < 8 and not (xp[j] <= xi < xp[j + 1]):
+                j += 1 if xp[j + 1] <= xi else -1
+                steps += 1
+            if not (xp[j] <= xi < xp[j + 1]):
+                lo, hi = 0, n - 1                 # xp[lo] ≤ xi < xp[hi]
+                while hi - lo > 1:
+                    mid = (lo + hi) >> 1
+                    if xp[mid] <= xi:
+                        lo = mid
+                    else:
+                        hi = mid
+                j = lo
+            guess = j
+        for c in range(fp.shape[1]):
+            if j < 0:
+                out[i, c] = fp[0, c]
+            elif j >= n:
+                out[i, c] = fp[n - 1, c]
+            elif xp[j] == xi:
+                out[i, c] = fp[j, c]
+            else:
+                slope = (fp[j + 1, c] - fp[j, c]) / (xp[j + 1] - xp[j])
+                v = slope * (xi - xp[j]) + fp[j, c]
+                if v != v:
+                    v = slope * (xi - xp[j + 1]) + fp[j + 1, c]
+                    if v != v and fp[j, c] == fp[j + 1, c]:
+                        v = fp[j, c]
+                out[i, c] = v
+
+
+def interp_columns(x, xp, fp) -> np.ndarray:
+    """``np.interp(x, xp, fp[:, c])`` for every column ``c`` of ``fp`` (N, D) at once: (M, D), one
+    binary search per query instead of one per query and column (same arithmetic as numpy's)."""
+    x = np.ascontiguousarray(np.asarray(x, float).reshape(-1))
+    out = np.empty((len(x), fp.shape[1]))
+    _interp_columns(x, np.ascontiguousarray(xp, dtype=float), np.ascontiguousarray(fp, dtype=float), out)
+    return out

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base import rotations as quat
+from ._kernels import interp_columns
 from ._robust import huber_lstsq, jackknife_covariance
 
 
@@ -56,8 +57,8 @@ class _AngleCost:
 
     def residuals(self, d, sel=slice(None)) -> np.ndarray:
         """Gyro angle minus optical angle (rad) of each selected pair for the offset ``d`` (s)."""
-        ga = np.column_stack([np.interp(self.ta[sel] - d, self.t, self.G[:, k]) for k in range(3)])
-        gb = np.column_stack([np.interp(self.tb[sel] - d, self.t, self.G[:, k]) for k in range(3)])
+        ga = interp_columns(self.ta[sel] - d, self.t, self.G)
+        gb = interp_columns(self.tb[sel] - d, self.t, self.G)
         return np.linalg.norm(gb - ga, axis=1) - self.ang[sel]
 
     def search(self, lo, hi, step, sel=slice(None)) -> tuple:
@@ -205,8 +206,7 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iter
     dt = (obs.t[b] - obs.t[a])
 
     def vec(d):
-        return np.stack([np.interp(cost.tb - d, t_imu, cost.G[:, k]) - np.interp(cost.ta - d, t_imu, cost.G[:, k])
-                         for k in range(3)], axis=1)
+        return interp_columns(cost.tb - d, t_imu, cost.G) - interp_columns(cost.ta - d, t_imu, cost.G)
 
     t_ref = float(np.mean(cost.ta))
     tau = (cost.ta - t_ref) if drift else np.zeros(len(dt))

@@ -69,3 +69,19 @@ def test_from_matrix_matches_scipy():
     assert quat.from_matrix(np.eye(3)).tolist() == [1.0, 0.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="determinant"):
         quat.from_matrix(np.diag([1.0, 1, -1]))
+
+
+def test_slerp_matches_scipy():
+    """The compiled slerp equals scipy's Slerp at, between and on the key times, with a repeated
+    and a sign-flipped key (the shortest rotation is taken), for queries in any order."""
+    from scipy.spatial.transform import Slerp
+    rng = np.random.default_rng(6)
+    t = np.cumsum(rng.uniform(0.01, 0.03, 300))
+    q = quat.from_scipy(Rotation.random(300, random_state=7))
+    q[10], q[20] = q[9], -q[19]
+    tq = np.concatenate([rng.uniform(t[0], t[-1], 500), t[[0, 5, 10, 20, -1]]])
+    want = quat.from_scipy(Slerp(t, quat.to_scipy(q))(tq))
+    np.testing.assert_allclose(quat.slerp(t, q, tq), want, atol=1e-14)
+    np.testing.assert_allclose(quat.slerp(t, q, np.sort(tq)), want[np.argsort(tq)], atol=1e-14)
+    with pytest.raises(ValueError, match="outside"):
+        quat.slerp(t, q, [t[-1] + 1.0])
