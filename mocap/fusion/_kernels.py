@@ -383,5 +383,5 @@ def interp_columns(x, xp, fp) -> np.ndarray:
     binary search per query instead of one per query and column (same arithmetic as numpy's)."""
     x = np.ascontiguousarray(np.asarray(x, float).reshape(-1))
     out = np.empty((len(x), fp.shape[1]))
-    _interp_columns(x, np.ascontiguousarray(xp, dtype=float), np.ascontiguousarray(fp, dtype=float), out)
+    _interp_columns(x, np.asarray(xp, dtype=float), np.asarray(fp, dtype=float), out)     # any layout: no copy
     return out
