@@ -36,20 +36,24 @@ def _skew_times(R, f, out):
 
 @njit(cache=True)
 def _covariance_step(S, Rk, dRs, fm, dt, qg, qa, A, T):
-    """One trapezoid step of the deltas' covariance ``S`` (9, 9), order ``[p, v, θ]``, in place."""
+    """One trapezoid step of the deltas' covariance ``S`` (9, 9), order ``[p, v, θ]``, in place:
+    ``S ← A S Aᵀ + Q`` with ``A = [[I, dt I, -½ dt² X], [0, I, -dt X], [0, 0, dRsᵀ]]``, ``X = Rk [fm]×``,
+    the products written out over the non-zero blocks of ``A`` (``A`` unused, ``T`` (9, 9) workspace)."""
     X = np.empty((3, 3))
     _skew_times(Rk, fm, X)
-    A[:, :] = 0.0
-    for i in range(3):
-        A[i, i] = 1.0
-        A[3 + i, 3 + i] = 1.0
-        A[i, 3 + i] = dt
-        for j in range(3):
-            A[3 + i, 6 + j] = -X[i, j] * dt
-            A[i, 6 + j] = 0.5 * (-X[i, j] * dt) * dt
-            A[6 + i, 6 + j] = dRs[j, i]
-    matmul_into(A, S, T)
-    matmul_t_into(T, A, S)
+    h2 = 0.5 * dt * dt
+    for c in range(9):          # T = A S, block rows p, v, θ
+        for i in range(3):
+            xs = X[i, 0] * S[6, c] + X[i, 1] * S[7, c] + X[i, 2] * S[8, c]
+            T[i, c] = S[i, c] + dt * S[3 + i, c] - h2 * xs
+            T[3 + i, c] = S[3 + i, c] - dt * xs
+            T[6 + i, c] = dRs[0, i] * S[6, c] + dRs[1, i] * S[7, c] + dRs[2, i] * S[8, c]
+    for r in range(9):          # S = T Aᵀ, block columns p, v, θ
+        for i in range(3):
+            xt = X[i, 0] * T[r, 6] + X[i, 1] * T[r, 7] + X[i, 2] * T[r, 8]
+            S[r, i] = T[r, i] + dt * T[r, 3 + i] - h2 * xt
+            S[r, 3 + i] = T[r, 3 + i] - dt * xt
+            S[r, 6 + i] = dRs[0, i] * T[r, 6] + dRs[1, i] * T[r, 7] + dRs[2, i] * T[r, 8]
     for i in range(3):
         S[6 + i, 6 + i] += qg
         S[3 + i, 3 + i] += qa * dt
