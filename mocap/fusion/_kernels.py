@@ -106,11 +106,49 @@ def propagate(j, h, dR, dv, dp, J_Rg, pv, jb, dcov, q_bg, q_ba, g_dt, g_dt2, bg_
         P_prior[9 + k, 9 + k] += q_ba[j]
 
 
+_PHI_COLS = np.array([[0, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14],
+                      [1, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14],
+                      [2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14],
+                      [3, 4, 5, 6, 7, 8, -1, -1, -1, -1, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, -1, -1, -1, -1, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, -1, -1, -1, -1, -1, -1, -1],
+                      [6, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [7, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [8, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [9, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [10, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [11, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, 9, 10, 11, 12, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, 9, 10, 11, 13, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, 9, 10, 11, 14, -1, -1, -1]])
+"""The columns ``k`` (increasing, −1 = end) where row ``j`` of the transition ``Φ`` written by
+:func:`propagate` can be non-zero (the identity outside its blocks)."""
+
+
 @njit(cache=True)
 def _predict_covariance(Phi, P, PhiP, P_prior):
-    """``PhiP = Φ P``, ``P_prior = PhiP Φᵀ`` (15 × 15)."""
-    matmul_into(Phi, P, PhiP)
-    matmul_t_into(PhiP, Phi, P_prior)
+    """``PhiP = Φ P``, ``P_prior = PhiP Φᵀ`` (15 × 15), summing over the non-zero entries of ``Φ``
+    only (:data:`_PHI_COLS`) in the order of a full product, so the result is the full product's."""
+    n = P.shape[0]
+    cols = _PHI_COLS
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for m in range(cols.shape[1]):
+                k = cols[i, m]
+                if k < 0:
+                    break
+                s += Phi[i, k] * P[k, j]
+            PhiP[i, j] = s
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for m in range(cols.shape[1]):
+                k = cols[j, m]
+                if k < 0:
+                    break
+                s += PhiP[i, k] * Phi[j, k]
+            P_prior[i, j] = s
 
 
 @njit(cache=True)
