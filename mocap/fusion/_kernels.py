@@ -153,16 +153,23 @@ def _predict_covariance(Phi, P, PhiP, P_prior):
 
 @njit(cache=True)
 def _add_delta_noise(R, cov, P):
-    """``P[pvθ, pvθ] += G cov Gᵀ`` with ``G = diag(R, I, R)`` (the deltas' noise rotated to the world)."""
-    G = np.zeros((9, 9))
-    for r in range(3):
-        G[3 + r, 3 + r] = 1.0
-        for c in range(3):
-            G[r, c] = R[r, c]
-            G[6 + r, 6 + c] = R[r, c]
+    """``P[pvθ, pvθ] += G cov Gᵀ`` with ``G = diag(R, I, R)`` (the deltas' noise rotated to the world),
+    the products over ``G``'s diagonal blocks only, in a full product's order (the same sums)."""
     GC, GCG = np.empty((9, 9)), np.empty((9, 9))
-    matmul_into(G, cov, GC)
-    matmul_t_into(GC, G, GCG)
+    for i in range(9):
+        b = i - i % 3
+        for j in range(9):
+            if b == 3:
+                GC[i, j] = cov[i, j]
+            else:
+                GC[i, j] = R[i - b, 0] * cov[b, j] + R[i - b, 1] * cov[b + 1, j] + R[i - b, 2] * cov[b + 2, j]
+    for i in range(9):
+        for j in range(9):
+            b = j - j % 3
+            if b == 3:
+                GCG[i, j] = GC[i, j]
+            else:
+                GCG[i, j] = GC[i, b] * R[j - b, 0] + GC[i, b + 1] * R[j - b, 1] + GC[i, b + 2] * R[j - b, 2]
     for i in range(9):
         for j in range(9):
             P[_POSE_VEL[i], _POSE_VEL[j]] += GCG[i, j]

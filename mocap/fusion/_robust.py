@@ -20,7 +20,7 @@ def huber_lstsq(A, y, k=1.5, iterations=8):
     for _ in range(iterations):
         Aw = A * np.sqrt(w)[:, None, None]
         yw = y * np.sqrt(w)[:, None]
-        x = np.linalg.lstsq(Aw.reshape(-1, n), yw.reshape(-1), rcond=None)[0]
+        x = _lstsq(Aw.reshape(-1, n), yw.reshape(-1))
         r = y - A @ x
         e = np.linalg.norm(r, axis=1)
         s = 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12      # per-component scale of a 3-vector norm
@@ -28,6 +28,24 @@ def huber_lstsq(A, y, k=1.5, iterations=8):
         w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
     return x, y - A @ x, w
 
+
+def _lstsq(M, y, min_pivot=1e-10):
+    """Least squares ``M x ≈ y`` (M (m, n), m ≫ n) by the normal equations of the column-equilibrated
+    ``M`` (a Cholesky factor of an (n, n) matrix instead of an SVD of the tall one; the same solution
+    to ~1e-12 relative); ``np.linalg.lstsq`` when a column is zero or the columns are nearly
+    dependent (a squared Cholesky pivot below ``min_pivot``)."""
+    scale = np.sqrt(np.einsum("ij,ij->j", M, M))
+    if np.all(scale > 0) and np.all(np.isfinite(scale)):
+        Ms = M / scale
+        G = Ms.T @ Ms
+        try:
+            L = np.linalg.cholesky(G)
+        except np.linalg.LinAlgError:
+            L = None
+        if L is not None and np.min(np.diag(L)) ** 2 > min_pivot:
+            z = np.linalg.solve(L.T, np.linalg.solve(L, Ms.T @ y))
+            return z / scale
+    return np.linalg.lstsq(M, y, rcond=None)[0]
 
 
 def jackknife_covariance(fit, n, blocks):
