@@ -1,13 +1,15 @@
 """Speed benchmark (issue 18): the project's hot paths and their peers, interleaved in one run.
 
-Run: ``python benchmarks/speed.py [--strokes 10] [--rounds 3] [--balls 4]``.
+Run: ``python benchmarks/speed.py [--strokes 10 | --minutes 10] [--rounds 3] [--balls 4] [--compare TREE]``.
 
 Every round runs each measurement once, in turn (so a slow spell of the shared machine hits all of
 them alike); each figure is the best of the rounds, CPU time of this process (one thread):
 
 * **fuse** smoothed and causal on a default simulated session (``simulate_session``, ``--strokes``
-  strokes, seed 0; the 50-stroke default session lasts 160 s, 10 strokes ≈ 35 s keep a run short),
-  × real time, optical observations computed once beforehand, with the compiled filter and with
+  strokes, seed 0; the 50-stroke default session lasts 160 s, 10 strokes ≈ 35 s keep a run short;
+  ``--minutes 10``: the 10-minute session of the issue's target, which is also a 2-camera 60 Hz /
+  400 Hz IMU session, the default rig), × real time, optical observations
+  computed once beforehand, with the compiled filter and, on sessions up to 2 minutes, with
   ``compiled=False`` (the numpy filter loop it replaced, same results to rounding) side by side;
   the compile time of a first run (numba's cache) is excluded by a warm-up fuse;
 * peers on the same IMU stream: **imufusion**'s C AHRS (orientation only; skipped if not
@@ -20,6 +22,10 @@ them alike); each figure is the best of the rounds, CPU time of this process (on
   ``calculateInverseKinematics`` (benchmarks/ik.py's set-up) on the first default pattern sampled at
   200 Hz and time-scaled by ``replay``, with the network's accuracy (paddle position error against
   the target, joint-limit violations);
+* with ``--compare TREE`` (e.g. ``/work/main``): ``fuse`` smoothed and causal of this tree and of
+  TREE, each in a fresh child process on the same saved recording (its observations computed and
+  its kernels loaded by a warm-up fuse first, neither timed), interleaved round by round with the
+  rest, printed side by side as × real time and TREE / this time;
 * the **rally** (``--balls`` balls, default patterns) × real time by CPU;
 * **start-up**: ``python -m strokelab --help`` wall time in a fresh interpreter.
 
@@ -132,6 +138,35 @@ def ik_runs(pattern):
     return us, (lambda: track("network"), lambda: track("closed"), lambda: track("network", "pybullet"), pyb)
 
 
+_CHILD = """
+import json, sys, time, warnings
+warnings.simplefilter("ignore")
+from mocap.io import load_recording
+from mocap.fusion import fuse
+from mocap.optical import optical_observations
+rec = load_recording(sys.argv[1])
+obs = optical_observations(rec)
+fuse(rec, observations=obs)
+out = {}
+for causal in (False, True):
+    c = time.process_time()
+    r = fuse(rec, observations=obs, causal=causal)
+    out["causal" if causal else "smoothed"] = time.process_time() - c
+out["duration"] = r.trajectory.duration
+print(json.dumps(out))
+"""
+
+
+def fuse_in(tree: Path, rec_dir: Path) -> dict:
+    """CPU seconds of ``fuse`` smoothed and causal on the recording ``rec_dir`` with the code of
+    ``tree``, in a fresh child process (one thread), after an untimed warm-up fuse."""
+    env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(rec_dir)], env=env, check=True, capture_output=True,
+                         text=True, cwd=str(tree))
+    import json
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def startup() -> float:
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     t = time.perf_counter()
@@ -153,6 +188,9 @@ def rally_run(patterns, balls: int):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strokes", type=int, default=10, help="strokes of the simulated session (50 = 160 s)")
+    ap.add_argument("--minutes", type=float, default=0.0, help="a session of about this many minutes instead "
+                    "(3.05 s per stroke: 10 = 197 strokes)")
+    ap.add_argument("--compare", type=Path, help="another source tree whose fuse is timed side by side")
     ap.add_argument("--rounds", type=int, default=3, help="rounds; each figure is the best")
     ap.add_argument("--balls", type=int, default=4, help="rally balls per round")
     ap.add_argument("--fuse-only", action="store_true", help="only fuse, its peers and the start-up (no IK, rally)")
@@ -160,7 +198,14 @@ def main(argv=None) -> int:
     warnings.simplefilter("ignore")
     from strokelab.defaults import default_patterns
 
+    if args.minutes > 0:
+        args.strokes = max(1, round(args.minutes * 60.0 / 3.05))
     rec = simulate_session(n_strokes=args.strokes, seed=0)
+    if args.compare is not None:
+        import tempfile
+        tmp = tempfile.TemporaryDirectory(prefix="strokelab-speed-")
+        rec_dir = Path(tmp.name) / "rec"
+        rec.save(rec_dir)
     imu = rec.imu[["t", "gx", "gy", "gz", "ax", "ay", "az"]].to_numpy()
     duration = float(imu[-1, 0] - imu[0, 0])
     obs = optical_observations(rec)
@@ -171,6 +216,7 @@ def main(argv=None) -> int:
         patterns = default_patterns()
         ik_us, ik_fns = ik_runs(patterns.patterns[0])
         rally, play, game = rally_run(patterns, args.balls)
+    numpy_loop = duration <= 120.0         # the numpy loop runs at a few × real time: short sessions only
     print(f"session: {args.strokes} strokes, {duration:.0f} s, IMU {len(imu)} samples; "
           f"{args.rounds} rounds, best of each (CPU time, one thread)")
     best: dict[str, float] = {}
@@ -185,8 +231,9 @@ def main(argv=None) -> int:
     for r in range(args.rounds):
         keep("fuse smoothed s", _cpu(lambda: fuse(rec, observations=obs)))
         keep("fuse causal s", _cpu(lambda: fuse(rec, observations=obs, causal=True)))
-        keep("fuse smoothed numpy s", _cpu(lambda: fuse(rec, observations=obs, compiled=False)))
-        keep("fuse causal numpy s", _cpu(lambda: fuse(rec, observations=obs, causal=True, compiled=False)))
+        if numpy_loop:
+            keep("fuse smoothed numpy s", _cpu(lambda: fuse(rec, observations=obs, compiled=False)))
+            keep("fuse causal numpy s", _cpu(lambda: fuse(rec, observations=obs, causal=True, compiled=False)))
         cpu = _cpu(lambda: imufusion_ahrs(imu))
         if imufusion_ahrs(imu[:2]) is not None:
             keep("imufusion s", cpu)
@@ -199,22 +246,39 @@ def main(argv=None) -> int:
             play()
             keep("rally x", rally["factor"], low=False)
         keep("startup s", startup())
+        if args.compare is not None:
+            for name, tree in (("this", ROOT), ("compare", args.compare)):
+                child = fuse_in(tree, rec_dir)
+                keep(f"{name} smoothed s", child["smoothed"])
+                keep(f"{name} causal s", child["causal"])
         print(f"  round {r + 1} done", flush=True)
     if not args.fuse_only:
         game.close()
     stages = fuse(rec, observations=obs).info["timing_stages"]
     print("fuse smoothed CPU by stage (s): " + ", ".join(f"{k.removesuffix('_s')} {v:.2f}" for k, v in stages.items()))
 
-    sm, ca = duration / best["fuse smoothed s"], duration / best["fuse causal s"]
     ok = lambda flag: "met" if flag else "NOT met"  # noqa: E731
+    _print_fuse(best, duration, numpy_loop, ok)
+    if not args.fuse_only:
+        _print_ik_and_rally(best, ik_us, ok)
+    print(f"strokelab --help start-up             {best['startup s']:7.2f} s    ≤ 1 s ({ok(best['startup s'] <= 1)})")
+    if args.compare is not None:
+        _print_compare(best, duration, args.compare)
+        tmp.cleanup()
+    return 0
+
+
+def _print_fuse(best, duration, numpy_loop, ok) -> None:
+    sm, ca = duration / best["fuse smoothed s"], duration / best["fuse causal s"]
     print("\nfigure                                  value      target")
     print(f"fuse smoothed                         {sm:7.1f}×    ≥ 200× ({ok(sm >= 200)})")
     print(f"fuse causal                           {ca:7.1f}×    ≥ 300× ({ok(ca >= 300)}); causal / smoothed time "
           f"{best['fuse causal s'] / best['fuse smoothed s']:.2f}")
-    print(f"  numpy filter loop (compiled=False)  {duration / best['fuse smoothed numpy s']:7.1f}× smoothed, "
-          f"{duration / best['fuse causal numpy s']:.1f}× causal; compiled / numpy speed "
-          f"{best['fuse smoothed numpy s'] / best['fuse smoothed s']:.2f} smoothed, "
-          f"{best['fuse causal numpy s'] / best['fuse causal s']:.2f} causal")
+    if numpy_loop:
+        print(f"  numpy filter loop (compiled=False)  {duration / best['fuse smoothed numpy s']:7.1f}× smoothed, "
+              f"{duration / best['fuse causal numpy s']:.1f}× causal; compiled / numpy speed "
+              f"{best['fuse smoothed numpy s'] / best['fuse smoothed s']:.2f} smoothed, "
+              f"{best['fuse causal numpy s'] / best['fuse causal s']:.2f} causal")
     if "imufusion s" in best:
         print(f"imufusion AHRS (orientation only)     {duration / best['imufusion s']:7.1f}×    "
               f"fuse smoothed / imufusion time {best['fuse smoothed s'] / best['imufusion s']:.1f}")
@@ -222,10 +286,14 @@ def main(argv=None) -> int:
         print("imufusion                             not installed (pip install imufusion)")
     print(f"plain filterpy KF (6 states)          {duration / best['filterpy s']:7.1f}×    "
           f"fuse smoothed / filterpy time {best['fuse smoothed s'] / best['filterpy s']:.2f}")
-    if not args.fuse_only:
-        _print_ik_and_rally(best, ik_us, ok)
-    print(f"strokelab --help start-up             {best['startup s']:7.2f} s    ≤ 1 s ({ok(best['startup s'] <= 1)})")
-    return 0
+
+
+def _print_compare(best, duration, tree) -> None:
+    print(f"\nfuse in child processes, this tree ({ROOT}) vs {tree}:")
+    for mode in ("smoothed", "causal"):
+        this, other = best[f"this {mode} s"], best[f"compare {mode} s"]
+        print(f"  {mode:9s} this {duration / this:7.1f}× ({this:.2f} s)   compare {duration / other:7.1f}× "
+              f"({other:.2f} s)   compare / this time {other / this:.2f}")
 
 
 def _print_ik_and_rally(best, ik_us, ok) -> None:
