@@ -7,14 +7,22 @@ an estimate is significant.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+from ..base import cholesky_into
 
 
 def huber_lstsq(A, y, k=1.5, iterations=8):
     """Huber-weighted least squares ``A x ≈ y`` with 3-row blocks weighted together.
 
     Parameters: A (T, 3, n), y (T, 3). Returns x (n,), the residuals (T, 3) and the weights (T,).
+    Compiled (:func:`_huber_kernel`); the numpy loop when its normal equations are ill-conditioned.
     """
-    T, _, n = A.shape
+    A, y = np.asarray(A, float), np.asarray(y, float)
+    T, B, n = A.shape
+    x, w, r = np.zeros(n), np.ones(T), np.empty((T, B))
+    if T and _huber_kernel(A, y, float(k), int(iterations), 1e-10, x, w, r):
+        return x, r, w
     w = np.ones(T)
     x = np.zeros(n)
     for _ in range(iterations):
@@ -27,6 +35,71 @@ def huber_lstsq(A, y, k=1.5, iterations=8):
         u = e / (k * s * np.sqrt(3.0))
         w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
     return x, y - A @ x, w
+
+
+@njit(cache=True)
+def _huber_kernel(A, y, k, iterations, min_pivot, x, w, r):
+    """:func:`huber_lstsq`'s loop in compiled code (the normal equations of :func:`_lstsq`, rows
+    weighted by ``w``), into ``x``, ``w``, ``r``; False when a column is zero or the equations are
+    ill-conditioned (nothing is then to be trusted in the outputs)."""
+    T, B, n = A.shape
+    sc, g, z = np.empty(n), np.empty(n), np.empty(n)
+    G, L = np.empty((n, n)), np.zeros((n, n))
+    e = np.empty(T)
+    for _ in range(iterations):
+        sc[:] = 0.0
+        for t in range(T):
+            for b in range(B):
+                for i in range(n):
+                    sc[i] += w[t] * A[t, b, i] * A[t, b, i]
+        for i in range(n):
+            if not (sc[i] > 0 and np.isfinite(sc[i])):
+                return False
+            sc[i] = np.sqrt(sc[i])
+        G[:, :] = 0.0
+        g[:] = 0.0
+        for t in range(T):
+            for b in range(B):
+                for i in range(n):
+                    ai = w[t] * A[t, b, i] / sc[i]
+                    g[i] += ai * y[t, b]
+                    for j in range(i + 1):
+                        G[i, j] += ai * A[t, b, j] / sc[j]
+        if not cholesky_into(G, n, L):
+            return False
+        for i in range(n):
+            if L[i, i] * L[i, i] <= min_pivot:
+                return False
+        for i in range(n):               # L Lᵀ z = g
+            s = g[i]
+            for m in range(i):
+                s -= L[i, m] * z[m]
+            z[i] = s / L[i, i]
+        for i in range(n - 1, -1, -1):
+            s = z[i]
+            for m in range(i + 1, n):
+                s -= L[m, i] * z[m]
+            z[i] = s / L[i, i]
+        for i in range(n):
+            x[i] = z[i] / sc[i]
+        for t in range(T):
+            q = 0.0
+            for b in range(B):
+                s = y[t, b]
+                for i in range(n):
+                    s -= A[t, b, i] * x[i]
+                r[t, b] = s
+                q += s * s
+            e[t] = np.sqrt(q)
+        scale = 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12
+        for t in range(T):
+            u = e[t] / (k * scale * np.sqrt(3.0))
+            w[t] = 1.0 if u <= 1.0 else 1.0 / max(u, 1e-12)
+    if iterations == 0:
+        for t in range(T):
+            for b in range(B):
+                r[t, b] = y[t, b]
+    return True
 
 
 def _lstsq(M, y, min_pivot=1e-10):
