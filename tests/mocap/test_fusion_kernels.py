@@ -114,3 +114,36 @@ def test_compiled_cubic_interpolation_is_exact_for_cubics():
     cubic = lambda x: ((c[0] * (x - 1)[:, None] + c[1]) * (x - 1)[:, None] + c[2]) * (x - 1)[:, None] + c[3]
     tq = rng.uniform(t[0], t[-1], 300)
     assert np.allclose(interpolate_cubic(t, cubic(t), tq), cubic(tq), rtol=0, atol=1e-9)
+
+
+def test_interp_columns_is_np_interp():
+    """The 3-column interpolation equals np.interp per column (inside, outside, on the knots, any
+    query order, a Fortran-ordered table)."""
+    from mocap.fusion._kernels import interp_columns
+    rng = np.random.default_rng(8)
+    xp = np.cumsum(rng.uniform(0.001, 0.003, 2000))
+    fp = np.asfortranarray(rng.normal(size=(2000, 3)).cumsum(axis=0))
+    x = np.concatenate([rng.uniform(xp[0] - 0.1, xp[-1] + 0.1, 700), xp[[0, 1, 500, -1]]])
+    for q in (x, np.sort(x)):
+        want = np.column_stack([np.interp(q, xp, fp[:, k]) for k in range(3)])
+        np.testing.assert_array_equal(interp_columns(q, xp, fp), want)
+
+
+def test_huber_lstsq_kernel_matches_numpy_loop(monkeypatch):
+    """The compiled Huber loop gives the numpy loop's (lstsq) estimate, residuals and weights, with
+    outliers; a rank-deficient system falls back to the numpy loop."""
+    import mocap.fusion._robust as robust
+    rng = np.random.default_rng(9)
+    A = rng.normal(size=(400, 3, 4))
+    A[:, :, 1] *= 300.0                                  # badly scaled columns, as the drift's
+    y = A @ np.array([1.0, -2e-3, 0.5, 3.0]) + 1e-3 * rng.normal(size=(400, 3))
+    y[::37] += 5.0                                       # outlying blocks
+    got = robust.huber_lstsq(A, y, iterations=6)
+    monkeypatch.setattr(robust, "_huber_kernel", lambda *a: False)
+    want = robust.huber_lstsq(A, y, iterations=6)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-12)
+    monkeypatch.undo()
+    A[:, :, 3] = A[:, :, 2]                              # dependent columns: min-norm lstsq solution
+    x = robust.huber_lstsq(A, y, iterations=2)[0]
+    assert np.isfinite(x).all() and abs(x[2] - x[3]) < 1e-6
