@@ -146,3 +146,36 @@ def lagrange4(t, y, tq, first, out):
             for j in range(4):
                 s += w[j] * y[f + j, d]
             out[i, d] = s
+
+
+@njit(cache=True)
+def magnus_increments(t, gyro, first, g1, g2, c, out):
+    """``θ_k = ½ h (ω₁ + ω₂) + c h² ω₁ × ω₂`` of each interval ``k`` (N-1 of them) into ``out``, the
+    rates ``ω₁, ω₂`` at its Gauss points ``t_k + g1 h``, ``t_k + g2 h`` by the cubic of :func:`lagrange4`
+    through the samples ``first[k] + 0..3`` (the same arithmetic as ``rotation_increments``'s numpy
+    expression over :func:`lagrange4`'s values)."""
+    w = np.empty(4)
+    w1, w2 = np.empty(3), np.empty(3)
+    for k in range(len(t) - 1):
+        h = t[k + 1] - t[k]
+        f = first[k]
+        for q in range(2):
+            tq = t[k] + (g1 if q == 0 else g2) * h
+            for j in range(4):
+                w[j] = 1.0
+                for m in range(4):
+                    if m != j:
+                        w[j] *= (tq - t[f + m]) / (t[f + j] - t[f + m])
+            dst = w1 if q == 0 else w2
+            for d in range(3):
+                s = 0.0
+                for j in range(4):
+                    s += w[j] * gyro[f + j, d]
+                dst[d] = s
+        half, hh = 0.5 * h, c * h * h
+        cx = w1[1] * w2[2] - w1[2] * w2[1]
+        cy = w1[2] * w2[0] - w1[0] * w2[2]
+        cz = w1[0] * w2[1] - w1[1] * w2[0]
+        out[k, 0] = half * (w1[0] + w2[0]) + hh * cx
+        out[k, 1] = half * (w1[1] + w2[1]) + hh * cy
+        out[k, 2] = half * (w1[2] + w2[2]) + hh * cz

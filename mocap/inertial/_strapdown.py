@@ -17,7 +17,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ..base import Trajectory
-from ._preintegration_kernel import lagrange4
+from ._preintegration_kernel import lagrange4, magnus_increments
 
 _G1 = 0.5 - np.sqrt(3.0) / 6.0
 _G2 = 0.5 + np.sqrt(3.0) / 6.0
@@ -94,6 +94,10 @@ def rotation_increments(t: np.ndarray, gyro: np.ndarray) -> np.ndarray:
     """
     t = np.asarray(t, dtype=float)
     gyro = np.asarray(gyro, dtype=float)
+    if len(t) >= 4 and gyro.shape[1:] == (3,):      # compiled, the same arithmetic
+        out = np.empty((len(t) - 1, 3))
+        magnus_increments(t, gyro, _stencil(len(t)), _G1, _G2, np.sqrt(3.0) / 12.0, out)
+        return out
     h = np.diff(t)[:, None]
     w1, w2 = _interval_gauss_values(t, gyro)
     return 0.5 * h * (w1 + w2) + (np.sqrt(3.0) / 12.0) * h * h * np.cross(w1, w2)
