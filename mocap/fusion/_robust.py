@@ -43,7 +43,7 @@ def _huber_kernel(A, y, k, iterations, min_pivot, x, w, r):
     weighted by ``w``), into ``x``, ``w``, ``r``; False when a column is zero or the equations are
     ill-conditioned (nothing is then to be trusted in the outputs)."""
     T, B, n = A.shape
-    sc, g, z = np.empty(n), np.empty(n), np.empty(n)
+    sc, g, z, a_s = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     G, L = np.empty((n, n)), np.zeros((n, n))
     e = np.empty(T)
     for _ in range(iterations):
@@ -61,10 +61,12 @@ def _huber_kernel(A, y, k, iterations, min_pivot, x, w, r):
         for t in range(T):
             for b in range(B):
                 for i in range(n):
+                    a_s[i] = A[t, b, i] / sc[i]
+                for i in range(n):
                     ai = w[t] * A[t, b, i] / sc[i]
                     g[i] += ai * y[t, b]
                     for j in range(i + 1):
-                        G[i, j] += ai * A[t, b, j] / sc[j]
+                        G[i, j] += ai * a_s[j]
         if not cholesky_into(G, n, L):
             return False
         for i in range(n):
