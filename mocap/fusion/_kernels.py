@@ -126,29 +126,26 @@ _PHI_COLS = np.array([[0, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14],
 
 
 @njit(cache=True)
-def _predict_covariance(Phi, P, PhiP, P_prior):
-    """``PhiP = Φ P``, ``P_prior = PhiP Φᵀ`` (15 × 15), summing over the non-zero entries of ``Φ``
-    only (:data:`_PHI_COLS`) in the order of a full product, so the result is the full product's."""
-    n = P.shape[0]
+def _phi_times(Phi, X, out):
+    """``out = Φ X`` (15 × 15) over the non-zero entries of ``Φ`` only (:data:`_PHI_COLS`), in the
+    order of a full product (so with a full product's sums)."""
     cols = _PHI_COLS
-    for i in range(n):
-        for j in range(n):
+    for i in range(X.shape[0]):
+        for j in range(X.shape[1]):
             s = 0.0
             for m in range(cols.shape[1]):
                 k = cols[i, m]
                 if k < 0:
                     break
-                s += Phi[i, k] * P[k, j]
-            PhiP[i, j] = s
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for m in range(cols.shape[1]):
-                k = cols[j, m]
-                if k < 0:
-                    break
-                s += PhiP[i, k] * Phi[j, k]
-            P_prior[i, j] = s
+                s += Phi[i, k] * X[k, j]
+            out[i, j] = s
+
+
+@njit(cache=True)
+def _predict_covariance(Phi, P, PhiP, P_prior):
+    """``PhiP = Φ P``, ``P_prior = PhiP Φᵀ = (Φ PhiPᵀ)ᵀ`` (15 × 15)."""
+    _phi_times(Phi, P, PhiP)
+    _phi_times(Phi, PhiP.T, P_prior.T)
 
 
 @njit(cache=True)

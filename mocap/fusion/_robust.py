@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from ..base import cholesky_into
+from ._kernels import _cho_solve
 
 
 def huber_lstsq(A, y, k=1.5, iterations=8):
@@ -43,7 +44,7 @@ def _huber_kernel(A, y, k, iterations, min_pivot, x, w, r):
     weighted by ``w``), into ``x``, ``w``, ``r``; False when a column is zero or the equations are
     ill-conditioned (nothing is then to be trusted in the outputs)."""
     T, B, n = A.shape
-    sc, g, z, a_s = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    sc, g, a_s, z = np.empty(n), np.empty(n), np.empty(n), np.empty((n, 1))
     G, L = np.empty((n, n)), np.zeros((n, n))
     e = np.empty(T)
     for _ in range(iterations):
@@ -72,18 +73,10 @@ def _huber_kernel(A, y, k, iterations, min_pivot, x, w, r):
         for i in range(n):
             if L[i, i] * L[i, i] <= min_pivot:
                 return False
-        for i in range(n):               # L Lᵀ z = g
-            s = g[i]
-            for m in range(i):
-                s -= L[i, m] * z[m]
-            z[i] = s / L[i, i]
-        for i in range(n - 1, -1, -1):
-            s = z[i]
-            for m in range(i + 1, n):
-                s -= L[m, i] * z[m]
-            z[i] = s / L[i, i]
+        z[:, 0] = g
+        _cho_solve(L, n, z, 1)          # L Lᵀ z = g
         for i in range(n):
-            x[i] = z[i] / sc[i]
+            x[i] = z[i, 0] / sc[i]
         for t in range(T):
             q = 0.0
             for b in range(B):

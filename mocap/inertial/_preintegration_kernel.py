@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..base import matmul_into, matmul_t_into
+from ..base import matmul_into
 
 
 @njit(cache=True)
