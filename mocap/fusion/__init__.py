@@ -35,3 +35,5 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
            "estimate_mount",
            "estimate_time_offset", "estimate_accel_offset", "accel_timing", "imu_rate_states", "imu_rate_trajectory", "paddle_trajectory", "MODES", "FusionResult", "fuse",
            "warn", "camera_clock_offsets", "camera_imu_offsets", "with_camera_clocks", "camera_residuals", "no_pose_cause", "repair_cameras", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]
+from ._kernels import interp_columns  # noqa: E402
+__all__ += ["interp_columns"]

@@ -119,7 +119,7 @@ def test_compiled_cubic_interpolation_is_exact_for_cubics():
 def test_interp_columns_is_np_interp():
     """The 3-column interpolation equals np.interp per column (inside, outside, on the knots, any
     query order, a Fortran-ordered table)."""
-    from mocap.fusion._kernels import interp_columns
+    from mocap.fusion import interp_columns
     rng = np.random.default_rng(8)
     xp = np.cumsum(rng.uniform(0.001, 0.003, 2000))
     fp = np.asfortranarray(rng.normal(size=(2000, 3)).cumsum(axis=0))
@@ -129,21 +129,29 @@ def test_interp_columns_is_np_interp():
         np.testing.assert_array_equal(interp_columns(q, xp, fp), want)
 
 
-def test_huber_lstsq_kernel_matches_numpy_loop(monkeypatch):
+def _huber_numpy(A, y, k=1.5, iterations=8):
+    """The numpy Huber loop with np.linalg.lstsq that huber_lstsq replaced (the reference)."""
+    T, _, n = A.shape
+    w, x = np.ones(T), np.zeros(n)
+    for _ in range(iterations):
+        sw = np.sqrt(w)
+        x = np.linalg.lstsq((A * sw[:, None, None]).reshape(-1, n), (y * sw[:, None]).reshape(-1), rcond=None)[0]
+        e = np.linalg.norm(y - A @ x, axis=1)
+        u = e / (k * (1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12) * np.sqrt(3.0))
+        w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
+    return x, y - A @ x, w
+
+
+def test_huber_lstsq_matches_the_numpy_loop():
     """The compiled Huber loop gives the numpy loop's (lstsq) estimate, residuals and weights, with
-    outliers; a rank-deficient system falls back to the numpy loop."""
-    import mocap.fusion._robust as robust
+    outliers and badly scaled columns; dependent columns (its fall-back) give lstsq's solution."""
+    from mocap.fusion import huber_lstsq
     rng = np.random.default_rng(9)
     A = rng.normal(size=(400, 3, 4))
     A[:, :, 1] *= 300.0                                  # badly scaled columns, as the drift's
     y = A @ np.array([1.0, -2e-3, 0.5, 3.0]) + 1e-3 * rng.normal(size=(400, 3))
     y[::37] += 5.0                                       # outlying blocks
-    got = robust.huber_lstsq(A, y, iterations=6)
-    monkeypatch.setattr(robust, "_huber_kernel", lambda *a: False)
-    want = robust.huber_lstsq(A, y, iterations=6)
-    for g, w in zip(got, want):
-        np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-12)
-    monkeypatch.undo()
+    for got, want in zip(huber_lstsq(A, y, iterations=6), _huber_numpy(A, y, iterations=6)):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
     A[:, :, 3] = A[:, :, 2]                              # dependent columns: min-norm lstsq solution
-    x = robust.huber_lstsq(A, y, iterations=2)[0]
-    assert np.isfinite(x).all() and abs(x[2] - x[3]) < 1e-6
+    np.testing.assert_allclose(huber_lstsq(A, y, iterations=2)[0], _huber_numpy(A, y, iterations=2)[0], atol=1e-9)
