@@ -20,22 +20,10 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
-from ._kernels import correct, propagate, rts_gain_into
+from ._kernels import correct, note_compile, propagate, rts_gain_into, take_compile_seconds  # noqa: F401
 from ._model_kernels import update_markers, update_pixels, update_pose
 
 EXIT_DONE, EXIT_UPDATE, EXIT_GAIN = 0, 1, 2
-_COMPILE_S = [0.0]
-
-
-def note_compile(seconds: float) -> None:
-    """Add ``seconds`` spent compiling (or loading from numba's cache) the loop's kernels."""
-    _COMPILE_S[0] += seconds
-
-
-def take_compile_seconds() -> float:
-    """Seconds spent compiling kernels in this process since the last call (fusion.json ``compile``)."""
-    seconds, _COMPILE_S[0] = _COMPILE_S[0], 0.0
-    return seconds
 
 
 @njit(cache=True)

@@ -14,12 +14,36 @@ compiles (a few seconds, reported as fusion.json ``timing_stages.compile_s``).
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit
 
 from ..base import cholesky_into, matmul_into, matmul_t_into
 
 N_ERROR = 15
+_COMPILE_S = [0.0]
+
+
+def note_compile(seconds: float) -> None:
+    """Add ``seconds`` spent compiling (or loading from numba's cache) the fusion's kernels."""
+    _COMPILE_S[0] += seconds
+
+
+def take_compile_seconds() -> float:
+    """Seconds spent compiling kernels in this process since the last call (fusion.json ``compile``)."""
+    seconds, _COMPILE_S[0] = _COMPILE_S[0], 0.0
+    return seconds
+
+
+def call_noting_compile(kernel, *args):
+    """``kernel(*args)`` (a numba dispatcher), noting the seconds it spent compiling (or loading
+    from numba's cache) when this call did."""
+    before, wall = len(kernel.overloads), time.perf_counter()
+    out = kernel(*args)
+    if len(kernel.overloads) > before:
+        note_compile(time.perf_counter() - wall)
+    return out
 _POSE_VEL = (0, 1, 2, 3, 4, 5, 12, 13, 14)
 
 
@@ -425,5 +449,5 @@ def interp_columns(x, xp, fp) -> np.ndarray:
     binary search per query instead of one per query and column (same arithmetic as numpy's)."""
     x = np.ascontiguousarray(np.asarray(x, float).reshape(-1))
     out = np.empty((len(x), fp.shape[1]))
-    _interp_columns(x, np.asarray(xp, dtype=float), np.asarray(fp, dtype=float), out)     # any layout: no copy
+    call_noting_compile(_interp_columns, x, np.asarray(xp, dtype=float), np.asarray(fp, dtype=float), out)  # any layout
     return out

@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from ..base import cholesky_into
-from ._kernels import _cho_solve
+from ._kernels import _cho_solve, call_noting_compile
 
 
 def huber_lstsq(A, y, k=1.5, iterations=8):
@@ -22,7 +22,7 @@ def huber_lstsq(A, y, k=1.5, iterations=8):
     A, y = np.asarray(A, float), np.asarray(y, float)
     T, B, n = A.shape
     x, w, r = np.zeros(n), np.ones(T), np.empty((T, B))
-    if T and _huber_kernel(A, y, float(k), int(iterations), 1e-10, x, w, r):
+    if T and call_noting_compile(_huber_kernel, A, y, float(k), int(iterations), 1e-10, x, w, r):
         return x, r, w
     w = np.ones(T)
     x = np.zeros(n)

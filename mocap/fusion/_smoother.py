@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from ..base import rotations as quat
+from ._kernels import call_noting_compile
 from ._state import IBA, IBG, IP, IT, IV
 
 
@@ -45,7 +46,7 @@ def rts_corrections(gains: np.ndarray, dx: np.ndarray) -> np.ndarray:
         ``e_k``; ``e_{E-1} = 0``.
     """
     e = np.zeros(dx.shape)
-    _rts_backward(gains, np.asarray(dx, float), e)
+    call_noting_compile(_rts_backward, gains, np.asarray(dx, float), e)
     return e
 
 
