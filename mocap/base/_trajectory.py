@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.spatial.transform import Slerp
 
 from . import rotations as quat
 from ._csv_writer import write_numeric_csv
@@ -99,7 +98,7 @@ class Trajectory:
             if len(src) == 1:
                 q = np.repeat(src.q, len(part), axis=0)
             else:
-                q = quat.from_scipy(Slerp(src.t, quat.to_scipy(src.q))(part))
+                q = quat.slerp(src.t, src.q, part)   # scipy's Slerp, compiled
             for o, x in zip(out, (lin(src.p), q, lin(src.v), lin(src.w))):
                 o[i:i + block] = x
         return Trajectory(t, *out)

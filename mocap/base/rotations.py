@@ -108,11 +108,45 @@ def to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def from_matrix(m: np.ndarray) -> np.ndarray:
-    """Quaternions ``(..., 4)`` of rotation matrices ``(..., 3, 3)`` (via scipy)."""
+    """Quaternions ``(..., 4)`` (``w >= 0``) of rotation matrices ``(..., 3, 3)``.
+
+    As scipy's ``Rotation.from_matrix`` (a non-positive determinant is a ValueError; a matrix not
+    orthogonal to 1e-12 is replaced by its nearest rotation, ``U Vᵀ`` of its SVD), in compiled code.
+    """
+    from ._rotation_kernels import markley_quaternions, matrix_checks
     m = np.asarray(m, dtype=float)
-    flat = m.reshape(-1, 3, 3)
-    q = from_scipy(Rotation.from_matrix(flat))
+    flat = np.ascontiguousarray(m.reshape(-1, 3, 3))
+    det, orthogonal = np.empty(len(flat)), np.empty(len(flat), bool)
+    matrix_checks(flat, det, orthogonal)
+    if np.any(det <= 0):
+        i = int(np.flatnonzero(det <= 0)[0])
+        raise ValueError(f"Non-positive determinant (left-handed or null coordinate frame) in rotation matrix {i}: "
+                         f"{flat[i]}.")
+    if not orthogonal.all():
+        U, _, Vt = np.linalg.svd(flat[~orthogonal], full_matrices=False)
+        flat = flat.copy()
+        flat[~orthogonal] = U @ Vt
+    q = np.empty((len(flat), 4))
+    markley_quaternions(flat, q)
     return q.reshape(m.shape[:-2] + (4,))
+
+
+def slerp(t: np.ndarray, q: np.ndarray, tq: np.ndarray) -> np.ndarray:
+    """Quaternions ``(M, 4)`` (``w >= 0``) interpolated by slerp from ``q`` ``(N, 4)`` at the increasing
+    times ``t`` ``(N,)`` to ``tq`` ``(M,)`` within ``[t[0], t[-1]]``, as ``scipy.spatial.transform.Slerp``
+    (shortest rotation between neighbours), in compiled code."""
+    from ._rotation_kernels import slerp_into
+    t = np.ascontiguousarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    q = np.ascontiguousarray(q / np.linalg.norm(q, axis=1, keepdims=True))
+    tq = np.ascontiguousarray(np.asarray(tq, dtype=float).reshape(-1))
+    if len(t) < 2 or not np.all(np.diff(t) > 0):
+        raise ValueError("slerp needs at least two strictly increasing times")
+    if len(tq) and (tq.min() < t[0] or tq.max() > t[-1]):
+        raise ValueError("slerp: interpolation times outside the key times")
+    out = np.empty((len(tq), 4))
+    slerp_into(t, q, tq, out)
+    return out
 
 
 def to_scipy(q: np.ndarray) -> Rotation:

@@ -14,12 +14,36 @@ compiles (a few seconds, reported as fusion.json ``timing_stages.compile_s``).
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit
 
 from ..base import cholesky_into, matmul_into, matmul_t_into
 
 N_ERROR = 15
+_COMPILE_S = [0.0]
+
+
+def note_compile(seconds: float) -> None:
+    """Add ``seconds`` spent compiling (or loading from numba's cache) the fusion's kernels."""
+    _COMPILE_S[0] += seconds
+
+
+def take_compile_seconds() -> float:
+    """Seconds spent compiling kernels in this process since the last call (fusion.json ``compile``)."""
+    seconds, _COMPILE_S[0] = _COMPILE_S[0], 0.0
+    return seconds
+
+
+def call_noting_compile(kernel, *args):
+    """``kernel(*args)`` (a numba dispatcher), noting the seconds it spent compiling (or loading
+    from numba's cache) when this call did."""
+    before, wall = len(kernel.overloads), time.perf_counter()
+    out = kernel(*args)
+    if len(kernel.overloads) > before:
+        note_compile(time.perf_counter() - wall)
+    return out
 _POSE_VEL = (0, 1, 2, 3, 4, 5, 12, 13, 14)
 
 
@@ -106,25 +130,67 @@ def propagate(j, h, dR, dv, dp, J_Rg, pv, jb, dcov, q_bg, q_ba, g_dt, g_dt2, bg_
         P_prior[9 + k, 9 + k] += q_ba[j]
 
 
+_PHI_COLS = np.array([[0, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14],
+                      [1, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14],
+                      [2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14],
+                      [3, 4, 5, 6, 7, 8, -1, -1, -1, -1, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, -1, -1, -1, -1, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, -1, -1, -1, -1, -1, -1, -1],
+                      [6, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [7, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [8, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [9, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [10, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [11, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, 9, 10, 11, 12, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, 9, 10, 11, 13, -1, -1, -1],
+                      [3, 4, 5, 6, 7, 8, 9, 10, 11, 14, -1, -1, -1]])
+"""The columns ``k`` (increasing, −1 = end) where row ``j`` of the transition ``Φ`` written by
+:func:`propagate` can be non-zero (the identity outside its blocks)."""
+
+
+@njit(cache=True)
+def _phi_times(Phi, X, out):
+    """``out = Φ X`` (15 × 15) over the non-zero entries of ``Φ`` only (:data:`_PHI_COLS`), in the
+    order of a full product (so with a full product's sums)."""
+    cols = _PHI_COLS
+    for i in range(X.shape[0]):
+        for j in range(X.shape[1]):
+            s = 0.0
+            for m in range(cols.shape[1]):
+                k = cols[i, m]
+                if k < 0:
+                    break
+                s += Phi[i, k] * X[k, j]
+            out[i, j] = s
+
+
 @njit(cache=True)
 def _predict_covariance(Phi, P, PhiP, P_prior):
-    """``PhiP = Φ P``, ``P_prior = PhiP Φᵀ`` (15 × 15)."""
-    matmul_into(Phi, P, PhiP)
-    matmul_t_into(PhiP, Phi, P_prior)
+    """``PhiP = Φ P``, ``P_prior = PhiP Φᵀ = (Φ PhiPᵀ)ᵀ`` (15 × 15)."""
+    _phi_times(Phi, P, PhiP)
+    _phi_times(Phi, PhiP.T, P_prior.T)
 
 
 @njit(cache=True)
 def _add_delta_noise(R, cov, P):
-    """``P[pvθ, pvθ] += G cov Gᵀ`` with ``G = diag(R, I, R)`` (the deltas' noise rotated to the world)."""
-    G = np.zeros((9, 9))
-    for r in range(3):
-        G[3 + r, 3 + r] = 1.0
-        for c in range(3):
-            G[r, c] = R[r, c]
-            G[6 + r, 6 + c] = R[r, c]
+    """``P[pvθ, pvθ] += G cov Gᵀ`` with ``G = diag(R, I, R)`` (the deltas' noise rotated to the world),
+    the products over ``G``'s diagonal blocks only, in a full product's order (the same sums)."""
     GC, GCG = np.empty((9, 9)), np.empty((9, 9))
-    matmul_into(G, cov, GC)
-    matmul_t_into(GC, G, GCG)
+    for i in range(9):
+        b = i - i % 3
+        for j in range(9):
+            if b == 3:
+                GC[i, j] = cov[i, j]
+            else:
+                GC[i, j] = R[i - b, 0] * cov[b, j] + R[i - b, 1] * cov[b + 1, j] + R[i - b, 2] * cov[b + 2, j]
+    for i in range(9):
+        for j in range(9):
+            b = j - j % 3
+            if b == 3:
+                GCG[i, j] = GC[i, j]
+            else:
+                GCG[i, j] = GC[i, b] * R[j - b, 0] + GC[i, b + 1] * R[j - b, 1] + GC[i, b + 2] * R[j - b, 2]
     for i in range(9):
         for j in range(9):
             P[_POSE_VEL[i], _POSE_VEL[j]] += GCG[i, j]
@@ -333,3 +399,55 @@ def pixel_linearise(p, R, markers_T, markers_skew, cam_R, cam_t, sel, D, normali
             nu[row] = (D[i, a, 0] * r0 + D[i, a, 1] * r1) if ok else 0.0
             for k in range(6):
                 H[row, k] = (D[i, a, 0] * Hn[0, k] + D[i, a, 1] * Hn[1, k]) if ok else 0.0
+
+
+@njit(cache=True)
+def _interp_columns(x, xp, fp, out):
+    n = len(xp)
+    guess = 0
+    for i in range(len(x)):
+        xi = x[i]
+        if xi <= xp[0] or n == 1:
+            j = -1
+        elif xi >= xp[n - 1]:
+            j = n
+        else:
+            j = min(max(guess, 0), n - 2)     # sorted queries: a few steps from the last one
+            steps = 0
+            while steps < 8 and not (xp[j] <= xi < xp[j + 1]):
+                j += 1 if xp[j + 1] <= xi else -1
+                steps += 1
+            if not (xp[j] <= xi < xp[j + 1]):
+                lo, hi = 0, n - 1                 # xp[lo] ≤ xi < xp[hi]
+                while hi - lo > 1:
+                    mid = (lo + hi) >> 1
+                    if xp[mid] <= xi:
+                        lo = mid
+                    else:
+                        hi = mid
+                j = lo
+            guess = j
+        for c in range(fp.shape[1]):
+            if j < 0:
+                out[i, c] = fp[0, c]
+            elif j >= n:
+                out[i, c] = fp[n - 1, c]
+            elif xp[j] == xi:
+                out[i, c] = fp[j, c]
+            else:
+                slope = (fp[j + 1, c] - fp[j, c]) / (xp[j + 1] - xp[j])
+                v = slope * (xi - xp[j]) + fp[j, c]
+                if v != v:
+                    v = slope * (xi - xp[j + 1]) + fp[j + 1, c]
+                    if v != v and fp[j, c] == fp[j + 1, c]:
+                        v = fp[j, c]
+                out[i, c] = v
+
+
+def interp_columns(x, xp, fp) -> np.ndarray:
+    """``np.interp(x, xp, fp[:, c])`` for every column ``c`` of ``fp`` (N, D) at once: (M, D), one
+    binary search per query instead of one per query and column (same arithmetic as numpy's)."""
+    x = np.ascontiguousarray(np.asarray(x, float).reshape(-1))
+    out = np.empty((len(x), fp.shape[1]))
+    call_noting_compile(_interp_columns, x, np.asarray(xp, dtype=float), np.asarray(fp, dtype=float), out)  # any layout
+    return out

@@ -7,20 +7,29 @@ an estimate is significant.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+from ..base import cholesky_into
+from ._kernels import _cho_solve, call_noting_compile
 
 
 def huber_lstsq(A, y, k=1.5, iterations=8):
     """Huber-weighted least squares ``A x ≈ y`` with 3-row blocks weighted together.
 
     Parameters: A (T, 3, n), y (T, 3). Returns x (n,), the residuals (T, 3) and the weights (T,).
+    Compiled (:func:`_huber_kernel`); the numpy loop when its normal equations are ill-conditioned.
     """
-    T, _, n = A.shape
+    A, y = np.asarray(A, float), np.asarray(y, float)
+    T, B, n = A.shape
+    x, w, r = np.zeros(n), np.ones(T), np.empty((T, B))
+    if T and call_noting_compile(_huber_kernel, A, y, float(k), int(iterations), 1e-10, x, w, r):
+        return x, r, w
     w = np.ones(T)
     x = np.zeros(n)
     for _ in range(iterations):
         Aw = A * np.sqrt(w)[:, None, None]
         yw = y * np.sqrt(w)[:, None]
-        x = np.linalg.lstsq(Aw.reshape(-1, n), yw.reshape(-1), rcond=None)[0]
+        x = _lstsq(Aw.reshape(-1, n), yw.reshape(-1))
         r = y - A @ x
         e = np.linalg.norm(r, axis=1)
         s = 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12      # per-component scale of a 3-vector norm
@@ -28,6 +37,83 @@ def huber_lstsq(A, y, k=1.5, iterations=8):
         w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
     return x, y - A @ x, w
 
+
+@njit(cache=True)
+def _huber_kernel(A, y, k, iterations, min_pivot, x, w, r):
+    """:func:`huber_lstsq`'s loop in compiled code (the normal equations of :func:`_lstsq`, rows
+    weighted by ``w``), into ``x``, ``w``, ``r``; False when a column is zero or the equations are
+    ill-conditioned (nothing is then to be trusted in the outputs)."""
+    T, B, n = A.shape
+    sc, g, a_s, z = np.empty(n), np.empty(n), np.empty(n), np.empty((n, 1))
+    G, L = np.empty((n, n)), np.zeros((n, n))
+    e = np.empty(T)
+    for _ in range(iterations):
+        sc[:] = 0.0
+        for t in range(T):
+            for b in range(B):
+                for i in range(n):
+                    sc[i] += w[t] * A[t, b, i] * A[t, b, i]
+        for i in range(n):
+            if not (sc[i] > 0 and np.isfinite(sc[i])):
+                return False
+            sc[i] = np.sqrt(sc[i])
+        G[:, :] = 0.0
+        g[:] = 0.0
+        for t in range(T):
+            for b in range(B):
+                for i in range(n):
+                    a_s[i] = A[t, b, i] / sc[i]
+                for i in range(n):
+                    ai = w[t] * A[t, b, i] / sc[i]
+                    g[i] += ai * y[t, b]
+                    for j in range(i + 1):
+                        G[i, j] += ai * a_s[j]
+        if not cholesky_into(G, n, L):
+            return False
+        for i in range(n):
+            if L[i, i] * L[i, i] <= min_pivot:
+                return False
+        z[:, 0] = g
+        _cho_solve(L, n, z, 1)          # L Lᵀ z = g
+        for i in range(n):
+            x[i] = z[i, 0] / sc[i]
+        for t in range(T):
+            q = 0.0
+            for b in range(B):
+                s = y[t, b]
+                for i in range(n):
+                    s -= A[t, b, i] * x[i]
+                r[t, b] = s
+                q += s * s
+            e[t] = np.sqrt(q)
+        scale = 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12
+        for t in range(T):
+            u = e[t] / (k * scale * np.sqrt(3.0))
+            w[t] = 1.0 if u <= 1.0 else 1.0 / max(u, 1e-12)
+    if iterations == 0:
+        for t in range(T):
+            for b in range(B):
+                r[t, b] = y[t, b]
+    return True
+
+
+def _lstsq(M, y, min_pivot=1e-10):
+    """Least squares ``M x ≈ y`` (M (m, n), m ≫ n) by the normal equations of the column-equilibrated
+    ``M`` (a Cholesky factor of an (n, n) matrix instead of an SVD of the tall one; the same solution
+    to ~1e-12 relative); ``np.linalg.lstsq`` when a column is zero or the columns are nearly
+    dependent (a squared Cholesky pivot below ``min_pivot``)."""
+    scale = np.sqrt(np.einsum("ij,ij->j", M, M))
+    if np.all(scale > 0) and np.all(np.isfinite(scale)):
+        Ms = M / scale
+        G = Ms.T @ Ms
+        try:
+            L = np.linalg.cholesky(G)
+        except np.linalg.LinAlgError:
+            L = None
+        if L is not None and np.min(np.diag(L)) ** 2 > min_pivot:
+            z = np.linalg.solve(L.T, np.linalg.solve(L, Ms.T @ y))
+            return z / scale
+    return np.linalg.lstsq(M, y, rcond=None)[0]
 
 
 def jackknife_covariance(fit, n, blocks):

@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..base import matmul_into, matmul_t_into
+from ..base import matmul_into
 
 
 @njit(cache=True)
@@ -36,20 +36,24 @@ def _skew_times(R, f, out):
 
 @njit(cache=True)
 def _covariance_step(S, Rk, dRs, fm, dt, qg, qa, A, T):
-    """One trapezoid step of the deltas' covariance ``S`` (9, 9), order ``[p, v, θ]``, in place."""
+    """One trapezoid step of the deltas' covariance ``S`` (9, 9), order ``[p, v, θ]``, in place:
+    ``S ← A S Aᵀ + Q`` with ``A = [[I, dt I, -½ dt² X], [0, I, -dt X], [0, 0, dRsᵀ]]``, ``X = Rk [fm]×``,
+    the products written out over the non-zero blocks of ``A`` (``A`` unused, ``T`` (9, 9) workspace)."""
     X = np.empty((3, 3))
     _skew_times(Rk, fm, X)
-    A[:, :] = 0.0
-    for i in range(3):
-        A[i, i] = 1.0
-        A[3 + i, 3 + i] = 1.0
-        A[i, 3 + i] = dt
-        for j in range(3):
-            A[3 + i, 6 + j] = -X[i, j] * dt
-            A[i, 6 + j] = 0.5 * (-X[i, j] * dt) * dt
-            A[6 + i, 6 + j] = dRs[j, i]
-    matmul_into(A, S, T)
-    matmul_t_into(T, A, S)
+    h2 = 0.5 * dt * dt
+    for c in range(9):          # T = A S, block rows p, v, θ
+        for i in range(3):
+            xs = X[i, 0] * S[6, c] + X[i, 1] * S[7, c] + X[i, 2] * S[8, c]
+            T[i, c] = S[i, c] + dt * S[3 + i, c] - h2 * xs
+            T[3 + i, c] = S[3 + i, c] - dt * xs
+            T[6 + i, c] = dRs[0, i] * S[6, c] + dRs[1, i] * S[7, c] + dRs[2, i] * S[8, c]
+    for r in range(9):          # S = T Aᵀ, block columns p, v, θ
+        for i in range(3):
+            xt = X[i, 0] * T[r, 6] + X[i, 1] * T[r, 7] + X[i, 2] * T[r, 8]
+            S[r, i] = T[r, i] + dt * T[r, 3 + i] - h2 * xt
+            S[r, 3 + i] = T[r, 3 + i] - dt * xt
+            S[r, 6 + i] = dRs[0, i] * T[r, 6] + dRs[1, i] * T[r, 7] + dRs[2, i] * T[r, 8]
     for i in range(3):
         S[6 + i, 6 + i] += qg
         S[3 + i, 3 + i] += qa * dt
@@ -142,3 +146,36 @@ def lagrange4(t, y, tq, first, out):
             for j in range(4):
                 s += w[j] * y[f + j, d]
             out[i, d] = s
+
+
+@njit(cache=True)
+def magnus_increments(t, gyro, first, g1, g2, c, out):
+    """``θ_k = ½ h (ω₁ + ω₂) + c h² ω₁ × ω₂`` of each interval ``k`` (N-1 of them) into ``out``, the
+    rates ``ω₁, ω₂`` at its Gauss points ``t_k + g1 h``, ``t_k + g2 h`` by the cubic of :func:`lagrange4`
+    through the samples ``first[k] + 0..3`` (the same arithmetic as ``rotation_increments``'s numpy
+    expression over :func:`lagrange4`'s values)."""
+    w = np.empty(4)
+    w1, w2 = np.empty(3), np.empty(3)
+    for k in range(len(t) - 1):
+        h = t[k + 1] - t[k]
+        f = first[k]
+        for q in range(2):
+            tq = t[k] + (g1 if q == 0 else g2) * h
+            for j in range(4):
+                w[j] = 1.0
+                for m in range(4):
+                    if m != j:
+                        w[j] *= (tq - t[f + m]) / (t[f + j] - t[f + m])
+            dst = w1 if q == 0 else w2
+            for d in range(3):
+                s = 0.0
+                for j in range(4):
+                    s += w[j] * gyro[f + j, d]
+                dst[d] = s
+        half, hh = 0.5 * h, c * h * h
+        cx = w1[1] * w2[2] - w1[2] * w2[1]
+        cy = w1[2] * w2[0] - w1[0] * w2[2]
+        cz = w1[0] * w2[1] - w1[1] * w2[0]
+        out[k, 0] = half * (w1[0] + w2[0]) + hh * cx
+        out[k, 1] = half * (w1[1] + w2[1]) + hh * cy
+        out[k, 2] = half * (w1[2] + w2[2]) + hh * cz

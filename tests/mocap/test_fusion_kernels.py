@@ -114,3 +114,44 @@ def test_compiled_cubic_interpolation_is_exact_for_cubics():
     cubic = lambda x: ((c[0] * (x - 1)[:, None] + c[1]) * (x - 1)[:, None] + c[2]) * (x - 1)[:, None] + c[3]
     tq = rng.uniform(t[0], t[-1], 300)
     assert np.allclose(interpolate_cubic(t, cubic(t), tq), cubic(tq), rtol=0, atol=1e-9)
+
+
+def test_interp_columns_is_np_interp():
+    """The 3-column interpolation equals np.interp per column (inside, outside, on the knots, any
+    query order, a Fortran-ordered table)."""
+    from mocap.fusion import interp_columns
+    rng = np.random.default_rng(8)
+    xp = np.cumsum(rng.uniform(0.001, 0.003, 2000))
+    fp = np.asfortranarray(rng.normal(size=(2000, 3)).cumsum(axis=0))
+    x = np.concatenate([rng.uniform(xp[0] - 0.1, xp[-1] + 0.1, 700), xp[[0, 1, 500, -1]]])
+    for q in (x, np.sort(x)):
+        want = np.column_stack([np.interp(q, xp, fp[:, k]) for k in range(3)])
+        np.testing.assert_array_equal(interp_columns(q, xp, fp), want)
+
+
+def _huber_numpy(A, y, k=1.5, iterations=8):
+    """The numpy Huber loop with np.linalg.lstsq that huber_lstsq replaced (the reference)."""
+    T, _, n = A.shape
+    w, x = np.ones(T), np.zeros(n)
+    for _ in range(iterations):
+        sw = np.sqrt(w)
+        x = np.linalg.lstsq((A * sw[:, None, None]).reshape(-1, n), (y * sw[:, None]).reshape(-1), rcond=None)[0]
+        e = np.linalg.norm(y - A @ x, axis=1)
+        u = e / (k * (1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12) * np.sqrt(3.0))
+        w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
+    return x, y - A @ x, w
+
+
+def test_huber_lstsq_matches_the_numpy_loop():
+    """The compiled Huber loop gives the numpy loop's (lstsq) estimate, residuals and weights, with
+    outliers and badly scaled columns; dependent columns (its fall-back) give lstsq's solution."""
+    from mocap.fusion import huber_lstsq
+    rng = np.random.default_rng(9)
+    A = rng.normal(size=(400, 3, 4))
+    A[:, :, 1] *= 300.0                                  # badly scaled columns, as the drift's
+    y = A @ np.array([1.0, -2e-3, 0.5, 3.0]) + 1e-3 * rng.normal(size=(400, 3))
+    y[::37] += 5.0                                       # outlying blocks
+    for got, want in zip(huber_lstsq(A, y, iterations=6), _huber_numpy(A, y, iterations=6)):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+    A[:, :, 3] = A[:, :, 2]                              # dependent columns: min-norm lstsq solution
+    np.testing.assert_allclose(huber_lstsq(A, y, iterations=2)[0], _huber_numpy(A, y, iterations=2)[0], atol=1e-9)
