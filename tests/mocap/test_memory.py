@@ -88,8 +88,9 @@ def test_interpolate_block_by_block_equals_all_at_once():
     q = quat.make_continuous(quat.normalize(rng.standard_normal((n, 4)) * 0.1 + [1, 0, 0, 0]))
     traj = Trajectory(t, rng.standard_normal((n, 3)), q, rng.standard_normal((n, 3)), rng.standard_normal((n, 3)))
     tq = np.sort(np.concatenate([rng.uniform(t[0] - 0.01, t[-1] + 0.01, 700), t[::7], t[-1:], t[:1], t[:1]]))
-    tc = np.clip(tq, t[0], t[-1])                 # the reference: one Slerp over every sample
-    ref_q = quat.from_scipy(Slerp(t, quat.to_scipy(q))(tc))
+    tc = np.clip(tq, t[0], t[-1])                 # the reference: one slerp over every sample
+    ref_q = quat.slerp(t, q, tc)
+    assert np.allclose(ref_q, quat.from_scipy(Slerp(t, quat.to_scipy(q))(tc)), atol=1e-12)
     for block in (1, 5, 64, 10 ** 6):
         got = traj.interpolate(tq, block=block)
         assert np.array_equal(got.q, ref_q)
