@@ -20,7 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from ._filter import MODELS
-from ._noise import matched_variance
+from ._noise import matched_variances
 from ._robust import jackknife_covariance
 
 
@@ -47,8 +47,7 @@ class _InnovationCost:
         self.runs += 1
         nu, hph = fwd.innov["nu"], fwd.innov["hph"]
         if self.r is None:                                # the measurement variance of the first run
-            r = [matched_variance(nu[:, c], hph[:, c], 1e-6) for c in range(nu.shape[1])]
-            self.r = np.array([np.nan if v is None else v for v in r])
+            self.r = matched_variances(nu, hph, 1e-6)
         with np.errstate(invalid="ignore", divide="ignore"):
             z2 = np.minimum(np.nan_to_num(nu * nu / (hph + self.r), nan=0.0, posinf=self.cap), self.cap)
         return np.bincount(self.block, weights=z2.sum(axis=1), minlength=len(self.t_block))

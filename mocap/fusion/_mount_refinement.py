@@ -24,7 +24,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ._initialisation import initial_state
-from ._noise import matched_variance
+from ._noise import matched_variances
 from ._warnings import warn
 
 
@@ -61,8 +61,7 @@ class _Innovations:
         self.runs += 1
         nu, hph = fwd.innov["nu"], fwd.innov["hph"]
         if self.scale is None:                            # predicted sd of the unperturbed run, kept fixed
-            r = np.array([matched_variance(nu[:, c], hph[:, c], 1e-6) or np.nan for c in range(nu.shape[1])])
-            self.scale = np.sqrt(hph + r)
+            self.scale = np.sqrt(hph + matched_variances(nu, hph, 1e-6))
         with np.errstate(invalid="ignore"):
             return (nu / self.scale).ravel()
 

@@ -62,6 +62,13 @@ def matched_variance(nu, hph, floor, cap=25.0):
     return float(np.exp(0.5 * (lo + hi)))
 
 
+def matched_variances(nu, hph, floor) -> np.ndarray:
+    """:func:`matched_variance` of every column of ``nu``, ``hph`` ``(N, C)``: ``(C,)``, NaN where a
+    column has too few innovations; ``floor`` a scalar or one per column."""
+    floor = np.broadcast_to(np.asarray(floor, float), (nu.shape[1],))
+    r = [matched_variance(nu[:, c], hph[:, c], floor[c]) for c in range(nu.shape[1])]
+    return np.array([np.nan if v is None else v for v in r])
+
 
 def matched_noise(records, floor) -> np.ndarray | None:
     """Covariance matching of the measurement noise, per component (standard deviations).
@@ -76,10 +83,9 @@ def matched_noise(records, floor) -> np.ndarray | None:
     for nu_w, hph_w, settled in records:
         nu = nu_w[settled].reshape(-1, nu_w.shape[-1])
         hph = hph_w[settled].reshape(-1, hph_w.shape[-1])
-        est = [matched_variance(nu[:, k], hph[:, k], floor[k]) for k in range(nu.shape[1])]
-        if any(e is None for e in est):
+        est = matched_variances(nu, hph, floor)
+        if np.isnan(est).any():
             continue
-        est = np.array(est)
         with np.errstate(invalid="ignore", over="ignore"):
             z2 = nu**2 / (hph + est)
         if np.mean(~(z2 <= 25.0)) > 0.1:
