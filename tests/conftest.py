@@ -66,3 +66,25 @@ def three_stroke_recording(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("three") / "three-strokes"
     simulate_session(n_strokes=3, seed=5).save(path)
     return path
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels(request, tmp_path_factory):
+    """Under xdist, each worker first compiles one group of numba kernels (worker ``gwN`` starts
+    at group ``N mod len(GROUPS)``), then loads the others from numba's on-disk cache once their
+    compiling worker is done (a file lock per group, in the workers' shared temporary root).
+    Without it every worker compiled every kernel itself on a cold cache (about 75 s of CPU per
+    group per worker). In one process (``-n 0``) kernels compile as the tests need them."""
+    worker = getattr(request.config, "workerinput", {}).get("workerid")
+    if worker is None:
+        return
+    import fcntl
+
+    from strokelab.warm_up import GROUPS, warm_up
+
+    root = tmp_path_factory.getbasetemp().parent
+    first = int(worker.removeprefix("gw")) % len(GROUPS)
+    for group in GROUPS[first:] + GROUPS[:first]:
+        with open(root / f"numba-{group}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            warm_up(group)

@@ -82,7 +82,7 @@ def test_docs_show_negative_coordinates_as_written():
 def test_every_writing_command_has_force_and_import_c3d_keeps_overwrite_hidden():
     for name, sub in subcommands().items():
         flags = {s for a in sub._actions for s in a.option_strings}
-        if name != "validate":              # validate writes nothing
+        if name not in ("validate", "warm-up"):     # these write no output of their own
             assert "--force" in flags, name
     c3d = subcommands()["import-c3d"]
     assert "--overwrite" not in c3d.format_help()
@@ -159,6 +159,12 @@ def test_closed_pipe_is_silent(sample_path):
     err = proc.stderr.read().decode()
     proc.wait(timeout=120)
     assert err == "" and proc.returncode == 141
+
+
+def test_warm_up_names_an_unknown_group_with_exit_2(capsys):
+    assert main(["warm-up", "fusion", "nope"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'nope'" in err and "fusion, playback" in err
 
 
 def test_validate_json_reports_bad_input_as_json(tmp_path, capsys):
