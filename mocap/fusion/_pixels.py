@@ -124,6 +124,35 @@ def frame_order(pix_frame) -> np.ndarray:
     return order
 
 
+_LAST_ROWS: list = [None, None, None]
+"""The last :func:`_prepared_rows` (weak references to the ``pix_*`` arrays it read, its key, the arrays)."""
+_CACHED_ROWS = 100_000
+"""Prepared row ranges up to this many rows are kept (the innovation timing's passes on a short
+session, the calibration windows), not a long session's main pass."""
+
+
+def _prepared_rows(obs, cams: StackedCameras, rows, row0: int, row1: int) -> tuple:
+    """The pixel rows ``rows`` (the frame-ordered rows ``row0:row1``) prepared for the filter:
+    ``(marker_camera (K,), normalised (K, 2), D (K, 2, 2), converged (K,))``
+    (:meth:`StackedCameras.undistort`). The timing and calibration passes filter the same rows with
+    the same intrinsics several times; the last preparation of at most ``_CACHED_ROWS`` rows is
+    kept and returned again (read only by the filter)."""
+    arrays = (obs.pix_uv, obs.pix_frame, obs.pix_camera, obs.pix_marker)
+    key = (row0, row1, cams.n, cams.K.tobytes(), cams.dist.tobytes())
+    refs, last_key, prepared = _LAST_ROWS
+    if refs is not None and last_key == key and all(r() is a for r, a in zip(refs, arrays)):
+        return prepared
+    camera = np.asarray(obs.pix_camera, np.int64)[rows]
+    marker_camera = np.asarray(obs.pix_marker, np.int64)[rows] * cams.n + camera
+    prepared = (marker_camera,) + cams.undistort(camera, np.asarray(obs.pix_uv, float)[rows])
+    if row1 - row0 <= _CACHED_ROWS:
+        try:
+            _LAST_ROWS[:] = [[weakref.ref(a) for a in arrays], key, prepared]
+        except TypeError:           # not weak-referenceable (a list): not kept
+            pass
+    return prepared
+
+
 class PixelModel(MeasurementModel):
     """Labelled raw pixels of the markers (2-D blocks, pixel noise ``pixel_sigma``).
 
@@ -181,9 +210,8 @@ class PixelModel(MeasurementModel):
         f0, f1 = (0, n_frames) if frames is None else frames
         self.row0, row1 = int(self.starts[f0]), int(self.starts[max(f1, f0)])
         rows = order[self.row0:row1]
-        camera = np.asarray(obs.pix_camera, np.int64)[rows]
-        self.marker_camera = np.asarray(obs.pix_marker, np.int64)[rows] * self.cams.n + camera
-        self.normalised, self.D, self.converged = self.cams.undistort(camera, np.asarray(obs.pix_uv, float)[rows])
+        self.marker_camera, self.normalised, self.D, self.converged = _prepared_rows(obs, self.cams, rows, self.row0,
+                                                                                     row1)
         self.sigma2 = float(pixel_sigma) ** 2
         self.rdiag = np.full(2 * max(np.max(np.diff(self.starts[f0:max(f1, f0) + 1]), initial=0), 1), self.sigma2)
         self.gate = chi2_gate(2, gate_prob)
