@@ -145,7 +145,7 @@ def slerp(t: np.ndarray, q: np.ndarray, tq: np.ndarray) -> np.ndarray:
     if len(tq) and (tq.min() < t[0] or tq.max() > t[-1]):
         raise ValueError("slerp: interpolation times outside the key times")
     out = np.empty((len(tq), 4))
-    slerp_into(t, q, tq, out)
+    slerp_into(np.require(t, float, "CW"), np.require(q, float, "CW"), np.require(tq, float, "CW"), out)
     return out
 
 

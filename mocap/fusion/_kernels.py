@@ -447,7 +447,8 @@ def _interp_columns(x, xp, fp, out):
 def interp_columns(x, xp, fp) -> np.ndarray:
     """``np.interp(x, xp, fp[:, c])`` for every column ``c`` of ``fp`` (N, D) at once: (M, D), one
     binary search per query instead of one per query and column (same arithmetic as numpy's)."""
-    x = np.ascontiguousarray(np.asarray(x, float).reshape(-1))
+    x = np.require(np.asarray(x, float).reshape(-1), float, "CW")
     out = np.empty((len(x), fp.shape[1]))
-    call_noting_compile(_interp_columns, x, np.asarray(xp, dtype=float), np.asarray(fp, dtype=float), out)  # any layout
+    # C-contiguous and writable (a copy otherwise): the kernel compiles one signature
+    call_noting_compile(_interp_columns, x, np.require(xp, float, "CW"), np.require(fp, float, "CW"), out)
     return out

@@ -19,7 +19,7 @@ def huber_lstsq(A, y, k=1.5, iterations=8):
     Parameters: A (T, 3, n), y (T, 3). Returns x (n,), the residuals (T, 3) and the weights (T,).
     Compiled (:func:`_huber_kernel`); the numpy loop when its normal equations are ill-conditioned.
     """
-    A, y = np.asarray(A, float), np.asarray(y, float)
+    A, y = np.require(A, float, "CW"), np.require(y, float, "CW")      # the kernel's one signature
     T, B, n = A.shape
     x, w, r = np.zeros(n), np.ones(T), np.empty((T, B))
     if T and call_noting_compile(_huber_kernel, A, y, float(k), int(iterations), 1e-10, x, w, r):

@@ -34,8 +34,9 @@ def _lagrange4(t: np.ndarray, y: np.ndarray, tq: np.ndarray, first: np.ndarray, 
     (compiled: :func:`mocap.inertial._preintegration_kernel.lagrange4`, same values to rounding)."""
     if compiled:
         out = np.empty((len(tq), y.shape[1]))
-        lagrange4(np.ascontiguousarray(t, float), np.ascontiguousarray(y, float), np.ascontiguousarray(tq, float),
-                  np.ascontiguousarray(first, np.int64), out)
+        # C-contiguous and writable, so the kernel compiles one signature (not one per layout / read-only flag)
+        lagrange4(np.require(t, float, "CW"), np.require(y, float, "CW"), np.require(tq, float, "CW"),
+                  np.require(first, np.int64, "CW"), out)
         return out
     idx = first[:, None] + np.arange(4)                      # (M, 4)
     tt = t[idx]                                              # (M, 4)
@@ -96,7 +97,8 @@ def rotation_increments(t: np.ndarray, gyro: np.ndarray) -> np.ndarray:
     gyro = np.asarray(gyro, dtype=float)
     if len(t) >= 4 and gyro.shape[1:] == (3,):      # compiled, the same arithmetic
         out = np.empty((len(t) - 1, 3))
-        magnus_increments(t, gyro, _stencil(len(t)), _G1, _G2, np.sqrt(3.0) / 12.0, out)
+        magnus_increments(np.require(t, float, "CW"), np.require(gyro, float, "CW"), _stencil(len(t)), _G1, _G2,
+                          np.sqrt(3.0) / 12.0, out)       # one signature: C-contiguous, writable
         return out
     h = np.diff(t)[:, None]
     w1, w2 = _interval_gauss_values(t, gyro)
