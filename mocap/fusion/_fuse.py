@@ -111,9 +111,11 @@ def _jsonable(x):
 
 def _imu_arrays(rec):
     df = rec.imu
-    t = df["t"].to_numpy(float)
-    gyro = df[["gx", "gy", "gz"]].to_numpy(float)
-    accel = df[["ax", "ay", "az"]].to_numpy(float)
+    # C-contiguous and writable (pandas may hand out read-only views): the compiled kernels then get
+    # one array layout (a read-only array compiles a second signature or is copied at every call)
+    t = np.require(df["t"].to_numpy(float), float, "CW")
+    gyro = np.require(df[["gx", "gy", "gz"]].to_numpy(float), float, "CW")
+    accel = np.require(df[["ax", "ay", "az"]].to_numpy(float), float, "CW")
     if len(t) < 4:
         raise InputError("imu.csv needs at least 4 samples", file=rec.path / "imu.csv" if rec.path else None)
     return t, gyro, accel

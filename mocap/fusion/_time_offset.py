@@ -43,7 +43,7 @@ class _AngleCost:
     """RMS mismatch between the optical rotation angles of frame pairs and the shifted gyro's."""
 
     def __init__(self, t_imu, gyro, ta, tb, ang):
-        self.t = t_imu
+        self.t = np.require(t_imu, float, "CW")        # the kernel's layout once, not a copy per call
         # cumulative gyro integral (trapezoid), sensor frame (N, 3)
         self.G = np.vstack([np.zeros(3), np.cumsum(0.5 * (gyro[1:] + gyro[:-1]) * np.diff(t_imu)[:, None], axis=0)])
         self.ta, self.tb, self.ang = ta, tb, ang
@@ -206,7 +206,7 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iter
     dt = (obs.t[b] - obs.t[a])
 
     def vec(d):
-        return interp_columns(cost.tb - d, t_imu, cost.G) - interp_columns(cost.ta - d, t_imu, cost.G)
+        return interp_columns(cost.tb - d, cost.t, cost.G) - interp_columns(cost.ta - d, cost.t, cost.G)
 
     t_ref = float(np.mean(cost.ta))
     tau = (cost.ta - t_ref) if drift else np.zeros(len(dt))
