@@ -10,6 +10,8 @@ small against the first); its uncertainty is a delete-one-block jackknife.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..base import rotations as quat
@@ -33,19 +35,19 @@ def _fit(th_p, th_s):
     return R, S, keep
 
 
-def _interval_rotations(t_imu, gyro, tf, bias, max_gap, chunk):
-    """Gyro rotation between consecutive frames ``tf`` (F,) in the sensor frame, preintegrated with
-    the gyro bias ``bias`` (3,), ``chunk`` frames at a time (each block's own grid: memory follows
-    the block, not the session; same values as one grid over the session).
+def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
+    """The preintegration grids of the frame intervals ``chunk`` frames at a time (each block's own
+    grid: memory follows the block, not the session; same values as one grid over the session),
+    built once for every gyro bias :func:`_interval_rotations` is asked for.
 
-    Returns (dR, valid): (F-1, 3, 3) and (F-1,) bool, an interval being valid when no longer than
-    ``max_gap`` and not split by a virtual epoch.
+    Returns ``[(k, grid, both, short)]`` per block: the frame intervals ``k`` it gives, its grid
+    (``accel`` the gyro array itself, unused), which of its epoch intervals they are (consecutive
+    frames, no virtual epoch between) and whether each is no longer than ``max_gap``.
     """
     rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
     max_steps = int(np.ceil(max_gap * rate)) + 2
     F = len(tf)
-    dR = np.empty((F - 1, 3, 3))
-    valid = np.zeros(F - 1, bool)
+    out = []
     for f0 in range(0, F - 1, chunk):
         f1 = min(f0 + chunk, F - 1)                # frames f0 … f1, intervals f0 … f1-1
         i0 = max(int(np.searchsorted(t_imu, tf[f0])) - 3, 0)            # the stencils' samples around
@@ -53,12 +55,25 @@ def _interval_rotations(t_imu, gyro, tf, bias, max_gap, chunk):
         sub = slice(i0, i1)
         grid = build_grid(t_imu[sub], gyro[sub], gyro[sub], np.zeros(i1 - i0, bool), tf[f0:f1 + 1], tf[f0],
                           max_steps)
+        grid = replace(grid, accel=grid.gyro)      # preintegrated for the rotation only: one array
         fr, ep = grid.epoch_frame, grid.epochs
-        d = preintegrate(grid, bias, np.zeros(3), jacobians=False).dR
         both = (fr[:-1] >= 0) & (fr[1:] >= 0)      # consecutive frames, no virtual epoch between
-        k = fr[:-1][both] + f0
-        dR[k] = d[both]
-        valid[k] = (grid.t[ep[1:]] - grid.t[ep[:-1]])[both] <= max_gap
+        out.append((fr[:-1][both] + f0, grid, both, (grid.t[ep[1:]] - grid.t[ep[:-1]])[both] <= max_gap))
+    return out
+
+
+def _interval_rotations(grids, F, bias):
+    """Gyro rotation between consecutive frames (F frames) in the sensor frame, preintegrated with
+    the gyro bias ``bias`` (3,) over the grids of :func:`_interval_grids`.
+
+    Returns (dR, valid): (F-1, 3, 3) and (F-1,) bool, an interval being valid when no longer than
+    the grids' ``max_gap`` and not split by a virtual epoch.
+    """
+    dR = np.empty((F - 1, 3, 3))
+    valid = np.zeros(F - 1, bool)
+    for k, grid, both, short in grids:
+        dR[k] = preintegrate(grid, bias, np.zeros(3), jacobians=False).dR[both]
+        valid[k] = short
     return dR, valid
 
 
@@ -91,13 +106,15 @@ def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
     Rp = quat.to_matrix(np.asarray(obs.q, float)[ok])
     as_vector = lambda R: quat.log(quat.from_matrix(R))         # noqa: E731
 
+    grids = _interval_grids(t_imu, gyro, tf, max_gap, chunk)      # the same for every bias
+
     def sensor(bias):
         if not np.any(bias):
             return th_s0
-        dR, valid = _interval_rotations(t_imu, gyro, tf, bias, max_gap, chunk)
+        dR, valid = _interval_rotations(grids, len(tf), bias)
         return np.concatenate([as_vector(R) for _, _, R in _spans(dR, valid, levels)])
 
-    dR, valid = _interval_rotations(t_imu, gyro, tf, np.zeros(3), max_gap, chunk)
+    dR, valid = _interval_rotations(grids, len(tf), np.zeros(3))
     th_p, th_s0, h = [], [], []
     for a, n, R in _spans(dR, valid, levels):
         th_p.append(as_vector(np.swapaxes(Rp[a], 1, 2) @ Rp[a + n]))
