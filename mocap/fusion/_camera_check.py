@@ -36,16 +36,21 @@ WIDE_GATES = (dict(epipolar_gate=12.0, reprojection_gate=12.0, max_rms=8.0, outl
 """Tracker gates (px, m) of the wide labelling tried when the stated calibration gives (almost) no pose."""
 
 
-def _points(traj, obs, markers):
-    """World points (K, 3) of the labelled pixel observations from the fused poses."""
-    t = np.asarray(obs.t, float)[obs.pix_frame]
-    inside = (t >= traj.t[0]) & (t <= traj.t[-1])
+def _points(traj, obs, markers, rows):
+    """World points (K, 3) of the labelled pixel observations ``rows`` (K,) from the fused poses."""
+    t = np.asarray(obs.t, float)[np.asarray(obs.pix_frame)[rows]]
     at = traj.interpolate(t)
-    X = at.p + quat.rotate(at.q, np.asarray(markers, float)[obs.pix_marker])
-    return X, inside
+    return at.p + quat.rotate(at.q, np.asarray(markers, float)[np.asarray(obs.pix_marker)[rows]])
 
 
-def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3) -> list:
+def _spread(rows, n):
+    """At most ``n`` of ``rows``, evenly spread over them (all when there are fewer)."""
+    if len(rows) <= n:
+        return rows
+    return rows[np.unique(np.linspace(0, len(rows) - 1, n).round().astype(int))]
+
+
+def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3, max_observations=20000) -> list:
     """Per-camera reprojection check of the fused poses.
 
     Parameters
@@ -58,28 +63,35 @@ def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3) -> list
         Cameras and the paddle's markers (paddle frame).
     min_gain : float
         The refit must lower the residual RMS by this fraction for the camera to count as biased.
+    max_observations : int
+        Observations per camera used by the check, evenly spread over the session (a long session's
+        RMS and refit are those of a spread subset; all of them on sessions up to ~1 minute).
 
     Returns
     -------
     list of dict
-        Per camera: ``camera`` (name), ``observations``, ``rms_px``, ``mean_px`` (2,),
+        Per camera: ``camera`` (name), ``observations`` (all), ``used``, ``rms_px``, ``mean_px`` (2,),
         ``rms_px_refitted``, ``biased``, and (refitted cameras) ``R``, ``t`` (world → camera),
         ``shift_m`` (centre moved), ``angle_deg`` (rotation changed).
     """
     if not len(getattr(obs, "pix_frame", [])) or not len(rig.paddle.markers):
         return []
-    X, inside = _points(traj, obs, rig.paddle.markers)
+    t = np.asarray(obs.t, float)[obs.pix_frame]
+    inside = (t >= traj.t[0]) & (t <= traj.t[-1])
     out = []
     for c, cam in enumerate(rig.cameras):
-        m = inside & (obs.pix_camera == c)
-        entry = {"camera": cam.name, "observations": int(m.sum()), "biased": False}
+        rows = np.flatnonzero(inside & (obs.pix_camera == c))
+        entry = {"camera": cam.name, "observations": int(len(rows)), "biased": False}
         out.append(entry)
-        if m.sum() < min_observations:
+        if len(rows) < min_observations:
             continue
-        uv = np.asarray(obs.pix_uv, float)[m]
-        r = uv - cam.project(X[m])
+        rows = _spread(rows, max_observations)
+        entry["used"] = int(len(rows))
+        uv = np.asarray(obs.pix_uv, float)[rows]
+        Xm = _points(traj, obs, rig.paddle.markers, rows)
+        r = uv - cam.project(Xm)
         good = np.isfinite(r).all(1)
-        r, Xm, uv = r[good], X[m][good], uv[good]
+        r, Xm, uv = r[good], Xm[good], uv[good]
         keep = np.linalg.norm(r, axis=1) <= 5 * np.median(np.linalg.norm(r, axis=1)) + 1e-9
         entry.update({"rms_px": float(np.sqrt(np.mean(np.sum(r[keep] ** 2, axis=1)))), "mean_px": r[keep].mean(0)})
         if c == 0:
