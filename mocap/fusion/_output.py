@@ -52,6 +52,7 @@ def _state_chunks(grid: Grid, p, v, R, bg, ba, gravity, blend: bool, chunk: int)
     N = len(grid.t)
     g = np.asarray(gravity, float)
     q_last = None
+    take = lambda x, i: np.take(x, i, axis=0)    # noqa: E731 (a gather of rows; x[i] is slower for 3-D x)
     for c0, c1, d in partial_deltas(grid, bg[:-1], ba[:-1], chunk):
         a = 0 if c0 == 0 else ep[c0]                 # the chunk's samples a … b-1 (the first chunk also has
         b = N if c1 == E - 1 else ep[c1]             # the samples before the first epoch: extrapolated)
@@ -59,40 +60,40 @@ def _state_chunks(grid: Grid, p, v, R, bg, ba, gravity, blend: bool, chunk: int)
         owner = np.clip(np.searchsorted(ep, n, side="right") - 1, 0, E - 2)
         at_epoch = np.zeros(b - a, bool)
         at_epoch[ep[c0:c1 + 1][ep[c0:c1 + 1] < b] - a] = True
-        tau = (grid.t[n] - grid.t[ep[owner]])[:, None]
+        tau = (grid.t[a:b] - take(grid.t, take(ep, owner)))[:, None]
         local = n - ep[c0]
         none = at_epoch | (local < 0)                # no delta: at an epoch, or before the first
         local = np.maximum(local, 0)
-        pR = np.where(none[:, None, None], np.eye(3), d.part_R[local])
-        pv = np.where(none[:, None], 0.0, d.part_v[local])
-        pp = np.where(none[:, None], 0.0, d.part_p[local])
-        R0 = R[owner]
+        pR, pv, pp = take(d.part_R, local), take(d.part_v, local), take(d.part_p, local)
+        pR[none], pv[none], pp[none] = np.eye(3), 0.0, 0.0
+        R0, v0 = take(R, owner), take(v, owner)
         Rn = R0 @ pR
-        vn = v[owner] + g * tau + np.einsum("nij,nj->ni", R0, pv)
-        pn = p[owner] + v[owner] * tau + 0.5 * g * tau**2 + np.einsum("nij,nj->ni", R0, pp)
+        vn = v0 + g * tau + np.einsum("nij,nj->ni", R0, pv)
+        pn = take(p, owner) + v0 * tau + 0.5 * g * tau**2 + np.einsum("nij,nj->ni", R0, pp)
         if blend and E > 1:
             pn, vn, Rn = _blend(p, v, R, g, d, c0, c1, owner, at_epoch, tau, pn, vn, Rn)
         q = quat.make_continuous(quat.from_matrix(Rn))
         if q_last is not None and q[0] @ q_last < 0:
             q = -q
         q_last = q[-1]
-        w = np.einsum("nij,nj->ni", Rn, grid.gyro[n] - bg[owner])
+        w = np.einsum("nij,nj->ni", Rn, grid.gyro[a:b] - take(bg, owner))
         yield n, {"p": pn, "v": vn, "q": q, "w": w}
 
 
 def _blend(p, v, R, g, d, c0, c1, owner, at_epoch, tau, pn, vn, Rn) -> tuple:
     """Spread each interval's end mismatch (propagated vs next epoch state) linearly over it."""
-    k = np.arange(c0, c1)
     dt = d.dt[:, None]
-    R_end = R[k] @ d.dR
-    v_end = v[k] + g * dt + np.einsum("kij,kj->ki", R[k], d.dv)
-    p_end = p[k] + v[k] * dt + 0.5 * g * dt**2 + np.einsum("kij,kj->ki", R[k], d.dp)
-    mis_p = p[k + 1] - p_end
-    mis_v = v[k + 1] - v_end
-    mis_th = quat.log(quat.from_matrix(np.transpose(R_end, (0, 2, 1)) @ R[k + 1]))
+    Rk, vk, pk = R[c0:c1], v[c0:c1], p[c0:c1]
+    R_end = Rk @ d.dR
+    v_end = vk + g * dt + np.einsum("kij,kj->ki", Rk, d.dv)
+    p_end = pk + vk * dt + 0.5 * g * dt**2 + np.einsum("kij,kj->ki", Rk, d.dp)
+    mis_p = p[c0 + 1:c1 + 1] - p_end
+    mis_v = v[c0 + 1:c1 + 1] - v_end
+    mis_th = quat.log(quat.from_matrix(np.transpose(R_end, (0, 2, 1)) @ R[c0 + 1:c1 + 1]))
     o = owner - c0
-    alpha = np.where(at_epoch, 0.0, tau[:, 0] / np.where(d.dt[o] > 0, d.dt[o], 1.0))[:, None]
-    return (pn + alpha * mis_p[o], vn + alpha * mis_v[o], Rn @ quat.to_matrix(quat.exp(alpha * mis_th[o])))
+    take = lambda x: np.take(x, o, axis=0)       # noqa: E731
+    alpha = np.where(at_epoch, 0.0, tau[:, 0] / np.where(take(d.dt) > 0, take(d.dt), 1.0))[:, None]
+    return (pn + alpha * take(mis_p), vn + alpha * take(mis_v), Rn @ quat.to_matrix(quat.exp(alpha * take(mis_th))))
 
 
 def imu_rate_trajectory(grid: Grid, states: dict, gravity, blend: bool, paddle, select, chunk: int = 4096,
