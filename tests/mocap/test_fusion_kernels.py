@@ -155,3 +155,27 @@ def test_huber_lstsq_matches_the_numpy_loop():
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
     A[:, :, 3] = A[:, :, 2]                              # dependent columns: min-norm lstsq solution
     np.testing.assert_allclose(huber_lstsq(A, y, iterations=2)[0], _huber_numpy(A, y, iterations=2)[0], atol=1e-9)
+
+
+def test_pixel_rows_are_prepared_once_per_rows_and_intrinsics(session):
+    """The pixel model keeps the last run's undistorted rows: a second model over the same frames
+    reuses them, other frames or other intrinsics prepare their own, equal to a fresh preparation."""
+    from dataclasses import replace
+
+    from mocap.fusion import PaddleInSensorFrame, PixelModel
+    rec, obs = session
+    geometry, cams, F = PaddleInSensorFrame.of(rec.rig.paddle), rec.rig.cameras, len(obs.t)
+    a = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(0, F))
+    b = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(0, F))
+    assert b.normalised is a.normalised and b.D is a.D
+    part = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F // 2, F))
+    assert part.normalised is not a.normalised
+    np.testing.assert_array_equal(part.normalised, a.normalised[part.row0 - a.row0:])
+    K = cams[0].K.copy()
+    K[0, 0] *= 1.01
+    moved = [replace(cams[0], K=K)] + list(cams[1:])
+    c = PixelModel(obs, geometry, moved, 0.5, 0.999, frames=(0, F))
+    first = np.asarray(obs.pix_camera)[np.argsort(np.asarray(obs.pix_frame), kind="stable")] == 0
+    assert c.normalised is not a.normalised
+    assert not np.allclose(c.normalised[first], a.normalised[first])
+    np.testing.assert_array_equal(c.normalised[~first], a.normalised[~first])
