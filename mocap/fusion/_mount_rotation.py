@@ -41,7 +41,7 @@ def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
     built once for every gyro bias :func:`_interval_rotations` is asked for.
 
     Returns ``[(k, grid, both, short)]`` per block: the frame intervals ``k`` it gives, its grid
-    (``accel`` the gyro array itself, unused), which of its epoch intervals they are (consecutive
+    (``accel`` the gyro array itself, unused), the indices of its epoch intervals they are (consecutive
     frames, no virtual epoch between) and whether each is no longer than ``max_gap``.
     """
     rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
@@ -58,7 +58,8 @@ def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
         grid = replace(grid, accel=grid.gyro)      # preintegrated for the rotation only: one array
         fr, ep = grid.epoch_frame, grid.epochs
         both = (fr[:-1] >= 0) & (fr[1:] >= 0)      # consecutive frames, no virtual epoch between
-        out.append((fr[:-1][both] + f0, grid, both, (grid.t[ep[1:]] - grid.t[ep[:-1]])[both] <= max_gap))
+        short = (grid.t[ep[1:]] - grid.t[ep[:-1]])[both] <= max_gap
+        out.append((fr[:-1][both] + f0, grid, np.flatnonzero(both), short))
     return out
 
 
@@ -72,7 +73,7 @@ def _interval_rotations(grids, F, bias):
     dR = np.empty((F - 1, 3, 3))
     valid = np.zeros(F - 1, bool)
     for k, grid, both, short in grids:
-        dR[k] = preintegrate(grid, bias, np.zeros(3), jacobians=False).dR[both]
+        dR[k] = np.take(preintegrate(grid, bias, np.zeros(3), jacobians=False).dR, both, axis=0)
         valid[k] = short
     return dR, valid
 
@@ -87,7 +88,8 @@ def _spans(dR, valid, levels):
             half = n >> 1
             Rs = Rs[:-half] @ Rs[half:]
             valid = valid[:-half] & valid[half:]
-        yield np.flatnonzero(valid), n, Rs[valid]
+        first = np.flatnonzero(valid)
+        yield first, n, np.take(Rs, first, axis=0)       # a row gather (Rs[valid] is slower)
 
 
 def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
@@ -117,7 +119,7 @@ def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
     dR, valid = _interval_rotations(grids, len(tf), np.zeros(3))
     th_p, th_s0, h = [], [], []
     for a, n, R in _spans(dR, valid, levels):
-        th_p.append(as_vector(np.swapaxes(Rp[a], 1, 2) @ Rp[a + n]))
+        th_p.append(as_vector(np.swapaxes(np.take(Rp, a, axis=0), 1, 2) @ np.take(Rp, a + n, axis=0)))
         th_s0.append(as_vector(R))
         h.append(tf[a + n] - tf[a])
     del dR
