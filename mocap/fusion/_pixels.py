@@ -124,32 +124,35 @@ def frame_order(pix_frame) -> np.ndarray:
     return order
 
 
-_LAST_ROWS: list = [None, None, None]
-"""The last :func:`_prepared_rows` (weak references to the ``pix_*`` arrays it read, its key, the arrays)."""
-_CACHED_ROWS = 100_000
-"""Prepared row ranges up to this many rows are kept (the innovation timing's passes on a short
-session, the calibration windows), not a long session's main pass."""
+_LAST_ROWS: list = []
+"""The last few :func:`_prepared_rows` (weak references to the ``pix_*`` arrays read, key, arrays),
+the newest last."""
+_CACHED_ROWS, _CACHED_RANGES = 100_000, 4
+"""Prepared row ranges up to this many rows are kept, this many of them (the innovation timing's
+passes on a short session, the calibration windows of both rounds), not a long session's main pass."""
 
 
 def _prepared_rows(obs, cams: StackedCameras, rows, row0: int, row1: int) -> tuple:
     """The pixel rows ``rows`` (the frame-ordered rows ``row0:row1``) prepared for the filter:
     ``(marker_camera (K,), normalised (K, 2), D (K, 2, 2), converged (K,))``
     (:meth:`StackedCameras.undistort`). The timing and calibration passes filter the same rows with
-    the same intrinsics several times; the last preparation of at most ``_CACHED_ROWS`` rows is
-    kept and returned again (read only by the filter)."""
+    the same intrinsics several times; the last few preparations of at most ``_CACHED_ROWS`` rows
+    are kept and returned again (read only by the filter)."""
     arrays = (obs.pix_uv, obs.pix_frame, obs.pix_camera, obs.pix_marker)
     key = (row0, row1, cams.n, cams.K.tobytes(), cams.dist.tobytes())
-    refs, last_key, prepared = _LAST_ROWS
-    if refs is not None and last_key == key and all(r() is a for r, a in zip(refs, arrays)):
-        return prepared
+    for refs, last_key, prepared in _LAST_ROWS:
+        if last_key == key and all(r() is a for r, a in zip(refs, arrays)):
+            return prepared
     camera = np.asarray(obs.pix_camera, np.int64)[rows]
     marker_camera = np.asarray(obs.pix_marker, np.int64)[rows] * cams.n + camera
     prepared = (marker_camera,) + cams.undistort(camera, np.asarray(obs.pix_uv, float)[rows])
     if row1 - row0 <= _CACHED_ROWS:
         try:
-            _LAST_ROWS[:] = [[weakref.ref(a) for a in arrays], key, prepared]
+            entry = ([weakref.ref(a) for a in arrays], key, prepared)
         except TypeError:           # not weak-referenceable (a list): not kept
-            pass
+            return prepared
+        _LAST_ROWS[:] = [e for e in _LAST_ROWS if all(r() is not None for r in e[0])][-(_CACHED_RANGES - 1):]
+        _LAST_ROWS.append(entry)
     return prepared
 
 
