@@ -36,9 +36,10 @@ def _store(k, p, v, R, bg, ba, P, trace):
             tR[k, r, c] = R[r, c]
     for r in range(P.shape[0]):
         P_diag[k, r] = P[r, r]
-    for r in range(6):
-        for c in range(6):
-            P_pose[k, r, c] = P[r, c]
+    if k < P_pose.shape[0]:         # (0, 6, 6) unless ErrorStateKF.pose_covariance
+        for r in range(6):
+            for c in range(6):
+                P_pose[k, r, c] = P[r, c]
 
 
 @njit(cache=True)

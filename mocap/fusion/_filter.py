@@ -84,14 +84,14 @@ class _Loop:
 class _Trace:
     """Per-epoch storage of the forward pass (E epochs)."""
 
-    def __init__(self, n_epochs, n_gains):
+    def __init__(self, n_epochs, n_gains, pose_covariance=False):
         E, C = n_epochs, n_gains
         self.p, self.v, self.bg, self.ba = (np.empty((E, 3)) for _ in range(4))
         self.R = np.empty((E, 3, 3))
         self.dx = np.zeros((E, N_ERROR))
         self.gain = np.empty((max(C, 0), N_ERROR, N_ERROR), np.float32)
         self.P_diag = np.empty((E, N_ERROR), np.float32)
-        self.P_pose = np.empty((E, 6, 6), np.float32)
+        self.P_pose = np.empty((E if pose_covariance else 0, 6, 6), np.float32)   # (0, 6, 6): not kept
         self.nis = np.zeros(E)
         self.dof = np.zeros(E, np.int64)
         self.n_obs = np.zeros(E, np.int64)
@@ -100,7 +100,8 @@ class _Trace:
     def store(self, k, x, P):
         self.p[k], self.v[k], self.R[k], self.bg[k], self.ba[k] = x.p, x.v, x.R, x.bg, x.ba
         self.P_diag[k] = P.diagonal()
-        self.P_pose[k] = P[0:6, 0:6]
+        if k < len(self.P_pose):
+            self.P_pose[k] = P[0:6, 0:6]
 
     def result(self, grid, innov, loop) -> ForwardPass:
         return ForwardPass(grid, grid.t[grid.epochs], self.p, self.v, self.R, self.bg, self.ba, self.dx,
@@ -154,6 +155,9 @@ class ErrorStateKF:
         A causal pass (``fuse(causal=True)``) keeps the RTS gains of its first seconds only (None:
         all): the part before the first optical pose smooths its start state over them, a short
         backward pass over the first window instead of the whole session.
+    pose_covariance : bool
+        Keep every epoch's posterior covariance of ``[δp, δθ]`` (``ForwardPass.P_pose``, 144 B per
+        epoch, 32 MB an hour at 60 Hz); nothing in the fusion reads it (the filter tests do).
 
     Attributes
     ----------
@@ -179,6 +183,7 @@ class ErrorStateKF:
     gap_ungated_s: float = 0.5
     compiled: bool = True
     causal_gains_s: float | None = 10.0
+    pose_covariance: bool = False
     timing_: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ IMU noise
@@ -271,7 +276,7 @@ class ErrorStateKF:
         restart = _OpticalRestart(obs, PaddleInSensorFrame.of(paddle)) if model is not None else None
         t_epochs = grid.t[grid.epochs]
         n_gains = self._n_gains(t_epochs, gains_until)
-        trace = _Trace(len(grid.epochs), n_gains)
+        trace = _Trace(len(grid.epochs), n_gains, self.pose_covariance)
         loop = _Loop(NominalState.start(init), init.P.astype(float).copy(), t_epochs[0])
         trace.store(0, loop.x, loop.P)
         kernel = model.kernel() if self.compiled and model is not None else None

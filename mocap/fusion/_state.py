@@ -74,7 +74,7 @@ class ForwardPass:
     P_diag : ndarray (E, 15) float32
         Posterior variances.
     P_pose : ndarray (E, 6, 6) float32
-        Posterior covariance of ``[δp, δθ]``.
+        Posterior covariance of ``[δp, δθ]``; (0, 6, 6) unless ``ErrorStateKF.pose_covariance``.
     nis, dof : ndarray (E,)
         Normalised innovation squared of each epoch's update and its degrees of freedom (0: none).
     n_obs, n_gated : ndarray (E,) int

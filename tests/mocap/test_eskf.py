@@ -184,7 +184,7 @@ def test_bias_jacobians_predict_rebiased_deltas():
 @pytest.fixture(scope="module")
 def pixel_run():
     m, t, gyro, accel, obs = _session()
-    ekf, fwd = _filter(t, gyro, accel, obs)
+    ekf, fwd = _filter(t, gyro, accel, obs, pose_covariance=True)
     return m, t, gyro, accel, obs, ekf, fwd
 
 
