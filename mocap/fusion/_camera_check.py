@@ -37,11 +37,13 @@ WIDE_GATES = (dict(epipolar_gate=12.0, reprojection_gate=12.0, max_rms=8.0, outl
 
 
 def _points(traj, obs, markers):
-    """World points (K, 3) of the labelled pixel observations from the fused poses."""
-    t = np.asarray(obs.t, float)[obs.pix_frame]
+    """World points (K, 3) of the labelled pixel observations from the fused poses (the poses
+    interpolated once per frame, not once per pixel: 1.3 M pixels an hour against 0.2 M frames)."""
+    tf = np.asarray(obs.t, float)
+    t = tf[obs.pix_frame]
     inside = (t >= traj.t[0]) & (t <= traj.t[-1])
-    at = traj.interpolate(t)
-    X = at.p + quat.rotate(at.q, np.asarray(markers, float)[obs.pix_marker])
+    at = traj.interpolate(tf)
+    X = at.p[obs.pix_frame] + quat.rotate(at.q[obs.pix_frame], np.asarray(markers, float)[obs.pix_marker])
     return X, inside
 
 
@@ -79,19 +81,22 @@ def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3) -> list
         uv = np.asarray(obs.pix_uv, float)[m]
         r = uv - cam.project(X[m])
         good = np.isfinite(r).all(1)
-        r, Xm, uv = r[good], X[m][good], uv[good]
+        r = r[good]
         keep = np.linalg.norm(r, axis=1) <= 5 * np.median(np.linalg.norm(r, axis=1)) + 1e-9
         entry.update({"rms_px": float(np.sqrt(np.mean(np.sum(r[keep] ** 2, axis=1)))), "mean_px": r[keep].mean(0)})
         if c == 0:
             continue
+        rows = np.flatnonzero(m)[good][keep]        # one copy of the kept points (the refit's memory is the solver's)
+        del r, uv
+        Xm, uv = X[rows], np.asarray(obs.pix_uv, float)[rows]
         rvec, _ = cv2.Rodrigues(cam.R)
-        ok, rvec, tvec = cv2.solvePnP(Xm[keep], uv[keep], cam.K, cam.dist, rvec, cam.t.reshape(3, 1).copy(),
+        ok, rvec, tvec = cv2.solvePnP(Xm, uv, cam.K, cam.dist, rvec, cam.t.reshape(3, 1).copy(),
                                       useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
         if not ok:
             continue
         R = cv2.Rodrigues(rvec)[0]
         t = tvec.ravel()
-        r1 = uv[keep] - cam.__class__(cam.name, cam.K, cam.dist, R, t).project(Xm[keep])
+        r1 = uv - cam.__class__(cam.name, cam.K, cam.dist, R, t).project(Xm)
         rms1 = float(np.sqrt(np.mean(np.sum(r1 ** 2, axis=1))))
         entry.update({"rms_px_refitted": rms1, "R": R, "t": t,
                       "shift_m": float(np.linalg.norm(-R.T @ t - cam.center)),
@@ -202,6 +207,12 @@ def repair_cameras(rec, obs, info, min_fraction=0.5, min_significance=100.0, min
 _LAST_TABLE: list = [None, None]
 """The last blob table built (a weak reference to its markers.csv frame, the table): the camera
 check and the filter both need it, and building it is a sort of every blob."""
+
+
+def forget_raw_blobs() -> None:
+    """Drop the cached blob table (:func:`raw_blobs`; 36 MB an hour of two cameras): ``fuse`` calls
+    it once the filter no longer needs the blobs."""
+    _LAST_TABLE[:] = [None, None]
 
 
 def raw_blobs(rec, obs):

@@ -30,6 +30,7 @@ from ..base import solve_spd
 from ..inertial import build_grid, deltas_in_chunks, preintegrate, reconstruct_clipped
 from . import _kernels
 from ._epoch_loop import EXIT_GAIN, no_update, run_epochs
+from ._gain_store import GainStore
 from ._markers import MarkerModel
 from ._measurement import MeasurementModel, PaddleInSensorFrame
 from ._pixels import PixelModel
@@ -84,12 +85,14 @@ class _Loop:
 class _Trace:
     """Per-epoch storage of the forward pass (E epochs)."""
 
-    def __init__(self, n_epochs, n_gains, pose_covariance=False):
-        E, C = n_epochs, n_gains
+    def __init__(self, n_epochs, n_gains, pose_covariance=False, spill_gains_mb=None):
+        E, C = n_epochs, max(n_gains, 0)
         self.p, self.v, self.bg, self.ba = (np.empty((E, 3)) for _ in range(4))
         self.R = np.empty((E, 3, 3))
         self.dx = np.zeros((E, N_ERROR))
-        self.gain = np.empty((max(C, 0), N_ERROR, N_ERROR), np.float32)
+        spill = spill_gains_mb is not None and C * N_ERROR * N_ERROR * 4 > spill_gains_mb * 1e6
+        self.gains = GainStore(C, N_ERROR) if spill else None     # in a temporary file as they come
+        self.gain = self.gains.array if spill else np.empty((C, N_ERROR, N_ERROR), np.float32)
         self.P_diag = np.empty((E, N_ERROR), np.float32)
         self.P_pose = np.empty((E if pose_covariance else 0, 6, 6), np.float32)   # (0, 6, 6): not kept
         self.nis = np.zeros(E)
@@ -103,9 +106,14 @@ class _Trace:
         if k < len(self.P_pose):
             self.P_pose[k] = P[0:6, 0:6]
 
+    def spill(self, upto) -> None:
+        """The gains of the intervals before ``upto`` are final: to the file (if spilling)."""
+        if self.gains is not None:
+            self.gains.spill(upto)
+
     def result(self, grid, innov, loop) -> ForwardPass:
         return ForwardPass(grid, grid.t[grid.epochs], self.p, self.v, self.R, self.bg, self.ba, self.dx,
-                           self.gain, self.P_diag, self.P_pose, self.nis, self.dof, self.n_obs, self.n_gated,
+                           self.gain if self.gains is None else self.gains, self.P_diag, self.P_pose, self.nis, self.dof, self.n_obs, self.n_gated,
                            innov, loop.recoveries, loop.associated)
 
 
@@ -158,6 +166,11 @@ class ErrorStateKF:
     pose_covariance : bool
         Keep every epoch's posterior covariance of ``[δp, δθ]`` (``ForwardPass.P_pose``, 144 B per
         epoch, 32 MB an hour at 60 Hz); nothing in the fusion reads it (the filter tests do).
+    spill_gains_mb : float or None
+        RTS gains of more than this many MB (about 20 minutes at 60 Hz for the default 64) are
+        written to a temporary file as the compiled loop produces them and read back by the
+        smoother (:mod:`mocap.fusion._gain_store`; same values), so they do not stay in memory
+        (``ForwardPass.gain`` is then a ``GainStore``). None: always in memory.
 
     Attributes
     ----------
@@ -184,6 +197,7 @@ class ErrorStateKF:
     compiled: bool = True
     causal_gains_s: float | None = 10.0
     pose_covariance: bool = False
+    spill_gains_mb: float | None = 64.0
     timing_: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ IMU noise
@@ -276,7 +290,7 @@ class ErrorStateKF:
         restart = _OpticalRestart(obs, PaddleInSensorFrame.of(paddle)) if model is not None else None
         t_epochs = grid.t[grid.epochs]
         n_gains = self._n_gains(t_epochs, gains_until)
-        trace = _Trace(len(grid.epochs), n_gains, self.pose_covariance)
+        trace = _Trace(len(grid.epochs), n_gains, self.pose_covariance, self.spill_gains_mb if self.compiled else None)
         loop = _Loop(NominalState.start(init), init.P.astype(float).copy(), t_epochs[0])
         trace.store(0, loop.x, loop.P)
         kernel = model.kernel() if self.compiled and model is not None else None
@@ -347,6 +361,7 @@ class ErrorStateKF:
                 if j < end:                 # interval j left to Python (propagated: prior in Pp)
                     self._python_epoch(j, code, grid, t_epochs, model, restart, loop, trace, ctrl, (P, Pp, PhiP))
                     j += 1
+            trace.spill(end)
             if progress is not None:
                 progress(end, max(n_intervals, 1))
         loop.P, loop.t_last_update, loop.rejected_run = P, ctrl[0], int(ctrl[1])

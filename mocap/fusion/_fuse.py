@@ -44,7 +44,7 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import optical_observations, optical_trajectory
-from ._camera_check import camera_residuals, no_pose_cause, raw_blobs, repair_cameras
+from ._camera_check import camera_residuals, forget_raw_blobs, no_pose_cause, raw_blobs, repair_cameras
 from ._clock import coarse_times, innovation_times, refined_times, timing_warnings
 from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_clock, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
@@ -226,6 +226,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     if observations is None and obs.pose_cov is not None and _measurement_kind(obs, coupling, rec.rig) != "pose":
         obs = replace(obs, pose_cov=None)       # only the pose updates use it (64 MB an hour); obs is ours
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
+    forget_raw_blobs()                          # the filter is done with them
     if settings.check_cameras and info.get("measurement") == "pixels":
         _fused_camera_check(rec, obs, traj, info)
     return _finish(traj, info, clock, wall, say)

@@ -46,8 +46,10 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress,
 
     ``before(done)`` (optional, given this pass without its trajectory) returns the samples before
     ``init.t`` (:func:`before_first_pose`); they head the trajectory, which is assembled once.
-    Once smoothed, the forward pass's RTS gains are dropped (``forward.gain`` left empty): they are
-    the largest part of its history and nothing needs them afterwards.
+    Once smoothed, the forward pass's RTS gains, corrections ``dx`` and posteriors ``p``, ``v``,
+    ``R`` are dropped (left empty; the smoothed states replace them, and the smoother's
+    corrections ``e`` are not kept): they are most of its history and nothing needs them
+    afterwards, while the IMU-rate output is the largest array of the run.
     """
     fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
                   progress=progress, blobs=blobs, gains_until=ekf.causal_gains_s if causal else None)
@@ -56,7 +58,8 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress,
         states = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
     else:
         states = smooth(fwd)
-        fwd.gain = np.zeros((0,) + fwd.gain.shape[1:], fwd.gain.dtype)
+        del states["e"]
+        _drop_smoothed(fwd)
     c1 = time.process_time()
     done = FilterPass(fwd, states, None, c1 - c0, 0.0)
     lead = before(done) if before is not None else None
@@ -65,6 +68,16 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress,
     done.trajectory = imu_rate_trajectory(fwd.grid, states, rig.gravity, not causal, rig.paddle, keep, lead=lead)
     done.before_s, done.output_s = c2 - c1, time.process_time() - c2
     return done
+
+
+def _drop_smoothed(fwd) -> None:
+    """Empty the parts of a smoothed forward pass that only the smoother reads (see :func:`run_pass`)."""
+    if hasattr(fwd.gain, "close"):
+        fwd.gain.close()
+    fwd.gain = np.zeros((0,) + fwd.gain.shape[1:], np.float32)
+    for name in ("dx", "p", "v", "R"):
+        a = getattr(fwd, name)
+        setattr(fwd, name, a[:0].copy())
 
 
 def before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, done: FilterPass) -> Trajectory:

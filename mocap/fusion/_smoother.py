@@ -13,7 +13,8 @@ exactly the RTS smoother; ``tests/mocap/test_eskf.py`` checks it against
 ``filterpy.kalman.rts_smoother``. We do not call filterpy's smoother itself because it needs the
 full covariance sequences (15×15 per epoch, twice) in memory and re-predicts with ``F`` and
 ``Q``, and it has no notion of the reset; the forward pass stores only the gains ``C_k``
-(float32, ~0.9 kB per epoch), so memory is linear and small in session length.
+(float32, ~0.9 kB per epoch), and a long pass keeps them in a temporary file
+(:mod:`mocap.fusion._gain_store`), so memory does not grow with them.
 """
 from __future__ import annotations
 
@@ -35,8 +36,9 @@ def rts_corrections(gains: np.ndarray, dx: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    gains : ndarray (E-1, n, n)
-        RTS gains ``C_k``.
+    gains : ndarray (E-1, n, n) or GainStore
+        RTS gains ``C_k`` (a :class:`mocap.fusion._gain_store.GainStore`: read block by block,
+        last first; the same values).
     dx : ndarray (E, n)
         Forward-filter correction at each epoch (zeros where there was no update).
 
@@ -45,8 +47,19 @@ def rts_corrections(gains: np.ndarray, dx: np.ndarray) -> np.ndarray:
     ndarray (E, n)
         ``e_k``; ``e_{E-1} = 0``.
     """
+    dx = np.asarray(dx, float)
     e = np.zeros(dx.shape)
-    call_noting_compile(_rts_backward, gains, np.asarray(dx, float), e)
+    if isinstance(gains, np.ndarray):
+        call_noting_compile(_rts_backward, gains, dx, e)
+        return e
+    carry = np.zeros(dx.shape[1])       # e[k1], the correction after the block
+    for k0, k1, block in gains.blocks_reversed():
+        d = dx[k0:k1 + 1].copy()
+        d[-1] += carry                  # dx[k1] + e[k1]: the sum the one-pass recursion forms there
+        part = np.zeros(d.shape)
+        call_noting_compile(_rts_backward, block, d, part)
+        e[k0:k1] = part[:-1]
+        carry = e[k0]
     return e
 
 

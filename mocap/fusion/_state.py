@@ -69,8 +69,9 @@ class ForwardPass:
         Posterior nominal biases, sensor frame.
     dx : ndarray (E, 15)
         Error-state correction applied at each epoch (zero without an update).
-    gain : ndarray (E-1, 15, 15) float32
-        RTS gain ``C_k = P⁺_k Φ_kᵀ (P⁻_{k+1})⁻¹``.
+    gain : ndarray (E-1, 15, 15) float32, or GainStore
+        RTS gain ``C_k = P⁺_k Φ_kᵀ (P⁻_{k+1})⁻¹`` (a long pass's: in a temporary file, see
+        ``ErrorStateKF.spill_gains_mb``).
     P_diag : ndarray (E, 15) float32
         Posterior variances.
     P_pose : ndarray (E, 6, 6) float32

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from ..base import rotations as quat
 from ..base import InputError, Trajectory
@@ -20,6 +19,8 @@ def _segments(t: np.ndarray, gap_factor: float = 2.5):
 
 
 def _savgol(x, window, polyorder, h):
+    from scipy.signal import savgol_filter      # here: scipy.signal (with scipy.stats) is ~37 MB that fuse never uses
+
     return (savgol_filter(x, window, polyorder, axis=0),
             savgol_filter(x, window, polyorder, deriv=1, delta=h, axis=0))
 

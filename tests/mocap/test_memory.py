@@ -1,13 +1,14 @@
 """Memory-bounded paths give the same numbers as the whole-session computation they replace
 (issue 18): chunked preintegration, the mount-rotation pairs block by block, the trajectory
-assembled in place, and the block-wise trajectory writer."""
+assembled in place, the block-wise trajectory writer, and the RTS gains kept in a file."""
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
 from mocap.base import Trajectory, write_numeric_csv
-from mocap.fusion import estimate_mount_rotation
+from mocap.fusion import estimate_mount_rotation, rts_corrections, smooth
+from mocap.fusion._gain_store import GainStore
 from mocap.inertial import build_grid, deltas_in_chunks, preintegrate
 from mocap.io import load_rig
 from .synth import RestThenMove, observe
@@ -95,3 +96,38 @@ def test_interpolate_block_by_block_equals_all_at_once():
         got = traj.interpolate(tq, block=block)
         assert np.array_equal(got.q, ref_q)
         assert np.array_equal(got.p[:, 1], np.interp(tc, t, traj.p[:, 1]))
+
+
+def test_gain_store_reads_back_what_the_filter_wrote():
+    rng = np.random.default_rng(2)
+    C = 700
+    gains = (0.2 * rng.standard_normal((C, 15, 15))).astype(np.float32)
+    dx = rng.standard_normal((C + 1, 15))
+    dx[rng.random(C + 1) < 0.3] = 0.0                 # epochs without an update
+    store = GainStore(C, 15)
+    for c0 in range(0, C, 64):                        # as the compiled loop fills and spills them
+        store.array[c0:c0 + 64] = gains[c0:c0 + 64]
+        store.spill(min(c0 + 64, C - 30))             # the last 30 stay in memory
+    assert store.spilled == C - 30
+    released = ~store.array[:C - 30].any(axis=(1, 2))  # spilled pages released (read as zeros) but the
+    assert released.mean() > 0.8                       # pages shared across a chunk boundary
+    blocks = list(store.blocks_reversed(block=97))
+    assert [k1 for _, k1, _ in blocks] == sorted({k1 for _, k1, _ in blocks}, reverse=True)
+    assert all(np.array_equal(b, gains[k0:k1]) for k0, k1, b in blocks)
+    assert np.array_equal(rts_corrections(store, dx), rts_corrections(gains, dx))   # bit for bit
+    store.close()
+    assert len(store) == 0
+
+
+def test_filter_with_spilled_gains_smooths_to_the_same_states(monkeypatch):
+    from .test_eskf import _filter, _session
+    import mocap.fusion._filter as filt
+
+    _, t, gyro, accel, obs = _session(T=3.0)
+    _, ref = _filter(t, gyro, accel, obs, spill_gains_mb=None)
+    monkeypatch.setattr(filt, "_CHUNK", 50)           # several chunks, each spilled when done
+    _, fwd = _filter(t, gyro, accel, obs, spill_gains_mb=0.0)
+    assert isinstance(fwd.gain, GainStore) and fwd.gain.spilled == len(ref.gain)
+    assert len(fwd.P_pose) == 0 and len(ref.P_pose) == 0          # not kept unless asked
+    a, b = smooth(ref), smooth(fwd)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
