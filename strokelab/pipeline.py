@@ -59,6 +59,7 @@ class Context:
     recording: Recording | None = None
     trajectory: object = None
     fusion_info: dict | None = None
+    observations: object = None  # the optical observations fuse used (the report's optical-only curve)
     segments: object = None
     detector: object = None  # the stopping detector fitted on the trajectory (not on IMU features)
     strokes: object = None
@@ -91,7 +92,9 @@ def _stage_fuse(ctx: Context) -> str:
         raise Skip("no optical stream: an inertial-only position drifts, so strokes are cut from "
                    "IMU features and no paddle trajectory is written")
     mode = "fused" if has_imu else "optical"
-    result = fuse(rec, mode=mode, progress=ctx.progress)
+    from mocap.optical import optical_observations
+    ctx.observations = optical_observations(rec)     # what fuse would compute; kept for the report
+    result = fuse(rec, mode=mode, progress=ctx.progress, observations=ctx.observations)
     result.save(ctx.work, overwrite=True)    # --force: earlier outputs were copied into work
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):
@@ -222,7 +225,7 @@ def _stage_report(ctx: Context) -> str:
 
     # the report names the recording as the user knows it (not a staging folder it was built in)
     rec = replace(ctx.recording, path=ctx.recording_path) if ctx.recording is not None else None
-    path = build_report(ctx.work, recording=rec, detector=ctx.detector)
+    path = build_report(ctx.work, recording=rec, detector=ctx.detector, observations=ctx.observations)
     return f"→ {path.name}"
 
 

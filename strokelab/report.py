@@ -142,7 +142,7 @@ NIS_CONSISTENT = (0.8, 1.25)
 """NIS per degree of freedom inside which the report calls the filter's noise model right."""
 
 
-def build_report(out: str | Path, recording: Recording | None = None, detector=None) -> Path:
+def build_report(out: str | Path, recording: Recording | None = None, detector=None, observations=None) -> Path:
     """Write ``out/report.html`` and ``out/figures/*.png`` from the outputs in ``out``.
 
     Parameters
@@ -153,6 +153,9 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
         The recording it came from; read from ``out/process.json`` when not given.
     detector : segment.StoppingDetector, optional
         The detector the segment stage fitted on ``out/trajectory.csv``; refitted when not given.
+    observations : mocap.optical.OpticalObservations, optional
+        The recording's optical observations as the fuse stage tracked them (the optical-only
+        comparison curve is computed from them instead of tracking the whole session again).
 
     Returns
     -------
@@ -168,7 +171,7 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     page = _Page(out, manifest)
     metrics: list = []
     _recording_section(page, recording, detected)
-    trajectory = _fusion_section(page, out, recording, metrics)
+    trajectory = _fusion_section(page, out, recording, metrics, observations)
     _segment_sections(page, out, recording, trajectory, metrics, detector)
     _patterns_section(page, out, metrics)
     _replay_section(page, out, metrics)
@@ -265,7 +268,7 @@ _OPTICAL_CAPTION = {"markers": "IR blobs per camera frame", "markers3d": "labell
                     "poses": "optical pose sample interval"}
 
 
-def _fusion_section(page: _Page, out: Path, rec, metrics: list):
+def _fusion_section(page: _Page, out: Path, rec, metrics: list, observations=None):
     from mocap.base import Trajectory
 
     path = out / "trajectory.csv"
@@ -278,7 +281,7 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list):
     mode = info.get("mode", "fused" if rec is None or rec.imu is not None else "optical")
     page.section("Fusion", "Kalman fusion of the IMU with the optical stream (paper Fig. 5)." if mode == "fused"
                  else f"Paddle trajectory from the {mode} stream alone (mode {mode}: no other stream to fuse with).")
-    curves = _fusion_curves(rec, fused, mode)
+    curves = _fusion_curves(rec, fused, mode, observations)
     _fusion_figure(page, curves, fused)
     note = _consistency_note(info)
     if note:
@@ -303,8 +306,9 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list):
     return fused
 
 
-def _fusion_curves(rec, fused, mode: str) -> dict:
-    """The estimates to compare: trajectory.csv under its mode's name, the others where the recording allows."""
+def _fusion_curves(rec, fused, mode: str, observations=None) -> dict:
+    """The estimates to compare: trajectory.csv under its mode's name, the others where the recording
+    allows (the optical-only one from ``observations`` when given, as ``fuse`` would track them)."""
     from mocap.plots import fusion_window
     from mocap.base import Trajectory
 
@@ -315,7 +319,7 @@ def _fusion_curves(rec, fused, mode: str) -> dict:
         try:
             from mocap.fusion import fuse
             if rec.optical_kind is not None:
-                curves["optical"] = fuse(rec, mode="optical").trajectory
+                curves["optical"] = fuse(rec, mode="optical", observations=observations).trajectory
             if rec.imu is not None:
                 curves["inertial"] = _inertial_window(rec, fused, fusion_window(fused))
         except Exception as exc:  # noqa: BLE001 - a comparison curve is optional

@@ -218,3 +218,20 @@ def test_fusion_warnings_are_shown_at_the_top(tmp_path):
 def test_no_warnings_box_without_warnings(tmp_path):
     (tmp_path / "fusion.json").write_text(json.dumps({"format": "strokelab-fusion", "warnings": []}))
     assert "Fusion warnings" not in build_report(tmp_path).read_text()
+
+
+@pytest.mark.slow
+def test_optical_curve_from_the_fuse_stage_observations_is_the_same(session, tmp_path):
+    """process hands the report the observations fuse tracked (issue 18): the optical-only curve is
+    the one the report tracked itself before, without tracking the session a second time."""
+    from mocap.base import Trajectory
+    from mocap.optical import optical_observations
+    from strokelab.report import _fusion_curves
+
+    rec = Recording.load(_write(session, tmp_path / "rec", ("imu", "markers", "truth")))
+    reference = Trajectory.from_frame(rec.truth)          # stands in for the fused estimate
+    a = _fusion_curves(rec, reference, "fused")
+    b = _fusion_curves(rec, reference, "fused", optical_observations(rec))
+    assert a.keys() == b.keys() and "optical" in a
+    for name in a:
+        assert all(np.array_equal(getattr(a[name], k), getattr(b[name], k)) for k in ("t", "p", "q", "v", "w")), name
