@@ -13,6 +13,7 @@ from ._markers import MarkerModel
 from ._poses import PoseModel
 from ._propagation import Propagation
 from ._filter import KINDS, MODELS, ErrorStateKF, measurement_model
+from ._gain_store import GainStore
 from ._smoother import rts_corrections, rts_gain, smooth
 from ._initialisation import initial_state, rest_mask, tilt_from_accel
 from ._robust import huber_lstsq, jackknife_covariance, wald_chi2
@@ -36,4 +37,4 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
            "estimate_time_offset", "estimate_accel_offset", "accel_timing", "imu_rate_states", "imu_rate_trajectory", "paddle_trajectory", "MODES", "FusionResult", "fuse",
            "warn", "camera_clock_offsets", "camera_imu_offsets", "with_camera_clocks", "camera_residuals", "no_pose_cause", "repair_cameras", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]
 from ._kernels import interp_columns  # noqa: E402
-__all__ += ["interp_columns"]
+__all__ += ["interp_columns", "GainStore"]

@@ -7,8 +7,7 @@ import numpy as np
 import pandas as pd
 
 from mocap.base import Trajectory, write_numeric_csv
-from mocap.fusion import estimate_mount_rotation, rts_corrections, smooth
-from mocap.fusion._gain_store import GainStore
+from mocap.fusion import GainStore, estimate_mount_rotation, rts_corrections, smooth
 from mocap.inertial import build_grid, deltas_in_chunks, preintegrate
 from mocap.io import load_rig
 from .synth import RestThenMove, observe
