@@ -18,9 +18,15 @@ Usage: ``python benchmarks/memory.py [--minutes 60] [--session DIR] [--compare T
 
 Measured (issue 18, 62-min session, ``strokelab fuse`` under ``/usr/bin/time -v``, machine loaded ~20):
 main (5ed0033) 1719 MB, branch ``memory`` 1112 MB, trajectory.csv and fusion.json byte-identical.
-The peak is now the filter's history (≈ 320 MB at 224 k epochs, 200 MB of it the float32 RTS gains)
-filling on top of ≈ 900 MB (imports ≈ 250, the recording ≈ 170, the observations ≈ 90, the blob
-table, the filter's grid ≈ 100, the pixel model).
+Branch ``memproc18`` (this script, ``--compare`` the previous head bcb81ef, load ~15): imports 176 MB
+against 212, ``fuse`` **959 MB against 1115** (target met), outputs byte-identical. What changed: the
+RTS gains (200 MB) go to a temporary file chunk by chunk (``mocap.fusion.GainStore``), ``P_pose``
+(32 MB) is kept only when asked, the smoothed pass drops ``dx``/``p``/``v``/``R`` and ``e``,
+scipy.signal is not imported, the camera check after the filter interpolates per frame and the blob
+table is dropped after the filter. The peak (in-process sampler) is now at the end of the IMU-rate
+output / ``filter_report`` (≈ 980 MB sampled): the trajectory (167 MB) beside the epoch grid
+(≈ 100 MB, a second copy of the IMU stream with the frame times inserted) and the recording's own
+IMU block (84 MB), which the caller's ``Recording`` holds.
 """
 from __future__ import annotations
 
