@@ -93,8 +93,11 @@ def _stage_fuse(ctx: Context) -> str:
                    "IMU features and no paddle trajectory is written")
     mode = "fused" if has_imu else "optical"
     from mocap.optical import optical_observations
+    cpu, wall = time.process_time(), time.perf_counter()
     ctx.observations = optical_observations(rec)     # what fuse would compute; kept for the report
+    tracking = (time.process_time() - cpu, time.perf_counter() - wall)
     result = fuse(rec, mode=mode, progress=ctx.progress, observations=ctx.observations)
+    _count_tracking(result.info, *tracking)
     result.save(ctx.work, overwrite=True)    # --force: earlier outputs were copied into work
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):
@@ -103,6 +106,18 @@ def _stage_fuse(ctx: Context) -> str:
     first = (f" (first run: {compiled['seconds']:.0f} s of it compiling the filter kernels, cached for later runs)"
              if compiled else "")
     return f"{detected}mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json{first}"
+
+
+def _count_tracking(info: dict, cpu_s: float, wall_s: float) -> None:
+    """fusion.json's ``timing`` with the optical tracking the stage did before ``fuse`` added, as
+    ``fuse`` counts it when it tracks the session itself."""
+    timing = info.get("timing")
+    if not timing:
+        return
+    timing["cpu_s"] += cpu_s
+    timing["wall_s"] += wall_s
+    if timing["cpu_s"] > 0:
+        timing["realtime_factor_cpu"] = info["duration_s"] / timing["cpu_s"]
 
 
 def _detect_blobs(ctx: Context) -> None:
