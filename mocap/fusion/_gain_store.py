@@ -9,7 +9,9 @@ fills an anonymous memory map (the same C-contiguous float32 array to the kernel
 each chunk of intervals the chunk is appended to the file and its pages are returned to the OS
 (``madvise(MADV_DONTNEED)``); only the chunk being filled stays resident. The smoother reads the
 file back in blocks, last block first (:func:`mocap.fusion.rts_corrections`), with the same
-values bit for bit.
+values bit for bit. The file goes to :func:`tempfile.gettempdir` (``TMPDIR``); where that is a
+tmpfs (RAM-backed ``/tmp``), the gains leave the process's memory but not the machine's: point
+``TMPDIR`` at a disk then.
 """
 from __future__ import annotations
 
