@@ -412,7 +412,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
                                        "state (also in causal mode: nothing causal exists before the start)"}
         stages["before_first_pose_s"] = done.before_s
     if t is not t_stamp:        # back to the IMU's own time stamps
-        traj = traj.interpolate(t_stamp)
+        traj = done.trajectory = traj.interpolate(t_stamp)    # the first one freed (167 MB an hour)
     info.update(filter_report(ekf, done.forward, done.states, noise, period, causal))
     check_divergence(done.forward, traj, obs, info, likely_cause(info))
     info["timing_stages"] = stages
