@@ -59,6 +59,7 @@ class Context:
     recording: Recording | None = None
     trajectory: object = None
     fusion_info: dict | None = None
+    observations: object = None  # the optical observations fuse used (the report's optical-only curve)
     segments: object = None
     detector: object = None  # the stopping detector fitted on the trajectory (not on IMU features)
     strokes: object = None
@@ -91,7 +92,12 @@ def _stage_fuse(ctx: Context) -> str:
         raise Skip("no optical stream: an inertial-only position drifts, so strokes are cut from "
                    "IMU features and no paddle trajectory is written")
     mode = "fused" if has_imu else "optical"
-    result = fuse(rec, mode=mode, progress=ctx.progress)
+    from mocap.optical import optical_observations
+    cpu, wall = time.process_time(), time.perf_counter()
+    ctx.observations = optical_observations(rec)     # what fuse would compute; kept for the report
+    tracking = (time.process_time() - cpu, time.perf_counter() - wall)
+    result = fuse(rec, mode=mode, progress=ctx.progress, observations=ctx.observations)
+    _count_tracking(result.info, *tracking)
     result.save(ctx.work, overwrite=True)    # --force: earlier outputs were copied into work
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):
@@ -100,6 +106,18 @@ def _stage_fuse(ctx: Context) -> str:
     first = (f" (first run: {compiled['seconds']:.0f} s of it compiling the filter kernels, cached for later runs)"
              if compiled else "")
     return f"{detected}mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json{first}"
+
+
+def _count_tracking(info: dict, cpu_s: float, wall_s: float) -> None:
+    """fusion.json's ``timing`` with the optical tracking the stage did before ``fuse`` added, as
+    ``fuse`` counts it when it tracks the session itself."""
+    timing = info.get("timing")
+    if not timing:
+        return
+    timing["cpu_s"] += cpu_s
+    timing["wall_s"] += wall_s
+    if timing["cpu_s"] > 0:
+        timing["realtime_factor_cpu"] = info["duration_s"] / timing["cpu_s"]
 
 
 def _detect_blobs(ctx: Context) -> None:
@@ -222,7 +240,7 @@ def _stage_report(ctx: Context) -> str:
 
     # the report names the recording as the user knows it (not a staging folder it was built in)
     rec = replace(ctx.recording, path=ctx.recording_path) if ctx.recording is not None else None
-    path = build_report(ctx.work, recording=rec, detector=ctx.detector)
+    path = build_report(ctx.work, recording=rec, detector=ctx.detector, observations=ctx.observations)
     return f"→ {path.name}"
 
 

@@ -96,14 +96,15 @@ def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3, max_obs
         entry.update({"rms_px": float(np.sqrt(np.mean(np.sum(r[keep] ** 2, axis=1)))), "mean_px": r[keep].mean(0)})
         if c == 0:
             continue
+        Xm, uv = Xm[keep], uv[keep]
         rvec, _ = cv2.Rodrigues(cam.R)
-        ok, rvec, tvec = cv2.solvePnP(Xm[keep], uv[keep], cam.K, cam.dist, rvec, cam.t.reshape(3, 1).copy(),
+        ok, rvec, tvec = cv2.solvePnP(Xm, uv, cam.K, cam.dist, rvec, cam.t.reshape(3, 1).copy(),
                                       useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
         if not ok:
             continue
         R = cv2.Rodrigues(rvec)[0]
         t = tvec.ravel()
-        r1 = uv[keep] - cam.__class__(cam.name, cam.K, cam.dist, R, t).project(Xm[keep])
+        r1 = uv - cam.__class__(cam.name, cam.K, cam.dist, R, t).project(Xm)
         rms1 = float(np.sqrt(np.mean(np.sum(r1 ** 2, axis=1))))
         entry.update({"rms_px_refitted": rms1, "R": R, "t": t,
                       "shift_m": float(np.linalg.norm(-R.T @ t - cam.center)),
@@ -214,6 +215,12 @@ def repair_cameras(rec, obs, info, min_fraction=0.5, min_significance=100.0, min
 _LAST_TABLE: list = [None, None]
 """The last blob table built (a weak reference to its markers.csv frame, the table): the camera
 check and the filter both need it, and building it is a sort of every blob."""
+
+
+def forget_raw_blobs() -> None:
+    """Drop the cached blob table (:func:`raw_blobs`; 36 MB an hour of two cameras): ``fuse`` calls
+    it once the filter no longer needs the blobs."""
+    _LAST_TABLE[:] = [None, None]
 
 
 def raw_blobs(rec, obs):

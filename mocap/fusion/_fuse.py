@@ -44,7 +44,7 @@ import numpy as np
 
 from ..base import InputError, Trajectory, write_text
 from ..optical import optical_observations, optical_trajectory
-from ._camera_check import camera_residuals, no_pose_cause, raw_blobs, repair_cameras
+from ._camera_check import camera_residuals, forget_raw_blobs, no_pose_cause, raw_blobs, repair_cameras
 from ._clock import coarse_times, innovation_times, refined_times, timing_warnings
 from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_clock, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
@@ -228,6 +228,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     if observations is None and obs.pose_cov is not None and _measurement_kind(obs, coupling, rec.rig) != "pose":
         obs = replace(obs, pose_cov=None)       # only the pose updates use it (64 MB an hour); obs is ours
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
+    forget_raw_blobs()                          # the filter is done with them
     if settings.check_cameras and info.get("measurement") == "pixels":
         _fused_camera_check(rec, obs, traj, info)
     return _finish(traj, info, clock, wall, say)
@@ -413,7 +414,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
                                        "state (also in causal mode: nothing causal exists before the start)"}
         stages["before_first_pose_s"] = done.before_s
     if t is not t_stamp:        # back to the IMU's own time stamps
-        traj = traj.interpolate(t_stamp)
+        traj = done.trajectory = traj.interpolate(t_stamp)    # the first one freed (167 MB an hour)
     info.update(filter_report(ekf, done.forward, done.states, noise, period, causal))
     check_divergence(done.forward, traj, obs, info, likely_cause(info))
     info["timing_stages"] = stages
