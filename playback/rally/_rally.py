@@ -325,16 +325,18 @@ class Rally:
             k, pred, plan.t0, plan.start_pose, sol=sol)[0]) for k in near if int(k) != plan.pattern), error)
         return new
 
-    def _replay(self, grid, P, Q):
+    def _replay(self, grid, P, Q, q_start=None):
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
-        time scaling (the hitting time must be kept)."""
+        time scaling (the hitting time must be kept), from the start posture ``q_start`` of the
+        plan checks (searched if None)."""
         cfg = self.config
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")          # clipping warnings: the metrics report them
             if self._dynamics_arm is None:
                 self._dynamics_arm = self.arm.clone()
             return replay(Trajectory.from_poses(grid, P, Q), self.arm, weighting=cfg.weighting,
-                          rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm)
+                          rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm,
+                          q_start=q_start)
 
     # -- one ball -----------------------------------------------------------------------------
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:
@@ -459,12 +461,12 @@ class Rally:
         # control loop is causal); the rest of the follow-through cannot change the ball
         t_hit = plan.last_pred.t_hit
         ta, tb = t_hit - cfg.contact_window, t_hit + cfg.contact_window
-        keep = plan.grid <= tb + 2.0 / cfg.rate_hz + 1e-9
+        keep = int(np.searchsorted(plan.grid, tb + 2.0 / cfg.rate_hz + 1e-9, side="right"))
         c0 = tic()
-        P, Q = plan.stitch.P[keep], plan.stitch.Q[keep]
+        P, Q = plan.stitch.poses(keep)
         clock["plan"] += tic() - c0
         c0 = tic()
-        rep = self._replay(plan.grid[keep], P, Q)
+        rep = self._replay(plan.grid[:keep], P, Q, plan.stitch.q_start)
         clock["replay"] += tic() - c0
         c0 = tic()
         # actual paddle twist from the joint velocities (J q̇) at the samples the contact simulation

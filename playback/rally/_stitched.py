@@ -43,6 +43,14 @@ class StitchedPlan:
     """The plans of one ball stitched over its control grid, and the closed-loop IK's error at the
     hit along them with a candidate re-plan (:meth:`error`).
 
+    The poses are stitched lazily, up to the last grid sample asked for (:meth:`poses`): a sample
+    depends only on the plans at its own time, so one stitched later has the values it would have
+    had if stitched at once, and the part of the grid past the hit that no check and no replay
+    reads is never computed (the poses are stitched ``lookahead`` past the sample asked for, so
+    that the next checks, whose predicted hits move little, and the replay rarely stitch again:
+    each stitching evaluates every plan once). The candidate of the last :meth:`error` is
+    blended once: :meth:`add` of that candidate takes its blended samples.
+
     Parameters
     ----------
     grid : ndarray, shape (N,)
@@ -53,32 +61,70 @@ class StitchedPlan:
     q_start : ndarray, shape (7,), optional
         Start posture of the stroke (the plans of a ball share their start pose); default: searched
         (:meth:`~playback.robot.IKController.solve_pose`) at the first check.
+    lookahead : float
+        The poses are stitched this long (s) past the last sample asked for.
 
     Attributes
     ----------
     plans : list of (StrokePattern, float, float, float)
         ``(plan, t_start, t_replan, t_hit)`` as added.
     P, Q : ndarray, shape (N, 3) and (N, 4), or None
-        The stitched paddle poses over the grid (table frame; None before the first plan).
+        The stitched paddle poses over the whole grid (table frame; None before the first plan).
     """
 
-    def __init__(self, grid: np.ndarray, arm, controller, q_start=None):
+    def __init__(self, grid: np.ndarray, arm, controller, q_start=None, lookahead: float = 0.1):
         self.grid = grid
         self.arm = arm
         self.controller = controller
         self.q_start = q_start
         self.plans = []
-        self.P = self.Q = None
+        self._P = self._Q = None       # the stitched poses, valid for the first _done samples
+        self._done = 0
+        self._ahead = int(round(lookahead / (grid[1] - grid[0]))) if len(grid) > 1 else 0
         self._state = None             # the IK's TrackState along the stitched plans (at a re-plan)
+        self._checked = None           # the last error()'s (plan, t_start, t_replan, t_hit, first, P, Q)
+
+    @property
+    def P(self):
+        return None if self._P is None else self.poses(len(self.grid))[0]
+
+    @property
+    def Q(self):
+        return None if self._Q is None else self.poses(len(self.grid))[1]
+
+    def poses(self, n: int):
+        """The stitched poses ``(P, Q)`` of the first ``n`` grid samples (views, (n, 3) and (n, 4))."""
+        if n > self._done:
+            a, m = self._done, min(n + self._ahead, len(self.grid))
+            t = self.grid[a:m]
+            first, t_start = self.plans[0][0], self.plans[0][1]
+            tr = first.evaluate(t - t_start)
+            P, Q = self._P[a:m], self._Q[a:m]
+            P[:], Q[:] = tr.p, tr.q
+            for plan, t_start, t_replan, t_hit in self.plans[1:]:
+                blend_plan(P, Q, plan, t_start, t_replan, t_hit, t)
+            self._done = m
+        return self._P[:n], self._Q[:n]
 
     def add(self, plan, t_start: float, t_replan: float, t_hit: float) -> None:
         """Stitch the next plan in (the first one holds until the second's re-plan time)."""
         self.plans.append((plan, t_start, t_replan, t_hit))
-        if self.P is None:
-            tr = plan.evaluate(self.grid - t_start)
-            self.P, self.Q = tr.p, tr.q
+        if self._P is None:
+            self._P, self._Q = np.empty((len(self.grid), 3)), np.empty((len(self.grid), 4))
             return
-        i = blend_plan(self.P, self.Q, plan, t_start, t_replan, t_hit, self.grid)
+        done, checked = self._done, self._checked
+        self._checked = None
+        P, Q, t = self._P[:done], self._Q[:done], self.grid[:done]
+        if (checked is not None and checked[0] is plan and checked[1:4] == (t_start, t_replan, t_hit)
+                and len(checked[5]) <= done):
+            # error() blended this candidate into the same poses: its samples, the rest blended here
+            i, m = checked[4], len(checked[5])
+            P[i:m], Q[i:m] = checked[5][i:], checked[6][i:]
+            if m < done:
+                blend_plan(P[m:], Q[m:], plan, t_start, t_replan, t_hit, t[m:])
+        else:
+            blend_plan(P, Q, plan, t_start, t_replan, t_hit, t)
+        i = int(np.searchsorted(self.grid, t_replan, side="right"))     # the first sample changed
         if self._state is not None and self._state.index > i - 1:
             self._state = None          # (never with re-plans in time order) the IK state is stale
 
@@ -95,7 +141,7 @@ class StitchedPlan:
         state = self._state if self._state is not None and self._state.index <= r else None
         if r <= 0 or (state is not None and state.index == r):
             return state
-        _, target = self._target(r + 1, self.P[:r + 1], self.Q[:r + 1])
+        _, target = self._target(r + 1, *self.poses(r + 1))
         self._state = self.controller.track(target, self.q_start, solve_start=False, start=state, stop=r).end
         return self._state
 
@@ -106,17 +152,20 @@ class StitchedPlan:
         dt = self.grid[1] - self.grid[0]
         n = int(np.searchsorted(self.grid, t_hit + 2.0 * dt + 1e-9, side="right"))
         g = self.grid[:n]
-        if self.P is None:
+        if not self.plans:
             tr = candidate.evaluate(g - t_start)
             P, Q, first = tr.p, tr.q, 0
         else:
-            P, Q = self.P[:n].copy(), self.Q[:n].copy()
-            first = blend_plan(P, Q, candidate, t_start, t_replan, t_hit, g)
+            self.poses(n)              # and the lookahead past it, blended too (for add())
+            P, Q = self._P[:self._done].copy(), self._Q[:self._done].copy()
+            first = min(blend_plan(P, Q, candidate, t_start, t_replan, t_hit, self.grid[:self._done]), n)
+            self._checked = (candidate, t_start, t_replan, t_hit, first, P, Q)
+            P, Q = P[:n], Q[:n]
         desired, target = self._target(n, P, Q)
         if self.q_start is None:
             self.q_start = self.controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
         # the feed-forward of step first − 1 reads the first changed sample: resume before it
-        start = self._resume_state(first - 1) if self.P is not None and resume else None
+        start = self._resume_state(first - 1) if self.plans and resume else None
         ik = self.controller.track(target, self.q_start, solve_start=False, start=start)
         k = min(int(np.searchsorted(g, t_hit)), n - 1)
         return float(np.linalg.norm(ik.p[k] - desired.p[k]))

@@ -254,21 +254,23 @@ class KinematicPlan:
 
 
 def plan_time_scale(base: Trajectory, arm: Arm, controller: IKController, rate_hz: float,
-                    velocity_margin: float, max_time_scale: float, report) -> KinematicPlan:
+                    velocity_margin: float, max_time_scale: float, report, q_start=None) -> KinematicPlan:
     """The kinematic plan of :func:`replay`'s step 4: the least time scale whose commanded joint
     velocities stay below ``velocity_margin`` × the limits.
 
     The scale grows (at most 2× per attempt) until the plan's peak joint velocity is below the
     margin, then is bisected (geometrically) between the last failing and the passing scale; at
     most 10 attempts. With no passing scale up to ``max_time_scale``, the last attempt's plan.
-    ``report(done, total)`` is called with 5–60 of 100 per attempt.
+    ``report(done, total)`` is called with 5–60 of 100 per attempt. ``q_start`` (7,): the start
+    posture of the (clipped) first pose if already searched (:meth:`IKController.solve_pose`), else
+    it is searched at each attempt.
     """
     scale, failing, best = 1.0, None, None
     for attempt in range(10):
         target = resample(time_scaled(base, scale), rate_hz) if scale != 1.0 else base
         clipped, mask = clip_to_workspace(target, arm)
         report(min(60, 5 + 6 * attempt), 100)
-        ik = controller.track(clipped)
+        ik = controller.track(clipped) if q_start is None else controller.track(clipped, q_start, solve_start=False)
         peak = ik.peak_velocity_ratio
         plan = KinematicPlan(scale, target, mask, ik)
         if peak <= velocity_margin:
@@ -289,7 +291,7 @@ def plan_time_scale(base: Trajectory, arm: Arm, controller: IKController, rate_h
 
 def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full", rate_hz: float = 200.0,
            progress=None, velocity_margin: float = 0.9, max_time_scale: float = 20.0,
-           controller: IKController | None = None, dynamics_arm: Arm | None = None) -> Replay:
+           controller: IKController | None = None, dynamics_arm: Arm | None = None, q_start=None) -> Replay:
     """Replay a desired paddle trajectory on the humanoid arm.
 
     Parameters
@@ -317,6 +319,10 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         A clone of ``arm`` (:meth:`~playback.robot.Arm.clone`) whose pybullet client runs the
         dynamics, for reuse across replays (its simulation is reset first, so the result is that
         of a fresh clone); default: a fresh clone, closed afterwards.
+    q_start : ndarray, shape (7,), optional
+        The start posture of the desired trajectory's first pose (clipped to the workspace) if it has
+        been searched already (:meth:`IKController.solve_pose` from the default seed: the same
+        posture); default: searched.
 
     Returns
     -------
@@ -327,7 +333,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     controller = controller or IKController(arm, weighting=weighting)
     dt = 1.0 / rate_hz
     base = resample(desired, rate_hz)
-    plan = plan_time_scale(base, arm, controller, rate_hz, velocity_margin, max_time_scale, report)
+    plan = plan_time_scale(base, arm, controller, rate_hz, velocity_margin, max_time_scale, report, q_start)
     scale, target, mask, ik = plan.scale, plan.target, plan.clipped, plan.ik
     if mask.any():
         warnings.warn(f"{int(mask.sum())} unreachable targets clipped to the workspace at "
