@@ -325,10 +325,11 @@ class Rally:
             k, pred, plan.t0, plan.start_pose, sol=sol)[0]) for k in near if int(k) != plan.pattern), error)
         return new
 
-    def _replay(self, grid, P, Q, q_start=None):
+    def _replay(self, grid, P, Q, q_start=None, dynamics_from=None):
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
         time scaling (the hitting time must be kept), from the start posture ``q_start`` of the
-        plan checks (searched if None)."""
+        plan checks (searched if None); the states from ``dynamics_from`` (s) on are those of the
+        whole replay's dynamics (:func:`playback.robot.replay`)."""
         cfg = self.config
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")          # clipping warnings: the metrics report them
@@ -336,7 +337,7 @@ class Rally:
                 self._dynamics_arm = self.arm.clone()
             return replay(Trajectory.from_poses(grid, P, Q), self.arm, weighting=cfg.weighting,
                           rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm,
-                          q_start=q_start)
+                          q_start=q_start, dynamics_from=dynamics_from)
 
     # -- one ball -----------------------------------------------------------------------------
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:
@@ -466,7 +467,8 @@ class Rally:
         P, Q = plan.stitch.poses(keep)
         clock["plan"] += tic() - c0
         c0 = tic()
-        rep = self._replay(plan.grid[:keep], P, Q, plan.stitch.q_start)
+        # the contact reads the replay from two samples before the window on (below)
+        rep = self._replay(plan.grid[:keep], P, Q, plan.stitch.q_start, ta - 2.0 / cfg.rate_hz)
         clock["replay"] += tic() - c0
         c0 = tic()
         # actual paddle twist from the joint velocities (J q̇) at the samples the contact simulation

@@ -14,7 +14,7 @@ from ._lagrangian import LagrangianNetwork, weighted_least_norm
 from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 from ._distance import CollisionShapes, core_distance, gjk_scratch
 from ._ik import READY_POSE, ControlStep, IKController, IKResult, PoseEvaluation, TaskStep, TrackState
-from ._dynamics import simulate_dynamics
+from ._dynamics import simulate_dynamics, windowed_dynamics
 from ._replay import (REPLAY_COLUMNS, KinematicPlan, Replay, clip_to_workspace, desired_from_patterns,
                       plan_time_scale, replay, replay_metrics, resample, synthetic_stroke, time_scaled)
 from ._retiming import max_velocity_curve, retimed_times, speed_profile
@@ -31,7 +31,7 @@ __all__ = ["PybulletClient", "ARM_COLLISION_LINKS", "BODY_LINKS", "DEFAULT_BASE_
            "CollisionShapes", "core_distance", "gjk_scratch",
            "Weighting", "READY_POSE", "ControlStep", "IKController", "IKResult", "PoseEvaluation", "TaskStep",
            "TrackState",
-           "simulate_dynamics", "REPLAY_COLUMNS", "KinematicPlan", "Replay", "clip_to_workspace",
+           "simulate_dynamics", "windowed_dynamics", "REPLAY_COLUMNS", "KinematicPlan", "Replay", "clip_to_workspace",
            "desired_from_patterns", "plan_time_scale", "replay", "replay_metrics", "resample",
            "synthetic_stroke", "time_scaled", "ROS_VERSIONS", "TOPIC", "WRITERS", "joint_columns", "joint_frame", "joint_trajectory_message", "write_joint_mcap", "joint_trajectory_yaml",
            "write_joint_csv", "write_joint_yaml", "DEFAULT_CAMERA", "Renderer", "render_stills",

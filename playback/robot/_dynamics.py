@@ -75,6 +75,55 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     body_dist : ndarray, shape (N,)
         Minimum arm–body distance (m).
     """
+    q_act, qd_act, p_paddle, quat_paddle = _states(arm, q_cmd, qd_cmd, dt, substeps, position_gain, velocity_gain,
+                                                   interpolate)
+    return q_act, qd_act, p_paddle, quat_paddle, arm.body_distances(q_act, max_distance=1.0)
+
+
+def windowed_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, needed: int, p_cmd: np.ndarray,
+                  quat_cmd: np.ndarray, lead: int = 40, **kw):
+    """:func:`simulate_dynamics` whose ticks from ``needed`` on are those of the whole run, the
+    dynamics started ``lead`` ticks before ``needed`` only, where the start is seen to be forgotten.
+
+    The position-controlled arm forgets its start state: runs of the rally's replays started at the
+    commanded state 10 or more ticks before a tick gave that tick's state bit for bit as the run
+    from the first tick. So the dynamics is run from ``needed − lead`` on, and a second run from
+    ``needed − lead // 2`` up to ``needed``; when the two agree exactly at the last 3 ticks up to
+    ``needed`` (both starts forgotten), the first run is kept and the ticks before its start are
+    the commanded (kinematic) states; otherwise the whole run is made.
+
+    Parameters
+    ----------
+    needed : int
+        The first tick whose state must be the whole run's.
+    p_cmd, quat_cmd : ndarray, shape (N, 3) and (N, 4)
+        Paddle poses of the commanded joints (table frame, ``[w,x,y,z]``): the kinematic ticks'.
+    lead : int
+        Ticks the dynamics starts before ``needed``.
+    **kw
+        Of :func:`simulate_dynamics`.
+
+    Returns
+    -------
+    As :func:`simulate_dynamics`, and the first tick simulated (0 for the whole run).
+    """
+    n = len(q_cmd)
+    a, b = needed - lead, needed - lead // 2
+    if a <= 0 or needed >= n or lead < 6:
+        return (*simulate_dynamics(arm, q_cmd, qd_cmd, dt, **kw), 0)
+    run = _states(arm, q_cmd[a:], qd_cmd[a:], dt, **kw)
+    check = _states(arm, q_cmd[b:needed + 1], qd_cmd[b:needed + 1], dt, **kw)
+    k = needed - a
+    if not all(np.array_equal(x[k - 2:k + 1], y[-3:]) for x, y in zip(run[:2], check[:2])):
+        return (*simulate_dynamics(arm, q_cmd, qd_cmd, dt, **kw), 0)
+    q_act, qd_act = np.concatenate([q_cmd[:a], run[0]]), np.concatenate([qd_cmd[:a], run[1]])
+    p_paddle, quat_paddle = np.concatenate([p_cmd[:a], run[2]]), np.concatenate([quat_cmd[:a], run[3]])
+    return q_act, qd_act, p_paddle, quat_paddle, arm.body_distances(q_act, max_distance=1.0), a
+
+
+def _states(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, substeps: int = 5,
+            position_gain: float = 0.6, velocity_gain: float = 1.0, interpolate: bool = True):
+    """The stepping of :func:`simulate_dynamics`: ``(q, qd, p, quats)`` per control tick."""
     pb = arm.pybullet
     c = arm.client
     efforts = _dynamics_world(arm, dt / substeps)
@@ -114,5 +163,4 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     p_paddle = np.array([s[4] for s in links])
     xyzw = np.array([s[5] for s in links])
     quat_paddle = quat.normalize(xyzw[:, [3, 0, 1, 2]])
-    body_dist = arm.body_distances(q_act, max_distance=1.0)
-    return q_act, qd_act, p_paddle, quat_paddle, body_dist
+    return q_act, qd_act, p_paddle, quat_paddle

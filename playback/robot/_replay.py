@@ -34,7 +34,7 @@ from mocap.base import rotations as quat
 from patterns.export import select_pattern, servo_trajectory
 
 from ._arm import Arm
-from ._dynamics import simulate_dynamics
+from ._dynamics import simulate_dynamics, windowed_dynamics
 from ._ik import IKController, IKResult
 
 REPLAY_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 8)]
@@ -291,7 +291,8 @@ def plan_time_scale(base: Trajectory, arm: Arm, controller: IKController, rate_h
 
 def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full", rate_hz: float = 200.0,
            progress=None, velocity_margin: float = 0.9, max_time_scale: float = 20.0,
-           controller: IKController | None = None, dynamics_arm: Arm | None = None, q_start=None) -> Replay:
+           controller: IKController | None = None, dynamics_arm: Arm | None = None, q_start=None,
+           dynamics_from: float | None = None) -> Replay:
     """Replay a desired paddle trajectory on the humanoid arm.
 
     Parameters
@@ -323,6 +324,11 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         The start posture of the desired trajectory's first pose (clipped to the workspace) if it has
         been searched already (:meth:`IKController.solve_pose` from the default seed: the same
         posture); default: searched.
+    dynamics_from : float, optional
+        Only the states from this time (s) on need be the dynamics of the whole replay: the dynamics
+        is started shortly before it where that is seen to give the same states
+        (:func:`~playback.robot.windowed_dynamics`), the ticks before are the commanded ones
+        (``metrics["dynamics_from_tick"]`` says from which tick the states are simulated).
 
     Returns
     -------
@@ -341,7 +347,13 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     report(70, 100)
     sim = dynamics_arm if dynamics_arm is not None else arm.clone()
     try:
-        q_act, qd_act, p_paddle, quat_paddle, body_dist = simulate_dynamics(sim, ik.q, ik.qdot, dt)
+        if dynamics_from is None:
+            q_act, qd_act, p_paddle, quat_paddle, body_dist = simulate_dynamics(sim, ik.q, ik.qdot, dt)
+            first = 0
+        else:
+            needed = int(np.searchsorted(target.t, dynamics_from - 1e-9))
+            q_act, qd_act, p_paddle, quat_paddle, body_dist, first = windowed_dynamics(
+                sim, ik.q, ik.qdot, dt, needed, ik.p, quat.from_matrix(ik.R))
     finally:
         if dynamics_arm is None:
             sim.close()
@@ -352,7 +364,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     metrics.update({"time_scale": scale, "ik_us_per_step": ik.step_us, "ik_us_per_step_wall": ik.step_us_wall,
                     "network_iterations_per_step": ik.network_iterations,
                     "ik_velocity_limited_steps": ik.velocity_limited,
-                    "clipped_samples": int(mask.sum()),
+                    "clipped_samples": int(mask.sum()), "dynamics_from_tick": first,
                     "cmd_min_limit_margin_rad": float(np.min(arm.limit_margin(ik.q))),
                     "cmd_min_body_distance_m": float(np.nanmin(ik.body_distance))
                     if np.isfinite(ik.body_distance).any() else None})

@@ -226,6 +226,18 @@ class BodyCollisionWeighting:
         return _growing(self, self.gradient(q, origins, axes, transforms), self.gain, out)
 
 
+def _copied(value):
+    """A copy of a weighting state value: arrays copied, tuples of them element by element, scalars
+    and None as they are (what ``copy.deepcopy`` gives for these, without its generic dispatch)."""
+    if isinstance(value, np.ndarray):
+        return value.copy()
+    if isinstance(value, tuple):
+        return tuple(_copied(v) for v in value)
+    if value is None or isinstance(value, (int, float, np.number)):
+        return value
+    return copy.deepcopy(value)
+
+
 class Weighting:
     """The IK weighting matrix W = diag(1 + joint-limit term + body-collision term).
 
@@ -260,13 +272,13 @@ class Weighting:
     def memory(self) -> dict:
         """The terms' state carried between calls (copies; the arrays are updated in place by the
         compiled loop), for :meth:`recall`."""
-        return {(part, name): copy.deepcopy(getattr(getattr(self, part), name))
+        return {(part, name): _copied(getattr(getattr(self, part), name))
                 for part, names in self.MEMORY.items() for name in names}
 
     def recall(self, memory: dict) -> None:
         """Continue from a state of :meth:`memory` (copied in)."""
         for (part, name), value in memory.items():
-            setattr(getattr(self, part), name, copy.deepcopy(value))
+            setattr(getattr(self, part), name, _copied(value))
 
     def __call__(self, q, origins, axes, transforms=None) -> np.ndarray:
         """Diagonal of W, shape (7,), at joint angles ``q`` with joint frames ``origins``/``axes``
