@@ -135,16 +135,6 @@ class StitchedPlan:
         desired = Trajectory(self.grid[:n], P, quat.make_continuous(Q), zeros, zeros)
         return desired, clip_to_workspace(desired, self.arm)[0]
 
-    def _resume_state(self, r: int):
-        """The IK's state before step ``r`` along the stitched plans (None: the start), from the
-        last one, run on from there."""
-        state = self._state if self._state is not None and self._state.index <= r else None
-        if r <= 0 or (state is not None and state.index == r):
-            return state
-        _, target = self._target(r + 1, *self.poses(r + 1))
-        self._state = self.controller.track(target, self.q_start, solve_start=False, start=state, stop=r).end
-        return self._state
-
     def error(self, candidate, t_start: float, t_replan: float, t_hit: float, resume: bool = True) -> float:
         """|p_IK − p_desired| (m) at the predicted hit ``t_hit`` along the stitched plans with
         ``candidate`` added (as :meth:`add` would), the replay's desired trajectory up to the hit;
@@ -164,8 +154,15 @@ class StitchedPlan:
         desired, target = self._target(n, P, Q)
         if self.q_start is None:
             self.q_start = self.controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
-        # the feed-forward of step first − 1 reads the first changed sample: resume before it
-        start = self._resume_state(first - 1) if self.plans and resume else None
-        ik = self.controller.track(target, self.q_start, solve_start=False, start=start)
+        # the feed-forward of step first − 1 reads the first changed sample: the IK's state before
+        # it is that of the stitched plans, kept for the next checks; resumed from the last one kept
+        r = first - 1
+        start = snapshot = None
+        if self.plans and resume:
+            start = self._state if self._state is not None and self._state.index <= r else None
+            snapshot = r if r > 0 and (start is None or start.index < r) else None
+        ik = self.controller.track(target, self.q_start, solve_start=False, start=start, snapshot=snapshot)
+        if snapshot is not None:
+            self._state = ik.end
         k = min(int(np.searchsorted(g, t_hit)), n - 1)
         return float(np.linalg.norm(ik.p[k] - desired.p[k]))

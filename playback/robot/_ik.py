@@ -276,14 +276,16 @@ class IKController:
         return q
 
     def track(self, desired: Trajectory, q0=None, solve_start: bool = True, start: TrackState | None = None,
-              stop: int | None = None) -> IKResult:
+              stop: int | None = None, snapshot: int | None = None) -> IKResult:
         """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose
         (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself).
 
         ``start`` resumes a run (``q0`` unused) from the state it reached at ``start.index`` along a
         trajectory whose samples up to that index equal ``desired``'s (the feed-forward of step i
         reads sample i + 1): the steps from there are those of the whole run.  ``stop``: the steps
-        before sample ``stop`` only, the result's ``end`` the state there.
+        before sample ``stop`` only, the result's ``end`` the state there.  ``snapshot``: the run goes
+        on to the end (or ``stop``), its ``end`` the state before step ``snapshot`` (the same steps
+        as a run stopped there and one resumed from it).
         """
         n = len(desired)
         dt = float(desired.t[1] - desired.t[0])
@@ -316,12 +318,32 @@ class IKController:
         t_start = time.perf_counter()
         c_start = time.process_time()
         ff = np.hstack([v_ff, w_ff])
+        out = (q_cmd, qd_cmd, p_paddle, R_paddle, dist)
+        end = None
+        if snapshot is not None and i <= snapshot < n:
+            i, q, peak, iters, limited = self._steps(i, q, snapshot, desired, R_des, ff, dt, out, peak, iters, limited)
+            end = TrackState(snapshot, q.copy(), self.memory())
+        i, q, peak, iters, limited = self._steps(i, q, n, desired, R_des, ff, dt, out, peak, iters, limited)
+        steps = max(n - first, 1)
+        step_us = (time.process_time() - c_start) / steps * 1e6
+        wall_us = (time.perf_counter() - t_start) / steps * 1e6
+        if stop is not None and snapshot is None:
+            end = TrackState(n, q.copy(), self.memory())
+        if stop is None:
+            qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
+        return IKResult(q_cmd, qd_cmd, p_paddle, R_paddle, dist, step_us, limited, peak,
+                        iters / steps if self.solver == "network" else float("nan"), wall_us, end)
+
+
+    def _steps(self, i: int, q, n: int, desired, R_des, ff, dt: float, out, peak: float, iters: int, limited: int):
+        """The loop's steps i … n − 1 of :meth:`track` (compiled where it can), into ``out`` =
+        (q_cmd, qd_cmd, p, R, body_distance); returns ``(n, q, peak, iters, limited)``."""
+        q_cmd, qd_cmd, p_paddle, R_paddle, dist = out
         loop = CompiledLoop(self, desired.p[:n], R_des[:n], ff[:n], dt) if CompiledLoop.supports(self) else None
         while i < n:
             if loop is not None and loop.ready():
                 # the common steps compiled, in one call, up to the first one left to Python
-                i, q, peak, iters, limited = loop.run(i, q, (q_cmd, qd_cmd, p_paddle, R_paddle, dist), peak, iters,
-                                                      limited)
+                i, q, peak, iters, limited = loop.run(i, q, out, peak, iters, limited)
                 if i == n:
                     break
             # CLIK: q̇ = W-weighted least norm of ẋ_d + K (x_d(t_k) − x(q_k)), ẋ_d the forward
@@ -336,14 +358,7 @@ class IKController:
             iters += getattr(self.network, "n_iter_", 0)
             q = q_next
             i += 1
-        steps = max(n - first, 1)
-        step_us = (time.process_time() - c_start) / steps * 1e6
-        wall_us = (time.perf_counter() - t_start) / steps * 1e6
-        end = TrackState(n, q.copy(), self.memory()) if stop is not None else None
-        if stop is None:
-            qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
-        return IKResult(q_cmd, qd_cmd, p_paddle, R_paddle, dist, step_us, limited, peak,
-                        iters / steps if self.solver == "network" else float("nan"), wall_us, end)
+        return i, q, peak, iters, limited
 
 
 # ----------------------------------------------------------------------------- start posture
