@@ -22,7 +22,11 @@ pybullet world of the arm is the same). For each ball:
    discontinuity, the adaptive quintic path planning of Li, Wu, Lou, Kühnlenz & Ravn, *Ping-Pong
    Robotics with High-Speed Vision System*), and at the hit the new plan holds;
 6. the final desired paddle trajectory is replayed on the humanoid arm (:func:`playback.robot.replay`,
-   no time scaling, so the timing is kept);
+   no time scaling, so the timing is kept, from the plan checks' start posture), up to just past the
+   contact window; its dynamics is simulated from shortly before the window, where that gives the
+   states of the whole replay's dynamics bit for bit (:func:`playback.robot.windowed_dynamics`; the
+   ticks before are the commanded ones, so the replay's figures over the whole stroke, e.g.
+   ``BallResult.detail["replay_pos_rmse"]``, are the IK's there);
 7. ball and paddle meet in pybullet (:class:`~playback.rally.ContactSimulator`): ``physics_hz`` ≥ 1 kHz,
    continuous collision detection for the ball, paddle restitution and friction, the actual replayed
    paddle motion imposed on a heavy blade body, pybullet's damping set to zero and gravity, drag and

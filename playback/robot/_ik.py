@@ -334,7 +334,6 @@ class IKController:
         return IKResult(q_cmd, qd_cmd, p_paddle, R_paddle, dist, step_us, limited, peak,
                         iters / steps if self.solver == "network" else float("nan"), wall_us, end)
 
-
     def _steps(self, i: int, q, n: int, desired, R_des, ff, dt: float, out, peak: float, iters: int, limited: int):
         """The loop's steps i … n − 1 of :meth:`track` (compiled where it can), into ``out`` =
         (q_cmd, qd_cmd, p, R, body_distance); returns ``(n, q, peak, iters, limited)``."""
