@@ -321,9 +321,10 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         dynamics, for reuse across replays (its simulation is reset first, so the result is that
         of a fresh clone); default: a fresh clone, closed afterwards.
     q_start : ndarray, shape (7,), optional
-        The start posture of the desired trajectory's first pose (clipped to the workspace) if it has
-        been searched already (:meth:`IKController.solve_pose` from the default seed: the same
-        posture); default: searched.
+        The start posture of ``desired``'s first pose (clipped to the workspace) if it has been
+        searched already (:meth:`IKController.solve_pose` from the default seed), used when the
+        resampled trajectory starts at exactly that pose (then the search would give it); otherwise,
+        and by default, searched.
     dynamics_from : float, optional
         Only the states from this time (s) on need be the dynamics of the whole replay: the dynamics
         is started shortly before it where that is seen to give the same states
@@ -339,6 +340,8 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     controller = controller or IKController(arm, weighting=weighting)
     dt = 1.0 / rate_hz
     base = resample(desired, rate_hz)
+    if q_start is not None and not (np.array_equal(base.p[0], desired.p[0]) and np.array_equal(base.q[0], desired.q[0])):
+        q_start = None                  # the resampling moved the first pose (by rounding): search
     plan = plan_time_scale(base, arm, controller, rate_hz, velocity_margin, max_time_scale, report, q_start)
     scale, target, mask, ik = plan.scale, plan.target, plan.clipped, plan.ik
     if mask.any():
