@@ -32,3 +32,20 @@ def test_windowed_dynamics_equal_the_whole_run_from_the_needed_tick(arm):
     np.testing.assert_array_equal(part[0][:40], q[:40])     # before the start: the commanded states
     np.testing.assert_array_equal(part[2][:40], p_cmd[:40])
     assert quat.angle_between(part[3][:40], quat_cmd[:40]).max() == 0.0
+
+
+def test_replay_from_the_searched_start_posture_and_window_equal_the_plain_replay(arm):
+    """replay(q_start=the search's own posture, dynamics_from=t) gives the plain replay's commands,
+    and its dynamics from t on, bit for bit."""
+    from playback.robot import IKController, clip_to_workspace, replay, resample, synthetic_stroke
+
+    desired = synthetic_stroke(arm, duration=0.6)
+    first, _ = clip_to_workspace(resample(desired, 200.0), arm)
+    q0 = IKController(arm).solve_pose(first.p[0], quat.to_matrix(first.q[0]))
+    plain = replay(desired, arm, max_time_scale=1.0)
+    fast = replay(desired, arm, max_time_scale=1.0, q_start=q0, dynamics_from=0.45)
+    np.testing.assert_array_equal(plain.q_cmd, fast.q_cmd)
+    k = int(np.searchsorted(plain.t, 0.45 - 1e-9))
+    assert fast.metrics["dynamics_from_tick"] == k - 40
+    for a, b in ((plain.q, fast.q), (plain.p, fast.p), (plain.pos_err, fast.pos_err)):
+        np.testing.assert_array_equal(a[k:], b[k:])
