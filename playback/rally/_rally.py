@@ -22,7 +22,11 @@ pybullet world of the arm is the same). For each ball:
    discontinuity, the adaptive quintic path planning of Li, Wu, Lou, Kühnlenz & Ravn, *Ping-Pong
    Robotics with High-Speed Vision System*), and at the hit the new plan holds;
 6. the final desired paddle trajectory is replayed on the humanoid arm (:func:`playback.robot.replay`,
-   no time scaling, so the timing is kept);
+   no time scaling, so the timing is kept, from the plan checks' start posture), up to just past the
+   contact window; its dynamics is simulated from shortly before the window, where that gives the
+   states of the whole replay's dynamics bit for bit (:func:`playback.robot.windowed_dynamics`; the
+   ticks before are the commanded ones, so the replay's figures over the whole stroke, e.g.
+   ``BallResult.detail["replay_pos_rmse"]``, are the IK's there);
 7. ball and paddle meet in pybullet (:class:`~playback.rally.ContactSimulator`): ``physics_hz`` ≥ 1 kHz,
    continuous collision detection for the ball, paddle restitution and friction, the actual replayed
    paddle motion imposed on a heavy blade body, pybullet's damping set to zero and gravity, drag and
@@ -325,16 +329,19 @@ class Rally:
             k, pred, plan.t0, plan.start_pose, sol=sol)[0]) for k in near if int(k) != plan.pattern), error)
         return new
 
-    def _replay(self, grid, P, Q):
+    def _replay(self, grid, P, Q, q_start=None, dynamics_from=None):
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
-        time scaling (the hitting time must be kept)."""
+        time scaling (the hitting time must be kept), from the start posture ``q_start`` of the
+        plan checks (searched if None); the states from ``dynamics_from`` (s) on are those of the
+        whole replay's dynamics (:func:`playback.robot.replay`)."""
         cfg = self.config
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")          # clipping warnings: the metrics report them
             if self._dynamics_arm is None:
                 self._dynamics_arm = self.arm.clone()
             return replay(Trajectory.from_poses(grid, P, Q), self.arm, weighting=cfg.weighting,
-                          rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm)
+                          rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm,
+                          q_start=q_start, dynamics_from=dynamics_from)
 
     # -- one ball -----------------------------------------------------------------------------
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:
@@ -459,12 +466,13 @@ class Rally:
         # control loop is causal); the rest of the follow-through cannot change the ball
         t_hit = plan.last_pred.t_hit
         ta, tb = t_hit - cfg.contact_window, t_hit + cfg.contact_window
-        keep = plan.grid <= tb + 2.0 / cfg.rate_hz + 1e-9
+        keep = int(np.searchsorted(plan.grid, tb + 2.0 / cfg.rate_hz + 1e-9, side="right"))
         c0 = tic()
-        P, Q = plan.stitch.P[keep], plan.stitch.Q[keep]
+        P, Q = plan.stitch.poses(keep)
         clock["plan"] += tic() - c0
         c0 = tic()
-        rep = self._replay(plan.grid[keep], P, Q)
+        # the contact reads the replay from two samples before the window on (below)
+        rep = self._replay(plan.grid[:keep], P, Q, plan.stitch.q_start, ta - 2.0 / cfg.rate_hz)
         clock["replay"] += tic() - c0
         c0 = tic()
         # actual paddle twist from the joint velocities (J q̇) at the samples the contact simulation

@@ -34,7 +34,7 @@ from mocap.base import rotations as quat
 from patterns.export import select_pattern, servo_trajectory
 
 from ._arm import Arm
-from ._dynamics import simulate_dynamics
+from ._dynamics import simulate_dynamics, windowed_dynamics
 from ._ik import IKController, IKResult
 
 REPLAY_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 8)]
@@ -254,21 +254,23 @@ class KinematicPlan:
 
 
 def plan_time_scale(base: Trajectory, arm: Arm, controller: IKController, rate_hz: float,
-                    velocity_margin: float, max_time_scale: float, report) -> KinematicPlan:
+                    velocity_margin: float, max_time_scale: float, report, q_start=None) -> KinematicPlan:
     """The kinematic plan of :func:`replay`'s step 4: the least time scale whose commanded joint
     velocities stay below ``velocity_margin`` × the limits.
 
     The scale grows (at most 2× per attempt) until the plan's peak joint velocity is below the
     margin, then is bisected (geometrically) between the last failing and the passing scale; at
     most 10 attempts. With no passing scale up to ``max_time_scale``, the last attempt's plan.
-    ``report(done, total)`` is called with 5–60 of 100 per attempt.
+    ``report(done, total)`` is called with 5–60 of 100 per attempt. ``q_start`` (7,): the start
+    posture of the (clipped) first pose if already searched (:meth:`IKController.solve_pose`), else
+    it is searched at each attempt.
     """
     scale, failing, best = 1.0, None, None
     for attempt in range(10):
         target = resample(time_scaled(base, scale), rate_hz) if scale != 1.0 else base
         clipped, mask = clip_to_workspace(target, arm)
         report(min(60, 5 + 6 * attempt), 100)
-        ik = controller.track(clipped)
+        ik = controller.track(clipped) if q_start is None else controller.track(clipped, q_start, solve_start=False)
         peak = ik.peak_velocity_ratio
         plan = KinematicPlan(scale, target, mask, ik)
         if peak <= velocity_margin:
@@ -289,7 +291,8 @@ def plan_time_scale(base: Trajectory, arm: Arm, controller: IKController, rate_h
 
 def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full", rate_hz: float = 200.0,
            progress=None, velocity_margin: float = 0.9, max_time_scale: float = 20.0,
-           controller: IKController | None = None, dynamics_arm: Arm | None = None) -> Replay:
+           controller: IKController | None = None, dynamics_arm: Arm | None = None, q_start=None,
+           dynamics_from: float | None = None) -> Replay:
     """Replay a desired paddle trajectory on the humanoid arm.
 
     Parameters
@@ -317,6 +320,16 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         A clone of ``arm`` (:meth:`~playback.robot.Arm.clone`) whose pybullet client runs the
         dynamics, for reuse across replays (its simulation is reset first, so the result is that
         of a fresh clone); default: a fresh clone, closed afterwards.
+    q_start : ndarray, shape (7,), optional
+        The start posture of ``desired``'s first pose (clipped to the workspace) if it has been
+        searched already (:meth:`IKController.solve_pose` from the default seed), used when the
+        resampled trajectory starts at exactly that pose (then the search would give it); otherwise,
+        and by default, searched.
+    dynamics_from : float, optional
+        Only the states from this time (s) on need be the dynamics of the whole replay: the dynamics
+        is started shortly before it where that is seen to give the same states
+        (:func:`~playback.robot.windowed_dynamics`), the ticks before are the commanded ones
+        (``metrics["dynamics_from_tick"]`` says from which tick the states are simulated).
 
     Returns
     -------
@@ -327,7 +340,9 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     controller = controller or IKController(arm, weighting=weighting)
     dt = 1.0 / rate_hz
     base = resample(desired, rate_hz)
-    plan = plan_time_scale(base, arm, controller, rate_hz, velocity_margin, max_time_scale, report)
+    if q_start is not None and not (np.array_equal(base.p[0], desired.p[0]) and np.array_equal(base.q[0], desired.q[0])):
+        q_start = None                  # the resampling moved the first pose (by rounding): search
+    plan = plan_time_scale(base, arm, controller, rate_hz, velocity_margin, max_time_scale, report, q_start)
     scale, target, mask, ik = plan.scale, plan.target, plan.clipped, plan.ik
     if mask.any():
         warnings.warn(f"{int(mask.sum())} unreachable targets clipped to the workspace at "
@@ -335,7 +350,13 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     report(70, 100)
     sim = dynamics_arm if dynamics_arm is not None else arm.clone()
     try:
-        q_act, qd_act, p_paddle, quat_paddle, body_dist = simulate_dynamics(sim, ik.q, ik.qdot, dt)
+        if dynamics_from is None:
+            q_act, qd_act, p_paddle, quat_paddle, body_dist = simulate_dynamics(sim, ik.q, ik.qdot, dt)
+            first = 0
+        else:
+            needed = int(np.searchsorted(target.t, dynamics_from - 1e-9))
+            q_act, qd_act, p_paddle, quat_paddle, body_dist, first = windowed_dynamics(
+                sim, ik.q, ik.qdot, dt, needed, ik.p, quat.from_matrix(ik.R))
     finally:
         if dynamics_arm is None:
             sim.close()
@@ -346,7 +367,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     metrics.update({"time_scale": scale, "ik_us_per_step": ik.step_us, "ik_us_per_step_wall": ik.step_us_wall,
                     "network_iterations_per_step": ik.network_iterations,
                     "ik_velocity_limited_steps": ik.velocity_limited,
-                    "clipped_samples": int(mask.sum()),
+                    "clipped_samples": int(mask.sum()), "dynamics_from_tick": first,
                     "cmd_min_limit_margin_rad": float(np.min(arm.limit_margin(ik.q))),
                     "cmd_min_body_distance_m": float(np.nanmin(ik.body_distance))
                     if np.isfinite(ik.body_distance).any() else None})
