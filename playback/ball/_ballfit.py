@@ -10,15 +10,17 @@ half, to the receiver's hit. Per flight (:func:`estimate_flight`):
   incoming velocity; the post-bounce segment is fitted from that point (a pseudo-observation weighing
   three) — the outgoing velocity; normal restitution ``e = -v_out,z / v_in,z`` and the horizontal
   velocity ratio;
-* Magnus: in flight only the product ``k_m w`` is observable (the fit's spin is ``w k_m,true /
-  k_m,prior``), but the bounce changes the true spin by ``dw = -n x dv_t / (kappa r)`` (the impulse
-  that changes the tangential velocity, :func:`playback.ball.impact`), so the change of the fitted
-  spins across the bounce measures ``k_m,true / k_m,prior`` along ``dw``;
-* friction ``mu``: the value on a grid that reproduces the observed tangential velocity change with
-  the impact model (bounces that reach the rolling limit only bound it from below and are left out).
+* Magnus and friction, jointly over the bounces (:func:`_bounce_chi2`): in flight only the product
+  ``k_m w`` is observable (the fit's spin is ``w k_m,true / k_m,prior``), but the bounce changes the
+  true spin by ``dw = -n x dv_t / (kappa r)`` (the impulse that changes the tangential velocity,
+  :func:`playback.ball.impact`), so the change of the fitted spins across the bounce measures the ratio
+  ``k_m,true / k_m,prior``; and a bounce that reaches the rolling limit leaves with a tangential
+  velocity set by the true spin (the fitted one over the ratio), a sliding one with a change set by
+  ``mu``. A grid over (ratio, mu) of the chi^2 of the observed outgoing tangential velocity and spin
+  change, with the priors, gives both and their sd.
 
-:func:`combine_estimates` pools the flights with the prior (precision weighting; per-flight values
-without a formal variance weighed by their scatter) and returns a :class:`BallFit` with standard
+:func:`combine_estimates` pools the flights with the prior (precision weighting; the restitution's
+per-flight variance from the two fits' covariances) and returns a :class:`BallFit` with standard
 deviations. Priors (``PRIOR_SD``): C_D of a smooth sphere at the Reynolds numbers of a 40 mm ball at
 3-20 m/s (Re 8e3-5e4), subcritical, ≈ 0.4-0.5 (Achenbach 1972, *J. Fluid Mech.* 54, 565-575), sd
 15 %; C_M sd 30 % (published table-tennis lift coefficients scatter widely); table restitution:
@@ -31,7 +33,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ._flight import DEFAULT_BALL, BallParams, impact
+from ._flight import DEFAULT_BALL, BallParams
 from ._fly import integrate_free
 from ._trajfit import fit_segment
 from ._tracking import bounce_index
@@ -66,6 +68,10 @@ class FlightEstimate:
     dw_var : ndarray, shape (3, 3)
         Covariance of ``w_out - w_in``.
     restitution, tangential_ratio : float
+    v_in_cov : ndarray, shape (3, 3)
+        Covariance of ``v_in`` (the incoming fit's, carried to the bounce).
+    restitution_var : float
+        Variance of ``restitution`` from the two fits' covariances (:func:`_bounce_velocity_cov`).
     post_state : ndarray, shape (10,)
         The post-bounce fit ``[p, v, w, k_d]`` at ``post_t0`` (s) (NaN without a bounce).
     post_cov : ndarray, shape (10, 10)
@@ -83,6 +89,10 @@ class FlightEstimate:
     dw_var: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
     restitution: float = np.nan
     tangential_ratio: float = np.nan
+    restitution_var: float = np.nan
+    v_in_cov: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
+    bounce_chi2: tuple | None = field(default=None, repr=False, compare=False)
+    """Cache of :func:`_bounce_chi2`: ``((radius, inertia_factor), chi2 (C, M))``."""
     post_state: np.ndarray = field(default_factory=lambda: np.full(10, np.nan))
     post_t0: float = np.nan
     post_cov: np.ndarray = field(default_factory=lambda: np.full((10, 10), np.nan))
@@ -128,6 +138,18 @@ def _table_crossing(theta, t0, t_end, params, r, h=0.005):
     return t0 + dt * (k + s), P[0, k] + s * (P[0, k + 1] - P[0, k]), V[0, k] + s * (V[0, k + 1] - V[0, k])
 
 
+def _bounce_velocity_cov(fit, t_bounce: float, params: BallParams, h: float = 0.005) -> np.ndarray:
+    """Covariance (3, 3) of the velocity at ``t_bounce`` of a segment fit ``fit`` (state ``[p, v, w, k_d]``
+    (10,) at ``fit.t0``): its covariance carried by finite differences of the free flight."""
+    steps_ = np.array([1e-4] * 3 + [1e-3] * 3 + [1.0] * 3 + [1e-3])
+    rows = np.vstack([fit.theta, fit.theta + np.diag(steps_)])
+    span = t_bounce - fit.t0
+    steps = max(2, int(np.ceil(abs(span) / h)))
+    _, V = integrate_free(rows[:, :3], rows[:, 3:6], rows[:, 6:9], span / steps, steps, params, k_drag=rows[:, 9])
+    J = (V[1:, -1] - V[0, -1]) / steps_[:, None]                 # (10, 3)
+    return J.T @ fit.cov @ J
+
+
 def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_BALL, noise: float = 0.001,
                     dt: float = 0.04) -> FlightEstimate | None:
     """Per-flight drag, bounce and spin estimates from ``t (K,)`` (s), ``p (K, 3)`` (m, table frame).
@@ -167,6 +189,9 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
     est.w_in, est.w_out = pre.theta[6:9], post.theta[6:9]
     est.dw_var = pre.cov[6:9, 6:9] + post.cov[6:9, 6:9]
     est.restitution = float(-v_out[2] / v_in[2])
+    # the variance of e: the outgoing fit's own at the bounce (its t0) and the incoming fit's carried there
+    est.v_in_cov = _bounce_velocity_cov(pre, tb, params)
+    est.restitution_var = float((post.cov[5, 5] + est.restitution ** 2 * est.v_in_cov[2, 2]) / v_in[2] ** 2)
     est.tangential_ratio = float(vt_out @ vt_in / max(vt_in @ vt_in, 1e-9))
     est.post_state, est.post_t0, est.post_cov = post.theta.copy(), post.t0, post.cov
     return est
@@ -199,30 +224,95 @@ def _pool(values, var, prior: float, prior_sd: float):
     return float(mean), float(np.sqrt(1 / precision))
 
 
-def _scatter_var(values):
-    """Per-value variance (n,) of values without a formal one: their robust scatter (MAD)."""
-    values = np.asarray(values, float)
-    if len(values) < 3:
-        return np.full(len(values), np.inf)
-    mad = 1.4826 * _median(np.abs(values - _median(values)))
-    return np.full(len(values), max(mad, 1e-3) ** 2)
+_C_GRID = np.exp(np.linspace(np.log(0.5), np.log(2.0), 71))
+"""Grid of the Magnus ratio ``k_m,true / k_m,prior`` (2 % steps; refined by a parabola)."""
 
 
-def _friction_per_bounce(est: list, params: BallParams, magnus_ratio: float):
-    """Friction (n,) reproducing each bounce's tangential velocity change with the impact model
-    (NaN where the bounce reaches the rolling limit: there the change does not depend on mu)."""
-    v_in = np.array([e.v_in for e in est])
-    w_in = np.array([e.w_in for e in est]) / magnus_ratio      # fitted spin to true spin
-    e_n = np.array([e.restitution for e in est])
-    n, g = len(est), len(_MU_GRID)
-    vo, _ = impact(np.repeat(v_in, g, 0), np.repeat(w_in, g, 0), np.array([0.0, 0.0, 1.0]),
-                   np.repeat(e_n, g), np.tile(_MU_GRID, n), params=params)
-    err = np.linalg.norm(vo.reshape(n, g, 3)[:, :, :2] - np.array([e.v_out[:2] for e in est])[:, None], axis=2)
-    best = np.argmin(err, axis=1)
-    flat = err[:, -1] - err[np.arange(n), best] < 0.05          # m/s: a larger mu changes nothing
-    mu = _MU_GRID[best].astype(float)
-    mu[flat | (best == g - 1)] = np.nan
-    return mu
+def _bounce_chi2(bounces: list, params: BallParams) -> np.ndarray:
+    """chi^2 (n, C, M) of each bounce for the Magnus ratio ``_C_GRID`` (C) and friction ``_MU_GRID`` (M).
+
+    The table impact (:func:`playback.ball.impact`, normal +z) of the incoming velocity and the fitted
+    spin over the ratio (the true spin) gives the tangential velocity change ``-min(mu J_n, J_roll) s / m``
+    along the contact slip ``s``; it is compared with the observed outgoing tangential velocity
+    (covariance: the two fits') and, projected on the direction ``u`` of the spin change the observed
+    velocity change implies, the ratio times the spin change it makes with the fitted spins' change
+    (covariance ``dw_var``). Sliding bounces measure mu, rolling ones the ratio (their outgoing velocity
+    depends on the true spin), the spin change both.
+    """
+    r, kappa = params.radius, params.inertia_factor
+    v_in = np.array([e.v_in for e in bounces])
+    w_fit = np.array([e.w_in for e in bounces])
+    dv_obs = np.array([e.v_out[:2] - e.v_in[:2] for e in bounces])                 # (n, 2)
+    cov_v = np.array([e.post_cov[3:5, 3:5] + e.v_in_cov[:2, :2] for e in bounces])
+    dw_dir = np.column_stack([dv_obs[:, 1], -dv_obs[:, 0]])
+    u = dw_dir / np.maximum(np.linalg.norm(dw_dir, axis=1), 1e-9)[:, None]        # (n, 2)
+    dw_fit = np.einsum("ni,ni->n", u, np.array([e.w_out[:2] - e.w_in[:2] for e in bounces]))
+    var_w = np.einsum("ni,nij,nj->n", u, np.array([e.dw_var[:2, :2] for e in bounces]), u)
+    w_true = w_fit[:, None, :] / _C_GRID[None, :, None]                            # (n, C, 3)
+    slip = np.stack([v_in[:, None, 0] - r * w_true[..., 1], v_in[:, None, 1] + r * w_true[..., 0]], axis=-1)
+    speed = np.maximum(np.linalg.norm(slip, axis=-1), 1e-12)                        # (n, C)
+    s_hat = slip / speed[..., None]
+    e_n = np.array([e.restitution for e in bounces])
+    mag = np.minimum(_MU_GRID[None, None, :] * ((1 + e_n) * np.abs(v_in[:, 2]))[:, None, None],
+                     (speed / (1 + 1 / kappa))[..., None])                         # (n, C, M)
+    # residuals are linear in the magnitude: r_v = dv_obs + mag s_hat, r_w = dw_fit - c mag (u . (-s_y, s_x)) / (kappa r)
+    inv = np.linalg.inv(cov_v)                                                      # (n, 2, 2)
+    a_v = np.einsum("nci,nij,ncj->nc", s_hat, inv, s_hat)
+    b_v = np.einsum("nci,nij,nj->nc", s_hat, inv, dv_obs)
+    c_v = np.einsum("ni,nij,nj->n", dv_obs, inv, dv_obs)
+    g = _C_GRID[None] * (u[:, None, 0] * -s_hat[..., 1] + u[:, None, 1] * s_hat[..., 0]) / (kappa * r)   # (n, C)
+    return ((a_v + g * g / var_w[:, None])[..., None] * mag * mag
+            + 2 * (b_v - g * dw_fit[:, None] / var_w[:, None])[..., None] * mag
+            + (c_v + dw_fit * dw_fit / var_w)[:, None, None])
+
+
+def _cached_chi2(bounces: list, params: BallParams) -> np.ndarray:
+    """:func:`_bounce_chi2` (n, C, M), computed once per estimate (it depends on the ball only through its
+    radius and inertia factor: the cache key)."""
+    key = (float(params.radius), float(params.inertia_factor))
+    todo = [e for e in bounces if e.bounce_chi2 is None or e.bounce_chi2[0] != key]
+    if todo:
+        for e, chi in zip(todo, _bounce_chi2(todo, params)):
+            e.bounce_chi2 = (key, chi)
+    return np.stack([e.bounce_chi2[1] for e in bounces])
+
+
+def _parabola_min(x: np.ndarray, y: np.ndarray):
+    """Minimum ``(x, curvature d2y/dx2)`` of the parabola through the lowest grid point of ``y (G,)`` and
+    its neighbours (the grid point and NaN curvature at an end)."""
+    k = int(np.argmin(y))
+    if k == 0 or k == len(y) - 1:
+        return float(x[k]), np.nan
+    (x0, x1, x2), (y0, y1, y2) = x[k - 1:k + 2], y[k - 1:k + 2]
+    d01, d12 = (y1 - y0) / (x1 - x0), (y2 - y1) / (x2 - x1)
+    curv = 2 * (d12 - d01) / (x2 - x0)
+    if curv <= 0:
+        return float(x1), np.nan
+    return float(0.5 * (x0 + x1) - d01 / curv), float(curv)
+
+
+def _magnus_friction(bounces: list, params: BallParams, sd0: dict):
+    """Magnus ratio and friction ``(c, c_sd, mu, mu_sd)`` from the bounces jointly (:func:`_bounce_chi2`),
+    with the priors ``c ~ N(1, sd0 magnus^2)``, ``mu ~ N(params mu, sd0 friction^2)``; a bounce whose chi^2
+    at the first optimum exceeds 25 times the median's level (a failed fit) is left out, the variances are
+    inflated by the reduced chi^2 when it exceeds 1."""
+    mu0 = params.table_friction
+    prior = ((_C_GRID - 1) / sd0["magnus_coefficient"]) ** 2
+    chi = _cached_chi2(bounces, params)
+    keep = np.ones(len(bounces), dtype=bool)
+    for _ in range(2):
+        total = chi[keep].sum(axis=0) + prior[:, None] + ((_MU_GRID - mu0) / sd0["table_friction"]) ** 2
+        ic, im = np.unravel_index(np.argmin(total), total.shape)
+        each = chi[:, ic, im]
+        keep = each <= 25 * max(1.0, _median(each[keep]) / 2.37)      # 2.37: median of chi^2(3)
+    dof = 3 * keep.sum() - 2
+    inflate = max(1.0, float(chi[keep, ic, im].sum() / dof)) if dof > 0 else 1.0
+    total = chi[keep].sum(axis=0) / inflate + prior[:, None] + ((_MU_GRID - mu0) / sd0["table_friction"]) ** 2
+    c, curv_c = _parabola_min(np.log(_C_GRID), total.min(axis=1))
+    mu, curv_mu = _parabola_min(_MU_GRID, total.min(axis=0))
+    c_sd = np.sqrt(2 / curv_c) if np.isfinite(curv_c) else sd0["magnus_coefficient"]
+    mu_sd = np.sqrt(2 / curv_mu) if np.isfinite(curv_mu) else sd0["table_friction"]
+    return float(np.exp(c)), float(c_sd * np.exp(c)), mu, float(mu_sd)
 
 
 def combine_estimates(estimates, prior: BallParams = DEFAULT_BALL, prior_sd: dict | None = None) -> BallFit:
@@ -245,24 +335,13 @@ def combine_estimates(estimates, prior: BallParams = DEFAULT_BALL, prior_sd: dic
                       sd0["drag_coefficient"] * prior.drag_coefficient)
     bounces = [e for e in est if e.bounce]
     e_vals = np.array([e.restitution for e in bounces])
-    e_hat, e_sd = _pool(e_vals, _scatter_var(e_vals), prior.table_restitution, sd0["table_restitution"])
-    # Magnus ratio along the spin change the bounce impulse must have made: dw = -z x dv_t / (kappa r)
-    c_vals, c_var = np.zeros(0), np.zeros(0)
+    e_var = np.array([e.restitution_var for e in bounces])
+    e_hat, e_sd = _pool(e_vals, e_var, prior.table_restitution, sd0["table_restitution"])
     if bounces:
-        dv = np.array([e.v_out - e.v_in for e in bounces])
-        dw = np.column_stack([dv[:, 1], -dv[:, 0], np.zeros(len(dv))]) / (prior.inertia_factor * prior.radius)
-        norm2 = np.sum(dw * dw, axis=1)
-        ok = norm2 >= 100.0                                     # < 10 rad/s: no information
-        u = dw[ok] / np.sqrt(norm2[ok])[:, None]
-        dw_fit = np.array([e.w_out - e.w_in for e in bounces])[ok]
-        var = np.array([e.dw_var for e in bounces])[ok]
-        c_vals = np.sum(u * dw_fit, axis=1) / np.sqrt(norm2[ok])
-        c_var = np.einsum("ni,nij,nj->n", u, var, u) / norm2[ok]
-    c_hat, c_sd = _pool(c_vals, c_var, 1.0, sd0["magnus_coefficient"])
+        c_hat, c_sd, mu_hat, mu_sd = _magnus_friction(bounces, prior, sd0)
+    else:
+        c_hat, c_sd, mu_hat, mu_sd = 1.0, sd0["magnus_coefficient"], prior.table_friction, sd0["table_friction"]
     c_hat = float(np.clip(c_hat, 0.3, 3.0))
-    mu_vals = _friction_per_bounce(bounces, prior, c_hat) if bounces else np.zeros(0)
-    mu_vals = mu_vals[np.isfinite(mu_vals)]
-    mu_hat, mu_sd = _pool(mu_vals, _scatter_var(mu_vals), prior.table_friction, sd0["table_friction"])
     ratios = np.array([e.tangential_ratio for e in bounces])
     params = replace(prior, drag_coefficient=max(cd, 0.0), magnus_coefficient=c_hat * prior.magnus_coefficient,
                      table_restitution=float(np.clip(e_hat, 0.0, 1.0)), table_friction=max(mu_hat, 0.0))
