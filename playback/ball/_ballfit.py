@@ -220,8 +220,17 @@ def _pool(values, var, prior: float, prior_sd: float):
         chi2 = np.sum((values - mean) ** 2 / var) / (len(values) - 1)
         var = var * max(chi2, 1.0)
     precision = 1 / prior_sd ** 2 + np.sum(1 / var)
-    mean = (prior / prior_sd ** 2 + np.sum(values / var)) / precision
-    return float(mean), float(np.sqrt(1 / precision))
+    weighted = prior / prior_sd ** 2 + np.sum(values / var)
+    mean = weighted / precision
+    loo = (weighted - values / var) / (precision - 1 / var) if len(values) >= 3 else np.full(1, mean)
+    return float(mean), max(float(np.sqrt(1 / precision)), _jackknife_sd(loo))
+
+
+def _jackknife_sd(loo: np.ndarray) -> float:
+    """Jackknife standard deviation of an estimate from its leave-one-out values ``loo (n,)`` (0 for n < 3):
+    the spread the data show, whatever the per-value variances said."""
+    n = len(loo)
+    return float(np.sqrt((n - 1) / n * np.sum((loo - np.mean(loo)) ** 2))) if n >= 3 else 0.0
 
 
 _C_GRID = np.exp(np.linspace(np.log(0.5), np.log(2.0), 71))
@@ -278,17 +287,18 @@ def _cached_chi2(bounces: list, params: BallParams) -> np.ndarray:
 
 
 def _parabola_min(x: np.ndarray, y: np.ndarray):
-    """Minimum ``(x, curvature d2y/dx2)`` of the parabola through the lowest grid point of ``y (G,)`` and
-    its neighbours (the grid point and NaN curvature at an end)."""
-    k = int(np.argmin(y))
-    if k == 0 or k == len(y) - 1:
-        return float(x[k]), np.nan
-    (x0, x1, x2), (y0, y1, y2) = x[k - 1:k + 2], y[k - 1:k + 2]
+    """Minima ``(x (n,), curvature d2y/dx2 (n,))`` of the parabolas through the lowest grid point of each row
+    of ``y (n, G)`` and its neighbours (the grid point and NaN curvature at an end)."""
+    k = np.clip(np.argmin(y, axis=1), 1, len(x) - 2)
+    rows = np.arange(len(y))
+    x0, x1, x2 = x[k - 1], x[k], x[k + 1]
+    y0, y1, y2 = y[rows, k - 1], y[rows, k], y[rows, k + 1]
     d01, d12 = (y1 - y0) / (x1 - x0), (y2 - y1) / (x2 - x1)
     curv = 2 * (d12 - d01) / (x2 - x0)
-    if curv <= 0:
-        return float(x1), np.nan
-    return float(0.5 * (x0 + x1) - d01 / curv), float(curv)
+    ok = (curv > 0) & (y1 <= y0) & (y1 <= y2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        best = np.where(ok, 0.5 * (x0 + x1) - d01 / curv, x[np.argmin(y, axis=1)])
+    return best, np.where(ok, curv, np.nan)
 
 
 def _magnus_friction(bounces: list, params: BallParams, sd0: dict):
@@ -308,11 +318,17 @@ def _magnus_friction(bounces: list, params: BallParams, sd0: dict):
     dof = 3 * keep.sum() - 2
     inflate = max(1.0, float(chi[keep, ic, im].sum() / dof)) if dof > 0 else 1.0
     total = chi[keep].sum(axis=0) / inflate + prior[:, None] + ((_MU_GRID - mu0) / sd0["table_friction"]) ** 2
-    c, curv_c = _parabola_min(np.log(_C_GRID), total.min(axis=1))
-    mu, curv_mu = _parabola_min(_MU_GRID, total.min(axis=0))
-    c_sd = np.sqrt(2 / curv_c) if np.isfinite(curv_c) else sd0["magnus_coefficient"]
-    mu_sd = np.sqrt(2 / curv_mu) if np.isfinite(curv_mu) else sd0["table_friction"]
-    return float(np.exp(c)), float(c_sd * np.exp(c)), mu, float(mu_sd)
+    # row 0: all kept bounces; rows 1...: each left out in turn (the jackknife, on a window about the optimum)
+    ic, im = np.unravel_index(np.argmin(total), total.shape)
+    wc, wm = slice(max(ic - 8, 0), ic + 9), slice(max(im - 10, 0), im + 11)
+    win = total[wc, wm]
+    totals = np.concatenate([win[None], win[None] - chi[keep][:, wc, wm] / inflate]) if keep.sum() >= 3 else win[None]
+    c, curv_c = _parabola_min(np.log(_C_GRID[wc]), totals.min(axis=2))
+    mu, curv_mu = _parabola_min(_MU_GRID[wm], totals.min(axis=1))
+    c_sd = np.sqrt(2 / curv_c[0]) if np.isfinite(curv_c[0]) else sd0["magnus_coefficient"]
+    mu_sd = np.sqrt(2 / curv_mu[0]) if np.isfinite(curv_mu[0]) else sd0["table_friction"]
+    c_sd, mu_sd = max(c_sd, _jackknife_sd(c[1:])), max(mu_sd, _jackknife_sd(mu[1:]))
+    return float(np.exp(c[0])), float(c_sd * np.exp(c[0])), float(mu[0]), float(mu_sd)
 
 
 def combine_estimates(estimates, prior: BallParams = DEFAULT_BALL, prior_sd: dict | None = None) -> BallFit:

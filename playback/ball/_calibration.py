@@ -3,122 +3,164 @@
 A prediction's covariance at the hitting plane (``cov`` of (y, z), m^2, table frame) and its time
 variance ``t_sd^2`` (s^2) are *derived*: the fit's covariance (with a post-bounce prior, its sandwich,
 :meth:`playback.ball.DragAwarePredictor._state_cov`) and the ball parameters' uncertainty,
-propagated through the flight model. Their structure across lead times and phases comes from that
-derivation; what is left to learn is their overall size, one scale factor per *phase* (1 before
-the bounce was seen, 2 after) for the position and one for the time.
+propagated through the flight model. Their structure across flights comes from that derivation;
+what is learned is their size, one position and one time factor per *cell*: the phase (1 before the
+bounce was seen, 2 after) and the lead (predicted crossing minus the time of the prediction, bins
+:data:`LEAD_EDGES`).
 
-Why so few numbers: 20 training flights give ~100 scores per phase, but a flight's replays at
-different leads share its errors (a few independent ones per flight), so a 95 % quantile from them
-has a scale error of ~25 % — per lead bin much more. Pooling a phase's scores and shrinking the
-factor towards 1 (the derived covariance, trusted until the data contradict it: in log, the data
-weigh ``n / (n + prior_flights)`` for ``n`` flights scored) keeps the error of the factor small when
-the derivation is right and still follows the data when it is not.
-
-The position factor ``s`` of a phase matches the q-quantile of its scores ``d2 = e^T (s C + C_t)^-1 e``
-(``C`` the unscaled derived covariance, ``C_t`` that of the truth the score is measured against, a
-fit itself) to the chi-square's with 2 degrees of freedom: q = 95 % from 20 scores on, 90 % from 10,
-the median below (none below 4). The time factor matches ``z2 = (dt / t_sd)^2`` likewise (1 degree,
-not shrunk).
+The predictor sees every flight in full after it ends and scores the predictions it would have
+made on it (before learning from it): the error ``e`` at the plane against the flight's own crossing,
+the unscaled derived covariance ``C`` and the truth's ``C_t`` (a fit itself). A factor ``s`` makes
+``d2 = e^T (s C + C_t)^-1 e`` chi-square(2) distributed; it is estimated robustly and efficiently by
+the scale M-estimator ``mean(min(d2(s), c)) = E min(X, c)``, ``X ~ chi2(2)``, ``c`` its 99 % quantile
+(an outlying score counts as ``c``, not as itself; near the mean's efficiency, which needs ~2x
+fewer scores than a 95 % quantile). A flight's replays within one cell share its errors, so each
+flight weighs 1 per cell. The factors are shrunk in log, normal-normal, with ``n`` the weight of the
+scores: a phase's towards 1 (``prior_sd``, weak: the derivation may be off by a factor), a cell's
+towards its phase's (``cell_sd``). The time factor is the same with ``z2 = (dt / t_sd)^2`` and
+chi-square(1).
 """
 from __future__ import annotations
 
 import numpy as np
 
 LEAD_EDGES = (0.075, 0.15)
-"""Bin edges (s) of the lead of a prediction (predicted crossing time minus the time it is made): the
-cells of :meth:`Calibration.summary` (reported, not fitted separately)."""
-_CHI2 = {1: {50: 0.455, 90: 2.706, 95: 3.841}, 2: {50: 1.386, 90: 4.605, 95: 5.991}}
-"""Quantiles of the chi-square distributions with 1 and 2 degrees of freedom."""
+"""Bin edges (s) of the lead of a prediction before the bounce (predicted crossing time minus the time
+it is made)."""
+SINCE_EDGES = (0.05, 0.1)
+"""Bin edges (s) of the time since the bounce of a prediction after it (the span of its post-bounce
+data: with little of it the prior carried through the bounce dominates, with much of it the fit)."""
+_CAP = {1: 6.6349, 2: 9.2103}
+"""99 % quantiles of chi-square(1) and (2): a score's d2 counts at most this much."""
+_CAPPED_MEAN = {1: 0.98186, 2: 1.98}
+"""``E min(X, cap)`` of X ~ chi-square(k): ``k F_{k+2}(cap) + cap (1 - F_k(cap))``."""
+"""``E min(X, cap)`` of X ~ chi-square(k): ``k F_{k+2}(cap) + cap (1 - F_k(cap))``."""
 
 
-def _percentile(x: np.ndarray, q: float) -> float:
-    """``numpy.percentile(x, q)`` (linear interpolation) of a short 1-D ``x``, without its overhead."""
-    x = np.sort(x)
-    pos = q / 100 * (len(x) - 1)
-    lo = int(pos)
-    hi = min(lo + 1, len(x) - 1)
-    return float(x[lo] + (pos - lo) * (x[hi] - x[lo]))
-
-
-def _quantile_level(n: int) -> int:
-    return 95 if n >= 20 else 90 if n >= 10 else 50
-
-
-def match_scale(err: np.ndarray, C: np.ndarray, Ct: np.ndarray, q: int) -> float:
-    """The factor ``s`` for which a fraction ``q`` % of ``d2 = e^T (s C + Ct)^-1 e`` lies within the
-    chi-square(2) q-quantile: ``err (n, 2)``, ``C``, ``Ct (n, 2, 2)`` (bisection in log s, 1e-3-1e3)."""
-    lim, target = _CHI2[2][q], q / 100
-    a0, b0, c0 = C[:, 0, 0], C[:, 0, 1], C[:, 1, 1]
-    a1, b1, c1 = Ct[:, 0, 0], Ct[:, 0, 1], Ct[:, 1, 1]
-    x, y = err[:, 0], err[:, 1]
+def _capped_mean_scale(d2_of, w: np.ndarray, k: int) -> float:
+    """The factor ``s`` (1e-3-1e3, bisection in log) where the ``w``-weighted mean of ``min(d2_of(s), cap)``
+    equals its chi-square(k) expectation (``d2_of(s)`` (n,) decreases with s)."""
+    cap, target = _CAP[k], _CAPPED_MEAN[k] * np.sum(w)
     lo, hi = -3.0 * np.log(10), 3.0 * np.log(10)
-    for _ in range(32):
-        s = np.exp(0.5 * (lo + hi))
-        a, b, c = s * a0 + a1, s * b0 + b1, s * c0 + c1
-        det = np.maximum(a * c - b * b, 1e-300)
-        d2 = (c * x * x - 2 * b * x * y + a * y * y) / det
-        if np.mean(d2 <= lim) < target:
-            lo = 0.5 * (lo + hi)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if np.sum(w * np.minimum(d2_of(np.exp(mid)), cap)) > target:
+            lo = mid
         else:
-            hi = 0.5 * (lo + hi)
+            hi = mid
     return float(np.exp(0.5 * (lo + hi)))
 
 
+def _log_var(d2: np.ndarray, w: np.ndarray, group: np.ndarray, k: int) -> float:
+    """Variance of the log of a capped-mean scale estimate from its scores' ``d2 (n,)`` at the estimate,
+    weights ``w`` and flights ``group (n,)``: the scatter of the flights' capped means over their count
+    (the flights, not the scores, are independent), at least ``1 / k`` per flight (chi-square(k) over k has variance 2 / k; ~2 independent scores a flight)."""
+    m = np.minimum(d2, _CAP[k]) / _CAPPED_MEAN[k]
+    _, inv = np.unique(group, return_inverse=True)
+    n = inv.max() + 1
+    per = np.bincount(inv, w * m, n) / np.bincount(inv, w, n)
+    spread = float(np.var(per, ddof=1)) if n > 1 else np.inf
+    return max(spread, 1.0 / k) / n
+
+
+def _d2_of(err: np.ndarray, C: np.ndarray, Ct: np.ndarray):
+    """``s -> d2 (n,)`` of ``d2 = e^T (s C + Ct)^-1 e`` for ``err (n, 2)``, ``C``, ``Ct (n, 2, 2)`` (inf where
+    ``s C + Ct`` is not positive definite)."""
+    a0, b0, c0 = C[:, 0, 0], C[:, 0, 1], C[:, 1, 1]
+    a1, b1, c1 = Ct[:, 0, 0], Ct[:, 0, 1], Ct[:, 1, 1]
+    x, y = err[:, 0], err[:, 1]
+
+    def d2(s):
+        a, b, c = s * a0 + a1, s * b0 + b1, s * c0 + c1
+        det = a * c - b * b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d2 = (c * x * x - 2 * b * x * y + a * y * y) / det
+        return np.where((det > 0) & (a > 0), d2, np.inf)        # s C + Ct not positive: no s that small
+    return d2
+
+
+def match_scale(err: np.ndarray, C: np.ndarray, Ct: np.ndarray, w: np.ndarray | None = None) -> float:
+    """Position factor ``s`` of scores ``err (n, 2)`` (m), ``C``, ``Ct (n, 2, 2)`` (weights ``w (n,)``): the
+    capped-mean M-estimate of the scale of ``d2 = e^T (s C + Ct)^-1 e`` (module docstring)."""
+    return _capped_mean_scale(_d2_of(err, C, Ct), np.ones(len(err)) if w is None else w, 2)
+
+
+def _shrink(s: float, var: float, toward: float, sd: float) -> float:
+    """Normal-normal shrinkage in log: an estimate ``s`` whose log has variance ``var`` and a prior
+    ``N(log toward, sd^2)``."""
+    return float(np.exp((np.log(s) / var + np.log(toward) / sd ** 2) / (1 / var + 1 / sd ** 2)))
+
+
 class Calibration:
-    """Per-phase scale factors of a predictor's covariance and time variance (module docstring).
+    """Per-cell scale factors of a predictor's covariance and time variance (module docstring).
 
     Parameters
     ----------
     memory : int
-        Scores kept per phase (the most recent).
+        Flights whose scores are kept (the most recent).
     floor : float
         Smallest factor (the derived uncertainty is never shrunk below this fraction).
-    prior_flights : float
-        Weight (in scored flights) of the prior that the derived covariance is right (factor 1).
+    prior_sd : float
+        Standard deviation of the log of a phase's factor about 1.
+    cell_sd : float
+        Standard deviation of the log of a cell's factor about its phase's.
     """
 
-    def __init__(self, memory: int = 120, floor: float = 0.25, prior_flights: float = 20.0):
-        self.memory, self.floor, self.prior_flights = memory, floor, prior_flights
-        self._scores: dict = {}
-        self._flights: dict = {}
+    def __init__(self, memory: int = 60, floor: float = 0.1, prior_sd: float = 0.3, cell_sd: float = 0.2):
+        self.memory, self.floor, self.prior_sd, self.cell_sd = memory, floor, prior_sd, cell_sd
+        self._flights: list = []
         self._factors: dict = {}
 
     @staticmethod
-    def cell(phase: int, lead: float) -> tuple:
-        """The cell ``(phase, lead bin)`` of a prediction of ``phase`` made ``lead`` s before its crossing."""
-        return phase, sum(lead >= edge for edge in LEAD_EDGES)
+    def cell(phase: int, lead: float, since: float = 0.0) -> tuple:
+        """The cell ``(phase, bin)`` of a prediction of ``phase`` made ``lead`` s before its crossing and, in
+        phase 2, ``since`` s after the first observation past the bounce (:data:`LEAD_EDGES`,
+        :data:`SINCE_EDGES`)."""
+        return phase, sum((lead if phase == 1 else since) >= edge for edge in (LEAD_EDGES if phase == 1 else SINCE_EDGES))
 
     def factors(self, cell: tuple) -> tuple:
-        """``(position factor, time factor)`` of a cell: its phase's (1, 1 before any score)."""
-        return self._factors.get(cell[0], (1.0, 1.0))
+        """``(position factor, time factor)`` of a cell: its own, else its phase's, else (1, 1)."""
+        return self._factors.get(cell, self._factors.get(cell[0], (1.0, 1.0)))
 
     def add(self, scores) -> None:
         """Add one flight's scores ``(cell, err (2,), C (2, 2), Ct (2, 2), z2)``: the error at the plane
-        (m), the *unscaled* derived covariance, the truth's covariance and the unscaled time score;
-        update the factors of the phases they fall in."""
-        touched = set()
-        for cell, err, C, Ct, z2 in scores:
-            self._scores.setdefault(cell[0], []).append((cell, np.asarray(err, float), np.asarray(C, float),
-                                                         np.asarray(Ct, float), float(z2)))
-            touched.add(cell[0])
-        for phase in touched:
-            kept = self._scores[phase]
-            del kept[:-self.memory]
-            self._flights[phase] = self._flights.get(phase, 0) + 1
-            if len(kept) >= 4:
-                self._factors[phase] = self._match(kept, self._flights[phase])
+        (m), the *unscaled* derived covariance, the truth's covariance and the unscaled time score; update
+        the factors."""
+        scores = list(scores)
+        if not scores:
+            return
+        self._flights.append(scores)
+        del self._flights[:-self.memory]
+        rows = [(f, *s) for f, flight in enumerate(self._flights) for s in flight]
+        cells = np.array([r[1] for r in rows])
+        flight = np.array([r[0] for r in rows])
+        err = np.array([r[2] for r in rows], float)
+        C, Ct = np.array([r[3] for r in rows], float), np.array([r[4] for r in rows], float)
+        z2 = np.array([r[5] for r in rows], float)
+        key = cells[:, 0] * 10 + cells[:, 1]
+        # each flight weighs 1 per cell: its replays in a cell share its errors
+        _, inv, count = np.unique(key * 100000 + flight, return_inverse=True, return_counts=True)
+        w = 1.0 / count[inv]
+        self._factors = {}
+        for phase in np.unique(cells[:, 0]):
+            m = cells[:, 0] == phase
+            sp, tp = self._estimate(err[m], C[m], Ct[m], z2[m], w[m], flight[m], 1.0, self.prior_sd)
+            self._factors[int(phase)] = (sp, tp)
+            for lead_bin in np.unique(cells[m, 1]):
+                c = m & (cells[:, 1] == lead_bin)
+                self._factors[(int(phase), int(lead_bin))] = self._estimate(
+                    err[c], C[c], Ct[c], z2[c], w[c], flight[c], (sp, tp), self.cell_sd)
 
-    def _match(self, kept, flights: int) -> tuple:
-        q = _quantile_level(len(kept))
-        err = np.array([k[1] for k in kept])
-        C, Ct = np.array([k[2] for k in kept]), np.array([k[3] for k in kept])
-        s = max(match_scale(err, C, Ct, q), self.floor)
-        n = min(flights, len(kept))
-        s = float(np.exp(n * np.log(s) / (n + self.prior_flights)))
-        z2 = _percentile(np.array([k[4] for k in kept]), q)
-        return s, float(max(z2 / _CHI2[1][q], self.floor))
+    def _estimate(self, err, C, Ct, z2, w, flight, toward, sd) -> tuple:
+        """Shrunk ``(position, time)`` factors of one group of scores (``toward``: 1 or a pair)."""
+        tp, tt = (toward, toward) if np.isscalar(toward) else toward
+        d2_of = _d2_of(err, C, Ct)
+        s = _capped_mean_scale(d2_of, w, 2)
+        t = _capped_mean_scale(lambda f: z2 / f, w, 1)
+        s = _shrink(s, _log_var(d2_of(s), w, flight, 2), tp, sd)
+        t = _shrink(t, _log_var(z2 / t, w, flight, 1), tt, sd)
+        return max(s, self.floor), max(t, self.floor)
 
     def summary(self) -> dict:
-        """``{phase: (position factor, time factor, scores, flights)}``."""
-        return {k: (round(v[0], 3), round(v[1], 3), len(self._scores[k]), self._flights[k])
-                for k, v in sorted(self._factors.items())}
+        """``{cell: (position factor, time factor)}`` (phases as ``phase``, cells as ``(phase, lead bin)``)."""
+        return {k: (round(v[0], 3), round(v[1], 3)) for k, v in sorted(self._factors.items(), key=str)}

@@ -24,10 +24,13 @@ _AFTER_BOUNCE = (0.03, 0.04, 0.06)
 """Lead times (s) before the crossing and times after the bounce of the calibration replays."""
 
 
-_SD_FLOOR = {"drag_coefficient": 0.01, "magnus_coefficient": 0.03, "table_restitution": 0.006, "table_friction": 0.01}
+_SD_FLOOR = {"drag_coefficient": 0.004, "magnus_coefficient": 0.012, "table_restitution": 0.0024, "table_friction": 0.004}
 """Smallest parameter uncertainty propagated to the plane (relative for drag and Magnus): the pooled
-fit's standard deviations shrink with the flights, the per-flight estimates' bias does not (the
-post-bounce prior keeps the fit's own, :attr:`DragAwarePredictor.param_sd`)."""
+fit's standard deviations (formal, at least the jackknife's) shrink with the flights, a bias of the
+per-flight estimates does not (the post-bounce prior keeps the fit's own,
+:attr:`DragAwarePredictor.param_sd`). The values are the errors the estimates still had after 20
+flights on the model-gap benchmark's worlds (e up to 0.0034, mu 0.0026, C_D 0.16 %, C_M 0.9 %; 12
+worlds), 0.4 of the former floors, which made the phase-1 covariance about twice too wide."""
 
 
 def _absolute_sd(params: BallParams, sd: dict = PRIOR_SD) -> dict:
@@ -158,7 +161,7 @@ class DragAwarePredictor:
         C = fit.cov[:9, :9] - s2 * G @ (fit.cov[:9, :9] / s2) + G @ err_cov @ G.T
         return 0.5 * (C + C.T)
 
-    def _forward(self, fit: SegmentFit, phase: int, t_now: float, prior=None):
+    def _forward(self, fit: SegmentFit, phase: int, t_now: float, prior=None, since: float = 0.0):
         """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None
         (``prior``: the state prior of a post-bounce fit, :meth:`_state_cov`)."""
         floor = _absolute_sd(self.params, _SD_FLOOR)
@@ -190,7 +193,8 @@ class DragAwarePredictor:
         if phase == 1 and np.isfinite(tc[11:]).all():        # one sd of e, of mu (before the bounce)
             D = Y[11:] - Y[0]
             C += D.T @ D
-        scale, t_scale = self.calibration.factors(Calibration.cell(phase, tc[0] - t_now))
+        self._cell = Calibration.cell(phase, tc[0] - t_now, since)
+        scale, t_scale = self.calibration.factors(self._cell)
         cov = np.zeros((3, 3))
         cov[1:, 1:] = C[:2, :2] * scale
         return tc[0], pc[0], vc[0], wc[0], cov, C[2, 2] * t_scale
@@ -274,7 +278,8 @@ class DragAwarePredictor:
             keep = pre_t >= pre_t[-1] - self.window
             fit, prior = self._fit(pre_t[keep], pre_p[keep]), None
             phase = 1
-        res = self._forward(fit, phase, t_now, prior if phase == 2 else None)
+        res = self._forward(fit, phase, t_now, prior if phase == 2 else None,
+                            t_now - t[kb] if phase == 2 else 0.0)
         if res is None:
             return None
         t_hit, p_hit, v_hit, w_hit, cov, t_var = res
@@ -341,10 +346,16 @@ class DragAwarePredictor:
             hp = self.predict(t[m], p[m], tn) if m.sum() >= self.min_points else None
             if hp is None or not np.isfinite(hp.cov).all() or not np.isfinite(hp.t_sd):
                 continue
-            cell = Calibration.cell(hp.phase, hp.t_hit - tn)
+            if hp.t_made != tn or hp is not getattr(self, "_held", (None, None))[1]:
+                continue                                # a held answer: not this replay's own
+            cell = self._cell
             scale, t_scale = self.calibration.factors(cell)
-            # the truth is a fit too: its covariance joins the derived one in the score
+            # the truth is a fit too. Before the bounce its data are not the prediction's: its covariance
+            # adds to the error's. After it, the prediction's data are a part of the truth's: the
+            # truth's error is in the prediction's too, and the difference has the covariance of the
+            # prediction less the truth's (nested least squares)
             z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / t_scale, 1e-12)
-            scores.append((cell, hp.p_hit[1:] - np.array(truth[1:]), hp.cov[1:, 1:] / scale, truth_cov, z2))
+            scores.append((cell, hp.p_hit[1:] - np.array(truth[1:]), hp.cov[1:, 1:] / scale,
+                           truth_cov if hp.phase == 1 else -truth_cov, z2))
         self.calibration.add(scores)
         self._cache, self._warm = {}, None

@@ -157,14 +157,22 @@ def _calibration_scores(rng, n, scale, truth=0.0):
 
 def test_calibration_finds_the_scale_of_the_derived_covariance_and_shrinks_it_towards_one():
     rng = np.random.default_rng(4)
-    free = B.Calibration(memory=2000, prior_flights=0)
-    free.add(_calibration_scores(rng, 2000, 4.0, truth=1.0))       # the truth's own covariance is taken out
-    assert 3.5 < free.factors((1, 2))[0] < 4.5
+    free = B.Calibration(prior_sd=10.0)
+    for _ in range(40):                                            # the truth's own covariance is taken out
+        free.add(_calibration_scores(rng, 50, 4.0, truth=1.0))
+    assert 3.3 < free.factors((1, 0))[0] < 4.7
     assert free.factors((2, 0)) == (1.0, 1.0)                      # the other phase: no scores, no change
-    shrunk = B.Calibration(memory=400)
-    for _ in range(20):                                            # 20 flights: half way to 4 in log
-        shrunk.add(_calibration_scores(rng, 20, 4.0))
-    assert 1.6 < shrunk.factors((1, 0))[0] < 2.6
+    shrunk = B.Calibration()
+    for _ in range(5):                                             # few flights: between 1 and 4
+        shrunk.add(_calibration_scores(rng, 4, 4.0))
+    assert 1.2 < shrunk.factors((1, 0))[0] < 3.5
+    # an outlying score counts as the cap, not as itself
+    wild = B.Calibration(prior_sd=10.0)
+    for _ in range(40):
+        scores = _calibration_scores(rng, 50, 1.0)
+        scores[0] = (scores[0][0], scores[0][1] * 1000, *scores[0][2:])
+        wild.add(scores)
+    assert 0.8 < wild.factors((1, 0))[0] < 1.25
 
 
 def test_post_bounce_covariance_is_the_fits_own_when_the_prior_is_as_good_as_it_is_weighed(flights):
