@@ -224,7 +224,8 @@ def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS
               f"{f.params.table_restitution:.3f}±{sd['table_restitution']:.3f} "
               f"{f.params.table_friction:.3f}±{sd['table_friction']:.3f}; tangential ratio "
               f"{f.tangential_ratio:.3f}")
-        print("      calibration (position, time factor) per phase and (phase, lead bin):", learned.calibration.summary())
+        print("      calibration (position, time factor) per phase and (phase, lead or since-bounce bin):",
+              learned.calibration.summary())
     print(f"learned / oracle median error: {np.round(ratios, 2)} (max {max(ratios):.2f}; target ≤ 1.2)")
     covered = np.array(covered)
     print(f"learned coverage of the 95 % ellipse per cell (world x prediction time): {np.round(covered).astype(int)}; "

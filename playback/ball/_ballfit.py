@@ -264,7 +264,8 @@ def _bounce_chi2(bounces: list, params: BallParams) -> np.ndarray:
     e_n = np.array([e.restitution for e in bounces])
     mag = np.minimum(_MU_GRID[None, None, :] * ((1 + e_n) * np.abs(v_in[:, 2]))[:, None, None],
                      (speed / (1 + 1 / kappa))[..., None])                         # (n, C, M)
-    # residuals are linear in the magnitude: r_v = dv_obs + mag s_hat, r_w = dw_fit - c mag (u . (-s_y, s_x)) / (kappa r)
+    # residuals are linear in the magnitude: r_v = dv_obs + mag s_hat,
+    # r_w = dw_fit - c mag (u . (-s_y, s_x)) / (kappa r)
     inv = np.linalg.inv(cov_v)                                                      # (n, 2, 2)
     a_v = np.einsum("nci,nij,ncj->nc", s_hat, inv, s_hat)
     b_v = np.einsum("nci,nij,nj->nc", s_hat, inv, dv_obs)

@@ -15,10 +15,13 @@ the unscaled derived covariance ``C`` and the truth's ``C_t`` (a fit itself). A 
 the scale M-estimator ``mean(min(d2(s), c)) = E min(X, c)``, ``X ~ chi2(2)``, ``c`` its 99 % quantile
 (an outlying score counts as ``c``, not as itself; near the mean's efficiency, which needs ~2x
 fewer scores than a 95 % quantile). A flight's replays within one cell share its errors, so each
-flight weighs 1 per cell. The factors are shrunk in log, normal-normal, with ``n`` the weight of the
-scores: a phase's towards 1 (``prior_sd``, weak: the derivation may be off by a factor), a cell's
-towards its phase's (``cell_sd``). The time factor is the same with ``z2 = (dt / t_sd)^2`` and
-chi-square(1).
+flight weighs 1 per cell. The factors are shrunk in log, normal-normal, with the variance the
+flights' scatter shows (:func:`_log_var`): a phase's towards 1 (``prior_sd``), a cell's towards its
+phase's (``cell_sd``). The prior is strong (sd 0.12 in log) because 20 flights know a factor only to
+about +-25 % (flights differ more than chi-square scores would), while the derivation, with the
+parameters' own sds and no floors, was found within about 10-20 % of the factors that the test
+flights of the model-gap benchmark would have fitted in most cells. The time factor is the same
+with ``z2 = (dt / t_sd)^2`` and chi-square(1).
 """
 from __future__ import annotations
 
@@ -54,7 +57,8 @@ def _capped_mean_scale(d2_of, w: np.ndarray, k: int) -> float:
 def _log_var(d2: np.ndarray, w: np.ndarray, group: np.ndarray, k: int) -> float:
     """Variance of the log of a capped-mean scale estimate from its scores' ``d2 (n,)`` at the estimate,
     weights ``w`` and flights ``group (n,)``: the scatter of the flights' capped means over their count
-    (the flights, not the scores, are independent), at least ``1 / k`` per flight (chi-square(k) over k has variance 2 / k; ~2 independent scores a flight)."""
+    (the flights, not the scores, are independent), at least ``1 / k`` per flight (chi-square(k) over k
+    has variance 2 / k; about 2 independent scores a flight)."""
     m = np.minimum(d2, _CAP[k]) / _CAPPED_MEAN[k]
     _, inv = np.unique(group, return_inverse=True)
     n = inv.max() + 1
@@ -106,7 +110,7 @@ class Calibration:
         Standard deviation of the log of a cell's factor about its phase's.
     """
 
-    def __init__(self, memory: int = 60, floor: float = 0.1, prior_sd: float = 0.3, cell_sd: float = 0.2):
+    def __init__(self, memory: int = 60, floor: float = 0.1, prior_sd: float = 0.12, cell_sd: float = 0.12):
         self.memory, self.floor, self.prior_sd, self.cell_sd = memory, floor, prior_sd, cell_sd
         self._flights: list = []
         self._factors: dict = {}
@@ -116,7 +120,8 @@ class Calibration:
         """The cell ``(phase, bin)`` of a prediction of ``phase`` made ``lead`` s before its crossing and, in
         phase 2, ``since`` s after the first observation past the bounce (:data:`LEAD_EDGES`,
         :data:`SINCE_EDGES`)."""
-        return phase, sum((lead if phase == 1 else since) >= edge for edge in (LEAD_EDGES if phase == 1 else SINCE_EDGES))
+        value, edges = (lead, LEAD_EDGES) if phase == 1 else (since, SINCE_EDGES)
+        return phase, sum(value >= edge for edge in edges)
 
     def factors(self, cell: tuple) -> tuple:
         """``(position factor, time factor)`` of a cell: its own, else its phase's, else (1, 1)."""

@@ -24,15 +24,6 @@ _AFTER_BOUNCE = (0.03, 0.04, 0.06)
 """Lead times (s) before the crossing and times after the bounce of the calibration replays."""
 
 
-_SD_FLOOR = {"drag_coefficient": 0.004, "magnus_coefficient": 0.012, "table_restitution": 0.0024, "table_friction": 0.004}
-"""Smallest parameter uncertainty propagated to the plane (relative for drag and Magnus): the pooled
-fit's standard deviations (formal, at least the jackknife's) shrink with the flights, a bias of the
-per-flight estimates does not (the post-bounce prior keeps the fit's own,
-:attr:`DragAwarePredictor.param_sd`). The values are the errors the estimates still had after 20
-flights on the model-gap benchmark's worlds (e up to 0.0034, mu 0.0026, C_D 0.16 %, C_M 0.9 %; 12
-worlds), 0.4 of the former floors, which made the phase-1 covariance about twice too wide."""
-
-
 def _absolute_sd(params: BallParams, sd: dict = PRIOR_SD) -> dict:
     """Standard deviations ``sd`` (default :data:`PRIOR_SD`) in absolute units for ``params``."""
     return {"drag_coefficient": sd["drag_coefficient"] * params.drag_coefficient,
@@ -53,9 +44,9 @@ class DragAwarePredictor:
     ``cov`` (3x3, table frame; zero along x) and ``t_sd`` propagate the fit's covariance (after the
     bounce the sandwich of a fit whose prior is weighed by its ``sd`` but off by the propagated
     covariance of the pre-bounce fit, :meth:`_state_cov`) and the ball parameters' uncertainty (drag;
-    restitution and friction before the bounce) linearly to the plane, times the factor of its phase
-    (``calibration``, :class:`playback.ball._calibration.Calibration`) that :meth:`partial_fit` learns
-    from replays.
+    restitution and friction before the bounce) linearly to the plane, times the factor of its cell
+    (phase and lead, or time since the bounce: ``calibration``, :class:`playback.ball._calibration.Calibration`)
+    that :meth:`partial_fit` learns from replays.
 
     :meth:`partial_fit` takes a whole observed flight: it replays the predictions this predictor
     would have made on it (before learning from it) to calibrate the uncertainty, then re-estimates
@@ -164,8 +155,9 @@ class DragAwarePredictor:
     def _forward(self, fit: SegmentFit, phase: int, t_now: float, prior=None, since: float = 0.0):
         """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None
         (``prior``: the state prior of a post-bounce fit, :meth:`_state_cov`)."""
-        floor = _absolute_sd(self.params, _SD_FLOOR)
-        sd = {k: max(v, floor[k]) for k, v in self.param_sd.items()}
+        # the fit's own sds (formal, at least the jackknife's, :mod:`playback.ball._ballfit`): no floor; what
+        # they miss, the calibration scales
+        sd = self.param_sd
         kd = self.params.k_drag
         kd_sd = sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
         dkd = max(kd_sd, 1e-4)
@@ -291,7 +283,7 @@ class DragAwarePredictor:
 
         First the predictions this predictor makes on the flight (250 to 30 ms before it crosses
         ``hit_x``, 30 to 60 ms after the bounce: :data:`_LEADS`, :data:`_AFTER_BOUNCE`) are scored
-        against the crossing the flight shows, which calibrates ``cov`` and ``t_sd`` per phase
+        against the crossing the flight shows, which calibrates ``cov`` and ``t_sd`` per cell
         (``calibration``); then the ball parameters are re-estimated from every flight so far (``fit_``,
         ``params``, ``param_sd``). A flight without a bounce on the receiver's half only updates
         the drag; one that does not reach the plane is not scored.

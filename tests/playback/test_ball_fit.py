@@ -36,6 +36,29 @@ def test_fit_recovers_parameters_off_the_prior_within_their_sd(flights):
     assert abs(fit.params.table_restitution - 0.95) < 0.3 * abs(0.89 - 0.95)
 
 
+def test_joint_magnus_and_friction_from_bounces_alone():
+    """Bounces made by the impact model with a Magnus ratio 0.9 and mu 0.3: sliding ones give mu, rolling
+    ones (slow, strong topspin) the ratio through the true spin; the fitted spins are the true ones times
+    the ratio."""
+    rng = np.random.default_rng(8)
+    n, ratio, mu, e = 30, 0.9, 0.3, 0.9
+    speed = rng.uniform(3.0, 9.0, n)
+    v_in = np.column_stack([-speed * 0.9, rng.normal(0, 0.3, n), -speed * 0.4])
+    w_in = np.column_stack([rng.normal(0, 20, n), rng.normal(0, 1, n) * 150 + np.where(rng.random(n) < 0.5, 200, -150),
+                            rng.normal(0, 20, n)])
+    v_out, w_out = B.impact(v_in, w_in, np.array([0.0, 0.0, 1.0]), e, mu)
+    cov = np.diag([1e-4, 1e-4, 1e-4])
+    est = [B.FlightEstimate(np.array([B.DEFAULT_BALL.k_drag]), np.array([1e-4]), bounce=True, v_in=v_in[i],
+                            v_out=v_out[i] + rng.normal(0, 0.01, 3), w_in=ratio * w_in[i], w_out=ratio * w_out[i],
+                            dw_var=np.eye(3) * 4.0, restitution=e, restitution_var=1e-6, v_in_cov=cov,
+                            post_cov=np.eye(10) * 1e-4) for i in range(n)]
+    fit = B.combine_estimates(est)
+    got = fit.params.magnus_coefficient / B.DEFAULT_BALL.magnus_coefficient
+    assert abs(got - ratio) < max(3 * fit.sd["magnus_coefficient"] / B.DEFAULT_BALL.magnus_coefficient, 0.005)
+    assert abs(fit.params.table_friction - mu) < max(3 * fit.sd["table_friction"], 0.005)
+    assert fit.sd["magnus_coefficient"] / B.DEFAULT_BALL.magnus_coefficient < 0.02
+
+
 def test_segment_fit_ignores_outliers():
     rng = np.random.default_rng(2)
     p0, v0, w0 = np.array([[2.8, 0.1, 0.3]]), np.array([[-7.0, 0.2, 0.5]]), np.array([[0.0, -150.0, 0.0]])
@@ -163,9 +186,9 @@ def test_calibration_finds_the_scale_of_the_derived_covariance_and_shrinks_it_to
     assert 3.3 < free.factors((1, 0))[0] < 4.7
     assert free.factors((2, 0)) == (1.0, 1.0)                      # the other phase: no scores, no change
     shrunk = B.Calibration()
-    for _ in range(5):                                             # few flights: between 1 and 4
+    for _ in range(5):                                             # few flights: near 1 (the strong prior), above it
         shrunk.add(_calibration_scores(rng, 4, 4.0))
-    assert 1.2 < shrunk.factors((1, 0))[0] < 3.5
+    assert 1.05 < shrunk.factors((1, 0))[0] < 2.0
     # an outlying score counts as the cap, not as itself
     wild = B.Calibration(prior_sd=10.0)
     for _ in range(40):
