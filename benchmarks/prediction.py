@@ -228,7 +228,7 @@ def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS
               learned.calibration.summary())
     print(f"learned / oracle median error: {np.round(ratios, 2)} (max {max(ratios):.2f}; target ≤ 1.2)")
     covered = np.array(covered)
-    print(f"learned coverage of the 95 % ellipse per cell (world x prediction time): {np.round(covered).astype(int)}; "
+    print(f"learned coverage of the 95 % ellipse per cell (world x prediction time): {np.round(covered, 1)}; "
           f"{np.sum((covered >= 90) & (covered <= 98))} of {len(covered)} within 90-98 %")
     print("pooled over the worlds:")
     for (name, when), es in pooled.items():

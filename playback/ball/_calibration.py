@@ -40,18 +40,21 @@ _CAPPED_MEAN = {1: 0.98186, 2: 1.98}
 """``E min(X, cap)`` of X ~ chi-square(k): ``k F_{k+2}(cap) + cap (1 - F_k(cap))``."""
 
 
+_LOG_GRID = np.linspace(-3.0 * np.log(10), 3.0 * np.log(10), 97)
+"""Log factors (1e-3-1e3, steps of 0.144) on which the capped mean is evaluated at once."""
+
+
 def _capped_mean_scale(d2_of, w: np.ndarray, k: int) -> float:
-    """The factor ``s`` (1e-3-1e3, bisection in log) where the ``w``-weighted mean of ``min(d2_of(s), cap)``
-    equals its chi-square(k) expectation (``d2_of(s)`` (n,) decreases with s)."""
+    """The factor ``s`` (1e-3-1e3) where the ``w``-weighted mean of ``min(d2_of(s), cap)`` equals its
+    chi-square(k) expectation: ``d2_of(s)`` (G, n) for ``s`` (G, 1) decreases with s; evaluated on
+    :data:`_LOG_GRID` and interpolated linearly in log s."""
     cap, target = _CAP[k], _CAPPED_MEAN[k] * np.sum(w)
-    lo, hi = -3.0 * np.log(10), 3.0 * np.log(10)
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        if np.sum(w * np.minimum(d2_of(np.exp(mid)), cap)) > target:
-            lo = mid
-        else:
-            hi = mid
-    return float(np.exp(0.5 * (lo + hi)))
+    f = np.minimum(d2_of(np.exp(_LOG_GRID)[:, None]), cap) @ w - target         # (G,), decreasing
+    j = int(np.argmax(f <= 0))
+    if f[j] > 0 or j == 0:
+        return float(np.exp(_LOG_GRID[-1 if f[j] > 0 else 0]))
+    x0, x1, f0, f1 = _LOG_GRID[j - 1], _LOG_GRID[j], f[j - 1], f[j]
+    return float(np.exp(x0 + (x1 - x0) * f0 / (f0 - f1)))
 
 
 def _log_var(d2: np.ndarray, w: np.ndarray, group: np.ndarray, k: int) -> float:
