@@ -24,12 +24,6 @@ _AFTER_BOUNCE = (0.03, 0.04, 0.06)
 """Lead times (s) before the crossing and times after the bounce of the calibration replays."""
 
 
-_SD_FLOOR = {"drag_coefficient": 0.01, "magnus_coefficient": 0.03, "table_restitution": 0.006, "table_friction": 0.01}
-"""Smallest parameter uncertainty propagated to the plane (relative for drag and Magnus): the pooled
-fit's standard deviations shrink with the flights, the per-flight estimates' bias does not (the
-post-bounce prior keeps the fit's own, :attr:`DragAwarePredictor.param_sd`)."""
-
-
 def _absolute_sd(params: BallParams, sd: dict = PRIOR_SD) -> dict:
     """Standard deviations ``sd`` (default :data:`PRIOR_SD`) in absolute units for ``params``."""
     return {"drag_coefficient": sd["drag_coefficient"] * params.drag_coefficient,
@@ -50,9 +44,9 @@ class DragAwarePredictor:
     ``cov`` (3x3, table frame; zero along x) and ``t_sd`` propagate the fit's covariance (after the
     bounce the sandwich of a fit whose prior is weighed by its ``sd`` but off by the propagated
     covariance of the pre-bounce fit, :meth:`_state_cov`) and the ball parameters' uncertainty (drag;
-    restitution and friction before the bounce) linearly to the plane, times the factor of its phase
-    (``calibration``, :class:`playback.ball._calibration.Calibration`) that :meth:`partial_fit` learns
-    from replays.
+    restitution and friction before the bounce) linearly to the plane, times the factor of its cell
+    (phase and lead, or time since the bounce: ``calibration``, :class:`playback.ball._calibration.Calibration`)
+    that :meth:`partial_fit` learns from replays.
 
     :meth:`partial_fit` takes a whole observed flight: it replays the predictions this predictor
     would have made on it (before learning from it) to calibrate the uncertainty, then re-estimates
@@ -158,11 +152,12 @@ class DragAwarePredictor:
         C = fit.cov[:9, :9] - s2 * G @ (fit.cov[:9, :9] / s2) + G @ err_cov @ G.T
         return 0.5 * (C + C.T)
 
-    def _forward(self, fit: SegmentFit, phase: int, t_now: float, prior=None):
+    def _forward(self, fit: SegmentFit, phase: int, t_now: float, prior=None, since: float = 0.0):
         """Base crossing and its covariance: ``(t, p (3,), v (3,), w (3,), cov (3, 3), t_var)`` or None
         (``prior``: the state prior of a post-bounce fit, :meth:`_state_cov`)."""
-        floor = _absolute_sd(self.params, _SD_FLOOR)
-        sd = {k: max(v, floor[k]) for k, v in self.param_sd.items()}
+        # the fit's own sds (formal, at least the jackknife's, :mod:`playback.ball._ballfit`): no floor; what
+        # they miss, the calibration scales
+        sd = self.param_sd
         kd = self.params.k_drag
         kd_sd = sd["drag_coefficient"] * kd / max(self.params.drag_coefficient, 1e-9)
         dkd = max(kd_sd, 1e-4)
@@ -190,7 +185,8 @@ class DragAwarePredictor:
         if phase == 1 and np.isfinite(tc[11:]).all():        # one sd of e, of mu (before the bounce)
             D = Y[11:] - Y[0]
             C += D.T @ D
-        scale, t_scale = self.calibration.factors(Calibration.cell(phase, tc[0] - t_now))
+        self._cell = Calibration.cell(phase, tc[0] - t_now, since)
+        scale, t_scale = self.calibration.factors(self._cell)
         cov = np.zeros((3, 3))
         cov[1:, 1:] = C[:2, :2] * scale
         return tc[0], pc[0], vc[0], wc[0], cov, C[2, 2] * t_scale
@@ -274,7 +270,8 @@ class DragAwarePredictor:
             keep = pre_t >= pre_t[-1] - self.window
             fit, prior = self._fit(pre_t[keep], pre_p[keep]), None
             phase = 1
-        res = self._forward(fit, phase, t_now, prior if phase == 2 else None)
+        res = self._forward(fit, phase, t_now, prior if phase == 2 else None,
+                            t_now - t[kb] if phase == 2 else 0.0)
         if res is None:
             return None
         t_hit, p_hit, v_hit, w_hit, cov, t_var = res
@@ -286,7 +283,7 @@ class DragAwarePredictor:
 
         First the predictions this predictor makes on the flight (250 to 30 ms before it crosses
         ``hit_x``, 30 to 60 ms after the bounce: :data:`_LEADS`, :data:`_AFTER_BOUNCE`) are scored
-        against the crossing the flight shows, which calibrates ``cov`` and ``t_sd`` per phase
+        against the crossing the flight shows, which calibrates ``cov`` and ``t_sd`` per cell
         (``calibration``); then the ball parameters are re-estimated from every flight so far (``fit_``,
         ``params``, ``param_sd``). A flight without a bounce on the receiver's half only updates
         the drag; one that does not reach the plane is not scored.
@@ -341,10 +338,16 @@ class DragAwarePredictor:
             hp = self.predict(t[m], p[m], tn) if m.sum() >= self.min_points else None
             if hp is None or not np.isfinite(hp.cov).all() or not np.isfinite(hp.t_sd):
                 continue
-            cell = Calibration.cell(hp.phase, hp.t_hit - tn)
+            if hp.t_made != tn or hp is not getattr(self, "_held", (None, None))[1]:
+                continue                                # a held answer: not this replay's own
+            cell = self._cell
             scale, t_scale = self.calibration.factors(cell)
-            # the truth is a fit too: its covariance joins the derived one in the score
+            # the truth is a fit too. Before the bounce its data are not the prediction's: its covariance
+            # adds to the error's. After it, the prediction's data are a part of the truth's: the
+            # truth's error is in the prediction's too, and the difference has the covariance of the
+            # prediction less the truth's (nested least squares)
             z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / t_scale, 1e-12)
-            scores.append((cell, hp.p_hit[1:] - np.array(truth[1:]), hp.cov[1:, 1:] / scale, truth_cov, z2))
+            scores.append((cell, hp.p_hit[1:] - np.array(truth[1:]), hp.cov[1:, 1:] / scale,
+                           truth_cov if hp.phase == 1 else -truth_cov, z2))
         self.calibration.add(scores)
         self._cache, self._warm = {}, None
