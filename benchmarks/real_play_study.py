@@ -65,7 +65,11 @@ from segment.gait import WALKING_SCORE, walking  # noqa: E402
 from segment.rhythm import refine_bouts  # noqa: E402
 from segment.stroke_model import NON_STROKE, type_accuracy  # noqa: E402
 from segment.stroke_types import StrokeClassifier  # noqa: E402
-from segment.train import TYPE_C, TYPE_FEATURES  # noqa: E402
+from segment.train import TYPE_FEATURES  # noqa: E402
+
+TYPE_C = 0.1
+"""The type classifier's strength of the model these figures were measured against (before clipping,
+issue 20 fourth session; the shipped model now uses segment.train.TYPE_C and TYPE_CLIP)."""
 
 GAIT_WINDOW_S = 3.0
 """Half-width (s) of the gait-cue window."""

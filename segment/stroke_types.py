@@ -29,6 +29,10 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
         Inverse L2 regularisation strength (of standardised features).
     max_iter : int
         Solver iterations.
+    clip : float or None
+        Clip the standardised features to ``±clip`` (in training and prediction), so a stroke far
+        outside the training range (e.g. a watch worn differently) cannot push a linear score
+        arbitrarily far; None: no clipping.
 
     Attributes
     ----------
@@ -40,9 +44,15 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
     n_features_in_ : int
     """
 
-    def __init__(self, C: float = 0.1, max_iter: int = 3000):
+    def __init__(self, C: float = 0.1, max_iter: int = 3000, clip: float | None = None):
         self.C = C
         self.max_iter = max_iter
+        self.clip = clip
+
+    def _standardise(self, X: np.ndarray) -> np.ndarray:
+        """``(X - mean_) / scale_``, clipped to ``±clip`` when set; shape of X (n, d)."""
+        Z = (X - self.mean_) / self.scale_
+        return Z if self.clip is None else np.clip(Z, -self.clip, self.clip)
 
     def fit(self, X, y):
         """Fit to features X (n, d) and labels y (n,)."""
@@ -54,7 +64,9 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
         classes = np.unique(y)
         if len(classes) < 2:
             raise ValueError(f"need at least two classes to fit, got 1 class ({classes[0]!r})")
-        lr = LogisticRegression(C=self.C, max_iter=self.max_iter).fit((X - self.mean_) / self.scale_, y)
+        if self.clip is not None and not self.clip > 0:
+            raise ValueError(f"clip must be positive or None, got {self.clip!r}")
+        lr = LogisticRegression(C=self.C, max_iter=self.max_iter).fit(self._standardise(X), y)
         self.classes_ = lr.classes_
         self.coef_ = lr.coef_.copy()
         self.intercept_ = lr.intercept_.copy()
@@ -65,7 +77,7 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
         """Linear scores, shape (n, c) ((n,) for two classes)."""
         check_is_fitted(self, "coef_")
         X = validate_data(self, X, dtype=np.float64, reset=False)
-        z = ((X - self.mean_) / self.scale_) @ self.coef_.T + self.intercept_
+        z = self._standardise(X) @ self.coef_.T + self.intercept_
         return z[:, 0] if z.shape[1] == 1 else z
 
     def predict_proba(self, X) -> np.ndarray:
@@ -87,6 +99,7 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
         """JSON-ready form of the fitted classifier (lists of floats and strings)."""
         check_is_fitted(self, "coef_")
         return {"kind": "standardised-logistic-regression", "C": float(self.C), "max_iter": int(self.max_iter),
+                "clip": None if self.clip is None else float(self.clip),
                 "classes": [str(c) for c in self.classes_], "mean": self.mean_.tolist(),
                 "scale": self.scale_.tolist(), "coef": self.coef_.tolist(), "intercept": self.intercept_.tolist()}
 
@@ -94,7 +107,9 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
     def from_dict(cls, data: dict, source=None) -> "StrokeClassifier":
         """Rebuild from :meth:`to_dict` output; InputError naming the field on malformed data."""
         try:
-            model = cls(C=float(data["C"]), max_iter=int(data["max_iter"]))
+            clip = data.get("clip")
+            model = cls(C=float(data["C"]), max_iter=int(data["max_iter"]),
+                        clip=None if clip is None else float(clip))
             model.classes_ = np.asarray(data["classes"], dtype=str)
             model.mean_ = np.asarray(data["mean"], dtype=float)
             model.scale_ = np.asarray(data["scale"], dtype=float)
@@ -107,9 +122,10 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
         d = len(model.mean_)
         c = len(model.classes_)
         rows = 1 if c == 2 else c
-        if (model.scale_.shape != (d,) or model.coef_.shape != (rows, d) or model.intercept_.shape != (rows,)
-                or c < 2 or not all(np.isfinite(a).all() for a in (model.mean_, model.scale_, model.coef_,
-                                                                     model.intercept_))):
+        bad_clip = model.clip is not None and not model.clip > 0
+        if (bad_clip or model.scale_.shape != (d,) or model.coef_.shape != (rows, d)
+                or model.intercept_.shape != (rows,) or c < 2
+                or not all(np.isfinite(a).all() for a in (model.mean_, model.scale_, model.coef_, model.intercept_))):
             raise InputError(f"classifier arrays do not fit together ({c} classes, {d} features)", file=source)
         model.n_features_in_ = d
         return model

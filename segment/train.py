@@ -30,12 +30,16 @@ DECISION_FEATURES = SHAPE_FEATURES + STAT_FEATURES + CONTEXT_FEATURES + GAIT_FEA
 the ±0.8 s context and the wrist's attitude)."""
 TYPE_FEATURES = SHAPE_FEATURES + STAT_FEATURES
 """Features of the stroke-type classifier."""
-DECISION_C, TYPE_C = 1.0, 0.1
+DECISION_C, TYPE_C = 1.0, 1.0
 """Inverse regularisation of the two classifiers.
 
-Feature sets and strengths were chosen among a few (shape only, + per-axis stats, + context,
-C 0.01–1) by leave-one-session-out on ../shared/data/applewatch-sessions, so the benchmark's figures
-on those sessions are slightly optimistic."""
+The decision's feature set and strength were chosen among a few (shape only, + per-axis stats,
++ context, C 0.01–1) by leave-one-session-out on ../shared/data/applewatch-sessions, so the
+benchmark's figures on those sessions are slightly optimistic. The type classifier's strength and
+:data:`TYPE_CLIP` were chosen by leave-one-block-out nested inside leave-one-block-out among C
+0.1, 1 and clip none, 2, 3 (benchmarks/real_play_types.py; 5 of 6 outer folds chose C 1, clip 2)."""
+TYPE_CLIP = 2.0
+"""The type classifier clips its standardised features to ±TYPE_CLIP (see StrokeClassifier ``clip``)."""
 
 
 def default_source(rec) -> str:
@@ -123,8 +127,8 @@ def fit_stroke_model(features: pd.DataFrame, labels: np.ndarray, signals: str, p
                                              np.where(is_stroke, "stroke", NON_STROKE))
     types = None
     if len(set(labels[is_stroke])) >= 2:
-        types = StrokeClassifier(C=C or TYPE_C).fit(features.loc[is_stroke, TYPE_FEATURES].to_numpy(float),
-                                          labels[is_stroke].astype(str))
+        types = StrokeClassifier(C=C or TYPE_C, clip=TYPE_CLIP).fit(
+            features.loc[is_stroke, TYPE_FEATURES].to_numpy(float), labels[is_stroke].astype(str))
     if decision is None and types is None:
         raise InputError("the training recordings hold one label only: need rest and stroke sessions, "
                          "or at least two stroke types")
