@@ -90,7 +90,7 @@ def leave_one_block_out(sessions: list) -> None:
     Leave-one-session-out keeps the held-out session's block mates (the other four types, same
     day and wearing) in training; this protocol does not, as for sessions of a later day.
     """
-    true, pred = [], []
+    true, pred, lines = [], [], []
     blocks = [recording_block(s[0]) if s[5][0] != NON_STROKE else None for s in sessions]
     for block in sorted({b for b in blocks if b is not None}):
         train = [s for s, b in zip(sessions, blocks) if b != block]
@@ -100,6 +100,8 @@ def leave_one_block_out(sessions: list) -> None:
             kept, _ = judge_bouts(s[2], s[3], model)
             true += [s[5][0]] * len(kept)
             pred += list(kept["stroke_type"])
+            calls = kept["stroke_type"].value_counts()
+            lines.append(f"    {s[0]:<42} {s[5][0]:<13} " + ", ".join(f"{c} {n}" for c, n in calls.items()))
     acc, m = type_accuracy(np.array(true, dtype=object), np.array(pred, dtype=object), TYPES)
     per = m.diagonal() / np.maximum(m.sum(axis=1), 1)
     print(f"== leave-one-block-out (all sessions of the held-out recording block left out): stroke type right for "
@@ -107,6 +109,7 @@ def leave_one_block_out(sessions: list) -> None:
           + ", ".join(f"{c} {100 * p:.0f} %" for c, p in zip(TYPES, per)))
     print("  confusion matrix (rows true, columns predicted): " + " ".join(" ".join(f"{v:d}" for v in line).join("[]")
                                                                          for line in m))
+    print("  per held-out session, the types its strokes were given (most frequent first):\n" + "\n".join(lines))
 
 
 def interval_error(hits: np.ndarray, period: float) -> float:
