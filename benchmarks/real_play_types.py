@@ -21,7 +21,8 @@ leave-one-block-out (LOBO: every session of the held-out session's recording blo
    the shipped features standardised over each held-out block's own strokes (test-time normalisation
    over a day; over a session it removes the type, README); the shipped features standardised by the
    training strokes and clipped to ±2 or ±3 (a linear model then cannot extrapolate far outside the
-   training range, as it does for the reversed watch of flip_right 19:40, part 3).
+   training range, as it does for the reversed watch of flip_right 19:40, part 3), at C 0.1 and 1, and
+   both chosen by leave-one-block-out nested inside leave-one-block-out (the shipped setting's choice).
 3. **Why flip_right is called block**: per session, what the shipped classifier's block − flip_right
    score is made of (mean standardised feature × coefficient difference), against the training medians.
 
@@ -176,10 +177,25 @@ def part_scalar(W, F, y, sess, blk) -> None:
         for proto, groups in (("LOSO", sess), ("LOBO", blk)):
             report(f"{name}, {proto}", y, _predict(X, y, groups))
     report("shipped, standardised over each held-out block, LOBO", y, _predict(own, y, blk))
-    for clip in (2.0, 3.0):
+    for C, clip in itertools.product((TYPE_C, 1.0), (2.0, 3.0)):
         for proto, groups in (("LOSO", sess), ("LOBO", blk)):
-            report(f"shipped, standardised by training and clipped to ±{clip:g}, {proto}", y,
-                   _predict(F, y, groups, clip=clip))
+            report(f"shipped, clipped to ±{clip:g}, C {C:g}, {proto}", y, _predict(F, y, groups, C, clip))
+    nested_clip(F, y, blk)
+
+
+def nested_clip(F, y, blk) -> None:
+    """Leave-one-block-out with C and the clip chosen by an inner leave-one-block-out on the training blocks."""
+    options = list(itertools.product((TYPE_C, 1.0), (None, 2.0, 3.0)))
+    pred, chosen = np.zeros(len(y), int), []
+    for b in np.unique(blk):
+        train = blk != b
+        inner = [int((_predict(F[train], y[train], blk[train], C, clip) == y[train]).sum()) for C, clip in options]
+        C, clip = options[int(np.argmax(inner))]
+        chosen.append(f"C {C:g} clip {clip}")
+        X = F if clip is None else np.clip((F - F[train].mean(0)) / (F[train].std(0) + 1e-9), -clip, clip)
+        pred[~train] = StrokeClassifier(C=C).fit(X[train], y[train]).predict(X[~train])
+    report("C and clip chosen by nested leave-one-block-out, LOBO", y, pred)
+    print(f"  chosen per outer fold: {'; '.join(chosen)}")
 
 
 def part_flip_right(F, y, sess, names) -> None:

@@ -37,7 +37,8 @@ The decision's feature set and strength were chosen among a few (shape only, + p
 + context, C 0.01–1) by leave-one-session-out on ../shared/data/applewatch-sessions, so the
 benchmark's figures on those sessions are slightly optimistic. The type classifier's strength and
 :data:`TYPE_CLIP` were chosen by leave-one-block-out nested inside leave-one-block-out among C
-0.1, 1 and clip none, 2, 3 (benchmarks/real_play_types.py; 5 of 6 outer folds chose C 1, clip 2)."""
+0.1, 1 and clip none, 2, 3 (benchmarks/real_play_types.py: every outer fold chose a clip, 5 of 6
+clip 2, 4 of 6 C 1 with clip 2, the setting fixed here)."""
 TYPE_CLIP = 2.0
 """The type classifier clips its standardised features to ±TYPE_CLIP (see StrokeClassifier ``clip``)."""
 
