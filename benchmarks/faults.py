@@ -1,6 +1,10 @@
 """Rig-fault benchmark (issue 19): clock offset and drift, a wrong IMU mount, a miscalibrated camera.
 
-Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--short] [--only NAME]``.
+Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--short | --mount-set] [--only NAME]``.
+
+``--mount-set``: the mount and lever faults on eleven more 6-stroke sessions (seeds 3-13: fast-forehand
+seeds 3-5, every other player, two other rigs; :data:`MOUNT_SESSIONS`), the nominal session's own
+mount check (``stated_check``: χ² of session.json's mount against the innovations) printed with it.
 
 ``--short``: the short-session row set instead of the 12-stroke session: three 6-stroke (about 20 s)
 sessions, seeds 0-2 with the players ``default``, ``tall`` and ``fast-forehand``, each with the
@@ -56,7 +60,7 @@ from mocap.base import rotations as quat  # noqa: E402
 from mocap.fusion import fuse  # noqa: E402
 from mocap.io import Recording  # noqa: E402
 from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
-from mocap.sim import player, simulate_session  # noqa: E402
+from mocap.sim import make_rig, player, simulate_session  # noqa: E402
 
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 REAL = "broad-14-slow-translation"
@@ -118,6 +122,7 @@ FAULTS = [  # (group, label, injector, simulated only)
     ("drift", "IMU clock +60 ppm", drift(60.0), False),
     ("drift", "IMU clock +200 ppm", drift(200.0), False),
     ("drift", "IMU clock -200 ppm", drift(-200.0), False),
+    ("mount", "mount 0.2 deg about y", mount([0.0, 0.2, 0.0]), False),
     ("mount", "mount 5 deg about x", mount([5.0, 0.0, 0.0]), False),
     ("mount", "mount 90 deg about z", mount([0.0, 0.0, 90.0]), False),
     ("mount", "mount arbitrary 150 deg", mount(ARBITRARY), False),
@@ -137,7 +142,17 @@ FAULTS = [  # (group, label, injector, simulated only)
 
 SHORT_PLAYERS = [(0, "default"), (1, "tall"), (2, "fast-forehand")]
 SHORT_FAULTS = ("IMU clock 30 ms late", "IMU clock 0.5 s late", "IMU clock 0.5 s early", "IMU clock +60 ppm",
-                "IMU clock +200 ppm", "IMU clock -200 ppm", "mount 90 deg about z", "lever arm 50 mm xyz")
+                "IMU clock +200 ppm", "IMU clock -200 ppm", "mount 0.2 deg about y", "mount 90 deg about z",
+                "lever arm 50 mm xyz")
+
+MOUNT_SESSIONS = [  # (seed, player, rig layout or None, cameras or None): the --mount-set sessions, 6 strokes
+    (3, "fast-forehand", None, None), (4, "fast-forehand", None, None), (5, "fast-forehand", None, None),
+    (6, "default", None, None), (7, "left", None, None), (8, "short", None, None), (9, "wide", None, None),
+    (10, "left-forehand", None, None), (11, "slow-close", None, None), (12, "tall", "square", 3),
+    (13, "fast-forehand", "pentagon", 4),
+]
+MOUNT_FAULTS = ("mount 0.2 deg about y", "mount 5 deg about x", "mount 90 deg about z", "mount arbitrary 150 deg",
+                "lever arm 50 mm xyz")
 
 EXPECTED = {  # warning codes that name each fault group (and the words that name it in an error)
     "offset": ("time_offset", "clock offset"), "drift": ("clock_drift", "drift"),
@@ -203,8 +218,11 @@ def table(title, rec, reference, faults):
     if err0:
         print(f"  nominal session failed: {err0}")
         return []
+    check = info0.get("imu_mount_rotation", {}).get("stated_check", {})
+    own = (f"; own mount check: chi2 {check['chi2']:.1f}, {check['angle_deg']:.3f} deg, "
+           f"{'consistent' if check['consistent'] else 'DIFFERS'}") if "chi2" in check else ""
     print(f"  nominal: {nominal['position_mm']:.3f} mm / {nominal['orientation_deg']:.3f} deg, "
-          f"warnings {[w['code'] for w in warn0] or 'none'} ({cpu0:.1f} s CPU)")
+          f"warnings {[w['code'] for w in warn0] or 'none'} ({cpu0:.1f} s CPU){own}")
     print(f"  {'fault':<28} {'pos mm':>9} {'ori deg':>8} {'ratio':>8}  {'named':>5} {'fixed':>5} {'target':>6}  "
           f"warnings / error")
     rows = []
@@ -244,6 +262,7 @@ def main(argv=None):
     ap.add_argument("--no-real", action="store_true", help="skip the BROAD recording")
     ap.add_argument("--real-only", action="store_true", help="skip the simulated session (only the BROAD rows)")
     ap.add_argument("--short", action="store_true", help="the short-session rows (6 strokes, 3 seeds/players)")
+    ap.add_argument("--mount-set", action="store_true", help="the mount and lever rows on 11 more 6-stroke sessions")
     ap.add_argument("--only", default=None, help="run only the fault groups given (comma list: offset,mount,...)")
     args = ap.parse_args(argv)
     faults = [f for f in FAULTS if args.only is None or f[0] in args.only.split(",")]
@@ -253,12 +272,19 @@ def main(argv=None):
             rec = simulate_session(n_strokes=6, seed=seed, player=player(name))
             rows += table(f"short simulated session (6 strokes, seed {seed}, player {name}; error against truth)",
                           rec, Trajectory.from_frame(rec.truth), [f for f in faults if f[1] in SHORT_FAULTS])
+    elif args.mount_set:
+        for seed, name, layout, cams in MOUNT_SESSIONS:
+            rig = make_rig(layout, n_cameras=cams) if layout else None
+            rec = simulate_session(rig=rig, n_strokes=6, seed=seed, player=player(name))
+            where = f", rig {layout} with {cams} cameras" if layout else ""
+            rows += table(f"mount set (6 strokes, seed {seed}, player {name}{where}; error against truth)",
+                          rec, Trajectory.from_frame(rec.truth), [f for f in faults if f[1] in MOUNT_FAULTS])
     elif not args.real_only:
         rec = simulate_session(n_strokes=args.strokes, seed=0)
         truth = Trajectory.from_frame(rec.truth)
         rows = table(f"simulated session ({args.strokes} strokes, seed 0; error against truth)", rec, truth, faults)
     real = SHARED / REAL
-    if not (args.no_real or args.short) and (real / "session.json").is_file():
+    if not (args.no_real or args.short or args.mount_set) and (real / "session.json").is_file():
         rec = Recording.load(real)
         reference = optical_trajectory(optical_observations(rec))
         rows += table(f"real: {REAL} (BROAD, Laidig et al. 2021, CC BY 4.0; error against its optical "

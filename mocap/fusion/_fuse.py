@@ -22,7 +22,9 @@ drift, on short sessions refined from the filter's innovations; :mod:`mocap.fusi
 (``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
 gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix). A mount rotation or lever arm
 corrected there is refined from the filter's own innovations (``mount_refinement``;
-:mod:`mocap.fusion._mount_refinement`).
+:mod:`mocap.fusion._mount_refinement`); one not corrected there is checked against them on a
+window (``imu_mount_rotation.stated_check``), and corrected when they identify a difference
+(:mod:`mocap.fusion._mount_correction`).
 
 Every correction applied and every estimate not identified is an entry of fusion.json
 ``warnings`` (:func:`mocap.fusion.warn`); a fusion that diverged raises
@@ -52,7 +54,8 @@ from ._filter import MODELS, ErrorStateKF
 from ._heap import large_arrays_mapped, release_freed_memory
 from ._initialisation import initial_state
 from ._mount import estimate_mount
-from ._mount_refinement import refined_rig, stated_rotation_fits
+from ._mount_correction import refined_rig
+from ._mount_refinement import stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import before_first_pose, inertial_trajectory, run_pass

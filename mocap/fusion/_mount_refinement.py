@@ -25,7 +25,6 @@ import numpy as np
 from ..base import rotations as quat
 from ._initialisation import initial_state
 from ._noise import matched_variances
-from ._warnings import warn
 
 
 def perturbed_paddle(paddle, x, which):
@@ -41,8 +40,11 @@ def perturbed_paddle(paddle, x, which):
 class _Innovations:
     """Normalised forward-filter innovations (flattened, NaN where none) for a perturbed mount."""
 
-    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, noise, which, max_span, scale_sigma):
-        keep = t <= t[0] + max_span if max_span else np.ones(len(t), bool)
+    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, noise, which, max_span, scale_sigma, window=None):
+        if window is not None:              # (t0, t1): the IMU samples from half a second before t0 to t1
+            keep = (t >= window[0] - 0.5) & (t <= window[1])
+        else:
+            keep = t <= t[0] + max_span if max_span else np.ones(len(t), bool)
         # gate (nearly) nothing: the residuals are smooth
         self.ekf = replace(ekf, gate_prob=1.0 - 1e-9, scale_sigma=min(scale_sigma, ekf.scale_sigma))
         self.t, self.gyro, self.accel = t[keep], gyro[keep], accel[keep]
@@ -88,7 +90,7 @@ def robust_cost(e, huber=3.0) -> float:
 
 def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, lever=True, iterations=3,
                  rot_step=1e-3, lever_step=1e-3, huber=3.0, max_rotation=np.deg2rad(2.0), max_lever=0.02,
-                 max_span=60.0, scale_sigma=0.0005) -> dict:
+                 max_span=60.0, scale_sigma=0.0005, window=None) -> dict:
     """Refine the IMU mount rotation and / or lever arm from the forward filter's innovations.
 
     Parameters
@@ -104,7 +106,9 @@ def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, leve
     rotation, lever : bool
         Which unknowns: the sensor → paddle rotation (3) and the lever arm (3).
     iterations : int
-        Gauss-Newton steps at most (each ``1 + unknowns`` forward passes; halved while the cost rises).
+        Gauss-Newton steps at most (each ``1 + unknowns`` forward passes; halved while the cost rises);
+        0: one linearisation at the start, its step and the cost it predicts returned unevaluated
+        (``1 + unknowns`` passes; with ``covariance`` a score test of the start value).
     rot_step, lever_step : float
         Forward-difference steps (rad, m).
     huber : float
@@ -113,13 +117,16 @@ def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, leve
         A refinement beyond these (rad, m) is not a refinement: not identified.
     max_span : float
         Only the first ``max_span`` s of IMU data are filtered (0: all).
+    window : (float, float), optional
+        Filter only this time window (s) instead, from its own start state.
 
     Returns
     -------
     dict
         ``identified``; ``rotation_correction_rad`` (3,) δθ (sensor frame) and
         ``lever_correction_paddle_m`` (3,) δr with their sigmas ``rotation_sigma_rad`` /
-        ``lever_sigma_m``; ``paddle`` the refined mount; ``cost_before`` / ``cost_after`` (robust
+        ``lever_sigma_m``, ``covariance`` (6, 6) of ``[δθ, δr]`` (zero rows for unknowns not
+        fitted); ``paddle`` the refined mount; ``cost_before`` / ``cost_after`` (robust
         cost of the normalised innovations); ``innovations`` used, ``filter_runs``.
     """
     which = ([0, 1, 2] if rotation else []) + ([3, 4, 5] if lever else [])
@@ -127,17 +134,20 @@ def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, leve
     if not which:
         return out
     res = _Innovations(ekf, np.asarray(t, float), np.asarray(gyro, float), np.asarray(accel, float), obs, kind, rig,
-                       noise, which, max_span, scale_sigma)
+                       noise, which, max_span, scale_sigma, window)
     steps = np.array([rot_step if k < 3 else lever_step for k in which])
     x = np.zeros(len(which))
     e = res(x)
     cost0 = cost = robust_cost(e, huber)
     H = None
-    for _ in range(iterations):
+    for _ in range(max(iterations, 1)):
         H, g, n = _normal_equations(res, x, e, steps, huber)
         try:
             dx = -np.linalg.solve(H, g)
         except np.linalg.LinAlgError:
+            break
+        if iterations == 0:              # one linearisation: the step and cost it predicts, not evaluated
+            x, cost = x + dx, cost + 0.5 * float(g @ dx)
             break
         for _halving in range(4):                         # step halving while the cost rises
             e_new = res(x + dx)
@@ -153,48 +163,18 @@ def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, leve
     out.update(filter_runs=res.runs, cost_before=cost0, cost_after=cost)
     if H is None or not np.isfinite(x).all():
         return out
-    full, sd = np.zeros(6), np.zeros(6)
+    full, cov = np.zeros(6), np.zeros((6, 6))
     full[which] = x
     try:
-        sd[which] = np.sqrt(np.maximum(np.diag(np.linalg.inv(H)), 0.0))
+        cov[np.ix_(which, which)] = np.linalg.inv(H)
     except np.linalg.LinAlgError:
         return out
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     small = np.linalg.norm(full[:3]) <= max_rotation and np.linalg.norm(full[3:]) <= max_lever
     out.update(rotation_correction_rad=full[:3], rotation_sigma_rad=sd[:3], lever_correction_paddle_m=full[3:],
-               lever_sigma_m=sd[3:], innovations=n, paddle=perturbed_paddle(rig.paddle, x, which),
+               lever_sigma_m=sd[3:], covariance=cov, innovations=n, paddle=perturbed_paddle(rig.paddle, x, which),
                identified=bool(small and cost < cost0))
     return out
-
-
-def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info):
-    """The rig with its IMU mount refined (:func:`refine_mount`) where an estimate before the filter
-    corrected it (fusion.json ``imu_mount_rotation`` / ``lever_arm`` ``applied``), or None.
-
-    Records fusion.json ``mount_refinement`` and, when applied, a warning per refined quantity
-    (``imu_mount_rotation_refined``, ``lever_arm_refined``) with the values used."""
-    rotation = bool(info.get("imu_mount_rotation", {}).get("applied"))
-    lever = bool(info.get("lever_arm", {}).get("applied"))
-    if not (rotation or lever):
-        return None
-    est = refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=rotation, lever=lever)
-    paddle = est.pop("paddle", None)
-    est["applied"] = est["identified"]
-    info["mount_refinement"] = est
-    if not est["applied"]:
-        return None
-    if rotation:
-        d, s = np.rad2deg(est["rotation_correction_rad"]), np.rad2deg(est["rotation_sigma_rad"])
-        est["quaternion_used"] = paddle.imu_quaternion
-        warn(info, "imu_mount_rotation_refined", f"IMU mount rotation refined from the filter's innovations by "
-             f"{np.round(d, 3).tolist()} ± {np.round(s, 3).tolist()} deg (sensor frame); used "
-             f"{np.round(paddle.imu_quaternion, 5).tolist()}", float(np.linalg.norm(d)))
-    if lever:
-        d, s = 1e3 * est["lever_correction_paddle_m"], 1e3 * est["lever_sigma_m"]
-        est["imu_position_used_m"] = paddle.imu_position
-        warn(info, "lever_arm_refined", f"IMU lever arm refined from the filter's innovations by "
-             f"{np.round(d, 2).tolist()} ± {np.round(s, 2).tolist()} mm (paddle frame); used "
-             f"{np.round(1e3 * paddle.imu_position, 2).tolist()} mm", 1e-3 * float(np.linalg.norm(d)))
-    return replace(rig, paddle=paddle)
 
 
 def stated_rotation_fits(ekf, t, gyro, accel, obs, kind, rig, noise, q_estimated, significance=25.0,

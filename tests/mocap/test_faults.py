@@ -57,11 +57,36 @@ def test_wrong_mount_rotation_is_corrected_and_named(session):
     w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"]
     assert len(w) == 1 and w[0]["value"] == pytest.approx(90.0, abs=1.0)
     e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
-    # the estimate before the filter is 0.1-0.4 deg off; refined from the innovations it is a few hundredths
+    # the estimate before the filter is 0.1-0.4 deg off; refined from the innovations it is a few hundredths,
+    # and a 90 deg slip of session.json's mount within them: exactly that
     refined = res.info["mount_refinement"]
     assert refined["applied"] and "imu_mount_rotation_refined" in [w["code"] for w in res.info["warnings"]]
+    assert refined["axis_slip"]["found"] and refined["axis_slip"]["frame"] == "paddle"
+    np.testing.assert_allclose(refined["axis_slip"]["slip_rotvec_deg"], [0.0, 0.0, -90.0], atol=1e-9)
     angle = lambda q: np.rad2deg(np.linalg.norm(quat.log(quat.multiply(quat.conjugate(q), rec.rig.paddle.imu_quaternion))))
     assert angle(refined["quaternion_used"]) < 0.5 * angle(res.info["imu_mount_rotation"]["quaternion_estimated"])
+    assert e["orientation_deg"] < 2 * e0["orientation_deg"] and e["position_mm"] < 2 * e0["position_mm"]
+
+
+def test_a_right_mount_is_checked_against_the_innovations_and_reported_consistent(session):
+    rec, _, clean = session
+    check = clean.info["imu_mount_rotation"]["stated_check"]
+    assert check["identified"] and check["consistent"] and not check["differs"]
+    assert check["chi2"] < 25.0 and np.all(np.rad2deg(check["sigma_rad"]) < 0.05)
+    assert "mount_refinement" not in clean.info
+
+
+@pytest.mark.slow
+def test_a_mount_error_under_half_a_degree_is_found_corrected_and_named(session):
+    rec, truth, clean = session
+    res = fuse(_mount(rec, [0.0, np.deg2rad(0.2), 0.0]))
+    assert res.info["imu_mount_rotation"]["stated_check"]["differs"]
+    w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"]
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(0.2, abs=0.05)
+    used = res.info["mount_refinement"]["quaternion_used"]
+    off = np.rad2deg(np.linalg.norm(quat.log(quat.multiply(quat.conjugate(used), rec.rig.paddle.imu_quaternion))))
+    assert off < 0.05
+    e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
     assert e["orientation_deg"] < 2 * e0["orientation_deg"] and e["position_mm"] < 2 * e0["position_mm"]
 
 

@@ -1,0 +1,100 @@
+"""Which IMU mount the filter uses: the innovation-based refinement, check and slip resolution.
+
+After the noise calibration, :func:`refined_rig` decides from the filter's innovations:
+
+- a mount rotation or lever arm corrected before the filter (fusion.json ``imu_mount_rotation`` /
+  ``lever_arm`` ``applied``) is refined (:func:`mocap.fusion._mount_refinement.refine_mount`), and
+  a refined rotation that is session.json's with an axis slip, within its covariance, becomes
+  exactly that (:func:`mocap.fusion._mount_slip.axis_slip`);
+- otherwise session.json's mount rotation itself is checked on a window
+  (:func:`mocap.fusion._mount_check.check_stated_mount`): reported as consistent within its
+  sigmas, or, when the data identify a difference, refined and corrected with a warning.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..base import rotations as quat
+from ._mount_check import check_stated_mount
+from ._mount_refinement import refine_mount
+from ._mount_slip import axis_slip
+from ._warnings import warn
+
+
+def _deg(v, k=3):
+    return np.round(np.rad2deg(np.asarray(v, float)), k).tolist()
+
+
+def _slipped(est, paddle, typed_q):
+    """``paddle`` with its rotation resolved to ``typed_q`` with an axis slip when that fits ``est``."""
+    cov = est["covariance"][:3, :3]
+    slip = axis_slip(quat.to_matrix(np.asarray(paddle.imu_quaternion, float)), cov, quat.to_matrix(typed_q))
+    est["axis_slip"] = slip or {"found": False}
+    if slip is None:
+        return paddle
+    slip["found"] = True
+    return replace(paddle, imu_quaternion=quat.from_matrix(slip.pop("R")))
+
+
+def _rotation_warnings(info, est, paddle, typed_q, stated_check) -> None:
+    """The warning of a refined (or, after the check, corrected) mount rotation."""
+    d, s = est["rotation_correction_rad"], est["rotation_sigma_rad"]
+    q = np.round(paddle.imu_quaternion, 5).tolist()
+    slip = est.get("axis_slip", {})
+    how = (f"; it is session.json's with an axis slip of {np.round(slip['slip_rotvec_deg'], 1).tolist()} deg "
+           f"({slip['frame']} frame, chi2 {slip['chi2']:.1f}), used exactly") if slip.get("found") else ""
+    if stated_check:
+        angle = float(np.rad2deg(np.linalg.norm(d)))
+        warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
+             f"{np.round(typed_q, 5).tolist()}) disagrees with the filter's innovations by {_deg(d)} ± {_deg(s)} "
+             f"deg (sensor frame, {angle:.3f} deg); used {q}", angle)
+    else:
+        warn(info, "imu_mount_rotation_refined", f"IMU mount rotation refined from the filter's innovations by "
+             f"{_deg(d)} ± {_deg(s)} deg (sensor frame); used {q}{how}", float(np.rad2deg(np.linalg.norm(d))))
+
+
+def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info):
+    """The rig with its IMU mount refined from the innovations, or None (mount unchanged).
+
+    Refines where an estimate before the filter corrected the mount (fusion.json
+    ``imu_mount_rotation`` / ``lever_arm`` ``applied``); with the mount-rotation estimate on
+    (``imu_mount_rotation`` present) and not applied, checks session.json's rotation first
+    (``imu_mount_rotation.stated_check``) and refines it only when the check finds a difference.
+    Records fusion.json ``mount_refinement`` and, when applied, a warning per refined quantity
+    (``imu_mount_rotation_refined`` or ``imu_mount_rotation_corrected``, ``lever_arm_refined``)
+    with the values used."""
+    rot_info = info.get("imu_mount_rotation")
+    rotation = bool(rot_info is not None and rot_info.get("applied"))
+    lever = bool(info.get("lever_arm", {}).get("applied"))
+    stated_check = rot_info is not None and not rotation
+    if stated_check:
+        rot_info["stated_check"] = check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise)
+        rotation = rot_info["stated_check"]["differs"]
+    if not (rotation or lever):
+        return None
+    est = refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=rotation, lever=lever)
+    paddle = est.pop("paddle", None)
+    est["applied"] = est["identified"]
+    info["mount_refinement"] = est
+    if not est["applied"]:
+        if stated_check and rotation:
+            c = rot_info["stated_check"]
+            warn(info, "imu_mount_rotation_suspect", f"the IMU mount rotation in session.json disagrees with the "
+                 f"filter's innovations by {c['angle_deg']:.3f} deg (chi2 {c['chi2']:.1f}) but could not be refined "
+                 f"from them: used as stated", c["angle_deg"])
+        return None
+    if rotation:
+        typed_q = np.asarray(rot_info["quaternion_stated"] if rot_info else rig.paddle.imu_quaternion, float)
+        if not stated_check:
+            paddle = _slipped(est, paddle, typed_q)
+        est["quaternion_used"] = paddle.imu_quaternion
+        _rotation_warnings(info, est, paddle, typed_q, stated_check)
+    if lever:
+        d, s = 1e3 * est["lever_correction_paddle_m"], 1e3 * est["lever_sigma_m"]
+        est["imu_position_used_m"] = paddle.imu_position
+        warn(info, "lever_arm_refined", f"IMU lever arm refined from the filter's innovations by "
+             f"{np.round(d, 2).tolist()} ± {np.round(s, 2).tolist()} mm (paddle frame); used "
+             f"{np.round(1e3 * paddle.imu_position, 2).tolist()} mm", 1e-3 * float(np.linalg.norm(d)))
+    return replace(rig, paddle=paddle)

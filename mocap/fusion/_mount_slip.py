@@ -1,0 +1,76 @@
+"""Axis slips of a typed IMU mount: the refined mount resolved to the session's value with a slip.
+
+A mount quaternion typed by hand goes wrong most often by an axis slip: the sensor's axes taken
+for others (``x`` for ``y``, a sign), i.e. the true sensor → paddle rotation is the typed one
+composed with one of the 24 proper rotations that map coordinate axes onto signed axes (the
+cube's rotation group), in the paddle frame (``S R_typed``) or in the sensor frame
+(``R_typed S``). The rotation refined from the innovations (:func:`mocap.fusion._mount_refinement.refine_mount`)
+is left with a statistical error of a few hundredths of a degree on a short session, and the fused
+orientation inherits most of it. When the refined rotation is consistent, within its own
+covariance, with the typed mount and exactly one slip, that slip is used: the same test as the
+integer-ambiguity fixing of carrier-phase positioning (the candidates are ≥ 90° apart, so at
+most one can pass), with the data deciding whether a slip explains them — any other rotation is
+kept as refined.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from ..base import rotations as quat
+
+
+def _cube_rotations() -> np.ndarray:
+    """The 24 signed permutation matrices with determinant +1, (24, 3, 3)."""
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            M = np.zeros((3, 3))
+            M[np.arange(3), perm] = signs
+            if np.linalg.det(M) > 0:
+                out.append(M)
+    return np.array(out)
+
+
+CUBE = _cube_rotations()
+"""The 24 proper rotations of the cube group (3, 3) each."""
+
+
+def axis_slip(R_refined, cov, R_typed, threshold=11.34) -> dict | None:
+    """The typed mount with an axis slip, when it is consistent with the refined mount.
+
+    Parameters
+    ----------
+    R_refined : ndarray (3, 3)
+        Refined sensor → paddle rotation.
+    cov : ndarray (3, 3)
+        Covariance of its error ``δθ`` (``R_true = R_refined exp(δθ)``, sensor frame, rad²).
+    R_typed : ndarray (3, 3)
+        The session.json sensor → paddle rotation.
+    threshold : float
+        χ² (3 dof) bound of the consistency test (11.34: 1 % false rejection).
+
+    Returns
+    -------
+    dict or None
+        None when no slip other than the identity passes; else ``R`` (3, 3) the slipped mount,
+        ``frame`` (``"paddle"``: ``S R_typed``, ``"sensor"``: ``R_typed S``), ``slip_rotvec_deg``
+        (3,) the slip ``S`` as a rotation vector (deg) and ``chi2`` of the test, ``difference_rad``
+        (3,) the slipped mount relative to the refined one (sensor frame).
+    """
+    try:
+        info = np.linalg.inv(np.asarray(cov, float))
+    except np.linalg.LinAlgError:
+        return None
+    R_typed = np.asarray(R_typed, float)
+    cands = np.concatenate([CUBE @ R_typed, R_typed @ CUBE])          # (48, 3, 3)
+    d = quat.log(quat.from_matrix(np.asarray(R_refined, float).T @ cands))
+    chi2 = np.einsum("ni,ij,nj->n", d, info, d)
+    k = int(np.argmin(chi2))
+    S = CUBE[k % 24]
+    if chi2[k] >= threshold or np.allclose(S, np.eye(3)):
+        return None
+    return {"R": cands[k], "frame": "paddle" if k < 24 else "sensor",
+            "slip_rotvec_deg": np.rad2deg(quat.log(quat.from_matrix(S))), "chi2": float(chi2[k]),
+            "difference_rad": d[k]}

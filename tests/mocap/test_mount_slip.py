@@ -1,0 +1,35 @@
+"""Axis slips of a typed IMU mount (issue 19): resolved only when the refined mount is consistent."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mocap.base import rotations as quat
+from mocap.fusion import axis_slip
+
+R_TYPED = quat.to_matrix(quat.exp(np.array([0.4, -1.1, 2.0])))       # any typed mount, not axis-aligned
+SIGMA = np.deg2rad(0.03)
+COV = np.diag([SIGMA, 1.2 * SIGMA, 0.5 * SIGMA]) ** 2
+
+
+def _rot(rotvec_deg):
+    return quat.to_matrix(quat.exp(np.deg2rad(np.asarray(rotvec_deg, float))))
+
+
+@pytest.mark.parametrize("slip_deg, frame", [([0, 0, 90], "paddle"), ([180, 0, 0], "sensor"),
+                                             ([0, -90, 0], "sensor"), ([120 / np.sqrt(3)] * 3, "paddle")])
+def test_a_slip_within_the_refinement_uncertainty_is_used_exactly(slip_deg, frame):
+    S = _rot(slip_deg)
+    R_true = S @ R_TYPED if frame == "paddle" else R_TYPED @ S
+    refined = R_true @ _rot([0.03, -0.04, 0.01])          # 1-2 sigma off, as a short session leaves it
+    out = axis_slip(refined, COV, R_TYPED)
+    assert out is not None and out["frame"] == frame
+    np.testing.assert_allclose(out["R"], R_true, atol=1e-12)
+    assert out["chi2"] < 11.34
+
+
+@pytest.mark.parametrize("refined", [R_TYPED @ _rot([0.05, 0.0, 0.0]),                 # the typed mount itself
+                                     _rot([0, 0, 90]) @ R_TYPED @ _rot([0.5, 0, 0]),   # a slip, but 0.5 deg off
+                                     _rot([20.0, -70.0, 40.0]) @ R_TYPED])              # an arbitrary rotation
+def test_no_slip_is_used_where_the_data_do_not_support_one(refined):
+    assert axis_slip(refined, COV, R_TYPED) is None
