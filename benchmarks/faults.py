@@ -8,8 +8,8 @@ mount check (``stated_check``: χ² of session.json's mount against the innovati
 
 ``--short``: the short-session row set instead of the 12-stroke session: three 6-stroke (about 20 s)
 sessions, seeds 0-2 with the players ``default``, ``tall`` and ``fast-forehand``, each with the
-clock faults (offsets, drifts including +60 ppm: about 1.2 ms by the end) and one mount and lever
-fault; a short session is where the rotation pins the timing least.
+clock faults (offsets, drifts including +60 ppm: about 1.2 ms by the end), two mount faults (0.2° and
+90°) and one lever fault; a short session is where the rotation pins the timing least.
 
 Each fault is injected at three severities into a short simulated session (``simulate_session``,
 12 strokes by default) and, where it can be injected, into the real BROAD recording

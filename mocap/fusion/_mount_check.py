@@ -20,7 +20,7 @@ from ._noise import busiest_windows
 
 
 def check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, length=15.0, significance=25.0,
-                       min_angle=np.deg2rad(0.02)) -> dict:
+                       min_angle=np.deg2rad(0.02), lever=False) -> dict:
     """Does the session's mount rotation (``rig.paddle.imu_quaternion``) fit the innovations?
 
     Parameters
@@ -34,6 +34,9 @@ def check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, length=15.0, 
         Wald χ² (3 dof) beyond which the data identify a different mount (25: p ≈ 2e-5).
     min_angle : float
         Differences smaller than this (rad) are not corrected, however significant.
+    lever : bool
+        Linearise in the lever arm too (``1 + 6`` passes) and test the rotation's marginal: a
+        lever arm still a little off would otherwise show as a rotation.
 
     Returns
     -------
@@ -49,7 +52,7 @@ def check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, length=15.0, 
     if t[-1] - t[0] > 1.5 * length:
         wins = busiest_windows(t, gyro, accel, obs, t[0], length, 1)
         window = wins[0] if wins else None
-    est = refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, lever=False, iterations=0,
+    est = refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, lever=lever, iterations=0,
                        max_span=0.0, window=window if window is not None else (t[0], t[-1]))
     out = {"window_s": list(window) if window is not None else [float(t[0]), float(t[-1])],
            "filter_runs": est["filter_runs"], "identified": bool(est["identified"]), "differs": False}

@@ -5,7 +5,8 @@ After the noise calibration, :func:`refined_rig` decides from the filter's innov
 - a mount rotation or lever arm corrected before the filter (fusion.json ``imu_mount_rotation`` /
   ``lever_arm`` ``applied``) is refined (:func:`mocap.fusion._mount_refinement.refine_mount`), and
   a refined rotation that is session.json's with an axis slip, within its covariance, becomes
-  exactly that (:func:`mocap.fusion._mount_slip.axis_slip`);
+  exactly that, and one consistent with session.json's own is withdrawn
+  (:func:`mocap.fusion._mount_slip.axis_slip`);
 - otherwise session.json's mount rotation itself is checked on a window
   (:func:`mocap.fusion._mount_check.check_stated_mount`): reported as consistent within its
   sigmas, or, when the data identify a difference, refined and corrected with a warning.
@@ -39,10 +40,15 @@ def _slipped(est, paddle, typed_q):
 
 
 def _rotation_warnings(info, est, paddle, typed_q, stated_check) -> None:
-    """The warning of a refined (or, after the check, corrected) mount rotation."""
+    """The warning of a refined (or, after the check, corrected; or withdrawn) mount rotation."""
     d, s = est["rotation_correction_rad"], est["rotation_sigma_rad"]
     q = np.round(paddle.imu_quaternion, 5).tolist()
     slip = est.get("axis_slip", {})
+    if slip.get("identity"):
+        warn(info, "imu_mount_rotation_withdrawn", f"the IMU mount rotation estimated before the filter, refined from "
+             f"the filter's innovations, fits session.json's (chi2 {slip['chi2']:.1f}, "
+             f"{np.rad2deg(np.linalg.norm(slip['difference_rad'])):.3f} deg): session.json's {q} used", 0.0)
+        return
     how = (f"; it is session.json's with an axis slip of {np.round(slip['slip_rotvec_deg'], 1).tolist()} deg "
            f"({slip['frame']} frame, chi2 {slip['chi2']:.1f}), used exactly") if slip.get("found") else ""
     if stated_check:
@@ -63,14 +69,14 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info):
     (``imu_mount_rotation`` present) and not applied, checks session.json's rotation first
     (``imu_mount_rotation.stated_check``) and refines it only when the check finds a difference.
     Records fusion.json ``mount_refinement`` and, when applied, a warning per refined quantity
-    (``imu_mount_rotation_refined`` or ``imu_mount_rotation_corrected``, ``lever_arm_refined``)
+    (``imu_mount_rotation_refined``, ``_corrected`` or ``_withdrawn``, ``lever_arm_refined``)
     with the values used."""
     rot_info = info.get("imu_mount_rotation")
     rotation = bool(rot_info is not None and rot_info.get("applied"))
     lever = bool(info.get("lever_arm", {}).get("applied"))
     stated_check = rot_info is not None and not rotation
-    if stated_check:
-        rot_info["stated_check"] = check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise)
+    if stated_check:         # with a corrected lever arm, jointly with it (the two are coupled)
+        rot_info["stated_check"] = check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, lever=lever)
         rotation = rot_info["stated_check"]["differs"]
     if not (rotation or lever):
         return None

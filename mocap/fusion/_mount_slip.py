@@ -10,7 +10,9 @@ orientation inherits most of it. When the refined rotation is consistent, within
 covariance, with the typed mount and exactly one slip, that slip is used: the same test as the
 integer-ambiguity fixing of carrier-phase positioning (the candidates are ≥ 90° apart, so at
 most one can pass), with the data deciding whether a slip explains them — any other rotation is
-kept as refined.
+kept as refined. The identity is a candidate too: a rotation estimate before the filter that,
+refined (with the lever arm, when that was corrected as well: the two are coupled), is consistent
+with session.json's own mount is withdrawn.
 """
 from __future__ import annotations
 
@@ -54,10 +56,11 @@ def axis_slip(R_refined, cov, R_typed, threshold=11.34) -> dict | None:
     Returns
     -------
     dict or None
-        None when no slip other than the identity passes; else ``R`` (3, 3) the slipped mount,
-        ``frame`` (``"paddle"``: ``S R_typed``, ``"sensor"``: ``R_typed S``), ``slip_rotvec_deg``
-        (3,) the slip ``S`` as a rotation vector (deg) and ``chi2`` of the test, ``difference_rad``
-        (3,) the slipped mount relative to the refined one (sensor frame).
+        None when no candidate passes; else ``R`` (3, 3) the resolved mount, ``identity`` (it is
+        ``R_typed`` itself: session.json's mount fits), ``frame`` (``"paddle"``: ``S R_typed``,
+        ``"sensor"``: ``R_typed S``), ``slip_rotvec_deg`` (3,) the slip ``S`` as a rotation vector
+        (deg) and ``chi2`` of the test, ``difference_rad`` (3,) the resolved mount relative to the
+        refined one (sensor frame).
     """
     try:
         info = np.linalg.inv(np.asarray(cov, float))
@@ -69,8 +72,9 @@ def axis_slip(R_refined, cov, R_typed, threshold=11.34) -> dict | None:
     chi2 = np.einsum("ni,ij,nj->n", d, info, d)
     k = int(np.argmin(chi2))
     S = CUBE[k % 24]
-    if chi2[k] >= threshold or np.allclose(S, np.eye(3)):
+    if chi2[k] >= threshold:
         return None
-    return {"R": cands[k], "frame": "paddle" if k < 24 else "sensor",
+    identity = bool(np.allclose(S, np.eye(3)))
+    return {"R": cands[k], "identity": identity, "frame": "none" if identity else "paddle" if k < 24 else "sensor",
             "slip_rotvec_deg": np.rad2deg(quat.log(quat.from_matrix(S))), "chi2": float(chi2[k]),
             "difference_rad": d[k]}

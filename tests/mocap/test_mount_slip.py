@@ -23,13 +23,19 @@ def test_a_slip_within_the_refinement_uncertainty_is_used_exactly(slip_deg, fram
     R_true = S @ R_TYPED if frame == "paddle" else R_TYPED @ S
     refined = R_true @ _rot([0.03, -0.04, 0.01])          # 1-2 sigma off, as a short session leaves it
     out = axis_slip(refined, COV, R_TYPED)
-    assert out is not None and out["frame"] == frame
+    assert out is not None and out["frame"] == frame and not out["identity"]
     np.testing.assert_allclose(out["R"], R_true, atol=1e-12)
     assert out["chi2"] < 11.34
 
 
-@pytest.mark.parametrize("refined", [R_TYPED @ _rot([0.05, 0.0, 0.0]),                 # the typed mount itself
-                                     _rot([0, 0, 90]) @ R_TYPED @ _rot([0.5, 0, 0]),   # a slip, but 0.5 deg off
+@pytest.mark.parametrize("refined", [_rot([0, 0, 90]) @ R_TYPED @ _rot([0.5, 0, 0]),   # a slip, but 0.5 deg off
+                                     R_TYPED @ _rot([0.2, 0.0, 0.0]),                  # the typed mount, 0.2 deg off
                                      _rot([20.0, -70.0, 40.0]) @ R_TYPED])              # an arbitrary rotation
 def test_no_slip_is_used_where_the_data_do_not_support_one(refined):
     assert axis_slip(refined, COV, R_TYPED) is None
+
+
+def test_a_refined_mount_consistent_with_the_typed_one_resolves_to_it():
+    out = axis_slip(R_TYPED @ _rot([0.03, 0.0, -0.01]), COV, R_TYPED)
+    assert out["identity"] and out["frame"] == "none"
+    np.testing.assert_allclose(out["R"], R_TYPED, atol=1e-12)
