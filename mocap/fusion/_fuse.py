@@ -54,7 +54,7 @@ from ._filter import MODELS, ErrorStateKF
 from ._heap import large_arrays_mapped, release_freed_memory
 from ._initialisation import initial_state
 from ._mount import estimate_mount
-from ._mount_correction import refined_rig
+from ._mount_correction import mount_check_pending, refined_rig
 from ._mount_refinement import stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
@@ -385,13 +385,13 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     stages = {"setup_s": time.process_time() - clock}   # optical observations, IMU noise, time offset
     first_warning = len(info["warnings"])                # the entries _prepared makes start here
     ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages,
-                                                   first_warning)
+                                                   first_warning, defer_mount_check=settings.estimate_offset)
     if settings.estimate_offset:
         c0 = time.process_time()
         t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
                                  info["imu_time_offset"])
         stages["innovation_timing_s"] = time.process_time() - c0
-        if t_new is not t:       # everything after the timing again, on the corrected times
+        if t_new is not t or mount_check_pending(info):   # everything after the timing again, on the settled times
             t = t_new
             ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings,
                                                            info, stages, first_warning)
@@ -421,11 +421,13 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     return traj
 
 
-def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages, first_warning: int) -> tuple:
+def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages, first_warning: int,
+              defer_mount_check: bool = False) -> tuple:
     """The start state, the lever-arm and gyro-scale estimates and the noise calibration for the IMU
     times ``t``: (calibrated filter, corrected gyro, rig, start state). The warnings from index
     ``first_warning`` on are its own: run again after a timing correction, it replaces them (and the
-    entries of its first run)."""
+    entries of its first run). ``defer_mount_check``: a difference of session.json's mount found by
+    the check is not corrected yet (:func:`mocap.fusion._mount_correction.refined_rig`)."""
     del info["warnings"][first_warning:]
     init, init_info = _start(t, gyro, accel, obs, rig, noise)
     if settings.estimate_lever or settings.estimate_gyro_scale:
@@ -443,7 +445,8 @@ def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages
     if calibrate:
         ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
                                                                         noise, length)
-    refined = refined_rig(ekf_cal, t, gyro, accel, obs, kind, rig, noise, info)   # a mount fault found: refined
+    refined = refined_rig(ekf_cal, t, gyro, accel, obs, kind, rig, noise, info,   # a mount fault found: refined
+                          defer_check=defer_mount_check)
     if refined is not None:
         rig = refined
         init, info["initialisation"] = _start(t, gyro, accel, obs, rig, noise)

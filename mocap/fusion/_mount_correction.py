@@ -61,7 +61,14 @@ def _rotation_warnings(info, est, paddle, typed_q, stated_check) -> None:
              f"{_deg(d)} ± {_deg(s)} deg (sensor frame); used {q}{how}", float(np.rad2deg(np.linalg.norm(d))))
 
 
-def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info):
+def mount_check_pending(info) -> bool:
+    """Whether a deferred check of session.json's mount rotation found a difference (fusion.json
+    ``imu_mount_rotation.stated_check``): it is corrected once the IMU times are settled."""
+    check = info.get("imu_mount_rotation", {}).get("stated_check", {})
+    return bool(check.get("differs") and check.get("deferred"))
+
+
+def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=False):
     """The rig with its IMU mount refined from the innovations, or None (mount unchanged).
 
     Refines where an estimate before the filter corrected the mount (fusion.json
@@ -70,14 +77,17 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info):
     (``imu_mount_rotation.stated_check``) and refines it only when the check finds a difference.
     Records fusion.json ``mount_refinement`` and, when applied, a warning per refined quantity
     (``imu_mount_rotation_refined``, ``_corrected`` or ``_withdrawn``, ``lever_arm_refined``)
-    with the values used."""
+    with the values used. ``defer_check``: the IMU times may still change (the innovation-based
+    timing is to come, and a clock error looks like a mount error to the check): a difference
+    found is recorded (``stated_check.deferred``, :func:`mount_check_pending`), not corrected."""
     rot_info = info.get("imu_mount_rotation")
     rotation = bool(rot_info is not None and rot_info.get("applied"))
     lever = bool(info.get("lever_arm", {}).get("applied"))
     stated_check = rot_info is not None and not rotation
     if stated_check:         # with a corrected lever arm, jointly with it (the two are coupled)
         rot_info["stated_check"] = check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, lever=lever)
-        rotation = rot_info["stated_check"]["differs"]
+        rot_info["stated_check"]["deferred"] = bool(defer_check)
+        rotation = rot_info["stated_check"]["differs"] and not defer_check
     if not (rotation or lever):
         return None
     est = refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=rotation, lever=lever)
