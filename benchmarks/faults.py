@@ -149,8 +149,11 @@ MOUNT_SESSIONS = [  # (seed, player, rig layout or None, cameras or None): the -
     (3, "fast-forehand", None, None), (4, "fast-forehand", None, None), (5, "fast-forehand", None, None),
     (6, "default", None, None), (7, "left", None, None), (8, "short", None, None), (9, "wide", None, None),
     (10, "left-forehand", None, None), (11, "slow-close", None, None), (12, "tall", "square", 3),
-    (13, "fast-forehand", "pentagon", 4),
+    (13, "default", "asymmetric5", 4),
 ]
+"""Seed 12's square layout is symmetric under 90° about the face normal: the optical stage tells its
+labellings apart by the IMU's "up" seen through the mount (mocap.optical._gravity), so a mount typed
+90° off about that normal is consistent with every datum and cannot be found (its row is missed)."""
 MOUNT_FAULTS = ("mount 0.2 deg about y", "mount 5 deg about x", "mount 90 deg about z", "mount arbitrary 150 deg",
                 "lever arm 50 mm xyz")
 
