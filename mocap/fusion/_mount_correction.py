@@ -20,7 +20,7 @@ import numpy as np
 from ..base import rotations as quat
 from ._mount_check import check_stated_mount
 from ._mount_refinement import refine_mount
-from ._mount_slip import axis_slip
+from ._mount_slip import axis_slip, symmetry_turn
 from ._warnings import warn
 
 
@@ -113,4 +113,20 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
         warn(info, "lever_arm_refined", f"IMU lever arm refined from the filter's innovations by "
              f"{np.round(d, 2).tolist()} ± {np.round(s, 2).tolist()} mm (paddle frame); used "
              f"{np.round(1e3 * paddle.imu_position, 2).tolist()} mm", 1e-3 * float(np.linalg.norm(d)))
+        _symmetric_turn_warning(info, paddle)
     return replace(rig, paddle=paddle)
+
+
+def _symmetric_turn_warning(info, paddle) -> None:
+    """Warn when the lever-arm correction is the marker layout's symmetry turning session.json's IMU
+    position (:func:`mocap.fusion._mount_slip.symmetry_turn`): the mount rotation is then likely
+    typed off by that turn, which no datum can show."""
+    lev = info["lever_arm"]
+    typed = np.asarray(lev["imu_position_used_m"], float) - np.asarray(lev["correction_paddle_m"], float)
+    turn = symmetry_turn(paddle.markers, typed, paddle.imu_position)
+    info["mount_refinement"]["symmetry_turn"] = turn or {"found": False}
+    if turn is not None:
+        warn(info, "imu_mount_rotation_ambiguous", f"the lever-arm correction turns session.json's IMU position by "
+             f"the marker layout's {turn['angle_deg']:.0f} deg symmetry (about {np.round(turn['rotvec_deg'], 1).tolist()} "
+             f"deg, paddle frame): the IMU mount rotation in session.json is likely off by that turn, which the markers "
+             f"cannot show (the trajectory is the paddle turned by it); check paddle.imu.quaternion", turn["angle_deg"])

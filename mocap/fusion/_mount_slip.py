@@ -21,6 +21,7 @@ import itertools
 import numpy as np
 
 from ..base import rotations as quat
+from ..optical import relabelling_rotations
 
 
 def _cube_rotations() -> np.ndarray:
@@ -78,3 +79,46 @@ def axis_slip(R_refined, cov, R_typed, threshold=11.34) -> dict | None:
     return {"R": cands[k], "identity": identity, "frame": "none" if identity else "paddle" if k < 24 else "sensor",
             "slip_rotvec_deg": np.rad2deg(quat.log(quat.from_matrix(S))), "chi2": float(chi2[k]),
             "difference_rad": d[k]}
+
+
+def symmetry_turn(markers, p_typed, p_used, tol=3e-3) -> dict | None:
+    """A lever-arm correction that is the marker layout's symmetry acting on the typed IMU position.
+
+    With a layout symmetric under a turn ``S`` (a square: 90° about the face normal) the optical
+    stage tells its labellings apart by the IMU's "up" seen through the typed mount
+    (:mod:`mocap.optical._gravity`); a mount typed ``S`` off then turns the tracked paddle frame by
+    ``S``, every datum stays consistent, and only the lever arm shows it: the IMU's position in the
+    turned frame is the typed one turned (``S p + c`` or ``Sᵀ (p − c)``, ``S m + c`` mapping the
+    layout onto itself).
+
+    Parameters
+    ----------
+    markers : ndarray (M, 3)
+        Marker positions, paddle frame (m).
+    p_typed, p_used : ndarray (3,)
+        session.json's IMU position and the corrected one, paddle frame (m).
+    tol : float
+        Largest distance (m) between ``p_used`` and the turned position.
+
+    Returns
+    -------
+    dict or None
+        ``angle_deg`` of the turn, ``rotvec_deg`` (3,) paddle frame, ``distance_m``; None when no
+        symmetry of the layout (other than the identity) explains the correction.
+    """
+    m = np.asarray(markers, float)
+    if len(m) < 3:
+        return None
+    S = relabelling_rotations(m, np.ones(len(m), bool), 1e-3)
+    if not len(S):
+        return None
+    c = m.mean(0) - np.einsum("kij,j->ki", S, m.mean(0))                   # S m + c maps the layout onto itself
+    p, q = np.asarray(p_typed, float), np.asarray(p_used, float)
+    turned = np.concatenate([np.einsum("kij,j->ki", S, p) + c, np.einsum("kji,kj->ki", S, p - c)])
+    dist = np.linalg.norm(turned - q, axis=1)
+    k = int(np.argmin(dist))
+    rot = quat.log(quat.from_matrix(S[k % len(S)]))
+    if dist[k] > tol or np.linalg.norm(rot) < 1e-6 or np.linalg.norm(q - p) < 2 * tol:
+        return None
+    return {"angle_deg": float(np.rad2deg(np.linalg.norm(rot))), "rotvec_deg": np.rad2deg(rot),
+            "distance_m": float(dist[k])}

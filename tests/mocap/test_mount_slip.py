@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from mocap.base import rotations as quat
-from mocap.fusion import axis_slip
+from mocap.fusion import axis_slip, symmetry_turn
+from mocap.sim import LAYOUTS
 
 R_TYPED = quat.to_matrix(quat.exp(np.array([0.4, -1.1, 2.0])))       # any typed mount, not axis-aligned
 SIGMA = np.deg2rad(0.03)
@@ -39,3 +40,20 @@ def test_a_refined_mount_consistent_with_the_typed_one_resolves_to_it():
     out = axis_slip(R_TYPED @ _rot([0.03, 0.0, -0.01]), COV, R_TYPED)
     assert out["identity"] and out["frame"] == "none"
     np.testing.assert_allclose(out["R"], R_TYPED, atol=1e-12)
+
+
+@pytest.mark.parametrize("layout, turn_deg", [("square", 90.0), ("square", 180.0), ("equilateral", 120.0)])
+def test_a_lever_correction_that_is_the_layouts_symmetry_turning_the_imu_is_found(layout, turn_deg):
+    m = LAYOUTS[layout]
+    p = np.array([0.012, -0.025, -0.006])
+    S = _rot([0.0, 0.0, turn_deg])
+    c = m.mean(0) - S @ m.mean(0)
+    out = symmetry_turn(m, p, S @ p + c + 1e-4)
+    assert out is not None and out["angle_deg"] == pytest.approx(turn_deg, abs=1e-6)
+
+
+@pytest.mark.parametrize("layout", ["square", "asymmetric5"])
+def test_an_ordinary_lever_correction_is_not_taken_for_a_symmetry(layout):
+    p = np.array([0.012, -0.025, -0.006])
+    assert symmetry_turn(LAYOUTS[layout], p, p + [0.03, 0.03, -0.03]) is None
+    assert symmetry_turn(LAYOUTS[layout], p, p + [0.001, 0.0, 0.0]) is None
