@@ -4,17 +4,25 @@ Helpers that are plain functions (the parametric stroke family) live in :mod:`te
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-import matplotlib
-import pytest
+REPO = Path(__file__).resolve().parent.parent
+if "NUMBA_OPT" not in os.environ:
+    # The suite compiles the numba kernels at LLVM -O1 (about 25 % less compile time than the default
+    # -O3; no fastmath, so the same IEEE results) into a cache of its own, so that a user's cache never
+    # holds the less optimised code. Set before anything imports numba; test subprocesses inherit it.
+    os.environ["NUMBA_OPT"] = "1"
+    os.environ["NUMBA_CACHE_DIR"] = str(REPO / ".numba-test-cache")
 
-from mocap.sim import simulate_session
-from strokelab.cli import main
+import matplotlib  # noqa: E402
+import pytest  # noqa: E402
+
+from mocap.sim import simulate_session  # noqa: E402
+from strokelab.cli import main  # noqa: E402
 
 matplotlib.use("Agg")
 
-REPO = Path(__file__).resolve().parent.parent
 SAMPLE = REPO / "data" / "sample"
 SHARED_DATA = REPO.parent / "shared" / "data"
 

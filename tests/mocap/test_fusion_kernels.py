@@ -54,8 +54,12 @@ def test_compiled_forward_pass_equals_the_numpy_reference(session, kind):
 @pytest.mark.parametrize("causal", [False, True])
 def test_compiled_fuse_equals_the_numpy_reference(session, causal):
     rec, obs = session
-    a = fuse(rec, observations=obs, causal=causal).trajectory
-    b = fuse(rec, observations=obs, causal=causal, compiled=False).trajectory
+    # the checks and estimates before the filter are the same code in both modes: the smoothed case
+    # runs them, the causal case (which differs in its last pass only) skips them (0.3 s, not 7 s)
+    kw = dict(calibration_window=0, estimate_offset=False, estimate_lever=False, estimate_gyro_scale=False,
+              estimate_mount_rotation=False, check_cameras=False) if causal else {}
+    a = fuse(rec, observations=obs, causal=causal, **kw).trajectory
+    b = fuse(rec, observations=obs, causal=causal, compiled=False, **kw).trajectory
     assert np.array_equal(a.t, b.t)
     assert np.abs(a.p - b.p).max() < 1e-9 and np.abs(a.v - b.v).max() < 1e-9
     assert np.abs(a.q - b.q).max() < 1e-9 and np.abs(a.w - b.w).max() < 1e-9
