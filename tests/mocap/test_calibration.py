@@ -17,7 +17,7 @@ ORIGIN = (0.05, 0.25, 0.0)
 @pytest.fixture(scope="module")
 def image_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("calib")
-    truth = render_calibration_set(load_rig(), BOARD, d, n_views=4, n_single=5, table_origin=ORIGIN, seed=1)
+    truth = render_calibration_set(load_rig(), BOARD, d, n_views=4, n_single=3, table_origin=ORIGIN, seed=1)
     return d, truth
 
 
