@@ -78,11 +78,14 @@ def three_stroke_recording(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_kernels(request, tmp_path_factory):
-    """Under xdist, each worker first compiles one group of numba kernels (worker ``gwN`` starts
-    at group ``N mod len(GROUPS)``), then loads the others from numba's on-disk cache once their
-    compiling worker is done (a file lock per group, in the workers' shared temporary root).
-    Without it every worker compiled every kernel itself on a cold cache (about 75 s of CPU per
-    group per worker). In one process (``-n 0``) kernels compile as the tests need them."""
+    """Under xdist, worker ``gwN`` first compiles numba kernel group ``N mod len(GROUPS)`` (see
+    :mod:`strokelab.warm_up`), so that on a cold cache the groups compile side by side, one per
+    worker, and each worker's tests load the other groups from numba's on-disk cache instead of
+    compiling every kernel again (about a minute of CPU per group per worker). A worker finished with
+    its group goes on to its tests without waiting for the others: it compiles at most what is
+    still missing from the cache when its tests need it. Workers beyond the number of groups wait
+    for that group's worker (a file lock in the workers' shared temporary root) and then load it.
+    In one process (``-n 0``) kernels compile as the tests need them."""
     worker = getattr(request.config, "workerinput", {}).get("workerid")
     if worker is None:
         return
@@ -90,9 +93,7 @@ def _compiled_kernels(request, tmp_path_factory):
 
     from strokelab.warm_up import GROUPS, warm_up
 
-    root = tmp_path_factory.getbasetemp().parent
-    first = int(worker.removeprefix("gw")) % len(GROUPS)
-    for group in GROUPS[first:] + GROUPS[:first]:
-        with open(root / f"numba-{group}.lock", "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            warm_up(group)
+    group = GROUPS[int(worker.removeprefix("gw")) % len(GROUPS)]
+    with open(tmp_path_factory.getbasetemp().parent / f"numba-{group}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        warm_up(group)
