@@ -104,7 +104,7 @@ def _stage_fuse(ctx: Context) -> str:
         log.warning("fuse: %s: %s", w["code"], w["message"])
     compiled = result.info.get("compile")
     first = (f" (first run: {compiled['seconds']:.0f} s of it compiling the filter kernels, cached for later runs)"
-             if compiled else "")
+             if compiled and compiled["seconds"] >= 1.0 else "")     # less: loaded from numba's cache
     return f"{detected}mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json{first}"
 
 

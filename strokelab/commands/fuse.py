@@ -51,7 +51,7 @@ def run(args) -> int:
         print(f"{info.get('used_mode', args.mode)}: {len(result.trajectory)} samples, "
               f"{result.trajectory.duration:.1f} s" + (f", {rt:.0f}x real time" if rt else "")
               + f" -> {out / 'trajectory.csv'}")
-        if "compile" in info:
+        if info.get("compile", {}).get("seconds", 0.0) >= 1.0:      # less: loaded from numba's cache
             print(f"(first run: compiling the filter kernels took {info['compile']['seconds']:.1f} s of that; "
                   "they are cached for later runs)")
     return 0
