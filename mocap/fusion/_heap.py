@@ -13,16 +13,22 @@ import sys
 _LIBC = None
 
 
+def _libc():
+    """glibc (loaded once), or None off Linux or where it is not found."""
+    global _LIBC
+    if _LIBC is None and sys.platform.startswith("linux"):
+        try:
+            _LIBC = ctypes.CDLL("libc.so.6")
+        except OSError:
+            return None
+    return _LIBC
+
+
 def release_freed_memory() -> bool:
     """Return the allocator's free pages to the OS (glibc ``malloc_trim``); True if it did."""
-    global _LIBC
-    if not sys.platform.startswith("linux"):
-        return False
     try:
-        if _LIBC is None:
-            _LIBC = ctypes.CDLL("libc.so.6")
-        return bool(_LIBC.malloc_trim(0))
-    except (OSError, AttributeError):
+        return bool(_libc().malloc_trim(0))
+    except AttributeError:                  # no glibc (None) or no malloc_trim
         return False
 
 
@@ -31,12 +37,7 @@ def large_arrays_mapped(threshold: int = 1 << 20) -> bool:
     the OS when freed) instead of raising its mmap threshold to the largest array freed so far,
     after which arrays of up to 32 MB stay in a heap that fragments; True if set. Measured on a
     62-min fuse: the same CPU time, ~50 MB less peak memory."""
-    if not sys.platform.startswith("linux"):
-        return False
     try:
-        global _LIBC
-        if _LIBC is None:
-            _LIBC = ctypes.CDLL("libc.so.6")
-        return bool(_LIBC.mallopt(-3, int(threshold)))      # M_MMAP_THRESHOLD
-    except (OSError, AttributeError):
+        return bool(_libc().mallopt(-3, int(threshold)))      # M_MMAP_THRESHOLD
+    except AttributeError:                  # no glibc (None) or no mallopt
         return False
