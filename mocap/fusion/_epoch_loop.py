@@ -6,9 +6,9 @@ propagate, update at optical epochs (the model's compiled update of
 at an interval it leaves to the Python path, after propagating it (the prior is in the ``Pp``
 buffer, ``Φ P`` in ``PhiP``):
 
-- exit 1: the epoch's update needs Python (raw blobs to label, a covariance not positive definite,
-  a rotation near π, or the frame that completes ``recover_after`` rejected frames and so reopens
-  the covariance and restarts the pose);
+- exit 1: the epoch's update needs Python (a covariance not positive definite, a rotation near π,
+  or the frame that completes ``recover_after`` rejected frames and so reopens the covariance and
+  restarts the pose);
 - exit 2: the update is done (posterior in ``P``) but the prior is not numerically positive
   definite, so the RTS gain needs the least-squares fallback.
 """
@@ -45,7 +45,7 @@ def _store(k, p, v, R, bg, ba, P, trace):
 @njit(cache=True)
 def no_update(model, frame, p, R, P_prior, gate, P_out, dx):
     """The compiled loop's update without a measurement model: nothing to update with."""
-    return 2, 0.0, 0, 0, 0
+    return 2, 0.0, 0, 0, 0, 0
 
 
 @njit
@@ -57,7 +57,7 @@ def _run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, stat
     place); ``bufs``: ``(P, Pp, PhiP, Phi)`` (posterior, prior, ``Φ P``, transition); ``trace``: the
     stored ``(p, v, R, bg, ba, P_diag, P_pose)``; ``records``: ``(dx, gain, nis, dof, n_obs,
     n_gated)``; ``ctrl`` float64 ``[t_last_update, rejected_run, recover_after, gap_ungated_s,
-    gate]`` (the first two updated in place).
+    gate, associated]`` (the first two and the count of pixels labelled by the model updated in place).
     """
     dt, dR, dv, dp, J_Rg, pv, jb, dcov, q_bg, q_ba, g_dt, g_dt2, bg_lin, ba_lin = prop
     p, v, R, bg, ba = state
@@ -75,9 +75,10 @@ def _run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, stat
             gate = ctrl[4]
             if ctrl[3] > 0 and t_epochs[k] - ctrl[0] > ctrl[3]:
                 gate = np.inf
-            status, nis_k, dof_k, n_obs_k, n_gated_k = update(model, frame, p, R, Pp, gate, P, dx_k)
+            status, nis_k, dof_k, n_obs_k, n_gated_k, assoc_k = update(model, frame, p, R, Pp, gate, P, dx_k)
             if status < 0 or (status == 0 and ctrl[1] + 1 >= ctrl[2]):
                 return j, EXIT_UPDATE
+            ctrl[5] += assoc_k
             if status <= 1:
                 n_obs[k], n_gated[k] = n_obs_k, n_gated_k
             if status == 1:
@@ -103,7 +104,7 @@ def _run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, stat
 # to save ("underlying object has vanished"). The update is therefore chosen at compile time from
 # the type of the model's array tuple (its length differs per model kind): the cache key holds
 # array types only.
-_BY_ARITY = {15: update_pixels, 7: update_markers, 10: update_pose, 0: no_update}
+_BY_ARITY = {20: update_pixels, 7: update_markers, 10: update_pose, 0: no_update}
 
 
 def _update(model, frame, p, R, P_prior, gate, P_out, dx):

@@ -349,7 +349,7 @@ class ErrorStateKF:
         stored = (trace.p, trace.v, trace.R, trace.bg, trace.ba, trace.P_diag, trace.P_pose)
         records = (trace.dx, trace.gain, trace.nis, trace.dof, trace.n_obs, trace.n_gated)
         gate = model.gate if model is not None else np.inf
-        ctrl = np.array([loop.t_last_update, 0.0, self.recover_after, self.gap_ungated_s or 0.0, gate])
+        ctrl = np.array([loop.t_last_update, 0.0, self.recover_after, self.gap_ungated_s or 0.0, gate, 0.0])
         for c0, end, prop in chunks:
             blocks = (prop.dt, prop.dR, prop.dv, prop.dp, prop.J_Rg, prop.pv_blocks, prop.bias_jacobian,
                       prop.delta_cov, prop.q_bg, prop.q_ba, prop.g_dt, prop.g_dt2, prop.bg_lin, prop.ba_lin)
@@ -365,6 +365,7 @@ class ErrorStateKF:
             if progress is not None:
                 progress(end, max(n_intervals, 1))
         loop.P, loop.t_last_update, loop.rejected_run = P, ctrl[0], int(ctrl[1])
+        loop.associated += int(ctrl[5])        # pixels the compiled update labelled from raw blobs
 
     def _python_epoch(self, j, code, grid, t_epochs, model, restart, loop, trace, ctrl, bufs) -> None:
         """The rest of interval ``j`` (propagated by the kernel) on the Python path (see

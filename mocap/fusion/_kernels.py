@@ -19,7 +19,7 @@ import time
 import numpy as np
 from numba import njit
 
-from ..base import cholesky_into, matmul_into, matmul_t_into
+from ..base import cholesky_into
 
 N_ERROR = 15
 _COMPILE_S = [0.0]
@@ -198,18 +198,25 @@ def _add_delta_noise(R, cov, P):
 
 @njit(cache=True)
 def _cho_solve(L, n, B, k):
-    """``B[:n, :k] ← A⁻¹ B`` with the Cholesky factor ``L`` of ``A``."""
-    for c in range(k):
-        for i in range(n):
-            s = B[i, c]
-            for m in range(i):
-                s -= L[i, m] * B[m, c]
-            B[i, c] = s / L[i, i]
-        for i in range(n - 1, -1, -1):
-            s = B[i, c]
-            for m in range(i + 1, n):
-                s -= L[m, i] * B[m, c]
-            B[i, c] = s / L[i, i]
+    """``B[:n, :k] ← A⁻¹ B`` with the Cholesky factor ``L`` of ``A``: forward and back substitution,
+    a row of ``B`` at a time (the inner loops run along the rows, which vectorises; every element
+    gets the same operations in the same order as column by column)."""
+    for i in range(n):
+        for m in range(i):
+            f = L[i, m]
+            for c in range(k):
+                B[i, c] -= f * B[m, c]
+        d = L[i, i]
+        for c in range(k):
+            B[i, c] = B[i, c] / d
+    for i in range(n - 1, -1, -1):
+        for m in range(i + 1, n):
+            f = L[m, i]
+            for c in range(k):
+                B[i, c] -= f * B[m, c]
+        d = L[i, i]
+        for c in range(k):
+            B[i, c] = B[i, c] / d
 
 
 @njit(cache=True)
@@ -284,9 +291,7 @@ def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, h
     """
     n = P.shape[0]
     m = H.shape[0]
-    PHt, S = np.empty((n, m)), np.empty((m, m))
-    matmul_t_into(P[:, 0:6], H, PHt)
-    matmul_into(H, PHt[0:6], S)
+    PHt, S = _innovation_covariance(P, H)
     for a in range(m):
         hph[a] = S[a, a]
     for a in range(m):
@@ -324,23 +329,57 @@ def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, h
     nis = 0.0
     for a in range(mk):
         nis += nu[rows[a]] * X[a, 0]
+    _posterior(P, PHt, rows, mk, X, P_out, dx)
+    return 1, nis, mk
+
+
+@njit(cache=True)
+def _innovation_covariance(P, H):
+    """``P Hᵀ`` (n, m) over the first six columns of ``P`` and ``H P Hᵀ`` (m, m), as full products (the
+    sums in the same order), the inner loops along the rows of the result (vectorised)."""
+    n, m = P.shape[0], H.shape[0]
+    Ht = np.empty((6, m))
+    for a in range(m):
+        for k in range(6):
+            Ht[k, a] = H[a, k]
+    PHt, S = np.zeros((n, m)), np.zeros((m, m))
+    for i in range(n):
+        for k in range(6):
+            f = P[i, k]
+            for a in range(m):
+                PHt[i, a] += f * Ht[k, a]
+    for a in range(m):
+        for k in range(6):
+            f = H[a, k]
+            for b in range(m):
+                S[a, b] += f * PHt[k, b]
+    return PHt, S
+
+
+@njit(cache=True)
+def _posterior(P, PHt, rows, mk, X, P_out, dx):
+    """``dx = P Hᵀ S⁻¹ ν`` and ``P_out = P − P Hᵀ S⁻¹ H P`` (symmetrised) from the solved ``X = S⁻¹ [ν, H P]``
+    over the accepted ``rows[:mk]``."""
+    n = P.shape[0]
+    acc = np.empty(n)
     for i in range(n):
         s = 0.0
         for a in range(mk):
             s += PHt[i, rows[a]] * X[a, 0]
         dx[i] = s
     for i in range(n):
+        acc[:] = 0.0
+        for a in range(mk):
+            f = PHt[i, rows[a]]
+            for j in range(n):
+                acc[j] += f * X[a, 1 + j]
         for j in range(n):
-            s = 0.0
-            for a in range(mk):
-                s += PHt[i, rows[a]] * X[a, 1 + j]
-            P_out[i, j] = P[i, j] - s
+            P_out[i, j] = P[i, j] - acc[j]
     for i in range(n):
         for j in range(i + 1, n):
             sym = 0.5 * (P_out[i, j] + P_out[j, i])
             P_out[i, j] = sym
             P_out[j, i] = sym
-    return 1, nis, mk
 
 
 @njit(cache=True)

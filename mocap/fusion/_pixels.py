@@ -221,7 +221,7 @@ class PixelModel(MeasurementModel):
         self.nu = np.full((len(frame), 2), np.nan)
         self.hph = np.full((len(frame), 2), np.nan)
         self.ok = np.zeros(len(frame), bool)
-        self.blobs = None
+        self.blobs, self.frames = None, (f0, f1)
         if blobs is not None:
             self.blobs = np.asarray(blobs, float)
             if self.blobs.shape[0] != n_frames:
@@ -261,12 +261,19 @@ class PixelModel(MeasurementModel):
         return Linearisation(H.reshape(m, 6), nu.reshape(-1), np.full(m, self.sigma2), where=where, valid=valid)
 
     def kernel(self) -> tuple:
-        """The compiled update (:func:`mocap.fusion._model_kernels.update_pixels`) and its arrays."""
-        g = self.geometry
-        blob_any = self.blob_any if self.blobs is not None else np.zeros(0, bool)
+        """The compiled update (:func:`mocap.fusion._model_kernels.update_pixels`) and its arrays: the
+        labelled rows, and for :meth:`associate` the raw blobs of the frames ``f0 … f1-1`` this run
+        filters (C-contiguous: a reversed table is copied over those frames only), ``f0``, the
+        intrinsics and ``[σ², gate]``."""
+        g, (f0, f1) = self.geometry, self.frames
+        if self.blobs is not None:
+            blob_any, blobs = self.blob_any, np.require(self.blobs[f0:max(f1, f0)], float, "CW")
+        else:
+            blob_any, blobs = np.zeros(0, bool), np.zeros((0, self.cams.n, 1, 2))
         return update_pixels, (self.starts, self.row0, self.marker_camera, self.D, self.normalised, self.converged,
                                self.rdiag, self.nu, self.hph, self.ok, blob_any, self.cams.R, self.cams.t,
-                               g.markers_T, g.markers_skew)
+                               g.markers_T, g.markers_skew, blobs, f0, np.ascontiguousarray(self.cams.K),
+                               np.ascontiguousarray(self.cams.dist), np.array([self.sigma2, self.gate]))
 
     def record(self, lin, result):
         if lin.where is None:          # labelled by the filter itself: not part of the record

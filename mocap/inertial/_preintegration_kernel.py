@@ -14,18 +14,6 @@ from ..base import matmul_into
 
 
 @njit(cache=True)
-def _exp_matrix(th, out):
-    """Rotation matrix of rotation vector ``th`` (via the quaternion, as ``rotations.exp_matrix``)."""
-    angle = math.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2])
-    half = 0.5 * angle
-    sinc = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(half) / angle
-    w, x, y, z = math.cos(half), th[0] * sinc, th[1] * sinc, th[2] * sinc
-    out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    out[1, 0], out[1, 1], out[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    out[2, 0], out[2, 1], out[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-
-
-@njit(cache=True)
 def _skew_times(R, f, out):
     """``R [f]×`` (3, 3)."""
     for i in range(3):
@@ -35,11 +23,10 @@ def _skew_times(R, f, out):
 
 
 @njit(cache=True)
-def _covariance_step(S, Rk, dRs, fm, dt, qg, qa, A, T):
+def _covariance_step(S, Rk, dRs, fm, dt, qg, qa, X, T):
     """One trapezoid step of the deltas' covariance ``S`` (9, 9), order ``[p, v, θ]``, in place:
     ``S ← A S Aᵀ + Q`` with ``A = [[I, dt I, -½ dt² X], [0, I, -dt X], [0, 0, dRsᵀ]]``, ``X = Rk [fm]×``,
-    the products written out over the non-zero blocks of ``A`` (``A`` unused, ``T`` (9, 9) workspace)."""
-    X = np.empty((3, 3))
+    the products written out over the non-zero blocks of ``A`` (``X`` (3, 3), ``T`` (9, 9) workspaces)."""
     _skew_times(Rk, fm, X)
     h2 = 0.5 * dt * dt
     for c in range(9):          # T = A S, block rows p, v, θ
@@ -63,31 +50,85 @@ def _covariance_step(S, Rk, dRs, fm, dt, qg, qa, A, T):
 
 
 @njit(cache=True)
-def _jacobian_step(th, dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J_pg, J_pa):
-    """Bias Jacobians (3, 3 each) through one trapezoid step, in place (as ``_step_jacobians``)."""
-    K = np.zeros((3, 3))
-    K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = -th[2], th[1], th[2], -th[0], -th[1], th[0]
-    K2 = np.empty((3, 3))
-    matmul_into(K, K, K2)
-    jrg1 = np.empty((3, 3))
+def _jacobian_step(theta, k, dRs, Rk, Rk1, accel, dt, J, W):
+    """Bias Jacobians ``J`` (5, 3, 3: ``J_Rg, J_vg, J_va, J_pg, J_pa``) through trapezoid step ``k``
+    (rotation increment ``theta[k]``, readings ``accel[k]``, ``accel[k + 1]``), in place (as
+    ``_step_jacobians``); ``W`` (7, 3, 3) workspace."""
+    K, K2, jrg1, M0, M1, A0, A1 = 0, 1, 2, 3, 4, 5, 6
+    W[K, 0, 0], W[K, 1, 1], W[K, 2, 2] = 0.0, 0.0, 0.0
+    W[K, 0, 1], W[K, 0, 2], W[K, 1, 2] = -theta[k, 2], theta[k, 1], -theta[k, 0]
+    W[K, 1, 0], W[K, 2, 0], W[K, 2, 1] = theta[k, 2], -theta[k, 1], theta[k, 0]
     for i in range(3):
         for j in range(3):
-            s = dRs[0, i] * J_Rg[0, j] + dRs[1, i] * J_Rg[1, j] + dRs[2, i] * J_Rg[2, j]
-            jr = (1.0 if i == j else 0.0) - 0.5 * K[i, j] + K2[i, j] / 6.0
-            jrg1[i, j] = s - jr * dt
-    M0, M1, A0, A1 = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    _skew_times(Rk, f0, M0)
-    _skew_times(Rk1, f1, M1)
-    matmul_into(M0, J_Rg, A0)
-    matmul_into(M1, jrg1, A1)
+            W[K2, i, j] = W[K, i, 0] * W[K, 0, j] + W[K, i, 1] * W[K, 1, j] + W[K, i, 2] * W[K, 2, j]
     for i in range(3):
         for j in range(3):
-            a0, a1 = -A0[i, j], -A1[i, j]
-            J_pa[i, j] += J_va[i, j] * dt - dt * dt * (Rk[i, j] / 3.0 + Rk1[i, j] / 6.0)
-            J_pg[i, j] += J_vg[i, j] * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
-            J_va[i, j] = J_va[i, j] - 0.5 * dt * (Rk[i, j] + Rk1[i, j])
-            J_vg[i, j] = J_vg[i, j] + 0.5 * dt * (a0 + a1)
-            J_Rg[i, j] = jrg1[i, j]
+            s = dRs[0, i] * J[0, 0, j] + dRs[1, i] * J[0, 1, j] + dRs[2, i] * J[0, 2, j]
+            jr = (1.0 if i == j else 0.0) - 0.5 * W[K, i, j] + W[K2, i, j] / 6.0
+            W[jrg1, i, j] = s - jr * dt
+    for i in range(3):          # M0 = Rk [f0]×, M1 = Rk1 [f1]× (as _skew_times)
+        for m, Rm, q in ((M0, Rk, k), (M1, Rk1, k + 1)):
+            W[m, i, 0] = Rm[i, 1] * accel[q, 2] - Rm[i, 2] * accel[q, 1]
+            W[m, i, 1] = Rm[i, 2] * accel[q, 0] - Rm[i, 0] * accel[q, 2]
+            W[m, i, 2] = Rm[i, 0] * accel[q, 1] - Rm[i, 1] * accel[q, 0]
+    for i in range(3):
+        for j in range(3):
+            W[A0, i, j] = W[M0, i, 0] * J[0, 0, j] + W[M0, i, 1] * J[0, 1, j] + W[M0, i, 2] * J[0, 2, j]
+            W[A1, i, j] = W[M1, i, 0] * W[jrg1, 0, j] + W[M1, i, 1] * W[jrg1, 1, j] + W[M1, i, 2] * W[jrg1, 2, j]
+    for i in range(3):
+        for j in range(3):
+            a0, a1 = -W[A0, i, j], -W[A1, i, j]
+            J[4, i, j] += J[2, i, j] * dt - dt * dt * (Rk[i, j] / 3.0 + Rk1[i, j] / 6.0)
+            J[3, i, j] += J[1, i, j] * dt + dt * dt * (a0 / 3.0 + a1 / 6.0)
+            J[2, i, j] = J[2, i, j] - 0.5 * dt * (Rk[i, j] + Rk1[i, j])
+            J[1, i, j] = J[1, i, j] + 0.5 * dt * (a0 + a1)
+            J[0, i, j] = W[jrg1, i, j]
+
+
+@njit(cache=True)
+def _exp_matrix(theta, k, out):
+    """Rotation matrix of the rotation vector ``theta[k]`` (via the quaternion, as ``rotations.exp_matrix``)."""
+    angle = math.sqrt(theta[k, 0] * theta[k, 0] + theta[k, 1] * theta[k, 1] + theta[k, 2] * theta[k, 2])
+    half = 0.5 * angle
+    sinc = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(half) / angle
+    w, x, y, z = math.cos(half), theta[k, 0] * sinc, theta[k, 1] * sinc, theta[k, 2] * sinc
+    out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    out[1, 0], out[1, 1], out[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    out[2, 0], out[2, 1], out[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True)
+def _interval(i, ep, h, theta, accel, q_gyro, q_accel, want_cov, jacobians, partial, Rk, dv, dp, J, S, part_R,
+              part_v, part_p, W3, T, Wj):
+    """The steps of interval ``i`` on its running deltas (``Rk`` (3, 3), ``dv``, ``dp`` (3,), ``J``
+    (5, 3, 3), ``S`` (9, 9), in place); ``W3`` (4, 3, 3), ``T`` (9, 9), ``Wj`` (7, 3, 3) workspaces."""
+    dRs, Rk1, X = W3[0], W3[1], W3[2]
+    fm, a0, a1, f1r = W3[3, 0], W3[3, 1], W3[3, 2], np.empty(3)
+    for k in range(ep[i], ep[i + 1]):
+        dt = h[k]
+        _exp_matrix(theta, k, dRs)
+        for r in range(3):
+            f1r[r] = dRs[r, 0] * accel[k + 1, 0] + dRs[r, 1] * accel[k + 1, 1] + dRs[r, 2] * accel[k + 1, 2]
+            fm[r] = 0.5 * (accel[k, r] + f1r[r])
+            a0[r] = Rk[r, 0] * accel[k, 0] + Rk[r, 1] * accel[k, 1] + Rk[r, 2] * accel[k, 2]
+        matmul_into(Rk, dRs, Rk1)
+        for r in range(3):
+            a1[r] = Rk1[r, 0] * accel[k + 1, 0] + Rk1[r, 1] * accel[k + 1, 1] + Rk1[r, 2] * accel[k + 1, 2]
+        if want_cov:
+            _covariance_step(S, Rk, dRs, fm, dt, q_gyro[k] * h[k], q_accel[k], X, T)
+        if jacobians:
+            _jacobian_step(theta, k, dRs, Rk, Rk1, accel, dt, J, Wj)
+        for r in range(3):
+            dp[r] += dv[r] * dt + dt * dt * (a0[r] / 3.0 + a1[r] / 6.0)
+            dv[r] += 0.5 * dt * (a0[r] + a1[r])
+        for r in range(3):
+            for c in range(3):
+                Rk[r, c] = Rk1[r, c]
+        if partial:
+            for r in range(3):
+                part_v[k + 1, r], part_p[k + 1, r] = dv[r], dp[r]
+                for c in range(3):
+                    part_R[k + 1, r, c] = Rk1[r, c]
 
 
 @njit(cache=True)
@@ -97,36 +138,29 @@ def preintegrate_intervals(ep, h, theta, accel, q_gyro, q_accel, want_cov, jacob
 
     ``h`` (N-1,) step lengths, ``theta`` (N-1, 3) rotation increments, ``accel`` (N, 3) bias-corrected;
     ``q_gyro``, ``q_accel`` (N-1,) the white-noise PSDs (used with ``want_cov``). Outputs as
-    :class:`mocap.inertial.Deltas` (``dR`` starts as identities, the rest as zeros).
+    :class:`mocap.inertial.Deltas` (``dR`` starts as identities, the rest as zeros). Each interval
+    runs on local copies of its deltas, written back at its end (no per-step views or allocations).
     """
-    Rk, Rk1, dRs = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    A, T = np.empty((9, 9)), np.empty((9, 9))
-    fm, a0, a1, f1r = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    Rk, v, p, J, S = np.empty((3, 3)), np.empty(3), np.empty(3), np.zeros((5, 3, 3)), np.zeros((9, 9))
+    W3, T, Wj = np.empty((4, 3, 3)), np.empty((9, 9)), np.empty((7, 3, 3))
+    Js = (J_Rg, J_vg, J_va, J_pg, J_pa)
     for i in range(len(ep) - 1):
-        for k in range(ep[i], ep[i + 1]):
-            dt = h[k]
-            _exp_matrix(theta[k], dRs)
-            Rk[:, :] = dR[i]
-            f0, f1 = accel[k], accel[k + 1]
-            for r in range(3):
-                f1r[r] = dRs[r, 0] * f1[0] + dRs[r, 1] * f1[1] + dRs[r, 2] * f1[2]
-                fm[r] = 0.5 * (f0[r] + f1r[r])
-                a0[r] = Rk[r, 0] * f0[0] + Rk[r, 1] * f0[1] + Rk[r, 2] * f0[2]
-            matmul_into(Rk, dRs, Rk1)
-            for r in range(3):
-                a1[r] = Rk1[r, 0] * f1[0] + Rk1[r, 1] * f1[1] + Rk1[r, 2] * f1[2]
-            if want_cov:
-                _covariance_step(cov[i], Rk, dRs, fm, dt, q_gyro[k] * h[k], q_accel[k], A, T)
-            if jacobians:
-                _jacobian_step(theta[k], dRs, Rk, Rk1, f0, f1, dt, J_Rg[i], J_vg[i], J_va[i], J_pg[i], J_pa[i])
-            for r in range(3):
-                dp[i, r] += dv[i, r] * dt + dt * dt * (a0[r] / 3.0 + a1[r] / 6.0)
-                dv[i, r] += 0.5 * dt * (a0[r] + a1[r])
-            dR[i] = Rk1
-            if partial:
-                part_R[k + 1] = Rk1
-                part_v[k + 1] = dv[i]
-                part_p[k + 1] = dp[i]
+        Rk[:, :] = dR[i]
+        v[:] = dv[i]
+        p[:] = dp[i]
+        if jacobians:
+            for n in range(5):
+                J[n] = Js[n][i]
+        if want_cov:
+            S[:, :] = cov[i]
+        _interval(i, ep, h, theta, accel, q_gyro, q_accel, want_cov, jacobians, partial, Rk, v, p, J, S, part_R,
+                  part_v, part_p, W3, T, Wj)
+        dR[i], dv[i], dp[i] = Rk, v, p
+        if jacobians:
+            for n in range(5):
+                Js[n][i] = J[n]
+        if want_cov:
+            cov[i] = S
 
 
 @njit(cache=True)
