@@ -5,15 +5,24 @@ deltas (computed with that epoch's bias estimate). With ``blend`` (smoothed outp
 between that propagation and the next epoch's state (µm-level for the smoother) is spread
 linearly over the interval, so the output is continuous; without it (causal output) the
 trajectory is what a real-time filter would have reported: the prediction, corrected at epochs.
+
+:func:`imu_rate_trajectory` (the filter's output) computes the samples of each chunk in one compiled
+pass (:func:`_chunk_states`, numba ``cache=True``), only at the samples it returns;
+:func:`imu_rate_states` is the numpy code it replaced (every grid sample; the same values to
+rounding, ``tests/mocap/test_fusion_kernels.py``).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from ..base import rotations as quat
 from ..inertial import Grid, partial_deltas
 from ..inertial import sensor_to_paddle
 from ..base import Trajectory
+from ._kernels import call_noting_compile
 
 
 def imu_rate_states(grid: Grid, p, v, R, bg, ba, gravity, blend: bool, chunk: int = 4096):
@@ -80,20 +89,90 @@ def _state_chunks(grid: Grid, p, v, R, bg, ba, gravity, blend: bool, chunk: int)
         yield n, {"p": pn, "v": vn, "q": q, "w": w}
 
 
-def _blend(p, v, R, g, d, c0, c1, owner, at_epoch, tau, pn, vn, Rn) -> tuple:
-    """Spread each interval's end mismatch (propagated vs next epoch state) linearly over it."""
+def _mismatch(p, v, R, g, d, c0, c1) -> tuple:
+    """Each interval's end mismatch, propagated vs next epoch state: ``(δp, δv, δθ)`` (C, 3) each."""
     dt = d.dt[:, None]
     Rk, vk, pk = R[c0:c1], v[c0:c1], p[c0:c1]
     R_end = Rk @ d.dR
     v_end = vk + g * dt + np.einsum("kij,kj->ki", Rk, d.dv)
     p_end = pk + vk * dt + 0.5 * g * dt**2 + np.einsum("kij,kj->ki", Rk, d.dp)
-    mis_p = p[c0 + 1:c1 + 1] - p_end
-    mis_v = v[c0 + 1:c1 + 1] - v_end
     mis_th = quat.log(quat.from_matrix(np.transpose(R_end, (0, 2, 1)) @ R[c0 + 1:c1 + 1]))
+    return p[c0 + 1:c1 + 1] - p_end, v[c0 + 1:c1 + 1] - v_end, mis_th
+
+
+def _blend(p, v, R, g, d, c0, c1, owner, at_epoch, tau, pn, vn, Rn) -> tuple:
+    """Spread each interval's end mismatch (propagated vs next epoch state) linearly over it."""
+    mis_p, mis_v, mis_th = _mismatch(p, v, R, g, d, c0, c1)
     o = owner - c0
     take = lambda x: np.take(x, o, axis=0)       # noqa: E731
     alpha = np.where(at_epoch, 0.0, tau[:, 0] / np.where(take(d.dt) > 0, take(d.dt), 1.0))[:, None]
     return (pn + alpha * take(mis_p), vn + alpha * take(mis_v), Rn @ quat.to_matrix(quat.exp(alpha * take(mis_th))))
+
+
+@njit(cache=True)
+def _chunk_states(a, b, c0, ep, t, gyro, select, p, v, R, bg, g, part, dt, mis, blend, out_p, out_v, out_R, out_w):
+    """:func:`_state_chunks`' states at the selected samples ``a ≤ n < b`` of a chunk (intervals from
+    ``c0`` on), in order, into ``out_p``, ``out_v`` (m, 3), ``out_R`` (m, 3, 3), ``out_w`` (m, 3).
+
+    ``part``: the chunk's partial deltas ``(R, v, p)`` from sample ``ep[c0]`` on; ``dt`` (C,) and
+    ``mis`` ``(δp, δv, δθ)`` (C, 3) its intervals' lengths and end mismatches (with ``blend``).
+    """
+    part_R, part_v, part_p = part
+    mis_p, mis_v, mis_th = mis
+    E = len(ep)
+    o, i = c0, 0
+    Rn, B, pR = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    pv, pp, rv = np.empty(3), np.empty(3), np.empty(3)
+    for n in range(a, b):
+        while o + 1 <= E - 2 and ep[o + 1] <= n:        # owner: the last epoch at or before n (clipped)
+            o += 1
+        if not select[n]:
+            continue
+        at_epoch = n == ep[o] or (o + 1 < E and n == ep[o + 1])
+        tau = t[n] - t[ep[o]]
+        none = at_epoch or n < ep[c0]                  # no delta: at an epoch, or before the first
+        loc = max(n - ep[c0], 0)
+        for r in range(3):
+            pv[r], pp[r] = (0.0, 0.0) if none else (part_v[loc, r], part_p[loc, r])
+            for c in range(3):
+                pR[r, c] = (1.0 if r == c else 0.0) if none else part_R[loc, r, c]
+        for r in range(3):
+            for c in range(3):
+                Rn[r, c] = R[o, r, 0] * pR[0, c] + R[o, r, 1] * pR[1, c] + R[o, r, 2] * pR[2, c]
+            rpv = R[o, r, 0] * pv[0] + R[o, r, 1] * pv[1] + R[o, r, 2] * pv[2]
+            rpp = R[o, r, 0] * pp[0] + R[o, r, 1] * pp[1] + R[o, r, 2] * pp[2]
+            out_v[i, r] = v[o, r] + g[r] * tau + rpv
+            out_p[i, r] = p[o, r] + v[o, r] * tau + 0.5 * g[r] * tau**2 + rpp
+        if blend and E > 1:
+            j = o - c0
+            alpha = 0.0 if at_epoch else tau / (dt[j] if dt[j] > 0 else 1.0)
+            for r in range(3):
+                out_p[i, r] += alpha * mis_p[j, r]
+                out_v[i, r] += alpha * mis_v[j, r]
+                rv[r] = alpha * mis_th[j, r]
+            _rotation(rv, B)
+            for r in range(3):
+                for c in range(3):
+                    out_R[i, r, c] = Rn[r, 0] * B[0, c] + Rn[r, 1] * B[1, c] + Rn[r, 2] * B[2, c]
+        else:
+            out_R[i] = Rn
+        for r in range(3):
+            out_w[i, r] = (out_R[i, r, 0] * (gyro[n, 0] - bg[o, 0]) + out_R[i, r, 1] * (gyro[n, 1] - bg[o, 1])
+                           + out_R[i, r, 2] * (gyro[n, 2] - bg[o, 2]))
+        i += 1
+
+
+@njit(cache=True)
+def _rotation(rv, out):
+    """Rotation matrix of the rotation vector ``rv`` (3,) into ``out``, as
+    ``rotations.to_matrix(rotations.exp(rv))`` (the series below 1e-4 rad)."""
+    angle = math.sqrt(rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2])
+    half = 0.5 * angle
+    sinc = 0.5 - angle**2 / 48.0 if angle < 1e-4 else math.sin(half) / angle
+    w, x, y, z = math.cos(half), rv[0] * sinc, rv[1] * sinc, rv[2] * sinc
+    out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    out[1, 0], out[1, 1], out[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    out[2, 0], out[2, 1], out[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
 
 
 def imu_rate_trajectory(grid: Grid, states: dict, gravity, blend: bool, paddle, select, chunk: int = 4096,
@@ -115,18 +194,30 @@ def imu_rate_trajectory(grid: Grid, states: dict, gravity, blend: bool, paddle, 
     if L:
         t[:L], p[:L], q[:L], v[:L], w[:L] = lead.t, lead.p, quat.make_continuous(lead.q), lead.v, lead.w
         q_last = q[L - 1]
-    for n, s in _state_chunks(grid, states["p"], states["v"], states["R"], states["bg"], states["ba"], gravity,
-                              blend, chunk):
-        part = paddle_trajectory(grid.t[n], s, paddle, select[n])
-        m = len(part)
+    ep, N = np.require(grid.epochs, np.int64, "CW"), len(grid.t)
+    E = len(ep)
+    g = np.array(gravity, float)
+    P, V, R, BG = (np.require(states[k], float, "CW") for k in ("p", "v", "R", "bg"))
+    sel_all = np.require(select, bool, "CW")
+    t_grid, gyro = np.require(grid.t, float, "CW"), np.require(grid.gyro, float, "CW")
+    none = np.zeros((0, 3))
+    for c0, c1, d in partial_deltas(grid, BG[:-1], states["ba"][:-1], chunk):
+        a = 0 if c0 == 0 else ep[c0]                 # the chunk's samples a … b-1 (the first chunk also has
+        b = N if c1 == E - 1 else ep[c1]             # the samples before the first epoch: extrapolated)
+        m = int(np.count_nonzero(sel_all[a:b]))
         if m == 0:
             continue
-        qp = part.q
+        blend_here = blend and E > 1
+        mis = _mismatch(P, V, R, g, d, c0, c1) if blend_here else (none, none, none)
+        pn, vn, Rn, wn = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3, 3)), np.empty((m, 3))
+        call_noting_compile(_chunk_states, a, b, c0, ep, t_grid, gyro, sel_all, P, V, R, BG, g,
+                            (d.part_R, d.part_v, d.part_p), d.dt, mis, blend_here, pn, vn, Rn, wn)
+        pp, pv, qp = sensor_to_paddle(pn, vn, quat.from_matrix(Rn), wn, paddle.imu_position, paddle.imu_quaternion)
         if q_last is not None and qp[0] @ q_last < 0:
             qp = -qp
         q_last = qp[-1]
         sl = slice(filled, filled + m)
-        p[sl], q[sl], v[sl], w[sl] = part.p, qp, part.v, part.w
+        p[sl], q[sl], v[sl], w[sl] = pp, qp, pv, wn
         filled += m
     return Trajectory(t, p, q, v, w)
 
