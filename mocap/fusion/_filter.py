@@ -475,17 +475,17 @@ class _OpticalRestart:
 
     def __init__(self, obs, geometry: PaddleInSensorFrame):
         self.p = np.asarray(obs.p, float)
-        q = np.asarray(obs.q, float)
-        self.ok = np.asarray(obs.pose_ok, bool) & np.isfinite(self.p).all(1) & np.isfinite(q).all(1)
-        self.R_wp = quat.to_matrix(np.where(self.ok[:, None], q, [1.0, 0.0, 0.0, 0.0]))
+        self.q = np.asarray(obs.q, float)
+        self.ok = np.asarray(obs.pose_ok, bool)       # and finite: checked per frame, when one is needed
         self.geometry = geometry
 
     def apply(self, frame, x: NominalState):
         """Move ``x`` to the optical pose of ``frame``; returns the previous ``(p, R)``, or None
         when the frame has no pose."""
-        if not self.ok[frame]:
+        if not (self.ok[frame] and np.isfinite(self.p[frame]).all() and np.isfinite(self.q[frame]).all()):
             return None
         previous = (x.p, x.R)
-        x.R = self.R_wp[frame] @ self.geometry.R_ps
-        x.p = self.p[frame] + self.R_wp[frame] @ self.geometry.r_p
+        R_wp = quat.to_matrix(self.q[frame])           # restarts are rare: one frame's matrix, not every frame's
+        x.R = R_wp @ self.geometry.R_ps
+        x.p = self.p[frame] + R_wp @ self.geometry.r_p
         return previous
