@@ -9,9 +9,17 @@ a few candidate offsets, and the normalised innovations ``z² = ν² / (H P Hᵀ
 from the unshifted run, each capped at 25) are summed per time block. A parabola through each
 block's costs gives that block's offset and its curvature; the line through the block offsets,
 weighted by the curvatures, gives the offset at ``t_ref`` and the drift (true time = t + δ + k (t −
-t_ref)). A second round with small shifts about that line removes the bias the first round has
-where the offsets of the blocks differ. The uncertainty is a delete-one-block jackknife of the line
-(at least its curvature-based sigma).
+t_ref)).
+
+Rounds of three runs (shifts 0, ±0.25 ms about the latest line, first about no correction; a
+block's vertex beyond them is extrapolated, up to ±1 ms): a round whose block offsets all lie
+inside its shifts and whose line is within 0.05 ms of the round's centre is the answer (three
+filter runs on a session whose clock the earlier estimates already put right); one whose offsets
+lie inside is followed by a last round about its line; otherwise the next round is about its
+line. A round about a line ``e`` from the answer is biased where the blocks' offsets differ from
+its uniform shifts and the cost is not a parabola: by about 1 % of ``e`` on simulated sessions
+(0.2 µs at 0.26 ms, 3 µs at 0.4 ms of drift), against a sigma of 10-20 µs. The uncertainty is a
+delete-one-block jackknife of the line (at least its curvature-based sigma).
 """
 from __future__ import annotations
 
@@ -39,9 +47,16 @@ class _InnovationCost:
         self.t_block = 0.5 * (edges[1:] + edges[:-1]) - self.t_ref
         self.r = None
         self.runs = 0
+        self._seen = {}
 
     def __call__(self, d0, k) -> np.ndarray:
-        """Cost per block (B,) with the IMU times ``t + d0 + k (t − t_ref)``."""
+        """Cost per block (B,) with the IMU times ``t + d0 + k (t − t_ref)`` (a shift run before is not run again)."""
+        key = (float(d0), float(k))
+        if key not in self._seen:
+            self._seen[key] = self._run(*key)
+        return self._seen[key]
+
+    def _run(self, d0, k) -> np.ndarray:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad shift may lose track
             fwd = self.ekf.run(self.t + d0 + k * (self.t - self.t_ref), *self.args, blobs=None, gains_until=0.0)
         self.runs += 1
@@ -53,10 +68,11 @@ class _InnovationCost:
         return np.bincount(self.block, weights=z2.sum(axis=1), minlength=len(self.t_block))
 
 
-def _vertices(shifts, costs) -> tuple:
+def _vertices(shifts, costs, reach=None) -> tuple:
     """Per block (columns of ``costs`` (S, B) at ``shifts`` (S,)): the parabola vertex through the
-    lowest grid point and its neighbours, clipped to the grid, and the parabola's curvature
-    (``c ≈ a (s − vertex)² + c₀``: ``a``; 0 where the cost is flat or concave)."""
+    lowest grid point and its neighbours, clipped to the grid (``reach``: to ± ``reach`` about its
+    centre), and the parabola's curvature (``c ≈ a (s − vertex)² + c₀``: ``a``; 0 where the cost is
+    flat or concave)."""
     S, B = costs.shape
     i = np.clip(np.argmin(costs, axis=0), 1, S - 2)
     cols = np.arange(B)
@@ -65,7 +81,8 @@ def _vertices(shifts, costs) -> tuple:
     a = (cp + cm - 2 * c0) / (2 * h * h)
     with np.errstate(invalid="ignore", divide="ignore"):
         v = shifts[i] + np.where(a > 0, (cm - cp) / (4 * a * h), 0.0)
-    v = np.clip(v, shifts[0], shifts[-1])
+    centre = shifts[S // 2]
+    v = np.clip(v, shifts[0], shifts[-1]) if reach is None else np.clip(v, centre - reach, centre + reach)
     return v, np.where(a > 0, a, 0.0)
 
 
@@ -75,17 +92,39 @@ def _line(tb, d, a, keep) -> np.ndarray:
     return np.linalg.lstsq(A, d[keep] * np.sqrt(a[keep]), rcond=None)[0]
 
 
-def _round(cost, x, shifts) -> tuple:
+def _round(cost, x, shifts, reach=None) -> tuple:
     """One round: block costs for uniform shifts about the line ``x`` (d0, k); block offsets
-    (absolute, on the line's scale), curvatures and the cost at the line itself (B,)."""
+    (absolute, on the line's scale; vertices beyond the shifts extrapolated up to ``reach``), curvatures,
+    the cost at the line itself (B,) and the blocks whose offset lies inside the shifts."""
     costs = np.array([cost(x[0] + s, x[1]) for s in shifts])
-    v, a = _vertices(shifts, costs)
+    v, a = _vertices(shifts, costs, reach)
     d = x[0] + x[1] * cost.t_block + v
-    return d, a, costs[len(shifts) // 2]
+    return d, a, costs, (v >= shifts[0]) & (v <= shifts[-1])
+
+
+def _cost_at(costs, h, s) -> np.ndarray:
+    """Per block, the parabola through ``costs`` (3, B) at the shifts ``−h, 0, h`` evaluated at ``s`` (B,)."""
+    cm, c0, cp = costs
+    return c0 + (cp - cm) / (2 * h) * s + (cp + cm - 2 * c0) / (2 * h * h) * s * s
+
+
+def _moved(cost, x_new, x) -> float:
+    """Largest change (s) of the line over the blocks' times."""
+    return float(np.max(np.abs((x_new - x) @ np.vstack([np.ones(len(cost.t_block)), cost.t_block]))))
+
+
+def _line_sigmas(cost, d, a, keep) -> np.ndarray:
+    """One-sigma (offset at ``t_ref``, drift) of the line: the delete-one-block jackknife, at least
+    the curvature-based sigma (``cost ≈ Σ a (d − line)²``: 1σ at Δcost = 1)."""
+    B = len(cost.t_block)
+    jack = jackknife_covariance(lambda m: _line(cost.t_block, d, a, m & keep), B, B)
+    A = np.column_stack([np.ones(B), cost.t_block])[keep]
+    fisher = np.linalg.inv((A * a[keep][:, None]).T @ A)
+    return np.sqrt(np.maximum(np.diag(jack), np.diag(fisher)))
 
 
 def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, step=0.5e-3, reach=2,
-                      fine_step=0.25e-3, min_blocks=3, max_rounds=3) -> dict:
+                      fine_step=0.25e-3, min_blocks=3, max_rounds=3, settle=0.2) -> dict:
     """Offset and drift correction of the IMU times from the filter's innovations.
 
     Parameters
@@ -99,57 +138,57 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
     block_s : float
         Length of the time blocks (s; 4 to 40 blocks).
     step, reach : float, int
-        First round: uniform shifts ``step · (−reach … reach)`` (s).
+        A block's vertex is extrapolated up to ``step · reach`` (s) beyond a round's centre.
     fine_step : float
-        Second round: shifts ``−fine_step, 0, +fine_step`` about the first round's line (s).
+        Each round's shifts: ``−fine_step, 0, +fine_step`` about the latest line (s).
     min_blocks : int
         Fewer blocks with a curvature: not identified.
     max_rounds : int
-        First-round repeats about the latest line while its offsets exceed half the shifts' reach
-        (drifts of a few hundred ppm).
+        Rounds after the first at most (drifts of a few hundred ppm need them).
+    settle : float
+        A round whose block offsets lie inside its shifts is the answer when its line lies within
+        ``settle · fine_step`` of the round's centre at every block.
 
     Returns
     -------
     dict
         ``identified``, ``offset_s`` δ at ``t_ref_s`` and ``drift_ppm`` k·1e6 (true time = t + δ +
         k (t − t_ref)), their jackknife sigmas ``offset_sigma_s`` / ``drift_sigma_ppm``,
-        ``cost_before`` / ``cost_after`` (summed capped normalised innovations), ``blocks``,
-        ``filter_runs``.
+        ``cost_before`` / ``cost_after`` (summed capped normalised innovations; after: at the last
+        round's centre, or, when the first round is the answer, its parabolas' cost at its line),
+        ``blocks``, ``filter_runs``.
     """
     cost = _InnovationCost(ekf, t, gyro, accel, obs, kind, rig, init, block_s)
     out = {"method": "innovations", "identified": False, "offset_s": 0.0, "drift_ppm": 0.0,
            "t_ref_s": float(cost.t_ref), "blocks": len(cost.t_block)}
+    fine, far = fine_step * np.arange(-1, 2), step * reach
     x = np.zeros(2)
-    d, a, c_zero = _round(cost, x, step * np.arange(-reach, reach + 1))
+    d, a, costs, inside = _round(cost, x, fine, far)
     keep = a > 0
     if keep.sum() < min_blocks or not np.isfinite(cost.r).all():
         out["filter_runs"] = cost.runs
         return out
-    x = _line(cost.t_block, d, a, keep)
-    for _ in range(max_rounds - 1):                 # coarse again while the line moves by half a step
-        moved = np.abs(x[0] + x[1] * cost.t_block)[keep]
-        if np.max(moved, initial=0.0) < 0.5 * step * reach:
-            break
-        d, a, _ = _round(cost, x, step * np.arange(-reach, reach + 1))
-        keep = a > 0
-        if keep.sum() < min_blocks:
-            break
+    c_zero = costs[1]
+    c_line = None
+    for _ in range(max_rounds):
         x_new = _line(cost.t_block, d, a, keep)
-        if np.max(np.abs((x_new - x) @ np.vstack([np.ones(len(cost.t_block)), cost.t_block]))) < 0.5 * step:
-            x = x_new
-            break
+        within = bool(inside[keep].all())
+        if within and _moved(cost, x_new, x) < settle * fine_step:
+            if c_line is None:                     # no run about a line yet: the parabolas' cost at it
+                c_line = _cost_at(costs, fine_step, (x_new - x) @ np.vstack([np.ones(len(cost.t_block)), cost.t_block]))
+            break                                   # settled: this round is the answer
         x = x_new
-    d, a, c_line = _round(cost, x, fine_step * np.arange(-1, 2))
-    keep = a > 0
+        d, a, costs, inside = _round(cost, x, fine, far)
+        c_line = costs[1]
+        keep = a > 0
+        if within or keep.sum() < min_blocks:      # a round about a line inside the shifts: final
+            break
+    c_line = c_zero if c_line is None else c_line
     out.update(cost_before=float(c_zero.sum()), cost_after=float(c_line.sum()), filter_runs=cost.runs)
     if keep.sum() < min_blocks:
         return out
     x = _line(cost.t_block, d, a, keep)
-    B = len(cost.t_block)
-    jack = jackknife_covariance(lambda m: _line(cost.t_block, d, a, m & keep), B, B)
-    A = np.column_stack([np.ones(B), cost.t_block])[keep]
-    fisher = np.linalg.inv((A * a[keep][:, None]).T @ A)    # cost ≈ Σ a (d − line)²: 1σ at Δcost = 1
-    sd = np.sqrt(np.maximum(np.diag(jack), np.diag(fisher)))
+    sd = _line_sigmas(cost, d, a, keep)
     out.update(identified=True, offset_s=float(x[0]), drift_ppm=1e6 * float(x[1]), offset_sigma_s=float(sd[0]),
                drift_sigma_ppm=1e6 * float(sd[1]),
                block_offsets_s=d.tolist(), block_weights=a.tolist(), block_t_s=(cost.t_block + cost.t_ref).tolist())
