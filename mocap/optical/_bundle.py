@@ -6,8 +6,9 @@ to refine (``free``) and the paddle pose of every used frame; the other cameras 
 the world frame (camera 0 by convention, as the calibration defines it), the marker layout gives the
 scale. The cost is the robust (Huber) sum of squared pixel residuals ``uv_observed − project(X)``,
 minimised by Gauss–Newton with Levenberg damping on the reduced camera system (the per-frame 6×6
-pose blocks eliminated by the Schur complement), vectorised over all observations (pixel
-derivatives by central differences; the pose part by the chain rule through the world point).
+pose blocks eliminated by the Schur complement), vectorised over all observations (analytic
+derivatives: the camera model's pixel Jacobian in the camera frame, then the chain rule to the
+camera's and the frame's increments).
 With three or more cameras the tracker drops the pixels of a camera the others outvote;
 :func:`associated_observations` gives every camera's blobs near the projected markers back.
 
@@ -21,17 +22,40 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..base import project_pixels
+from ..base import distort, distort_jacobian, project_pixels, to_pixels
 from ..base import rotations as quat
 from ._tracking import OpticalTracker
-
-_H = 1e-6          # central-difference step (rad, m)
-
 
 def _camera_pose(R0, c0, d):
     """(R, t) of a camera perturbed by ``d = [δθ (3), δc (3)]``."""
     R = quat.exp_matrix(d[:3]) @ R0
     return R, -R @ (c0 + d[3:])
+
+
+def _left_jacobian(phi) -> np.ndarray:
+    """SO(3) left Jacobian (3, 3) of the rotation vector ``phi``: ``exp(phi + δ) ≈ exp(J δ) exp(phi)``."""
+    th = float(np.linalg.norm(phi))
+    S = quat.skew(phi)
+    if th < 1e-6:
+        return np.eye(3) + 0.5 * S + S @ S / 6.0
+    return np.eye(3) + (1 - np.cos(th)) / th ** 2 * S + (th - np.sin(th)) / th ** 3 * S @ S
+
+
+def _project(cam, R, t, X) -> tuple:
+    """Pixels (K, 2) of world points ``X (K, 3)`` in ``cam`` posed ``(R, t)`` (as
+    :func:`mocap.base.project_pixels`), their camera-frame points (K, 3) and ``∂uv/∂x_cam`` (K, 2, 3)."""
+    xc = X @ R.T + t
+    z = xc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x, y = xc[:, 0] / z, xc[:, 1] / z
+        iz = np.where(z > 1e-9, 1.0 / z, np.nan)
+    u, v = to_pixels(*distort(x, y, cam.dist), cam.K)
+    a, b, d = distort_jacobian(x, y, cam.dist)
+    fx, sk, fy = cam.K[0, 0], cam.K[0, 1], cam.K[1, 1]
+    d00, d01, d10, d11 = fx * a + sk * b, fx * b + sk * d, fy * b, fy * d       # ∂uv/∂(x, y)
+    J = np.stack([np.stack([d00, d01, -(d00 * x + d01 * y)], -1),
+                  np.stack([d10, d11, -(d10 * x + d11 * y)], -1)], -2) * iz[:, None, None]
+    return np.where((z > 1e-9)[:, None], np.stack([u, v], -1), np.nan), xc, J
 
 
 def _points(p, q, markers, f, m):
@@ -72,28 +96,26 @@ class _Problem:
     def jacobians(self, p, q, dcam, cameras=True):
         """Residual derivatives: poses (K, 2, 6) and free cameras (K, 2, 6·n_free).
 
-        The pose part by the chain rule, ``∂uv/∂X · [−[a]×, I]`` with ``a = X − p`` (world frame)
-        and ``∂uv/∂X`` by central differences; the camera part by central differences.
+        With ``J = ∂uv/∂x_cam`` of the camera model: the pose part ``J R · [−[a]×, I]`` with
+        ``a = X − p`` (world frame); a free camera's ``J · [−[x_cam]× J_l(δθ), −R]`` (``J_l`` the
+        SO(3) left Jacobian of its rotation increment).
         """
         K, n = len(self.f), len(self.free)
         X = _points(p, q, self.markers, self.f, self.m)
         dX = np.empty((K, 2, 3))
-        for d in range(3):
-            e = np.zeros(3)
-            e[d] = _H
-            dX[:, :, d] = (self.residuals_at(X + e, dcam) - self.residuals_at(X - e, dcam)) / (2 * _H)
-        Jp = np.concatenate([-np.einsum("kai,kij->kaj", dX, quat.skew(X - p[self.f])), dX], axis=2)
         Jc = np.zeros((K, 2, 6 * n))
-        for s, j in enumerate(self.free if cameras else ()):
+        for j, cam in enumerate(self.cams):
             sel = self.c == j
-            cam = self.cams[j]
-            for d in range(6):
-                e = dcam[s].copy()
-                e[d] += _H
-                up = project_pixels(cam.K, cam.dist, *_camera_pose(self.R0[s], self.c0[s], e), X[sel])
-                e[d] -= 2 * _H
-                down = project_pixels(cam.K, cam.dist, *_camera_pose(self.R0[s], self.c0[s], e), X[sel])
-                Jc[sel, :, 6 * s + d] = (up - down) / (2 * _H)
+            if not sel.any():
+                continue
+            s = self.slot.get(j)
+            R, t = _camera_pose(self.R0[s], self.c0[s], dcam[s]) if s is not None else (cam.R, cam.t)
+            _, xc, J = _project(cam, R, t, X[sel])
+            dX[sel] = J @ R
+            if cameras and s is not None:
+                Jc[sel, :, 6 * s:6 * s + 3] = -J @ quat.skew(xc) @ _left_jacobian(dcam[s, :3])
+                Jc[sel, :, 6 * s + 3:6 * s + 6] = -dX[sel]
+        Jp = np.concatenate([-np.einsum("kai,kij->kaj", dX, quat.skew(X - p[self.f])), dX], axis=2)
         return Jp, Jc
 
 
@@ -102,20 +124,34 @@ def _sum_by_frame(starts, A):
     return np.add.reduceat(A, starts, axis=0)
 
 
-def _blocks(Jp, Jc, r, w, starts):
-    """Weighted normal-equation blocks: H_ff (F,6,6), H_fc (F,6,6n), H_cc, g_f (F,6), g_c."""
-    Jpw = Jp * w[:, None, None]
-    Hff = _sum_by_frame(starts, np.einsum("kai,kaj->kij", Jpw, Jp))
-    Hfc = _sum_by_frame(starts, np.einsum("kai,kaj->kij", Jpw, Jc))
-    gf = _sum_by_frame(starts, -np.einsum("kai,ka->ki", Jpw, r))
-    Jcw = Jc * w[:, None, None]
-    return Hff, Hfc, np.einsum("kai,kaj->ij", Jcw, Jc), gf, -np.einsum("kai,ka->i", Jcw, r)
+def _blocks(Jp, Jc, r, w, starts, W=None):
+    """Weighted normal-equation blocks: H_ff (F,6,6), H_fc (F,6,6n), H_cc, g_f (F,6), g_c; the
+    gradient weighted by ``w`` (K,), the curvature by ``W`` (K, 2, 2) when given (else by ``w``)."""
+    g_f = _sum_by_frame(starts, -np.einsum("kai,ka->ki", Jp, r * w[:, None]))
+    g_c = -np.einsum("kai,ka->i", Jc, r * w[:, None])
+    if W is None:
+        JpW, JcW = Jp * w[:, None, None], Jc * w[:, None, None]
+    else:
+        JpW, JcW = np.einsum("kab,kbi->kai", W, Jp), np.einsum("kab,kbi->kai", W, Jc)
+    Hff = _sum_by_frame(starts, np.einsum("kai,kaj->kij", JpW, Jp))
+    Hfc = _sum_by_frame(starts, np.einsum("kai,kaj->kij", JpW, Jc))
+    return Hff, Hfc, np.einsum("kai,kaj->ij", JcW, Jc), g_f, g_c
 
 
 def _weights(r, k):
     """Huber weights (K,) on the residual norms, threshold ``k`` px."""
     a = np.linalg.norm(r, axis=1)
     return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
+
+
+def _curvatures(r, w):
+    """The Huber cost's curvature per observation (K, 2, 2): ``I`` inside the threshold, beyond it
+    ``w (I − r̂ r̂ᵀ)`` (flat along the residual; Triggs et al. 2000), so that Gauss–Newton converges
+    in a few steps where reweighting alone creeps (the same minimum)."""
+    a = np.maximum(np.linalg.norm(r, axis=1), 1e-12)
+    u = r / a[:, None]
+    out = np.eye(2) - np.where(w < 1.0, 1.0, 0.0)[:, None, None] * np.einsum("ka,kb->kab", u, u)
+    return out * w[:, None, None]
 
 
 def _cost(r, k):
@@ -146,7 +182,7 @@ def _adjust(prob, p, q, dcam, k, cameras, iterations):
     for _ in range(iterations):
         w = _weights(r, k)
         Jp, Jc = prob.jacobians(p, q, dcam, cameras)
-        blocks = _blocks(Jp, Jc, r, w, prob.starts)
+        blocks = _blocks(Jp, Jc, r, w, prob.starts, _curvatures(r, w))
         for _ in range(8):
             dc, dp = _solve(*blocks, lam, cameras)
             q1 = quat.multiply(quat.exp(dp[:, :3]), q)
