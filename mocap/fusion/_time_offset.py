@@ -55,6 +55,21 @@ class _AngleCost:
         r = r[np.abs(r) < 5 * np.median(np.abs(r)) + 1e-9]
         return float(np.sqrt(np.mean(r * r)))
 
+    def many(self, ds, sel=slice(None), chunk=1 << 18) -> np.ndarray:
+        """:meth:`__call__` for each offset of ``ds`` (G,) at once (G,), a chunk of offsets at a time."""
+        ta, tb, ang = self.ta[sel], self.tb[sel], self.ang[sel]
+        out = np.empty(len(ds))
+        step = max(1, chunk // max(len(ta), 1))
+        for i in range(0, len(ds), step):
+            d = np.asarray(ds[i:i + step], float)[:, None]
+            ga = interp_columns((ta - d).ravel(), self.t, self.G)
+            gb = interp_columns((tb - d).ravel(), self.t, self.G)
+            r = (np.linalg.norm(gb - ga, axis=1).reshape(len(d), -1) - ang)
+            a = np.abs(r)
+            keep = a < 5 * np.median(a, axis=1)[:, None] + 1e-9
+            out[i:i + step] = np.sqrt(np.sum(np.where(keep, r * r, 0.0), axis=1) / np.sum(keep, axis=1))
+        return out
+
     def residuals(self, d, sel=slice(None)) -> np.ndarray:
         """Gyro angle minus optical angle (rad) of each selected pair for the offset ``d`` (s)."""
         ga = interp_columns(self.ta[sel] - d, self.t, self.G)
@@ -68,9 +83,10 @@ class _AngleCost:
 
 def grid_search(cost, lo, hi, step, sel=slice(None)) -> tuple:
     """Offset (s) minimising ``cost(d, sel)`` on a grid of ``step`` over [lo, hi], refined by a
-    parabola, and whether the grid minimum lies inside the grid."""
+    parabola, and whether the grid minimum lies inside the grid (``cost.many(grid, sel)``, when the
+    cost has it, evaluates the whole grid at once)."""
     grid = np.arange(lo, hi + step / 2, step)
-    c = np.array([cost(d, sel) for d in grid])
+    c = cost.many(grid, sel) if hasattr(cost, "many") else np.array([cost(d, sel) for d in grid])
     i = int(np.argmin(c))
     d = grid[i]
     if 0 < i < len(grid) - 1:
