@@ -159,7 +159,7 @@ def estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init, noise,
                                          noise["gyro_bias_sigma"], noise["accel_bias_sigma"])
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):   # a window may lose track
                 fwd = probe.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity,
-                                start)
+                                start, gains_until=0.0)     # innovations only: no RTS gains
             settled = (frame_t >= start.t + settle) & (frame_t <= w1)
             records.append((fwd.innov["nu"], fwd.innov["hph"], settled))
         if not records:

@@ -131,6 +131,26 @@ def jackknife_covariance(fit, n, blocks):
 
 
 
+def weighted_jackknife_covariance(A, y, w, blocks):
+    """Delete-one-block jackknife covariance of the weighted least squares ``A x ≈ y`` (rows
+    weighted by ``w``, e.g. the final weights of :func:`huber_lstsq`) over ``blocks`` contiguous
+    blocks of rows, by rank updates: each block's normal equations subtracted from the whole's
+    (the weights held, no refit; with reweighting the refits' covariance agrees to a few percent).
+
+    Parameters: A (T, B, n), y (T, B), w (T,). Returns the covariance (n, n) of ``x``.
+    """
+    T, _, n = A.shape
+    starts = np.linspace(0, T, blocks + 1).astype(int)[:-1]
+    Aw = A * w[:, None, None]
+    N_b = np.add.reduceat(np.einsum("tbi,tbj->tij", Aw, A), starts, axis=0)     # (blocks, n, n)
+    g_b = np.add.reduceat(np.einsum("tbi,tb->ti", Aw, y), starts, axis=0)       # (blocks, n)
+    N, g = N_b.sum(axis=0) - N_b, g_b.sum(axis=0) - g_b
+    sc = np.sqrt(np.einsum("kii->ki", N))[:, :, None]                          # column equilibration
+    xs = np.linalg.solve(N / sc / np.swapaxes(sc, 1, 2), (g[:, :, None] / sc))[:, :, 0] / sc[:, :, 0]
+    dev = xs - xs.mean(axis=0)
+    return (blocks - 1) / blocks * dev.T @ dev
+
+
 def wald_chi2(x, cov) -> float:
     """``xᵀ Σ⁻¹ x`` (least squares when ``Σ`` is singular; 0 if that fails)."""
     try:

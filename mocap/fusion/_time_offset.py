@@ -8,8 +8,11 @@ of the gyro rate integrated over the same interval shifted by ``d``. The angle d
 the IMU mount, so a wrong mount rotation does not disturb the estimate.
 
 Coarse to fine: a 5 ms grid over ±``max_offset`` (0.5 s), then a 0.25 ms grid around the best
-coarse offset, refined by a parabola. Then offset and drift together by robust Gauss-Newton on
-the pair mismatches; their uncertainty is a delete-one-block jackknife over blocks of pairs.
+coarse offset (its points near a 1 ms grid's best), refined by a parabola. Then offset and drift
+together by robust Gauss-Newton on the pair mismatches; their uncertainty is a delete-one-block
+jackknife over blocks of pairs, of the last Gauss-Newton step by rank updates (no refit per block;
+on simulated sessions the sigmas are within 1-8 % of the refits', a jackknife over 10 blocks is
+itself uncertain by about 25 %).
 """
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ._kernels import interp_columns
-from ._robust import huber_lstsq, jackknife_covariance
+from ._robust import huber_lstsq, weighted_jackknife_covariance
 
 
 def _pairs(t_imu, obs, margin, min_angle, max_gap, min_interval=0.015):
@@ -96,26 +99,35 @@ def grid_search(cost, lo, hi, step, sel=slice(None)) -> tuple:
     return float(d), 0 < i < len(grid) - 1
 
 
+def _fine_search(cost, lo, hi, step, mid=1e-3) -> tuple:
+    """:func:`grid_search` of ``cost`` over [lo, hi] at ``step``, evaluated coarse to fine: a
+    ``mid`` grid first, then the ``step`` grid's points within 1.5 ``mid`` of its best (the whole
+    ``step`` grid if its best lies at that window's edge): the same grid points about the minimum
+    of a cost with one minimum in [lo, hi], a third of the evaluations."""
+    d, inside = grid_search(cost, lo, hi, mid)
+    if not inside:
+        return d, False
+    k = np.arange(np.ceil((d - 1.5 * mid - lo) / step), np.floor((d + 1.5 * mid - lo) / step) + 1)
+    k = k[(k >= 0) & (lo + k * step <= hi + step / 2)]
+    d, inside = grid_search(cost, lo + k[0] * step, lo + k[-1] * step, step)
+    return (d, inside) if inside else grid_search(cost, lo, hi, step)
+
+
 def _drift(cost, t_mid, d0, blocks, iterations=4, h=1e-4):
     """Offset ``d₀`` at ``t_mid`` and slope ``k`` of ``d(t) = d₀ + k (t − t_mid)``: robust Gauss-Newton
     on the pair mismatches from the constant offset ``d0``, with a delete-one-block jackknife
-    covariance over ``blocks`` contiguous blocks of pairs."""
+    covariance over ``blocks`` contiguous blocks of pairs (of the last Gauss-Newton step, by rank
+    updates: :func:`mocap.fusion._robust.weighted_jackknife_covariance`)."""
     tau = cost.ta - t_mid
-
-    def fit(keep):
-        x = np.array([d0, 0.0])
-        for _ in range(iterations):
-            d = x[0] + x[1] * tau[keep]
-            r = cost.residuals(d, keep)
-            J = (cost.residuals(d + h, keep) - cost.residuals(d - h, keep)) / (2 * h)
-            A = (J[:, None] * np.column_stack([np.ones(len(d)), tau[keep]]))[:, None, :]
-            dx, _, _ = huber_lstsq(A, -r[:, None], iterations=4)
-            x = x + dx
-        return x
-
-    n = len(tau)
-    x = fit(np.arange(n))
-    cov = jackknife_covariance(lambda keep: fit(np.flatnonzero(keep)), n, blocks)
+    x = np.array([d0, 0.0])
+    for _ in range(iterations):
+        d = x[0] + x[1] * tau
+        r = cost.residuals(d)
+        J = (cost.residuals(d + h) - cost.residuals(d - h)) / (2 * h)
+        A = (J[:, None] * np.column_stack([np.ones(len(d)), tau]))[:, None, :]
+        dx, _, w = huber_lstsq(A, -r[:, None], iterations=4)
+        x = x + dx
+    cov = weighted_jackknife_covariance(A, -r[:, None], w, blocks)
     return {"offset_s": float(x[0]), "slope": float(x[1]), "offset_sigma_s": float(np.sqrt(cov[0, 0])),
             "slope_sigma": float(np.sqrt(cov[1, 1]))}
 
@@ -164,7 +176,7 @@ def estimate_time_offset(t_imu, gyro, obs, max_offset=0.5, min_angle=0.05, max_g
     # the fine grid around it uses every pair)
     d, inside = cost.search(-reach, reach, coarse, slice(None, None, max(1, len(a) // coarse_pairs)))
     if inside:
-        d, inside = cost.search(d - 2 * coarse, d + 2 * coarse, 0.25e-3)
+        d, inside = _fine_search(cost, d - 2 * coarse, d + 2 * coarse, 0.25e-3)
     out.update({"rms_rad": cost(d), "rms_rad_at_zero": cost(0.0)})
     if not inside or abs(d) > max_offset + coarse:
         return out          # at the edge of the search: not identifiable
@@ -238,7 +250,7 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iter
         dx, res, w = huber_lstsq(A, r, iterations=4)
         x = x + (dx if drift else np.insert(dx, 1, 0.0))
     n = 2 if drift else 1
-    cov = jackknife_covariance(lambda k: huber_lstsq(A[k], r[k], iterations=4)[0][:n], len(dt), 10)
+    cov = weighted_jackknife_covariance(A, r, w, 10)[:n, :n]        # of the last step, by rank updates
     out.update({"correction_s": float(x[0]), "drift_correction_ppm": 1e6 * float(x[1]), "t_ref_s": t_ref,
                 "sigma_s": float(np.sqrt(cov[0, 0])), "pairs": int(len(dt))})
     if drift:
