@@ -6,7 +6,8 @@ For consecutive optical poses ``a, b`` the rotation between them in the paddle f
 least-squares rotation of Wahba's problem (Kabsch: SVD of ``Σ θ_p θ_sᵀ``), any rotation, not a
 small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them), so the axes vary; a gyro bias is fitted from the residuals and the fit repeated. It is
 identified when enough pairs rotate about at least two axes (the second singular value is not
-small against the first); its uncertainty is a delete-one-block jackknife.
+small against the first); its uncertainty is a delete-one-block jackknife (by rank updates of
+the correlation, the whole fit's outliers held).
 """
 from __future__ import annotations
 
@@ -16,23 +17,43 @@ import numpy as np
 
 from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
-from ._robust import jackknife_covariance
 
 
 def _kabsch(th_p, th_s) -> tuple:
     """Rotation ``R`` minimising ``Σ |θ_p − R θ_s|²`` and the singular values of ``Σ θ_p θ_sᵀ``."""
-    H = th_p.T @ th_s
+    return _rotation_of(th_p.T @ th_s)
+
+
+def _rotation_of(H) -> tuple:
+    """Kabsch's rotation of the correlation ``H = Σ θ_p θ_sᵀ`` (3, 3) and its singular values."""
     U, S, Vt = np.linalg.svd(H)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt, S
 
 
+def _norms(v) -> np.ndarray:
+    """Row norms (P,) of ``v`` (P, 3)."""
+    return np.sqrt(np.einsum("ij,ij->i", v, v))
+
+
 def _fit(th_p, th_s):
     R, S = _kabsch(th_p, th_s)
-    r = np.linalg.norm(th_p - th_s @ R.T, axis=1)
+    r = _norms(th_p - th_s @ R.T)
     keep = r <= 5 * np.median(r) + 1e-12
     R, S = _kabsch(th_p[keep], th_s[keep])
     return R, S, keep
+
+
+def _jackknife(th_p, th_s, used, R, blocks) -> np.ndarray:
+    """Delete-one-block jackknife covariance (3, 3) of the fitted rotation ``R`` (rotation vector of
+    ``Rᵀ R_b``, sensor frame) over ``blocks`` contiguous blocks of pairs, by rank updates: each
+    block's correlation subtracted from the whole's, the outliers of the whole fit (``used``) held."""
+    edges = np.linspace(0, len(th_p), blocks + 1).astype(int)
+    H_b = np.array([th_p[i:j][used[i:j]].T @ th_s[i:j][used[i:j]] for i, j in zip(edges[:-1], edges[1:])])
+    H = H_b.sum(axis=0)
+    xs = np.array([quat.log(quat.from_matrix(R.T @ _rotation_of(H - Hb)[0])) for Hb in H_b])
+    dev = xs - xs.mean(axis=0)
+    return (blocks - 1) / blocks * dev.T @ dev
 
 
 def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
@@ -170,27 +191,30 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
     rel = _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk)
     if rel is None:
         return out
-    th_p, sensor, h = rel
+    th_p_all, sensor, h = rel
+    small_p = _norms(th_p_all) <= max_angle
     bias = np.zeros(3)
     for it in range(iterations + 1):
         th_s = sensor(bias)
-        sel = ((np.linalg.norm(th_s, axis=1) >= min_angle) & (np.linalg.norm(th_s, axis=1) <= max_angle)
-               & (np.linalg.norm(th_p, axis=1) <= max_angle))
-        if sel.sum() < max(min_pairs, 10 * blocks):
-            out["pairs"] = int(sel.sum())
+        n_s = _norms(th_s)
+        sel = np.flatnonzero((n_s >= min_angle) & (n_s <= max_angle) & small_p)
+        if len(sel) < max(min_pairs, 10 * blocks):
+            out["pairs"] = int(len(sel))
             return out
-        R, S, used = _fit(th_p[sel], th_s[sel])
+        th_p, th_s = np.take(th_p_all, sel, axis=0), np.take(th_s, sel, axis=0)
+        R, S, used = _fit(th_p, th_s)
         if it < iterations:     # residual ≈ R b h: the gyro bias (sensor frame), least squares
-            e = (th_p[sel] - th_s[sel] @ R.T)[used] @ R
+            e = (th_p[used] - th_s[used] @ R.T) @ R
             hh = h[sel][used]
             bias = bias - (hh @ e) / (hh @ hh)
-    th_p, th_s = th_p[sel], th_s[sel]
     out["pairs"] = int(len(th_p))
     R_stated = quat.to_matrix(stated_q)
     diff = quat.log(quat.from_matrix(R_stated.T @ R))                # paddle ← sensor error, sensor frame
-    cov = jackknife_covariance(lambda k: quat.log(quat.from_matrix(R.T @ _fit(th_p[k], th_s[k])[0])),
-                               len(th_p), blocks)
-    rms = lambda M: float(np.sqrt(np.mean(np.sum((th_p[used] - th_s[used] @ M.T) ** 2, axis=1))))
+    cov = _jackknife(th_p, th_s, used, R, blocks)
+    tp, ts = th_p[used], th_s[used]
+    H, n2 = tp.T @ ts, float(np.einsum("ij,ij->", tp, tp) + np.einsum("ij,ij->", ts, ts))
+    # Σ |θ_p − M θ_s|² = Σ |θ_p|² + Σ |θ_s|² − 2 tr(Mᵀ H) for a rotation M
+    rms = lambda M: float(np.sqrt(max(n2 - 2.0 * np.sum(M * H), 0.0) / len(tp)))
     spread = float(S[1] / S[0]) if S[0] > 0 else 0.0
     out.update({"quaternion_estimated": quat.from_matrix(R), "angle_deg": float(np.rad2deg(np.linalg.norm(diff))),
                 "sigma_deg": np.rad2deg(np.sqrt(np.diag(cov))), "gyro_bias_rad_s": bias, "spread": spread,
