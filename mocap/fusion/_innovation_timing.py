@@ -96,6 +96,8 @@ def _round(cost, x, shifts, reach=None) -> tuple:
     """One round: block costs for uniform shifts about the line ``x`` (d0, k); block offsets
     (absolute, on the line's scale; vertices beyond the shifts extrapolated up to ``reach``), curvatures,
     the cost at the line itself (B,) and the blocks whose offset lies inside the shifts."""
+    mid = len(shifts) // 2
+    cost(x[0] + shifts[mid], x[1])              # first: the first round's ``r`` from the unshifted run
     costs = np.array([cost(x[0] + s, x[1]) for s in shifts])
     v, a = _vertices(shifts, costs, reach)
     d = x[0] + x[1] * cost.t_block + v

@@ -42,32 +42,31 @@ def imu_noise(rec, t, gyro, accel) -> dict:
 
 
 
-def matched_variance(nu, hph, floor, cap=25.0):
-    """Measurement variance ``r`` with ``mean(min(ν² / (hph + r), cap)) = 1`` (bisection in log r).
+def matched_variances(nu, hph, floor, cap=25.0) -> np.ndarray:
+    """Measurement variance ``r`` per column of ``nu``, ``hph`` ``(N, C)`` with
+    ``mean(min(ν² / (hph + r), cap)) = 1`` over the column's finite rows (bisection in log r, the
+    columns side by side): ``(C,)``, NaN where a column has fewer than 10; at least ``floor²``
+    (``floor`` a scalar or one per column).
 
     Normalising each innovation by its own predicted variance makes the estimate insensitive to how
     the filter's uncertainty varies over the windows; the cap trims outliers (spurious matches).
     """
+    C = nu.shape[1]
+    floor = np.broadcast_to(np.asarray(floor, float), (C,))
     ok = np.isfinite(nu) & np.isfinite(hph)
-    nu2, hph = nu[ok] ** 2, np.maximum(hph[ok], 0.0)
-    if len(nu2) < 10:
-        return None
-    f = lambda r: np.mean(np.minimum(nu2 / (hph + r), cap)) - 1.0
-    lo, hi = np.log(floor**2), np.log(max(float(np.max(nu2)), floor**2 * 4))
-    if f(np.exp(lo)) <= 0:
-        return floor**2
+    n = ok.sum(axis=0)
+    nu2 = np.where(ok, nu, 0.0) ** 2
+    hph = np.where(ok, np.maximum(np.where(ok, hph, 0.0), 0.0), np.inf)      # a missing row adds 0
+    f = lambda r: np.sum(np.minimum(nu2 / (hph + r), cap), axis=0) / np.maximum(n, 1) - 1.0
+    f2 = floor ** 2
+    lo, hi = np.log(f2), np.log(np.maximum(np.max(nu2, axis=0, initial=0.0), f2 * 4))
+    at_floor = f(f2) <= 0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if f(np.exp(mid)) > 0 else (lo, mid)
-    return float(np.exp(0.5 * (lo + hi)))
-
-
-def matched_variances(nu, hph, floor) -> np.ndarray:
-    """:func:`matched_variance` of every column of ``nu``, ``hph`` ``(N, C)``: ``(C,)``, NaN where a
-    column has too few innovations; ``floor`` a scalar or one per column."""
-    floor = np.broadcast_to(np.asarray(floor, float), (nu.shape[1],))
-    r = [matched_variance(nu[:, c], hph[:, c], floor[c]) for c in range(nu.shape[1])]
-    return np.array([np.nan if v is None else v for v in r])
+        up = f(np.exp(mid)) > 0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    r = np.where(at_floor, f2, np.exp(0.5 * (lo + hi)))
+    return np.where(n < 10, np.nan, r)
 
 
 def matched_noise(records, floor) -> np.ndarray | None:
@@ -145,7 +144,7 @@ def estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init, noise,
     model = MODELS[kind]
     probe = replace(ekf, gate_prob=1.0 - 1e-9)    # keep (nearly) everything: outliers are trimmed instead
     frame_t = model.observation_times(obs)
-    settings, est = {}, None
+    settings, est, starts = {}, None, {}
     for _ in range(iterations):
         records = []
         for w0, w1 in windows:
@@ -154,9 +153,11 @@ def estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init, noise,
                 continue
             if abs(w0 - init.t) < 1e-9:
                 start = init
+            elif w0 in starts:                     # the window's start state does not depend on the noise
+                start = starts[w0]
             else:
-                start, _ = initial_state(t[sel], gyro[sel], accel[sel], obs, rig.paddle, rig.gravity,
-                                         noise["gyro_bias_sigma"], noise["accel_bias_sigma"])
+                start = starts[w0] = initial_state(t[sel], gyro[sel], accel[sel], obs, rig.paddle, rig.gravity,
+                                                   noise["gyro_bias_sigma"], noise["accel_bias_sigma"])[0]
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):   # a window may lose track
                 fwd = probe.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity,
                                 start, gains_until=0.0)     # innovations only: no RTS gains
