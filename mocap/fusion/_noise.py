@@ -53,13 +53,14 @@ def matched_variances(nu, hph, floor, cap=25.0) -> np.ndarray:
     """
     C = nu.shape[1]
     floor = np.broadcast_to(np.asarray(floor, float), (C,))
-    ok = np.isfinite(nu) & np.isfinite(hph)
-    n = ok.sum(axis=0)
-    nu2 = np.where(ok, nu, 0.0) ** 2
-    hph = np.where(ok, np.maximum(np.where(ok, hph, 0.0), 0.0), np.inf)      # a missing row adds 0
-    f = lambda r: np.sum(np.minimum(nu2 / (hph + r), cap), axis=0) / np.maximum(n, 1) - 1.0
+    rows, col = np.nonzero(np.isfinite(nu) & np.isfinite(hph))      # the finite entries only (most are NaN)
+    nu2, hph = nu[rows, col] ** 2, np.maximum(hph[rows, col], 0.0)
+    n = np.bincount(col, minlength=C)
+    f = lambda r: np.bincount(col, np.minimum(nu2 / (hph + r[col]), cap), minlength=C) / np.maximum(n, 1) - 1.0
     f2 = floor ** 2
-    lo, hi = np.log(f2), np.log(np.maximum(np.max(nu2, axis=0, initial=0.0), f2 * 4))
+    top = np.zeros(C)
+    np.maximum.at(top, col, nu2)
+    lo, hi = np.log(f2), np.log(np.maximum(top, f2 * 4))
     at_floor = f(f2) <= 0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
