@@ -5,18 +5,41 @@ All states here are of the IMU point (world frame) with the sensor → world rot
 """
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from ..base import rotations as quat
 from ._state import InitialState
 
 
+_LAST_REST: list = [None, None]
+"""The last :func:`rest_mask` (weak references to its arrays and its other arguments, the mask):
+``fuse`` asks for the same session's several times (IMU noise, every start state)."""
+
+
 def rest_mask(t, gyro, accel, g_norm, window=0.2, gyro_thr=0.25, accel_thr=0.6, accel_std=0.15):
     """Samples (N,) where the sensor is at rest over a centred ``window`` (s).
 
     At rest the gyro reads only its bias (a few °/s at most) and the accelerometer ``|g|`` plus
-    bias and noise, steadily.
+    bias and noise, steadily. The last call's mask (read only) is reused for the same arrays, with
+    the same sums, and arguments.
     """
+    arrays = (t, gyro, accel)
+    if not all(isinstance(a, np.ndarray) for a in arrays):
+        return _rest_mask(t, gyro, accel, g_norm, window, gyro_thr, accel_thr, accel_std)
+    # the arguments and a fingerprint of the data (an array changed in place is not the same)
+    args = (float(g_norm), window, gyro_thr, accel_thr, accel_std) + tuple(float(np.sum(a)) for a in arrays)
+    key, mask = _LAST_REST
+    if key is not None and key[1] == args and all(r() is a for r, a in zip(key[0], arrays)):
+        return mask
+    mask = _rest_mask(t, gyro, accel, g_norm, window, gyro_thr, accel_thr, accel_std)
+    mask.flags.writeable = False
+    _LAST_REST[:] = [(tuple(weakref.ref(a) for a in arrays), args), mask]
+    return mask
+
+
+def _rest_mask(t, gyro, accel, g_norm, window, gyro_thr, accel_thr, accel_std):
     t = np.asarray(t, float)
     n = len(t)
     if n < 3:

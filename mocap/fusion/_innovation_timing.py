@@ -12,13 +12,15 @@ weighted by the curvatures, gives the offset at ``t_ref`` and the drift (true ti
 t_ref)).
 
 Rounds of three runs (shifts 0, ±0.25 ms about the latest line, first about no correction; a
-block's vertex beyond them is extrapolated, up to ±1 ms): a round whose block offsets all lie
+block's vertex beyond them is extrapolated up to ±0.5 ms): a round whose block offsets all lie
 inside its shifts and whose line is within 0.05 ms of the round's centre is the answer (three
 filter runs on a session whose clock the earlier estimates already put right); one whose offsets
 lie inside is followed by a last round about its line; otherwise the next round is about its
 line. A round about a line ``e`` from the answer is biased where the blocks' offsets differ from
 its uniform shifts and the cost is not a parabola: by about 1 % of ``e`` on simulated sessions
-(0.2 µs at 0.26 ms, 3 µs at 0.4 ms of drift), against a sigma of 10-20 µs. The uncertainty is a
+(0.2 µs at 0.26 ms, 3 µs at 0.4 ms of drift), against a sigma of 10-20 µs. When a block's offset
+lies beyond the extrapolation (drifts of tens of ppm left by the earlier estimates), coarse rounds
+(±1 ms, repeated while the line moves) find the line first, then one fine round about it. The uncertainty is a
 delete-one-block jackknife of the line (at least its curvature-based sigma).
 """
 from __future__ import annotations
@@ -125,6 +127,23 @@ def _line_sigmas(cost, d, a, keep) -> np.ndarray:
     return np.sqrt(np.maximum(np.diag(jack), np.diag(fisher)))
 
 
+def _coarse(cost, x, step, reach, min_blocks, max_rounds) -> np.ndarray:
+    """Coarse rounds (uniform shifts ``step · (−reach … reach)``) from the line ``x``, repeated while
+    the line lies half the reach or more from no correction and moved by half a step or more (at
+    most ``max_rounds``): the last line (``x`` when too few blocks have a curvature)."""
+    for _ in range(max_rounds):
+        d, a, _, _ = _round(cost, x, step * np.arange(-reach, reach + 1))
+        keep = a > 0
+        if keep.sum() < min_blocks:
+            break
+        x_new = _line(cost.t_block, d, a, keep)
+        settled = _moved(cost, x_new, x) < 0.5 * step
+        x = x_new
+        if settled or np.max(np.abs(x[0] + x[1] * cost.t_block)[keep], initial=0.0) < 0.5 * step * reach:
+            break
+    return x
+
+
 def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, step=0.5e-3, reach=2,
                       fine_step=0.25e-3, min_blocks=3, max_rounds=3, settle=0.2) -> dict:
     """Offset and drift correction of the IMU times from the filter's innovations.
@@ -140,13 +159,14 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
     block_s : float
         Length of the time blocks (s; 4 to 40 blocks).
     step, reach : float, int
-        A block's vertex is extrapolated up to ``step · reach`` (s) beyond a round's centre.
+        Coarse rounds (a block offset beyond ``2 fine_step`` of the first round's centre): uniform
+        shifts ``step · (−reach … reach)`` (s).
     fine_step : float
-        Each round's shifts: ``−fine_step, 0, +fine_step`` about the latest line (s).
+        The fine rounds' shifts: ``−fine_step, 0, +fine_step`` about the latest line (s).
     min_blocks : int
         Fewer blocks with a curvature: not identified.
     max_rounds : int
-        Rounds after the first at most (drifts of a few hundred ppm need them).
+        Fine rounds after the first, or coarse rounds, at most (drifts of a few hundred ppm).
     settle : float
         A round whose block offsets lie inside its shifts is the answer when its line lies within
         ``settle · fine_step`` of the round's centre at every block.
@@ -163,28 +183,33 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
     cost = _InnovationCost(ekf, t, gyro, accel, obs, kind, rig, init, block_s)
     out = {"method": "innovations", "identified": False, "offset_s": 0.0, "drift_ppm": 0.0,
            "t_ref_s": float(cost.t_ref), "blocks": len(cost.t_block)}
-    fine, far = fine_step * np.arange(-1, 2), step * reach
+    fine, far = fine_step * np.arange(-1, 2), 2 * fine_step
     x = np.zeros(2)
     d, a, costs, inside = _round(cost, x, fine, far)
     keep = a > 0
     if keep.sum() < min_blocks or not np.isfinite(cost.r).all():
         out["filter_runs"] = cost.runs
         return out
-    c_zero = costs[1]
-    c_line = None
-    for _ in range(max_rounds):
-        x_new = _line(cost.t_block, d, a, keep)
-        within = bool(inside[keep].all())
-        if within and _moved(cost, x_new, x) < settle * fine_step:
-            if c_line is None:                     # no run about a line yet: the parabolas' cost at it
-                c_line = _cost_at(costs, fine_step, (x_new - x) @ np.vstack([np.ones(len(cost.t_block)), cost.t_block]))
-            break                                   # settled: this round is the answer
-        x = x_new
+    c_zero, c_line = costs[1], None
+    if np.any(np.abs(d - x[0] - x[1] * cost.t_block)[keep] >= far - 1e-12):    # beyond the extrapolation
+        x = _coarse(cost, x, step, reach, min_blocks, max_rounds)
         d, a, costs, inside = _round(cost, x, fine, far)
-        c_line = costs[1]
-        keep = a > 0
-        if within or keep.sum() < min_blocks:      # a round about a line inside the shifts: final
-            break
+        c_line, keep = costs[1], a > 0
+    else:
+        for _ in range(max_rounds):
+            x_new = _line(cost.t_block, d, a, keep)
+            within = bool(inside[keep].all())
+            if within and _moved(cost, x_new, x) < settle * fine_step:
+                if c_line is None:                 # no run about a line yet: the parabolas' cost at it
+                    c_line = _cost_at(costs, fine_step, (x_new - x) @ np.vstack([np.ones(len(cost.t_block)),
+                                                                                 cost.t_block]))
+                break                               # settled: this round is the answer
+            x = x_new
+            d, a, costs, inside = _round(cost, x, fine, far)
+            c_line = costs[1]
+            keep = a > 0
+            if within or keep.sum() < min_blocks:  # a round about a line inside the shifts: final
+                break
     c_line = c_zero if c_line is None else c_line
     out.update(cost_before=float(c_zero.sum()), cost_after=float(c_line.sum()), filter_runs=cost.runs)
     if keep.sum() < min_blocks:
