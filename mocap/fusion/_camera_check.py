@@ -37,10 +37,17 @@ WIDE_GATES = (dict(epipolar_gate=12.0, reprojection_gate=12.0, max_rms=8.0, outl
 
 
 def _points(traj, obs, markers, rows):
-    """World points (K, 3) of the labelled pixel observations ``rows`` (K,) from the fused poses."""
-    t = np.asarray(obs.t, float)[np.asarray(obs.pix_frame)[rows]]
-    at = traj.interpolate(t)
-    return at.p + quat.rotate(at.q, np.asarray(markers, float)[np.asarray(obs.pix_marker)[rows]])
+    """World points of the labelled pixel observations, from the fused poses: a function of
+    ``rows`` (K,) giving (K, 3), for rows among ``rows`` (K₀,) (the trajectory interpolated once,
+    at their frames)."""
+    frames = np.unique(np.asarray(obs.pix_frame)[rows])
+    at = traj.interpolate(np.asarray(obs.t, float)[frames])
+    m = np.asarray(markers, float)
+
+    def points(k):
+        i = np.searchsorted(frames, np.asarray(obs.pix_frame)[k])
+        return at.p[i] + quat.rotate(at.q[i], m[np.asarray(obs.pix_marker)[k]])
+    return points
 
 
 def _spread(rows, n):
@@ -78,17 +85,19 @@ def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3, max_obs
         return []
     t = np.asarray(obs.t, float)[obs.pix_frame]
     inside = (t >= traj.t[0]) & (t <= traj.t[-1])
+    rows_all = [np.flatnonzero(inside & (obs.pix_camera == c)) for c in range(len(rig.cameras))]
+    used = [_spread(rows, max_observations) if len(rows) >= min_observations else rows[:0] for rows in rows_all]
+    points = _points(traj, obs, rig.paddle.markers, np.concatenate(used))
     out = []
     for c, cam in enumerate(rig.cameras):
-        rows = np.flatnonzero(inside & (obs.pix_camera == c))
-        entry = {"camera": cam.name, "observations": int(len(rows)), "biased": False}
+        rows = used[c]
+        entry = {"camera": cam.name, "observations": int(len(rows_all[c])), "biased": False}
         out.append(entry)
-        if len(rows) < min_observations:
+        if len(rows_all[c]) < min_observations:
             continue
-        rows = _spread(rows, max_observations)
         entry["used"] = int(len(rows))
         uv = np.asarray(obs.pix_uv, float)[rows]
-        Xm = _points(traj, obs, rig.paddle.markers, rows)
+        Xm = points(rows)
         r = uv - cam.project(Xm)
         good = np.isfinite(r).all(1)
         r, Xm, uv = r[good], Xm[good], uv[good]
