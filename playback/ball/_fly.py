@@ -275,14 +275,10 @@ def fly(p0, v0, w0, duration: float, dt: float = 1e-3, params: BallParams = DEFA
 def _fly_compiled(p, v, w, t, dt: float, params: BallParams, table: bool, net: bool, stop_x, until_bounce: bool):
     """:func:`fly` of one ball by :func:`playback.ball._fly_one.fly_one` (the same numbers), as a Flight."""
     steps = len(t) - 1
-    kd, km = flight_constants(params)
     P, V, W = np.empty((steps + 1, 3)), np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
     rows, stop = np.empty((max(steps, 1), 17)), np.empty(5)
-    m, nb, status = fly_one(p, v, w, kd, km, np.asarray(params.gravity, dtype=float), float(dt), float(t[0]), steps,
-                            bool(table), bool(net), np.nan if stop_x is None else float(stop_x), bool(until_bounce),
-                            params.radius, params.mass, params.inertia_factor, float(params.table_restitution),
-                            float(params.table_friction), NET_X, NET_HEIGHT, NET_HALF_SPAN, TABLE_LENGTH,
-                            TABLE_WIDTH / 2, FLOOR_Z, P, V, W, rows, stop)
+    m, nb, status = _fly_one_into(p, v, w, float(t[0]), steps, dt, params, table, net, stop_x, until_bounce,
+                                  P, V, W, rows, stop)
     b = rows[:nb]
     bounces = {"ball": np.zeros(nb, dtype=int), "step": b[:, 0].astype(int), "t": b[:, 1].copy(),
                "p": b[:, 2:5].copy(), "v_in": b[:, 5:8].copy(), "v_out": b[:, 8:11].copy(),
@@ -291,6 +287,56 @@ def _fly_compiled(p, v, w, t, dt: float, params: BallParams, table: bool, net: b
     stops = {"ball": np.zeros(1 if k else 0, dtype=int), "t": stop[:1].copy() if k else np.zeros(0),
              "p": stop[None, 1:4].copy() if k else np.zeros((0, 3)), "kind": np.full(1 if k else 0, k, dtype=int)}
     return Flight(t[:m], P[None, :m], V[None, :m], W[None, :m], np.array([status], dtype=int), bounces, stops)
+
+
+def _fly_one_into(p, v, w, t0: float, steps: int, dt: float, params: BallParams, table: bool, net: bool, stop_x,
+                  until_bounce: bool, P, V, W, rows, stop):
+    """One call of :func:`playback.ball._fly_one.fly_one` (its outputs ``P, V, W`` (steps + 1, 3),
+    ``rows`` (steps, 17), ``stop`` (5,)); returns its ``(points written, bounces, status)``."""
+    kd, km = flight_constants(params)
+    return fly_one(p, v, w, kd, km, np.asarray(params.gravity, dtype=float), float(dt), float(t0), int(steps),
+                   bool(table), bool(net), np.nan if stop_x is None else float(stop_x), bool(until_bounce),
+                   params.radius, params.mass, params.inertia_factor, float(params.table_restitution),
+                   float(params.table_friction), NET_X, NET_HEIGHT, NET_HALF_SPAN, TABLE_LENGTH,
+                   TABLE_WIDTH / 2, FLOOR_Z, P, V, W, rows, stop)
+
+
+def first_bounces(p0, v0, w0, duration: float, dt: float, params: BallParams = DEFAULT_BALL):
+    """The first table bounce of N balls flown together until each has bounced or stopped, and
+    whether each is still flying at the end: ``fly(p0, v0, w0, duration, dt, params,
+    until_bounce=True)``'s :meth:`~playback.ball.Flight.first_bounce` and ``status == FLYING``, the
+    same numbers, each ball by the compiled one-ball flight (no grid kept).
+
+    Parameters
+    ----------
+    p0, v0, w0 : ndarray, shape (N, 3)
+        Start states at time 0 (m, m/s, rad/s), table frame.
+    duration, dt : float
+        Longest flight and RK4 step (s).
+
+    Returns
+    -------
+    p : ndarray, shape (N, 3)
+        First bounce point (m), NaN where none.
+    flying : ndarray of bool, shape (N,)
+        The ball's status is ``FLYING`` when the last of the N has bounced or stopped (a ball that
+        bounced before may meet the net or the floor until then, as in the joint flight).
+    """
+    p, v, w = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), np.shape(v0))) for a in (p0, v0, w0))
+    n, steps = len(v), int(np.ceil(duration / dt - 1e-9))
+    P, V, W = np.empty((steps + 1, 3)), np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
+    rows, stop = np.empty((max(steps, 1), 17)), np.empty(5)
+    out, ends, status = np.full((n, 3), np.nan), np.empty(n, dtype=int), np.empty(n, dtype=int)
+    for i in range(n):
+        ends[i], nb, status[i] = _fly_one_into(p[i], v[i], w[i], 0.0, steps, dt, params, True, True, None, True,
+                                               P, V, W, rows, stop)
+        if nb:
+            out[i] = rows[0, 2:5]
+    last = int(ends.max()) - 1 if n else 0             # the steps the joint flight takes
+    for i in np.flatnonzero((status == FLYING) & (ends - 1 < last)):
+        status[i] = _fly_one_into(p[i], v[i], w[i], 0.0, last, dt, params, True, True, None, False,
+                                  P, V, W, rows, stop)[2]
+    return out, status == FLYING
 
 
 def integrate_free(p, v, w, dt: float, steps: int, params: BallParams = DEFAULT_BALL, stop_z: float | None = None,

@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._flight import DEFAULT_BALL, FLYING, BallParams, Flight
-from ._fly import fly, topspin_vector
+from ._flight import DEFAULT_BALL, BallParams, Flight
+from ._fly import first_bounces, fly, topspin_vector
 from ._incoming import RALLY, launches
 
 
@@ -170,10 +170,9 @@ class Pitcher:
     def _bounce(self, speed, elev, azim, top, side):
         v0, w0 = self._launch(speed, elev, azim, top, side)
         p0 = np.broadcast_to(np.asarray(self.position, dtype=float), v0.shape)
-        fl = fly(p0, v0, w0, 2.0, dt=2e-3, params=self.params, until_bounce=True)
-        tb, pb = fl.first_bounce()
-        ok = (fl.status == FLYING) & np.isfinite(tb)
-        return pb[:, :2], ok
+        # fly(..., until_bounce=True)'s first bounces, ball by ball compiled (the same numbers)
+        pb, flying = first_bounces(p0, v0, w0, 2.0, 2e-3, self.params)
+        return pb[:, :2], flying & np.isfinite(pb[:, 0])
 
     def _aim(self, speed, target, top, side, iterations: int = 8):
         g = -self.params.gravity[2]

@@ -36,3 +36,22 @@ def test_compiled_one_ball_flight_equals_the_numpy_loop(seed, kind):
         kw = dict(table=bool(seed % 2))
     dt = float(rng.choice([1e-3, 1e-2]))
     _same(fly(p, v, w, 1.5, dt=dt, **kw), fly(p, v, w, 1.5, dt=dt, compiled=False, **kw))
+
+
+def test_first_bounces_equal_the_joint_flight():
+    """first_bounces() (ball by ball, compiled) against fly(until_bounce=True) of the whole batch: the
+    same bounce points and final statuses, also for the balls that bounce and then meet the net or
+    the floor while the others fly on (wild launches like the pitcher's aiming candidates)."""
+    from playback.ball._fly import first_bounces
+    rng = np.random.default_rng(3)
+    n = 30
+    p = np.array([2.2, 0.0, 0.35]) + rng.normal(0, 0.05, (n, 3))
+    speed, elev, azim = rng.uniform(2, 9, n), rng.uniform(-0.5, 1.3, n), np.pi + rng.normal(0, 0.4, n)
+    v = speed[:, None] * np.stack([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)], axis=1)
+    w = rng.normal(0, 80, (n, 3))
+    fl = fly(p, v, w, 1.0, dt=2e-3, until_bounce=True)
+    tb, pb = fl.first_bounce()
+    got, flying = first_bounces(p, v, w, 1.0, 2e-3)
+    np.testing.assert_array_equal(got, pb)
+    np.testing.assert_array_equal(flying, fl.status == 0)
+    assert (np.isfinite(tb) & (fl.status != 0)).sum() >= 5          # the case the second pass is for
