@@ -69,18 +69,24 @@ def left_jacobian(r: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * k + b * (k @ k)
 
 
-def left_jacobian_rate(r: np.ndarray, rdot: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-    """Time derivative of ``J_l(r(t))`` along ``ṙ`` (central difference), shape (..., 3, 3)."""
+def left_jacobian_rate(r: np.ndarray, rdot: np.ndarray, eps: float = 1e-6, at_r: bool = False):
+    """Time derivative of ``J_l(r(t))`` along ``ṙ`` (central difference), shape (..., 3, 3).
+
+    ``at_r``: also ``J_l(r)``, returned first (the three Jacobians in one call, the same numbers).
+    """
     r = np.asarray(r, dtype=float)
     rdot = np.asarray(rdot, dtype=float)
-    return (left_jacobian(r + eps * rdot) - left_jacobian(r - eps * rdot)) / (2.0 * eps)
+    points = (r, r + eps * rdot, r - eps * rdot) if at_r else (r + eps * rdot, r - eps * rdot)
+    *j, plus, minus = left_jacobian(np.stack(points))     # elementwise per row: as one call each
+    rate = (plus - minus) / (2.0 * eps)
+    return (j[0], rate) if at_r else rate
 
 
 def angular_from_rotvec(r, rdot, rddot) -> tuple[np.ndarray, np.ndarray]:
     """World angular velocity ``ω = J_l ṙ`` and acceleration ``α = J_l r̈ + J̇_l ṙ`` (..., 3)."""
-    j = left_jacobian(r)
+    j, rate = left_jacobian_rate(r, rdot, at_r=True)
     w = (j @ np.asarray(rdot)[..., None])[..., 0]
-    alpha = (j @ np.asarray(rddot)[..., None] + left_jacobian_rate(r, rdot) @ np.asarray(rdot)[..., None])[..., 0]
+    alpha = (j @ np.asarray(rddot)[..., None] + rate @ np.asarray(rdot)[..., None])[..., 0]
     return w, alpha
 
 
@@ -176,7 +182,7 @@ class StrokePattern:
             raise ValueError("knot times must strictly increase")
         if not all(np.isfinite(getattr(self, n)).all() for n in self._ARRAYS):
             raise ValueError("pattern contains NaN or inf")
-        self._spline = None
+        self._spline = self._rotvecs = None
 
     _ARRAYS = ("knot_times", "knot_positions", "knot_quaternions", "knot_velocities", "knot_accelerations",
                "knot_angular_velocities", "knot_angular_accelerations")
@@ -260,9 +266,16 @@ class StrokePattern:
         i = {"start": 0, "hit": self.hit_knot, "end": self.n_knots - 1}[which]
         return self.knot_positions[i].copy(), self.knot_quaternions[i].copy()
 
+    def knot_rotvecs(self) -> np.ndarray:
+        """Knot rotation vectors ``r`` (K, 3) relative to the hitting orientation (:func:`to_rotvec`;
+        computed once, like the spline: a pattern's knots are not changed after it is made)."""
+        if self._rotvecs is None:
+            self._rotvecs = to_rotvec(self.knot_quaternions, self.reference_quaternion)
+        return self._rotvecs
+
     def knot_features(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Knot ``[p, r]`` (K, 6) relative to the hitting orientation and their two time derivatives."""
-        r = to_rotvec(self.knot_quaternions, self.reference_quaternion)
+        r = self.knot_rotvecs()
         rdot, rddot = rotvec_from_angular(r, self.knot_angular_velocities, self.knot_angular_accelerations)
         return (np.concatenate([self.knot_positions, r], axis=1),
                 np.concatenate([self.knot_velocities, rdot], axis=1),
@@ -290,6 +303,14 @@ class StrokePattern:
         q = from_rotvec(r, self.reference_quaternion)
         w = (left_jacobian(r) @ dy[:, 3:, None])[..., 0]
         return Trajectory(t + (self.t0 if absolute else 0.0), y[:, :3], q, dy[:, :3], w)
+
+    def poses(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The poses of :meth:`evaluate` at stroke-relative times ``t`` (s), shape (N,), without the
+        velocities (the same numbers): positions (N, 3) (m) and orientations ``[w, x, y, z]`` (N, 4),
+        world frame."""
+        t = np.clip(np.asarray(t, dtype=float).reshape(-1), 0.0, self.duration)
+        y = self._get_spline().evaluate(t, order=0)[0]
+        return y[:, :3], from_rotvec(y[:, 3:], self.reference_quaternion)
 
     def derivative(self, t: np.ndarray, order: int = 2) -> np.ndarray:
         """``order``-th time derivative (N, 6) of ``[p, r]`` at stroke-relative times (m, rad, s)."""
@@ -367,7 +388,7 @@ class StrokePattern:
         # rigid move of the whole stroke onto the hit pose
         q_ref = self.reference_quaternion if q_h is None else q_h
         rot = quat.multiply(q_ref, quat.conjugate(self.reference_quaternion))
-        r, rd, rdd = quat.rotate(rot, r), quat.rotate(rot, rd), quat.rotate(rot, rdd)
+        r, rd, rdd = quat.rotate(rot, np.stack([r, rd, rdd]))          # elementwise: as one call each
         if p_h is not None:
             p = p + (p_h - p[h])
         # start / end corrections, blended out towards the hit

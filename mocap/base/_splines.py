@@ -10,6 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 
+#: d-th derivative factors j!/(j-d)! of the 6 powers (0 for j < d), d = 0..5 (computed once, not per call)
+_FACTORS = np.array([[np.prod(np.arange(j - d + 1, j + 1)) if j >= d else 0.0 for j in range(6)] for d in range(6)])
+
+
 class QuinticSpline:
     """Piecewise quintic Hermite spline, C2 by construction.
 
@@ -50,10 +54,8 @@ class QuinticSpline:
         tau = ((t - self.t[k]) / self.h[k])[:, None]
         c = self.coef[k]                                     # (N, 6, D)
         out = []
-        powers = np.arange(6)
         for d in range(order + 1):
-            # d-th derivative coefficient factor j!/(j-d)! for j >= d.
-            fac = np.array([np.prod(np.arange(j - d + 1, j + 1)) if j >= d else 0.0 for j in powers])
+            fac = _FACTORS[d]                                 # j!/(j-d)! for j >= d
             val = np.zeros_like(c[:, 0])
             for j in range(5, d - 1, -1):                     # Horner over 6 terms, vectorised over N
                 val = val * tau + fac[j] * c[:, j]

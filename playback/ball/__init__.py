@@ -12,7 +12,8 @@ benchmarks (:func:`incoming_flights`). The fits' and predictors' free-flight loo
 the private modules; the public names are re-exported here.
 """
 from ._flight import (DEFAULT_BALL, FLOOR, FLOOR_Z, FLYING, GRAVITY, NET, NET_HALF_SPAN, NET_HEIGHT, NET_X,
-                      TABLE_LENGTH, TABLE_WIDTH, BallParams, Flight, FlightField, acceleration, crossing_fraction,
+                      TABLE_LENGTH, TABLE_WIDTH, BallParams, Flight, FlightField, acceleration, acceleration_one,
+                      crossing_fraction,
                       hermite, impact, rk4_step, table_bounce)
 from ._fly import (crosses_net, fly, integrate_free, net_crossing, over_table, plane_crossings, propagate,
                    topspin_vector)
@@ -30,7 +31,7 @@ from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, fr
                       return_flight, return_landing, solve_racket, virtual_landing)
 
 __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_HALF_SPAN", "NET_HEIGHT", "NET_X",
-           "TABLE_LENGTH", "TABLE_WIDTH", "BallParams", "Flight", "FlightField", "acceleration",
+           "TABLE_LENGTH", "TABLE_WIDTH", "BallParams", "Flight", "FlightField", "acceleration", "acceleration_one",
            "crossing_fraction", "hermite", "impact", "rk4_step", "table_bounce", "crosses_net", "fly",
            "integrate_free", "net_crossing", "over_table", "propagate", "topspin_vector", "Pitcher", "Serves",
            "SERVE_DISTRIBUTIONS", "launches", "plane_crossings", "segment_positions",

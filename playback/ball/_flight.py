@@ -149,6 +149,23 @@ def acceleration(v: np.ndarray, w: np.ndarray, params: BallParams = DEFAULT_BALL
     return a
 
 
+def acceleration_one(v, w, params: BallParams = DEFAULT_BALL) -> tuple:
+    """:func:`acceleration` of one ball as Python floats ``(ax, ay, az)`` (m/s², table frame), the
+    same numbers (its operations in its order), for loops that step one ball through pybullet.
+
+    ``v`` (m/s) and ``w`` (rad/s): three floats each, table frame.
+    """
+    vx, vy, vz = (float(c) for c in v)
+    wx, wy, wz = (float(c) for c in w)
+    kd, km = flight_constants(params)
+    gx, gy, gz = (float(c) for c in params.gravity)
+    s = kd * math.sqrt(vx * vx + vy * vy + vz * vz)
+    ax, ay, az = gx - s * vx, gy - s * vy, gz - s * vz
+    if km:
+        ax, ay, az = ax + km * (wy * vz - wz * vy), ay + km * (wz * vx - wx * vz), az + km * (wx * vy - wy * vx)
+    return ax, ay, az
+
+
 _COEF_CACHE: dict = {}
 
 

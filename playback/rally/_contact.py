@@ -10,7 +10,7 @@ import numpy as np
 
 from mocap.base import rotations as quat
 
-from ..ball import DEFAULT_BALL, BallParams, PaddleModel, acceleration, hermite
+from ..ball import DEFAULT_BALL, BallParams, PaddleModel, acceleration_one, hermite
 from ..robot import PybulletClient
 
 PADDLE_RADIUS = 0.076
@@ -103,14 +103,15 @@ class ContactSimulator(PybulletClient):
         m = self.params.mass
         contact, t_contact, p_contact, i_contact = False, np.nan, np.full(3, np.nan), -10
         v_before = w_before = v_after = w_after = pad_contact = None
+        # the paddle's states as lists once (pybullet takes sequences of floats)
+        pad_pl, pad_ql, pad_vl, pad_wl = (a[:steps].tolist() for a in (pad_p, pad_q[:, [1, 2, 3, 0]], pad_v, pad_w))
         for i in range(steps):
-            pb.resetBasePositionAndOrientation(self.paddle, pad_p[i].tolist(), pad_q[i, [1, 2, 3, 0]].tolist(),
-                                               physicsClientId=c)
-            pb.resetBaseVelocity(self.paddle, pad_v[i].tolist(), pad_w[i].tolist(), physicsClientId=c)
+            pb.resetBasePositionAndOrientation(self.paddle, pad_pl[i], pad_ql[i], physicsClientId=c)
+            pb.resetBaseVelocity(self.paddle, pad_vl[i], pad_wl[i], physicsClientId=c)
             pos, _ = pb.getBasePositionAndOrientation(self.ball, physicsClientId=c)
             v, w = pb.getBaseVelocity(self.ball, physicsClientId=c)
-            force = m * acceleration(np.array(v), np.array(w), self.params)
-            pb.applyExternalForce(self.ball, -1, force.tolist(), pos, pb.WORLD_FRAME, physicsClientId=c)
+            force = [m * a for a in acceleration_one(v, w, self.params)]
+            pb.applyExternalForce(self.ball, -1, force, pos, pb.WORLD_FRAME, physicsClientId=c)
             pb.stepSimulation(physicsClientId=c)
             if not contact and pb.getContactPoints(self.ball, self.paddle, physicsClientId=c):
                 contact, t_contact, i_contact = True, ts[i + 1], i

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap.base import Trajectory
 from mocap.base import rotations as quat
 
 from ..ball import BallParams, HitPrediction, RacketSolution
@@ -48,8 +49,7 @@ def stitch_plans(plans, t: np.ndarray):
         Paddle orientations ``[w,x,y,z]`` paddle → table.
     """
     first, t_start = plans[0][0], plans[0][1]
-    tr = first.evaluate(t - t_start)
-    P, Q = tr.p, tr.q
+    P, Q = first.poses(t - t_start)
     for new, t_start, t_replan, t_hit in plans[1:]:
         blend_plan(P, Q, new, t_start, t_replan, t_hit, t)
     return P, Q
@@ -140,7 +140,8 @@ def trackability(plan, arm, controller, rate_hz: float) -> tuple[float, int, np.
     """
     n = int(np.floor(plan.hit_time * rate_hz)) + 2
     t = np.arange(n) / rate_hz
-    desired = plan.evaluate(t)
+    zeros = np.zeros((n, 3))                    # the IK reads no velocities
+    desired = Trajectory(t, *plan.poses(t), zeros, zeros)
     target, mask = clip_to_workspace(desired, arm)
     ik = controller.track(target)
     k = min(int(round(plan.hit_time * rate_hz)), n - 1)

@@ -31,10 +31,10 @@ def blend_plan(P: np.ndarray, Q: np.ndarray, plan, t_start: float, t_replan: flo
     i = int(np.searchsorted(t, t_replan, side="right"))     # the blend is 0 up to the re-plan time
     if i >= len(t):
         return len(t)
-    tr = plan.evaluate(t[i:] - t_start)
+    p, q = plan.poses(t[i:] - t_start)
     b = smoothstep(t[i:], t_replan, t_hit)[:, None]
-    P[i:] = P[i:] + b * (tr.p - P[i:])
-    dq = quat.log(quat.multiply(tr.q, quat.conjugate(Q[i:])))
+    P[i:] = P[i:] + b * (p - P[i:])
+    dq = quat.log(quat.multiply(q, quat.conjugate(Q[i:])))
     Q[i:] = quat.normalize(quat.multiply(quat.exp(b * dq), Q[i:]))
     return i
 
@@ -98,9 +98,8 @@ class StitchedPlan:
             a, m = self._done, min(n + self._ahead, len(self.grid))
             t = self.grid[a:m]
             first, t_start = self.plans[0][0], self.plans[0][1]
-            tr = first.evaluate(t - t_start)
             P, Q = self._P[a:m], self._Q[a:m]
-            P[:], Q[:] = tr.p, tr.q
+            P[:], Q[:] = first.poses(t - t_start)
             for plan, t_start, t_replan, t_hit in self.plans[1:]:
                 blend_plan(P, Q, plan, t_start, t_replan, t_hit, t)
             self._done = m
@@ -143,8 +142,7 @@ class StitchedPlan:
         n = int(np.searchsorted(self.grid, t_hit + 2.0 * dt + 1e-9, side="right"))
         g = self.grid[:n]
         if not self.plans:
-            tr = candidate.evaluate(g - t_start)
-            P, Q, first = tr.p, tr.q, 0
+            (P, Q), first = candidate.poses(g - t_start), 0
         else:
             self.poses(n)              # and the lookahead past it, blended too (for add())
             P, Q = self._P[:self._done].copy(), self._Q[:self._done].copy()

@@ -74,14 +74,15 @@ def transform_pattern(pattern, rotation: np.ndarray, amplitude: float):
     """
     h = pattern.hit_knot
     ph, qh = pattern.knot_positions[h], pattern.knot_quaternions[h]
-    rot = lambda x: quat.rotate(rotation, x)
-    p = ph + amplitude * rot(pattern.knot_positions - ph)
-    rel = quat.log(quat.multiply(pattern.knot_quaternions, quat.conjugate(qh)))
-    q = quat.multiply(quat.exp(amplitude * rot(rel)), quat.multiply(rotation, qh))
-    return StrokePattern(pattern.knot_times, p, q, amplitude * rot(pattern.knot_velocities),
-                         amplitude * rot(pattern.knot_accelerations),
-                         amplitude * rot(pattern.knot_angular_velocities),
-                         amplitude * rot(pattern.knot_angular_accelerations), h, t0=0.0,
+    rel = pattern.knot_rotvecs()                    # log(q ⊗ q_h*), kept by the pattern
+    # the six knot arrays rotated in one call (elementwise: the numbers of one call each)
+    moved = quat.rotate(rotation, np.stack([pattern.knot_positions - ph, rel, pattern.knot_velocities,
+                                            pattern.knot_accelerations, pattern.knot_angular_velocities,
+                                            pattern.knot_angular_accelerations]))
+    p = ph + amplitude * moved[0]
+    q = quat.multiply(quat.exp(amplitude * moved[1]), quat.multiply(rotation, qh))
+    v, a, w, alpha = (amplitude * x for x in moved[2:])
+    return StrokePattern(pattern.knot_times, p, q, v, a, w, alpha, h, t0=0.0,
                          source=(pattern.source + " transformed").strip())
 
 

@@ -130,6 +130,14 @@ def test_integration_field_is_the_flight_acceleration(vs, ws):
                                rtol=1e-12, atol=1e-12)
 
 
+def test_one_ball_acceleration_is_the_same_numbers():
+    """acceleration_one (Python floats, the contact loop's) equals acceleration bit for bit, also without air."""
+    rng = np.random.default_rng(4)
+    for params in (B.DEFAULT_BALL, B.DEFAULT_BALL.without_air()):
+        for v, w in zip(rng.normal(0, 5, (50, 3)), rng.normal(0, 150, (50, 3))):
+            np.testing.assert_array_equal(B.acceleration_one(tuple(v), tuple(w), params), B.acceleration(v, w, params))
+
+
 def test_spin_grid_changes_only_at_the_bounce():
     fl = B.fly([[2.0, 0.0, 0.3]], [[-4.0, 0.0, 0.5]], [[0.0, -60.0, 0.0]], 0.6, dt=2e-3, net=False)
     k = fl.bounces["step"][0]
