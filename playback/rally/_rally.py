@@ -58,6 +58,14 @@ from ._serve import SERVE_STOP_PAST_HIT, serve_flight
 from ._stitched import StitchedPlan
 
 
+#: Ticks before the contact window's first needed tick that the replay's dynamics and its check run
+#: start (:func:`playback.robot.windowed_dynamics`; 40 and 20 by default there). On 40 balls of the
+#: default rally, runs from 30 and 18 ticks gave the whole run's states bit for bit wherever the
+#: check passed, with as few fallbacks to the whole run (1 of 40) as 40 and 20, in 16 % fewer
+#: physics steps; the ticks before the start are the commanded ones.
+DYNAMICS_LEAD = (30, 18)
+
+
 @dataclass
 class RallyConfig:
     """Parameters of the simulated rally.
@@ -341,7 +349,7 @@ class Rally:
                 self._dynamics_arm = self.arm.clone()
             return replay(Trajectory.from_poses(grid, P, Q), self.arm, weighting=cfg.weighting,
                           rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm,
-                          q_start=q_start, dynamics_from=dynamics_from)
+                          q_start=q_start, dynamics_from=dynamics_from, dynamics_lead=DYNAMICS_LEAD)
 
     # -- one ball -----------------------------------------------------------------------------
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:

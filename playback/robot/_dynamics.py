@@ -81,14 +81,14 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
 
 
 def windowed_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, needed: int, p_cmd: np.ndarray,
-                  quat_cmd: np.ndarray, lead: int = 40, **kw):
+                  quat_cmd: np.ndarray, lead: int = 40, check: int | None = None, **kw):
     """:func:`simulate_dynamics` whose ticks from ``needed`` on are those of the whole run, the
     dynamics started ``lead`` ticks before ``needed`` only, where the start is seen to be forgotten.
 
     The position-controlled arm forgets its start state: runs of the rally's replays started at the
     commanded state 10 or more ticks before a tick gave that tick's state bit for bit as the run
     from the first tick. So the dynamics is run from ``needed − lead`` on, and a second run from
-    ``needed − lead // 2`` up to ``needed``; when the two agree exactly at the last 3 ticks up to
+    ``needed − check`` up to ``needed``; when the two agree exactly at the last 3 ticks up to
     ``needed`` (both starts forgotten), the first run is kept and the ticks before its start are
     the commanded (kinematic) states; otherwise the whole run is made.
 
@@ -100,6 +100,8 @@ def windowed_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
         Paddle poses of the commanded joints (table frame, ``[w,x,y,z]``): the kinematic ticks'.
     lead : int
         Ticks the dynamics starts before ``needed``.
+    check : int, optional
+        Ticks the second run starts before ``needed``, 3 ≤ ``check`` < ``lead`` (default ``lead // 2``).
     **kw
         Of :func:`simulate_dynamics`.
 
@@ -108,13 +110,14 @@ def windowed_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     As :func:`simulate_dynamics`, and the first tick simulated (0 for the whole run).
     """
     n = len(q_cmd)
-    a, b = needed - lead, needed - lead // 2
-    if a <= 0 or needed >= n or lead < 6:
+    check = lead // 2 if check is None else int(check)
+    a, b = needed - lead, needed - check
+    if a <= 0 or needed >= n or lead < 6 or not 3 <= check < lead:
         return (*simulate_dynamics(arm, q_cmd, qd_cmd, dt, **kw), 0)
     run = _states(arm, q_cmd[a:], qd_cmd[a:], dt, **kw)
-    check = _states(arm, q_cmd[b:needed + 1], qd_cmd[b:needed + 1], dt, **kw)
+    other = _states(arm, q_cmd[b:needed + 1], qd_cmd[b:needed + 1], dt, **kw)
     k = needed - a
-    if not all(np.array_equal(x[k - 2:k + 1], y[-3:]) for x, y in zip(run[:2], check[:2])):
+    if not all(np.array_equal(x[k - 2:k + 1], y[-3:]) for x, y in zip(run[:2], other[:2])):
         return (*simulate_dynamics(arm, q_cmd, qd_cmd, dt, **kw), 0)
     q_act, qd_act = np.concatenate([q_cmd[:a], run[0]]), np.concatenate([qd_cmd[:a], run[1]])
     p_paddle, quat_paddle = np.concatenate([p_cmd[:a], run[2]]), np.concatenate([quat_cmd[:a], run[3]])

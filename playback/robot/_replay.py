@@ -292,7 +292,7 @@ def plan_time_scale(base: Trajectory, arm: Arm, controller: IKController, rate_h
 def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full", rate_hz: float = 200.0,
            progress=None, velocity_margin: float = 0.9, max_time_scale: float = 20.0,
            controller: IKController | None = None, dynamics_arm: Arm | None = None, q_start=None,
-           dynamics_from: float | None = None) -> Replay:
+           dynamics_from: float | None = None, dynamics_lead: tuple = (40, 20)) -> Replay:
     """Replay a desired paddle trajectory on the humanoid arm.
 
     Parameters
@@ -330,6 +330,9 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         is started shortly before it where that is seen to give the same states
         (:func:`~playback.robot.windowed_dynamics`), the ticks before are the commanded ones
         (``metrics["dynamics_from_tick"]`` says from which tick the states are simulated).
+    dynamics_lead : (int, int)
+        With ``dynamics_from``: the ticks before it that the dynamics and its check run start
+        (``lead`` and ``check`` of :func:`~playback.robot.windowed_dynamics`).
 
     Returns
     -------
@@ -356,7 +359,7 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
         else:
             needed = int(np.searchsorted(target.t, dynamics_from - 1e-9))
             q_act, qd_act, p_paddle, quat_paddle, body_dist, first = windowed_dynamics(
-                sim, ik.q, ik.qdot, dt, needed, ik.p, quat.from_matrix(ik.R))
+                sim, ik.q, ik.qdot, dt, needed, ik.p, quat.from_matrix(ik.R), *dynamics_lead)
     finally:
         if dynamics_arm is None:
             sim.close()

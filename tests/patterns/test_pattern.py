@@ -36,6 +36,19 @@ def test_pattern_passes_through_its_knots():
     assert pat.hit_time == pytest.approx(t[h] - t[0])
 
 
+def test_poses_are_the_poses_of_evaluate():
+    """poses() (no velocities: the rally's blends and checks) gives evaluate()'s p and q bit for bit,
+    also outside [0, duration] (clipped), and the kept knot rotation vectors are to_rotvec's."""
+    from patterns.pattern import to_rotvec
+    pat, _ = _pattern()
+    t = np.linspace(-0.1, pat.duration + 0.1, 97)
+    tr = pat.evaluate(t)
+    p, q = pat.poses(t)
+    np.testing.assert_array_equal(p, tr.p)
+    np.testing.assert_array_equal(q, tr.q)
+    np.testing.assert_array_equal(pat.knot_rotvecs(), to_rotvec(pat.knot_quaternions, pat.reference_quaternion))
+
+
 def test_pattern_is_c2_and_velocities_are_derivatives():
     pat, _ = _pattern()
     assert _jumps(pat, 1) < 1e-6 and _jumps(pat, 2) < 1e-6
