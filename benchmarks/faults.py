@@ -182,6 +182,8 @@ def mount_used(info, paddle):
     ``paddle`` the session.json values it was given."""
     q, p = np.asarray(paddle.imu_quaternion, float), np.asarray(paddle.imu_position, float)
     rot, lev, ref = info.get("imu_mount_rotation", {}), info.get("lever_arm", {}), info.get("mount_refinement", {})
+    if "layout_turn" in info:           # fused again with the rotation turned back by the layout's symmetry
+        q = np.asarray(info["layout_turn"]["quaternion_used"], float)
     if rot.get("applied"):
         q = np.asarray(rot["quaternion_estimated"], float)
     if lev.get("applied"):

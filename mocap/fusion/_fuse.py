@@ -54,7 +54,7 @@ from ._filter import MODELS, ErrorStateKF
 from ._heap import large_arrays_mapped, release_freed_memory
 from ._initialisation import initial_state
 from ._mount import estimate_mount
-from ._mount_correction import mount_check_pending, refined_rig
+from ._mount_correction import LayoutTurn, layout_turn_warning, mount_check_pending, refined_rig
 from ._mount_refinement import stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
@@ -191,9 +191,24 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}")
-    clock = time.process_time()
-    wall = time.perf_counter()
+    run = partial(_fuse, mode=mode, causal=causal, progress=progress, started=(time.process_time(), time.perf_counter()),
+                  settings=_Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
+                                     filter_params, estimate_mount_rotation, check_cameras))
+    try:
+        return run(rec, observations)
+    except LayoutTurn as turn:      # the markers were labelled in a turned paddle frame: again, with the mount turned back
+        return run(turn.recording(rec), None, layout_turn=(turn, np.asarray(rec.rig.paddle.imu_quaternion, float)))
+
+
+def _fuse(rec, observations, mode, causal, progress, started, settings, layout_turn=None) -> FusionResult:
+    """:func:`fuse` with its options in ``settings``; ``started`` (CPU s, wall s) when it was called;
+    ``layout_turn`` (:class:`mocap.fusion._mount_correction.LayoutTurn`, session.json's rotation):
+    the second pass of a mount rotation turned back by the marker layout's symmetry."""
+    clock, wall = started
     info = {"format": "strokelab-fusion", "version": 1, "mode": mode, "causal": bool(causal), "warnings": []}
+    if layout_turn is not None:
+        layout_turn_warning(info, *layout_turn)
+    settings = replace(settings, restart_on_turn=layout_turn is None)
     say = (lambda f: progress(round(100 * f), 100)) if progress is not None else (lambda f: None)
     has_imu = rec.imu is not None and len(rec.imu) > 0
     large_arrays_mapped()
@@ -201,7 +216,7 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     if obs is None and rec.optical_kind is not None:
         obs = optical_observations(rec)
     say(0.1)
-    rec, obs, cameras_ok = _checked_cameras(rec, obs, mode, check_cameras, info)
+    rec, obs, cameras_ok = _checked_cameras(rec, obs, mode, settings.check_cameras, info)
     release_freed_memory()          # the optical stage's temporaries: not kept under the filter's history
     if obs is not None:             # frames whose labelling stayed ambiguous: no pose, bridged by the IMU
         info["ambiguous_frames"] = int(obs.info.get("ambiguous_frames", 0))
@@ -223,12 +238,10 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
         info["noise"] = {k: noise[k] for k in ("gyro_noise", "accel_noise")}
         return _finish(traj, info, clock, wall, say)
     if not cameras_ok:
-        estimate_lever = estimate_gyro_scale = estimate_mount_rotation = False
+        settings = replace(settings, estimate_lever=False, estimate_gyro_scale=False, estimate_mount_rotation=False)
         warn(info, "mount_estimates_skipped", "the camera check failed: the IMU mount rotation, lever-arm and "
              "gyro-scale estimates are not applied (a bad camera would make them fit its error)", 0)
-    settings = _Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
-                         filter_params, estimate_mount_rotation, check_cameras)
-    if observations is None and obs.pose_cov is not None and _measurement_kind(obs, coupling, rec.rig) != "pose":
+    if observations is None and obs.pose_cov is not None and _measurement_kind(obs, settings.coupling, rec.rig) != "pose":
         obs = replace(obs, pose_cov=None)       # only the pose updates use it (64 MB an hour); obs is ours
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
     forget_raw_blobs()                          # the filter is done with them
@@ -289,6 +302,7 @@ class _Settings:
     filter_params: dict
     estimate_mount_rotation: bool = True
     check_cameras: bool = True
+    restart_on_turn: bool = False
 
 
 def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
@@ -449,7 +463,7 @@ def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages
         ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
                                                                         noise, length)
     refined = refined_rig(ekf_cal, t, gyro, accel, obs, kind, rig, noise, info,   # a mount fault found: refined
-                          defer_check=defer_mount_check)
+                          defer_check=defer_mount_check, restart_on_turn=settings.restart_on_turn)
     if refined is not None:
         rig = refined
         init, info["initialisation"] = _start(t, gyro, accel, obs, rig, noise)

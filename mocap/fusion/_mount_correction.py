@@ -68,7 +68,7 @@ def mount_check_pending(info) -> bool:
     return bool(check.get("differs") and check.get("deferred"))
 
 
-def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=False):
+def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=False, restart_on_turn=False):
     """The rig with its IMU mount refined from the innovations, or None (mount unchanged).
 
     Refines where an estimate before the filter corrected the mount (fusion.json
@@ -79,7 +79,9 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
     (``imu_mount_rotation_refined``, ``_corrected`` or ``_withdrawn``, ``lever_arm_refined``)
     with the values used. ``defer_check``: the IMU times may still change (the innovation-based
     timing is to come, and a clock error looks like a mount error to the check): a difference
-    found is recorded (``stated_check.deferred``, :func:`mount_check_pending`), not corrected."""
+    found is recorded (``stated_check.deferred``, :func:`mount_check_pending`), not corrected.
+    ``restart_on_turn``: a refined lever arm that is the marker layout's symmetry turning session.json's
+    IMU position raises :class:`LayoutTurn` (else it is the warning ``imu_mount_rotation_ambiguous``)."""
     rot_info = info.get("imu_mount_rotation")
     rotation = bool(rot_info is not None and rot_info.get("applied"))
     lever = bool(info.get("lever_arm", {}).get("applied"))
@@ -113,20 +115,72 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
         warn(info, "lever_arm_refined", f"IMU lever arm refined from the filter's innovations by "
              f"{np.round(d, 2).tolist()} ± {np.round(s, 2).tolist()} mm (paddle frame); used "
              f"{np.round(1e3 * paddle.imu_position, 2).tolist()} mm", 1e-3 * float(np.linalg.norm(d)))
-        _symmetric_turn_warning(info, paddle)
+        _symmetric_turn(info, paddle, restart_on_turn)
     return replace(rig, paddle=paddle)
 
 
-def _symmetric_turn_warning(info, paddle) -> None:
-    """Warn when the lever-arm correction is the marker layout's symmetry turning session.json's IMU
-    position (:func:`mocap.fusion._mount_slip.symmetry_turn`): the mount rotation is then likely
-    typed off by that turn, which no datum can show."""
+class LayoutTurn(Exception):
+    """session.json's IMU mount rotation is off by a symmetry turn of the marker layout: the optical
+    stage labelled the markers in the turned paddle frame (it tells the layout's labellings apart by
+    the IMU's up seen through the typed mount), so the recording is fused again from the start with
+    the mount rotation turned back (:func:`refined_rig` raises it; :func:`mocap.fusion.fuse` catches it).
+
+    Attributes
+    ----------
+    quaternion : ndarray (4,)
+        The mount rotation (sensor → paddle) to fuse with: ``Sᵀ R_used``.
+    turn : dict
+        :func:`mocap.fusion._mount_slip.symmetry_turn`'s result, plus ``quaternion_first_pass`` (the
+        rotation the first pass used) and ``imu_position_refined_m`` (the lever arm that showed it,
+        paddle frame, m).
+    """
+
+    def __init__(self, quaternion, turn):
+        super().__init__("IMU mount rotation off by the marker layout's symmetry")
+        self.quaternion, self.turn = quaternion, turn
+
+    def recording(self, rec):
+        """``rec`` with the turned mount rotation (its lever arm session.json's)."""
+        paddle = replace(rec.rig.paddle, imu_quaternion=self.quaternion)
+        return replace(rec, rig=replace(rec.rig, paddle=paddle))
+
+
+def layout_turn_warning(info, turn: LayoutTurn, stated_q) -> None:
+    """Record a mount rotation turned by the layout's symmetry (fusion.json ``layout_turn``) and warn,
+    naming both mounts that fit the data (``stated_q``: session.json's rotation, sensor → paddle)."""
+    t = turn.turn
+    info["layout_turn"] = {**{k: v for k, v in t.items() if k != "S"}, "quaternion_stated": stated_q,
+                           "quaternion_used": turn.quaternion}
+    warn(info, "imu_mount_rotation_corrected", f"the lever arm found from the data is session.json's IMU position "
+         f"turned by the marker layout's {t['angle_deg']:.0f} deg symmetry (about {np.round(t['rotvec_deg'], 1).tolist()} "
+         f"deg, paddle frame; {1e3 * t['distance_m']:.1f} mm from it): the IMU mount rotation in session.json "
+         f"(paddle.imu.quaternion {np.round(stated_q, 5).tolist()}) is off by that turn, and the markers "
+         f"were labelled in the turned paddle frame. Fused again with {np.round(turn.quaternion, 5).tolist()} and "
+         f"session.json's position. The markers cannot tell the two apart: if paddle.imu.position is what is wrong, the "
+         f"mount is session.json's with position {np.round(1e3 * np.asarray(t['imu_position_refined_m']), 1).tolist()} mm "
+         f"and the paddle frame turned by the symmetry; check paddle.imu in session.json", t["angle_deg"])
+
+
+def _symmetric_turn(info, paddle, restart) -> None:
+    """When the lever-arm correction is the marker layout's symmetry turning session.json's IMU position
+    (:func:`mocap.fusion._mount_slip.symmetry_turn`), the mount rotation is typed off by that turn:
+    :class:`LayoutTurn` is raised when ``restart`` (fuse again with it turned back), else it is a
+    warning (``imu_mount_rotation_ambiguous``: a second turn after the restart)."""
     lev = info["lever_arm"]
     typed = np.asarray(lev["imu_position_used_m"], float) - np.asarray(lev["correction_paddle_m"], float)
     turn = symmetry_turn(paddle.markers, typed, paddle.imu_position)
-    info["mount_refinement"]["symmetry_turn"] = turn or {"found": False}
-    if turn is not None:
-        warn(info, "imu_mount_rotation_ambiguous", f"the lever-arm correction turns session.json's IMU position by "
-             f"the marker layout's {turn['angle_deg']:.0f} deg symmetry (about {np.round(turn['rotvec_deg'], 1).tolist()} "
-             f"deg, paddle frame): the IMU mount rotation in session.json is likely off by that turn, which the markers "
-             f"cannot show (the trajectory is the paddle turned by it); check paddle.imu.quaternion", turn["angle_deg"])
+    info["mount_refinement"]["symmetry_turn"] = {k: v for k, v in (turn or {"found": False}).items() if k != "S"}
+    if turn is None:
+        return
+    R_used = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
+    q_turned = quat.from_matrix(turn["S"].T @ R_used)
+    if restart:
+        raise LayoutTurn(q_turned, {**turn, "quaternion_first_pass": np.asarray(paddle.imu_quaternion, float),
+                                    "imu_position_refined_m": np.asarray(paddle.imu_position, float)})
+    warn(info, "imu_mount_rotation_ambiguous", f"the lever-arm correction turns session.json's IMU position by "
+         f"the marker layout's {turn['angle_deg']:.0f} deg symmetry (about {np.round(turn['rotvec_deg'], 1).tolist()} "
+         f"deg, paddle frame) again after the mount rotation was turned back: the IMU mount is one of "
+         f"{np.round(paddle.imu_quaternion, 5).tolist()} (position {np.round(1e3 * paddle.imu_position, 1).tolist()} mm) "
+         f"and {np.round(q_turned, 5).tolist()} (position {np.round(1e3 * typed, 1).tolist()} mm), which the markers "
+         f"cannot tell apart (the trajectory is the paddle turned by it); check paddle.imu in session.json",
+         turn["angle_deg"])

@@ -86,10 +86,11 @@ def symmetry_turn(markers, p_typed, p_used, tol=3e-3) -> dict | None:
 
     With a layout symmetric under a turn ``S`` (a square: 90° about the face normal) the optical
     stage tells its labellings apart by the IMU's "up" seen through the typed mount
-    (:mod:`mocap.optical._gravity`); a mount typed ``S`` off then turns the tracked paddle frame by
-    ``S``, every datum stays consistent, and only the lever arm shows it: the IMU's position in the
-    turned frame is the typed one turned (``S p + c`` or ``Sᵀ (p − c)``, ``S m + c`` mapping the
-    layout onto itself).
+    (:mod:`mocap.optical._gravity`); a mount typed ``S`` off (``R_typed = S R_true``, paddle
+    frame) then turns the tracked paddle frame by ``S`` (``R_tracked = R Sᵀ``), every datum but the
+    lever arm stays consistent, and the lever arm shows it: the IMU's position in the turned frame
+    is the typed one turned, ``S p + c`` (``S m + c`` mapping the layout onto itself; the turns are
+    a group, so ``Sᵀ`` is among them too).
 
     Parameters
     ----------
@@ -103,8 +104,10 @@ def symmetry_turn(markers, p_typed, p_used, tol=3e-3) -> dict | None:
     Returns
     -------
     dict or None
-        ``angle_deg`` of the turn, ``rotvec_deg`` (3,) paddle frame, ``distance_m``; None when no
-        symmetry of the layout (other than the identity) explains the correction.
+        ``S`` (3, 3) the turn (paddle frame; the mount in the right frame is ``Sᵀ R_used``, the
+        IMU position there the typed one), ``angle_deg`` of the turn, ``rotvec_deg`` (3,) paddle
+        frame, ``distance_m``; None when no symmetry of the layout (other than the identity)
+        explains the correction.
     """
     m = np.asarray(markers, float)
     if len(m) < 3:
@@ -114,11 +117,10 @@ def symmetry_turn(markers, p_typed, p_used, tol=3e-3) -> dict | None:
         return None
     c = m.mean(0) - np.einsum("kij,j->ki", S, m.mean(0))                   # S m + c maps the layout onto itself
     p, q = np.asarray(p_typed, float), np.asarray(p_used, float)
-    turned = np.concatenate([np.einsum("kij,j->ki", S, p) + c, np.einsum("kji,kj->ki", S, p - c)])
-    dist = np.linalg.norm(turned - q, axis=1)
+    dist = np.linalg.norm(np.einsum("kij,j->ki", S, p) + c - q, axis=1)
     k = int(np.argmin(dist))
-    rot = quat.log(quat.from_matrix(S[k % len(S)]))
+    rot = quat.log(quat.from_matrix(S[k]))
     if dist[k] > tol or np.linalg.norm(rot) < 1e-6 or np.linalg.norm(q - p) < 2 * tol:
         return None
-    return {"angle_deg": float(np.rad2deg(np.linalg.norm(rot))), "rotvec_deg": np.rad2deg(rot),
+    return {"S": S[k], "angle_deg": float(np.rad2deg(np.linalg.norm(rot))), "rotvec_deg": np.rad2deg(rot),
             "distance_m": float(dist[k])}

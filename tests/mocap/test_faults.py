@@ -9,7 +9,7 @@ import pytest
 from mocap.base import InputError, Trajectory, trajectory_errors
 from mocap.base import rotations as quat
 from mocap.fusion import FusionDiverged, fuse
-from mocap.sim import simulate_session
+from mocap.sim import make_rig, player, simulate_session
 
 
 @pytest.fixture(scope="module")
@@ -102,6 +102,22 @@ def test_wrong_lever_arm_is_corrected_refined_and_named(session):
                                                                                 - pad.imu_position))
     e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
     assert e["orientation_deg"] < 2 * e0["orientation_deg"] and e["position_mm"] < 2 * e0["position_mm"]
+
+
+@pytest.mark.slow
+def test_a_mount_typed_off_by_the_square_layouts_symmetry_is_turned_back_and_named():
+    # the optical stage labels a square's markers by the IMU's up through the typed mount: a mount 90 deg
+    # off about the face normal turns the tracked paddle frame with it, and only the lever arm shows it
+    rec = simulate_session(rig=make_rig("square", n_cameras=3), n_strokes=4, seed=12, player=player("tall"))
+    truth = Trajectory.from_frame(rec.truth)
+    res = fuse(_mount(rec, [0.0, 0.0, np.pi / 2]))
+    turn = res.info["layout_turn"]
+    w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"]
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(90.0, abs=1e-6) and "paddle.imu.position" in w[0]["message"]
+    np.testing.assert_allclose(np.abs(quat.multiply(quat.conjugate(turn["quaternion_used"]),
+                                                    rec.rig.paddle.imu_quaternion)[0]), 1.0, atol=1e-9)
+    assert "lever_arm_corrected" not in [w["code"] for w in res.info["warnings"]]
+    assert trajectory_errors(res.trajectory, truth)["orientation_deg"] < 0.1
 
 
 def test_a_diverging_fusion_stops_with_an_input_error_naming_the_mount(session):

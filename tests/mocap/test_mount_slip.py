@@ -50,6 +50,8 @@ def test_a_lever_correction_that_is_the_layouts_symmetry_turning_the_imu_is_foun
     c = m.mean(0) - S @ m.mean(0)
     out = symmetry_turn(m, p, S @ p + c + 1e-4)
     assert out is not None and out["angle_deg"] == pytest.approx(turn_deg, abs=1e-6)
+    # a mount typed S off (R_typed = S R_true) is turned back exactly by the turn found
+    np.testing.assert_allclose(out["S"].T @ (S @ R_TYPED), R_TYPED, atol=1e-9)
 
 
 @pytest.mark.parametrize("layout", ["square", "asymmetric5"])
