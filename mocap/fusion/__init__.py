@@ -20,7 +20,7 @@ from ._robust import huber_lstsq, jackknife_covariance, wald_chi2
 from ._gyro_scale import estimate_gyro_scale
 from ._mount import MountData, estimate_mount
 from ._mount_rotation import estimate_mount_rotation
-from ._mount_slip import axis_slip, symmetry_turn
+from ._mount_slip import axis_slip, hidden_turns, symmetry_turn
 from ._mount_check import check_stated_mount
 from ._accel_offset import accel_timing, estimate_accel_offset
 from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
@@ -39,4 +39,4 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
            "estimate_time_offset", "estimate_accel_offset", "accel_timing", "imu_rate_states", "imu_rate_trajectory", "paddle_trajectory", "MODES", "FusionResult", "fuse",
            "warn", "camera_clock_offsets", "camera_imu_offsets", "with_camera_clocks", "camera_residuals", "no_pose_cause", "repair_cameras", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]
 from ._kernels import interp_columns  # noqa: E402
-__all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn"]
+__all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn", "hidden_turns"]

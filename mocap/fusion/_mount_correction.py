@@ -20,7 +20,7 @@ import numpy as np
 from ..base import rotations as quat
 from ._mount_check import check_stated_mount
 from ._mount_refinement import refine_mount
-from ._mount_slip import axis_slip, symmetry_turn
+from ._mount_slip import axis_slip, hidden_turns, symmetry_turn
 from ._warnings import warn
 
 
@@ -83,6 +83,8 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
     ``restart_on_turn``: a refined lever arm that is the marker layout's symmetry turning session.json's
     IMU position raises :class:`LayoutTurn` (else it is the warning ``imu_mount_rotation_ambiguous``)."""
     rot_info = info.get("imu_mount_rotation")
+    if rot_info is not None:
+        _hidden_turn_warning(info, rig.paddle)
     rotation = bool(rot_info is not None and rot_info.get("applied"))
     lever = bool(info.get("lever_arm", {}).get("applied"))
     stated_check = rot_info is not None and not rotation
@@ -159,6 +161,20 @@ def layout_turn_warning(info, turn: LayoutTurn, stated_q) -> None:
          f"session.json's position. The markers cannot tell the two apart: if paddle.imu.position is what is wrong, the "
          f"mount is session.json's with position {np.round(1e3 * np.asarray(t['imu_position_refined_m']), 1).tolist()} mm "
          f"and the paddle frame turned by the symmetry; check paddle.imu in session.json", t["angle_deg"])
+
+
+def _hidden_turn_warning(info, paddle) -> None:
+    """Warn (``imu_mount_rotation_unverifiable``) when the marker layout has a symmetry turn that
+    leaves the IMU position in place (:func:`mocap.fusion._mount_slip.hidden_turns`): a mount
+    rotation typed off by it would go unnoticed."""
+    turns = hidden_turns(paddle.markers, paddle.imu_position)
+    if turns:
+        angles = [float(np.linalg.norm(r)) for r in turns]
+        warn(info, "imu_mount_rotation_unverifiable", f"the marker layout is symmetric under "
+             f"{len(turns)} turn(s) ({', '.join(f'{a:.0f} deg' for a in angles)}, first about "
+             f"{np.round(turns[0], 1).tolist()} deg, paddle frame) that leave the IMU position in place: the "
+             f"markers are labelled through the IMU mount, so a paddle.imu.quaternion typed off by such a turn "
+             f"cannot be found from the data and would turn the whole trajectory; check it", max(angles))
 
 
 def _symmetric_turn(info, paddle, restart) -> None:

@@ -81,6 +81,39 @@ def axis_slip(R_refined, cov, R_typed, threshold=11.34) -> dict | None:
             "difference_rad": d[k]}
 
 
+def _layout_turns(m):
+    """The layout's symmetry turns ``S`` (K, 3, 3) and offsets ``c`` (K, 3): ``S m + c`` maps it onto itself."""
+    S = relabelling_rotations(m, np.ones(len(m), bool), 1e-3)
+    return S, m.mean(0) - np.einsum("kij,j->ki", S, m.mean(0))
+
+
+def hidden_turns(markers, p, tol=3e-3) -> list:
+    """The marker layout's symmetry turns that leave the IMU position (nearly) in place: a mount
+    rotation typed off by one of them turns the tracked paddle frame with it (see
+    :func:`symmetry_turn`) and, the lever arm not showing it either, cannot be found.
+
+    Parameters
+    ----------
+    markers : ndarray (M, 3)
+        Marker positions, paddle frame (m).
+    p : ndarray (3,)
+        The IMU position, paddle frame (m).
+    tol : float
+        :func:`symmetry_turn`'s tolerance: turns moving ``p`` less than ``2 tol`` (m) are hidden.
+
+    Returns
+    -------
+    list of ndarray (3,)
+        Their rotation vectors (deg, paddle frame); empty for an asymmetric layout.
+    """
+    m = np.asarray(markers, float)
+    if len(m) < 3:
+        return []
+    S, c = _layout_turns(m)
+    moved = np.linalg.norm(np.einsum("kij,j->ki", S, np.asarray(p, float)) + c - p, axis=1)
+    return [np.rad2deg(quat.log(quat.from_matrix(S[k]))) for k in np.flatnonzero(moved < 2 * tol)]
+
+
 def symmetry_turn(markers, p_typed, p_used, tol=3e-3) -> dict | None:
     """A lever-arm correction that is the marker layout's symmetry acting on the typed IMU position.
 
@@ -112,10 +145,9 @@ def symmetry_turn(markers, p_typed, p_used, tol=3e-3) -> dict | None:
     m = np.asarray(markers, float)
     if len(m) < 3:
         return None
-    S = relabelling_rotations(m, np.ones(len(m), bool), 1e-3)
+    S, c = _layout_turns(m)
     if not len(S):
         return None
-    c = m.mean(0) - np.einsum("kij,j->ki", S, m.mean(0))                   # S m + c maps the layout onto itself
     p, q = np.asarray(p_typed, float), np.asarray(p_used, float)
     dist = np.linalg.norm(np.einsum("kij,j->ki", S, p) + c - q, axis=1)
     k = int(np.argmin(dist))

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mocap.base import rotations as quat
-from mocap.fusion import axis_slip, symmetry_turn
+from mocap.fusion import axis_slip, hidden_turns, symmetry_turn
 from mocap.sim import LAYOUTS
 
 R_TYPED = quat.to_matrix(quat.exp(np.array([0.4, -1.1, 2.0])))       # any typed mount, not axis-aligned
@@ -59,3 +59,11 @@ def test_an_ordinary_lever_correction_is_not_taken_for_a_symmetry(layout):
     p = np.array([0.012, -0.025, -0.006])
     assert symmetry_turn(LAYOUTS[layout], p, p + [0.03, 0.03, -0.03]) is None
     assert symmetry_turn(LAYOUTS[layout], p, p + [0.001, 0.0, 0.0]) is None
+
+
+def test_the_turns_of_a_symmetric_layout_that_leave_the_imu_in_place_are_named():
+    m = LAYOUTS["square"]
+    centre = np.array([0.0, 0.0, -0.006])              # on the face normal through the layout's centre
+    assert sorted(round(float(np.linalg.norm(r))) for r in hidden_turns(m, centre)) == [90, 90, 180]
+    assert hidden_turns(m, np.array([0.012, -0.025, -0.006])) == []
+    assert hidden_turns(LAYOUTS["asymmetric5"], centre) == []
