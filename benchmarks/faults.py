@@ -153,7 +153,15 @@ MOUNT_SESSIONS = [  # (seed, player, rig layout or None, cameras or None): the -
 ]
 """Seed 12's square layout is symmetric under 90° about the face normal: the optical stage tells its
 labellings apart by the IMU's "up" seen through the mount (mocap.optical._gravity), so a mount typed
-90° off about that normal is consistent with every datum and cannot be found (its row is missed)."""
+90° off about that normal turns the tracked paddle frame with it; only the lever arm shows it (session.json's
+IMU position turned by the symmetry), and the fusion runs again with the mount turned back (fusion.json
+``layout_turn``). The arbitrary 150° mount fits none of the square's labellings: no pose, an exit-2 error
+naming the mount rotation.
+
+On fast-forehand seeds 3-5 every mount fault that is not an axis slip ends at the mount the nominal session's
+own check points to (its ``stated_check`` angle, 0.04-0.07°, chi2 2-7 for 3 dof): the innovations' own
+optimum. It is pixel noise, not a bias: with the IMU and pixels noise-free the check is 0.002° off, with a
+fifth of the pixel noise 0.013°; so those rows are at 2.0-2.4x nominal, which uses the exact mount."""
 MOUNT_FAULTS = ("mount 0.2 deg about y", "mount 5 deg about x", "mount 90 deg about z", "mount arbitrary 150 deg",
                 "lever arm 50 mm xyz")
 

@@ -290,6 +290,20 @@ def _bias_warnings(check, pairs, wide, passed, info) -> None:
 
 
 
+def _ambiguity_cause(obs) -> str:
+    """Why a symmetric layout's labelling stayed ambiguous: the up direction at rests, seen through the
+    IMU mount, fit none of its labellings (a wrong mount rotation), there was no rest to give one, or
+    none was given (no imu.csv)."""
+    rests = obs.info.get("rest_up_frames")
+    why = "the marker layout (session.json paddle.markers) is symmetric and its labellings are told apart by the "
+    if rests:
+        return why + (f"accelerometer's up at rests seen through the IMU mount: at {rests} resting frames it fits none "
+                      "of them, so the IMU mount rotation in session.json (paddle.imu.quaternion) is likely wrong")
+    if rests == 0:
+        return why + "accelerometer's up at rests, and the recording has no rest (gyro and accelerometer quiet)"
+    return why + "accelerometer's up at rests, which was not given"
+
+
 def no_pose_cause(obs, rec, info) -> str:
     """The likely cause, in words, of an optical stream that gave no paddle pose at all."""
     if obs.source == "poses":
@@ -304,8 +318,7 @@ def no_pose_cause(obs, rec, info) -> str:
     also = f" (also with gates of {WIDE_GATES[-1]['epipolar_gate']:g} px)" if wide else ""
     ambiguous = int(obs.info.get("ambiguous_frames", 0))
     if ambiguous:
-        return (f"the marker labelling stayed ambiguous ({ambiguous} frames): the marker layout (session.json "
-                "paddle.markers) is symmetric and no up direction from the accelerometer resolved it")
+        return f"the marker labelling stayed ambiguous ({ambiguous} frames): " + _ambiguity_cause(obs)
     if obs.info.get("candidates", 0) == 0:
         return (f"the cameras' blobs never meet on epipolar lines{also}: the camera calibration in session.json "
                 "(cameras[].K, dist, R, t) is off, or the cameras did not see the markers at the same time")

@@ -536,8 +536,10 @@ def optical_observations(rec, tracker: OpticalTracker | None = None, progress=No
         t, uv, seen, camera_t = blob_table(rec, camera_times=True)
         tracker = tracker or OpticalTracker()
         ambiguous = layout_ambiguity(rig.paddle.markers)["relabelling_rms_m"] < tracker.sigma_distance
-        obs = tracker.track(rig, t, uv, up_body=rest_up_direction(rec, t) if ambiguous else None,
-                            camera_t=camera_t, symmetric=ambiguous)
+        up = rest_up_direction(rec, t) if ambiguous else None
+        obs = tracker.track(rig, t, uv, up_body=up, camera_t=camera_t, symmetric=ambiguous)
+        if up is not None:                  # how many frames had an up direction to tell the labellings apart
+            obs.info["rest_up_frames"] = int(np.isfinite(up).all(1).sum())
         # staggered triggers show here (see the module docstring)
         obs.camera_t = camera_t
         obs.info["mean_cameras_per_frame"] = float(seen.sum(1).mean()) if len(t) else 0.0

@@ -188,6 +188,10 @@ def test_fusion_reports_ambiguous_frames(equilateral):
     # no pose at all: an error naming the ambiguity, not an inertial trajectory that drifts (issue 19)
     with pytest.raises(InputError, match=f"labelling stayed ambiguous \\({obs.info['ambiguous_frames']} frames"):
         fuse(equilateral, observations=obs)
+    # with an up direction at rests that fits no labelling (a wrong mount rotation), the error names the mount
+    obs.info["rest_up_frames"] = 120
+    with pytest.raises(InputError, match="120 resting frames it fits none of them, so the IMU mount rotation"):
+        fuse(equilateral, observations=obs, check_cameras=False)
 
 
 def test_staggered_fused_as_good_as_synchronised():
