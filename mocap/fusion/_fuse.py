@@ -24,7 +24,10 @@ gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment ma
 corrected there is refined from the filter's own innovations (``mount_refinement``;
 :mod:`mocap.fusion._mount_refinement`); one not corrected there is checked against them on a
 window (``imu_mount_rotation.stated_check``), and corrected when they identify a difference
-(:mod:`mocap.fusion._mount_correction`).
+(:mod:`mocap.fusion._mount_correction`). A refined lever arm that is session.json's IMU position
+turned by a symmetry of the marker layout means the mount rotation is typed off by that turn and the
+markers were labelled in the turned frame: the recording is fused again from the optical stage with
+the rotation turned back (fusion.json ``layout_turn``).
 
 Every correction applied and every estimate not identified is an entry of fusion.json
 ``warnings`` (:func:`mocap.fusion.warn`); a fusion that diverged raises
