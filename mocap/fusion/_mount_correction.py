@@ -133,8 +133,8 @@ class LayoutTurn(Exception):
         The mount rotation (sensor → paddle) to fuse with: ``Sᵀ R_used``.
     turn : dict
         :func:`mocap.fusion._mount_slip.symmetry_turn`'s result, plus ``quaternion_first_pass`` (the
-        rotation the first pass used) and ``imu_position_refined_m`` (the lever arm that showed it,
-        paddle frame, m).
+        rotation the first pass used), ``imu_position_refined_m`` (the lever arm that showed it,
+        paddle frame, m) and ``first_pass_warnings`` (codes).
     """
 
     def __init__(self, quaternion, turn):
@@ -151,16 +151,21 @@ def layout_turn_warning(info, turn: LayoutTurn, stated_q) -> None:
     """Record a mount rotation turned by the layout's symmetry (fusion.json ``layout_turn``) and warn,
     naming both mounts that fit the data (``stated_q``: session.json's rotation, sensor → paddle)."""
     t = turn.turn
+    first, used = np.asarray(t["quaternion_first_pass"], float), np.asarray(turn.quaternion, float)
+    angle = lambda a, b: float(np.rad2deg(np.linalg.norm(quat.log(quat.multiply(quat.conjugate(a), b)))))  # noqa: E731
     info["layout_turn"] = {**{k: v for k, v in t.items() if k != "S"}, "quaternion_stated": stated_q,
-                           "quaternion_used": turn.quaternion}
+                           "quaternion_used": used, "angle_from_stated_deg": angle(stated_q, used)}
+    q5 = lambda q: np.round(q, 5).tolist()                                                                # noqa: E731
+    was = (f"session.json's {q5(stated_q)}" if angle(stated_q, first) < 1e-4 else
+           f"session.json's {q5(stated_q)} as corrected from the data to {q5(first)}")
     warn(info, "imu_mount_rotation_corrected", f"the lever arm found from the data is session.json's IMU position "
          f"turned by the marker layout's {t['angle_deg']:.0f} deg symmetry (about {np.round(t['rotvec_deg'], 1).tolist()} "
-         f"deg, paddle frame; {1e3 * t['distance_m']:.1f} mm from it): the IMU mount rotation in session.json "
-         f"(paddle.imu.quaternion {np.round(stated_q, 5).tolist()}) is off by that turn, and the markers "
-         f"were labelled in the turned paddle frame. Fused again with {np.round(turn.quaternion, 5).tolist()} and "
-         f"session.json's position. The markers cannot tell the two apart: if paddle.imu.position is what is wrong, the "
-         f"mount is session.json's with position {np.round(1e3 * np.asarray(t['imu_position_refined_m']), 1).tolist()} mm "
-         f"and the paddle frame turned by the symmetry; check paddle.imu in session.json", t["angle_deg"])
+         f"deg, paddle frame; {1e3 * t['distance_m']:.1f} mm from it): the IMU mount rotation ({was}) is off by that "
+         f"turn, and the markers were labelled in the turned paddle frame. Fused again with {q5(used)} and "
+         f"session.json's position ({angle(stated_q, used):.2f} deg from session.json's rotation). The markers cannot "
+         f"tell the two apart: if paddle.imu.position is what is wrong, the mount is {q5(first)} with position "
+         f"{np.round(1e3 * np.asarray(t['imu_position_refined_m']), 1).tolist()} mm and the paddle frame turned by the "
+         f"symmetry; check paddle.imu in session.json", info["layout_turn"]["angle_from_stated_deg"])
 
 
 def _hidden_turn_warning(info, paddle) -> None:
@@ -192,7 +197,8 @@ def _symmetric_turn(info, paddle, restart) -> None:
     q_turned = quat.from_matrix(turn["S"].T @ R_used)
     if restart:
         raise LayoutTurn(q_turned, {**turn, "quaternion_first_pass": np.asarray(paddle.imu_quaternion, float),
-                                    "imu_position_refined_m": np.asarray(paddle.imu_position, float)})
+                                    "imu_position_refined_m": np.asarray(paddle.imu_position, float),
+                                    "first_pass_warnings": [w["code"] for w in info.get("warnings", [])]})
     warn(info, "imu_mount_rotation_ambiguous", f"the lever-arm correction turns session.json's IMU position by "
          f"the marker layout's {turn['angle_deg']:.0f} deg symmetry (about {np.round(turn['rotvec_deg'], 1).tolist()} "
          f"deg, paddle frame) again after the mount rotation was turned back: the IMU mount is one of "

@@ -398,7 +398,12 @@ class MarkerLabeller:
         up = np.asarray(up_body, dtype=float)
         u = np.einsum("fqij,fj->fqi", R, np.where(np.isfinite(up), up, 0.0))
         cos = np.clip(u @ self.up_world, -1.0, 1.0)
-        c = np.minimum((np.arccos(cos) / self.up_sigma) ** 2, self.up_cap)
+        c = (np.arccos(cos) / self.up_sigma) ** 2
+        # where the up fits no labelling (a mount rotation typed wrong) the least misfit one is preferred,
+        # by at most the cap: the fusion can then find the mount from the poses of one consistent frame
+        best = np.where(np.isfinite(c), c, np.inf).min(axis=1, initial=np.inf, keepdims=True)
+        best = np.where(np.isfinite(best) & (best > self.up_cap), best, 0.0)
+        c = np.minimum(c - best, self.up_cap)
         return np.where(np.isfinite(up).all(-1)[:, None] & np.isfinite(c), c, 0.0)
 
     def _cone_cost(self, Xs: np.ndarray, Vs: np.ndarray, Y: np.ndarray | None = None,

@@ -243,3 +243,24 @@ def test_each_camera_clock_offset_is_found_with_its_uncertainty():
     assert est["trajectory_clock"] == "imu"                     # the result on the IMU's clock, the truth's here
     err = trajectory_errors(fused.trajectory, Trajectory.from_frame(rec.truth))
     assert err["position_mm"] < 0.3
+
+
+def test_an_up_direction_that_fits_no_labelling_still_picks_the_least_misfit_one():
+    # a mount typed wrong turns the measured up away from every labelling of a symmetric layout: the
+    # labeller then takes the one that misfits least (one consistent frame the fusion can find the mount in)
+    from mocap.optical import MarkerLabeller, kabsch, relabelling_rotations
+    m = LAYOUTS["square"]
+    R0 = quat.to_matrix(quat.exp(np.array([0.9, 0.3, 0.2])))
+    F = 30
+    X = np.tile(m @ R0.T + [0.1, 0.2, 1.0], (F, 1))
+    frame, views = np.repeat(np.arange(F), len(m)), np.arange(F * len(m))[:, None]
+    S = np.concatenate([np.eye(3)[None], relabelling_rotations(m, np.ones(len(m), bool), 1e-3)])
+    up_true = R0.T @ [0.0, 0.0, 1.0]
+    up = quat.to_matrix(quat.exp(np.deg2rad([60.0, 0.0, 0.0]))) @ up_true
+    misfit = np.rad2deg(np.arccos(np.clip((S @ up_true) @ up, -1, 1)))        # each labelling's up vs the measured
+    assert misfit.min() > 30.0                                                 # none fits within the cap
+    labels = MarkerLabeller(m).label(frame, X, views, F, t=np.arange(F) / 100.0, up_body=np.tile(up, (F, 1)))
+    assert not labels.ambiguous.any() and np.isfinite(labels.markers).all()
+    R = kabsch(m, labels.markers[0])[0]
+    chosen = np.rad2deg(np.arccos(np.clip((R.T @ [0.0, 0.0, 1.0]) @ up, -1, 1)))
+    assert chosen == pytest.approx(misfit.min(), abs=0.1)
