@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._ballfit import PRIOR_SD, BallFit, combine_estimates, estimate_flight
-from ._calibration import Calibration
+from ._calibration import Calibration, local_crossing
 from ._flight import DEFAULT_BALL, NET_X, BallParams
 from ._fly import integrate_free, plane_crossings
 from ._prediction import HIT_X, HitPrediction, pre_bounce, held
@@ -186,10 +186,10 @@ class DragAwarePredictor:
             D = Y[11:] - Y[0]
             C += D.T @ D
         self._cell = Calibration.cell(phase, tc[0] - t_now, since)
-        scale, t_scale = self.calibration.factors(self._cell)
+        self._derived = (C[:2, :2], C[2, 2])                    # unscaled: what partial_fit scores
         cov = np.zeros((3, 3))
-        cov[1:, 1:] = C[:2, :2] * scale
-        return tc[0], pc[0], vc[0], wc[0], cov, C[2, 2] * t_scale
+        cov[1:, 1:] = self.calibration.scale_cov(self._cell, C[:2, :2])
+        return tc[0], pc[0], vc[0], wc[0], cov, C[2, 2] * self.calibration.factors(self._cell)[1]
 
     # -- prediction --------------------------------------------------------------------------
     def _post_prior(self, pre_t, pre_p, t0):
@@ -307,29 +307,23 @@ class DragAwarePredictor:
         est = estimate_flight(np.asarray(t, float), np.asarray(p, float), self.prior, noise=self.noise)
         return None if est is None or not est.bounce else self._observed_crossing(np.asarray(t, float), est)
 
-    def _observed_crossing(self, t, est, with_cov: bool = False):
-        """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data;
-        ``with_cov``: and the covariance (2, 2) of (y, z) from the fit's (finite differences)."""
+    def _observed_crossing(self, t, est):
+        """Crossing ``(t, y, z)`` of ``hit_x`` by the flight's post-bounce fit, or None past its data."""
         theta, t0 = est.post_state, est.post_t0
-        rows = np.vstack([theta, theta + np.diag(np.r_[_STEPS, 1e-3])]) if with_cov else theta[None]
-        tc, pc, _, _, _ = plane_crossings(rows[:, :3], rows[:, 3:6], rows[:, 6:9], t0, self.hit_x, 0.005, self.prior,
-                                          k_drag=rows[:, 9], table=False, duration=t[-1] + 0.03 - t0)
-        if np.isnan(tc[0]):
-            return None
-        out = (float(tc[0]), float(pc[0, 1]), float(pc[0, 2]))
-        if not with_cov:
-            return out
-        J = (pc[1:, 1:] - pc[0, 1:]) / np.r_[_STEPS, 1e-3][:, None]           # (10, 2)
-        cov = J.T @ est.post_cov @ J
-        return out, (cov if np.isfinite(cov).all() else np.zeros((2, 2)))
+        tc, pc, _, _, _ = plane_crossings(theta[None, :3], theta[None, 3:6], theta[None, 6:9], t0, self.hit_x, 0.005,
+                                          self.prior, k_drag=theta[None, 9], table=False, duration=t[-1] + 0.03 - t0)
+        return None if np.isnan(tc[0]) else (float(tc[0]), float(pc[0, 1]), float(pc[0, 2]))
 
     def _score(self, t, p, est):
         """Score the replayed predictions on one flight and update the calibration factors."""
-        seen = self._observed_crossing(t, est, with_cov=True)
-        if seen is None:
+        seen = self._observed_crossing(t, est)
+        local = local_crossing(t, p, self.hit_x, est.t_bounce)
+        if seen is None or local is None:
             return
-        truth, truth_cov = seen
-        tc = truth[0]
+        tc = seen[0]
+        # the truth in (y, z): where the flight's own observations cross the plane (model-free, its data
+        # near the crossing, not the prediction's: its covariance adds); in time: the post-bounce fit's
+        _, truth, truth_cov = local
         # in time order: each replay's fit warm-starts the next
         times = sorted([tc - lead for lead in _LEADS] + [est.t_bounce + d for d in _AFTER_BOUNCE if est.t_bounce + d < tc])
         scores = []
@@ -340,14 +334,8 @@ class DragAwarePredictor:
                 continue
             if hp.t_made != tn or hp is not getattr(self, "_held", (None, None))[1]:
                 continue                                # a held answer: not this replay's own
-            cell = self._cell
-            scale, t_scale = self.calibration.factors(cell)
-            # the truth is a fit too. Before the bounce its data are not the prediction's: its covariance
-            # adds to the error's. After it, the prediction's data are a part of the truth's: the
-            # truth's error is in the prediction's too, and the difference has the covariance of the
-            # prediction less the truth's (nested least squares)
-            z2 = (hp.t_hit - tc) ** 2 / max(hp.t_sd ** 2 / t_scale, 1e-12)
-            scores.append((cell, hp.p_hit[1:] - np.array(truth[1:]), hp.cov[1:, 1:] / scale,
-                           truth_cov if hp.phase == 1 else -truth_cov, z2))
+            C, t_var = self._derived
+            scores.append((self._cell, hp.p_hit[1:] - truth, C, truth_cov,
+                           (hp.t_hit - tc) ** 2 / max(t_var, 1e-12)))
         self.calibration.add(scores)
         self._cache, self._warm = {}, None

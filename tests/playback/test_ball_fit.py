@@ -183,19 +183,52 @@ def test_calibration_finds_the_scale_of_the_derived_covariance_and_shrinks_it_to
     free = B.Calibration(prior_sd=10.0)
     for _ in range(40):                                            # the truth's own covariance is taken out
         free.add(_calibration_scores(rng, 50, 4.0, truth=1.0))
-    assert 3.3 < free.factors((1, 0))[0] < 4.7
-    assert free.factors((2, 0)) == (1.0, 1.0)                      # the other phase: no scores, no change
+    assert np.all((3.3 < free.factors((1, 0))[0]) & (free.factors((1, 0))[0] < 4.7))    # y and z
+    s, t = free.factors((2, 0))                                   # the other phase: no scores, no change
+    assert np.all(s == 1.0) and t == 1.0
     shrunk = B.Calibration()
     for _ in range(5):                                             # few flights: near 1 (the strong prior), above it
         shrunk.add(_calibration_scores(rng, 4, 4.0))
-    assert 1.05 < shrunk.factors((1, 0))[0] < 2.0
+    assert np.all((1.05 < shrunk.factors((1, 0))[0]) & (shrunk.factors((1, 0))[0] < 2.0))
     # an outlying score counts as the cap, not as itself
     wild = B.Calibration(prior_sd=10.0)
     for _ in range(40):
         scores = _calibration_scores(rng, 50, 1.0)
         scores[0] = (scores[0][0], scores[0][1] * 1000, *scores[0][2:])
         wild.add(scores)
-    assert 0.8 < wild.factors((1, 0))[0] < 1.25
+    assert np.all((0.8 < wild.factors((1, 0))[0]) & (wild.factors((1, 0))[0] < 1.25))
+
+
+def test_calibration_sizes_each_axis_on_its_own_and_keeps_the_derived_correlation():
+    rng = np.random.default_rng(5)
+    cal = B.Calibration(prior_sd=10.0, cell_sd=10.0)
+    d = np.sqrt([0.5, 2.0])                                        # truth: y variance 0.5x, z 2x the derived
+    for _ in range(8):
+        scores = _calibration_scores(rng, 100, 1.0)
+        cal.add([(c, e * d, C, Ct, z2) for c, e, C, Ct, z2 in scores])
+    sy, sz = cal.factors((1, 0))[0]
+    assert 0.42 < sy < 0.58 and 1.7 < sz < 2.3
+    C = np.array([[4.0, 1.0], [1.0, 1.0]]) * 1e-6
+    S = cal.scale_cov((1, 0), C)
+    assert np.isclose(S[0, 1] / np.sqrt(S[0, 0] * S[1, 1]), 0.5)      # the correlation is the derivation's
+
+
+def test_local_crossing_is_model_free_outlier_tolerant_and_calibrated(flights):
+    d2, err = [], []
+    for i in range(len(flights)):
+        t, p = flights.t[i], flights.p[i]
+        got = B.local_crossing(t, p, flights.hit_x[i], flights.t_bounce[i])
+        if got is None:                                            # too few observations past the plane
+            assert np.sum(np.abs(t - flights.t_cross[i]) <= 0.035) < 6 or t[-1] < flights.t_cross[i]
+            continue
+        tc, yz, cov = got
+        e = yz - flights.p_cross[i, 1:]
+        assert abs(tc - flights.t_cross[i]) < 1e-3
+        err.append(np.abs(e).max())
+        d2.append(e @ np.linalg.solve(cov, e))
+    assert len(d2) >= 20
+    assert np.median(err) < 0.001                                  # 1 mm noise, 5 % of 20 mm outliers
+    assert 0.6 < np.median(d2) < 2.5                               # chi-square(2): 1.39
 
 
 def test_post_bounce_covariance_is_the_fits_own_when_the_prior_is_as_good_as_it_is_weighed(flights):
