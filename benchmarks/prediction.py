@@ -224,7 +224,7 @@ def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS
               f"{f.params.table_restitution:.3f}±{sd['table_restitution']:.3f} "
               f"{f.params.table_friction:.3f}±{sd['table_friction']:.3f}; tangential ratio "
               f"{f.tangential_ratio:.3f}")
-        print("      calibration (position, time factor) per phase and (phase, lead or since-bounce bin):",
+        print("      calibration (y, z, time factor) per phase and (phase, lead or since-bounce bin):",
               learned.calibration.summary())
     print(f"learned / oracle median error: {np.round(ratios, 2)} (max {max(ratios):.2f}; target ≤ 1.2)")
     covered = np.array(covered)
