@@ -14,7 +14,7 @@ import pytest
 
 from mocap.fusion import ErrorStateKF, fuse, imu_rate_states, imu_rate_trajectory, initial_state, paddle_trajectory
 from mocap.inertial import interpolate_cubic, preintegrate
-from mocap.optical import optical_observations
+from mocap.optical import blob_table, optical_observations
 from mocap.sim import simulate_session
 
 
@@ -24,14 +24,28 @@ def session():
     return rec, optical_observations(rec)
 
 
-def _run(rec, obs, kind, compiled):
+def _run(rec, obs, kind, compiled, blobs=None):
     imu = rec.imu
     t, gyro, accel = imu["t"].to_numpy(), imu[["gx", "gy", "gz"]].to_numpy(), imu[["ax", "ay", "az"]].to_numpy()
     rig = rec.rig
     init, _ = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, rig.imu.gyro_bias_sigma,
                             rig.imu.accel_bias_sigma)
     ekf = ErrorStateKF(gyro_range=rig.imu.gyro_range, accel_range=rig.imu.accel_range, compiled=compiled)
-    return ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
+    return ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init, blobs=blobs)
+
+
+def test_compiled_labelling_of_raw_blobs_equals_the_numpy_reference(session):
+    """Frames the optical tracker left unlabelled are labelled from their raw blobs by the compiled
+    pixel update as by ``PixelModel.associate`` (the same pixels, the same forward pass)."""
+    rec, obs = session
+    t_blobs, blobs, _ = blob_table(rec)
+    assert np.allclose(t_blobs, obs.t)
+    a, b = _run(rec, obs, "pixels", True, blobs), _run(rec, obs, "pixels", False, blobs)
+    assert a.associated == b.associated > 10
+    for name in ("p", "v", "R", "bg", "ba", "dx", "nis"):
+        assert np.allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-9), name
+    for name in ("dof", "n_obs", "n_gated"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
 
 
 @pytest.mark.parametrize("kind", ["pixels", "markers3d", "pose"])
