@@ -16,7 +16,7 @@ from ._filter import KINDS, MODELS, ErrorStateKF, measurement_model
 from ._gain_store import GainStore
 from ._smoother import rts_corrections, rts_gain, smooth
 from ._initialisation import initial_state, rest_mask, tilt_from_accel
-from ._robust import huber_lstsq, jackknife_covariance, wald_chi2
+from ._robust import huber_lstsq, jackknife_covariance, wald_chi2, weighted_jackknife_covariance
 from ._gyro_scale import estimate_gyro_scale
 from ._mount import MountData, estimate_mount
 from ._mount_rotation import estimate_mount_rotation
@@ -34,7 +34,7 @@ from ._fuse import MODES, FusionResult, fuse
 __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialState", "NominalState", "UpdateResult",
            "chi2_gate", "kalman_update", "Linearisation", "MeasurementModel", "PaddleInSensorFrame", "PixelModel",
            "StackedCameras", "MarkerModel", "PoseModel", "Propagation", "KINDS", "MODELS", "ErrorStateKF", "measurement_model", "rts_corrections", "rts_gain", "smooth",
-           "initial_state", "rest_mask", "tilt_from_accel", "huber_lstsq", "jackknife_covariance", "wald_chi2", "estimate_gyro_scale", "MountData",
+           "initial_state", "rest_mask", "tilt_from_accel", "huber_lstsq", "jackknife_covariance", "wald_chi2", "weighted_jackknife_covariance", "estimate_gyro_scale", "MountData",
            "estimate_mount",
            "estimate_time_offset", "estimate_accel_offset", "accel_timing", "imu_rate_states", "imu_rate_trajectory", "paddle_trajectory", "MODES", "FusionResult", "fuse",
            "warn", "camera_clock_offsets", "camera_imu_offsets", "with_camera_clocks", "camera_residuals", "no_pose_cause", "repair_cameras", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]

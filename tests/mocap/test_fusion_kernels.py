@@ -183,3 +183,20 @@ def test_pixel_rows_are_prepared_once_per_rows_and_intrinsics(session):
     assert c.normalised is not a.normalised
     assert not np.allclose(c.normalised[first], a.normalised[first])
     np.testing.assert_array_equal(c.normalised[~first], a.normalised[~first])
+
+
+def test_rank_update_jackknife_equals_weighted_refits():
+    """weighted_jackknife_covariance (block normal equations subtracted from the whole's) is the
+    delete-one-block jackknife of weighted least-squares refits with the weights held."""
+    from mocap.fusion import jackknife_covariance, weighted_jackknife_covariance
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(203, 3, 4)) * [1.0, 1e-3, 50.0, 1.0]     # badly scaled columns
+    y = A @ np.array([1.0, -2.0, 0.5, 3.0]) + rng.standard_t(3, size=(203, 3))
+    w = rng.uniform(0.2, 1.0, 203)
+
+    def refit(keep):
+        s = np.sqrt(w[keep])[:, None, None]
+        return np.linalg.lstsq((A[keep] * s).reshape(-1, 4), (y[keep] * s[:, :, 0]).reshape(-1), rcond=None)[0]
+
+    np.testing.assert_allclose(weighted_jackknife_covariance(A, y, w, 10), jackknife_covariance(refit, 203, 10),
+                               rtol=1e-8, atol=1e-14)
