@@ -3,7 +3,8 @@
 Run: ``python benchmarks/rally.py [--balls 40] [--seed 0] [--target X,Y]``; ``--against DIR`` plays the
 same rally with this tree's packages and with those of another checkout (e.g. ``/work/main``) in
 alternating child processes (``--rounds``, best of each) and prints their real-time factors side by
-side and whether the rally tables agree. Nominal serves from
+side (by CPU, as ratios; also with the pitcher's serve aiming, which ``Rally.play`` draws before its
+clock starts), the CPU per ball by phase, and whether the rally tables agree. Nominal serves from
 :class:`playback.ball.Pitcher` (distribution printed), patterns learned from data/sample, the
 simulated stereo tracker at 150 Hz, the drag-aware predictor, replay on the humanoid arm, contact
 in pybullet at 2 kHz. Targets (issue 9): hit >= 95 %, returned >= 90 %, within 30 cm of the target
@@ -34,6 +35,10 @@ import numpy as np
 
 from playback.rally import Rally, RallyConfig
 from strokelab.defaults import default_patterns
+
+
+PHASES = ("predict", "plan", "replay", "contact")
+"""The per-ball CPU clocks of the rally (``BallResult.detail["timing"]``)."""
 
 
 def main():
@@ -68,11 +73,18 @@ def main():
           f"contact window); contact in pybullet at {config.physics_hz:.0f} Hz")
     if args.child:                                  # one measurement for compare(): warm, then timed
         game.play(1, seed=args.seed + 1)
+    c0 = time.process_time()
     res = game.play(args.balls, seed=args.seed)
+    cpu_all = time.process_time() - c0             # with the serve aiming (play() times the balls only)
     game.close()
     if args.child:
+        clock = {k: sum(b.detail.get("timing", {}).get(k, 0.0) for b in res.balls) / args.balls
+                 for k in PHASES}
         with open(args.child, "w") as f:
             json.dump({"cpu": res.simulated_time / res.cpu_time, "wall": res.simulated_time / res.wall_time,
+                       "cpu_serve": res.simulated_time / cpu_all, "ms_ball": 1000 * res.cpu_time / args.balls,
+                       "serve_ms_ball": 1000 * (cpu_all - res.cpu_time) / args.balls,
+                       "phases": {k: 1000 * v for k, v in clock.items()},
                        "table": res.table.to_json(double_precision=15)}, f)
         return
     s = res.summary()
@@ -95,7 +107,7 @@ def main():
     rots = [b.detail.get("paddle_at_hit_rot_err") for b in res.balls if b.detail.get("paddle_at_hit_rot_err") is not None]
     if hits:
         print(f"  arm tracking at the hit: median {1000 * np.median(hits):.1f} mm, {np.degrees(np.median(rots)):.2f} deg")
-    clock = {k: sum(b.detail.get("timing", {}).get(k, 0.0) for b in res.balls) for k in ("predict", "plan", "replay", "contact")}
+    clock = {k: sum(b.detail.get("timing", {}).get(k, 0.0) for b in res.balls) for k in PHASES}
     print(f"  speed: {res.simulated_time:.1f} s of ball time (serve to landing) in {res.wall_time:.1f} s wall / "
           f"{res.cpu_time:.1f} s CPU = {s['real_time_factor']:.2f}x real time by the wall clock, "
           f"{s['real_time_factor_cpu']:.2f}x by CPU time (target >= 5x; rough, shared machine)")
@@ -110,7 +122,7 @@ def compare(args) -> None:
     """This tree against ``args.against``: the rally in alternating child processes, best of rounds."""
     here = str(Path(__file__).resolve().parents[1])
     trees = {"this tree": here, "against": str(Path(args.against).resolve())}
-    best, tables = {k: 0.0 for k in trees}, {}
+    best, tables, rows = {k: 0.0 for k in trees}, {}, {}
     extra = [a for flag, value in (("--target", args.target), ("--net-height", args.net_height)) if value is not None
              for a in (flag, str(value))]
     with tempfile.TemporaryDirectory() as tmp:
@@ -122,12 +134,19 @@ def compare(args) -> None:
                                 "--child", out, *extra], env=env, cwd=root, check=True, capture_output=True)
                 with open(out) as f:
                     got = json.load(f)
-                best[name] = max(best[name], got["cpu"])
+                if got["cpu"] > best[name]:
+                    best[name], rows[name] = got["cpu"], got
                 tables[name] = got["table"]
                 print(f"round {r + 1}: {name:9s} {got['cpu']:6.2f}x real time by CPU ({got['wall']:.2f}x wall)",
                       flush=True)
     print(f"best of {args.rounds}, {args.balls} balls: this tree {best['this tree']:.2f}x, {args.against} "
           f"{best['against']:.2f}x by CPU; ratio {best['this tree'] / best['against']:.2f}")
+    a, b = rows["this tree"], rows["against"]         # (both children run this script)
+    print(f"  with the serve aiming (outside the balls' clock): {a['cpu_serve']:.2f}x vs {b['cpu_serve']:.2f}x, "
+          f"ratio {a['cpu_serve'] / b['cpu_serve']:.2f}")
+    print("  CPU ms per ball (best rounds), this tree / against: "
+          + ", ".join(f"{k} {a[k2]:.1f} / {b[k2]:.1f}" for k, k2 in (("balls", "ms_ball"), ("serve aiming", "serve_ms_ball")))
+          + ", " + ", ".join(f"{k} {a['phases'][k]:.1f} / {b['phases'][k]:.1f}" for k in PHASES))
     print("rally tables (hit, returned, landing, prediction errors, reasons) "
           + ("identical" if tables["this tree"] == tables["against"] else "DIFFER"))
 

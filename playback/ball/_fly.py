@@ -322,7 +322,8 @@ def first_bounces(p0, v0, w0, duration: float, dt: float, params: BallParams = D
         The ball's status is ``FLYING`` when the last of the N has bounced or stopped (a ball that
         bounced before may meet the net or the floor until then, as in the joint flight).
     """
-    p, v, w = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), np.shape(v0))) for a in (p0, v0, w0))
+    # C-contiguous writable copies (the kernel's one signature)
+    p, v, w = (np.array(np.broadcast_to(np.asarray(a, dtype=float), np.shape(v0)), order="C") for a in (p0, v0, w0))
     n, steps = len(v), int(np.ceil(duration / dt - 1e-9))
     P, V, W = np.empty((steps + 1, 3)), np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
     rows, stop = np.empty((max(steps, 1), 17)), np.empty(5)
