@@ -15,8 +15,8 @@ from ._flight import (DEFAULT_BALL, FLOOR, FLOOR_Z, FLYING, GRAVITY, NET, NET_HA
                       TABLE_LENGTH, TABLE_WIDTH, BallParams, Flight, FlightField, acceleration, acceleration_one,
                       crossing_fraction,
                       hermite, impact, rk4_step, table_bounce)
-from ._fly import (crosses_net, fly, integrate_free, net_crossing, over_table, plane_crossings, propagate,
-                   topspin_vector)
+from ._fly import (crosses_net, first_bounces, fly, integrate_free, net_crossing, over_table, plane_crossings,
+                   propagate, topspin_vector)
 from ._pitcher import SERVE_DISTRIBUTIONS, Pitcher, Serves
 from ._tracking import (BOUNCE_Z_MAX, EMAFilter, KalmanFilter, Observations, StereoTracker, ball_camera,
                         bounce_at_end, bounce_index, default_stereo, detect_bounce, triangulate)
@@ -32,7 +32,7 @@ from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, fr
 
 __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_HALF_SPAN", "NET_HEIGHT", "NET_X",
            "TABLE_LENGTH", "TABLE_WIDTH", "BallParams", "Flight", "FlightField", "acceleration", "acceleration_one",
-           "crossing_fraction", "hermite", "impact", "rk4_step", "table_bounce", "crosses_net", "fly",
+           "crossing_fraction", "hermite", "impact", "rk4_step", "table_bounce", "crosses_net", "first_bounces", "fly",
            "integrate_free", "net_crossing", "over_table", "propagate", "topspin_vector", "Pitcher", "Serves",
            "SERVE_DISTRIBUTIONS", "launches", "plane_crossings", "segment_positions",
            "BOUNCE_Z_MAX", "EMAFilter", "KalmanFilter", "Observations", "StereoTracker", "ball_camera",

@@ -42,7 +42,7 @@ def test_first_bounces_equal_the_joint_flight():
     """first_bounces() (ball by ball, compiled) against fly(until_bounce=True) of the whole batch: the
     same bounce points and final statuses, also for the balls that bounce and then meet the net or
     the floor while the others fly on (wild launches like the pitcher's aiming candidates)."""
-    from playback.ball._fly import first_bounces
+    from playback.ball import first_bounces
     rng = np.random.default_rng(3)
     n = 30
     p = np.array([2.2, 0.0, 0.35]) + rng.normal(0, 0.05, (n, 3))
