@@ -155,8 +155,8 @@ MOUNT_SESSIONS = [  # (seed, player, rig layout or None, cameras or None): the -
 labellings apart by the IMU's "up" seen through the mount (mocap.optical._gravity), so a mount typed
 90° off about that normal turns the tracked paddle frame with it; only the lever arm shows it (session.json's
 IMU position turned by the symmetry), and the fusion runs again with the mount turned back (fusion.json
-``layout_turn``). The arbitrary 150° mount fits none of the square's labellings: no pose, an exit-2 error
-naming the mount rotation.
+``layout_turn``). The arbitrary 150° mount's up fits none of the square's labellings: the labeller takes the
+least misfit one, the mount estimate finds the mount in that (turned) frame, and the lever arm shows the turn.
 
 On fast-forehand seeds 3-5 every mount fault that is not an axis slip ends at the mount the nominal session's
 own check points to (its ``stated_check`` angle, 0.04-0.07°, chi2 2-7 for 3 dof): the innovations' own
