@@ -8,6 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .base import rotations as quat
+from .plotting import ENVELOPE_COLUMNS_PER_INCH, envelope, fixed_margins, plain_log_axis
 
 
 _STYLE = {"optical": dict(color="tab:orange", lw=0.8, alpha=0.8),
@@ -67,8 +68,9 @@ def plot_fusion(trajectories: dict, window: tuple | None = None) -> Figure:
     window = fusion_window(ref) if window is None else window
     truth = trajectories.get("truth")
     rows = 5 if truth is not None and len(trajectories) > 1 else 3
-    fig = Figure(figsize=(10, 1.9 * rows + 0.6), constrained_layout=True)
+    fig = Figure(figsize=(10, 1.9 * rows + 0.6))
     axes = fig.subplots(rows, 1, sharex=True)
+    fixed_margins(fig, left=0.72, right=0.12, top=0.32, bottom=0.48, hspace=0.1)   # no layout pass per draw
     names = sorted(trajectories, key=lambda k: _ORDER.index(k) if k in _ORDER else len(_ORDER))
     parts = {name: trajectories[name].between(*window) for name in names}
     limits = parts.get("fused", parts.get("truth", next(iter(parts.values())))).p * 1e3
@@ -101,6 +103,7 @@ def _plot_errors(ax_p, ax_q, parts: dict, truth) -> None:
     for ax, label in ((ax_p, "position error (mm)"), (ax_q, "orientation error (deg)")):
         ax.set_ylabel(label)
         ax.set_yscale("log")
+        plain_log_axis(ax.yaxis)                  # 10⁻³ as text, not mathtext
         ax.grid(alpha=0.3, which="both")
     ax_p.legend(loc="upper left", ncol=3, fontsize=8)
 
@@ -126,8 +129,9 @@ def plot_recording_overview(rec, detected: bool = False) -> Figure | None:
         ([_OPTICAL_PANELS[rec.optical_kind]] if rec.optical_kind in _OPTICAL_PANELS else [])
     if not panels:
         return None
-    fig = Figure(figsize=(10, 0.6 + 2.2 * len(panels)), constrained_layout=True)
+    fig = Figure(figsize=(10, 0.6 + 2.2 * len(panels)))
     axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+    fixed_margins(fig, left=0.72, right=0.12, top=0.3, bottom=0.48, hspace=0.32)   # no layout pass per draw
     for panel, ax in zip(panels, axes):
         panel(ax, rec, detected)
         ax.grid(alpha=0.3)
@@ -138,18 +142,33 @@ def plot_recording_overview(rec, detected: bool = False) -> Figure | None:
 def _imu_panel(ax, rec, detected) -> None:
     imu = rec.imu
     t = imu["t"].to_numpy()
-    ax.plot(t, np.linalg.norm(imu[["gx", "gy", "gz"]].to_numpy(), axis=1), lw=0.6, label="|gyro| (rad/s)")
-    ax.plot(t, np.linalg.norm(imu[["ax", "ay", "az"]].to_numpy(), axis=1) / 9.81, lw=0.6,
+    columns = _columns(ax)
+    ax.plot(*envelope(t, np.linalg.norm(imu[["gx", "gy", "gz"]].to_numpy(), axis=1), columns), lw=0.6,
+            label="|gyro| (rad/s)")
+    ax.plot(*envelope(t, np.linalg.norm(imu[["ax", "ay", "az"]].to_numpy(), axis=1) / 9.81, columns), lw=0.6,
             label="|specific force| (g)")
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title("IMU (imu.csv)")
+
+
+def _columns(ax) -> int:
+    """Time columns of :func:`~mocap.plotting.envelope` for a curve across ``ax``'s figure."""
+    return int(ax.figure.get_figwidth() * ENVELOPE_COLUMNS_PER_INCH)
+
+
+def _step_mid(t: np.ndarray, y: np.ndarray) -> tuple:
+    """The polyline ``ax.step(t, y, where="mid")`` draws: ``(x, y)`` of its corners."""
+    mid = 0.5 * (t[1:] + t[:-1])
+    x = np.concatenate([t[:1], np.repeat(mid, 2), t[-1:]])
+    return x, np.repeat(y, 2)
 
 
 def _blobs_panel(ax, rec, detected) -> None:
     for cam, group in rec.markers.groupby("camera", sort=True):
         counts = group.dropna(subset=["u"]).groupby("t").size()
         all_t = np.unique(group["t"].to_numpy())
-        ax.step(all_t, counts.reindex(all_t, fill_value=0).to_numpy(), where="mid", lw=0.6, label=str(cam))
+        steps = _step_mid(all_t, counts.reindex(all_t, fill_value=0).to_numpy().astype(float))
+        ax.plot(*envelope(*steps, _columns(ax)), lw=0.6, label=str(cam))   # the step curve, drawn as its corners
     ax.set_ylabel("blobs per frame")
     ax.legend(fontsize=8, loc="upper right", title="camera", title_fontsize=8)
     source = "detected in the raw frames → OUT/markers.csv" if detected else "markers.csv"
@@ -158,14 +177,15 @@ def _blobs_panel(ax, rec, detected) -> None:
 
 def _markers3d_panel(ax, rec, detected) -> None:
     counts = rec.markers3d.dropna(subset=["x"]).groupby("t").size()
-    ax.step(counts.index, counts.to_numpy(), where="mid", lw=0.6)
+    steps = _step_mid(counts.index.to_numpy(dtype=float), counts.to_numpy().astype(float))
+    ax.plot(*envelope(*steps, _columns(ax)), lw=0.6)
     ax.set_ylabel("markers per frame")
     ax.set_title("labelled 3-D markers seen per frame (markers3d.csv)")
 
 
 def _poses_panel(ax, rec, detected) -> None:
     t = rec.poses["t"].to_numpy()
-    ax.plot(t[1:], np.diff(t) * 1e3, lw=0.6)
+    ax.plot(*envelope(t[1:], np.diff(t) * 1e3, _columns(ax)), lw=0.6)
     ax.set_ylabel("pose interval (ms)")
     ax.set_title("optical poses: time between samples (poses.csv)")
 

@@ -5,6 +5,8 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
+from mocap.plotting import fixed_margins
+
 from segment.strokes import StrokeSet
 
 from .patternset import PatternSet
@@ -67,7 +69,7 @@ def plot_strokes_vs_patterns(strokes: StrokeSet, patternset: PatternSet, n: int 
         ax.set_zlabel("z (m)")
         ax.set_title(title)
     ax_raw.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+    fixed_margins(fig, left=0.1, right=0.1, top=0.3, bottom=0.1, wspace=0.4)    # no layout pass
     return fig
 
 
@@ -85,7 +87,7 @@ def plot_explained_variance(patternset: PatternSet):
     ax.set_ylabel("explained variance (%)")
     ax2.set_ylabel("cumulative (%)")
     ax.set_title(f"StrokePCA: {len(r)} modes, {100 * r.sum():.2f}% kept")
-    fig.tight_layout()
+    fixed_margins(fig, left=0.62, right=0.62, top=0.3, bottom=0.5)    # no layout pass
     return fig
 
 

@@ -6,6 +6,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from mocap.plotting import fixed_margins
+
 from .ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
 from .robot import Arm, render_stills, still_indices
 
@@ -55,7 +57,7 @@ def plot_tracking(replay, other=None, labels=("weighted", "W = I"), arm=None):
         ax[0].set_title(f"RMSE {m['pos_rmse_m'] * 1000:.2f} mm, {m['rot_rmse_deg']:.2f}°; "
                         f"limit violations {m['joint_limit_violations']}, body contacts {m['body_contacts']}",
                         fontsize=9)
-    fig.tight_layout()
+    fixed_margins(fig, left=0.85, right=0.12, top=0.3, bottom=0.5, hspace=0.12)    # no layout pass
     return fig
 
 
@@ -82,7 +84,7 @@ def plot_stills(images, times=None, title="Stills from the replayed stroke", n: 
         if times is not None:
             a.set_title(f"t = {times[i]:.2f} s", fontsize=9)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fixed_margins(fig, left=0.05, right=0.05, top=0.55, bottom=0.05, wspace=0.1)    # no layout pass
     return fig
 
 

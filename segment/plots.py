@@ -16,6 +16,7 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator, NullLocator
 
 from mocap.base import Trajectory
+from mocap.plotting import ENVELOPE_COLUMNS_PER_INCH, PlainScalarFormatter, envelope, fixed_margins, plain_log_axis
 
 from .detector import StoppingDetector
 from .features import SPEED_FEATURES
@@ -79,8 +80,11 @@ def plot_class_marginals(detector: StoppingDetector, X: np.ndarray, feature_name
     if feature_names is None:
         feature_names = (SPEED_FEATURES + ["angular_speed"])[:d] if d <= 4 else [f"x{j}" for j in range(d)]
     labels = _predicted_classes(detector, X)
-    fig = Figure(figsize=(3.6 * d + 0.4, 5.6), constrained_layout=True)
+    fig = Figure(figsize=(3.6 * d + 0.4, 5.6))
     axes = fig.subplots(2, d, squeeze=False, height_ratios=(3, 2))
+    # margins for the suptitle, the panels' two-line titles, tick and axis labels and the legend
+    # below (a layout engine would lay every text out twice more on every draw)
+    fixed_margins(fig, left=0.62, right=0.12, top=0.78, bottom=0.7, wspace=0.5, hspace=0.72)
     for j in range(d):
         _marginal_panel(axes[0, j], detector, X[:, j], labels, j, bins)
         _static_zoom_panel(axes[1, j], detector, X[:, j], labels, j)
@@ -91,7 +95,7 @@ def plot_class_marginals(detector: StoppingDetector, X: np.ndarray, feature_name
                for i, name in enumerate(_CLASSES)]
     handles += [Line2D([], [], color=_COLORS[i], lw=1.6, label=f"{name}: Gaussian marginal")
                 for i, name in enumerate(_CLASSES)]
-    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
+    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8, frameon=False)
     pri = detector.priors_
     fig.suptitle(f"Stopping detector: univariate marginals of the two Gaussian classes "
                  f"(P(static) = {pri[0]:.2f}, P(dynamic) = {pri[1]:.2f}); bottom: zoom on the static class")
@@ -120,6 +124,7 @@ def _marginal_panel(ax, detector, x, labels, j, bins) -> None:
         params.append(f"{name}: μ={mu:.2g}, σ={sd:.2g}")
     ax.set_yscale("log")
     ax.yaxis.set_minor_locator(NullLocator())        # decades only: readable, and the layout is 40 % faster
+    plain_log_axis(ax.yaxis, minor=False)            # 10⁻³ as text, not mathtext (parsing it is slow)
     ax.set_ylim(top * _DYNAMIC_RANGE, top * 3)
     ax.set_xlim(grid[0], grid[-1])
     ax.xaxis.set_major_locator(MaxNLocator(5))
@@ -138,7 +143,9 @@ def _static_zoom_panel(ax, detector, x, labels, j) -> None:
     ax.plot(zoom, _gauss(zoom, mu0, sd0), color=_COLORS[0])
     ax.set_xlim(zoom[0], zoom[-1])
     ax.xaxis.set_major_locator(MaxNLocator(5))
-    ax.ticklabel_format(axis="both", style="sci", scilimits=(-2, 3), useMathText=True)
+    ax.xaxis.set_major_formatter(PlainScalarFormatter())     # the ×10⁻² offset as text, not mathtext
+    ax.yaxis.set_major_formatter(PlainScalarFormatter())
+    ax.ticklabel_format(axis="both", style="sci", scilimits=(-2, 3))
     ax.tick_params(labelsize=7)
     ax.grid(alpha=0.3)
 
@@ -185,31 +192,30 @@ def plot_activity_segments(t: np.ndarray, signal: np.ndarray, segments: pd.DataF
     -------
     Figure
     """
-    fig = Figure(figsize=(12, 3.6), constrained_layout=True)
+    fig = Figure(figsize=(12, 3.6))
     ax = fig.subplots()
+    fixed_margins(fig, left=0.72, right=0.12, top=0.32, bottom=0.5)     # no layout pass per draw
     t, speed = np.asarray(t, dtype=float), np.asarray(signal, dtype=float)
     if window is not None:
         sel = (t >= window[0]) & (t <= window[1])
         t, speed = t[sel], speed[sel]
-    ax.plot(t, speed, lw=0.8, color="k", label=label)
+    # the curve as drawn at up to 300 dpi (every peak kept), not every sample
+    ax.plot(*envelope(t, speed, int(fig.get_figwidth() * ENVELOPE_COLUMNS_PER_INCH)), lw=0.8, color="k",
+            label=label)
     top = float(speed.max()) if len(speed) else 1.0
-    in_view = lambda a, b: len(t) and b >= t[0] and a <= t[-1]
-    first = True
-    for row in segments.itertuples(index=False):
-        if not in_view(row.t_start, row.t_end):
-            continue
-        ax.axvspan(row.t_start, row.t_end, color="tab:green", alpha=0.25, lw=0,
-                   label="detected stroke" if first else None)
-        if hasattr(row, "hit_time"):
-            ax.axvline(row.hit_time, color="tab:green", lw=0.8, ls=":", label="peak (hit time)" if first else None)
-        first = False
+    spans = segments[["t_start", "t_end"]].to_numpy(dtype=float)
+    shown = _in_view(spans, t)
+    for i, (a, b) in enumerate(spans[shown]):
+        ax.axvspan(a, b, color="tab:green", alpha=0.25, lw=0, label=None if i else "detected stroke")
+    if "hit_time" in segments.columns and shown.any():        # one collection, not a line per stroke
+        ax.vlines(segments["hit_time"].to_numpy(dtype=float)[shown], 0, 1, transform=ax.get_xaxis_transform(),
+                  color="tab:green", lw=0.8, ls=":", label="peak (hit time)")
     if truth_strokes is not None:
-        first = True
-        for a, b in truth_strokes[["t_start", "t_end"]].to_numpy(dtype=float):
-            if in_view(a, b):
-                ax.plot([a, b], [1.04 * top, 1.04 * top], color="tab:orange", lw=3,
-                        label="true stroke" if first else None, solid_capstyle="butt")
-                first = False
+        bars = truth_strokes[["t_start", "t_end"]].to_numpy(dtype=float)
+        bars = bars[_in_view(bars, t)]
+        if len(bars):
+            ax.hlines(np.full(len(bars), 1.04 * top), bars[:, 0], bars[:, 1], color="tab:orange", lw=3,
+                      label="true stroke", capstyle="butt")
     ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(f"{what} and detected strokes ({len(segments)} in all)")
@@ -217,6 +223,13 @@ def plot_activity_segments(t: np.ndarray, signal: np.ndarray, segments: pd.DataF
     if len(t):
         ax.set_xlim(t[0], t[-1])
     return fig
+
+
+def _in_view(spans: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Which of the ``(k, 2)`` time spans (s) overlap the samples ``t`` (bool, (k,))."""
+    if not len(t):
+        return np.zeros(len(spans), dtype=bool)
+    return (spans[:, 1] >= t[0]) & (spans[:, 0] <= t[-1])
 
 
 IMU_SIGNAL = dict(label="|ω| gyro norm", ylabel="gyro norm (rad/s)", what="IMU activity (gyro norm)")
