@@ -27,7 +27,11 @@ them alike); each figure is the best of the rounds, CPU time of this process (on
   its kernels loaded by a warm-up fuse first, neither timed), interleaved round by round with the
   rest, printed side by side as × real time and TREE / this time;
 * the **rally** (``--balls`` balls, default patterns) × real time by CPU;
-* **start-up**: ``python -m strokelab --help`` wall time in a fresh interpreter.
+* **start-up**: ``python -m strokelab --help`` wall time in a fresh interpreter;
+* ``--process`` (alone): ``strokelab process`` end to end on the saved session, × real time by the
+  CPU time of the child process (interpreter start-up and imports included), this tree and, with
+  ``--compare TREE``, TREE, interleaved round by round after an untimed warm-up run each (numba's
+  cache), best of ``--rounds``; target ≥ 60×.
 
 Ratios are printed against the issue's targets (fuse smoothed ≥ 200×, causal ≥ 300×, IK ≤ 60 µs
 and ≥ 4× faster than pybullet IK, rally ≥ 20×, start-up ≤ 1 s).
@@ -174,6 +178,49 @@ def startup() -> float:
     return time.perf_counter() - t
 
 
+def process_in(tree: Path, rec_dir: Path, out: Path) -> float:
+    """CPU seconds (user + system) of ``python -m strokelab process rec_dir --out out`` with the code
+    of ``tree``, in a child process (one thread), interpreter start-up included."""
+    env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    import resource
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run([sys.executable, "-m", "strokelab", "process", str(rec_dir), "--out", str(out), "--force"],
+                   env=env, check=True, capture_output=True, cwd=str(tree))
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def process_main(args) -> int:
+    """``--process``: strokelab process end to end, this tree and ``--compare`` interleaved, best of the rounds."""
+    import tempfile
+    if args.minutes > 0:
+        args.strokes = max(1, round(args.minutes * 60.0 / 3.05))
+    trees = [("this", ROOT)] + ([("compare", args.compare)] if args.compare is not None else [])
+    with tempfile.TemporaryDirectory(prefix="strokelab-process-") as tmp:
+        rec_dir = Path(tmp) / "rec"
+        rec = simulate_session(n_strokes=args.strokes, seed=0)
+        rec.save(rec_dir)
+        duration = float(rec.imu["t"].iloc[-1] - rec.imu["t"].iloc[0])
+        del rec
+        print(f"session: {args.strokes} strokes, {duration:.0f} s; strokelab process, CPU of the child process, "
+              f"best of {args.rounds}", flush=True)
+        for name, tree in trees:                      # warm-up: numba's cache loaded (or compiled), not timed
+            process_in(tree, rec_dir, Path(tmp) / f"out-{name}")
+        best: dict[str, float] = {}
+        for r in range(args.rounds):
+            for name, tree in trees:
+                cpu = process_in(tree, rec_dir, Path(tmp) / f"out-{name}")
+                best[name] = min(best.get(name, cpu), cpu)
+            print(f"  round {r + 1}: " + ", ".join(f"{n} {best[n]:.2f} s" for n, _ in trees), flush=True)
+    this = duration / best["this"]
+    print(f"\nstrokelab process end to end, this tree ({ROOT}): {this:6.1f}× real time ({best['this']:.2f} s CPU)"
+          f"    ≥ 60× ({'met' if this >= 60 else 'NOT met'})")
+    if args.compare is not None:
+        print(f"  {args.compare}: {duration / best['compare']:6.1f}× ({best['compare']:.2f} s CPU); compare / this "
+              f"time {best['compare'] / best['this']:.2f}")
+    return 0
+
+
 def rally_run(patterns, balls: int):
     from playback.rally import Rally, RallyConfig
     game = Rally(patterns, RallyConfig())
@@ -194,7 +241,11 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="rounds; each figure is the best")
     ap.add_argument("--balls", type=int, default=4, help="rally balls per round")
     ap.add_argument("--fuse-only", action="store_true", help="only fuse, its peers and the start-up (no IK, rally)")
+    ap.add_argument("--process", action="store_true", help="only strokelab process end to end (with --compare: "
+                    "side by side)")
     args = ap.parse_args(argv)
+    if args.process:
+        return process_main(args)
     warnings.simplefilter("ignore")
     from strokelab.defaults import default_patterns
 
