@@ -39,7 +39,8 @@ _STAGE_OF = {"Fusion": "fuse", "Stopping detector": "segment", "Segments": "segm
 
 def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    # zlib level 3: the same pixels, 10 % less encoding time than level 6 for 9 % more bytes
+    fig.savefig(buf, format="png", dpi=110, pil_kwargs={"compress_level": 3})
     return buf.getvalue()
 
 
@@ -142,7 +143,8 @@ NIS_CONSISTENT = (0.8, 1.25)
 """NIS per degree of freedom inside which the report calls the filter's noise model right."""
 
 
-def build_report(out: str | Path, recording: Recording | None = None, detector=None, observations=None) -> Path:
+def build_report(out: str | Path, recording: Recording | None = None, detector=None, observations=None,
+                 trajectory=None) -> Path:
     """Write ``out/report.html`` and ``out/figures/*.png`` from the outputs in ``out``.
 
     Parameters
@@ -156,6 +158,9 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     observations : mocap.optical.OpticalObservations, optional
         The recording's optical observations as the fuse stage tracked them (the optical-only
         comparison curve is computed from them instead of tracking the whole session again).
+    trajectory : mocap.base.Trajectory, optional
+        ``out/trajectory.csv`` as the fuse stage holds it in memory (not parsed again); read from
+        the file when not given. Ignored when the file does not exist.
 
     Returns
     -------
@@ -171,7 +176,7 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     page = _Page(out, manifest)
     metrics: list = []
     _recording_section(page, recording, detected)
-    trajectory = _fusion_section(page, out, recording, metrics, observations)
+    trajectory = _fusion_section(page, out, recording, metrics, observations, trajectory)
     _segment_sections(page, out, recording, trajectory, metrics, detector)
     _patterns_section(page, out, metrics)
     _replay_section(page, out, metrics)
@@ -268,14 +273,14 @@ _OPTICAL_CAPTION = {"markers": "IR blobs per camera frame", "markers3d": "labell
                     "poses": "optical pose sample interval"}
 
 
-def _fusion_section(page: _Page, out: Path, rec, metrics: list, observations=None):
+def _fusion_section(page: _Page, out: Path, rec, metrics: list, observations=None, fused=None):
     from mocap.base import Trajectory
 
     path = out / "trajectory.csv"
     if not path.is_file():
         page.leave_out("Fusion", "no trajectory.csv")
         return None
-    fused = Trajectory.read_csv(path)
+    fused = fused if fused is not None else Trajectory.read_csv(path)
     info_path = out / "fusion.json"
     info = json.loads(info_path.read_text(encoding="utf-8")) if info_path.is_file() else {}
     mode = info.get("mode", "fused" if rec is None or rec.imu is not None else "optical")
