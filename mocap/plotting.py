@@ -51,10 +51,12 @@ def envelope(x: np.ndarray, y: np.ndarray, columns: int) -> tuple:
     col = np.minimum(((x - x[0]) * (columns / (x[-1] - x[0]))).astype(np.int64), columns - 1)
     starts = np.flatnonzero(np.r_[True, col[1:] != col[:-1]])        # x increasing: one run per column
     ends = np.r_[starts[1:], n] - 1
-    # argmin / argmax per run: sort each run's values with the run as the primary key
-    order = np.lexsort((y, col))
-    keep = np.concatenate([starts, ends, order[starts], order[ends]])
-    keep = np.unique(keep)
+    run = np.repeat(np.arange(len(starts)), ends - starts + 1)
+    keep = [starts, ends]
+    for reduce in (np.minimum, np.maximum):                   # the first sample at each run's extreme
+        at = np.flatnonzero(y == reduce.reduceat(y, starts)[run])
+        keep.append(at[np.r_[True, run[at[1:]] != run[at[:-1]]]])
+    keep = np.unique(np.concatenate(keep))
     return x[keep], y[keep]
 
 

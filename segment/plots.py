@@ -138,8 +138,9 @@ def _static_zoom_panel(ax, detector, x, labels, j) -> None:
     sd0 = np.sqrt(max(detector.covariances_[0, j, j], 1e-300))
     zoom = np.linspace(mu0 - 5 * sd0, mu0 + 5 * sd0, 200)
     sel = x[(labels == 0) & (x >= zoom[0]) & (x <= zoom[-1])]
-    if len(sel):
-        ax.hist(sel, bins=40, density=True, color=_COLORS[0], alpha=0.35)
+    if len(sel):           # one filled step patch, as ax.hist's 40 bars draw it
+        hist, edges = np.histogram(sel, bins=40, density=True)
+        ax.stairs(hist, edges, color=_COLORS[0], alpha=0.35, fill=True, lw=0)
     ax.plot(zoom, _gauss(zoom, mu0, sd0), color=_COLORS[0])
     ax.set_xlim(zoom[0], zoom[-1])
     ax.xaxis.set_major_locator(MaxNLocator(5))
