@@ -16,7 +16,9 @@ is trained (:func:`segment.train.fit_stroke_model`) on the bouts of the 33 other
   detected strokes are 1.177 s apart;
 - bouts rejected as walking (:mod:`segment.gait`) in rest and in stroke sessions (must be 0);
 - stroke type: accuracy over all detected strokes of stroke sessions and per type, confusion matrix
-  (targets ≥ 95 %, ≥ 90 % per type);
+  (targets ≥ 95 %, ≥ 90 % per type), smoothed along the session's strokes (the model's
+  ``type_switch``, :mod:`segment.type_context`), and beside it the classifier's call of each stroke
+  alone (``stroke_type_raw``);
 - the same phantom / rhythm figures for two baselines: a peak threshold with fixed windows
   (:class:`segment.baselines.PeakWindowDetector`) and the stopping detector without the stroke
   decision and without the rhythm repair;
@@ -90,7 +92,7 @@ def leave_one_block_out(sessions: list) -> None:
     Leave-one-session-out keeps the held-out session's block mates (the other four types, same
     day and wearing) in training; this protocol does not, as for sessions of a later day.
     """
-    true, pred, lines = [], [], []
+    true, pred, raw, lines = [], [], [], []
     blocks = [recording_block(s[0]) if s[5][0] != NON_STROKE else None for s in sessions]
     for block in sorted({b for b in blocks if b is not None}):
         train = [s for s, b in zip(sessions, blocks) if b != block]
@@ -100,6 +102,7 @@ def leave_one_block_out(sessions: list) -> None:
             kept, _ = judge_bouts(s[2], s[3], model)
             true += [s[5][0]] * len(kept)
             pred += list(kept["stroke_type"])
+            raw += list(kept.get("stroke_type_raw", kept["stroke_type"]))
             calls = kept["stroke_type"].value_counts()
             lines.append(f"    {s[0]:<42} {s[5][0]:<13} " + ", ".join(f"{c} {n}" for c, n in calls.items()))
     acc, m = type_accuracy(np.array(true, dtype=object), np.array(pred, dtype=object), TYPES)
@@ -109,6 +112,7 @@ def leave_one_block_out(sessions: list) -> None:
           + ", ".join(f"{c} {100 * p:.0f} %" for c, p in zip(TYPES, per)))
     print("  confusion matrix (rows true, columns predicted): " + " ".join(" ".join(f"{v:d}" for v in line).join("[]")
                                                                          for line in m))
+    raw_figure(np.array(true, dtype=object), np.array(raw, dtype=object))
     print("  per held-out session, the types its strokes were given (most frequent first):\n" + "\n".join(lines))
 
 
@@ -119,7 +123,7 @@ def interval_error(hits: np.ndarray, period: float) -> float:
 
 
 def evaluate(sessions: list) -> dict:
-    rows, true, pred = [], [], []
+    rows, true, pred, raw = [], [], [], []
     for i, (name, rec, signals, bouts, _, _) in enumerate(sessions):
         others = [s for j, s in enumerate(sessions) if j != i]
         model = fit_stroke_model(pd.concat([s[4] for s in others], ignore_index=True),
@@ -143,6 +147,7 @@ def evaluate(sessions: list) -> dict:
             row["predicted"] = kept["stroke_type"].value_counts().to_dict()
             true += [label] * len(kept)
             pred += list(kept["stroke_type"])
+            raw += list(kept.get("stroke_type_raw", kept["stroke_type"]))
         rows.append(row)
         print(f"  {name:<42} {label:<13} {len(bouts):>3} bouts → {len(kept):>3} kept, {len(rejected):>3} rejected"
               f"{' ' + str(row['repaired']) if row['repaired'] else ''}; "
@@ -152,7 +157,16 @@ def evaluate(sessions: list) -> dict:
                  f"autocorrelation peak {peak_period:.3f} s; detector alone "
                  f"{100 * row['err_det']:+6.1f} %, peak threshold {100 * row['err_peak']:+6.1f} %); type right "
                  f"{100 * row.get('type_acc', float('nan')):5.1f} %"))
-    return dict(rows=rows, true=np.array(true, dtype=object), pred=np.array(pred, dtype=object))
+    return dict(rows=rows, true=np.array(true, dtype=object), pred=np.array(pred, dtype=object),
+                raw=np.array(raw, dtype=object))
+
+
+def raw_figure(true: np.ndarray, raw: np.ndarray) -> None:
+    """The stroke-type accuracy of the classifier's call of each stroke alone (no smoothing along the strokes)."""
+    acc, m = type_accuracy(true, raw, TYPES)
+    per = m.diagonal() / np.maximum(m.sum(axis=1), 1)
+    print(f"  without the smoothing along the strokes (stroke_type_raw): {100 * acc:.1f} %; per type: "
+          + ", ".join(f"{c} {100 * p:.0f} %" for c, p in zip(TYPES, per)))
 
 
 def summary(result: dict) -> None:
@@ -193,6 +207,7 @@ def summary(result: dict) -> None:
         print("  confusion matrix (rows true, columns predicted): " + " ".join(f"{c[:10]:>10}" for c in TYPES))
         for c, line in zip(TYPES, m):
             print(f"  {c:>50} " + " ".join(f"{v:>10d}" for v in line))
+        raw_figure(result["true"], result["raw"])
         session_figures(play, result)
 
 

@@ -16,7 +16,9 @@ the paddle"), else ``"paddle"`` (the v1 default: the IMU on the paddle's back).
 
 :func:`judge_bouts` is the hook segmentation calls: detected bouts in, kept strokes (with
 ``stroke_type``, ``stroke_type_p``) and rejected bouts (with ``p_stroke`` and ``reason``) out, the
-rhythm repair of :func:`segment.rhythm.refine_bouts` in between.
+rhythm repair of :func:`segment.rhythm.refine_bouts` in between, and, when the model has a
+``type_switch``, the stroke types smoothed along the recording's strokes
+(:func:`segment.type_context.smooth_types`).
 """
 from __future__ import annotations
 
@@ -37,13 +39,17 @@ from .gait import walking
 from .rhythm import refine_bouts
 from .stroke_types import StrokeClassifier
 from .strokes import SEGMENT_COLUMNS
+from .type_context import smooth_types
 
 FORMAT = "strokelab-stroke-model"
 VERSION = 1
 NON_STROKE = "rest"
 """The label of bouts that are no stroke (``play.stroke_type`` of a rest session)."""
 TYPE_COLUMNS = ["stroke_type", "stroke_type_p"]
-"""Columns the stroke model adds to segments.csv."""
+"""Columns the stroke model adds to segments.csv (smoothed along the strokes when the model has a
+``type_switch``)."""
+RAW_TYPE_COLUMNS = ["stroke_type_raw", "stroke_type_raw_p"]
+"""Columns added beside them when the types are smoothed: the classifier's call of each stroke alone."""
 REJECTED_COLUMNS = ["t_start", "t_end", "duration", "peak_speed", "hit_time", "p_stroke", "reason"]
 """Columns of rejected.csv (s, s, s, activity unit, s, probability, text)."""
 DEFAULT_MODEL = DATA_DIR / "models" / "wrist_strokes.json"
@@ -77,6 +83,10 @@ class StrokeModel:
     reject_walking : bool
         Reject the bouts of IMU recordings that :func:`segment.gait.walking` calls walking (the
         physics check for wrist IMUs; JSON key ``reject_walking``, absent = false).
+    type_switch : float or None
+        Smooth the stroke types along the recording's strokes with this switch probability
+        (:func:`segment.type_context.smooth_types`; JSON key ``type_switch``, absent or null = no
+        smoothing).
     """
 
     signals: str
@@ -89,6 +99,7 @@ class StrokeModel:
     threshold: float = 0.5
     command: str = ""
     reject_walking: bool = False
+    type_switch: float | None = None
 
     def fits(self, signals: str, placement: str) -> bool:
         """Whether the model was trained on recordings of this kind."""
@@ -102,16 +113,38 @@ class StrokeModel:
         return p[:, list(self.decision.classes_).index("stroke")]
 
     def classify(self, features: pd.DataFrame):
-        """Stroke type (k,) and its probability (k,) of each stroke."""
+        """Stroke type (k,) and its probability (k,) of each stroke, by the classifier alone."""
         if self.types is None or len(features) == 0:
             return np.zeros(0, dtype=object), np.zeros(0)
-        p = self.types.predict_proba(features[self.type_features].to_numpy(dtype=float))
+        return self._best(self.types.predict_proba(features[self.type_features].to_numpy(dtype=float)))
+
+    def _best(self, p: np.ndarray):
         best = np.argmax(p, axis=1)
         return self.types.classes_[best], p[np.arange(len(p)), best]
+
+    def type_columns(self, features: pd.DataFrame) -> dict:
+        """The type columns of segments.csv for strokes in time order (``features`` one row each).
+
+        :data:`TYPE_COLUMNS`, smoothed along the strokes when ``type_switch`` is set, and then also
+        :data:`RAW_TYPE_COLUMNS` (the classifier's call of each stroke alone); {} without a type
+        classifier.
+        """
+        if self.types is None:
+            return {}
+        if len(features) == 0:
+            p = np.zeros((0, len(self.types.classes_)))
+        else:
+            p = self.types.predict_proba(features[self.type_features].to_numpy(dtype=float))
+        raw = self._best(p)
+        if self.type_switch is None:
+            return dict(zip(TYPE_COLUMNS, raw))
+        return {**dict(zip(TYPE_COLUMNS, self._best(smooth_types(p, self.type_switch)))),
+                **dict(zip(RAW_TYPE_COLUMNS, raw))}
 
     def to_dict(self) -> dict:
         return {"format": FORMAT, "version": VERSION, "signals": self.signals, "placement": self.placement,
                 "threshold": self.threshold, "command": self.command, "reject_walking": self.reject_walking,
+                "type_switch": self.type_switch,
                 "training_sessions": self.training_sessions,
                 "decision": None if self.decision is None else {"features": list(self.decision_features),
                                                                  **self.decision.to_dict()},
@@ -144,10 +177,15 @@ class StrokeModel:
             parts[name] = (model, features)
         if data.get("signals") not in ("imu", "pose"):
             raise InputError("signals must be 'imu' or 'pose'", file=source, field="signals")
+        switch = data.get("type_switch")
+        number = isinstance(switch, (int, float)) and not isinstance(switch, bool)
+        if switch is not None and not (number and 0 < switch < 1):
+            raise InputError(f"type_switch must be a number in (0, 1) or null, got {switch!r}", file=source,
+                             field="type_switch")
         return cls(data["signals"], str(data.get("placement", "paddle")), parts["decision"][0], parts["types"][0],
                    parts["decision"][1], parts["types"][1], list(data.get("training_sessions", [])),
                    float(data.get("threshold", 0.5)), str(data.get("command", "")),
-                   bool(data.get("reject_walking", False)))
+                   bool(data.get("reject_walking", False)), None if switch is None else float(switch))
 
     @classmethod
     def load(cls, path) -> "StrokeModel":
@@ -200,7 +238,8 @@ def judge_bouts(signals: BoutSignals, bouts: pd.DataFrame, model: StrokeModel | 
     1. the stroke / non-stroke decision on every other bout (``model.decision``; all kept without one);
     2. the rhythm repair of the kept strokes (:func:`segment.rhythm.refine_bouts`: merge, split,
        recover), the gait check and the decision again on the bouts it made;
-    3. the stroke type of every kept stroke (``model.types``).
+    3. the stroke type of every kept stroke (``model.types``), smoothed along the strokes when the
+       model has a ``type_switch`` (:meth:`StrokeModel.type_columns`).
 
     Parameters
     ----------
@@ -216,7 +255,7 @@ def judge_bouts(signals: BoutSignals, bouts: pd.DataFrame, model: StrokeModel | 
     -------
     kept : DataFrame
         :data:`SEGMENT_COLUMNS` (``stroke`` renumbered from 0), plus :data:`TYPE_COLUMNS` when the
-        model has a type classifier; ``attrs["repaired"]``: counts of merged / split / recovered.
+        model has a type classifier (and :data:`RAW_TYPE_COLUMNS` when it smooths them); ``attrs["repaired"]``: counts of merged / split / recovered.
     rejected : DataFrame
         :data:`REJECTED_COLUMNS`.
     """
@@ -252,7 +291,8 @@ def judge_bouts(signals: BoutSignals, bouts: pd.DataFrame, model: StrokeModel | 
     kept["stroke"] = np.arange(len(kept), dtype=int)
     kept.attrs["repaired"] = {k: int(v) for k, v in origin.value_counts().items() if k != "detector"}
     if model is not None and model.types is not None:
-        kept["stroke_type"], kept["stroke_type_p"] = model.classify(bout_features(signals, kept))
+        for col, values in model.type_columns(bout_features(signals, kept)).items():
+            kept[col] = values
     rejected = pd.concat([r for r in rejected if len(r)] or [pd.DataFrame(columns=REJECTED_COLUMNS)],
                          ignore_index=True).sort_values("t_start").reset_index(drop=True)
     return kept, rejected

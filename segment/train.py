@@ -41,6 +41,16 @@ benchmark's figures on those sessions are slightly optimistic. The type classifi
 clip 2, 4 of 6 C 1 with clip 2, the setting fixed here)."""
 TYPE_CLIP = 2.0
 """The type classifier clips its standardised features to ±TYPE_CLIP (see StrokeClassifier ``clip``)."""
+TYPE_SWITCH = 0.3
+"""Switch probability of the smoothing of the stroke types along a recording's strokes
+(:func:`segment.type_context.smooth_types`): the probability that a stroke's type differs from the
+previous stroke's. A stated hyperparameter, chosen by the procedure of benchmarks/real_play_context.py
+applied to all 26 labelled stroke sessions: among 0.8 (no smoothing), 0.5, 0.3, 0.2, 0.1, 0.05, 0.02,
+0.01, the best mean per-stroke accuracy on synthetic mixed-type sequences (runs of consecutive
+strokes of sessions of different types, mean run lengths 3, 10 and 30 strokes) built from
+leave-one-block-out probabilities; never on the real sessions, which hold one type each. The same
+procedure nested in every outer fold picked 0.8–0.1 (most often 0.3, 0.5 or none); see
+data/models/README.md for the figures."""
 
 
 def default_source(rec) -> str:
@@ -104,7 +114,8 @@ def labelled_features(rec, source: str):
 
 
 def fit_stroke_model(features: pd.DataFrame, labels: np.ndarray, signals: str, placement: str,
-                     sessions: list | None = None, C: float | None = None, command: str = "") -> StrokeModel:
+                     sessions: list | None = None, C: float | None = None, command: str = "",
+                     type_switch: float | None = TYPE_SWITCH) -> StrokeModel:
     """Fit both classifiers to the bouts of labelled sessions.
 
     Parameters
@@ -119,6 +130,8 @@ def fit_stroke_model(features: pd.DataFrame, labels: np.ndarray, signals: str, p
         ``{"name", "label", "bouts"}`` per training session, recorded in the model.
     C : float, optional
         Inverse regularisation of both classifiers (default :data:`DECISION_C`, :data:`TYPE_C`).
+    type_switch : float or None
+        The model's smoothing of the types along the strokes (default :data:`TYPE_SWITCH`; None: off).
     """
     labels = np.asarray(labels, dtype=object)
     is_stroke = labels != NON_STROKE
@@ -134,7 +147,8 @@ def fit_stroke_model(features: pd.DataFrame, labels: np.ndarray, signals: str, p
         raise InputError("the training recordings hold one label only: need rest and stroke sessions, "
                          "or at least two stroke types")
     return StrokeModel(signals, placement, decision, types, list(DECISION_FEATURES), list(TYPE_FEATURES),
-                       sessions or [], command=command, reject_walking=signals == "imu" and placement == "wrist")
+                       sessions or [], command=command, reject_walking=signals == "imu" and placement == "wrist",
+                       type_switch=type_switch if types is not None else None)
 
 
 def train_stroke_model(recordings, source: str | None = None, C: float | None = None,
