@@ -46,7 +46,9 @@ def test_switch_outside_zero_one_is_refused(switch):
         smooth_types(np.full((3, 5), 0.2), switch)
 
 
-def _model():
+@pytest.fixture(scope="module")
+def fitted():
+    """A fitted three-type model and its training features (one fit for the module)."""
     rng = np.random.default_rng(1)
     labels = np.repeat(["block", "flip_left", "topspin_right"], 30).astype(object)
     centres = rng.normal(0, 3, (3, len(TYPE_FEATURES)))
@@ -54,8 +56,8 @@ def _model():
     return fit_stroke_model(pd.DataFrame(X, columns=TYPE_FEATURES), labels, "imu", "wrist"), X
 
 
-def test_model_smooths_by_default_keeps_the_raw_call_and_round_trips(tmp_path):
-    model, X = _model()
+def test_model_smooths_by_default_keeps_the_raw_call_and_round_trips(tmp_path, fitted):
+    model, X = fitted
     assert model.type_switch == TYPE_SWITCH
     F = pd.DataFrame(X, columns=TYPE_FEATURES)
     cols = model.type_columns(F)
@@ -66,14 +68,13 @@ def test_model_smooths_by_default_keeps_the_raw_call_and_round_trips(tmp_path):
     again = StrokeModel.load(model.save(tmp_path / "m.json"))
     assert again.type_switch == TYPE_SWITCH
     np.testing.assert_array_equal(again.type_columns(F)["stroke_type_p"], cols["stroke_type_p"])
-    model.type_switch = None                                      # off: the classifier's columns only
-    assert list(model.type_columns(F)) == TYPE_COLUMNS
+    again.type_switch = None                                      # off: the classifier's columns only
+    assert list(again.type_columns(F)) == TYPE_COLUMNS
 
 
 @pytest.mark.parametrize("bad", [0, 1.5, "0.3", True])
-def test_bad_type_switch_in_the_file_is_bad_input(tmp_path, bad):
-    model, _ = _model()
-    data = model.to_dict()
+def test_bad_type_switch_in_the_file_is_bad_input(tmp_path, fitted, bad):
+    data = fitted[0].to_dict()
     data["type_switch"] = bad
     path = tmp_path / "m.json"
     path.write_text(json.dumps(data))
