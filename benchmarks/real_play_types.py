@@ -26,7 +26,17 @@ leave-one-block-out (LOBO: every session of the held-out session's recording blo
 3. **Why flip_right is called block**: per session, what the shipped classifier's block − flip_right
    score is made of (mean standardised feature × coefficient difference), against the training medians.
 
-Usage: ``python benchmarks/real_play_types.py [--part 1|2|3]`` (part 1: ~15 min on a loaded 2-core machine).
+4. **Other estimators and features of the stroke in its context** (issue 20, fifth session): extra
+   trees and a random forest (300 trees, class-balanced, leaves ≥ 3), gradient boosting
+   (histogram, class-balanced) on the shipped type features; and the shipped classifier and extra
+   trees with context features added: the up direction (:func:`segment.gait.gravity_up`, sensor
+   frame) at the peak and 0.4 / 0.8 s before and after it (the wrist's pronation against gravity),
+   the share of the angular rate about the forearm axis (watch x) and its log ratio to the force
+   excess energy over ±0.3 s, the angular rate along gravity, the mean gyro, force and ``|ω|`` of
+   the backswing (−1.0 … −0.3 s) and the follow-through (+0.3 … +1.0 s), the bout's duration and the
+   gap to the previous stroke relative to the session's median interval (tempo).
+
+Usage: ``python benchmarks/real_play_types.py [--part 1|2|3|4]`` (part 1: ~15 min on a loaded 2-core machine).
 """
 from __future__ import annotations
 
@@ -46,7 +56,7 @@ from segment.gait import gravity_up  # noqa: E402
 from segment.rhythm import refine_bouts  # noqa: E402
 from segment.stroke_model import NON_STROKE, type_accuracy  # noqa: E402
 from segment.stroke_types import StrokeClassifier  # noqa: E402
-from segment.train import TYPE_FEATURES  # noqa: E402
+from segment.train import TYPE_C as TYPE_C_SHIPPED, TYPE_CLIP, TYPE_FEATURES  # noqa: E402
 
 TYPE_C = 0.1
 """The type classifier's strength of the model these figures were measured against (before clipping,
@@ -214,15 +224,62 @@ def part_flip_right(F, y, sess, names) -> None:
                   f"block {np.median(F[~te & (y == 0), k]):+8.2f}, flip_right {np.median(F[~te & (y == 2), k]):+8.2f}")
 
 
+def context_features(W: np.ndarray, hits: list) -> np.ndarray:
+    """Part 4's features of the stroke in its context (n, 40) from windows W (n, 81, 9) and per session the
+    hit times (s) of its strokes (tempo)."""
+    w, f = W[..., 0:3], W[..., 3:6]
+    u = W[..., 6:9] / np.linalg.norm(W[..., 6:9], axis=-1, keepdims=True)
+    core = slice(HALF - 15, HALF + 16)
+    nw = np.linalg.norm(w[:, core], axis=2)
+    about_x = np.abs(w[:, core, 0]).sum(1)
+    excess = ((np.linalg.norm(f[:, core], axis=2) - G) ** 2).sum(1)
+    wv = (w[:, core] * u[:, core]).sum(2)
+    cols = [u[:, HALF + k] for k in (0, -20, -40, 20, 40)]
+    cols += [np.column_stack([about_x / (nw.sum(1) + 1e-9), np.log(about_x + 1e-3) - np.log(excess + 1e-3),
+                              wv[:, 15], wv.mean(1), 0.02 * w[:, core, 0].sum(1)])]
+    for part in (slice(HALF - 50 + 10, HALF - 15), slice(HALF + 15, HALF + 41)):   # the window ends at ±0.8 s
+        cols += [w[:, part].mean(1), f[:, part].mean(1), np.linalg.norm(w[:, part], axis=2).mean(1)[:, None]]
+    tempo = []
+    for h in hits:
+        med = float(np.median(np.diff(h))) if len(h) > 2 else 1.0
+        tempo.append(np.column_stack([np.full(len(h), np.nan), np.diff(h, prepend=h[0] - med) / med]))
+    cols.append(np.concatenate(tempo)[:, 1:].clip(0, 3))
+    return np.hstack(cols)
+
+
+def part_estimators(W, F, y, sess, blk, hits) -> None:
+    from sklearn.ensemble import ExtraTreesClassifier, HistGradientBoostingClassifier, RandomForestClassifier
+
+    print("== 4. other estimators; features of the stroke in its context")
+    trees = dict(n_estimators=300, class_weight="balanced", min_samples_leaf=3, n_jobs=1, random_state=0)
+    makers = {"extra trees": lambda: ExtraTreesClassifier(**trees), "random forest": lambda: RandomForestClassifier(**trees),
+              "gradient boosting": lambda: HistGradientBoostingClassifier(max_iter=100, max_leaf_nodes=15,
+                                                                          class_weight="balanced", random_state=0),
+              "shipped classifier": lambda: StrokeClassifier(C=TYPE_C_SHIPPED, clip=TYPE_CLIP)}
+    ctx = np.hstack([F, context_features(W, hits)])
+    for (name, make), (fname, X) in itertools.product(makers.items(), (("type features", F), ("+ context", ctx))):
+        if name in ("random forest", "gradient boosting") and fname != "type features":
+            continue
+        for proto, groups in (("LOSO", sess), ("LOBO", blk)):
+            if name == "gradient boosting" and proto == "LOSO":
+                continue                                     # 26 boosted fits: too slow for a shared machine
+            pred = np.zeros(len(y), int)
+            for g in np.unique(groups):
+                te = groups == g
+                pred[te] = make().fit(X[~te], y[~te]).predict(X[te])
+            report(f"{name}, {fname}, {proto}", y, pred)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--part", type=int, choices=(1, 2, 3), help="one part only")
+    parser.add_argument("--part", type=int, choices=(1, 2, 3, 4), help="one part only")
     args = parser.parse_args(argv)
     if not (DATA / "applewatch-sessions").is_dir():
         print("../shared/data/applewatch-sessions not present: skipped")
         return 0
     warnings.simplefilter("ignore")
-    W, F, y, sess, blk, names = stroke_windows(load_sessions())
+    sessions = load_sessions()
+    W, F, y, sess, blk, names = stroke_windows(sessions)
     print(f"{len(y)} strokes of {len(names)} stroke sessions, {len(np.unique(blk))} recording blocks")
     if args.part in (None, 3):
         part_flip_right(F, y, sess, names)
@@ -230,6 +287,10 @@ def main(argv=None) -> int:
         part_scalar(W, F, y, sess, blk)
     if args.part in (None, 1):
         part_rocket(W, y, sess, blk)
+    if args.part in (None, 4):
+        hits = [refine_bouts(s[2].t, s[2].activity, s[3])["hit_time"].to_numpy(float) for s in sessions
+                if s[5][0] != NON_STROKE]
+        part_estimators(W, F, y, sess, blk, hits)
     return 0
 
 
