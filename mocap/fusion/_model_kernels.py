@@ -129,11 +129,10 @@ def _project_marker(p, R, P, sigma2, markers_T, markers_skew, mk, Rc, tc, Kc, di
     jd = radial + dradial * yn * yn + 6 * p1 * yn + 2 * p2 * xn
     fx, fy, sk = Kc[0, 0], Kc[1, 1], Kc[0, 1]
     uv[0], uv[1] = fx * xd + sk * yd + Kc[0, 2], fy * yd + Kc[1, 2]
-    d = ((fx * ja + sk * jb, fx * jb + sk * jd), (fy * jb, fy * jd))
+    d00, d01, d10, d11 = fx * ja + sk * jb, fx * jb + sk * jd, fy * jb, fy * jd
     Jc, RS = np.empty((2, 3)), np.empty((3, 3))
-    for a in range(2):
-        Jc[a, 0], Jc[a, 1] = d[a][0] * iz, d[a][1] * iz
-        Jc[a, 2] = -(d[a][0] * xn + d[a][1] * yn) * iz
+    Jc[0, 0], Jc[0, 1], Jc[0, 2] = d00 * iz, d01 * iz, -(d00 * xn + d01 * yn) * iz
+    Jc[1, 0], Jc[1, 1], Jc[1, 2] = d10 * iz, d11 * iz, -(d10 * xn + d11 * yn) * iz
     _matmul3(R, markers_skew[mk], RS)
     for a in range(2):
         for r in range(3):

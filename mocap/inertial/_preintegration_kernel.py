@@ -143,22 +143,19 @@ def preintegrate_intervals(ep, h, theta, accel, q_gyro, q_accel, want_cov, jacob
     """
     Rk, v, p, J, S = np.empty((3, 3)), np.empty(3), np.empty(3), np.zeros((5, 3, 3)), np.zeros((9, 9))
     W3, T, Wj = np.empty((4, 3, 3)), np.empty((9, 9)), np.empty((7, 3, 3))
-    Js = (J_Rg, J_vg, J_va, J_pg, J_pa)
     for i in range(len(ep) - 1):
         Rk[:, :] = dR[i]
         v[:] = dv[i]
         p[:] = dp[i]
         if jacobians:
-            for n in range(5):
-                J[n] = Js[n][i]
+            J[0], J[1], J[2], J[3], J[4] = J_Rg[i], J_vg[i], J_va[i], J_pg[i], J_pa[i]
         if want_cov:
             S[:, :] = cov[i]
         _interval(i, ep, h, theta, accel, q_gyro, q_accel, want_cov, jacobians, partial, Rk, v, p, J, S, part_R,
                   part_v, part_p, W3, T, Wj)
         dR[i], dv[i], dp[i] = Rk, v, p
         if jacobians:
-            for n in range(5):
-                Js[n][i] = J[n]
+            J_Rg[i], J_vg[i], J_va[i], J_pg[i], J_pa[i] = J[0], J[1], J[2], J[3], J[4]
         if want_cov:
             cov[i] = S
 
