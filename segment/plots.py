@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
+from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import MaxNLocator, NullLocator
 
 from mocap.base import Trajectory
@@ -207,7 +207,7 @@ def plot_activity_segments(t: np.ndarray, signal: np.ndarray, segments: pd.DataF
     spans = segments[["t_start", "t_end"]].to_numpy(dtype=float)
     shown = _in_view(spans, t)
     for i, (a, b) in enumerate(spans[shown]):
-        ax.axvspan(a, b, color="tab:green", alpha=0.25, lw=0, label=None if i else "detected stroke")
+        _span(ax, a, b, color="tab:green", alpha=0.25, lw=0, label=None if i else "detected stroke")
     if "hit_time" in segments.columns and shown.any():        # one collection, not a line per stroke
         ax.vlines(segments["hit_time"].to_numpy(dtype=float)[shown], 0, 1, transform=ax.get_xaxis_transform(),
                   color="tab:green", lw=0.8, ls=":", label="peak (hit time)")
@@ -224,6 +224,13 @@ def plot_activity_segments(t: np.ndarray, signal: np.ndarray, segments: pd.DataF
     if len(t):
         ax.set_xlim(t[0], t[-1])
     return fig
+
+
+def _span(ax, a: float, b: float, **style) -> Rectangle:
+    """``ax.axvspan(a, b, **style)`` (a full-height rectangle from ``a`` to ``b`` s) without its
+    data-limit update, a large part of the figure's time with hundreds of strokes (the callers set
+    the x limits themselves)."""
+    return ax.add_artist(Rectangle((a, 0.0), b - a, 1.0, transform=ax.get_xaxis_transform(which="grid"), **style))
 
 
 def _in_view(spans: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -269,11 +276,10 @@ def plot_stroke_types(t: np.ndarray, activity: np.ndarray, segments: pd.DataFram
     names = sorted(set(types) - {""})
     colors = {n: _TYPE_COLORS[i % len(_TYPE_COLORS)] for i, n in enumerate(names)}
     for (a, b), name in zip(segments[["t_start", "t_end"]].to_numpy(), types):
-        ax.axvspan(a, b, color=colors.get(name, "0.6"), alpha=0.45, lw=0)
+        _span(ax, a, b, color=colors.get(name, "0.6"), alpha=0.45, lw=0)
     if rejected is not None:
         for a, b in rejected[["t_start", "t_end"]].to_numpy():
-            ax.axvspan(a, b, facecolor="none", edgecolor="0.4", hatch="///", lw=0)
-    from matplotlib.patches import Patch
+            _span(ax, a, b, facecolor="none", edgecolor="0.4", hatch="///", lw=0)
     handles = [Patch(color=colors[n], alpha=0.45, label=n) for n in names]
     if rejected is not None and len(rejected):
         handles.append(Patch(facecolor="none", edgecolor="0.4", hatch="///", label="rejected (no stroke)"))
