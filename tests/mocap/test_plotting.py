@@ -1,0 +1,56 @@
+"""mocap.plotting: the envelope keeps every column's extremes; plain tick labels say what mathtext said."""
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.figure import Figure
+from matplotlib.ticker import LogFormatterSciNotation
+
+from mocap.plotting import PlainLogFormatter, envelope, fixed_margins, plain_text
+
+
+@pytest.mark.parametrize("n", [50, 5000, 60001])
+def test_envelope_keeps_first_last_lowest_highest_of_every_column(n):
+    rng = np.random.default_rng(n)
+    x = np.sort(rng.uniform(0.0, 10.0, n))
+    y = rng.normal(size=n)
+    y[::7] = 0.5                                           # ties: the first of them is kept
+    xe, ye = envelope(x, y, 1000)
+    if n <= 4000:
+        assert np.array_equal(xe, x) and np.array_equal(ye, y)
+        return
+    col = np.minimum(((x - x[0]) * (1000 / (x[-1] - x[0]))).astype(int), 999)
+    groups = pd.Series(y).groupby(col)
+    first = pd.Series(np.arange(n)).groupby(col)
+    ref = np.unique(np.concatenate([groups.idxmin(), groups.idxmax(), first.min(), first.max()]))
+    assert np.array_equal(xe, x[ref]) and np.array_equal(ye, y[ref])
+    assert ye.max() == y.max() and ye.min() == y.min() and len(xe) <= 4000
+
+
+def test_envelope_leaves_curves_with_gaps_alone():
+    x = np.linspace(0, 1, 10_000)
+    y = np.sin(x)
+    y[5] = np.nan
+    xe, ye = envelope(x, y, 10)
+    assert np.array_equal(xe, x) and np.array_equal(ye, y, equal_nan=True)
+
+
+@pytest.mark.parametrize("label, text", [
+    (r"$\mathdefault{10^{-3}}$", "10⁻³"), (r"$\mathdefault{2\times10^{-1}}$", "2×10⁻¹"),
+    (r"$\mathdefault{0.5}$", "0.5"), (r"$\times\mathdefault{\mathdefault{10^{-2}}}\mathdefault{}$", "×10⁻²"),
+    (r"$\mathdefault{-1.5}$", "−1.5"), ("plain", "plain"), (r"$\alpha$", r"$\alpha$")])
+def test_plain_text_of_mathtext_tick_labels(label, text):
+    assert plain_text(label) == text
+
+
+def test_plain_log_formatter_labels_the_same_ticks():
+    fig = Figure()
+    ax = fig.subplots()
+    ax.set_yscale("log")
+    ax.set_ylim(1e-4, 30)
+    fixed_margins(fig, left=0.6, right=0.1, top=0.3, bottom=0.4)
+    locs = ax.yaxis.get_majorticklocs()
+    ref, plain = LogFormatterSciNotation(10), PlainLogFormatter(10)
+    for f in (ref, plain):
+        f.set_axis(ax.yaxis)
+    assert [plain_text(s) for s in ref.format_ticks(locs)] == plain.format_ticks(locs)
+    assert "10⁻⁴" in plain.format_ticks(locs) and ax.get_position().x0 == pytest.approx(0.6 / fig.get_figwidth())
