@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .base import rotations as quat
-from .plotting import ENVELOPE_COLUMNS_PER_INCH, envelope, fixed_margins, plain_log_axis
+from .plotting import ENVELOPE_COLUMNS_PER_INCH, envelope, fixed_margins, minor_log_grid, plain_log_axis
 
 
 _STYLE = {"optical": dict(color="tab:orange", lw=0.8, alpha=0.8),
@@ -105,6 +105,7 @@ def _plot_errors(ax_p, ax_q, parts: dict, truth) -> None:
         ax.set_yscale("log")
         plain_log_axis(ax.yaxis)                  # 10⁻³ as text, not mathtext
         ax.grid(alpha=0.3, which="both")
+        minor_log_grid(ax)                        # the minor grid as one collection, not a tick each
     ax_p.legend(loc="upper left", ncol=3, fontsize=8)
 
 

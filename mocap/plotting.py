@@ -15,7 +15,9 @@ from __future__ import annotations
 import re
 
 import numpy as np
-from matplotlib.ticker import LogFormatterSciNotation, ScalarFormatter
+import matplotlib as mpl
+from matplotlib.collections import LineCollection
+from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullLocator, ScalarFormatter
 
 ENVELOPE_COLUMNS_PER_INCH = 300
 """Time columns per inch of figure width kept by :func:`envelope` when the callers size it from
@@ -112,6 +114,28 @@ def plain_log_axis(axis, minor: bool = True) -> None:
     axis.set_major_formatter(PlainLogFormatter(10))
     if minor:
         axis.set_minor_formatter(PlainLogFormatter(10, labelOnlyBase=False))
+
+
+def minor_log_grid(ax) -> None:
+    """The minor grid lines of a log-scale y axis (``ax.grid(which="both")``) as one collection.
+
+    Each minor tick is a full tick artist (marks, grid line, labels), most of the drawing time of
+    a log axis spanning several decades; when the view spans more than one decade (so matplotlib
+    labels no minor tick) the minor ticks are dropped and their grid lines drawn as one
+    :class:`~matplotlib.collections.LineCollection` in the grid's style (the small minor tick
+    marks on the spine are not drawn). Call it after the data are plotted; it fixes the y limits.
+    """
+    lo, hi = ax.get_ylim()
+    if not (lo > 0 and hi / lo > 10.0):
+        return
+    ax.set_ylim(lo, hi)
+    locs = LogLocator(10, subs=np.arange(2, 10)).tick_values(lo, hi)
+    locs = locs[(locs > lo) & (locs < hi)]
+    ax.yaxis.set_minor_locator(NullLocator())
+    segments = np.stack([np.stack([np.zeros_like(locs), locs], 1), np.stack([np.ones_like(locs), locs], 1)], 1)
+    ax.add_collection(LineCollection(segments, transform=ax.get_yaxis_transform(which="grid"), zorder=0.9,
+                                     colors=mpl.rcParams["grid.color"], linewidths=mpl.rcParams["grid.linewidth"],
+                                     linestyles=mpl.rcParams["grid.linestyle"], alpha=0.3), autolim=False)
 
 
 def fixed_margins(fig, left: float, right: float, top: float, bottom: float, wspace: float = 0.0,

@@ -54,3 +54,22 @@ def test_plain_log_formatter_labels_the_same_ticks():
         f.set_axis(ax.yaxis)
     assert [plain_text(s) for s in ref.format_ticks(locs)] == plain.format_ticks(locs)
     assert "10⁻⁴" in plain.format_ticks(locs) and ax.get_position().x0 == pytest.approx(0.6 / fig.get_figwidth())
+
+
+def test_minor_log_grid_one_collection_when_no_minor_label_shows():
+    from matplotlib.collections import LineCollection
+    from matplotlib.ticker import NullLocator
+
+    from mocap.plotting import minor_log_grid
+    fig = Figure()
+    wide, narrow = fig.subplots(2)
+    for ax, top in ((wide, 1e2), (narrow, 5e-3)):
+        ax.set_yscale("log")
+        ax.plot([0, 1], [1e-3, top])
+        minor_log_grid(ax)
+    lines = [c for c in wide.collections if isinstance(c, LineCollection)]
+    lo, hi = wide.get_ylim()
+    minor = [k * 10.0 ** e for e in range(-5, 4) for k in range(2, 10) if lo < k * 10.0 ** e < hi]
+    assert isinstance(wide.yaxis.get_minor_locator(), NullLocator)
+    np.testing.assert_allclose(sorted(seg[0, 1] for seg in lines[0].get_segments()), minor)
+    assert not narrow.collections and not isinstance(narrow.yaxis.get_minor_locator(), NullLocator)
