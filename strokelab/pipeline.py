@@ -98,6 +98,8 @@ def _stage_fuse(ctx: Context) -> str:
     tracking = (time.process_time() - cpu, time.perf_counter() - wall)
     result = fuse(rec, mode=mode, progress=ctx.progress, observations=ctx.observations)
     _count_tracking(result.info, *tracking)
+    if result.observations is not None:         # fuse labelled the markers again (a mount turned back)
+        ctx.observations = result.observations
     result.save(ctx.work, overwrite=True)    # --force: earlier outputs were copied into work
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):

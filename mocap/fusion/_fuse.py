@@ -79,10 +79,15 @@ class FusionResult:
     info : dict
         The fusion.json content: mode, estimated biases, noise, innovation / NIS statistics, gated
         outliers, optical gaps, clipped samples, timing.
+    observations : mocap.optical.OpticalObservations or None
+        The optical observations ``fuse`` tracked again itself when it turned session.json's mount
+        rotation back by the marker layout's symmetry (fusion.json ``layout_turn``: the markers are
+        labelled through the mount); None otherwise (it used the ones it was given or tracked once).
     """
 
     trajectory: Trajectory
     info: dict
+    observations: object = None
 
     def save(self, out_dir, overwrite: bool = False) -> Path:
         """Write ``out_dir/trajectory.csv`` and ``out_dir/fusion.json`` atomically.
@@ -200,7 +205,10 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     try:
         return run(rec, observations)
     except LayoutTurn as turn:      # the markers were labelled in a turned paddle frame: again, with the mount turned back
-        return run(turn.recording(rec), None, layout_turn=(turn, np.asarray(rec.rig.paddle.imu_quaternion, float)))
+        turned = turn.recording(rec)
+        obs = optical_observations(turned)
+        result = run(turned, obs, layout_turn=(turn, np.asarray(rec.rig.paddle.imu_quaternion, float)))
+        return replace(result, observations=obs)
 
 
 def _fuse(rec, observations, mode, causal, progress, started, settings, layout_turn=None) -> FusionResult:

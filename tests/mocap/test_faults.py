@@ -9,6 +9,7 @@ import pytest
 from mocap.base import InputError, Trajectory, trajectory_errors
 from mocap.base import rotations as quat
 from mocap.fusion import FusionDiverged, fuse
+from mocap.optical import optical_trajectory
 from mocap.sim import make_rig, player, simulate_session
 
 
@@ -118,6 +119,8 @@ def test_a_mount_typed_off_by_the_square_layouts_symmetry_is_turned_back_and_nam
                                                     rec.rig.paddle.imu_quaternion)[0]), 1.0, atol=1e-9)
     assert "lever_arm_corrected" not in [w["code"] for w in res.info["warnings"]]
     assert trajectory_errors(res.trajectory, truth)["orientation_deg"] < 0.1
+    # the re-labelled observations come back for the caller (the report's optical-only curve)
+    assert trajectory_errors(optical_trajectory(res.observations), truth)["orientation_deg"] < 1.0
 
 
 def test_a_diverging_fusion_stops_with_an_input_error_naming_the_mount(session):
