@@ -51,7 +51,7 @@ def _jackknife(th_p, th_s, used, R, blocks) -> np.ndarray:
     edges = np.linspace(0, len(th_p), blocks + 1).astype(int)
     H_b = np.array([th_p[i:j][used[i:j]].T @ th_s[i:j][used[i:j]] for i, j in zip(edges[:-1], edges[1:])])
     H = H_b.sum(axis=0)
-    xs = _log_matrices(np.array([R.T @ _rotation_of(H - Hb)[0] for Hb in H_b]))
+    xs = np.array([quat.log(quat.from_matrix(R.T @ _rotation_of(H - Hb)[0])) for Hb in H_b])
     dev = xs - xs.mean(axis=0)
     return (blocks - 1) / blocks * dev.T @ dev
 
@@ -84,114 +84,92 @@ def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
     return out
 
 
-def _interval_rotations(grids, F, bias, jacobians=False):
-    """Gyro rotation between consecutive frames (F frames) in the sensor frame, preintegrated with
-    the gyro bias ``bias`` (3,) over the grids of :func:`_interval_grids`, and (``jacobians``) its
-    bias Jacobian.
+def _interval_rotations(grids, F):
+    """Gyro rotation between consecutive frames (F frames) in the sensor frame, preintegrated
+    without a gyro bias over the grids of :func:`_interval_grids`.
 
-    Returns (dR, J, valid) with ``jacobians``, else (dR, valid): (F-1, 3, 3), (F-1, 3, 3) s with
-    ``dR(b') ≈ dR Exp(J (b' − b))``, and (F-1,) bool, an interval being valid when no longer than
-    the grids' ``max_gap`` and not split by a virtual epoch.
+    Returns (dR, valid): (F-1, 3, 3) (identity on the invalid ones) and (F-1,) bool, an interval
+    being valid when no longer than the grids' ``max_gap`` and not split by a virtual epoch.
     """
-    dR = np.empty((F - 1, 3, 3))
-    J = np.empty((F - 1, 3, 3)) if jacobians else None
+    dR = np.broadcast_to(np.eye(3), (F - 1, 3, 3)).copy()
     valid = np.zeros(F - 1, bool)
     for k, grid, both, short in grids:
-        d = preintegrate(grid, bias, np.zeros(3), jacobians=jacobians)
-        dR[k] = np.take(d.dR, both, axis=0)
-        if jacobians:
-            J[k] = np.take(d.J_Rg, both, axis=0)
+        dR[k] = np.take(preintegrate(grid, np.zeros(3), np.zeros(3), jacobians=False).dR, both, axis=0)
         valid[k] = short
-    return (dR, J, valid) if jacobians else (dR, valid)
+    return dR, valid
 
 
-def _spans(dR, J, valid, levels):
-    """Rotations over spans of 1, 2, 4, ... frame intervals from those of single intervals, with
-    their bias Jacobians (``R_a R_b``: ``J = R_bᵀ J_a + J_b``): yields ``(first frame, span,
-    rotations, Jacobians)`` per level (valid spans only)."""
-    Rs, Js = dR, J                                   # J None: no Jacobians
+def _spans(dq, valid, levels):
+    """Rotations over spans of 1, 2, 4, ... frame intervals from those of single intervals
+    (quaternions (C, 4)): yields ``(first frame, span, quaternions)`` per level (valid spans only)."""
+    qs = dq
     for j in range(levels):
         n = 1 << j
         if j:
             half = n >> 1
-            Rb = Rs[half:]
-            if Js is not None:
-                Js = np.swapaxes(Rb, 1, 2) @ Js[:-half] + Js[half:]
-            Rs = Rs[:-half] @ Rb
+            qs = quat.multiply(qs[:-half], qs[half:])
             valid = valid[:-half] & valid[half:]
         first = np.flatnonzero(valid)
-        yield first, n, np.take(Rs, first, axis=0), None if Js is None else np.take(Js, first, axis=0)  # row gathers
+        yield first, n, np.take(qs, first, axis=0)       # a row gather (qs[valid] is slower)
 
 
-def _log_matrices(R) -> np.ndarray:
-    """Rotation vectors (P, 3) rad of rotation matrices ``R`` (P, 3, 3): the SO(3) logarithm from
-    the trace and the antisymmetric part; angles above 3 rad by the quaternion route (accurate there)."""
-    w = 0.5 * np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
-    s = _norms(w)
-    a = np.arctan2(s, 0.5 * (R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0))
-    tiny = s < 1e-12
-    out = w * np.where(tiny, 1.0, a / np.where(tiny, 1.0, s))[:, None]
-    near = np.flatnonzero(a > 3.0)
-    if len(near):
-        out[near] = quat.log(quat.from_matrix(np.take(R, near, axis=0)))
-    return out
-
-
-def _cross(a, b) -> np.ndarray:
-    """Row-wise cross products (P, 3) of ``a``, ``b`` (P, 3)."""
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
-
-
-def _bias_jacobian(th0, J) -> np.ndarray:
-    """``K = Jr⁻¹(θ₀) J`` (P·3, 3): the rotation vectors ``th0`` (P, 3) of ``R Exp(J b)`` (``J``
-    (P, 3, 3)) are ``θ₀ + K b`` to first order in the gyro bias ``b`` (3,) rad/s."""
-    a = _norms(th0)
+def _bias_jacobian(th, h) -> np.ndarray:
+    """Bias Jacobian ``J`` (C·3, 3) s of frame-interval rotations ``Exp(θ)`` (``th`` (C, 3) rad) over
+    ``h`` (C,) s, ``Exp(θ(b)) ≈ Exp(θ) Exp(J b)``: ``J = −h J_r(θ)``, exact for a constant rate over
+    the interval (against the preintegration's: ``J b`` within 1.5e-4 rad per interval, median 1e-8,
+    for a bias of 0.1 rad/s on the simulated sessions)."""
+    a = _norms(th)
     small = a < 1e-4
     safe = np.where(small, 1.0, a)
-    # Jr⁻¹(θ) = I + ½[θ]× + β [θ]×²,  β = 1/θ² − (1 + cos θ) / (2 θ sin θ)
-    beta = np.where(small, 1.0 / 12.0 + a * a / 720.0, 1.0 / safe**2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
-    K = np.empty_like(J)
-    for c in range(3):                               # column by column: J + ½ θ×J + β θ×(θ×J)
-        u = J[:, :, c]
-        tu = _cross(th0, u)
-        K[:, :, c] = u + 0.5 * tu + beta[:, None] * _cross(th0, tu)
-    return K.reshape(-1, 3)
+    c1 = np.where(small, 0.5 - a * a / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    c2 = np.where(small, 1.0 / 6.0 - a * a / 120.0, (safe - np.sin(safe)) / safe**3)
+    # J_r(θ) = I − c1 [θ]× + c2 [θ]×²,  [θ]×² = θθᵀ − |θ|² I
+    J = (1.0 - c2 * a * a)[:, None, None] * np.eye(3) - c1[:, None, None] * quat.skew(th) \
+        + c2[:, None, None] * (th[:, :, None] * th[:, None, :])
+    return (-h[:, None, None] * J).reshape(-1, 3)
+
+
+def _vectors(q) -> np.ndarray:
+    """Rotation vectors (P, 3) rad, angle in [0, π], of quaternions ``q`` (P, 4) (either sign, unit
+    to rounding)."""
+    u = q[:, 1:]
+    s = _norms(u)
+    tiny = s < 1e-12
+    w = q[:, 0]
+    scale = np.where(tiny, 2.0, 2.0 * np.arctan2(s, np.abs(w)) / np.where(tiny, 1.0, s))
+    return u * (np.where(w < 0, -1.0, 1.0) * scale)[:, None]
 
 
 def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
     """Optical frames' relative rotations over spans of 1, 2, 4, ... frame intervals, as rotation
     vectors: in the paddle frame (from the optical poses) and the sensor frame (the gyro,
-    preintegrated between the frames, ``chunk`` frames at a time, once: a gyro bias enters to
-    first order through the preintegration's bias Jacobian).
+    preintegrated between the frames, ``chunk`` frames at a time, once: a gyro bias enters each
+    frame interval's rotation to first order, ``≈ 1e-3 rad``, and the spans are composed again).
 
     Returns (th_p, sensor, h): (P, 3) rad, a function giving the sensor-frame ``th_s`` (P, 3) for
-    a gyro bias (3,), and the spans (P,) s; no (P, 3, 3) array of all rotations is held.
+    a gyro bias (3,), and the spans (P,) s; no (P, 3, 3) array of all pairs is held.
     """
     ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
                         & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1]))
     if len(ok) < 3:
         return None
     tf = np.asarray(obs.t, float)[ok]
-    Rp = quat.to_matrix(np.asarray(obs.q, float)[ok])
-    grids = _interval_grids(t_imu, gyro, tf, max_gap, chunk)
-    dR, J, valid = _interval_rotations(grids, len(tf), np.zeros(3), jacobians=True)
-    th_p, th_s0, K, h = [], [], [], []
-    for a, n, R, Jn in _spans(dR, J, valid, levels):
-        th_p.append(_log_matrices(np.swapaxes(np.take(Rp, a, axis=0), 1, 2) @ np.take(Rp, a + n, axis=0)))
-        th_s0.append(_log_matrices(R))
-        K.append(_bias_jacobian(th_s0[-1], Jn))
-        h.append(tf[a + n] - tf[a])
-    del dR, J
-    th_s0, K = np.concatenate(th_s0), np.concatenate(K)
+    qp = quat.normalize(np.asarray(obs.q, float)[ok])
+    dR, valid = _interval_rotations(_interval_grids(t_imu, gyro, tf, max_gap, chunk), len(tf))
+    dq = quat.from_matrix(dR)
+    del dR
+    J = _bias_jacobian(_vectors(dq), np.diff(tf))
+    as_vectors = lambda dq: np.concatenate([_vectors(q) for _, _, q in _spans(dq, valid, levels)])  # noqa: E731
 
-    def sensor(bias, exact=False):
-        if not np.any(bias):
-            return th_s0
-        if not exact:
-            return th_s0 + (K @ bias).reshape(-1, 3)
-        dR, valid = _interval_rotations(grids, len(tf), bias)
-        return np.concatenate([_log_matrices(R) for _, _, R, _ in _spans(dR, None, valid, levels)])
+    def sensor(bias):
+        return th_s0 if not np.any(bias) else as_vectors(quat.multiply(dq, quat.exp((J @ bias).reshape(-1, 3))))
+
+    th_p, th_s0, h = [], [], []
+    for a, n, q in _spans(dq, valid, levels):
+        th_p.append(_vectors(quat.multiply(quat.conjugate(np.take(qp, a, axis=0)), np.take(qp, a + n, axis=0))))
+        th_s0.append(_vectors(q))
+        h.append(tf[a + n] - tf[a])
+    th_s0 = np.concatenate(th_s0)
     return np.concatenate(th_p), sensor, np.concatenate(h)
 
 
@@ -242,7 +220,7 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
     small_p = _norms(th_p_all) <= max_angle
     bias = np.zeros(3)
     for it in range(iterations + 1):
-        th_s = sensor(bias, exact=it == iterations)     # the bias rounds to first order, the final fit exact
+        th_s = sensor(bias)
         n_s = _norms(th_s)
         sel = np.flatnonzero((n_s >= min_angle) & (n_s <= max_angle) & small_p)
         if len(sel) < max(min_pairs, 10 * blocks):
