@@ -4,7 +4,10 @@ For consecutive optical poses ``a, b`` the rotation between them in the paddle f
 ``θ_p = log(q_aᵀ q_b)``, and the integrated gyro over the same interval in the sensor frame,
 ``θ_s = ∫ ω dt``, obey ``θ_p ≈ R_ps θ_s`` (to first order in the frame interval). ``R_ps`` is the
 least-squares rotation of Wahba's problem (Kabsch: SVD of ``Σ θ_p θ_sᵀ``), any rotation, not a
-small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them), so the axes vary; a gyro bias is fitted from the residuals and the fit repeated. It is
+small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them), so the axes vary; a gyro bias is fitted from the residuals and the fit repeated (the gyro is
+preintegrated once: the bias enters each frame interval's rotation to first order, ``ΔR Exp(J_Rg b)``
+(the preintegration's bias Jacobian),
+and the spans are composed again, as quaternions). It is
 identified when enough pairs rotate about at least two axes (the second singular value is not
 small against the first); its uncertainty is a delete-one-block jackknife (by rank updates of
 the correlation, the whole fit's outliers held).
@@ -86,17 +89,21 @@ def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
 
 def _interval_rotations(grids, F):
     """Gyro rotation between consecutive frames (F frames) in the sensor frame, preintegrated
-    without a gyro bias over the grids of :func:`_interval_grids`.
+    without a gyro bias over the grids of :func:`_interval_grids`, and its bias Jacobian.
 
-    Returns (dR, valid): (F-1, 3, 3) (identity on the invalid ones) and (F-1,) bool, an interval
-    being valid when no longer than the grids' ``max_gap`` and not split by a virtual epoch.
+    Returns (dR, J, valid): (F-1, 3, 3) (identity on the invalid ones); (F-1, 3, 3) s, with
+    ``dR(b) ≈ dR Exp(J b)`` for a gyro bias ``b`` (3,) rad/s; (F-1,) bool, an interval being valid
+    when no longer than the grids' ``max_gap`` and not split by a virtual epoch.
     """
     dR = np.broadcast_to(np.eye(3), (F - 1, 3, 3)).copy()
+    J = np.zeros((F - 1, 3, 3))
     valid = np.zeros(F - 1, bool)
     for k, grid, both, short in grids:
-        dR[k] = np.take(preintegrate(grid, np.zeros(3), np.zeros(3), jacobians=False).dR, both, axis=0)
+        d = preintegrate(grid, np.zeros(3), np.zeros(3), jacobians=True)
+        dR[k] = np.take(d.dR, both, axis=0)
+        J[k] = np.take(d.J_Rg, both, axis=0)
         valid[k] = short
-    return dR, valid
+    return dR, J, valid
 
 
 def _spans(dq, valid, levels):
@@ -113,31 +120,14 @@ def _spans(dq, valid, levels):
         yield first, n, np.take(qs, first, axis=0)       # a row gather (qs[valid] is slower)
 
 
-def _bias_jacobian(th, h) -> np.ndarray:
-    """Bias Jacobian ``J`` (C·3, 3) s of frame-interval rotations ``Exp(θ)`` (``th`` (C, 3) rad) over
-    ``h`` (C,) s, ``Exp(θ(b)) ≈ Exp(θ) Exp(J b)``: ``J = −h J_r(θ)``, exact for a constant rate over
-    the interval (against the preintegration's: ``J b`` within 1.5e-4 rad per interval, median 1e-8,
-    for a bias of 0.1 rad/s on the simulated sessions)."""
-    a = _norms(th)
-    small = a < 1e-4
-    safe = np.where(small, 1.0, a)
-    c1 = np.where(small, 0.5 - a * a / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    c2 = np.where(small, 1.0 / 6.0 - a * a / 120.0, (safe - np.sin(safe)) / safe**3)
-    # J_r(θ) = I − c1 [θ]× + c2 [θ]×²,  [θ]×² = θθᵀ − |θ|² I
-    J = (1.0 - c2 * a * a)[:, None, None] * np.eye(3) - c1[:, None, None] * quat.skew(th) \
-        + c2[:, None, None] * (th[:, :, None] * th[:, None, :])
-    return (-h[:, None, None] * J).reshape(-1, 3)
-
-
 def _vectors(q) -> np.ndarray:
     """Rotation vectors (P, 3) rad, angle in [0, π], of quaternions ``q`` (P, 4) (either sign, unit
     to rounding)."""
     u = q[:, 1:]
     s = _norms(u)
-    tiny = s < 1e-12
-    w = q[:, 0]
-    scale = np.where(tiny, 2.0, 2.0 * np.arctan2(s, np.abs(w)) / np.where(tiny, 1.0, s))
-    return u * (np.where(w < 0, -1.0, 1.0) * scale)[:, None]
+    scale = np.arctan2(s, np.abs(q[:, 0]))
+    scale *= 2.0 / np.maximum(s, 1e-300)             # → 2 / |w| as s → 0 (u = 0 gives 0)
+    return u * np.copysign(scale, q[:, 0])[:, None]
 
 
 def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
@@ -155,10 +145,10 @@ def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
         return None
     tf = np.asarray(obs.t, float)[ok]
     qp = quat.normalize(np.asarray(obs.q, float)[ok])
-    dR, valid = _interval_rotations(_interval_grids(t_imu, gyro, tf, max_gap, chunk), len(tf))
+    dR, J, valid = _interval_rotations(_interval_grids(t_imu, gyro, tf, max_gap, chunk), len(tf))
     dq = quat.from_matrix(dR)
+    J = J.reshape(-1, 3)
     del dR
-    J = _bias_jacobian(_vectors(dq), np.diff(tf))
     as_vectors = lambda dq: np.concatenate([_vectors(q) for _, _, q in _spans(dq, valid, levels)])  # noqa: E731
 
     def sensor(bias):
