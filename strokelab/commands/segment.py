@@ -16,7 +16,9 @@ DESCRIPTION = (
     "since there is no pose to resample). Both files are written atomically. Bouts are made consistent with the "
     "session's own rhythm (merge / split / recover, segment.rhythm); with a stroke model (--stroke-model, or the "
     "shipped wrist model for recordings whose session.json imu.placement mentions the wrist) bouts that are no "
-    "stroke go to OUT/rejected.csv with the reason, and segments.csv gets stroke_type and stroke_type_p. "
+    "stroke go to OUT/rejected.csv with the reason, and segments.csv gets stroke_type and stroke_type_p "
+    "(smoothed along the session's strokes when the model says so; then stroke_type_raw and stroke_type_raw_p "
+    "keep the classifier's own call). "
     "Existing outputs are refused unless --force.")
 ORDER = 40
 OUTPUTS = ("segments.csv", "strokes.npz", "rejected.csv")
