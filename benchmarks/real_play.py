@@ -61,6 +61,16 @@ DATA = REPO.parent / "shared" / "data"
 TYPES = ["block", "flip_left", "flip_right", "topspin_left", "topspin_right"]
 
 
+def labelled_sessions(limit: int | None = None) -> list | None:
+    """:func:`load_sessions` with warnings silenced, or None (after saying so) when
+    ../shared/data/applewatch-sessions is not present."""
+    if not (DATA / "applewatch-sessions").is_dir():
+        print("../shared/data/applewatch-sessions not present: skipped")
+        return None
+    warnings.simplefilter("ignore")
+    return load_sessions(limit)
+
+
 def load_sessions(limit: int | None = None) -> list:
     """[(name, rec, signals, detector bouts, features, labels)] of the labelled sessions."""
     folders = sorted((DATA / "applewatch-sessions").iterdir())
@@ -281,11 +291,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="12 sessions only, no later-day / unchanged checks")
     args = parser.parse_args(argv)
-    if not (DATA / "applewatch-sessions").is_dir():
-        print("../shared/data/applewatch-sessions not present: skipped")
+    sessions = labelled_sessions(12 if args.quick else None)
+    if sessions is None:
         return 0
-    warnings.simplefilter("ignore")
-    sessions = load_sessions(12 if args.quick else None)
     print(f"== leave-one-session-out over {len(sessions)} sessions")
     summary(evaluate(sessions))
     if not args.quick:

@@ -25,13 +25,12 @@ Usage: ``python benchmarks/real_play_context.py`` (~10 min on a loaded 2-core ma
 from __future__ import annotations
 
 import sys
-import warnings
 from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from real_play import DATA, TYPES, load_sessions, recording_block  # noqa: E402  (also sets the thread variables)
+from real_play import TYPES, labelled_sessions, recording_block  # noqa: E402  (also sets the thread variables)
 
 import numpy as np  # noqa: E402
 
@@ -145,11 +144,10 @@ def report(label: str, y, P) -> None:
 
 
 def main() -> int:
-    if not (DATA / "applewatch-sessions").is_dir():
-        print("../shared/data/applewatch-sessions not present: skipped")
+    sessions = labelled_sessions()
+    if sessions is None:
         return 0
-    warnings.simplefilter("ignore")
-    F, y, sess, blk = stroke_table(load_sessions())
+    F, y, sess, blk = stroke_table(sessions)
     print(f"{len(y)} strokes of {len(np.unique(sess))} stroke sessions; switch grid {GRID} (0.8: none), chosen on "
           f"synthetic mixed sequences of mean runs {DESIGN_RUNS}; shipped TYPE_SWITCH {TYPE_SWITCH}")
     for proto, groups in (("LOSO", sess), ("LOBO", blk)):

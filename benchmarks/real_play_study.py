@@ -46,12 +46,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-import warnings
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from real_play import DATA, TYPES, load_sessions, recording_block  # noqa: E402  (also sets the thread variables)
+from real_play import TYPES, labelled_sessions, recording_block  # noqa: E402  (also sets the thread variables)
 
 import numpy as np  # noqa: E402
 from scipy.ndimage import uniform_filter1d  # noqa: E402
@@ -347,11 +346,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--part", type=int, choices=(1, 2, 3, 4), help="one part only")
     args = parser.parse_args(argv)
-    if not (DATA / "applewatch-sessions").is_dir():
-        print("../shared/data/applewatch-sessions not present: skipped")
+    sessions = labelled_sessions()
+    if sessions is None:
         return 0
-    warnings.simplefilter("ignore")
-    sessions = load_sessions()
     for number, part in ((1, part_gait), (3, part_why), (4, part_nuisance), (2, part_types)):
         if args.part in (None, number):
             part(sessions)

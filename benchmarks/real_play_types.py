@@ -43,12 +43,11 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-import warnings
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from real_play import DATA, TYPES, load_sessions, recording_block  # noqa: E402  (also sets the thread variables)
+from real_play import TYPES, labelled_sessions, recording_block  # noqa: E402  (also sets the thread variables)
 
 import numpy as np  # noqa: E402
 
@@ -274,11 +273,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--part", type=int, choices=(1, 2, 3, 4), help="one part only")
     args = parser.parse_args(argv)
-    if not (DATA / "applewatch-sessions").is_dir():
-        print("../shared/data/applewatch-sessions not present: skipped")
+    sessions = labelled_sessions()
+    if sessions is None:
         return 0
-    warnings.simplefilter("ignore")
-    sessions = load_sessions()
     W, F, y, sess, blk, names = stroke_windows(sessions)
     print(f"{len(y)} strokes of {len(names)} stroke sessions, {len(np.unique(blk))} recording blocks")
     if args.part in (None, 3):
