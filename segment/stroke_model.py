@@ -116,7 +116,13 @@ class StrokeModel:
         """Stroke type (k,) and its probability (k,) of each stroke, by the classifier alone."""
         if self.types is None or len(features) == 0:
             return np.zeros(0, dtype=object), np.zeros(0)
-        return self._best(self.types.predict_proba(features[self.type_features].to_numpy(dtype=float)))
+        return self._best(self._type_probabilities(features))
+
+    def _type_probabilities(self, features: pd.DataFrame) -> np.ndarray:
+        """The type classifier's probabilities (k, types) of each stroke (k ≥ 0 rows)."""
+        if len(features) == 0:
+            return np.zeros((0, len(self.types.classes_)))
+        return self.types.predict_proba(features[self.type_features].to_numpy(dtype=float))
 
     def _best(self, p: np.ndarray):
         best = np.argmax(p, axis=1)
@@ -131,10 +137,7 @@ class StrokeModel:
         """
         if self.types is None:
             return {}
-        if len(features) == 0:
-            p = np.zeros((0, len(self.types.classes_)))
-        else:
-            p = self.types.predict_proba(features[self.type_features].to_numpy(dtype=float))
+        p = self._type_probabilities(features)
         raw = self._best(p)
         if self.type_switch is None:
             return dict(zip(TYPE_COLUMNS, raw))
