@@ -20,6 +20,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
+from ._robust import jackknife_spread
 
 
 def _kabsch(th_p, th_s) -> tuple:
@@ -54,9 +55,7 @@ def _jackknife(th_p, th_s, used, R, blocks) -> np.ndarray:
     edges = np.linspace(0, len(th_p), blocks + 1).astype(int)
     H_b = np.array([th_p[i:j][used[i:j]].T @ th_s[i:j][used[i:j]] for i, j in zip(edges[:-1], edges[1:])])
     H = H_b.sum(axis=0)
-    xs = np.array([quat.log(quat.from_matrix(R.T @ _rotation_of(H - Hb)[0])) for Hb in H_b])
-    dev = xs - xs.mean(axis=0)
-    return (blocks - 1) / blocks * dev.T @ dev
+    return jackknife_spread([quat.log(quat.from_matrix(R.T @ _rotation_of(H - Hb)[0])) for Hb in H_b])
 
 
 def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:

@@ -116,6 +116,14 @@ def _lstsq(M, y, min_pivot=1e-10):
     return np.linalg.lstsq(M, y, rcond=None)[0]
 
 
+def jackknife_spread(xs) -> np.ndarray:
+    """The delete-one-block jackknife covariance (k, k) of the estimates ``xs`` (blocks, k), each
+    with one block left out: ``(B − 1)/B Σ (x_b − x̄)(x_b − x̄)ᵀ``."""
+    xs = np.asarray(xs, float)
+    dev = xs - xs.mean(axis=0)
+    return (len(xs) - 1) / len(xs) * dev.T @ dev
+
+
 def jackknife_covariance(fit, n, blocks):
     """Delete-one-block jackknife covariance of ``fit(keep_mask) -> (k,)`` over ``blocks``
     contiguous blocks of ``n`` rows."""
@@ -125,9 +133,7 @@ def jackknife_covariance(fit, n, blocks):
         keep = np.ones(n, bool)
         keep[edges[b]:edges[b + 1]] = False
         xs.append(fit(keep))
-    xs = np.array(xs)
-    dev = xs - xs.mean(axis=0)
-    return (blocks - 1) / blocks * dev.T @ dev
+    return jackknife_spread(xs)
 
 
 
@@ -147,8 +153,7 @@ def weighted_jackknife_covariance(A, y, w, blocks):
     N, g = N_b.sum(axis=0) - N_b, g_b.sum(axis=0) - g_b
     sc = np.sqrt(np.einsum("kii->ki", N))[:, :, None]                          # column equilibration
     xs = np.linalg.solve(N / sc / np.swapaxes(sc, 1, 2), (g[:, :, None] / sc))[:, :, 0] / sc[:, :, 0]
-    dev = xs - xs.mean(axis=0)
-    return (blocks - 1) / blocks * dev.T @ dev
+    return jackknife_spread(xs)
 
 
 def wald_chi2(x, cov) -> float:
