@@ -152,7 +152,7 @@ def layout_turn_warning(info, turn: LayoutTurn, stated_q) -> None:
     naming both mounts that fit the data (``stated_q``: session.json's rotation, sensor → paddle)."""
     t = turn.turn
     first, used = np.asarray(t["quaternion_first_pass"], float), np.asarray(turn.quaternion, float)
-    angle = lambda a, b: float(np.rad2deg(np.linalg.norm(quat.log(quat.multiply(quat.conjugate(a), b)))))  # noqa: E731
+    angle = lambda a, b: float(np.rad2deg(quat.angle_between(a, b)))                                    # noqa: E731
     info["layout_turn"] = {**{k: v for k, v in t.items() if k != "S"}, "quaternion_stated": stated_q,
                            "quaternion_used": used, "angle_from_stated_deg": angle(stated_q, used)}
     q5 = lambda q: np.round(q, 5).tolist()                                                                # noqa: E731
