@@ -55,7 +55,7 @@ from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF
 from ._heap import large_arrays_mapped, release_freed_memory
-from ._initialisation import initial_state
+from ._initialisation import initial_state, rest_mask
 from ._mount import estimate_mount
 from ._mount_correction import LayoutTurn, layout_turn_warning, mount_check_pending, refined_rig
 from ._mount_refinement import stated_rotation_fits
@@ -241,11 +241,12 @@ def _fuse(rec, observations, mode, causal, progress, started, settings, layout_t
     if not has_imu:
         raise InputError("mode inertial needs imu.csv", file=rec.path)
     t, gyro, accel = _imu_arrays(rec)
-    noise = imu_noise(rec, t, gyro, accel)
+    rest = _rest(rec.rig, t, gyro, accel)          # once: the IMU noise and every start state use it
+    noise = imu_noise(rec, t, gyro, accel, rest)
     info["imu"] = {"samples": len(t), "rate_hz": float((len(t) - 1) / (t[-1] - t[0]))}
     if mode == "inertial":
         info["used_mode"] = "inertial"
-        traj = inertial_trajectory(rec, t, gyro, accel, obs, noise, info)
+        traj = inertial_trajectory(rec, t, gyro, accel, obs, noise, info, rest)
         info["noise"] = {k: noise[k] for k in ("gyro_noise", "accel_noise")}
         return _finish(traj, info, clock, wall, say)
     if not cameras_ok:
@@ -254,7 +255,7 @@ def _fuse(rec, observations, mode, causal, progress, started, settings, layout_t
              "gyro-scale estimates are not applied (a bad camera would make them fit its error)", 0)
     if observations is None and obs.pose_cov is not None and _measurement_kind(obs, settings.coupling, rec.rig) != "pose":
         obs = replace(obs, pose_cov=None)       # only the pose updates use it (64 MB an hour); obs is ours
-    traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
+    traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, rest)
     forget_raw_blobs()                          # the filter is done with them
     if settings.check_cameras and info.get("measurement") == "pixels":
         _fused_camera_check(rec, obs, traj, info)
@@ -352,14 +353,20 @@ def _mount_rotation(t, gyro, obs, rig, info, check=None, min_angle_deg=0.5, sign
     return rig
 
 
-def _start(t, gyro, accel, obs, rig, noise):
+def _rest(rig, t, gyro, accel):
+    """:func:`mocap.fusion.rest_mask` of the IMU samples (N,) bool."""
+    return rest_mask(t, gyro, accel, float(np.linalg.norm(rig.gravity)))
+
+
+def _start(t, gyro, accel, obs, rig, noise, rest):
     return initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
-                         noise["accel_bias_sigma"])
+                         noise["accel_bias_sigma"], rest=rest)
 
 
-def _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info, settings, info) -> tuple:
+def _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info, settings, info, rest) -> tuple:
     """Lever-arm and gyro-scale estimation (one pass over the optical poses and the IMU), each
-    applied only when clearly identified; returns the corrected gyro, rig and start state."""
+    applied only when clearly identified; returns the corrected gyro, rig, start state (and its
+    info) and the corrected gyro's rest mask."""
     est = estimate_mount(t, gyro, accel, obs, rig.paddle, rig.gravity, init.bg, init.ba)
     gyro_scale, lever = est["gyro_scale"], est["lever_arm"]
     gyro_scale["applied"] = bool(settings.estimate_gyro_scale and gyro_scale["identified"])
@@ -380,13 +387,16 @@ def _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info, sett
         warn(info, "gyro_scale_corrected", f"gyro scale error {np.round(100 * gyro_scale['scale_error'], 2).tolist()} % "
              f"and misalignment {1e3 * gyro_scale['misalignment_rms_rad']:.1f} mrad RMS found and corrected",
              gyro_scale["scale_error"])
+    if gyro_scale["applied"]:
+        rest = _rest(rig, t, gyro, accel)
     if gyro_scale["applied"] or lever["applied"]:
-        init, init_info = _start(t, gyro, accel, obs, rig, noise)
-    return gyro, rig, init, init_info
+        init, init_info = _start(t, gyro, accel, obs, rig, noise, rest)
+    return gyro, rig, init, init_info, rest
 
 
-def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) -> Trajectory:
-    """Mode fused: estimates before the filter, the filter + smoother, the part before the first pose."""
+def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, rest) -> Trajectory:
+    """Mode fused: estimates before the filter, the filter + smoother, the part before the first pose
+    (``rest``: the IMU samples' rest mask)."""
     rig = rec.rig
     kind = _measurement_kind(obs, settings.coupling, rig)
     ekf, period = _filter_for(rig, obs, noise, info["imu"]["rate_hz"], settings.filter_params)
@@ -413,7 +423,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     stages = {"setup_s": time.process_time() - clock}   # optical observations, IMU noise, time offset
     first_warning = len(info["warnings"])                # the entries _prepared makes start here
     ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages,
-                                                   first_warning, defer_mount_check=settings.estimate_offset)
+                                                   first_warning, rest, defer_mount_check=settings.estimate_offset)
     if settings.estimate_offset:
         c0 = time.process_time()
         t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
@@ -422,7 +432,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
         if t_new is not t or mount_check_pending(info):   # everything after the timing again, on the settled times
             t = t_new
             ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings,
-                                                           info, stages, first_warning)
+                                                           info, stages, first_warning, rest)
         _clock_report(info, clocks)
     ekf, gyro, rig = ekf_cal, gyro_used, rig_used
     release_freed_memory()
@@ -449,18 +459,19 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     return traj
 
 
-def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages, first_warning: int,
+def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages, first_warning: int, rest,
               defer_mount_check: bool = False) -> tuple:
     """The start state, the lever-arm and gyro-scale estimates and the noise calibration for the IMU
     times ``t``: (calibrated filter, corrected gyro, rig, start state). The warnings from index
     ``first_warning`` on are its own: run again after a timing correction, it replaces them (and the
-    entries of its first run). ``defer_mount_check``: a difference of session.json's mount found by
-    the check is not corrected yet (:func:`mocap.fusion._mount_correction.refined_rig`)."""
+    entries of its first run). ``rest``: the rest mask of ``gyro``, ``accel``. ``defer_mount_check``:
+    a difference of session.json's mount found by the check is not corrected yet
+    (:func:`mocap.fusion._mount_correction.refined_rig`)."""
     del info["warnings"][first_warning:]
-    init, init_info = _start(t, gyro, accel, obs, rig, noise)
+    init, init_info = _start(t, gyro, accel, obs, rig, noise, rest)
     if settings.estimate_lever or settings.estimate_gyro_scale:
-        gyro, rig, init, init_info = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
-                                                           settings, info)
+        gyro, rig, init, init_info, rest = _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info,
+                                                                 settings, info, rest)
     info["used_mode"] = "fused"
     info["measurement"] = kind
     info["initialisation"] = init_info
@@ -477,7 +488,7 @@ def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages
                           defer_check=defer_mount_check, restart_on_turn=settings.restart_on_turn)
     if refined is not None:
         rig = refined
-        init, info["initialisation"] = _start(t, gyro, accel, obs, rig, noise)
+        init, info["initialisation"] = _start(t, gyro, accel, obs, rig, noise, rest)
         if calibrate:
             ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig,
                                                                             init, noise, length)

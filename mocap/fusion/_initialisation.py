@@ -5,41 +5,20 @@ All states here are of the IMU point (world frame) with the sensor → world rot
 """
 from __future__ import annotations
 
-import weakref
-
 import numpy as np
 
 from ..base import rotations as quat
 from ._state import InitialState
 
 
-_LAST_REST: list = [None, None]
-"""The last :func:`rest_mask` (weak references to its arrays and its other arguments, the mask):
-``fuse`` asks for the same session's several times (IMU noise, every start state)."""
-
-
-def rest_mask(t, gyro, accel, g_norm, window=0.2, gyro_thr=0.25, accel_thr=0.6, accel_std=0.15):
+def rest_mask(t, gyro, accel, g_norm, window=0.2, gyro_thr=0.25, accel_thr=0.6, accel_std=0.15) -> np.ndarray:
     """Samples (N,) where the sensor is at rest over a centred ``window`` (s).
 
     At rest the gyro reads only its bias (a few °/s at most) and the accelerometer ``|g|`` plus
-    bias and noise, steadily. The last call's mask (read only) is reused for the same arrays, with
-    the same sums, and arguments.
+    bias and noise, steadily. The times enter only through the window's length in samples, so a
+    time-offset or clock-drift correction of ``t`` leaves the mask as it is: :func:`mocap.fusion.fuse`
+    computes it once per gyro and accelerometer stream and passes it on (``rest=``).
     """
-    arrays = (t, gyro, accel)
-    if not all(isinstance(a, np.ndarray) for a in arrays):
-        return _rest_mask(t, gyro, accel, g_norm, window, gyro_thr, accel_thr, accel_std)
-    # the arguments and a fingerprint of the data (an array changed in place is not the same)
-    args = (float(g_norm), window, gyro_thr, accel_thr, accel_std) + tuple(float(np.sum(a)) for a in arrays)
-    key, mask = _LAST_REST
-    if key is not None and key[1] == args and all(r() is a for r, a in zip(key[0], arrays)):
-        return mask
-    mask = _rest_mask(t, gyro, accel, g_norm, window, gyro_thr, accel_thr, accel_std)
-    mask.flags.writeable = False
-    _LAST_REST[:] = [(tuple(weakref.ref(a) for a in arrays), args), mask]
-    return mask
-
-
-def _rest_mask(t, gyro, accel, g_norm, window, gyro_thr, accel_thr, accel_std):
     t = np.asarray(t, float)
     n = len(t)
     if n < 3:
@@ -49,15 +28,17 @@ def _rest_mask(t, gyro, accel, g_norm, window, gyro_thr, accel_thr, accel_std):
     an = np.linalg.norm(accel, axis=1)
     gn = np.linalg.norm(gyro, axis=1)
 
-    def moving(x, fn):
-        c = np.concatenate([[0.0], np.cumsum(fn(x))])
-        lo = np.clip(np.arange(n) - w // 2, 0, n)
-        hi = np.clip(np.arange(n) + w // 2 + 1, 0, n)
-        return (c[hi] - c[lo]) / (hi - lo)
+    lo = np.clip(np.arange(n) - w // 2, 0, n)
+    hi = np.clip(np.arange(n) + w // 2 + 1, 0, n)
+    count = hi - lo
 
-    m = moving(an, lambda x: x)
-    s = np.sqrt(np.maximum(moving(an, lambda x: x * x) - m * m, 0.0))
-    gmax = moving(gn, lambda x: x)
+    def moving(x):
+        c = np.concatenate([[0.0], np.cumsum(x)])
+        return (c[hi] - c[lo]) / count
+
+    m = moving(an)
+    s = np.sqrt(np.maximum(moving(an * an) - m * m, 0.0))
+    gmax = moving(gn)
     return (np.abs(m - g_norm) < accel_thr) & (s < accel_std) & (gmax < gyro_thr)
 
 
@@ -83,7 +64,7 @@ def tilt_from_accel(f_mean, gravity) -> np.ndarray:
 
 
 def initial_state(t_imu, gyro, accel, obs, paddle, gravity, gyro_bias_sigma, accel_bias_sigma,
-                  pos_sigma=3e-3, rot_sigma=np.deg2rad(2.0)) -> tuple:
+                  pos_sigma=3e-3, rot_sigma=np.deg2rad(2.0), rest=None) -> tuple:
     """Initial IMU-point state and covariance.
 
     The filter starts at the first optical frame with a pose (or at the first IMU sample when
@@ -92,7 +73,8 @@ def initial_state(t_imu, gyro, accel, obs, paddle, gravity, gyro_bias_sigma, acc
     orientation, the velocity zero and the pose the mean optical pose of the rest; otherwise the
     biases start at zero (with their prior spread) and the velocity is the optical finite
     difference. Without optical data the orientation comes from the resting accelerometer (tilt;
-    yaw 0) and the position is the origin.
+    yaw 0) and the position is the origin. ``rest`` (N,) bool: :func:`rest_mask` of these samples
+    when the caller has it (computed here otherwise).
 
     Returns
     -------
@@ -102,7 +84,7 @@ def initial_state(t_imu, gyro, accel, obs, paddle, gravity, gyro_bias_sigma, acc
     g_norm = float(np.linalg.norm(g))
     R_ps = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
     r_p = np.asarray(paddle.imu_position, float)
-    rest = rest_mask(t_imu, gyro, accel, g_norm)
+    rest = rest_mask(t_imu, gyro, accel, g_norm) if rest is None else rest
     info = {}
     ok = None
     if obs is not None:

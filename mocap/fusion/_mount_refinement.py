@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..base import rotations as quat
-from ._initialisation import initial_state
+from ._initialisation import initial_state, rest_mask
 from ._noise import matched_variances
 
 
@@ -49,6 +49,7 @@ class _Innovations:
         self.ekf = replace(ekf, gate_prob=1.0 - 1e-9, scale_sigma=min(scale_sigma, ekf.scale_sigma))
         self.t, self.gyro, self.accel = t[keep], gyro[keep], accel[keep]
         self.obs, self.kind, self.rig, self.noise, self.which = obs, kind, rig, noise, which
+        self.rest = rest_mask(self.t, self.gyro, self.accel, float(np.linalg.norm(rig.gravity)))   # every run's start
         self.scale = None
         self.runs = 0
 
@@ -56,7 +57,7 @@ class _Innovations:
         paddle = perturbed_paddle(self.rig.paddle, x, self.which)
         rig = self.rig
         init = initial_state(self.t, self.gyro, self.accel, self.obs, paddle, rig.gravity,
-                             self.noise["gyro_bias_sigma"], self.noise["accel_bias_sigma"])[0]
+                             self.noise["gyro_bias_sigma"], self.noise["accel_bias_sigma"], rest=self.rest)[0]
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad step may lose track
             fwd = self.ekf.run(self.t, self.gyro, self.accel, self.obs, self.kind, paddle, rig.cameras, rig.gravity,
                                init, blobs=None, gains_until=0.0)

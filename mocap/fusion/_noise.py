@@ -16,8 +16,9 @@ from ._filter import MODELS
 from ._initialisation import initial_state, rest_mask
 
 
-def imu_noise(rec, t, gyro, accel) -> dict:
-    """IMU noise parameters: session.json values, else estimated from the first rest, else defaults."""
+def imu_noise(rec, t, gyro, accel, rest=None) -> dict:
+    """IMU noise parameters: session.json values, else estimated from the rests (``rest`` (N,) bool:
+    the samples' :func:`mocap.fusion.rest_mask`, computed here when not given), else defaults."""
     spec = rec.rig.imu
     given = rec.session.get("imu", {}) or {}
     out = {"gyro_noise": spec.gyro_noise_density, "accel_noise": spec.accel_noise_density,
@@ -25,7 +26,7 @@ def imu_noise(rec, t, gyro, accel) -> dict:
            "gyro_bias_sigma": spec.gyro_bias_sigma, "accel_bias_sigma": spec.accel_bias_sigma,
            "source": {}}
     g_norm = float(np.linalg.norm(rec.rig.gravity))
-    rest = rest_mask(t, gyro, accel, g_norm)
+    rest = rest_mask(t, gyro, accel, g_norm) if rest is None else rest
     rate = (len(t) - 1) / (t[-1] - t[0])
     for key, data, name in (("gyro_noise", gyro, "gyro_noise_density"), ("accel_noise", accel, "accel_noise_density")):
         if name in given:

@@ -141,11 +141,12 @@ def concat(a: Trajectory | None, b: Trajectory) -> Trajectory:
 
 
 
-def inertial_trajectory(rec, t, gyro, accel, obs, noise, info) -> Trajectory:
-    """Strapdown from the initial state (forwards) and before it (backwards); fills ``info``."""
+def inertial_trajectory(rec, t, gyro, accel, obs, noise, info, rest=None) -> Trajectory:
+    """Strapdown from the initial state (forwards) and before it (backwards); fills ``info``
+    (``rest``: the samples' :func:`mocap.fusion.rest_mask`, if the caller has it)."""
     rig = rec.rig
     init, init_info = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, noise["gyro_bias_sigma"],
-                                    noise["accel_bias_sigma"])
+                                    noise["accel_bias_sigma"], rest=rest)
     info["initialisation"] = init_info
     sel = t >= init.t - 1e-12
     ts = t[sel]

@@ -58,26 +58,38 @@ class _AngleCost:
         r = r[np.abs(r) < 5 * np.median(np.abs(r)) + 1e-9]
         return float(np.sqrt(np.mean(r * r)))
 
+    def vectors(self, d, sel=slice(None)) -> np.ndarray:
+        """Gyro rotation vectors (P, K, 3) rad (sensor frame, the cumulative integral's difference) of
+        the selected pairs (P) for the offsets ``d`` (s) broadcast to (P, K).
+
+        One interpolation of every pair's start and end time, in time order (a pair's offsets, then
+        the next pair's), so the kernel's search moves a few samples per query (4× faster than a
+        session-long sweep per offset; same values)."""
+        ta, tb = self.ta[sel], self.tb[sel]
+        d = np.asarray(d, float)
+        d = np.broadcast_to(d.reshape(-1, 1) if d.ndim < 2 else d, (len(ta), max(d.shape[-1], 1) if d.ndim == 2 else 1))
+        x = np.stack([ta[:, None] - d, tb[:, None] - d], axis=1)             # (P, 2, K)
+        g = interp_columns(x.ravel(), self.t, self.G).reshape(x.shape + (3,))
+        return g[:, 1] - g[:, 0]
+
     def many(self, ds, sel=slice(None), chunk=1 << 18) -> np.ndarray:
         """:meth:`__call__` for each offset of ``ds`` (G,) at once (G,), a chunk of offsets at a time."""
-        ta, tb, ang = self.ta[sel], self.tb[sel], self.ang[sel]
+        ang = self.ang[sel]
         out = np.empty(len(ds))
-        step = max(1, chunk // max(len(ta), 1))
+        step = max(1, chunk // max(len(ang), 1))
         for i in range(0, len(ds), step):
-            d = np.asarray(ds[i:i + step], float)[:, None]
-            ga = interp_columns((ta - d).ravel(), self.t, self.G)
-            gb = interp_columns((tb - d).ravel(), self.t, self.G)
-            r = (np.linalg.norm(gb - ga, axis=1).reshape(len(d), -1) - ang)
+            d = np.asarray(ds[i:i + step], float)
+            r = np.ascontiguousarray(np.linalg.norm(self.vectors(d[None, :], sel), axis=2).T) - ang   # (G, P)
             a = np.abs(r)
             keep = a < 5 * np.median(a, axis=1)[:, None] + 1e-9
             out[i:i + step] = np.sqrt(np.sum(np.where(keep, r * r, 0.0), axis=1) / np.sum(keep, axis=1))
         return out
 
     def residuals(self, d, sel=slice(None)) -> np.ndarray:
-        """Gyro angle minus optical angle (rad) of each selected pair for the offset ``d`` (s)."""
-        ga = interp_columns(self.ta[sel] - d, self.t, self.G)
-        gb = interp_columns(self.tb[sel] - d, self.t, self.G)
-        return np.linalg.norm(gb - ga, axis=1) - self.ang[sel]
+        """Gyro angle minus optical angle (rad) of each selected pair for the offset ``d`` (s; a
+        scalar or one per pair); ``d`` (P, K): (P, K), one column per offset."""
+        r = np.linalg.norm(self.vectors(d, sel), axis=2) - self.ang[sel][:, None]
+        return r if np.ndim(d) > 1 else r[:, 0]
 
     def search(self, lo, hi, step, sel=slice(None)) -> tuple:
         """Best offset on a grid over [lo, hi] (parabola-refined) and whether it lies inside."""
@@ -122,8 +134,8 @@ def _drift(cost, t_mid, d0, blocks, iterations=4, h=1e-4):
     x = np.array([d0, 0.0])
     for _ in range(iterations):
         d = x[0] + x[1] * tau
-        r = cost.residuals(d)
-        J = (cost.residuals(d + h) - cost.residuals(d - h)) / (2 * h)
+        r, up, down = cost.residuals(np.column_stack([d, d + h, d - h])).T      # one interpolation
+        J = (up - down) / (2 * h)
         A = (J[:, None] * np.column_stack([np.ones(len(d)), tau]))[:, None, :]
         dx, _, w = huber_lstsq(A, -r[:, None], iterations=4)
         x = x + dx
@@ -233,16 +245,14 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iter
     cost = _AngleCost(t_imu, np.asarray(gyro, float), obs.t[a], obs.t[b], np.zeros(len(a)))
     dt = (obs.t[b] - obs.t[a])
 
-    def vec(d):
-        return interp_columns(cost.tb - d, cost.t, cost.G) - interp_columns(cost.ta - d, cost.t, cost.G)
-
     t_ref = float(np.mean(cost.ta))
     tau = (cost.ta - t_ref) if drift else np.zeros(len(dt))
     x = np.zeros(5)                                   # [δ, k, bias (3)]
     for _ in range(iterations):
         d = x[0] + x[1] * tau
-        r = th - (vec(d) - dt[:, None] * x[2:])
-        J = (vec(d + h) - vec(d - h)) / (2 * h)                       # ∂(model)/∂δ (P, 3)
+        v = cost.vectors(np.column_stack([d, d + h, d - h]))             # (P, 3 offsets, 3)
+        r = th - (v[:, 0] - dt[:, None] * x[2:])
+        J = (v[:, 1] - v[:, 2]) / (2 * h)                                 # ∂(model)/∂δ (P, 3)
         A = np.concatenate([J[:, :, None], (J * tau[:, None])[:, :, None],
                             np.broadcast_to(-dt[:, None, None] * np.eye(3), (len(dt), 3, 3))], axis=2)
         if not drift:
