@@ -249,7 +249,7 @@ class ErrorStateKF:
 
     # ------------------------------------------------------------------ the filter
     def run(self, t_imu, gyro, accel, obs, kind, paddle, cameras, gravity, init: InitialState,
-            progress=None, blobs=None, gains_until=None) -> ForwardPass:
+            progress=None, blobs=None, gains_until=None, share: SharedPreintegration | None = None) -> ForwardPass:
         """Run the forward filter.
 
         Parameters
@@ -275,6 +275,11 @@ class ErrorStateKF:
         gains_until : float, optional
             Store the RTS gains only for the intervals ending within this many seconds of the start
             (default: all). A causal run needs them only to smooth its start state.
+        share : SharedPreintegration, optional
+            The IMU side of runs over the same samples (the caller's promise: same ``t_imu``,
+            ``gyro``, ``accel``, ``obs`` frame times and ``gravity``), runs that differ in the mount,
+            measurement noise or gate: kept there by the first and used by the next (see
+            :class:`SharedPreintegration`).
 
         Returns
         -------
@@ -283,7 +288,13 @@ class ErrorStateKF:
         t_imu = np.asarray(t_imu, float)
         t_frames = np.zeros(0) if obs is None or kind is None else np.asarray(obs.t, float)
         clock = time.process_time()
-        grid, qg, qa = self._preintegrated(t_imu, np.asarray(gyro, float), np.asarray(accel, float), t_frames, init)
+        key = share.key(self, init) if share is not None else None
+        kept = share.kept.get(key) if share is not None else None
+        if kept is None:
+            grid, qg, qa = self._preintegrated(t_imu, np.asarray(gyro, float), np.asarray(accel, float), t_frames,
+                                               init)
+        else:
+            grid, qg, qa, blocks = kept
         self.timing_ = {"preintegration_s": time.process_time() - clock}
         model = measurement_model(kind, obs, paddle, cameras, self, blobs,
                                   frames_within(t_frames, init.t - 1e-6, t_imu[-1] + 1e-6))
@@ -296,7 +307,13 @@ class ErrorStateKF:
         kernel = model.kernel() if self.compiled and model is not None else None
         n_intervals = len(grid.epochs) - 1
         chunk = min(_CHUNK, max(n_intervals // 50, 1)) if progress is not None else _CHUNK
-        chunks = _timed(self._propagation_chunks(grid, qg, qa, gravity, init, chunk), self.timing_)
+        if kept is not None:
+            chunks = iter(blocks)
+        else:
+            chunks = _timed(self._propagation_chunks(grid, qg, qa, gravity, init, chunk), self.timing_)
+            if share is not None and n_intervals <= chunk:         # one chunk: kept for the next run
+                share.kept[key] = (grid, qg, qa, list(chunks))
+                chunks = iter(share.kept[key][3])
         if self.compiled and (model is None or kernel is not None):
             self._loop_compiled(chunks, grid, t_epochs, model, kernel, restart, loop, trace, progress)
         else:
@@ -445,6 +462,35 @@ class ErrorStateKF:
 
 _CHUNK = 4096
 """Intervals preintegrated and filtered at a time by the compiled loop."""
+
+
+@dataclass
+class SharedPreintegration:
+    """The preintegration (epoch grid, step noise, :class:`Propagation` blocks) of forward runs over
+    the same IMU samples and optical frame times, kept by the caller between runs
+    (:meth:`ErrorStateKF.run`'s ``share``; runs of one ``_CHUNK`` of intervals only).
+
+    A run uses a kept one made with the same IMU settings of the filter and the same start time and,
+    with ``exact_biases``, the same start biases (then its results are those of its own
+    preintegration). ``exact_biases=False``: also for other start biases — the propagation corrects
+    a bias's difference from the one preintegrated with to first order through the deltas' bias
+    Jacobians, as it corrects the filter's bias estimate at every step (exact for the deltas, which
+    are linear in the accelerometer bias; their covariance and gyro-bias Jacobians are those of the
+    kept run's biases: the stated-mount check, whose perturbed mounts move the start state's
+    accelerometer bias, moves by 0.4 % of its sigma on a 30 s session).
+    """
+
+    exact_biases: bool = True
+    kept: dict = field(default_factory=dict)
+
+    def key(self, ekf, init) -> tuple:
+        """What a kept preintegration depends on beyond the samples."""
+        imu = (ekf.gyro_noise, ekf.accel_noise, ekf.gyro_walk, ekf.accel_walk, ekf.gyro_range, ekf.accel_range,
+               ekf.clip_margin, ekf.clip_sigma, ekf.max_steps, ekf.scale_sigma, ekf.compiled)
+        start = (float(init.t),)
+        if self.exact_biases:
+            start += (np.asarray(init.bg, float).tobytes(), np.asarray(init.ba, float).tobytes())
+        return start + imu
 
 
 def _timed(chunks, timing):

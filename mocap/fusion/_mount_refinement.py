@@ -23,6 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..base import rotations as quat
+from ._filter import SharedPreintegration
 from ._initialisation import initial_state, rest_mask
 from ._noise import matched_variances
 
@@ -40,7 +41,8 @@ def perturbed_paddle(paddle, x, which):
 class _Innovations:
     """Normalised forward-filter innovations (flattened, NaN where none) for a perturbed mount."""
 
-    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, noise, which, max_span, scale_sigma, window=None):
+    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, noise, which, max_span, scale_sigma, window=None,
+                 exact_biases=True):
         if window is not None:              # (t0, t1): the IMU samples from half a second before t0 to t1
             keep = (t >= window[0] - 0.5) & (t <= window[1])
         else:
@@ -50,6 +52,7 @@ class _Innovations:
         self.t, self.gyro, self.accel = t[keep], gyro[keep], accel[keep]
         self.obs, self.kind, self.rig, self.noise, self.which = obs, kind, rig, noise, which
         self.rest = rest_mask(self.t, self.gyro, self.accel, float(np.linalg.norm(rig.gravity)))   # every run's start
+        self.share = SharedPreintegration(exact_biases)   # the runs' preintegration (see its exact_biases)
         self.scale = None
         self.runs = 0
 
@@ -60,7 +63,7 @@ class _Innovations:
                              self.noise["gyro_bias_sigma"], self.noise["accel_bias_sigma"], rest=self.rest)[0]
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad step may lose track
             fwd = self.ekf.run(self.t, self.gyro, self.accel, self.obs, self.kind, paddle, rig.cameras, rig.gravity,
-                               init, blobs=None, gains_until=0.0)
+                               init, blobs=None, gains_until=0.0, share=self.share)
         self.runs += 1
         nu, hph = fwd.innov["nu"], fwd.innov["hph"]
         if self.scale is None:                            # predicted sd of the unperturbed run, kept fixed
@@ -134,8 +137,10 @@ def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, leve
     out = {"identified": False, "filter_runs": 0}
     if not which:
         return out
+    # one linearisation (a score test): one preintegration for every perturbed mount, though a start at
+    # rest moves its accelerometer bias with the mount (the test moves by ~0.4 % of its sigma)
     res = _Innovations(ekf, np.asarray(t, float), np.asarray(gyro, float), np.asarray(accel, float), obs, kind, rig,
-                       noise, which, max_span, scale_sigma, window)
+                       noise, which, max_span, scale_sigma, window, exact_biases=iterations > 0)
     steps = np.array([rot_step if k < 3 else lever_step for k in which])
     x = np.zeros(len(which))
     e = res(x)

@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ._filter import MODELS
+from ._filter import MODELS, SharedPreintegration
 from ._initialisation import initial_state, rest_mask
 
 
@@ -146,7 +146,7 @@ def estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init, noise,
     model = MODELS[kind]
     probe = replace(ekf, gate_prob=1.0 - 1e-9)    # keep (nearly) everything: outliers are trimmed instead
     frame_t = model.observation_times(obs)
-    settings, est, starts = {}, None, {}
+    settings, est, starts, shares = {}, None, {}, {}
     for _ in range(iterations):
         records = []
         for w0, w1 in windows:
@@ -161,8 +161,9 @@ def estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init, noise,
                 start = starts[w0] = initial_state(t[sel], gyro[sel], accel[sel], obs, rig.paddle, rig.gravity,
                                                    noise["gyro_bias_sigma"], noise["accel_bias_sigma"])[0]
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):   # a window may lose track
+                # innovations only (no RTS gains); the next iteration uses this one's preintegration
                 fwd = probe.run(t[sel], gyro[sel], accel[sel], obs, kind, rig.paddle, rig.cameras, rig.gravity,
-                                start, gains_until=0.0)     # innovations only: no RTS gains
+                                start, gains_until=0.0, share=shares.setdefault(w0, SharedPreintegration()))
             settled = (frame_t >= start.t + settle) & (frame_t <= w1)
             records.append((fwd.innov["nu"], fwd.innov["hph"], settled))
         if not records:
