@@ -9,7 +9,8 @@ linearisation at the typed value) on one window — the session's busiest ``leng
 short session — and the step it predicts is tested against its own covariance (a score test, χ²
 with 3 dof: ``gᵀ H⁻¹ g``). The window bounds the cost: ``1 + 3`` forward passes over ``length``
 s, whatever the session's length; only when the data identify a difference is the mount refined
-in full (:mod:`mocap.fusion._mount_correction`).
+in full (:mod:`mocap.fusion._mount_correction`). The four passes share one preintegration
+(:class:`mocap.fusion._filter.SharedPreintegration`).
 """
 from __future__ import annotations
 

@@ -9,10 +9,13 @@ of the start smoothed over the whole session.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from mocap.fusion import ErrorStateKF, fuse, imu_rate_states, imu_rate_trajectory, initial_state, paddle_trajectory
+from mocap.fusion import (ErrorStateKF, SharedPreintegration, fuse, imu_noise, imu_rate_states, imu_rate_trajectory,
+                          initial_state, paddle_trajectory, rest_mask)
 from mocap.inertial import interpolate_cubic, preintegrate
 from mocap.optical import blob_table, optical_observations
 from mocap.sim import simulate_session
@@ -214,3 +217,59 @@ def test_rank_update_jackknife_equals_weighted_refits():
 
     np.testing.assert_allclose(weighted_jackknife_covariance(A, y, w, 10), jackknife_covariance(refit, 203, 10),
                                rtol=1e-8, atol=1e-14)
+
+
+def _imu(rec):
+    imu = rec.imu
+    return imu["t"].to_numpy(), imu[["gx", "gy", "gz"]].to_numpy(), imu[["ax", "ay", "az"]].to_numpy()
+
+
+def test_a_shared_preintegration_gives_each_run_its_own_results(session):
+    """Runs over the same samples that differ in the measurement noise share one preintegration
+    (``ErrorStateKF.run(share=...)``) and give what they give alone, bit for bit; a start with other
+    biases gets its own (``exact_biases``) or, without, the kept one corrected to first order."""
+    rec, obs = session
+    t, gyro, accel = _imu(rec)
+    n = int(np.searchsorted(t, t[0] + 3.0))                  # 3 s are enough
+    t, gyro, accel = t[:n], gyro[:n], accel[:n]
+    rig = rec.rig
+    init, _ = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, rig.imu.gyro_bias_sigma,
+                            rig.imu.accel_bias_sigma)
+    ekf = ErrorStateKF(gyro_range=rig.imu.gyro_range, accel_range=rig.imu.accel_range)
+    args = (obs, "pixels", rig.paddle, rig.cameras, rig.gravity)
+    share = SharedPreintegration()
+    for sigma in (0.5, 0.3):
+        alone = replace(ekf, pixel_sigma=sigma).run(t, gyro, accel, *args, init, gains_until=0.0)
+        shared = replace(ekf, pixel_sigma=sigma).run(t, gyro, accel, *args, init, gains_until=0.0, share=share)
+        for name in ("p", "v", "R", "bg", "ba", "dx", "nis"):
+            assert np.array_equal(getattr(alone, name), getattr(shared, name)), name
+    assert len(share.kept) == 1
+    other = replace(init, ba=init.ba + 0.01)
+    ekf.run(t, gyro, accel, *args, other, gains_until=0.0, share=share)
+    assert len(share.kept) == 2                      # exact biases: its own preintegration
+    loose = SharedPreintegration(exact_biases=False)
+    ekf.run(t, gyro, accel, *args, init, gains_until=0.0, share=loose)
+    alone = ekf.run(t, gyro, accel, *args, other, gains_until=0.0)
+    first_order = ekf.run(t, gyro, accel, *args, other, gains_until=0.0, share=loose)
+    assert len(loose.kept) == 1
+    # 1 cm/s² of accelerometer bias (a mount perturbed by 1 mrad at rest) over 3 s: µm, µrad
+    assert np.abs(first_order.p - alone.p).max() < 1e-5 and np.abs(first_order.R - alone.R).max() < 1e-5
+    assert np.abs(first_order.p - alone.p).max() > 0          # not the same preintegration
+
+
+def test_a_given_rest_mask_is_the_one_computed(session):
+    """``initial_state`` and ``imu_noise`` with the caller's rest mask (``rest=``, as ``fuse`` passes
+    it) give what they compute themselves; a time-offset correction of the times leaves the mask."""
+    rec, obs = session
+    t, gyro, accel = _imu(rec)
+    rig = rec.rig
+    rest = rest_mask(t, gyro, accel, float(np.linalg.norm(rig.gravity)))
+    assert rest.any() and not rest.all()
+    assert np.array_equal(rest_mask(t + 0.03 + 60e-6 * (t - t[0]), gyro, accel, float(np.linalg.norm(rig.gravity))),
+                          rest)
+    sig = (rig.imu.gyro_bias_sigma, rig.imu.accel_bias_sigma)
+    a, info_a = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, *sig)
+    b, info_b = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, *sig, rest=rest)
+    assert info_a == info_b and np.array_equal(a.ba, b.ba) and np.array_equal(a.P, b.P)
+    assert imu_noise(rec, t, gyro, accel) == imu_noise(rec, t, gyro, accel, rest)
+
