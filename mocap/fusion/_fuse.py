@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from ..base import InputError, Trajectory, write_text
+from ..io import stream_arrays
 from ..optical import optical_observations, optical_trajectory
 from ._camera_check import camera_residuals, forget_raw_blobs, no_pose_cause, raw_blobs, repair_cameras
 from ._clock import coarse_times, innovation_times, refined_times, timing_warnings
@@ -121,12 +122,10 @@ def _jsonable(x):
 
 
 def _imu_arrays(rec):
-    df = rec.imu
     # C-contiguous and writable (pandas may hand out read-only views): the compiled kernels then get
-    # one array layout (a read-only array compiles a second signature or is copied at every call)
-    t = np.require(df["t"].to_numpy(float), float, "CW")
-    gyro = np.require(df[["gx", "gy", "gz"]].to_numpy(float), float, "CW")
-    accel = np.require(df[["ax", "ay", "az"]].to_numpy(float), float, "CW")
+    # one array layout (a read-only array compiles a second signature or is copied at every call);
+    # the reader's own arrays where imu.csv was read (no second copy of the stream), never written
+    t, gyro, accel = stream_arrays(rec.imu, "t", ("gx", "gy", "gz"), ("ax", "ay", "az"))
     if len(t) < 4:
         raise InputError("imu.csv needs at least 4 samples", file=rec.path / "imu.csv" if rec.path else None)
     return t, gyro, accel

@@ -23,6 +23,11 @@ from ._model_kernels import update_pixels
 from ._update import chi2_gate
 
 
+_UNDISTORT_ROWS = 1 << 16
+"""Pixel rows undistorted at a time (:meth:`StackedCameras.undistort`): its temporaries (~0.2 kB a
+row) stay at ~10 MB instead of growing with the session (1.3 M rows an hour)."""
+
+
 class StackedCameras:
     """All cameras at once, for the filter's pixel update.
 
@@ -76,6 +81,14 @@ class StackedCameras:
         ok : ndarray (K,) bool
             Converged (reprojection within ``tol`` px).
         """
+        n, D, ok = np.full((len(uv), 2), np.nan), np.empty((len(uv), 2, 2)), np.empty(len(uv), bool)
+        for r0 in range(0, len(uv), _UNDISTORT_ROWS):     # in blocks: the temporaries stay small (per-row results)
+            rows = slice(r0, r0 + _UNDISTORT_ROWS)
+            n[rows], D[rows], ok[rows] = self._undistort_block(cam[rows], uv[rows], tol)
+        return n, D, ok
+
+    def _undistort_block(self, cam, uv, tol) -> tuple:
+        """:meth:`undistort` of one block of rows."""
         n = np.full((len(uv), 2), np.nan)
         for c, camera in enumerate(self.cameras):
             sel = cam == c

@@ -27,6 +27,16 @@ def _chi2_fraction(nis, dof, prob=0.95) -> float | None:
     return float(np.mean((nis[m] >= lo) & (nis[m] <= hi)))
 
 
+def _rms(x) -> np.ndarray:
+    """``sqrt(nanmean(x**2, axis=0))`` of ``x (K, m)``, overwriting ``x`` (the same sums as nanmean's,
+    without its three temporary copies: 60 MB at the end of an hour's fusion)."""
+    np.square(x, out=x)
+    missing = np.isnan(x)
+    x[missing] = 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):          # a column without a value: NaN
+        return np.sqrt(np.sum(x, axis=0) / np.sum(~missing, axis=0))
+
+
 def filter_report(ekf, fwd, states, noise, period, causal) -> dict:
     """fusion.json's filter sections: biases, noise, innovations, gating, optical gaps, clipping."""
     has = fwd.dof > 0
@@ -35,9 +45,8 @@ def filter_report(ekf, fwd, states, noise, period, causal) -> dict:
     rms = None
     if nu is not None:
         ok = fwd.innov["ok"]
-        good = nu[ok] if ok.shape == nu.shape[:ok.ndim] else nu
-        good = good.reshape(-1, nu.shape[-1])
-        rms = np.sqrt(np.nanmean(good**2, axis=0)) if len(good) else None
+        good = nu[ok] if ok.shape == nu.shape[:ok.ndim] else nu.copy()
+        rms = _rms(good.reshape(-1, nu.shape[-1])) if good.size else None
     kind = fwd.innov.get("kind")
     model = MODELS.get(kind)
     n_obs, n_gated = int(fwd.n_obs.sum()), int(fwd.n_gated.sum())

@@ -14,10 +14,12 @@ from ._recording import DEFAULT_FILES, STREAM_COLUMNS, Recording, format_summary
 from ._reader import SCHEMA_PATH, read_frame, read_recording, session_schema
 from ._c3d import C3DPoints, body_frame, import_c3d, read_c3d, rest_window
 from ._ball import BALL_FORMS, read_ball
+from ._csv import stream_arrays
 
 __all__ = ["InputError", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text",
            "read_json_object", "short_message", "DATA_DIR", "DEFAULT_RIG", "DISTANCE_NOISE", "Camera", "ImuSpec",
            "Paddle", "Rig", "layout_ambiguity", "layout_warning", "load_rig", "look_at", "DEFAULT_FILES",
            "STREAM_COLUMNS", "Recording", "format_summary",
            "load_recording", "summarize", "SCHEMA_PATH", "read_frame", "read_recording", "session_schema",
-           "C3DPoints", "body_frame", "import_c3d", "read_c3d", "rest_window", "BALL_FORMS", "read_ball"]
+           "C3DPoints", "body_frame", "import_c3d", "read_c3d", "rest_window", "BALL_FORMS", "read_ball",
+           "stream_arrays"]

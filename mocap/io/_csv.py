@@ -43,13 +43,17 @@ def _count_lines(path: Path) -> int:
     return n + (last != b"\n")
 
 
-def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple = ()) -> pd.DataFrame:
+def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple = (),
+             row_major: tuple = ()) -> pd.DataFrame:
     """Parse the named ``columns`` of a CSV file once, as float64 (``categorical`` as category).
 
     The file is parsed in chunks straight into one preallocated ``(n_columns, n_rows)`` float64
     array that becomes the DataFrame's block without a copy, so the peak memory is the data plus
     one chunk. Columns in ``separate`` (float64) and ``categorical`` get their own arrays (so
-    they can be replaced without copying the block). Extra columns are ignored. Empty cells,
+    they can be replaced without copying the block); each group of columns in ``row_major``
+    (tuples of names) is one C-contiguous ``(n_rows, k)`` array, which :func:`stream_arrays`
+    hands out without a copy (e.g. imu.csv's gyro and accelerometer triples for the compiled
+    filter). Extra columns are ignored. Empty cells,
     ``NaN`` and ``NA`` become NaN (the stream checks decide where that is allowed). InputError
     names the row and field of the first value that is not a number, a missing column, or a
     malformed row.
@@ -60,7 +64,8 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
             found = ", ".join(header[:12]) + (", ..." if len(header) > 12 else "")
             raise InputError(f"missing column (found: {found})", file=path, field=col)
     dtypes = {c: ("category" if c in categorical else "float64") for c in columns}
-    block_cols = [c for c in columns if c not in categorical and c not in separate]
+    grouped = {c for g in row_major for c in g}
+    block_cols = [c for c in columns if c not in categorical and c not in separate and c not in grouped]
     own_cols = [c for c in columns if c in separate]
     try:
         capacity = max(_count_lines(path) - 1, 0)
@@ -68,6 +73,7 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
         raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
     block = np.empty((len(block_cols), capacity))
     own = {c: np.empty(capacity) for c in own_cols}
+    groups = [np.empty((capacity, len(g))) for g in row_major]
     pieces = {c: [] for c in categorical}
     n = 0
     try:
@@ -79,10 +85,14 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
                 capacity = 2 * (n + k)
                 block = np.concatenate([block[:, :n], np.empty((len(block_cols), capacity - n))], axis=1)
                 own = {c: np.concatenate([a[:n], np.empty(capacity - n)]) for c, a in own.items()}
+                groups = [np.concatenate([a[:n], np.empty((capacity - n, a.shape[1]))]) for a in groups]
             for j, c in enumerate(block_cols):
                 block[j, n:n + k] = chunk[c].to_numpy()
             for c in own_cols:
                 own[c][n:n + k] = chunk[c].to_numpy()
+            for g, a in zip(row_major, groups):
+                for j, c in enumerate(g):
+                    a[n:n + k, j] = chunk[c].to_numpy()
             for c in categorical:
                 pieces[c].append(chunk[c].array)
             n += k
@@ -95,10 +105,14 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
     except OSError as exc:
         raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
     except (ValueError, TypeError, OverflowError) as exc:
-        del block, own, pieces
+        del block, own, pieces, groups
         _locate_non_numeric(path, [c for c in columns if c not in categorical])
         raise InputError(f"cannot be parsed ({short_message(exc, 160)})", file=path) from None
     frame = pd.DataFrame(block[:, :n].T, columns=block_cols, copy=False)
+    if row_major:                       # side by side without a copy (each group stays one block)
+        parts = [pd.DataFrame(a[:n], columns=list(g), copy=False) for g, a in zip(row_major, groups)]
+        frame = pd.concat([frame] + parts, axis=1)
+        frame = frame[[c for c in columns if c not in own and c not in pieces]]
     for c in columns:
         if c in own:
             frame.insert(columns.index(c), c, own[c][:n])
@@ -107,6 +121,39 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
                       else pd.Categorical([], categories=pd.Index([], dtype=object)))
             frame.insert(columns.index(c), c, values)
     return frame
+
+
+def stream_arrays(frame: pd.DataFrame, *groups) -> tuple:
+    """Each group of float64 columns of ``frame`` as one C-contiguous, writable array: ``(N,)`` for
+    a single name, ``(N, k)`` for a tuple of ``k`` names, in that order.
+
+    Where the frame's storage already is such an array (a ``row_major`` group or a ``separate``
+    column of :func:`read_csv`, or a column of its block) that array is returned, not a copy:
+    the caller must not write into it (the DataFrame would change). Otherwise a copy.
+    """
+    return tuple(_stored(frame, g) if isinstance(g, str) else _stored(frame, tuple(g)) for g in groups)
+
+
+def _stored(frame: pd.DataFrame, group) -> np.ndarray:
+    """:func:`stream_arrays` of one group: the array the columns are stored in, else a copy."""
+    names = [group] if isinstance(group, str) else list(group)
+    shape = (len(frame),) if isinstance(group, str) else (len(frame), len(names))
+    cols = [frame[c].to_numpy() for c in names]
+    first = cols[0]
+    if all(c.dtype == np.float64 for c in cols):
+        address = first.__array_interface__["data"][0]
+        base = first
+        while isinstance(base, np.ndarray):     # the views pandas hands out → the array they view
+            if (base.shape == shape and base.flags.c_contiguous and base.flags.writeable
+                    and base.dtype == np.float64 and base.__array_interface__["data"][0] == address):
+                if all(c.__array_interface__["data"][0] == address + 8 * j for j, c in enumerate(cols)):
+                    return base
+                break
+            base = base.base
+    out = np.empty(shape)
+    for j, c in enumerate(cols):
+        out.reshape(len(frame), -1)[:, j] = c
+    return out
 
 
 def _locate_non_numeric(path: Path, columns: list) -> None:

@@ -59,6 +59,10 @@ ACCEL_MEDIAN_MIN = 0.35
 _NAN_OK = {"markers": ("u", "v"), "markers3d": ("x", "y", "z")}
 """Columns that may be empty, per role (each with its own rule)."""
 _INTEGER_COLUMNS = {"markers3d": ("marker",), "strokes": ("stroke",)}
+_OWN_COLUMNS = {"imu": ("t",)}
+_ROW_MAJOR = {"imu": (("gx", "gy", "gz"), ("ax", "ay", "az"))}
+"""imu.csv is stored as the fusion reads it (``t`` (N,), gyro and accelerometer (N, 3) each,
+C-contiguous: :func:`mocap.io.stream_arrays` hands them out without a copy, 84 MB an hour)."""
 _FRAME_TIMES = "times.csv"
 _FRAME_COLUMNS = ["index", "t"]
 
@@ -263,7 +267,8 @@ def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
         return read_ball(path, rig)
     columns = STREAM_COLUMNS[role]
     frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else (),
-                     separate=_INTEGER_COLUMNS.get(role, ()))
+                     separate=_INTEGER_COLUMNS.get(role, ()) + _OWN_COLUMNS.get(role, ()),
+                     row_major=_ROW_MAJOR.get(role, ()))
     nan_ok = _NAN_OK.get(role, ())
     require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"])
     for col in _INTEGER_COLUMNS.get(role, ()):
