@@ -65,6 +65,38 @@ else:
     peak()
 """
 
+_TIMELINE = r"""
+import os, sys, threading, time
+rec, out, top = sys.argv[1], sys.argv[2], int(sys.argv[3])
+main_id, peaks, done = threading.get_ident(), {}, []
+def where():                            # frames walked by hand: no source lines read (linecache costs ~30 MB)
+    frame, ours = sys._current_frames().get(main_id), []
+    while frame is not None:
+        if "/mocap/" in frame.f_code.co_filename or "/strokelab/" in frame.f_code.co_filename:
+            ours.append(f"{os.path.basename(frame.f_code.co_filename)}:{frame.f_lineno} {frame.f_code.co_name}")
+        frame = frame.f_back
+    step = [f for f in ours if f.startswith("_fuse.py")] or ours             # the fusion step it is in
+    return f"{ours[0]} (in {step[0]})" if ours else "start-up"
+def sample():
+    while not done:
+        with open("/proc/self/statm") as fh:
+            mb = int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1.024e6     # ru_maxrss's unit (KiB / 1000)
+        at = where()
+        peaks[at] = max(peaks.get(at, 0.0), mb)
+        time.sleep(0.02)
+threading.Thread(target=sample, daemon=True).start()
+from strokelab.cli import main
+sys.argv = ["strokelab", "fuse", rec, "--out", out]
+try:
+    main()
+finally:
+    done.append(1)
+    for at, mb in sorted(peaks.items(), key=lambda kv: -kv[1])[:top]:
+        print(f"{mb:8.0f} MB  {at}")
+"""
+"""``--timeline``: one in-process ``fuse`` with its resident memory sampled every 20 ms; the highest
+sample at each innermost strokelab line (and the fusion step it is in), highest first."""
+
 STAGES = (("imports", "imports"), ("read", "read"), ("optical", "read + optical"), ("fuse", "fuse"))
 
 
@@ -104,8 +136,15 @@ def main() -> None:
     ap.add_argument("--compare", type=Path, help="another source tree to measure side by side (e.g. /work/main)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--stages", default="imports,read,optical,fuse", help="comma-separated subset")
+    ap.add_argument("--timeline", type=int, metavar="N", help="instead: where this tree's fuse peaks (the N "
+                    "highest lines by sampled resident memory; the sampler thread adds a few MB)")
     args = ap.parse_args()
     rec = session(args.session or Path(tempfile.gettempdir()) / f"strokelab-memory-{args.minutes:g}min", args.minutes)
+    if args.timeline:
+        with tempfile.TemporaryDirectory() as out:
+            subprocess.run([sys.executable, "-c", _TIMELINE, str(rec), out, str(args.timeline)], cwd=ROOT,
+                           env=_env(ROOT), check=True)
+        return
     trees = [("this tree", ROOT)] + ([("compare", args.compare.resolve())] if args.compare else [])
     wanted = args.stages.split(",")
     print(f"session {rec}; peak RSS per fresh process (MB), best of {args.repeats}; CPU s in brackets")

@@ -49,10 +49,12 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress,
     Once smoothed, the forward pass's RTS gains, corrections ``dx`` and posteriors ``p``, ``v``,
     ``R`` are dropped (left empty; the smoothed states replace them, and the smoother's
     corrections ``e`` are not kept): they are most of its history and nothing needs them
-    afterwards, while the IMU-rate output is the largest array of the run.
+    afterwards, while the IMU-rate output is the largest array of the run. For the same reason
+    the innovations' ``hph`` are dropped, and after the output the grid's readings.
     """
     fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
                   progress=progress, blobs=blobs, gains_until=ekf.causal_gains_s if causal else None)
+    fwd.innov.pop("hph", None)          # only the calibration and timing passes read it (20 MB an hour)
     c0 = time.process_time()
     if causal:
         states = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
@@ -66,6 +68,8 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress,
     c2 = time.process_time()
     keep = fwd.grid.original & (fwd.grid.t >= init.t - 1e-12)
     done.trajectory = imu_rate_trajectory(fwd.grid, states, rig.gravity, not causal, rig.paddle, keep, lead=lead)
+    # the grid's readings: nothing reads them after the output (82 MB an hour, beside the trajectory)
+    fwd.grid = replace(fwd.grid, gyro=fwd.grid.gyro[:0].copy(), accel=fwd.grid.accel[:0].copy())
     done.before_s, done.output_s = c2 - c1, time.process_time() - c2
     return done
 

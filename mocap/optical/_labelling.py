@@ -278,20 +278,9 @@ class MarkerLabeller:
         table, Xp, Vp = slots.table, slots.X, slots.views
         best, has = self._best_tuples(slots, T, Dm, iu, ju, P)
         tau = T[best]                                                    # (F,M) slots
-        # Costs of the M! relabellings of the chosen point set (plus LED-cone term).
         perms, comp, inv = _perm_tables(M)
         Q = len(perms)
-        lab = tau[:, perms]                                              # (F,Q,M)
-        Xs = np.take_along_axis(Xp[:, None], lab[..., None], axis=2)     # (F,Q,M,3)
-        dX = [Xs[:, :, iu, i] - Xs[:, :, ju, i] for i in range(3)]      # (F,Q,npairs) per coordinate
-        Dq = np.sqrt(dX[0] * dX[0] + dX[1] * dX[1] + dX[2] * dX[2])
-        sq = (Dq - Dm[iu, ju]) ** 2
-        cost = np.sum(np.where(np.isfinite(sq), sq, 0.0), -1) / self.sigma ** 2 + \
-            MISSING_PENALTY * (tau == P).sum(1)[:, None]                 # (F,Q)
-        del dX, Dq, sq                                                   # memory: (F,Q,...) each
-        if self.cameras is not None and self.led_axis is not None:
-            cost = cost + self._cone_cost(Xs, np.take_along_axis(Vp[:, None], lab[..., None], axis=2),
-                                          Xp[np.arange(F)[:, None], tau], perms)
+        cost, up_cost = self._relabelling_costs(Xp, Vp, tau, perms, Dm, iu, ju, P, up_body)
         cost = np.where(has[:, None], cost, np.inf)
         link, rel = self._links(Xp, tau, perms, has, Dm[iu, ju].min(), P)
         Pcum = _prefix_compose(rel, comp)
@@ -305,8 +294,8 @@ class MarkerLabeller:
         fc = np.take_along_axis(cost, choice, 1)
         fc = np.where(np.isfinite(fc), fc, 1e6)
         total = np.add.reduceat(fc, first, axis=0)                       # (runs,Q)
-        if up_body is not None:
-            total = total + np.add.reduceat(np.take_along_axis(self._up_cost(Xs, up_body), choice, 1), first, axis=0)
+        if up_cost is not None:
+            total = total + np.add.reduceat(np.take_along_axis(up_cost, choice, 1), first, axis=0)
         if t is None:
             anchor, decided = np.argmin(total, 1), np.ones(len(first), dtype=bool)
         else:
@@ -326,6 +315,31 @@ class MarkerLabeller:
         out.cost[ok] = final[ok]
         out.run[ok] = run[ok]
         return out
+
+    def _relabelling_costs(self, Xp, Vp, tau, perms, Dm, iu, ju, P, up_body) -> tuple:
+        """Costs ``(F, Q)`` of the ``Q = M!`` relabellings ``perms`` of each frame's chosen slots ``tau``
+        (F, M): distances, missing markers and the LED-cone term; and, with ``up_body``, their
+        up-direction cost ``(F, Q)`` (:meth:`_up_cost`; else None). A block of frames at a time: the
+        ``(F, Q, M, …)`` temporaries of an hour at once were ~300 MB (each frame's costs are the same)."""
+        F, Q = len(tau), len(perms)
+        up = None if up_body is None else np.asarray(up_body, dtype=float)
+        cost, up_cost = np.empty((F, Q)), (None if up is None else np.empty((F, Q)))
+        for b in blocks(F):
+            tb, Xb = tau[b], Xp[b]
+            lab = tb[:, perms]                                           # (f,Q,M)
+            Xs = np.take_along_axis(Xb[:, None], lab[..., None], axis=2)  # (f,Q,M,3)
+            dX = [Xs[:, :, iu, i] - Xs[:, :, ju, i] for i in range(3)]  # (f,Q,npairs) per coordinate
+            Dq = np.sqrt(dX[0] * dX[0] + dX[1] * dX[1] + dX[2] * dX[2])
+            sq = (Dq - Dm[iu, ju]) ** 2
+            c = np.sum(np.where(np.isfinite(sq), sq, 0.0), -1) / self.sigma ** 2 + \
+                MISSING_PENALTY * (tb == P).sum(1)[:, None]              # (f,Q)
+            if self.cameras is not None and self.led_axis is not None:
+                c = c + self._cone_cost(Xs, np.take_along_axis(Vp[b][:, None], lab[..., None], axis=2),
+                                        Xb[np.arange(len(tb))[:, None], tb], perms)
+            cost[b] = c
+            if up_cost is not None:
+                up_cost[b] = self._up_cost(Xs, up[b])
+        return cost, up_cost
 
     def _best_tuples(self, slots, T, Dm, iu, ju, P) -> tuple:
         """Best-fitting tuple ``(F,)`` (index into ``T``) of every frame and whether it fits at all ``(F,)``."""

@@ -9,7 +9,9 @@ import pandas as pd
 from mocap.base import Trajectory, write_numeric_csv
 from mocap.fusion import GainStore, estimate_mount_rotation, rts_corrections, smooth
 from mocap.inertial import build_grid, deltas_in_chunks, preintegrate
-from mocap.io import load_rig
+from mocap.fusion import _pixels
+from mocap.fusion._report import _rms
+from mocap.io import load_rig, read_recording, stream_arrays
 from .synth import RestThenMove, observe
 
 RIG = load_rig()
@@ -130,3 +132,34 @@ def test_filter_with_spilled_gains_smooths_to_the_same_states(monkeypatch):
     assert len(fwd.P_pose) == 0 and len(ref.P_pose) == 0          # not kept unless asked
     a, b = smooth(ref), smooth(fwd)
     assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_imu_arrays_are_the_readers_own_and_equal_the_columns(base):
+    imu = read_recording(base, skip=("truth", "strokes")).imu
+    t, gyro, accel = stream_arrays(imu, "t", ("gx", "gy", "gz"), ("ax", "ay", "az"))
+    for a, cols in ((t, ["t"]), (gyro, ["gx", "gy", "gz"]), (accel, ["ax", "ay", "az"])):
+        assert a.flags.c_contiguous and a.flags.writeable and a.dtype == np.float64
+        assert np.shares_memory(a, imu[cols[0]].to_numpy())                  # no second copy of the stream
+        assert np.array_equal(a.reshape(len(imu), -1), imu[cols].to_numpy())
+    other = pd.DataFrame(imu.to_numpy().copy(), columns=imu.columns)          # one block: copied, same values
+    g2 = stream_arrays(other, ("gx", "gy", "gz"))[0]
+    assert not np.shares_memory(g2, other.to_numpy()) and np.array_equal(g2, gyro) and g2.flags.c_contiguous
+
+
+def test_pixels_undistorted_block_by_block_equal_all_at_once(monkeypatch):
+    cams = _pixels.StackedCameras(RIG.cameras)
+    rng = np.random.default_rng(2)
+    uv = rng.uniform([0, 0], [640, 480], (1000, 2))
+    uv[::17] = np.nan
+    cam = rng.integers(0, cams.n, len(uv))
+    whole = cams.undistort(cam, uv)
+    monkeypatch.setattr(_pixels, "_UNDISTORT_ROWS", 64)
+    parts = cams.undistort(cam, uv)
+    for a, b in zip(whole, parts):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_innovation_rms_equals_nanmean():
+    x = np.random.default_rng(3).standard_normal((5001, 2))
+    x[::7, 0], x[::11] = np.nan, np.nan
+    assert np.array_equal(_rms(x.copy()), np.sqrt(np.nanmean(x**2, axis=0)))
