@@ -62,7 +62,7 @@ from ._mount_correction import LayoutTurn, layout_turn_warning, mount_check_pend
 from ._mount_refinement import stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
-from ._passes import before_first_pose, inertial_trajectory, run_pass
+from ._passes import add_output, before_first_pose, inertial_trajectory, run_pass
 from ._report import filter_report
 from ._warnings import warn
 
@@ -254,7 +254,6 @@ def _fuse(rec, observations, mode, causal, progress, started, settings, layout_t
     if observations is None and obs.pose_cov is not None and _measurement_kind(obs, settings.coupling, rec.rig) != "pose":
         obs = replace(obs, pose_cov=None)       # only the pose updates use it (64 MB an hour); obs is ours
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say)
-    forget_raw_blobs()                          # the filter is done with them
     if settings.check_cameras and info.get("measurement") == "pixels":
         _fused_camera_check(rec, obs, traj, info)
     return _finish(traj, info, clock, wall, say)
@@ -429,7 +428,10 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say) 
     early = init.t > t[0] + 1e-9     # IMU samples before the first optical pose: the same filter, run backwards
     before = (lambda d: before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, d)) if early else None
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
-                    lambda step, steps: say(0.2 + 0.6 * step / steps), before=before)
+                    lambda step, steps: say(0.2 + 0.6 * step / steps), before=before, output=False)
+    blobs = before = None               # only the filter reads the raw blobs: not kept beside the output
+    forget_raw_blobs()                  # (36 MB an hour)
+    add_output(done, rig, init, causal)
     stages.update(ekf.timing_)
     stages["smoother_s"] = done.smoother_s
     stages["imu_rate_output_s"] = done.output_s

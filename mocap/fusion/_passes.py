@@ -31,6 +31,8 @@ class FilterPass:
         before it).
     smoother_s, output_s, before_s : float
         CPU seconds of the smoother, of the IMU-rate output and of ``before``.
+    lead : Trajectory or None
+        ``before``'s samples until :func:`add_output` puts them at the head of the trajectory.
     """
 
     forward: object
@@ -39,9 +41,11 @@ class FilterPass:
     smoother_s: float
     output_s: float
     before_s: float = 0.0
+    lead: Trajectory | None = None
 
 
-def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress, before=None) -> FilterPass:
+def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress, before=None,
+             output=True) -> FilterPass:
     """Forward filter (+ smoother unless causal) and the IMU-rate paddle trajectory from ``init.t``.
 
     ``before(done)`` (optional, given this pass without its trajectory) returns the samples before
@@ -50,7 +54,9 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress,
     ``R`` are dropped (left empty; the smoothed states replace them, and the smoother's
     corrections ``e`` are not kept): they are most of its history and nothing needs them
     afterwards, while the IMU-rate output is the largest array of the run. For the same reason
-    the innovations' ``hph`` are dropped, and after the output the grid's readings.
+    the innovations' ``hph`` are dropped, and after the output the grid's readings. ``output=False``:
+    without the trajectory yet (:func:`add_output` adds it; the caller can first free what only
+    the filter needed).
     """
     fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
                   progress=progress, blobs=blobs, gains_until=ekf.causal_gains_s if causal else None)
@@ -64,13 +70,20 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress,
         _drop_smoothed(fwd)
     c1 = time.process_time()
     done = FilterPass(fwd, states, None, c1 - c0, 0.0)
-    lead = before(done) if before is not None else None
-    c2 = time.process_time()
+    done.lead = before(done) if before is not None else None
+    done.before_s = time.process_time() - c1
+    return add_output(done, rig, init, causal) if output else done
+
+
+def add_output(done: FilterPass, rig, init, causal) -> FilterPass:
+    """:func:`run_pass`'s IMU-rate trajectory (from ``init.t``, headed by ``done.lead``) into ``done``."""
+    c2, fwd = time.process_time(), done.forward
     keep = fwd.grid.original & (fwd.grid.t >= init.t - 1e-12)
-    done.trajectory = imu_rate_trajectory(fwd.grid, states, rig.gravity, not causal, rig.paddle, keep, lead=lead)
+    done.trajectory = imu_rate_trajectory(fwd.grid, done.states, rig.gravity, not causal, rig.paddle, keep,
+                                          lead=done.lead)
     # the grid's readings: nothing reads them after the output (82 MB an hour, beside the trajectory)
     fwd.grid = replace(fwd.grid, gyro=fwd.grid.gyro[:0].copy(), accel=fwd.grid.accel[:0].copy())
-    done.before_s, done.output_s = c2 - c1, time.process_time() - c2
+    done.lead, done.output_s = None, time.process_time() - c2
     return done
 
 
