@@ -9,8 +9,7 @@ import pandas as pd
 from mocap.base import Trajectory, write_numeric_csv
 from mocap.fusion import GainStore, estimate_mount_rotation, rts_corrections, smooth
 from mocap.inertial import build_grid, deltas_in_chunks, preintegrate
-from mocap.fusion import _pixels
-from mocap.fusion._report import _rms
+from mocap.fusion import _pixels, _report
 from mocap.io import load_rig, read_recording, stream_arrays
 from .synth import RestThenMove, observe
 
@@ -162,4 +161,4 @@ def test_pixels_undistorted_block_by_block_equal_all_at_once(monkeypatch):
 def test_innovation_rms_equals_nanmean():
     x = np.random.default_rng(3).standard_normal((5001, 2))
     x[::7, 0], x[::11] = np.nan, np.nan
-    assert np.array_equal(_rms(x.copy()), np.sqrt(np.nanmean(x**2, axis=0)))
+    assert np.array_equal(_report._rms(x.copy()), np.sqrt(np.nanmean(x**2, axis=0)))
