@@ -14,7 +14,8 @@ reused when present. Each measurement runs in a fresh subprocess, so its peak re
 one, each row best of ``--repeats`` (smallest peak; CPU seconds of that run). The kernels compile
 on a tree's first run (numba, cached): warm both trees with a short fuse before measuring.
 
-Usage: ``python benchmarks/memory.py [--minutes 60] [--session DIR] [--compare TREE] [--repeats 1]``
+Usage: ``python benchmarks/memory.py [--minutes 60] [--session DIR] [--compare TREE] [--repeats 1]
+[--timeline N]`` (``--timeline``: where this tree's ``fuse`` peaks, sampled in-process).
 
 Measured (issue 18, 62-min session, ``strokelab fuse`` under ``/usr/bin/time -v``, machine loaded ~20):
 main (5ed0033) 1719 MB, branch ``memory`` 1112 MB, trajectory.csv and fusion.json byte-identical.
@@ -27,6 +28,23 @@ table is dropped after the filter. The peak (in-process sampler) is now at the e
 output / ``filter_report`` (≈ 980 MB sampled): the trajectory (167 MB) beside the epoch grid
 (≈ 100 MB, a second copy of the IMU stream with the frame times inserted) and the recording's own
 IMU block (84 MB), which the caller's ``Recording`` holds.
+
+That 959 MB was the ``memproc18`` branch alone (21:59, before its merge); the merged tree 2ad55fd
+(and main 916c360) measured 1050 / 1043 MB on the same recording. Not the environment: on 916c360
+numpy's huge-page advice off (``NUMPY_MADVISE_HUGEPAGE=0``) 1048 against 1046 MB; on d7fe8e4
+``MALLOC_ARENA_MAX=1`` 928 against 928, ``MALLOC_MMAP_THRESHOLD_=262144`` 918; ``TMPDIR`` unset and
+``/tmp`` on disk (the RTS gains' file is page cache, not resident). A cold numba cache (kernels
+compiled in the run) raises 916c360 to 1294 MB: warm both trees first.
+
+Branch ``fmem`` (``--stages fuse --repeats 2 --compare`` 916c360, load ~14): **854 MB against
+1046** (target met, 146 MB margin), CPU 35.5 against 34.4 s; trajectory.csv byte-identical,
+fusion.json equal but its timings. What changed: imu.csv's arrays are the DataFrame's own blocks and
+go to the filter without a copy (``mocap.io.stream_arrays``, 84 MB); the pixel rows are undistorted
+in blocks (~200 MB of temporaries at the filter's set-up); the labelling's relabelling costs run a
+block of frames at a time (~300 MB of temporaries, the optical stage's peak); the innovation RMS
+without nanmean's copies; the final pass drops the innovations' ``hph``, the raw blob table before
+the IMU-rate output and the grid's readings after it. The peak is now at the end of the IMU-rate
+output (the trajectory, 167 MB, beside the epoch grid and the recording).
 """
 from __future__ import annotations
 
