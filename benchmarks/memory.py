@@ -29,7 +29,8 @@ output / ``filter_report`` (≈ 980 MB sampled): the trajectory (167 MB) beside 
 (≈ 100 MB, a second copy of the IMU stream with the frame times inserted) and the recording's own
 IMU block (84 MB), which the caller's ``Recording`` holds.
 
-That 959 MB was the ``memproc18`` branch alone (21:59, before its merge); the merged tree 2ad55fd
+That 959 MB was measured on the ``memproc18`` worktree alone (its run of 21:59, before that branch
+and four others were merged at 22:29; not re-measured here), not on 2ad55fd; the merged tree 2ad55fd
 (and main 916c360) measured 1050 / 1043 MB on the same recording. Not the environment: on 916c360
 numpy's huge-page advice off (``NUMPY_MADVISE_HUGEPAGE=0``) 1048 against 1046 MB; on d7fe8e4
 ``MALLOC_ARENA_MAX=1`` 928 against 928, ``MALLOC_MMAP_THRESHOLD_=262144`` 918; ``TMPDIR`` unset and
