@@ -14,7 +14,8 @@ reused when present. Each measurement runs in a fresh subprocess, so its peak re
 one, each row best of ``--repeats`` (smallest peak; CPU seconds of that run). The kernels compile
 on a tree's first run (numba, cached): warm both trees with a short fuse before measuring.
 
-Usage: ``python benchmarks/memory.py [--minutes 60] [--session DIR] [--compare TREE] [--repeats 1]``
+Usage: ``python benchmarks/memory.py [--minutes 60] [--session DIR] [--compare TREE] [--repeats 1]
+[--timeline N]`` (``--timeline``: where this tree's ``fuse`` peaks, sampled in-process).
 
 Measured (issue 18, 62-min session, ``strokelab fuse`` under ``/usr/bin/time -v``, machine loaded ~20):
 main (5ed0033) 1719 MB, branch ``memory`` 1112 MB, trajectory.csv and fusion.json byte-identical.
@@ -27,6 +28,24 @@ table is dropped after the filter. The peak (in-process sampler) is now at the e
 output / ``filter_report`` (≈ 980 MB sampled): the trajectory (167 MB) beside the epoch grid
 (≈ 100 MB, a second copy of the IMU stream with the frame times inserted) and the recording's own
 IMU block (84 MB), which the caller's ``Recording`` holds.
+
+That 959 MB was measured on the ``memproc18`` worktree alone (its run of 21:59, before that branch
+and four others were merged at 22:29; not re-measured here), not on 2ad55fd; the merged tree 2ad55fd
+(and main 916c360) measured 1050 / 1043 MB on the same recording. Not the environment: on 916c360
+numpy's huge-page advice off (``NUMPY_MADVISE_HUGEPAGE=0``) 1048 against 1046 MB; on d7fe8e4
+``MALLOC_ARENA_MAX=1`` 928 against 928, ``MALLOC_MMAP_THRESHOLD_=262144`` 918; ``TMPDIR`` unset and
+``/tmp`` on disk (the RTS gains' file is page cache, not resident). A cold numba cache (kernels
+compiled in the run) raises 916c360 to 1294 MB: warm both trees first.
+
+Branch ``fmem`` (``--stages fuse --repeats 2 --compare`` 916c360, load ~14): **854 MB against
+1046** (target met, 146 MB margin), CPU 35.5 against 34.4 s; trajectory.csv byte-identical,
+fusion.json equal but its timings. What changed: imu.csv's arrays are the DataFrame's own blocks and
+go to the filter without a copy (``mocap.io.stream_arrays``, 84 MB); the pixel rows are undistorted
+in blocks (~200 MB of temporaries at the filter's set-up); the labelling's relabelling costs run a
+block of frames at a time (~300 MB of temporaries, the optical stage's peak); the innovation RMS
+without nanmean's copies; the final pass drops the innovations' ``hph``, the raw blob table before
+the IMU-rate output and the grid's readings after it. The peak is now at the end of the IMU-rate
+output (the trajectory, 167 MB, beside the epoch grid and the recording).
 """
 from __future__ import annotations
 
@@ -64,6 +83,38 @@ else:
             mocap.optical.optical_observations(rec)
     peak()
 """
+
+_TIMELINE = r"""
+import os, sys, threading, time
+rec, out, top = sys.argv[1], sys.argv[2], int(sys.argv[3])
+main_id, peaks, done = threading.get_ident(), {}, []
+def where():                            # frames walked by hand: no source lines read (linecache costs ~30 MB)
+    frame, ours = sys._current_frames().get(main_id), []
+    while frame is not None:
+        if "/mocap/" in frame.f_code.co_filename or "/strokelab/" in frame.f_code.co_filename:
+            ours.append(f"{os.path.basename(frame.f_code.co_filename)}:{frame.f_lineno} {frame.f_code.co_name}")
+        frame = frame.f_back
+    step = [f for f in ours if f.startswith("_fuse.py")] or ours             # the fusion step it is in
+    return f"{ours[0]} (in {step[0]})" if ours else "start-up"
+def sample():
+    while not done:
+        with open("/proc/self/statm") as fh:
+            mb = int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1.024e6     # ru_maxrss's unit (KiB / 1000)
+        at = where()
+        peaks[at] = max(peaks.get(at, 0.0), mb)
+        time.sleep(0.02)
+threading.Thread(target=sample, daemon=True).start()
+from strokelab.cli import main
+sys.argv = ["strokelab", "fuse", rec, "--out", out]
+try:
+    main()
+finally:
+    done.append(1)
+    for at, mb in sorted(peaks.items(), key=lambda kv: -kv[1])[:top]:
+        print(f"{mb:8.0f} MB  {at}")
+"""
+"""``--timeline``: one in-process ``fuse`` with its resident memory sampled every 20 ms; the highest
+sample at each innermost strokelab line (and the fusion step it is in), highest first."""
 
 STAGES = (("imports", "imports"), ("read", "read"), ("optical", "read + optical"), ("fuse", "fuse"))
 
@@ -104,8 +155,15 @@ def main() -> None:
     ap.add_argument("--compare", type=Path, help="another source tree to measure side by side (e.g. /work/main)")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--stages", default="imports,read,optical,fuse", help="comma-separated subset")
+    ap.add_argument("--timeline", type=int, metavar="N", help="instead: where this tree's fuse peaks (the N "
+                    "highest lines by sampled resident memory; the sampler thread adds a few MB)")
     args = ap.parse_args()
     rec = session(args.session or Path(tempfile.gettempdir()) / f"strokelab-memory-{args.minutes:g}min", args.minutes)
+    if args.timeline:
+        with tempfile.TemporaryDirectory() as out:
+            subprocess.run([sys.executable, "-c", _TIMELINE, str(rec), out, str(args.timeline)], cwd=ROOT,
+                           env=_env(ROOT), check=True)
+        return
     trees = [("this tree", ROOT)] + ([("compare", args.compare.resolve())] if args.compare else [])
     wanted = args.stages.split(",")
     print(f"session {rec}; peak RSS per fresh process (MB), best of {args.repeats}; CPU s in brackets")
