@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from mocap.base import quintic_coefficients, quintic_horner
+
 from .pattern import hermite5
 from .pca import StrokePCA
 
@@ -78,21 +80,32 @@ def segment_errors(times: np.ndarray, y: np.ndarray, cand: np.ndarray, dy: np.nd
     Returns ``E`` (C, C) with ``E[i, j]`` the error of grid points strictly between ``cand[i]`` and
     ``cand[j]`` (i < j) when they are consecutive knots; ``inf`` below the diagonal and for intervals
     that would step over ``barrier`` (a knot that must be kept).
+
+    The intervals are evaluated together, one group per length (so no padding); each interval's
+    error is the sum over its own contiguous block of squared residuals, as one
+    ``hermite5(times[[a, b]], ...)`` per interval would give it, to the bit.
     """
+    cand = np.asarray(cand, dtype=int)
     n_cand = len(cand)
     errors = np.full((n_cand, n_cand), np.inf)
-    for i in range(n_cand - 1):  # C(C-1)/2 small vectorised pieces; not a hot path (one learn)
-        a = cand[i]
-        for j in range(i + 1, n_cand):
-            b = cand[j]
-            if barrier is not None and a < barrier < b:
-                break
-            pts = np.arange(a + 1, b)
-            if len(pts) == 0:
-                errors[i, j] = 0.0
-                continue
-            r = y[pts] - hermite5(times[[a, b]], y[[a, b]], dy[[a, b]], ddy[[a, b]], times[pts])
-            errors[i, j] = float(np.sum(r * r))
+    i, j = np.triu_indices(n_cand, 1)
+    a, b = cand[i], cand[j]
+    if barrier is not None:
+        keep = ~((a < barrier) & (barrier < b))
+        i, j, a, b = i[keep], j[keep], a[keep], b[keep]
+    gap = b - a
+    errors[i[gap == 1], j[gap == 1]] = 0.0                  # adjacent grid points: nothing in between
+    for g in np.unique(gap[gap > 1]):
+        sel = gap == g
+        ia, ib = a[sel], b[sel]
+        h = (times[ib] - times[ia])[:, None]                     # (P, 1)
+        coef = quintic_coefficients(h, y[ia], dy[ia], ddy[ia], y[ib], dy[ib], ddy[ib])   # (P, 6, C)
+        pts = ia[:, None] + np.arange(1, g)                      # (P, g-1) grid points strictly inside
+        tau = (times[pts] - times[ia][:, None]) / h              # (P, g-1)
+        r = quintic_horner(coef[:, None], tau[..., None])
+        np.subtract(y[pts], r, out=r)                            # residual (P, g-1, C)
+        r *= r                                                   # each interval's block contiguous
+        errors[i[sel], j[sel]] = [float(np.sum(block)) for block in r]
     return errors
 
 

@@ -107,9 +107,14 @@ class PatternSet:
     def fit_stroke(self, strokes: StrokeSet, i: int) -> StrokePattern:
         """The pattern of stroke ``i`` of any StrokeSet on this model's grid and knots."""
         a = align_strokes(strokes.subset([i]), n_points=self.n_points, q_ref=self.q_ref, hit_index=self.hit_index)
-        pat = self.pattern_from_features(a.features[0], a.times[0], f"stroke {int(strokes.segment_ids[i])}",
-                                         a.rates[0], a.accelerations[0])
-        pat.t0 = float(a.times[0, 0])
+        return self.aligned_pattern(a, 0, int(strokes.segment_ids[i]))
+
+    def aligned_pattern(self, aligned, i: int, segment_id: int) -> StrokePattern:
+        """The pattern of stroke ``i`` of strokes already on this model's grid (an
+        :class:`~patterns.pca.AlignedStrokes` with this ``q_ref`` and ``hit_index``), named by its segment id."""
+        pat = self.pattern_from_features(aligned.features[i], aligned.times[i], f"stroke {segment_id}",
+                                         aligned.rates[i], aligned.accelerations[i])
+        pat.t0 = float(aligned.times[i, 0])
         return pat
 
     def representative(self) -> StrokePattern:
@@ -346,7 +351,9 @@ def learn(strokes: StrokeSet, n_knots: int = 10, n_components: int | float = 0.9
                      "compaction_tolerance": float(compaction_tolerance),
                      "compaction_ratio": comp.reduction_ratio,
                      "explained_variance_kept": float(pca.explained_variance_ratio_.sum())})
-    ps.patterns = [ps.fit_stroke(strokes, i) for i in range(len(strokes))]
+    # the training strokes are already on the model's grid: align_strokes works stroke by stroke, so
+    # aligned row i is what fit_stroke(strokes, i) would align again
+    ps.patterns = [ps.aligned_pattern(aligned, i, int(sid)) for i, sid in enumerate(strokes.segment_ids)]
     say(f"{len(ps.patterns)} patterns")
     if not all(math.isfinite(p.duration) for p in ps.patterns):
         raise InputError("a pattern came out non-finite")

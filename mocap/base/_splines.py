@@ -31,12 +31,7 @@ class QuinticSpline:
         if len(t) < 2 or np.any(np.diff(t) <= 0):
             raise ValueError("knot times must be at least 2 and strictly increasing")
         h = np.diff(t)[:, None]
-        P = x[1:] - x[:-1] - v[:-1] * h - 0.5 * a[:-1] * h ** 2
-        V = (v[1:] - v[:-1]) * h - a[:-1] * h ** 2
-        A = (a[1:] - a[:-1]) * h ** 2
-        # Polynomial coefficients in normalised time τ = (t - t_k) / h, shape (K-1, 6, D).
-        self.coef = np.stack([x[:-1], v[:-1] * h, 0.5 * a[:-1] * h ** 2,
-                              10 * P - 4 * V + 0.5 * A, -15 * P + 7 * V - A, 6 * P - 3 * V + 0.5 * A], axis=1)
+        self.coef = quintic_coefficients(h, x[:-1], v[:-1], a[:-1], x[1:], v[1:], a[1:])    # (K-1, 6, D)
         self.t = t
         self.h = h[:, 0]
 
@@ -53,14 +48,32 @@ class QuinticSpline:
         h = self.h[k][:, None]
         tau = ((t - self.t[k]) / self.h[k])[:, None]
         c = self.coef[k]                                     # (N, 6, D)
-        out = []
-        for d in range(order + 1):
-            fac = _FACTORS[d]                                 # j!/(j-d)! for j >= d
-            val = np.zeros_like(c[:, 0])
-            for j in range(5, d - 1, -1):                     # Horner over 6 terms, vectorised over N
-                val = val * tau + fac[j] * c[:, j]
-            out.append(val / h ** d)
-        return out
+        return [quintic_horner(c, tau, d) / h ** d for d in range(order + 1)]
+
+
+def quintic_coefficients(h, x0, v0, a0, x1, v1, a1) -> np.ndarray:
+    """Coefficients ``(..., 6, D)`` in normalised time ``τ = (t - t0) / h`` of the quintic piece with
+    value ``x``, first and second time derivative ``v``, ``a`` (each ``(..., D)``) at its two ends.
+
+    ``h`` (..., 1) is the piece's duration (s). One piece per leading index: the spline's consecutive
+    knots, or any family of pieces (the knot selection's candidate intervals).
+    """
+    P = x1 - x0 - v0 * h - 0.5 * a0 * h ** 2
+    V = (v1 - v0) * h - a0 * h ** 2
+    A = (a1 - a0) * h ** 2
+    return np.stack([x0, v0 * h, 0.5 * a0 * h ** 2,
+                     10 * P - 4 * V + 0.5 * A, -15 * P + 7 * V - A, 6 * P - 3 * V + 0.5 * A], axis=-2)
+
+
+def quintic_horner(coef: np.ndarray, tau, d: int = 0) -> np.ndarray:
+    """The ``d``-th τ-derivative of the quintic pieces ``coef`` (..., 6, D) at ``tau`` (broadcast
+    against (..., D)), by Horner's rule; divide by ``h**d`` for the time derivative."""
+    fac = _FACTORS[d]                                         # j!/(j-d)! for j >= d
+    val = np.zeros(np.broadcast_shapes(coef[..., 0, :].shape, np.shape(tau)))
+    for j in range(5, d - 1, -1):                             # Horner over 6 terms, vectorised, in place
+        val *= tau
+        val += fac[j] * coef[..., j, :]
+    return val
 
 
 def smoothstep(t, ta: float, tb: float) -> np.ndarray:

@@ -3,7 +3,8 @@
 import numpy as np
 from scipy.interpolate import BPoly
 
-from patterns.knots import knot_error, pca_knots, subspace_matrix, uniform_knots, uniform_knots_with_hit
+from patterns.knots import (knot_error, pca_knots, segment_errors, subspace_matrix, uniform_knots,
+                            uniform_knots_with_hit)
 from patterns.pattern import hermite5
 from patterns.patternset import grid_times
 from patterns.pca import StrokePCA, align_strokes
@@ -43,3 +44,22 @@ def test_all_points_as_knots_reproduce_the_curve():
     t = np.linspace(0, 1, 30)
     y = np.column_stack([np.sin(3 * t), t**3])
     assert knot_error(t, y, np.arange(30)) < 1e-20
+
+
+def test_segment_errors_are_each_intervals_own_hermite_residual_to_the_bit():
+    rng = np.random.default_rng(3)
+    for trial in range(6):
+        n, c = int(rng.integers(6, 30)), int(rng.integers(1, 5))
+        t = np.cumsum(rng.uniform(0.01, 0.1, n))
+        y, dy, ddy = rng.normal(size=(3, n, c))
+        cand = np.unique(np.concatenate([rng.choice(n, n // 2, replace=False), [0, n - 1]]))
+        barrier = int(rng.integers(1, n - 1)) if trial % 2 else None
+        ref = np.full((len(cand), len(cand)), np.inf)
+        for i, a in enumerate(cand):                  # the definition: one spline piece per interval
+            for j in range(i + 1, len(cand)):
+                b = cand[j]
+                if barrier is not None and a < barrier < b:
+                    break
+                r = y[a + 1:b] - hermite5(t[[a, b]], y[[a, b]], dy[[a, b]], ddy[[a, b]], t[a + 1:b])
+                ref[i, j] = float(np.sum(r * r))
+        np.testing.assert_array_equal(segment_errors(t, y, cand, dy, ddy, barrier), ref)

@@ -34,6 +34,13 @@ def test_patterns_follow_their_demonstrations(learned):
         assert pat.hit_time == pytest.approx(s.hit_times[i] - s.times[i, 0], abs=1e-9)
 
 
+def test_learned_patterns_are_those_fit_stroke_gives(learned):
+    s, ps = learned
+    for i in (0, len(s) - 1):          # learn reuses the set's alignment; fit_stroke aligns the stroke alone
+        a, b = ps.patterns[i].to_dict(), ps.fit_stroke(s, i).to_dict()
+        assert json.dumps(a) == json.dumps(b)
+
+
 def test_patterns_json_validates_and_round_trips(learned, tmp_path):
     jsonschema = pytest.importorskip("jsonschema")
     _, ps = learned
