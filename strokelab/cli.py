@@ -11,6 +11,7 @@ pipe (``strokelab validate REC | head -1``) ends the command silently.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import logging
 import os
@@ -137,5 +138,16 @@ def _internal(prefix: str, exc: BaseException, debug: bool) -> int:
     return 1
 
 
+def entry() -> None:
+    """The ``strokelab`` console script and ``python -m strokelab``: :func:`main`, then exit.
+
+    What is alive when the command ends lives until the process exits, so it is frozen out of the
+    cyclic collector first (``gc.freeze``): the interpreter's finalisation then does not scan the
+    stage libraries' objects again (≈ 0.5 s of CPU after ``process``)."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -7,6 +7,7 @@ The whole output folder is built under a temporary name and renamed at the end, 
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import logging
 import os
@@ -299,12 +300,13 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
         rec = Recording.load(recording)
     outcomes = []
     relative = os.path.relpath(recording.resolve(), out.resolve())   # stays valid when both move together
-    with atomic_dir(out, overwrite=force) as work:
+    with atomic_dir(out, overwrite=force) as work, _long_lived() as settle:
         if out.exists():
             shutil.copytree(out, work, dirs_exist_ok=True)
         ctx = Context(Path(recorded_as or recording).resolve(), work, recording=rec,
                       stroke_model=None if stroke_model is None else str(stroke_model))
         for name in stages:
+            settle()
             start = time.perf_counter()
             with _bar(progress_factory, name) as ctx.progress:
                 try:
@@ -316,6 +318,23 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
             outcomes.append(outcome)
             _write_manifest(ctx, outcomes, relative)
     return outcomes
+
+
+@contextlib.contextmanager
+def _long_lived():
+    """``settle()``: what is alive now (the stage libraries' modules, the recording, the outputs held
+    for later stages) is frozen out of the cyclic collector (``gc.freeze``) until the block ends.
+
+    The libraries the stages import hold ~250 000 objects (numpy, scipy, sklearn, numba, matplotlib);
+    every full collection scanned them all again (≈ 0.5 s of a 10-minute session's ``process``).
+    Objects created later are collected as usual; the block unfreezes on the way out unless the
+    caller had frozen objects itself."""
+    frozen_before = gc.get_freeze_count()
+    try:
+        yield gc.freeze
+    finally:
+        if not frozen_before:
+            gc.unfreeze()
 
 
 @contextlib.contextmanager

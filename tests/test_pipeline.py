@@ -93,3 +93,22 @@ def test_batch_reports_a_failed_recording_and_goes_on(tmp_path, three_stroke_rec
     assert (tmp_path / "batch" / "summary.csv").is_file()
     assert _status(tmp_path / "batch" / "three-strokes")["replay"][0] == "done"
     assert (tmp_path / "batch" / "three-strokes" / "report.html").is_file()
+
+
+def test_stage_libraries_are_frozen_out_of_the_collector_only_while_the_pipeline_runs():
+    import gc
+
+    from strokelab.pipeline import _long_lived
+
+    assert gc.get_freeze_count() == 0
+    with _long_lived() as settle:
+        settle()
+        assert gc.get_freeze_count() > 0
+    assert gc.get_freeze_count() == 0           # a library caller's collector is as it was
+    gc.freeze()
+    try:
+        with _long_lived() as settle:
+            settle()
+        assert gc.get_freeze_count() > 0        # a caller's own freeze is not undone
+    finally:
+        gc.unfreeze()
