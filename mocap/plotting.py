@@ -9,6 +9,9 @@
   log axis.
 - :func:`fixed_margins`: the axes of a figure placed with margins given in inches, instead of a
   layout engine that lays every text out again on every draw.
+- :func:`thin_ticks`: at most a few major ticks on the default linear axes (each tick is a label and
+  two marks: most of drawing a small panel); :data:`FAST_RC`: titles at a fixed height instead of
+  one measured against every panel's tick labels on each draw.
 """
 from __future__ import annotations
 
@@ -17,11 +20,16 @@ import re
 import numpy as np
 import matplotlib as mpl
 from matplotlib.collections import LineCollection
-from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullLocator, ScalarFormatter
+from matplotlib.ticker import AutoLocator, LogFormatterSciNotation, LogLocator, NullLocator, ScalarFormatter
 
 ENVELOPE_COLUMNS_PER_INCH = 300
 """Time columns per inch of figure width kept by :func:`envelope` when the callers size it from
 the figure: every column is narrower than a pixel up to 300 dpi (the report draws at 110 dpi)."""
+
+FAST_RC = {"axes.titley": 1.0}
+"""rcParams for figures drawn once: axes titles at the top of the axes (plus the usual pad) instead
+of placed above the panel's top decorations, found by laying out its tick labels at every draw (the
+figures here have no ticks or labels on top, so titles land where they did)."""
 
 _SUPERSCRIPT = str.maketrans("0123456789-−+", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻⁻⁺")
 _MATH = re.compile(r"^\$(.*)\$$")
@@ -168,3 +176,19 @@ def _grid_shape(fig) -> tuple:
             nrows, ncols = spec.get_gridspec().get_geometry()
             return ncols, nrows
     return 1, 1
+
+
+def thin_ticks(fig, nbins: int = 4) -> None:
+    """At most ``nbins + 1`` major ticks on every default (``AutoLocator``) axis of ``fig``'s 2-D axes.
+
+    matplotlib's default puts up to ~9 ticks on a wide axis; every tick is a full artist (a label
+    and two marks), created and laid out when the figure is drawn. Axes with a locator of their own
+    (log, integer, fixed ticks) and 3-D axes are left as they are. Call it before saving.
+    """
+    for ax in fig.axes:
+        if ax.name != "rectilinear":
+            continue
+        for axis in (ax.xaxis, ax.yaxis):
+            locator = axis.get_major_locator()
+            if type(locator) is AutoLocator:
+                locator.set_params(nbins=nbins)

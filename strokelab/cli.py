@@ -76,9 +76,11 @@ def _silence_stdout() -> None:
 
 
 def _run(args) -> int:
-    from tqdm.contrib.logging import logging_redirect_tqdm
-
-    with logging_redirect_tqdm() if sys.stderr.isatty() else contextlib.nullcontext():
+    redirect = contextlib.nullcontext()
+    if sys.stderr.isatty():                 # bars are drawn only on a terminal (tqdm.contrib imports asyncio)
+        from tqdm.contrib.logging import logging_redirect_tqdm
+        redirect = logging_redirect_tqdm()
+    with redirect:
         code = int(args._run(args) or 0)
     sys.stdout.flush()
     return code

@@ -38,6 +38,9 @@ _STAGE_OF = {"Fusion": "fuse", "Stopping detector": "segment", "Segments": "segm
 
 
 def _png(fig: Figure) -> bytes:
+    from mocap.plotting import thin_ticks
+
+    thin_ticks(fig)
     buf = io.BytesIO()
     # zlib level 3: the same pixels, 10 % less encoding time than level 6 for 9 % more bytes
     fig.savefig(buf, format="png", dpi=110, pil_kwargs={"compress_level": 3})
@@ -168,6 +171,10 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
         The report file. Only sections with data appear; the others are listed, with the reason,
         under "Not in this report" at the top of the page.
     """
+    import matplotlib as mpl
+
+    from mocap.plotting import FAST_RC
+
     out = Path(out)
     manifest = _read_manifest(out)
     if recording is None:
@@ -175,12 +182,13 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     recording, detected = _with_detected_blobs(recording, out)
     page = _Page(out, manifest)
     metrics: list = []
-    _recording_section(page, recording, detected)
-    trajectory = _fusion_section(page, out, recording, metrics, observations, trajectory)
-    _segment_sections(page, out, recording, trajectory, metrics, detector)
-    _patterns_section(page, out, metrics)
-    _replay_section(page, out, metrics)
-    _predictions_section(page, out, metrics)
+    with mpl.rc_context(FAST_RC):                   # the figures are drawn once each
+        _recording_section(page, recording, detected)
+        trajectory = _fusion_section(page, out, recording, metrics, observations, trajectory)
+        _segment_sections(page, out, recording, trajectory, metrics, detector)
+        _patterns_section(page, out, metrics)
+        _replay_section(page, out, metrics)
+        _predictions_section(page, out, metrics)
     if metrics:
         page.section("Metrics")
         page.table(metrics)

@@ -5,7 +5,7 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatterSciNotation
 
-from mocap.plotting import PlainLogFormatter, envelope, fixed_margins, plain_text
+from mocap.plotting import PlainLogFormatter, envelope, fixed_margins, plain_text, thin_ticks
 
 
 @pytest.mark.parametrize("n", [50, 5000, 60001])
@@ -73,3 +73,19 @@ def test_minor_log_grid_one_collection_when_no_minor_label_shows():
     assert isinstance(wide.yaxis.get_minor_locator(), NullLocator)
     np.testing.assert_allclose(sorted(seg[0, 1] for seg in lines[0].get_segments()), minor)
     assert not narrow.collections and not isinstance(narrow.yaxis.get_minor_locator(), NullLocator)
+
+
+def test_thin_ticks_caps_default_linear_axes_and_leaves_chosen_locators():
+    from matplotlib.ticker import MaxNLocator
+
+    fig = Figure(figsize=(12, 3))
+    ax, log = fig.subplots(1, 2)
+    ax.plot(np.linspace(0, 97, 50), np.linspace(-3.1, 41, 50))
+    log.semilogy([1, 2, 3], [1e-3, 1.0, 1e3])
+    log.xaxis.set_major_locator(MaxNLocator(9, integer=True))
+    before = len(ax.xaxis.get_major_locator()())
+    thin_ticks(fig, nbins=4)
+    inside = [t for t in ax.xaxis.get_major_locator()() if 0 <= t <= 97]
+    assert before > 6 and len(inside) <= 5
+    assert len(log.yaxis.get_major_locator()()) > 5            # the log axis keeps its decades
+    assert log.xaxis.get_major_locator()._nbins == 9           # a plot's own locator is kept
