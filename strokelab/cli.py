@@ -11,6 +11,7 @@ pipe (``strokelab validate REC | head -1``) ends the command silently.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import logging
 import os
@@ -75,9 +76,11 @@ def _silence_stdout() -> None:
 
 
 def _run(args) -> int:
-    from tqdm.contrib.logging import logging_redirect_tqdm
-
-    with logging_redirect_tqdm() if sys.stderr.isatty() else contextlib.nullcontext():
+    redirect = contextlib.nullcontext()
+    if sys.stderr.isatty():                 # bars are drawn only on a terminal (tqdm.contrib imports asyncio)
+        from tqdm.contrib.logging import logging_redirect_tqdm
+        redirect = logging_redirect_tqdm()
+    with redirect:
         code = int(args._run(args) or 0)
     sys.stdout.flush()
     return code
@@ -137,5 +140,16 @@ def _internal(prefix: str, exc: BaseException, debug: bool) -> int:
     return 1
 
 
+def entry() -> None:
+    """The ``strokelab`` console script and ``python -m strokelab``: :func:`main`, then exit.
+
+    What is alive when the command ends lives until the process exits, so it is frozen out of the
+    cyclic collector first (``gc.freeze``): the interpreter's finalisation then does not scan the
+    stage libraries' objects again (≈ 0.5 s of CPU after ``process``)."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
