@@ -60,10 +60,11 @@ from ._stitched import StitchedPlan
 
 #: Ticks before the contact window's first needed tick that the replay's dynamics and its check run
 #: start (:func:`playback.robot.windowed_dynamics`; 40 and 20 by default there). On 40 balls of the
-#: default rally, runs from 30 and 18 ticks gave the whole run's states bit for bit wherever the
-#: check passed, with as few fallbacks to the whole run (1 of 40) as 40 and 20, in 16 % fewer
-#: physics steps; the ticks before the start are the commanded ones.
-DYNAMICS_LEAD = (30, 18)
+#: default rally, a run's states equal the whole run's from 8-16 ticks after its start (one ball 26),
+#: so a check run of 18 ticks passes on 39 of 40 balls with any lead of 20 or more (40/20, 30/18 and
+#: 20/18 alike: the one fallback is the same ball), and it never passed where the kept run differed;
+#: 20 ticks of lead run 20 % fewer physics steps than 30. The ticks before the start are the commanded ones.
+DYNAMICS_LEAD = (20, 18)
 
 
 @dataclass

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -384,6 +384,24 @@ class PoseEvaluation:
     J: np.ndarray
     cost: float
     gradient: np.ndarray | None
+    factors: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def pinv(self, free: np.ndarray, null_space: bool):
+        """``(J⁺, V)`` of the free joints' columns of ``J`` (``free`` (7,) bool): the damped inverse
+        Jᵀ(JJᵀ + 10⁻⁶I)⁻¹ (k, 6) and, with ``null_space``, the right singular vectors of the nonzero
+        singular values (r, k), else None. Computed once per mask (a rejected self-motion step retries
+        from the same evaluation): the numbers of computing them at each step."""
+        key = free.tobytes()
+        got = self.factors.get(key)
+        if got is None or (null_space and got[1] is None):
+            J_free = self.J[:, free]
+            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + 1e-6 * np.eye(6)) if got is None else got[0]
+            V = None
+            if null_space:
+                _, sv, Vt = np.linalg.svd(J_free, full_matrices=False)
+                V = Vt[sv > 1e-9 * sv[0]]
+            got = self.factors[key] = (J_pinv, V)
+        return got
 
 
 @dataclass
@@ -456,8 +474,7 @@ class _PoseSearch:
         outwards are held and the others solve the pose (up to 3 rounds)."""
         free = np.ones(7, dtype=bool)
         for _ in range(3):
-            J_free = state.J[:, free]
-            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + 1e-6 * np.eye(6))
+            J_pinv, V = state.pinv(free, gradient is not None)
             dq = np.zeros(7)
             dq[free] = J_pinv @ (gain * state.error)
             null = np.zeros(7)
@@ -466,8 +483,6 @@ class _PoseSearch:
                 # −α N ∇C on the free joints, N = I − V Vᵀ the exact projector onto the null space
                 # of J_free (the damped inverse's I − J⁺J leaks into near-singular directions,
                 # where it would move the paddle)
-                _, sv, Vt = np.linalg.svd(J_free, full_matrices=False)
-                V = Vt[sv > 1e-9 * sv[0]]
                 g_free = gradient[free]
                 null[free] = -alpha * (g_free - V.T @ (V @ g_free))
                 big = np.abs(null).max()
