@@ -342,7 +342,8 @@ class Rally:
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
         time scaling (the hitting time must be kept), from the start posture ``q_start`` of the
         plan checks (searched if None); the states from ``dynamics_from`` (s) on are those of the
-        whole replay's dynamics (:func:`playback.robot.replay`)."""
+        whole replay's dynamics (:func:`playback.robot.replay`). The rally reads no arm–body distance
+        of the replay: they are not computed (``body_dist`` NaN)."""
         cfg = self.config
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")          # clipping warnings: the metrics report them
@@ -350,7 +351,8 @@ class Rally:
                 self._dynamics_arm = self.arm.clone()
             return replay(Trajectory.from_poses(grid, P, Q), self.arm, weighting=cfg.weighting,
                           rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm,
-                          q_start=q_start, dynamics_from=dynamics_from, dynamics_lead=DYNAMICS_LEAD)
+                          q_start=q_start, dynamics_from=dynamics_from, dynamics_lead=DYNAMICS_LEAD,
+                          body_distances=False)
 
     # -- one ball -----------------------------------------------------------------------------
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:

@@ -40,8 +40,14 @@ def _dynamics_world(arm: Arm, step: float) -> list:
     return efforts
 
 
+def _body_distances(arm: Arm, q: np.ndarray, distances: bool) -> np.ndarray:
+    """Minimum arm–body distances (N,) (m) of the joint angles ``q`` (N, 7), NaN if not ``distances``."""
+    return arm.body_distances(q, max_distance=1.0) if distances else np.full(len(q), np.nan)
+
+
 def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, substeps: int = 5,
-                      position_gain: float = 0.6, velocity_gain: float = 1.0, interpolate: bool = True):
+                      position_gain: float = 0.6, velocity_gain: float = 1.0, interpolate: bool = True,
+                      distances: bool = True):
     """Step the arm under gravity with position control; returns actual states per control tick.
 
     The loop makes only the pybullet calls (one motor command per physics step, one joint-state and
@@ -61,6 +67,8 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     interpolate : bool
         Move the position target along the commanded segment at every physics step (default);
         False holds the end-of-period target for the whole period (the former servo).
+    distances : bool
+        Compute the body distances (default); False: NaN (for callers that read none of them).
 
     Returns
     -------
@@ -73,15 +81,15 @@ def simulate_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     quats : ndarray, shape (N, 4)
         Paddle link frame orientation ``[w,x,y,z]``.
     body_dist : ndarray, shape (N,)
-        Minimum arm–body distance (m).
+        Minimum arm–body distance (m; NaN without ``distances``).
     """
     q_act, qd_act, p_paddle, quat_paddle = _states(arm, q_cmd, qd_cmd, dt, substeps, position_gain, velocity_gain,
                                                    interpolate)
-    return q_act, qd_act, p_paddle, quat_paddle, arm.body_distances(q_act, max_distance=1.0)
+    return q_act, qd_act, p_paddle, quat_paddle, _body_distances(arm, q_act, distances)
 
 
 def windowed_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, needed: int, p_cmd: np.ndarray,
-                  quat_cmd: np.ndarray, lead: int = 40, check: int | None = None, **kw):
+                  quat_cmd: np.ndarray, lead: int = 40, check: int | None = None, distances: bool = True, **kw):
     """:func:`simulate_dynamics` whose ticks from ``needed`` on are those of the whole run, the
     dynamics started ``lead`` ticks before ``needed`` only, where the start is seen to be forgotten.
 
@@ -102,6 +110,8 @@ def windowed_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
         Ticks the dynamics starts before ``needed``.
     check : int, optional
         Ticks the second run starts before ``needed``, 3 ≤ ``check`` < ``lead`` (default ``lead // 2``).
+    distances : bool
+        As for :func:`simulate_dynamics`.
     **kw
         Of :func:`simulate_dynamics`.
 
@@ -113,15 +123,15 @@ def windowed_dynamics(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float
     check = lead // 2 if check is None else int(check)
     a, b = needed - lead, needed - check
     if a <= 0 or needed >= n or lead < 6 or not 3 <= check < lead:
-        return (*simulate_dynamics(arm, q_cmd, qd_cmd, dt, **kw), 0)
+        return (*simulate_dynamics(arm, q_cmd, qd_cmd, dt, distances=distances, **kw), 0)
     run = _states(arm, q_cmd[a:], qd_cmd[a:], dt, **kw)
     other = _states(arm, q_cmd[b:needed + 1], qd_cmd[b:needed + 1], dt, **kw)
     k = needed - a
     if not all(np.array_equal(x[k - 2:k + 1], y[-3:]) for x, y in zip(run[:2], other[:2])):
-        return (*simulate_dynamics(arm, q_cmd, qd_cmd, dt, **kw), 0)
+        return (*simulate_dynamics(arm, q_cmd, qd_cmd, dt, distances=distances, **kw), 0)
     q_act, qd_act = np.concatenate([q_cmd[:a], run[0]]), np.concatenate([qd_cmd[:a], run[1]])
     p_paddle, quat_paddle = np.concatenate([p_cmd[:a], run[2]]), np.concatenate([quat_cmd[:a], run[3]])
-    return q_act, qd_act, p_paddle, quat_paddle, arm.body_distances(q_act, max_distance=1.0), a
+    return q_act, qd_act, p_paddle, quat_paddle, _body_distances(arm, q_act, distances), a
 
 
 def _states(arm: Arm, q_cmd: np.ndarray, qd_cmd: np.ndarray, dt: float, substeps: int = 5,

@@ -125,7 +125,7 @@ class Replay:
     pos_err, rot_err : ndarray, shape (N,)
         |p − p_des| (m) and rotation angle between actual and desired (rad).
     body_dist : ndarray, shape (N,)
-        Minimum arm–body distance (m).
+        Minimum arm–body distance (m; NaN where not computed: :func:`replay`'s ``body_distances``).
     time_scale : float
         s ≥ 1 applied to the input trajectory's time axis.
     weighting : str
@@ -292,7 +292,8 @@ def plan_time_scale(base: Trajectory, arm: Arm, controller: IKController, rate_h
 def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full", rate_hz: float = 200.0,
            progress=None, velocity_margin: float = 0.9, max_time_scale: float = 20.0,
            controller: IKController | None = None, dynamics_arm: Arm | None = None, q_start=None,
-           dynamics_from: float | None = None, dynamics_lead: tuple = (40, 20)) -> Replay:
+           dynamics_from: float | None = None, dynamics_lead: tuple = (40, 20),
+           body_distances: bool = True) -> Replay:
     """Replay a desired paddle trajectory on the humanoid arm.
 
     Parameters
@@ -333,6 +334,10 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     dynamics_lead : (int, int)
         With ``dynamics_from``: the ticks before it that the dynamics and its check run start
         (``lead`` and ``check`` of :func:`~playback.robot.windowed_dynamics`).
+    body_distances : bool
+        Compute the arm–body distance of every state (default); False leaves ``body_dist`` NaN and
+        the body figures of the metrics NaN / 0, for callers that read none of them (the rally:
+        ~35 µs per tick).
 
     Returns
     -------
@@ -354,12 +359,14 @@ def replay(desired: Trajectory, arm: Arm | None = None, weighting: str = "full",
     sim = dynamics_arm if dynamics_arm is not None else arm.clone()
     try:
         if dynamics_from is None:
-            q_act, qd_act, p_paddle, quat_paddle, body_dist = simulate_dynamics(sim, ik.q, ik.qdot, dt)
+            q_act, qd_act, p_paddle, quat_paddle, body_dist = simulate_dynamics(sim, ik.q, ik.qdot, dt,
+                                                                                distances=body_distances)
             first = 0
         else:
             needed = int(np.searchsorted(target.t, dynamics_from - 1e-9))
             q_act, qd_act, p_paddle, quat_paddle, body_dist, first = windowed_dynamics(
-                sim, ik.q, ik.qdot, dt, needed, ik.p, quat.from_matrix(ik.R), *dynamics_lead)
+                sim, ik.q, ik.qdot, dt, needed, ik.p, quat.from_matrix(ik.R), *dynamics_lead,
+                distances=body_distances)
     finally:
         if dynamics_arm is None:
             sim.close()

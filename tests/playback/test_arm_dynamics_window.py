@@ -23,15 +23,18 @@ def test_windowed_dynamics_equal_the_whole_run_from_the_needed_tick(arm):
         whole = simulate_dynamics(sim, q, qd, dt)
         *part, first = windowed_dynamics(sim, q, qd, dt, 80, p_cmd, quat_cmd, lead=40)
         *short, first_short = windowed_dynamics(sim, q, qd, dt, 80, p_cmd, quat_cmd, lead=4)
-        *rally, first_rally = windowed_dynamics(sim, q, qd, dt, 80, p_cmd, quat_cmd, lead=30, check=18)   # the rally's
+        # the rally's: no body distances
+        *rally, first_rally = windowed_dynamics(sim, q, qd, dt, 80, p_cmd, quat_cmd, lead=20, check=18, distances=False)
     finally:
         sim.close()
     assert first == 40 and first_short == 0                 # lead 4: too short to be checked, the whole run
-    assert first_rally == 50
-    for a, b, c, d in zip(whole, part, short, rally):
+    assert first_rally == 60
+    for a, b, c in zip(whole, part, short):
         np.testing.assert_array_equal(a[80:], b[80:])
         np.testing.assert_array_equal(a, c)
+    for a, d in zip(whole[:4], rally[:4]):
         np.testing.assert_array_equal(a[80:], d[80:])
+    assert np.isnan(rally[4]).all() and len(rally[4]) == len(q)
     np.testing.assert_array_equal(part[0][:40], q[:40])     # before the start: the commanded states
     np.testing.assert_array_equal(part[2][:40], p_cmd[:40])
     assert quat.angle_between(part[3][:40], quat_cmd[:40]).max() == 0.0
