@@ -194,6 +194,24 @@ def test_solve_pose_converges_where_the_fixed_gain_descent_oscillated(arm, pose)
         assert criterion(q2) >= criterion(q) - 1e-6 * criterion(q)
 
 
+def test_pose_evaluation_keeps_its_factors_per_joint_mask(arm):
+    # the start-posture search's damped inverse and null-space basis, computed once per mask: the
+    # numbers of computing them directly, the null space added to an entry made without it
+    from playback.robot import PoseEvaluation
+    J = arm.kinematics(READY_POSE + 0.1)[2]
+    ev = PoseEvaluation(np.zeros(6), 0.0, J, 0.0, None)
+    for free in (np.ones(7, dtype=bool), np.arange(7) != 3):
+        Jf = J[:, free]
+        pinv, none = ev.pinv(free, False)
+        assert none is None
+        np.testing.assert_array_equal(pinv, Jf.T @ np.linalg.inv(Jf @ Jf.T + 1e-6 * np.eye(6)))
+        again, V = ev.pinv(free, True)
+        assert again is pinv and ev.pinv(free, True)[1] is V
+        _, sv, Vt = np.linalg.svd(Jf, full_matrices=False)
+        np.testing.assert_array_equal(V, Vt[sv > 1e-9 * sv[0]])
+    assert len(ev.factors) == 2
+
+
 def test_identity_start_posture_is_plain_damped_least_squares(arm, stroke):
     # W = I has no secondary criterion: its start posture is damped least squares from READY_POSE
     # (½-gain steps of at most 0.1 rad to |e| < 1e-3, then full Newton steps), the same posture a
