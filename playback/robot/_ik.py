@@ -27,6 +27,10 @@ from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 READY_POSE = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
 """Seed configuration (rad) for the first IK solve: upper arm forward, elbow bent, hand in front."""
 
+_ALL_FREE = np.ones(7, dtype=bool)
+_ALL_FREE.flags.writeable = False
+"""The joint mask of a start-posture step that holds no joint (read-only, shared)."""
+
 
 class ControlStep(NamedTuple):
     """One control step of :meth:`IKController.step`.
@@ -472,28 +476,42 @@ class _PoseSearch:
         """DLS step Δq = J⁺(gain e) (J⁺ = Jᵀ(JJᵀ + 10⁻⁶I)⁻¹), plus the null-space step −α N ∇C if
         ``gradient`` is given (at most ``cap`` rad per joint); joints at a bound the step pushes
         outwards are held and the others solve the pose (up to 3 rounds)."""
-        free = np.ones(7, dtype=bool)
+        free = _ALL_FREE
+        # joints at a bound (a step can only be held there): none in most steps, one round
+        at_hi, at_lo = q >= self.hi - 1e-12, q <= self.lo + 1e-12
         for _ in range(3):
             J_pinv, V = state.pinv(free, gradient is not None)
-            dq = np.zeros(7)
-            dq[free] = J_pinv @ (gain * state.error)
-            null = np.zeros(7)
+            every = free is _ALL_FREE                    # (the same numbers without the indexing)
+            if every:
+                dq = J_pinv @ (gain * state.error)
+            else:
+                dq = np.zeros(7)
+                dq[free] = J_pinv @ (gain * state.error)
             capped = 1.0
             if gradient is not None:
                 # −α N ∇C on the free joints, N = I − V Vᵀ the exact projector onto the null space
                 # of J_free (the damped inverse's I − J⁺J leaks into near-singular directions,
                 # where it would move the paddle)
-                g_free = gradient[free]
-                null[free] = -alpha * (g_free - V.T @ (V @ g_free))
+                g_free = gradient if every else gradient[free]
+                if every:
+                    null = -alpha * (g_free - V.T @ (V @ g_free))
+                else:
+                    null = np.zeros(7)
+                    null[free] = -alpha * (g_free - V.T @ (V @ g_free))
                 big = np.abs(null).max()
                 if big > cap:
                     capped = cap / big
                     null *= capped
-            step = dq + null
-            out = free & (((q >= self.hi - 1e-12) & (step > 0)) | ((q <= self.lo + 1e-12) & (step < 0)))
+                step = dq + null
+            else:
+                null = np.zeros(7)
+                step = dq + null
+            if not (at_hi.any() or at_lo.any()):
+                break
+            out = free & ((at_hi & (step > 0)) | (at_lo & (step < 0)))
             if not out.any() or np.count_nonzero(free & ~out) < 6:
                 break
-            free &= ~out
+            free = free & ~out
         return TaskStep(step, null, capped)
 
     def move(self, q, dq, cap: float = 0.1) -> np.ndarray:
