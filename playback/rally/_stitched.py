@@ -127,12 +127,21 @@ class StitchedPlan:
         if self._state is not None and self._state.index > i - 1:
             self._state = None          # (never with re-plans in time order) the IK state is stale
 
-    def _target(self, n: int, P, Q):
+    def _target(self, n: int, P, Q, first: int = 0):
         """The desired and the workspace-clipped trajectories of the first ``n`` grid samples (poses
-        as :meth:`~mocap.base.Trajectory.from_poses` makes them; the IK reads no velocities: zero)."""
+        as :meth:`~mocap.base.Trajectory.from_poses` makes them; the IK reads no velocities: zero),
+        made from sample ``first`` on only: a run resumed there reads no sample before it (those
+        are ``P`` and ``Q`` as given). The quaternions are made continuous from ``first`` on, so
+        they may all differ from the whole run's by one sign, which changes no number of the IK
+        (rotation matrices and the products of consecutive quaternions are even in it)."""
         zeros = np.zeros((n, 3))
-        desired = Trajectory(self.grid[:n], P, quat.make_continuous(Q), zeros, zeros)
-        return desired, clip_to_workspace(desired, self.arm)[0]
+        Qc = quat.make_continuous(Q) if first == 0 else np.concatenate([Q[:first], quat.make_continuous(Q[first:])])
+        desired = Trajectory(self.grid[:n], P, Qc, zeros, zeros)
+        if first == 0:
+            return desired, clip_to_workspace(desired, self.arm)[0]
+        rows = slice(first, n)
+        tail, _ = clip_to_workspace(Trajectory(self.grid[rows], P[rows], Qc[rows], zeros[rows], zeros[rows]), self.arm)
+        return desired, Trajectory(self.grid[:n], np.concatenate([P[:first], tail.p]), Qc, zeros, zeros)
 
     def error(self, candidate, t_start: float, t_replan: float, t_hit: float, resume: bool = True) -> float:
         """|p_IK − p_desired| (m) at the predicted hit ``t_hit`` along the stitched plans with
@@ -149,9 +158,6 @@ class StitchedPlan:
             first = min(blend_plan(P, Q, candidate, t_start, t_replan, t_hit, self.grid[:self._done]), n)
             self._checked = (candidate, t_start, t_replan, t_hit, first, P, Q)
             P, Q = P[:n], Q[:n]
-        desired, target = self._target(n, P, Q)
-        if self.q_start is None:
-            self.q_start = self.controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
         # the feed-forward of step first − 1 reads the first changed sample: the IK's state before
         # it is that of the stitched plans, kept for the next checks; resumed from the last one kept
         r = first - 1
@@ -159,6 +165,9 @@ class StitchedPlan:
         if self.plans and resume:
             start = self._state if self._state is not None and self._state.index <= r else None
             snapshot = r if r > 0 and (start is None or start.index < r) else None
+        desired, target = self._target(n, P, Q, 0 if start is None or self.q_start is None else start.index)
+        if self.q_start is None:
+            self.q_start = self.controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
         ik = self.controller.track(target, self.q_start, solve_start=False, start=start, snapshot=snapshot)
         if snapshot is not None:
             self._state = ik.end
