@@ -8,7 +8,7 @@ clock starts), the CPU per ball by phase, and whether the rally tables agree. No
 :class:`playback.ball.Pitcher` (distribution printed), patterns learned from data/sample, the
 simulated stereo tracker at 150 Hz, the drag-aware predictor, replay on the humanoid arm, contact
 in pybullet at 2 kHz. Targets (issue 9): hit >= 95 %, returned >= 90 %, within 30 cm of the target
->= 80 %, hitting-point prediction <= 10 mm and <= 10 ms, >= 5x real time on one core. Speed
+>= 80 %, hitting-point prediction <= 10 mm and <= 10 ms; >= 20x real time by CPU (issue 18). Speed
 figures are rough (shared machine): the real-time factor is simulated ball time (serve to the
 return's landing) over compute time, measured in the same run, by the wall clock and by this
 process's CPU time (fairer when other jobs share the cores); the split by phase is CPU time.
@@ -110,7 +110,7 @@ def main():
     clock = {k: sum(b.detail.get("timing", {}).get(k, 0.0) for b in res.balls) for k in PHASES}
     print(f"  speed: {res.simulated_time:.1f} s of ball time (serve to landing) in {res.wall_time:.1f} s wall / "
           f"{res.cpu_time:.1f} s CPU = {s['real_time_factor']:.2f}x real time by the wall clock, "
-          f"{s['real_time_factor_cpu']:.2f}x by CPU time (target >= 5x; rough, shared machine)")
+          f"{s['real_time_factor_cpu']:.2f}x by CPU time (target >= 20x by CPU; rough, shared machine)")
     print("  CPU split: " + ", ".join(f"{k} {100 * v / res.cpu_time:.0f} %" for k, v in clock.items())
           + f", other (serve and return flights, tracker) {100 * (1 - sum(clock.values()) / res.cpu_time):.0f} %")
     reasons = [b.detail.get("reason") for b in res.balls if b.detail.get("reason")]
@@ -147,8 +147,25 @@ def compare(args) -> None:
     print("  CPU ms per ball (best rounds), this tree / against: "
           + ", ".join(f"{k} {a[k2]:.1f} / {b[k2]:.1f}" for k, k2 in (("balls", "ms_ball"), ("serve aiming", "serve_ms_ball")))
           + ", " + ", ".join(f"{k} {a['phases'][k]:.1f} / {b['phases'][k]:.1f}" for k in PHASES))
-    print("rally tables (hit, returned, landing, prediction errors, reasons) "
-          + ("identical" if tables["this tree"] == tables["against"] else "DIFFER"))
+    print("rally tables (hit, returned, landing, prediction errors, reasons) " + table_difference(*tables.values()))
+
+
+def table_difference(a: str, b: str) -> str:
+    """How two rally tables (``DataFrame.to_json`` strings) differ: "identical", or the balls whose
+    hit / returned / reason differ and the largest landing and prediction-error differences."""
+    if a == b:
+        return "identical"
+    import pandas as pd
+    from io import StringIO
+    ta, tb = (pd.read_json(StringIO(x)) for x in (a, b))
+    if len(ta) != len(tb):
+        return f"DIFFER ({len(ta)} vs {len(tb)} balls)"
+    flags = [c for c in ("hit", "returned", "reason") if not ta[c].equals(tb[c])]
+    balls = sorted(set().union(*(set(ta.index[ta[c] != tb[c]]) for c in flags))) if flags else []
+    deltas = ", ".join(f"{c} {np.nanmax(np.abs(ta[c].to_numpy(float) - tb[c].to_numpy(float))):.1e}"
+                       for c in ("land_x", "land_y", "pred_err_m", "pred_err_s"))
+    return (f"DIFFER: {', '.join(flags) or 'no hit / returned / reason'} differing"
+            + (f" on balls {balls}" if balls else "") + f"; largest differences {deltas}")
 
 
 if __name__ == "__main__":
