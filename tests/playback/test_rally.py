@@ -96,6 +96,7 @@ def test_short_rally_replans_without_discontinuities(patterns):
         acc = np.diff(d.p, 2, axis=0) / dt ** 2
         jerk = np.abs(np.diff(acc, axis=0)).max() / dt
         assert np.abs(acc).max() < 200.0 and jerk < 2e4        # no jumps at the re-plan instants
+        assert np.isnan(b.replay.body_dist).all()               # the rally reads no body distances
     assert t["hit"].sum() >= 1
     s = result.summary()
     returned = t["returned"] == 1                              # returned = landed on their court
