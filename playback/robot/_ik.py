@@ -427,6 +427,16 @@ class TaskStep:
     capped: float
 
 
+def _on_joints(values: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """The free joints' ``values`` as a (7,) joint vector, 0 on the others (``values`` itself when
+    every joint is free: the same numbers without the copy)."""
+    if free is _ALL_FREE:
+        return values
+    out = np.zeros(7)
+    out[free] = values
+    return out
+
+
 @dataclass
 class _PoseSearch:
     """State of one :meth:`IKController.solve_pose`: the target, the criteria, the joint bounds
@@ -481,31 +491,20 @@ class _PoseSearch:
         at_hi, at_lo = q >= self.hi - 1e-12, q <= self.lo + 1e-12
         for _ in range(3):
             J_pinv, V = state.pinv(free, gradient is not None)
-            every = free is _ALL_FREE                    # (the same numbers without the indexing)
-            if every:
-                dq = J_pinv @ (gain * state.error)
-            else:
-                dq = np.zeros(7)
-                dq[free] = J_pinv @ (gain * state.error)
+            dq = _on_joints(J_pinv @ (gain * state.error), free)
+            null = np.zeros(7)
             capped = 1.0
             if gradient is not None:
                 # −α N ∇C on the free joints, N = I − V Vᵀ the exact projector onto the null space
                 # of J_free (the damped inverse's I − J⁺J leaks into near-singular directions,
                 # where it would move the paddle)
-                g_free = gradient if every else gradient[free]
-                if every:
-                    null = -alpha * (g_free - V.T @ (V @ g_free))
-                else:
-                    null = np.zeros(7)
-                    null[free] = -alpha * (g_free - V.T @ (V @ g_free))
+                g_free = gradient if free is _ALL_FREE else gradient[free]
+                null = _on_joints(-alpha * (g_free - V.T @ (V @ g_free)), free)
                 big = np.abs(null).max()
                 if big > cap:
                     capped = cap / big
                     null *= capped
-                step = dq + null
-            else:
-                null = np.zeros(7)
-                step = dq + null
+            step = dq + null
             if not (at_hi.any() or at_lo.any()):
                 break
             out = free & ((at_hi & (step > 0)) | (at_lo & (step < 0)))
