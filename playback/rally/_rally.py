@@ -60,10 +60,11 @@ from ._stitched import StitchedPlan
 
 #: Ticks before the contact window's first needed tick that the replay's dynamics and its check run
 #: start (:func:`playback.robot.windowed_dynamics`; 40 and 20 by default there). On 40 balls of the
-#: default rally, runs from 30 and 18 ticks gave the whole run's states bit for bit wherever the
-#: check passed, with as few fallbacks to the whole run (1 of 40) as 40 and 20, in 16 % fewer
-#: physics steps; the ticks before the start are the commanded ones.
-DYNAMICS_LEAD = (30, 18)
+#: default rally, a run's states equal the whole run's from 8-16 ticks after its start (one ball 26),
+#: so a check run of 18 ticks passes on 39 of 40 balls with any lead of 20 or more (40/20, 30/18 and
+#: 20/18 alike: the one fallback is the same ball), and it never passed where the kept run differed;
+#: 20 ticks of lead run 20 % fewer physics steps than 30. The ticks before the start are the commanded ones.
+DYNAMICS_LEAD = (20, 18)
 
 
 @dataclass
@@ -341,7 +342,8 @@ class Rally:
         """Replay the desired paddle poses (table frame) on the arm at the control rate, without
         time scaling (the hitting time must be kept), from the start posture ``q_start`` of the
         plan checks (searched if None); the states from ``dynamics_from`` (s) on are those of the
-        whole replay's dynamics (:func:`playback.robot.replay`)."""
+        whole replay's dynamics (:func:`playback.robot.replay`). The rally reads no arm–body distance
+        of the replay: they are not computed (``body_dist`` NaN)."""
         cfg = self.config
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")          # clipping warnings: the metrics report them
@@ -349,7 +351,8 @@ class Rally:
                 self._dynamics_arm = self.arm.clone()
             return replay(Trajectory.from_poses(grid, P, Q), self.arm, weighting=cfg.weighting,
                           rate_hz=cfg.rate_hz, max_time_scale=1.0, dynamics_arm=self._dynamics_arm,
-                          q_start=q_start, dynamics_from=dynamics_from, dynamics_lead=DYNAMICS_LEAD)
+                          q_start=q_start, dynamics_from=dynamics_from, dynamics_lead=DYNAMICS_LEAD,
+                          body_distances=False)
 
     # -- one ball -----------------------------------------------------------------------------
     def play_ball(self, serve, index: int = 0, seed=None) -> BallResult:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -26,6 +26,10 @@ from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 
 READY_POSE = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
 """Seed configuration (rad) for the first IK solve: upper arm forward, elbow bent, hand in front."""
+
+_ALL_FREE = np.ones(7, dtype=bool)
+_ALL_FREE.flags.writeable = False
+"""The joint mask of a start-posture step that holds no joint (read-only, shared)."""
 
 
 class ControlStep(NamedTuple):
@@ -384,6 +388,24 @@ class PoseEvaluation:
     J: np.ndarray
     cost: float
     gradient: np.ndarray | None
+    factors: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def pinv(self, free: np.ndarray, null_space: bool):
+        """``(J⁺, V)`` of the free joints' columns of ``J`` (``free`` (7,) bool): the damped inverse
+        Jᵀ(JJᵀ + 10⁻⁶I)⁻¹ (k, 6) and, with ``null_space``, the right singular vectors of the nonzero
+        singular values (r, k), else None. Computed once per mask (a rejected self-motion step retries
+        from the same evaluation): the numbers of computing them at each step."""
+        key = free.tobytes()
+        got = self.factors.get(key)
+        if got is None or (null_space and got[1] is None):
+            J_free = self.J[:, free]
+            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + 1e-6 * np.eye(6)) if got is None else got[0]
+            V = None
+            if null_space:
+                _, sv, Vt = np.linalg.svd(J_free, full_matrices=False)
+                V = Vt[sv > 1e-9 * sv[0]]
+            got = self.factors[key] = (J_pinv, V)
+        return got
 
 
 @dataclass
@@ -403,6 +425,16 @@ class TaskStep:
     dq: np.ndarray
     null: np.ndarray
     capped: float
+
+
+def _on_joints(values: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """The free joints' ``values`` as a (7,) joint vector, 0 on the others (``values`` itself when
+    every joint is free: the same numbers without the copy)."""
+    if free is _ALL_FREE:
+        return values
+    out = np.zeros(7)
+    out[free] = values
+    return out
 
 
 @dataclass
@@ -454,31 +486,31 @@ class _PoseSearch:
         """DLS step Δq = J⁺(gain e) (J⁺ = Jᵀ(JJᵀ + 10⁻⁶I)⁻¹), plus the null-space step −α N ∇C if
         ``gradient`` is given (at most ``cap`` rad per joint); joints at a bound the step pushes
         outwards are held and the others solve the pose (up to 3 rounds)."""
-        free = np.ones(7, dtype=bool)
+        free = _ALL_FREE
+        # joints at a bound (a step can only be held there): none in most steps, one round
+        at_hi, at_lo = q >= self.hi - 1e-12, q <= self.lo + 1e-12
         for _ in range(3):
-            J_free = state.J[:, free]
-            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + 1e-6 * np.eye(6))
-            dq = np.zeros(7)
-            dq[free] = J_pinv @ (gain * state.error)
+            J_pinv, V = state.pinv(free, gradient is not None)
+            dq = _on_joints(J_pinv @ (gain * state.error), free)
             null = np.zeros(7)
             capped = 1.0
             if gradient is not None:
                 # −α N ∇C on the free joints, N = I − V Vᵀ the exact projector onto the null space
                 # of J_free (the damped inverse's I − J⁺J leaks into near-singular directions,
                 # where it would move the paddle)
-                _, sv, Vt = np.linalg.svd(J_free, full_matrices=False)
-                V = Vt[sv > 1e-9 * sv[0]]
-                g_free = gradient[free]
-                null[free] = -alpha * (g_free - V.T @ (V @ g_free))
+                g_free = gradient if free is _ALL_FREE else gradient[free]
+                null = _on_joints(-alpha * (g_free - V.T @ (V @ g_free)), free)
                 big = np.abs(null).max()
                 if big > cap:
                     capped = cap / big
                     null *= capped
             step = dq + null
-            out = free & (((q >= self.hi - 1e-12) & (step > 0)) | ((q <= self.lo + 1e-12) & (step < 0)))
+            if not (at_hi.any() or at_lo.any()):
+                break
+            out = free & ((at_hi & (step > 0)) | (at_lo & (step < 0)))
             if not out.any() or np.count_nonzero(free & ~out) < 6:
                 break
-            free &= ~out
+            free = free & ~out
         return TaskStep(step, null, capped)
 
     def move(self, q, dq, cap: float = 0.1) -> np.ndarray:
