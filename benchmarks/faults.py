@@ -181,8 +181,33 @@ def run(rec, reference):
         res = fuse(rec)
     except InputError as exc:
         return None, {}, str(exc), time.process_time() - c
-    e = trajectory_errors(res.trajectory.between(reference.t[0], reference.t[-1]), reference)
+    est = res.trajectory.between(reference.t[0], reference.t[-1])
+    e = {**trajectory_errors(est, reference), **orientation_split(est, reference)}
     return e, res.info, None, time.process_time() - c
+
+
+def orientation_split(est, reference) -> dict:
+    """The orientation error (paddle frame) split into its mean over the session, a constant offset
+    (``orientation_offset_deg``, the norm of the mean rotation vector), and the RMS about it
+    (``orientation_varying_deg``): a wrong mount is an offset."""
+    ref = reference.interpolate(est.t)
+    e = quat.log(quat.multiply(quat.conjugate(ref.q), est.q))          # est = ref exp(e), paddle frame
+    mean = e.mean(axis=0)
+    return {"orientation_offset_deg": float(np.rad2deg(np.linalg.norm(mean))),
+            "orientation_varying_deg": float(np.rad2deg(np.sqrt(np.mean(np.sum((e - mean) ** 2, axis=1)))))}
+
+
+def data_limit(info, nominal) -> str:
+    """With a mount rotation found from the session (fusion.json ``mount_refinement.orientation_sigma_deg``,
+    the mount's own uncertainty): the orientation ratio to nominal expected at that uncertainty,
+    ``sqrt(v² + σ²) / e₀`` (``v`` the nominal's error about its mean, ``e₀`` its RMS): a mount error is a
+    constant offset of the fused orientation in the paddle frame, which only the session's optical
+    orientations pin once the mount is unknown. Empty otherwise (the mount used is exact, or not refined)."""
+    sigma = info.get("mount_refinement", {}).get("orientation_sigma_deg")
+    if sigma is None:
+        return ""
+    expected = np.hypot(nominal["orientation_varying_deg"], sigma) / nominal["orientation_deg"]
+    return f"; mount sigma {sigma:.3f} deg: expected {expected:.2f}x"
 
 
 def mount_used(info, paddle):
@@ -234,7 +259,8 @@ def table(title, rec, reference, faults):
     check = info0.get("imu_mount_rotation", {}).get("stated_check", {})
     own = (f"; own mount check: chi2 {check['chi2']:.1f}, {check['angle_deg']:.3f} deg, "
            f"{'consistent' if check['consistent'] else 'DIFFERS'}") if "chi2" in check else ""
-    print(f"  nominal: {nominal['position_mm']:.3f} mm / {nominal['orientation_deg']:.3f} deg, "
+    print(f"  nominal: {nominal['position_mm']:.3f} mm / {nominal['orientation_deg']:.3f} deg (offset "
+          f"{nominal['orientation_offset_deg']:.3f}, about it {nominal['orientation_varying_deg']:.3f}), "
           f"warnings {[w['code'] for w in warn0] or 'none'} ({cpu0:.1f} s CPU){own}")
     print(f"  {'fault':<28} {'pos mm':>9} {'ori deg':>8} {'ratio':>8}  {'named':>5} {'fixed':>5} {'target':>6}  "
           f"warnings / error")
@@ -247,7 +273,7 @@ def table(title, rec, reference, faults):
         pos = f"{e['position_mm']:9.3f} {e['orientation_deg']:8.3f}" if e else f"{'-':>9} {'-':>8}"
         what = err if err else ", ".join(f"{w['code']}={_short(w.get('value'))}" for w in warnings) or "-"
         if group in ("mount", "lever") and not err:     # against the recording's own mount (sim: the truth)
-            what += f"  [{mount_error(info, faulty.rig.paddle, rec.rig.paddle)}]"
+            what += f"  [{mount_error(info, faulty.rig.paddle, rec.rig.paddle)}{data_limit(info, nominal)}]"
         print(f"  {label:<28} {pos} {ratio:>8}  {_yn(named):>5} {_yn(corrected):>5} {_ok(ok):>6}  {what}")
         rows.append((label, ok))
     return rows
@@ -277,6 +303,7 @@ def main(argv=None):
     ap.add_argument("--short", action="store_true", help="the short-session rows (6 strokes, 3 seeds/players)")
     ap.add_argument("--mount-set", action="store_true", help="the mount and lever rows on 11 more 6-stroke sessions")
     ap.add_argument("--only", default=None, help="run only the fault groups given (comma list: offset,mount,...)")
+    ap.add_argument("--seeds", default=None, help="--mount-set: only these sessions' seeds (comma list: 3,4,5)")
     args = ap.parse_args(argv)
     faults = [f for f in FAULTS if args.only is None or f[0] in args.only.split(",")]
     rows = []
@@ -286,7 +313,10 @@ def main(argv=None):
             rows += table(f"short simulated session (6 strokes, seed {seed}, player {name}; error against truth)",
                           rec, Trajectory.from_frame(rec.truth), [f for f in faults if f[1] in SHORT_FAULTS])
     elif args.mount_set:
+        seeds = None if args.seeds is None else {int(k) for k in args.seeds.split(",")}
         for seed, name, layout, cams in MOUNT_SESSIONS:
+            if seeds is not None and seed not in seeds:
+                continue
             rig = make_rig(layout, n_cameras=cams) if layout else None
             rec = simulate_session(rig=rig, n_strokes=6, seed=seed, player=player(name))
             where = f", rig {layout} with {cams} cameras" if layout else ""

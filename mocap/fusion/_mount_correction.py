@@ -39,11 +39,31 @@ def _slipped(est, paddle, typed_q):
     return replace(paddle, imu_quaternion=quat.from_matrix(slip.pop("R")))
 
 
+def orientation_sigma_deg(est) -> float | None:
+    """The uncertainty the refined mount rotation leaves in the fused paddle orientation (deg RMS, the
+    root of the trace of its covariance), or None when the mount used is exact (an axis slip of
+    session.json's, or session.json's own: ``est["axis_slip"]``).
+
+    The filter's sensor orientation does not depend on the mount (the accelerometer against the optical
+    positions pins it), and the paddle orientation is it turned by the mount: an error of the mount is a
+    constant offset of the fused orientation in the paddle frame, as large as the mount's error. So a
+    mount found from a session is only as good as that session's optical orientations averaged (on a
+    20 s fast session about 0.05°, against a fused error of 0.02-0.03° with the mount known).
+    """
+    slip = est.get("axis_slip", {})
+    if slip.get("found") or slip.get("identity"):
+        return None
+    return float(np.rad2deg(np.sqrt(max(float(np.trace(est["covariance"][:3, :3])), 0.0))))
+
+
 def _rotation_warnings(info, est, paddle, typed_q, stated_check) -> None:
     """The warning of a refined (or, after the check, corrected; or withdrawn) mount rotation."""
     d, s = est["rotation_correction_rad"], est["rotation_sigma_rad"]
     q = np.round(paddle.imu_quaternion, 5).tolist()
     slip = est.get("axis_slip", {})
+    sigma = est.get("orientation_sigma_deg")
+    inherits = (f"; the fused orientation inherits its uncertainty, {sigma:.3f} deg RMS (a constant offset in the "
+                f"paddle frame; a measured mount in session.json removes it)") if sigma is not None else ""
     if slip.get("identity"):
         warn(info, "imu_mount_rotation_withdrawn", f"the IMU mount rotation estimated before the filter, refined from "
              f"the filter's innovations, fits session.json's (chi2 {slip['chi2']:.1f}, "
@@ -55,10 +75,11 @@ def _rotation_warnings(info, est, paddle, typed_q, stated_check) -> None:
         angle = float(np.rad2deg(np.linalg.norm(d)))
         warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
              f"{np.round(typed_q, 5).tolist()}) disagrees with the filter's innovations by {_deg(d)} ± {_deg(s)} "
-             f"deg (sensor frame, {angle:.3f} deg); used {q}", angle)
+             f"deg (sensor frame, {angle:.3f} deg); used {q}{inherits}", angle)
     else:
         warn(info, "imu_mount_rotation_refined", f"IMU mount rotation refined from the filter's innovations by "
-             f"{_deg(d)} ± {_deg(s)} deg (sensor frame); used {q}{how}", float(np.rad2deg(np.linalg.norm(d))))
+             f"{_deg(d)} ± {_deg(s)} deg (sensor frame); used {q}{how}{inherits}",
+             float(np.rad2deg(np.linalg.norm(d))))
 
 
 def mount_check_pending(info) -> bool:
@@ -110,6 +131,7 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
         if not stated_check:
             paddle = _slipped(est, paddle, typed_q)
         est["quaternion_used"] = paddle.imu_quaternion
+        est["orientation_sigma_deg"] = orientation_sigma_deg(est)
         _rotation_warnings(info, est, paddle, typed_q, stated_check)
     if lever:
         d, s = 1e3 * est["lever_correction_paddle_m"], 1e3 * est["lever_sigma_m"]

@@ -63,6 +63,7 @@ def test_wrong_mount_rotation_is_corrected_and_named(session):
     refined = res.info["mount_refinement"]
     assert refined["applied"] and "imu_mount_rotation_refined" in [w["code"] for w in res.info["warnings"]]
     assert refined["axis_slip"]["found"] and refined["axis_slip"]["frame"] == "paddle"
+    assert refined["orientation_sigma_deg"] is None          # the slip is exact: no mount uncertainty left
     np.testing.assert_allclose(refined["axis_slip"]["slip_rotvec_deg"], [0.0, 0.0, -90.0], atol=1e-9)
     angle = lambda q: np.rad2deg(np.linalg.norm(quat.log(quat.multiply(quat.conjugate(q), rec.rig.paddle.imu_quaternion))))
     assert angle(refined["quaternion_used"]) < 0.5 * angle(res.info["imu_mount_rotation"]["quaternion_estimated"])
@@ -87,6 +88,9 @@ def test_a_mount_error_under_half_a_degree_is_found_corrected_and_named(session)
     used = res.info["mount_refinement"]["quaternion_used"]
     off = np.rad2deg(np.linalg.norm(quat.log(quat.multiply(quat.conjugate(used), rec.rig.paddle.imu_quaternion))))
     assert off < 0.05
+    # the mount's own uncertainty, which the fused orientation inherits, is reported and covers its error
+    sigma = res.info["mount_refinement"]["orientation_sigma_deg"]
+    assert 0.005 < sigma < 0.1 and off < 3 * sigma and f"{sigma:.3f} deg RMS" in w[0]["message"]
     e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
     assert e["orientation_deg"] < 2 * e0["orientation_deg"] and e["position_mm"] < 2 * e0["position_mm"]
 
