@@ -1,10 +1,13 @@
 """Rig-fault benchmark (issue 19): clock offset and drift, a wrong IMU mount, a miscalibrated camera.
 
-Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--short | --mount-set] [--only NAME]``.
+Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--short | --mount-set [--seeds S]]
+[--only NAME]``.
 
 ``--mount-set``: the mount and lever faults on eleven more 6-stroke sessions (seeds 3-13: fast-forehand
-seeds 3-5, every other player, two other rigs; :data:`MOUNT_SESSIONS`), the nominal session's own
-mount check (``stated_check``: χ² of session.json's mount against the innovations) printed with it.
+seeds 3-5, every other player, two other rigs; :data:`MOUNT_SESSIONS`; ``--seeds 3,4`` only those), the
+nominal session's own mount check (``stated_check``: χ² of session.json's mount against the innovations)
+printed with it, and its orientation error split into its paddle-frame mean (``offset``) and the rest;
+a mount row with a refined rotation adds the mount's own sigma and the ratio expected at it.
 
 ``--short``: the short-session row set instead of the 12-stroke session: three 6-stroke (about 20 s)
 sessions, seeds 0-2 with the players ``default``, ``tall`` and ``fast-forehand``, each with the
@@ -161,7 +164,22 @@ least misfit one, the mount estimate finds the mount in that (turned) frame, and
 On fast-forehand seeds 3-5 every mount fault that is not an axis slip ends at the mount the nominal session's
 own check points to (its ``stated_check`` angle, 0.04-0.07°, chi2 2-7 for 3 dof): the innovations' own
 optimum. It is pixel noise, not a bias: with the IMU and pixels noise-free the check is 0.002° off, with a
-fifth of the pixel noise 0.013°; so those rows are at 2.0-2.4x nominal, which uses the exact mount."""
+fifth of the pixel noise 0.013°; so those rows are at 2.0-2.4x nominal, which uses the exact mount.
+Why that costs the whole offset (measured; ``benchmarks/mount_limit.py``): the filter's sensor orientation
+does not depend on the mount (the accelerometer against the optical positions pins it), the paddle's is it
+turned by the mount, so the fused orientation error minus the fault-free one is a constant in the paddle
+frame (RMS about its mean 0.0015-0.003° of 0.036-0.056°), about the mount's error; position is unchanged.
+Once the mount is unknown only the optical orientations pin that offset: the refinement's sigma is their
+standard error (seed 3: 0.031/0.034/0.014° against 0.037/0.032/0.015° per axis) and holds: over 20
+fast-forehand seeds (3-22, 5° fault) the mount errors' RMS is 0.049° against a sigma of 0.049°, mean chi2
+3.2 (3 dof). The mount rows print the ratio expected at that sigma (:func:`expected_ratio`): 1.8-2.9x on
+seeds 3-5, median 2.14x over the 20, where 10 are above 2x (12 expected): an efficient estimate of a
+mount the session must find itself cannot meet 2x on such a session.
+Tried, measured on seeds 3-4, and not kept: extra gyro noise proportional to |ω| for the mount's uncertainty
+(or a larger ``scale_sigma``) lets the optical weigh more but raises the faulty rows (seed 3: 0.058 → 0.058-0.064°,
+seed 4: 0.063 → 0.063-0.067°, a scale_sigma of 1-2 % up to 0.085°);
+the mount from the fused trajectory (sensor orientation against the optical poses, plain or covariance-
+weighted means) is no closer to the truth over 20 seeds (RMS 0.043°, 0.063° against the refinement's 0.042°)."""
 MOUNT_FAULTS = ("mount 0.2 deg about y", "mount 5 deg about x", "mount 90 deg about z", "mount arbitrary 150 deg",
                 "lever arm 50 mm xyz")
 
@@ -197,17 +215,26 @@ def orientation_split(est, reference) -> dict:
             "orientation_varying_deg": float(np.rad2deg(np.sqrt(np.mean(np.sum((e - mean) ** 2, axis=1)))))}
 
 
-def data_limit(info, nominal) -> str:
-    """With a mount rotation found from the session (fusion.json ``mount_refinement.orientation_sigma_deg``,
-    the mount's own uncertainty): the orientation ratio to nominal expected at that uncertainty,
-    ``sqrt(v² + σ²) / e₀`` (``v`` the nominal's error about its mean, ``e₀`` its RMS): a mount error is a
-    constant offset of the fused orientation in the paddle frame, which only the session's optical
-    orientations pin once the mount is unknown. Empty otherwise (the mount used is exact, or not refined)."""
+def expected_ratio(info, nominal) -> float | None:
+    """With a mount rotation found from the session (fusion.json ``mount_refinement.orientation_sigma_deg``
+    ``σ``, the mount's own uncertainty): the orientation ratio to nominal expected at that uncertainty,
+    ``sqrt(v² + σ²) / e₀`` (``nominal``: :func:`run`'s errors, ``v`` its orientation error about its
+    paddle-frame mean, ``e₀`` its RMS). A mount error is a constant offset of the fused orientation in the
+    paddle frame, which only the session's optical orientations pin once the mount is unknown (with it
+    known, the accelerometer against the optical positions pins it too). None when the mount used is
+    exact or was not refined."""
     sigma = info.get("mount_refinement", {}).get("orientation_sigma_deg")
     if sigma is None:
+        return None
+    return float(np.hypot(nominal["orientation_varying_deg"], sigma) / nominal["orientation_deg"])
+
+
+def data_limit(info, nominal) -> str:
+    """The mount sigma and :func:`expected_ratio` for a table row (empty without them)."""
+    expected = expected_ratio(info, nominal)
+    if expected is None:
         return ""
-    expected = np.hypot(nominal["orientation_varying_deg"], sigma) / nominal["orientation_deg"]
-    return f"; mount sigma {sigma:.3f} deg: expected {expected:.2f}x"
+    return f"; mount sigma {info['mount_refinement']['orientation_sigma_deg']:.3f} deg: expected {expected:.2f}x"
 
 
 def mount_used(info, paddle):

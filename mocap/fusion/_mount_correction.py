@@ -46,7 +46,7 @@ def orientation_sigma_deg(est) -> float | None:
 
     The filter's sensor orientation does not depend on the mount (the accelerometer against the optical
     positions pins it), and the paddle orientation is it turned by the mount: an error of the mount is a
-    constant offset of the fused orientation in the paddle frame, as large as the mount's error. So a
+    constant offset of the fused orientation in the paddle frame, about as large as the mount's error. So a
     mount found from a session is only as good as that session's optical orientations averaged (on a
     20 s fast session about 0.05°, against a fused error of 0.02-0.03° with the mount known).
     """
