@@ -86,7 +86,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="3-22", help="simulation seeds (comma list of values or ranges)")
     ap.add_argument("--player", default="fast-forehand")
-    ap.add_argument("--fault-deg", type=float, default=5.0, help="the typed mount's error about the sensor x axis (deg)")
+    ap.add_argument("--fault-deg", type=float, default=5.0, help="the typed mount's error about x (deg)")
     args = ap.parse_args(argv)
     print(f"  orientation RMSE (deg) without and with the fault; the mount used against the truth (deg); the faulty "
           f"minus the fault-free orientation error (deg): its paddle-frame mean and the RMS about it")

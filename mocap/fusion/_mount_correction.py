@@ -62,8 +62,9 @@ def _rotation_warnings(info, est, paddle, typed_q, stated_check) -> None:
     q = np.round(paddle.imu_quaternion, 5).tolist()
     slip = est.get("axis_slip", {})
     sigma = est.get("orientation_sigma_deg")
-    inherits = (f"; the fused orientation inherits its uncertainty, {sigma:.3f} deg RMS (a constant offset in the "
-                f"paddle frame; a measured mount in session.json removes it)") if sigma is not None else ""
+    inherits = "" if sigma is None else (f"; the fused orientation inherits its uncertainty, {sigma:.3f} deg RMS (a "
+                                         f"constant offset in the paddle frame: only the optical orientations pin "
+                                         f"it, better in a longer session)")
     if slip.get("identity"):
         warn(info, "imu_mount_rotation_withdrawn", f"the IMU mount rotation estimated before the filter, refined from "
              f"the filter's innovations, fits session.json's (chi2 {slip['chi2']:.1f}, "
