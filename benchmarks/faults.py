@@ -1,10 +1,13 @@
 """Rig-fault benchmark (issue 19): clock offset and drift, a wrong IMU mount, a miscalibrated camera.
 
-Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--short | --mount-set] [--only NAME]``.
+Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--short | --mount-set [--seeds S]]
+[--only NAME]``.
 
 ``--mount-set``: the mount and lever faults on eleven more 6-stroke sessions (seeds 3-13: fast-forehand
-seeds 3-5, every other player, two other rigs; :data:`MOUNT_SESSIONS`), the nominal session's own
-mount check (``stated_check``: χ² of session.json's mount against the innovations) printed with it.
+seeds 3-5, every other player, two other rigs; :data:`MOUNT_SESSIONS`; ``--seeds 3,4`` only those), the
+nominal session's own mount check (``stated_check``: χ² of session.json's mount against the innovations)
+printed with it, and its orientation error split into its paddle-frame mean (``offset``) and the rest;
+a mount row with a refined rotation adds the mount's own sigma and the ratio expected at it.
 
 ``--short``: the short-session row set instead of the 12-stroke session: three 6-stroke (about 20 s)
 sessions, seeds 0-2 with the players ``default``, ``tall`` and ``fast-forehand``, each with the
@@ -161,7 +164,22 @@ least misfit one, the mount estimate finds the mount in that (turned) frame, and
 On fast-forehand seeds 3-5 every mount fault that is not an axis slip ends at the mount the nominal session's
 own check points to (its ``stated_check`` angle, 0.04-0.07°, chi2 2-7 for 3 dof): the innovations' own
 optimum. It is pixel noise, not a bias: with the IMU and pixels noise-free the check is 0.002° off, with a
-fifth of the pixel noise 0.013°; so those rows are at 2.0-2.4x nominal, which uses the exact mount."""
+fifth of the pixel noise 0.013°; so those rows are at 2.0-2.4x nominal, which uses the exact mount.
+Why that costs the whole offset (measured; ``benchmarks/mount_limit.py``): the filter's sensor orientation
+does not depend on the mount (the accelerometer against the optical positions pins it), the paddle's is it
+turned by the mount, so the fused orientation error minus the fault-free one is a constant in the paddle
+frame (RMS about its mean 0.0015-0.003° of 0.036-0.056°), about the mount's error; position is unchanged.
+Once the mount is unknown only the optical orientations pin that offset: the refinement's sigma is their
+standard error (seed 3: 0.031/0.034/0.014° against 0.037/0.032/0.015° per axis) and holds: over 20
+fast-forehand seeds (3-22, 5° fault) the mount errors' RMS is 0.049° against a sigma of 0.049°, mean chi2
+3.2 (3 dof). The mount rows print the ratio expected at that sigma (:func:`expected_ratio`): 1.8-2.9x on
+seeds 3-5, median 2.14x over the 20, where 10 are above 2x (12 expected): an efficient estimate of a
+mount the session must find itself cannot meet 2x on such a session.
+Tried, measured on seeds 3-4, and not kept: extra gyro noise proportional to |ω| for the mount's uncertainty
+(or a larger ``scale_sigma``) lets the optical weigh more but raises the faulty rows (seed 3: 0.058 → 0.058-0.064°,
+seed 4: 0.063 → 0.063-0.067°, a scale_sigma of 1-2 % up to 0.085°);
+the mount from the fused trajectory (sensor orientation against the optical poses, plain or covariance-
+weighted means) is no closer to the truth over 20 seeds (RMS 0.043°, 0.063° against the refinement's 0.042°)."""
 MOUNT_FAULTS = ("mount 0.2 deg about y", "mount 5 deg about x", "mount 90 deg about z", "mount arbitrary 150 deg",
                 "lever arm 50 mm xyz")
 
@@ -181,8 +199,42 @@ def run(rec, reference):
         res = fuse(rec)
     except InputError as exc:
         return None, {}, str(exc), time.process_time() - c
-    e = trajectory_errors(res.trajectory.between(reference.t[0], reference.t[-1]), reference)
+    est = res.trajectory.between(reference.t[0], reference.t[-1])
+    e = {**trajectory_errors(est, reference), **orientation_split(est, reference)}
     return e, res.info, None, time.process_time() - c
+
+
+def orientation_split(est, reference) -> dict:
+    """The orientation error (paddle frame) split into its mean over the session, a constant offset
+    (``orientation_offset_deg``, the norm of the mean rotation vector), and the RMS about it
+    (``orientation_varying_deg``): a wrong mount is an offset."""
+    ref = reference.interpolate(est.t)
+    e = quat.log(quat.multiply(quat.conjugate(ref.q), est.q))          # est = ref exp(e), paddle frame
+    mean = e.mean(axis=0)
+    return {"orientation_offset_deg": float(np.rad2deg(np.linalg.norm(mean))),
+            "orientation_varying_deg": float(np.rad2deg(np.sqrt(np.mean(np.sum((e - mean) ** 2, axis=1)))))}
+
+
+def expected_ratio(info, nominal) -> float | None:
+    """With a mount rotation found from the session (fusion.json ``mount_refinement.orientation_sigma_deg``
+    ``σ``, the mount's own uncertainty): the orientation ratio to nominal expected at that uncertainty,
+    ``sqrt(v² + σ²) / e₀`` (``nominal``: :func:`run`'s errors, ``v`` its orientation error about its
+    paddle-frame mean, ``e₀`` its RMS). A mount error is a constant offset of the fused orientation in the
+    paddle frame, which only the session's optical orientations pin once the mount is unknown (with it
+    known, the accelerometer against the optical positions pins it too). None when the mount used is
+    exact or was not refined."""
+    sigma = info.get("mount_refinement", {}).get("orientation_sigma_deg")
+    if sigma is None:
+        return None
+    return float(np.hypot(nominal["orientation_varying_deg"], sigma) / nominal["orientation_deg"])
+
+
+def data_limit(info, nominal) -> str:
+    """The mount sigma and :func:`expected_ratio` for a table row (empty without them)."""
+    expected = expected_ratio(info, nominal)
+    if expected is None:
+        return ""
+    return f"; mount sigma {info['mount_refinement']['orientation_sigma_deg']:.3f} deg: expected {expected:.2f}x"
 
 
 def mount_used(info, paddle):
@@ -234,7 +286,8 @@ def table(title, rec, reference, faults):
     check = info0.get("imu_mount_rotation", {}).get("stated_check", {})
     own = (f"; own mount check: chi2 {check['chi2']:.1f}, {check['angle_deg']:.3f} deg, "
            f"{'consistent' if check['consistent'] else 'DIFFERS'}") if "chi2" in check else ""
-    print(f"  nominal: {nominal['position_mm']:.3f} mm / {nominal['orientation_deg']:.3f} deg, "
+    print(f"  nominal: {nominal['position_mm']:.3f} mm / {nominal['orientation_deg']:.3f} deg (offset "
+          f"{nominal['orientation_offset_deg']:.3f}, about it {nominal['orientation_varying_deg']:.3f}), "
           f"warnings {[w['code'] for w in warn0] or 'none'} ({cpu0:.1f} s CPU){own}")
     print(f"  {'fault':<28} {'pos mm':>9} {'ori deg':>8} {'ratio':>8}  {'named':>5} {'fixed':>5} {'target':>6}  "
           f"warnings / error")
@@ -247,7 +300,7 @@ def table(title, rec, reference, faults):
         pos = f"{e['position_mm']:9.3f} {e['orientation_deg']:8.3f}" if e else f"{'-':>9} {'-':>8}"
         what = err if err else ", ".join(f"{w['code']}={_short(w.get('value'))}" for w in warnings) or "-"
         if group in ("mount", "lever") and not err:     # against the recording's own mount (sim: the truth)
-            what += f"  [{mount_error(info, faulty.rig.paddle, rec.rig.paddle)}]"
+            what += f"  [{mount_error(info, faulty.rig.paddle, rec.rig.paddle)}{data_limit(info, nominal)}]"
         print(f"  {label:<28} {pos} {ratio:>8}  {_yn(named):>5} {_yn(corrected):>5} {_ok(ok):>6}  {what}")
         rows.append((label, ok))
     return rows
@@ -277,6 +330,7 @@ def main(argv=None):
     ap.add_argument("--short", action="store_true", help="the short-session rows (6 strokes, 3 seeds/players)")
     ap.add_argument("--mount-set", action="store_true", help="the mount and lever rows on 11 more 6-stroke sessions")
     ap.add_argument("--only", default=None, help="run only the fault groups given (comma list: offset,mount,...)")
+    ap.add_argument("--seeds", default=None, help="--mount-set: only these sessions' seeds (comma list: 3,4,5)")
     args = ap.parse_args(argv)
     faults = [f for f in FAULTS if args.only is None or f[0] in args.only.split(",")]
     rows = []
@@ -286,7 +340,10 @@ def main(argv=None):
             rows += table(f"short simulated session (6 strokes, seed {seed}, player {name}; error against truth)",
                           rec, Trajectory.from_frame(rec.truth), [f for f in faults if f[1] in SHORT_FAULTS])
     elif args.mount_set:
+        seeds = None if args.seeds is None else {int(k) for k in args.seeds.split(",")}
         for seed, name, layout, cams in MOUNT_SESSIONS:
+            if seeds is not None and seed not in seeds:
+                continue
             rig = make_rig(layout, n_cameras=cams) if layout else None
             rec = simulate_session(rig=rig, n_strokes=6, seed=seed, player=player(name))
             where = f", rig {layout} with {cams} cameras" if layout else ""
