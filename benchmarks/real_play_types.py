@@ -52,6 +52,7 @@ from real_play import TYPES, labelled_sessions, recording_block  # noqa: E402  (
 import numpy as np  # noqa: E402
 
 from segment.gait import gravity_up  # noqa: E402
+from segment.minirocket import KERNELS  # noqa: E402  (the 84 MiniRocket kernels, 9 taps)
 from segment.rhythm import refine_bouts  # noqa: E402
 from segment.stroke_model import NON_STROKE, type_accuracy  # noqa: E402
 from segment.stroke_types import StrokeClassifier  # noqa: E402
@@ -63,9 +64,6 @@ issue 20 fourth session; the shipped model now uses segment.train.TYPE_C and TYP
 
 HALF = 40
 """Half-width (samples, 0.8 s at 50 Hz) of the window around each stroke's peak."""
-KERNELS = np.full((84, 9), -1.0)
-KERNELS[np.arange(84)[:, None], np.array(list(itertools.combinations(range(9), 3)))] = 2.0
-"""The 84 MiniRocket kernels (9 taps, −1 with three 2s)."""
 DILATIONS = (1, 2, 4, 8)
 QUANTILES = (0.25, 0.5, 0.75)
 G = 9.81
