@@ -25,6 +25,8 @@ from sklearn.utils.validation import check_is_fitted
 
 from mocap.base import InputError
 
+from .stroke_types import reading_fields
+
 TAPS = 9
 """Kernel length (samples)."""
 KERNELS = np.full((84, TAPS), -1.0)
@@ -106,6 +108,8 @@ class MiniRocket(TransformerMixin, BaseEstimator):
         """Draw the channel subsets and learn the biases from training series X (n, c, T)."""
         X = self._check(X)
         n, c, T = X.shape
+        if c > 62:
+            raise ValueError(f"at most 62 channels, got {c}")
         rng = np.random.default_rng(self.random_state)
         self.length_, self.n_features_in_ = T, c
         scale = X.std(axis=(0, 2))
@@ -162,37 +166,35 @@ class MiniRocket(TransformerMixin, BaseEstimator):
         return np.hstack(out)
 
     def to_dict(self) -> dict:
-        """JSON-ready form (parameters and fitted arrays)."""
+        """JSON-ready form (parameters and fitted arrays; ``channel_sets``: the channels of every pair as a
+        bit mask, bit k for channel k)."""
         check_is_fitted(self, "biases_")
         return {"kind": "minirocket", "n_features": int(self.n_features), "max_dilations": int(self.max_dilations),
                 "max_channels": int(self.max_channels), "random_state": int(self.random_state),
                 "length": int(self.length_), "channels": int(self.n_features_in_),
                 "dilations": self.dilations_.tolist(), "per_pair": self.per_pair_.tolist(),
-                "scale": self.scale_.tolist(), "channel_sets": [[int(np.packbits(row, bitorder="little")[0]) for row in block]
-                                 for block in self.channels_],
+                "scale": self.scale_.tolist(),
+                "channel_sets": (self.channels_ * (1 << np.arange(self.n_features_in_))).sum(axis=2).tolist(),
                 "biases": self.biases_.tolist()}
 
     @classmethod
     def from_dict(cls, data: dict, source=None) -> "MiniRocket":
         """Rebuild from :meth:`to_dict` output; InputError naming the field on malformed data."""
-        try:
+        with reading_fields(source, "MiniRocket transform"):
             m = cls(int(data["n_features"]), int(data["max_dilations"]), int(data["max_channels"]),
                     int(data["random_state"]))
             m.length_, m.n_features_in_ = int(data["length"]), int(data["channels"])
             m.dilations_ = np.asarray(data["dilations"], dtype=int)
             m.per_pair_ = np.asarray(data["per_pair"], dtype=int)
             m.scale_ = np.asarray(data["scale"], dtype=float)
-            bits = np.asarray(data["channel_sets"], dtype=np.uint8)
+            bits = np.asarray(data["channel_sets"], dtype=np.int64)
             m.biases_ = np.asarray(data["biases"], dtype=float)
-        except KeyError as exc:
-            raise InputError("missing field", file=source, field=str(exc.args[0])) from None
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"malformed MiniRocket transform ({exc})", file=source) from None
         D = len(m.dilations_)
-        if (m.n_features_in_ < 1 or m.n_features_in_ > 8 or m.length_ < TAPS or bits.shape != (D, 84)
+        c = m.n_features_in_
+        if (not 1 <= c <= 62 or m.length_ < TAPS or bits.shape != (D, 84) or (bits < 1).any() or (bits >= 1 << c).any()
                 or m.scale_.shape != (m.n_features_in_,) or not (m.scale_ > 0).all()
                 or m.per_pair_.shape != (D,) or (m.per_pair_ < 1).any() or (m.dilations_ < 1).any()
                 or m.biases_.shape != (84 * int(m.per_pair_.sum()),) or not np.isfinite(m.biases_).all()):
             raise InputError("MiniRocket arrays do not fit together", file=source, field="transform")
-        m.channels_ = np.unpackbits(bits[..., None], axis=2, bitorder="little")[..., :m.n_features_in_].astype(bool)
+        m.channels_ = ((bits[..., None] >> np.arange(c)) & 1).astype(bool)
         return m

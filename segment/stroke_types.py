@@ -11,6 +11,8 @@ probabilities from them with numpy, so :meth:`StrokeClassifier.to_dict` /
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.linear_model import LogisticRegression
@@ -18,6 +20,18 @@ from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from mocap.base import InputError
+
+
+@contextmanager
+def reading_fields(source, what: str):
+    """Turn a missing key (KeyError) or a malformed value (TypeError, ValueError) met while rebuilding ``what``
+    from a model file's JSON into an InputError naming the file and the field."""
+    try:
+        yield
+    except KeyError as exc:
+        raise InputError("missing field", file=source, field=str(exc.args[0])) from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"malformed {what} ({exc})", file=source) from None
 
 
 class StrokeClassifier(ClassifierMixin, BaseEstimator):
@@ -106,7 +120,7 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
     @classmethod
     def from_dict(cls, data: dict, source=None) -> "StrokeClassifier":
         """Rebuild from :meth:`to_dict` output; InputError naming the field on malformed data."""
-        try:
+        with reading_fields(source, "classifier"):
             clip = data.get("clip")
             model = cls(C=float(data["C"]), max_iter=int(data["max_iter"]),
                         clip=None if clip is None else float(clip))
@@ -115,10 +129,6 @@ class StrokeClassifier(ClassifierMixin, BaseEstimator):
             model.scale_ = np.asarray(data["scale"], dtype=float)
             model.coef_ = np.asarray(data["coef"], dtype=float)
             model.intercept_ = np.asarray(data["intercept"], dtype=float)
-        except KeyError as exc:
-            raise InputError("missing field", file=source, field=str(exc.args[0])) from None
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"malformed classifier ({exc})", file=source) from None
         d = len(model.mean_)
         c = len(model.classes_)
         rows = 1 if c == 2 else c
