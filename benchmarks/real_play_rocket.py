@@ -32,7 +32,8 @@ session's strokes with the shipped ``type_switch`` (:func:`segment.type_context.
 the confusion matrices of the smoothed calls; the shipped classifier on the same folds beside it.
 
 Usage: ``python benchmarks/real_play_rocket.py [--channels sensor|invariant|sensor+invariant]
-[--augment] [--features N] [--lobo-only]`` (about 10 minutes a setting on a loaded 2-core machine).
+[--augment] [--features N] [--lobo-only]`` (about 12 minutes a setting on a loaded 2-core machine;
+``--features`` is what is asked for: 4 200 gives 3 444 features for these 81-sample windows).
 """
 from __future__ import annotations
 

@@ -42,7 +42,7 @@ def _dilations(length: int, n_features: int, max_dilations: int) -> tuple:
     d = np.floor(2.0 ** np.linspace(0.0, np.log2(top), min(max_dilations, per_kernel))).astype(int)
     dilations, counts = np.unique(d, return_counts=True)
     per = counts * (per_kernel // counts.sum())
-    per[: per_kernel % counts.sum()] += 1                   # MiniRocket's split of the remainder
+    per[: per_kernel % counts.sum()] += 1                   # the remainder, at most one per dilation
     per = np.maximum(per, 1)
     return dilations, per
 
@@ -63,7 +63,10 @@ class MiniRocket(TransformerMixin, BaseEstimator):
     Parameters
     ----------
     n_features : int
-        About this many features (a multiple of 84 at most; fewer for short series).
+        At most this many features (84 per bias level). ``n_features // 84`` grid points spaced
+        exponentially from dilation 1 to ``(T − 1) / 8`` (at most ``max_dilations``) are floored to whole
+        dilations; each dilation gets as many biases per kernel as grid points fall on it, plus one more per
+        dilation for the remainder, so short series get fewer (81 samples, 4 200 asked: 3 444 features).
     max_dilations : int
         At most this many dilations per kernel, spaced exponentially from 1 to ``(T − 1) / 8``.
     max_channels : int
