@@ -20,10 +20,16 @@ import sys
 import traceback
 import warnings
 
-from mocap.base import InputError
+# The stages' linear algebra is on small matrices (3×3 … 15×15 and tall 3-column stacks), where a
+# multi-threaded BLAS only spins: a (150 000, 3) @ (3, 3) product costs 40× the CPU on two threads
+# that it costs on one. One thread unless the user's environment says otherwise (read when numpy loads).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from . import __version__, commands, quiet_import
-from .commands._args import Parser
+from mocap.base import InputError  # noqa: E402
+
+from . import __version__, commands, quiet_import  # noqa: E402
+from .commands._args import Parser  # noqa: E402
 
 log = logging.getLogger("strokelab")
 

@@ -35,3 +35,16 @@ def test_command_help_still_has_its_stage_choices(command, shown):
     names, out = _imported(command, "--help")
     assert shown in out
     assert not any(n.startswith("pybullet") or n.startswith("matplotlib") for n in names)
+
+
+@pytest.mark.parametrize("stated, expected", [(None, 1), ("2", min(2, os.cpu_count() or 1))])
+def test_command_line_runs_blas_on_one_thread_unless_told(stated, expected):
+    """The CLI's small-matrix linear algebra on one BLAS thread; a user's own setting is kept."""
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")
+    if stated is not None:
+        env["OPENBLAS_NUM_THREADS"] = stated
+    code = ("import strokelab.cli, numpy, threadpoolctl; "
+            "print(max(i['num_threads'] for i in threadpoolctl.threadpool_info() if i['user_api'] == 'blas'))")
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert int(res.stdout.split()[-1]) == expected
