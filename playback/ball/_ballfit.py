@@ -45,6 +45,16 @@ _MU_GRID = np.linspace(0.02, 0.8, 79)
 _MIN_SEGMENT = 8
 _ANCHOR = 3
 _MIN_POST = 4
+_SPIN_SD = 400.0
+"""Prior sd (rad/s) of a pre-bounce segment's spin across its velocity (zero mean; along it ``fit_segment``'s
+default axial sd)."""
+_POST_SPIN_SD = 1000.0
+"""Prior sd (rad/s) of the post-bounce segment's spin, every component: in effect none. The bounce turns the
+velocity up, so a spin that was across the incoming velocity lies partly along the outgoing one, and topspin
+leaves the table larger: a zero-mean prior of 400 rad/s (10 along the velocity) shrank the Magnus
+acceleration of short post-bounce segments, and their fit took it out of the outgoing vertical velocity:
+over 60 development worlds of the model-gap benchmark the pooled restitution came out 0.43 of its sd low
+on average (Magnus 0.40 sd low); with this prior -0.04 and -0.12."""
 _OUTLIER = 4.0
 """Per-flight values farther from their median than this many robust standard deviations (or of
 their median formal sd, if larger) are left out of the pooled estimate."""
@@ -72,6 +82,10 @@ class FlightEstimate:
         Covariance of ``v_in`` (the incoming fit's, carried to the bounce).
     restitution_var : float
         Variance of ``restitution`` from the two fits' covariances (:func:`_bounce_velocity_cov`).
+    restitution_var_unit : ndarray, shape (2,)
+        Its two parts, the outgoing and the incoming fit's, per unit residual variance of their fit.
+    sigma : ndarray, shape (2,)
+        Residual sd (m, per axis) of the incoming and the outgoing fit.
     post_state : ndarray, shape (10,)
         The post-bounce fit ``[p, v, w, k_d]`` at ``post_t0`` (s) (NaN without a bounce).
     post_cov : ndarray, shape (10, 10)
@@ -91,6 +105,8 @@ class FlightEstimate:
     tangential_ratio: float = np.nan
     restitution_var: float = np.nan
     v_in_cov: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
+    restitution_var_unit: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    sigma: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     bounce_chi2: tuple | None = field(default=None, repr=False, compare=False)
     """Cache of :func:`_bounce_chi2`: ``((radius, inertia_factor), chi2 (C, M))``."""
     post_state: np.ndarray = field(default_factory=lambda: np.full(10, np.nan))
@@ -159,9 +175,10 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
     t, p = np.asarray(t, dtype=float), np.asarray(p, dtype=float)
     kb = bounce_index(p[:, 2], x=p[:, 0])
 
-    def segment(tt, pp, least=_MIN_SEGMENT):
-        return fit_segment(tt, pp, params, dt=dt, spin_sd=400.0, noise=noise, iterations=6,
-                           drag_sd=0.5 * params.k_drag) if len(tt) >= least else None
+    def segment(tt, pp, least=_MIN_SEGMENT, spin=(_SPIN_SD, None)):
+        axial = {} if spin[1] is None else {"axial_sd": spin[1]}
+        return fit_segment(tt, pp, params, dt=dt, spin_sd=spin[0], noise=noise, iterations=6,
+                           drag_sd=0.5 * params.k_drag, **axial) if len(tt) >= least else None
 
     def drag_only(*fits):
         fits = [f for f in fits if f is not None]
@@ -178,7 +195,8 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
     tb, pb, v_in = hit_in
     # the post-bounce fit starts at the bounce the pre-bounce fit found: its point, as a pseudo-observation
     # of the weight of _ANCHOR observations, ties the outgoing velocity to it
-    post = segment(np.r_[np.full(_ANCHOR, tb), t[kb:]], np.vstack([np.repeat(pb[None], _ANCHOR, 0), p[kb:]]))
+    post = segment(np.r_[np.full(_ANCHOR, tb), t[kb:]], np.vstack([np.repeat(pb[None], _ANCHOR, 0), p[kb:]]),
+                   spin=(_POST_SPIN_SD, _POST_SPIN_SD))
     est = drag_only(pre, post)
     v_out = post.theta[3:6]
     if v_in[2] >= 0 or v_out[2] <= 0:
@@ -191,7 +209,10 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
     est.restitution = float(-v_out[2] / v_in[2])
     # the variance of e: the outgoing fit's own at the bounce (its t0) and the incoming fit's carried there
     est.v_in_cov = _bounce_velocity_cov(pre, tb, params)
-    est.restitution_var = float((post.cov[5, 5] + est.restitution ** 2 * est.v_in_cov[2, 2]) / v_in[2] ** 2)
+    est.sigma = np.array([pre.sigma, post.sigma])
+    est.restitution_var_unit = np.array([post.cov[5, 5], est.restitution ** 2 * est.v_in_cov[2, 2]]) \
+        / (v_in[2] * est.sigma[::-1]) ** 2
+    est.restitution_var = float(est.restitution_var_unit @ est.sigma[::-1] ** 2)
     est.tangential_ratio = float(vt_out @ vt_in / max(vt_in @ vt_in, 1e-9))
     est.post_state, est.post_t0, est.post_cov = post.theta.copy(), post.t0, post.cov
     return est
@@ -332,6 +353,22 @@ def _magnus_friction(bounces: list, params: BallParams, sd0: dict):
     return float(np.exp(c[0])), float(c_sd * np.exp(c[0])), float(mu[0]), float(mu_sd)
 
 
+def _restitution_var(bounces: list) -> np.ndarray:
+    """Variances (n,) of the bounces' restitutions with one residual sd for every fit: the median of their
+    fits' ``sigma`` (the cameras' noise is the same in every flight). A fit's own sigma, from a dozen
+    post-bounce observations, scatters by tens of per cent, and a flight whose noise draw made it small
+    weighed up to twice its due in the pooled mean (one such flight, 3.4 of its sd high, was most of a
+    development world's 3-sd error). Over 60 development worlds of the model-gap benchmark the pooled
+    restitution's errors were 0.84 of its sd (rms) with 3 beyond 2 sd; with one sigma 0.75 and 1.
+    The fits' own variances where the parts are unknown."""
+    unit = np.array([e.restitution_var_unit for e in bounces]).reshape(-1, 2)
+    own = np.array([e.restitution_var for e in bounces], dtype=float)
+    if not len(bounces) or not np.isfinite(unit).all():
+        return own
+    sigma = _median(np.concatenate([e.sigma for e in bounces]))
+    return unit.sum(axis=1) * sigma ** 2
+
+
 def combine_estimates(estimates, prior: BallParams = DEFAULT_BALL, prior_sd: dict | None = None) -> BallFit:
     """Pool per-flight estimates (:func:`estimate_flight`, made with ``prior``) into a :class:`BallFit`.
 
@@ -352,7 +389,7 @@ def combine_estimates(estimates, prior: BallParams = DEFAULT_BALL, prior_sd: dic
                       sd0["drag_coefficient"] * prior.drag_coefficient)
     bounces = [e for e in est if e.bounce]
     e_vals = np.array([e.restitution for e in bounces])
-    e_var = np.array([e.restitution_var for e in bounces])
+    e_var = _restitution_var(bounces)
     e_hat, e_sd = _pool(e_vals, e_var, prior.table_restitution, sd0["table_restitution"])
     if bounces:
         c_hat, c_sd, mu_hat, mu_sd = _magnus_friction(bounces, prior, sd0)

@@ -245,3 +245,35 @@ def test_post_bounce_covariance_is_the_fits_own_when_the_prior_is_as_good_as_it_
     sandwich = pred._state_cov(fit, prior)
     assert np.all(np.linalg.eigvalsh(sandwich) > -1e-12 * np.abs(sandwich).max())
     assert np.trace(sandwich[:3, :3]) < np.trace(fit.cov[:3, :3])   # the prior's mean is better than its sd says
+
+
+def test_restitution_of_short_topspin_bounces_is_not_pulled_low():
+    """Noise-free flights cut 90 ms after their bounce: the outgoing spin's prior does not shrink its Magnus
+    pull into the outgoing vertical velocity (with the former zero-mean 400 rad/s prior, 10 along the
+    velocity, these flights' restitutions were off by 1.9e-3 on average, up to 1.6e-2; now 0.6e-3, at most 1.5e-3)."""
+    fs = B.incoming_flights(12, TRUE, seed=5, noise=1e-7, outlier_rate=0.0)
+    err = []
+    for t, p, tb in zip(fs.t, fs.p, fs.t_bounce):
+        cut = t <= tb + 0.09
+        est = B.estimate_flight(t[cut], p[cut], B.DEFAULT_BALL, noise=0.002)
+        if est is not None and est.bounce:
+            err.append(est.restitution - TRUE.table_restitution)
+    assert len(err) >= 8
+    assert np.mean(np.abs(err)) < 1e-3 and np.max(np.abs(err)) < 2e-3, err
+
+
+def test_pooled_restitution_weighs_flights_with_one_residual_sd():
+    """A flight whose own fits' residual sd came out small does not outweigh the others: the variances use
+    the median sigma of all the fits (the parts per unit variance are kept per flight); without the parts
+    (an estimate built by hand) each flight's own variance is used."""
+    def flight(e, sigma, unit=True):
+        est = B.FlightEstimate(np.array([B.DEFAULT_BALL.k_drag]), np.array([1e-4]), bounce=True,
+                               restitution=e, restitution_var=20.0 * sigma ** 2)
+        if unit:
+            est.restitution_var_unit, est.sigma = np.array([10.0, 10.0]), np.array([sigma, sigma])
+        return est
+    values = [(0.900, 1e-3), (0.900, 1e-3), (0.905, 3e-4)]
+    common = B.combine_estimates([flight(e, s) for e, s in values])
+    assert abs(common.params.table_restitution - 0.9017) < 2e-4                   # equal weights
+    own = B.combine_estimates([flight(e, s, unit=False) for e, s in values])
+    assert abs(own.params.table_restitution - 0.9042) < 2e-4                      # the third weighs 11x
