@@ -272,7 +272,8 @@ def gauss_newton(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, robust, re
     n)`` (``prior_jac theta[first:first + len(prior_mean)] ~ prior_jac prior_mean``) join the normal
     equations, solved equilibrated; the loop ends early once the position and velocity steps are
     below 1e-6. Writes ``cov (n, n)`` (``sigma^2 (A^T A)^+``) and returns ``sigma``, the inliers' per-axis
-    residual sd linearised after the last step (at least ``floor``).
+    residual sd linearised after the last step (at least ``floor``; degrees of freedom ``3 K_in - n +
+    tr((A^T A)^+ P^T P)``, the prior's share of the parameters not counted).
     """
     n = theta.shape[0]
     JtJ, Jtr = np.empty((n, n)), np.empty(n)
@@ -295,9 +296,13 @@ def gauss_newton(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, robust, re
         if np.abs(step[:6]).max() < 1e-6:
             break
     rss = rtr - 2 * (step @ Jtr) + step @ (JtJ @ step)
-    dof = max(3 * int(keep.sum()) - n, 1)
+    # the residuals' degrees of freedom: the observations less the parameters the data fit, n less what the
+    # prior holds (tr H^-1 P); with n in their place, a short segment held by a prior (the post-bounce fit's
+    # few samples) had its noise overestimated
+    H_inv = np.linalg.pinv(AtA)
+    dof = max(3.0 * keep.sum() - (n - np.trace(H_inv @ PtP)), 1.0)
     sigma = max(math.sqrt(max(rss, 0.0) / dof), floor)
-    cov[:, :] = sigma ** 2 * np.linalg.pinv(AtA)
+    cov[:, :] = sigma ** 2 * H_inv
     return sigma
 
 
