@@ -14,8 +14,6 @@ the correlation, the whole fit's outliers held).
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from ..base import rotations as quat
@@ -64,7 +62,7 @@ def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
     built once for every gyro bias :func:`_interval_rotations` is asked for.
 
     Returns ``[(k, grid, both, short)]`` per block: the frame intervals ``k`` it gives, its grid
-    (``accel`` the gyro array itself, unused), the indices of its epoch intervals they are (consecutive
+    (no ``accel``: preintegrated for the rotation only), the indices of its epoch intervals they are (consecutive
     frames, no virtual epoch between) and whether each is no longer than ``max_gap``.
     """
     rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
@@ -76,9 +74,7 @@ def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
         i0 = max(int(np.searchsorted(t_imu, tf[f0])) - 3, 0)            # the stencils' samples around
         i1 = min(int(np.searchsorted(t_imu, tf[f1], side="right")) + 3, len(t_imu))
         sub = slice(i0, i1)
-        grid = build_grid(t_imu[sub], gyro[sub], gyro[sub], np.zeros(i1 - i0, bool), tf[f0:f1 + 1], tf[f0],
-                          max_steps)
-        grid = replace(grid, accel=grid.gyro)      # preintegrated for the rotation only: one array
+        grid = build_grid(t_imu[sub], gyro[sub], None, np.zeros(i1 - i0, bool), tf[f0:f1 + 1], tf[f0], max_steps)
         fr, ep = grid.epoch_frame, grid.epochs
         both = (fr[:-1] >= 0) & (fr[1:] >= 0)      # consecutive frames, no virtual epoch between
         short = (grid.t[ep[1:]] - grid.t[ep[:-1]])[both] <= max_gap
@@ -98,7 +94,7 @@ def _interval_rotations(grids, F):
     J = np.zeros((F - 1, 3, 3))
     valid = np.zeros(F - 1, bool)
     for k, grid, both, short in grids:
-        d = preintegrate(grid, np.zeros(3), np.zeros(3), jacobians=True)
+        d = preintegrate(grid, np.zeros(3), None, jacobians=True, rotation_only=True)
         dR[k] = np.take(d.dR, both, axis=0)
         J[k] = np.take(d.J_Rg, both, axis=0)
         valid[k] = short

@@ -57,7 +57,8 @@ def build_grid(t_imu, gyro, accel, clipped, t_frames, t_start, max_steps) -> Gri
     Parameters
     ----------
     t_imu : ndarray (N,)
-        IMU times (s). gyro, accel (N, 3); clipped (N,) bool.
+        IMU times (s). gyro, accel (N, 3) (accel None: the grid's is None, for
+        :func:`preintegrate`'s ``rotation_only``); clipped (N,) bool.
     t_frames : ndarray (F,)
         Optical frame times (s); those outside ``[t_start, t_imu[-1]]`` are ignored.
     t_start : float
@@ -85,12 +86,14 @@ def build_grid(t_imu, gyro, accel, clipped, t_frames, t_start, max_steps) -> Gri
     original = order < len(t_imu)
     # inserted samples: cubic interpolation (4th-order, like the integrator)
     g = np.empty((len(t_all), 3))
-    a = np.empty((len(t_all), 3))
+    a = None if accel is None else np.empty((len(t_all), 3))
     g[original] = gyro[order[original]]
-    a[original] = accel[order[original]]
+    if a is not None:
+        a[original] = accel[order[original]]
     if (~original).any():
         g[~original] = interpolate_cubic(t_imu, gyro, t_all[~original])
-        a[~original] = interpolate_cubic(t_imu, accel, t_all[~original])
+        if a is not None:
+            a[~original] = interpolate_cubic(t_imu, accel, t_all[~original])
     cl = np.zeros(len(t_all), bool)
     cl[original] = clipped[order[original]]
     if (~original).any():  # inserted sample inherits clipping of its neighbours
@@ -204,7 +207,7 @@ def _step_jacobians(active, theta, dRs, Rk, Rk1, f0, f1, dt, J_Rg, J_vg, J_va, J
 
 
 def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobians=True,
-                 partial=False, compiled=True) -> Deltas:
+                 partial=False, compiled=True, rotation_only=False) -> Deltas:
     """Preintegrate the grid's IMU samples over every epoch interval.
 
     Parameters
@@ -222,7 +225,13 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
     compiled : bool
         One compiled pass over the intervals (:mod:`mocap.inertial._preintegration_kernel`); False:
         the numpy loop over the step index (the reference, same results to rounding).
+    rotation_only : bool
+        Compiled: only ``dR`` (and ``J_Rg``, ``part_R``) are computed, ``dv``, ``dp`` (and
+        ``part_v``, ``part_p``) left zero, no other Jacobian, no covariance; ``grid.accel`` and
+        ``bias_a`` unused (may be None).
     """
+    if rotation_only and compiled:
+        return _preintegrate_rotation(grid, bias_g, jacobians, partial)
     ep = grid.epochs
     C = len(ep) - 1
     steps = np.diff(ep)
@@ -265,6 +274,32 @@ def preintegrate(grid: Grid, bias_g, bias_a, q_gyro=None, q_accel=None, jacobian
         out.J_Rg, out.J_vg, out.J_va, out.J_pg, out.J_pa = J_Rg, J_vg, J_va, J_pg, J_pa
     if want_cov:
         out.cov = cov
+    if partial:
+        out.part_R, out.part_v, out.part_p = part_R, part_v, part_p
+    return out
+
+
+def _preintegrate_rotation(grid: Grid, bias_g, jacobians, partial) -> Deltas:
+    """:func:`preintegrate` with ``rotation_only`` (compiled): ``dR``, ``J_Rg``, ``part_R`` only."""
+    ep = grid.epochs
+    C, N = len(ep) - 1, len(grid.t)
+    bias_g = np.asarray(bias_g, float)
+    gyro = grid.gyro
+    if bias_g.ndim == 2 or np.any(bias_g):
+        owner = np.clip(np.searchsorted(ep, np.arange(N), side="right") - 1, 0, C - 1)
+        gyro = gyro - np.broadcast_to(bias_g, (C, 3))[owner]
+    theta = rotation_increments(grid.t, gyro)
+    h = np.diff(grid.t)
+    dR = np.broadcast_to(np.eye(3), (C, 3, 3)).copy()
+    dv, dp = np.zeros((C, 3)), np.zeros((C, 3))
+    empty = np.zeros((0, 3, 3))
+    J_Rg = np.zeros((C, 3, 3)) if jacobians else empty
+    part_R = np.broadcast_to(np.eye(3), (N, 3, 3)).copy() if partial else empty
+    part_v, part_p = (np.zeros((N, 3)), np.zeros((N, 3))) if partial else (dv[:0], dp[:0])
+    if C:
+        preintegrate_intervals(ep, h, theta, np.zeros((0, 3)), h, h, False, jacobians, partial, dR, dv, dp, J_Rg,
+                               empty, empty, empty, empty, np.zeros((0, 9, 9)), part_R, part_v, part_p)
+    out = Deltas(grid.t[ep[1:]] - grid.t[ep[:-1]], dR, dv, dp, J_Rg=J_Rg if jacobians else None)
     if partial:
         out.part_R, out.part_v, out.part_p = part_R, part_v, part_p
     return out

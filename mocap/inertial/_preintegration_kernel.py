@@ -50,11 +50,10 @@ def _covariance_step(S, Rk, dRs, fm, dt, qg, qa, X, T):
 
 
 @njit(cache=True)
-def _jacobian_step(theta, k, dRs, Rk, Rk1, accel, dt, J, W):
-    """Bias Jacobians ``J`` (5, 3, 3: ``J_Rg, J_vg, J_va, J_pg, J_pa``) through trapezoid step ``k``
-    (rotation increment ``theta[k]``, readings ``accel[k]``, ``accel[k + 1]``), in place (as
-    ``_step_jacobians``); ``W`` (7, 3, 3) workspace."""
-    K, K2, jrg1, M0, M1, A0, A1 = 0, 1, 2, 3, 4, 5, 6
+def _rotation_jacobian_step(theta, k, dRs, dt, J, W):
+    """The gyro-bias Jacobian of the rotation delta through step ``k``, ``dRsᵀ J_Rg − Jr(θ_k) dt``,
+    into ``W[2]`` (``J[0]`` the one so far; ``W[0]``, ``W[1]`` hold ``[θ_k]×`` and its square)."""
+    K, K2, jrg1 = 0, 1, 2
     W[K, 0, 0], W[K, 1, 1], W[K, 2, 2] = 0.0, 0.0, 0.0
     W[K, 0, 1], W[K, 0, 2], W[K, 1, 2] = -theta[k, 2], theta[k, 1], -theta[k, 0]
     W[K, 1, 0], W[K, 2, 0], W[K, 2, 1] = theta[k, 2], -theta[k, 1], theta[k, 0]
@@ -66,6 +65,15 @@ def _jacobian_step(theta, k, dRs, Rk, Rk1, accel, dt, J, W):
             s = dRs[0, i] * J[0, 0, j] + dRs[1, i] * J[0, 1, j] + dRs[2, i] * J[0, 2, j]
             jr = (1.0 if i == j else 0.0) - 0.5 * W[K, i, j] + W[K2, i, j] / 6.0
             W[jrg1, i, j] = s - jr * dt
+
+
+@njit(cache=True)
+def _jacobian_step(theta, k, dRs, Rk, Rk1, accel, dt, J, W):
+    """Bias Jacobians ``J`` (5, 3, 3: ``J_Rg, J_vg, J_va, J_pg, J_pa``) through trapezoid step ``k``
+    (rotation increment ``theta[k]``, readings ``accel[k]``, ``accel[k + 1]``), in place (as
+    ``_step_jacobians``); ``W`` (7, 3, 3) workspace."""
+    M0, M1, A0, A1, jrg1 = 3, 4, 5, 6, 2
+    _rotation_jacobian_step(theta, k, dRs, dt, J, W)
     for i in range(3):          # M0 = Rk [f0]×, M1 = Rk1 [f1]× (as _skew_times)
         for m, Rm, q in ((M0, Rk, k), (M1, Rk1, k + 1)):
             W[m, i, 0] = Rm[i, 1] * accel[q, 2] - Rm[i, 2] * accel[q, 1]
@@ -104,6 +112,17 @@ def _interval(i, ep, h, theta, accel, q_gyro, q_accel, want_cov, jacobians, part
     (5, 3, 3), ``S`` (9, 9), in place); ``W3`` (4, 3, 3), ``T`` (9, 9), ``Wj`` (7, 3, 3) workspaces."""
     dRs, Rk1, X = W3[0], W3[1], W3[2]
     fm, a0, a1, f1r = W3[3, 0], W3[3, 1], W3[3, 2], np.empty(3)
+    if accel.shape[0] == 0:     # the rotation only: ΔR and J_Rg (no velocity, position, covariance)
+        for k in range(ep[i], ep[i + 1]):
+            _exp_matrix(theta, k, dRs)
+            matmul_into(Rk, dRs, Rk1)
+            if jacobians:
+                _rotation_jacobian_step(theta, k, dRs, h[k], J, Wj)
+                J[0, :, :] = Wj[2]
+            Rk[:, :] = Rk1
+            if partial:
+                part_R[k + 1] = Rk1
+        return
     for k in range(ep[i], ep[i + 1]):
         dt = h[k]
         _exp_matrix(theta, k, dRs)
@@ -138,7 +157,8 @@ def preintegrate_intervals(ep, h, theta, accel, q_gyro, q_accel, want_cov, jacob
 
     ``h`` (N-1,) step lengths, ``theta`` (N-1, 3) rotation increments, ``accel`` (N, 3) bias-corrected;
     ``q_gyro``, ``q_accel`` (N-1,) the white-noise PSDs (used with ``want_cov``). Outputs as
-    :class:`mocap.inertial.Deltas` (``dR`` starts as identities, the rest as zeros). Each interval
+    :class:`mocap.inertial.Deltas` (``dR`` starts as identities, the rest as zeros). An empty ``accel``
+    (0, 3) computes the rotation only (``dR``, ``J_Rg``, ``part_R``; ``J_vg`` … ``J_pa`` may be empty). Each interval
     runs on local copies of its deltas, written back at its end (no per-step views or allocations).
     """
     Rk, v, p, J, S = np.empty((3, 3)), np.empty(3), np.empty(3), np.zeros((5, 3, 3)), np.zeros((9, 9))
@@ -148,14 +168,18 @@ def preintegrate_intervals(ep, h, theta, accel, q_gyro, q_accel, want_cov, jacob
         v[:] = dv[i]
         p[:] = dp[i]
         if jacobians:
-            J[0], J[1], J[2], J[3], J[4] = J_Rg[i], J_vg[i], J_va[i], J_pg[i], J_pa[i]
+            J[0] = J_Rg[i]
+            if len(J_vg):
+                J[1], J[2], J[3], J[4] = J_vg[i], J_va[i], J_pg[i], J_pa[i]
         if want_cov:
             S[:, :] = cov[i]
         _interval(i, ep, h, theta, accel, q_gyro, q_accel, want_cov, jacobians, partial, Rk, v, p, J, S, part_R,
                   part_v, part_p, W3, T, Wj)
         dR[i], dv[i], dp[i] = Rk, v, p
         if jacobians:
-            J_Rg[i], J_vg[i], J_va[i], J_pg[i], J_pa[i] = J[0], J[1], J[2], J[3], J[4]
+            J_Rg[i] = J[0]
+            if len(J_vg):
+                J_vg[i], J_va[i], J_pg[i], J_pa[i] = J[1], J[2], J[3], J[4]
         if want_cov:
             cov[i] = S
 

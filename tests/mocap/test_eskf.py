@@ -180,6 +180,27 @@ def test_bias_jacobians_predict_rebiased_deltas():
     assert res[1][1] < 0.02 * res[0][1] and res[1][2] < 0.02 * res[0][2]
 
 
+
+@pytest.mark.parametrize("jacobians, partial", [(True, False), (False, True)])
+def test_rotation_only_preintegration_is_the_full_ones_rotation(jacobians, partial):
+    """``rotation_only`` gives the full preintegration's ``dR``, ``J_Rg``, ``part_R`` bit for bit
+    (a per-interval gyro bias, a grid without accel), and nothing else."""
+    m = RestThenMove(rest=0.0, ramp=0.3)
+    t = np.arange(0.4, 0.7, 1 / 400)
+    gyro, accel = m.imu(t, G)
+    frames = np.arange(0.41, 0.7, 1 / 60)
+    grid = build_grid(t, gyro, accel, np.zeros(len(t), bool), frames, t[0], 12)
+    bias = np.random.default_rng(1).normal(0, 0.01, (len(grid.epochs) - 1, 3))
+    full = preintegrate(grid, bias, np.zeros(3), jacobians=jacobians, partial=partial)
+    rot_grid = build_grid(t, gyro, None, np.zeros(len(t), bool), frames, t[0], 12)
+    assert rot_grid.accel is None and np.array_equal(rot_grid.gyro, grid.gyro)
+    rot = preintegrate(rot_grid, bias, None, jacobians=jacobians, partial=partial, rotation_only=True)
+    for name in ["dR"] + (["J_Rg"] if jacobians else []) + (["part_R"] if partial else []):
+        assert np.array_equal(getattr(rot, name), getattr(full, name)), name
+    assert not rot.dv.any() and not rot.dp.any() and rot.J_vg is None and rot.cov is None
+    if partial:
+        assert not rot.part_v.any() and not rot.part_p.any()
+
 # ---------------------------------------------------------------- filter consistency
 @pytest.fixture(scope="module")
 def pixel_run():
