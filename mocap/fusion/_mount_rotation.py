@@ -101,18 +101,30 @@ def _interval_rotations(grids, F):
     return dR, J, valid
 
 
-def _spans(dq, valid, levels):
-    """Rotations over spans of 1, 2, 4, ... frame intervals from those of single intervals
-    (quaternions (C, 4)): yields ``(first frame, span, quaternions)`` per level (valid spans only)."""
-    qs = dq
+def _span_starts(valid, levels) -> list:
+    """First frames (P_j,) of the valid spans of 1, 2, 4, ... ``2^(levels-1)`` frame intervals, per
+    level, from the validity (C,) of single intervals (a span is valid when all its intervals are)."""
+    out = []
     for j in range(levels):
-        n = 1 << j
         if j:
-            half = n >> 1
-            qs = quat.multiply(qs[:-half], qs[half:])
+            half = 1 << (j - 1)
             valid = valid[:-half] & valid[half:]
-        first = np.flatnonzero(valid)
-        yield first, n, np.take(qs, first, axis=0)       # a row gather (qs[valid] is slower)
+        out.append(np.flatnonzero(valid))
+    return out
+
+
+def _span_rotations(dq, starts) -> np.ndarray:
+    """Rotations (P, 4) over the spans of :func:`_span_starts` (level after level) from those of
+    single intervals ``dq`` (C, 4), composed by doubling."""
+    out = np.empty((sum(map(len, starts)), 4))
+    qs, o = dq, 0
+    for j, first in enumerate(starts):
+        if j:
+            half = 1 << (j - 1)
+            qs = quat.multiply(qs[:-half], qs[half:])
+        np.take(qs, first, axis=0, out=out[o:o + len(first)])      # a row gather (qs[valid] is slower)
+        o += len(first)
+    return out
 
 
 def _vectors(q) -> np.ndarray:
@@ -144,18 +156,17 @@ def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
     dq = quat.from_matrix(dR)
     J = J.reshape(-1, 3)
     del dR
-    as_vectors = lambda dq: np.concatenate([_vectors(q) for _, _, q in _spans(dq, valid, levels)])  # noqa: E731
+    starts = _span_starts(valid, levels)
+    th_s0 = _vectors(_span_rotations(dq, starts))
 
     def sensor(bias):
-        return th_s0 if not np.any(bias) else as_vectors(quat.multiply(dq, quat.exp((J @ bias).reshape(-1, 3))))
+        return th_s0 if not np.any(bias) else _vectors(_span_rotations(quat.multiply(dq, quat.exp(
+            (J @ bias).reshape(-1, 3))), starts))
 
-    th_p, th_s0, h = [], [], []
-    for a, n, q in _spans(dq, valid, levels):
-        th_p.append(_vectors(quat.multiply(quat.conjugate(np.take(qp, a, axis=0)), np.take(qp, a + n, axis=0))))
-        th_s0.append(_vectors(q))
-        h.append(tf[a + n] - tf[a])
-    th_s0 = np.concatenate(th_s0)
-    return np.concatenate(th_p), sensor, np.concatenate(h)
+    a = np.concatenate(starts)
+    b = a + np.repeat(1 << np.arange(levels), list(map(len, starts)))
+    th_p = _vectors(quat.multiply(quat.conjugate(np.take(qp, a, axis=0)), np.take(qp, b, axis=0)))
+    return th_p, sensor, tf[b] - tf[a]
 
 
 def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angle=2.5, max_gap=0.1, levels=6,
