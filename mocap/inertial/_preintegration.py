@@ -118,9 +118,9 @@ def build_grid(t_imu, gyro, accel, clipped, t_frames, t_start, max_steps) -> Gri
     gaps = np.diff(ep)
     n_extra = np.maximum(np.ceil(gaps / max_steps).astype(int) - 1, 0)
     if n_extra.any():
-        extra = [ep[i] + np.round(np.arange(1, n + 1) * gaps[i] / (n + 1)).astype(int)
-                 for i, n in enumerate(n_extra) if n]
-        extra = np.concatenate(extra)
+        i = np.repeat(np.arange(len(gaps)), n_extra)            # the long interval of each virtual epoch
+        m = np.arange(len(i)) - np.repeat(np.cumsum(n_extra) - n_extra, n_extra) + 1    # 1 … n_extra[i]
+        extra = ep[i] + np.round(m * gaps[i] / (n_extra[i] + 1)).astype(int)
         ep_all = np.concatenate([ep, extra])
         fr_all = np.concatenate([fr, np.full(len(extra), -1)])
         order = np.argsort(ep_all, kind="stable")
