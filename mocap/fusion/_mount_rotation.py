@@ -4,7 +4,7 @@ For consecutive optical poses ``a, b`` the rotation between them in the paddle f
 ``θ_p = log(q_aᵀ q_b)``, and the integrated gyro over the same interval in the sensor frame,
 ``θ_s = ∫ ω dt``, obey ``θ_p ≈ R_ps θ_s`` (to first order in the frame interval). ``R_ps`` is the
 least-squares rotation of Wahba's problem (Kabsch: SVD of ``Σ θ_p θ_sᵀ``), any rotation, not a
-small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them), so the axes vary; a gyro bias is fitted from the residuals and the fit repeated (the gyro is
+small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them, for the rotation only), so the axes vary; a gyro bias is fitted from the residuals and the fit repeated (the gyro is
 preintegrated once: the bias enters each frame interval's rotation to first order, ``ΔR Exp(J_Rg b)``
 (the preintegration's bias Jacobian),
 and the spans are composed again, as quaternions). It is
@@ -39,11 +39,14 @@ def _norms(v) -> np.ndarray:
 
 
 def _fit(th_p, th_s):
+    """Kabsch fit of the pairs (P, 3), refit without those beyond 5 median residuals: the rotation,
+    its singular values, the pairs kept (P,) bool and their ``th_p``, ``th_s`` (K, 3)."""
     R, S = _kabsch(th_p, th_s)
     r = _norms(th_p - th_s @ R.T)
     keep = r <= 5 * np.median(r) + 1e-12
-    R, S = _kabsch(th_p[keep], th_s[keep])
-    return R, S, keep
+    tp, ts = th_p[keep], th_s[keep]
+    R, S = _kabsch(tp, ts)
+    return R, S, keep, tp, ts
 
 
 def _jackknife(th_p, th_s, used, R, blocks) -> np.ndarray:
@@ -223,16 +226,15 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
             out["pairs"] = int(len(sel))
             return out
         th_p, th_s = np.take(th_p_all, sel, axis=0), np.take(th_s, sel, axis=0)
-        R, S, used = _fit(th_p, th_s)
+        R, S, used, tp, ts = _fit(th_p, th_s)
         if it < iterations:     # residual ≈ R b h: the gyro bias (sensor frame), least squares
-            e = (th_p[used] - th_s[used] @ R.T) @ R
+            e = (tp - ts @ R.T) @ R
             hh = h[sel][used]
             bias = bias - (hh @ e) / (hh @ hh)
     out["pairs"] = int(len(th_p))
     R_stated = quat.to_matrix(stated_q)
     diff = quat.log(quat.from_matrix(R_stated.T @ R))                # paddle ← sensor error, sensor frame
     cov = _jackknife(th_p, th_s, used, R, blocks)
-    tp, ts = th_p[used], th_s[used]
     H, n2 = tp.T @ ts, float(np.einsum("ij,ij->", tp, tp) + np.einsum("ij,ij->", ts, ts))
     # Σ |θ_p − M θ_s|² = Σ |θ_p|² + Σ |θ_s|² − 2 tr(Mᵀ H) for a rotation M
     rms = lambda M: float(np.sqrt(max(n2 - 2.0 * np.sum(M * H), 0.0) / len(tp)))
