@@ -4,7 +4,9 @@ For consecutive optical poses ``a, b`` the rotation between them in the paddle f
 ``θ_p = log(q_aᵀ q_b)``, and the integrated gyro over the same interval in the sensor frame,
 ``θ_s = ∫ ω dt``, obey ``θ_p ≈ R_ps θ_s`` (to first order in the frame interval). ``R_ps`` is the
 least-squares rotation of Wahba's problem (Kabsch: SVD of ``Σ θ_p θ_sᵀ``), any rotation, not a
-small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them, for the rotation only), so the axes vary; a gyro bias is fitted from the residuals and the fit repeated (the gyro is
+small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are
+frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them, for the rotation only),
+so the axes vary; a gyro bias is fitted from the residuals and the fit repeated (the gyro is
 preintegrated once: the bias enters each frame interval's rotation to first order, ``ΔR Exp(J_Rg b)``
 (the preintegration's bias Jacobian),
 and the spans are composed again, as quaternions). It is
