@@ -51,12 +51,13 @@ def _fit(th_p, th_s):
     return R, S, keep, tp, ts
 
 
-def _jackknife(th_p, th_s, used, R, blocks) -> np.ndarray:
+def _jackknife(tp, ts, used, R, blocks) -> np.ndarray:
     """Delete-one-block jackknife covariance (3, 3) of the fitted rotation ``R`` (rotation vector of
-    ``Rᵀ R_b``, sensor frame) over ``blocks`` contiguous blocks of pairs, by rank updates: each
-    block's correlation subtracted from the whole's, the outliers of the whole fit (``used``) held."""
-    edges = np.linspace(0, len(th_p), blocks + 1).astype(int)
-    H_b = np.array([th_p[i:j][used[i:j]].T @ th_s[i:j][used[i:j]] for i, j in zip(edges[:-1], edges[1:])])
+    ``Rᵀ R_b``, sensor frame) over ``blocks`` contiguous blocks of the pairs (``used`` (P,) bool),
+    by rank updates: each block's correlation subtracted from the whole's, the outliers of the whole
+    fit held (``tp``, ``ts`` (K, 3) the pairs it used)."""
+    edges = np.concatenate([[0], np.cumsum(used)])[np.linspace(0, len(used), blocks + 1).astype(int)]
+    H_b = np.array([tp[i:j].T @ ts[i:j] for i, j in zip(edges[:-1], edges[1:])])
     H = H_b.sum(axis=0)
     return jackknife_spread([quat.log(quat.from_matrix(R.T @ _rotation_of(H - Hb)[0])) for Hb in H_b])
 
@@ -124,10 +125,15 @@ def _span_rotations(dq, starts) -> np.ndarray:
     out = np.empty((sum(map(len, starts)), 4))
     qs, o = dq, 0
     for j, first in enumerate(starts):
-        if j:
+        dst = out[o:o + len(first)]
+        if j == len(starts) - 1 and j:          # the last level: only its valid spans
             half = 1 << (j - 1)
-            qs = quat.multiply(qs[:-half], qs[half:])
-        np.take(qs, first, axis=0, out=out[o:o + len(first)])      # a row gather (qs[valid] is slower)
+            dst[:] = quat.multiply(np.take(qs, first, axis=0), np.take(qs, first + half, axis=0))
+        else:
+            if j:
+                half = 1 << (j - 1)
+                qs = quat.multiply(qs[:-half], qs[half:])
+            np.take(qs, first, axis=0, out=dst)      # a row gather (qs[valid] is slower)
         o += len(first)
     return out
 
@@ -236,7 +242,7 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
     out["pairs"] = int(len(th_p))
     R_stated = quat.to_matrix(stated_q)
     diff = quat.log(quat.from_matrix(R_stated.T @ R))                # paddle ← sensor error, sensor frame
-    cov = _jackknife(th_p, th_s, used, R, blocks)
+    cov = _jackknife(tp, ts, used, R, blocks)
     H, n2 = tp.T @ ts, float(np.einsum("ij,ij->", tp, tp) + np.einsum("ij,ij->", ts, ts))
     # Σ |θ_p − M θ_s|² = Σ |θ_p|² + Σ |θ_s|² − 2 tr(Mᵀ H) for a rotation M
     rms = lambda M: float(np.sqrt(max(n2 - 2.0 * np.sum(M * H), 0.0) / len(tp)))
