@@ -4,7 +4,9 @@ For consecutive optical poses ``a, b`` the rotation between them in the paddle f
 ``θ_p = log(q_aᵀ q_b)``, and the integrated gyro over the same interval in the sensor frame,
 ``θ_s = ∫ ω dt``, obey ``θ_p ≈ R_ps θ_s`` (to first order in the frame interval). ``R_ps`` is the
 least-squares rotation of Wahba's problem (Kabsch: SVD of ``Σ θ_p θ_sᵀ``), any rotation, not a
-small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them), so the axes vary; a gyro bias is fitted from the residuals and the fit repeated (the gyro is
+small correction; pairs beyond 5 median residuals are dropped and the fit repeated. The pairs are
+frames 1, 2, 4, ... 32 intervals apart (the gyro preintegrated between them, for the rotation only),
+so the axes vary; a gyro bias is fitted from the residuals and the fit repeated (the gyro is
 preintegrated once: the bias enters each frame interval's rotation to first order, ``ΔR Exp(J_Rg b)``
 (the preintegration's bias Jacobian),
 and the spans are composed again, as quaternions). It is
@@ -13,8 +15,6 @@ small against the first); its uncertainty is a delete-one-block jackknife (by ra
 the correlation, the whole fit's outliers held).
 """
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 
@@ -41,19 +41,23 @@ def _norms(v) -> np.ndarray:
 
 
 def _fit(th_p, th_s):
+    """Kabsch fit of the pairs (P, 3), refit without those beyond 5 median residuals: the rotation,
+    its singular values, the pairs kept (P,) bool and their ``th_p``, ``th_s`` (K, 3)."""
     R, S = _kabsch(th_p, th_s)
     r = _norms(th_p - th_s @ R.T)
     keep = r <= 5 * np.median(r) + 1e-12
-    R, S = _kabsch(th_p[keep], th_s[keep])
-    return R, S, keep
+    tp, ts = th_p[keep], th_s[keep]
+    R, S = _kabsch(tp, ts)
+    return R, S, keep, tp, ts
 
 
-def _jackknife(th_p, th_s, used, R, blocks) -> np.ndarray:
+def _jackknife(tp, ts, used, R, blocks) -> np.ndarray:
     """Delete-one-block jackknife covariance (3, 3) of the fitted rotation ``R`` (rotation vector of
-    ``Rᵀ R_b``, sensor frame) over ``blocks`` contiguous blocks of pairs, by rank updates: each
-    block's correlation subtracted from the whole's, the outliers of the whole fit (``used``) held."""
-    edges = np.linspace(0, len(th_p), blocks + 1).astype(int)
-    H_b = np.array([th_p[i:j][used[i:j]].T @ th_s[i:j][used[i:j]] for i, j in zip(edges[:-1], edges[1:])])
+    ``Rᵀ R_b``, sensor frame) over ``blocks`` contiguous blocks of the pairs (``used`` (P,) bool),
+    by rank updates: each block's correlation subtracted from the whole's, the outliers of the whole
+    fit held (``tp``, ``ts`` (K, 3) the pairs it used)."""
+    edges = np.concatenate([[0], np.cumsum(used)])[np.linspace(0, len(used), blocks + 1).astype(int)]
+    H_b = np.array([tp[i:j].T @ ts[i:j] for i, j in zip(edges[:-1], edges[1:])])
     H = H_b.sum(axis=0)
     return jackknife_spread([quat.log(quat.from_matrix(R.T @ _rotation_of(H - Hb)[0])) for Hb in H_b])
 
@@ -64,7 +68,7 @@ def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
     built once for every gyro bias :func:`_interval_rotations` is asked for.
 
     Returns ``[(k, grid, both, short)]`` per block: the frame intervals ``k`` it gives, its grid
-    (``accel`` the gyro array itself, unused), the indices of its epoch intervals they are (consecutive
+    (no ``accel``: preintegrated for the rotation only), the indices of its epoch intervals they are (consecutive
     frames, no virtual epoch between) and whether each is no longer than ``max_gap``.
     """
     rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
@@ -76,9 +80,7 @@ def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
         i0 = max(int(np.searchsorted(t_imu, tf[f0])) - 3, 0)            # the stencils' samples around
         i1 = min(int(np.searchsorted(t_imu, tf[f1], side="right")) + 3, len(t_imu))
         sub = slice(i0, i1)
-        grid = build_grid(t_imu[sub], gyro[sub], gyro[sub], np.zeros(i1 - i0, bool), tf[f0:f1 + 1], tf[f0],
-                          max_steps)
-        grid = replace(grid, accel=grid.gyro)      # preintegrated for the rotation only: one array
+        grid = build_grid(t_imu[sub], gyro[sub], None, np.zeros(i1 - i0, bool), tf[f0:f1 + 1], tf[f0], max_steps)
         fr, ep = grid.epoch_frame, grid.epochs
         both = (fr[:-1] >= 0) & (fr[1:] >= 0)      # consecutive frames, no virtual epoch between
         short = (grid.t[ep[1:]] - grid.t[ep[:-1]])[both] <= max_gap
@@ -98,25 +100,42 @@ def _interval_rotations(grids, F):
     J = np.zeros((F - 1, 3, 3))
     valid = np.zeros(F - 1, bool)
     for k, grid, both, short in grids:
-        d = preintegrate(grid, np.zeros(3), np.zeros(3), jacobians=True)
+        d = preintegrate(grid, np.zeros(3), None, jacobians=True, rotation_only=True)
         dR[k] = np.take(d.dR, both, axis=0)
         J[k] = np.take(d.J_Rg, both, axis=0)
         valid[k] = short
     return dR, J, valid
 
 
-def _spans(dq, valid, levels):
-    """Rotations over spans of 1, 2, 4, ... frame intervals from those of single intervals
-    (quaternions (C, 4)): yields ``(first frame, span, quaternions)`` per level (valid spans only)."""
-    qs = dq
+def _span_starts(valid, levels) -> list:
+    """First frames (P_j,) of the valid spans of 1, 2, 4, ... ``2^(levels-1)`` frame intervals, per
+    level, from the validity (C,) of single intervals (a span is valid when all its intervals are)."""
+    out = []
     for j in range(levels):
-        n = 1 << j
         if j:
-            half = n >> 1
-            qs = quat.multiply(qs[:-half], qs[half:])
+            half = 1 << (j - 1)
             valid = valid[:-half] & valid[half:]
-        first = np.flatnonzero(valid)
-        yield first, n, np.take(qs, first, axis=0)       # a row gather (qs[valid] is slower)
+        out.append(np.flatnonzero(valid))
+    return out
+
+
+def _span_rotations(dq, starts) -> np.ndarray:
+    """Rotations (P, 4) over the spans of :func:`_span_starts` (level after level) from those of
+    single intervals ``dq`` (C, 4), composed by doubling."""
+    out = np.empty((sum(map(len, starts)), 4))
+    qs, o = dq, 0
+    for j, first in enumerate(starts):
+        dst = out[o:o + len(first)]
+        if j == len(starts) - 1 and j:          # the last level: only its valid spans
+            half = 1 << (j - 1)
+            dst[:] = quat.multiply(np.take(qs, first, axis=0), np.take(qs, first + half, axis=0))
+        else:
+            if j:
+                half = 1 << (j - 1)
+                qs = quat.multiply(qs[:-half], qs[half:])
+            np.take(qs, first, axis=0, out=dst)      # a row gather (qs[valid] is slower)
+        o += len(first)
+    return out
 
 
 def _vectors(q) -> np.ndarray:
@@ -148,18 +167,17 @@ def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
     dq = quat.from_matrix(dR)
     J = J.reshape(-1, 3)
     del dR
-    as_vectors = lambda dq: np.concatenate([_vectors(q) for _, _, q in _spans(dq, valid, levels)])  # noqa: E731
+    starts = _span_starts(valid, levels)
+    th_s0 = _vectors(_span_rotations(dq, starts))
 
     def sensor(bias):
-        return th_s0 if not np.any(bias) else as_vectors(quat.multiply(dq, quat.exp((J @ bias).reshape(-1, 3))))
+        return th_s0 if not np.any(bias) else _vectors(_span_rotations(quat.multiply(dq, quat.exp(
+            (J @ bias).reshape(-1, 3))), starts))
 
-    th_p, th_s0, h = [], [], []
-    for a, n, q in _spans(dq, valid, levels):
-        th_p.append(_vectors(quat.multiply(quat.conjugate(np.take(qp, a, axis=0)), np.take(qp, a + n, axis=0))))
-        th_s0.append(_vectors(q))
-        h.append(tf[a + n] - tf[a])
-    th_s0 = np.concatenate(th_s0)
-    return np.concatenate(th_p), sensor, np.concatenate(h)
+    a = np.concatenate(starts)
+    b = a + np.repeat(1 << np.arange(levels), list(map(len, starts)))
+    th_p = _vectors(quat.multiply(quat.conjugate(np.take(qp, a, axis=0)), np.take(qp, b, axis=0)))
+    return th_p, sensor, tf[b] - tf[a]
 
 
 def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angle=2.5, max_gap=0.1, levels=6,
@@ -216,16 +234,15 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
             out["pairs"] = int(len(sel))
             return out
         th_p, th_s = np.take(th_p_all, sel, axis=0), np.take(th_s, sel, axis=0)
-        R, S, used = _fit(th_p, th_s)
+        R, S, used, tp, ts = _fit(th_p, th_s)
         if it < iterations:     # residual ≈ R b h: the gyro bias (sensor frame), least squares
-            e = (th_p[used] - th_s[used] @ R.T) @ R
+            e = (tp - ts @ R.T) @ R
             hh = h[sel][used]
             bias = bias - (hh @ e) / (hh @ hh)
     out["pairs"] = int(len(th_p))
     R_stated = quat.to_matrix(stated_q)
     diff = quat.log(quat.from_matrix(R_stated.T @ R))                # paddle ← sensor error, sensor frame
-    cov = _jackknife(th_p, th_s, used, R, blocks)
-    tp, ts = th_p[used], th_s[used]
+    cov = _jackknife(tp, ts, used, R, blocks)
     H, n2 = tp.T @ ts, float(np.einsum("ij,ij->", tp, tp) + np.einsum("ij,ij->", ts, ts))
     # Σ |θ_p − M θ_s|² = Σ |θ_p|² + Σ |θ_s|² − 2 tr(Mᵀ H) for a rotation M
     rms = lambda M: float(np.sqrt(max(n2 - 2.0 * np.sum(M * H), 0.0) / len(tp)))
