@@ -1,4 +1,7 @@
-"""Calibration end to end on rendered chessboards; pattern parsing and bad input."""
+"""Calibration end to end on rendered chessboards; pattern parsing and bad input.
+
+The two tests on the rendered calibration set (about 10 s of CPU: rendering and finding the corners of
+14 views) are marked ``slow``: CI runs them, the fast suite keeps the one-view corner check."""
 import json
 import shutil
 
@@ -49,6 +52,7 @@ def test_rendered_corners_are_where_the_camera_projects_them():
     assert err < 0.5
 
 
+@pytest.mark.slow
 def test_calibration_recovers_the_rig(calibrated):
     rig = load_rig()
     cal, report = calibrated
@@ -67,6 +71,7 @@ def test_calibration_recovers_the_rig(calibrated):
     assert np.linalg.norm(Xt - X) < 0.01
 
 
+@pytest.mark.slow
 def test_too_few_views(image_dir, tmp_path):
     from strokelab.cli import main
 
