@@ -85,8 +85,18 @@ class Trajectory:
         a long trajectory is not copied for the interpolation).
         """
         t = np.asarray(t, dtype=float).reshape(-1)
+        return Trajectory(t, *self._resampled(t, ("p", "q", "v", "w"), block))
+
+    def poses_at(self, t: np.ndarray, block: int = 1 << 16) -> tuple:
+        """Positions (K, 3) m and quaternions (K, 4) (world frame) at times ``t`` (K,) s:
+        :meth:`interpolate`'s values without the velocities."""
+        return self._resampled(np.asarray(t, dtype=float).reshape(-1), ("p", "q"), block)
+
+    def _resampled(self, t, fields, block) -> list:
+        """The ``fields`` (names among p, q, v, w) at the times ``t`` (K,) as :meth:`interpolate`
+        computes them, one (K, k) array each."""
         tc = np.clip(t, self.t[0], self.t[-1])
-        out = [np.empty((len(t), k)) for k in (3, 4, 3, 3)]
+        out = [np.empty((len(t), getattr(self, f).shape[1])) for f in fields]
         for i in range(0, len(t), block):
             part = tc[i:i + block]
             # the samples around these times, the intervals chosen as Slerp chooses them (a time at a
@@ -94,14 +104,15 @@ class Trajectory:
             lo = max(int(np.searchsorted(self.t, part.min())) - 1, 0)
             hi = min(max(int(np.searchsorted(self.t, part.max())) + 1, lo + 2), len(self.t))
             src = self.slice(max(min(lo, hi - 2), 0), hi)
-            lin = lambda a: np.stack([np.interp(part, src.t, a[:, k]) for k in range(a.shape[1])], axis=1)  # noqa: E731
-            if len(src) == 1:
-                q = np.repeat(src.q, len(part), axis=0)
-            else:
-                q = quat.slerp(src.t, src.q, part)   # scipy's Slerp, compiled
-            for o, x in zip(out, (lin(src.p), q, lin(src.v), lin(src.w))):
-                o[i:i + block] = x
-        return Trajectory(t, *out)
+            for o, f in zip(out, fields):
+                if f != "q":
+                    a = getattr(src, f)
+                    o[i:i + block] = np.stack([np.interp(part, src.t, a[:, k]) for k in range(a.shape[1])], axis=1)
+                elif len(src) == 1:
+                    o[i:i + block] = np.repeat(src.q, len(part), axis=0)
+                else:
+                    o[i:i + block] = quat.slerp(src.t, src.q, part)   # scipy's Slerp, compiled
+        return out
 
     @classmethod
     def from_poses(cls, t: np.ndarray, p: np.ndarray, q: np.ndarray) -> "Trajectory":

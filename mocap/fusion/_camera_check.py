@@ -41,23 +41,13 @@ def _points(traj, obs, markers, rows):
     ``rows`` (K,) giving (K, 3), for rows among ``rows`` (K₀,) (the trajectory interpolated once,
     at their frames)."""
     frames = np.unique(np.asarray(obs.pix_frame)[rows])
-    p, q = _poses_at(traj, np.asarray(obs.t, float)[frames])
+    p, q = traj.poses_at(np.asarray(obs.t, float)[frames])
     m = np.asarray(markers, float)
 
     def points(k):
         i = np.searchsorted(frames, np.asarray(obs.pix_frame)[k])
         return p[i] + quat.rotate(q[i], m[np.asarray(obs.pix_marker)[k]])
     return points
-
-
-def _poses_at(traj, t) -> tuple:
-    """Positions (K, 3) m and quaternions (K, 4) of ``traj`` (world frame) at the times ``t`` (K,)
-    s, clamped to its span: :meth:`mocap.base.Trajectory.interpolate`'s values (linear, slerp)
-    without its velocities, which the check does not use."""
-    tc = np.clip(t, traj.t[0], traj.t[-1])
-    p = np.stack([np.interp(tc, traj.t, traj.p[:, k]) for k in range(3)], axis=1)
-    q = quat.slerp(traj.t, traj.q, tc) if len(traj.t) > 1 else np.repeat(traj.q, len(tc), axis=0)
-    return p, q
 
 
 def _spread(rows, n):

@@ -96,6 +96,8 @@ def test_interpolate_block_by_block_equals_all_at_once():
         got = traj.interpolate(tq, block=block)
         assert np.array_equal(got.q, ref_q)
         assert np.array_equal(got.p[:, 1], np.interp(tc, t, traj.p[:, 1]))
+        p, q_at = traj.poses_at(tq, block=block)             # the poses alone: the same values
+        assert np.array_equal(p, got.p) and np.array_equal(q_at, got.q)
 
 
 def test_gain_store_reads_back_what_the_filter_wrote():
