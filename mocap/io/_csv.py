@@ -131,7 +131,7 @@ def stream_arrays(frame: pd.DataFrame, *groups) -> tuple:
     column of :func:`read_csv`, or a column of its block) that array is returned, not a copy:
     the caller must not write into it (the DataFrame would change). Otherwise a copy.
     """
-    return tuple(_stored(frame, g) if isinstance(g, str) else _stored(frame, tuple(g)) for g in groups)
+    return tuple(_stored(frame, g) for g in groups)
 
 
 def _stored(frame: pd.DataFrame, group) -> np.ndarray:
