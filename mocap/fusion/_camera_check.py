@@ -323,6 +323,11 @@ def no_pose_cause(obs, rec, info) -> str:
     cams = rec.markers["camera"].nunique() if rec.markers is not None else 0
     if cams < 2:
         return f"markers.csv has blobs of {cams} camera(s): triangulation needs two"
+    seen, frames, posable = _markers_in_view(rec.markers)
+    if posable == 0:
+        return (f"the markers were hardly in view: {seen} blobs in {frames} frames, and in no frame did two cameras "
+                "each see three (a pose needs them): the cameras (session.json cameras[] R, t) do not look where "
+                "the paddle moved, or its LEDs were off")
     wide = info.get("camera_check", {}).get("wide_labelling") == "tried, too few poses"
     also = f" (also with gates of {WIDE_GATES[-1]['epipolar_gate']:g} px)" if wide else ""
     ambiguous = int(obs.info.get("ambiguous_frames", 0))
@@ -333,3 +338,12 @@ def no_pose_cause(obs, rec, info) -> str:
                 "(cameras[].K, dist, R, t) is off, or the cameras did not see the markers at the same time")
     return (f"the triangulated points never match the paddle's marker layout{also}: session.json paddle.markers "
             "or the camera calibration (cameras[]) is off")
+
+
+def _markers_in_view(markers) -> tuple:
+    """markers.csv's finite blobs, its frames (distinct times) and the frames in which at least two
+    cameras each have three blobs or more (a necessary condition for a paddle pose)."""
+    finite = markers[np.isfinite(markers["u"].to_numpy(float)) & np.isfinite(markers["v"].to_numpy(float))]
+    per_camera = finite.groupby(["t", "camera"], observed=True).size()
+    posable = int(((per_camera >= 3).groupby(level=0).sum() >= 2).sum())
+    return len(finite), int(markers["t"].nunique()), posable

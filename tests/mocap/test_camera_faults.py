@@ -98,3 +98,14 @@ def test_with_four_cameras_the_one_that_disagrees_is_named_even_the_reference():
         assert bias[0][2] == pytest.approx(0.5, abs=0.1)
         e = trajectory_errors(res.trajectory, truth)
         assert e["position_mm"] < 2 * e0["position_mm"] and e["orientation_deg"] < 2 * e0["orientation_deg"]
+
+
+def test_markers_out_of_view_are_named_as_the_likely_cause():
+    """A rig whose cameras hardly see the paddle (here: every blob but one camera's first ten gone)."""
+    rec = simulate_session(n_strokes=2, seed=3)
+    m = rec.markers.copy()
+    gone = np.ones(len(m), bool)
+    gone[np.flatnonzero((m["camera"] == "ir0").to_numpy())[:10]] = False
+    m.loc[gone, ["u", "v"]] = np.nan
+    with pytest.raises(InputError, match="likely cause: the markers were hardly in view: 10 blobs"):
+        fuse(replace(rec, streams={**rec.streams, "markers": m}))
