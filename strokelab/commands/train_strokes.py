@@ -26,7 +26,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--source", choices=SOURCES, default=None,
                         help="stream to segment (default: poses, else truth, else imu)")
     parser.add_argument("--C", type=float, default=None,
-                        help="inverse regularisation strength of both classifiers (default 1.0 decision, 0.1 types)")
+                        help="inverse regularisation strength of both classifiers (default 1.0 for both)")
     add_force(parser, "MODEL")
 
 
