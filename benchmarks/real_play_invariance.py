@@ -340,6 +340,35 @@ def cut_independent(st: Strokes) -> np.ndarray:
                       core.sum(1) * dt])
 
 
+def penalised_discriminant(X: np.ndarray, y: np.ndarray, sess: np.ndarray, lam: float):
+    """Standardisation (mean, scale) and the 4 discriminant directions V (d, 4) maximising the between-type
+    scatter against the within-type stroke scatter plus ``lam`` times the scatter of the session means about
+    their type's mean (a soft penalty on what separates sessions of one type), on standardised X (n, d)."""
+    from scipy.linalg import eigh
+
+    mu, sd = X.mean(0), X.std(0) + 1e-9
+    Z = (X - mu) / sd
+    types = np.unique(y)
+    T = np.array([Z[y == t].mean(0) for t in types])
+    Sb = np.cov(T.T, bias=True)
+    Sw = np.cov((Z - T[np.searchsorted(types, y)]).T, bias=True)
+    ss = np.unique(sess)
+    M = np.array([Z[sess == s].mean(0) for s in ss])
+    ty = np.array([y[sess == s][0] for s in ss])
+    Ss = np.cov((M - T[np.searchsorted(types, ty)]).T, bias=True)
+    d = X.shape[1]
+    _, V = eigh(Sb, Sw + lam * Ss + 1e-3 * np.eye(d))
+    return mu, sd, V[:, ::-1][:, :len(types) - 1]
+
+
+def discriminant(st: Strokes, X: np.ndarray, chosen: list, lams=(0.0, 0.3, 1.0, 3.0, 10.0)):
+    """The shipped classifier on the session-penalised discriminant projection of X, ``lam`` nested."""
+    def proba(lam, tr, te):
+        mu, sd, V = penalised_discriminant(X[tr], st.y[tr], st.sess[tr], lam)
+        return _fit_proba(((X[tr] - mu) / sd) @ V, st.y[tr], ((X[te] - mu) / sd) @ V)
+    return nested(list(lams), proba, chosen)
+
+
 def variants(st: Strokes) -> dict:
     """name → factory(chosen) → run(st, train, test) → probabilities (``chosen``: the list a nested variant
     appends its choices to)."""
@@ -354,6 +383,8 @@ def variants(st: Strokes) -> dict:
            "cut-independent shipped": lambda c: fixed(cut_independent(st)),
            **{f"nuisance projection r {r} fixed (sensitivity)": (lambda r: lambda c: projected(st, st.F, c, (r,)))(r)
               for r in (2, 4, 8)},
+           **{f"session-penalised discriminant lam {v:g} fixed (sensitivity)": (
+               lambda v: lambda c: discriminant(st, st.F, c, (v,)))(v) for v in (0.0, 1.0, 10.0)},
            **{f"time-warped {w} fixed (sensitivity)": (lambda w: lambda c: fixed(
                window_stats(time_warped(st.W, w), st.shape)))(w) for w in WARPS}}
     for name, make in (("time-warped", lambda c: nested(list(WARPS), lambda w, tr, te: _fit_proba(
@@ -365,6 +396,7 @@ def variants(st: Strokes) -> dict:
                        ("invariant selection", lambda c: selection(st, np.hstack([st.F, window_stats(frame, st.shape)
                                                                                    [:, :24]]), c)),
                        ("nuisance projection", lambda c: projected(st, st.F, c)),
+                       ("session-penalised discriminant", lambda c: discriminant(st, st.F, c)),
                        ("shipped + time-warped", lambda c: nested(list(WARPS), lambda w, tr, te: _fit_proba(
                            np.hstack([st.F, warped[w][:, :24]])[tr], st.y[tr],
                            np.hstack([st.F, warped[w][:, :24]])[te]), c)),
