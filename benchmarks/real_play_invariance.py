@@ -30,12 +30,21 @@ order, as benchmarks/real_play_types.py), two parts:
    - ``invariant selection``: the features ranked on the training strokes by the ratio of their
      between-type to their between-session-within-type variance, the top ``k`` kept, ``k`` and ``C``
      chosen nested (fewer, session-stable features, stronger regularisation).
+   - ``cut-independent shipped``: the shipped features that depend on where the bout was cut
+     (:data:`CUT_FEATURES`) replaced by the same over the fixed ±0.5 s window;
+   - ``nuisance projection``: the ``r`` directions in which session means deviate most from their type's
+     mean projected out (``r`` nested), also after the time warp;
+   - ``session-penalised discriminant``: the 4 directions maximising the type scatter against the stroke
+     scatter plus ``λ`` times the session-within-type scatter;
+   - combinations: shipped + time-warped features, their ensemble (geometric mean), time warp + rotation
+     augmentation; rows ending in ``fixed (sensitivity)`` fix one option and choose nothing.
 
 Every choice (``A``, ``k``, ``C``, ``WARP``) is made by leave-one-block-out over the outer fold's training
 blocks (nested); the held-out session or block is never seen.
 
 Usage: ``python benchmarks/real_play_invariance.py [--part 1|2] [--variants NAME,...]``
-(part 2 about 15 minutes on a loaded 2-core machine).
+(part 2: about 40 minutes on a loaded 2-core machine; the rotation augmentation and the nested rows take
+most of it; the figures are in data/models/README.md, "A seventh look").
 """
 from __future__ import annotations
 
