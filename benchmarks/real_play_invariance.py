@@ -21,6 +21,8 @@ order, as benchmarks/real_play_types.py), two parts:
      and their cross product: unchanged by any turn of the watch about the forearm;
    - ``+ reversal undone``: the watch's 180° turn about its face normal undone per stroke (force x < 0
      around the peak, no labels) before the frame;
+   - ``principal frame`` (``+ up``): gyro and force in each stroke's own principal axes of its angular
+     rate (:func:`principal_frame`), unchanged by any turn of the watch (and the up direction in them);
    - ``amplitude-normalised``: every component divided by the stroke's peak norm (gyro by peak ``|ω|``,
      force by peak ``|f|``), log peaks kept in the shape features;
    - ``time-warped``: the window spans ``WARP`` half-widths of the stroke's own ``|ω|`` peak (half-maximum
@@ -142,6 +144,20 @@ def forearm_frame(W: np.ndarray) -> np.ndarray:
         v = W[..., k:k + 3]
         out += [(v * u).sum(-1), (v * h).sum(-1), (v * c).sum(-1)]
     return np.stack(out, axis=-1)
+
+
+def principal_frame(W: np.ndarray) -> np.ndarray:
+    """Gyro, force and up (n, T, 9) in each stroke's own principal frame: e1 the main axis of its angular
+    rate over the ±CORE core (signed so that ω·e1 > 0 at the peak), e2 the second (signed so that the core's
+    mean force along it is positive), e3 = e1 × e2. Unchanged by any turn of the watch on the wrist."""
+    core = W[:, HALF - CORE:HALF + CORE + 1, 0:3]
+    _, _, Vt = np.linalg.svd(core - core.mean(1, keepdims=True), full_matrices=False)    # (n, 3, 3) rows = axes
+    e1, e2 = Vt[:, 0], Vt[:, 1]
+    e1 = e1 * np.sign((W[:, HALF, 0:3] * e1).sum(-1) + 1e-12)[:, None]
+    f = W[:, HALF - CORE:HALF + CORE + 1, 3:6].mean(1)
+    e2 = e2 * np.sign((f * e2).sum(-1) + 1e-12)[:, None]
+    E = np.stack([e1, e2, np.cross(e1, e2)], axis=1)                                     # (n, 3, 3)
+    return np.concatenate([np.einsum("nij,ntj->nti", E, W[..., k:k + 3]) for k in (0, 3, 6)], axis=-1)
 
 
 def amplitude_normalised(W6: np.ndarray) -> np.ndarray:
@@ -390,6 +406,9 @@ def variants(st: Strokes) -> dict:
                                                                                   st.shape)),
            "amplitude-normalised": lambda c: fixed(window_stats(amplitude_normalised(W6), st.shape)),
            "cut-independent shipped": lambda c: fixed(cut_independent(st)),
+           "principal frame": lambda c: fixed(window_stats(principal_frame(st.W)[..., :6], st.shape)),
+           "principal frame + up": lambda c: fixed(np.hstack([window_stats(principal_frame(st.W)[..., :6], st.shape),
+                                                              principal_frame(st.W)[:, HALF, 6:9]])),
            **{f"nuisance projection r {r} fixed (sensitivity)": (lambda r: lambda c: projected(st, st.F, c, (r,)))(r)
               for r in (2, 4, 8)},
            **{f"session-penalised discriminant lam {v:g} fixed (sensitivity)": (
