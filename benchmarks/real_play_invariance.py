@@ -7,7 +7,8 @@ order, as benchmarks/real_play_types.py), two parts:
    where the peak sits in it (are the bouts whole strokes?), the specific force along the watch's x at
    the peak (negative: the watch reversed along the forearm), the angular rate along gravity at the
    peak (its sign: forehand / backhand, or a mirrored player), and the up direction in the watch frame
-   at the peak. Then, per feature set, how the variance of the standardised features splits: between
+   at the peak; the strokes whose peak falls on another phase of the swing; the sessions the block mates in
+   training make worse (LOSO against LOBO). Then, per feature set, how the variance of the standardised features splits: between
    types, between sessions of one type, between recording blocks (η², mean over the features), and the
    nearest-session-mean check (is a stroke's session's mean nearer a same-type session or a block mate).
 2. **Variants**, each leave-one-session-out (LOSO) and leave-one-block-out (LOBO), the classifier alone
@@ -458,6 +459,28 @@ def variance_split(X: np.ndarray, st: Strokes) -> str:
             f"(random: {400 / X.shape[1]:.0f} %)")
 
 
+def phase_and_block_mates(st: Strokes) -> None:
+    """Strokes whose peak angular rate points against their session's median direction at the peak (the
+    peak on another phase of the swing) and how often the shipped classifier gets them right; and the
+    sessions called worse when their block mates are in training (LOSO against LOBO, classifier alone)."""
+    fit = lambda tr, te: _fit_proba(st.F[tr], st.y[tr], st.F[te])
+    right = {name: outer(st, g, fit).argmax(1) == st.y for name, g in (("LOSO", st.sess), ("LOBO", st.blk))}
+    opposite = np.zeros(len(st.y), bool)
+    worse, lost = [], 0
+    for s in np.unique(st.sess):
+        m = st.sess == s
+        u = st.W[m, HALF, 0:3] / np.linalg.norm(st.W[m, HALF, 0:3], axis=1, keepdims=True)
+        opposite[m] = u @ np.median(u, 0) < 0
+        if right["LOBO"][m].mean() - right["LOSO"][m].mean() >= 0.10:
+            worse.append(st.names[s])
+            lost += int(right["LOBO"][m].sum() - right["LOSO"][m].sum())
+    print(f"  peaks on another phase of the swing: {int(opposite.sum())} of {len(st.y)} strokes, right LOSO "
+          f"{100 * right['LOSO'][opposite].mean():.0f} % against {100 * right['LOSO'][~opposite].mean():.0f} % for "
+          f"the others")
+    print(f"  sessions ≥ 10 points worse LOSO than LOBO (block mates in training): {len(worse)} of {len(st.names)}, "
+          f"{lost} strokes; better: {sum(right['LOSO'][st.sess == s].mean() - right['LOBO'][st.sess == s].mean() >= 0.1 for s in np.unique(st.sess))}")
+
+
 def part_diagnosis(st: Strokes) -> None:
     print("== 1. per session (sensor frame; pre / post: peak − start, end − peak of the bout, s)")
     print(f"  {'session':<40} {'type':<13} {'Hz':>5} {'gaps':>4} {'n':>3} {'peak|w|':>7} {'dur':>5} {'pre':>5} "
@@ -472,6 +495,7 @@ def part_diagnosis(st: Strokes) -> None:
               f"{np.median(ref.t_end - ref.t_start):5.2f} {np.median(ref.hit_time - ref.t_start):5.2f} "
               f"{np.median(ref.t_end - ref.hit_time):5.2f} {np.median(f[:, 0]):6.1f} {np.median((w * u).sum(1)):7.1f}  "
               + " ".join(f"{c:+.2f}" for c in up))
+    phase_and_block_mates(st)
     W6 = st.W[..., :6]
     print("== variance of the standardised features (η², mean over features)")
     for name, X in (("shipped type features", st.F), ("window stats, sensor frame", window_stats(W6, st.shape)),
