@@ -69,23 +69,26 @@ def _state_chunks(grid: Grid, p, v, R, bg, ba, gravity, blend: bool, chunk: int)
         owner = np.clip(np.searchsorted(ep, n, side="right") - 1, 0, E - 2)
         at_epoch = np.zeros(b - a, bool)
         at_epoch[ep[c0:c1 + 1][ep[c0:c1 + 1] < b] - a] = True
-        tau = (grid.t[a:b] - take(grid.t, take(ep, owner)))[:, None]
+        # the state's epoch: the owner, but the last epoch's own state at the last epoch (whose
+        # interval owner is E-2: its deltas end there)
+        own = np.where(n == ep[-1], E - 1, owner)
+        tau = (grid.t[a:b] - take(grid.t, take(ep, own)))[:, None]
         local = n - ep[c0]
         none = at_epoch | (local < 0)                # no delta: at an epoch, or before the first
         local = np.maximum(local, 0)
         pR, pv, pp = take(d.part_R, local), take(d.part_v, local), take(d.part_p, local)
         pR[none], pv[none], pp[none] = np.eye(3), 0.0, 0.0
-        R0, v0 = take(R, owner), take(v, owner)
+        R0, v0 = take(R, own), take(v, own)
         Rn = R0 @ pR
         vn = v0 + g * tau + np.einsum("nij,nj->ni", R0, pv)
-        pn = take(p, owner) + v0 * tau + 0.5 * g * tau**2 + np.einsum("nij,nj->ni", R0, pp)
+        pn = take(p, own) + v0 * tau + 0.5 * g * tau**2 + np.einsum("nij,nj->ni", R0, pp)
         if blend and E > 1:
             pn, vn, Rn = _blend(p, v, R, g, d, c0, c1, owner, at_epoch, tau, pn, vn, Rn)
         q = quat.make_continuous(quat.from_matrix(Rn))
         if q_last is not None and q[0] @ q_last < 0:
             q = -q
         q_last = q[-1]
-        w = np.einsum("nij,nj->ni", Rn, grid.gyro[a:b] - take(bg, owner))
+        w = np.einsum("nij,nj->ni", Rn, grid.gyro[a:b] - take(bg, own))
         yield n, {"p": pn, "v": vn, "q": q, "w": w}
 
 
@@ -129,7 +132,8 @@ def _chunk_states(a, b, c0, ep, t, gyro, select, p, v, R, bg, g, part, dt, mis, 
         if not select[n]:
             continue
         at_epoch = n == ep[o] or (o + 1 < E and n == ep[o + 1])
-        tau = t[n] - t[ep[o]]
+        s = o + 1 if o + 1 < E and n == ep[o + 1] else o   # the state's epoch: the last epoch's own at it
+        tau = t[n] - t[ep[s]]
         none = at_epoch or n < ep[c0]                  # no delta: at an epoch, or before the first
         loc = max(n - ep[c0], 0)
         for r in range(3):
@@ -138,14 +142,14 @@ def _chunk_states(a, b, c0, ep, t, gyro, select, p, v, R, bg, g, part, dt, mis, 
                 pR[r, c] = (1.0 if r == c else 0.0) if none else part_R[loc, r, c]
         for r in range(3):
             for c in range(3):
-                Rn[r, c] = R[o, r, 0] * pR[0, c] + R[o, r, 1] * pR[1, c] + R[o, r, 2] * pR[2, c]
-            rpv = R[o, r, 0] * pv[0] + R[o, r, 1] * pv[1] + R[o, r, 2] * pv[2]
-            rpp = R[o, r, 0] * pp[0] + R[o, r, 1] * pp[1] + R[o, r, 2] * pp[2]
-            out_v[i, r] = v[o, r] + g[r] * tau + rpv
-            out_p[i, r] = p[o, r] + v[o, r] * tau + 0.5 * g[r] * tau**2 + rpp
-        if blend and E > 1:
+                Rn[r, c] = R[s, r, 0] * pR[0, c] + R[s, r, 1] * pR[1, c] + R[s, r, 2] * pR[2, c]
+            rpv = R[s, r, 0] * pv[0] + R[s, r, 1] * pv[1] + R[s, r, 2] * pv[2]
+            rpp = R[s, r, 0] * pp[0] + R[s, r, 1] * pp[1] + R[s, r, 2] * pp[2]
+            out_v[i, r] = v[s, r] + g[r] * tau + rpv
+            out_p[i, r] = p[s, r] + v[s, r] * tau + 0.5 * g[r] * tau**2 + rpp
+        if blend and E > 1 and not at_epoch:           # at an epoch: its own state, nothing to spread
             j = o - c0
-            alpha = 0.0 if at_epoch else tau / (dt[j] if dt[j] > 0 else 1.0)
+            alpha = tau / (dt[j] if dt[j] > 0 else 1.0)
             for r in range(3):
                 out_p[i, r] += alpha * mis_p[j, r]
                 out_v[i, r] += alpha * mis_v[j, r]
@@ -157,8 +161,8 @@ def _chunk_states(a, b, c0, ep, t, gyro, select, p, v, R, bg, g, part, dt, mis, 
         else:
             out_R[i] = Rn
         for r in range(3):
-            out_w[i, r] = (out_R[i, r, 0] * (gyro[n, 0] - bg[o, 0]) + out_R[i, r, 1] * (gyro[n, 1] - bg[o, 1])
-                           + out_R[i, r, 2] * (gyro[n, 2] - bg[o, 2]))
+            out_w[i, r] = (out_R[i, r, 0] * (gyro[n, 0] - bg[s, 0]) + out_R[i, r, 1] * (gyro[n, 1] - bg[s, 1])
+                           + out_R[i, r, 2] * (gyro[n, 2] - bg[s, 2]))
         i += 1
 
 

@@ -16,7 +16,9 @@ import pytest
 
 from mocap.fusion import (ErrorStateKF, SharedPreintegration, fuse, imu_noise, imu_rate_states, imu_rate_trajectory,
                           initial_state, paddle_trajectory, rest_mask)
-from mocap.inertial import interpolate_cubic, preintegrate
+from mocap.base import Trajectory
+from mocap.base import rotations as quat
+from mocap.inertial import interpolate_cubic, preintegrate, sensor_to_paddle
 from mocap.optical import blob_table, optical_observations
 from mocap.sim import simulate_session
 
@@ -126,6 +128,27 @@ def test_chunked_imu_rate_output_equals_one_chunk(session, blend):
     for a in (one, small):
         for name in ("t", "p", "q", "v", "w"):
             assert np.allclose(getattr(a, name), getattr(whole, name), rtol=0, atol=1e-12), name
+
+
+@pytest.mark.parametrize("blend", [True, False])
+def test_imu_rate_output_ends_at_the_last_epoch_state(session, blend):
+    """The last IMU-rate sample is the last epoch's own state (it was epoch E-2's propagated with no
+    deltas), in the compiled and the numpy code, and agrees with truth as well as the samples before it."""
+    rec, obs = session
+    fwd = _run(rec, obs, "pixels", True)
+    st = {"p": fwd.p, "v": fwd.v, "R": fwd.R, "bg": fwd.bg, "ba": fwd.ba}
+    paddle, keep = rec.rig.paddle, fwd.grid.original
+    assert fwd.grid.epochs[-1] == len(fwd.grid.t) - 1 and keep[-1]
+    compiled = imu_rate_trajectory(fwd.grid, st, rec.rig.gravity, blend, paddle, keep)
+    numpy = paddle_trajectory(fwd.grid.t, imu_rate_states(fwd.grid, *st.values(), rec.rig.gravity, blend), paddle, keep)
+    p_end, _, q_end = sensor_to_paddle(fwd.p[-1:], fwd.v[-1:], quat.from_matrix(fwd.R[-1:]), np.zeros((1, 3)),
+                                       paddle.imu_position, paddle.imu_quaternion)
+    truth = Trajectory.from_frame(rec.truth).interpolate(compiled.t[-30:])
+    for out in (compiled, numpy):
+        np.testing.assert_allclose(out.p[-1], p_end[0], rtol=0, atol=1e-12)
+        assert abs(out.q[-1] @ q_end[0]) > 1 - 1e-15
+        err = np.linalg.norm(out.p[-30:] - truth.p, axis=1)
+        assert err[-1] < 1.2 * err[:-1].max()
 
 
 def test_compiled_cubic_interpolation_is_exact_for_cubics():
