@@ -8,6 +8,7 @@ from ._motion import LEVELS, STYLES, Motion, PaddleMotion, generate_motion
 from ._players import PLAYERS, Player, mirror_motion, mirror_quaternion, player
 from ._imu import ImuErrors, add_errors, ideal_imu
 from ._optics import DROPOUT_RUN, burst_mask, camera_blobs, frame_times, project_markers
+from ._placement import IN_VIEW_MIN, aim_point, facing_rig, frames_in_view, hit_frame
 from ._rigs import LAYOUTS, camera_arc, hide_marker, led_axes, make_rig, offset_camera_clocks, stagger_offset
 from ._session import (DEFAULT_DROPOUT_RATE, DEFAULT_PIXEL_NOISE, DEFAULT_SPURIOUS_RATE, render_frames, simulate,
                        simulate_session)
@@ -17,4 +18,5 @@ __all__ = ["LEVELS", "STYLES", "Motion", "PaddleMotion", "generate_motion", "Imu
            "DEFAULT_DROPOUT_RATE", "DEFAULT_PIXEL_NOISE", "DEFAULT_SPURIOUS_RATE", "render_frames", "simulate",
            "simulate_session", "LAYOUTS", "camera_arc", "hide_marker", "led_axes", "make_rig", "offset_camera_clocks",
            "stagger_offset",
-           "PLAYERS", "Player", "mirror_motion", "mirror_quaternion", "player"]
+           "PLAYERS", "Player", "mirror_motion", "mirror_quaternion", "player",
+           "IN_VIEW_MIN", "aim_point", "facing_rig", "frames_in_view", "hit_frame"]

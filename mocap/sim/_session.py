@@ -53,17 +53,22 @@ blackout intervals, the IMU turn-on biases (sensor frame) and the hit times and 
 Rigs: the default rig's cameras stand behind the player, so they see the LEDs (on the forehand
 face) during backhand strokes. In a forehand the forehand face turns towards the opponent, so
 with ``rig=None`` a ``forehand`` session uses ``data/rigs/forehand.json``, whose cameras stand in
-front of the player; an explicit rig is used as given.
+front of the player. An explicit rig built for the other style has its camera set turned to face
+this player's LED face (``place_cameras="auto"``, :mod:`mocap.sim._placement`) when its cameras
+would see the markers in almost no frame; ``place_cameras="rig"`` keeps them as given.
 """
 from __future__ import annotations
 
 from pathlib import Path
+
+import warnings
 
 import cv2
 import numpy as np
 import pandas as pd
 
 from . import _imu, _motion, _optics
+from ._placement import IN_VIEW_MIN, facing_rig, frames_in_view
 from ._players import Player
 from ..base import InputError
 from ..base import Trajectory, write_csv
@@ -71,7 +76,7 @@ from ..io import DEFAULT_FILES, STREAM_COLUMNS, Recording
 from ..io import DATA_DIR, DEFAULT_RIG, Rig, load_rig
 from ..base import TRAJECTORY_COLUMNS as TRUTH_COLUMNS
 
-__all__ = ["simulate_session", "simulate", "render_frames", "STYLES", "LEVELS"]
+__all__ = ["simulate_session", "simulate", "render_frames", "STYLES", "LEVELS", "IN_VIEW_MIN"]
 
 STYLES = tuple(_motion.STYLES)
 STYLE_RIGS = {"backhand": DEFAULT_RIG, "forehand": DATA_DIR / "rigs" / "forehand.json"}
@@ -154,7 +159,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
                      spurious_rate: float = DEFAULT_SPURIOUS_RATE, dropout_rate: float = DEFAULT_DROPOUT_RATE,
                      pixel_noise: float = DEFAULT_PIXEL_NOISE, noise: bool = True, imu_bias: bool = True,
                      hit_center=None, camera_offset: float = 0.0, progress=None,
-                     player: Player | None = None) -> Recording:
+                     player: Player | None = None, place_cameras: str = "auto") -> Recording:
     """Simulate a session of strokes in memory.
 
     Parameters
@@ -195,6 +200,13 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     player : Player, optional
         Who plays (:class:`mocap.sim.Player`): its style replaces ``style``; ``hit_center`` is
         ignored. None = the default right-handed player of ``style``.
+    place_cameras : {"auto", "rig"}
+        ``"auto"``: when fewer than :data:`IN_VIEW_MIN` of the frames have two cameras that each
+        see three markers and the rig's camera set turned to face this player's LED face
+        (:func:`mocap.sim.facing_rig`) sees more, the turned cameras are used (a warning says so;
+        session.json holds them). ``"rig"``: the rig's cameras as given. Either way a warning
+        follows when the markers are in view in fewer than that fraction of the frames, and
+        ``session["simulation"]["frames_in_view"]`` says how many were (absent when enough were).
 
     Returns
     -------
@@ -205,6 +217,8 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     style = player.style if player is not None else style
     if rig is None:
         rig = load_rig(STYLE_RIGS.get(style, DEFAULT_RIG))
+    if place_cameras not in ("auto", "rig"):
+        raise ValueError(f"place_cameras must be 'auto' or 'rig', got {place_cameras!r}")
     _check_arguments(rig, occlusion, spurious_rate, dropout_rate, pixel_noise, camera_offset)
     report = progress or (lambda done, total: None)
     seeds = np.random.SeedSequence(int(seed)).spawn(4)
@@ -214,6 +228,8 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
         motion = _motion.generate_motion(rng_motion, int(n_strokes), style, level, hit_center)
     else:
         motion = player.motion(rng_motion, int(n_strokes), level)
+    handed = player.handed if player is not None else "right"
+    rig, in_view = _placed(rig, motion, style, handed, place_cameras)
     report(1, 4)
 
     imu, truth, errors = _imu_and_truth(motion, rig, rng_imu, noise, imu_bias)
@@ -231,7 +247,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     streams["strokes"] = strokes
     report(3, 4)
 
-    session = _session_json(rig, streams, motion, blackouts, errors, player, dict(
+    session = _session_json(rig, streams, motion, blackouts, errors, player, in_view, dict(
         seed=int(seed), n_strokes=int(n_strokes), style=style, level=level, occlusion=float(occlusion),
         spurious_rate=float(spurious_rate), dropout_rate=float(dropout_rate), pixel_noise=float(pixel_noise),
         noise=bool(noise), camera_offset=float(camera_offset)))
@@ -239,7 +255,37 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     return Recording(session=session, rig=rig, streams=streams)
 
 
-def _session_json(rig, streams, motion, blackouts, errors, player, settings: dict) -> dict:
+def _placed(rig, motion, style, handed, place_cameras) -> tuple:
+    """The rig whose cameras the session uses and session.json's ``frames_in_view`` entry (see
+    ``simulate_session(place_cameras=...)``), None when the rig's cameras see the markers in enough
+    frames (the recording is then as before); warnings when the cameras are moved or hardly see the markers."""
+    if not (rig.cameras and len(rig.paddle.markers)):
+        return rig, None
+    seen, frames = frames_in_view(motion, rig)
+    if seen >= IN_VIEW_MIN * frames:
+        return rig, None
+    info = {"frames": frames, "in_view": seen, "cameras_moved": False,
+            "rule": "frames in which at least two cameras each see at least three markers (ideal visibility)"}
+    who = f"{handed}-handed {style}"
+    if place_cameras == "auto":
+        turned = facing_rig(rig, style, handed, motion.hit_points.mean(axis=0))
+        seen_turned = frames_in_view(motion, turned)[0]
+        if seen_turned > seen:
+            warnings.warn(f"the rig's cameras see this {who} player's markers in {seen} of {frames} frames "
+                          f"(the LED face turns away from them): the camera set is turned to face the player "
+                          f"as it faces the other stroke style ({seen_turned} frames in view; session.json "
+                          f"holds the moved cameras; --place-cameras rig keeps the rig's own)", stacklevel=3)
+            info.update(in_view=seen_turned, cameras_moved=True, in_view_as_given=seen)
+            rig, seen = turned, seen_turned
+    if seen < IN_VIEW_MIN * frames:
+        warnings.warn(f"only {seen} of {frames} frames ({100 * seen / max(frames, 1):.1f} %) have two cameras "
+                      f"that each see three markers of this {who} player: fuse will fail or track poorly; "
+                      f"use a rig whose cameras face the LED face (data/rigs/forehand.json for forehands, "
+                      f"default.json for backhands), another player or style, or move the cameras", stacklevel=3)
+    return rig, info
+
+
+def _session_json(rig, streams, motion, blackouts, errors, player, in_view, settings: dict) -> dict:
     """session.json of a simulated recording: the rig, the files present and the simulation settings."""
     session = rig.to_session()
     session["description"] = (f"strokelab simulated session: {settings['n_strokes']} {settings['level']} "
@@ -260,6 +306,8 @@ def _session_json(rig, streams, motion, blackouts, errors, player, settings: dic
     }
     if player is not None:
         session["simulation"]["player"] = player.to_dict()
+    if in_view is not None:
+        session["simulation"]["frames_in_view"] = in_view
     return session
 
 

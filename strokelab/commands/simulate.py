@@ -18,6 +18,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--strokes", type=int, default=50, help="number of strokes (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--rig", type=Path, default=None, help="rig JSON file (default data/rigs/default.json; forehand.json for --style forehand)")
+    parser.add_argument("--place-cameras", choices=["auto", "rig"], default="auto",
+                        help="auto (default): if the rig's cameras would see the markers in almost no frame (a rig "
+                             "built for the other stroke style: the LED face turns away from its cameras), turn the "
+                             "camera set to face the player and say so; rig: keep the rig's cameras as given")
     parser.add_argument("--style", choices=["backhand", "forehand"], default=None,
                         help="stroke type (default backhand, or the player's)")
     parser.add_argument("--level", choices=["normal", "vigorous"], default="normal",
@@ -59,7 +63,7 @@ def run(args) -> int:
         staged = work / ".recording"
         rec = simulate(staged, rig=args.rig, n_strokes=args.strokes, seed=args.seed, style=args.style or "backhand",
                        level=args.level, occlusion=args.occlusion, frames=args.frames, progress=bar,
-                       player=who)
+                       player=who, place_cameras=args.place_cameras)
         for item in staged.iterdir():
             item.rename(work / item.name)
         staged.rmdir()

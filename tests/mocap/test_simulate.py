@@ -11,7 +11,7 @@ from mocap.base import rotations as quat
 from mocap.base import QuinticSpline
 from mocap.sim import generate_motion
 from mocap.io import Recording
-from mocap.io import load_rig
+from mocap.io import Rig, load_rig
 from mocap.sim import render_frames, simulate, simulate_session
 
 
@@ -349,3 +349,61 @@ def test_generated_session_is_c2_at_every_knot():
     for key, scale in (("p", 20.0), ("v", 1e3), ("a", 1e5), ("w", 1e3), ("alpha", 1e5)):
         assert np.abs(after[key] - before[key]).max() < scale * 2 * eps, key
     assert np.abs(quat.angle_between(after["q"], before["q"])).max() < 100 * 2 * eps
+
+
+def test_a_rig_built_for_the_other_style_is_turned_to_face_the_player():
+    """The default rig's cameras stand behind a backhand player: a forehand's LED face turns away from
+    them. Kept as given, the session warns that no frame is in view; by default the camera set is
+    turned to face the player, and session.json holds the moved cameras."""
+    from mocap.sim import PLAYERS
+    rig, who = load_rig(), PLAYERS["fast-forehand"]
+    with pytest.warns(UserWarning, match=r"only 0 of \d+ frames \(0\.0 %\) have two cameras"):
+        kept = simulate_session(rig, n_strokes=1, seed=1, player=who, place_cameras="rig")
+    info = kept.session["simulation"]["frames_in_view"]
+    assert info["in_view"] == 0 and not info["cameras_moved"]
+    with pytest.warns(UserWarning, match="camera set is turned") as caught:
+        rec = simulate_session(rig, n_strokes=1, seed=1, player=who)
+    assert len(caught) == 1
+    info = rec.session["simulation"]["frames_in_view"]
+    assert info["cameras_moved"] and info["in_view_as_given"] == 0 and info["in_view"] > 0.7 * info["frames"]
+    assert rec.imu.equals(kept.imu) and rec.truth.equals(kept.truth)           # the same strokes
+    saved = Rig.from_session(rec.session).cameras                            # session.json's cameras
+    assert [c.name for c in saved] == rig.camera_names
+    for a, b, c in zip(rec.rig.cameras, rig.cameras, saved):
+        np.testing.assert_allclose(c.center, a.center, atol=1e-9)
+        assert np.array_equal(a.K, b.K) and (a.width, a.height, a.rate_hz) == (b.width, b.height, b.rate_hz)
+        assert np.linalg.norm(a.center - b.center) > 1.0
+    with pytest.raises(ValueError, match="place_cameras"):
+        simulate_session(rig, n_strokes=1, place_cameras="moved")
+
+
+def test_turned_cameras_see_the_players_face_as_they_saw_the_other_styles():
+    """In the reference hitting frame of each style the turned cameras sit where the rig's sat."""
+    from mocap.sim import aim_point, facing_rig, hit_frame
+    rig, centre = load_rig(), np.array([-0.2, -0.5, 0.3])
+    for handed in ("right", "left"):
+        turned = facing_rig(rig, "forehand", handed, centre)
+        F, B = hit_frame("forehand", handed), hit_frame("backhand", handed)
+        assert np.allclose(aim_point(turned), centre, atol=1e-9)
+        for a, b in zip(turned.cameras, rig.cameras):
+            np.testing.assert_allclose(F.T @ (a.center - centre), B.T @ (b.center - aim_point(rig)), atol=1e-12)
+            np.testing.assert_allclose(a.R @ F, b.R @ B, atol=1e-12)          # camera axes in the paddle frame
+
+
+def test_a_usable_session_warns_nothing_and_records_nothing_new():
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rec = simulate_session(n_strokes=1, seed=4)
+    assert "frames_in_view" not in rec.session["simulation"]
+
+
+def test_cli_simulate_warns_on_one_line_when_the_cameras_hardly_see_the_markers(tmp_path, caplog):
+    from strokelab.cli import main
+    from mocap.io import DATA_DIR
+    with caplog.at_level("WARNING"):
+        assert main(["simulate", str(tmp_path / "rec"), "--strokes", "1", "--style", "forehand",
+                     "--rig", str(DATA_DIR / "rigs" / "paddle4.json"), "--place-cameras", "rig"]) == 0
+    lines = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(lines) == 1 and "\n" not in lines[0]
+    assert "only 0 of" in lines[0] and "forehand.json" in lines[0] and "move the cameras" in lines[0]
