@@ -157,7 +157,8 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     causal : bool
         Fused mode: the forward filter only (no RTS smoothing).
     progress : callable, optional
-        ``progress(done, total)``, in percent (``total = 100``).
+        ``progress(done, total)``, in percent (``total = 100``), never going back: a second pass
+        after a layout turn fills what the first left of the bar.
     observations : OpticalObservations, optional
         Precomputed :func:`mocap.optical.optical_observations` of ``rec``.
     coupling : {"auto", "tight", "loose"}
@@ -198,15 +199,23 @@ def fuse(rec, mode: str = "fused", causal: bool = False, progress=None, observat
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}")
-    run = partial(_fuse, mode=mode, causal=causal, progress=progress, started=(time.process_time(), time.perf_counter()),
+    reported = [0.0]                # the fraction reported last: a second pass carries on from it
+
+    def first(done, total):
+        reported[0] = done / total
+        progress(done, total)
+
+    run = partial(_fuse, mode=mode, causal=causal, started=(time.process_time(), time.perf_counter()),
                   settings=_Settings(coupling, calibration_window, estimate_offset, estimate_lever, estimate_gyro_scale,
                                      filter_params, estimate_mount_rotation, check_cameras))
     try:
-        return run(rec, observations)
+        return run(rec, observations, progress=None if progress is None else first)
     except LayoutTurn as turn:      # the markers were labelled in a turned paddle frame: again, with the mount turned back
         turned = turn.recording(rec)
         obs = optical_observations(turned)
-        result = run(turned, obs, layout_turn=(turn, np.asarray(rec.rig.paddle.imu_quaternion, float)))
+        f0 = reported[0]            # the second pass fills the rest of the bar (monotone over the whole fuse)
+        rest = None if progress is None else lambda done, total: progress(round(100 * (f0 + (1 - f0) * done / total)), 100)
+        result = run(turned, obs, progress=rest, layout_turn=(turn, np.asarray(rec.rig.paddle.imu_quaternion, float)))
         return replace(result, observations=obs)
 
 

@@ -115,8 +115,11 @@ def test_a_mount_typed_off_by_the_square_layouts_symmetry_is_turned_back_and_nam
     # off about the face normal turns the tracked paddle frame with it, and only the lever arm shows it
     rec = simulate_session(rig=make_rig("square", n_cameras=3), n_strokes=4, seed=12, player=player("tall"))
     truth = Trajectory.from_frame(rec.truth)
-    res = fuse(_mount(rec, [0.0, 0.0, np.pi / 2]))
+    reports = []
+    res = fuse(_mount(rec, [0.0, 0.0, np.pi / 2]), progress=lambda done, total: reports.append(done / total))
     turn = res.info["layout_turn"]
+    # one bar over both passes: the second carries on from where the first stopped, it does not restart
+    assert reports[-1] == 1.0 and np.all(np.diff(reports) >= 0) and len(set(reports)) > 10
     w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"]
     assert len(w) == 1 and w[0]["value"] == pytest.approx(90.0, abs=1e-6) and "paddle.imu.position" in w[0]["message"]
     np.testing.assert_allclose(np.abs(quat.multiply(quat.conjugate(turn["quaternion_used"]),
