@@ -59,9 +59,8 @@ would see the markers in almost no frame; ``place_cameras="rig"`` keeps them as 
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import warnings
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -76,7 +75,7 @@ from ..io import DEFAULT_FILES, STREAM_COLUMNS, Recording
 from ..io import DATA_DIR, DEFAULT_RIG, Rig, load_rig
 from ..base import TRAJECTORY_COLUMNS as TRUTH_COLUMNS
 
-__all__ = ["simulate_session", "simulate", "render_frames", "STYLES", "LEVELS", "IN_VIEW_MIN"]
+__all__ = ["simulate_session", "simulate", "render_frames", "STYLES", "LEVELS"]
 
 STYLES = tuple(_motion.STYLES)
 STYLE_RIGS = {"backhand": DEFAULT_RIG, "forehand": DATA_DIR / "rigs" / "forehand.json"}
