@@ -152,7 +152,8 @@ def test_led_cone_hides_markers_seen_edge_on():
     wide = simulate_session(rig, n_strokes=2, seed=2, noise=False)
     narrow_rig = _rig()
     narrow_rig.paddle.led_half_angle = np.deg2rad(30.0)
-    narrow = simulate_session(narrow_rig, n_strokes=2, seed=2, noise=False)
+    with pytest.warns(UserWarning, match="only 0 of"):         # and the session says it is unusable
+        narrow = simulate_session(narrow_rig, n_strokes=2, seed=2, noise=False)
     assert narrow.markers["u"].notna().sum() < 0.8 * wide.markers["u"].notna().sum()
 
 
