@@ -107,8 +107,10 @@ def _blackouts(rng, strokes: np.ndarray, occlusion: float) -> list:
     return out
 
 
-def _check_arguments(rig, occlusion, spurious_rate, dropout_rate, pixel_noise, camera_offset) -> None:
+def _check_arguments(rig, occlusion, spurious_rate, dropout_rate, pixel_noise, camera_offset, place_cameras) -> None:
     """ValueError for arguments of :func:`simulate_session` out of range."""
+    if place_cameras not in ("auto", "rig"):
+        raise ValueError(f"place_cameras must be 'auto' or 'rig', got {place_cameras!r}")
     if occlusion < 0 or not np.isfinite(occlusion):
         raise ValueError("occlusion must be a non-negative number of seconds")
     for name, value in (("spurious_rate", spurious_rate), ("dropout_rate", dropout_rate),
@@ -216,9 +218,7 @@ def simulate_session(rig: Rig | None = None, n_strokes: int = 50, seed: int = 0,
     style = player.style if player is not None else style
     if rig is None:
         rig = load_rig(STYLE_RIGS.get(style, DEFAULT_RIG))
-    if place_cameras not in ("auto", "rig"):
-        raise ValueError(f"place_cameras must be 'auto' or 'rig', got {place_cameras!r}")
-    _check_arguments(rig, occlusion, spurious_rate, dropout_rate, pixel_noise, camera_offset)
+    _check_arguments(rig, occlusion, spurious_rate, dropout_rate, pixel_noise, camera_offset, place_cameras)
     report = progress or (lambda done, total: None)
     seeds = np.random.SeedSequence(int(seed)).spawn(4)
     rng_motion, rng_imu, rng_optics, rng_order = (np.random.default_rng(s) for s in seeds)
