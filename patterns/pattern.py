@@ -57,16 +57,24 @@ def from_rotvec(r: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     return quat.normalize(quat.multiply(quat.exp(r), q_ref))
 
 
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
+
 def left_jacobian(r: np.ndarray) -> np.ndarray:
     """Left Jacobian of SO(3), ``J_l(r)``, shape (..., 3, 3), so that ``ω = J_l(r) ṙ``."""
     r = np.asarray(r, dtype=float)
-    theta = np.linalg.norm(r, axis=-1)[..., None, None]
+    theta = np.sqrt(np.add.reduce(r * r, axis=-1))[..., None, None]     # np.linalg.norm's arithmetic
     small = theta < 1e-5
-    th = np.where(small, 1.0, theta)
-    a = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(th)) / th**2)
-    b = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (th - np.sin(th)) / th**3)
+    if small.any():
+        th = np.where(small, 1.0, theta)
+        a = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(th)) / th**2)
+        b = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (th - np.sin(th)) / th**3)
+    else:                                   # the same numbers without the series branch
+        a = (1.0 - np.cos(theta)) / theta**2
+        b = (theta - np.sin(theta)) / theta**3
     k = quat.skew(r)
-    return np.eye(3) + a * k + b * (k @ k)
+    return _EYE3 + a * k + b * (k @ k)
 
 
 def left_jacobian_rate(r: np.ndarray, rdot: np.ndarray, eps: float = 1e-6, at_r: bool = False):
@@ -180,7 +188,7 @@ class StrokePattern:
             raise ValueError(f"hit_knot must be an interior knot, got {self.hit_knot} of {k}")
         if np.any(np.diff(self.knot_times) <= 0):
             raise ValueError("knot times must strictly increase")
-        if not all(np.isfinite(getattr(self, n)).all() for n in self._ARRAYS):
+        if not np.isfinite(np.concatenate([getattr(self, n).reshape(-1) for n in self._ARRAYS])).all():
             raise ValueError("pattern contains NaN or inf")
         self._spline = self._rotvecs = None
 
@@ -392,11 +400,14 @@ class StrokePattern:
         if p_h is not None:
             p = p + (p_h - p[h])
         # start / end corrections, blended out towards the hit
-        b0, db0, ddb0 = _blend(times, 0.0, hit_time)
-        b1, db1, ddb1 = _blend(times, hit_time, duration)
-        for target_p, target_q, i, mask, w0, w1, w2 in (
-                (p_s, q_s, 0, pre, 1.0 - b0, -db0, -ddb0),
-                (p_e, q_e, k - 1, ~pre, b1, db1, ddb1)):
+        for target_p, target_q, i, end in ((p_s, q_s, 0, False), (p_e, q_e, k - 1, True)):
+            if target_p is None and target_q is None:
+                continue                    # no correction at this end: its weights are not needed
+            if end:
+                mask, (w0, w1, w2) = ~pre, _blend(times, hit_time, duration)
+            else:
+                b0, db0, ddb0 = _blend(times, 0.0, hit_time)
+                mask, w0, w1, w2 = pre, 1.0 - b0, -db0, -ddb0
             wgt, dw, ddw = (np.where(mask, c, 0.0)[:, None] for c in (w0, w1, w2))
             if target_p is not None:
                 d = target_p - p[i]

@@ -458,7 +458,8 @@ class Rally:
             plan.grid = plan.t0 + np.arange(int(np.ceil((end - plan.t0) * rate)) + 1) / rate
             # the choice's start posture is the first plan's when the choice made that plan
             q_start = choice.q_start if choice is not None and new is choice.plan else None
-            plan.stitch = StitchedPlan(plan.grid, self.arm, self._tracker(), q_start)
+            plan.stitch = StitchedPlan(plan.grid, self.arm, self._tracker(), q_start,
+                                       replan_ticks=int(round(self.config.replan_period * rate)))
         # the plans are stitched (blended) once, over the replayed part of the grid
         plan.stitch.add(new, plan.t0, t_now, pred.t_hit)
         plan.plans.append({"t": t_now, "t_hit": pred.t_hit, "p_hit": pred.p_hit.copy(), "normal": sol.normal,

@@ -63,6 +63,11 @@ class StitchedPlan:
         (:meth:`~playback.robot.IKController.solve_pose`) at the first check.
     lookahead : float
         The poses are stitched this long (s) past the last sample asked for.
+    replan_ticks : int
+        Samples from one re-plan to the next (0: unknown). A check also keeps the IK's state that
+        many samples past its re-plan: once its candidate is added, the stitched plans up to there
+        are the ones it ran along, so the next check resumes there instead of re-running the
+        steps between the two re-plans (the same numbers).
 
     Attributes
     ----------
@@ -72,7 +77,8 @@ class StitchedPlan:
         The stitched paddle poses over the whole grid (table frame; None before the first plan).
     """
 
-    def __init__(self, grid: np.ndarray, arm, controller, q_start=None, lookahead: float = 0.1):
+    def __init__(self, grid: np.ndarray, arm, controller, q_start=None, lookahead: float = 0.1,
+                 replan_ticks: int = 0):
         self.grid = grid
         self.arm = arm
         self.controller = controller
@@ -82,7 +88,9 @@ class StitchedPlan:
         self._done = 0
         self._ahead = int(round(lookahead / (grid[1] - grid[0]))) if len(grid) > 1 else 0
         self._state = None             # the IK's TrackState along the stitched plans (at a re-plan)
-        self._checked = None           # the last error()'s (plan, t_start, t_replan, t_hit, first, P, Q)
+        self._next = None              # and one replan_ticks past the last re-plan (see replan_ticks)
+        self._replan_ticks = int(replan_ticks)
+        self._checked = None           # the last error()'s (plan, t_start, t_replan, t_hit, first, P, Q, state ahead)
 
     @property
     def P(self):
@@ -126,6 +134,9 @@ class StitchedPlan:
         i = int(np.searchsorted(self.grid, t_replan, side="right"))     # the first sample changed
         if self._state is not None and self._state.index > i - 1:
             self._state = None          # (never with re-plans in time order) the IK state is stale
+        # the check of this very candidate ran along the stitched plans as they are now
+        self._next = checked[7] if checked is not None and checked[0] is plan and checked[1:4] == (
+            t_start, t_replan, t_hit) else None
 
     def _target(self, n: int, P, Q, first: int = 0):
         """The desired and the workspace-clipped trajectories of the first ``n`` grid samples (poses
@@ -156,20 +167,28 @@ class StitchedPlan:
             self.poses(n)              # and the lookahead past it, blended too (for add())
             P, Q = self._P[:self._done].copy(), self._Q[:self._done].copy()
             first = min(blend_plan(P, Q, candidate, t_start, t_replan, t_hit, self.grid[:self._done]), n)
-            self._checked = (candidate, t_start, t_replan, t_hit, first, P, Q)
+            self._checked = (candidate, t_start, t_replan, t_hit, first, P, Q, None)
             P, Q = P[:n], Q[:n]
         # the feed-forward of step first − 1 reads the first changed sample: the IK's state before
         # it is that of the stitched plans, kept for the next checks; resumed from the last one kept
+        # (or from the one the previous check kept at this re-plan's time, see replan_ticks)
         r = first - 1
-        start = snapshot = None
+        start = snapshot = ahead = None
         if self.plans and resume:
-            start = self._state if self._state is not None and self._state.index <= r else None
+            kept = [s for s in (self._state, self._next) if s is not None and s.index <= r]
+            start = max(kept, key=lambda s: s.index) if kept else None
             snapshot = r if r > 0 and (start is None or start.index < r) else None
+            if start is not None and start.index == r:
+                self._state = start
+            ahead = r + self._replan_ticks if self._replan_ticks > 0 and r + self._replan_ticks < n else None
         desired, target = self._target(n, P, Q, 0 if start is None or self.q_start is None else start.index)
         if self.q_start is None:
             self.q_start = self.controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
-        ik = self.controller.track(target, self.q_start, solve_start=False, start=start, snapshot=snapshot)
+        points = tuple(p for p in (snapshot, ahead) if p is not None)
+        ik = self.controller.track(target, self.q_start, solve_start=False, start=start, snapshot=points or None)
         if snapshot is not None:
-            self._state = ik.end
+            self._state = ik.states[snapshot]
+        if ahead is not None:
+            self._checked = self._checked[:7] + (ik.states[ahead],)
         k = min(int(np.searchsorted(g, t_hit)), n - 1)
         return float(np.linalg.norm(ik.p[k] - desired.p[k]))

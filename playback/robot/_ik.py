@@ -85,6 +85,8 @@ class IKResult:
         Mean network steps per control step (NaN for the closed-form solver).
     end : TrackState or None
         Where the run stopped (with :meth:`IKController.track`'s ``stop``), to resume it from.
+    states : dict
+        The states of :meth:`IKController.track`'s ``snapshot`` indices the run passed, by index.
 
     Rows of a run resumed or stopped early (:meth:`IKController.track`'s ``start`` / ``stop``) are
     those of the steps it ran; the others are NaN (``qdot``: 0) and the step figures count its steps.
@@ -101,6 +103,7 @@ class IKResult:
     network_iterations: float = float("nan")
     step_us_wall: float = float("nan")
     end: "TrackState | None" = None
+    states: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -280,7 +283,7 @@ class IKController:
         return q
 
     def track(self, desired: Trajectory, q0=None, solve_start: bool = True, start: TrackState | None = None,
-              stop: int | None = None, snapshot: int | None = None) -> IKResult:
+              stop: int | None = None, snapshot=None) -> IKResult:
         """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose
         (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself).
 
@@ -289,7 +292,8 @@ class IKController:
         reads sample i + 1): the steps from there are those of the whole run.  ``stop``: the steps
         before sample ``stop`` only, the result's ``end`` the state there.  ``snapshot``: the run goes
         on to the end (or ``stop``), its ``end`` the state before step ``snapshot`` (the same steps
-        as a run stopped there and one resumed from it).
+        as a run stopped there and one resumed from it); a sequence of indices: the states before each
+        of them in ``states`` (``end`` the first one's).
         """
         n = len(desired)
         dt = float(desired.t[1] - desired.t[0])
@@ -324,9 +328,13 @@ class IKController:
         ff = np.hstack([v_ff, w_ff])
         out = (q_cmd, qd_cmd, p_paddle, R_paddle, dist)
         end = None
-        if snapshot is not None and i <= snapshot < n:
-            i, q, peak, iters, limited = self._steps(i, q, snapshot, desired, R_des, ff, dt, out, peak, iters, limited)
-            end = TrackState(snapshot, q.copy(), self.memory())
+        states = {}
+        points = (snapshot,) if isinstance(snapshot, (int, np.integer)) else tuple(snapshot or ())
+        for point in sorted(int(p) for p in points if i <= p < n):
+            i, q, peak, iters, limited = self._steps(i, q, point, desired, R_des, ff, dt, out, peak, iters, limited)
+            states[point] = TrackState(point, q.copy(), self.memory())
+        if points and int(points[0]) in states:
+            end = states[int(points[0])]
         i, q, peak, iters, limited = self._steps(i, q, n, desired, R_des, ff, dt, out, peak, iters, limited)
         steps = max(n - first, 1)
         step_us = (time.process_time() - c_start) / steps * 1e6
@@ -336,7 +344,7 @@ class IKController:
         if stop is None:
             qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
         return IKResult(q_cmd, qd_cmd, p_paddle, R_paddle, dist, step_us, limited, peak,
-                        iters / steps if self.solver == "network" else float("nan"), wall_us, end)
+                        iters / steps if self.solver == "network" else float("nan"), wall_us, end, states)
 
     def _steps(self, i: int, q, n: int, desired, R_des, ff, dt: float, out, peak: float, iters: int, limited: int):
         """The loop's steps i … n − 1 of :meth:`track` (compiled where it can), into ``out`` =

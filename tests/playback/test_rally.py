@@ -258,7 +258,9 @@ def test_stitched_error_sees_a_late_replan_the_arm_cannot_follow(patterns, arm):
 def test_stitched_checks_resumed_at_the_replan_equal_the_checks_from_the_start(patterns, arm):
     """StitchedPlan's checks resume the IK at each re-plan (and blend each plan once): the errors of
     every candidate and the stitched poses are those of the from-scratch stitched_error and
-    stitch_plans, bit for bit, along a ball's re-plans (candidates followed and not)."""
+    stitch_plans, bit for bit, along a ball's re-plans (candidates followed and not), also when a
+    check resumes from the state the previous one kept a re-plan period (16 samples) ahead (0.08 →
+    0.16 s) and when that state is past the re-plan (0.16 → 0.17 s)."""
     from playback.robot import IKController, translate_pattern
 
     game = RL.Rally(patterns, arm=arm, paddle_model=PaddleModel(params=DEFAULT_BALL))
@@ -267,7 +269,7 @@ def test_stitched_checks_resumed_at_the_replan_equal_the_checks_from_the_start(p
         pat = fast.retarget(hit_time=4 * fast.hit_time, duration=4 * fast.duration)
         th, ik = pat.hit_time, IKController(arm, weighting="full")
         grid = np.arange(int(pat.duration * 200)) / 200.0
-        plans = RL.StitchedPlan(grid, arm, ik)
+        plans = RL.StitchedPlan(grid, arm, ik, replan_ticks=16)
         plans.add(pat, 0.0, 0.0, th)
         resumed, scratch = [], []
         for t_replan, shifts in ((0.08, (0.01, 0.2)), (0.16, (0.02,)), (0.17, (0.03, -0.1)), (th - 0.06, (0.0,))):
