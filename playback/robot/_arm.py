@@ -532,25 +532,33 @@ class Arm(PybulletClient):
         q = np.asarray(q, dtype=float)
         return np.minimum(q - self.lower, self.upper - q)
 
+    def _geometry(self) -> tuple:
+        """``(shoulder, wrist_offset, reach)`` of the chain (made once: the chain is fixed at
+        construction, and every workspace clip reads them)."""
+        got = getattr(self, "_geometry_", None)
+        if got is None:
+            origins, _, p, R = self.frames(np.zeros(7))
+            l1 = np.linalg.norm(origins[3] - origins[0])
+            l2 = np.linalg.norm(origins[6] - origins[3])
+            e = max(abs(self.lower[3]), abs(self.upper[3]))
+            reach = (float(math.sqrt(l1 * l1 + l2 * l2 + 2 * l1 * l2 * math.cos(e))), float(l1 + l2))
+            got = self._geometry_ = (origins[0].copy(), R.T @ (origins[-1] - p), reach)
+        return got
+
     @property
     def shoulder(self) -> np.ndarray:
         """Shoulder centre (first joint origin) in the table frame (m), shape (3,)."""
-        return self.frames(np.zeros(7))[0][0]
+        return self._geometry()[0].copy()
 
     @property
     def wrist_offset(self) -> np.ndarray:
         """Wrist centre relative to the paddle origin, in the paddle frame (m), shape (3,)."""
-        origins, _, p, R = self.frames(np.zeros(7))
-        return R.T @ (origins[-1] - p)
+        return self._geometry()[1].copy()
 
     @property
     def reach(self) -> tuple[float, float]:
         """Shoulder → wrist distance range (m): (elbow at its upper limit, arm straight)."""
-        origins, _, _, _ = self.frames(np.zeros(7))
-        l1 = np.linalg.norm(origins[3] - origins[0])
-        l2 = np.linalg.norm(origins[6] - origins[3])
-        e = max(abs(self.lower[3]), abs(self.upper[3]))
-        return float(math.sqrt(l1 * l1 + l2 * l2 + 2 * l1 * l2 * math.cos(e))), float(l1 + l2)
+        return self._geometry()[2]
 
     def clone(self) -> "Arm":
         """A new Arm (own pybullet client) with the same model and calibration."""
