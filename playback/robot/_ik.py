@@ -30,6 +30,9 @@ READY_POSE = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
 _ALL_FREE = np.ones(7, dtype=bool)
 _ALL_FREE.flags.writeable = False
 """The joint mask of a start-posture step that holds no joint (read-only, shared)."""
+_DAMPING = 1e-6 * np.eye(6)
+_DAMPING.flags.writeable = False
+"""The damping 10⁻⁶I of the start-posture search's inverse Jᵀ(JJᵀ + 10⁻⁶I)⁻¹ (read-only, shared)."""
 
 
 class ControlStep(NamedTuple):
@@ -407,7 +410,7 @@ class PoseEvaluation:
         got = self.factors.get(key)
         if got is None or (null_space and got[1] is None):
             J_free = self.J[:, free]
-            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + 1e-6 * np.eye(6)) if got is None else got[0]
+            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + _DAMPING) if got is None else got[0]
             V = None
             if null_space:
                 _, sv, Vt = np.linalg.svd(J_free, full_matrices=False)
@@ -497,6 +500,7 @@ class _PoseSearch:
         free = _ALL_FREE
         # joints at a bound (a step can only be held there): none in most steps, one round
         at_hi, at_lo = q >= self.hi - 1e-12, q <= self.lo + 1e-12
+        held = at_hi.any() or at_lo.any()
         for _ in range(3):
             J_pinv, V = state.pinv(free, gradient is not None)
             dq = _on_joints(J_pinv @ (gain * state.error), free)
@@ -513,7 +517,7 @@ class _PoseSearch:
                     capped = cap / big
                     null *= capped
             step = dq + null
-            if not (at_hi.any() or at_lo.any()):
+            if not held:
                 break
             out = free & ((at_hi & (step > 0)) | (at_lo & (step < 0)))
             if not out.any() or np.count_nonzero(free & ~out) < 6:
