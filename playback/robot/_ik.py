@@ -30,6 +30,9 @@ READY_POSE = np.array([0.6, -0.1, 0.6, 1.6, 0.0, 0.0, 0.0])
 _ALL_FREE = np.ones(7, dtype=bool)
 _ALL_FREE.flags.writeable = False
 """The joint mask of a start-posture step that holds no joint (read-only, shared)."""
+_DAMPING = 1e-6 * np.eye(6)
+_DAMPING.flags.writeable = False
+"""The damping 10⁻⁶I of the start-posture search's inverse Jᵀ(JJᵀ + 10⁻⁶I)⁻¹ (read-only, shared)."""
 
 
 class ControlStep(NamedTuple):
@@ -85,6 +88,8 @@ class IKResult:
         Mean network steps per control step (NaN for the closed-form solver).
     end : TrackState or None
         Where the run stopped (with :meth:`IKController.track`'s ``stop``), to resume it from.
+    states : dict
+        The states of :meth:`IKController.track`'s ``snapshot`` indices the run passed, by index.
 
     Rows of a run resumed or stopped early (:meth:`IKController.track`'s ``start`` / ``stop``) are
     those of the steps it ran; the others are NaN (``qdot``: 0) and the step figures count its steps.
@@ -101,6 +106,7 @@ class IKResult:
     network_iterations: float = float("nan")
     step_us_wall: float = float("nan")
     end: "TrackState | None" = None
+    states: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -280,7 +286,7 @@ class IKController:
         return q
 
     def track(self, desired: Trajectory, q0=None, solve_start: bool = True, start: TrackState | None = None,
-              stop: int | None = None, snapshot: int | None = None) -> IKResult:
+              stop: int | None = None, snapshot=None) -> IKResult:
         """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose
         (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself).
 
@@ -289,7 +295,8 @@ class IKController:
         reads sample i + 1): the steps from there are those of the whole run.  ``stop``: the steps
         before sample ``stop`` only, the result's ``end`` the state there.  ``snapshot``: the run goes
         on to the end (or ``stop``), its ``end`` the state before step ``snapshot`` (the same steps
-        as a run stopped there and one resumed from it).
+        as a run stopped there and one resumed from it); a sequence of indices: the states before each
+        of them in ``states`` (``end`` the first one's).
         """
         n = len(desired)
         dt = float(desired.t[1] - desired.t[0])
@@ -324,9 +331,13 @@ class IKController:
         ff = np.hstack([v_ff, w_ff])
         out = (q_cmd, qd_cmd, p_paddle, R_paddle, dist)
         end = None
-        if snapshot is not None and i <= snapshot < n:
-            i, q, peak, iters, limited = self._steps(i, q, snapshot, desired, R_des, ff, dt, out, peak, iters, limited)
-            end = TrackState(snapshot, q.copy(), self.memory())
+        states = {}
+        points = (snapshot,) if isinstance(snapshot, (int, np.integer)) else tuple(snapshot or ())
+        for point in sorted(int(p) for p in points if i <= p < n):
+            i, q, peak, iters, limited = self._steps(i, q, point, desired, R_des, ff, dt, out, peak, iters, limited)
+            states[point] = TrackState(point, q.copy(), self.memory())
+        if points and int(points[0]) in states:
+            end = states[int(points[0])]
         i, q, peak, iters, limited = self._steps(i, q, n, desired, R_des, ff, dt, out, peak, iters, limited)
         steps = max(n - first, 1)
         step_us = (time.process_time() - c_start) / steps * 1e6
@@ -336,7 +347,7 @@ class IKController:
         if stop is None:
             qd_cmd[-1] = qd_cmd[-2] if n > 1 else 0.0
         return IKResult(q_cmd, qd_cmd, p_paddle, R_paddle, dist, step_us, limited, peak,
-                        iters / steps if self.solver == "network" else float("nan"), wall_us, end)
+                        iters / steps if self.solver == "network" else float("nan"), wall_us, end, states)
 
     def _steps(self, i: int, q, n: int, desired, R_des, ff, dt: float, out, peak: float, iters: int, limited: int):
         """The loop's steps i … n − 1 of :meth:`track` (compiled where it can), into ``out`` =
@@ -399,7 +410,7 @@ class PoseEvaluation:
         got = self.factors.get(key)
         if got is None or (null_space and got[1] is None):
             J_free = self.J[:, free]
-            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + 1e-6 * np.eye(6)) if got is None else got[0]
+            J_pinv = J_free.T @ np.linalg.inv(J_free @ J_free.T + _DAMPING) if got is None else got[0]
             V = None
             if null_space:
                 _, sv, Vt = np.linalg.svd(J_free, full_matrices=False)
@@ -489,6 +500,7 @@ class _PoseSearch:
         free = _ALL_FREE
         # joints at a bound (a step can only be held there): none in most steps, one round
         at_hi, at_lo = q >= self.hi - 1e-12, q <= self.lo + 1e-12
+        held = at_hi.any() or at_lo.any()
         for _ in range(3):
             J_pinv, V = state.pinv(free, gradient is not None)
             dq = _on_joints(J_pinv @ (gain * state.error), free)
@@ -505,7 +517,7 @@ class _PoseSearch:
                     capped = cap / big
                     null *= capped
             step = dq + null
-            if not (at_hi.any() or at_lo.any()):
+            if not held:
                 break
             out = free & ((at_hi & (step > 0)) | (at_lo & (step < 0)))
             if not out.any() or np.count_nonzero(free & ~out) < 6:
