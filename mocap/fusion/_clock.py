@@ -76,7 +76,7 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
 
 
 def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing, max_session_s=60.0,
-                     significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0):
+                     significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0, share=None):
     """IMU times after the innovation-based offset and drift (sessions of at most ``max_session_s``
     s of filtering: its cost is about eighteen forward passes at most).
 
@@ -84,10 +84,12 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
     the drift correction at least ``min_drift`` ppm and ``significance`` sigmas, and the
     innovations got smaller; then ``timing`` holds the total correction (all stages) as one line in
     the IMU stamps: ``offset_s`` = ``offset_at_ref_s`` at ``t_ref_s``, ``drift_ppm``. A drift whose
-    sigma exceeds ``uncertain_ppm`` is flagged ``drift_uncertain`` (a warning)."""
+    sigma exceeds ``uncertain_ppm`` is flagged ``drift_uncertain`` (a warning). ``share``
+    (:class:`mocap.fusion.SharedPreintegration`): keeps the preintegration of the run on ``t`` itself
+    for the caller's final pass (used only when the times are returned unchanged)."""
     if t[-1] - init.t > max_session_s:
         return t
-    est = innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init)
+    est = innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, share=share)
     timing["innovations"] = est
     est["applied"] = False
     if not est["identified"]:

@@ -54,7 +54,7 @@ from ._camera_check import camera_residuals, forget_raw_blobs, no_pose_cause, ra
 from ._clock import coarse_times, innovation_times, refined_times, timing_warnings
 from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_clock, with_camera_clocks
 from ._divergence import check_divergence, likely_cause
-from ._filter import MODELS, ErrorStateKF
+from ._filter import MODELS, ErrorStateKF, SharedPreintegration
 from ._heap import large_arrays_mapped, release_freed_memory
 from ._initialisation import initial_state, rest_mask
 from ._mount import estimate_mount
@@ -422,13 +422,15 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, 
     first_warning = len(info["warnings"])                # the entries _prepared makes start here
     ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages,
                                                    first_warning, rest, defer_mount_check=settings.estimate_offset)
+    share = None                    # the timing's run on the final times: its preintegration is the final pass's
     if settings.estimate_offset:
         c0 = time.process_time()
+        share = SharedPreintegration()
         t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
-                                 info["imu_time_offset"])
+                                 info["imu_time_offset"], share=share)
         stages["innovation_timing_s"] = time.process_time() - c0
         if t_new is not t or mount_check_pending(info):   # everything after the timing again, on the settled times
-            t = t_new
+            t, share = t_new, None
             ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings,
                                                            info, stages, first_warning, rest)
         _clock_report(info, clocks)
@@ -438,8 +440,8 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, 
     early = init.t > t[0] + 1e-9     # IMU samples before the first optical pose: the same filter, run backwards
     before = (lambda d: before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, d)) if early else None
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
-                    lambda step, steps: say(0.2 + 0.6 * step / steps), before=before, output=False)
-    blobs = before = None               # only the filter reads the raw blobs: not kept beside the output
+                    lambda step, steps: say(0.2 + 0.6 * step / steps), before=before, output=False, share=share)
+    blobs = before = share = None       # only the filter reads the raw blobs: not kept beside the output
     forget_raw_blobs()                  # (36 MB an hour)
     add_output(done, rig, init, causal)
     stages.update(ekf.timing_)

@@ -37,8 +37,9 @@ from ._robust import jackknife_covariance
 class _InnovationCost:
     """Per-block sums of the capped normalised innovations of the forward filter for shifted IMU times."""
 
-    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, init, block_s, cap=25.0):
+    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, init, block_s, cap=25.0, share=None):
         self.ekf = replace(ekf, gate_prob=1.0 - 1e-9)     # gate (nearly) nothing: the cost is smooth
+        self.share = share          # the unshifted run's preintegration: kept for the caller's next run on ``t``
         self.args = (gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
         self.t, self.cap = t, cap
         self.t_ref = 0.5 * (init.t + t[-1])
@@ -59,8 +60,10 @@ class _InnovationCost:
         return self._seen[key]
 
     def _run(self, d0, k) -> np.ndarray:
+        unshifted = d0 == 0.0 and k == 0.0
+        t = self.t if unshifted else self.t + d0 + k * (self.t - self.t_ref)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad shift may lose track
-            fwd = self.ekf.run(self.t + d0 + k * (self.t - self.t_ref), *self.args, blobs=None, gains_until=0.0)
+            fwd = self.ekf.run(t, *self.args, blobs=None, gains_until=0.0, share=self.share if unshifted else None)
         self.runs += 1
         nu, hph = fwd.innov["nu"], fwd.innov["hph"]
         if self.r is None:                                # the measurement variance of the first run
@@ -145,7 +148,7 @@ def _coarse(cost, x, step, reach, min_blocks, max_rounds) -> np.ndarray:
 
 
 def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, step=0.5e-3, reach=2,
-                      fine_step=0.25e-3, min_blocks=3, max_rounds=3, settle=0.2) -> dict:
+                      fine_step=0.25e-3, min_blocks=3, max_rounds=3, settle=0.2, share=None) -> dict:
     """Offset and drift correction of the IMU times from the filter's innovations.
 
     Parameters
@@ -170,6 +173,9 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
     settle : float
         A round whose block offsets lie inside its shifts is the answer when its line lies within
         ``settle · fine_step`` of the round's centre at every block.
+    share : SharedPreintegration, optional
+        Given to the unshifted run (the IMU times ``t`` themselves): its preintegration is kept
+        there for a later run of the caller over the same ``t`` (the final pass).
 
     Returns
     -------
@@ -180,7 +186,7 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
         round's centre, or, when the first round is the answer, its parabolas' cost at its line),
         ``blocks``, ``filter_runs``.
     """
-    cost = _InnovationCost(ekf, t, gyro, accel, obs, kind, rig, init, block_s)
+    cost = _InnovationCost(ekf, t, gyro, accel, obs, kind, rig, init, block_s, share=share)
     out = {"method": "innovations", "identified": False, "offset_s": 0.0, "drift_ppm": 0.0,
            "t_ref_s": float(cost.t_ref), "blocks": len(cost.t_block)}
     fine, far = fine_step * np.arange(-1, 2), 2 * fine_step

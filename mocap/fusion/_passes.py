@@ -45,7 +45,7 @@ class FilterPass:
 
 
 def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress, before=None,
-             output=True) -> FilterPass:
+             output=True, share=None) -> FilterPass:
     """Forward filter (+ smoother unless causal) and the IMU-rate paddle trajectory from ``init.t``.
 
     ``before(done)`` (optional, given this pass without its trajectory) returns the samples before
@@ -56,10 +56,11 @@ def run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, progress,
     afterwards, while the IMU-rate output is the largest array of the run. For the same reason
     the innovations' ``hph`` are dropped, and after the output the grid's readings. ``output=False``:
     without the trajectory yet (:func:`add_output` adds it; the caller can first free what only
-    the filter needed).
+    the filter needed). ``share``: a :class:`mocap.fusion.SharedPreintegration` kept by an earlier
+    run over the same ``t`` (the innovation timing's unshifted run), whose preintegration it uses.
     """
     fwd = ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init,
-                  progress=progress, blobs=blobs, gains_until=ekf.causal_gains_s if causal else None)
+                  progress=progress, blobs=blobs, gains_until=ekf.causal_gains_s if causal else None, share=share)
     fwd.innov.pop("hph", None)          # only the calibration and timing passes read it (20 MB an hour)
     c0 = time.process_time()
     if causal:

@@ -94,7 +94,7 @@ class _Problem:
         return r
 
     def jacobians(self, p, q, dcam, cameras=True):
-        """Residual derivatives: poses (K, 2, 6) and free cameras (K, 2, 6·n_free).
+        """Residual derivatives: poses (K, 2, 6) and free cameras (K, 2, 6·n_free; None unless ``cameras``).
 
         With ``J = ∂uv/∂x_cam`` of the camera model: the pose part ``J R · [−[a]×, I]`` with
         ``a = X − p`` (world frame); a free camera's ``J · [−[x_cam]× J_l(δθ), −R]`` (``J_l`` the
@@ -103,7 +103,7 @@ class _Problem:
         K, n = len(self.f), len(self.free)
         X = _points(p, q, self.markers, self.f, self.m)
         dX = np.empty((K, 2, 3))
-        Jc = np.zeros((K, 2, 6 * n))
+        Jc = np.zeros((K, 2, 6 * n)) if cameras else None
         for j, cam in enumerate(self.cams):
             sel = self.c == j
             if not sel.any():
@@ -126,14 +126,15 @@ def _sum_by_frame(starts, A):
 
 def _blocks(Jp, Jc, r, w, starts, W=None):
     """Weighted normal-equation blocks: H_ff (F,6,6), H_fc (F,6,6n), H_cc, g_f (F,6), g_c; the
-    gradient weighted by ``w`` (K,), the curvature by ``W`` (K, 2, 2) when given (else by ``w``)."""
+    gradient weighted by ``w`` (K,), the curvature by ``W`` (K, 2, 2) when given (else by ``w``).
+    ``Jc`` None (the poses alone): H_fc, H_cc and g_c are None."""
     g_f = _sum_by_frame(starts, -np.einsum("kai,ka->ki", Jp, r * w[:, None]))
-    g_c = -np.einsum("kai,ka->i", Jc, r * w[:, None])
-    if W is None:
-        JpW, JcW = Jp * w[:, None, None], Jc * w[:, None, None]
-    else:
-        JpW, JcW = np.einsum("kab,kbi->kai", W, Jp), np.einsum("kab,kbi->kai", W, Jc)
+    JpW = Jp * w[:, None, None] if W is None else np.einsum("kab,kbi->kai", W, Jp)
     Hff = _sum_by_frame(starts, np.einsum("kai,kaj->kij", JpW, Jp))
+    if Jc is None:
+        return Hff, None, None, g_f, None
+    g_c = -np.einsum("kai,ka->i", Jc, r * w[:, None])
+    JcW = Jc * w[:, None, None] if W is None else np.einsum("kab,kbi->kai", W, Jc)
     Hfc = _sum_by_frame(starts, np.einsum("kai,kaj->kij", JpW, Jc))
     return Hff, Hfc, np.einsum("kai,kaj->ij", JcW, Jc), g_f, g_c
 
@@ -160,11 +161,12 @@ def _cost(r, k):
 
 
 def _solve(Hff, Hfc, Hcc, gf, gc, lam, cameras):
-    """Damped Gauss–Newton step (camera increment (6n,), pose increments (F, 6)) by the Schur complement."""
+    """Damped Gauss–Newton step (camera increment (6n,), None unless ``cameras``; pose increments
+    (F, 6)) by the Schur complement."""
     A = Hff + lam * (np.einsum("kii->ki", Hff)[:, :, None] * np.eye(6) + 1e-12 * np.eye(6))
     Ainv = np.linalg.inv(A)
     if not cameras:
-        return np.zeros(Hcc.shape[0]), np.einsum("kij,kj->ki", Ainv, gf)
+        return None, np.einsum("kij,kj->ki", Ainv, gf)
     AinvB = Ainv @ Hfc                                             # (F, 6, 6n)
     S = Hcc + lam * np.diag(np.diag(Hcc)) - np.einsum("kia,kib->ab", Hfc, AinvB)     # reduced camera system
     b = gc - np.einsum("kia,ki->a", AinvB, gf)
@@ -186,7 +188,7 @@ def _adjust(prob, p, q, dcam, k, cameras, iterations):
         for _ in range(8):
             dc, dp = _solve(*blocks, lam, cameras)
             q1 = quat.multiply(quat.exp(dp[:, :3]), q)
-            p1, d1 = p + dp[:, 3:], dcam + dc.reshape(dcam.shape)
+            p1, d1 = p + dp[:, 3:], dcam if dc is None else dcam + dc.reshape(dcam.shape)
             r1 = prob.residuals(p1, q1, d1)
             c1 = _cost(r1, k)
             if c1 <= cost:
