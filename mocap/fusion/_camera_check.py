@@ -35,6 +35,11 @@ WIDE_GATES = (dict(epipolar_gate=12.0, reprojection_gate=12.0, max_rms=8.0, outl
                    distance_gate=0.03))
 """Tracker gates (px, m) of the wide labelling tried when the stated calibration gives (almost) no pose."""
 
+SCORE_MARGIN = 4.0
+"""The check's bundle adjustment stops after one Gauss-Newton step of the cameras when every camera's
+χ² is below the bias threshold divided by this (:func:`mocap.optical.refine_extrinsics`'s
+``score_test``): converged, it moves by a few per cent on a camera that close to its stated place."""
+
 
 def _points(traj, obs, markers, rows):
     """World points of the labelled pixel observations, from the fused poses: a function of
@@ -153,7 +158,7 @@ def _biased(ba, free, min_significance, min_gain) -> list:
 
 def _summary(ba, cams) -> dict:
     """The bundle adjustment's figures for fusion.json (per camera by name)."""
-    keys = ("frames", "observations", "sigma_px", "rms_px_stated", "rms_px_refined", "chi2_gain")
+    keys = ("method", "frames", "observations", "sigma_px", "rms_px_stated", "rms_px_refined", "chi2_gain")
     out = {k: ba[k] for k in keys if k in ba}
     for j in ba.get("cameras", {}):
         out.setdefault("cameras", {})[cams[j].name] = {
@@ -264,7 +269,8 @@ def _find_biased(rig, start, max_frames, limits, check) -> tuple:
     first camera)."""
     C = len(rig.cameras)
     free = list(range(1, C))
-    ba = refine_extrinsics(rig, start, free, max_frames=max_frames)
+    # a check: one Gauss-Newton step suffices when it stays far below the bias threshold
+    ba = refine_extrinsics(rig, start, free, max_frames=max_frames, score_test=limits[0] / SCORE_MARGIN)
     biased = _biased(ba, free, *limits)
     if not biased or C < 3:
         return ba, biased

@@ -210,6 +210,35 @@ def _camera_information(prob, p, q, dcam, k):
     return Hcc - np.einsum("kia,kib->ab", Hfc, np.linalg.solve(Hff, Hfc))
 
 
+def _significances(dcam, cov) -> np.ndarray:
+    """Per free camera the χ² (6 dof) of its increment ``dcam (n, 6)`` against its block of ``cov (6n, 6n)``."""
+    out = np.zeros(len(dcam))
+    for s, d in enumerate(dcam):
+        block = cov[6 * s:6 * s + 6, 6 * s:6 * s + 6]
+        out[s] = float(d @ np.linalg.solve(block, d)) if np.isfinite(block).all() else 0.0
+    return out
+
+
+def _one_step(prob, p, q, dcam, r, k, limit):
+    """One undamped Gauss–Newton step of cameras and poses from the adjusted poses ``p``, ``q``
+    (residuals ``r``; one linearisation gives the step and the cameras' information): ``(dcam,
+    residuals, sigma_px, covariance)`` when every camera's χ² stays below ``limit`` and the cost
+    drops, else None (the caller adjusts to convergence)."""
+    w = _weights(r, k)
+    Jp, Jc = prob.jacobians(p, q, dcam)
+    dc, dp = _solve(*_blocks(Jp, Jc, r, w, prob.starts, _curvatures(r, w)), 0.0, True)
+    d1 = dcam + dc.reshape(dcam.shape)
+    r1 = prob.residuals(p + dp[:, 3:], quat.multiply(quat.exp(dp[:, :3]), q), d1)
+    if not _cost(r1, k) <= _cost(r, k):
+        return None
+    Hff, Hfc, Hcc, _, _ = _blocks(Jp, Jc, r, w, prob.starts)
+    sigma = _noise_px(r1)
+    cov = np.linalg.pinv(Hcc - np.einsum("kia,kib->ab", Hfc, np.linalg.solve(Hff, Hfc))) * sigma ** 2
+    if not np.all(_significances(d1, cov) < limit):
+        return None
+    return d1, r1, sigma, cov
+
+
 def _noise_px(r):
     """Per-coordinate pixel noise (px) from residuals (K, 2): the median residual norm of a 2-D
     Gaussian is σ·√(2 ln 2)."""
@@ -237,7 +266,7 @@ def _observations(obs, free, max_frames=None, min_views=2, min_observations=5):
 
 
 def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations: int = 20,
-                      huber_sigmas: float = 3.0) -> dict:
+                      huber_sigmas: float = 3.0, score_test: float | None = None) -> dict:
     """Bundle adjustment of the extrinsics of cameras ``free`` over a session's labelled pixels.
 
     Parameters
@@ -253,6 +282,11 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
         Use at most this many frames (spread evenly over the session); default all.
     huber_sigmas : float
         Huber threshold of the robust cost, in pixel-noise standard deviations.
+    score_test : float, optional
+        A check, not a refinement: when one Gauss–Newton step of the cameras from the stated ones
+        (poses adjusted) moves every free camera by a χ² below this and lowers the cost, that step is
+        the result (``method`` ``"one step"``; on a small change the problem is linear and the
+        iterations move it by a few per cent), else the cameras are adjusted to convergence as without it.
 
     Returns
     -------
@@ -263,7 +297,8 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
         Mahalanobis distance squared (χ², 6 degrees of freedom); ``rms_px_stated`` / ``rms_px_refined``: RMS pixel
         residual with the poses adjusted and the stated / refined cameras; ``chi2_gain``: the drop
         of the robust cost in units of the pixel noise variance; ``sigma_px``; ``frames``,
-        ``observations``. Empty ``cameras`` when no frame is usable.
+        ``observations``; ``method``: ``"adjusted"`` or ``"one step"`` (``score_test``). Empty
+        ``cameras`` when no frame is usable.
     """
     free = [int(i) for i in free]
     frames, f, c, m, uv = _observations(obs, free, max_frames)
@@ -277,18 +312,23 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
     k = huber_sigmas * max(_noise_px(prob.residuals(p0, q0, zero)), 1e-3)
     p, q, _, r0 = _adjust(prob, p0, q0, zero, k, False, iterations)
     cost0 = _cost(r0, k)
-    p, q, dcam, r1 = _adjust(prob, p, q, zero, k, True, iterations)
-    sigma = _noise_px(r1)
-    cov = np.linalg.pinv(_camera_information(prob, p, q, dcam, k)) * sigma ** 2
+    step = _one_step(prob, p, q, zero, r0, k, score_test) if score_test is not None else None
+    if step is None:
+        p, q, dcam, r1 = _adjust(prob, p, q, zero, k, True, iterations)
+        sigma = _noise_px(r1)
+        cov = np.linalg.pinv(_camera_information(prob, p, q, dcam, k)) * sigma ** 2
+    else:
+        dcam, r1, sigma, cov = step
     rms = lambda x: float(np.sqrt(np.mean(np.sum(x ** 2, axis=1))))
-    out.update(sigma_px=sigma, rms_px_stated=rms(r0), rms_px_refined=rms(r1),
+    out.update(method="adjusted" if step is None else "one step", sigma_px=sigma, rms_px_stated=rms(r0),
+               rms_px_refined=rms(r1),
                chi2_gain=(cost0 - _cost(r1, k)) / sigma ** 2, sigma_rotation_deg={}, sigma_centre_m={},
                shift_m={}, angle_deg={}, significance={})
+    chi2 = _significances(dcam, cov)
     for s, j in enumerate(free):
         R, t = _camera_pose(prob.R0[s], prob.c0[s], dcam[s])
-        block = cov[6 * s:6 * s + 6, 6 * s:6 * s + 6]
-        sd = np.sqrt(np.diag(block))
-        out["significance"][j] = float(dcam[s] @ np.linalg.solve(block, dcam[s])) if np.isfinite(block).all() else 0.0
+        sd = np.sqrt(np.diag(cov[6 * s:6 * s + 6, 6 * s:6 * s + 6]))
+        out["significance"][j] = float(chi2[s])
         out["cameras"][j] = (R, t)
         out["sigma_rotation_deg"][j], out["sigma_centre_m"][j] = np.rad2deg(sd[:3]), sd[3:]
         out["shift_m"][j] = float(np.linalg.norm(dcam[s, 3:]))
