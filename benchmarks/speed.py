@@ -33,8 +33,13 @@ them alike); each figure is the best of the rounds, CPU time of this process (on
   ``--compare TREE``, TREE, interleaved round by round after an untimed warm-up run each (numba's
   cache), best of ``--rounds``; target ≥ 60×.
 
-Ratios are printed against the issue's targets (fuse smoothed ≥ 200×, causal ≥ 300×, IK ≤ 60 µs
-and ≥ 4× faster than pybullet IK, rally ≥ 20×, start-up ≤ 1 s).
+``--player NAME`` / ``--rig PATH``: the session of another simulated player (``mocap.sim.PLAYERS``) or
+rig (``data/rigs/*.json``) instead of the default one (fuse only; e.g. the short-session target on
+a second player and rig).
+
+Ratios are printed against the issue's targets (fuse smoothed ≥ 200×, causal ≥ 300× on the
+10-minute session; ≥ 150× on any 2-camera 60 Hz / 400 Hz IMU session, the figure printed for
+sessions under 5 minutes; IK ≤ 60 µs and ≥ 4× faster than pybullet IK, rally ≥ 20×, start-up ≤ 1 s).
 """
 from __future__ import annotations
 
@@ -59,7 +64,7 @@ from mocap.base import Trajectory  # noqa: E402
 from mocap.base import rotations as quat  # noqa: E402
 from mocap.fusion import fuse  # noqa: E402
 from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
-from mocap.sim import simulate_session  # noqa: E402
+from mocap.sim import player, simulate_session  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -243,6 +248,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fuse-only", action="store_true", help="only fuse, its peers and the start-up (no IK, rally)")
     ap.add_argument("--process", action="store_true", help="only strokelab process end to end (with --compare: "
                     "side by side)")
+    ap.add_argument("--player", default="default", help="simulated player (mocap.sim.PLAYERS) of the fuse session")
+    ap.add_argument("--rig", type=Path, help="rig JSON (data/rigs/*.json) of the fuse session (default rig)")
     args = ap.parse_args(argv)
     if args.process:
         return process_main(args)
@@ -251,7 +258,7 @@ def main(argv=None) -> int:
 
     if args.minutes > 0:
         args.strokes = max(1, round(args.minutes * 60.0 / 3.05))
-    rec = simulate_session(n_strokes=args.strokes, seed=0)
+    rec = simulate_session(n_strokes=args.strokes, seed=0, **_session_kwargs(args))
     if args.compare is not None:
         import tempfile
         tmp = tempfile.TemporaryDirectory(prefix="strokelab-speed-")
@@ -268,8 +275,9 @@ def main(argv=None) -> int:
         ik_us, ik_fns = ik_runs(patterns.patterns[0])
         rally, play, game = rally_run(patterns, args.balls)
     numpy_loop = duration <= 120.0         # the numpy loop runs at a few × real time: short sessions only
-    print(f"session: {args.strokes} strokes, {duration:.0f} s, IMU {len(imu)} samples; "
-          f"{args.rounds} rounds, best of each (CPU time, one thread)")
+    print(f"session: {args.strokes} strokes, {duration:.0f} s, IMU {len(imu)} samples, player {args.player}, rig "
+          f"{args.rig or 'default'} ({len(rec.rig.cameras)} cameras); {args.rounds} rounds, best of each (CPU time, "
+          f"one thread)")
     best: dict[str, float] = {}
 
     def keep(name, value, low=True):
@@ -319,12 +327,27 @@ def main(argv=None) -> int:
     return 0
 
 
+def _session_kwargs(args) -> dict:
+    """``simulate_session`` keywords of ``--player`` / ``--rig``."""
+    from mocap.io import load_rig
+    out = {} if args.player == "default" else {"player": player(args.player)}
+    if args.rig is not None:
+        out["rig"] = load_rig(args.rig)
+    return out
+
+
 def _print_fuse(best, duration, numpy_loop, ok) -> None:
     sm, ca = duration / best["fuse smoothed s"], duration / best["fuse causal s"]
     print("\nfigure                                  value      target")
-    print(f"fuse smoothed                         {sm:7.1f}×    ≥ 200× ({ok(sm >= 200)})")
-    print(f"fuse causal                           {ca:7.1f}×    ≥ 300× ({ok(ca >= 300)}); causal / smoothed time "
-          f"{best['fuse causal s'] / best['fuse smoothed s']:.2f}")
+    if duration < 300.0:        # the short-session target: any 2-camera 60 Hz / 400 Hz session
+        print(f"fuse smoothed                         {sm:7.1f}×    ≥ 150× on any session ({ok(sm >= 150)}); "
+              f"≥ 200× on the 10-minute one")
+        print(f"fuse causal                           {ca:7.1f}×    ≥ 150× on any session ({ok(ca >= 150)}); causal / "
+              f"smoothed time {best['fuse causal s'] / best['fuse smoothed s']:.2f}")
+    else:
+        print(f"fuse smoothed                         {sm:7.1f}×    ≥ 200× ({ok(sm >= 200)})")
+        print(f"fuse causal                           {ca:7.1f}×    ≥ 300× ({ok(ca >= 300)}); causal / smoothed time "
+              f"{best['fuse causal s'] / best['fuse smoothed s']:.2f}")
     if numpy_loop:
         print(f"  numpy filter loop (compiled=False)  {duration / best['fuse smoothed numpy s']:7.1f}× smoothed, "
               f"{duration / best['fuse causal numpy s']:.1f}× causal; compiled / numpy speed "

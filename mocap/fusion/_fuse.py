@@ -58,7 +58,7 @@ from ._filter import MODELS, ErrorStateKF, SharedPreintegration
 from ._heap import large_arrays_mapped, release_freed_memory
 from ._initialisation import initial_state, rest_mask
 from ._mount import estimate_mount
-from ._mount_correction import LayoutTurn, layout_turn_warning, mount_check_pending, refined_rig
+from ._mount_correction import LayoutTurn, layout_turn_warning, mount_check_pending, refined_rig, settled_mount_check
 from ._mount_refinement import stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
@@ -429,6 +429,10 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, 
         t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
                                  info["imu_time_offset"], share=share)
         stages["innovation_timing_s"] = time.process_time() - c0
+        if t_new is t:                  # the check of session.json's mount left for the settled times
+            c0 = time.process_time()
+            settled_mount_check(ekf_cal, t, gyro_used, accel, obs, kind, rig_used, noise, info)
+            stages["noise_calibration_s"] += time.process_time() - c0
         if t_new is not t or mount_check_pending(info):   # everything after the timing again, on the settled times
             t, share = t_new, None
             ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings,

@@ -90,6 +90,20 @@ def mount_check_pending(info) -> bool:
     return bool(check.get("differs") and check.get("deferred"))
 
 
+def settled_mount_check(ekf, t, gyro, accel, obs, kind, rig, noise, info) -> None:
+    """The check of session.json's mount rotation that :func:`refined_rig` left to be run once the
+    IMU times are settled (``stated_check.pending``; no lever arm refined with it), on the same
+    filter, data and rig it would have run on: recorded as deferred (a difference found is
+    corrected by the caller, :func:`mount_check_pending`). When the timing moved the IMU times the
+    caller runs :func:`refined_rig` again instead, and this check is not run at all (4 filter runs
+    saved)."""
+    rot_info = info.get("imu_mount_rotation", {})
+    if not rot_info.get("stated_check", {}).get("pending"):
+        return
+    rot_info["stated_check"] = check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, lever=False)
+    rot_info["stated_check"]["deferred"] = True
+
+
 def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=False, restart_on_turn=False):
     """The rig with its IMU mount refined from the innovations, or None (mount unchanged).
 
@@ -101,7 +115,9 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
     (``imu_mount_rotation_refined``, ``_corrected`` or ``_withdrawn``, ``lever_arm_refined``)
     with the values used. ``defer_check``: the IMU times may still change (the innovation-based
     timing is to come, and a clock error looks like a mount error to the check): a difference
-    found is recorded (``stated_check.deferred``, :func:`mount_check_pending`), not corrected.
+    found is recorded (``stated_check.deferred``, :func:`mount_check_pending`), not corrected; a
+    check with no lever arm refined is not run yet but left ``pending`` (:func:`settled_mount_check`
+    runs it when the times stay as they are; when they move, everything is run again on them).
     ``restart_on_turn``: a refined lever arm that is the marker layout's symmetry turning session.json's
     IMU position raises :class:`LayoutTurn` (else it is the warning ``imu_mount_rotation_ambiguous``)."""
     rot_info = info.get("imu_mount_rotation")
@@ -110,6 +126,9 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
     rotation = bool(rot_info is not None and rot_info.get("applied"))
     lever = bool(info.get("lever_arm", {}).get("applied"))
     stated_check = rot_info is not None and not rotation
+    if stated_check and defer_check and not lever:      # on the settled times only (settled_mount_check)
+        rot_info["stated_check"] = {"pending": True, "deferred": True}
+        return None
     if stated_check:         # with a corrected lever arm, jointly with it (the two are coupled)
         rot_info["stated_check"] = check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, lever=lever)
         rot_info["stated_check"]["deferred"] = bool(defer_check)
