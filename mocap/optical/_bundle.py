@@ -206,7 +206,11 @@ def _adjust(prob, p, q, dcam, k, cameras, iterations):
 def _camera_information(prob, p, q, dcam, k):
     """Reduced (poses eliminated) information matrix (6n, 6n) of the free cameras, in px⁻²·σ²."""
     r = prob.residuals(p, q, dcam)
-    Hff, Hfc, Hcc, _, _ = _blocks(*prob.jacobians(p, q, dcam), r, _weights(r, k), prob.starts)
+    return _reduced(*_blocks(*prob.jacobians(p, q, dcam), r, _weights(r, k), prob.starts)[:3])
+
+
+def _reduced(Hff, Hfc, Hcc):
+    """The cameras' block of the normal equations with the poses eliminated (Schur complement)."""
     return Hcc - np.einsum("kia,kib->ab", Hfc, np.linalg.solve(Hff, Hfc))
 
 
@@ -231,9 +235,8 @@ def _one_step(prob, p, q, dcam, r, k, limit):
     r1 = prob.residuals(p + dp[:, 3:], quat.multiply(quat.exp(dp[:, :3]), q), d1)
     if not _cost(r1, k) <= _cost(r, k):
         return None
-    Hff, Hfc, Hcc, _, _ = _blocks(Jp, Jc, r, w, prob.starts)
     sigma = _noise_px(r1)
-    cov = np.linalg.pinv(Hcc - np.einsum("kia,kib->ab", Hfc, np.linalg.solve(Hff, Hfc))) * sigma ** 2
+    cov = np.linalg.pinv(_reduced(*_blocks(Jp, Jc, r, w, prob.starts)[:3])) * sigma ** 2
     if not np.all(_significances(d1, cov) < limit):
         return None
     return d1, r1, sigma, cov

@@ -54,6 +54,20 @@ def test_bundle_adjustment_finds_nothing_significant_in_a_correct_rig(session):
     assert out["rms_px_refined"] > 0.99 * out["rms_px_stated"]
 
 
+def test_the_checks_one_step_matches_the_converged_adjustment_or_falls_back_to_it(session):
+    rec, _, _ = session
+    obs = optical_observations(rec)
+    full = refine_extrinsics(rec.rig, obs, [1], max_frames=300)
+    step = refine_extrinsics(rec.rig, obs, [1], max_frames=300, score_test=25.0)
+    assert full["method"] == "adjusted" and step["method"] == "one step"
+    assert step["significance"][1] == pytest.approx(full["significance"][1], rel=0.05)
+    assert abs(step["shift_m"][1] - full["shift_m"][1]) < 0.05 * full["sigma_centre_m"][1].max()
+    bad = _camera_off(rec, 0.005, 0.5)                     # far beyond the test: adjusted as without it
+    a = refine_extrinsics(bad.rig, obs, [1], max_frames=300)
+    b = refine_extrinsics(bad.rig, obs, [1], max_frames=300, score_test=25.0)
+    assert b["method"] == "adjusted" and b["significance"] == a["significance"]
+
+
 @pytest.mark.parametrize("shift, angle", [(0.005, 0.0), (0.0, 0.5), (0.005, 0.5)])
 def test_a_camera_off_is_named_refined_and_the_fusion_stays_within_twice_nominal(session, shift, angle):
     rec, truth, clean = session
