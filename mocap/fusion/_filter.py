@@ -468,7 +468,9 @@ _CHUNK = 4096
 class SharedPreintegration:
     """The preintegration (epoch grid, step noise, :class:`Propagation` blocks) of forward runs over
     the same IMU samples and optical frame times, kept by the caller between runs
-    (:meth:`ErrorStateKF.run`'s ``share``; runs of one ``_CHUNK`` of intervals only).
+    (:meth:`ErrorStateKF.run`'s ``share``; runs of one ``_CHUNK`` of intervals only): the noise
+    calibration's two rounds per window, the stated-mount check's four passes, and the innovation
+    timing's run on the IMU times themselves with the final pass over them.
 
     A run uses a kept one made with the same IMU settings of the filter and the same start time and,
     with ``exact_biases``, the same start biases (then its results are those of its own
