@@ -94,7 +94,7 @@ class _Problem:
         return r
 
     def jacobians(self, p, q, dcam, cameras=True):
-        """Residual derivatives: poses (K, 2, 6) and free cameras (K, 2, 6·n_free).
+        """Residual derivatives: poses (K, 2, 6) and free cameras (K, 2, 6·n_free; None unless ``cameras``).
 
         With ``J = ∂uv/∂x_cam`` of the camera model: the pose part ``J R · [−[a]×, I]`` with
         ``a = X − p`` (world frame); a free camera's ``J · [−[x_cam]× J_l(δθ), −R]`` (``J_l`` the
@@ -103,7 +103,7 @@ class _Problem:
         K, n = len(self.f), len(self.free)
         X = _points(p, q, self.markers, self.f, self.m)
         dX = np.empty((K, 2, 3))
-        Jc = np.zeros((K, 2, 6 * n))
+        Jc = np.zeros((K, 2, 6 * n)) if cameras else None
         for j, cam in enumerate(self.cams):
             sel = self.c == j
             if not sel.any():
@@ -126,14 +126,15 @@ def _sum_by_frame(starts, A):
 
 def _blocks(Jp, Jc, r, w, starts, W=None):
     """Weighted normal-equation blocks: H_ff (F,6,6), H_fc (F,6,6n), H_cc, g_f (F,6), g_c; the
-    gradient weighted by ``w`` (K,), the curvature by ``W`` (K, 2, 2) when given (else by ``w``)."""
+    gradient weighted by ``w`` (K,), the curvature by ``W`` (K, 2, 2) when given (else by ``w``).
+    ``Jc`` None (the poses alone): H_fc, H_cc and g_c are None."""
     g_f = _sum_by_frame(starts, -np.einsum("kai,ka->ki", Jp, r * w[:, None]))
-    g_c = -np.einsum("kai,ka->i", Jc, r * w[:, None])
-    if W is None:
-        JpW, JcW = Jp * w[:, None, None], Jc * w[:, None, None]
-    else:
-        JpW, JcW = np.einsum("kab,kbi->kai", W, Jp), np.einsum("kab,kbi->kai", W, Jc)
+    JpW = Jp * w[:, None, None] if W is None else np.einsum("kab,kbi->kai", W, Jp)
     Hff = _sum_by_frame(starts, np.einsum("kai,kaj->kij", JpW, Jp))
+    if Jc is None:
+        return Hff, None, None, g_f, None
+    g_c = -np.einsum("kai,ka->i", Jc, r * w[:, None])
+    JcW = Jc * w[:, None, None] if W is None else np.einsum("kab,kbi->kai", W, Jc)
     Hfc = _sum_by_frame(starts, np.einsum("kai,kaj->kij", JpW, Jc))
     return Hff, Hfc, np.einsum("kai,kaj->ij", JcW, Jc), g_f, g_c
 
@@ -160,11 +161,12 @@ def _cost(r, k):
 
 
 def _solve(Hff, Hfc, Hcc, gf, gc, lam, cameras):
-    """Damped Gauss–Newton step (camera increment (6n,), pose increments (F, 6)) by the Schur complement."""
+    """Damped Gauss–Newton step (camera increment (6n,), None unless ``cameras``; pose increments
+    (F, 6)) by the Schur complement."""
     A = Hff + lam * (np.einsum("kii->ki", Hff)[:, :, None] * np.eye(6) + 1e-12 * np.eye(6))
     Ainv = np.linalg.inv(A)
     if not cameras:
-        return np.zeros(Hcc.shape[0]), np.einsum("kij,kj->ki", Ainv, gf)
+        return None, np.einsum("kij,kj->ki", Ainv, gf)
     AinvB = Ainv @ Hfc                                             # (F, 6, 6n)
     S = Hcc + lam * np.diag(np.diag(Hcc)) - np.einsum("kia,kib->ab", Hfc, AinvB)     # reduced camera system
     b = gc - np.einsum("kia,ki->a", AinvB, gf)
@@ -186,7 +188,7 @@ def _adjust(prob, p, q, dcam, k, cameras, iterations):
         for _ in range(8):
             dc, dp = _solve(*blocks, lam, cameras)
             q1 = quat.multiply(quat.exp(dp[:, :3]), q)
-            p1, d1 = p + dp[:, 3:], dcam + dc.reshape(dcam.shape)
+            p1, d1 = p + dp[:, 3:], dcam if dc is None else dcam + dc.reshape(dcam.shape)
             r1 = prob.residuals(p1, q1, d1)
             c1 = _cost(r1, k)
             if c1 <= cost:
@@ -204,8 +206,40 @@ def _adjust(prob, p, q, dcam, k, cameras, iterations):
 def _camera_information(prob, p, q, dcam, k):
     """Reduced (poses eliminated) information matrix (6n, 6n) of the free cameras, in px⁻²·σ²."""
     r = prob.residuals(p, q, dcam)
-    Hff, Hfc, Hcc, _, _ = _blocks(*prob.jacobians(p, q, dcam), r, _weights(r, k), prob.starts)
+    return _reduced(*_blocks(*prob.jacobians(p, q, dcam), r, _weights(r, k), prob.starts)[:3])
+
+
+def _reduced(Hff, Hfc, Hcc):
+    """The cameras' block of the normal equations with the poses eliminated (Schur complement)."""
     return Hcc - np.einsum("kia,kib->ab", Hfc, np.linalg.solve(Hff, Hfc))
+
+
+def _significances(dcam, cov) -> np.ndarray:
+    """Per free camera the χ² (6 dof) of its increment ``dcam (n, 6)`` against its block of ``cov (6n, 6n)``."""
+    out = np.zeros(len(dcam))
+    for s, d in enumerate(dcam):
+        block = cov[6 * s:6 * s + 6, 6 * s:6 * s + 6]
+        out[s] = float(d @ np.linalg.solve(block, d)) if np.isfinite(block).all() else 0.0
+    return out
+
+
+def _one_step(prob, p, q, dcam, r, k, limit):
+    """One undamped Gauss–Newton step of cameras and poses from the adjusted poses ``p``, ``q``
+    (residuals ``r``; one linearisation gives the step and the cameras' information): ``(dcam,
+    residuals, sigma_px, covariance)`` when every camera's χ² stays below ``limit`` and the cost
+    drops, else None (the caller adjusts to convergence)."""
+    w = _weights(r, k)
+    Jp, Jc = prob.jacobians(p, q, dcam)
+    dc, dp = _solve(*_blocks(Jp, Jc, r, w, prob.starts, _curvatures(r, w)), 0.0, True)
+    d1 = dcam + dc.reshape(dcam.shape)
+    r1 = prob.residuals(p + dp[:, 3:], quat.multiply(quat.exp(dp[:, :3]), q), d1)
+    if not _cost(r1, k) <= _cost(r, k):
+        return None
+    sigma = _noise_px(r1)
+    cov = np.linalg.pinv(_reduced(*_blocks(Jp, Jc, r, w, prob.starts)[:3])) * sigma ** 2
+    if not np.all(_significances(d1, cov) < limit):
+        return None
+    return d1, r1, sigma, cov
 
 
 def _noise_px(r):
@@ -235,7 +269,7 @@ def _observations(obs, free, max_frames=None, min_views=2, min_observations=5):
 
 
 def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations: int = 20,
-                      huber_sigmas: float = 3.0) -> dict:
+                      huber_sigmas: float = 3.0, score_test: float | None = None) -> dict:
     """Bundle adjustment of the extrinsics of cameras ``free`` over a session's labelled pixels.
 
     Parameters
@@ -251,6 +285,11 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
         Use at most this many frames (spread evenly over the session); default all.
     huber_sigmas : float
         Huber threshold of the robust cost, in pixel-noise standard deviations.
+    score_test : float, optional
+        A check, not a refinement: when one Gauss–Newton step of the cameras from the stated ones
+        (poses adjusted) moves every free camera by a χ² below this and lowers the cost, that step is
+        the result (``method`` ``"one step"``; on a small change the problem is linear and the
+        iterations move it by a few per cent), else the cameras are adjusted to convergence as without it.
 
     Returns
     -------
@@ -261,7 +300,8 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
         Mahalanobis distance squared (χ², 6 degrees of freedom); ``rms_px_stated`` / ``rms_px_refined``: RMS pixel
         residual with the poses adjusted and the stated / refined cameras; ``chi2_gain``: the drop
         of the robust cost in units of the pixel noise variance; ``sigma_px``; ``frames``,
-        ``observations``. Empty ``cameras`` when no frame is usable.
+        ``observations``; ``method``: ``"adjusted"`` or ``"one step"`` (``score_test``). Empty
+        ``cameras`` when no frame is usable.
     """
     free = [int(i) for i in free]
     frames, f, c, m, uv = _observations(obs, free, max_frames)
@@ -275,18 +315,23 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
     k = huber_sigmas * max(_noise_px(prob.residuals(p0, q0, zero)), 1e-3)
     p, q, _, r0 = _adjust(prob, p0, q0, zero, k, False, iterations)
     cost0 = _cost(r0, k)
-    p, q, dcam, r1 = _adjust(prob, p, q, zero, k, True, iterations)
-    sigma = _noise_px(r1)
-    cov = np.linalg.pinv(_camera_information(prob, p, q, dcam, k)) * sigma ** 2
+    step = _one_step(prob, p, q, zero, r0, k, score_test) if score_test is not None else None
+    if step is None:
+        p, q, dcam, r1 = _adjust(prob, p, q, zero, k, True, iterations)
+        sigma = _noise_px(r1)
+        cov = np.linalg.pinv(_camera_information(prob, p, q, dcam, k)) * sigma ** 2
+    else:
+        dcam, r1, sigma, cov = step
     rms = lambda x: float(np.sqrt(np.mean(np.sum(x ** 2, axis=1))))
-    out.update(sigma_px=sigma, rms_px_stated=rms(r0), rms_px_refined=rms(r1),
+    out.update(method="adjusted" if step is None else "one step", sigma_px=sigma, rms_px_stated=rms(r0),
+               rms_px_refined=rms(r1),
                chi2_gain=(cost0 - _cost(r1, k)) / sigma ** 2, sigma_rotation_deg={}, sigma_centre_m={},
                shift_m={}, angle_deg={}, significance={})
+    chi2 = _significances(dcam, cov)
     for s, j in enumerate(free):
         R, t = _camera_pose(prob.R0[s], prob.c0[s], dcam[s])
-        block = cov[6 * s:6 * s + 6, 6 * s:6 * s + 6]
-        sd = np.sqrt(np.diag(block))
-        out["significance"][j] = float(dcam[s] @ np.linalg.solve(block, dcam[s])) if np.isfinite(block).all() else 0.0
+        sd = np.sqrt(np.diag(cov[6 * s:6 * s + 6, 6 * s:6 * s + 6]))
+        out["significance"][j] = float(chi2[s])
         out["cameras"][j] = (R, t)
         out["sigma_rotation_deg"][j], out["sigma_centre_m"][j] = np.rad2deg(sd[:3]), sd[3:]
         out["shift_m"][j] = float(np.linalg.norm(dcam[s, 3:]))
