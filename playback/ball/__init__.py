@@ -24,7 +24,7 @@ from ._prediction import HIT_X, HitPrediction, PlanePredictor, TwoPhasePredictor
 from ._dragaware import DragAwarePredictor
 from ._calibration import Calibration, local_crossing
 from ._ballfit import PRIOR_SD, BallFit, FlightEstimate, combine_estimates, estimate_flight, fit_ball_params
-from ._trajfit import SegmentFit, fit_segment, segment_positions
+from ._trajfit import SegmentFit, fit_segment, robust_start, segment_positions
 from ._incoming import RALLY, IncomingFlights, incoming_flights, launches
 from ._recorded import PREDICTION_COLUMNS, predict_recorded, recorded_flights
 from ._racket import (PLAN_DT, PaddleModel, RacketSolution, ballistic_return, frictionless_racket, on_court,
@@ -41,5 +41,5 @@ __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_
            "HitPrediction", "PlanePredictor", "TwoPhasePredictor", "prediction_history", "PLAN_DT", "PaddleModel",
            "RacketSolution", "ballistic_return", "frictionless_racket", "on_court", "return_flight",
            "return_landing", "solve_racket", "virtual_landing", "PRIOR_SD", "BallFit", "FlightEstimate",
-           "combine_estimates", "estimate_flight", "fit_ball_params", "SegmentFit", "fit_segment", "RALLY",
+           "combine_estimates", "estimate_flight", "fit_ball_params", "SegmentFit", "fit_segment", "robust_start", "RALLY",
            "IncomingFlights", "incoming_flights", "recorded_flights", "PREDICTION_COLUMNS", "predict_recorded"]

@@ -178,7 +178,7 @@ def estimate_flight(t: np.ndarray, p: np.ndarray, params: BallParams = DEFAULT_B
     def segment(tt, pp, least=_MIN_SEGMENT, spin=(_SPIN_SD, None)):
         axial = {} if spin[1] is None else {"axial_sd": spin[1]}
         return fit_segment(tt, pp, params, dt=dt, spin_sd=spin[0], noise=noise, iterations=6,
-                           drag_sd=0.5 * params.k_drag, **axial) if len(tt) >= least else None
+                           drag_sd=0.5 * params.k_drag, restart=True, **axial) if len(tt) >= least else None
 
     def drag_only(*fits):
         fits = [f for f in fits if f is not None]

@@ -266,9 +266,11 @@ def gauss_newton(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, robust, re
     Unknowns ``theta (n,)`` (in: the start; out: the fit): ``[p, v, w]`` at ``t0`` and, when ``n ==
     10``, the drag constant (``kd (n + 1,)`` scratch; else every entry the model's). The model is
     sampled at ``t_obs (K,)`` by :func:`sample_free` on ``steps`` RK4 steps of ``h``; the Jacobian by
-    finite differences of ``scale (n,)``. Each iteration the inliers ``keep (K,)`` are the
-    observations within ``reject`` robust sd's (the previous inliers' median residual norm /
-    ``chi3_median``, at least ``floor``; all when not ``robust``), and the prior rows ``prior_jac (m,
+    finite differences of ``scale (n,)``. Each iteration's inliers ``keep (K,)`` are the observations
+    within ``reject`` robust sd's (the previous inliers' median residual norm / ``chi3_median``, at least
+    ``floor``; ``keep`` unchanged when not ``robust``) — except the first's when ``keep`` comes in with
+    some False: then as given (e.g. a robust polynomial's, :func:`playback.ball._trajfit.robust_start`);
+    all True, the first iteration judges by the start's residuals. The prior rows ``prior_jac (m,
     n)`` (``prior_jac theta[first:first + len(prior_mean)] ~ prior_jac prior_mean``) join the normal
     equations, solved equilibrated; the loop ends early once the position and velocity steps are
     below 1e-6. Writes ``cov (n, n)`` (``sigma^2 (A^T A)^+``) and returns ``sigma``, the inliers' per-axis
@@ -280,13 +282,13 @@ def gauss_newton(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, robust, re
     PtP = prior_jac.T @ prior_jac
     m = prior_mean.shape[0]
     P_mean = np.ascontiguousarray(prior_jac[:, first:first + m])
-    keep[:] = True
     AtA = np.empty((n, n))
     step = np.zeros(n)
     rtr = 0.0
-    for _ in range(iterations):
-        rtr = _normal_equations(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, keep, robust, reject, floor,
-                                chi3_median, JtJ, Jtr)
+    given = not keep.all()
+    for it in range(iterations):
+        rtr = _normal_equations(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, keep, robust and (it > 0 or not given),
+                                reject, floor, chi3_median, JtJ, Jtr)
         bp = P_mean @ (theta[first:first + m] - prior_mean)
         AtA[:, :] = JtJ + PtP
         Atb = Jtr + prior_jac.T @ bp

@@ -90,10 +90,51 @@ def initial_state(t: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
+def robust_start(t: np.ndarray, p: np.ndarray, rounds: int = 3):
+    """Position and velocity (6,) at ``t[0]`` of a robust polynomial fit (quadratic from 4 points on, else a
+    line) and its inliers ``(K,)`` bool.
+
+    Three starts, the polynomials through all the observations, their first and their last 60 %, are each
+    trimmed ``rounds`` times (refitted to the observations within :data:`_REJECT` robust sd's of their
+    residual norms); the one with the most observations within :data:`_REJECT` of the smallest of their
+    robust sd's (then: the smallest robust sd) wins. The polynomial bends with the spin, which a start without spin cannot:
+    judged by the start's own residuals, the first Gauss-Newton iteration of a short topspin segment left
+    out its last (good) observations and kept outliers, and the fit stayed there (a post-bounce fit with 3
+    outliers in 17 samples: restitution 7.8 sd low); and a fit through every observation is pulled by
+    outliers at a short segment's end (2 in 14: 5.8 sd high).
+    """
+    s = t - t[0]
+    u = s / max(s[-1], 1e-12)
+    A = np.vander(u, 3 if len(t) >= 4 else 2, increasing=True)
+    K, m = len(t), max(A.shape[1] + 1, int(np.ceil(0.6 * len(t))))
+
+    def fit(keep):
+        c = np.linalg.lstsq(A[keep], p[keep], rcond=None)[0]
+        d = A @ c - p
+        return c, np.sqrt(np.einsum("ki,ki->k", d, d))
+
+    def trimmed(keep):
+        c, r = fit(keep)
+        for _ in range(rounds):
+            new = r <= _REJECT * max(float(np.median(r[keep])) / _CHI3_MEDIAN, _SIGMA_FLOOR)
+            if new.sum() <= A.shape[1] or (new == keep).all():
+                break
+            keep = new
+            c, r = fit(keep)
+        return c, r, keep, max(float(np.median(r[keep])) / _CHI3_MEDIAN, _SIGMA_FLOOR)
+
+    idx = np.arange(K)
+    starts = [np.ones(K, dtype=bool)] + ([idx < m, idx >= K - m] if m < K else [])
+    fits = [trimmed(keep) for keep in starts]
+    cut = _REJECT * min(f[3] for f in fits)
+    c, _, keep, _ = max(fits, key=lambda f: (np.sum(f[1] <= cut), -f[3]))
+    return np.concatenate([c[0], c[1] / max(s[-1], 1e-12)]), keep
+
+
 def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float = 0.04, start=None,
                 spin_prior=None, spin_sd: float = 150.0, axial_sd: float = 10.0, noise: float = 0.002,
                 iterations: int = 4, drag_sd: float | None = None, robust: bool = True,
-                state_prior=None) -> SegmentFit:
+                state_prior=None, restart: bool = False) -> SegmentFit:
     """Fit the flight model to observations ``t (K,)`` (s), ``p (K, 3)`` (m) of one free flight.
 
     Parameters
@@ -115,6 +156,10 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
         frame), e.g. the pre-bounce flight carried through the bounce; replaces the spin prior.
     robust : bool
         Reject outliers (see the module docstring).
+    restart : bool
+        Fit a second time from :func:`robust_start` (its state, when ``start`` is None, and its inliers
+        for the first iteration) and return the fit with more observations within :data:`_REJECT` of the
+        smaller residual sd (:func:`_better`).
 
     Returns
     -------
@@ -124,7 +169,9 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
     p = np.ascontiguousarray(p, dtype=float)
     t0 = float(t[0])
     prior = np.zeros(3) if spin_prior is None else np.asarray(spin_prior, dtype=float)
+    robust = robust and len(t) > (9 if drag_sd is None else 10)
     theta = np.concatenate([initial_state(t, p), prior]) if start is None else np.asarray(start, float).copy()
+    keep = np.ones(len(t), dtype=bool)
     n = 9
     scale = [1e-4] * 3 + [1e-3] * 3 + [1.0] * 3
     if drag_sd is not None:
@@ -147,8 +194,33 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
             theta[:9] = mean
     h, steps = _grid(t, t0, dt)
     kd_, km = flight_constants(params)
-    keep, cov = np.empty(len(t), dtype=bool), np.empty((n, n))
-    sigma = gauss_newton(theta, scale, np.full(n + 1, kd_), t, t0, km, np.asarray(params.gravity, float), h, steps, p,
-                         robust and len(t) > n, _REJECT, _SIGMA_FLOOR, _CHI3_MEDIAN, prior_jac,
-                         np.ascontiguousarray(prior_mean, dtype=float), first, iterations, keep, cov)
-    return SegmentFit(theta, t0, cov, sigma, keep)
+    fits = []
+    for again in (False, True) if restart and robust else (False,):
+        th, inl, cov = theta.copy(), keep.copy(), np.empty((n, n))
+        if again:
+            state, inl = robust_start(t, p)
+            if start is None and state_prior is None:
+                th[:6] = state
+            if inl.sum() < max(4, len(t) // 2):
+                continue
+        try:
+            sigma = gauss_newton(th, scale, np.full(n + 1, kd_), t, t0, km, np.asarray(params.gravity, float), h,
+                                 steps, p, robust, _REJECT, _SIGMA_FLOOR, _CHI3_MEDIAN, prior_jac,
+                                 np.ascontiguousarray(prior_mean, dtype=float), first, iterations, inl, cov)
+        except np.linalg.LinAlgError:
+            if not again:
+                raise
+            continue
+        fits.append(SegmentFit(th, t0, cov, sigma, inl))
+    return fits[0] if len(fits) == 1 else _better(fits[0], fits[1], t, p, params, dt)
+
+
+def _better(a: SegmentFit, b: SegmentFit, t, p, params: BallParams, dt: float) -> SegmentFit:
+    """Of two fits of ``t (K,)``, ``p (K, 3)``, the one with more observations within :data:`_REJECT` times the
+    median residual norm (1.538 sd) of the larger of their residual sds (then: more of its own inliers, the smaller sd): the same data,
+    judged by one cut. A fit locked on a few observations has a small sd of its own (at the floor, a
+    restitution 11 sd low), its lost observations fall outside the cut and those of the other fit inside."""
+    pos = segment_positions(np.stack([a.theta, b.theta]), t, a.t0, params, dt)
+    r = np.sqrt(np.einsum("mki,mki->mk", pos - p, pos - p))
+    n_in = np.sum(r <= _REJECT * _CHI3_MEDIAN * max(a.sigma, b.sigma), axis=1)
+    return b if (n_in[1], b.inliers.sum(), -b.sigma) > (n_in[0], a.inliers.sum(), -a.sigma) else a

@@ -279,3 +279,27 @@ def test_pooled_restitution_weighs_flights_with_one_residual_sd():
     assert abs(common.params.table_restitution - 0.9017) < 2e-4                   # equal weights
     own = B.combine_estimates([flight(e, s, unit=False) for e, s in values])
     assert abs(own.params.table_restitution - 0.9042) < 2e-4                      # the third weighs 11x
+
+
+def test_short_post_bounce_fit_does_not_lock_on_a_few_observations():
+    """A flight whose post-bounce segment (13 samples, outliers among the last ones) the former fit locked
+    on: its first iteration judged the data by the start's residuals (no spin), left good observations out
+    and fitted the rest at the sigma floor (restitution 0.904, 11 of its own sd low). The second fit from
+    a robust polynomial's inliers keeps them (:func:`playback.ball._trajfit.fit_segment`, ``restart``)."""
+    fs = B.incoming_flights(1, TRUE, seed=252)
+    est = B.estimate_flight(fs.t[0], fs.p[0], B.DEFAULT_BALL, noise=0.002)
+    assert est.bounce and est.sigma[1] > 5e-4
+    assert abs(est.restitution - TRUE.table_restitution) < 3 * np.sqrt(est.restitution_var)
+
+
+def test_robust_start_leaves_out_outliers_at_a_short_segments_end():
+    """The polynomial start's inliers: 2 outliers of 20 mm at the end of 14 samples are out, the rest in
+    (a fit through all of them is pulled towards the outliers)."""
+    t = np.arange(14) / 179
+    P, _ = B.integrate_free(np.array([[0.4, 0.3, 0.02]]), np.array([[-6.0, 0.1, 3.5]]),
+                            np.array([[80.0, 150.0, -200.0]]), 1 / 179, 13)
+    p = P[0] + np.random.default_rng(3).normal(0, 1e-3, P[0].shape)
+    p[-2:] += 0.02 * np.array([0.0, 0.6, -0.8])
+    state, keep = B.robust_start(t, p)
+    assert keep[:-2].all() and not keep[-2:].any()
+    assert np.linalg.norm(state[:3] - P[0, 0]) < 2e-3
