@@ -214,6 +214,8 @@ def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS
                 if name.startswith("after"):
                     covered.append(cover)
                 pooled.setdefault((name.split(" (")[0], when), []).append(e)
+            if name.startswith("after"):
+                planes = _by_plane(fs_test, [np.hypot(e[:, 0], e[:, 1]) * 1000 for e in scores.values()])
         for when in scores:
             ratios.append(medians[(f"after {train} flights", when)] / medians[("oracle (true params)", when)])
         f, sd = learned.fit_, learned.fit_.sd
@@ -226,6 +228,7 @@ def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS
               f"{f.tangential_ratio:.3f}")
         print("      calibration (y, z, time factor) per phase and (phase, lead or since-bounce bin):",
               learned.calibration.summary())
+        print("      learned, by hitting plane, median error (mm; 200 / 50 ms before, 40 ms after the bounce):", planes)
     print(f"learned / oracle median error: {np.round(ratios, 2)} (max {max(ratios):.2f}; target ≤ 1.2)")
     covered = np.array(covered)
     print(f"learned coverage of the 95 % ellipse per cell (world x prediction time): {np.round(covered, 1)}; "
@@ -237,11 +240,15 @@ def model_gap(train: int = 20, test: int = 160, seed: int = 0, worlds=GAP_WORLDS
           f"partial_fit {np.median(fits_ms):.1f} ms median, {max(fits_ms):.1f} ms max")
 
 
-def robust(flights: int = 30, seed: int = 0):
-    """Every method with and without 5 % of 20 mm outliers on the same rally-like flights."""
-    print("robustness: the same flights with / without 5 % of 20 mm outliers (prior ball, truth = prior)")
-    sets = {"outliers": B.incoming_flights(flights, seed=seed + 7),
-            "clean": B.incoming_flights(flights, seed=seed + 7, outlier_rate=0.0)}
+def robust(flights: int = 30, seed: int = 0, world=None):
+    """Every method with and without 5 % of 20 mm outliers on the same rally-like flights (flown by the prior
+    ball, or by ``world``'s factors of :data:`GAP_WORLDS` form); the drag-aware errors by where the plane
+    lies; bounce detection on flights that also bounce on the server's half (:func:`own_half_bounces`)."""
+    true = DEFAULT_BALL if world is None else _true_ball(world)
+    print("robustness: the same flights with / without 5 % of 20 mm outliers ("
+          + ("prior ball, truth = prior)" if world is None else f"physics factors (C_D, C_M, e, mu) {np.round(world, 3)})"))
+    sets = {"outliers": B.incoming_flights(flights, true, seed=seed + 7),
+            "clean": B.incoming_flights(flights, true, seed=seed + 7, outlier_rate=0.0)}
     calib = Pitcher().serve(30, seed=seed + 1000).fly(1.0, dt=2e-3)
     makers = {"two-phase": lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
               "Alg. 1 + EMA": B.PlanePredictor, "drag-aware": B.DragAwarePredictor}
@@ -250,13 +257,69 @@ def robust(flights: int = 30, seed: int = 0):
         for label, fs in sets.items():
             scores, _ = _score(make(), fs)
             errs[label] = [np.hypot(e[:, 0], e[:, 1]) * 1000 for e in scores.values()]
+            if name == "drag-aware" and label == "outliers":
+                planes = _by_plane(fs, errs[label])
             line += f" {label}: " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs[label]) + " mm"
         moved = [np.nanmedian(np.abs(a - b)) for a, b in zip(errs["outliers"], errs["clean"])]
         blind = _blind_count(make(), sets["outliers"])
         print(line + "   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
               + f" mm   None after answering (10 flights, every sample): {blind}")
     print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce; the change of the median on\n"
-          "  30 flights also moves with the errors' spread, the per-prediction change is the outliers' own effect)")
+          f"  {flights} flights also moves with the errors' spread, the per-prediction change is the outliers' own effect)")
+    print("  drag-aware (cold) with outliers by hitting plane, median error (mm; same three times) and None: " + planes)
+    own_half_bounces(true, seed=seed)
+
+
+def _by_plane(fs, errs):
+    """Median errors (mm) and None counts of ``errs`` (per decision time, (N,)) for planes over the table
+    (x >= 0) and behind it, with the planes' x range and the bounce-to-crossing times (one line)."""
+    out = []
+    for label, m in (("over the table", fs.hit_x >= 0), ("behind the end line", fs.hit_x < 0)):
+        if not m.any():
+            continue
+        dt = (fs.t_cross - fs.t_bounce)[m] * 1000
+        out.append(f"{label} ({m.sum()} flights, x {fs.hit_x[m].min():+.2f}..{fs.hit_x[m].max():+.2f} m, "
+                   f"{dt.min():.0f}-{dt.max():.0f} ms after the bounce): "
+                   + " / ".join(f"{np.nanmedian(e[m]):.1f}" for e in errs)
+                   + f", None {sum(int(np.isnan(e[m]).sum()) for e in errs)}")
+    return "; ".join(out)
+
+
+def own_half_bounces(params=DEFAULT_BALL, n: int = 1000, seed: int = 0):
+    """Bounce detection (:func:`playback.ball.detect_bounce`) on serves that bounce on the server's half and
+    then on the receiver's (launched 0.2-0.35 m above the server's end, 2.6-4.2 m/s, 8-20 degrees down,
+    topspin or backspin), observed at 179 Hz with 1 mm noise and 5 % outliers of 20 mm: how often the
+    detected bounce (the one nearest the observation before the index, the lowest) is the receiver's, the
+    server's, another, or none."""
+    rng = np.random.default_rng(seed + 11)
+    x0 = np.stack([rng.uniform(2.9, 3.1, n), rng.uniform(-0.5, 0.5, n), rng.uniform(0.2, 0.35, n)], axis=1)
+    speed, down = rng.uniform(2.6, 4.2, n), np.radians(rng.uniform(8, 20, n))
+    v0 = np.stack([-speed * np.cos(down), rng.normal(0, 0.2, n), -speed * np.sin(down)], axis=1)
+    w0 = B.topspin_vector(v0, rng.normal(0, 150, n), rng.normal(0, 30, n))
+    fl = B.fly(x0, v0, w0, 1.2, dt=2e-3, params=params)
+    ball, tb, xb = fl.bounces["ball"], fl.bounces["t"], fl.bounces["p"][:, 0]
+    counts, late = {"receiver's": 0, "server's": 0, "other": 0, "none": 0}, 0.0
+    for i in range(n):
+        mine = np.argsort(tb[ball == i])
+        t_i, x_i = tb[ball == i][mine], xb[ball == i][mine]
+        if len(t_i) < 2 or x_i[0] <= B.NET_X or x_i[1] >= B.NET_X:
+            continue                        # not a serve: server's half, then receiver's
+        t_obs = np.arange(rng.uniform(0, 1 / 179), t_i[1] + 0.1, 1 / 179)
+        p = fl.state_at(t_obs)[0][i] + rng.normal(0, 1e-3, (len(t_obs), 3))
+        out = rng.random(len(t_obs)) < 0.05
+        d = rng.normal(size=(len(t_obs), 3))
+        p[out] += 0.02 * d[out] / np.linalg.norm(d[out], axis=1, keepdims=True)
+        k = B.detect_bounce(t_obs, p)
+        if k is None:
+            key = "none"
+        else:                               # the bounce nearest the lowest observation (k - 1)
+            j = int(np.argmin(np.abs(t_i - t_obs[k - 1])))
+            key = {0: "server's", 1: "receiver's"}.get(j, "other")
+            late = max(late, abs(t_i[j] - t_obs[k - 1]) * 179)
+        counts[key] += 1
+    print(f"  bounce detection on {sum(counts.values())} serves that bounce on the server's half first: "
+          + ", ".join(f"{k} {v}" for k, v in counts.items())
+          + f" (the bounce nearest the lowest observation; at most {late:.1f} samples from it)")
 
 
 def _blind_count(pred, fs, flights: int = 10):
@@ -333,6 +396,9 @@ def main():
     ap.add_argument("--test", type=int, default=160, help="flights scored per world (gap)")
     ap.add_argument("--against", nargs="*", default=(), help="other source trees to time partial_fit against (fitspeed)")
     ap.add_argument("--rounds", type=int, default=3, help="turns of each tree (fitspeed)")
+    ap.add_argument("--robust-world", type=int, default=None, metavar="K",
+                    help="robust: fly the flights with GAP_WORLDS[K]'s physics (default: the prior's)")
+    ap.add_argument("--robust-flights", type=int, default=30, help="flights of the robust part")
     args = ap.parse_args()
     if args.part in ("serves", "all"):
         run(args.balls, args.seed, serves=args.serves)
@@ -340,7 +406,8 @@ def main():
         worlds = GAP_WORLDS if args.random_worlds is None else random_worlds(args.random_worlds)
         model_gap(args.train, args.test, seed=args.seed, worlds=worlds[:args.worlds])
     if args.part in ("robust", "all"):
-        robust(seed=args.seed)
+        robust(args.robust_flights, seed=args.seed,
+               world=None if args.robust_world is None else GAP_WORLDS[args.robust_world])
     if args.part == "fitspeed":
         fit_speed(args.against, args.rounds, args.seed)
 

@@ -169,7 +169,7 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
     p = np.ascontiguousarray(p, dtype=float)
     t0 = float(t[0])
     prior = np.zeros(3) if spin_prior is None else np.asarray(spin_prior, dtype=float)
-    robust = robust and len(t) > (9 if drag_sd is None else 10)
+    robust = robust and len(t) > (4 if state_prior is not None else 9 if drag_sd is None else 10)
     theta = np.concatenate([initial_state(t, p), prior]) if start is None else np.asarray(start, float).copy()
     keep = np.ones(len(t), dtype=bool)
     n = 9
