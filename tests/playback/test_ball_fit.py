@@ -303,3 +303,21 @@ def test_robust_start_leaves_out_outliers_at_a_short_segments_end():
     state, keep = B.robust_start(t, p)
     assert keep[:-2].all() and not keep[-2:].any()
     assert np.linalg.norm(state[:3] - P[0, 0]) < 2e-3
+
+
+def test_few_samples_held_by_a_state_prior_reject_an_outlier():
+    """Six samples after the bounce with a state prior (the pre-bounce flight carried through it): a 20 mm
+    outlier is left out (robust from 5 samples on when a state prior holds the fit; it was from 10)."""
+    rng = np.random.default_rng(8)
+    t = np.arange(6) / 179
+    x0, v0, w0 = np.array([0.4, 0.3, 0.02]), np.array([-6.0, 0.1, 3.5]), np.array([80.0, 150.0, -200.0])
+    P, _ = B.integrate_free(x0[None], v0[None], w0[None], 1 / 179, 5)
+    clean = P[0] + rng.normal(0, 1e-3, P[0].shape)
+    p = clean.copy()
+    p[3] += 0.02 * np.array([0.0, 0.6, 0.8])
+    prior = (np.r_[x0, v0, w0] + np.r_[np.full(3, 1e-3), np.full(3, 0.03), np.zeros(3)],
+             np.r_[np.full(3, 2e-3), np.full(3, 0.05), np.full(3, 30.0)])
+    fit = B.fit_segment(t, p, B.DEFAULT_BALL, state_prior=prior)
+    assert not fit.inliers[3] and fit.inliers[[0, 1, 2, 4, 5]].all()
+    without = B.fit_segment(np.delete(t, 3), np.delete(clean, 3, axis=0), B.DEFAULT_BALL, state_prior=prior)
+    assert np.linalg.norm(fit.theta[3:6] - without.theta[3:6]) < 1e-3
