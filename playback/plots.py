@@ -8,7 +8,6 @@ from matplotlib.patches import Circle, Rectangle
 
 from mocap.plotting import fixed_margins
 
-from .ball import NET_X, TABLE_LENGTH, TABLE_WIDTH
 from .robot import Arm, render_stills, still_indices
 
 
@@ -91,6 +90,8 @@ def plot_stills(images, times=None, title="Stills from the replayed stroke", n: 
 def plot_rally(result):
     """Figure of a :class:`playback.rally.RallyResult`: landing points on the opponent's court with the target and its 30 cm circle, and the
     hitting-point prediction error at the last re-plan. Returns a matplotlib Figure (Agg)."""
+    from .ball import NET_X, TABLE_LENGTH, TABLE_WIDTH   # here: a replay's figures need no ball model
+
     t = result.table
     fig = Figure(figsize=(11, 4.5))
     ax = fig.add_subplot(1, 2, 1)
