@@ -24,13 +24,13 @@ BLOCK_ROWS = 8192
 
 _P10 = 10.0 ** np.arange(23)
 """The powers of ten that are exact in float64."""
-_DIGITS4 = np.frombuffer("".join(f"{i:04d}" for i in range(10000)).encode(), np.uint32)
+_FOUR = np.stack([np.arange(10000) // 10 ** (3 - j) % 10 for j in range(4)], axis=1).astype(np.uint8)
+_ZEROS4 = np.cumprod(_FOUR[:, ::-1] == 0, axis=1).sum(axis=1)
+"""Trailing zeros of the four digits of 0..9999 (4 for 0)."""
+_DIGITS4 = (_FOUR + ord("0")).view(np.uint32).ravel()
 """The four ASCII digits of 0..9999, one uint32 each."""
-_STRIPPED4 = np.frombuffer(b"".join(f"{i:04d}".rstrip("0").encode().ljust(4, b"\0") for i in range(10000)),
-                           np.uint32)
+_STRIPPED4 = np.where(np.arange(4) < 4 - _ZEROS4[:, None], _FOUR + ord("0"), 0).astype(np.uint8).view(np.uint32).ravel()
 """The same with trailing zeros as padding (NUL)."""
-_ZEROS4 = np.array([4] + [len(f"{i:04d}") - len(f"{i:04d}".rstrip("0")) for i in range(1, 10000)], np.int64)
-"""Trailing zeros of the four digits of 0..9999."""
 _SLOTS = 24
 """Character slots of one value: sign, ``0.000`` of a fixed value below 1e-1, nine digits with a
 slot after each of the first eight for the decimal point, separator (exponent form: its own)."""
