@@ -61,6 +61,7 @@ class Context:
     trajectory: object = None
     fusion_info: dict | None = None
     observations: object = None  # the optical observations fuse used (the report's optical-only curve)
+    checked_observations: object = None  # those after fuse's camera check (FusionResult.checked_observations)
     segments: object = None
     detector: object = None  # the stopping detector fitted on the trajectory (not on IMU features)
     strokes: object = None
@@ -99,8 +100,10 @@ def _stage_fuse(ctx: Context) -> str:
     tracking = (time.process_time() - cpu, time.perf_counter() - wall)
     result = fuse(rec, mode=mode, progress=ctx.progress, observations=ctx.observations)
     _count_tracking(result.info, *tracking)
-    if result.observations is not None:         # fuse labelled the markers again (a mount turned back)
-        ctx.observations = result.observations
+    if result.observations is not None:         # fuse labelled the markers again (a mount turned back):
+        ctx.observations = result.observations  # the report checks the cameras on them itself
+    else:
+        ctx.checked_observations = result.checked_observations
     result.save(ctx.work, overwrite=True)    # --force: earlier outputs were copied into work
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):
@@ -244,7 +247,7 @@ def _stage_report(ctx: Context) -> str:
     # the report names the recording as the user knows it (not a staging folder it was built in)
     rec = replace(ctx.recording, path=ctx.recording_path) if ctx.recording is not None else None
     path = build_report(ctx.work, recording=rec, detector=ctx.detector, observations=ctx.observations,
-                        trajectory=ctx.trajectory)
+                        trajectory=ctx.trajectory, checked_observations=ctx.checked_observations)
     return f"→ {path.name}"
 
 

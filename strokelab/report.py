@@ -147,7 +147,7 @@ NIS_CONSISTENT = (0.8, 1.25)
 
 
 def build_report(out: str | Path, recording: Recording | None = None, detector=None, observations=None,
-                 trajectory=None) -> Path:
+                 trajectory=None, checked_observations=None) -> Path:
     """Write ``out/report.html`` and ``out/figures/*.png`` from the outputs in ``out``.
 
     Parameters
@@ -164,6 +164,10 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     trajectory : mocap.base.Trajectory, optional
         ``out/trajectory.csv`` as the fuse stage holds it in memory (not parsed again); read from
         the file when not given. Ignored when the file does not exist.
+    checked_observations : mocap.optical.OpticalObservations, optional
+        ``observations`` after the fuse stage's camera check (``FusionResult.checked_observations``):
+        the optical-only curve is their :func:`mocap.optical.optical_trajectory`, as ``fuse`` in mode
+        optical would make it, without checking the cameras again.
 
     Returns
     -------
@@ -184,7 +188,7 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     metrics: list = []
     with mpl.rc_context(FAST_RC):                   # the figures are drawn once each
         _recording_section(page, recording, detected)
-        trajectory = _fusion_section(page, out, recording, metrics, observations, trajectory)
+        trajectory = _fusion_section(page, out, recording, metrics, observations, trajectory, checked_observations)
         _segment_sections(page, out, recording, trajectory, metrics, detector)
         _patterns_section(page, out, metrics)
         _replay_section(page, out, metrics)
@@ -281,7 +285,7 @@ _OPTICAL_CAPTION = {"markers": "IR blobs per camera frame", "markers3d": "labell
                     "poses": "optical pose sample interval"}
 
 
-def _fusion_section(page: _Page, out: Path, rec, metrics: list, observations=None, fused=None):
+def _fusion_section(page: _Page, out: Path, rec, metrics: list, observations=None, fused=None, checked=None):
     from mocap.base import Trajectory
 
     path = out / "trajectory.csv"
@@ -294,7 +298,7 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list, observations=Non
     mode = info.get("mode", "fused" if rec is None or rec.imu is not None else "optical")
     page.section("Fusion", "Kalman fusion of the IMU with the optical stream (paper Fig. 5)." if mode == "fused"
                  else f"Paddle trajectory from the {mode} stream alone (mode {mode}: no other stream to fuse with).")
-    curves = _fusion_curves(rec, fused, mode, observations)
+    curves = _fusion_curves(rec, fused, mode, observations, checked)
     _fusion_figure(page, curves, fused)
     note = _consistency_note(info)
     if note:
@@ -319,9 +323,10 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list, observations=Non
     return fused
 
 
-def _fusion_curves(rec, fused, mode: str, observations=None) -> dict:
+def _fusion_curves(rec, fused, mode: str, observations=None, checked=None) -> dict:
     """The estimates to compare: trajectory.csv under its mode's name, the others where the recording
-    allows (the optical-only one from ``observations`` when given, as ``fuse`` would track them)."""
+    allows (the optical-only one from ``observations`` when given, as ``fuse`` would track them, or
+    from ``checked``, the observations after fuse's camera check, directly)."""
     from mocap.plots import fusion_window
     from mocap.base import Trajectory
 
@@ -330,8 +335,11 @@ def _fusion_curves(rec, fused, mode: str, observations=None) -> dict:
         return curves
     if mode == "fused":
         try:
-            from mocap.fusion import fuse
-            if rec.optical_kind is not None:
+            if checked is not None:
+                from mocap.optical import optical_trajectory
+                curves["optical"] = optical_trajectory(checked)
+            elif rec.optical_kind is not None:
+                from mocap.fusion import fuse
                 curves["optical"] = fuse(rec, mode="optical", observations=observations).trajectory
             if rec.imu is not None:
                 curves["inertial"] = _inertial_window(rec, fused, fusion_window(fused))

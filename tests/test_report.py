@@ -232,6 +232,8 @@ def test_optical_curve_from_the_fuse_stage_observations_is_the_same(session, tmp
     reference = Trajectory.from_frame(rec.truth)          # stands in for the fused estimate
     a = _fusion_curves(rec, reference, "fused")
     b = _fusion_curves(rec, reference, "fused", optical_observations(rec))
-    assert a.keys() == b.keys() and "optical" in a
+    checked = _fusion_curves(rec, reference, "fused", checked=optical_observations(rec))   # cameras passed the check
+    assert a.keys() == b.keys() == checked.keys() and "optical" in a
     for name in a:
         assert all(np.array_equal(getattr(a[name], k), getattr(b[name], k)) for k in ("t", "p", "q", "v", "w")), name
+        assert all(np.array_equal(getattr(a[name], k), getattr(checked[name], k)) for k in "tpqvw"), name

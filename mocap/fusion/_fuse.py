@@ -84,11 +84,16 @@ class FusionResult:
         The optical observations ``fuse`` tracked again itself when it turned session.json's mount
         rotation back by the marker layout's symmetry (fusion.json ``layout_turn``: the markers are
         labelled through the mount); None otherwise (it used the ones it was given or tracked once).
+    checked_observations : mocap.optical.OpticalObservations or None
+        Mode fused, when ``fuse`` was given ``observations``: those after the camera check (with a
+        biased camera's extrinsics refined), what mode optical turns into its trajectory
+        (:func:`mocap.optical.optical_trajectory`); None otherwise.
     """
 
     trajectory: Trajectory
     info: dict
     observations: object = None
+    checked_observations: object = None
 
     def save(self, out_dir, overwrite: bool = False) -> Path:
         """Write ``out_dir/trajectory.csv`` and ``out_dir/fusion.json`` atomically.
@@ -227,6 +232,7 @@ def _fuse(rec, observations, mode, causal, progress, started, settings, layout_t
         obs = optical_observations(rec)
     say(0.1)
     rec, obs, cameras_ok = _checked_cameras(rec, obs, mode, settings.check_cameras, info)
+    checked = obs if observations is not None else None     # the caller holds them: kept for its optical curve
     release_freed_memory()          # the optical stage's temporaries: not kept under the filter's history
     if obs is not None:             # frames whose labelling stayed ambiguous: no pose, bridged by the IMU
         info["ambiguous_frames"] = int(obs.info.get("ambiguous_frames", 0))
@@ -257,7 +263,7 @@ def _fuse(rec, observations, mode, causal, progress, started, settings, layout_t
     traj = _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, rest)
     if settings.check_cameras and info.get("measurement") == "pixels":
         _fused_camera_check(rec, obs, traj, info)
-    return _finish(traj, info, clock, wall, say)
+    return replace(_finish(traj, info, clock, wall, say), checked_observations=checked)
 
 
 def _checked_cameras(rec, obs, mode, check_cameras, info) -> tuple:
