@@ -19,7 +19,25 @@ def add_arguments(p):
     add_force(p, "the output folder (the stages not re-run keep their earlier outputs as inputs)")
 
 
+GC_THRESHOLD = (50_000, 20, 20)
+"""The cyclic collector's thresholds while the pipeline runs (Python's: 700, 10, 10). Importing the
+stage libraries and running the stages allocates millions of objects that live on or die by
+reference count; at the default the collector scanned them ~840 times (0.3-0.4 s of a 10-minute
+session), at this one ~10 times (0.1 s). Cyclic garbage (a figure and its canvas) waits a little longer."""
+
+
 def run(args) -> int:
+    import gc
+
+    before = gc.get_threshold()
+    gc.set_threshold(*GC_THRESHOLD)         # first: the pipeline's imports are most of the allocations
+    try:
+        return _run(args)
+    finally:
+        gc.set_threshold(*before)
+
+
+def _run(args) -> int:
     from ..pipeline import parse_stages, process
     from ..progress import tqdm_factory
 
