@@ -247,7 +247,8 @@ def _stage_report(ctx: Context) -> str:
     # the report names the recording as the user knows it (not a staging folder it was built in)
     rec = replace(ctx.recording, path=ctx.recording_path) if ctx.recording is not None else None
     path = build_report(ctx.work, recording=rec, detector=ctx.detector, observations=ctx.observations,
-                        trajectory=ctx.trajectory, checked_observations=ctx.checked_observations)
+                        trajectory=ctx.trajectory, checked_observations=ctx.checked_observations,
+                        patterns=ctx.patterns, strokes=ctx.strokes)
     return f"→ {path.name}"
 
 

@@ -147,7 +147,7 @@ NIS_CONSISTENT = (0.8, 1.25)
 
 
 def build_report(out: str | Path, recording: Recording | None = None, detector=None, observations=None,
-                 trajectory=None, checked_observations=None) -> Path:
+                 trajectory=None, checked_observations=None, patterns=None, strokes=None) -> Path:
     """Write ``out/report.html`` and ``out/figures/*.png`` from the outputs in ``out``.
 
     Parameters
@@ -168,6 +168,9 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
         ``observations`` after the fuse stage's camera check (``FusionResult.checked_observations``):
         the optical-only curve is their :func:`mocap.optical.optical_trajectory`, as ``fuse`` in mode
         optical would make it, without checking the cameras again.
+    patterns, strokes : patterns.PatternSet, segment.strokes.StrokeSet, optional
+        ``out/patterns.json`` and ``out/strokes.npz`` as the learn and segment stages hold them in
+        memory (not read again); read from the files when not given. Ignored when a file does not exist.
 
     Returns
     -------
@@ -190,7 +193,7 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
         _recording_section(page, recording, detected)
         trajectory = _fusion_section(page, out, recording, metrics, observations, trajectory, checked_observations)
         _segment_sections(page, out, recording, trajectory, metrics, detector)
-        _patterns_section(page, out, metrics)
+        _patterns_section(page, out, metrics, patterns, strokes)
         _replay_section(page, out, metrics)
         _predictions_section(page, out, metrics)
     if metrics:
@@ -492,7 +495,7 @@ def _segments_figure(page: _Page, rec, trajectory, segments, truth_strokes) -> N
         page.missing("no trajectory and no IMU stream to plot the strokes on")
 
 
-def _patterns_section(page: _Page, out: Path, metrics: list) -> None:
+def _patterns_section(page: _Page, out: Path, metrics: list, ps=None, strokes=None) -> None:
     pj, sn = out / "patterns.json", out / "strokes.npz"
     if not (pj.is_file() and sn.is_file()):
         page.leave_out("Patterns", "no patterns.json" if sn.is_file() else "no strokes.npz")
@@ -501,7 +504,8 @@ def _patterns_section(page: _Page, out: Path, metrics: list) -> None:
     from patterns.plots import plot_explained_variance, plot_strokes_vs_patterns, spread_indices
     from segment.strokes import StrokeSet
     page.section("Patterns", "Raw strokes beside the learned patterns with their knots (paper Fig. 9).")
-    ps, strokes = PatternSet.load(pj), StrokeSet.load(sn)
+    ps = ps if ps is not None else PatternSet.load(pj)
+    strokes = strokes if strokes is not None else StrokeSet.load(sn)
     total = min(len(strokes), len(ps.patterns))
     idx = spread_indices(total, 4)
     ids = ", ".join(str(strokes.segment_ids[i]) for i in idx)
