@@ -22,8 +22,11 @@ _POSE_VEL_FLAT = (_POSE_VEL[:, None] * N_ERROR + _POSE_VEL[None, :]).ravel()
 _BG_DIAG = np.array([6 * 16, 7 * 16, 8 * 16])
 _BA_DIAG = np.array([9 * 16, 10 * 16, 11 * 16])
 _DELTA_ORDER = np.r_[0:3, 6:9, 3:6]
-"""The deltas' covariance [p, v, θ] reordered to the error-state order [p, θ, v] (one broadcast index,
-15× faster than two fancy indexings in turn)."""
+_DELTA_ORDER_FLAT = (_DELTA_ORDER[:, None] * 9 + _DELTA_ORDER[None, :]).ravel()
+"""The deltas' covariance [p, v, θ] reordered to the error-state order [p, θ, v]: one take of the
+flattened 9×9 blocks, which (unlike a broadcast fancy index, strided unless there is one interval)
+is C-contiguous for any number of intervals, so the compiled loop sees one array layout and
+compiles once."""
 
 
 @dataclass
@@ -83,7 +86,8 @@ class Propagation:
         jb[:, 6:9, 0:3] = d.J_pg
         jb[:, 6:9, 3:6] = d.J_pa
         g = np.asarray(gravity, float)
-        return cls(d.dt, d.dR, d.dv, d.dp, d.J_Rg, pv, jb, d.cov[:, _DELTA_ORDER[:, None], _DELTA_ORDER[None, :]],
+        dcov = np.take(d.cov.reshape(n, 81), _DELTA_ORDER_FLAT, axis=1).reshape(n, 9, 9)
+        return cls(d.dt, d.dR, d.dv, d.dp, d.J_Rg, pv, jb, dcov,
                    gyro_walk**2 * d.dt, accel_walk**2 * d.dt, g[None, :] * d.dt[:, None],
                    0.5 * g[None, :] * d.dt[:, None] ** 2, bg_lin, ba_lin)
 
