@@ -1,5 +1,6 @@
 """Data flows one way: mocap → segment → patterns → playback; no stage imports a later one or the app."""
 import ast
+from functools import lru_cache
 from pathlib import Path
 
 import pytest
@@ -8,15 +9,23 @@ REPO = Path(__file__).resolve().parent.parent
 ORDER = ["mocap", "segment", "patterns", "playback", "strokelab"]
 
 
-def _imports(path: Path) -> set:
+@lru_cache(maxsize=None)
+def _import_nodes(path: Path) -> tuple:
+    """The ``import`` and ``from … import`` statements of ``path`` (anywhere in it), parsed and walked
+    once for all the tests of this module (they read the same files; sources do not change in a run)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
+    return tuple(node for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom)))
+
+
+@lru_cache(maxsize=None)
+def _imports(path: Path) -> frozenset:
     names = set()
-    for node in ast.walk(tree):
+    for node in _import_nodes(path):
         if isinstance(node, ast.Import):
             names.update(alias.name.split(".")[0] for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             names.add(node.module.split(".")[0])
-    return names
+    return frozenset(names)
 
 
 @pytest.mark.parametrize("stage", ORDER[:-1])
@@ -41,9 +50,8 @@ MOCAP_ALLOWED = {
 
 def _mocap_imports(path: Path, package: str) -> set:
     """mocap sub-packages imported by ``path`` (a module of ``mocap.<package>``), absolute or relative."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
     names = set()
-    for node in ast.walk(tree):
+    for node in _import_nodes(path):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 parts = alias.name.split(".")
@@ -85,8 +93,7 @@ def test_no_private_module_of_mocap_is_imported_from_outside_its_subpackage():
         rel = p.relative_to(REPO)
         if rel.parts[0] in (".git", "build") or "site-packages" in rel.parts:
             continue
-        tree = ast.parse(p.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
+        for node in _import_nodes(p):
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 parts = node.module.split(".")
                 if parts[0] == "mocap" and any(x.startswith("_") for x in parts[1:]):
@@ -105,7 +112,7 @@ def _absolute_imports(path: Path) -> list:
     parts = list(path.relative_to(REPO).with_suffix("").parts)
     package = parts[:-1] if parts[-1] != "__init__" else parts[:-1]
     out = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in _import_nodes(path):
         if isinstance(node, ast.Import):
             out += [(alias.name, []) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
