@@ -1,6 +1,7 @@
 """Property tests: random corruptions of a valid recording always give a clean InputError.
 
-The base recording is data/sample when it exists, else a small simulated one. Every corruption
+The base recording is a small simulated one (2 strokes, about 8000 rows, in the format of data/sample):
+every example copies, corrupts and reads it, so its size sets the module's run time. Every corruption
 must be reported as :class:`mocap.base.InputError` with a one-line message naming the broken file
 (and the row and field where the corruption is one cell) — never any other exception — and
 `strokelab validate` must exit 2 with one line on stderr and write nothing.
@@ -22,7 +23,7 @@ from hypothesis import strategies as st
 from mocap.io import read_recording
 from mocap.base import InputError
 from strokelab.cli import main as cli_main
-from tests.helpers.recordings import base_recording, optical_variant, read_rows, snapshot, write_rows
+from tests.helpers.recordings import make_recording, optical_variant, read_rows, snapshot, write_rows
 
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
@@ -42,11 +43,10 @@ NOT_A_NUMBER = st.text(alphabet="abcdxyzQ_-+#:", min_size=1, max_size=6).filter(
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory) -> Path:
-    base = base_recording(tmp_path_factory.mktemp("prop"))
+    base = make_recording(tmp_path_factory.mktemp("prop") / "base", n_strokes=2)
     files = json.loads((base / "session.json").read_text())["files"]
-    missing = {"imu", "markers", "truth", "strokes"} - set(files)
-    if missing:
-        pytest.skip(f"base recording lacks {missing}")
+    assert {"imu", "markers", "truth", "strokes"} <= set(files), files
+    read_recording(base)  # valid before corruption
     return base
 
 
