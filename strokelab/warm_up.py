@@ -5,7 +5,7 @@ strokelab's hot paths are numba kernels compiled on first use and cached on disk
 compiling them, later runs load them. :func:`warm_up` runs a tiny workload per group so that
 every kernel the group's commands use is compiled (or loaded) in the calling process and saved
 in numba's cache for every later process. The groups are independent, so two processes can
-compile one each at the same time (the test suite does this, one group per worker).
+compile one each at the same time.
 
 Groups
 ------
@@ -15,41 +15,58 @@ Groups
 ``playback``
     The arm's IK control loop and body distances, the ball flight, bounce and impact kernels
     and the drag-aware predictor's fit, via a two-ball rally and one learned flight.
+
+Each group's workload is a sequence of :data:`PARTS` (:func:`warm_up_part`), so that processes
+compiling side by side can share a group's work (the test suite's workers do): the later parts
+use kernels the group's first part compiles, so they should run after it (then each compiles
+only its own).
 """
 from __future__ import annotations
 
 import time
+from functools import lru_cache
 
 GROUPS = ("fusion", "playback")
 
 
-def _warm_fusion() -> None:
-    """A 2-stroke simulated session fused with each measurement model, smoothed and causal."""
-    from mocap.fusion import ErrorStateKF, fuse, initial_state
+@lru_cache(maxsize=1)
+def _fusion_session():
+    """The warm-up's 2-stroke simulated session: ``(rec, obs, (t, gyro, accel))`` (IMU arrays as
+    ``fuse`` takes them, C-contiguous), made once per process for the fusion parts."""
+    from mocap.io import stream_arrays
     from mocap.optical import optical_observations
     from mocap.sim import simulate_session
 
     rec = simulate_session(n_strokes=2, seed=5)
-    obs = optical_observations(rec)
+    return rec, optical_observations(rec), stream_arrays(rec.imu, "t", ("gx", "gy", "gz"), ("ax", "ay", "az"))
+
+
+def _fuse_pixels() -> None:
+    """The session fused with its pixel model, smoothed and causal (with ``fuse``'s checks)."""
+    from mocap.fusion import fuse
+
+    rec, obs, _ = _fusion_session()
     fuse(rec, observations=obs)
     fuse(rec, observations=obs, causal=True)
-    imu, rig = rec.imu, rec.rig
-    t, gyro, accel = imu["t"].to_numpy(), imu[["gx", "gy", "gz"]].to_numpy(), imu[["ax", "ay", "az"]].to_numpy()
+
+
+def _filter(kind: str) -> None:
+    """The forward filter over the session with the ``kind`` measurement model."""
+    from mocap.fusion import ErrorStateKF, initial_state
+
+    rec, obs, (t, gyro, accel) = _fusion_session()
+    rig = rec.rig
     init, _ = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, rig.imu.gyro_bias_sigma,
                             rig.imu.accel_bias_sigma)
     ekf = ErrorStateKF(gyro_range=rig.imu.gyro_range, accel_range=rig.imu.accel_range)
-    for kind in ("markers3d", "pose"):
-        ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
+    ekf.run(t, gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
 
 
-def _warm_playback() -> None:
-    """A two-ball rally (IK control loop, ball flight, impact) and two incoming flights: one
-    learned by the drag-aware predictor (its Gauss–Newton fit), one predicted."""
+def _flights() -> None:
+    """Two incoming flights: one learned by the drag-aware predictor (its Gauss–Newton fit), one
+    predicted (the ball flight, crossing and impact kernels)."""
     from playback.ball import DragAwarePredictor, incoming_flights
-    from playback.rally import rally
-    from strokelab.defaults import default_patterns
 
-    rally(balls=2, seed=0, patterns=default_patterns())
     flights = incoming_flights(2, seed=0)
     predictor = DragAwarePredictor()
     predictor.hit_x = flights.hit_x[0]
@@ -60,14 +77,41 @@ def _warm_playback() -> None:
     predictor.predict(flights.t[1][seen], flights.p[1][seen], t_now)
 
 
-_WORKLOADS = {"fusion": _warm_fusion, "playback": _warm_playback}
+def _rally() -> None:
+    """A two-ball rally (the arm's IK control loop and body distances, ball flight, impact)."""
+    from playback.rally import rally
+    from strokelab.defaults import default_patterns
+
+    rally(balls=2, seed=0, patterns=default_patterns())
+
+
+PARTS = {
+    "fusion": {"fusion-pixels": _fuse_pixels,
+               "fusion-markers3d": lambda: _filter("markers3d"),
+               "fusion-pose": lambda: _filter("pose")},
+    "playback": {"playback-flights": _flights, "playback-rally": _rally},
+}
+"""group → {part name → workload}, in the order the group runs them. The first part compiles the
+kernels the others share: the fusion filter's (preintegration, propagation, smoother, checks)
+with its pixel model, then the epoch loop of each other measurement model; the ball flight's,
+then the arm's with the rally."""
+
+
+def warm_up_part(part: str) -> float:
+    """Compile (or load) the kernels of one part of a group (a key of a :data:`PARTS` entry);
+    returns the CPU time it took (s)."""
+    for parts in PARTS.values():
+        if part in parts:
+            start = time.process_time()
+            parts[part]()
+            return time.process_time() - start
+    raise ValueError(f"unknown kernel group part {part!r}: one of "
+                     f"{', '.join(p for parts in PARTS.values() for p in parts)}")
 
 
 def warm_up(group: str) -> float:
     """Compile (or load from numba's cache) the kernels of ``group`` (one of :data:`GROUPS`);
     returns the CPU time it took (s)."""
-    if group not in _WORKLOADS:
+    if group not in PARTS:
         raise ValueError(f"unknown kernel group {group!r}: one of {', '.join(GROUPS)}")
-    start = time.process_time()
-    _WORKLOADS[group]()
-    return time.process_time() - start
+    return sum(warm_up_part(part) for part in PARTS[group])

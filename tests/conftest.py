@@ -78,22 +78,44 @@ def three_stroke_recording(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_kernels(request, tmp_path_factory):
-    """Under xdist, worker ``gwN`` first compiles numba kernel group ``N mod len(GROUPS)`` (see
-    :mod:`strokelab.warm_up`), so that on a cold cache the groups compile side by side, one per
-    worker, and each worker's tests load the other groups from numba's on-disk cache instead of
-    compiling every kernel again (about a minute of CPU per group per worker). A worker finished with
-    its group goes on to its tests without waiting for the others: it compiles at most what is
-    still missing from the cache when its tests need it. Workers beyond the number of groups wait
-    for that group's worker (a file lock in the workers' shared temporary root) and then load it.
-    In one process (``-n 0``) kernels compile as the tests need them."""
+    """Under xdist, the workers compile the numba kernels of :mod:`strokelab.warm_up` side by side
+    before their first test, each part once (:func:`share_warm_up`): on a cold cache each worker
+    compiles about half (worker ``gwN`` starts with group ``N mod len(GROUPS)``), and waits for the
+    parts the other one is still compiling, so that no test compiles a kernel of a part a second
+    time (a compile takes about a minute of CPU per group). The tests then load them from numba's
+    on-disk cache. In one process (``-n 0``) kernels compile as the tests need them."""
     worker = getattr(request.config, "workerinput", {}).get("workerid")
     if worker is None:
         return
+    from strokelab.warm_up import GROUPS, PARTS, warm_up_part
+
+    first = int(worker.removeprefix("gw")) % len(GROUPS)
+    order = [part for group in GROUPS[first:] + GROUPS[:first] for part in PARTS[group]]
+    after = {part: next(iter(parts)) for parts in PARTS.values() for part in list(parts)[1:]}
+    share_warm_up(order, after, tmp_path_factory.getbasetemp().parent, warm_up_part)
+
+
+def share_warm_up(order: list, after: dict, folder: Path, run) -> None:
+    """Run every part of ``order`` once among the processes sharing ``folder``: this one takes the first
+    part in ``order`` that no process has taken, whose part ``after[part]`` (if any) is done, runs
+    it (``run(part)``) and marks it done; when none is free it waits for a part another process is
+    running. Returns when all are done. A part's file lock is held while it runs (released if its
+    process dies, and then the part is free again)."""
     import fcntl
 
-    from strokelab.warm_up import GROUPS, warm_up
-
-    group = GROUPS[int(worker.removeprefix("gw")) % len(GROUPS)]
-    with open(tmp_path_factory.getbasetemp().parent / f"numba-{group}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        warm_up(group)
+    done = lambda part: (folder / f"numba-{part}.done").exists()      # noqa: E731
+    while not all(map(done, order)):
+        free = [p for p in order if not done(p) and (p not in after or done(after[p]))]
+        for part in free:
+            with open(folder / f"numba-{part}.lock", "w") as lock:
+                try:
+                    fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    continue                                     # another process is running it
+                if not done(part):
+                    run(part)
+                    (folder / f"numba-{part}.done").touch()
+                break
+        else:                                   # all taken: wait for the first one to be done
+            with open(folder / f"numba-{free[0]}.lock", "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
