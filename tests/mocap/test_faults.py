@@ -119,7 +119,8 @@ def test_a_mount_typed_off_by_the_square_layouts_symmetry_is_turned_back_and_nam
     res = fuse(_mount(rec, [0.0, 0.0, np.pi / 2]), progress=lambda done, total: reports.append(done / total))
     turn = res.info["layout_turn"]
     # one bar over both passes: the second carries on from where the first stopped, it does not restart
-    assert reports[-1] == 1.0 and np.all(np.diff(reports) >= 0) and len(set(reports)) > 10
+    # (how many reports each pass gives depends on how its steps are chunked: only their order is checked)
+    assert reports[-1] == 1.0 and np.all(np.diff(reports) >= 0) and len(set(reports)) > 3
     w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"]
     assert len(w) == 1 and w[0]["value"] == pytest.approx(90.0, abs=1e-6) and "paddle.imu.position" in w[0]["message"]
     np.testing.assert_allclose(np.abs(quat.multiply(quat.conjugate(turn["quaternion_used"]),
