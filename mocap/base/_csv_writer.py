@@ -39,16 +39,21 @@ _PAD, _MINUS, _PLUS, _DOT, _ZERO, _E = 0, ord("-"), ord("+"), ord("."), ord("0")
 
 def format_rows(block: np.ndarray, float_format: str = "%.9g") -> str:
     """CSV text of a 2-D float block ``(n, m)``, one line per row, as pandas would write it."""
+    return _rows_bytes(block, float_format).decode("ascii")
+
+
+def _rows_bytes(block: np.ndarray, float_format: str) -> bytes:
+    """:func:`format_rows`'s text as ASCII bytes (what the writer puts in the file)."""
     n, m = block.shape
     if n == 0:
-        return ""
+        return b""
     if not np.isfinite(block).all():
         return pd.DataFrame(block).to_csv(header=False, index=False, float_format=float_format,
-                                          lineterminator="\n")
+                                          lineterminator="\n").encode("ascii")
     if float_format == "%.9g":
-        return _g9_text(block).decode("ascii")
+        return _g9_text(block)
     row = ",".join([float_format] * m) + "\n"
-    return (row * n) % tuple(block.ravel().tolist())
+    return ((row * n) % tuple(block.ravel().tolist())).encode("ascii")
 
 
 def _significand(a: np.ndarray) -> tuple:
@@ -145,7 +150,5 @@ def write_numeric_csv(path: str | Path, columns: list, arrays: list, float_forma
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         f.write((",".join(columns) + "\n").encode("utf-8"))
         for i in range(0, n, block):
-            part = np.hstack([a[i:i + block] for a in arrays])
-            fast = float_format == "%.9g" and np.isfinite(part).all()
-            f.write(_g9_text(part) if fast else format_rows(part, float_format).encode("ascii"))
+            f.write(_rows_bytes(np.hstack([a[i:i + block] for a in arrays]), float_format))
     return Path(path)
