@@ -187,7 +187,8 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
         ``blobs_per_frame`` and ``blob_histogram`` (frames with 0, 1, 2, 3, 4+ blobs);
         ``frames``: camera → number of raw frames; ``strokes``: number of labelled strokes or
         None; ``ignored_files``: roles in ``files`` that v1 does not define; ``warnings``: list of
-        one-line warnings (a marker layout ambiguous by distance alone, :func:`layout_warning`).
+        one-line warnings (a marker layout ambiguous by distance alone, :func:`layout_warning`, for
+        unlabelled blobs: markers.csv or frames/).
     """
     files = rec.session.get("files", {}) if isinstance(rec.session.get("files"), dict) else {}
     nominal = {"imu": rec.rig.imu.rate_hz if "imu" in rec.streams else None,
@@ -198,7 +199,9 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
            "frames": {c: int(len(f)) for c, f in rec.frames.items()},
            "strokes": int(len(rec.streams["strokes"])) if "strokes" in rec.streams else None,
            "ignored_files": {r: n for r, n in files.items() if r not in STREAM_COLUMNS}}
-    out["warnings"] = [w for w in [layout_warning(rec.rig.paddle.markers)] if w]
+    # only unlabelled blobs (markers.csv, frames/) are labelled by distances; markers3d.csv names its markers
+    unlabelled = "markers" in rec.streams or bool(rec.frames)
+    out["warnings"] = [w for w in [layout_warning(rec.rig.paddle.markers) if unlabelled else None] if w]
     starts, ends = [], []
     for role, frame in rec.streams.items():
         entry = {"file": files.get(role, DEFAULT_FILES[role]), "rows": int(len(frame))}

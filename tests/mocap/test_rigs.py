@@ -1,5 +1,8 @@
 """Capture on any rig: symmetric marker layouts, 4-marker paddles, staggered triggers, the layout warning."""
+import dataclasses
+
 import numpy as np
+import pandas as pd
 import pytest
 
 from mocap.base import InputError, Trajectory, trajectory_errors
@@ -264,3 +267,12 @@ def test_an_up_direction_that_fits_no_labelling_still_picks_the_least_misfit_one
     R = kabsch(m, labels.markers[0])[0]
     chosen = np.rad2deg(np.arccos(np.clip((R.T @ [0.0, 0.0, 1.0]) @ up, -1, 1)))
     assert chosen == pytest.approx(misfit.min(), abs=0.1)
+
+
+def test_labelled_markers3d_get_no_layout_warning(equilateral):
+    """markers3d.csv names its markers (a C3D import of a symmetric box): distances label nothing."""
+    frame = pd.DataFrame({"t": [0.0, 0.0, 0.0], "marker": [0, 1, 2], "x": [0.0, 0.1, 0.0],
+                          "y": [0.0, 0.0, 0.1], "z": [0.0, 0.0, 0.0]})
+    labelled = dataclasses.replace(equilateral, streams={"markers3d": frame}, frames={})
+    assert labelled.summary()["warnings"] == []
+    assert len(equilateral.summary()["warnings"]) == 1                  # its blobs still warn
