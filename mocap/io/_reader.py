@@ -26,6 +26,7 @@ import pandas as pd
 from ..base import InputError
 from ._jsonio import read_json_object
 from ._ball import read_ball
+from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate
 from ._recording import STREAM_COLUMNS, Recording
 from ._rig import Rig
 from ._csv import (all_or_none_empty, first_true, read_csv, require_finite, require_increasing, require_integers,
@@ -111,6 +112,9 @@ def read_recording(path: str | Path, skip=()) -> Recording:
     for role in STREAM_COLUMNS:
         if role in files and role not in skip:
             streams[role] = read_stream(files[role], role, rig, session)
+    optical = next((r for r in OPTICAL_ROLES if r in streams), None)
+    if "imu" in streams and optical:
+        check_overlap(streams, files, optical)
     frames = read_frame_index(folder, rig) if has_frames else {}
     return Recording(session=session, rig=rig, streams=streams, frames=frames, path=folder)
 
@@ -286,6 +290,7 @@ def _check_imu(frame, path, rig, session):
     require_increasing(t, path)
     if len(t) < 2:
         raise InputError(f"needs at least 2 samples, got {len(t)}", file=path)
+    check_rate(t, rig.imu.rate_hz, path, path.parent / SESSION_FILE, "imu.rate_hz")
     declared = session.get("imu", {}).get("gyro_range_dps")
     limit = rig.imu.gyro_range * RANGE_MARGIN if declared is not None else GYRO_DEFAULT_LIMIT
     for col in ("gx", "gy", "gz"):
@@ -376,6 +381,7 @@ def _check_markers(frame, path, rig, session):
             np.cumsum(d > 0, out=frame_id[1:])
         del d
         camera = rig.camera(str(name))
+        _camera_rate(tk, camera, path, rig, session)
         uk, vk, ek = u[sel], v[sel], empty[sel]
         for a, size, field in ((uk, camera.width, "u"), (vk, camera.height, "v")):
             outside = ~ek & ~((a >= -1.5) & (a <= size + 0.5))
@@ -396,6 +402,15 @@ def _check_markers(frame, path, rig, session):
         if dup is not None:
             raise InputError(f"duplicate blob: camera {str(name)!r} at t = {float(tk[dup])!r} already has "
                              "a blob at this pixel", file=path, row=row_of(dup), field="u")
+
+
+def _camera_rate(t, camera, path, rig, session) -> None:
+    """One camera's markers.csv times against its ``rate_hz`` (without one: its default, held only
+    where frames would merge)."""
+    i = rig.camera_names.index(camera.name)
+    declared = "rate_hz" in session["cameras"][i]
+    check_rate(t, camera.rate_hz, path, path.parent / SESSION_FILE, f"cameras[{i}].rate_hz",
+               declared=declared, **({} if declared else {"low": MERGE_RATIO, "high": np.inf}))
 
 
 _SMALL_FRAME = 8
@@ -425,9 +440,20 @@ def _first_duplicate_blob(frame_id, u, v, empty, sizes):
     return min(hits) if hits else None
 
 
+def _optical_rate(t, path, rig, session, grouped: bool) -> None:
+    """markers3d.csv / poses.csv against ``optical.rate_hz``; without one only where the default
+    rate would merge frames (``grouped`` rows: markers3d.csv) or the times are not seconds."""
+    declared = isinstance(session.get("optical"), dict) and "rate_hz" in session["optical"]
+    limits = {} if declared else {"low": MERGE_RATIO if grouped else 0.0, "high": np.inf}
+    check_rate(t, rig.optical_rate_hz, path, path.parent / SESSION_FILE, "optical.rate_hz",
+               declared=declared, **limits)
+
+
 def _check_markers3d(frame, path, rig, session):
     t = frame["t"].to_numpy()
     require_increasing(t, path, strict=False)
+    _optical_rate(t, path, rig, session, grouped=True)
+    check_positions(frame, path, ("x", "y", "z"))
     all_or_none_empty(frame, path, ("x", "y", "z"))
     marker = frame["marker"].to_numpy()
     if len(t) > 1:
@@ -443,6 +469,8 @@ def _check_markers3d(frame, path, rig, session):
 def _check_poses(frame, path, rig, session):
     require_increasing(frame["t"].to_numpy(), path)
     require_unit_quaternions(frame, path)
+    _optical_rate(frame["t"].to_numpy(), path, rig, session, grouped=False)
+    check_positions(frame, path, ("px", "py", "pz"))
 
 
 def _check_truth(frame, path, rig, session):
