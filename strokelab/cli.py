@@ -10,6 +10,7 @@ pipe (``strokelab validate REC | head -1``) ends the command silently.
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
 import gc
 import importlib
@@ -55,16 +56,36 @@ def build_parser(only: str | None = None) -> Parser:
         prog="strokelab",
         description="Turn table-tennis strokes captured with a paddle IMU and IR markers into robot motion.")
     parser.add_argument("--version", action="version", version=f"strokelab {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0,
-                        help="more log output (-vv: debug, with the traceback of an internal error)")
-    parser.add_argument("-q", "--quiet", action="store_true", help="only errors (no progress bars)")
+    _add_common(parser, default=True)
+    # -v / -q also after the command (``strokelab fuse REC --out OUT -q``)
+    common = argparse.ArgumentParser(add_help=False)
+    _add_common(common, default=False)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for mod in _command_modules():
-        p = sub.add_parser(mod.NAME, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP))
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP),
+                           parents=[common])
         if only is None or only == mod.NAME:
             mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
+
+
+def _add_common(parser, default: bool) -> None:
+    """``-v`` and ``-q``; with ``default`` False a subcommand's copies (``verbose_after``,
+    ``quiet_after``, added to the top-level values by :func:`parse_args`)."""
+    suffix = "" if default else "_after"
+    parser.add_argument("-v", "--verbose", action="count", default=0, dest="verbose" + suffix,
+                        help="more log output (-vv: debug, with the traceback of an internal error)")
+    parser.add_argument("-q", "--quiet", action="store_true", dest="quiet" + suffix,
+                        help="only errors (no progress bars)")
+
+
+def parse_args(parser, argv=None):
+    """``parser.parse_args`` with ``-v`` / ``-q`` counted wherever they stand."""
+    args = parser.parse_args(argv)
+    args.verbose += vars(args).pop("verbose_after", 0)
+    args.quiet = args.quiet or vars(args).pop("quiet_after", False)
+    return args
 
 
 def _path_error(exc: OSError) -> str:
@@ -101,7 +122,7 @@ def _command_named(argv) -> str:
 def main(argv=None) -> int:
     quiet_import.install()
     parser = build_parser(_command_named(sys.argv[1:] if argv is None else argv))
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     debug = args.verbose > 1
     level = logging.ERROR if args.quiet else (logging.DEBUG if debug else
                                               logging.INFO if args.verbose else logging.WARNING)

@@ -46,3 +46,13 @@ def test_existing_output_is_refused(tmp_path, capsys, sample_path):
     (tmp_path / "out").mkdir()
     assert main(["process", str(sample_path), "--out", str(tmp_path / "out")]) == 2
     assert "--force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, quiet, verbose", [
+    (["validate", "REC"], False, 0), (["validate", "REC", "-q"], True, 0), (["-q", "validate", "REC"], True, 0),
+    (["validate", "REC", "-vv"], False, 2), (["-v", "validate", "-v", "REC"], False, 2)])
+def test_quiet_and_verbose_also_after_the_command(argv, quiet, verbose):
+    from strokelab.cli import build_parser, parse_args
+
+    args = parse_args(build_parser("validate"), argv)
+    assert (args.quiet, args.verbose, args.rec) == (quiet, verbose, "REC")
