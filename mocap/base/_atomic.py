@@ -19,6 +19,18 @@ def _chmod_as_umask(path: Path, mode: int) -> None:
     os.chmod(path, mode & ~umask)
 
 
+def _parent(path: Path) -> Path:
+    """``path``'s folder, created if missing (an OSError names the folder that could not be made)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path.parent
+
+
+def _named(exc: OSError, path: Path) -> OSError:
+    """``exc`` from creating the temporary name beside ``path``, naming ``path`` (the user's output)
+    instead of a temporary name the user never asked for."""
+    return type(exc)(exc.errno, exc.strerror, str(path))
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary file path next to ``path``; rename it to ``path`` on success.
@@ -26,8 +38,11 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     On an exception the temporary file is removed and ``path`` is left as it was.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    folder = _parent(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise _named(exc, path) from None
     os.close(fd)
     tmp = Path(tmp)
     _chmod_as_umask(tmp, 0o666)
@@ -75,8 +90,11 @@ def atomic_dir(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
     path = Path(path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path}: already exists (will not overwrite)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    folder = _parent(path)
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder))
+    except OSError as exc:
+        raise _named(exc, path) from None
     _chmod_as_umask(tmp, 0o777)
     try:
         yield tmp

@@ -39,3 +39,21 @@ def test_outputs_get_umask_permissions(tmp_path):
         os.umask(umask)
     assert (tmp_path / "out").stat().st_mode & 0o777 == 0o755
     assert p.stat().st_mode & 0o777 == 0o644
+
+
+@pytest.mark.parametrize("make", ["mkstemp", "mkdtemp"])
+def test_an_unwritable_folder_is_named_by_the_output_not_the_temporary_name(tmp_path, monkeypatch, make):
+    import tempfile
+
+    def refuse(prefix, suffix, dir):
+        raise PermissionError(13, "Permission denied", f"{dir}/{prefix}abc123{suffix}")
+
+    monkeypatch.setattr(tempfile, make, refuse)
+    target = tmp_path / "segments.csv"
+    with pytest.raises(PermissionError) as info:
+        if make == "mkstemp":
+            write_text(target, "x")
+        else:
+            with atomic_dir(target):
+                pass
+    assert info.value.filename == str(target) and info.value.strerror == "Permission denied"
