@@ -56,3 +56,16 @@ def test_quiet_and_verbose_also_after_the_command(argv, quiet, verbose):
 
     args = parse_args(build_parser("validate"), argv)
     assert (args.quiet, args.verbose, args.rec) == (quiet, verbose, "REC")
+
+
+@pytest.mark.parametrize("argv", [["fuse", "{rec}", "--out", "{rec}"], ["fuse", "{rec}", "--out", "{rec}/sub"],
+                                  ["report", "{rec}"], ["rally", "{rec}", "--balls", "1"], ["learn", "{rec}"],
+                                  ["segment", "{rec}"], ["export", "{rec}", "--out", "{rec}/stroke.csv"]])
+def test_no_command_writes_into_a_recording(tmp_path, capsys, argv):
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    (rec / "session.json").write_text("{}")
+    code = main([a.format(rec=rec) for a in argv])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and ("never written into" in err or "never modified" in err), err
+    assert sorted(p.name for p in rec.iterdir()) == ["session.json"]

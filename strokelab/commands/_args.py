@@ -5,6 +5,7 @@ import argparse
 import math
 import re
 import sys
+from pathlib import Path
 
 from mocap.base import InputError
 
@@ -55,3 +56,17 @@ def add_force(parser, what: str) -> None:
     """``--force``: the one overwrite rule (refuse an existing output; replace it with --force)."""
     parser.add_argument("--force", action="store_true",
                         help=f"replace {what} if it exists (default: refuse, exit 2)")
+
+
+def check_not_recording(out, recording=None) -> None:
+    """InputError if the output folder ``out`` is a recording (it holds a session.json) or is, or
+    lies inside, the ``recording`` folder read: a recording is never written into."""
+    out = Path(out)
+    if recording is not None:
+        rec, target = Path(recording).resolve(), out.resolve()
+        if target == rec or rec in target.parents:
+            raise InputError("the output folder must not be the recording or inside it (recordings are never "
+                             "modified)", file=out)
+    if (out / "session.json").is_file():
+        raise InputError("is a recording folder (it holds session.json), and recordings are never written into: "
+                         "give an output folder", file=out)

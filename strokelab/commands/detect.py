@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._args import add_force
+from ._args import add_force, check_not_recording
 
 NAME = "detect"
 HELP = "detect IR marker blobs in a recording's frames/ and write OUT/markers.csv (v1 columns t,camera,u,v)"
@@ -35,8 +35,7 @@ def run(args) -> int:
 
     rec_path = Path(args.rec).resolve()
     out = Path(args.out).resolve()
-    if out == rec_path or rec_path in out.parents:
-        raise InputError("the output folder must not be the recording or inside it", file=args.out)
+    check_not_recording(args.out, rec_path)
     thr = args.threshold
     if thr != "adaptive":
         try:

@@ -3,7 +3,7 @@ from pathlib import Path
 
 from mocap.base import InputError
 
-from ._args import add_force, parse_vector
+from ._args import add_force, check_not_recording, parse_vector
 
 NAME = "export"
 HELP = "sample a pattern (retargeted / synthesised for a hitting point) at the servo rate for a robot controller"
@@ -52,6 +52,7 @@ def run(args) -> int:
         raise InputError("joint space is written as csv, yaml or mcap", field="--format")
     if args.ros != 2 and args.format != "yaml":
         raise InputError("only --format yaml has a ROS 1 layout", field="--ros")
+    check_not_recording(args.out.parent)
     check_output_file(args.out, args.force)
     ps = PatternSet.load(args.folder / "patterns.json")
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")

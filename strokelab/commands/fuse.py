@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._args import add_force
+from ._args import add_force, check_not_recording
 
 NAME = "fuse"
 HELP = "fuse IMU and optical data (Kalman filter + RTS smoother): OUT/trajectory.csv + OUT/fusion.json"
@@ -37,6 +37,7 @@ def run(args) -> int:
     from ..outputs import check_output_folder
     from ..progress import progress_bar
 
+    check_not_recording(args.out, args.recording)
     out = check_output_folder(args.out, args.force, OUTPUTS)
     with progress_bar("load", not args.quiet):
         rec = Recording.load(args.recording, skip=("truth", "strokes"))   # streams fuse never uses

@@ -2,7 +2,7 @@
 import logging
 from pathlib import Path
 
-from ._args import add_force
+from ._args import add_force, check_not_recording
 
 NAME = "learn"
 HELP = "learn stroke patterns (PCA, knots, splines) from OUT/strokes.npz into OUT/patterns.json"
@@ -30,6 +30,7 @@ def run(args) -> int:
     from ..pipeline import long_strokes_warning
     from ..progress import progress_bar
 
+    check_not_recording(args.out)
     strokes = StrokeSet.load(args.out / "strokes.npz")
     comps = int(args.components) if args.components >= 1 else args.components
     if args.per_type:

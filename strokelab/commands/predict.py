@@ -3,7 +3,7 @@ from pathlib import Path
 
 from mocap.base import InputError
 
-from ._args import add_force
+from ._args import add_force, check_not_recording
 
 NAME = "predict"
 HELP = "predict where each recorded ball flight (ball.csv) crosses the hitting plane: predictions.csv + figure"
@@ -35,8 +35,7 @@ def run(args) -> int:
         raise InputError("must be > 0", field="every")
     if args.hit_before is not None and (args.hit_before < 0 or args.hit_x is not None):
         raise InputError("must be >= 0 and not given with --hit-x", field="hit-before")
-    if args.out.resolve() == args.recording.resolve():
-        raise InputError("--out must not be the recording folder (recordings are never modified)", file=args.out)
+    check_not_recording(args.out, args.recording)
     check_output_folder(args.out, args.force, OUTPUTS)
     rec = read_recording(args.recording)
     if "ball" not in rec.streams:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._args import add_force, parse_vector
+from ._args import add_force, check_not_recording, parse_vector
 
 NAME = "rally"
 HELP = "simulate a rally: serves, hit prediction, retargeted strokes on the arm, contact; rally.csv + summary + figure"
@@ -48,6 +48,7 @@ def run(args) -> int:
     target = parse_vector(args.target, 2, "--target") if args.target else None
     if target is not None and not (NET_X < target[0] <= TABLE_LENGTH and abs(target[1]) <= TABLE_WIDTH / 2):
         raise InputError("target is not on the opponent's court (1.37 < x <= 2.74, |y| <= 0.7625)", field="--target")
+    check_not_recording(args.out)
     out = check_output_folder(Path(args.out), args.force, OUTPUTS)
     path = Path(args.patterns) if args.patterns else out / "patterns.json"
     patterns = PatternSet.load(path) if (args.patterns or path.is_file()) else default_patterns()

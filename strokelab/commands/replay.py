@@ -3,7 +3,7 @@ from pathlib import Path
 
 from mocap.base import InputError
 
-from ._args import add_force, parse_vector
+from ._args import add_force, check_not_recording, parse_vector
 
 NAME = "replay"
 HELP = "replay a learned pattern on the simulated humanoid arm (pybullet): replay.csv/json, joints, stills"
@@ -42,6 +42,7 @@ def run(args) -> int:
     path = args.folder / "patterns.json"
     if not path.is_file():
         raise InputError("file not found (run strokelab learn first)", file=path)
+    check_not_recording(args.folder)
     check_output_folder(args.folder, args.force, OUTPUTS + (("replay.mp4",) if args.video else ()))
     ps = PatternSet.load(path)
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")

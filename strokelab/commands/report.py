@@ -1,7 +1,7 @@
 """strokelab report OUT: write OUT/report.html from an output folder."""
 from pathlib import Path
 
-from ._args import add_force
+from ._args import add_force, check_not_recording
 
 NAME = "report"
 HELP = "write OUT/report.html (figures embedded) and OUT/figures/*.png"
@@ -25,6 +25,7 @@ def run(args) -> int:
 
     if not args.out.is_dir():
         raise InputError("output folder not found", file=args.out)
+    check_not_recording(args.out)
     check_output_file(args.out / "report.html", args.force)
     rec = Recording.load(args.recording) if args.recording else None
     with progress_bar("report", not args.quiet):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from ._args import add_force
+from ._args import add_force, check_not_recording
 
 NAME = "segment"
 HELP = "segment a trajectory into strokes with the stopping detector: segments.csv + strokes.npz"
@@ -62,6 +62,7 @@ def run(args) -> int:
     if args.source is None:
         if args.out is not None and Path(args.out).resolve() != path.resolve():
             raise InputError("--out is only used with --source (OUT is the folder with trajectory.csv)")
+        check_not_recording(path)
         out = check_output_folder(path, args.force, OUTPUTS)
         traj = Trajectory.read_csv(path / "trajectory.csv")
         model = choose_model(args.stroke_model, "pose", "paddle")
@@ -71,8 +72,7 @@ def run(args) -> int:
         if args.out is None:
             raise InputError("--out OUT is required with --source (a recording folder is never written)")
         out = Path(args.out)
-        if out.resolve() == path.resolve():
-            raise InputError("--out must not be the recording folder (recordings are never modified)", file=out)
+        check_not_recording(out, path)
         check_output_folder(out, args.force, OUTPUTS)
         rec = Recording.load(path)
         model = choose_model(args.stroke_model, "imu" if args.source == "imu" else "pose",
