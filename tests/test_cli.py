@@ -69,3 +69,22 @@ def test_no_command_writes_into_a_recording(tmp_path, capsys, argv):
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and ("never written into" in err or "never modified" in err), err
     assert sorted(p.name for p in rec.iterdir()) == ["session.json"]
+
+
+def test_learn_names_strokes_npz_and_says_why_it_is_missing(tmp_path, capsys):
+    import numpy as np
+
+    from segment.strokes import StrokeSet
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "segments.csv").write_text("stroke,t_start,t_end\n0,1.0,1.5\n")     # as segment --source imu leaves it
+    assert main(["learn", str(out)]) == 2
+    assert "IMU features" in capsys.readouterr().err
+    n = 10
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (1, n, 1))
+    StrokeSet(np.zeros((1, n, 6)), q, np.linspace(0, 1, n)[None], np.zeros((1, n, 3)), np.zeros((1, n, 3)),
+              np.array([0.5]), np.array([0])).save(out / "strokes.npz")
+    assert main(["learn", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"{out / 'strokes.npz'}: need at least 3 strokes, got 1"), err

@@ -1,4 +1,5 @@
 """strokelab learn OUT: OUT/strokes.npz → OUT/patterns.json."""
+import contextlib
 import logging
 from pathlib import Path
 
@@ -31,12 +32,12 @@ def run(args) -> int:
     from ..progress import progress_bar
 
     check_not_recording(args.out)
-    strokes = StrokeSet.load(args.out / "strokes.npz")
+    strokes = _load_strokes(args.out / "strokes.npz", StrokeSet)
     comps = int(args.components) if args.components >= 1 else args.components
     if args.per_type:
         return _learn_per_type(args, strokes, comps)
     target = check_output_file(args.out / "patterns.json", args.force)
-    with progress_bar("learn", not args.quiet) as bar:
+    with progress_bar("learn", not args.quiet) as bar, _naming(args.out / "strokes.npz"):
         ps = learn(strokes, n_knots=args.knots, n_components=comps, compaction_tolerance=args.tolerance,
                    progress=bar)
     path = ps.save(target)
@@ -47,6 +48,32 @@ def run(args) -> int:
         print(f"{len(ps)} patterns, {len(ps.knot_indices)} knots, {ps.pca.n_components_} PCA modes "
               f"({100 * ps.info['explained_variance_kept']:.2f}% variance) → {path}")
     return 0
+
+
+def _load_strokes(path, stroke_set):
+    """OUT/strokes.npz; when it is missing, why (no segment run, or strokes cut from IMU features)."""
+    from mocap.base import InputError
+
+    if not path.is_file() and (path.parent / "segments.csv").is_file():
+        raise InputError("file not found: the folder has segments.csv but no strokes.npz, as when the strokes were cut "
+                         "from IMU features (no paddle poses to learn patterns from; fuse a recording with an optical "
+                         "stream first)", file=path)
+    if not path.is_file():
+        raise InputError("file not found (run strokelab segment first)", file=path)
+    return stroke_set.load(path)
+
+
+@contextlib.contextmanager
+def _naming(path):
+    """An InputError about the strokes that names no file names ``path`` (``need at least 3 strokes``)."""
+    from mocap.base import InputError
+
+    try:
+        yield
+    except InputError as exc:
+        if exc.file is not None:
+            raise
+        raise InputError(exc.message, file=path, row=exc.row, field=exc.field) from None
 
 
 def _learn_per_type(args, strokes, comps) -> int:
@@ -79,7 +106,8 @@ def _learn_per_type(args, strokes, comps) -> int:
             logging.getLogger("strokelab.learn").warning("stroke type %s: %d strokes, too few for patterns: skipped",
                                                          name, len(subset))
             continue
-        ps = learn(subset, n_knots=args.knots, n_components=comps, compaction_tolerance=args.tolerance)
+        with _naming(args.out / "strokes.npz"):
+            ps = learn(subset, n_knots=args.knots, n_components=comps, compaction_tolerance=args.tolerance)
         out = ps.save(targets[name])
         written += 1
         if not args.quiet:
