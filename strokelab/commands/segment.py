@@ -62,7 +62,10 @@ def run(args) -> int:
     if args.source is None:
         if args.out is not None and Path(args.out).resolve() != path.resolve():
             raise InputError("--out is only used with --source (OUT is the folder with trajectory.csv)")
-        check_not_recording(path)
+        if (path / "session.json").is_file():
+            raise InputError("is a recording folder (session.json), never written into: segment its own stream with "
+                             "--source imu|poses|truth --out OUT, or the output of strokelab fuse REC --out OUT",
+                             file=path)
         out = check_output_folder(path, args.force, OUTPUTS)
         traj = Trajectory.read_csv(path / "trajectory.csv")
         model = choose_model(args.stroke_model, "pose", "paddle")
