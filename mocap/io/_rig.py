@@ -324,6 +324,8 @@ class Rig:
             raise InputError("is not a unit quaternion", file=source, field="paddle.imu.quaternion")
         imu_q = imu_q / np.linalg.norm(imu_q)
         led_axis = pd_.get("led_axis")
+        if isinstance(led_axis, list) and not led_axis and not len(markers):
+            led_axis = None                 # no markers, no axes: [] is how a (0, 3) array is written
         if led_axis is not None:
             led_axis = _array(led_axis, (len(markers), 3), source, "paddle.led_axis")
         half = pd_.get("led_half_angle_deg", 80.0)

@@ -84,6 +84,13 @@ def test_session_round_trip(rig):
     np.testing.assert_allclose(back.gravity, rig.gravity)
 
 
+def test_a_rig_without_markers_round_trips(rig):
+    """An IMU-only rig (the BROAD session.json as a --rig): its session.json reads back."""
+    bare = Rig(Paddle(np.zeros((0, 3))), rig.imu, [], rig.optical_rate_hz, rig.gravity)
+    back = Rig.from_session(json.loads(json.dumps(bare.to_session())))
+    assert back.paddle.markers.shape == back.paddle.led_axis.shape == (0, 3) and back.cameras == []
+
+
 def test_imu_quaternion_tolerance_and_normalisation(session):
     q = np.array(session["paddle"]["imu"]["quaternion"]) * (1 + 2e-4)
     session["paddle"]["imu"]["quaternion"] = q.tolist()
