@@ -88,3 +88,22 @@ def test_learn_names_strokes_npz_and_says_why_it_is_missing(tmp_path, capsys):
     assert main(["learn", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.endswith(f"{out / 'strokes.npz'}: need at least 3 strokes, got 1"), err
+
+
+def test_export_joint_refuses_a_trajectory_through_the_body(tmp_path, capsys, monkeypatch):
+    """A robot controller never gets a joint trajectory that touches the arm's body (BROAD's 20 s motion
+    bouts as patterns: 144 contact samples, written with exit 0 before)."""
+    import types
+
+    import patterns.patternset
+    import playback.robot
+
+    rep = types.SimpleNamespace(metrics={"joint_limit_violations": 0, "body_contacts": 144})
+    monkeypatch.setattr(patterns.patternset.PatternSet, "load", classmethod(lambda cls, path: object()))
+    monkeypatch.setattr(playback.robot, "embodied_stroke", lambda *a, **k: None)
+    monkeypatch.setattr(playback.robot, "replay_embodied", lambda *a, **k: rep)
+    target = tmp_path / "stroke.yaml"
+    code = main(["-q", "export", str(tmp_path), "--space", "joint", "--format", "yaml", "--out", str(target)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "into its own body (144 samples): not written" in err, err
+    assert not target.exists()

@@ -70,3 +70,14 @@ def check_not_recording(out, recording=None) -> None:
     if (out / "session.json").is_file():
         raise InputError("is a recording folder (it holds session.json), and recordings are never written into: "
                          "give an output folder", file=out)
+
+
+def unsafe_joint_trajectory(metrics: dict) -> str | None:
+    """Why a replay's joint trajectory must not go to a robot controller (None: it may): samples past
+    the URDF's joint limits, or the arm touching its own body (``ReplayResult.metrics``)."""
+    why = []
+    if metrics.get("joint_limit_violations", 0):
+        why.append(f"would break the URDF's joint limits ({metrics['joint_limit_violations']} samples)")
+    if metrics.get("body_contacts", 0):
+        why.append(f"would drive the arm into its own body ({metrics['body_contacts']} samples)")
+    return " and ".join(why) or None

@@ -3,7 +3,7 @@ from pathlib import Path
 
 from mocap.base import InputError
 
-from ._args import add_force, check_not_recording, parse_vector
+from ._args import add_force, check_not_recording, parse_vector, unsafe_joint_trajectory
 
 NAME = "export"
 HELP = "sample a pattern (retargeted / synthesised for a hitting point) at the servo rate for a robot controller"
@@ -67,7 +67,7 @@ def run(args) -> int:
 
 def _export_joints(args, ps, hit) -> Path:
     """The pattern mapped onto the arm (embodiment mapping, retimed under the joint limits), replayed, written
-    in ``args.format``; refused (exit 2) when it would break the URDF's joint limits."""
+    in ``args.format``; refused (exit 2) when it would break the URDF's joint limits or touch the body."""
     from playback.robot import WRITERS, embodied_stroke, replay_embodied
 
     from ..progress import progress_bar
@@ -75,9 +75,9 @@ def _export_joints(args, ps, hit) -> Path:
     mapped = embodied_stroke(ps, args.pattern, hit, args.at, rate_hz=args.rate, extrapolate=args.extrapolate)
     with progress_bar("replay", not args.quiet) as bar:
         rep = replay_embodied(mapped, rate_hz=args.rate, progress=bar)
-    if rep.metrics["joint_limit_violations"]:
-        raise InputError(f"the joint trajectory would break the URDF's joint limits "
-                         f"({rep.metrics['joint_limit_violations']} samples): not written", field="--pattern")
+    unsafe = unsafe_joint_trajectory(rep.metrics)
+    if unsafe:
+        raise InputError(f"the joint trajectory {unsafe}: not written", field="--pattern")
     options = {"ros": args.ros} if args.format == "yaml" else {}
     path = WRITERS[args.format](rep, args.out, commanded=True, **options)
     if not args.quiet:

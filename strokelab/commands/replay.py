@@ -3,7 +3,7 @@ from pathlib import Path
 
 from mocap.base import InputError
 
-from ._args import add_force, check_not_recording, parse_vector
+from ._args import add_force, check_not_recording, parse_vector, unsafe_joint_trajectory
 
 NAME = "replay"
 HELP = "replay a learned pattern on the simulated humanoid arm (pybullet): replay.csv/json, joints, stills"
@@ -50,8 +50,8 @@ def run(args) -> int:
     with progress_bar("replay", not args.quiet) as bar:
         rep = replay_embodied(mapped, weighting=args.weighting, rate_hz=args.rate, progress=bar)
     rep.save(args.folder)
-    within_limits = rep.metrics["joint_limit_violations"] == 0
-    if within_limits:                    # a joint trajectory past the URDF's limits is never written
+    unsafe = unsafe_joint_trajectory(rep.metrics)
+    if not unsafe:                       # a joint trajectory past the limits or through the body is never written
         write_joint_csv(rep, args.folder / "joints.csv", commanded=True)
         write_joint_yaml(rep, args.folder / "joint_trajectory.yaml")
     with progress_bar("figures", not args.quiet):
@@ -72,6 +72,6 @@ def run(args) -> int:
               f"{m['joint_limit_violations']} limit violations, {m['body_contacts']} body contacts "
               f"→ {args.folder}/replay.csv")
         print("feasible" if rep.feasible else "NOT feasible: " + "; ".join(rep.reasons))
-        if not within_limits:
-            print("joints.csv / joint_trajectory.yaml not written: the trajectory breaks the joint limits")
+        if unsafe:
+            print(f"joints.csv / joint_trajectory.yaml not written: the trajectory {unsafe}")
     return 0
