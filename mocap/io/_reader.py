@@ -273,6 +273,9 @@ def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
     frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else (),
                      separate=_INTEGER_COLUMNS.get(role, ()) + _OWN_COLUMNS.get(role, ()),
                      row_major=_ROW_MAJOR.get(role, ()))
+    if role in OPTICAL_ROLES and len(frame) == 0:
+        raise InputError("has no rows (a camera frame that saw nothing is a row too): leave an optical stream "
+                         "without samples out of session.json files", file=path)
     nan_ok = _NAN_OK.get(role, ())
     require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"])
     for col in _INTEGER_COLUMNS.get(role, ()):

@@ -53,3 +53,10 @@ def test_an_undeclared_optical_rate_is_held_only_where_frames_would_merge(rec_di
     frame.to_csv(rec_dir / "markers3d.csv", index=False, float_format="%.9g")
     exc = expect_error(rec_dir, "session.json", field="optical.rate_hz")
     assert "not given (default 60 Hz)" in exc.message
+
+
+def test_an_optical_stream_without_rows(rec_dir):
+    """validate passed a header-only poses.csv that fuse then refused ('no optical frame gave a pose')."""
+    optical_variant(rec_dir, "poses")
+    (rec_dir / "poses.csv").write_text("t,px,py,pz,qw,qx,qy,qz\n")
+    assert "has no rows" in expect_error(rec_dir, "poses.csv").message
