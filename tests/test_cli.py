@@ -107,3 +107,15 @@ def test_export_joint_refuses_a_trajectory_through_the_body(tmp_path, capsys, mo
     err = capsys.readouterr().err.strip()
     assert code == 2 and "into its own body (144 samples): not written" in err, err
     assert not target.exists()
+
+
+def test_patterns_longer_than_a_stroke_are_warned_about(caplog):
+    """replay, rally and export took BROAD-14's 20-30 s motion bouts as strokes without a word."""
+    import types
+
+    from strokelab.commands._args import warn_long_patterns
+
+    bouts = types.SimpleNamespace(patterns=[types.SimpleNamespace(duration=d) for d in (1.2, 30.5)])
+    warn_long_patterns(bouts)
+    warn_long_patterns(types.SimpleNamespace(patterns=bouts.patterns[:1]))
+    assert [r.getMessage()[:50] for r in caplog.records] == ["patterns last up to 30.5 s: not table-tennis strok"]

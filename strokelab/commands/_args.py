@@ -81,3 +81,18 @@ def unsafe_joint_trajectory(metrics: dict) -> str | None:
     if metrics.get("body_contacts", 0):
         why.append(f"would drive the arm into its own body ({metrics['body_contacts']} samples)")
     return " and ".join(why) or None
+
+
+def warn_long_patterns(patterns) -> None:
+    """Log one warning when a PatternSet's longest pattern lasts longer than a table-tennis stroke
+    (``strokelab.pipeline.MAX_STROKE_DURATION``): patterns learned from motion bouts (the BROAD
+    trials' 20–30 s) replay and rally as nonsense, which the pipeline's replay stage refuses."""
+    import logging
+
+    from ..pipeline import MAX_STROKE_DURATION
+
+    longest = max((p.duration for p in patterns.patterns), default=0.0)
+    if longest > MAX_STROKE_DURATION:
+        logging.getLogger("strokelab").warning(
+            "patterns last up to %.1f s: not table-tennis strokes (1-2 s; learned from motion bouts? check "
+            "segments.csv); strokelab process does not replay patterns over %.0f s", longest, MAX_STROKE_DURATION)

@@ -3,7 +3,7 @@ from pathlib import Path
 
 from mocap.base import InputError
 
-from ._args import add_force, check_not_recording, parse_vector, unsafe_joint_trajectory
+from ._args import add_force, check_not_recording, parse_vector, unsafe_joint_trajectory, warn_long_patterns
 
 NAME = "export"
 HELP = "sample a pattern (retargeted / synthesised for a hitting point) at the servo rate for a robot controller"
@@ -55,6 +55,7 @@ def run(args) -> int:
     check_not_recording(args.out.parent)
     check_output_file(args.out, args.force)
     ps = PatternSet.load(args.folder / "patterns.json")
+    warn_long_patterns(ps)
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")
     if args.space == "pose":
         path = export(ps, args.out, pattern=args.pattern, hit=hit, at=args.at, rate_hz=args.rate, fmt=args.format)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._args import add_force, check_not_recording, parse_vector
+from ._args import add_force, check_not_recording, parse_vector, warn_long_patterns
 
 NAME = "rally"
 HELP = "simulate a rally: serves, hit prediction, retargeted strokes on the arm, contact; rally.csv + summary + figure"
@@ -52,6 +52,7 @@ def run(args) -> int:
     out = check_output_folder(Path(args.out), args.force, OUTPUTS)
     path = Path(args.patterns) if args.patterns else out / "patterns.json"
     patterns = PatternSet.load(path) if (args.patterns or path.is_file()) else default_patterns()
+    warn_long_patterns(patterns)
     with progress_bar("rally", not args.quiet) as bar:
         result = rally(args.balls, args.seed, target, patterns, config=RallyConfig(serves=args.serves), progress=bar)
     result.save(out)

@@ -3,7 +3,7 @@ from pathlib import Path
 
 from mocap.base import InputError
 
-from ._args import add_force, check_not_recording, parse_vector, unsafe_joint_trajectory
+from ._args import add_force, check_not_recording, parse_vector, unsafe_joint_trajectory, warn_long_patterns
 
 NAME = "replay"
 HELP = "replay a learned pattern on the simulated humanoid arm (pybullet): replay.csv/json, joints, stills"
@@ -45,6 +45,7 @@ def run(args) -> int:
     check_not_recording(args.folder)
     check_output_folder(args.folder, args.force, OUTPUTS + (("replay.mp4",) if args.video else ()))
     ps = PatternSet.load(path)
+    warn_long_patterns(ps)
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")
     mapped = embodied_stroke(ps, args.pattern, hit, args.at, rate_hz=args.rate, extrapolate=args.extrapolate)
     with progress_bar("replay", not args.quiet) as bar:
