@@ -17,6 +17,7 @@ import importlib
 import logging
 import os
 import pkgutil
+import signal
 import sys
 import traceback
 import warnings
@@ -167,12 +168,30 @@ def _internal(prefix: str, exc: BaseException, debug: bool) -> int:
     return 1
 
 
+def exit_on_sigterm() -> None:
+    """Let SIGTERM (``kill``, a scheduler's time limit) end the command as Ctrl-C does: the atomic
+    writers' clean-up runs, so no temporary output folder is left behind; exit code 143 (128 + 15).
+    A process pool's worker, or a process with workers (``batch``), keeps the default (ended at
+    once): a worker's pool would catch the SystemExit and go on with the next job."""
+    def terminate(signum, frame):
+        import multiprocessing
+
+        if multiprocessing.parent_process() is not None or multiprocessing.active_children():
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, terminate)
+
+
 def entry() -> None:
     """The ``strokelab`` console script and ``python -m strokelab``: :func:`main`, then exit.
 
     What is alive when the command ends lives until the process exits, so it is frozen out of the
     cyclic collector first (``gc.freeze``): the interpreter's finalisation then does not scan the
     stage libraries' objects again (≈ 0.5 s of CPU after ``process``)."""
+    exit_on_sigterm()
     code = main()
     gc.freeze()
     sys.exit(code)

@@ -1,4 +1,5 @@
 """The CLI: reference docs in sync with --help, error conventions."""
+import os
 import subprocess
 import sys
 
@@ -119,3 +120,20 @@ def test_patterns_longer_than_a_stroke_are_warned_about(caplog):
     warn_long_patterns(bouts)
     warn_long_patterns(types.SimpleNamespace(patterns=bouts.patterns[:1]))
     assert [r.getMessage()[:50] for r in caplog.records] == ["patterns last up to 30.5 s: not table-tennis strok"]
+
+
+def test_sigterm_leaves_no_temporary_output(tmp_path):
+    """``kill`` (SIGTERM) ended a command without the atomic writers' clean-up: process left
+    OUT/.<name>.<random>.tmp behind; now it ends like Ctrl-C, exit code 143."""
+    code = ("import os, signal, sys, time\n"
+            "from pathlib import Path\n"
+            "from mocap.base import atomic_dir\n"
+            "from strokelab.cli import exit_on_sigterm\n"
+            "exit_on_sigterm()\n"
+            "with atomic_dir(Path(sys.argv[1])) as tmp:\n"
+            "    (tmp / 'trajectory.csv').write_text('t\\n')\n"
+            "    os.kill(os.getpid(), signal.SIGTERM)\n"
+            "    time.sleep(10)\n")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "out")], cwd=REPO, timeout=60,
+                         env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert out.returncode == 143 and list(tmp_path.iterdir()) == []
