@@ -100,7 +100,7 @@ def test_export_joint_refuses_a_trajectory_through_the_body(tmp_path, capsys, mo
     import playback.robot
 
     rep = types.SimpleNamespace(metrics={"joint_limit_violations": 0, "body_contacts": 144})
-    monkeypatch.setattr(patterns.patternset.PatternSet, "load", classmethod(lambda cls, path: object()))
+    monkeypatch.setattr(patterns.patternset.PatternSet, "load", classmethod(lambda cls, path: types.SimpleNamespace(patterns=[])))
     monkeypatch.setattr(playback.robot, "embodied_stroke", lambda *a, **k: None)
     monkeypatch.setattr(playback.robot, "replay_embodied", lambda *a, **k: rep)
     target = tmp_path / "stroke.yaml"
@@ -116,6 +116,7 @@ def test_patterns_longer_than_a_stroke_are_warned_about(caplog):
 
     from strokelab.commands._args import warn_long_patterns
 
+    caplog.set_level("WARNING")                  # an earlier main(["-q", ...]) leaves the root logger at ERROR
     bouts = types.SimpleNamespace(patterns=[types.SimpleNamespace(duration=d) for d in (1.2, 30.5)])
     warn_long_patterns(bouts)
     warn_long_patterns(types.SimpleNamespace(patterns=bouts.patterns[:1]))
