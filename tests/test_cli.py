@@ -138,3 +138,9 @@ def test_sigterm_leaves_no_temporary_output(tmp_path):
     out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "out")], cwd=REPO, timeout=60,
                          env={**os.environ, "PYTHONPATH": str(REPO)})
     assert out.returncode == 143 and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("value", ["-1", "0", "1", "nan"])
+def test_validate_refuses_a_gap_threshold_that_makes_every_interval_a_gap(tmp_path, capsys, value):
+    assert main(["validate", str(tmp_path), "--gap-periods", value]) == 2
+    assert "--gap-periods" in capsys.readouterr().err

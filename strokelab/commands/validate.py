@@ -25,6 +25,8 @@ def run(args) -> int:
 
     from ..progress import progress_bar
 
+    if not args.gap_periods > 1.0:          # also NaN: every interval would count as a gap
+        raise InputError(f"must be a number of sample periods above 1, got {args.gap_periods:g}", field="--gap-periods")
     try:
         with progress_bar("validate", not args.quiet):
             summary = Recording.load(args.rec).summary(gap_periods=args.gap_periods)
