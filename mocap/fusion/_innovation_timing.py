@@ -29,7 +29,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ._filter import MODELS
+from ._filter import MODELS, SharedPreintegration
 from ._noise import matched_variances
 from ._robust import jackknife_covariance
 
@@ -37,9 +37,11 @@ from ._robust import jackknife_covariance
 class _InnovationCost:
     """Per-block sums of the capped normalised innovations of the forward filter for shifted IMU times."""
 
-    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, init, block_s, cap=25.0, share=None):
+    def __init__(self, ekf, t, gyro, accel, obs, kind, rig, init, block_s, cap=25.0, share=None, first_order=0.0):
         self.ekf = replace(ekf, gate_prob=1.0 - 1e-9)     # gate (nearly) nothing: the cost is smooth
         self.share = share          # the unshifted run's preintegration: kept for the caller's next run on ``t``
+        self.first_order = first_order      # side runs this close to their round's centre: first order (s)
+        self._centres = {}          # (d0, k) of a run -> its IMU times and its kept preintegration
         self.args = (gyro, accel, obs, kind, rig.paddle, rig.cameras, rig.gravity, init)
         self.t, self.cap = t, cap
         self.t_ref = 0.5 * (init.t + t[-1])
@@ -52,18 +54,28 @@ class _InnovationCost:
         self.runs = 0
         self._seen = {}
 
-    def __call__(self, d0, k) -> np.ndarray:
-        """Cost per block (B,) with the IMU times ``t + d0 + k (t − t_ref)`` (a shift run before is not run again)."""
+    def __call__(self, d0, k, centre=None) -> np.ndarray:
+        """Cost per block (B,) with the IMU times ``t + d0 + k (t − t_ref)`` (a shift run before is not
+        run again); ``centre`` ``(d0, k)``: a run made before, whose preintegration a side run within
+        ``first_order`` of it shifts to first order (:meth:`mocap.fusion.Propagation.time_shifted`)."""
         key = (float(d0), float(k))
         if key not in self._seen:
-            self._seen[key] = self._run(*key)
+            self._seen[key] = self._run(*key, centre)
         return self._seen[key]
 
-    def _run(self, d0, k) -> np.ndarray:
+    def _run(self, d0, k, centre) -> np.ndarray:
         unshifted = d0 == 0.0 and k == 0.0
-        t = self.t if unshifted else self.t + d0 + k * (self.t - self.t_ref)
+        side = self._side_run(d0, k, centre)
+        if side is not None:
+            t, share = side
+        else:
+            t = self.t if unshifted else self.t + d0 + k * (self.t - self.t_ref)
+            share = self.share if unshifted else None
+            if self.first_order > 0:            # kept for side runs about this one
+                share = share if share is not None else SharedPreintegration()
+                self._centres[(d0, k)] = (t, share)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad shift may lose track
-            fwd = self.ekf.run(t, *self.args, blobs=None, gains_until=0.0, share=self.share if unshifted else None)
+            fwd = self.ekf.run(t, *self.args, blobs=None, gains_until=0.0, share=share)
         self.runs += 1
         nu, hph = fwd.innov["nu"], fwd.innov["hph"]
         if self.r is None:                                # the measurement variance of the first run
@@ -71,6 +83,22 @@ class _InnovationCost:
         with np.errstate(invalid="ignore", divide="ignore"):
             z2 = np.minimum(np.nan_to_num(nu * nu / (hph + self.r), nan=0.0, posinf=self.cap), self.cap)
         return np.bincount(self.block, weights=z2.sum(axis=1), minlength=len(self.t_block))
+
+    def _side_run(self, d0, k, centre):
+        """``(t, share)`` of a side run from its centre's kept preintegration shifted by ``d0 − centre
+        d0`` to first order (None: run it in full; the centre not run or not kept in one chunk, the
+        shift too large or the drift different)."""
+        if centre is None or centre[1] != k or not 0 < abs(d0 - centre[0]) <= self.first_order * (1 + 1e-9):
+            return None
+        t, share = self._centres.get((float(centre[0]), float(centre[1])), (None, None))
+        init = self.args[-1]
+        kept = share.kept.get(share.key(self.ekf, init)) if share is not None else None
+        if kept is None or len(kept[3]) != 1:
+            return None
+        grid, qg, qa, ((c0, c1, prop),) = kept
+        ends = grid.epochs[c0:c1 + 1]
+        moved = prop.time_shifted(grid.gyro[ends], grid.accel[ends], d0 - centre[0])
+        return t, SharedPreintegration(kept={share.key(self.ekf, init): (grid, qg, qa, [(c0, c1, moved)])})
 
 
 def _vertices(shifts, costs, reach=None) -> tuple:
@@ -102,8 +130,9 @@ def _round(cost, x, shifts, reach=None) -> tuple:
     (absolute, on the line's scale; vertices beyond the shifts extrapolated up to ``reach``), curvatures,
     the cost at the line itself (B,) and the blocks whose offset lies inside the shifts."""
     mid = len(shifts) // 2
-    cost(x[0] + shifts[mid], x[1])              # first: the first round's ``r`` from the unshifted run
-    costs = np.array([cost(x[0] + s, x[1]) for s in shifts])
+    centre = (x[0] + shifts[mid], x[1])
+    cost(*centre)                               # first: the first round's ``r`` from the unshifted run
+    costs = np.array([cost(x[0] + s, x[1], centre) for s in shifts])
     v, a = _vertices(shifts, costs, reach)
     d = x[0] + x[1] * cost.t_block + v
     return d, a, costs, (v >= shifts[0]) & (v <= shifts[-1])
@@ -148,7 +177,8 @@ def _coarse(cost, x, step, reach, min_blocks, max_rounds) -> np.ndarray:
 
 
 def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, step=0.5e-3, reach=2,
-                      fine_step=0.25e-3, min_blocks=3, max_rounds=3, settle=0.2, share=None) -> dict:
+                      fine_step=0.25e-3, min_blocks=3, max_rounds=3, settle=0.2, share=None,
+                      first_order=True) -> dict:
     """Offset and drift correction of the IMU times from the filter's innovations.
 
     Parameters
@@ -176,6 +206,10 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
     share : SharedPreintegration, optional
         Given to the unshifted run (the IMU times ``t`` themselves): its preintegration is kept
         there for a later run of the caller over the same ``t`` (the final pass).
+    first_order : bool
+        A fine round's two side runs (``±fine_step``) reuse its centre run's preintegration, shifted
+        to first order in time (:meth:`mocap.fusion.Propagation.time_shifted`), instead of
+        preintegrating their own shifted IMU times (False: every run in full).
 
     Returns
     -------
@@ -186,7 +220,8 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
         round's centre, or, when the first round is the answer, its parabolas' cost at its line),
         ``blocks``, ``filter_runs``.
     """
-    cost = _InnovationCost(ekf, t, gyro, accel, obs, kind, rig, init, block_s, share=share)
+    cost = _InnovationCost(ekf, t, gyro, accel, obs, kind, rig, init, block_s, share=share,
+                           first_order=fine_step if first_order else 0.0)
     out = {"method": "innovations", "identified": False, "offset_s": 0.0, "drift_ppm": 0.0,
            "t_ref_s": float(cost.t_ref), "blocks": len(cost.t_block)}
     fine, far = fine_step * np.arange(-1, 2), 2 * fine_step

@@ -8,7 +8,7 @@ handful of 3×3 and 15×15 products.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -90,6 +90,28 @@ class Propagation:
         return cls(d.dt, d.dR, d.dv, d.dp, d.J_Rg, pv, jb, dcov,
                    gyro_walk**2 * d.dt, accel_walk**2 * d.dt, g[None, :] * d.dt[:, None],
                    0.5 * g[None, :] * d.dt[:, None] ** 2, bg_lin, ba_lin)
+
+    def time_shifted(self, gyro_ends, accel_ends, shift) -> "Propagation":
+        """These blocks for IMU readings shifted in time by ``shift`` (s; the IMU time stamps moved by
+        ``+shift``, so an interval integrates the readings stamped ``shift`` earlier), to first order
+        in ``shift``: ``ΔR' = Exp(s ω_a) ΔR Exp(−s ω_b)``, ``Δv' = Δv + s (f_a + ω_a × Δv − ΔR f_b)``,
+        ``Δp' = Δp + s (f_a h + ω_a × Δp − Δv)`` (``Φ``'s ``Δp``, ``Δv`` blocks with them; the
+        Jacobians, covariance and noise kept).
+
+        ``gyro_ends``, ``accel_ends`` (C + 1, 3): the readings at the intervals' ends (sensor frame,
+        the epochs' grid samples), without the preintegration biases ``bg_lin``, ``ba_lin`` removed.
+        The error is second order (``(s ω)²``: 4e-6 rad at 0.25 ms and 8 rad/s).
+        """
+        w, f = gyro_ends - self.bg_lin, accel_ends - self.ba_lin
+        wa, wb, fa, fb = w[:-1], w[1:], f[:-1], f[1:]
+        dR = quat.exp_matrix(shift * wa) @ self.dR @ quat.exp_matrix(-shift * wb)
+        fb_start = np.einsum("nij,nj->ni", self.dR, fb)             # f_b in the interval's start frame
+        dv = self.dv + shift * (fa + np.cross(wa, self.dv) - fb_start)
+        dp = self.dp + shift * (fa * self.dt[:, None] + np.cross(wa, self.dp) - self.dv)
+        pv = self.pv_blocks.copy()
+        pv[:, 0, :, 0:3] = -quat.skew(dp)
+        pv[:, 1, :, 0:3] = -quat.skew(dv)
+        return replace(self, dR=dR, dv=dv, dp=dp, pv_blocks=pv)
 
     def workspace(self) -> dict:
         """Arrays one step reuses: ``Phi`` (15, 15), ``G`` (9, 9) noise rotation, ``db`` (6,), ``dvp`` (3, 2);

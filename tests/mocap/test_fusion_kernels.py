@@ -296,3 +296,30 @@ def test_a_given_rest_mask_is_the_one_computed(session):
     assert info_a == info_b and np.array_equal(a.ba, b.ba) and np.array_equal(a.P, b.P)
     assert imu_noise(rec, t, gyro, accel) == imu_noise(rec, t, gyro, accel, rest)
 
+
+
+def test_time_shifted_blocks_are_a_shifted_preintegration_to_first_order():
+    """``Propagation.time_shifted`` (the innovation timing's side runs): the deltas of IMU stamps
+    moved by ``s`` from the unshifted preintegration, within second order of preintegrating the moved
+    stamps (smooth readings: noise would add the trapezoid rule's own first-order change)."""
+    from types import SimpleNamespace
+    t = np.arange(0.0, 2.0, 1 / 400)
+    gyro = np.column_stack([3 * np.sin(5 * t), 2 * np.cos(3 * t), np.sin(7 * t + 1)])
+    accel = np.column_stack([5 * np.sin(4 * t), 9.8 + np.cos(6 * t), 3 * np.sin(2 * t + 0.5)])
+    frames = np.arange(0.1, 1.9, 1 / 60) + 0.0013
+    init = SimpleNamespace(t=frames[0], bg=np.full(3, 0.01), ba=np.full(3, -0.02))
+    ekf = ErrorStateKF()
+
+    def blocks(stamps):
+        grid, qg, qa = ekf._preintegrated(stamps, gyro, accel, frames, init)
+        (_, _, prop), = ekf._propagation_chunks(grid, qg, qa, np.array([0.0, 0.0, -9.81]), init, 10**6)
+        return grid, prop
+    grid, prop = blocks(t)
+    between_frames = (grid.epoch_frame[:-1] >= 0) & (grid.epoch_frame[1:] >= 0)
+    for s, worst in ((2.5e-4, 0.01), (-5e-4, 0.02)):
+        moved = prop.time_shifted(grid.gyro[grid.epochs], grid.accel[grid.epochs], s)
+        exact = blocks(t + s)[1]
+        for name in ("dR", "dv", "dp"):
+            a, b, c = (getattr(x, name)[between_frames].reshape(between_frames.sum(), -1) for x in (prop, exact, moved))
+            rel = np.abs(c - b).max(axis=1) / np.abs(b - a).max(axis=1)
+            assert rel.max() < worst and np.median(rel) < worst / 4, name
