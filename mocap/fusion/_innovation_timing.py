@@ -207,9 +207,10 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
         Given to the unshifted run (the IMU times ``t`` themselves): its preintegration is kept
         there for a later run of the caller over the same ``t`` (the final pass).
     first_order : bool
-        A fine round's two side runs (``±fine_step``) reuse its centre run's preintegration, shifted
-        to first order in time (:meth:`mocap.fusion.Propagation.time_shifted`), instead of
-        preintegrating their own shifted IMU times (False: every run in full).
+        A round's side runs (fine: ``±fine_step``, coarse: up to ``±reach · step``) reuse its centre
+        run's preintegration, shifted to first order in time
+        (:meth:`mocap.fusion.Propagation.time_shifted`), instead of preintegrating their own shifted
+        IMU times (False: every run in full).
 
     Returns
     -------
@@ -221,7 +222,7 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
         ``blocks``, ``filter_runs``.
     """
     cost = _InnovationCost(ekf, t, gyro, accel, obs, kind, rig, init, block_s, share=share,
-                           first_order=fine_step if first_order else 0.0)
+                           first_order=max(fine_step, reach * step) if first_order else 0.0)
     out = {"method": "innovations", "identified": False, "offset_s": 0.0, "drift_ppm": 0.0,
            "t_ref_s": float(cost.t_ref), "blocks": len(cost.t_block)}
     fine, far = fine_step * np.arange(-1, 2), 2 * fine_step
