@@ -78,9 +78,9 @@ class _InnovationCost:
         else:
             t = self.t if unshifted else self.t + d0 + k * (self.t - self.t_ref)
             share = self.share if unshifted else None
-            if self.first_order > 0:            # kept for side runs about this one
+            if self.first_order > 0:            # kept for side runs about this one (the last centre only)
                 share = share if share is not None else SharedPreintegration()
-                self._centres[(d0, k)] = (t, share)
+                self._centres = {(d0, k): (t, share)}
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad shift may lose track
             fwd = self.ekf.run(t, *self.args, blobs=None, gains_until=0.0, share=share)
         self.runs += 1

@@ -323,3 +323,23 @@ def test_time_shifted_blocks_are_a_shifted_preintegration_to_first_order():
             a, b, c = (getattr(x, name)[between_frames].reshape(between_frames.sum(), -1) for x in (prop, exact, moved))
             rel = np.abs(c - b).max(axis=1) / np.abs(b - a).max(axis=1)
             assert rel.max() < worst and np.median(rel) < worst / 4, name
+
+
+def test_first_order_side_runs_give_the_innovation_timing_of_full_runs(session):
+    """The innovation timing with its side runs shifted to first order (the default) against every
+    run preintegrated in full, with the IMU stamps 0.4 ms and 30 ppm off: the same rounds, offset and
+    drift within a few hundredths of their sigma."""
+    from mocap.fusion._innovation_timing import innovation_timing
+    rec, obs = session
+    stamps, gyro, accel = _imu(rec)
+    t = stamps - 4e-4 + 30e-6 * (stamps - stamps[0])
+    rig = rec.rig
+    init, _ = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, rig.imu.gyro_bias_sigma,
+                            rig.imu.accel_bias_sigma)
+    ekf = ErrorStateKF(gyro_range=rig.imu.gyro_range, accel_range=rig.imu.accel_range)
+    full, first = (innovation_timing(ekf, t, gyro, accel, obs, "pixels", rig, init, first_order=f) for f in (False, True))
+    assert full["identified"] and first["identified"] and first["filter_runs"] == full["filter_runs"] > 3
+    assert abs(first["offset_s"] - full["offset_s"]) < 0.05 * full["offset_sigma_s"]
+    assert abs(first["drift_ppm"] - full["drift_ppm"]) < 0.05 * full["drift_sigma_ppm"]
+    true = 4e-4 - 30e-6 * (full["t_ref_s"] - stamps[0])              # true time - t at t_ref
+    assert abs(full["offset_s"] - true) < 4 * full["offset_sigma_s"]
