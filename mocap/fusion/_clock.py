@@ -78,7 +78,8 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
 def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing, max_session_s=60.0,
                      significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0, share=None):
     """IMU times after the innovation-based offset and drift (sessions of at most ``max_session_s``
-    s of filtering: its cost is about eighteen forward passes at most).
+    s of filtering: its cost is about eighteen forward passes at most, two thirds of them without their own
+    preintegration).
 
     Applied when the offset correction is at least ``min_offset`` s and ``significance`` sigmas or
     the drift correction at least ``min_drift`` ppm and ``significance`` sigmas, and the
