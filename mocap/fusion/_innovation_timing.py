@@ -27,7 +27,7 @@ Only a round's centre run preintegrates its own shifted IMU times; its side runs
 preintegration shifted to first order in time (:meth:`mocap.fusion.Propagation.time_shifted`: the
 deltas' change at each interval's ends, about 1e-3 of that change left over at 0.25 ms on smooth
 readings), which halves the timing's cost. Against side runs preintegrated in full the offset and
-drift move by at most 0.015 sigma (0.003 typical) on 13 simulated sessions (six players, three rigs,
+drift move by at most 0.015 sigma (0.003 typical) on 14 simulated sessions (four players, three rigs,
 clock offsets and drifts up to ±200 ppm), with the same rounds.
 """
 from __future__ import annotations
