@@ -42,3 +42,5 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
 from ._kernels import interp_columns  # noqa: E402
 __all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn", "hidden_turns",
             "SharedPreintegration", "imu_noise"]
+from ._innovation_timing import innovation_timing  # noqa: E402
+__all__ += ["innovation_timing"]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from mocap.fusion import (ErrorStateKF, SharedPreintegration, fuse, imu_noise, imu_rate_states, imu_rate_trajectory,
-                          initial_state, paddle_trajectory, rest_mask)
+                          initial_state, innovation_timing, paddle_trajectory, rest_mask)
 from mocap.base import Trajectory
 from mocap.base import rotations as quat
 from mocap.inertial import interpolate_cubic, preintegrate, sensor_to_paddle
@@ -329,7 +329,6 @@ def test_first_order_side_runs_give_the_innovation_timing_of_full_runs(session):
     """The innovation timing with its side runs shifted to first order (the default) against every
     run preintegrated in full, with the IMU stamps 0.4 ms and 30 ppm off: the same rounds, offset and
     drift within a few hundredths of their sigma."""
-    from mocap.fusion._innovation_timing import innovation_timing
     rec, obs = session
     stamps, gyro, accel = _imu(rec)
     t = stamps - 4e-4 + 30e-6 * (stamps - stamps[0])
