@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from mocap.fusion import (ErrorStateKF, SharedPreintegration, fuse, imu_noise, imu_rate_states, imu_rate_trajectory,
-                          initial_state, paddle_trajectory, rest_mask)
+                          initial_state, innovation_timing, paddle_trajectory, rest_mask)
 from mocap.base import Trajectory
 from mocap.base import rotations as quat
 from mocap.inertial import interpolate_cubic, preintegrate, sensor_to_paddle
@@ -296,3 +296,49 @@ def test_a_given_rest_mask_is_the_one_computed(session):
     assert info_a == info_b and np.array_equal(a.ba, b.ba) and np.array_equal(a.P, b.P)
     assert imu_noise(rec, t, gyro, accel) == imu_noise(rec, t, gyro, accel, rest)
 
+
+
+def test_time_shifted_blocks_are_a_shifted_preintegration_to_first_order():
+    """``Propagation.time_shifted`` (the innovation timing's side runs): the deltas of IMU stamps
+    moved by ``s`` from the unshifted preintegration, within second order of preintegrating the moved
+    stamps (smooth readings: noise would add the trapezoid rule's own first-order change)."""
+    from types import SimpleNamespace
+    t = np.arange(0.0, 2.0, 1 / 400)
+    gyro = np.column_stack([3 * np.sin(5 * t), 2 * np.cos(3 * t), np.sin(7 * t + 1)])
+    accel = np.column_stack([5 * np.sin(4 * t), 9.8 + np.cos(6 * t), 3 * np.sin(2 * t + 0.5)])
+    frames = np.arange(0.1, 1.9, 1 / 60) + 0.0013
+    init = SimpleNamespace(t=frames[0], bg=np.full(3, 0.01), ba=np.full(3, -0.02))
+    ekf = ErrorStateKF()
+
+    def blocks(stamps):
+        grid, qg, qa = ekf._preintegrated(stamps, gyro, accel, frames, init)
+        (_, _, prop), = ekf._propagation_chunks(grid, qg, qa, np.array([0.0, 0.0, -9.81]), init, 10**6)
+        return grid, prop
+    grid, prop = blocks(t)
+    between_frames = (grid.epoch_frame[:-1] >= 0) & (grid.epoch_frame[1:] >= 0)
+    for s, worst in ((2.5e-4, 0.01), (-5e-4, 0.02)):
+        moved = prop.time_shifted(grid.gyro[grid.epochs], grid.accel[grid.epochs], s)
+        exact = blocks(t + s)[1]
+        for name in ("dR", "dv", "dp"):
+            a, b, c = (getattr(x, name)[between_frames].reshape(between_frames.sum(), -1) for x in (prop, exact, moved))
+            rel = np.abs(c - b).max(axis=1) / np.abs(b - a).max(axis=1)
+            assert rel.max() < worst and np.median(rel) < worst / 4, name
+
+
+def test_first_order_side_runs_give_the_innovation_timing_of_full_runs(session):
+    """The innovation timing with its side runs shifted to first order (the default) against every
+    run preintegrated in full, with the IMU stamps 0.4 ms and 30 ppm off: the same rounds, offset and
+    drift within a few hundredths of their sigma."""
+    rec, obs = session
+    stamps, gyro, accel = _imu(rec)
+    t = stamps - 4e-4 + 30e-6 * (stamps - stamps[0])
+    rig = rec.rig
+    init, _ = initial_state(t, gyro, accel, obs, rig.paddle, rig.gravity, rig.imu.gyro_bias_sigma,
+                            rig.imu.accel_bias_sigma)
+    ekf = ErrorStateKF(gyro_range=rig.imu.gyro_range, accel_range=rig.imu.accel_range)
+    full, first = (innovation_timing(ekf, t, gyro, accel, obs, "pixels", rig, init, first_order=f) for f in (False, True))
+    assert full["identified"] and first["identified"] and first["filter_runs"] == full["filter_runs"] > 3
+    assert abs(first["offset_s"] - full["offset_s"]) < 0.05 * full["offset_sigma_s"]
+    assert abs(first["drift_ppm"] - full["drift_ppm"]) < 0.05 * full["drift_sigma_ppm"]
+    true = 4e-4 - 30e-6 * (full["t_ref_s"] - stamps[0])              # true time - t at t_ref
+    assert abs(full["offset_s"] - true) < 4 * full["offset_sigma_s"]
