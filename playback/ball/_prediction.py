@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ._despike import repair_spikes
 from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams
 from ._tracking import BOUNCE_Z_MAX, EMAFilter, bounce_at_end, detect_bounce
 
@@ -106,21 +107,6 @@ def held(predictor, t: np.ndarray, p: np.ndarray, t_now: float, hp: HitPredictio
     if last is None or last[0] != key:
         return None
     return replace(last[1], t_made=float(t_now))
-
-
-def spikes(p: np.ndarray, threshold: float = 0.008, z_min: float = 0.05) -> np.ndarray:
-    """Mask (K,) of isolated outliers among consecutive ball centres ``p (K, 3)`` (m): an interior
-    observation farther than ``threshold`` from the mean of its two neighbours (a flight bends it by
-    well under 1 mm at camera rates), unless one of the three is below ``z_min`` (the bounce bends them); the
-    newest observation is tested against the line through the two before it."""
-    out = np.zeros(len(p), dtype=bool)
-    if len(p) >= 3:
-        mid = 0.5 * (p[:-2] + p[2:])
-        low = np.minimum(np.minimum(p[:-2, 2], p[1:-1, 2]), p[2:, 2]) <= z_min
-        out[1:-1] = (np.linalg.norm(p[1:-1] - mid, axis=1) > threshold) & ~low
-    if len(p) >= 4 and not out[-3:-1].any():        # the newest: against the line through the two before it
-        out[-1] = np.linalg.norm(p[-1] - (2 * p[-2] - p[-3])) > threshold and p[-3:, 2].min() > z_min
-    return out
 
 
 def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
@@ -245,8 +231,7 @@ class TwoPhasePredictor:
     def _predict(self, t, p, t_now):
         g = -self.params.gravity[2]
         r = self.params.radius
-        keep = ~spikes(p)
-        t, p = t[keep], p[keep]
+        p = repair_spikes(t, p)[0]
         kb = detect_bounce(t, p)
         t1, p1 = pre_bounce(t, p, kb)
         bounce = self._bounce(t1, p1) if len(t1) >= self.min_points else None
@@ -283,7 +268,7 @@ class PlanePredictor:
     params : BallParams
     gate : float or None
         Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`; off by default: isolated
-        outliers are dropped before the filter, :func:`spikes`).
+        outliers are repaired before the filter, :func:`~playback.ball._despike.repair_spikes`).
 
     While the EMA filter restarts after the bounce (3 observations) the prediction is made from its
     last state before the bounce, so the method answers on every sample once it has answered.
@@ -336,8 +321,7 @@ class PlanePredictor:
         return held(self, t, p, t_now, self._predict(t, p, t_now))
 
     def _predict(self, t, p, t_now):
-        keep = ~spikes(p)
-        t, p = t[keep], p[keep]
+        p = repair_spikes(t, p)[0]
         ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate)
         ph, vh = ema.run(t, p)
         ready = np.flatnonzero(np.isfinite(ph).all(axis=1))
