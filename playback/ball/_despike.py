@@ -2,7 +2,7 @@
 neighbours and repaired from it, for the polynomial and EMA predictors.
 
 Table frame, SI units as in :mod:`playback.ball`. Each sample is compared with the value at its time of
-a least-squares polynomial (a quadratic from 5 neighbours on, else a line from 3) through its up to
+a least-squares polynomial (a quadratic from 5 neighbours on, else a line from 4) through its up to
 :data:`WINDOW` neighbours on each side within its free-flight segment (before / after the bounce), the
 flagged ones left out: an outlier moves its neighbours' fits by a fraction of its size, so two adjacent
 outliers are both found. A sample is an outlier when its distance exceeds the larger of ``threshold``
@@ -67,7 +67,7 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
     spread : ndarray, shape (K,)
         ``sqrt(1 + var)``, ``var`` the fit's variance there in units of the noise's.
     judged : ndarray of bool, shape (K,)
-        Samples with at least 3 neighbours.
+        Samples with at least 4 neighbours (a line through 3 says little about the fourth).
     """
     K = len(t)
     off = np.r_[np.arange(-window, 0), np.arange(1, window + 1)]
@@ -85,7 +85,7 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
     A[line, :, 2] = 0.0
     A[line, 2, 2] = 1.0
     V[line, 2] = 0.0
-    judged = n >= 3
+    judged = n >= 4
     A[~judged] = np.eye(3)
     e0 = np.zeros((K, 3, 1))
     e0[:, 0] = 1.0
@@ -111,6 +111,7 @@ def _repair(t, p, segment, threshold, rounds: int = 3):
     else:
         fit, spread, judged = local_fit(t, p, segment, ~flagged)
         d = np.sqrt(np.einsum("ki,ki->k", p - fit, p - fit))
+    flagged &= judged                                   # left without enough unflagged neighbours: kept
     out = p
     if flagged.any():
         out = p.copy()
@@ -148,9 +149,9 @@ def repair_spikes(t: np.ndarray, p: np.ndarray, threshold: float = 0.008, z_min:
     kb = detect_bounce(t[kept], p[kept])
     if kb is None:
         return _repair(t, p, np.zeros(len(t), dtype=int), threshold)[:2]
-    # the first post-bounce index: the bounce rule's or one either side, whichever puts the two samples
+    # the first post-bounce index: the bounce rule's or one either side, whichever puts the six samples
     # around the bounce nearest their segments' fits (each distance capped at ``threshold``: an outlier
-    # among them does not decide; a repair that puts the ball into the table costs the cap too); the lowest
+    # among them does not decide; a repair that puts the ball into the table costs its depth, up to the cap); the lowest
     # sample, the rule's last before the bounce, may be the first after it when the ball met the table just
     # after the one before
     kb = kept[kb - 1] + 1
@@ -159,8 +160,8 @@ def repair_spikes(t: np.ndarray, p: np.ndarray, threshold: float = 0.008, z_min:
         if not 0 < c < len(t):
             continue
         out, flagged, d = _repair(t, p, (np.arange(len(t)) >= c).astype(int), threshold)
-        cost = float(np.sum(np.minimum(d[kb - 1:kb + 1], threshold) ** 2)
-                     + threshold ** 2 * np.sum(out[flagged, 2] < radius - 0.5 * threshold))
+        below = np.clip(radius - out[flagged, 2], 0.0, threshold)              # a repair inside the table
+        cost = float(np.sum(np.minimum(d[max(kb - 3, 0):kb + 3], threshold) ** 2) + np.sum(below ** 2))
         if best is None or cost < best[0]:
             best = (cost, out, flagged)
     return best[1], best[2]

@@ -267,16 +267,23 @@ class PlanePredictor:
     ema : EMAFilter, optional
     params : BallParams
     gate : float or None
-        Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`; off by default: isolated
-        outliers are repaired before the filter, :func:`~playback.ball._despike.repair_spikes`).
+        Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`; off by default).
+    robust_gate : float or None
+        Robust gate (robust standard deviations of the recent innovations) of the default EMA filter.
+
+    Isolated outliers are repaired before the filter (:func:`~playback.ball._despike.repair_spikes`); a
+    flagged newest observation is left out (above ``BOUNCE_Z_MAX``), and the filter's robust gate ignores an
+    observation the repair did not judge (too few neighbours) when its innovation is far out.
 
     While the EMA filter restarts after the bounce (3 observations) the prediction is made from its
     last state before the bounce, so the method answers on every sample once it has answered.
     """
 
     def __init__(self, hit_x: float = HIT_X, restitution: float = DEFAULT_BALL.table_restitution,
-                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = None):
+                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = None,
+                 robust_gate: float | None = 4.0):
         self.gate = gate
+        self.robust_gate = robust_gate
         self.hit_x = hit_x
         self.restitution = restitution
         self.ema = ema
@@ -321,8 +328,13 @@ class PlanePredictor:
         return held(self, t, p, t_now, self._predict(t, p, t_now))
 
     def _predict(self, t, p, t_now):
-        p = repair_spikes(t, p)[0]
-        ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate)
+        p, flagged = repair_spikes(t, p)
+        if flagged[-1] and p[-1, 2] > BOUNCE_Z_MAX:
+            # the newest flagged: not folded in (an extrapolated repair moves the filter's velocity by its
+            # own error over one frame, times alpha, more than the sample left out does)
+            t, p = t[:-1], p[:-1]
+        ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate,
+                                                              robust_gate=self.robust_gate)
         ph, vh = ema.run(t, p)
         ready = np.flatnonzero(np.isfinite(ph).all(axis=1))
         if not len(ready):

@@ -24,6 +24,7 @@ from mocap.io import Camera, look_at
 from mocap.optical import triangulate_dlt
 
 from ._flight import DEFAULT_BALL, NET_X, BallParams, Flight
+from ._trajfit import _CHI3_MEDIAN
 
 
 def ball_camera(name: str, eye, target=(0.6, 0.0, 0.2), focal_px: float = 900.0,
@@ -231,21 +232,56 @@ class EMAFilter:
     gate : float, optional
         Outlier gate (m): an observation farther than this from the ballistic prediction is ignored,
         except below ``BOUNCE_Z_MAX`` where the bounce must get through (None: no gate, the paper's filter).
+    robust_gate : float, optional
+        Robust gate: an observation whose innovation (distance from the ballistic prediction, m) exceeds
+        this many robust standard deviations of the last :data:`GATE_MEMORY` folded-in innovations (their
+        median / 1.538, at least ``gate_floor``; from 5 of them on) is ignored the same way; never twice in
+        a row after a miss, so a filter that has lost the ball takes it back (None: off).
+    gate_floor : float
+        Smallest robust standard deviation (m) of the robust gate.
+
+    An ignored observation is not folded in and leaves the history as it is: ``update`` returns the
+    ballistic prediction (the filter neither restarts nor stops answering).
     """
 
+    GATE_MEMORY = 20
+
     def __init__(self, alpha=(0.15, 0.15, 0.25), reset_gap: float = 1.0, gravity=DEFAULT_BALL.gravity,
-                 gate: float | None = None):
+                 gate: float | None = None, robust_gate: float | None = None, gate_floor: float = 0.001):
         self.alpha = alpha
         self.reset_gap = reset_gap
         self.gravity = gravity
         self.gate = gate
+        self.robust_gate = robust_gate
+        self.gate_floor = gate_floor
         self.reset()
 
     def reset(self):
         self.history_ = []
+        self.innovations_ = []
+        self.missed_ = 0
         self.p_ = None
         self.v_ = None
         self.t_ = None
+
+    def _gated(self, z, p_pred) -> bool:
+        """Whether observation ``z`` (3,) is ignored against the ballistic prediction ``p_pred`` (3,)."""
+        if z[2] <= BOUNCE_Z_MAX:
+            return False
+        d = float(np.linalg.norm(z - p_pred))
+        if self.gate is not None and d > self.gate:
+            return True
+        if self.robust_gate is None:
+            return False
+        recent = self.innovations_
+        if len(recent) >= 5 and self.missed_ == 0:
+            if d > self.robust_gate * max(float(np.median(recent)) / _CHI3_MEDIAN, self.gate_floor):
+                self.missed_ = 1
+                return True
+        self.missed_ = 0
+        recent.append(d)
+        del recent[:-self.GATE_MEMORY]
+        return False
 
     def update(self, t: float, z: np.ndarray):
         """Fold in observation ``z`` (3,) taken at ``t``; returns the state ``(p (3,), v (3,))`` or None."""
@@ -253,14 +289,15 @@ class EMAFilter:
         g = np.asarray(self.gravity, dtype=float)
         if self.t_ is not None and t - self.t_ > self.reset_gap:
             self.reset()
-        if self.gate is not None and self.p_ is not None and z[2] > BOUNCE_Z_MAX:
+        if (self.gate is not None or self.robust_gate is not None) and self.p_ is not None:
             dt = t - self.t_
             p_pred = self.p_ + self.v_ * dt + 0.5 * g * dt * dt
-            if np.linalg.norm(z - p_pred) > self.gate:
+            if self._gated(z, p_pred):
                 return p_pred, self.v_ + g * dt                  # an outlier: not folded in
         hist = self.history_
         if len(hist) >= 2 and bounce_at_end([hist[-2][1][2], hist[-1][1][2], z[2]], x_low=hist[-1][1][0]):
             hist.clear()                                    # bounce: restart from post-bounce frames
+            self.innovations_ = []
             self.p_ = None
         hist.append((t, np.asarray(z, dtype=float)))
         del hist[:-3]

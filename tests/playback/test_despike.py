@@ -1,0 +1,38 @@
+"""Isolated outliers of the polynomial and EMA predictors' input: found and repaired, also beside the bounce."""
+from __future__ import annotations
+
+import numpy as np
+
+from playback import ball as B
+from playback.ball._despike import repair_spikes
+
+
+def _observed(seed=0):
+    """A drag-free flight through its bounce (restitution 0.9, no friction) at 179 Hz with 1 mm noise: times,
+    truth, observations and the bounce index (closed form: no integration to compile)."""
+    g, r = 9.81, B.DEFAULT_BALL.radius
+    p0, v0 = np.array([1.25, 0.1, 0.30]), np.array([-4.0, -0.2, -0.5])
+    tb = (v0[2] + np.sqrt(v0[2] ** 2 + 2 * g * (p0[2] - r))) / g
+    t = np.arange(0.001, 0.4, 1 / 179)
+    s = np.where(t < tb, t, t - tb)
+    vz = np.where(t < tb, v0[2], 0.9 * (g * tb - v0[2]))
+    z = np.where(t < tb, p0[2], r) + vz * s - 0.5 * g * s * s
+    truth = np.column_stack([p0[0] + v0[0] * t, p0[1] + v0[1] * t, z])
+    p = truth + np.random.default_rng(seed).normal(0, 1e-3, truth.shape)
+    return t, truth, p, B.detect_bounce(t, truth)
+
+
+def test_outliers_beside_each_other_and_beside_the_bounce_are_found_and_repaired():
+    t, truth, p, kb = _observed()
+    assert kb is not None and 20 < kb < len(t) - 20
+    clean, flagged = repair_spikes(t, p)
+    assert not flagged.any() and clean is p
+    planted = np.array([10, 11, kb - 1, kb + 8, len(t) - 1])       # a pair, the lowest before the bounce, the newest
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(len(planted), 3))
+    bad = p.copy()
+    bad[planted] += 0.02 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    fixed, flagged = repair_spikes(t, bad)
+    np.testing.assert_array_equal(np.flatnonzero(flagged), planted)
+    assert np.abs(fixed[planted] - truth[planted]).max() < 0.004
+    assert np.array_equal(fixed[~flagged], bad[~flagged])
