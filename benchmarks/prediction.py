@@ -261,8 +261,10 @@ def robust(flights: int = 30, seed: int = 0, world=None):
                 planes = _by_plane(fs, errs[label])
             line += f" {label}: " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs[label]) + " mm"
         moved = [np.nanmedian(np.abs(a - b)) for a, b in zip(errs["outliers"], errs["clean"])]
+        shift = [np.nanmedian(a) - np.nanmedian(b) for a, b in zip(errs["outliers"], errs["clean"])]
         blind = _blind_count(make(), sets["outliers"])
-        print(line + "   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
+        print(line + "   median moved " + " / ".join(f"{m:+4.1f}" for m in shift)
+              + " mm (target within ±1)   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
               + f" mm   None after answering (10 flights, every sample): {blind}")
     print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce; the change of the median on\n"
           f"  {flights} flights also moves with the errors' spread, the per-prediction change is the outliers' own effect)")

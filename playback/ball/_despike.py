@@ -7,7 +7,8 @@ a least-squares polynomial (a quadratic from 5 neighbours on, else a line from 4
 flagged ones left out: an outlier moves its neighbours' fits by a fraction of its size, so two adjacent
 outliers are both found. A sample is an outlier when its distance exceeds the larger of ``threshold``
 and :data:`~playback.ball._trajfit._REJECT` robust standard deviations (the median of the distances,
-each over its fit's own spread, / 1.538; a segment's end, extrapolated, needs more); three rounds.
+each over its fit's own spread, / 1.538; a segment's end, extrapolated, needs more), in rounds that add
+the farthest out within two samples (:func:`_repair`).
 
 Repaired rather than dropped: a polynomial or EMA predictor fitted to a flight it does not model exactly
 (its residuals are mm of model error, not noise) moves by millimetres at the plane when a few samples
@@ -94,9 +95,13 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
     return fit, np.sqrt(1.0 + row[:, 0]), judged
 
 
-def _repair(t, p, segment, threshold, rounds: int = 3):
+def _repair(t, p, segment, threshold, rounds: int = 6):
     """Repaired copy of ``p (K, 3)``, the flagged mask (K,) within the ``segment`` ids (K,) and each sample's
-    distance from its neighbours' final fit over that fit's spread (K,) (m; inf where not judged)."""
+    distance from its neighbours' final fit over that fit's spread (K,) (m; inf where not judged).
+
+    Each round keeps the flagged samples still out and adds the new ones that are the farthest out (over
+    their cut) within two samples: an outlier's neighbours, whose fits it pulls, wait for the next round,
+    fitted without it."""
     flagged = np.zeros(len(t), dtype=bool)
     for _ in range(rounds):
         fit, spread, judged = local_fit(t, p, segment, ~flagged)
@@ -104,7 +109,11 @@ def _repair(t, p, segment, threshold, rounds: int = 3):
         if not judged.any():
             break
         sd = max(float(np.median(d[judged] / spread[judged])) / _CHI3_MEDIAN, _SIGMA_FLOOR)
-        new = judged & (d > np.maximum(threshold, _REJECT * sd * spread))
+        ratio = np.where(judged, d / np.maximum(threshold, _REJECT * sd * spread), 0.0)
+        new = np.where((ratio > 1) & ~flagged, ratio, 0.0)
+        pad = np.pad(new, 2)
+        peak = np.all([new >= pad[2 + k:len(new) + 2 + k] for k in (-2, -1, 1, 2)], axis=0)
+        new = (flagged & (ratio > 1)) | ((new > 0) & peak)
         if (new == flagged).all():
             break
         flagged = new
