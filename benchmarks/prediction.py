@@ -32,8 +32,10 @@ per flight, in fresh interpreters, this tree and each ``--against`` tree (e.g. `
 on its own ``PYTHONPATH``) taking turns for ``--rounds`` rounds (a slow spell of the shared
 machine hits both alike); the first flight (compilation) is not timed.
 
-``robust``: every method on the same flights with and without the outliers: median error and the
-number of predictions that are None once the method has answered.
+``robust``: every method on the same flights with and without the outliers: median error, how far the
+outliers move the median (issue 15: within ±1 mm) and each prediction (the median of the per-prediction
+change: the outliers' own effect; on 30 flights the median also moves when one flight near it changes),
+and the number of predictions that are None once the method has answered.
 """
 from __future__ import annotations
 

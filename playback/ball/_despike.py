@@ -6,7 +6,7 @@ a least-squares polynomial (a quadratic from 5 neighbours on, else a line from 4
 :data:`WINDOW` neighbours on each side within its free-flight segment (before / after the bounce), the
 flagged ones left out: an outlier moves its neighbours' fits by a fraction of its size, so two adjacent
 outliers are both found. A sample is an outlier when its distance exceeds the larger of ``threshold``
-and :data:`~playback.ball._trajfit._REJECT` robust standard deviations (the median of the distances,
+and :data:`~playback.ball._trajfit.REJECT` robust standard deviations (the median of the distances,
 each over its fit's own spread, / 1.538; a segment's end, extrapolated, needs more), in rounds that add
 the farthest out within two samples (:func:`_repair`).
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._flight import DEFAULT_BALL
-from ._trajfit import _CHI3_MEDIAN, _REJECT, _SIGMA_FLOOR
+from ._trajfit import CHI3_MEDIAN, REJECT, SIGMA_FLOOR
 from ._tracking import detect_bounce
 
 WINDOW = 6
@@ -108,8 +108,8 @@ def _repair(t, p, segment, threshold, rounds: int = 6):
         d = np.sqrt(np.einsum("ki,ki->k", p - fit, p - fit))
         if not judged.any():
             break
-        sd = max(float(np.median(d[judged] / spread[judged])) / _CHI3_MEDIAN, _SIGMA_FLOOR)
-        ratio = np.where(judged, d / np.maximum(threshold, _REJECT * sd * spread), 0.0)
+        sd = max(float(np.median(d[judged] / spread[judged])) / CHI3_MEDIAN, SIGMA_FLOOR)
+        ratio = np.where(judged, d / np.maximum(threshold, REJECT * sd * spread), 0.0)
         new = np.where((ratio > 1) & ~flagged, ratio, 0.0)
         pad = np.pad(new, 2)
         peak = np.all([new >= pad[2 + k:len(new) + 2 + k] for k in (-2, -1, 1, 2)], axis=0)

@@ -30,6 +30,7 @@ import numpy as np
 from ._despike import repair_spikes
 from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams
 from ._tracking import BOUNCE_Z_MAX, EMAFilter, bounce_at_end, detect_bounce
+from ._trajfit import CHI3_MEDIAN, REJECT, SIGMA_FLOOR
 
 HIT_X = -0.30
 """Default hitting plane x (m), table frame."""
@@ -109,7 +110,7 @@ def held(predictor, t: np.ndarray, p: np.ndarray, t_now: float, hp: HitPredictio
     return replace(last[1], t_made=float(t_now))
 
 
-def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
+def _inliers(s, p, fit, reject: float = REJECT, floor: float = SIGMA_FLOOR):
     """Mask (K,) of the observations ``p (K, 3)`` at ``s (K,)`` whose residual norm from a first fit
     ``fit(s, p, None) -> [coef_x, coef_y, coef_z]`` (polynomials in s) is within ``reject`` robust
     standard deviations (median norm / 1.538, at least ``floor`` m): the outlier rejection of the
@@ -121,7 +122,7 @@ def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
         coef = fit(s[keep], p[keep], None)
         res = np.column_stack([np.polyval(c, s) for c in coef]) - p
         r = np.sqrt(np.sum(res * res, axis=1))
-        keep = r <= reject * max(np.median(r[keep]) / 1.538, floor)
+        keep = r <= reject * max(np.median(r[keep]) / CHI3_MEDIAN, floor)
     return keep
 
 

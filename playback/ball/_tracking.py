@@ -24,7 +24,7 @@ from mocap.io import Camera, look_at
 from mocap.optical import triangulate_dlt
 
 from ._flight import DEFAULT_BALL, NET_X, BallParams, Flight
-from ._trajfit import _CHI3_MEDIAN
+from ._trajfit import CHI3_MEDIAN
 
 
 def ball_camera(name: str, eye, target=(0.6, 0.0, 0.2), focal_px: float = 900.0,
@@ -275,7 +275,7 @@ class EMAFilter:
             return False
         recent = self.innovations_
         if len(recent) >= 5 and self.missed_ == 0:
-            if d > self.robust_gate * max(float(np.median(recent)) / _CHI3_MEDIAN, self.gate_floor):
+            if d > self.robust_gate * max(float(np.median(recent)) / CHI3_MEDIAN, self.gate_floor):
                 self.missed_ = 1
                 return True
         self.missed_ = 0

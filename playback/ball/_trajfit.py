@@ -20,11 +20,11 @@ import numpy as np
 from ._flight import BallParams, flight_constants
 from ._kernels import gauss_newton, poly_start, sample_free
 
-_CHI3_MEDIAN = 1.538
+CHI3_MEDIAN = 1.538
 """Median of the norm of a 3-D standard Gaussian vector."""
-_REJECT = 4.0
+REJECT = 4.0
 """Residual norms above this many robust standard deviations are outliers."""
-_SIGMA_FLOOR = 2e-4
+SIGMA_FLOOR = 2e-4
 """Smallest per-axis observation noise (m) the fit assumes (a perfect fit has no zero covariance)."""
 
 
@@ -95,8 +95,8 @@ def robust_start(t: np.ndarray, p: np.ndarray, rounds: int = 3):
     line) and its inliers ``(K,)`` bool.
 
     Three starts, the polynomials through all the observations, their first and their last 60 %, are each
-    trimmed ``rounds`` times (refitted to the observations within :data:`_REJECT` robust sd's of their
-    residual norms); the one with the most observations within :data:`_REJECT` of the smallest of their
+    trimmed ``rounds`` times (refitted to the observations within :data:`REJECT` robust sd's of their
+    residual norms); the one with the most observations within :data:`REJECT` of the smallest of their
     robust sd's (then: the smallest robust sd) wins. The polynomial bends with the spin, which a start without spin cannot:
     judged by the start's own residuals, the first Gauss-Newton iteration of a short topspin segment left
     out its last (good) observations and kept outliers, and the fit stayed there (a post-bounce fit with 3
@@ -116,17 +116,17 @@ def robust_start(t: np.ndarray, p: np.ndarray, rounds: int = 3):
     def trimmed(keep):
         c, r = fit(keep)
         for _ in range(rounds):
-            new = r <= _REJECT * max(float(np.median(r[keep])) / _CHI3_MEDIAN, _SIGMA_FLOOR)
+            new = r <= REJECT * max(float(np.median(r[keep])) / CHI3_MEDIAN, SIGMA_FLOOR)
             if new.sum() <= A.shape[1] or (new == keep).all():
                 break
             keep = new
             c, r = fit(keep)
-        return c, r, keep, max(float(np.median(r[keep])) / _CHI3_MEDIAN, _SIGMA_FLOOR)
+        return c, r, keep, max(float(np.median(r[keep])) / CHI3_MEDIAN, SIGMA_FLOOR)
 
     idx = np.arange(K)
     starts = [np.ones(K, dtype=bool)] + ([idx < m, idx >= K - m] if m < K else [])
     fits = [trimmed(keep) for keep in starts]
-    cut = _REJECT * min(f[3] for f in fits)
+    cut = REJECT * min(f[3] for f in fits)
     c, _, keep, _ = max(fits, key=lambda f: (np.sum(f[1] <= cut), -f[3]))
     return np.concatenate([c[0], c[1] / max(s[-1], 1e-12)]), keep
 
@@ -158,7 +158,7 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
         Reject outliers (see the module docstring).
     restart : bool
         Fit a second time from :func:`robust_start` (its state, when ``start`` is None, and its inliers
-        for the first iteration) and return the fit with more observations within :data:`_REJECT` of the
+        for the first iteration) and return the fit with more observations within :data:`REJECT` of the
         smaller residual sd (:func:`_better`).
 
     Returns
@@ -205,7 +205,7 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
                 continue
         try:
             sigma = gauss_newton(th, scale, np.full(n + 1, kd_), t, t0, km, np.asarray(params.gravity, float), h,
-                                 steps, p, robust, _REJECT, _SIGMA_FLOOR, _CHI3_MEDIAN, prior_jac,
+                                 steps, p, robust, REJECT, SIGMA_FLOOR, CHI3_MEDIAN, prior_jac,
                                  np.ascontiguousarray(prior_mean, dtype=float), first, iterations, inl, cov)
         except np.linalg.LinAlgError:
             if not again:
@@ -216,11 +216,11 @@ def fit_segment(t: np.ndarray, p: np.ndarray, params: BallParams, *, dt: float =
 
 
 def _better(a: SegmentFit, b: SegmentFit, t, p, params: BallParams, dt: float) -> SegmentFit:
-    """Of two fits of ``t (K,)``, ``p (K, 3)``, the one with more observations within :data:`_REJECT` times the
+    """Of two fits of ``t (K,)``, ``p (K, 3)``, the one with more observations within :data:`REJECT` times the
     median residual norm (1.538 sd) of the larger of their residual sds (then: more of its own inliers, the smaller sd): the same data,
     judged by one cut. A fit locked on a few observations has a small sd of its own (at the floor, a
     restitution 11 sd low), its lost observations fall outside the cut and those of the other fit inside."""
     pos = segment_positions(np.stack([a.theta, b.theta]), t, a.t0, params, dt)
     r = np.sqrt(np.einsum("mki,mki->mk", pos - p, pos - p))
-    n_in = np.sum(r <= _REJECT * _CHI3_MEDIAN * max(a.sigma, b.sigma), axis=1)
+    n_in = np.sum(r <= REJECT * CHI3_MEDIAN * max(a.sigma, b.sigma), axis=1)
     return b if (n_in[1], b.inliers.sum(), -b.sigma) > (n_in[0], a.inliers.sum(), -a.sigma) else a

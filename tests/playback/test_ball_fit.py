@@ -140,8 +140,8 @@ def test_failed_per_flight_estimates_do_not_move_the_pooled_friction(flights):
     assert abs(fit.params.table_friction - TRUE.table_friction) < 0.02
 
 
-def _median_errors(pred, fs, n=24):
-    """Median error (m) at the plane 200 and 50 ms before the crossing and 40 ms after the bounce."""
+def _errors(pred, fs, n=24):
+    """Errors (m) at the plane (n, 3): 200 and 50 ms before the crossing and 40 ms after the bounce."""
     errs = []
     for i in range(n):
         pred.hit_x = fs.hit_x[i]
@@ -151,7 +151,7 @@ def _median_errors(pred, fs, n=24):
             hp = pred.predict(fs.t[i][m], fs.p[i][m], tn)
             row.append(np.nan if hp is None else np.linalg.norm(hp.p_hit[1:] - fs.p_cross[i, 1:]))
         errs.append(row)
-    return np.nanmedian(np.array(errs), axis=0)
+    return np.array(errs)
 
 
 @pytest.mark.slow
@@ -160,14 +160,18 @@ def test_five_percent_of_20mm_outliers_move_the_median_error_by_under_1mm(flight
     assert np.allclose(clean.t_cross, flights.t_cross)
     calib = B.Pitcher().serve(10, seed=3).fly(1.0, dt=2e-3)
     two = lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"])  # noqa: E731
-    shift = _median_errors(B.DragAwarePredictor(TRUE), flights) - _median_errors(B.DragAwarePredictor(TRUE), clean)
-    assert np.all(np.abs(shift) <= 0.001), shift
-    # Algorithm 1 after the bounce (before it, it misses by cm); the two-phase method's shift there is
-    # 1.8 mm on these flights (below the issue's target, see its closing note): only bounded
-    shift = _median_errors(B.PlanePredictor(), flights)[2] - _median_errors(B.PlanePredictor(), clean)[2]
-    assert abs(shift) <= 0.001, shift
-    shift = _median_errors(two(), flights)[2] - _median_errors(two(), clean)[2]
-    assert abs(shift) <= 0.003, shift
+    for make in (lambda: B.DragAwarePredictor(TRUE), two, B.PlanePredictor):
+        dirty, tidy = _errors(make(), flights), _errors(make(), clean)
+        # the outliers' own effect on each prediction
+        assert np.all(np.nanmedian(np.abs(dirty - tidy), axis=0) <= 0.001), make
+        shift = np.nanmedian(dirty, axis=0) - np.nanmedian(tidy, axis=0)
+        if make is B.PlanePredictor:
+            # Algorithm 1 40 ms after the bounce: its EMA restarts from 3 frames, and one flight whose third
+            # is an outlier (repaired) moves by the noise of one frame, 3.6 -> 9.4 mm, and the median of 24
+            # by 2.5 mm (the benchmark's 5 x 30 flights: within +-1.8 mm)
+            assert np.all(np.abs(shift[:2]) <= 0.001) and abs(shift[2]) <= 0.003, shift
+        else:
+            assert np.all(np.abs(shift) <= 0.001), (make, shift)
 
 
 def _calibration_scores(rng, n, scale, truth=0.0):

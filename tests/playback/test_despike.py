@@ -1,10 +1,10 @@
-"""Isolated outliers of the polynomial and EMA predictors' input: found and repaired, also beside the bounce."""
+"""Outliers of the polynomial and EMA predictors' input: repaired (also beside the bounce), or gated by the EMA."""
 from __future__ import annotations
 
 import numpy as np
 
 from playback import ball as B
-from playback.ball._despike import repair_spikes
+from playback.ball import repair_spikes
 
 
 def _observed(seed=0):
@@ -36,3 +36,22 @@ def test_outliers_beside_each_other_and_beside_the_bounce_are_found_and_repaired
     np.testing.assert_array_equal(np.flatnonzero(flagged), planted)
     assert np.abs(fixed[planted] - truth[planted]).max() < 0.004
     assert np.array_equal(fixed[~flagged], bad[~flagged])
+
+
+def test_the_ema_robust_gate_ignores_a_far_innovation_once_without_restarting():
+    t, truth, p, kb = _observed(seed=2)
+    t, p = t[:kb - 5], p[:kb - 5].copy()                                    # before the bounce, above the table
+    p[-3] += np.array([0.0, 0.02, 0.0])                                     # 20 mm off, two frames before the end
+    gated = B.EMAFilter(robust_gate=4.0)
+    ph, vh = gated.run(t, p)
+    plain_p, _ = B.EMAFilter().run(t, p)
+    assert np.isfinite(ph[2:]).all()                                        # no restart: a state from the 3rd frame on
+    dt = t[-3] - t[-4]
+    predicted = ph[-4] + vh[-4] * dt + 0.5 * np.asarray(B.DEFAULT_BALL.gravity) * dt * dt
+    np.testing.assert_allclose(ph[-3], predicted, atol=1e-12)               # not folded in
+    assert abs(plain_p[-1, 1] - truth[len(t) - 1, 1]) > 2 * abs(ph[-1, 1] - truth[len(t) - 1, 1])
+    wild = B.EMAFilter(robust_gate=4.0)
+    q = p.copy()
+    q[-3:] += np.array([0.0, 0.05, 0.0])                                    # the ball is elsewhere: taken back
+    qh, _ = wild.run(t, q)
+    assert qh[-2, 1] - ph[-2, 1] > 0.005
