@@ -2,7 +2,7 @@
 neighbours and repaired from it, for the polynomial and EMA predictors.
 
 Table frame, SI units as in :mod:`playback.ball`. Each sample is compared with the value at its time of
-a least-squares polynomial (a quadratic from 5 neighbours on, else a line from 4) through its up to
+a least-squares polynomial (a quadratic from 5 neighbours on, else a line from 3) through its up to
 :data:`WINDOW` neighbours on each side within its free-flight segment (before / after the bounce), the
 flagged ones left out: an outlier moves its neighbours' fits by a fraction of its size, so two adjacent
 outliers are both found. A sample is an outlier when its distance exceeds the larger of ``threshold``
@@ -68,7 +68,7 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
     spread : ndarray, shape (K,)
         ``sqrt(1 + var)``, ``var`` the fit's variance there in units of the noise's.
     judged : ndarray of bool, shape (K,)
-        Samples with at least 4 neighbours (a line through 3 says little about the fourth).
+        Samples with at least 3 neighbours.
     """
     K = len(t)
     off = np.r_[np.arange(-window, 0), np.arange(1, window + 1)]
@@ -86,7 +86,7 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
     A[line, :, 2] = 0.0
     A[line, 2, 2] = 1.0
     V[line, 2] = 0.0
-    judged = n >= 4
+    judged = n >= 3
     A[~judged] = np.eye(3)
     e0 = np.zeros((K, 3, 1))
     e0[:, 0] = 1.0

@@ -270,11 +270,12 @@ class PlanePredictor:
     gate : float or None
         Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`; off by default).
     robust_gate : float or None
-        Robust gate (robust standard deviations of the recent innovations) of the default EMA filter.
+        Robust gate (robust standard deviations of the recent innovations) of the default EMA filter; off by
+        default: on clean flights it ignores good observations too (the median error 200 ms before the
+        crossing went from 51.8 to 57.3 mm on 30 flights), and behind the repair it never fired on outliers.
 
     Isolated outliers are repaired before the filter (:func:`~playback.ball._despike.repair_spikes`); a
-    flagged newest observation is left out (above ``BOUNCE_Z_MAX``), and the filter's robust gate ignores an
-    observation the repair did not judge (too few neighbours) when its innovation is far out.
+    flagged newest observation is left out (above ``BOUNCE_Z_MAX``).
 
     While the EMA filter restarts after the bounce (3 observations) the prediction is made from its
     last state before the bounce, so the method answers on every sample once it has answered.
@@ -282,7 +283,7 @@ class PlanePredictor:
 
     def __init__(self, hit_x: float = HIT_X, restitution: float = DEFAULT_BALL.table_restitution,
                  ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = None,
-                 robust_gate: float | None = 4.0):
+                 robust_gate: float | None = None):
         self.gate = gate
         self.robust_gate = robust_gate
         self.hit_x = hit_x
