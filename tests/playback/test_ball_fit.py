@@ -168,7 +168,8 @@ def test_five_percent_of_20mm_outliers_move_the_median_error_by_under_1mm(flight
         if make is B.PlanePredictor:
             # Algorithm 1 40 ms after the bounce: its EMA restarts from 3 frames, and one flight whose third
             # is an outlier (repaired) moves by the noise of one frame, 3.6 -> 9.4 mm, and the median of 24
-            # by 2.5 mm (the benchmark's 5 x 30 flights: within +-1.8 mm)
+            # by 2.5 mm (benchmarks/prediction.py --part robust, 13 world x seed sets of 30 flights: within
+            # -0.6..+0.7 mm there)
             assert np.all(np.abs(shift[:2]) <= 0.001) and abs(shift[2]) <= 0.003, shift
         else:
             assert np.all(np.abs(shift) <= 0.001), (make, shift)
