@@ -32,8 +32,10 @@ per flight, in fresh interpreters, this tree and each ``--against`` tree (e.g. `
 on its own ``PYTHONPATH``) taking turns for ``--rounds`` rounds (a slow spell of the shared
 machine hits both alike); the first flight (compilation) is not timed.
 
-``robust``: every method on the same flights with and without the outliers: median error and the
-number of predictions that are None once the method has answered.
+``robust``: every method on the same flights with and without the outliers: median error, how far the
+outliers move the median (issue 15: within ±1 mm) and each prediction (the median of the per-prediction
+change: the outliers' own effect; on 30 flights the median also moves when one flight near it changes),
+and the number of predictions that are None once the method has answered.
 """
 from __future__ import annotations
 
@@ -261,8 +263,10 @@ def robust(flights: int = 30, seed: int = 0, world=None):
                 planes = _by_plane(fs, errs[label])
             line += f" {label}: " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs[label]) + " mm"
         moved = [np.nanmedian(np.abs(a - b)) for a, b in zip(errs["outliers"], errs["clean"])]
+        shift = [np.nanmedian(a) - np.nanmedian(b) for a, b in zip(errs["outliers"], errs["clean"])]
         blind = _blind_count(make(), sets["outliers"])
-        print(line + "   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
+        print(line + "   median moved " + " / ".join(f"{m:+4.1f}" for m in shift)
+              + " mm (target within ±1)   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
               + f" mm   None after answering (10 flights, every sample): {blind}")
     print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce; the change of the median on\n"
           f"  {flights} flights also moves with the errors' spread, the per-prediction change is the outliers' own effect)")

@@ -27,8 +27,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ._despike import repair_spikes
 from ._flight import DEFAULT_BALL, TABLE_LENGTH, TABLE_WIDTH, BallParams
 from ._tracking import BOUNCE_Z_MAX, EMAFilter, bounce_at_end, detect_bounce
+from ._trajfit import CHI3_MEDIAN, REJECT, SIGMA_FLOOR
 
 HIT_X = -0.30
 """Default hitting plane x (m), table frame."""
@@ -108,22 +110,7 @@ def held(predictor, t: np.ndarray, p: np.ndarray, t_now: float, hp: HitPredictio
     return replace(last[1], t_made=float(t_now))
 
 
-def spikes(p: np.ndarray, threshold: float = 0.008, z_min: float = 0.05) -> np.ndarray:
-    """Mask (K,) of isolated outliers among consecutive ball centres ``p (K, 3)`` (m): an interior
-    observation farther than ``threshold`` from the mean of its two neighbours (a flight bends it by
-    well under 1 mm at camera rates), unless one of the three is below ``z_min`` (the bounce bends them); the
-    newest observation is tested against the line through the two before it."""
-    out = np.zeros(len(p), dtype=bool)
-    if len(p) >= 3:
-        mid = 0.5 * (p[:-2] + p[2:])
-        low = np.minimum(np.minimum(p[:-2, 2], p[1:-1, 2]), p[2:, 2]) <= z_min
-        out[1:-1] = (np.linalg.norm(p[1:-1] - mid, axis=1) > threshold) & ~low
-    if len(p) >= 4 and not out[-3:-1].any():        # the newest: against the line through the two before it
-        out[-1] = np.linalg.norm(p[-1] - (2 * p[-2] - p[-3])) > threshold and p[-3:, 2].min() > z_min
-    return out
-
-
-def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
+def _inliers(s, p, fit, reject: float = REJECT, floor: float = SIGMA_FLOOR):
     """Mask (K,) of the observations ``p (K, 3)`` at ``s (K,)`` whose residual norm from a first fit
     ``fit(s, p, None) -> [coef_x, coef_y, coef_z]`` (polynomials in s) is within ``reject`` robust
     standard deviations (median norm / 1.538, at least ``floor`` m): the outlier rejection of the
@@ -135,7 +122,7 @@ def _inliers(s, p, fit, reject: float = 4.0, floor: float = 2e-4):
         coef = fit(s[keep], p[keep], None)
         res = np.column_stack([np.polyval(c, s) for c in coef]) - p
         r = np.sqrt(np.sum(res * res, axis=1))
-        keep = r <= reject * max(np.median(r[keep]) / 1.538, floor)
+        keep = r <= reject * max(np.median(r[keep]) / CHI3_MEDIAN, floor)
     return keep
 
 
@@ -245,8 +232,7 @@ class TwoPhasePredictor:
     def _predict(self, t, p, t_now):
         g = -self.params.gravity[2]
         r = self.params.radius
-        keep = ~spikes(p)
-        t, p = t[keep], p[keep]
+        p = repair_spikes(t, p)[0]
         kb = detect_bounce(t, p)
         t1, p1 = pre_bounce(t, p, kb)
         bounce = self._bounce(t1, p1) if len(t1) >= self.min_points else None
@@ -282,16 +268,24 @@ class PlanePredictor:
     ema : EMAFilter, optional
     params : BallParams
     gate : float or None
-        Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`; off by default: isolated
-        outliers are dropped before the filter, :func:`spikes`).
+        Outlier gate (m) of the default EMA filter (see :class:`EMAFilter`; off by default).
+    robust_gate : float or None
+        Robust gate (robust standard deviations of the recent innovations) of the default EMA filter; off by
+        default: on clean flights it ignores good observations too (the median error 200 ms before the
+        crossing went from 51.8 to 57.3 mm on 30 flights), and behind the repair it never fired on outliers.
+
+    Isolated outliers are repaired before the filter (:func:`~playback.ball._despike.repair_spikes`); a
+    flagged newest observation is left out (above ``BOUNCE_Z_MAX``).
 
     While the EMA filter restarts after the bounce (3 observations) the prediction is made from its
     last state before the bounce, so the method answers on every sample once it has answered.
     """
 
     def __init__(self, hit_x: float = HIT_X, restitution: float = DEFAULT_BALL.table_restitution,
-                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = None):
+                 ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = None,
+                 robust_gate: float | None = None):
         self.gate = gate
+        self.robust_gate = robust_gate
         self.hit_x = hit_x
         self.restitution = restitution
         self.ema = ema
@@ -336,9 +330,13 @@ class PlanePredictor:
         return held(self, t, p, t_now, self._predict(t, p, t_now))
 
     def _predict(self, t, p, t_now):
-        keep = ~spikes(p)
-        t, p = t[keep], p[keep]
-        ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate)
+        p, flagged = repair_spikes(t, p)
+        if flagged[-1] and p[-1, 2] > BOUNCE_Z_MAX:
+            # the newest flagged: not folded in (an extrapolated repair moves the filter's velocity by its
+            # own error over one frame, times alpha, more than the sample left out does)
+            t, p = t[:-1], p[:-1]
+        ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate,
+                                                              robust_gate=self.robust_gate)
         ph, vh = ema.run(t, p)
         ready = np.flatnonzero(np.isfinite(ph).all(axis=1))
         if not len(ready):
