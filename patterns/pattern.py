@@ -21,16 +21,24 @@ their velocities and accelerations.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from mocap.base import rotations as quat
-from mocap.base import QuinticSpline, Trajectory, smoothstep_derivatives
+from mocap.base import QuinticSpline, Trajectory, exp_times_into, smoothstep_derivatives
+
+from ._kernels import angular_from_rotvec_into, quintic_values_into, rotvec_from_angular_into
 
 SPLINE_TYPE = "quintic-hermite-c2/rotvec-relative-to-hit"
 """Identifier of the interpolation written into patterns.json."""
+
+KEPT_ROTVEC_ANGLE = 3.0
+"""Largest knot rotation-vector angle (rad) up to which a retargeted pattern keeps the features it
+was made from (:meth:`StrokePattern.retarget`); beyond it (near π, where the logarithm of the knot
+orientation would wrap) they are recomputed from the knots."""
 
 
 # --------------------------------------------------------------------------- rotation vectors
@@ -49,12 +57,37 @@ def to_rotvec(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     ndarray, shape (..., 3)
         World-frame rotation vectors (rad), angle in ``[0, π]``.
     """
+    q, q_ref = np.asarray(q, dtype=float), np.asarray(q_ref, dtype=float)
+    if q.shape == (4,) and q_ref.shape == (4,):
+        return _one_rotvec(q, q_ref)
     return quat.log(quat.multiply(q, quat.conjugate(q_ref)))
 
 
+def _one_rotvec(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """:func:`to_rotvec` of one quaternion (4,): the arithmetic of ``rotations.log`` of ``q ⊗ q_ref*``
+    in floats (a few µs instead of some twenty numpy calls), (3,)."""
+    a, (w, x, y, z) = q.tolist(), (q_ref * np.array([1.0, -1.0, -1.0, -1.0])).tolist()
+    rw = a[0] * w - a[1] * x - a[2] * y - a[3] * z
+    rx = a[0] * x + a[1] * w + a[2] * z - a[3] * y
+    ry = a[0] * y - a[1] * z + a[2] * w + a[3] * x
+    rz = a[0] * z + a[1] * y - a[2] * x + a[3] * w
+    n = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+    n = -n if rw < 0 else n
+    rw, rx, ry, rz = min(max(rw / n, -1.0), 1.0), rx / n, ry / n, rz / n
+    s = math.sqrt(rx * rx + ry * ry + rz * rz)
+    scale = 2.0 / (1.0 if rw == 0 else rw) if s < 1e-8 else 2.0 * math.atan2(s, rw) / s
+    return np.array([rx * scale, ry * scale, rz * scale])
+
+
 def from_rotvec(r: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
-    """Orientations ``exp(r) ⊗ q_ref``, shape (..., 4), from rotation vectors (..., 3)."""
-    return quat.normalize(quat.multiply(quat.exp(r), q_ref))
+    """Orientations ``exp(r) ⊗ q_ref``, shape (..., 4), from rotation vectors (..., 3) (unit, ``w ≥ 0``;
+    compiled for a stack of vectors (N, 3) and one reference (4,), the same numbers to rounding)."""
+    r, q_ref = np.asarray(r, dtype=float), np.asarray(q_ref, dtype=float)
+    if r.ndim != 2 or q_ref.shape != (4,):
+        return quat.normalize(quat.multiply(quat.exp(r), q_ref))
+    out = np.empty((len(r), 4))
+    exp_times_into(np.ascontiguousarray(r), np.ascontiguousarray(q_ref), out)
+    return out
 
 
 _EYE3 = np.eye(3)
@@ -90,20 +123,28 @@ def left_jacobian_rate(r: np.ndarray, rdot: np.ndarray, eps: float = 1e-6, at_r:
     return (j[0], rate) if at_r else rate
 
 
+def _knot_rows(*arrays) -> list:
+    """The (..., 3) arrays as C-contiguous float (K, 3) rows for the compiled conversions."""
+    return [np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, 3)) for a in arrays]
+
+
 def angular_from_rotvec(r, rdot, rddot) -> tuple[np.ndarray, np.ndarray]:
-    """World angular velocity ``ω = J_l ṙ`` and acceleration ``α = J_l r̈ + J̇_l ṙ`` (..., 3)."""
-    j, rate = left_jacobian_rate(r, rdot, at_r=True)
-    w = (j @ np.asarray(rdot)[..., None])[..., 0]
-    alpha = (j @ np.asarray(rddot)[..., None] + rate @ np.asarray(rdot)[..., None])[..., 0]
-    return w, alpha
+    """World angular velocity ``ω = J_l ṙ`` and acceleration ``α = J_l r̈ + J̇_l ṙ`` (..., 3)
+    (``J̇_l`` the central difference of :func:`left_jacobian_rate`; compiled, per knot)."""
+    shape = np.shape(r)
+    rows = _knot_rows(r, rdot, rddot)
+    w, alpha = np.empty_like(rows[0]), np.empty_like(rows[0])
+    angular_from_rotvec_into(*rows, w, alpha)
+    return w.reshape(shape), alpha.reshape(shape)
 
 
 def rotvec_from_angular(r, w, alpha) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`angular_from_rotvec`: ``ṙ`` and ``r̈`` (..., 3) from ω, α (world frame)."""
-    j = left_jacobian(r)
-    rdot = np.linalg.solve(j, np.asarray(w, dtype=float)[..., None])[..., 0]
-    rhs = np.asarray(alpha, dtype=float)[..., None] - left_jacobian_rate(r, rdot) @ rdot[..., None]
-    return rdot, np.linalg.solve(j, rhs)[..., 0]
+    shape = np.shape(r)
+    rows = _knot_rows(r, w, alpha)
+    rdot, rddot = np.empty_like(rows[0]), np.empty_like(rows[0])
+    rotvec_from_angular_into(*rows, rdot, rddot)
+    return rdot.reshape(shape), rddot.reshape(shape)
 
 
 def hermite5(tk: np.ndarray, y: np.ndarray, dy: np.ndarray, ddy: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -190,7 +231,7 @@ class StrokePattern:
             raise ValueError("knot times must strictly increase")
         if not np.isfinite(np.concatenate([getattr(self, n).reshape(-1) for n in self._ARRAYS])).all():
             raise ValueError("pattern contains NaN or inf")
-        self._spline = self._rotvecs = None
+        self._spline = self._rotvecs = self._features = None
 
     _ARRAYS = ("knot_times", "knot_positions", "knot_quaternions", "knot_velocities", "knot_accelerations",
                "knot_angular_velocities", "knot_angular_accelerations")
@@ -282,12 +323,32 @@ class StrokePattern:
         return self._rotvecs
 
     def knot_features(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Knot ``[p, r]`` (K, 6) relative to the hitting orientation and their two time derivatives."""
-        r = self.knot_rotvecs()
-        rdot, rddot = rotvec_from_angular(r, self.knot_angular_velocities, self.knot_angular_accelerations)
-        return (np.concatenate([self.knot_positions, r], axis=1),
-                np.concatenate([self.knot_velocities, rdot], axis=1),
-                np.concatenate([self.knot_accelerations, rddot], axis=1))
+        """Knot ``[p, r]`` (K, 6) relative to the hitting orientation and their two time derivatives
+        (computed once, or kept from :meth:`retarget`, which made them; read-only)."""
+        if self._features is None:
+            r = self.knot_rotvecs()
+            rdot, rddot = rotvec_from_angular(r, self.knot_angular_velocities, self.knot_angular_accelerations)
+            self._keep_features(np.concatenate([self.knot_positions, r], axis=1),
+                                np.concatenate([self.knot_velocities, rdot], axis=1),
+                                np.concatenate([self.knot_accelerations, rddot], axis=1))
+        return self._features
+
+    def keep_rotvecs(self, r: np.ndarray) -> bool:
+        """Keep ``r`` (K, 3) as the knot rotation vectors (:meth:`knot_rotvecs`) when the caller made
+        the knot orientations from them, ``q = exp(r) ⊗ q_ref`` (they then equal the logarithm of
+        the knots to rounding); not when an angle reaches :data:`KEPT_ROTVEC_ANGLE` (the logarithm
+        could wrap there). Returns whether they are kept."""
+        r = np.asarray(r, dtype=float)
+        if not np.sqrt(np.add.reduce(r * r, axis=-1)).max() < KEPT_ROTVEC_ANGLE:
+            return False
+        self._rotvecs = r
+        return True
+
+    def _keep_features(self, y: np.ndarray, dy: np.ndarray, ddy: np.ndarray) -> None:
+        """Keep the knot features ``[p, r]`` (K, 6) and their derivatives (read-only from here on)."""
+        for a in (y, dy, ddy):
+            a.flags.writeable = False
+        self._features = (y, dy, ddy)
 
     # ------------------------------------------------------------------ evaluation
     def _get_spline(self) -> QuinticSpline:
@@ -316,8 +377,10 @@ class StrokePattern:
         """The poses of :meth:`evaluate` at stroke-relative times ``t`` (s), shape (N,), without the
         velocities (the same numbers): positions (N, 3) (m) and orientations ``[w, x, y, z]`` (N, 4),
         world frame."""
-        t = np.clip(np.asarray(t, dtype=float).reshape(-1), 0.0, self.duration)
-        y = self._get_spline().evaluate(t, order=0)[0]
+        t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1))
+        spline = self._get_spline()
+        y = np.empty((len(t), 6))
+        quintic_values_into(spline.t, spline.h, spline.coef, t, y)     # evaluate(t, order=0), compiled
         return y[:, :3], from_rotvec(y[:, 3:], self.reference_quaternion)
 
     def derivative(self, t: np.ndarray, order: int = 2) -> np.ndarray:
@@ -377,7 +440,7 @@ class StrokePattern:
         times[h], times[-1] = hit_time, duration
 
         y, dy, ddy = self.knot_features()
-        p, v, a = y[:, :3], dy[:, :3] / scale[:, None], ddy[:, :3] / scale[:, None] ** 2
+        p, v, a = y[:, :3].copy(), dy[:, :3] / scale[:, None], ddy[:, :3] / scale[:, None] ** 2
         r, rd, rdd = y[:, 3:], dy[:, 3:] / scale[:, None], ddy[:, 3:] / scale[:, None] ** 2
 
         def parse(pose, name):
@@ -424,8 +487,13 @@ class StrokePattern:
                 p[i] = target_p
             if target_q is not None:
                 q[i] = target_q
-        return StrokePattern(times, p, q, v, a, w, alpha, h, t0=self.t0,
-                             source=(self.source + " retargeted").strip())
+        new = StrokePattern(times, p, q, v, a, w, alpha, h, t0=self.t0, source=(self.source + " retargeted").strip())
+        if new.keep_rotvecs(r):
+            # the new pattern's spline features are the ones made here: its own (log of its knot
+            # orientations, rates back through the left Jacobian) equal them to rounding only
+            new._keep_features(np.concatenate([new.knot_positions, r], axis=1), np.concatenate([v, rd], axis=1),
+                               np.concatenate([a, rdd], axis=1))
+        return new
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict:

@@ -107,3 +107,83 @@ def slerp_into(t, q, tq, out):
         sign = -1.0 if qi[0] < 0 else 1.0
         for k in range(4):
             out[m, k] = sign * qi[k] / nq
+
+
+@njit(cache=True)
+def _exp_into(vx, vy, vz, b, out):
+    """:func:`~mocap.base.rotations.exp` of the rotation vector ``b (vx, vy, vz)`` into ``out`` (4,)
+    (the Taylor series of sin(θ/2)/θ below 1e-4 rad)."""
+    x, y, z = b * vx, b * vy, b * vz
+    angle = math.sqrt(x * x + y * y + z * z)
+    half = 0.5 * angle
+    sinc = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(half) / angle
+    out[0], out[1], out[2], out[3] = math.cos(half), x * sinc, y * sinc, z * sinc
+
+
+@njit(cache=True)
+def _normalized_into(q, out, i):
+    """``q`` (4,) as a unit quaternion with ``w ≥ 0`` into row ``i`` of ``out`` (N, 4)."""
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[0] < 0:
+        n = -n
+    for k in range(4):
+        out[i, k] = q[k] / n
+
+
+@njit(cache=True)
+def exp_times_into(r, q_ref, out):
+    """``normalize(exp(r) ⊗ q_ref)`` (``w ≥ 0``) of the rotation vectors ``r`` (N, 3) (rad) and the
+    quaternion ``q_ref`` (4,) into ``out`` (N, 4): :func:`~mocap.base.rotations.exp`,
+    :func:`~mocap.base.rotations.multiply` and :func:`~mocap.base.rotations.normalize` in one pass."""
+    e, p = np.empty(4), np.empty(4)
+    for i in range(r.shape[0]):
+        _exp_into(r[i, 0], r[i, 1], r[i, 2], 1.0, e)
+        _qmul(e, q_ref, p)
+        _normalized_into(p, out, i)
+
+
+@njit(cache=True)
+def geodesic_blend_into(P, Q, p, q, b):
+    """Blend the poses ``p`` (N, 3), ``q`` (N, 4) into ``P``, ``Q`` in place with the weights ``b`` (N,):
+    ``P + b (p − P)`` and ``normalize(exp(b log(q ⊗ Q*)) ⊗ Q)`` (``w ≥ 0``; the logarithm of the
+    relative rotation as :func:`~mocap.base.rotations.log`, angle in [0, π])."""
+    rel, e, out = np.empty(4), np.empty(4), np.empty(4)
+    qc = np.empty(4)
+    for i in range(P.shape[0]):
+        w = b[i]
+        for k in range(3):
+            P[i, k] = P[i, k] + w * (p[i, k] - P[i, k])
+        _relative_log(q[i], Q[i], qc, rel)
+        _exp_into(rel[0], rel[1], rel[2], w, e)
+        _qmul(e, Q[i], out)
+        _normalized_into(out, Q, i)
+
+
+@njit(cache=True)
+def _relative_log(a, b, work, out):
+    """:func:`~mocap.base.rotations.log` of ``a ⊗ b*`` (quaternions (4,)) into ``out[:3]`` (rad;
+    ``work`` (4,) scratch)."""
+    work[0], work[1], work[2], work[3] = b[0], -b[1], -b[2], -b[3]
+    _qmul(a, work, out)
+    n = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
+    if out[0] < 0:
+        n = -n
+    rw, rx, ry, rz = min(max(out[0] / n, -1.0), 1.0), out[1] / n, out[2] / n, out[3] / n
+    s = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if s < 1e-8:
+        scale = 2.0 / (1.0 if rw == 0 else rw)
+    else:
+        scale = 2.0 * math.atan2(s, rw) / s
+    out[0], out[1], out[2] = rx * scale, ry * scale, rz * scale
+
+
+@njit(cache=True)
+def step_rotvecs_into(q, dt, out):
+    """``log(q[i+1] ⊗ q[i]*) / dt`` (the rotation from each quaternion of ``q`` (N, 4) to the next,
+    over ``dt``) into ``out`` (N − 1, 3): :func:`~mocap.base.rotations.log` of
+    :func:`~mocap.base.rotations.multiply` in one pass."""
+    work, rel = np.empty(4), np.empty(4)
+    for i in range(q.shape[0] - 1):
+        _relative_log(q[i + 1], q[i], work, rel)
+        for k in range(3):
+            out[i, k] = rel[k] / dt

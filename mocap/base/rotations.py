@@ -31,7 +31,7 @@ def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     # written into one array (np.stack of the components is several times slower on small arrays)
-    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out = np.empty(p.shape if p.shape == q.shape else np.broadcast_shapes(p.shape, q.shape))
     out[..., 0] = pw * qw - px * qx - py * qy - pz * qz
     out[..., 1] = pw * qx + px * qw + py * qz - pz * qy
     out[..., 2] = pw * qy - px * qz + py * qw + pz * qx
@@ -51,13 +51,16 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
-    # t = 2 u × v;  v' = v + w t + u × t  (written out: np.cross is slow on small arrays)
+    # t = 2 u × v;  v' = v + w t + u × t  (written out: np.cross is slow on small arrays; written
+    # into one array, as in multiply)
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
-    return np.stack([vx + w * tx + (y * tz - z * ty),
-                     vy + w * ty + (z * tx - x * tz),
-                     vz + w * tz + (x * ty - y * tx)], axis=-1)
+    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
+    out[..., 0] = vx + w * tx + (y * tz - z * ty)
+    out[..., 1] = vy + w * ty + (z * tx - x * tz)
+    out[..., 2] = vz + w * tz + (x * ty - y * tx)
+    return out
 
 
 def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -250,9 +253,11 @@ def rpy_matrix(rpy) -> np.ndarray:
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Minimal rotation quaternion (4,) taking the direction of vector ``a`` (3,) onto that of ``b``."""
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    s = np.linalg.norm(axis)
+    # np.linalg.norm's and np.cross's arithmetic, without their overhead (one pair per call)
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    a, b = a / np.sqrt(a.dot(a)), b / np.sqrt(b.dot(b))
+    axis = cross(a, b)
+    s = np.sqrt(axis.dot(axis))
     angle = np.arctan2(s, np.dot(a, b))
     return exp(axis / s * angle) if s > 1e-12 else np.array([1.0, 0.0, 0.0, 0.0])
 

@@ -49,7 +49,7 @@ def stitch_plans(plans, t: np.ndarray):
         Paddle orientations ``[w,x,y,z]`` paddle → table.
     """
     first, t_start = plans[0][0], plans[0][1]
-    P, Q = first.poses(t - t_start)
+    P, Q = (np.ascontiguousarray(a) for a in first.poses(t - t_start))
     for new, t_start, t_replan, t_hit in plans[1:]:
         blend_plan(P, Q, new, t_start, t_replan, t_hit, t)
     return P, Q

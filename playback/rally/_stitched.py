@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap.base import Trajectory, smoothstep
+from mocap.base import Trajectory, geodesic_blend_into, smoothstep
 from mocap.base import rotations as quat
 
 from ..robot import clip_to_workspace
@@ -26,16 +26,17 @@ def blend_plan(P: np.ndarray, Q: np.ndarray, plan, t_start: float, t_replan: flo
     linearly, orientations along the geodesic), the plan from there on.
 
     ``plan`` (StrokePattern) runs in stroke-relative time from ``t_start`` (s). Returns the first
-    sample changed (N when none is).
+    sample changed (N when none is). ``P`` and ``Q`` must be C-contiguous float arrays.
     """
+    if not (P.flags.c_contiguous and Q.flags.c_contiguous and P.flags.writeable and Q.flags.writeable):
+        raise ValueError("blend_plan blends into C-contiguous, writable P and Q")
     i = int(np.searchsorted(t, t_replan, side="right"))     # the blend is 0 up to the re-plan time
     if i >= len(t):
         return len(t)
     p, q = plan.poses(t[i:] - t_start)
-    b = smoothstep(t[i:], t_replan, t_hit)[:, None]
-    P[i:] = P[i:] + b * (p - P[i:])
-    dq = quat.log(quat.multiply(q, quat.conjugate(Q[i:])))
-    Q[i:] = quat.normalize(quat.multiply(quat.exp(b * dq), Q[i:]))
+    b = smoothstep(t[i:], t_replan, t_hit)
+    # P + b (p − P) and normalize(exp(b log(q ⊗ Q*)) ⊗ Q), compiled (in place: C-contiguous rows)
+    geodesic_blend_into(P[i:], Q[i:], np.ascontiguousarray(p), np.ascontiguousarray(q), b)
     return i
 
 

@@ -37,7 +37,7 @@ import numpy as np
 from mocap.base import Trajectory
 from mocap.base import rotations as quat
 from mocap.sim import mirror_quaternion
-from patterns.pattern import StrokePattern
+from patterns.pattern import StrokePattern, from_rotvec
 
 from ._arm import Arm
 from ._ik import READY_POSE, IKController
@@ -80,10 +80,13 @@ def transform_pattern(pattern, rotation: np.ndarray, amplitude: float):
                                             pattern.knot_accelerations, pattern.knot_angular_velocities,
                                             pattern.knot_angular_accelerations]))
     p = ph + amplitude * moved[0]
-    q = quat.multiply(quat.exp(amplitude * moved[1]), quat.multiply(rotation, qh))
+    rel = amplitude * moved[1]
+    q = from_rotvec(rel, quat.multiply(rotation, qh))      # exp(a R log(q q_h*)) ⊗ R q_h (unit)
     v, a, w, alpha = (amplitude * x for x in moved[2:])
-    return StrokePattern(pattern.knot_times, p, q, v, a, w, alpha, h, t0=0.0,
-                         source=(pattern.source + " transformed").strip())
+    out = StrokePattern(pattern.knot_times, p, q, v, a, w, alpha, h, t0=0.0,
+                        source=(pattern.source + " transformed").strip())
+    out.keep_rotvecs(rel)           # log(q' ⊗ q'_h*) = a R log(q q_h*), to rounding
+    return out
 
 
 def mirror_pattern(pattern: StrokePattern) -> StrokePattern:

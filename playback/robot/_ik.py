@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mocap.base import rotations as quat
-from mocap.base import Trajectory
+from mocap.base import Trajectory, step_rotvecs_into
 
 from ._arm import Arm, rotation_error
 from ._kernels import advance, bounded_move, task_command, velocity_check
@@ -307,7 +307,7 @@ class IKController:
         v_ff = np.zeros((n, 3))
         w_ff = np.zeros((n, 3))
         v_ff[a:-1] = np.diff(desired.p[a:], axis=0) / dt
-        w_ff[a:-1] = quat.log(quat.multiply(desired.q[a + 1:], quat.conjugate(desired.q[a:-1]))) / dt
+        step_rotvecs_into(np.ascontiguousarray(desired.q[a:], dtype=float), dt, w_ff[a:-1])   # log(q₊ ⊗ q*) / dt
         if start is None:
             q = self.solve_pose(desired.p[0], R_des[0], q0) if solve_start else np.array(q0, dtype=float)
         q_cmd = np.full((n, 7), np.nan)

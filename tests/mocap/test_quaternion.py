@@ -85,3 +85,32 @@ def test_slerp_matches_scipy():
     np.testing.assert_allclose(quat.slerp(t, q, np.sort(tq)), want[np.argsort(tq)], atol=1e-14)
     with pytest.raises(ValueError, match="outside"):
         quat.slerp(t, q, [t[-1] + 1.0])
+
+
+def test_compiled_pose_kernels_are_the_vectorised_formulas():
+    """The compiled passes of the rally's stitching and the IK's feed-forward (``exp_times_into``,
+    ``geodesic_blend_into``, ``step_rotvecs_into``) are the numpy compositions they replace, to
+    rounding (1e-14), on random poses, a repeated and an opposite-sign quaternion, zero and tiny
+    rotation vectors."""
+    from mocap.base import exp_times_into, geodesic_blend_into, step_rotvecs_into
+    rng = np.random.default_rng(5)
+    r = rng.normal(size=(40, 3)) * 1.2
+    r[3], r[4] = 0.0, 3e-6
+    q_ref = quat.normalize(rng.normal(size=4))
+    out = np.empty((40, 4))
+    exp_times_into(r, q_ref, out)
+    np.testing.assert_allclose(out, quat.normalize(quat.multiply(quat.exp(r), q_ref)), rtol=0, atol=1e-14)
+    P, Q = rng.normal(size=(40, 3)), quat.normalize(rng.normal(size=(40, 4)))
+    p, q = rng.normal(size=(40, 3)), quat.normalize(rng.normal(size=(40, 4)))
+    q[5], q[6] = Q[5], -Q[6]
+    b = np.linspace(0.0, 1.0, 40)
+    P1, Q1 = P.copy(), Q.copy()
+    geodesic_blend_into(P1, Q1, p, q, b)
+    dq = quat.log(quat.multiply(q, quat.conjugate(Q)))
+    np.testing.assert_allclose(P1, P + b[:, None] * (p - P), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(Q1, quat.normalize(quat.multiply(quat.exp(b[:, None] * dq), Q)), rtol=0, atol=1e-14)
+    w = np.zeros((40, 3))
+    step_rotvecs_into(Q1, 0.005, w[:-1])
+    np.testing.assert_allclose(w[:-1], quat.log(quat.multiply(Q1[1:], quat.conjugate(Q1[:-1]))) / 0.005,
+                               rtol=0, atol=1e-11)
+    assert not w[-1].any()

@@ -142,3 +142,46 @@ def test_spline_is_scipys_quintic_hermite_through_the_knot_features():
     for order in (1, 2):
         np.testing.assert_allclose(pat.derivative(t, order), ref(tc, order), rtol=0, atol=1e-7 * 10 ** order)
     assert pat.derivative(0.1, 2).shape == (6,)
+
+
+def test_compiled_knot_rates_are_the_numpy_formulas():
+    """angular_from_rotvec / rotvec_from_angular (compiled per knot) are ω = J_l ṙ, α = J_l r̈ + J̇_l ṙ
+    with numpy's left Jacobian, its central difference and LAPACK solves: ω and ṙ within 1e-13, α
+    and r̈ within 1e-8 relative (the central difference over 1e-6 amplifies the Jacobian's rounding);
+    zero and tiny rotation vectors (the series branch) included, any leading shape."""
+    from patterns.pattern import angular_from_rotvec, left_jacobian, left_jacobian_rate, rotvec_from_angular
+    rng = np.random.default_rng(7)
+    r, rd, rdd = rng.normal(size=(3, 12, 3)) * np.array([1.0, 4.0, 30.0])[:, None, None]
+    r[2], r[3] = 0.0, 2e-6
+    j, rate = left_jacobian(r), left_jacobian_rate(r, rd)
+    w_ref = (j @ rd[..., None])[..., 0]
+    a_ref = (j @ rdd[..., None] + rate @ rd[..., None])[..., 0]
+    w, alpha = angular_from_rotvec(r, rd, rdd)
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(alpha, a_ref, rtol=0, atol=1e-8 * np.abs(a_ref).max())
+    back, back2 = rotvec_from_angular(r, w_ref, a_ref)
+    np.testing.assert_allclose(back, np.linalg.solve(j, w_ref[..., None])[..., 0], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(back, rd, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(back2, rdd, rtol=0, atol=1e-8 * np.abs(rdd).max())
+    w3, _ = angular_from_rotvec(r[:6].reshape(2, 3, 3), rd[:6].reshape(2, 3, 3), rdd[:6].reshape(2, 3, 3))
+    np.testing.assert_array_equal(w3.reshape(6, 3), w[:6])
+
+
+def test_retarget_keeps_the_features_it_made():
+    """A retargeted pattern keeps the spline features retarget made them from; recomputed from its
+    knots (log of the orientations, rates back through the left Jacobian) they agree to rounding,
+    and so do the poses (1e-12 m, 1e-12 of a unit quaternion)."""
+    pat, _ = _pattern(seed=2)
+    p_h, q_h = pat.pose("hit")
+    new = pat.retarget(start_pose=(pat.pose("start")[0] + [0.02, -0.01, 0.03], quat.multiply(quat.exp([0.1, 0, 0.05]),
+                       pat.pose("start")[1])), hit_pose=(p_h + [0.05, 0.0, -0.02], quat.multiply(quat.exp([0, 0.2, 0]), q_h)),
+                       hit_time=pat.hit_time * 0.8, duration=pat.duration * 0.9)
+    fresh = StrokePattern(new.knot_times, new.knot_positions, new.knot_quaternions, new.knot_velocities,
+                          new.knot_accelerations, new.knot_angular_velocities, new.knot_angular_accelerations,
+                          new.hit_knot)
+    for kept, made, tol in zip(new.knot_features(), fresh.knot_features(), (1e-13, 1e-9, 1e-7)):
+        assert not kept.flags.writeable
+        np.testing.assert_allclose(kept, made, rtol=0, atol=tol * max(1.0, np.abs(made).max()))
+    t = np.linspace(0, new.duration, 120)
+    for a, b in zip(new.poses(t), fresh.poses(t)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
