@@ -171,6 +171,8 @@ def make_continuous(q: np.ndarray) -> np.ndarray:
     if len(q) < 2:
         return q
     flips = np.sum(q[1:] * q[:-1], axis=-1) < 0
+    if not flips.any():
+        return q                            # (the signs times one: the same numbers)
     sign = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)])
     return q * sign[:, None]
 

@@ -85,7 +85,10 @@ def clip_to_workspace(traj: Trajectory, arm: Arm, margin: float = 0.03) -> tuple
     lo, hi = r_min + margin, r_max - margin
     target = np.clip(dist, lo, hi)
     mask = np.abs(target - dist) > 1e-12
-    p = traj.p + rel * (target / np.maximum(dist, 1e-9) - 1.0)[:, None]
+    if np.array_equal(target, dist):        # nothing moves (the factor below is 0 everywhere)
+        p = np.array(traj.p, dtype=float)
+    else:
+        p = traj.p + rel * (target / np.maximum(dist, 1e-9) - 1.0)[:, None]
     return Trajectory(traj.t, p, traj.q, traj.v, traj.w), mask
 
 
