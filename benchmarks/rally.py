@@ -1,6 +1,6 @@
 """Rally benchmark: hit / return / placement rates, prediction error at the last re-plan, speed.
 
-Run: ``python benchmarks/rally.py [--balls 40] [--seed 0] [--target X,Y]``; ``--against DIR`` plays the
+Run: ``python benchmarks/rally.py [--balls 40] [--seed 0] [--target X,Y] [--patterns FILE]``; ``--against DIR`` plays the
 same rally with this tree's packages and with those of another checkout (e.g. ``/work/main``) in
 alternating child processes (``--rounds``, best of each) and prints their real-time factors side by
 side (by CPU, as ratios; also with the pitcher's serve aiming, which ``Rally.play`` draws before its
@@ -33,6 +33,7 @@ from dataclasses import replace  # noqa: E402
 
 import numpy as np
 
+from patterns.patternset import PatternSet
 from playback.rally import Rally, RallyConfig
 from strokelab.defaults import default_patterns
 
@@ -48,6 +49,9 @@ def main():
     ap.add_argument("--target", type=str, default=None)
     ap.add_argument("--net-height", type=float, default=None,
                     help="ball-centre height over the net aimed at (m; default RallyConfig's)")
+    ap.add_argument("--patterns", type=str, default=None,
+                    help="patterns.json to play (default: learned from data/sample), e.g. a player's from "
+                         "benchmarks/players.py --cache")
     ap.add_argument("--against", type=str, default=None,
                     help="another checkout: play the same rally with its packages too, side by side")
     ap.add_argument("--rounds", type=int, default=3, help="rounds of --against (best of each)")
@@ -61,7 +65,7 @@ def main():
     if args.net_height is not None:
         config = replace(config, net_height=args.net_height)
     t0 = time.perf_counter()
-    patterns = default_patterns()
+    patterns = PatternSet.load(args.patterns) if args.patterns else default_patterns()
     game = Rally(patterns, config)
     setup = time.perf_counter() - t0
     print("serve distribution:", game.pitcher.describe())
@@ -123,8 +127,9 @@ def compare(args) -> None:
     here = str(Path(__file__).resolve().parents[1])
     trees = {"this tree": here, "against": str(Path(args.against).resolve())}
     best, tables, rows = {k: 0.0 for k in trees}, {}, {}
-    extra = [a for flag, value in (("--target", args.target), ("--net-height", args.net_height)) if value is not None
-             for a in (flag, str(value))]
+    extra = [a for flag, value in (("--target", args.target), ("--net-height", args.net_height),
+                                   ("--patterns", args.patterns and str(Path(args.patterns).resolve())))
+             if value is not None for a in (flag, str(value))]
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
             for name, root in trees.items():
@@ -150,9 +155,15 @@ def compare(args) -> None:
     print("rally tables (hit, returned, landing, prediction errors, reasons) " + table_difference(*tables.values()))
 
 
+#: Largest landing / prediction-error difference (m, s) between two trees' rally tables that counts as
+#: the same results (issue 18: the same numbers to rounding; hits, returns and reasons must be identical)
+TOLERANCE = 1e-6
+
+
 def table_difference(a: str, b: str) -> str:
-    """How two rally tables (``DataFrame.to_json`` strings) differ: "identical", or the balls whose
-    hit / returned / reason differ and the largest landing and prediction-error differences."""
+    """How two rally tables (``DataFrame.to_json`` strings) differ: "identical", "equal within
+    :data:`TOLERANCE`", or the balls whose hit / returned / reason differ and the largest landing and
+    prediction-error differences."""
     if a == b:
         return "identical"
     import pandas as pd
@@ -162,8 +173,12 @@ def table_difference(a: str, b: str) -> str:
         return f"DIFFER ({len(ta)} vs {len(tb)} balls)"
     flags = [c for c in ("hit", "returned", "reason") if not ta[c].equals(tb[c])]
     balls = sorted(set().union(*(set(ta.index[ta[c] != tb[c]]) for c in flags))) if flags else []
-    deltas = ", ".join(f"{c} {np.nanmax(np.abs(ta[c].to_numpy(float) - tb[c].to_numpy(float))):.1e}"
-                       for c in ("land_x", "land_y", "pred_err_m", "pred_err_s"))
+    cols = ("land_x", "land_y", "pred_err_m", "pred_err_s")
+    worst = {c: np.nanmax(np.abs(ta[c].to_numpy(float) - tb[c].to_numpy(float))) for c in cols}
+    deltas = ", ".join(f"{c} {v:.1e}" for c, v in worst.items())
+    if not flags and all(v <= TOLERANCE for v in worst.values()) and all(
+            np.array_equal(np.isnan(ta[c].to_numpy(float)), np.isnan(tb[c].to_numpy(float))) for c in cols):
+        return f"equal within {TOLERANCE:g} (same hits, returns and reasons; largest differences {deltas})"
     return (f"DIFFER: {', '.join(flags) or 'no hit / returned / reason'} differing"
             + (f" on balls {balls}" if balls else "") + f"; largest differences {deltas}")
 
