@@ -4,6 +4,10 @@
 does for a stack of matrices (the determinant and orthogonality checks, then F. L. Markley's
 "Unit quaternion from rotation matrix", 2008), in one compiled pass instead of some twenty numpy
 passes over the stack; same results to rounding (``tests/mocap/test_rotations.py``).
+:func:`exp_times_into`, :func:`geodesic_blend_into` and :func:`step_rotvecs_into` are compositions of
+:func:`~mocap.base.rotations.exp`, ``multiply``, ``log`` and ``normalize`` over a stack of poses (a
+pattern's orientations, the rally's re-plan blends, the IK's feed-forward rates), the same formulas in
+one pass (``tests/mocap/test_quaternion.py``). Arrays are C-contiguous float64.
 """
 from __future__ import annotations
 
