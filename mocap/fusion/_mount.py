@@ -17,8 +17,9 @@ obeys, with the preintegrated deltas ``Δv``, ``Δp`` of :func:`mocap.inertial.p
 the accelerometer bias: a 6-parameter robust (Huber) least-squares problem over all
 frame triplets. Its uncertainty is a delete-one-block jackknife over contiguous blocks of
 triplets, which stays honest when residuals are correlated (shared frames) or the IMU model is
-imperfect (scale factors, timing); the correction is applied only when it is significant, large
-enough to matter and lowers the residuals (see :func:`estimate_mount`).
+imperfect (scale factors, timing); the correction is applied only when it is significant (as
+Hotelling's T², the covariance being estimated from the blocks), large enough to matter and
+improves the fit of the blocks it was not fitted on (see :func:`estimate_mount`).
 
 Gyro-scale estimation (:func:`mocap.fusion.estimate_gyro_scale`) runs on frame pairs of the same
 pass, so :func:`estimate_mount` returns both.
@@ -32,7 +33,7 @@ import numpy as np
 from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
 from ._gyro_scale import estimate_gyro_scale
-from ._robust import huber_lstsq, jackknife_covariance, wald_chi2
+from ._robust import huber_lstsq, jackknife_p_value, jackknife_spread, wald_chi2
 
 
 def _windows(t_imu, t_frames, max_span, window, margin=0.02):
@@ -136,8 +137,34 @@ def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_ga
     return MountData(A, y, te[c + 1], r0, th_opt, th_gyro, d.dt[cp])
 
 
+def _held_out(A, y, blocks, c):
+    """Delete-one-block refits of the frame-triplet relation with and without the lever-arm columns.
+
+    Returns the lever-arm estimates with each block left out (blocks, 3) and the held-out gain per
+    block (blocks,): the Huber loss (threshold ``c``, m/s, on a triplet's 3-vector residual) of the
+    left-out block's residuals predicted without the lever arm minus with it, (m/s)².
+    """
+    T = len(y)
+    edges = np.linspace(0, T, blocks + 1).astype(int)
+
+    def loss(r):
+        n = np.linalg.norm(r, axis=1)
+        return float(np.sum(np.where(n <= c, 0.5 * n**2, c * n - 0.5 * c**2)))
+
+    xs, gain = np.empty((blocks, 3)), np.empty(blocks)
+    for b in range(blocks):
+        keep = np.ones(T, bool)
+        keep[edges[b]:edges[b + 1]] = False
+        x = huber_lstsq(A[keep], y[keep], iterations=4)[0]
+        x0 = huber_lstsq(A[keep][:, :, 3:], y[keep], iterations=4)[0]
+        xs[b] = x[:3]
+        out = ~keep
+        gain[b] = loss(y[out] - A[out][:, :, 3:] @ x0) - loss(y[out] - A[out] @ x)
+    return xs, gain
+
+
 def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
-                    max_span=60.0, window=3.0, blocks=10, min_triplets=200, significance=25.0,
+                    max_span=60.0, window=3.0, blocks=20, gyro_blocks=10, min_triplets=200, alpha=1e-3,
                     min_correction=3e-3) -> dict:
     """Estimate the IMU lever-arm correction and the gyro scale / misalignment from optical poses.
 
@@ -160,26 +187,40 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     max_span, window : float
         Longer recordings use only ``max_span`` s of data, in evenly spaced windows of ``window`` s
         (bounds the cost: the estimate needs a minute of motion, not an hour).
-    blocks : int
-        Contiguous blocks of the jackknife.
+    blocks, gyro_blocks : int
+        Contiguous blocks of the lever arm's and of the gyro scale's jackknife.
     min_triplets : int
         Fewer frame triplets: not identifiable.
-    significance : float
-        Lever arm: threshold on ``δᵀ Σ⁻¹ δ`` (χ² with 3 dof; 25 ≈ p < 2e-5), ``Σ`` the jackknife
-        covariance.
+    alpha : float
+        Lever arm: the correction must differ from zero (session.json's value) beyond its
+        uncertainty, at this p-value of ``δᵀ Σ⁻¹ δ`` (``Σ`` the jackknife covariance: Hotelling's
+        T², :func:`mocap.fusion.jackknife_p_value`).
     min_correction : float
         Lever arm: smaller corrections (m) are not applied. On simulated rigs whose mount is stated
         right, the optical pose's own systematic errors (a pose from three nearby markers) give
-        significant-looking corrections of 1–2 mm; the fit must also lower the residual RMS.
+        significant-looking corrections of 1–2 mm.
+
+    The correction must also improve the fit where it was not fitted: with each jackknife block
+    left out, the fits with and without the lever arm predict that block, and the robust (Huber)
+    loss of the held-out residuals, summed over the blocks, must be lower with it by more than its
+    own standard error (``held_out_gain`` > ``held_out_gain_sigma``, from the blocks' spread).
+    Three extra parameters always lower the in-sample residuals a little; held out, a lever arm
+    the motion does not identify (a paddle that hardly turns the IMU about the optical origin)
+    makes the prediction worse. Measured on 43 fault-free 6- and 10-stroke sessions (8 players,
+    among them 30 of the left-forehand player on the turned default rig): p-values down to 2e-3
+    and held-out gains at most 0.55 standard errors; with a lever arm 20-50 mm off (14 sessions)
+    p ≤ 5e-4 and gains ≥ 1.6 standard errors.
 
     Returns
     -------
     dict
         ``lever_arm``: ``correction_sensor_m`` δ (3,) (the IMU origin relative to the optical
         origin is ``r + δ``, sensor frame), ``correction_paddle_m`` (the same in the paddle frame:
-        add it to ``imu_position``), ``sigma_m`` (3,) jackknife standard deviations, ``chi2``,
-        ``triplets``, ``rms_m_s`` / ``rms_m_s_at_zero`` (robust residual RMS with and without the
-        correction), ``identified``; ``gyro_scale``: see :func:`mocap.fusion.estimate_gyro_scale`.
+        add it to ``imu_position``), ``sigma_m`` (3,) jackknife standard deviations, ``chi2``
+        (``δᵀ Σ⁻¹ δ``) and its ``p_value``, ``held_out_gain`` (the held-out Huber loss without
+        the correction minus with it, (m/s)²) and ``held_out_gain_sigma``, ``triplets``, ``rms_m_s`` / ``rms_m_s_at_zero``
+        (robust residual RMS with and without the correction), ``identified``; ``gyro_scale``: see
+        :func:`mocap.fusion.estimate_gyro_scale`.
     """
     lever = {"identified": False, "triplets": 0}
     data = _mount_data(np.asarray(t_imu, float), np.asarray(gyro, float), np.asarray(accel, float), obs, paddle,
@@ -187,7 +228,7 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     if data is None:
         return {"lever_arm": lever, "gyro_scale": {"pairs": 0, "identified": False}}
     A, y, r0 = data.A, data.y, data.lever_stated
-    gyro_out = estimate_gyro_scale(data.th_opt, data.th_gyro, data.h, blocks=blocks)
+    gyro_out = estimate_gyro_scale(data.th_opt, data.th_gyro, data.h, blocks=gyro_blocks)
     T = len(y)
     lever["triplets"] = int(T)
     if T < max(min_triplets, 10 * blocks):
@@ -195,19 +236,23 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     x, res, w = huber_lstsq(A, y)
     # the same robust fit without the lever-arm columns: what the correction explains
     x0, res0, _ = huber_lstsq(A[:, :, 3:], y)
-    rms = float(np.sqrt(np.median(np.sum(res**2, axis=1))))
+    e = np.linalg.norm(res, axis=1)
+    rms = float(np.sqrt(np.median(e**2)))
     rms0 = float(np.sqrt(np.median(np.sum(res0**2, axis=1))))
-    # delete-one-block jackknife over contiguous blocks of triplets
-    cov = jackknife_covariance(lambda keep: huber_lstsq(A[keep], y[keep], iterations=4)[0][:3], T, blocks)
+    xs, gains = _held_out(A, y, blocks, 1.5 * 1.4826 * np.median(e) * np.sqrt(1.5))
+    gain, gain_sigma = float(gains.sum()), float(np.sqrt(blocks) * np.std(gains, ddof=1))
+    cov = jackknife_spread(xs)
     delta = x[:3]
     chi2 = wald_chi2(delta, cov)
+    p_value = jackknife_p_value(chi2, 3, blocks)
     R_ps = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
     lever.update({
         "correction_sensor_m": delta, "correction_paddle_m": R_ps @ delta,
-        "sigma_m": np.sqrt(np.diag(cov)), "chi2": chi2,
+        "sigma_m": np.sqrt(np.diag(cov)), "chi2": chi2, "p_value": p_value, "held_out_gain": gain,
+        "held_out_gain_sigma": gain_sigma,
         "lever_arm_stated_sensor_m": r0, "lever_arm_estimated_sensor_m": r0 + delta,
         "bias_correction_accel_m_s2": x[3:6],
         "rms_m_s": rms, "rms_m_s_at_zero": rms0,
-        "identified": bool(chi2 >= significance and np.linalg.norm(delta) >= min_correction and rms < rms0),
+        "identified": bool(p_value < alpha and np.linalg.norm(delta) >= min_correction and gain > gain_sigma),
     })
     return {"lever_arm": lever, "gyro_scale": gyro_out}

@@ -2,12 +2,14 @@
 
 Huber-weighted least squares, a delete-one-block jackknife covariance (Efron & Stein 1981;
 Künsch 1989 for blocks of correlated rows) and the Wald statistic ``xᵀ Σ⁻¹ x`` that decides whether
-an estimate is significant.
+an estimate is significant, with its p-value (:func:`jackknife_p_value`: the covariance is itself
+estimated from the blocks, so the statistic is Hotelling's T², not χ²).
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from scipy.special import fdtrc
 
 from ..base import cholesky_into
 from ._kernels import _cho_solve, call_noting_compile
@@ -162,3 +164,16 @@ def wald_chi2(x, cov) -> float:
         return float(x @ np.linalg.lstsq(cov, x, rcond=None)[0])
     except np.linalg.LinAlgError:
         return 0.0
+
+
+def jackknife_p_value(chi2, k, blocks) -> float:
+    """The p-value of a Wald statistic ``xᵀ Σ⁻¹ x`` of ``k`` parameters whose covariance ``Σ`` is a
+    delete-one-block jackknife over ``blocks`` blocks (about ``blocks − 1`` degrees of freedom).
+
+    Such a ``Σ`` is itself an estimate, so the statistic is Hotelling's T², not χ²:
+    ``(B − k) / (k (B − 1)) T² ~ F(k, B − k)``. With 10 blocks and 3 parameters a T² of 25 (p 4e-6
+    as a χ²) has p ≈ 0.02. 1.0 when ``blocks ≤ k`` (no test possible).
+    """
+    if blocks <= k or not np.isfinite(chi2):
+        return 1.0
+    return float(fdtrc(k, blocks - k, max(float(chi2), 0.0) * (blocks - k) / (k * (blocks - 1))))

@@ -242,6 +242,24 @@ def test_rank_update_jackknife_equals_weighted_refits():
                                rtol=1e-8, atol=1e-14)
 
 
+def test_jackknife_wald_statistic_has_the_hotelling_p_value():
+    """A mean of 3 parameters over 10 blocks, its covariance the blocks' jackknife: the Wald statistic is
+    Hotelling's T² (p ≈ 0.02 at 25, not χ²'s 4e-6), and jackknife_p_value's levels hold."""
+    from mocap.fusion import jackknife_p_value
+    rng = np.random.default_rng(5)
+    blocks = rng.normal(size=(8000, 10, 3)) @ np.array([[1.0, 0.5, 0.0], [0.0, 2.0, 0.0], [0.0, 0.3, 0.1]])
+    loo = (blocks.sum(axis=1, keepdims=True) - blocks) / 9.0             # the estimate with each block left out
+    dev = loo - loo.mean(axis=1, keepdims=True)
+    cov = 0.9 * np.einsum("nbi,nbj->nij", dev, dev)                     # (B - 1) / B sum dev devᵀ
+    x = blocks.mean(axis=1)
+    stats = np.einsum("ni,ni->n", x, np.linalg.solve(cov, x[:, :, None])[:, :, 0])
+    p = np.array([jackknife_p_value(s, 3, 10) for s in stats])
+    for level in (0.2, 0.05, 0.01):
+        assert abs(np.mean(p < level) - level) < 4 * np.sqrt(level * (1 - level) / len(p))
+    assert np.mean(stats > 25.0) > 0.01 and 0.015 < jackknife_p_value(25.0, 3, 10) < 0.025
+    assert jackknife_p_value(100.0, 3, 3) == 1.0
+
+
 def _imu(rec):
     imu = rec.imu
     return imu["t"].to_numpy(), imu[["gx", "gy", "gz"]].to_numpy(), imu[["ax", "ay", "az"]].to_numpy()
