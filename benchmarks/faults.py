@@ -1,7 +1,12 @@
 """Rig-fault benchmark (issue 19): clock offset and drift, a wrong IMU mount, a miscalibrated camera.
 
 Run: ``python benchmarks/faults.py [--strokes N] [--no-real | --real-only] [--short | --mount-set [--seeds S]]
-[--only NAME]``.
+[--only NAME] [--player NAME] [--rig NAME] [--seed N]``.
+
+``--player`` / ``--rig`` / ``--seed``: the simulated session of another player (``mocap.sim.PLAYERS``), on
+another rig (a file of data/rigs, by name or path; cameras turned to face the player as ``strokelab
+simulate --place-cameras auto`` does when the rig is built for the other stroke style), or from another
+seed (default 0); the BROAD rows are left out then.
 
 ``--mount-set``: the mount and lever faults on eleven more 6-stroke sessions (seeds 3-13: fast-forehand
 seeds 3-5, every other player, two other rigs; :data:`MOUNT_SESSIONS`; ``--seeds 3,4`` only those), the
@@ -61,7 +66,7 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from mocap.base import InputError, Trajectory, trajectory_errors  # noqa: E402
 from mocap.base import rotations as quat  # noqa: E402
 from mocap.fusion import fuse  # noqa: E402
-from mocap.io import Recording  # noqa: E402
+from mocap.io import DATA_DIR, Recording, load_rig  # noqa: E402
 from mocap.optical import optical_observations, optical_trajectory  # noqa: E402
 from mocap.sim import make_rig, player, simulate_session  # noqa: E402
 
@@ -265,7 +270,8 @@ def mount_error(info, faulty, right) -> str:
 
 def verdict(group, e, warnings, stopped, nominal):
     codes = [w["code"] for w in warnings]
-    named = any(c.startswith(EXPECTED[group][0]) and not c.endswith("_unidentified") for c in codes)
+    named = any(c.startswith(EXPECTED[group][0]) and not c.endswith(("_unidentified", "_unchecked"))
+                for c in codes)
     named = named or bool(stopped and EXPECTED[group][1] in stopped)
     corrected = any(c.endswith("_corrected") or c.endswith("_applied") or c.endswith("_refined") for c in codes)
     if stopped:
@@ -322,6 +328,14 @@ def _ok(flag):
     return "OK" if flag else "MISSED"
 
 
+def _rig(name):
+    """The rig of ``--rig`` (a data/rigs name or a path), None for the player's own."""
+    if name is None:
+        return None
+    path = Path(name) if name.endswith(".json") else DATA_DIR / "rigs" / f"{name}.json"
+    return load_rig(path)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strokes", type=int, default=12)
@@ -331,6 +345,9 @@ def main(argv=None):
     ap.add_argument("--mount-set", action="store_true", help="the mount and lever rows on 11 more 6-stroke sessions")
     ap.add_argument("--only", default=None, help="run only the fault groups given (comma list: offset,mount,...)")
     ap.add_argument("--seeds", default=None, help="--mount-set: only these sessions' seeds (comma list: 3,4,5)")
+    ap.add_argument("--player", default=None, help="the simulated session's player (mocap.sim.PLAYERS)")
+    ap.add_argument("--rig", default=None, help="the simulated session's rig: a data/rigs name or a rig JSON path")
+    ap.add_argument("--seed", type=int, default=0, help="the simulated session's seed (default 0)")
     args = ap.parse_args(argv)
     faults = [f for f in FAULTS if args.only is None or f[0] in args.only.split(",")]
     rows = []
@@ -350,11 +367,15 @@ def main(argv=None):
             rows += table(f"mount set (6 strokes, seed {seed}, player {name}{where}; error against truth)",
                           rec, Trajectory.from_frame(rec.truth), [f for f in faults if f[1] in MOUNT_FAULTS])
     elif not args.real_only:
-        rec = simulate_session(n_strokes=args.strokes, seed=0)
+        rec = simulate_session(rig=_rig(args.rig), n_strokes=args.strokes, seed=args.seed,
+                               player=player(args.player) if args.player else None)
         truth = Trajectory.from_frame(rec.truth)
-        rows = table(f"simulated session ({args.strokes} strokes, seed 0; error against truth)", rec, truth, faults)
+        who = "".join(f", {k} {v}" for k, v in (("player", args.player), ("rig", args.rig)) if v)
+        rows = table(f"simulated session ({args.strokes} strokes, seed {args.seed}{who}; error against truth)",
+                     rec, truth, faults)
     real = SHARED / REAL
-    if not (args.no_real or args.short or args.mount_set) and (real / "session.json").is_file():
+    own = args.player or args.rig or args.seed
+    if not (args.no_real or args.short or args.mount_set or own) and (real / "session.json").is_file():
         rec = Recording.load(real)
         reference = optical_trajectory(optical_observations(rec))
         rows += table(f"real: {REAL} (BROAD, Laidig et al. 2021, CC BY 4.0; error against its optical "

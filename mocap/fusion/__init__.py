@@ -22,6 +22,7 @@ from ._mount import MountData, estimate_mount
 from ._mount_rotation import estimate_mount_rotation
 from ._mount_slip import axis_slip, hidden_turns, symmetry_turn
 from ._mount_check import check_stated_mount
+from ._mount_correction import untested_mount_warning
 from ._noise import imu_noise
 from ._accel_offset import accel_timing, estimate_accel_offset
 from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
@@ -41,4 +42,5 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
            "warn", "camera_clock_offsets", "camera_imu_offsets", "with_camera_clocks", "camera_residuals", "no_pose_cause", "repair_cameras", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]
 from ._kernels import interp_columns  # noqa: E402
 __all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn", "hidden_turns",
-            "SharedPreintegration", "imu_noise", "jackknife_p_value"]
+            "SharedPreintegration", "imu_noise", "jackknife_p_value",
+            "untested_mount_warning"]

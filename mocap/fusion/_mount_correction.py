@@ -90,6 +90,20 @@ def mount_check_pending(info) -> bool:
     return bool(check.get("differs") and check.get("deferred"))
 
 
+def untested_mount_warning(info, check) -> None:
+    """Warn (``imu_mount_rotation_unchecked``) when the check of session.json's mount rotation
+    (:func:`mocap.fusion._mount_check.check_stated_mount`'s result ``check``) could not test it: no
+    informative innovations, or a step beyond its linearisation. The mount is then used as typed,
+    unverified, and the user is told so rather than nothing."""
+    if check.get("identified") and "chi2" in check:
+        return
+    why = ("the filter's innovations do not identify it" if "chi2" not in check else
+           f"the innovations point {check['angle_deg']:.1f} deg away, beyond what one linearisation can test")
+    warn(info, "imu_mount_rotation_unchecked", f"the IMU mount rotation in session.json could not be checked "
+         f"against the data ({why}): used as typed, unverified; check paddle.imu.quaternion",
+         check.get("angle_deg"))
+
+
 def settled_mount_check(ekf, t, gyro, accel, obs, kind, rig, noise, info) -> None:
     """The check of session.json's mount rotation that :func:`refined_rig` left to be run once the
     IMU times are settled (``stated_check.pending``; no lever arm refined with it), on the same
@@ -102,6 +116,7 @@ def settled_mount_check(ekf, t, gyro, accel, obs, kind, rig, noise, info) -> Non
         return
     rot_info["stated_check"] = check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, lever=False)
     rot_info["stated_check"]["deferred"] = True
+    untested_mount_warning(info, rot_info["stated_check"])
 
 
 def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=False, restart_on_turn=False):
@@ -133,6 +148,7 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
         rot_info["stated_check"] = check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, lever=lever)
         rot_info["stated_check"]["deferred"] = bool(defer_check)
         rotation = rot_info["stated_check"]["differs"] and not defer_check
+        untested_mount_warning(info, rot_info["stated_check"])
     if not (rotation or lever):
         return None
     est = refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=rotation, lever=lever)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mocap.base import rotations as quat
-from mocap.fusion import axis_slip, hidden_turns, symmetry_turn
+from mocap.fusion import axis_slip, hidden_turns, symmetry_turn, untested_mount_warning
 from mocap.sim import LAYOUTS
 
 R_TYPED = quat.to_matrix(quat.exp(np.array([0.4, -1.1, 2.0])))       # any typed mount, not axis-aligned
@@ -67,3 +67,13 @@ def test_the_turns_of_a_symmetric_layout_that_leave_the_imu_in_place_are_named()
     assert sorted(round(float(np.linalg.norm(r))) for r in hidden_turns(m, centre)) == [90, 90, 180]
     assert hidden_turns(m, np.array([0.012, -0.025, -0.006])) == []
     assert hidden_turns(LAYOUTS["asymmetric5"], centre) == []
+
+
+def test_a_mount_check_that_could_not_test_the_typed_mount_is_a_warning_not_silence():
+    tested = {"identified": True, "chi2": 2.0, "angle_deg": 0.01, "consistent": True, "differs": False}
+    for check, warned in ((tested, False), ({"identified": False, "consistent": False, "differs": False}, True),
+                          ({**tested, "identified": False, "angle_deg": 7.5}, True)):
+        info = {"warnings": []}
+        untested_mount_warning(info, check)
+        assert [w["code"] for w in info["warnings"]] == (["imu_mount_rotation_unchecked"] if warned else [])
+    assert "7.5 deg" in info["warnings"][0]["message"]
