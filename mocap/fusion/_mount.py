@@ -59,7 +59,9 @@ class MountData:
     Attributes
     ----------
     A : ndarray (T, 3, 6)
-        Design of the frame-triplet relation over ``[δr, δb_a]``; ``y`` (T, 3) its data (m/s).
+        Design of the frame-triplet relation over ``[δr, δb_a, δt']``; ``y`` (T, 3) its data (m/s).
+        ``δt'`` is a clock drift (s/s) of the IMU left in the times: a nuisance column
+        (:func:`_clock_columns`).
     t : ndarray (T,)
         Time of each triplet's middle frame (s).
     lever_stated : ndarray (3,)
@@ -76,6 +78,32 @@ class MountData:
     th_opt: np.ndarray
     th_gyro: np.ndarray
     h: np.ndarray
+
+
+def _clock_columns(imu, t) -> np.ndarray:
+    """The frame-triplet relation's column (T, 3, 1) for a clock drift ``δt'`` (s/s) of the IMU left
+    in the times ``t`` (T,) of the triplets' middle frames (s).
+
+    A drift shifts the IMU side ``imu`` (T, 3) in time by ``δt' (t − t̄)``: to first order that times
+    its time derivative (central differences between neighbouring triplets, one-sided at the ends
+    and at gaps longer than twice the median spacing). The lever arm is estimated before the
+    innovation timing, which finds the drift: left out of the fit, a drift looks like a lever arm (on
+    a fast 6-stroke session 200 ppm gave a 19 mm 'correction' at p 6e-6, which threw the timing
+    off: 7.7x nominal). A constant offset is left out (the coarse timing before has removed it;
+    as a column it took the power to find a 20 mm lever arm on fast forehands).
+    """
+    T = len(t)
+    if T < 2:
+        return np.zeros((T, 3, 1))
+    dt = np.diff(t)
+    gap = dt > 2.0 * np.median(dt)
+    slope = np.diff(imu, axis=0) / dt[:, None]                       # (T-1, 3) between neighbours
+    slope[gap] = np.nan
+    left = np.vstack([np.full((1, 3), np.nan), slope])
+    right = np.vstack([slope, np.full((1, 3), np.nan)])
+    n = np.isfinite(left[:, :1]) + 0.0 + np.isfinite(right[:, :1])
+    rate = (np.nan_to_num(left) + np.nan_to_num(right)) / np.maximum(n, 1.0)   # isolated triplet: 0 (no clock information)
+    return (rate * (t - t.mean())[:, None])[:, :, None]
 
 
 def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval, max_span,
@@ -126,7 +154,7 @@ def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_ga
     # accelerometer-bias column (the gyro bias hardly shows in a velocity difference over tens of
     # ms: it is left to the filter, which sees it in the rotations)
     B = R0 @ d.J_va[c] + R1 @ d.J_pa[c + 1] / h1[:, :, None] - R0 @ d.J_pa[c] / h0[:, :, None]
-    A = np.concatenate([-D, B], axis=2)                             # unknowns [δr, δb_a]
+    A = np.concatenate([-D, B, _clock_columns(imu, te[c + 1])], axis=2)     # unknowns [δr, δb_a, δt']
     y = lhs - imu
     # frame pairs for the gyro scale check: optical rotation vs gyro rotation (sensor frame)
     cp = np.arange(len(d.dt))
@@ -251,7 +279,7 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
         "sigma_m": np.sqrt(np.diag(cov)), "chi2": chi2, "p_value": p_value, "held_out_gain": gain,
         "held_out_gain_sigma": gain_sigma,
         "lever_arm_stated_sensor_m": r0, "lever_arm_estimated_sensor_m": r0 + delta,
-        "bias_correction_accel_m_s2": x[3:6],
+        "bias_correction_accel_m_s2": x[3:6], "clock_drift_ppm": 1e6 * x[6],
         "rms_m_s": rms, "rms_m_s_at_zero": rms0,
         "identified": bool(p_value < alpha and np.linalg.norm(delta) >= min_correction and gain > gain_sigma),
     })
