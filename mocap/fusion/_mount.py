@@ -234,10 +234,12 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     own standard error (``held_out_gain`` > ``held_out_gain_sigma``, from the blocks' spread).
     Three extra parameters always lower the in-sample residuals a little; held out, a lever arm
     the motion does not identify (a paddle that hardly turns the IMU about the optical origin)
-    makes the prediction worse. Measured on 43 fault-free 6- and 10-stroke sessions (8 players,
-    among them 30 of the left-forehand player on the turned default rig): p-values down to 2e-3
-    and held-out gains at most 0.55 standard errors; with a lever arm 20-50 mm off (14 sessions)
-    p ≤ 5e-4 and gains ≥ 1.6 standard errors.
+    makes the prediction worse. Measured on 128 fault-free 6- and 10-stroke sessions (8 players on 4
+    rigs, 30 of them the left-forehand player on the turned default rig): 4 had p < 1e-3 (down to
+    3e-9: the optical poses' own systematic errors, 3-6 mm) and none a held-out gain beyond 0.72
+    standard errors, so none was corrected (the rule before, χ² ≥ 25 against 10 blocks and a lower
+    in-sample RMS, corrected 2); with a lever arm 20-50 mm off (45 sessions) p ≤ 5e-4 and gains
+    ≥ 1.77 standard errors.
 
     Returns
     -------
