@@ -380,7 +380,8 @@ def _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info, sett
     """Lever-arm and gyro-scale estimation (one pass over the optical poses and the IMU), each
     applied only when clearly identified; returns the corrected gyro, rig, start state (and its
     info) and the corrected gyro's rest mask."""
-    est = estimate_mount(t, gyro, accel, obs, rig.paddle, rig.gravity, init.bg, init.ba)
+    est = estimate_mount(t, gyro, accel, obs, rig.paddle, rig.gravity, init.bg, init.ba,
+                         rotation_uncertain=bool(info.get("imu_mount_rotation", {}).get("applied")))
     gyro_scale, lever = est["gyro_scale"], est["lever_arm"]
     gyro_scale["applied"] = bool(settings.estimate_gyro_scale and gyro_scale["identified"])
     lever["applied"] = bool(settings.estimate_lever and lever["identified"])

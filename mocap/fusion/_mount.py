@@ -80,6 +80,26 @@ class MountData:
     h: np.ndarray
 
 
+_LEVI = np.zeros((3, 3, 3))
+_LEVI[0, 2, 1], _LEVI[0, 1, 2], _LEVI[1, 0, 2], _LEVI[1, 2, 0], _LEVI[2, 1, 0], _LEVI[2, 0, 1] = 1, -1, 1, -1, 1, -1
+
+
+def _rotation_columns(R0, R1, D, dv0, dp0, dp1, h0, h1, r0) -> np.ndarray:
+    """The frame-triplet relation's columns (T, 3, 3) for a small error ``δθ`` of the mount rotation
+    (sensor frame: the true sensor → paddle rotation is ``R_ps exp([δθ]×)``): the derivatives of the
+    IMU side and of the stated lever arm's term ``D r0``. R0, R1 (T, 3, 3) sensor → world, D (T, 3, 3),
+    dv0, dp0, dp1 (T, 3) the preintegrated deltas, h0, h1 (T, 1) s, r0 (3,) m.
+
+    Used when the mount rotation was corrected before the filter: that estimate is good to about a
+    degree, and a rotation error of a degree turns the accelerometer against the optical
+    accelerations by up to 1.7 m/s² in a stroke, which looks like a lever arm (5-8 mm 'corrections'
+    on a left-forehand session, undone by the refinement afterwards).
+    """
+    sk = lambda v: np.einsum("ijk,tk->tij", _LEVI, v)                                          # noqa: E731  [v]×
+    return (-R0 @ sk(dv0) - R1 @ sk(dp1) / h1[:, :, None] + R0 @ sk(dp0) / h0[:, :, None]
+            + D @ sk(np.broadcast_to(r0, dv0.shape)))
+
+
 def _clock_columns(imu, t) -> np.ndarray:
     """The frame-triplet relation's column (T, 3, 1) for a clock drift ``δt'`` (s/s) of the IMU left
     in the times ``t`` (T,) of the triplets' middle frames (s).
@@ -107,7 +127,7 @@ def _clock_columns(imu, t) -> np.ndarray:
 
 
 def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval, max_span,
-                window) -> MountData | None:
+                window, rotation=False) -> MountData | None:
     """The frame triplets (lever arm) and frame pairs (gyro scale) of a session; None if too few frames."""
     ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1) \
         & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1])
@@ -154,7 +174,9 @@ def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_ga
     # accelerometer-bias column (the gyro bias hardly shows in a velocity difference over tens of
     # ms: it is left to the filter, which sees it in the rotations)
     B = R0 @ d.J_va[c] + R1 @ d.J_pa[c + 1] / h1[:, :, None] - R0 @ d.J_pa[c] / h0[:, :, None]
-    A = np.concatenate([-D, B, _clock_columns(imu, te[c + 1])], axis=2)     # unknowns [δr, δb_a, δt']
+    A = np.concatenate([-D, B, _clock_columns(imu, te[c + 1])]
+                       + ([_rotation_columns(R0, R1, D, d.dv[c], d.dp[c], d.dp[c + 1], h0, h1, r0)] if rotation else []),
+                       axis=2)                                      # unknowns [δr, δb_a, δt'(, δθ)]
     y = lhs - imu
     # frame pairs for the gyro scale check: optical rotation vs gyro rotation (sensor frame)
     cp = np.arange(len(d.dt))
@@ -193,7 +215,7 @@ def _held_out(A, y, blocks, c):
 
 def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
                     max_span=60.0, window=3.0, blocks=20, gyro_blocks=10, min_triplets=200, alpha=1e-3,
-                    min_correction=3e-3) -> dict:
+                    min_correction=3e-3, rotation_uncertain=False) -> dict:
     """Estimate the IMU lever-arm correction and the gyro scale / misalignment from optical poses.
 
     Parameters
@@ -227,6 +249,10 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
         Lever arm: smaller corrections (m) are not applied. On simulated rigs whose mount is stated
         right, the optical pose's own systematic errors (a pose from three nearby markers) give
         significant-looking corrections of 1–2 mm.
+    rotation_uncertain : bool
+        The mount rotation was estimated from the data before (good to about a degree): a small
+        rotation error is fitted with the lever arm (:func:`_rotation_columns`). Not by default: it
+        costs power (20 mm on two of four fast-forehand 6-stroke sessions went unfound).
 
     The correction must also improve the fit where it was not fitted: with each jackknife block
     left out, the fits with and without the lever arm predict that block, and the robust (Huber)
@@ -254,7 +280,7 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     """
     lever = {"identified": False, "triplets": 0}
     data = _mount_data(np.asarray(t_imu, float), np.asarray(gyro, float), np.asarray(accel, float), obs, paddle,
-                     gravity, bias_g, bias_a, max_gap, min_interval, max_span, window)
+                     gravity, bias_g, bias_a, max_gap, min_interval, max_span, window, rotation_uncertain)
     if data is None:
         return {"lever_arm": lever, "gyro_scale": {"pairs": 0, "identified": False}}
     A, y, r0 = data.A, data.y, data.lever_stated
