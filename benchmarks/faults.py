@@ -184,7 +184,12 @@ Tried, measured on seeds 3-4, and not kept: extra gyro noise proportional to |ω
 (or a larger ``scale_sigma``) lets the optical weigh more but raises the faulty rows (seed 3: 0.058 → 0.058-0.064°,
 seed 4: 0.063 → 0.063-0.067°, a scale_sigma of 1-2 % up to 0.085°);
 the mount from the fused trajectory (sensor orientation against the optical poses, plain or covariance-
-weighted means) is no closer to the truth over 20 seeds (RMS 0.043°, 0.063° against the refinement's 0.042°)."""
+weighted means) is no closer to the truth over 20 seeds (RMS 0.043°, 0.063° against the refinement's 0.042°).
+Other players on the same seeds 3-5 (``benchmarks/mount_limit.py --player P --seeds 3-5``, 5° fault): the
+backhand players on their rig pin the mount better, default 1.06/1.60/1.26x (sigma 0.021-0.022°), wide
+1.20/1.08/1.08x (0.022-0.035°); the left-forehand player on the forehand rig is like the fast forehand,
+4.33/2.64/1.23x (sigma 0.046-0.050°), and over seeds 3-13 3 of 11 above 2x with mean chi2 3.1 for 3 dof:
+its sigma holds, so it is the same limit (forehands on the forehand rig), not a defect of the estimate."""
 MOUNT_FAULTS = ("mount 0.2 deg about y", "mount 5 deg about x", "mount 90 deg about z", "mount arbitrary 150 deg",
                 "lever arm 50 mm xyz")
 
