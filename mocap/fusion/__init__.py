@@ -23,7 +23,7 @@ from ._mount_rotation import estimate_mount_rotation
 from ._mount_slip import axis_slip, hidden_turns, symmetry_turn
 from ._mount_check import check_stated_mount
 from ._mount_correction import untested_mount_warning
-from ._noise import imu_noise
+from ._noise import imu_noise, matched_variances
 from ._accel_offset import accel_timing, estimate_accel_offset
 from ._time_offset import corrected_times, estimate_time_offset, refine_time_offset
 from ._output import imu_rate_states, imu_rate_trajectory, paddle_trajectory
@@ -43,6 +43,6 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
 from ._kernels import interp_columns  # noqa: E402
 __all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn", "hidden_turns",
             "SharedPreintegration", "imu_noise", "jackknife_p_value",
-            "untested_mount_warning"]
+            "untested_mount_warning", "matched_variances"]
 from ._innovation_timing import innovation_timing  # noqa: E402
 __all__ += ["innovation_timing"]

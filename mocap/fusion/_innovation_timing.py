@@ -84,12 +84,12 @@ class _InnovationCost:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad shift may lose track
             fwd = self.ekf.run(t, *self.args, blobs=None, gains_until=0.0, share=share)
         self.runs += 1
-        nu, hph = fwd.innov["nu"], fwd.innov["hph"]
-        if self.r is None:                                # the measurement variance of the first run
+        nu, hph = fwd.innov["nu"], fwd.innov["hph"]     # (N, C) or (N, M, C) (markers3d: per marker)
+        if self.r is None:                                # the measurement variance of the first run, per component
             self.r = matched_variances(nu, hph, 1e-6)
         with np.errstate(invalid="ignore", divide="ignore"):
             z2 = np.minimum(np.nan_to_num(nu * nu / (hph + self.r), nan=0.0, posinf=self.cap), self.cap)
-        return np.bincount(self.block, weights=z2.sum(axis=1), minlength=len(self.t_block))
+        return np.bincount(self.block, weights=z2.reshape(len(z2), -1).sum(axis=1), minlength=len(self.t_block))
 
     def _side_run(self, d0, k, centre):
         """``(t, share)`` of a side run from its centre's kept preintegration shifted by ``d0 − centre

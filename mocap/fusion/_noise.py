@@ -47,12 +47,14 @@ def matched_variances(nu, hph, floor, cap=25.0) -> np.ndarray:
     """Measurement variance ``r`` per column of ``nu``, ``hph`` ``(N, C)`` with
     ``mean(min(ν² / (hph + r), cap)) = 1`` over the column's finite rows (bisection in log r, the
     columns side by side): ``(C,)``, NaN where a column has fewer than 10; at least ``floor²``
-    (``floor`` a scalar or one per column).
+    (``floor`` a scalar or one per column). ``(N, M, C)`` inputs (one row per marker, markers3d) pool
+    the ``M`` rows of each epoch.
 
     Normalising each innovation by its own predicted variance makes the estimate insensitive to how
     the filter's uncertainty varies over the windows; the cap trims outliers (spurious matches).
     """
-    C = nu.shape[1]
+    C = nu.shape[-1]
+    nu, hph = nu.reshape(-1, C), hph.reshape(-1, C)
     floor = np.broadcast_to(np.asarray(floor, float), (C,))
     rows, col = np.nonzero(np.isfinite(nu) & np.isfinite(hph))      # the finite entries only (most are NaN)
     nu2, hph = nu[rows, col] ** 2, np.maximum(hph[rows, col], 0.0)

@@ -360,3 +360,15 @@ def test_first_order_side_runs_give_the_innovation_timing_of_full_runs(session):
     assert abs(first["drift_ppm"] - full["drift_ppm"]) < 0.05 * full["drift_sigma_ppm"]
     true = 4e-4 - 30e-6 * (full["t_ref_s"] - stamps[0])              # true time - t at t_ref
     assert abs(full["offset_s"] - true) < 4 * full["offset_sigma_s"]
+
+
+def test_matched_variances_pools_per_marker_rows():
+    """``(N, M, C)`` innovations (one row per marker) give the variances of their ``(N·M, C)`` stack."""
+    from mocap.fusion import matched_variances
+    rng = np.random.default_rng(3)
+    nu = rng.normal(0.0, [1e-3, 2e-3, 3e-3], size=(200, 4, 3))
+    hph = np.full_like(nu, 1e-7)
+    nu[::7, 1] = np.nan
+    r3 = matched_variances(nu, hph, 1e-6)
+    np.testing.assert_array_equal(r3, matched_variances(nu.reshape(-1, 3), hph.reshape(-1, 3), 1e-6))
+    np.testing.assert_allclose(np.sqrt(r3), [1e-3, 2e-3, 3e-3], rtol=0.1)

@@ -182,3 +182,16 @@ def test_simulated_sessions_of_every_kind_pass_the_unit_checks(tmp_path, style, 
     rec.save(tmp_path / "rec")
     back = Recording.load(tmp_path / "rec")
     assert len(back.imu) == len(rec.imu)
+
+
+@pytest.mark.slow
+def test_markers3d_recording_fuses(rec_dir, tmp_path):
+    """A recording with labelled 3-D markers (no pixels) fuses through the clock and mount checks,
+    whose innovations then come one row per marker (``(N, M, 3)``); it crashed with an internal error."""
+    optical_variant(rec_dir, "markers3d")
+    assert cli_main(["fuse", str(rec_dir), "--out", str(tmp_path / "out"), "-q"]) == 0
+    fused = pd.read_csv(tmp_path / "out" / "trajectory.csv")
+    truth = pd.read_csv(rec_dir / "truth.csv")
+    err = np.linalg.norm(fused[["px", "py", "pz"]].to_numpy()
+                         - np.column_stack([np.interp(fused.t, truth.t, truth[k]) for k in ("px", "py", "pz")]), axis=1)
+    assert np.sqrt(np.mean(err ** 2)) < 2e-3
