@@ -31,7 +31,9 @@ them alike); each figure is the best of the rounds, CPU time of this process (on
 * ``--process`` (alone): ``strokelab process`` end to end on the saved session, × real time by the
   CPU time of the child process (interpreter start-up and imports included), this tree and, with
   ``--compare TREE``, TREE, interleaved round by round after an untimed warm-up run each (numba's
-  cache), best of ``--rounds``; target ≥ 60×.
+  cache), best of ``--rounds``; target ≥ 60×. Where the environment sets ``PYTHONDONTWRITEBYTECODE``
+  every run compiles the project's modules from source (≈ 0.3 s); ``--bytecode`` gives the children
+  the bytecode their warm-up run wrote, as a pip-installed strokelab has it.
 
 ``--player NAME`` / ``--rig PATH``: the session of another simulated player (``mocap.sim.PLAYERS``) or
 rig (``data/rigs/*.json``) instead of the default one (fuse only; e.g. the short-session target on
@@ -183,10 +185,15 @@ def startup() -> float:
     return time.perf_counter() - t
 
 
-def process_in(tree: Path, rec_dir: Path, out: Path) -> float:
+def process_in(tree: Path, rec_dir: Path, out: Path, pycache: Path | None = None) -> float:
     """CPU seconds (user + system) of ``python -m strokelab process rec_dir --out out`` with the code
-    of ``tree``, in a child process (one thread), interpreter start-up included."""
+    of ``tree``, in a child process (one thread), interpreter start-up included; with ``pycache``
+    the child reads and writes bytecode there (``PYTHONPYCACHEPREFIX``, even where the environment
+    says ``PYTHONDONTWRITEBYTECODE``), as a pip-installed strokelab has it."""
     env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    if pycache is not None:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(pycache)
     import resource
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     subprocess.run([sys.executable, "-m", "strokelab", "process", str(rec_dir), "--out", str(out), "--force"],
@@ -208,13 +215,17 @@ def process_main(args) -> int:
         duration = float(rec.imu["t"].iloc[-1] - rec.imu["t"].iloc[0])
         del rec
         print(f"session: {args.strokes} strokes, {duration:.0f} s; strokelab process, CPU of the child process, "
-              f"best of {args.rounds}", flush=True)
+              f"best of {args.rounds}; " + ("with bytecode (written by the warm-up run)" if args.bytecode else
+                                            "bytecode as the environment has it"
+                                            + (" (PYTHONDONTWRITEBYTECODE: the project compiled from source every run)"
+                                               if os.environ.get("PYTHONDONTWRITEBYTECODE") else "")), flush=True)
+        caches = {name: Path(tmp) / f"pycache-{name}" if args.bytecode else None for name, _ in trees}
         for name, tree in trees:                      # warm-up: numba's cache loaded (or compiled), not timed
-            process_in(tree, rec_dir, Path(tmp) / f"out-{name}")
+            process_in(tree, rec_dir, Path(tmp) / f"out-{name}", caches[name])
         best: dict[str, float] = {}
         for r in range(args.rounds):
             for name, tree in trees:
-                cpu = process_in(tree, rec_dir, Path(tmp) / f"out-{name}")
+                cpu = process_in(tree, rec_dir, Path(tmp) / f"out-{name}", caches[name])
                 best[name] = min(best.get(name, cpu), cpu)
             print(f"  round {r + 1}: " + ", ".join(f"{n} {best[n]:.2f} s" for n, _ in trees), flush=True)
     this = duration / best["this"]
@@ -248,6 +259,9 @@ def main(argv=None) -> int:
     ap.add_argument("--fuse-only", action="store_true", help="only fuse, its peers and the start-up (no IK, rally)")
     ap.add_argument("--process", action="store_true", help="only strokelab process end to end (with --compare: "
                     "side by side)")
+    ap.add_argument("--bytecode", action="store_true", help="--process: the children read the bytecode their "
+                    "warm-up run wrote (PYTHONPYCACHEPREFIX in a temporary folder), as after a pip install, even "
+                    "where PYTHONDONTWRITEBYTECODE is set")
     ap.add_argument("--player", default="default", help="simulated player (mocap.sim.PLAYERS) of the fuse session")
     ap.add_argument("--rig", type=Path, help="rig JSON (data/rigs/*.json) of the fuse session (default rig)")
     args = ap.parse_args(argv)
