@@ -13,6 +13,7 @@ import io
 import json
 import logging
 import re
+from contextlib import closing
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from matplotlib.figure import Figure
 
 from mocap.base import write_bytes, write_text
 from mocap.io import Recording
+from mocap.plotting import FAST_RC, thin_ticks
 
 log = logging.getLogger("strokelab")
 
@@ -38,8 +40,6 @@ _STAGE_OF = {"Fusion": "fuse", "Stopping detector": "segment", "Segments": "segm
 
 
 def _png(fig: Figure) -> bytes:
-    from mocap.plotting import thin_ticks
-
     thin_ticks(fig)
     buf = io.BytesIO()
     # zlib level 3: the same pixels, 10 % less encoding time than level 6 for 9 % more bytes
@@ -179,8 +179,6 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
         under "Not in this report" at the top of the page.
     """
     import matplotlib as mpl
-
-    from mocap.plotting import FAST_RC
 
     out = Path(out)
     manifest = _read_manifest(out)
@@ -520,22 +518,25 @@ def _patterns_section(page: _Page, out: Path, metrics: list, ps=None, strokes=No
 
 
 def _replay_section(page: _Page, out: Path, metrics: list) -> None:
-    rp = out / "replay.csv"
-    if not rp.is_file():
+    if not (out / "replay.csv").is_file():
         page.leave_out("Replay", "no replay.csv")
         return
     from playback.plots import plot_tracking, plot_stills
-    from playback.robot import Replay
+    from playback.robot import Arm, Replay, render_stills, still_indices
     page.section("Replay", "The representative pattern replayed on the simulated humanoid arm (paper Fig. 10).")
     rep = Replay.load(out)
-    try:
-        page.figure("replay_stills", plot_stills(rep), "Stills of the replay (pybullet TinyRenderer).")
-    except Exception as exc:  # noqa: BLE001 - stills need the renderer; the numbers do not
-        page.missing(f"stills unavailable: {exc}")
-    page.figure("replay_tracking", plot_tracking(rep, labels=("replayed pattern", "")),
-                "Paddle position and rotation tracking error, smallest joint-limit margin and arm–body distance "
-                "over time; dotted: the tracking targets (RMSE ≤ 2 mm, ≤ 1°) and the zero lines (a joint at its "
-                "limit, contact with the body).")
+    info = rep.info     # one arm for the stills' renderer and the tracking figure's joint limits
+    arm = Arm(info["urdf"], info["base_position"], info["base_orientation"], info.get("paddle_link", "paddle"))
+    with closing(arm):
+        try:
+            page.figure("replay_stills", plot_stills(render_stills(rep, arm=arm), rep.t[still_indices(rep)]),
+                        "Stills of the replay (pybullet TinyRenderer).")
+        except Exception as exc:  # noqa: BLE001 - stills need the renderer; the numbers do not
+            page.missing(f"stills unavailable: {exc}")
+        page.figure("replay_tracking", plot_tracking(rep, labels=("replayed pattern", ""), arm=arm),
+                    "Paddle position and rotation tracking error, smallest joint-limit margin and arm–body distance "
+                    "over time; dotted: the tracking targets (RMSE ≤ 2 mm, ≤ 1°) and the zero lines (a joint at its "
+                    "limit, contact with the body).")
     frame = rep.to_frame()
     metrics.append(("Replay", "paddle position RMSE (mm)", _fmt(float(np.sqrt(np.mean(frame["pos_err"] ** 2)) * 1e3))))
     metrics.append(("Replay", "paddle orientation RMSE (deg)",
@@ -567,8 +568,6 @@ def _predictions_section(page: _Page, out: Path, metrics: list) -> None:
 
 def _stroke_type_section(page: _Page, out: Path, rec, trajectory, segments, metrics: list) -> None:
     """Strokes coloured by type (segment --stroke-model), and the confusion matrix where labels exist."""
-    import numpy as np
-
     from segment.plots import plot_stroke_types, plot_type_confusion
     from segment.stroke_model import type_accuracy
 
