@@ -12,17 +12,12 @@ re-renders the numpydoc docstring of every function its decorators touch (≈ 0.
 ``scipy.stats`` that scikit-learn always imports). Only docstrings change; the functions, their
 signatures and results are the libraries' own. A module whose helper is not where this expects it
 is left alone.
-
-And it keeps two of numpy's lazily loaded submodules lazy (:data:`LAZY`): scipy's array-API layer
-copies numpy's namespace with ``from numpy import *``, which loads ``numpy.testing`` (with
-unittest) and ``numpy.f2py`` (≈ 0.1 s) that a run never uses; they load on first use instead.
 """
 from __future__ import annotations
 
 import contextlib
 import importlib.abc
 import importlib.machinery
-import importlib.util
 import os
 import sys
 
@@ -78,9 +73,6 @@ def _no_docscrape(module) -> None:
         module.FunctionDoc = UnparsedDoc
 
 
-LAZY = frozenset({"numpy.testing", "numpy.f2py"})
-"""Modules created on import but executed only when first used (``importlib.util.LazyLoader``)."""
-
 PLAIN_DOCS = {"matplotlib.artist": _no_artist_kwdoc, "scipy._lib._util": _no_docscrape,
               "scipy._lib._array_api": _no_docscrape, "scipy.stats._axis_nan_policy": _no_docscrape}
 """Modules whose import-time docstring building is switched off, each with the function that does it
@@ -114,22 +106,20 @@ class _PlainDocLoader(importlib.abc.Loader):
 
 class _QuietFinder(importlib.abc.MetaPathFinder):
     def find_spec(self, fullname, path=None, target=None):
-        if fullname not in NOISY and fullname not in PLAIN_DOCS and fullname not in LAZY:
+        if fullname not in NOISY and fullname not in PLAIN_DOCS:
             return None
         spec = importlib.machinery.PathFinder.find_spec(fullname, path)
         if spec is None or spec.loader is None:
             return spec
         if fullname in NOISY:
             spec.loader = _QuietLoader(spec.loader)
-        elif fullname in LAZY:
-            spec.loader = importlib.util.LazyLoader(spec.loader)
         else:
             spec.loader = _PlainDocLoader(spec.loader, PLAIN_DOCS[fullname])
         return spec
 
 
 def install() -> None:
-    """Silence the imports of :data:`NOISY`, plain the docstrings of :data:`PLAIN_DOCS` and defer
-    :data:`LAZY` in this process (idempotent; modules imported before are not changed)."""
+    """Silence the imports of :data:`NOISY` and plain the docstrings of :data:`PLAIN_DOCS` in this
+    process (idempotent; modules imported before are not changed)."""
     if not any(isinstance(f, _QuietFinder) for f in sys.meta_path):
         sys.meta_path.insert(0, _QuietFinder())

@@ -51,22 +51,17 @@ def test_command_line_runs_blas_on_one_thread_unless_told(stated, expected):
 
 
 @pytest.mark.slow          # two interpreters importing matplotlib and scipy: ~1 s each
-def test_import_hook_changes_docstrings_and_load_times_only():
-    """The CLI's import hook (strokelab.quiet_import) leaves out matplotlib's artist property tables
-    and scipy's re-rendered docstrings, and defers numpy.testing; the functions are the libraries' own."""
+def test_plain_docs_change_docstrings_only():
+    """The CLI's import hook (strokelab.quiet_import.PLAIN_DOCS) leaves out matplotlib's artist
+    property tables and scipy's re-rendered docstrings; the functions are the libraries' own."""
     code = ("import sys, strokelab.quiet_import as q\n"
             "if sys.argv[1] == 'hooked': q.install()\n"
             "import matplotlib.lines as l, scipy._lib._array_api as a\n"
-            "lazy = type(sys.modules['numpy.testing']).__name__ != 'module'\n"
-            "print(len(l.Line2D.set.__doc__), a.FunctionDoc is q.UnparsedDoc, l.Line2D([0, 1], [2, 3]).get_ydata()[1], "
-            "lazy)\n"
-            "import numpy.testing as nt; nt.assert_allclose(1.0, 1.0); print(type(nt).__name__)")
+            "print(len(l.Line2D.set.__doc__), a.FunctionDoc is q.UnparsedDoc, l.Line2D([0, 1], [2, 3]).get_ydata()[1])")
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     runs = {how: subprocess.run([sys.executable, "-c", code, how], env=env, capture_output=True, text=True,
                                 check=True).stdout.split() for how in ("hooked", "plain")}
-    # hooked: numpy.testing loads on first use, not with scipy's copy of numpy's namespace
-    assert runs["hooked"][1:] == ["True", "3", "True", "module"]
-    assert runs["plain"][1:] == ["False", "3", "False", "module"]
+    assert runs["hooked"][1:] == ["True", "3"] and runs["plain"][1:] == ["False", "3"]
     assert int(runs["hooked"][0]) < int(runs["plain"][0]) / 4       # the property table is most of it
 
 
