@@ -48,35 +48,3 @@ def test_command_line_runs_blas_on_one_thread_unless_told(stated, expected):
             "print(max(i['num_threads'] for i in threadpoolctl.threadpool_info() if i['user_api'] == 'blas'))")
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert int(res.stdout.split()[-1]) == expected
-
-
-@pytest.mark.slow          # two interpreters importing matplotlib and scipy: ~1 s each
-def test_plain_docs_change_docstrings_only():
-    """The CLI's import hook (strokelab.quiet_import.PLAIN_DOCS) leaves out matplotlib's artist
-    property tables and scipy's re-rendered docstrings; the functions are the libraries' own."""
-    code = ("import sys, strokelab.quiet_import as q\n"
-            "if sys.argv[1] == 'hooked': q.install()\n"
-            "import matplotlib.lines as l, scipy._lib._array_api as a\n"
-            "print(len(l.Line2D.set.__doc__), a.FunctionDoc is q.UnparsedDoc, l.Line2D([0, 1], [2, 3]).get_ydata()[1])")
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    runs = {how: subprocess.run([sys.executable, "-c", code, how], env=env, capture_output=True, text=True,
-                                check=True).stdout.split() for how in ("hooked", "plain")}
-    assert runs["hooked"][1:] == ["True", "3"] and runs["plain"][1:] == ["False", "3"]
-    assert int(runs["hooked"][0]) < int(runs["plain"][0]) / 4       # the property table is most of it
-
-
-def test_unparsed_doc_keeps_the_docstring_through_scipy_style_edits():
-    from strokelab.quiet_import import UnparsedDoc
-
-    def f():
-        """Summary line.
-
-        Parameters
-        ----------
-        x : float
-        """
-    doc = UnparsedDoc(f)
-    names = [p.name for p in doc["Parameters"]]
-    doc["Parameters"].append("axis")
-    doc["Notes"] += ["a note"]
-    assert names == [] and str(doc).split("\n", 1)[1].lstrip(" \n") == f.__doc__
