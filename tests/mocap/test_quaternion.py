@@ -7,6 +7,8 @@ from scipy.spatial.transform import Rotation
 
 from mocap.base import rotations as quat
 
+from tests.helpers.examples import examples, full_in_slow
+
 finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 rotvecs = arrays(float, (3,), elements=st.floats(-3.0, 3.0, allow_nan=False))
 
@@ -31,8 +33,9 @@ def test_quarter_turn_about_z():
     np.testing.assert_allclose(quat.rotate(q, [1.0, 0, 0]), [0, 1, 0], atol=1e-15)
 
 
+@full_in_slow
 @given(rotvecs)
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100, fast=30), deadline=None)
 def test_exp_log_round_trip(rv):
     angle = np.linalg.norm(rv)
     if angle > np.pi - 1e-6:

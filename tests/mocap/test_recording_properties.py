@@ -23,10 +23,11 @@ from hypothesis import strategies as st
 from mocap.io import read_recording
 from mocap.base import InputError
 from strokelab.cli import main as cli_main
+from tests.helpers.examples import examples, full_in_slow
 from tests.helpers.recordings import make_recording, optical_variant, read_rows, snapshot, write_rows
 
 
-SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=examples(25, fast=10), deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 NUMERIC = {  # stream file → columns that hold numbers (and may not be made empty)
@@ -84,6 +85,7 @@ def n_rows(folder: Path, file: str) -> int:
 
 # ------------------------------------------------------------------------------------------------
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_bad_cell(base, data):
@@ -100,6 +102,7 @@ def test_bad_cell(base, data):
         assert_clean_error(rec, file, row=r, field=col)
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_inf_or_half_empty_pixel(base, data):
@@ -113,6 +116,7 @@ def test_inf_or_half_empty_pixel(base, data):
         assert_clean_error(rec, "markers.csv", row=r, field=col)
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_missing_column(base, data):
@@ -130,6 +134,7 @@ def test_missing_column(base, data):
         assert_clean_error(rec, file, field=col)
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_duplicate_or_shuffled_time(base, data):
@@ -151,6 +156,7 @@ def test_duplicate_or_shuffled_time(base, data):
         assert exc.field in ("t", "u")  # u: a duplicate blob in markers.csv
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_dropped_file(base, data):
@@ -161,6 +167,7 @@ def test_dropped_file(base, data):
         assert_clean_error(rec, "session.json", field=f"files.{role}")
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_broken_session_json(base, data):
@@ -191,6 +198,7 @@ def test_broken_session_json(base, data):
         assert_clean_error(rec, "session.json")
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_path_traversal_in_files(base, data):
@@ -215,6 +223,7 @@ def test_path_traversal_in_files(base, data):
         assert_clean_error(rec, "session.json", field=f"files.{role}")
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_unit_slips(base, data):
@@ -230,6 +239,7 @@ def test_unit_slips(base, data):
         assert ("deg/s" in exc.message) if deg else ("like g" in exc.message)
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_unknown_camera(base, data):
@@ -245,6 +255,7 @@ def test_unknown_camera(base, data):
         assert_clean_error(rec, "markers.csv", row=first, field="camera")
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_non_unit_quaternion(base, data):
@@ -259,7 +270,8 @@ def test_non_unit_quaternion(base, data):
         assert_clean_error(rec, "truth.csv", row=r, field="qw,qx,qy,qz")
 
 
-@settings(max_examples=12, deadline=None, derandomize=True,
+@full_in_slow
+@settings(max_examples=examples(12, fast=5), deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_cli_validate_corrupted_exits_2_one_line_nothing_written(base, data, capsys, tmp_path_factory):
@@ -296,6 +308,7 @@ def optical_variants(base, tmp_path_factory) -> dict:
     return out
 
 
+@full_in_slow
 @SETTINGS
 @given(data=st.data())
 def test_optical_stream_corruptions(optical_variants, data):

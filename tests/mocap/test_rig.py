@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from mocap.base import InputError
 from mocap.io import DEFAULT_RIG, Camera, Paddle, Rig, load_rig, look_at
+from tests.helpers.examples import examples, full_in_slow
 
 
 @pytest.fixture(scope="module")
@@ -172,7 +173,8 @@ def _paths(d, list_items: bool = False):
             yield from _paths(v)
 
 
-@settings(max_examples=150, deadline=None, derandomize=True)
+@full_in_slow
+@settings(max_examples=examples(150, fast=50), deadline=None, derandomize=True)
 @given(data=st.data())
 def test_any_value_anywhere_gives_a_rig_or_input_error(rig, data):
     session = copy.deepcopy(rig.to_session())

@@ -5,13 +5,16 @@ from hypothesis import given, settings, strategies as st
 
 from playback.robot import CollisionShapes, IKController, core_distance, gjk_scratch
 
+from tests.helpers.examples import examples, full_in_slow
+
 
 def _witness_buffers(n=4):
     return (np.empty(n, dtype=np.int64), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n),
             np.empty((n, 3)))
 
 
-@settings(max_examples=200, deadline=None)
+@full_in_slow
+@settings(max_examples=examples(200, fast=60), deadline=None)
 @given(st.integers(0, 100_000), st.integers(1, 12), st.integers(1, 12), st.floats(0.0, 3.0))
 def test_gjk_finds_the_closest_points_of_two_polytopes(seed, na, nb, shift):
     """Distance and witness points are optimal: the points lie in their hulls (by construction) and

@@ -4,6 +4,8 @@ from hypothesis import given, settings, strategies as st
 
 from playback.ball import fly
 
+from tests.helpers.examples import examples, full_in_slow
+
 
 def _same(a, b):
     np.testing.assert_array_equal(a.t, b.t)
@@ -17,7 +19,8 @@ def _same(a, b):
             np.testing.assert_array_equal(x[key], y[key])
 
 
-@settings(max_examples=60, deadline=None)
+@full_in_slow
+@settings(max_examples=examples(60, fast=20), deadline=None)
 @given(st.integers(0, 100_000), st.sampled_from(["serve", "return", "net", "free"]))
 def test_compiled_one_ball_flight_equals_the_numpy_loop(seed, kind):
     rng = np.random.default_rng(seed)
