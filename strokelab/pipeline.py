@@ -157,14 +157,14 @@ def _stage_segment(ctx: Context) -> str:
         found = segment_trajectory(ctx.trajectory, n=None)
         ctx.detector = found.detector
         ctx.segments, rejected = judge_bouts(BoutSignals.from_trajectory(ctx.trajectory), found.segments, model)
-        what = "strokes"
+        what = "stroke" if len(ctx.segments) == 1 else "strokes"
     else:
         rec = ctx.recording
         if rec.imu is None:
             raise Skip("no trajectory and no IMU stream")
         model = choose_model(ctx.stroke_model, "imu", recording_placement(rec.session))
         ctx.segments, rejected, _ = segment_with_model(rec, "imu", model, n=None)
-        what = "strokes from IMU features"
+        what = ("stroke" if len(ctx.segments) == 1 else "strokes") + " from IMU features"
     write_csv(ctx.work / "segments.csv", ctx.segments)
     note = ""
     if model is not None:
