@@ -11,6 +11,8 @@ Both classifiers see the bouts the segmentation sees: the detector's bouts after
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 
@@ -170,10 +172,14 @@ def train_stroke_model(recordings, source: str | None = None, C: float | None = 
         raise InputError(f"the training recordings mix IMU placements ({', '.join(sorted(placements))})")
     frames, labels, sessions, kind = [], [], [], None
     for rec in recordings:
-        F, y, kind = labelled_features(rec, source)
+        name = rec.path.name if rec.path is not None else f"recording {len(sessions)}"
+        with warnings.catch_warnings(record=True) as caught:         # said again with the recording's name
+            warnings.simplefilter("always")
+            F, y, kind = labelled_features(rec, source)
+        for message, category in dict.fromkeys((str(w.message), w.category) for w in caught):
+            warnings.warn(f"{name}: {message}", category, stacklevel=2)
         frames.append(F)
         labels.append(y)
-        name = rec.path.name if rec.path is not None else f"recording {len(sessions)}"
         sessions.append({"name": name, "label": session_label(rec) or "per-stroke", "bouts": int(len(y))})
     return fit_stroke_model(pd.concat(frames, ignore_index=True), np.concatenate(labels), kind,
                             placements.pop(), sessions, C, command)

@@ -124,3 +124,28 @@ def test_rejected_csv_columns_are_documented():
     text = (Path(__file__).resolve().parents[2] / "docs" / "output-formats.md").read_text()
     section = re.search(r"^## `rejected.csv`\s*$(.*?)(?=^## |\Z)", text, flags=re.M | re.S).group(1)
     assert re.findall(r"^\| `([^`]+)` \|", section, flags=re.M) == REJECTED_COLUMNS
+
+
+def test_training_warnings_name_their_recording(monkeypatch):
+    """A warning raised while one training recording's bouts are found says which recording (once)."""
+    import warnings
+    from types import SimpleNamespace
+
+    import segment.train as train
+
+    F, y = _features(n_per=10)
+
+    def features(rec, source):
+        for _ in range(2):
+            warnings.warn("stopping detector: the two classes are barely separated", RuntimeWarning)
+        return F, y, "imu"
+
+    monkeypatch.setattr(train, "labelled_features", features)
+    monkeypatch.setattr(train, "recording_placement", lambda session: "wrist")
+    monkeypatch.setattr(train, "session_label", lambda rec: None)
+    recs = [SimpleNamespace(path=Path("/data") / name, session={}) for name in ("day1-block", "day2-flip")]
+    with pytest.warns(RuntimeWarning) as caught:
+        train.train_stroke_model(recs, "imu")
+    said = [str(w.message) for w in caught if "barely separated" in str(w.message)]
+    assert said == ["day1-block: stopping detector: the two classes are barely separated",
+                    "day2-flip: stopping detector: the two classes are barely separated"]
