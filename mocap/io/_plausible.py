@@ -33,17 +33,19 @@ def median_interval(t: np.ndarray) -> float | None:
 
 
 def check_rate(t: np.ndarray, nominal_hz: float, path: Path, session_path: Path, field: str,
-               low: float = 1.0 / RATE_FACTOR, high: float = RATE_FACTOR, declared: bool = True) -> None:
+               declared: bool = True, default_low: float = 0.0) -> None:
     """InputError unless the stream's times ``t`` (s, (N,)) follow ``nominal_hz`` (Hz).
 
-    The median interval over the nominal period must lie in ``[low, high]`` (a rate that is only
-    a reader's default, not ``declared``, is held to the side where it matters); a ratio near 10³,
-    10⁶ or 10⁹ always names ``t`` in ``path`` (times in ms, µs, ns), any other mismatch ``field``
-    of ``session_path``.
+    The median interval over the nominal period must lie within a factor :data:`RATE_FACTOR` of 1
+    when the rate is ``declared``; a rate that is only a reader's default is held to the side where
+    it matters, a ratio of at least ``default_low`` (e.g. :data:`MERGE_RATIO` where the default would
+    merge frames). A ratio near 10³, 10⁶ or 10⁹ always names ``t`` in ``path`` (times in ms, µs,
+    ns), any other mismatch ``field`` of ``session_path``.
     """
     median = median_interval(t)
     if median is None:
         return
+    low, high = (1.0 / RATE_FACTOR, RATE_FACTOR) if declared else (default_low, np.inf)
     ratio = median * nominal_hz
     for k, unit in _TIME_UNITS:
         if k / 3.0 <= ratio <= 3.0 * k:

@@ -413,7 +413,7 @@ def _camera_rate(t, camera, path, rig, session) -> None:
     i = rig.camera_names.index(camera.name)
     declared = "rate_hz" in session["cameras"][i]
     check_rate(t, camera.rate_hz, path, path.parent / SESSION_FILE, f"cameras[{i}].rate_hz",
-               declared=declared, **({} if declared else {"low": MERGE_RATIO, "high": np.inf}))
+               declared=declared, default_low=MERGE_RATIO)
 
 
 _SMALL_FRAME = 8
@@ -447,9 +447,8 @@ def _optical_rate(t, path, rig, session, grouped: bool) -> None:
     """markers3d.csv / poses.csv against ``optical.rate_hz``; without one only where the default
     rate would merge frames (``grouped`` rows: markers3d.csv) or the times are not seconds."""
     declared = isinstance(session.get("optical"), dict) and "rate_hz" in session["optical"]
-    limits = {} if declared else {"low": MERGE_RATIO if grouped else 0.0, "high": np.inf}
     check_rate(t, rig.optical_rate_hz, path, path.parent / SESSION_FILE, "optical.rate_hz",
-               declared=declared, **limits)
+               declared=declared, default_low=MERGE_RATIO if grouped else 0.0)
 
 
 def _check_markers3d(frame, path, rig, session):
