@@ -80,10 +80,6 @@ class MountData:
     h: np.ndarray
 
 
-_LEVI = np.zeros((3, 3, 3))
-_LEVI[0, 2, 1], _LEVI[0, 1, 2], _LEVI[1, 0, 2], _LEVI[1, 2, 0], _LEVI[2, 1, 0], _LEVI[2, 0, 1] = 1, -1, 1, -1, 1, -1
-
-
 def _rotation_columns(R0, R1, D, dv0, dp0, dp1, h0, h1, r0) -> np.ndarray:
     """The frame-triplet relation's columns (T, 3, 3) for a small error ``δθ`` of the mount rotation
     (sensor frame: the true sensor → paddle rotation is ``R_ps exp([δθ]×)``): the derivatives of the
@@ -95,7 +91,7 @@ def _rotation_columns(R0, R1, D, dv0, dp0, dp1, h0, h1, r0) -> np.ndarray:
     accelerations by up to 1.7 m/s² in a stroke, which looks like a lever arm (5-8 mm 'corrections'
     on a left-forehand session, undone by the refinement afterwards).
     """
-    sk = lambda v: np.einsum("ijk,tk->tij", _LEVI, v)                                          # noqa: E731  [v]×
+    sk = quat.skew
     return (-R0 @ sk(dv0) - R1 @ sk(dp1) / h1[:, :, None] + R0 @ sk(dp0) / h0[:, :, None]
             + D @ sk(np.broadcast_to(r0, dv0.shape)))
 
