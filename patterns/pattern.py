@@ -21,14 +21,13 @@ their velocities and accelerations.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from mocap.base import rotations as quat
-from mocap.base import QuinticSpline, Trajectory, exp_times_into, smoothstep_derivatives
+from mocap.base import QuinticSpline, Trajectory, exp_times_into, smoothstep_derivatives, step_rotvecs_into
 
 from ._kernels import angular_from_rotvec_into, quintic_values_into, rotvec_from_angular_into
 
@@ -64,19 +63,12 @@ def to_rotvec(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
 
 
 def _one_rotvec(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
-    """:func:`to_rotvec` of one quaternion (4,): the arithmetic of ``rotations.log`` of ``q ⊗ q_ref*``
-    in floats (a few µs instead of some twenty numpy calls), (3,)."""
-    a, (w, x, y, z) = q.tolist(), (q_ref * np.array([1.0, -1.0, -1.0, -1.0])).tolist()
-    rw = a[0] * w - a[1] * x - a[2] * y - a[3] * z
-    rx = a[0] * x + a[1] * w + a[2] * z - a[3] * y
-    ry = a[0] * y - a[1] * z + a[2] * w + a[3] * x
-    rz = a[0] * z + a[1] * y - a[2] * x + a[3] * w
-    n = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-    n = -n if rw < 0 else n
-    rw, rx, ry, rz = min(max(rw / n, -1.0), 1.0), rx / n, ry / n, rz / n
-    s = math.sqrt(rx * rx + ry * ry + rz * rz)
-    scale = 2.0 / (1.0 if rw == 0 else rw) if s < 1e-8 else 2.0 * math.atan2(s, rw) / s
-    return np.array([rx * scale, ry * scale, rz * scale])
+    """:func:`to_rotvec` of one quaternion (4,), (3,): the compiled ``rotations.log`` of ``q ⊗ q_ref*``
+    (:func:`mocap.base.step_rotvecs_into` from ``q_ref`` to ``q`` over 1 s) instead of some twenty
+    numpy calls."""
+    out = np.empty((1, 3))
+    step_rotvecs_into(np.stack([q_ref, q]), 1.0, out)
+    return out[0]
 
 
 def from_rotvec(r: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
