@@ -525,16 +525,25 @@ def part_variants(st: Strokes, only=None) -> None:
             print(f"    nested choices: LOSO {picks[0]}; LOBO {picks[1]}")
 
 
+def load_strokes() -> Strokes | None:
+    """:class:`Strokes` of the labelled sessions (after printing their count), or None when
+    ../shared/data/applewatch-sessions is not present."""
+    sessions = labelled_sessions()
+    if sessions is None:
+        return None
+    st = Strokes(sessions)
+    print(f"{len(st.y)} strokes of {len(st.names)} stroke sessions, {len(np.unique(st.blk))} recording blocks")
+    return st
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--part", type=int, choices=(1, 2), help="one part only")
     parser.add_argument("--variants", help="comma-separated variant names (part 2)")
     args = parser.parse_args(argv)
-    sessions = labelled_sessions()
-    if sessions is None:
+    st = load_strokes()
+    if st is None:
         return 0
-    st = Strokes(sessions)
-    print(f"{len(st.y)} strokes of {len(st.names)} stroke sessions, {len(np.unique(st.blk))} recording blocks")
     if args.part in (None, 1):
         part_diagnosis(st)
     if args.part in (None, 2):
