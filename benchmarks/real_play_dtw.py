@@ -355,14 +355,10 @@ def main(argv=None) -> int:
     parser.add_argument("--reps", default="world,sensor,features")
     args = parser.parse_args(argv)
     st = load_strokes()
-    if st is None:
-        return 0
-    if args.part in (None, 2):
-        part_linear(st)
-    if args.part in (None, 3):
-        part_rest_pose(st)
-    if args.part in (None, 1):
-        part_distances(st, args)
+    parts = {2: lambda: part_linear(st), 3: lambda: part_rest_pose(st), 1: lambda: part_distances(st, args)}
+    for number, run in parts.items() if st is not None else ():
+        if args.part in (None, number):
+            run()
     return 0
 
 
