@@ -5,6 +5,9 @@ A recording that fails is reported in the summary and does not stop the others.
 from __future__ import annotations
 
 import json
+import multiprocessing
+import os
+import signal
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -17,12 +20,60 @@ from mocap.base import InputError
 SUMMARY_COLUMNS = ["recording", "status", "strokes", "patterns", "seconds", "output", "message"]
 
 
+STOP_TIMEOUT_S = 10.0
+"""How long a stopped batch waits for a worker to clean up before killing it (s)."""
+
+
+class _Stopped(BaseException):
+    """SIGTERM or SIGINT in a worker, raised in its running job (a BaseException: no stage catches it)."""
+
+
+_busy = False
+"""Whether this worker is running a job (module state of the worker process)."""
+
+
+def _stop_worker(signum, frame):
+    """A worker's SIGTERM / SIGINT: unwind the running job, so that its atomic writers remove their
+    temporary output, then exit (:func:`_one`); an idle worker exits at once. Further signals are
+    ignored: the batch's own SIGTERM after a Ctrl-C must not cut the clean-up short."""
+    if not _busy:
+        os._exit(128 + signum)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise _Stopped(signum)
+
+
+def _worker_init() -> None:
+    """Each local worker's signal handlers. The pool's worker loop catches every exception of a job,
+    SystemExit included, and would go on with the next recording, so a signal ends the process."""
+    signal.signal(signal.SIGTERM, _stop_worker)
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:       # ignored by the batch (nohup, &): here too
+        signal.signal(signal.SIGINT, _stop_worker)
+
+
+def _stop_workers(timeout: float = STOP_TIMEOUT_S) -> None:
+    """End this process's workers (SIGTERM: each cleans up its output and exits), waiting up to
+    ``timeout`` seconds in all before killing those still running."""
+    children = multiprocessing.active_children()
+    for child in children:
+        child.terminate()
+    deadline = time.monotonic() + timeout
+    for child in children:
+        child.join(max(0.0, deadline - time.monotonic()))
+        if child.is_alive():
+            child.kill()
+            child.join()
+
+
 def _one(recording: str, out: str, force: bool = False) -> dict:
-    """Process one recording (runs in a worker); never raises."""
+    """Process one recording (runs in a worker); never raises. A stop signal ends the worker
+    (exit 128 + signal) once the job has unwound."""
     from .pipeline import process
 
+    global _busy
     start = time.perf_counter()
     row = {"recording": recording, "output": out, "strokes": None, "patterns": None}
+    _busy = True
     try:
         outcomes = process(recording, out, force=force)
         row["status"] = "ok"
@@ -36,6 +87,10 @@ def _one(recording: str, out: str, force: bool = False) -> dict:
         row["status"], row["message"] = "bad input", str(exc)
     except Exception as exc:  # noqa: BLE001 - one failed recording must not stop the batch
         row["status"], row["message"] = "internal error", f"{type(exc).__name__}: {exc}"
+    except _Stopped as stop:
+        os._exit(128 + stop.args[0])
+    finally:
+        _busy = False
     row["seconds"] = round(time.perf_counter() - start, 2)
     return row
 
@@ -93,12 +148,17 @@ def run_batch(recordings: list, out: str | Path, workers: int | None = None,
                 if progress:
                     progress(len(rows), len(jobs))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_one, r, o, force) for r, o in jobs]
-            for fut in as_completed(futures):
-                rows.append(fut.result())
-                if progress:
-                    progress(len(rows), len(jobs))
+        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init) as pool:
+            try:
+                futures = [pool.submit(_one, r, o, force) for r, o in jobs]
+                for fut in as_completed(futures):
+                    rows.append(fut.result())
+                    if progress:
+                        progress(len(rows), len(jobs))
+            except BaseException:               # Ctrl-C, SIGTERM (SystemExit): the workers stop too
+                pool.shutdown(wait=False, cancel_futures=True)
+                _stop_workers()
+                raise
     order = {r: i for i, (r, _) in enumerate(jobs)}
     rows.sort(key=lambda row: order[row["recording"]])
     summary = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)

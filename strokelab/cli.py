@@ -171,12 +171,13 @@ def _internal(prefix: str, exc: BaseException, debug: bool) -> int:
 def exit_on_sigterm() -> None:
     """Let SIGTERM (``kill``, a scheduler's time limit) end the command as Ctrl-C does: the atomic
     writers' clean-up runs, so no temporary output folder is left behind; exit code 143 (128 + 15).
-    A process pool's worker, or a process with workers (``batch``), keeps the default (ended at
-    once): a worker's pool would catch the SystemExit and go on with the next job."""
+    ``batch`` stops its workers on the way out (:mod:`strokelab.batch`). A process pool's worker
+    keeps the default (ended at once) until the pool installs its own handlers: the pool would
+    catch the SystemExit and go on with the next job."""
     def terminate(signum, frame):
         import multiprocessing
 
-        if multiprocessing.parent_process() is not None or multiprocessing.active_children():
+        if multiprocessing.parent_process() is not None:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
             return

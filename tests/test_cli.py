@@ -1,7 +1,9 @@
 """The CLI: reference docs in sync with --help, error conventions."""
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -144,3 +146,67 @@ def test_sigterm_leaves_no_temporary_output(tmp_path):
 def test_validate_refuses_a_gap_threshold_that_makes_every_interval_a_gap(tmp_path, capsys, value):
     assert main(["validate", str(tmp_path), "--gap-periods", value]) == 2
     assert "--gap-periods" in capsys.readouterr().err
+
+
+_SLOW_BATCH = """
+import os, sys, time
+from pathlib import Path
+import strokelab.pipeline
+from mocap.base import atomic_dir
+from strokelab.cli import entry
+
+PIDS, OUT = Path(sys.argv[1]), sys.argv[2]
+
+
+def process(recording, out, force=False):      # stands in for a long pipeline run: writes, then waits
+    with atomic_dir(Path(out)) as tmp:
+        (tmp / "trajectory.csv").write_text("t\\n")
+        (PIDS / f"{os.getpid()}.pid").write_text("")
+        time.sleep(60)
+    return []
+
+strokelab.pipeline.process = process
+sys.argv = ["strokelab", "-q", "batch", "a", "b", "c", "--out", OUT, "--workers", "2"]
+entry()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum, group", [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGINT, True)])
+def test_batch_ends_its_workers_on_sigterm_and_ctrl_c(tmp_path, signum, group):
+    """``kill`` on ``strokelab batch`` ended the main process at once and left its workers running
+    their recordings to the end, orphaned (and, killed in turn, their OUT/.<name>.<random>.tmp
+    behind); Ctrl-C waited for every queued recording. Now the workers stop with it, clean up,
+    and the batch exits 143 (130 for Ctrl-C) with no partial output. ``group``: the signal goes to
+    every process of the batch, as a terminal's Ctrl-C does."""
+    pids, out = tmp_path / "pids", tmp_path / "out"
+    pids.mkdir()
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW_BATCH, str(pids), str(out)], cwd=REPO,
+                            env={**os.environ, "PYTHONPATH": str(REPO)}, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(pids.iterdir())) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        workers = [int(p.stem) for p in pids.iterdir()]
+        assert len(workers) == 2, "the stand-in jobs did not start"
+        os.killpg(proc.pid, signum) if group else proc.send_signal(signum)
+        code = proc.wait(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    time.sleep(0.5)
+    alive = [pid for pid in workers if _alive(pid)]
+    for pid in alive:
+        os.kill(pid, signal.SIGKILL)
+    assert alive == [], "batch workers outlived the batch"
+    assert code == 128 + signum
+    assert list(out.iterdir()) == [], [p.name for p in out.iterdir()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as stat:                 # a zombie is dead, only not yet reaped
+        return stat.read().split(") ")[-1][0] != "Z"
