@@ -112,3 +112,25 @@ def test_stage_libraries_are_frozen_out_of_the_collector_only_while_the_pipeline
         assert gc.get_freeze_count() > 0        # a caller's own freeze is not undone
     finally:
         gc.unfreeze()
+
+
+def test_a_long_optical_gap_is_warned_about():
+    """fuse and process wrote BROAD-09 with poses.csv cut at 81 s of 188 s (a truncated copy) without a
+    word: the last 107 s were the IMU's dead reckoning, 600 m from the table; fusion.json listed the gap."""
+    from strokelab.pipeline import optical_gap_warning
+
+    gaps = [{"t_start": 10.0, "t_end": 12.1, "duration_s": 2.1}, {"t_start": 81.137, "t_end": 187.98, "duration_s": 106.843}]
+    text = optical_gap_warning({"optical_gaps": gaps, "duration_s": 188.0})
+    assert text.startswith("no optical update for 106.8 s (t = 81.1 … 188.0 s; 57 % of the recording)"), text
+    assert optical_gap_warning({"optical_gaps": gaps[:1], "duration_s": 188.0}) is None
+    assert optical_gap_warning({"used_mode": "inertial"}) is None
+
+
+@pytest.mark.slow
+def test_fuse_of_a_cut_short_optical_stream_warns(tmp_path, sample_path, capsys):
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    markers = pd.read_csv(rec / "markers.csv")
+    markers[markers.t < 12.0].to_csv(rec / "markers.csv", index=False)       # as if the file were cut short
+    assert main(["-q", "fuse", str(rec), "--out", str(tmp_path / "out")]) == 0
+    assert "warning: optical_gap: no optical update for 10.6 s (t = 12.0 … 22.6 s" in capsys.readouterr().err
