@@ -38,9 +38,13 @@ def _stop_worker(signum, frame):
     ignored: the batch's own SIGTERM after a Ctrl-C must not cut the clean-up short."""
     if not _busy:
         os._exit(128 + signum)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _ignore)     # not SIG_IGN: a signal already caught would then raise
+    signal.signal(signal.SIGINT, _ignore)      # OSError "ignored due to race condition" in the clean-up
     raise _Stopped(signum)
+
+
+def _ignore(signum, frame):
+    """A stopping worker's handler of further signals: nothing."""
 
 
 def _worker_init() -> None:

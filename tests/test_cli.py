@@ -182,7 +182,8 @@ def test_batch_ends_its_workers_on_sigterm_and_ctrl_c(tmp_path, signum, group):
     pids, out = tmp_path / "pids", tmp_path / "out"
     pids.mkdir()
     proc = subprocess.Popen([sys.executable, "-c", _SLOW_BATCH, str(pids), str(out)], cwd=REPO,
-                            env={**os.environ, "PYTHONPATH": str(REPO)}, start_new_session=True)
+                            env={**os.environ, "PYTHONPATH": str(REPO)}, start_new_session=True,
+                            stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
         while len(list(pids.iterdir())) < 2 and time.monotonic() < deadline:
@@ -190,7 +191,8 @@ def test_batch_ends_its_workers_on_sigterm_and_ctrl_c(tmp_path, signum, group):
         workers = [int(p.stem) for p in pids.iterdir()]
         assert len(workers) == 2, "the stand-in jobs did not start"
         os.killpg(proc.pid, signum) if group else proc.send_signal(signum)
-        code = proc.wait(timeout=30)
+        err = proc.communicate(timeout=30)[1]
+        code = proc.returncode
     finally:
         proc.kill()
         proc.wait()
@@ -199,7 +201,7 @@ def test_batch_ends_its_workers_on_sigterm_and_ctrl_c(tmp_path, signum, group):
     for pid in alive:
         os.kill(pid, signal.SIGKILL)
     assert alive == [], "batch workers outlived the batch"
-    assert code == 128 + signum
+    assert code == 128 + signum and "Traceback" not in err, err
     assert list(out.iterdir()) == [], [p.name for p in out.iterdir()]
 
 
