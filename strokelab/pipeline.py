@@ -196,7 +196,8 @@ def _stage_learn(ctx: Context) -> str:
             raise Skip("no strokes.npz: the segment stage has not run (--stages segment,learn)")
         raise Skip("no strokes.npz (no paddle trajectory to learn from: strokes were cut from IMU features)")
     if len(ctx.strokes) < 3:
-        raise Skip(f"only {len(ctx.strokes)} strokes: at least 3 are needed to learn patterns")
+        n = len(ctx.strokes)
+        raise Skip(f"only {n} stroke{'' if n == 1 else 's'}: at least 3 are needed to learn patterns")
     ctx.patterns = learn(ctx.strokes, progress=ctx.progress)
     ctx.patterns.save(ctx.work / "patterns.json")
     warning = long_strokes_warning(ctx.strokes)

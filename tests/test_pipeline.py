@@ -134,3 +134,14 @@ def test_fuse_of_a_cut_short_optical_stream_warns(tmp_path, sample_path, capsys)
     markers[markers.t < 12.0].to_csv(rec / "markers.csv", index=False)       # as if the file were cut short
     assert main(["-q", "fuse", str(rec), "--out", str(tmp_path / "out")]) == 0
     assert "warning: optical_gap: no optical update for 10.6 s (t = 12.0 … 22.6 s" in capsys.readouterr().err
+
+
+def test_learn_skip_counts_one_stroke_in_the_singular(tmp_path):
+    """process of the imported C3D box said 'learn skipped only 1 strokes: ...'."""
+    import types
+
+    from strokelab.pipeline import Skip, _stage_learn
+
+    ctx = types.SimpleNamespace(strokes=[object()], work=tmp_path)
+    with pytest.raises(Skip, match="^only 1 stroke: at least 3"):
+        _stage_learn(ctx)
