@@ -228,3 +228,22 @@ def test_batch_counts_are_integers(tmp_path):
     summary = run_batch([tmp_path / "a", tmp_path / "b"], tmp_path / "batch", workers=1)
     assert str(summary["strokes"].dtype) == "Int64" and str(summary["patterns"].dtype) == "Int64"
     assert np.all(summary["status"] == "bad input")
+
+
+@pytest.mark.parametrize("header, says", [
+    ("t, gx, gy, gz, ax, ay, az", "field 'gx': the column is named ' gx' (a space around the name: the header "
+                                 "must read t,gx,gy,gz,ax,ay,az)"),
+    ("t;gx;gy;gz;ax;ay;az", "field 't': missing column (found one column, 't;gx;gy;gz;ax;ay;az': the separator "
+                            "must be a comma)")])
+def test_a_header_that_is_almost_right_says_what_is_wrong(tmp_path, sample_path, capsys, header, says):
+    """validate said "field 'gx': missing column (found: t, gx, gy, gz, ax, ay, az)" for a header written
+    with ', ' between the names: the list it printed looked like the one it asked for."""
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    lines = (rec / "imu.csv").read_text().splitlines()
+    sep = ";" if ";" in header else ","
+    (rec / "imu.csv").write_text("\n".join([header] + [row.replace(",", sep) for row in lines[1:4]]) + "\n")
+    assert main(["validate", str(rec)]) == 2
+    assert says in capsys.readouterr().err

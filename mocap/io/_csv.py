@@ -29,6 +29,18 @@ def _read_header(path: Path) -> list:
     return [str(c) for c in header.columns]
 
 
+def _missing_column(header: list, col: str, columns: list) -> str:
+    """Why column ``col`` of the required ``columns`` is not in ``header``: a name with spaces
+    around it, a file separated by something other than commas, or simply what was found."""
+    spaced = [h for h in header if h.strip() == col]
+    if spaced:
+        return (f"the column is named {spaced[0]!r} (a space around the name: the header must read "
+                f"{','.join(columns)})")
+    if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
+        return f"missing column (found one column, {header[0]!r}: the separator must be a comma)"
+    return "missing column (found: " + ", ".join(header[:12]) + (", ...)" if len(header) > 12 else ")")
+
+
 CHUNK_ROWS = 1 << 18
 """Rows parsed per chunk: the parser's working memory is bounded by one chunk."""
 
@@ -61,8 +73,7 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
     header = _read_header(path)
     for col in columns:
         if col not in header:
-            found = ", ".join(header[:12]) + (", ..." if len(header) > 12 else "")
-            raise InputError(f"missing column (found: {found})", file=path, field=col)
+            raise InputError(_missing_column(header, col, columns), file=path, field=col)
     dtypes = {c: ("category" if c in categorical else "float64") for c in columns}
     grouped = {c for g in row_major for c in g}
     block_cols = [c for c in columns if c not in categorical and c not in separate and c not in grouped]
