@@ -247,3 +247,15 @@ def test_a_header_that_is_almost_right_says_what_is_wrong(tmp_path, sample_path,
     (rec / "imu.csv").write_text("\n".join([header] + [row.replace(",", sep) for row in lines[1:4]]) + "\n")
     assert main(["validate", str(rec)]) == 2
     assert says in capsys.readouterr().err
+
+
+def test_a_version_written_as_a_string_says_so(tmp_path, sample_path, capsys):
+    """session.json "version": "1" gave "unsupported version '1' (this reader reads version 1)"."""
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    session = json.loads((rec / "session.json").read_text())
+    (rec / "session.json").write_text(json.dumps({**session, "version": "1"}))
+    assert main(["validate", str(rec)]) == 2
+    assert "field 'version': must be the number 1, not the string '1'" in capsys.readouterr().err

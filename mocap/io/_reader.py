@@ -202,6 +202,9 @@ def _check_files(session: dict, folder: Path, source: Path) -> dict:
     if session["format"] != FORMAT_NAME:
         raise InputError(f"must be {FORMAT_NAME!r}, got {session['format']!r}", file=source, field="format")
     version = session["version"]
+    if isinstance(version, str) and version.strip() == str(FORMAT_VERSION):
+        raise InputError(f"must be the number {FORMAT_VERSION}, not the string {version!r}", file=source,
+                         field="version")
     if isinstance(version, bool) or not isinstance(version, (int, float)) or version != FORMAT_VERSION:
         raise InputError(f"unsupported version {version!r} (this reader reads version {FORMAT_VERSION})",
                          file=source, field="version")
