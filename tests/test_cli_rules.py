@@ -259,3 +259,18 @@ def test_a_version_written_as_a_string_says_so(tmp_path, sample_path, capsys):
     (rec / "session.json").write_text(json.dumps({**session, "version": "1"}))
     assert main(["validate", str(rec)]) == 2
     assert "field 'version': must be the number 1, not the string '1'" in capsys.readouterr().err
+
+
+def test_validate_warns_when_the_optical_stream_ends_long_before_the_imu(tmp_path, sample_path, capsys):
+    """BROAD-09 with poses.csv cut at 81 s of 188 s validated with "poses ... no gaps" and no word."""
+    import shutil
+
+    import pandas as pd
+
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    markers = pd.read_csv(rec / "markers.csv")
+    markers[markers.t < 12.0].to_csv(rec / "markers.csv", index=False)
+    assert main(["validate", str(rec)]) == 0
+    out = capsys.readouterr().out
+    assert "warning: markers.csv ends 10.6 s before imu.csv (t = 12.0 s against 22.6 s; cut short?)" in out, out

@@ -225,7 +225,35 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
     out["t_start"] = min(starts) if starts else None
     out["t_end"] = max(ends) if ends else None
     out["duration_s"] = out["t_end"] - out["t_start"] if starts else 0.0
+    out["warnings"] += _coverage_warnings(out)
     return out
+
+
+COVERAGE_WARN_S = 5.0
+"""An optical stream that starts or ends this much (s) away from the IMU's is warned about: the fused
+trajectory there is the IMU's dead reckoning (a cut-short file, a tracker stopped early)."""
+
+
+def _coverage_warnings(out: dict) -> list:
+    """Warnings of :func:`summarize` for an optical stream that starts or ends far from the IMU's."""
+    imu = out["streams"].get("imu")
+    optical = next((r for r in ("markers", "markers3d", "poses") if r in out["streams"]), None)
+    if imu is None or optical is None or imu["t_start"] is None:
+        return []
+    spans = list(out["cameras"].values()) if optical == "markers" else [out["streams"][optical]]
+    spans = [s for s in spans if s["t_start"] is not None]
+    if not spans:
+        return []
+    o_start, o_end = min(s["t_start"] for s in spans), max(s["t_end"] for s in spans)
+    name, imu_name = out["streams"][optical]["file"], imu["file"]
+    warnings = []
+    if o_start - imu["t_start"] > COVERAGE_WARN_S:
+        warnings.append(f"{name} starts {o_start - imu['t_start']:.1f} s after {imu_name} (t = {o_start:.1f} s "
+                        f"against {imu['t_start']:.1f} s): before it the trajectory rests on the IMU alone")
+    if imu["t_end"] - o_end > COVERAGE_WARN_S:
+        warnings.append(f"{name} ends {imu['t_end'] - o_end:.1f} s before {imu_name} (t = {o_end:.1f} s against "
+                        f"{imu['t_end']:.1f} s; cut short?): after it the trajectory rests on the IMU alone")
+    return warnings
 
 
 def format_summary(summary: dict) -> str:
