@@ -274,3 +274,26 @@ def test_validate_warns_when_the_optical_stream_ends_long_before_the_imu(tmp_pat
     assert main(["validate", str(rec)]) == 0
     out = capsys.readouterr().out
     assert "warning: markers.csv ends 10.6 s before imu.csv (t = 12.0 s against 22.6 s; cut short?)" in out, out
+
+
+@pytest.mark.parametrize("rows, code", [("t,camera,u,v\n0.5,{cam},320.5,240.25\n0.5,{cam2},,\n", 0),
+                                        ("t,x,y,z\n0.5,1.0,0.2,0.3\n", 2)])
+def test_the_spec_ball2d_role_is_read(tmp_path, sample_path, capsys, rows, code):
+    """recording-v1 names a ``ball2d`` role (ball2d.csv, ``t,camera,u,v``); the reader ignored it
+    ("ignored (not v1 roles): ball2d=ball2d.csv"), so its rows were never checked nor given to predict."""
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    session = json.loads((rec / "session.json").read_text())
+    cams = [c["name"] for c in session["cameras"]]
+    (rec / "ball2d.csv").write_text(rows.format(cam=cams[0], cam2=cams[1]))
+    session["files"]["ball2d"] = "ball2d.csv"
+    (rec / "session.json").write_text(json.dumps(session))
+    assert main(["validate", str(rec)]) == code
+    out, err = capsys.readouterr()
+    if code == 0:
+        assert "ball2d" in out and "ignored" not in out, out
+        assert "pixels" == Recording.load(rec).streams["ball2d"].attrs["form"]
+    else:
+        assert "ball2d.csv, field 'camera': missing column" in err, err

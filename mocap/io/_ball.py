@@ -26,10 +26,15 @@ BALL_FORMS = {"points": ["t", "x", "y", "z"], "pixels": ["t", "camera", "u", "v"
 """Required columns of each form of the ball stream."""
 
 
-def read_ball(path: Path, rig=None) -> pd.DataFrame:
-    """Read and validate ``ball.csv`` (see the module docstring); ``rig`` names the cameras."""
+def read_ball(path: Path, rig=None, form: str | None = None) -> pd.DataFrame:
+    """Read and validate ``ball.csv`` (see the module docstring); ``rig`` names the cameras.
+    ``form`` ``"pixels"``: only that form (the ``ball2d`` role, ball2d.csv); None: either."""
     header = _read_header(path)
-    form = "points" if "x" in header else "pixels" if "camera" in header else None
+    found = "points" if "x" in header else "pixels" if "camera" in header else None
+    if form is not None and found != form:
+        raise InputError(f"missing column (a {path.name} has {','.join(BALL_FORMS[form])})", file=path,
+                         field=BALL_FORMS[form][1])
+    form = found
     if form is None:
         raise InputError("missing column (a ball stream has x,y,z or camera,u,v)", file=path, field="x")
     columns = BALL_FORMS[form] + (["flight"] if "flight" in header else [])

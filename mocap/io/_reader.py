@@ -38,6 +38,8 @@ SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json
 FORMAT_NAME = "strokelab-recording"
 FORMAT_VERSION = 1
 OPTICAL_ROLES = ("markers", "markers3d", "poses")
+BALL_ROLES = ("ball", "ball2d")
+"""The ball stream's roles: ``ball`` (ball.csv, 3-D points, or pixels), ``ball2d`` (ball2d.csv, pixels)."""
 GRAVITY_RANGE = (9.5, 10.1)
 """Accepted ``|gravity|`` (m/s²): Earth's gravity; anything else is a unit slip."""
 GYRO_DEFAULT_LIMIT = np.deg2rad(4000.0)
@@ -229,7 +231,7 @@ def _check_files(session: dict, folder: Path, source: Path) -> dict:
     if len(optical) > 1:
         raise InputError(f"at most one optical stream is allowed, got {', '.join(optical)}",
                          file=source, field="files")
-    if "imu" not in paths and not optical and "ball" not in paths:
+    if "imu" not in paths and not optical and not any(r in paths for r in BALL_ROLES):
         raise InputError("needs an imu stream, an optical stream (markers, markers3d, poses), a ball stream or both",
                          file=source, field="files")
     return paths
@@ -270,8 +272,8 @@ def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Ri
 
 def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
     """Read and validate one stream file of the given role (``imu``, ``markers``, ...)."""
-    if role == "ball":
-        return read_ball(path, rig)
+    if role in BALL_ROLES:
+        return read_ball(path, rig, form="pixels" if role == "ball2d" else None)
     columns = STREAM_COLUMNS[role]
     frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else (),
                      separate=_INTEGER_COLUMNS.get(role, ()) + _OWN_COLUMNS.get(role, ()),

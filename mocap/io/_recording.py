@@ -25,11 +25,13 @@ STREAM_COLUMNS = {
     "truth": ["t", "px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"],
     "strokes": ["stroke", "t_start", "t_end"],
     "ball": ["t"],
+    "ball2d": ["t"],
 }
 """Required columns of each stream role, in order (the ball stream's two forms: :mod:`mocap.io._ball`)."""
 
 DEFAULT_FILES = {"imu": "imu.csv", "markers": "markers.csv", "markers3d": "markers3d.csv",
-                 "poses": "poses.csv", "truth": "truth.csv", "strokes": "truth_strokes.csv", "ball": "ball.csv"}
+                 "poses": "poses.csv", "truth": "truth.csv", "strokes": "truth_strokes.csv", "ball": "ball.csv",
+                 "ball2d": "ball2d.csv"}
 """File name each role gets when strokelab writes a recording."""
 
 

@@ -38,11 +38,12 @@ def run(args) -> int:
     check_not_recording(args.out, args.recording)
     check_output_folder(args.out, args.force, OUTPUTS)
     rec = read_recording(args.recording)
-    if "ball" not in rec.streams:
-        raise InputError("has no ball stream (files.ball in session.json)", file=args.recording / "session.json",
-                         field="files.ball")
+    ball = rec.streams.get("ball", rec.streams.get("ball2d"))
+    if ball is None:
+        raise InputError("has no ball stream (files.ball or files.ball2d in session.json)",
+                         file=args.recording / "session.json", field="files.ball")
     with progress_bar("predict", not args.quiet):
-        table = predict_recorded(rec.streams["ball"], rec.rig.cameras, HIT_X if args.hit_x is None else args.hit_x,
+        table = predict_recorded(ball, rec.rig.cameras, HIT_X if args.hit_x is None else args.hit_x,
                                  args.every, args.hit_before)
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(args.out / "predictions.csv", table)
