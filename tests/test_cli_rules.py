@@ -228,3 +228,72 @@ def test_batch_counts_are_integers(tmp_path):
     summary = run_batch([tmp_path / "a", tmp_path / "b"], tmp_path / "batch", workers=1)
     assert str(summary["strokes"].dtype) == "Int64" and str(summary["patterns"].dtype) == "Int64"
     assert np.all(summary["status"] == "bad input")
+
+
+@pytest.mark.parametrize("header, says", [
+    ("t, gx, gy, gz, ax, ay, az", "field 'gx': the column is named ' gx' (a space around the name: the header "
+                                 "must read t,gx,gy,gz,ax,ay,az)"),
+    ("t;gx;gy;gz;ax;ay;az", "field 't': missing column (found one column, 't;gx;gy;gz;ax;ay;az': the separator "
+                            "must be a comma)")])
+def test_a_header_that_is_almost_right_says_what_is_wrong(tmp_path, sample_path, capsys, header, says):
+    """validate said "field 'gx': missing column (found: t, gx, gy, gz, ax, ay, az)" for a header written
+    with ', ' between the names: the list it printed looked like the one it asked for."""
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    lines = (rec / "imu.csv").read_text().splitlines()
+    sep = ";" if ";" in header else ","
+    (rec / "imu.csv").write_text("\n".join([header] + [row.replace(",", sep) for row in lines[1:4]]) + "\n")
+    assert main(["validate", str(rec)]) == 2
+    assert says in capsys.readouterr().err
+
+
+def test_a_version_written_as_a_string_says_so(tmp_path, sample_path, capsys):
+    """session.json "version": "1" gave "unsupported version '1' (this reader reads version 1)"."""
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    session = json.loads((rec / "session.json").read_text())
+    (rec / "session.json").write_text(json.dumps({**session, "version": "1"}))
+    assert main(["validate", str(rec)]) == 2
+    assert "field 'version': must be the number 1, not the string '1'" in capsys.readouterr().err
+
+
+def test_validate_warns_when_the_optical_stream_ends_long_before_the_imu(tmp_path, sample_path, capsys):
+    """BROAD-09 with poses.csv cut at 81 s of 188 s validated with "poses ... no gaps" and no word."""
+    import shutil
+
+    import pandas as pd
+
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    markers = pd.read_csv(rec / "markers.csv")
+    markers[markers.t < 12.0].to_csv(rec / "markers.csv", index=False)
+    assert main(["validate", str(rec)]) == 0
+    out = capsys.readouterr().out
+    assert "warning: markers.csv ends 10.6 s before imu.csv (t = 12.0 s against 22.6 s; cut short?)" in out, out
+
+
+@pytest.mark.parametrize("rows, code", [("t,camera,u,v\n0.5,{cam},320.5,240.25\n0.5,{cam2},,\n", 0),
+                                        ("t,x,y,z\n0.5,1.0,0.2,0.3\n", 2)])
+def test_the_spec_ball2d_role_is_read(tmp_path, sample_path, capsys, rows, code):
+    """recording-v1 names a ``ball2d`` role (ball2d.csv, ``t,camera,u,v``); the reader ignored it
+    ("ignored (not v1 roles): ball2d=ball2d.csv"), so its rows were never checked nor given to predict."""
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(sample_path, rec)
+    session = json.loads((rec / "session.json").read_text())
+    cams = [c["name"] for c in session["cameras"]]
+    (rec / "ball2d.csv").write_text(rows.format(cam=cams[0], cam2=cams[1]))
+    session["files"]["ball2d"] = "ball2d.csv"
+    (rec / "session.json").write_text(json.dumps(session))
+    assert main(["validate", str(rec)]) == code
+    out, err = capsys.readouterr()
+    if code == 0:
+        assert "ball2d" in out and "ignored" not in out, out
+        assert "pixels" == Recording.load(rec).streams["ball2d"].attrs["form"]
+    else:
+        assert "ball2d.csv, field 'camera': missing column" in err, err
