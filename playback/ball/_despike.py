@@ -47,7 +47,8 @@ def spikes(p: np.ndarray, threshold: float = 0.008, z_min: float = 0.05) -> np.n
     return out
 
 
-def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndarray, window: int = WINDOW):
+def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndarray, window: int = WINDOW,
+              reach: int = 1):
     """Each sample's value from its neighbours (module docstring).
 
     Parameters
@@ -60,6 +61,12 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
         Segment of each sample: neighbours come from the same one.
     usable : ndarray of bool, shape (K,)
         Samples that may serve as neighbours.
+    window : int
+        Neighbours on each side.
+    reach : int
+        With ``reach > 1``, the ``2 window`` nearest usable neighbours up to ``reach window`` samples
+        away on either side: a sample near its segment's end (or beside flagged ones) gets as many
+        neighbours as an interior one, the missing side's share from the other side.
 
     Returns
     -------
@@ -71,14 +78,16 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
         Samples with at least 3 neighbours.
     """
     K = len(t)
-    off = np.r_[np.arange(-window, 0), np.arange(1, window + 1)]
+    side = np.arange(1, reach * window + 1)
+    off = np.ravel(np.column_stack([-side, side]))                        # nearest first
     J = np.arange(K)[:, None] + off
     Jc = np.clip(J, 0, K - 1)
-    w = ((J >= 0) & (J < K) & (segment[Jc] == segment[:, None]) & usable[Jc]).astype(float)      # (K, 2W)
+    w = (J >= 0) & (J < K) & (segment[Jc] == segment[:, None]) & usable[Jc]                    # (K, 2 reach W)
+    w = (w & (np.cumsum(w, axis=1) <= 2 * window)).astype(float)          # the 2W nearest usable ones
     n = w.sum(axis=1)
     s = (t[Jc] - t[:, None]) * (50.0 * w)                                 # in 20 ms: conditioning
     s2 = s * s
-    V = np.stack([w, s, s2], axis=1)                                      # (K, 3, 2W) weighted powers
+    V = np.stack([w, s, s2], axis=1)                                      # (K, 3, 2 reach W) weighted powers
     M = [n, s.sum(axis=1), s2.sum(axis=1), (s2 * s).sum(axis=1), (s2 * s2).sum(axis=1)]
     A = np.stack([np.stack(M[0:3], -1), np.stack(M[1:4], -1), np.stack(M[2:5], -1)], axis=1)   # (K, 3, 3)
     line = n < 5                                                          # a line: the quadratic term pinned
@@ -95,6 +104,26 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
     return fit, np.sqrt(1.0 + row[:, 0]), judged
 
 
+def _robust_sd(d, spread, judged) -> float:
+    """Per-axis noise sd (m) from the distances ``d (K,)`` of the ``judged`` samples from their local fits
+    over the fits' ``spread (K,)``: their median / 1.538 (at least the floor)."""
+    return max(float(np.median(d[judged] / spread[judged])) / CHI3_MEDIAN, SIGMA_FLOOR)
+
+
+def local_noise(t: np.ndarray, p: np.ndarray, threshold: float = 0.008) -> float:
+    """Per-axis observation noise sd (m) of one free-flight segment ``t (K,)``, ``p (K, 3)``, model-free: from
+    each sample's distance to its neighbours' local fit (:func:`local_fit`, robust: the median), the outliers
+    :func:`_repair` flags left out (each pulls its neighbours' fits). A flight model's residual sd also holds
+    its model error (a ball whose drag or Magnus differs from the model's: mm over 0.3 s), a local
+    quadratic's does not. NaN with fewer than 4 samples."""
+    t, p = np.asarray(t, dtype=float), np.asarray(p, dtype=float)
+    if len(t) < 4:
+        return np.nan
+    _, flagged, z = _repair(t, p, np.zeros(len(t), dtype=int), threshold)
+    good = ~flagged & np.isfinite(z)
+    return _robust_sd(z, np.ones(len(t)), good) if good.any() else np.nan
+
+
 def _repair(t, p, segment, threshold, rounds: int = 6):
     """Repaired copy of ``p (K, 3)``, the flagged mask (K,) within the ``segment`` ids (K,) and each sample's
     distance from its neighbours' final fit over that fit's spread (K,) (m; inf where not judged).
@@ -108,7 +137,7 @@ def _repair(t, p, segment, threshold, rounds: int = 6):
         d = np.sqrt(np.einsum("ki,ki->k", p - fit, p - fit))
         if not judged.any():
             break
-        sd = max(float(np.median(d[judged] / spread[judged])) / CHI3_MEDIAN, SIGMA_FLOOR)
+        sd = _robust_sd(d, spread, judged)
         ratio = np.where(judged, d / np.maximum(threshold, REJECT * sd * spread), 0.0)
         new = np.where((ratio > 1) & ~flagged, ratio, 0.0)
         pad = np.pad(new, 2)
@@ -122,9 +151,9 @@ def _repair(t, p, segment, threshold, rounds: int = 6):
         d = np.sqrt(np.einsum("ki,ki->k", p - fit, p - fit))
     flagged &= judged                                   # left without enough unflagged neighbours: kept
     out = p
-    if flagged.any():
+    if flagged.any():                                   # from the nearest 2 WINDOW: a segment's end is extrapolated
         out = p.copy()
-        out[flagged] = fit[flagged]
+        out[flagged] = local_fit(t, p, segment, ~flagged, reach=2)[0][flagged]
     return out, flagged, np.where(judged, d / spread, np.inf)
 
 
