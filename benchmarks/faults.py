@@ -42,6 +42,8 @@ Faults (how they are injected into the recording in memory; the data are otherwi
 - ``mount``: session.json's ``paddle.imu.quaternion`` replaced by ``q_err ⊗ q`` (the stated
   sensor → paddle rotation wrong by ``q_err``);
 - ``lever``: ``paddle.imu.position`` moved by the given vector (paddle frame);
+- ``gyro``: imu.csv's gyro columns read ``(I + E) ω`` (scale-factor errors 0.5 % on every axis or
+  +2/-1.5/+1 %, or the axes misaligned by 4-5 mrad, symmetric);
 - ``camera``: camera 1's stated extrinsics moved (centre by 2, 5 or 20 mm, rotation by 0.2, 0.5 or
   1°, both, and 5° — beyond what the wide labelling can bridge: an exit-2 stop naming the camera
   calibration is the expected outcome there).
@@ -119,6 +121,17 @@ def camera(index, shift_m, angle_deg):
     return inject
 
 
+def gyro_scale(matrix):
+    """The gyro reading ``(I + E) ω``: scale-factor errors on the diagonal of ``E``, axis misalignment off it."""
+    E = np.asarray(matrix, float)
+
+    def inject(rec):
+        imu = rec.imu.copy()
+        imu[["gx", "gy", "gz"]] = imu[["gx", "gy", "gz"]].to_numpy(float) @ (np.eye(3) + E).T
+        return replace(rec, streams={**rec.streams, "imu": imu})
+    return inject
+
+
 ARBITRARY = np.rad2deg(Rotation.from_euler("zyx", [130.0, -40.0, 75.0], degrees=True).as_rotvec())
 
 FAULTS = [  # (group, label, injector, simulated only)
@@ -137,6 +150,9 @@ FAULTS = [  # (group, label, injector, simulated only)
     ("lever", "lever arm +20 mm x", lever(np.array([0.02, 0.0, 0.0])), False),
     ("lever", "lever arm -50 mm y", lever(np.array([0.0, -0.05, 0.0])), False),
     ("lever", "lever arm 50 mm xyz", lever(np.array([0.03, 0.03, -0.03])), False),
+    ("gyro", "gyro scale +0.5 % all axes", gyro_scale(np.diag([0.005, 0.005, 0.005])), False),
+    ("gyro", "gyro scale +2/-1.5/+1 %", gyro_scale(np.diag([0.02, -0.015, 0.01])), False),
+    ("gyro", "gyro axes misaligned 5 mrad", gyro_scale([[0, 0.005, 0], [0.005, 0, -0.004], [0, -0.004, 0]]), False),
     ("camera", "camera 1 off 2 mm", camera(1, 0.002, 0.0), True),
     ("camera", "camera 1 off 5 mm", camera(1, 0.005, 0.0), True),
     ("camera", "camera 1 off 20 mm", camera(1, 0.020, 0.0), True),
@@ -196,7 +212,7 @@ MOUNT_FAULTS = ("mount 0.2 deg about y", "mount 5 deg about x", "mount 90 deg ab
 EXPECTED = {  # warning codes that name each fault group (and the words that name it in an error)
     "offset": ("time_offset", "clock offset"), "drift": ("clock_drift", "drift"),
     "mount": ("imu_mount_rotation", "mount rotation"), "lever": ("lever_arm", "lever arm"),
-    "camera": ("camera_bias", "camera"),
+    "camera": ("camera_bias", "camera"), "gyro": ("gyro_scale", "gyro scale"),
 }
 
 

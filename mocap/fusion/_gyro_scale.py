@@ -1,18 +1,50 @@
 """Gyro-scale estimation: the gyro's scale-factor / misalignment matrix from the optical rotations.
 
-On frame pairs the optical rotation between two frames is compared with the gyro's, fitted as
-``θ_opt ≈ (I + M) θ_gyro + h δb_g``; the caller corrects the gyro to ``(I + M) ω`` when ``M`` is
-identified (significant by a block jackknife, lowering the mismatch, plausible in size).
+Over chains of consecutive frame pairs (``span`` s long) the optical rotation between a chain's end
+frames is compared with the gyro's, fitted as ``θ_opt ≈ (I + M) θ_gyro + h δb_g`` (robust least
+squares, :func:`mocap.fusion.huber_lstsq`); the caller corrects the gyro to ``(I + M) ω`` when ``M``
+is identified. The test is the lever arm's (:func:`mocap.fusion.estimate_mount`): a delete-one-block
+jackknife over enough contiguous blocks for the 9 entries of ``M`` (Hotelling's T²,
+:func:`mocap.fusion.jackknife_p_value`), and the fits with and without ``M`` predicting each block
+left out (the held-out gain).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ._robust import jackknife_covariance, wald_chi2
+from ..base import rotations as quat
+from ._robust import held_out_refits, huber_lstsq, jackknife_p_value, jackknife_spread, wald_chi2
 
 
-def estimate_gyro_scale(th_opt, th_gyro, h, min_angle=0.05, blocks=10, significance=45.0,
-                     min_improvement=0.02, max_error=0.05) -> dict:
+def _chains(th_opt, th_gyro, h, index, length) -> tuple:
+    """Chains of ``length`` consecutive frame pairs (a pair's ``index`` one more than the one before),
+    one starting at every pair: the design (C, 3, 12) over ``[M row-major, δb_g]``, the data (C, 3)
+    ``log(R_gyroᵀ R_opt)`` (rad, sensor frame at the chain's end) and the gyro's rotation (C, 3) rad.
+
+    The gyro's rotation over the chain is the product of its pairs' ``exp(θ_c)``; a correction ``δ_c =
+    M θ_c + h_c δb_g`` of pair ``c``, applied at its midpoint (``exp(θ_c/2) exp(δ_c) exp(θ_c/2)``:
+    the first-order commutator terms cancel), turns the chain's end by ``(exp(θ_c/2) B_c)ᵀ δ_c``,
+    ``B_c`` the pairs after ``c``. The optical noise of a chain is that of its two end frames while its
+    rotation grows with its length, so a chain pins ``M`` far better than one pair.
+    """
+    P = len(h)
+    starts = np.flatnonzero(index[length - 1:] - index[:P - length + 1] == length - 1)
+    n = len(starts)
+    A = np.zeros((n, 3, 12))
+    after = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))          # quaternion of the pairs after c
+    opt = after.copy()
+    for c in range(length - 1, -1, -1):
+        k = starts + c
+        Ra = np.swapaxes(quat.to_matrix(quat.multiply(quat.exp(0.5 * th_gyro[k]), after)), 1, 2)
+        A[:, :, :9] += np.einsum("nij,nl->nijl", Ra, th_gyro[k]).reshape(n, 3, 9)
+        A[:, :, 9:] += Ra * h[k][:, None, None]
+        after = quat.multiply(quat.exp(th_gyro[k]), after)
+        opt = quat.multiply(quat.exp(th_opt[k]), opt)
+    return A, quat.log(quat.multiply(quat.conjugate(after), opt)), quat.log(after)
+
+
+def estimate_gyro_scale(th_opt, th_gyro, h, index=None, span=0.6, min_angle=0.05, blocks=40, block_rows=8,
+                        alpha=1e-3, max_error=0.05) -> dict:
     """Gyro scale-factor / misalignment matrix from frame pairs: ``θ_opt ≈ (I + M) θ_gyro + h δb_g``.
 
     Parameters
@@ -20,42 +52,71 @@ def estimate_gyro_scale(th_opt, th_gyro, h, min_angle=0.05, blocks=10, significa
     th_opt, th_gyro : ndarray (P, 3)
         Rotation vector between two optical frames seen by the optical tracker and by the
         (bias-corrected) gyro, sensor frame (rad). h (P,) their intervals (s).
+    index : ndarray (P,) of int, optional
+        Each pair's interval number: pairs whose numbers differ by one are consecutive (default:
+        all are).
+    span : float
+        Length of the chains of consecutive pairs compared (s; :func:`_chains`). Single pairs
+        (33 ms) rotate 0.05-0.3 rad against 0.01 rad of optical noise: on a fault-free 6-stroke
+        session their ``M`` came out 10-15 mrad with p 4e-7, a timing-like mismatch, while 0.6 s
+        chains give p 0.3-0.7 there. Longer chains break more often at optical dropouts.
     min_angle : float
-        Only pairs rotating at least this much (rad) are used.
-    significance : float
-        Threshold on ``mᵀ Σ⁻¹ m`` over the 9 entries of ``M`` (χ² with 9 dof; 45 ≈ p < 1e-6),
-        ``Σ`` the delete-one-block jackknife covariance.
-    min_improvement : float
-        The fit must lower the RMS rotation mismatch by at least this fraction.
+        Only chains rotating at least this much (rad) are used.
+    blocks, block_rows : int
+        At most ``blocks`` contiguous blocks of chains (in time order) for the jackknife and the
+        held-out fits, at least ``block_rows`` chains each; fewer than 18 blocks (twice the
+        parameters): not tested. Against 9 parameters the jackknife covariance has ``blocks − 1``
+        degrees of freedom: with 10 (the rule before) it was barely of full rank and the test
+        meaningless (Hotelling's F(9, 1); the threshold χ² ≥ 45 was never reached by real faults).
+    alpha : float
+        ``M`` must differ from zero beyond its uncertainty at this p-value of ``mᵀ Σ⁻¹ m``
+        (``Σ`` the jackknife covariance; F(9, blocks − 9)).
     max_error : float
         Entries of ``M`` beyond this are implausible for a calibrated gyro: not applied.
+
+    The correction must also improve the fit where it was not fitted: the robust (Huber) loss of
+    each left-out block's residuals, summed over the blocks, must be lower with ``M`` than without by
+    more than its own standard error (``held_out_gain`` > ``held_out_gain_sigma``).
+
+    Measured on captured inputs of fault-free simulated 6- and 12-stroke sessions (8 players, their
+    own and the forehand rig, seeds 0-2): none identified (p < 1e-3 on one 12-stroke session, its
+    held-out gain 0.6 standard errors); with the gyro reading ``(I + E) ω``, 0.5 % on every axis,
+    +2/-1.5/+1 % or 4-5 mrad symmetric misalignment: most tested sessions found (see
+    ``benchmarks/faults.py --only gyro``), 0.3-1 % on one axis mostly not.
 
     Returns
     -------
     dict
         ``matrix`` M (3, 3), ``scale_error`` its diagonal, ``misalignment_rms_rad`` RMS of the
-        off-diagonal, ``sigma`` (3, 3) jackknife standard deviations, ``chi2``, ``rms_rad`` /
-        ``rms_rad_fitted`` the RMS mismatch per pair before / after, ``identified``.
+        off-diagonal, ``sigma`` (3, 3) jackknife standard deviations, ``chi2`` and its ``p_value``,
+        ``held_out_gain`` / ``held_out_gain_sigma`` (rad²), ``rms_rad`` / ``rms_rad_fitted`` the
+        robust RMS mismatch per chain without / with ``M``, ``pairs``, ``chains`` (rotating ones),
+        ``chain_length`` (pairs), ``blocks``, ``identified``.
     """
-    sel = np.linalg.norm(th_gyro, axis=1) >= min_angle
-    out = {"pairs": int(sel.sum()), "identified": False}
-    if sel.sum() < max(30, 10 * blocks):
+    th_opt, th_gyro, h = np.asarray(th_opt, float), np.asarray(th_gyro, float), np.asarray(h, float)
+    index = np.arange(len(h)) if index is None else np.asarray(index)
+    length = max(1, int(round(span / float(np.median(h))))) if len(h) else 1
+    A, y, th = _chains(th_opt, th_gyro, h, index, length) if len(h) >= length else (np.zeros((0, 3, 12)),) * 3
+    sel = np.linalg.norm(th, axis=1) >= min_angle
+    blocks = min(int(blocks), int(sel.sum()) // block_rows)
+    out = {"pairs": len(h), "chains": int(sel.sum()), "chain_length": length, "identified": False}
+    if blocks < 18:                     # twice the parameters: F(9, blocks - 9) has some power
         return out
-    X = np.column_stack([th_gyro[sel], h[sel]])                   # (P, 4): M rows and δb_g
-    Y = th_opt[sel] - th_gyro[sel]
-
-    def fit(keep):
-        return np.linalg.lstsq(X[keep], Y[keep], rcond=None)[0]     # (4, 3)
-
-    W = fit(np.ones(len(X), bool))
-    M = W[:3].T
-    rms0 = float(np.sqrt(np.mean(np.sum((Y - np.outer(h[sel], W[3])) ** 2, axis=1))))
-    rms1 = float(np.sqrt(np.mean(np.sum((Y - X @ W) ** 2, axis=1))))
-    cov = jackknife_covariance(lambda keep: fit(keep)[:3].T.ravel(), len(X), blocks)
-    chi2 = wald_chi2(M.ravel(), cov)
+    A, y = A[sel], y[sel]
+    x, res, _ = huber_lstsq(A, y)
+    _, res0, _ = huber_lstsq(A[:, :, 9:], y)
+    e = np.linalg.norm(res, axis=1)
+    xs, gains = held_out_refits(A, y, 9, blocks, 1.5 * 1.4826 * np.median(e) * np.sqrt(1.5))
+    gain, gain_sigma = float(gains.sum()), float(np.sqrt(blocks) * np.std(gains, ddof=1))
+    cov = jackknife_spread(xs)
+    M = x[:9].reshape(3, 3)
+    chi2 = wald_chi2(x[:9], cov)
+    p_value = jackknife_p_value(chi2, 9, blocks)
     off = M[~np.eye(3, dtype=bool)]
     out.update({"matrix": M, "scale_error": np.diag(M), "misalignment_rms_rad": float(np.sqrt(np.mean(off**2))),
-                "sigma": np.sqrt(np.diag(cov)).reshape(3, 3), "chi2": chi2, "rms_rad": rms0, "rms_rad_fitted": rms1,
-                "identified": bool(chi2 >= significance and rms1 <= (1.0 - min_improvement) * rms0
-                                   and np.abs(M).max() <= max_error)})
+                "sigma": np.sqrt(np.diag(cov)).reshape(3, 3), "chi2": chi2, "p_value": p_value,
+                "held_out_gain": gain, "held_out_gain_sigma": gain_sigma, "blocks": int(blocks),
+                "rms_rad": float(np.sqrt(np.median(np.sum(res0**2, axis=1)))),
+                "rms_rad_fitted": float(np.sqrt(np.median(e**2))),
+                "identified": bool(p_value < alpha and gain > gain_sigma and np.abs(M).max() <= max_error)})
     return out

@@ -33,7 +33,7 @@ import numpy as np
 from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
 from ._gyro_scale import estimate_gyro_scale
-from ._robust import huber_lstsq, jackknife_p_value, jackknife_spread, wald_chi2
+from ._robust import held_out_refits, huber_lstsq, jackknife_p_value, jackknife_spread, wald_chi2
 
 
 def _windows(t_imu, t_frames, max_span, window, margin=0.02):
@@ -68,7 +68,8 @@ class MountData:
         The session's IMU origin relative to the optical origin, sensor frame (m).
     th_opt, th_gyro : ndarray (P, 3)
         Rotation vectors between consecutive frames from the optical poses and from the gyro,
-        sensor frame (rad); ``h`` (P,) their intervals (s).
+        sensor frame (rad); ``h`` (P,) their intervals (s); ``pair_index`` (P,) each pair's interval
+        on the preintegration grid (consecutive pairs differ by one).
     """
 
     A: np.ndarray
@@ -78,6 +79,7 @@ class MountData:
     th_opt: np.ndarray
     th_gyro: np.ndarray
     h: np.ndarray
+    pair_index: np.ndarray
 
 
 def _rotation_columns(R0, R1, D, dv0, dp0, dp1, h0, h1, r0) -> np.ndarray:
@@ -180,37 +182,11 @@ def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_ga
     cp = cp[pair]
     th_opt = quat.log(quat.from_matrix(np.swapaxes(R_all[fr[cp]], 1, 2) @ R_all[fr[cp + 1]]))
     th_gyro = quat.log(quat.from_matrix(d.dR[cp]))
-    return MountData(A, y, te[c + 1], r0, th_opt, th_gyro, d.dt[cp])
-
-
-def _held_out(A, y, blocks, c):
-    """Delete-one-block refits of the frame-triplet relation with and without the lever-arm columns.
-
-    Returns the lever-arm estimates with each block left out (blocks, 3) and the held-out gain per
-    block (blocks,): the Huber loss (threshold ``c``, m/s, on a triplet's 3-vector residual) of the
-    left-out block's residuals predicted without the lever arm minus with it, (m/s)².
-    """
-    T = len(y)
-    edges = np.linspace(0, T, blocks + 1).astype(int)
-
-    def loss(r):
-        n = np.linalg.norm(r, axis=1)
-        return float(np.sum(np.where(n <= c, 0.5 * n**2, c * n - 0.5 * c**2)))
-
-    xs, gain = np.empty((blocks, 3)), np.empty(blocks)
-    for b in range(blocks):
-        keep = np.ones(T, bool)
-        keep[edges[b]:edges[b + 1]] = False
-        x = huber_lstsq(A[keep], y[keep], iterations=4)[0]
-        x0 = huber_lstsq(A[keep][:, :, 3:], y[keep], iterations=4)[0]
-        xs[b] = x[:3]
-        out = ~keep
-        gain[b] = loss(y[out] - A[out][:, :, 3:] @ x0) - loss(y[out] - A[out] @ x)
-    return xs, gain
+    return MountData(A, y, te[c + 1], r0, th_opt, th_gyro, d.dt[cp], cp)
 
 
 def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
-                    max_span=60.0, window=3.0, blocks=20, gyro_blocks=10, min_triplets=200, alpha=1e-3,
+                    max_span=60.0, window=3.0, blocks=20, gyro_blocks=40, min_triplets=200, alpha=1e-3,
                     min_correction=3e-3, rotation_uncertain=False) -> dict:
     """Estimate the IMU lever-arm correction and the gyro scale / misalignment from optical poses.
 
@@ -234,7 +210,8 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
         Longer recordings use only ``max_span`` s of data, in evenly spaced windows of ``window`` s
         (bounds the cost: the estimate needs a minute of motion, not an hour).
     blocks, gyro_blocks : int
-        Contiguous blocks of the lever arm's and of the gyro scale's jackknife.
+        Contiguous blocks of the lever arm's jackknife, and the most of the gyro scale's
+        (:func:`mocap.fusion.estimate_gyro_scale`).
     min_triplets : int
         Fewer frame triplets: not identifiable.
     alpha : float
@@ -280,7 +257,7 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     if data is None:
         return {"lever_arm": lever, "gyro_scale": {"pairs": 0, "identified": False}}
     A, y, r0 = data.A, data.y, data.lever_stated
-    gyro_out = estimate_gyro_scale(data.th_opt, data.th_gyro, data.h, blocks=gyro_blocks)
+    gyro_out = estimate_gyro_scale(data.th_opt, data.th_gyro, data.h, data.pair_index, blocks=gyro_blocks)
     T = len(y)
     lever["triplets"] = int(T)
     if T < max(min_triplets, 10 * blocks):
@@ -291,7 +268,7 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     e = np.linalg.norm(res, axis=1)
     rms = float(np.sqrt(np.median(e**2)))
     rms0 = float(np.sqrt(np.median(np.sum(res0**2, axis=1))))
-    xs, gains = _held_out(A, y, blocks, 1.5 * 1.4826 * np.median(e) * np.sqrt(1.5))
+    xs, gains = held_out_refits(A, y, 3, blocks, 1.5 * 1.4826 * np.median(e) * np.sqrt(1.5))
     gain, gain_sigma = float(gains.sum()), float(np.sqrt(blocks) * np.std(gains, ddof=1))
     cov = jackknife_spread(xs)
     delta = x[:3]

@@ -118,6 +118,34 @@ def _lstsq(M, y, min_pivot=1e-10):
     return np.linalg.lstsq(M, y, rcond=None)[0]
 
 
+def held_out_refits(A, y, k, blocks, c):
+    """Delete-one-block refits of the robust fit ``A x ≈ y`` with and without its first ``k`` columns
+    (the parameters tested; the rest are nuisance), over ``blocks`` contiguous blocks of rows.
+
+    Parameters: A (T, B, n), y (T, B), ``c`` the Huber threshold of the held-out loss (units of ``y``,
+    on a row's B-vector residual). Returns the tested parameters with each block left out
+    (blocks, k) and the held-out gain per block (blocks,): the Huber loss of the left-out block's
+    residuals predicted without the tested columns minus with them (units of ``y`` squared).
+    """
+    T = len(y)
+    edges = np.linspace(0, T, blocks + 1).astype(int)
+
+    def loss(r):
+        n = np.linalg.norm(r, axis=1)
+        return float(np.sum(np.where(n <= c, 0.5 * n**2, c * n - 0.5 * c**2)))
+
+    xs, gain = np.empty((blocks, k)), np.empty(blocks)
+    for b in range(blocks):
+        keep = np.ones(T, bool)
+        keep[edges[b]:edges[b + 1]] = False
+        x = huber_lstsq(A[keep], y[keep], iterations=4)[0]
+        x0 = huber_lstsq(A[keep][:, :, k:], y[keep], iterations=4)[0]
+        xs[b] = x[:k]
+        out = ~keep
+        gain[b] = loss(y[out] - A[out][:, :, k:] @ x0) - loss(y[out] - A[out] @ x)
+    return xs, gain
+
+
 def jackknife_spread(xs) -> np.ndarray:
     """The delete-one-block jackknife covariance (k, k) of the estimates ``xs`` (blocks, k), each
     with one block left out: ``(B − 1)/B Σ (x_b − x̄)(x_b − x̄)ᵀ``."""

@@ -161,3 +161,37 @@ def test_a_small_drift_on_a_short_session_is_found_from_the_innovations_and_name
     e, e0 = trajectory_errors(res.trajectory.between(truth.t[0], truth.t[-1]), truth), \
         trajectory_errors(clean.trajectory, truth)
     assert e["position_mm"] < 1.5 * e0["position_mm"] and e["orientation_deg"] < 1.5 * e0["orientation_deg"]
+
+
+def _gyro_pairs(seed, M, T=40.0, rate=30.0, sigma=np.deg2rad(0.3)):
+    """Frame pairs of strokes (1 s bursts about random axes, 2 s apart): the optical rotations from
+    orientations with ``sigma`` rad of noise, the gyro's read through the calibration ``M`` (it reads
+    ``(I + M)⁻¹ ω``); (th_opt, th_gyro, h)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, T, 1.0 / rate)
+    axis = rng.standard_normal((int(T / 3) + 1, 3))
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    phase = t % 3.0
+    speed = np.where(phase < 1.0, 10.0 * np.sin(np.pi * phase) ** 2, 0.0)
+    th = (speed[:, None] * axis[(t // 3).astype(int)] + 0.2 * rng.standard_normal((len(t), 3)))[:-1] / rate
+    q = [np.array([1.0, 0.0, 0.0, 0.0])]
+    for d in th:
+        q.append(quat.multiply(q[-1], quat.exp(d)))
+    noisy = quat.multiply(np.array(q), quat.exp(sigma * rng.standard_normal((len(t), 3))))
+    th_opt = quat.log(quat.multiply(quat.conjugate(noisy[:-1]), noisy[1:]))
+    return th_opt, th @ np.linalg.inv(np.eye(3) + M).T, np.full(len(th), 1.0 / rate)
+
+
+def test_gyro_scale_is_tested_against_enough_blocks_for_its_nine_entries():
+    """The gyro-scale test (F(9, blocks − 9) on a block jackknife, held-out gain) holds its level on
+    sessions without a fault and finds a 1 % scale error with a few mrad of misalignment."""
+    from mocap.fusion import estimate_gyro_scale
+    none = [estimate_gyro_scale(*_gyro_pairs(seed, np.zeros((3, 3)))) for seed in range(8)]
+    assert all(r["blocks"] >= 18 for r in none)
+    assert not any(r["identified"] for r in none)
+    assert np.mean([r["p_value"] < 0.05 for r in none]) <= 0.25
+    M = np.array([[0.01, 0.003, 0.0], [0.003, -0.01, 0.002], [0.0, 0.002, 0.01]])
+    for seed in range(2):
+        r = estimate_gyro_scale(*_gyro_pairs(100 + seed, M))
+        assert r["identified"] and r["p_value"] < 1e-3 and r["held_out_gain"] > r["held_out_gain_sigma"]
+        assert np.all(np.abs(r["matrix"] - M) < 4 * r["sigma"] + 1e-4)
