@@ -182,12 +182,12 @@ def _gyro_pairs(seed, M, T=40.0, rate=30.0, sigma=np.deg2rad(0.3)):
     return th_opt, th @ np.linalg.inv(np.eye(3) + M).T, np.full(len(th), 1.0 / rate)
 
 
-def test_gyro_scale_is_tested_against_enough_blocks_for_its_nine_entries():
-    """The gyro-scale test (F(9, blocks − 9) on a block jackknife, held-out gain) holds its level on
+def test_gyro_scale_is_tested_against_enough_blocks_for_its_six_entries():
+    """The gyro-scale test (F(6, blocks − 6) on a block jackknife, held-out gain) holds its level on
     sessions without a fault and finds a 1 % scale error with a few mrad of misalignment."""
     from mocap.fusion import estimate_gyro_scale
     none = [estimate_gyro_scale(*_gyro_pairs(seed, np.zeros((3, 3)))) for seed in range(8)]
-    assert all(r["blocks"] >= 18 for r in none)
+    assert all(r["blocks"] >= 12 for r in none)
     assert not any(r["identified"] for r in none)
     assert np.mean([r["p_value"] < 0.05 for r in none]) <= 0.25
     M = np.array([[0.01, 0.003, 0.0], [0.003, -0.01, 0.002], [0.0, 0.002, 0.01]])

@@ -201,7 +201,8 @@ def test_lever_arm_and_gyro_scale_are_recovered_from_closed_form_motion():
     t = np.arange(0.0, 30.0, 1 / 400)
     obs = observe(m, np.arange(0.004, 30.0, 1 / 60), rig, pos_sigma=2e-4, rot_sigma=np.deg2rad(0.03), seed=4)
     offset = np.array([0.006, -0.008, 0.004])                  # paddle frame: the session is wrong by this
-    M = np.array([[4e-3, 1e-3, 0.0], [-1e-3, -3e-3, 2e-3], [0.0, 1.5e-3, 2e-3]])
+    # symmetric: a rotation of the gyro's axes (the antisymmetric part) is the mount rotation's estimate
+    M = np.array([[4e-3, 1e-3, 0.0], [1e-3, -3e-3, 2e-3], [0.0, 2e-3, 2e-3]])
     for true_offset, true_M in ((np.zeros(3), np.zeros((3, 3))), (offset, M)):
         gyro, accel = m.imu(t, rig.gravity, pad.imu_position + true_offset, pad.imu_quaternion)
         # the gyro reads (I + M)⁻¹ ω: a calibration M makes (I + M) gyro the true rate
