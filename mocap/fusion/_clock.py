@@ -84,7 +84,9 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
     Applied when the offset correction is at least ``min_offset`` s and ``significance`` sigmas or
     the drift correction at least ``min_drift`` ppm and ``significance`` sigmas, and the
     innovations got smaller; then ``timing`` holds the total correction (all stages) as one line in
-    the IMU stamps: ``offset_s`` = ``offset_at_ref_s`` at ``t_ref_s``, ``drift_ppm``. A drift whose
+    the IMU stamps: ``offset_s`` = ``offset_at_ref_s`` at ``t_ref_s``, ``drift_ppm``. When that total
+    passes neither test (the innovations undid an earlier stage), the IMU stamps are returned and
+    nothing is applied. A drift whose
     sigma exceeds ``uncertain_ppm`` is flagged ``drift_uncertain`` (a warning). ``share``
     (:class:`mocap.fusion.SharedPreintegration`): keeps the preintegration of the run on ``t`` itself
     for the caller's final pass (used only when the times are returned unchanged)."""
@@ -104,6 +106,14 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
     est["applied"] = True
     t_new = t + est["offset_s"] + 1e-6 * est["drift_ppm"] * (t - est["t_ref_s"])
     slope, at_ref = np.polyfit(t_stamp - est["t_ref_s"], t_new - t_stamp, 1)
+    if abs(at_ref) < max(min_offset, significance * sd) and abs(1e6 * slope) < max(min_drift, significance * sk):
+        # the innovations undo the earlier stages' correction: in all, the clocks agree (no warnings that
+        # cancel each other, e.g. 'offset -0.0 ± 0.0 ms' and 'drift -1 ± 3 ppm applied')
+        est["applied"] = False
+        timing.update(applied=False, drift_applied=False, offset_s=float(at_ref), offset_at_ref_s=float(at_ref),
+                      t_ref_s=est["t_ref_s"], offset_sigma_s=sd,
+                      drift_ppm=1e6 * float(slope), drift_sigma_ppm=sk, method=f"{timing.get('method', 'gyro')} + innovations")
+        return t_stamp
     timing.update(applied=True, offset_s=float(at_ref), offset_at_ref_s=float(at_ref), t_ref_s=est["t_ref_s"],
                   offset_sigma_s=sd, method=f"{timing.get('method', 'gyro')} + innovations")
     if abs(1e6 * slope) >= max(min_drift, significance * sk) or timing.get("drift_applied"):
