@@ -45,32 +45,62 @@ def imu_noise(rec, t, gyro, accel, rest=None) -> dict:
 
 def matched_variances(nu, hph, floor, cap=25.0) -> np.ndarray:
     """Measurement variance ``r`` per column of ``nu``, ``hph`` ``(N, C)`` with
-    ``mean(min(ν² / (hph + r), cap)) = 1`` over the column's finite rows (bisection in log r, the
-    columns side by side): ``(C,)``, NaN where a column has fewer than 10; at least ``floor²``
-    (``floor`` a scalar or one per column). ``(N, M, C)`` inputs (one row per marker, markers3d) pool
-    the ``M`` rows of each epoch.
+    ``mean(min(ν² / (hph + r), cap)) = 1`` over the column's finite rows: ``(C,)``, NaN where a
+    column has fewer than 10; at least ``floor²`` (``floor`` a scalar or one per column). ``(N, M,
+    C)`` inputs (one row per marker, markers3d) pool the ``M`` rows of each epoch.
 
     Normalising each innovation by its own predicted variance makes the estimate insensitive to how
     the filter's uncertainty varies over the windows; the cap trims outliers (spurious matches).
+    The root in ``log r`` is bracketed as a bisection would bracket it and found by the Illinois
+    method (:func:`_matched_variance`): equal to a 60-step bisection to 1e-12 relative in ``r`` in
+    about a quarter of its evaluations.
     """
     C = nu.shape[-1]
     nu, hph = nu.reshape(-1, C), hph.reshape(-1, C)
     floor = np.broadcast_to(np.asarray(floor, float), (C,))
-    rows, col = np.nonzero(np.isfinite(nu) & np.isfinite(hph))      # the finite entries only (most are NaN)
-    nu2, hph = nu[rows, col] ** 2, np.maximum(hph[rows, col], 0.0)
-    n = np.bincount(col, minlength=C)
-    f = lambda r: np.bincount(col, np.minimum(nu2 / (hph + r[col]), cap), minlength=C) / np.maximum(n, 1) - 1.0
-    f2 = floor ** 2
-    top = np.zeros(C)
-    np.maximum.at(top, col, nu2)
-    lo, hi = np.log(f2), np.log(np.maximum(top, f2 * 4))
-    at_floor = f(f2) <= 0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        up = f(np.exp(mid)) > 0
-        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
-    r = np.where(at_floor, f2, np.exp(0.5 * (lo + hi)))
-    return np.where(n < 10, np.nan, r)
+    r = np.full(C, np.nan)
+    for c in range(C):
+        ok = np.isfinite(nu[:, c]) & np.isfinite(hph[:, c])       # the finite entries only (most are NaN)
+        if np.count_nonzero(ok) >= 10:
+            r[c] = _matched_variance(nu[ok, c] ** 2, np.maximum(hph[ok, c], 0.0), float(floor[c]) ** 2, cap)
+    return r
+
+
+def _matched_variance(nu2, hph, f2, cap, rtol=1e-14, max_steps=200) -> float:
+    """The ``r ≥ f2`` of one column (:func:`matched_variances`; ``nu2``, ``hph`` (K,) finite):
+    ``f2`` when the mean at ``f2`` is at most 1, else the root of ``g(s) = mean(min(ν² / (hph +
+    eˢ), cap)) − 1`` (decreasing in ``s``) in ``[log f2, log max(max ν², 4 f2)]`` by the Illinois
+    method (regula falsi halving the weight of an end kept twice; a bisection step when the bracket
+    does not halve in two steps) until the bracket is ``rtol`` wide (relative)."""
+    g = lambda s: float(np.mean(np.minimum(nu2 / (hph + np.exp(s)), cap))) - 1.0
+    lo, hi = float(np.log(f2)), float(np.log(max(float(np.max(nu2)), 4.0 * f2)))
+    g_lo = g(lo)
+    if g_lo <= 0:
+        return f2
+    g_hi = g(hi)
+    if g_hi > 0:                    # no sign change (a bisection ends at the top)
+        return float(np.exp(hi))
+    kept, width = 0, hi - lo
+    for step in range(max_steps):
+        if hi - lo <= rtol * max(1.0, abs(lo), abs(hi)):
+            break
+        x = (lo * g_hi - hi * g_lo) / (g_hi - g_lo)
+        if step % 2 == 0:           # every second step: the bracket must have halved
+            if hi - lo > 0.5 * width:
+                x = 0.5 * (lo + hi)
+            width = hi - lo
+        if not lo < x < hi:
+            x = 0.5 * (lo + hi)
+        gx = g(x)
+        if gx == 0:
+            return float(np.exp(x))
+        if gx > 0:
+            lo, g_lo = x, gx
+            g_hi, kept = (0.5 * g_hi if kept == 1 else g_hi), 1
+        else:
+            hi, g_hi = x, gx
+            g_lo, kept = (0.5 * g_lo if kept == -1 else g_lo), -1
+    return float(np.exp(0.5 * (lo + hi)))
 
 
 def matched_noise(records, floor) -> np.ndarray | None:

@@ -141,32 +141,42 @@ _LAST_ROWS: list = []
 """The last few :func:`_prepared_rows` (weak references to the ``pix_*`` arrays read, key, arrays),
 the newest last."""
 _CACHED_ROWS, _CACHED_RANGES = 100_000, 4
-"""Prepared row ranges up to this many rows are kept, this many of them (the innovation timing's
-passes on a short session, the calibration windows of both rounds), not a long session's main pass."""
+"""Sessions of up to this many pixel rows are prepared whole, once, and every run's range is a slice
+of that (the calibration windows, the stated-mount check's window, the innovation timing's passes
+and the final pass of a short session); of longer ones no range is kept (a long session's main
+pass). This many preparations are kept (a few recordings or camera sets side by side)."""
 
 
-def _prepared_rows(obs, cams: StackedCameras, rows, row0: int, row1: int) -> tuple:
-    """The pixel rows ``rows`` (the frame-ordered rows ``row0:row1``) prepared for the filter:
-    ``(marker_camera (K,), normalised (K, 2), D (K, 2, 2), converged (K,))``
-    (:meth:`StackedCameras.undistort`). The timing and calibration passes filter the same rows with
-    the same intrinsics several times; the last few preparations of at most ``_CACHED_ROWS`` rows
-    are kept and returned again (read only by the filter)."""
+def _prepared_rows(obs, cams: StackedCameras, order, row0: int, row1: int) -> tuple:
+    """The pixel rows ``order[row0:row1]`` (``order``: every row, frame-ordered) prepared for the
+    filter: ``(marker_camera (K,), normalised (K, 2), D (K, 2, 2), converged (K,))``
+    (:meth:`StackedCameras.undistort`; each row on its own, so a slice of all rows' preparation is
+    the preparation of the slice, bit for bit). The timing and calibration passes filter the rows
+    of the same session with the same intrinsics several times: a session of at most
+    ``_CACHED_ROWS`` rows is prepared whole once, and its slices are returned (read only by the
+    filter)."""
+    if len(order) > _CACHED_ROWS:
+        return _prepare(obs, cams, order[row0:row1])
     arrays = (obs.pix_uv, obs.pix_frame, obs.pix_camera, obs.pix_marker)
-    key = (row0, row1, cams.n, cams.K.tobytes(), cams.dist.tobytes())
+    key = (len(order), cams.n, cams.K.tobytes(), cams.dist.tobytes())
     for refs, last_key, prepared in _LAST_ROWS:
         if last_key == key and all(r() is a for r, a in zip(refs, arrays)):
-            return prepared
+            return tuple(a[row0:row1] for a in prepared)
+    prepared = _prepare(obs, cams, order)
+    try:
+        entry = ([weakref.ref(a) for a in arrays], key, prepared)
+    except TypeError:           # not weak-referenceable (a list): not kept
+        return tuple(a[row0:row1] for a in prepared)
+    _LAST_ROWS[:] = [e for e in _LAST_ROWS if all(r() is not None for r in e[0])][-(_CACHED_RANGES - 1):]
+    _LAST_ROWS.append(entry)
+    return tuple(a[row0:row1] for a in prepared)
+
+
+def _prepare(obs, cams: StackedCameras, rows) -> tuple:
+    """:func:`_prepared_rows` of the pixel rows ``rows`` (K,), computed."""
     camera = np.asarray(obs.pix_camera, np.int64)[rows]
     marker_camera = np.asarray(obs.pix_marker, np.int64)[rows] * cams.n + camera
-    prepared = (marker_camera,) + cams.undistort(camera, np.asarray(obs.pix_uv, float)[rows])
-    if row1 - row0 <= _CACHED_ROWS:
-        try:
-            entry = ([weakref.ref(a) for a in arrays], key, prepared)
-        except TypeError:           # not weak-referenceable (a list): not kept
-            return prepared
-        _LAST_ROWS[:] = [e for e in _LAST_ROWS if all(r() is not None for r in e[0])][-(_CACHED_RANGES - 1):]
-        _LAST_ROWS.append(entry)
-    return prepared
+    return (marker_camera,) + cams.undistort(camera, np.asarray(obs.pix_uv, float)[rows])
 
 
 class PixelModel(MeasurementModel):
@@ -225,8 +235,7 @@ class PixelModel(MeasurementModel):
         # frame only the pinhole part is linearised); row r is at r - row0 in the prepared arrays
         f0, f1 = (0, n_frames) if frames is None else frames
         self.row0, row1 = int(self.starts[f0]), int(self.starts[max(f1, f0)])
-        rows = order[self.row0:row1]
-        self.marker_camera, self.normalised, self.D, self.converged = _prepared_rows(obs, self.cams, rows, self.row0,
+        self.marker_camera, self.normalised, self.D, self.converged = _prepared_rows(obs, self.cams, order, self.row0,
                                                                                      row1)
         self.sigma2 = float(pixel_sigma) ** 2
         self.rdiag = np.full(2 * max(np.max(np.diff(self.starts[f0:max(f1, f0) + 1]), initial=0), 1), self.sigma2)

@@ -201,26 +201,30 @@ def test_huber_lstsq_matches_the_numpy_loop():
     np.testing.assert_allclose(huber_lstsq(A, y, iterations=2)[0], _huber_numpy(A, y, iterations=2)[0], atol=1e-9)
 
 
-def test_pixel_rows_are_prepared_once_per_rows_and_intrinsics(session):
-    """The pixel model keeps the last run's undistorted rows: a second model over the same frames
-    reuses them, other frames or other intrinsics prepare their own, equal to a fresh preparation."""
+def test_pixel_rows_are_prepared_once_per_session_and_intrinsics(session):
+    """The pixel model prepares (undistorts) a short session's rows once: a second model over the same
+    frames reuses them, one over part of the frames gets a slice of them, bit for bit a fresh
+    preparation of that part alone; other intrinsics prepare their own."""
     from dataclasses import replace
 
     from mocap.fusion import PaddleInSensorFrame, PixelModel
+    from mocap.fusion import _pixels
     rec, obs = session
     geometry, cams, F = PaddleInSensorFrame.of(rec.rig.paddle), rec.rig.cameras, len(obs.t)
     a = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(0, F))
     b = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(0, F))
-    assert b.normalised is a.normalised and b.D is a.D
-    part = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F // 2, F))
-    assert part.normalised is not a.normalised
-    np.testing.assert_array_equal(part.normalised, a.normalised[part.row0 - a.row0:])
+    assert np.shares_memory(b.normalised, a.normalised) and np.shares_memory(b.D, a.D)
+    part = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F // 3, F // 2))
+    assert part.row0 > 0 and np.shares_memory(part.normalised, a.normalised)
+    alone = _pixels._prepare(obs, part.cams, _pixels.frame_order(obs.pix_frame)[part.row0:part.row0 + len(part.D)])
+    for got, fresh in zip((part.marker_camera, part.normalised, part.D, part.converged), alone):
+        np.testing.assert_array_equal(got, fresh)
     K = cams[0].K.copy()
     K[0, 0] *= 1.01
     moved = [replace(cams[0], K=K)] + list(cams[1:])
     c = PixelModel(obs, geometry, moved, 0.5, 0.999, frames=(0, F))
     first = np.asarray(obs.pix_camera)[np.argsort(np.asarray(obs.pix_frame), kind="stable")] == 0
-    assert c.normalised is not a.normalised
+    assert not np.shares_memory(c.normalised, a.normalised)
     assert not np.allclose(c.normalised[first], a.normalised[first])
     np.testing.assert_array_equal(c.normalised[~first], a.normalised[~first])
 
@@ -372,3 +376,40 @@ def test_matched_variances_pools_per_marker_rows():
     r3 = matched_variances(nu, hph, 1e-6)
     np.testing.assert_array_equal(r3, matched_variances(nu.reshape(-1, 3), hph.reshape(-1, 3), 1e-6))
     np.testing.assert_allclose(np.sqrt(r3), [1e-3, 2e-3, 3e-3], rtol=0.1)
+
+
+def _matched_variances_bisection(nu, hph, floor, cap=25.0):
+    """The 60-step bisection in log r that ``matched_variances`` replaced (all columns side by side)."""
+    C = nu.shape[-1]
+    nu, hph = nu.reshape(-1, C), hph.reshape(-1, C)
+    floor = np.broadcast_to(np.asarray(floor, float), (C,))
+    rows, col = np.nonzero(np.isfinite(nu) & np.isfinite(hph))
+    nu2, hph = nu[rows, col] ** 2, np.maximum(hph[rows, col], 0.0)
+    n = np.bincount(col, minlength=C)
+    f = lambda r: np.bincount(col, np.minimum(nu2 / (hph + r[col]), cap), minlength=C) / np.maximum(n, 1) - 1.0
+    f2, top = floor ** 2, np.zeros(C)
+    np.maximum.at(top, col, nu2)
+    lo, hi = np.log(f2), np.log(np.maximum(top, f2 * 4))
+    at_floor = f(f2) <= 0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        up = f(np.exp(mid)) > 0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    return np.where(n < 10, np.nan, np.where(at_floor, f2, np.exp(0.5 * (lo + hi))))
+
+
+def test_matched_variances_equal_the_bisection():
+    """The Illinois root of ``matched_variances`` is the 60-step bisection's to 1e-12 relative, on
+    columns of every kind: outliers beyond the cap, at the floor, too few finite rows."""
+    from mocap.fusion import matched_variances
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        N, C = int(rng.integers(5, 2000)), int(rng.integers(1, 7))
+        scale = 10 ** rng.uniform(-4, 1, C)
+        nu = rng.normal(0, scale, (N, C)) * np.where(rng.random((N, C)) < 0.05, rng.uniform(1, 30), 1)
+        hph = 10 ** rng.uniform(-10, 0, (N, C)) * scale ** 2 * rng.uniform(0, 3)
+        nu[rng.random((N, C)) < rng.uniform(0, 0.9)] = np.nan
+        floor = 10 ** rng.uniform(-6, 0, C) * scale * rng.uniform(0, 2)
+        got, want = matched_variances(nu, hph, floor), _matched_variances_bisection(nu, hph, floor)
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        np.testing.assert_allclose(got, want, rtol=1e-12)
