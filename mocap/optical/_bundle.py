@@ -115,7 +115,7 @@ class _Problem:
             if cameras and s is not None:
                 Jc[sel, :, 6 * s:6 * s + 3] = -J @ quat.skew(xc) @ _left_jacobian(dcam[s, :3])
                 Jc[sel, :, 6 * s + 3:6 * s + 6] = -dX[sel]
-        Jp = np.concatenate([-np.einsum("kai,kij->kaj", dX, quat.skew(X - p[self.f])), dX], axis=2)
+        Jp = np.concatenate([-_rows_times(dX, quat.skew(X - p[self.f])), dX], axis=2)
         return Jp, Jc
 
 
@@ -124,18 +124,37 @@ def _sum_by_frame(starts, A):
     return np.add.reduceat(A, starts, axis=0)
 
 
+def _rows_times(A, B):
+    """``einsum("kab,kbi->kai", A, B)`` (per observation ``A[k] @ B[k]``, ``A`` (K, a, b), ``B`` (K,
+    b, i)) as the ``b`` products summed in einsum's order, the same values (the inner dimension is 2
+    or 3: a few broadcast products are 2-4× faster than einsum's general loop)."""
+    out = A[:, :, 0, None] * B[:, None, 0, :]
+    for b in range(1, A.shape[2]):
+        out += A[:, :, b, None] * B[:, None, b, :]
+    return out
+
+
+def _outer_sum(A, B):
+    """``einsum("kai,kaj->kij", A, B)`` (per observation ``A[k]ᵀ B[k]``, ``A`` (K, a, i), ``B`` (K,
+    a, j)) as :func:`_rows_times` computes it: the same values."""
+    out = A[:, 0, :, None] * B[:, 0, None, :]
+    for a in range(1, A.shape[1]):
+        out += A[:, a, :, None] * B[:, a, None, :]
+    return out
+
+
 def _blocks(Jp, Jc, r, w, starts, W=None):
     """Weighted normal-equation blocks: H_ff (F,6,6), H_fc (F,6,6n), H_cc, g_f (F,6), g_c; the
     gradient weighted by ``w`` (K,), the curvature by ``W`` (K, 2, 2) when given (else by ``w``).
     ``Jc`` None (the poses alone): H_fc, H_cc and g_c are None."""
     g_f = _sum_by_frame(starts, -np.einsum("kai,ka->ki", Jp, r * w[:, None]))
-    JpW = Jp * w[:, None, None] if W is None else np.einsum("kab,kbi->kai", W, Jp)
-    Hff = _sum_by_frame(starts, np.einsum("kai,kaj->kij", JpW, Jp))
+    JpW = Jp * w[:, None, None] if W is None else _rows_times(W, Jp)
+    Hff = _sum_by_frame(starts, _outer_sum(JpW, Jp))
     if Jc is None:
         return Hff, None, None, g_f, None
     g_c = -np.einsum("kai,ka->i", Jc, r * w[:, None])
-    JcW = Jc * w[:, None, None] if W is None else np.einsum("kab,kbi->kai", W, Jc)
-    Hfc = _sum_by_frame(starts, np.einsum("kai,kaj->kij", JpW, Jc))
+    JcW = Jc * w[:, None, None] if W is None else _rows_times(W, Jc)
+    Hfc = _sum_by_frame(starts, _outer_sum(JpW, Jc))
     return Hff, Hfc, np.einsum("kai,kaj->ij", JcW, Jc), g_f, g_c
 
 

@@ -413,3 +413,15 @@ def test_matched_variances_equal_the_bisection():
         got, want = matched_variances(nu, hph, floor), _matched_variances_bisection(nu, hph, floor)
         np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
         np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_bundle_products_equal_einsum():
+    """The camera check's bundle adjustment forms its per-observation products by broadcasting
+    instead of einsum: the same values, bit for bit."""
+    from mocap.optical._bundle import _outer_sum, _rows_times
+    rng = np.random.default_rng(4)
+    K = 500
+    W, Jp, dX, S = (rng.normal(size=(K,) + s) * 10 ** rng.uniform(-3, 3) for s in ((2, 2), (2, 6), (2, 3), (3, 3)))
+    np.testing.assert_array_equal(_rows_times(W, Jp), np.einsum("kab,kbi->kai", W, Jp))
+    np.testing.assert_array_equal(_rows_times(dX, S), np.einsum("kai,kij->kaj", dX, S))
+    np.testing.assert_array_equal(_outer_sum(Jp, Jp), np.einsum("kai,kaj->kij", Jp, Jp))
