@@ -11,6 +11,11 @@ buffer, ``Φ P`` in ``PhiP``):
   restarts the pose);
 - exit 2: the update is done (posterior in ``P``) but the prior is not numerically positive
   definite, so the RTS gain needs the least-squares fallback.
+
+numba's cache of the kernel holds the kernels it calls (:mod:`mocap.fusion._kernels`,
+:mod:`mocap.fusion._model_kernels`) compiled in, and is checked against this file's time stamp
+only: a change to them comes with a change here (this line, last for the gated update's
+forward-solved posterior), or a warm cache keeps running the old code.
 """
 from __future__ import annotations
 

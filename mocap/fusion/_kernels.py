@@ -201,17 +201,23 @@ def _cho_solve(L, n, B, k):
     """``B[:n, :k] ← A⁻¹ B`` with the Cholesky factor ``L`` of ``A``: forward and back substitution,
     a row of ``B`` at a time (the inner loops run along the rows, which vectorises; every element
     gets the same operations in the same order as column by column)."""
-    for i in range(n):
-        for m in range(i):
-            f = L[i, m]
+    _forward_solve(L, n, B, k)
+    for i in range(n - 1, -1, -1):
+        for m in range(i + 1, n):
+            f = L[m, i]
             for c in range(k):
                 B[i, c] -= f * B[m, c]
         d = L[i, i]
         for c in range(k):
             B[i, c] = B[i, c] / d
-    for i in range(n - 1, -1, -1):
-        for m in range(i + 1, n):
-            f = L[m, i]
+
+
+@njit(cache=True)
+def _forward_solve(L, n, B, k):
+    """``B[:n, :k] ← L⁻¹ B`` (forward substitution, as the first half of :func:`_cho_solve`)."""
+    for i in range(n):
+        for m in range(i):
+            f = L[i, m]
             for c in range(k):
                 B[i, c] -= f * B[m, c]
         d = L[i, i]
@@ -325,11 +331,11 @@ def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, h
     L = np.zeros((mk, mk))
     if not cholesky_into(Ss, mk, L):
         return -1, 0.0, 0
-    _cho_solve(L, mk, X, n + 1)
+    _forward_solve(L, mk, X, n + 1)         # X = L⁻¹ [ν, H P] (S = L Lᵀ)
     nis = 0.0
     for a in range(mk):
-        nis += nu[rows[a]] * X[a, 0]
-    _posterior(P, PHt, rows, mk, X, P_out, dx)
+        nis += X[a, 0] * X[a, 0]
+    _posterior(P, mk, X, P_out, dx)
     return 1, nis, mk
 
 
@@ -357,29 +363,29 @@ def _innovation_covariance(P, H):
 
 
 @njit(cache=True)
-def _posterior(P, PHt, rows, mk, X, P_out, dx):
-    """``dx = P Hᵀ S⁻¹ ν`` and ``P_out = P − P Hᵀ S⁻¹ H P`` (symmetrised) from the solved ``X = S⁻¹ [ν, H P]``
-    over the accepted ``rows[:mk]``."""
+def _posterior(P, mk, X, P_out, dx):
+    """``dx = P Hᵀ S⁻¹ ν = Yᵀ y`` and ``P_out = P − P Hᵀ S⁻¹ H P = P − Yᵀ Y`` (``P`` symmetrised) from
+    the forward-solved ``X = L⁻¹ [ν, H P] = [y, Y]`` (``S = L Lᵀ``, the accepted rows ``mk``): the
+    textbook products to rounding, half the multiply-adds of a full solve and product, and exactly
+    symmetric."""
     n = P.shape[0]
+    for i in range(n):
+        dx[i] = 0.0
+    for a in range(mk):
+        f = X[a, 0]
+        for i in range(n):
+            dx[i] += X[a, 1 + i] * f
     acc = np.empty(n)
     for i in range(n):
-        s = 0.0
+        acc[i:] = 0.0
         for a in range(mk):
-            s += PHt[i, rows[a]] * X[a, 0]
-        dx[i] = s
-    for i in range(n):
-        acc[:] = 0.0
-        for a in range(mk):
-            f = PHt[i, rows[a]]
-            for j in range(n):
+            f = X[a, 1 + i]
+            for j in range(i, n):
                 acc[j] += f * X[a, 1 + j]
-        for j in range(n):
-            P_out[i, j] = P[i, j] - acc[j]
-    for i in range(n):
-        for j in range(i + 1, n):
-            sym = 0.5 * (P_out[i, j] + P_out[j, i])
-            P_out[i, j] = sym
-            P_out[j, i] = sym
+        for j in range(i, n):
+            v = 0.5 * (P[i, j] + P[j, i]) - acc[j]
+            P_out[i, j] = v
+            P_out[j, i] = v
 
 
 @njit(cache=True)

@@ -8,6 +8,8 @@ of arrays the model class's ``kernel()`` returns. Each returns ``(status, nis, d
 n_gated, associated)``: status 1 updated, 0 every block gated, 2 nothing to update with, −1 the
 frame needs the Python path (a covariance not positive definite, a rotation near π); ``associated``
 the raw blobs the pixel model labelled by the prediction (a frame the optical tracker left unlabelled).
+Their numba cache holds :func:`mocap.fusion._kernels.gated_update` compiled in (checked against
+this file's time stamp only: see :mod:`mocap.fusion._epoch_loop`).
 """
 from __future__ import annotations
 
