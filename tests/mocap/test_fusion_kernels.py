@@ -418,7 +418,8 @@ def test_matched_variances_equal_the_bisection():
 def test_bundle_products_equal_einsum():
     """The camera check's bundle adjustment forms its per-observation products by broadcasting
     instead of einsum: the same values, bit for bit."""
-    from mocap.optical._bundle import _outer_sum, _rows_times
+    from mocap.optical import _bundle
+    _outer_sum, _rows_times = _bundle._outer_sum, _bundle._rows_times
     rng = np.random.default_rng(4)
     K = 500
     W, Jp, dX, S = (rng.normal(size=(K,) + s) * 10 ** rng.uniform(-3, 3) for s in ((2, 2), (2, 6), (2, 3), (3, 3)))
