@@ -18,9 +18,11 @@ velocity change at the paddle.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 
 from ._flight import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, FlightField,
                       crossing_fraction, impact, rk4_step)
@@ -437,6 +439,20 @@ class _ReturnProblem:
         return _Candidates(f, n, vp, vo, wo, P, V)
 
 
+def _lstsq(J: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``np.linalg.lstsq(J, f, rcond=None)[0]`` for a (m, k) ``J`` and (m,) ``f``: the same LAPACK
+    call (gelsd, rcond = eps max(m, k)) without numpy's argument handling (~30 us of a Newton step);
+    numpy's own call where the result is not finite (it raises as before)."""
+    rcond = np.finfo(float).eps * max(J.shape)
+    x = _umath_linalg.lstsq(J, f[:, None], rcond, signature="ddd->ddid")[0][:, 0]
+    return x if np.isfinite(x).all() else np.linalg.lstsq(J, f, rcond=None)[0]
+
+
+def _norm(f: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 1-D float array, as numpy computes it: sqrt(f · f)."""
+    return math.sqrt(f.dot(f))
+
+
 def _newton(problem: _ReturnProblem, x: np.ndarray, iterations: int, tolerance: float) -> _Candidate:
     """Newton's method with a finite-difference Jacobian and a backtracking line search from ``x``;
     returns the last accepted candidate (the start if none is)."""
@@ -454,19 +470,19 @@ def _newton(problem: _ReturnProblem, x: np.ndarray, iterations: int, tolerance: 
             if not np.isfinite(fj).all():
                 break
             J = ((fj - f0) / eps[:, None]).T                        # (eq, m)
-        step, *_ = np.linalg.lstsq(J, f0, rcond=None)
+        step = _lstsq(J, f0)
         step = np.clip(step, -0.3, 0.3)
         # backtracking line search (steps 1, 1/2, ..., 1/32), evaluated in batches of three with
         # the finite-difference probes around the full step: one flight integration per Newton
         # iteration when the full step is taken (the usual case), the same iterates as one by one
         accepted = None
-        norm0 = np.linalg.norm(f0)
+        norm0 = _norm(f0)
         for first_step in (0, 3):
             cand = x - step / (2.0 ** np.arange(first_step, first_step + 3))[:, None]
             ev = problem.evaluate(np.vstack([cand, cand[0] + probes]) if first_step == 0 else cand)
             F = ev.residual
             for j in range(3):
-                if np.isfinite(F[j]).all() and np.linalg.norm(F[j]) < norm0:
+                if np.isfinite(F[j]).all() and _norm(F[j]) < norm0:
                     accepted = (first_step + j, j)
                     break
             if accepted is not None:

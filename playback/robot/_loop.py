@@ -50,18 +50,22 @@ class CompiledLoop:
         self.fp = np.array([dt, c.gain / dt, c.weighting.limits.max_term, body.gain, body.max_term, body.influence,
                             body.lever, body.tolerance, body.contact, body.influence + body.lookahead,
                             net.step / net.epsilon, net.atol, net.rtol])
-        self.fs = np.zeros(5)
-        self.ist = np.zeros(14, dtype=np.int64)
+        L = len(arm.arm_link_indices)
+        # the loop's state and scratch arrays, made once per controller (a track makes one loop per
+        # snapshot, the loops of a controller never overlap); the state is set before each use
+        scratch = getattr(c, "_loop_scratch", None)
+        if scratch is None or len(scratch[3][1]) != L:
+            # body witness points (q_query, k, local, N, body, d, P): committed and a fresh query's
+            scratch = c._loop_scratch = (np.zeros(5), np.zeros(14, dtype=np.int64), control_work(), *(
+                (np.zeros(7), np.zeros(L, dtype=np.int64), np.zeros((L, 3)), np.zeros((L, 3)), np.zeros((L, 3)),
+                 np.zeros(L), np.zeros((L, 3))) for _ in range(2)), np.zeros(7))
+        self.fs, self.ist, self.work, self.wit, self.fresh, self._zeros = scratch
+        self.fs[:] = 0.0
+        self.ist[:] = 0
         self.closed = c.solver == "closed"
         self.ist[[IS_MODE, IS_MAX_ITER, IS_WARM, IS_SETTLE, IS_COMPILED, IS_SOLVER, IS_SNS]] = (
             self.mode, net.max_iter, net.warm_start, net.settle,
             body.distances == "compiled" and arm.shape_arrays is not None, self.closed, c.velocity_limiting == "sns")
-        self.work = control_work()
-        L = len(arm.arm_link_indices)
-        # body witness points (q_query, k, local, N, body, d, P): committed and a fresh query's
-        self.wit, self.fresh = ((np.zeros(7), np.zeros(L, dtype=np.int64), np.zeros((L, 3)), np.zeros((L, 3)),
-                                 np.zeros((L, 3)), np.zeros(L), np.zeros((L, 3))) for _ in range(2))
-        self._zeros = np.zeros(7)
         # pybullet-only arms pass shapes that are never queried (IS_COMPILED 0)
         self._shapes = arm.shape_arrays if arm.shape_arrays is not None else _no_shapes()
 
