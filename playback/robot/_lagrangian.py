@@ -32,8 +32,10 @@ u⁺ = D⁻¹(u − rJᵀv⁺) — no (n+m)² inverse, two m × m triangular sol
 the network settles in 1–15 steps).  A network that has not settled by then (badly scaled W makes
 some modes slow: 43 000 steps were seen on strokes that need the null space hard) is replaced by
 its equilibrium, solved directly (v* = −(J W⁻¹ Jᵀ)⁻¹ ẋ, u* = −W⁻¹ Jᵀ v*, one Cholesky); ``settled_``
-says which.  Either way the returned u meets the stopping rule's constraint residual, and it is
-within the stopping rule's tolerance of the equilibrium the unbounded network converges to.
+says which.  Either way the returned u is within the stopping rule's tolerance of the equilibrium
+the unbounded network converges to, and meets the stopping rule's constraint residual unless
+round-off forbids it: for an ill-conditioned J (cond ≈ 10³) the equilibrium solved directly in
+floats already leaves ‖J u − ẋ‖∞ ≈ 10⁻¹⁰, and the network ends within 2× of that.
 (The multipliers v converge too but are not needed to this precision.)  ``residual_`` reports
 ‖W u + Jᵀ v‖∞ / max(w) + ‖J u − ẋ‖∞.
 Defaults: ε = 1 µs (an analog network's time constant), h = 0.1 s of network time, so r = h/ε = 10⁵.

@@ -1,7 +1,7 @@
 """The compiled IK kernels against the numpy code they replaced (reference copies kept here only)."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 from scipy.linalg.lapack import dgetrf, dgetri
 
 from mocap.base.rotations import cross, log_matrix
@@ -66,6 +66,7 @@ def test_one_pass_kinematics_equal_the_numpy_chain(arm, q):
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.floats(1.0, 1e4), st.booleans())
+@example(1076, 170.0, False)
 def test_network_equals_the_step_doubling_network(seed, spread, warm):
     rng = np.random.default_rng(seed)
     J = rng.normal(size=(6, 7))
@@ -79,7 +80,11 @@ def test_network_equals_the_step_doubling_network(seed, spread, warm):
     u = net.solve(J, xdot, w)
     scale = max(1.0, np.abs(u_old).max())
     assert np.abs(u - u_old).max() <= 1e-8 * scale
-    assert np.abs(J @ u - xdot).max() <= 1e-12 + 1e-10 * np.abs(xdot).max() + 1e-12 * scale
+    # the stopping rule's residual, or (ill-conditioned J: seed 1076, spread 170, cond 829 hit 1.5e-10)
+    # within 2x of the round-off floor: the residual of the closed-form equilibrium in floats
+    u_eq = (J / w).T @ np.linalg.solve((J / w) @ J.T, xdot)
+    floor = np.abs(J @ u_eq - xdot).max()
+    assert np.abs(J @ u - xdot).max() <= max(1e-12 + 1e-10 * np.abs(xdot).max() + 1e-12 * scale, 2.0 * floor)
     assert net.n_iter_ <= net.max_iter
 
 
