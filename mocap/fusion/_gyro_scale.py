@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base import rotations as quat
-from ._robust import held_out_refits, huber_lstsq, jackknife_p_value, jackknife_spread, wald_chi2
+from ._robust import held_out_test, huber_lstsq
 
 
 def _chains(th_opt, th_gyro, h, index, length) -> tuple:
@@ -123,12 +123,10 @@ def estimate_gyro_scale(th_opt, th_gyro, h, index=None, span=0.6, min_angle=0.05
     x, res, _ = huber_lstsq(A, y)
     _, res0, _ = huber_lstsq(A[:, :, 6:], y)
     e = np.linalg.norm(res, axis=1)
-    xs, gains = held_out_refits(A, y, 6, blocks, 1.5 * 1.4826 * np.median(e) * np.sqrt(1.5))
-    gain, gain_sigma = float(gains.sum()), float(np.sqrt(blocks) * np.std(gains, ddof=1))
-    cov = jackknife_spread(xs)
+    test = held_out_test(A, y, x, e, 6, blocks)
+    cov, chi2, p_value = test["cov"], test["chi2"], test["p_value"]
+    gain, gain_sigma = test["held_out_gain"], test["held_out_gain_sigma"]
     M = (_SYMMETRIC @ x[:6]).reshape(3, 3)
-    chi2 = wald_chi2(x[:6], cov)
-    p_value = jackknife_p_value(chi2, 6, blocks)
     off = M[~np.eye(3, dtype=bool)]
     out.update({"matrix": M, "scale_error": np.diag(M), "misalignment_rms_rad": float(np.sqrt(np.mean(off**2))),
                 "sigma": (_SYMMETRIC @ np.sqrt(np.diag(cov))).reshape(3, 3), "chi2": chi2, "p_value": p_value,

@@ -33,7 +33,7 @@ import numpy as np
 from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
 from ._gyro_scale import estimate_gyro_scale
-from ._robust import held_out_refits, huber_lstsq, jackknife_p_value, jackknife_spread, wald_chi2
+from ._robust import held_out_test, huber_lstsq
 
 
 def _windows(t_imu, t_frames, max_span, window, margin=0.02):
@@ -268,12 +268,10 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     e = np.linalg.norm(res, axis=1)
     rms = float(np.sqrt(np.median(e**2)))
     rms0 = float(np.sqrt(np.median(np.sum(res0**2, axis=1))))
-    xs, gains = held_out_refits(A, y, 3, blocks, 1.5 * 1.4826 * np.median(e) * np.sqrt(1.5))
-    gain, gain_sigma = float(gains.sum()), float(np.sqrt(blocks) * np.std(gains, ddof=1))
-    cov = jackknife_spread(xs)
+    test = held_out_test(A, y, x, e, 3, blocks)
+    cov, chi2, p_value = test["cov"], test["chi2"], test["p_value"]
+    gain, gain_sigma = test["held_out_gain"], test["held_out_gain_sigma"]
     delta = x[:3]
-    chi2 = wald_chi2(delta, cov)
-    p_value = jackknife_p_value(chi2, 3, blocks)
     R_ps = quat.to_matrix(np.asarray(paddle.imu_quaternion, float))
     lever.update({
         "correction_sensor_m": delta, "correction_paddle_m": R_ps @ delta,

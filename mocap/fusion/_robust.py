@@ -138,12 +138,27 @@ def held_out_refits(A, y, k, blocks, c):
     for b in range(blocks):
         keep = np.ones(T, bool)
         keep[edges[b]:edges[b + 1]] = False
-        x = huber_lstsq(A[keep], y[keep], iterations=4)[0]
-        x0 = huber_lstsq(A[keep][:, :, k:], y[keep], iterations=4)[0]
+        A_keep, y_keep = A[keep], y[keep]
+        x = huber_lstsq(A_keep, y_keep, iterations=4)[0]
+        x0 = huber_lstsq(A_keep[:, :, k:], y_keep, iterations=4)[0]
         xs[b] = x[:k]
         out = ~keep
         gain[b] = loss(y[out] - A[out][:, :, k:] @ x0) - loss(y[out] - A[out] @ x)
     return xs, gain
+
+
+def held_out_test(A, y, x, e, k, blocks) -> dict:
+    """The test of the first ``k`` parameters of the robust fit ``x`` of ``A x ≈ y`` (A (T, B, n),
+    y (T, B); ``e`` (T,) the norms of its rows' residuals): the delete-one-block refits
+    (:func:`held_out_refits`, Huber threshold 1.5 robust sd of ``e``), their jackknife covariance
+    ``cov`` (k, k), Hotelling's ``chi2`` of ``x[:k]`` against it with its ``p_value`` (F(k, blocks − k),
+    :func:`jackknife_p_value`), and the summed ``held_out_gain`` with its standard error
+    ``held_out_gain_sigma`` (units of ``y`` squared)."""
+    xs, gains = held_out_refits(A, y, k, blocks, 1.5 * 1.4826 * np.median(e) * np.sqrt(1.5))
+    cov = jackknife_spread(xs)
+    chi2 = wald_chi2(x[:k], cov)
+    return {"cov": cov, "chi2": chi2, "p_value": jackknife_p_value(chi2, k, blocks),
+            "held_out_gain": float(gains.sum()), "held_out_gain_sigma": float(np.sqrt(blocks) * np.std(gains, ddof=1))}
 
 
 def jackknife_spread(xs) -> np.ndarray:
