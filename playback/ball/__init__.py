@@ -21,7 +21,7 @@ from ._pitcher import SERVE_DISTRIBUTIONS, Pitcher, Serves
 from ._tracking import (BOUNCE_Z_MAX, EMAFilter, KalmanFilter, Observations, StereoTracker, ball_camera,
                         bounce_at_end, bounce_index, default_stereo, detect_bounce, triangulate)
 from ._prediction import HIT_X, HitPrediction, PlanePredictor, TwoPhasePredictor, prediction_history
-from ._despike import local_noise, repair_spikes
+from ._despike import repair_spikes
 from ._dragaware import DragAwarePredictor
 from ._calibration import Calibration, local_crossing
 from ._ballfit import PRIOR_SD, BallFit, FlightEstimate, combine_estimates, estimate_flight, fit_ball_params
@@ -39,7 +39,7 @@ __all__ = ["DEFAULT_BALL", "FLOOR", "FLOOR_Z", "FLYING", "GRAVITY", "NET", "NET_
            "BOUNCE_Z_MAX", "EMAFilter", "KalmanFilter", "Observations", "StereoTracker", "ball_camera",
            "bounce_at_end", "bounce_index", "default_stereo", "detect_bounce", "triangulate", "HIT_X", "DragAwarePredictor", "Calibration",
            "local_crossing",
-           "HitPrediction", "PlanePredictor", "TwoPhasePredictor", "prediction_history", "repair_spikes", "local_noise",
+           "HitPrediction", "PlanePredictor", "TwoPhasePredictor", "prediction_history", "repair_spikes",
            "PLAN_DT", "PaddleModel",
            "RacketSolution", "ballistic_return", "frictionless_racket", "on_court", "return_flight",
            "return_landing", "solve_racket", "virtual_landing", "PRIOR_SD", "BallFit", "FlightEstimate",

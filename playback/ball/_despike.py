@@ -104,26 +104,6 @@ def local_fit(t: np.ndarray, p: np.ndarray, segment: np.ndarray, usable: np.ndar
     return fit, np.sqrt(1.0 + row[:, 0]), judged
 
 
-def _robust_sd(d, spread, judged) -> float:
-    """Per-axis noise sd (m) from the distances ``d (K,)`` of the ``judged`` samples from their local fits
-    over the fits' ``spread (K,)``: their median / 1.538 (at least the floor)."""
-    return max(float(np.median(d[judged] / spread[judged])) / CHI3_MEDIAN, SIGMA_FLOOR)
-
-
-def local_noise(t: np.ndarray, p: np.ndarray, threshold: float = 0.008) -> float:
-    """Per-axis observation noise sd (m) of one free-flight segment ``t (K,)``, ``p (K, 3)``, model-free: from
-    each sample's distance to its neighbours' local fit (:func:`local_fit`, robust: the median), the outliers
-    :func:`_repair` flags left out (each pulls its neighbours' fits). A flight model's residual sd also holds
-    its model error (a ball whose drag or Magnus differs from the model's: mm over 0.3 s), a local
-    quadratic's does not. NaN with fewer than 4 samples."""
-    t, p = np.asarray(t, dtype=float), np.asarray(p, dtype=float)
-    if len(t) < 4:
-        return np.nan
-    _, flagged, z = _repair(t, p, np.zeros(len(t), dtype=int), threshold)
-    good = ~flagged & np.isfinite(z)
-    return _robust_sd(z, np.ones(len(t)), good) if good.any() else np.nan
-
-
 def _repair(t, p, segment, threshold, rounds: int = 6):
     """Repaired copy of ``p (K, 3)``, the flagged mask (K,) within the ``segment`` ids (K,) and each sample's
     distance from its neighbours' final fit over that fit's spread (K,) (m; inf where not judged).
@@ -137,7 +117,7 @@ def _repair(t, p, segment, threshold, rounds: int = 6):
         d = np.sqrt(np.einsum("ki,ki->k", p - fit, p - fit))
         if not judged.any():
             break
-        sd = _robust_sd(d, spread, judged)
+        sd = max(float(np.median(d[judged] / spread[judged])) / CHI3_MEDIAN, SIGMA_FLOOR)
         ratio = np.where(judged, d / np.maximum(threshold, REJECT * sd * spread), 0.0)
         new = np.where((ratio > 1) & ~flagged, ratio, 0.0)
         pad = np.pad(new, 2)

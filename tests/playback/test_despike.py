@@ -60,14 +60,12 @@ def test_the_ema_robust_gate_ignores_a_far_innovation_once_without_restarting():
 def test_a_pair_of_outliers_at_a_segments_start_is_repaired_from_its_nearest_neighbours():
     """The first two samples out: their repair extrapolates the 12 nearest samples' quadratic (a quadratic
     through the 5 on their one side, the window's share, extrapolated two samples out missed by 5-8 mm)."""
-    errs, noise = [], []
+    errs = []
     for seed in range(6):
-        t, truth, p, kb = _observed(seed)
+        t, truth, p, _ = _observed(seed)
         bad = p.copy()
         bad[:2] += 0.02 * np.array([[0.0, 0.6, 0.8], [0.8, 0.0, -0.6]])
         fixed, flagged = repair_spikes(t, bad)
         assert flagged[:2].all()
         errs.append(np.linalg.norm(fixed[:2] - truth[:2], axis=1))
-        noise.append(B.local_noise(t[:kb - 1], p[:kb - 1]))
     assert np.max(errs) < 0.0045 and np.median(errs) < 0.002
-    np.testing.assert_allclose(noise, 1e-3, rtol=0.25)                     # the 1 mm noise, model-free
