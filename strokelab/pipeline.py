@@ -33,10 +33,6 @@ MAX_STROKE_DURATION = 5.0
 """Longest plausible stroke (s): table-tennis strokes last 1–2 s (paper Fig. 8); longer "strokes" are
 motion bouts of other recordings (e.g. the BROAD trials), whose frame is not the table's."""
 
-OPTICAL_GAP_WARN_S = 5.0
-"""Longest optical gap (s) that fuse leaves unsaid: the real BROAD-09 trial's occlusions last up to
-2.1 s, which the smoother bridges; an IMU dead-reckoned alone for longer drifts by metres."""
-
 MAX_REPLAY_DURATION = MAX_STROKE_DURATION
 """Longest pattern (s) the replay stage plays on the arm."""
 
@@ -112,8 +108,6 @@ def _stage_fuse(ctx: Context) -> str:
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):
         log.warning("fuse: %s: %s", w["code"], w["message"])
-    if gap := optical_gap_warning(result.info):
-        log.warning("fuse: optical_gap: %s", gap)
     compiled = result.info.get("compile")
     first = (f" (first run: {compiled['seconds']:.0f} s of it compiling the filter kernels, cached for later runs)"
              if compiled and compiled["seconds"] >= 1.0 else "")     # less: loaded from numba's cache
@@ -204,28 +198,6 @@ def _stage_learn(ctx: Context) -> str:
     if warning:
         log.warning("learn: %s", warning)
     return f"{len(ctx.patterns.patterns)} patterns → patterns.json" + (f"; warning: {warning}" if warning else "")
-
-
-def optical_gap_warning(info: dict, limit: float = OPTICAL_GAP_WARN_S) -> str | None:
-    """A warning when the fused trajectory has an optical gap longer than ``limit`` (None otherwise).
-
-    Parameters
-    ----------
-    info : dict
-        fusion.json's content: ``optical_gaps`` (list of ``{"t_start", "t_end", "duration_s"}``, s)
-        and ``duration_s`` (the recording's, s); an IMU-only or optical-only run has no gaps.
-    limit : float
-        Longest gap (s) left unsaid.
-    """
-    gaps = [g for g in info.get("optical_gaps") or [] if g["duration_s"] > limit]
-    if not gaps:
-        return None
-    worst = max(gaps, key=lambda g: g["duration_s"])
-    share = f"; {100 * worst['duration_s'] / info['duration_s']:.0f} % of the recording" if info.get("duration_s") else ""
-    more = f" and {len(gaps) - 1} more over {limit:g} s" if len(gaps) > 1 else ""
-    return (f"no optical update for {worst['duration_s']:.1f} s (t = {worst['t_start']:.1f} … {worst['t_end']:.1f} s"
-            f"{share}){more}: the trajectory there is the IMU's dead reckoning, whose position drifts by metres "
-            "within seconds; was the optical stream cut short, or the markers occluded?")
 
 
 def long_strokes_warning(strokes, limit: float = MAX_STROKE_DURATION) -> str | None:

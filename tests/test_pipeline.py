@@ -117,13 +117,19 @@ def test_stage_libraries_are_frozen_out_of_the_collector_only_while_the_pipeline
 def test_a_long_optical_gap_is_warned_about():
     """fuse and process wrote BROAD-09 with poses.csv cut at 81 s of 188 s (a truncated copy) without a
     word: the last 107 s were the IMU's dead reckoning, 600 m from the table; fusion.json listed the gap."""
-    from strokelab.pipeline import optical_gap_warning
+    from mocap.fusion import _warnings
+
+    def warned(info):
+        _warnings.warn_optical_gaps(info)
+        return info.get("warnings", [])
 
     gaps = [{"t_start": 10.0, "t_end": 12.1, "duration_s": 2.1}, {"t_start": 81.137, "t_end": 187.98, "duration_s": 106.843}]
-    text = optical_gap_warning({"optical_gaps": gaps, "duration_s": 188.0})
+    (w,) = warned({"optical_gaps": gaps, "duration_s": 188.0})
+    assert w["code"] == "optical_gap" and w["value"] == 106.843
+    text = w["message"]
     assert text.startswith("no optical update for 106.8 s (t = 81.1 … 188.0 s; 57 % of the recording)"), text
-    assert optical_gap_warning({"optical_gaps": gaps[:1], "duration_s": 188.0}) is None
-    assert optical_gap_warning({"used_mode": "inertial"}) is None
+    assert warned({"optical_gaps": gaps[:1], "duration_s": 188.0}) == []
+    assert warned({"used_mode": "inertial"}) == []
 
 
 @pytest.mark.slow

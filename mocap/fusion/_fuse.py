@@ -64,7 +64,7 @@ from ._mount_rotation import estimate_mount_rotation
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import add_output, before_first_pose, inertial_trajectory, run_pass
 from ._report import filter_report
-from ._warnings import warn
+from ._warnings import warn, warn_optical_gaps
 
 MODES = ("fused", "optical", "inertial")
 
@@ -534,6 +534,7 @@ def _finish(traj, info, clock, wall, say) -> FusionResult:
     cpu = time.process_time() - clock
     elapsed = time.perf_counter() - wall
     info["duration_s"] = traj.duration
+    warn_optical_gaps(info)
     info["timing"] = {"cpu_s": cpu, "wall_s": elapsed,
                       "realtime_factor_cpu": traj.duration / cpu if cpu > 0 else None}
     say(1.0)

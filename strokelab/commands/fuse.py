@@ -35,7 +35,6 @@ def run(args) -> int:
     from mocap.io import Recording
 
     from ..outputs import check_output_folder
-    from ..pipeline import optical_gap_warning
     from ..progress import progress_bar
 
     check_not_recording(args.out, args.recording)
@@ -47,8 +46,6 @@ def run(args) -> int:
     result.save(out, overwrite=args.force)
     for w in result.info.get("warnings", []):
         print(f"warning: {w['code']}: {w['message']}", file=sys.stderr)
-    if gap := optical_gap_warning(result.info):
-        print(f"warning: optical_gap: {gap}", file=sys.stderr)
     if not args.quiet:
         info = result.info
         rt = info.get("timing", {}).get("realtime_factor_cpu")
