@@ -24,14 +24,15 @@ def read_json_object(path: str | Path, missing: str = "file not found") -> dict:
     Raises
     ------
     InputError
-        Missing or unreadable file, not UTF-8, not JSON (NaN/Infinity are refused too: they are
+        Missing or unreadable file, not UTF-8 (a leading byte order mark is skipped, as RFC 8259
+        allows), not JSON (NaN/Infinity are refused too: they are
         not JSON), nested too deeply, or not an object — naming the file, line and column.
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(missing, file=path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = path.read_bytes().decode("utf-8-sig")     # a byte order mark (Windows editors) is skipped
     except UnicodeDecodeError:
         raise InputError("not valid JSON (not UTF-8 text)", file=path) from None
     except OSError as exc:

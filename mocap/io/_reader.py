@@ -25,7 +25,8 @@ import pandas as pd
 
 from ..base import InputError
 from ._jsonio import read_json_object
-from ._ball import read_ball
+from ._ball import ROLE_FORMS, read_ball
+from ._pixels import check_pixel_stream
 from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate
 from ._recording import STREAM_COLUMNS, Recording
 from ._rig import Rig
@@ -38,10 +39,13 @@ SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json
 FORMAT_NAME = "strokelab-recording"
 FORMAT_VERSION = 1
 OPTICAL_ROLES = ("markers", "markers3d", "poses")
-BALL_ROLES = ("ball", "ball2d")
-"""The ball stream's roles: ``ball`` (ball.csv, 3-D points, or pixels), ``ball2d`` (ball2d.csv, pixels)."""
+BALL_ROLES = tuple(ROLE_FORMS)
+"""The ball stream's roles: ``ball`` (ball.csv, 3-D points), ``ball2d`` (ball2d.csv, pixels per camera)."""
 GRAVITY_RANGE = (9.5, 10.1)
 """Accepted ``|gravity|`` (m/s²): Earth's gravity; anything else is a unit slip."""
+GRAVITY_TILT_DEG = 15.0
+"""Largest accepted angle (degrees) between ``gravity`` and the world's -z axis: the world frame is
+z up (a table a little off level tilts it by a degree or two; a y-up tracker's world by 90)."""
 GYRO_DEFAULT_LIMIT = np.deg2rad(4000.0)
 """Largest plausible gyro reading (rad/s) when session.json declares no ``gyro_range_dps``."""
 RANGE_MARGIN = 1.1
@@ -179,7 +183,7 @@ def _plain_name_problem(name) -> str | None:
         return "must be a non-empty file name"
     if "/" in name or "\\" in name or os.sep in name or (os.altsep and os.altsep in name):
         return f"{name!r} is not a plain file name (path separators are not allowed)"
-    if name in (".", ".."):
+    if name == "." or ".." in name:
         return f"{name!r} is not a plain file name ('..' is not allowed)"
     if os.path.isabs(name) or re.match(r"^[A-Za-z]:", name) or "\x00" in name:
         return f"{name!r} is not a plain file name (absolute paths are not allowed)"
@@ -231,8 +235,9 @@ def _check_files(session: dict, folder: Path, source: Path) -> dict:
     if len(optical) > 1:
         raise InputError(f"at most one optical stream is allowed, got {', '.join(optical)}",
                          file=source, field="files")
-    if "imu" not in paths and not optical and not any(r in paths for r in BALL_ROLES):
-        raise InputError("needs an imu stream, an optical stream (markers, markers3d, poses), a ball stream or both",
+    if "imu" not in paths and not optical:
+        balls = " (a ball stream alone is not a recording)" if any(r in paths for r in BALL_ROLES) else ""
+        raise InputError(f"needs an imu stream, an optical stream (markers, markers3d, poses) or both{balls}",
                          file=source, field="files")
     return paths
 
@@ -244,6 +249,10 @@ def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Ri
     if not GRAVITY_RANGE[0] <= g <= GRAVITY_RANGE[1]:
         raise InputError(f"|gravity| = {g:.4g} m/s² is not Earth's gravity (must be m/s², e.g. "
                          "[0, 0, -9.81])", file=source, field="gravity")
+    tilt = float(np.degrees(np.arccos(np.clip(-rig.gravity[2] / g, -1.0, 1.0))))
+    if tilt > GRAVITY_TILT_DEG:
+        raise InputError(f"{np.round(rig.gravity, 4).tolist()} points {tilt:.0f} deg away from -z: the world frame "
+                         "is z up (rotate a y-up tracker's data into a z-up frame)", file=source, field="gravity")
     paddle = session.get("paddle")
     if "imu" in files:
         imu = session.get("imu")
@@ -259,9 +268,9 @@ def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Ri
         if not isinstance(paddle, dict) or not paddle.get("markers"):
             raise InputError("required with markers.csv or markers3d.csv", file=source, field="paddle.markers")
         rig.paddle.check_geometry(source)
-    if "markers" in files or has_frames:
+    if "markers" in files or has_frames or "ball2d" in files:
         if len(rig.cameras) < 2:
-            why = "markers.csv" if "markers" in files else "frames/"
+            why = "markers.csv" if "markers" in files else "frames/" if has_frames else "ball2d.csv"
             raise InputError(f"two or more cameras are required with {why}, got {len(rig.cameras)}",
                              file=source, field="cameras")
     return rig
@@ -273,7 +282,7 @@ def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Ri
 def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
     """Read and validate one stream file of the given role (``imu``, ``markers``, ...)."""
     if role in BALL_ROLES:
-        return read_ball(path, rig, form="pixels" if role == "ball2d" else None)
+        return read_ball(path, rig, form=ROLE_FORMS[role], session=session)
     columns = STREAM_COLUMNS[role]
     frame = read_csv(path, columns, categorical=("camera",) if role == "markers" else (),
                      separate=_INTEGER_COLUMNS.get(role, ()) + _OWN_COLUMNS.get(role, ()),
@@ -358,94 +367,7 @@ def _check_imu_at_rest(frame, path, rig):
 
 
 def _check_markers(frame, path, rig, session):
-    cam = frame["camera"]
-    codes = cam.cat.codes.to_numpy()
-    if (i := first_true(codes < 0)) is not None:
-        raise InputError("empty camera name", file=path, row=i + 1, field="camera")
-    known = rig.camera_names
-    categories = list(cam.cat.categories)
-    for k, name in enumerate(categories):
-        if str(name) not in known:
-            i = first_true(codes == k)
-            raise InputError(f"unknown camera {str(name)!r} (session.json cameras: {', '.join(known)})",
-                             file=path, row=i + 1, field="camera")
-    empty = all_or_none_empty(frame, path, ("u", "v"))
-    t = frame["t"].to_numpy()
-    u = frame["u"].to_numpy()
-    v = frame["v"].to_numpy()
-    for k, name in enumerate(categories):
-        # one camera at a time; temporaries are freed as soon as a check is done (memory: a
-        # 1-hour session must not be held twice), file rows are looked up only on error
-        sel = codes == k
-        row_of = lambda i, sel=sel: int(np.flatnonzero(sel)[i]) + 1  # noqa: E731
-        tk = t[sel]
-        d = np.diff(tk)
-        if (i := first_true(d < 0)) is not None:
-            raise InputError(f"time goes backwards for camera {str(name)!r}: {float(tk[i + 1])!r} after "
-                             f"{float(tk[i])!r}", file=path, row=row_of(i + 1), field="t")
-        frame_id = np.empty(len(tk), dtype=np.int32 if len(tk) < 2 ** 31 else np.int64)
-        if len(tk):
-            frame_id[0] = 0
-            np.cumsum(d > 0, out=frame_id[1:])
-        del d
-        camera = rig.camera(str(name))
-        _camera_rate(tk, camera, path, rig, session)
-        uk, vk, ek = u[sel], v[sel], empty[sel]
-        for a, size, field in ((uk, camera.width, "u"), (vk, camera.height, "v")):
-            outside = ~ek & ~((a >= -1.5) & (a <= size + 0.5))
-            if (i := first_true(outside)) is not None:
-                raise InputError(f"blob ({uk[i]:.6g}, {vk[i]:.6g}) px lies outside the {camera.width}x"
-                                 f"{camera.height} image of camera {str(name)!r}", file=path, row=row_of(i),
-                                 field=field)
-        del outside
-        if len(tk) < 2:
-            continue
-        sizes = np.bincount(frame_id)
-        lonely = ek & (sizes[frame_id] > 1)
-        if (i := first_true(lonely)) is not None:
-            raise InputError("an empty 'camera saw nothing' row shares its frame with detected blobs",
-                             file=path, row=row_of(i), field="u")
-        del lonely
-        dup = _first_duplicate_blob(frame_id, uk, vk, ek, sizes)
-        if dup is not None:
-            raise InputError(f"duplicate blob: camera {str(name)!r} at t = {float(tk[dup])!r} already has "
-                             "a blob at this pixel", file=path, row=row_of(dup), field="u")
-
-
-def _camera_rate(t, camera, path, rig, session) -> None:
-    """One camera's markers.csv times against its ``rate_hz`` (without one: its default, held only
-    where frames would merge)."""
-    i = rig.camera_names.index(camera.name)
-    declared = "rate_hz" in session["cameras"][i]
-    check_rate(t, camera.rate_hz, path, path.parent / SESSION_FILE, f"cameras[{i}].rate_hz",
-               declared=declared, default_low=MERGE_RATIO)
-
-
-_SMALL_FRAME = 8
-"""Frames with up to this many blobs are checked for duplicates by shifted comparison."""
-
-
-def _first_duplicate_blob(frame_id, u, v, empty, sizes):
-    """Index of the first row repeating an earlier (frame, u, v) of the same camera, or None.
-
-    Rows of a frame are contiguous; blobs within ``_SMALL_FRAME`` rows of each other are compared
-    by shifted arrays (a few vectorised passes), larger frames by sorting just their rows.
-    """
-    hits = []
-    for r in range(1, min(int(sizes.max()), _SMALL_FRAME + 1)):
-        same = frame_id[r:] == frame_id[:-r]
-        same &= u[r:] == u[:-r]
-        same &= v[r:] == v[:-r]
-        same &= ~empty[r:]
-        if (i := first_true(same)) is not None:
-            hits.append(i + r)
-    if sizes.max() > _SMALL_FRAME + 1:
-        big = np.flatnonzero(sizes[frame_id] > _SMALL_FRAME + 1)
-        order = np.lexsort((big, v[big], u[big], frame_id[big]))
-        fb, ub, vb = frame_id[big][order], u[big][order], v[big][order]
-        same = (np.diff(fb) == 0) & (np.diff(ub) == 0) & (np.diff(vb) == 0) & ~empty[big][order][1:]
-        hits.extend(int(big[order[i + 1]]) for i in np.flatnonzero(same)[:1])
-    return min(hits) if hits else None
+    check_pixel_stream(frame, path, rig, session, what="blob")
 
 
 def _optical_rate(t, path, rig, session, grouped: bool) -> None:

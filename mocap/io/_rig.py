@@ -133,6 +133,9 @@ class Camera:
             dist = None
         if dist is None or dist.ndim != 1 or len(dist) not in (4, 5, 8) or not np.isfinite(dist).all():
             raise InputError("must be [k1, k2, p1, p2, k3]", file=source, field=f"{key}.dist")
+        if np.any(dist[5:] != 0):      # OpenCV's rational model: dropping k4..k6 would move every pixel
+            raise InputError(f"the rational model's k4, k5, k6 ({', '.join(f'{k:g}' for k in dist[5:])}) are not "
+                             "supported: calibrate with [k1, k2, p1, p2, k3]", file=source, field=f"{key}.dist")
         dist = np.concatenate([dist, np.zeros(5)])[:5] if len(dist) < 5 else dist[:5]
         R = _array(d["R"], (3, 3), source, f"{key}.R")
         if np.abs(R @ R.T - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:

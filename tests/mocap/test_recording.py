@@ -162,21 +162,25 @@ def test_markers_camera_saw_nothing_row(rec_dir):
     expect_error(rec_dir, "markers.csv", row=len(rows), field="v")
 
 
-def test_markers_may_interleave_cameras_but_not_go_back_per_camera(rec_dir):
+def test_markers_rows_are_in_time_order_over_all_cameras(rec_dir):
+    """recording-v1: within a stream times strictly increase, the rows of one camera frame sharing a
+    time; so markers.csv is in time order as a whole, not only per camera."""
     rows = read_rows(rec_dir / "markers.csv")
     header, body = rows[0], rows[1:]
-    # group by camera (times restart for the second camera): valid
-    by_camera = sorted(body, key=lambda r: r[1])
-    write_rows(rec_dir / "markers.csv", [header] + by_camera)
+    # the cameras of one time in any order (the last camera's rows first): valid
+    write_rows(rec_dir / "markers.csv", [header] + sorted(body, key=lambda r: (float(r[0]), r[1] != body[-1][1])))
     read_recording(rec_dir)
+    # grouped by camera (times restart for the second camera): invalid, at the second camera's first row
+    by_camera = sorted(body, key=lambda r: r[1])
+    second = next(i for i, r in enumerate(by_camera) if r[1] != by_camera[0][1])
+    write_rows(rec_dir / "markers.csv", [header] + by_camera)
+    expect_error(rec_dir, "markers.csv", row=second + 1, field="t")
     # one camera's frame moved after a later frame of the same camera: invalid
     cam = body[0][1]
     idx = [i for i, r in enumerate(body) if r[1] == cam]
-    first_t = body[idx[0]][0]
-    later = next(i for i in idx if body[i][0] != first_t)
+    later = next(i for i in idx if body[i][0] != body[idx[0]][0])
     moved = body[:]
-    row = moved.pop(idx[0])
-    moved.insert(later, row)
+    moved.insert(later, moved.pop(idx[0]))
     write_rows(rec_dir / "markers.csv", [header] + moved)
     expect_error(rec_dir, "markers.csv", field="t")
 

@@ -110,7 +110,8 @@ def test_schema_ships_and_agrees_with_the_reader(rec_dir, shared_data):
         assert not list(validator.iter_errors(json.loads(path.read_text()))), path
     for edit in (lambda s: s.pop("files"), lambda s: s.update(version=2),
                  lambda s: s["files"].update(imu="../imu.csv"), lambda s: s["imu"].pop("rate_hz"),
-                 lambda s: s.update(cameras=s["cameras"][:1]), lambda s: s["files"].update(poses="p.csv")):
+                 lambda s: s.update(cameras=s["cameras"][:1]), lambda s: s["files"].update(poses="p.csv"),
+                 lambda s: s["files"].update(imu="imu..csv"), lambda s: s.update(files={"ball": "ball.csv"})):
         bad = json.loads(json.dumps(good))
         edit(bad)
         assert list(validator.iter_errors(bad))

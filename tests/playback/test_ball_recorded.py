@@ -24,10 +24,17 @@ def _points_frame(fs):
 
 
 def _write_recording(folder, frame):
+    """The flights as ball.csv beside an IMU at rest over their span (recording v1: a ball stream alone
+    is not a recording, it needs an imu or optical stream)."""
     folder.mkdir()
     frame.to_csv(folder / "ball.csv", index=False)
-    (folder / "session.json").write_text(json.dumps({"format": "strokelab-recording", "version": 1,
-                                                     "files": {"ball": "ball.csv"}}))
+    t = np.arange(0.0, frame["t"].max() + 0.01, 0.01)
+    pd.DataFrame({"t": t, "gx": 0.0, "gy": 0.0, "gz": 0.0, "ax": 0.0, "ay": 0.0, "az": 9.81}).to_csv(
+        folder / "imu.csv", index=False)
+    (folder / "session.json").write_text(json.dumps({
+        "format": "strokelab-recording", "version": 1, "imu": {"rate_hz": 100},
+        "paddle": {"imu": {"position": [0, 0, 0], "quaternion": [1, 0, 0, 0]}},
+        "files": {"imu": "imu.csv", "ball": "ball.csv"}}))
     return folder
 
 
