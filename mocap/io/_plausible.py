@@ -59,18 +59,18 @@ def check_rate(t: np.ndarray, nominal_hz: float, path: Path, session_path: Path,
                      "give the rate the stream was recorded at", file=session_path, field=field)
 
 
-def check_overlap(streams: dict, files: dict, optical: str) -> None:
-    """InputError if the ``imu`` stream and the ``optical`` stream (role) share no time: the spec
-    puts every stream on one common clock."""
-    t_imu, t_opt = streams["imu"]["t"].to_numpy(), streams[optical]["t"].to_numpy()
-    if not len(t_imu) or not len(t_opt):
+def check_overlap(streams: dict, files: dict, reference: str, other: str) -> None:
+    """InputError if stream ``other`` (role) shares no time with stream ``reference`` (role, the
+    paddle's: ``imu``, else the optical stream): the spec puts every stream on one common clock."""
+    t_ref, t_other = streams[reference]["t"].to_numpy(), streams[other]["t"].to_numpy()
+    if not len(t_ref) or not len(t_other):
         return
-    a, b = (float(t_imu[0]), float(t_imu[-1])), (float(t_opt[0]), float(t_opt[-1]))
+    a, b = (float(t_ref[0]), float(t_ref[-1])), (float(np.min(t_other)), float(np.max(t_other)))
     if a[0] <= b[1] and b[0] <= a[1]:
         return
-    raise InputError(f"t = {b[0]:.6g} … {b[1]:.6g} s never overlaps {files['imu'].name}'s t = {a[0]:.6g} … "
+    raise InputError(f"t = {b[0]:.6g} … {b[1]:.6g} s never overlaps {files[reference].name}'s t = {a[0]:.6g} … "
                      f"{a[1]:.6g} s: all streams must be on one common clock (seconds)",
-                     file=files[optical], field="t")
+                     file=files[other], field="t")
 
 
 def check_positions(frame, path: Path, columns: tuple) -> None:

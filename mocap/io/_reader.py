@@ -119,8 +119,10 @@ def read_recording(path: str | Path, skip=()) -> Recording:
         if role in files and role not in skip:
             streams[role] = read_stream(files[role], role, rig, session)
     optical = next((r for r in OPTICAL_ROLES if r in streams), None)
-    if "imu" in streams and optical:
-        check_overlap(streams, files, optical)
+    reference = "imu" if "imu" in streams else optical          # the paddle's clock
+    for role in (optical,) + BALL_ROLES:
+        if role in streams and reference in streams and role != reference:
+            check_overlap(streams, files, reference, role)
     frames = read_frame_index(folder, rig) if has_frames else {}
     return Recording(session=session, rig=rig, streams=streams, frames=frames, path=folder)
 

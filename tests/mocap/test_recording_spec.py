@@ -150,6 +150,14 @@ def test_ball_csv_in_millimetres(tmp_path):
     assert "mm" in exc.message
 
 
+def test_a_ball_stream_on_another_clock(tmp_path):
+    """"All times are seconds on one common clock": flights that never overlap the paddle's streams
+    (here 1000 s after a 2 s IMU, e.g. in ms) are on another clock."""
+    rec = tiny(tmp_path / "rec", {"ball.csv": "t,x,y,z\n" + ball_rows(4, 1000.0)})
+    exc = expect_error(rec, "ball.csv", field="t")
+    assert "one common clock" in exc.message
+
+
 # ------------------------------------------------------------------------------------------------
 # ball2d.csv: "ball detections per camera frame in raw pixels, like markers.csv"
 
