@@ -27,10 +27,14 @@ def _check_parents(path: Path) -> None:
 
 
 def check_output_file(path, force: bool) -> Path:
-    """An output file: not a folder, its folder writable in principle, refused if it exists unless ``force``."""
+    """An output file: not a folder, not in a recording folder (one holding session.json: recordings
+    are never modified), its folder writable in principle, refused if it exists unless ``force``."""
     path = Path(path)
     if path.is_dir():
         raise InputError("is a folder; give the name of the file to write", file=path)
+    if (path.parent / "session.json").is_file():
+        raise InputError("is in a recording folder (it holds session.json), and recordings are never written "
+                         "into, not even with --force: give another folder", file=path)
     _check_parents(path)
     if path.exists() and not force:
         raise OutputExists(path)

@@ -13,7 +13,7 @@ import pytest
 
 from mocap.io import read_json_object, read_recording
 from strokelab.cli import main
-from tests.helpers.recordings import edit_session, expect_error
+from tests.helpers.recordings import edit_session, expect_error, snapshot
 
 RATE = 100.0
 CAMERAS = [{"name": name, "rate_hz": 60, "width": 640, "height": 480,
@@ -193,3 +193,14 @@ def test_validate_names_the_rule_in_one_line_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "ball.csv, row 3, field 'x'" in err, err
     assert sorted(p.name for p in rec.iterdir()) == before
+
+
+def test_no_command_writes_a_file_into_a_recording(tmp_path, capsys):
+    """"strokelab reads it and never changes it": an output file in a recording folder is refused,
+    with --force too (train-strokes and calibrate wrote one there, even over session.json)."""
+    rec = tiny(tmp_path / "rec")
+    before = snapshot(rec)
+    assert main(["train-strokes", str(rec), "--out", str(rec / "model.json")]) == 2
+    assert main(["train-strokes", str(rec), "--out", str(rec / "session.json"), "--force"]) == 2
+    assert "recordings are never written into" in capsys.readouterr().err
+    assert snapshot(rec) == before
