@@ -45,14 +45,18 @@ CHUNK_ROWS = 1 << 18
 """Rows parsed per chunk: the parser's working memory is bounded by one chunk."""
 
 
-def _count_lines(path: Path) -> int:
-    """Number of lines of a text file (a last line without a newline counts)."""
-    n, last = 0, b"\n"
+def _count_lines(path: Path) -> tuple:
+    """Number of lines of a text file (a last line without a newline counts), and how many of them
+    are empty lines at its end (``\n`` or ``\r\n`` alone, after the last row)."""
+    n, tail = 0, b"\n"
     with open(path, "rb") as fh:
         while block := fh.read(1 << 24):
             n += block.count(b"\n")
-            last = block[-1:]
-    return n + (last != b"\n")
+            tail = (tail + block[-4096:])[-4096:]
+    trimmed = tail.rstrip(b"\r\n")
+    end = tail[len(trimmed):].replace(b"\r\n", b"\n")
+    blank = end.count(b"\n") - 1 if trimmed and b"\r" not in end else 0
+    return n + (tail[-1:] != b"\n"), max(blank, 0)
 
 
 def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple = (),
@@ -68,7 +72,8 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
     filter). Extra columns are ignored. Empty cells,
     ``NaN`` and ``NA`` become NaN (the stream checks decide where that is allowed). InputError
     names the row and field of the first value that is not a number, a missing column, or a
-    malformed row.
+    malformed row. Empty lines at the end of the file (an editor's) are not rows; an empty line
+    before the last row is a row of empty cells.
     """
     header = _read_header(path)
     for col in columns:
@@ -79,7 +84,8 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
     block_cols = [c for c in columns if c not in categorical and c not in separate and c not in grouped]
     own_cols = [c for c in columns if c in separate]
     try:
-        capacity = max(_count_lines(path) - 1, 0)
+        lines, blank = _count_lines(path)          # empty lines at the end: not rows (an editor's)
+        capacity = max(lines - 1, 0)
     except OSError as exc:
         raise InputError(f"cannot be read ({exc.strerror or exc})", file=path) from None
     block = np.empty((len(block_cols), capacity))
@@ -119,6 +125,12 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
         del block, own, pieces, groups
         _locate_non_numeric(path, [c for c in columns if c not in categorical])
         raise InputError(f"cannot be parsed ({short_message(exc, 160)})", file=path) from None
+    for _ in range(blank):      # drop the rows of the file's trailing empty lines (all cells NaN)
+        if n == 0 or not (np.isnan(block[:, n - 1]).all() and all(np.isnan(a[n - 1]) for a in own.values())
+                          and all(np.isnan(a[n - 1]).all() for a in groups)
+                          and all(pd.isna(pieces[c][-1][-1]) for c in categorical if len(pieces[c][-1]))):
+            break
+        n -= 1
     frame = pd.DataFrame(block[:, :n].T, columns=block_cols, copy=False)
     if row_major:                       # side by side without a copy (each group stays one block)
         parts = [pd.DataFrame(a[:n], columns=list(g), copy=False) for g, a in zip(row_major, groups)]
@@ -130,7 +142,7 @@ def read_csv(path: Path, columns: list, categorical: tuple = (), separate: tuple
         elif c in pieces:
             values = (pd.api.types.union_categoricals(pieces[c]) if pieces[c]
                       else pd.Categorical([], categories=pd.Index([], dtype=object)))
-            frame.insert(columns.index(c), c, values)
+            frame.insert(columns.index(c), c, values[:n])
     return frame
 
 

@@ -58,6 +58,20 @@ def test_a_session_json_with_a_byte_order_mark_is_read(tmp_path):
     expect_error(rec, "session.json")
 
 
+def test_empty_lines_at_the_end_of_a_csv_are_not_rows(tmp_path):
+    """The spec is silent; editors leave empty lines at the end: ignored there (with CRLF too, and in
+    markers-like files with a categorical column), but an empty line between rows is a row of empty
+    cells, refused at its row."""
+    rec = tiny(tmp_path / "rec", {"ball2d.csv": GOOD_2D.replace("\n", "\r\n") + "\r\n\r\n"}, cameras=CAMERAS)
+    text = (rec / "imu.csv").read_text()
+    (rec / "imu.csv").write_text(text + "\n\n")
+    loaded = read_recording(rec)
+    assert len(loaded.imu) == 200 and len(loaded.streams["ball2d"]) == 4
+    lines = text.splitlines()
+    (rec / "imu.csv").write_text("\n".join(lines[:3] + [""] + lines[3:]) + "\n")
+    expect_error(rec, "imu.csv", row=3, field="t")
+
+
 def test_a_ball_stream_alone_is_not_a_recording(tmp_path):
     """"imu.csv (optional when an optical stream is present)", the optical streams "(optional when
     imu.csv is present)": one of them is required, a ball.csv does not stand in for both."""
