@@ -47,7 +47,7 @@ class Recording:
         Paddle, IMU and cameras parsed from ``session``.
     streams : dict of str → DataFrame
         One DataFrame per present role (``imu``, ``markers``, ``markers3d``, ``poses``,
-        ``truth``, ``strokes``) with the v1 columns; times in s, SI units.
+        ``truth``, ``strokes``, ``ball``, ``ball2d``) with the v1 columns; times in s, SI units.
     frames : dict of str → DataFrame
         For each camera with raw frames, its ``frames/<camera>/times.csv`` (``index, t``).
     path : Path or None
@@ -144,9 +144,9 @@ def _rate_stats(t: np.ndarray, nominal_hz: float | None, gap_periods: float) -> 
     return out
 
 
-def _blob_stats(rec: Recording, gap_periods: float) -> dict:
-    """Per camera of markers.csv: frame rate and gaps, blobs per frame."""
-    markers = rec.streams["markers"]
+def _blob_stats(rec: Recording, gap_periods: float, role: str = "markers") -> dict:
+    """Per camera of a pixel stream (markers.csv, ball2d.csv): frame rate and gaps, detections per frame."""
+    markers = rec.streams[role]
     camera = markers["camera"]
     if not isinstance(camera.dtype, pd.CategoricalDtype):  # an in-memory recording
         camera = camera.astype("category")
@@ -186,7 +186,8 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
         ``streams``: role → ``file``, ``rows`` and the rate statistics (``rate_hz`` from the
         median interval, ``mean_rate_hz``, ``nominal_hz``, ``gaps``, ``longest_gap_s``);
         ``cameras``: for markers.csv, camera → frame statistics with ``frames``,
-        ``blobs_per_frame`` and ``blob_histogram`` (frames with 0, 1, 2, 3, 4+ blobs);
+        ``blobs_per_frame`` and ``blob_histogram`` (frames with 0, 1, 2, 3, 4+ blobs); the same
+        per camera of ball2d.csv in its stream entry's ``cameras`` (detections per frame);
         ``frames``: camera → number of raw frames; ``strokes``: number of labelled strokes or
         None; ``ignored_files``: roles in ``files`` that v1 does not define; ``warnings``: list of
         one-line warnings (a marker layout ambiguous by distance alone, :func:`layout_warning`, for
@@ -209,9 +210,13 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
         entry = {"file": files.get(role, DEFAULT_FILES[role]), "rows": int(len(frame))}
         if role == "strokes":
             entry["mean_duration_s"] = float((frame["t_end"] - frame["t_start"]).mean()) if len(frame) else None
-        elif role == "markers":
-            out["cameras"] = _blob_stats(rec, gap_periods)
-            for cam in out["cameras"].values():
+        elif role in ("markers", "ball2d"):
+            cams = _blob_stats(rec, gap_periods, role)
+            if role == "markers":
+                out["cameras"] = cams
+            else:
+                entry["cameras"] = cams
+            for cam in cams.values():
                 if cam["t_start"] is not None:
                     starts.append(cam["t_start"])
                     ends.append(cam["t_end"])
@@ -282,12 +287,14 @@ def format_summary(summary: dict) -> str:
         if role == "strokes":
             mean = s.get("mean_duration_s")
             lines.append(head + (f", mean duration {mean:.3g} s" if mean is not None else ""))
-        elif role == "markers":
-            lines.append(head + f", {len(summary['cameras'])} cameras")
-            for name, c in summary["cameras"].items():
+        elif role in ("markers", "ball2d"):
+            cams = summary["cameras"] if role == "markers" else s["cameras"]
+            lines.append(head + f", {len(cams)} cameras")
+            for name, c in cams.items():
                 hist = ", ".join(f"{k}: {v}" for k, v in c["blob_histogram"].items())
                 lines.append(f"    {name:<8} {c['frames']:>8} frames, {rate(c)}, {gaps(c)}; "
-                             f"{c['blobs_per_frame']:.2f} blobs/frame (frames with {hist})")
+                             f"{c['blobs_per_frame']:.2f} {'blobs' if role == 'markers' else 'balls'}/frame "
+                             f"(frames with {hist})")
         else:
             lines.append(head + f", {rate(s)}, {gaps(s)}")
     for name, n in summary["frames"].items():

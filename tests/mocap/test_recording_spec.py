@@ -193,6 +193,18 @@ def test_ball2d_is_checked_like_markers(tmp_path, rows, row, field):
     expect_error(rec, "ball2d.csv", row=row, field=field)
 
 
+def test_ball2d_summary_is_per_camera(tmp_path, capsys):
+    """The summary measures ball2d.csv per camera, like markers.csv (over all rows, the cameras' shared
+    times made every interval a "gap" and the rate n/a)."""
+    rows = "".join(f"{k / 60:.6f},{c},{300 + k},{200 + k}\n" for k in range(100) for c in ("ir0", "ir1"))
+    rec = tiny(tmp_path / "rec", {"ball2d.csv": "t,camera,u,v\n" + rows}, cameras=CAMERAS)
+    cams = read_recording(rec).summary()["streams"]["ball2d"]["cameras"]
+    assert sorted(cams) == ["ir0", "ir1"] and all(c["frames"] == 100 and c["gaps"] == 0 for c in cams.values())
+    assert abs(cams["ir1"]["rate_hz"] - 60) < 0.1
+    assert main(["validate", str(rec)]) == 0
+    assert "1.00 balls/frame" in capsys.readouterr().out
+
+
 def test_ball2d_needs_two_cameras_in_session_json(tmp_path):
     """Like markers.csv, ball2d.csv names cameras of session.json: two or more are required."""
     rec = tiny(tmp_path / "rec", {"ball2d.csv": GOOD_2D}, cameras=CAMERAS[:1])
