@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from ..base import InputError
-from ._csv import _read_header, first_true, read_csv, require_finite, require_increasing, require_integers
+from ._csv import _read_header, read_csv, require_finite, require_increasing, require_integers
 from ._pixels import check_pixel_stream
 from ._plausible import check_positions
 
