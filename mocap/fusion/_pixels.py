@@ -138,13 +138,20 @@ def frame_order(pix_frame) -> np.ndarray:
 
 
 _LAST_ROWS: list = []
-"""The last few :func:`_prepared_rows` (weak references to the ``pix_*`` arrays read, key, arrays),
-the newest last."""
+"""The last few :func:`_prepared_rows` (weak references to the ``pix_*`` arrays read, key, the range
+of rows ``(r0, r1)`` prepared, arrays), the newest last."""
 _CACHED_ROWS, _CACHED_RANGES = 100_000, 4
 """Sessions of up to this many pixel rows are prepared whole, once, and every run's range is a slice
 of that (the calibration windows, the stated-mount check's window, the innovation timing's passes
-and the final pass of a short session); of longer ones no range is kept (a long session's main
-pass). This many preparations are kept (a few recordings or camera sets side by side)."""
+and the final pass of a short session); of longer ones each range of at most this many rows is
+kept on its own (a calibration window's second round, the stated-mount check's later passes) and
+a longer one is not (a long session's main pass). This many preparations are kept (the three
+calibration windows and the mount check's, or a few recordings or camera sets side by side)."""
+_ALONE_FRACTION = 64
+"""A range of at most 1/this of the rows that no kept preparation holds is prepared on its own and
+not kept: the part before the first pose, filtered on the reversed time axis (its ``pix_frame`` a new
+array every time, its frames a sliver of the session), would otherwise prepare every row of a short
+session for a few frames."""
 
 
 def _prepared_rows(obs, cams: StackedCameras, order, row0: int, row1: int) -> tuple:
@@ -153,23 +160,26 @@ def _prepared_rows(obs, cams: StackedCameras, order, row0: int, row1: int) -> tu
     (:meth:`StackedCameras.undistort`; each row on its own, so a slice of all rows' preparation is
     the preparation of the slice, bit for bit). The timing and calibration passes filter the rows
     of the same session with the same intrinsics several times: a session of at most
-    ``_CACHED_ROWS`` rows is prepared whole once, and its slices are returned (read only by the
-    filter)."""
-    if len(order) > _CACHED_ROWS:
-        return _prepare(obs, cams, order[row0:row1])
+    ``_CACHED_ROWS`` rows is prepared whole once, and its slices are returned; of a longer one the
+    ranges of at most ``_CACHED_ROWS`` rows are kept (read only by the filter)."""
     arrays = (obs.pix_uv, obs.pix_frame, obs.pix_camera, obs.pix_marker)
     key = (len(order), cams.n, cams.K.tobytes(), cams.dist.tobytes())
-    for refs, last_key, prepared in _LAST_ROWS:
-        if last_key == key and all(r() is a for r, a in zip(refs, arrays)):
-            return tuple(a[row0:row1] for a in prepared)
-    prepared = _prepare(obs, cams, order)
+    for refs, last_key, (r0, r1), prepared in _LAST_ROWS:
+        if last_key == key and r0 <= row0 and row1 <= r1 and all(r() is a for r, a in zip(refs, arrays)):
+            return tuple(a[row0 - r0:row1 - r0] for a in prepared)
+    sliver = (row1 - row0) * _ALONE_FRACTION <= len(order)
+    whole = len(order) <= _CACHED_ROWS and not sliver
+    r0, r1 = (0, len(order)) if whole else (row0, row1)
+    prepared = _prepare(obs, cams, order[r0:r1])
+    if sliver or r1 - r0 > _CACHED_ROWS:                # not kept: a sliver, or a long session's long range
+        return prepared
     try:
-        entry = ([weakref.ref(a) for a in arrays], key, prepared)
+        entry = ([weakref.ref(a) for a in arrays], key, (r0, r1), prepared)
     except TypeError:           # not weak-referenceable (a list): not kept
-        return tuple(a[row0:row1] for a in prepared)
+        return tuple(a[row0 - r0:row1 - r0] for a in prepared)
     _LAST_ROWS[:] = [e for e in _LAST_ROWS if all(r() is not None for r in e[0])][-(_CACHED_RANGES - 1):]
     _LAST_ROWS.append(entry)
-    return tuple(a[row0:row1] for a in prepared)
+    return tuple(a[row0 - r0:row1 - r0] for a in prepared)
 
 
 def _prepare(obs, cams: StackedCameras, rows) -> tuple:

@@ -229,6 +229,33 @@ def test_pixel_rows_are_prepared_once_per_session_and_intrinsics(session):
     np.testing.assert_array_equal(c.normalised[~first], a.normalised[~first])
 
 
+def test_long_session_ranges_and_slivers_are_prepared_alone(session, monkeypatch):
+    """Of a session longer than ``_CACHED_ROWS`` rows a range is prepared alone and kept (a second
+    model over it, or over part of it, reuses it); a sliver of a short session (the part before the
+    first pose) is prepared alone and not kept. Both bit for bit a fresh preparation."""
+    from mocap.fusion import PaddleInSensorFrame, PixelModel
+    from mocap.fusion import _pixels
+    rec, obs = session
+    geometry, cams, F = PaddleInSensorFrame.of(rec.rig.paddle), rec.rig.cameras, len(obs.t)
+    order = _pixels.frame_order(obs.pix_frame)
+    monkeypatch.setattr(_pixels, "_LAST_ROWS", [])
+
+    def fresh(model):
+        return _pixels._prepare(obs, model.cams, order[model.row0:model.row0 + len(model.D)])
+
+    sliver = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F - 2, F))
+    assert _pixels._LAST_ROWS == [] and sliver.row0 > 0
+    monkeypatch.setattr(_pixels, "_CACHED_ROWS", len(order) // 2)
+    window = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F // 4, F // 2))
+    again = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F // 3, F // 2))
+    assert len(_pixels._LAST_ROWS) == 1 and np.shares_memory(again.D, window.D)
+    whole = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(0, F))        # longer than _CACHED_ROWS: not kept
+    assert len(_pixels._LAST_ROWS) == 1 and not np.shares_memory(whole.D, window.D)
+    for model in (sliver, window, again, whole):
+        for got, want in zip((model.marker_camera, model.normalised, model.D, model.converged), fresh(model)):
+            np.testing.assert_array_equal(got, want)
+
+
 def test_rank_update_jackknife_equals_weighted_refits():
     """weighted_jackknife_covariance (block normal equations subtracted from the whole's) is the
     delete-one-block jackknife of weighted least-squares refits with the weights held."""
