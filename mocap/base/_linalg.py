@@ -63,3 +63,26 @@ def solve_spd_batch(H: np.ndarray, g: np.ndarray) -> np.ndarray:
     if bad.any():
         out[bad] = np.linalg.solve(H[bad], g[bad][..., None])[..., 0]
     return out
+
+
+def row_norms(x: np.ndarray) -> np.ndarray:
+    """Euclidean norms (N,) of the rows of ``x`` (N, C), float: ``np.linalg.norm(x, axis=1)`` bit for
+    bit (the squares summed left to right, as numpy reduces a row shorter than 8; longer rows, which
+    numpy sums in another order, go to it), without its generic reduction, 2-3× faster on the (N, 3)
+    streams of a session (IMU readings)."""
+    x = np.asarray(x, float)
+    if x.ndim != 2 or not 0 < x.shape[1] < 8:
+        return np.linalg.norm(x, axis=1)
+    s = x[:, 0] * x[:, 0]
+    for c in range(1, x.shape[1]):
+        s += x[:, c] * x[:, c]
+    return np.sqrt(s)
+
+
+def even_indices(count: int, n: int) -> np.ndarray:
+    """``n`` indices (at most; int, increasing) evenly spread over ``0 … count − 1``, the first and the
+    last included: ``np.unique(np.linspace(0, count − 1, n).round().astype(int))``, the repeats of the
+    rounded (non-decreasing) grid dropped by comparison instead of numpy's hashing unique (3 ms for
+    20 000 of them)."""
+    k = np.linspace(0, count - 1, n).round().astype(int)
+    return k[np.concatenate([[True], k[1:] != k[:-1]])] if len(k) else k

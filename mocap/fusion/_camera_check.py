@@ -24,6 +24,7 @@ import cv2
 
 import numpy as np
 
+from ..base import even_indices, row_norms
 from ..base import rotations as quat
 from ..optical import (OpticalTracker, associated_observations, blob_table, optical_observations, refine_extrinsics,
                        with_extrinsics)
@@ -59,7 +60,7 @@ def _spread(rows, n):
     """At most ``n`` of ``rows``, evenly spread over them (all when there are fewer)."""
     if len(rows) <= n:
         return rows
-    return rows[np.unique(np.linspace(0, len(rows) - 1, n).round().astype(int))]
+    return rows[even_indices(len(rows), n)]
 
 
 def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3, max_observations=20000) -> list:
@@ -106,7 +107,8 @@ def camera_residuals(traj, obs, rig, min_observations=200, min_gain=0.3, max_obs
         r = uv - cam.project(Xm)
         good = np.isfinite(r).all(1)
         r, Xm, uv = r[good], Xm[good], uv[good]
-        keep = np.linalg.norm(r, axis=1) <= 5 * np.median(np.linalg.norm(r, axis=1)) + 1e-9
+        a = row_norms(r)
+        keep = a <= 5 * np.median(a) + 1e-9
         entry.update({"rms_px": float(np.sqrt(np.mean(np.sum(r[keep] ** 2, axis=1)))), "mean_px": r[keep].mean(0)})
         if c == 0:
             continue

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..base import rotations as quat
-from ..base import solve_spd
+from ..base import row_norms, solve_spd
 from ..inertial import build_grid, deltas_in_chunks, preintegrate, reconstruct_clipped
 from . import _kernels
 from ._epoch_loop import EXIT_GAIN, no_update, run_epochs
@@ -230,8 +230,8 @@ class ErrorStateKF:
                                                    floor=self.clip_sigma)
         grid = build_grid(t_imu, gyro, accel, clip_g | clip_a, t_frames, init.t, self.max_steps)
         # unmodelled scale-factor / misalignment errors: a reading error proportional to the reading
-        sig_g = np.hypot(sig_g, self.scale_sigma * np.linalg.norm(gyro, axis=1))
-        sig_a = np.hypot(sig_a, self.scale_sigma * np.linalg.norm(accel, axis=1))
+        sig_g = np.hypot(sig_g, self.scale_sigma * row_norms(gyro))
+        sig_a = np.hypot(sig_a, self.scale_sigma * row_norms(accel))
         qg, qa = self.step_noise(grid, np.interp(grid.t, t_imu, sig_g), np.interp(grid.t, t_imu, sig_a))
         return grid, qg, qa
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..base import row_norms
 from ..base import rotations as quat
 from ._state import InitialState
 
@@ -25,8 +26,8 @@ def rest_mask(t, gyro, accel, g_norm, window=0.2, gyro_thr=0.25, accel_thr=0.6, 
         return np.zeros(n, bool)
     rate = (n - 1) / max(t[-1] - t[0], 1e-9)
     w = max(int(round(window * rate)), 3)
-    an = np.linalg.norm(accel, axis=1)
-    gn = np.linalg.norm(gyro, axis=1)
+    an = row_norms(accel)
+    gn = row_norms(gyro)
 
     lo = np.clip(np.arange(n) - w // 2, 0, n)
     hi = np.clip(np.arange(n) + w // 2 + 1, 0, n)

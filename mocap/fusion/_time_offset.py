@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..base import row_norms
 from ..base import rotations as quat
 from ._kernels import interp_columns
 from ._robust import huber_lstsq, weighted_jackknife_covariance
@@ -40,6 +41,11 @@ def _pairs(t_imu, obs, margin, min_angle, max_gap, min_interval=0.015):
     ang = quat.angle_between(obs.q[a], obs.q[b])
     sel = ang >= min_angle
     return a[sel], b[sel], ang[sel]
+
+
+def _norms(v) -> np.ndarray:
+    """Norms (P, K) of the rotation vectors ``v`` (P, K, 3): ``np.linalg.norm(v, axis=2)``, bit for bit."""
+    return row_norms(v.reshape(-1, 3)).reshape(v.shape[:2])
 
 
 class _AngleCost:
@@ -79,7 +85,7 @@ class _AngleCost:
         step = max(1, chunk // max(len(ang), 1))
         for i in range(0, len(ds), step):
             d = np.asarray(ds[i:i + step], float)
-            r = np.ascontiguousarray(np.linalg.norm(self.vectors(d[None, :], sel), axis=2).T) - ang   # (G, P)
+            r = np.ascontiguousarray(_norms(self.vectors(d[None, :], sel)).T) - ang   # (G, P)
             a = np.abs(r)
             keep = a < 5 * np.median(a, axis=1)[:, None] + 1e-9
             out[i:i + step] = np.sqrt(np.sum(np.where(keep, r * r, 0.0), axis=1) / np.sum(keep, axis=1))
@@ -88,7 +94,7 @@ class _AngleCost:
     def residuals(self, d, sel=slice(None)) -> np.ndarray:
         """Gyro angle minus optical angle (rad) of each selected pair for the offset ``d`` (s; a
         scalar or one per pair); ``d`` (P, K): (P, K), one column per offset."""
-        r = np.linalg.norm(self.vectors(d, sel), axis=2) - self.ang[sel][:, None]
+        r = _norms(self.vectors(d, sel)) - self.ang[sel][:, None]
         return r if np.ndim(d) > 1 else r[:, 0]
 
     def search(self, lo, hi, step, sel=slice(None)) -> tuple:

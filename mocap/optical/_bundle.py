@@ -22,7 +22,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..base import distort, distort_jacobian, project_pixels, to_pixels
+from ..base import distort, distort_jacobian, even_indices, project_pixels, row_norms, to_pixels
 from ..base import rotations as quat
 from ._tracking import OpticalTracker
 
@@ -160,7 +160,7 @@ def _blocks(Jp, Jc, r, w, starts, W=None):
 
 def _weights(r, k):
     """Huber weights (K,) on the residual norms, threshold ``k`` px."""
-    a = np.linalg.norm(r, axis=1)
+    a = row_norms(r)
     return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
 
 
@@ -168,14 +168,14 @@ def _curvatures(r, w):
     """The Huber cost's curvature per observation (K, 2, 2): ``I`` inside the threshold, beyond it
     ``w (I − r̂ r̂ᵀ)`` (flat along the residual; Triggs et al. 2000), so that Gauss–Newton converges
     in a few steps where reweighting alone creeps (the same minimum)."""
-    a = np.maximum(np.linalg.norm(r, axis=1), 1e-12)
+    a = np.maximum(row_norms(r), 1e-12)
     u = r / a[:, None]
     out = np.eye(2) - np.where(w < 1.0, 1.0, 0.0)[:, None, None] * np.einsum("ka,kb->kab", u, u)
     return out * w[:, None, None]
 
 
 def _cost(r, k):
-    a = np.linalg.norm(r, axis=1)
+    a = row_norms(r)
     return float(np.sum(np.where(a <= k, 0.5 * a ** 2, k * a - 0.5 * k ** 2)))
 
 
@@ -264,7 +264,7 @@ def _one_step(prob, p, q, dcam, r, k, limit):
 def _noise_px(r):
     """Per-coordinate pixel noise (px) from residuals (K, 2): the median residual norm of a 2-D
     Gaussian is σ·√(2 ln 2)."""
-    return float(np.median(np.linalg.norm(r, axis=1))) / np.sqrt(2 * np.log(2))
+    return float(np.median(row_norms(r))) / np.sqrt(2 * np.log(2))
 
 
 def _observations(obs, free, max_frames=None, min_views=2, min_observations=5):
@@ -272,14 +272,14 @@ def _observations(obs, free, max_frames=None, min_views=2, min_observations=5):
     (at most ``max_frames``, spread evenly over the session)."""
     F = len(obs.t)
     f, c = np.asarray(obs.pix_frame, int), np.asarray(obs.pix_camera, int)
-    seen = np.zeros((F, max(int(c.max()) + 1 if len(c) else 0, max(free) + 1)), int)
-    np.add.at(seen, (f, c), 1)
+    C = max(int(c.max()) + 1 if len(c) else 0, max(free) + 1)
+    seen = np.bincount(f * C + c, minlength=F * C).reshape(F, C)       # pixels per (frame, camera)
     views = (seen >= 2).sum(1)
     by_free = (seen[:, list(free)] >= 2).any(1)
     frames = np.flatnonzero(np.asarray(obs.pose_ok, bool) & (views >= min_views) & by_free
                             & (seen.sum(1) >= min_observations) & np.isfinite(obs.p).all(1))
     if max_frames is not None and len(frames) > max_frames:
-        frames = frames[np.unique(np.linspace(0, len(frames) - 1, max_frames).round().astype(int))]
+        frames = frames[even_indices(len(frames), max_frames)]
     index = np.full(F, -1)
     index[frames] = np.arange(len(frames))
     k = np.flatnonzero(index[f] >= 0)

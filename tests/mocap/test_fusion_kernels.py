@@ -453,3 +453,19 @@ def test_bundle_products_equal_einsum():
     np.testing.assert_array_equal(_rows_times(W, Jp), np.einsum("kab,kbi->kai", W, Jp))
     np.testing.assert_array_equal(_rows_times(dX, S), np.einsum("kai,kij->kaj", dX, S))
     np.testing.assert_array_equal(_outer_sum(Jp, Jp), np.einsum("kai,kaj->kij", Jp, Jp))
+
+
+def test_row_norms_and_even_indices_equal_numpy():
+    """``row_norms`` is ``np.linalg.norm(x, axis=1)`` bit for bit (rows of 1-7 columns summed as numpy
+    sums them, longer ones handed to it; tiny and huge magnitudes), ``even_indices`` the unique
+    rounded ``linspace`` grid."""
+    from mocap.base import even_indices, row_norms
+    rng = np.random.default_rng(3)
+    for columns in range(0, 10):
+        for scale in (1e-160, 1e-3, 1.0, 1e150):
+            x = rng.standard_normal((2000, columns)) * scale * np.exp(rng.standard_normal((2000, 1)))
+            np.testing.assert_array_equal(row_norms(x), np.linalg.norm(x, axis=1))
+    strided = rng.standard_normal((500, 3, 4))[:, :, 1]
+    np.testing.assert_array_equal(row_norms(strided), np.linalg.norm(strided, axis=1))
+    for count, n in ((1, 1), (5, 3), (300, 300), (301, 300), (12345, 20000), (40000, 20000), (7, 0)):
+        np.testing.assert_array_equal(even_indices(count, n), np.unique(np.linspace(0, count - 1, n).round().astype(int)))
