@@ -72,7 +72,13 @@ def _matched_variance(nu2, hph, f2, cap, rtol=1e-14, max_steps=200) -> float:
     eˢ), cap)) − 1`` (decreasing in ``s``) in ``[log f2, log max(max ν², 4 f2)]`` by the Illinois
     method (regula falsi halving the weight of an end kept twice; a bisection step when the bracket
     does not halve in two steps) until the bracket is ``rtol`` wide (relative)."""
-    g = lambda s: float(np.mean(np.minimum(nu2 / (hph + np.exp(s)), cap))) - 1.0
+    buf = np.empty_like(nu2)
+
+    def g(s):                   # the mean's sum divided by K, as np.mean computes it, in one buffer
+        np.add(hph, np.exp(s), out=buf)
+        np.divide(nu2, buf, out=buf)
+        np.minimum(buf, cap, out=buf)
+        return float(buf.sum() / len(buf)) - 1.0
     lo, hi = float(np.log(f2)), float(np.log(max(float(np.max(nu2)), 4.0 * f2)))
     g_lo = g(lo)
     if g_lo <= 0:

@@ -468,4 +468,16 @@ def test_row_norms_and_even_indices_equal_numpy():
     strided = rng.standard_normal((500, 3, 4))[:, :, 1]
     np.testing.assert_array_equal(row_norms(strided), np.linalg.norm(strided, axis=1))
     for count, n in ((1, 1), (5, 3), (300, 300), (301, 300), (12345, 20000), (40000, 20000), (7, 0)):
-        np.testing.assert_array_equal(even_indices(count, n), np.unique(np.linspace(0, count - 1, n).round().astype(int)))
+        grid = np.unique(np.linspace(0, count - 1, n).round().astype(int))
+        np.testing.assert_array_equal(even_indices(count, n), grid)
+
+
+def test_nis_band_fraction_takes_each_dof_quantile_once():
+    """The report's fraction of NIS inside the 95 % band: the per-dof table of quantiles gives what
+    ``chdtri`` of every update's dof gives (float dof take that way)."""
+    from mocap.fusion._report import _chi2_fraction
+    rng = np.random.default_rng(4)
+    dof = 2 * rng.integers(0, 9, 5000)
+    nis = rng.chisquare(np.maximum(dof, 1))
+    assert _chi2_fraction(nis, dof) == _chi2_fraction(nis, dof.astype(float))
+    assert 0.9 < _chi2_fraction(nis, dof) < 1.0 and _chi2_fraction(nis, np.zeros(5, np.int64)) is None
