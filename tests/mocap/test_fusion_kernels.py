@@ -475,7 +475,8 @@ def test_row_norms_and_even_indices_equal_numpy():
 def test_nis_band_fraction_takes_each_dof_quantile_once():
     """The report's fraction of NIS inside the 95 % band: the per-dof table of quantiles gives what
     ``chdtri`` of every update's dof gives (float dof take that way)."""
-    from mocap.fusion._report import _chi2_fraction
+    from mocap.fusion import _report
+    _chi2_fraction = _report._chi2_fraction
     rng = np.random.default_rng(4)
     dof = 2 * rng.integers(0, 9, 5000)
     nis = rng.chisquare(np.maximum(dof, 1))
