@@ -229,6 +229,33 @@ def test_pixel_rows_are_prepared_once_per_session_and_intrinsics(session):
     np.testing.assert_array_equal(c.normalised[~first], a.normalised[~first])
 
 
+def test_long_session_ranges_and_slivers_are_prepared_alone(session, monkeypatch):
+    """Of a session longer than ``_CACHED_ROWS`` rows a range is prepared alone and kept (a second
+    model over it, or over part of it, reuses it); a sliver of a short session (the part before the
+    first pose) is prepared alone and not kept. Both bit for bit a fresh preparation."""
+    from mocap.fusion import PaddleInSensorFrame, PixelModel
+    from mocap.fusion import _pixels
+    rec, obs = session
+    geometry, cams, F = PaddleInSensorFrame.of(rec.rig.paddle), rec.rig.cameras, len(obs.t)
+    order = _pixels.frame_order(obs.pix_frame)
+    monkeypatch.setattr(_pixels, "_LAST_ROWS", [])
+
+    def fresh(model):
+        return _pixels._prepare(obs, model.cams, order[model.row0:model.row0 + len(model.D)])
+
+    sliver = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F - 2, F))
+    assert _pixels._LAST_ROWS == [] and sliver.row0 > 0
+    monkeypatch.setattr(_pixels, "_CACHED_ROWS", len(order) // 2)
+    window = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F // 4, F // 2))
+    again = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(F // 3, F // 2))
+    assert len(_pixels._LAST_ROWS) == 1 and np.shares_memory(again.D, window.D)
+    whole = PixelModel(obs, geometry, cams, 0.5, 0.999, frames=(0, F))        # longer than _CACHED_ROWS: not kept
+    assert len(_pixels._LAST_ROWS) == 1 and not np.shares_memory(whole.D, window.D)
+    for model in (sliver, window, again, whole):
+        for got, want in zip((model.marker_camera, model.normalised, model.D, model.converged), fresh(model)):
+            np.testing.assert_array_equal(got, want)
+
+
 def test_rank_update_jackknife_equals_weighted_refits():
     """weighted_jackknife_covariance (block normal equations subtracted from the whole's) is the
     delete-one-block jackknife of weighted least-squares refits with the weights held."""
@@ -426,3 +453,32 @@ def test_bundle_products_equal_einsum():
     np.testing.assert_array_equal(_rows_times(W, Jp), np.einsum("kab,kbi->kai", W, Jp))
     np.testing.assert_array_equal(_rows_times(dX, S), np.einsum("kai,kij->kaj", dX, S))
     np.testing.assert_array_equal(_outer_sum(Jp, Jp), np.einsum("kai,kaj->kij", Jp, Jp))
+
+
+def test_row_norms_and_even_indices_equal_numpy():
+    """``row_norms`` is ``np.linalg.norm(x, axis=1)`` bit for bit (rows of 1-7 columns summed as numpy
+    sums them, longer ones handed to it; tiny and huge magnitudes), ``even_indices`` the unique
+    rounded ``linspace`` grid."""
+    from mocap.base import even_indices, row_norms
+    rng = np.random.default_rng(3)
+    for columns in range(0, 10):
+        for scale in (1e-160, 1e-3, 1.0, 1e150):
+            x = rng.standard_normal((2000, columns)) * scale * np.exp(rng.standard_normal((2000, 1)))
+            np.testing.assert_array_equal(row_norms(x), np.linalg.norm(x, axis=1))
+    strided = rng.standard_normal((500, 3, 4))[:, :, 1]
+    np.testing.assert_array_equal(row_norms(strided), np.linalg.norm(strided, axis=1))
+    for count, n in ((1, 1), (5, 3), (300, 300), (301, 300), (12345, 20000), (40000, 20000), (7, 0)):
+        grid = np.unique(np.linspace(0, count - 1, n).round().astype(int))
+        np.testing.assert_array_equal(even_indices(count, n), grid)
+
+
+def test_nis_band_fraction_takes_each_dof_quantile_once():
+    """The report's fraction of NIS inside the 95 % band: the per-dof table of quantiles gives what
+    ``chdtri`` of every update's dof gives (float dof take that way)."""
+    from mocap.fusion import _report
+    _chi2_fraction = _report._chi2_fraction
+    rng = np.random.default_rng(4)
+    dof = 2 * rng.integers(0, 9, 5000)
+    nis = rng.chisquare(np.maximum(dof, 1))
+    assert _chi2_fraction(nis, dof) == _chi2_fraction(nis, dof.astype(float))
+    assert 0.9 < _chi2_fraction(nis, dof) < 1.0 and _chi2_fraction(nis, np.zeros(5, np.int64)) is None
