@@ -13,7 +13,8 @@ from ._arm import (ARM_COLLISION_LINKS, BODY_LINKS, DEFAULT_BASE_ORIENTATION, DE
 from ._lagrangian import LagrangianNetwork, weighted_least_norm
 from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
 from ._distance import CollisionShapes, core_distance, gjk_scratch
-from ._ik import READY_POSE, ControlStep, IKController, IKResult, PoseEvaluation, TaskStep, TrackState
+from ._ik import READY_POSE, ControlStep, IKController, IKResult, TrackState
+from ._pose import PoseEvaluation, TaskStep
 from ._dynamics import simulate_dynamics, windowed_dynamics
 from ._replay import (REPLAY_COLUMNS, KinematicPlan, Replay, clip_to_workspace, desired_from_patterns,
                       plan_time_scale, replay, replay_metrics, resample, synthetic_stroke, time_scaled)

@@ -89,7 +89,7 @@ def chain_kinematics(q, H, axes_local, tip, M, origins, axes, p, R, J):
 
 
 @njit(cache=True)
-def _cho_solve(L, b):
+def cho_solve(L, b):
     """Solve (L Lᵀ) x = b in place in ``b`` (m,)."""
     m = L.shape[0]
     for i in range(m):
@@ -143,7 +143,7 @@ def network_implicit(J, xdot, w, u, v, r, atol, rtol, max_iter):
             for c in range(n):
                 acc += J[i, c] * Dinv[c] * u[c]
             y[i] = v[i] - r * xdot[i] + r * acc
-        _cho_solve(S, y)
+        cho_solve(S, y)
         du = 0.0
         for c in range(n):
             acc = 0.0
@@ -168,23 +168,32 @@ def network_implicit(J, xdot, w, u, v, r, atol, rtol, max_iter):
 
 
 @njit(cache=True)
+def gram_into(J, w, damping, S):
+    """The lower triangle of J W⁻¹ Jᵀ + damping I (m, m) into ``S``, for J (m, n) and the diagonal w (n,)
+    of W (damping 0: J W⁻¹ Jᵀ itself)."""
+    m, n = J.shape
+    for i in range(m):
+        for j in range(i + 1):
+            acc = 0.0
+            for c in range(n):
+                acc += J[i, c] * J[j, c] / w[c]
+            S[i, j] = acc + damping if i == j else acc
+    return S
+
+
+@njit(cache=True)
 def network_equilibrium(J, xdot, w, u, v):
     """The network's equilibrium W u + Jᵀ v = 0, J u = ẋ: v = −(J W⁻¹ Jᵀ)⁻¹ ẋ, u = −W⁻¹ Jᵀ v
     (one Cholesky of the m × m Schur complement), written into u (n,) and v (m,). False if
     J W⁻¹ Jᵀ is not positive definite."""
     m, n = J.shape
     S = np.empty((m, m))
-    for i in range(m):
-        for j in range(i + 1):
-            acc = 0.0
-            for c in range(n):
-                acc += J[i, c] * J[j, c] / w[c]
-            S[i, j] = acc
+    gram_into(J, w, 0.0, S)
     if not cholesky_into(S, S.shape[0], S):
         return False
     for i in range(m):
         v[i] = -xdot[i]
-    _cho_solve(S, v)
+    cho_solve(S, v)
     for c in range(n):
         acc = 0.0
         for i in range(m):

@@ -194,6 +194,28 @@ def test_solve_pose_converges_where_the_fixed_gain_descent_oscillated(arm, pose)
         assert criterion(q2) >= criterion(q) - 1e-6 * criterion(q)
 
 
+def test_compiled_task_steps_take_the_numpy_search_s_steps(arm, stroke, near_body_stroke):
+    # the start-posture search with its task steps compiled (playback.robot._pose_kernel: Cholesky
+    # and Householder loops instead of numpy's inverse and SVD) makes the same evaluations and
+    # undone self-motion steps as with numpy's steps, postures equal to rounding, in every weighting
+    # mode, on the poses where the fixed-gain descent oscillated, along a stroke and near the body
+    # (body queries, joints held at their bounds)
+    near = near_body_stroke(0.35)
+    poses = [(np.array(p), quat.to_matrix(np.array([q]))[0]) for p, q in OSCILLATING_POSES]
+    poses += [(tr.p[k], quat.to_matrix(tr.q[k:k + 1])[0]) for tr in (stroke, near) for k in (0, 100, 200)
+              if k < len(tr)]
+    worst = 0.0
+    for mode in ("full", "limits", "identity"):
+        ik = IKController(arm, mode)
+        for p_des, R_des in poses:
+            fast = ik.solve_pose(p_des, R_des)
+            steps = (ik.pose_iterations_, ik.pose_rejections_)
+            slow = ik.solve_pose(p_des, R_des, compiled=False)
+            assert steps == (ik.pose_iterations_, ik.pose_rejections_)
+            worst = max(worst, np.abs(fast - slow).max())
+    assert worst < 1e-10
+
+
 def test_pose_evaluation_keeps_its_factors_per_joint_mask(arm):
     # the start-posture search's damped inverse and null-space basis, computed once per mask: the
     # numbers of computing them directly, the null space added to an entry made without it
