@@ -100,8 +100,9 @@ def _on_joints(values: np.ndarray, free: np.ndarray) -> np.ndarray:
 
 @dataclass
 class PoseSearch:
-    """State of one :meth:`IKController.solve_pose`: the target, the criteria, the joint bounds
-    and the kinematics evaluations left (``budget``)."""
+    """State of one :meth:`IKController.solve_pose`: the target (``p_des`` (3,) m, ``R_des`` (3, 3),
+    table frame), the criteria, the joint bounds ``lo``, ``hi`` (7,) (rad), the kinematics
+    evaluations left (``budget``) and whether the task steps are compiled (``compiled``)."""
 
     arm: Arm
     p_des: np.ndarray
