@@ -31,6 +31,19 @@ def _absolute_sd(params: BallParams, sd: dict = PRIOR_SD) -> dict:
             "table_restitution": sd["table_restitution"], "table_friction": sd["table_friction"]}
 
 
+def _at_bounce(tc, pc, vc, wc, b, hit_x: float) -> None:
+    """Where :func:`playback.ball._fly.plane_crossings` found the receiver's bounce ``b`` only past the plane
+    ``x = hit_x`` (no crossing after it: ``tc`` NaN), the bounce with x on the plane, in place: the limit the
+    crossing goes to as the bounce reaches the plane, so the answer moves on continuously as the predicted
+    bounce passes it instead of flipping to None. ``tc (N,)``, ``pc, vc, wc (N, 3)``."""
+    back = np.isnan(tc) & np.isfinite(b["t"]) & (b["p"][:, 0] < hit_x)
+    tc[back] = b["t"][back]
+    pc[back] = b["p"][back]
+    pc[back, 0] = hit_x
+    vc[back] = b["v_out"][back]
+    wc[back] = b["w_out"][back]
+
+
 class DragAwarePredictor:
     """Least-squares fit of the full flight model (drag, Magnus, bounce) to the observations.
 
@@ -170,9 +183,11 @@ class DragAwarePredictor:
         k_drag[10] += dkd
         restitution[11] += sd["table_restitution"]
         friction[12] += sd["table_friction"]
-        tc, pc, vc, wc, _ = plane_crossings(
+        tc, pc, vc, wc, b = plane_crossings(
             thetas[:, :3], thetas[:, 3:6], thetas[:, 6:9], fit.t0, self.hit_x, self.dt, self.params,
             k_drag=k_drag, bounce_x_max=NET_X if phase == 1 else None, restitution=restitution, friction=friction)
+        if phase == 1:
+            _at_bounce(tc, pc, vc, wc, b, self.hit_x)
         if not np.isfinite(tc[:11]).all():
             if np.isnan(tc[0]):
                 return None
@@ -192,22 +207,45 @@ class DragAwarePredictor:
         return tc[0], pc[0], vc[0], wc[0], cov, C[2, 2] * self.calibration.factors(self._cell)[1]
 
     # -- prediction --------------------------------------------------------------------------
-    def _post_prior(self, pre_t, pre_p, t0):
-        """Prior ``(mean (9,), sd (9,))`` on the state at ``t0`` after the bounce: the pre-bounce fit
-        flown through the bounce model, or None without enough pre-bounce observations (cached)."""
-        if len(pre_t) < self.min_points:
-            return None
-        key = (len(pre_t), float(pre_t[-1]), float(t0))
-        if key not in self._cache:
+    def _pre_fit(self, pre_t, pre_p):
+        """The pre-bounce fit of ``pre_t (K,)``, ``pre_p (K, 3)`` (its last ``window`` seconds) and the
+        receiver's bounce it flies to within 0.1 s of its data (:func:`plane_crossings`' bounce dict; NaN
+        where none): ``(fit, bounce)``, cached per pre-bounce data."""
+        key = (len(pre_t), float(pre_t[-1]), float(pre_t[0]))
+        if self._cache.get("pre", (None,))[0] != key:
             keep = pre_t >= pre_t[-1] - self.window
             fit = self._fit(pre_t[keep], pre_p[keep])
             theta = fit.theta
             _, _, _, _, b = plane_crossings(theta[None, :3], theta[None, 3:6], theta[None, 6:9], fit.t0, -np.inf,
                                             self.dt, self.params, bounce_x_max=NET_X,
-                                            duration=t0 - fit.t0 + self.dt, max_bounces=2)
+                                            duration=pre_t[-1] - fit.t0 + 0.1, max_bounces=2)
+            self._cache = {"pre": (key, fit, b)}
+        return self._cache["pre"][1:]
+
+    def _split(self, t, p, kb):
+        """The first observation after the bounce: the one after the bounce the pre-bounce fit flies to
+        (:meth:`_pre_fit` of the observations before the bounce rule's index ``kb``), else ``kb``. The rule
+        reads raw heights: an outlier among the few samples by the table moved it by up to 4 samples
+        (a post-bounce sample in the pre-bounce fit, the phase flipped), where the robust fit through the
+        flight before it does not move."""
+        pre_t, pre_p = pre_bounce(t, p, kb)
+        if len(pre_t) < self.min_points:
+            return kb
+        tb = self._pre_fit(pre_t, pre_p)[1]["t"][0]
+        k = int(np.searchsorted(t, tb, side="right")) if np.isfinite(tb) else kb
+        return k if 1 < k < len(t) else kb
+
+    def _post_prior(self, pre_t, pre_p, t0):
+        """Prior ``(mean (9,), sd (9,), err_cov (9, 9))`` on the state at ``t0`` after the bounce: the pre-bounce
+        fit flown through the bounce model, or None without enough pre-bounce observations (cached)."""
+        if len(pre_t) < self.min_points:
+            return None
+        fit, b = self._pre_fit(pre_t, pre_p)
+        key = ("post", float(t0))
+        if key not in self._cache:
             tb = b["t"]
             if np.isnan(tb[0]) or tb[0] > t0:
-                self._cache = {key: None}
+                self._cache[key] = None
                 return None
             span = t0 - tb[0]
             steps = max(1, int(np.ceil(span / self.dt)))
@@ -219,8 +257,8 @@ class DragAwarePredictor:
             sd_v[2] += self.param_sd["table_restitution"] * vz
             sd_p = np.sqrt(np.diag(fit.cov)[:3]) + 0.002 + sd_v * (t0 - tb[0])
             mean = np.concatenate([P[0, -1], V[0, -1], b["w_out"][0]])
-            self._cache = {key: (mean, np.concatenate([sd_p, sd_v, np.full(3, self.post_spin_sd)]),
-                                 self._prior_error(fit, t0))}
+            self._cache[key] = (mean, np.concatenate([sd_p, sd_v, np.full(3, self.post_spin_sd)]),
+                                self._prior_error(fit, t0))
         return self._cache[key]
 
     def _prior_error(self, fit: SegmentFit, t0: float) -> np.ndarray:
@@ -257,6 +295,8 @@ class DragAwarePredictor:
 
     def _predict(self, t, p, t_now):
         kb = detect_bounce(t, p)
+        if kb is not None:
+            kb = self._split(t, p, kb)
         pre_t, pre_p = pre_bounce(t, p, kb)
         if kb is not None and len(t) - kb >= self.min_points:
             t2, p2 = t[kb:], p[kb:]
@@ -267,8 +307,7 @@ class DragAwarePredictor:
         else:
             if len(pre_t) < self.min_points:
                 return None
-            keep = pre_t >= pre_t[-1] - self.window
-            fit, prior = self._fit(pre_t[keep], pre_p[keep]), None
+            fit, prior = self._pre_fit(pre_t, pre_p)[0], None
             phase = 1
         res = self._forward(fit, phase, t_now, prior if phase == 2 else None,
                             t_now - t[kb] if phase == 2 else 0.0)

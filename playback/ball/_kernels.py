@@ -218,10 +218,36 @@ def sample_free(theta, kd, t_obs, t0, km, g, h, steps, pos):
 
 
 @njit(cache=True)
+def _studentized(res, cols, keep, H_inv, out):
+    """Residual norms ``out (K,)`` of ``res (K, 3)`` studentized by each observation's leverage: ``sqrt(e^T
+    (I -+ J_q H_inv J_q^T)^-1 e)`` with ``J_q = cols[q] (3, n)`` and ``H_inv (n, n)`` the inverse normal
+    matrix of the last fit (prior rows included), ``-`` for an observation in it (``keep``), ``+`` for
+    one left out. An observation with high leverage pulls the fit towards itself and hides its own
+    residual (the newest sample of a short segment: a 20 mm outlier left ~2 mm off); studentized, its
+    residual has the noise's scale whatever its leverage, so in and out of the fit alike. The amplification
+    is capped at 10 (leverage 0.99)."""
+    M, e3 = np.empty((3, 3)), np.empty(3)
+    for q in range(res.shape[0]):
+        JH = cols[q] @ H_inv
+        sign = -1.0 if keep[q] else 1.0
+        for a in range(3):
+            e3[a] = res[q, a]
+            for b in range(3):
+                M[a, b] = (1.0 if a == b else 0.0) + sign * (JH[a] @ cols[q, b])
+        e2 = e3 @ e3
+        s2 = e3 @ np.linalg.solve(M, e3)
+        if not (s2 == s2) or s2 < 0.0:
+            s2 = e2 * 100.0 if keep[q] else e2
+        out[q] = math.sqrt(min(max(s2, 0.01 * e2), 100.0 * e2))
+
+
+@njit(cache=True)
 def _normal_equations(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, keep, robust, reject, floor, chi3_median,
-                      JtJ, Jtr):
+                      JtJ, Jtr, H_inv):
     """The observations' part of one Gauss-Newton step at ``theta (n,)`` (see :func:`gauss_newton`):
-    writes ``JtJ (n, n)``, ``Jtr (n,)`` and ``keep (K,)``; returns the inliers' ``r^T r``."""
+    writes ``JtJ (n, n)``, ``Jtr (n,)`` and ``keep (K,)``; returns the inliers' ``r^T r``. With ``H_inv
+    (n, n)`` (the previous step's inverse normal matrix; ``H_inv[0, 0]`` NaN: none) the residuals are
+    judged studentized (:func:`_studentized`)."""
     n = theta.shape[0]
     K = t_obs.shape[0]
     th = np.empty((n + 1, n))
@@ -235,21 +261,26 @@ def _normal_equations(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, keep,
     pos = np.empty((n + 1, K, 3))
     sample_free(th, kd, t_obs, t0, km, g, h, steps, pos)
     res = pos[0] - p_obs
+    cols = np.empty((K, 3, n))
+    for q in range(K):
+        for j in range(3):
+            for c in range(n):
+                cols[q, j, c] = (pos[c + 1, q, j] - pos[0, q, j]) / scale[c]
     if robust:
         r = np.sqrt(res[:, 0] ** 2 + res[:, 1] ** 2 + res[:, 2] ** 2)
+        if H_inv[0, 0] == H_inv[0, 0]:
+            _studentized(res, cols, keep, H_inv, r)
         cut = reject * max(np.median(r[keep]) / chi3_median, floor)
         for q in range(K):
             keep[q] = r[q] <= cut
     JtJ[:, :] = 0.0
     Jtr[:] = 0.0
     rtr = 0.0
-    col = np.empty(n)
     for q in range(K):
         if not keep[q]:
             continue
         for j in range(3):
-            for c in range(n):
-                col[c] = (pos[c + 1, q, j] - pos[0, q, j]) / scale[c]
+            col = cols[q, j]
             for c in range(n):
                 Jtr[c] += col[c] * res[q, j]
                 for c2 in range(n):
@@ -268,7 +299,8 @@ def gauss_newton(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, robust, re
     sampled at ``t_obs (K,)`` by :func:`sample_free` on ``steps`` RK4 steps of ``h``; the Jacobian by
     finite differences of ``scale (n,)``. Each iteration's inliers ``keep (K,)`` are the observations
     within ``reject`` robust sd's (the previous inliers' median residual norm / ``chi3_median``, at least
-    ``floor``; ``keep`` unchanged when not ``robust``) — except the first's when ``keep`` comes in with
+    ``floor``; ``keep`` unchanged when not ``robust``), from the second iteration on each residual
+    studentized by its leverage in the previous step (:func:`_studentized`) — except the first's when ``keep`` comes in with
     some False: then as given (e.g. a robust polynomial's, :func:`playback.ball._trajfit.robust_start`);
     all True, the first iteration judges by the start's residuals. The prior rows ``prior_jac (m,
     n)`` (``prior_jac theta[first:first + len(prior_mean)] ~ prior_jac prior_mean``) join the normal
@@ -286,14 +318,18 @@ def gauss_newton(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, robust, re
     step = np.zeros(n)
     rtr = 0.0
     given = not keep.all()
+    H_prev = np.full((n, n), np.nan)
     for it in range(iterations):
         rtr = _normal_equations(theta, scale, kd, t_obs, t0, km, g, h, steps, p_obs, keep, robust and (it > 0 or not given),
-                                reject, floor, chi3_median, JtJ, Jtr)
+                                reject, floor, chi3_median, JtJ, Jtr, H_prev)
         bp = P_mean @ (theta[first:first + m] - prior_mean)
         AtA[:, :] = JtJ + PtP
         Atb = Jtr + prior_jac.T @ bp
         d = 1.0 / np.sqrt(np.maximum(np.diag(AtA).copy(), 1e-300))
-        step = d * np.linalg.solve(AtA * np.outer(d, d), Atb * d)
+        Ae = np.linalg.inv(AtA * np.outer(d, d))
+        step = d * (Ae @ (Atb * d))
+        if robust:
+            H_prev[:, :] = Ae * np.outer(d, d)
         theta -= step
         if np.abs(step[:6]).max() < 1e-6:
             break

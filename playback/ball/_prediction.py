@@ -69,17 +69,24 @@ class HitPrediction:
     t_sd: float = np.nan
 
 
-def _poly_hit(coef_x, coef_y, coef_z, t_ref, hit_x, t_min):
-    """Where polynomials in ``(t - t_ref)`` (highest power first) reach ``x = hit_x`` moving to -x."""
+def _poly_hit(coef_x, coef_y, coef_z, t_ref, hit_x, t_min, clamp: bool = False):
+    """Where polynomials in ``(t - t_ref)`` (highest power first) reach ``x = hit_x`` moving to -x, from
+    ``t_min`` (s) on. When they reach it only before ``t_min`` (the bounce: the predicted bounce has passed
+    the plane) and ``clamp``, the answer is their state at ``t_min`` with x on the plane, the limit the
+    crossing goes to as the bounce reaches the plane (not None: the answer moves on continuously).
+    ``(t, p (3,), v (3,))`` or None."""
     cx = np.array(coef_x, dtype=float)
     cx[-1] -= hit_x
     roots = np.roots(cx) if len(cx) > 1 else np.array([])
     roots = roots[np.isreal(roots)].real
     dx = np.polyder(np.asarray(coef_x))
-    roots = [r for r in roots if r + t_ref >= t_min and np.polyval(dx, r) < 0]
+    roots = [r for r in roots if np.polyval(dx, r) < 0]
     if not roots:
         return None
-    s = min(roots)
+    after = [r for r in roots if r + t_ref >= t_min]
+    if not after and not clamp:
+        return None
+    s = min(after) if after else t_min - t_ref
     p = np.array([hit_x, np.polyval(coef_y, s), np.polyval(coef_z, s)])
     v = np.array([np.polyval(np.polyder(c), s) if len(c) > 1 else 0.0 for c in (coef_x, coef_y, coef_z)])
     return t_ref + s, p, v
@@ -110,20 +117,53 @@ def held(predictor, t: np.ndarray, p: np.ndarray, t_now: float, hp: HitPredictio
     return replace(last[1], t_made=float(t_now))
 
 
-def _inliers(s, p, fit, reject: float = REJECT, floor: float = SIGMA_FLOOR):
-    """Mask (K,) of the observations ``p (K, 3)`` at ``s (K,)`` whose residual norm from a first fit
-    ``fit(s, p, None) -> [coef_x, coef_y, coef_z]`` (polynomials in s) is within ``reject`` robust
-    standard deviations (median norm / 1.538, at least ``floor`` m): the outlier rejection of the
-    polynomial predictors."""
+def _leverage(V, keep, P=None):
+    """Leverage (K,) of each row of the design ``V (K, m)`` in the least-squares fit of its ``keep`` rows
+    (and the prior rows ``P (k, m)``, in the same units): ``v^T G v``, ``G`` the inverse normal matrix,
+    as the fit's own ``h`` of the kept rows and the prediction's variance factor of the others."""
+    A = V[keep].T @ V[keep] + (0.0 if P is None else P.T @ P)
+    return np.einsum("km,mn,kn->k", V, np.linalg.pinv(A), V)
+
+
+def _inliers(s, p, fit, designs, P=None, min_points: int = 5, reject: float = REJECT, floor: float = SIGMA_FLOOR):
+    """Mask (K,) of the observations ``p (K, 3)`` at ``s (K,)`` whose residual from a first fit
+    ``fit(s, p, None) -> [coef_x, coef_y, coef_z]`` (polynomials in s), studentized by its leverage, is
+    within ``reject`` robust standard deviations (median norm / 1.538, at least ``floor`` m): the outlier
+    rejection of the polynomial predictors. ``designs``: the powers of ``s`` of each axis' polynomial (e.g.
+    ``(2, 2, 3)`` for lines in x, y and a quadratic in z), ``P`` the prior rows (k, powers) of every axis
+    in the units of the observations' rows. Each axis' residual of a kept observation is divided by
+    ``sqrt(1 - h)``, of a left-out one by ``sqrt(1 + h)`` (``h`` its leverage, :func:`_leverage`): the
+    newest sample of a short segment pulls the fit towards itself and hides most of its own residual,
+    studentized it is judged on the noise's scale like the others. From ``min_points`` observations on."""
     keep = np.ones(len(s), dtype=bool)
-    if len(s) < 5:
+    if len(s) < min_points:
         return keep
+    V = {m: np.vander(s, m) for m in set(designs)}
+    for _ in range(2):                      # twice: the first fit's residuals are inflated by the outliers
+        coef = fit(s[keep], p[keep], None)
+        res = np.column_stack([np.polyval(c, s) for c in coef]) - p
+        lev = {m: np.clip(_leverage(V[m], keep, P), 0.0, 0.99) for m in V}
+        div = np.column_stack([np.where(keep, 1 - lev[m], 1 + lev[m]) for m in designs])
+        r = np.sqrt(np.sum(res * res / div, axis=1))
+        keep = r <= reject * max(np.median(r[keep]) / CHI3_MEDIAN, floor)
+    return keep
     for _ in range(2):                      # twice: the first fit's residuals are inflated by the outliers
         coef = fit(s[keep], p[keep], None)
         res = np.column_stack([np.polyval(c, s) for c in coef]) - p
         r = np.sqrt(np.sum(res * res, axis=1))
         keep = r <= reject * max(np.median(r[keep]) / CHI3_MEDIAN, floor)
     return keep
+
+
+def despiked(t: np.ndarray, p: np.ndarray):
+    """The observations ``t (K,)``, ``p (K, 3)`` with isolated outliers repaired (:func:`repair_spikes`) and a
+    flagged newest one (above ``BOUNCE_Z_MAX``) left out: its repair is an extrapolation with the most
+    leverage of all, whose error moves a fit or the EMA filter's velocity (its own error over one frame,
+    times alpha) more than the sample left out does. Returns ``(t, p)`` (K or K - 1 rows)."""
+    p, flagged = repair_spikes(t, p)
+    if len(t) and flagged[-1] and p[-1, 2] > BOUNCE_Z_MAX:
+        return t[:-1], p[:-1]
+    return t, p
 
 
 def _over_table(x, y):
@@ -178,7 +218,7 @@ class TwoPhasePredictor:
             t, p = t[keep], p[keep]
         s = t - t_ref
         keep = _inliers(s, p, lambda s_, p_, _: [np.polyfit(s_, p_[:, 0], 1), np.polyfit(s_, p_[:, 1], 1),
-                                                 np.polyfit(s_, p_[:, 2], 2)])
+                                                 np.polyfit(s_, p_[:, 2], 2)], (2, 2, 3))
         return np.polyfit(s[keep], p[keep, 0], 1), np.polyfit(s[keep], p[keep, 1], 1), \
             np.polyfit(s[keep], p[keep, 2], 2)
 
@@ -220,7 +260,9 @@ class TwoPhasePredictor:
                             P @ np.vstack([pb, vo])])
             return list(np.linalg.lstsq(A_, b_, rcond=None)[0].T[:, ::-1])     # per axis [v, p0]
 
-        keep = _inliers(s, y, solve)
+        # the prior rows in the observations' units, columns in np.vander's order (s, 1); with the bounce
+        # prior the fit is judged from 4 observations
+        keep = _inliers(s, y, solve, (2, 2, 2), (P * noise)[:, ::-1], 4 if prior_w else 5)
         c = solve(s[keep], y[keep], None)
         cz = np.array([-g / 2, c[2][0], c[2][1]])
         return c[0], c[1], cz, t_b
@@ -232,20 +274,23 @@ class TwoPhasePredictor:
     def _predict(self, t, p, t_now):
         g = -self.params.gravity[2]
         r = self.params.radius
-        p = repair_spikes(t, p)[0]
+        t, p = despiked(t, p)
         kb = detect_bounce(t, p)
         t1, p1 = pre_bounce(t, p, kb)
         bounce = self._bounce(t1, p1) if len(t1) >= self.min_points else None
         if kb is not None and len(t) - kb >= 3 and (bounce is not None or len(t) - kb >= self.min_points):
             cx, cy, cz, t_ref = self._phase2(t[kb:], p[kb:], bounce)         # phase II
-            hit = _poly_hit(cx, cy, cz, t_ref, self.hit_x, t_ref)
+            # at the bounce when its line meets the plane before it, the bounce (phase I's, else the first
+            # observation after it) on the table
+            hit = _poly_hit(cx, cy, cz, t_ref, self.hit_x, t_ref, bounce is None or _over_table(*bounce[1][:2]))
             phase = 2
         else:                                                           # phase I
             if bounce is None:
                 return None
             t_b, pb, vo = bounce
             # post-bounce polynomials in (t - t_b): x = pb + vo s, z = r + vo_z s - g/2 s^2
-            hit = _poly_hit([vo[0], pb[0]], [vo[1], pb[1]], [-g / 2, vo[2], r], t_b, self.hit_x, t_b)
+            hit = _poly_hit([vo[0], pb[0]], [vo[1], pb[1]], [-g / 2, vo[2], r], t_b, self.hit_x, t_b,
+                            _over_table(pb[0], pb[1]))
             phase = 1
         if hit is None:
             return None
@@ -292,14 +337,19 @@ class PlanePredictor:
         self.params = params
 
     def hittable(self, p0: np.ndarray, v0: np.ndarray, t_current: float, require_bounce: bool = True):
-        """Algorithm 1 with rebounds: ``(p_hit (3,), v_hit (3,), t_arrival)`` or None (not hittable)."""
+        """Algorithm 1 with rebounds: ``(p_hit (3,), v_hit (3,), t_arrival)`` or None (not hittable).
+
+        The crossing counted is the one after the bounce: when the first rebound over the table comes only
+        after the plane (``require_bounce``), the answer is the rebound with x on the plane, the limit the
+        crossing goes to as the rebound reaches the plane (not None: the answer moves on continuously as the
+        predicted bounce passes the plane)."""
         g = -self.params.gravity[2]
         r = self.params.radius
         if abs(v0[0]) < 1e-6:
             return None                                     # moving parallel to the plane
         t_hit = (self.hit_x - p0[0]) / v0[0]
-        if t_hit < 0:
-            return None                                     # already passed the plane
+        if t_hit < 0 and (not require_bounce or v0[0] > 0):
+            return None                                     # already passed the plane, or moving away from it
         p, v, t = np.array(p0, float), np.array(v0, float), 0.0
         bounced = False
         for _ in range(2):                                  # up to two rebounds before the plane
@@ -308,13 +358,16 @@ class PlanePredictor:
                 break
             s_rb = (v[2] + np.sqrt(disc)) / g               # z + vz s - g/2 s^2 = r
             x_rb, y_rb = p[0] + v[0] * s_rb, p[1] + v[1] * s_rb
-            if not (t + s_rb < t_hit and _over_table(x_rb, y_rb)):
+            late = t + s_rb >= t_hit                        # the rebound only after the plane
+            if not ((not late or require_bounce and not bounced) and _over_table(x_rb, y_rb)):
                 break
             vz_in = -np.sqrt(disc)                          # equation (1)
             p = np.array([x_rb, y_rb, r])
             v[2] = -self.restitution * vz_in                # equation (2)
             t += s_rb
             bounced = True
+            if late:
+                return np.array([self.hit_x, y_rb, r]), v, t_current + t
         if require_bounce and not bounced:
             return None
         s = t_hit - t
@@ -330,11 +383,7 @@ class PlanePredictor:
         return held(self, t, p, t_now, self._predict(t, p, t_now))
 
     def _predict(self, t, p, t_now):
-        p, flagged = repair_spikes(t, p)
-        if flagged[-1] and p[-1, 2] > BOUNCE_Z_MAX:
-            # the newest flagged: not folded in (an extrapolated repair moves the filter's velocity by its
-            # own error over one frame, times alpha, more than the sample left out does)
-            t, p = t[:-1], p[:-1]
+        t, p = despiked(t, p)
         ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate,
                                                               robust_gate=self.robust_gate)
         ph, vh = ema.run(t, p)
