@@ -254,6 +254,7 @@ def robust(flights: int = 30, seed: int = 0, world=None):
     calib = Pitcher().serve(30, seed=seed + 1000).fly(1.0, dt=2e-3)
     makers = {"two-phase": lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
               "Alg. 1 + EMA": B.PlanePredictor, "drag-aware": B.DragAwarePredictor}
+    over = 0
     for name, make in makers.items():
         line, errs = f"  {name:<14}", {}
         for label, fs in sets.items():
@@ -264,10 +265,12 @@ def robust(flights: int = 30, seed: int = 0, world=None):
             line += f" {label}: " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs[label]) + " mm"
         moved = [np.nanmedian(np.abs(a - b)) for a, b in zip(errs["outliers"], errs["clean"])]
         shift = [np.nanmedian(a) - np.nanmedian(b) for a, b in zip(errs["outliers"], errs["clean"])]
+        over += sum(abs(m) > 1.0 for m in shift)
         blind = _blind_count(make(), sets["outliers"])
         print(line + "   median moved " + " / ".join(f"{m:+4.1f}" for m in shift)
               + " mm (target within ±1)   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
               + f" mm   None after answering (10 flights, every sample): {blind}")
+    print(f"  cells (method x time) whose median the outliers move by more than 1 mm: {over} of {3 * len(makers)}")
     print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce; the change of the median on\n"
           f"  {flights} flights also moves with the errors' spread, the per-prediction change is the outliers' own effect)")
     print("  drag-aware (cold) with outliers by hitting plane, median error (mm; same three times) and None: " + planes)

@@ -61,6 +61,9 @@ class DragAwarePredictor:
     (phase and lead, or time since the bounce: ``calibration``, :class:`playback.ball._calibration.Calibration`)
     that :meth:`partial_fit` learns from replays.
 
+    The post-bounce observations start after the bounce the pre-bounce fit flies to (:meth:`_split`), not
+    at the raw bounce rule's index; a bounce past the plane answers at the bounce (:func:`_at_bounce`).
+
     :meth:`partial_fit` takes a whole observed flight: it replays the predictions this predictor
     would have made on it (before learning from it) to calibrate the uncertainty, then re-estimates
     the ball parameters from all flights seen so far (:mod:`playback.ball._ballfit`).
@@ -207,20 +210,24 @@ class DragAwarePredictor:
         return tc[0], pc[0], vc[0], wc[0], cov, C[2, 2] * self.calibration.factors(self._cell)[1]
 
     # -- prediction --------------------------------------------------------------------------
-    def _pre_fit(self, pre_t, pre_p):
-        """The pre-bounce fit of ``pre_t (K,)``, ``pre_p (K, 3)`` (its last ``window`` seconds) and the
-        receiver's bounce it flies to within 0.1 s of its data (:func:`plane_crossings`' bounce dict; NaN
-        where none): ``(fit, bounce)``, cached per pre-bounce data."""
-        key = (len(pre_t), float(pre_t[-1]), float(pre_t[0]))
-        if self._cache.get("pre", (None,))[0] != key:
+    def _pre_fit(self, pre_t, pre_p, bounce: bool = True):
+        """The pre-bounce fit of ``pre_t (K,)``, ``pre_p (K, 3)`` (its last ``window`` seconds) and, with
+        ``bounce``, the receiver's bounce it flies to within 0.1 s of its data (:func:`plane_crossings`'
+        bounce dict; NaN where none; else None): ``(fit, bounce)``, cached per pre-bounce data."""
+        key = ("pre", len(pre_t), float(pre_t[-1]), float(pre_t[0]))
+        if key not in self._cache:
             keep = pre_t >= pre_t[-1] - self.window
-            fit = self._fit(pre_t[keep], pre_p[keep])
+            if len(self._cache) > 8:        # this flight's two splits (the rule's, the fit's) and their priors
+                self._cache = {}
+            self._cache[key] = (self._fit(pre_t[keep], pre_p[keep]), None)
+        fit, b = self._cache[key]
+        if bounce and b is None:
             theta = fit.theta
             _, _, _, _, b = plane_crossings(theta[None, :3], theta[None, 3:6], theta[None, 6:9], fit.t0, -np.inf,
                                             self.dt, self.params, bounce_x_max=NET_X,
                                             duration=pre_t[-1] - fit.t0 + 0.1, max_bounces=2)
-            self._cache = {"pre": (key, fit, b)}
-        return self._cache["pre"][1:]
+            self._cache[key] = (fit, b)
+        return fit, b
 
     def _split(self, t, p, kb):
         """The first observation after the bounce: the one after the bounce the pre-bounce fit flies to
@@ -241,7 +248,7 @@ class DragAwarePredictor:
         if len(pre_t) < self.min_points:
             return None
         fit, b = self._pre_fit(pre_t, pre_p)
-        key = ("post", float(t0))
+        key = ("post", len(pre_t), float(pre_t[-1]), float(t0))
         if key not in self._cache:
             tb = b["t"]
             if np.isnan(tb[0]) or tb[0] > t0:
@@ -307,7 +314,7 @@ class DragAwarePredictor:
         else:
             if len(pre_t) < self.min_points:
                 return None
-            fit, prior = self._pre_fit(pre_t, pre_p)[0], None
+            fit, prior = self._pre_fit(pre_t, pre_p, bounce=False)[0], None
             phase = 1
         res = self._forward(fit, phase, t_now, prior if phase == 2 else None,
                             t_now - t[kb] if phase == 2 else 0.0)

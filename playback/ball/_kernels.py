@@ -218,6 +218,30 @@ def sample_free(theta, kd, t_obs, t0, km, g, h, steps, pos):
 
 
 @njit(cache=True)
+def _quad_inverse3(M, e):
+    """``e^T M^-1 e`` for a 3x3 ``M`` (adjugate over determinant; NaN when singular)."""
+    c00 = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
+    c01 = M[1, 2] * M[2, 0] - M[1, 0] * M[2, 2]
+    c02 = M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0]
+    det = M[0, 0] * c00 + M[0, 1] * c01 + M[0, 2] * c02
+    if det == 0.0:
+        return np.nan
+    adj = np.empty((3, 3))
+    adj[0, 0], adj[1, 0], adj[2, 0] = c00, c01, c02
+    adj[0, 1] = M[0, 2] * M[2, 1] - M[0, 1] * M[2, 2]
+    adj[1, 1] = M[0, 0] * M[2, 2] - M[0, 2] * M[2, 0]
+    adj[2, 1] = M[0, 1] * M[2, 0] - M[0, 0] * M[2, 1]
+    adj[0, 2] = M[0, 1] * M[1, 2] - M[0, 2] * M[1, 1]
+    adj[1, 2] = M[0, 2] * M[1, 0] - M[0, 0] * M[1, 2]
+    adj[2, 2] = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    q = 0.0
+    for a in range(3):
+        for b in range(3):
+            q += e[a] * adj[a, b] * e[b]
+    return q / det
+
+
+@njit(cache=True)
 def _studentized(res, cols, keep, H_inv, out):
     """Residual norms ``out (K,)`` of ``res (K, 3)`` studentized by each observation's leverage: ``sqrt(e^T
     (I -+ J_q H_inv J_q^T)^-1 e)`` with ``J_q = cols[q] (3, n)`` and ``H_inv (n, n)`` the inverse normal
@@ -234,8 +258,8 @@ def _studentized(res, cols, keep, H_inv, out):
             e3[a] = res[q, a]
             for b in range(3):
                 M[a, b] = (1.0 if a == b else 0.0) + sign * (JH[a] @ cols[q, b])
-        e2 = e3 @ e3
-        s2 = e3 @ np.linalg.solve(M, e3)
+        e2 = e3[0] * e3[0] + e3[1] * e3[1] + e3[2] * e3[2]
+        s2 = _quad_inverse3(M, e3)
         if not (s2 == s2) or s2 < 0.0:
             s2 = e2 * 100.0 if keep[q] else e2
         out[q] = math.sqrt(min(max(s2, 0.01 * e2), 100.0 * e2))

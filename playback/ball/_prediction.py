@@ -11,7 +11,9 @@ the updated prediction. Three methods:
   High-Speed Vision System*): phase I fits ``x, y`` linear and ``z`` quadratic in time to the
   pre-bounce observations and carries them through the bounce with velocity ratios
   ``K = (Kx, Ky, Kz)`` (``fit`` learns them from example bounces); phase II re-fits the same
-  polynomials to the post-bounce observations only.
+  polynomials to the post-bounce observations only (here anchored to the phase-I bounce, outliers
+  repaired (:func:`despiked`) and rejected by their studentized residuals (:func:`_inliers`); a predicted
+  bounce on the table past the plane answers at the bounce).
 * :class:`PlanePredictor` (Algorithm 1 of *SpikePingpong: High-Frequency Spike Vision-based Robot
   Learning for Precise Striking in Table Tennis Game*, 2025): the EMA-filtered state projected
   ballistically (gravity only, constant horizontal velocity) onto the hitting plane, with the rebound of
@@ -260,9 +262,8 @@ class TwoPhasePredictor:
                             P @ np.vstack([pb, vo])])
             return list(np.linalg.lstsq(A_, b_, rcond=None)[0].T[:, ::-1])     # per axis [v, p0]
 
-        # the prior rows in the observations' units, columns in np.vander's order (s, 1); with the bounce
-        # prior the fit is judged from 4 observations
-        keep = _inliers(s, y, solve, (2, 2, 2), (P * noise)[:, ::-1], 4 if prior_w else 5)
+        # the prior rows in the observations' units, columns in np.vander's order (s, 1)
+        keep = _inliers(s, y, solve, (2, 2, 2), (P * noise)[:, ::-1], 5)
         c = solve(s[keep], y[keep], None)
         cz = np.array([-g / 2, c[2][0], c[2][1]])
         return c[0], c[1], cz, t_b
@@ -319,8 +320,9 @@ class PlanePredictor:
         default: on clean flights it ignores good observations too (the median error 200 ms before the
         crossing went from 51.8 to 57.3 mm on 30 flights), and behind the repair it never fired on outliers.
 
-    Isolated outliers are repaired before the filter (:func:`~playback.ball._despike.repair_spikes`); a
-    flagged newest observation is left out (above ``BOUNCE_Z_MAX``).
+    Isolated outliers are repaired before the filter (:func:`despiked`); a flagged newest observation is
+    left out (above ``BOUNCE_Z_MAX``). When the first rebound comes only after the plane the answer is the
+    rebound (:meth:`hittable`), not None.
 
     While the EMA filter restarts after the bounce (3 observations) the prediction is made from its
     last state before the bounce, so the method answers on every sample once it has answered.

@@ -171,6 +171,12 @@ def test_five_percent_of_20mm_outliers_move_the_median_error_by_under_1mm(flight
             # by 2.5 mm (benchmarks/prediction.py --part robust, 13 world x seed sets of 30 flights: within
             # -0.6..+0.7 mm there)
             assert np.all(np.abs(shift[:2]) <= 0.001) and abs(shift[2]) <= 0.003, shift
+        elif make is two:
+            # two-phase 200 ms before the crossing: flight 5 now answers (its predicted bounce passes the plane:
+            # answered at the bounce, was None) at the median, which then falls on flights 0 and 21, which the
+            # outliers move by 4.4 and 7.5 mm as on the parent (repaired samples x a quadratic extrapolated
+            # 200 ms): +1.1 mm (parent +0.35)
+            assert abs(shift[0]) <= 0.0015 and np.all(np.abs(shift[1:]) <= 0.001), shift
         else:
             assert np.all(np.abs(shift) <= 0.001), (make, shift)
 
