@@ -217,14 +217,13 @@ def impact(v: np.ndarray, w: np.ndarray, normal: np.ndarray, restitution, fricti
 
 
 def as_rows(a, shape: tuple) -> np.ndarray:
-    """``a`` broadcast to ``shape`` as a C-contiguous float array (for the compiled kernels; no copy
-    when it already is one)."""
+    """``a`` broadcast to ``shape`` as a writable C-contiguous float array (for the compiled kernels:
+    a read-only view, e.g. a broadcast of one row, would make numba compile them again; no copy when
+    ``a`` already is one)."""
     a = np.asarray(a, dtype=float)
-    if a.shape == shape:
-        return np.ascontiguousarray(a)
     if a.ndim == 0:
         return np.full(shape, float(a))
-    return np.ascontiguousarray(np.broadcast_to(a, shape))
+    return np.require(a if a.shape == shape else np.broadcast_to(a, shape), requirements=("C", "W"))
 
 
 def table_bounce(v: np.ndarray, w: np.ndarray, params: BallParams = DEFAULT_BALL):
@@ -362,7 +361,7 @@ def crossing_fraction(f0, df0, f1, df1, h):
     """
     args = [np.asarray(a, dtype=float) for a in (f0, df0, f1, df1, h)]
     shape = np.broadcast_shapes(*(a.shape for a in args))
-    flat = [np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape)).reshape(-1) for a in args]
+    flat = [as_rows(a, shape).reshape(-1) for a in args]
     out = np.empty(shape)
     crossing_fractions(*flat, out.reshape(-1))
     return out

@@ -165,8 +165,10 @@ def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
         until every ball is below height r and descending (or 1.5 s).
     """
     v_out = np.atleast_2d(v_out)
-    p = np.broadcast_to(np.asarray(p_hit, float), v_out.shape)
-    P, V = integrate_free(p, v_out, np.broadcast_to(w_out, v_out.shape), dt, int(1.5 / dt), params,
+    # writable C copies: a read-only broadcast view would make numba compile the integrators again
+    p = np.array(np.broadcast_to(np.asarray(p_hit, float), v_out.shape))
+    w = np.array(np.broadcast_to(np.asarray(w_out, float), v_out.shape))
+    P, V = integrate_free(p, v_out, w, dt, int(1.5 / dt), params,
                           stop_z=params.radius)
     t = dt * np.arange(P.shape[1])
     pl, pn = _free_crossing(t, P, V, ((params.radius, -1, 2), (NET_X, +1, 0)))
