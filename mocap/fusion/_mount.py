@@ -34,6 +34,7 @@ from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
 from ._gyro_scale import estimate_gyro_scale
 from ._robust import held_out_test, huber_lstsq
+from ._thinning import thin_frames
 
 
 def _windows(t_imu, t_frames, max_span, window, margin=0.02):
@@ -136,10 +137,7 @@ def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_ga
         return None
     # frames at least ``min_interval`` apart: the lever arm shows as ``Ω² h`` against position noise
     # ``σ / h``, so very close frames carry almost no information
-    period = float(np.median(np.diff(np.asarray(obs.t, float)[ok])))
-    stride = max(int(round(min_interval / max(period, 1e-9))), 1)
-    ok = ok[::stride]
-    max_gap = max(max_gap, 2.5 * stride * period)
+    ok, max_gap, _ = thin_frames(obs.t, ok, min_interval, max_gap)
     tf = np.asarray(obs.t, float)[ok]
     rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
     grid = build_grid(t_imu, gyro, accel, np.zeros(len(t_imu), bool), tf, tf[0],

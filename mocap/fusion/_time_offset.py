@@ -22,6 +22,7 @@ from ..base import row_norms
 from ..base import rotations as quat
 from ._kernels import interp_columns
 from ._robust import huber_lstsq, weighted_jackknife_covariance
+from ._thinning import thin_frames
 
 
 def _pairs(t_imu, obs, margin, min_angle, max_gap, min_interval=0.015):
@@ -31,10 +32,7 @@ def _pairs(t_imu, obs, margin, min_angle, max_gap, min_interval=0.015):
                         & (obs.t >= t_imu[0] + margin) & (obs.t <= t_imu[-1] - margin))
     if len(ok) < 3:
         return ok[:0], ok[:0], np.zeros(0)
-    period = float(np.median(np.diff(np.asarray(obs.t, float)[ok])))
-    stride = max(int(round(min_interval / max(period, 1e-9))), 1)
-    ok = ok[::stride]
-    max_gap = max(max_gap, 2.5 * stride * period)
+    ok, max_gap, _ = thin_frames(obs.t, ok, min_interval, max_gap)
     a, b = ok[:-1], ok[1:]
     keep = (obs.t[b] - obs.t[a]) <= max_gap
     a, b = a[keep], b[keep]

@@ -482,3 +482,16 @@ def test_nis_band_fraction_takes_each_dof_quantile_once():
     nis = rng.chisquare(np.maximum(dof, 1))
     assert _chi2_fraction(nis, dof) == _chi2_fraction(nis, dof.astype(float))
     assert 0.9 < _chi2_fraction(nis, dof) < 1.0 and _chi2_fraction(nis, np.zeros(5, np.int64)) is None
+
+
+@pytest.mark.parametrize("rate, min_interval", [(60.0, 0.025), (100.0, 0.015), (100.0, 0.025), (120.0, 0.025)])
+def test_frame_thinning_is_the_same_for_times_read_back_from_csv(rate, min_interval):
+    # a stride ratio on a half (1/60 s against 25 ms is 1.5) rounded 2 on the exact period and 1 on the
+    # period of times written to 8 decimals: a recording fused from its CSVs got another mount estimate
+    from mocap.fusion import _thinning
+    t = np.arange(600) / rate
+    ok = np.arange(len(t))
+    exact = _thinning.thin_frames(t, ok, min_interval, 0.05)
+    csv = _thinning.thin_frames(np.round(t, 8), ok, min_interval, 0.05)
+    assert exact[2] == csv[2] == int(np.floor(min_interval * rate + 0.5 + 1e-6))
+    assert np.array_equal(exact[0], csv[0]) and exact[1] == pytest.approx(csv[1], rel=1e-6)
