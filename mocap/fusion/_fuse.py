@@ -56,11 +56,12 @@ from ._camera_offsets import camera_clock_offsets, camera_imu_offsets, onto_imu_
 from ._divergence import check_divergence, likely_cause
 from ._filter import MODELS, ErrorStateKF, SharedPreintegration
 from ._heap import large_arrays_mapped, release_freed_memory
+from ._gyro_scale_refinement import refined_gyro
 from ._initialisation import initial_state, rest_mask
 from ._mount import estimate_mount
 from ._mount_correction import LayoutTurn, layout_turn_warning, mount_check_pending, refined_rig, settled_mount_check
 from ._mount_refinement import stated_rotation_fits
-from ._mount_rotation import estimate_mount_rotation
+from ._mount_rotation import estimate_mount_rotation, prefilter_correction_message
 from ._noise import estimate_measurement_noise, imu_noise
 from ._passes import add_output, before_first_pose, inertial_trajectory, run_pass
 from ._report import filter_report
@@ -342,23 +343,36 @@ def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
     return ErrorStateKF(**params), period
 
 
-def _mount_rotation(t, gyro, obs, rig, info, check=None, min_angle_deg=0.5, significance=5.0):
+def _mount_rotation(t, gyro, obs, rig, info, check=None, min_angle_deg=0.5, alpha=1e-3, confirm_below_deg=2.0):
     """The rig with the IMU mount rotation estimated from the data when the session's disagrees
-    clearly (by more than ``min_angle_deg`` and ``significance`` jackknife sigmas, and, with
-    ``check``, still after the estimate is refined from the filter's innovations:
-    :func:`mocap.fusion._mount_refinement.stated_rotation_fits`)."""
+    clearly: by more than ``min_angle_deg``, significantly (Hotelling's test of the time-blocked
+    jackknife at p < ``alpha``, and predicting the pairs it was not fitted on better than session.json's
+    mount by more than the standard error of that gain: :func:`mocap.fusion.estimate_mount_rotation`)
+    and, with ``check``, still after the estimate is refined from the filter's innovations
+    (:func:`mocap.fusion._mount_refinement.stated_rotation_fits`; an estimate the refinement cannot
+    confirm, not converging within its reach, is not applied: session.json's rotation is then checked on
+    the settled times, :func:`mocap.fusion._mount_check.check_stated_mount`).
+
+    A correction under ``confirm_below_deg`` (within reach of the refinement from the innovations,
+    :func:`mocap.fusion._mount_refinement.refine_mount`) is only provisional (``provisional``): the
+    estimate is 0.1-1.3° off on fault-free simulated sessions (the optical orientations' own errors,
+    which follow the angular rate), and ``check`` runs before the innovation timing, when a clock
+    drift still looks like a mount error. It is announced (or quietly withdrawn) once it has been refined
+    on the settled times (:func:`mocap.fusion._mount_correction.refined_rig`)."""
     est = estimate_mount_rotation(t, gyro, obs, rig.paddle.imu_quaternion)
     info["imu_mount_rotation"] = est
-    est["applied"] = bool(est["identified"] and est["angle_deg"] > max(min_angle_deg, significance * np.max(est["sigma_deg"]))
-                          and est["rms_rad"] < est["rms_rad_stated"])
+    est["applied"] = bool(est["identified"] and est["angle_deg"] > min_angle_deg and est["p_value"] < alpha
+                          and est["held_out_gain"] > est["held_out_gain_sigma"])
     if est["applied"] and check is not None:
         est["innovation_check"] = check(est["quaternion_estimated"])
-        est["applied"] = not est["innovation_check"]["agrees"]
+        # refined from the innovations, the estimate must move less than the refinement's reach (else it is
+        # not a refinement: the estimate itself is off, e.g. by a clock offset the coarse timing left) and
+        # still differ from session.json's
+        est["applied"] = est["innovation_check"]["identified"] and not est["innovation_check"]["agrees"]
     if est["applied"]:
-        warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
-             f"{np.round(est['quaternion_stated'], 4).tolist()}) disagrees with the data by {est['angle_deg']:.1f} ± "
-             f"{np.max(est['sigma_deg']):.1f} deg; used the estimate {np.round(est['quaternion_estimated'], 4).tolist()}",
-             est["angle_deg"])
+        est["provisional"] = bool(est["angle_deg"] < confirm_below_deg)
+        if not est["provisional"]:
+            warn(info, "imu_mount_rotation_corrected", prefilter_correction_message(est), est["angle_deg"])
         return replace(rig, paddle=replace(rig.paddle, imu_quaternion=est["quaternion_estimated"]))
     if not est["identified"]:
         warn(info, "imu_mount_rotation_unidentified", f"the IMU mount rotation could not be checked against the data "
@@ -507,6 +521,11 @@ def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages
     if calibrate:
         ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
                                                                         noise, length)
+    if info.get("gyro_scale", {}).get("applied"):       # a gyro scale error found: refined from the innovations
+        refined_g = refined_gyro(ekf_cal, t, gyro, accel, obs, kind, rig, noise, info)
+        if refined_g is not None:
+            gyro, rest = refined_g, _rest(rig, t, refined_g, accel)
+            init, info["initialisation"] = _start(t, gyro, accel, obs, rig, noise, rest)
     refined = refined_rig(ekf_cal, t, gyro, accel, obs, kind, rig, noise, info,   # a mount fault found: refined
                           defer_check=defer_mount_check, restart_on_turn=settings.restart_on_turn)
     if refined is not None:

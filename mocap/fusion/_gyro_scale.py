@@ -50,6 +50,13 @@ _SYMMETRIC = np.zeros((9, 6))
 """``vec(M) = _SYMMETRIC m`` (row-major) for the symmetric ``M`` of ``m = [M₀₀, M₁₁, M₂₂, M₀₁, M₀₂, M₁₂]``."""
 for _k, (_i, _j) in enumerate([(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]):
     _SYMMETRIC[3 * _i + _j, _k] = _SYMMETRIC[3 * _j + _i, _k] = 1.0
+
+
+def symmetric(m) -> np.ndarray:
+    """The symmetric matrix (3, 3) of its 6 entries ``m = [M₀₀, M₁₁, M₂₂, M₀₁, M₀₂, M₁₂]``."""
+    return (_SYMMETRIC @ np.asarray(m, float)).reshape(3, 3)
+
+
 _ROTATION = np.zeros((9, 3))
 """``vec(M) = _ROTATION φ`` for the antisymmetric ``M = [φ]×``: a rotation ``φ`` of the gyro's axes."""
 for _k, (_i, _j) in enumerate([(2, 1), (0, 2), (1, 0)]):
@@ -126,7 +133,7 @@ def estimate_gyro_scale(th_opt, th_gyro, h, index=None, span=0.6, min_angle=0.05
     test = held_out_test(A, y, x, e, 6, blocks)
     cov, chi2, p_value = test["cov"], test["chi2"], test["p_value"]
     gain, gain_sigma = test["held_out_gain"], test["held_out_gain_sigma"]
-    M = (_SYMMETRIC @ x[:6]).reshape(3, 3)
+    M = symmetric(x[:6])
     off = M[~np.eye(3, dtype=bool)]
     out.update({"matrix": M, "scale_error": np.diag(M), "misalignment_rms_rad": float(np.sqrt(np.mean(off**2))),
                 "sigma": (_SYMMETRIC @ np.sqrt(np.diag(cov))).reshape(3, 3), "chi2": chi2, "p_value": p_value,

@@ -20,6 +20,15 @@ from ._mount_refinement import refine_mount
 from ._noise import busiest_windows
 
 
+def busiest_window(t, gyro, accel, obs, length):
+    """The busiest ``length`` s (t0, t1) of a session longer than 1.5 ``length`` (t (N,) s, gyro / accel
+    (N, 3)), else None (all of it)."""
+    if t[-1] - t[0] > 1.5 * length:
+        wins = busiest_windows(t, gyro, accel, obs, t[0], length, 1)
+        return wins[0] if wins else None
+    return None
+
+
 def check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, length=15.0, significance=25.0,
                        min_angle=np.deg2rad(0.02), lever=False) -> dict:
     """Does the session's mount rotation (``rig.paddle.imu_quaternion``) fit the innovations?
@@ -49,10 +58,7 @@ def check_stated_mount(ekf, t, gyro, accel, obs, kind, rig, noise, length=15.0, 
         ``consistent`` (the typed mount fits the data within the stated sigmas; False when untested).
     """
     t = np.asarray(t, float)
-    window = None
-    if t[-1] - t[0] > 1.5 * length:
-        wins = busiest_windows(t, gyro, accel, obs, t[0], length, 1)
-        window = wins[0] if wins else None
+    window = busiest_window(t, gyro, accel, obs, length)
     est = refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, lever=lever, iterations=0,
                        max_span=0.0, window=window if window is not None else (t[0], t[-1]))
     out = {"window_s": list(window) if window is not None else [float(t[0]), float(t[-1])],

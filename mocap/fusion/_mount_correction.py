@@ -20,6 +20,7 @@ import numpy as np
 from ..base import rotations as quat
 from ._mount_check import check_stated_mount
 from ._mount_refinement import refine_mount
+from ._mount_rotation import prefilter_correction_message
 from ._mount_slip import axis_slip, hidden_turns, symmetry_turn
 from ._warnings import warn
 
@@ -37,6 +38,12 @@ def _slipped(est, paddle, typed_q):
         return paddle
     slip["found"] = True
     return replace(paddle, imu_quaternion=quat.from_matrix(slip.pop("R")))
+
+
+def how_slipped(slip) -> str:
+    """The words of a warning for an axis slip (:func:`mocap.fusion._mount_slip.axis_slip`) found, or ''."""
+    return (f"; it is session.json's with an axis slip of {np.round(slip['slip_rotvec_deg'], 1).tolist()} deg "
+            f"({slip['frame']} frame, chi2 {slip['chi2']:.1f}), used exactly") if slip.get("found") else ""
 
 
 def orientation_sigma_deg(est) -> float | None:
@@ -57,7 +64,10 @@ def orientation_sigma_deg(est) -> float | None:
 
 
 def _rotation_warnings(info, est, paddle, typed_q, stated_check) -> None:
-    """The warning of a refined (or, after the check, corrected; or withdrawn) mount rotation."""
+    """The warning of a refined (or, after the check, corrected; or withdrawn) mount rotation. A
+    provisional correction before the filter (fusion.json ``imu_mount_rotation.provisional``) is
+    announced here, once refined: as corrected, naming the whole difference from session.json's, or
+    (withdrawn) not at all: session.json's mount fits the innovations."""
     d, s = est["rotation_correction_rad"], est["rotation_sigma_rad"]
     q = np.round(paddle.imu_quaternion, 5).tolist()
     slip = est.get("axis_slip", {})
@@ -65,13 +75,21 @@ def _rotation_warnings(info, est, paddle, typed_q, stated_check) -> None:
     inherits = "" if sigma is None else (f"; the fused orientation inherits its uncertainty, {sigma:.3f} deg RMS (a "
                                          f"constant offset in the paddle frame: only the optical orientations pin "
                                          f"it, better in a longer session)")
+    if info.get("imu_mount_rotation", {}).get("provisional") and not stated_check:
+        info["imu_mount_rotation"]["withdrawn"] = bool(slip.get("identity"))
+        if not slip.get("identity"):
+            angle = float(np.rad2deg(quat.angle_between(typed_q, paddle.imu_quaternion)))
+            warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
+                 f"{np.round(typed_q, 5).tolist()}) disagrees with the data by {angle:.3f} deg (estimated from the gyro "
+                 f"against the optical rotations, refined from the filter's innovations by {_deg(d)} ± {_deg(s)} deg, "
+                 f"sensor frame); used {q}{how_slipped(slip)}{inherits}", angle)
+        return
     if slip.get("identity"):
         warn(info, "imu_mount_rotation_withdrawn", f"the IMU mount rotation estimated before the filter, refined from "
              f"the filter's innovations, fits session.json's (chi2 {slip['chi2']:.1f}, "
              f"{np.rad2deg(np.linalg.norm(slip['difference_rad'])):.3f} deg): session.json's {q} used", 0.0)
         return
-    how = (f"; it is session.json's with an axis slip of {np.round(slip['slip_rotvec_deg'], 1).tolist()} deg "
-           f"({slip['frame']} frame, chi2 {slip['chi2']:.1f}), used exactly") if slip.get("found") else ""
+    how = how_slipped(slip)
     if stated_check:
         angle = float(np.rad2deg(np.linalg.norm(d)))
         warn(info, "imu_mount_rotation_corrected", f"the IMU mount rotation in session.json (paddle.imu.quaternion "
@@ -156,6 +174,9 @@ def refined_rig(ekf, t, gyro, accel, obs, kind, rig, noise, info, defer_check=Fa
     est["applied"] = est["identified"]
     info["mount_refinement"] = est
     if not est["applied"]:
+        if rotation and rot_info.get("provisional") and not stated_check:     # unconfirmed: the estimate stands
+            warn(info, "imu_mount_rotation_corrected", prefilter_correction_message(rot_info) + " (the filter's "
+                 "innovations could not refine it)", rot_info["angle_deg"])
         if stated_check and rotation:
             c = rot_info["stated_check"]
             warn(info, "imu_mount_rotation_suspect", f"the IMU mount rotation in session.json disagrees with the "

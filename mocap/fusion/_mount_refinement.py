@@ -24,6 +24,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ._filter import SharedPreintegration
+from ._gyro_scale import symmetric
 from ._initialisation import initial_state, rest_mask
 from ._noise import matched_variances
 
@@ -42,7 +43,7 @@ class _Innovations:
     """Normalised forward-filter innovations (flattened, NaN where none) for a perturbed mount."""
 
     def __init__(self, ekf, t, gyro, accel, obs, kind, rig, noise, which, max_span, scale_sigma, window=None,
-                 exact_biases=True):
+                 exact_biases=True, gyro_scale=False):
         if window is not None:              # (t0, t1): the IMU samples from half a second before t0 to t1
             keep = (t >= window[0] - 0.5) & (t <= window[1])
         else:
@@ -55,15 +56,19 @@ class _Innovations:
         self.share = SharedPreintegration(exact_biases)   # the runs' preintegration (see its exact_biases)
         self.scale = None
         self.runs = 0
+        self.gyro_scale = gyro_scale        # six more unknowns: a symmetric gyro correction M, gyro ← (I + M) ω
 
     def __call__(self, x) -> np.ndarray:
-        paddle = perturbed_paddle(self.rig.paddle, x, self.which)
-        rig = self.rig
-        init = initial_state(self.t, self.gyro, self.accel, self.obs, paddle, rig.gravity,
+        k = len(self.which)
+        paddle = perturbed_paddle(self.rig.paddle, x[:k], self.which)
+        rig, gyro, share = self.rig, self.gyro, self.share
+        if self.gyro_scale and np.any(x[k:]):           # other gyro samples: their own preintegration
+            gyro, share = gyro @ (np.eye(3) + symmetric(x[k:])).T, None
+        init = initial_state(self.t, gyro, self.accel, self.obs, paddle, rig.gravity,
                              self.noise["gyro_bias_sigma"], self.noise["accel_bias_sigma"], rest=self.rest)[0]
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):      # a bad step may lose track
-            fwd = self.ekf.run(self.t, self.gyro, self.accel, self.obs, self.kind, paddle, rig.cameras, rig.gravity,
-                               init, blobs=None, gains_until=0.0, share=self.share)
+            fwd = self.ekf.run(self.t, gyro, self.accel, self.obs, self.kind, paddle, rig.cameras, rig.gravity,
+                               init, blobs=None, gains_until=0.0, share=share)
         self.runs += 1
         nu, hph = fwd.innov["nu"], fwd.innov["hph"]
         if self.scale is None:                            # predicted sd of the unperturbed run, kept fixed
@@ -84,6 +89,38 @@ def _normal_equations(res, x, e0, steps, huber) -> tuple:
     e, J = e0[m], J[m]
     w = np.minimum(1.0, huber / np.maximum(np.abs(e), 1e-12))       # Huber weights
     return (J * w[:, None]).T @ J, (J * w[:, None]).T @ e, int(m.sum())
+
+
+def _gauss_newton(res, steps, iterations, huber) -> tuple:
+    """Gauss-Newton on the robust cost of ``res(x)`` from ``x = 0`` (forward-difference ``steps``, step
+    halving while the cost rises; ``iterations`` 0: one linearisation, its step and the cost it
+    predicts returned unevaluated). Returns x, the last normal matrix (None if none), the innovations
+    used, the cost at 0 and at x."""
+    x = np.zeros(len(steps))
+    e = res(x)
+    cost0 = cost = robust_cost(e, huber)
+    H, n = None, 0
+    for _ in range(max(iterations, 1)):
+        H, g, n = _normal_equations(res, x, e, steps, huber)
+        try:
+            dx = -np.linalg.solve(H, g)
+        except np.linalg.LinAlgError:
+            break
+        if iterations == 0:              # one linearisation: the step and cost it predicts, not evaluated
+            x, cost = x + dx, cost + 0.5 * float(g @ dx)
+            break
+        for _halving in range(4):                         # step halving while the cost rises
+            e_new = res(x + dx)
+            c_new = robust_cost(e_new, huber)
+            if c_new < cost:
+                break
+            dx = 0.5 * dx
+        else:
+            break
+        x, e, cost = x + dx, e_new, c_new
+        if np.all(np.abs(dx) < 0.01 * steps):
+            break
+    return x, H, n, cost0, cost
 
 
 def robust_cost(e, huber=3.0) -> float:
@@ -142,30 +179,7 @@ def refine_mount(ekf, t, gyro, accel, obs, kind, rig, noise, rotation=True, leve
     res = _Innovations(ekf, np.asarray(t, float), np.asarray(gyro, float), np.asarray(accel, float), obs, kind, rig,
                        noise, which, max_span, scale_sigma, window, exact_biases=iterations > 0)
     steps = np.array([rot_step if k < 3 else lever_step for k in which])
-    x = np.zeros(len(which))
-    e = res(x)
-    cost0 = cost = robust_cost(e, huber)
-    H = None
-    for _ in range(max(iterations, 1)):
-        H, g, n = _normal_equations(res, x, e, steps, huber)
-        try:
-            dx = -np.linalg.solve(H, g)
-        except np.linalg.LinAlgError:
-            break
-        if iterations == 0:              # one linearisation: the step and cost it predicts, not evaluated
-            x, cost = x + dx, cost + 0.5 * float(g @ dx)
-            break
-        for _halving in range(4):                         # step halving while the cost rises
-            e_new = res(x + dx)
-            c_new = robust_cost(e_new, huber)
-            if c_new < cost:
-                break
-            dx = 0.5 * dx
-        else:
-            break
-        x, e, cost = x + dx, e_new, c_new
-        if np.all(np.abs(dx) < 0.01 * steps):
-            break
+    x, H, n, cost0, cost = _gauss_newton(res, steps, iterations, huber)
     out.update(filter_runs=res.runs, cost_before=cost0, cost_after=cost)
     if H is None or not np.isfinite(x).all():
         return out

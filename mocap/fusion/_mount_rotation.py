@@ -11,8 +11,11 @@ preintegrated once: the bias enters each frame interval's rotation to first orde
 (the preintegration's bias Jacobian),
 and the spans are composed again, as quaternions). It is
 identified when enough pairs rotate about at least two axes (the second singular value is not
-small against the first); its uncertainty is a delete-one-block jackknife (by rank updates of
-the correlation, the whole fit's outliers held).
+small against the first); its uncertainty is a delete-one-block jackknife over blocks of the session's
+time (by rank updates of the correlation, the whole fit's outliers held), and session.json's rotation
+is tested against it (Hotelling's T², F(3, blocks − 3)) and by how much better the fits without each
+block predict that block's pairs than session.json's rotation does (the held-out gain; the lever arm's
+and gyro scale's test, :func:`mocap.fusion._robust.held_out_test`).
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
-from ._robust import jackknife_spread
+from ._robust import jackknife_p_value, jackknife_spread, wald_chi2
 
 
 def _kabsch(th_p, th_s) -> tuple:
@@ -51,15 +54,29 @@ def _fit(th_p, th_s):
     return R, S, keep, tp, ts
 
 
-def _jackknife(tp, ts, used, R, blocks) -> np.ndarray:
-    """Delete-one-block jackknife covariance (3, 3) of the fitted rotation ``R`` (rotation vector of
-    ``Rᵀ R_b``, sensor frame) over ``blocks`` contiguous blocks of the pairs (``used`` (P,) bool),
-    by rank updates: each block's correlation subtracted from the whole's, the outliers of the whole
-    fit held (``tp``, ``ts`` (K, 3) the pairs it used)."""
-    edges = np.concatenate([[0], np.cumsum(used)])[np.linspace(0, len(used), blocks + 1).astype(int)]
-    H_b = np.array([tp[i:j].T @ ts[i:j] for i, j in zip(edges[:-1], edges[1:])])
+def _block_test(tp, ts, t0, R, R_stated, blocks) -> dict:
+    """Delete-one-block jackknife of the fitted rotation ``R`` over ``blocks`` blocks of the pairs in
+    time (``t0`` (K,) each pair's first frame time, s; every span level of a stretch of the session in
+    the same block: the levels share their frames, so blocks of one level each would be correlated and
+    the spread too small), by rank updates: each block's correlation subtracted from the whole's, the
+    outliers of the whole fit held (``tp``, ``ts`` (K, 3) the pairs it used).
+
+    Returns ``cov`` (3, 3) of the rotation vector of ``Rᵀ R_b`` (sensor frame), Hotelling's ``chi2``
+    of session.json's rotation ``R_stated`` against it with its ``p_value`` (F(3, blocks − 3),
+    :func:`mocap.fusion.jackknife_p_value`), and the ``held_out_gain`` (rad²): the squared residuals of
+    each block's pairs predicted with ``R_stated`` minus with the fit that left the block out
+    (``2 tr((R_b − R_stated)ᵀ H_b)``), summed, with its standard error ``held_out_gain_sigma``.
+    """
+    order = np.argsort(t0, kind="stable")
+    edges = np.linspace(0, len(order), blocks + 1).astype(int)[:-1]
+    H_b = np.add.reduceat(tp[order][:, :, None] * ts[order][:, None, :], edges, axis=0)
     H = H_b.sum(axis=0)
-    return jackknife_spread([quat.log(quat.from_matrix(R.T @ _rotation_of(H - Hb)[0])) for Hb in H_b])
+    R_b = [_rotation_of(H - Hb)[0] for Hb in H_b]
+    cov = jackknife_spread([quat.log(quat.from_matrix(R.T @ Rb)) for Rb in R_b])
+    gains = np.array([2.0 * np.sum((Rb - R_stated) * Hb) for Rb, Hb in zip(R_b, H_b)])
+    chi2 = wald_chi2(quat.log(quat.from_matrix(R_stated.T @ R)), cov)
+    return {"cov": cov, "chi2": chi2, "p_value": jackknife_p_value(chi2, 3, blocks),
+            "held_out_gain": float(gains.sum()), "held_out_gain_sigma": float(np.sqrt(blocks) * np.std(gains, ddof=1))}
 
 
 def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:
@@ -154,8 +171,9 @@ def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
     preintegrated between the frames, ``chunk`` frames at a time, once: a gyro bias enters each
     frame interval's rotation to first order, ``≈ 1e-3 rad``, and the spans are composed again).
 
-    Returns (th_p, sensor, h): (P, 3) rad, a function giving the sensor-frame ``th_s`` (P, 3) for
-    a gyro bias (3,), and the spans (P,) s; no (P, 3, 3) array of all pairs is held.
+    Returns (th_p, sensor, h, t0): (P, 3) rad, a function giving the sensor-frame ``th_s`` (P, 3) for
+    a gyro bias (3,), the spans (P,) s and their first frames' times (P,) s; no (P, 3, 3) array of
+    all pairs is held.
     """
     ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
                         & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1]))
@@ -177,11 +195,11 @@ def _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk=8192):
     a = np.concatenate(starts)
     b = a + np.repeat(1 << np.arange(levels), list(map(len, starts)))
     th_p = _vectors(quat.multiply(quat.conjugate(np.take(qp, a, axis=0)), np.take(qp, b, axis=0)))
-    return th_p, sensor, tf[b] - tf[a]
+    return th_p, sensor, tf[b] - tf[a], tf[a]
 
 
 def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angle=2.5, max_gap=0.1, levels=6,
-                            min_pairs=100, blocks=10, min_spread=0.005, iterations=2, chunk=8192) -> dict:
+                            min_pairs=100, blocks=20, min_spread=0.005, iterations=2, chunk=8192) -> dict:
     """Estimate the sensor → paddle rotation from gyro and optical orientations.
 
     Parameters
@@ -200,6 +218,11 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
         Spans of 1, 2, ..., 2^(levels-1) frame intervals (longer spans turn about more varied axes).
     min_pairs : int
         Fewer pairs: not identified.
+    blocks : int
+        Jackknife blocks (contiguous in time, every span level of a stretch in the same block), at
+        least 12 (four times the parameters). With blocks of one span level each (the pairs in their
+        order) the levels' shared frames made the blocks correlated: the sigma came out 2-4 times too
+        small on fault-free simulated sessions (0.56° off at a sigma of 0.05°).
     min_spread : float
         Second singular value over the first below this: the rotation axes are too alike (not
         identified).
@@ -214,7 +237,8 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
         ``quaternion_estimated`` (4,) sensor → paddle, ``quaternion_stated``, ``angle_deg`` the
         rotation between them, ``sigma_deg`` (jackknife, per axis of the difference),
         ``gyro_bias_rad_s`` (sensor frame), ``pairs``, ``spread``, ``rms_rad`` /
-        ``rms_rad_stated`` (residual per pair with the estimate / the stated mount), ``identified``.
+        ``rms_rad_stated`` (residual per pair with the estimate / the stated mount), ``chi2``,
+        ``p_value``, ``held_out_gain``, ``held_out_gain_sigma`` (:func:`_block_test`), ``identified``.
     """
     t_imu = np.asarray(t_imu, float)
     gyro = np.asarray(gyro, float)
@@ -223,7 +247,7 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
     rel = _frame_rotations(t_imu, gyro, obs, max_gap, levels, chunk)
     if rel is None:
         return out
-    th_p_all, sensor, h = rel
+    th_p_all, sensor, h, t0 = rel
     small_p = _norms(th_p_all) <= max_angle
     bias = np.zeros(3)
     for it in range(iterations + 1):
@@ -242,12 +266,20 @@ def estimate_mount_rotation(t_imu, gyro, obs, stated_q, min_angle=0.02, max_angl
     out["pairs"] = int(len(th_p))
     R_stated = quat.to_matrix(stated_q)
     diff = quat.log(quat.from_matrix(R_stated.T @ R))                # paddle ← sensor error, sensor frame
-    cov = _jackknife(tp, ts, used, R, blocks)
+    test = _block_test(tp, ts, t0[sel][used], R, R_stated, blocks)
+    cov = test.pop("cov")
     H, n2 = tp.T @ ts, float(np.einsum("ij,ij->", tp, tp) + np.einsum("ij,ij->", ts, ts))
     # Σ |θ_p − M θ_s|² = Σ |θ_p|² + Σ |θ_s|² − 2 tr(Mᵀ H) for a rotation M
     rms = lambda M: float(np.sqrt(max(n2 - 2.0 * np.sum(M * H), 0.0) / len(tp)))
     spread = float(S[1] / S[0]) if S[0] > 0 else 0.0
     out.update({"quaternion_estimated": quat.from_matrix(R), "angle_deg": float(np.rad2deg(np.linalg.norm(diff))),
                 "sigma_deg": np.rad2deg(np.sqrt(np.diag(cov))), "gyro_bias_rad_s": bias, "spread": spread,
-                "rms_rad": rms(R), "rms_rad_stated": rms(R_stated), "identified": bool(spread >= min_spread)})
+                "rms_rad": rms(R), "rms_rad_stated": rms(R_stated), **test, "identified": bool(spread >= min_spread)})
     return out
+
+
+def prefilter_correction_message(est) -> str:
+    """The warning text of a mount rotation corrected from :func:`estimate_mount_rotation`'s ``est``."""
+    return (f"the IMU mount rotation in session.json (paddle.imu.quaternion {np.round(est['quaternion_stated'], 4).tolist()}) "
+            f"disagrees with the data by {est['angle_deg']:.1f} ± {np.max(est['sigma_deg']):.1f} deg; used the estimate "
+            f"{np.round(est['quaternion_estimated'], 4).tolist()}")

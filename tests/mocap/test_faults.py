@@ -195,3 +195,37 @@ def test_gyro_scale_is_tested_against_enough_blocks_for_its_six_entries():
         r = estimate_gyro_scale(*_gyro_pairs(100 + seed, M))
         assert r["identified"] and r["p_value"] < 1e-3 and r["held_out_gain"] > r["held_out_gain_sigma"]
         assert np.all(np.abs(r["matrix"] - M) < 4 * r["sigma"] + 1e-4)
+
+
+@pytest.mark.slow
+def test_a_mount_error_of_a_degree_is_corrected_once_refined_and_named_once(session):
+    rec, truth, clean = session
+    res = fuse(_mount(rec, [np.deg2rad(1.0), 0.0, 0.0]))
+    rot = res.info["imu_mount_rotation"]
+    codes = [w["code"] for w in res.info["warnings"]]
+    # under 2 deg the estimate before the filter is provisional: announced only once the innovations refined it
+    assert rot["applied"] and rot["provisional"] and not rot["withdrawn"]
+    assert codes.count("imu_mount_rotation_corrected") == 1 and "imu_mount_rotation_refined" not in codes
+    w = [w for w in res.info["warnings"] if w["code"] == "imu_mount_rotation_corrected"][0]
+    assert w["value"] == pytest.approx(1.0, abs=0.05)
+    used = res.info["mount_refinement"]["quaternion_used"]
+    assert np.rad2deg(quat.angle_between(used, rec.rig.paddle.imu_quaternion)) < 0.05
+    e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
+    assert e["orientation_deg"] < 2 * e0["orientation_deg"] and e["position_mm"] < 2 * e0["position_mm"]
+
+
+@pytest.mark.slow
+def test_a_gyro_scale_error_is_refined_from_the_innovations_to_within_2x_nominal():
+    rec = simulate_session(n_strokes=12, seed=0)
+    truth = Trajectory.from_frame(rec.truth)
+    imu = rec.imu.copy()
+    imu[["gx", "gy", "gz"]] = imu[["gx", "gy", "gz"]].to_numpy(float) * 1.005        # 0.5 % on every axis
+    res, clean = fuse(replace(rec, streams={**rec.streams, "imu": imu})), fuse(rec)
+    codes = [w["code"] for w in res.info["warnings"]]
+    assert "gyro_scale_corrected" in codes and "gyro_scale_refined" in codes
+    assert not any(c.startswith("imu_mount_rotation") for c in codes)      # the scale is not taken for a mount
+    # the optical chains' estimate is 0.4 % off in the directions the strokes pin least; refined, 0.1 %
+    M = res.info["gyro_scale"]["matrix_used"]
+    np.testing.assert_allclose(np.diag(M), -0.005 / 1.005, atol=1.5e-3)
+    e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
+    assert e["orientation_deg"] < 1.5 * e0["orientation_deg"] and e["position_mm"] < 1.5 * e0["position_mm"]

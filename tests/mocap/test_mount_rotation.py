@@ -5,6 +5,7 @@ from __future__ import annotations
 import types
 
 import numpy as np
+import pytest
 
 from mocap.base import rotations as quat
 from mocap.fusion import estimate_mount_rotation
@@ -32,3 +33,30 @@ def test_mount_and_a_large_gyro_bias_are_recovered():
     assert np.rad2deg(err) < 1e-3                                # noise-free: 5e-6 deg
     np.testing.assert_allclose(est["gyro_bias_rad_s"], bias, atol=5e-5)              # 3e-6 rad/s
     assert est["angle_deg"] > 30.0 and est["rms_rad"] < 0.1 * est["rms_rad_stated"]
+
+
+def _noisy_session(R_true, sigma=0.005, seed=0):
+    """Gyro (400 Hz) of the tumbling motion through ``R_true`` and 60 Hz optical orientations with
+    ``sigma`` rad of noise per axis."""
+    t, q, w = _spin()
+    imu, frames = slice(None, None, 5), slice(None, None, 33)
+    rng = np.random.default_rng(seed)
+    qo = quat.multiply(q[frames], quat.exp(rng.normal(0.0, sigma, (len(t[frames]), 3))))
+    obs = types.SimpleNamespace(t=t[frames], q=qo, pose_ok=np.ones(len(qo), bool))
+    return t[imu], w[imu] @ R_true, obs
+
+
+def test_the_test_of_session_jsons_rotation_is_a_time_blocked_f_test_with_a_held_out_gain():
+    R_true = quat.exp_matrix(np.array([0.3, -0.5, 0.2]))
+    t, gyro, obs = _noisy_session(R_true)
+    right = estimate_mount_rotation(t, gyro, obs, quat.from_matrix(R_true))
+    # the stated mount is the true one: Hotelling's F(3, 17) does not reject it, and the held-out pairs are
+    # predicted no better by the estimate than by session.json's
+    assert right["identified"] and right["p_value"] > 1e-3
+    assert right["held_out_gain"] < 2.0 * right["held_out_gain_sigma"]
+    # the jackknife over time blocks covers the estimate's own error
+    err = quat.log(quat.from_matrix(R_true.T @ quat.to_matrix(right["quaternion_estimated"])))
+    assert np.all(np.abs(np.rad2deg(err)) < 4.0 * right["sigma_deg"])
+    off = estimate_mount_rotation(t, gyro, obs, quat.from_matrix(R_true @ quat.exp_matrix(np.deg2rad([0.0, 0.7, 0.0]))))
+    assert off["p_value"] < 1e-6 and off["held_out_gain"] > off["held_out_gain_sigma"] > 0.0
+    assert off["angle_deg"] == pytest.approx(0.7, abs=0.1)
