@@ -329,8 +329,16 @@ def table(title, rec, reference, faults):
         if group in ("mount", "lever") and not err:     # against the recording's own mount (sim: the truth)
             what += f"  [{mount_error(info, faulty.rig.paddle, rec.rig.paddle)}{data_limit(info, nominal)}]"
         print(f"  {label:<28} {pos} {ratio:>8}  {_yn(named):>5} {_yn(corrected):>5} {_ok(ok):>6}  {what}")
-        rows.append((label, ok))
+        rows.append((f"{label} ({title.split(';')[0].split('(')[-1]})", ok, _why(named, ratio, ok)))
     return rows
+
+
+def _why(named, ratio, ok) -> str:
+    """Why a row missed its target (empty when it met it): over 2x nominal and / or the fault not named."""
+    if ok:
+        return ""
+    why = [f"{ratio.strip()} nominal"] if ratio.strip().endswith("x") and float(ratio.strip()[:-1]) > 2.0 else []
+    return ", ".join(why + ([] if named else ["not named"])) or "silent and over 10x"
 
 
 def _short(v):
@@ -401,9 +409,10 @@ def main(argv=None):
         reference = optical_trajectory(optical_observations(rec))
         rows += table(f"real: {REAL} (BROAD, Laidig et al. 2021, CC BY 4.0; error against its optical "
                       f"poses)", rec, reference, [f for f in faults if not f[3]])
-    missed = [label for label, ok in rows if not ok]
-    print(f"\n  targets met {len(rows) - len(missed)} of {len(rows)}" +
-          (f"; missed: {', '.join(missed)}" if missed else ""))
+    missed = [(label, why) for label, ok, why in rows if not ok]
+    print(f"\n  targets met {len(rows) - len(missed)} of {len(rows)}" + ("; missed:" if missed else ""))
+    for label, why in missed:
+        print(f"    {label}: {why}")
 
 
 if __name__ == "__main__":
