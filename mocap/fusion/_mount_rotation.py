@@ -70,10 +70,11 @@ def _block_test(tp, ts, t0, R, R_stated, blocks) -> dict:
     order = np.argsort(t0, kind="stable")
     edges = np.linspace(0, len(order), blocks + 1).astype(int)[:-1]
     H_b = np.add.reduceat(tp[order][:, :, None] * ts[order][:, None, :], edges, axis=0)
-    H = H_b.sum(axis=0)
-    R_b = [_rotation_of(H - Hb)[0] for Hb in H_b]
-    cov = jackknife_spread([quat.log(quat.from_matrix(R.T @ Rb)) for Rb in R_b])
-    gains = np.array([2.0 * np.sum((Rb - R_stated) * Hb) for Rb, Hb in zip(R_b, H_b)])
+    U, _, Vt = np.linalg.svd(H_b.sum(axis=0) - H_b)                # Kabsch of every block left out at once
+    U[:, :, 2] *= np.sign(np.linalg.det(U @ Vt))[:, None]
+    R_b = U @ Vt
+    cov = jackknife_spread(quat.log(quat.from_matrix(R.T @ R_b)))
+    gains = 2.0 * np.einsum("bij,bij->b", R_b - R_stated, H_b)
     chi2 = wald_chi2(quat.log(quat.from_matrix(R_stated.T @ R)), cov)
     return {"cov": cov, "chi2": chi2, "p_value": jackknife_p_value(chi2, 3, blocks),
             "held_out_gain": float(gains.sum()), "held_out_gain_sigma": float(np.sqrt(blocks) * np.std(gains, ddof=1))}
