@@ -20,7 +20,8 @@ estimates are made on the (repaired) data and used only when clearly identified,
 in fusion.json: time-offset estimation (``imu_time_offset``: offset within ±0.5 s and linear
 drift, on short sessions refined from the filter's innovations; :mod:`mocap.fusion._clock`), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
 (``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
-gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix). A mount rotation or lever arm
+gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix, refined from the filter's
+innovations once found: ``gyro_scale.refinement``). A mount rotation or lever arm
 corrected there is refined from the filter's own innovations (``mount_refinement``;
 :mod:`mocap.fusion._mount_refinement`); one not corrected there is checked against them on a
 window (``imu_mount_rotation.stated_check``), and corrected when they identify a difference

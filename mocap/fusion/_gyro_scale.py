@@ -3,7 +3,9 @@
 Over chains of consecutive frame pairs (``span`` s long) the optical rotation between a chain's end
 frames is compared with the gyro's, fitted as ``θ_opt ≈ (I + M) θ_gyro + h δb_g`` (robust least
 squares, :func:`mocap.fusion.huber_lstsq`); the caller corrects the gyro to ``(I + M) ω`` when ``M``
-is identified. The test is the lever arm's (:func:`mocap.fusion.estimate_mount`): a delete-one-block
+is identified, and refines the correction from the filter's innovations
+(:mod:`mocap.fusion._gyro_scale_refinement`: the chains' ``M`` carries the optical orientations'
+rate-dependent errors, 0.4 % on a 12-stroke session). The test is the lever arm's (:func:`mocap.fusion.estimate_mount`): a delete-one-block
 jackknife over enough contiguous blocks for the 6 entries of the symmetric ``M`` (Hotelling's T²,
 :func:`mocap.fusion.jackknife_p_value`), and the fits with and without ``M`` predicting each block
 left out (the held-out gain). ``M`` is symmetric (scale factors and axis non-orthogonality): a
