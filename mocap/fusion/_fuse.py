@@ -344,15 +344,16 @@ def _filter_for(rig, obs, noise, imu_rate, filter_params) -> tuple:
     return ErrorStateKF(**params), period
 
 
-def _mount_rotation(t, gyro, obs, rig, info, check=None, min_angle_deg=0.5, alpha=1e-3, confirm_below_deg=2.0):
+def _mount_rotation(t, gyro, obs, rig, info, check=None, min_angle_deg=0.5, alpha=1e-3, confirm_below_deg=2.0,
+                    significance=5.0):
     """The rig with the IMU mount rotation estimated from the data when the session's disagrees
     clearly: by more than ``min_angle_deg``, significantly (Hotelling's test of the time-blocked
     jackknife at p < ``alpha``, and predicting the pairs it was not fitted on better than session.json's
     mount by more than the standard error of that gain: :func:`mocap.fusion.estimate_mount_rotation`)
     and, with ``check``, still after the estimate is refined from the filter's innovations
     (:func:`mocap.fusion._mount_refinement.stated_rotation_fits`; an estimate the refinement cannot
-    confirm, not converging within its reach, is not applied: session.json's rotation is then checked on
-    the settled times, :func:`mocap.fusion._mount_check.check_stated_mount`).
+    confirm, not converging within its reach, only beyond ``significance`` jackknife sigmas: else
+    session.json's rotation is checked on the settled times, :func:`mocap.fusion._mount_check.check_stated_mount`).
 
     A correction under ``confirm_below_deg`` (within reach of the refinement from the innovations,
     :func:`mocap.fusion._mount_refinement.refine_mount`) is only provisional (``provisional``): the
@@ -366,10 +367,13 @@ def _mount_rotation(t, gyro, obs, rig, info, check=None, min_angle_deg=0.5, alph
                           and est["held_out_gain"] > est["held_out_gain_sigma"])
     if est["applied"] and check is not None:
         est["innovation_check"] = check(est["quaternion_estimated"])
-        # refined from the innovations, the estimate must move less than the refinement's reach (else it is
-        # not a refinement: the estimate itself is off, e.g. by a clock offset the coarse timing left) and
-        # still differ from session.json's
-        est["applied"] = est["innovation_check"]["identified"] and not est["innovation_check"]["agrees"]
+        # refined from the innovations, the estimate still differs from session.json's; a refinement that
+        # does not converge within its reach (the estimate is off, e.g. by a clock offset the coarse timing
+        # left, or the markers were labelled in a frame the layout's symmetry turned) confirms nothing:
+        # then the estimate must stand out of its own uncertainty by ``significance`` sigmas
+        check_ = est["innovation_check"]
+        est["applied"] = not check_["agrees"] and (check_["identified"] or
+                                                  est["angle_deg"] > significance * np.max(est["sigma_deg"]))
     if est["applied"]:
         est["provisional"] = bool(est["angle_deg"] < confirm_below_deg)
         if not est["provisional"]:
