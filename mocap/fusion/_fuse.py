@@ -526,7 +526,7 @@ def _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages
     if calibrate:
         ekf_cal, info["noise_calibration"] = estimate_measurement_noise(ekf, t, gyro, accel, obs, kind, rig, init,
                                                                         noise, length)
-    if info.get("gyro_scale", {}).get("applied"):       # a gyro scale error found: refined from the innovations
+    if info.get("gyro_scale", {}).get("applied") and kind != "pose":    # found: refined from the pixels' innovations
         refined_g = refined_gyro(ekf_cal, t, gyro, accel, obs, kind, rig, noise, info)
         if refined_g is not None:
             gyro, rest = refined_g, _rest(rig, t, refined_g, accel)

@@ -12,7 +12,10 @@ times better: so, as for the mount (:mod:`mocap.fusion._mount_refinement`), the 
 correction ``M`` (6 entries, gyro ← ``(I + M) ω``) is refined by Gauss-Newton on the forward
 filter's normalised innovations, with the mount rotation (3) as a nuisance (the innovations move it
 with the scale), on the session's busiest window (:func:`mocap.fusion._mount_check.busiest_window`).
-Run only when a gyro scale error was found: a fault-free session costs nothing.
+Run only when a gyro scale error was found (a fault-free session costs nothing), and not on
+optical poses (poses.csv, loose coupling): their innovations carry the very pose errors the
+refinement is to get past (on the real BROAD recording, whose mount and lever arm session.json
+states a little off, it moved a 0.5 % correction away from the truth: 0.99x -> 1.08x nominal).
 """
 from __future__ import annotations
 
