@@ -243,6 +243,7 @@ def _fuse(rec, observations, mode, causal, progress, started, settings, layout_t
         obs = optical_observations(rec)
     say(0.1)
     rec, obs, cameras_ok = _checked_cameras(rec, obs, mode, settings.check_cameras, info)
+    say(0.15)
     checked = obs if observations is not None else None     # the caller holds them: kept for its optical curve
     release_freed_memory()          # the optical stage's temporaries: not kept under the filter's history
     if obs is not None:             # frames whose labelling stayed ambiguous: no pose, bridged by the IMU
@@ -444,9 +445,11 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, 
     t_stamp = t
     if settings.estimate_offset:
         t = coarse_times(t, gyro, accel, obs, rig.gravity, info)
+    say(0.2)
     if settings.estimate_mount_rotation:
         check = partial(stated_rotation_fits, ekf, t, gyro, accel, obs, kind, rig, noise)
         rig = _mount_rotation(t, gyro, obs, rig, info, check)
+    say(0.25)
     if settings.estimate_offset:
         # cameras moved onto their mean clock: no reason left to expect it on the IMU's, so no minimum offset
         own = clocks is not None and clocks["differ"]
@@ -457,6 +460,7 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, 
     first_warning = len(info["warnings"])                # the entries _prepared makes start here
     ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings, info, stages,
                                                    first_warning, rest, defer_mount_check=settings.estimate_offset)
+    say(0.4)
     share = None                    # the timing's run on the final times: its preintegration is the final pass's
     if settings.estimate_offset:
         c0 = time.process_time()
@@ -475,11 +479,11 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, 
         _clock_report(info, clocks)
     ekf, gyro, rig = ekf_cal, gyro_used, rig_used
     release_freed_memory()
-    say(0.2)
+    say(0.5)
     early = init.t > t[0] + 1e-9     # IMU samples before the first optical pose: the same filter, run backwards
     before = (lambda d: before_first_pose(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal, d)) if early else None
     done = run_pass(ekf, t, gyro, accel, obs, kind, rig, init, blobs, causal,
-                    lambda step, steps: say(0.2 + 0.6 * step / steps), before=before, output=False, share=share)
+                    lambda step, steps: say(0.5 + 0.3 * step / steps), before=before, output=False, share=share)
     blobs = before = share = None       # only the filter reads the raw blobs: not kept beside the output
     forget_raw_blobs()                  # (36 MB an hour)
     add_output(done, rig, init, causal)

@@ -235,3 +235,13 @@ def test_a_wrong_lever_arm_in_the_session_is_found_and_corrected(session):
     # a session that states its mount right is left alone
     assert not fuse(rec, observations=obs).info["lever_arm"]["applied"]
     json.dumps(FusionResult(res.trajectory, res.info).info, default=lambda x: None)   # serialisable shape
+
+
+def test_fuse_progress_moves_through_the_estimates_before_the_filter(six_strokes):
+    # the camera check, time offset, mount and noise calibration took 11 of 12 s on a BROAD recording
+    # with the bar held at 10 %: each reports when it is done
+    reports = []
+    fuse(six_strokes, progress=lambda done, total: reports.append(done / total))
+    before_filter = sorted({r for r in reports if r <= 0.5})
+    assert reports[-1] == 1.0 and np.all(np.diff(reports) >= 0)
+    assert len(before_filter) >= 5 and before_filter[-1] == 0.5, before_filter
