@@ -23,7 +23,7 @@ import numpy as np
 
 from ..base import rotations as quat
 from ..inertial import build_grid, preintegrate
-from ._robust import jackknife_p_value, jackknife_spread, wald_chi2
+from ._robust import block_test, jackknife_spread
 
 
 def _kabsch(th_p, th_s) -> tuple:
@@ -75,9 +75,7 @@ def _block_test(tp, ts, t0, R, R_stated, blocks) -> dict:
     R_b = U @ Vt
     cov = jackknife_spread(quat.log(quat.from_matrix(R.T @ R_b)))
     gains = 2.0 * np.einsum("bij,bij->b", R_b - R_stated, H_b)
-    chi2 = wald_chi2(quat.log(quat.from_matrix(R_stated.T @ R)), cov)
-    return {"cov": cov, "chi2": chi2, "p_value": jackknife_p_value(chi2, 3, blocks),
-            "held_out_gain": float(gains.sum()), "held_out_gain_sigma": float(np.sqrt(blocks) * np.std(gains, ddof=1))}
+    return block_test(quat.log(quat.from_matrix(R_stated.T @ R)), cov, gains)
 
 
 def _interval_grids(t_imu, gyro, tf, max_gap, chunk) -> list:

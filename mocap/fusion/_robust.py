@@ -155,9 +155,16 @@ def held_out_test(A, y, x, e, k, blocks) -> dict:
     :func:`jackknife_p_value`), and the summed ``held_out_gain`` with its standard error
     ``held_out_gain_sigma`` (units of ``y`` squared)."""
     xs, gains = held_out_refits(A, y, k, blocks, 1.5 * 1.4826 * np.median(e) * np.sqrt(1.5))
-    cov = jackknife_spread(xs)
-    chi2 = wald_chi2(x[:k], cov)
-    return {"cov": cov, "chi2": chi2, "p_value": jackknife_p_value(chi2, k, blocks),
+    return block_test(x[:k], jackknife_spread(xs), gains)
+
+
+def block_test(x, cov, gains) -> dict:
+    """A delete-one-block test's summary: ``cov`` (k, k) the jackknife covariance of the tested
+    difference ``x`` (k,), Hotelling's ``chi2`` of ``x`` against it with its ``p_value`` (F(k,
+    blocks − k), :func:`jackknife_p_value`), and the held-out gains (blocks,) of the blocks summed,
+    ``held_out_gain``, with its standard error ``held_out_gain_sigma`` (the gains' units)."""
+    blocks, chi2 = len(gains), wald_chi2(x, cov)
+    return {"cov": cov, "chi2": chi2, "p_value": jackknife_p_value(chi2, len(x), blocks),
             "held_out_gain": float(gains.sum()), "held_out_gain_sigma": float(np.sqrt(blocks) * np.std(gains, ddof=1))}
 
 
