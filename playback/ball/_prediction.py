@@ -149,12 +149,6 @@ def _inliers(s, p, fit, designs, P=None, min_points: int = 5, reject: float = RE
         r = np.sqrt(np.sum(res * res / div, axis=1))
         keep = r <= reject * max(np.median(r[keep]) / CHI3_MEDIAN, floor)
     return keep
-    for _ in range(2):                      # twice: the first fit's residuals are inflated by the outliers
-        coef = fit(s[keep], p[keep], None)
-        res = np.column_stack([np.polyval(c, s) for c in coef]) - p
-        r = np.sqrt(np.sum(res * res, axis=1))
-        keep = r <= reject * max(np.median(r[keep]) / CHI3_MEDIAN, floor)
-    return keep
 
 
 def despiked(t: np.ndarray, p: np.ndarray):
