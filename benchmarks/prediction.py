@@ -35,7 +35,11 @@ machine hits both alike); the first flight (compilation) is not timed.
 ``robust``: every method on the same flights with and without the outliers: median error, how far the
 outliers move the median (issue 15: within ±1 mm) and each prediction (the median of the per-prediction
 change: the outliers' own effect; on 30 flights the median also moves when one flight near it changes),
-and the number of predictions that are None once the method has answered.
+and the number of predictions that are None once the method has answered. The noise floor: the same
+flights with the outliers' samples given a fresh draw of the 1 mm noise instead (:func:`fresh_noise`),
+how far that moves the median: a method that loses no more than the outlier samples' own information
+moves about as much (a noisy estimator, e.g. the EMA's velocity from two frames, moves by the weight of
+one frame's noise).
 """
 from __future__ import annotations
 
@@ -251,10 +255,11 @@ def robust(flights: int = 30, seed: int = 0, world=None):
           + ("prior ball, truth = prior)" if world is None else f"physics factors (C_D, C_M, e, mu) {np.round(world, 3)})"))
     sets = {"outliers": B.incoming_flights(flights, true, seed=seed + 7),
             "clean": B.incoming_flights(flights, true, seed=seed + 7, outlier_rate=0.0)}
+    sets["fresh noise"] = fresh_noise(sets["clean"], sets["outliers"].outlier, true, flights, seed + 7)
     calib = Pitcher().serve(30, seed=seed + 1000).fly(1.0, dt=2e-3)
     makers = {"two-phase": lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
               "Alg. 1 + EMA": B.PlanePredictor, "drag-aware": B.DragAwarePredictor}
-    over = 0
+    over, floor_over = 0, 0
     for name, make in makers.items():
         line, errs = f"  {name:<14}", {}
         for label, fs in sets.items():
@@ -262,19 +267,35 @@ def robust(flights: int = 30, seed: int = 0, world=None):
             errs[label] = [np.hypot(e[:, 0], e[:, 1]) * 1000 for e in scores.values()]
             if name == "drag-aware" and label == "outliers":
                 planes = _by_plane(fs, errs[label])
-            line += f" {label}: " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs[label]) + " mm"
+            if label != "fresh noise":
+                line += f" {label}: " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs[label]) + " mm"
         moved = [np.nanmedian(np.abs(a - b)) for a, b in zip(errs["outliers"], errs["clean"])]
-        shift = [np.nanmedian(a) - np.nanmedian(b) for a, b in zip(errs["outliers"], errs["clean"])]
+        shift, floor = ([np.nanmedian(a) - np.nanmedian(b) for a, b in zip(errs[label], errs["clean"])]
+                        for label in ("outliers", "fresh noise"))
         over += sum(abs(m) > 1.0 for m in shift)
+        floor_over += sum(abs(m) > 1.0 for m in floor)
         blind = _blind_count(make(), sets["outliers"])
         print(line + "   median moved " + " / ".join(f"{m:+4.1f}" for m in shift)
-              + " mm (target within ±1)   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
+              + " mm (target within ±1; fresh noise instead: " + " / ".join(f"{m:+4.1f}" for m in floor)
+              + ")   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
               + f" mm   None after answering (10 flights, every sample): {blind}")
-    print(f"  cells (method x time) whose median the outliers move by more than 1 mm: {over} of {3 * len(makers)}")
+    print(f"  cells (method x time) whose median the outliers move by more than 1 mm: {over} of {3 * len(makers)} "
+          f"(fresh noise at the outliers' samples instead: {floor_over})")
     print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce; the change of the median on\n"
           f"  {flights} flights also moves with the errors' spread, the per-prediction change is the outliers' own effect)")
     print("  drag-aware (cold) with outliers by hitting plane, median error (mm; same three times) and None: " + planes)
     own_half_bounces(true, seed=seed)
+
+
+def fresh_noise(clean, mask, params, flights: int, seed: int, noise: float = 0.001):
+    """``clean`` (:class:`playback.ball.IncomingFlights` without outliers, drawn with ``seed``) with the samples of
+    ``mask`` (per flight, (K_i,) bool: the outliers' samples) given a fresh draw of the ``noise`` (m) about the
+    truth (the same flights drawn without noise) instead of their own: the outlier samples' information lost
+    and replaced by noise of the same size, the noise floor of the robust part."""
+    truth = B.incoming_flights(flights, params, seed=seed, outlier_rate=0.0, noise=0.0)
+    rng = np.random.default_rng(seed + 1)
+    p = [np.where(m[:, None], q + rng.normal(0.0, noise, q.shape), c) for c, q, m in zip(clean.p, truth.p, mask)]
+    return replace(clean, p=p)
 
 
 def _by_plane(fs, errs):
