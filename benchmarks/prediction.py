@@ -35,7 +35,8 @@ machine hits both alike); the first flight (compilation) is not timed.
 ``robust``: every method on the same flights with and without the outliers: median error, how far the
 outliers move the median (issue 15: within ±1 mm) and each prediction (the median of the per-prediction
 change: the outliers' own effect; on 30 flights the median also moves when one flight near it changes),
-and the number of predictions that are None once the method has answered. The noise floor: the same
+and the number of predictions that are None once the method has answered; the largest per-prediction change
+shows an outlier that got through on one flight (the median change does not). The noise floor: the same
 flights with the outliers' samples given a fresh draw of the 1 mm noise instead (:func:`fresh_noise`),
 how far that moves the median: a method that loses no more than the outlier samples' own information
 moves about as much (a noisy estimator, e.g. the EMA's velocity from two frames, moves by the weight of
@@ -270,6 +271,8 @@ def robust(flights: int = 30, seed: int = 0, world=None):
             if label != "fresh noise":
                 line += f" {label}: " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs[label]) + " mm"
         moved = [np.nanmedian(np.abs(a - b)) for a, b in zip(errs["outliers"], errs["clean"])]
+        worst, worst_floor = ([np.nanmax(np.abs(a - b), initial=0.0) for a, b in zip(errs[label], errs["clean"])]
+                              for label in ("outliers", "fresh noise"))
         shift, floor = ([np.nanmedian(a) - np.nanmedian(b) for a, b in zip(errs[label], errs["clean"])]
                         for label in ("outliers", "fresh noise"))
         over += sum(abs(m) > 1.0 for m in shift)
@@ -278,7 +281,8 @@ def robust(flights: int = 30, seed: int = 0, world=None):
         print(line + "   median moved " + " / ".join(f"{m:+4.1f}" for m in shift)
               + " mm (target within ±1; fresh noise instead: " + " / ".join(f"{m:+4.1f}" for m in floor)
               + ")   per-prediction |change| median " + " / ".join(f"{m:4.1f}" for m in moved)
-              + f" mm   None after answering (10 flights, every sample): {blind}")
+              + " max " + " / ".join(f"{m:5.1f}" for m in worst) + " (fresh noise " + " / ".join(f"{m:5.1f}" for m in worst_floor)
+              + f") mm   None after answering (10 flights, every sample): {blind}")
     print(f"  cells (method x time) whose median the outliers move by more than 1 mm: {over} of {3 * len(makers)} "
           f"(fresh noise at the outliers' samples instead: {floor_over})")
     print("  (median error 200 ms before / 50 ms before / 40 ms after the bounce; the change of the median on\n"

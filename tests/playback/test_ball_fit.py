@@ -169,13 +169,17 @@ def test_five_percent_of_20mm_outliers_move_the_median_error_by_under_1mm(flight
             # Algorithm 1 40 ms after the bounce: its EMA restarts from 3 frames, and one flight whose third
             # is an outlier (repaired) moves by the noise of one frame, 3.6 -> 9.4 mm, and the median of 24
             # by 2.5 mm (benchmarks/prediction.py --part robust, 13 world x seed sets of 30 flights: within
-            # -0.6..+0.7 mm there)
+            # -0.6..+0.7 mm there); a fresh draw of the 1 mm noise at the outliers' samples instead moves it
+            # by the same 2.5 mm (benchmarks/prediction.py fresh_noise): the frame's information, not an outlier
             assert np.all(np.abs(shift[:2]) <= 0.001) and abs(shift[2]) <= 0.003, shift
         elif make is two:
             # two-phase 200 ms before the crossing: flight 5 now answers (its predicted bounce passes the plane:
             # answered at the bounce, was None) at the median, which then falls on flights 0 and 21, which the
             # outliers move by 4.4 and 7.5 mm as on the parent (repaired samples x a quadratic extrapolated
-            # 200 ms): +1.1 mm (parent +0.35)
+            # 200 ms): +1.1 mm (parent +0.35). A fresh draw of the 1 mm noise at the outliers' samples instead
+            # moves these two by 5.2 and 11.3 mm (benchmarks/prediction.py fresh_noise): the samples' lost
+            # information, not outliers that got through (flight 21's three are repaired; of flight 0's five its
+            # first sample, next to another, is not, and it moves less than with the fresh noise)
             assert abs(shift[0]) <= 0.0015 and np.all(np.abs(shift[1:]) <= 0.001), shift
         else:
             assert np.all(np.abs(shift) <= 0.001), (make, shift)
