@@ -7,7 +7,10 @@
 3. :func:`innovation_times`: on short sessions, the offset and drift from the filter's own
    innovations (:func:`mocap.fusion._innovation_timing.innovation_timing`), which pin them to a
    few hundredths of a millisecond and a few ppm where the rotation pins them only to tenths of a
-   millisecond and tens of ppm;
+   millisecond and tens of ppm. When that moves the times, :func:`mocap.fusion.fuse` prepares the
+   filter again (start state, noise calibration, mount) and runs it once more: the first pass's
+   filter was fitted on the uncorrected times, which biases its optimum (fast-forehand, 6 strokes,
+   +50 ppm: 0.17 ms, 2.3x the nominal orientation error; the second pass finds the rest);
 4. :func:`timing_warnings`: what was applied or not identified, as fusion.json warnings.
 
 True time = IMU stamp + offset; all corrections are linear in time.
@@ -78,8 +81,11 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
 def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing, max_session_s=60.0,
                      significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0, share=None):
     """IMU times after the innovation-based offset and drift (sessions of at most ``max_session_s``
-    s of filtering: its cost is about eighteen forward passes at most, two thirds of them without their own
-    preintegration).
+    s of filtering: its cost is three forward passes on a session whose clock the earlier stages put
+    right, about twenty where they left a drift of a few hundred ppm; most without their own
+    preintegration). Run a second time (``timing`` already holds ``innovations``): the first
+    pass is kept; the second one's line replaces it when it is applied (``innovations_first``: the
+    first), else it is ``innovations_check``.
 
     Applied when the offset correction is at least ``min_offset`` s and ``significance`` sigmas or
     the drift correction at least ``min_drift`` ppm and ``significance`` sigmas, and the
@@ -93,17 +99,26 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
     if t[-1] - init.t > max_session_s:
         return t
     est = innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, share=share)
-    timing["innovations"] = est
     est["applied"] = False
+    first = timing.get("innovations")
+    if first is not None:           # a second pass (on the filter prepared for the first one's times): the first kept
+        timing["innovations_check"] = est
+    else:
+        timing["innovations"] = est
     if not est["identified"]:
         return t
     sd, sk = est["offset_sigma_s"], est["drift_sigma_ppm"]
     offset = abs(est["offset_s"]) >= max(min_offset, significance * sd)
     drift = abs(est["drift_ppm"]) >= max(min_drift, significance * sk)
-    timing["drift_uncertain"] = bool(sk > uncertain_ppm)
+    if first is None:
+        timing["drift_uncertain"] = bool(sk > uncertain_ppm)
     if not ((offset or drift) and est["cost_after"] < est["cost_before"]):
         return t
     est["applied"] = True
+    if first is not None:           # the second pass moved the times: its line is the one reported
+        timing["innovations"], timing["innovations_first"] = est, first
+        timing.pop("innovations_check")
+        timing["drift_uncertain"] = bool(sk > uncertain_ppm)
     t_new = t + est["offset_s"] + 1e-6 * est["drift_ppm"] * (t - est["t_ref_s"])
     slope, at_ref = np.polyfit(t_stamp - est["t_ref_s"], t_new - t_stamp, 1)
     if abs(at_ref) < max(min_offset, significance * sd) and abs(1e6 * slope) < max(min_drift, significance * sk):
@@ -112,13 +127,19 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
         est["applied"] = False
         timing.update(applied=False, drift_applied=False, offset_s=float(at_ref), offset_at_ref_s=float(at_ref),
                       t_ref_s=est["t_ref_s"], offset_sigma_s=sd,
-                      drift_ppm=1e6 * float(slope), drift_sigma_ppm=sk, method=f"{timing.get('method', 'gyro')} + innovations")
+                      drift_ppm=1e6 * float(slope), drift_sigma_ppm=sk, method=_with_innovations(timing))
         return t_stamp
     timing.update(applied=True, offset_s=float(at_ref), offset_at_ref_s=float(at_ref), t_ref_s=est["t_ref_s"],
-                  offset_sigma_s=sd, method=f"{timing.get('method', 'gyro')} + innovations")
+                  offset_sigma_s=sd, method=_with_innovations(timing))
     if abs(1e6 * slope) >= max(min_drift, significance * sk) or timing.get("drift_applied"):
         timing.update(drift_applied=True, drift_ppm=1e6 * float(slope), drift_sigma_ppm=sk)
     return t_new
+
+
+def _with_innovations(timing) -> str:
+    """The timing's method with the innovations (once, on a second pass too)."""
+    method = timing.get("method", "gyro")
+    return method if method.endswith("+ innovations") else f"{method} + innovations"
 
 
 def timing_warnings(timing, info) -> None:

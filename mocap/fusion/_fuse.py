@@ -473,9 +473,18 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, 
             settled_mount_check(ekf_cal, t, gyro_used, accel, obs, kind, rig_used, noise, info)
             stages["noise_calibration_s"] += time.process_time() - c0
         if t_new is not t or mount_check_pending(info):   # everything after the timing again, on the settled times
-            t, share = t_new, None
+            moved, t, share = t_new is not t, t_new, None
             ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings,
                                                            info, stages, first_warning, rest)
+            if moved:   # the timing once more, on the filter prepared for its times: start state, noise and
+                c0, share = time.process_time(), SharedPreintegration()     # mount fitted on the old ones bias it
+                t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
+                                         info["imu_time_offset"], share=share)
+                stages["innovation_timing_s"] += time.process_time() - c0
+                if t_new is not t:
+                    t, share = t_new, None
+                    ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf,
+                                                                   settings, info, stages, first_warning, rest)
         _clock_report(info, clocks)
     ekf, gyro, rig = ekf_cal, gyro_used, rig_used
     release_freed_memory()

@@ -19,9 +19,15 @@ lie inside is followed by a last round about its line; otherwise the next round 
 line. A round about a line ``e`` from the answer is biased where the blocks' offsets differ from
 its uniform shifts and the cost is not a parabola: by about 1 % of ``e`` on simulated sessions
 (0.2 µs at 0.26 ms, 3 µs at 0.4 ms of drift), against a sigma of 10-20 µs. When a block's offset
-lies beyond the extrapolation (drifts of tens of ppm left by the earlier estimates), coarse rounds
-(±1 ms, repeated while the line moves) find the line first, then one fine round about it. The uncertainty is a
-delete-one-block jackknife of the line (at least its curvature-based sigma).
+lies beyond the extrapolation (drifts of tens to hundreds of ppm left by the earlier estimates), a
+coarse scan finds the line first: uniform shifts of 0.5 ms steps, ±1 ms and then one step further on
+a side while some block's cost still falls at that edge (at most ±6 ms), each block's offset at its
+own minimum, the line through them (without blocks two steps off it); then fine rounds about it as
+above. The capped costs saturate a millimetre or two from a block's offset and are flat or noisy
+beyond, so a narrow scan cannot be followed down its slopes: on a 22.7 s session at −200 ppm the
+blocks' offsets span 0.3 to 4.3 ms, coarse rounds of ±1 ms stopped at +19 ± 16 ppm, the scan finds
++202 ± 4 ppm (20 filter runs). The uncertainty is a delete-one-block jackknife of the line (at least
+its curvature-based sigma).
 
 Only a round's centre run preintegrates its own shifted IMU times; its side runs take the centre's
 preintegration shifted to first order in time (:meth:`mocap.fusion.Propagation.time_shifted`: the
@@ -166,26 +172,72 @@ def _line_sigmas(cost, d, a, keep) -> np.ndarray:
     return np.sqrt(np.maximum(np.diag(jack), np.diag(fisher)))
 
 
-def _coarse(cost, x, step, reach, min_blocks, max_rounds) -> np.ndarray:
-    """Coarse rounds (uniform shifts ``step · (−reach … reach)``) from the line ``x``, repeated while
-    the line lies half the reach or more from no correction and moved by half a step or more (at
-    most ``max_rounds``): the last line (``x`` when too few blocks have a curvature)."""
+def _scan(cost, x, step, reach, max_shift, min_drop) -> tuple:
+    """Coarse scan: block costs for uniform shifts ``step · i`` about the line ``x``, ``i`` from
+    ``−reach`` to ``reach``, then one step further on a side while some block's cost still falls at
+    that edge by more than ``min_drop`` of it (at most ``max_shift``, s): (shifts (S,), costs (S, B)).
+
+    A block's cost far from its own offset is flat or noisy (each normalised innovation capped), so
+    each block is followed to its own minimum rather than a line fitted to the slopes of a narrow
+    scan: at 22.7 s and −200 ppm the blocks' offsets reach 0.3 to 4.3 ms."""
+    centre = (x[0], x[1])
+    cost(*centre)
+    rows = {i: cost(x[0] + i * step, x[1], centre) for i in range(-reach, reach + 1)}
+    lo, hi, limit = -reach, reach, max(reach, int(np.floor(max_shift / step + 1e-9)))
+    while True:
+        c = np.array([rows[i] for i in range(lo, hi + 1)])
+        best = np.argmin(c, axis=0)
+        up = hi < limit and bool(np.any((best == len(c) - 1) & (c[-2] - c[-1] > min_drop * c[-1])))
+        down = lo > -limit and bool(np.any((best == 0) & (c[1] - c[0] > min_drop * c[0])))
+        if not (up or down):
+            return step * np.arange(lo, hi + 1), c
+        for i in ([hi + 1] if up else []) + ([lo - 1] if down else []):
+            rows[i] = cost(x[0] + i * step, x[1], centre)
+        lo, hi = lo - down, hi + up
+
+
+def _coarse(cost, x, step, reach, min_blocks, max_shift, min_drop=0.03) -> np.ndarray:
+    """The line through the blocks' minima of a coarse scan (:func:`_scan`) about ``x``, refitted
+    without the blocks whose minimum lies more than two steps off it (a flat block's noise; ``x``
+    when too few blocks have a curvature)."""
+    shifts, costs = _scan(cost, x, step, reach, max_shift, min_drop)
+    v, a = _vertices(shifts, costs)
+    d = x[0] + x[1] * cost.t_block + v
+    keep = a > 0
+    if keep.sum() < min_blocks:
+        return x
+    x_new = _line(cost.t_block, d, a, keep)
+    near = keep & (np.abs(d - x_new[0] - x_new[1] * cost.t_block) <= 2 * step)
+    return _line(cost.t_block, d, a, near) if near.sum() >= min_blocks else x_new
+
+
+def _fine_rounds(cost, x, rnd, fine_step, far, min_blocks, max_rounds, settle, c_line=None) -> tuple:
+    """Fine rounds from the round ``rnd`` (``_round``'s output) about the line ``x``: the next
+    round about the line through its blocks until a round's offsets lie inside its shifts (at most
+    ``max_rounds``); (d, a, costs, keep, cost at the final line (B,) or None)."""
+    fine = fine_step * np.arange(-1, 2)
+    d, a, costs, inside = rnd
+    keep = a > 0
     for _ in range(max_rounds):
-        d, a, _, _ = _round(cost, x, step * np.arange(-reach, reach + 1))
-        keep = a > 0
-        if keep.sum() < min_blocks:
-            break
         x_new = _line(cost.t_block, d, a, keep)
-        settled = _moved(cost, x_new, x) < 0.5 * step
+        within = bool(inside[keep].all())
+        if within and _moved(cost, x_new, x) < settle * fine_step:
+            if c_line is None:                 # no run about a line yet: the parabolas' cost at it
+                c_line = _cost_at(costs, fine_step, (x_new - x) @ np.vstack([np.ones(len(cost.t_block)),
+                                                                             cost.t_block]))
+            break                               # settled: this round is the answer
         x = x_new
-        if settled or np.max(np.abs(x[0] + x[1] * cost.t_block)[keep], initial=0.0) < 0.5 * step * reach:
+        d, a, costs, inside = _round(cost, x, fine, far)
+        c_line = costs[1]
+        keep = a > 0
+        if within or keep.sum() < min_blocks:  # a round about a line inside the shifts: final
             break
-    return x
+    return d, a, costs, keep, c_line
 
 
 def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, step=0.5e-3, reach=2,
                       fine_step=0.25e-3, min_blocks=3, max_rounds=3, settle=0.2, share=None,
-                      first_order=True) -> dict:
+                      first_order=True, max_shift=6e-3) -> dict:
     """Offset and drift correction of the IMU times from the filter's innovations.
 
     Parameters
@@ -199,14 +251,14 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
     block_s : float
         Length of the time blocks (s; 4 to 40 blocks).
     step, reach : float, int
-        Coarse rounds (a block offset beyond ``2 fine_step`` of the first round's centre): uniform
-        shifts ``step · (−reach … reach)`` (s).
+        The coarse scan (a block offset beyond ``2 fine_step`` of the first round's centre): uniform
+        shifts ``step · (−reach … reach)`` (s), extended by ``step`` while a block's cost falls at an edge.
     fine_step : float
         The fine rounds' shifts: ``−fine_step, 0, +fine_step`` about the latest line (s).
     min_blocks : int
         Fewer blocks with a curvature: not identified.
     max_rounds : int
-        Fine rounds after the first, or coarse rounds, at most (drifts of a few hundred ppm).
+        Fine rounds after the first (or after the coarse scan's), at most.
     settle : float
         A round whose block offsets lie inside its shifts is the answer when its line lies within
         ``settle · fine_step`` of the round's centre at every block.
@@ -217,7 +269,9 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
         A round's side runs (fine: ``±fine_step``, coarse: up to ``±reach · step``) reuse its centre
         run's preintegration, shifted to first order in time
         (:meth:`mocap.fusion.Propagation.time_shifted`), instead of preintegrating their own shifted
-        IMU times (False: every run in full).
+        IMU times (False: every run in full). The coarse scan's shifts beyond that run in full.
+    max_shift : float
+        The coarse scan's widest shift (s).
 
     Returns
     -------
@@ -241,24 +295,11 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
         return out
     c_zero, c_line = costs[1], None
     if np.any(np.abs(d - x[0] - x[1] * cost.t_block)[keep] >= far - 1e-12):    # beyond the extrapolation
-        x = _coarse(cost, x, step, reach, min_blocks, max_rounds)
+        x = _coarse(cost, x, step, reach, min_blocks, max_shift)
         d, a, costs, inside = _round(cost, x, fine, far)
-        c_line, keep = costs[1], a > 0
-    else:
-        for _ in range(max_rounds):
-            x_new = _line(cost.t_block, d, a, keep)
-            within = bool(inside[keep].all())
-            if within and _moved(cost, x_new, x) < settle * fine_step:
-                if c_line is None:                 # no run about a line yet: the parabolas' cost at it
-                    c_line = _cost_at(costs, fine_step, (x_new - x) @ np.vstack([np.ones(len(cost.t_block)),
-                                                                                 cost.t_block]))
-                break                               # settled: this round is the answer
-            x = x_new
-            d, a, costs, inside = _round(cost, x, fine, far)
-            c_line = costs[1]
-            keep = a > 0
-            if within or keep.sum() < min_blocks:  # a round about a line inside the shifts: final
-                break
+        c_line = costs[1]
+    d, a, costs, keep, c_line = _fine_rounds(cost, x, (d, a, costs, inside), fine_step, far, min_blocks,
+                                             max_rounds, settle, c_line)
     c_line = c_zero if c_line is None else c_line
     out.update(cost_before=float(c_zero.sum()), cost_after=float(c_line.sum()), filter_runs=cost.runs)
     if keep.sum() < min_blocks:
