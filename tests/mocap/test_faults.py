@@ -163,6 +163,23 @@ def test_a_small_drift_on_a_short_session_is_found_from_the_innovations_and_name
     assert e["position_mm"] < 1.5 * e0["position_mm"] and e["orientation_deg"] < 1.5 * e0["orientation_deg"]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name, seed, ppm", [("left-forehand", 1, -200.0), ("fast-forehand", 3, 50.0)])
+def test_a_drift_the_rotation_leaves_unapplied_is_found_from_the_innovations_within_2x_nominal(name, seed, ppm):
+    # left-forehand: the rotation finds +194 +- 146 ppm at -200 ppm (not applied), the blocks' offsets span
+    # 0.3-4.3 ms, beyond the innovation timing's +-1 ms rounds (issue 19: 13.3x nominal, not named);
+    # fast-forehand +50 ppm: the first timing pass, on a filter prepared for the uncorrected times, is
+    # 0.17 ms off (2.3x nominal in orientation), the second on the corrected ones finds the rest
+    rec = simulate_session(n_strokes=6, seed=seed, player=player(name))
+    truth = Trajectory.from_frame(rec.truth)
+    res, clean = fuse(_shifted_imu(rec, lambda t: t + ppm * 1e-6 * (t - t[0]))), fuse(rec)
+    w = [w for w in res.info["warnings"] if w["code"] == "clock_drift_applied"]
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(-ppm, abs=max(10.0, 0.05 * abs(ppm)))
+    e, e0 = trajectory_errors(res.trajectory.between(truth.t[0], truth.t[-1]), truth), \
+        trajectory_errors(clean.trajectory.between(truth.t[0], truth.t[-1]), truth)
+    assert e["position_mm"] < 1.5 * e0["position_mm"] and e["orientation_deg"] < 1.5 * e0["orientation_deg"]
+
+
 def _gyro_pairs(seed, M, T=40.0, rate=30.0, sigma=np.deg2rad(0.3)):
     """Frame pairs of strokes (1 s bursts about random axes, 2 s apart): the optical rotations from
     orientations with ``sigma`` rad of noise, the gyro's read through the calibration ``M`` (it reads
