@@ -44,5 +44,5 @@ from ._kernels import interp_columns  # noqa: E402
 __all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn", "hidden_turns",
             "SharedPreintegration", "imu_noise", "jackknife_p_value",
             "untested_mount_warning", "matched_variances"]
-from ._innovation_timing import innovation_timing  # noqa: E402
-__all__ += ["innovation_timing"]
+from ._innovation_timing import coarse_line, coarse_scan, innovation_timing  # noqa: E402
+__all__ += ["innovation_timing", "coarse_scan", "coarse_line"]

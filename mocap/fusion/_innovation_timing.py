@@ -172,14 +172,37 @@ def _line_sigmas(cost, d, a, keep) -> np.ndarray:
     return np.sqrt(np.maximum(np.diag(jack), np.diag(fisher)))
 
 
-def _scan(cost, x, step, reach, max_shift, min_drop) -> tuple:
-    """Coarse scan: block costs for uniform shifts ``step · i`` about the line ``x``, ``i`` from
-    ``−reach`` to ``reach``, then one step further on a side while some block's cost still falls at
-    that edge by more than ``min_drop`` of it (at most ``max_shift``, s): (shifts (S,), costs (S, B)).
+def coarse_scan(cost, x, step, reach, max_shift, min_drop) -> tuple:
+    """Coarse scan of the innovation timing: block costs for uniform shifts ``step · i`` about the
+    line ``x``, ``i`` from ``−reach`` to ``reach``, then one step further on a side while some
+    block's cost still falls at that edge by more than ``min_drop`` of it (at most ``max_shift``).
 
     A block's cost far from its own offset is flat or noisy (each normalised innovation capped), so
     each block is followed to its own minimum rather than a line fitted to the slopes of a narrow
-    scan: at 22.7 s and −200 ppm the blocks' offsets reach 0.3 to 4.3 ms."""
+    scan: at 22.7 s and −200 ppm the blocks' offsets reach 0.3 to 4.3 ms.
+
+    Parameters
+    ----------
+    cost : callable
+        ``cost(d0, k, centre=None)`` -> (B,) cost per time block for the IMU times ``t + d0 + k (t −
+        t_ref)`` (d0 s, k s/s; ``centre``: the run whose preintegration a nearby shift may reuse),
+        with ``t_block`` (B,) the blocks' centres − ``t_ref`` (s); an :class:`_InnovationCost`.
+    x : ndarray (2,)
+        The line (d0 s, k s/s) the shifts are about.
+    step, max_shift : float
+        Shift step and the widest shift (s).
+    reach : int
+        Steps each side scanned first.
+    min_drop : float
+        Relative fall of a block's cost at an edge that extends the scan there.
+
+    Returns
+    -------
+    shifts : ndarray (S,)
+        The shifts scanned (s, about ``x``, ascending).
+    costs : ndarray (S, B)
+        Their block costs.
+    """
     centre = (x[0], x[1])
     cost(*centre)
     rows = {i: cost(x[0] + i * step, x[1], centre) for i in range(-reach, reach + 1)}
@@ -196,11 +219,24 @@ def _scan(cost, x, step, reach, max_shift, min_drop) -> tuple:
         lo, hi = lo - down, hi + up
 
 
-def _coarse(cost, x, step, reach, min_blocks, max_shift, min_drop=0.03) -> np.ndarray:
-    """The line through the blocks' minima of a coarse scan (:func:`_scan`) about ``x``, refitted
-    without the blocks whose minimum lies more than two steps off it (a flat block's noise; ``x``
-    when too few blocks have a curvature)."""
-    shifts, costs = _scan(cost, x, step, reach, max_shift, min_drop)
+def coarse_line(cost, x, step, reach, min_blocks, max_shift, min_drop=0.03) -> np.ndarray:
+    """The line through the blocks' minima of a coarse scan (:func:`coarse_scan`) about ``x``,
+    weighted by their curvatures and refitted without the blocks whose minimum lies more than two
+    steps off it (a flat block's noise).
+
+    Parameters
+    ----------
+    cost, x, step, reach, max_shift, min_drop
+        As for :func:`coarse_scan`.
+    min_blocks : int
+        Fewer blocks with a curvature: ``x`` is returned.
+
+    Returns
+    -------
+    ndarray (2,)
+        The line (offset at ``t_ref`` s, drift s/s): true time = t + x[0] + x[1] (t − t_ref).
+    """
+    shifts, costs = coarse_scan(cost, x, step, reach, max_shift, min_drop)
     v, a = _vertices(shifts, costs)
     d = x[0] + x[1] * cost.t_block + v
     keep = a > 0
@@ -295,7 +331,7 @@ def innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, block_s=3.0, st
         return out
     c_zero, c_line = costs[1], None
     if np.any(np.abs(d - x[0] - x[1] * cost.t_block)[keep] >= far - 1e-12):    # beyond the extrapolation
-        x = _coarse(cost, x, step, reach, min_blocks, max_shift)
+        x = coarse_line(cost, x, step, reach, min_blocks, max_shift)
         d, a, costs, inside = _round(cost, x, fine, far)
         c_line = costs[1]
     d, a, costs, keep, c_line = _fine_rounds(cost, x, (d, a, costs, inside), fine_step, far, min_blocks,
