@@ -24,10 +24,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.linalg import _umath_linalg
 
-from ._flight import (DEFAULT_BALL, FLYING, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams, FlightField,
-                      crossing_fraction, impact, rk4_step)
+from ._flight import (DEFAULT_BALL, FLYING, NET_HALF_SPAN, NET_HEIGHT, NET_X, TABLE_LENGTH, TABLE_WIDTH, BallParams,
+                      as_rows, flight_constants, impact)
 from ._crossings import free_crossings
-from ._fly import crosses_net, fly, integrate_free, net_crossing
+from ._impact import impact_rows
+from ._kernels import _hermite_at, crossing_fraction1, free_grid, rk4_one
+from ._fly import crosses_net, fly, integrate_free
 
 
 @dataclass
@@ -168,39 +170,33 @@ def virtual_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: 
     # writable C copies: a read-only broadcast view would make numba compile the integrators again
     p = np.array(np.broadcast_to(np.asarray(p_hit, float), v_out.shape))
     w = np.array(np.broadcast_to(np.asarray(w_out, float), v_out.shape))
-    P, V = integrate_free(p, v_out, w, dt, int(1.5 / dt), params,
-                          stop_z=params.radius)
-    t = dt * np.arange(P.shape[1])
-    pl, pn = _free_crossing(t, P, V, ((params.radius, -1, 2), (NET_X, +1, 0)))
-    if return_grid:
-        return pl[:, :2], pn[:, 2], P, V
-    return pl[:, :2], pn[:, 2]
+    steps = int(1.5 / dt)
+    out = _landing_rows(p, as_rows(v_out, v_out.shape), w, np.full(len(p), flight_constants(params)[0]), params, dt,
+                        steps, dt * np.arange(steps + 1), _landing_planes(params))
+    return out if return_grid else out[:2]
 
 
-def _free_crossing(t, P, V, planes) -> tuple:
-    """Positions at the first crossing of each plane ``p[axis] = value`` by bounce-free flights.
+def _landing_planes(params: BallParams) -> np.ndarray:
+    """The planes (2, 3) that :func:`virtual_landing` crosses, rows ``(value, direction, axis)`` of
+    :func:`playback.ball._crossings.free_crossings`: the descent to height r, the net plane."""
+    return np.array(((params.radius, -1, 2), (NET_X, +1, 0)), dtype=float)
 
-    The same arithmetic as :meth:`playback.ball.Flight.crossing` (the same numbers), for all balls
-    and planes in one compiled call (:func:`playback.ball._crossings.free_crossings`).
 
-    Parameters
-    ----------
-    t : ndarray, shape (T,)
-        Sample times (s).
-    P, V : ndarray, shape (N, T, 3)
-        Positions (m) and velocities (m/s) of the flights, table frame.
-    planes : sequence of (value, direction, axis)
-        The plane ``p[axis] = value`` (m), crossed while ``direction * p[axis]`` increases.
-
-    Returns
-    -------
-    tuple of ndarray, shape (N, 3)
-        One per plane: the position at its first crossing (NaN where there is none).
-    """
-    out = np.empty((len(planes), len(P), 3))
-    free_crossings(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(P), np.ascontiguousarray(V),
-                   np.array(planes, dtype=float).reshape(-1, 3), out)
-    return tuple(out)
+def _landing_rows(p, v, w, kd, params: BallParams, dt: float, steps: int, t, planes) -> tuple:
+    """:func:`virtual_landing` (with the grid) of writable C rows ``p, v, w`` (N, 3) and drag constants
+    ``kd`` (N,), by the compiled integration and crossings directly (the numbers of
+    :func:`~playback.ball.integrate_free` and of :meth:`playback.ball.Flight.crossing`'s arithmetic, in
+    :func:`~playback.ball._crossings.free_crossings`, without their argument handling); ``t`` =
+    ``dt * arange(steps + 1)`` and ``planes`` (:func:`_landing_planes`) made by the caller, once."""
+    P = np.empty((len(p), steps + 1, 3))
+    V = np.empty_like(P)
+    m = free_grid(p, v, w, kd, flight_constants(params)[1], np.asarray(params.gravity, dtype=float), float(dt),
+                  int(steps), float(params.radius), P, V)
+    if m < steps + 1:
+        P, V = np.ascontiguousarray(P[:, :m]), np.ascontiguousarray(V[:, :m])
+    out = np.empty((2, len(P), 3))
+    free_crossings(t[:m], P, V, planes, out)
+    return out[0, :, :2], out[1, :, 2], P, V
 
 
 def return_flight(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: float = 0.01):
@@ -259,10 +255,10 @@ def return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: f
         Landing (x, y) on the opponent's court (m), NaN if none.
     """
     r = params.radius
-    p0, v0, w0 = (np.asarray(a, float).reshape(1, 3) for a in (p_hit, v_out, w_out))
+    p0, v0, w0 = (np.array(a, dtype=float).reshape(3) for a in (p_hit, v_out, w_out))
     if grid is None:
         steps = int(np.ceil(2.0 / dt - 1e-9))
-        P, V = integrate_free(p0, v0, w0, dt, steps, params, stop_z=r)
+        P, V = integrate_free(p0[None], v0[None], w0[None], dt, steps, params, stop_z=r)
         P, V = P[0], V[0]
     else:
         # cut where integrate_free(stop_z=r) of this ball alone would have stopped
@@ -272,25 +268,34 @@ def return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: f
             P, V = P[:down[0] + 2], V[:down[0] + 2]
     k = len(P) - 2                                  # the step [k, k + 1] ends below r, descending
     net_steps = np.flatnonzero(crosses_net(P[:-1], P[1:]))
-    if p0[0, 2] < r or not (P[-1, 2] < r and V[-1, 2] < 0) or np.any(net_steps >= k):
+    if p0[2] < r or not (P[-1, 2] < r and V[-1, 2] < 0) or np.any(net_steps >= k):
         return return_flight(p_hit, np.reshape(v_out, (1, 3)), np.reshape(w_out, (1, 3)), params, dt)[0][0]
-    if len(net_steps):                              # the net test of fly() for every crossing
-        j = net_steps
-        _, _, blocked = net_crossing(P[j], V[j], P[j + 1], V[j + 1], dt, r)
-        if blocked.any():
+    # the net test of fly() for every crossing and the contact point, step by step with the compiled
+    # scalar kernels of net_crossing, crossing_fraction and rk4_step (the same numbers)
+    P, V = np.ascontiguousarray(P, dtype=float), np.ascontiguousarray(V, dtype=float)
+    pc, vc = np.empty(3), np.empty(3)
+    for j in net_steps:
+        s = crossing_fraction1(P[j, 0] - NET_X, V[j, 0], P[j + 1, 0] - NET_X, V[j + 1, 0], dt)
+        _hermite_at(P[j], V[j], P[j + 1], V[j + 1], dt, s, pc, vc)
+        if pc[2] < NET_HEIGHT + r and abs(pc[1]) < NET_HALF_SPAN and pc[2] > -r:
             return np.full(2, np.nan)
-    zb0, zb1 = P[k:k + 1, 2] - r, P[k + 1:k + 2, 2] - r
-    s = crossing_fraction(zb0, V[k:k + 1, 2], zb1, V[k + 1:k + 2, 2], dt)
-    pe, _ = rk4_step(P[k:k + 1], V[k:k + 1], FlightField(w0, params), (s * dt)[:, None])
-    if not (pe[0, 0] > NET_X and pe[0, 0] <= TABLE_LENGTH and abs(pe[0, 1]) <= TABLE_WIDTH / 2):
+    s = crossing_fraction1(P[k, 2] - r, V[k, 2], P[k + 1, 2] - r, V[k + 1, 2], dt)
+    kd, km = flight_constants(params)
+    rk4_one(P[k], V[k], w0, kd, km, np.asarray(params.gravity, dtype=float), s * dt, pc, vc)
+    if not (pc[0] > NET_X and pc[0] <= TABLE_LENGTH and abs(pc[1]) <= TABLE_WIDTH / 2):
         return np.full(2, np.nan)                   # no table contact (floor) or on our side
-    return pe[0, :2].copy()
+    return pc[:2].copy()
 
 
 def _normal_from_angles(a):
     """Unit normals (N, 3) from (azimuth, elevation) angles (N, 2)."""
     az, el = a[:, 0], a[:, 1]
-    return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    n = np.empty((len(a), 3))
+    ce = np.cos(el)
+    np.multiply(ce, np.cos(az), out=n[:, 0])
+    np.multiply(ce, np.sin(az), out=n[:, 1])
+    np.sin(el, out=n[:, 2])
+    return n
 
 
 @dataclass
@@ -425,16 +430,40 @@ class _ReturnProblem:
     paddle_velocity: np.ndarray | None
     direction: object                               # callable(normal) -> paddle direction, or None: the normal
 
+    def __post_init__(self):
+        steps = int(1.5 / PLAN_DT)
+        self._grid = (steps, PLAN_DT * np.arange(steps + 1), _landing_planes(self.params))
+        self._rows = {}                             # the kernels' constant input rows, by batch size
+
+    def _constant_rows(self, k: int) -> tuple:
+        """Writable C rows of the inputs that no candidate changes, for a batch of ``k``: the incoming
+        velocity and spin, the hit point (k, 3), restitution, friction and drag constant (k,)."""
+        rows = self._rows.get(k)
+        if rows is None:
+            e, mu = self.model.coefficients
+            rows = tuple(np.array(np.broadcast_to(a, (k, 3))) for a in (self.v_in, self.w_in, self.p_hit)) + tuple(
+                np.full(k, float(c)) for c in (e, mu, flight_constants(self.params)[0]))
+            self._rows[k] = rows
+        return rows
+
     def evaluate(self, xs: np.ndarray) -> _Candidates:
-        """The M candidates ``xs`` (M, 2 or 3), their flights integrated together."""
+        """The M candidates ``xs`` (M, 2 or 3), their flights integrated together (the compiled impact,
+        flight and crossings called directly: the numbers of :meth:`PaddleModel.outgoing` and
+        :func:`virtual_landing`)."""
         n = _normal_from_angles(xs[:, :2])
         if self.paddle_velocity is not None:
-            vp = np.broadcast_to(self.paddle_velocity, n.shape)
+            vp = as_rows(self.paddle_velocity, n.shape)
         else:
             vp = xs[:, 2:3] * (n if self.direction is None else np.array([self.direction(ni) for ni in n]))
         k = len(xs)
-        vo, wo = self.model.outgoing(np.broadcast_to(self.v_in, (k, 3)), np.broadcast_to(self.w_in, (k, 3)), n, vp)
-        land, z_net, P, V = virtual_landing(self.p_hit, vo, wo, self.params, return_grid=True)
+        v_in, w_in, p, e, mu, kd = self._constant_rows(k)
+        if type(self.model).outgoing is PaddleModel.outgoing:
+            vo, wo = np.empty((k, 3)), np.empty((k, 3))
+            mp = self.model.params
+            impact_rows(v_in, w_in, n, vp, e, mu, float(mp.mass), float(mp.radius), float(mp.inertia_factor), vo, wo)
+        else:
+            vo, wo = (as_rows(a, (k, 3)) for a in self.model.outgoing(v_in, w_in, n, vp))
+        land, z_net, P, V = _landing_rows(p, vo, wo, kd, self.params, PLAN_DT, *self._grid)
         f = land - self.target
         if self.paddle_velocity is None:
             f = np.column_stack([f, z_net - self.net_height])
