@@ -360,7 +360,8 @@ def solve_racket(p_hit, v_in, w_in, target, model: PaddleModel | None = None, pa
     """
     model = model or PaddleModel(params=params)
     p_hit, v_in = np.asarray(p_hit, float), np.asarray(v_in, float)
-    w_in = np.nan_to_num(np.asarray(w_in, float))
+    w_in = np.asarray(w_in, float)
+    w_in = w_in if np.isfinite(w_in).all() else np.nan_to_num(w_in)
     target = np.asarray(target, float)
     v_ball = ballistic_return(p_hit, target, net_height, params)
     n0, s0 = frictionless_racket(v_in, v_ball, model.coefficients[0])
@@ -433,18 +434,19 @@ class _ReturnProblem:
     def __post_init__(self):
         steps = int(1.5 / PLAN_DT)
         self._grid = (steps, PLAN_DT * np.arange(steps + 1), _landing_planes(self.params))
-        self._rows = {}                             # the kernels' constant input rows, by batch size
+        self._rows = (np.empty((0, 3)),)            # the kernels' constant input rows (_constant_rows)
 
     def _constant_rows(self, k: int) -> tuple:
         """Writable C rows of the inputs that no candidate changes, for a batch of ``k``: the incoming
-        velocity and spin, the hit point (k, 3), restitution, friction and drag constant (k,)."""
-        rows = self._rows.get(k)
-        if rows is None:
-            e, mu = self.model.coefficients
-            rows = tuple(np.array(np.broadcast_to(a, (k, 3))) for a in (self.v_in, self.w_in, self.p_hit)) + tuple(
-                np.full(k, float(c)) for c in (e, mu, flight_constants(self.params)[0]))
-            self._rows[k] = rows
-        return rows
+        velocity and spin, the hit point (k, 3), restitution, friction and drag constant (k,) (views
+        of rows made once for the largest batch of a Newton step, the candidates and their probes)."""
+        rows = self._rows
+        if len(rows[0]) < k:
+            vectors, scalars = np.empty((3, max(k, 6), 3)), np.empty((3, max(k, 6)))
+            vectors[:] = np.stack([self.v_in, self.w_in, self.p_hit])[:, None, :]
+            scalars[:] = np.array(self.model.coefficients + (flight_constants(self.params)[0],), dtype=float)[:, None]
+            self._rows = rows = tuple(vectors) + tuple(scalars)
+        return tuple(a[:k] for a in rows)
 
     def evaluate(self, xs: np.ndarray) -> _Candidates:
         """The M candidates ``xs`` (M, 2 or 3), their flights integrated together (the compiled impact,
