@@ -221,6 +221,10 @@ def as_rows(a, shape: tuple) -> np.ndarray:
     a read-only view, e.g. a broadcast of one row, would make numba compile them again; no copy when
     ``a`` already is one)."""
     a = np.asarray(a, dtype=float)
+    if a.shape == shape:
+        flags = a.flags
+        if flags.c_contiguous and flags.writeable:
+            return a                        # already one (np.require's answer, without its overhead)
     if a.ndim == 0:
         return np.full(shape, float(a))
     return np.require(a if a.shape == shape else np.broadcast_to(a, shape), requirements=("C", "W"))

@@ -142,8 +142,8 @@ def trackability(plan, arm, controller, rate_hz: float) -> tuple[float, int, np.
     t = np.arange(n) / rate_hz
     zeros = np.zeros((n, 3))                    # the IK reads no velocities
     desired = Trajectory(t, *plan.poses(t), zeros, zeros)
-    target, mask = clip_to_workspace(desired, arm)
-    ik = controller.track(target)
+    target, mask, R = clip_to_workspace(desired, arm, rotations=True)
+    ik = controller.track(target, rotations=R)
     k = min(int(round(plan.hit_time * rate_hz)), n - 1)
     return float(np.linalg.norm(ik.p[k] - desired.p[k])), int(mask.sum()), ik.q[0].copy()
 

@@ -145,15 +145,17 @@ class StitchedPlan:
         made from sample ``first`` on only: a run resumed there reads no sample before it (those
         are ``P`` and ``Q`` as given). The quaternions are made continuous from ``first`` on, so
         they may all differ from the whole run's by one sign, which changes no number of the IK
-        (rotation matrices and the products of consecutive quaternions are even in it)."""
+        (rotation matrices and the products of consecutive quaternions are even in it). Also returns
+        the rotation matrices (n − first, 3, 3) of the clipped orientations from ``first`` on."""
         zeros = np.zeros((n, 3))
         Qc = quat.make_continuous(Q) if first == 0 else np.concatenate([Q[:first], quat.make_continuous(Q[first:])])
         desired = Trajectory(self.grid[:n], P, Qc, zeros, zeros)
         if first == 0:
-            return desired, clip_to_workspace(desired, self.arm)[0]
+            return (desired, *clip_to_workspace(desired, self.arm, rotations=True)[::2])
         rows = slice(first, n)
-        tail, _ = clip_to_workspace(Trajectory(self.grid[rows], P[rows], Qc[rows], zeros[rows], zeros[rows]), self.arm)
-        return desired, Trajectory(self.grid[:n], np.concatenate([P[:first], tail.p]), Qc, zeros, zeros)
+        tail, _, R = clip_to_workspace(Trajectory(self.grid[rows], P[rows], Qc[rows], zeros[rows], zeros[rows]),
+                                       self.arm, rotations=True)
+        return desired, Trajectory(self.grid[:n], np.concatenate([P[:first], tail.p]), Qc, zeros, zeros), R
 
     def error(self, candidate, t_start: float, t_replan: float, t_hit: float, resume: bool = True) -> float:
         """|p_IK − p_desired| (m) at the predicted hit ``t_hit`` along the stitched plans with
@@ -182,11 +184,13 @@ class StitchedPlan:
             if start is not None and start.index == r:
                 self._state = start
             ahead = r + self._replan_ticks if self._replan_ticks > 0 and r + self._replan_ticks < n else None
-        desired, target = self._target(n, P, Q, 0 if start is None or self.q_start is None else start.index)
+        made = 0 if start is None or self.q_start is None else start.index     # the target's first row made
+        desired, target, R = self._target(n, P, Q, made)
         if self.q_start is None:
             self.q_start = self.controller.solve_pose(target.p[0], quat.to_matrix(target.q[0]))
         points = tuple(p for p in (snapshot, ahead) if p is not None)
-        ik = self.controller.track(target, self.q_start, solve_start=False, start=start, snapshot=points or None)
+        ik = self.controller.track(target, self.q_start, solve_start=False, start=start, snapshot=points or None,
+                                   rotations=R[(0 if start is None else start.index) - made:])
         if snapshot is not None:
             self._state = ik.states[snapshot]
         if ahead is not None:

@@ -281,7 +281,7 @@ class IKController:
         return q
 
     def track(self, desired: Trajectory, q0=None, solve_start: bool = True, start: TrackState | None = None,
-              stop: int | None = None, snapshot=None) -> IKResult:
+              stop: int | None = None, snapshot=None, rotations=None) -> IKResult:
         """Run the loop along ``desired`` (sampled at the control rate), starting at its first pose
         (:meth:`solve_pose` from the seed ``q0``; ``solve_start=False``: at ``q0`` itself).
 
@@ -291,13 +291,15 @@ class IKController:
         before sample ``stop`` only, the result's ``end`` the state there.  ``snapshot``: the run goes
         on to the end (or ``stop``), its ``end`` the state before step ``snapshot`` (the same steps
         as a run stopped there and one resumed from it); a sequence of indices: the states before each
-        of them in ``states`` (``end`` the first one's).
+        of them in ``states`` (``end`` the first one's).  ``rotations`` (N − a, 3, 3): the rotation
+        matrices of ``desired.q[a:]`` (``a`` the first step, 0 unless resumed) if already made
+        (:func:`~playback.robot.clip_to_workspace`'s), else computed here.
         """
         n = len(desired)
         dt = float(desired.t[1] - desired.t[0])
         a = 0 if start is None else start.index          # the rows before a resumed run are not read
         R_des = np.zeros((n, 3, 3))
-        R_des[a:] = quat.to_matrix(desired.q[a:])
+        R_des[a:] = quat.to_matrix(desired.q[a:]) if rotations is None else rotations
         # feed-forward task velocity from the samples themselves (consistent with any time scaling)
         v_ff = np.zeros((n, 3))
         w_ff = np.zeros((n, 3))

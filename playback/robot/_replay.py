@@ -62,7 +62,7 @@ def time_scaled(traj: Trajectory, scale: float) -> Trajectory:
     return Trajectory(t0 + scale * (traj.t - t0), traj.p.copy(), traj.q.copy(), traj.v / scale, traj.w / scale)
 
 
-def clip_to_workspace(traj: Trajectory, arm: Arm, margin: float = 0.03) -> tuple[Trajectory, np.ndarray]:
+def clip_to_workspace(traj: Trajectory, arm: Arm, margin: float = 0.03, rotations: bool = False) -> tuple:
     """Move unreachable paddle positions into the arm's workspace.
 
     The wrist centre implied by each paddle pose (paddle origin + R · wrist offset) must lie in the
@@ -76,6 +76,9 @@ def clip_to_workspace(traj: Trajectory, arm: Arm, margin: float = 0.03) -> tuple
         Same times and orientations, positions moved where needed (table frame, m).
     mask : ndarray of bool, shape (N,)
         Samples that were moved.
+    R : ndarray, shape (N, 3, 3)
+        Only with ``rotations``: the paddle → table rotations of the orientations (``to_matrix``), for
+        :meth:`~playback.robot.IKController.track`'s ``rotations``.
     """
     R = quat.to_matrix(traj.q)
     wrist = traj.p + R @ arm.wrist_offset
@@ -89,7 +92,8 @@ def clip_to_workspace(traj: Trajectory, arm: Arm, margin: float = 0.03) -> tuple
         p = np.array(traj.p, dtype=float)
     else:
         p = traj.p + rel * (target / np.maximum(dist, 1e-9) - 1.0)[:, None]
-    return Trajectory(traj.t, p, traj.q, traj.v, traj.w), mask
+    clipped = Trajectory(traj.t, p, traj.q, traj.v, traj.w)
+    return (clipped, mask, R) if rotations else (clipped, mask)
 
 
 def _ranges(times: np.ndarray, dt: float) -> str:
@@ -271,9 +275,10 @@ def plan_time_scale(base: Trajectory, arm: Arm, controller: IKController, rate_h
     scale, failing, best = 1.0, None, None
     for attempt in range(10):
         target = resample(time_scaled(base, scale), rate_hz) if scale != 1.0 else base
-        clipped, mask = clip_to_workspace(target, arm)
+        clipped, mask, R = clip_to_workspace(target, arm, rotations=True)
         report(min(60, 5 + 6 * attempt), 100)
-        ik = controller.track(clipped) if q_start is None else controller.track(clipped, q_start, solve_start=False)
+        ik = (controller.track(clipped, rotations=R) if q_start is None else
+              controller.track(clipped, q_start, solve_start=False, rotations=R))
         peak = ik.peak_velocity_ratio
         plan = KinematicPlan(scale, target, mask, ik)
         if peak <= velocity_margin:
