@@ -155,10 +155,10 @@ def acceleration_one(v, w, params: BallParams = DEFAULT_BALL) -> tuple:
 
     ``v`` (m/s) and ``w`` (rad/s): three floats each, table frame.
     """
-    vx, vy, vz = (float(c) for c in v)
-    wx, wy, wz = (float(c) for c in w)
+    vx, vy, vz = map(float, v)
+    wx, wy, wz = map(float, w)
     kd, km = flight_constants(params)
-    gx, gy, gz = (float(c) for c in params.gravity)
+    gx, gy, gz = np.asarray(params.gravity, dtype=float).tolist()
     s = kd * math.sqrt(vx * vx + vy * vy + vz * vz)
     ax, ay, az = gx - s * vx, gy - s * vy, gz - s * vz
     if km:
