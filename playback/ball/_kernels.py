@@ -124,6 +124,10 @@ def _hermite_at(p0, v0, p1, v1, h, s, out_p, out_v):
         out_v[j] = (d00 * p0[j] + d01 * p1[j]) / h + d10 * v0[j] + d11 * v1[j]
 
 
+hermite_one = _hermite_at
+"""The cubic Hermite of one step (:func:`_hermite_at`), for the scalar steps of other modules."""
+
+
 @njit(cache=True)
 def table_impact(v, w, e, mu, m, r, kappa, v_out, w_out):
     """:func:`playback.ball.impact` on the table (normal +z, at rest) of one ball: ``v, w (3,)`` →

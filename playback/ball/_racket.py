@@ -28,7 +28,7 @@ from ._flight import (DEFAULT_BALL, FLYING, NET_HALF_SPAN, NET_HEIGHT, NET_X, TA
                       as_rows, flight_constants, impact)
 from ._crossings import free_crossings
 from ._impact import impact_rows
-from ._kernels import _hermite_at, crossing_fraction1, free_grid, rk4_one
+from ._kernels import crossing_fraction1, free_grid, hermite_one, rk4_one
 from ._fly import crosses_net, fly, integrate_free
 
 
@@ -276,7 +276,7 @@ def return_landing(p_hit, v_out, w_out, params: BallParams = DEFAULT_BALL, dt: f
     pc, vc = np.empty(3), np.empty(3)
     for j in net_steps:
         s = crossing_fraction1(P[j, 0] - NET_X, V[j, 0], P[j + 1, 0] - NET_X, V[j + 1, 0], dt)
-        _hermite_at(P[j], V[j], P[j + 1], V[j + 1], dt, s, pc, vc)
+        hermite_one(P[j], V[j], P[j + 1], V[j + 1], dt, s, pc, vc)
         if pc[2] < NET_HEIGHT + r and abs(pc[1]) < NET_HALF_SPAN and pc[2] > -r:
             return np.full(2, np.nan)
     s = crossing_fraction1(P[k, 2] - r, V[k, 2], P[k + 1, 2] - r, V[k + 1, 2], dt)

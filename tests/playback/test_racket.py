@@ -122,26 +122,26 @@ def test_return_landing_from_a_row_of_the_batched_grid_equals_its_own_integratio
     assert 5 < landed < 35
 
 
-def test_newton_candidates_are_the_public_functions_numbers():
-    """The racket solve evaluates its candidates with the compiled kernels called directly: the same
-    residuals, outgoing states and flights as PaddleModel.outgoing and virtual_landing, bit for bit
-    (batches of the Newton step's sizes, one after another as a solve makes them)."""
-    from playback.ball._racket import _normal_from_angles, _ReturnProblem
+def test_racket_solution_is_the_public_functions_numbers():
+    """The racket solve evaluates its candidates with the compiled kernels called directly: its
+    solution's outgoing state is PaddleModel.outgoing's and its landing return_landing's, bit for bit
+    (cold and warm-started solves, with and without a paddle direction)."""
     rng = np.random.default_rng(11)
     model = B.PaddleModel(restitution=0.84, friction=0.3)
-    p, v_in, w_in = np.array([-0.3, 0.1, 0.25]), np.array([-3.5, 0.3, 1.2]), np.array([20.0, -40.0, 5.0])
-    problem = _ReturnProblem(p, v_in, w_in, np.array([1.95, 0.0]), model, B.DEFAULT_BALL, 0.4, None, None)
-    for k in (4, 6, 3, 6, 2):
-        xs = np.column_stack([rng.normal(0.1, 0.2, k), rng.normal(0.3, 0.2, k), rng.uniform(1.0, 5.0, k)])
-        ev = problem.evaluate(xs)
-        n = _normal_from_angles(xs[:, :2])
-        az, el = xs[:, 0], xs[:, 1]
-        np.testing.assert_array_equal(n, np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1))
-        vo, wo = model.outgoing(np.tile(v_in, (k, 1)), np.tile(w_in, (k, 1)), n, xs[:, 2:3] * n)
-        land, z_net, P, V = B.virtual_landing(p, vo, wo, return_grid=True)
-        want = np.column_stack([land - problem.target, z_net - 0.4])
-        for got, ref in ((ev.residual, want), (ev.v_out, vo), (ev.w_out, wo), (ev.P, P), (ev.V, V)):
-            np.testing.assert_array_equal(got, ref)
+    for i in range(6):
+        p = np.array([-0.3, rng.uniform(-0.2, 0.2), rng.uniform(0.15, 0.35)])
+        v_in = np.array([rng.uniform(-4.5, -2.5), rng.normal(0, 0.4), rng.uniform(0.5, 2.0)])
+        w_in = rng.normal(0, 40, 3)
+        direction = None if i % 2 else np.array([1.0, rng.normal(0, 0.2), 0.3])
+        sol = B.solve_racket(p, v_in, w_in, (1.95, 0.1), model=model, paddle_direction=direction, net_height=0.4)
+        warm = B.solve_racket(p, v_in + 0.05, w_in, (1.95, 0.1), model=model, paddle_direction=direction,
+                              net_height=0.4, initial=sol)
+        for s in (sol, warm):
+            vo, wo = model.outgoing(v_in[None] + (0.05 if s is warm else 0.0), w_in[None], s.normal[None],
+                                    s.v_paddle[None])
+            np.testing.assert_array_equal(s.v_out, vo[0])
+            np.testing.assert_array_equal(s.w_out, wo[0])
+            np.testing.assert_array_equal(s.landing, B.return_landing(p, s.v_out, s.w_out))
 
 
 def test_planning_step_lands_within_a_few_micrometres_of_the_1ms_flight():
