@@ -36,6 +36,19 @@ def test_tracks_a_reachable_stroke(replayed, arm):
     assert np.linalg.norm(p - replayed.p[-1]) < 1e-5
 
 
+def test_track_with_the_clip_rotations_is_the_track_without(arm, stroke):
+    """clip_to_workspace(rotations=True) hands its rotation matrices to IKController.track, which then
+    converts no quaternion: the same run, also resumed from a state, bit for bit."""
+    target, mask, R = clip_to_workspace(stroke.slice(0, 40), arm, rotations=True)
+    np.testing.assert_array_equal(R, quat.to_matrix(target.q))
+    ik = IKController(arm)
+    plain = ik.track(target, snapshot=25)
+    given = ik.track(target, rotations=R)
+    resumed = ik.track(target, start=plain.end, rotations=R[25:])
+    for a, b in ((plain.q, given.q), (plain.p, given.p), (plain.q[25:], resumed.q[25:])):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_fast_stroke_is_slowed_down(arm, stroke):
     fast = Trajectory(stroke.t / 4, stroke.p, stroke.q, stroke.v * 4, stroke.w * 4)
     r = replay(fast, arm)
