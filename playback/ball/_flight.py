@@ -155,10 +155,10 @@ def acceleration_one(v, w, params: BallParams = DEFAULT_BALL) -> tuple:
 
     ``v`` (m/s) and ``w`` (rad/s): three floats each, table frame.
     """
-    vx, vy, vz = (float(c) for c in v)
-    wx, wy, wz = (float(c) for c in w)
+    vx, vy, vz = map(float, v)
+    wx, wy, wz = map(float, w)
     kd, km = flight_constants(params)
-    gx, gy, gz = (float(c) for c in params.gravity)
+    gx, gy, gz = np.asarray(params.gravity, dtype=float).tolist()
     s = kd * math.sqrt(vx * vx + vy * vy + vz * vz)
     ax, ay, az = gx - s * vx, gy - s * vy, gz - s * vz
     if km:
@@ -221,6 +221,10 @@ def as_rows(a, shape: tuple) -> np.ndarray:
     a read-only view, e.g. a broadcast of one row, would make numba compile them again; no copy when
     ``a`` already is one)."""
     a = np.asarray(a, dtype=float)
+    if a.shape == shape:
+        flags = a.flags
+        if flags.c_contiguous and flags.writeable:
+            return a                        # already one (np.require's answer, without its overhead)
     if a.ndim == 0:
         return np.full(shape, float(a))
     return np.require(a if a.shape == shape else np.broadcast_to(a, shape), requirements=("C", "W"))

@@ -122,6 +122,28 @@ def test_return_landing_from_a_row_of_the_batched_grid_equals_its_own_integratio
     assert 5 < landed < 35
 
 
+def test_racket_solution_is_the_public_functions_numbers():
+    """The racket solve evaluates its candidates with the compiled kernels called directly: its
+    solution's outgoing state is PaddleModel.outgoing's and its landing return_landing's, bit for bit
+    (cold and warm-started solves, with and without a paddle direction)."""
+    rng = np.random.default_rng(11)
+    model = B.PaddleModel(restitution=0.84, friction=0.3)
+    for i in range(6):
+        p = np.array([-0.3, rng.uniform(-0.2, 0.2), rng.uniform(0.15, 0.35)])
+        v_in = np.array([rng.uniform(-4.5, -2.5), rng.normal(0, 0.4), rng.uniform(0.5, 2.0)])
+        w_in = rng.normal(0, 40, 3)
+        direction = None if i % 2 else np.array([1.0, rng.normal(0, 0.2), 0.3])
+        sol = B.solve_racket(p, v_in, w_in, (1.95, 0.1), model=model, paddle_direction=direction, net_height=0.4)
+        warm = B.solve_racket(p, v_in + 0.05, w_in, (1.95, 0.1), model=model, paddle_direction=direction,
+                              net_height=0.4, initial=sol)
+        for s in (sol, warm):
+            vo, wo = model.outgoing(v_in[None] + (0.05 if s is warm else 0.0), w_in[None], s.normal[None],
+                                    s.v_paddle[None])
+            np.testing.assert_array_equal(s.v_out, vo[0])
+            np.testing.assert_array_equal(s.w_out, wo[0])
+            np.testing.assert_array_equal(s.landing, B.return_landing(p, s.v_out, s.w_out))
+
+
 def test_planning_step_lands_within_a_few_micrometres_of_the_1ms_flight():
     """The racket solve's 50 ms RK4 step against the 1 ms integration: virtual landing, net height
     and real landing within 5 um (the solve's own tolerance is 0.5 mm)."""
