@@ -59,7 +59,7 @@ from ._filter import MODELS, ErrorStateKF, SharedPreintegration
 from ._heap import large_arrays_mapped, release_freed_memory
 from ._gyro_scale_refinement import refined_gyro
 from ._initialisation import initial_state, rest_mask
-from ._mount import estimate_mount
+from ._mount import estimate_mount, untested_warnings
 from ._mount_correction import LayoutTurn, layout_turn_warning, mount_check_pending, refined_rig, settled_mount_check
 from ._mount_refinement import stated_rotation_fits
 from ._mount_rotation import estimate_mount_rotation, prefilter_correction_message
@@ -406,6 +406,8 @@ def _mount_and_gyro_scale(t, gyro, accel, obs, rig, noise, init, init_info, sett
     gyro_scale["applied"] = bool(settings.estimate_gyro_scale and gyro_scale["identified"])
     lever["applied"] = bool(settings.estimate_lever and lever["identified"])
     info["gyro_scale"], info["lever_arm"] = gyro_scale, lever
+    untested_warnings(info, lever if settings.estimate_lever else None,
+                      gyro_scale if settings.estimate_gyro_scale else None)
     if gyro_scale["applied"]:
         gyro = gyro @ (np.eye(3) + gyro_scale["matrix"]).T
     if lever["applied"]:

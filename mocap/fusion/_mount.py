@@ -35,6 +35,7 @@ from ..inertial import build_grid, preintegrate
 from ._gyro_scale import estimate_gyro_scale
 from ._robust import held_out_test, huber_lstsq
 from ._thinning import thin_frames
+from ._warnings import warn
 
 
 def _windows(t_imu, t_frames, max_span, window, margin=0.02):
@@ -185,7 +186,7 @@ def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_ga
 
 def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap=0.1, min_interval=0.025,
                     max_span=60.0, window=3.0, blocks=20, gyro_blocks=40, min_triplets=200, alpha=1e-3,
-                    min_correction=3e-3, rotation_uncertain=False) -> dict:
+                    min_correction=3e-3, rotation_uncertain=False, gyro_span=300.0, gyro_screen=0.05) -> dict:
     """Estimate the IMU lever-arm correction and the gyro scale / misalignment from optical poses.
 
     Parameters
@@ -224,6 +225,11 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
         The mount rotation was estimated from the data before (good to about a degree): a small
         rotation error is fitted with the lever arm (:func:`_rotation_columns`). Not by default: it
         costs power (20 mm on two of four fast-forehand 6-stroke sessions went unfound).
+    gyro_span, gyro_screen : float
+        A gyro scale not identified on ``max_span`` s of a longer session, whose test still points
+        to an error (p below ``gyro_screen``) or could not be made (too few rotating chains), is
+        estimated again on up to ``gyro_span`` s (:func:`_longer_gyro_look`): a minute of slow
+        motion pins it only to several mrad. 0: never.
 
     The correction must also improve the fit where it was not fitted: with each jackknife block
     left out, the fits with and without the lever arm predict that block, and the robust (Huber)
@@ -245,20 +251,24 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
         origin is ``r + δ``, sensor frame), ``correction_paddle_m`` (the same in the paddle frame:
         add it to ``imu_position``), ``sigma_m`` (3,) jackknife standard deviations, ``chi2``
         (``δᵀ Σ⁻¹ δ``) and its ``p_value``, ``held_out_gain`` (the held-out Huber loss without
-        the correction minus with it, (m/s)²) and ``held_out_gain_sigma``, ``triplets``, ``rms_m_s`` / ``rms_m_s_at_zero``
+        the correction minus with it, (m/s)²) and ``held_out_gain_sigma``, ``triplets`` (untested below
+        ``triplets_needed``), ``rms_m_s`` / ``rms_m_s_at_zero``
         (robust residual RMS with and without the correction), ``identified``; ``gyro_scale``: see
         :func:`mocap.fusion.estimate_gyro_scale`.
     """
-    lever = {"identified": False, "triplets": 0}
+    lever = {"identified": False, "triplets": 0, "triplets_needed": int(max(min_triplets, 10 * blocks))}
     data = _mount_data(np.asarray(t_imu, float), np.asarray(gyro, float), np.asarray(accel, float), obs, paddle,
                      gravity, bias_g, bias_a, max_gap, min_interval, max_span, window, rotation_uncertain)
     if data is None:
         return {"lever_arm": lever, "gyro_scale": {"pairs": 0, "identified": False}}
     A, y, r0 = data.A, data.y, data.lever_stated
     gyro_out = estimate_gyro_scale(data.th_opt, data.th_gyro, data.h, data.pair_index, blocks=gyro_blocks)
+    if gyro_span and max_span and not gyro_out["identified"] and gyro_out.get("p_value", 0.0) < gyro_screen:
+        gyro_out = _longer_gyro_look(gyro_out, t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap,
+                                     min_interval, max_span, gyro_span, window, gyro_blocks)
     T = len(y)
-    lever["triplets"] = int(T)
-    if T < max(min_triplets, 10 * blocks):
+    lever.update(triplets=int(T), triplets_needed=int(max(min_triplets, 10 * blocks)))
+    if T < lever["triplets_needed"]:
         return {"lever_arm": lever, "gyro_scale": gyro_out}
     x, res, w = huber_lstsq(A, y)
     # the same robust fit without the lever-arm columns: what the correction explains
@@ -281,3 +291,57 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
         "identified": bool(p_value < alpha and np.linalg.norm(delta) >= min_correction and gain > gain_sigma),
     })
     return {"lever_arm": lever, "gyro_scale": gyro_out}
+
+
+def _longer_gyro_look(first, t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval,
+                      max_span, span, window, blocks) -> dict:
+    """The gyro scale estimated again on up to ``span`` s of a session longer than 1.5 ``max_span`` s,
+    when the first look at ``max_span`` s (``first``: :func:`mocap.fusion.estimate_gyro_scale`'s result)
+    did not identify it though its test points to an error (:func:`estimate_mount`'s ``gyro_screen``).
+
+    On the real BROAD recording (194 s, slow motion) a minute pinned the misalignment to 1-3.4 mrad:
+    an injected 5 mrad misalignment had p 1.6e-3 (the test needs 1e-3; fault-free simulated sessions
+    go down to 1.2e-3), found at p 2.4e-8 and a held-out gain of 3 standard errors on the whole
+    recording, while its own gyro stays unidentified there (p 0.03). The second look is a second
+    test at the same level (its false alarms at most double: ≤ 2e-3), paid only by a long session
+    whose first test was suspicious or not possible. Returns the second look's result (``first_look``:
+    the first's p-value (None: untested) and span), or ``first`` when the session is not longer than
+    the first look's span.
+    """
+    t_imu = np.asarray(t_imu, float)
+    if t_imu[-1] - t_imu[0] <= 1.5 * max_span:                       # the first look saw it all
+        return first
+    data = _mount_data(t_imu, np.asarray(gyro, float), np.asarray(accel, float), obs, paddle, gravity, bias_g,
+                       bias_a, max_gap, min_interval, span, window)
+    if data is None:
+        return first
+    out = estimate_gyro_scale(data.th_opt, data.th_gyro, data.h, data.pair_index, blocks=blocks)
+    out["first_look"] = {"p_value": first.get("p_value"), "span_s": float(max_span), "pairs": first["pairs"]}
+    return out
+
+
+def untested_warnings(info, lever, gyro_scale, alpha=1e-3) -> None:
+    """Warn where the lever-arm or gyro-scale estimate (:func:`estimate_mount`'s ``lever``,
+    ``gyro_scale``; either None when not estimated) could not decide: too few frame triplets or rotating
+    chains to test (``lever_arm_unidentified``, ``gyro_scale_unidentified``: session.json's lever arm
+    or the gyro as read is used unverified), or a gyro scale significant at ``alpha`` that is not
+    applied, its held-out fits not confirming it or an entry implausibly large (``gyro_scale_suspect``).
+    A tested estimate consistent with zero is no warning (its sigmas are in fusion.json)."""
+    if lever is not None and lever["triplets"] < lever["triplets_needed"]:
+        warn(info, "lever_arm_unidentified", f"the IMU lever arm could not be checked against the data "
+             f"({lever['triplets']} optical frame triplets, {lever['triplets_needed']} needed): session.json's "
+             f"paddle.imu.position used, unverified", lever["triplets"])
+    if gyro_scale is None or gyro_scale["identified"]:
+        return
+    if "p_value" not in gyro_scale:
+        warn(info, "gyro_scale_unidentified", f"the gyro scale / misalignment could not be checked against the "
+             f"data ({gyro_scale.get('chains', 0)} rotating frame chains, too few for the 12 blocks the test needs): "
+             f"the gyro used as read, unverified", gyro_scale.get("chains", 0))
+    elif gyro_scale["p_value"] < alpha:
+        gs = gyro_scale
+        why = (f"the fits without each block predict it no better (held-out gain {gs['held_out_gain']:.2g} ± "
+               f"{gs['held_out_gain_sigma']:.2g} rad²)" if gs["held_out_gain"] <= gs["held_out_gain_sigma"] else
+               "an entry is beyond what a calibrated gyro can be off")
+        warn(info, "gyro_scale_suspect", f"the gyro scale / misalignment differs from none (p {gs['p_value']:.1e}: "
+             f"scale {np.round(100 * np.asarray(gs['scale_error']), 2).tolist()} %, misalignment "
+             f"{1e3 * gs['misalignment_rms_rad']:.1f} mrad RMS) but is not corrected: {why}", gs["scale_error"])
