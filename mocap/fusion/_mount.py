@@ -131,6 +131,9 @@ def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_ga
     """The frame triplets (lever arm) and frame pairs (gyro scale) of a session; None if too few frames."""
     ok = np.asarray(obs.pose_ok, bool) & np.isfinite(obs.p).all(1) & np.isfinite(obs.q).all(1) \
         & (obs.t >= t_imu[0]) & (obs.t <= t_imu[-1])
+    # the IMU rate of the whole session: over the windows' samples and the whole span it is windows / span
+    # of it, the grid's longest interval as short, and every frame interval split (no pairs, no triplets)
+    rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
     use_imu, use_fr = _windows(t_imu, np.asarray(obs.t, float), max_span, window)
     t_imu, gyro, accel = t_imu[use_imu], gyro[use_imu], accel[use_imu]
     ok = np.flatnonzero(ok & use_fr)
@@ -140,7 +143,6 @@ def _mount_data(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_ga
     # ``σ / h``, so very close frames carry almost no information
     ok, max_gap, _ = thin_frames(obs.t, ok, min_interval, max_gap)
     tf = np.asarray(obs.t, float)[ok]
-    rate = (len(t_imu) - 1) / (t_imu[-1] - t_imu[0])
     grid = build_grid(t_imu, gyro, accel, np.zeros(len(t_imu), bool), tf, tf[0],
                       int(np.ceil(max_gap * rate)) + 2)
     d = preintegrate(grid, bias_g, bias_a, jacobians=True)

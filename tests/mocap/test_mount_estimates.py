@@ -69,3 +69,21 @@ def test_estimates_that_could_not_decide_are_warnings():
     assert _codes(tested_lever, suspect) == ["gyro_scale_suspect"]        # significant, held out no better
     assert _codes(tested_lever, {**suspect, "identified": True}) == []    # applied: named by its correction
     assert _codes(None, None) == []                                         # not estimated at all
+
+
+def test_the_windows_of_a_long_session_give_their_share_of_frame_pairs(motion):
+    """A session longer than 1.5 ``max_span`` is estimated on windows of it; the preintegration grid
+    takes its longest interval from the IMU rate of the session, not of the windows' samples over the
+    windows' span (8x too low here: every frame interval split, no pair and no triplet; on a 10-minute
+    session the lever arm and the gyro scale were never tested)."""
+    rig, m, t, obs = motion
+    gyro, accel = _imu(rig, m, t, np.zeros((3, 3)))
+
+    def pairs(max_span):
+        out = estimate_mount(t, gyro, accel, obs, rig.paddle, rig.gravity, np.zeros(3), np.zeros(3),
+                             max_span=max_span, window=1.0, gyro_span=0.0)
+        return out["gyro_scale"]["pairs"], out["lever_arm"]["triplets"]
+
+    # all 30 s; two 1 s windows 15 s apart (their samples over their span: 50 Hz against 400 Hz)
+    (p_all, tr_all), (p_win, tr_win) = pairs(0.0), pairs(2.0)
+    assert 0.04 * p_all < p_win < 0.09 * p_all and 0.04 * tr_all < tr_win < 0.09 * tr_all
