@@ -15,6 +15,20 @@ weights. The unknowns are a rotation ``δθ`` of the sensor → paddle rotation 
 ``R_ps ← R_ps exp(δθ)``) and a lever-arm correction ``δr`` (paddle frame; ``imu_position ← + δr``),
 each only where the earlier estimate corrected it. Its uncertainty is the Gauss-Newton covariance
 (innovations of a consistent filter are white).
+
+What limits it (fast-forehand 6-stroke sessions on the forehand rig, seeds 3-5, where a mount fault costs
+2.05-2.40x the fault-free orientation error): the mount alone. Fusing the fault-free recording with
+session.json's mount typed as the one the faulty run refined to, mount estimation off, gives the faulty
+run's error to 4 digits (0.0576 / 0.0627 / 0.0449 deg): nothing else of the corrected run (provisional
+correction, passes, noise calibration, timing) differs. That mount is the innovations' own optimum (the
+fault-free session's check of the true mount points to it within 0.001 deg), 0.044-0.066 deg from the
+truth, at chi2 2.1-6.5 (3 dof) against this covariance. The optimum's offset is pixel noise: at a fifth and
+a 25th of the pixel noise it is 0.013 / 0.016 / 0.008 and 0.003 / 0.006 / 0.004 deg, so no lever arm,
+gyro scale, clock or accelerometer effect left out of the model moves it by more than a few thousandths
+of a degree; over seeds 3-22 the offsets average [-0.002, 0.002, 0.002] ± [0.007, 0.008, 0.004] deg
+(sensor frame; no bias), RMS [0.032, 0.035, 0.015] against sigmas [0.030, 0.033, 0.014], mean chi2 3.3.
+The filter's ``scale_sigma`` (5e-4, 1e-4 or 0 here) moves the estimate by < 0.001 deg and its sigma by
+0.2 %. An efficient estimate of a mount the session must find itself: the sessions pin it only so well.
 """
 from __future__ import annotations
 
