@@ -18,7 +18,7 @@ from ._smoother import rts_corrections, rts_gain, smooth
 from ._initialisation import initial_state, rest_mask, tilt_from_accel
 from ._robust import huber_lstsq, jackknife_covariance, jackknife_p_value, wald_chi2, weighted_jackknife_covariance
 from ._gyro_scale import estimate_gyro_scale
-from ._mount import MountData, estimate_mount
+from ._mount import MountData, estimate_mount, untested_warnings
 from ._mount_rotation import estimate_mount_rotation
 from ._mount_slip import axis_slip, hidden_turns, symmetry_turn
 from ._mount_check import check_stated_mount
@@ -43,6 +43,6 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
 from ._kernels import interp_columns  # noqa: E402
 __all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn", "hidden_turns",
             "SharedPreintegration", "imu_noise", "jackknife_p_value",
-            "untested_mount_warning", "matched_variances"]
+            "untested_mount_warning", "untested_warnings", "matched_variances"]
 from ._innovation_timing import innovation_timing  # noqa: E402
 __all__ += ["innovation_timing"]

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mocap.fusion import estimate_mount
-from mocap.fusion._mount import untested_warnings
+from mocap.fusion import estimate_mount, untested_warnings
 from mocap.io import load_rig
 
 from .synth import SinusoidMotion, observe
