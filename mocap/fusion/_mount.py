@@ -214,37 +214,32 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
         Contiguous blocks of the lever arm's jackknife, and the most of the gyro scale's
         (:func:`mocap.fusion.estimate_gyro_scale`).
     min_triplets : int
-        Fewer frame triplets: not identifiable.
+        Fewer frame triplets (or 10 per block): not identifiable.
     alpha : float
         Lever arm: the correction must differ from zero (session.json's value) beyond its
         uncertainty, at this p-value of ``δᵀ Σ⁻¹ δ`` (``Σ`` the jackknife covariance: Hotelling's
         T², :func:`mocap.fusion.jackknife_p_value`).
     min_correction : float
-        Lever arm: smaller corrections (m) are not applied. On simulated rigs whose mount is stated
-        right, the optical pose's own systematic errors (a pose from three nearby markers) give
-        significant-looking corrections of 1–2 mm.
+        Lever arm: smaller corrections (m) are not applied. On simulated rigs whose mount is stated right,
+        the optical pose's own systematic errors (three nearby markers) give significant-looking 1–2 mm.
     rotation_uncertain : bool
-        The mount rotation was estimated from the data before (good to about a degree): a small
-        rotation error is fitted with the lever arm (:func:`_rotation_columns`). Not by default: it
-        costs power (20 mm on two of four fast-forehand 6-stroke sessions went unfound).
+        The mount rotation was estimated from the data before (good to about a degree): a small rotation
+        error is fitted with the lever arm (:func:`_rotation_columns`). Not by default: it costs power
+        (20 mm on two of four fast-forehand 6-stroke sessions went unfound).
     gyro_span, gyro_screen : float
-        A gyro scale not identified on ``max_span`` s of a longer session, whose test still points
-        to an error (p below ``gyro_screen``) or could not be made (too few rotating chains), is
-        estimated again on up to ``gyro_span`` s (:func:`_longer_gyro_look`): a minute of slow
-        motion pins it only to several mrad. 0: never.
+        A longer session's gyro scale, not identified on ``max_span`` s, is estimated again on up to
+        ``gyro_span`` s (0: never) when its p-value is below ``gyro_screen`` (:func:`_longer_gyro_look`).
 
-    The correction must also improve the fit where it was not fitted: with each jackknife block
-    left out, the fits with and without the lever arm predict that block, and the robust (Huber)
-    loss of the held-out residuals, summed over the blocks, must be lower with it by more than its
-    own standard error (``held_out_gain`` > ``held_out_gain_sigma``, from the blocks' spread).
-    Three extra parameters always lower the in-sample residuals a little; held out, a lever arm
-    the motion does not identify (a paddle that hardly turns the IMU about the optical origin)
-    makes the prediction worse. Measured on 128 fault-free 6- and 10-stroke sessions (8 players on 4
-    rigs, 30 of them the left-forehand player on the turned default rig): 4 had p < 1e-3 (down to
-    3e-9: the optical poses' own systematic errors, 3-6 mm) and none a held-out gain beyond 0.72
-    standard errors, so none was corrected (the rule before, χ² ≥ 25 against 10 blocks and a lower
-    in-sample RMS, corrected 2); with a lever arm 20-50 mm off (45 sessions) p ≤ 5e-4 and gains
-    ≥ 1.77 standard errors.
+    The correction must also improve the fit where it was not fitted: with each jackknife block left
+    out, the fits with and without the lever arm predict that block, and the robust (Huber) loss of the
+    held-out residuals, summed over the blocks, must be lower with it by more than its own standard
+    error (``held_out_gain`` > ``held_out_gain_sigma``, from the blocks' spread). Three extra parameters
+    always lower the in-sample residuals; held out, a lever arm the motion does not identify (a paddle
+    that hardly turns the IMU about the optical origin) predicts worse. On 128 fault-free 6- and 10-stroke sessions (8 players on 4 rigs, 30
+    of them the left-forehand player on the turned default rig) 4 had p < 1e-3 (down to 3e-9: the
+    optical poses' own systematic errors, 3-6 mm) and none a held-out gain beyond 0.72 standard
+    errors (the rule before, χ² ≥ 25 against 10 blocks and a lower in-sample RMS, corrected 2); with
+    a lever arm 20-50 mm off (45 sessions) p ≤ 5e-4 and gains ≥ 1.77 standard errors.
 
     Returns
     -------
@@ -254,23 +249,21 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
         add it to ``imu_position``), ``sigma_m`` (3,) jackknife standard deviations, ``chi2``
         (``δᵀ Σ⁻¹ δ``) and its ``p_value``, ``held_out_gain`` (the held-out Huber loss without
         the correction minus with it, (m/s)²) and ``held_out_gain_sigma``, ``triplets`` (untested below
-        ``triplets_needed``), ``rms_m_s`` / ``rms_m_s_at_zero``
-        (robust residual RMS with and without the correction), ``identified``; ``gyro_scale``: see
-        :func:`mocap.fusion.estimate_gyro_scale`.
+        ``triplets_needed``), ``rms_m_s`` / ``rms_m_s_at_zero`` (robust residual RMS with and without
+        the correction), ``identified``; ``gyro_scale``: :func:`mocap.fusion.estimate_gyro_scale`'s.
     """
-    lever = {"identified": False, "triplets": 0, "triplets_needed": int(max(min_triplets, 10 * blocks))}
+    needed = int(max(min_triplets, 10 * blocks))
+    lever = {"identified": False, "triplets": 0, "triplets_needed": needed}
     data = _mount_data(np.asarray(t_imu, float), np.asarray(gyro, float), np.asarray(accel, float), obs, paddle,
                      gravity, bias_g, bias_a, max_gap, min_interval, max_span, window, rotation_uncertain)
     if data is None:
         return {"lever_arm": lever, "gyro_scale": {"pairs": 0, "identified": False}}
     A, y, r0 = data.A, data.y, data.lever_stated
     gyro_out = estimate_gyro_scale(data.th_opt, data.th_gyro, data.h, data.pair_index, blocks=gyro_blocks)
-    if gyro_span and max_span and not gyro_out["identified"] and gyro_out.get("p_value", 0.0) < gyro_screen:
-        gyro_out = _longer_gyro_look(gyro_out, t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap,
-                                     min_interval, max_span, gyro_span, window, gyro_blocks)
-    T = len(y)
-    lever.update(triplets=int(T), triplets_needed=int(max(min_triplets, 10 * blocks)))
-    if T < lever["triplets_needed"]:
+    gyro_out = _longer_gyro_look(gyro_out, gyro_screen, t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a,
+                                 max_gap, min_interval, max_span, gyro_span, window, gyro_blocks)
+    lever["triplets"] = T = len(y)
+    if T < needed:
         return {"lever_arm": lever, "gyro_scale": gyro_out}
     x, res, w = huber_lstsq(A, y)
     # the same robust fit without the lever-arm columns: what the correction explains
@@ -295,11 +288,12 @@ def estimate_mount(t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max
     return {"lever_arm": lever, "gyro_scale": gyro_out}
 
 
-def _longer_gyro_look(first, t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap, min_interval,
-                      max_span, span, window, blocks) -> dict:
+def _longer_gyro_look(first, screen, t_imu, gyro, accel, obs, paddle, gravity, bias_g, bias_a, max_gap,
+                      min_interval, max_span, span, window, blocks) -> dict:
     """The gyro scale estimated again on up to ``span`` s of a session longer than 1.5 ``max_span`` s,
     when the first look at ``max_span`` s (``first``: :func:`mocap.fusion.estimate_gyro_scale`'s result)
-    did not identify it though its test points to an error (:func:`estimate_mount`'s ``gyro_screen``).
+    did not identify it though its test points to an error (p below ``screen``) or could not be made
+    (too few rotating chains). ``span`` or ``max_span`` 0: no second look.
 
     On the real BROAD recording (194 s, slow motion) a minute pinned the misalignment to 1-3.4 mrad:
     an injected 5 mrad misalignment had p 1.6e-3 (the test needs 1e-3; fault-free simulated sessions
@@ -311,6 +305,8 @@ def _longer_gyro_look(first, t_imu, gyro, accel, obs, paddle, gravity, bias_g, b
     the first look's span.
     """
     t_imu = np.asarray(t_imu, float)
+    if not (span and max_span) or first["identified"] or first.get("p_value", 0.0) >= screen:
+        return first
     if t_imu[-1] - t_imu[0] <= 1.5 * max_span:                       # the first look saw it all
         return first
     data = _mount_data(t_imu, np.asarray(gyro, float), np.asarray(accel, float), obs, paddle, gravity, bias_g,
