@@ -92,9 +92,9 @@ PARTS = {
     "playback": {"playback-flights": _flights, "playback-rally": _rally},
 }
 """group → {part name → workload}, in the order the group runs them. The first part compiles the
-kernels the others share: the fusion filter's (preintegration, propagation, smoother, checks)
-with its pixel model, then the epoch loop of each other measurement model; the ball flight's,
-then the arm's with the rally."""
+kernels the others share: the fusion filter's (preintegration, propagation, smoother, checks) with
+the one compiled epoch loop of every measurement model (so the other models' parts only load it:
+they check that it serves them); the ball flight's, then the arm's with the rally."""
 
 
 def warm_up_part(part: str) -> float:

@@ -45,4 +45,5 @@ __all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "s
             "SharedPreintegration", "imu_noise", "jackknife_p_value",
             "untested_mount_warning", "matched_variances"]
 from ._innovation_timing import innovation_timing  # noqa: E402
-__all__ += ["innovation_timing"]
+from ._epoch_loop import compiled_loop_signatures  # noqa: E402
+__all__ += ["innovation_timing", "compiled_loop_signatures"]

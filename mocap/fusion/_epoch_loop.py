@@ -14,8 +14,8 @@ buffer, ``Φ P`` in ``PhiP``):
 
 numba's cache of the kernel holds the kernels it calls (:mod:`mocap.fusion._kernels`,
 :mod:`mocap.fusion._model_kernels`) compiled in, and is checked against this file's time stamp
-only: a change to them comes with a change here (this line, last for the gated update's
-forward-solved posterior), or a warm cache keeps running the old code.
+only: a change to them comes with a change here (this line, last for one loop over every model
+kind and the gated update's int64 block size), or a warm cache keeps running the old code.
 """
 from __future__ import annotations
 
@@ -23,10 +23,9 @@ import time
 
 import numpy as np
 from numba import njit
-from numba.extending import overload
 
-from ._kernels import correct, note_compile, propagate, rts_gain_into, take_compile_seconds  # noqa: F401
-from ._model_kernels import update_markers, update_pixels, update_pose
+from ._kernels import correct, gated_update, note_compile, propagate, rts_gain_into, take_compile_seconds  # noqa: F401
+from ._model_kernels import KINDS, placeholder, update_markers, update_pixels, update_pose
 
 EXIT_DONE, EXIT_UPDATE, EXIT_GAIN = 0, 1, 2
 
@@ -53,13 +52,25 @@ def no_update(model, frame, p, R, P_prior, gate, P_out, dx):
     return 2, 0.0, 0, 0, 0, 0
 
 
-@njit
-def _run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
-    """Intervals ``j0 … j1-1`` of the filter loop with the model update ``update``; returns ``(j, exit)``
-    (``j = j1``, exit 0 when done). Not cached itself: see :func:`run_epochs`.
+UPDATES = (no_update, update_pixels, update_markers, update_pose)
+"""The compiled loop's model updates, by the kind number :func:`run_epochs` passes it (its ``models``
+tuple holds one array tuple per kind, in this order after the first: the order of
+:data:`mocap.fusion._model_kernels.KINDS`)."""
+_PLACEHOLDERS = tuple(placeholder(kind) for kind in KINDS)
 
-    ``prop``: the :class:`mocap.fusion.Propagation` arrays of intervals ``offset …`` (a chunk); ``state``: ``(p, v, R, bg, ba)`` (in
-    place); ``bufs``: ``(P, Pp, PhiP, Phi)`` (posterior, prior, ``Φ P``, transition); ``trace``: the
+
+@njit(cache=True)
+def _run_epochs(j0, j1, kind, models, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
+    """Intervals ``j0 … j1-1`` of the filter loop with the model update ``UPDATES[kind]``; returns
+    ``(j, exit)`` (``j = j1``, exit 0 when done).
+
+    One kernel for every measurement model (compiled once: the kind is a run-time switch, the
+    ``models`` tuple ``(pixels, markers, poses)`` always of the same types, the unused kinds' arrays
+    empty): numba compiled a loop per model kind when the update was chosen by type (34 s of the
+    fusion's 82 s cold compile for three copies of the same loop).
+
+    ``prop``: the :class:`mocap.fusion.Propagation` arrays of intervals ``offset …`` (a chunk);
+    ``state``: ``(p, v, R, bg, ba)`` (in place); ``bufs``: ``(P, Pp, PhiP, Phi)`` (posterior, prior, ``Φ P``, transition); ``trace``: the
     stored ``(p, v, R, bg, ba, P_diag, P_pose)``; ``records``: ``(dx, gain, nis, dof, n_obs,
     n_gated)``; ``ctrl`` float64 ``[t_last_update, rejected_run, recover_after, gap_ungated_s,
     gate, associated]`` (the first two and the count of pixels labelled by the model updated in place).
@@ -68,6 +79,7 @@ def _run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, stat
     p, v, R, bg, ba = state
     P, Pp, PhiP, Phi = bufs
     dx, gain, nis, dof, n_obs, n_gated = records
+    pixels, markers, poses = models
     n = P.shape[0]
     dx_k = np.zeros(n)
     for j in range(j0, j1):
@@ -76,11 +88,18 @@ def _run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, stat
         k = j + 1
         frame = epoch_frame[k]
         accepted = False
-        if frame >= 0:
+        if frame >= 0 and kind > 0:
             gate = ctrl[4]
             if ctrl[3] > 0 and t_epochs[k] - ctrl[0] > ctrl[3]:
                 gate = np.inf
-            status, nis_k, dof_k, n_obs_k, n_gated_k, assoc_k = update(model, frame, p, R, Pp, gate, P, dx_k)
+            if kind == 1:
+                status, nis_k, dof_k, n_obs_k, n_gated_k, assoc_k = update_pixels(pixels, frame, p, R, Pp, gate, P,
+                                                                                  dx_k)
+            elif kind == 2:
+                status, nis_k, dof_k, n_obs_k, n_gated_k, assoc_k = update_markers(markers, frame, p, R, Pp, gate, P,
+                                                                                   dx_k)
+            else:
+                status, nis_k, dof_k, n_obs_k, n_gated_k, assoc_k = update_pose(poses, frame, p, R, Pp, gate, P, dx_k)
             if status < 0 or (status == 0 and ctrl[1] + 1 >= ctrl[2]):
                 return j, EXIT_UPDATE
             ctrl[5] += assoc_k
@@ -103,43 +122,29 @@ def _run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, stat
     return j1, EXIT_DONE
 
 
-# numba types a dispatcher passed as an argument by the function object's identity, so a cached
-# kernel taking the update as an argument never hit its cache in a new process (every process
-# compiled the loop again, ~10 s), and its index, holding keys of vanished dispatchers, could fail
-# to save ("underlying object has vanished"). The update is therefore chosen at compile time from
-# the type of the model's array tuple (its length differs per model kind): the cache key holds
-# array types only.
-_BY_ARITY = {20: update_pixels, 7: update_markers, 10: update_pose, 0: no_update}
-
-
-def _update(model, frame, p, R, P_prior, gate, P_out, dx):
-    """The model update of the compiled loop (chosen by :data:`_BY_ARITY`)."""
-    raise NotImplementedError
-
-
-@overload(_update)
-def _update_for(model, frame, p, R, P_prior, gate, P_out, dx):
-    fn = _BY_ARITY[len(model)]
-
-    def impl(model, frame, p, R, P_prior, gate, P_out, dx):
-        return fn(model, frame, p, R, P_prior, gate, P_out, dx)
-    return impl
-
-
-@njit(cache=True)
-def _run_epochs_cached(j0, j1, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
-    return _run_epochs(j0, j1, _update, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records,
-                       ctrl)
-
-
 def run_epochs(j0, j1, update, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl):
     """Intervals ``j0 … j1-1`` of the filter loop (see :func:`_run_epochs`) with the model update
-    ``update`` (one of :data:`_BY_ARITY`, for its array tuple ``model``); the time spent compiling
-    the kernel (or loading it from numba's cache) is noted."""
-    if _BY_ARITY.get(len(model)) is not update:
+    ``update`` (one of :data:`UPDATES`) and its array tuple ``model`` (the model's ``kernel()``; the
+    other kinds get their empty :func:`mocap.fusion._model_kernels.placeholder`); the time spent
+    compiling the kernel (or loading it from numba's cache) is noted."""
+    if update not in UPDATES:
         raise ValueError("the compiled loop does not know this model update")
-    before, wall = len(_run_epochs_cached.overloads), time.perf_counter()
-    out = _run_epochs_cached(j0, j1, model, epoch_frame, t_epochs, prop, offset, state, bufs, trace, records, ctrl)
-    if len(_run_epochs_cached.overloads) > before:
+    kind = UPDATES.index(update)
+    models = list(_PLACEHOLDERS)
+    if kind > 0:
+        models[kind - 1] = model
+    before, wall = len(_run_epochs.overloads), time.perf_counter()
+    out = _run_epochs(j0, j1, kind, tuple(models), epoch_frame, t_epochs, prop, offset, state, bufs, trace, records,
+                      ctrl)
+    if len(_run_epochs.overloads) > before:
         note_compile(time.perf_counter() - wall)
     return out
+
+
+def compiled_loop_signatures() -> dict:
+    """How many signatures the compiled epoch loop and its gated update hold in this process: the
+    loop one once any model has run (compiled or loaded from numba's cache), whatever the models (a
+    second one would be a model's ``kernel()`` arrays of other types than its placeholder: a second
+    compile of the loop costs ~10 s); the update one if compiled here, none if the loop came from
+    the cache (its callees are compiled into it) and the Python path did not need it."""
+    return {"epoch_loop": len(_run_epochs.overloads), "gated_update": len(gated_update.overloads)}

@@ -285,12 +285,16 @@ def _block_distances(S, nu, m, block, d):
 
 
 @njit(cache=True)
-def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, hph):
+def gated_update(P, H, nu, rdiag, rfull, block, gate, P_out, dx, ok, hph):
     """Kalman update of the error state with a per-block Mahalanobis gate (as
     :func:`mocap.fusion.kalman_update`).
 
     ``P`` (15, 15) prior; ``H`` (m, 6) Jacobian w.r.t. ``[δp, δθ]``; ``nu`` (m,); noise ``rdiag``
-    (m,) or, with ``use_full``, ``rfull`` (m, m). Writes the posterior into ``P_out``, the correction
+    (m,) or, when ``rfull`` is not empty (0, 0), ``rfull`` (m, m). ``block`` and the counters are
+    typed int64 by every caller (never a literal constant: numba compiles a kernel once per literal
+    value it is called with, and once for a counter's constant start while it infers the counter's
+    type), so this kernel and the solves it calls are compiled once for every measurement model.
+    Writes the posterior into ``P_out``, the correction
     into ``dx`` (15,), the accepted blocks into ``ok`` (m // block,) and ``diag(H P Hᵀ)`` into
     ``hph`` (m,). Returns ``(status, nis, dof)``: status 1 updated, 0 every block gated, −1 an
     innovation covariance not positive definite (the caller falls back to the numpy update).
@@ -298,6 +302,7 @@ def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, h
     n = P.shape[0]
     m = H.shape[0]
     PHt, S = _innovation_covariance(P, H)
+    use_full = rfull.shape[0] > 0
     for a in range(m):
         hph[a] = S[a, a]
     for a in range(m):
@@ -311,7 +316,7 @@ def gated_update(P, H, nu, rdiag, rfull, use_full, block, gate, P_out, dx, ok, h
     if not _block_distances(S, nu, m, block, d):
         return -1, 0.0, 0
     rows = np.empty(m, np.int64)
-    mk = 0
+    mk = np.int64(0)
     for b in range(nb):
         ok[b] = d[b] <= gate
         if ok[b]:

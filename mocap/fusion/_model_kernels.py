@@ -20,7 +20,26 @@ from numba import njit
 
 from ._kernels import _matmul3, gated_update, pixel_linearise
 
-_NO_FULL = np.zeros((0, 0))
+_PIXEL, _MARKER, _POSE = 2, 3, 6
+"""The models' observation block sizes, passed to ``gated_update`` as ``np.int64(size)``: an int64,
+not a literal constant (see there: a literal would compile it once per model)."""
+
+
+_TYPES = {"f": np.float64, "i": np.int64, "b": np.bool_}
+KINDS = {"pixels": "i1 i i1 f3 f2 b1 f1 f2 f2 b1 b1 f3 f2 f2 f3 f4 i f3 f2 f1",
+         "markers3d": "f3 f1 f3 f3 b2 f2 f3",
+         "pose": "f2 f3 b1 f3 f1 f2 f2 b1 f1 f2"}
+"""The array tuple each model's ``kernel()`` passes its update (:func:`update_pixels`,
+:func:`update_markers`, :func:`update_pose`), in the compiled loop's order of kinds: per entry the
+dtype (``f`` float64, ``i`` int64, ``b`` bool) and number of dimensions (none: a scalar), every array
+C-contiguous and writable."""
+
+
+def placeholder(kind: str) -> tuple:
+    """The arrays of model ``kind`` (:data:`KINDS`), each empty (shape ``(0, …)``), scalars 0: what the
+    compiled loop gets for the kinds it does not update with, of the types a model's ``kernel()``
+    returns (so that one compiled loop serves every kind)."""
+    return tuple(np.zeros((0,) * int(e[1:]), _TYPES[e[0]]) if len(e) > 1 else 0 for e in KINDS[kind].split())
 
 
 @njit(cache=True)
@@ -52,7 +71,7 @@ def update_pixels(model, frame, p, R, P_prior, gate, P_out, dx):
     pixel_linearise(p, R, markers_T, markers_skew, cam_R, cam_t, sel[i:j], D[i:j], normalised[i:j], converged[i:j],
                     H, nu, valid)
     ok, hph = np.zeros(max(K, 1), np.bool_), np.empty(m)
-    status, nis, dof = gated_update(P_prior, H, nu, rdiag, _NO_FULL, False, 2, gate, P_out, dx, ok, hph)
+    status, nis, dof = gated_update(P_prior, H, nu, rdiag, np.empty((0, 0)), np.int64(_PIXEL), gate, P_out, dx, ok, hph)
     if status < 0:
         return -1, 0.0, 0, 0, 0, 0
     for r in range(K):
@@ -81,7 +100,7 @@ def _update_associated(model, frame, p, R, P_prior, gate, P_out, dx):
             z[mk, c] = _project_marker(p, R, P_prior, sigma2, markers_T, markers_skew, mk, cam_R[c], cam_t[c],
                                        cam_K[c], cam_dist[c], Hs[mk, c], uv[mk, c], S[mk, c])
     match = _unique_matches(blobs[frame - frame0], uv, S, z, sigma2_gate[1])
-    n = 0
+    n = np.int64(0)                     # not a literal 0: see gated_update
     for mk in range(M):
         for c in range(C):
             if match[mk, c] >= 0:
@@ -100,8 +119,8 @@ def _update_associated(model, frame, p, R, P_prior, gate, P_out, dx):
                     H[2 * i + r, k] = Hs[mk, c, r, k]
             i += 1
     ok, hph = np.zeros(n, np.bool_), np.empty(2 * n)
-    status, nis, dof = gated_update(P_prior, H, nu, np.full(2 * n, sigma2), _NO_FULL, False, 2, gate, P_out, dx,
-                                    ok, hph)
+    status, nis, dof = gated_update(P_prior, H, nu, np.full(2 * n, sigma2), np.empty((0, 0)), np.int64(_PIXEL), gate,
+                                    P_out, dx, ok, hph)
     if status < 0:
         return -1, 0.0, 0, 0, 0, 0
     n_obs, n_gated = _gated_counts(ok, n)
@@ -214,7 +233,8 @@ def update_markers(model, frame, p, R, P_prior, gate, P_out, dx):
             world = p[r] + R[r, 0] * markers_T[0, mk] + R[r, 1] * markers_T[1, mk] + R[r, 2] * markers_T[2, mk]
             nu[3 * i + r] = markers3d[frame, mk, r] - world
     ok, hph = np.zeros(n, np.bool_), np.empty(3 * n)
-    status, nis, dof = gated_update(P_prior, H, nu, rdiag[:3 * n], _NO_FULL, False, 3, gate, P_out, dx, ok, hph)
+    status, nis, dof = gated_update(P_prior, H, nu, rdiag[:3 * n], np.empty((0, 0)), np.int64(_MARKER), gate, P_out,
+                                    dx, ok, hph)
     if status < 0:
         return -1, 0.0, 0, 0, 0, 0
     for i in range(n):
@@ -270,8 +290,8 @@ def update_pose(model, frame, p, R, P_prior, gate, P_out, dx):
             H[3 + r, 3 + c] = R[r, c]
     use_full = len(pose_cov) > 0 and np.isfinite(pose_cov[frame]).all()
     ok, hph = np.zeros(1, np.bool_), np.empty(6)
-    status, nis, dof = gated_update(P_prior, H, nu, rdiag, pose_cov[frame] if use_full else _NO_FULL, use_full,
-                                    6, gate, P_out, dx, ok, hph)
+    status, nis, dof = gated_update(P_prior, H, nu, rdiag, pose_cov[frame] if use_full else np.empty((0, 0)),
+                                    np.int64(_POSE), gate, P_out, dx, ok, hph)
     if status < 0:
         return -1, 0.0, 0, 0, 0, 0
     for r in range(6):

@@ -119,9 +119,8 @@ def kalman_update_compiled(P, H6, nu, rdiag, block, gate, rfull=None) -> UpdateR
     m = len(nu)
     P_out, dx = np.empty_like(P), np.empty(len(P))
     ok, hph = np.zeros(max(m // block, 1), bool), np.empty(m)
-    use_full = rfull is not None
-    status, nis, dof = gated_update(P, H6, nu, rdiag, rfull if use_full else _NO_FULL, use_full, block, gate,
-                                    P_out, dx, ok, hph)
+    status, nis, dof = gated_update(P, H6, nu, rdiag, _NO_FULL if rfull is None else rfull, block, gate, P_out, dx,
+                                    ok, hph)
     if status < 0:
         return kalman_update(P, H6, nu, rdiag, block, gate, rfull)
     if status == 0:

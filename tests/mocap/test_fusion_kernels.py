@@ -14,8 +14,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mocap.fusion import (ErrorStateKF, SharedPreintegration, fuse, imu_noise, imu_rate_states, imu_rate_trajectory,
-                          initial_state, innovation_timing, paddle_trajectory, rest_mask)
+from mocap.fusion import (KINDS, ErrorStateKF, SharedPreintegration, compiled_loop_signatures, fuse, imu_noise,
+                          imu_rate_states, imu_rate_trajectory, initial_state, innovation_timing, paddle_trajectory,
+                          rest_mask)
 from mocap.base import Trajectory
 from mocap.base import rotations as quat
 from mocap.inertial import interpolate_cubic, preintegrate, sensor_to_paddle
@@ -68,6 +69,16 @@ def test_compiled_forward_pass_equals_the_numpy_reference(session, kind):
         assert np.allclose(a.innov[key], b.innov[key], rtol=0, atol=1e-9, equal_nan=True), key
     assert np.array_equal(a.innov["ok"], b.innov["ok"])
     assert (a.recoveries, a.associated) == (b.recoveries, b.associated)
+
+
+def test_one_compiled_loop_serves_every_measurement_model(session):
+    """The compiled loop and the gated update are compiled once for every measurement model (each
+    model's kernel arrays of its placeholder's types, the block size an int64), not once per kind."""
+    rec, obs = session
+    for kind in KINDS:
+        _run(rec, obs, kind, True)
+    signatures = compiled_loop_signatures()
+    assert signatures["epoch_loop"] == 1 and signatures["gated_update"] <= 1, signatures
 
 
 @pytest.mark.parametrize("causal", [False, True])
