@@ -15,7 +15,8 @@ buffer, ``Φ P`` in ``PhiP``):
 numba's cache of the kernel holds the kernels it calls (:mod:`mocap.fusion._kernels`,
 :mod:`mocap.fusion._model_kernels`) compiled in, and is checked against this file's time stamp
 only: a change to them comes with a change here (this line, last for one loop over every model
-kind and the gated update's int64 block size), or a warm cache keeps running the old code.
+kind, the model updates inlined, the gated update's int64 block size), or a warm cache keeps running
+the old code.
 """
 from __future__ import annotations
 

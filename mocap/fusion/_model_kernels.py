@@ -8,8 +8,11 @@ of arrays the model class's ``kernel()`` returns. Each returns ``(status, nis, d
 n_gated, associated)``: status 1 updated, 0 every block gated, 2 nothing to update with, −1 the
 frame needs the Python path (a covariance not positive definite, a rotation near π); ``associated``
 the raw blobs the pixel model labelled by the prediction (a frame the optical tracker left unlabelled).
-Their numba cache holds :func:`mocap.fusion._kernels.gated_update` compiled in (checked against
-this file's time stamp only: see :mod:`mocap.fusion._epoch_loop`).
+The loop's numba cache holds :func:`mocap.fusion._kernels.gated_update` compiled in (checked against
+this file's time stamp only: see :mod:`mocap.fusion._epoch_loop`). The four updates are inlined
+into the compiled loop (``inline="always"``, at numba's IR level: the only caller), so they are not
+also compiled on their own, each with its own machine code of the gated update (≈ 3 s of a cold
+compile); the arithmetic is the same.
 """
 from __future__ import annotations
 
@@ -53,7 +56,7 @@ def _gated_counts(ok, nb):
     return n, gated
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def update_pixels(model, frame, p, R, P_prior, gate, P_out, dx):
     """Pixel model (:class:`mocap.fusion.PixelModel`); a frame without labelled pixels but with raw
     blobs is labelled by the prediction (:func:`_update_associated`)."""
@@ -83,7 +86,7 @@ def update_pixels(model, frame, p, R, P_prior, gate, P_out, dx):
     return status, nis, dof, n_obs, n_gated, 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _update_associated(model, frame, p, R, P_prior, gate, P_out, dx):
     """:func:`update_pixels` of a frame whose raw blobs are labelled here (as
     :meth:`mocap.fusion.PixelModel.associate` + the gated update); the pixels labelled are not recorded,
@@ -207,7 +210,7 @@ def _unique_matches(blobs, uv, S, z, gate):
     return match
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def update_markers(model, frame, p, R, P_prior, gate, P_out, dx):
     """3-D marker model (:class:`mocap.fusion.MarkerModel`)."""
     markers3d, rdiag, nu_rec, hph_rec, ok_rec, markers_T, markers_skew = model
@@ -264,7 +267,7 @@ def _log_matrix(M, out):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def update_pose(model, frame, p, R, P_prior, gate, P_out, dx):
     """Pose model (:class:`mocap.fusion.PoseModel`)."""
     position, R_meas, seen, pose_cov, rdiag, nu_rec, hph_rec, ok_rec, r_s, r_skew = model
