@@ -8,8 +8,11 @@ of arrays the model class's ``kernel()`` returns. Each returns ``(status, nis, d
 n_gated, associated)``: status 1 updated, 0 every block gated, 2 nothing to update with, −1 the
 frame needs the Python path (a covariance not positive definite, a rotation near π); ``associated``
 the raw blobs the pixel model labelled by the prediction (a frame the optical tracker left unlabelled).
-Their numba cache holds :func:`mocap.fusion._kernels.gated_update` compiled in (checked against
-this file's time stamp only: see :mod:`mocap.fusion._epoch_loop`).
+The loop's numba cache holds :func:`mocap.fusion._kernels.gated_update` compiled in (checked against
+this file's time stamp only: see :mod:`mocap.fusion._epoch_loop`). The four updates are inlined
+into the compiled loop (``inline="always"``, at numba's IR level: the only caller), so they are not
+also compiled on their own, each with its own machine code of the gated update (≈ 3 s of a cold
+compile); the arithmetic is the same.
 """
 from __future__ import annotations
 
@@ -20,7 +23,26 @@ from numba import njit
 
 from ._kernels import _matmul3, gated_update, pixel_linearise
 
-_NO_FULL = np.zeros((0, 0))
+_PIXEL, _MARKER, _POSE = 2, 3, 6
+"""The models' observation block sizes, passed to ``gated_update`` as ``np.int64(size)``: an int64,
+not a literal constant (see there: a literal would compile it once per model)."""
+
+
+_TYPES = {"f": np.float64, "i": np.int64, "b": np.bool_}
+KINDS = {"pixels": "i1 i i1 f3 f2 b1 f1 f2 f2 b1 b1 f3 f2 f2 f3 f4 i f3 f2 f1",
+         "markers3d": "f3 f1 f3 f3 b2 f2 f3",
+         "pose": "f2 f3 b1 f3 f1 f2 f2 b1 f1 f2"}
+"""The array tuple each model's ``kernel()`` passes its update (:func:`update_pixels`,
+:func:`update_markers`, :func:`update_pose`), in the compiled loop's order of kinds: per entry the
+dtype (``f`` float64, ``i`` int64, ``b`` bool) and number of dimensions (none: a scalar), every array
+C-contiguous and writable."""
+
+
+def placeholder(kind: str) -> tuple:
+    """The arrays of model ``kind`` (:data:`KINDS`), each empty (shape ``(0, …)``), scalars 0: what the
+    compiled loop gets for the kinds it does not update with, of the types a model's ``kernel()``
+    returns (so that one compiled loop serves every kind)."""
+    return tuple(np.zeros((0,) * int(e[1:]), _TYPES[e[0]]) if len(e) > 1 else 0 for e in KINDS[kind].split())
 
 
 @njit(cache=True)
@@ -34,7 +56,7 @@ def _gated_counts(ok, nb):
     return n, gated
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def update_pixels(model, frame, p, R, P_prior, gate, P_out, dx):
     """Pixel model (:class:`mocap.fusion.PixelModel`); a frame without labelled pixels but with raw
     blobs is labelled by the prediction (:func:`_update_associated`)."""
@@ -52,7 +74,7 @@ def update_pixels(model, frame, p, R, P_prior, gate, P_out, dx):
     pixel_linearise(p, R, markers_T, markers_skew, cam_R, cam_t, sel[i:j], D[i:j], normalised[i:j], converged[i:j],
                     H, nu, valid)
     ok, hph = np.zeros(max(K, 1), np.bool_), np.empty(m)
-    status, nis, dof = gated_update(P_prior, H, nu, rdiag, _NO_FULL, False, 2, gate, P_out, dx, ok, hph)
+    status, nis, dof = gated_update(P_prior, H, nu, rdiag, np.empty((0, 0)), np.int64(_PIXEL), gate, P_out, dx, ok, hph)
     if status < 0:
         return -1, 0.0, 0, 0, 0, 0
     for r in range(K):
@@ -64,7 +86,7 @@ def update_pixels(model, frame, p, R, P_prior, gate, P_out, dx):
     return status, nis, dof, n_obs, n_gated, 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _update_associated(model, frame, p, R, P_prior, gate, P_out, dx):
     """:func:`update_pixels` of a frame whose raw blobs are labelled here (as
     :meth:`mocap.fusion.PixelModel.associate` + the gated update); the pixels labelled are not recorded,
@@ -81,7 +103,7 @@ def _update_associated(model, frame, p, R, P_prior, gate, P_out, dx):
             z[mk, c] = _project_marker(p, R, P_prior, sigma2, markers_T, markers_skew, mk, cam_R[c], cam_t[c],
                                        cam_K[c], cam_dist[c], Hs[mk, c], uv[mk, c], S[mk, c])
     match = _unique_matches(blobs[frame - frame0], uv, S, z, sigma2_gate[1])
-    n = 0
+    n = np.int64(0)                     # not a literal 0: see gated_update
     for mk in range(M):
         for c in range(C):
             if match[mk, c] >= 0:
@@ -100,8 +122,8 @@ def _update_associated(model, frame, p, R, P_prior, gate, P_out, dx):
                     H[2 * i + r, k] = Hs[mk, c, r, k]
             i += 1
     ok, hph = np.zeros(n, np.bool_), np.empty(2 * n)
-    status, nis, dof = gated_update(P_prior, H, nu, np.full(2 * n, sigma2), _NO_FULL, False, 2, gate, P_out, dx,
-                                    ok, hph)
+    status, nis, dof = gated_update(P_prior, H, nu, np.full(2 * n, sigma2), np.empty((0, 0)), np.int64(_PIXEL), gate,
+                                    P_out, dx, ok, hph)
     if status < 0:
         return -1, 0.0, 0, 0, 0, 0
     n_obs, n_gated = _gated_counts(ok, n)
@@ -188,7 +210,7 @@ def _unique_matches(blobs, uv, S, z, gate):
     return match
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def update_markers(model, frame, p, R, P_prior, gate, P_out, dx):
     """3-D marker model (:class:`mocap.fusion.MarkerModel`)."""
     markers3d, rdiag, nu_rec, hph_rec, ok_rec, markers_T, markers_skew = model
@@ -214,7 +236,8 @@ def update_markers(model, frame, p, R, P_prior, gate, P_out, dx):
             world = p[r] + R[r, 0] * markers_T[0, mk] + R[r, 1] * markers_T[1, mk] + R[r, 2] * markers_T[2, mk]
             nu[3 * i + r] = markers3d[frame, mk, r] - world
     ok, hph = np.zeros(n, np.bool_), np.empty(3 * n)
-    status, nis, dof = gated_update(P_prior, H, nu, rdiag[:3 * n], _NO_FULL, False, 3, gate, P_out, dx, ok, hph)
+    status, nis, dof = gated_update(P_prior, H, nu, rdiag[:3 * n], np.empty((0, 0)), np.int64(_MARKER), gate, P_out,
+                                    dx, ok, hph)
     if status < 0:
         return -1, 0.0, 0, 0, 0, 0
     for i in range(n):
@@ -244,7 +267,7 @@ def _log_matrix(M, out):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def update_pose(model, frame, p, R, P_prior, gate, P_out, dx):
     """Pose model (:class:`mocap.fusion.PoseModel`)."""
     position, R_meas, seen, pose_cov, rdiag, nu_rec, hph_rec, ok_rec, r_s, r_skew = model
@@ -270,8 +293,8 @@ def update_pose(model, frame, p, R, P_prior, gate, P_out, dx):
             H[3 + r, 3 + c] = R[r, c]
     use_full = len(pose_cov) > 0 and np.isfinite(pose_cov[frame]).all()
     ok, hph = np.zeros(1, np.bool_), np.empty(6)
-    status, nis, dof = gated_update(P_prior, H, nu, rdiag, pose_cov[frame] if use_full else _NO_FULL, use_full,
-                                    6, gate, P_out, dx, ok, hph)
+    status, nis, dof = gated_update(P_prior, H, nu, rdiag, pose_cov[frame] if use_full else np.empty((0, 0)),
+                                    np.int64(_POSE), gate, P_out, dx, ok, hph)
     if status < 0:
         return -1, 0.0, 0, 0, 0, 0
     for r in range(6):
