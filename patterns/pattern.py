@@ -165,6 +165,19 @@ def _blend(t: np.ndarray, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray,
     return smoothstep_derivatives(t, ta, tb)
 
 
+def _parse_pose(pose, name: str) -> tuple:
+    """``(position (3,) or None, unit quaternion (4,) or None)`` of a retarget pose argument (m,
+    ``[w, x, y, z]``, world frame); ValueError naming ``name`` on NaN or inf."""
+    if pose is None:
+        return None, None
+    pos, q = pose
+    pos = None if pos is None else np.asarray(pos, dtype=float).reshape(3)
+    q = None if q is None else quat.normalize(np.asarray(q, dtype=float).reshape(4))
+    if (pos is not None and not np.isfinite(pos).all()) or (q is not None and not np.isfinite(q).all()):
+        raise ValueError(f"{name} contains NaN or inf")
+    return pos, q
+
+
 # --------------------------------------------------------------------------- the pattern
 @dataclass
 class StrokePattern:
@@ -431,29 +444,20 @@ class StrokePattern:
         times = np.where(pre, self.knot_times * scale, hit_time + (self.knot_times - self.hit_time) * scale)
         times[h], times[-1] = hit_time, duration
 
+        # the knot features [p, r] (K, 6) and their derivatives, worked on in place: the columns
+        # get the same operations, in the same order, as separate position and rotation arrays
         y, dy, ddy = self.knot_features()
-        p, v, a = y[:, :3].copy(), dy[:, :3] / scale[:, None], ddy[:, :3] / scale[:, None] ** 2
-        r, rd, rdd = y[:, 3:], dy[:, 3:] / scale[:, None], ddy[:, 3:] / scale[:, None] ** 2
-
-        def parse(pose, name):
-            if pose is None:
-                return None, None
-            pos, q = pose
-            pos = None if pos is None else np.asarray(pos, dtype=float).reshape(3)
-            q = None if q is None else quat.normalize(np.asarray(q, dtype=float).reshape(4))
-            if (pos is not None and not np.isfinite(pos).all()) or (q is not None and not np.isfinite(q).all()):
-                raise ValueError(f"{name} contains NaN or inf")
-            return pos, q
-
-        p_s, q_s = parse(start_pose, "start_pose")
-        p_h, q_h = parse(hit_pose, "hit_pose")
-        p_e, q_e = parse(end_pose, "end_pose")
+        s1 = scale[:, None]
+        y, dy, ddy = y.copy(), dy / s1, ddy / s1 ** 2
+        p_s, q_s = _parse_pose(start_pose, "start_pose")
+        p_h, q_h = _parse_pose(hit_pose, "hit_pose")
+        p_e, q_e = _parse_pose(end_pose, "end_pose")
         # rigid move of the whole stroke onto the hit pose
         q_ref = self.reference_quaternion if q_h is None else q_h
         rot = quat.multiply(q_ref, quat.conjugate(self.reference_quaternion))
-        r, rd, rdd = quat.rotate(rot, np.stack([r, rd, rdd]))          # elementwise: as one call each
+        y[:, 3:], dy[:, 3:], ddy[:, 3:] = quat.rotate(rot, np.stack([y[:, 3:], dy[:, 3:], ddy[:, 3:]]))
         if p_h is not None:
-            p = p + (p_h - p[h])
+            y[:, :3] += p_h - y[h, :3]
         # start / end corrections, blended out towards the hit
         for target_p, target_q, i, end in ((p_s, q_s, 0, False), (p_e, q_e, k - 1, True)):
             if target_p is None and target_q is None:
@@ -464,27 +468,28 @@ class StrokePattern:
                 b0, db0, ddb0 = _blend(times, 0.0, hit_time)
                 mask, w0, w1, w2 = pre, 1.0 - b0, -db0, -ddb0
             wgt, dw, ddw = (np.where(mask, c, 0.0)[:, None] for c in (w0, w1, w2))
-            if target_p is not None:
-                d = target_p - p[i]
-                p, v, a = p + wgt * d, v + dw * d, a + ddw * d
-            if target_q is not None:
-                d = to_rotvec(target_q, q_ref) - r[i]
-                r, rd, rdd = r + wgt * d, rd + dw * d, rdd + ddw * d
+            for cols, d in ((slice(0, 3), None if target_p is None else target_p - y[i, :3]),
+                            (slice(3, 6), None if target_q is None else to_rotvec(target_q, q_ref) - y[i, 3:])):
+                if d is not None:
+                    y[:, cols] += wgt * d
+                    dy[:, cols] += dw * d
+                    ddy[:, cols] += ddw * d
+        r = y[:, 3:]
         r[h] = 0.0
-        w, alpha = angular_from_rotvec(r, rd, rdd)
+        w, alpha = angular_from_rotvec(r, dy[:, 3:], ddy[:, 3:])
         q = from_rotvec(r, q_ref)
         q[h] = q_ref
         for target_p, target_q, i in ((p_s, q_s, 0), (p_h, None, h), (p_e, q_e, k - 1)):
             if target_p is not None:
-                p[i] = target_p
+                y[i, :3] = target_p
             if target_q is not None:
                 q[i] = target_q
-        new = StrokePattern(times, p, q, v, a, w, alpha, h, t0=self.t0, source=(self.source + " retargeted").strip())
+        new = StrokePattern(times, y[:, :3].copy(), q, dy[:, :3].copy(), ddy[:, :3].copy(), w, alpha, h,
+                            t0=self.t0, source=(self.source + " retargeted").strip())
         if new.keep_rotvecs(r):
             # the new pattern's spline features are the ones made here: its own (log of its knot
             # orientations, rates back through the left Jacobian) equal them to rounding only
-            new._keep_features(np.concatenate([new.knot_positions, r], axis=1), np.concatenate([v, rd], axis=1),
-                               np.concatenate([a, rdd], axis=1))
+            new._keep_features(y, dy, ddy)
         return new
 
     # ------------------------------------------------------------------ persistence

@@ -20,7 +20,9 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 def normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions with ``w >= 0`` (the canonical hemisphere). Shape ``(..., 4)``."""
     q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    # np.linalg.norm(q, axis=-1, keepdims=True)'s arithmetic (sqrt of add.reduce of the squares)
+    # without its dispatch: the same numbers
+    q = q / np.sqrt(np.add.reduce(q * q, axis=-1, keepdims=True))
     return np.where(q[..., :1] < 0, -q, q)
 
 
@@ -49,14 +51,16 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors ``v`` (body frame, ``(..., 3)``) by ``q`` into the world frame."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    # one quaternion (4,): its components as floats (the same products as with 0-d arrays, without
+    # their per-operation overhead)
+    w, x, y, z = q.tolist() if q.shape == (4,) else (q[..., 0], q[..., 1], q[..., 2], q[..., 3])
     vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
     # t = 2 u × v;  v' = v + w t + u × t  (written out: np.cross is slow on small arrays; written
     # into one array, as in multiply)
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
-    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
+    out = np.empty(v.shape if q.shape == (4,) else np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
     out[..., 0] = vx + w * tx + (y * tz - z * ty)
     out[..., 1] = vy + w * ty + (z * tx - x * tz)
     out[..., 2] = vz + w * tz + (x * ty - y * tx)
