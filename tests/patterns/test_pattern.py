@@ -185,3 +185,33 @@ def test_retarget_keeps_the_features_it_made():
     t = np.linspace(0, new.duration, 120)
     for a, b in zip(new.poses(t), fresh.poses(t)):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_one_quaternion_rotation_paths_are_the_batched_ones_bit_for_bit():
+    """rotate, to_matrix and normalize of one quaternion (4,) (the floats paths retarget and the
+    rally take) give the batched (N, 4) forms' numbers exactly, across random and axis quaternions."""
+    rng = np.random.default_rng(7)
+    qs = np.concatenate([quat.normalize(rng.normal(size=(200, 4))), np.eye(4), [[0.5, 0.5, -0.5, 0.5]]])
+    v = rng.normal(size=(3, 11, 3))
+    mats = quat.to_matrix(qs)
+    for q, m in zip(qs, mats):
+        np.testing.assert_array_equal(quat.to_matrix(q), m)
+        np.testing.assert_array_equal(quat.rotate(q, v), quat.rotate(np.broadcast_to(q, v.shape[:-1] + (4,)), v))
+        np.testing.assert_array_equal(quat.rotate(q, v[0, 0]), quat.rotate(q[None], v[:1, 0])[0])
+    raw = rng.normal(size=(50, 4)) * 3.0
+    unit = raw / np.linalg.norm(raw, axis=-1, keepdims=True)
+    np.testing.assert_array_equal(quat.normalize(raw), np.where(unit[:, :1] < 0, -unit, unit))
+
+
+def test_retargeted_knot_arrays_are_their_own_and_writable():
+    """The retargeted knots are C-contiguous arrays of their own (not views of the read-only kept
+    features), with the hit pose met exactly."""
+    pat, _ = _pattern(seed=3)
+    p_h, q_h = pat.pose("hit")
+    new = pat.retarget(start_pose=(pat.pose("start")[0] + 0.01, None), hit_pose=(p_h - 0.02, q_h),
+                       hit_time=pat.hit_time * 1.1, duration=pat.duration * 1.05)
+    y, dy, ddy = new.knot_features()
+    for arr, feat in ((new.knot_positions, y), (new.knot_velocities, dy), (new.knot_accelerations, ddy)):
+        assert arr.flags.c_contiguous and arr.flags.writeable and not np.shares_memory(arr, feat)
+        np.testing.assert_array_equal(arr, feat[:, :3])
+    np.testing.assert_array_equal(new.pose("hit")[0], p_h - 0.02)
