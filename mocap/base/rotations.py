@@ -20,6 +20,12 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 def normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions with ``w >= 0`` (the canonical hemisphere). Shape ``(..., 4)``."""
     q = np.asarray(q, dtype=float)
+    if q.shape == (4,):                     # one quaternion: the same sum of squares (in order) and
+        w, x, y, z = q.tolist()             # quotients of its floats
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        if n != 0.0:                        # (zero: numpy's nan quotients, below)
+            w, x, y, z = w / n, x / n, y / n, z / n
+            return np.array([-w, -x, -y, -z] if w < 0 else [w, x, y, z])
     # np.linalg.norm(q, axis=-1, keepdims=True)'s arithmetic (sqrt of add.reduce of the squares)
     # without its dispatch: the same numbers
     q = q / np.sqrt(np.add.reduce(q * q, axis=-1, keepdims=True))
