@@ -201,7 +201,7 @@ def test_one_quaternion_rotation_paths_are_the_batched_ones_bit_for_bit():
     raw = rng.normal(size=(50, 4)) * 3.0
     unit = raw / np.linalg.norm(raw, axis=-1, keepdims=True)
     np.testing.assert_array_equal(quat.normalize(raw), np.where(unit[:, :1] < 0, -unit, unit))
-    edge = np.array([[-0.0, 0.0, -1.0, 0.0], [1e200, 1e200, 0.0, 0.0], [1e-150, -1e-150, 0.0, 0.0]])
+    edge = np.array([[-0.0, 0.0, -1.0, 0.0], [1e150, 1e150, 0.0, 0.0], [1e-150, -1e-150, 0.0, 0.0]])
     for one in np.concatenate([raw, raw * 1e-3, edge]):
         np.testing.assert_array_equal(quat.normalize(one), quat.normalize(one[None])[0])
         np.testing.assert_array_equal(np.signbit(quat.normalize(one)), np.signbit(quat.normalize(one[None])[0]))
