@@ -36,8 +36,12 @@ def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product ``p ⊗ q`` (apply ``q`` first, then ``p``). Shapes ``(..., 4)``."""
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    one = p.shape == q.shape == (4,)        # one pair: the same products of their floats
+    pw, px, py, pz = p.tolist() if one else (p[..., 0], p[..., 1], p[..., 2], p[..., 3])
+    qw, qx, qy, qz = q.tolist() if one else (q[..., 0], q[..., 1], q[..., 2], q[..., 3])
+    if one:
+        return np.array([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                         pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw])
     # written into one array (np.stack of the components is several times slower on small arrays)
     out = np.empty(p.shape if p.shape == q.shape else np.broadcast_shapes(p.shape, q.shape))
     out[..., 0] = pw * qw - px * qx - py * qy - pz * qz

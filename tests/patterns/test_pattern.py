@@ -194,7 +194,9 @@ def test_one_quaternion_rotation_paths_are_the_batched_ones_bit_for_bit():
     qs = np.concatenate([quat.normalize(rng.normal(size=(200, 4))), np.eye(4), [[0.5, 0.5, -0.5, 0.5]]])
     v = rng.normal(size=(3, 11, 3))
     mats = quat.to_matrix(qs)
-    for q, m in zip(qs, mats):
+    prods = quat.multiply(qs, qs[::-1])
+    for q, m, q2, pq in zip(qs, mats, qs[::-1], prods):
+        np.testing.assert_array_equal(quat.multiply(q, q2), pq)
         np.testing.assert_array_equal(quat.to_matrix(q), m)
         np.testing.assert_array_equal(quat.rotate(q, v), quat.rotate(np.broadcast_to(q, v.shape[:-1] + (4,)), v))
         np.testing.assert_array_equal(quat.rotate(q, v[0, 0]), quat.rotate(q[None], v[:1, 0])[0])
