@@ -20,7 +20,15 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 def normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions with ``w >= 0`` (the canonical hemisphere). Shape ``(..., 4)``."""
     q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    if q.shape == (4,):                     # one quaternion: the same sum of squares (in order) and
+        w, x, y, z = q.tolist()             # quotients of its floats
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        if n != 0.0:                        # (zero: numpy's nan quotients, below)
+            w, x, y, z = w / n, x / n, y / n, z / n
+            return np.array([-w, -x, -y, -z] if w < 0 else [w, x, y, z])
+    # np.linalg.norm(q, axis=-1, keepdims=True)'s arithmetic (sqrt of add.reduce of the squares)
+    # without its dispatch: the same numbers
+    q = q / np.sqrt(np.add.reduce(q * q, axis=-1, keepdims=True))
     return np.where(q[..., :1] < 0, -q, q)
 
 
@@ -28,8 +36,12 @@ def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product ``p ⊗ q`` (apply ``q`` first, then ``p``). Shapes ``(..., 4)``."""
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    one = p.shape == q.shape == (4,)        # one pair: the same products of their floats
+    pw, px, py, pz = p.tolist() if one else (p[..., 0], p[..., 1], p[..., 2], p[..., 3])
+    qw, qx, qy, qz = q.tolist() if one else (q[..., 0], q[..., 1], q[..., 2], q[..., 3])
+    if one:
+        return np.array([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                         pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw])
     # written into one array (np.stack of the components is several times slower on small arrays)
     out = np.empty(p.shape if p.shape == q.shape else np.broadcast_shapes(p.shape, q.shape))
     out[..., 0] = pw * qw - px * qx - py * qy - pz * qz
@@ -49,14 +61,16 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors ``v`` (body frame, ``(..., 3)``) by ``q`` into the world frame."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    # one quaternion (4,): its components as floats (the same products as with 0-d arrays, without
+    # their per-operation overhead)
+    w, x, y, z = q.tolist() if q.shape == (4,) else (q[..., 0], q[..., 1], q[..., 2], q[..., 3])
     vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
     # t = 2 u × v;  v' = v + w t + u × t  (written out: np.cross is slow on small arrays; written
     # into one array, as in multiply)
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
-    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
+    out = np.empty(v.shape if q.shape == (4,) else np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
     out[..., 0] = vx + w * tx + (y * tz - z * ty)
     out[..., 1] = vy + w * ty + (z * tx - x * tz)
     out[..., 2] = vz + w * tz + (x * ty - y * tx)
@@ -103,6 +117,11 @@ def angle_between(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 def to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` (body → world) of quaternions ``(..., 4)``."""
     q = np.asarray(q, dtype=float)
+    if q.shape == (4,):                     # one quaternion: the same products of its floats
+        w, x, y, z = q.tolist()
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     m = np.empty(q.shape[:-1] + (3, 3))
     m[..., 0, 0], m[..., 0, 1], m[..., 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
