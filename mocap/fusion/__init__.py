@@ -16,7 +16,8 @@ from ._filter import KINDS, MODELS, ErrorStateKF, SharedPreintegration, measurem
 from ._gain_store import GainStore
 from ._smoother import rts_corrections, rts_gain, smooth
 from ._initialisation import initial_state, rest_mask, tilt_from_accel
-from ._robust import huber_lstsq, jackknife_covariance, jackknife_p_value, wald_chi2, weighted_jackknife_covariance
+from ._robust import (effective_blocks, huber_lstsq, jackknife_covariance, jackknife_p_value, wald_chi2,
+                      weighted_jackknife_covariance)
 from ._gyro_scale import estimate_gyro_scale
 from ._mount import MountData, estimate_mount
 from ._mount_rotation import estimate_mount_rotation
@@ -42,7 +43,7 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
            "warn", "camera_clock_offsets", "camera_imu_offsets", "with_camera_clocks", "camera_residuals", "no_pose_cause", "repair_cameras", "with_refitted_cameras", "estimate_mount_rotation", "corrected_times", "refine_time_offset", "FusionDiverged", "check_divergence", "likely_cause", "windowed_nis"]
 from ._kernels import interp_columns  # noqa: E402
 __all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn", "hidden_turns",
-            "SharedPreintegration", "imu_noise", "jackknife_p_value",
+            "SharedPreintegration", "imu_noise", "jackknife_p_value", "effective_blocks",
             "untested_mount_warning", "matched_variances"]
 from ._innovation_timing import coarse_line, coarse_scan, innovation_timing  # noqa: E402
 __all__ += ["innovation_timing", "coarse_scan", "coarse_line"]

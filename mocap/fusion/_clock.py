@@ -18,6 +18,7 @@ True time = IMU stamp + offset; all corrections are linear in time.
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import ndtr
 
 from ._accel_offset import accel_timing
 from ._innovation_timing import innovation_timing
@@ -48,9 +49,12 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
     An applied coarse offset is refined (with the drift when that was applied). Otherwise the fine
     estimate, offset and drift together, is applied on its own when it is significant: an offset of
     at least ``min_offset`` s and ``significance`` sigmas, or a drift of at least ``min_drift`` ppm
-    and ``drift_significance`` sigmas (the drift's jackknife sigma is about three times its scatter
-    over simulated sessions; a small offset or drift the coarse search cannot separate from
-    zero, e.g. 50 ppm over 40 s, yet enough to cost millimetres in fast strokes)."""
+    and a p-value of a normal ``drift_significance`` sigmas (F(1, n − 1) against its jackknife
+    variance, n the blocks' effective number for the drift: its information sits in the fast
+    strokes, most of it in the blocks at the session's ends, so on a 6-stroke session n is 3-5 of
+    10 blocks and a 3.5-sigma drift is p 0.04: left-forehand seed 0, fault-free, −271 ± 78 ppm; a
+    small offset or drift the coarse search cannot separate from zero, e.g. 50 ppm over 40 s, yet
+    enough to cost millimetres in fast strokes)."""
     if timing.get("method") == "accelerometer":      # rotation does not identify a finer offset
         return t
     if t is not t_stamp:        # a coarse offset was applied
@@ -67,7 +71,8 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
     if fine["sigma_s"] is None:
         return t
     offset = abs(fine["correction_s"]) >= max(min_offset, significance * fine["sigma_s"])
-    drift = abs(fine["drift_correction_ppm"]) >= max(min_drift, drift_significance * fine["drift_sigma_ppm"])
+    drift = (abs(fine["drift_correction_ppm"]) >= max(min_drift, drift_significance * fine["drift_sigma_ppm"])
+             and fine["drift_p_value"] <= 2 * ndtr(-drift_significance))
     if not (offset or drift):
         return t
     k = fine["drift_correction_ppm"] if drift else 0.0

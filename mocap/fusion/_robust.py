@@ -208,6 +208,19 @@ def weighted_jackknife_covariance(A, y, w, blocks):
     return jackknife_spread(xs)
 
 
+def effective_blocks(A, w, blocks, column) -> float:
+    """Kish's effective number ``(Σ I_b)² / Σ I_b²`` of ``blocks`` contiguous blocks of rows of the
+    weighted least squares ``A x ≈ y`` (A (T, B, n), row weights w (T,)) for one parameter: I_b the
+    block's information on it (its diagonal entry of the block's normal equations). ``blocks`` when
+    the blocks carry it evenly, about 1 when one block carries it all: the degrees of freedom (plus
+    one) of a delete-one-block jackknife variance of that parameter, e.g. of a slope in time fitted
+    on a few strokes near a session's ends."""
+    starts = np.linspace(0, len(A), blocks + 1).astype(int)[:-1]
+    info = np.add.reduceat(w * np.einsum("tb,tb->t", A[:, :, column], A[:, :, column]), starts)
+    total = float(np.sum(info))
+    return total * total / float(np.sum(info * info)) if total > 0 else 0.0
+
+
 def wald_chi2(x, cov) -> float:
     """``xᵀ Σ⁻¹ x`` (least squares when ``Σ`` is singular; 0 if that fails)."""
     try:
@@ -222,7 +235,8 @@ def jackknife_p_value(chi2, k, blocks) -> float:
 
     Such a ``Σ`` is itself an estimate, so the statistic is Hotelling's T², not χ²:
     ``(B − k) / (k (B − 1)) T² ~ F(k, B − k)``. With 10 blocks and 3 parameters a T² of 25 (p 4e-6
-    as a χ²) has p ≈ 0.02. 1.0 when ``blocks ≤ k`` (no test possible).
+    as a χ²) has p ≈ 0.02. ``blocks`` may be an effective number (:func:`effective_blocks`). 1.0 when
+    ``blocks ≤ k`` (no test possible).
     """
     if blocks <= k or not np.isfinite(chi2):
         return 1.0

@@ -21,7 +21,7 @@ import numpy as np
 from ..base import row_norms
 from ..base import rotations as quat
 from ._kernels import interp_columns
-from ._robust import huber_lstsq, weighted_jackknife_covariance
+from ._robust import effective_blocks, huber_lstsq, jackknife_p_value, weighted_jackknife_covariance
 from ._thinning import thin_frames
 
 
@@ -215,7 +215,8 @@ def corrected_times(t_imu, est) -> np.ndarray:
     return t_imu + est["offset_s"]
 
 
-def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iterations=3, h=1e-4) -> dict:
+def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iterations=3, h=1e-4, block_s=3.0,
+                       blocks=(10, 40)) -> dict:
     """Fine constant correction of the IMU times with the mount known: robust Gauss-Newton on the
     full rotation vectors of all consecutive frame pairs (not only their angles), with a gyro bias.
 
@@ -229,12 +230,19 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iter
         Sensor → paddle rotation.
     drift : bool
         Also fit a linear drift correction ``k`` (true time = t_imu + δ + k (t_imu − t_ref)).
+    block_s, blocks : float, (int, int)
+        The delete-one-block jackknife's contiguous blocks of pairs: one per ``block_s`` s of the
+        pairs' span (about a stroke or more), at least ``blocks[0]`` and at most ``blocks[1]`` (a
+        22 s session: 10 blocks, a 63 s one: 21; with 10 the latter's drift rests on about 6
+        effective blocks, most of its information in the end blocks).
 
     Returns
     -------
     dict
-        ``correction_s`` δ, ``drift_correction_ppm`` k·1e6, ``t_ref_s``, ``sigma_s``, ``pairs``
-        (``drift``: also ``drift_sigma_ppm``; jackknife standard deviations).
+        ``correction_s`` δ, ``drift_correction_ppm`` k·1e6, ``t_ref_s``, ``sigma_s``, ``pairs``, ``blocks``
+        (``drift``: also ``drift_sigma_ppm``; jackknife standard deviations; ``drift_blocks_effective``
+        the blocks' effective number for the drift, :func:`mocap.fusion._robust.effective_blocks`, and
+        ``drift_p_value`` the drift's F(1, that − 1) p-value against its jackknife variance).
     """
     t_imu = np.asarray(t_imu, float)
     ok = np.flatnonzero(np.asarray(obs.pose_ok, bool) & np.isfinite(obs.q).all(1)
@@ -264,9 +272,14 @@ def refine_time_offset(t_imu, gyro, obs, mount_q, drift=False, max_gap=0.1, iter
         dx, res, w = huber_lstsq(A, r, iterations=4)
         x = x + (dx if drift else np.insert(dx, 1, 0.0))
     n = 2 if drift else 1
-    cov = weighted_jackknife_covariance(A, r, w, 10)[:n, :n]        # of the last step, by rank updates
+    blocks = int(np.clip((cost.ta[-1] - cost.ta[0]) // block_s, *blocks))
+    cov = weighted_jackknife_covariance(A, r, w, blocks)[:n, :n]        # of the last step, by rank updates
     out.update({"correction_s": float(x[0]), "drift_correction_ppm": 1e6 * float(x[1]), "t_ref_s": t_ref,
-                "sigma_s": float(np.sqrt(cov[0, 0])), "pairs": int(len(dt))})
+                "sigma_s": float(np.sqrt(cov[0, 0])), "pairs": int(len(dt)), "blocks": blocks})
     if drift:
-        out["drift_sigma_ppm"] = 1e6 * float(np.sqrt(cov[1, 1]))
+        # the drift's information sits where the fast strokes are, most of it in the blocks at the session's
+        # ends (its lever arm): the jackknife variance has the degrees of freedom of those few blocks
+        n_eff = effective_blocks(A, w, blocks, 1)
+        out.update(drift_sigma_ppm=1e6 * float(np.sqrt(cov[1, 1])), drift_blocks_effective=n_eff,
+                   drift_p_value=jackknife_p_value(x[1] ** 2 / cov[1, 1], 1, n_eff))
     return out

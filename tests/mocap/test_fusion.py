@@ -245,3 +245,29 @@ def test_fuse_progress_moves_through_the_estimates_before_the_filter(six_strokes
     before_filter = sorted({r for r in reports if r <= 0.5})
     assert reports[-1] == 1.0 and np.all(np.diff(reports) >= 0)
     assert len(before_filter) >= 5 and before_filter[-1] == 0.5, before_filter
+
+
+def test_effective_blocks_count_the_blocks_that_carry_a_parameter():
+    from mocap.fusion import effective_blocks
+    A, w = np.ones((100, 3, 2)), np.ones(100)
+    assert effective_blocks(A, w, 10, 0) == pytest.approx(10.0)
+    A[10:, :, 1] = 0.0                                   # the second parameter only in the first block
+    assert effective_blocks(A, w, 10, 1) == pytest.approx(1.0)
+    w[:10] = 0.0
+    assert effective_blocks(A, w, 10, 1) == 0.0
+
+
+def test_fine_drift_is_tested_against_the_degrees_of_freedom_of_its_blocks():
+    # rotation spread over 40 s: the drift's information spread over its blocks' lever arm (about 6
+    # of 10 effective blocks); a true 100 ppm drift is found far beyond any level, none is not
+    from mocap.fusion import refine_time_offset
+    rig = load_rig()
+    pad = rig.paddle
+    m = SinusoidMotion()
+    t = np.arange(0.0, 40.0, 1 / 400)
+    gyro, _ = m.imu(t, rig.gravity, pad.imu_position, pad.imu_quaternion)
+    obs = observe(m, np.arange(0.01, 40.0, 1 / 60), rig, rot_sigma=np.deg2rad(0.05), seed=2)
+    none, true = (refine_time_offset(t - k * t, gyro, obs, pad.imu_quaternion, drift=True) for k in (0.0, 100e-6))
+    assert true["drift_correction_ppm"] == pytest.approx(100.0, abs=3 * true["drift_sigma_ppm"])
+    assert true["drift_blocks_effective"] > 4 and true["drift_p_value"] < 1e-6
+    assert none["drift_p_value"] > 0.01
