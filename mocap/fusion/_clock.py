@@ -42,8 +42,11 @@ def coarse_times(t, gyro, accel, obs, gravity, info):
     return t
 
 
+INNOVATIONS_MAX_SESSION_S = 60.0    # the longest session (s of filtering) :func:`innovation_times` runs on
+
+
 def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift=10.0, significance=4.0,
-                   drift_significance=3.0):
+                   drift_significance=3.0, long_drift_level=0.01):
     """IMU times after the fine time-offset estimate (full rotation vectors, mount known).
 
     An applied coarse offset is refined (with the drift when that was applied). Otherwise the fine
@@ -54,7 +57,11 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
     strokes, most of it in the blocks at the session's ends, so on a 6-stroke session n is 3-5 of
     10 blocks and a 3.5-sigma drift is p 0.04: left-forehand seed 0, fault-free, −271 ± 78 ppm; a
     small offset or drift the coarse search cannot separate from zero, e.g. 50 ppm over 40 s, yet
-    enough to cost millimetres in fast strokes)."""
+    enough to cost millimetres in fast strokes). On sessions longer than
+    ``INNOVATIONS_MAX_SESSION_S`` (IMU span) no innovation timing follows to pin the drift to a few
+    ppm or undo a wrong one: there the fine drift is the only one and its level is
+    ``long_drift_level`` (left-forehand, 20 strokes, 63 s, +50 ppm: −65 ± 17 ppm on 10 effective
+    blocks, p 0.004; missed, 18x nominal, at the short sessions' level)."""
     if timing.get("method") == "accelerometer":      # rotation does not identify a finer offset
         return t
     if t is not t_stamp:        # a coarse offset was applied
@@ -72,7 +79,8 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
         return t
     offset = abs(fine["correction_s"]) >= max(min_offset, significance * fine["sigma_s"])
     drift = (abs(fine["drift_correction_ppm"]) >= max(min_drift, drift_significance * fine["drift_sigma_ppm"])
-             and fine["drift_p_value"] <= 2 * ndtr(-drift_significance))
+             and fine["drift_p_value"] <= (long_drift_level if t[-1] - t[0] > INNOVATIONS_MAX_SESSION_S
+                                           else 2 * ndtr(-drift_significance)))
     if not (offset or drift):
         return t
     k = fine["drift_correction_ppm"] if drift else 0.0
@@ -83,7 +91,8 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
     return t + fine["correction_s"] + 1e-6 * k * (t - fine["t_ref_s"])
 
 
-def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing, max_session_s=60.0,
+def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
+                     max_session_s=INNOVATIONS_MAX_SESSION_S,
                      significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0, share=None):
     """IMU times after the innovation-based offset and drift (sessions of at most ``max_session_s``
     s of filtering: its cost is three forward passes on a session whose clock the earlier stages put
