@@ -246,3 +246,18 @@ def test_a_gyro_scale_error_is_refined_from_the_innovations_to_within_2x_nominal
     np.testing.assert_allclose(np.diag(M), -0.005 / 1.005, atol=1.5e-3)
     e, e0 = trajectory_errors(res.trajectory, truth), trajectory_errors(clean.trajectory, truth)
     assert e["orientation_deg"] < 1.5 * e0["orientation_deg"] and e["position_mm"] < 1.5 * e0["position_mm"]
+
+
+@pytest.mark.slow
+def test_the_fine_drift_is_applied_on_its_own_only_beyond_its_blocks_doubt():
+    # fault-free left-forehand seed 0 (6 strokes): the rotation's fine drift -271 +- 78 ppm (3.5 jackknife
+    # sigmas) rests on about 4 effective blocks (p 0.04): not applied, no drift named; 20 strokes (63 s, no
+    # innovation timing) +50 ppm: -65 +- 17 ppm on 10 effective blocks, applied and named
+    res = fuse(simulate_session(n_strokes=6, seed=0, player=player("left-forehand")))
+    fine = res.info["imu_time_offset"]["refinement"]
+    assert fine["drift_blocks_effective"] < 6 and fine["drift_p_value"] > 0.01
+    assert not [w for w in res.info["warnings"] if w["code"].startswith(("clock_drift", "time_offset"))]
+    rec = simulate_session(n_strokes=20, seed=0, player=player("left-forehand"))
+    res = fuse(_shifted_imu(rec, lambda t: t + 50e-6 * (t - t[0])))
+    w = [w for w in res.info["warnings"] if w["code"] == "clock_drift_applied"]
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(-50.0, abs=25.0)
