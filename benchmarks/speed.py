@@ -178,11 +178,17 @@ def fuse_in(tree: Path, rec_dir: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def startup() -> float:
+def startup() -> tuple:
+    """``(wall s, CPU s)`` of ``python -m strokelab --help`` in a fresh interpreter (CPU: user + system
+    of the child, from ``getrusage``)."""
+    import resource
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run([sys.executable, "-m", "strokelab", "--help"], env=env, check=True, capture_output=True)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def process_in(tree: Path, rec_dir: Path, out: Path, pycache: Path | None = None) -> float:
@@ -202,6 +208,107 @@ def process_in(tree: Path, rec_dir: Path, out: Path, pycache: Path | None = None
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
+_STAGES_CHILD = """
+import gc, importlib, json, sys, time
+start = time.process_time()
+import strokelab.pipeline as pipeline
+from strokelab.commands.process import GC_THRESHOLD
+cpu = {"imports": time.process_time() - start}
+def timed(key, fn):
+    def run(*a, **k):
+        c = time.process_time()
+        try:
+            return fn(*a, **k)
+        finally:
+            cpu[key] = cpu.get(key, 0.0) + time.process_time() - c
+    return run
+for name, fn in list(pipeline._RUNNERS.items()):
+    pipeline._RUNNERS[name] = timed(name, fn)
+for module, owner, attr, key in WRAPPED:
+    holder = importlib.import_module(module)
+    holder = getattr(holder, owner) if owner else holder
+    setattr(holder, attr, timed(key, getattr(holder, attr)))
+gc.set_threshold(*GC_THRESHOLD)
+pipeline.process(sys.argv[1], sys.argv[2], force=True)
+cpu["total"] = time.process_time() - start
+print(json.dumps(cpu))
+"""
+"""One in-process ``strokelab process`` (as the command runs it) with the CPU time of each stage and
+of the parts below wrapped, printed as JSON; ``imports``: the pipeline module and what it imports."""
+
+_WRAPPED = (("mocap.io", "Recording", "load", "load"),
+            ("mocap.optical", "", "optical_observations", "fuse: optical tracking"),
+            ("mocap.fusion", "", "fuse", "fuse: filter"),
+            ("mocap.fusion", "FusionResult", "save", "fuse: writing trajectory.csv, fusion.json"),
+            ("mocap.base", "", "write_csv", "segment: writing segments.csv, rejected.csv"),
+            ("segment.strokes", "StrokeSet", "save", "segment: writing strokes.npz"),
+            ("patterns.patternset", "PatternSet", "save", "learn: writing patterns.json"),
+            ("playback.robot", "Replay", "save", "replay: writing replay.csv, replay.json"),
+            ("strokelab.report", "", "_png", "report: figures drawn"),
+            ("strokelab.report", "", "write_text", "report: writing report.html"))
+"""(module, class or "", attribute, "stage: part") of the parts ``--process`` times inside the stages."""
+
+
+def stages_in(tree: Path, rec_dir: Path, out: Path) -> dict:
+    """CPU seconds per stage and part (:data:`_WRAPPED`) of one in-process pipeline run with the code
+    of ``tree`` (a child process, one thread)."""
+    import json
+    env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    code = f"WRAPPED = {_WRAPPED!r}\n" + _STAGES_CHILD
+    run = subprocess.run([sys.executable, "-c", code, str(rec_dir), str(out)], env=env, check=True,
+                         capture_output=True, text=True, cwd=str(tree))
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def _print_stages(best: dict, trees: list) -> None:
+    """The per-stage CPU table of ``--process`` (best of the rounds per row), trees side by side."""
+    from strokelab.pipeline import STAGES
+    names = list(best[trees[0][0]])
+    keys = ["imports", "load"] + [k for stage in STAGES for k in [stage] + [n for n in names
+                                                                             if n.startswith(stage + ":")]]
+    print("\nCPU by stage and part, in-process pipeline (s, best of the rounds per row; a part is inside its "
+          "stage):")
+    print(f"  {'':44s}" + "".join(f"{name:>10s}" for name, _ in trees))
+    for key in keys + ["total"]:
+        label = "  " + key.split(": ", 1)[1] if ": " in key else key
+        print(f"  {label:44s}" + "".join(f"{best[name].get(key, float('nan')):10.2f}" for name, _ in trees))
+    print(f"  {'writing, all the files above':44s}" + "".join(
+        f"{sum(v for k, v in best[name].items() if ': writing' in k):10.2f}" for name, _ in trees))
+
+
+def _process_session(args, tmp: Path) -> tuple:
+    """``(folder, duration s)`` of the recording ``--process`` runs on: ``--session`` as it is, or a
+    default session of ``--strokes`` simulated into ``tmp``."""
+    if args.session is not None:
+        from mocap.io import read_recording
+        imu = read_recording(args.session, skip=("truth", "strokes", "markers", "markers3d", "poses")).imu
+        return args.session, float(imu["t"].iloc[-1] - imu["t"].iloc[0])
+    rec = simulate_session(n_strokes=args.strokes, seed=0)
+    rec.save(tmp / "rec")
+    return tmp / "rec", float(rec.imu["t"].iloc[-1] - rec.imu["t"].iloc[0])
+
+
+def memory_main(args) -> int:
+    """``--memory``: peak resident memory of ``strokelab fuse`` on ``--session`` (benchmarks/memory.py's
+    fresh-process measurement), this tree and ``--compare`` interleaved, smallest of ``--rounds``."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from memory import TARGET_MB, measure
+    sys.path.pop(0)
+    trees = [("this", ROOT)] + ([("compare", args.compare.resolve())] if args.compare is not None else [])
+    best: dict[str, tuple] = {}
+    for _ in range(args.rounds):
+        for name, tree in trees:
+            mb, cpu = measure(tree, "fuse", args.session)
+            if name not in best or mb < best[name][0]:
+                best[name] = (mb, cpu)
+    print(f"session {args.session}: strokelab fuse peak RSS of the child, smallest of {args.rounds}")
+    for name, tree in trees:
+        mb, cpu = best[name]
+        print(f"  {name:8s} {tree}: {mb:7.0f} MB ({cpu:.1f} s CPU)    ≤ {TARGET_MB:.0f} MB "
+              f"({'met' if mb <= TARGET_MB else 'NOT met'})")
+    return 0
+
+
 def process_main(args) -> int:
     """``--process``: strokelab process end to end, this tree and ``--compare`` interleaved, best of the rounds."""
     import tempfile
@@ -209,12 +316,8 @@ def process_main(args) -> int:
         args.strokes = max(1, round(args.minutes * 60.0 / 3.05))
     trees = [("this", ROOT)] + ([("compare", args.compare)] if args.compare is not None else [])
     with tempfile.TemporaryDirectory(prefix="strokelab-process-") as tmp:
-        rec_dir = Path(tmp) / "rec"
-        rec = simulate_session(n_strokes=args.strokes, seed=0)
-        rec.save(rec_dir)
-        duration = float(rec.imu["t"].iloc[-1] - rec.imu["t"].iloc[0])
-        del rec
-        print(f"session: {args.strokes} strokes, {duration:.0f} s; strokelab process, CPU of the child process, "
+        rec_dir, duration = _process_session(args, Path(tmp))
+        print(f"session: {rec_dir}, {duration:.0f} s; strokelab process, CPU of the child process, "
               f"best of {args.rounds}; " + ("with bytecode (written by the warm-up run)" if args.bytecode else
                                             "bytecode as the environment has it"
                                             + (" (PYTHONDONTWRITEBYTECODE: the project compiled from source every run)"
@@ -223,11 +326,15 @@ def process_main(args) -> int:
         for name, tree in trees:                      # warm-up: numba's cache loaded (or compiled), not timed
             process_in(tree, rec_dir, Path(tmp) / f"out-{name}", caches[name])
         best: dict[str, float] = {}
+        parts: dict[str, dict] = {name: {} for name, _ in trees}
         for r in range(args.rounds):
             for name, tree in trees:
                 cpu = process_in(tree, rec_dir, Path(tmp) / f"out-{name}", caches[name])
                 best[name] = min(best.get(name, cpu), cpu)
+                for key, value in stages_in(tree, rec_dir, Path(tmp) / f"out-{name}").items():
+                    parts[name][key] = min(parts[name].get(key, value), value)
             print(f"  round {r + 1}: " + ", ".join(f"{n} {best[n]:.2f} s" for n, _ in trees), flush=True)
+    _print_stages(parts, trees)
     this = duration / best["this"]
     print(f"\nstrokelab process end to end, this tree ({ROOT}): {this:6.1f}× real time ({best['this']:.2f} s CPU)"
           f"    ≥ 60× ({'met' if this >= 60 else 'NOT met'})")
@@ -262,9 +369,17 @@ def main(argv=None) -> int:
     ap.add_argument("--bytecode", action="store_true", help="--process: the children read the bytecode their "
                     "warm-up run wrote (PYTHONPYCACHEPREFIX in a temporary folder), as after a pip install, even "
                     "where PYTHONDONTWRITEBYTECODE is set")
+    ap.add_argument("--session", type=Path, help="--process, --memory: this recording folder instead of a simulated "
+                    "session (e.g. the 60-minute one benchmarks/memory.py simulates once into /tmp)")
+    ap.add_argument("--memory", action="store_true", help="only the peak memory of strokelab fuse on --session "
+                    "(with --compare: side by side)")
     ap.add_argument("--player", default="default", help="simulated player (mocap.sim.PLAYERS) of the fuse session")
     ap.add_argument("--rig", type=Path, help="rig JSON (data/rigs/*.json) of the fuse session (default rig)")
     args = ap.parse_args(argv)
+    if args.memory:
+        if args.session is None:
+            ap.error("--memory needs --session (a long recording, e.g. python benchmarks/memory.py's)")
+        return memory_main(args)
     if args.process:
         return process_main(args)
     warnings.simplefilter("ignore")
@@ -318,7 +433,9 @@ def main(argv=None) -> int:
                 keep(f"ik {k} us", ik_us[k])
             play()
             keep("rally x", rally["factor"], low=False)
-        keep("startup s", startup())
+        wall, cpu = startup()
+        keep("startup s", wall)
+        keep("startup cpu s", cpu)
         if args.compare is not None:
             for name, tree in (("this", ROOT), ("compare", args.compare)):
                 child = fuse_in(tree, rec_dir)
@@ -334,7 +451,8 @@ def main(argv=None) -> int:
     _print_fuse(best, duration, numpy_loop, ok)
     if not args.fuse_only:
         _print_ik_and_rally(best, ik_us, ok)
-    print(f"strokelab --help start-up             {best['startup s']:7.2f} s    ≤ 1 s ({ok(best['startup s'] <= 1)})")
+    print(f"strokelab --help start-up             {best['startup s']:7.2f} s    ≤ 1 s ({ok(best['startup s'] <= 1)}); "
+          f"CPU {best['startup cpu s']:.2f} s")
     if args.compare is not None:
         _print_compare(best, duration, args.compare)
         tmp.cleanup()
