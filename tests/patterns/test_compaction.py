@@ -1,6 +1,7 @@
 """Curvature compaction (time-synchronised 6-D Douglas–Peucker)."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from patterns.compaction import compact_curve, compact_strokes
@@ -43,3 +44,33 @@ def test_stroke_compaction_reduces_and_concentrates_near_the_hit():
     f = c.frequency()
     assert f[0] == 1.0 and f[-1] == 1.0
     assert set(c.union) <= set(range(100))
+
+
+def _reference_compaction(t, y, tolerance, angle_scale=0.1):
+    """The Douglas-Peucker loop as it was written before (np.linalg.norm of the chord gaps)."""
+    z = np.concatenate([y[:, :3], angle_scale * y[:, 3:]], axis=1)
+    keep = np.zeros(len(t), dtype=bool)
+    keep[[0, len(t) - 1]] = True
+    stack = [(0, len(t) - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        u = (t[a + 1:b] - t[a]) / (t[b] - t[a])
+        dev = np.linalg.norm(z[a + 1:b] - (z[a] + u[:, None] * (z[b] - z[a])), axis=1)
+        j = int(np.argmax(dev))
+        if dev[j] > tolerance:
+            keep[a + 1 + j] = True
+            stack.extend([(a, a + 1 + j), (a + 1 + j, b)])
+    return np.flatnonzero(keep)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_kept_points_are_those_of_the_norm_based_loop(seed):
+    # the loop sums the squared gaps itself (speed, issue 18): the same deviations, bit for bit
+    rng = np.random.default_rng(seed)
+    for tol in (1e-4, 2e-3, 1e-2):
+        n = int(rng.integers(3, 400))
+        t = np.cumsum(rng.uniform(0.001, 0.02, n))
+        y = np.cumsum(rng.normal(0.0, 0.01, (n, 6)), axis=0)
+        assert np.array_equal(compact_curve(t, y, tol), _reference_compaction(t, y, tol))
