@@ -29,6 +29,16 @@ STREAM_COLUMNS = {
 }
 """Required columns of each stream role, in order (the ball stream's two forms: :mod:`mocap.io._ball`)."""
 
+def roles_except(*keep: str) -> tuple:
+    """The stream roles of :data:`STREAM_COLUMNS` other than ``keep``: ``skip`` for
+    :meth:`Recording.load` of a command that uses only the ``keep`` streams (e.g. ``roles_except()``
+    for one that reads the raw frames alone)."""
+    unknown = [r for r in keep if r not in STREAM_COLUMNS]
+    if unknown:
+        raise ValueError(f"unknown stream role {unknown[0]!r}")
+    return tuple(r for r in STREAM_COLUMNS if r not in keep)
+
+
 DEFAULT_FILES = {"imu": "imu.csv", "markers": "markers.csv", "markers3d": "markers3d.csv",
                  "poses": "poses.csv", "truth": "truth.csv", "strokes": "truth_strokes.csv", "ball": "ball.csv",
                  "ball2d": "ball2d.csv"}

@@ -28,7 +28,7 @@ def run(args) -> int:
     from mocap.base import write_csv
     from mocap.optical import BlobDetector, BlobTracker, detect_recording
     from mocap.base import InputError
-    from mocap.io import Recording
+    from mocap.io import Recording, roles_except
 
     from ..outputs import check_output_file
     from ..progress import progress_bar
@@ -47,7 +47,7 @@ def run(args) -> int:
     if args.window < 2:
         raise InputError("must be at least 2 px", field="--window")
     check_output_file(out / "markers.csv", args.force)
-    rec = Recording.load(rec_path)
+    rec = Recording.load(rec_path, skip=roles_except())     # the raw frames alone: no stream is read
     n_markers = max(1, len(rec.rig.paddle.markers))
     with progress_bar("detect", not args.quiet) as bar:
         frame = detect_recording(rec, lambda cam: BlobTracker(BlobDetector(threshold=thr), window=args.window,

@@ -40,7 +40,7 @@ def run(args) -> int:
     check_not_recording(args.out, args.recording)
     out = check_output_folder(args.out, args.force, OUTPUTS)
     with progress_bar("load", not args.quiet):
-        rec = Recording.load(args.recording, skip=("truth", "strokes"))   # streams fuse never uses
+        rec = Recording.load(args.recording, skip=("truth", "strokes", "ball", "ball2d"))   # streams fuse never uses
     with progress_bar("fuse", not args.quiet) as bar:
         result = fuse(rec, mode=args.mode, causal=args.causal, progress=bar)
     result.save(out, overwrite=args.force)

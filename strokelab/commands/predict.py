@@ -24,7 +24,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from mocap.base import atomic_path
-    from mocap.io import read_recording, write_csv
+    from mocap.io import read_recording, roles_except, write_csv
     from playback.ball import HIT_X, predict_recorded
     from playback.plots import plot_predictions
 
@@ -37,7 +37,7 @@ def run(args) -> int:
         raise InputError("must be >= 0 and not given with --hit-x", field="hit-before")
     check_not_recording(args.out, args.recording)
     check_output_folder(args.out, args.force, OUTPUTS)
-    rec = read_recording(args.recording)
+    rec = read_recording(args.recording, skip=roles_except("ball", "ball2d"))     # the ball streams alone
     ball = rec.streams.get("ball", rec.streams.get("ball2d"))
     if ball is None:
         raise InputError("has no ball stream (files.ball or files.ball2d in session.json)",

@@ -48,7 +48,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from mocap.base import InputError
-    from mocap.io import Recording
+    from mocap.io import Recording, roles_except
     from mocap.base import Trajectory
     from segment.stroke_model import choose_model, recording_placement
     from segment.train import segment_trajectory_with_model, segment_with_model
@@ -77,7 +77,7 @@ def run(args) -> int:
         out = Path(args.out)
         check_not_recording(out, path)
         check_output_folder(out, args.force, OUTPUTS)
-        rec = Recording.load(path)
+        rec = Recording.load(path, skip=roles_except(args.source))     # only the stream it segments
         model = choose_model(args.stroke_model, "imu" if args.source == "imu" else "pose",
                              recording_placement(rec.session))
         with progress_bar("segment", not args.quiet):
