@@ -28,6 +28,10 @@ log = logging.getLogger("strokelab")
 STAGES = ("fuse", "segment", "learn", "replay", "report")
 """Stage names, in the order they run."""
 
+REPORT_STREAMS = ("truth", "strokes", "ball", "ball2d")
+"""Streams only the report stage reads (truth.csv, truth_strokes.csv, the ball): read when it starts,
+not held through the other stages (truth.csv of an hour is ~160 MB in memory)."""
+
 
 MAX_STROKE_DURATION = 5.0
 """Longest plausible stroke (s): table-tennis strokes last 1–2 s (paper Fig. 8); longer "strokes" are
@@ -246,6 +250,8 @@ def _stage_report(ctx: Context) -> str:
     from .report import build_report
 
     # the report names the recording as the user knows it (not a staging folder it was built in)
+    if ctx.recording is not None:
+        ctx.recording = ctx.recording.with_streams(REPORT_STREAMS)
     rec = replace(ctx.recording, path=ctx.recording_path) if ctx.recording is not None else None
     path = build_report(ctx.work, recording=rec, detector=ctx.detector, observations=ctx.observations,
                         trajectory=ctx.trajectory, checked_observations=ctx.checked_observations,
@@ -302,7 +308,7 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
     if out.resolve() == recording.resolve() or recording.resolve() in out.resolve().parents:
         raise InputError("the output folder must not be inside the recording", file=out)
     with _bar(progress_factory, "load"):
-        rec = Recording.load(recording)
+        rec = Recording.load(recording, skip=REPORT_STREAMS)      # the report stage reads them itself
     outcomes = []
     relative = os.path.relpath(recording.resolve(), out.resolve())   # stays valid when both move together
     with atomic_dir(out, overwrite=force) as work, _long_lived() as settle:

@@ -7,7 +7,7 @@ writing is atomic (a temporary folder, then a rename). A recording is never modi
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -105,6 +105,19 @@ class Recording:
         roles not to read (:func:`~mocap.io.read_recording`)."""
         from ._reader import read_recording      # the reader imports this module
         return read_recording(path, skip)
+
+    def with_streams(self, roles) -> "Recording":
+        """This recording with the streams ``roles`` that its ``session.json`` names read from ``path``
+        too (those skipped when it was read, e.g. truth.csv, read only by the stage that uses them);
+        roles it already holds are kept as they are. ``streams`` stays in :data:`STREAM_COLUMNS` order.
+        Raises InputError on bad input, as :meth:`load`."""
+        wanted = [r for r in roles if r not in self.streams]
+        if not wanted or self.path is None:
+            return self
+        from ._reader import read_recording      # the reader imports this module
+        more = read_recording(self.path, skip=roles_except(*wanted)).streams
+        streams = {r: self.streams.get(r, more.get(r)) for r in STREAM_COLUMNS if r in self.streams or r in more}
+        return replace(self, streams=streams)
 
     def save(self, path: str | Path, overwrite: bool = False,
              extra: Callable[[Path], None] | None = None) -> Path:
