@@ -27,13 +27,19 @@ them alike); each figure is the best of the rounds, CPU time of this process (on
   its kernels loaded by a warm-up fuse first, neither timed), interleaved round by round with the
   rest, printed side by side as × real time and TREE / this time;
 * the **rally** (``--balls`` balls, default patterns) × real time by CPU;
-* **start-up**: ``python -m strokelab --help`` wall time in a fresh interpreter;
+* **start-up**: ``python -m strokelab --help`` wall time in a fresh interpreter, and its CPU time;
 * ``--process`` (alone): ``strokelab process`` end to end on the saved session, × real time by the
   CPU time of the child process (interpreter start-up and imports included), this tree and, with
   ``--compare TREE``, TREE, interleaved round by round after an untimed warm-up run each (numba's
   cache), best of ``--rounds``; target ≥ 60×. Where the environment sets ``PYTHONDONTWRITEBYTECODE``
   every run compiles the project's modules from source (≈ 0.3 s); ``--bytecode`` gives the children
-  the bytecode their warm-up run wrote, as a pip-installed strokelab has it.
+  the bytecode their warm-up run wrote, as a pip-installed strokelab has it. Then the CPU time of each
+  stage and of its parts (optical tracking, filter, the files each stage writes, the report's figures),
+  best of the rounds per row, from an in-process pipeline run per round and tree; ``--session DIR``:
+  that recording instead of a simulated one (e.g. the 60-minute session of benchmarks/memory.py);
+* ``--memory --session DIR`` (alone): the peak resident memory of ``strokelab fuse`` on DIR in a fresh
+  process (benchmarks/memory.py's measure), this tree and ``--compare``, smallest of ``--rounds``;
+  target ≤ 1 GB on a 60-minute session.
 
 ``--player NAME`` / ``--rig PATH``: the session of another simulated player (``mocap.sim.PLAYERS``) or
 rig (``data/rigs/*.json``) instead of the default one (fuse only; e.g. the short-session target on
@@ -355,7 +361,8 @@ def rally_run(patterns, balls: int):
     return out, play, game
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
+    """The command line of this benchmark."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strokes", type=int, default=10, help="strokes of the simulated session (50 = 160 s)")
     ap.add_argument("--minutes", type=float, default=0.0, help="a session of about this many minutes instead "
@@ -375,6 +382,11 @@ def main(argv=None) -> int:
                     "(with --compare: side by side)")
     ap.add_argument("--player", default="default", help="simulated player (mocap.sim.PLAYERS) of the fuse session")
     ap.add_argument("--rig", type=Path, help="rig JSON (data/rigs/*.json) of the fuse session (default rig)")
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = _parser()
     args = ap.parse_args(argv)
     if args.memory:
         if args.session is None:
