@@ -261,10 +261,15 @@ def _one_step(prob, p, q, dcam, r, k, limit):
     return d1, r1, sigma, cov
 
 
+NOISE_FLOOR_PX = 1e-3
+"""The least pixel noise (px) the adjustment assumes: noise-free (simulated) pixels would make the
+cameras' covariance zero and every increment infinitely significant."""
+
+
 def _noise_px(r):
     """Per-coordinate pixel noise (px) from residuals (K, 2): the median residual norm of a 2-D
-    Gaussian is σ·√(2 ln 2)."""
-    return float(np.median(row_norms(r))) / np.sqrt(2 * np.log(2))
+    Gaussian is σ·√(2 ln 2); at least :data:`NOISE_FLOOR_PX`."""
+    return max(float(np.median(row_norms(r))) / np.sqrt(2 * np.log(2)), NOISE_FLOOR_PX)
 
 
 def _observations(obs, free, max_frames=None, min_views=2, min_observations=5):
@@ -331,7 +336,7 @@ def refine_extrinsics(rig, obs, free, max_frames: int | None = None, iterations:
     p0, q0 = np.asarray(obs.p, float)[frames], quat.normalize(np.asarray(obs.q, float)[frames])
     zero = np.zeros((len(free), 6))
     # the stated cameras, poses adjusted: the reference cost (a robust threshold from its residuals)
-    k = huber_sigmas * max(_noise_px(prob.residuals(p0, q0, zero)), 1e-3)
+    k = huber_sigmas * _noise_px(prob.residuals(p0, q0, zero))
     p, q, _, r0 = _adjust(prob, p0, q0, zero, k, False, iterations)
     cost0 = _cost(r0, k)
     step = _one_step(prob, p, q, zero, r0, k, score_test) if score_test is not None else None

@@ -47,6 +47,15 @@ def test_bundle_adjustment_recovers_the_camera_exactly_from_noise_free_labels():
     assert out["rms_px_refined"] < 1e-4 < out["rms_px_stated"]
 
 
+def test_the_one_step_check_of_noise_free_pixels_assumes_the_noise_floor():
+    rec = simulate_session(n_strokes=2, seed=1, pixel_noise=0.0)      # IMU noise, exact pixels
+    obs = optical_observations(rec)
+    for score_test in (None, 25.0):                                     # both were: singular matrix
+        out = refine_extrinsics(rec.rig, obs, [1], score_test=score_test)
+        assert out["sigma_px"] == pytest.approx(1e-3)
+        assert np.isfinite(out["significance"][1]) and np.isfinite(out["chi2_gain"])
+
+
 def test_bundle_adjustment_finds_nothing_significant_in_a_correct_rig(session):
     rec, _, _ = session
     out = refine_extrinsics(rec.rig, optical_observations(rec), [1])
