@@ -28,7 +28,7 @@ from ._jsonio import read_json_object
 from ._ball import ROLE_FORMS, read_ball
 from ._pixels import check_pixel_stream
 from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate
-from ._recording import STREAM_COLUMNS, Recording
+from ._recording import OPTICAL_ROLES, STREAM_COLUMNS, Recording
 from ._rig import Rig
 from ._csv import (all_or_none_empty, first_true, read_csv, require_finite, require_increasing, require_integers,
                    require_unit_quaternions)
@@ -38,7 +38,6 @@ SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json
 """JSON Schema (draft 2020-12) of session.json, shipped as package data."""
 FORMAT_NAME = "strokelab-recording"
 FORMAT_VERSION = 1
-OPTICAL_ROLES = ("markers", "markers3d", "poses")
 BALL_ROLES = tuple(ROLE_FORMS)
 """The ball stream's roles: ``ball`` (ball.csv, 3-D points), ``ball2d`` (ball2d.csv, pixels per camera)."""
 GRAVITY_RANGE = (9.5, 10.1)

@@ -29,6 +29,10 @@ STREAM_COLUMNS = {
 }
 """Required columns of each stream role, in order (the ball stream's two forms: :mod:`mocap.io._ball`)."""
 
+OPTICAL_ROLES = ("markers", "markers3d", "poses")
+"""The optical stream roles (2-D marker pixels, 3-D marker positions, paddle poses)."""
+
+
 def roles_except(*keep: str) -> tuple:
     """The stream roles of :data:`STREAM_COLUMNS` other than ``keep``: ``skip`` for
     :meth:`Recording.load` of a command that uses only the ``keep`` streams (e.g. ``roles_except()``
@@ -79,7 +83,7 @@ class Recording:
     @property
     def optical_kind(self) -> str | None:
         """Which optical stream is present: ``markers``, ``markers3d``, ``poses`` or None."""
-        for role in ("markers", "markers3d", "poses"):
+        for role in OPTICAL_ROLES:
             if role in self.streams:
                 return role
         return None
@@ -267,7 +271,7 @@ trajectory there is the IMU's dead reckoning (a cut-short file, a tracker stoppe
 def _coverage_warnings(out: dict) -> list:
     """Warnings of :func:`summarize` for an optical stream that starts or ends far from the IMU's."""
     imu = out["streams"].get("imu")
-    optical = next((r for r in ("markers", "markers3d", "poses") if r in out["streams"]), None)
+    optical = next((r for r in OPTICAL_ROLES if r in out["streams"]), None)
     if imu is None or optical is None or imu["t_start"] is None:
         return []
     spans = list(out["cameras"].values()) if optical == "markers" else [out["streams"][optical]]

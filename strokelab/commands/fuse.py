@@ -32,7 +32,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from mocap.fusion import fuse
-    from mocap.io import Recording
+    from mocap.io import OPTICAL_ROLES, Recording, roles_except
 
     from ..outputs import check_output_folder
     from ..progress import progress_bar
@@ -40,7 +40,7 @@ def run(args) -> int:
     check_not_recording(args.out, args.recording)
     out = check_output_folder(args.out, args.force, OUTPUTS)
     with progress_bar("load", not args.quiet):
-        rec = Recording.load(args.recording, skip=("truth", "strokes", "ball", "ball2d"))   # streams fuse never uses
+        rec = Recording.load(args.recording, skip=roles_except("imu", *OPTICAL_ROLES))   # the streams fuse uses alone
     with progress_bar("fuse", not args.quiet) as bar:
         result = fuse(rec, mode=args.mode, causal=args.causal, progress=bar)
     result.save(out, overwrite=args.force)
