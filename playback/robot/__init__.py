@@ -12,7 +12,7 @@ from ._arm import (ARM_COLLISION_LINKS, BODY_LINKS, DEFAULT_BASE_ORIENTATION, DE
                    PADDLE_LINK, Arm, rotation_error)
 from ._lagrangian import LagrangianNetwork, weighted_least_norm
 from ._weighting import BodyCollisionWeighting, JointLimitWeighting, Weighting
-from ._distance import CollisionShapes, core_distance, gjk_scratch
+from ._distance import CollisionShapes, core_distance, core_penetration, gjk_scratch
 from ._ik import READY_POSE, ControlStep, IKController, IKResult, TrackState
 from ._pose import PoseEvaluation, TaskStep
 from ._dynamics import simulate_dynamics, windowed_dynamics
@@ -29,7 +29,7 @@ from ._render import DEFAULT_CAMERA, Renderer, render_stills, still_indices, wri
 __all__ = ["PybulletClient", "ARM_COLLISION_LINKS", "BODY_LINKS", "DEFAULT_BASE_ORIENTATION",
            "DEFAULT_BASE_POSITION", "DEFAULT_URDF", "PADDLE_LINK", "Arm", "rotation_error",
            "LagrangianNetwork", "weighted_least_norm", "BodyCollisionWeighting", "JointLimitWeighting",
-           "CollisionShapes", "core_distance", "gjk_scratch",
+           "CollisionShapes", "core_distance", "core_penetration", "gjk_scratch",
            "Weighting", "READY_POSE", "ControlStep", "IKController", "IKResult", "PoseEvaluation", "TaskStep",
            "TrackState",
            "simulate_dynamics", "windowed_dynamics", "REPLAY_COLUMNS", "KinematicPlan", "Replay", "clip_to_workspace",

@@ -272,10 +272,11 @@ class Arm(PybulletClient):
         assert (b.frame == -1).all(), "the body links must not move with the arm"
         self.shape_arrays = (a.link, a.frame, a.start, a.vertices, a.radius, a.center, a.bound,
                              np.asarray(self.arm_link_indices, dtype=np.int64), b.start, b.vertices, b.radius, b.center,
-                             b.bound, np.empty((len(a.vertices) + len(a.link), 3)), *gjk_scratch())
+                             b.bound, np.empty((len(a.vertices) + len(a.link) + len(a.axes), 3)), *gjk_scratch(),
+                             a.axis_start, a.faces, a.axes, b.axis_start, b.faces, b.axes)
         """The arguments of :func:`~playback.robot._distance.body_witnesses` after ``M``: 13 shape arrays
-        before ``max_distance``, 3 scratch arrays after the outputs (None when the URDF has a collision
-        geometry the compiled distances do not model: pybullet answers every query)."""
+        before ``max_distance``, 3 scratch arrays and 6 axis arrays after the outputs (None when the URDF
+        has a collision geometry the compiled distances do not model: pybullet answers every query)."""
 
     def body_witnesses(self, M, max_distance: float, out) -> int:
         """:meth:`body_contacts` from the arm's own collision geometry (compiled,
@@ -283,8 +284,9 @@ class Arm(PybulletClient):
 
         ``out`` = (k, local, N, body, d, P) arrays of at least 4 rows, filled in for the C links found:
         moved-by counts, arm point in its link frame, unit normal body → arm, body point, distance (m),
-        arm point (table frame).  Returns C, or −1 when a pair's cores overlap or the shapes are not
-        modelled (``shape_arrays`` None): ask pybullet.
+        arm point (table frame).  Returns C, or −1 when a pair's penetration has no unique answer
+        (:func:`~playback.robot._distance.core_penetration`) or the shapes are not modelled
+        (``shape_arrays`` None): ask pybullet.
         """
         s = self.shape_arrays
         if s is None:
@@ -496,7 +498,7 @@ class Arm(PybulletClient):
 
         ``q`` (7,) joint angles (rad), or None for pybullet's current joint state.  ``distances``:
         "compiled" from the arm's collision shapes (:meth:`body_witnesses`; pybullet's distances to
-        within 50 µm, pybullet itself where two shapes' cores overlap), "pybullet" from
+        within 50 µm, pybullet itself where a penetration has no unique answer), "pybullet" from
         :meth:`body_contacts` (which also places the pybullet model at ``q``).
         """
         if distances == "compiled":
@@ -512,8 +514,8 @@ class Arm(PybulletClient):
 
     def body_distances(self, Q, max_distance: float = 1.0) -> np.ndarray:
         """:meth:`body_distance` of each posture ``Q`` (N, 7) (rad), shape (N,) m, in one compiled call
-        (:func:`~playback.robot._batch.body_distances`; the same numbers). Rows whose shapes' cores
-        overlap are asked of pybullet (:meth:`body_contacts`, which places the model there)."""
+        (:func:`~playback.robot._batch.body_distances`; the same numbers). Rows whose penetration has
+        no unique answer are asked of pybullet (:meth:`body_contacts`, which places the model there)."""
         Q = np.ascontiguousarray(Q, dtype=float).reshape(-1, self.n_joints)
         out = np.empty(len(Q))
         s = self.shape_arrays

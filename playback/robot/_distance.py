@@ -14,8 +14,11 @@ The shapes are those pybullet builds from the URDF, so the distances are pybulle
 Every core is a polytope given by its vertices, so GJK on the cores (Gilbert–Johnson–Keerthi, the
 closest point of each simplex by its sub-simplices) ends at the exact closest features; the
 distance is the cores' distance less both radii (negative = penetration of the swept parts).
-Cores that touch or overlap (deep penetration) are not handled: the query reports failure and the
-caller asks pybullet.  Frames: table frame, m.
+Where the cores touch or overlap (deep penetration) it is minus their exact penetration depth less
+both radii (:func:`core_penetration`, by the axes of the cores' faces and edge pairs; pybullet's EPA
+on the swept shapes approximates the same depth); only where that answer is not unique (two equally
+shallow directions, or face–face, face–edge or parallel-edge deepest features) does the query report
+failure and the caller ask pybullet.  Frames: table frame, m.
 """
 from __future__ import annotations
 
@@ -34,23 +37,39 @@ CYLINDER_POINTS = 32
 """Points per cap of pybullet's convex hull of a URDF cylinder."""
 
 
-def _core(geometry: ET.Element) -> tuple[np.ndarray, float]:
-    """Core vertices (V, 3) in the collision frame and the sweep radius (m) of a URDF ``<geometry>``."""
+def _unique_directions(D) -> np.ndarray:
+    """Unit rows of ``D`` (K, 3), each kept once up to sign, shape (K', 3)."""
+    out = []
+    for d in np.asarray(D, dtype=float).reshape(-1, 3):
+        d = d / np.linalg.norm(d)
+        if all(np.linalg.norm(np.cross(d, e)) > 1e-9 for e in out):
+            out.append(d)
+    return np.array(out).reshape(-1, 3)
+
+
+def _core(geometry: ET.Element) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """Core of a URDF ``<geometry>`` in the collision frame: vertices (V, 3), the sweep radius (m),
+    and the directions (unit, once up to sign) of the core's face normals (F, 3) and edges (E, 3)
+    (none for a point, one edge for a segment), for :func:`core_penetration`."""
     g = geometry[0]
+    axes3, none = np.eye(3), np.zeros((0, 3))
     if g.tag == "box":
         h = np.array([float(x) for x in g.get("size").split()]) / 2.0 - MARGIN
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-        return corners * h, MARGIN
+        return corners * h, MARGIN, axes3, axes3
     if g.tag == "sphere":
-        return np.zeros((1, 3)), float(g.get("radius"))
+        return np.zeros((1, 3)), float(g.get("radius")), none, none
     if g.tag == "capsule":
         half = float(g.get("length")) / 2.0
-        return np.array([[0.0, 0.0, -half], [0.0, 0.0, half]]), float(g.get("radius"))
+        return np.array([[0.0, 0.0, -half], [0.0, 0.0, half]]), float(g.get("radius")), none, axes3[2:]
     if g.tag == "cylinder":
         r, half = float(g.get("radius")), float(g.get("length")) / 2.0
         a = 2.0 * np.pi * np.arange(CYLINDER_POINTS) / CYLINDER_POINTS
         ring = np.stack([r * np.sin(a), r * np.cos(a)], axis=1)
-        return np.vstack([np.column_stack([ring, np.full(len(a), z)]) for z in (half, -half)]), MARGIN
+        side = np.column_stack([np.roll(ring, -1, axis=0) - ring, np.zeros(len(a))])   # cap edges
+        faces = np.vstack([axes3[2:], np.cross(side, axes3[2])])                     # caps, sides
+        return (np.vstack([np.column_stack([ring, np.full(len(a), z)]) for z in (half, -half)]), MARGIN,
+                _unique_directions(faces), _unique_directions(np.vstack([axes3[2:], side])))
     raise ValueError(f"collision geometry {g.tag!r} is not supported")
 
 
@@ -84,6 +103,13 @@ class CollisionShapes:
         Centroid of the core vertices, in the shape's frame (m).
     bound : ndarray, shape (S,)
         Largest distance of a core vertex from ``center`` (m; for culling).
+    axis_start : ndarray, shape (S + 1,)
+        Shape s has the directions ``axes[axis_start[s]:axis_start[s+1]]``: first its ``faces[s]``
+        face normals, then its edge directions (:func:`core_penetration`).
+    faces : ndarray, shape (S,)
+        Number of face normals of each shape.
+    axes : ndarray, shape (D, 3)
+        Unit face normals and edge directions of the cores, in the shapes' frames.
     """
 
     link: np.ndarray
@@ -93,6 +119,9 @@ class CollisionShapes:
     radius: np.ndarray
     center: np.ndarray
     bound: np.ndarray
+    axis_start: np.ndarray
+    faces: np.ndarray
+    axes: np.ndarray
 
     @classmethod
     def from_urdf(cls, path, links) -> "CollisionShapes":
@@ -100,10 +129,10 @@ class CollisionShapes:
         link frame (4, 4) in that frame)}, in the order given."""
         root = ET.parse(path).getroot()
         by_name = {el.get("name"): el for el in root.findall("link")}
-        link, frame, verts, radius, center, bound = [], [], [], [], [], []
+        link, frame, verts, radius, center, bound, faces, axes = [], [], [], [], [], [], [], []
         for index, (name, f, T_link) in links.items():
             for col in by_name[name].findall("collision"):
-                V, r = _core(col.find("geometry"))
+                V, r, F, E = _core(col.find("geometry"))
                 T = T_link @ _origin(col.find("origin"))
                 V = V @ T[:3, :3].T + T[:3, 3]
                 link.append(index)
@@ -112,9 +141,13 @@ class CollisionShapes:
                 radius.append(r)
                 center.append(V.mean(axis=0))
                 bound.append(float(np.linalg.norm(V - center[-1], axis=1).max()))
+                faces.append(len(F))
+                axes.append(np.vstack([F, E]) @ T[:3, :3].T)
         start = np.concatenate([[0], np.cumsum([len(v) for v in verts])]).astype(np.int64)
+        axis_start = np.concatenate([[0], np.cumsum([len(a) for a in axes])]).astype(np.int64)
         return cls(np.array(link, dtype=np.int64), np.array(frame, dtype=np.int64), start, np.vstack(verts),
-                   np.array(radius), np.array(center), np.array(bound))
+                   np.array(radius), np.array(center), np.array(bound), axis_start,
+                   np.array(faces, dtype=np.int64), np.vstack(axes).reshape(-1, 3))
 
 
 # ----------------------------------------------------------------------------- GJK
@@ -270,6 +303,147 @@ def core_distance(VA, a0, a1, VB, b0, b1, v0, pa, pb, scratch, iscratch):
     return math.sqrt(vv)
 
 
+# ----------------------------------------------------------------------------- penetration
+PENETRATION_TIE = 1e-7
+"""Two penetration directions whose depths are this close (m) are a tie: the answer is not unique."""
+FEATURE_TOL = 1e-9
+"""Vertices this close (m) to a support plane belong to the supporting feature."""
+
+
+@njit(cache=True)
+def _axis_overlap(VA, a0, a1, VB, b0, b1, nx, ny, nz):
+    """Overlap (m) of the projections of VA[a0:a1] and VB[b0:b1] on the unit axis (nx, ny, nz) and
+    its sign s: the hulls overlap by ``max A·sn − min B·sn`` along ``s n`` (s = ±1, the smaller)."""
+    amax = bmax = -np.inf
+    amin = bmin = np.inf
+    for i in range(a0, a1):
+        p = VA[i, 0] * nx + VA[i, 1] * ny + VA[i, 2] * nz
+        amax, amin = max(amax, p), min(amin, p)
+    for i in range(b0, b1):
+        p = VB[i, 0] * nx + VB[i, 1] * ny + VB[i, 2] * nz
+        bmax, bmin = max(bmax, p), min(bmin, p)
+    if amax - bmin <= bmax - amin:
+        return amax - bmin, 1.0
+    return bmax - amin, -1.0
+
+
+@njit(cache=True)
+def _candidate(k, AA, fa0, fa1, fa2, AB, fb0, fb1, fb2, n):
+    """Candidate axis k of :func:`core_penetration` into ``n`` (3,): the face normals of A, those of
+    B, then the (normalised) cross products of an edge of A and one of B; False if parallel edges."""
+    nfa, nfb, neb = fa1 - fa0, fb1 - fb0, fb2 - fb1
+    if k < nfa:
+        n[:] = AA[fa0 + k]
+        return True
+    if k < nfa + nfb:
+        n[:] = AB[fb0 + k - nfa]
+        return True
+    i, j = divmod(k - nfa - nfb, neb)
+    u, v = AA[fa1 + i], AB[fb1 + j]
+    n[0] = u[1] * v[2] - u[2] * v[1]
+    n[1] = u[2] * v[0] - u[0] * v[2]
+    n[2] = u[0] * v[1] - u[1] * v[0]
+    nn = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    if nn < 1e-12:
+        return False
+    n /= nn
+    return True
+
+
+@njit(cache=True)
+def _feature(V, a, b, nx, ny, nz, top, sign, idx):
+    """Vertices of V[a:b] within :data:`FEATURE_TOL` of the support plane ``sign · V·n = top``: their
+    count, the first two indices into ``idx`` (2,)."""
+    c = 0
+    for i in range(a, b):
+        if sign * (V[i, 0] * nx + V[i, 1] * ny + V[i, 2] * nz) >= top - FEATURE_TOL:
+            if c < 2:
+                idx[c] = i
+            c += 1
+    return c
+
+
+@njit(cache=True)
+def core_penetration(VA, a0, a1, AA, fa0, fa1, fa2, VB, b0, b1, AB, fb0, fb1, fb2, pa, pb, nrm, n, idx):
+    """Penetration depth (m) of the overlapping convex hulls of VA[a0:a1] and VB[b0:b1], exactly:
+    the smallest overlap of their projections over the axes that can be a face normal of their
+    Minkowski difference (the face normals AA[fa0:fa1], AB[fb0:fb1] and the cross products of the
+    edge directions AA[fa1:fa2], AB[fb1:fb2]; any other axis overlaps no less).
+
+    Writes the deepest points ``pa`` (in A) and ``pb`` (in B), ``pa − pb = depth · (−nrm)``, and
+    ``nrm`` (3,) the unit direction B → A that separates them fastest.  Returns −1.0 where the answer
+    is not unique (another axis within :data:`PENETRATION_TIE`, or the deepest features are two faces,
+    a face and an edge, or parallel edges).  Scratch: ``n`` (3,) float, ``idx`` (2,) int.
+    """
+    K = (fa1 - fa0) + (fb1 - fb0) + (fa2 - fa1) * (fb2 - fb1)
+    best, bk, bs = np.inf, -1, 1.0
+    for k in range(K):
+        if _candidate(k, AA, fa0, fa1, fa2, AB, fb0, fb1, fb2, n):
+            h, s = _axis_overlap(VA, a0, a1, VB, b0, b1, n[0], n[1], n[2])
+            if h < best:
+                best, bk, bs = h, k, s
+    if bk < 0:
+        return -1.0
+    _candidate(bk, AA, fa0, fa1, fa2, AB, fb0, fb1, fb2, nrm)
+    nrm *= bs                                   # for now the axis A → B along which they overlap least
+    for k in range(K):                          # a tie: a different axis as shallow
+        if k != bk and _candidate(k, AA, fa0, fa1, fa2, AB, fb0, fb1, fb2, n):
+            h, s = _axis_overlap(VA, a0, a1, VB, b0, b1, n[0], n[1], n[2])
+            if h <= best + PENETRATION_TIE and s * (n[0] * nrm[0] + n[1] * nrm[1] + n[2] * nrm[2]) < 1.0 - 1e-9:
+                return -1.0
+    nx, ny, nz = nrm[0], nrm[1], nrm[2]
+    top = -np.inf
+    for i in range(a0, a1):
+        top = max(top, VA[i, 0] * nx + VA[i, 1] * ny + VA[i, 2] * nz)
+    na = _feature(VA, a0, a1, nx, ny, nz, top, 1.0, idx)
+    ia0, ia1 = idx[0], idx[1]
+    top = -np.inf
+    for i in range(b0, b1):
+        top = max(top, -(VB[i, 0] * nx + VB[i, 1] * ny + VB[i, 2] * nz))
+    nb = _feature(VB, b0, b1, nx, ny, nz, top, -1.0, idx)
+    if na == 1:
+        for r in range(3):
+            pa[r] = VA[ia0, r]
+            pb[r] = pa[r] - best * nrm[r]
+    elif nb == 1:
+        for r in range(3):
+            pb[r] = VB[idx[0], r]
+            pa[r] = pb[r] + best * nrm[r]
+    elif na != 2 or nb != 2 or not _edge_edge(VA, ia0, ia1, VB, idx[0], idx[1], pa, pb):
+        return -1.0
+    err = 0.0
+    for r in range(3):
+        err += (pa[r] - pb[r] - best * nrm[r]) ** 2
+        nrm[r] = -nrm[r]
+    if err > PENETRATION_TIE * PENETRATION_TIE:
+        return -1.0
+    return max(best, 0.0)
+
+
+@njit(cache=True)
+def _edge_edge(VA, i0, i1, VB, j0, j1, pa, pb):
+    """Closest points ``pa`` on the segment VA[i0]VA[i1] and ``pb`` on VB[j0]VB[j1] of their lines;
+    False if the lines are parallel or a point falls outside its segment."""
+    a = b = e = c = f = 0.0
+    for r in range(3):
+        d1, d2, w = VA[i1, r] - VA[i0, r], VB[j1, r] - VB[j0, r], VA[i0, r] - VB[j0, r]
+        a += d1 * d1
+        b += d1 * d2
+        e += d2 * d2
+        c += d1 * w
+        f += d2 * w
+    den = a * e - b * b
+    if den <= 1e-12 * a * e:
+        return False
+    s, t = (b * f - c * e) / den, (a * f - b * c) / den
+    if min(s, t) < -1e-9 or max(s, t) > 1.0 + 1e-9:
+        return False
+    for r in range(3):
+        pa[r] = VA[i0, r] + s * (VA[i1, r] - VA[i0, r])
+        pb[r] = VB[j0, r] + t * (VB[j1, r] - VB[j0, r])
+    return True
+
+
 def gjk_scratch() -> tuple[np.ndarray, np.ndarray]:
     """Scratch arrays of :func:`core_distance`: floats (18, 4) and ints (3, 4)."""
     return np.zeros((18, 4)), np.zeros((3, 4), dtype=np.int64)
@@ -278,7 +452,8 @@ def gjk_scratch() -> tuple[np.ndarray, np.ndarray]:
 @njit(cache=True)
 def body_witnesses(M, arm_link, arm_frame, arm_start, arm_vertices, arm_radius, arm_center, arm_bound, links,
                    body_start, body_vertices, body_radius, body_center, body_bound, reach, wk, wlocal, wN, wbody,
-                   wd, wP, world, scratch, iscratch):
+                   wd, wP, world, scratch, iscratch, arm_axis_start, arm_faces, arm_axes, body_axis_start, body_faces,
+                   body_axes):
     """The nearest body point of each arm link (``links`` (L,), pybullet indices) within ``reach``
     (m), as :meth:`~playback.robot.Arm.body_contacts` gives them, and their witness points.
 
@@ -286,12 +461,13 @@ def body_witnesses(M, arm_link, arm_frame, arm_start, arm_vertices, arm_radius, 
     (n, 4, 4) (table frame); body shapes (``body_*``) are in the table frame.  For the C links found,
     rows 0…C−1 of the outputs: ``wk`` moved-by counts (frame + 1), ``wd`` distances (m), ``wP`` the
     point on the arm (3,), ``wN`` the unit normal body → arm, ``wlocal`` the arm point in its link
-    frame, ``wbody`` the point on the body (``wP − wd wN``); ``world`` is scratch (≥ arm vertices, 3).
-    Returns C, or −1 if a pair's cores overlap (penetration deeper than the swept radii: ask pybullet).
+    frame, ``wbody`` the point on the body (``wP − wd wN``); ``world`` is scratch (≥ arm vertices +
+    shapes + axes, 3).  Where a pair's cores overlap (penetration deeper than the swept radii) the
+    depth is :func:`core_penetration`'s.  Returns C, or −1 if that answer is not unique (ask pybullet).
     """
     S = arm_link.shape[0]
     V = arm_vertices.shape[0]
-    for s in range(S):                      # arm cores and their centroids in the table frame
+    for s in range(S):                      # arm cores, centroids and axes in the table frame
         T = M[arm_frame[s]]
         for v in range(arm_start[s], arm_start[s + 1]):
             for r in range(3):
@@ -300,9 +476,13 @@ def body_witnesses(M, arm_link, arm_frame, arm_start, arm_vertices, arm_radius, 
         for r in range(3):
             world[V + s, r] = T[r, 0] * arm_center[s, 0] + T[r, 1] * arm_center[s, 1] \
                 + T[r, 2] * arm_center[s, 2] + T[r, 3]
+        for v in range(arm_axis_start[s], arm_axis_start[s + 1]):
+            for r in range(3):
+                world[V + S + v, r] = T[r, 0] * arm_axes[v, 0] + T[r, 1] * arm_axes[v, 1] + T[r, 2] * arm_axes[v, 2]
     pa = np.empty(3)
     pb = np.empty(3)
     v0 = np.empty(3)
+    nrm = np.empty(3)
     C = 0
     for li in range(links.shape[0]):
         best = np.inf
@@ -321,8 +501,17 @@ def body_witnesses(M, arm_link, arm_frame, arm_start, arm_vertices, arm_radius, 
                 if gap >= reach or gap >= best:     # a lower bound of the distance
                     continue
                 dc = core_distance(world, a0, a1, body_vertices, b0, b1, v0, pa, pb, scratch, iscratch)
-                if dc < 0.0:
-                    return -1
+                if dc < 0.0:                        # overlapping cores: minus the penetration depth
+                    x0, x1 = V + S + arm_axis_start[s], V + S + arm_axis_start[s + 1]
+                    y0, y1 = body_axis_start[b], body_axis_start[b + 1]
+                    dc = -core_penetration(world, a0, a1, world, x0, x0 + arm_faces[s], x1, body_vertices, b0, b1,
+                                           body_axes, y0, y0 + body_faces[b], y1, pa, pb, nrm, scratch[16, :3],
+                                           iscratch[2, :2])
+                    if dc > 0.0:
+                        return -1
+                else:
+                    for r in range(3):
+                        nrm[r] = (pa[r] - pb[r]) / dc
                 d = dc - arm_radius[s] - body_radius[b]
                 if d < reach and d < best:
                     best = d
@@ -331,9 +520,8 @@ def body_witnesses(M, arm_link, arm_frame, arm_start, arm_vertices, arm_radius, 
                     wk[C] = f + 1
                     wd[C] = d
                     for r in range(3):
-                        n = (pa[r] - pb[r]) / dc
-                        wN[C, r] = n
-                        wP[C, r] = pa[r] - arm_radius[s] * n
+                        wN[C, r] = nrm[r]
+                        wP[C, r] = pa[r] - arm_radius[s] * nrm[r]
         if found:
             T = M[wk[C] - 1]
             for r in range(3):

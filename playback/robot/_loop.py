@@ -20,7 +20,8 @@ def _no_shapes() -> tuple:
     """Stand-in :attr:`~playback.robot.Arm.shape_arrays` (one empty shape each) for an arm without them."""
     i, f = np.zeros(1, dtype=np.int64), np.zeros(1)
     return (i, i, np.zeros(2, dtype=np.int64), np.zeros((1, 3)), f, np.zeros((1, 3)), f, i,
-            np.zeros(2, dtype=np.int64), np.zeros((1, 3)), f, np.zeros((1, 3)), f, np.zeros((2, 3)), *gjk_scratch())
+            np.zeros(2, dtype=np.int64), np.zeros((1, 3)), f, np.zeros((1, 3)), f, np.zeros((2, 3)), *gjk_scratch(),
+            np.zeros(2, dtype=np.int64), i, np.zeros((0, 3)), np.zeros(2, dtype=np.int64), i, np.zeros((0, 3)))
 
 
 class CompiledLoop:

@@ -81,8 +81,8 @@ def control_loop(i, q, P_des, R_des, FF, H, axes_local, tip, lower, upper, lo, h
     a step this loop leaves to Python; returns that step's index.
 
     Left to Python (nothing of that step is committed): a pybullet body query (compiled queries
-    off, or cores overlapping), a rotation error beyond 3 rad, a failed Cholesky, a non-finite
-    velocity.  Joint clamping and velocity limiting are :func:`~playback.robot._limiting.limit_velocities`
+    off, or a penetration without a unique answer), a rotation error beyond 3 rad, a failed
+    Cholesky, a non-finite velocity.  Joint clamping and velocity limiting are :func:`~playback.robot._limiting.limit_velocities`
     (``vmax`` (n,) the velocity limits, rad/s; ``clamp_u`` (n,), ``clamp_v`` (m,), ``clamp_n`` (1,) the
     reduced problems' network state, updated in place).  ``q`` (n,) is
     the current joint vector (updated in place); ``P_des`` (N, 3), ``R_des`` (N, 3, 3), ``FF`` (N, 6)

@@ -108,7 +108,7 @@ class BodyCollisionWeighting:
         d_c (m): below this distance P continues linearly (module docstring).
     distances : {"compiled", "pybullet"}
         Closest points from the compiled GJK on the arm's collision shapes
-        (:meth:`~playback.robot.Arm.body_witnesses`; pybullet where two shapes' cores overlap) or
+        (:meth:`~playback.robot.Arm.body_witnesses`; pybullet where a penetration has no unique answer) or
         from pybullet ``getClosestPoints`` (:meth:`~playback.robot.Arm.body_contacts`) at every query.
 
     Attributes
