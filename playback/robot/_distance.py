@@ -467,7 +467,7 @@ def body_witnesses(M, arm_link, arm_frame, arm_start, arm_vertices, arm_radius, 
     """
     S = arm_link.shape[0]
     V = arm_vertices.shape[0]
-    for s in range(S):                      # arm cores, centroids and axes in the table frame
+    for s in range(S):                      # arm cores and their centroids in the table frame
         T = M[arm_frame[s]]
         for v in range(arm_start[s], arm_start[s + 1]):
             for r in range(3):
@@ -476,9 +476,6 @@ def body_witnesses(M, arm_link, arm_frame, arm_start, arm_vertices, arm_radius, 
         for r in range(3):
             world[V + s, r] = T[r, 0] * arm_center[s, 0] + T[r, 1] * arm_center[s, 1] \
                 + T[r, 2] * arm_center[s, 2] + T[r, 3]
-        for v in range(arm_axis_start[s], arm_axis_start[s + 1]):
-            for r in range(3):
-                world[V + S + v, r] = T[r, 0] * arm_axes[v, 0] + T[r, 1] * arm_axes[v, 1] + T[r, 2] * arm_axes[v, 2]
     pa = np.empty(3)
     pb = np.empty(3)
     v0 = np.empty(3)
@@ -503,6 +500,11 @@ def body_witnesses(M, arm_link, arm_frame, arm_start, arm_vertices, arm_radius, 
                 dc = core_distance(world, a0, a1, body_vertices, b0, b1, v0, pa, pb, scratch, iscratch)
                 if dc < 0.0:                        # overlapping cores: minus the penetration depth
                     x0, x1 = V + S + arm_axis_start[s], V + S + arm_axis_start[s + 1]
+                    T = M[arm_frame[s]]             # the shape's axes in the table frame
+                    for v in range(x0, x1):
+                        for r in range(3):
+                            world[v, r] = T[r, 0] * arm_axes[v - V - S, 0] + T[r, 1] * arm_axes[v - V - S, 1] \
+                                + T[r, 2] * arm_axes[v - V - S, 2]
                     y0, y1 = body_axis_start[b], body_axis_start[b + 1]
                     dc = -core_penetration(world, a0, a1, world, x0, x0 + arm_faces[s], x1, body_vertices, b0, b1,
                                            body_axes, y0, y0 + body_faces[b], y1, pa, pb, nrm, scratch[16, :3],
