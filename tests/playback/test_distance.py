@@ -110,7 +110,7 @@ def test_compiled_body_distances_equal_pybullets(arm):
     for q in rng.uniform(arm.lower, arm.upper, size=(600, 7)):
         C = arm.body_witnesses(arm.link_transforms(q), reach, out)
         pb = arm.body_contacts(q, reach)
-        if C < 0:           # cores overlap (arm deep in the body): pybullet answers
+        if C < 0:           # a penetration without a unique answer (a tie): pybullet answers
             overlaps += 1
             assert min(c[0] for c in pb) < 0.0
             continue
@@ -129,7 +129,7 @@ def test_compiled_body_distances_equal_pybullets(arm):
             normals.append(np.linalg.norm(N[i] - c[3]))
             assert np.linalg.norm(N[i]) == pytest.approx(1.0, abs=1e-12)
             assert N[i] @ (P[i] - body[i]) == pytest.approx(d[i], abs=1e-12)
-    assert compared > 500 and overlaps < 200
+    assert compared > 500 and overlaps <= 3      # (before the penetration depth: every deep posture)
     assert max(errors) <= 5e-5 and np.median(errors) <= 1e-12
     assert np.percentile(normals, 99) <= 2e-3
 
