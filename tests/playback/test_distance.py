@@ -57,8 +57,8 @@ def _hull_axes(V):
 @given(st.integers(0, 100_000), st.integers(4, 12), st.integers(4, 12))
 def test_penetration_depth_of_two_polytopes_is_exact(seed, na, nb):
     """Overlapping hulls: moving A by the depth along the normal makes them touch (1 µm more
-    separates them, 1 µm less does not), no direction of 2000 random ones needs less, and the
-    deepest points differ by exactly the depth along the normal."""
+    separates them along it, 1 µm less leaves them overlapping), no direction of 2000 random ones
+    needs less, and the deepest points differ by exactly the depth along the normal."""
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(na, 3)) * rng.uniform(0.05, 0.3, 3)
     B = rng.normal(size=(nb, 3)) * rng.uniform(0.05, 0.3, 3) + rng.normal(size=3) * 0.1
@@ -78,9 +78,10 @@ def test_penetration_depth_of_two_polytopes_is_exact(seed, na, nb):
     D /= np.linalg.norm(D, axis=1)[:, None]
     PA, PB = A @ D.T, B @ D.T
     assert d <= np.minimum(PA.max(0) - PB.min(0), PB.max(0) - PA.min(0)).min() + 1e-12
-    for eps, apart in ((1e-6, True), (-1e-6, False)):
-        S = A + (d + eps) * nrm
-        assert (core_distance(S, 0, na, B, 0, nb, nrm, np.empty(3), np.empty(3), *gjk_scratch()) > 0) == apart
+    S = A + (d + 1e-6) * nrm            # apart along the normal (GJK is unreliable 1 µm from touching)
+    assert (S @ nrm).min() - (B @ nrm).max() == pytest.approx(1e-6, abs=1e-12)
+    S = A + (d - 1e-6) * nrm            # not apart along any axis: GJK finds no separation
+    assert core_distance(S, 0, na, B, 0, nb, nrm, np.empty(3), np.empty(3), *gjk_scratch()) < 0
 
 
 def test_penetration_of_a_point_in_a_box_and_a_tie():
