@@ -73,7 +73,8 @@ def test_penetration_depth_of_two_polytopes_is_exact(seed, na, nb):
         return
     assert np.linalg.norm(nrm) == pytest.approx(1.0, abs=1e-12)
     assert np.allclose(pa - pb, -d * nrm, atol=1e-12)
-    assert (A @ -nrm).max() == pytest.approx(pa @ -nrm, abs=1e-12) and (B @ -nrm).min() == pytest.approx(pb @ -nrm, abs=1e-12)
+    assert (A @ -nrm).max() == pytest.approx(pa @ -nrm, abs=1e-12)
+    assert (B @ -nrm).min() == pytest.approx(pb @ -nrm, abs=1e-12)
     D = rng.normal(size=(2000, 3))
     D /= np.linalg.norm(D, axis=1)[:, None]
     PA, PB = A @ D.T, B @ D.T
