@@ -176,8 +176,8 @@ def benchmark_pattern(arm, ps, k: int, modes, body_sweep_too: bool, rows: list, 
                       for q in ikn.q])
     inside = exact < body.influence
     dev = np.abs(ikn.body_distance - exact)[inside]
-    print(f"  body-distance queries: {body.queries_} of {body.calls_} weighting calls, compiled (pybullet where "
-          f"cores overlap; contacts carried with the links in between); |carried − pybullet exact| inside d0: "
+    print(f"  body-distance queries: {body.queries_} of {body.calls_} weighting calls, compiled (pybullet only where "
+          f"a penetration is not unique; contacts carried with the links in between); |carried − pybullet exact| inside d0: "
           f"max {1000 * dev.max() if dev.size else 0.0:.2f} mm over {int(inside.sum())} steps")
     print(f"  network with pybullet body queries (the code before): {ikb.step_us:.1f} µs/step, joints differ by "
           f"{np.abs(ikb.q - ikn.q).max():.1e} rad")
