@@ -12,6 +12,7 @@ from numba import njit
 from scipy.special import fdtrc
 
 from ..base import cholesky_into
+from ._held_out import compiled_refits
 from ._kernels import _cho_solve, call_noting_compile
 
 
@@ -126,16 +127,18 @@ def held_out_refits(A, y, k, blocks, c):
     on a row's B-vector residual). Returns the tested parameters with each block left out
     (blocks, k) and the held-out gain per block (blocks,): the Huber loss of the left-out block's
     residuals predicted without the tested columns minus with them (units of ``y`` squared).
+    Compiled (:func:`mocap.fusion._held_out.compiled_refits`); a block whose refit is
+    ill-conditioned there is refitted by :func:`huber_lstsq` on its kept rows.
     """
     T = len(y)
     edges = np.linspace(0, T, blocks + 1).astype(int)
+    xs, gain, ok = compiled_refits(A, y, k, edges, c)
 
     def loss(r):
         n = np.linalg.norm(r, axis=1)
         return float(np.sum(np.where(n <= c, 0.5 * n**2, c * n - 0.5 * c**2)))
 
-    xs, gain = np.empty((blocks, k)), np.empty(blocks)
-    for b in range(blocks):
+    for b in np.flatnonzero(~ok):
         keep = np.ones(T, bool)
         keep[edges[b]:edges[b + 1]] = False
         A_keep, y_keep = A[keep], y[keep]
