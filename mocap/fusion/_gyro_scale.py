@@ -16,8 +16,10 @@ misalignment: faults.py --short seed 0, 2.8x nominal).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..base import rotations as quat
+from ._kernels import call_noting_compile
 from ._robust import held_out_test, huber_lstsq
 
 
@@ -38,14 +40,47 @@ def _chains(th_opt, th_gyro, h, index, length) -> tuple:
     A = np.zeros((n, 3, 12))
     after = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))          # quaternion of the pairs after c
     opt = after.copy()
-    for c in range(length - 1, -1, -1):
-        k = starts + c
-        Ra = np.swapaxes(quat.to_matrix(quat.multiply(quat.exp(0.5 * th_gyro[k]), after)), 1, 2)
-        A[:, :, :9] += np.einsum("nij,nl->nijl", Ra, th_gyro[k]).reshape(n, 3, 9)
-        A[:, :, 9:] += Ra * h[k][:, None, None]
-        after = quat.multiply(quat.exp(th_gyro[k]), after)
-        opt = quat.multiply(quat.exp(th_opt[k]), opt)
+    # every pair's exp once (the chains share pairs), the products in compiled code
+    call_noting_compile(_chain_products, quat.exp(0.5 * th_gyro), quat.exp(th_gyro), quat.exp(th_opt),
+                        np.require(th_gyro, float, "CW"), np.require(h, float, "CW"), starts.astype(np.int64),
+                        int(length), A, after, opt)
     return A, quat.log(quat.multiply(quat.conjugate(after), opt)), quat.log(after)
+
+
+@njit(cache=True)
+def _multiply_into(p, q, out):
+    """``out = p ⊗ q`` (4,) of rows ``p``, ``q`` (as :func:`mocap.base.rotations.multiply`, the same
+    sums in the same order); ``out`` may be ``q``."""
+    pw, px, py, pz = p[0], p[1], p[2], p[3]
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    out[0] = pw * qw - px * qx - py * qy - pz * qz
+    out[1] = pw * qx + px * qw + py * qz - pz * qy
+    out[2] = pw * qy - px * qz + py * qw + pz * qx
+    out[3] = pw * qz + px * qy - py * qx + pz * qw
+
+
+@njit(cache=True)
+def _chain_products(half, gyro_q, opt_q, th_gyro, h, starts, length, A, after, opt):
+    """:func:`_chains`'s loop over the pairs of every chain, last pair first: the design ``A`` (C, 3,
+    12), the gyro's rotation ``after`` and the optical one ``opt`` (C, 4) accumulated in place from the
+    pairs' quaternions ``exp(θ_gyro / 2)``, ``exp(θ_gyro)``, ``exp(θ_opt)`` (P, 4) (the numpy
+    products of :mod:`mocap.base.rotations` written out: the same sums in the same order)."""
+    q, Ra = np.empty(4), np.empty((3, 3))
+    for c in range(length - 1, -1, -1):
+        for s in range(len(starts)):
+            k = starts[s] + c
+            _multiply_into(half[k], after[s], q)
+            w, x, y, z = q[0], q[1], q[2], q[3]          # Ra = to_matrix(q)ᵀ
+            Ra[0, 0], Ra[1, 0], Ra[2, 0] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+            Ra[0, 1], Ra[1, 1], Ra[2, 1] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+            Ra[0, 2], Ra[1, 2], Ra[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+            for i in range(3):
+                for j in range(3):
+                    for m in range(3):
+                        A[s, i, 3 * j + m] += Ra[i, j] * th_gyro[k, m]
+                    A[s, i, 9 + j] += Ra[i, j] * h[k]
+            _multiply_into(gyro_q[k], after[s], after[s])
+            _multiply_into(opt_q[k], opt[s], opt[s])
 
 
 _SYMMETRIC = np.zeros((9, 6))
