@@ -291,8 +291,13 @@ class ErrorStateKF:
         key = share.key(self, init) if share is not None else None
         kept = share.kept.get(key) if share is not None else None
         if kept is None:
-            grid, qg, qa = self._preintegrated(t_imu, np.asarray(gyro, float), np.asarray(accel, float), t_frames,
-                                               init)
+            grid_key = share.key(self, init, biases=False) if share is not None else None
+            made = share.grids.get(grid_key) if share is not None else None
+            if made is None:
+                made = self._preintegrated(t_imu, np.asarray(gyro, float), np.asarray(accel, float), t_frames, init)
+                if share is not None and len(made[0].epochs) - 1 <= _CHUNK:    # as the kept blocks
+                    share.grids[grid_key] = made
+            grid, qg, qa = made
         else:
             grid, qg, qa, blocks = kept
         self.timing_ = {"preintegration_s": time.process_time() - clock}
@@ -479,18 +484,24 @@ class SharedPreintegration:
     Jacobians, as it corrects the filter's bias estimate at every step (exact for the deltas, which
     are linear in the accelerometer bias; their covariance and gyro-bias Jacobians are those of the
     kept run's biases: the stated-mount check, whose perturbed mounts move the start state's
-    accelerometer bias, moves by 0.4 % of its sigma on a 30 s session).
+    accelerometer bias, moves by 0.4 % of its sigma on a 30 s session). With ``exact_biases`` a run
+    whose start biases differ from every kept one still takes the epoch grid and step noise kept
+    (``grids``: they do not depend on the biases) and preintegrates only the deltas (the mount
+    refinement's perturbed mounts move the start accelerometer bias: 2 of a run's ~20 ms on 22 s).
     """
 
     exact_biases: bool = True
     kept: dict = field(default_factory=dict)
+    grids: dict = field(default_factory=dict)
 
-    def key(self, ekf, init) -> tuple:
-        """What a kept preintegration depends on beyond the samples."""
+    def key(self, ekf, init, biases=True) -> tuple:
+        """What a kept preintegration depends on beyond the samples; ``biases=False``: what its epoch
+        grid and step noise depend on (not the start biases: a run whose start biases differ from
+        every kept one, ``exact_biases``, preintegrates on a kept grid, ``grids``; the same values)."""
         imu = (ekf.gyro_noise, ekf.accel_noise, ekf.gyro_walk, ekf.accel_walk, ekf.gyro_range, ekf.accel_range,
                ekf.clip_margin, ekf.clip_sigma, ekf.max_steps, ekf.scale_sigma, ekf.compiled)
         start = (float(init.t),)
-        if self.exact_biases:
+        if self.exact_biases and biases:
             start += (np.asarray(init.bg, float).tobytes(), np.asarray(init.ba, float).tobytes())
         return start + imu
 

@@ -328,8 +328,12 @@ def test_a_shared_preintegration_gives_each_run_its_own_results(session):
             assert np.array_equal(getattr(alone, name), getattr(shared, name)), name
     assert len(share.kept) == 1
     other = replace(init, ba=init.ba + 0.01)
-    ekf.run(t, gyro, accel, *args, other, gains_until=0.0, share=share)
-    assert len(share.kept) == 2                      # exact biases: its own preintegration
+    own = ekf.run(t, gyro, accel, *args, other, gains_until=0.0, share=share)
+    assert len(share.kept) == 2                      # exact biases: its own preintegration, on the kept grid
+    assert len(share.grids) == 1
+    alone = ekf.run(t, gyro, accel, *args, other, gains_until=0.0)
+    for name in ("p", "v", "R", "bg", "ba", "dx", "nis", "P_diag"):
+        assert np.array_equal(getattr(alone, name), getattr(own, name)), name
     loose = SharedPreintegration(exact_biases=False)
     ekf.run(t, gyro, accel, *args, init, gains_until=0.0, share=loose)
     alone = ekf.run(t, gyro, accel, *args, other, gains_until=0.0)
