@@ -130,24 +130,28 @@ def held_out_refits(A, y, k, blocks, c):
     Compiled (:func:`mocap.fusion._held_out.compiled_refits`); a block whose refit is
     ill-conditioned there is refitted by :func:`huber_lstsq` on its kept rows.
     """
-    T = len(y)
-    edges = np.linspace(0, T, blocks + 1).astype(int)
+    edges = np.linspace(0, len(y), blocks + 1).astype(int)
     xs, gain, ok = compiled_refits(A, y, k, edges, c)
+    for b in np.flatnonzero(~ok):
+        xs[b], gain[b] = refit_block(A, y, k, edges[b], edges[b + 1], c)
+    return xs, gain
+
+
+def refit_block(A, y, k, lo, hi, c) -> tuple:
+    """One block of :func:`held_out_refits` (rows ``lo … hi-1`` left out) by :func:`huber_lstsq` on
+    copies of the kept rows: the tested parameters (k,) and the held-out gain."""
+    keep = np.ones(len(y), bool)
+    keep[lo:hi] = False
 
     def loss(r):
         n = np.linalg.norm(r, axis=1)
         return float(np.sum(np.where(n <= c, 0.5 * n**2, c * n - 0.5 * c**2)))
 
-    for b in np.flatnonzero(~ok):
-        keep = np.ones(T, bool)
-        keep[edges[b]:edges[b + 1]] = False
-        A_keep, y_keep = A[keep], y[keep]
-        x = huber_lstsq(A_keep, y_keep, iterations=4)[0]
-        x0 = huber_lstsq(A_keep[:, :, k:], y_keep, iterations=4)[0]
-        xs[b] = x[:k]
-        out = ~keep
-        gain[b] = loss(y[out] - A[out][:, :, k:] @ x0) - loss(y[out] - A[out] @ x)
-    return xs, gain
+    A_keep, y_keep = A[keep], y[keep]
+    x = huber_lstsq(A_keep, y_keep, iterations=4)[0]
+    x0 = huber_lstsq(A_keep[:, :, k:], y_keep, iterations=4)[0]
+    out = ~keep
+    return x[:k], loss(y[out] - A[out][:, :, k:] @ x0) - loss(y[out] - A[out] @ x)
 
 
 def held_out_test(A, y, x, e, k, blocks) -> dict:

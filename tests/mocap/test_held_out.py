@@ -1,28 +1,14 @@
 """The compiled delete-one-block refits (mocap.fusion._held_out) against refits of the kept rows' copies."""
 import numpy as np
 
-from mocap.fusion import huber_lstsq
-from mocap.fusion._robust import held_out_refits
+from mocap.fusion._robust import held_out_refits, refit_block
 
 
 def _reference(A, y, k, blocks, c):
     """Each block left out: two huber_lstsq fits on copies of the kept rows (the code before the kernel)."""
-    T = len(y)
-    edges = np.linspace(0, T, blocks + 1).astype(int)
-
-    def loss(r):
-        n = np.linalg.norm(r, axis=1)
-        return float(np.sum(np.where(n <= c, 0.5 * n**2, c * n - 0.5 * c**2)))
-
-    xs, gain = np.empty((blocks, k)), np.empty(blocks)
-    for b in range(blocks):
-        keep = np.ones(T, bool)
-        keep[edges[b]:edges[b + 1]] = False
-        x = huber_lstsq(A[keep], y[keep], iterations=4)[0]
-        x0 = huber_lstsq(A[keep][:, :, k:], y[keep], iterations=4)[0]
-        xs[b] = x[:k]
-        gain[b] = loss(y[~keep] - A[~keep][:, :, k:] @ x0) - loss(y[~keep] - A[~keep] @ x)
-    return xs, gain
+    edges = np.linspace(0, len(y), blocks + 1).astype(int)
+    fits = [refit_block(A, y, k, edges[b], edges[b + 1], c) for b in range(blocks)]
+    return np.array([f[0] for f in fits]), np.array([f[1] for f in fits])
 
 
 def _problem(rng, T=300, n=7):
