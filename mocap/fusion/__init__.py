@@ -16,9 +16,9 @@ from ._filter import KINDS, MODELS, ErrorStateKF, SharedPreintegration, measurem
 from ._gain_store import GainStore
 from ._smoother import rts_corrections, rts_gain, smooth
 from ._initialisation import initial_state, rest_mask, tilt_from_accel
-from ._robust import (effective_blocks, huber_lstsq, jackknife_covariance, jackknife_p_value, wald_chi2,
-                      weighted_jackknife_covariance)
-from ._gyro_scale import estimate_gyro_scale
+from ._robust import (effective_blocks, held_out_refits, huber_lstsq, jackknife_covariance, jackknife_p_value,
+                      wald_chi2, weighted_jackknife_covariance)
+from ._gyro_scale import estimate_gyro_scale, frame_pair_chains
 from ._mount import MountData, estimate_mount, untested_warnings
 from ._mount_rotation import estimate_mount_rotation
 from ._mount_slip import axis_slip, hidden_turns, symmetry_turn
@@ -44,7 +44,7 @@ __all__ = ["IBA", "IBG", "IP", "IT", "IV", "N_ERROR", "ForwardPass", "InitialSta
 from ._kernels import interp_columns  # noqa: E402
 __all__ += ["interp_columns", "GainStore", "axis_slip", "check_stated_mount", "symmetry_turn", "hidden_turns",
             "SharedPreintegration", "imu_noise", "jackknife_p_value", "effective_blocks",
-            "untested_mount_warning", "untested_warnings", "matched_variances"]
+            "untested_mount_warning", "untested_warnings", "matched_variances", "held_out_refits", "frame_pair_chains"]
 from ._innovation_timing import coarse_line, coarse_scan, innovation_timing  # noqa: E402
 from ._epoch_loop import compiled_loop_signatures  # noqa: E402
 __all__ += ["innovation_timing", "coarse_scan", "coarse_line", "compiled_loop_signatures"]

@@ -23,7 +23,7 @@ from ._kernels import call_noting_compile
 from ._robust import held_out_test, huber_lstsq
 
 
-def _chains(th_opt, th_gyro, h, index, length) -> tuple:
+def frame_pair_chains(th_opt, th_gyro, h, index, length) -> tuple:
     """Chains of ``length`` consecutive frame pairs (a pair's ``index`` one more than the one before),
     one starting at every pair: the design (C, 3, 12) over ``[M row-major, δb_g]``, the data (C, 3)
     ``log(R_gyroᵀ R_opt)`` (rad, sensor frame at the chain's end) and the gyro's rotation (C, 3) rad.
@@ -61,7 +61,7 @@ def _multiply_into(p, q, out):
 
 @njit(cache=True)
 def _chain_products(half, gyro_q, opt_q, th_gyro, h, starts, length, A, after, opt):
-    """:func:`_chains`'s loop over the pairs of every chain, last pair first: the design ``A`` (C, 3,
+    """:func:`frame_pair_chains`'s loop over the pairs of every chain, last pair first: the design ``A`` (C, 3,
     12), the gyro's rotation ``after`` and the optical one ``opt`` (C, 4) accumulated in place from the
     pairs' quaternions ``exp(θ_gyro / 2)``, ``exp(θ_gyro)``, ``exp(θ_opt)`` (P, 4) (the numpy
     products of :mod:`mocap.base.rotations` written out: the same sums in the same order)."""
@@ -113,7 +113,7 @@ def estimate_gyro_scale(th_opt, th_gyro, h, index=None, span=0.6, min_angle=0.05
         Each pair's interval number: pairs whose numbers differ by one are consecutive (default:
         all are).
     span : float
-        Length of the chains of consecutive pairs compared (s; :func:`_chains`). Single pairs
+        Length of the chains of consecutive pairs compared (s; :func:`frame_pair_chains`). Single pairs
         (33 ms) rotate 0.05-0.3 rad against 0.01 rad of optical noise: on a fault-free 6-stroke
         session their ``M`` came out 10-15 mrad with p 4e-7, a timing-like mismatch, while 0.6 s
         chains give p 0.3-0.7 there. Longer chains break more often at optical dropouts.
@@ -155,7 +155,7 @@ def estimate_gyro_scale(th_opt, th_gyro, h, index=None, span=0.6, min_angle=0.05
     th_opt, th_gyro, h = np.asarray(th_opt, float), np.asarray(th_gyro, float), np.asarray(h, float)
     index = np.arange(len(h)) if index is None else np.asarray(index)
     length = max(1, int(round(span / float(np.median(h))))) if len(h) else 1
-    A, y, th = _chains(th_opt, th_gyro, h, index, length) if len(h) >= length else (np.zeros((0, 3, 12)),) * 3
+    A, y, th = frame_pair_chains(th_opt, th_gyro, h, index, length) if len(h) >= length else (np.zeros((0, 3, 12)),) * 3
     sel = np.linalg.norm(th, axis=1) >= min_angle
     blocks = min(int(blocks), int(sel.sum()) // block_rows)
     out = {"pairs": len(h), "chains": int(sel.sum()), "chain_length": length, "identified": False}

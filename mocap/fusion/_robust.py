@@ -119,7 +119,7 @@ def _lstsq(M, y, min_pivot=1e-10):
     return np.linalg.lstsq(M, y, rcond=None)[0]
 
 
-def held_out_refits(A, y, k, blocks, c):
+def held_out_refits(A, y, k, blocks, c, compiled=True):
     """Delete-one-block refits of the robust fit ``A x ≈ y`` with and without its first ``k`` columns
     (the parameters tested; the rest are nuisance), over ``blocks`` contiguous blocks of rows.
 
@@ -128,16 +128,20 @@ def held_out_refits(A, y, k, blocks, c):
     (blocks, k) and the held-out gain per block (blocks,): the Huber loss of the left-out block's
     residuals predicted without the tested columns minus with them (units of ``y`` squared).
     Compiled (:func:`mocap.fusion._held_out.compiled_refits`); a block whose refit is
-    ill-conditioned there is refitted by :func:`huber_lstsq` on its kept rows.
+    ill-conditioned there, or every block with ``compiled=False`` (the reference: the same fits to
+    rounding), is refitted by :func:`huber_lstsq` on copies of its kept rows.
     """
     edges = np.linspace(0, len(y), blocks + 1).astype(int)
-    xs, gain, ok = compiled_refits(A, y, k, edges, c)
+    if compiled:
+        xs, gain, ok = compiled_refits(A, y, k, edges, c)
+    else:
+        xs, gain, ok = np.zeros((blocks, k)), np.zeros(blocks), np.zeros(blocks, bool)
     for b in np.flatnonzero(~ok):
-        xs[b], gain[b] = refit_block(A, y, k, edges[b], edges[b + 1], c)
+        xs[b], gain[b] = _refit_block(A, y, k, edges[b], edges[b + 1], c)
     return xs, gain
 
 
-def refit_block(A, y, k, lo, hi, c) -> tuple:
+def _refit_block(A, y, k, lo, hi, c) -> tuple:
     """One block of :func:`held_out_refits` (rows ``lo … hi-1`` left out) by :func:`huber_lstsq` on
     copies of the kept rows: the tested parameters (k,) and the held-out gain."""
     keep = np.ones(len(y), bool)

@@ -2,7 +2,7 @@
 import numpy as np
 
 from mocap.base import rotations as quat
-from mocap.fusion._gyro_scale import _chains
+from mocap.fusion import frame_pair_chains
 
 
 def _reference(th_opt, th_gyro, h, index, length):
@@ -32,7 +32,7 @@ def test_chains_equal_the_numpy_products_bit_for_bit():
     h = rng.uniform(0.03, 0.04, P)
     index = np.cumsum(1 + (rng.random(P) < 0.02))         # a few breaks between consecutive pairs
     for length in (1, 5, 18):
-        got, want = _chains(th_opt, th_gyro, h, index, length), _reference(th_opt, th_gyro, h, index, length)
+        got, want = frame_pair_chains(th_opt, th_gyro, h, index, length), _reference(th_opt, th_gyro, h, index, length)
         assert len(got[0]) > 0
         for a, b in zip(got, want):
             assert np.array_equal(a, b)

@@ -1,14 +1,12 @@
-"""The compiled delete-one-block refits (mocap.fusion._held_out) against refits of the kept rows' copies."""
+"""The compiled delete-one-block refits (held_out_refits) against refits of the kept rows' copies."""
 import numpy as np
 
-from mocap.fusion._robust import held_out_refits, refit_block
+from mocap.fusion import held_out_refits
 
 
 def _reference(A, y, k, blocks, c):
     """Each block left out: two huber_lstsq fits on copies of the kept rows (the code before the kernel)."""
-    edges = np.linspace(0, len(y), blocks + 1).astype(int)
-    fits = [refit_block(A, y, k, edges[b], edges[b + 1], c) for b in range(blocks)]
-    return np.array([f[0] for f in fits]), np.array([f[1] for f in fits])
+    return held_out_refits(A, y, k, blocks, c, compiled=False)
 
 
 def _problem(rng, T=300, n=7):
