@@ -166,11 +166,12 @@ def _refits_kernel(A, y, k, edges, iterations, huber, c, xs, gain, ok):
             if other != blk:
                 S_kept += S_blk[other]
                 g_kept += g_blk[other]
-        ok[blk] = (_refit(A, y, S, g, S_kept, g_kept, lo, hi, 0, huber, iterations, x, w, e)
+        # the first column an int64 as ``k`` (a literal 0 compiles _refit and _held_out_loss a second time)
+        ok[blk] = (_refit(A, y, S, g, S_kept, g_kept, lo, hi, np.int64(0), huber, iterations, x, w, e)
                    and _refit(A, y, S, g, S_kept, g_kept, lo, hi, k, huber, iterations, x0, w, e))
         if ok[blk]:
             xs[blk, :] = x[:k]
-            gain[blk] = _held_out_loss(A, y, x0, k, lo, hi, c) - _held_out_loss(A, y, x, 0, lo, hi, c)
+            gain[blk] = _held_out_loss(A, y, x0, k, lo, hi, c) - _held_out_loss(A, y, x, np.int64(0), lo, hi, c)
 
 
 def compiled_refits(A, y, k, edges, c, iterations=4, huber=1.5) -> tuple:
