@@ -10,7 +10,7 @@ session's 330 ms fusion.
 Here every refit works on the rows' own normal equations ``S_t = Σ_b A_tbᵀ A_tb``, ``g_t =
 Σ_b A_tbᵀ y_tb``, formed once, and their sums per block: an iteration's weighted normal equations
 are the other blocks' sums less ``(1 − w_t) S_t`` of the down-weighted rows only (most rows keep
-weight 1; summed directly where those would take most of a diagonal entry), then
+weight 1; a block where those would take most of a diagonal entry is refitted on copies), then
 column-equilibrated and solved by Cholesky as :func:`mocap.fusion.huber_lstsq` does. The same
 iterations, weights and scale (the median of the kept rows' residual norms): the same fits up to
 the rounding of the sums' order (on the lever arm's and gyro scale's tests of a 30 s session the
@@ -27,67 +27,31 @@ from ._kernels import _cho_solve, call_noting_compile
 
 
 @njit(cache=True)
-def _row_normals(A, y):
-    """Each row's normal equations: ``S`` (T, n, n) (lower triangles) and ``g`` (T, n)."""
-    T, B, n = A.shape
-    S, g = np.zeros((T, n, n)), np.zeros((T, n))
-    for t in range(T):
-        for b in range(B):
-            for i in range(n):
-                a = A[t, b, i]
-                g[t, i] += a * y[t, b]
-                for j in range(i + 1):
-                    S[t, i, j] += a * A[t, b, j]
-    return S, g
-
-
-@njit(cache=True)
-def _weighted_normals(S, g, S_kept, g_kept, lo, hi, c0, w, G, z):
-    """The weighted normal equations (columns ``c0:``) of the rows outside ``[lo, hi)`` into ``G`` (lower)
-    and ``z[:, 0]``: the kept rows' unweighted ones ``S_kept``, ``g_kept`` less ``(1 − w_t) S_t`` of the
-    down-weighted rows, or, where those would take more than half of a diagonal entry (a column
-    carried by down-weighted rows: the difference would lose its digits), the sum ``Σ w_t S_t``."""
-    T, m = len(w), G.shape[0]
-    for i in range(m):
-        z[i, 0] = g_kept[c0 + i]
-        for j in range(i + 1):
-            G[i, j] = S_kept[c0 + i, c0 + j]
-    for t in range(T):
-        if w[t] < 1.0 and (t < lo or t >= hi):
-            f = 1.0 - w[t]
-            for i in range(m):
-                z[i, 0] -= f * g[t, c0 + i]
-                for j in range(i + 1):
-                    G[i, j] -= f * S[t, c0 + i, c0 + j]
-    for i in range(m):
-        if not G[i, i] >= 0.5 * S_kept[c0 + i, c0 + i]:
-            break
-    else:
-        return
-    G[:, :] = 0.0
-    z[:, 0] = 0.0
-    for t in range(T):
-        if t < lo or t >= hi:
-            for i in range(m):
-                z[i, 0] += w[t] * g[t, c0 + i]
-                for j in range(i + 1):
-                    G[i, j] += w[t] * S[t, c0 + i, c0 + j]
-
-
-@njit(cache=True)
 def _refit(A, y, S, g, S_kept, g_kept, lo, hi, c0, k, iterations, x, w, e):
     """The Huber fit (threshold ``k``) of rows outside ``[lo, hi)`` on columns ``c0:`` into ``x``;
-    ``S_kept``, ``g_kept`` the unweighted normal equations of those rows (all columns), ``w`` (T,)
-    and ``e`` (T,) workspaces. False when a column is zero or the equations are ill-conditioned
-    (as :func:`mocap.fusion._robust._huber_kernel`)."""
+    ``S``, ``g`` the rows' normal equations, ``S_kept``, ``g_kept`` those of the kept rows summed,
+    ``w`` (T,) and ``e`` (T,) workspaces. False when a column is zero or the equations are
+    ill-conditioned (as :func:`mocap.fusion._robust._huber_kernel`), or when the down-weighted rows
+    would take more than half of a diagonal entry (a column they carry: the difference would lose
+    its digits; the caller refits the block on copies)."""
     T, B, n = A.shape
     m = n - c0
     G, L, z, sc = np.empty((m, m)), np.zeros((m, m)), np.empty((m, 1)), np.empty(m)
     w[:] = 1.0
     for _ in range(iterations):
-        _weighted_normals(S, g, S_kept, g_kept, lo, hi, c0, w, G, z)
         for i in range(m):
-            if not (G[i, i] > 0 and np.isfinite(G[i, i])):
+            z[i, 0] = g_kept[c0 + i]
+            for j in range(i + 1):
+                G[i, j] = S_kept[c0 + i, c0 + j]
+        for t in range(T):
+            if w[t] < 1.0 and (t < lo or t >= hi):
+                f = 1.0 - w[t]
+                for i in range(m):
+                    z[i, 0] -= f * g[t, c0 + i]
+                    for j in range(i + 1):
+                        G[i, j] -= f * S[t, c0 + i, c0 + j]
+        for i in range(m):
+            if not (G[i, i] >= 0.5 * S_kept[c0 + i, c0 + i] and G[i, i] > 0 and np.isfinite(G[i, i])):
                 return False
             sc[i] = np.sqrt(G[i, i])
         for i in range(m):
@@ -126,39 +90,28 @@ def _refit(A, y, S, g, S_kept, g_kept, lo, hi, c0, k, iterations, x, w, e):
 
 
 @njit(cache=True)
-def _held_out_loss(A, y, x, c0, lo, hi, c):
-    """The Huber loss (threshold ``c`` on a row's residual norm) of rows ``[lo, hi)`` predicted by
-    ``x`` on columns ``c0:``."""
-    B, n = A.shape[1], A.shape[2]
-    total = 0.0
-    for t in range(lo, hi):
-        q = 0.0
-        for b in range(B):
-            s = y[t, b]
-            for i in range(c0, n):
-                s -= A[t, b, i] * x[i - c0]
-            q += s * s
-        r = np.sqrt(q)
-        total += 0.5 * r * r if r <= c else c * r - 0.5 * c * c
-    return total
-
-
-@njit(cache=True)
 def _refits_kernel(A, y, k, edges, iterations, huber, c, xs, gain, ok):
     """Every block's two refits and held-out gain (see :func:`held_out_refits`) into ``xs`` (blocks, k),
     ``gain`` (blocks,) and ``ok`` (blocks,): False where a refit failed (the caller redoes that block)."""
     T, B, n = A.shape
-    S, g = _row_normals(A, y)
     blocks = len(edges) - 1
-    S_blk, g_blk = np.zeros((blocks, n, n)), np.zeros((blocks, n))
+    S, g = np.zeros((T, n, n)), np.zeros((T, n))                  # each row's normal equations (lower)
+    S_blk, g_blk = np.zeros((blocks, n, n)), np.zeros((blocks, n))   # and their sums per block
     for blk in range(blocks):
         for t in range(edges[blk], edges[blk + 1]):
+            for b in range(B):
+                for i in range(n):
+                    a = A[t, b, i]
+                    g[t, i] += a * y[t, b]
+                    for j in range(i + 1):
+                        S[t, i, j] += a * A[t, b, j]
             for i in range(n):
                 g_blk[blk, i] += g[t, i]
                 for j in range(i + 1):
                     S_blk[blk, i, j] += S[t, i, j]
     S_kept, g_kept = np.empty((n, n)), np.empty(n)
-    x, x0, w, e = np.empty(n), np.empty(n - k), np.empty(T), np.empty(T)
+    x, w, e = np.empty(n), np.empty(T), np.empty(T)
+    loss = np.zeros(2)
     for blk in range(blocks):
         lo, hi = edges[blk], edges[blk + 1]
         S_kept[:, :], g_kept[:] = 0.0, 0.0          # the other blocks' sums (no difference of large sums)
@@ -166,12 +119,25 @@ def _refits_kernel(A, y, k, edges, iterations, huber, c, xs, gain, ok):
             if other != blk:
                 S_kept += S_blk[other]
                 g_kept += g_blk[other]
-        # the first column an int64 as ``k`` (a literal 0 compiles _refit and _held_out_loss a second time)
-        ok[blk] = (_refit(A, y, S, g, S_kept, g_kept, lo, hi, np.int64(0), huber, iterations, x, w, e)
-                   and _refit(A, y, S, g, S_kept, g_kept, lo, hi, k, huber, iterations, x0, w, e))
-        if ok[blk]:
-            xs[blk, :] = x[:k]
-            gain[blk] = _held_out_loss(A, y, x0, k, lo, hi, c) - _held_out_loss(A, y, x, np.int64(0), lo, hi, c)
+        ok[blk] = True
+        for fit in range(2):                         # with the tested columns, then without (from column k)
+            c0 = fit * k
+            if not _refit(A, y, S, g, S_kept, g_kept, lo, hi, c0, huber, iterations, x, w, e):
+                ok[blk] = False
+                break
+            if fit == 0:
+                xs[blk, :] = x[:k]
+            loss[fit] = 0.0                          # the Huber loss of the left-out rows' predictions
+            for t in range(lo, hi):
+                q = 0.0
+                for b in range(B):
+                    s = y[t, b]
+                    for i in range(c0, n):
+                        s -= A[t, b, i] * x[i - c0]
+                    q += s * s
+                r = np.sqrt(q)
+                loss[fit] += 0.5 * r * r if r <= c else c * r - 0.5 * c * c
+        gain[blk] = loss[1] - loss[0]
 
 
 def compiled_refits(A, y, k, edges, c, iterations=4, huber=1.5) -> tuple:
