@@ -12,6 +12,7 @@ from numba import njit
 from scipy.special import fdtrc
 
 from ..base import cholesky_into
+from ._held_out import compiled_refits
 from ._kernels import _cho_solve, call_noting_compile
 
 
@@ -118,7 +119,7 @@ def _lstsq(M, y, min_pivot=1e-10):
     return np.linalg.lstsq(M, y, rcond=None)[0]
 
 
-def held_out_refits(A, y, k, blocks, c):
+def held_out_refits(A, y, k, blocks, c, compiled=True):
     """Delete-one-block refits of the robust fit ``A x ≈ y`` with and without its first ``k`` columns
     (the parameters tested; the rest are nuisance), over ``blocks`` contiguous blocks of rows.
 
@@ -126,25 +127,35 @@ def held_out_refits(A, y, k, blocks, c):
     on a row's B-vector residual). Returns the tested parameters with each block left out
     (blocks, k) and the held-out gain per block (blocks,): the Huber loss of the left-out block's
     residuals predicted without the tested columns minus with them (units of ``y`` squared).
+    Compiled (:func:`mocap.fusion._held_out.compiled_refits`); a block whose refit is
+    ill-conditioned there, or every block with ``compiled=False`` (the reference: the same fits to
+    rounding), is refitted by :func:`huber_lstsq` on copies of its kept rows.
     """
-    T = len(y)
-    edges = np.linspace(0, T, blocks + 1).astype(int)
+    edges = np.linspace(0, len(y), blocks + 1).astype(int)
+    if compiled:
+        xs, gain, ok = compiled_refits(A, y, k, edges, c)
+    else:
+        xs, gain, ok = np.zeros((blocks, k)), np.zeros(blocks), np.zeros(blocks, bool)
+    for b in np.flatnonzero(~ok):
+        xs[b], gain[b] = _refit_block(A, y, k, edges[b], edges[b + 1], c)
+    return xs, gain
+
+
+def _refit_block(A, y, k, lo, hi, c) -> tuple:
+    """One block of :func:`held_out_refits` (rows ``lo … hi-1`` left out) by :func:`huber_lstsq` on
+    copies of the kept rows: the tested parameters (k,) and the held-out gain."""
+    keep = np.ones(len(y), bool)
+    keep[lo:hi] = False
 
     def loss(r):
         n = np.linalg.norm(r, axis=1)
         return float(np.sum(np.where(n <= c, 0.5 * n**2, c * n - 0.5 * c**2)))
 
-    xs, gain = np.empty((blocks, k)), np.empty(blocks)
-    for b in range(blocks):
-        keep = np.ones(T, bool)
-        keep[edges[b]:edges[b + 1]] = False
-        A_keep, y_keep = A[keep], y[keep]
-        x = huber_lstsq(A_keep, y_keep, iterations=4)[0]
-        x0 = huber_lstsq(A_keep[:, :, k:], y_keep, iterations=4)[0]
-        xs[b] = x[:k]
-        out = ~keep
-        gain[b] = loss(y[out] - A[out][:, :, k:] @ x0) - loss(y[out] - A[out] @ x)
-    return xs, gain
+    A_keep, y_keep = A[keep], y[keep]
+    x = huber_lstsq(A_keep, y_keep, iterations=4)[0]
+    x0 = huber_lstsq(A_keep[:, :, k:], y_keep, iterations=4)[0]
+    out = ~keep
+    return x[:k], loss(y[out] - A[out][:, :, k:] @ x0) - loss(y[out] - A[out] @ x)
 
 
 def held_out_test(A, y, x, e, k, blocks) -> dict:
