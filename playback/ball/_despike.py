@@ -18,7 +18,10 @@ two-phase median error by 2-8 mm on 30 flights when the outliers were dropped).
 
 The bounce bends the flight: it is found (:func:`~playback.ball._tracking.detect_bounce`) on the
 samples left by :func:`spikes`, the neighbour test that skips the table's vicinity, and then splits
-the segments, so the samples near the table are judged too.
+the segments, so the samples near the table are judged too. While the post-bounce segment is short (at
+most :data:`WINDOW` samples after the bounce rule's), its samples and the last ones before the bounce are
+judged by the bounce's local model instead (:func:`_judge_bounce`): the post-bounce path continues from
+where the pre-bounce samples meet the table, which three post-bounce samples alone cannot tell.
 """
 from __future__ import annotations
 
@@ -134,7 +137,81 @@ def _repair(t, p, segment, threshold, rounds: int = 6):
     if flagged.any():                                   # from the nearest 2 WINDOW: a segment's end is extrapolated
         out = p.copy()
         out[flagged] = local_fit(t, p, segment, ~flagged, reach=2)[0][flagged]
-    return out, flagged, np.where(judged, d / spread, np.inf)
+    sd = max(float(np.median(d[judged] / spread[judged])) / CHI3_MEDIAN, SIGMA_FLOOR) if judged.any() else SIGMA_FLOOR
+    return out, flagged, np.where(judged, d / spread, np.inf), sd
+
+
+def _kinked(t, p, use, t_b, radius, g: float = DEFAULT_BALL.gravity[2]):
+    """The bounce's local model fitted to the samples ``use`` (K,) bool of ``t (K,)``, ``p (K, 3)`` (table frame,
+    m) with the bounce at ``t_b`` (s): the centre at the table's height ``radius`` then, per axis a velocity before
+    and one after it (x and y: a position then too), gravity's part of z known (``g``, m/s^2, negative); no
+    restitution or friction assumed, only that the path is continuous and bends on the table.
+
+    Returns
+    -------
+    model : ndarray, shape (K, 3)
+        The fit at every sample.
+    drop : ndarray, shape (K,)
+        How much the residual sum of squares (m^2) drops without each used sample (``r^2 / (1 - h)`` summed
+        over the axes, ``h`` its leverage; 0 for the others).
+    loo : ndarray, shape (K,)
+        Each used sample's distance (m) from the fit without it (``r / (1 - h)``).
+    spread : ndarray, shape (K,)
+        That distance's standard deviation in units of the noise's (``1 / sqrt(1 - h)``, the largest axis').
+    ssr : float
+        The residual sum of squares (m^2).
+    """
+    s = t - t_b
+    pre = s < 0
+    A = np.column_stack([np.ones_like(s), np.where(pre, s, 0.0), np.where(pre, 0.0, s)])
+    y = p.copy()
+    y[:, 2] -= radius + 0.5 * g * s * s
+    model, keep = np.empty_like(p), np.empty_like(p)
+    for axes, D in (([0, 1], A), ([2], A[:, 1:])):               # z starts on the table: no position term
+        G = np.linalg.pinv(D[use].T @ D[use])
+        model[:, axes] = D @ (G @ D[use].T @ y[use][:, axes])
+        keep[:, axes] = np.maximum(1 - np.einsum("km,mn,kn->k", D, G, D), 1e-3)[:, None]
+    r = y - model
+    drop = np.where(use, np.sum(r * r / keep, axis=1), 0.0)
+    loo = np.sqrt(np.sum((r / keep) ** 2, axis=1))
+    model[:, 2] += radius + 0.5 * g * s * s
+    return model, drop, loo, 1 / np.sqrt(keep.min(axis=1)), float(np.sum(r[use] ** 2))
+
+
+def _judge_bounce(t, p, kb, flagged, sd, threshold, radius, rounds: int = 2):
+    """The samples from ``kb - 1 -`` :data:`WINDOW` on (``kb`` the bounce rule's first post-bounce sample, followed
+    by at most :data:`WINDOW`) judged against the bounce's local model (:func:`_kinked`): the post-bounce path
+    starts where the pre-bounce one meets the table, so the few samples after the bounce, and the lowest before
+    it, too few for the local fits or with neighbours on one side only, are judged by the samples on both sides.
+    The bounce time is chosen on a grid from sample ``kb - 3`` to ``kb + 1`` (each sample before or after it by its
+    time) by the residual sum of squares; each round leaves out the sample whose removal lowers it most (at its
+    own best bounce time) and flags it when its distance from that fit exceeds the larger of ``threshold`` and
+    :data:`~playback.ball._trajfit.REJECT` ``sd`` times the prediction's spread. Returns the window's first
+    index, its flagged mask and its samples with the flagged ones repaired (the model without them)."""
+    lo = max(kb - 1 - WINDOW, 0)
+    tw, pw = t[lo:], p[lo:]
+    k = kb - lo
+    mine = np.r_[flagged[lo:kb - 1], np.zeros(len(t) - kb + 1, dtype=bool)]   # the local fits' before it stay
+    use = ~mine
+    grid = np.linspace(tw[max(k - 3, 0)], tw[min(k + 1, len(tw) - 1)], 33)
+    for _ in range(rounds):
+        fits = [_kinked(tw, pw, use, tb, radius) for tb in grid]
+        without = np.array([f[4] - f[1] for f in fits])          # (grid, K): each sample left out
+        after = tw[None, :] > grid[:, None]                      # (grid, K)
+        n_after = np.sum(use & after, axis=1, keepdims=True) - after          # without each sample
+        n_before = np.sum(use & ~after, axis=1, keepdims=True) - ~after
+        without[(n_after < 2) | (n_before < 4) | ~use] = np.inf  # 2 after the bounce besides it: it is told apart
+        if not np.isfinite(without).any():
+            break
+        j = int(np.argmin(without.min(axis=0)))
+        _, _, loo, spread, _ = fits[int(np.argmin(without[:, j]))]
+        if loo[j] <= max(threshold, REJECT * sd * spread[j]):
+            break
+        use[j], mine[j] = False, True
+    out = pw.copy()
+    if mine.any():
+        out[mine] = min((_kinked(tw, pw, use, tb, radius) for tb in grid), key=lambda f: f[4])[0][mine]
+    return lo, mine, out
 
 
 def repair_spikes(t: np.ndarray, p: np.ndarray, threshold: float = 0.008, z_min: float = 0.05,
@@ -173,13 +250,19 @@ def repair_spikes(t: np.ndarray, p: np.ndarray, threshold: float = 0.008, z_min:
     # sample, the rule's last before the bounce, may be the first after it when the ball met the table just
     # after the one before
     kb = kept[kb - 1] + 1
+    if 2 <= len(t) - kb <= WINDOW + 1:                  # a short post-bounce segment: judged with the bounce
+        out, flagged, _, sd = _repair(t, p, (np.arange(len(t)) >= kb - 1).astype(int), threshold)
+        lo, mine, fixed = _judge_bounce(t, p, kb, flagged, sd, threshold, radius)
+        flagged = np.r_[flagged[:lo], mine]
+        return (np.r_[out[:lo], fixed] if flagged.any() else p), flagged
     best = None
     for c in (kb, kb - 1, kb + 1):
         if not 0 < c < len(t):
             continue
-        out, flagged, d = _repair(t, p, (np.arange(len(t)) >= c).astype(int), threshold)
+        out, flagged, d, _ = _repair(t, p, (np.arange(len(t)) >= c).astype(int), threshold)
         below = np.clip(radius - out[flagged, 2], 0.0, threshold)              # a repair inside the table
         cost = float(np.sum(np.minimum(d[max(kb - 3, 0):kb + 3], threshold) ** 2) + np.sum(below ** 2))
         if best is None or cost < best[0]:
             best = (cost, out, flagged)
-    return best[1], best[2]
+    out, flagged = best[1:]
+    return out, flagged

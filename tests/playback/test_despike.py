@@ -69,3 +69,25 @@ def test_a_pair_of_outliers_at_a_segments_start_is_repaired_from_its_nearest_nei
         assert flagged[:2].all()
         errs.append(np.linalg.norm(fixed[:2] - truth[:2], axis=1))
     assert np.max(errs) < 0.0045 and np.median(errs) < 0.002
+
+
+def test_an_outlier_among_the_first_three_post_bounce_samples_is_judged_by_the_bounce():
+    """Three samples after the bounce, one of them 20 mm out: too few for the local fits (3 neighbours), so the
+    bounce's local model judges them (the path continues from where the pre-bounce samples meet the table);
+    the outlier is found, wherever it is among the three, and repaired within a few mm; clean, none is flagged.
+    The outliers are horizontal: one up or down can hide the bounce from the bounce rule (a rise it needs
+    confirmed twice, or the lowest sample) before any repair."""
+    errs = []
+    for seed in range(4):
+        t, truth, p, kb = _observed(seed)
+        t, truth, p = t[:kb + 3], truth[:kb + 3], p[:kb + 3]
+        fixed, flagged = repair_spikes(t, p)
+        assert not flagged.any(), seed
+        for j in range(3):
+            bad = p.copy()
+            d = np.r_[np.random.default_rng(10 * seed + j).normal(size=2), 0.0]
+            bad[kb + j] += 0.02 * d / np.linalg.norm(d)
+            fixed, flagged = repair_spikes(t, bad)
+            assert np.array_equal(np.flatnonzero(flagged), [kb + j]), (seed, j)
+            errs.append(np.linalg.norm(fixed[kb + j] - truth[kb + j]))
+    assert np.max(errs) < 0.005 and np.median(errs) < 0.003, errs
