@@ -40,7 +40,9 @@ shows an outlier that got through on one flight (the median change does not). Th
 flights with the outliers' samples given a fresh draw of the 1 mm noise instead (:func:`fresh_noise`),
 how far that moves the median: a method that loses no more than the outlier samples' own information
 moves about as much (a noisy estimator, e.g. the EMA's velocity from two frames, moves by the weight of
-one frame's noise).
+one frame's noise). ``--robust-seeds 0 1 2 ...``: the part for each seed, then every cell's median over all
+the seeds' flights pooled, with and without the outliers and with the fresh noise: the 1 mm criterion above
+the noise floor of 30 flights.
 """
 from __future__ import annotations
 
@@ -260,9 +262,10 @@ def robust(flights: int = 30, seed: int = 0, world=None):
     calib = Pitcher().serve(30, seed=seed + 1000).fly(1.0, dt=2e-3)
     makers = {"two-phase": lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]),
               "Alg. 1 + EMA": B.PlanePredictor, "drag-aware": B.DragAwarePredictor}
-    over, floor_over = 0, 0
+    over, floor_over, out = 0, 0, {}
     for name, make in makers.items():
         line, errs = f"  {name:<14}", {}
+        out[name] = errs
         for label, fs in sets.items():
             scores, _ = _score(make(), fs)
             errs[label] = [np.hypot(e[:, 0], e[:, 1]) * 1000 for e in scores.values()]
@@ -289,6 +292,33 @@ def robust(flights: int = 30, seed: int = 0, world=None):
           f"  {flights} flights also moves with the errors' spread, the per-prediction change is the outliers' own effect)")
     print("  drag-aware (cold) with outliers by hitting plane, median error (mm; same three times) and None: " + planes)
     own_half_bounces(true, seed=seed)
+    return out
+
+
+def robust_pooled(flights: int = 30, seeds=(0, 1, 2), world=None):
+    """:func:`robust` for each of ``seeds`` and then the cells' medians over all of their flights together
+    (``flights`` per seed): on 30 flights a cell's median moves by about 1 mm with a fresh draw of the noise at
+    the outliers' samples alone, on the pooled flights the outliers' own effect shows above that floor."""
+    runs = [robust(flights, seed=seed, world=world) for seed in seeds]
+    print(f"pooled over seeds {', '.join(map(str, seeds))} ({flights * len(seeds)} flights; 200 ms before / 50 ms "
+          "before / 40 ms after the bounce):")
+    over = floor_over = 0
+    for name in runs[0]:
+        errs = {label: [np.concatenate([r[name][label][j] for r in runs]) for j in range(3)]
+                for label in runs[0][name]}
+        shift, floor = ([np.nanmedian(a) - np.nanmedian(b) for a, b in zip(errs[label], errs["clean"])]
+                        for label in ("outliers", "fresh noise"))
+        over += sum(abs(m) > 1.0 for m in shift)
+        floor_over += sum(abs(m) > 1.0 for m in floor)
+        change = [np.abs(a - b) for a, b in zip(errs["outliers"], errs["clean"])]
+        print(f"  {name:<14} clean " + " / ".join(f"{np.nanmedian(m):5.1f}" for m in errs["clean"])
+              + " mm   median moved " + " / ".join(f"{m:+4.2f}" for m in shift)
+              + " mm (fresh noise instead: " + " / ".join(f"{m:+4.2f}" for m in floor)
+              + ")   per-prediction |change| mean " + " / ".join(f"{np.nanmean(m):4.2f}" for m in change)
+              + ", 99th percentile " + " / ".join(f"{np.nanpercentile(m, 99):5.1f}" for m in change)
+              + ", max " + " / ".join(f"{np.nanmax(m, initial=0.0):5.1f}" for m in change) + " mm")
+    print(f"  pooled cells whose median the outliers move by more than 1 mm: {over} of {3 * len(runs[0])} "
+          f"(fresh noise instead: {floor_over})")
 
 
 def fresh_noise(clean, mask, params, flights: int, seed: int, noise: float = 0.001):
@@ -431,6 +461,8 @@ def main():
     ap.add_argument("--robust-world", type=int, default=None, metavar="K",
                     help="robust: fly the flights with GAP_WORLDS[K]'s physics (default: the prior's)")
     ap.add_argument("--robust-flights", type=int, default=30, help="flights of the robust part")
+    ap.add_argument("--robust-seeds", type=int, nargs="+", default=None, metavar="SEED",
+                    help="robust: run it for each of these seeds (in place of --seed) and pool their flights")
     args = ap.parse_args()
     if args.part in ("serves", "all"):
         run(args.balls, args.seed, serves=args.serves)
@@ -438,8 +470,11 @@ def main():
         worlds = GAP_WORLDS if args.random_worlds is None else random_worlds(args.random_worlds)
         model_gap(args.train, args.test, seed=args.seed, worlds=worlds[:args.worlds])
     if args.part in ("robust", "all"):
-        robust(args.robust_flights, seed=args.seed,
-               world=None if args.robust_world is None else GAP_WORLDS[args.robust_world])
+        world = None if args.robust_world is None else GAP_WORLDS[args.robust_world]
+        if args.robust_seeds:
+            robust_pooled(args.robust_flights, args.robust_seeds, world)
+        else:
+            robust(args.robust_flights, seed=args.seed, world=world)
     if args.part == "fitspeed":
         fit_speed(args.against, args.rounds, args.seed)
 
