@@ -313,6 +313,10 @@ class PlanePredictor:
         Robust gate (robust standard deviations of the recent innovations) of the default EMA filter; off by
         default: on clean flights it ignores good observations too (the median error 200 ms before the
         crossing went from 51.8 to 57.3 mm on 30 flights), and behind the repair it never fired on outliers.
+    velocity_frames : int
+        Frames of the default EMA filter's velocity observation (:class:`EMAFilter`): 6, a quadratic's slope at
+        the newest frame, not the paper's difference of the last two (2), whose noise moved the prediction by
+        the weight of one frame's noise (an outlier left out or repaired moved it as much).
 
     Isolated outliers are repaired before the filter (:func:`despiked`); a flagged newest observation is
     left out (above ``BOUNCE_Z_MAX``). When the first rebound comes only after the plane the answer is the
@@ -324,7 +328,8 @@ class PlanePredictor:
 
     def __init__(self, hit_x: float = HIT_X, restitution: float = DEFAULT_BALL.table_restitution,
                  ema: EMAFilter | None = None, params: BallParams = DEFAULT_BALL, gate: float | None = None,
-                 robust_gate: float | None = None):
+                 robust_gate: float | None = None, velocity_frames: int = 6):
+        self.velocity_frames = velocity_frames
         self.gate = gate
         self.robust_gate = robust_gate
         self.hit_x = hit_x
@@ -381,7 +386,8 @@ class PlanePredictor:
     def _predict(self, t, p, t_now):
         t, p = despiked(t, p)
         ema = self.ema if self.ema is not None else EMAFilter(gravity=self.params.gravity, gate=self.gate,
-                                                              robust_gate=self.robust_gate)
+                                                              robust_gate=self.robust_gate,
+                                                              velocity_frames=self.velocity_frames)
         ph, vh = ema.run(t, p)
         ready = np.flatnonzero(np.isfinite(ph).all(axis=1))
         if not len(ready):

@@ -214,6 +214,15 @@ def detect_bounce(t: np.ndarray, p: np.ndarray, z_max: float = BOUNCE_Z_MAX) -> 
     return bounce_index(p[:, 2], z_max, x=p[:, 0])
 
 
+def _ballistic_line(hist, t: float, g: np.ndarray):
+    """Position (3,) and velocity (3,) at ``t`` of the least-squares ballistic line (gravity ``g`` (3,) known)
+    through the frames ``hist`` (list of ``(t_i, z_i (3,))``)."""
+    ts = np.array([h[0] for h in hist])
+    ps = np.array([h[1] for h in hist])
+    coef = np.polyfit(ts - t, ps - 0.5 * g * (ts - t)[:, None] ** 2, 1)
+    return coef[1], coef[0]
+
+
 class EMAFilter:
     """The exponential-moving-average state filter of SpikePingpong (2025).
 
@@ -239,6 +248,12 @@ class EMAFilter:
         a row after a miss, so a filter that has lost the ball takes it back (None: off).
     gate_floor : float
         Smallest robust standard deviation (m) of the robust gate.
+    velocity_frames : int
+        Frames of the velocity observation: 2 is the paper's finite difference of the last two; more, once 5
+        frames have come since the (re)start, the slope at the newest frame of a least-squares quadratic through
+        the last ``velocity_frames``: unbiased by a drag (constant over them; a line's slope lags it by ``(n - 1)
+        / 2`` frames) and with less noise than two frames' from 5 frames on (6 frames: 0.85 of one frame's noise
+        over the frame interval, against 1.41 for the difference).
 
     An ignored observation is not folded in and leaves the history as it is: ``update`` returns the
     ballistic prediction (the filter neither restarts nor stops answering).
@@ -247,7 +262,9 @@ class EMAFilter:
     GATE_MEMORY = 20
 
     def __init__(self, alpha=(0.15, 0.15, 0.25), reset_gap: float = 1.0, gravity=DEFAULT_BALL.gravity,
-                 gate: float | None = None, robust_gate: float | None = None, gate_floor: float = 0.001):
+                 gate: float | None = None, robust_gate: float | None = None, gate_floor: float = 0.001,
+                 velocity_frames: int = 2):
+        self.velocity_frames = velocity_frames
         self.alpha = alpha
         self.reset_gap = reset_gap
         self.gravity = gravity
@@ -300,20 +317,23 @@ class EMAFilter:
             self.innovations_ = []
             self.p_ = None
         hist.append((t, np.asarray(z, dtype=float)))
-        del hist[:-3]
+        del hist[:-max(3, self.velocity_frames)]
         if self.p_ is None:
             if len(hist) < 3:
                 return None
-            ts = np.array([h[0] for h in hist])
-            ps = np.array([h[1] for h in hist])
-            coef = np.polyfit(ts - t, ps - 0.5 * g * (ts - t)[:, None] ** 2, 1)   # ballistic fit
-            self.p_, self.v_, self.t_ = coef[1], coef[0], t
+            self.p_, self.v_ = _ballistic_line(hist, t, g)
+            self.t_ = t
             return self.p_.copy(), self.v_.copy()
         dt = t - self.t_
         p_pred = self.p_ + self.v_ * dt + 0.5 * g * dt * dt
         v_pred = self.v_ + g * dt
-        (t0, z0) = hist[-2]
-        v_obs = (z - z0) / (t - t0) + 0.5 * g * (t - t0)     # finite difference, gravity-corrected
+        if self.velocity_frames > 2 and len(hist) >= 5:
+            ts = np.array([h[0] for h in hist[-self.velocity_frames:]]) - t
+            ps = np.array([h[1] for h in hist[-self.velocity_frames:]])
+            v_obs = np.polyfit(ts, ps, 2)[1]                 # the slope at the newest frame of a quadratic
+        else:
+            (t0, z0) = hist[-2]
+            v_obs = (z - z0) / (t - t0) + 0.5 * g * (t - t0)     # finite difference, gravity-corrected
         self.p_ = (1 - a) * p_pred + a * z
         self.v_ = (1 - a) * v_pred + a * v_obs
         self.t_ = t
