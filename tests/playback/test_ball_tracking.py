@@ -126,3 +126,27 @@ def test_the_bounce_rule_is_shared():
         if k is not None:
             assert z[k - 1] < B.BOUNCE_Z_MAX and z[k - 1] < z[k] < z[k + 1]
             assert k == 1 or z[k - 2] > z[k - 1]
+
+
+def test_ema_velocity_from_six_frames_is_exact_in_vacuum_and_less_noisy_under_drag():
+    """The EMA's velocity observation from a quadratic through 6 frames (velocity_frames=6): exact on a noise-free
+    vacuum parabola like the paper's two-frame difference, and on noisy flights with a constant drag-like
+    deceleration its velocity's noise is smaller than the difference's, with the same bias (the EMA's own
+    gravity-only steps lag the deceleration; the quadratic's slope adds none, as a line's would)."""
+    g = np.asarray(B.DEFAULT_BALL.gravity)
+    t = np.arange(0.0, 0.2, 1 / 179)
+    p0, v0 = np.array([2.0, 0.1, 0.4]), np.array([-6.0, 0.3, 1.0])
+    exact = p0 + v0 * t[:, None] + 0.5 * g * t[:, None] ** 2
+    ph, vh = B.EMAFilter(velocity_frames=6).run(t, exact)
+    np.testing.assert_allclose(vh[-1], v0 + g * t[-1], atol=1e-9)
+    a = g + np.array([5.0, 0.0, 0.0])                            # a drag-like 5 m/s^2 against the motion
+    truth_v = v0 + a * t[-1]
+    err = {n: [] for n in (2, 6)}
+    for seed in range(20):
+        p = p0 + v0 * t[:, None] + 0.5 * a * t[:, None] ** 2 + np.random.default_rng(seed).normal(0, 1e-3, (len(t), 3))
+        for n in err:
+            err[n].append(B.EMAFilter(velocity_frames=n).run(t, p)[1][-1] - truth_v)
+    sd = {n: np.std(e, axis=0) for n, e in err.items()}              # the noise's part, per axis
+    assert np.all(sd[6] < sd[2]) and sd[6][2] < 0.85 * sd[2][2], sd   # most along z (alpha 0.25)
+    bias = {n: np.mean(e, axis=0) for n, e in err.items()}            # the EMA's own lag (gravity-only steps)
+    assert np.all(np.abs(bias[6] - bias[2]) < 0.02), bias             # no lag of the observation's own
