@@ -141,41 +141,44 @@ def _repair(t, p, segment, threshold, rounds: int = 6):
     return out, flagged, np.where(judged, d / spread, np.inf), sd
 
 
-def _kinked(t, p, use, t_b, radius, g: float = DEFAULT_BALL.gravity[2]):
+def _kinked(t, p, use, grid, radius, g: float = DEFAULT_BALL.gravity[2]):
     """The bounce's local model fitted to the samples ``use`` (K,) bool of ``t (K,)``, ``p (K, 3)`` (table frame,
-    m) with the bounce at ``t_b`` (s): the centre at the table's height ``radius`` then, per axis a velocity before
-    and one after it (x and y: a position then too), gravity's part of z known (``g``, m/s^2, negative); no
-    restitution or friction assumed, only that the path is continuous and bends on the table.
+    m) with the bounce at each time of ``grid`` (G,) (s): the centre at the table's height ``radius`` then, per
+    axis a velocity before and one after it (x and y: a position then too), gravity's part of z known (``g``,
+    m/s^2, negative); no restitution or friction assumed, only that the path is continuous and bends on the table.
 
     Returns
     -------
-    model : ndarray, shape (K, 3)
+    model : ndarray, shape (G, K, 3)
         The fit at every sample.
-    drop : ndarray, shape (K,)
+    drop : ndarray, shape (G, K)
         How much the residual sum of squares (m^2) drops without each used sample (``r^2 / (1 - h)`` summed
         over the axes, ``h`` its leverage; 0 for the others).
-    loo : ndarray, shape (K,)
+    loo : ndarray, shape (G, K)
         Each used sample's distance (m) from the fit without it (``r / (1 - h)``).
-    spread : ndarray, shape (K,)
+    spread : ndarray, shape (G, K)
         That distance's standard deviation in units of the noise's (``1 / sqrt(1 - h)``, the largest axis').
-    ssr : float
-        The residual sum of squares (m^2).
+    ssr : ndarray, shape (G,)
+        The residual sums of squares (m^2).
     """
-    s = t - t_b
+    s = t[None, :] - grid[:, None]                                   # (G, K)
     pre = s < 0
-    A = np.column_stack([np.ones_like(s), np.where(pre, s, 0.0), np.where(pre, 0.0, s)])
-    y = p.copy()
-    y[:, 2] -= radius + 0.5 * g * s * s
-    model, keep = np.empty_like(p), np.empty_like(p)
-    for axes, D in (([0, 1], A), ([2], A[:, 1:])):               # z starts on the table: no position term
-        G = np.linalg.pinv(D[use].T @ D[use])
-        model[:, axes] = D @ (G @ D[use].T @ y[use][:, axes])
-        keep[:, axes] = np.maximum(1 - np.einsum("km,mn,kn->k", D, G, D), 1e-3)[:, None]
+    A = np.stack([np.ones_like(s), np.where(pre, s, 0.0), np.where(pre, 0.0, s)], axis=2)     # (G, K, 3)
+    y = np.broadcast_to(p, s.shape + (3,)).copy()
+    y[..., 2] -= radius + 0.5 * g * s * s
+    w = use.astype(float)[None, :, None]
+    model, keep = np.empty_like(y), np.empty_like(y)
+    for axes, D in (([0, 1], A), ([2], A[..., 1:])):             # z starts on the table: no position term
+        Dw = D * w
+        G = np.linalg.pinv(np.einsum("gki,gkj->gij", Dw, D))
+        coef = G @ np.einsum("gki,gka->gia", Dw, y[..., axes])
+        model[..., axes] = D @ coef
+        keep[..., axes] = np.maximum(1 - np.einsum("gki,gij,gkj->gk", D, G, D), 1e-3)[..., None]
     r = y - model
-    drop = np.where(use, np.sum(r * r / keep, axis=1), 0.0)
-    loo = np.sqrt(np.sum((r / keep) ** 2, axis=1))
-    model[:, 2] += radius + 0.5 * g * s * s
-    return model, drop, loo, 1 / np.sqrt(keep.min(axis=1)), float(np.sum(r[use] ** 2))
+    drop = np.where(use, np.sum(r * r / keep, axis=2), 0.0)
+    loo = np.sqrt(np.sum((r / keep) ** 2, axis=2))
+    model[..., 2] += radius + 0.5 * g * s * s
+    return model, drop, loo, 1 / np.sqrt(keep.min(axis=2)), np.sum(r * r * w, axis=(1, 2))
 
 
 def _judge_bounce(t, p, kb, flagged, sd, threshold, radius, rounds: int = 2):
@@ -195,8 +198,8 @@ def _judge_bounce(t, p, kb, flagged, sd, threshold, radius, rounds: int = 2):
     use = ~mine
     grid = np.linspace(tw[max(k - 3, 0)], tw[min(k + 1, len(tw) - 1)], 33)
     for _ in range(rounds):
-        fits = [_kinked(tw, pw, use, tb, radius) for tb in grid]
-        without = np.array([f[4] - f[1] for f in fits])          # (grid, K): each sample left out
+        _, drop, loo, spread, ssr = _kinked(tw, pw, use, grid, radius)
+        without = ssr[:, None] - drop                            # (grid, K): each sample left out
         after = tw[None, :] > grid[:, None]                      # (grid, K)
         n_after = np.sum(use & after, axis=1, keepdims=True) - after          # without each sample
         n_before = np.sum(use & ~after, axis=1, keepdims=True) - ~after
@@ -204,13 +207,14 @@ def _judge_bounce(t, p, kb, flagged, sd, threshold, radius, rounds: int = 2):
         if not np.isfinite(without).any():
             break
         j = int(np.argmin(without.min(axis=0)))
-        _, _, loo, spread, _ = fits[int(np.argmin(without[:, j]))]
-        if loo[j] <= max(threshold, REJECT * sd * spread[j]):
+        b = int(np.argmin(without[:, j]))
+        if loo[b, j] <= max(threshold, REJECT * sd * spread[b, j]):
             break
         use[j], mine[j] = False, True
     out = pw.copy()
     if mine.any():
-        out[mine] = min((_kinked(tw, pw, use, tb, radius) for tb in grid), key=lambda f: f[4])[0][mine]
+        model, *_, ssr = _kinked(tw, pw, use, grid, radius)
+        out[mine] = model[int(np.argmin(ssr)), mine]
     return lo, mine, out
 
 

@@ -330,7 +330,8 @@ class EMAFilter:
         if self.velocity_frames > 2 and len(hist) >= 5:
             ts = np.array([h[0] for h in hist[-self.velocity_frames:]]) - t
             ps = np.array([h[1] for h in hist[-self.velocity_frames:]])
-            v_obs = np.polyfit(ts, ps, 2)[1]                 # the slope at the newest frame of a quadratic
+            V = np.vander(ts, 3)
+            v_obs = np.linalg.solve(V.T @ V, V.T @ ps)[1]  # the slope at the newest frame of a quadratic
         else:
             (t0, z0) = hist[-2]
             v_obs = (z - z0) / (t - t0) + 0.5 * g * (t - t0)     # finite difference, gravity-corrected
