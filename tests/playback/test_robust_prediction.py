@@ -57,3 +57,24 @@ def test_answers_move_on_continuously_as_the_predicted_bounce_passes_the_plane()
         answers.append(hit.predict(t, p, t[-1]))
     assert all(a is not None and a.phase == 1 for a in answers)
     assert abs(answers[0].t_hit - answers[1].t_hit) < 0.01
+
+
+def test_an_outlier_first_of_three_post_bounce_samples_leaves_the_polynomial_and_ema_predictions():
+    """Robust benchmark seed 7 (prior ball), flight 13, 200 ms before the crossing, 17 ms after the bounce: the
+    first of its 3 post-bounce samples is 20 mm out (-17 mm x, +10 mm z), too few for the local fits to judge;
+    two-phase phase II moved 315 mm and Alg. 1 + EMA (its restart from 3 frames) 172 mm on the parent. Judged by
+    the bounce's local model (repair_spikes) it is repaired (2.8 mm off the truth, -2.2 mm along z) and each
+    prediction is within 50 mm of its clean one (two-phase 33 mm: a free line through 3 samples extrapolated
+    200 ms; its error to the truth 53 mm, clean 54)."""
+    dirty, clean = (B.incoming_flights(30, D, seed=14, outlier_rate=r) for r in (0.05, 0.0))
+    i = 13
+    tn = dirty.t_cross[i] - 0.2
+    m = dirty.t[i] <= tn
+    assert dirty.outlier[i][m][-3] and np.sum(dirty.t[i][m] > dirty.t_bounce[i]) == 3
+    calib = B.Pitcher().serve(30, seed=1007).fly(1.0, dt=2e-3)
+    for make in (lambda: B.TwoPhasePredictor().fit(calib.bounces["v_in"], calib.bounces["v_out"]), B.PlanePredictor):
+        a, b = (make(), make())
+        a.hit_x = b.hit_x = dirty.hit_x[i]
+        pa, pb = a.predict(clean.t[i][m], clean.p[i][m], tn), b.predict(dirty.t[i][m], dirty.p[i][m], tn)
+        assert pa.phase == pb.phase == 2
+        assert np.linalg.norm(pa.p_hit - pb.p_hit) < 0.05, (make, pa.p_hit, pb.p_hit)
