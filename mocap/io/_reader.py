@@ -27,7 +27,7 @@ from ..base import InputError
 from ._jsonio import read_json_object
 from ._ball import ROLE_FORMS, read_ball
 from ._pixels import check_pixel_stream
-from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate
+from ._plausible import MERGE_RATIO, check_overlap, check_pose_convention, check_positions, check_rate
 from ._recording import OPTICAL_ROLES, STREAM_COLUMNS, Recording
 from ._rig import Rig
 from ._csv import (all_or_none_empty, first_true, read_csv, require_finite, require_increasing, require_integers,
@@ -122,6 +122,8 @@ def read_recording(path: str | Path, skip=()) -> Recording:
     for role in (optical,) + BALL_ROLES:
         if role in streams and reference in streams and role != reference:
             check_overlap(streams, files, reference, role)
+    if "imu" in streams and "poses" in streams:
+        check_pose_convention(streams["imu"], streams["poses"], rig.paddle.imu_quaternion, files["imu"], files["poses"])
     frames = read_frame_index(folder, rig) if has_frames else {}
     return Recording(session=session, rig=rig, streams=streams, frames=frames, path=folder)
 
