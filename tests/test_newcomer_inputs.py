@@ -1,0 +1,79 @@
+"""What a new user gets wrong in a recording folder, through ``strokelab validate`` as they run it
+(found by the newcomer pass on shared/data): quaternions in [x, y, z, w] order, a misspelt
+session.json key, a stream file not listed in ``files``. Each passed validation silently."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import pandas as pd
+import pytest
+
+from strokelab.cli import main
+from tests.helpers.recordings import edit_session, optical_variant
+
+
+def _xyzw(path):
+    frame = pd.read_csv(path)
+    q = frame[["qw", "qx", "qy", "qz"]].to_numpy()
+    frame[["qw", "qx", "qy", "qz"]] = q[:, [1, 2, 3, 0]]
+    frame.to_csv(path, index=False, float_format="%.9g")
+
+
+@pytest.fixture
+def rec(sample_path, tmp_path):
+    return shutil.copytree(sample_path, tmp_path / "rec")
+
+
+def _error(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0]
+
+
+def test_real_poses_in_xyzw_order_are_refused_naming_the_columns(shared_data, tmp_path, capsys):
+    """BROAD-14 (slow translations, little turning) with its OptiTrack quaternions as [x, y, z, w]."""
+    rec = shutil.copytree(shared_data / "broad-14-slow-translation", tmp_path / "rec")
+    for p in rec.iterdir():
+        p.chmod(0o644)
+    assert main(["validate", str(rec)]) == 0
+    capsys.readouterr()
+    _xyzw(rec / "poses.csv")
+    assert main(["validate", str(rec)]) == 2
+    line = _error(capsys)
+    assert "poses.csv, field 'qw,qx,qy,qz'" in line and "read as [x, y, z, w]" in line
+
+
+def test_simulated_poses_in_xyzw_order_are_refused(rec, capsys):
+    optical_variant(rec, "poses")
+    _xyzw(rec / "poses.csv")
+    assert main(["validate", "--json", str(rec)]) == 2
+    error = json.loads(capsys.readouterr().out)["error"]
+    assert error["file"].endswith("poses.csv") and error["field"] == "qw,qx,qy,qz"
+
+
+@pytest.mark.parametrize("edit, says", [
+    (lambda s: s["imu"].update(Placement="wrist"), "'imu.Placement' is not a key strokelab reads, so it is ignored: "
+                                                   "did you mean 'imu.placement'?"),
+    (lambda s: s["imu"].update(gyro_range_DPS=s["imu"].pop("gyro_range_dps")), "did you mean 'imu.gyro_range_dps'?"),
+    (lambda s: s["cameras"][1].update(rate_Hz=s["cameras"][1].pop("rate_hz")),
+     "'cameras[1].rate_Hz' is not a key strokelab reads"),
+    (lambda s: s["files"].update(truht=s["files"].pop("truth")), "did you mean 'files.truth'?"),
+])
+def test_a_misspelt_session_key_is_warned_about(rec, capsys, edit, says):
+    edit_session(rec, edit)
+    assert main(["validate", str(rec)]) == 0
+    assert says in capsys.readouterr().out
+
+
+def test_own_keys_and_known_keys_are_not_warned_about(rec, capsys):
+    edit_session(rec, lambda s: s.update(operator="me", play={"stroke_type": "block"}))
+    assert main(["validate", str(rec)]) == 0
+    assert "warning" not in capsys.readouterr().out
+
+
+def test_a_stream_file_left_out_of_files_is_warned_about(rec, capsys):
+    edit_session(rec, lambda s: s["files"].pop("truth"))
+    assert main(["validate", str(rec)]) == 0
+    assert ('truth.csv is in the folder but session.json files does not list it, so it is ignored: add "truth": '
+            '"truth.csv" to files to use it') in capsys.readouterr().out
