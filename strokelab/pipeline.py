@@ -304,9 +304,9 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
     list of StageOutcome
     """
     recording, out = Path(recording), Path(out)
-    check_output_folder(out, force)
     if out.resolve() == recording.resolve() or recording.resolve() in out.resolve().parents:
         raise InputError("the output folder must not be inside the recording", file=out)
+    check_output_folder(out, force)          # after: "use --force" must not be said of the recording
     with _bar(progress_factory, "load"):
         rec = Recording.load(recording, skip=REPORT_STREAMS)      # the report stage reads them itself
     outcomes = []

@@ -77,3 +77,14 @@ def test_a_stream_file_left_out_of_files_is_warned_about(rec, capsys):
     assert main(["validate", str(rec)]) == 0
     assert ('truth.csv is in the folder but session.json files does not list it, so it is ignored: add "truth": '
             '"truth.csv" to files to use it') in capsys.readouterr().out
+
+
+def test_process_into_the_recording_itself_never_suggests_force(rec, capsys):
+    """`process REC --out REC` said "REC: already exists (use --force to replace it)"; with --force it
+    was then refused for another reason."""
+    before = sorted(p.name for p in rec.iterdir())
+    for argv in (["process", str(rec), "--out", str(rec)], ["process", str(rec), "--out", str(rec), "--force"]):
+        assert main(argv) == 2
+        line = _error(capsys)
+        assert "must not be inside the recording" in line and "--force" not in line
+    assert sorted(p.name for p in rec.iterdir()) == before
