@@ -136,8 +136,26 @@ def run_batch(recordings: list, out: str | Path, workers: int | None = None,
         One row per recording, columns :data:`SUMMARY_COLUMNS`.
     """
     out = Path(out)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(str(r), str(out / name)) for r, name in zip(recordings, output_names(recordings))]
+    try:
+        rows = _run_jobs(jobs, workers, scheduler, progress, force)
+    except BaseException:                       # refused, Ctrl-C, SIGTERM: no empty folder left behind
+        if created and not any(out.iterdir()):
+            out.rmdir()
+        raise
+    order = {r: i for i, (r, _) in enumerate(jobs)}
+    rows.sort(key=lambda row: order[row["recording"]])
+    summary = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+    summary[["strokes", "patterns"]] = summary[["strokes", "patterns"]].astype("Int64")   # counts, blank when absent
+    write_csv(out / "summary.csv", summary)
+    return summary
+
+
+def _run_jobs(jobs: list, workers, scheduler, progress, force: bool) -> list:
+    """Run :func:`_one` on each ``(recording, output)`` of ``jobs`` in a local process pool or on a Dask
+    cluster (arguments as :func:`run_batch`); the summary rows, in the order they finished."""
     rows = []
     if scheduler:
         try:
@@ -163,9 +181,4 @@ def run_batch(recordings: list, out: str | Path, workers: int | None = None,
                 pool.shutdown(wait=False, cancel_futures=True)
                 _stop_workers()
                 raise
-    order = {r: i for i, (r, _) in enumerate(jobs)}
-    rows.sort(key=lambda row: order[row["recording"]])
-    summary = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
-    summary[["strokes", "patterns"]] = summary[["strokes", "patterns"]].astype("Int64")   # counts, blank when absent
-    write_csv(out / "summary.csv", summary)
-    return summary
+    return rows

@@ -88,3 +88,16 @@ def test_process_into_the_recording_itself_never_suggests_force(rec, capsys):
         line = _error(capsys)
         assert "must not be inside the recording" in line and "--force" not in line
     assert sorted(p.name for p in rec.iterdir()) == before
+
+
+def test_a_refused_batch_leaves_no_empty_output_folder(sample_path, tmp_path, capsys):
+    """batch --out NEW refused (or stopped with Ctrl-C) before any recording was done left NEW/ empty."""
+    try:
+        import distributed  # noqa: F401
+        pytest.skip("the Dask extra is installed: the scheduler refusal cannot be provoked")
+    except ImportError:
+        pass
+    out = tmp_path / "new"
+    assert main(["batch", str(sample_path), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9"]) == 2
+    assert "'distributed' extra" in _error(capsys)
+    assert not out.exists()
