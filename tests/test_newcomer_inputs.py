@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -101,3 +102,21 @@ def test_a_refused_batch_leaves_no_empty_output_folder(sample_path, tmp_path, ca
     assert main(["batch", str(sample_path), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9"]) == 2
     assert "'distributed' extra" in _error(capsys)
     assert not out.exists()
+
+
+def test_acceleration_without_gravity_is_named_as_such(rec, capsys):
+    """A watch's 'user acceleration' (gravity taken out) was called 'looks like g'."""
+    from mocap.base import rotations
+    from mocap.io import read_recording
+
+    loaded = read_recording(rec)
+    imu, truth = pd.read_csv(rec / "imu.csv"), loaded.truth
+    q = truth[["qw", "qx", "qy", "qz"]].to_numpy()[np.searchsorted(truth["t"].to_numpy(), imu["t"].to_numpy())
+                                                   .clip(0, len(truth) - 1)]
+    mount = loaded.rig.paddle.imu_quaternion
+    up = rotations.rotate_inverse(mount, rotations.rotate_inverse(q, -loaded.rig.gravity))    # sensor frame
+    imu[["ax", "ay", "az"]] = imu[["ax", "ay", "az"]].to_numpy() - up
+    imu.to_csv(rec / "imu.csv", index=False, float_format="%.9g")
+    assert main(["validate", str(rec)]) == 2
+    line = _error(capsys)
+    assert "imu.csv, field 'ax,ay,az'" in line and "without gravity" in line and "looks like g" not in line

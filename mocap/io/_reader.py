@@ -339,34 +339,44 @@ def _check_imu_at_rest(frame, path, rig):
     ax, ay, az = (frame[c].to_numpy() for c in ("ax", "ay", "az"))
     a_norm = np.sqrt(ax * ax + ay * ay + az * az)
     median = float(np.median(a_norm))
-    if median < ACCEL_MEDIAN_MIN * g:
-        hint = " (looks like g: it must be m/s²)" if 0.5 < median < 2.5 else ""
-        raise InputError(f"median accelerometer magnitude {median:.3g} m/s² is far below |gravity| = "
-                         f"{g:.3g} m/s²{hint}", file=path, field="ax,ay,az")
     t = frame["t"].to_numpy()
     dt = float((t[-1] - t[0]) / (len(t) - 1))
     w = max(5, int(round(REST_WINDOW_S / dt))) if dt > 0 else 5
     m = len(t) // w
-    if m == 0:
-        return
     windows = lambda a: a[:m * w].reshape(m, w)
     steady = np.ones(m, dtype=bool)
     for a in (ax, ay, az):
         steady &= windows(a).std(axis=1) < REST_ACCEL_STD
-    if steady.sum() * w * dt < REST_MIN_S:
+    rest = m > 0 and steady.sum() * w * dt >= REST_MIN_S
+    rest_a = float(np.median(windows(a_norm)[steady].mean(axis=1))) if rest else None
+    del a_norm
+    if median < ACCEL_MEDIAN_MIN * g:
+        raise InputError(f"median accelerometer magnitude {median:.3g} m/s² is far below |gravity| = "
+                         f"{g:.3g} m/s²{_low_accel_hint(median, rest_a)}", file=path, field="ax,ay,az")
+    if not rest:
         return
     first = int(np.flatnonzero(steady)[0]) * w + 1
-    rest_a = float(np.median(windows(a_norm)[steady].mean(axis=1)))
-    del a_norm
     if abs(rest_a - g) > REST_ACCEL_TOLERANCE * g:
-        hint = " (looks like g: it must be m/s²)" if 0.5 < rest_a < 2.0 else ""
         raise InputError(f"resting accelerometer magnitude {rest_a:.3g} m/s² differs from |gravity| = "
-                         f"{g:.3g} m/s²{hint}", file=path, row=first, field="ax,ay,az")
+                         f"{g:.3g} m/s²{_low_accel_hint(rest_a, rest_a)}", file=path, row=first, field="ax,ay,az")
     gyro = [windows(frame[c].to_numpy())[steady] for c in ("gx", "gy", "gz")]
     rest_w = float(np.median(np.sqrt(gyro[0] ** 2 + gyro[1] ** 2 + gyro[2] ** 2)))
     if rest_w > REST_GYRO_MAX:
         raise InputError(f"resting gyro magnitude {rest_w:.3g} rad/s is implausible for a sensor at rest "
                          "(is the gyro in deg/s? It must be rad/s)", file=path, row=first, field="gx,gy,gz")
+
+
+def _low_accel_hint(median: float, rest_a: float | None) -> str:
+    """What a low accelerometer magnitude (m/s²: the stream's ``median``, ``rest_a`` at rest or None
+    without rest) looks like: readings in g (|a| ≈ 1 at rest), or acceleration with gravity taken out
+    (a phone's or watch's "user" / "linear" acceleration: ≈ 0 at rest)."""
+    in_g = " (looks like g: it must be m/s²)"
+    no_gravity = (" (looks like acceleration without gravity, a device's 'user' or 'linear' acceleration: "
+                  "it must be specific force, gravity included, m/s²)")
+    if rest_a is not None:
+        return in_g if 0.5 <= rest_a < 2.0 else no_gravity if rest_a < 0.5 else ""
+    return " (looks like g, or like acceleration without gravity: it must be specific force in m/s²)" \
+        if 0.5 < median < 2.5 else ""
 
 
 def _check_markers(frame, path, rig, session):
