@@ -120,3 +120,12 @@ def test_acceleration_without_gravity_is_named_as_such(rec, capsys):
     assert main(["validate", str(rec)]) == 2
     line = _error(capsys)
     assert "imu.csv, field 'ax,ay,az'" in line and "without gravity" in line and "looks like g" not in line
+
+
+def test_a_header_in_upper_case_says_names_are_lower_case(rec, capsys):
+    """'T,GX,GY,...' said "field 't': missing column (found: T, GX, ...)"."""
+    lines = (rec / "imu.csv").read_text().splitlines()
+    (rec / "imu.csv").write_text("\n".join([lines[0].upper()] + lines[1:]) + "\n")
+    assert main(["validate", str(rec)]) == 2
+    assert ("imu.csv, field 't': the column is named 'T' (names are lower case, as written: the header must read "
+            "t,gx,gy,gz,ax,ay,az)") in _error(capsys)

@@ -31,10 +31,15 @@ def _read_header(path: Path) -> list:
 
 def _missing_column(header: list, col: str, columns: list) -> str:
     """Why column ``col`` of the required ``columns`` is not in ``header``: a name with spaces
-    around it, a file separated by something other than commas, or simply what was found."""
+    around it or in another case, a file separated by something other than commas, or simply what
+    was found."""
     spaced = [h for h in header if h.strip() == col]
     if spaced:
         return (f"the column is named {spaced[0]!r} (a space around the name: the header must read "
+                f"{','.join(columns)})")
+    cased = [h for h in header if h.strip().lower() == col.lower()]
+    if cased:
+        return (f"the column is named {cased[0]!r} (names are lower case, as written: the header must read "
                 f"{','.join(columns)})")
     if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
         return f"missing column (found one column, {header[0]!r}: the separator must be a comma)"
