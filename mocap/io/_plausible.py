@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base import InputError, rotations
+from ..base import InputError
 
 RATE_FACTOR = 2.0
 """A stream's median sample interval may differ from its nominal period by up to this factor."""
@@ -21,6 +21,10 @@ MERGE_RATIO = 0.27
 stream whose median interval is below this fraction of a default period needs its rate given."""
 MAX_POSITION_M = 50.0
 """Largest plausible median distance (m) of the paddle or a marker from the world origin."""
+REST_WINDOW_S = 0.25
+"""Window (s) over which the accelerometer must be steady for a sample to count as rest."""
+REST_ACCEL_STD = 0.2
+"""Largest per-axis standard deviation (m/s²) of the accelerometer in a rest window."""
 _TIME_UNITS = ((1e3, "milliseconds"), (1e6, "microseconds"), (1e9, "nanoseconds"))
 
 
@@ -88,86 +92,15 @@ def check_positions(frame, path: Path, columns: tuple) -> None:
                          file=path, field=",".join(columns))
 
 
-POSE_RATE_CLEAR = 0.1
-"""Relative disagreement (RMS of the difference over RMS of the gyro) between the paddle's turn rates
-from poses.csv and from the gyro up to which the poses' quaternions are taken as written."""
-POSE_RATE_MATCH = 0.35
-"""Largest relative disagreement of another convention that explains the gyro (real poses as written:
-0.03–0.16); it must also disagree at most half as much as the quaternions as written."""
-MOVING_RAD_S = 1.0
-"""Pose intervals turning faster than this (rad/s) are compared."""
-MOVING_MIN = 50
-"""Fewest turning pose intervals needed before the quaternion convention is judged."""
-_MOST_COMPARED = 20000
-LAG_MAX_S = 0.5
-"""Largest IMU–optical lag (s) searched for (the fusion corrects a constant offset within ±0.5 s)."""
-_CONVENTIONS = {
-    "as [x, y, z, w] (vector first)": lambda q: q[:, [3, 0, 1, 2]],
-    "conjugated (world → paddle)": lambda q: q * np.array([1.0, -1.0, -1.0, -1.0]),
-    "as [x, y, z, w] and conjugated": lambda q: q[:, [3, 0, 1, 2]] * np.array([1.0, -1.0, -1.0, -1.0]),
-}
-"""Ways a tracker's quaternion can be misread, each mapping the file's columns (N, 4) to the
-quaternion [w, x, y, z] it would then be."""
-
-
-def check_pose_convention(imu, poses, mount_q: np.ndarray, imu_path: Path, poses_path: Path) -> None:
-    """InputError if poses.csv's quaternions turn the way the gyro does only in another convention.
-
-    The paddle's body turn rate between consecutive poses (rad/s, paddle frame) is compared with
-    the gyro (imu.csv, rotated into the paddle frame by ``paddle.imu.quaternion``) at the interval's
-    middle, over the intervals turning faster than :data:`MOVING_RAD_S`. If the file's quaternions
-    disagree (relative RMS difference above :data:`POSE_RATE_CLEAR`; then after the best IMU–optical
-    lag within ±0.5 s) and the same columns read as ``[x, y, z, w]`` or conjugated agree (below
-    :data:`POSE_RATE_MATCH` and half as far off), the quaternions are in that convention: an error
-    naming the columns.
-    A disagreement no convention explains (a wrong IMU mount, say) is left to the fusion.
-
-    Parameters
-    ----------
-    imu, poses : DataFrame
-        imu.csv (``t`` s, ``gx,gy,gz`` rad/s, sensor frame) and poses.csv (``t`` s, ``qw..qz``).
-    mount_q : ndarray, shape (4,)
-        ``paddle.imu.quaternion`` [w, x, y, z], sensor → paddle.
-    imu_path, poses_path : Path
-        The files, for the message.
-    """
-    tp = poses["t"].to_numpy()
-    q = np.stack([poses[c].to_numpy() for c in ("qw", "qx", "qy", "qz")], axis=1)
-    dt = np.diff(tp)
-    if len(dt) < MOVING_MIN:
-        return
-    stated = _turn_rates(q, dt)
-    keep = (dt > 0) & (dt <= 1.5 * float(np.median(dt))) & (np.linalg.norm(stated, axis=1) > MOVING_RAD_S)
-    tg = imu["t"].to_numpy()
-    mid = 0.5 * (tp[1:] + tp[:-1])
-    keep &= (mid >= tg[0] + LAG_MAX_S) & (mid <= tg[-1] - LAG_MAX_S)
-    idx = np.flatnonzero(keep)
-    if len(idx) < MOVING_MIN:
-        return
-    idx = idx[np.linspace(0, len(idx) - 1, min(len(idx), _MOST_COMPARED)).astype(int)]
-    gyro_at = lambda lag: rotations.rotate(mount_q, np.stack(
-        [np.interp(mid[idx] + lag, tg, imu[c].to_numpy()) for c in ("gx", "gy", "gz")], axis=1))
-    mismatch = lambda w, g: float(np.sqrt(np.sum((w - g) ** 2) / max(np.sum(g * g), 1e-12)))
-    if mismatch(stated[idx], gyro_at(0.0)) <= POSE_RATE_CLEAR:
-        return
-    speed = np.linalg.norm(stated[idx], axis=1)        # the same in every convention
-    off = lambda s: float(np.median(np.abs(np.linalg.norm(gyro_at(s), axis=1) - speed)))
-    lag = min(np.linspace(-LAG_MAX_S, LAG_MAX_S, 51), key=off)
-    lag = min(lag + np.linspace(-0.02, 0.02, 17), key=off)
-    g = gyro_at(lag)
-    own = mismatch(stated[idx], g)
-    fits = {name: mismatch(_turn_rates(convert(q), dt)[idx], g) for name, convert in _CONVENTIONS.items()}
-    name = min(fits, key=fits.get)
-    if fits[name] < POSE_RATE_MATCH and fits[name] < 0.5 * own:
-        raise InputError(f"the quaternions turn as {imu_path.name}'s gyro does only when read {name} "
-                         f"(turn rates {fits[name]:.0%} off, against {own:.0%} as written): they must be "
-                         "[w, x, y, z] (scalar first), rotating paddle → world", file=poses_path,
-                         field="qw,qx,qy,qz")
-
-
-def _turn_rates(q: np.ndarray, dt: np.ndarray) -> np.ndarray:
-    """Body turn rates (rad/s, body frame), shape (N-1, 3), between consecutive unit quaternions
-    ``q`` [w, x, y, z] (N, 4) taken ``dt`` (N-1,) s apart (the short way round)."""
-    step = rotations.multiply(rotations.conjugate(q[:-1]), q[1:])
-    step = step * np.where(step[:, :1] < 0, -1.0, 1.0)
-    return rotations.log(step) / dt[:, None]
+def rest_windows(t: np.ndarray, accel: tuple) -> tuple:
+    """The IMU's rest windows: ``(w, steady)`` with ``w`` samples per window (non-overlapping, from the
+    first sample, about :data:`REST_WINDOW_S` long) and ``steady`` (M,) bool, True where no
+    accelerometer axis of ``accel`` (three (N,) arrays, m/s²) varies by :data:`REST_ACCEL_STD` or more
+    (``t`` (N,) s)."""
+    dt = float((t[-1] - t[0]) / (len(t) - 1)) if len(t) > 1 else 0.0
+    w = max(5, int(round(REST_WINDOW_S / dt))) if dt > 0 else 5
+    m = len(t) // w
+    steady = np.ones(m, dtype=bool)
+    for a in accel:
+        steady &= a[:m * w].reshape(m, w).std(axis=1) < REST_ACCEL_STD
+    return w, steady

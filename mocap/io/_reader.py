@@ -27,7 +27,8 @@ from ..base import InputError
 from ._jsonio import read_json_object
 from ._ball import ROLE_FORMS, read_ball
 from ._pixels import check_pixel_stream
-from ._plausible import MERGE_RATIO, check_overlap, check_pose_convention, check_positions, check_rate
+from ._imu_poses import check_poses_against_imu
+from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate, rest_windows
 from ._recording import OPTICAL_ROLES, STREAM_COLUMNS, Recording
 from ._rig import Rig
 from ._csv import (all_or_none_empty, first_true, read_csv, require_finite, require_increasing, require_integers,
@@ -49,10 +50,6 @@ GYRO_DEFAULT_LIMIT = np.deg2rad(4000.0)
 """Largest plausible gyro reading (rad/s) when session.json declares no ``gyro_range_dps``."""
 RANGE_MARGIN = 1.1
 """A reading may exceed the declared full-scale range by this factor (clipping, rounding)."""
-REST_WINDOW_S = 0.25
-"""Window (s) over which the accelerometer must be steady for a sample to count as rest."""
-REST_ACCEL_STD = 0.2
-"""Largest per-axis standard deviation (m/s²) of the accelerometer in a rest window."""
 REST_MIN_S = 1.0
 """Least total rest (s) before the resting-sensor plausibility tests are applied."""
 REST_GYRO_MAX = 0.5
@@ -123,7 +120,7 @@ def read_recording(path: str | Path, skip=()) -> Recording:
         if role in streams and reference in streams and role != reference:
             check_overlap(streams, files, reference, role)
     if "imu" in streams and "poses" in streams:
-        check_pose_convention(streams["imu"], streams["poses"], rig.paddle.imu_quaternion, files["imu"], files["poses"])
+        check_poses_against_imu(streams["imu"], streams["poses"], rig, files["imu"], files["poses"])
     frames = read_frame_index(folder, rig) if has_frames else {}
     return Recording(session=session, rig=rig, streams=streams, frames=frames, path=folder)
 
@@ -340,14 +337,10 @@ def _check_imu_at_rest(frame, path, rig):
     a_norm = np.sqrt(ax * ax + ay * ay + az * az)
     median = float(np.median(a_norm))
     t = frame["t"].to_numpy()
-    dt = float((t[-1] - t[0]) / (len(t) - 1))
-    w = max(5, int(round(REST_WINDOW_S / dt))) if dt > 0 else 5
-    m = len(t) // w
+    w, steady = rest_windows(t, (ax, ay, az))
+    m = len(steady)
     windows = lambda a: a[:m * w].reshape(m, w)
-    steady = np.ones(m, dtype=bool)
-    for a in (ax, ay, az):
-        steady &= windows(a).std(axis=1) < REST_ACCEL_STD
-    rest = m > 0 and steady.sum() * w * dt >= REST_MIN_S
+    rest = m > 0 and steady.sum() * w * float(t[-1] - t[0]) / (len(t) - 1) >= REST_MIN_S
     rest_a = float(np.median(windows(a_norm)[steady].mean(axis=1))) if rest else None
     del a_norm
     if median < ACCEL_MEDIAN_MIN * g:

@@ -1,6 +1,7 @@
-"""poses.csv written in another quaternion convention ([x, y, z, w], or world → paddle) is refused,
-naming the columns, when the gyro shows it: such files validated and fused silently (found by the
-newcomer pass: BROAD-09 with its quaternions in [x, y, z, w] order validated as a good recording)."""
+"""poses.csv against imu.csv: quaternions in another convention ([x, y, z, w], or world → paddle),
+a tracker clock seconds off the IMU's and an accelerometer with its sign flipped are refused, naming
+file and field, when the gyro shows it. Each validated silently and then made the fusion diverge,
+blaming the IMU mount (found by the newcomer pass on BROAD-09)."""
 from __future__ import annotations
 
 import pandas as pd
@@ -58,3 +59,20 @@ def test_an_imu_clock_offset_is_allowed_for(rec):
     read_recording(rec)
     _rewrite(rec / "poses.csv", "xyzw")
     expect_error(rec, "poses.csv", field="qw,qx,qy,qz")
+
+
+@pytest.mark.parametrize("offset, says", [(2.0, "only 2.00 s later"), (-3.5, "only 3.50 s earlier")])
+def test_a_tracker_on_another_clock_is_refused(rec, offset, says):
+    frame = pd.read_csv(rec / "poses.csv")
+    frame["t"] += offset
+    frame.to_csv(rec / "poses.csv", index=False, float_format="%.9g")
+    exc = expect_error(rec, "poses.csv", field="t")
+    assert says in exc.message and "different clocks" in exc.message
+
+
+def test_an_accelerometer_with_its_sign_flipped_is_refused(rec):
+    frame = pd.read_csv(rec / "imu.csv")
+    frame[["ax", "ay", "az"]] *= -1.0
+    frame.to_csv(rec / "imu.csv", index=False, float_format="%.9g")
+    exc = expect_error(rec, "imu.csv", field="ax,ay,az")
+    assert "sign is flipped" in exc.message
