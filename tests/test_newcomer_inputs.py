@@ -129,3 +129,19 @@ def test_a_header_in_upper_case_says_names_are_lower_case(rec, capsys):
     assert main(["validate", str(rec)]) == 2
     assert ("imu.csv, field 't': the column is named 'T' (names are lower case, as written: the header must read "
             "t,gx,gy,gz,ax,ay,az)") in _error(capsys)
+
+
+def test_positions_in_cm_are_not_called_mm(rec, capsys):
+    """BROAD-09's poses in cm (a median 141 m from the origin) said 'looks like mm'."""
+    optical_variant(rec, "poses")
+    frame = pd.read_csv(rec / "poses.csv")
+    frame[["px", "py", "pz"]] *= 300.0          # a median 145 "m": a paddle 1.45 m away, written in cm
+    frame.to_csv(rec / "poses.csv", index=False, float_format="%.9g")
+    assert main(["validate", str(rec)]) == 2
+    assert "field 'px,py,pz'" in (line := _error(capsys)) and "looks like mm or cm" in line
+
+
+def test_gravity_written_upwards_says_how_to_write_it(rec, capsys):
+    edit_session(rec, lambda s: s.update(gravity=[0.0, 0.0, 9.81]))
+    assert main(["validate", str(rec)]) == 2
+    assert "field 'gravity'" in (line := _error(capsys)) and "write [0, 0, -9.81]" in line

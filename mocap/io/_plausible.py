@@ -87,7 +87,8 @@ def check_positions(frame, path: Path, columns: tuple) -> None:
         return
     median = float(np.median(r))
     if median > MAX_POSITION_M:
-        hint = " (looks like mm: positions must be metres)" if median > 100.0 else ""
+        unit = "mm" if median > 5000.0 else "mm or cm"       # in cm the paddle would be over 50 m away
+        hint = f" (looks like {unit}: positions must be metres)" if median > 100.0 else ""
         raise InputError(f"the median distance from the world origin is {median:.4g} m{hint}",
                          file=path, field=",".join(columns))
 

@@ -251,8 +251,10 @@ def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Ri
                          "[0, 0, -9.81])", file=source, field="gravity")
     tilt = float(np.degrees(np.arccos(np.clip(-rig.gravity[2] / g, -1.0, 1.0))))
     if tilt > GRAVITY_TILT_DEG:
+        fix = (f"gravity points down: write [0, 0, {-g:.4g}]" if tilt > 180.0 - GRAVITY_TILT_DEG else
+               "rotate a y-up tracker's data into a z-up frame")
         raise InputError(f"{np.round(rig.gravity, 4).tolist()} points {tilt:.0f} deg away from -z: the world frame "
-                         "is z up (rotate a y-up tracker's data into a z-up frame)", file=source, field="gravity")
+                         f"is z up ({fix})", file=source, field="gravity")
     paddle = session.get("paddle")
     if "imu" in files:
         imu = session.get("imu")
