@@ -145,3 +145,18 @@ def test_gravity_written_upwards_says_how_to_write_it(rec, capsys):
     edit_session(rec, lambda s: s.update(gravity=[0.0, 0.0, 9.81]))
     assert main(["validate", str(rec)]) == 2
     assert "field 'gravity'" in (line := _error(capsys)) and "write [0, 0, -9.81]" in line
+
+
+def test_report_refuses_another_recording_than_the_one_processed(sample_path, rec, tmp_path, capsys):
+    """report OUT --recording OTHER mixed BROAD-14's streams into BROAD-09's report without a word."""
+    from strokelab.commands.report import _check_same_recording
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "process.json").write_text(json.dumps({"recording": str(sample_path), "stages": []}))
+    _check_same_recording(out, rec)                        # an identical copy is the same recording
+    edit_session(rec, lambda s: s.update(source="another session"))
+    assert main(["report", str(out), "--recording", str(rec)]) == 2
+    line = _error(capsys)
+    assert "field '--recording'" in line and f"made from {sample_path} (process.json)" in line
+    assert not (out / "report.html").exists()
