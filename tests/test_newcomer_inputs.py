@@ -160,3 +160,25 @@ def test_report_refuses_another_recording_than_the_one_processed(sample_path, re
     line = _error(capsys)
     assert "field '--recording'" in line and f"made from {sample_path} (process.json)" in line
     assert not (out / "report.html").exists()
+
+
+@pytest.mark.parametrize("kind, lost, says", [
+    ("poses", {"px": np.nan, "py": np.nan, "pz": np.nan, "qw": np.nan, "qx": np.nan, "qy": np.nan, "qz": np.nan},
+     "row 41, field 'px': value is empty or NaN (a sample without a pose has no row: leave the row out)"),
+    ("poses", {"px": 0.0, "py": 0.0, "pz": 0.0, "qw": 0.0, "qx": 0.0, "qy": 0.0, "qz": 0.0},
+     "row 41, field 'qw,qx,qy,qz': quaternion norm 0 is not 1 (tolerance 0.001) (all zero: a tracker's mark of a "
+     "lost pose? A sample without a pose has no row)"),
+    ("poses", {"px": 0.0, "py": 0.0, "pz": 0.0, "qw": 1.0, "qx": 0.0, "qy": 0.0, "qz": 0.0},
+     "row 41, field 'px,py,pz': position exactly (0, 0, 0)"),
+    ("markers3d", {"x": 0.0, "y": 0.0, "z": 0.0}, "row 41, field 'x,y,z': position exactly (0, 0, 0)"),
+])
+def test_a_lost_tracker_sample_says_to_leave_the_row_out(rec, capsys, kind, lost, says):
+    """Trackers mark a lost sample with NaN, zeros or the origin: NaN said only 'value is empty or NaN',
+    all-zero 'quaternion norm 0 is not 1', and a pose at the origin validated."""
+    optical_variant(rec, kind)
+    frame = pd.read_csv(rec / f"{kind}.csv")
+    for col, value in lost.items():
+        frame.loc[40, col] = value
+    frame.to_csv(rec / f"{kind}.csv", index=False, float_format="%.9g")
+    assert main(["validate", str(rec)]) == 2
+    assert says in _error(capsys)

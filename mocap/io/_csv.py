@@ -211,7 +211,9 @@ def first_true(mask: np.ndarray):
     return i if mask[i] else None
 
 
-def require_finite(frame: pd.DataFrame, path: Path, columns) -> None:
+def require_finite(frame: pd.DataFrame, path: Path, columns, missing: str = "") -> None:
+    """InputError at the first row (over ``columns``) holding NaN, an empty cell or inf; ``missing`` is
+    added to the message of an empty one (what to write instead)."""
     best = None
     for col in columns:
         i = first_true(~np.isfinite(frame[col].to_numpy()))
@@ -220,7 +222,7 @@ def require_finite(frame: pd.DataFrame, path: Path, columns) -> None:
     if best is not None:
         i, col = best
         value = frame[col].iat[i]
-        what = "empty or NaN" if np.isnan(value) else f"{value} (must be finite)"
+        what = f"empty or NaN{missing}" if np.isnan(value) else f"{value} (must be finite)"
         raise InputError(f"value is {what}", file=path, row=i + 1, field=col)
 
 
@@ -253,8 +255,37 @@ def require_unit_quaternions(frame: pd.DataFrame, path: Path) -> None:
     norm = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
     i = first_true(np.abs(norm - 1.0) > QUATERNION_TOLERANCE)
     if i is not None:
-        raise InputError(f"quaternion norm {norm[i]:.6g} is not 1 (tolerance {QUATERNION_TOLERANCE:g})",
+        lost = " (all zero: a tracker's mark of a lost pose? A sample without a pose has no row)" if norm[i] < 1e-9 else ""
+        raise InputError(f"quaternion norm {norm[i]:.6g} is not 1 (tolerance {QUATERNION_TOLERANCE:g}){lost}",
                          file=path, row=i + 1, field="qw,qx,qy,qz")
+
+
+PLACEHOLDER_JUMP_M = 0.1
+"""A position exactly at the origin is a lost-sample placeholder when the previous or next sample of
+the same body or marker is farther than this (m) from it."""
+
+
+def require_no_origin_placeholder(frame: pd.DataFrame, path: Path, columns, instead: str, by: str | None = None) -> None:
+    """InputError at the first row whose position ``columns`` (m) are all exactly 0 while the previous
+    or next sample (of the same ``by`` value, e.g. the marker) lies over :data:`PLACEHOLDER_JUMP_M`
+    away: trackers write (0, 0, 0) for a body or marker they lost. ``instead`` says what the file
+    should hold."""
+    xyz = np.stack([frame[c].to_numpy() for c in columns], axis=1)
+    zero = np.flatnonzero(np.all(xyz == 0.0, axis=1))
+    if not len(zero):
+        return
+    order = np.lexsort((frame["t"].to_numpy(), frame[by].to_numpy())) if by else np.arange(len(frame))
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    key = frame[by].to_numpy() if by else np.zeros(len(frame))
+    far = np.sqrt(np.nansum(xyz * xyz, axis=1)) > PLACEHOLDER_JUMP_M
+    for i in zero:
+        for step in (-1, 1):
+            k = rank[i] + step
+            if 0 <= k < len(order) and key[order[k]] == key[i] and far[order[k]]:
+                raise InputError(f"position exactly (0, 0, 0), {np.linalg.norm(xyz[order[k]]):.3g} m from the "
+                                 f"{'previous' if step < 0 else 'next'} sample: a tracker's mark of a lost sample? "
+                                 f"{instead}", file=path, row=int(i) + 1, field=",".join(columns))
 
 
 def all_or_none_empty(frame: pd.DataFrame, path: Path, columns) -> np.ndarray:

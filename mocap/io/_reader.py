@@ -32,7 +32,7 @@ from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate,
 from ._recording import OPTICAL_ROLES, STREAM_COLUMNS, Recording
 from ._rig import Rig
 from ._csv import (all_or_none_empty, first_true, read_csv, require_finite, require_increasing, require_integers,
-                   require_unit_quaternions)
+                   require_no_origin_placeholder, require_unit_quaternions)
 
 SESSION_FILE = "session.json"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json"
@@ -61,6 +61,9 @@ ACCEL_MEDIAN_MIN = 0.35
 
 _NAN_OK = {"markers": ("u", "v"), "markers3d": ("x", "y", "z")}
 """Columns that may be empty, per role (each with its own rule)."""
+_MISSING = {"poses": " (a sample without a pose has no row: leave the row out)",
+            "imu": " (a sample the IMU did not deliver has no row: leave the row out)"}
+"""What to write instead of an empty cell, per role where none is allowed."""
 _INTEGER_COLUMNS = {"markers3d": ("marker",), "strokes": ("stroke",)}
 _OWN_COLUMNS = {"imu": ("t",)}
 _ROW_MAJOR = {"imu": (("gx", "gy", "gz"), ("ax", "ay", "az"))}
@@ -293,7 +296,7 @@ def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
         raise InputError("has no rows (a camera frame that saw nothing is a row too): leave an optical stream "
                          "without samples out of session.json files", file=path)
     nan_ok = _NAN_OK.get(role, ())
-    require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"])
+    require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"], _MISSING.get(role, ""))
     for col in _INTEGER_COLUMNS.get(role, ()):
         high = len(rig.paddle.markers) if col == "marker" else None
         require_integers(frame, path, col, low=0 if col == "marker" else None, high=high)
@@ -392,6 +395,8 @@ def _check_markers3d(frame, path, rig, session):
     _optical_rate(t, path, rig, session, grouped=True)
     check_positions(frame, path, ("x", "y", "z"))
     all_or_none_empty(frame, path, ("x", "y", "z"))
+    require_no_origin_placeholder(frame, path, ("x", "y", "z"), "A missing marker has no row, or x,y,z empty",
+                                  by="marker")
     marker = frame["marker"].to_numpy()
     if len(t) > 1:
         # rows of one time may list the markers in any order: compare within sorted groups
@@ -408,6 +413,7 @@ def _check_poses(frame, path, rig, session):
     require_unit_quaternions(frame, path)
     _optical_rate(frame["t"].to_numpy(), path, rig, session, grouped=False)
     check_positions(frame, path, ("px", "py", "pz"))
+    require_no_origin_placeholder(frame, path, ("px", "py", "pz"), "A sample without a pose has no row")
 
 
 def _check_truth(frame, path, rig, session):
