@@ -182,3 +182,25 @@ def test_a_lost_tracker_sample_says_to_leave_the_row_out(rec, capsys, kind, lost
     frame.to_csv(rec / f"{kind}.csv", index=False, float_format="%.9g")
     assert main(["validate", str(rec)]) == 2
     assert says in _error(capsys)
+
+
+@pytest.mark.parametrize("option, value, says", [
+    ("--points", "0", "field '--points': must be at least 2 points per stroke, got 0"),
+    ("--min-stroke", "-3", "field '--min-stroke': must be a duration above 0 s, got -3"),
+    ("--min-rest", "nan", "field '--min-rest': must be a duration of 0 s or more, got nan")])
+def test_segment_options_out_of_range_are_named(rec, tmp_path, capsys, option, value, says):
+    """--points 0 said 'n must be at least 2, got 0'; --min-stroke -3 and --min-rest nan were accepted."""
+    out = tmp_path / "out"
+    assert main(["segment", str(rec), "--source", "truth", "--out", str(out), option, value]) == 2
+    assert says in _error(capsys)
+    assert not out.exists()
+
+
+def test_a_stream_too_short_to_segment_names_its_file(rec, tmp_path, capsys):
+    """'too short to fit the stopping detector: 3 sample(s), need ≥ 10' named no file."""
+    lines = (rec / "imu.csv").read_text().splitlines()
+    (rec / "imu.csv").write_text("\n".join(lines[:4]) + "\n")
+    edit_session(rec, lambda s: [s["files"].pop(r) for r in ("markers", "truth", "strokes")])
+    assert main(["segment", str(rec), "--source", "imu", "--out", str(tmp_path / "out")]) == 2
+    line = _error(capsys)
+    assert "imu.csv: too short to fit the stopping detector" in line

@@ -1,6 +1,7 @@
 """``strokelab segment``: cut a trajectory into strokes (stopping detector) and resample them."""
 from __future__ import annotations
 
+import contextlib
 import logging
 from pathlib import Path
 
@@ -57,6 +58,7 @@ def run(args) -> int:
     from ..progress import progress_bar
 
     path = Path(args.path)
+    _check_options(args)
     options = dict(n=args.points, min_rest=args.min_rest, min_stroke=args.min_stroke)
     rejected = None
     if args.source is None:
@@ -69,7 +71,7 @@ def run(args) -> int:
         out = check_output_folder(path, args.force, OUTPUTS)
         traj = Trajectory.read_csv(path / "trajectory.csv")
         model = choose_model(args.stroke_model, "pose", "paddle")
-        with progress_bar("segment", not args.quiet):
+        with progress_bar("segment", not args.quiet), _naming(path / "trajectory.csv"):
             segments, rejected, strokes = segment_trajectory_with_model(traj, model, **options)
     else:
         if args.out is None:
@@ -80,7 +82,8 @@ def run(args) -> int:
         rec = Recording.load(path, skip=roles_except(args.source))     # only the stream it segments
         model = choose_model(args.stroke_model, "imu" if args.source == "imu" else "pose",
                              recording_placement(rec.session))
-        with progress_bar("segment", not args.quiet):
+        stream = (rec.session.get("files") or {}).get(args.source)
+        with progress_bar("segment", not args.quiet), _naming(path / stream if stream else path):
             segments, rejected, strokes = segment_with_model(rec, args.source, model, **options)
     if model is None:
         rejected = None                  # no decision: nothing rejected, no rejected.csv
@@ -107,10 +110,33 @@ def run(args) -> int:
     return 0
 
 
+def _check_options(args) -> None:
+    """InputError naming the option: --points below 2, a negative --min-rest, a --min-stroke not above 0."""
+    from mocap.base import InputError
+
+    if args.points < 2:
+        raise InputError(f"must be at least 2 points per stroke, got {args.points}", field="--points")
+    if not args.min_rest >= 0:                      # also NaN
+        raise InputError(f"must be a duration of 0 s or more, got {args.min_rest:g}", field="--min-rest")
+    if not args.min_stroke > 0:
+        raise InputError(f"must be a duration above 0 s, got {args.min_stroke:g}", field="--min-stroke")
+
+
+@contextlib.contextmanager
+def _naming(path: Path):
+    """Bad input found while segmenting (too few samples, ...) names ``path``, the file segmented."""
+    from mocap.base import InputError
+
+    try:
+        yield
+    except InputError as exc:
+        if exc.file is not None:
+            raise
+        raise InputError(exc.message, file=path, row=exc.row, field=exc.field) from exc
+
+
 def _write(out: Path, segments, strokes, rejected) -> None:
     """segments.csv (+ strokes.npz, + rejected.csv), all renamed only once all are complete."""
-    import contextlib
-
     from mocap.base import atomic_path
 
     out.mkdir(parents=True, exist_ok=True)
