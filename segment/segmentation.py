@@ -459,11 +459,19 @@ def segment_recording(rec, source: str = "truth", *, n: int | None = N_POINTS, m
     frame = getattr(rec, source)
     path = getattr(rec, "path", None)
     if frame is None:
-        raise InputError(f"the recording has no {source} stream", file=path)
+        raise no_stream_error(rec, source)
     if source == "imu":
         return segment_imu(frame, rec.rig.gravity, min_rest=min_rest, min_stroke=min_stroke)
     traj = Trajectory.from_frame(frame, source=path) if source == "truth" else trajectory_from_poses(frame)
     return segment_trajectory(traj, n=n, min_rest=min_rest, min_stroke=min_stroke)
+
+
+def no_stream_error(rec, source: str) -> InputError:
+    """The InputError for a recording without the stream ``source``, naming the ones it has."""
+    files = rec.session.get("files") if isinstance(getattr(rec, "session", None), dict) else None
+    have = [s for s in SOURCES if isinstance(files, dict) and s in files]
+    hint = f" (it has {', '.join(have)}: segment one of those)" if have else ""
+    return InputError(f"the recording has no {source} stream{hint}", file=getattr(rec, "path", None))
 
 
 def inside_segments(t: np.ndarray, segments: pd.DataFrame) -> np.ndarray:

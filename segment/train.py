@@ -23,7 +23,7 @@ from .bouts import CONTEXT_FEATURES, GAIT_FEATURES, SHAPE_FEATURES, STAT_FEATURE
 from .features import trajectory_from_poses
 from .resample import resample_strokes
 from .rhythm import refine_bouts
-from .segmentation import MIN_REST, MIN_STROKE, segment_recording, segment_trajectory
+from .segmentation import MIN_REST, MIN_STROKE, no_stream_error, segment_recording, segment_trajectory
 from .stroke_model import NON_STROKE, StrokeModel, judge_bouts, recording_placement
 from .stroke_types import StrokeClassifier
 
@@ -76,7 +76,7 @@ def recording_bouts(rec, source: str, min_rest: float = MIN_REST, min_stroke: fl
         return BoutSignals.from_imu(rec.imu, rec.rig.gravity), segments, None
     frame = getattr(rec, source)
     if frame is None:
-        raise InputError(f"the recording has no {source} stream", file=getattr(rec, "path", None))
+        raise no_stream_error(rec, source)
     traj = Trajectory.from_frame(frame, source=rec.path) if source == "truth" else trajectory_from_poses(frame)
     segments = segment_trajectory(traj, n=None, min_rest=min_rest, min_stroke=min_stroke).segments
     return BoutSignals.from_trajectory(traj), segments, traj

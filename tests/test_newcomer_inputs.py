@@ -204,3 +204,11 @@ def test_a_stream_too_short_to_segment_names_its_file(rec, tmp_path, capsys):
     assert main(["segment", str(rec), "--source", "imu", "--out", str(tmp_path / "out")]) == 2
     line = _error(capsys)
     assert "imu.csv: too short to fit the stopping detector" in line
+
+
+def test_segment_source_the_recording_lacks_names_those_it_has(shared_data, tmp_path, capsys):
+    """'the recording has no truth stream' on BROAD-09 did not say which --source would do."""
+    out = tmp_path / "out"
+    assert main(["segment", str(shared_data / "applewatch-slow-block"), "--source", "poses", "--out", str(out)]) == 2
+    assert "the recording has no poses stream (it has imu: segment one of those)" in _error(capsys)
+    assert not out.exists()
