@@ -212,3 +212,19 @@ def test_segment_source_the_recording_lacks_names_those_it_has(shared_data, tmp_
     assert main(["segment", str(shared_data / "applewatch-slow-block"), "--source", "poses", "--out", str(out)]) == 2
     assert "the recording has no poses stream (it has imu: segment one of those)" in _error(capsys)
     assert not out.exists()
+
+
+def test_what_was_given_instead_of_a_recording_is_named(sample_path, tmp_path, capsys):
+    """A folder of recordings, a folder with a C3D file, the C3D file itself and a file of a recording
+    all said only 'session.json: missing file' or 'is not a folder'."""
+    parent = tmp_path / "sessions"
+    shutil.copytree(sample_path, parent / "day1")
+    (tmp_path / "vicon").mkdir()
+    (tmp_path / "vicon" / "trial.c3d").write_bytes(b"")
+    cases = [(parent, "it holds 1 recording folder (day1): give one of them, or strokelab batch for all"),
+             (tmp_path / "vicon", "it holds trial.c3d: convert it first, strokelab import-c3d trial.c3d"),
+             (tmp_path / "vicon" / "trial.c3d", "is not a folder (a C3D file: convert it first"),
+             (parent / "day1" / "imu.csv", f"is not a folder (a file of the recording {parent / 'day1'}: give that folder)")]
+    for given, says in cases:
+        assert main(["validate", str(given)]) == 2
+        assert says in _error(capsys), given

@@ -87,3 +87,29 @@ def folder_warnings(session: dict, folder: Path | None) -> list:
                    else f"add \"{role}\": \"{name}\" to files to use it")
             warnings.append(f"{name} is in the folder but session.json files does not list it, so it is ignored: {use}")
     return warnings
+
+
+def not_a_recording_hint(path: Path) -> str:
+    """What ``path``, given as a recording but without a session.json, looks like instead (with a
+    leading space; empty when nothing is recognised): a file of a recording, a C3D file, a folder of
+    recordings or a folder holding C3D files."""
+    if path.is_file():
+        if path.suffix.lower() == ".c3d":
+            return " (a C3D file: convert it first, strokelab import-c3d FILE --out REC --markers A,B,C)"
+        if (path.parent / "session.json").is_file():
+            return f" (a file of the recording {path.parent}: give that folder)"
+        return ""
+    if not path.is_dir():
+        return ""
+    try:
+        entries = sorted(path.iterdir())
+    except OSError:
+        return ""
+    inside = [p.name for p in entries if (p / "session.json").is_file()]
+    if inside:
+        return (f"; it holds {len(inside)} recording folder{'s' * (len(inside) > 1)} ({inside[0]}"
+                f"{', ...' if len(inside) > 1 else ''}): give one of them, or strokelab batch for all")
+    c3d = [p.name for p in entries if p.suffix.lower() == ".c3d" and p.is_file()]
+    if c3d:
+        return f"; it holds {c3d[0]}: convert it first, strokelab import-c3d {c3d[0]} --out REC --markers A,B,C"
+    return ""

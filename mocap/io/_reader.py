@@ -27,6 +27,7 @@ from ..base import InputError
 from ._jsonio import read_json_object
 from ._ball import ROLE_FORMS, read_ball
 from ._pixels import check_pixel_stream
+from ._hints import not_a_recording_hint
 from ._imu_poses import check_poses_against_imu
 from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate, rest_windows
 from ._recording import OPTICAL_ROLES, STREAM_COLUMNS, Recording
@@ -104,8 +105,8 @@ def read_recording(path: str | Path, skip=()) -> Recording:
     if folder.name == SESSION_FILE and folder.is_file():
         folder = folder.parent
     if not folder.is_dir():
-        raise InputError("recording folder not found" if not folder.exists() else "is not a folder",
-                         file=folder)
+        raise InputError("recording folder not found" if not folder.exists() else
+                         "is not a folder" + not_a_recording_hint(folder), file=folder)
     session_path = folder / SESSION_FILE
     _inside(folder, session_path, session_path, "")
     session = read_session(session_path)
@@ -130,7 +131,8 @@ def read_recording(path: str | Path, skip=()) -> Recording:
 
 def read_session(path: Path) -> dict:
     """Parse ``session.json`` into a dict; InputError if missing, not JSON or not an object."""
-    return read_json_object(path, missing="missing file (every recording needs a session.json)")
+    return read_json_object(path, missing="missing file (every recording needs a session.json)"
+                            + not_a_recording_hint(path.parent))
 
 
 def session_schema() -> dict:
