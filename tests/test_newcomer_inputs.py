@@ -228,3 +228,14 @@ def test_what_was_given_instead_of_a_recording_is_named(sample_path, tmp_path, c
     for given, says in cases:
         assert main(["validate", str(given)]) == 2
         assert says in _error(capsys), given
+
+
+def test_times_on_an_epoch_clock_are_warned_about(rec, capsys):
+    """t ≈ 1.6e9 s (Unix time) validated without a word, and segments.csv then held t_start = 1.618e+09."""
+    for name, cols in (("imu.csv", ["t"]), ("markers.csv", ["t"]), ("truth.csv", ["t"]),
+                       ("truth_strokes.csv", ["t_start", "t_end"])):
+        frame = pd.read_csv(rec / name)
+        frame[cols] += 1.618e9
+        frame.to_csv(rec / name, index=False, float_format="%.17g")
+    assert main(["validate", str(rec)]) == 0
+    assert "would be rounded to 10 s; subtract the first time from every stream's t" in capsys.readouterr().out

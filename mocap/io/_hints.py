@@ -12,6 +12,8 @@ import json
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
+
 from ._recording import DEFAULT_FILES, OPTICAL_ROLES, STREAM_COLUMNS
 
 READ_BEYOND_SCHEMA = {"imu": {"placement": {}}, "play": {"stroke_type": {}}, "source": {}}
@@ -113,3 +115,24 @@ def not_a_recording_hint(path: Path) -> str:
     if c3d:
         return f"; it holds {c3d[0]}: convert it first, strokelab import-c3d {c3d[0]} --out REC --markers A,B,C"
     return ""
+
+
+OUTPUT_DIGITS = 9
+"""Significant digits of the numbers strokelab writes to its CSV outputs (``%.9g``)."""
+
+
+def clock_warning(summary: dict) -> str | None:
+    """A warning when the recording's times are so far from 0 (a Unix-epoch clock, say) that the
+    outputs' :data:`OUTPUT_DIGITS` significant digits would round them to more than a tenth of the
+    shortest nominal sample period of ``summary`` (:func:`~mocap.io._recording.summarize`)."""
+    ends = [abs(v) for v in (summary.get("t_start"), summary.get("t_end")) if v is not None]
+    rates = [s.get("nominal_hz") for s in summary["streams"].values() if s.get("nominal_hz")]
+    rates += [c.get("nominal_hz") for c in summary.get("cameras", {}).values() if c.get("nominal_hz")]
+    if not ends or max(ends) == 0 or not rates:
+        return None
+    step = 10.0 ** (np.floor(np.log10(max(ends))) - (OUTPUT_DIGITS - 1))
+    if step <= 0.1 / max(rates):
+        return None
+    return (f"times reach t = {max(ends):.6g} s (a clock counting from 1970 or from power-on?): the outputs write "
+            f"{OUTPUT_DIGITS} significant digits, so their times would be rounded to {step:g} s; subtract the first "
+            "time from every stream's t (the origin is free)")

@@ -219,7 +219,8 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
         None; ``ignored_files``: roles in ``files`` that v1 does not define; ``warnings``: list of
         one-line warnings (a marker layout ambiguous by distance alone, :func:`layout_warning`, for
         unlabelled blobs: markers.csv or frames/; an optical stream far shorter than the IMU's; a
-        misspelt session.json key or an unlisted stream file, :func:`~mocap.io._hints.folder_warnings`).
+        misspelt session.json key or an unlisted stream file, :func:`~mocap.io._hints.folder_warnings`;
+        times too far from 0 for the outputs' digits, :func:`~mocap.io._hints.clock_warning`).
     """
     files = rec.session.get("files", {}) if isinstance(rec.session.get("files"), dict) else {}
     nominal = {"imu": rec.rig.imu.rate_hz if "imu" in rec.streams else None,
@@ -261,8 +262,8 @@ def summarize(rec: Recording, gap_periods: float = 3.0) -> dict:
     out["t_end"] = max(ends) if ends else None
     out["duration_s"] = out["t_end"] - out["t_start"] if starts else 0.0
     out["warnings"] += _coverage_warnings(out)
-    from ._hints import folder_warnings          # it imports this module
-    out["warnings"] += folder_warnings(rec.session, rec.path)
+    from ._hints import clock_warning, folder_warnings          # it imports this module
+    out["warnings"] += folder_warnings(rec.session, rec.path) + [w for w in [clock_warning(out)] if w]
     return out
 
 
