@@ -239,3 +239,14 @@ def test_times_on_an_epoch_clock_are_warned_about(rec, capsys):
         frame.to_csv(rec / name, index=False, float_format="%.17g")
     assert main(["validate", str(rec)]) == 0
     assert "would be rounded to 10 s; subtract the first time from every stream's t" in capsys.readouterr().out
+
+
+def test_normalised_pixel_coordinates_are_refused(rec, capsys):
+    """markers.csv with u/width, v/height (0-1) validated: every blob 'inside the image'."""
+    frame = pd.read_csv(rec / "markers.csv")
+    frame["u"] /= 640.0
+    frame["v"] /= 480.0
+    frame.to_csv(rec / "markers.csv", index=False, float_format="%.9g")
+    assert main(["validate", str(rec)]) == 2
+    line = _error(capsys)
+    assert "markers.csv, row " in line and "field 'u,v'" in line and "normalised coordinates" in line

@@ -6,8 +6,9 @@ Rules (each violation raises :class:`mocap.base.InputError` naming file, 1-based
 ``camera`` names a camera of ``session.json``; times (s) never decrease over the file (the rows of
 one camera frame share its time); ``u,v`` (px, raw image, OpenCV convention) both given or both
 empty, finite, inside the camera's image; a frame in which the camera saw nothing is one row with
-``u,v`` empty, alone in its frame; no detection twice in one frame; each camera's frame times follow
-its ``rate_hz`` (:func:`mocap.io._plausible.check_rate`).
+``u,v`` empty, alone in its frame; no detection twice in one frame; not every detection of a camera
+within 1 px of the corner (normalised coordinates); each camera's frame times follow its ``rate_hz``
+(:func:`mocap.io._plausible.check_rate`).
 """
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ from ._csv import all_or_none_empty, first_true, require_increasing
 from ._plausible import MERGE_RATIO, check_rate
 
 SESSION_FILE = "session.json"
+NORMALISED_MIN = 10
+"""Detections of one camera needed before all of them within [-1, 1] px reads as normalised coordinates."""
 
 
 def check_pixel_stream(frame, path: Path, rig, session: dict, what: str = "blob") -> None:
@@ -75,6 +78,13 @@ def _check_camera(tk, uk, vk, ek, row_of, camera, path, rig, session, what) -> N
         if (i := first_true(outside)) is not None:
             raise InputError(f"{what} ({uk[i]:.6g}, {vk[i]:.6g}) px lies outside the {camera.width}x"
                              f"{camera.height} image of camera {camera.name!r}", file=path, row=row_of(i), field=field)
+    seen = ~ek
+    if seen.sum() >= NORMALISED_MIN and camera.width > 4 and camera.height > 4 \
+            and max(np.abs(uk[seen]).max(), np.abs(vk[seen]).max()) <= 1.0:
+        raise InputError(f"every {what} of camera {camera.name!r} lies within 1 px of the image's corner: normalised "
+                         "coordinates (fractions of the image, or x/z in the camera frame)? u,v must be pixels of the "
+                         f"raw (distorted) {camera.width}x{camera.height} image", file=path,
+                         row=row_of(int(np.flatnonzero(seen)[0])), field="u,v")
     if len(tk) < 2:
         return
     sizes = np.bincount(frame_id)
