@@ -1,6 +1,9 @@
-"""What a new user gets wrong in a recording folder, through ``strokelab validate`` as they run it
-(found by the newcomer pass on shared/data): quaternions in [x, y, z, w] order, a misspelt
-session.json key, a stream file not listed in ``files``. Each passed validation silently."""
+"""What a new user gets wrong, run through the CLI as they run it (found by the newcomer pass on
+shared/data): quaternions in [x, y, z, w] order, misspelt session.json keys, unlisted stream files,
+units (cm, gravity-free acceleration, normalised pixels, upper-case headers), a tracker's lost-sample
+marks, epoch clocks, paths that are not a recording, out-of-range segment options, a report for the
+wrong recording, a refused batch. Each was accepted silently or answered with a line that did not
+say what to do."""
 from __future__ import annotations
 
 import json
