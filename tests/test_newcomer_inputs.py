@@ -253,3 +253,23 @@ def test_normalised_pixel_coordinates_are_refused(rec, capsys):
     assert main(["validate", str(rec)]) == 2
     line = _error(capsys)
     assert "markers.csv, row " in line and "field 'u,v'" in line and "normalised coordinates" in line
+
+
+def _repeat_a_time(frame):
+    frame.loc[100, "t"] = frame.loc[99, "t"]
+    return frame
+
+
+def _group_by_camera(frame):
+    return frame.sort_values(["camera", "t"], kind="stable")
+
+
+@pytest.mark.parametrize("name, edit, says", [
+    ("imu.csv", _repeat_a_time, "row 101, field 't': duplicate timestamp: "),
+    ("markers.csv", _group_by_camera, "time goes backwards: 0.0 after ")])
+def test_times_out_of_order_say_what_to_do(rec, capsys, name, edit, says):
+    """A repeated or out-of-order time named the row but not what to change."""
+    edit(pd.read_csv(rec / name)).to_csv(rec / name, index=False, float_format="%.9g")
+    assert main(["validate", str(rec)]) == 2
+    line = _error(capsys)
+    assert says in line and ("drop the repeated sample" in line or "sort all its rows by t" in line)

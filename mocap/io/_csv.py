@@ -234,8 +234,13 @@ def require_increasing(t: np.ndarray, path: Path, strict: bool = True) -> None:
     i = first_true(d <= 0 if strict else d < 0)
     if i is None:
         return
-    kind = "duplicate timestamp" if d[i] == 0 else "time goes backwards"
-    raise InputError(f"{kind}: {float(t[i + 1])!r} after {float(t[i])!r}", file=path, row=i + 2, field="t")
+    if d[i] == 0:
+        kind, fix = "duplicate timestamp", "times strictly increase: drop the repeated sample"
+    else:
+        kind, fix = "time goes backwards", ("times never decrease over the file: sort all its rows by t, whatever "
+                                            "the camera or marker" if not strict else "times strictly increase: "
+                                            "sort the rows by t, or look for a clock reset or a second file appended")
+    raise InputError(f"{kind}: {float(t[i + 1])!r} after {float(t[i])!r} ({fix})", file=path, row=i + 2, field="t")
 
 
 def require_integers(frame: pd.DataFrame, path: Path, col: str, low: int | None = None,
