@@ -273,3 +273,11 @@ def test_times_out_of_order_say_what_to_do(rec, capsys, name, edit, says):
     assert main(["validate", str(rec)]) == 2
     line = _error(capsys)
     assert says in line and ("drop the repeated sample" in line or "sort all its rows by t" in line)
+
+
+def test_process_warns_about_a_misspelt_key_too(rec, tmp_path, caplog):
+    """imu.Placement for imu.placement turns the shipped wrist model off; process said nothing of it."""
+    edit_session(rec, lambda s: s["imu"].update(Placement="wrist"))
+    with caplog.at_level("WARNING"):
+        main(["process", str(rec), "--out", str(tmp_path / "out"), "--stages", "learn"])
+    assert "session.json key 'imu.Placement' is not a key strokelab reads" in caplog.text

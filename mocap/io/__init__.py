@@ -16,6 +16,7 @@ from ._reader import SCHEMA_PATH, read_frame, read_recording, session_schema
 from ._c3d import C3DPoints, body_frame, import_c3d, read_c3d, rest_window
 from ._ball import BALL_FORMS, read_ball
 from ._csv import stream_arrays
+from ._hints import folder_warnings
 
 __all__ = ["InputError", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text",
            "read_json_object", "short_message", "DATA_DIR", "DEFAULT_RIG", "DISTANCE_NOISE", "Camera", "ImuSpec",
@@ -23,4 +24,4 @@ __all__ = ["InputError", "atomic_dir", "atomic_path", "write_bytes", "write_csv"
            "OPTICAL_ROLES", "STREAM_COLUMNS", "Recording", "format_summary",
            "load_recording", "roles_except", "summarize", "SCHEMA_PATH", "read_frame", "read_recording", "session_schema",
            "C3DPoints", "body_frame", "import_c3d", "read_c3d", "rest_window", "BALL_FORMS", "read_ball",
-           "stream_arrays"]
+           "stream_arrays", "folder_warnings"]

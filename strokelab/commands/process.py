@@ -41,6 +41,7 @@ def _run(args) -> int:
     from ..pipeline import parse_stages, process
     from ..progress import tqdm_factory
 
+    _warn_about_the_folder(args.recording)
     outcomes = process(args.recording, args.out, stages=parse_stages(args.stages), force=args.force,
                        progress_factory=tqdm_factory(not args.quiet), stroke_model=args.stroke_model)
     if not args.quiet:
@@ -49,3 +50,20 @@ def _run(args) -> int:
         if (args.out / "report.html").is_file():
             print(f"report: {args.out / 'report.html'}")
     return 0
+
+
+def _warn_about_the_folder(recording: Path) -> None:
+    """Log what ``strokelab validate`` warns about the folder itself (a misspelt session.json key such as
+    imu.Placement, which turns the wrist model off; a stream file that files does not list); a
+    session.json that cannot be read is left to the pipeline's error."""
+    import logging
+
+    from mocap.base import InputError
+    from mocap.io import folder_warnings, read_json_object
+
+    try:
+        session = read_json_object(recording / "session.json")
+    except (InputError, OSError):
+        return
+    for warning in folder_warnings(session, recording):
+        logging.getLogger("strokelab.process").warning("%s: %s", recording, warning)
