@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import re
 import sys
@@ -96,3 +97,15 @@ def warn_long_patterns(patterns) -> None:
         logging.getLogger("strokelab").warning(
             "patterns last up to %.1f s: not table-tennis strokes (1-2 s; learned from motion bouts? check "
             "segments.csv); strokelab process does not replay patterns over %.0f s", longest, MAX_STROKE_DURATION)
+
+
+@contextlib.contextmanager
+def naming(path):
+    """An InputError raised inside that names no file names ``path`` (the file the command was working
+    on: ``need at least 3 strokes`` in strokes.npz, ``too short to fit the stopping detector`` in imu.csv)."""
+    try:
+        yield
+    except InputError as exc:
+        if exc.file is not None:
+            raise
+        raise InputError(exc.message, file=path, row=exc.row, field=exc.field) from None

@@ -1,9 +1,8 @@
 """strokelab learn OUT: OUT/strokes.npz → OUT/patterns.json."""
-import contextlib
 import logging
 from pathlib import Path
 
-from ._args import add_force, check_not_recording
+from ._args import add_force, check_not_recording, naming
 
 NAME = "learn"
 HELP = "learn stroke patterns (PCA, knots, splines) from OUT/strokes.npz into OUT/patterns.json"
@@ -37,7 +36,7 @@ def run(args) -> int:
     if args.per_type:
         return _learn_per_type(args, strokes, comps)
     target = check_output_file(args.out / "patterns.json", args.force)
-    with progress_bar("learn", not args.quiet) as bar, _naming(args.out / "strokes.npz"):
+    with progress_bar("learn", not args.quiet) as bar, naming(args.out / "strokes.npz"):
         ps = learn(strokes, n_knots=args.knots, n_components=comps, compaction_tolerance=args.tolerance,
                    progress=bar)
     path = ps.save(target)
@@ -61,19 +60,6 @@ def _load_strokes(path, stroke_set):
     if not path.is_file():
         raise InputError("file not found (run strokelab segment first)", file=path)
     return stroke_set.load(path)
-
-
-@contextlib.contextmanager
-def _naming(path):
-    """An InputError about the strokes that names no file names ``path`` (``need at least 3 strokes``)."""
-    from mocap.base import InputError
-
-    try:
-        yield
-    except InputError as exc:
-        if exc.file is not None:
-            raise
-        raise InputError(exc.message, file=path, row=exc.row, field=exc.field) from None
 
 
 def _learn_per_type(args, strokes, comps) -> int:
@@ -106,7 +92,7 @@ def _learn_per_type(args, strokes, comps) -> int:
             logging.getLogger("strokelab.learn").warning("stroke type %s: %d strokes, too few for patterns: skipped",
                                                          name, len(subset))
             continue
-        with _naming(args.out / "strokes.npz"):
+        with naming(args.out / "strokes.npz"):
             ps = learn(subset, n_knots=args.knots, n_components=comps, compaction_tolerance=args.tolerance)
         out = ps.save(targets[name])
         written += 1

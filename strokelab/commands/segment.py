@@ -5,7 +5,7 @@ import contextlib
 import logging
 from pathlib import Path
 
-from ._args import add_force, check_not_recording
+from ._args import add_force, check_not_recording, naming
 
 NAME = "segment"
 HELP = "segment a trajectory into strokes with the stopping detector: segments.csv + strokes.npz"
@@ -71,7 +71,7 @@ def run(args) -> int:
         out = check_output_folder(path, args.force, OUTPUTS)
         traj = Trajectory.read_csv(path / "trajectory.csv")
         model = choose_model(args.stroke_model, "pose", "paddle")
-        with progress_bar("segment", not args.quiet), _naming(path / "trajectory.csv"):
+        with progress_bar("segment", not args.quiet), naming(path / "trajectory.csv"):
             segments, rejected, strokes = segment_trajectory_with_model(traj, model, **options)
     else:
         if args.out is None:
@@ -83,7 +83,7 @@ def run(args) -> int:
         model = choose_model(args.stroke_model, "imu" if args.source == "imu" else "pose",
                              recording_placement(rec.session))
         stream = (rec.session.get("files") or {}).get(args.source)
-        with progress_bar("segment", not args.quiet), _naming(path / stream if stream else path):
+        with progress_bar("segment", not args.quiet), naming(path / stream if stream else path):
             segments, rejected, strokes = segment_with_model(rec, args.source, model, **options)
     if model is None:
         rejected = None                  # no decision: nothing rejected, no rejected.csv
@@ -120,19 +120,6 @@ def _check_options(args) -> None:
         raise InputError(f"must be a duration of 0 s or more, got {args.min_rest:g}", field="--min-rest")
     if not args.min_stroke > 0:
         raise InputError(f"must be a duration above 0 s, got {args.min_stroke:g}", field="--min-stroke")
-
-
-@contextlib.contextmanager
-def _naming(path: Path):
-    """Bad input found while segmenting (too few samples, ...) names ``path``, the file segmented."""
-    from mocap.base import InputError
-
-    try:
-        yield
-    except InputError as exc:
-        if exc.file is not None:
-            raise
-        raise InputError(exc.message, file=path, row=exc.row, field=exc.field) from exc
 
 
 def _write(out: Path, segments, strokes, rejected) -> None:
