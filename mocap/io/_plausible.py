@@ -21,6 +21,10 @@ MERGE_RATIO = 0.27
 stream whose median interval is below this fraction of a default period needs its rate given."""
 MAX_POSITION_M = 50.0
 """Largest plausible median distance (m) of the paddle or a marker from the world origin."""
+REST_WINDOW_S = 0.25
+"""Window (s) over which the accelerometer must be steady for a sample to count as rest."""
+REST_ACCEL_STD = 0.2
+"""Largest per-axis standard deviation (m/s²) of the accelerometer in a rest window."""
 _TIME_UNITS = ((1e3, "milliseconds"), (1e6, "microseconds"), (1e9, "nanoseconds"))
 
 
@@ -83,6 +87,21 @@ def check_positions(frame, path: Path, columns: tuple) -> None:
         return
     median = float(np.median(r))
     if median > MAX_POSITION_M:
-        hint = " (looks like mm: positions must be metres)" if median > 100.0 else ""
+        unit = "mm" if median > 5000.0 else "mm or cm"       # in cm the paddle would be over 50 m away
+        hint = f" (looks like {unit}: positions must be metres)" if median > 100.0 else ""
         raise InputError(f"the median distance from the world origin is {median:.4g} m{hint}",
                          file=path, field=",".join(columns))
+
+
+def rest_windows(t: np.ndarray, accel: tuple) -> tuple:
+    """The IMU's rest windows: ``(w, steady)`` with ``w`` samples per window (non-overlapping, from the
+    first sample, about :data:`REST_WINDOW_S` long) and ``steady`` (M,) bool, True where no
+    accelerometer axis of ``accel`` (three (N,) arrays, m/s²) varies by :data:`REST_ACCEL_STD` or more
+    (``t`` (N,) s)."""
+    dt = float((t[-1] - t[0]) / (len(t) - 1)) if len(t) > 1 else 0.0
+    w = max(5, int(round(REST_WINDOW_S / dt))) if dt > 0 else 5
+    m = len(t) // w
+    steady = np.ones(m, dtype=bool)
+    for a in accel:
+        steady &= a[:m * w].reshape(m, w).std(axis=1) < REST_ACCEL_STD
+    return w, steady

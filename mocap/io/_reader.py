@@ -27,11 +27,13 @@ from ..base import InputError
 from ._jsonio import read_json_object
 from ._ball import ROLE_FORMS, read_ball
 from ._pixels import check_pixel_stream
-from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate
+from ._hints import not_a_recording_hint
+from ._imu_poses import check_poses_against_imu
+from ._plausible import MERGE_RATIO, check_overlap, check_positions, check_rate, rest_windows
 from ._recording import OPTICAL_ROLES, STREAM_COLUMNS, Recording
 from ._rig import Rig
 from ._csv import (all_or_none_empty, first_true, read_csv, require_finite, require_increasing, require_integers,
-                   require_unit_quaternions)
+                   require_no_origin_placeholder, require_unit_quaternions)
 
 SESSION_FILE = "session.json"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "session.schema.json"
@@ -49,10 +51,6 @@ GYRO_DEFAULT_LIMIT = np.deg2rad(4000.0)
 """Largest plausible gyro reading (rad/s) when session.json declares no ``gyro_range_dps``."""
 RANGE_MARGIN = 1.1
 """A reading may exceed the declared full-scale range by this factor (clipping, rounding)."""
-REST_WINDOW_S = 0.25
-"""Window (s) over which the accelerometer must be steady for a sample to count as rest."""
-REST_ACCEL_STD = 0.2
-"""Largest per-axis standard deviation (m/s²) of the accelerometer in a rest window."""
 REST_MIN_S = 1.0
 """Least total rest (s) before the resting-sensor plausibility tests are applied."""
 REST_GYRO_MAX = 0.5
@@ -64,6 +62,9 @@ ACCEL_MEDIAN_MIN = 0.35
 
 _NAN_OK = {"markers": ("u", "v"), "markers3d": ("x", "y", "z")}
 """Columns that may be empty, per role (each with its own rule)."""
+_MISSING = {"poses": " (a sample without a pose has no row: leave the row out)",
+            "imu": " (a sample the IMU did not deliver has no row: leave the row out)"}
+"""What to write instead of an empty cell, per role where none is allowed."""
 _INTEGER_COLUMNS = {"markers3d": ("marker",), "strokes": ("stroke",)}
 _OWN_COLUMNS = {"imu": ("t",)}
 _ROW_MAJOR = {"imu": (("gx", "gy", "gz"), ("ax", "ay", "az"))}
@@ -104,8 +105,8 @@ def read_recording(path: str | Path, skip=()) -> Recording:
     if folder.name == SESSION_FILE and folder.is_file():
         folder = folder.parent
     if not folder.is_dir():
-        raise InputError("recording folder not found" if not folder.exists() else "is not a folder",
-                         file=folder)
+        raise InputError("recording folder not found" if not folder.exists() else
+                         "is not a folder" + not_a_recording_hint(folder), file=folder)
     session_path = folder / SESSION_FILE
     _inside(folder, session_path, session_path, "")
     session = read_session(session_path)
@@ -122,13 +123,16 @@ def read_recording(path: str | Path, skip=()) -> Recording:
     for role in (optical,) + BALL_ROLES:
         if role in streams and reference in streams and role != reference:
             check_overlap(streams, files, reference, role)
+    if "imu" in streams and "poses" in streams:
+        check_poses_against_imu(streams["imu"], streams["poses"], rig, files["imu"], files["poses"])
     frames = read_frame_index(folder, rig) if has_frames else {}
     return Recording(session=session, rig=rig, streams=streams, frames=frames, path=folder)
 
 
 def read_session(path: Path) -> dict:
     """Parse ``session.json`` into a dict; InputError if missing, not JSON or not an object."""
-    return read_json_object(path, missing="missing file (every recording needs a session.json)")
+    return read_json_object(path, missing="missing file (every recording needs a session.json)"
+                            + not_a_recording_hint(path.parent))
 
 
 def session_schema() -> dict:
@@ -252,8 +256,10 @@ def _check_rig(session: dict, files: dict, has_frames: bool, source: Path) -> Ri
                          "[0, 0, -9.81])", file=source, field="gravity")
     tilt = float(np.degrees(np.arccos(np.clip(-rig.gravity[2] / g, -1.0, 1.0))))
     if tilt > GRAVITY_TILT_DEG:
+        fix = (f"gravity points down: write [0, 0, {-g:.4g}]" if tilt > 180.0 - GRAVITY_TILT_DEG else
+               "rotate a y-up tracker's data into a z-up frame")
         raise InputError(f"{np.round(rig.gravity, 4).tolist()} points {tilt:.0f} deg away from -z: the world frame "
-                         "is z up (rotate a y-up tracker's data into a z-up frame)", file=source, field="gravity")
+                         f"is z up ({fix})", file=source, field="gravity")
     paddle = session.get("paddle")
     if "imu" in files:
         imu = session.get("imu")
@@ -292,7 +298,7 @@ def read_stream(path: Path, role: str, rig: Rig, session: dict) -> pd.DataFrame:
         raise InputError("has no rows (a camera frame that saw nothing is a row too): leave an optical stream "
                          "without samples out of session.json files", file=path)
     nan_ok = _NAN_OK.get(role, ())
-    require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"])
+    require_finite(frame, path, [c for c in columns if c not in nan_ok and c != "camera"], _MISSING.get(role, ""))
     for col in _INTEGER_COLUMNS.get(role, ()):
         high = len(rig.paddle.markers) if col == "marker" else None
         require_integers(frame, path, col, low=0 if col == "marker" else None, high=high)
@@ -337,34 +343,40 @@ def _check_imu_at_rest(frame, path, rig):
     ax, ay, az = (frame[c].to_numpy() for c in ("ax", "ay", "az"))
     a_norm = np.sqrt(ax * ax + ay * ay + az * az)
     median = float(np.median(a_norm))
-    if median < ACCEL_MEDIAN_MIN * g:
-        hint = " (looks like g: it must be m/s²)" if 0.5 < median < 2.5 else ""
-        raise InputError(f"median accelerometer magnitude {median:.3g} m/s² is far below |gravity| = "
-                         f"{g:.3g} m/s²{hint}", file=path, field="ax,ay,az")
     t = frame["t"].to_numpy()
-    dt = float((t[-1] - t[0]) / (len(t) - 1))
-    w = max(5, int(round(REST_WINDOW_S / dt))) if dt > 0 else 5
-    m = len(t) // w
-    if m == 0:
-        return
+    w, steady = rest_windows(t, (ax, ay, az))
+    m = len(steady)
     windows = lambda a: a[:m * w].reshape(m, w)
-    steady = np.ones(m, dtype=bool)
-    for a in (ax, ay, az):
-        steady &= windows(a).std(axis=1) < REST_ACCEL_STD
-    if steady.sum() * w * dt < REST_MIN_S:
+    rest = m > 0 and steady.sum() * w * float(t[-1] - t[0]) / (len(t) - 1) >= REST_MIN_S
+    rest_a = float(np.median(windows(a_norm)[steady].mean(axis=1))) if rest else None
+    del a_norm
+    if median < ACCEL_MEDIAN_MIN * g:
+        raise InputError(f"median accelerometer magnitude {median:.3g} m/s² is far below |gravity| = "
+                         f"{g:.3g} m/s²{_low_accel_hint(median, rest_a)}", file=path, field="ax,ay,az")
+    if not rest:
         return
     first = int(np.flatnonzero(steady)[0]) * w + 1
-    rest_a = float(np.median(windows(a_norm)[steady].mean(axis=1)))
-    del a_norm
     if abs(rest_a - g) > REST_ACCEL_TOLERANCE * g:
-        hint = " (looks like g: it must be m/s²)" if 0.5 < rest_a < 2.0 else ""
         raise InputError(f"resting accelerometer magnitude {rest_a:.3g} m/s² differs from |gravity| = "
-                         f"{g:.3g} m/s²{hint}", file=path, row=first, field="ax,ay,az")
+                         f"{g:.3g} m/s²{_low_accel_hint(rest_a, rest_a)}", file=path, row=first, field="ax,ay,az")
     gyro = [windows(frame[c].to_numpy())[steady] for c in ("gx", "gy", "gz")]
     rest_w = float(np.median(np.sqrt(gyro[0] ** 2 + gyro[1] ** 2 + gyro[2] ** 2)))
     if rest_w > REST_GYRO_MAX:
         raise InputError(f"resting gyro magnitude {rest_w:.3g} rad/s is implausible for a sensor at rest "
                          "(is the gyro in deg/s? It must be rad/s)", file=path, row=first, field="gx,gy,gz")
+
+
+def _low_accel_hint(median: float, rest_a: float | None) -> str:
+    """What a low accelerometer magnitude (m/s²: the stream's ``median``, ``rest_a`` at rest or None
+    without rest) looks like: readings in g (|a| ≈ 1 at rest), or acceleration with gravity taken out
+    (a phone's or watch's "user" / "linear" acceleration: ≈ 0 at rest)."""
+    in_g = " (looks like g: it must be m/s²)"
+    no_gravity = (" (looks like acceleration without gravity, a device's 'user' or 'linear' acceleration: "
+                  "it must be specific force, gravity included, m/s²)")
+    if rest_a is not None:
+        return in_g if 0.5 <= rest_a < 2.0 else no_gravity if rest_a < 0.5 else ""
+    return " (looks like g, or like acceleration without gravity: it must be specific force in m/s²)" \
+        if 0.5 < median < 2.5 else ""
 
 
 def _check_markers(frame, path, rig, session):
@@ -385,6 +397,8 @@ def _check_markers3d(frame, path, rig, session):
     _optical_rate(t, path, rig, session, grouped=True)
     check_positions(frame, path, ("x", "y", "z"))
     all_or_none_empty(frame, path, ("x", "y", "z"))
+    require_no_origin_placeholder(frame, path, ("x", "y", "z"), "A missing marker has no row, or x,y,z empty",
+                                  by="marker")
     marker = frame["marker"].to_numpy()
     if len(t) > 1:
         # rows of one time may list the markers in any order: compare within sorted groups
@@ -401,6 +415,7 @@ def _check_poses(frame, path, rig, session):
     require_unit_quaternions(frame, path)
     _optical_rate(frame["t"].to_numpy(), path, rig, session, grouped=False)
     check_positions(frame, path, ("px", "py", "pz"))
+    require_no_origin_placeholder(frame, path, ("px", "py", "pz"), "A sample without a pose has no row")
 
 
 def _check_truth(frame, path, rig, session):
