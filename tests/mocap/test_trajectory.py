@@ -54,3 +54,24 @@ def test_text_cell_is_named(tmp_path):
     with pytest.raises(InputError) as err:
         Trajectory.read_csv(path)
     assert err.value.row == 4 and err.value.field == "px"
+
+
+def test_trajectory_errors_in_blocks_equal_all_at_once():
+    """Scored a block of estimate samples at a time, the RMSEs are bit for bit those of truth
+    interpolated at every estimate time at once (the formula before the blocks)."""
+    from mocap.base import trajectory_errors
+    rng = np.random.default_rng(3)
+    truth = _traj(400)
+    t = np.sort(rng.uniform(-0.05, 1.05, 1234))             # some outside truth's span (clamped)
+    ref = truth.interpolate(t)
+    est = Trajectory(t, ref.p + rng.normal(0, 1e-3, (len(t), 3)),
+                     quat.normalize(ref.q + rng.normal(0, 1e-3, (len(t), 4))),
+                     ref.v + rng.normal(0, 1e-2, (len(t), 3)), ref.w + rng.normal(0, 1e-2, (len(t), 3)))
+    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))
+    whole = {"position_mm": rms(np.linalg.norm(est.p - ref.p, axis=1)) * 1e3,
+             "orientation_deg": float(np.rad2deg(rms(quat.angle_between(est.q, ref.q)))),
+             "velocity_mps": rms(np.linalg.norm(est.v - ref.v, axis=1)),
+             "angular_velocity_dps": float(np.rad2deg(rms(np.linalg.norm(est.w - ref.w, axis=1))))}
+    for block in (1, 7, 100, 1 << 16):
+        assert trajectory_errors(est, truth, block=block) == whole
+    assert whole["position_mm"] > 0.5          # the noise is seen (≈ 1.7 mm)
