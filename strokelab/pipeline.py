@@ -66,6 +66,7 @@ class Context:
     fusion_info: dict | None = None
     observations: object = None  # the optical observations fuse used (the report's optical-only curve)
     checked_observations: object = None  # those after fuse's camera check (FusionResult.checked_observations)
+    optical: object = None  # the report's optical-only curve, made from them at the end of fuse (then dropped)
     segments: object = None
     detector: object = None  # the stopping detector fitted on the trajectory (not on IMU features)
     strokes: object = None
@@ -74,6 +75,7 @@ class Context:
     metrics: dict = field(default_factory=dict)
     progress: Callable | None = None
     stroke_model: str | None = None  # --stroke-model: a model file, 'none', or None (the shipped wrist model)
+    stages: tuple = STAGES  # the stages this run runs
 
 
 def _earlier(ctx: Context, attr: str, name: str, loader):
@@ -108,6 +110,7 @@ def _stage_fuse(ctx: Context) -> str:
         ctx.observations = result.observations  # the report checks the cameras on them itself
     else:
         ctx.checked_observations = result.checked_observations
+        _keep_optical_curve(ctx)
     result.save(ctx.work, overwrite=True)    # --force: earlier outputs were copied into work
     ctx.trajectory, ctx.fusion_info = result.trajectory, result.info
     for w in result.info.get("warnings", []):
@@ -116,6 +119,22 @@ def _stage_fuse(ctx: Context) -> str:
     first = (f" (first run: {compiled['seconds']:.0f} s of it compiling the filter kernels, cached for later runs)"
              if compiled and compiled["seconds"] >= 1.0 else "")     # less: loaded from numba's cache
     return f"{detected}mode {mode}, {len(result.trajectory)} samples → trajectory.csv, fusion.json{first}"
+
+
+def _keep_optical_curve(ctx: Context) -> None:
+    """Replace the observations the fuse stage holds for the report (pose covariances, pixels: ~115 MB
+    for an hour) by the one thing the report makes of them, the optical-only curve
+    (:func:`mocap.optical.optical_trajectory` of the checked observations, ~20 MB), through the
+    stages in between; nothing is kept when the report stage does not run. Should the curve fail,
+    the observations stay and the report tries (and says why it has no curve) as before."""
+    if "report" in ctx.stages:
+        from mocap.optical import optical_trajectory
+        try:
+            ctx.optical = optical_trajectory(ctx.checked_observations)
+        except Exception as exc:  # noqa: BLE001 - a comparison curve is optional; the report logs it
+            log.debug("optical-only curve left to the report (%s)", exc)
+            return
+    ctx.observations = ctx.checked_observations = None
 
 
 def _count_tracking(info: dict, cpu_s: float, wall_s: float) -> None:
@@ -255,7 +274,7 @@ def _stage_report(ctx: Context) -> str:
     rec = replace(ctx.recording, path=ctx.recording_path) if ctx.recording is not None else None
     path = build_report(ctx.work, recording=rec, detector=ctx.detector, observations=ctx.observations,
                         trajectory=ctx.trajectory, checked_observations=ctx.checked_observations,
-                        patterns=ctx.patterns, strokes=ctx.strokes)
+                        patterns=ctx.patterns, strokes=ctx.strokes, optical=ctx.optical)
     return f"→ {path.name}"
 
 
@@ -315,7 +334,7 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
         if out.exists():
             shutil.copytree(out, work, dirs_exist_ok=True)
         ctx = Context(Path(recorded_as or recording).resolve(), work, recording=rec,
-                      stroke_model=None if stroke_model is None else str(stroke_model))
+                      stroke_model=None if stroke_model is None else str(stroke_model), stages=tuple(stages))
         for name in stages:
             settle()
             start = time.perf_counter()

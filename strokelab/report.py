@@ -25,6 +25,9 @@ from mocap.base import write_bytes, write_text
 from mocap.io import Recording
 from mocap.plotting import FAST_RC, thin_ticks
 
+from .fusion_notes import NIS_CONSISTENT  # noqa: F401 (the report's, public)
+from .fusion_notes import consistency_note as _consistency_note, nis_verdict as _nis_verdict
+
 log = logging.getLogger("strokelab")
 
 SECTIONS = ("Recording", "Fusion", "Stopping detector", "Segments", "Patterns", "Replay", "Metrics")
@@ -33,6 +36,9 @@ SECTIONS = ("Recording", "Fusion", "Stopping detector", "Segments", "Patterns", 
 FIGURES = frozenset({"recording", "fusion", "marginals", "segments", "patterns", "explained_variance",
                      "replay_stills", "replay_tracking", "predictions"})
 """The figures the report draws (``figures/<name>.png``); one whose input is missing is not left behind."""
+
+STILL_SIZE = {"width": 320, "height": 240}
+"""Pixels of a replay still: the size it is shown at in the stills figure (4 at 3.1 × 2.2 in, 110 dpi)."""
 
 _STAGE_OF = {"Fusion": "fuse", "Stopping detector": "segment", "Segments": "segment", "Patterns": "learn",
              "Replay": "replay"}
@@ -142,12 +148,8 @@ FUSION_METRICS = {
 }
 """fusion.json keys shown in the metrics table, with their labels."""
 
-NIS_CONSISTENT = (0.8, 1.25)
-"""NIS per degree of freedom inside which the report calls the filter's noise model right."""
-
-
 def build_report(out: str | Path, recording: Recording | None = None, detector=None, observations=None,
-                 trajectory=None, checked_observations=None, patterns=None, strokes=None) -> Path:
+                 trajectory=None, checked_observations=None, patterns=None, strokes=None, optical=None) -> Path:
     """Write ``out/report.html`` and ``out/figures/*.png`` from the outputs in ``out``.
 
     Parameters
@@ -171,6 +173,8 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     patterns, strokes : patterns.PatternSet, segment.strokes.StrokeSet, optional
         ``out/patterns.json`` and ``out/strokes.npz`` as the learn and segment stages hold them in
         memory (not read again); read from the files when not given. Ignored when a file does not exist.
+    optical : mocap.base.Trajectory, optional
+        The optical-only curve made from the checked observations (the pipeline's fuse stage), in their place.
 
     Returns
     -------
@@ -189,7 +193,8 @@ def build_report(out: str | Path, recording: Recording | None = None, detector=N
     metrics: list = []
     with mpl.rc_context(FAST_RC):                   # the figures are drawn once each
         _recording_section(page, recording, detected)
-        trajectory = _fusion_section(page, out, recording, metrics, observations, trajectory, checked_observations)
+        trajectory = _fusion_section(page, out, recording, metrics, observations, trajectory,
+                                     checked_observations if optical is None else optical)
         _segment_sections(page, out, recording, trajectory, metrics, detector)
         _patterns_section(page, out, metrics, patterns, strokes)
         _replay_section(page, out, metrics)
@@ -327,7 +332,7 @@ def _fusion_section(page: _Page, out: Path, rec, metrics: list, observations=Non
 def _fusion_curves(rec, fused, mode: str, observations=None, checked=None) -> dict:
     """The estimates to compare: trajectory.csv under its mode's name, the others where the recording
     allows (the optical-only one from ``observations`` when given, as ``fuse`` would track them, or
-    from ``checked``, the observations after fuse's camera check, directly)."""
+    from ``checked``, the observations after fuse's camera check, directly, or ``checked`` itself: a Trajectory)."""
     from mocap.plots import fusion_window
     from mocap.base import Trajectory
 
@@ -336,7 +341,9 @@ def _fusion_curves(rec, fused, mode: str, observations=None, checked=None) -> di
         return curves
     if mode == "fused":
         try:
-            if checked is not None:
+            if isinstance(checked, Trajectory):
+                curves["optical"] = checked
+            elif checked is not None:
                 from mocap.optical import optical_trajectory
                 curves["optical"] = optical_trajectory(checked)
             elif rec.optical_kind is not None:
@@ -366,38 +373,6 @@ def _fusion_figure(page: _Page, curves: dict, fused) -> None:
     page.figure("fusion", plot_fusion(curves, window),
                 f"Position per axis (world frame): {', '.join(names)}. Shows {span} "
                 f"({window[0]:.2f}–{window[1]:.2f} s, from just before the first motion){errors}.")
-
-
-def _nis_verdict(nis: float) -> tuple:
-    """``(short verdict, explanation)`` of a NIS per degree of freedom."""
-    lo, hi = NIS_CONSISTENT
-    if nis < lo:
-        return ("pessimistic (NIS < 1): stated noise larger than the real one",
-                "Below 1: the optical measurements agree with the filter's predictions better than its noise "
-                "model expects, i.e. the stated IMU and optical noise are pessimistic (the sensors are less noisy "
-                "than configured). The trajectory is still usable; the uncertainty the filter states is too large, "
-                "and its weighting of IMU against optics is not the optimal one.")
-    if nis > hi:
-        return ("optimistic (NIS > 1): stated noise smaller than the real one",
-                "Above 1: the innovations are larger than the noise model allows, i.e. the stated noise is "
-                "optimistic, or the data has outliers, a miscalibrated rig or a time offset between the streams; "
-                "the fused trajectory may be worse, and more confident, than it should be.")
-    return ("right (NIS ≈ 1)", "Close to 1: the noise model matches the data.")
-
-
-def _consistency_note(info: dict) -> str | None:
-    """A plain-language reading of the filter's NIS for the Fusion section (None without innovations)."""
-    inn = info.get("innovations") or {}
-    nis = inn.get("nis_per_dof")
-    if nis is None:
-        return None
-    within = inn.get("nis_within_95")
-    share = f"; {100 * within:.0f} % of the updates fall inside the 95 % χ² interval (≈ 95 % when right)" \
-        if within is not None else ""
-    return (f"Filter consistency: NIS per degree of freedom {nis:.2f}{share}. The NIS (normalised innovation "
-            "squared) weighs each optical measurement's difference from the filter's prediction by the "
-            "uncertainty the filter expected from its noise model; averaged per measured degree of freedom it is "
-            "≈ 1 when the stated noise is right. " + _nis_verdict(nis)[1])
 
 
 def _inertial_window(rec, fused, window: tuple):
@@ -529,7 +504,8 @@ def _replay_section(page: _Page, out: Path, metrics: list) -> None:
     arm = Arm(info["urdf"], info["base_position"], info["base_orientation"], info.get("paddle_link", "paddle"))
     with closing(arm):
         try:
-            page.figure("replay_stills", plot_stills(render_stills(rep, arm=arm), rep.t[still_indices(rep)]),
+            stills = render_stills(rep, arm=arm, **STILL_SIZE)
+            page.figure("replay_stills", plot_stills(stills, rep.t[still_indices(rep)]),
                         "Stills of the replay (pybullet TinyRenderer).")
         except Exception as exc:  # noqa: BLE001 - stills need the renderer; the numbers do not
             page.missing(f"stills unavailable: {exc}")

@@ -151,3 +151,25 @@ def test_learn_skip_counts_one_stroke_in_the_singular(tmp_path):
     ctx = types.SimpleNamespace(strokes=[object()], work=tmp_path)
     with pytest.raises(Skip, match="^only 1 stroke: at least 3"):
         _stage_learn(ctx)
+
+
+def test_fuse_stage_keeps_only_the_optical_curve_for_the_report(tmp_path):
+    """After fuse, the stages in between hold the report's optical-only curve, not the observations it
+    is made of (issue 18: ~115 MB an hour); without a report stage, neither."""
+    import numpy as np
+
+    from mocap.optical import optical_observations, optical_trajectory
+    from mocap.sim import simulate_session
+    from strokelab.pipeline import Context, _keep_optical_curve
+
+    rec = simulate_session(n_strokes=1, seed=4)
+    checked = optical_observations(rec)
+    ctx = Context(tmp_path, tmp_path, recording=rec, observations=checked, checked_observations=checked)
+    _keep_optical_curve(ctx)
+    assert ctx.observations is None and ctx.checked_observations is None
+    expected = optical_trajectory(checked)
+    assert all(np.array_equal(getattr(ctx.optical, k), getattr(expected, k)) for k in "tpqvw")
+    ctx = Context(tmp_path, tmp_path, recording=rec, observations=checked, checked_observations=checked,
+                  stages=("fuse", "segment"))
+    _keep_optical_curve(ctx)
+    assert ctx.optical is None and ctx.observations is None and ctx.checked_observations is None
