@@ -33,10 +33,13 @@ _DYNAMIC_RANGE = 1e-5
 """Lowest density shown on the log axes of the marginals, relative to the highest."""
 
 
-def _predicted_classes(detector: StoppingDetector, X: np.ndarray) -> np.ndarray:
-    """Class (0 static, 1 dynamic) of every row of ``X`` (N, d' ≤ d)."""
+def _predicted_classes(detector: StoppingDetector, X: np.ndarray, block: int = 1 << 16) -> np.ndarray:
+    """Class (0 static, 1 dynamic) of every row of ``X`` (N, d' ≤ d), classified ``block`` rows at a
+    time (the detector's temporaries of an hour at the IMU rate stay a few MB; each row's class is its own)."""
     if X.shape[1] == detector.means_.shape[1]:
-        return detector.predict(X)
+        if len(X) <= block:
+            return detector.predict(X)
+        return np.concatenate([detector.predict(X[i:i + block]) for i in range(0, len(X), block)])
     # fewer columns: classify by the two classes' marginal densities of column 0
     mu = detector.means_[:, 0]
     sd = np.sqrt(np.maximum(detector.covariances_[:, 0, 0], 1e-300))

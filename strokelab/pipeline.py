@@ -353,15 +353,23 @@ def process(recording: str | Path, out: str | Path, stages=STAGES, force: bool =
 @contextlib.contextmanager
 def _long_lived():
     """``settle()``: what is alive now (the stage libraries' modules, the recording, the outputs held
-    for later stages) is frozen out of the cyclic collector (``gc.freeze``) until the block ends.
+    for later stages) is frozen out of the cyclic collector (``gc.freeze``) until the block ends, and
+    the heap the last stage freed is handed back to the OS (glibc ``malloc_trim``; the resident memory
+    otherwise stays at that stage's peak, and the next stage's peak comes on top of it).
 
     The libraries the stages import hold ~250 000 objects (numpy, scipy, sklearn, numba, matplotlib);
     every full collection scanned them all again (≈ 0.5 s of a 10-minute session's ``process``).
     Objects created later are collected as usual; the block unfreezes on the way out unless the
     caller had frozen objects itself."""
+    from mocap.fusion._heap import release_freed_memory
+
+    def settle():
+        release_freed_memory()      # the last stage's freed temporaries back to the OS (~100-150 MB an hour)
+        gc.freeze()
+
     frozen_before = gc.get_freeze_count()
     try:
-        yield gc.freeze
+        yield settle
     finally:
         if not frozen_before:
             gc.unfreeze()

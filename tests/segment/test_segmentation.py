@@ -233,3 +233,7 @@ def test_figures_show_the_classes_and_the_segments(session):
     fig = plot_speed_segments(traj, seg, session.strokes)
     spans = [p for p in fig.axes[0].patches if isinstance(p, (Polygon, Rectangle))]
     assert len(spans) == len(seg) == 6
+    from segment.plots import _predicted_classes     # classified in blocks: the classes of all at once
+    X = speed_features(traj, angular=True)
+    classes = _predicted_classes(det, X, block=97)
+    assert np.array_equal(classes, det.predict(X)) and 0 < classes.mean() < 1
