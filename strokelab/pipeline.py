@@ -270,7 +270,10 @@ def _stage_report(ctx: Context) -> str:
 
     # the report names the recording as the user knows it (not a staging folder it was built in)
     if ctx.recording is not None:
+        from mocap.fusion._heap import release_freed_memory
+
         ctx.recording = ctx.recording.with_streams(REPORT_STREAMS)
+        release_freed_memory()          # the CSV reader's chunks and checks (~100 MB for an hour of truth)
     rec = replace(ctx.recording, path=ctx.recording_path) if ctx.recording is not None else None
     path = build_report(ctx.work, recording=rec, detector=ctx.detector, observations=ctx.observations,
                         trajectory=ctx.trajectory, checked_observations=ctx.checked_observations,
