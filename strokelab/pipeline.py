@@ -270,7 +270,7 @@ def _stage_report(ctx: Context) -> str:
 
     # the report names the recording as the user knows it (not a staging folder it was built in)
     if ctx.recording is not None:
-        from mocap.fusion._heap import release_freed_memory
+        from mocap.base import release_freed_memory
 
         ctx.recording = ctx.recording.with_streams(REPORT_STREAMS)
         release_freed_memory()          # the CSV reader's chunks and checks (~100 MB for an hour of truth)
@@ -364,7 +364,7 @@ def _long_lived():
     every full collection scanned them all again (≈ 0.5 s of a 10-minute session's ``process``).
     Objects created later are collected as usual; the block unfreezes on the way out unless the
     caller had frozen objects itself."""
-    from mocap.fusion._heap import release_freed_memory
+    from mocap.base import release_freed_memory
 
     def settle():
         release_freed_memory()      # the last stage's freed temporaries back to the OS (~100-150 MB an hour)

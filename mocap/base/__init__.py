@@ -14,6 +14,7 @@ _WHERE = exports({
     "._csv_writer": "write_numeric_csv",
     "._trajectory": "TRAJECTORY_COLUMNS=COLUMNS Trajectory",
     "._evaluation": "trajectory_errors",
+    "._heap": "large_arrays_mapped release_freed_memory",
     "._camera": "distort distort_jacobian polish_undistorted project_pixels to_pixels undistort_pixels",
     "._splines": "QuinticSpline quintic_coefficients quintic_horner smoothstep smoothstep_derivatives",
     "._linalg": "even_indices row_norms solve_spd solve_spd_batch",
@@ -25,4 +26,4 @@ __getattr__, __dir__ = lazy_exports(__name__, _WHERE)
 __all__ = ["exports", "lazy_exports", "rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "write_numeric_csv", "InputError",
            "TRAJECTORY_COLUMNS", "Trajectory", "trajectory_errors", "even_indices", "row_norms", "solve_spd", "solve_spd_batch", "cholesky_into", "matmul_into", "matmul_t_into",
            "exp_times_into", "geodesic_blend_into", "step_rotvecs_into",
-           "QuinticSpline", "quintic_coefficients", "quintic_horner", "smoothstep", "smoothstep_derivatives", "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]
+           "QuinticSpline", "quintic_coefficients", "quintic_horner", "smoothstep", "smoothstep_derivatives", "large_arrays_mapped", "release_freed_memory", "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]
