@@ -193,7 +193,10 @@ def entry() -> None:
     cyclic collector first (``gc.freeze``): the interpreter's finalisation then does not scan the
     stage libraries' objects again (≈ 0.5 s of CPU after ``process``)."""
     exit_on_sigterm()
-    code = main()
+    try:
+        code = main()
+    except KeyboardInterrupt:       # Ctrl-C while the parser imports the commands: no traceback
+        code = 130
     gc.freeze()
     sys.exit(code)
 

@@ -212,3 +212,18 @@ def _alive(pid: int) -> bool:
         return False
     with open(f"/proc/{pid}/stat") as stat:                 # a zombie is dead, only not yet reaped
         return stat.read().split(") ")[-1][0] != "Z"
+
+
+def test_ctrl_c_before_the_command_runs_exits_130_without_traceback(monkeypatch, capsys):
+    """Ctrl-C while the parser imports the commands (the first second of a run) ends quietly."""
+    import strokelab.cli as cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    monkeypatch.setattr(sys, "argv", ["strokelab", "validate", "x"])
+    with pytest.raises(SystemExit) as stop:
+        cli.entry()
+    assert stop.value.code == 130
+    assert "Traceback" not in capsys.readouterr().err
