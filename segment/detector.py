@@ -34,7 +34,13 @@ Degenerate input
   diagonal, with a :class:`DegenerateFitWarning`.
 - An unsupervised fit whose classes are barely separated (the data look like one class: all
   static or all dynamic) or whose smaller class holds under ``min_prior`` of the samples warns
-  with :class:`DegenerateFitWarning`; the fit is still returned.
+  with :class:`DegenerateFitWarning`; the fit is still returned. "Barely separated" is the fit's
+  own Bayes error: the mean over the samples of the smaller class posterior, the misclassification
+  rate the fitted classes expect. One class of sway or sensor noise split in two gives 0.26–0.28;
+  the wrist-IMU sessions of ../shared/data (36, strokes and rest) give 0.012–0.092, the simulated
+  sample 0.001. The separation of the class means, ``(μ_1 - μ_0) / σ_0``, is kept as
+  ``separation_``: on the wrist sessions it is 1.35–14 where the split is right, so it does not
+  tell one class from two.
 - Too few samples, NaN or infinite features, a feature count other than the fit's:
   :class:`mocap.base.InputError` (a ValueError, as scikit-learn's conventions ask).
 
@@ -103,8 +109,9 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         second) classes of the unsupervised fit.
     memory : float or None
         Effective memory (samples) of :meth:`partial_fit`; None keeps all statistics.
-    min_separation : float
-        An unsupervised fit warns when ``(μ_1 - μ_0) / σ_0`` of column 0 is below this.
+    max_bayes_error : float
+        An unsupervised fit warns when its classes' expected misclassification rate (mean smaller
+        posterior, ``bayes_error_``) is above this.
     min_prior : float
         An unsupervised fit warns when a class prior is below this.
     max_em_samples : int or None
@@ -134,18 +141,22 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
         Whether EM converged within ``max_iter``.
     regularized_ : ndarray of bool, shape (2,)
         Which class covariances were regularised.
+    separation_ : float
+        ``(μ_1 - μ_0) / σ_0`` of column 0 (unsupervised fit).
+    bayes_error_ : float
+        Mean over the (EM) samples of the smaller class posterior (unsupervised fit).
     n_features_in_ : int
     """
 
     def __init__(self, reg_covar: float = 1e-9, max_iter: int = 300, tol: float = 1e-7,
                  init_quantiles=(0.25, 0.75), memory: float | None = None,
-                 min_separation: float = 5.0, min_prior: float = 0.005, max_em_samples: int | None = 200_000):
+                 max_bayes_error: float = 0.15, min_prior: float = 0.005, max_em_samples: int | None = 200_000):
         self.reg_covar = reg_covar
         self.max_iter = max_iter
         self.tol = tol
         self.init_quantiles = init_quantiles
         self.memory = memory
-        self.min_separation = min_separation
+        self.max_bayes_error = max_bayes_error
         self.min_prior = min_prior
         self.max_em_samples = max_em_samples
 
@@ -312,15 +323,17 @@ class StoppingDetector(ClassifierMixin, BaseEstimator):
             W, m, C = self._stats
             self._set_stats((W[::-1].copy(), m[::-1].copy(), C[::-1].copy()), warn=False)
         self._set_stats(self._stats, warn=True)
-        self._check_degenerate()
+        self._check_degenerate(float(np.minimum(R[:, 0], R[:, 1]).mean()))
         return self
 
-    def _check_degenerate(self) -> None:
+    def _check_degenerate(self, bayes_error: float) -> None:
         sep = (self.means_[1, 0] - self.means_[0, 0]) / np.sqrt(max(self.covariances_[0, 0, 0], np.finfo(float).tiny))
         self.separation_ = float(sep)
-        if sep < self.min_separation:
-            warnings.warn(f"stopping detector: the two classes are barely separated ((μ1-μ0)/σ0 = {sep:.2f} "
-                          f"< {self.min_separation:g}); the data look like one class (all static or all "
+        self.bayes_error_ = bayes_error
+        if bayes_error > self.max_bayes_error:
+            warnings.warn(f"stopping detector: the two classes are barely separated (their expected "
+                          f"misclassification {100 * bayes_error:.0f} % > {100 * self.max_bayes_error:g} %; "
+                          f"(μ1-μ0)/σ0 = {sep:.2f}); the data look like one class (all static or all "
                           "dynamic), so the static/dynamic split is not meaningful", DegenerateFitWarning,
                           stacklevel=3)
         elif self.priors_.min() < self.min_prior:

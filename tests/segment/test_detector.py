@@ -111,6 +111,21 @@ def test_one_class_data_warns():
         StoppingDetector().fit(X)
 
 
+def test_wrist_session_with_strokes_fits_without_the_one_class_warning(shared_data):
+    """A real wrist-IMU session (79 strokes at the ball machine's rhythm): its class means are
+    only 4.3 σ0 apart, but the classes expect 2 % misclassification, so no one-class warning."""
+    from mocap.io import Recording, roles_except
+    from segment.segmentation import segment_recording
+
+    rec = Recording.load(shared_data / "applewatch-sessions" / "fast_block_2021-04-08_19_29_48",
+                         skip=roles_except("imu"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DegenerateFitWarning)
+        seg = segment_recording(rec, "imu")
+    assert seg.detector.separation_ < 5 and seg.detector.bayes_error_ < 0.05
+    assert len(seg.segments) > 70
+
+
 def test_bad_input_errors():
     with pytest.raises(InputError, match="too short"):
         StoppingDetector().fit(np.ones((5, 3)))

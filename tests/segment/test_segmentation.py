@@ -14,7 +14,6 @@ from matplotlib.patches import Polygon, Rectangle
 from mocap.base import InputError
 from mocap.io import Recording
 from mocap.base import Trajectory
-from segment.detector import DegenerateFitWarning
 from segment.features import lagged_features, speed_features
 from segment.plots import plot_class_marginals, plot_speed_segments
 from segment.segmentation import (MIN_BLIP, apply_hysteresis, inside_segments, runs, score_segments,
@@ -160,9 +159,12 @@ def test_bad_input_is_loud(session):
         segment_recording(session, "poses")
 
 
-def test_no_motion_warns_and_says_so(session, caplog):
+def test_no_motion_says_so(session, caplog):
+    """The ready-position sway before the first stroke: no stroke, and the log says so. (Its slow
+    and quicker sway are two well separated classes, expected misclassification 3 %, so the
+    one-class warning rightly stays quiet; one class of noise warns, tests/segment/test_detector.py.)"""
     rest = Trajectory.from_frame(session.truth).between(0.0, session.strokes.t_start[0] - 0.05)
-    with pytest.warns(DegenerateFitWarning), caplog.at_level(logging.WARNING):
+    with caplog.at_level(logging.WARNING):
         seg = segment_trajectory(rest).segments
     assert len(seg) == 0 and "no stroke found" in caplog.text
 
