@@ -4,13 +4,16 @@
    angles (:func:`mocap.fusion.estimate_time_offset`) or, when rotation does not identify it, from
    the accelerometer (:mod:`._accel_offset`);
 2. :func:`refined_times`: the fine offset (and drift) from the full rotation vectors, the mount known;
-3. :func:`innovation_times`: on short sessions, the offset and drift from the filter's own
+3. :func:`innovation_times`: on short sessions (on long ones after an applied drift, or before a
+   mount correction a clock error could explain), the offset and drift from the filter's own
    innovations (:func:`mocap.fusion._innovation_timing.innovation_timing`), which pin them to a
    few hundredths of a millisecond and a few ppm where the rotation pins them only to tenths of a
    millisecond and tens of ppm. When that moves the times, :func:`mocap.fusion.fuse` prepares the
-   filter again (start state, noise calibration, mount) and runs it once more: the first pass's
-   filter was fitted on the uncorrected times, which biases its optimum (fast-forehand, 6 strokes,
-   +50 ppm: 0.17 ms, 2.3x the nominal orientation error; the second pass finds the rest);
+   filter again (start state, noise calibration, mount) and runs it again, while a pass moves the
+   times (at most ``mocap.fusion._fuse.TIMING_PASSES``): each pass's filter was fitted on the times
+   before it, which biases its optimum (fast-forehand, 6 strokes, +50 ppm: 0.17 ms, 2.3x the nominal orientation
+   error, the second pass finds the rest; tall seed 4, +200 ppm: the second pass leaves 0.15 ms,
+   1.57x, the third finds it and the fourth moves nothing);
 4. :func:`timing_warnings`: what was applied or not identified, as fusion.json warnings.
 
 True time = IMU stamp + offset; all corrections are linear in time.
@@ -42,7 +45,7 @@ def coarse_times(t, gyro, accel, obs, gravity, info):
     return t
 
 
-INNOVATIONS_MAX_SESSION_S = 60.0    # the longest session (s of filtering) :func:`innovation_times` runs on
+INNOVATIONS_MAX_SESSION_S = 60.0    # longer sessions (s of filtering): :func:`innovation_times` only refines a drift
 
 
 def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift=10.0, significance=4.0,
@@ -58,10 +61,11 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
     10 blocks and a 3.5-sigma drift is p 0.04: left-forehand seed 0, fault-free, −271 ± 78 ppm; a
     small offset or drift the coarse search cannot separate from zero, e.g. 50 ppm over 40 s, yet
     enough to cost millimetres in fast strokes). On sessions longer than
-    ``INNOVATIONS_MAX_SESSION_S`` (IMU span) no innovation timing follows to pin the drift to a few
-    ppm or undo a wrong one: there the fine drift is the only one and its level is
-    ``long_drift_level`` (left-forehand, 20 strokes, 63 s, +50 ppm: −65 ± 17 ppm on 10 effective
-    blocks, p 0.004; missed, 18x nominal, at the short sessions' level)."""
+    ``INNOVATIONS_MAX_SESSION_S`` (IMU span) the innovation timing follows only a drift applied
+    here or before (:func:`innovation_times`), to pin it to a few ppm or undo it: a drift left
+    unapplied is missed for good, so the fine drift's level there is ``long_drift_level``
+    (left-forehand, 20 strokes, 63 s, +50 ppm: −65 ± 17 ppm on 10 effective blocks, p 0.004;
+    missed, 18x nominal, at the short sessions' level)."""
     if timing.get("method") == "accelerometer":      # rotation does not identify a finer offset
         return t
     if t is not t_stamp:        # a coarse offset was applied
@@ -93,13 +97,25 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
 
 def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
                      max_session_s=INNOVATIONS_MAX_SESSION_S,
-                     significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0, share=None):
-    """IMU times after the innovation-based offset and drift (sessions of at most ``max_session_s``
-    s of filtering: its cost is three forward passes on a session whose clock the earlier stages put
-    right, about twenty where they left a drift of a few hundred ppm; most without their own
-    preintegration). Run a second time (``timing`` already holds ``innovations``): the first
-    pass is kept; the second one's line replaces it when it is applied (``innovations_first``: the
-    first), else it is ``innovations_check``.
+                     significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0, share=None, suspect=False):
+    """IMU times after the innovation-based offset and drift (its cost is three forward passes on a
+    session whose clock the earlier stages put right, about twenty where they left a drift of a few
+    hundred ppm; most without their own preintegration). On sessions of more than ``max_session_s``
+    s of filtering only when the earlier stages applied a drift (``timing["drift_applied"]``): its
+    error, the rotation-based estimate's own, grows with the distance from the session's middle,
+    and the innovations pin it several times better (left-forehand, 20 strokes, 63 s, +200 ppm: the
+    fine drift −214.6 ± 18.6 ppm, 0.46 ms off at the session's ends, 7x the nominal orientation
+    error with the mount known; the innovations: −200.5 ppm, 1.00x, 0.6 s CPU); an offset applied
+    alone is left as the rotation found it, since confirming it costs passes over the whole long
+    session (BROAD, 194 s, a real offset of about 3 ms: 13 → 36 s CPU, 0.130 → 0.127°); and when
+    ``suspect``: the check of session.json's mount rotation found a difference on these times, which a
+    clock error the rotation left explains as well (left-forehand, 20 strokes, seed 3, +50 ppm: the fine
+    drift −77 ± 28 ppm, p 0.02, not applied; the check then corrected the mount by 0.33°, 12.7x nominal,
+    the drift not named), so the timing gets to explain it first. Run again (``timing`` already holds
+    ``innovations``; :func:`mocap.fusion.fuse` runs it while a pass moves the times, at most
+    ``TIMING_PASSES`` times): the line of the latest pass that moved the times is ``innovations``
+    (``innovations_first``: the first pass's, ``innovation_passes_applied`` how many moved them), a
+    later pass that did not move them is ``innovations_check``.
 
     Applied when the offset correction is at least ``min_offset`` s and ``significance`` sigmas or
     the drift correction at least ``min_drift`` ppm and ``significance`` sigmas, and the
@@ -110,12 +126,12 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
     sigma exceeds ``uncertain_ppm`` is flagged ``drift_uncertain`` (a warning). ``share``
     (:class:`mocap.fusion.SharedPreintegration`): keeps the preintegration of the run on ``t`` itself
     for the caller's final pass (used only when the times are returned unchanged)."""
-    if t[-1] - init.t > max_session_s:
+    if t[-1] - init.t > max_session_s and not (suspect or timing.get("drift_applied")):
         return t
     est = innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, share=share)
     est["applied"] = False
     first = timing.get("innovations")
-    if first is not None:           # a second pass (on the filter prepared for the first one's times): the first kept
+    if first is not None:           # a later pass (on the filter prepared for the last one's times): the last kept
         timing["innovations_check"] = est
     else:
         timing["innovations"] = est
@@ -129,8 +145,10 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
     if not ((offset or drift) and est["cost_after"] < est["cost_before"]):
         return t
     est["applied"] = True
-    if first is not None:           # the second pass moved the times: its line is the one reported
-        timing["innovations"], timing["innovations_first"] = est, first
+    timing["innovation_passes_applied"] = timing.get("innovation_passes_applied", 0) + 1
+    if first is not None:           # a later pass moved the times: its line is the one reported
+        timing["innovations"] = est
+        timing.setdefault("innovations_first", first)
         timing.pop("innovations_check")
         timing["drift_uncertain"] = bool(sk > uncertain_ppm)
     t_new = t + est["offset_s"] + 1e-6 * est["drift_ppm"] * (t - est["t_ref_s"])

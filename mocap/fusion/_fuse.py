@@ -18,7 +18,7 @@ then gives no paddle pose at all is an :class:`mocap.base.InputError` naming the
 silent fall-back to an inertial trajectory that drifts metres). Then, before filtering, four
 estimates are made on the (repaired) data and used only when clearly identified, each reported
 in fusion.json: time-offset estimation (``imu_time_offset``: offset within ±0.5 s and linear
-drift, on short sessions refined from the filter's innovations; :mod:`mocap.fusion._clock`), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
+drift, refined from the filter's innovations on short sessions and after a drift or before a mount correction on long ones; :mod:`mocap.fusion._clock`), mount-rotation estimation (``imu_mount_rotation``: the sensor → paddle rotation), lever-arm (mount) estimation
 (``lever_arm``: a tracker whose body origin is not the paddle origin the session assumes) and
 gyro-scale estimation (``gyro_scale``: the gyro's scale-factor / misalignment matrix, refined from the filter's
 innovations once found: ``gyro_scale.refinement``). A mount rotation or lever arm
@@ -69,6 +69,7 @@ from ._report import filter_report
 from ._warnings import warn, warn_optical_gaps
 
 MODES = ("fused", "optical", "inertial")
+TIMING_PASSES = 4   # innovation timing passes at most: again while a pass moves the IMU times (mocap.fusion._clock)
 
 
 @dataclass
@@ -474,19 +475,28 @@ def _fused(rec, obs, t, gyro, accel, noise, causal, settings, info, clock, say, 
             c0 = time.process_time()
             settled_mount_check(ekf_cal, t, gyro_used, accel, obs, kind, rig_used, noise, info)
             stages["noise_calibration_s"] += time.process_time() - c0
-        if t_new is not t or mount_check_pending(info):   # everything after the timing again, on the settled times
-            moved, t, share = t_new is not t, t_new, None
+            if mount_check_pending(info) and "innovations" not in info["imu_time_offset"]:   # a long session's
+                c0 = time.process_time()        # timing first: a clock error the rotation left looks like a mount error
+                t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
+                                         info["imu_time_offset"], share=share, suspect=True)
+                stages["innovation_timing_s"] += time.process_time() - c0
+        moved = t_new is not t
+        if moved or mount_check_pending(info):   # everything after the timing again, on the settled times
+            t, share = t_new, None
             ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf, settings,
                                                            info, stages, first_warning, rest)
-            if moved:   # the timing once more, on the filter prepared for its times: start state, noise and
-                c0, share = time.process_time(), SharedPreintegration()     # mount fitted on the old ones bias it
-                t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
-                                         info["imu_time_offset"], share=share)
-                stages["innovation_timing_s"] += time.process_time() - c0
-                if t_new is not t:
-                    t, share = t_new, None
-                    ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf,
-                                                                   settings, info, stages, first_warning, rest)
+        for _ in range(TIMING_PASSES - 1):
+            if not moved:
+                break   # the timing again, on the filter prepared for its times (start state, noise and mount
+            c0, share = time.process_time(), SharedPreintegration()     # fitted on the old ones bias it)
+            t_new = innovation_times(ekf_cal, t, t_stamp, gyro_used, accel, obs, kind, rig_used, init,
+                                     info["imu_time_offset"], share=share)
+            stages["innovation_timing_s"] += time.process_time() - c0
+            moved = t_new is not t
+            if moved:
+                t, share = t_new, None
+                ekf_cal, gyro_used, rig_used, init = _prepared(t, gyro, accel, obs, kind, rig, noise, ekf,
+                                                               settings, info, stages, first_warning, rest)
         _clock_report(info, clocks)
     ekf, gyro, rig = ekf_cal, gyro_used, rig_used
     release_freed_memory()

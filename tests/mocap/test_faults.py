@@ -251,13 +251,41 @@ def test_a_gyro_scale_error_is_refined_from_the_innovations_to_within_2x_nominal
 @pytest.mark.slow
 def test_the_fine_drift_is_applied_on_its_own_only_beyond_its_blocks_doubt():
     # fault-free left-forehand seed 0 (6 strokes): the rotation's fine drift -271 +- 78 ppm (3.5 jackknife
-    # sigmas) rests on about 4 effective blocks (p 0.04): not applied, no drift named; 20 strokes (63 s, no
-    # innovation timing) +50 ppm: -65 +- 17 ppm on 10 effective blocks, applied and named
+    # sigmas) rests on about 4 effective blocks (p 0.04): not applied, no drift named
     res = fuse(simulate_session(n_strokes=6, seed=0, player=player("left-forehand")))
     fine = res.info["imu_time_offset"]["refinement"]
     assert fine["drift_blocks_effective"] < 6 and fine["drift_p_value"] > 0.01
     assert not [w for w in res.info["warnings"] if w["code"].startswith(("clock_drift", "time_offset"))]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ppm", [50.0, 200.0])
+def test_a_drift_applied_on_a_long_session_is_pinned_by_the_innovations(ppm):
+    # left-forehand, 20 strokes (63 s, beyond the innovation timing's 60 s for a session whose stamps are used
+    # as they are): +50 ppm, the fine drift -65 +- 17 ppm on 10 effective blocks, is applied (p 0.004); +200,
+    # -214.6 +- 18.6 ppm, 0.46 ms off at the ends: 5.5x nominal before the innovations refined it, 1.01x after
     rec = simulate_session(n_strokes=20, seed=0, player=player("left-forehand"))
-    res = fuse(_shifted_imu(rec, lambda t: t + 50e-6 * (t - t[0])))
+    truth = Trajectory.from_frame(rec.truth)
+    res, clean = fuse(_shifted_imu(rec, lambda t: t + ppm * 1e-6 * (t - t[0]))), fuse(rec)
+    assert clean.info["warnings"] == [] and "innovations" not in clean.info["imu_time_offset"]
+    assert res.info["imu_time_offset"]["innovations"]["applied"]
     w = [w for w in res.info["warnings"] if w["code"] == "clock_drift_applied"]
-    assert len(w) == 1 and w[0]["value"] == pytest.approx(-50.0, abs=25.0)
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(-ppm, abs=3.0)
+    e, e0 = (trajectory_errors(r.trajectory.between(truth.t[0], truth.t[-1]), truth) for r in (res, clean))
+    assert e["position_mm"] < 1.2 * e0["position_mm"] and e["orientation_deg"] < 1.2 * e0["orientation_deg"]
+
+
+@pytest.mark.slow
+def test_the_innovation_timing_runs_again_while_a_pass_moves_the_times():
+    # tall seed 4, 6 strokes, +200 ppm: the fine drift is -297 +- 39 ppm; the first innovation pass, on the
+    # filter prepared for those times, moves them part way, the second leaves the offset 0.15 ms off (1.57x
+    # nominal), a third pins it and a fourth confirms it (moves nothing)
+    rec = simulate_session(n_strokes=6, seed=4, player=player("tall"))
+    truth = Trajectory.from_frame(rec.truth)
+    res, clean = fuse(_shifted_imu(rec, lambda t: t + 200e-6 * (t - t[0]))), fuse(rec)
+    timing = res.info["imu_time_offset"]
+    assert timing["innovation_passes_applied"] >= 3 and not timing["innovations_check"]["applied"]
+    w = [w for w in res.info["warnings"] if w["code"] == "clock_drift_applied"]
+    assert len(w) == 1 and w[0]["value"] == pytest.approx(-200.0, abs=3.0)
+    e, e0 = (trajectory_errors(r.trajectory.between(truth.t[0], truth.t[-1]), truth) for r in (res, clean))
+    assert e["position_mm"] < 1.2 * e0["position_mm"] and e["orientation_deg"] < 1.2 * e0["orientation_deg"]
