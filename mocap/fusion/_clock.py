@@ -45,7 +45,7 @@ def coarse_times(t, gyro, accel, obs, gravity, info):
     return t
 
 
-INNOVATIONS_MAX_SESSION_S = 60.0    # longer sessions (s of filtering): :func:`innovation_times` only refines a drift
+INNOVATIONS_MAX_SESSION_S = 60.0    # longer sessions (s of filtering): :func:`innovation_times` after a drift only
 
 
 def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift=10.0, significance=4.0,
@@ -62,19 +62,26 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
     small offset or drift the coarse search cannot separate from zero, e.g. 50 ppm over 40 s, yet
     enough to cost millimetres in fast strokes). On sessions longer than
     ``INNOVATIONS_MAX_SESSION_S`` (IMU span) the innovation timing follows only a drift applied
-    here or before (:func:`innovation_times`), to pin it to a few ppm or undo it: a drift left
-    unapplied is missed for good, so the fine drift's level there is ``long_drift_level``
-    (left-forehand, 20 strokes, 63 s, +50 ppm: −65 ± 17 ppm on 10 effective blocks, p 0.004;
-    missed, 18x nominal, at the short sessions' level)."""
+    here or before, or screened (:func:`innovation_times`), to pin it to a few ppm or undo it: a
+    drift left unapplied is missed unless it is screened there, so the fine drift's level there is
+    ``long_drift_level`` (left-forehand, 20 strokes, 63 s, +50 ppm: −65 ± 17 ppm on 10 effective
+    blocks, p 0.004; missed, 18x nominal, at the short sessions' level), and a drift not applied
+    (with an applied coarse offset: fitted on the refined times for it) leaves its p-value,
+    ``timing["drift_screen_p"]``, for the innovation timing's screen."""
     if timing.get("method") == "accelerometer":      # rotation does not identify a finer offset
         return t
+    long = t[-1] - t[0] > INNOVATIONS_MAX_SESSION_S
     if t is not t_stamp:        # a coarse offset was applied
         fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=timing["drift_applied"])
         timing["refinement"] = fine
         timing["offset_s"] += fine["correction_s"]
         if timing["drift_applied"]:
             timing["drift_ppm"] += fine["drift_correction_ppm"]
-        return t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
+        t = t + fine["correction_s"] + 1e-6 * fine["drift_correction_ppm"] * (t - fine["t_ref_s"])
+        if long and not timing["drift_applied"]:        # the drift not tested finely yet: screened
+            timing["drift_screen_p"] = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion,
+                                                          drift=True).get("drift_p_value", 1.0)
+        return t
     if not timing["identified"]:
         return t
     fine = refine_time_offset(t, gyro, obs, rig.paddle.imu_quaternion, drift=True)
@@ -83,8 +90,9 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
         return t
     offset = abs(fine["correction_s"]) >= max(min_offset, significance * fine["sigma_s"])
     drift = (abs(fine["drift_correction_ppm"]) >= max(min_drift, drift_significance * fine["drift_sigma_ppm"])
-             and fine["drift_p_value"] <= (long_drift_level if t[-1] - t[0] > INNOVATIONS_MAX_SESSION_S
-                                           else 2 * ndtr(-drift_significance)))
+             and fine["drift_p_value"] <= (long_drift_level if long else 2 * ndtr(-drift_significance)))
+    if long and not drift:
+        timing["drift_screen_p"] = fine["drift_p_value"]
     if not (offset or drift):
         return t
     k = fine["drift_correction_ppm"] if drift else 0.0
@@ -97,7 +105,8 @@ def refined_times(t, t_stamp, gyro, obs, rig, timing, min_offset=3e-4, min_drift
 
 def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
                      max_session_s=INNOVATIONS_MAX_SESSION_S,
-                     significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0, share=None, suspect=False):
+                     significance=3.0, min_offset=5e-5, min_drift=5.0, uncertain_ppm=20.0, share=None, suspect=False,
+                     screen_level=0.05):
     """IMU times after the innovation-based offset and drift (its cost is three forward passes on a
     session whose clock the earlier stages put right, about twenty where they left a drift of a few
     hundred ppm; most without their own preintegration). On sessions of more than ``max_session_s``
@@ -105,8 +114,13 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
     error, the rotation-based estimate's own, grows with the distance from the session's middle,
     and the innovations pin it several times better (left-forehand, 20 strokes, 63 s, +200 ppm: the
     fine drift −214.6 ± 18.6 ppm, 0.46 ms off at the session's ends, 7x the nominal orientation
-    error with the mount known; the innovations: −200.5 ppm, 1.00x, 0.6 s CPU); an offset applied
-    alone is left as the rotation found it, since confirming it costs passes over the whole long
+    error with the mount known; the innovations: −200.5 ppm, 1.00x, 0.6 s CPU), or when the fine drift
+    left unapplied is screened at ``screen_level`` (``timing["drift_screen_p"]``, its p-value on the
+    times :func:`refined_times` returned: a drift short of the long sessions' level to be applied on
+    its own, which the innovations confirm or undo; seed 3, +60 ppm: −89 ± 28 ppm, p 0.013, only the
+    offset applied: 9.7x nominal, the drift not named; with the innovations −59.3 ppm, 1.04x; on a
+    fault-free session it runs with the screen's level, 5 %); an offset applied alone, with no sign
+    of a drift, is left as the rotation found it, since confirming it costs passes over the whole long
     session (BROAD, 194 s, a real offset of about 3 ms: 13 → 36 s CPU, 0.130 → 0.127°); and when
     ``suspect``: the check of session.json's mount rotation found a difference on these times, which a
     clock error the rotation left explains as well (left-forehand, 20 strokes, seed 3, +50 ppm: the fine
@@ -126,7 +140,8 @@ def innovation_times(ekf, t, t_stamp, gyro, accel, obs, kind, rig, init, timing,
     sigma exceeds ``uncertain_ppm`` is flagged ``drift_uncertain`` (a warning). ``share``
     (:class:`mocap.fusion.SharedPreintegration`): keeps the preintegration of the run on ``t`` itself
     for the caller's final pass (used only when the times are returned unchanged)."""
-    if t[-1] - init.t > max_session_s and not (suspect or timing.get("drift_applied")):
+    if t[-1] - init.t > max_session_s and not (suspect or timing.get("drift_applied")
+                                               or timing.get("drift_screen_p", 1.0) < screen_level):
         return t
     est = innovation_timing(ekf, t, gyro, accel, obs, kind, rig, init, share=share)
     est["applied"] = False
