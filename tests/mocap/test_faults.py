@@ -259,12 +259,14 @@ def test_the_fine_drift_is_applied_on_its_own_only_beyond_its_blocks_doubt():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed, ppm", [(0, 50.0), (0, 200.0), (3, 60.0)])
+@pytest.mark.parametrize("seed, ppm", [(0, 50.0), (0, 200.0), (3, 50.0), (3, 60.0)])
 def test_a_drift_applied_on_a_long_session_is_pinned_by_the_innovations(seed, ppm):
     # left-forehand, 20 strokes (63 s, beyond the innovation timing's 60 s for a session whose stamps are used
     # as they are): seed 0 +50 ppm, the fine drift -65 +- 17 ppm on 10 effective blocks, is applied (p 0.004);
     # +200, -214.6 +- 18.6 ppm, 0.46 ms off at the ends: 5.5x nominal before the innovations refined it, 1.01x
     # after; seed 3 +60 ppm: -89 +- 28 ppm (p 0.013) not applied, only the offset (9.7x), screened at p < 0.05
+    # (seed 3 +50 ppm: -77 +- 28 ppm, p 0.02, screened; without the innovations the mount check took it for a
+    # 0.33 deg mount error, 12.7x)
     rec = simulate_session(n_strokes=20, seed=seed, player=player("left-forehand"))
     truth = Trajectory.from_frame(rec.truth)
     res, clean = fuse(_shifted_imu(rec, lambda t: t + ppm * 1e-6 * (t - t[0]))), fuse(rec)
