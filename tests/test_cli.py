@@ -177,7 +177,7 @@ def test_batch_ends_its_workers_on_sigterm_and_ctrl_c(tmp_path, signum, group):
     """``kill`` on ``strokelab batch`` ended the main process at once and left its workers running
     their recordings to the end, orphaned (and, killed in turn, their OUT/.<name>.<random>.tmp
     behind); Ctrl-C waited for every queued recording. Now the workers stop with it, clean up,
-    and the batch exits 143 (130 for Ctrl-C) with no partial output. ``group``: the signal goes to
+    and the batch exits 143 (130 for Ctrl-C) with no partial output (not even the --out folder it made). ``group``: the signal goes to
     every process of the batch, as a terminal's Ctrl-C does."""
     pids, out = tmp_path / "pids", tmp_path / "out"
     pids.mkdir()
@@ -202,7 +202,8 @@ def test_batch_ends_its_workers_on_sigterm_and_ctrl_c(tmp_path, signum, group):
         os.kill(pid, signal.SIGKILL)
     assert alive == [], "batch workers outlived the batch"
     assert code == 128 + signum and "Traceback" not in err, err
-    assert list(out.iterdir()) == [], [p.name for p in out.iterdir()]
+    # no recording's output existed yet: the --out folder the batch made is gone too (no partial output)
+    assert not out.exists(), [p.name for p in out.iterdir()]
 
 
 def _alive(pid: int) -> bool:
