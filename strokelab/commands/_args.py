@@ -109,3 +109,16 @@ def naming(path):
         if exc.file is not None:
             raise
         raise InputError(exc.message, file=path, row=exc.row, field=exc.field) from None
+
+
+@contextlib.contextmanager
+def option_fields(options: dict):
+    """An InputError raised inside whose field is a library argument the command passes from an option
+    names the option (``export``'s ``at`` → ``--at``): the user typed the option, not the keyword. An
+    error about a file (``patterns.json`` field ``format``) keeps its field."""
+    try:
+        yield
+    except InputError as exc:
+        if exc.file is not None or exc.field not in options:
+            raise
+        raise InputError(exc.message, file=exc.file, row=exc.row, field=options[exc.field]) from None

@@ -3,7 +3,8 @@ from pathlib import Path
 
 from mocap.base import InputError
 
-from ._args import add_force, check_not_recording, parse_vector, unsafe_joint_trajectory, warn_long_patterns
+from ._args import (add_force, check_not_recording, option_fields, parse_vector, unsafe_joint_trajectory,
+                    warn_long_patterns)
 
 NAME = "export"
 HELP = "sample a pattern (retargeted / synthesised for a hitting point) at the servo rate for a robot controller"
@@ -38,6 +39,10 @@ def add_arguments(p):
                    help="joint space: play a request the patterns or the arm cannot meet instead of refusing it")
 
 
+OPTION_FIELDS = {name: f"--{name}" for name in ("pattern", "hit", "at", "rate", "format")}
+"""export()/embodied_stroke() arguments and the options they come from (for error messages)."""
+
+
 def run(args) -> int:
     from patterns.export import export
     from patterns.patternset import PatternSet
@@ -57,10 +62,12 @@ def run(args) -> int:
     ps = PatternSet.load(args.folder / "patterns.json")
     warn_long_patterns(ps)
     hit = None if args.hit is None else parse_vector(args.hit, 3, "--hit")
-    if args.space == "pose":
-        path = export(ps, args.out, pattern=args.pattern, hit=hit, at=args.at, rate_hz=args.rate, fmt=args.format)
-    else:
-        path = _export_joints(args, ps, hit)
+    with option_fields(OPTION_FIELDS):
+        if args.space == "pose":
+            path = export(ps, args.out, pattern=args.pattern, hit=hit, at=args.at, rate_hz=args.rate,
+                          fmt=args.format)
+        else:
+            path = _export_joints(args, ps, hit)
     if not args.quiet:
         print(f"→ {path}")
     return 0

@@ -63,3 +63,16 @@ def test_learn_and_export_commands(learned, tmp_path):
     assert main(["-q", "export", str(tmp_path), "--pattern", "99", "--out", str(out)]) == 2
     assert main(["-q", "export", str(tmp_path), "--pattern", "1", "--hit", "1,2", "--out", str(out)]) == 2
     assert main(["-q", "learn", str(tmp_path / "nowhere")]) == 2
+
+
+def test_export_errors_name_the_option_typed(learned, tmp_path, capsys):
+    """export() checks its keyword arguments (pattern, at); the user typed --pattern and --at."""
+    s, _ = learned
+    s.save(tmp_path / "strokes.npz")
+    assert main(["-q", "learn", str(tmp_path), "--knots", "8"]) == 0
+    out = str(tmp_path / "servo.csv")
+    capsys.readouterr()
+    for option, value in (("--pattern", "99"), ("--at", "-1")):
+        assert main(["-q", "export", str(tmp_path), option, value, "--out", out]) == 2
+        err = capsys.readouterr().err
+        assert f"field '{option}'" in err and len(err.strip().splitlines()) == 1, err
