@@ -19,11 +19,11 @@ _WHERE = exports({
     "._splines": "QuinticSpline quintic_coefficients quintic_horner smoothstep smoothstep_derivatives",
     "._linalg": "even_indices row_norms solve_spd solve_spd_batch",
     "._linalg_kernels": "cholesky_into matmul_into matmul_t_into",
-    "._rotation_kernels": "exp_times_into geodesic_blend_into step_rotvecs_into",
+    "._rotation_kernels": "exp_times_into geodesic_blend_into multiply_into step_rotvecs_into",
 })
 _WHERE["rotations"] = (".rotations", None)
 __getattr__, __dir__ = lazy_exports(__name__, _WHERE)
 __all__ = ["exports", "lazy_exports", "rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "write_numeric_csv", "InputError",
            "TRAJECTORY_COLUMNS", "Trajectory", "trajectory_errors", "even_indices", "row_norms", "solve_spd", "solve_spd_batch", "cholesky_into", "matmul_into", "matmul_t_into",
-           "exp_times_into", "geodesic_blend_into", "step_rotvecs_into",
+           "exp_times_into", "geodesic_blend_into", "multiply_into", "step_rotvecs_into",
            "QuinticSpline", "quintic_coefficients", "quintic_horner", "smoothstep", "smoothstep_derivatives", "large_arrays_mapped", "release_freed_memory", "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]

@@ -4,7 +4,7 @@
 does for a stack of matrices (the determinant and orthogonality checks, then F. L. Markley's
 "Unit quaternion from rotation matrix", 2008), in one compiled pass instead of some twenty numpy
 passes over the stack; same results to rounding (``tests/mocap/test_rotations.py``).
-:func:`exp_times_into`, :func:`geodesic_blend_into` and :func:`step_rotvecs_into` are compositions of
+:func:`exp_times_into`, :func:`geodesic_blend_into` and :func:`step_rotvecs_into` (and :func:`multiply_into`, one product) are compositions of
 :func:`~mocap.base.rotations.exp`, ``multiply``, ``log`` and ``normalize`` over a stack of poses (a
 pattern's orientations, the rally's re-plan blends, the IK's feed-forward rates), the same formulas in
 one pass (``tests/mocap/test_quaternion.py``). Arrays are C-contiguous float64.
@@ -65,12 +65,15 @@ def markley_quaternions(m, out):
 
 
 @njit(cache=True)
-def _qmul(a, b, out):
-    """Hamilton product ``a ⊗ b`` of ``[w, x, y, z]`` quaternions into ``out``."""
-    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
-    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
-    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
-    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+def multiply_into(a, b, out):
+    """Hamilton product ``a ⊗ b`` of ``[w, x, y, z]`` quaternions (4,) into ``out`` (4,), which may be
+    ``a`` or ``b``: :func:`mocap.base.rotations.multiply`'s sums in the same order."""
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
+    out[0] = aw * bw - ax * bx - ay * by - az * bz
+    out[1] = aw * bx + ax * bw + ay * bz - az * by
+    out[2] = aw * by - ax * bz + ay * bw + az * bx
+    out[3] = aw * bz + ax * by - ay * bx + az * bw
 
 
 @njit(cache=True)
@@ -97,7 +100,7 @@ def slerp_into(t, q, tq, out):
             i = min(i, n - 2)
         alpha = (x - t[i]) / (t[i + 1] - t[i])
         qi[0], qi[1], qi[2], qi[3] = q[i, 0], -q[i, 1], -q[i, 2], -q[i, 3]
-        _qmul(qi, q[i + 1], rel)
+        multiply_into(qi, q[i + 1], rel)
         if rel[0] < 0:
             for k in range(4):
                 rel[k] = -rel[k]
@@ -106,7 +109,7 @@ def slerp_into(t, q, tq, out):
         half = 0.5 * alpha * angle
         s = math.sin(half) / nv if nv > 0 else 0.0
         step[0], step[1], step[2], step[3] = math.cos(half), rel[1] * s, rel[2] * s, rel[3] * s
-        _qmul(q[i], step, qi)
+        multiply_into(q[i], step, qi)
         nq = math.sqrt(qi[0] * qi[0] + qi[1] * qi[1] + qi[2] * qi[2] + qi[3] * qi[3])
         sign = -1.0 if qi[0] < 0 else 1.0
         for k in range(4):
@@ -142,7 +145,7 @@ def exp_times_into(r, q_ref, out):
     e, p = np.empty(4), np.empty(4)
     for i in range(r.shape[0]):
         _exp_into(r[i, 0], r[i, 1], r[i, 2], 1.0, e)
-        _qmul(e, q_ref, p)
+        multiply_into(e, q_ref, p)
         _normalized_into(p, out, i)
 
 
@@ -159,7 +162,7 @@ def geodesic_blend_into(P, Q, p, q, b):
             P[i, k] = P[i, k] + w * (p[i, k] - P[i, k])
         _relative_log(q[i], Q[i], qc, rel)
         _exp_into(rel[0], rel[1], rel[2], w, e)
-        _qmul(e, Q[i], out)
+        multiply_into(e, Q[i], out)
         _normalized_into(out, Q, i)
 
 
@@ -168,7 +171,7 @@ def _relative_log(a, b, work, out):
     """:func:`~mocap.base.rotations.log` of ``a ⊗ b*`` (quaternions (4,)) into ``out[:3]`` (rad;
     ``work`` (4,) scratch)."""
     work[0], work[1], work[2], work[3] = b[0], -b[1], -b[2], -b[3]
-    _qmul(a, work, out)
+    multiply_into(a, work, out)
     n = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
     if out[0] < 0:
         n = -n

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..base import rotations as quat
+from ..base import multiply_into, rotations as quat
 from ._kernels import call_noting_compile
 from ._robust import held_out_test, huber_lstsq
 
@@ -48,18 +48,6 @@ def frame_pair_chains(th_opt, th_gyro, h, index, length) -> tuple:
 
 
 @njit(cache=True)
-def _multiply_into(p, q, out):
-    """``out = p ⊗ q`` (4,) of rows ``p``, ``q`` (as :func:`mocap.base.rotations.multiply`, the same
-    sums in the same order); ``out`` may be ``q``."""
-    pw, px, py, pz = p[0], p[1], p[2], p[3]
-    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
-    out[0] = pw * qw - px * qx - py * qy - pz * qz
-    out[1] = pw * qx + px * qw + py * qz - pz * qy
-    out[2] = pw * qy - px * qz + py * qw + pz * qx
-    out[3] = pw * qz + px * qy - py * qx + pz * qw
-
-
-@njit(cache=True)
 def _chain_products(half, gyro_q, opt_q, th_gyro, h, starts, length, A, after, opt):
     """:func:`frame_pair_chains`'s loop over the pairs of every chain, last pair first: the design ``A`` (C, 3,
     12), the gyro's rotation ``after`` and the optical one ``opt`` (C, 4) accumulated in place from the
@@ -69,7 +57,7 @@ def _chain_products(half, gyro_q, opt_q, th_gyro, h, starts, length, A, after, o
     for c in range(length - 1, -1, -1):
         for s in range(len(starts)):
             k = starts[s] + c
-            _multiply_into(half[k], after[s], q)
+            multiply_into(half[k], after[s], q)
             w, x, y, z = q[0], q[1], q[2], q[3]          # Ra = to_matrix(q)ᵀ
             Ra[0, 0], Ra[1, 0], Ra[2, 0] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
             Ra[0, 1], Ra[1, 1], Ra[2, 1] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
@@ -79,8 +67,8 @@ def _chain_products(half, gyro_q, opt_q, th_gyro, h, starts, length, A, after, o
                     for m in range(3):
                         A[s, i, 3 * j + m] += Ra[i, j] * th_gyro[k, m]
                     A[s, i, 9 + j] += Ra[i, j] * h[k]
-            _multiply_into(gyro_q[k], after[s], after[s])
-            _multiply_into(opt_q[k], opt[s], opt[s])
+            multiply_into(gyro_q[k], after[s], after[s])
+            multiply_into(opt_q[k], opt[s], opt[s])
 
 
 _SYMMETRIC = np.zeros((9, 6))
