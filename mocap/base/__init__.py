@@ -11,7 +11,7 @@ from ._lazy import exports, lazy_exports
 
 _WHERE = exports({
     "._atomic": "atomic_dir atomic_path write_bytes write_csv write_text",
-    "._csv_writer": "write_numeric_csv",
+    "._csv_writer": "OUTPUT_DIGITS write_numeric_csv",
     "._trajectory": "TRAJECTORY_COLUMNS=COLUMNS Trajectory",
     "._evaluation": "trajectory_errors",
     "._heap": "large_arrays_mapped release_freed_memory",
@@ -23,7 +23,7 @@ _WHERE = exports({
 })
 _WHERE["rotations"] = (".rotations", None)
 __getattr__, __dir__ = lazy_exports(__name__, _WHERE)
-__all__ = ["exports", "lazy_exports", "rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "write_numeric_csv", "InputError",
+__all__ = ["exports", "lazy_exports", "rotations", "atomic_dir", "atomic_path", "write_bytes", "write_csv", "write_text", "OUTPUT_DIGITS", "write_numeric_csv", "InputError",
            "TRAJECTORY_COLUMNS", "Trajectory", "trajectory_errors", "even_indices", "row_norms", "solve_spd", "solve_spd_batch", "cholesky_into", "matmul_into", "matmul_t_into",
            "exp_times_into", "geodesic_blend_into", "multiply_into", "step_rotvecs_into",
            "QuinticSpline", "quintic_coefficients", "quintic_horner", "smoothstep", "smoothstep_derivatives", "large_arrays_mapped", "release_freed_memory", "distort", "distort_jacobian", "polish_undistorted", "project_pixels", "to_pixels", "undistort_pixels"]

@@ -21,6 +21,10 @@ from ._atomic import atomic_path
 
 BLOCK_ROWS = 8192
 """Rows formatted at a time (memory: one block of text, not the table)."""
+OUTPUT_DIGITS = 9
+"""Significant digits of the numbers strokelab's CSV outputs hold: ``FLOAT_FORMAT``, the format the
+compiled path below is written for."""
+FLOAT_FORMAT = f"%.{OUTPUT_DIGITS}g"
 
 _P10 = 10.0 ** np.arange(23)
 """The powers of ten that are exact in float64."""
@@ -37,7 +41,7 @@ slot after each of the first eight for the decimal point, separator (exponent fo
 _PAD, _MINUS, _PLUS, _DOT, _ZERO, _E = 0, ord("-"), ord("+"), ord("."), ord("0"), ord("e")
 
 
-def format_rows(block: np.ndarray, float_format: str = "%.9g") -> str:
+def format_rows(block: np.ndarray, float_format: str = FLOAT_FORMAT) -> str:
     """CSV text of a 2-D float block ``(n, m)``, one line per row, as pandas would write it."""
     return _rows_bytes(block, float_format).decode("ascii")
 
@@ -50,7 +54,7 @@ def _rows_bytes(block: np.ndarray, float_format: str) -> bytes:
     if not np.isfinite(block).all():
         return pd.DataFrame(block).to_csv(header=False, index=False, float_format=float_format,
                                           lineterminator="\n").encode("ascii")
-    if float_format == "%.9g":
+    if float_format == FLOAT_FORMAT:
         return _g9_text(block)
     row = ",".join([float_format] * m) + "\n"
     return ((row * n) % tuple(block.ravel().tolist())).encode("ascii")
@@ -132,7 +136,7 @@ def _exponent_form(slots: np.ndarray, digits: np.ndarray, X: np.ndarray, k: np.n
     return form
 
 
-def write_numeric_csv(path: str | Path, columns: list, arrays: list, float_format: str = "%.9g",
+def write_numeric_csv(path: str | Path, columns: list, arrays: list, float_format: str = FLOAT_FORMAT,
                       block: int = BLOCK_ROWS) -> Path:
     """Write columns of numbers to ``path`` atomically, ``block`` rows at a time.
 

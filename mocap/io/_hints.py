@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..base import OUTPUT_DIGITS
 from ._recording import DEFAULT_FILES, OPTICAL_ROLES, STREAM_COLUMNS
 
 READ_BEYOND_SCHEMA = {"imu": {"placement": {}}, "play": {"stroke_type": {}}, "source": {}}
@@ -115,10 +116,6 @@ def not_a_recording_hint(path: Path) -> str:
     if c3d:
         return f"; it holds {c3d[0]}: convert it first, strokelab import-c3d {c3d[0]} --out REC --markers A,B,C"
     return ""
-
-
-OUTPUT_DIGITS = 9
-"""Significant digits of the numbers strokelab writes to its CSV outputs (``%.9g``)."""
 
 
 def clock_warning(summary: dict) -> str | None:
