@@ -56,8 +56,9 @@ def _check_same_recording(out: Path, recording: Path) -> None:
     if not manifest.is_file():
         return
     named = json.loads(manifest.read_text(encoding="utf-8")).get("recording")
-    if not named or _fingerprint(Path(named)) is None:
+    original = _fingerprint(Path(named)) if named else None
+    if original is None:
         return                                  # moved or gone: --recording says where it is now
-    if Path(named).resolve() != recording.resolve() and _fingerprint(Path(named)) != _fingerprint(recording):
+    if Path(named).resolve() != recording.resolve() and original != _fingerprint(recording):
         raise InputError(f"{out} was made from {named} (process.json), not this recording: give that one, "
                          "or leave --recording out", file=recording, field="--recording")
