@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from ..base import cholesky_into
-from ._kernels import _cho_solve, call_noting_compile
+from ._kernels import _cho_solve, call_noting_compile, huber_scale, huber_weight
 
 
 @njit(cache=True)
@@ -78,13 +78,12 @@ def _refit(A, y, S, g, S_kept, g_kept, lo, hi, c0, k, iterations, x, w, e):
                 q += s * s
             e[kept] = np.sqrt(q)
             kept += 1
-        scale = 1.4826 * np.median(e[:kept]) / np.sqrt(2.0) + 1e-12
+        scale = huber_scale(e[:kept])
         kept = 0
         for t in range(T):
             if lo <= t < hi:
                 continue
-            u = e[kept] / (k * scale * np.sqrt(3.0))
-            w[t] = 1.0 if u <= 1.0 else 1.0 / max(u, 1e-12)
+            w[t] = huber_weight(e[kept], k, scale)
             kept += 1
     return True
 

@@ -197,6 +197,21 @@ def _add_delta_noise(R, cov, P):
 
 
 @njit(cache=True)
+def huber_scale(e):
+    """The robust scale of residual norms ``e`` (N,) of 3-vectors: per component, ``1.4826 median / √2``
+    (+1e-12), as :func:`mocap.fusion.huber_lstsq` uses it (its numpy path writes it out)."""
+    return 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12
+
+
+@njit(cache=True)
+def huber_weight(e, k, scale):
+    """The Huber weight of one residual norm ``e`` at threshold ``k`` (in scales of a 3-vector norm,
+    ``k scale √3``): 1 inside, ``1 / u`` beyond."""
+    u = e / (k * scale * np.sqrt(3.0))
+    return 1.0 if u <= 1.0 else 1.0 / max(u, 1e-12)
+
+
+@njit(cache=True)
 def _cho_solve(L, n, B, k):
     """``B[:n, :k] ← A⁻¹ B`` with the Cholesky factor ``L`` of ``A``: forward and back substitution,
     a row of ``B`` at a time (the inner loops run along the rows, which vectorises; every element

@@ -13,7 +13,7 @@ from scipy.special import fdtrc
 
 from ..base import cholesky_into
 from ._held_out import compiled_refits
-from ._kernels import _cho_solve, call_noting_compile
+from ._kernels import _cho_solve, call_noting_compile, huber_scale, huber_weight
 
 
 def huber_lstsq(A, y, k=1.5, iterations=8):
@@ -89,10 +89,9 @@ def _huber_kernel(A, y, k, iterations, min_pivot, x, w, r):
                 r[t, b] = s
                 q += s * s
             e[t] = np.sqrt(q)
-        scale = 1.4826 * np.median(e) / np.sqrt(2.0) + 1e-12
+        scale = huber_scale(e)
         for t in range(T):
-            u = e[t] / (k * scale * np.sqrt(3.0))
-            w[t] = 1.0 if u <= 1.0 else 1.0 / max(u, 1e-12)
+            w[t] = huber_weight(e[t], k, scale)
     if iterations == 0:
         for t in range(T):
             for b in range(B):
