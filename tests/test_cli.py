@@ -224,6 +224,7 @@ def test_ctrl_c_before_the_command_runs_exits_130_without_traceback(monkeypatch,
 
     monkeypatch.setattr(cli, "build_parser", interrupted)
     monkeypatch.setattr(sys, "argv", ["strokelab", "validate", "x"])
+    monkeypatch.setattr(cli.gc, "freeze", lambda: None)     # entry() freezes what is alive: not this test process
     with pytest.raises(SystemExit) as stop:
         cli.entry()
     assert stop.value.code == 130
